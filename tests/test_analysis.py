@@ -16,9 +16,10 @@ from ridelab.analysis import (
     output_covariance,
 )
 from ridelab.config import parse_scenario
+from ridelab.controllers import PASSIVE
+from ridelab.estimation import discretise
 from ridelab.metrics import RMS_SIGNALS, first_index, rms
-from ridelab.pipeline import Design, design, exact_change_pct
-from ridelab.road import RoadSpec, iso_wheel_inputs
+from ridelab.pipeline import Design, design, exact_change_pct, unit_noise, wheel_road
 from ridelab.simulation import simulate
 
 ROAD = RoadSpec(gq_n0=4096e-6)
@@ -28,9 +29,11 @@ def _toy_loop(rng: np.random.Generator, dt: float = 0.01) -> DiscreteLoop:
     n, p, m = 3, 2, 1
     A = rng.standard_normal((n, n))
     A = 0.9 * A / np.abs(np.linalg.eigvals(A)).max()
+    # a held-road loop (Be = 0): driven by the road samples only
     return DiscreteLoop(
-        controller="toy", A=A, Bq=rng.standard_normal((n, 2)), Bv=rng.standard_normal((n, m)), C=rng.standard_normal((p, n)),
-        Dq=rng.standard_normal((p, 2)), Dv=rng.standard_normal((p, m)), Rv=np.array([[0.3]]), outputs=("a", "b"), dt=dt,
+        controller="toy", A=A, Bq=rng.standard_normal((n, 2)), Be=np.zeros((n, 1)), Bv=rng.standard_normal((n, m)),
+        C=rng.standard_normal((p, n)), Dq=rng.standard_normal((p, 2)), Dv=rng.standard_normal((p, m)), Rv=np.array([[0.3]]),
+        outputs=("a", "b"), dt=dt, A_v=np.array([[-1.0]]), B_road=np.array([[1.0, 1.0]]), road_input="held",
     )  # fmt: skip
 
 
@@ -79,13 +82,13 @@ def test_delay_method_equals_psd_integral_fractional(eps: float) -> None:
         assert ms[name] == pytest.approx(cov[j, j], rel=1e-6)
 
 
-def test_psd_integral_equals_exact_on_the_paper_loops(paper_design: Design) -> None:
+@pytest.mark.parametrize("road_input", ["continuous", "held"])
+def test_psd_integral_equals_exact_on_the_paper_loops(paper_design: Design, road_input: str) -> None:
     d = paper_design
-    delay = d.params.wheelbase / d.speed
-    for c in ("passive", "lqr", "lqg"):
-        loop = loop_system(d.vehicle, c, 1e-3, RMS_SIGNALS, d.lqr, d.kalman)
-        ex = exact_rms(loop, d.road, d.speed, delay)
-        ms = integrate_psd(loop, d.road, d.speed, delay)
+    for c in ("passive", "lqr", "lqg", "lqg_robust"):
+        loop = loop_system(d.vehicle, d.controllers[c], 1e-3, RMS_SIGNALS, road_input)
+        ex = exact_rms(loop, d.road, d.speed, d.delay)
+        ms = integrate_psd(loop, d.road, d.speed, d.delay)
         for s in RMS_SIGNALS:
             assert np.sqrt(ms[s]) == pytest.approx(ex[s], rel=1e-6, abs=1e-12)
 
@@ -93,20 +96,19 @@ def test_psd_integral_equals_exact_on_the_paper_loops(paper_design: Design) -> N
 def test_long_simulation_agrees_with_exact_within_statistical_error(paper_design: Design) -> None:
     """M independent 40 s runs: mean of the sample mean squares within 4 standard errors of exact."""
     d = paper_design
-    delay = d.params.wheelbase / d.speed
     M, n = 6, 40_000
     start = first_index(1e-3, 5.0)
-    ms: dict[str, list[list[float]]] = {c: [] for c in ("passive", "lqr", "lqg")}
+    ctrls = [d.controllers[c] for c in ("passive", "lqr", "lqg", "lqg_robust")]
+    ms: dict[str, list[list[float]]] = {c.name: [] for c in ctrls}
     for seed in range(M):
         rng = np.random.default_rng(1000 + seed)
-        road = iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, 1e-3, n, rng)
-        noise = rng.standard_normal((n, len(d.kalman.sensors))) * np.asarray(d.kalman.noise_std)
-        trs = simulate(d.vehicle, road, 1e-3, list(ms), d.lqr.K, d.kalman, noise, RMS_SIGNALS)
+        road = wheel_road(d, rng, n)
+        trs = simulate(d.vehicle, road, 1e-3, ctrls, unit_noise(rng, n), RMS_SIGNALS)
         for c, tr in trs.items():
             ms[c].append([rms(tr.signals[s], start) ** 2 for s in RMS_SIGNALS])
     for c, rows in ms.items():
         x = np.array(rows)
-        ex = exact_rms(loop_system(d.vehicle, c, 1e-3, RMS_SIGNALS, d.lqr, d.kalman), d.road, d.speed, delay)
+        ex = exact_rms(loop_system(d.vehicle, d.controllers[c], 1e-3, RMS_SIGNALS), d.road, d.speed, d.delay)
         for j, s in enumerate(RMS_SIGNALS):
             if ex[s] == 0:
                 assert np.all(x[:, j] == 0)
@@ -119,9 +121,11 @@ def test_frequency_response_matches_continuous_transfer_function(paper_design: D
     # below ~2 Hz the ZOH-sampled loop equals the continuous vehicle to O(w dt)
     d = paper_design
     v = d.vehicle
-    loop = loop_system(v, "passive", 1e-3, ["body_acc", "susp_front"], None, None)
+    loop = loop_system(v, PASSIVE, 1e-3, ["body_acc", "susp_front"], "held")
     f = np.array([0.5, 1.0, 2.0])
     H = frequency_response(loop, f, d.params.wheelbase / d.speed)
+    # the continuous road: the sampled passive car answers a road sinusoid exactly like the continuous car
+    Hc_road = frequency_response(loop_system(v, PASSIVE, 1e-3, ["body_acc", "susp_front"]), np.array([0.5, 2.0, 9.0, 40.0]), d.delay)
     iy = v.output_index(["body_acc", "susp_front"])
     ir = v.input_index(["road_front", "road_rear"])
     tau = d.params.wheelbase / d.speed
@@ -130,21 +134,26 @@ def test_frequency_response_matches_continuous_transfer_function(paper_design: D
         G = v.C[iy] @ np.linalg.solve(s * np.eye(8) - v.A, v.B[:, ir]) + v.D[np.ix_(iy, ir)]
         Hc = G[:, 0] + G[:, 1] * np.exp(-s * tau)
         assert np.allclose(H[k], Hc, rtol=0.01 * fk / 0.5, atol=0)
+    for k, fk in enumerate([0.5, 2.0, 9.0, 40.0]):
+        s = 2j * np.pi * fk
+        G = v.C[iy] @ np.linalg.solve(s * np.eye(8) - v.A, v.B[:, ir]) + v.D[np.ix_(iy, ir)]
+        assert np.allclose(Hc_road[k], G[:, 0] + G[:, 1] * np.exp(-s * tau), rtol=1e-9)
 
 
 def test_design_model_lqg_error_covariance_is_the_filters(paper_design: Design) -> None:
     # with the design model as truth, LQG and LQR differ only by the estimation error;
     # the LQG force variance exceeds LQR's by K P(k|k) K' minus the correlation terms -> at least positive
     d = paper_design
-    a = design_model_rms(d.model.sys, d.lqr, d.kalman, "lqr", ["body_acc", "force_front"])
-    b = design_model_rms(d.model.sys, d.lqr, d.kalman, "lqg", ["body_acc", "force_front"])
+    truth = discretise(d.model, d.dt)
+    a = design_model_rms(d.model.sys, truth, d.controllers["lqr"], ["body_acc", "force_front"])
+    b = design_model_rms(d.model.sys, truth, d.controllers["lqg"], ["body_acc", "force_front"])
     assert b["body_acc"] >= a["body_acc"] * 0.999
     assert b["body_acc"] == pytest.approx(a["body_acc"], rel=0.02)
 
 
 def test_builtin_force_weight_is_the_calibrated_one(paper_design: Design) -> None:
     # SPEC 7: the built-in r gives the paper's -35.36 % body acceleration for LQG, exactly
-    assert exact_change_pct(paper_design, "lqg")["body_acc"] == pytest.approx(-35.36, abs=0.005)
+    assert exact_change_pct(paper_design, paper_design.controllers["lqg"])["body_acc"] == pytest.approx(-35.36, abs=0.005)
 
 
 def test_calibrate_recovers_the_builtin_weight(paper_design: Design) -> None:
@@ -160,7 +169,7 @@ def test_calibrate_recovers_the_builtin_weight(paper_design: Design) -> None:
     cal2 = calibrate_force_weight(other, "body_acc", -20.0)
     assert exact_change_pct(design(parse_scenario({
         "vehicle": {"preset": "passenger-car"}, "road": {"iso_class": "C", "speed_kmh": 60.0}, "lqr": {"force": cal2.force},
-    })), "lqg")["body_acc"] == pytest.approx(-20.0, abs=1e-4)  # fmt: skip
+    })).controllers["lqg"])["body_acc"] == pytest.approx(-20.0, abs=1e-4)  # fmt: skip
 
 
 def test_unreachable_target_is_a_clear_error(paper_design: Design) -> None:

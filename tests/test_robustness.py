@@ -10,13 +10,14 @@ import pytest
 import scipy.signal as ss
 
 from ridelab.analysis import loop_system
+from ridelab.margins import disk, margins, siso_margins
 from ridelab.metrics import RMS_SIGNALS
 from ridelab.models.halfcar import half_car
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import Design, exact_change_pct
 from ridelab.road import iso_wheel_inputs
-from ridelab.robustness import _disk, _siso_margins, margins, sweep
+from ridelab.robustness import sweep
 from ridelab.simulation import simulate_plant, static_state
 
 
@@ -24,14 +25,14 @@ def test_siso_margins_closed_form() -> None:
     # L(jw) = 2/(jw + 1)^3: phase crossover at w = sqrt(3), |L| = 1/4 -> GM = 12.04 dB;
     # gain crossover at w^2 = 2^(2/3) - 1 -> PM = 180 - 3 atan(w) = 67.5 deg
     w = np.geomspace(1e-3, 1e3, 200_000)
-    gm, pm = _siso_margins(2.0 / (1j * w + 1.0) ** 3)
+    gm, pm = siso_margins(2.0 / (1j * w + 1.0) ** 3)
     assert gm == pytest.approx(20 * np.log10(4.0), abs=1e-3)
     wc = np.sqrt(2 ** (2 / 3) - 1)
     assert pm == pytest.approx(180 - 3 * np.degrees(np.arctan(wc)), abs=1e-3)
 
 
 def test_disk_margin_formulas() -> None:
-    d = _disk(1.0)
+    d = disk(1.0)
     assert d["gain_range"] == pytest.approx([1 / 3, 3.0]) and d["phase_deg"] == pytest.approx(np.degrees(2 * np.arctan(0.5)))
 
 
@@ -43,13 +44,13 @@ def _gain_perturbed(v: StateSpace, g: float) -> StateSpace:
 
 
 def _rho(v: StateSpace, d: Design, c: str) -> float:
-    return float(np.abs(np.linalg.eigvals(loop_system(v, c, 1e-3, RMS_SIGNALS, d.lqr, d.kalman).A)).max())
+    return float(np.abs(np.linalg.eigvals(loop_system(v, d.controllers[c], 1e-3, RMS_SIGNALS).A)).max())
 
 
 @pytest.mark.parametrize("controller", ["lqr", "lqg"])
 def test_disk_margin_agrees_with_closed_loop_eigenvalues(paper_design: Design, controller: str) -> None:
     d = paper_design
-    m = margins(d, controller)
+    m = margins(d.vehicle, d.controllers[controller], d.dt)
     lo, hi = m["disk_margin"]["gain_range"]
     # the disk margin guarantees stability for a common actuator gain inside the range
     for g in (lo + 0.02 * (1 - lo), 1.0, min(hi - 0.02 * (hi - 1), 10.0)):
@@ -63,32 +64,35 @@ def test_disk_margin_agrees_with_closed_loop_eigenvalues(paper_design: Design, c
 
 
 def test_sweep_points_and_nominal(paper_design: Design) -> None:
-    pts = sweep(paper_design, n_points=3)
+    pts = sweep(paper_design, n_points=3, controllers=[paper_design.controllers[c] for c in ("lqr", "lqg")])
     assert {p.parameter for p in pts} == {"sprung_mass", "pitch_inertia", "spring", "damper", "tyre"}
     nominal = [p for p in pts if p.factor == pytest.approx(1.0)]
     for p in nominal:
-        assert p.change_pct["lqg"]["body_acc"] == pytest.approx(exact_change_pct(paper_design, "lqg")["body_acc"], abs=1e-9)
+        exact = exact_change_pct(paper_design, paper_design.controllers["lqg"])["body_acc"]
+        assert p.change_pct["lqg"]["body_acc"] == pytest.approx(exact, abs=1e-9)
         assert p.stable
     for p in pts:
         assert p.stable == all(r < 1 for r in p.spectral_radius.values())
         assert p.spectral_radius["lqr"] < 1  # LQR is stable over the whole sweep
         if p.spectral_radius["lqg"] >= 1:
-            assert np.isnan(p.change_pct["lqg"]["body_acc"])
+            assert p.change_pct["lqg"]["body_acc"] is None
     # the README's claim: the paper's LQG loses stability on the softer springs
     soft = [p for p in pts if p.parameter == "spring" and p.factor < 1]
     assert soft and all(not p.stable for p in soft)
 
 
 def test_perturbed_truth_loop_matches_the_simulated_loop(paper_design: Design) -> None:
-    # heavier body: the truth's accelerometer force feed-through differs from the filter's
+    # heavier body: the truth's accelerometer force feed-through differs from the filter's (held road: the
+    # loop is then driven by the road samples alone, which dlsim can replay)
     d = paper_design
     p = dataclasses.replace(d.params, sprung_mass=1.2 * d.params.sprung_mass)
     v = half_car(p)
     n = 3000
     road = iso_wheel_inputs(d.road, d.speed, p.wheelbase, 1e-3, n, np.random.default_rng(2))
     plant = nonlinear_plant(v, p, 1e-3, lift_off=False, substeps=1)
-    sim = simulate_plant(plant, road, 1e-3, ["lqg"], d.lqr.K, d.kalman, None, None, RMS_SIGNALS, p, 0)["lqg"][0]
-    loop = loop_system(v, "lqg", 1e-3, RMS_SIGNALS, d.lqr, d.kalman)
+    lqg = d.controllers["lqg"]
+    sim = simulate_plant(plant, road, 1e-3, [lqg], None, None, RMS_SIGNALS, p, 0)["lqg"][0]
+    loop = loop_system(v, lqg, 1e-3, RMS_SIGNALS, "held")
     x0 = np.zeros(loop.A.shape[0])
     x0[:8] = static_state(v, road.r[0])
     sysd = ss.dlti(loop.A, loop.Bq, loop.C, loop.Dq, dt=1e-3)
@@ -106,8 +110,18 @@ def test_robustness_cli(tmp_path: Path) -> None:
 
     res = CliRunner().invoke(app, ["robustness", "--out", str(tmp_path / "r")])
     assert res.exit_code == 0, res.output
-    assert "disk" in res.stdout and ("UNSTABLE" in res.stdout or "all sweep points stable" in res.stdout)
-    doc = json.loads((tmp_path / "r" / "robustness.json").read_text())
-    assert set(doc) >= {"sweep", "margins", "all_stable"} and len(doc["sweep"]) == 25
-    assert set(doc["margins"]) == {"lqr", "lqg"}
+    assert "disk" in res.stdout
+    # one verdict line per controller; the paper's LQG is not stable over the sweep, its recovered version is
+    assert "lqg: UNSTABLE at spring x0.80, spring x0.90" in res.stdout
+    assert "lqg_robust: stable over the whole sweep" in res.stdout
+    assert "lqr: stable over the whole sweep" in res.stdout
+    text = (tmp_path / "r" / "robustness.json").read_text()
+    assert "Infinity" not in text and "NaN" not in text
+    doc = json.loads(text)
+    assert set(doc) >= {"sweep", "margins", "all_stable", "worst_case"} and len(doc["sweep"]) == 25
+    assert set(doc["margins"]) == {"lqr", "lqg", "lqg_robust"}
+    assert doc["worst_case"]["lqg_robust"]["stable_everywhere"] and not doc["worst_case"]["lqg"]["stable_everywhere"]
+    # LQR has no gain crossover on one loop: an infinite margin is null with a flag, never Infinity
+    lat = doc["margins"]["lqr"]["loop_at_a_time"]
+    assert any(m["phase_margin_deg"] is None and m["phase_margin_deg_infinite"] for m in lat.values())
     assert (tmp_path / "r" / "fig_robustness.png").stat().st_size > 10_000

@@ -1,42 +1,55 @@
 """Exact stationary statistics and frequency responses of the closed loops (SPEC 6).
 
-Each controller closes a linear discrete loop around the exactly discretised
-truth plant (force and road held over a step)::
+Each controller closes a linear discrete loop around the exactly sampled
+truth plant::
 
-    xi[k+1] = A xi[k] + Bq [qf[k], qr[k]] + Bv v[k]
+    xi[k+1] = A xi[k] + Bq [qf[k], qr[k]] + Be e[k] + Bv v[k]
     z[k]    = C xi[k] + Dq [qf[k], qr[k]] + Dv v[k]
 
-driven by the sampled road (``qf[k] = q(k dt)``, ``qr[k] = q(k dt - tau)``, ``q``
-the stationary OU road of :mod:`ridelab.road`) and white sensor noise ``v``.
-This is the very system :func:`ridelab.simulation.closed_loop` simulates, so
-simulation and these values agree to within statistical error.
+driven by the road samples ``qf[k] = q(k dt)``, ``qr[k] = q(k dt - tau)`` (``q``
+the stationary OU road of :mod:`ridelab.road`; sensors and the ideal LQR see
+them), the road's exact increment ``e[k]`` of the vehicle state over the
+step and white sensor noise ``v``. With the continuous road (SPEC 6, revised,
+the default) ``e[k] = int_0^dt e^{A_v (dt-s)} B_road r(t_k + s) ds``; with the
+held road (``[plant] road_input = "held"``) ``e = 0`` and ``Bq`` carries the
+ZOH road columns instead. This is the very system the simulation kernels
+run, so simulation and these values agree to within statistical error.
 
 The variance is computed without simulation or quadrature error. With
-``tau = (d + eps) dt`` (``d`` integer, ``0 <= eps < 1``), the OU road is
-Markov, so one Lyapunov equation on the joint state
-``G[k] = [xi_f[k-d], xi_r[k], q((k-d) dt), qr[k]]`` (``xi_f``, ``xi_r`` the
-responses to the front and the rear input) gives every covariance, and the
-front-rear cross term is ``A_f^d E[s_f[k-d] s_r[k]']`` with
-``s_f = [xi_f; q]`` and ``A_f = [[A, Bf], [0, phi]]``: the road innovations
-after ``(k-d) dt`` are independent of everything the rear input has seen.
-The sensor-noise part is a second Lyapunov equation. The same numbers follow
-from integrating the response PSD with the exact cross-spectrum of the
-sampled front and rear road (:func:`response_psd`), which the tests check.
+``tau = (d + eps) dt`` (``d`` integer, ``0 <= eps < 1``) every road step
+``[j dt, (j+1) dt]`` splits at the rear's sample point into parts of lengths
+``(1 - eps) dt`` and ``eps dt``; over each, the road's end value and its path
+integrals through the vehicle are jointly Gaussian given the start
+(:func:`ridelab.road.path_integral_law`). The OU road is Markov, so one
+Lyapunov equation on the joint state
+``G[k] = [xi_f[k-d], xi_r[k], y_r[k], q((k-d) dt), qr[k]]`` (``xi_f``, ``xi_r``
+the responses to the front and the rear input; ``y_r`` the rear path integral
+over the part ``[k dt - tau, (k-d) dt]`` already driven) gives every
+covariance, and the front-rear cross term is ``A_f^d E[s_f[k-d] s_r[k]']``
+with ``s_f = [xi_f; q]`` and ``A_f`` the conditional-mean step of ``s_f``:
+the road after ``(k-d) dt`` is independent of everything the rear input has
+seen. The sensor-noise part is a second Lyapunov equation. The same numbers
+follow from integrating the response PSD of the same joint system
+(:func:`response_psd`), which the tests check.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
 
-from ridelab.control import LqrDesign
-from ridelab.estimation import KalmanDesign
+from ridelab.controllers import ControllerDesign
+from ridelab.estimation import DiscreteDesign
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
-from ridelab.road import RoadSpec
+from ridelab.road import RoadSpec, path_integral_law
+
+#: How the truth plant receives the road (SPEC 6): moving within a step, or held.
+ROAD_INPUTS = ("continuous", "held")
 
 
 @dataclass(frozen=True)
@@ -47,17 +60,22 @@ class DiscreteLoop:
     ----------
     controller : str
     A : array, shape (n, n)
-    Bq : array, shape (n, 2) — from ``[qf, qr]`` [per m]
+    Bq : array, shape (n, 2) — from the road samples ``[qf, qr]`` [per m]
+    Be : array, shape (n, n_v) — from the road's exact increment of the truth vehicle state (zero: held road)
     Bv : array, shape (n, m) — from the sensor noise
     C : array, shape (p, n); Dq : array, shape (p, 2); Dv : array, shape (p, m)
     Rv : array, shape (m, m) — sensor noise covariance per sample
     outputs : tuple of str — names of the ``p`` outputs
     dt : float — [s]
+    A_v : array, shape (n_v, n_v) — continuous truth vehicle matrix [1/s]
+    B_road : array, shape (n_v, 2) — its road columns
+    road_input : str — ``"continuous"`` or ``"held"``
     """
 
     controller: str
     A: Array
     Bq: Array
+    Be: Array
     Bv: Array
     C: Array
     Dq: Array
@@ -65,6 +83,9 @@ class DiscreteLoop:
     Rv: Array
     outputs: tuple[str, ...]
     dt: float
+    A_v: Array
+    B_road: Array
+    road_input: str = "continuous"
 
     def output_index(self, names: Sequence[str]) -> list[int]:
         """Indices of the named outputs."""
@@ -73,15 +94,14 @@ class DiscreteLoop:
 
 def loop_system(
     vehicle: StateSpace,
-    controller: str,
+    ctrl: ControllerDesign,
     dt: float,
     outputs: Sequence[str],
-    lqr: LqrDesign | None = None,
-    kf: KalmanDesign | None = None,
+    road_input: str = "continuous",
 ) -> DiscreteLoop:
-    """The discrete closed loop of ``controller`` around the truth half car.
+    """The discrete closed loop of a controller around the truth half car.
 
-    ``passive``: ``u = 0``. ``lqr``: ``u = -Kx x - Kr r``. ``lqg``: with
+    ``"none"``: ``u = 0``. ``"state"``: ``u = -Kx x - Kr r``. ``"estimate"``: with
     ``x(k|k) = L Cs x + (I - L Cy) x(k|k-1) + L (Ds_u - Dy) u[k-1] + L Ds_r r + L v``
     (``Ds_u`` the truth's, ``Dy`` the filter's force feed-through: equal for the
     design vehicle), ``u = -K x(k|k)`` and ``x(k+1|k) = (Ad - Bd K) x(k|k)``;
@@ -89,38 +109,39 @@ def loop_system(
 
     Parameters
     ----------
-    vehicle : StateSpace — inputs forces + road heights
-    controller : str — ``"passive"``, ``"lqr"`` or ``"lqg"``
+    vehicle : StateSpace — truth vehicle, inputs forces + road heights
+    ctrl : ControllerDesign
     dt : float — [s]
     outputs : sequence of str — vehicle outputs (forces included)
-    lqr, kf : designs needed by ``lqr`` / ``lqg``
+    road_input : str — ``"continuous"`` (road moves within a step; default) or ``"held"``
     """
+    if road_input not in ROAD_INPUTS:
+        raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
     iu, ir = vehicle.input_index(FORCES), vehicle.input_index(ROADS)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
-    Gu, Gr = G[:, iu], G[:, ir]
+    Gu = G[:, iu]
+    Gr = G[:, ir] if road_input == "held" else np.zeros((Phi.shape[0], 2))
     iy = vehicle.output_index(outputs)
     Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
     ns = Phi.shape[0]
     p = len(iy)
-    if controller == "passive":
-        m = 0 if kf is None else kf.Cy.shape[0]
-        Rv = np.zeros((m, m)) if kf is None else kf.Rv
-        return DiscreteLoop(controller, Phi, Gr, np.zeros((ns, m)), Cz, Dzr, np.zeros((p, m)), Rv, tuple(outputs), dt)
-    if lqr is None:
-        raise ValueError(f"controller {controller!r} needs an LQR design")
-    K = lqr.K
-    if controller == "lqr":
+    common: dict[str, Any] = {
+        "outputs": tuple(outputs), "dt": dt, "A_v": vehicle.A, "B_road": vehicle.B[:, ir], "road_input": road_input,
+    }  # fmt: skip
+    Ev = np.eye(ns) if road_input == "continuous" else np.zeros((ns, ns))
+    if ctrl.feedback == "none":
+        z0 = np.zeros((0, 0))
+        return DiscreteLoop(ctrl.name, Phi, Gr, Ev, np.zeros((ns, 0)), Cz, Dzr, np.zeros((p, 0)), z0, **common)
+    assert ctrl.K is not None
+    K = ctrl.K
+    if ctrl.feedback == "state":
         Kx, Kr = K[:, :ns], K[:, ns:]
-        m = 0 if kf is None else kf.Cy.shape[0]
-        Rv = np.zeros((m, m)) if kf is None else kf.Rv
         return DiscreteLoop(
-            controller, Phi - Gu @ Kx, Gr - Gu @ Kr, np.zeros((ns, m)), Cz - Dzu @ Kx, Dzr - Dzu @ Kr, np.zeros((p, m)), Rv,
-            tuple(outputs), dt,
+            ctrl.name, Phi - Gu @ Kx, Gr - Gu @ Kr, Ev, np.zeros((ns, 0)), Cz - Dzu @ Kx, Dzr - Dzu @ Kr, np.zeros((p, 0)),
+            np.zeros((0, 0)), **common,
         )  # fmt: skip
-    if controller != "lqg":
-        raise ValueError(f"unknown controller {controller!r}")
-    if kf is None:
-        raise ValueError("controller 'lqg' needs a Kalman filter")
+    kf = ctrl.kalman
+    assert kf is not None
     isens = vehicle.output_index(kf.sensors)
     Cs, Dsr, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)], vehicle.D[np.ix_(isens, iu)]
     L = kf.L
@@ -135,12 +156,14 @@ def loop_system(
         Bq = np.vstack([Gr - GK @ Mr, F @ Mr])
         Bv = np.vstack([-GK @ Mv, F @ Mv])
         C = np.hstack([Cz - DK @ Mx, -DK @ Mp])
-        return DiscreteLoop(controller, A, Bq, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, tuple(outputs), dt)
+        Be = np.vstack([Ev, np.zeros((nx, ns))])
+        return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common)
     A = np.block([[Phi - GK @ Mx, -GK @ Mp, -GK @ Mu], [F @ Mx, F @ Mp, F @ Mu], [-K @ Mx, -K @ Mp, -K @ Mu]])
     Bq = np.vstack([Gr - GK @ Mr, F @ Mr, -K @ Mr])
     Bv = np.vstack([-GK @ Mv, F @ Mv, -K @ Mv])
     C = np.hstack([Cz - DK @ Mx, -DK @ Mp, -DK @ Mu])
-    return DiscreteLoop(controller, A, Bq, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, tuple(outputs), dt)
+    Be = np.vstack([Ev, np.zeros((nx + K.shape[0], ns))])
+    return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common)
 
 
 def _lyap(A: Array, Q: Array) -> Array:
@@ -158,6 +181,72 @@ def delay_steps(delay: float, dt: float) -> tuple[int, float]:
     return d, float(x - d)
 
 
+@dataclass(frozen=True)
+class _RoadSystem:
+    """The joint front/rear system of the module doc, driven by white noise ``n`` (cov ``Sn``).
+
+    ``G[k+1] = T G[k] + W n[k]``; ``G = [xi_f, xi_r, y_r, q_a, q_r]``. ``Af``, ``d``: the
+    conditional-mean step of ``[xi_f, q_a]`` and the integer delay.
+    """
+
+    T: Array
+    W: Array
+    Sn: Array
+    Af: Array
+    d: int
+    n: int
+    nv: int
+    phi: float
+    parts: tuple[Array, ...]
+
+
+def _road_system(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> _RoadSystem:
+    A, Be = loop.A, loop.Be
+    n, nv = A.shape[0], loop.A_v.shape[0]
+    d, eps = delay_steps(delay, loop.dt)
+    la = path_integral_law(road, speed, loop.A_v, loop.B_road, (1.0 - eps) * loop.dt)
+    lb = path_integral_law(road, speed, loop.A_v, loop.B_road, eps * loop.dt)
+    g1f, g1r, p1 = la.gamma[:nv], la.gamma[nv : 2 * nv], float(la.gamma[2 * nv])
+    g2f, g2r, p2 = lb.gamma[:nv], lb.gamma[nv : 2 * nv], float(lb.gamma[2 * nv])
+    E1, E2 = la.exp_a, lb.exp_a
+    bqf, bqr = loop.Bq[:, 0], loop.Bq[:, 1]
+    gamma_f = E2 @ g1f + p1 * g2f  # conditional mean of the front increment per metre of q_a
+    # indices in G and in the noise n = [n1f, n1r, n1q, n2f, n2r, n2q]
+    iF, iR, iY = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nv)
+    ia, ir_ = 2 * n + nv, 2 * n + nv + 1
+    nG = 2 * n + nv + 2
+    jf1, jr1, jq1 = slice(0, nv), slice(nv, 2 * nv), 2 * nv
+    o = 2 * nv + 1
+    jf2, jr2, jq2 = slice(o, o + nv), slice(o + nv, o + 2 * nv), o + 2 * nv
+    nn = 2 * o
+    T = np.zeros((nG, nG))
+    Wn = np.zeros((nG, nn))
+    T[iF, iF] = A
+    T[iF, ia] = bqf + Be @ gamma_f
+    Wn[iF, jf1] = Be @ E2
+    Wn[iF, jq1] = Be @ g2f
+    Wn[iF, jf2] = Be
+    T[iR, iR] = A
+    T[iR, ir_] = bqr
+    T[iR, iY] = Be @ E1
+    T[iR, ia] = Be @ g1r
+    Wn[iR, jr1] = Be
+    T[iY, ia] = p1 * g2r
+    Wn[iY, jq1] = g2r
+    Wn[iY, jr2] = np.eye(nv)
+    T[ia, ia] = p1 * p2
+    Wn[ia, jq1] = p2
+    Wn[ia, jq2] = 1.0
+    T[ir_, ia] = p1
+    Wn[ir_, jq1] = 1.0
+    Sn = sla.block_diag(la.cov, lb.cov)
+    Af = np.zeros((n + 1, n + 1))
+    Af[:n, :n] = A
+    Af[:n, n] = T[iF, ia]
+    Af[n, n] = p1 * p2
+    return _RoadSystem(T=T, W=Wn, Sn=Sn, Af=Af, d=d, n=n, nv=nv, phi=p1 * p2, parts=(E1, E2, g1r, g2f, g2r, np.array([p1, p2])))
+
+
 def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> Array:
     """Exact stationary covariance of the loop outputs, shape (p, p).
 
@@ -168,40 +257,19 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
     speed : float — [m/s]
     delay : float — rear-wheel delay ``(lf + lr)/u`` [s]
     """
-    A, C = loop.A, loop.C
-    n = A.shape[0]
-    phi = float(np.exp(-road.rate(speed) * loop.dt))
-    var = road.variance
-    d, eps = delay_steps(delay, loop.dt)
-    Bf, Br = loop.Bq[:, 0], loop.Bq[:, 1]
-    # joint state G = [xi_f(k-d), xi_r(k), q((k-d)dt), qr(k)]
-    AG = np.zeros((2 * n + 2, 2 * n + 2))
-    AG[:n, :n] = A
-    AG[n : 2 * n, n : 2 * n] = A
-    AG[:n, 2 * n] = Bf
-    AG[n : 2 * n, 2 * n + 1] = Br
-    AG[2 * n, 2 * n] = phi
-    AG[2 * n + 1, 2 * n] = phi ** (1.0 - eps)
-    v1 = var * (1.0 - phi ** (2.0 * (1.0 - eps)))  # qr(k+1) given q((k-d)dt)
-    v2 = var * (1.0 - phi ** (2.0 * eps))  # q((k+1-d)dt) given qr(k+1)
-    QG = np.zeros_like(AG)
-    QG[2 * n, 2 * n] = phi ** (2.0 * eps) * v1 + v2
-    QG[2 * n, 2 * n + 1] = QG[2 * n + 1, 2 * n] = phi**eps * v1
-    QG[2 * n + 1, 2 * n + 1] = v1
-    X = _lyap(AG, QG)
-    fi = [*range(n), 2 * n]
-    ri = [*range(n, 2 * n), 2 * n + 1]
-    Af = np.zeros((n + 1, n + 1))
-    Af[:n, :n] = A
-    Af[:n, n] = Bf
-    Af[n, n] = phi
+    rs = _road_system(loop, road, speed, delay)
+    n, nv = rs.n, rs.nv
+    X = _lyap(rs.T, rs.W @ rs.Sn @ rs.W.T)
+    fi = [*range(n), 2 * n + nv]
+    ri = [*range(n, 2 * n), 2 * n + nv + 1]
+    C = loop.C
     Cf = np.hstack([C, loop.Dq[:, [0]]])
     Cr = np.hstack([C, loop.Dq[:, [1]]])
-    Xfr = np.linalg.matrix_power(Af, d) @ X[np.ix_(fi, ri)]
+    Xfr = np.linalg.matrix_power(rs.Af, rs.d) @ X[np.ix_(fi, ri)]
     cross = Cf @ Xfr @ Cr.T
     cov = Cf @ X[np.ix_(fi, fi)] @ Cf.T + Cr @ X[np.ix_(ri, ri)] @ Cr.T + cross + cross.T
     if loop.Bv.shape[1]:
-        Xv = _lyap(A, loop.Bv @ loop.Rv @ loop.Bv.T)
+        Xv = _lyap(loop.A, loop.Bv @ loop.Rv @ loop.Bv.T)
         cov = cov + C @ Xv @ C.T + loop.Dv @ loop.Rv @ loop.Dv.T
     return 0.5 * (cov + cov.T)
 
@@ -213,33 +281,38 @@ def exact_rms(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) ->
 
 
 def design_model_rms(
-    model_sys: StateSpace, lqr: LqrDesign, kf: KalmanDesign, controller: str, outputs: Sequence[str]
+    model_sys: StateSpace, truth: DiscreteDesign, ctrl: ControllerDesign, outputs: Sequence[str]
 ) -> dict[str, float]:
     """Exact RMS with the design model as truth (independent rear road, Van Loan road noise).
 
-    A Lyapunov solution alone is exact here (SPEC 6). For ``lqg`` the loop
-    state is ``[xa, x(k|k-1)]``.
+    A Lyapunov solution alone is exact here (SPEC 6). For an estimating
+    controller the loop state is ``[xa, x(k|k-1)]``; its filter may model more
+    noise than the truth has (loop transfer recovery), the truth keeps ``truth.Qd``.
 
     Parameters
     ----------
     model_sys : StateSpace — the design model (outputs with road folded into ``C``)
-    lqr : LqrDesign; kf : KalmanDesign
-    controller : str
+    truth : DiscreteDesign — its exact discretisation (``Ad``, ``Bd``, ``Qd``)
+    ctrl : ControllerDesign
     outputs : sequence of str
     """
-    Ad, Bd, Qd = kf.model.Ad, kf.model.Bd, kf.model.Qd
+    Ad, Bd, Qd = truth.Ad, truth.Bd, truth.Qd
     iy = model_sys.output_index(outputs)
     iu = model_sys.input_index(FORCES)
     Ca, Da = model_sys.C[iy], model_sys.D[np.ix_(iy, iu)]
-    K = lqr.K
     n = Ad.shape[0]
-    if controller == "passive":
+    if ctrl.feedback == "none":
         cov = Ca @ _lyap(Ad, Qd) @ Ca.T
-    elif controller == "lqr":
+    elif ctrl.feedback == "state":
+        K = ctrl.K
+        assert K is not None
         cov = (Ca - Da @ K) @ _lyap(Ad - Bd @ K, Qd) @ (Ca - Da @ K).T
-    elif controller == "lqg":
+    else:
+        kf = ctrl.kalman
+        K = ctrl.K
+        assert kf is not None and K is not None
         L, Cy = kf.L, kf.Cy
-        F = Ad - Bd @ K
+        F = kf.model.Ad - kf.model.Bd @ K
         A = np.block([[Ad - Bd @ K @ L @ Cy, -Bd @ K @ (np.eye(n) - L @ Cy)], [F @ L @ Cy, F @ (np.eye(n) - L @ Cy)]])
         Bw = np.vstack([np.eye(n), np.zeros((n, n))])
         Bv = np.vstack([-Bd @ K @ L, F @ L])
@@ -247,55 +320,98 @@ def design_model_rms(
         C = np.hstack([Ca - Da @ K @ L @ Cy, -Da @ K @ (np.eye(n) - L @ Cy)])
         Dv = -Da @ K @ L
         cov = C @ X @ C.T + Dv @ kf.Rv @ Dv.T
-    else:
-        raise ValueError(f"unknown controller {controller!r}")
     return {name: float(np.sqrt(max(cov[j, j], 0.0))) for j, name in enumerate(outputs)}
 
 
-def _transfer(loop: DiscreteLoop, z: Array) -> tuple[Array, Array]:
-    """Road and noise transfer matrices at ``z``: shapes (n_f, p, 2) and (n_f, p, m)."""
-    lam, V = np.linalg.eig(loop.A)
-    Vi = np.linalg.inv(V)
-    CV = loop.C @ V
-    R = 1.0 / (z[:, None] - lam[None, :])  # (n_f, n)
-    VBq = Vi @ loop.Bq
-    Hq = np.einsum("pn,fn,nj->fpj", CV, R, VBq) + loop.Dq[None]
-    Hv = np.einsum("pn,fn,nj->fpj", CV, R, Vi @ loop.Bv) + loop.Dv[None]
-    return Hq, Hv
+def _modal(A: Array) -> tuple[Array, Array, Array]:
+    lam, V = np.linalg.eig(A)
+    return lam, V, np.linalg.inv(V)
+
+
+def _resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Array) -> Array:
+    """``C (z I - A)^-1 X`` for every ``z``, shape (n_f, p, m)."""
+    lam, V, Vi = modal
+    R = 1.0 / (z[:, None] - lam[None, :])
+    return np.asarray(((C @ V)[None, :, :] * R[:, None, :]) @ (Vi @ X))
 
 
 def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
-    """Road-to-output frequency response ``H = Hf + Hr e^{-j w tau}``, shape (n_f, p).
+    """Road-to-output frequency response, shape (n_f, p): complex gain per metre of road height.
 
-    Complex gain per metre of road height, at ``f_hz`` [Hz] (below Nyquist).
+    For a road ``q(t) = e^{j w t}`` under the front tyre (the rear ``tau``
+    later) the sampled loop answers with ``H(w) e^{j w t_k}``,
+    ``H = Hf + Hr e^{-j w tau}``, ``Hi = C (zI - A)^-1 (Bq_i + Be Psi(w) b_i) + Dq_i``,
+    ``z = e^{j w dt}``; ``Psi(w) = (j w I - A_v)^-1 (z I - e^{A_v dt})`` is the
+    exact increment of the vehicle state over one step per unit road phasor
+    (zero for the held road, whose ``Bq`` carries the ZOH columns). At
+    ``f_hz`` [Hz], below Nyquist.
     """
-    w = 2 * np.pi * np.asarray(f_hz, dtype=float) * loop.dt
-    Hq, _ = _transfer(loop, np.exp(1j * w))
-    return np.asarray(Hq[:, :, 0] + Hq[:, :, 1] * np.exp(-1j * w * delay / loop.dt)[:, None])
+    w = 2 * np.pi * np.asarray(f_hz, dtype=float)
+    z = np.exp(1j * w * loop.dt)
+    modal = _modal(loop.A)
+    nv = loop.A_v.shape[0]
+    Phi_v = sla.expm(loop.A_v * loop.dt)
+    H = np.empty((w.size, len(loop.outputs)), dtype=complex)
+    base = _resolvent_apply(loop.C, modal, z, loop.Bq) + loop.Dq[None]
+    if loop.Be.any():
+        eye = np.eye(nv)
+        psi = np.linalg.solve(
+            1j * w[:, None, None] * eye[None] - loop.A_v[None], (z[:, None, None] * eye[None] - Phi_v[None]) @ loop.B_road
+        )
+        lam, V, Vi = modal
+        R = 1.0 / (z[:, None] - lam[None, :])
+        X = np.einsum("nv,fvj->fnj", Vi @ loop.Be, psi)
+        base = base + np.einsum("pn,fn,fnj->fpj", loop.C @ V, R, X)
+    H[:] = base[:, :, 0] + base[:, :, 1] * np.exp(-1j * w * delay)[:, None]
+    return H
 
 
 def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, delay: float) -> Array:
     """One-sided PSD of every output at ``f_hz`` [unit^2/Hz], shape (n_f, p).
 
     ``G(f) = 2 dt S(w)``, ``w = 2 pi f dt``, with ``S`` the two-sided spectrum
-    of the sampled outputs: the road part uses the exact spectrum of the
-    sampled OU road ``S_q = var (1 - phi^2) / |1 - phi e^{-jw}|^2`` and the exact
-    front-rear cross-spectrum for ``tau = (d + eps) dt``,
-    ``S_fr = var e^{jwd} [phi^eps/(1 - phi e^{-jw}) + phi^(1-eps) e^{jw}/(1 - phi e^{jw})]``;
-    the noise part is ``Hv Rv Hv^H``.
+    of the sampled outputs. The road part comes from the joint system of the
+    module doc, driven by white noise ``n`` of covariance ``Sn``: its outputs
+    ``y1[k] = Cf s_f[k-d]`` and ``y2[k] = Cr s_r[k]`` have transfers ``H1``,
+    ``H2`` from ``n``, and ``z[k] = y1[k+d] + y2[k]``, so
+    ``S = (e^{jwd} H1 + H2) Sn (e^{jwd} H1 + H2)^H``; the noise part is
+    ``Hv Rv Hv^H``.
     """
+    rs = _road_system(loop, road, speed, delay)
+    n, nv = rs.n, rs.nv
+    T, Wn = rs.T, rs.W
+    iF, iR, iY = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nv)
+    ia, ir_ = 2 * n + nv, 2 * n + nv + 1
     w = 2 * np.pi * np.asarray(f_hz, dtype=float) * loop.dt
     z = np.exp(1j * w)
-    Hq, Hv = _transfer(loop, z)
-    phi = float(np.exp(-road.rate(speed) * loop.dt))
-    var = road.variance
-    d, eps = delay_steps(delay, loop.dt)
-    Sq = var * (1 - phi**2) / np.abs(1 - phi / z) ** 2
-    Sfr = var * z**d * (phi**eps / (1 - phi / z) + phi ** (1 - eps) * z / (1 - phi * z))
-    Hf, Hr = Hq[:, :, 0], Hq[:, :, 1]
-    S = (np.abs(Hf) ** 2 + np.abs(Hr) ** 2) * Sq[:, None] + 2 * np.real(Hf * Sfr[:, None] * np.conj(Hr))
-    if loop.Bv.shape[2 - 1]:
-        S = S + np.real(np.einsum("fpi,ij,fpj->fp", Hv, loop.Rv, np.conj(Hv)))
+    g = 1.0 / (z - rs.phi)  # q_a(z) = a_row n / (z - phi)
+    a_row = Wn[ia]
+    e1 = Wn[ir_]  # q_r[k+1] = p1 q_a[k] + n1q
+    p1 = T[ir_, ia]
+    modal = _modal(loop.A)
+    C = loop.C
+    # front: xi_f = R (T[iF, ia] a_row g + Wn[iF])
+    XF_g = np.outer(T[iF, ia], a_row)
+    # rear: q_r = (p1 a_row g + e1)/z; y_r = (T[iY, ia] a_row g + Wn[iY])/z
+    bqr = T[iR, ir_]
+    BeE1 = T[iR, iY]
+    X_gz = np.outer(bqr, p1 * a_row) + BeE1 @ np.outer(T[iY, ia], a_row)
+    X_z = np.outer(bqr, e1) + BeE1 @ Wn[iY]
+    X_g = np.outer(T[iR, ia], a_row)
+    X_1 = Wn[iR]
+    nn = Wn.shape[1]
+    parts = _resolvent_apply(C, modal, z, np.hstack([XF_g, Wn[iF], X_gz, X_z, X_g, X_1]))
+    P = [parts[:, :, i * nn : (i + 1) * nn] for i in range(6)]
+    Y1 = P[0] * g[:, None, None] + P[1]
+    Y2 = P[2] * (g / z)[:, None, None] + P[3] * (1.0 / z)[:, None, None] + P[4] * g[:, None, None] + P[5]
+    Y1 = Y1 + loop.Dq[None, :, [0]] * (a_row[None, None, :] * g[:, None, None])
+    qr_z = (p1 * a_row[None, :] * g[:, None] + e1[None, :]) / z[:, None]
+    Y2 = Y2 + loop.Dq[None, :, [1]] * qr_z[:, None, :]
+    H = np.exp(1j * w * rs.d)[:, None, None] * Y1 + Y2
+    S = np.real(np.sum((H @ rs.Sn) * np.conj(H), axis=2))
+    if loop.Bv.shape[1]:
+        Hv = _resolvent_apply(C, modal, z, loop.Bv) + loop.Dv[None]
+        S = S + np.real(np.sum((Hv @ loop.Rv) * np.conj(Hv), axis=2))
     return np.asarray(2 * loop.dt * S)
 
 

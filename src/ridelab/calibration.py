@@ -9,12 +9,14 @@ search (Brent) on ``log10 r`` using the exact statistics of
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import brentq
 
 from ridelab.control import lqr
+from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import ScenarioError
 from ridelab.metrics import CHANGE_SIGNALS
 from ridelab.pipeline import Design, exact_change_pct, exact_loop_rms
@@ -70,14 +72,20 @@ def calibrate_force_weight(
         raise ScenarioError("--controller", controller, "must be 'lqg' or 'lqr'")
     weights = d.scenario.lqr.weights()
     sys = d.model.forces
-    passive = exact_loop_rms(d, "passive")  # does not depend on r
+    passive = exact_loop_rms(d, PASSIVE)  # does not depend on r
     count = 0
+    if controller == "lqr":
+        base = ControllerDesign(name="lqr", kind="lqr", feedback="state", K=d.lqr.K, states=d.lqr.states)
+    else:
+        base = ControllerDesign(name="lqg", kind="lqg", feedback="estimate", K=d.lqr.K, kalman=d.kalman, states=d.lqr.states)
+
+    def at(r: float) -> ControllerDesign:
+        return dataclasses.replace(base, K=lqr(sys, weights, r).K)
 
     def change(log_r: float) -> float:
         nonlocal count
         count += 1
-        design = lqr(sys, weights, 10.0**log_r)
-        return exact_change_pct(d, controller, design, passive)[signal]
+        return exact_change_pct(d, at(10.0**log_r), passive)[signal]
 
     lo, hi = np.log10(R_RANGE[0]), np.log10(R_RANGE[1])
     f_lo, f_hi = change(lo) - target_pct, change(hi) - target_pct
@@ -90,5 +98,5 @@ def calibrate_force_weight(
         )
     log_r = float(brentq(lambda x: change(x) - target_pct, lo, hi, xtol=xtol))
     r = 10.0**log_r
-    final = exact_change_pct(d, controller, lqr(sys, weights, r), passive)
+    final = exact_change_pct(d, at(r), passive)
     return Calibration(force=r, signal=signal, target_pct=target_pct, controller=controller, change_pct=final, evaluations=count)

@@ -39,7 +39,10 @@ def _load(scenario: Path | None, out: Path | None = None) -> Scenario:
 
     if out is not None and out.exists() and not out.is_dir():
         raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
-    return config.builtin() if scenario is None else config.load_scenario(scenario)
+    sc = config.builtin() if scenario is None else config.load_scenario(scenario)
+    for w in sc.warnings():
+        sys.stderr.write(f"ridelab: warning: {w}\n")
+    return sc
 
 
 def _write(out: Path, write: Callable[[], list[Path]]) -> None:
@@ -107,7 +110,7 @@ def _print_tables(metrics: dict[str, Any]) -> None:
     for table in tables:
         if table is not None:
             console.print(table)
-    for line in [*report.fault_lines(metrics), *report.consistency_lines(metrics)]:
+    for line in [*report.margin_lines(metrics), *report.fault_lines(metrics), *report.consistency_lines(metrics)]:
         console.print(line)
 
 
@@ -194,54 +197,46 @@ def scenario_check(scenario: Annotated[Path, typer.Argument(help="Scenario TOML 
     typer.echo(f"{scenario}: ok")
 
 
-SWEEP_COLUMNS = (("lqr", "body_acc"), ("lqg", "body_acc"), ("lqg", "susp_front"), ("lqg", "tyre_front"))
-
-
 @app.command()
 def robustness(
     scenario: ScenarioArg = None,
     out: OutOpt = Path("ridelab-out"),
     figures: Annotated[bool, typer.Option(help="Write the robustness figure.")] = True,
 ) -> None:
-    """Parameter sweep with the nominal controller (stability, exact changes) and stability margins at the plant input."""
+    """Parameter sweep with every nominal controller (stability, exact changes) and stability margins at the plant input."""
     import json
 
     from rich.table import Table
 
     from ridelab import pipeline, report
     from ridelab import robustness as rb
+    from ridelab.margins import margins
 
     try:
         d = pipeline.design(_load(scenario, out))
     except ScenarioError as exc:
         _fail(exc)
         return
-    points = rb.sweep(d)
-    marg = {c: rb.margins(d, c) for c in ("lqr", "lqg")}
-    doc = rb.robustness_document(d, points, marg)
+    ctrls = [c for c in d.listed() if c.feedback != "none"]
+    points = rb.sweep(d, controllers=ctrls)
+    marg = {c.name: margins(d.vehicle, c, d.dt) for c in ctrls}
+    doc = rb.robustness_document(points, marg)
     console = _console()
     t = Table(
-        title="Nominal controller on perturbed vehicles: stability and exact change vs passive of the same vehicle",
+        title="Nominal controllers on perturbed vehicles: |z|max of the loop and exact body_acc change vs passive of the same vehicle",
         title_justify="left",
     )
-    for col in (
-        "parameter",
-        "factor",
-        "lqr |z|max",
-        "lqg |z|max",
-        "lqr body_acc Δ%",
-        "lqg body_acc Δ%",
-        "lqg susp_front Δ%",
-        "lqg tyre_front Δ%",
-    ):
-        t.add_column(col, justify="right" if col != "parameter" else "left", no_wrap=True)
+    t.add_column("parameter", no_wrap=True)
+    t.add_column("factor", justify="right", no_wrap=True)
+    for c in ctrls:
+        t.add_column(f"{c.name} |z|max", justify="right", no_wrap=True)
+        t.add_column(f"{c.name} Δ%", justify="right", no_wrap=True)
     for p in points:
-
-        def cell(c: str, s: str, p: rb.SweepPoint = p) -> str:
-            return "UNSTABLE" if p.spectral_radius[c] >= 1 else f"{p.change_pct[c][s]:+.2f}"
-
-        rho = (f"{p.spectral_radius['lqr']:.6f}", f"{p.spectral_radius['lqg']:.6f}")
-        t.add_row(p.parameter, f"{p.factor:.2f}", *rho, *(cell(c, s) for c, s in SWEEP_COLUMNS))
+        row = [p.parameter, f"{p.factor:.2f}"]
+        for c in ctrls:
+            ch = p.change_pct[c.name]["body_acc"]
+            row += [f"{p.spectral_radius[c.name]:.6f}", "UNSTABLE" if ch is None else f"{ch:+.2f}"]
+        t.add_row(*row)
     console.print(t)
     m = Table(
         title="Stability margins at the plant input (loop-at-a-time with the other loop closed; disk margins, skew 0)",
@@ -249,29 +244,30 @@ def robustness(
     )
     for col in ("controller", "loop", "gain margin dB", "phase margin °", "disk α", "disk gain range", "disk phase ±°"):
         m.add_column(col, no_wrap=True)
-    for c, mm in marg.items():
+    for cname, mm in marg.items():
         for name, lm in mm["loop_at_a_time"].items():
             dm = lm["disk_margin"]
-            m.add_row(c, name, f"{lm['gain_margin_db']:.2f}", f"{lm['phase_margin_deg']:.2f}", f"{dm['alpha']:.4f}",
+            m.add_row(cname, name, f"{lm['gain_margin_db']:.2f}", f"{lm['phase_margin_deg']:.2f}", f"{dm['alpha']:.4f}",
                       f"[{dm['gain_range'][0]:.3f}, {dm['gain_range'][1]:.3f}]", f"{dm['phase_deg']:.2f}")  # fmt: skip
         dm = mm["disk_margin"]
-        m.add_row(
-            c,
-            "both (multiloop)",
-            "",
-            "",
-            f"{dm['alpha']:.4f}",
-            f"[{dm['gain_range'][0]:.3f}, {dm['gain_range'][1]:.3f}]",
-            f"{dm['phase_deg']:.2f}",
-        )
+        m.add_row(cname, "both (multiloop, μ)", "", "", f"{dm['alpha']:.4f}",
+                  f"[{dm['gain_range'][0]:.3f}, {dm['gain_range'][1]:.3f}]", f"{dm['phase_deg']:.2f}")  # fmt: skip
     console.print(m)
-    unstable = [f"{p.parameter} x{p.factor:.2f}" for p in points if not p.stable]
-    console.print(
-        "all sweep points stable" if not unstable else f"[bold red]unstable closed loop at: {', '.join(unstable)}[/bold red]"
-    )
+    for cname, w in doc["worst_case"].items():
+        worst = w["worst_body_acc_change_pct"]
+        worst_txt = "none stable" if worst is None else f"{worst:+.2f} % at {w['worst_body_acc_change_at']}"
+        verdict = (
+            "[green]stable over the whole sweep[/green]"
+            if w["stable_everywhere"]
+            else f"[bold red]UNSTABLE at {', '.join(w['unstable_at'])}[/bold red]"
+        )
+        console.print(
+            f"{cname}: {verdict}; worst body_acc change {worst_txt}; largest |z| {w['max_spectral_radius']:.6f} "
+            f"at {w['max_spectral_radius_at']} (stability margin {w['stability_margin']:.2e})"
+        )
 
     def draw(folder: Path) -> None:
-        (folder / "robustness.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        (folder / "robustness.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
         if figures:
             from ridelab import plots
 

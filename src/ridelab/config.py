@@ -37,18 +37,16 @@ NonNeg = Annotated[float, Field(ge=0)]
 Sensor = Literal[
     "body_acc", "pitch_acc", "body_acc_front", "body_acc_rear", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear"
 ]
-Controller = Literal["passive", "lqr", "lqg"]
 IsoClass = Literal["A", "B", "C", "D", "E", "F", "G", "H"]
 Preset = Literal["special-vehicle", "passenger-car"]
 
 assert set(Sensor.__args__) == set(SENSORS)  # type: ignore[attr-defined]
-assert set(Controller.__args__) == set(CONTROLLERS)  # type: ignore[attr-defined]
 assert set(IsoClass.__args__) == set(ISO_CLASSES)  # type: ignore[attr-defined]
 assert set(Preset.__args__) == set(PRESETS)  # type: ignore[attr-defined]
 
 
 _DEFAULT_SENSORS: tuple[Sensor, ...] = ("body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear")
-_DEFAULT_CONTROLLERS: tuple[Controller, ...] = ("passive", "lqr", "lqg")
+_DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg")
 
 
 class _Section(BaseModel):
@@ -113,7 +111,7 @@ class LqrSection(_Section):
     susp_rear: NonNeg = Field(100.0, description="m^-2")
     tyre_front: NonNeg = Field(10.0, description="m^-2")
     tyre_rear: NonNeg = Field(10.0, description="m^-2")
-    force: Pos = Field(7.7563e-4, description="N^-2")
+    force: Pos = Field(7.7323e-4, description="N^-2")
 
     def weights(self) -> dict[str, float]:
         """Performance-output weights by output name."""
@@ -147,7 +145,54 @@ class SimulationSection(_Section):
     dt: Pos = Field(0.001, description="s")
     duration: Pos = Field(60.0, description="s")
     discard: NonNeg = Field(5.0, description="s")
-    controllers: list[Controller] = Field(default_factory=lambda: list(_DEFAULT_CONTROLLERS), min_length=1)
+    controllers: list[str] = Field(default_factory=lambda: list(_DEFAULT_CONTROLLERS), min_length=1)
+
+
+#: Controller kinds of ``[controller.<name>]`` tables (SPEC 10).
+ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg"]
+#: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery).
+ESTIMATING_KINDS = ("lqg", "dlqg")
+_LQR_KEYS = tuple(LqrSection.model_fields)
+_KALMAN_KEYS = tuple(KalmanSection.model_fields)
+_NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
+
+
+class ControllerSection(_Section):
+    """``[controller.<name>]``: a named controller (SPEC 10), any ``[lqr]``/``[kalman]`` key overridden.
+
+    ``ltr``: loop transfer recovery at the plant input, the fictitious force
+    noise level ``q`` [N s^0.5] or ``"auto"`` (the smallest level on
+    :data:`ridelab.recovery.LTR_GRID` whose multiloop disk margin reaches
+    ``disk_margin``).
+    """
+
+    kind: ControllerKind
+    ltr: Annotated[float, Field(ge=0)] | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
+    disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
+    # [lqr] overrides
+    body_acc: NonNeg | None = Field(None, description="(m/s^2)^-2")
+    susp_front: NonNeg | None = Field(None, description="m^-2")
+    susp_rear: NonNeg | None = Field(None, description="m^-2")
+    tyre_front: NonNeg | None = Field(None, description="m^-2")
+    tyre_rear: NonNeg | None = Field(None, description="m^-2")
+    force: Pos | None = Field(None, description="N^-2")
+    # [kalman] overrides
+    sensors: Annotated[list[Sensor], Field(min_length=1)] | None = None
+    noise_std: list[Pos] | None = None
+    gain: Literal["steady-state", "time-varying"] | None = None
+    road_model: Literal["continuous", "held"] | None = None
+    gating: bool | None = None
+    gate_probability: Annotated[float, Field(gt=0.5, lt=1)] | None = None
+    partial_updates: bool | None = None
+
+    def given(self) -> dict[str, Any]:
+        """The keys set in the table."""
+        return {k: v for k, v in self.model_dump().items() if v is not None}
+
+    @property
+    def estimates(self) -> bool:
+        """Whether this kind runs a Kalman filter."""
+        return self.kind in ESTIMATING_KINDS
 
 
 class PlantSection(_Section):
@@ -160,6 +205,7 @@ class PlantSection(_Section):
     bump_stop_stiffness: Pos | None = Field(None, description="N/m")
     tyre_lift_off: bool | None = None
     substeps: Annotated[int, Field(ge=1, le=64)] = 4
+    road_input: Literal["continuous", "held"] = "continuous"
 
     @property
     def lift_off(self) -> bool:
@@ -198,6 +244,39 @@ class Scenario(_Section):
     validation: ValidationSection = Field(default_factory=ValidationSection)
     plant: PlantSection = Field(default_factory=PlantSection)
     faults: dict[Sensor, FaultSection] = Field(default_factory=dict)
+    controller: dict[str, ControllerSection] = Field(default_factory=dict)
+
+    def lqr_for(self, name: str) -> LqrSection:
+        """The ``[lqr]`` settings of a controller: the scenario's, with its table's overrides."""
+        t = self.controller.get(name)
+        over = {} if t is None else {k: v for k, v in t.given().items() if k in _LQR_KEYS}
+        return self.lqr.model_copy(update=over)
+
+    def kalman_for(self, name: str) -> KalmanSection:
+        """The ``[kalman]`` settings of a controller: the scenario's, with its table's overrides."""
+        t = self.controller.get(name)
+        over = {} if t is None else {k: v for k, v in t.given().items() if k in _KALMAN_KEYS}
+        if "sensors" in over and "noise_std" not in over:
+            over["noise_std"] = None  # new sensors: their SPEC 8 defaults, not the scenario's list
+        return self.kalman.model_copy(update=over)
+
+    def kind_of(self, name: str) -> str:
+        """A controller's kind: built-ins are their own kind."""
+        t = self.controller.get(name)
+        return name if t is None else t.kind
+
+    def estimating(self) -> list[str]:
+        """The listed controllers that run a Kalman filter, in order."""
+        return [c for c in self.simulation.controllers if self.kind_of(c) in ESTIMATING_KINDS]
+
+    def warnings(self) -> list[str]:
+        """Non-fatal remarks (a ``[controller.<name>]`` table that no run lists)."""
+        listed = set(self.simulation.controllers)
+        return [
+            f"controller.{name}: defined but not listed in simulation.controllers {self.simulation.controllers}: ignored"
+            for name in self.controller
+            if name not in listed
+        ]
 
     def resolved(self) -> dict[str, Any]:
         """Every section and key with every default filled in (for metrics.json)."""
@@ -208,6 +287,7 @@ class Scenario(_Section):
             d["road"]["iso_class"] = "E"
         d["kalman"]["noise_std"] = self.kalman.resolved_noise_std()
         d["plant"]["tyre_lift_off"] = self.plant.lift_off
+        d["controller"] = {name: t.given() for name, t in self.controller.items()}
         return d
 
 
@@ -318,17 +398,26 @@ def check_scenario(sc: Scenario) -> None:
             raise ScenarioError("plant.tyre_lift_off", True, 'needs plant.model = "nonlinear"')
     if pl.bump_stop_stiffness is not None and pl.travel_limit is None:
         raise ScenarioError("plant.bump_stop_stiffness", pl.bump_stop_stiffness, "needs plant.travel_limit")
-    for name, f in sc.faults.items():
-        if name not in k.sensors:
-            raise ScenarioError("faults", name, f"each faulty sensor must be one of kalman.sensors {k.sensors}")
+    measured = set(k.sensors).union(*(t.sensors or [] for t in sc.controller.values()))
+    for fname, f in sc.faults.items():
+        if fname not in measured:
+            raise ScenarioError("faults", fname, f"each faulty sensor must be measured by a filter: one of {sorted(measured)}")
         for j, (a, b) in enumerate(f.dropouts):
             if not a < b:
                 raise ScenarioError(
-                    f"faults.{name}.dropouts[{j}]", [a, b], "each window must be [start, end] with start < end (s)"
+                    f"faults.{fname}.dropouts[{j}]", [a, b], "each window must be [start, end] with start < end (s)"
                 )
     s = sc.simulation
     if len(set(s.controllers)) != len(s.controllers):
         raise ScenarioError("simulation.controllers", s.controllers, "each controller at most once")
+    for c in s.controllers:
+        if c not in CONTROLLERS and c not in sc.controller:
+            raise ScenarioError(
+                "simulation.controllers", c,
+                f"a built-in controller ({', '.join(CONTROLLERS)}) or one defined in a [controller.{c}] table",
+            )  # fmt: skip
+    for cname, t in sc.controller.items():
+        _check_controller(sc, cname, t)
     if s.discard >= s.duration:
         raise ScenarioError("simulation.discard", s.discard, f"must be < simulation.duration = {s.duration} s")
     if s.dt > (s.duration - s.discard) / 10:
@@ -346,6 +435,29 @@ def check_scenario(sc: Scenario) -> None:
             "validation.runs",
             v.runs,
             f"runs x (duration + discard)/dt must stay <= {MAX_VALIDATION_STEPS} steps: fewer runs or a shorter duration",
+        )
+
+
+def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
+    key = f"controller.{name}"
+    if name in CONTROLLERS:
+        raise ScenarioError(key, name, f"built-in controller ({', '.join(CONTROLLERS)}): needs no table, choose another name")
+    if not name or not set(name) <= _NAME_CHARS:
+        raise ScenarioError(key, name, "controller names use letters, digits, '_' and '-' only")
+    if not t.estimates:
+        for k in ("ltr", "disk_margin", *_KALMAN_KEYS):
+            if getattr(t, k) is not None:
+                raise ScenarioError(
+                    f"{key}.{k}", getattr(t, k), f"does not belong to kind {t.kind!r} (no filter): allowed with kind lqg or dlqg"
+                )
+    if t.disk_margin is not None and t.ltr != "auto":
+        raise ScenarioError(f"{key}.disk_margin", t.disk_margin, 'is the target of ltr = "auto": set ltr = "auto" or drop it')
+    kal = sc.kalman_for(name)
+    if len(set(kal.sensors)) != len(kal.sensors):
+        raise ScenarioError(f"{key}.sensors", kal.sensors, "each sensor at most once")
+    if kal.noise_std is not None and len(kal.noise_std) != len(kal.sensors):
+        raise ScenarioError(
+            f"{key}.noise_std", kal.noise_std, f"one std per sensor: {len(kal.noise_std)} values for {len(kal.sensors)} sensors"
         )
 
 

@@ -141,3 +141,78 @@ def care_residual(sys: StateSpace, d: LqrDesign) -> float:
     PBN = P @ B + N
     res = A.T @ P + P @ A - PBN @ np.linalg.solve(R, PBN.T) + Q
     return float(np.abs(res).max() / max(np.abs(Q).max(), np.abs(A.T @ P).max()))
+
+
+def sampled_cost(
+    sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt: float
+) -> tuple[Array, Array, Array, Array, Array]:
+    """The continuous LQR cost integrated exactly over one step with the force held.
+
+    With ``x(t_k + s) = e^{A s} x_k + int_0^s e^{A v} dv B u_k`` (ZOH) and
+    ``Mc = [[Q, N], [N', R]]`` the continuous weights of :func:`lqr`,
+
+    ``int_0^dt [x; u]' Mc [x; u] dt = [x_k; u_k]' Md [x_k; u_k]``,
+    ``Md = int_0^dt e^{F' s} Mc e^{F s} ds``, ``F = [[A, B], [0, 0]]``,
+
+    by Van Loan's method (Van Loan 1978; Franklin, Powell, Workman, *Digital
+    Control of Dynamic Systems*, 3rd ed., section 9.4.4).
+
+    Returns
+    -------
+    Ad, Bd : arrays — ZOH model, shapes (n, n), (n, m)
+    Qd, Nd, Rd : arrays — ``Md`` blocks, shapes (n, n), (n, m), (m, m)
+    """
+    from ridelab.models.statespace import van_loan, zoh
+
+    names = list(weights)
+    idx = sys.output_index(names)
+    Cz, Dz = sys.C[idx], sys.D[idx]
+    Wq = np.diag([float(weights[k]) for k in names])
+    n, m = sys.B.shape
+    Mc = np.block([[Cz.T @ Wq @ Cz, Cz.T @ Wq @ Dz], [Dz.T @ Wq @ Cz, Dz.T @ Wq @ Dz + force_weight * np.eye(m)]])
+    F = np.zeros((n + m, n + m))
+    F[:n, :n] = sys.A
+    F[:n, n:] = sys.B
+    _, Md = van_loan(F.T, 0.5 * (Mc + Mc.T), dt)
+    Ad, Bd = zoh(sys.A, sys.B, dt)
+    return Ad, Bd, Md[:n, :n], Md[:n, n:], Md[n:, n:]
+
+
+def dlqr(sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt: float) -> LqrDesign:
+    """Discrete LQR, optimal for the sampled loop that is run (ZOH force, cost integrated over the step).
+
+    Minimises ``sum_k [x_k; u_k]' Md [x_k; u_k]`` (see :func:`sampled_cost`) on the exact
+    ZOH model: ``P`` from the DARE with cross term
+    ``P = Ad' P Ad - (Ad' P Bd + Nd) (Rd + Bd' P Bd)^-1 (Bd' P Ad + Nd') + Qd``,
+    ``K = (Rd + Bd' P Bd)^-1 (Bd' P Ad + Nd')``, ``u_k = -K x_k``.
+
+    Parameters
+    ----------
+    sys : StateSpace — inputs are the control inputs (as for :func:`lqr`)
+    weights : mapping of output name to weight [1/unit^2]
+    force_weight : float — ``r`` [1/N^2], > 0
+    dt : float — sample period [s]
+
+    Returns
+    -------
+    LqrDesign
+        ``poles`` are the discrete closed-loop eigenvalues of ``Ad - Bd K``; ``Q``, ``R``,
+        ``N`` the discrete weights ``Qd``, ``Rd``, ``Nd``.
+
+    Raises
+    ------
+    DesignError
+        As :func:`lqr`, and if the DARE has no stabilising solution.
+    """
+    lqr(sys, weights, force_weight)  # same checks on the weights and stabilisability
+    Ad, Bd, Qd, Nd, Rd = sampled_cost(sys, weights, force_weight, dt)
+    try:
+        P = sla.solve_discrete_are(Ad, Bd, Qd, Rd, s=Nd)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise DesignError("lqr", dict(weights), f"the discrete Riccati equation has no stabilising solution ({exc})") from None
+    P = 0.5 * (P + P.T)
+    K = np.linalg.solve(Rd + Bd.T @ P @ Bd, Bd.T @ P @ Ad + Nd.T)
+    poles = np.linalg.eigvals(Ad - Bd @ K)
+    if np.abs(poles).max() >= 1.0:
+        raise DesignError("lqr", dict(weights), "the sampled closed loop is not stable")
+    return LqrDesign(K=K, P=P, Q=Qd, R=Rd, N=Nd, states=sys.states, inputs=sys.inputs, poles=poles)

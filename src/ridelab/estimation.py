@@ -268,9 +268,22 @@ def steady_state_filter(Ad: Array, Cy: Array, Qd: Array, Rv: Array) -> tuple[Arr
 
 
 def kalman(
-    model: DesignModel, sensors: Sequence[str], noise_std: Sequence[float], dt: float, road_model: str = "continuous"
+    model: DesignModel,
+    sensors: Sequence[str],
+    noise_std: Sequence[float],
+    dt: float,
+    road_model: str = "continuous",
+    ltr: float = 0.0,
 ) -> KalmanDesign:
     """Steady-state Kalman filter for the named sensors.
+
+    With loop transfer recovery at the plant input (Doyle & Stein 1979,
+    SPEC 10) the filter is designed for fictitious white force noise of
+    intensity ``ltr^2`` [N^2 s] at each actuator on top of the road's:
+    ``Qc = G W G' + ltr^2 Bu Bu'``, discretised by Van Loan like the rest.
+    As ``ltr`` grows the loop at the plant input approaches the full-state
+    loop; the filter then no longer models the true noise (its ``P`` is
+    pessimistic).
 
     Parameters
     ----------
@@ -279,6 +292,7 @@ def kalman(
     noise_std : sequence of float — white noise std of each sensor [its unit], > 0
     dt : float — sample period [s]
     road_model : str — ``"continuous"`` (SPEC 5, default) or ``"held"``, see :func:`discretise`
+    ltr : float — recovery level ``q`` [N s^0.5], >= 0 (0: the plain filter)
 
     Returns
     -------
@@ -300,6 +314,10 @@ def kalman(
     std = np.asarray(noise_std, dtype=float)
     Rv = np.diag(std**2)
     disc = discretise(model, dt, road_model)
+    if ltr > 0:
+        Bu = sys.B[:, iu]
+        _, Q_ltr = van_loan(sys.A, ltr**2 * (Bu @ Bu.T), dt)
+        disc = DiscreteDesign(Ad=disc.Ad, Bd=disc.Bd, Qd=disc.Qd + Q_ltr, dt=dt, states=disc.states, inputs=disc.inputs)
     check_detectable(disc.Ad, Cy, disc.states, sensors)
     try:
         L, P_pred, P_filt = steady_state_filter(disc.Ad, Cy, disc.Qd, Rv)

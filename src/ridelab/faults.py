@@ -75,7 +75,7 @@ def draw_faults(
     noise_std: Sequence[float],
     dt: float,
     n_steps: int,
-    rng: np.random.Generator,
+    seeds: Mapping[str, np.random.SeedSequence],
 ) -> FaultSamples:
     """Lay the configured faults onto ``n_steps`` samples of the sensors.
 
@@ -85,7 +85,8 @@ def draw_faults(
     sensors : sequence of str — the filter's sensors, in order
     noise_std : sequence of float — their noise std (spike unit)
     dt : float — [s]; n_steps : int
-    rng : numpy.random.Generator
+    seeds : mapping of sensor name to numpy.random.SeedSequence — one stream per sensor, so that
+        every filter measuring a sensor meets the same faulty samples whatever its other sensors
     """
     ny = len(sensors)
     t = np.arange(n_steps) * dt
@@ -97,6 +98,7 @@ def draw_faults(
         f = faults.get(name)
         if f is None:
             continue
+        rng = np.random.default_rng(seeds[name])
         additive[:, j] += f.bias_rate * t
         if f.spike_rate > 0:
             hit = rng.random(n_steps) < f.spike_rate

@@ -7,6 +7,7 @@ controller against passive on the same road is ``100 (rms / rms_passive - 1)``.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -139,3 +140,25 @@ def working_space(
         out["peak_front"] = peak_front
         out["peak_rear"] = peak_rear
     return out
+
+
+def strict_json(obj: Any) -> Any:
+    """A JSON-ready copy with no ``NaN``/``Infinity``: non-finite floats become ``None``.
+
+    An infinite value (a margin without a crossing) is flagged by a sibling
+    key ``"<key>_infinite": true`` (for a list holding one, on the list's key).
+    """
+    if isinstance(obj, dict):
+        out: dict[str, Any] = {}
+        for k, v in obj.items():
+            if (isinstance(v, float) and np.isinf(v)) or (
+                isinstance(v, list) and any(isinstance(x, float) and np.isinf(x) for x in v)
+            ):
+                out[f"{k}_infinite"] = True
+            out[k] = strict_json(v)
+        return out
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    return obj

@@ -7,6 +7,7 @@ everything (before any output is written), :func:`run` simulates and
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -15,13 +16,15 @@ import numpy as np
 from scipy.stats import chi2
 
 from ridelab import __version__
-from ridelab.analysis import design_model_rms, exact_rms, frequency_response, integrate_psd, loop_system
+from ridelab.analysis import DiscreteLoop, design_model_rms, exact_rms, frequency_response, integrate_psd, loop_system
 from ridelab.comfort import comfort_class, comfort_from_rms, comfort_from_signals
-from ridelab.config import Scenario
-from ridelab.control import LqrDesign, lqr
+from ridelab.config import ESTIMATING_KINDS, Scenario
+from ridelab.control import LqrDesign, dlqr, lqr
+from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import DesignError, ScenarioError
-from ridelab.estimation import KalmanDesign, gain_sequence, kalman, stationary_covariance
+from ridelab.estimation import DiscreteDesign, KalmanDesign, discretise, gain_sequence, kalman, stationary_covariance
 from ridelab.faults import FaultSpec, draw_faults
+from ridelab.margins import disk_margin, margins
 from ridelab.metrics import (
     CHANGE_SIGNALS,
     RMS_SIGNALS,
@@ -31,14 +34,16 @@ from ridelab.metrics import (
     first_index,
     rms_table,
     road_holding,
+    strict_json,
     working_space,
 )
-from ridelab.models.design import DesignModel, road_augmented
-from ridelab.models.halfcar import PERFORMANCE, HalfCarParams, half_car, modal_frequencies
+from ridelab.models.design import ROAD_STATES, DesignModel, road_augmented
+from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, half_car, modal_frequencies
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace
-from ridelab.road import RoadSpec, WheelInputs, iso_wheel_inputs
-from ridelab.simulation import Events, Trajectory, simulate, simulate_plant
+from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
+from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs, iso_wheel_inputs
+from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
 
 #: Samples per period of the fastest mode that ``dt`` must allow.
@@ -70,10 +75,12 @@ class Design:
     road : RoadSpec
     speed : float — [m/s]
     model : DesignModel — road-augmented design model
-    lqr : LqrDesign
-    kalman : KalmanDesign
-    gains : array, shape (n_gains, n, n_sensors) or None — time-varying filter gains
-    P_filt : array, shape (n, n) — the filter's predicted ``P(k|k)`` at the end of the gains
+    lqr : LqrDesign — the scenario's ``[lqr]`` design (the paper's)
+    kalman : KalmanDesign — the scenario's ``[kalman]`` filter (the paper's)
+    gains : array, shape (n_gains, n, n_sensors) or None — its time-varying gains
+    P_filt : array, shape (n, n) — its predicted ``P(k|k)`` at the end of the gains
+    controllers : dict of str to ControllerDesign — ``passive`` first, then every listed controller
+    road_input : str — how the truth receives the road (``[plant] road_input``)
     """
 
     scenario: Scenario
@@ -86,12 +93,32 @@ class Design:
     kalman: KalmanDesign
     gains: Array | None
     P_filt: Array
+    controllers: dict[str, ControllerDesign]
+    road_input: str
 
     @property
     def n_steps(self) -> int:
         """Number of simulation steps."""
         s = self.scenario.simulation
         return round(s.duration / s.dt)
+
+    @property
+    def dt(self) -> float:
+        """Control step [s]."""
+        return self.scenario.simulation.dt
+
+    @property
+    def delay(self) -> float:
+        """Rear-wheel delay ``(lf + lr)/u`` [s]."""
+        return self.params.wheelbase / self.speed
+
+    def listed(self) -> list[ControllerDesign]:
+        """The scenario's controllers, in the order of ``[simulation] controllers``."""
+        return [self.controllers[c] for c in self.scenario.simulation.controllers]
+
+    def estimating(self) -> list[ControllerDesign]:
+        """The listed controllers that run a Kalman filter."""
+        return [c for c in self.listed() if c.estimates]
 
 
 def fastest_mode(A: Array, states: tuple[str, ...]) -> tuple[float, str]:
@@ -103,7 +130,7 @@ def fastest_mode(A: Array, states: tuple[str, ...]) -> tuple[float, str]:
 
 
 def design(sc: Scenario) -> Design:
-    """Build the models and design the LQR and the Kalman filter.
+    """Build the models and design every controller of the scenario.
 
     Raises
     ------
@@ -111,7 +138,8 @@ def design(sc: Scenario) -> Design:
         If a parameter is out of range or ``dt`` is too coarse for the
         fastest mode (of the passive vehicle or the LQR closed loop).
     DesignError
-        If the LQR or the filter cannot be designed, or the sampled loop is unstable.
+        If a gain or a filter cannot be designed, the sampled loop is unstable
+        or a recovery target cannot be reached.
     """
     try:
         params = sc.vehicle.params()
@@ -136,25 +164,121 @@ def design(sc: Scenario) -> Design:
             f"({STEPS_PER_PERIOD} steps per period)",
         )
     kf = kalman(model, sc.kalman.sensors, sc.kalman.resolved_noise_std(), dt, sc.kalman.road_model)
-    disc = kf.model
-    rho = float(np.max(np.abs(np.linalg.eigvals(disc.Ad - disc.Bd @ lq.K))))
-    if rho >= 1.0:
-        raise DesignError("simulation.dt", dt, f"the sampled LQR loop is unstable (spectral radius {rho:.4f}): use a smaller dt")
-    gains = None
-    P_filt = kf.P_filt
-    if sc.kalman.gain == "time-varying":
-        P0 = stationary_covariance(disc.Ad, disc.Qd)
-        gains, Ps = gain_sequence(kf, P0, round(sc.simulation.duration / dt))
-        P_filt = Ps[-1]
+    n_steps = round(sc.simulation.duration / dt)
+    builder = _Builder(sc, vehicle, model, dt, n_steps, lq, kf)
+    base_lqg = builder.build("lqg")
+    controllers = {"passive": PASSIVE}
+    for c in sc.simulation.controllers:
+        if c != "passive":
+            controllers[c] = base_lqg if c == "lqg" else builder.build(c)
+    assert base_lqg.P_filt is not None
     return Design(
         scenario=sc, params=params, vehicle=vehicle, road=road, speed=speed, model=model,
-        lqr=lq, kalman=kf, gains=gains, P_filt=P_filt,
+        lqr=lq, kalman=kf, gains=base_lqg.gains, P_filt=base_lqg.P_filt, controllers=controllers,
+        road_input=sc.plant.road_input,
     )  # fmt: skip
 
 
-def wheel_road(d: Design, rng: np.random.Generator) -> WheelInputs:
-    """The scenario's road under both axles (rear delayed exactly)."""
-    return iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.scenario.simulation.dt, d.n_steps, rng)
+class _Builder:
+    """Designs the controllers of one scenario (reusing the scenario's own LQR and filter where they apply)."""
+
+    def __init__(
+        self, sc: Scenario, vehicle: StateSpace, model: DesignModel, dt: float, n_steps: int, lq: LqrDesign, kf: KalmanDesign
+    ) -> None:
+        self.sc, self.vehicle, self.model, self.dt, self.n_steps = sc, vehicle, model, dt, n_steps
+        self.base_lqr, self.base_kf = lq, kf
+
+    def gain(self, name: str, discrete: bool) -> LqrDesign:
+        lq = self.sc.lqr_for(name)
+        if not discrete and lq == self.sc.lqr:
+            return self.base_lqr
+        if discrete:
+            return dlqr(self.model.forces, lq.weights(), lq.force, self.dt)
+        return lqr(self.model.forces, lq.weights(), lq.force)
+
+    def filter(self, name: str, q: float) -> KalmanDesign:
+        kal = self.sc.kalman_for(name)
+        if q == 0 and (kal.sensors, kal.resolved_noise_std(), kal.road_model) == (
+            self.sc.kalman.sensors, self.sc.kalman.resolved_noise_std(), self.sc.kalman.road_model,
+        ):  # fmt: skip
+            return self.base_kf
+        return kalman(self.model, kal.sensors, kal.resolved_noise_std(), self.dt, kal.road_model, ltr=q)
+
+    def build(self, name: str) -> ControllerDesign:
+        sc = self.sc
+        kind = sc.kind_of(name)
+        discrete = kind in ("dlqr", "dlqg")
+        lq = self.gain(name, discrete)
+        self._check_sampled(name, lq)
+        facts: dict[str, Any] = {"kind": kind, "gain_design": "discrete (sampled cost)" if discrete else "continuous"}
+        if kind not in ESTIMATING_KINDS:
+            return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, facts=facts)
+        table = sc.controller.get(name)
+        ltr = None if table is None else table.ltr
+
+        def with_level(q: float) -> ControllerDesign:
+            kf = self.filter(name, q)
+            return ControllerDesign(name=name, kind=kind, feedback="estimate", K=lq.K, kalman=kf, states=lq.states)
+
+        if ltr == "auto":
+            assert table is not None
+            target = table.disk_margin if table.disk_margin is not None else DEFAULT_DISK_MARGIN
+            rec = auto_recovery(with_level, self.vehicle, self.dt, target, f"controller.{name}.disk_margin")
+            ctrl, q = rec.design, rec.level
+            facts["ltr"] = {
+                "mode": "auto", "level": q, "unit": "N s^0.5", "target_disk_margin": target, "disk_margin": rec.disk_margin,
+                "previous_level": rec.previous_level, "previous_disk_margin": rec.previous_disk_margin,
+                "evaluations": rec.evaluations,
+            }  # fmt: skip
+        else:
+            q = 0.0 if ltr is None else float(ltr)
+            ctrl = with_level(q)
+            if ltr is not None:
+                facts["ltr"] = {"mode": "level", "level": q, "unit": "N s^0.5"}
+        kf = ctrl.kalman
+        assert kf is not None
+        gains, P_filt = None, kf.P_filt
+        if sc.kalman_for(name).gain == "time-varying":
+            P0 = stationary_covariance(kf.model.Ad, kf.model.Qd)
+            gains, Ps = gain_sequence(kf, P0, self.n_steps)
+            P_filt = Ps[-1]
+        return dataclasses.replace(ctrl, gains=gains, P_filt=P_filt, facts=facts)
+
+    def _check_sampled(self, name: str, lq: LqrDesign) -> None:
+        disc = self.base_kf.model
+        rho = float(np.max(np.abs(np.linalg.eigvals(disc.Ad - disc.Bd @ lq.K))))
+        if rho >= 1.0:
+            key = "simulation.dt" if name in ("lqr", "lqg") else f"controller.{name}"
+            raise DesignError(key, self.dt, f"the sampled LQR loop is unstable (spectral radius {rho:.4f}): use a smaller dt")
+
+
+def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) -> WheelInputs:
+    """The scenario's road under both axles (rear delayed exactly), as the truth plant receives it.
+
+    Continuous road (default): with the exact path integrals through the truth
+    vehicle on the plant's integration grid (``[plant] substeps`` for the
+    nonlinear plant); held road: the samples only.
+    """
+    sc = d.scenario
+    n = d.n_steps if n_steps is None else n_steps
+    if d.road_input == "held":
+        return iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n, rng)
+    m = sc.plant.substeps if sc.plant.model == "nonlinear" else 1
+    v = d.vehicle
+    return continuous_wheel_inputs(
+        d.road, d.speed, d.params.wheelbase, d.dt, n, v.A, v.B[:, v.input_index(ROADS)], rng, substeps=m
+    )
+
+
+def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None) -> dict[str, Array]:
+    """Unit-variance white noise per sensor name (every sensor of :data:`SENSORS`, in that order).
+
+    Each controller scales the series of its sensors by their std, so two
+    filters that measure the same sensor see the same noise.
+    """
+    shape = (n_steps, len(SENSORS)) if n_runs is None else (n_steps, n_runs, len(SENSORS))
+    w = rng.standard_normal(shape)
+    return {s: w[..., j] for j, s in enumerate(SENSORS)}
 
 
 @dataclass(frozen=True)
@@ -167,14 +291,15 @@ class RunResult:
     road : WheelInputs
     trajectories : dict of str to Trajectory — per controller
     metrics : dict — the ``metrics.json`` document
-    checks : dict of str to Consistency or None — estimator checks (``"plant"``, ``"design-model"``)
+    checks : dict of str to dict of str to Consistency — per estimating controller, the
+        estimator checks (``"plant"``, ``"design-model"``)
     """
 
     design: Design
     road: WheelInputs
     trajectories: dict[str, Trajectory]
     metrics: dict[str, Any]
-    checks: dict[str, Consistency] | None = None
+    checks: dict[str, dict[str, Consistency]] | None = None
 
     @property
     def start(self) -> int:
@@ -183,7 +308,12 @@ class RunResult:
         return first_index(s.dt, s.discard)
 
 
-def exact_statistics(d: Design, controller: str, lqr: LqrDesign | None = None) -> dict[str, Any]:
+def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] = RMS_SIGNALS) -> DiscreteLoop:
+    """The discrete closed loop of one controller on the scenario's truth (SPEC 6)."""
+    return loop_system(d.vehicle, ctrl, d.dt, outputs, d.road_input)
+
+
+def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
     """Exact stationary statistics of one controller (no simulation).
 
     Returns
@@ -193,31 +323,35 @@ def exact_statistics(d: Design, controller: str, lqr: LqrDesign | None = None) -
         (Lyapunov with the design model as truth), ``a_w`` and ``a_w_pitch``
         (ISO 2631 Wk / We weighted RMS from the exact PSD).
     """
-    lq = d.lqr if lqr is None else lqr
-    delay = d.params.wheelbase / d.speed
-    loop = loop_system(d.vehicle, controller, d.scenario.simulation.dt, RMS_SIGNALS, lq, d.kalman)
-    rms = exact_rms(loop, d.road, d.speed, delay)
-    weighted = integrate_psd(loop, d.road, d.speed, delay, {"body_acc": "Wk", "pitch_acc": "We"})
+    rms = exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
+    weighted = integrate_psd(controller_loop(d, ctrl, ("body_acc", "pitch_acc")), d.road, d.speed, d.delay,
+                             {"body_acc": "Wk", "pitch_acc": "We"})  # fmt: skip
+    road_model = ctrl.kalman.model if ctrl.kalman is not None else d.kalman.model
+    truth = discretise(d.model, d.dt, "held" if _is_held(road_model, d) else "continuous")
     return {
         "rms_exact": rms,
-        "rms_design_model": design_model_rms(d.model.sys, lq, d.kalman, controller, RMS_SIGNALS),
+        "rms_design_model": design_model_rms(d.model.sys, truth, ctrl, RMS_SIGNALS),
         "a_w": float(np.sqrt(weighted["body_acc"])),
         "a_w_pitch": float(np.sqrt(weighted["pitch_acc"])),
     }
 
 
-def exact_loop_rms(d: Design, controller: str, lqr: LqrDesign | None = None) -> dict[str, float]:
+def _is_held(model: DiscreteDesign, d: Design) -> bool:
+    """Whether a filter's discrete model holds the road (its road states carry all the process noise)."""
+    ir = d.model.sys.state_index(ROAD_STATES)
+    iv = [i for i in range(model.Qd.shape[0]) if i not in ir]
+    return not model.Qd[np.ix_(iv, iv)].any()
+
+
+def exact_loop_rms(d: Design, ctrl: ControllerDesign) -> dict[str, float]:
     """Exact stationary RMS of one controller on the scenario's (delayed-road) plant."""
-    loop = loop_system(d.vehicle, controller, d.scenario.simulation.dt, RMS_SIGNALS, d.lqr if lqr is None else lqr, d.kalman)
-    return exact_rms(loop, d.road, d.speed, d.params.wheelbase / d.speed)
+    return exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
 
 
-def exact_change_pct(
-    d: Design, controller: str, lqr: LqrDesign | None = None, passive: dict[str, float] | None = None
-) -> dict[str, float]:
+def exact_change_pct(d: Design, ctrl: ControllerDesign, passive: dict[str, float] | None = None) -> dict[str, float]:
     """Exact change of every signal against exact passive [%] (``passive``: its RMS, if already known)."""
-    ref = exact_loop_rms(d, "passive") if passive is None else passive
-    return change_pct(exact_loop_rms(d, controller, lqr), ref)
+    ref = exact_loop_rms(d, PASSIVE) if passive is None else passive
+    return change_pct(exact_loop_rms(d, ctrl), ref)
 
 
 #: Frequencies of the frequency-response table in ``metrics.json`` [Hz].
@@ -229,29 +363,37 @@ def frequency_response_document(d: Design, controllers: Sequence[str]) -> dict[s
 
     Units per metre of road: (m/s^2)/m, (rad/s^2)/m, m/m, N/m (forces).
     """
-    dt = d.scenario.simulation.dt
-    delay = d.params.wheelbase / d.speed
-    f = FREQUENCY_GRID_HZ[FREQUENCY_GRID_HZ < 0.5 / dt]
+    f = FREQUENCY_GRID_HZ[FREQUENCY_GRID_HZ < 0.5 / d.dt]
     doc: dict[str, Any] = {"f_hz": f.tolist()}
     for c in dict.fromkeys(["passive", *controllers]):
-        H = np.abs(frequency_response(loop_system(d.vehicle, c, dt, RMS_SIGNALS, d.lqr, d.kalman), f, delay))
+        H = np.abs(frequency_response(controller_loop(d, d.controllers[c]), f, d.delay))
         doc[c] = {s: H[:, j].tolist() for j, s in enumerate(RMS_SIGNALS)}
     return doc
 
 
-def run_validation(d: Design, rng: np.random.Generator) -> dict[str, Consistency]:
-    """Monte Carlo estimator check on the design-model truth and on the plant."""
+def _true_filter_model(d: Design, kf: KalmanDesign) -> KalmanDesign:
+    """The filter's design model with the noise the world really has (no fictitious recovery noise)."""
+    road_model = "held" if _is_held(kf.model, d) else "continuous"
+    return dataclasses.replace(kf, model=discretise(d.model, d.dt, road_model))
+
+
+def run_validation(d: Design, ctrl: ControllerDesign, rng: np.random.Generator) -> dict[str, Consistency]:
+    """Monte Carlo estimator check of one filter, on its design-model truth and on the plant."""
+    kf = ctrl.kalman
+    assert kf is not None and ctrl.K is not None
     v = d.scenario.validation
-    dt = d.scenario.simulation.dt
+    dt = d.dt
     n_steps = round(v.duration / dt)
-    design_check = design_model_consistency(d.kalman, d.kalman, d.lqr.K, v.runs, n_steps, rng)
+    design_check = design_model_consistency(_true_filter_model(d, kf), kf, ctrl.K, v.runs, n_steps, rng)
     # plant: the filter starts with an error drawn from its own P(0|-1); skip the first
     # `discard` seconds all the same (the truth starts at rest, not stationary)
     settle = first_index(dt, d.scenario.simulation.discard)
     n_plant = settle + n_steps
-    roads = np.stack([iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n_plant, rng).r for _ in range(v.runs)], axis=1)
-    noise = rng.standard_normal((n_plant, v.runs, len(d.kalman.sensors))) * np.asarray(d.kalman.noise_std)
-    plant_check = plant_consistency(d.vehicle, roads, d.kalman, d.lqr.K, dt, noise, settle, rng)
+    runs = [wheel_road(d, rng, n_plant) for _ in range(v.runs)]
+    roads = np.stack([w.r for w in runs], axis=1)
+    incs = np.stack([step_increments(d.vehicle, w, dt) for w in runs], axis=1)
+    noise = rng.standard_normal((n_plant, v.runs, len(kf.sensors))) * np.asarray(kf.noise_std)
+    plant_check = plant_consistency(d.vehicle, roads, incs, kf, ctrl.K, dt, noise, settle, rng)
     return {"plant": plant_check, "design-model": design_check}
 
 
@@ -259,43 +401,48 @@ def run(sc: Scenario) -> RunResult:
     """Design, simulate every controller of the scenario and compute the metrics.
 
     The road and the sensor noise come from two independent streams of
-    ``numpy.random.SeedSequence(road.seed)`` (a third feeds the estimator's
-    Monte Carlo check), so changing the sensors does not change the road.
-    Passive is always simulated as the reference for ``change_pct``.
+    ``numpy.random.SeedSequence(road.seed)`` (a third feeds the estimators'
+    Monte Carlo checks, a fourth the sensor faults), so changing the sensors
+    does not change the road. Passive is always simulated as the reference
+    for ``change_pct``.
     """
     d = design(sc)
     road_seq, noise_seq, mc_seq, fault_seq = np.random.SeedSequence(sc.road.seed).spawn(4)
     road = wheel_road(d, np.random.default_rng(road_seq))
-    std = np.asarray(d.kalman.noise_std)
-    noise = np.random.default_rng(noise_seq).standard_normal((d.n_steps, std.size)) * std
-    wanted = list(sc.simulation.controllers)
-    to_run = wanted if "passive" in wanted else ["passive", *wanted]
+    noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps)
+    to_run = list(d.controllers.values())
     dt = sc.simulation.dt
     events: dict[str, Events] = {}
-    fault_free: Trajectory | None = None
+    fault_free: dict[str, Trajectory] = {}
     if sc.plant.model == "linear" and not sc.faults:
-        trajs = simulate(d.vehicle, road, dt, to_run, d.lqr.K, d.kalman, noise, RMS_SIGNALS, gains=d.gains)
+        trajs = simulate(d.vehicle, road, dt, to_run, noise, RMS_SIGNALS)
     else:
         plant = truth_plant(d)
         start = first_index(dt, sc.simulation.discard)
-        faults = draw_faults(
-            {k: FaultSpec(**{**v.model_dump(), "dropouts": tuple(tuple(w) for w in v.dropouts)}) for k, v in sc.faults.items()},
-            d.kalman.sensors, d.kalman.noise_std, dt, d.n_steps, np.random.default_rng(fault_seq),
-        )  # fmt: skip
+        specs: dict[str, FaultSpec] = {
+            k: FaultSpec(**{**f.model_dump(), "dropouts": tuple(tuple(w) for w in f.dropouts)}) for k, f in sc.faults.items()
+        }
+        seeds = dict(zip(SENSORS, fault_seq.spawn(len(SENSORS)), strict=True))
+        faults = {
+            c.name: draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, dt, d.n_steps, seeds)
+            for c in to_run if c.kalman is not None and sc.faults
+        }  # fmt: skip
         gate = float(chi2.ppf(sc.kalman.gate_probability, 1)) if sc.kalman.gating else np.inf
         runs = simulate_plant(
-            plant, road, dt, to_run, d.lqr.K, d.kalman, noise, faults if sc.faults else None, RMS_SIGNALS, d.params, start,
-            gate=gate, partial=sc.kalman.partial_updates,
+            plant, road, dt, to_run, noise, faults or None, RMS_SIGNALS, d.params, start, gate=gate,
+            partial=sc.kalman.partial_updates,
         )  # fmt: skip
         trajs = {c: tr for c, (tr, _) in runs.items()}
         events = {c: ev for c, (_, ev) in runs.items()}
-        if sc.faults and "lqg" in to_run:
-            clean = simulate_plant(
-                plant, road, dt, ["lqg"], d.lqr.K, d.kalman, noise, None, RMS_SIGNALS, d.params, start, gate=gate
-            )
-            fault_free = clean["lqg"][0]
-    checks = run_validation(d, np.random.default_rng(mc_seq)) if "lqg" in wanted and sc.validation.enabled else None
-    metrics = metrics_document(d, wanted, trajs, checks)
+        if faults:
+            est = [c for c in to_run if c.name in faults]
+            clean = simulate_plant(plant, road, dt, est, noise, None, RMS_SIGNALS, d.params, start, gate=gate)
+            fault_free = {c: tr for c, (tr, _) in clean.items()}
+    checks = None
+    if sc.validation.enabled and d.estimating():
+        mc = dict(zip([c.name for c in d.estimating()], mc_seq.spawn(len(d.estimating())), strict=True))
+        checks = {c.name: run_validation(d, c, np.random.default_rng(mc[c.name])) for c in d.estimating()}
+    metrics = metrics_document(d, trajs, checks)
     add_plant_metrics(metrics, d, trajs, events, fault_free)
     return RunResult(design=d, road=road, trajectories=trajs, metrics=metrics, checks=checks)
 
@@ -304,7 +451,7 @@ def truth_plant(d: Design) -> NonlinearPlant:
     """The scenario's truth plant for :func:`ridelab.simulation.simulate_plant`.
 
     The linear plant is the nonlinear one with every limit off and one step per
-    sample (the exact ZOH step of SPEC 6).
+    sample (the exact step of SPEC 6).
     """
     pl = d.scenario.plant
     dt = d.scenario.simulation.dt
@@ -317,7 +464,7 @@ def truth_plant(d: Design) -> NonlinearPlant:
 
 
 def add_plant_metrics(
-    metrics: dict[str, Any], d: Design, trajs: dict[str, Trajectory], events: dict[str, Events], fault_free: Trajectory | None
+    metrics: dict[str, Any], d: Design, trajs: dict[str, Trajectory], events: dict[str, Events], fault_free: dict[str, Trajectory]
 ) -> None:
     """Add ``events`` per controller, ``estimation.rejected_pct`` and the fault degradation (in place)."""
     sc = d.scenario
@@ -327,12 +474,16 @@ def add_plant_metrics(
         if ev is None:
             continue
         entry["events"] = ev.as_dict()
-        if c == "lqg" and ev.rejected_pct is not None:
+        if "estimation" in entry and ev.rejected_pct is not None:
             entry["estimation"]["rejected_pct"] = ev.rejected_pct
-    if fault_free is not None and "lqg" in metrics["controllers"]:
-        entry = metrics["controllers"]["lqg"]
-        clean_rms = rms_table(fault_free, start)
-        clean_est = estimation_errors(fault_free, d.kalman, d.model.sys, start, d.P_filt)["rms_error"]
+    for c, clean in fault_free.items():
+        if c not in metrics["controllers"]:
+            continue
+        entry = metrics["controllers"][c]
+        ctrl = d.controllers[c]
+        assert ctrl.kalman is not None
+        clean_rms = rms_table(clean, start)
+        clean_est = estimation_errors(clean, ctrl.kalman, d.model.sys, start, ctrl.P_filt)["rms_error"]
         faulty_est = entry["estimation"]["rms_error"]
         entry["faults"] = {
             "rms_fault_free": clean_rms,
@@ -357,24 +508,65 @@ def analyze(sc: Scenario) -> AnalysisResult:
     without the simulated ``rms``.
     """
     d = design(sc)
-    return AnalysisResult(design=d, metrics=metrics_document(d, list(sc.simulation.controllers), None, None))
+    return AnalysisResult(design=d, metrics=metrics_document(d, None, None))
+
+
+def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, float] | None) -> dict[str, Any]:
+    """``controllers.<name>.design``: kind, gain, margins at the plant input and what recovery cost."""
+    if ctrl.feedback == "none":
+        return {"kind": ctrl.kind}
+    assert ctrl.K is not None
+    m = margins(d.vehicle, ctrl, d.dt)
+    facts: dict[str, Any] = {
+        **ctrl.facts,
+        "states": list(ctrl.states),
+        "K": ctrl.K.tolist(),
+        "margins": margins_document(m),
+    }
+    if ctrl.kalman is not None:
+        facts["sensors"] = list(ctrl.kalman.sensors)
+        facts["noise_std"] = list(ctrl.kalman.noise_std)
+    ltr = facts.get("ltr")
+    if ltr is not None and ltr["level"] > 0 and exact_change is not None:
+        plain = dataclasses.replace(ctrl, kalman=_plain_filter(d, ctrl))
+        plain_change = exact_change_pct(d, plain)
+        facts["ltr"] = {
+            **ltr,
+            "disk_margin_without": disk_margin(d.vehicle, plain, d.dt),
+            "change_pct_exact_without": plain_change,
+            "cost_pp": {s: exact_change[s] - plain_change[s] for s in CHANGE_SIGNALS},
+        }
+    return facts
+
+
+def _plain_filter(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
+    kf = ctrl.kalman
+    assert kf is not None
+    road_model = "held" if _is_held(kf.model, d) else "continuous"
+    return kalman(d.model, kf.sensors, kf.noise_std, d.dt, road_model)
+
+
+def margins_document(m: dict[str, Any]) -> dict[str, Any]:
+    """The JSON form of :func:`ridelab.margins.margins` (no frequency arrays)."""
+    return {k: v for k, v in m.items() if k not in ("frequency_hz", "sigma_max_S")}
 
 
 def metrics_document(
     d: Design,
-    controllers: Sequence[str],
     trajs: dict[str, Trajectory] | None,
-    checks: dict[str, Consistency] | None,
+    checks: dict[str, dict[str, Consistency]] | None,
 ) -> dict[str, Any]:
     """The ``metrics.json`` document (SPEC 9); ``trajs=None`` for the exact-only form."""
     sc = d.scenario
+    controllers = list(sc.simulation.controllers)
     start = first_index(sc.simulation.dt, sc.simulation.discard)
     record = sc.simulation.duration - sc.simulation.discard
-    exact = {c: exact_statistics(d, c) for c in dict.fromkeys(["passive", *controllers])}
+    exact = {c: exact_statistics(d, d.controllers[c]) for c in dict.fromkeys(["passive", *controllers])}
     passive_exact = exact["passive"]["rms_exact"]
     passive = rms_table(trajs["passive"], start) if trajs is not None else None
     out: dict[str, Any] = {}
     for c in controllers:
+        ctrl = d.controllers[c]
         ex = exact[c]
         entry: dict[str, Any] = {}
         if trajs is not None and passive is not None:
@@ -406,33 +598,37 @@ def metrics_document(
             entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record).as_dict()
             entry["road_holding"] = road_holding(ex["rms_exact"]["tyre_front"], ex["rms_exact"]["tyre_rear"], d.params)
             entry["travel"] = working_space(ex["rms_exact"]["susp_front"], ex["rms_exact"]["susp_rear"])
-        if c == "lqg":
+        if ctrl.kalman is not None:
             if trajs is not None:
-                est: dict[str, Any] = estimation_errors(trajs[c], d.kalman, d.model.sys, start, d.P_filt)
+                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, d.model.sys, start, ctrl.P_filt)
             else:
-                est = {"predicted_std": estimation_errors_predicted(d.kalman, d.model.sys, d.P_filt)}
-            if checks is not None:
-                est["consistency"] = checks["plant"].as_dict()
-                est["consistency_design_model"] = checks["design-model"].as_dict()
+                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, d.model.sys, ctrl.P_filt)}
+            if checks is not None and c in checks:
+                est["consistency"] = checks[c]["plant"].as_dict()
+                est["consistency_design_model"] = checks[c]["design-model"].as_dict()
             entry["estimation"] = est
+        entry["design"] = controller_facts(d, ctrl, entry.get("change_pct_exact"))
         out[c] = entry
-    return {
-        "version": __version__,
-        "scenario": sc.resolved(),
-        "controllers": out,
-        "frequency_response": frequency_response_document(d, controllers),
-        "design": {
-            "states": list(d.lqr.states),
-            "inputs": list(d.lqr.inputs),
-            "K": d.lqr.K.tolist(),
-            "lqr_weights": {**{k: sc.lqr.weights()[k] for k in PERFORMANCE}, "force": sc.lqr.force},
-            "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
-            "modal_frequencies_hz": modal_frequencies(d.params),
-            "kalman_gain": sc.kalman.gain,
-            "sensors": list(d.kalman.sensors),
-            "noise_std": list(d.kalman.noise_std),
-            "rear_delay_s": d.params.wheelbase / d.speed,
-            "road_sigma_m": float(np.sqrt(d.road.variance)),
-        },
-        "seed": sc.road.seed,
-    }
+    return strict_json(
+        {
+            "version": __version__,
+            "scenario": sc.resolved(),
+            "controllers": out,
+            "frequency_response": frequency_response_document(d, controllers),
+            "design": {
+                "states": list(d.lqr.states),
+                "inputs": list(d.lqr.inputs),
+                "K": d.lqr.K.tolist(),
+                "lqr_weights": {**{k: sc.lqr.weights()[k] for k in PERFORMANCE}, "force": sc.lqr.force},
+                "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
+                "modal_frequencies_hz": modal_frequencies(d.params),
+                "kalman_gain": sc.kalman.gain,
+                "sensors": list(d.kalman.sensors),
+                "noise_std": list(d.kalman.noise_std),
+                "rear_delay_s": d.delay,
+                "road_sigma_m": float(np.sqrt(d.road.variance)),
+                "road_input": d.road_input,
+            },
+            "seed": sc.road.seed,
+        }
+    )

@@ -1,8 +1,8 @@
 """Figures (the only module that imports matplotlib).
 
 * :func:`fig_performance` — like the paper's Fig. 2: the five performance
-  outputs, passive vs LQG, over time.
-* :func:`fig_estimation` — true vs Kalman-estimated design states (LQG run).
+  outputs, passive vs every controller, over time.
+* :func:`fig_estimation` — true vs Kalman-estimated design states (every estimating controller).
 * :func:`fig_frequency_response` — road-to-output magnitude, modes marked.
 * :func:`fig_psd` — simulated (Welch) over exact response PSDs.
 * :func:`fig_consistency` — NEES/NIS against their bands, innovation whiteness.
@@ -46,25 +46,24 @@ def _window(t: np.ndarray, start: int, seconds: float) -> slice:
     return slice(start, min(t.size, start + round(seconds / dt)))
 
 
-def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, seconds: float = 10.0, other: str = "lqg") -> None:
-    """Five panels of time histories, passive vs ``other`` (paper Fig. 2).
+def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, seconds: float = 10.0) -> None:
+    """Five panels of time histories, every controller of the run (paper Fig. 2: passive vs LQG).
 
     Parameters
     ----------
-    trajs : dict of str to Trajectory — must hold ``"passive"`` and ``other``
+    trajs : dict of str to Trajectory — by controller name (passive drawn grey)
     start : int — first sample shown (after ``discard``)
     path : Path — PNG to write
     seconds : float — length of the window shown [s]
-    other : str — the controller compared with passive
     """
     fig, axes = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
-    w = _window(trajs["passive"].t, start, seconds)
+    first = next(iter(trajs.values()))
+    w = _window(first.t, start, seconds)
     for ax, (sig, (title, unit, scale)) in zip(axes, _LABELS.items(), strict=True):
-        for name, style in (("passive", {"color": "0.45", "lw": 0.9}), (other, {"color": "C3", "lw": 0.9})):
-            if name in trajs:
-                tr = trajs[name]
-                label = "passive" if name == "passive" else f"{name.upper()} (Kalman filter)" if name == "lqg" else name.upper()
-                ax.plot(tr.t[w], tr.signals[sig][w] * scale, label=label, **style)
+        for i, (name, tr) in enumerate(trajs.items()):
+            style = {"color": "0.45" if name == "passive" else f"C{i}", "lw": 0.9}
+            label = name + (" (Kalman filter)" if tr.x_est is not None else "")
+            ax.plot(tr.t[w], tr.signals[sig][w] * scale, label=label, **style)
         ax.set_title(title, loc="left", fontsize=10)
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
@@ -75,19 +74,20 @@ def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, second
     plt.close(fig)
 
 
-def fig_estimation(tr: Trajectory, design_states: tuple[str, ...], start: int, path: Path, seconds: float = 5.0) -> None:
-    """True vs estimated design states of an LQG run, one panel per state.
+def fig_estimation(trajs: list[Trajectory], design_states: tuple[str, ...], start: int, path: Path, seconds: float = 5.0) -> None:
+    """True vs estimated design states of every estimating run, one panel per state.
 
     Parameters
     ----------
-    tr : Trajectory — with ``x_est``
+    trajs : list of Trajectory — each with ``x_est``
     design_states : tuple of str — names of the estimated states
     start : int — first sample shown
     path : Path — PNG to write
     seconds : float — window length [s]
     """
-    if tr.x_est is None:
-        raise ValueError("trajectory has no estimate")
+    if not trajs or any(tr.x_est is None for tr in trajs):
+        raise ValueError("every trajectory needs an estimate")
+    tr = trajs[0]
     truth = tr.xa
     w = _window(tr.t, start, seconds)
     n = len(design_states)
@@ -95,7 +95,9 @@ def fig_estimation(tr: Trajectory, design_states: tuple[str, ...], start: int, p
     for j, (ax, name) in enumerate(zip(axes.flat, design_states, strict=False)):
         unit, scale = _STATE_UNITS.get(name, ("", 1.0))
         ax.plot(tr.t[w], truth[w, j] * scale, color="k", lw=0.9, label="true")
-        ax.plot(tr.t[w], tr.x_est[w, j] * scale, color="C0", lw=0.9, ls="--", label="Kalman estimate")
+        for i, te in enumerate(trajs):
+            assert te.x_est is not None
+            ax.plot(te.t[w], te.x_est[w, j] * scale, color=f"C{i}", lw=0.9, ls="--", label=f"{te.controller} estimate")
         ax.set_title(name, loc="left", fontsize=9)
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
@@ -133,11 +135,11 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     metre, dynamic tyre load ``kt |zu - q|`` per metre; body-bounce, pitch and
     wheel-hop frequencies marked.
     """
-    from ridelab.analysis import frequency_response, loop_system
+    from ridelab.analysis import frequency_response
     from ridelab.models.halfcar import modal_frequencies
+    from ridelab.pipeline import controller_loop
 
     f = np.geomspace(0.1, 30.0, 600)
-    dt = design.scenario.simulation.dt
     delay = design.params.wheelbase / design.speed
     signals = ["body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear"]
     modes = modal_frequencies(design.params)
@@ -148,11 +150,10 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
         (axes[1, 0], ["susp_front", "susp_rear"], "suspension deflection", "m/m", 1.0),
         (axes[1, 1], ["tyre_front", "tyre_rear"], "dynamic tyre load", "N/m", None),
     ]
-    styles = {"passive": ("0.3", "-"), "lqr": ("C0", "-"), "lqg": ("C3", "--")}
-    for c in dict.fromkeys(["passive", *controllers]):
-        loop = loop_system(design.vehicle, c, dt, signals, design.lqr, design.kalman)
+    for i, c in enumerate(dict.fromkeys(["passive", *controllers])):
+        loop = controller_loop(design, design.controllers[c], signals)
         H = np.abs(frequency_response(loop, f, delay))
-        color, ls = styles.get(c, ("C2", "-"))
+        color, ls = ("0.3", "-") if c == "passive" else (f"C{i}", "--" if design.controllers[c].estimates else "-")
         for ax, names, _, _, scale in panels:
             for k, name in enumerate(names):
                 s = (
@@ -180,7 +181,8 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     """Response PSDs: Welch estimate of the simulation over the exact PSD."""
     import scipy.signal as ss
 
-    from ridelab.analysis import loop_system, response_psd
+    from ridelab.analysis import response_psd
+    from ridelab.pipeline import controller_loop
 
     dt = design.scenario.simulation.dt
     delay = design.params.wheelbase / design.speed
@@ -189,7 +191,7 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     f = np.geomspace(0.1, min(50.0, 0.5 / dt), 500)
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for i, c in enumerate(trajs):
-        loop = loop_system(design.vehicle, c, dt, signals, design.lqr, design.kalman)
+        loop = controller_loop(design, design.controllers[c], signals)
         G = response_psd(loop, f, design.road, design.speed, delay)
         for j, (ax, s) in enumerate(zip(axes.flat, signals, strict=True)):
             x = trajs[c].signals[s][start:]
@@ -209,8 +211,9 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     plt.close(fig)
 
 
-def fig_consistency(checks: dict[str, Consistency], path: Path) -> None:
-    """NEES and NIS per step against their 95% bands, and innovation whiteness."""
+def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path) -> None:
+    """NEES and NIS per step against their 95% bands, and innovation whiteness (a row per filter and truth)."""
+    checks = {f"{c} on {truth}": chk for c, per in by_controller.items() for truth, chk in per.items()}
     fig, axes = plt.subplots(len(checks), 3, figsize=(13, 3.3 * len(checks)), squeeze=False)
     for row, (name, c) in enumerate(checks.items()):
         k = np.arange(c.nees_series.size)
@@ -245,7 +248,7 @@ def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], pa
         pts = [p for p in points if p.parameter == name]
         f = np.array([p.factor for p in pts])
         for i, c in enumerate(pts[0].change_pct):
-            ch = np.array([p.change_pct[c]["body_acc"] for p in pts])
+            ch = np.array([np.nan if (v := p.change_pct[c]["body_acc"]) is None else v for p in pts], dtype=float)
             ax.plot(f, ch, "o-", color=f"C{i}", label=c)
             bad = np.array([p.spectral_radius[c] >= 1 for p in pts])
             if bad.any():

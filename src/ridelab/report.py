@@ -111,10 +111,9 @@ def run_figures(result: RunResult) -> Callable[[Path], None]:
         from ridelab import plots
 
         plots.fig_performance(result.trajectories, result.start, folder / FIG_PERFORMANCE)
-        if "lqg" in result.trajectories:
-            plots.fig_estimation(
-                result.trajectories["lqg"], result.design.model.sys.states, result.start, folder / FIG_ESTIMATION
-            )
+        estimated = [tr for tr in result.trajectories.values() if tr.x_est is not None]
+        if estimated:
+            plots.fig_estimation(estimated, result.design.model.sys.states, result.start, folder / FIG_ESTIMATION)
         plots.fig_frequency_response(result.design, list(result.trajectories), folder / FIG_FREQUENCY)
         plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD)
         if result.checks is not None:
@@ -266,54 +265,87 @@ def events_table(metrics: dict[str, Any]) -> Table | None:
 
 
 def fault_lines(metrics: dict[str, Any]) -> list[str]:
-    """How much the sensor faults cost the LQG run against the same run with healthy sensors."""
-    f = metrics["controllers"].get("lqg", {}).get("faults")
-    if f is None:
-        return []
-    deg = f["degradation_pct"]
-    est = f["estimation_degradation_pct"]
-    worst = max(est, key=lambda k: abs(est[k]))
-    return [
-        "Sensor faults vs healthy sensors (LQG, same road and noise): "
-        + ", ".join(f"{k} {v:+.2f} %" for k, v in deg.items())
-        + f"; estimation error: ddzs {est['ddzs']:+.1f} %, worst {worst} {est[worst]:+.1f} %"
-    ]
-
-
-def consistency_lines(metrics: dict[str, Any]) -> list[str]:
-    """One line per estimator check: NEES, NIS and whiteness against their bands."""
-    est = metrics["controllers"].get("lqg", {}).get("estimation", {})
+    """How much the sensor faults cost each estimating controller against the same run with healthy sensors."""
     lines = []
-    for key, label in (("consistency_design_model", "its own design model"), ("consistency", "the scenario's plant")):
-        c = est.get(key)
-        if c is None:
+    for c, entry in metrics["controllers"].items():
+        f = entry.get("faults")
+        if f is None:
             continue
-        verdict = "CONSISTENT" if c["consistent"] else "NOT consistent"
+        deg = f["degradation_pct"]
+        est = f["estimation_degradation_pct"]
+        worst = max(est, key=lambda k: abs(est[k]))
         lines.append(
-            f"Kalman filter on {label} ({c['n_runs']} runs): {verdict} — "
-            f"NEES {c['nees_mean']:.2f} (95% band [{c['nees_band'][0]:.2f}, {c['nees_band'][1]:.2f}], n = {c['nees_expected']}), "
-            f"NIS {c['nis_mean']:.2f} ([{c['nis_band'][0]:.2f}, {c['nis_band'][1]:.2f}], m = {c['nis_expected']}), "
-            f"whiteness max {c['whiteness_max']:.4f} vs {c['whiteness_bound_family']:.4f} (lags 1-20)"
+            f"Sensor faults vs healthy sensors ({c}, same road and noise): "
+            + ", ".join(f"{k} {v:+.2f} %" for k, v in deg.items())
+            + f"; estimation error: ddzs {est['ddzs']:+.1f} %, worst {worst} {est[worst]:+.1f} %"
         )
     return lines
 
 
+def consistency_lines(metrics: dict[str, Any]) -> list[str]:
+    """One line per estimator check: NEES, NIS and whiteness against their bands."""
+    lines = []
+    for name, entry in metrics["controllers"].items():
+        est = entry.get("estimation", {})
+        for key, label in (("consistency_design_model", "its own design model"), ("consistency", "the scenario's plant")):
+            c = est.get(key)
+            if c is None:
+                continue
+            verdict = "CONSISTENT" if c["consistent"] else "NOT consistent"
+            lines.append(
+                f"{name}: Kalman filter on {label} ({c['n_runs']} runs): {verdict} — "
+                f"NEES {c['nees_mean']:.2f} (95% band [{c['nees_band'][0]:.2f}, {c['nees_band'][1]:.2f}], "
+                f"n = {c['nees_expected']}), "
+                f"NIS {c['nis_mean']:.2f} ([{c['nis_band'][0]:.2f}, {c['nis_band'][1]:.2f}], m = {c['nis_expected']}), "
+                f"whiteness max {c['whiteness_max']:.4f} vs {c['whiteness_bound_family']:.4f} (lags 1-20)"
+            )
+    return lines
+
+
+def margin_lines(metrics: dict[str, Any]) -> list[str]:
+    """One line per controller: its multiloop disk margin at the plant input (and its recovery level)."""
+    lines = []
+    for name, entry in metrics["controllers"].items():
+        m = entry.get("design", {}).get("margins")
+        if m is None:
+            continue
+        dm = m["disk_margin"]
+        hi = dm["gain_range"][1]
+        rng = f"gains {dm['gain_range'][0]:.3f}-{hi:.3f}" if hi is not None else f"gains above {dm['gain_range'][0]:.3f}"
+        ltr = entry["design"].get("ltr")
+        extra = ""
+        if ltr is not None:
+            extra = f"; loop transfer recovery q = {ltr['level']:.4g} N s^0.5"
+            if "cost_pp" in ltr:
+                extra += (
+                    f" (costs {ltr['cost_pp']['body_acc']:+.2f} pp body_acc; "
+                    f"disk margin {ltr['disk_margin_without']:.4f} without)"
+                )
+        lines.append(f"{name}: disk margin at the plant input α = {dm['alpha']:.4f} ({rng}, ±{dm['phase_deg']:.1f}°){extra}")
+    return lines
+
+
 def estimation_table(metrics: dict[str, Any]) -> Table | None:
-    """LQG estimation error per state beside the filter's predicted std."""
-    est = metrics["controllers"].get("lqg", {}).get("estimation")
-    if est is None or "rms_error" not in est:
+    """Estimation error per state beside the filter's predicted std, per estimating controller."""
+    ests = {c: e["estimation"] for c, e in metrics["controllers"].items() if "rms_error" in e.get("estimation", {})}
+    if not ests:
         return None
     t = Table(
-        title="LQG state estimation: RMS error vs the filter's predicted std (P(k|k))",
+        title="State estimation: RMS error vs the filter's predicted std (P(k|k)), per estimating controller",
         title_justify="left",
         box=box.SIMPLE_HEAD,
         pad_edge=False,
     )
     t.add_column("state")
-    t.add_column("RMS error", justify="right")
-    t.add_column("predicted std", justify="right")
-    t.add_column("ratio", justify="right")
-    for k, v in est["rms_error"].items():
-        p = est["predicted_std"][k]
-        t.add_row(k, _fmt(v), _fmt(p), f"{v / p:.2f}" if p > 0 else "-")
+    for c in ests:
+        t.add_column(f"{c} RMS error", justify="right")
+        t.add_column(f"{c} predicted std", justify="right")
+        t.add_column("ratio", justify="right")
+    first = next(iter(ests.values()))
+    for k in first["rms_error"]:
+        row = [k]
+        for est in ests.values():
+            v, p = est["rms_error"][k], est["predicted_std"][k]
+            row += [_fmt(v), _fmt(p), f"{v / p:.2f}" if p > 0 else "-"]
+        t.add_row(*row)
     return t

@@ -175,6 +175,31 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
 
 
 @dataclass(frozen=True)
+class RoadDrive:
+    """What a continuous road delivers to a linear plant over each integration step.
+
+    For a plant ``dx/dt = A x + B_road [qf(t), qr(t)]`` (and any other input
+    held), the exact increment of the state over ``[t_i, t_i + h)`` is
+    ``x[i+1] = e^{A h} x[i] + (held-input terms) + increments[i]`` with
+
+    ``increments[i] = int_0^h e^{A (h - s)} B_road [qf(t_i + s), qr(t_i + s)] ds``
+
+    (SPEC 6, revised truth): the road moves within the step.
+
+    Parameters
+    ----------
+    h : float — integration step [s]
+    increments : array, shape (n_sub, n) — per step ``i``, the road's exact contribution [state units]
+    front, rear : array, shape (n_sub + 1,) — road height under each tyre at ``t_i = i h`` [m]
+    """
+
+    h: float
+    increments: Array
+    front: Array
+    rear: Array
+
+
+@dataclass(frozen=True)
 class WheelInputs:
     """Road heights under the two axles at the simulation instants.
 
@@ -183,12 +208,15 @@ class WheelInputs:
     t : array, shape (n_steps,) — sample times ``k dt`` [s]
     front, rear : array, shape (n_steps,) — road height under each tyre [m]
     delay : float — rear delay ``(lf + lr)/u`` [s]
+    drive : RoadDrive or None — the continuous road's exact path integrals through the
+        truth plant (``None``: the road is held over each step, ``[plant] road_input = "held"``)
     """
 
     t: Array
     front: Array
     rear: Array
     delay: float
+    drive: RoadDrive | None = None
 
     @property
     def r(self) -> Array:
@@ -254,3 +282,146 @@ def iso_wheel_inputs(
     front = profile.height[np.searchsorted(grid, k)]
     rear = profile.height[np.searchsorted(grid, k - d)]
     return WheelInputs(t=k * dt, front=front, rear=rear, delay=wheelbase / speed)
+
+
+@dataclass(frozen=True)
+class PathIntegralLaw:
+    """Joint Gaussian law of the road over one interval of length ``ell`` and its path integrals.
+
+    Over ``[t, t + ell]`` with ``q(t) = q0`` given, the vector
+    ``w = [y_f, y_r, q(t + ell)]`` with ``y_j = int_0^ell e^{A (ell - s)} b_j q(t + s) ds``
+    (``b_j`` the plant's road column ``j``) is Gaussian with mean ``gamma q0`` and
+    covariance ``cov``. Both follow from one exponential of the augmented system
+    ``d/dt [y_f; y_r; q] = [[A, 0, b_f], [0, A, b_r], [0, 0, -a]] [y_f; y_r; q] + [0; 0; b] w(t)``
+    by Van Loan's method.
+
+    Parameters
+    ----------
+    ell : float — interval length [s]
+    gamma : array, shape (2 n + 1,) — conditional mean per metre of ``q0``
+    cov : array, shape (2 n + 1, 2 n + 1) — conditional covariance [state units^2, m^2]
+    sqrt_cov : array, shape (2 n + 1, 2 n + 1) — ``S`` with ``S S' = cov`` (eigen-factor, semi-definite safe)
+    exp_a : array, shape (n, n) — ``e^{A ell}``
+    """
+
+    ell: float
+    gamma: Array
+    cov: Array
+    sqrt_cov: Array
+    exp_a: Array
+
+
+def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell: float) -> PathIntegralLaw:
+    """The :class:`PathIntegralLaw` of an interval of length ``ell`` [s] (``ell = 0`` allowed).
+
+    Parameters
+    ----------
+    spec : RoadSpec; speed : float [m/s]
+    A : array, shape (n, n) — plant matrix [1/s]
+    B_road : array, shape (n, 2) — plant columns of the front and rear road heights
+    ell : float — [s]
+
+    Reference: C. F. Van Loan, IEEE Trans. Automatic Control 23(3), 1978.
+    """
+    from ridelab.models.statespace import van_loan
+
+    n = A.shape[0]
+    M = np.zeros((2 * n + 1, 2 * n + 1))
+    M[:n, :n] = A
+    M[n : 2 * n, n : 2 * n] = A
+    M[:n, 2 * n] = B_road[:, 0]
+    M[n : 2 * n, 2 * n] = B_road[:, 1]
+    M[2 * n, 2 * n] = -spec.rate(speed)
+    Qc = np.zeros_like(M)
+    Qc[2 * n, 2 * n] = spec.noise_gain(speed) ** 2 * spec.noise_intensity()
+    if ell > 0:
+        Phi, cov = van_loan(M, Qc, ell)
+    else:
+        Phi, cov = np.eye(2 * n + 1), np.zeros_like(M)
+    w, V = np.linalg.eigh(cov)
+    return PathIntegralLaw(
+        ell=float(ell), gamma=Phi[:, 2 * n].copy(), cov=cov, sqrt_cov=V * np.sqrt(np.clip(w, 0.0, None)), exp_a=Phi[:n, :n].copy()
+    )
+
+
+def continuous_wheel_inputs(
+    spec: RoadSpec,
+    speed: float,
+    wheelbase: float,
+    dt: float,
+    n_steps: int,
+    A: Array,
+    B_road: Array,
+    rng: np.random.Generator,
+    substeps: int = 1,
+) -> WheelInputs:
+    """Exact ISO-road wheel inputs with the continuous road's path integrals (SPEC 6, revised).
+
+    The road is one stationary OU profile; with the integration step
+    ``h = dt / substeps`` and the rear delay ``tau = (d + eps) h`` (``d``
+    integer, ``0 <= eps < 1``), every front step ``[j h, (j + 1) h]`` of road
+    time is split at the rear's sample point ``(j + 1 - eps) h`` into
+    ``A_j`` (length ``(1 - eps) h``) and ``B_j`` (``eps h``). Over each part the
+    road's end value and the path integrals through the plant's front and
+    rear road columns are drawn from their joint law
+    (:func:`path_integral_law`). The front wheel receives
+    ``e^{A eps h} y_f(A_j) + y_f(B_j)`` over step ``j``, the rear wheel, ``tau``
+    later, ``e^{A (1 - eps) h} y_r(B_{i-d-1}) + y_r(A_{i-d})`` over step ``i``.
+    Nothing is held and nothing interpolated: the plant sampled every ``h``
+    is the continuous plant on the continuous road.
+
+    Parameters
+    ----------
+    spec : RoadSpec; speed : float [m/s]; wheelbase : float [m]
+    dt : float — control step [s]; n_steps : int — control steps
+    A : array, shape (n, n); B_road : array, shape (n, 2) — the truth plant's matrix and road columns
+    rng : numpy.random.Generator
+    substeps : int — integration steps per control step (the nonlinear plant's substeps)
+
+    Returns
+    -------
+    WheelInputs
+        Control-step samples ``front``, ``rear`` and the :class:`RoadDrive` on the
+        integration grid (``n_steps * substeps`` steps).
+    """
+    m = int(substeps)
+    h = dt / m
+    N = n_steps * m
+    d_steps, eps = _split_delay(wheelbase / speed, h)
+    n = A.shape[0]
+    law_a = path_integral_law(spec, speed, A, B_road, (1.0 - eps) * h)
+    law_b = path_integral_law(spec, speed, A, B_road, eps * h)
+    J = N + d_steps + 1  # front steps j = -(d+1) .. N-1
+    za = rng.standard_normal((J, 2 * n + 1)) @ law_a.sqrt_cov.T
+    zb = rng.standard_normal((J, 2 * n + 1)) @ law_b.sqrt_cov.T
+    pa, pb = law_a.gamma[2 * n], law_b.gamma[2 * n]
+    # road at the front grid: q[j+1] = pb (pa q[j] + za_q) + zb_q (one AR(1) recursion)
+    q = np.empty(J + 1)
+    q[0] = np.sqrt(spec.variance) * rng.standard_normal()
+    from scipy.signal import lfilter
+
+    drive_q = pb * za[:, 2 * n] + zb[:, 2 * n]
+    q[1:] = lfilter([1.0], [1.0, -pa * pb], drive_q, zi=np.array([pa * pb * q[0]]))[0]
+    q_mid = pa * q[:-1] + za[:, 2 * n]  # at (j + 1 - eps) h
+    ya = q[:-1, None] * law_a.gamma[None, : 2 * n] + za[:, : 2 * n]
+    yb = q_mid[:, None] * law_b.gamma[None, : 2 * n] + zb[:, : 2 * n]
+    off = d_steps + 1  # row of front step j is j + off
+    inc_f = ya[off:, :n] @ law_b.exp_a.T + yb[off:, :n]
+    i = np.arange(N)
+    inc_r = yb[i - d_steps - 1 + off, n:] @ law_a.exp_a.T + ya[i - d_steps + off, n:]
+    i1 = np.arange(N + 1)
+    front_sub = q[i1 + off]
+    rear_sub = q_mid[i1 - d_steps - 1 + off]
+    drive = RoadDrive(h=h, increments=inc_f + inc_r, front=front_sub, rear=rear_sub)
+    k = np.arange(n_steps)
+    return WheelInputs(t=k * dt, front=front_sub[k * m], rear=rear_sub[k * m], delay=wheelbase / speed, drive=drive)
+
+
+def _split_delay(delay: float, h: float) -> tuple[int, float]:
+    """``delay / h = d + eps`` with ``d`` integer and ``0 <= eps < 1`` (snapped to an integer within 1e-9)."""
+    x = delay / h
+    r = round(x)
+    if abs(x - r) < 1e-9 * max(1.0, x):
+        return int(r), 0.0
+    d = int(np.floor(x))
+    return d, float(x - d)

@@ -1,9 +1,12 @@
 """Closed-loop simulation (SPEC 6).
 
-The truth plant is advanced exactly over each step with the force and the
-road heights held at their sample values (zero-order hold)::
+The truth plant is advanced exactly over each step with the force held
+(zero-order hold) and the road as it is: moving within the step (the
+default; its exact contribution ``e[k]`` comes with the wheel inputs, see
+:func:`ridelab.road.continuous_wheel_inputs`) or held at its sample values
+(``[plant] road_input = "held"``, ``e[k] = Gr r[k]``)::
 
-    x[k+1] = Phi x[k] + Gu u[k] + Gr r[k]
+    x[k+1] = Phi x[k] + Gu u[k] + e[k]
 
 and every controller of a run sees the same road and the same sensor noise.
 The loop itself is :func:`closed_loop`, one function over plain arrays (all
@@ -12,23 +15,62 @@ exogenous terms precomputed) so that it can later be compiled.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from ridelab.estimation import KalmanDesign
+from ridelab.controllers import ControllerDesign
 from ridelab.faults import FaultSamples
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.road import WheelInputs
 
-#: Controller names a scenario may choose.
+#: Built-in controller names (SPEC 10: they need no ``[controller.<name>]`` table).
 CONTROLLERS = ("passive", "lqr", "lqg")
 
 #: Feedback kinds of :func:`closed_loop`.
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
+_KINDS = {"none": OPEN_LOOP, "state": FULL_STATE, "estimate": ESTIMATED}
+
+
+def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
+    """The road's exact increment of the vehicle state over each control step, shape (n_steps, n).
+
+    Continuous road: the path integrals of ``road.drive`` summed over the
+    integration steps of one control step (``sum_i e^{A h (m-1-i)} inc[k m + i]``);
+    held road (``road.drive is None``): ``Gr r[k]`` of the ZOH vehicle.
+    """
+    ir = vehicle.input_index(ROADS)
+    n_steps = road.front.shape[0]
+    drive = road.drive
+    if drive is None:
+        _, G = zoh(vehicle.A, vehicle.B, dt)
+        return np.asarray(road.r @ G[:, ir].T)
+    m = round(dt / drive.h)
+    if abs(m * drive.h - dt) > 1e-9 * dt:
+        raise ValueError(f"the road drive's step {drive.h} s does not divide dt = {dt} s")
+    inc = drive.increments[: n_steps * m].reshape(n_steps, m, -1)
+    if m == 1:
+        return np.asarray(inc[:, 0])
+    import scipy.linalg as sla
+
+    E = sla.expm(vehicle.A * drive.h)
+    total = inc[:, 0]
+    for i in range(1, m):
+        total = total @ E.T + inc[:, i]
+    return np.asarray(total)
+
+
+def sensor_noise(ctrl: ControllerDesign, noise: Mapping[str, Array] | None, n_steps: int) -> Array:
+    """The noise on a controller's sensors, shape (n_steps, n_sensors): unit noise per sensor name times its std."""
+    kf = ctrl.kalman
+    if kf is None:
+        return np.zeros((n_steps, 0))
+    if noise is None:
+        return np.zeros((n_steps, len(kf.sensors)))
+    return np.column_stack([noise[s][:n_steps] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)])
 
 
 def closed_loop(
@@ -155,42 +197,37 @@ def simulate(
     vehicle: StateSpace,
     road: WheelInputs,
     dt: float,
-    controllers: Sequence[str],
-    K: Array | None,
-    kf: KalmanDesign | None,
-    sensor_noise: Array | None,
+    controllers: Sequence[ControllerDesign],
+    noise: Mapping[str, Array] | None,
     signals: Sequence[str],
-    gains: Array | None = None,
 ) -> dict[str, Trajectory]:
-    """Simulate every controller on the same road and sensor noise.
+    """Simulate every controller on the same road and sensor noise (linear plant, healthy sensors).
 
     Parameters
     ----------
     vehicle : StateSpace
         Truth model, inputs forces + road heights.
     road : WheelInputs
-        Road under each axle at ``t_k = k dt``.
+        Road under each axle at ``t_k = k dt`` (with its :class:`~ridelab.road.RoadDrive`
+        for the continuous road; without, the road is held over each step).
     dt : float — sample period [s]
-    controllers : sequence of str — from :data:`CONTROLLERS`
-    K : array, shape (2, n_states + 2) or None — LQR gain on ``[x, qf, qr]`` (needed for lqr/lqg)
-    kf : KalmanDesign or None — needed for lqg
-    sensor_noise : array, shape (n_steps, n_sensors) or None — noise added to the sensors (lqg)
+    controllers : sequence of ControllerDesign
+    noise : mapping of sensor name to array, shape (n_steps,), or None
+        Unit-variance noise per sensor; each controller scales it by its sensors' std.
     signals : sequence of str — vehicle outputs to record
-    gains : array, shape (n_gains, n_states + 2, n_sensors), optional
-        Time-varying filter gains; default the steady-state gain.
 
     Returns
     -------
-    dict of str to Trajectory
+    dict of str to Trajectory — by controller name
     """
     iu = vehicle.input_index(FORCES)
     ir = vehicle.input_index(ROADS)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
-    Gu, Gr = G[:, iu], G[:, ir]
+    Gu = G[:, iu]
     r = road.r
     n_steps = r.shape[0]
     ns = Phi.shape[0]
-    e = (r @ Gr.T)[:, None, :]
+    e = step_increments(vehicle, road, dt)[:, None, :]
     s0 = static_state(vehicle, r[0])[None, :]
     iy = vehicle.output_index(signals)
     Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
@@ -198,32 +235,26 @@ def simulate(
     nx = ns + 2
     Mx = np.vstack([np.eye(ns), np.zeros((2, ns))])
     m = np.hstack([np.zeros((n_steps, ns)), r])[:, None, :]
-    Kz = np.zeros((2, nx)) if K is None else K
-    if kf is not None:
-        isens = vehicle.output_index(kf.sensors)
-        Cs = vehicle.C[isens]
-        noise = np.zeros((n_steps, len(isens))) if sensor_noise is None else sensor_noise
-        d = (r @ vehicle.D[np.ix_(isens, ir)].T + noise)[:, None, :]
-        Ad, Bd, Cy, Dy = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy
-        L = kf.L[None] if gains is None else gains
-    else:
-        Cs = np.zeros((0, ns))
-        d = np.zeros((n_steps, 1, 0))
-        Ad, Bd, Cy, Dy, L = np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2)), np.zeros((1, nx, 0))
-
     out: dict[str, Trajectory] = {}
-    kinds = {"passive": OPEN_LOOP, "lqr": FULL_STATE, "lqg": ESTIMATED}
     for c in controllers:
-        kind = kinds[c]
-        if kind != OPEN_LOOP and K is None:
-            raise ValueError(f"controller {c!r} needs an LQR gain")
-        if kind == ESTIMATED and kf is None:
-            raise ValueError("controller 'lqg' needs a Kalman filter")
+        kind = _KINDS[c.feedback]
+        Kz = np.zeros((2, nx)) if c.K is None else c.K
+        kf = c.kalman
+        if kf is not None and kind == ESTIMATED:
+            isens = vehicle.output_index(kf.sensors)
+            Cs = vehicle.C[isens]
+            d = (r @ vehicle.D[np.ix_(isens, ir)].T + sensor_noise(c, noise, n_steps))[:, None, :]
+            Ad, Bd, Cy, Dy = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy
+            L = kf.L[None] if c.gains is None else c.gains
+        else:
+            Cs = np.zeros((0, ns))
+            d = np.zeros((n_steps, 1, 0))
+            Ad, Bd, Cy, Dy, L = np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2)), np.zeros((1, nx, 0))
         S3, U3, XF3, _ = closed_loop(kind, Phi, Gu, e, s0, Kz, Mx, m, Cs, d, Ad, Bd, Cy, Dy, L, np.zeros((1, nx)))
         S, U, XF = S3[:, 0], U3[:, 0], XF3[:, 0]
         Z = S @ Cz.T + U @ Dzu.T + r @ Dzr.T
-        out[c] = Trajectory(
-            controller=c,
+        out[c.name] = Trajectory(
+            controller=c.name,
             t=road.t,
             x=S,
             u=U,
@@ -253,6 +284,10 @@ def robust_loop(
     bump_k: Array,
     lift_off: bool,
     r: Array,
+    r0s: Array,
+    r1s: Array,
+    inc_sub: Array,
+    inc_full: Array,
     K: Array,
     Cs: Array,
     Ds_u: Array,
@@ -275,7 +310,11 @@ def robust_loop(
     """One run of the loop on the nonlinear plant with a fault-tolerant filter.
 
     Plant (see :mod:`ridelab.models.nonlinear`): ``substeps`` ETD2 steps per
-    sample with the clipped command ``u_c`` and the road ``r[k]`` held; the
+    sample with the clipped command ``u_c`` held; the road enters each substep
+    ``i`` through its exact increment ``inc_sub[k, i]`` and, in the nonlinear
+    forces, through its heights ``r0s[k, i]`` / ``r1s[k, i]`` at the substep's
+    start and end (``inc_full[k]``: the whole step's increment, for the exact
+    linear step while no limit is active); ``r[k]`` is what the sensors see. The
     actuator force is ``p[8:10]`` with a lag, else ``u_c``; over a step the
     lagged force averages ``u_c + (F(t_k) - u_c) lag_gamma`` exactly, with
     ``lag_gamma = (1 - e^{-w dt}) / (w dt)``.
@@ -304,7 +343,7 @@ def robust_loop(
     nx = Ad.shape[0]
     ny = Cy.shape[0]
     h_frac = 1.0 / substeps
-    G1u, G1r, G1n = G1[:, 0:2], G1[:, 2:4], G1[:, 4:8]
+    G1u, G1n = G1[:, 0:2], G1[:, 4:8]
     G2n = G2[:, 4:8]
     Pst = np.empty((n_steps, n_p))
     F_rec = np.zeros((n_steps, 2))
@@ -329,7 +368,7 @@ def robust_loop(
     # the whole control step, for the shortcut when nothing is active
     E_full = np.linalg.matrix_power(E, substeps)
     Gsum = sum(np.linalg.matrix_power(E, i) for i in range(substeps)) @ G1
-    G1u_full, G1r_full = Gsum[:, 0:2], Gsum[:, 2:4]
+    G1u_full = Gsum[:, 0:2]
 
     def f_nl(pv: Array, rv: Array) -> tuple[Array, bool, bool, bool, bool, bool]:
         # scalar arithmetic on the four nonlinear quantities (cheaper than array ops here);
@@ -403,27 +442,28 @@ def robust_loop(
         counts[0] += w_count * np.count_nonzero(np.abs(u_cmd) >= force_limit)
         F_rec[k] = p[8:10] if lag else u_c
         F_avg = u_c + (p[8:10] - u_c) * lag_gamma if lag else u_c
-        base = G1u @ u_c + G1r @ rk
+        base_u = G1u @ u_c
         done = False
         if active:
             # whole step at once while no limit is active at either end (the exact linear step)
-            f0, on0, *_ = f_nl(p, rk)
+            f0, on0, *_ = f_nl(p, r0s[k, 0])
             if not on0:
-                a_full = E_full @ p + G1u_full @ u_c + G1r_full @ rk
-                f1, on1, *_ = f_nl(a_full, rk)
+                a_full = E_full @ p + G1u_full @ u_c + inc_full[k]
+                f1, on1, *_ = f_nl(a_full, r1s[k, substeps - 1])
                 if not on1:
                     p = a_full
                     contact[:] = False
                     air[:] = False
                     done = True
         if not done:
-            for _ in range(substeps):
+            for i in range(substeps):
+                base = base_u + inc_sub[k, i]
                 if active:
-                    f0, on0, *_ = f_nl(p, rk)
+                    f0, on0, *_ = f_nl(p, r0s[k, i])
                     a = E @ p + base + G1n @ f0 if on0 else E @ p + base
-                    f1, on1, *_ = f_nl(a, rk)
+                    f1, on1, *_ = f_nl(a, r1s[k, i])
                     p = a + G2n @ (f1 - f0) if (on0 or on1) else a
-                    _, _, c0, c1, a0, a1 = f_nl(p, rk)
+                    _, _, c0, c1, a0, a1 = f_nl(p, r1s[k, i])
                     counts[1] += w_count * (c0 and not contact[0])
                     counts[2] += w_count * (c1 and not contact[1])
                     counts[3] += w_count * (a0 and not air[0])
@@ -479,15 +519,46 @@ class Events:
         return d
 
 
+def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Array, Array, Array, Array]:
+    """The road as the plant's substeps receive it.
+
+    Returns
+    -------
+    r0s, r1s : array, shape (n_steps, m, 2) — road heights at each substep's start and end [m]
+    inc_sub : array, shape (n_steps, m, n_p) — exact increment of the plant state per substep
+    inc_full : array, shape (n_steps, n_p) — the same over the whole control step
+    """
+    m = plant.substeps
+    r = road.r
+    n_steps = r.shape[0]
+    n_p = plant.n_p
+    if road.drive is None:
+        Gr = plant.G1[:, 2:4]
+        r0s = np.repeat(r[:, None, :], m, axis=1)
+        one = r @ Gr.T
+        inc_sub = np.repeat(one[:, None, :], m, axis=1)
+        Esum = sum(np.linalg.matrix_power(plant.E, i) for i in range(m))
+        return r0s, r0s, inc_sub, one @ np.asarray(Esum).T
+    drive = road.drive
+    if abs(drive.h * m - dt) > 1e-9 * dt:
+        raise ValueError(f"the road drive's step {drive.h} s is not dt / substeps = {dt / m} s")
+    sub = np.column_stack([drive.front, drive.rear])
+    idx = np.arange(n_steps)[:, None] * m + np.arange(m)[None, :]
+    inc_sub = np.zeros((n_steps, m, n_p))
+    inc_sub[:, :, :8] = drive.increments[idx]
+    total = inc_sub[:, 0]
+    for i in range(1, m):
+        total = total @ plant.E.T + inc_sub[:, i]
+    return sub[idx], sub[idx + 1], inc_sub, total
+
+
 def simulate_plant(
     plant: NonlinearPlant,
     road: WheelInputs,
     dt: float,
-    controllers: Sequence[str],
-    K: Array | None,
-    kf: KalmanDesign | None,
-    sensor_noise: Array | None,
-    faults: FaultSamples | None,
+    controllers: Sequence[ControllerDesign],
+    noise: Mapping[str, Array] | None,
+    faults: Mapping[str, FaultSamples] | None,
     signals: Sequence[str],
     params: HalfCarParams,
     start: int,
@@ -499,11 +570,11 @@ def simulate_plant(
     Parameters
     ----------
     plant : NonlinearPlant — from :func:`ridelab.models.nonlinear.nonlinear_plant`
-    road : WheelInputs; dt : float [s]
-    controllers : sequence of str
-    K : array, shape (2, 10) or None; kf : KalmanDesign or None
-    sensor_noise : array, shape (n_steps, n_sensors) or None
-    faults : FaultSamples or None — healthy sensors if None
+    road : WheelInputs — with a drive of step ``dt / plant.substeps`` (continuous road) or none (held)
+    dt : float [s]
+    controllers : sequence of ControllerDesign
+    noise : mapping of sensor name to unit noise, shape (n_steps,), or None
+    faults : mapping of controller name to FaultSamples (on its sensors), or None — healthy sensors
     signals : sequence of str — outputs to record
     params : HalfCarParams
     start : int — first step of the event counts (after discard)
@@ -517,60 +588,50 @@ def simulate_plant(
     n_p = plant.n_p
     p0 = np.zeros(n_p)
     p0[:8] = static_state(v, r[0])
-    pad = np.zeros((0, n_p - 8))
+    r0s, r1s, inc_sub, inc_full = plant_road(plant, road, dt)
     iy = v.output_index(signals)
     Cz, Dzu, Dzr = v.C[iy], v.D[np.ix_(iy, iu)], v.D[np.ix_(iy, ir)]
     Dnl = plant.output_nl_rows(list(signals), params)
     nx = 10
-    if kf is not None:
-        isens = v.output_index(kf.sensors)
-        ny = len(isens)
-        Cs = np.hstack([v.C[isens], np.zeros((ny, n_p - 8))])
-        Ds_u = v.D[np.ix_(isens, iu)]
-        Ds_nl = plant.output_nl_rows(list(kf.sensors), params)
-        noise = np.zeros((n_steps, ny)) if sensor_noise is None else sensor_noise
-        d = r @ v.D[np.ix_(isens, ir)].T + noise
-        if faults is not None:
-            d = d + faults.additive + faults.corrupt
-            missing, stuck_at = faults.missing, faults.stuck_at
-        else:
-            missing, stuck_at = np.zeros((n_steps, ny), dtype=bool), np.full(ny, n_steps, dtype=np.int64)
-        Ad, Bd, Cy, Dy, Qd, Rv, P0 = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
-    else:
-        ny = 0
-        Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
-        missing, stuck_at = np.zeros((n_steps, 0), dtype=bool), np.zeros(0, dtype=np.int64)
-        Ad, Bd, Cy, Dy, Qd, Rv, P0 = (
-            np.eye(nx),
-            np.zeros((nx, 2)),
-            np.zeros((0, nx)),
-            np.zeros((0, 2)),
-            np.zeros((nx, nx)),
-            np.zeros((0, 0)),
-            np.eye(nx),
-        )
-    del pad
-    kinds = {"passive": OPEN_LOOP, "lqr": FULL_STATE, "lqg": ESTIMATED}
     out: dict[str, tuple[Trajectory, Events]] = {}
     n_counted = max(1, n_steps - start)
     for c in controllers:
-        kind = kinds[c]
-        if kind != OPEN_LOOP and K is None:
-            raise ValueError(f"controller {c!r} needs an LQR gain")
-        if kind == ESTIMATED and kf is None:
-            raise ValueError("controller 'lqg' needs a Kalman filter")
-        Kz = np.zeros((2, nx)) if K is None else K
+        kind = _KINDS[c.feedback]
+        kf = c.kalman
+        if kf is not None and kind == ESTIMATED:
+            isens = v.output_index(kf.sensors)
+            ny = len(isens)
+            Cs = np.hstack([v.C[isens], np.zeros((ny, n_p - 8))])
+            Ds_u = v.D[np.ix_(isens, iu)]
+            Ds_nl = plant.output_nl_rows(list(kf.sensors), params)
+            d = r @ v.D[np.ix_(isens, ir)].T + sensor_noise(c, noise, n_steps)
+            fs = None if faults is None else faults.get(c.name)
+            if fs is not None:
+                d = d + fs.additive + fs.corrupt
+                missing, stuck_at = fs.missing, fs.stuck_at
+            else:
+                missing, stuck_at = np.zeros((n_steps, ny), dtype=bool), np.full(ny, n_steps, dtype=np.int64)
+            Ad, Bd, Cy, Dy, Qd, Rv, P0 = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
+        else:
+            ny = 0
+            Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
+            missing, stuck_at = np.zeros((n_steps, 0), dtype=bool), np.zeros(0, dtype=np.int64)
+            Ad, Bd, Cy, Dy, Qd, Rv, P0 = (
+                np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2)), np.zeros((nx, nx)), np.zeros((0, 0)),
+                np.eye(nx),
+            )  # fmt: skip
+        Kz = np.zeros((2, nx)) if c.K is None else c.K
         Pst, F, XF, used, counts = robust_loop(
             kind, plant.E, plant.G1, plant.G2, plant.substeps, p0, plant.force_limit, plant.lag, plant.lag_gamma,
             plant.defl_rows, plant.tyre_rows, plant.kt, plant.static_load, plant.travel_limit, plant.bump_stiffness,
-            plant.lift_off, r, Kz, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd, Rv, P0, np.zeros(nx),
-            gate, partial, start,
+            plant.lift_off, r, r0s, r1s, inc_sub, inc_full, Kz, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd,
+            Rv, P0, np.zeros(nx), gate, partial, start,
         )  # fmt: skip
         x = Pst[:, :8]
         f = plant.nl_forces(Pst, r)
         Z = x @ Cz.T + F @ Dzu.T + r @ Dzr.T + f @ Dnl.T
         tr = Trajectory(
-            controller=c, t=road.t, x=x, u=F, r=r, signals={name: Z[:, j] for j, name in enumerate(signals)},
+            controller=c.name, t=road.t, x=x, u=F, r=r, signals={name: Z[:, j] for j, name in enumerate(signals)},
             x_est=XF if kind == ESTIMATED else None, states=v.states,
         )  # fmt: skip
         rejected = None
@@ -589,5 +650,5 @@ def simulate_plant(
                 "airborne_s_front": float(counts[5] * dt), "airborne_s_rear": float(counts[6] * dt),
             },
         )  # fmt: skip
-        out[c] = (tr, ev)
+        out[c.name] = (tr, ev)
     return out

@@ -270,6 +270,7 @@ def scaled_filter(kf: KalmanDesign, q_scale: float = 1.0, r_scale: float = 1.0) 
 def plant_consistency(
     vehicle: StateSpace,
     roads: Array,
+    increments: Array,
     kf: KalmanDesign,
     K: Array,
     dt: float,
@@ -288,6 +289,8 @@ def plant_consistency(
     ----------
     vehicle : StateSpace — truth half car (inputs forces + road heights)
     roads : array, shape (n_steps, n_runs, 2) — road heights under the axles per run [m]
+    increments : array, shape (n_steps, n_runs, n_vehicle) — the road's exact increment of the vehicle
+        state per step (:func:`ridelab.simulation.step_increments`)
     kf : KalmanDesign — steady-state filter
     K : array, shape (2, n) — LQR gain
     dt : float — [s]
@@ -299,7 +302,6 @@ def plant_consistency(
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     n_steps, n_runs, _ = roads.shape
     ns = Phi.shape[0]
-    e = roads @ G[:, ir].T
     s0 = np.stack([static_state(vehicle, roads[0, i]) for i in range(n_runs)])
     nx = ns + 2
     Mx = np.vstack([np.eye(ns), np.zeros((2, ns))])
@@ -307,7 +309,7 @@ def plant_consistency(
     isens = vehicle.output_index(kf.sensors)
     d = roads @ vehicle.D[np.ix_(isens, ir)].T + noise
     S_, _, XF, NU = closed_loop(
-        ESTIMATED, Phi, G[:, iu], e, s0, K, Mx, m, vehicle.C[isens], d,
+        ESTIMATED, Phi, G[:, iu], increments, s0, K, Mx, m, vehicle.C[isens], d,
         kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.L[None],
         np.hstack([s0, roads[0]]) + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T,
     )  # fmt: skip

@@ -1,0 +1,67 @@
+"""Controllers as named instances (SPEC 10): what each one feeds back and with which gains.
+
+Every controller of a run, built-in (``passive``, ``lqr``, ``lqg``) or named in
+a ``[controller.<name>]`` table, is a :class:`ControllerDesign`: a feedback
+structure and the designs behind it. The simulation kernels, the exact
+statistics, the margins, the report and the plots take these objects and
+never look at a controller's name.
+
+Feedback structures:
+
+* ``"none"``: ``u = 0`` (passive suspension).
+* ``"state"``: ``u[k] = -K xa[k]``, the true design state sampled at ``t_k``
+  (ideal full-state LQR).
+* ``"estimate"``: ``u[k] = -K x(k|k)`` with the Kalman filter of SPEC 5 (LQG).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ridelab.estimation import KalmanDesign
+from ridelab.models.statespace import Array
+
+Feedback = Literal["none", "state", "estimate"]
+
+
+@dataclass(frozen=True)
+class ControllerDesign:
+    """One designed controller.
+
+    Parameters
+    ----------
+    name : str — its column name (``[simulation] controllers``)
+    kind : str — the scenario kind (``passive``, ``lqr``, ``lqg``, ``dlqr``, ``dlqg``)
+    feedback : {"none", "state", "estimate"} — what it feeds back (module doc)
+    K : array, shape (n_forces, n_design_states) or None — state-feedback gain [N per state unit]
+    kalman : KalmanDesign or None — the filter (``feedback == "estimate"``)
+    states : tuple of str — names of the design states ``K`` acts on
+    gains : array, shape (n_gains, n, n_sensors) or None — time-varying filter gains (``[kalman] gain``)
+    P_filt : array, shape (n, n) or None — the filter's ``P(k|k)`` to report (end of the gains, else steady)
+    facts : dict — design facts for ``metrics.json`` (``controllers.<name>.design``)
+    """
+
+    name: str
+    kind: str
+    feedback: Feedback
+    K: Array | None = None
+    kalman: KalmanDesign | None = None
+    states: tuple[str, ...] = ()
+    gains: Array | None = None
+    P_filt: Array | None = None
+    facts: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.feedback != "none" and self.K is None:
+            raise ValueError(f"controller {self.name!r} ({self.feedback} feedback) needs a gain K")
+        if self.feedback == "estimate" and self.kalman is None:
+            raise ValueError(f"controller {self.name!r} needs a Kalman filter")
+
+    @property
+    def estimates(self) -> bool:
+        """Whether the controller runs a state estimator (estimation errors and consistency apply)."""
+        return self.feedback == "estimate"
+
+
+PASSIVE = ControllerDesign(name="passive", kind="passive", feedback="none")

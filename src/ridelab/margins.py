@@ -1,0 +1,223 @@
+"""Stability margins at the plant input (loop broken at the actuators).
+
+For any :class:`~ridelab.controllers.ControllerDesign` the loop transfer at
+the plant input, in negative feedback, is ``L(z) = -C(z) P(z)`` with ``P``
+the sampled truth vehicle from force to what the controller measures and
+``C`` the controller from measurement to force. Reported:
+
+* loop-at-a-time gain and phase margins (the other loop closed) and disk
+  margins;
+* the multiloop disk margin ``alpha = 1 / max_w mu(S - I/2)``,
+  ``S = (I + L)^-1`` (balanced disk, skew 0; Seiler, Packard, Gahinet, "An
+  introduction to disk margins", IEEE Control Systems Magazine 40(5), 2020),
+  with ``mu`` for the two independent complex perturbations of the two
+  actuators. For two scalar blocks the D-scaled upper bound is exact (Doyle
+  1982) and has a closed form: with ``M = S - I/2``,
+  ``inf_D ||D M D^-1||_F^2 = |m11|^2 + |m22|^2 + 2 |m12| |m21|``
+  and, ``det M`` being invariant under ``D``,
+  ``mu^2 = (F + sqrt(F^2 - 4 |det M|^2)) / 2`` with that ``F``.
+
+A disk margin ``alpha`` guarantees gains in ``[(1 - alpha/2)/(1 + alpha/2),
+(1 + alpha/2)/(1 - alpha/2)]`` and phases within ``+-2 atan(alpha/2)`` at
+both actuators at once. The frequency grid is refined around the worst
+frequency (golden-section search on ``log f``), so sharp peaks are not missed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+from ridelab.controllers import ControllerDesign
+from ridelab.models.halfcar import FORCES
+from ridelab.models.statespace import Array, StateSpace, zoh
+
+#: Frequencies of the margin grid per decade.
+POINTS_PER_DECADE = 400
+
+
+def _frd(A: Array, B: Array, C: Array, D: Array, z: Array) -> Array:
+    """Frequency response ``C (zI - A)^-1 B + D``, shape (n_f, p, m)."""
+    n = A.shape[0]
+    if n == 0:
+        return np.broadcast_to(D, (z.size, *D.shape)).astype(complex)
+    X = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(B, (z.size, *B.shape)))
+    return np.asarray(C[None] @ X + D[None])
+
+
+def controller_realisation(ctrl: ControllerDesign, n_vehicle: int) -> tuple[Array, Array, Array, Array]:
+    """The controller as a discrete LTI system from its measurement to the force.
+
+    ``"state"``: the measurement is the vehicle state (the road does not move
+    with the force), ``u = -Kx x``. ``"estimate"``: the measurement is ``y[k]``;
+    the state ``[x(k|k-1), u[k-1]]`` (SPEC 5 timing)::
+
+        x(k|k) = M x(k|k-1) - L Dy u[k-1] + L y,   M = I - L Cy
+        u[k]   = -K x(k|k),   x(k+1|k) = (Ad - Bd K) x(k|k)
+
+    Returns
+    -------
+    Ac, Bc, Cc, Dc : arrays — ``xc[k+1] = Ac xc + Bc m``, ``u = Cc xc + Dc m``
+    """
+    K = ctrl.K
+    assert K is not None
+    if ctrl.feedback == "state":
+        nu = K.shape[0]
+        return np.zeros((0, 0)), np.zeros((0, n_vehicle)), np.zeros((nu, 0)), -K[:, :n_vehicle]
+    kf = ctrl.kalman
+    assert kf is not None
+    L, Cy, Ad, Bd, Dy = kf.L, kf.Cy, kf.model.Ad, kf.model.Bd, kf.Dy
+    nx = Ad.shape[0]
+    F = Ad - Bd @ K
+    M = np.eye(nx) - L @ Cy
+    Ac = np.block([[F @ M, -F @ L @ Dy], [-K @ M, K @ L @ Dy]])
+    Bc = np.vstack([F @ L, -K @ L])
+    Cc = np.hstack([-K @ M, K @ L @ Dy])
+    Dc = -K @ L
+    return Ac, Bc, Cc, Dc
+
+
+def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: Array) -> Array:
+    """Loop transfer ``L(e^{jw dt})`` at the plant input, shape (n_f, 2, 2), negative feedback.
+
+    Parameters
+    ----------
+    vehicle : StateSpace — the truth vehicle (inputs forces + road heights)
+    ctrl : ControllerDesign — not ``"none"``
+    dt : float — [s]
+    f_hz : array, shape (n_f,) — [Hz], below Nyquist
+    """
+    iu = vehicle.input_index(FORCES)
+    Phi, G = zoh(vehicle.A, vehicle.B, dt)
+    Gu = G[:, iu]
+    ns = Phi.shape[0]
+    z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * dt)
+    Ac, Bc, Cc, Dc = controller_realisation(ctrl, ns)
+    if ctrl.feedback == "state":
+        P = _frd(Phi, Gu, np.eye(ns), np.zeros((ns, 2)), z)
+    else:
+        kf = ctrl.kalman
+        assert kf is not None
+        isens = vehicle.output_index(kf.sensors)
+        Cs, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, iu)]
+        # y[k] = Cs x[k] + Dsu u_p[k-1]: the force sampled with y is the one applied over the last step
+        P = _frd(Phi, Gu, Cs, np.zeros_like(Dsu), z) + Dsu[None] / z[:, None, None]
+    Ck = _frd(Ac, Bc, Cc, Dc, z)
+    return np.asarray(-(Ck @ P))
+
+
+def mu_two_blocks(M: Array) -> Array:
+    """Structured singular value of 2x2 matrices for two scalar complex blocks, shape (n_f,).
+
+    Closed form of the module doc (exact: the D-scaled upper bound is tight for two blocks).
+    """
+    a = np.abs(M)
+    F = a[:, 0, 0] ** 2 + a[:, 1, 1] ** 2 + 2.0 * a[:, 0, 1] * a[:, 1, 0]
+    det = np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])
+    return np.asarray(np.sqrt(0.5 * (F + np.sqrt(np.maximum(F * F - 4.0 * det * det, 0.0)))))
+
+
+def _balanced_s(L: Array) -> Array:
+    eye = np.eye(L.shape[1])
+    return np.asarray(np.linalg.inv(eye[None] + L) - 0.5 * eye[None])
+
+
+def _worst(fun: Any, f: Array, values: Array) -> tuple[float, float]:
+    """Refine the maximum of ``fun(f)`` around the grid maximum (golden section on log f)."""
+    j = int(np.argmax(values))
+    lo, hi = np.log(f[max(j - 1, 0)]), np.log(f[min(j + 1, f.size - 1)])
+    if hi <= lo:
+        return float(f[j]), float(values[j])
+    res = minimize_scalar(
+        lambda x: -float(fun(np.array([np.exp(x)]))[0]), bounds=(lo, hi), method="bounded", options={"xatol": 1e-10}
+    )
+    if -res.fun > values[j]:
+        return float(np.exp(res.x)), float(-res.fun)
+    return float(f[j]), float(values[j])
+
+
+def margin_grid(dt: float) -> Array:
+    """Frequencies of the margin computation: 1e-3 Hz to just below Nyquist [Hz]."""
+    f_hi = 0.5 / dt * 0.9999
+    n = round(POINTS_PER_DECADE * np.log10(f_hi / 1e-3))
+    return np.geomspace(1e-3, f_hi, n)
+
+
+def disk_margin(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> float:
+    """Multiloop disk margin ``alpha`` at the plant input (0 if the nominal loop is unstable)."""
+    return float(margins(vehicle, ctrl, dt, loops=False)["disk_margin"]["alpha"])
+
+
+def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool = True) -> dict[str, Any]:
+    """Stability margins at the plant input.
+
+    Returns
+    -------
+    dict
+        ``disk_margin``: multiloop ``alpha`` with its ``gain_range``, ``gain_margin_db``,
+        ``phase_deg`` and the worst frequency ``f_hz``; with ``loops``,
+        ``loop_at_a_time``: per input ``{gain_margin_db, phase_margin_deg, disk_margin}``
+        and the arrays ``frequency_hz``, ``sigma_max_S`` (for the figure).
+    """
+    f = margin_grid(dt)
+    L = loop_at_input(vehicle, ctrl, dt, f)
+
+    def mu_at(fq: Array) -> Array:
+        return mu_two_blocks(_balanced_s(loop_at_input(vehicle, ctrl, dt, fq)))
+
+    f_worst, peak = _worst(mu_at, f, mu_two_blocks(_balanced_s(L)))
+    out: dict[str, Any] = {"disk_margin": {**disk(1.0 / peak), "f_hz": f_worst}}
+    if not loops:
+        return out
+    out["loop_at_a_time"] = {}
+    for i, name in enumerate(FORCES):
+        j = 1 - i
+        Li = L[:, i, i] - L[:, i, j] * L[:, j, i] / (1.0 + L[:, j, j])
+        gm, pm = siso_margins(Li)
+        a_i = float(1.0 / np.abs(1.0 / (1.0 + Li) - 0.5).max())
+        out["loop_at_a_time"][name] = {"gain_margin_db": gm, "phase_margin_deg": pm, "disk_margin": disk(a_i)}
+    out["frequency_hz"] = f
+    out["sigma_max_S"] = np.linalg.svd(np.linalg.inv(np.eye(2)[None] + L), compute_uv=False)[:, 0]
+    return out
+
+
+def siso_margins(Li: Array) -> tuple[float, float]:
+    """Gain margin [dB] and phase margin [deg] of a SISO loop sampled on a frequency grid.
+
+    Gain margin: at every crossing of the negative real axis, ``|20 log10(1/|L|)|``
+    (the smallest); phase margin: at every unit-magnitude crossing,
+    ``180 - |arg L|`` (the smallest). ``inf`` where there is no crossing.
+    """
+    gm = np.inf
+    re, im = Li.real, Li.imag
+    for i in np.nonzero(np.signbit(im[:-1]) != np.signbit(im[1:]))[0]:
+        t = im[i] / (im[i] - im[i + 1])
+        x = re[i] + t * (re[i + 1] - re[i])
+        if x < 0:
+            gm = min(gm, abs(20.0 * np.log10(1.0 / abs(x))))
+    pm = np.inf
+    mag = np.abs(Li)
+    for i in np.nonzero(np.signbit(mag[:-1] - 1.0) != np.signbit(mag[1:] - 1.0))[0]:
+        t = (1.0 - mag[i]) / (mag[i + 1] - mag[i])
+        zc = Li[i] + t * (Li[i + 1] - Li[i])
+        pm = min(pm, 180.0 - abs(float(np.degrees(np.angle(zc)))))
+    return float(gm), float(pm)
+
+
+def disk(alpha: float) -> dict[str, Any]:
+    """Gain range, gain margin [dB] and phase margin [deg] guaranteed by a disk margin ``alpha``.
+
+    ``alpha >= 2`` guarantees every gain above ``(1 - alpha/2)/(1 + alpha/2)``: the upper end is
+    infinite (``inf`` here; strict JSON writers turn it into ``null``).
+    """
+    lo = (1 - alpha / 2) / (1 + alpha / 2) if alpha < 2 else 0.0
+    hi = (1 + alpha / 2) / (1 - alpha / 2) if alpha < 2 else float("inf")
+    gm = float(20 * np.log10(hi)) if np.isfinite(hi) else float("inf")
+    return {
+        "alpha": alpha,
+        "gain_range": [lo, hi],
+        "gain_margin_db": gm,
+        "phase_deg": float(np.degrees(2 * np.arctan(alpha / 2))),
+    }
