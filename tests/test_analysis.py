@@ -20,6 +20,7 @@ from ridelab.controllers import PASSIVE
 from ridelab.estimation import discretise
 from ridelab.metrics import RMS_SIGNALS, first_index, rms
 from ridelab.pipeline import Design, design, exact_change_pct, unit_noise, wheel_road
+from ridelab.road import RoadSpec
 from ridelab.simulation import simulate
 
 ROAD = RoadSpec(gq_n0=4096e-6)
@@ -167,9 +168,11 @@ def test_calibrate_recovers_the_builtin_weight(paper_design: Design) -> None:
     # another scenario, another target: the search converges there too
     other = design(parse_scenario({"vehicle": {"preset": "passenger-car"}, "road": {"iso_class": "C", "speed_kmh": 60.0}}))
     cal2 = calibrate_force_weight(other, "body_acc", -20.0)
-    assert exact_change_pct(design(parse_scenario({
+    d2 = design(parse_scenario({
         "vehicle": {"preset": "passenger-car"}, "road": {"iso_class": "C", "speed_kmh": 60.0}, "lqr": {"force": cal2.force},
-    })).controllers["lqg"])["body_acc"] == pytest.approx(-20.0, abs=1e-4)  # fmt: skip
+        "simulation": {"controllers": ["passive", "lqg"]},
+    }))  # fmt: skip
+    assert exact_change_pct(d2, d2.controllers["lqg"])["body_acc"] == pytest.approx(-20.0, abs=1e-4)
 
 
 def test_unreachable_target_is_a_clear_error(paper_design: Design) -> None:

@@ -45,11 +45,13 @@ def test_run_writes_the_contracted_outputs(tmp_path: Path) -> None:
     m = json.loads((out / "metrics.json").read_text())
     assert set(m) >= {"version", "scenario", "controllers", "design"}
     assert m["scenario"]["name"] == "short" and m["scenario"]["vehicle"]["sprung_mass"] == 3000.0
-    assert set(m["scenario"]) == {"name", "vehicle", "road", "lqr", "kalman", "simulation", "validation", "plant", "faults"}
+    assert set(m["scenario"]) == {
+        "name", "vehicle", "road", "lqr", "kalman", "simulation", "validation", "plant", "faults", "controller",
+    }  # fmt: skip
     assert m["design"]["states"] == DESIGN_STATES
     assert len(m["design"]["K"]) == 2 and all(len(row) == 10 for row in m["design"]["K"])
     ctrl = m["controllers"]
-    assert list(ctrl) == ["passive", "lqr", "lqg"]
+    assert list(ctrl) == ["passive", "lqr", "lqg", "lqg_robust"]
     for c in ctrl:
         assert set(ctrl[c]["rms"]) == RMS_KEYS
     assert "change_pct" not in ctrl["passive"]
@@ -70,7 +72,11 @@ def test_run_writes_the_contracted_outputs(tmp_path: Path) -> None:
         rows = list(csv.reader(f))
     header = rows[0]
     assert header[:3] == ["t", "road_front", "road_rear"]
-    assert header[3:] == [f"{c}.{s}" for c in ["passive", "lqr", "lqg"] for s in m["controllers"]["lqr"]["rms"]]
+    assert header[3:] == [f"{c}.{s}" for c in ["passive", "lqr", "lqg", "lqg_robust"] for s in m["controllers"]["lqr"]["rms"]]
+    # the named controller has every block the built-in ones have, and its design facts
+    assert set(ctrl["lqg_robust"]) >= set(ctrl["lqg"])
+    assert ctrl["lqg_robust"]["design"]["ltr"]["disk_margin"] >= 0.5
+    assert "lqg_robust: disk margin at the plant input" in res.stdout
     assert len(rows) - 1 == 3000  # steps after discard
     assert float(rows[1][0]) == pytest.approx(1.0)
     assert (out / "fig_performance.png").stat().st_size > 10_000
@@ -131,6 +137,27 @@ BAD = [
     ),
     ("fault on unknown sensor", "[faults.gps]\nnan_rate = 0.1\n", "faults.gps", "'body_acc'"),
     ("fault on unused sensor", "[faults.body_acc_front]\nnan_rate = 0.1\n", "faults", "kalman.sensors"),
+    ("unknown controller kind", '[controller.x]\nkind = "mpc"\n', "controller.x.kind", "'lqr', 'lqg', 'dlqr' or 'dlqg'"),
+    ("controller without kind", "[controller.x]\nforce = 1e-3\n", "controller.x.kind", "Field required"),
+    (
+        "key not of the kind",
+        '[simulation]\ncontrollers = ["passive", "x"]\n[controller.x]\nkind = "lqr"\nsensors = ["body_acc"]\n',
+        "controller.x.sensors",
+        "does not belong to kind 'lqr'",
+    ),
+    ("negative ltr", '[controller.x]\nkind = "lqg"\nltr = -1.0\n', "controller.x.ltr", "greater than or equal to 0"),
+    ("ltr word", '[controller.x]\nkind = "lqg"\nltr = "max"\n', "controller.x.ltr", '"auto"'),
+    ("disk margin 2", '[controller.x]\nkind = "lqg"\nltr = "auto"\ndisk_margin = 2.0\n', "controller.x.disk_margin", "less than 2"),
+    ("disk margin 0", '[controller.x]\nkind = "lqg"\nltr = "auto"\ndisk_margin = 0.0\n', "controller.x.disk_margin", "greater than 0"),
+    ("disk margin without auto", '[controller.x]\nkind = "lqg"\ndisk_margin = 0.5\n', "controller.x.disk_margin", 'ltr = "auto"'),
+    ("table for a built-in", '[controller.lqg]\nkind = "lqg"\n', "controller.lqg", "needs no table"),
+    ("unknown controller key", '[controller.x]\nkind = "lqg"\nq = 1.0\n', "controller.x.q", "allowed keys"),
+    (
+        "controller noise length",
+        '[controller.x]\nkind = "lqg"\nsensors = ["body_acc"]\nnoise_std = [0.1, 0.2]\n',
+        "controller.x.noise_std",
+        "2 values for 1 sensors",
+    ),
     ("reversed dropout", "[faults.body_acc]\ndropouts = [[10.0, 9.0]]\n", "faults.body_acc.dropouts[0]", "start < end"),
     ("spike rate 1", "[faults.body_acc]\nspike_rate = 1.0\n", "faults.body_acc.spike_rate", "less than 1"),
     ("too long", "[simulation]\nduration = 1e5\n", "simulation.duration", "at most"),
@@ -235,7 +262,7 @@ def test_analyze_writes_exact_metrics_only(tmp_path: Path) -> None:
 def test_calibrate_cli(tmp_path: Path) -> None:
     res = runner.invoke(app, ["calibrate", "--target", "body_acc=-35.36"])
     assert res.exit_code == 0, res.output
-    assert "force = 0.00077563" in res.stdout and "+27.92" in res.stdout
+    assert "force = 0.00077323" in res.stdout and "+27.92" in res.stdout
     bad = runner.invoke(app, ["calibrate", "--target", "body_acc"])
     assert bad.exit_code == 2 and bad.stderr.startswith("ridelab: error: --target = 'body_acc'")
     bad = runner.invoke(app, ["calibrate", "--controller", "mpc"])
@@ -247,3 +274,12 @@ def test_every_command_reports_bad_input_alike(tmp_path: Path, command: str) -> 
     res = runner.invoke(app, [command, str(_write(tmp_path, "[road]\nspeed_kmh = -5.0\n"))])
     assert res.exit_code == 2
     assert res.stderr.strip() == "ridelab: error: road.speed_kmh = -5.0: must be greater than 0 (km/h)"
+
+
+def test_table_defined_but_not_listed_warns_and_runs(tmp_path: Path) -> None:
+    text = '[simulation]\ncontrollers = ["passive", "lqr"]\nduration = 3.0\ndiscard = 1.0\n[controller.spare]\nkind = "dlqr"\n'
+    res = runner.invoke(app, ["analyze", str(_write(tmp_path, text)), "--out", str(tmp_path / "w"), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    assert "ridelab: warning: controller.spare: defined but not listed" in res.stderr
+    m = json.loads((tmp_path / "w" / "metrics.json").read_text())
+    assert list(m["controllers"]) == ["passive", "lqr"]

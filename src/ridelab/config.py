@@ -13,7 +13,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ridelab.errors import ScenarioError
 from ridelab.models.halfcar import PRESETS, SENSORS, HalfCarParams
@@ -46,7 +47,9 @@ assert set(Preset.__args__) == set(PRESETS)  # type: ignore[attr-defined]
 
 
 _DEFAULT_SENSORS: tuple[Sensor, ...] = ("body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear")
-_DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg")
+_DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg", "lqg_robust")
+#: The built-in scenario's named controller (SPEC 10): the paper's LQG with loop transfer recovery.
+DEFAULT_CONTROLLER_TABLES: dict[str, dict[str, Any]] = {"lqg_robust": {"kind": "lqg", "ltr": "auto", "disk_margin": 0.5}}
 
 
 class _Section(BaseModel):
@@ -167,7 +170,7 @@ class ControllerSection(_Section):
     """
 
     kind: ControllerKind
-    ltr: Annotated[float, Field(ge=0)] | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
+    ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
     # [lqr] overrides
     body_acc: NonNeg | None = Field(None, description="(m/s^2)^-2")
@@ -184,6 +187,17 @@ class ControllerSection(_Section):
     gating: bool | None = None
     gate_probability: Annotated[float, Field(gt=0.5, lt=1)] | None = None
     partial_updates: bool | None = None
+
+    @field_validator("ltr", mode="before")
+    @classmethod
+    def _ltr(cls, v: Any) -> Any:
+        if v is None or v == "auto":
+            return v
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            raise ValueError('must be a recovery level >= 0 (N s^0.5) or "auto"')
+        if not np.isfinite(v) or v < 0:
+            raise ValueError("must be greater than or equal to 0 and finite")
+        return float(v)
 
     def given(self) -> dict[str, Any]:
         """The keys set in the table."""
@@ -232,6 +246,10 @@ class ValidationSection(_Section):
     enabled: bool = True
 
 
+def _default_tables() -> dict[str, ControllerSection]:
+    return {k: ControllerSection.model_validate(v) for k, v in DEFAULT_CONTROLLER_TABLES.items()}
+
+
 class Scenario(_Section):
     """A whole scenario file."""
 
@@ -244,7 +262,15 @@ class Scenario(_Section):
     validation: ValidationSection = Field(default_factory=ValidationSection)
     plant: PlantSection = Field(default_factory=PlantSection)
     faults: dict[Sensor, FaultSection] = Field(default_factory=dict)
-    controller: dict[str, ControllerSection] = Field(default_factory=dict)
+    controller: dict[str, ControllerSection] = Field(default_factory=lambda: dict(_default_tables()))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _merge_default_tables(cls, data: Any) -> Any:
+        """A scenario's ``[controller.<name>]`` tables add to the built-in ``lqg_robust`` (or replace it by name)."""
+        if isinstance(data, dict) and isinstance(data.get("controller"), dict):
+            data = {**data, "controller": {**DEFAULT_CONTROLLER_TABLES, **data["controller"]}}
+        return data
 
     def lqr_for(self, name: str) -> LqrSection:
         """The ``[lqr]`` settings of a controller: the scenario's, with its table's overrides."""
@@ -272,10 +298,11 @@ class Scenario(_Section):
     def warnings(self) -> list[str]:
         """Non-fatal remarks (a ``[controller.<name>]`` table that no run lists)."""
         listed = set(self.simulation.controllers)
+        defaults = _default_tables()
         return [
             f"controller.{name}: defined but not listed in simulation.controllers {self.simulation.controllers}: ignored"
-            for name in self.controller
-            if name not in listed
+            for name, t in self.controller.items()
+            if name not in listed and not (name in defaults and t == defaults[name])
         ]
 
     def resolved(self) -> dict[str, Any]:
@@ -401,7 +428,9 @@ def check_scenario(sc: Scenario) -> None:
     measured = set(k.sensors).union(*(t.sensors or [] for t in sc.controller.values()))
     for fname, f in sc.faults.items():
         if fname not in measured:
-            raise ScenarioError("faults", fname, f"each faulty sensor must be measured by a filter: one of {sorted(measured)}")
+            raise ScenarioError(
+                "faults", fname, f"each faulty sensor must be measured by a filter (kalman.sensors or a controller's): {sorted(measured)}"
+            )
         for j, (a, b) in enumerate(f.dropouts):
             if not a < b:
                 raise ScenarioError(
@@ -410,11 +439,11 @@ def check_scenario(sc: Scenario) -> None:
     s = sc.simulation
     if len(set(s.controllers)) != len(s.controllers):
         raise ScenarioError("simulation.controllers", s.controllers, "each controller at most once")
-    for c in s.controllers:
+    for i, c in enumerate(s.controllers):
         if c not in CONTROLLERS and c not in sc.controller:
             raise ScenarioError(
-                "simulation.controllers", c,
-                f"a built-in controller ({', '.join(CONTROLLERS)}) or one defined in a [controller.{c}] table",
+                f"simulation.controllers[{i}]", c,
+                f"a built-in controller ({', '.join(map(repr, CONTROLLERS))}) or one defined in a [controller.{c}] table",
             )  # fmt: skip
     for cname, t in sc.controller.items():
         _check_controller(sc, cname, t)
