@@ -11,12 +11,14 @@ from ridelab.config import parse_scenario
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.metrics import RMS_SIGNALS, first_index, rms_table
 from ridelab.models.nonlinear import nonlinear_plant
-from ridelab.pipeline import Design, run
+from ridelab.config import PlantSection
+from ridelab.pipeline import Design, run, unit_noise, wheel_road
 from ridelab.road import sample_ou_profile, wheel_inputs
 from ridelab.simulation import simulate, simulate_plant
 
 ALL_SENSORS = ["body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear"]
-SHORT = {"simulation": {"duration": 20.0, "discard": 5.0}, "validation": {"enabled": False}}
+SHORT = {"simulation": {"duration": 20.0, "discard": 5.0, "controllers": ["passive", "lqr", "lqg"]}, "validation": {"enabled": False}}
+NL4 = PlantSection(model="nonlinear", substeps=4, tyre_lift_off=False)
 
 
 def _road(d: Design, n: int, seed: int = 0):  # type: ignore[no-untyped-def]
@@ -28,16 +30,20 @@ def _road(d: Design, n: int, seed: int = 0):  # type: ignore[no-untyped-def]
 def test_nonlinear_plant_without_active_limits_is_the_linear_plant(paper_design: Design) -> None:
     d = paper_design
     n = 10_000
-    road = _road(d, n)
-    noise = np.random.default_rng(1).standard_normal((n, 6)) * np.asarray(d.kalman.noise_std)
-    lin = simulate(d.vehicle, road, 1e-3, ["passive", "lqr", "lqg"], d.lqr.K, d.kalman, noise, RMS_SIGNALS)
+    # the continuous road on the plant's substep grid: the linear kernel sums the substep increments
+    road = wheel_road(dataclasses.replace(d, scenario=d.scenario.model_copy(update={"plant": NL4})), np.random.default_rng(0), n)
+    assert road.drive is not None and road.drive.increments.shape[0] == 4 * n
+    noise = unit_noise(np.random.default_rng(1), n)
+    ctrls = [d.controllers[c] for c in ("passive", "lqr", "lqg")]
+    lin = simulate(d.vehicle, road, 1e-3, ctrls, noise, RMS_SIGNALS)
     # limits far away: never active, so every step is the exact linear one
     plant = nonlinear_plant(d.vehicle, d.params, 1e-3, force_limit=1e9, travel_limit=10.0, lift_off=False, substeps=4)
-    nl = simulate_plant(plant, road, 1e-3, ["passive", "lqr", "lqg"], d.lqr.K, d.kalman, noise, None, RMS_SIGNALS, d.params, 0)
+    nl = simulate_plant(plant, road, 1e-3, ctrls, noise, None, RMS_SIGNALS, d.params, 0)
     for c in lin:
         assert np.allclose(nl[c][0].x, lin[c].x, rtol=1e-9, atol=1e-12)
         for s in RMS_SIGNALS:
-            assert np.allclose(nl[c][0].signals[s], lin[c].signals[s], rtol=1e-8, atol=1e-9)
+            ref = lin[c].signals[s]
+            assert np.allclose(nl[c][0].signals[s], ref, rtol=1e-8, atol=1e-9 + 1e-11 * np.abs(ref).max())
         ev = nl[c][1]
         assert ev.saturation_pct == 0 and ev.bump_stop_contacts == 0 and ev.lift_off_events == 0
 
@@ -63,8 +69,9 @@ def test_halving_dt_changes_the_nonlinear_rms_by_less_than_1pct(paper_design: De
             d.vehicle, d.params, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True
         )
         runs = simulate_plant(
-            plant, road, dt, ["passive", "lqr"], d.lqr.K, None, None, None, RMS_SIGNALS, d.params, first_index(dt, 1.0)
-        )
+            plant, road, dt, [d.controllers["passive"], d.controllers["lqr"]], None, None, RMS_SIGNALS, d.params,
+            first_index(dt, 1.0),
+        )  # fmt: skip
         out[dt] = {(c, s): v for c, (tr, _) in runs.items() for s, v in rms_table(tr, first_index(dt, 1.0)).items() if v > 0}
         ev = runs["lqr"][1]
         assert ev.saturation_pct > 1 and ev.bump_stop_contacts > 0 and ev.lift_off_events > 0  # the limits are really hit
@@ -124,9 +131,12 @@ def test_stuck_sensor_and_bias_drift_are_reported() -> None:
 
 
 def test_draw_faults_rates_and_windows() -> None:
-    rng = np.random.default_rng(0)
+    seeds = dict(zip(["a", "b"], np.random.SeedSequence(0).spawn(2), strict=True))
     spec = {"a": FaultSpec(spike_rate=0.01, nan_rate=0.02, dropouts=((1.0, 2.0),), stuck_from=5.0, bias_rate=0.1)}
-    f = draw_faults(spec, ["a", "b"], [0.5, 1.0], 1e-3, 100_000, rng)
+    f = draw_faults(spec, ["a", "b"], [0.5, 1.0], 1e-3, 100_000, seeds)
+    # the same sensor meets the same faults in a filter with other sensors (its own stream)
+    g = draw_faults(spec, ["b", "a"], [1.0, 0.5], 1e-3, 100_000, seeds)
+    assert np.array_equal(f.additive[:, 0], g.additive[:, 1]) and np.array_equal(f.missing[:, 0], g.missing[:, 1])
     n = 100_000
     spikes = np.count_nonzero(np.abs(f.additive[:, 0] - 0.1 * np.arange(n) * 1e-3) > 1e-9)
     assert spikes == pytest.approx(0.01 * n, abs=4 * np.sqrt(0.01 * n))  # binomial, 4 sigma

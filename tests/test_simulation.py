@@ -9,9 +9,10 @@ import scipy.signal as ss
 from ridelab.config import parse_scenario
 from ridelab.metrics import RMS_SIGNALS, first_index, rms
 from ridelab.models.halfcar import FORCES, ROADS
-from ridelab.pipeline import Design, run
+from ridelab.controllers import PASSIVE
+from ridelab.pipeline import Design, run, wheel_road
 from ridelab.road import iso_wheel_inputs, sample_ou_profile, wheel_inputs
-from ridelab.simulation import simulate, static_state
+from ridelab.simulation import simulate, static_state, step_increments
 
 SIGNALS = list(RMS_SIGNALS)
 
@@ -23,7 +24,7 @@ def _road(d: Design, n: int, seed: int = 0):  # type: ignore[no-untyped-def]
 def test_passive_equals_open_loop_dlsim(paper_design: Design) -> None:
     d = paper_design
     road = _road(d, 8000)
-    tr = simulate(d.vehicle, road, 1e-3, ["passive"], None, None, None, SIGNALS)["passive"]
+    tr = simulate(d.vehicle, road, 1e-3, [PASSIVE], None, SIGNALS)["passive"]
     v = d.vehicle
     ir = v.input_index(ROADS)
     sysd = ss.cont2discrete((v.A, v.B[:, ir], v.C, v.D[:, ir]), 1e-3, method="zoh")
@@ -38,7 +39,7 @@ def test_passive_equals_open_loop_dlsim(paper_design: Design) -> None:
 def test_lqr_equals_discrete_closed_loop(paper_design: Design) -> None:
     d = paper_design
     road = _road(d, 8000, seed=1)
-    tr = simulate(d.vehicle, road, 1e-3, ["lqr"], d.lqr.K, None, None, SIGNALS)["lqr"]
+    tr = simulate(d.vehicle, road, 1e-3, [d.controllers["lqr"]], None, SIGNALS)["lqr"]
     v = d.vehicle
     Phi, G = ss.cont2discrete((v.A, v.B, v.C, v.D), 1e-3, method="zoh")[:2]
     Gu, Gr = G[:, v.input_index(FORCES)], G[:, v.input_index(ROADS)]
@@ -52,9 +53,51 @@ def test_lqr_equals_discrete_closed_loop(paper_design: Design) -> None:
     assert np.allclose(tr.signals["force_front"], tr.u[:, 0])
 
 
+def test_continuous_road_lqr_is_the_sampled_loop_driven_by_the_path_integrals(paper_design: Design) -> None:
+    # continuous road: the state advances by the road's exact increment, the LQR sees the road samples
+    d = paper_design
+    road = wheel_road(d, np.random.default_rng(3), 3000)
+    assert road.drive is not None
+    tr = simulate(d.vehicle, road, 1e-3, [d.controllers["lqr"]], None, SIGNALS)["lqr"]
+    v = d.vehicle
+    Phi, G = ss.cont2discrete((v.A, v.B, v.C, v.D), 1e-3, method="zoh")[:2]
+    Gu = G[:, v.input_index(FORCES)]
+    K = d.controllers["lqr"].K
+    assert K is not None
+    e = step_increments(v, road, 1e-3)
+    x = static_state(v, road.r[0])
+    for k in range(road.t.size):
+        assert np.allclose(tr.x[k], x, rtol=1e-8, atol=1e-11)
+        u = -K @ np.concatenate([x, road.r[k]])
+        x = Phi @ x + Gu @ u + e[k]
+
+
+def test_step_increments_sum_substeps_exactly(paper_design: Design) -> None:
+    # a drive on a 4x finer grid, summed over each control step, is the exact increment of the control step:
+    # both give the same state sequence when stepped with their own transition matrices
+    from ridelab.road import continuous_wheel_inputs
+
+    d = paper_design
+    v = d.vehicle
+    ir = v.input_index(ROADS)
+    w = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, 1e-3, 500, v.A, v.B[:, ir], np.random.default_rng(0), 4)
+    assert w.drive is not None and w.drive.increments.shape == (2000, 8)
+    e = step_increments(v, w, 1e-3)
+    Ph = ss.cont2discrete((v.A, v.B, v.C, v.D), 2.5e-4, method="zoh")[0]
+    x_fine = np.zeros(8)
+    x = np.zeros(8)
+    Phi = np.linalg.matrix_power(Ph, 4)
+    for k in range(500):
+        for i in range(4):
+            x_fine = Ph @ x_fine + w.drive.increments[4 * k + i]
+        x = Phi @ x + e[k]
+        assert np.allclose(x, x_fine, rtol=1e-9, atol=1e-15)
+    assert np.array_equal(w.front, w.drive.front[::4][:500])
+
+
 def test_start_at_rest_on_the_road(paper_design: Design) -> None:
     d = paper_design
-    tr = simulate(d.vehicle, _road(d, 10), 1e-3, ["passive"], None, None, None, SIGNALS)["passive"]
+    tr = simulate(d.vehicle, _road(d, 10), 1e-3, [PASSIVE], None, SIGNALS)["passive"]
     for s in ("tyre_front", "tyre_rear", "susp_front", "susp_rear", "body_acc"):
         assert tr.signals[s][0] == pytest.approx(0.0, abs=1e-12)
 
@@ -67,7 +110,7 @@ def test_halving_dt_changes_little(paper_design: Design) -> None:
     for dt in (1e-3, 5e-4):
         n = round(14.0 / dt)
         road = wheel_inputs(profile, u, d.params.wheelbase, dt, n)
-        trs = simulate(d.vehicle, road, dt, ["passive", "lqr"], d.lqr.K, None, None, SIGNALS)
+        trs = simulate(d.vehicle, road, dt, [PASSIVE, d.controllers["lqr"]], None, SIGNALS)
         k0 = first_index(dt, 2.0)
         out[dt] = {(c, s): rms(tr.signals[s], k0) for c, tr in trs.items() for s in SIGNALS if tr.signals[s].any()}
     for key, v in out[1e-3].items():

@@ -62,16 +62,22 @@ def test_held_road_model_is_the_zoh_truth(paper_design: Design) -> None:
     assert np.allclose(disc.Qd[:8], 0) and disc.Qd[8, 8] == pytest.approx(d.road.variance * (1 - phi**2), rel=1e-9)
 
 
-def test_plant_check_detects_the_continuous_road_model_mismatch() -> None:
-    """On the ZOH plant, the SPEC-default Van Loan road model leaves coloured
-    innovations (the check fails), a filter built on the held road passes."""
+def test_plant_check_passes_on_the_continuous_truth_and_detects_the_held_one() -> None:
+    """SPEC 6 (revised): on the continuous-road truth the SPEC-default (Van Loan) filter is consistent;
+    on a truth that holds the road its innovations are coloured (the check fails), and a filter built
+    for the held road passes there: the check tells the two worlds apart, it is not tuned."""
     from ridelab.config import parse_scenario
     from ridelab.pipeline import design, run_validation
 
     results = {}
-    for model in ("continuous", "held"):
-        d = design(parse_scenario({"kalman": {"road_model": model}, "validation": {"runs": 10, "duration": 8.0}}))
-        results[model] = run_validation(d, np.random.default_rng(3))["plant"]
-    assert results["held"].consistent, results["held"].as_dict()
-    assert not results["continuous"].white
-    assert results["continuous"].whiteness_max > 5 * results["continuous"].whiteness_bound_family
+    for truth, model in (("continuous", "continuous"), ("held", "continuous"), ("held", "held")):
+        d = design(parse_scenario({
+            "kalman": {"road_model": model}, "plant": {"road_input": truth}, "validation": {"runs": 10, "duration": 8.0},
+            "simulation": {"controllers": ["passive", "lqg"]},
+        }))  # fmt: skip
+        results[truth, model] = run_validation(d, d.controllers["lqg"], np.random.default_rng(3))["plant"]
+    assert results["continuous", "continuous"].consistent, results["continuous", "continuous"].as_dict()
+    assert results["held", "held"].consistent, results["held", "held"].as_dict()
+    mismatch = results["held", "continuous"]
+    assert not mismatch.white
+    assert mismatch.whiteness_max > 5 * mismatch.whiteness_bound_family
