@@ -126,7 +126,9 @@ def test_frequency_response_matches_continuous_transfer_function(paper_design: D
     f = np.array([0.5, 1.0, 2.0])
     H = frequency_response(loop, f, d.params.wheelbase / d.speed)
     # the continuous road: the sampled passive car answers a road sinusoid exactly like the continuous car
-    Hc_road = frequency_response(loop_system(v, PASSIVE, 1e-3, ["body_acc", "susp_front"]), np.array([0.5, 2.0, 9.0, 40.0]), d.delay)
+    Hc_road = frequency_response(
+        loop_system(v, PASSIVE, 1e-3, ["body_acc", "susp_front"]), np.array([0.5, 2.0, 9.0, 40.0]), d.delay
+    )
     iy = v.output_index(["body_acc", "susp_front"])
     ir = v.input_index(["road_front", "road_rear"])
     tau = d.params.wheelbase / d.speed

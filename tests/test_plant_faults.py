@@ -7,17 +7,19 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ridelab.config import parse_scenario
+from ridelab.config import PlantSection, parse_scenario
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.metrics import RMS_SIGNALS, first_index, rms_table
 from ridelab.models.nonlinear import nonlinear_plant
-from ridelab.config import PlantSection
 from ridelab.pipeline import Design, run, unit_noise, wheel_road
 from ridelab.road import sample_ou_profile, wheel_inputs
 from ridelab.simulation import simulate, simulate_plant
 
 ALL_SENSORS = ["body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear"]
-SHORT = {"simulation": {"duration": 20.0, "discard": 5.0, "controllers": ["passive", "lqr", "lqg"]}, "validation": {"enabled": False}}
+SHORT = {
+    "simulation": {"duration": 20.0, "discard": 5.0, "controllers": ["passive", "lqr", "lqg"]},
+    "validation": {"enabled": False},
+}
 NL4 = PlantSection(model="nonlinear", substeps=4, tyre_lift_off=False)
 
 
@@ -91,7 +93,8 @@ def test_events_are_counted(paper_design: Design) -> None:
 
 
 def _faulty(faults: dict[str, dict[str, object]], **kalman: object) -> dict[str, object]:
-    return run(parse_scenario({**SHORT, "faults": faults, "kalman": kalman})).metrics["controllers"]["lqg"]
+    sim = {**SHORT["simulation"], "controllers": ["passive", "lqg"]}  # type: ignore[dict-item]
+    return run(parse_scenario({**SHORT, "simulation": sim, "faults": faults, "kalman": kalman})).metrics["controllers"]["lqg"]
 
 
 def test_one_percent_20_sigma_spikes_are_gated() -> None:

@@ -7,9 +7,9 @@ import pytest
 import scipy.signal as ss
 
 from ridelab.config import parse_scenario
+from ridelab.controllers import PASSIVE
 from ridelab.metrics import RMS_SIGNALS, first_index, rms
 from ridelab.models.halfcar import FORCES, ROADS
-from ridelab.controllers import PASSIVE
 from ridelab.pipeline import Design, run, wheel_road
 from ridelab.road import iso_wheel_inputs, sample_ou_profile, wheel_inputs
 from ridelab.simulation import simulate, static_state, step_increments

@@ -223,7 +223,8 @@ def robustness(
     doc = rb.robustness_document(points, marg)
     console = _console()
     t = Table(
-        title="Nominal controllers on perturbed vehicles: |z|max of the loop and exact body_acc change vs passive of the same vehicle",
+        title="Nominal controllers on perturbed vehicles: |z|max of the loop and exact body_acc change vs passive "
+        "of the same vehicle",
         title_justify="left",
     )
     t.add_column("parameter", no_wrap=True)

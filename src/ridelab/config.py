@@ -429,7 +429,9 @@ def check_scenario(sc: Scenario) -> None:
     for fname, f in sc.faults.items():
         if fname not in measured:
             raise ScenarioError(
-                "faults", fname, f"each faulty sensor must be measured by a filter (kalman.sensors or a controller's): {sorted(measured)}"
+                "faults",
+                fname,
+                f"each faulty sensor must be measured by a filter (kalman.sensors or a controller's): {sorted(measured)}",
             )
         for j, (a, b) in enumerate(f.dropouts):
             if not a < b:

@@ -207,12 +207,57 @@ def dlqr(sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt:
     lqr(sys, weights, force_weight)  # same checks on the weights and stabilisability
     Ad, Bd, Qd, Nd, Rd = sampled_cost(sys, weights, force_weight, dt)
     try:
-        P = sla.solve_discrete_are(Ad, Bd, Qd, Rd, s=Nd)
+        K, P = discrete_lqr_gain(Ad, Bd, Qd, Rd, Nd)
     except (np.linalg.LinAlgError, ValueError) as exc:
         raise DesignError("lqr", dict(weights), f"the discrete Riccati equation has no stabilising solution ({exc})") from None
-    P = 0.5 * (P + P.T)
-    K = np.linalg.solve(Rd + Bd.T @ P @ Bd, Bd.T @ P @ Ad + Nd.T)
     poles = np.linalg.eigvals(Ad - Bd @ K)
     if np.abs(poles).max() >= 1.0:
         raise DesignError("lqr", dict(weights), "the sampled closed loop is not stable")
     return LqrDesign(K=K, P=P, Q=Qd, R=Rd, N=Nd, states=sys.states, inputs=sys.inputs, poles=poles)
+
+
+def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> tuple[Array, Array]:
+    """Gain and Riccati solution of the discrete LQR with cross term (see :func:`dlqr`).
+
+    Returns
+    -------
+    K : array, shape (m, n); P : array, shape (n, n)
+    """
+    P = sla.solve_discrete_are(Ad, Bd, Qd, Rd, s=Nd)
+    P = 0.5 * (P + P.T)
+    # scipy's Schur solution loses digits on the slow road modes (|z| ~ 0.9995/ms): Newton-Hewer steps
+    # ``P = F' P F + [I; -K]' Md [I; -K]`` with ``F = Ad - Bd K`` restore them (quadratic convergence)
+    Md = np.block([[Qd, Nd], [Nd.T, Rd]])
+    n = Ad.shape[0]
+    for _ in range(4):
+        K = np.linalg.solve(Rd + Bd.T @ P @ Bd, Bd.T @ P @ Ad + Nd.T)
+        T = np.vstack([np.eye(n), -K])
+        F = Ad - Bd @ K
+        P_new = sla.solve_discrete_lyapunov(F.T, T.T @ Md @ T)
+        P_new = 0.5 * (P_new + P_new.T)
+        done = np.abs(P_new - P).max() <= 1e-13 * np.abs(P_new).max()
+        P = P_new
+        if done:
+            break
+    K = np.linalg.solve(Rd + Bd.T @ P @ Bd, Bd.T @ P @ Ad + Nd.T)
+    return K, P
+
+
+def dare_residual(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array, P: Array) -> float:
+    """Relative residual of the control DARE with cross term (0 for an exact solution)."""
+    S = Ad.T @ P @ Bd + Nd
+    X = Ad.T @ P @ Ad - P - S @ np.linalg.solve(Rd + Bd.T @ P @ Bd, S.T) + Qd
+    return float(np.abs(X).max() / np.abs(P).max())
+
+
+def sampled_lq_cost(Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, W: Array, K: Array) -> float:
+    """Stationary sampled cost per step ``E[[x; u]' Md [x; u]]`` of ``u = -K x`` with process noise ``W`` per step.
+
+    ``X = (Ad - Bd K) X (Ad - Bd K)' + W`` and the cost is
+    ``tr([I; -K]' Md [I; -K] X)``: what :func:`dlqr` minimises, for any ``W``.
+    """
+    F = Ad - Bd @ K
+    X = sla.solve_discrete_lyapunov(F, W)
+    T = np.vstack([np.eye(Ad.shape[0]), -K])
+    Md = np.block([[Qd, Nd], [Nd.T, Rd]])
+    return float(np.trace(T.T @ Md @ T @ X))

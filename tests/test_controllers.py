@@ -1,0 +1,199 @@
+"""Named controllers (SPEC 10): loop transfer recovery, discrete-time LQR, margins, one code path."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import control
+import numpy as np
+import pytest
+
+from ridelab.config import parse_scenario
+from ridelab.control import dare_residual, discrete_lqr_gain, dlqr, lqr, sampled_cost, sampled_lq_cost
+from ridelab.controllers import ControllerDesign
+from ridelab.errors import DesignError
+from ridelab.estimation import discretise, kalman
+from ridelab.margins import controller_realisation, disk_margin, margin_grid, margins, mu_two_blocks
+from ridelab.models.halfcar import FORCES
+from ridelab.models.statespace import zoh
+from ridelab.pipeline import Design, analyze, design, exact_change_pct
+from ridelab.recovery import LTR_GRID
+
+
+def _with_level(d: Design, q: float) -> ControllerDesign:
+    base = d.controllers["lqg"]
+    assert base.kalman is not None
+    kf = kalman(d.model, base.kalman.sensors, base.kalman.noise_std, d.dt, "continuous", ltr=q)
+    return dataclasses.replace(base, kalman=kf)
+
+
+def test_recovery_raises_the_margin_monotonically_to_a_full_state_like_loop(paper_design: Design) -> None:
+    d = paper_design
+    levels = LTR_GRID[::10]  # 0, then 1, 3.2, 10, ... 1e7 N s^0.5
+    alpha = np.array([disk_margin(d.vehicle, _with_level(d, float(q)), d.dt) for q in levels])
+    assert np.all(np.diff(alpha) >= -2e-4), alpha  # rises (flat to 2e-4 once recovered)
+    assert alpha[0] == pytest.approx(0.0075, abs=3e-4)  # the paper's LQG: almost none (independent: 0.0073)
+    # SPEC 10's independent figure: q = 1e4 gives about 1.2; the loop then stops changing
+    assert disk_margin(d.vehicle, _with_level(d, 1e4), d.dt) == pytest.approx(1.2, abs=0.01)
+    assert alpha[-1] == pytest.approx(alpha[-3], abs=1e-3)
+    # as robust as state feedback: at least the LQR's own margin (the sensors see no absolute height, so the
+    # recovered loop is the filter's best reconstruction of the state, not the LQR loop itself)
+    assert alpha[-1] > disk_margin(d.vehicle, d.controllers["lqr"], d.dt)
+    # ... and it costs little comfort
+    assert exact_change_pct(d, _with_level(d, 1e4))["body_acc"] == pytest.approx(
+        exact_change_pct(d, d.controllers["lqg"])["body_acc"], abs=0.5
+    )
+
+
+def test_auto_recovery_is_the_smallest_grid_level_that_meets_the_target(paper_design: Design) -> None:
+    d = paper_design
+    robust = d.controllers["lqg_robust"]
+    ltr = robust.facts["ltr"]
+    assert ltr["mode"] == "auto" and ltr["target_disk_margin"] == 0.5
+    assert ltr["disk_margin"] >= 0.5 > ltr["previous_disk_margin"]
+    i = int(np.flatnonzero(np.isclose(LTR_GRID, ltr["level"]))[0])
+    assert ltr["previous_level"] == pytest.approx(LTR_GRID[i - 1])
+    # recomputed independently of the search's cache
+    assert disk_margin(d.vehicle, _with_level(d, float(LTR_GRID[i - 1])), d.dt) < 0.5
+    assert disk_margin(d.vehicle, robust, d.dt) == pytest.approx(ltr["disk_margin"], rel=1e-9)
+    # the issue's target: within 0.5 pp of the paper LQG's comfort gain
+    change = exact_change_pct(d, robust)["body_acc"]
+    assert abs(change - exact_change_pct(d, d.controllers["lqg"])["body_acc"]) < 0.5
+
+
+def test_unreachable_recovery_target_is_a_design_error() -> None:
+    sc = parse_scenario(
+        {"simulation": {"controllers": ["passive", "x"]}, "controller": {"x": {"kind": "lqg", "ltr": "auto", "disk_margin": 1.9}}}
+    )
+    with pytest.raises(DesignError, match=r"controller\.x\.disk_margin = 1\.9: not reached"):
+        design(sc)
+
+
+def _loop_ss(d: Design, ctrl: ControllerDesign) -> control.StateSpace:
+    """The loop at the plant input built with python-control's interconnection (independent of ridelab.margins)."""
+    v = d.vehicle
+    Phi, G = zoh(v.A, v.B, d.dt)
+    Gu = G[:, v.input_index(FORCES)]
+    Ac, Bc, Cc, Dc = controller_realisation(ctrl, 8)
+    if ctrl.feedback == "state":
+        P = control.ss(Phi, Gu, np.eye(8), np.zeros((8, 2)), d.dt)
+    else:
+        kf = ctrl.kalman
+        assert kf is not None
+        isens = v.output_index(kf.sensors)
+        Cs, Dsu = v.C[isens], v.D[np.ix_(isens, v.input_index(FORCES))]
+        # the accelerometers see the force applied over the last step: a state u[k-1]
+        A = np.block([[Phi, np.zeros((8, 2))], [np.zeros((2, 10))]])
+        P = control.ss(A, np.vstack([Gu, np.eye(2)]), np.hstack([Cs, Dsu]), np.zeros((len(isens), 2)), d.dt)
+    return -control.ss(Ac, Bc, Cc, Dc, d.dt) * P
+
+
+@pytest.mark.parametrize("name", ["lqr", "lqg", "lqg_robust"])
+def test_disk_margin_agrees_with_python_control(paper_design: Design, name: str) -> None:
+    # python-control's disk_margins (MIMO: slycot's AB13MD mu upper bound) on the same loop. ridelab refines
+    # the worst frequency beyond the grid, so python-control on the grid can only be larger; at ridelab's
+    # worst frequency the two agree (AB13MD's bound is within 0.1 % of the exact two-block value)
+    pytest.importorskip("slycot")
+    d = paper_design
+    m = margins(d.vehicle, d.controllers[name], d.dt)
+    L = _loop_ss(d, d.controllers[name])
+    on_grid = control.disk_margins(L, 2 * np.pi * margin_grid(d.dt))[0]
+    at_worst = control.disk_margins(L, np.array([2 * np.pi * m["disk_margin"]["f_hz"]]))[0]
+    alpha = m["disk_margin"]["alpha"]
+    assert on_grid >= alpha * (1 - 2e-3)
+    assert at_worst == pytest.approx(alpha, rel=2e-3)
+
+
+def test_two_block_mu_is_the_d_scaled_bound() -> None:
+    # closed form against a brute-force minimisation over D = diag(d, 1)
+    rng = np.random.default_rng(5)
+    M = rng.standard_normal((50, 2, 2)) + 1j * rng.standard_normal((50, 2, 2))
+    mu = mu_two_blocks(M)
+    ds = np.geomspace(1e-4, 1e4, 40001)
+    for k in range(M.shape[0]):
+        Ms = np.stack([[M[k, 0, 0] * np.ones_like(ds), M[k, 0, 1] * ds], [M[k, 1, 0] / ds, M[k, 1, 1] * np.ones_like(ds)]])
+        sig = np.linalg.svd(np.moveaxis(Ms, 2, 0), compute_uv=False)[:, 0]
+        assert mu[k] == pytest.approx(sig.min(), rel=1e-6)
+        assert mu[k] <= np.linalg.svd(M[k], compute_uv=False)[0] + 1e-12  # never above sigma_max
+
+
+def test_discrete_riccati_gain_equals_python_control(paper_design: Design) -> None:
+    d = paper_design
+    Ad, Bd, Qd, Nd, Rd = sampled_cost(d.model.forces, d.scenario.lqr.weights(), d.scenario.lqr.force, d.dt)
+    # without cross term
+    K0, P0 = discrete_lqr_gain(Ad, Bd, Qd, Rd, np.zeros_like(Nd))
+    Kc, _, _ = control.dlqr(Ad, Bd, Qd, Rd)
+    # (python-control leaves a DARE residual of ~6e-10 here, ridelab ~1e-15: the gains agree to ~1e-7)
+    assert np.allclose(K0, Kc, rtol=1e-6, atol=1e-7 * np.abs(Kc).max())
+    assert dare_residual(Ad, Bd, Qd, Rd, np.zeros_like(Nd), P0) < 1e-9
+    # and with it (python-control's dlqr takes N too)
+    K1, P1 = discrete_lqr_gain(Ad, Bd, Qd, Rd, Nd)
+    Kn, _, _ = control.dlqr(Ad, Bd, Qd, Rd, Nd)
+    assert np.allclose(K1, Kn, rtol=1e-6, atol=1e-7 * np.abs(Kn).max())
+    assert dare_residual(Ad, Bd, Qd, Rd, Nd, P1) < 1e-9
+
+
+def test_sampled_cost_of_a_scalar_integrator_closed_form() -> None:
+    # dx/dt = u, z = x (weight q), force weight r, ZOH over h: int_0^h q (x + u s)^2 + r u^2 ds
+    from ridelab.models.statespace import StateSpace
+
+    q, r, h = 3.0, 0.5, 0.1
+    sys = StateSpace(A=[[0.0]], B=[[1.0]], C=[[1.0]], D=[[0.0]], states=("x",), inputs=("u",), outputs=("z",))
+    _, _, Qd, Nd, Rd = sampled_cost(sys, {"z": q}, r, h)
+    assert Qd[0, 0] == pytest.approx(q * h, rel=1e-12)
+    assert Nd[0, 0] == pytest.approx(q * h**2 / 2, rel=1e-12)
+    assert Rd[0, 0] == pytest.approx(q * h**3 / 3 + r * h, rel=1e-12)
+
+
+def _sampled_costs(d: Design, dt: float) -> tuple[float, float, np.ndarray, np.ndarray]:
+    sys = d.model.forces
+    w, r = d.scenario.lqr.weights(), d.scenario.lqr.force
+    Ad, Bd, Qd, Nd, Rd = sampled_cost(sys, w, r, dt)
+    W = discretise(d.model, dt).Qd  # the road's process noise per step
+    Kd = dlqr(sys, w, r, dt).K
+    Kc = lqr(sys, w, r).K
+    return sampled_lq_cost(Ad, Bd, Qd, Nd, Rd, W, Kd), sampled_lq_cost(Ad, Bd, Qd, Nd, Rd, W, Kc), Kd, Kc
+
+
+def test_dlqr_minimises_the_sampled_cost(paper_design: Design) -> None:
+    d = paper_design
+    Ad, Bd, Qd, Nd, Rd = sampled_cost(d.model.forces, d.scenario.lqr.weights(), d.scenario.lqr.force, d.dt)
+    W = discretise(d.model, d.dt).Qd
+    K = dlqr(d.model.forces, d.scenario.lqr.weights(), d.scenario.lqr.force, d.dt).K
+    J = sampled_lq_cost(Ad, Bd, Qd, Nd, Rd, W, K)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        dK = rng.standard_normal(K.shape) * 1e-3 * np.abs(K)
+        assert sampled_lq_cost(Ad, Bd, Qd, Nd, Rd, W, K + dK) > J
+        assert sampled_lq_cost(Ad, Bd, Qd, Nd, Rd, W, K - dK) > J
+
+
+def test_dlqr_nearly_equals_lqr_at_1ms_and_beats_it_at_10ms(paper_design: Design) -> None:
+    d = paper_design
+    Jd, Jc, Kd, Kc = _sampled_costs(d, 1e-3)
+    # the continuous gain costs 0.05 % more on the sampled cost at 1 ms, 4 % at 10 ms (it grows like dt^2)
+    assert 0 < Jc / Jd - 1 < 1e-3 and np.linalg.norm(Kd - Kc) / np.linalg.norm(Kc) < 0.05
+    Jd10, Jc10, _, _ = _sampled_costs(d, 1e-2)
+    assert Jc10 / Jd10 - 1 > 0.02 and Jc10 / Jd10 - 1 > 20 * (Jc / Jd - 1)
+
+
+def test_two_differently_tuned_lqg_instances_report_what_each_gives_alone() -> None:
+    base = {"validation": {"enabled": False}, "simulation": {"duration": 6.0, "discard": 1.0}}
+    soft = {"kind": "lqg", "force": 2e-3}
+    hard = {"kind": "dlqg", "body_acc": 2e4, "sensors": ["body_acc", "pitch_acc", "susp_front", "susp_rear"]}
+    both = parse_scenario({**base, "simulation": {**base["simulation"], "controllers": ["passive", "soft", "hard"]},
+                           "controller": {"soft": soft, "hard": hard}})  # fmt: skip
+    m = analyze(both).metrics["controllers"]
+    for name, table in (("soft", soft), ("hard", hard)):
+        alone = parse_scenario({**base, "simulation": {**base["simulation"], "controllers": ["passive", name]},
+                                "controller": {name: table}})  # fmt: skip
+        a = analyze(alone).metrics["controllers"][name]
+        assert a["rms_exact"] == m[name]["rms_exact"] and a["change_pct_exact"] == m[name]["change_pct_exact"]
+        assert a["design"]["K"] == m[name]["design"]["K"]
+    assert m["soft"]["rms_exact"] != m["hard"]["rms_exact"]
+    assert m["hard"]["design"]["sensors"] == hard["sensors"] and m["hard"]["design"]["gain_design"].startswith("discrete")
+    # the named lqg with the scenario's own keys is the built-in lqg, number for number
+    same = parse_scenario({**base, "simulation": {**base["simulation"], "controllers": ["passive", "lqg", "twin"]},
+                           "controller": {"twin": {"kind": "lqg"}}})  # fmt: skip
+    s = analyze(same).metrics["controllers"]
+    assert s["twin"]["rms_exact"] == s["lqg"]["rms_exact"]
