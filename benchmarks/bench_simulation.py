@@ -15,8 +15,8 @@ from ridelab.config import builtin
 from ridelab.metrics import RMS_SIGNALS
 from ridelab.models.halfcar import ROADS
 from ridelab.models.nonlinear import nonlinear_plant
-from ridelab.pipeline import analyze, design, exact_statistics, run, wheel_road
-from ridelab.simulation import simulate, simulate_plant
+from ridelab.pipeline import analyze, design, exact_statistics, run, unit_noise, wheel_road
+from ridelab.simulation import simulate, simulate_plant, step_increments
 
 
 def best_of(f, n: int = 3) -> float:  # type: ignore[no-untyped-def]
@@ -33,25 +33,33 @@ def main() -> None:
     d = design(sc)
     road = wheel_road(d, np.random.default_rng(1))
     n = road.t.size
-    noise = np.random.default_rng(2).standard_normal((n, len(d.kalman.sensors))) * np.asarray(d.kalman.noise_std)
+    noise = unit_noise(np.random.default_rng(2), n)
     v = d.vehicle
+    dt = sc.simulation.dt
     ir = v.input_index(ROADS)
-    sysd = ss.dlti(*ss.cont2discrete((v.A, v.B[:, ir], v.C, v.D[:, ir]), sc.simulation.dt, method="zoh")[:4], dt=sc.simulation.dt)
+    # dlsim on the same exactly sampled system: state input = the road's increments (continuous road)
+    e = step_increments(v, road, dt)
+    Phi = ss.cont2discrete((v.A, v.B[:, ir], v.C, v.D[:, ir]), dt, method="zoh")[0]
+    sysd = ss.dlti(Phi, np.eye(8), v.C, np.zeros((v.C.shape[0], 8)), dt=dt)
+    passive, lqr, lqg = (d.controllers[c] for c in ("passive", "lqr", "lqg"))
 
-    t_dlsim = best_of(lambda: ss.dlsim(sysd, road.r))
-    t_passive = best_of(lambda: simulate(v, road, sc.simulation.dt, ["passive"], None, None, None, RMS_SIGNALS))
-    t_lqr = best_of(lambda: simulate(v, road, sc.simulation.dt, ["lqr"], d.lqr.K, None, None, RMS_SIGNALS))
-    t_lqg = best_of(lambda: simulate(v, road, sc.simulation.dt, ["lqg"], d.lqr.K, d.kalman, noise, RMS_SIGNALS))
-    plain = nonlinear_plant(v, d.params, sc.simulation.dt, lift_off=False, substeps=1)
-    limited = nonlinear_plant(v, d.params, sc.simulation.dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
-    t_robust_lin = best_of(lambda: simulate_plant(plain, road, sc.simulation.dt, ["lqg"], d.lqr.K, d.kalman, noise, None,
-                                                  RMS_SIGNALS, d.params, 0), n=1)  # fmt: skip
-    t_robust_nl = best_of(lambda: simulate_plant(limited, road, sc.simulation.dt, ["lqg"], d.lqr.K, d.kalman, noise, None,
-                                                 RMS_SIGNALS, d.params, 0, gate=15.1), n=1)  # fmt: skip
+    t_dlsim = best_of(lambda: ss.dlsim(sysd, e))
+    t_passive = best_of(lambda: simulate(v, road, dt, [passive], None, RMS_SIGNALS))
+    t_lqr = best_of(lambda: simulate(v, road, dt, [lqr], None, RMS_SIGNALS))
+    t_lqg = best_of(lambda: simulate(v, road, dt, [lqg], noise, RMS_SIGNALS))
+    plain = nonlinear_plant(v, d.params, dt, lift_off=False, substeps=1)
+    limited = nonlinear_plant(v, d.params, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
+    from ridelab.road import continuous_wheel_inputs
+
+    road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, ir], np.random.default_rng(1), 4)
+    t_robust_lin = best_of(lambda: simulate_plant(plain, road, dt, [lqg], noise, None, RMS_SIGNALS, d.params, 0), n=1)
+    t_robust_nl = best_of(lambda: simulate_plant(limited, road_nl, dt, [lqg], noise, None, RMS_SIGNALS, d.params, 0,
+                                                 gate=15.1), n=1)  # fmt: skip
     t_design = best_of(lambda: design(sc))
     t_analyze = best_of(lambda: analyze(sc))
-    t_exact = best_of(lambda: [exact_statistics(d, c) for c in ("passive", "lqr", "lqg")])
+    t_exact = best_of(lambda: [exact_statistics(d, c) for c in d.controllers.values()])
     t_run = best_of(lambda: run(sc), n=1)
+    n_c = len(d.controllers)
 
     print(f"paper scenario: {n} steps of {sc.simulation.dt * 1e3:g} ms")
     print(f"{'what':<42}{'seconds':>10}{'us/step':>10}{'vs dlsim':>10}")
@@ -64,10 +72,10 @@ def main() -> None:
         ("lqg, nonlinear plant (limits, lift-off)", t_robust_nl),
     ]:
         print(f"{name:<42}{t:>10.3f}{t / n * 1e6:>10.2f}{t / t_dlsim:>10.2f}")
-    print(f"{'design (LQR + Kalman + checks)':<42}{t_design:>10.3f}")
-    print(f"{'exact statistics, 3 controllers':<42}{t_exact:>10.3f}")
+    print(f"{'design (gains, filters, LTR search)':<42}{t_design:>10.3f}")
+    print(f"{f'exact statistics, {n_c} controllers':<42}{t_exact:>10.3f}")
     print(f"{'analyze() (exact, no simulation)':<42}{t_analyze:>10.3f}")
-    print(f"{'run() whole scenario, 3 controllers':<42}{t_run:>10.3f}{'':>10}{t_run / t_dlsim:>10.2f}")
+    print(f"{f'run() whole scenario, {n_c} controllers':<42}{t_run:>10.3f}{'':>10}{t_run / t_dlsim:>10.2f}")
     print(f"ratio run() / analyze(): {t_run / t_analyze:.1f}")
 
 
