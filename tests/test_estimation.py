@@ -37,7 +37,9 @@ def test_gain_equals_python_control_dlqe(which: str, request: pytest.FixtureRequ
     kf = dz.kalman
     n = kf.model.Ad.shape[0]
     # python-control 0.10 control.dlqe returns the predictor-form gain Ad L (SPEC 5)
-    L_pred, P_ref, _ = control.dlqe(kf.model.Ad, np.eye(n), kf.Cy, kf.model.Qd, kf.Rv)
+    # (method="scipy": with slycot installed python-control would pick SB02OD, which fails on this
+    # ill-conditioned DARE — "roundoff changed values of some complex eigenvalues")
+    L_pred, P_ref, _ = control.dlqe(kf.model.Ad, np.eye(n), kf.Cy, kf.model.Qd, kf.Rv, method="scipy")
     assert np.allclose(kf.model.Ad @ kf.L, L_pred, rtol=1e-8, atol=1e-8 * np.abs(L_pred).max())
     assert np.allclose(kf.P_pred, P_ref, rtol=1e-8, atol=1e-8 * np.abs(P_ref).max())
 
