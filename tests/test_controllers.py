@@ -74,7 +74,7 @@ def _loop_ss(d: Design, ctrl: ControllerDesign) -> control.StateSpace:
     v = d.vehicle
     Phi, G = zoh(v.A, v.B, d.dt)
     Gu = G[:, v.input_index(FORCES)]
-    Ac, Bc, Cc, Dc = controller_realisation(ctrl, 8)
+    Ac, Bc, Cc, Dc = controller_realisation(ctrl, d.vehicle.states)
     if ctrl.feedback == "state":
         P = control.ss(Phi, Gu, np.eye(8), np.zeros((8, 2)), d.dt)
     else:

@@ -44,6 +44,7 @@ import scipy.linalg as sla
 
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
+from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.road import RoadSpec, path_integral_law
@@ -135,7 +136,8 @@ def loop_system(
     assert ctrl.K is not None
     K = ctrl.K
     if ctrl.feedback == "state":
-        Kx, Kr = K[:, :ns], K[:, ns:]
+        M, N = state_map(ctrl.states, vehicle.states)
+        Kx, Kr = K @ M, K @ N
         return DiscreteLoop(
             ctrl.name, Phi - Gu @ Kx, Gr - Gu @ Kr, Ev, np.zeros((ns, 0)), Cz - Dzu @ Kx, Dzr - Dzu @ Kr, np.zeros((p, 0)),
             np.zeros((0, 0)), **common,

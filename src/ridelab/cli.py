@@ -219,7 +219,7 @@ def robustness(
         return
     ctrls = [c for c in d.listed() if c.feedback != "none"]
     points = rb.sweep(d, controllers=ctrls)
-    marg = {c.name: margins(d.vehicle, c, d.dt) for c in ctrls}
+    marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
     doc = rb.robustness_document(points, marg)
     console = _console()
     t = Table(

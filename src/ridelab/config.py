@@ -172,6 +172,7 @@ class ControllerSection(_Section):
     kind: ControllerKind
     ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
+    actuator_model: bool | None = None
     # [lqr] overrides
     body_acc: NonNeg | None = Field(None, description="(m/s^2)^-2")
     susp_front: NonNeg | None = Field(None, description="m^-2")
@@ -418,7 +419,7 @@ def check_scenario(sc: Scenario) -> None:
         )
     pl = sc.plant
     if pl.model == "linear":
-        for key in ("force_limit", "actuator_bandwidth_hz", "travel_limit", "bump_stop_stiffness"):
+        for key in ("force_limit", "travel_limit", "bump_stop_stiffness"):
             if getattr(pl, key) is not None:
                 raise ScenarioError(f"plant.{key}", getattr(pl, key), 'needs plant.model = "nonlinear"')
         if pl.tyre_lift_off:
@@ -481,6 +482,8 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
                 raise ScenarioError(
                     f"{key}.{k}", getattr(t, k), f"does not belong to kind {t.kind!r} (no filter): allowed with kind lqg or dlqg"
                 )
+    if t.actuator_model and sc.plant.actuator_bandwidth_hz is None:
+        raise ScenarioError(f"{key}.actuator_model", True, "needs an actuator to model: set [plant] actuator_bandwidth_hz")
     if t.disk_margin is not None and t.ltr != "auto":
         raise ScenarioError(f"{key}.disk_margin", t.disk_margin, 'is the target of ltr = "auto": set ltr = "auto" or drop it')
     kal = sc.kalman_for(name)

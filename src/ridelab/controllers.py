@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from ridelab.estimation import KalmanDesign
+from ridelab.models.design import DesignModel
 from ridelab.models.statespace import Array
 
 Feedback = Literal["none", "state", "estimate"]
@@ -39,6 +40,7 @@ class ControllerDesign:
     states : tuple of str — names of the design states ``K`` acts on
     gains : array, shape (n_gains, n, n_sensors) or None — time-varying filter gains (``[kalman] gain``)
     P_filt : array, shape (n, n) or None — the filter's ``P(k|k)`` to report (end of the gains, else steady)
+    model : DesignModel or None — the design model behind ``K`` and the filter (``None``: the scenario's)
     facts : dict — design facts for ``metrics.json`` (``controllers.<name>.design``)
     """
 
@@ -50,6 +52,7 @@ class ControllerDesign:
     states: tuple[str, ...] = ()
     gains: Array | None = None
     P_filt: Array | None = None
+    model: DesignModel | None = None
     facts: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

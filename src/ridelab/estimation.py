@@ -259,10 +259,16 @@ def steady_state_filter(Ad: Array, Cy: Array, Qd: Array, Rv: Array) -> tuple[Arr
     except (np.linalg.LinAlgError, ValueError):
         P = None
     if P is None or not _filter_residual(Ad, Cy, Qd, Rv, P) <= DARE_TOL:
-        P = _newton(Ad, Cy, Qd, Rv, _doubling(Ad, Cy, Qd, Rv))
+        # doubling, and its Newton refinement: whichever leaves the smaller residual (near the unit circle the
+        # Lyapunov solves inside Newton can lose what doubling had)
+        P_dbl = _doubling(Ad, Cy, Qd, Rv)
+        P = min((P_dbl, _newton(Ad, Cy, Qd, Rv, P_dbl)), key=lambda X: _filter_residual(Ad, Cy, Qd, Rv, X))
     L = gain(P, Cy, Rv)
     rho = float(np.abs(np.linalg.eigvals((np.eye(Ad.shape[0]) - L @ Cy) @ Ad)).max())
-    if not (_filter_residual(Ad, Cy, Qd, Rv, P) <= DARE_TOL and rho < 1.0 and np.linalg.eigvalsh(P).min() > 0):
+    # P is positive semi-definite: states the model knows exactly (an actuator force driven by its command)
+    # have no uncertainty at all
+    psd = np.linalg.eigvalsh(P).min() >= -1e-12 * np.abs(P).max()
+    if not (_filter_residual(Ad, Cy, Qd, Rv, P) <= DARE_TOL and rho < 1.0 and psd):
         raise np.linalg.LinAlgError(f"no stabilising solution found (estimator spectral radius {rho:.8f})")
     return L, P, joseph(P, L, Cy, Rv)
 

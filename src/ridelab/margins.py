@@ -31,6 +31,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 from ridelab.controllers import ControllerDesign
+from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import Array, StateSpace, zoh
 
@@ -47,11 +48,12 @@ def _frd(A: Array, B: Array, C: Array, D: Array, z: Array) -> Array:
     return np.asarray(C[None] @ X + D[None])
 
 
-def controller_realisation(ctrl: ControllerDesign, n_vehicle: int) -> tuple[Array, Array, Array, Array]:
+def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]) -> tuple[Array, Array, Array, Array]:
     """The controller as a discrete LTI system from its measurement to the force.
 
-    ``"state"``: the measurement is the vehicle state (the road does not move
-    with the force), ``u = -Kx x``. ``"estimate"``: the measurement is ``y[k]``;
+    ``"state"``: the measurement is the truth state (the road does not move
+    with the force), ``u = -Kx x`` with ``Kx`` the gain on the design states that
+    are truth states (by name). ``"estimate"``: the measurement is ``y[k]``;
     the state ``[x(k|k-1), u[k-1]]`` (SPEC 5 timing)::
 
         x(k|k) = M x(k|k-1) - L Dy u[k-1] + L y,   M = I - L Cy
@@ -65,7 +67,8 @@ def controller_realisation(ctrl: ControllerDesign, n_vehicle: int) -> tuple[Arra
     assert K is not None
     if ctrl.feedback == "state":
         nu = K.shape[0]
-        return np.zeros((0, 0)), np.zeros((0, n_vehicle)), np.zeros((nu, 0)), -K[:, :n_vehicle]
+        M, _ = state_map(ctrl.states, truth_states)
+        return np.zeros((0, 0)), np.zeros((0, len(truth_states))), np.zeros((nu, 0)), -K @ M
     kf = ctrl.kalman
     assert kf is not None
     L, Cy, Ad, Bd, Dy = kf.L, kf.Cy, kf.model.Ad, kf.model.Bd, kf.Dy
@@ -94,7 +97,7 @@ def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: 
     Gu = G[:, iu]
     ns = Phi.shape[0]
     z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * dt)
-    Ac, Bc, Cc, Dc = controller_realisation(ctrl, ns)
+    Ac, Bc, Cc, Dc = controller_realisation(ctrl, vehicle.states)
     if ctrl.feedback == "state":
         P = _frd(Phi, Gu, np.eye(ns), np.zeros((ns, 2)), z)
     else:

@@ -82,7 +82,7 @@ def estimation_errors(
     """
     if tr.x_est is None:
         raise ValueError("the trajectory has no estimate")
-    err = tr.x_est - tr.xa
+    err = tr.x_est - tr.design_state(design.states)
     rms_err = {s: rms(err[:, j], start) for j, s in enumerate(design.states)}
     acc_err = err @ design.C[design.output_index(list(ACCELERATIONS.values()))].T
     for j, name in enumerate(ACCELERATIONS):

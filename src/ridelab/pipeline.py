@@ -37,10 +37,11 @@ from ridelab.metrics import (
     strict_json,
     working_space,
 )
+from ridelab.models.actuator import with_actuator
 from ridelab.models.design import ROAD_STATES, DesignModel, road_augmented
 from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, half_car, modal_frequencies
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
-from ridelab.models.statespace import Array, StateSpace
+from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs, iso_wheel_inputs
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
@@ -71,7 +72,9 @@ class Design:
     ----------
     scenario : Scenario
     params : HalfCarParams
-    vehicle : StateSpace — truth half car (inputs forces + road heights)
+    vehicle : StateSpace — the half car (inputs forces + road heights)
+    truth : StateSpace — the linear truth: the half car behind the actuators of ``[plant]
+        actuator_bandwidth_hz`` if set (inputs force commands + road heights), else the half car
     road : RoadSpec
     speed : float — [m/s]
     model : DesignModel — road-augmented design model
@@ -86,6 +89,7 @@ class Design:
     scenario: Scenario
     params: HalfCarParams
     vehicle: StateSpace
+    truth: StateSpace
     road: RoadSpec
     speed: float
     model: DesignModel
@@ -165,7 +169,9 @@ def design(sc: Scenario) -> Design:
         )
     kf = kalman(model, sc.kalman.sensors, sc.kalman.resolved_noise_std(), dt, sc.kalman.road_model)
     n_steps = round(sc.simulation.duration / dt)
-    builder = _Builder(sc, vehicle, model, dt, n_steps, lq, kf)
+    bw = sc.plant.actuator_bandwidth_hz
+    truth = vehicle if bw is None else with_actuator(vehicle, bw)
+    builder = _Builder(sc, truth, model, dt, n_steps, lq, kf)
     base_lqg = builder.build("lqg")
     controllers = {"passive": PASSIVE}
     for c in sc.simulation.controllers:
@@ -173,7 +179,7 @@ def design(sc: Scenario) -> Design:
             controllers[c] = base_lqg if c == "lqg" else builder.build(c)
     assert base_lqg.P_filt is not None
     return Design(
-        scenario=sc, params=params, vehicle=vehicle, road=road, speed=speed, model=model,
+        scenario=sc, params=params, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
         lqr=lq, kalman=kf, gains=base_lqg.gains, P_filt=base_lqg.P_filt, controllers=controllers,
         road_input=sc.plant.road_input,
     )  # fmt: skip
@@ -183,47 +189,60 @@ class _Builder:
     """Designs the controllers of one scenario (reusing the scenario's own LQR and filter where they apply)."""
 
     def __init__(
-        self, sc: Scenario, vehicle: StateSpace, model: DesignModel, dt: float, n_steps: int, lq: LqrDesign, kf: KalmanDesign
+        self, sc: Scenario, truth: StateSpace, model: DesignModel, dt: float, n_steps: int, lq: LqrDesign, kf: KalmanDesign
     ) -> None:
-        self.sc, self.vehicle, self.model, self.dt, self.n_steps = sc, vehicle, model, dt, n_steps
+        self.sc, self.truth, self.model, self.dt, self.n_steps = sc, truth, model, dt, n_steps
         self.base_lqr, self.base_kf = lq, kf
 
-    def gain(self, name: str, discrete: bool) -> LqrDesign:
+    def model_for(self, name: str) -> DesignModel:
+        """The scenario's design model, or with the actuator in it (``actuator_model = true``)."""
+        table = self.sc.controller.get(name)
+        if table is None or not table.actuator_model:
+            return self.model
+        bw = self.sc.plant.actuator_bandwidth_hz
+        assert bw is not None  # checked with the scenario
+        return road_augmented(with_actuator(half_car(self.sc.vehicle.params()), bw), self.sc.road.spec(), self.sc.road.speed)
+
+    def gain(self, name: str, model: DesignModel, discrete: bool) -> LqrDesign:
         lq = self.sc.lqr_for(name)
-        if not discrete and lq == self.sc.lqr:
+        if not discrete and lq == self.sc.lqr and model is self.model:
             return self.base_lqr
         if discrete:
-            return dlqr(self.model.forces, lq.weights(), lq.force, self.dt)
-        return lqr(self.model.forces, lq.weights(), lq.force)
+            return dlqr(model.forces, lq.weights(), lq.force, self.dt)
+        return lqr(model.forces, lq.weights(), lq.force)
 
-    def filter(self, name: str, q: float) -> KalmanDesign:
+    def filter(self, name: str, model: DesignModel, q: float) -> KalmanDesign:
         kal = self.sc.kalman_for(name)
-        if q == 0 and (kal.sensors, kal.resolved_noise_std(), kal.road_model) == (
+        if q == 0 and model is self.model and (kal.sensors, kal.resolved_noise_std(), kal.road_model) == (
             self.sc.kalman.sensors, self.sc.kalman.resolved_noise_std(), self.sc.kalman.road_model,
         ):  # fmt: skip
             return self.base_kf
-        return kalman(self.model, kal.sensors, kal.resolved_noise_std(), self.dt, kal.road_model, ltr=q)
+        return kalman(model, kal.sensors, kal.resolved_noise_std(), self.dt, kal.road_model, ltr=q)
 
     def build(self, name: str) -> ControllerDesign:
         sc = self.sc
         kind = sc.kind_of(name)
         discrete = kind in ("dlqr", "dlqg")
-        lq = self.gain(name, discrete)
-        self._check_sampled(name, lq)
-        facts: dict[str, Any] = {"kind": kind, "gain_design": "discrete (sampled cost)" if discrete else "continuous"}
+        model = self.model_for(name)
+        lq = self.gain(name, model, discrete)
+        self._check_sampled(name, model, lq)
+        facts: dict[str, Any] = {
+            "kind": kind, "gain_design": "discrete (sampled cost)" if discrete else "continuous",
+            "actuator_model": model is not self.model,
+        }  # fmt: skip
         if kind not in ESTIMATING_KINDS:
-            return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, facts=facts)
+            return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, model=model, facts=facts)
         table = sc.controller.get(name)
         ltr = None if table is None else table.ltr
 
         def with_level(q: float) -> ControllerDesign:
-            kf = self.filter(name, q)
-            return ControllerDesign(name=name, kind=kind, feedback="estimate", K=lq.K, kalman=kf, states=lq.states)
+            kf = self.filter(name, model, q)
+            return ControllerDesign(name=name, kind=kind, feedback="estimate", K=lq.K, kalman=kf, states=lq.states, model=model)
 
         if ltr == "auto":
             assert table is not None
             target = table.disk_margin if table.disk_margin is not None else DEFAULT_DISK_MARGIN
-            rec = auto_recovery(with_level, self.vehicle, self.dt, target, f"controller.{name}.disk_margin")
+            rec = auto_recovery(with_level, self.truth, self.dt, target, f"controller.{name}.disk_margin")
             ctrl, q = rec.design, rec.level
             facts["ltr"] = {
                 "mode": "auto", "level": q, "unit": "N s^0.5", "target_disk_margin": target, "disk_margin": rec.disk_margin,
@@ -244,9 +263,9 @@ class _Builder:
             P_filt = Ps[-1]
         return dataclasses.replace(ctrl, gains=gains, P_filt=P_filt, facts=facts)
 
-    def _check_sampled(self, name: str, lq: LqrDesign) -> None:
-        disc = self.base_kf.model
-        rho = float(np.max(np.abs(np.linalg.eigvals(disc.Ad - disc.Bd @ lq.K))))
+    def _check_sampled(self, name: str, model: DesignModel, lq: LqrDesign) -> None:
+        Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)
+        rho = float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ lq.K))))
         if rho >= 1.0:
             key = "simulation.dt" if name in ("lqr", "lqg") else f"controller.{name}"
             raise DesignError(key, self.dt, f"the sampled LQR loop is unstable (spectral radius {rho:.4f}): use a smaller dt")
@@ -264,7 +283,7 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     if d.road_input == "held":
         return iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n, rng)
     m = sc.plant.substeps if sc.plant.model == "nonlinear" else 1
-    v = d.vehicle
+    v = d.truth
     return continuous_wheel_inputs(
         d.road, d.speed, d.params.wheelbase, d.dt, n, v.A, v.B[:, v.input_index(ROADS)], rng, substeps=m
     )
@@ -310,7 +329,7 @@ class RunResult:
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] = RMS_SIGNALS) -> DiscreteLoop:
     """The discrete closed loop of one controller on the scenario's truth (SPEC 6)."""
-    return loop_system(d.vehicle, ctrl, d.dt, outputs, d.road_input)
+    return loop_system(d.truth, ctrl, d.dt, outputs, d.road_input)
 
 
 def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
@@ -326,19 +345,25 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
     rms = exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
     weighted = integrate_psd(controller_loop(d, ctrl, ("body_acc", "pitch_acc")), d.road, d.speed, d.delay,
                              {"body_acc": "Wk", "pitch_acc": "We"})  # fmt: skip
-    road_model = ctrl.kalman.model if ctrl.kalman is not None else d.kalman.model
-    truth = discretise(d.model, d.dt, "held" if _is_held(road_model, d) else "continuous")
+    model = _model(d, ctrl)
+    filt = ctrl.kalman.model if ctrl.kalman is not None else d.kalman.model
+    truth = discretise(model, d.dt, "held" if _is_held(filt) else "continuous")
     return {
         "rms_exact": rms,
-        "rms_design_model": design_model_rms(d.model.sys, truth, ctrl, RMS_SIGNALS),
+        "rms_design_model": design_model_rms(model.sys, truth, ctrl, RMS_SIGNALS),
         "a_w": float(np.sqrt(weighted["body_acc"])),
         "a_w_pitch": float(np.sqrt(weighted["pitch_acc"])),
     }
 
 
-def _is_held(model: DiscreteDesign, d: Design) -> bool:
+def _model(d: Design, ctrl: ControllerDesign) -> DesignModel:
+    """The design model of a controller (the scenario's unless it models the actuator)."""
+    return d.model if ctrl.model is None else ctrl.model
+
+
+def _is_held(model: DiscreteDesign) -> bool:
     """Whether a filter's discrete model holds the road (its road states carry all the process noise)."""
-    ir = d.model.sys.state_index(ROAD_STATES)
+    ir = [model.states.index(s) for s in ROAD_STATES]
     iv = [i for i in range(model.Qd.shape[0]) if i not in ir]
     return not model.Qd[np.ix_(iv, iv)].any()
 
@@ -371,10 +396,12 @@ def frequency_response_document(d: Design, controllers: Sequence[str]) -> dict[s
     return doc
 
 
-def _true_filter_model(d: Design, kf: KalmanDesign) -> KalmanDesign:
+def _true_filter_model(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
     """The filter's design model with the noise the world really has (no fictitious recovery noise)."""
-    road_model = "held" if _is_held(kf.model, d) else "continuous"
-    return dataclasses.replace(kf, model=discretise(d.model, d.dt, road_model))
+    kf = ctrl.kalman
+    assert kf is not None
+    road_model = "held" if _is_held(kf.model) else "continuous"
+    return dataclasses.replace(kf, model=discretise(_model(d, ctrl), d.dt, road_model))
 
 
 def run_validation(d: Design, ctrl: ControllerDesign, rng: np.random.Generator) -> dict[str, Consistency]:
@@ -384,16 +411,16 @@ def run_validation(d: Design, ctrl: ControllerDesign, rng: np.random.Generator) 
     v = d.scenario.validation
     dt = d.dt
     n_steps = round(v.duration / dt)
-    design_check = design_model_consistency(_true_filter_model(d, kf), kf, ctrl.K, v.runs, n_steps, rng)
+    design_check = design_model_consistency(_true_filter_model(d, ctrl), kf, ctrl.K, v.runs, n_steps, rng)
     # plant: the filter starts with an error drawn from its own P(0|-1); skip the first
     # `discard` seconds all the same (the truth starts at rest, not stationary)
     settle = first_index(dt, d.scenario.simulation.discard)
     n_plant = settle + n_steps
     runs = [wheel_road(d, rng, n_plant) for _ in range(v.runs)]
     roads = np.stack([w.r for w in runs], axis=1)
-    incs = np.stack([step_increments(d.vehicle, w, dt) for w in runs], axis=1)
+    incs = np.stack([step_increments(d.truth, w, dt) for w in runs], axis=1)
     noise = rng.standard_normal((n_plant, v.runs, len(kf.sensors))) * np.asarray(kf.noise_std)
-    plant_check = plant_consistency(d.vehicle, roads, incs, kf, ctrl.K, dt, noise, settle, rng)
+    plant_check = plant_consistency(d.truth, roads, incs, kf, ctrl.K, dt, noise, settle, rng)
     return {"plant": plant_check, "design-model": design_check}
 
 
@@ -415,7 +442,7 @@ def run(sc: Scenario) -> RunResult:
     events: dict[str, Events] = {}
     fault_free: dict[str, Trajectory] = {}
     if sc.plant.model == "linear" and not sc.faults:
-        trajs = simulate(d.vehicle, road, dt, to_run, noise, RMS_SIGNALS)
+        trajs = simulate(d.truth, road, dt, to_run, noise, RMS_SIGNALS)
     else:
         plant = truth_plant(d)
         start = first_index(dt, sc.simulation.discard)
@@ -456,7 +483,9 @@ def truth_plant(d: Design) -> NonlinearPlant:
     pl = d.scenario.plant
     dt = d.scenario.simulation.dt
     if pl.model == "linear":
-        return nonlinear_plant(d.vehicle, d.params, dt, lift_off=False, substeps=1)
+        return nonlinear_plant(
+            d.vehicle, d.params, dt, actuator_bandwidth_hz=pl.actuator_bandwidth_hz, lift_off=False, substeps=1
+        )
     return nonlinear_plant(
         d.vehicle, d.params, dt, force_limit=pl.force_limit, actuator_bandwidth_hz=pl.actuator_bandwidth_hz,
         travel_limit=pl.travel_limit, bump_stop_stiffness=pl.bump_stop_stiffness, lift_off=pl.lift_off, substeps=pl.substeps,
@@ -483,7 +512,7 @@ def add_plant_metrics(
         ctrl = d.controllers[c]
         assert ctrl.kalman is not None
         clean_rms = rms_table(clean, start)
-        clean_est = estimation_errors(clean, ctrl.kalman, d.model.sys, start, ctrl.P_filt)["rms_error"]
+        clean_est = estimation_errors(clean, ctrl.kalman, _model(d, ctrl).sys, start, ctrl.P_filt)["rms_error"]
         faulty_est = entry["estimation"]["rms_error"]
         entry["faults"] = {
             "rms_fault_free": clean_rms,
@@ -516,7 +545,7 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
     if ctrl.feedback == "none":
         return {"kind": ctrl.kind}
     assert ctrl.K is not None
-    m = margins(d.vehicle, ctrl, d.dt)
+    m = margins(d.truth, ctrl, d.dt)
     facts: dict[str, Any] = {
         **ctrl.facts,
         "states": list(ctrl.states),
@@ -532,7 +561,7 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
         plain_change = exact_change_pct(d, plain)
         facts["ltr"] = {
             **ltr,
-            "disk_margin_without": disk_margin(d.vehicle, plain, d.dt),
+            "disk_margin_without": disk_margin(d.truth, plain, d.dt),
             "change_pct_exact_without": plain_change,
             "cost_pp": {s: exact_change[s] - plain_change[s] for s in CHANGE_SIGNALS},
         }
@@ -542,8 +571,8 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
 def _plain_filter(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
     kf = ctrl.kalman
     assert kf is not None
-    road_model = "held" if _is_held(kf.model, d) else "continuous"
-    return kalman(d.model, kf.sensors, kf.noise_std, d.dt, road_model)
+    road_model = "held" if _is_held(kf.model) else "continuous"
+    return kalman(_model(d, ctrl), kf.sensors, kf.noise_std, d.dt, road_model)
 
 
 def margins_document(m: dict[str, Any]) -> dict[str, Any]:
@@ -600,9 +629,9 @@ def metrics_document(
             entry["travel"] = working_space(ex["rms_exact"]["susp_front"], ex["rms_exact"]["susp_rear"])
         if ctrl.kalman is not None:
             if trajs is not None:
-                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, d.model.sys, start, ctrl.P_filt)
+                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, _model(d, ctrl).sys, start, ctrl.P_filt)
             else:
-                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, d.model.sys, ctrl.P_filt)}
+                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, _model(d, ctrl).sys, ctrl.P_filt)}
             if checks is not None and c in checks:
                 est["consistency"] = checks[c]["plant"].as_dict()
                 est["consistency_design_model"] = checks[c]["design-model"].as_dict()

@@ -74,13 +74,15 @@ def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, second
     plt.close(fig)
 
 
-def fig_estimation(trajs: list[Trajectory], design_states: tuple[str, ...], start: int, path: Path, seconds: float = 5.0) -> None:
-    """True vs estimated design states of every estimating run, one panel per state.
+def fig_estimation(
+    trajs: list[Trajectory], states_of: list[tuple[str, ...]], start: int, path: Path, seconds: float = 5.0
+) -> None:
+    """True vs estimated design states of every estimating run, one panel per state (of the first run).
 
     Parameters
     ----------
     trajs : list of Trajectory — each with ``x_est``
-    design_states : tuple of str — names of the estimated states
+    states_of : list of tuple of str — the names of each run's estimated states
     start : int — first sample shown
     path : Path — PNG to write
     seconds : float — window length [s]
@@ -88,16 +90,19 @@ def fig_estimation(trajs: list[Trajectory], design_states: tuple[str, ...], star
     if not trajs or any(tr.x_est is None for tr in trajs):
         raise ValueError("every trajectory needs an estimate")
     tr = trajs[0]
-    truth = tr.xa
+    design_states = states_of[0]
+    truth = tr.design_state(design_states)
     w = _window(tr.t, start, seconds)
     n = len(design_states)
     fig, axes = plt.subplots((n + 1) // 2, 2, figsize=(11, 2.0 * ((n + 1) // 2)), sharex=True)
     for j, (ax, name) in enumerate(zip(axes.flat, design_states, strict=False)):
         unit, scale = _STATE_UNITS.get(name, ("", 1.0))
         ax.plot(tr.t[w], truth[w, j] * scale, color="k", lw=0.9, label="true")
-        for i, te in enumerate(trajs):
+        for i, (te, names) in enumerate(zip(trajs, states_of, strict=True)):
             assert te.x_est is not None
-            ax.plot(te.t[w], te.x_est[w, j] * scale, color=f"C{i}", lw=0.9, ls="--", label=f"{te.controller} estimate")
+            if name in names:
+                ax.plot(te.t[w], te.x_est[w, names.index(name)] * scale, color=f"C{i}", lw=0.9, ls="--",
+                        label=f"{te.controller} estimate")  # fmt: skip
         ax.set_title(name, loc="left", fontsize=9)
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)

@@ -111,9 +111,12 @@ def run_figures(result: RunResult) -> Callable[[Path], None]:
         from ridelab import plots
 
         plots.fig_performance(result.trajectories, result.start, folder / FIG_PERFORMANCE)
-        estimated = [tr for tr in result.trajectories.values() if tr.x_est is not None]
+        estimated = [c for c in result.design.listed() if c.estimates]
         if estimated:
-            plots.fig_estimation(estimated, result.design.model.sys.states, result.start, folder / FIG_ESTIMATION)
+            plots.fig_estimation(
+                [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.start,
+                folder / FIG_ESTIMATION,
+            )  # fmt: skip
         plots.fig_frequency_response(result.design, list(result.trajectories), folder / FIG_FREQUENCY)
         plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD)
         if result.checks is not None:
@@ -292,6 +295,9 @@ def consistency_lines(metrics: dict[str, Any]) -> list[str]:
             if c is None:
                 continue
             verdict = "CONSISTENT" if c["consistent"] else "NOT consistent"
+            ltr = entry.get("design", {}).get("ltr") or {}
+            if not c["consistent"] and ltr.get("level", 0) > 0:
+                verdict += " (by design: loop transfer recovery models fictitious force noise)"
             lines.append(
                 f"{name}: Kalman filter on {label} ({c['n_runs']} runs): {verdict} — "
                 f"NEES {c['nees_mean']:.2f} (95% band [{c['nees_band'][0]:.2f}, {c['nees_band'][1]:.2f}], "

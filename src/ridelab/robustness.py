@@ -24,6 +24,7 @@ import numpy as np
 from ridelab.analysis import exact_rms, loop_system
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS, change_pct, strict_json
+from ridelab.models.actuator import with_actuator
 from ridelab.models.halfcar import half_car
 from ridelab.pipeline import Design, margins_document
 
@@ -75,6 +76,9 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
         for f in np.linspace(lo, hi, n_points):
             p = dataclasses.replace(d.params, **{k: getattr(d.params, k) * f for k in _FIELDS[name]})
             v = half_car(p)
+            bw = d.scenario.plant.actuator_bandwidth_hz
+            if bw is not None:
+                v = with_actuator(v, bw)
             passive = exact_rms(loop_system(v, PASSIVE, d.dt, RMS_SIGNALS, d.road_input), d.road, d.speed, d.delay)
             rho: dict[str, float] = {}
             ch: dict[str, dict[str, float | None]] = {}

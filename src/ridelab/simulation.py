@@ -22,6 +22,7 @@ import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.faults import FaultSamples
+from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -164,12 +165,12 @@ class Trajectory:
     ----------
     controller : str
     t : array, shape (n_steps,) [s]
-    x : array, shape (n_steps, n_states) — vehicle states
+    x : array, shape (n_steps, n_states) — truth states (vehicle, and actuator forces if lagged)
     u : array, shape (n_steps, 2) — forces [N]
     r : array, shape (n_steps, 2) — road heights [m]
     signals : dict of str to array, shape (n_steps,) — named outputs
     x_est : array, shape (n_steps, n_design_states) or None — filtered estimate (lqg)
-    states : tuple of str — vehicle state names
+    states : tuple of str — truth state names
     """
 
     controller: str
@@ -181,10 +182,10 @@ class Trajectory:
     x_est: Array | None
     states: tuple[str, ...]
 
-    @property
-    def xa(self) -> Array:
-        """True design state ``[x, qf, qr]``, shape (n_steps, n_states + 2)."""
-        return np.hstack([self.x, self.r])
+    def design_state(self, names: tuple[str, ...]) -> Array:
+        """The true value of named design states (truth states or road heights), shape (n_steps, len(names))."""
+        M, N = state_map(names, self.states)
+        return np.asarray(self.x @ M.T + self.r @ N.T)
 
 
 def static_state(vehicle: StateSpace, r0: Array) -> Array:
@@ -232,12 +233,12 @@ def simulate(
     iy = vehicle.output_index(signals)
     Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
 
-    nx = ns + 2
-    Mx = np.vstack([np.eye(ns), np.zeros((2, ns))])
-    m = np.hstack([np.zeros((n_steps, ns)), r])[:, None, :]
     out: dict[str, Trajectory] = {}
     for c in controllers:
         kind = _KINDS[c.feedback]
+        Mx, Nr = state_map(c.states, vehicle.states)
+        nx = len(c.states)
+        m = (r @ Nr.T)[:, None, :]
         Kz = np.zeros((2, nx)) if c.K is None else c.K
         kf = c.kalman
         if kf is not None and kind == ESTIMATED:
@@ -289,6 +290,8 @@ def robust_loop(
     inc_sub: Array,
     inc_full: Array,
     K: Array,
+    Mp: Array,
+    Mr: Array,
     Cs: Array,
     Ds_u: Array,
     Ds_nl: Array,
@@ -305,6 +308,7 @@ def robust_loop(
     xp0: Array,
     gate: float,
     partial: bool,
+    commanded: bool,
     count_from: int,
 ) -> tuple[Array, Array, Array, Array, Array]:
     """One run of the loop on the nonlinear plant with a fault-tolerant filter.
@@ -327,7 +331,10 @@ def robust_loop(
     the remaining rows (``partial``; otherwise any missing row skips the whole
     update) in Joseph form; ``P(k|k)`` is checked positive definite every step
     (and repaired, counted, if not); predict with the force applied on average
-    over the step: ``xp = Ad xf + Bd F_avg``, ``P = Ad P Ad' + Qd``.
+    over the step, ``xp = Ad xf + Bd F_avg`` (a filter whose model has the
+    actuator, ``commanded``: with the command, ``xp = Ad xf + Bd u_c``),
+    ``P = Ad P Ad' + Qd``. State feedback: ``u = -K (Mp p + Mr r[k])`` (the
+    design state by name, :func:`ridelab.models.design.state_map`).
 
     Returns
     -------
@@ -435,7 +442,7 @@ def robust_loop(
             XF[k] = xf
             u_cmd = -K @ xf
         elif feedback == FULL_STATE:
-            u_cmd = -K @ np.concatenate([p[:8], rk])
+            u_cmd = -K @ (Mp @ p + Mr @ rk)
         else:
             u_cmd = np.zeros(2)
         u_c = np.clip(u_cmd, -force_limit, force_limit)
@@ -474,7 +481,7 @@ def robust_loop(
                 else:
                     p = E @ p + base
         if feedback == ESTIMATED:
-            xp = Ad @ xf + Bd @ F_avg
+            xp = Ad @ xf + Bd @ (u_c if commanded else F_avg)
             if not steady:
                 Pp = Ad @ Pf @ Ad.T + Qd
                 Pp = 0.5 * (Pp + Pp.T)
@@ -545,7 +552,8 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
     sub = np.column_stack([drive.front, drive.rear])
     idx = np.arange(n_steps)[:, None] * m + np.arange(m)[None, :]
     inc_sub = np.zeros((n_steps, m, n_p))
-    inc_sub[:, :, :8] = drive.increments[idx]
+    k = min(n_p, drive.increments.shape[1])  # a drive through the lagged truth has zero actuator columns
+    inc_sub[:, :, :k] = drive.increments[idx][:, :, :k]
     total = inc_sub[:, 0]
     for i in range(1, m):
         total = total @ plant.E.T + inc_sub[:, i]
@@ -592,12 +600,15 @@ def simulate_plant(
     iy = v.output_index(signals)
     Cz, Dzu, Dzr = v.C[iy], v.D[np.ix_(iy, iu)], v.D[np.ix_(iy, ir)]
     Dnl = plant.output_nl_rows(list(signals), params)
-    nx = 10
     out: dict[str, tuple[Trajectory, Events]] = {}
     n_counted = max(1, n_steps - start)
     for c in controllers:
         kind = _KINDS[c.feedback]
         kf = c.kalman
+        Mp, Mr = state_map(c.states, plant.states)
+        nx = len(c.states)
+        # a filter whose model has the actuator is driven by the commands, else by the force applied
+        commanded = any(s in c.states for s in plant.states[8:])
         if kf is not None and kind == ESTIMATED:
             isens = v.output_index(kf.sensors)
             ny = len(isens)
@@ -616,23 +627,24 @@ def simulate_plant(
             ny = 0
             Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
             missing, stuck_at = np.zeros((n_steps, 0), dtype=bool), np.zeros(0, dtype=np.int64)
+            k = max(nx, 1)
             Ad, Bd, Cy, Dy, Qd, Rv, P0 = (
-                np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2)), np.zeros((nx, nx)), np.zeros((0, 0)),
-                np.eye(nx),
+                np.eye(k), np.zeros((k, 2)), np.zeros((0, k)), np.zeros((0, 2)), np.zeros((k, k)), np.zeros((0, 0)), np.eye(k),
             )  # fmt: skip
-        Kz = np.zeros((2, nx)) if c.K is None else c.K
+        Kz = np.zeros((2, max(nx, 1))) if c.K is None else c.K
+        if c.K is None:
+            Mp, Mr = np.zeros((1, n_p)), np.zeros((1, 2))
         Pst, F, XF, used, counts = robust_loop(
             kind, plant.E, plant.G1, plant.G2, plant.substeps, p0, plant.force_limit, plant.lag, plant.lag_gamma,
             plant.defl_rows, plant.tyre_rows, plant.kt, plant.static_load, plant.travel_limit, plant.bump_stiffness,
-            plant.lift_off, r, r0s, r1s, inc_sub, inc_full, Kz, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd,
-            Rv, P0, np.zeros(nx), gate, partial, start,
+            plant.lift_off, r, r0s, r1s, inc_sub, inc_full, Kz, Mp, Mr, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy,
+            Dy, Qd, Rv, P0, np.zeros(nx), gate, partial, commanded, start,
         )  # fmt: skip
-        x = Pst[:, :8]
         f = plant.nl_forces(Pst, r)
-        Z = x @ Cz.T + F @ Dzu.T + r @ Dzr.T + f @ Dnl.T
+        Z = Pst[:, :8] @ Cz.T + F @ Dzu.T + r @ Dzr.T + f @ Dnl.T
         tr = Trajectory(
-            controller=c.name, t=road.t, x=x, u=F, r=r, signals={name: Z[:, j] for j, name in enumerate(signals)},
-            x_est=XF if kind == ESTIMATED else None, states=v.states,
+            controller=c.name, t=road.t, x=Pst, u=F, r=r, signals={name: Z[:, j] for j, name in enumerate(signals)},
+            x_est=XF if kind == ESTIMATED else None, states=plant.states,
         )  # fmt: skip
         rejected = None
         if kind == ESTIMATED and ny:

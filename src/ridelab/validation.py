@@ -27,6 +27,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ridelab.estimation import KalmanDesign, gain_sequence, stationary_covariance
+from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.simulation import ESTIMATED, closed_loop, static_state
@@ -300,18 +301,17 @@ def plant_consistency(
     """
     iu, ir = vehicle.input_index(FORCES), vehicle.input_index(ROADS)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
-    n_steps, n_runs, _ = roads.shape
-    ns = Phi.shape[0]
+    n_runs = roads.shape[1]
     s0 = np.stack([static_state(vehicle, roads[0, i]) for i in range(n_runs)])
-    nx = ns + 2
-    Mx = np.vstack([np.eye(ns), np.zeros((2, ns))])
-    m = np.concatenate([np.zeros((n_steps, n_runs, ns)), roads], axis=2)
+    Mx, Nr = state_map(kf.model.states, vehicle.states)
+    nx = len(kf.model.states)
+    m = roads @ Nr.T
     isens = vehicle.output_index(kf.sensors)
     d = roads @ vehicle.D[np.ix_(isens, ir)].T + noise
     S_, _, XF, NU = closed_loop(
         ESTIMATED, Phi, G[:, iu], increments, s0, K, Mx, m, vehicle.C[isens], d,
         kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.L[None],
-        np.hstack([s0, roads[0]]) + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T,
+        s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T,
     )  # fmt: skip
-    xa = np.concatenate([S_, roads], axis=2)
+    xa = S_ @ Mx.T + roads @ Nr.T
     return evaluate((XF - xa)[start:], NU[start:], kf.P_filt, steady_innovation_covariance(kf), "plant", states=kf.model.states)

@@ -88,3 +88,30 @@ def road_augmented(vehicle: StateSpace, road: RoadSpec, speed: float) -> DesignM
         outputs=vehicle.outputs,
     )
     return DesignModel(sys=sys, noise_intensity=road.noise_intensity() * np.eye(2))
+
+
+def state_map(design_states: tuple[str, ...], truth_states: tuple[str, ...]) -> tuple[Array, Array]:
+    """The design state as seen in the truth: ``xa = M s + N [qf, qr]``, by name.
+
+    Each design state is a truth state of the same name or one of the road
+    heights :data:`ROAD_STATES` (sampled under the tyres).
+
+    Returns
+    -------
+    M : array, shape (n_design, n_truth); N : array, shape (n_design, 2)
+
+    Raises
+    ------
+    ValueError
+        If a design state is neither.
+    """
+    M = np.zeros((len(design_states), len(truth_states)))
+    N = np.zeros((len(design_states), 2))
+    for i, name in enumerate(design_states):
+        if name in truth_states:
+            M[i, truth_states.index(name)] = 1.0
+        elif name in ROAD_STATES:
+            N[i, ROAD_STATES.index(name)] = 1.0
+        else:
+            raise ValueError(f"design state {name!r} is neither a truth state {truth_states} nor a road height {ROAD_STATES}")
+    return M, N

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ridelab.models.actuator import ACTUATOR_STATES
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams, acceleration_rows
 from ridelab.models.statespace import Array, StateSpace
 
@@ -77,6 +78,11 @@ class NonlinearPlant:
     tyre_rows: Array
     kt: Array
     static_load: Array
+
+    @property
+    def states(self) -> tuple[str, ...]:
+        """Names of the plant state ``p``: the vehicle's, then the actuator forces if lagged."""
+        return self.vehicle.states + (ACTUATOR_STATES if self.lag else ())
 
     def nl_forces(self, p: Array, r: Array) -> Array:
         """``[F_bs_front, F_bs_rear, f_lift_front, f_lift_rear]`` [N], shape (..., 4).
