@@ -1,0 +1,114 @@
+"""The actuator in the loop and in the design (``[plant] actuator_bandwidth_hz``, ``actuator_model = true``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.signal as ss
+
+from ridelab.analysis import loop_system
+from ridelab.config import parse_scenario
+from ridelab.margins import margins
+from ridelab.metrics import RMS_SIGNALS
+from ridelab.models.actuator import ACTUATOR_STATES, with_actuator
+from ridelab.models.halfcar import FORCES
+from ridelab.models.nonlinear import nonlinear_plant
+from ridelab.models.statespace import StateSpace
+from ridelab.pipeline import Design, analyze, design, exact_change_pct, unit_noise
+from ridelab.road import iso_wheel_inputs
+from ridelab.simulation import simulate, simulate_plant, static_state
+
+ACT = {
+    "plant": {"actuator_bandwidth_hz": 20.0},
+    "simulation": {"controllers": ["passive", "lqr", "lqr_act", "lqg", "lqg_act"], "duration": 6.0, "discard": 1.0},
+    "controller": {"lqr_act": {"kind": "lqr", "actuator_model": True}, "lqg_act": {"kind": "lqg", "actuator_model": True}},
+    "validation": {"enabled": False},
+}
+
+
+@pytest.fixture(scope="module")
+def act() -> Design:
+    return design(parse_scenario(ACT))
+
+
+def test_actuator_wrapper_is_a_first_order_lag(paper_design: Design) -> None:
+    v = with_actuator(paper_design.vehicle, 20.0)
+    assert v.states[-2:] == ACTUATOR_STATES and v.inputs == paper_design.vehicle.inputs
+    w = 2 * np.pi * 20.0
+    # a force step: F(t) = 1 - e^{-w t}; static gain 1 (the lagged car settles where the bare one does)
+    iu = v.input_index(FORCES)
+    G0 = v.C @ np.linalg.solve(-v.A, v.B[:, iu]) + v.D[:, iu]
+    b = paper_design.vehicle
+    Gb = b.C @ np.linalg.solve(-b.A, b.B[:, iu]) + b.D[:, iu]
+    assert np.allclose(G0, Gb, rtol=1e-9, atol=1e-12)
+    assert np.allclose(np.sort(np.linalg.eigvals(v.A).real)[:2], -w)
+    # the force outputs are the actuator state, the accelerometers see it: no command feed-through left
+    assert not v.D[:, iu].any()
+
+
+def test_modelling_the_actuator_recovers_comfort_and_margin(act: Design) -> None:
+    ch = {c: exact_change_pct(act, act.controllers[c])["body_acc"] for c in ("lqr", "lqr_act", "lqg", "lqg_act")}
+    ideal = exact_change_pct(act, act.controllers["lqr"])  # on the lagged truth
+    assert ideal["body_acc"] == ch["lqr"]
+    # ignoring a 20 Hz actuator costs the LQR about 7 pp of its -35.4 %; modelling it wins most of that back
+    assert ch["lqr"] > -30.0 and ch["lqr_act"] < ch["lqr"] - 3.0
+    assert ch["lqg_act"] < ch["lqg"]
+    a = {c: margins(act.truth, act.controllers[c], act.dt)["disk_margin"]["alpha"] for c in ("lqr", "lqr_act")}
+    assert a["lqr_act"] > 1.5 > a["lqr"]  # the full-state loop with the actuator state: the LQR's own guarantees
+
+
+def _gain_at_actuators(v: StateSpace, g: float) -> StateSpace:
+    B = v.B.copy()
+    iu = v.input_index(FORCES)
+    B[:, iu] *= g  # command gain error ahead of the lag
+    return StateSpace(A=v.A, B=B, C=v.C, D=v.D, states=v.states, inputs=v.inputs, outputs=v.outputs)
+
+
+@pytest.mark.parametrize("name", ["lqr", "lqr_act", "lqg_act"])
+def test_margins_with_the_actuator_in_the_loop_agree_with_eigenvalues(act: Design, name: str) -> None:
+    c = act.controllers[name]
+    lo, hi = margins(act.truth, c, act.dt)["disk_margin"]["gain_range"]
+    for g in (lo + 0.02 * (1 - lo), min(hi - 0.02 * (hi - 1), 5.0)):
+        loop = loop_system(_gain_at_actuators(act.truth, g), c, act.dt, RMS_SIGNALS)
+        assert np.abs(np.linalg.eigvals(loop.A)).max() < 1.0, g
+
+
+def test_lagged_truth_simulation_is_the_exact_loop(act: Design) -> None:
+    # held road: the loop is driven by the road samples alone, so dlsim can replay it
+    c = act.controllers["lqg_act"]
+    n = 3000
+    road = iso_wheel_inputs(act.road, act.speed, act.params.wheelbase, act.dt, n, np.random.default_rng(2))
+    sim = simulate(act.truth, road, act.dt, [c], None, RMS_SIGNALS)["lqg_act"]
+    loop = loop_system(act.truth, c, act.dt, RMS_SIGNALS, "held")
+    x0 = np.zeros(loop.A.shape[0])
+    x0[:10] = static_state(act.truth, road.r[0])
+    _, y, _ = ss.dlsim(ss.dlti(loop.A, loop.Bq, loop.C, loop.Dq, dt=act.dt), road.r, x0=x0)
+    for j, s in enumerate(RMS_SIGNALS):
+        assert np.allclose(sim.signals[s], y[:, j], rtol=1e-7, atol=1e-9 * max(1.0, np.abs(y[:, j]).max())), s
+
+
+def test_nonlinear_plant_without_limits_is_the_lagged_linear_truth(act: Design) -> None:
+    n = 4000
+    road = iso_wheel_inputs(act.road, act.speed, act.params.wheelbase, act.dt, n, np.random.default_rng(4))
+    noise = unit_noise(np.random.default_rng(5), n)
+    ctrls = [act.controllers[c] for c in ("passive", "lqr", "lqr_act", "lqg_act")]
+    lin = simulate(act.truth, road, act.dt, ctrls, noise, RMS_SIGNALS)
+    plant = nonlinear_plant(act.vehicle, act.params, act.dt, actuator_bandwidth_hz=20.0, lift_off=False, substeps=1)
+    nl = simulate_plant(plant, road, act.dt, ctrls, noise, None, RMS_SIGNALS, act.params, 0)
+    for c in lin:
+        assert np.allclose(nl[c][0].x, lin[c].x, rtol=1e-8, atol=1e-11), c
+        assert nl[c][0].states == lin[c].states
+
+
+def test_actuator_model_needs_an_actuator() -> None:
+    from ridelab.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"controller\.x\.actuator_model = True: needs an actuator"):
+        parse_scenario({"controller": {"x": {"kind": "lqg", "actuator_model": True}}})
+
+
+def test_analyze_reports_the_actuator_comparison() -> None:
+    m = analyze(parse_scenario(ACT)).metrics["controllers"]
+    assert m["lqr_act"]["design"]["actuator_model"] is True and m["lqr"]["design"]["actuator_model"] is False
+    assert len(m["lqg_act"]["design"]["states"]) == 12 and m["lqg_act"]["design"]["states"][8:10] == list(ACTUATOR_STATES)
+    assert set(m["lqg_act"]["estimation"]["predicted_std"]) >= set(ACTUATOR_STATES)
