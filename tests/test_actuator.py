@@ -55,6 +55,22 @@ def test_modelling_the_actuator_recovers_comfort_and_margin(act: Design) -> None
     assert ch["lqg_act"] < ch["lqg"]
     a = {c: margins(act.truth, act.controllers[c], act.dt)["disk_margin"]["alpha"] for c in ("lqr", "lqr_act")}
     assert a["lqr_act"] > 1.5 > a["lqr"]  # the full-state loop with the actuator state: the LQR's own guarantees
+    # the README's figures
+    assert ch["lqr"] == pytest.approx(-28.3, abs=0.1) and ch["lqr_act"] == pytest.approx(-32.7, abs=0.1)
+    assert ch["lqg"] == pytest.approx(-32.2, abs=0.1) and ch["lqg_act"] == pytest.approx(-32.6, abs=0.1)
+    assert a["lqr"] == pytest.approx(0.78, abs=0.01) and a["lqr_act"] == pytest.approx(1.82, abs=0.01)
+
+
+def test_recovery_costs_less_with_the_actuator_modelled() -> None:
+    sc = {**ACT, "simulation": {**ACT["simulation"], "controllers": ["passive", "rob", "rob_act"]}}  # type: ignore[dict-item]
+    sc["controller"] = {
+        "rob": {"kind": "lqg", "ltr": "auto", "disk_margin": 0.5},
+        "rob_act": {"kind": "lqg", "ltr": "auto", "disk_margin": 0.5, "actuator_model": True},
+    }
+    m = analyze(parse_scenario(sc)).metrics["controllers"]
+    cost = {c: m[c]["design"]["ltr"]["cost_pp"]["body_acc"] for c in ("rob", "rob_act")}
+    assert m["rob"]["design"]["ltr"]["disk_margin"] >= 0.5 and m["rob_act"]["design"]["ltr"]["disk_margin"] >= 0.5
+    assert cost["rob"] == pytest.approx(1.27, abs=0.05) and cost["rob_act"] == pytest.approx(0.02, abs=0.02)
 
 
 def _gain_at_actuators(v: StateSpace, g: float) -> StateSpace:

@@ -59,6 +59,11 @@ def test_auto_recovery_is_the_smallest_grid_level_that_meets_the_target(paper_de
     # the target: within 0.5 pp of the paper LQG's comfort gain
     change = exact_change_pct(d, robust)["body_acc"]
     assert abs(change - exact_change_pct(d, d.controllers["lqg"])["body_acc"]) < 0.5
+    # the README's figures: q = 2239 N s^0.5 (the level below, 1995, reaches 0.497), alpha 0.569, 0.17 pp
+    assert ltr["level"] == pytest.approx(2238.7, rel=1e-4) and ltr["previous_disk_margin"] == pytest.approx(0.497, abs=0.002)
+    assert ltr["disk_margin"] == pytest.approx(0.569, abs=0.002)
+    assert change - exact_change_pct(d, d.controllers["lqg"])["body_acc"] == pytest.approx(0.17, abs=0.02)
+    assert disk_margin(d.vehicle, d.controllers["lqr"], d.dt) == pytest.approx(0.767, abs=0.002)
 
 
 def test_unreachable_recovery_target_is_a_design_error() -> None:
