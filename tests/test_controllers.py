@@ -202,3 +202,22 @@ def test_two_differently_tuned_lqg_instances_report_what_each_gives_alone() -> N
                            "controller": {"twin": {"kind": "lqg"}}})  # fmt: skip
     s = analyze(same).metrics["controllers"]
     assert s["twin"]["rms_exact"] == s["lqg"]["rms_exact"]
+
+
+def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
+    # SPEC 10 (an independent derivation, r = 7.8e-4, the road held over a step as the truth then did):
+    # q = 1e4 raises the disk margin from 0.0073 to about 1.2 (LQR alone 0.757), keeps the loop stable
+    # over the sweep, and moves the LQG body-acceleration change from -35.27 % to -35.24 %
+    from ridelab.robustness import sweep, worst_case
+
+    d = design(parse_scenario({"lqr": {"force": 7.8e-4}, "plant": {"road_input": "held"},
+                               "simulation": {"controllers": ["passive", "lqr", "lqg"]}}))  # fmt: skip
+    ltr = dataclasses.replace(_with_level(d, 1e4), name="ltr")
+    assert exact_change_pct(d, d.controllers["lqg"])["body_acc"] == pytest.approx(-35.27, abs=0.005)
+    assert exact_change_pct(d, ltr)["body_acc"] == pytest.approx(-35.24, abs=0.005)
+    m = {c.name: margins(d.vehicle, c, d.dt)["disk_margin"] for c in (d.controllers["lqr"], d.controllers["lqg"], ltr)}
+    assert m["lqr"]["alpha_unstructured"] == pytest.approx(0.757, abs=1e-3)
+    assert m["lqg"]["alpha_unstructured"] == pytest.approx(0.0073, abs=1e-4)
+    assert m["ltr"]["alpha"] == pytest.approx(1.2, abs=0.005)
+    w = worst_case(sweep(d, n_points=5, controllers=[d.controllers["lqg"], ltr]))
+    assert w["ltr"]["stable_everywhere"] and w["lqg"]["unstable_at"] == ["spring x0.80", "spring x0.90"]

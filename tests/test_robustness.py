@@ -55,13 +55,17 @@ def test_disk_margin_agrees_with_closed_loop_eigenvalues(paper_design: Design, c
     # the disk margin guarantees stability for a common actuator gain inside the range
     for g in (lo + 0.02 * (1 - lo), 1.0, min(hi - 0.02 * (hi - 1), 10.0)):
         assert _rho(_gain_perturbed(d.vehicle, g), d, controller) < 1.0, g
+    # the structured value never exceeds the unstructured bound's 1/sigma_max
+    assert m["disk_margin"]["alpha"] >= m["disk_margin"]["alpha_unstructured"]
     if controller == "lqr":
         assert m["disk_margin"]["alpha"] > 0.5  # the sampled LQR keeps a healthy margin
+        assert m["disk_margin"]["alpha_unstructured"] == pytest.approx(0.754, abs=2e-3)
     else:
         # LQG on weakly observable heights has almost none (Doyle 1978): 1 % more gain destabilises it;
         # the figures: multiloop 0.0072-0.0075, front-loop phase margin 0.86 deg
         assert m["disk_margin"]["alpha"] < 0.05
         assert m["disk_margin"]["alpha"] == pytest.approx(0.0074, abs=3e-4)
+        assert m["disk_margin"]["alpha_unstructured"] == pytest.approx(0.0072, abs=1e-4)
         assert m["loop_at_a_time"]["force_front"]["phase_margin_deg"] == pytest.approx(0.86, abs=0.03)
         assert _rho(_gain_perturbed(d.vehicle, 1.01), d, "lqg") > 1.0
 

@@ -160,7 +160,8 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
     -------
     dict
         ``disk_margin``: multiloop ``alpha`` with its ``gain_range``, ``gain_margin_db``,
-        ``phase_deg`` and the worst frequency ``f_hz``; with ``loops``,
+        ``phase_deg`` and the worst frequency ``f_hz``; with ``loops`` also its unstructured
+        (sigma_max) bound ``alpha_unstructured`` and
         ``loop_at_a_time``: per input ``{gain_margin_db, phase_margin_deg, disk_margin}``
         and the arrays ``frequency_hz``, ``sigma_max_S`` (for the figure).
     """
@@ -174,6 +175,14 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
     out: dict[str, Any] = {"disk_margin": {**disk(1.0 / peak), "f_hz": f_worst}}
     if not loops:
         return out
+
+    def sigma_at(fq: Array) -> Array:
+        return np.asarray(np.linalg.svd(_balanced_s(loop_at_input(vehicle, ctrl, dt, fq)), compute_uv=False)[:, 0])
+
+    # the unstructured bound 1/max sigma_max(S - I/2): one complex perturbation coupling both actuators
+    # (conservative; what ridelab reported before and what an unstructured check finds)
+    _, sig_peak = _worst(sigma_at, f, np.linalg.svd(_balanced_s(L), compute_uv=False)[:, 0])
+    out["disk_margin"]["alpha_unstructured"] = 1.0 / sig_peak
     out["loop_at_a_time"] = {}
     for i, name in enumerate(FORCES):
         j = 1 - i
