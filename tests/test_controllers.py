@@ -221,3 +221,33 @@ def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
     assert m["ltr"]["alpha"] == pytest.approx(1.2, abs=0.005)
     w = worst_case(sweep(d, n_points=5, controllers=[d.controllers["lqg"], ltr]))
     assert w["ltr"]["stable_everywhere"] and w["lqg"]["unstable_at"] == ["spring x0.80", "spring x0.90"]
+
+
+def test_sampled_cost_rate_closed_forms(paper_design: Design) -> None:
+    import scipy.linalg as sla
+
+    from ridelab.analysis import sampled_lq_cost_rate
+    from ridelab.controllers import PASSIVE
+
+    d = paper_design
+    w, r = d.scenario.lqr.weights(), d.scenario.lqr.force
+    sys = d.model.forces
+    Cz = sys.C[sys.output_index(list(w))]
+    Q = Cz.T @ np.diag(list(w.values())) @ Cz
+    # passive: the continuous car's cost, whatever the sampling: tr(Q X), A X + X A' + Qc = 0
+    Xc = sla.solve_continuous_lyapunov(sys.A, -d.model.process_noise)
+    for dt in (1e-3, 1e-2):
+        assert sampled_lq_cost_rate(d.model, PASSIVE, w, r, dt) == pytest.approx(np.trace(Q @ Xc), rel=1e-9)
+    # LQR: tends to the continuous optimum tr(P Qc) as the step shrinks
+    opt = np.trace(d.lqr.P @ d.model.process_noise)
+    gaps = [sampled_lq_cost_rate(d.model, d.controllers["lqr"], w, r, dt) / opt - 1 for dt in (1e-3, 1e-4)]
+    assert 0 < gaps[1] < gaps[0] / 5 and gaps[0] < 2e-3
+
+
+def test_discrete_design_shown_beside_the_continuous_one_wins_at_10ms() -> None:
+    sc = {"simulation": {"dt": 0.01, "controllers": ["passive", "lqr", "dlqr_", "lqg", "dlqg_"]},
+          "controller": {"dlqr_": {"kind": "dlqr"}, "dlqg_": {"kind": "dlqg"}}}  # fmt: skip
+    m = analyze(parse_scenario(sc)).metrics["controllers"]
+    cost = {c: m[c]["design"]["sampled_lq_cost_per_s"] for c in m}
+    assert cost["dlqr_"] < cost["lqr"] * (1 - 0.02) and cost["dlqg_"] < cost["lqg"] * (1 - 0.02)
+    assert m["dlqr_"]["design"]["gain_design"].startswith("discrete") and m["lqr"]["design"]["gain_design"] == "continuous"

@@ -35,7 +35,7 @@ follow from integrating the response PSD of the same joint system
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,7 +44,7 @@ import scipy.linalg as sla
 
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
-from ridelab.models.design import state_map
+from ridelab.models.design import DesignModel, state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.road import RoadSpec, path_integral_law
@@ -323,6 +323,68 @@ def design_model_rms(
         Dv = -Da @ K @ L
         cov = C @ X @ C.T + Dv @ kf.Rv @ Dv.T
     return {name: float(np.sqrt(max(cov[j, j], 0.0))) for j, name in enumerate(outputs)}
+
+
+def sampled_lq_cost_rate(
+    model: DesignModel, ctrl: ControllerDesign, weights: Mapping[str, float], force_weight: float, dt: float
+) -> float:
+    """Exact stationary LQ cost per unit time of the sampled loop, design model as truth [cost units / s].
+
+    ``J = lim (1/T) E int_0^T (z' Wq z + r u' u) dt`` with the force held over
+    each step and the road noise of the design model (Van Loan):
+    ``J = (E[[xa; u]' Md [xa; u]] + int_0^dt tr(Q Qd(s)) ds) / dt``
+    (:func:`ridelab.control.sampled_cost`; ``Q = Cz' Wq Cz``, ``Qd(s)`` the noise
+    accumulated within the step — the same for every controller). ``u = -K xa``
+    (state feedback), ``u = -K x(k|k)`` (estimate; the joint covariance of
+    ``[xa, x(k|k-1)]`` from one Lyapunov equation) or ``u = 0``. What
+    :func:`ridelab.control.dlqr` minimises for state feedback.
+
+    Parameters
+    ----------
+    model : DesignModel — the controller's design model
+    ctrl : ControllerDesign
+    weights : mapping of output name to weight; force_weight : float [1/N^2]
+    dt : float — [s]
+    """
+    from ridelab.control import sampled_cost
+    from ridelab.estimation import discretise
+    from ridelab.models.statespace import van_loan
+
+    sys = model.forces
+    _, _, Qd_c, Nd, Rd = sampled_cost(sys, weights, force_weight, dt)
+    Md = np.block([[Qd_c, Nd], [Nd.T, Rd]])
+    truth = discretise(model, dt)
+    Ad, Bd, W = truth.Ad, truth.Bd, truth.Qd
+    n, m = Bd.shape
+    if ctrl.feedback == "none":
+        T, Tv, X, Rv = np.vstack([np.eye(n), np.zeros((m, n))]), np.zeros((n + m, 0)), _lyap(Ad, W), np.zeros((0, 0))
+    elif ctrl.feedback == "state":
+        K = ctrl.K
+        assert K is not None
+        T, Tv, X, Rv = np.vstack([np.eye(n), -K]), np.zeros((n + m, 0)), _lyap(Ad - Bd @ K, W), np.zeros((0, 0))
+    else:
+        kf, K = ctrl.kalman, ctrl.K
+        assert kf is not None and K is not None
+        L, Cy = kf.L, kf.Cy
+        F = kf.model.Ad - kf.model.Bd @ K
+        M = np.eye(n) - L @ Cy
+        A = np.block([[Ad - Bd @ K @ L @ Cy, -Bd @ K @ M], [F @ L @ Cy, F @ M]])
+        Bw = np.vstack([np.eye(n), np.zeros((n, n))])
+        Bv = np.vstack([-Bd @ K @ L, F @ L])
+        X = _lyap(A, Bw @ W @ Bw.T + Bv @ kf.Rv @ Bv.T)
+        T = np.block([[np.eye(n), np.zeros((n, n))], [-K @ L @ Cy, -K @ M]])
+        Tv, Rv = np.vstack([np.zeros((n, Cy.shape[0])), -K @ L]), kf.Rv
+    E = T @ X @ T.T + Tv @ Rv @ Tv.T
+    idx = sys.output_index(list(weights))
+    Cz = sys.C[idx]
+    Q = Cz.T @ np.diag([float(weights[k]) for k in weights]) @ Cz
+    # within-step noise: int_0^dt tr(Q Qd(s)) ds by 8-point Gauss-Legendre (Qd(s) is smooth in s)
+    xg, wg = np.polynomial.legendre.leggauss(8)
+    intra = sum(
+        0.5 * dt * wk * float(np.trace(Q @ van_loan(sys.A, model.process_noise, 0.5 * dt * (xk + 1))[1]))
+        for xk, wk in zip(xg, wg, strict=True)
+    )
+    return float((np.trace(Md @ E) + intra) / dt)
 
 
 def _modal(A: Array) -> tuple[Array, Array, Array]:

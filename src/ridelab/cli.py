@@ -106,6 +106,7 @@ def _print_tables(metrics: dict[str, Any]) -> None:
         report.holding_table(metrics),
         report.events_table(metrics),
         report.estimation_table(metrics),
+        report.design_table(metrics),
     )
     for table in tables:
         if table is not None:

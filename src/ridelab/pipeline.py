@@ -16,7 +16,15 @@ import numpy as np
 from scipy.stats import chi2
 
 from ridelab import __version__
-from ridelab.analysis import DiscreteLoop, design_model_rms, exact_rms, frequency_response, integrate_psd, loop_system
+from ridelab.analysis import (
+    DiscreteLoop,
+    design_model_rms,
+    exact_rms,
+    frequency_response,
+    integrate_psd,
+    loop_system,
+    sampled_lq_cost_rate,
+)
 from ridelab.comfort import comfort_class, comfort_from_rms, comfort_from_signals
 from ridelab.config import ESTIMATING_KINDS, Scenario
 from ridelab.control import LqrDesign, dlqr, lqr
@@ -541,13 +549,16 @@ def analyze(sc: Scenario) -> AnalysisResult:
 
 
 def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, float] | None) -> dict[str, Any]:
-    """``controllers.<name>.design``: kind, gain, margins at the plant input and what recovery cost."""
+    """``controllers.<name>.design``: kind, gain, sampled LQ cost, margins at the plant input, what recovery cost."""
+    lq = d.scenario.lqr_for(ctrl.name)
+    cost = sampled_lq_cost_rate(_model(d, ctrl), ctrl, lq.weights(), lq.force, d.dt)
     if ctrl.feedback == "none":
-        return {"kind": ctrl.kind}
+        return {"kind": ctrl.kind, "sampled_lq_cost_per_s": cost}
     assert ctrl.K is not None
     m = margins(d.truth, ctrl, d.dt)
     facts: dict[str, Any] = {
         **ctrl.facts,
+        "sampled_lq_cost_per_s": cost,
         "states": list(ctrl.states),
         "K": ctrl.K.tolist(),
         "margins": margins_document(m),

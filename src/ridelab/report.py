@@ -308,6 +308,31 @@ def consistency_lines(metrics: dict[str, Any]) -> list[str]:
     return lines
 
 
+def design_table(metrics: dict[str, Any]) -> Table:
+    """Per controller: kind, how its gain was designed, its sampled LQ cost and its margins at the plant input."""
+    t = _table(
+        "Designs: LQ cost = exact cost per second of the sampled loop on its own weights (design model as truth); "
+        "disk margin at the plant input, μ (two actuators) | unstructured σ bound"
+    )
+    for col in ("controller", "kind", "gain", "actuator", "LTR q N s^0.5", "LQ cost 1/s", "disk α", "α σ-bound", "gains"):
+        t.add_column(col, justify="left" if col in ("controller", "kind", "gain") else "right", no_wrap=True)
+    for c, e in metrics["controllers"].items():
+        dsg = e.get("design", {})
+        m = dsg.get("margins", {}).get("disk_margin")
+        ltr = dsg.get("ltr")
+        gains = "-"
+        if m is not None:
+            hi = m["gain_range"][1]
+            gains = f"{m['gain_range'][0]:.3f}-{hi:.3f}" if hi is not None else f">{m['gain_range'][0]:.3f}"
+        cost = dsg.get("sampled_lq_cost_per_s")
+        t.add_row(
+            c, dsg.get("kind", c), dsg.get("gain_design", "-"), "model" if dsg.get("actuator_model") else "-",
+            f"{ltr['level']:.4g}" if ltr else "-", f"{cost:.7g}" if cost is not None else "-",
+            f"{m['alpha']:.4f}" if m else "-", f"{m.get('alpha_unstructured', float('nan')):.4f}" if m else "-", gains,
+        )  # fmt: skip
+    return t
+
+
 def margin_lines(metrics: dict[str, Any]) -> list[str]:
     """One line per controller: its multiloop disk margin at the plant input (and its recovery level)."""
     lines = []
