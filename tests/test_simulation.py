@@ -118,7 +118,8 @@ def test_halving_dt_changes_little(paper_design: Design) -> None:
 
 
 def _short(seed: int = 1, **sim: object) -> dict[str, object]:
-    return {"road": {"seed": seed}, "simulation": {"duration": 8.0, "discard": 2.0, **sim}, "validation": {"enabled": False}}
+    simulation = {"duration": 8.0, "discard": 2.0, "controllers": ["passive", "lqr", "lqg"], **sim}
+    return {"road": {"seed": seed}, "simulation": simulation, "validation": {"enabled": False}}
 
 
 def test_same_road_and_noise_for_every_controller_and_seeded() -> None:
