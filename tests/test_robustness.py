@@ -132,3 +132,14 @@ def test_robustness_cli(tmp_path: Path) -> None:
     lat = doc["margins"]["lqr"]["loop_at_a_time"]
     assert any(m["phase_margin_deg"] is None and m["phase_margin_deg_infinite"] for m in lat.values())
     assert (tmp_path / "r" / "fig_robustness.png").stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("factor", [0.7, 0.75, 1.3])
+def test_springs_beyond_the_sweep(paper_design: Design, factor: float) -> None:
+    # the independent derivation: the paper's LQG is unstable for springs 0.7-0.9x, the
+    # recovered one stable over 0.7-1.3x (the sweep itself spans 0.8-1.2x)
+    d = paper_design
+    p = dataclasses.replace(d.params, spring_front=d.params.spring_front * factor, spring_rear=d.params.spring_rear * factor)
+    v = half_car(p)
+    assert _rho(v, d, "lqg_robust") < 1.0
+    assert (_rho(v, d, "lqg") > 1.0) == (factor < 1.0)
