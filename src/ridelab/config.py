@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
 from ridelab.errors import ScenarioError
 from ridelab.models.halfcar import PRESETS, SENSORS, HalfCarParams
@@ -160,34 +160,20 @@ _KALMAN_KEYS = tuple(KalmanSection.model_fields)
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
 
 
-class ControllerSection(_Section):
-    """``[controller.<name>]``: a named controller (SPEC 10), any ``[lqr]``/``[kalman]`` key overridden.
+class _ControllerKeys(_Section):
+    """The keys of a ``[controller.<name>]`` table of its own (the ``[lqr]``/``[kalman]`` overrides are added below).
 
     ``ltr``: loop transfer recovery at the plant input, the fictitious force
     noise level ``q`` [N s^0.5] or ``"auto"`` (the smallest level on
     :data:`ridelab.recovery.LTR_GRID` whose multiloop disk margin reaches
-    ``disk_margin``).
+    ``disk_margin``). ``actuator_model``: design on the model with the
+    ``[plant]`` actuator in it.
     """
 
     kind: ControllerKind
     ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
     actuator_model: bool | None = None
-    # [lqr] overrides
-    body_acc: NonNeg | None = Field(None, description="(m/s^2)^-2")
-    susp_front: NonNeg | None = Field(None, description="m^-2")
-    susp_rear: NonNeg | None = Field(None, description="m^-2")
-    tyre_front: NonNeg | None = Field(None, description="m^-2")
-    tyre_rear: NonNeg | None = Field(None, description="m^-2")
-    force: Pos | None = Field(None, description="N^-2")
-    # [kalman] overrides
-    sensors: Annotated[list[Sensor], Field(min_length=1)] | None = None
-    noise_std: list[Pos] | None = None
-    gain: Literal["steady-state", "time-varying"] | None = None
-    road_model: Literal["continuous", "held"] | None = None
-    gating: bool | None = None
-    gate_probability: Annotated[float, Field(gt=0.5, lt=1)] | None = None
-    partial_updates: bool | None = None
 
     @field_validator("ltr", mode="before")
     @classmethod
@@ -208,6 +194,22 @@ class ControllerSection(_Section):
     def estimates(self) -> bool:
         """Whether this kind runs a Kalman filter."""
         return self.kind in ESTIMATING_KINDS
+
+
+def _overrides(*sections: type[BaseModel]) -> dict[str, Any]:
+    """Every key of the given sections as an optional override: same type, constraints and unit, default None."""
+    out: dict[str, Any] = {}
+    for sec in sections:
+        for name, f in sec.model_fields.items():
+            ann: Any = Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation
+            out[name] = (ann | None, Field(None, description=f.description))
+    return out
+
+
+#: ``[controller.<name>]``: a named controller (SPEC 10), any ``[lqr]``/``[kalman]`` key overridden for it alone.
+ControllerSection = create_model(
+    "ControllerSection", __base__=_ControllerKeys, __module__=__name__, **_overrides(LqrSection, KalmanSection)
+)
 
 
 class PlantSection(_Section):
@@ -368,7 +370,7 @@ def _allowed(err: Any, model: type[BaseModel], loc: tuple[int | str, ...]) -> st
         if isinstance(part, str) and part in fields:
             unit = fields[part].description
             ann = fields[part].annotation
-            parent = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+            parent = _model_of(ann)
     return f"{msg} ({unit})" if unit else msg
 
 
@@ -426,7 +428,7 @@ def check_scenario(sc: Scenario) -> None:
             raise ScenarioError("plant.tyre_lift_off", True, 'needs plant.model = "nonlinear"')
     if pl.bump_stop_stiffness is not None and pl.travel_limit is None:
         raise ScenarioError("plant.bump_stop_stiffness", pl.bump_stop_stiffness, "needs plant.travel_limit")
-    measured = set(k.sensors).union(*(t.sensors or [] for t in sc.controller.values()))
+    measured = set(k.sensors).union(*(t.given().get("sensors", []) for t in sc.controller.values()))
     for fname, f in sc.faults.items():
         if fname not in measured:
             raise ScenarioError(
@@ -478,7 +480,7 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
         raise ScenarioError(key, name, "controller names use letters, digits, '_' and '-' only")
     if not t.estimates:
         for k in ("ltr", "disk_margin", *_KALMAN_KEYS):
-            if getattr(t, k) is not None:
+            if t.given().get(k) is not None:
                 raise ScenarioError(
                     f"{key}.{k}", getattr(t, k), f"does not belong to kind {t.kind!r} (no filter): allowed with kind lqg or dlqg"
                 )
