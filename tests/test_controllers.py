@@ -251,3 +251,19 @@ def test_discrete_design_shown_beside_the_continuous_one_wins_at_10ms() -> None:
     cost = {c: m[c]["design"]["sampled_lq_cost_per_s"] for c in m}
     assert cost["dlqr_"] < cost["lqr"] * (1 - 0.02) and cost["dlqg_"] < cost["lqg"] * (1 - 0.02)
     assert m["dlqr_"]["design"]["gain_design"].startswith("discrete") and m["lqr"]["design"]["gain_design"] == "continuous"
+
+
+def test_a_named_controller_simulates_alike_alone_and_in_company() -> None:
+    from ridelab.pipeline import run
+
+    base = {"validation": {"runs": 2, "duration": 1.0}}
+    tables = {
+        "soft": {"kind": "lqg", "force": 2e-3},
+        "hard": {"kind": "dlqg", "sensors": ["body_acc", "susp_front", "susp_rear"]},
+    }
+    sim = {"duration": 4.0, "discard": 1.0}
+    both = run(parse_scenario({**base, "simulation": {**sim, "controllers": ["passive", "soft", "hard"]}, "controller": tables}))
+    alone = run(parse_scenario({**base, "simulation": {**sim, "controllers": ["passive", "hard"]}, "controller": tables}))
+    a, b = alone.metrics["controllers"]["hard"], both.metrics["controllers"]["hard"]
+    assert a["rms"] == b["rms"] and a["change_pct"] == b["change_pct"]
+    assert a["estimation"]["consistency"] == b["estimation"]["consistency"]

@@ -8,6 +8,7 @@ everything (before any output is written), :func:`run` simulates and
 from __future__ import annotations
 
 import dataclasses
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -437,8 +438,9 @@ def run(sc: Scenario) -> RunResult:
 
     The road and the sensor noise come from two independent streams of
     ``numpy.random.SeedSequence(road.seed)`` (a third feeds the estimators'
-    Monte Carlo checks, a fourth the sensor faults), so changing the sensors
-    does not change the road. Passive is always simulated as the reference
+    Monte Carlo checks, one child per controller name, a fourth the sensor
+    faults, one child per sensor), so changing the sensors does not change the
+    road, and a controller's numbers do not depend on which others run. Passive is always simulated as the reference
     for ``change_pct``.
     """
     d = design(sc)
@@ -475,11 +477,15 @@ def run(sc: Scenario) -> RunResult:
             fault_free = {c: tr for c, (tr, _) in clean.items()}
     checks = None
     if sc.validation.enabled and d.estimating():
-        mc = dict(zip([c.name for c in d.estimating()], mc_seq.spawn(len(d.estimating())), strict=True))
-        checks = {c.name: run_validation(d, c, np.random.default_rng(mc[c.name])) for c in d.estimating()}
+        checks = {c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name))) for c in d.estimating()}
     metrics = metrics_document(d, trajs, checks)
     add_plant_metrics(metrics, d, trajs, events, fault_free)
     return RunResult(design=d, road=road, trajectories=trajs, metrics=metrics, checks=checks)
+
+
+def _named_stream(parent: np.random.SeedSequence, name: str) -> np.random.SeedSequence:
+    """A child stream of ``parent`` keyed by a name, so a controller's Monte Carlo batch does not depend on the others."""
+    return np.random.SeedSequence(parent.entropy, spawn_key=(*parent.spawn_key, zlib.crc32(name.encode("utf-8"))))
 
 
 def truth_plant(d: Design) -> NonlinearPlant:
