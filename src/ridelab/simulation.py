@@ -17,11 +17,13 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.faults import FaultSamples
+from ridelab.kernel import plant_loop, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
@@ -267,229 +269,6 @@ def simulate(
     return out
 
 
-def robust_loop(
-    feedback: int,
-    E: Array,
-    G1: Array,
-    G2: Array,
-    substeps: int,
-    p0: Array,
-    force_limit: float,
-    lag: bool,
-    lag_gamma: float,
-    defl_rows: Array,
-    tyre_rows: Array,
-    kt: Array,
-    static_load: Array,
-    travel_limit: float,
-    bump_k: Array,
-    lift_off: bool,
-    r: Array,
-    r0s: Array,
-    r1s: Array,
-    inc_sub: Array,
-    inc_full: Array,
-    K: Array,
-    Mp: Array,
-    Mr: Array,
-    Cs: Array,
-    Ds_u: Array,
-    Ds_nl: Array,
-    d: Array,
-    missing: Array,
-    stuck_at: Array,
-    Ad: Array,
-    Bd: Array,
-    Cy: Array,
-    Dy: Array,
-    Qd: Array,
-    Rv: Array,
-    P0: Array,
-    xp0: Array,
-    gate: float,
-    partial: bool,
-    commanded: bool,
-    count_from: int,
-) -> tuple[Array, Array, Array, Array, Array]:
-    """One run of the loop on the nonlinear plant with a fault-tolerant filter.
-
-    Plant (see :mod:`ridelab.models.nonlinear`): ``substeps`` ETD2 steps per
-    sample with the clipped command ``u_c`` held; the road enters each substep
-    ``i`` through its exact increment ``inc_sub[k, i]`` and, in the nonlinear
-    forces, through its heights ``r0s[k, i]`` / ``r1s[k, i]`` at the substep's
-    start and end (``inc_full[k]``: the whole step's increment, for the exact
-    linear step while no limit is active); ``r[k]`` is what the sensors see. The
-    actuator force is ``p[8:10]`` with a lag, else ``u_c``; over a step the
-    lagged force averages ``u_c + (F(t_k) - u_c) lag_gamma`` exactly, with
-    ``lag_gamma = (1 - e^{-w dt}) / (w dt)``.
-
-    Filter (``ESTIMATED``), per sample: ``y = Cs p + Ds_u F + Ds_nl f_nl + d[k]``
-    (``F`` the force applied at ``t_k``), a stuck sensor repeats its value from
-    step ``stuck_at[j]`` on, ``missing[k, j]`` or a non-finite value removes the
-    row; innovation ``nu = y - Cy xp - Dy F``; a row whose
-    ``nu_j^2 > gate S_jj`` (``S = Cy P Cy' + Rv``) is rejected; the update uses
-    the remaining rows (``partial``; otherwise any missing row skips the whole
-    update) in Joseph form; ``P(k|k)`` is checked positive definite every step
-    (and repaired, counted, if not); predict with the force applied on average
-    over the step, ``xp = Ad xf + Bd F_avg`` (a filter whose model has the
-    actuator, ``commanded``: with the command, ``xp = Ad xf + Bd u_c``),
-    ``P = Ad P Ad' + Qd``. State feedback: ``u = -K (Mp p + Mr r[k])`` (the
-    design state by name, :func:`ridelab.models.design.state_map`).
-
-    Returns
-    -------
-    Pst : array, shape (n_steps, n_p) — plant state at each sample
-    F : array, shape (n_steps, 2) — force applied from ``t_k`` on [N]
-    XF : array, shape (n_steps, nx) — ``x(k|k)``
-    used : array, shape (n_steps, ny) of bool — sensor rows used in the update
-    counts : array, shape (8,) — from step ``count_from`` on: saturated actuator-steps, bump contacts front/rear,
-        lift-offs front/rear, airborne time front/rear [steps], covariance repairs
-    """
-    n_steps = r.shape[0]
-    n_p = p0.size
-    nx = Ad.shape[0]
-    ny = Cy.shape[0]
-    h_frac = 1.0 / substeps
-    G1u, G1n = G1[:, 0:2], G1[:, 4:8]
-    G2n = G2[:, 4:8]
-    Pst = np.empty((n_steps, n_p))
-    F_rec = np.zeros((n_steps, 2))
-    XF = np.zeros((n_steps, nx))
-    used = np.zeros((n_steps, ny), dtype=bool)
-    counts = np.zeros(8)
-    p = p0.copy()
-    xp = xp0.copy()
-    Pp = P0.copy()
-    u_c = np.zeros(2)
-    held = np.zeros(ny)
-    contact = np.zeros(2, dtype=bool)
-    air = np.zeros(2, dtype=bool)
-    eye = np.eye(nx)
-
-    Mnl = np.vstack([defl_rows, tyre_rows])
-    lim = float(travel_limit)
-    kb0, kb1 = float(bump_k[0]), float(bump_k[1])
-    kt0, kt1 = float(kt[0]), float(kt[1])
-    fs0, fs1 = float(static_load[0]), float(static_load[1])
-    active = np.isfinite(lim) or lift_off
-    # the whole control step, for the shortcut when nothing is active
-    E_full = np.linalg.matrix_power(E, substeps)
-    Gsum = sum(np.linalg.matrix_power(E, i) for i in range(substeps)) @ G1
-    G1u_full = Gsum[:, 0:2]
-
-    def f_nl(pv: Array, rv: Array) -> tuple[Array, bool, bool, bool, bool, bool]:
-        # scalar arithmetic on the four nonlinear quantities (cheaper than array ops here);
-        # returns the forces, whether any is non-zero, contact front/rear, airborne front/rear
-        d0, d1, z0, z1 = (Mnl @ pv).tolist()
-        c0, c1 = d0 > lim or d0 < -lim, d1 > lim or d1 < -lim
-        b0 = -kb0 * (d0 - lim if d0 > lim else d0 + lim) if c0 else 0.0
-        b1 = -kb1 * (d1 - lim if d1 > lim else d1 + lim) if c1 else 0.0
-        l0 = kt0 * (z0 - rv[0]) - fs0 if lift_off else 0.0
-        l1 = kt1 * (z1 - rv[1]) - fs1 if lift_off else 0.0
-        a0, a1 = l0 > 0.0, l1 > 0.0
-        f = np.array([b0, b1, l0 if a0 else 0.0, l1 if a1 else 0.0])
-        return f, c0 or c1 or a0 or a1, c0, c1, a0, a1
-
-    # steady-state shortcut: while every row is used, P stays at the DARE fixed point
-    L_ss = np.linalg.solve(Cy @ P0 @ Cy.T + Rv, Cy @ P0).T if ny else np.zeros((nx, 0))
-    IKC_ss = eye - L_ss @ Cy
-    Pf_ss = IKC_ss @ P0 @ IKC_ss.T + L_ss @ Rv @ L_ss.T
-    S_ss_diag = np.diag(Cy @ P0 @ Cy.T + Rv).copy()
-    steady = ny > 0 and bool(np.allclose(Ad @ Pf_ss @ Ad.T + Qd, P0, rtol=1e-9, atol=1e-12 * np.abs(P0).max()))
-    tol_back = 1e-9 * np.abs(P0).max() if ny else 0.0
-
-    for k in range(n_steps):
-        Pst[k] = p
-        F_now = p[8:10] if lag else u_c
-        rk = r[k]
-        w_count = 1.0 if k >= count_from else 0.0
-        if feedback == ESTIMATED:
-            y = Cs @ p + Ds_u @ F_now + Ds_nl @ f_nl(p, rk)[0] + d[k]
-            for j in range(ny):
-                if k >= stuck_at[j]:
-                    if k == stuck_at[j]:
-                        held[j] = y[j]
-                    y[j] = held[j]
-            ok = np.isfinite(y) & ~missing[k]
-            nu = np.where(ok, y, 0.0) - Cy @ xp - Dy @ F_now
-            S_diag = S_ss_diag if steady else np.einsum("ij,jk,ik->i", Cy, Pp, Cy) + np.diag(Rv)
-            use = ok & (nu * nu <= gate * S_diag)
-            if not partial and not ok.all():
-                use[:] = False
-            if steady and use.all():
-                xf = xp + L_ss @ nu
-                Pf = Pf_ss
-            else:
-                steady = False
-                if use.any():
-                    Cu = Cy[use]
-                    Su = Cu @ Pp @ Cu.T + Rv[np.ix_(use, use)]
-                    Lk = np.linalg.solve(Su, Cu @ Pp).T
-                    xf = xp + Lk @ nu[use]
-                    IKC = eye - Lk @ Cu
-                    Pf = IKC @ Pp @ IKC.T + Lk @ Rv[np.ix_(use, use)] @ Lk.T
-                    Pf = 0.5 * (Pf + Pf.T)
-                else:
-                    xf = xp
-                    Pf = Pp
-                try:
-                    np.linalg.cholesky(Pf)
-                except np.linalg.LinAlgError:
-                    w, V = np.linalg.eigh(Pf)
-                    Pf = (V * np.maximum(w, 1e-18)) @ V.T
-                    counts[7] += w_count
-            used[k] = use
-            XF[k] = xf
-            u_cmd = -K @ xf
-        elif feedback == FULL_STATE:
-            u_cmd = -K @ (Mp @ p + Mr @ rk)
-        else:
-            u_cmd = np.zeros(2)
-        u_c = np.clip(u_cmd, -force_limit, force_limit)
-        counts[0] += w_count * np.count_nonzero(np.abs(u_cmd) >= force_limit)
-        F_rec[k] = p[8:10] if lag else u_c
-        F_avg = u_c + (p[8:10] - u_c) * lag_gamma if lag else u_c
-        base_u = G1u @ u_c
-        done = False
-        if active:
-            # whole step at once while no limit is active at either end (the exact linear step)
-            f0, on0, *_ = f_nl(p, r0s[k, 0])
-            if not on0:
-                a_full = E_full @ p + G1u_full @ u_c + inc_full[k]
-                f1, on1, *_ = f_nl(a_full, r1s[k, substeps - 1])
-                if not on1:
-                    p = a_full
-                    contact[:] = False
-                    air[:] = False
-                    done = True
-        if not done:
-            for i in range(substeps):
-                base = base_u + inc_sub[k, i]
-                if active:
-                    f0, on0, *_ = f_nl(p, r0s[k, i])
-                    a = E @ p + base + G1n @ f0 if on0 else E @ p + base
-                    f1, on1, *_ = f_nl(a, r1s[k, i])
-                    p = a + G2n @ (f1 - f0) if (on0 or on1) else a
-                    _, _, c0, c1, a0, a1 = f_nl(p, r1s[k, i])
-                    counts[1] += w_count * (c0 and not contact[0])
-                    counts[2] += w_count * (c1 and not contact[1])
-                    counts[3] += w_count * (a0 and not air[0])
-                    counts[4] += w_count * (a1 and not air[1])
-                    counts[5] += w_count * h_frac * a0
-                    counts[6] += w_count * h_frac * a1
-                    contact[0], contact[1], air[0], air[1] = c0, c1, a0, a1
-                else:
-                    p = E @ p + base
-        if feedback == ESTIMATED:
-            xp = Ad @ xf + Bd @ (u_c if commanded else F_avg)
-            if not steady:
-                Pp = Ad @ Pf @ Ad.T + Qd
-                Pp = 0.5 * (Pp + Pp.T)
-                if np.abs(Pp - P0).max() <= tol_back:  # back at the fixed point
-                    steady, Pp = True, P0
-    return Pst, F_rec, XF, used, counts
-
-
 @dataclass(frozen=True)
 class Events:
     """Limit and estimator events of one run, counted after ``discard``.
@@ -600,6 +379,10 @@ def simulate_plant(
     iy = v.output_index(signals)
     Cz, Dzu, Dzr = v.C[iy], v.D[np.ix_(iy, iu)], v.D[np.ix_(iy, ir)]
     Dnl = plant.output_nl_rows(list(signals), params)
+    G1u, G1n, G2n = plant.G1[:, 0:2], plant.G1[:, 4:8], plant.G2[:, 4:8]
+    E_full = np.linalg.matrix_power(plant.E, plant.substeps)
+    G1u_full = sum(np.linalg.matrix_power(plant.E, i) for i in range(plant.substeps)) @ G1u
+    Mnl = np.ascontiguousarray(np.vstack([plant.defl_rows, plant.tyre_rows]))
     out: dict[str, tuple[Trajectory, Events]] = {}
     n_counted = max(1, n_steps - start)
     for c in controllers:
@@ -634,12 +417,19 @@ def simulate_plant(
         Kz = np.zeros((2, max(nx, 1))) if c.K is None else c.K
         if c.K is None:
             Mp, Mr = np.zeros((1, n_p)), np.zeros((1, 2))
-        Pst, F, XF, used, counts = robust_loop(
-            kind, plant.E, plant.G1, plant.G2, plant.substeps, p0, plant.force_limit, plant.lag, plant.lag_gamma,
-            plant.defl_rows, plant.tyre_rows, plant.kt, plant.static_load, plant.travel_limit, plant.bump_stiffness,
-            plant.lift_off, r, r0s, r1s, inc_sub, inc_full, Kz, Mp, Mr, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy,
-            Dy, Qd, Rv, P0, np.zeros(nx), gate, partial, commanded, start,
-        )  # fmt: skip
+        def c_(a: Array) -> Array:
+            return np.ascontiguousarray(a, dtype=float)
+
+        args: list[Any] = [
+            kind, *map(c_, (plant.E, G1u, G1n, G2n, E_full, G1u_full)), plant.substeps, c_(p0),
+            float(plant.force_limit), plant.lag, float(plant.lag_gamma), Mnl, float(plant.travel_limit),
+            c_(plant.bump_stiffness), c_(plant.kt), c_(plant.static_load), plant.lift_off,
+            *map(c_, (r, r0s, r1s, inc_sub, inc_full, Kz, Mp, Mr, Cs, Ds_u, Ds_nl, d)),
+            np.ascontiguousarray(missing, dtype=np.bool_), np.ascontiguousarray(stuck_at, dtype=np.int64),
+            *map(c_, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P0, np.zeros(Ad.shape[0]))),
+            float(gate), bool(partial), bool(commanded), int(start),
+        ]  # fmt: skip
+        Pst, F, XF, used, counts = run_compiled(plant_loop, args)
         f = plant.nl_forces(Pst, r)
         Z = Pst[:, :8] @ Cz.T + F @ Dzu.T + r @ Dzr.T + f @ Dnl.T
         tr = Trajectory(
