@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from ridelab.controllers import ControllerDesign
+from ridelab.estimation import stationary_covariance
 from ridelab.faults import FaultSamples
 from ridelab.kernel import plant_loop, run_compiled
 from ridelab.models.design import state_map
@@ -206,6 +207,9 @@ def simulate(
 ) -> dict[str, Trajectory]:
     """Simulate every controller on the same road and sensor noise (linear plant, healthy sensors).
 
+    The compiled kernel (:func:`ridelab.kernel.plant_loop`) on the exact ZOH
+    step of the linear truth, no limits, no gating.
+
     Parameters
     ----------
     vehicle : StateSpace
@@ -225,36 +229,13 @@ def simulate(
     """
     iu = vehicle.input_index(FORCES)
     ir = vehicle.input_index(ROADS)
-    Phi, G = zoh(vehicle.A, vehicle.B, dt)
-    Gu = G[:, iu]
     r = road.r
-    n_steps = r.shape[0]
-    ns = Phi.shape[0]
-    e = step_increments(vehicle, road, dt)[:, None, :]
-    s0 = static_state(vehicle, r[0])[None, :]
+    kp = linear_kernel_plant(vehicle, road, dt)
     iy = vehicle.output_index(signals)
     Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
-
     out: dict[str, Trajectory] = {}
     for c in controllers:
-        kind = _KINDS[c.feedback]
-        Mx, Nr = state_map(c.states, vehicle.states)
-        nx = len(c.states)
-        m = (r @ Nr.T)[:, None, :]
-        Kz = np.zeros((2, nx)) if c.K is None else c.K
-        kf = c.kalman
-        if kf is not None and kind == ESTIMATED:
-            isens = vehicle.output_index(kf.sensors)
-            Cs = vehicle.C[isens]
-            d = (r @ vehicle.D[np.ix_(isens, ir)].T + sensor_noise(c, noise, n_steps))[:, None, :]
-            Ad, Bd, Cy, Dy = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy
-            L = kf.L[None] if c.gains is None else c.gains
-        else:
-            Cs = np.zeros((0, ns))
-            d = np.zeros((n_steps, 1, 0))
-            Ad, Bd, Cy, Dy, L = np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2)), np.zeros((1, nx, 0))
-        S3, U3, XF3, _ = closed_loop(kind, Phi, Gu, e, s0, Kz, Mx, m, Cs, d, Ad, Bd, Cy, Dy, L, np.zeros((1, nx)))
-        S, U, XF = S3[:, 0], U3[:, 0], XF3[:, 0]
+        S, U, XF, _, _ = run_controller(kp, c, noise, None, 0)
         Z = S @ Cz.T + U @ Dzu.T + r @ Dzr.T
         out[c.name] = Trajectory(
             controller=c.name,
@@ -263,7 +244,7 @@ def simulate(
             u=U,
             r=r,
             signals={name: Z[:, j] for j, name in enumerate(signals)},
-            x_est=XF if kind == ESTIMATED else None,
+            x_est=XF if c.feedback == "estimate" else None,
             states=vehicle.states,
         )
     return out
@@ -339,6 +320,126 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
     return sub[idx], sub[idx + 1], inc_sub, total
 
 
+@dataclass(frozen=True)
+class KernelPlant:
+    """A truth plant as the compiled kernel takes it (:func:`ridelab.kernel.plant_loop`).
+
+    Parameters
+    ----------
+    states : tuple of str — names of the plant state ``p``
+    vehicle : StateSpace — the outputs' source (its states are the first of ``p``)
+    arrays : tuple — ``E, G1u, G1n, G2n, E_full, G1u_full, substeps, p0, force_limit, lag, lag_gamma, Mnl,
+        travel_limit, bump_k, kt, static_load, lift_off, r, r0s, r1s, inc_sub, inc_full`` (kernel order)
+    nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 4)
+    """
+
+    states: tuple[str, ...]
+    vehicle: StateSpace
+    arrays: tuple[Any, ...]
+    nl_rows: Any
+
+
+def _c(a: Array) -> Array:
+    return np.ascontiguousarray(a, dtype=float)
+
+
+def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> KernelPlant:
+    """The linear truth ``x[k+1] = Phi x + Gu u + e[k]`` (exact ZOH step, the road's increment ``e``) for the kernel."""
+    iu = vehicle.input_index(FORCES)
+    Phi, G = zoh(vehicle.A, vehicle.B, dt)
+    Gu = G[:, iu]
+    n = Phi.shape[0]
+    r = road.r
+    e = step_increments(vehicle, road, dt)
+    z4 = np.zeros((n, 4))
+    arrays = (
+        _c(Phi), _c(Gu), z4, z4, _c(Phi), _c(Gu), 1, _c(static_state(vehicle, r[0])), np.inf, False, 0.0,
+        np.zeros((4, n)), np.inf, np.zeros(2), np.zeros(2), np.zeros(2), False,
+        _c(r), _c(r[:, None, :]), _c(r[:, None, :]), _c(e[:, None, :]), _c(e),
+    )  # fmt: skip
+    return KernelPlant(states=vehicle.states, vehicle=vehicle, arrays=arrays, nl_rows=lambda names: np.zeros((len(names), 4)))
+
+
+def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, params: HalfCarParams) -> KernelPlant:
+    """The nonlinear plant (ETD2 substeps, limits) for the kernel."""
+    v = plant.vehicle
+    r = road.r
+    p0 = np.zeros(plant.n_p)
+    p0[:8] = static_state(v, r[0])
+    r0s, r1s, inc_sub, inc_full = plant_road(plant, road, dt)
+    G1u, G1n, G2n = plant.G1[:, 0:2], plant.G1[:, 4:8], plant.G2[:, 4:8]
+    E_full = np.linalg.matrix_power(plant.E, plant.substeps)
+    G1u_full = sum(np.linalg.matrix_power(plant.E, i) for i in range(plant.substeps)) @ G1u
+    Mnl = np.vstack([plant.defl_rows, plant.tyre_rows])
+    arrays = (
+        *map(_c, (plant.E, G1u, G1n, G2n, E_full, G1u_full)), plant.substeps, _c(p0), float(plant.force_limit), plant.lag,
+        float(plant.lag_gamma), _c(Mnl), float(plant.travel_limit), _c(plant.bump_stiffness), _c(plant.kt),
+        _c(plant.static_load), plant.lift_off, *map(_c, (r, r0s, r1s, inc_sub, inc_full)),
+    )  # fmt: skip
+    return KernelPlant(
+        states=plant.states, vehicle=v, arrays=arrays, nl_rows=lambda names: plant.output_nl_rows(list(names), params)
+    )
+
+
+def run_controller(
+    kp: KernelPlant,
+    c: ControllerDesign,
+    noise: Mapping[str, Array] | None,
+    faults: FaultSamples | None,
+    start: int,
+    gate: float = np.inf,
+    partial: bool = True,
+) -> tuple[Array, Array, Array, Array, Array]:
+    """One controller on a kernel plant: ``(p, F, x(k|k), rows used, event counts)`` (see :func:`ridelab.kernel.plant_loop`).
+
+    The filter runs from its steady ``P(k|k-1)``, or, with time-varying gains
+    (``c.gains``), from the prior ``P(0|-1)`` = the model's stationary covariance.
+    A filter whose model has the actuator is driven by the commands, else by the
+    force applied.
+    """
+    v = kp.vehicle
+    iu, ir = v.input_index(FORCES), v.input_index(ROADS)
+    r = kp.arrays[17]
+    n_steps = r.shape[0]
+    n_p = len(kp.states)
+    kind = _KINDS[c.feedback]
+    kf = c.kalman
+    nx = max(len(c.states), 1)
+    Mp, Mr = state_map(c.states, kp.states) if c.K is not None else (np.zeros((1, n_p)), np.zeros((1, 2)))
+    lagged = bool(kp.arrays[9])
+    commanded = not lagged or any(s in c.states for s in kp.states[len(v.states) :])
+    if kf is not None and kind == ESTIMATED:
+        isens = v.output_index(kf.sensors)
+        ny = len(isens)
+        Cs = np.hstack([v.C[isens], np.zeros((ny, n_p - len(v.states)))])
+        Ds_u = v.D[np.ix_(isens, iu)]
+        Ds_nl = kp.nl_rows(kf.sensors)
+        d = r @ v.D[np.ix_(isens, ir)].T + sensor_noise(c, noise, n_steps)
+        if faults is not None:
+            d = d + faults.additive + faults.corrupt
+            missing, stuck_at = faults.missing, faults.stuck_at
+        else:
+            missing, stuck_at = np.zeros((n_steps, ny), dtype=bool), np.full(ny, n_steps, dtype=np.int64)
+        Ad, Bd, Cy, Dy, Qd, Rv, P_ss = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
+        P0 = P_ss if c.gains is None else stationary_covariance(Ad, Qd)
+    else:
+        ny = 0
+        Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
+        missing, stuck_at = np.zeros((n_steps, 0), dtype=bool), np.zeros(0, dtype=np.int64)
+        Ad, Bd, Cy, Dy = np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2))
+        Qd, Rv = np.zeros((nx, nx)), np.zeros((0, 0))
+        P0 = P_ss = np.eye(nx)
+    K = np.zeros((2, nx)) if c.K is None else c.K
+    args: list[Any] = [
+        kind, *kp.arrays, *map(_c, (K, Mp, Mr, Cs, Ds_u, Ds_nl, d)),
+        np.ascontiguousarray(missing, dtype=np.bool_), np.ascontiguousarray(stuck_at, dtype=np.int64),
+        *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, np.zeros(Ad.shape[0]))),
+        float(gate), bool(partial), bool(commanded), int(start),
+    ]  # fmt: skip
+    Pst, F, XF, used, counts = run_compiled(plant_loop, args)
+    return Pst, F, XF, used, counts
+
+
 def simulate_plant(
     plant: NonlinearPlant,
     road: WheelInputs,
@@ -372,73 +473,23 @@ def simulate_plant(
     iu, ir = v.input_index(FORCES), v.input_index(ROADS)
     r = road.r
     n_steps = r.shape[0]
-    n_p = plant.n_p
-    p0 = np.zeros(n_p)
-    p0[:8] = static_state(v, r[0])
-    r0s, r1s, inc_sub, inc_full = plant_road(plant, road, dt)
+    kp = nonlinear_kernel_plant(plant, road, dt, params)
     iy = v.output_index(signals)
     Cz, Dzu, Dzr = v.C[iy], v.D[np.ix_(iy, iu)], v.D[np.ix_(iy, ir)]
     Dnl = plant.output_nl_rows(list(signals), params)
-    G1u, G1n, G2n = plant.G1[:, 0:2], plant.G1[:, 4:8], plant.G2[:, 4:8]
-    E_full = np.linalg.matrix_power(plant.E, plant.substeps)
-    G1u_full = sum(np.linalg.matrix_power(plant.E, i) for i in range(plant.substeps)) @ G1u
-    Mnl = np.ascontiguousarray(np.vstack([plant.defl_rows, plant.tyre_rows]))
     out: dict[str, tuple[Trajectory, Events]] = {}
     n_counted = max(1, n_steps - start)
     for c in controllers:
-        kind = _KINDS[c.feedback]
-        kf = c.kalman
-        Mp, Mr = state_map(c.states, plant.states)
-        nx = len(c.states)
-        # a filter whose model has the actuator is driven by the commands, else by the force applied
-        commanded = any(s in c.states for s in plant.states[8:])
-        if kf is not None and kind == ESTIMATED:
-            isens = v.output_index(kf.sensors)
-            ny = len(isens)
-            Cs = np.hstack([v.C[isens], np.zeros((ny, n_p - 8))])
-            Ds_u = v.D[np.ix_(isens, iu)]
-            Ds_nl = plant.output_nl_rows(list(kf.sensors), params)
-            d = r @ v.D[np.ix_(isens, ir)].T + sensor_noise(c, noise, n_steps)
-            fs = None if faults is None else faults.get(c.name)
-            if fs is not None:
-                d = d + fs.additive + fs.corrupt
-                missing, stuck_at = fs.missing, fs.stuck_at
-            else:
-                missing, stuck_at = np.zeros((n_steps, ny), dtype=bool), np.full(ny, n_steps, dtype=np.int64)
-            Ad, Bd, Cy, Dy, Qd, Rv, P0 = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
-        else:
-            ny = 0
-            Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
-            missing, stuck_at = np.zeros((n_steps, 0), dtype=bool), np.zeros(0, dtype=np.int64)
-            k = max(nx, 1)
-            Ad, Bd, Cy, Dy, Qd, Rv, P0 = (
-                np.eye(k), np.zeros((k, 2)), np.zeros((0, k)), np.zeros((0, 2)), np.zeros((k, k)), np.zeros((0, 0)), np.eye(k),
-            )  # fmt: skip
-        Kz = np.zeros((2, max(nx, 1))) if c.K is None else c.K
-        if c.K is None:
-            Mp, Mr = np.zeros((1, n_p)), np.zeros((1, 2))
-        def c_(a: Array) -> Array:
-            return np.ascontiguousarray(a, dtype=float)
-
-        args: list[Any] = [
-            kind, *map(c_, (plant.E, G1u, G1n, G2n, E_full, G1u_full)), plant.substeps, c_(p0),
-            float(plant.force_limit), plant.lag, float(plant.lag_gamma), Mnl, float(plant.travel_limit),
-            c_(plant.bump_stiffness), c_(plant.kt), c_(plant.static_load), plant.lift_off,
-            *map(c_, (r, r0s, r1s, inc_sub, inc_full, Kz, Mp, Mr, Cs, Ds_u, Ds_nl, d)),
-            np.ascontiguousarray(missing, dtype=np.bool_), np.ascontiguousarray(stuck_at, dtype=np.int64),
-            *map(c_, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P0, np.zeros(Ad.shape[0]))),
-            float(gate), bool(partial), bool(commanded), int(start),
-        ]  # fmt: skip
-        Pst, F, XF, used, counts = run_compiled(plant_loop, args)
+        fs = None if faults is None else faults.get(c.name)
+        Pst, F, XF, used, counts = run_controller(kp, c, noise, fs, start, gate, partial)
         f = plant.nl_forces(Pst, r)
         Z = Pst[:, :8] @ Cz.T + F @ Dzu.T + r @ Dzr.T + f @ Dnl.T
+        est = c.feedback == "estimate"
         tr = Trajectory(
             controller=c.name, t=road.t, x=Pst, u=F, r=r, signals={name: Z[:, j] for j, name in enumerate(signals)},
-            x_est=XF if kind == ESTIMATED else None, states=plant.states,
+            x_est=XF if est else None, states=plant.states,
         )  # fmt: skip
-        rejected = None
-        if kind == ESTIMATED and ny:
-            rejected = float(100.0 * (1.0 - used[start:].mean()))
+        rejected = float(100.0 * (1.0 - used[start:].mean())) if est and used.shape[1] else None
         ev = Events(
             saturation_pct=float(100.0 * counts[0] / (2 * n_counted)),
             bump_stop_contacts=int(counts[1] + counts[2]),
