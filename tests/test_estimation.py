@@ -17,7 +17,7 @@ from ridelab.estimation import (
     steady_state_filter,
 )
 from ridelab.pipeline import Design, design
-from ridelab.simulation import ESTIMATED, closed_loop
+from ridelab.simulation import linear_batch
 
 
 def test_scalar_kalman_closed_form() -> None:
@@ -110,13 +110,13 @@ def test_lqg_estimation_errors_consistent_on_design_model_truth(paper_design: De
     X = stationary_covariance(Ad, Qd)
     s0 = sla.cholesky(X + 1e-18 * np.eye(10), lower=True) @ rng.standard_normal(10)
     noise = rng.standard_normal((n_steps, kf.Rv.shape[0])) * np.sqrt(np.diag(kf.Rv))
-    L_seq, _P_seq = gain_sequence(kf, X, n_steps)
     nx = Ad.shape[0]
-    S3, _, XF3, _ = closed_loop(
-        ESTIMATED, Ad, Bd, e[:, None], s0[None], K, np.eye(nx), np.zeros((n_steps, 1, nx)), kf.Cy, noise[:, None],
-        Ad, Bd, kf.Cy, kf.Dy, L_seq, np.zeros((1, nx)),
+    # the filter runs its time-varying gains from the prior X (the compiled kernel's recursion)
+    S3, _, XF3, _ = linear_batch(
+        Ad, Bd, s0[None], e[None], np.zeros((1, n_steps, 2)), K, np.eye(nx), np.zeros((nx, 2)), kf.Cy, kf.Dy,
+        noise[None], kf, X, np.zeros((1, nx)),
     )  # fmt: skip
-    S, XF = S3[:, 0], XF3[:, 0]
+    S, XF = S3[0], XF3[0]
     err = (XF - S)[start:]
     msq = np.mean(err**2, axis=0)
     P = kf.P_filt

@@ -76,7 +76,7 @@ def _positive_definite(P: Array) -> bool:  # pragma: no cover - compiled
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int,
     E: Array,
@@ -123,7 +123,7 @@ def plant_loop(
     partial: bool,
     commanded: bool,
     count_from: int,
-) -> tuple[Array, Array, Array, Array, Array]:  # pragma: no cover - compiled
+) -> tuple[Array, Array, Array, Array, Array, Array]:  # pragma: no cover - compiled
     """One realisation of the loop; arguments and results as :func:`ridelab.simulation.simulate_plant` builds them.
 
     ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE):
@@ -134,7 +134,8 @@ def plant_loop(
     Returns
     -------
     Pst : (n_steps, n_p) plant state; F : (n_steps, 2) force applied from t_k [N];
-    XF : (n_steps, nx) x(k|k); used : (n_steps, ny) rows used; counts : (8,) events (see simulate_plant)
+    XF : (n_steps, nx) x(k|k); used : (n_steps, ny) rows used; counts : (8,) events (see simulate_plant);
+    NU : (n_steps, ny) innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing)
     """
     n_steps = r.shape[0]
     n_p = p0.size
@@ -146,6 +147,7 @@ def plant_loop(
     F_rec = np.zeros((n_steps, nu))
     XF = np.zeros((n_steps, nx))
     used = np.zeros((n_steps, ny), dtype=np.bool_)
+    NU = np.zeros((n_steps, ny))
     counts = np.zeros(8)
     p = p0.copy()
     xp = xp0.copy()
@@ -250,6 +252,7 @@ def plant_loop(
             for j in range(ny):
                 used[k, j] = use[j]
             XF[k] = xf
+            NU[k] = nu_k
             u_cmd = -(K @ xf)
         elif feedback == FULL_STATE:
             u_cmd = -(K @ (Mp @ p + Mr @ rk))
@@ -319,7 +322,31 @@ def plant_loop(
                 if ny > 0 and np.abs(Pp - P_ss).max() <= tol_back:  # back at the fixed point
                     steady = True
                     Pp = P_ss.copy()
-    return Pst, F_rec, XF, used, counts
+    return Pst, F_rec, XF, used, counts, NU
+
+
+@njit(cache=True)
+def covariance_sequence(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array]:
+    """The filter's ``P(k|k-1)`` and ``P(k|k)`` from the prior ``P(0|-1) = P0`` (Joseph form), shapes (n_steps, n, n).
+
+    The same recursion as :func:`plant_loop` runs when it is not at the steady state (data independent).
+    """  # pragma: no cover - compiled
+    n = Ad.shape[0]
+    Pp_seq = np.empty((n_steps, n, n))
+    Pf_seq = np.empty((n_steps, n, n))
+    Pp = P0.copy()
+    eye = np.eye(n)
+    for k in range(n_steps):
+        Pp_seq[k] = Pp
+        S = Cy @ Pp @ Cy.T + Rv
+        Lk = np.linalg.solve(S, Cy @ Pp).T
+        IKC = eye - Lk @ Cy
+        Pf = IKC @ Pp @ IKC.T + Lk @ Rv @ Lk.T
+        Pf = 0.5 * (Pf + Pf.T)
+        Pf_seq[k] = Pf
+        Pp = Ad @ Pf @ Ad.T + Qd
+        Pp = 0.5 * (Pp + Pp.T)
+    return Pp_seq, Pf_seq
 
 
 def run_compiled(kernel: Any, args: list[Any]) -> Any:

@@ -9,20 +9,23 @@ default; its exact contribution ``e[k]`` comes with the wheel inputs, see
     x[k+1] = Phi x[k] + Gu u[k] + e[k]
 
 and every controller of a run sees the same road and the same sensor noise.
-The loop itself is :func:`closed_loop`, one function over plain arrays (all
-exogenous terms precomputed) so that it can later be compiled.
+The loop itself is the compiled kernel :func:`ridelab.kernel.plant_loop` over
+plain arrays (all exogenous terms precomputed), one realisation at a time or a
+batch in parallel (:func:`linear_batch`).
 """
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ridelab.controllers import ControllerDesign
-from ridelab.estimation import stationary_covariance
+from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
 from ridelab.kernel import plant_loop, run_compiled
 from ridelab.models.design import state_map
@@ -34,7 +37,7 @@ from ridelab.road import WheelInputs
 #: Built-in controller names (SPEC 10: they need no ``[controller.<name>]`` table).
 CONTROLLERS = ("passive", "lqr", "lqg")
 
-#: Feedback kinds of :func:`closed_loop`.
+#: Feedback kinds of the kernel (:mod:`ridelab.kernel`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 _KINDS = {"none": OPEN_LOOP, "state": FULL_STATE, "estimate": ESTIMATED}
 
@@ -77,86 +80,64 @@ def sensor_noise(ctrl: ControllerDesign, noise: Mapping[str, Array] | None, n_st
     return np.column_stack([noise[s][:n_steps] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)])
 
 
-def closed_loop(
-    feedback: int,
+def linear_batch(
     Phi: Array,
     Gu: Array,
-    e: Array,
-    s0: Array,
+    p0: Array,
+    inc: Array,
+    r: Array,
     K: Array,
-    Mx: Array,
-    m: Array,
+    Mp: Array,
+    Mr: Array,
     Cs: Array,
+    Ds_u: Array,
     d: Array,
-    Ad: Array,
-    Bd: Array,
-    Cy: Array,
-    Dy: Array,
-    L: Array,
+    kf: KalmanDesign,
+    P0: Array,
     xp0: Array,
 ) -> tuple[Array, Array, Array, Array]:
-    """The sampled-data control loop, one step per sample, for a batch of runs.
+    """Independent realisations of an LQG loop on a linear truth, in the compiled kernel (a thread per core).
 
-    Truth ``s[k+1] = Phi s[k] + Gu u[k] + e[k]``. Per step ``k``:
-
-    * ``OPEN_LOOP``: ``u[k] = 0``.
-    * ``FULL_STATE``: ``u[k] = -K (Mx s[k] + m[k])`` (ideal LQR on the true design state).
-    * ``ESTIMATED``: sample ``y = Cs s[k] + Dy u[k-1] + d[k]``; innovation
-      ``nu = y - Cy xp - Dy u[k-1]``; update ``xf = xp + L_k nu``;
-      ``u[k] = -K xf``; predict ``xp = Ad xf + Bd u[k]``.
-
-    Every array with a time axis has it first and a batch axis (independent
-    runs, ``n_runs``) second; the same matrices serve every run.
+    Truth ``s[k+1] = Phi s[k] + Gu u[k] + inc[k]``, sensors ``y = Cs s + Ds_u u[k-1] + d[k]``,
+    ``u[k] = -K x(k|k)`` from the filter ``kf`` started at ``x(0|-1) = xp0`` with prior ``P0``
+    (steady gain once the covariance is back at the DARE solution).
 
     Parameters
     ----------
-    feedback : int — ``OPEN_LOOP``, ``FULL_STATE`` or ``ESTIMATED``
-    Phi : array, shape (ns, ns); Gu : array, shape (ns, nu)
-    e : array, shape (n_steps, n_runs, ns) — exogenous increment of the truth per step
-    s0 : array, shape (n_runs, ns) — initial truth state
-    K : array, shape (nu, nx) — feedback gain on the design state
-    Mx : array, shape (nx, ns); m : array, shape (n_steps, n_runs, nx) — true design state ``Mx s + m``
-    Cs : array, shape (ny, ns); d : array, shape (n_steps, n_runs, ny) — truth sensor rows and additive part
-        (road feed-through + noise)
-    Ad, Bd, Cy, Dy : filter model, shapes (nx, nx), (nx, nu), (ny, nx), (ny, nu)
-    L : array, shape (n_gains, nx, ny) — gain ``L[min(k, n_gains-1)]`` at step k
-    xp0 : array, shape (n_runs, nx) — prior estimate ``x(0|-1)``
+    Phi : (ns, ns); Gu : (ns, 2); p0 : (R, ns) — initial truth states
+    inc : (R, n, ns) — exogenous increment of the truth per step; r : (R, n, 2) — road samples (state feedback)
+    K : (2, nx); Mp : (nx, ns), Mr : (nx, 2) — the design state ``Mp s + Mr r``
+    Cs : (m, ns); Ds_u : (m, 2); d : (R, n, m) — sensor rows, force feed-through, additive part
+    kf : KalmanDesign; P0 : (nx, nx); xp0 : (R, nx)
 
     Returns
     -------
-    S : array, shape (n_steps, n_runs, ns) — truth state at each sample
-    U : array, shape (n_steps, n_runs, nu) — force held over ``[t_k, t_k + dt)`` [N]
-    XF : array, shape (n_steps, n_runs, nx) — filtered estimate ``x(k|k)`` (zeros unless ESTIMATED)
-    NU : array, shape (n_steps, n_runs, ny) — innovations (zeros unless ESTIMATED)
+    S : (R, n, ns); U : (R, n, 2) [N]; XF : (R, n, nx) — x(k|k); NU : (R, n, m) — innovations
     """
-    n_steps, n_runs, ns = e.shape
-    nu, nx = K.shape
-    ny = Cy.shape[0]
-    n_gains = L.shape[0]
-    S = np.empty((n_steps, n_runs, ns))
-    U = np.zeros((n_steps, n_runs, nu))
-    XF = np.zeros((n_steps, n_runs, nx))
-    NU = np.zeros((n_steps, n_runs, ny))
-    PhiT, GuT, KT, MxT = Phi.T, Gu.T, K.T, Mx.T
-    CsT, CyT, DyT, AdT, BdT = Cs.T, Cy.T, Dy.T, Ad.T, Bd.T
-    s = s0.copy()
-    u = np.zeros((n_runs, nu))
-    xp = xp0.copy()
-    for k in range(n_steps):
-        S[k] = s
-        if feedback == FULL_STATE:
-            u = -((s @ MxT + m[k]) @ KT)
-        elif feedback == ESTIMATED:
-            uD = u @ DyT  # the force u[k-1] still acts when y[k] is sampled
-            y = s @ CsT + uD + d[k]
-            nu_k = y - xp @ CyT - uD
-            xf = xp + nu_k @ L[min(k, n_gains - 1)].T
-            u = -(xf @ KT)
-            xp = xf @ AdT + u @ BdT
-            XF[k] = xf
-            NU[k] = nu_k
-        U[k] = u
-        s = s @ PhiT + u @ GuT + e[k]
+    R, n, ns = inc.shape
+    m = Cs.shape[0]
+    z4 = np.zeros((ns, 4))
+    c_ = _c
+    shared_plant: list[Any] = [
+        c_(Phi), c_(Gu), z4, z4, c_(Phi), c_(Gu), 1,
+    ]  # fmt: skip
+    limits: list[Any] = [np.inf, False, 0.0, np.zeros((4, ns)), np.inf, np.zeros(2), np.zeros(2), np.zeros(2), False]
+    ctrl: list[Any] = [*map(c_, (K, Mp, Mr, Cs, Ds_u, np.zeros((m, 4))))]
+    filt: list[Any] = [*map(c_, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred))]
+    healthy = (np.zeros((n, m), dtype=np.bool_), np.full(m, n, dtype=np.int64))
+
+    def one(i: int) -> tuple[Array, ...]:
+        ri = c_(r[i])
+        args = [
+            ESTIMATED, *shared_plant, c_(p0[i]), *limits, ri, c_(ri[:, None, :]), c_(ri[:, None, :]),
+            c_(inc[i][:, None, :]), c_(inc[i]), *ctrl, c_(d[i]), *healthy, *filt, c_(xp0[i]), np.inf, True, True, 0,
+        ]  # fmt: skip
+        return tuple(run_compiled(plant_loop, args))
+
+    # the kernel releases the GIL: one thread per core
+    with ThreadPoolExecutor(max_workers=max(1, min(R, os.cpu_count() or 1))) as pool:
+        runs = list(pool.map(one, range(R)))
+    S, U, XF, NU = (np.stack([res[j] for res in runs]) for j in (0, 1, 2, 5))
     return S, U, XF, NU
 
 
@@ -436,7 +417,7 @@ def run_controller(
         *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, np.zeros(Ad.shape[0]))),
         float(gate), bool(partial), bool(commanded), int(start),
     ]  # fmt: skip
-    Pst, F, XF, used, counts = run_compiled(plant_loop, args)
+    Pst, F, XF, used, counts, _ = run_compiled(plant_loop, args)
     return Pst, F, XF, used, counts
 
 

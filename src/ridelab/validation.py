@@ -22,15 +22,17 @@ it costs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
 
-from ridelab.estimation import KalmanDesign, gain_sequence, stationary_covariance
+from ridelab.estimation import KalmanDesign, stationary_covariance
+from ridelab.kernel import covariance_sequence, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
-from ridelab.simulation import ESTIMATED, closed_loop, static_state
+from ridelab.simulation import linear_batch, static_state
 
 #: Lags of the whiteness test.
 WHITENESS_LAGS = 20
@@ -224,31 +226,16 @@ def design_model_consistency(
     s0 = rng.standard_normal((n_runs, n)) @ _sqrtm_psd(X).T
     v = rng.standard_normal((n_steps, n_runs, m)) * np.sqrt(np.diag(truth.Rv))
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
-    L_seq, P_seq = gain_sequence(filt, X_filter, n_steps)
-    S_, _, XF, NU = closed_loop(
-        ESTIMATED, Ad, Bd, e, s0, K, np.eye(n), np.zeros((n_steps, n_runs, n)), truth.Cy, v,
-        filt.model.Ad, filt.model.Bd, filt.Cy, filt.Dy, L_seq, np.zeros((n_runs, n)),
+    run_major = (1, 0, 2)
+    S_, _, XF, NU = linear_batch(
+        Ad, Bd, s0, e.transpose(run_major), np.zeros((n_runs, n_steps, 2)), K, np.eye(n), np.zeros((n, 2)), truth.Cy,
+        filt.Dy, v.transpose(run_major), filt, X_filter, np.zeros((n_runs, n)),
     )  # fmt: skip
-    P_pred = _prior_sequence(filt, X_filter, P_seq, n_steps)
-    P_f = _pad(P_seq, n_steps)
+    seq_args: list[Any] = [np.ascontiguousarray(a) for a in (filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter)]
+    P_pred, P_f = run_compiled(covariance_sequence, [*seq_args, n_steps])
     S = filt.Cy @ P_pred @ filt.Cy.T + filt.Rv
-    return evaluate(XF - S_, NU, P_f, S, "design-model", states=filt.model.states)
-
-
-def _pad(P: Array, n_steps: int) -> Array:
-    if P.shape[0] >= n_steps:
-        return P[:n_steps]
-    return np.concatenate([P, np.broadcast_to(P[-1], (n_steps - P.shape[0], *P.shape[1:]))])
-
-
-def _prior_sequence(kf: KalmanDesign, P0: Array, P_filt: Array, n_steps: int) -> Array:
-    """``P(k|k-1)`` matching a :func:`gain_sequence` run: ``P0``, then ``Ad P(k-1|k-1) Ad' + Qd``."""
-    Ad, Qd = kf.model.Ad, kf.model.Qd
-    prior = np.empty((min(n_steps, P_filt.shape[0]), *P0.shape))
-    prior[0] = P0
-    if prior.shape[0] > 1:
-        prior[1:] = Ad @ P_filt[: prior.shape[0] - 1] @ Ad.T + Qd
-    return _pad(prior, n_steps)
+    err = (XF - S_).transpose(run_major)
+    return evaluate(err, NU.transpose(run_major), P_f, S, "design-model", states=filt.model.states)
 
 
 def steady_innovation_covariance(kf: KalmanDesign) -> Array:
@@ -305,13 +292,15 @@ def plant_consistency(
     s0 = np.stack([static_state(vehicle, roads[0, i]) for i in range(n_runs)])
     Mx, Nr = state_map(kf.model.states, vehicle.states)
     nx = len(kf.model.states)
-    m = roads @ Nr.T
     isens = vehicle.output_index(kf.sensors)
     d = roads @ vehicle.D[np.ix_(isens, ir)].T + noise
-    S_, _, XF, NU = closed_loop(
-        ESTIMATED, Phi, G[:, iu], increments, s0, K, Mx, m, vehicle.C[isens], d,
-        kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.L[None],
-        s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T,
+    xp0 = s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T
+    run_major = (1, 0, 2)
+    S_, _, XF, NU = linear_batch(
+        Phi, G[:, iu], s0, increments.transpose(run_major), roads.transpose(run_major), K, Mx, Nr, vehicle.C[isens],
+        vehicle.D[np.ix_(isens, iu)], d.transpose(run_major), kf, kf.P_pred, xp0,
     )  # fmt: skip
-    xa = S_ @ Mx.T + roads @ Nr.T
-    return evaluate((XF - xa)[start:], NU[start:], kf.P_filt, steady_innovation_covariance(kf), "plant", states=kf.model.states)
+    xa = S_.transpose(run_major) @ Mx.T + roads @ Nr.T
+    errors = XF.transpose(run_major) - xa
+    return evaluate(errors[start:], NU.transpose(run_major)[start:], kf.P_filt, steady_innovation_covariance(kf), "plant",
+                    states=kf.model.states)  # fmt: skip
