@@ -1,0 +1,99 @@
+"""The compiled loop kernel against python-control, scipy and a plain numpy loop, on the same closed loop.
+
+One process, one closed loop (the paper's LQG on the continuous-road truth,
+60 s at 1 ms), the same inputs: ridelab's kernel (`simulate`), python-control's
+`forced_response` and `scipy.signal.dlsim` on the exact discrete loop
+(`ridelab.analysis.loop_system`, driven by the road samples, the road's
+increments and the sensor noise), and a plain numpy time loop over the same
+matrices. Checks that all four agree to 1e-9 and prints steps/s and ratios
+beside issue 8's targets (the machine is shared and noisy: read the ratios).
+Run: ``python benchmarks/bench_kernel.py``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import control
+import numpy as np
+import scipy.signal as ss
+
+from ridelab.analysis import loop_system
+from ridelab.config import builtin
+from ridelab.metrics import RMS_SIGNALS
+from ridelab.pipeline import design, unit_noise, wheel_road
+from ridelab.simulation import sensor_noise, simulate, static_state, step_increments
+
+TARGET_VS_CONTROL = 20.0
+
+
+def best_of(f, n: int = 3) -> float:  # type: ignore[no-untyped-def]
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        f()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main() -> None:
+    d = design(builtin())
+    ctrl = d.controllers["lqg"]
+    dt = d.dt
+    road = wheel_road(d, np.random.default_rng(1))
+    n = road.t.size
+    noise = unit_noise(np.random.default_rng(2), n)
+    loop = loop_system(d.truth, ctrl, dt, RMS_SIGNALS)
+    e = step_increments(d.truth, road, dt)
+    v = sensor_noise(ctrl, noise, n)
+    U = np.hstack([road.r, e, v])  # (n, 2 + ns + m)
+    B = np.hstack([loop.Bq, loop.Be, loop.Bv])
+    D = np.hstack([loop.Dq, np.zeros((loop.C.shape[0], loop.Be.shape[1])), loop.Dv])
+    x0 = np.zeros(loop.A.shape[0])
+    x0[: d.truth.A.shape[0]] = static_state(d.truth, road.r[0])
+
+    simulate(d.truth, road, dt, [ctrl], noise, RMS_SIGNALS)  # compile / load the kernel first
+    ours = simulate(d.truth, road, dt, [ctrl], noise, RMS_SIGNALS)["lqg"]
+    Y_ours = np.column_stack([ours.signals[s] for s in RMS_SIGNALS])
+
+    sys_c = control.ss(loop.A, B, loop.C, D, dt)
+    T = np.arange(n) * dt
+    Y_ctrl = control.forced_response(sys_c, T, U.T, X0=x0).outputs.T
+    Y_dlsim = ss.dlsim(ss.dlti(loop.A, B, loop.C, D, dt=dt), U, x0=x0)[1]
+
+    def numpy_loop() -> np.ndarray:
+        x = x0.copy()
+        Y = np.empty((n, loop.C.shape[0]))
+        A, C = loop.A, loop.C
+        for k in range(n):
+            Y[k] = C @ x + D @ U[k]
+            x = A @ x + B @ U[k]
+        return Y
+
+    Y_np = numpy_loop()
+    scale = np.abs(Y_ours).max(axis=0)
+    for name, Y in (("control.forced_response", Y_ctrl), ("scipy.signal.dlsim", Y_dlsim), ("numpy loop", Y_np)):
+        err = float((np.abs(Y - Y_ours).max(axis=0) / scale).max())
+        print(f"agreement with {name:<26} max relative difference {err:.1e}  {'ok' if err < 1e-9 else 'FAIL'}")
+
+    t_ours = best_of(lambda: simulate(d.truth, road, dt, [ctrl], noise, RMS_SIGNALS))
+    t_ctrl = best_of(lambda: control.forced_response(sys_c, T, U.T, X0=x0))
+    t_dlsim = best_of(lambda: ss.dlsim(ss.dlti(loop.A, B, loop.C, D, dt=dt), U, x0=x0))
+    t_np = best_of(numpy_loop, n=1)
+    print(f"\nLQG loop, {n} steps of {dt * 1e3:g} ms, one realisation")
+    print(f"{'what':<28}{'steps/s':>14}{'vs control':>12}")
+    for name, t in (
+        ("ridelab kernel (simulate)", t_ours),
+        ("control.forced_response", t_ctrl),
+        ("scipy.signal.dlsim", t_dlsim),
+        ("numpy loop", t_np),
+    ):
+        print(f"{name:<28}{n / t:>14.3g}{t_ctrl / t:>12.2f}")
+    ratio = t_ctrl / t_ours
+    verdict = "met" if ratio >= TARGET_VS_CONTROL else "NOT met"
+    print(f"target: one realisation >= {TARGET_VS_CONTROL:g}x python-control: {ratio:.1f}x — {verdict}")
+    print("(ridelab's time includes building the loop inputs: road increments, sensor rows, outputs)")
+
+
+if __name__ == "__main__":
+    main()
