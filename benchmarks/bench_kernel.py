@@ -12,11 +12,10 @@ Run: ``python benchmarks/bench_kernel.py``.
 
 from __future__ import annotations
 
-import time
-
 import control
 import numpy as np
 import scipy.signal as ss
+from _timing import best_of
 
 from ridelab.analysis import loop_system
 from ridelab.config import builtin
@@ -25,15 +24,6 @@ from ridelab.pipeline import design, unit_noise, wheel_road
 from ridelab.simulation import sensor_noise, simulate, static_state, step_increments
 
 TARGET_VS_CONTROL = 20.0
-
-
-def best_of(f, n: int = 3) -> float:  # type: ignore[no-untyped-def]
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:

@@ -6,10 +6,9 @@ is shared and noisy: read the ratios). Run: ``python benchmarks/bench_simulation
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import scipy.signal as ss
+from _timing import best_of
 
 from ridelab.config import builtin
 from ridelab.metrics import RMS_SIGNALS
@@ -17,15 +16,6 @@ from ridelab.models.halfcar import ROADS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import analyze, design, exact_statistics, run, unit_noise, wheel_road
 from ridelab.simulation import simulate, simulate_plant, step_increments
-
-
-def best_of(f, n: int = 3) -> float:  # type: ignore[no-untyped-def]
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-    return min(times)
 
 
 def main() -> None:
