@@ -21,7 +21,7 @@ from ridelab.analysis import loop_system
 from ridelab.config import builtin
 from ridelab.metrics import RMS_SIGNALS
 from ridelab.pipeline import design, unit_noise, wheel_road
-from ridelab.simulation import sensor_noise, simulate, static_state, step_increments
+from ridelab.simulation import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
 
 TARGET_VS_CONTROL = 20.0
 
@@ -67,22 +67,26 @@ def main() -> None:
         print(f"agreement with {name:<26} max relative difference {err:.1e}  {'ok' if err < 1e-9 else 'FAIL'}")
 
     t_ours = best_of(lambda: simulate(d.truth, road, dt, [ctrl], noise, RMS_SIGNALS))
+    kp = linear_kernel_plant(d.truth, road, dt)
+    t_kernel = best_of(lambda: run_controller(kp, ctrl, noise, None, 0))
     t_ctrl = best_of(lambda: control.forced_response(sys_c, T, U.T, X0=x0))
     t_dlsim = best_of(lambda: ss.dlsim(ss.dlti(loop.A, B, loop.C, D, dt=dt), U, x0=x0))
     t_np = best_of(numpy_loop, n=1)
     print(f"\nLQG loop, {n} steps of {dt * 1e3:g} ms, one realisation")
     print(f"{'what':<28}{'steps/s':>14}{'vs control':>12}")
     for name, t in (
-        ("ridelab kernel (simulate)", t_ours),
+        ("ridelab simulate()", t_ours),
+        ("ridelab kernel call alone", t_kernel),
         ("control.forced_response", t_ctrl),
         ("scipy.signal.dlsim", t_dlsim),
         ("numpy loop", t_np),
     ):
         print(f"{name:<28}{n / t:>14.3g}{t_ctrl / t:>12.2f}")
-    ratio = t_ctrl / t_ours
-    verdict = "met" if ratio >= TARGET_VS_CONTROL else "NOT met"
-    print(f"target: one realisation >= {TARGET_VS_CONTROL:g}x python-control: {ratio:.1f}x — {verdict}")
-    print("(ridelab's time includes building the loop inputs: road increments, sensor rows, outputs)")
+    for what, t in (("simulate()", t_ours), ("kernel call", t_kernel)):
+        ratio = t_ctrl / t
+        verdict = "met" if ratio >= TARGET_VS_CONTROL else "NOT met"
+        print(f"target: one realisation >= {TARGET_VS_CONTROL:g}x python-control, {what}: {ratio:.1f}x — {verdict}")
+    print("(simulate() includes building the loop inputs: exact step matrices, road increments, sensor rows, outputs)")
 
 
 if __name__ == "__main__":

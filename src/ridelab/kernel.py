@@ -28,22 +28,41 @@ from ridelab.models.statespace import Array
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
+    """``out = sign A x`` or ``out += sign A x``, without allocating."""
+    for i in range(A.shape[0]):
+        acc = 0.0
+        for j in range(A.shape[1]):
+            acc += A[i, j] * x[j]
+        if add:
+            out[i] += sign * acc
+        else:
+            out[i] = sign * acc
+
+
+@njit(cache=True, inline="always")
 def _nl_forces(
-    p: Array, rv: Array, Mnl: Array, lim: float, kb: Array, kt: Array, fs: Array, lift_off: bool
-) -> tuple[Array, bool, bool, bool, bool, bool]:  # pragma: no cover - compiled
-    """Bump-stop and lift-off forces ``[F_bs_f, F_bs_r, f_lift_f, f_lift_r]`` [N] and which are active."""
-    q = Mnl @ p
-    d0, d1, z0, z1 = q[0], q[1], q[2], q[3]
+    p: Array, rv: Array, Mnl: Array, lim: float, kb: Array, kt: Array, fs: Array, lift_off: bool, f: Array
+) -> tuple[bool, bool, bool, bool, bool]:  # pragma: no cover - compiled
+    """Bump-stop and lift-off forces ``f = [F_bs_f, F_bs_r, f_lift_f, f_lift_r]`` [N] (into ``f``), and which are active."""
+    d0 = 0.0
+    d1 = 0.0
+    z0 = 0.0
+    z1 = 0.0
+    for j in range(p.size):
+        d0 += Mnl[0, j] * p[j]
+        d1 += Mnl[1, j] * p[j]
+        z0 += Mnl[2, j] * p[j]
+        z1 += Mnl[3, j] * p[j]
     c0 = d0 > lim or d0 < -lim
     c1 = d1 > lim or d1 < -lim
-    f = np.zeros(4)
-    if c0:
-        f[0] = -kb[0] * (d0 - lim if d0 > lim else d0 + lim)
-    if c1:
-        f[1] = -kb[1] * (d1 - lim if d1 > lim else d1 + lim)
+    f[0] = -kb[0] * (d0 - lim if d0 > lim else d0 + lim) if c0 else 0.0
+    f[1] = -kb[1] * (d1 - lim if d1 > lim else d1 + lim) if c1 else 0.0
     a0 = False
     a1 = False
+    f[2] = 0.0
+    f[3] = 0.0
     if lift_off:
         l0 = kt[0] * (z0 - rv[0]) - fs[0]
         l1 = kt[1] * (z1 - rv[1]) - fs[1]
@@ -53,7 +72,7 @@ def _nl_forces(
             f[2] = l0
         if a1:
             f[3] = l1
-    return f, c0 or c1 or a0 or a1, c0, c1, a0, a1
+    return c0 or c1 or a0 or a1, c0, c1, a0, a1
 
 
 @njit(cache=True)
@@ -149,10 +168,26 @@ def plant_loop(
     used = np.zeros((n_steps, ny), dtype=np.bool_)
     NU = np.zeros((n_steps, ny))
     counts = np.zeros(8)
+    # state and work buffers: the steady, limit-free step allocates nothing
     p = p0.copy()
+    p_new = np.empty(n_p)
+    a = np.empty(n_p)
     xp = xp0.copy()
+    xf = np.zeros(nx)
+    des = np.zeros(Mp.shape[0])
     Pp = P0.copy()
     u_c = np.zeros(nu)
+    u_cmd = np.zeros(nu)
+    F_now = np.zeros(nu)
+    F_avg = np.zeros(nu)
+    f0 = np.zeros(4)
+    f1 = np.zeros(4)
+    fk = np.zeros(4)
+    y = np.zeros(ny)
+    nu_k = np.zeros(ny)
+    ok = np.zeros(ny, dtype=np.bool_)
+    use = np.zeros(ny, dtype=np.bool_)
+    S_diag = np.zeros(ny)
     held = np.zeros(ny)
     contact = np.zeros(2, dtype=np.bool_)
     air = np.zeros(2, dtype=np.bool_)
@@ -165,7 +200,7 @@ def plant_loop(
     # the steady filter (DARE fixed point)
     if ny > 0:
         S_ss = Cy @ P_ss @ Cy.T + Rv
-        L_ss = np.linalg.solve(S_ss, Cy @ P_ss).T
+        L_ss = np.ascontiguousarray(np.linalg.solve(S_ss, Cy @ P_ss).T)
         IKC_ss = eye - L_ss @ Cy
         Pf_ss = IKC_ss @ P_ss @ IKC_ss.T + L_ss @ Rv @ L_ss.T
         S_ss_diag = np.zeros(ny)
@@ -181,55 +216,57 @@ def plant_loop(
         tol_back = 0.0
         steady = False
     Pf = Pf_ss.copy()
-    xf = np.zeros(nx)
-    F_now = np.zeros(nu)
     for k in range(n_steps):
         Pst[k] = p
-        if lag:
-            F_now = p[n_p - nu :].copy()
-        else:
-            F_now = u_c.copy()
+        for i in range(nu):
+            F_now[i] = p[n_p - nu + i] if lag else u_c[i]
         rk = r[k]
         w_count = 1.0 if k >= count_from else 0.0
-        u_cmd = np.zeros(nu)
         if feedback == ESTIMATED:
-            fk = _nl_forces(p, rk, Mnl, lim, bump_k, kt, static_load, lift_off)[0]
-            y = Cs @ p + Ds_u @ F_now + Ds_nl @ fk + d[k]
+            # y = Cs p + Ds_u F + Ds_nl f_nl + d[k]
+            _mv(Cs, p, y, 1.0, False)
+            _mv(Ds_u, F_now, y, 1.0, True)
+            if active:
+                _nl_forces(p, rk, Mnl, lim, bump_k, kt, static_load, lift_off, fk)
+                _mv(Ds_nl, fk, y, 1.0, True)
             for j in range(ny):
+                y[j] += d[k, j]
                 if k >= stuck_at[j]:
                     if k == stuck_at[j]:
                         held[j] = y[j]
                     y[j] = held[j]
-            ok = np.zeros(ny, dtype=np.bool_)
-            for j in range(ny):
                 ok[j] = np.isfinite(y[j]) and not missing[k, j]
                 if not ok[j]:
                     y[j] = 0.0
-            nu_k = y - Cy @ xp - Dy @ F_now
+            # innovation nu = y - Cy xp - Dy F
+            for j in range(ny):
+                nu_k[j] = y[j]
+            _mv(Cy, xp, nu_k, -1.0, True)
+            _mv(Dy, F_now, nu_k, -1.0, True)
             if steady:
-                S_diag = S_ss_diag
+                for j in range(ny):
+                    S_diag[j] = S_ss_diag[j]
             else:
                 CP = Cy @ Pp
-                S_diag = np.zeros(ny)
                 for j in range(ny):
-                    s = Rv_diag[j]
+                    acc = Rv_diag[j]
                     for i in range(nx):
-                        s += CP[j, i] * Cy[j, i]
-                    S_diag[j] = s
-            use = np.zeros(ny, dtype=np.bool_)
+                        acc += CP[j, i] * Cy[j, i]
+                    S_diag[j] = acc
             all_ok = True
+            n_use = 0
             for j in range(ny):
                 use[j] = ok[j] and nu_k[j] * nu_k[j] <= gate * S_diag[j]
                 all_ok = all_ok and ok[j]
             if not partial and not all_ok:
                 use[:] = False
-            n_use = 0
             for j in range(ny):
                 if use[j]:
                     n_use += 1
             if steady and n_use == ny:
-                xf = xp + L_ss @ nu_k
-                Pf = Pf_ss
+                for i in range(nx):
+                    xf[i] = xp[i]
+                _mv(L_ss, nu_k, xf, 1.0, True)
             else:
                 steady = False
                 if n_use > 0:
@@ -238,12 +275,12 @@ def plant_loop(
                     Ru = Rv[idx][:, idx]
                     Su = Cu @ Pp @ Cu.T + Ru
                     Lk = np.linalg.solve(Su, Cu @ Pp).T
-                    xf = xp + Lk @ nu_k[idx]
+                    xf[:] = xp + Lk @ nu_k[idx]
                     IKC = eye - Lk @ Cu
                     Pf = IKC @ Pp @ IKC.T + Lk @ Ru @ Lk.T
                     Pf = 0.5 * (Pf + Pf.T)
                 else:
-                    xf = xp.copy()
+                    xf[:] = xp
                     Pf = Pp.copy()
                 if not _positive_definite(Pf + 1e-12 * np.trace(Pf) / nx * eye):
                     w, V = np.linalg.eigh(Pf)
@@ -251,71 +288,77 @@ def plant_loop(
                     counts[7] += w_count
             for j in range(ny):
                 used[k, j] = use[j]
+                NU[k, j] = nu_k[j]
             XF[k] = xf
-            NU[k] = nu_k
-            u_cmd = -(K @ xf)
+            _mv(K, xf, u_cmd, -1.0, False)
         elif feedback == FULL_STATE:
-            u_cmd = -(K @ (Mp @ p + Mr @ rk))
+            _mv(Mp, p, des, 1.0, False)
+            _mv(Mr, rk, des, 1.0, True)
+            _mv(K, des, u_cmd, -1.0, False)
+        else:
+            u_cmd[:] = 0.0
         for i in range(nu):
             u_c[i] = min(max(u_cmd[i], -force_limit), force_limit)
             if abs(u_cmd[i]) >= force_limit:
                 counts[0] += w_count
-        if lag:
-            F_rec[k] = p[n_p - nu :]
-            F_avg = u_c + (p[n_p - nu :] - u_c) * lag_gamma
-        else:
-            F_rec[k] = u_c
-            F_avg = u_c.copy()
-        base_u = G1u @ u_c
-        done = False
-        if active:
-            on0 = _nl_forces(p, r0s[k, 0], Mnl, lim, bump_k, kt, static_load, lift_off)[1]
-            if not on0:
-                a_full = E_full @ p + G1u_full @ u_c + inc_full[k]
-                on1 = _nl_forces(a_full, r1s[k, substeps - 1], Mnl, lim, bump_k, kt, static_load, lift_off)[1]
-                if not on1:
-                    p = a_full
-                    contact[:] = False
-                    air[:] = False
-                    done = True
-        if not done:
-            for i in range(substeps):
-                base = base_u + inc_sub[k, i]
-                if active:
-                    f0, on0, _, _, _, _ = _nl_forces(p, r0s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off)
-                    if on0:
-                        a = E @ p + base + G1n @ f0
-                    else:
-                        a = E @ p + base
-                    f1, on1, _, _, _, _ = _nl_forces(a, r1s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off)
-                    if on0 or on1:
-                        p = a + G2n @ (f1 - f0)
-                    else:
-                        p = a
-                    _, _, c0, c1, a0, a1 = _nl_forces(p, r1s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off)
-                    if c0 and not contact[0]:
-                        counts[1] += w_count
-                    if c1 and not contact[1]:
-                        counts[2] += w_count
-                    if a0 and not air[0]:
-                        counts[3] += w_count
-                    if a1 and not air[1]:
-                        counts[4] += w_count
-                    if a0:
-                        counts[5] += w_count * h_frac
-                    if a1:
-                        counts[6] += w_count * h_frac
-                    contact[0] = c0
-                    contact[1] = c1
-                    air[0] = a0
-                    air[1] = a1
-                else:
-                    p = E @ p + base
-        if feedback == ESTIMATED:
-            if commanded:
-                xp = Ad @ xf + Bd @ u_c
+            if lag:
+                F_rec[k, i] = p[n_p - nu + i]
+                F_avg[i] = u_c[i] + (p[n_p - nu + i] - u_c[i]) * lag_gamma
             else:
-                xp = Ad @ xf + Bd @ F_avg
+                F_rec[k, i] = u_c[i]
+                F_avg[i] = u_c[i]
+        # the whole step at once (exact linear step) unless a limit is active at either end
+        _mv(E_full, p, p_new, 1.0, False)
+        _mv(G1u_full, u_c, p_new, 1.0, True)
+        for i in range(n_p):
+            p_new[i] += inc_full[k, i]
+        done = True
+        if active:
+            on0 = _nl_forces(p, r0s[k, 0], Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
+            on1 = _nl_forces(p_new, r1s[k, substeps - 1], Mnl, lim, bump_k, kt, static_load, lift_off, f1)[0]
+            done = not on0 and not on1
+            if done:
+                contact[:] = False
+                air[:] = False
+        if done:
+            for i in range(n_p):
+                p[i] = p_new[i]
+        else:
+            for i in range(substeps):
+                on0 = _nl_forces(p, r0s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
+                _mv(E, p, a, 1.0, False)
+                _mv(G1u, u_c, a, 1.0, True)
+                for j in range(n_p):
+                    a[j] += inc_sub[k, i, j]
+                if on0:
+                    _mv(G1n, f0, a, 1.0, True)
+                on1 = _nl_forces(a, r1s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off, f1)[0]
+                for j in range(n_p):
+                    p[j] = a[j]
+                if on0 or on1:
+                    for j in range(4):
+                        f1[j] -= f0[j]
+                    _mv(G2n, f1, p, 1.0, True)
+                _, c0, c1, a0, a1 = _nl_forces(p, r1s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off, f0)
+                if c0 and not contact[0]:
+                    counts[1] += w_count
+                if c1 and not contact[1]:
+                    counts[2] += w_count
+                if a0 and not air[0]:
+                    counts[3] += w_count
+                if a1 and not air[1]:
+                    counts[4] += w_count
+                if a0:
+                    counts[5] += w_count * h_frac
+                if a1:
+                    counts[6] += w_count * h_frac
+                contact[0] = c0
+                contact[1] = c1
+                air[0] = a0
+                air[1] = a1
+        if feedback == ESTIMATED:
+            _mv(Ad, xf, xp, 1.0, False)
+            _mv(Bd, u_c if commanded else F_avg, xp, 1.0, True)
             if not steady:
                 Pp = Ad @ Pf @ Ad.T + Qd
                 Pp = 0.5 * (Pp + Pp.T)
