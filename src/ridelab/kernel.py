@@ -137,6 +137,8 @@ def plant_loop(
     Rv: Array,
     P0: Array,
     P_ss: Array,
+    L_sched: Array,
+    Pp_sched: Array,
     xp0: Array,
     gate: float,
     partial: bool,
@@ -148,7 +150,10 @@ def plant_loop(
     ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE):
     while ``P`` is at ``P_ss`` and every sensor row is used the steady gain
     runs without a covariance update; otherwise the full Riccati/Joseph
-    recursion does, until ``P`` is back at ``P_ss``.
+    recursion does, until ``P`` is back at ``P_ss``. A gain schedule (time-varying
+    filter from ``P0``, data independent): ``L_sched[k]`` (n_s, nx, ny) with the priors
+    ``Pp_sched[k]`` (n_s + 1, nx, nx) replaces that recursion while every row is
+    used (``n_s = 0``: none); a missing row leaves the schedule for the recursion.
 
     Returns
     -------
@@ -216,6 +221,8 @@ def plant_loop(
         tol_back = 0.0
         steady = False
     Pf = Pf_ss.copy()
+    n_s = L_sched.shape[0]
+    on_sched = n_s > 0 and not steady
     for k in range(n_steps):
         Pst[k] = p
         for i in range(nu):
@@ -243,6 +250,8 @@ def plant_loop(
                 nu_k[j] = y[j]
             _mv(Cy, xp, nu_k, -1.0, True)
             _mv(Dy, F_now, nu_k, -1.0, True)
+            if on_sched:
+                Pp = Pp_sched[k]
             if steady:
                 for j in range(ny):
                     S_diag[j] = S_ss_diag[j]
@@ -267,8 +276,13 @@ def plant_loop(
                 for i in range(nx):
                     xf[i] = xp[i]
                 _mv(L_ss, nu_k, xf, 1.0, True)
+            elif on_sched and n_use == ny:
+                for i in range(nx):
+                    xf[i] = xp[i]
+                _mv(L_sched[k], nu_k, xf, 1.0, True)
             else:
                 steady = False
+                on_sched = False
                 if n_use > 0:
                     idx = np.nonzero(use)[0]
                     Cu = Cy[idx]
@@ -359,7 +373,16 @@ def plant_loop(
         if feedback == ESTIMATED:
             _mv(Ad, xf, xp, 1.0, False)
             _mv(Bd, u_c if commanded else F_avg, xp, 1.0, True)
-            if not steady:
+            if on_sched:
+                Pp = Pp_sched[k + 1]
+                if k + 1 >= n_s:
+                    on_sched = False
+                    Pp = Pp.copy()
+                if np.abs(Pp - P_ss).max() <= tol_back:
+                    steady = True
+                    on_sched = False
+                    Pp = P_ss.copy()
+            elif not steady:
                 Pp = Ad @ Pf @ Ad.T + Qd
                 Pp = 0.5 * (Pp + Pp.T)
                 if ny > 0 and np.abs(Pp - P_ss).max() <= tol_back:  # back at the fixed point
@@ -369,27 +392,30 @@ def plant_loop(
 
 
 @njit(cache=True)
-def covariance_sequence(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array]:
-    """The filter's ``P(k|k-1)`` and ``P(k|k)`` from the prior ``P(0|-1) = P0`` (Joseph form), shapes (n_steps, n, n).
-
-    The same recursion as :func:`plant_loop` runs when it is not at the steady state (data independent).
+def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
+    """The time-varying filter from the prior ``P0``: gains ``L[k]`` (n, nx, ny), priors ``P(k|k-1)`` (n + 1, nx, nx)
+    and ``P(k|k)`` (n, nx, nx) (Joseph form): the recursion :func:`plant_loop` runs off the steady state.
     """  # pragma: no cover - compiled
-    n = Ad.shape[0]
-    Pp_seq = np.empty((n_steps, n, n))
-    Pf_seq = np.empty((n_steps, n, n))
+    nx = Ad.shape[0]
+    ny = Cy.shape[0]
+    L = np.empty((n_steps, nx, ny))
+    Pp_seq = np.empty((n_steps + 1, nx, nx))
+    Pf_seq = np.empty((n_steps, nx, nx))
     Pp = P0.copy()
-    eye = np.eye(n)
+    eye = np.eye(nx)
     for k in range(n_steps):
         Pp_seq[k] = Pp
         S = Cy @ Pp @ Cy.T + Rv
         Lk = np.linalg.solve(S, Cy @ Pp).T
+        L[k] = Lk
         IKC = eye - Lk @ Cy
         Pf = IKC @ Pp @ IKC.T + Lk @ Rv @ Lk.T
         Pf = 0.5 * (Pf + Pf.T)
         Pf_seq[k] = Pf
         Pp = Ad @ Pf @ Ad.T + Qd
         Pp = 0.5 * (Pp + Pp.T)
-    return Pp_seq, Pf_seq
+    Pp_seq[n_steps] = Pp
+    return L, Pp_seq, Pf_seq
 
 
 def run_compiled(kernel: Any, args: list[Any]) -> Any:

@@ -27,7 +27,7 @@ import numpy as np
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
-from ridelab.kernel import plant_loop, run_compiled
+from ridelab.kernel import gain_schedule, plant_loop, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
@@ -95,6 +95,7 @@ def linear_batch(
     kf: KalmanDesign,
     P0: Array,
     xp0: Array,
+    schedule: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array, Array]:
     """Independent realisations of an LQG loop on a linear truth, in the compiled kernel (a thread per core).
 
@@ -109,6 +110,8 @@ def linear_batch(
     K : (2, nx); Mp : (nx, ns), Mr : (nx, 2) — the design state ``Mp s + Mr r``
     Cs : (m, ns); Ds_u : (m, 2); d : (R, n, m) — sensor rows, force feed-through, additive part
     kf : KalmanDesign; P0 : (nx, nx); xp0 : (R, nx)
+    schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter from ``P0``,
+        computed once for every realisation (:func:`ridelab.kernel.gain_schedule`)
 
     Returns
     -------
@@ -123,7 +126,8 @@ def linear_batch(
     ]  # fmt: skip
     limits: list[Any] = [np.inf, False, 0.0, np.zeros((4, ns)), np.inf, np.zeros(2), np.zeros(2), np.zeros(2), False]
     ctrl: list[Any] = [*map(c_, (K, Mp, Mr, Cs, Ds_u, np.zeros((m, 4))))]
-    filt: list[Any] = [*map(c_, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred))]
+    L_s, Pp_s = _no_schedule(kf.model.Ad.shape[0], m) if schedule is None else schedule
+    filt: list[Any] = [*map(c_, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred, L_s, Pp_s))]
     healthy = (np.zeros((n, m), dtype=np.bool_), np.full(m, n, dtype=np.int64))
 
     def one(i: int) -> tuple[Array, ...]:
@@ -324,6 +328,10 @@ def _c(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=float)
 
 
+def _no_schedule(nx: int, ny: int) -> tuple[Array, Array]:
+    return np.zeros((0, nx, ny)), np.zeros((1, nx, nx))
+
+
 def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> KernelPlant:
     """The linear truth ``x[k+1] = Phi x + Gu u + e[k]`` (exact ZOH step, the road's increment ``e``) for the kernel."""
     iu = vehicle.input_index(FORCES)
@@ -402,7 +410,12 @@ def run_controller(
         else:
             missing, stuck_at = np.zeros((n_steps, ny), dtype=bool), np.full(ny, n_steps, dtype=np.int64)
         Ad, Bd, Cy, Dy, Qd, Rv, P_ss = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
-        P0 = P_ss if c.gains is None else stationary_covariance(Ad, Qd)
+        if c.gains is None:
+            P0 = P_ss
+            L_s, Pp_s = _no_schedule(Ad.shape[0], ny)
+        else:  # the time-varying filter from the prior: its gains are data independent, computed once
+            P0 = stationary_covariance(Ad, Qd)
+            L_s, Pp_s, _ = run_compiled(gain_schedule, [*map(_c, (Ad, Cy, Qd, Rv, P0)), int(c.gains.shape[0])])
     else:
         ny = 0
         Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
@@ -410,11 +423,12 @@ def run_controller(
         Ad, Bd, Cy, Dy = np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2))
         Qd, Rv = np.zeros((nx, nx)), np.zeros((0, 0))
         P0 = P_ss = np.eye(nx)
+        L_s, Pp_s = _no_schedule(nx, 0)
     K = np.zeros((2, nx)) if c.K is None else c.K
     args: list[Any] = [
         kind, *kp.arrays, *map(_c, (K, Mp, Mr, Cs, Ds_u, Ds_nl, d)),
         np.ascontiguousarray(missing, dtype=np.bool_), np.ascontiguousarray(stuck_at, dtype=np.int64),
-        *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, np.zeros(Ad.shape[0]))),
+        *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_s, Pp_s, np.zeros(Ad.shape[0]))),
         float(gate), bool(partial), bool(commanded), int(start),
     ]  # fmt: skip
     Pst, F, XF, used, counts, _ = run_compiled(plant_loop, args)

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ridelab.estimation import KalmanDesign, stationary_covariance
-from ridelab.kernel import covariance_sequence, run_compiled
+from ridelab.kernel import gain_schedule, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -226,14 +226,14 @@ def design_model_consistency(
     s0 = rng.standard_normal((n_runs, n)) @ _sqrtm_psd(X).T
     v = rng.standard_normal((n_steps, n_runs, m)) * np.sqrt(np.diag(truth.Rv))
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
+    seq_args: list[Any] = [np.ascontiguousarray(a) for a in (filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter)]
+    L_s, Pp_s, P_f = run_compiled(gain_schedule, [*seq_args, n_steps])
     run_major = (1, 0, 2)
     S_, _, XF, NU = linear_batch(
         Ad, Bd, s0, e.transpose(run_major), np.zeros((n_runs, n_steps, 2)), K, np.eye(n), np.zeros((n, 2)), truth.Cy,
-        filt.Dy, v.transpose(run_major), filt, X_filter, np.zeros((n_runs, n)),
+        filt.Dy, v.transpose(run_major), filt, X_filter, np.zeros((n_runs, n)), schedule=(L_s, Pp_s),
     )  # fmt: skip
-    seq_args: list[Any] = [np.ascontiguousarray(a) for a in (filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter)]
-    P_pred, P_f = run_compiled(covariance_sequence, [*seq_args, n_steps])
-    S = filt.Cy @ P_pred @ filt.Cy.T + filt.Rv
+    S = filt.Cy @ Pp_s[:n_steps] @ filt.Cy.T + filt.Rv
     err = (XF - S_).transpose(run_major)
     return evaluate(err, NU.transpose(run_major), P_f, S, "design-model", states=filt.model.states)
 
