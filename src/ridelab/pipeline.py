@@ -413,23 +413,53 @@ def _true_filter_model(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
     return dataclasses.replace(kf, model=discretise(_model(d, ctrl), d.dt, road_model))
 
 
-def run_validation(d: Design, ctrl: ControllerDesign, rng: np.random.Generator) -> dict[str, Consistency]:
-    """Monte Carlo estimator check of one filter, on its design-model truth and on the plant."""
+@dataclass(frozen=True)
+class PlantCheckInputs:
+    """The realisations of the plant consistency check, shared by every filter of a run.
+
+    Parameters
+    ----------
+    roads : array, shape (n_steps, n_runs, 2) — road samples under the axles [m]
+    increments : array, shape (n_steps, n_runs, n_truth) — the road's exact increment of the truth state per step
+    noise : dict of str to array, shape (n_steps, n_runs) — unit sensor noise per sensor name
+    settle : int — first step used (the truth starts at rest)
+    """
+
+    roads: Array
+    increments: Array
+    noise: dict[str, Array]
+    settle: int
+
+
+def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
+    """Draw the plant check's roads and sensor noise (``validation.runs`` of ``discard + validation.duration``)."""
+    v = d.scenario.validation
+    settle = first_index(d.dt, d.scenario.simulation.discard)
+    n_plant = settle + round(v.duration / d.dt)
+    runs = [wheel_road(d, rng, n_plant) for _ in range(v.runs)]
+    roads = np.stack([w.r for w in runs], axis=1)
+    incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=1)
+    return PlantCheckInputs(roads=roads, increments=incs, noise=unit_noise(rng, n_plant, v.runs), settle=settle)
+
+
+def run_validation(
+    d: Design, ctrl: ControllerDesign, rng: np.random.Generator, inputs: PlantCheckInputs | None = None
+) -> dict[str, Consistency]:
+    """Monte Carlo estimator check of one filter, on its design-model truth and on the plant.
+
+    ``inputs``: the plant check's realisations (drawn from ``rng`` if not given); the
+    filter's initial errors and the design-model realisations come from ``rng``.
+    """
     kf = ctrl.kalman
     assert kf is not None and ctrl.K is not None
     v = d.scenario.validation
-    dt = d.dt
-    n_steps = round(v.duration / dt)
+    n_steps = round(v.duration / d.dt)
+    pin = plant_check_inputs(d, rng) if inputs is None else inputs
     design_check = design_model_consistency(_true_filter_model(d, ctrl), kf, ctrl.K, v.runs, n_steps, rng)
     # plant: the filter starts with an error drawn from its own P(0|-1); skip the first
     # `discard` seconds all the same (the truth starts at rest, not stationary)
-    settle = first_index(dt, d.scenario.simulation.discard)
-    n_plant = settle + n_steps
-    runs = [wheel_road(d, rng, n_plant) for _ in range(v.runs)]
-    roads = np.stack([w.r for w in runs], axis=1)
-    incs = np.stack([step_increments(d.truth, w, dt) for w in runs], axis=1)
-    noise = rng.standard_normal((n_plant, v.runs, len(kf.sensors))) * np.asarray(kf.noise_std)
-    plant_check = plant_consistency(d.truth, roads, incs, kf, ctrl.K, dt, noise, settle, rng)
+    noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=2)
+    plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng)
     return {"plant": plant_check, "design-model": design_check}
 
 
@@ -438,8 +468,9 @@ def run(sc: Scenario) -> RunResult:
 
     The road and the sensor noise come from two independent streams of
     ``numpy.random.SeedSequence(road.seed)`` (a third feeds the estimators'
-    Monte Carlo checks, one child per controller name, a fourth the sensor
-    faults, one child per sensor), so changing the sensors does not change the
+    Monte Carlo checks: the plant check's roads and noise, shared by every filter,
+    and one child per controller name; a fourth the sensor faults, one child per
+    sensor), so changing the sensors does not change the
     road, and a controller's numbers do not depend on which others run. Passive is always simulated as the reference
     for ``change_pct``.
     """
@@ -477,7 +508,10 @@ def run(sc: Scenario) -> RunResult:
             fault_free = {c: tr for c, (tr, _) in clean.items()}
     checks = None
     if sc.validation.enabled and d.estimating():
-        checks = {c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name))) for c in d.estimating()}
+        pin = plant_check_inputs(d, np.random.default_rng(_named_stream(mc_seq, "plant-check realisations")))
+        checks = {
+            c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name)), pin) for c in d.estimating()
+        }
     metrics = metrics_document(d, trajs, checks)
     add_plant_metrics(metrics, d, trajs, events, fault_free)
     return RunResult(design=d, road=road, trajectories=trajs, metrics=metrics, checks=checks)

@@ -158,13 +158,22 @@ def evaluate(
     n_steps, n_runs, n = errors.shape
     m = innovations.shape[2]
     P3 = np.broadcast_to(P_filt, (n_steps, n, n))
-    S3 = np.broadcast_to(S, (n_steps, m, m))
-    nees = np.einsum("kri,kij,krj->kr", errors, np.linalg.inv(P3), errors).mean(axis=1)
-    nis = np.einsum("kri,kij,krj->kr", innovations, np.linalg.inv(S3), innovations).mean(axis=1)
+
+    def quad(x: Array, M: Array) -> Array:
+        # x_k' M_k^-1 x_k per step and run; one inverse when M is the same every step
+        if M.ndim == 2:
+            return np.einsum("kri,ij,krj->kr", x, np.linalg.inv(M), x, optimize=True)
+        return np.einsum("kri,kij,krj->kr", x, np.linalg.inv(M), x, optimize=True)
+
+    nees = quad(errors, np.asarray(P_filt)).mean(axis=1)
+    nis = quad(innovations, np.asarray(S)).mean(axis=1)
     nb, sb = chi2_band(n, n_runs), chi2_band(m, n_runs)
     # whiten the innovations with the Cholesky factor of S_k
-    Lc = np.linalg.cholesky(S3)
-    w = np.linalg.solve(Lc[:, None, :, :], innovations[..., None])[..., 0]  # (n_steps, n_runs, m)
+    if np.ndim(S) == 2:
+        w = np.linalg.solve(np.linalg.cholesky(S), innovations.reshape(-1, m).T).T.reshape(innovations.shape)
+    else:
+        Lc = np.linalg.cholesky(S)
+        w = np.linalg.solve(Lc[:, None, :, :], innovations[..., None])[..., 0]  # (n_steps, n_runs, m)
     rho = np.empty(lags)
     for lag in range(1, lags + 1):
         a, b = w[:-lag], w[lag:]
