@@ -41,6 +41,11 @@ _STATE_UNITS = {
 }  # fmt: skip
 
 
+def _subplots(*args: Any, **kwargs: Any) -> tuple[Any, Any]:
+    """``plt.subplots`` with the constrained layout (cheaper than ``tight_layout`` on log axes)."""
+    return plt.subplots(*args, layout="constrained", **kwargs)
+
+
 def _window(t: np.ndarray, start: int, seconds: float) -> slice:
     dt = float(t[1] - t[0]) if t.size > 1 else 1.0
     return slice(start, min(t.size, start + round(seconds / dt)))
@@ -56,7 +61,7 @@ def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, second
     path : Path — PNG to write
     seconds : float — length of the window shown [s]
     """
-    fig, axes = plt.subplots(5, 1, figsize=(9, 11), sharex=True)
+    fig, axes = _subplots(5, 1, figsize=(9, 11), sharex=True)
     first = next(iter(trajs.values()))
     w = _window(first.t, start, seconds)
     for ax, (sig, (title, unit, scale)) in zip(axes, _LABELS.items(), strict=True):
@@ -69,7 +74,6 @@ def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, second
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time [s]")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -94,7 +98,7 @@ def fig_estimation(
     truth = tr.design_state(design_states)
     w = _window(tr.t, start, seconds)
     n = len(design_states)
-    fig, axes = plt.subplots((n + 1) // 2, 2, figsize=(11, 2.0 * ((n + 1) // 2)), sharex=True)
+    fig, axes = _subplots((n + 1) // 2, 2, figsize=(11, 2.0 * ((n + 1) // 2)), sharex=True)
     for j, (ax, name) in enumerate(zip(axes.flat, design_states, strict=False)):
         unit, scale = _STATE_UNITS.get(name, ("", 1.0))
         ax.plot(tr.t[w], truth[w, j] * scale, color="k", lw=0.9, label="true")
@@ -111,7 +115,6 @@ def fig_estimation(
     axes.flat[0].legend(fontsize=8, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -148,7 +151,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     delay = design.params.wheelbase / design.speed
     signals = ["body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear"]
     modes = modal_frequencies(design.params)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     panels = [
         (axes[0, 0], ["body_acc"], "body acceleration", "(m/s²)/m", 1.0),
         (axes[0, 1], ["pitch_acc"], "pitch acceleration", "(rad/s²)/m", 1.0),
@@ -177,7 +180,6 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
     fig.suptitle(f"Road-to-output frequency response (rear input delayed {delay:.3f} s)", fontsize=11)
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -194,7 +196,7 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     signals = ["body_acc", "pitch_acc", "susp_front", "tyre_front"]
     units = {"body_acc": "(m/s²)²/Hz", "pitch_acc": "(rad/s²)²/Hz", "susp_front": "m²/Hz", "tyre_front": "m²/Hz"}
     f = np.geomspace(0.1, min(50.0, 0.5 / dt), 500)
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for i, c in enumerate(trajs):
         loop = controller_loop(design, design.controllers[c], signals)
         G = response_psd(loop, f, design.road, design.speed, delay)
@@ -211,7 +213,6 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     axes[0, 0].legend(fontsize=7, loc="lower left")
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
-    fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -219,7 +220,7 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
 def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path) -> None:
     """NEES and NIS per step against their 95% bands, and innovation whiteness (a row per filter and truth)."""
     checks = {f"{c} on {truth}": chk for c, per in by_controller.items() for truth, chk in per.items()}
-    fig, axes = plt.subplots(len(checks), 3, figsize=(13, 3.3 * len(checks)), squeeze=False)
+    fig, axes = _subplots(len(checks), 3, figsize=(13, 3.3 * len(checks)), squeeze=False)
     for row, (name, c) in enumerate(checks.items()):
         k = np.arange(c.nees_series.size)
         for ax, series, band, label, expected in (
@@ -240,7 +241,6 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
             ax.axhline(-b, color="C3", ls=ls, lw=0.8)
         ax.set_title(f"{name}: innovation autocorrelation (±1.96/√K dashed)", loc="left", fontsize=9)
         ax.set_xlabel("lag [steps]")
-    fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
 
@@ -248,7 +248,7 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
 def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path) -> None:
     """Body-acceleration change vs parameter factor (unstable points marked) and sigma_max(S)."""
     params = list(dict.fromkeys(p.parameter for p in points))
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7))
+    fig, axes = _subplots(2, 3, figsize=(13, 7))
     for ax, name in zip(axes.flat, params, strict=False):
         pts = [p for p in points if p.parameter == name]
         f = np.array([p.factor for p in pts])
@@ -272,6 +272,5 @@ def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], pa
     ax.set_ylabel("dB")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
