@@ -278,6 +278,79 @@ def robustness(
     _write(out, lambda: report.write_files(out, draw))
 
 
+@app.command()
+def tune(
+    scenario: ScenarioArg = None,
+    out: OutOpt = Path("ridelab-out"),
+    controller: Annotated[str, typer.Option(help="The listed controller (kind lqr or lqg) whose weights are tuned.")] = "lqg",
+    points: Annotated[int, typer.Option(help="Designs sampled (Sobol).")] = 1000,
+    seed: Annotated[int, typer.Option(help="Scrambling seed of the Sobol sequence.")] = 0,
+    span: Annotated[float, typer.Option(help="Each weight ranges over x [1/span, span] of the scenario's.")] = 100.0,
+    max_dlc: Annotated[float, typer.Option(help="Dynamic tyre load coefficient limit.")] = 1.0 / 3.0,
+    max_travel: Annotated[
+        float | None, typer.Option(help="Working-space limit, 3 sigma [m]; default [plant] travel_limit.")
+    ] = None,
+    disk_margin: Annotated[float | None, typer.Option(help="Least multiloop disk margin (estimating controllers).")] = None,
+    figures: Annotated[bool, typer.Option(help="Write the Pareto-front figure.")] = True,
+) -> None:
+    """Pareto front of comfort, working space and tyre load over the five weights and r, by exact statistics."""
+    import json
+
+    from rich.table import Table
+
+    from ridelab import config, pipeline, report, tuning
+
+    try:
+        sc = _load(scenario, out)
+        res = tuning.tune(
+            pipeline.design(sc), controller, points, seed, span, max_dlc=max_dlc, max_travel=max_travel,
+            disk_margin=disk_margin,
+        )  # fmt: skip
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    console = _console()
+    console.print(
+        f"{len(res.points)} designs evaluated exactly ({res.evaluations_per_s:.0f} designs/s), {res.unstable} unstable; "
+        f"front: {len(res.front)} feasible non-dominated designs"
+    )
+    t = Table(title="Pareto front (by comfort), the scenario's weights and passive", title_justify="left")
+    for col in ("design", "body_acc m/s²", "Δ% vs passive", "travel 3σ mm", "DLC", *tuning.TUNED):
+        t.add_column(col, justify="right" if col != "design" else "left", no_wrap=True)
+
+    def row(name: str, p: tuning.TuningPoint) -> list[str]:
+        return [name, f"{p.body_acc:.4g}", f"{p.change_pct.get('body_acc', 0.0):+.2f}", f"{1e3 * p.travel:.1f}", f"{p.dlc:.3f}",
+                *(f"{p.lqr[k]:.4g}" if k in p.lqr else "-" for k in tuning.TUNED)]  # fmt: skip
+
+    t.add_row(*row("passive", res.passive))
+    t.add_row(*row("scenario's weights", res.reference))
+    for j, i in enumerate(res.front[:15]):
+        t.add_row(*row(f"front {j + 1}" + (" (chosen)" if i == res.best else ""), res.points[i]))
+    console.print(t)
+    console.print(res.verdict())
+    chosen = res.best if res.best is not None else (res.front[0] if res.front else None)
+
+    def draw(folder: Path) -> None:
+        (folder / "tune.json").write_text(json.dumps(res.as_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        if chosen is not None:
+            lq = res.points[chosen].lqr
+            name = controller if controller in sc.controller else None
+            if name is None:
+                tuned = sc.model_copy(update={"lqr": sc.lqr.model_copy(update=lq)})
+            else:
+                table = sc.controller[name].model_copy(update=lq)
+                tuned = sc.model_copy(update={"controller": {**sc.controller, name: table}})
+            why = "beats the scenario's weights" if chosen == res.best else "the most comfortable feasible front design"
+            text = config.to_toml(tuned, f"ridelab tune: {why} ({controller}); {res.verdict()}")
+            (folder / "tuned.toml").write_text(text, encoding="utf-8")
+        if figures:
+            from ridelab import plots
+
+            plots.fig_tuning(res, folder / "fig_tuning.png")
+
+    _write(out, lambda: report.write_files(out, draw))
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -529,3 +529,40 @@ def builtin_text() -> str:
 def builtin() -> Scenario:
     """The built-in paper scenario."""
     return parse_scenario(tomllib.loads(builtin_text()))
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")
+
+
+def to_toml(sc: Scenario, header: str = "") -> str:
+    """A scenario as a TOML file that :func:`load_scenario` reads back to the same scenario (keys left unset stay unset)."""
+    data = sc.model_dump(exclude_none=True)
+    lines = [f"# {line}" for line in header.splitlines()] if header else []
+    lines += [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+
+    def table(name: str, body: dict[str, Any]) -> None:
+        scalars = {k: v for k, v in body.items() if not isinstance(v, dict)}
+        lines.append("")
+        lines.append(f"[{name}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items())
+        for k, v in body.items():
+            if isinstance(v, dict):
+                table(f"{name}.{k}", v)
+
+    for k, v in data.items():
+        if isinstance(v, dict):
+            if k in ("controller", "faults"):
+                for sub, body in v.items():
+                    table(f"{k}.{sub}", body)
+            else:
+                table(k, v)
+    return "\n".join(lines) + "\n"

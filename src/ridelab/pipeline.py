@@ -509,9 +509,7 @@ def run(sc: Scenario) -> RunResult:
     checks = None
     if sc.validation.enabled and d.estimating():
         pin = plant_check_inputs(d, np.random.default_rng(_named_stream(mc_seq, "plant-check realisations")))
-        checks = {
-            c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name)), pin) for c in d.estimating()
-        }
+        checks = {c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name)), pin) for c in d.estimating()}
     metrics = metrics_document(d, trajs, checks)
     add_plant_metrics(metrics, d, trajs, events, fault_free)
     return RunResult(design=d, road=road, trajectories=trajs, metrics=metrics, checks=checks)

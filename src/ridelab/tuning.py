@@ -1,0 +1,274 @@
+"""Weight tuning by exact statistics: the Pareto front of comfort, working space and tyre load.
+
+The paper tuned its weights "through repeated debugging". :func:`tune` samples
+the five performance weights ``q1..q5`` and the force weight ``r`` around the
+scenario's values by a scrambled Sobol sequence (``scipy.stats.qmc``,
+log-uniform within ``x [1/span, span]`` of each), designs the LQR for each
+point, keeps the scenario's Kalman filter (it does not depend on the weights),
+and evaluates the exact stationary statistics of the sampled loop on the
+delayed-road truth (:mod:`ridelab.analysis`) — no simulation noise, about a
+millisecond per design.
+
+Objectives (all minimised): body acceleration RMS [m/s^2], suspension working
+space ``3 sigma`` of the larger deflection [m], dynamic tyre load coefficient
+of the worse axle (``kt sigma_tyre / F_static``). Constraints: DLC <=
+``max_dlc`` (default 1/3), working space <= ``max_travel`` (default ``[plant]
+travel_limit`` when set), and for an estimating controller a multiloop disk
+margin >= ``disk_margin`` when given (checked on the front, where it matters,
+and the front recomputed without the points that fail). The front is the
+non-dominated set of the feasible points (Deb et al.'s dominance on three
+objectives; a plain pairwise filter is exact at these sizes).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.stats import qmc
+
+from ridelab.control import lqr
+from ridelab.controllers import PASSIVE, ControllerDesign
+from ridelab.errors import DesignError, ScenarioError
+from ridelab.margins import disk_margin as disk_margin_of
+from ridelab.metrics import CHANGE_SIGNALS, change_pct, static_tyre_loads
+from ridelab.models.halfcar import PERFORMANCE
+from ridelab.pipeline import Design, controller_loop, exact_loop_rms
+
+#: The tuned keys of ``[lqr]``: the five performance weights, then the force weight ``r``.
+TUNED = (*PERFORMANCE, "force")
+
+
+@dataclass(frozen=True)
+class TuningPoint:
+    """One evaluated design.
+
+    Parameters
+    ----------
+    lqr : dict — the ``[lqr]`` keys of the design (weights and ``force``)
+    body_acc : float — exact RMS body acceleration [m/s^2]
+    travel : float — working space, 3 sigma of the larger suspension deflection [m]
+    dlc : float — dynamic tyre load coefficient of the worse axle [-]
+    change_pct : dict — exact change of every signal against passive [%]
+    feasible : bool — meets the DLC, travel and (where checked) margin constraints
+    disk_margin : float or None — multiloop disk margin, where computed
+    """
+
+    lqr: dict[str, float]
+    body_acc: float
+    travel: float
+    dlc: float
+    change_pct: dict[str, float]
+    feasible: bool
+    disk_margin: float | None = None
+
+    def objectives(self) -> tuple[float, float, float]:
+        """``(body_acc, travel, dlc)``."""
+        return self.body_acc, self.travel, self.dlc
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (units: m/s^2, m, -, %)."""
+        return {
+            "lqr": self.lqr, "body_acc_rms": self.body_acc, "travel_3sigma_m": self.travel, "dlc": self.dlc,
+            "change_pct": self.change_pct, "feasible": self.feasible, "disk_margin": self.disk_margin,
+        }  # fmt: skip
+
+
+@dataclass(frozen=True)
+class TuningResult:
+    """Result of :func:`tune`.
+
+    Parameters
+    ----------
+    points : list of TuningPoint — every stable design evaluated
+    front : list of int — indices into ``points`` of the feasible non-dominated designs, by comfort
+    reference : TuningPoint — the scenario's own weights, evaluated alike
+    passive : TuningPoint — the passive suspension
+    best : int or None — the front design that beats ``reference`` on comfort at no more travel
+        and tyre load (the most comfortable such), if any
+    constraints : dict — ``max_dlc``, ``max_travel_m``, ``disk_margin``
+    evaluations_per_s : float — designs designed and evaluated per second
+    unstable : int — sampled designs whose sampled loop was unstable or could not be designed
+    """
+
+    points: list[TuningPoint]
+    front: list[int]
+    reference: TuningPoint
+    passive: TuningPoint
+    best: int | None
+    constraints: dict[str, float | None]
+    evaluations_per_s: float
+    unstable: int
+
+    def verdict(self) -> str:
+        """One line: whether the front beats the scenario's weights, with numbers either way."""
+        ref = self.reference
+        if self.best is not None:
+            b = self.points[self.best]
+            return (
+                f"beats the scenario's weights: body_acc {b.body_acc:.4g} vs {ref.body_acc:.4g} m/s^2 "
+                f"({b.change_pct['body_acc']:+.2f} vs {ref.change_pct['body_acc']:+.2f} % vs passive) at travel "
+                f"{1e3 * b.travel:.1f} <= {1e3 * ref.travel:.1f} mm and DLC {b.dlc:.3f} <= {ref.dlc:.3f}"
+            )
+        if not self.front:
+            least = min(self.points, key=lambda p: p.dlc) if self.points else None
+            dlc = f"; the smallest DLC reached is {least.dlc:.3f} (passive {self.passive.dlc:.3f})" if least else ""
+            return f"no sampled design meets the constraints {self.constraints}{dlc}"
+        return (
+            f"no front design beats the scenario's weights (body_acc {ref.body_acc:.4g} m/s^2, travel "
+            f"{1e3 * ref.travel:.1f} mm, DLC {ref.dlc:.3f}) on comfort at no more travel and tyre load"
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """``tune.json``."""
+        return {
+            "constraints": self.constraints,
+            "reference": self.reference.as_dict(),
+            "passive": self.passive.as_dict(),
+            "front": [self.points[i].as_dict() for i in self.front],
+            "best": None if self.best is None else self.points[self.best].as_dict(),
+            "verdict": self.verdict(),
+            "n_points": len(self.points),
+            "unstable": self.unstable,
+            "evaluations_per_s": self.evaluations_per_s,
+        }
+
+
+def _evaluate(d: Design, ctrl: ControllerDesign, lq: dict[str, float], passive: dict[str, float]) -> TuningPoint | None:
+    loop = controller_loop(d, ctrl)
+    if np.abs(np.linalg.eigvals(loop.A)).max() >= 1.0:
+        return None
+    rms = exact_loop_rms(d, ctrl)
+    return _point(d, rms, lq, change_pct(rms, passive))
+
+
+def _point(d: Design, rms: dict[str, float], lq: dict[str, float], change: dict[str, float]) -> TuningPoint:
+    Ff, Fr = static_tyre_loads(d.params)
+    dlc = max(d.params.tyre_front * rms["tyre_front"] / Ff, d.params.tyre_rear * rms["tyre_rear"] / Fr)
+    travel = 3.0 * max(rms["susp_front"], rms["susp_rear"])
+    return TuningPoint(lqr=lq, body_acc=rms["body_acc"], travel=travel, dlc=dlc, change_pct=change, feasible=True)
+
+
+def non_dominated(objectives: np.ndarray) -> np.ndarray:
+    """Indices of the rows no other row dominates (all objectives minimised), shape (n,) -> (k,)."""
+    F = np.asarray(objectives, dtype=float)
+    keep = np.ones(F.shape[0], dtype=bool)
+    for i in range(F.shape[0]):
+        if not keep[i]:
+            continue
+        dominated_by = np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1)
+        if dominated_by.any():
+            keep[i] = False
+    return np.flatnonzero(keep)
+
+
+def tune(
+    d: Design,
+    controller: str = "lqg",
+    n_points: int = 1000,
+    seed: int = 0,
+    span: float = 100.0,
+    force_span: float = 10.0,
+    max_dlc: float = 1.0 / 3.0,
+    max_travel: float | None = None,
+    disk_margin: float | None = None,
+) -> TuningResult:
+    """Sobol search of the weights with exact statistics; the Pareto front (see the module doc).
+
+    Parameters
+    ----------
+    d : Design — the scenario's design (its filter and truth are kept)
+    controller : str — a listed controller of kind ``lqr`` or ``lqg`` (its ``[lqr]`` keys are the centre)
+    n_points : int — designs sampled
+    seed : int — scrambling seed of the Sobol sequence
+    span : float — each performance weight ranges over ``x [1/span, span]``; ``force_span`` likewise for ``r``
+    max_dlc : float — DLC limit; max_travel : float or None — working-space limit [m]
+        (default ``[plant] travel_limit``)
+    disk_margin : float or None — least multiloop disk margin (estimating controllers)
+
+    Raises
+    ------
+    ScenarioError
+        For a controller that is not listed or not an ``lqr``/``lqg`` kind, or bad ranges.
+    """
+    if controller not in d.controllers or d.controllers[controller].kind not in ("lqr", "lqg"):
+        kinds = [c.name for c in d.listed() if c.kind in ("lqr", "lqg")]
+        raise ScenarioError("--controller", controller, f"a listed controller of kind lqr or lqg: {kinds}")
+    if n_points < 2 or span < 1 or force_span < 1:
+        raise ScenarioError("--points", n_points, "at least 2 points, spans >= 1")
+    base = d.controllers[controller]
+    travel_limit = max_travel if max_travel is not None else d.scenario.plant.travel_limit
+    lq0 = d.scenario.lqr_for(controller)
+    centre = {**lq0.weights(), "force": lq0.force}
+    passive_rms = exact_loop_rms(d, PASSIVE)
+    passive = _point(d, passive_rms, {}, dict.fromkeys(CHANGE_SIGNALS, 0.0))
+    reference = _evaluate(d, base, centre, passive_rms)
+    if reference is None:
+        raise DesignError(f"controller.{controller}", controller, "the scenario's own design is unstable")
+    m = int(np.ceil(np.log2(max(n_points, 2))))
+    u = qmc.Sobol(d=len(TUNED), scramble=True, seed=seed).random_base2(m)[:n_points]
+    spans = np.array([span] * len(PERFORMANCE) + [force_span])
+    log_centre = np.log10([max(centre[k], 1e-30) for k in TUNED])
+    samples = 10.0 ** (log_centre + (2.0 * u - 1.0) * np.log10(spans))
+    points: list[TuningPoint] = []
+    unstable = 0
+    t0 = time.perf_counter()
+    for row in samples:
+        lq = {k: float(v) for k, v in zip(TUNED, row, strict=True)}
+        try:
+            K = lqr(d.model.forces, {k: lq[k] for k in PERFORMANCE}, lq["force"]).K
+        except DesignError:
+            unstable += 1
+            continue
+        p = _evaluate(d, dataclasses.replace(base, K=K), lq, passive_rms)
+        if p is None:
+            unstable += 1
+            continue
+        ok = p.dlc <= max_dlc and (travel_limit is None or p.travel <= travel_limit)
+        points.append(dataclasses.replace(p, feasible=ok))
+    rate = len(samples) / max(time.perf_counter() - t0, 1e-9)
+    front = _front(d, base, points, disk_margin)
+    best = beating(points, front, reference)
+    return TuningResult(
+        points=points, front=front, reference=reference, passive=passive, best=best,
+        constraints={"max_dlc": max_dlc, "max_travel_m": travel_limit, "disk_margin": disk_margin},
+        evaluations_per_s=rate, unstable=unstable,
+    )  # fmt: skip
+
+
+def beating(points: list[TuningPoint], front: list[int], reference: TuningPoint) -> int | None:
+    """The most comfortable front design with less body acceleration than ``reference`` at no more travel and DLC.
+
+    (If any sampled design beats the reference so, a front design does too: the front dominates every feasible point.)
+    """
+    better = [
+        i for i in front
+        if points[i].body_acc < reference.body_acc and points[i].travel <= reference.travel and points[i].dlc <= reference.dlc
+    ]  # fmt: skip
+    return min(better, key=lambda i: points[i].body_acc) if better else None
+
+
+def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target: float | None) -> list[int]:
+    """Feasible non-dominated points by comfort; with a margin target, checked on the front until all pass."""
+    alive = [i for i, p in enumerate(points) if p.feasible]
+    while alive:
+        idx = [alive[j] for j in non_dominated(np.array([points[i].objectives() for i in alive]))]
+        if target is None or not base.estimates:
+            return sorted(idx, key=lambda i: points[i].body_acc)
+        failed = []
+        for i in idx:
+            if points[i].disk_margin is None:
+                p = points[i]
+                K = lqr(d.model.forces, {k: p.lqr[k] for k in PERFORMANCE}, p.lqr["force"]).K
+                points[i] = dataclasses.replace(p, disk_margin=disk_margin_of(d.truth, dataclasses.replace(base, K=K), d.dt))
+            margin = points[i].disk_margin
+            if margin is not None and margin < target:
+                points[i] = dataclasses.replace(points[i], feasible=False)
+                failed.append(i)
+        if not failed:
+            return sorted(idx, key=lambda i: points[i].body_acc)
+        alive = [i for i in alive if i not in failed]
+    return []

@@ -1,0 +1,88 @@
+"""Weight tuning by exact statistics (issue 8): the Pareto front, its constraints, its verdict, the CLI."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ridelab.cli import app
+from ridelab.config import load_scenario, parse_scenario
+from ridelab.pipeline import Design, design, exact_change_pct
+from ridelab.tuning import non_dominated, tune
+
+
+def test_non_dominated_closed_form() -> None:
+    F = np.array([[1, 5, 1], [2, 2, 2], [3, 1, 3], [3, 3, 3], [1, 5, 1], [0.5, 6, 2]])
+    # row 3 is dominated by row 1; rows 0 and 4 are equal (neither dominates the other)
+    assert non_dominated(F).tolist() == [0, 1, 2, 4, 5]
+
+
+def test_front_of_the_paper_scenario(paper_design: Design) -> None:
+    d = paper_design
+    res = tune(d, "lqg", n_points=64, max_dlc=1.0)
+    # the reference is the scenario's own LQG, evaluated exactly
+    assert res.reference.change_pct["body_acc"] == pytest.approx(exact_change_pct(d, d.controllers["lqg"])["body_acc"], abs=1e-9)
+    assert res.passive.change_pct["body_acc"] == 0.0 and res.passive.dlc == pytest.approx(0.709, abs=0.002)
+    feasible = [p for p in res.points if p.feasible]
+    F = np.array([p.objectives() for p in feasible])
+    for i in res.front:
+        f = np.array(res.points[i].objectives())
+        assert not np.any(np.all(F <= f, axis=1) & np.any(F < f, axis=1))  # nothing feasible dominates a front point
+    assert [res.points[i].body_acc for i in res.front] == sorted(res.points[i].body_acc for i in res.front)
+    assert res.evaluations_per_s > 20  # exact statistics, no simulation
+    # with the default DLC limit of 1/3 nothing on this class-E road qualifies, and the verdict says so with numbers
+    strict = tune(d, "lqg", n_points=16)
+    assert strict.front == [] and "smallest DLC reached is" in strict.verdict() and "passive 0.709" in strict.verdict()
+
+
+def test_the_weights_move_along_one_trade_off_curve(paper_design: Design) -> None:
+    # the suspension's invariant (Hedrick & Butsuen 1990): however q1..q5 and r are chosen, comfort and tyre load
+    # trade along one curve, so even a badly weighted scenario is not beaten at equal travel and tyre load;
+    # it sits elsewhere on the curve. Along the front, less body acceleration costs more tyre load.
+    res = tune(paper_design, "lqg", n_points=128, max_dlc=1.0)
+    f = [res.points[i] for i in res.front]
+    assert len(f) > 0.5 * len(res.points)  # nearly every design is non-dominated: the set is a curve
+    dlc = np.array([p.dlc for p in f])  # front sorted by comfort (most comfortable first): DLC falls
+    assert np.all(np.diff(dlc) <= 1e-3) and dlc[0] > dlc[-1] + 0.1
+    bad = design(parse_scenario({"lqr": {"body_acc": 80.0}, "simulation": {"controllers": ["passive", "lqr"]}}))
+    assert tune(bad, "lqr", n_points=64, max_dlc=1.0).best is None
+
+
+def test_beating_picks_the_most_comfortable_dominating_front_design() -> None:
+    from ridelab.tuning import TuningPoint, beating
+
+    def pt(b: float, t: float, g: float) -> TuningPoint:
+        return TuningPoint(lqr={}, body_acc=b, travel=t, dlc=g, change_pct={}, feasible=True)
+
+    ref = pt(2.0, 0.08, 0.5)
+    pts = [pt(1.5, 0.09, 0.4), pt(1.8, 0.08, 0.5), pt(1.9, 0.07, 0.45), pt(2.5, 0.05, 0.3)]
+    assert beating(pts, [0, 1, 2, 3], ref) == 1  # 0 has more travel; 1 and 2 qualify, 1 is more comfortable
+    assert beating(pts, [0, 3], ref) is None
+
+
+def test_margin_constraint_is_checked_on_the_front(paper_design: Design) -> None:
+    res = tune(paper_design, "lqg_robust", n_points=32, max_dlc=1.0, disk_margin=0.5)
+    assert res.front and all((res.points[i].disk_margin or 0) >= 0.5 for i in res.front)
+    none = tune(paper_design, "lqg", n_points=16, max_dlc=1.0, disk_margin=0.5)  # the paper's LQG never has one
+    assert none.front == []
+
+
+def test_tune_cli_writes_a_ready_scenario(tmp_path: Path) -> None:
+    out = tmp_path / "t"
+    res = CliRunner().invoke(app, ["tune", "--points", "32", "--max-dlc", "1.0", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "Pareto front" in res.stdout and "designs/s" in res.stdout
+    doc = json.loads((out / "tune.json").read_text())
+    assert set(doc) >= {"constraints", "reference", "passive", "front", "best", "verdict"}
+    tuned = load_scenario(out / "tuned.toml")  # a ready scenario file, with the chosen design's weights
+    chosen = doc["best"] or doc["front"][0]
+    assert {**tuned.lqr.weights(), "force": tuned.lqr.force} == pytest.approx(chosen["lqr"], rel=1e-12)
+    assert tomllib.loads((out / "tuned.toml").read_text())["road"]["iso_class"] == "E"  # the rest of the scenario kept
+    assert (out / "fig_tuning.png").stat().st_size > 10_000
+    bad = CliRunner().invoke(app, ["tune", "--controller", "passive"])
+    assert bad.exit_code == 2 and "--controller" in bad.stderr
