@@ -67,6 +67,12 @@ def main() -> None:
     print(f"{'analyze() (exact, no simulation)':<42}{t_analyze:>10.3f}")
     print(f"{f'run() whole scenario, {n_c} controllers':<42}{t_run:>10.3f}{'':>10}{t_run / t_dlsim:>10.2f}")
     print(f"ratio run() / analyze(): {t_run / t_analyze:.1f}")
+    from ridelab.tuning import tune
+
+    t_tune = best_of(lambda: tune(d, "lqg", n_points=1000, max_dlc=1.0), n=1)
+    rate = 1000 / t_tune
+    print(f"{'ridelab tune, 1000 LQG designs (exact)':<42}{t_tune:>10.3f}   {rate:.0f} designs/s "
+          f"(target >= 200/s: {'met' if rate >= 200 else 'NOT met'})")  # fmt: skip
 
 
 if __name__ == "__main__":

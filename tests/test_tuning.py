@@ -86,3 +86,11 @@ def test_tune_cli_writes_a_ready_scenario(tmp_path: Path) -> None:
     assert (out / "fig_tuning.png").stat().st_size > 10_000
     bad = CliRunner().invoke(app, ["tune", "--controller", "passive"])
     assert bad.exit_code == 2 and "--controller" in bad.stderr
+
+
+def test_a_1000_point_run_on_the_paper_scenario(paper_design: Design) -> None:
+    # the README's figures: none beats the paper's weights; the front goes beyond -60 % at ~110 mm, DLC near 1
+    res = tune(paper_design, "lqg", n_points=1000, max_dlc=1.0)
+    assert res.best is None and "no front design beats" in res.verdict()
+    top = res.points[res.front[0]]
+    assert top.change_pct["body_acc"] < -60 and 0.09 < top.travel < 0.12 and 0.9 < top.dlc <= 1.0
