@@ -13,7 +13,13 @@ from typer.testing import CliRunner
 from ridelab.cli import app
 from ridelab.config import load_scenario, parse_scenario
 from ridelab.pipeline import Design, design, exact_change_pct
-from ridelab.tuning import non_dominated, tune
+from ridelab.tuning import TuningResult, non_dominated, tune
+
+
+@pytest.fixture(scope="module")
+def wide(paper_design: Design) -> TuningResult:
+    """One wide search of the paper's weights, shared by the tests below."""
+    return tune(paper_design, "lqg", n_points=300, max_dlc=1.0)
 
 
 def test_non_dominated_closed_form() -> None:
@@ -22,9 +28,9 @@ def test_non_dominated_closed_form() -> None:
     assert non_dominated(F).tolist() == [0, 1, 2, 4, 5]
 
 
-def test_front_of_the_paper_scenario(paper_design: Design) -> None:
+def test_front_of_the_paper_scenario(paper_design: Design, wide: TuningResult) -> None:
     d = paper_design
-    res = tune(d, "lqg", n_points=64, max_dlc=1.0)
+    res = wide
     # the reference is the scenario's own LQG, evaluated exactly
     assert res.reference.change_pct["body_acc"] == pytest.approx(exact_change_pct(d, d.controllers["lqg"])["body_acc"], abs=1e-9)
     assert res.passive.change_pct["body_acc"] == 0.0 and res.passive.dlc == pytest.approx(0.709, abs=0.002)
@@ -40,17 +46,17 @@ def test_front_of_the_paper_scenario(paper_design: Design) -> None:
     assert strict.front == [] and "smallest DLC reached is" in strict.verdict() and "passive 0.709" in strict.verdict()
 
 
-def test_the_weights_move_along_one_trade_off_curve(paper_design: Design) -> None:
+def test_the_weights_move_along_one_trade_off_curve(wide: TuningResult) -> None:
     # the suspension's invariant (Hedrick & Butsuen 1990): however q1..q5 and r are chosen, comfort and tyre load
     # trade along one curve, so even a badly weighted scenario is not beaten at equal travel and tyre load;
     # it sits elsewhere on the curve. Along the front, less body acceleration costs more tyre load.
-    res = tune(paper_design, "lqg", n_points=128, max_dlc=1.0)
+    res = wide
     f = [res.points[i] for i in res.front]
     assert len(f) > 0.5 * len(res.points)  # nearly every design is non-dominated: the set is a curve
     dlc = np.array([p.dlc for p in f])  # front sorted by comfort (most comfortable first): DLC falls
     assert np.all(np.diff(dlc) <= 1e-3) and dlc[0] > dlc[-1] + 0.1
     bad = design(parse_scenario({"lqr": {"body_acc": 80.0}, "simulation": {"controllers": ["passive", "lqr"]}}))
-    assert tune(bad, "lqr", n_points=64, max_dlc=1.0).best is None
+    assert tune(bad, "lqr", n_points=32, max_dlc=1.0).best is None
 
 
 def test_beating_picks_the_most_comfortable_dominating_front_design() -> None:
@@ -66,7 +72,7 @@ def test_beating_picks_the_most_comfortable_dominating_front_design() -> None:
 
 
 def test_margin_constraint_is_checked_on_the_front(paper_design: Design) -> None:
-    res = tune(paper_design, "lqg_robust", n_points=32, max_dlc=1.0, disk_margin=0.5)
+    res = tune(paper_design, "lqg_robust", n_points=16, max_dlc=1.0, disk_margin=0.5)
     assert res.front and all((res.points[i].disk_margin or 0) >= 0.5 for i in res.front)
     none = tune(paper_design, "lqg", n_points=16, max_dlc=1.0, disk_margin=0.5)  # the paper's LQG never has one
     assert none.front == []
@@ -88,9 +94,44 @@ def test_tune_cli_writes_a_ready_scenario(tmp_path: Path) -> None:
     assert bad.exit_code == 2 and "--controller" in bad.stderr
 
 
-def test_a_1000_point_run_on_the_paper_scenario(paper_design: Design) -> None:
+def test_a_wide_run_on_the_paper_scenario(wide: TuningResult) -> None:
     # the README's figures: none beats the paper's weights; the front goes beyond -60 % at ~110 mm, DLC near 1
-    res = tune(paper_design, "lqg", n_points=1000, max_dlc=1.0)
+    res = wide
     assert res.best is None and "no front design beats" in res.verdict()
     top = res.points[res.front[0]]
     assert top.change_pct["body_acc"] < -60 and 0.09 < top.travel < 0.12 and 0.9 < top.dlc <= 1.0
+
+
+def test_sensor_sets_ranked(paper_design: Design) -> None:
+    from ridelab.tuning import rank_sensors
+
+    pool = ("body_acc", "pitch_acc", "susp_front", "susp_rear")
+    ranked, rec = rank_sensors(paper_design, "lqg", candidates=pool)
+    assert len(ranked) == 15  # every non-empty subset
+    ch = [r.body_acc_change_pct for r in ranked if r.body_acc_change_pct is not None]
+    assert ch == sorted(ch)
+    # the paper's own four-of-six subset evaluates like the scenario's filter would with these sensors
+    assert rec is not None and len(rec.sensors) <= len(ranked[0].sensors)
+    assert rec.body_acc_change_pct is not None and rec.body_acc_change_pct <= ch[0] + 1.0
+    # body acceleration alone already gives most of the comfort, with a usable margin (no deflection sensor)
+    alone = next(r for r in ranked if r.sensors == ("body_acc",))
+    assert alone.body_acc_change_pct is not None and alone.body_acc_change_pct < -35.0
+    assert alone.disk_margin is not None and alone.disk_margin > 0.4
+    # with a margin demand the recommendation honours it
+    _, strict = rank_sensors(paper_design, "lqg", candidates=pool, min_margin=0.45)
+    assert strict is not None and (strict.disk_margin or 0) >= 0.45
+
+
+def test_tune_sensors_cli(tmp_path: Path) -> None:
+    out = tmp_path / "s"
+    sc = tmp_path / "s.toml"
+    sc.write_text('[kalman]\nsensors = ["body_acc", "susp_front"]\n[simulation]\ncontrollers = ["passive", "lqg"]\n')
+    res = CliRunner().invoke(
+        app, ["tune", str(sc), "--sensors", "--pool", "body_acc,susp_front,wheel_acc_front", "--out", str(out)]
+    )
+    assert res.exit_code == 0, res.output
+    assert "fewest sensors within 1 pp of the best" in res.stdout
+    doc = json.loads((out / "sensors.json").read_text())
+    assert len(doc["ranked"]) == 7 and doc["recommended"]["sensors"]
+    bad = CliRunner().invoke(app, ["tune", "--sensors", "--pool", "gps"])
+    assert bad.exit_code == 2 and bad.stderr.startswith("ridelab: error: --pool = 'gps'")

@@ -292,6 +292,10 @@ def tune(
     ] = None,
     disk_margin: Annotated[float | None, typer.Option(help="Least multiloop disk margin (estimating controllers).")] = None,
     figures: Annotated[bool, typer.Option(help="Write the Pareto-front figure.")] = True,
+    sensors: Annotated[
+        bool, typer.Option("--sensors", help="Rank every subset of the eight sensors instead (comfort, then margin).")
+    ] = False,
+    pool: Annotated[str | None, typer.Option(help="With --sensors: the candidate sensors, comma-separated.")] = None,
 ) -> None:
     """Pareto front of comfort, working space and tyre load over the five weights and r, by exact statistics."""
     import json
@@ -300,6 +304,9 @@ def tune(
 
     from ridelab import config, pipeline, report, tuning
 
+    if sensors:
+        _rank_sensors(scenario, out, controller, disk_margin, pool)
+        return
     try:
         sc = _load(scenario, out)
         res = tuning.tune(
@@ -347,6 +354,47 @@ def tune(
             from ridelab import plots
 
             plots.fig_tuning(res, folder / "fig_tuning.png")
+
+    _write(out, lambda: report.write_files(out, draw))
+
+
+def _rank_sensors(scenario: Path | None, out: Path, controller: str, min_margin: float | None, pool: str | None) -> None:
+    """``ridelab tune --sensors``: every sensor subset's LQG comfort and margin; the fewest sensors near the best."""
+    import json
+
+    from rich.table import Table
+
+    from ridelab import pipeline, report, tuning
+    from ridelab.models.halfcar import SENSORS
+
+    try:
+        candidates = None if pool is None else tuple(s.strip() for s in pool.split(",") if s.strip())
+        if candidates is not None and (not candidates or not set(candidates) <= set(SENSORS)):
+            raise ScenarioError("--pool", pool, f"comma-separated sensors from {', '.join(SENSORS)}")
+        d = pipeline.design(_load(scenario, out))
+        ranked, rec = tuning.rank_sensors(d, controller, candidates, min_margin=min_margin)
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    console = _console()
+    t = Table(title=f"Sensor sets for {controller} (its LQR gain, SPEC 8 noise), by exact comfort", title_justify="left")
+    for col in ("rank", "sensors", "body_acc Δ%", "disk α"):
+        t.add_column(col, justify="right" if col != "sensors" else "left")
+    for i, r in enumerate(ranked[:20]):
+        ch = "-" if r.body_acc_change_pct is None else f"{r.body_acc_change_pct:+.2f}"
+        t.add_row(str(i + 1), ", ".join(r.sensors), ch, "-" if r.disk_margin is None else f"{r.disk_margin:.3f}")
+    console.print(t)
+    if rec is not None:
+        console.print(
+            f"fewest sensors within 1 pp of the best: {', '.join(rec.sensors)} "
+            f"(body_acc {rec.body_acc_change_pct:+.2f} %, disk margin {rec.disk_margin:.3f})"
+        )
+    else:
+        console.print("no sensor set meets the margin within 1 pp of the best comfort")
+    doc = {"ranked": [r.as_dict() for r in ranked], "recommended": None if rec is None else rec.as_dict()}
+
+    def draw(folder: Path) -> None:
+        (folder / "sensors.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
     _write(out, lambda: report.write_files(out, draw))
 

@@ -272,3 +272,99 @@ def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target:
             return sorted(idx, key=lambda i: points[i].body_acc)
         alive = [i for i in alive if i not in failed]
     return []
+
+
+@dataclass(frozen=True)
+class SensorSetResult:
+    """One sensor set of :func:`rank_sensors`.
+
+    Parameters
+    ----------
+    sensors : tuple of str
+    body_acc_change_pct : float or None — exact LQG body-acceleration change vs passive [%] (None: no filter)
+    disk_margin : float or None — multiloop disk margin at the plant input of that LQG
+    note : str — why there is no design ("" when there is one)
+    """
+
+    sensors: tuple[str, ...]
+    body_acc_change_pct: float | None
+    disk_margin: float | None
+    note: str = ""
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON form (units: %, -)."""
+        return {
+            "sensors": list(self.sensors), "body_acc_change_pct": self.body_acc_change_pct,
+            "disk_margin": self.disk_margin, "note": self.note,
+        }  # fmt: skip
+
+
+def rank_sensors(
+    d: Design,
+    controller: str = "lqg",
+    candidates: tuple[str, ...] | None = None,
+    tolerance_pp: float = 1.0,
+    min_margin: float | None = None,
+) -> tuple[list[SensorSetResult], SensorSetResult | None]:
+    """Every non-empty subset of the sensors, ranked by the comfort its LQG reaches, then by margin.
+
+    Each subset gets its Kalman filter (SPEC 8 noise of each sensor, the controller's road model and
+    recovery level) with the controller's LQR gain; sets the filter cannot be designed on (a mode no
+    sensor sees) are listed with the reason. Exact statistics and exact margins, no simulation.
+
+    Parameters
+    ----------
+    d : Design
+    controller : str — an estimating controller of the scenario (its gain and filter options)
+    candidates : tuple of str or None — the sensors to choose from (default: all eight)
+    tolerance_pp : float — the recommendation: the smallest set within this many percentage points of the best
+    min_margin : float or None — and, if given, with at least this disk margin
+
+    Returns
+    -------
+    ranked : list of SensorSetResult — best comfort first, then the sets without a filter
+    recommended : SensorSetResult or None — the fewest sensors within ``tolerance_pp`` of the best
+    """
+    from itertools import combinations
+
+    from ridelab.config import DEFAULT_NOISE_STD
+    from ridelab.estimation import kalman
+    from ridelab.models.halfcar import SENSORS
+
+    base = d.controllers.get(controller)
+    if base is None or not base.estimates:
+        raise ScenarioError("--controller", controller, f"an estimating controller: {[c.name for c in d.estimating()]}")
+    kal = d.scenario.kalman_for(controller)
+    q = base.facts.get("ltr", {}).get("level", 0.0)
+    model = base.model if base.model is not None else d.model
+    pool = SENSORS if candidates is None else candidates
+    passive = exact_loop_rms(d, PASSIVE)
+    out: list[SensorSetResult] = []
+    for k in range(1, len(pool) + 1):
+        for subset in combinations(pool, k):
+            try:
+                kf = kalman(model, subset, [DEFAULT_NOISE_STD[s] for s in subset], d.dt, kal.road_model, ltr=q)
+            except DesignError as exc:
+                out.append(SensorSetResult(subset, None, None, str(exc).split(": ", 2)[-1]))
+                continue
+            ctrl = dataclasses.replace(base, kalman=kf, gains=None)
+            if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
+                out.append(SensorSetResult(subset, None, None, "the sampled LQG loop is unstable"))
+                continue
+            ch = change_pct(exact_loop_rms(d, ctrl), passive)["body_acc"]
+            out.append(SensorSetResult(subset, ch, disk_margin_of(d.truth, ctrl, d.dt)))
+    designed = sorted(
+        (r for r in out if r.body_acc_change_pct is not None), key=lambda r: (r.body_acc_change_pct, -(r.disk_margin or 0))
+    )
+    failed = [r for r in out if r.body_acc_change_pct is None]
+    recommended = None
+    if designed:
+        best = designed[0].body_acc_change_pct
+        assert best is not None
+        near = [
+            r for r in designed
+            if r.body_acc_change_pct is not None and r.body_acc_change_pct <= best + tolerance_pp
+            and (min_margin is None or (r.disk_margin or 0.0) >= min_margin)
+        ]  # fmt: skip
+        recommended = min(near, key=lambda r: (len(r.sensors), r.body_acc_change_pct)) if near else None
+    return designed + failed, recommended
