@@ -399,6 +399,50 @@ def _rank_sensors(scenario: Path | None, out: Path, controller: str, min_margin:
     _write(out, lambda: report.write_files(out, draw))
 
 
+@app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="Sweep TOML file (base scenario, parameters, method).")],
+    out: OutOpt = Path("ridelab-out"),
+    scheduler: Annotated[str | None, typer.Option(help="Dask scheduler address; default: this machine.")] = None,
+    plot: Annotated[str | None, typer.Option(help="Output column to plot; default: a controller's body_acc change.")] = None,
+    figures: Annotated[bool, typer.Option(help="Write the sweep figure.")] = True,
+) -> None:
+    """Sweep scenario keys (grid, random or Sobol), evaluated exactly or by simulation; results to Parquet, resumable."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from ridelab import sweep as sw
+
+    try:
+        spec = sw.load_sweep(sweep_file)
+        if out.exists() and not out.is_dir():
+            raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
+        cols = [c for c, _ in sw.columns(spec)]
+        if plot is not None and plot not in cols:
+            raise ScenarioError("--plot", plot, "an output column of the table, e.g. " + cols[-2])
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    folder = out / "sweep.parquet"
+    console = _console()
+    with Progress(
+        TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=console, transient=True
+    ) as bar:
+        task = bar.add_task("sweep", total=None)
+
+        def report(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        table = sw.run_sweep(spec, folder, scheduler=scheduler, progress=report)
+    errors = sum(1 for e in table.column("error").to_pylist() if e)
+    console.print(f"{table.num_rows} points in {folder} ({errors} with a design error, see the 'error' column)")
+    if figures:
+        from ridelab import plots
+
+        column = plot or next(c for c in cols if ".change_pct_exact.body_acc" in c and not c.startswith("passive."))
+        plots.fig_sweep(table, [p.key for p in spec.parameters], column, out / "fig_sweep.png")
+        console.print(f"wrote {out / 'fig_sweep.png'}")
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -306,3 +306,41 @@ def fig_tuning(res: TuningResult, path: Path) -> None:
     fig.suptitle(res.verdict(), fontsize=8)
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
+    """One output over the swept keys: a line over one numeric key (one line per value of a second), or a heatmap."""
+    data = {k: table.column(k).to_pylist() for k in [*keys, column]}
+    y = np.array([np.nan if v is None else v for v in data[column]], dtype=float)
+    fig, ax = _subplots(1, 1, figsize=(8, 5))
+    numeric = [k for k in keys if all(isinstance(v, int | float) for v in data[k])]
+    if len(numeric) >= 2 and len(set(data[numeric[0]])) * len(set(data[numeric[1]])) == len(y):
+        xs, ys = sorted(set(data[numeric[0]])), sorted(set(data[numeric[1]]))
+        Z = np.full((len(ys), len(xs)), np.nan)
+        for a, b, v in zip(data[numeric[0]], data[numeric[1]], y, strict=True):
+            Z[ys.index(b), xs.index(a)] = v
+        mesh = ax.pcolormesh(xs, ys, Z, shading="nearest", cmap="viridis")
+        fig.colorbar(mesh, ax=ax, label=column)
+        ax.set_xlabel(numeric[0])
+        ax.set_ylabel(numeric[1])
+    elif numeric:
+        x = np.array(data[numeric[0]], dtype=float)
+        others = [k for k in keys if k != numeric[0]]
+        groups = sorted(set(map(str, data[others[0]]))) if others else [""]
+        for g in groups:
+            sel = np.array([not others or str(v) == g for v in (data[others[0]] if others else [None] * len(x))])
+            order = np.argsort(x[sel])
+            ax.plot(x[sel][order], y[sel][order], "o-", ms=3, label=f"{others[0]} = {g}" if others else None)
+        ax.set_xlabel(numeric[0])
+        ax.set_ylabel(column)
+        if others:
+            ax.legend(fontsize=7)
+    else:
+        labels = [" / ".join(str(data[k][i]) for k in keys) for i in range(len(y))]
+        ax.bar(range(len(y)), y)
+        ax.set_xticks(range(len(y)), labels, rotation=60, ha="right", fontsize=7)
+        ax.set_ylabel(column)
+    ax.grid(alpha=0.3)
+    ax.set_title(f"{column} over {', '.join(keys)}", loc="left", fontsize=10)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
