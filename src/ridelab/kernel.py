@@ -75,11 +75,120 @@ def _nl_forces(
     return c0 or c1 or a0 or a1, c0, c1, a0, a1
 
 
+@njit(cache=True, inline="always")
+def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: no cover - compiled
+    """``out = A B`` (or ``A B'``), without allocating."""
+    n, k = A.shape
+    if transpose_b:  # inner loop over contiguous rows of A and B
+        m = B.shape[0]
+        for i in range(n):
+            for j in range(m):
+                acc = 0.0
+                for q in range(k):
+                    acc += A[i, q] * B[j, q]
+                out[i, j] = acc
+    else:  # i-q-j order: the inner loop runs along contiguous rows of B and out (vectorises)
+        m = B.shape[1]
+        for i in range(n):
+            for j in range(m):
+                out[i, j] = 0.0
+            for q in range(k):
+                a = A[i, q]
+                if a != 0.0:
+                    for j in range(m):
+                        out[i, j] += a * B[q, j]
+
+
 @njit(cache=True)
-def _positive_definite(P: Array) -> bool:  # pragma: no cover - compiled
-    """Cholesky succeeds (in place on a copy)."""
+def _joseph_rows(
+    Pp: Array, Cy: Array, Rv: Array, use: Array, nu_k: Array, xp: Array, xf: Array, Pf: Array, w: Any
+) -> None:  # pragma: no cover - compiled
+    """Update with the used rows, Joseph form, into ``xf`` and ``Pf``; ``w`` holds the work buffers (no allocation).
+
+    ``S = Cu Pp Cu' + Ru`` (Cholesky), ``L = Pp Cu' S^-1``, ``xf = xp + L nu_u``,
+    ``Pf = (I - L Cu) Pp (I - L Cu)' + L Ru L'``, symmetrised.
+    """
+    idx, CP, S, X, Lk, IKC, T, LR = w
+    nx = Pp.shape[0]
+    m = 0
+    for j in range(use.size):
+        if use[j]:
+            idx[m] = j
+            m += 1
+    for a in range(m):  # CP = Cu Pp (rows of Pp contiguous in the inner loop)
+        ra = idx[a]
+        for i in range(nx):
+            CP[a, i] = 0.0
+        for q in range(nx):
+            c = Cy[ra, q]
+            if c != 0.0:
+                for i in range(nx):
+                    CP[a, i] += c * Pp[q, i]
+    for a in range(m):  # S = CP Cu' + Ru, then its Cholesky factor in place (lower)
+        for b in range(m):
+            acc = Rv[idx[a], idx[b]]
+            rb = idx[b]
+            for q in range(nx):
+                acc += CP[a, q] * Cy[rb, q]
+            S[a, b] = acc
+    for j in range(m):
+        acc = S[j, j]
+        for q in range(j):
+            acc -= S[j, q] * S[j, q]
+        S[j, j] = np.sqrt(acc)
+        for i in range(j + 1, m):
+            t = S[i, j]
+            for q in range(j):
+                t -= S[i, q] * S[j, q]
+            S[i, j] = t / S[j, j]
+    for i in range(nx):  # X = S^-1 CP, column by column (forward then back substitution)
+        for a in range(m):
+            t = CP[a, i]
+            for q in range(a):
+                t -= S[a, q] * X[q, i]
+            X[a, i] = t / S[a, a]
+        for a in range(m - 1, -1, -1):
+            t = X[a, i]
+            for q in range(a + 1, m):
+                t -= S[q, a] * X[q, i]
+            X[a, i] = t / S[a, a]
+    for i in range(nx):  # L = X', xf = xp + L nu_u
+        acc = xp[i]
+        for a in range(m):
+            Lk[i, a] = X[a, i]
+            acc += X[a, i] * nu_k[idx[a]]
+        xf[i] = acc
+    for i in range(nx):  # IKC = I - L Cu
+        for j in range(nx):
+            acc = 1.0 if i == j else 0.0
+            for a in range(m):
+                acc -= Lk[i, a] * Cy[idx[a], j]
+            IKC[i, j] = acc
+    for i in range(nx):  # LR = L Ru
+        for b in range(m):
+            acc = 0.0
+            for a in range(m):
+                acc += Lk[i, a] * Rv[idx[a], idx[b]]
+            LR[i, b] = acc
+    _mm(IKC, Pp, T, False)
+    _mm(T, IKC, Pf, True)
+    for i in range(nx):
+        for j in range(nx):
+            acc = 0.0
+            for b in range(m):
+                acc += LR[i, b] * Lk[j, b]
+            Pf[i, j] += acc
+    for i in range(nx):
+        for j in range(i + 1, nx):
+            v = 0.5 * (Pf[i, j] + Pf[j, i])
+            Pf[i, j] = v
+            Pf[j, i] = v
+
+
+@njit(cache=True)
+def _positive_definite(P: Array, Lc: Array) -> bool:  # pragma: no cover - compiled
+    """Cholesky succeeds (into the buffer ``Lc``)."""
     n = P.shape[0]
-    Lc = np.zeros((n, n))
     for j in range(n):
         s = P[j, j]
         for k in range(j):
@@ -221,6 +330,16 @@ def plant_loop(
         tol_back = 0.0
         steady = False
     Pf = Pf_ss.copy()
+    # work buffers of the non-steady update and prediction (allocation-free)
+    work = (
+        np.zeros(max(ny, 1), dtype=np.int64), np.zeros((ny, nx)), np.zeros((ny, ny)), np.zeros((ny, nx)),
+        np.zeros((nx, ny)), np.zeros((nx, nx)), np.zeros((nx, nx)), np.zeros((nx, ny)),
+    )  # fmt: skip
+    Pf_buf = np.zeros((nx, nx))
+    Pp_buf = np.zeros((nx, nx))
+    T_pred = np.zeros((nx, nx))
+    Pj = np.zeros((nx, nx))
+    Lc_buf = np.zeros((nx, nx))
     n_s = L_sched.shape[0]
     on_sched = n_s > 0 and not steady
     for k in range(n_steps):
@@ -256,11 +375,15 @@ def plant_loop(
                 for j in range(ny):
                     S_diag[j] = S_ss_diag[j]
             else:
-                CP = Cy @ Pp
-                for j in range(ny):
+                for j in range(ny):  # S_jj = Rv_jj + Cy_j Pp Cy_j'
                     acc = Rv_diag[j]
                     for i in range(nx):
-                        acc += CP[j, i] * Cy[j, i]
+                        ci = Cy[j, i]
+                        if ci != 0.0:
+                            row = 0.0
+                            for q in range(nx):
+                                row += Pp[i, q] * Cy[j, q]
+                            acc += ci * row
                     S_diag[j] = acc
             all_ok = True
             n_use = 0
@@ -284,19 +407,16 @@ def plant_loop(
                 steady = False
                 on_sched = False
                 if n_use > 0:
-                    idx = np.nonzero(use)[0]
-                    Cu = Cy[idx]
-                    Ru = Rv[idx][:, idx]
-                    Su = Cu @ Pp @ Cu.T + Ru
-                    Lk = np.linalg.solve(Su, Cu @ Pp).T
-                    xf[:] = xp + Lk @ nu_k[idx]
-                    IKC = eye - Lk @ Cu
-                    Pf = IKC @ Pp @ IKC.T + Lk @ Ru @ Lk.T
-                    Pf = 0.5 * (Pf + Pf.T)
+                    _joseph_rows(Pp, Cy, Rv, use, nu_k, xp, xf, Pf_buf, work)
+                    Pf = Pf_buf
                 else:
                     xf[:] = xp
                     Pf = Pp.copy()
-                if not _positive_definite(Pf + 1e-12 * np.trace(Pf) / nx * eye):
+                jitter = 1e-12 * np.trace(Pf) / nx
+                for i in range(nx):
+                    for j in range(nx):
+                        Pj[i, j] = Pf[i, j] + (jitter if i == j else 0.0)
+                if not _positive_definite(Pj, Lc_buf):
                     w, V = np.linalg.eigh(Pf)
                     Pf = (V * np.maximum(w, 1e-18)) @ V.T
                     counts[7] += w_count
@@ -383,9 +503,18 @@ def plant_loop(
                     on_sched = False
                     Pp = P_ss.copy()
             elif not steady:
-                Pp = Ad @ Pf @ Ad.T + Qd
-                Pp = 0.5 * (Pp + Pp.T)
-                if ny > 0 and np.abs(Pp - P_ss).max() <= tol_back:  # back at the fixed point
+                # Pp = Ad Pf Ad' + Qd, symmetrised, into its own buffer
+                _mm(Ad, Pf, T_pred, False)
+                _mm(T_pred, Ad, Pp_buf, True)
+                dev = 0.0
+                for i in range(nx):
+                    for j in range(i, nx):
+                        v = 0.5 * (Pp_buf[i, j] + Pp_buf[j, i]) + 0.5 * (Qd[i, j] + Qd[j, i])
+                        Pp_buf[i, j] = v
+                        Pp_buf[j, i] = v
+                        dev = max(dev, abs(v - P_ss[i, j]))
+                Pp = Pp_buf
+                if ny > 0 and dev <= tol_back:  # back at the fixed point
                     steady = True
                     Pp = P_ss.copy()
     return Pst, F_rec, XF, used, counts, NU
