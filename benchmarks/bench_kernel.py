@@ -88,6 +88,50 @@ def main() -> None:
         print(f"target: one realisation >= {TARGET_VS_CONTROL:g}x python-control, {what}: {ratio:.1f}x — {verdict}")
     print("(simulate() includes building the loop inputs: exact step matrices, road increments, sensor rows, outputs)")
 
+    # batched realisations (the Monte Carlo path): one thread per core, the kernel releases the GIL
+    from ridelab.simulation import linear_batch
+    from ridelab.validation import _sqrtm_psd
+
+    R, nb = 16, 10_000
+    kf = ctrl.kalman
+    assert kf is not None and ctrl.K is not None
+    rng = np.random.default_rng(3)
+    Ad, Bd, Qd = kf.model.Ad, kf.model.Bd, kf.model.Qd
+    nx = Ad.shape[0]
+    e = rng.standard_normal((R, nb, nx)) @ _sqrtm_psd(Qd).T
+    v_b = rng.standard_normal((R, nb, kf.Cy.shape[0])) * np.sqrt(np.diag(kf.Rv))
+
+    def batch() -> None:
+        linear_batch(Ad, Bd, np.zeros((R, nx)), e, np.zeros((R, nb, 2)), ctrl.K, np.eye(nx), np.zeros((nx, 2)), kf.Cy, kf.Dy,
+                     v_b, kf, kf.P_pred, np.zeros((R, nx)))  # fmt: skip
+
+    batch()
+    t_b = best_of(batch)
+    rate_b = R * nb / t_b
+    print(f"\nbatched LQG ({R} realisations x {nb} steps): {rate_b:.3g} realisation-steps/s — target >= 1e7: "
+          f"{'met' if rate_b >= 1e7 else 'NOT met'}")  # fmt: skip
+
+    # the nonlinear plant with faults: limits, lift-off, 1 % spikes on every sensor, gating
+    from ridelab.faults import FaultSpec, draw_faults
+    from ridelab.models.halfcar import ROADS, SENSORS
+    from ridelab.models.nonlinear import nonlinear_plant
+    from ridelab.road import continuous_wheel_inputs
+    from ridelab.simulation import nonlinear_kernel_plant
+
+    v = d.vehicle
+    road4 = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
+                                    np.random.default_rng(1), 4)  # fmt: skip
+    plant = nonlinear_plant(v, d.params, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
+    kp4 = nonlinear_kernel_plant(plant, road4, dt, d.params)
+    seeds = dict(zip(SENSORS, np.random.SeedSequence(5).spawn(len(SENSORS)), strict=True))
+    faults = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n, seeds)
+    run_controller(kp4, ctrl, noise, faults, 0, gate=15.1)
+    t_nl = best_of(lambda: run_controller(kp4, ctrl, noise, faults, 0, gate=15.1))
+    rate_nl = n / t_nl
+    print(
+        f"nonlinear plant + faults (kernel call): {rate_nl:.3g} steps/s — target >= 1e6: {'met' if rate_nl >= 1e6 else 'NOT met'}"
+    )
+
 
 if __name__ == "__main__":
     main()
