@@ -92,7 +92,7 @@ def main() -> None:
     from ridelab.simulation import linear_batch
     from ridelab.validation import _sqrtm_psd
 
-    R, nb = 16, 10_000
+    R, nb = 64, 10_000
     kf = ctrl.kalman
     assert kf is not None and ctrl.K is not None
     rng = np.random.default_rng(3)
@@ -102,8 +102,7 @@ def main() -> None:
     v_b = rng.standard_normal((R, nb, kf.Cy.shape[0])) * np.sqrt(np.diag(kf.Rv))
 
     def batch() -> None:
-        linear_batch(Ad, Bd, np.zeros((R, nx)), e, np.zeros((R, nb, 2)), ctrl.K, np.eye(nx), np.zeros((nx, 2)), kf.Cy, kf.Dy,
-                     v_b, kf, kf.P_pred, np.zeros((R, nx)))  # fmt: skip
+        linear_batch(Ad, Bd, np.zeros((R, nx)), e, ctrl.K, kf.Cy, kf.Dy, v_b, kf, np.zeros((R, nx)))
 
     batch()
     t_b = best_of(batch)

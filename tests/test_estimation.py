@@ -16,6 +16,7 @@ from ridelab.estimation import (
     stationary_covariance,
     steady_state_filter,
 )
+from ridelab.kernel import filter_schedule
 from ridelab.pipeline import Design, design
 from ridelab.simulation import linear_batch
 
@@ -112,9 +113,9 @@ def test_lqg_estimation_errors_consistent_on_design_model_truth(paper_design: De
     noise = rng.standard_normal((n_steps, kf.Rv.shape[0])) * np.sqrt(np.diag(kf.Rv))
     nx = Ad.shape[0]
     # the filter runs its time-varying gains from the prior X (the compiled kernel's recursion)
+    L_s, Pp_s, _ = filter_schedule(Ad, kf.Cy, kf.model.Qd, kf.Rv, X, n_steps)
     S3, _, XF3, _ = linear_batch(
-        Ad, Bd, s0[None], e[None], np.zeros((1, n_steps, 2)), K, np.eye(nx), np.zeros((nx, 2)), kf.Cy, kf.Dy,
-        noise[None], kf, X, np.zeros((1, nx)),
+        Ad, Bd, s0[None], e[None], K, kf.Cy, kf.Dy, noise[None], kf, np.zeros((1, nx)), schedule=(L_s, Pp_s),
     )  # fmt: skip
     S, XF = S3[0], XF3[0]
     err = (XF - S)[start:]

@@ -520,6 +520,131 @@ def plant_loop(
     return Pst, F_rec, XF, used, counts, NU
 
 
+@njit(cache=True, nogil=True)
+def lqg_batch(
+    Phi: Array,
+    Gu: Array,
+    Cs: Array,
+    Ds_u: Array,
+    Cy: Array,
+    Dy: Array,
+    Ad: Array,
+    Bd: Array,
+    K: Array,
+    L_ss: Array,
+    L_sched: Array,
+    x0: Array,
+    xp0: Array,
+    inc: Array,
+    d: Array,
+) -> tuple[Array, Array, Array, Array]:  # pragma: no cover - compiled
+    """Many realisations of the healthy linear LQG loop at once, the batch axis innermost (vectorised).
+
+    The same loop as :func:`plant_loop` with no limits, no faults and no gating
+    (SPEC 5 timing; the filter's gain ``L_sched[k]`` while ``k < n_s``, then the
+    steady ``L_ss``: the time-varying filter of a healthy batch is data
+    independent, so every realisation shares it)::
+
+        y = Cs x + Ds_u u[k-1] + d[k];  nu = y - Cy xp - Dy u[k-1];  xf = xp + L nu
+        u[k] = -K xf;  x <- Phi x + Gu u[k] + inc[k];  xp <- Ad xf + Bd u[k]
+
+    Parameters
+    ----------
+    x0 : (ns, R); xp0 : (nx, R); inc : (n, ns, R); d : (n, m, R) — batch innermost
+
+    Returns
+    -------
+    S : (n, ns, R); U : (n, 2, R); XF : (n, nx, R); NU : (n, m, R)
+    """
+    n = inc.shape[0]
+    ns, R = x0.shape
+    nx = Ad.shape[0]
+    m = Cy.shape[0]
+    nu_ = K.shape[0]
+    n_s = L_sched.shape[0]
+    S = np.empty((n, ns, R))
+    U = np.empty((n, nu_, R))
+    XF = np.empty((n, nx, R))
+    NU = np.empty((n, m, R))
+    x = x0.copy()
+    x_new = np.empty((ns, R))
+    xp = xp0.copy()
+    xf = np.empty((nx, R))
+    u = np.zeros((nu_, R))
+    nu_k = np.empty((m, R))
+    for k in range(n):
+        L = L_sched[k] if k < n_s else L_ss
+        for j in range(ns):
+            for r in range(R):
+                S[k, j, r] = x[j, r]
+        for a in range(m):  # nu = Cs x + (Ds_u - Dy) u[k-1] + d - Cy xp
+            for r in range(R):
+                nu_k[a, r] = d[k, a, r]
+            for j in range(ns):
+                c = Cs[a, j]
+                if c != 0.0:
+                    for r in range(R):
+                        nu_k[a, r] += c * x[j, r]
+            for j in range(nx):
+                c = Cy[a, j]
+                if c != 0.0:
+                    for r in range(R):
+                        nu_k[a, r] -= c * xp[j, r]
+            for j in range(nu_):
+                c = Ds_u[a, j] - Dy[a, j]
+                if c != 0.0:
+                    for r in range(R):
+                        nu_k[a, r] += c * u[j, r]
+            for r in range(R):
+                NU[k, a, r] = nu_k[a, r]
+        for i in range(nx):  # xf = xp + L nu
+            for r in range(R):
+                xf[i, r] = xp[i, r]
+            for a in range(m):
+                c = L[i, a]
+                for r in range(R):
+                    xf[i, r] += c * nu_k[a, r]
+            for r in range(R):
+                XF[k, i, r] = xf[i, r]
+        for i in range(nu_):  # u = -K xf
+            for r in range(R):
+                u[i, r] = 0.0
+            for j in range(nx):
+                c = K[i, j]
+                for r in range(R):
+                    u[i, r] -= c * xf[j, r]
+            for r in range(R):
+                U[k, i, r] = u[i, r]
+        for i in range(ns):  # x <- Phi x + Gu u + inc
+            for r in range(R):
+                x_new[i, r] = inc[k, i, r]
+            for j in range(ns):
+                c = Phi[i, j]
+                if c != 0.0:
+                    for r in range(R):
+                        x_new[i, r] += c * x[j, r]
+            for j in range(nu_):
+                c = Gu[i, j]
+                for r in range(R):
+                    x_new[i, r] += c * u[j, r]
+        for i in range(ns):
+            for r in range(R):
+                x[i, r] = x_new[i, r]
+        for i in range(nx):  # xp <- Ad xf + Bd u
+            for r in range(R):
+                xp[i, r] = 0.0
+            for j in range(nx):
+                c = Ad[i, j]
+                if c != 0.0:
+                    for r in range(R):
+                        xp[i, r] += c * xf[j, r]
+            for j in range(nu_):
+                c = Bd[i, j]
+                for r in range(R):
+                    xp[i, r] += c * u[j, r]
+    return S, U, XF, NU
+
+
 @njit(cache=True)
 def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
     """The time-varying filter from the prior ``P0``: gains ``L[k]`` (n, nx, ny), priors ``P(k|k-1)`` (n + 1, nx, nx)
@@ -545,6 +670,13 @@ def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps
         Pp = 0.5 * (Pp + Pp.T)
     Pp_seq[n_steps] = Pp
     return L, Pp_seq, Pf_seq
+
+
+def filter_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
+    """:func:`gain_schedule` on contiguous copies of its arguments: ``(L, P(k|k-1), P(k|k))``."""
+    args: list[Any] = [np.ascontiguousarray(a, dtype=float) for a in (Ad, Cy, Qd, Rv, P0)]
+    L, Pp, Pf = run_compiled(gain_schedule, [*args, int(n_steps)])
+    return L, Pp, Pf
 
 
 def run_compiled(kernel: Any, args: list[Any]) -> Any:

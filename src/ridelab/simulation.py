@@ -16,6 +16,7 @@ batch in parallel (:func:`linear_batch`).
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -27,7 +28,7 @@ import numpy as np
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
-from ridelab.kernel import gain_schedule, plant_loop, run_compiled
+from ridelab.kernel import filter_schedule, lqg_batch, plant_loop, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
@@ -85,63 +86,57 @@ def linear_batch(
     Gu: Array,
     p0: Array,
     inc: Array,
-    r: Array,
     K: Array,
-    Mp: Array,
-    Mr: Array,
     Cs: Array,
     Ds_u: Array,
     d: Array,
     kf: KalmanDesign,
-    P0: Array,
     xp0: Array,
     schedule: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array, Array, Array]:
-    """Independent realisations of an LQG loop on a linear truth, in the compiled kernel (a thread per core).
+    """Independent realisations of an LQG loop on a linear truth, batched in the compiled kernel (a chunk per core).
 
     Truth ``s[k+1] = Phi s[k] + Gu u[k] + inc[k]``, sensors ``y = Cs s + Ds_u u[k-1] + d[k]``,
-    ``u[k] = -K x(k|k)`` from the filter ``kf`` started at ``x(0|-1) = xp0`` with prior ``P0``
-    (steady gain once the covariance is back at the DARE solution).
+    ``u[k] = -K x(k|k)`` from the filter ``kf`` started at ``x(0|-1) = xp0``: with its steady gain, or
+    the time-varying gains of ``schedule`` first (shared by every realisation: healthy sensors).
+    :func:`ridelab.kernel.lqg_batch`, the batch axis innermost.
 
     Parameters
     ----------
     Phi : (ns, ns); Gu : (ns, 2); p0 : (R, ns) — initial truth states
-    inc : (R, n, ns) — exogenous increment of the truth per step; r : (R, n, 2) — road samples (state feedback)
-    K : (2, nx); Mp : (nx, ns), Mr : (nx, 2) — the design state ``Mp s + Mr r``
+    inc : (R, n, ns) — exogenous increment of the truth per step
+    K : (2, nx) — gain on the estimate
     Cs : (m, ns); Ds_u : (m, 2); d : (R, n, m) — sensor rows, force feed-through, additive part
-    kf : KalmanDesign; P0 : (nx, nx); xp0 : (R, nx)
-    schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter from ``P0``,
-        computed once for every realisation (:func:`ridelab.kernel.gain_schedule`)
+    kf : KalmanDesign; xp0 : (R, nx)
+    schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter
+        (:func:`ridelab.kernel.gain_schedule`)
 
     Returns
     -------
     S : (R, n, ns); U : (R, n, 2) [N]; XF : (R, n, nx) — x(k|k); NU : (R, n, m) — innovations
     """
-    R, n, ns = inc.shape
-    m = Cs.shape[0]
-    z4 = np.zeros((ns, 4))
+    R = inc.shape[0]
+    nx = kf.model.Ad.shape[0]
+    if schedule is None:
+        L_s = np.zeros((0, nx, Cs.shape[0]))
+    else:
+        L_s = schedule[0]
+    L_ss = np.linalg.solve(kf.Cy @ kf.P_pred @ kf.Cy.T + kf.Rv, kf.Cy @ kf.P_pred).T
     c_ = _c
-    shared_plant: list[Any] = [
-        c_(Phi), c_(Gu), z4, z4, c_(Phi), c_(Gu), 1,
-    ]  # fmt: skip
-    limits: list[Any] = [np.inf, False, 0.0, np.zeros((4, ns)), np.inf, np.zeros(2), np.zeros(2), np.zeros(2), False]
-    ctrl: list[Any] = [*map(c_, (K, Mp, Mr, Cs, Ds_u, np.zeros((m, 4))))]
-    L_s, Pp_s = _no_schedule(kf.model.Ad.shape[0], m) if schedule is None else schedule
-    filt: list[Any] = [*map(c_, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred, L_s, Pp_s))]
-    healthy = (np.zeros((n, m), dtype=np.bool_), np.full(m, n, dtype=np.int64))
+    shared = [*map(c_, (Phi, Gu, Cs, Ds_u, kf.Cy, kf.Dy, kf.model.Ad, kf.model.Bd, K, L_ss, L_s))]
+    # batch innermost; one chunk of realisations per core (the kernel releases the GIL)
+    n_workers = max(1, min(R, os.cpu_count() or 1))
+    bounds = np.linspace(0, R, n_workers + 1).round().astype(int)
 
-    def one(i: int) -> tuple[Array, ...]:
-        ri = c_(r[i])
+    def chunk(lo: int, hi: int) -> tuple[Array, ...]:
         args = [
-            ESTIMATED, *shared_plant, c_(p0[i]), *limits, ri, c_(ri[:, None, :]), c_(ri[:, None, :]),
-            c_(inc[i][:, None, :]), c_(inc[i]), *ctrl, c_(d[i]), *healthy, *filt, c_(xp0[i]), np.inf, True, True, 0,
+            *shared, c_(p0[lo:hi].T), c_(xp0[lo:hi].T), c_(inc[lo:hi].transpose(1, 2, 0)), c_(d[lo:hi].transpose(1, 2, 0)),
         ]  # fmt: skip
-        return tuple(run_compiled(plant_loop, args))
+        return tuple(run_compiled(lqg_batch, args))
 
-    # the kernel releases the GIL: one thread per core
-    with ThreadPoolExecutor(max_workers=max(1, min(R, os.cpu_count() or 1))) as pool:
-        runs = list(pool.map(one, range(R)))
-    S, U, XF, NU = (np.stack([res[j] for res in runs]) for j in (0, 1, 2, 5))
+    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+        parts = list(pool.map(lambda b: chunk(int(b[0]), int(b[1])), itertools.pairwise(bounds)))
+    S, U, XF, NU = (np.concatenate([prt[j] for prt in parts], axis=2).transpose(2, 0, 1) for j in range(4))
     return S, U, XF, NU
 
 
@@ -415,7 +410,7 @@ def run_controller(
             L_s, Pp_s = _no_schedule(Ad.shape[0], ny)
         else:  # the time-varying filter from the prior: its gains are data independent, computed once
             P0 = stationary_covariance(Ad, Qd)
-            L_s, Pp_s, _ = run_compiled(gain_schedule, [*map(_c, (Ad, Cy, Qd, Rv, P0)), int(c.gains.shape[0])])
+            L_s, Pp_s, _ = filter_schedule(Ad, Cy, Qd, Rv, P0, int(c.gains.shape[0]))
     else:
         ny = 0
         Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))

@@ -22,13 +22,12 @@ it costs.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from scipy.stats import chi2
 
 from ridelab.estimation import KalmanDesign, stationary_covariance
-from ridelab.kernel import gain_schedule, run_compiled
+from ridelab.kernel import filter_schedule
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -171,9 +170,9 @@ def evaluate(
     # whiten the innovations with the Cholesky factor of S_k
     if np.ndim(S) == 2:
         w = np.linalg.solve(np.linalg.cholesky(S), innovations.reshape(-1, m).T).T.reshape(innovations.shape)
-    else:
+    else:  # one triangular system per step, every run a right-hand side
         Lc = np.linalg.cholesky(S)
-        w = np.linalg.solve(Lc[:, None, :, :], innovations[..., None])[..., 0]  # (n_steps, n_runs, m)
+        w = np.linalg.solve(Lc, innovations.transpose(0, 2, 1)).transpose(0, 2, 1)  # (n_steps, n_runs, m)
     rho = np.empty(lags)
     for lag in range(1, lags + 1):
         a, b = w[:-lag], w[lag:]
@@ -235,12 +234,11 @@ def design_model_consistency(
     s0 = rng.standard_normal((n_runs, n)) @ _sqrtm_psd(X).T
     v = rng.standard_normal((n_steps, n_runs, m)) * np.sqrt(np.diag(truth.Rv))
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
-    seq_args: list[Any] = [np.ascontiguousarray(a) for a in (filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter)]
-    L_s, Pp_s, P_f = run_compiled(gain_schedule, [*seq_args, n_steps])
+    L_s, Pp_s, P_f = filter_schedule(filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter, n_steps)
     run_major = (1, 0, 2)
     S_, _, XF, NU = linear_batch(
-        Ad, Bd, s0, e.transpose(run_major), np.zeros((n_runs, n_steps, 2)), K, np.eye(n), np.zeros((n, 2)), truth.Cy,
-        filt.Dy, v.transpose(run_major), filt, X_filter, np.zeros((n_runs, n)), schedule=(L_s, Pp_s),
+        Ad, Bd, s0, e.transpose(run_major), K, truth.Cy, filt.Dy, v.transpose(run_major), filt, np.zeros((n_runs, n)),
+        schedule=(L_s, Pp_s),
     )  # fmt: skip
     S = filt.Cy @ Pp_s[:n_steps] @ filt.Cy.T + filt.Rv
     err = (XF - S_).transpose(run_major)
@@ -306,8 +304,8 @@ def plant_consistency(
     xp0 = s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T
     run_major = (1, 0, 2)
     S_, _, XF, NU = linear_batch(
-        Phi, G[:, iu], s0, increments.transpose(run_major), roads.transpose(run_major), K, Mx, Nr, vehicle.C[isens],
-        vehicle.D[np.ix_(isens, iu)], d.transpose(run_major), kf, kf.P_pred, xp0,
+        Phi, G[:, iu], s0, increments.transpose(run_major), K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)],
+        d.transpose(run_major), kf, xp0,
     )  # fmt: skip
     xa = S_.transpose(run_major) @ Mx.T + roads @ Nr.T
     errors = XF.transpose(run_major) - xa
