@@ -11,6 +11,7 @@ from ridelab.controllers import PASSIVE
 from ridelab.metrics import RMS_SIGNALS, first_index, rms
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.pipeline import Design, run, wheel_road
+from ridelab.pipeline import unit_noise as pipeline_noise
 from ridelab.road import iso_wheel_inputs, sample_ou_profile, wheel_inputs
 from ridelab.simulation import simulate, static_state, step_increments
 
@@ -159,3 +160,38 @@ def test_time_varying_filter_runs_and_matches_steady_once_settled() -> None:
     assert not np.allclose(a.x_est[:100], b.x_est[:100])
     ra, rb = tv.metrics["controllers"]["lqg"]["rms"]["body_acc"], st.metrics["controllers"]["lqg"]["rms"]["body_acc"]
     assert ra == pytest.approx(rb, rel=0.05)
+
+
+def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
+    # the batched healthy-linear loop (batch innermost) against the general kernel, realisation by realisation
+    from ridelab.kernel import filter_schedule
+    from ridelab.simulation import linear_batch, linear_kernel_plant, run_controller
+
+    d = paper_design
+    ctrl = d.controllers["lqg"]
+    kf = ctrl.kalman
+    assert kf is not None and ctrl.K is not None
+    n, R = 1500, 3
+    roads = [wheel_road(d, np.random.default_rng(40 + i), n) for i in range(R)]
+    noise = [pipeline_noise(np.random.default_rng(50 + i), n) for i in range(R)]
+    v = d.truth
+    iu, ir = v.input_index(FORCES), v.input_index(ROADS)
+    isens = v.output_index(kf.sensors)
+    Phi, G = ss.cont2discrete((v.A, v.B, v.C, v.D), 1e-3, method="zoh")[:2]
+    inc = np.stack([step_increments(v, w, 1e-3) for w in roads])
+    d_add = np.stack([w.r @ v.D[np.ix_(isens, ir)].T for w in roads]) + np.stack(
+        [np.column_stack([nz[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)]) for nz in noise]
+    )
+    p0 = np.stack([static_state(v, w.r[0]) for w in roads])
+    S, U, XF, NU = linear_batch(Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((R, 10)))
+    for i in range(R):
+        ref = run_controller(linear_kernel_plant(v, roads[i], 1e-3), ctrl, noise[i], None, 0)
+        for mine, theirs in ((S[i], ref[0]), (U[i], ref[1]), (XF[i], ref[2])):
+            assert np.allclose(mine, theirs, rtol=1e-9, atol=1e-12 * np.abs(theirs).max())
+        assert np.all(np.isfinite(NU[i]))
+    # a gain schedule from the steady prior is the steady filter; from a wider prior it differs
+    args = (Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((R, 10)))
+    for scale, same in ((1.0, True), (10.0, False)):
+        L_s, Pp_s, _ = filter_schedule(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, scale * kf.P_pred, n)
+        XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[2]
+        assert np.allclose(XF2, XF, rtol=1e-8, atol=1e-12 * np.abs(XF).max()) == same
