@@ -194,4 +194,4 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     for scale, same in ((1.0, True), (10.0, False)):
         L_s, Pp_s, _ = filter_schedule(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, scale * kf.P_pred, n)
         XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[2]
-        assert np.allclose(XF2, XF, rtol=1e-8, atol=1e-12 * np.abs(XF).max()) == same
+        assert np.allclose(XF2, XF, rtol=1e-6, atol=1e-9 * np.abs(XF).max()) == same  # (DARE residual ~1e-10)
