@@ -77,3 +77,13 @@ def test_road_holding_closed_form() -> None:
     rh = road_holding(0.01, 0.02, p)
     assert rh["dlc_front"] == pytest.approx(p.tyre_front * 0.01 / Ff)
     assert rh["lift_off_probability_rear"] == pytest.approx(norm.cdf(-Fr / (p.tyre_rear * 0.02)))
+
+
+def test_lift_off_probability_is_the_normal_tail() -> None:
+    # reference: scipy.stats.norm.cdf (ridelab uses erfc, sparing the scipy.stats import)
+    from scipy.stats import norm
+
+    from ridelab.metrics import _normal_cdf
+
+    for x in (-6.0, -3.0, -1.2, 0.0, 0.7, 2.5):
+        assert _normal_cdf(x) == pytest.approx(float(norm.cdf(x)), rel=1e-13, abs=1e-300)

@@ -116,19 +116,24 @@ def road_holding(rms_tyre_front: float, rms_tyre_rear: float, p: HalfCarParams) 
     rms_tyre_front, rms_tyre_rear : float — RMS tyre deflection [m]
     p : HalfCarParams
     """
-    from scipy.stats import norm
-
     Ff, Fr = static_tyre_loads(p)
     dlc_f = p.tyre_front * rms_tyre_front / Ff
     dlc_r = p.tyre_rear * rms_tyre_rear / Fr
     return {
         "dlc_front": dlc_f,
         "dlc_rear": dlc_r,
-        "lift_off_probability_front": float(norm.cdf(-1.0 / dlc_f)) if dlc_f > 0 else 0.0,
-        "lift_off_probability_rear": float(norm.cdf(-1.0 / dlc_r)) if dlc_r > 0 else 0.0,
+        "lift_off_probability_front": _normal_cdf(-1.0 / dlc_f) if dlc_f > 0 else 0.0,
+        "lift_off_probability_rear": _normal_cdf(-1.0 / dlc_r) if dlc_r > 0 else 0.0,
         "static_load_front": Ff,
         "static_load_rear": Fr,
     }
+
+
+def _normal_cdf(x: float) -> float:
+    """Standard normal distribution function ``Phi(x) = erfc(-x / sqrt 2) / 2`` (no scipy.stats import: ~0.6 s)."""
+    import math
+
+    return 0.5 * math.erfc(-x / math.sqrt(2.0))
 
 
 def working_space(

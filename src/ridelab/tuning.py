@@ -28,7 +28,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.stats import qmc
 
 from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
@@ -208,6 +207,8 @@ def tune(
     reference = _evaluate(d, base, centre, passive_rms)
     if reference is None:
         raise DesignError(f"controller.{controller}", controller, "the scenario's own design is unstable")
+    from scipy.stats import qmc
+
     m = int(np.ceil(np.log2(max(n_points, 2))))
     u = qmc.Sobol(d=len(TUNED), scramble=True, seed=seed).random_base2(m)[:n_points]
     spans = np.array([span] * len(PERFORMANCE) + [force_span])

@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.kernel import filter_schedule
@@ -129,6 +128,8 @@ class Consistency:
 
 def chi2_band(dof_per_run: int, n_runs: int, level: float = 0.95) -> tuple[float, float]:
     """Two-sided band of a run-averaged chi-square statistic: ``chi2.ppf(., N dof) / N``."""
+    from scipy.stats import chi2  # (imported here: scipy.stats takes ~0.6 s to import)
+
     a = (1.0 - level) / 2.0
     return float(chi2.ppf(a, dof_per_run * n_runs) / n_runs), float(chi2.ppf(1.0 - a, dof_per_run * n_runs) / n_runs)
 
