@@ -483,11 +483,11 @@ def _panels(loop: DiscreteLoop, delay: float) -> tuple[Array, Array]:
     """Gauss-Legendre nodes and weights on [0, Nyquist] [Hz].
 
     Panels: geometric from 1e-7 Hz to 1 Hz (the road's corner and the body
-    modes), uniform of width ``min(0.05, 1/(8 tau))`` Hz up to 60 Hz (the
+    modes), uniform of width ``min(0.25, 1/(8 tau))`` Hz up to 60 Hz (the
     delay's ripple, period ``1/tau``), geometric to Nyquist.
     """
     f_nyq = 0.5 / loop.dt
-    h = min(0.05, 1.0 / (8.0 * max(delay, 1e-9)))
+    h = min(0.25, 1.0 / (8.0 * max(delay, 1e-9)))
     f_mid = min(60.0, f_nyq)
     edges = np.concatenate(
         [
