@@ -17,6 +17,7 @@ Per sample ``k`` (SPEC 5 timing): sample ``y[k]`` (the force applied since
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Any
 
 import numpy as np
@@ -520,6 +521,18 @@ def plant_loop(
     return Pst, F_rec, XF, used, counts, NU
 
 
+@njit(cache=True)
+def _mvb(A: Array, X: Array, out: Array, sign: float) -> None:  # pragma: no cover - compiled
+    """``out += sign A X`` for a batch of vectors ``X`` (n, R), the batch axis innermost (vectorises), no allocation."""
+    n_batch = X.shape[1]
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            c = sign * A[i, j]
+            if c != 0.0:
+                for b in range(n_batch):
+                    out[i, b] += c * X[j, b]
+
+
 @njit(cache=True, nogil=True)
 def lqg_batch(
     Phi: Array,
@@ -572,76 +585,29 @@ def lqg_batch(
     xf = np.empty((nx, R))
     u = np.zeros((nu_, R))
     nu_k = np.empty((m, R))
+    DsDy = Ds_u - Dy
     for k in range(n):
         L = L_sched[k] if k < n_s else L_ss
-        for j in range(ns):
-            for r in range(R):
-                S[k, j, r] = x[j, r]
-        for a in range(m):  # nu = Cs x + (Ds_u - Dy) u[k-1] + d - Cy xp
-            for r in range(R):
-                nu_k[a, r] = d[k, a, r]
-            for j in range(ns):
-                c = Cs[a, j]
-                if c != 0.0:
-                    for r in range(R):
-                        nu_k[a, r] += c * x[j, r]
-            for j in range(nx):
-                c = Cy[a, j]
-                if c != 0.0:
-                    for r in range(R):
-                        nu_k[a, r] -= c * xp[j, r]
-            for j in range(nu_):
-                c = Ds_u[a, j] - Dy[a, j]
-                if c != 0.0:
-                    for r in range(R):
-                        nu_k[a, r] += c * u[j, r]
-            for r in range(R):
-                NU[k, a, r] = nu_k[a, r]
-        for i in range(nx):  # xf = xp + L nu
-            for r in range(R):
-                xf[i, r] = xp[i, r]
-            for a in range(m):
-                c = L[i, a]
-                for r in range(R):
-                    xf[i, r] += c * nu_k[a, r]
-            for r in range(R):
-                XF[k, i, r] = xf[i, r]
-        for i in range(nu_):  # u = -K xf
-            for r in range(R):
-                u[i, r] = 0.0
-            for j in range(nx):
-                c = K[i, j]
-                for r in range(R):
-                    u[i, r] -= c * xf[j, r]
-            for r in range(R):
-                U[k, i, r] = u[i, r]
-        for i in range(ns):  # x <- Phi x + Gu u + inc
-            for r in range(R):
-                x_new[i, r] = inc[k, i, r]
-            for j in range(ns):
-                c = Phi[i, j]
-                if c != 0.0:
-                    for r in range(R):
-                        x_new[i, r] += c * x[j, r]
-            for j in range(nu_):
-                c = Gu[i, j]
-                for r in range(R):
-                    x_new[i, r] += c * u[j, r]
-        for i in range(ns):
-            for r in range(R):
-                x[i, r] = x_new[i, r]
-        for i in range(nx):  # xp <- Ad xf + Bd u
-            for r in range(R):
-                xp[i, r] = 0.0
-            for j in range(nx):
-                c = Ad[i, j]
-                if c != 0.0:
-                    for r in range(R):
-                        xp[i, r] += c * xf[j, r]
-            for j in range(nu_):
-                c = Bd[i, j]
-                for r in range(R):
-                    xp[i, r] += c * u[j, r]
+        S[k] = x
+        # nu = d + Cs x - Cy xp + (Ds_u - Dy) u[k-1]
+        nu_k[:, :] = d[k]
+        _mvb(Cs, x, nu_k, 1.0)
+        _mvb(Cy, xp, nu_k, -1.0)
+        _mvb(DsDy, u, nu_k, 1.0)
+        NU[k] = nu_k
+        xf[:, :] = xp  # xf = xp + L nu
+        _mvb(L, nu_k, xf, 1.0)
+        XF[k] = xf
+        u[:, :] = 0.0  # u = -K xf
+        _mvb(K, xf, u, -1.0)
+        U[k] = u
+        x_new[:, :] = inc[k]  # x <- Phi x + Gu u + inc
+        _mvb(Phi, x, x_new, 1.0)
+        _mvb(Gu, u, x_new, 1.0)
+        x[:, :] = x_new
+        xp[:, :] = 0.0  # xp <- Ad xf + Bd u
+        _mvb(Ad, xf, xp, 1.0)
+        _mvb(Bd, u, xp, 1.0)
     return S, U, XF, NU
 
 
@@ -679,10 +645,23 @@ def filter_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_ste
     return L, Pp, Pf
 
 
+_COMPILE_LOCK = threading.Lock()
+
+
 def run_compiled(kernel: Any, args: list[Any]) -> Any:
-    """Call a compiled kernel; when it is neither loaded nor in numba's on-disk cache, say that it compiles first."""
-    if not kernel.signatures and not _in_cache(kernel, args):
-        sys.stderr.write("ridelab: compiling the simulation kernel (once, ~20 s; later runs load it from the cache)\n")
+    """Call a compiled kernel; when it is neither loaded nor in numba's on-disk cache, say that it compiles first.
+
+    The first call in a process compiles (or loads) under a lock, so threads that call the same kernel at once
+    (a batch split over the cores, a threaded Dask worker) never race numba's compiler.
+    """
+    if not kernel.signatures:
+        with _COMPILE_LOCK:
+            if not kernel.signatures:
+                if not _in_cache(kernel, args):
+                    sys.stderr.write("ridelab: compiling the simulation kernel (once, ~20 s; later runs load it from cache)\n")
+                from numba import typeof
+
+                kernel.compile(tuple(typeof(a) for a in args))
     return kernel(*args)
 
 

@@ -134,8 +134,9 @@ def linear_batch(
         ]  # fmt: skip
         return tuple(run_compiled(lqg_batch, args))
 
+    pairs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
-        parts = list(pool.map(lambda b: chunk(int(b[0]), int(b[1])), itertools.pairwise(bounds)))
+        parts = list(pool.map(lambda b: chunk(*b), pairs))
     S, U, XF, NU = (np.concatenate([prt[j] for prt in parts], axis=2).transpose(2, 0, 1) for j in range(4))
     return S, U, XF, NU
 
