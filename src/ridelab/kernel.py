@@ -646,6 +646,8 @@ def filter_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_ste
 
 
 _COMPILE_LOCK = threading.Lock()
+#: Whether this process has said that it compiles (said once).
+_ANNOUNCED: list[bool] = []
 
 
 def run_compiled(kernel: Any, args: list[Any]) -> Any:
@@ -657,8 +659,9 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
     if not kernel.signatures:
         with _COMPILE_LOCK:
             if not kernel.signatures:
-                if not _in_cache(kernel, args):
-                    sys.stderr.write("ridelab: compiling the simulation kernel (once, ~20 s; later runs load it from cache)\n")
+                if not _in_cache(kernel, args) and not _ANNOUNCED:
+                    _ANNOUNCED.append(True)
+                    sys.stderr.write("ridelab: compiling the simulation kernels (once, ~20-40 s; then loaded from cache)\n")
                 from numba import typeof
 
                 kernel.compile(tuple(typeof(a) for a in args))
