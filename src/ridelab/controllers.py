@@ -41,6 +41,7 @@ class ControllerDesign:
     gains : array, shape (n_gains, n, n_sensors) or None — time-varying filter gains (``[kalman] gain``)
     P_filt : array, shape (n, n) or None — the filter's ``P(k|k)`` to report (end of the gains, else steady)
     model : DesignModel or None — the design model behind ``K`` and the filter (``None``: the scenario's)
+    plain_kalman : KalmanDesign or None — the same filter without loop transfer recovery (what recovery costs)
     facts : dict — design facts for ``metrics.json`` (``controllers.<name>.design``)
     """
 
@@ -53,6 +54,7 @@ class ControllerDesign:
     gains: Array | None = None
     P_filt: Array | None = None
     model: DesignModel | None = None
+    plain_kalman: KalmanDesign | None = None
     facts: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:

@@ -20,6 +20,7 @@ update, compute ``u(k) = -K x(k|k)``, hold it over ``[t_k, t_k + dt)``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -44,6 +45,7 @@ class DiscreteDesign:
     Qd : array, shape (n, n) — process noise covariance per step (Van Loan)
     dt : float — [s]
     states, inputs : tuple of str
+    road_model : str — ``"continuous"`` or ``"held"`` (see :func:`discretise`)
     """
 
     Ad: Array
@@ -52,6 +54,7 @@ class DiscreteDesign:
     dt: float
     states: tuple[str, ...]
     inputs: tuple[str, ...]
+    road_model: str = "continuous"
 
 
 #: Road models of the discrete design model.
@@ -91,7 +94,7 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
         Qd[np.ix_(ir, ir)] = Qd_r
     else:
         raise ValueError(f"road_model must be one of {ROAD_MODELS}, got {road_model!r}")
-    return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=FORCES)
+    return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=FORCES, road_model=road_model)
 
 
 @dataclass(frozen=True)
@@ -323,7 +326,7 @@ def kalman(
     if ltr > 0:
         Bu = sys.B[:, iu]
         _, Q_ltr = van_loan(sys.A, ltr**2 * (Bu @ Bu.T), dt)
-        disc = DiscreteDesign(Ad=disc.Ad, Bd=disc.Bd, Qd=disc.Qd + Q_ltr, dt=dt, states=disc.states, inputs=disc.inputs)
+        disc = dataclasses.replace(disc, Qd=disc.Qd + Q_ltr)
     check_detectable(disc.Ad, Cy, disc.states, sensors)
     try:
         L, P_pred, P_filt = steady_state_filter(disc.Ad, Cy, disc.Qd, Rv)

@@ -30,7 +30,7 @@ from ridelab.config import ESTIMATING_KINDS, Scenario
 from ridelab.control import LqrDesign, dlqr, lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import DesignError, ScenarioError
-from ridelab.estimation import DiscreteDesign, KalmanDesign, discretise, gain_sequence, kalman, stationary_covariance
+from ridelab.estimation import KalmanDesign, discretise, gain_sequence, kalman, stationary_covariance
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.margins import disk_margin, margins
 from ridelab.metrics import (
@@ -46,7 +46,7 @@ from ridelab.metrics import (
     working_space,
 )
 from ridelab.models.actuator import with_actuator
-from ridelab.models.design import ROAD_STATES, DesignModel, road_augmented
+from ridelab.models.design import DesignModel, road_augmented
 from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, half_car, modal_frequencies
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -88,8 +88,6 @@ class Design:
     model : DesignModel — road-augmented design model
     lqr : LqrDesign — the scenario's ``[lqr]`` design (the paper's)
     kalman : KalmanDesign — the scenario's ``[kalman]`` filter (the paper's)
-    gains : array, shape (n_gains, n, n_sensors) or None — its time-varying gains
-    P_filt : array, shape (n, n) — its predicted ``P(k|k)`` at the end of the gains
     controllers : dict of str to ControllerDesign — ``passive`` first, then every listed controller
     road_input : str — how the truth receives the road (``[plant] road_input``)
     """
@@ -103,8 +101,6 @@ class Design:
     model: DesignModel
     lqr: LqrDesign
     kalman: KalmanDesign
-    gains: Array | None
-    P_filt: Array
     controllers: dict[str, ControllerDesign]
     road_input: str
 
@@ -180,15 +176,13 @@ def design(sc: Scenario) -> Design:
     bw = sc.plant.actuator_bandwidth_hz
     truth = vehicle if bw is None else with_actuator(vehicle, bw)
     builder = _Builder(sc, truth, model, dt, n_steps, lq, kf)
-    base_lqg = builder.build("lqg")
     controllers = {"passive": PASSIVE}
     for c in sc.simulation.controllers:
         if c != "passive":
-            controllers[c] = base_lqg if c == "lqg" else builder.build(c)
-    assert base_lqg.P_filt is not None
+            controllers[c] = builder.build(c)
     return Design(
         scenario=sc, params=params, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
-        lqr=lq, kalman=kf, gains=base_lqg.gains, P_filt=base_lqg.P_filt, controllers=controllers,
+        lqr=lq, kalman=kf, controllers=controllers,
         road_input=sc.plant.road_input,
     )  # fmt: skip
 
@@ -255,7 +249,7 @@ class _Builder:
             facts["ltr"] = {
                 "mode": "auto", "level": q, "unit": "N s^0.5", "target_disk_margin": target, "disk_margin": rec.disk_margin,
                 "previous_level": rec.previous_level, "previous_disk_margin": rec.previous_disk_margin,
-                "evaluations": rec.evaluations,
+                "evaluations": rec.evaluations, "disk_margin_without": rec.disk_margin_without,
             }  # fmt: skip
         else:
             q = 0.0 if ltr is None else float(ltr)
@@ -269,7 +263,8 @@ class _Builder:
             P0 = stationary_covariance(kf.model.Ad, kf.model.Qd)
             gains, Ps = gain_sequence(kf, P0, self.n_steps)
             P_filt = Ps[-1]
-        return dataclasses.replace(ctrl, gains=gains, P_filt=P_filt, facts=facts)
+        plain = kf if q == 0 else self.filter(name, model, 0.0)
+        return dataclasses.replace(ctrl, gains=gains, P_filt=P_filt, plain_kalman=plain, facts=facts)
 
     def _check_sampled(self, name: str, model: DesignModel, lq: LqrDesign) -> None:
         Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)
@@ -355,7 +350,7 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
                              {"body_acc": "Wk", "pitch_acc": "We"})  # fmt: skip
     model = _model(d, ctrl)
     filt = ctrl.kalman.model if ctrl.kalman is not None else d.kalman.model
-    truth = discretise(model, d.dt, "held" if _is_held(filt) else "continuous")
+    truth = discretise(model, d.dt, filt.road_model)
     return {
         "rms_exact": rms,
         "rms_design_model": design_model_rms(model.sys, truth, ctrl, RMS_SIGNALS),
@@ -367,13 +362,6 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
 def _model(d: Design, ctrl: ControllerDesign) -> DesignModel:
     """The design model of a controller (the scenario's unless it models the actuator)."""
     return d.model if ctrl.model is None else ctrl.model
-
-
-def _is_held(model: DiscreteDesign) -> bool:
-    """Whether a filter's discrete model holds the road (its road states carry all the process noise)."""
-    ir = [model.states.index(s) for s in ROAD_STATES]
-    iv = [i for i in range(model.Qd.shape[0]) if i not in ir]
-    return not model.Qd[np.ix_(iv, iv)].any()
 
 
 def exact_loop_rms(d: Design, ctrl: ControllerDesign) -> dict[str, float]:
@@ -408,8 +396,7 @@ def _true_filter_model(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
     """The filter's design model with the noise the world really has (no fictitious recovery noise)."""
     kf = ctrl.kalman
     assert kf is not None
-    road_model = "held" if _is_held(kf.model) else "continuous"
-    return dataclasses.replace(kf, model=discretise(_model(d, ctrl), d.dt, road_model))
+    return dataclasses.replace(kf, model=discretise(_model(d, ctrl), d.dt, kf.model.road_model))
 
 
 @dataclass(frozen=True)
@@ -606,23 +593,17 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
         facts["sensors"] = list(ctrl.kalman.sensors)
         facts["noise_std"] = list(ctrl.kalman.noise_std)
     ltr = facts.get("ltr")
-    if ltr is not None and ltr["level"] > 0 and exact_change is not None:
-        plain = dataclasses.replace(ctrl, kalman=_plain_filter(d, ctrl))
+    if ltr is not None and ltr["level"] > 0 and exact_change is not None and ctrl.plain_kalman is not None:
+        plain = dataclasses.replace(ctrl, kalman=ctrl.plain_kalman)
         plain_change = exact_change_pct(d, plain)
+        without = ltr.get("disk_margin_without")
         facts["ltr"] = {
             **ltr,
-            "disk_margin_without": disk_margin(d.truth, plain, d.dt),
+            "disk_margin_without": disk_margin(d.truth, plain, d.dt) if without is None else without,
             "change_pct_exact_without": plain_change,
             "cost_pp": {s: exact_change[s] - plain_change[s] for s in CHANGE_SIGNALS},
         }
     return facts
-
-
-def _plain_filter(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
-    kf = ctrl.kalman
-    assert kf is not None
-    road_model = "held" if _is_held(kf.model) else "continuous"
-    return kalman(_model(d, ctrl), kf.sensors, kf.noise_std, d.dt, road_model)
 
 
 def margins_document(m: dict[str, Any]) -> dict[str, Any]:

@@ -45,6 +45,7 @@ class Recovery:
     previous_disk_margin : float or None — its disk margin (below the target)
     evaluations : int — filter designs and margin computations used
     design : ControllerDesign — the controller at ``level``
+    disk_margin_without : float — the disk margin with no recovery (level 0)
     """
 
     level: float
@@ -54,6 +55,7 @@ class Recovery:
     previous_disk_margin: float | None
     evaluations: int
     design: ControllerDesign
+    disk_margin_without: float
 
 
 def auto_recovery(
@@ -85,7 +87,7 @@ def auto_recovery(
     last = LTR_GRID.size - 1
     if at(0) >= target:
         ctrl, a = cache[0]
-        return Recovery(0.0, a, target, None, None, len(cache), ctrl)
+        return Recovery(0.0, a, target, None, None, len(cache), ctrl, a)
     if at(last) < target:
         raise DesignError(
             key, target, f"not reached: disk margin {at(last):.3g} at the largest recovery level q = {LTR_GRID[last]:.3g} N s^0.5"
@@ -98,4 +100,4 @@ def auto_recovery(
         else:
             lo = mid
     ctrl, a = cache[hi]
-    return Recovery(float(LTR_GRID[hi]), a, target, float(LTR_GRID[lo]), cache[lo][1], len(cache), ctrl)
+    return Recovery(float(LTR_GRID[hi]), a, target, float(LTR_GRID[lo]), cache[lo][1], len(cache), ctrl, cache[0][1])

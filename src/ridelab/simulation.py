@@ -309,6 +309,8 @@ class KernelPlant:
     ----------
     states : tuple of str — names of the plant state ``p``
     vehicle : StateSpace — the outputs' source (its states are the first of ``p``)
+    r : array, shape (n_steps, 2) — road samples under the axles [m]
+    lag : bool — the actuator forces are plant states
     arrays : tuple — ``E, G1u, G1n, G2n, E_full, G1u_full, substeps, p0, force_limit, lag, lag_gamma, Mnl,
         travel_limit, bump_k, kt, static_load, lift_off, r, r0s, r1s, inc_sub, inc_full`` (kernel order)
     nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 4)
@@ -316,6 +318,8 @@ class KernelPlant:
 
     states: tuple[str, ...]
     vehicle: StateSpace
+    r: Array
+    lag: bool
     arrays: tuple[Any, ...]
     nl_rows: Any
 
@@ -342,7 +346,9 @@ def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> Ke
         np.zeros((4, n)), np.inf, np.zeros(2), np.zeros(2), np.zeros(2), False,
         _c(r), _c(r[:, None, :]), _c(r[:, None, :]), _c(e[:, None, :]), _c(e),
     )  # fmt: skip
-    return KernelPlant(states=vehicle.states, vehicle=vehicle, arrays=arrays, nl_rows=lambda names: np.zeros((len(names), 4)))
+    return KernelPlant(
+        states=vehicle.states, vehicle=vehicle, r=r, lag=False, arrays=arrays, nl_rows=lambda names: np.zeros((len(names), 4))
+    )
 
 
 def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, params: HalfCarParams) -> KernelPlant:
@@ -362,8 +368,9 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, 
         _c(plant.static_load), plant.lift_off, *map(_c, (r, r0s, r1s, inc_sub, inc_full)),
     )  # fmt: skip
     return KernelPlant(
-        states=plant.states, vehicle=v, arrays=arrays, nl_rows=lambda names: plant.output_nl_rows(list(names), params)
-    )
+        states=plant.states, vehicle=v, r=r, lag=plant.lag, arrays=arrays,
+        nl_rows=lambda names: plant.output_nl_rows(list(names), params),
+    )  # fmt: skip
 
 
 def run_controller(
@@ -384,15 +391,14 @@ def run_controller(
     """
     v = kp.vehicle
     iu, ir = v.input_index(FORCES), v.input_index(ROADS)
-    r = kp.arrays[17]
+    r = kp.r
     n_steps = r.shape[0]
     n_p = len(kp.states)
     kind = _KINDS[c.feedback]
     kf = c.kalman
     nx = max(len(c.states), 1)
     Mp, Mr = state_map(c.states, kp.states) if c.K is not None else (np.zeros((1, n_p)), np.zeros((1, 2)))
-    lagged = bool(kp.arrays[9])
-    commanded = not lagged or any(s in c.states for s in kp.states[len(v.states) :])
+    commanded = not kp.lag or any(s in c.states for s in kp.states[len(v.states) :])
     if kf is not None and kind == ESTIMATED:
         isens = v.output_index(kf.sensors)
         ny = len(isens)
