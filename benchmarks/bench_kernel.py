@@ -97,12 +97,13 @@ def main() -> None:
     assert kf is not None and ctrl.K is not None
     rng = np.random.default_rng(3)
     Ad, Bd, Qd = kf.model.Ad, kf.model.Bd, kf.model.Qd
-    nx = Ad.shape[0]
-    e = rng.standard_normal((R, nb, nx)) @ _sqrtm_psd(Qd).T
-    v_b = rng.standard_normal((R, nb, kf.Cy.shape[0])) * np.sqrt(np.diag(kf.Rv))
+    nx, m = Ad.shape[0], kf.Cy.shape[0]
+    # drawn in the kernel's layout, batch axis last: (steps, states, realisations)
+    e = np.einsum("ij,kjb->kib", _sqrtm_psd(Qd), rng.standard_normal((nb, nx, R)))
+    v_b = rng.standard_normal((nb, m, R)) * np.sqrt(np.diag(kf.Rv))[:, None]
 
     def batch() -> None:
-        linear_batch(Ad, Bd, np.zeros((R, nx)), e, ctrl.K, kf.Cy, kf.Dy, v_b, kf, np.zeros((R, nx)))
+        linear_batch(Ad, Bd, np.zeros((nx, R)), e, ctrl.K, kf.Cy, kf.Dy, v_b, kf, np.zeros((nx, R)))
 
     batch()
     t_b = best_of(batch)

@@ -163,7 +163,7 @@ def test_time_varying_filter_runs_and_matches_steady_once_settled() -> None:
 
 
 def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
-    # the batched healthy-linear loop (batch innermost) against the general kernel, realisation by realisation
+    # the kernel's batched mode (batch innermost, a chunk per thread) against single realisations, one by one
     from ridelab.kernel import filter_schedule
     from ridelab.simulation import linear_batch, linear_kernel_plant, run_controller
 
@@ -182,15 +182,16 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     d_add = np.stack([w.r @ v.D[np.ix_(isens, ir)].T for w in roads]) + np.stack(
         [np.column_stack([nz[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)]) for nz in noise]
     )
-    p0 = np.stack([static_state(v, w.r[0]) for w in roads])
-    S, U, XF, NU = linear_batch(Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((R, 10)))
+    p0 = np.stack([static_state(v, w.r[0]) for w in roads], axis=1)  # batch axis last
+    inc, d_add = inc.transpose(1, 2, 0), d_add.transpose(1, 2, 0)
+    S, U, XF, NU = linear_batch(Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((10, R)))
     for i in range(R):
         ref = run_controller(linear_kernel_plant(v, roads[i], 1e-3), ctrl, noise[i], None, 0)
-        for mine, theirs in ((S[i], ref[0]), (U[i], ref[1]), (XF[i], ref[2])):
+        for mine, theirs in ((S[..., i], ref[0]), (U[..., i], ref[1]), (XF[..., i], ref[2])):
             assert np.allclose(mine, theirs, rtol=1e-9, atol=1e-12 * np.abs(theirs).max())
-        assert np.all(np.isfinite(NU[i]))
+        assert np.all(np.isfinite(NU[..., i]))
     # a gain schedule from the steady prior is the steady filter; from a wider prior it differs
-    args = (Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((R, 10)))
+    args = (Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((10, R)))
     for scale, same in ((1.0, True), (10.0, False)):
         L_s, Pp_s, _ = filter_schedule(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, scale * kf.P_pred, n)
         XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[2]

@@ -205,6 +205,66 @@ def _positive_definite(P: Array, Lc: Array) -> bool:  # pragma: no cover - compi
     return True
 
 
+#: Filter modes of one realisation in :func:`plant_loop`: the steady gain, the shared gain schedule, its own
+#: covariance recursion (after a missing or rejected row, until back at the steady state).
+STEADY, SCHEDULED, OWN = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def _mvb(A: Array, X: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
+    """``out = sign A X`` or ``out += sign A X`` for a batch ``X`` (n, R), the batch axis innermost, no allocation.
+
+    One realisation (``R = 1``): dot products along the rows of ``A``; a batch: the
+    inner loop runs along the batch (contiguous, vectorised).
+    """
+    n_out, n_in = A.shape
+    R = X.shape[1]
+    if R == 1:
+        for i in range(n_out):
+            acc = 0.0
+            for j in range(n_in):
+                acc += A[i, j] * X[j, 0]
+            if add:
+                out[i, 0] += sign * acc
+            else:
+                out[i, 0] = sign * acc
+        return
+    if not add:
+        for i in range(n_out):
+            for b in range(R):
+                out[i, b] = 0.0
+    for i in range(n_out):
+        for j in range(n_in):
+            c = sign * A[i, j]
+            if c != 0.0:
+                for b in range(R):
+                    out[i, b] += c * X[j, b]
+
+
+@njit(cache=True, inline="always")
+def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
+    """Column ``b`` of ``X`` (n, R) into the vector ``out``."""
+    for i in range(X.shape[0]):
+        out[i] = X[i, b]
+    return out
+
+
+@njit(cache=True)
+def _repair(Pf: Array, Pj: Array, Lc: Array) -> bool:  # pragma: no cover - compiled
+    """Keep ``Pf`` positive definite: when its Cholesky (with a 1e-12 relative jitter) fails, clip its eigenvalues at
+    1e-18 in place; whether it had to."""
+    nx = Pf.shape[0]
+    jitter = 1e-12 * np.trace(Pf) / nx
+    for i in range(nx):
+        for j in range(nx):
+            Pj[i, j] = Pf[i, j] + (jitter if i == j else 0.0)
+    if _positive_definite(Pj, Lc):
+        return False
+    w, V = np.linalg.eigh(Pf)
+    Pf[:, :] = (V * np.maximum(w, 1e-18)) @ V.T
+    return True
+
+
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int,
@@ -215,7 +275,6 @@ def plant_loop(
     E_full: Array,
     G1u_full: Array,
     substeps: int,
-    p0: Array,
     force_limit: float,
     lag: bool,
     lag_gamma: float,
@@ -225,6 +284,7 @@ def plant_loop(
     kt: Array,
     static_load: Array,
     lift_off: bool,
+    p0: Array,
     r: Array,
     r0s: Array,
     r1s: Array,
@@ -254,58 +314,84 @@ def plant_loop(
     partial: bool,
     commanded: bool,
     count_from: int,
-) -> tuple[Array, Array, Array, Array, Array, Array]:  # pragma: no cover - compiled
-    """One realisation of the loop; arguments and results as :func:`ridelab.simulation.simulate_plant` builds them.
+    b_lo: int,
+    b_hi: int,
+    Pst: Array,
+    F_rec: Array,
+    XF: Array,
+    used: Array,
+    counts: Array,
+    NU: Array,
+) -> None:  # pragma: no cover - compiled
+    """``R`` realisations of the loop at once, the batch axis innermost; arguments as
+    :func:`ridelab.simulation.run_controller` builds them (one realisation: ``R = 1``).
 
-    ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE):
-    while ``P`` is at ``P_ss`` and every sensor row is used the steady gain
-    runs without a covariance update; otherwise the full Riccati/Joseph
-    recursion does, until ``P`` is back at ``P_ss``. A gain schedule (time-varying
-    filter from ``P0``, data independent): ``L_sched[k]`` (n_s, nx, ny) with the priors
-    ``Pp_sched[k]`` (n_s + 1, nx, nx) replaces that recursion while every row is
-    used (``n_s = 0``: none); a missing row leaves the schedule for the recursion.
+    Shared by every realisation: the plant, controller and filter matrices, the
+    limits and the gain schedule. Per realisation (last axis ``R``): ``p0`` (n_p, R),
+    ``r`` (n, 2, R), ``r0s``/``r1s`` (n, substeps, 2, R) road at the substep ends,
+    ``inc_sub`` (n, substeps, n_p, R), ``inc_full`` (n, n_p, R), ``d`` (n, ny, R),
+    ``missing`` (n, ny, R), ``stuck_at`` (ny, R), ``xp0`` (nx, R). A call runs the realisations
+    ``b_lo <= b < b_hi`` (a thread per chunk; each writes only its own columns).
 
-    Returns
-    -------
-    Pst : (n_steps, n_p) plant state; F : (n_steps, 2) force applied from t_k [N];
-    XF : (n_steps, nx) x(k|k); used : (n_steps, ny) rows used; counts : (8,) events (see simulate_plant);
-    NU : (n_steps, ny) innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing)
+    ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE). Each
+    realisation's filter is in one of three modes: the steady gain (``P`` at
+    ``P_ss`` and every row used: no covariance update), the shared gain schedule
+    (time-varying filter from ``P0``, data independent: ``L_sched[k]`` (n_s, nx, ny)
+    with the priors ``Pp_sched[k]`` (n_s + 1, nx, nx), while every row is used), or
+    its own Riccati/Joseph recursion (after a missing or gated row, or past the
+    schedule), until its ``P`` is back at ``P_ss``. While every realisation runs
+    the same gain the step is done for the whole batch at once.
+
+    The results go into the caller's arrays (so that a batch split over threads
+    writes into one array, and nothing is allocated per call); a record the caller
+    does not need may have no steps (length 0 on its first axis) and is skipped:
+    ``Pst`` (n_steps, n_p, R) plant state; ``F_rec`` (n_steps, 2, R) force applied
+    from t_k [N]; ``XF`` (n_steps, nx, R) x(k|k); ``used`` (n_steps, ny, R) rows used;
+    ``counts`` (8, R) events (see simulate_plant), zeroed here; ``NU`` (n_steps, ny, R)
+    innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing).
     """
     n_steps = r.shape[0]
-    n_p = p0.size
+    n_p = p0.shape[0]
+    o = b_lo  # this call's realisations: b_lo <= o + b < b_hi
+    R = b_hi - b_lo
     nx = Ad.shape[0]
     ny = Cy.shape[0]
     nu = 2
     h_frac = 1.0 / substeps
-    Pst = np.empty((n_steps, n_p))
-    F_rec = np.zeros((n_steps, nu))
-    XF = np.zeros((n_steps, nx))
-    used = np.zeros((n_steps, ny), dtype=np.bool_)
-    NU = np.zeros((n_steps, ny))
-    counts = np.zeros(8)
-    # state and work buffers: the steady, limit-free step allocates nothing
-    p = p0.copy()
-    p_new = np.empty(n_p)
+    rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
+                                          NU.shape[0] > 0)  # fmt: skip
+    counts[:, o : o + R] = 0.0
+    # state and work buffers: the loop allocates nothing on the steady, limit-free step
+    p = p0[:, o : o + R].copy()
+    p_new = np.empty((n_p, R))
+    xp = xp0[:, o : o + R].copy()
+    rk_b = np.zeros((2, R))
+    xf = np.zeros((nx, R))
+    des = np.zeros((Mp.shape[0], R))
+    u_c = np.zeros((nu, R))
+    u_cmd = np.zeros((nu, R))
+    F_now = np.zeros((nu, R))
+    F_avg = np.zeros((nu, R))
+    y = np.zeros((ny, R))
+    nu_k = np.zeros((ny, R))
+    use = np.zeros((ny, R), dtype=np.bool_)
+    held = np.zeros((ny, R))
+    n_use = np.zeros(R, dtype=np.int64)
+    contact = np.zeros((2, R), dtype=np.bool_)
+    air = np.zeros((2, R), dtype=np.bool_)
+    # one realisation's column buffers (the per-realisation paths)
+    pc = np.empty(n_p)
+    pc_new = np.empty(n_p)
     a = np.empty(n_p)
-    xp = xp0.copy()
-    xf = np.zeros(nx)
-    des = np.zeros(Mp.shape[0])
-    Pp = P0.copy()
-    u_c = np.zeros(nu)
-    u_cmd = np.zeros(nu)
-    F_now = np.zeros(nu)
-    F_avg = np.zeros(nu)
+    rc = np.empty(2)
+    uc = np.empty(nu)
+    xpc = np.empty(nx)
+    xfc = np.empty(nx)
+    nuc = np.empty(ny)
+    usec = np.zeros(ny, dtype=np.bool_)
     f0 = np.zeros(4)
     f1 = np.zeros(4)
     fk = np.zeros(4)
-    y = np.zeros(ny)
-    nu_k = np.zeros(ny)
-    ok = np.zeros(ny, dtype=np.bool_)
-    use = np.zeros(ny, dtype=np.bool_)
-    S_diag = np.zeros(ny)
-    held = np.zeros(ny)
-    contact = np.zeros(2, dtype=np.bool_)
-    air = np.zeros(2, dtype=np.bool_)
     eye = np.eye(nx)
     lim = travel_limit
     active = np.isfinite(lim) or lift_off
@@ -323,292 +409,254 @@ def plant_loop(
             S_ss_diag[j] = S_ss[j, j]
         scale = np.abs(P_ss).max()
         tol_back = 1e-9 * scale
-        steady = np.abs(Pp - P_ss).max() <= tol_back and np.abs(Ad @ Pf_ss @ Ad.T + Qd - P_ss).max() <= 1e-9 * scale
+        steady0 = np.abs(P0 - P_ss).max() <= tol_back and np.abs(Ad @ Pf_ss @ Ad.T + Qd - P_ss).max() <= 1e-9 * scale
     else:
         L_ss = np.zeros((nx, 0))
         Pf_ss = np.zeros((nx, nx))
         S_ss_diag = np.zeros(0)
         tol_back = 0.0
-        steady = False
-    Pf = Pf_ss.copy()
-    # work buffers of the non-steady update and prediction (allocation-free)
+        steady0 = False
+    n_s = L_sched.shape[0]
+    mode0 = STEADY if steady0 else (SCHEDULED if n_s > 0 else OWN)
+    mode = np.full(R, mode0, dtype=np.int64)
+    # each realisation's own covariances (mode OWN), and the buffers of its update and prediction
+    Pp_own = np.empty((R, nx, nx))
+    Pf_own = np.empty((R, nx, nx))
+    for b in range(R):
+        Pp_own[b] = P0
+        Pf_own[b] = Pf_ss
+    S_sched_diag = np.zeros(ny)
     work = (
         np.zeros(max(ny, 1), dtype=np.int64), np.zeros((ny, nx)), np.zeros((ny, ny)), np.zeros((ny, nx)),
         np.zeros((nx, ny)), np.zeros((nx, nx)), np.zeros((nx, nx)), np.zeros((nx, ny)),
     )  # fmt: skip
-    Pf_buf = np.zeros((nx, nx))
-    Pp_buf = np.zeros((nx, nx))
     T_pred = np.zeros((nx, nx))
     Pj = np.zeros((nx, nx))
     Lc_buf = np.zeros((nx, nx))
-    n_s = L_sched.shape[0]
-    on_sched = n_s > 0 and not steady
     for k in range(n_steps):
-        Pst[k] = p
+        if rec_p:
+            Pst[k, :, o : o + R] = p
         for i in range(nu):
-            F_now[i] = p[n_p - nu + i] if lag else u_c[i]
-        rk = r[k]
+            for b in range(R):
+                F_now[i, b] = p[n_p - nu + i, b] if lag else u_c[i, b]
         w_count = 1.0 if k >= count_from else 0.0
         if feedback == ESTIMATED:
             # y = Cs p + Ds_u F + Ds_nl f_nl + d[k]
-            _mv(Cs, p, y, 1.0, False)
-            _mv(Ds_u, F_now, y, 1.0, True)
+            _mvb(Cs, p, y, 1.0, False)
+            _mvb(Ds_u, F_now, y, 1.0, True)
             if active:
-                _nl_forces(p, rk, Mnl, lim, bump_k, kt, static_load, lift_off, fk)
-                _mv(Ds_nl, fk, y, 1.0, True)
+                for b in range(R):
+                    _nl_forces(_col(p, b, pc), _col(r[k], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, fk)
+                    for j in range(ny):
+                        acc = 0.0
+                        for q in range(4):
+                            acc += Ds_nl[j, q] * fk[q]
+                        y[j, b] += acc
+            dk = d[k]
+            mk = missing[k]
             for j in range(ny):
-                y[j] += d[k, j]
-                if k >= stuck_at[j]:
-                    if k == stuck_at[j]:
-                        held[j] = y[j]
-                    y[j] = held[j]
-                ok[j] = np.isfinite(y[j]) and not missing[k, j]
-                if not ok[j]:
-                    y[j] = 0.0
+                for b in range(R):
+                    yj = y[j, b] + dk[j, b + o]
+                    if k >= stuck_at[j, b + o]:
+                        if k == stuck_at[j, b + o]:
+                            held[j, b] = yj
+                        yj = held[j, b]
+                    ok = np.isfinite(yj) and not mk[j, b + o]
+                    y[j, b] = yj if ok else 0.0
+                    use[j, b] = ok
             # innovation nu = y - Cy xp - Dy F
             for j in range(ny):
-                nu_k[j] = y[j]
-            _mv(Cy, xp, nu_k, -1.0, True)
-            _mv(Dy, F_now, nu_k, -1.0, True)
-            if on_sched:
-                Pp = Pp_sched[k]
-            if steady:
+                for b in range(R):
+                    nu_k[j, b] = y[j, b]
+            _mvb(Cy, xp, nu_k, -1.0, True)
+            _mvb(Dy, F_now, nu_k, -1.0, True)
+            Pp_k = Pp_sched[k] if k < Pp_sched.shape[0] else P_ss
+            if k < n_s:
                 for j in range(ny):
-                    S_diag[j] = S_ss_diag[j]
-            else:
-                for j in range(ny):  # S_jj = Rv_jj + Cy_j Pp Cy_j'
-                    acc = Rv_diag[j]
+                    acc = 0.0
                     for i in range(nx):
-                        ci = Cy[j, i]
-                        if ci != 0.0:
-                            row = 0.0
-                            for q in range(nx):
-                                row += Pp[i, q] * Cy[j, q]
-                            acc += ci * row
-                    S_diag[j] = acc
-            all_ok = True
-            n_use = 0
-            for j in range(ny):
-                use[j] = ok[j] and nu_k[j] * nu_k[j] <= gate * S_diag[j]
-                all_ok = all_ok and ok[j]
-            if not partial and not all_ok:
-                use[:] = False
-            for j in range(ny):
-                if use[j]:
-                    n_use += 1
-            if steady and n_use == ny:
+                        for q in range(nx):
+                            acc += Cy[j, i] * Pp_k[i, q] * Cy[j, q]
+                    S_sched_diag[j] = Rv_diag[j] + acc
+            # rows kept: present and inside the gate nu_j^2 <= gate S_jj
+            uniform = True
+            for b in range(R):
+                mb = mode[b]
+                all_ok = True
+                for j in range(ny):
+                    all_ok = all_ok and use[j, b]
+                for j in range(ny):
+                    if mb == STEADY:
+                        s_jj = S_ss_diag[j]
+                    elif mb == SCHEDULED:
+                        s_jj = S_sched_diag[j]
+                    else:  # S_jj = Rv_jj + Cy_j Pp Cy_j'
+                        Pb = Pp_own[b]
+                        s_jj = Rv_diag[j]
+                        for i in range(nx):
+                            ci = Cy[j, i]
+                            if ci != 0.0:
+                                row = 0.0
+                                for q in range(nx):
+                                    row += Pb[i, q] * Cy[j, q]
+                                s_jj += ci * row
+                    use[j, b] = use[j, b] and nu_k[j, b] * nu_k[j, b] <= gate * s_jj
+                n_b = 0
+                for j in range(ny):
+                    if not partial and not all_ok:
+                        use[j, b] = False
+                    if use[j, b]:
+                        n_b += 1
+                n_use[b] = n_b
+                uniform = uniform and mb == mode[0] and mb != OWN and n_b == ny
+            if uniform and R > 0:  # the whole batch on one gain: xf = xp + L nu
+                L_k = L_ss if mode[0] == STEADY else L_sched[k]
                 for i in range(nx):
-                    xf[i] = xp[i]
-                _mv(L_ss, nu_k, xf, 1.0, True)
-            elif on_sched and n_use == ny:
-                for i in range(nx):
-                    xf[i] = xp[i]
-                _mv(L_sched[k], nu_k, xf, 1.0, True)
+                    for b in range(R):
+                        xf[i, b] = xp[i, b]
+                _mvb(L_k, nu_k, xf, 1.0, True)
             else:
-                steady = False
-                on_sched = False
-                if n_use > 0:
-                    _joseph_rows(Pp, Cy, Rv, use, nu_k, xp, xf, Pf_buf, work)
-                    Pf = Pf_buf
-                else:
-                    xf[:] = xp
-                    Pf = Pp.copy()
-                jitter = 1e-12 * np.trace(Pf) / nx
-                for i in range(nx):
-                    for j in range(nx):
-                        Pj[i, j] = Pf[i, j] + (jitter if i == j else 0.0)
-                if not _positive_definite(Pj, Lc_buf):
-                    w, V = np.linalg.eigh(Pf)
-                    Pf = (V * np.maximum(w, 1e-18)) @ V.T
-                    counts[7] += w_count
-            for j in range(ny):
-                used[k, j] = use[j]
-                NU[k, j] = nu_k[j]
-            XF[k] = xf
-            _mv(K, xf, u_cmd, -1.0, False)
+                for b in range(R):
+                    mb = mode[b]
+                    if mb != OWN and n_use[b] == ny:
+                        L_k = L_ss if mb == STEADY else L_sched[k]
+                        for i in range(nx):
+                            acc = xp[i, b]
+                            for j in range(ny):
+                                acc += L_k[i, j] * nu_k[j, b]
+                            xf[i, b] = acc
+                        continue
+                    # this realisation's own update (Joseph form) from its prior
+                    if mb == STEADY:
+                        Pp_own[b] = P_ss
+                    elif mb == SCHEDULED:
+                        Pp_own[b] = Pp_k
+                    mode[b] = OWN
+                    if n_use[b] > 0:
+                        _joseph_rows(
+                            Pp_own[b], Cy, Rv, _col(use, b, usec), _col(nu_k, b, nuc), _col(xp, b, xpc), xfc, Pf_own[b],
+                            work,
+                        )  # fmt: skip
+                        for i in range(nx):
+                            xf[i, b] = xfc[i]
+                    else:
+                        for i in range(nx):
+                            xf[i, b] = xp[i, b]
+                        Pf_own[b] = Pp_own[b]
+                    if _repair(Pf_own[b], Pj, Lc_buf):
+                        counts[7, b + o] += w_count
+            if rec_u:
+                used[k, :, o : o + R] = use
+            if rec_nu:
+                NU[k, :, o : o + R] = nu_k
+            if rec_x:
+                XF[k, :, o : o + R] = xf
+            _mvb(K, xf, u_cmd, -1.0, False)
         elif feedback == FULL_STATE:
-            _mv(Mp, p, des, 1.0, False)
-            _mv(Mr, rk, des, 1.0, True)
-            _mv(K, des, u_cmd, -1.0, False)
+            _mvb(Mp, p, des, 1.0, False)
+            for i in range(2):
+                for b in range(R):
+                    rk_b[i, b] = r[k, i, b + o]
+            _mvb(Mr, rk_b, des, 1.0, True)
+            _mvb(K, des, u_cmd, -1.0, False)
         else:
-            u_cmd[:] = 0.0
+            u_cmd[:, :] = 0.0
         for i in range(nu):
-            u_c[i] = min(max(u_cmd[i], -force_limit), force_limit)
-            if abs(u_cmd[i]) >= force_limit:
-                counts[0] += w_count
-            if lag:
-                F_rec[k, i] = p[n_p - nu + i]
-                F_avg[i] = u_c[i] + (p[n_p - nu + i] - u_c[i]) * lag_gamma
-            else:
-                F_rec[k, i] = u_c[i]
-                F_avg[i] = u_c[i]
+            for b in range(R):
+                uc_ib = min(max(u_cmd[i, b], -force_limit), force_limit)
+                u_c[i, b] = uc_ib
+                if abs(u_cmd[i, b]) >= force_limit:
+                    counts[0, b + o] += w_count
+                F_avg[i, b] = uc_ib + (p[n_p - nu + i, b] - uc_ib) * lag_gamma if lag else uc_ib
+                if rec_f:
+                    F_rec[k, i, b + o] = p[n_p - nu + i, b] if lag else uc_ib
         # the whole step at once (exact linear step) unless a limit is active at either end
-        _mv(E_full, p, p_new, 1.0, False)
-        _mv(G1u_full, u_c, p_new, 1.0, True)
+        _mvb(E_full, p, p_new, 1.0, False)
+        _mvb(G1u_full, u_c, p_new, 1.0, True)
+        ik = inc_full[k]
         for i in range(n_p):
-            p_new[i] += inc_full[k, i]
-        done = True
+            for b in range(R):
+                p_new[i, b] += ik[i, b + o]
         if active:
-            on0 = _nl_forces(p, r0s[k, 0], Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
-            on1 = _nl_forces(p_new, r1s[k, substeps - 1], Mnl, lim, bump_k, kt, static_load, lift_off, f1)[0]
-            done = not on0 and not on1
-            if done:
-                contact[:] = False
-                air[:] = False
-        if done:
-            for i in range(n_p):
-                p[i] = p_new[i]
-        else:
-            for i in range(substeps):
-                on0 = _nl_forces(p, r0s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
-                _mv(E, p, a, 1.0, False)
-                _mv(G1u, u_c, a, 1.0, True)
+            for b in range(R):
+                _col(p, b, pc)
+                _col(p_new, b, pc_new)
+                on0 = _nl_forces(pc, _col(r0s[k, 0], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
+                on1 = _nl_forces(pc_new, _col(r1s[k, substeps - 1], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off,
+                                 f1)[0]  # fmt: skip
+                if not on0 and not on1:
+                    contact[0, b] = False
+                    contact[1, b] = False
+                    air[0, b] = False
+                    air[1, b] = False
+                    continue
+                # substeps (ETD2) for this realisation
+                _col(u_c, b, uc)
+                for i in range(substeps):
+                    on0 = _nl_forces(pc, _col(r0s[k, i], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
+                    _mv(E, pc, a, 1.0, False)
+                    _mv(G1u, uc, a, 1.0, True)
+                    for j in range(n_p):
+                        a[j] += inc_sub[k, i, j, b + o]
+                    if on0:
+                        _mv(G1n, f0, a, 1.0, True)
+                    _col(r1s[k, i], b + o, rc)
+                    on1 = _nl_forces(a, rc, Mnl, lim, bump_k, kt, static_load, lift_off, f1)[0]
+                    for j in range(n_p):
+                        pc[j] = a[j]
+                    if on0 or on1:
+                        for j in range(4):
+                            f1[j] -= f0[j]
+                        _mv(G2n, f1, pc, 1.0, True)
+                    _, c0, c1, a0, a1 = _nl_forces(pc, rc, Mnl, lim, bump_k, kt, static_load, lift_off, f0)
+                    if c0 and not contact[0, b]:
+                        counts[1, b + o] += w_count
+                    if c1 and not contact[1, b]:
+                        counts[2, b + o] += w_count
+                    if a0 and not air[0, b]:
+                        counts[3, b + o] += w_count
+                    if a1 and not air[1, b]:
+                        counts[4, b + o] += w_count
+                    if a0:
+                        counts[5, b + o] += w_count * h_frac
+                    if a1:
+                        counts[6, b + o] += w_count * h_frac
+                    contact[0, b] = c0
+                    contact[1, b] = c1
+                    air[0, b] = a0
+                    air[1, b] = a1
                 for j in range(n_p):
-                    a[j] += inc_sub[k, i, j]
-                if on0:
-                    _mv(G1n, f0, a, 1.0, True)
-                on1 = _nl_forces(a, r1s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off, f1)[0]
-                for j in range(n_p):
-                    p[j] = a[j]
-                if on0 or on1:
-                    for j in range(4):
-                        f1[j] -= f0[j]
-                    _mv(G2n, f1, p, 1.0, True)
-                _, c0, c1, a0, a1 = _nl_forces(p, r1s[k, i], Mnl, lim, bump_k, kt, static_load, lift_off, f0)
-                if c0 and not contact[0]:
-                    counts[1] += w_count
-                if c1 and not contact[1]:
-                    counts[2] += w_count
-                if a0 and not air[0]:
-                    counts[3] += w_count
-                if a1 and not air[1]:
-                    counts[4] += w_count
-                if a0:
-                    counts[5] += w_count * h_frac
-                if a1:
-                    counts[6] += w_count * h_frac
-                contact[0] = c0
-                contact[1] = c1
-                air[0] = a0
-                air[1] = a1
+                    p_new[j, b] = pc[j]
+        p, p_new = p_new, p
         if feedback == ESTIMATED:
-            _mv(Ad, xf, xp, 1.0, False)
-            _mv(Bd, u_c if commanded else F_avg, xp, 1.0, True)
-            if on_sched:
-                Pp = Pp_sched[k + 1]
-                if k + 1 >= n_s:
-                    on_sched = False
-                    Pp = Pp.copy()
-                if np.abs(Pp - P_ss).max() <= tol_back:
-                    steady = True
-                    on_sched = False
-                    Pp = P_ss.copy()
-            elif not steady:
-                # Pp = Ad Pf Ad' + Qd, symmetrised, into its own buffer
-                _mm(Ad, Pf, T_pred, False)
-                _mm(T_pred, Ad, Pp_buf, True)
+            _mvb(Ad, xf, xp, 1.0, False)
+            _mvb(Bd, u_c if commanded else F_avg, xp, 1.0, True)
+            if k + 1 < Pp_sched.shape[0]:  # the schedule's next prior: past its end, or back at the steady state
+                Pn = Pp_sched[k + 1]
+                back = np.abs(Pn - P_ss).max() <= tol_back
+                for b in range(R):
+                    if mode[b] == SCHEDULED:
+                        if back:
+                            mode[b] = STEADY
+                        elif k + 1 >= n_s:
+                            mode[b] = OWN
+                            Pp_own[b] = Pn
+            for b in range(R):
+                if mode[b] != OWN:
+                    continue
+                # Pp = Ad Pf Ad' + Qd, symmetrised
+                Pb = Pp_own[b]
+                _mm(Ad, Pf_own[b], T_pred, False)
+                _mm(T_pred, Ad, Pb, True)
                 dev = 0.0
                 for i in range(nx):
                     for j in range(i, nx):
-                        v = 0.5 * (Pp_buf[i, j] + Pp_buf[j, i]) + 0.5 * (Qd[i, j] + Qd[j, i])
-                        Pp_buf[i, j] = v
-                        Pp_buf[j, i] = v
+                        v = 0.5 * (Pb[i, j] + Pb[j, i]) + 0.5 * (Qd[i, j] + Qd[j, i])
+                        Pb[i, j] = v
+                        Pb[j, i] = v
                         dev = max(dev, abs(v - P_ss[i, j]))
-                Pp = Pp_buf
                 if ny > 0 and dev <= tol_back:  # back at the fixed point
-                    steady = True
-                    Pp = P_ss.copy()
-    return Pst, F_rec, XF, used, counts, NU
-
-
-@njit(cache=True)
-def _mvb(A: Array, X: Array, out: Array, sign: float) -> None:  # pragma: no cover - compiled
-    """``out += sign A X`` for a batch of vectors ``X`` (n, R), the batch axis innermost (vectorises), no allocation."""
-    n_batch = X.shape[1]
-    for i in range(A.shape[0]):
-        for j in range(A.shape[1]):
-            c = sign * A[i, j]
-            if c != 0.0:
-                for b in range(n_batch):
-                    out[i, b] += c * X[j, b]
-
-
-@njit(cache=True, nogil=True)
-def lqg_batch(
-    Phi: Array,
-    Gu: Array,
-    Cs: Array,
-    Ds_u: Array,
-    Cy: Array,
-    Dy: Array,
-    Ad: Array,
-    Bd: Array,
-    K: Array,
-    L_ss: Array,
-    L_sched: Array,
-    x0: Array,
-    xp0: Array,
-    inc: Array,
-    d: Array,
-) -> tuple[Array, Array, Array, Array]:  # pragma: no cover - compiled
-    """Many realisations of the healthy linear LQG loop at once, the batch axis innermost (vectorised).
-
-    The same loop as :func:`plant_loop` with no limits, no faults and no gating
-    (SPEC 5 timing; the filter's gain ``L_sched[k]`` while ``k < n_s``, then the
-    steady ``L_ss``: the time-varying filter of a healthy batch is data
-    independent, so every realisation shares it)::
-
-        y = Cs x + Ds_u u[k-1] + d[k];  nu = y - Cy xp - Dy u[k-1];  xf = xp + L nu
-        u[k] = -K xf;  x <- Phi x + Gu u[k] + inc[k];  xp <- Ad xf + Bd u[k]
-
-    Parameters
-    ----------
-    x0 : (ns, R); xp0 : (nx, R); inc : (n, ns, R); d : (n, m, R) — batch innermost
-
-    Returns
-    -------
-    S : (n, ns, R); U : (n, 2, R); XF : (n, nx, R); NU : (n, m, R)
-    """
-    n = inc.shape[0]
-    ns, R = x0.shape
-    nx = Ad.shape[0]
-    m = Cy.shape[0]
-    nu_ = K.shape[0]
-    n_s = L_sched.shape[0]
-    S = np.empty((n, ns, R))
-    U = np.empty((n, nu_, R))
-    XF = np.empty((n, nx, R))
-    NU = np.empty((n, m, R))
-    x = x0.copy()
-    x_new = np.empty((ns, R))
-    xp = xp0.copy()
-    xf = np.empty((nx, R))
-    u = np.zeros((nu_, R))
-    nu_k = np.empty((m, R))
-    DsDy = Ds_u - Dy
-    for k in range(n):
-        L = L_sched[k] if k < n_s else L_ss
-        S[k] = x
-        # nu = d + Cs x - Cy xp + (Ds_u - Dy) u[k-1]
-        nu_k[:, :] = d[k]
-        _mvb(Cs, x, nu_k, 1.0)
-        _mvb(Cy, xp, nu_k, -1.0)
-        _mvb(DsDy, u, nu_k, 1.0)
-        NU[k] = nu_k
-        xf[:, :] = xp  # xf = xp + L nu
-        _mvb(L, nu_k, xf, 1.0)
-        XF[k] = xf
-        u[:, :] = 0.0  # u = -K xf
-        _mvb(K, xf, u, -1.0)
-        U[k] = u
-        x_new[:, :] = inc[k]  # x <- Phi x + Gu u + inc
-        _mvb(Phi, x, x_new, 1.0)
-        _mvb(Gu, u, x_new, 1.0)
-        x[:, :] = x_new
-        xp[:, :] = 0.0  # xp <- Ad xf + Bd u
-        _mvb(Ad, xf, xp, 1.0)
-        _mvb(Bd, u, xp, 1.0)
-    return S, U, XF, NU
+                    mode[b] = STEADY
 
 
 @njit(cache=True)

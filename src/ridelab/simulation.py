@@ -28,7 +28,7 @@ import numpy as np
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
-from ridelab.kernel import filter_schedule, lqg_batch, plant_loop, run_compiled
+from ridelab.kernel import filter_schedule, plant_loop, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
@@ -99,46 +99,65 @@ def linear_batch(
     Truth ``s[k+1] = Phi s[k] + Gu u[k] + inc[k]``, sensors ``y = Cs s + Ds_u u[k-1] + d[k]``,
     ``u[k] = -K x(k|k)`` from the filter ``kf`` started at ``x(0|-1) = xp0``: with its steady gain, or
     the time-varying gains of ``schedule`` first (shared by every realisation: healthy sensors).
-    :func:`ridelab.kernel.lqg_batch`, the batch axis innermost.
+    :func:`ridelab.kernel.plant_loop` with the batch axis innermost (last), no limits, no faults.
 
     Parameters
     ----------
-    Phi : (ns, ns); Gu : (ns, 2); p0 : (R, ns) — initial truth states
-    inc : (R, n, ns) — exogenous increment of the truth per step
+    Phi : (ns, ns); Gu : (ns, 2); p0 : (ns, R) — initial truth states
+    inc : (n, ns, R) — exogenous increment of the truth per step
     K : (2, nx) — gain on the estimate
-    Cs : (m, ns); Ds_u : (m, 2); d : (R, n, m) — sensor rows, force feed-through, additive part
-    kf : KalmanDesign; xp0 : (R, nx)
+    Cs : (m, ns); Ds_u : (m, 2); d : (n, m, R) — sensor rows, force feed-through, additive part
+    kf : KalmanDesign; xp0 : (nx, R)
     schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter
         (:func:`ridelab.kernel.gain_schedule`)
 
     Returns
     -------
-    S : (R, n, ns); U : (R, n, 2) [N]; XF : (R, n, nx) — x(k|k); NU : (R, n, m) — innovations
+    S : (n, ns, R); U : (n, 2, R) [N]; XF : (n, nx, R) — x(k|k); NU : (n, m, R) — innovations
     """
-    R = inc.shape[0]
+    n, ns, R = inc.shape
     nx = kf.model.Ad.shape[0]
+    m = Cs.shape[0]
+    P0 = kf.P_pred
     if schedule is None:
-        L_s = np.zeros((0, nx, Cs.shape[0]))
+        L_s, Pp_s = _no_schedule(nx, m)
     else:
-        L_s = schedule[0]
-    L_ss = np.linalg.solve(kf.Cy @ kf.P_pred @ kf.Cy.T + kf.Rv, kf.Cy @ kf.P_pred).T
-    c_ = _c
-    shared = [*map(c_, (Phi, Gu, Cs, Ds_u, kf.Cy, kf.Dy, kf.model.Ad, kf.model.Bd, K, L_ss, L_s))]
-    # batch innermost; one chunk of realisations per core (the kernel releases the GIL)
-    n_workers = max(1, min(R, os.cpu_count() or 1))
+        L_s, Pp_s = schedule
+        P0 = Pp_s[0]
+    zr = np.zeros((n, 2, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
+    plant = _linear_arrays(Phi, Gu)
+    inputs = (_c(p0), zr, zr[:, None], zr[:, None], _c(inc)[:, None], _c(inc))
+    ctrl = (
+        *map(_c, (K, np.zeros((1, ns)), np.zeros((1, 2)), Cs, Ds_u, np.zeros((m, 4)), d)), np.zeros((n, m, R), dtype=np.bool_),
+        np.full((m, R), n, dtype=np.int64),
+        *map(_c, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred, L_s, Pp_s, xp0)),
+        np.inf, True, True, 0,
+    )  # fmt: skip
+    S, U, XF, NU = np.empty((n, ns, R)), np.empty((n, 2, R)), np.empty((n, nx, R)), np.empty((n, m, R))
+    outputs = (S, U, XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
+    run_batch(ESTIMATED, plant, inputs, ctrl, outputs)
+    return S, U, XF, NU
+
+
+def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ctrl: tuple[Any, ...],
+              outputs: tuple[Array, ...]) -> None:  # fmt: skip
+    """Run :func:`ridelab.kernel.plant_loop` over a batch (batch axis last), one chunk of realisations per core.
+
+    The kernel releases the GIL; each thread writes its own columns of ``outputs``.
+    """
+    R = inputs[0].shape[-1]
+    n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
     bounds = np.linspace(0, R, n_workers + 1).round().astype(int)
 
-    def chunk(lo: int, hi: int) -> tuple[Array, ...]:
-        args = [
-            *shared, c_(p0[lo:hi].T), c_(xp0[lo:hi].T), c_(inc[lo:hi].transpose(1, 2, 0)), c_(d[lo:hi].transpose(1, 2, 0)),
-        ]  # fmt: skip
-        return tuple(run_compiled(lqg_batch, args))
+    def chunk(lo: int, hi: int) -> None:
+        run_compiled(plant_loop, [feedback, *plant, *inputs, *ctrl, int(lo), int(hi), *outputs])
 
     pairs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
+    if len(pairs) == 1:
+        chunk(*pairs[0])
+        return
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
-        parts = list(pool.map(lambda b: chunk(*b), pairs))
-    S, U, XF, NU = (np.concatenate([prt[j] for prt in parts], axis=2).transpose(2, 0, 1) for j in range(4))
-    return S, U, XF, NU
+        list(pool.map(lambda ab: chunk(*ab), pairs))
 
 
 @dataclass(frozen=True)
@@ -303,7 +322,7 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
 
 @dataclass(frozen=True)
 class KernelPlant:
-    """A truth plant as the compiled kernel takes it (:func:`ridelab.kernel.plant_loop`).
+    """A truth plant as the compiled kernel takes it (:func:`ridelab.kernel.plant_loop`), one realisation.
 
     Parameters
     ----------
@@ -311,8 +330,10 @@ class KernelPlant:
     vehicle : StateSpace — the outputs' source (its states are the first of ``p``)
     r : array, shape (n_steps, 2) — road samples under the axles [m]
     lag : bool — the actuator forces are plant states
-    arrays : tuple — ``E, G1u, G1n, G2n, E_full, G1u_full, substeps, p0, force_limit, lag, lag_gamma, Mnl,
-        travel_limit, bump_k, kt, static_load, lift_off, r, r0s, r1s, inc_sub, inc_full`` (kernel order)
+    arrays : tuple — the plant's matrices and limits, kernel order: ``E, G1u, G1n, G2n, E_full, G1u_full, substeps,
+        force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k, kt, static_load, lift_off``
+    inputs : tuple — the realisation's arrays, batch axis last (``R = 1``): ``p0`` (n_p, 1), ``r`` (n, 2, 1),
+        ``r0s``, ``r1s`` (n, substeps, 2, 1), ``inc_sub`` (n, substeps, n_p, 1), ``inc_full`` (n, n_p, 1)
     nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 4)
     """
 
@@ -321,6 +342,7 @@ class KernelPlant:
     r: Array
     lag: bool
     arrays: tuple[Any, ...]
+    inputs: tuple[Array, ...]
     nl_rows: Any
 
 
@@ -328,27 +350,36 @@ def _c(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=float)
 
 
+def _one(*arrays: Array) -> tuple[Array, ...]:
+    """One realisation's arrays with the batch axis (length 1) last, contiguous."""
+    return tuple(_c(a)[..., None] for a in arrays)
+
+
 def _no_schedule(nx: int, ny: int) -> tuple[Array, Array]:
     return np.zeros((0, nx, ny)), np.zeros((1, nx, nx))
+
+
+def _linear_arrays(Phi: Array, Gu: Array) -> tuple[Any, ...]:
+    """The kernel's plant arrays of a linear truth ``x[k+1] = Phi x + Gu u + e[k]``: no substeps, no limits."""
+    n = Phi.shape[0]
+    z4 = np.zeros((n, 4))
+    return (
+        _c(Phi), _c(Gu), z4, z4, _c(Phi), _c(Gu), 1, np.inf, False, 0.0, np.zeros((4, n)), np.inf, np.zeros(2),
+        np.zeros(2), np.zeros(2), False,
+    )  # fmt: skip
 
 
 def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> KernelPlant:
     """The linear truth ``x[k+1] = Phi x + Gu u + e[k]`` (exact ZOH step, the road's increment ``e``) for the kernel."""
     iu = vehicle.input_index(FORCES)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
-    Gu = G[:, iu]
-    n = Phi.shape[0]
     r = road.r
     e = step_increments(vehicle, road, dt)
-    z4 = np.zeros((n, 4))
-    arrays = (
-        _c(Phi), _c(Gu), z4, z4, _c(Phi), _c(Gu), 1, _c(static_state(vehicle, r[0])), np.inf, False, 0.0,
-        np.zeros((4, n)), np.inf, np.zeros(2), np.zeros(2), np.zeros(2), False,
-        _c(r), _c(r[:, None, :]), _c(r[:, None, :]), _c(e[:, None, :]), _c(e),
-    )  # fmt: skip
     return KernelPlant(
-        states=vehicle.states, vehicle=vehicle, r=r, lag=False, arrays=arrays, nl_rows=lambda names: np.zeros((len(names), 4))
-    )
+        states=vehicle.states, vehicle=vehicle, r=r, lag=False, arrays=_linear_arrays(Phi, G[:, iu]),
+        inputs=_one(static_state(vehicle, r[0]), r, r[:, None, :], r[:, None, :], e[:, None, :], e),
+        nl_rows=lambda names: np.zeros((len(names), 4)),
+    )  # fmt: skip
 
 
 def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, params: HalfCarParams) -> KernelPlant:
@@ -363,12 +394,12 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, 
     G1u_full = sum(np.linalg.matrix_power(plant.E, i) for i in range(plant.substeps)) @ G1u
     Mnl = np.vstack([plant.defl_rows, plant.tyre_rows])
     arrays = (
-        *map(_c, (plant.E, G1u, G1n, G2n, E_full, G1u_full)), plant.substeps, _c(p0), float(plant.force_limit), plant.lag,
+        *map(_c, (plant.E, G1u, G1n, G2n, E_full, G1u_full)), plant.substeps, float(plant.force_limit), plant.lag,
         float(plant.lag_gamma), _c(Mnl), float(plant.travel_limit), _c(plant.bump_stiffness), _c(plant.kt),
-        _c(plant.static_load), plant.lift_off, *map(_c, (r, r0s, r1s, inc_sub, inc_full)),
+        _c(plant.static_load), plant.lift_off,
     )  # fmt: skip
     return KernelPlant(
-        states=plant.states, vehicle=v, r=r, lag=plant.lag, arrays=arrays,
+        states=plant.states, vehicle=v, r=r, lag=plant.lag, arrays=arrays, inputs=_one(p0, r, r0s, r1s, inc_sub, inc_full),
         nl_rows=lambda names: plant.output_nl_rows(list(names), params),
     )  # fmt: skip
 
@@ -427,13 +458,19 @@ def run_controller(
         P0 = P_ss = np.eye(nx)
         L_s, Pp_s = _no_schedule(nx, 0)
     K = np.zeros((2, nx)) if c.K is None else c.K
-    args: list[Any] = [
-        kind, *kp.arrays, *map(_c, (K, Mp, Mr, Cs, Ds_u, Ds_nl, d)),
-        np.ascontiguousarray(missing, dtype=np.bool_), np.ascontiguousarray(stuck_at, dtype=np.int64),
-        *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_s, Pp_s, np.zeros(Ad.shape[0]))),
+    ctrl = (
+        *map(_c, (K, Mp, Mr, Cs, Ds_u, Ds_nl)), *_one(d),
+        np.ascontiguousarray(missing, dtype=np.bool_)[..., None], np.ascontiguousarray(stuck_at, dtype=np.int64)[..., None],
+        *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_s, Pp_s)), *_one(np.zeros(Ad.shape[0])),
         float(gate), bool(partial), bool(commanded), int(start),
-    ]  # fmt: skip
-    Pst, F, XF, used, counts, _ = run_compiled(plant_loop, args)
+    )  # fmt: skip
+    n_steps = r.shape[0]
+    outputs = (
+        np.empty((n_steps, n_p, 1)), np.empty((n_steps, 2, 1)), np.zeros((n_steps, Ad.shape[0], 1)),
+        np.zeros((n_steps, ny, 1), dtype=np.bool_), np.zeros((8, 1)), np.zeros((n_steps, ny, 1)),
+    )  # fmt: skip
+    run_batch(kind, kp.arrays, kp.inputs, ctrl, outputs)
+    Pst, F, XF, used, counts, _ = (o[..., 0] for o in outputs)
     return Pst, F, XF, used, counts
 
 

@@ -236,14 +236,14 @@ def design_model_consistency(
     v = rng.standard_normal((n_steps, n_runs, m)) * np.sqrt(np.diag(truth.Rv))
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
     L_s, Pp_s, P_f = filter_schedule(filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter, n_steps)
-    run_major = (1, 0, 2)
+    batch_last = (0, 2, 1)  # (n_steps, n, n_runs): the kernel's layout
     S_, _, XF, NU = linear_batch(
-        Ad, Bd, s0, e.transpose(run_major), K, truth.Cy, filt.Dy, v.transpose(run_major), filt, np.zeros((n_runs, n)),
+        Ad, Bd, s0.T, e.transpose(batch_last), K, truth.Cy, filt.Dy, v.transpose(batch_last), filt, np.zeros((n, n_runs)),
         schedule=(L_s, Pp_s),
     )  # fmt: skip
     S = filt.Cy @ Pp_s[:n_steps] @ filt.Cy.T + filt.Rv
-    err = (XF - S_).transpose(run_major)
-    return evaluate(err, NU.transpose(run_major), P_f, S, "design-model", states=filt.model.states)
+    err = (XF - S_).transpose(batch_last)
+    return evaluate(err, NU.transpose(batch_last), P_f, S, "design-model", states=filt.model.states)
 
 
 def steady_innovation_covariance(kf: KalmanDesign) -> Array:
@@ -303,12 +303,12 @@ def plant_consistency(
     isens = vehicle.output_index(kf.sensors)
     d = roads @ vehicle.D[np.ix_(isens, ir)].T + noise
     xp0 = s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T
-    run_major = (1, 0, 2)
+    batch_last = (0, 2, 1)  # (n_steps, n, n_runs): the kernel's layout
     S_, _, XF, NU = linear_batch(
-        Phi, G[:, iu], s0, increments.transpose(run_major), K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)],
-        d.transpose(run_major), kf, xp0,
+        Phi, G[:, iu], s0.T, increments.transpose(batch_last), K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)],
+        d.transpose(batch_last), kf, xp0.T,
     )  # fmt: skip
-    xa = S_.transpose(run_major) @ Mx.T + roads @ Nr.T
-    errors = XF.transpose(run_major) - xa
-    return evaluate(errors[start:], NU.transpose(run_major)[start:], kf.P_filt, steady_innovation_covariance(kf), "plant",
-                    states=kf.model.states)  # fmt: skip
+    xa = S_.transpose(batch_last) @ Mx.T + roads @ Nr.T
+    errors = XF.transpose(batch_last) - xa
+    return evaluate(errors[start:], NU.transpose(batch_last)[start:], kf.P_filt, steady_innovation_covariance(kf),
+                    "plant", states=kf.model.states)  # fmt: skip
