@@ -25,6 +25,10 @@ from numba import njit
 
 from ridelab.models.statespace import Array
 
+#: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
+#: NaN and infinity keep their meaning.
+_FAST = {"reassoc", "contract"}
+
 #: Feedback kinds of :func:`plant_loop` (as in :mod:`ridelab.simulation`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 
@@ -265,6 +269,120 @@ def _repair(Pf: Array, Pj: Array, Lc: Array) -> bool:  # pragma: no cover - comp
     return True
 
 
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def _steady_tail(
+    k0: int,
+    feedback: int,
+    E: Array,
+    G: Array,
+    K: Array,
+    Mp: Array,
+    Mr: Array,
+    Cs: Array,
+    Ds_u: Array,
+    Cy: Array,
+    Dy: Array,
+    L: Array,
+    Ad: Array,
+    Bd: Array,
+    p: Array,
+    xp: Array,
+    u: Array,
+    r: Array,
+    d: Array,
+    inc: Array,
+    o: int,
+    Pst: Array,
+    F_rec: Array,
+    XF: Array,
+    used: Array,
+    NU: Array,
+) -> None:  # pragma: no cover - compiled
+    """Steps ``k0..n-1`` of one realisation (column ``o``) of a linear, limit-free, healthy loop whose filter is at its
+    steady state: the same arithmetic as :func:`plant_loop` without its branches (the loop is time invariant now)::
+
+        nu = Cs p + (Ds_u - Dy) u[k-1] - Cy xp + d[k];  xf = xp + L nu;  u[k] = -K xf
+        p <- E p + G u[k] + inc[k];  xp <- (Ad - Bd K) xf
+
+    (state feedback: ``u[k] = -K (Mp p + Mr r[k])``; open loop: ``u = 0``). ``p``, ``xp``, ``u`` are 1-D.
+    """  # fmt: skip
+    n_steps = inc.shape[0]
+    n_p = p.size
+    nx = xp.size
+    ny = Cy.shape[0]
+    nd = Mp.shape[0]
+    DsDy = Ds_u - Dy
+    ABK = Ad - Bd @ K
+    rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
+                                          NU.shape[0] > 0)  # fmt: skip
+    nu_k = np.empty(ny)
+    xf = np.empty(nx)
+    des = np.empty(nd)
+    pn = np.empty(n_p)
+    for k in range(k0, n_steps):
+        if rec_p:
+            for i in range(n_p):
+                Pst[k, i, o] = p[i]
+        if feedback == ESTIMATED:
+            for j in range(ny):
+                acc = d[k, j, o]
+                for i in range(n_p):
+                    acc += Cs[j, i] * p[i]
+                for i in range(nx):
+                    acc -= Cy[j, i] * xp[i]
+                for i in range(2):
+                    acc += DsDy[j, i] * u[i]
+                nu_k[j] = acc
+            for i in range(nx):
+                acc = xp[i]
+                for j in range(ny):
+                    acc += L[i, j] * nu_k[j]
+                xf[i] = acc
+            for i in range(2):
+                acc = 0.0
+                for j in range(nx):
+                    acc -= K[i, j] * xf[j]
+                u[i] = acc
+            for i in range(nx):
+                acc = 0.0
+                for j in range(nx):
+                    acc += ABK[i, j] * xf[j]
+                xp[i] = acc
+            if rec_nu:
+                for j in range(ny):
+                    NU[k, j, o] = nu_k[j]
+            if rec_u:
+                for j in range(ny):
+                    used[k, j, o] = True
+            if rec_x:
+                for i in range(nx):
+                    XF[k, i, o] = xf[i]
+        elif feedback == FULL_STATE:
+            for i in range(nd):
+                acc = Mr[i, 0] * r[k, 0, o] + Mr[i, 1] * r[k, 1, o]
+                for j in range(n_p):
+                    acc += Mp[i, j] * p[j]
+                des[i] = acc
+            for i in range(2):
+                acc = 0.0
+                for j in range(nd):
+                    acc -= K[i, j] * des[j]
+                u[i] = acc
+        else:
+            u[0] = 0.0
+            u[1] = 0.0
+        if rec_f:
+            F_rec[k, 0, o] = u[0]
+            F_rec[k, 1, o] = u[1]
+        for i in range(n_p):
+            acc = inc[k, i, o] + G[i, 0] * u[0] + G[i, 1] * u[1]
+            for j in range(n_p):
+                acc += E[i, j] * p[j]
+            pn[i] = acc
+        for i in range(n_p):
+            p[i] = pn[i]
+
+
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int,
@@ -314,6 +432,7 @@ def plant_loop(
     partial: bool,
     commanded: bool,
     count_from: int,
+    healthy: bool,
     b_lo: int,
     b_hi: int,
     Pst: Array,
@@ -330,7 +449,8 @@ def plant_loop(
     limits and the gain schedule. Per realisation (last axis ``R``): ``p0`` (n_p, R),
     ``r`` (n, 2, R), ``r0s``/``r1s`` (n, substeps, 2, R) road at the substep ends,
     ``inc_sub`` (n, substeps, n_p, R), ``inc_full`` (n, n_p, R), ``d`` (n, ny, R),
-    ``missing`` (n, ny, R), ``stuck_at`` (ny, R), ``xp0`` (nx, R). A call runs the realisations
+    ``missing`` (n, ny, R), ``stuck_at`` (ny, R), ``xp0`` (nx, R); ``healthy``: no sample is missing,
+    stuck or non-finite (the caller knows). A call runs the realisations
     ``b_lo <= b < b_hi`` (a thread per chunk; each writes only its own columns).
 
     ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE). Each
@@ -433,7 +553,19 @@ def plant_loop(
     T_pred = np.zeros((nx, nx))
     Pj = np.zeros((nx, nx))
     Lc_buf = np.zeros((nx, nx))
+    # a linear, limit-free loop with healthy sensors, no gate and one realisation is time invariant once its filter is
+    # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
+    invariant = R == 1 and healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf
+    pc1 = np.empty(n_p)
+    xp1 = np.empty(nx)
+    u1 = np.empty(nu)
     for k in range(n_steps):
+        if invariant and (feedback != ESTIMATED or (ny > 0 and mode[0] == STEADY)):
+            _steady_tail(
+                k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, _col(p, 0, pc1),
+                _col(xp, 0, xp1), _col(u_c, 0, u1), r, d, inc_full, o, Pst, F_rec, XF, used, NU,
+            )  # fmt: skip
+            break
         if rec_p:
             Pst[k, :, o : o + R] = p
         for i in range(nu):

@@ -131,7 +131,7 @@ def linear_batch(
         *map(_c, (K, np.zeros((1, ns)), np.zeros((1, 2)), Cs, Ds_u, np.zeros((m, 4)), d)), np.zeros((n, m, R), dtype=np.bool_),
         np.full((m, R), n, dtype=np.int64),
         *map(_c, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred, L_s, Pp_s, xp0)),
-        np.inf, True, True, 0,
+        np.inf, True, True, 0, bool(np.isfinite(d).all()),
     )  # fmt: skip
     S, U, XF, NU = np.empty((n, ns, R)), np.empty((n, 2, R)), np.empty((n, nx, R)), np.empty((n, m, R))
     outputs = (S, U, XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
@@ -462,7 +462,7 @@ def run_controller(
         *map(_c, (K, Mp, Mr, Cs, Ds_u, Ds_nl)), *_one(d),
         np.ascontiguousarray(missing, dtype=np.bool_)[..., None], np.ascontiguousarray(stuck_at, dtype=np.int64)[..., None],
         *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_s, Pp_s)), *_one(np.zeros(Ad.shape[0])),
-        float(gate), bool(partial), bool(commanded), int(start),
+        float(gate), bool(partial), bool(commanded), int(start), faults is None and bool(np.isfinite(d).all()),
     )  # fmt: skip
     n_steps = r.shape[0]
     outputs = (
