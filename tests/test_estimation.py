@@ -114,7 +114,7 @@ def test_lqg_estimation_errors_consistent_on_design_model_truth(paper_design: De
     nx = Ad.shape[0]
     # the filter runs its time-varying gains from the prior X (the compiled kernel's recursion)
     L_s, Pp_s, _ = filter_schedule(Ad, kf.Cy, kf.model.Qd, kf.Rv, X, n_steps)
-    S3, _, XF3, _ = linear_batch(
+    S3, XF3, _ = linear_batch(
         Ad, Bd, s0[:, None], e[..., None], K, kf.Cy, kf.Dy, noise[..., None], kf, np.zeros((nx, 1)), schedule=(L_s, Pp_s),
     )  # fmt: skip
     S, XF = S3[..., 0], XF3[..., 0]

@@ -184,15 +184,58 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     )
     p0 = np.stack([static_state(v, w.r[0]) for w in roads], axis=1)  # batch axis last
     inc, d_add = inc.transpose(1, 2, 0), d_add.transpose(1, 2, 0)
-    S, U, XF, NU = linear_batch(Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((10, R)))
+    S, XF, NU = linear_batch(Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((10, R)))
     for i in range(R):
         ref = run_controller(linear_kernel_plant(v, roads[i], 1e-3), ctrl, noise[i], None, 0)
-        for mine, theirs in ((S[..., i], ref[0]), (U[..., i], ref[1]), (XF[..., i], ref[2])):
+        for mine, theirs in ((S[..., i], ref[0]), (-XF[..., i] @ ctrl.K.T, ref[1]), (XF[..., i], ref[2])):
             assert np.allclose(mine, theirs, rtol=1e-9, atol=1e-12 * np.abs(theirs).max())
         assert np.all(np.isfinite(NU[..., i]))
     # a gain schedule from the steady prior is the steady filter; from a wider prior it differs
     args = (Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((10, R)))
     for scale, same in ((1.0, True), (10.0, False)):
         L_s, Pp_s, _ = filter_schedule(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, scale * kf.P_pred, n)
-        XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[2]
+        XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[1]
         assert np.allclose(XF2, XF, rtol=1e-6, atol=1e-9 * np.abs(XF).max()) == same  # (DARE residual ~1e-10)
+
+
+def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: Design) -> None:
+    # the kernel's batch mode off the steady state: every realisation of a batch (two threads) has its own faults, its
+    # own filter mode and covariance recursion, limits and lift-off; each must equal its run alone
+    from ridelab.faults import FaultSpec, draw_faults
+    from ridelab.models.nonlinear import nonlinear_plant
+    from ridelab.road import continuous_wheel_inputs
+    from ridelab.simulation import (
+        ESTIMATED,
+        controller_arrays,
+        nonlinear_kernel_plant,
+        run_arrays,
+        run_controller,
+        stack_realisations,
+    )
+
+    d = paper_design
+    ctrl = d.controllers["lqg"]
+    kf = ctrl.kalman
+    assert kf is not None
+    n, R, dt = 800, 17, d.dt
+    v = d.vehicle
+    road = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
+                                   np.random.default_rng(7), 4)  # fmt: skip
+    plant = nonlinear_plant(v, d.params, dt, force_limit=1500.0, actuator_bandwidth_hz=20.0, travel_limit=0.02)
+    kp = nonlinear_kernel_plant(plant, road, dt, d.params)
+    specs = {s: FaultSpec(spike_rate=0.01, dropouts=((0.2, 0.25),), nan_rate=0.002) for s in kf.sensors}
+    parts, singles = [], []
+    for i in range(R):
+        noise = pipeline_noise(np.random.default_rng(100 + i), n)
+        seeds = dict(zip(kf.sensors, np.random.SeedSequence(200 + i).spawn(len(kf.sensors)), strict=True))
+        faults = None if i == 3 else draw_faults(specs, kf.sensors, kf.noise_std, dt, n, seeds)
+        parts.append((kp.inputs, controller_arrays(kp, ctrl, noise, faults, 100, gate=15.1)))
+        singles.append(run_controller(kp, ctrl, noise, faults, 100, gate=15.1))
+    inputs, arrays = stack_realisations(parts)
+    Pst, F, XF, used, counts, _ = run_arrays(ESTIMATED, kp.arrays, inputs, arrays)
+    for i, (p1, F1, XF1, used1, counts1) in enumerate(singles):
+        assert np.array_equal(used[..., i], used1)
+        assert np.array_equal(counts[:, i], counts1)
+        for mine, theirs in ((Pst[..., i], p1), (F[..., i], F1), (XF[..., i], XF1)):
+            assert np.allclose(mine, theirs, rtol=1e-12, atol=1e-12 * np.abs(theirs).max())
+    assert counts[0].sum() > 0 and counts[1:3].sum() > 0 and not used.all()  # saturation, bump stops, rejections happened

@@ -383,6 +383,68 @@ def _steady_tail(
             p[i] = pn[i]
 
 
+@njit(cache=True)
+def _steady_batch(
+    k0: int, feedback: int, E: Array, G: Array, K: Array, Mp: Array, Mr: Array, Cs: Array, Ds_u: Array, Cy: Array,
+    Dy: Array, L: Array, Ad: Array, Bd: Array, p: Array, xp: Array, u: Array, r: Array, d: Array, inc: Array, o: int,
+    Pst: Array, F_rec: Array, XF: Array, used: Array, NU: Array,
+) -> None:  # pragma: no cover - compiled
+    """:func:`_steady_tail` for a batch: ``p`` (n_p, R), ``xp`` (nx, R), ``u`` (2, R), columns ``o..o+R`` of the
+    records; every matrix-vector product runs along the batch axis (vectorised)."""  # fmt: skip
+    n_steps = inc.shape[0]
+    n_p, R = p.shape
+    nx = xp.shape[0]
+    ny = Cy.shape[0]
+    DsDy = Ds_u - Dy
+    ABK = Ad - Bd @ K
+    rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
+                                          NU.shape[0] > 0)  # fmt: skip
+    nu_k = np.empty((ny, R))
+    xf = np.empty((nx, R))
+    des = np.empty((Mp.shape[0], R))
+    rk = np.empty((2, R))
+    pn = np.empty((n_p, R))
+    for k in range(k0, n_steps):
+        if rec_p:
+            Pst[k, :, o : o + R] = p
+        if feedback == ESTIMATED:
+            dk = d[k]
+            for j in range(ny):
+                for b in range(R):
+                    nu_k[j, b] = dk[j, o + b]
+            _mvb(Cs, p, nu_k, 1.0, True)
+            _mvb(Cy, xp, nu_k, -1.0, True)
+            _mvb(DsDy, u, nu_k, 1.0, True)
+            xf[:, :] = xp
+            _mvb(L, nu_k, xf, 1.0, True)
+            _mvb(K, xf, u, -1.0, False)
+            _mvb(ABK, xf, xp, 1.0, False)
+            if rec_nu:
+                NU[k, :, o : o + R] = nu_k
+            if rec_u:
+                used[k, :, o : o + R] = True
+            if rec_x:
+                XF[k, :, o : o + R] = xf
+        elif feedback == FULL_STATE:
+            for i in range(2):
+                for b in range(R):
+                    rk[i, b] = r[k, i, o + b]
+            _mvb(Mp, p, des, 1.0, False)
+            _mvb(Mr, rk, des, 1.0, True)
+            _mvb(K, des, u, -1.0, False)
+        else:
+            u[:, :] = 0.0
+        if rec_f:
+            F_rec[k, :, o : o + R] = u
+        ik = inc[k]
+        for i in range(n_p):
+            for b in range(R):
+                pn[i, b] = ik[i, o + b]
+        _mvb(E, p, pn, 1.0, True)
+        _mvb(G, u, pn, 1.0, True)
+        p[:, :] = pn
+
+
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int,
@@ -553,18 +615,24 @@ def plant_loop(
     T_pred = np.zeros((nx, nx))
     Pj = np.zeros((nx, nx))
     Lc_buf = np.zeros((nx, nx))
-    # a linear, limit-free loop with healthy sensors, no gate and one realisation is time invariant once its filter is
+    # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
     # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
-    invariant = R == 1 and healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf
+    invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf
     pc1 = np.empty(n_p)
     xp1 = np.empty(nx)
     u1 = np.empty(nu)
     for k in range(n_steps):
-        if invariant and (feedback != ESTIMATED or (ny > 0 and mode[0] == STEADY)):
-            _steady_tail(
-                k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, _col(p, 0, pc1),
-                _col(xp, 0, xp1), _col(u_c, 0, u1), r, d, inc_full, o, Pst, F_rec, XF, used, NU,
-            )  # fmt: skip
+        if invariant and (feedback != ESTIMATED or (ny > 0 and np.all(mode == STEADY))):
+            if R == 1:
+                _steady_tail(
+                    k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, _col(p, 0, pc1),
+                    _col(xp, 0, xp1), _col(u_c, 0, u1), r, d, inc_full, o, Pst, F_rec, XF, used, NU,
+                )  # fmt: skip
+            else:
+                _steady_batch(
+                    k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, p, xp, u_c, r, d, inc_full,
+                    o, Pst, F_rec, XF, used, NU,
+                )  # fmt: skip
             break
         if rec_p:
             Pst[k, :, o : o + R] = p

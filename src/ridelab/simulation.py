@@ -21,7 +21,7 @@ import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -93,7 +93,7 @@ def linear_batch(
     kf: KalmanDesign,
     xp0: Array,
     schedule: tuple[Array, Array] | None = None,
-) -> tuple[Array, Array, Array, Array]:
+) -> tuple[Array, Array, Array]:
     """Independent realisations of an LQG loop on a linear truth, batched in the compiled kernel (a chunk per core).
 
     Truth ``s[k+1] = Phi s[k] + Gu u[k] + inc[k]``, sensors ``y = Cs s + Ds_u u[k-1] + d[k]``,
@@ -113,7 +113,7 @@ def linear_batch(
 
     Returns
     -------
-    S : (n, ns, R); U : (n, 2, R) [N]; XF : (n, nx, R) — x(k|k); NU : (n, m, R) — innovations
+    S : (n, ns, R); XF : (n, nx, R) — x(k|k); NU : (n, m, R) — innovations (the forces are ``-K XF``: not kept)
     """
     n, ns, R = inc.shape
     nx = kf.model.Ad.shape[0]
@@ -127,16 +127,17 @@ def linear_batch(
     zr = np.zeros((n, 2, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
     plant = _linear_arrays(Phi, Gu)
     inputs = (_c(p0), zr, zr[:, None], zr[:, None], _c(inc)[:, None], _c(inc))
-    ctrl = (
-        *map(_c, (K, np.zeros((1, ns)), np.zeros((1, 2)), Cs, Ds_u, np.zeros((m, 4)), d)), np.zeros((n, m, R), dtype=np.bool_),
-        np.full((m, R), n, dtype=np.int64),
-        *map(_c, (kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, P0, kf.P_pred, L_s, Pp_s, xp0)),
-        np.inf, True, True, 0, bool(np.isfinite(d).all()),
+    ctrl = ControllerArrays(
+        K=_c(K), Mp=np.zeros((1, ns)), Mr=np.zeros((1, 2)), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=np.zeros((m, 4)), d=_c(d),
+        missing=np.zeros((n, m, R), dtype=np.bool_), stuck_at=np.full((m, R), n, dtype=np.int64), Ad=_c(kf.model.Ad),
+        Bd=_c(kf.model.Bd), Cy=_c(kf.Cy), Dy=_c(kf.Dy), Qd=_c(kf.model.Qd), Rv=_c(kf.Rv), P0=_c(P0), P_ss=_c(kf.P_pred),
+        L_sched=_c(L_s), Pp_sched=_c(Pp_s), xp0=_c(xp0), gate=np.inf, partial=True, commanded=True, count_from=0,
+        healthy=bool(np.isfinite(d).all()),
     )  # fmt: skip
-    S, U, XF, NU = np.empty((n, ns, R)), np.empty((n, 2, R)), np.empty((n, nx, R)), np.empty((n, m, R))
-    outputs = (S, U, XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
-    run_batch(ESTIMATED, plant, inputs, ctrl, outputs)
-    return S, U, XF, NU
+    S, XF, NU = np.empty((n, ns, R)), np.empty((n, nx, R)), np.empty((n, m, R))
+    outputs = (S, np.zeros((0, 2, R)), XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
+    run_batch(ESTIMATED, plant, inputs, tuple(ctrl), outputs)
+    return S, XF, NU
 
 
 def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ctrl: tuple[Any, ...],
@@ -404,7 +405,41 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, 
     )  # fmt: skip
 
 
-def run_controller(
+class ControllerArrays(NamedTuple):
+    """A controller and its sensors' samples as :func:`ridelab.kernel.plant_loop` takes them (its argument order).
+
+    Shared by a batch: the matrices, the filter and the flags. Per realisation (batch axis last): ``d`` (n, ny, R)
+    additive sensor part [sensor units], ``missing`` (n, ny, R), ``stuck_at`` (ny, R) [step], ``xp0`` (nx, R).
+    """
+
+    K: Array
+    Mp: Array
+    Mr: Array
+    Cs: Array
+    Ds_u: Array
+    Ds_nl: Array
+    d: Array
+    missing: Array
+    stuck_at: Array
+    Ad: Array
+    Bd: Array
+    Cy: Array
+    Dy: Array
+    Qd: Array
+    Rv: Array
+    P0: Array
+    P_ss: Array
+    L_sched: Array
+    Pp_sched: Array
+    xp0: Array
+    gate: float
+    partial: bool
+    commanded: bool
+    count_from: int
+    healthy: bool
+
+
+def controller_arrays(
     kp: KernelPlant,
     c: ControllerDesign,
     noise: Mapping[str, Array] | None,
@@ -412,8 +447,8 @@ def run_controller(
     start: int,
     gate: float = np.inf,
     partial: bool = True,
-) -> tuple[Array, Array, Array, Array, Array]:
-    """One controller on a kernel plant: ``(p, F, x(k|k), rows used, event counts)`` (see :func:`ridelab.kernel.plant_loop`).
+) -> ControllerArrays:
+    """One realisation's controller arrays on a kernel plant (batch axis of length 1).
 
     The filter runs from its steady ``P(k|k-1)``, or, with time-varying gains
     (``c.gains``), from the prior ``P(0|-1)`` = the model's stationary covariance.
@@ -458,20 +493,70 @@ def run_controller(
         P0 = P_ss = np.eye(nx)
         L_s, Pp_s = _no_schedule(nx, 0)
     K = np.zeros((2, nx)) if c.K is None else c.K
-    ctrl = (
-        *map(_c, (K, Mp, Mr, Cs, Ds_u, Ds_nl)), *_one(d),
-        np.ascontiguousarray(missing, dtype=np.bool_)[..., None], np.ascontiguousarray(stuck_at, dtype=np.int64)[..., None],
-        *map(_c, (Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_s, Pp_s)), *_one(np.zeros(Ad.shape[0])),
-        float(gate), bool(partial), bool(commanded), int(start), faults is None and bool(np.isfinite(d).all()),
+    return ControllerArrays(
+        K=_c(K), Mp=_c(Mp), Mr=_c(Mr), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=_c(Ds_nl), d=_c(d)[..., None],
+        missing=np.ascontiguousarray(missing, dtype=np.bool_)[..., None],
+        stuck_at=np.ascontiguousarray(stuck_at, dtype=np.int64)[..., None],
+        Ad=_c(Ad), Bd=_c(Bd), Cy=_c(Cy), Dy=_c(Dy), Qd=_c(Qd), Rv=_c(Rv), P0=_c(P0), P_ss=_c(P_ss), L_sched=_c(L_s),
+        Pp_sched=_c(Pp_s), xp0=np.zeros((Ad.shape[0], 1)), gate=float(gate), partial=bool(partial),
+        commanded=bool(commanded), count_from=int(start), healthy=faults is None and bool(np.isfinite(d).all()),
     )  # fmt: skip
-    n_steps = r.shape[0]
-    outputs = (
-        np.empty((n_steps, n_p, 1)), np.empty((n_steps, 2, 1)), np.zeros((n_steps, Ad.shape[0], 1)),
-        np.zeros((n_steps, ny, 1), dtype=np.bool_), np.zeros((8, 1)), np.zeros((n_steps, ny, 1)),
-    )  # fmt: skip
-    run_batch(kind, kp.arrays, kp.inputs, ctrl, outputs)
-    Pst, F, XF, used, counts, _ = (o[..., 0] for o in outputs)
+
+
+def run_controller(
+    kp: KernelPlant,
+    c: ControllerDesign,
+    noise: Mapping[str, Array] | None,
+    faults: FaultSamples | None,
+    start: int,
+    gate: float = np.inf,
+    partial: bool = True,
+) -> tuple[Array, Array, Array, Array, Array]:
+    """One controller on a kernel plant: ``(p, F, x(k|k), rows used, event counts)``.
+
+    See :func:`ridelab.kernel.plant_loop` and :func:`controller_arrays`.
+    """
+    ctrl = controller_arrays(kp, c, noise, faults, start, gate, partial)
+    records = run_arrays(_KINDS[c.feedback], kp.arrays, kp.inputs, ctrl, innovations=False)
+    Pst, F, XF, used, counts, _ = (o[..., 0] for o in records)
     return Pst, F, XF, used, counts
+
+
+def stack_realisations(
+    parts: Sequence[tuple[tuple[Array, ...], ControllerArrays]],
+) -> tuple[tuple[Array, ...], ControllerArrays]:
+    """Realisations of one plant and controller as one batch.
+
+    ``parts``: ``(KernelPlant.inputs, ControllerArrays)`` per realisation; their per-realisation
+    arrays are joined along the batch axis (last), the shared ones taken from the first.
+    """
+    inputs = tuple(np.ascontiguousarray(np.concatenate(a, axis=-1)) for a in zip(*(p[0] for p in parts), strict=True))
+    cs = [p[1] for p in parts]
+
+    def join(f: str) -> Array:
+        return np.ascontiguousarray(np.concatenate([getattr(c, f) for c in cs], axis=-1))
+
+    return inputs, cs[0]._replace(
+        d=join("d"), missing=join("missing"), stuck_at=join("stuck_at"), xp0=join("xp0"),
+        healthy=all(c.healthy for c in cs),
+    )  # fmt: skip
+
+
+def run_arrays(
+    feedback: int, plant: tuple[Any, ...], inputs: tuple[Array, ...], ctrl: ControllerArrays, innovations: bool = True
+) -> tuple[Array, ...]:
+    """The records of a batch (batch axis last): ``(p, F, x(k|k), rows used, counts, innovations)``.
+
+    ``innovations=False`` keeps no innovations (an empty record: less memory to touch).
+    """
+    n_steps, R = inputs[1].shape[0], inputs[0].shape[-1]
+    n_p, nx, ny = inputs[0].shape[0], ctrl.Ad.shape[0], ctrl.Cy.shape[0]
+    outputs = (
+        np.empty((n_steps, n_p, R)), np.empty((n_steps, 2, R)), np.zeros((n_steps, nx, R)),
+        np.zeros((n_steps, ny, R), dtype=np.bool_), np.zeros((8, R)), np.zeros((n_steps if innovations else 0, ny, R)),
+    )  # fmt: skip
+    run_batch(feedback, plant, inputs, tuple(ctrl), outputs)
+    return outputs
 
 
 def simulate_plant(

@@ -237,7 +237,7 @@ def design_model_consistency(
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
     L_s, Pp_s, P_f = filter_schedule(filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter, n_steps)
     batch_last = (0, 2, 1)  # (n_steps, n, n_runs): the kernel's layout
-    S_, _, XF, NU = linear_batch(
+    S_, XF, NU = linear_batch(
         Ad, Bd, s0.T, e.transpose(batch_last), K, truth.Cy, filt.Dy, v.transpose(batch_last), filt, np.zeros((n, n_runs)),
         schedule=(L_s, Pp_s),
     )  # fmt: skip
@@ -304,7 +304,7 @@ def plant_consistency(
     d = roads @ vehicle.D[np.ix_(isens, ir)].T + noise
     xp0 = s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T
     batch_last = (0, 2, 1)  # (n_steps, n, n_runs): the kernel's layout
-    S_, _, XF, NU = linear_batch(
+    S_, XF, NU = linear_batch(
         Phi, G[:, iu], s0.T, increments.transpose(batch_last), K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)],
         d.transpose(batch_last), kf, xp0.T,
     )  # fmt: skip
