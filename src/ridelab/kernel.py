@@ -385,9 +385,32 @@ def _steady_tail(
 
 @njit(cache=True)
 def _steady_batch(
-    k0: int, feedback: int, E: Array, G: Array, K: Array, Mp: Array, Mr: Array, Cs: Array, Ds_u: Array, Cy: Array,
-    Dy: Array, L: Array, Ad: Array, Bd: Array, p: Array, xp: Array, u: Array, r: Array, d: Array, inc: Array, o: int,
-    Pst: Array, F_rec: Array, XF: Array, used: Array, NU: Array,
+    k0: int,
+    feedback: int,
+    E: Array,
+    G: Array,
+    K: Array,
+    Mp: Array,
+    Mr: Array,
+    Cs: Array,
+    Ds_u: Array,
+    Cy: Array,
+    Dy: Array,
+    L: Array,
+    Ad: Array,
+    Bd: Array,
+    p: Array,
+    xp: Array,
+    u: Array,
+    r: Array,
+    d: Array,
+    inc: Array,
+    o: int,
+    Pst: Array,
+    F_rec: Array,
+    XF: Array,
+    used: Array,
+    NU: Array,
 ) -> None:  # pragma: no cover - compiled
     """:func:`_steady_tail` for a batch: ``p`` (n_p, R), ``xp`` (nx, R), ``u`` (2, R), columns ``o..o+R`` of the
     records; every matrix-vector product runs along the batch axis (vectorised)."""  # fmt: skip
