@@ -51,7 +51,7 @@ from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, h
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
-from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs, iso_wheel_inputs
+from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs, continuous_wheel_inputs_runs, iso_wheel_inputs
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
 
@@ -292,6 +292,16 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     )
 
 
+def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
+    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
+    if d.road_input == "held":
+        return [wheel_road(d, rng, n_steps) for _ in range(n_runs)]
+    m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    v = d.truth
+    B_road = v.B[:, v.input_index(ROADS)]
+    return continuous_wheel_inputs_runs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, v.A, B_road, rng, n_runs, m)
+
+
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None) -> dict[str, Array]:
     """Unit-variance white noise per sensor name (every sensor of :data:`SENSORS`, in that order).
 
@@ -405,8 +415,8 @@ class PlantCheckInputs:
 
     Parameters
     ----------
-    roads : array, shape (n_steps, n_runs, 2) — road samples under the axles [m]
-    increments : array, shape (n_steps, n_runs, n_truth) — the road's exact increment of the truth state per step
+    roads : array, shape (n_steps, 2, n_runs) — road samples under the axles [m] (runs last: the kernel's layout)
+    increments : array, shape (n_steps, n_truth, n_runs) — the road's exact increment of the truth state per step
     noise : dict of str to array, shape (n_steps, n_runs) — unit sensor noise per sensor name
     settle : int — first step used (the truth starts at rest)
     """
@@ -422,9 +432,9 @@ def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
     v = d.scenario.validation
     settle = first_index(d.dt, d.scenario.simulation.discard)
     n_plant = settle + round(v.duration / d.dt)
-    runs = [wheel_road(d, rng, n_plant) for _ in range(v.runs)]
-    roads = np.stack([w.r for w in runs], axis=1)
-    incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=1)
+    runs = wheel_roads(d, rng, n_plant, v.runs)
+    roads = np.stack([w.r for w in runs], axis=2)
+    incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=2)
     return PlantCheckInputs(roads=roads, increments=incs, noise=unit_noise(rng, n_plant, v.runs), settle=settle)
 
 
@@ -444,7 +454,7 @@ def run_validation(
     design_check = design_model_consistency(_true_filter_model(d, ctrl), kf, ctrl.K, v.runs, n_steps, rng)
     # plant: the filter starts with an error drawn from its own P(0|-1); skip the first
     # `discard` seconds all the same (the truth starts at rest, not stationary)
-    noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=2)
+    noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=1)
     plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng)
     return {"plant": plant_check, "design-model": design_check}
 

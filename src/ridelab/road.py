@@ -300,7 +300,9 @@ class PathIntegralLaw:
     ell : float — interval length [s]
     gamma : array, shape (2 n + 1,) — conditional mean per metre of ``q0``
     cov : array, shape (2 n + 1, 2 n + 1) — conditional covariance [state units^2, m^2]
-    sqrt_cov : array, shape (2 n + 1, 2 n + 1) — ``S`` with ``S S' = cov`` (eigen-factor, semi-definite safe)
+    sqrt_cov : array, shape (2 n + 1, r) — ``S`` with ``S S' = cov``: the eigen-factor of numerical rank ``r``
+        (components below 1e-15 of the largest are dropped: they are below double precision, and the
+        path integrals over a short interval have few that are not; ``ell = 0``: ``r = 0``)
     exp_a : array, shape (n, n) — ``e^{A ell}``
     """
 
@@ -339,8 +341,9 @@ def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell
     else:
         Phi, cov = np.eye(2 * n + 1), np.zeros_like(M)
     w, V = np.linalg.eigh(cov)
+    keep = w > 1e-15 * max(float(w.max()), 0.0)
     return PathIntegralLaw(
-        ell=float(ell), gamma=Phi[:, 2 * n].copy(), cov=cov, sqrt_cov=V * np.sqrt(np.clip(w, 0.0, None)), exp_a=Phi[:n, :n].copy()
+        ell=float(ell), gamma=Phi[:, 2 * n].copy(), cov=cov, sqrt_cov=V[:, keep] * np.sqrt(w[keep]), exp_a=Phi[:n, :n].copy()
     )
 
 
@@ -384,37 +387,62 @@ def continuous_wheel_inputs(
         Control-step samples ``front``, ``rear`` and the :class:`RoadDrive` on the
         integration grid (``n_steps * substeps`` steps).
     """
+    return continuous_wheel_inputs_runs(spec, speed, wheelbase, dt, n_steps, A, B_road, rng, 1, substeps)[0]
+
+
+def continuous_wheel_inputs_runs(
+    spec: RoadSpec,
+    speed: float,
+    wheelbase: float,
+    dt: float,
+    n_steps: int,
+    A: Array,
+    B_road: Array,
+    rng: np.random.Generator,
+    n_runs: int,
+    substeps: int = 1,
+) -> list[WheelInputs]:
+    """``n_runs`` independent realisations of :func:`continuous_wheel_inputs`, drawn in one vectorised pass.
+
+    One run (``n_runs = 1``) draws the same numbers as :func:`continuous_wheel_inputs`.
+    """
     m = int(substeps)
     h = dt / m
     N = n_steps * m
+    R = int(n_runs)
     d_steps, eps = _split_delay(wheelbase / speed, h)
     n = A.shape[0]
     law_a = path_integral_law(spec, speed, A, B_road, (1.0 - eps) * h)
     law_b = path_integral_law(spec, speed, A, B_road, eps * h)
     J = N + d_steps + 1  # front steps j = -(d+1) .. N-1
-    za = rng.standard_normal((J, 2 * n + 1)) @ law_a.sqrt_cov.T
-    zb = rng.standard_normal((J, 2 * n + 1)) @ law_b.sqrt_cov.T
+    za = rng.standard_normal((R, J, law_a.sqrt_cov.shape[1])) @ law_a.sqrt_cov.T
+    zb = rng.standard_normal((R, J, law_b.sqrt_cov.shape[1])) @ law_b.sqrt_cov.T
     pa, pb = law_a.gamma[2 * n], law_b.gamma[2 * n]
     # road at the front grid: q[j+1] = pb (pa q[j] + za_q) + zb_q (one AR(1) recursion)
-    q = np.empty(J + 1)
-    q[0] = np.sqrt(spec.variance) * rng.standard_normal()
+    q = np.empty((R, J + 1))
+    q[:, 0] = np.sqrt(spec.variance) * rng.standard_normal(R)
     from scipy.signal import lfilter
 
-    drive_q = pb * za[:, 2 * n] + zb[:, 2 * n]
-    q[1:] = lfilter([1.0], [1.0, -pa * pb], drive_q, zi=np.array([pa * pb * q[0]]))[0]
-    q_mid = pa * q[:-1] + za[:, 2 * n]  # at (j + 1 - eps) h
-    ya = q[:-1, None] * law_a.gamma[None, : 2 * n] + za[:, : 2 * n]
-    yb = q_mid[:, None] * law_b.gamma[None, : 2 * n] + zb[:, : 2 * n]
+    drive_q = pb * za[..., 2 * n] + zb[..., 2 * n]
+    q[:, 1:] = lfilter([1.0], [1.0, -pa * pb], drive_q, axis=1, zi=(pa * pb * q[:, 0])[:, None])[0]
+    q_mid = pa * q[:, :-1] + za[..., 2 * n]  # at (j + 1 - eps) h
+    ya = q[:, :-1, None] * law_a.gamma[None, None, : 2 * n] + za[..., : 2 * n]
+    yb = q_mid[..., None] * law_b.gamma[None, None, : 2 * n] + zb[..., : 2 * n]
     off = d_steps + 1  # row of front step j is j + off
-    inc_f = ya[off:, :n] @ law_b.exp_a.T + yb[off:, :n]
+    inc_f = ya[:, off:, :n] @ law_b.exp_a.T + yb[:, off:, :n]
     i = np.arange(N)
-    inc_r = yb[i - d_steps - 1 + off, n:] @ law_a.exp_a.T + ya[i - d_steps + off, n:]
+    inc_r = yb[:, i - d_steps - 1 + off, n:] @ law_a.exp_a.T + ya[:, i - d_steps + off, n:]
     i1 = np.arange(N + 1)
-    front_sub = q[i1 + off]
-    rear_sub = q_mid[i1 - d_steps - 1 + off]
-    drive = RoadDrive(h=h, increments=inc_f + inc_r, front=front_sub, rear=rear_sub)
+    front_sub = q[:, i1 + off]
+    rear_sub = q_mid[:, i1 - d_steps - 1 + off]
+    inc = inc_f + inc_r
     k = np.arange(n_steps)
-    return WheelInputs(t=k * dt, front=front_sub[k * m], rear=rear_sub[k * m], delay=wheelbase / speed, drive=drive)
+
+    def run(r: int) -> WheelInputs:
+        drive = RoadDrive(h=h, increments=inc[r], front=front_sub[r], rear=rear_sub[r])
+        return WheelInputs(t=k * dt, front=front_sub[r, k * m], rear=rear_sub[r, k * m], delay=wheelbase / speed, drive=drive)
+
+    return [run(r) for r in range(R)]
 
 
 def _split_delay(delay: float, h: float) -> tuple[int, float]:

@@ -30,7 +30,7 @@ from ridelab.kernel import filter_schedule
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
-from ridelab.simulation import linear_batch, static_state
+from ridelab.simulation import linear_batch
 
 #: Lags of the whiteness test.
 WHITENESS_LAGS = 20
@@ -147,33 +147,34 @@ def evaluate(
 
     Parameters
     ----------
-    errors : array, shape (n_steps, n_runs, n) — ``x(k|k) - x(k)``
-    innovations : array, shape (n_steps, n_runs, m)
+    errors : array, shape (n_steps, n, n_runs) — ``x(k|k) - x(k)`` (runs last: the kernel's batch layout)
+    innovations : array, shape (n_steps, m, n_runs)
     P_filt : array, shape (n_steps, n, n) or (n, n) — predicted ``P(k|k)``
     S : array, shape (n_steps, m, m) or (m, m) — predicted innovation covariance
     truth : str — label of the truth used
     lags : int — whiteness lags 1..lags
     states : tuple of str — state names, optional
     """
-    n_steps, n_runs, n = errors.shape
-    m = innovations.shape[2]
+    n_steps, n, n_runs = errors.shape
+    m = innovations.shape[1]
     P3 = np.broadcast_to(P_filt, (n_steps, n, n))
 
-    def quad(x: Array, M: Array) -> Array:
-        # x_k' M_k^-1 x_k per step and run; one inverse when M is the same every step
+    def whiten(x: Array, M: Array) -> Array:
+        # L_k^-1 x_k with M_k = L_k L_k' (one triangular system per step, every run a right-hand side)
+        Lc = np.linalg.cholesky(M)
         if M.ndim == 2:
-            return np.einsum("kri,ij,krj->kr", x, np.linalg.inv(M), x, optimize=True)
-        return np.einsum("kri,kij,krj->kr", x, np.linalg.inv(M), x, optimize=True)
+            import scipy.linalg as sla
 
-    nees = quad(errors, np.asarray(P_filt)).mean(axis=1)
-    nis = quad(innovations, np.asarray(S)).mean(axis=1)
+            k, d, r = x.shape
+            flat = np.ascontiguousarray(x.transpose(1, 0, 2)).reshape(d, k * r)
+            return np.asarray(sla.solve_triangular(Lc, flat, lower=True)).reshape(d, k, r).transpose(1, 0, 2)
+        return np.asarray(np.linalg.solve(Lc, x))
+
+    w_e = whiten(errors, np.asarray(P_filt))
+    w = whiten(innovations, np.asarray(S))  # (n_steps, m, n_runs), white with unit variance if consistent
+    nees = np.einsum("kir,kir->k", w_e, w_e) / n_runs
+    nis = np.einsum("kir,kir->k", w, w) / n_runs
     nb, sb = chi2_band(n, n_runs), chi2_band(m, n_runs)
-    # whiten the innovations with the Cholesky factor of S_k
-    if np.ndim(S) == 2:
-        w = np.linalg.solve(np.linalg.cholesky(S), innovations.reshape(-1, m).T).T.reshape(innovations.shape)
-    else:  # one triangular system per step, every run a right-hand side
-        Lc = np.linalg.cholesky(S)
-        w = np.linalg.solve(Lc, innovations.transpose(0, 2, 1)).transpose(0, 2, 1)  # (n_steps, n_runs, m)
     rho = np.empty(lags)
     for lag in range(1, lags + 1):
         a, b = w[:-lag], w[lag:]
@@ -195,7 +196,7 @@ def evaluate(
         whiteness_max=float(np.abs(rho).max()),
         whiteness_bound=float(1.96 / np.sqrt(K)),
         whiteness_bound_family=float(norm.ppf(1.0 - 0.025 / lags) / np.sqrt(K)),
-        rms_error=np.sqrt(np.mean(errors**2, axis=(0, 1))),
+        rms_error=np.sqrt(np.mean(errors**2, axis=(0, 2))),
         predicted_std=np.sqrt(np.mean(np.diagonal(P3, axis1=1, axis2=2), axis=0)),
         n_states=n,
         n_sensors=m,
@@ -231,19 +232,17 @@ def design_model_consistency(
     Ad, Bd, Qd = truth.model.Ad, truth.model.Bd, truth.model.Qd
     n, m = Ad.shape[0], truth.Cy.shape[0]
     X = stationary_covariance(Ad, Qd)
-    e = rng.standard_normal((n_steps, n_runs, n)) @ _sqrtm_psd(Qd).T
-    s0 = rng.standard_normal((n_runs, n)) @ _sqrtm_psd(X).T
-    v = rng.standard_normal((n_steps, n_runs, m)) * np.sqrt(np.diag(truth.Rv))
+    # drawn in the kernel's layout, runs last: (n_steps, n, n_runs)
+    e = np.matmul(_sqrtm_psd(Qd), rng.standard_normal((n_steps, n, n_runs)))
+    s0 = _sqrtm_psd(X) @ rng.standard_normal((n, n_runs))
+    v = rng.standard_normal((n_steps, m, n_runs)) * np.sqrt(np.diag(truth.Rv))[:, None]
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
     L_s, Pp_s, P_f = filter_schedule(filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter, n_steps)
-    batch_last = (0, 2, 1)  # (n_steps, n, n_runs): the kernel's layout
     S_, XF, NU = linear_batch(
-        Ad, Bd, s0.T, e.transpose(batch_last), K, truth.Cy, filt.Dy, v.transpose(batch_last), filt, np.zeros((n, n_runs)),
-        schedule=(L_s, Pp_s),
+        Ad, Bd, s0, e, K, truth.Cy, filt.Dy, v, filt, np.zeros((n, n_runs)), schedule=(L_s, Pp_s),
     )  # fmt: skip
     S = filt.Cy @ Pp_s[:n_steps] @ filt.Cy.T + filt.Rv
-    err = (XF - S_).transpose(batch_last)
-    return evaluate(err, NU.transpose(batch_last), P_f, S, "design-model", states=filt.model.states)
+    return evaluate(XF - S_, NU, P_f, S, "design-model", states=filt.model.states)
 
 
 def steady_innovation_covariance(kf: KalmanDesign) -> Array:
@@ -284,31 +283,29 @@ def plant_consistency(
     Parameters
     ----------
     vehicle : StateSpace — truth half car (inputs forces + road heights)
-    roads : array, shape (n_steps, n_runs, 2) — road heights under the axles per run [m]
-    increments : array, shape (n_steps, n_runs, n_vehicle) — the road's exact increment of the vehicle
+    roads : array, shape (n_steps, 2, n_runs) — road heights under the axles per run [m] (runs last)
+    increments : array, shape (n_steps, n_vehicle, n_runs) — the road's exact increment of the vehicle
         state per step (:func:`ridelab.simulation.step_increments`)
     kf : KalmanDesign — steady-state filter
     K : array, shape (2, n) — LQR gain
     dt : float — [s]
-    noise : array, shape (n_steps, n_runs, m) — sensor noise per run
+    noise : array, shape (n_steps, m, n_runs) — sensor noise per run
     start : int — first step used
     rng : numpy.random.Generator — for the initial estimation error
     """
     iu, ir = vehicle.input_index(FORCES), vehicle.input_index(ROADS)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
-    n_runs = roads.shape[1]
-    s0 = np.stack([static_state(vehicle, roads[0, i]) for i in range(n_runs)])
+    n_runs = roads.shape[2]
+    Br = vehicle.B[:, ir]
+    s0 = -np.linalg.solve(vehicle.A, Br @ roads[0])  # (n_vehicle, n_runs): at rest on the first road samples
     Mx, Nr = state_map(kf.model.states, vehicle.states)
     nx = len(kf.model.states)
     isens = vehicle.output_index(kf.sensors)
-    d = roads @ vehicle.D[np.ix_(isens, ir)].T + noise
-    xp0 = s0 @ Mx.T + roads[0] @ Nr.T + rng.standard_normal((n_runs, nx)) @ _sqrtm_psd(kf.P_pred).T
-    batch_last = (0, 2, 1)  # (n_steps, n, n_runs): the kernel's layout
+    d = np.matmul(vehicle.D[np.ix_(isens, ir)], roads) + noise
+    xp0 = Mx @ s0 + Nr @ roads[0] + _sqrtm_psd(kf.P_pred) @ rng.standard_normal((nx, n_runs))
     S_, XF, NU = linear_batch(
-        Phi, G[:, iu], s0.T, increments.transpose(batch_last), K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)],
-        d.transpose(batch_last), kf, xp0.T,
+        Phi, G[:, iu], s0, increments, K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)], d, kf, xp0,
     )  # fmt: skip
-    xa = S_.transpose(batch_last) @ Mx.T + roads @ Nr.T
-    errors = XF.transpose(batch_last) - xa
-    return evaluate(errors[start:], NU.transpose(batch_last)[start:], kf.P_filt, steady_innovation_covariance(kf),
+    errors = XF - (np.matmul(Mx, S_) + np.matmul(Nr, roads))
+    return evaluate(errors[start:], NU[start:], kf.P_filt, steady_innovation_covariance(kf),
                     "plant", states=kf.model.states)  # fmt: skip
