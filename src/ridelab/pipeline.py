@@ -504,13 +504,25 @@ def run(sc: Scenario) -> RunResult:
             est = [c for c in to_run if c.name in faults]
             clean = simulate_plant(plant, road, dt, est, noise, None, RMS_SIGNALS, d.params, start, gate=gate)
             fault_free = {c: tr for c, (tr, _) in clean.items()}
-    checks = None
-    if sc.validation.enabled and d.estimating():
-        pin = plant_check_inputs(d, np.random.default_rng(_named_stream(mc_seq, "plant-check realisations")))
-        checks = {c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name)), pin) for c in d.estimating()}
+    checks = _validations(d, mc_seq) if sc.validation.enabled and d.estimating() else None
     metrics = metrics_document(d, trajs, checks)
     add_plant_metrics(metrics, d, trajs, events, fault_free)
     return RunResult(design=d, road=road, trajectories=trajs, metrics=metrics, checks=checks)
+
+
+def _validations(d: Design, mc_seq: np.random.SeedSequence) -> dict[str, dict[str, Consistency]]:
+    """Every estimator's Monte Carlo check, on realisations of the plant shared by all (streams keyed by name)."""
+    pin = plant_check_inputs(d, np.random.default_rng(_named_stream(mc_seq, "plant-check realisations")))
+    return {c.name: run_validation(d, c, np.random.default_rng(_named_stream(mc_seq, c.name)), pin) for c in d.estimating()}
+
+
+def add_consistency(metrics: dict[str, Any], checks: dict[str, dict[str, Consistency]]) -> None:
+    """Add each estimator's consistency (plant and design model) to its ``estimation`` entry (in place)."""
+    for c, per in checks.items():
+        entry = metrics["controllers"].get(c)
+        if entry is not None and "estimation" in entry:
+            entry["estimation"]["consistency"] = strict_json(per["plant"].as_dict())
+            entry["estimation"]["consistency_design_model"] = strict_json(per["design-model"].as_dict())
 
 
 def _named_stream(parent: np.random.SeedSequence, name: str) -> np.random.SeedSequence:
@@ -673,13 +685,10 @@ def metrics_document(
                 est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, _model(d, ctrl).sys, start, ctrl.P_filt)
             else:
                 est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, _model(d, ctrl).sys, ctrl.P_filt)}
-            if checks is not None and c in checks:
-                est["consistency"] = checks[c]["plant"].as_dict()
-                est["consistency_design_model"] = checks[c]["design-model"].as_dict()
             entry["estimation"] = est
         entry["design"] = controller_facts(d, ctrl, entry.get("change_pct_exact"))
         out[c] = entry
-    return strict_json(
+    doc: dict[str, Any] = strict_json(
         {
             "version": __version__,
             "scenario": sc.resolved(),
@@ -702,3 +711,6 @@ def metrics_document(
             "seed": sc.road.seed,
         }
     )
+    if checks is not None:
+        add_consistency(doc, checks)
+    return doc

@@ -160,25 +160,22 @@ def evaluate(
     P3 = np.broadcast_to(P_filt, (n_steps, n, n))
 
     def whiten(x: Array, M: Array) -> Array:
-        # L_k^-1 x_k with M_k = L_k L_k' (one triangular system per step, every run a right-hand side)
-        Lc = np.linalg.cholesky(M)
-        if M.ndim == 2:
-            import scipy.linalg as sla
-
-            k, d, r = x.shape
-            flat = np.ascontiguousarray(x.transpose(1, 0, 2)).reshape(d, k * r)
-            return np.asarray(sla.solve_triangular(Lc, flat, lower=True)).reshape(d, k, r).transpose(1, 0, 2)
-        return np.asarray(np.linalg.solve(Lc, x))
+        # L_k^-1 x_k with M_k = L_k L_k' (every run a right-hand side)
+        Li = np.linalg.inv(np.linalg.cholesky(M))
+        return np.asarray(np.matmul(Li, x))  # broadcast over the steps when M is one matrix
 
     w_e = whiten(errors, np.asarray(P_filt))
     w = whiten(innovations, np.asarray(S))  # (n_steps, m, n_runs), white with unit variance if consistent
     nees = np.einsum("kir,kir->k", w_e, w_e) / n_runs
-    nis = np.einsum("kir,kir->k", w, w) / n_runs
+    sq = np.einsum("kir,kir->k", w, w)  # per step (also the lagged sums of squares below, as cumulative sums)
+    nis = sq / n_runs
     nb, sb = chi2_band(n, n_runs), chi2_band(m, n_runs)
     rho = np.empty(lags)
+    csq = np.concatenate([[0.0], np.cumsum(sq)])
     for lag in range(1, lags + 1):
         a, b = w[:-lag], w[lag:]
-        rho[lag - 1] = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
+        aa, bb = csq[n_steps - lag] - csq[0], csq[n_steps] - csq[lag]
+        rho[lag - 1] = float(np.einsum("kir,kir->", a, b) / np.sqrt(aa * bb))
     K = n_steps * n_runs * m
     from scipy.stats import norm
 
