@@ -43,8 +43,59 @@ _STATE_UNITS = {
 
 
 def _subplots(*args: Any, **kwargs: Any) -> tuple[Any, Any]:
-    """``plt.subplots`` with the constrained layout (cheaper than ``tight_layout`` on log axes)."""
-    return plt.subplots(*args, layout="constrained", **kwargs)
+    """``plt.subplots`` with fixed margins and gaps in inches (a layout engine draws every figure twice or more to
+    place it; these figures have known contents)."""
+    fig, axes = plt.subplots(*args, **kwargs)
+    w, h = fig.get_size_inches()
+    rows, cols = (*args, 1, 1)[:2]
+    left, right, bottom, top, gap_w, gap_h = 0.75, 0.2, 0.5, 0.6, 0.75, 0.75  # room for a suptitle
+    axis_w = (w - left - right - (cols - 1) * gap_w) / cols
+    axis_h = (h - bottom - top - (rows - 1) * gap_h) / rows
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h,
+                        wspace=gap_w / axis_w, hspace=gap_h / axis_h)  # fmt: skip
+    return fig, axes
+
+
+def _save(fig: Any, path: Path, dpi: int) -> None:
+    """Write a PNG fast (zlib level 1: a somewhat larger file, several times less time) and free the figure."""
+    fig.savefig(path, dpi=dpi, pil_kwargs={"compress_level": 1})
+    plt.close(fig)
+
+
+def _log_ticks(ax: Any) -> None:
+    """Log axes with a few ticks: majors at most every decade of ~7, unlabelled minors at 2 and 5.
+
+    matplotlib's default puts a tick artist (line and label) at every integer multiple, on every decade:
+    on axes spanning many decades drawing them is most of a figure's time.
+    """
+    from matplotlib.ticker import LogLocator, NullFormatter
+
+    for axis, scale in ((ax.xaxis, ax.get_xscale()), (ax.yaxis, ax.get_yscale())):
+        if scale == "log":
+            axis.set_major_locator(LogLocator(base=10.0, numticks=7))
+            axis.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0), numticks=7))
+            axis.set_minor_formatter(NullFormatter())
+
+
+def _thin(x: np.ndarray, y: np.ndarray, width_px: int = 1200) -> tuple[np.ndarray, np.ndarray]:
+    """A line of many points reduced to its minimum and maximum per pixel column (drawn, it looks the same).
+
+    Parameters
+    ----------
+    x, y : array, shape (n,) — x increasing
+    width_px : int — columns to keep (more than the figure's width in pixels)
+    """
+    n = x.size
+    if n <= 4 * width_px:
+        return x, y
+    per = n // width_px
+    m = per * width_px
+    yb = y[:m].reshape(width_px, per)
+    lo, hi = yb.argmin(axis=1), yb.argmax(axis=1)
+    base = np.arange(width_px) * per
+    first, second = np.minimum(lo, hi) + base, np.maximum(lo, hi) + base
+    idx = np.concatenate([np.stack([first, second], axis=1).ravel(), np.arange(m, n)])
+    return x[idx], y[idx]
 
 
 def _window(t: np.ndarray, start: int, seconds: float) -> slice:
@@ -69,14 +120,13 @@ def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, second
         for i, (name, tr) in enumerate(trajs.items()):
             style = {"color": "0.45" if name == "passive" else f"C{i}", "lw": 0.9}
             label = name + (" (Kalman filter)" if tr.x_est is not None else "")
-            ax.plot(tr.t[w], tr.signals[sig][w] * scale, label=label, **style)
+            ax.plot(*_thin(tr.t[w], tr.signals[sig][w] * scale), label=label, **style)
         ax.set_title(title, loc="left", fontsize=10)
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time [s]")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, 110)
 
 
 def fig_estimation(
@@ -102,11 +152,11 @@ def fig_estimation(
     fig, axes = _subplots((n + 1) // 2, 2, figsize=(11, 2.0 * ((n + 1) // 2)), sharex=True)
     for j, (ax, name) in enumerate(zip(axes.flat, design_states, strict=False)):
         unit, scale = _STATE_UNITS.get(name, ("", 1.0))
-        ax.plot(tr.t[w], truth[w, j] * scale, color="k", lw=0.9, label="true")
+        ax.plot(*_thin(tr.t[w], truth[w, j] * scale), color="k", lw=0.9, label="true")
         for i, (te, names) in enumerate(zip(trajs, states_of, strict=True)):
             assert te.x_est is not None
             if name in names:
-                ax.plot(te.t[w], te.x_est[w, names.index(name)] * scale, color=f"C{i}", lw=0.9, ls="--",
+                ax.plot(*_thin(te.t[w], te.x_est[w, names.index(name)] * scale), color=f"C{i}", lw=0.9, ls="--",
                         label=f"{te.controller} estimate")  # fmt: skip
         ax.set_title(name, loc="left", fontsize=9)
         ax.set_ylabel(unit)
@@ -116,8 +166,7 @@ def fig_estimation(
     axes.flat[0].legend(fontsize=8, loc="upper right")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, 110)
 
 
 def _mark_modes(ax: plt.Axes, modes: dict[str, float]) -> None:
@@ -173,6 +222,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
                 ax.loglog(f, H[:, signals.index(name)] * s, color=color, ls=ls if k == 0 else ":", lw=1.0,
                           label=f"{c} {name.split('_')[-1]}" if len(names) > 1 else c)  # fmt: skip
     for ax, _, title, unit, _ in panels:
+        _log_ticks(ax)
         ax.set_title(title, loc="left", fontsize=10)
         ax.set_ylabel(unit)
         ax.grid(alpha=0.3, which="both")
@@ -181,8 +231,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
     fig.suptitle(f"Road-to-output frequency response (rear input delayed {delay:.3f} s)", fontsize=11)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, 110)
 
 
 def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path) -> None:
@@ -208,14 +257,14 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
             ax.loglog(fw[keep], Pw[keep], color=f"C{i}", lw=0.7, alpha=0.5, label=f"{c} simulated (Welch)" if j == 0 else None)
             ax.loglog(f, G[:, j], color=f"C{i}", lw=1.3, label=f"{c} exact" if j == 0 else None)
     for ax, s in zip(axes.flat, signals, strict=True):
+        _log_ticks(ax)
         ax.set_title(s, loc="left", fontsize=10)
         ax.set_ylabel(units[s])
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].legend(fontsize=7, loc="lower left")
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    _save(fig, path, 110)
 
 
 def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path) -> None:
@@ -228,22 +277,22 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
             (axes[row, 0], c.nees_series, c.nees_band, "NEES", c.n_states),
             (axes[row, 1], c.nis_series, c.nis_band, "NIS", c.n_sensors),
         ):
-            ax.plot(k, series, lw=0.5, color="C0")
+            ax.plot(*_thin(k, series), lw=0.5, color="C0")
             ax.axhspan(*band, color="C2", alpha=0.2, label="95% band")
             ax.axhline(expected, color="k", lw=0.8, ls="--")
-            ax.set_title(f"{name}: run-averaged {label} ({c.n_runs} runs), mean {series.mean():.2f}", loc="left", fontsize=9)
+            ax.set_title(f"{name}: {label} ({c.n_runs} runs), mean {series.mean():.2f}", loc="left", fontsize=8)
             ax.set_xlabel("step")
             ax.legend(fontsize=7, loc="upper right")
         ax = axes[row, 2]
         lags = np.arange(1, c.whiteness.size + 1)
         ax.bar(lags, c.whiteness, color="C0")
-        for b, ls in ((c.whiteness_bound, "--"), (c.whiteness_bound_family, ":")):
-            ax.axhline(b, color="C3", ls=ls, lw=0.8)
+        for b, ls, label in ((c.whiteness_bound, "--", "±1.96/√K"), (c.whiteness_bound_family, ":", "family-wise 95%")):
+            ax.axhline(b, color="C3", ls=ls, lw=0.8, label=label)
             ax.axhline(-b, color="C3", ls=ls, lw=0.8)
-        ax.set_title(f"{name}: innovation autocorrelation (±1.96/√K dashed)", loc="left", fontsize=9)
+        ax.set_title(f"{name}: innovation autocorrelation", loc="left", fontsize=8)
+        ax.legend(fontsize=7, loc="lower right")
         ax.set_xlabel("lag [steps]")
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, 100)
 
 
 def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path) -> None:
@@ -273,8 +322,7 @@ def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], pa
     ax.set_ylabel("dB")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=7)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, 100)
 
 
 def fig_tuning(res: TuningResult, path: Path) -> None:
@@ -304,8 +352,7 @@ def fig_tuning(res: TuningResult, path: Path) -> None:
             ax.plot([xm], [p.body_acc], marker="D", color="C1", ms=9, ls="none", label="chosen (beats the weights)")
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(res.verdict(), fontsize=8)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, 100)
 
 
 def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
@@ -342,5 +389,4 @@ def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
         ax.set_ylabel(column)
     ax.grid(alpha=0.3)
     ax.set_title(f"{column} over {', '.join(keys)}", loc="left", fontsize=10)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    _save(fig, path, 100)
