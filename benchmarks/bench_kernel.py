@@ -66,9 +66,9 @@ def main() -> None:
         err = float((np.abs(Y - Y_ours).max(axis=0) / scale).max())
         print(f"agreement with {name:<26} max relative difference {err:.1e}  {'ok' if err < 1e-9 else 'FAIL'}")
 
-    t_ours = best_of(lambda: simulate(d.truth, road, dt, [ctrl], noise, RMS_SIGNALS))
+    t_ours = best_of(lambda: simulate(d.truth, road, dt, [ctrl], noise, RMS_SIGNALS), n=9)
     kp = linear_kernel_plant(d.truth, road, dt)
-    t_kernel = best_of(lambda: run_controller(kp, ctrl, noise, None, 0))
+    t_kernel = best_of(lambda: run_controller(kp, ctrl, noise, None, 0), n=9)
     t_ctrl = best_of(lambda: control.forced_response(sys_c, T, U.T, X0=x0))
     t_dlsim = best_of(lambda: ss.dlsim(ss.dlti(loop.A, B, loop.C, D, dt=dt), U, x0=x0))
     t_np = best_of(numpy_loop, n=1)

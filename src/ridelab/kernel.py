@@ -33,7 +33,7 @@ _FAST = {"reassoc", "contract"}
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
     """``out = sign A x`` or ``out += sign A x``, without allocating."""
     for i in range(A.shape[0]):
@@ -46,7 +46,7 @@ def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # prag
             out[i] = sign * acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _nl_forces(
     p: Array, rv: Array, Mnl: Array, lim: float, kb: Array, kt: Array, fs: Array, lift_off: bool, f: Array
 ) -> tuple[bool, bool, bool, bool, bool]:  # pragma: no cover - compiled
@@ -80,7 +80,7 @@ def _nl_forces(
     return c0 or c1 or a0 or a1, c0, c1, a0, a1
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: no cover - compiled
     """``out = A B`` (or ``A B'``), without allocating."""
     n, k = A.shape
@@ -214,8 +214,7 @@ def _positive_definite(P: Array, Lc: Array) -> bool:  # pragma: no cover - compi
 STEADY, SCHEDULED, OWN = 0, 1, 2
 
 
-@njit(cache=True, inline="always")
-def _mvb(A: Array, X: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
+def _matvec_batch(A: Array, X: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
     """``out = sign A X`` or ``out += sign A X`` for a batch ``X`` (n, R), the batch axis innermost, no allocation.
 
     One realisation (``R = 1``): dot products along the rows of ``A``; a batch: the
@@ -245,7 +244,13 @@ def _mvb(A: Array, X: Array, out: Array, sign: float, add: bool) -> None:  # pra
                     out[i, b] += c * X[j, b]
 
 
-@njit(cache=True, inline="always")
+#: :func:`_matvec_batch` called from the general step (compiled once: the kernel compiles in about half the time) and
+#: inlined into the steady batch tail (the hot loop of a Monte Carlo batch).
+_mvb = njit(cache=True)(_matvec_batch)
+_mvb_inline = njit(cache=True, inline="always")(_matvec_batch)
+
+
+@njit(cache=True)
 def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
     """Column ``b`` of ``X`` (n, R) into the vector ``out``."""
     for i in range(X.shape[0]):
@@ -435,13 +440,13 @@ def _steady_batch(
             for j in range(ny):
                 for b in range(R):
                     nu_k[j, b] = dk[j, o + b]
-            _mvb(Cs, p, nu_k, 1.0, True)
-            _mvb(Cy, xp, nu_k, -1.0, True)
-            _mvb(DsDy, u, nu_k, 1.0, True)
+            _mvb_inline(Cs, p, nu_k, 1.0, True)
+            _mvb_inline(Cy, xp, nu_k, -1.0, True)
+            _mvb_inline(DsDy, u, nu_k, 1.0, True)
             xf[:, :] = xp
-            _mvb(L, nu_k, xf, 1.0, True)
-            _mvb(K, xf, u, -1.0, False)
-            _mvb(ABK, xf, xp, 1.0, False)
+            _mvb_inline(L, nu_k, xf, 1.0, True)
+            _mvb_inline(K, xf, u, -1.0, False)
+            _mvb_inline(ABK, xf, xp, 1.0, False)
             if rec_nu:
                 NU[k, :, o : o + R] = nu_k
             if rec_u:
@@ -452,9 +457,9 @@ def _steady_batch(
             for i in range(2):
                 for b in range(R):
                     rk[i, b] = r[k, i, o + b]
-            _mvb(Mp, p, des, 1.0, False)
-            _mvb(Mr, rk, des, 1.0, True)
-            _mvb(K, des, u, -1.0, False)
+            _mvb_inline(Mp, p, des, 1.0, False)
+            _mvb_inline(Mr, rk, des, 1.0, True)
+            _mvb_inline(K, des, u, -1.0, False)
         else:
             u[:, :] = 0.0
         if rec_f:
@@ -463,8 +468,8 @@ def _steady_batch(
         for i in range(n_p):
             for b in range(R):
                 pn[i, b] = ik[i, o + b]
-        _mvb(E, p, pn, 1.0, True)
-        _mvb(G, u, pn, 1.0, True)
+        _mvb_inline(E, p, pn, 1.0, True)
+        _mvb_inline(G, u, pn, 1.0, True)
         p[:, :] = pn
 
 
@@ -940,10 +945,13 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
 
 
 def _in_cache(kernel: Any, args: list[Any]) -> bool:
+    """Whether numba's on-disk cache holds this signature (its index only: the code is loaded once, by the call)."""
     from numba import typeof
 
     try:
         sig = tuple(typeof(a) for a in args)
-        return kernel._cache.load_overload(sig, kernel.targetctx) is not None
+        cache = kernel._cache
+        key = cache._index_key(sig, kernel.targetctx.codegen())
+        return key in cache._cache_file._load_index()
     except Exception:  # numba internals moved: just do not announce
         return True
