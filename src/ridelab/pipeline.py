@@ -491,9 +491,9 @@ def run(sc: Scenario) -> RunResult:
             c.name: draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, dt, d.n_steps, seeds)
             for c in to_run if c.kalman is not None and sc.faults
         }  # fmt: skip
-        from scipy.stats import chi2  # (imported here: scipy.stats takes ~0.6 s to import)
+        from scipy.special import chdtri  # chi2.ppf(p, 1) = chdtri(1, 1 - p) (scipy.stats takes ~0.6 s to import)
 
-        gate = float(chi2.ppf(sc.kalman.gate_probability, 1)) if sc.kalman.gating else np.inf
+        gate = float(chdtri(1, 1.0 - sc.kalman.gate_probability)) if sc.kalman.gating else np.inf
         runs = simulate_plant(
             plant, road, dt, to_run, noise, faults or None, RMS_SIGNALS, d.params, start, gate=gate,
             partial=sc.kalman.partial_updates,

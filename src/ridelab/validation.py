@@ -127,11 +127,16 @@ class Consistency:
 
 
 def chi2_band(dof_per_run: int, n_runs: int, level: float = 0.95) -> tuple[float, float]:
-    """Two-sided band of a run-averaged chi-square statistic: ``chi2.ppf(., N dof) / N``."""
-    from scipy.stats import chi2  # (imported here: scipy.stats takes ~0.6 s to import)
+    """Two-sided band of a run-averaged chi-square statistic: ``chi2.ppf(., N dof) / N``.
+
+    (``scipy.special.chdtri``, the inverse survival function: ``chi2.ppf(p, k) = chdtri(k, 1 - p)``;
+    scipy.stats is not imported, it takes ~0.6 s.)
+    """
+    from scipy.special import chdtri
 
     a = (1.0 - level) / 2.0
-    return float(chi2.ppf(a, dof_per_run * n_runs) / n_runs), float(chi2.ppf(1.0 - a, dof_per_run * n_runs) / n_runs)
+    k = dof_per_run * n_runs
+    return float(chdtri(k, 1.0 - a) / n_runs), float(chdtri(k, a) / n_runs)
 
 
 def evaluate(
@@ -177,7 +182,7 @@ def evaluate(
         aa, bb = csq[n_steps - lag] - csq[0], csq[n_steps] - csq[lag]
         rho[lag - 1] = float(np.einsum("kir,kir->", a, b) / np.sqrt(aa * bb))
     K = n_steps * n_runs * m
-    from scipy.stats import norm
+    from scipy.special import ndtri  # the standard normal quantile (norm.ppf)
 
     return Consistency(
         truth=truth,
@@ -192,7 +197,7 @@ def evaluate(
         whiteness=rho,
         whiteness_max=float(np.abs(rho).max()),
         whiteness_bound=float(1.96 / np.sqrt(K)),
-        whiteness_bound_family=float(norm.ppf(1.0 - 0.025 / lags) / np.sqrt(K)),
+        whiteness_bound_family=float(ndtri(1.0 - 0.025 / lags) / np.sqrt(K)),
         rms_error=np.sqrt(np.mean(errors**2, axis=(0, 2))),
         predicted_std=np.sqrt(np.mean(np.diagonal(P3, axis1=1, axis2=2), axis=0)),
         n_states=n,
