@@ -80,117 +80,127 @@ def _nl_forces(
     return c0 or c1 or a0 or a1, c0, c1, a0, a1
 
 
-@njit(cache=True)
-def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: no cover - compiled
-    """``out = A B`` (or ``A B'``), without allocating."""
-    n, k = A.shape
-    if transpose_b:  # inner loop over contiguous rows of A and B
-        m = B.shape[0]
-        for i in range(n):
-            for j in range(m):
-                acc = 0.0
-                for q in range(k):
-                    acc += A[i, q] * B[j, q]
-                out[i, j] = acc
-    else:  # i-q-j order: the inner loop runs along contiguous rows of B and out (vectorises)
-        m = B.shape[1]
-        for i in range(n):
-            for j in range(m):
-                out[i, j] = 0.0
-            for q in range(k):
-                a = A[i, q]
-                if a != 0.0:
-                    for j in range(m):
-                        out[i, j] += a * B[q, j]
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def _cross_rows(Pp: Array, Cy: Array, Rv_diag: Array, H: Array, S_diag: Array) -> None:  # pragma: no cover - compiled
+    """``H = Pp Cy'`` (nx, ny) and the prior innovation variances ``S_jj = Cy_j H_j + Rv_jj`` (ny,), into the buffers."""
+    nx = Pp.shape[0]
+    ny = Cy.shape[0]
+    for i in range(nx):
+        for j in range(ny):
+            acc = 0.0
+            for q in range(nx):
+                acc += Pp[i, q] * Cy[j, q]
+            H[i, j] = acc
+    for j in range(ny):
+        acc = Rv_diag[j]
+        for i in range(nx):
+            acc += Cy[j, i] * H[i, j]
+        S_diag[j] = acc
 
 
-@njit(cache=True)
-def _joseph_rows(
-    Pp: Array, Cy: Array, Rv: Array, use: Array, nu_k: Array, xp: Array, xf: Array, Pf: Array, w: Any
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def _joseph_update(
+    Pp: Array, H: Array, Cy: Array, Rv: Array, use: Array, nu_k: Array, xp: Array, xf: Array, Pf: Array, w: Any
 ) -> None:  # pragma: no cover - compiled
-    """Update with the used rows, Joseph form, into ``xf`` and ``Pf``; ``w`` holds the work buffers (no allocation).
+    """The update with the used rows ``u``, Joseph form expanded to O(nx^2 m), into ``xf`` and ``Pf``; ``H = Pp Cy'``.
 
-    ``S = Cu Pp Cu' + Ru`` (Cholesky), ``L = Pp Cu' S^-1``, ``xf = xp + L nu_u``,
-    ``Pf = (I - L Cu) Pp (I - L Cu)' + L Ru L'``, symmetrised.
+    ``S = Cu Hu + Ru`` (Cholesky), ``L = Hu S^-1``, ``xf = xp + L nu_u`` and
+    ``Pf = (I - L Cu) Pp (I - L Cu)' + L Ru L' = Pp - L Hu' - Hu L' + L S L'``:
+    the same polynomial in ``L`` as the product form, so just as insensitive to
+    an error in the gain to first order, in ``nx^2 m`` rather than ``nx^3``
+    operations; symmetric by construction. The used rows are gathered first, so
+    every inner loop runs along contiguous memory. ``w`` holds the work buffers.
     """
-    idx, CP, S, X, Lk, IKC, T, LR = w
+    idx, S, S0, LT, SL, HT, inv = w
     nx = Pp.shape[0]
     m = 0
     for j in range(use.size):
         if use[j]:
             idx[m] = j
             m += 1
-    for a in range(m):  # CP = Cu Pp (rows of Pp contiguous in the inner loop)
+    for a in range(m):  # HT = Hu' (m, nx)
         ra = idx[a]
         for i in range(nx):
-            CP[a, i] = 0.0
-        for q in range(nx):
-            c = Cy[ra, q]
-            if c != 0.0:
-                for i in range(nx):
-                    CP[a, i] += c * Pp[q, i]
-    for a in range(m):  # S = CP Cu' + Ru, then its Cholesky factor in place (lower)
+            HT[a, i] = H[i, ra]
+    for a in range(m):  # S = Cu Hu + Ru
+        ra = idx[a]
         for b in range(m):
-            acc = Rv[idx[a], idx[b]]
-            rb = idx[b]
+            acc = Rv[ra, idx[b]]
             for q in range(nx):
-                acc += CP[a, q] * Cy[rb, q]
+                acc += Cy[ra, q] * HT[b, q]
             S[a, b] = acc
-    for j in range(m):
+            S0[a, b] = acc
+    for j in range(m):  # Cholesky factor of S in place (lower), with the reciprocals of its diagonal
         acc = S[j, j]
         for q in range(j):
             acc -= S[j, q] * S[j, q]
         S[j, j] = np.sqrt(acc)
+        inv[j] = 1.0 / S[j, j]
         for i in range(j + 1, m):
             t = S[i, j]
             for q in range(j):
                 t -= S[i, q] * S[j, q]
-            S[i, j] = t / S[j, j]
-    for i in range(nx):  # X = S^-1 CP, column by column (forward then back substitution)
+            S[i, j] = t * inv[j]
+    for i in range(nx):  # column i of L' = S^-1 Hu' (forward then back substitution)
         for a in range(m):
-            t = CP[a, i]
+            t = HT[a, i]
             for q in range(a):
-                t -= S[a, q] * X[q, i]
-            X[a, i] = t / S[a, a]
+                t -= S[a, q] * LT[q, i]
+            LT[a, i] = t * inv[a]
         for a in range(m - 1, -1, -1):
-            t = X[a, i]
+            t = LT[a, i]
             for q in range(a + 1, m):
-                t -= S[q, a] * X[q, i]
-            X[a, i] = t / S[a, a]
-    for i in range(nx):  # L = X', xf = xp + L nu_u
+                t -= S[q, a] * LT[q, i]
+            LT[a, i] = t * inv[a]
+    for i in range(nx):  # xf = xp + L nu_u
         acc = xp[i]
         for a in range(m):
-            Lk[i, a] = X[a, i]
-            acc += X[a, i] * nu_k[idx[a]]
+            acc += LT[a, i] * nu_k[idx[a]]
         xf[i] = acc
-    for i in range(nx):  # IKC = I - L Cu
-        for j in range(nx):
-            acc = 1.0 if i == j else 0.0
-            for a in range(m):
-                acc -= Lk[i, a] * Cy[idx[a], j]
-            IKC[i, j] = acc
-    for i in range(nx):  # LR = L Ru
-        for b in range(m):
-            acc = 0.0
-            for a in range(m):
-                acc += Lk[i, a] * Rv[idx[a], idx[b]]
-            LR[i, b] = acc
-    _mm(IKC, Pp, T, False)
-    _mm(T, IKC, Pf, True)
-    for i in range(nx):
-        for j in range(nx):
+    for a in range(m):  # SL = S L' (m, nx)
+        for i in range(nx):
             acc = 0.0
             for b in range(m):
-                acc += LR[i, b] * Lk[j, b]
-            Pf[i, j] += acc
-    for i in range(nx):
+                acc += S0[a, b] * LT[b, i]
+            SL[a, i] = acc
+    for i in range(nx):  # Pf = Pp - L Hu' - Hu L' + L S L': rank-m updates along contiguous rows
+        for j in range(nx):
+            Pf[i, j] = Pp[i, j]
+        for a in range(m):
+            li = LT[a, i]
+            hi = HT[a, i]
+            for j in range(nx):
+                Pf[i, j] += li * (SL[a, j] - HT[a, j]) - hi * LT[a, j]
+    for i in range(nx):  # symmetric to the last bit
         for j in range(i + 1, nx):
             v = 0.5 * (Pf[i, j] + Pf[j, i])
             Pf[i, j] = v
             Pf[j, i] = v
 
 
-@njit(cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def _predict(Ad: Array, Pf: Array, Qd: Array, T: Array, Pp: Array, P_ss: Array) -> float:  # pragma: no cover - compiled
+    """``Pp = Ad Pf Ad' + Qd`` (symmetric: the upper triangle, mirrored) into ``Pp``; returns ``max |Pp - P_ss|``."""
+    nx = Ad.shape[0]
+    for i in range(nx):  # T = Ad Pf (Pf symmetric: dot products along contiguous rows)
+        for j in range(nx):
+            acc = 0.0
+            for q in range(nx):
+                acc += Ad[i, q] * Pf[j, q]
+            T[i, j] = acc
+    dev = 0.0
+    for i in range(nx):  # Pp = T Ad' + Qd, the upper triangle mirrored
+        for j in range(i, nx):
+            acc = 0.5 * (Qd[i, j] + Qd[j, i])
+            for q in range(nx):
+                acc += T[i, q] * Ad[j, q]
+            Pp[i, j] = acc
+            Pp[j, i] = acc
+            dev = max(dev, abs(acc - P_ss[i, j]))
+    return dev
+
+
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _positive_definite(P: Array, Lc: Array) -> bool:  # pragma: no cover - compiled
     """Cholesky succeeds (into the buffer ``Lc``)."""
     n = P.shape[0]
@@ -637,9 +647,11 @@ def plant_loop(
         Pf_own[b] = Pf_ss
     S_sched_diag = np.zeros(ny)
     work = (
-        np.zeros(max(ny, 1), dtype=np.int64), np.zeros((ny, nx)), np.zeros((ny, ny)), np.zeros((ny, nx)),
-        np.zeros((nx, ny)), np.zeros((nx, nx)), np.zeros((nx, nx)), np.zeros((nx, ny)),
+        np.zeros(max(ny, 1), dtype=np.int64), np.zeros((ny, ny)), np.zeros((ny, ny)), np.zeros((ny, nx)), np.zeros((ny, nx)),
+        np.zeros((ny, nx)), np.zeros(ny),
     )  # fmt: skip
+    H_own = np.zeros((R, nx, ny))  # Pp Cy' of each realisation's own prior
+    S_own = np.zeros(ny)
     T_pred = np.zeros((nx, nx))
     Pj = np.zeros((nx, nx))
     Lc_buf = np.zeros((nx, nx))
@@ -718,16 +730,10 @@ def plant_loop(
                         s_jj = S_ss_diag[j]
                     elif mb == SCHEDULED:
                         s_jj = S_sched_diag[j]
-                    else:  # S_jj = Rv_jj + Cy_j Pp Cy_j'
-                        Pb = Pp_own[b]
-                        s_jj = Rv_diag[j]
-                        for i in range(nx):
-                            ci = Cy[j, i]
-                            if ci != 0.0:
-                                row = 0.0
-                                for q in range(nx):
-                                    row += Pb[i, q] * Cy[j, q]
-                                s_jj += ci * row
+                    else:  # S_jj = Rv_jj + Cy_j Pp Cy_j' (with H = Pp Cy', kept for the update)
+                        if j == 0:
+                            _cross_rows(Pp_own[b], Cy, Rv_diag, H_own[b], S_own)
+                        s_jj = S_own[j]
                     use[j, b] = use[j, b] and nu_k[j, b] * nu_k[j, b] <= gate * s_jj
                 n_b = 0
                 for j in range(ny):
@@ -759,11 +765,13 @@ def plant_loop(
                         Pp_own[b] = P_ss
                     elif mb == SCHEDULED:
                         Pp_own[b] = Pp_k
+                    if mb != OWN:
+                        _cross_rows(Pp_own[b], Cy, Rv_diag, H_own[b], S_own)
                     mode[b] = OWN
                     if n_use[b] > 0:
-                        _joseph_rows(
-                            Pp_own[b], Cy, Rv, _col(use, b, usec), _col(nu_k, b, nuc), _col(xp, b, xpc), xfc, Pf_own[b],
-                            work,
+                        _joseph_update(
+                            Pp_own[b], H_own[b], Cy, Rv, _col(use, b, usec), _col(nu_k, b, nuc), _col(xp, b, xpc), xfc,
+                            Pf_own[b], work,
                         )  # fmt: skip
                         for i in range(nx):
                             xf[i, b] = xfc[i]
@@ -872,17 +880,8 @@ def plant_loop(
             for b in range(R):
                 if mode[b] != OWN:
                     continue
-                # Pp = Ad Pf Ad' + Qd, symmetrised
-                Pb = Pp_own[b]
-                _mm(Ad, Pf_own[b], T_pred, False)
-                _mm(T_pred, Ad, Pb, True)
-                dev = 0.0
-                for i in range(nx):
-                    for j in range(i, nx):
-                        v = 0.5 * (Pb[i, j] + Pb[j, i]) + 0.5 * (Qd[i, j] + Qd[j, i])
-                        Pb[i, j] = v
-                        Pb[j, i] = v
-                        dev = max(dev, abs(v - P_ss[i, j]))
+                # Pp = Ad Pf Ad' + Qd
+                dev = _predict(Ad, Pf_own[b], Qd, T_pred, Pp_own[b], P_ss)
                 if ny > 0 and dev <= tol_back:  # back at the fixed point
                     mode[b] = STEADY
 
