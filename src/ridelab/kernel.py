@@ -887,6 +887,25 @@ def plant_loop(
 
 
 @njit(cache=True)
+def ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compiled
+    """``x[:, 0] = x0``, ``x[:, j + 1] = a[j] x[:, j] + drive[:, j]``: first-order recursions, shape (R, J + 1).
+
+    Parameters
+    ----------
+    a : (J,) coefficients; x0 : (R,) initial values; drive : (R, J)
+    """
+    R, J = drive.shape
+    x = np.empty((R, J + 1))
+    for r in range(R):
+        v = x0[r]
+        x[r, 0] = v
+        for j in range(J):
+            v = a[j] * v + drive[r, j]
+            x[r, j + 1] = v
+    return x
+
+
+@njit(cache=True)
 def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
     """The time-varying filter from the prior ``P0``: gains ``L[k]`` (n, nx, ny), priors ``P(k|k-1)`` (n + 1, nx, nx)
     and ``P(k|k)`` (n, nx, nx) (Joseph form): the recursion :func:`plant_loop` runs off the steady state.

@@ -25,6 +25,7 @@ frequency (golden-section search on ``log f``), so sharp peaks are not missed.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -92,23 +93,31 @@ def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: 
     dt : float — [s]
     f_hz : array, shape (n_f,) — [Hz], below Nyquist
     """
+    return loop_function(vehicle, ctrl, dt)(f_hz)
+
+
+def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Callable[[Array], Array]:
+    """:func:`loop_at_input` as a function of the frequencies [Hz], the plant's step and the controller built once."""
     iu = vehicle.input_index(FORCES)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
     ns = Phi.shape[0]
-    z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * dt)
     Ac, Bc, Cc, Dc = controller_realisation(ctrl, vehicle.states)
     if ctrl.feedback == "state":
-        P = _frd(Phi, Gu, np.eye(ns), np.zeros((ns, 2)), z)
+        Cs, Dsu = np.eye(ns), np.zeros((ns, 2))
     else:
         kf = ctrl.kalman
         assert kf is not None
         isens = vehicle.output_index(kf.sensors)
         Cs, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, iu)]
+
+    def at(f_hz: Array) -> Array:
+        z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * dt)
         # y[k] = Cs x[k] + Dsu u_p[k-1]: the force sampled with y is the one applied over the last step
         P = _frd(Phi, Gu, Cs, np.zeros_like(Dsu), z) + Dsu[None] / z[:, None, None]
-    Ck = _frd(Ac, Bc, Cc, Dc, z)
-    return np.asarray(-(Ck @ P))
+        return np.asarray(-(_frd(Ac, Bc, Cc, Dc, z) @ P))
+
+    return at
 
 
 def mu_two_blocks(M: Array) -> Array:
@@ -134,7 +143,7 @@ def _worst(fun: Any, f: Array, values: Array) -> tuple[float, float]:
     if hi <= lo:
         return float(f[j]), float(values[j])
     res = minimize_scalar(
-        lambda x: -float(fun(np.array([np.exp(x)]))[0]), bounds=(lo, hi), method="bounded", options={"xatol": 1e-10}
+        lambda x: -float(fun(np.array([np.exp(x)]))[0]), bounds=(lo, hi), method="bounded", options={"xatol": 1e-7}
     )
     if -res.fun > values[j]:
         return float(np.exp(res.x)), float(-res.fun)
@@ -166,10 +175,11 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
         and the arrays ``frequency_hz``, ``sigma_max_S`` (for the figure).
     """
     f = margin_grid(dt)
-    L = loop_at_input(vehicle, ctrl, dt, f)
+    loop = loop_function(vehicle, ctrl, dt)
+    L = loop(f)
 
     def mu_at(fq: Array) -> Array:
-        return mu_two_blocks(_balanced_s(loop_at_input(vehicle, ctrl, dt, fq)))
+        return mu_two_blocks(_balanced_s(loop(fq)))
 
     f_worst, peak = _worst(mu_at, f, mu_two_blocks(_balanced_s(L)))
     out: dict[str, Any] = {"disk_margin": {**disk(1.0 / peak), "f_hz": f_worst}}
@@ -177,7 +187,7 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
         return out
 
     def sigma_at(fq: Array) -> Array:
-        return np.asarray(np.linalg.svd(_balanced_s(loop_at_input(vehicle, ctrl, dt, fq)), compute_uv=False)[:, 0])
+        return np.asarray(np.linalg.svd(_balanced_s(loop(fq)), compute_uv=False)[:, 0])
 
     # the unstructured bound 1/max sigma_max(S - I/2): one complex perturbation coupling both actuators
     # (conservative; what ridelab reported before and what an unstructured check finds)

@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from numba import njit
 from numpy.typing import NDArray
 
 Array = NDArray[Any]
@@ -163,7 +162,9 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
     xi = rng.standard_normal(s.size)
     q = np.sqrt(spec.variance) * xi[:1]
     # first-order recursion q[i+1] = phi_i q[i] + sd_i xi[i+1]
-    q = _ar1(np.ascontiguousarray(phi), q[:1], np.ascontiguousarray((sd * xi[1:])[None]))[0]
+    from ridelab.kernel import ar1, run_compiled  # (numba is imported only by what runs compiled code)
+
+    q = run_compiled(ar1, [np.ascontiguousarray(phi), q[:1], np.ascontiguousarray((sd * xi[1:])[None])])[0]
     return RoadProfile(distance=s, height=q)
 
 
@@ -413,7 +414,9 @@ def continuous_wheel_inputs_runs(
     pa, pb = law_a.gamma[2 * n], law_b.gamma[2 * n]
     # road at the front grid: q[j+1] = pb (pa q[j] + za_q) + zb_q (one AR(1) recursion)
     q0 = np.sqrt(spec.variance) * rng.standard_normal(R)
-    q = _ar1(np.full(J, pa * pb), q0, np.ascontiguousarray(pb * za[..., 2 * n] + zb[..., 2 * n]))
+    from ridelab.kernel import ar1, run_compiled
+
+    q = run_compiled(ar1, [np.full(J, pa * pb), q0, np.ascontiguousarray(pb * za[..., 2 * n] + zb[..., 2 * n])])
     q_mid = pa * q[:, :-1] + za[..., 2 * n]  # at (j + 1 - eps) h
     ya = q[:, :-1, None] * law_a.gamma[None, None, : 2 * n] + za[..., : 2 * n]
     yb = q_mid[..., None] * law_b.gamma[None, None, : 2 * n] + zb[..., : 2 * n]
@@ -432,25 +435,6 @@ def continuous_wheel_inputs_runs(
         return WheelInputs(t=k * dt, front=front_sub[r, k * m], rear=rear_sub[r, k * m], delay=wheelbase / speed, drive=drive)
 
     return [run(r) for r in range(R)]
-
-
-@njit(cache=True)
-def _ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compiled
-    """``x[:, 0] = x0``, ``x[:, j + 1] = a[j] x[:, j] + drive[:, j]``: first-order recursions, shape (R, J + 1).
-
-    Parameters
-    ----------
-    a : (J,) coefficients; x0 : (R,) initial values; drive : (R, J)
-    """
-    R, J = drive.shape
-    x = np.empty((R, J + 1))
-    for r in range(R):
-        v = x0[r]
-        x[r, 0] = v
-        for j in range(J):
-            v = a[j] * v + drive[r, j]
-            x[r, j + 1] = v
-    return x
 
 
 def _split_delay(delay: float, h: float) -> tuple[int, float]:

@@ -28,7 +28,6 @@ import numpy as np
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
-from ridelab.kernel import filter_schedule, plant_loop, run_compiled
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
@@ -149,6 +148,8 @@ def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ct
     R = inputs[0].shape[-1]
     n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
     bounds = np.linspace(0, R, n_workers + 1).round().astype(int)
+
+    from ridelab.kernel import plant_loop, run_compiled  # (numba imported on first use)
 
     def chunk(lo: int, hi: int) -> None:
         run_compiled(plant_loop, [feedback, *plant, *inputs, *ctrl, int(lo), int(hi), *outputs])
@@ -483,6 +484,8 @@ def controller_arrays(
             L_s, Pp_s = _no_schedule(Ad.shape[0], ny)
         else:  # the time-varying filter from the prior: its gains are data independent, computed once
             P0 = stationary_covariance(Ad, Qd)
+            from ridelab.kernel import filter_schedule
+
             L_s, Pp_s, _ = filter_schedule(Ad, Cy, Qd, Rv, P0, int(c.gains.shape[0]))
     else:
         ny = 0

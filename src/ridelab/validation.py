@@ -26,7 +26,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ridelab.estimation import KalmanDesign, stationary_covariance
-from ridelab.kernel import filter_schedule
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -239,6 +238,8 @@ def design_model_consistency(
     s0 = _sqrtm_psd(X) @ rng.standard_normal((n, n_runs))
     v = rng.standard_normal((n_steps, m, n_runs)) * np.sqrt(np.diag(truth.Rv))[:, None]
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
+    from ridelab.kernel import filter_schedule  # (numba imported on first use)
+
     L_s, Pp_s, P_f = filter_schedule(filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter, n_steps)
     S_, XF, NU = linear_batch(
         Ad, Bd, s0, e, K, truth.Cy, filt.Dy, v, filt, np.zeros((n, n_runs)), schedule=(L_s, Pp_s),
