@@ -116,3 +116,34 @@ def test_generated_increments_have_the_law_of_the_exact_analysis(dt: float, spee
         # (pathwise equal; drawn from a singular joint law, so equal to rounding of its factor)
         assert np.allclose(inc[d:, 1], inc[:-d, 0], rtol=1e-6, atol=1e-9 * np.abs(inc).max())
         assert np.array_equal(w.rear[d:], w.front[:-d])
+
+
+def test_compiled_drive_equals_its_numpy_formulas() -> None:
+    # the compiled road drive against the same formulas written with numpy (the previous implementation), on a
+    # fractional rear delay (both parts of every step drawn) and three runs
+    from ridelab.kernel import road_drive
+
+    rng = np.random.default_rng(4)
+    n, R, N, d = 3, 3, 50, 7
+    A = np.array([[-1.0, 0.5, 0.0], [-0.5, -2.0, 0.3], [0.0, 0.2, -3.0]])
+    B = np.array([[0.0, 1.0], [2.0, 0.0], [0.5, 0.5]])
+    la, lb = (path_integral_law(ROAD, 8.0, A, B, ell) for ell in (0.6e-3, 0.4e-3))
+    J = N + d + 1
+    Za, Zb = rng.standard_normal((R, J, la.sqrt_cov.shape[1])), rng.standard_normal((R, J, lb.sqrt_cov.shape[1]))
+    q0 = rng.standard_normal(R) * 0.01
+    front, rear, inc = road_drive(Za, Zb, la.sqrt_cov, lb.sqrt_cov, la.gamma, lb.gamma, la.exp_a, lb.exp_a, q0, d)
+    za, zb = Za @ la.sqrt_cov.T, Zb @ lb.sqrt_cov.T
+    pa, pb = la.gamma[2 * n], lb.gamma[2 * n]
+    q = np.empty((R, J + 1))
+    q[:, 0] = q0
+    for j in range(J):
+        q[:, j + 1] = pb * (pa * q[:, j] + za[:, j, 2 * n]) + zb[:, j, 2 * n]
+    q_mid = pa * q[:, :-1] + za[..., 2 * n]
+    ya = q[:, :-1, None] * la.gamma[None, None, : 2 * n] + za[..., : 2 * n]
+    yb = q_mid[..., None] * lb.gamma[None, None, : 2 * n] + zb[..., : 2 * n]
+    off, i, i1 = d + 1, np.arange(N), np.arange(N + 1)
+    inc_ref = ya[:, off:, :n] @ lb.exp_a.T + yb[:, off:, :n] + yb[:, i, n:] @ la.exp_a.T + ya[:, i + 1, n:]
+    scale = np.abs(q).max()
+    assert np.allclose(front, q[:, i1 + off], rtol=1e-12, atol=1e-14 * scale)
+    assert np.allclose(rear, q_mid[:, i1], rtol=1e-12, atol=1e-14 * scale)
+    assert np.allclose(inc, inc_ref, rtol=1e-12, atol=1e-14 * np.abs(inc_ref).max())

@@ -886,6 +886,81 @@ def plant_loop(
                     mode[b] = STEADY
 
 
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def road_drive(
+    Za: Array, Zb: Array, Sa: Array, Sb: Array, ga: Array, gb: Array, Ea: Array, Eb: Array, q0: Array, d_steps: int
+) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
+    """The continuous road's exact drive from its unit normals (:func:`ridelab.road.continuous_wheel_inputs_runs`).
+
+    Per run ``r`` and front step ``j`` (``J = N + d + 1`` of them): the joint draws
+    ``za = Sa Za[r, j]``, ``zb = Sb Zb[r, j]`` of the two parts of the step, the
+    road ``q[j+1] = pb (pa q[j] + za_q) + zb_q`` with its value at the split
+    ``q_mid[j] = pa q[j] + za_q``, the path integrals ``ya = q[j] ga + za``,
+    ``yb = q_mid[j] gb + zb``; the front wheel's increment over step ``i`` is
+    ``Eb ya_f[i + d + 1] + yb_f[i + d + 1]``, the rear's ``Ea yb_r[i] + ya_r[i + 1]``.
+
+    Parameters
+    ----------
+    Za, Zb : (R, J, ra), (R, J, rb) unit normals; Sa, Sb : (2 n + 1, ra), (2 n + 1, rb) the laws' factors;
+    ga, gb : (2 n + 1,) conditional means; Ea, Eb : (n, n) ``e^{A ell}`` of the two parts; q0 : (R,) [m];
+    d_steps : int — whole steps of the rear delay
+
+    Returns
+    -------
+    front, rear : (R, N + 1) road under the axles on the integration grid [m]; inc : (R, N, n) increments
+    """
+    R, J, ra = Za.shape
+    rb = Zb.shape[2]
+    n = Ea.shape[0]
+    off = d_steps + 1
+    N = J - off
+    nq = 2 * n
+    pa = ga[nq]
+    pb = gb[nq]
+    front = np.empty((R, N + 1))
+    rear = np.empty((R, N + 1))
+    inc = np.zeros((R, N, n))
+    za = np.empty(nq + 1)
+    zb = np.empty(nq + 1)
+    ya_r = np.empty((J, n))
+    yb_r = np.empty((J, n))
+    for r in range(R):
+        q = q0[r]
+        for j in range(J):
+            for i in range(nq + 1):
+                acc = 0.0
+                for c in range(ra):
+                    acc += Sa[i, c] * Za[r, j, c]
+                za[i] = acc
+                acc = 0.0
+                for c in range(rb):
+                    acc += Sb[i, c] * Zb[r, j, c]
+                zb[i] = acc
+            qm = pa * q + za[nq]
+            if j <= N:
+                rear[r, j] = qm
+            if j >= off:
+                front[r, j - off] = q
+                ii = j - off
+                for i in range(n):  # front: Eb ya_f + yb_f
+                    acc = qm * gb[i] + zb[i]
+                    for c in range(n):
+                        acc += Eb[i, c] * (q * ga[c] + za[c])
+                    inc[r, ii, i] += acc
+            for i in range(n):
+                ya_r[j, i] = q * ga[n + i] + za[n + i]
+                yb_r[j, i] = qm * gb[n + i] + zb[n + i]
+            q = pb * qm + zb[nq]
+        front[r, N] = q
+        for ii in range(N):  # rear: Ea yb_r[i] + ya_r[i + 1]
+            for i in range(n):
+                acc = ya_r[ii + 1, i]
+                for c in range(n):
+                    acc += Ea[i, c] * yb_r[ii, c]
+                inc[r, ii, i] += acc
+    return front, rear, inc
+
+
 @njit(cache=True)
 def ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compiled
     """``x[:, 0] = x0``, ``x[:, j + 1] = a[j] x[:, j] + drive[:, j]``: first-order recursions, shape (R, J + 1).

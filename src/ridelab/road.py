@@ -405,29 +405,19 @@ def continuous_wheel_inputs_runs(
     N = n_steps * m
     R = int(n_runs)
     d_steps, eps = _split_delay(wheelbase / speed, h)
-    n = A.shape[0]
     law_a = path_integral_law(spec, speed, A, B_road, (1.0 - eps) * h)
     law_b = path_integral_law(spec, speed, A, B_road, eps * h)
     J = N + d_steps + 1  # front steps j = -(d+1) .. N-1
-    za = rng.standard_normal((R, J, law_a.sqrt_cov.shape[1])) @ law_a.sqrt_cov.T
-    zb = rng.standard_normal((R, J, law_b.sqrt_cov.shape[1])) @ law_b.sqrt_cov.T
-    pa, pb = law_a.gamma[2 * n], law_b.gamma[2 * n]
-    # road at the front grid: q[j+1] = pb (pa q[j] + za_q) + zb_q (one AR(1) recursion)
+    Za = rng.standard_normal((R, J, law_a.sqrt_cov.shape[1]))
+    Zb = rng.standard_normal((R, J, law_b.sqrt_cov.shape[1]))
     q0 = np.sqrt(spec.variance) * rng.standard_normal(R)
-    from ridelab.kernel import ar1, run_compiled
+    from ridelab.kernel import road_drive, run_compiled  # (numba is imported only by what runs compiled code)
 
-    q = run_compiled(ar1, [np.full(J, pa * pb), q0, np.ascontiguousarray(pb * za[..., 2 * n] + zb[..., 2 * n])])
-    q_mid = pa * q[:, :-1] + za[..., 2 * n]  # at (j + 1 - eps) h
-    ya = q[:, :-1, None] * law_a.gamma[None, None, : 2 * n] + za[..., : 2 * n]
-    yb = q_mid[..., None] * law_b.gamma[None, None, : 2 * n] + zb[..., : 2 * n]
-    off = d_steps + 1  # row of front step j is j + off
-    inc_f = ya[:, off:, :n] @ law_b.exp_a.T + yb[:, off:, :n]
-    i = np.arange(N)
-    inc_r = yb[:, i - d_steps - 1 + off, n:] @ law_a.exp_a.T + ya[:, i - d_steps + off, n:]
-    i1 = np.arange(N + 1)
-    front_sub = q[:, i1 + off]
-    rear_sub = q_mid[:, i1 - d_steps - 1 + off]
-    inc = inc_f + inc_r
+    c = np.ascontiguousarray
+    front_sub, rear_sub, inc = run_compiled(road_drive, [
+        Za, Zb, c(law_a.sqrt_cov), c(law_b.sqrt_cov), c(law_a.gamma), c(law_b.gamma), c(law_a.exp_a), c(law_b.exp_a), q0,
+        int(d_steps),
+    ])  # fmt: skip
     k = np.arange(n_steps)
 
     def run(r: int) -> WheelInputs:
