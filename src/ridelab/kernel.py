@@ -1,14 +1,19 @@
 """The compiled closed-loop kernel (numba): one time loop for the linear and the nonlinear plant.
 
-:func:`plant_loop` advances one realisation of the sampled-data loop: the
-truth plant (ETD2 substeps that reduce to the exact linear step wherever no
-limit is active, see :mod:`ridelab.models.nonlinear`), the sensors with their
-faults, and the controller: none, state feedback on the true design state, or
-state feedback on the estimate of a fault-tolerant Kalman filter (gating,
-partial updates, a covariance check every non-steady step). It is compiled
-once (``cache=True``: later processes load it from the cache) and called by
-:func:`ridelab.simulation.simulate_plant`; its arithmetic is that of the
-documented loop there, step for step.
+:func:`plant_loop` advances ``R`` realisations of the sampled-data loop at once
+(the batch axis innermost; one realisation is ``R = 1``): the truth plant
+(ETD2 substeps that reduce to the exact linear step wherever no limit is
+active, see :mod:`ridelab.models.nonlinear`), the sensors with their faults,
+and the controller: none, state feedback on the true design state, or state
+feedback on the estimate of a fault-tolerant Kalman filter (gating, partial
+updates, Joseph form, a covariance check every non-steady step). Once every
+filter of the batch is steady on a linear, limit-free, healthy loop, the rest
+of the record runs branch-free (:func:`_steady_tail`, :func:`_steady_batch`).
+It is compiled once (``cache=True``: later processes load it from the cache)
+and called through :func:`ridelab.simulation.run_batch` (a chunk of
+realisations per thread; the kernel releases the GIL). The module also holds
+the road's compiled recursions (:func:`road_drive`, :func:`ar1`) and the
+time-varying filter's gain schedule (:func:`gain_schedule`).
 
 Per sample ``k`` (SPEC 5 timing): sample ``y[k]`` (the force applied since
 ``t_{k-1}`` acts), update, compute ``u[k]``, clip, hold it over the step.

@@ -10,8 +10,9 @@ default; its exact contribution ``e[k]`` comes with the wheel inputs, see
 
 and every controller of a run sees the same road and the same sensor noise.
 The loop itself is the compiled kernel :func:`ridelab.kernel.plant_loop` over
-plain arrays (all exogenous terms precomputed), one realisation at a time or a
-batch in parallel (:func:`linear_batch`).
+plain arrays (all exogenous terms precomputed), one realisation
+(:func:`run_controller`) or a batch (:func:`run_arrays` on
+:func:`stack_realisations`, :func:`linear_batch`), a chunk per core.
 """
 
 from __future__ import annotations
