@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 from pathlib import Path
@@ -12,6 +13,9 @@ from typer.testing import CliRunner
 
 from ridelab.cli import app
 from ridelab.config import load_scenario, parse_scenario
+from ridelab.control import lqr
+from ridelab.errors import ScenarioError
+from ridelab.models.halfcar import PERFORMANCE
 from ridelab.pipeline import Design, design, exact_change_pct
 from ridelab.tuning import TuningResult, non_dominated, tune
 
@@ -63,7 +67,7 @@ def test_beating_picks_the_most_comfortable_dominating_front_design() -> None:
     from ridelab.tuning import TuningPoint, beating
 
     def pt(b: float, t: float, g: float) -> TuningPoint:
-        return TuningPoint(lqr={}, body_acc=b, travel=t, dlc=g, change_pct={}, feasible=True)
+        return TuningPoint(lqr={}, body_acc=b, comfort=b, travel=t, dlc=g, change_pct={}, feasible=True)
 
     ref = pt(2.0, 0.08, 0.5)
     pts = [pt(1.5, 0.09, 0.4), pt(1.8, 0.08, 0.5), pt(1.9, 0.07, 0.45), pt(2.5, 0.05, 0.3)]
@@ -135,3 +139,26 @@ def test_tune_sensors_cli(tmp_path: Path) -> None:
     assert len(doc["ranked"]) == 7 and doc["recommended"]["sensors"]
     bad = CliRunner().invoke(app, ["tune", "--sensors", "--pool", "gps"])
     assert bad.exit_code == 2 and bad.stderr.startswith("ridelab: error: --pool = 'gps'")
+
+
+def test_tune_on_iso_a_w(paper_design: Design) -> None:
+    # the ISO 2631-1 comfort objective: each point's a_w is the exact Wk-weighted RMS metrics.json reports, the front
+    # is non-dominated in (a_w, travel, DLC) and sorted by a_w, and it is not the body-acceleration ranking
+    from ridelab.pipeline import exact_statistics
+    from ridelab.tuning import iso_a_w
+
+    d = paper_design
+    res = tune(d, "lqg", n_points=24, max_dlc=1.0, comfort="a_w")
+    assert res.comfort == "a_w" and res.as_dict()["comfort"] == "a_w"
+    assert res.reference.comfort == pytest.approx(exact_statistics(d, d.controllers["lqg"])["a_w"], rel=1e-12)
+    assert res.passive.comfort == pytest.approx(exact_statistics(d, d.controllers["passive"])["a_w"], rel=1e-12)
+    assert res.reference.comfort < res.reference.body_acc  # Wk weighs the 4-8 Hz band, the RMS every frequency
+    front = [res.points[i] for i in res.front]
+    assert [p.comfort for p in front] == sorted(p.comfort for p in front)
+    F = np.array([p.objectives() for p in front])
+    assert len(non_dominated(F)) == len(front)
+    p0 = res.points[0]
+    K = lqr(d.model.forces, {k: p0.lqr[k] for k in PERFORMANCE}, p0.lqr["force"]).K
+    assert p0.comfort == pytest.approx(iso_a_w(d, dataclasses.replace(d.controllers["lqg"], K=K)), rel=1e-12)
+    with pytest.raises(ScenarioError, match="--comfort"):
+        tune(d, "lqg", n_points=4, comfort="vdv")

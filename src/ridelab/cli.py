@@ -291,6 +291,9 @@ def tune(
         float | None, typer.Option(help="Working-space limit, 3 sigma [m]; default [plant] travel_limit.")
     ] = None,
     disk_margin: Annotated[float | None, typer.Option(help="Least multiloop disk margin (estimating controllers).")] = None,
+    comfort: Annotated[
+        str, typer.Option(help="Comfort objective: body_acc (RMS) or a_w (ISO 2631-1 Wk-weighted RMS, exact; slower).")
+    ] = "body_acc",
     figures: Annotated[bool, typer.Option(help="Write the Pareto-front figure.")] = True,
     sensors: Annotated[
         bool, typer.Option("--sensors", help="Rank every subset of the eight sensors instead (comfort, then margin).")
@@ -311,7 +314,7 @@ def tune(
         sc = _load(scenario, out)
         res = tuning.tune(
             pipeline.design(sc), controller, points, seed, span, max_dlc=max_dlc, max_travel=max_travel,
-            disk_margin=disk_margin,
+            disk_margin=disk_margin, comfort=comfort,
         )  # fmt: skip
     except ScenarioError as exc:
         _fail(exc)
@@ -322,11 +325,11 @@ def tune(
         f"front: {len(res.front)} feasible non-dominated designs"
     )
     t = Table(title="Pareto front (by comfort), the scenario's weights and passive", title_justify="left")
-    for col in ("design", "body_acc m/s²", "Δ% vs passive", "travel 3σ mm", "DLC", *tuning.TUNED):
+    for col in ("design", f"{res.comfort} m/s²", "body_acc Δ% vs passive", "travel 3σ mm", "DLC", *tuning.TUNED):
         t.add_column(col, justify="right" if col != "design" else "left", no_wrap=True)
 
     def row(name: str, p: tuning.TuningPoint) -> list[str]:
-        return [name, f"{p.body_acc:.4g}", f"{p.change_pct.get('body_acc', 0.0):+.2f}", f"{1e3 * p.travel:.1f}", f"{p.dlc:.3f}",
+        return [name, f"{p.comfort:.4g}", f"{p.change_pct.get('body_acc', 0.0):+.2f}", f"{1e3 * p.travel:.1f}", f"{p.dlc:.3f}",
                 *(f"{p.lqr[k]:.4g}" if k in p.lqr else "-" for k in tuning.TUNED)]  # fmt: skip
 
     t.add_row(*row("passive", res.passive))

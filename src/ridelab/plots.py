@@ -329,8 +329,9 @@ def fig_tuning(res: TuningResult, path: Path) -> None:
     """Comfort against working space, coloured by tyre load; the front, the scenario's weights and passive marked."""
     fig, axes = _subplots(1, 2, figsize=(13, 5.5))
     pts = res.points
+    comfort_label = "body acceleration RMS [m/s²]" if res.comfort == "body_acc" else "ISO 2631-1 a_w (Wk) [m/s²]"
     if pts:
-        b = np.array([p.body_acc for p in pts])
+        b = np.array([p.comfort for p in pts])
         tr = np.array([1e3 * p.travel for p in pts])
         dlc = np.array([p.dlc for p in pts])
         for ax, x, label in ((axes[0], tr, "working space 3σ [mm]"), (axes[1], dlc, "dynamic tyre load coefficient")):
@@ -340,16 +341,16 @@ def fig_tuning(res: TuningResult, path: Path) -> None:
                 f = np.array(res.front)
                 ax.scatter(x[f], b[f], s=14, facecolors="none", edgecolors="C3", lw=0.8, label="front (feasible, non-dominated)")
             ax.set_xlabel(label)
-            ax.set_ylabel("body acceleration RMS [m/s²]")
+            ax.set_ylabel(comfort_label)
             ax.grid(alpha=0.3)
     for ax, key in ((axes[0], "travel"), (axes[1], "dlc")):
         for p, style, name in ((res.reference, ("k", "*"), "scenario's weights"), (res.passive, ("0.4", "s"), "passive")):
             xm = 1e3 * p.travel if key == "travel" else p.dlc
-            ax.plot([xm], [p.body_acc], marker=style[1], color=style[0], ms=11, ls="none", label=name)
+            ax.plot([xm], [p.comfort], marker=style[1], color=style[0], ms=11, ls="none", label=name)
         if res.best is not None:
             p = res.points[res.best]
             xm = 1e3 * p.travel if key == "travel" else p.dlc
-            ax.plot([xm], [p.body_acc], marker="D", color="C1", ms=9, ls="none", label="chosen (beats the weights)")
+            ax.plot([xm], [p.comfort], marker="D", color="C1", ms=9, ls="none", label="chosen (beats the weights)")
         ax.legend(fontsize=7, loc="upper right")
     fig.suptitle(res.verdict(), fontsize=8)
     _save(fig, path, 100)

@@ -9,7 +9,9 @@ and evaluates the exact stationary statistics of the sampled loop on the
 delayed-road truth (:mod:`ridelab.analysis`) — no simulation noise, about a
 millisecond per design.
 
-Objectives (all minimised): body acceleration RMS [m/s^2], suspension working
+Objectives (all minimised): comfort — the body acceleration RMS [m/s^2], or
+with ``comfort="a_w"`` the ISO 2631-1 Wk-weighted RMS ``a_w`` [m/s^2] from the
+exact PSD (:func:`ridelab.analysis.integrate_psd`, ~30x the cost of the RMS) —, suspension working
 space ``3 sigma`` of the larger deflection [m], dynamic tyre load coefficient
 of the worse axle (``kt sigma_tyre / F_static``). Constraints: DLC <=
 ``max_dlc`` (default 1/3), working space <= ``max_travel`` (default ``[plant]
@@ -29,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from ridelab.analysis import integrate_psd
 from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import DesignError, ScenarioError
@@ -36,6 +39,9 @@ from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import CHANGE_SIGNALS, change_pct, static_tyre_loads
 from ridelab.models.halfcar import PERFORMANCE
 from ridelab.pipeline import Design, controller_loop, exact_loop_rms
+
+#: Comfort objectives of :func:`tune`.
+COMFORT = ("body_acc", "a_w")
 
 #: The tuned keys of ``[lqr]``: the five performance weights, then the force weight ``r``.
 TUNED = (*PERFORMANCE, "force")
@@ -49,6 +55,7 @@ class TuningPoint:
     ----------
     lqr : dict — the ``[lqr]`` keys of the design (weights and ``force``)
     body_acc : float — exact RMS body acceleration [m/s^2]
+    comfort : float — the comfort objective: ``body_acc``, or ``a_w`` [m/s^2]
     travel : float — working space, 3 sigma of the larger suspension deflection [m]
     dlc : float — dynamic tyre load coefficient of the worse axle [-]
     change_pct : dict — exact change of every signal against passive [%]
@@ -58,6 +65,7 @@ class TuningPoint:
 
     lqr: dict[str, float]
     body_acc: float
+    comfort: float
     travel: float
     dlc: float
     change_pct: dict[str, float]
@@ -65,13 +73,14 @@ class TuningPoint:
     disk_margin: float | None = None
 
     def objectives(self) -> tuple[float, float, float]:
-        """``(body_acc, travel, dlc)``."""
-        return self.body_acc, self.travel, self.dlc
+        """``(comfort, travel, dlc)``."""
+        return self.comfort, self.travel, self.dlc
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form (units: m/s^2, m, -, %)."""
         return {
-            "lqr": self.lqr, "body_acc_rms": self.body_acc, "travel_3sigma_m": self.travel, "dlc": self.dlc,
+            "lqr": self.lqr, "body_acc_rms": self.body_acc, "comfort_m_s2": self.comfort, "travel_3sigma_m": self.travel,
+            "dlc": self.dlc,
             "change_pct": self.change_pct, "feasible": self.feasible, "disk_margin": self.disk_margin,
         }  # fmt: skip
 
@@ -89,6 +98,7 @@ class TuningResult:
     best : int or None — the front design that beats ``reference`` on comfort at no more travel
         and tyre load (the most comfortable such), if any
     constraints : dict — ``max_dlc``, ``max_travel_m``, ``disk_margin``
+    comfort : str — the comfort objective, ``"body_acc"`` (RMS) or ``"a_w"`` (ISO 2631-1 Wk)
     evaluations_per_s : float — designs designed and evaluated per second
     unstable : int — sampled designs whose sampled loop was unstable or could not be designed
     """
@@ -101,6 +111,7 @@ class TuningResult:
     constraints: dict[str, float | None]
     evaluations_per_s: float
     unstable: int
+    comfort: str = "body_acc"
 
     def verdict(self) -> str:
         """One line: whether the front beats the scenario's weights, with numbers either way."""
@@ -108,8 +119,8 @@ class TuningResult:
         if self.best is not None:
             b = self.points[self.best]
             return (
-                f"beats the scenario's weights: body_acc {b.body_acc:.4g} vs {ref.body_acc:.4g} m/s^2 "
-                f"({b.change_pct['body_acc']:+.2f} vs {ref.change_pct['body_acc']:+.2f} % vs passive) at travel "
+                f"beats the scenario's weights: {self.comfort} {b.comfort:.4g} vs {ref.comfort:.4g} m/s^2 "
+                f"(body_acc {b.change_pct['body_acc']:+.2f} vs {ref.change_pct['body_acc']:+.2f} % vs passive) at travel "
                 f"{1e3 * b.travel:.1f} <= {1e3 * ref.travel:.1f} mm and DLC {b.dlc:.3f} <= {ref.dlc:.3f}"
             )
         if not self.front:
@@ -117,7 +128,7 @@ class TuningResult:
             dlc = f"; the smallest DLC reached is {least.dlc:.3f} (passive {self.passive.dlc:.3f})" if least else ""
             return f"no sampled design meets the constraints {self.constraints}{dlc}"
         return (
-            f"no front design beats the scenario's weights (body_acc {ref.body_acc:.4g} m/s^2, travel "
+            f"no front design beats the scenario's weights ({self.comfort} {ref.comfort:.4g} m/s^2, travel "
             f"{1e3 * ref.travel:.1f} mm, DLC {ref.dlc:.3f}) on comfort at no more travel and tyre load"
         )
 
@@ -125,6 +136,7 @@ class TuningResult:
         """``tune.json``."""
         return {
             "constraints": self.constraints,
+            "comfort": self.comfort,
             "reference": self.reference.as_dict(),
             "passive": self.passive.as_dict(),
             "front": [self.points[i].as_dict() for i in self.front],
@@ -136,19 +148,31 @@ class TuningResult:
         }
 
 
-def _evaluate(d: Design, ctrl: ControllerDesign, lq: dict[str, float], passive: dict[str, float]) -> TuningPoint | None:
+def _evaluate(
+    d: Design, ctrl: ControllerDesign, lq: dict[str, float], passive: dict[str, float], comfort: str = "body_acc"
+) -> TuningPoint | None:
     loop = controller_loop(d, ctrl)
     if np.abs(np.linalg.eigvals(loop.A)).max() >= 1.0:
         return None
     rms = exact_loop_rms(d, ctrl)
-    return _point(d, rms, lq, change_pct(rms, passive))
+    return _point(d, ctrl, rms, lq, change_pct(rms, passive), comfort)
 
 
-def _point(d: Design, rms: dict[str, float], lq: dict[str, float], change: dict[str, float]) -> TuningPoint:
+def _point(
+    d: Design, ctrl: ControllerDesign, rms: dict[str, float], lq: dict[str, float], change: dict[str, float], comfort: str
+) -> TuningPoint:
     Ff, Fr = static_tyre_loads(d.params)
     dlc = max(d.params.tyre_front * rms["tyre_front"] / Ff, d.params.tyre_rear * rms["tyre_rear"] / Fr)
     travel = 3.0 * max(rms["susp_front"], rms["susp_rear"])
-    return TuningPoint(lqr=lq, body_acc=rms["body_acc"], travel=travel, dlc=dlc, change_pct=change, feasible=True)
+    value = rms["body_acc"] if comfort == "body_acc" else iso_a_w(d, ctrl)
+    return TuningPoint(lqr=lq, body_acc=rms["body_acc"], comfort=value, travel=travel, dlc=dlc, change_pct=change,
+                       feasible=True)  # fmt: skip
+
+
+def iso_a_w(d: Design, ctrl: ControllerDesign) -> float:
+    """Exact ISO 2631-1 frequency-weighted (Wk) RMS of the body acceleration [m/s^2], as ``metrics.json``'s ``a_w``."""
+    loop = controller_loop(d, ctrl, ("body_acc",))
+    return float(np.sqrt(integrate_psd(loop, d.road, d.speed, d.delay, {"body_acc": "Wk"})["body_acc"]))
 
 
 def non_dominated(objectives: np.ndarray) -> np.ndarray:
@@ -174,6 +198,7 @@ def tune(
     max_dlc: float = 1.0 / 3.0,
     max_travel: float | None = None,
     disk_margin: float | None = None,
+    comfort: str = "body_acc",
 ) -> TuningResult:
     """Sobol search of the weights with exact statistics; the Pareto front (see the module doc).
 
@@ -187,6 +212,7 @@ def tune(
     max_dlc : float — DLC limit; max_travel : float or None — working-space limit [m]
         (default ``[plant] travel_limit``)
     disk_margin : float or None — least multiloop disk margin (estimating controllers)
+    comfort : str — ``"body_acc"`` (RMS body acceleration) or ``"a_w"`` (ISO 2631-1 Wk-weighted RMS)
 
     Raises
     ------
@@ -198,13 +224,15 @@ def tune(
         raise ScenarioError("--controller", controller, f"a listed controller of kind lqr or lqg: {kinds}")
     if n_points < 2 or span < 1 or force_span < 1:
         raise ScenarioError("--points", n_points, "at least 2 points, spans >= 1")
+    if comfort not in COMFORT:
+        raise ScenarioError("--comfort", comfort, f"one of {list(COMFORT)}")
     base = d.controllers[controller]
     travel_limit = max_travel if max_travel is not None else d.scenario.plant.travel_limit
     lq0 = d.scenario.lqr_for(controller)
     centre = {**lq0.weights(), "force": lq0.force}
     passive_rms = exact_loop_rms(d, PASSIVE)
-    passive = _point(d, passive_rms, {}, dict.fromkeys(CHANGE_SIGNALS, 0.0))
-    reference = _evaluate(d, base, centre, passive_rms)
+    passive = _point(d, PASSIVE, passive_rms, {}, dict.fromkeys(CHANGE_SIGNALS, 0.0), comfort)
+    reference = _evaluate(d, base, centre, passive_rms, comfort)
     if reference is None:
         raise DesignError(f"controller.{controller}", controller, "the scenario's own design is unstable")
     from scipy.stats import qmc
@@ -217,14 +245,16 @@ def tune(
     points: list[TuningPoint] = []
     unstable = 0
     t0 = time.perf_counter()
-    for row in samples:
+
+    def one(row: np.ndarray) -> TuningPoint | None:
         lq = {k: float(v) for k, v in zip(TUNED, row, strict=True)}
         try:
             K = lqr(d.model.forces, {k: lq[k] for k in PERFORMANCE}, lq["force"]).K
         except DesignError:
-            unstable += 1
-            continue
-        p = _evaluate(d, dataclasses.replace(base, K=K), lq, passive_rms)
+            return None
+        return _evaluate(d, dataclasses.replace(base, K=K), lq, passive_rms, comfort)
+
+    for p in map(one, samples):
         if p is None:
             unstable += 1
             continue
@@ -236,20 +266,20 @@ def tune(
     return TuningResult(
         points=points, front=front, reference=reference, passive=passive, best=best,
         constraints={"max_dlc": max_dlc, "max_travel_m": travel_limit, "disk_margin": disk_margin},
-        evaluations_per_s=rate, unstable=unstable,
+        evaluations_per_s=rate, unstable=unstable, comfort=comfort,
     )  # fmt: skip
 
 
 def beating(points: list[TuningPoint], front: list[int], reference: TuningPoint) -> int | None:
-    """The most comfortable front design with less body acceleration than ``reference`` at no more travel and DLC.
+    """The most comfortable front design, better than ``reference`` on comfort at no more travel and DLC.
 
     (If any sampled design beats the reference so, a front design does too: the front dominates every feasible point.)
     """
     better = [
         i for i in front
-        if points[i].body_acc < reference.body_acc and points[i].travel <= reference.travel and points[i].dlc <= reference.dlc
+        if points[i].comfort < reference.comfort and points[i].travel <= reference.travel and points[i].dlc <= reference.dlc
     ]  # fmt: skip
-    return min(better, key=lambda i: points[i].body_acc) if better else None
+    return min(better, key=lambda i: points[i].comfort) if better else None
 
 
 def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target: float | None) -> list[int]:
@@ -258,7 +288,7 @@ def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target:
     while alive:
         idx = [alive[j] for j in non_dominated(np.array([points[i].objectives() for i in alive]))]
         if target is None or not base.estimates:
-            return sorted(idx, key=lambda i: points[i].body_acc)
+            return sorted(idx, key=lambda i: points[i].comfort)
         failed = []
         for i in idx:
             if points[i].disk_margin is None:
@@ -270,7 +300,7 @@ def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target:
                 points[i] = dataclasses.replace(points[i], feasible=False)
                 failed.append(i)
         if not failed:
-            return sorted(idx, key=lambda i: points[i].body_acc)
+            return sorted(idx, key=lambda i: points[i].comfort)
         alive = [i for i in alive if i not in failed]
     return []
 
