@@ -239,3 +239,35 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
         for mine, theirs in ((Pst[..., i], p1), (F[..., i], F1), (XF[..., i], XF1)):
             assert np.allclose(mine, theirs, rtol=1e-12, atol=1e-12 * np.abs(theirs).max())
     assert counts[0].sum() > 0 and counts[1:3].sum() > 0 and not used.all()  # saturation, bump stops, rejections happened
+
+
+def test_expanded_joseph_update_equals_the_product_form(paper_design: Design) -> None:
+    # the fault-tolerant filter's update (Joseph form expanded to O(nx^2 m), used rows gathered) against the product
+    # form (I - L Cu) P (I - L Cu)' + L Ru L' with L = P Cu' S^-1, on a subset of the rows and an off-steady prior
+    from ridelab.kernel import _cross_rows, _joseph_update, _predict
+
+    kf = paper_design.kalman
+    Ad, Qd, Cy, Rv = (np.ascontiguousarray(a) for a in (kf.model.Ad, kf.model.Qd, kf.Cy, kf.Rv))
+    nx, ny = Ad.shape[0], Cy.shape[0]
+    P = np.ascontiguousarray(kf.P_pred * np.linspace(0.5, 2.0, nx)[:, None] * np.linspace(0.5, 2.0, nx)[None, :])
+    H, S_diag = np.zeros((nx, ny)), np.zeros(ny)
+    _cross_rows(P, Cy, np.ascontiguousarray(np.diag(Rv)), H, S_diag)
+    assert np.allclose(H, P @ Cy.T, rtol=1e-13) and np.allclose(S_diag, np.diag(Cy @ P @ Cy.T + Rv), rtol=1e-13)
+    use = np.ones(ny, dtype=np.bool_)
+    use[[1, 4]] = False
+    nu, xp = np.linspace(-1.0, 1.0, ny), np.linspace(0.0, 1e-3, nx)
+    xf, Pf = np.zeros(nx), np.zeros((nx, nx))
+    w = (np.zeros(ny, dtype=np.int64), np.zeros((ny, ny)), np.zeros((ny, ny)), *(np.zeros((ny, nx)) for _ in range(3)),
+         np.zeros(ny))  # fmt: skip
+    _joseph_update(P, H, Cy, Rv, use, nu, xp, xf, Pf, w)
+    u = np.flatnonzero(use)
+    Cu, Ru = Cy[u], Rv[np.ix_(u, u)]
+    L = np.linalg.solve(Cu @ P @ Cu.T + Ru, Cu @ P).T
+    IKC = np.eye(nx) - L @ Cu
+    P_ref = IKC @ P @ IKC.T + L @ Ru @ L.T
+    assert np.allclose(Pf, P_ref, rtol=1e-9, atol=1e-13 * np.abs(P_ref).max()) and np.array_equal(Pf, Pf.T)
+    assert np.allclose(xf, xp + L @ nu[u], rtol=1e-8, atol=1e-12 * np.abs(L @ nu[u]).max())
+    Pp, T = np.zeros((nx, nx)), np.zeros((nx, nx))
+    dev = _predict(Ad, Pf, Qd, T, Pp, P)
+    assert np.allclose(Pp, Ad @ Pf @ Ad.T + 0.5 * (Qd + Qd.T), rtol=1e-12, atol=1e-14 * np.abs(Pp).max())
+    assert dev == pytest.approx(np.abs(Pp - P).max(), rel=1e-12)
