@@ -1035,7 +1035,7 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
             if not kernel.signatures:
                 if not _in_cache(kernel, args) and not _ANNOUNCED:
                     _ANNOUNCED.append(True)
-                    sys.stderr.write("ridelab: compiling the simulation kernels (once, ~20-40 s; then loaded from cache)\n")
+                    sys.stderr.write("ridelab: compiling the simulation kernels (once, ~30-60 s; then loaded from cache)\n")
                 from numba import typeof
 
                 kernel.compile(tuple(typeof(a) for a in args))
