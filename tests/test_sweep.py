@@ -128,3 +128,14 @@ def test_evaluate_point_by_simulation() -> None:
         {"road.seed": 2}, "simulate", 0,
     )  # fmt: skip
     assert row["error"] is None and row["lqg.rms.body_acc"] > 0 and "lqg.change_pct.body_acc" in row
+    # the same numbers as `ridelab run` of that point (its simulation, without the Monte Carlo checks)
+    from ridelab.config import parse_scenario
+    from ridelab.pipeline import run
+
+    m = run(parse_scenario({
+        "simulation": {"controllers": ["passive", "lqg"], "duration": 3.0, "discard": 1.0}, "validation": {"enabled": False},
+        "road": {"seed": 2},
+    })).metrics["controllers"]  # fmt: skip
+    for s in ("body_acc", "susp_front", "tyre_rear"):
+        assert row[f"lqg.rms.{s}"] == m["lqg"]["rms"][s] and row[f"lqg.change_pct.{s}"] == m["lqg"]["change_pct"][s]
+        assert row[f"passive.rms.{s}"] == m["passive"]["rms"][s] and row[f"passive.change_pct.{s}"] == 0.0

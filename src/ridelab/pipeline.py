@@ -471,7 +471,37 @@ def run(sc: Scenario) -> RunResult:
     for ``change_pct``.
     """
     d = design(sc)
-    road_seq, noise_seq, mc_seq, fault_seq = np.random.SeedSequence(sc.road.seed).spawn(4)
+    sim = simulate_scenario(d)
+    mc_seq = np.random.SeedSequence(sc.road.seed).spawn(4)[2]
+    trajs, events, fault_free = sim.trajectories, sim.events, sim.fault_free
+    checks = _validations(d, mc_seq) if sc.validation.enabled and d.estimating() else None
+    metrics = metrics_document(d, trajs, checks)
+    add_plant_metrics(metrics, d, trajs, events, fault_free)
+    return RunResult(design=d, road=sim.road, trajectories=trajs, metrics=metrics, checks=checks)
+
+
+@dataclass(frozen=True)
+class Simulated:
+    """The simulated part of :func:`run`: the road, every controller's trajectory, events and fault-free twins.
+
+    Parameters
+    ----------
+    road : WheelInputs
+    trajectories : dict of str to Trajectory — by controller name (passive included)
+    events : dict of str to Events — limit and estimator events (nonlinear plant or faults; else empty)
+    fault_free : dict of str to Trajectory — the estimating controllers again without the faults (when faulty)
+    """
+
+    road: WheelInputs
+    trajectories: dict[str, Trajectory]
+    events: dict[str, Events]
+    fault_free: dict[str, Trajectory]
+
+
+def simulate_scenario(d: Design) -> Simulated:
+    """Simulate every controller of a design on the scenario's road, noise and faults (the streams of :func:`run`)."""
+    sc = d.scenario
+    road_seq, noise_seq, _, fault_seq = np.random.SeedSequence(sc.road.seed).spawn(4)
     road = wheel_road(d, np.random.default_rng(road_seq))
     noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps)
     to_run = list(d.controllers.values())
@@ -504,10 +534,7 @@ def run(sc: Scenario) -> RunResult:
             est = [c for c in to_run if c.name in faults]
             clean = simulate_plant(plant, road, dt, est, noise, None, RMS_SIGNALS, d.params, start, gate=gate)
             fault_free = {c: tr for c, (tr, _) in clean.items()}
-    checks = _validations(d, mc_seq) if sc.validation.enabled and d.estimating() else None
-    metrics = metrics_document(d, trajs, checks)
-    add_plant_metrics(metrics, d, trajs, events, fault_free)
-    return RunResult(design=d, road=road, trajectories=trajs, metrics=metrics, checks=checks)
+    return Simulated(road=road, trajectories=trajs, events=events, fault_free=fault_free)
 
 
 def _validations(d: Design, mc_seq: np.random.SeedSequence) -> dict[str, dict[str, Consistency]]:

@@ -6,7 +6,7 @@ A sweep file names a base scenario, the keys to vary and how::
     method = "grid"                  # grid | random | sobol
     points = 64                      # random / sobol: how many
     seed = 0
-    evaluate = "exact"               # exact (exact statistics and margins) | simulate (ridelab run)
+    evaluate = "exact"               # exact (exact statistics and margins) | simulate (ridelab run's simulation)
 
     [parameters]
     "road.speed_kmh" = [20.0, 30.0, 40.0]                      # a list: grid values (or choices to draw from)
@@ -247,8 +247,8 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     """
     from ridelab.config import parse_scenario
     from ridelab.margins import disk_margin
-    from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS, change_pct
-    from ridelab.pipeline import design, exact_loop_rms, run
+    from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS, change_pct, first_index, rms_table
+    from ridelab.pipeline import design, exact_loop_rms, simulate_scenario
 
     row: dict[str, Any] = {"point": index, **{k: _cell(v) for k, v in assignment.items()}, "error": None}
     try:
@@ -258,7 +258,10 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
         row["error"] = str(exc)
         return row
     passive = exact_loop_rms(d, d.controllers["passive"])
-    sim = run(sc).metrics["controllers"] if evaluate == "simulate" else None
+    sim: dict[str, dict[str, float]] | None = None
+    if evaluate == "simulate":  # the simulation of `ridelab run` (same streams), without its Monte Carlo checks
+        start = first_index(sc.simulation.dt, sc.simulation.discard)
+        sim = {name: rms_table(tr, start) for name, tr in simulate_scenario(d).trajectories.items()}
     for c in d.listed():
         rms = exact_loop_rms(d, c) if c.name != "passive" else passive
         ch = change_pct(rms, passive)
@@ -268,10 +271,11 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
             row[f"{c.name}.change_pct_exact.{s}"] = ch[s] if c.name != "passive" else 0.0
         row[f"{c.name}.disk_margin"] = disk_margin(d.truth, c, d.dt) if c.feedback != "none" else None
         if sim is not None:
+            sim_ch = change_pct(sim[c.name], sim["passive"])
             for s in RMS_SIGNALS:
-                row[f"{c.name}.rms.{s}"] = sim[c.name]["rms"][s]
+                row[f"{c.name}.rms.{s}"] = sim[c.name][s]
             for s in CHANGE_SIGNALS:
-                row[f"{c.name}.change_pct.{s}"] = sim[c.name].get("change_pct", {}).get(s, 0.0)
+                row[f"{c.name}.change_pct.{s}"] = sim_ch[s] if c.name != "passive" else 0.0
     return row
 
 
