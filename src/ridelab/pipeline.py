@@ -11,7 +11,7 @@ import dataclasses
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -51,7 +51,7 @@ from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, h
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
-from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs, continuous_wheel_inputs_runs, iso_wheel_inputs
+from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs_runs, iso_wheel_inputs
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
 
@@ -281,21 +281,13 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     vehicle on the plant's integration grid (``[plant] substeps`` for the
     nonlinear plant); held road: the samples only.
     """
-    sc = d.scenario
-    n = d.n_steps if n_steps is None else n_steps
-    if d.road_input == "held":
-        return iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n, rng)
-    m = sc.plant.substeps if sc.plant.model == "nonlinear" else 1
-    v = d.truth
-    return continuous_wheel_inputs(
-        d.road, d.speed, d.params.wheelbase, d.dt, n, v.A, v.B[:, v.input_index(ROADS)], rng, substeps=m
-    )
+    return wheel_roads(d, rng, d.n_steps if n_steps is None else n_steps, 1)[0]
 
 
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
     """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
     if d.road_input == "held":
-        return [wheel_road(d, rng, n_steps) for _ in range(n_runs)]
+        return [iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, rng) for _ in range(n_runs)]
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
     B_road = v.B[:, v.input_index(ROADS)]
@@ -472,7 +464,7 @@ def run(sc: Scenario) -> RunResult:
     """
     d = design(sc)
     sim = simulate_scenario(d)
-    mc_seq = np.random.SeedSequence(sc.road.seed).spawn(4)[2]
+    mc_seq = _streams(sc).monte_carlo
     trajs, events, fault_free = sim.trajectories, sim.events, sim.fault_free
     checks = _validations(d, mc_seq) if sc.validation.enabled and d.estimating() else None
     metrics = metrics_document(d, trajs, checks)
@@ -501,7 +493,8 @@ class Simulated:
 def simulate_scenario(d: Design) -> Simulated:
     """Simulate every controller of a design on the scenario's road, noise and faults (the streams of :func:`run`)."""
     sc = d.scenario
-    road_seq, noise_seq, _, fault_seq = np.random.SeedSequence(sc.road.seed).spawn(4)
+    streams = _streams(sc)
+    road_seq, noise_seq, fault_seq = streams.road, streams.noise, streams.faults
     road = wheel_road(d, np.random.default_rng(road_seq))
     noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps)
     to_run = list(d.controllers.values())
@@ -535,6 +528,18 @@ def simulate_scenario(d: Design) -> Simulated:
             clean = simulate_plant(plant, road, dt, est, noise, None, RMS_SIGNALS, d.params, start, gate=gate)
             fault_free = {c: tr for c, (tr, _) in clean.items()}
     return Simulated(road=road, trajectories=trajs, events=events, fault_free=fault_free)
+
+
+class _Streams(NamedTuple):
+    road: np.random.SeedSequence
+    noise: np.random.SeedSequence
+    monte_carlo: np.random.SeedSequence
+    faults: np.random.SeedSequence
+
+
+def _streams(sc: Scenario) -> _Streams:
+    """The run's four independent streams of ``SeedSequence(road.seed)`` (see :func:`run`)."""
+    return _Streams(*np.random.SeedSequence(sc.road.seed).spawn(4))
 
 
 def _validations(d: Design, mc_seq: np.random.SeedSequence) -> dict[str, dict[str, Consistency]]:
