@@ -241,33 +241,54 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
     assert counts[0].sum() > 0 and counts[1:3].sum() > 0 and not used.all()  # saturation, bump stops, rejections happened
 
 
-def test_expanded_joseph_update_equals_the_product_form(paper_design: Design) -> None:
-    # the fault-tolerant filter's update (Joseph form expanded to O(nx^2 m), used rows gathered) against the product
-    # form (I - L Cu) P (I - L Cu)' + L Ru L' with L = P Cu' S^-1, on a subset of the rows and an off-steady prior
-    from ridelab.kernel import _cross_rows, _joseph_update, _predict
+def test_sequential_joseph_update_equals_the_batch_product_form(paper_design: Design) -> None:
+    # the fault-tolerant filter's update (scalar rows one after the other, Joseph form expanded, realisations side by
+    # side) against the batch update (I - L Cu) P (I - L Cu)' + L Ru L' with L = P Cu' S^-1 on the rows used; one
+    # batch of four lanes with their own priors and row sets (one lane uses no row: nothing changes)
+    from ridelab.kernel import _cross_lanes, _definite_lanes, _predict_lanes, _update_lanes
 
     kf = paper_design.kalman
     Ad, Qd, Cy, Rv = (np.ascontiguousarray(a) for a in (kf.model.Ad, kf.model.Qd, kf.Cy, kf.Rv))
-    nx, ny = Ad.shape[0], Cy.shape[0]
-    P = np.ascontiguousarray(kf.P_pred * np.linspace(0.5, 2.0, nx)[:, None] * np.linspace(0.5, 2.0, nx)[None, :])
-    H, S_diag = np.zeros((nx, ny)), np.zeros(ny)
-    _cross_rows(P, Cy, np.ascontiguousarray(np.diag(Rv)), H, S_diag)
-    assert np.allclose(H, P @ Cy.T, rtol=1e-13) and np.allclose(S_diag, np.diag(Cy @ P @ Cy.T + Rv), rtol=1e-13)
-    use = np.ones(ny, dtype=np.bool_)
-    use[[1, 4]] = False
-    nu, xp = np.linspace(-1.0, 1.0, ny), np.linspace(0.0, 1e-3, nx)
-    xf, Pf = np.zeros(nx), np.zeros((nx, nx))
-    w = (np.zeros(ny, dtype=np.int64), np.zeros((ny, ny)), np.zeros((ny, ny)), *(np.zeros((ny, nx)) for _ in range(3)),
-         np.zeros(ny))  # fmt: skip
-    _joseph_update(P, H, Cy, Rv, use, nu, xp, xf, Pf, w)
-    u = np.flatnonzero(use)
-    Cu, Ru = Cy[u], Rv[np.ix_(u, u)]
-    L = np.linalg.solve(Cu @ P @ Cu.T + Ru, Cu @ P).T
-    IKC = np.eye(nx) - L @ Cu
-    P_ref = IKC @ P @ IKC.T + L @ Ru @ L.T
-    assert np.allclose(Pf, P_ref, rtol=1e-9, atol=1e-13 * np.abs(P_ref).max()) and np.array_equal(Pf, Pf.T)
-    assert np.allclose(xf, xp + L @ nu[u], rtol=1e-8, atol=1e-12 * np.abs(L @ nu[u]).max())
-    Pp, T = np.zeros((nx, nx)), np.zeros((nx, nx))
-    dev = _predict(Ad, Pf, Qd, T, Pp, P)
-    assert np.allclose(Pp, Ad @ Pf @ Ad.T + 0.5 * (Qd + Qd.T), rtol=1e-12, atol=1e-14 * np.abs(Pp).max())
-    assert dev == pytest.approx(np.abs(Pp - P).max(), rel=1e-12)
+    rv = np.ascontiguousarray(np.diag(Rv))
+    nx, ny, R = Ad.shape[0], Cy.shape[0], 4
+    spread = [np.linspace(0.5, 2.0, nx), np.linspace(2.0, 0.7, nx), np.ones(nx), np.ones(nx)]
+    P = np.ascontiguousarray(np.stack([kf.P_pred * s[:, None] * s[None, :] for s in spread], axis=-1))
+    use = np.ones((ny, R), dtype=np.bool_)
+    use[[1, 4], 0] = False
+    use[0, 1] = False
+    use[:, 2] = False
+    nu = np.ascontiguousarray(
+        np.stack([np.linspace(-1.0, 1.0, ny), np.linspace(2.0, -1.0, ny), np.ones(ny), -np.ones(ny)], axis=-1)
+    )
+    HT, S = np.zeros((ny, nx, R)), np.zeros((ny, R))
+    _cross_lanes(P, Cy, rv, HT, S)
+    Pf, dx = np.zeros((nx, nx, R)), np.zeros((nx, R))
+    w = (*(np.zeros((nx, R)) for _ in range(3)), *(np.zeros(R) for _ in range(3)))
+    _update_lanes(P, HT, Cy, rv, use, nu, Pf, dx, w)
+    Pp, T, U, dev = np.zeros((nx, nx, R)), np.zeros((nx, nx, R)), np.zeros((nx, nx, R)), np.zeros(R)
+    _predict_lanes(Ad, Pf, Qd, T, U, Pp, kf.P_pred, dev)
+    ok = np.zeros(R, dtype=np.bool_)
+    _definite_lanes(Pf, np.zeros((nx, nx, R)), np.zeros(R), np.zeros(R), ok)
+    assert ok.all()
+    for b in range(R):
+        Pb = P[..., b]
+        assert np.allclose(HT[..., b], Cy @ Pb, rtol=1e-13)
+        assert np.allclose(S[:, b], np.diag(Cy @ Pb @ Cy.T + Rv), rtol=1e-13)
+        u = np.flatnonzero(use[:, b])
+        Cu, Ru = Cy[u], Rv[np.ix_(u, u)]
+        L = np.linalg.solve(Cu @ Pb @ Cu.T + Ru, Cu @ Pb).T
+        IKC = np.eye(nx) - L @ Cu
+        P_ref = IKC @ Pb @ IKC.T + L @ Ru @ L.T
+        assert np.allclose(Pf[..., b], P_ref, rtol=1e-9, atol=1e-12 * np.abs(P_ref).max())
+        assert np.array_equal(Pf[..., b], Pf[..., b].T)
+        step = L @ nu[u, b]
+        assert np.allclose(dx[:, b], step, rtol=1e-8, atol=1e-12 * max(np.abs(step).max(), 1e-300))
+        pp_ref = Ad @ Pf[..., b] @ Ad.T + 0.5 * (Qd + Qd.T)
+        assert np.allclose(Pp[..., b], pp_ref, rtol=1e-12, atol=1e-14 * np.abs(pp_ref).max())
+        assert dev[b] == pytest.approx(np.abs(Pp[..., b] - kf.P_pred).max(), rel=1e-12)
+    assert np.array_equal(Pf[..., 2], P[..., 2]) and not dx[:, 2].any()
+    # an indefinite lane is caught, and only that one
+    bad = Pf.copy()
+    bad[0, 0, 1] = -abs(bad[0, 0, 1])
+    _definite_lanes(bad, np.zeros((nx, nx, R)), np.zeros(R), np.zeros(R), ok)
+    assert ok.tolist() == [True, False, True, True]

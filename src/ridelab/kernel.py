@@ -86,142 +86,204 @@ def _nl_forces(
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
-def _cross_rows(Pp: Array, Cy: Array, Rv_diag: Array, H: Array, S_diag: Array) -> None:  # pragma: no cover - compiled
-    """``H = Pp Cy'`` (nx, ny) and the prior innovation variances ``S_jj = Cy_j H_j + Rv_jj`` (ny,), into the buffers."""
-    nx = Pp.shape[0]
+def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
+    """``Y = M X`` for ``X`` (n_in, m) and ``Y`` (n_out, m) whose rows hold every lane side by side (the flat views of
+    (n, k, R) arrays): each output row a sum of contiguous input rows (vectorised for one lane as for many; zeros of
+    ``M`` skipped)."""
+    n_out, n_in = M.shape
+    m = X.shape[1]
+    for i in range(n_out):
+        for t in range(m):
+            Y[i, t] = 0.0
+        for q in range(n_in):
+            c = M[i, q]
+            if c != 0.0:
+                for t in range(m):
+                    Y[i, t] += c * X[q, t]
+
+
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> None:  # pragma: no cover - compiled
+    """``H' = Cy Pp`` (ny, nx, R) (``H = Pp Cy'``, ``Pp`` symmetric) and the prior innovation variances
+    ``S_jj = Cy_j H_j + Rv_jj`` (ny, R) of every lane, into the buffers."""
+    nx, _, R = Pp.shape
     ny = Cy.shape[0]
-    for i in range(nx):
-        for j in range(ny):
-            acc = 0.0
-            for q in range(nx):
-                acc += Pp[i, q] * Cy[j, q]
-            H[i, j] = acc
+    _rows(Cy, Pp.reshape(nx, nx * R), HT.reshape(ny, nx * R))
     for j in range(ny):
-        acc = Rv_diag[j]
+        for b in range(R):
+            S[j, b] = Rv_diag[j]
         for i in range(nx):
-            acc += Cy[j, i] * H[i, j]
-        S_diag[j] = acc
+            c = Cy[j, i]
+            if c != 0.0:
+                for b in range(R):
+                    S[j, b] += c * HT[j, i, b]
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
-def _joseph_update(
-    Pp: Array, H: Array, Cy: Array, Rv: Array, use: Array, nu_k: Array, xp: Array, xf: Array, Pf: Array, w: Any
+def _update_lanes(
+    Pp: Array, HT: Array, Cy: Array, Rv_diag: Array, use: Array, nu: Array, Pf: Array, dx: Array, w: Any
 ) -> None:  # pragma: no cover - compiled
-    """The update with the used rows ``u``, Joseph form expanded to O(nx^2 m), into ``xf`` and ``Pf``; ``H = Pp Cy'``.
+    """The update with the used rows of every lane, one scalar row after the other in Joseph form.
 
-    ``S = Cu Hu + Ru`` (Cholesky), ``L = Hu S^-1``, ``xf = xp + L nu_u`` and
-    ``Pf = (I - L Cu) Pp (I - L Cu)' + L Ru L' = Pp - L Hu' - Hu L' + L S L'``:
-    the same polynomial in ``L`` as the product form, so just as insensitive to
-    an error in the gain to first order, in ``nx^2 m`` rather than ``nx^3``
-    operations; symmetric by construction. The used rows are gathered first, so
-    every inner loop runs along contiguous memory. ``w`` holds the work buffers.
+    With a diagonal ``Rv`` the update with the used rows equals their scalar
+    updates one after the other (sequential processing: Bierman, *Factorization
+    Methods for Discrete Sequential Estimation*, 1977, ch. II; Grewal & Andrews,
+    *Kalman Filtering*, 4th ed., sec. 4.2). For each used row ``a``, from the
+    current ``P`` and ``dx`` (``h = P Cy_a'``, ``s = Cy_a h + Rv_aa``, ``L = h / s``)::
+
+        dx += L (nu_a - Cy_a dx)
+        P   = (I - L Cy_a) P (I - L Cy_a)' + L Rv_aa L'  =  P + L (s L - h)' - h L'
+
+    (the Joseph form expanded: the same polynomial in the gain, so just as
+    insensitive to an error in it). An unused row has ``L = 0`` in its lanes, so
+    the lanes run branch-free; a row no lane uses is skipped. Into ``Pf``
+    (nx, nx, R) and ``dx`` (nx, R) = ``x(k|k) - x(k|k-1)``, from the prior ``Pp``
+    and ``H' = Cy Pp`` (:func:`_cross_lanes`); ``use``, ``nu`` (ny, R); ``w``
+    holds the work buffers ``(h, L, T, s, e, g)``: three (nx, R), three (R,).
     """
-    idx, S, S0, LT, SL, HT, inv = w
-    nx = Pp.shape[0]
-    m = 0
-    for j in range(use.size):
-        if use[j]:
-            idx[m] = j
-            m += 1
-    for a in range(m):  # HT = Hu' (m, nx)
-        ra = idx[a]
+    h, L, T, s, e, g = w
+    nx, _, R = Pp.shape
+    ny = Cy.shape[0]
+    Pf2 = Pf.reshape(nx, nx * R)
+    Pp2 = Pp.reshape(nx, nx * R)
+    for i in range(nx):
+        for t in range(nx * R):
+            Pf2[i, t] = Pp2[i, t]
+        for b in range(R):
+            dx[i, b] = 0.0
+    fresh = True  # no row applied yet: P is the prior, whose H is known
+    for a in range(ny):
+        any_used = False
+        for b in range(R):
+            any_used = any_used or use[a, b]
+        if not any_used:
+            continue
+        if fresh:
+            for i in range(nx):
+                for b in range(R):
+                    h[i, b] = HT[a, i, b]
+        else:  # h = P Cy_a' = Cy_a P (P symmetric)
+            _rows(Cy[a : a + 1], Pf2, h.reshape(1, nx * R))
+        fresh = False
+        for b in range(R):  # s, and the innovation left after the rows before: e = nu_a - Cy_a dx
+            s[b] = Rv_diag[a]
+            e[b] = nu[a, b]
         for i in range(nx):
-            HT[a, i] = H[i, ra]
-    for a in range(m):  # S = Cu Hu + Ru
-        ra = idx[a]
-        for b in range(m):
-            acc = Rv[ra, idx[b]]
-            for q in range(nx):
-                acc += Cy[ra, q] * HT[b, q]
-            S[a, b] = acc
-            S0[a, b] = acc
-    for j in range(m):  # Cholesky factor of S in place (lower), with the reciprocals of its diagonal
-        acc = S[j, j]
-        for q in range(j):
-            acc -= S[j, q] * S[j, q]
-        S[j, j] = np.sqrt(acc)
-        inv[j] = 1.0 / S[j, j]
-        for i in range(j + 1, m):
-            t = S[i, j]
-            for q in range(j):
-                t -= S[i, q] * S[j, q]
-            S[i, j] = t * inv[j]
-    for i in range(nx):  # column i of L' = S^-1 Hu' (forward then back substitution)
-        for a in range(m):
-            t = HT[a, i]
-            for q in range(a):
-                t -= S[a, q] * LT[q, i]
-            LT[a, i] = t * inv[a]
-        for a in range(m - 1, -1, -1):
-            t = LT[a, i]
-            for q in range(a + 1, m):
-                t -= S[q, a] * LT[q, i]
-            LT[a, i] = t * inv[a]
-    for i in range(nx):  # xf = xp + L nu_u
-        acc = xp[i]
-        for a in range(m):
-            acc += LT[a, i] * nu_k[idx[a]]
-        xf[i] = acc
-    for a in range(m):  # SL = S L' (m, nx)
-        for i in range(nx):
-            acc = 0.0
-            for b in range(m):
-                acc += S0[a, b] * LT[b, i]
-            SL[a, i] = acc
-    for i in range(nx):  # Pf = Pp - L Hu' - Hu L' + L S L': rank-m updates along contiguous rows
-        for j in range(nx):
-            Pf[i, j] = Pp[i, j]
-        for a in range(m):
-            li = LT[a, i]
-            hi = HT[a, i]
-            for j in range(nx):
-                Pf[i, j] += li * (SL[a, j] - HT[a, j]) - hi * LT[a, j]
-    for i in range(nx):  # symmetric to the last bit
-        for j in range(i + 1, nx):
-            v = 0.5 * (Pf[i, j] + Pf[j, i])
-            Pf[i, j] = v
-            Pf[j, i] = v
+            c = Cy[a, i]
+            if c != 0.0:
+                for b in range(R):
+                    s[b] += c * h[i, b]
+                    e[b] -= c * dx[i, b]
+        for b in range(R):  # 1/s on a used row, 0 on an unused one
+            g[b] = 1.0 / s[b] if use[a, b] else 0.0
+        for i in range(nx):  # L = h / s, T = s L - h, dx += L e
+            for b in range(R):
+                li = h[i, b] * g[b]
+                L[i, b] = li
+                T[i, b] = s[b] * li - h[i, b]
+                dx[i, b] += li * e[b]
+        # P += L T' - h L' (lane by lane: along the rows of one lane, or along the lanes when there are several)
+        if R < 4:
+            for b in range(R):
+                for i in range(nx):
+                    li = L[i, b]
+                    hi = h[i, b]
+                    for j in range(nx):
+                        Pf[i, j, b] += li * T[j, b] - hi * L[j, b]
+        else:
+            for i in range(nx):
+                for j in range(nx):
+                    for b in range(R):
+                        Pf[i, j, b] += L[i, b] * T[j, b] - h[i, b] * L[j, b]
+    _symmetric(Pf)
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
-def _predict(Ad: Array, Pf: Array, Qd: Array, T: Array, Pp: Array, P_ss: Array) -> float:  # pragma: no cover - compiled
-    """``Pp = Ad Pf Ad' + Qd`` (symmetric: the upper triangle, mirrored) into ``Pp``; returns ``max |Pp - P_ss|``."""
-    nx = Ad.shape[0]
-    for i in range(nx):  # T = Ad Pf (Pf symmetric: dot products along contiguous rows)
+def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
+    """Each lane of ``P`` (n, n, R) made symmetric to the last bit (the mean of its two triangles)."""
+    n, _, R = P.shape
+    for i in range(n):
+        for j in range(i + 1, n):
+            for b in range(R):
+                v = 0.5 * (P[i, j, b] + P[j, i, b])
+                P[i, j, b] = v
+                P[j, i, b] = v
+
+
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
+def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Array, P_ss: Array, dev: Array) -> None:
+    """``Pp = Ad Pf Ad' + Qd`` of every lane and its ``dev = max |Pp - P_ss|``, into the buffers (``T``, ``U``
+    (nx, nx, R) work): ``T = Ad Pf``, ``U = T' = Pf Ad'`` (lane by lane), ``Pp = Ad U``, symmetric to the last bit.
+    """  # pragma: no cover - compiled
+    nx, _, R = Pf.shape
+    _rows(Ad, Pf.reshape(nx, nx * R), T.reshape(nx, nx * R))
+    for i in range(nx):
         for j in range(nx):
-            acc = 0.0
-            for q in range(nx):
-                acc += Ad[i, q] * Pf[j, q]
-            T[i, j] = acc
-    dev = 0.0
-    for i in range(nx):  # Pp = T Ad' + Qd, the upper triangle mirrored
+            for b in range(R):
+                U[j, i, b] = T[i, j, b]
+    _rows(Ad, U.reshape(nx, nx * R), Pp.reshape(nx, nx * R))
+    for b in range(R):
+        dev[b] = 0.0
+    for i in range(nx):
         for j in range(i, nx):
-            acc = 0.5 * (Qd[i, j] + Qd[j, i])
-            for q in range(nx):
-                acc += T[i, q] * Ad[j, q]
-            Pp[i, j] = acc
-            Pp[j, i] = acc
-            dev = max(dev, abs(acc - P_ss[i, j]))
-    return dev
+            q0 = 0.5 * (Qd[i, j] + Qd[j, i])
+            for b in range(R):
+                v = 0.5 * (Pp[i, j, b] + Pp[j, i, b]) + q0
+                Pp[i, j, b] = v
+                Pp[j, i, b] = v
+                dev[b] = max(dev[b], abs(v - P_ss[i, j]))
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
-def _positive_definite(P: Array, Lc: Array) -> bool:  # pragma: no cover - compiled
-    """Cholesky succeeds (into the buffer ``Lc``)."""
-    n = P.shape[0]
-    for j in range(n):
-        s = P[j, j]
-        for k in range(j):
-            s -= Lc[j, k] * Lc[j, k]
-        if not s > 0.0:
-            return False
-        Lc[j, j] = np.sqrt(s)
-        for i in range(j + 1, n):
-            t = P[i, j]
-            for k in range(j):
-                t -= Lc[i, k] * Lc[j, k]
-            Lc[i, j] = t / Lc[j, j]
-    return True
+def _definite_lanes(P: Array, Lc: Array, jit: Array, inv: Array, ok: Array) -> None:  # pragma: no cover - compiled
+    """Whether each lane's ``P + 1e-12 tr(P)/nx I`` has a Cholesky factor (into ``ok`` (R,); ``Lc`` (nx, nx, R),
+    ``jit`` and ``inv`` (R,) work)."""
+    nx, _, R = P.shape
+    for b in range(R):
+        ok[b] = True
+        jit[b] = 0.0
+    for i in range(nx):
+        for b in range(R):
+            jit[b] += P[i, i, b]
+    for b in range(R):
+        jit[b] *= 1e-12 / nx
+    for j in range(nx):
+        for b in range(R):
+            inv[b] = P[j, j, b] + jit[b]
+        for q in range(j):
+            for b in range(R):
+                inv[b] -= Lc[j, q, b] * Lc[j, q, b]
+        for b in range(R):
+            s = inv[b]
+            if not s > 0.0:  # (also NaN)
+                ok[b] = False
+                s = 1.0
+            Lc[j, j, b] = np.sqrt(s)
+            inv[b] = 1.0 / Lc[j, j, b]
+        for i in range(j + 1, nx):
+            for b in range(R):
+                Lc[i, j, b] = P[i, j, b]
+            for q in range(j):
+                for b in range(R):
+                    Lc[i, j, b] -= Lc[i, q, b] * Lc[j, q, b]
+            for b in range(R):
+                Lc[i, j, b] *= inv[b]
+
+
+@njit(cache=True)
+def _any_in(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
+    """Whether a lane is in mode ``which``."""
+    for b in range(mode.size):
+        if mode[b] == which:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _clip_lane(P: Array, b: int) -> None:  # pragma: no cover - compiled
+    """Lane ``b`` of ``P`` (nx, nx, R) with its eigenvalues clipped at 1e-18, in place."""
+    w, V = np.linalg.eigh(np.ascontiguousarray(P[:, :, b]))
+    P[:, :, b] = (V * np.maximum(w, 1e-18)) @ V.T
 
 
 #: Filter modes of one realisation in :func:`plant_loop`: the steady gain, the shared gain schedule, its own
@@ -271,22 +333,6 @@ def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
     for i in range(X.shape[0]):
         out[i] = X[i, b]
     return out
-
-
-@njit(cache=True)
-def _repair(Pf: Array, Pj: Array, Lc: Array) -> bool:  # pragma: no cover - compiled
-    """Keep ``Pf`` positive definite: when its Cholesky (with a 1e-12 relative jitter) fails, clip its eigenvalues at
-    1e-18 in place; whether it had to."""
-    nx = Pf.shape[0]
-    jitter = 1e-12 * np.trace(Pf) / nx
-    for i in range(nx):
-        for j in range(nx):
-            Pj[i, j] = Pf[i, j] + (jitter if i == j else 0.0)
-    if _positive_definite(Pj, Lc):
-        return False
-    w, V = np.linalg.eigh(Pf)
-    Pf[:, :] = (V * np.maximum(w, 1e-18)) @ V.T
-    return True
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
@@ -610,10 +656,6 @@ def plant_loop(
     a = np.empty(n_p)
     rc = np.empty(2)
     uc = np.empty(nu)
-    xpc = np.empty(nx)
-    xfc = np.empty(nx)
-    nuc = np.empty(ny)
-    usec = np.zeros(ny, dtype=np.bool_)
     f0 = np.zeros(4)
     f1 = np.zeros(4)
     fk = np.zeros(4)
@@ -645,21 +687,24 @@ def plant_loop(
     mode0 = STEADY if steady0 else (SCHEDULED if n_s > 0 else OWN)
     mode = np.full(R, mode0, dtype=np.int64)
     # each realisation's own covariances (mode OWN), and the buffers of its update and prediction
-    Pp_own = np.empty((R, nx, nx))
-    Pf_own = np.empty((R, nx, nx))
+    # (lanes: the batch axis innermost, so that the recursions of all realisations run vectorised side by side)
+    Pp_own = np.empty((nx, nx, R))
+    Pf_own = np.empty((nx, nx, R))
     for b in range(R):
-        Pp_own[b] = P0
-        Pf_own[b] = Pf_ss
+        Pp_own[:, :, b] = P0
+        Pf_own[:, :, b] = P0
     S_sched_diag = np.zeros(ny)
-    work = (
-        np.zeros(max(ny, 1), dtype=np.int64), np.zeros((ny, ny)), np.zeros((ny, ny)), np.zeros((ny, nx)), np.zeros((ny, nx)),
-        np.zeros((ny, nx)), np.zeros(ny),
-    )  # fmt: skip
-    H_own = np.zeros((R, nx, ny))  # Pp Cy' of each realisation's own prior
-    S_own = np.zeros(ny)
-    T_pred = np.zeros((nx, nx))
-    Pj = np.zeros((nx, nx))
-    Lc_buf = np.zeros((nx, nx))
+    work = (np.zeros((nx, R)), np.zeros((nx, R)), np.zeros((nx, R)), np.zeros(R), np.zeros(R), np.zeros(R))
+    HT_own = np.zeros((ny, nx, R))  # (Pp Cy')' of each realisation's own prior
+    S_own = np.zeros((ny, R))
+    dx = np.zeros((nx, R))
+    T_pred = np.zeros((nx, nx, R))
+    U_pred = np.zeros((nx, nx, R))
+    Lc_buf = np.zeros((nx, nx, R))
+    dev = np.zeros(R)
+    jit = np.zeros(R)
+    inv = np.zeros(R)
+    pd_ok = np.ones(R, dtype=np.bool_)
     # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
     # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
     invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf
@@ -723,7 +768,10 @@ def plant_loop(
                         for q in range(nx):
                             acc += Cy[j, i] * Pp_k[i, q] * Cy[j, q]
                     S_sched_diag[j] = Rv_diag[j] + acc
-            # rows kept: present and inside the gate nu_j^2 <= gate S_jj
+            # rows kept: present and inside the gate nu_j^2 <= gate S_jj (S_jj = Rv_jj + Cy_j Pp Cy_j' in mode OWN,
+            # with H = Pp Cy' kept for the update)
+            if _any_in(mode, OWN):
+                _cross_lanes(Pp_own, Cy, Rv_diag, HT_own, S_own)
             uniform = True
             for b in range(R):
                 mb = mode[b]
@@ -735,10 +783,8 @@ def plant_loop(
                         s_jj = S_ss_diag[j]
                     elif mb == SCHEDULED:
                         s_jj = S_sched_diag[j]
-                    else:  # S_jj = Rv_jj + Cy_j Pp Cy_j' (with H = Pp Cy', kept for the update)
-                        if j == 0:
-                            _cross_rows(Pp_own[b], Cy, Rv_diag, H_own[b], S_own)
-                        s_jj = S_own[j]
+                    else:
+                        s_jj = S_own[j, b]
                     use[j, b] = use[j, b] and nu_k[j, b] * nu_k[j, b] <= gate * s_jj
                 n_b = 0
                 for j in range(ny):
@@ -755,6 +801,7 @@ def plant_loop(
                         xf[i, b] = xp[i, b]
                 _mvb(L_k, nu_k, xf, 1.0, True)
             else:
+                entered = False
                 for b in range(R):
                     mb = mode[b]
                     if mb != OWN and n_use[b] == ny:
@@ -765,27 +812,28 @@ def plant_loop(
                                 acc += L_k[i, j] * nu_k[j, b]
                             xf[i, b] = acc
                         continue
-                    # this realisation's own update (Joseph form) from its prior
+                    # a row missing or gated: this realisation's own recursion from its prior
                     if mb == STEADY:
-                        Pp_own[b] = P_ss
+                        Pp_own[:, :, b] = P_ss
                     elif mb == SCHEDULED:
-                        Pp_own[b] = Pp_k
-                    if mb != OWN:
-                        _cross_rows(Pp_own[b], Cy, Rv_diag, H_own[b], S_own)
+                        Pp_own[:, :, b] = Pp_k
+                    entered = entered or mb != OWN
                     mode[b] = OWN
-                    if n_use[b] > 0:
-                        _joseph_update(
-                            Pp_own[b], H_own[b], Cy, Rv, _col(use, b, usec), _col(nu_k, b, nuc), _col(xp, b, xpc), xfc,
-                            Pf_own[b], work,
-                        )  # fmt: skip
+                # the own updates, side by side (sequential rows, Joseph form), and their covariance checks (every
+                # lane is computed; those not in their own recursion are ignored)
+                if _any_in(mode, OWN):
+                    if entered:
+                        _cross_lanes(Pp_own, Cy, Rv_diag, HT_own, S_own)
+                    _update_lanes(Pp_own, HT_own, Cy, Rv_diag, use, nu_k, Pf_own, dx, work)
+                    _definite_lanes(Pf_own, Lc_buf, jit, inv, pd_ok)
+                    for b in range(R):
+                        if mode[b] != OWN:
+                            continue
                         for i in range(nx):
-                            xf[i, b] = xfc[i]
-                    else:
-                        for i in range(nx):
-                            xf[i, b] = xp[i, b]
-                        Pf_own[b] = Pp_own[b]
-                    if _repair(Pf_own[b], Pj, Lc_buf):
-                        counts[7, b + o] += w_count
+                            xf[i, b] = xp[i, b] + dx[i, b]
+                        if not pd_ok[b]:  # keep P(k|k) positive definite
+                            _clip_lane(Pf_own, b)
+                            counts[7, b + o] += w_count
             if rec_u:
                 used[k, :, o : o + R] = use
             if rec_nu:
@@ -881,14 +929,13 @@ def plant_loop(
                             mode[b] = STEADY
                         elif k + 1 >= n_s:
                             mode[b] = OWN
-                            Pp_own[b] = Pn
-            for b in range(R):
-                if mode[b] != OWN:
-                    continue
-                # Pp = Ad Pf Ad' + Qd
-                dev = _predict(Ad, Pf_own[b], Qd, T_pred, Pp_own[b], P_ss)
-                if ny > 0 and dev <= tol_back:  # back at the fixed point
-                    mode[b] = STEADY
+                            Pp_own[:, :, b] = Pn
+            # Pp = Ad Pf Ad' + Qd, side by side; a realisation back at the fixed point returns to the steady gain
+            if _any_in(mode, OWN):
+                _predict_lanes(Ad, Pf_own, Qd, T_pred, U_pred, Pp_own, P_ss, dev)
+                for b in range(R):
+                    if mode[b] == OWN and ny > 0 and dev[b] <= tol_back:
+                        mode[b] = STEADY
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
