@@ -128,9 +128,34 @@ def main() -> None:
     run_controller(kp4, ctrl, noise, faults, 0, gate=15.1)
     t_nl = best_of(lambda: run_controller(kp4, ctrl, noise, faults, 0, gate=15.1))
     rate_nl = n / t_nl
-    print(
-        f"nonlinear plant + faults (kernel call): {rate_nl:.3g} steps/s — target >= 1e6: {'met' if rate_nl >= 1e6 else 'NOT met'}"
-    )
+    share = plant.nl_forces(run_controller(kp4, ctrl, noise, faults, 0, gate=15.1)[0], road4.r).any(axis=1).mean()
+    print(f"\nnonlinear plant (limits, lift-off: a nonlinear force in {100 * share:.0f} % of the steps) + 1 % spikes on "
+          f"every sensor, gated")  # fmt: skip
+    print(f"  one realisation (kernel call): {rate_nl:.3g} steps/s")
+    # the same, batched (the Monte Carlo path): each realisation its own noise and faults, filter mode and recursion
+    from ridelab.simulation import ESTIMATED, controller_arrays, run_arrays, stack_realisations
+
+    R_nl, n_nl, parts = 64, 10_000, []
+    road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n_nl, v.A, v.B[:, v.input_index(ROADS)],
+                                      np.random.default_rng(8), 4)  # fmt: skip
+    kp_nl = nonlinear_kernel_plant(plant, road_nl, dt, d.params)
+    for i in range(R_nl):
+        seeds_i = dict(zip(SENSORS, np.random.SeedSequence(50 + i).spawn(len(SENSORS)), strict=True))
+        faults_i = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n_nl,
+                               seeds_i)  # fmt: skip
+        noise_i = unit_noise(np.random.default_rng(60 + i), n_nl)
+        parts.append((kp_nl.inputs, controller_arrays(kp_nl, ctrl, noise_i, faults_i, 0, gate=15.1)))
+    inputs_nl, arrays_nl = stack_realisations(parts)
+
+    def batch_nl() -> None:
+        run_arrays(ESTIMATED, kp_nl.arrays, inputs_nl, arrays_nl, innovations=False)
+
+    batch_nl()
+    rate_bnl = R_nl * n_nl / best_of(batch_nl)
+    print(f"  batched, {R_nl} realisations x {n_nl} steps on the cores: {rate_bnl:.3g} realisation-steps/s")
+    print(f"target: nonlinear plant + faults >= 1e6 steps/s: batched {rate_bnl:.3g} — "
+          f"{'met' if rate_bnl >= 1e6 else 'NOT met'}; one realisation {rate_nl:.3g} — "
+          f"{'met' if rate_nl >= 1e6 else 'NOT met'}")  # fmt: skip
 
 
 if __name__ == "__main__":

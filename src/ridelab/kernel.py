@@ -65,6 +65,26 @@ def _nl_forces(
         d1 += Mnl[1, j] * p[j]
         z0 += Mnl[2, j] * p[j]
         z1 += Mnl[3, j] * p[j]
+    return _nl_from(d0, d1, z0, z1, rv[0], rv[1], lim, kb, kt, fs, lift_off, f)
+
+
+@njit(cache=True)
+def _nl_from(
+    d0: float,
+    d1: float,
+    z0: float,
+    z1: float,
+    rv0: float,
+    rv1: float,
+    lim: float,
+    kb: Array,
+    kt: Array,
+    fs: Array,
+    lift_off: bool,
+    f: Array,
+) -> tuple[bool, bool, bool, bool, bool]:  # pragma: no cover - compiled
+    """:func:`_nl_forces` from the deflections ``d0, d1`` [m] and wheel heights ``z0, z1`` [m] (``Mnl p``) and the
+    road heights ``rv0, rv1`` [m]."""
     c0 = d0 > lim or d0 < -lim
     c1 = d1 > lim or d1 < -lim
     f[0] = -kb[0] * (d0 - lim if d0 > lim else d0 + lim) if c0 else 0.0
@@ -74,8 +94,8 @@ def _nl_forces(
     f[2] = 0.0
     f[3] = 0.0
     if lift_off:
-        l0 = kt[0] * (z0 - rv[0]) - fs[0]
-        l1 = kt[1] * (z1 - rv[1]) - fs[1]
+        l0 = kt[0] * (z0 - rv0) - fs[0]
+        l1 = kt[1] * (z1 - rv1) - fs[1]
         a0 = l0 > 0.0
         a1 = l1 > 0.0
         if a0:
@@ -649,10 +669,11 @@ def plant_loop(
     held = np.zeros((ny, R))
     n_use = np.zeros(R, dtype=np.int64)
     contact = np.zeros((2, R), dtype=np.bool_)
+    dz = np.zeros((4, R))  # Mnl p at t_k and (dz_new) at the end of the step
+    dz_new = np.zeros((4, R))
     air = np.zeros((2, R), dtype=np.bool_)
     # one realisation's column buffers (the per-realisation paths)
     pc = np.empty(n_p)
-    pc_new = np.empty(n_p)
     a = np.empty(n_p)
     rc = np.empty(2)
     uc = np.empty(nu)
@@ -730,13 +751,16 @@ def plant_loop(
             for b in range(R):
                 F_now[i, b] = p[n_p - nu + i, b] if lag else u_c[i, b]
         w_count = 1.0 if k >= count_from else 0.0
+        if active:  # deflections and wheel heights of every realisation at t_k (Mnl p)
+            _mvb(Mnl, p, dz, 1.0, False)
         if feedback == ESTIMATED:
             # y = Cs p + Ds_u F + Ds_nl f_nl + d[k]
             _mvb(Cs, p, y, 1.0, False)
             _mvb(Ds_u, F_now, y, 1.0, True)
             if active:
                 for b in range(R):
-                    _nl_forces(_col(p, b, pc), _col(r[k], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, fk)
+                    _nl_from(dz[0, b], dz[1, b], dz[2, b], dz[3, b], r[k, 0, b + o], r[k, 1, b + o], lim, bump_k, kt,
+                             static_load, lift_off, fk)  # fmt: skip
                     for j in range(ny):
                         acc = 0.0
                         for q in range(4):
@@ -866,13 +890,15 @@ def plant_loop(
         for i in range(n_p):
             for b in range(R):
                 p_new[i, b] += ik[i, b + o]
-        if active:
+        if active:  # a limit active at either end of the step: substeps
+            _mvb(Mnl, p_new, dz_new, 1.0, False)
             for b in range(R):
-                _col(p, b, pc)
-                _col(p_new, b, pc_new)
-                on0 = _nl_forces(pc, _col(r0s[k, 0], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
-                on1 = _nl_forces(pc_new, _col(r1s[k, substeps - 1], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off,
-                                 f1)[0]  # fmt: skip
+                r0 = r0s[k, 0]
+                r1 = r1s[k, substeps - 1]
+                on0 = _nl_from(dz[0, b], dz[1, b], dz[2, b], dz[3, b], r0[0, b + o], r0[1, b + o], lim, bump_k, kt,
+                               static_load, lift_off, f0)[0]  # fmt: skip
+                on1 = _nl_from(dz_new[0, b], dz_new[1, b], dz_new[2, b], dz_new[3, b], r1[0, b + o], r1[1, b + o], lim,
+                               bump_k, kt, static_load, lift_off, f1)[0]  # fmt: skip
                 if not on0 and not on1:
                     contact[0, b] = False
                     contact[1, b] = False
@@ -880,6 +906,7 @@ def plant_loop(
                     air[1, b] = False
                     continue
                 # substeps (ETD2) for this realisation
+                _col(p, b, pc)
                 _col(u_c, b, uc)
                 for i in range(substeps):
                     on0 = _nl_forces(pc, _col(r0s[k, i], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]

@@ -200,6 +200,14 @@ def static_state(vehicle: StateSpace, r0: Array) -> Array:
     return np.asarray(-np.linalg.solve(vehicle.A, Br @ r0), dtype=float)
 
 
+def _outputs(Cz: Array, Dzu: Array, Dzr: Array, X: Array, U: Array, r: Array) -> Array:
+    """The recorded outputs ``z = Cz x + Dzu u + Dzr r``, one contiguous row per signal, shape (n_signals, n_steps)."""
+    Z = Cz @ X.T
+    Z += Dzu @ U.T
+    Z += Dzr @ r.T
+    return Z
+
+
 def simulate(
     vehicle: StateSpace,
     road: WheelInputs,
@@ -239,14 +247,14 @@ def simulate(
     out: dict[str, Trajectory] = {}
     for c in controllers:
         S, U, XF, _, _ = run_controller(kp, c, noise, None, 0)
-        Z = S @ Cz.T + U @ Dzu.T + r @ Dzr.T
+        Z = _outputs(Cz, Dzu, Dzr, S, U, r)
         out[c.name] = Trajectory(
             controller=c.name,
             t=road.t,
             x=S,
             u=U,
             r=r,
-            signals={name: Z[:, j] for j, name in enumerate(signals)},
+            signals={name: Z[j] for j, name in enumerate(signals)},
             x_est=XF if c.feedback == "estimate" else None,
             states=vehicle.states,
         )
@@ -480,6 +488,8 @@ def controller_arrays(
         else:
             missing, stuck_at = np.zeros((n_steps, ny), dtype=bool), np.full(ny, n_steps, dtype=np.int64)
         Ad, Bd, Cy, Dy, Qd, Rv, P_ss = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
+        if np.any(Rv != np.diag(np.diag(Rv))):  # the kernel updates one row after the other (exact for independent rows)
+            raise ValueError(f"controller {c.name!r}: the sensor noises must be independent (a diagonal Rv)")
         if c.gains is None:
             P0 = P_ss
             L_s, Pp_s = _no_schedule(Ad.shape[0], ny)
@@ -606,10 +616,11 @@ def simulate_plant(
         fs = None if faults is None else faults.get(c.name)
         Pst, F, XF, used, counts = run_controller(kp, c, noise, fs, start, gate, partial)
         f = plant.nl_forces(Pst, r)
-        Z = Pst[:, :8] @ Cz.T + F @ Dzu.T + r @ Dzr.T + f @ Dnl.T
+        Z = _outputs(Cz, Dzu, Dzr, Pst[:, :8], F, r)
+        Z += Dnl @ f.T
         est = c.feedback == "estimate"
         tr = Trajectory(
-            controller=c.name, t=road.t, x=Pst, u=F, r=r, signals={name: Z[:, j] for j, name in enumerate(signals)},
+            controller=c.name, t=road.t, x=Pst, u=F, r=r, signals={name: Z[j] for j, name in enumerate(signals)},
             x_est=XF if est else None, states=plant.states,
         )  # fmt: skip
         rejected = float(100.0 * (1.0 - used[start:].mean())) if est and used.shape[1] else None
