@@ -74,11 +74,18 @@ def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
 def sensor_noise(ctrl: ControllerDesign, noise: Mapping[str, Array] | None, n_steps: int) -> Array:
     """The noise on a controller's sensors, shape (n_steps, n_sensors): unit noise per sensor name times its std."""
     kf = ctrl.kalman
-    if kf is None:
-        return np.zeros((n_steps, 0))
-    if noise is None:
-        return np.zeros((n_steps, len(kf.sensors)))
-    return np.column_stack([noise[s][:n_steps] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)])
+    return add_sensor_noise(np.zeros((n_steps, 0 if kf is None else len(kf.sensors))), ctrl, noise)
+
+
+def add_sensor_noise(d: Array, ctrl: ControllerDesign, noise: Mapping[str, Array] | None) -> Array:
+    """``d`` (n_steps, n_sensors) plus the noise on the controller's sensors (unit noise per sensor name times its
+    std), in place; returns ``d``."""
+    kf = ctrl.kalman
+    if kf is None or noise is None:
+        return d
+    for j, (s, sd) in enumerate(zip(kf.sensors, kf.noise_std, strict=True)):
+        d[:, j] += sd * noise[s][: d.shape[0]]
+    return d
 
 
 def linear_batch(
@@ -481,7 +488,7 @@ def controller_arrays(
         Cs = np.hstack([v.C[isens], np.zeros((ny, n_p - len(v.states)))])
         Ds_u = v.D[np.ix_(isens, iu)]
         Ds_nl = kp.nl_rows(kf.sensors)
-        d = r @ v.D[np.ix_(isens, ir)].T + sensor_noise(c, noise, n_steps)
+        d = add_sensor_noise(r @ v.D[np.ix_(isens, ir)].T, c, noise)
         if faults is not None:
             d = d + faults.additive + faults.corrupt
             missing, stuck_at = faults.missing, faults.stuck_at
