@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -293,3 +294,26 @@ def test_table_defined_but_not_listed_warns_and_runs(tmp_path: Path) -> None:
     assert "ridelab: warning: controller.spare: defined but not listed" in res.stderr
     m = json.loads((tmp_path / "w" / "metrics.json").read_text())
     assert list(m["controllers"]) == ["passive", "lqr"]
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no worker processes without os.fork")
+def test_bad_worker_count_exits_2_with_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("RIDELAB_WORKERS", "many")
+    res = runner.invoke(app, ["run", str(_write(tmp_path, SHORT)), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert res.stderr.strip().startswith("ridelab: error: RIDELAB_WORKERS = 'many': expected a whole number")
+    assert not (tmp_path / "o").exists()
+
+
+def test_worker_processes_give_the_outputs_of_one_process(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # ridelab.parallel: the Monte Carlo checks beside the simulation, the figures beside the CSV; same files either way
+    outs = {}
+    for n in ("1", "2"):
+        monkeypatch.setenv("RIDELAB_WORKERS", n)
+        out = tmp_path / f"o{n}"
+        res = runner.invoke(app, ["run", str(_write(tmp_path, SHORT)), "--out", str(out)])
+        assert res.exit_code == 0, res.output
+        outs[n] = out
+    assert json.loads((outs["1"] / "metrics.json").read_text()) == json.loads((outs["2"] / "metrics.json").read_text())
+    assert (outs["1"] / "timeseries.csv").read_bytes() == (outs["2"] / "timeseries.csv").read_bytes()
+    assert sorted(p.name for p in outs["1"].iterdir()) == sorted(p.name for p in outs["2"].iterdir())

@@ -87,3 +87,19 @@ def test_lift_off_probability_is_the_normal_tail() -> None:
 
     for x in (-6.0, -3.0, -1.2, 0.0, 0.7, 2.5):
         assert _normal_cdf(x) == pytest.approx(float(norm.cdf(x)), rel=1e-13, abs=1e-300)
+
+
+def test_welch_psd_equals_scipy_signal_welch() -> None:
+    # reference: scipy.signal.welch (Hann, nperseg, noverlap = nperseg // 2, density, one-sided, no detrending),
+    # even and odd segment lengths, a record shorter than one segment, a signal with a mean
+    import scipy.signal as ss
+
+    from ridelab.metrics import welch_psd
+
+    rng = np.random.default_rng(0)
+    for n, dt, seg in ((55000, 1e-3, 8.0), (1001, 0.01, 2.55), (999, 0.01, 20.0)):
+        x = rng.standard_normal(n).cumsum() * 0.01 + 1.0
+        f, P = welch_psd(x, dt, seg)
+        f_ref, P_ref = ss.welch(x, fs=1 / dt, nperseg=min(n, round(seg / dt)), detrend=False)
+        assert np.allclose(f, f_ref, rtol=1e-12)
+        assert np.allclose(P, P_ref, rtol=1e-10, atol=1e-12 * P_ref.max())

@@ -46,7 +46,7 @@ from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
 from ridelab.models.design import DesignModel, state_map
 from ridelab.models.halfcar import FORCES, ROADS
-from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
 from ridelab.road import RoadSpec, path_integral_law
 
 #: How the truth plant receives the road (SPEC 6): moving within a step, or held.
@@ -387,18 +387,6 @@ def sampled_lq_cost_rate(
     return float((np.trace(Md @ E) + intra) / dt)
 
 
-def _modal(A: Array) -> tuple[Array, Array, Array]:
-    lam, V = np.linalg.eig(A)
-    return lam, V, np.linalg.inv(V)
-
-
-def _resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Array) -> Array:
-    """``C (z I - A)^-1 X`` for every ``z``, shape (n_f, p, m)."""
-    lam, V, Vi = modal
-    R = 1.0 / (z[:, None] - lam[None, :])
-    return np.asarray(((C @ V)[None, :, :] * R[:, None, :]) @ (Vi @ X))
-
-
 def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
     """Road-to-output frequency response, shape (n_f, p): complex gain per metre of road height.
 
@@ -412,11 +400,11 @@ def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
     """
     w = 2 * np.pi * np.asarray(f_hz, dtype=float)
     z = np.exp(1j * w * loop.dt)
-    modal = _modal(loop.A)
+    modal = modal_form(loop.A)
     nv = loop.A_v.shape[0]
     Phi_v = sla.expm(loop.A_v * loop.dt)
     H = np.empty((w.size, len(loop.outputs)), dtype=complex)
-    base = _resolvent_apply(loop.C, modal, z, loop.Bq) + loop.Dq[None]
+    base = resolvent_apply(loop.C, modal, z, loop.Bq) + loop.Dq[None]
     if loop.Be.any():
         eye = np.eye(nv)
         psi = np.linalg.solve(
@@ -452,7 +440,7 @@ def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, 
     a_row = Wn[ia]
     e1 = Wn[ir_]  # q_r[k+1] = p1 q_a[k] + n1q
     p1 = T[ir_, ia]
-    modal = _modal(loop.A)
+    modal = modal_form(loop.A)
     C = loop.C
     # front: xi_f = R (T[iF, ia] a_row g + Wn[iF])
     XF_g = np.outer(T[iF, ia], a_row)
@@ -464,7 +452,7 @@ def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, 
     X_g = np.outer(T[iR, ia], a_row)
     X_1 = Wn[iR]
     nn = Wn.shape[1]
-    parts = _resolvent_apply(C, modal, z, np.hstack([XF_g, Wn[iF], X_gz, X_z, X_g, X_1]))
+    parts = resolvent_apply(C, modal, z, np.hstack([XF_g, Wn[iF], X_gz, X_z, X_g, X_1]))
     P = [parts[:, :, i * nn : (i + 1) * nn] for i in range(6)]
     Y1 = P[0] * g[:, None, None] + P[1]
     Y2 = P[2] * (g / z)[:, None, None] + P[3] * (1.0 / z)[:, None, None] + P[4] * g[:, None, None] + P[5]
@@ -474,7 +462,7 @@ def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, 
     H = np.exp(1j * w * rs.d)[:, None, None] * Y1 + Y2
     S = np.real(np.sum((H @ rs.Sn) * np.conj(H), axis=2))
     if loop.Bv.shape[1]:
-        Hv = _resolvent_apply(C, modal, z, loop.Bv) + loop.Dv[None]
+        Hv = resolvent_apply(C, modal, z, loop.Bv) + loop.Dv[None]
         S = S + np.real(np.sum((Hv @ loop.Rv) * np.conj(Hv), axis=2))
     return np.asarray(2 * loop.dt * S)
 

@@ -14,7 +14,7 @@ from typing import Annotated, Any
 import typer
 from rich.console import Console
 
-from ridelab import __version__
+from ridelab import __version__, single_blas_thread  # noqa: F401 (before numpy loads)
 from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
 
@@ -51,6 +51,9 @@ def _write(out: Path, write: Callable[[], list[Path]]) -> None:
         written = write()
     except OSError as exc:
         _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
+        return
+    except ScenarioError as exc:
+        _fail(exc)
         return
     _console().print("wrote " + ", ".join(str(p) for p in written))
 
@@ -131,7 +134,7 @@ def analyze(
         _fail(exc)
         return
     _print_tables(result.metrics)
-    draw = report.analysis_figures(result.design, list(sc.simulation.controllers)) if figures else None
+    draw = report.analysis_figures(result.design, list(sc.simulation.controllers)) if figures else []
     _write(out, lambda: report.write_metrics(result.metrics, out, draw))
 
 

@@ -29,24 +29,22 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 
 from ridelab.controllers import ControllerDesign
 from ridelab.models.design import state_map
 from ridelab.models.halfcar import FORCES
-from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
 
 #: Frequencies of the margin grid per decade.
 POINTS_PER_DECADE = 400
 
 
-def _frd(A: Array, B: Array, C: Array, D: Array, z: Array) -> Array:
-    """Frequency response ``C (zI - A)^-1 B + D``, shape (n_f, p, m)."""
-    n = A.shape[0]
-    if n == 0:
-        return np.broadcast_to(D, (z.size, *D.shape)).astype(complex)
-    X = np.linalg.solve(z[:, None, None] * np.eye(n)[None] - A[None], np.broadcast_to(B, (z.size, *B.shape)))
-    return np.asarray(C[None] @ X + D[None])
+def _frd(A: Array, B: Array, C: Array, D: Array) -> Callable[[Array], Array]:
+    """The frequency response ``z -> C (zI - A)^-1 B + D``, shape (n_f, p, m), with ``A`` decomposed once."""
+    if A.shape[0] == 0:
+        return lambda z: np.broadcast_to(D, (z.size, *D.shape)).astype(complex)
+    modal = modal_form(A)
+    return lambda z: resolvent_apply(C, modal, z, B) + D[None]
 
 
 def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]) -> tuple[Array, Array, Array, Array]:
@@ -111,11 +109,14 @@ def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Cal
         isens = vehicle.output_index(kf.sensors)
         Cs, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, iu)]
 
+    plant = _frd(Phi, Gu, Cs, np.zeros_like(Dsu))
+    controller = _frd(Ac, Bc, Cc, Dc)
+
     def at(f_hz: Array) -> Array:
         z = np.exp(2j * np.pi * np.asarray(f_hz, dtype=float) * dt)
         # y[k] = Cs x[k] + Dsu u_p[k-1]: the force sampled with y is the one applied over the last step
-        P = _frd(Phi, Gu, Cs, np.zeros_like(Dsu), z) + Dsu[None] / z[:, None, None]
-        return np.asarray(-(_frd(Ac, Bc, Cc, Dc, z) @ P))
+        P = plant(z) + Dsu[None] / z[:, None, None]
+        return np.asarray(-(controller(z) @ P))
 
     return at
 
@@ -137,16 +138,31 @@ def _balanced_s(L: Array) -> Array:
 
 
 def _worst(fun: Any, f: Array, values: Array) -> tuple[float, float]:
-    """Refine the maximum of ``fun(f)`` around the grid maximum (golden section on log f)."""
+    """Refine the maximum of ``fun(f)`` around the grid maximum: golden-section search on ``log f`` between the grid
+    neighbours, to 1e-7 in ``log f`` (written out: the search is 10 lines, importing scipy.optimize for it ~0.3 s)."""
     j = int(np.argmax(values))
-    lo, hi = np.log(f[max(j - 1, 0)]), np.log(f[min(j + 1, f.size - 1)])
+    lo, hi = float(np.log(f[max(j - 1, 0)])), float(np.log(f[min(j + 1, f.size - 1)]))
     if hi <= lo:
         return float(f[j]), float(values[j])
-    res = minimize_scalar(
-        lambda x: -float(fun(np.array([np.exp(x)]))[0]), bounds=(lo, hi), method="bounded", options={"xatol": 1e-7}
-    )
-    if -res.fun > values[j]:
-        return float(np.exp(res.x)), float(-res.fun)
+
+    def g(x: float) -> float:
+        return float(fun(np.array([np.exp(x)]))[0])
+
+    r = 0.5 * (np.sqrt(5.0) - 1.0)
+    a, b = lo + (1.0 - r) * (hi - lo), lo + r * (hi - lo)
+    ga, gb = g(a), g(b)
+    while hi - lo > 1e-7:
+        if ga >= gb:  # the maximum is in [lo, b]
+            hi, b, gb = b, a, ga
+            a = lo + (1.0 - r) * (hi - lo)
+            ga = g(a)
+        else:  # in [a, hi]
+            lo, a, ga = a, b, gb
+            b = lo + r * (hi - lo)
+            gb = g(b)
+    x, v = (a, ga) if ga >= gb else (b, gb)
+    if v > values[j]:
+        return float(np.exp(x)), v
     return float(f[j]), float(values[j])
 
 

@@ -167,3 +167,35 @@ def strict_json(obj: Any) -> Any:
     if isinstance(obj, float) and not np.isfinite(obj):
         return None
     return obj
+
+
+def welch_psd(x: Array, dt: float, segment_s: float) -> tuple[Array, Array]:
+    """One-sided PSD estimate by Welch's method: Hann segments of ``segment_s`` [s] overlapping by half, no
+    detrending, averaged periodograms.
+
+    ``G(f_j) = 2 dt / (sum w^2) * mean_s |sum_k w_k x_{s,k} e^{-2 pi i j k / N}|^2`` (the ends ``j = 0`` and, for
+    an even ``N``, ``j = N/2`` not doubled); Welch, IEEE Trans. Audio Electroacoust. 15(2), 1967. The same estimate
+    as ``scipy.signal.welch(x, fs=1/dt, nperseg=N, detrend=False)`` (tested), without loading scipy.signal (~0.5 s).
+
+    Parameters
+    ----------
+    x : array, shape (n,) — signal [unit]
+    dt : float — sample period [s]
+    segment_s : float — segment length [s] (at most the record)
+
+    Returns
+    -------
+    f : array, shape (N // 2 + 1,) — [Hz]
+    G : array, shape (N // 2 + 1,) — [unit^2/Hz]
+    """
+    x = np.asarray(x, dtype=float)
+    N = min(x.size, round(segment_s / dt))
+    step = N - N // 2  # overlap N // 2 samples
+    starts = np.arange(0, x.size - N + 1, step)
+    w = 0.5 - 0.5 * np.cos(2.0 * np.pi * np.arange(N) / N)  # periodic Hann (scipy's "hann" for spectra)
+    segments = x[starts[:, None] + np.arange(N)[None, :]] * w
+    P = np.mean(np.abs(np.fft.rfft(segments, axis=1)) ** 2, axis=0) * (2.0 * dt / np.sum(w * w))
+    P[0] *= 0.5
+    if N % 2 == 0:
+        P[-1] *= 0.5
+    return np.fft.rfftfreq(N, dt), P

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -50,6 +50,7 @@ from ridelab.models.design import DesignModel, road_augmented
 from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, half_car, modal_frequencies
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.parallel import in_parallel
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs_runs, iso_wheel_inputs
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
@@ -463,13 +464,22 @@ def run(sc: Scenario) -> RunResult:
     for ``change_pct``.
     """
     d = design(sc)
-    sim = simulate_scenario(d)
     mc_seq = _streams(sc).monte_carlo
-    trajs, events, fault_free = sim.trajectories, sim.events, sim.fault_free
-    checks = _validations(d, mc_seq) if sc.validation.enabled and d.estimating() else None
-    metrics = metrics_document(d, trajs, checks)
-    add_plant_metrics(metrics, d, trajs, events, fault_free)
-    return RunResult(design=d, road=sim.road, trajectories=trajs, metrics=metrics, checks=checks)
+
+    def simulated() -> tuple[Simulated, dict[str, Any]]:
+        sim = simulate_scenario(d)
+        metrics = metrics_document(d, sim.trajectories, None)
+        add_plant_metrics(metrics, d, sim.trajectories, sim.events, sim.fault_free)
+        return sim, metrics
+
+    # the Monte Carlo checks need nothing of the simulation: both at once (ridelab.parallel)
+    checked = sc.validation.enabled and bool(d.estimating())
+    parts: list[Callable[[], Any]] = [simulated, *([lambda: _validations(d, mc_seq)] if checked else [])]
+    (sim, metrics), *rest = in_parallel(parts)
+    checks = rest[0] if checked else None
+    if checks is not None:
+        add_consistency(metrics, checks)
+    return RunResult(design=d, road=sim.road, trajectories=sim.trajectories, metrics=metrics, checks=checks)
 
 
 @dataclass(frozen=True)

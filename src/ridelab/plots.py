@@ -236,9 +236,8 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
 
 def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path) -> None:
     """Response PSDs: Welch estimate of the simulation over the exact PSD."""
-    import scipy.signal as ss
-
     from ridelab.analysis import response_psd
+    from ridelab.metrics import welch_psd
     from ridelab.pipeline import controller_loop
 
     dt = design.scenario.simulation.dt
@@ -252,7 +251,7 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
         G = response_psd(loop, f, design.road, design.speed, delay)
         for j, (ax, s) in enumerate(zip(axes.flat, signals, strict=True)):
             x = trajs[c].signals[s][start:]
-            fw, Pw = ss.welch(x, fs=1 / dt, nperseg=min(x.size, round(8.0 / dt)), detrend=False)
+            fw, Pw = welch_psd(x, dt, 8.0)
             keep = (fw >= f[0]) & (fw <= f[-1])
             ax.loglog(fw[keep], Pw[keep], color=f"C{i}", lw=0.7, alpha=0.5, label=f"{c} simulated (Welch)" if j == 0 else None)
             ax.loglog(f, G[:, j], color=f"C{i}", lw=1.3, label=f"{c} exact" if j == 0 else None)
@@ -285,7 +284,7 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
             ax.legend(fontsize=7, loc="upper right")
         ax = axes[row, 2]
         lags = np.arange(1, c.whiteness.size + 1)
-        ax.bar(lags, c.whiteness, color="C0")
+        ax.vlines(lags, 0.0, c.whiteness, color="C0", lw=2.0)  # one artist for every lag (bars: one each)
         for b, ls, label in ((c.whiteness_bound, "--", "±1.96/√K"), (c.whiteness_bound_family, ":", "family-wise 95%")):
             ax.axhline(b, color="C3", ls=ls, lw=0.8, label=label)
             ax.axhline(-b, color="C3", ls=ls, lw=0.8)

@@ -10,7 +10,7 @@ import json
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from rich import box
 from rich.table import Table
 
 from ridelab.metrics import CHANGE_SIGNALS, PAPER_CHANGE_PCT, RMS_SIGNALS
+from ridelab.parallel import in_parallel, workers
 from ridelab.pipeline import Design, RunResult
 
 FIG_FREQUENCY = "fig_frequency_response.png"
@@ -56,15 +57,37 @@ def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
     return header, np.column_stack(cols)
 
 
-def write_metrics(metrics: dict[str, Any], out_dir: Path, figures: Callable[[Path], None] | None = None) -> list[Path]:
-    """Write ``metrics.json`` (and figures drawn by ``figures(folder)``) atomically into ``out_dir``."""
-    return write_files(out_dir, lambda tmp: _write_json_and(metrics, tmp, figures))
+#: A figure: draws itself into a folder.
+Drawer = Callable[[Path], None]
 
 
-def _write_json_and(metrics: dict[str, Any], tmp: Path, figures: Callable[[Path], None] | None) -> None:
+def write_metrics(metrics: dict[str, Any], out_dir: Path, figures: Sequence[Drawer] = ()) -> list[Path]:
+    """Write ``metrics.json`` (and the ``figures``, see :func:`drawing_parts`) atomically into ``out_dir``."""
+
+    def fill(tmp: Path) -> None:
+        in_parallel([lambda: _write_json(metrics, tmp), *drawing_parts(figures, tmp)])
+
+    return write_files(out_dir, fill)
+
+
+def _write_json(metrics: dict[str, Any], tmp: Path) -> None:
     (tmp / METRICS_FILE).write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    if figures is not None:
-        figures(tmp)
+
+
+def drawing_parts(figures: Sequence[Drawer], folder: Path) -> list[Callable[[], None]]:
+    """The figures as parts for :func:`ridelab.parallel.in_parallel`: dealt round-robin to one part per core (each
+    part loads matplotlib once and draws its figures into ``folder``)."""
+    n = min(len(figures), max(1, workers()))
+    groups = [list(figures[i::n]) for i in range(n)]
+
+    def part(group: list[Drawer]) -> Callable[[], None]:
+        def draw() -> None:
+            for fig in group:
+                fig(folder)
+
+        return draw
+
+    return [part(g) for g in groups]
 
 
 def write_files(out_dir: Path, fill: Callable[[Path], None]) -> list[Path]:
@@ -89,51 +112,58 @@ def write_outputs(result: RunResult, out_dir: Path, figures: bool = True) -> lis
     """Write ``metrics.json``, ``timeseries.csv`` and the figures into ``out_dir``.
 
     Everything is written to a temporary folder first and moved into
-    ``out_dir`` at the end; on any failure ``out_dir`` is left as it was.
+    ``out_dir`` at the end; on any failure ``out_dir`` is left as it was. The
+    figures are drawn beside the CSV (:func:`drawing_parts`).
 
     Returns
     -------
     list of Path — the files written
     """
 
-    def fill(tmp: Path) -> None:
+    def files(tmp: Path) -> None:
         header, data = timeseries(result)
         np.savetxt(tmp / TIMESERIES_FILE, data, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
-        _write_json_and(result.metrics, tmp, run_figures(result) if figures else None)
+        _write_json(result.metrics, tmp)
+
+    def fill(tmp: Path) -> None:
+        in_parallel([lambda: files(tmp), *drawing_parts(run_figures(result) if figures else [], tmp)])
 
     return write_files(out_dir, fill)
 
 
-def run_figures(result: RunResult) -> Callable[[Path], None]:
-    """Draw every figure of a run into a folder."""
+def run_figures(result: RunResult) -> list[Drawer]:
+    """Every figure of a run (the most expensive first, so that dealing them out balances the parts; matplotlib is
+    loaded by the part that draws)."""
+    plots = _Plots()
+    out: list[Drawer] = [lambda folder: plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD)]
+    if result.checks is not None:
+        checks = result.checks
+        out.append(lambda folder: plots.fig_consistency(checks, folder / FIG_CONSISTENCY))
+    out.append(lambda folder: plots.fig_frequency_response(result.design, list(result.trajectories),
+                                                           folder / FIG_FREQUENCY))  # fmt: skip
+    estimated = [c for c in result.design.listed() if c.estimates]
+    if estimated:
+        out.append(lambda folder: plots.fig_estimation(
+            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.start,
+            folder / FIG_ESTIMATION,
+        ))  # fmt: skip
+    out.append(lambda folder: plots.fig_performance(result.trajectories, result.start, folder / FIG_PERFORMANCE))
+    return out
 
-    def draw(folder: Path) -> None:
+
+class _Plots:
+    """:mod:`ridelab.plots` loaded on first use (so that only the process that draws loads matplotlib)."""
+
+    def __getattr__(self, name: str) -> Any:
         from ridelab import plots
 
-        plots.fig_performance(result.trajectories, result.start, folder / FIG_PERFORMANCE)
-        estimated = [c for c in result.design.listed() if c.estimates]
-        if estimated:
-            plots.fig_estimation(
-                [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.start,
-                folder / FIG_ESTIMATION,
-            )  # fmt: skip
-        plots.fig_frequency_response(result.design, list(result.trajectories), folder / FIG_FREQUENCY)
-        plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD)
-        if result.checks is not None:
-            plots.fig_consistency(result.checks, folder / FIG_CONSISTENCY)
-
-    return draw
+        return getattr(plots, name)
 
 
-def analysis_figures(design: Design, controllers: list[str]) -> Callable[[Path], None]:
-    """Draw the figures of ``ridelab analyze`` into a folder."""
-
-    def draw(folder: Path) -> None:
-        from ridelab import plots
-
-        plots.fig_frequency_response(design, controllers, folder / FIG_FREQUENCY)
-
-    return draw
+def analysis_figures(design: Design, controllers: list[str]) -> list[Drawer]:
+    """The figures of ``ridelab analyze``."""
+    plots = _Plots()
+    return [lambda folder: plots.fig_frequency_response(design, controllers, folder / FIG_FREQUENCY)]
 
 
 def _fmt(v: float) -> str:

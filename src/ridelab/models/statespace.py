@@ -166,3 +166,20 @@ def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     Ad = F[n:, n:].T
     Qd = Ad @ F[:n, n:]
     return Ad, 0.5 * (Qd + Qd.T)
+
+
+def modal_form(A: Array) -> tuple[Array, Array, Array]:
+    """Eigenvalues ``lam`` (n,), eigenvectors ``V`` (n, n) and ``V^-1`` of ``A``, for :func:`resolvent_apply`."""
+    lam, V = np.linalg.eig(A)
+    return lam, V, np.linalg.inv(V)
+
+
+def resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Array) -> Array:
+    """``C (z I - A)^-1 X`` at every ``z`` (n_f,), shape (n_f, p, m), from ``modal_form(A)``.
+
+    ``(z I - A)^-1 = V diag(1 / (z - lam)) V^-1``: one decomposition for the whole
+    frequency grid instead of a linear solve per frequency.
+    """
+    lam, V, Vi = modal
+    R = 1.0 / (z[:, None] - lam[None, :])
+    return np.asarray(((C @ V)[None, :, :] * R[:, None, :]) @ (Vi @ X))

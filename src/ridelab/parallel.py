@@ -1,0 +1,94 @@
+"""Independent parts of one command at the same time, in forked worker processes (one per part, the first part here).
+
+``ridelab run`` has parts that need none of each other's results: the
+estimators' Monte Carlo checks and the simulation with its metrics; the
+figures and the CSV. Threads would not help (most of that time is spent holding
+Python's interpreter lock); forked processes share the parent's memory
+copy-on-write, so a part needs no input copied, only its result sent back
+(pickled, through a pipe). Where ``os.fork`` does not exist (Windows), with one
+core, or with ``RIDELAB_WORKERS=1`` in the environment, the parts run one after
+the other in this process, with the same results.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import sys
+import warnings
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ridelab.errors import ScenarioError
+
+#: Environment variable: the number of processes a command may use (1: everything in this process).
+WORKERS_ENV = "RIDELAB_WORKERS"
+
+
+def workers() -> int:
+    """Processes a command may use: ``RIDELAB_WORKERS`` if set, else the cores (1 without ``os.fork``)."""
+    if not hasattr(os, "fork"):
+        return 1
+    value = os.environ.get(WORKERS_ENV, "").strip()
+    if value:
+        n = int(value) if value.isdigit() else 0
+        if n < 1:
+            raise ScenarioError(WORKERS_ENV, value, "expected a whole number of processes >= 1 (1: no worker processes)")
+        return n
+    return os.cpu_count() or 1
+
+
+def in_parallel(parts: Sequence[Callable[[], Any]]) -> list[Any]:
+    """The results of ``parts`` (functions of no arguments), in order.
+
+    The first part runs in this process, each other in a child forked before it
+    starts; a part that raises raises here (after every child has ended). Parts
+    must not depend on each other's side effects in memory (a child's changes stay
+    in the child); files they write are shared.
+    """
+    if len(parts) < 2 or workers() < 2:
+        return [part() for part in parts]
+    sys.stdout.flush()
+    sys.stderr.flush()
+    children = []
+    for part in parts[1:]:
+        read_end, write_end = os.pipe()
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns on a fork while other (here: idle BLAS) threads exist
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:  # the child: run the part, send (ok, result or exception), leave without cleanup handlers
+            os.close(read_end)
+            code = 0
+            try:
+                try:
+                    payload = pickle.dumps((True, part()), protocol=pickle.HIGHEST_PROTOCOL)
+                except BaseException as exc:  # every failure goes back to the parent
+                    try:
+                        payload = pickle.dumps((False, exc))
+                    except Exception:  # an exception that does not pickle
+                        payload = pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+                with os.fdopen(write_end, "wb") as f:
+                    f.write(payload)
+            except BaseException:  # (the pipe is gone)
+                code = 1
+            os._exit(code)
+        os.close(write_end)
+        children.append((pid, read_end))
+    received: list[bytes] = []
+    try:
+        first = parts[0]()
+    finally:
+        for pid, read_end in children:
+            with os.fdopen(read_end, "rb") as f:
+                received.append(f.read())
+            os.waitpid(pid, 0)
+    results = [first]
+    for data in received:
+        if not data:
+            raise RuntimeError("a worker process ended without a result (killed?)")
+        ok, value = pickle.loads(data)
+        if not ok:
+            raise value
+        results.append(value)
+    return results

@@ -1,0 +1,53 @@
+"""ridelab.parallel: parts of a command at once in forked processes, the same results as one after the other."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+from ridelab.errors import ScenarioError
+from ridelab.parallel import WORKERS_ENV, in_parallel, workers
+
+fork_only = pytest.mark.skipif(not hasattr(os, "fork"), reason="no os.fork on this platform")
+
+
+def _pid_and_sum(n: int) -> tuple[int, float]:
+    return os.getpid(), float(np.arange(n).sum())
+
+
+@fork_only
+def test_parts_run_in_their_own_processes_and_return_in_order(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(WORKERS_ENV, "2")
+    out = in_parallel([lambda: _pid_and_sum(10), lambda: _pid_and_sum(100), lambda: _pid_and_sum(1000)])
+    assert [s for _, s in out] == [45.0, 4950.0, 499500.0]
+    pids = [p for p, _ in out]
+    assert pids[0] == os.getpid() and len(set(pids)) == 3  # the first here, the others in children
+
+
+def test_one_worker_runs_everything_here(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(WORKERS_ENV, "1")
+    out = in_parallel([lambda: _pid_and_sum(10), lambda: _pid_and_sum(100)])
+    assert [p for p, _ in out] == [os.getpid()] * 2 and [s for _, s in out] == [45.0, 4950.0]
+
+
+@fork_only
+def test_a_failing_child_raises_its_error_here(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(WORKERS_ENV, "2")
+
+    def bad() -> None:
+        raise ValueError("[road] class = 'Z': expected A..H")
+
+    with pytest.raises(ValueError, match=r"expected A\.\.H"):
+        in_parallel([lambda: 1, bad])
+
+
+@pytest.mark.parametrize("value", ["0", "two", "-1"])
+def test_bad_worker_count_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, value: str) -> None:
+    monkeypatch.setenv(WORKERS_ENV, value)
+    if not hasattr(os, "fork"):
+        assert workers() == 1
+        return
+    with pytest.raises(ScenarioError, match=f"{WORKERS_ENV} = .{value}."):
+        workers()
