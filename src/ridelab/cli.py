@@ -129,13 +129,18 @@ def analyze(
 
     try:
         sc = _load(scenario, out)
-        result = pipeline.analyze(sc)
+        d = pipeline.design(sc)
+        # the figure needs only the design: drawn while the statistics are computed
+        draw = report.analysis_figures(d, list(sc.simulation.controllers)) if figures else []
+        metrics, written = report.write_analysis(d, out, draw)
     except ScenarioError as exc:
         _fail(exc)
         return
-    _print_tables(result.metrics)
-    draw = report.analysis_figures(result.design, list(sc.simulation.controllers)) if figures else []
-    _write(out, lambda: report.write_metrics(result.metrics, out, draw))
+    except OSError as exc:
+        _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
+        return
+    _print_tables(metrics)
+    _console().print("wrote " + ", ".join(str(p) for p in written))
 
 
 def _parse_target(target: str) -> tuple[str, float]:

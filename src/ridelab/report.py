@@ -70,6 +70,25 @@ def write_metrics(metrics: dict[str, Any], out_dir: Path, figures: Sequence[Draw
     return write_files(out_dir, fill)
 
 
+def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()) -> tuple[dict[str, Any], list[Path]]:
+    """``ridelab analyze``'s outputs: the exact-only ``metrics.json`` of ``design`` computed while the ``figures``
+    are drawn (:func:`drawing_parts`), all written atomically into ``out_dir``; returns the document and the files."""
+    from ridelab.pipeline import metrics_document
+
+    def document(tmp: Path) -> dict[str, Any]:
+        metrics = metrics_document(design, None, None)
+        _write_json(metrics, tmp)
+        return metrics
+
+    done: list[dict[str, Any]] = []
+
+    def fill(tmp: Path) -> None:
+        done.append(in_parallel([lambda: document(tmp), *drawing_parts(figures, tmp)])[0])
+
+    written = write_files(out_dir, fill)
+    return done[0], written
+
+
 def _write_json(metrics: dict[str, Any], tmp: Path) -> None:
     (tmp / METRICS_FILE).write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
