@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from ridelab.errors import ScenarioError
-from ridelab.parallel import WORKERS_ENV, in_parallel, workers
+from ridelab.parallel import WORKERS_ENV, in_parallel, map_parallel, workers
 
 fork_only = pytest.mark.skipif(not hasattr(os, "fork"), reason="no os.fork on this platform")
 
@@ -51,3 +51,10 @@ def test_bad_worker_count_is_a_clear_error(monkeypatch: pytest.MonkeyPatch, valu
         return
     with pytest.raises(ScenarioError, match=f"{WORKERS_ENV} = .{value}."):
         workers()
+
+
+@pytest.mark.parametrize("n_workers", ["1", "2", "3"])
+def test_map_parallel_is_map(monkeypatch: pytest.MonkeyPatch, n_workers: str) -> None:
+    monkeypatch.setenv(WORKERS_ENV, n_workers)
+    for items in ([], [3], list(range(10))):
+        assert map_parallel(lambda x: x * x + 1, items) == [x * x + 1 for x in items]

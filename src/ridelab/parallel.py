@@ -12,6 +12,7 @@ the other in this process, with the same results.
 
 from __future__ import annotations
 
+import itertools
 import os
 import pickle
 import sys
@@ -92,3 +93,19 @@ def in_parallel(parts: Sequence[Callable[[], Any]]) -> list[Any]:
             raise value
         results.append(value)
     return results
+
+
+def map_parallel(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
+    """``[fn(x) for x in items]``, the items dealt in contiguous chunks to one process per core (:func:`in_parallel`).
+
+    For many independent evaluations of a few milliseconds each (a tuning sample, a sensor set): one fork per core,
+    not per item.
+    """
+    n = max(1, min(workers(), len(items)))
+    bounds = [round(i * len(items) / n) for i in range(n + 1)]
+    chunks = [items[a:b] for a, b in itertools.pairwise(bounds)]
+
+    def part(chunk: Sequence[Any]) -> Callable[[], list[Any]]:
+        return lambda: [fn(x) for x in chunk]
+
+    return [y for results in in_parallel([part(c) for c in chunks]) for y in results]

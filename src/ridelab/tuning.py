@@ -38,6 +38,7 @@ from ridelab.errors import DesignError, ScenarioError
 from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import CHANGE_SIGNALS, change_pct, static_tyre_loads
 from ridelab.models.halfcar import PERFORMANCE
+from ridelab.parallel import map_parallel
 from ridelab.pipeline import Design, controller_loop, exact_loop_rms
 
 #: Comfort objectives of :func:`tune`.
@@ -254,7 +255,7 @@ def tune(
             return None
         return _evaluate(d, dataclasses.replace(base, K=K), lq, passive_rms, comfort)
 
-    for p in map(one, samples):
+    for p in map_parallel(one, samples):  # (a process per core)
         if p is None:
             unstable += 1
             continue
@@ -370,20 +371,20 @@ def rank_sensors(
     model = base.model if base.model is not None else d.model
     pool = SENSORS if candidates is None else candidates
     passive = exact_loop_rms(d, PASSIVE)
-    out: list[SensorSetResult] = []
-    for k in range(1, len(pool) + 1):
-        for subset in combinations(pool, k):
-            try:
-                kf = kalman(model, subset, [DEFAULT_NOISE_STD[s] for s in subset], d.dt, kal.road_model, ltr=q)
-            except DesignError as exc:
-                out.append(SensorSetResult(subset, None, None, str(exc).split(": ", 2)[-1]))
-                continue
-            ctrl = dataclasses.replace(base, kalman=kf, gains=None)
-            if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
-                out.append(SensorSetResult(subset, None, None, "the sampled LQG loop is unstable"))
-                continue
-            ch = change_pct(exact_loop_rms(d, ctrl), passive)["body_acc"]
-            out.append(SensorSetResult(subset, ch, disk_margin_of(d.truth, ctrl, d.dt)))
+
+    def one(subset: tuple[str, ...]) -> SensorSetResult:
+        try:
+            kf = kalman(model, subset, [DEFAULT_NOISE_STD[s] for s in subset], d.dt, kal.road_model, ltr=q)
+        except DesignError as exc:
+            return SensorSetResult(subset, None, None, str(exc).split(": ", 2)[-1])
+        ctrl = dataclasses.replace(base, kalman=kf, gains=None)
+        if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
+            return SensorSetResult(subset, None, None, "the sampled LQG loop is unstable")
+        ch = change_pct(exact_loop_rms(d, ctrl), passive)["body_acc"]
+        return SensorSetResult(subset, ch, disk_margin_of(d.truth, ctrl, d.dt))
+
+    subsets = [subset for k in range(1, len(pool) + 1) for subset in combinations(pool, k)]
+    out: list[SensorSetResult] = map_parallel(one, subsets)  # (a process per core)
     designed = sorted(
         (r for r in out if r.body_acc_change_pct is not None), key=lambda r: (r.body_acc_change_pct, -(r.disk_margin or 0))
     )
