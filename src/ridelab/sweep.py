@@ -19,7 +19,8 @@ exact RMS and change of every signal and the disk margin (``evaluate =
 "simulate"``: the simulated ones too). Rows are written in chunks to a Parquet
 dataset (``DIR/sweep.parquet/part-*.parquet``, each part written atomically),
 so an interrupted sweep resumes with the points it has not done and loses
-nothing. With a Dask scheduler address the same points run on the cluster
+nothing. Locally the points of a chunk are dealt to a process per core; with a
+Dask scheduler address the same points run on the cluster
 (``dask.distributed``), giving the same table.
 """
 
@@ -37,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from ridelab.errors import ScenarioError
+from ridelab.parallel import map_parallel
 
 #: Sweep methods.
 METHODS = ("grid", "random", "sobol")
@@ -362,7 +364,7 @@ def run_sweep(
     ----------
     spec : SweepSpec
     folder : Path — the Parquet dataset (created; existing parts are kept and their points skipped)
-    scheduler : str or None — a Dask scheduler address; None: this process
+    scheduler : str or None — a Dask scheduler address; None: local processes (one per core)
     chunk : int — points per written part
     progress : callable or None — called with (points done, points in all) after each part
     stop_after : int or None — stop after this many new points, as an interruption would (resume later)
@@ -383,8 +385,8 @@ def run_sweep(
         client = Client(scheduler)
     try:
         for block in _chunks(todo, chunk):
-            if client is None:
-                rows = [evaluate_point(spec.base, a, spec.evaluate, i) for i, a in block]
+            if client is None:  # local: the block's points dealt to a process per core (ridelab.parallel)
+                rows = map_parallel(lambda ia: evaluate_point(spec.base, ia[1], spec.evaluate, ia[0]), block)
             else:
                 futures = client.map(
                     evaluate_point, [spec.base] * len(block), [a for _, a in block], [spec.evaluate] * len(block),
