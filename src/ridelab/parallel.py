@@ -7,7 +7,8 @@ Python's interpreter lock); forked processes share the parent's memory
 copy-on-write, so a part needs no input copied, only its result sent back
 (pickled, through a pipe). Where ``os.fork`` does not exist (Windows), with one
 core, or with ``RIDELAB_WORKERS=1`` in the environment, the parts run one after
-the other in this process, with the same results.
+the other in this process, with the same results. While parts run side by side
+every process uses one BLAS thread (threadpoolctl).
 """
 
 from __future__ import annotations
@@ -49,6 +50,15 @@ def in_parallel(parts: Sequence[Callable[[], Any]]) -> list[Any]:
     """
     if len(parts) < 2 or workers() < 2:
         return [part() for part in parts]
+    from threadpoolctl import threadpool_limits
+
+    # one BLAS thread per process while the parts run side by side (children inherit it): BLAS worker threads in
+    # every process oversubscribe the cores (measured: a 1000-point tune 14 s instead of 2.4 s)
+    with threadpool_limits(limits=1):
+        return _forked(parts)
+
+
+def _forked(parts: Sequence[Callable[[], Any]]) -> list[Any]:
     sys.stdout.flush()
     sys.stderr.flush()
     children = []
