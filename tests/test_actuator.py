@@ -77,7 +77,8 @@ def _gain_at_actuators(v: StateSpace, g: float) -> StateSpace:
     B = v.B.copy()
     iu = v.input_index(FORCES)
     B[:, iu] *= g  # command gain error ahead of the lag
-    return StateSpace(A=v.A, B=B, C=v.C, D=v.D, states=v.states, inputs=v.inputs, outputs=v.outputs)
+    return StateSpace(A=v.A, B=B, C=v.C, D=v.D, states=v.states, inputs=v.inputs, outputs=v.outputs, forces=v.forces,
+                      roads=v.roads)  # fmt: skip
 
 
 @pytest.mark.parametrize("name", ["lqr", "lqr_act", "lqg_act"])

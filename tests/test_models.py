@@ -144,3 +144,28 @@ def test_zoh_matches_scipy_cont2discrete() -> None:
     ref = ss.cont2discrete((sys.A, sys.B, sys.C, sys.D), 1e-3, method="zoh")
     assert np.allclose(Ad, ref[0], rtol=1e-12, atol=1e-14)
     assert np.allclose(Bd, ref[1], rtol=1e-10, atol=1e-16)
+
+
+def test_input_roles_are_checked_and_kept_by_select() -> None:
+    # a model names which inputs are actuator forces and which road heights (issue 9: the rest of ridelab picks them
+    # by role, not by the half car's names)
+    v = half_car(SPECIAL_VEHICLE)
+    assert v.forces == ("force_front", "force_rear") and v.roads == ("road_front", "road_rear")
+    s = select(v, inputs=["road_rear", "force_front"])
+    assert s.forces == ("force_front",) and s.roads == ("road_rear",)
+    base = {"A": v.A, "B": v.B, "C": v.C, "D": v.D, "states": v.states, "inputs": v.inputs, "outputs": v.outputs}
+    with pytest.raises(ValueError, match="must be distinct inputs"):
+        StateSpace(**base, forces=("force_front", "nope"))
+    with pytest.raises(ValueError, match="both a force and a road"):
+        StateSpace(**base, forces=("force_front",), roads=("force_front",))
+
+
+def test_no_module_outside_models_names_the_half_cars_inputs() -> None:
+    # the source itself: every module outside ridelab.models picks a vehicle's inputs by role
+    import re
+    from pathlib import Path
+
+    import ridelab
+
+    for path in Path(ridelab.__file__).parent.glob("*.py"):
+        assert not re.search(r"\b(FORCES|ROADS)\b", path.read_text(encoding="utf-8")), path.name

@@ -40,7 +40,8 @@ def _gain_perturbed(v: StateSpace, g: float) -> StateSpace:
     B, D = v.B.copy(), v.D.copy()
     B[:, :2] *= g
     D[:, :2] *= g
-    return StateSpace(A=v.A, B=B, C=v.C, D=D, states=v.states, inputs=v.inputs, outputs=v.outputs)
+    return StateSpace(A=v.A, B=B, C=v.C, D=D, states=v.states, inputs=v.inputs, outputs=v.outputs, forces=v.forces,
+                      roads=v.roads)  # fmt: skip
 
 
 def _rho(v: StateSpace, d: Design, c: str) -> float:

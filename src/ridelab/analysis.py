@@ -45,7 +45,6 @@ import scipy.linalg as sla
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
 from ridelab.models.design import DesignModel, state_map
-from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
 from ridelab.road import RoadSpec, path_integral_law
 
@@ -118,7 +117,7 @@ def loop_system(
     """
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
-    iu, ir = vehicle.input_index(FORCES), vehicle.input_index(ROADS)
+    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
     Gr = G[:, ir] if road_input == "held" else np.zeros((Phi.shape[0], 2))
@@ -300,7 +299,7 @@ def design_model_rms(
     """
     Ad, Bd, Qd = truth.Ad, truth.Bd, truth.Qd
     iy = model_sys.output_index(outputs)
-    iu = model_sys.input_index(FORCES)
+    iu = model_sys.input_index(model_sys.forces)
     Ca, Da = model_sys.C[iy], model_sys.D[np.ix_(iy, iu)]
     n = Ad.shape[0]
     if ctrl.feedback == "none":

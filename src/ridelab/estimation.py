@@ -30,7 +30,6 @@ import scipy.linalg as sla
 from ridelab.control import describe_mode
 from ridelab.errors import DesignError
 from ridelab.models.design import ROAD_NOISES, ROAD_STATES, DesignModel
-from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import Array, van_loan, zoh
 
 
@@ -72,7 +71,7 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
     transition); this is the truth plant of SPEC 6 exactly.
     """
     sys = model.sys
-    iu = sys.input_index(FORCES)
+    iu = sys.input_index(sys.forces)
     if road_model == "continuous":
         Ad, Bd = zoh(sys.A, sys.B[:, iu], dt)
         _, Qd = van_loan(sys.A, model.process_noise, dt)
@@ -94,7 +93,7 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
         Qd[np.ix_(ir, ir)] = Qd_r
     else:
         raise ValueError(f"road_model must be one of {ROAD_MODELS}, got {road_model!r}")
-    return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=FORCES, road_model=road_model)
+    return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=sys.forces, road_model=road_model)
 
 
 @dataclass(frozen=True)
@@ -315,7 +314,7 @@ def kalman(
     """
     sys = model.sys
     iy = sys.output_index(sensors)
-    iu = sys.input_index(FORCES)
+    iu = sys.input_index(sys.forces)
     Cy = sys.C[iy]
     Dy = sys.D[np.ix_(iy, iu)]
     if np.any(sys.D[np.ix_(iy, sys.input_index(ROAD_NOISES))] != 0):

@@ -32,7 +32,6 @@ import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.models.design import state_map
-from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
 
 #: Frequencies of the margin grid per decade.
@@ -96,7 +95,7 @@ def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: 
 
 def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Callable[[Array], Array]:
     """:func:`loop_at_input` as a function of the frequencies [Hz], the plant's step and the controller built once."""
-    iu = vehicle.input_index(FORCES)
+    iu = vehicle.input_index(vehicle.forces)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
     ns = Phi.shape[0]
@@ -210,14 +209,17 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
     _, sig_peak = _worst(sigma_at, f, np.linalg.svd(_balanced_s(L), compute_uv=False)[:, 0])
     out["disk_margin"]["alpha_unstructured"] = 1.0 / sig_peak
     out["loop_at_a_time"] = {}
-    for i, name in enumerate(FORCES):
-        j = 1 - i
-        Li = L[:, i, i] - L[:, i, j] * L[:, j, i] / (1.0 + L[:, j, j])
+    m = L.shape[1]
+    for i, name in enumerate(vehicle.forces):
+        # loop i with the others closed: L_ii - L_io (I + L_oo)^-1 L_oi
+        o = [j for j in range(m) if j != i]
+        closed = np.linalg.solve(np.eye(m - 1)[None] + L[:, o][:, :, o], L[:, o, i : i + 1])
+        Li = L[:, i, i] - (L[:, i : i + 1, o] @ closed)[:, 0, 0]
         gm, pm = siso_margins(Li)
         a_i = float(1.0 / np.abs(1.0 / (1.0 + Li) - 0.5).max())
         out["loop_at_a_time"][name] = {"gain_margin_db": gm, "phase_margin_deg": pm, "disk_margin": disk(a_i)}
     out["frequency_hz"] = f
-    out["sigma_max_S"] = np.linalg.svd(np.linalg.inv(np.eye(2)[None] + L), compute_uv=False)[:, 0]
+    out["sigma_max_S"] = np.linalg.svd(np.linalg.inv(np.eye(m)[None] + L), compute_uv=False)[:, 0]
     return out
 
 

@@ -47,7 +47,7 @@ from ridelab.metrics import (
 )
 from ridelab.models.actuator import with_actuator
 from ridelab.models.design import DesignModel, road_augmented
-from ridelab.models.halfcar import PERFORMANCE, ROADS, SENSORS, HalfCarParams, half_car, modal_frequencies
+from ridelab.models.halfcar import PERFORMANCE, SENSORS, HalfCarParams, half_car, modal_frequencies
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.parallel import in_parallel
@@ -291,7 +291,7 @@ def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) 
         return [iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, rng) for _ in range(n_runs)]
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
-    B_road = v.B[:, v.input_index(ROADS)]
+    B_road = v.B[:, v.input_index(v.roads)]
     return continuous_wheel_inputs_runs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, v.A, B_road, rng, n_runs, m)
 
 

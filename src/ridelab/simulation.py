@@ -30,7 +30,7 @@ from ridelab.controllers import ControllerDesign
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
 from ridelab.models.design import state_map
-from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams
+from ridelab.models.halfcar import HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.road import WheelInputs
@@ -50,7 +50,7 @@ def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
     integration steps of one control step (``sum_i e^{A h (m-1-i)} inc[k m + i]``);
     held road (``road.drive is None``): ``Gr r[k]`` of the ZOH vehicle.
     """
-    ir = vehicle.input_index(ROADS)
+    ir = vehicle.input_index(vehicle.roads)
     n_steps = road.front.shape[0]
     drive = road.drive
     if drive is None:
@@ -203,7 +203,7 @@ class Trajectory:
 
 def static_state(vehicle: StateSpace, r0: Array) -> Array:
     """Equilibrium ``x = -A^-1 Br r0`` of the vehicle resting on road heights ``r0``."""
-    Br = vehicle.B[:, vehicle.input_index(ROADS)]
+    Br = vehicle.B[:, vehicle.input_index(vehicle.roads)]
     return np.asarray(-np.linalg.solve(vehicle.A, Br @ r0), dtype=float)
 
 
@@ -245,8 +245,8 @@ def simulate(
     -------
     dict of str to Trajectory — by controller name
     """
-    iu = vehicle.input_index(FORCES)
-    ir = vehicle.input_index(ROADS)
+    iu = vehicle.input_index(vehicle.forces)
+    ir = vehicle.input_index(vehicle.roads)
     r = road.r
     kp = linear_kernel_plant(vehicle, road, dt)
     iy = vehicle.output_index(signals)
@@ -389,7 +389,7 @@ def _linear_arrays(Phi: Array, Gu: Array) -> tuple[Any, ...]:
 
 def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> KernelPlant:
     """The linear truth ``x[k+1] = Phi x + Gu u + e[k]`` (exact ZOH step, the road's increment ``e``) for the kernel."""
-    iu = vehicle.input_index(FORCES)
+    iu = vehicle.input_index(vehicle.forces)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     r = road.r
     e = step_increments(vehicle, road, dt)
@@ -473,7 +473,7 @@ def controller_arrays(
     force applied.
     """
     v = kp.vehicle
-    iu, ir = v.input_index(FORCES), v.input_index(ROADS)
+    iu, ir = v.input_index(v.forces), v.input_index(v.roads)
     r = kp.r
     n_steps = r.shape[0]
     n_p = len(kp.states)
@@ -610,7 +610,7 @@ def simulate_plant(
     partial : bool — update with the rows present (else skip the update when any is missing)
     """
     v = plant.vehicle
-    iu, ir = v.input_index(FORCES), v.input_index(ROADS)
+    iu, ir = v.input_index(v.forces), v.input_index(v.roads)
     r = road.r
     n_steps = r.shape[0]
     kp = nonlinear_kernel_plant(plant, road, dt, params)

@@ -27,7 +27,6 @@ import numpy as np
 
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.models.design import state_map
-from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.simulation import linear_batch
 
@@ -296,7 +295,7 @@ def plant_consistency(
     start : int — first step used
     rng : numpy.random.Generator — for the initial estimation error
     """
-    iu, ir = vehicle.input_index(FORCES), vehicle.input_index(ROADS)
+    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     n_runs = roads.shape[2]
     Br = vehicle.B[:, ir]

@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import StateSpace
 
-#: Names of the actuator-force states, in the order of :data:`~ridelab.models.halfcar.FORCES`.
+#: Names of the actuator-force states, in the order of the vehicle's ``forces``.
 ACTUATOR_STATES = ("Ff", "Fr")
 
 
@@ -32,7 +31,7 @@ def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
 
     Parameters
     ----------
-    vehicle : StateSpace — inputs include :data:`~ridelab.models.halfcar.FORCES`
+    vehicle : StateSpace — with its ``forces`` named
     bandwidth_hz : float — actuator bandwidth ``f_a`` [Hz], > 0
 
     Returns
@@ -45,7 +44,7 @@ def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
         raise ValueError(f"actuator bandwidth must be > 0 Hz, got {bandwidth_hz}")
     w = 2.0 * np.pi * bandwidth_hz
     n, m = len(vehicle.states), len(vehicle.inputs)
-    iu = vehicle.input_index(FORCES)
+    iu = vehicle.input_index(vehicle.forces)
     k = len(iu)
     A = np.zeros((n + k, n + k))
     A[:n, :n] = vehicle.A
@@ -58,4 +57,5 @@ def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
     C = np.hstack([vehicle.C, vehicle.D[:, iu]])
     D = vehicle.D.copy()
     D[:, iu] = 0.0
-    return StateSpace(A=A, B=B, C=C, D=D, states=vehicle.states + ACTUATOR_STATES, inputs=vehicle.inputs, outputs=vehicle.outputs)
+    return StateSpace(A=A, B=B, C=C, D=D, states=vehicle.states + ACTUATOR_STATES, inputs=vehicle.inputs,
+                      outputs=vehicle.outputs, forces=vehicle.forces, roads=vehicle.roads)  # fmt: skip

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ridelab.models.halfcar import FORCES, ROADS
 from ridelab.models.statespace import Array, StateSpace
 from ridelab.road import RoadSpec
 
@@ -45,7 +44,7 @@ class DesignModel:
         """The model with only the force inputs."""
         from ridelab.models.statespace import select
 
-        return select(self.sys, inputs=FORCES)
+        return select(self.sys, inputs=self.sys.forces)
 
     @property
     def process_noise(self) -> Array:
@@ -60,14 +59,13 @@ def road_augmented(vehicle: StateSpace, road: RoadSpec, speed: float) -> DesignM
     Parameters
     ----------
     vehicle : StateSpace
-        Inputs must include :data:`~ridelab.models.halfcar.FORCES` and
-        :data:`~ridelab.models.halfcar.ROADS`.
+        With its ``forces`` and ``roads`` inputs named.
     road : RoadSpec
     speed : float — vehicle speed [m/s]
     """
     n = len(vehicle.states)
-    iu = vehicle.input_index(FORCES)
-    ir = vehicle.input_index(ROADS)
+    iu = vehicle.input_index(vehicle.forces)
+    ir = vehicle.input_index(vehicle.roads)
     a, b = road.rate(speed), road.noise_gain(speed)
     A = np.zeros((n + 2, n + 2))
     A[:n, :n] = vehicle.A
@@ -84,8 +82,9 @@ def road_augmented(vehicle: StateSpace, road: RoadSpec, speed: float) -> DesignM
         C=C,
         D=D,
         states=vehicle.states + ROAD_STATES,
-        inputs=FORCES + ROAD_NOISES,
+        inputs=vehicle.forces + ROAD_NOISES,
         outputs=vehicle.outputs,
+        forces=vehicle.forces,
     )
     return DesignModel(sys=sys, noise_intensity=road.noise_intensity() * np.eye(2))
 

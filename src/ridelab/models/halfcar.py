@@ -219,7 +219,7 @@ def half_car(p: HalfCarParams) -> StateSpace:
     rows["force_rear"] = (zero_x, np.array([0, 1.0, 0, 0]))
     C = np.array([rows[o][0] for o in OUTPUTS])
     D = np.array([rows[o][1] for o in OUTPUTS])
-    return StateSpace(A=A, B=B, C=C, D=D, states=STATES, inputs=INPUTS, outputs=OUTPUTS)
+    return StateSpace(A=A, B=B, C=C, D=D, states=STATES, inputs=INPUTS, outputs=OUTPUTS, forces=FORCES, roads=ROADS)
 
 
 def modal_frequencies(p: HalfCarParams) -> dict[str, float]:

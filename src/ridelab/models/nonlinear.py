@@ -35,7 +35,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ridelab.models.actuator import ACTUATOR_STATES
-from ridelab.models.halfcar import FORCES, ROADS, HalfCarParams, acceleration_rows
+from ridelab.models.halfcar import HalfCarParams, acceleration_rows
 from ridelab.models.statespace import Array, StateSpace
 
 
@@ -105,7 +105,7 @@ class NonlinearPlant:
         """How ``f_nl`` enters each named vehicle output, shape (n_outputs, 4)."""
         acc = acceleration_rows(p)
         B = self.vehicle.B
-        iu, ir = self.vehicle.input_index(FORCES), self.vehicle.input_index(ROADS)
+        iu, ir = self.vehicle.input_index(self.vehicle.forces), self.vehicle.input_index(self.vehicle.roads)
         Bnl = np.hstack([B[4:8, iu], B[4:8, ir] / self.kt])  # bump acts like the actuator, lift like the tyre
         rows = [acc[o] @ Bnl if o in acc else np.zeros(4) for o in outputs]
         return np.array(rows)
@@ -147,7 +147,7 @@ def nonlinear_plant(
     lift_off : bool — tyre force never pulls
     substeps : int — ETD2 substeps per control step
     """
-    iu, ir = vehicle.input_index(FORCES), vehicle.input_index(ROADS)
+    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     A, Bu, Br = vehicle.A, vehicle.B[:, iu], vehicle.B[:, ir]
     kt = np.array([p.tyre_front, p.tyre_rear])
     Bnl_v = np.hstack([Bu, Br / kt])

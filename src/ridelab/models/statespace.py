@@ -43,6 +43,13 @@ class StateSpace:
     D : array, shape (n_outputs, n_inputs)
     states, inputs, outputs : tuple of str
         Names, in the order of the matrix rows/columns.
+    forces : tuple of str
+        The inputs that are actuator forces [N] (or their commands), in actuator order
+        (what a controller drives); empty for none.
+    roads : tuple of str
+        The inputs that are road heights under the tyres [m], in road order; empty for none.
+        With ``forces`` they let every module outside :mod:`ridelab.models` pick a
+        vehicle's inputs without knowing how many actuators or wheels it has.
     """
 
     A: Array
@@ -52,12 +59,20 @@ class StateSpace:
     states: tuple[str, ...]
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
+    forces: tuple[str, ...] = ()
+    roads: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         n, m, p = len(self.states), len(self.inputs), len(self.outputs)
         for names, kind in ((self.states, "state"), (self.inputs, "input"), (self.outputs, "output")):
             if len(set(names)) != len(names):
                 raise ValueError(f"duplicate {kind} names: {names}")
+        for role, names in (("forces", self.forces), ("roads", self.roads)):
+            unknown = [s for s in names if s not in self.inputs]
+            if unknown or len(set(names)) != len(names):
+                raise ValueError(f"{role} {names} must be distinct inputs of {self.inputs}")
+        if set(self.forces) & set(self.roads):
+            raise ValueError(f"an input cannot be both a force and a road: {set(self.forces) & set(self.roads)}")
         object.__setattr__(self, "A", _frozen(self.A, (n, n), "A"))
         object.__setattr__(self, "B", _frozen(self.B, (n, m), "B"))
         object.__setattr__(self, "C", _frozen(self.C, (p, n), "C"))
@@ -99,6 +114,7 @@ def select(
     """
     iu = sys.input_index(inputs) if inputs is not None else list(range(len(sys.inputs)))
     iy = sys.output_index(outputs) if outputs is not None else list(range(len(sys.outputs)))
+    kept = {sys.inputs[i] for i in iu}
     return StateSpace(
         A=sys.A,
         B=sys.B[:, iu],
@@ -107,6 +123,8 @@ def select(
         states=sys.states,
         inputs=tuple(sys.inputs[i] for i in iu),
         outputs=tuple(sys.outputs[i] for i in iy),
+        forces=tuple(s for s in sys.forces if s in kept),
+        roads=tuple(s for s in sys.roads if s in kept),
     )
 
 
