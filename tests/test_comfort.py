@@ -7,8 +7,8 @@ import pytest
 from scipy.stats import norm
 
 from ridelab.comfort import comfort_class, comfort_from_rms, comfort_from_signals, weighted_signal, weighting
-from ridelab.metrics import road_holding, static_tyre_loads
-from ridelab.models.halfcar import SPECIAL_VEHICLE
+from ridelab.metrics import road_holding, working_space, worst_dlc
+from ridelab.models.halfcar import SPECIAL_VEHICLE, vehicle
 
 # ISO 2631-1:1997 Table 3, principal weighting Wk (factor x 1000), one-third octave bands
 WK_TABLE = {
@@ -72,11 +72,17 @@ def test_comfort_classes_annex_c() -> None:
 
 def test_road_holding_closed_form() -> None:
     p = SPECIAL_VEHICLE
-    Ff, Fr = static_tyre_loads(p)
+    car = vehicle(p)
+    Ff, Fr = (c.static_load for c in car.corners)
     assert Ff + Fr == pytest.approx((p.sprung_mass + p.unsprung_mass_front + p.unsprung_mass_rear) * 9.80665)
-    rh = road_holding(0.01, 0.02, p)
+    rh = road_holding(car.corners, {"tyre_front": 0.01, "tyre_rear": 0.02})
     assert rh["dlc_front"] == pytest.approx(p.tyre_front * 0.01 / Ff)
     assert rh["lift_off_probability_rear"] == pytest.approx(norm.cdf(-Fr / (p.tyre_rear * 0.02)))
+    assert rh["static_load_front"] == Ff and worst_dlc(car.corners, {"tyre_front": 0.01, "tyre_rear": 0.02}) == max(
+        rh["dlc_front"], rh["dlc_rear"]
+    )
+    ws = working_space(car.corners, {"susp_front": 0.02, "susp_rear": 0.01}, {"susp_front": 0.07, "susp_rear": 0.05})
+    assert ws == {"three_sigma_front": 0.06, "three_sigma_rear": 0.03, "peak_front": 0.07, "peak_rear": 0.05}
 
 
 def test_lift_off_probability_is_the_normal_tail() -> None:

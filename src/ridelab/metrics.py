@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 
 from ridelab.estimation import KalmanDesign
-from ridelab.models.halfcar import ACCELERATIONS, HalfCarParams
 from ridelab.models.statespace import Array, StateSpace
+from ridelab.models.vehicle import Corner
 from ridelab.simulation import Trajectory
 
 #: Signals whose RMS is reported (SPEC 9, ``controllers.<c>.rms``).
@@ -47,23 +47,31 @@ def change_pct(
     return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) for s in signals}
 
 
-def estimation_errors_predicted(kf: KalmanDesign, design: StateSpace, P_filt: Array | None = None) -> dict[str, float]:
-    """The filter's predicted std of each design state and acceleration (no simulation)."""
+def estimation_errors_predicted(
+    kf: KalmanDesign, design: StateSpace, accelerations: Mapping[str, str], P_filt: Array | None = None
+) -> dict[str, float]:
+    """The filter's predicted std of each design state and acceleration (no simulation); ``accelerations``: the
+    vehicle's acceleration estimates by name, to the output they equal."""
     P = kf.P_filt if P_filt is None else P_filt
     std = {s: float(np.sqrt(P[j, j])) for j, s in enumerate(design.states)}
-    Ca = design.C[design.output_index(list(ACCELERATIONS.values()))]
+    Ca = design.C[design.output_index(list(accelerations.values()))]
     Pa = Ca @ P @ Ca.T
-    for j, name in enumerate(ACCELERATIONS):
+    for j, name in enumerate(accelerations):
         std[name] = float(np.sqrt(Pa[j, j]))
     return std
 
 
 def estimation_errors(
-    tr: Trajectory, kf: KalmanDesign, design: StateSpace, start: int, P_filt: Array | None = None
+    tr: Trajectory,
+    kf: KalmanDesign,
+    design: StateSpace,
+    accelerations: Mapping[str, str],
+    start: int,
+    P_filt: Array | None = None,
 ) -> dict[str, dict[str, float]]:
     """RMS estimation error of each design state and acceleration beside its predicted std.
 
-    The accelerations ``ddzuf, ddzur, ddzs, ddphi`` are computed from the
+    The accelerations (the vehicle's, e.g. ``ddzuf, ddzur, ddzs, ddphi``) are computed from the
     estimated state with the design model's output rows
     (``a = Ca xa + Da u``; the force term cancels in the error).
 
@@ -72,6 +80,7 @@ def estimation_errors(
     tr : Trajectory — an ``lqg`` run (``x_est`` set)
     kf : KalmanDesign
     design : StateSpace — the design model (for the acceleration rows)
+    accelerations : mapping of str to str — acceleration estimates by name, to the output they equal
     start : int — first sample of the statistics
     P_filt : array, shape (n, n), optional — covariance to compare with (default the steady one)
 
@@ -84,28 +93,15 @@ def estimation_errors(
         raise ValueError("the trajectory has no estimate")
     err = tr.x_est - tr.design_state(design.states)
     rms_err = {s: rms(err[:, j], start) for j, s in enumerate(design.states)}
-    acc_err = err @ design.C[design.output_index(list(ACCELERATIONS.values()))].T
-    for j, name in enumerate(ACCELERATIONS):
+    acc_err = err @ design.C[design.output_index(list(accelerations.values()))].T
+    for j, name in enumerate(accelerations):
         rms_err[name] = rms(acc_err[:, j], start)
-    std = estimation_errors_predicted(kf, design, P_filt)
+    std = estimation_errors_predicted(kf, design, accelerations, P_filt)
     return {"rms_error": rms_err, "predicted_std": std}
 
 
-#: Standard gravity [m/s^2].
-G0 = 9.80665
-
-
-def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
-    """Static tyre loads ``(ms lr/L + muf) g`` and ``(ms lf/L + mur) g`` [N]."""
-    L = p.wheelbase
-    return (
-        (p.sprung_mass * p.cg_to_rear / L + p.unsprung_mass_front) * G0,
-        (p.sprung_mass * p.cg_to_front / L + p.unsprung_mass_rear) * G0,
-    )
-
-
-def road_holding(rms_tyre_front: float, rms_tyre_rear: float, p: HalfCarParams) -> dict[str, float]:
-    """Dynamic load coefficient and implied lift-off probability per axle.
+def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> dict[str, float]:
+    """Dynamic load coefficient and implied lift-off probability per wheel station.
 
     ``DLC = RMS(F_dyn) / F_static`` with ``F_dyn = kt (q - zu)``; for a Gaussian
     response the share of time the tyre would need to pull on the road is
@@ -113,20 +109,24 @@ def road_holding(rms_tyre_front: float, rms_tyre_rear: float, p: HalfCarParams) 
 
     Parameters
     ----------
-    rms_tyre_front, rms_tyre_rear : float — RMS tyre deflection [m]
-    p : HalfCarParams
+    corners : sequence of Corner — the vehicle's wheel stations (their tyre stiffness and static load)
+    rms_tyre : mapping — RMS tyre deflection [m] by each corner's tyre output
+
+    Returns
+    -------
+    dict — ``dlc_<corner>``, ``lift_off_probability_<corner>``, ``static_load_<corner>`` [N]
     """
-    Ff, Fr = static_tyre_loads(p)
-    dlc_f = p.tyre_front * rms_tyre_front / Ff
-    dlc_r = p.tyre_rear * rms_tyre_rear / Fr
+    dlc = {c.name: c.tyre_stiffness * rms_tyre[c.tyre] / c.static_load for c in corners}
     return {
-        "dlc_front": dlc_f,
-        "dlc_rear": dlc_r,
-        "lift_off_probability_front": _normal_cdf(-1.0 / dlc_f) if dlc_f > 0 else 0.0,
-        "lift_off_probability_rear": _normal_cdf(-1.0 / dlc_r) if dlc_r > 0 else 0.0,
-        "static_load_front": Ff,
-        "static_load_rear": Fr,
+        **{f"dlc_{k}": v for k, v in dlc.items()},
+        **{f"lift_off_probability_{k}": _normal_cdf(-1.0 / v) if v > 0 else 0.0 for k, v in dlc.items()},
+        **{f"static_load_{c.name}": c.static_load for c in corners},
     }
+
+
+def worst_dlc(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> float:
+    """The largest dynamic load coefficient of the wheel stations (see :func:`road_holding`)."""
+    return max(c.tyre_stiffness * rms_tyre[c.tyre] / c.static_load for c in corners)
 
 
 def _normal_cdf(x: float) -> float:
@@ -137,13 +137,15 @@ def _normal_cdf(x: float) -> float:
 
 
 def working_space(
-    rms_front: float, rms_rear: float, peak_front: float | None = None, peak_rear: float | None = None
+    corners: Sequence[Corner], rms_susp: Mapping[str, float], peaks: Mapping[str, float] | None = None
 ) -> dict[str, float]:
-    """Suspension working space: 3 sigma of the deflection and, from a record, the peak [m]."""
-    out = {"three_sigma_front": 3.0 * rms_front, "three_sigma_rear": 3.0 * rms_rear}
-    if peak_front is not None and peak_rear is not None:
-        out["peak_front"] = peak_front
-        out["peak_rear"] = peak_rear
+    """Suspension working space per wheel station: 3 sigma of the deflection and, from a record, the peak [m].
+
+    ``rms_susp`` (and ``peaks``): by each corner's suspension output; keys ``three_sigma_<corner>``, ``peak_<corner>``.
+    """
+    out = {f"three_sigma_{c.name}": 3.0 * rms_susp[c.suspension] for c in corners}
+    if peaks is not None:
+        out.update({f"peak_{c.name}": peaks[c.suspension] for c in corners})
     return out
 
 

@@ -47,9 +47,11 @@ from ridelab.metrics import (
 )
 from ridelab.models.actuator import with_actuator
 from ridelab.models.design import DesignModel, road_augmented
-from ridelab.models.halfcar import PERFORMANCE, SENSORS, HalfCarParams, half_car, modal_frequencies
+from ridelab.models.halfcar import PERFORMANCE, SENSORS, HalfCarParams, half_car
+from ridelab.models.halfcar import vehicle as vehicle_model
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.models.vehicle import Vehicle
 from ridelab.parallel import in_parallel
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs_runs, iso_wheel_inputs
@@ -81,7 +83,8 @@ class Design:
     ----------
     scenario : Scenario
     params : HalfCarParams
-    vehicle : StateSpace — the half car (inputs forces + road heights)
+    car : Vehicle — the vehicle model (its corners, performance outputs, sensors, modes)
+    vehicle : StateSpace — ``car.system`` (inputs forces + road heights)
     truth : StateSpace — the linear truth: the half car behind the actuators of ``[plant]
         actuator_bandwidth_hz`` if set (inputs force commands + road heights), else the half car
     road : RoadSpec
@@ -95,6 +98,7 @@ class Design:
 
     scenario: Scenario
     params: HalfCarParams
+    car: Vehicle
     vehicle: StateSpace
     truth: StateSpace
     road: RoadSpec
@@ -155,7 +159,8 @@ def design(sc: Scenario) -> Design:
     except ValueError as exc:  # a preset override made a parameter invalid
         key = str(exc).split(" ", 1)[0]
         raise ScenarioError(f"vehicle.{key}", getattr(sc.vehicle, key, None), str(exc).split(": ", 1)[-1]) from None
-    vehicle = half_car(params)
+    car = vehicle_model(params)
+    vehicle = car.system
     road = sc.road.spec()
     speed = sc.road.speed
     model = road_augmented(vehicle, road, speed)
@@ -182,7 +187,7 @@ def design(sc: Scenario) -> Design:
         if c != "passive":
             controllers[c] = builder.build(c)
     return Design(
-        scenario=sc, params=params, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
+        scenario=sc, params=params, car=car, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
         lqr=lq, kalman=kf, controllers=controllers,
         road_input=sc.plant.road_input,
     )  # fmt: skip
@@ -610,7 +615,8 @@ def add_plant_metrics(
         ctrl = d.controllers[c]
         assert ctrl.kalman is not None
         clean_rms = rms_table(clean, start)
-        clean_est = estimation_errors(clean, ctrl.kalman, _model(d, ctrl).sys, start, ctrl.P_filt)["rms_error"]
+        clean_est = estimation_errors(clean, ctrl.kalman, _model(d, ctrl).sys, d.car.accelerations, start,
+                                      ctrl.P_filt)["rms_error"]  # fmt: skip
         faulty_est = entry["estimation"]["rms_error"]
         entry["faults"] = {
             "rms_fault_free": clean_rms,
@@ -708,25 +714,25 @@ def metrics_document(
             entry["comfort"] = {**comfort.as_dict(), "a_w_exact": ex["a_w"], "class_exact": comfort_class(ex["a_w"])}
             sim = entry["rms"]
             entry["road_holding"] = {
-                **road_holding(sim["tyre_front"], sim["tyre_rear"], d.params),
-                "exact": road_holding(ex["rms_exact"]["tyre_front"], ex["rms_exact"]["tyre_rear"], d.params),
+                **road_holding(d.car.corners, sim),
+                "exact": road_holding(d.car.corners, ex["rms_exact"]),
             }
+            peaks = {k.suspension: float(np.abs(tr.signals[k.suspension][start:]).max()) for k in d.car.corners}
             entry["travel"] = {
-                **working_space(
-                    sim["susp_front"], sim["susp_rear"],
-                    float(np.abs(tr.signals["susp_front"][start:]).max()), float(np.abs(tr.signals["susp_rear"][start:]).max()),
-                ),
-                "exact": working_space(ex["rms_exact"]["susp_front"], ex["rms_exact"]["susp_rear"]),
-            }  # fmt: skip
+                **working_space(d.car.corners, sim, peaks),
+                "exact": working_space(d.car.corners, ex["rms_exact"]),
+            }
         else:
             entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record).as_dict()
-            entry["road_holding"] = road_holding(ex["rms_exact"]["tyre_front"], ex["rms_exact"]["tyre_rear"], d.params)
-            entry["travel"] = working_space(ex["rms_exact"]["susp_front"], ex["rms_exact"]["susp_rear"])
+            entry["road_holding"] = road_holding(d.car.corners, ex["rms_exact"])
+            entry["travel"] = working_space(d.car.corners, ex["rms_exact"])
         if ctrl.kalman is not None:
             if trajs is not None:
-                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, _model(d, ctrl).sys, start, ctrl.P_filt)
+                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, _model(d, ctrl).sys, d.car.accelerations, start,
+                                                        ctrl.P_filt)  # fmt: skip
             else:
-                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, _model(d, ctrl).sys, ctrl.P_filt)}
+                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, _model(d, ctrl).sys, d.car.accelerations,
+                                                                    ctrl.P_filt)}  # fmt: skip
             entry["estimation"] = est
         entry["design"] = controller_facts(d, ctrl, entry.get("change_pct_exact"))
         out[c] = entry
@@ -742,7 +748,7 @@ def metrics_document(
                 "K": d.lqr.K.tolist(),
                 "lqr_weights": {**{k: sc.lqr.weights()[k] for k in PERFORMANCE}, "force": sc.lqr.force},
                 "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
-                "modal_frequencies_hz": modal_frequencies(d.params),
+                "modal_frequencies_hz": dict(d.car.modes_hz),
                 "kalman_gain": sc.kalman.gain,
                 "sensors": list(d.kalman.sensors),
                 "noise_std": list(d.kalman.noise_std),

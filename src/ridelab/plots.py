@@ -194,13 +194,12 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     wheel-hop frequencies marked.
     """
     from ridelab.analysis import frequency_response
-    from ridelab.models.halfcar import modal_frequencies
     from ridelab.pipeline import controller_loop
 
     f = np.geomspace(0.1, 30.0, 600)
     delay = design.params.wheelbase / design.speed
     signals = ["body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear"]
-    modes = modal_frequencies(design.params)
+    modes = dict(design.car.modes_hz)
     fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     panels = [
         (axes[0, 0], ["body_acc"], "body acceleration", "(m/s²)/m", 1.0),

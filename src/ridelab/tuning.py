@@ -36,7 +36,7 @@ from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import DesignError, ScenarioError
 from ridelab.margins import disk_margin as disk_margin_of
-from ridelab.metrics import CHANGE_SIGNALS, change_pct, static_tyre_loads
+from ridelab.metrics import CHANGE_SIGNALS, change_pct, worst_dlc
 from ridelab.models.halfcar import PERFORMANCE
 from ridelab.parallel import map_parallel
 from ridelab.pipeline import Design, controller_loop, exact_loop_rms
@@ -162,9 +162,8 @@ def _evaluate(
 def _point(
     d: Design, ctrl: ControllerDesign, rms: dict[str, float], lq: dict[str, float], change: dict[str, float], comfort: str
 ) -> TuningPoint:
-    Ff, Fr = static_tyre_loads(d.params)
-    dlc = max(d.params.tyre_front * rms["tyre_front"] / Ff, d.params.tyre_rear * rms["tyre_rear"] / Fr)
-    travel = 3.0 * max(rms["susp_front"], rms["susp_rear"])
+    dlc = worst_dlc(d.car.corners, rms)
+    travel = 3.0 * max(rms[c.suspension] for c in d.car.corners)
     value = rms["body_acc"] if comfort == "body_acc" else iso_a_w(d, ctrl)
     return TuningPoint(lqr=lq, body_acc=rms["body_acc"], comfort=value, travel=travel, dlc=dlc, change_pct=change,
                        feasible=True)  # fmt: skip

@@ -23,6 +23,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from ridelab.models.statespace import StateSpace
+from ridelab.models.vehicle import Corner, Vehicle
 
 STATES = ("zuf", "zur", "zs", "phi", "dzuf", "dzur", "dzs", "dphi")
 FORCES = ("force_front", "force_rear")
@@ -249,3 +250,30 @@ def modal_frequencies(p: HalfCarParams) -> dict[str, float]:
         energy = np.diag(M) * V[:, j] ** 2
         out[names[int(np.argmax(energy))]] = float(np.sqrt(w2[j]) / (2 * np.pi))
     return out
+
+
+#: Standard gravity [m/s^2] (ISO 80000-3).
+G0 = 9.80665
+
+
+def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
+    """Static tyre loads ``(ms lr/L + muf) g`` and ``(ms lf/L + mur) g`` [N]."""
+    L = p.wheelbase
+    return (
+        (p.sprung_mass * p.cg_to_rear / L + p.unsprung_mass_front) * G0,
+        (p.sprung_mass * p.cg_to_front / L + p.unsprung_mass_rear) * G0,
+    )
+
+
+def vehicle(p: HalfCarParams) -> Vehicle:
+    """The half car as a :class:`~ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
+    wheelbase), the paper's performance outputs and sensors (SPEC 3)."""
+    Ff, Fr = static_tyre_loads(p)
+    corners = (
+        Corner("front", "force_front", "road_front", "susp_front", "tyre_front", p.tyre_front, Ff, 0.0),
+        Corner("rear", "force_rear", "road_rear", "susp_rear", "tyre_rear", p.tyre_rear, Fr, p.wheelbase),
+    )
+    return Vehicle(
+        kind="half", system=half_car(p), corners=corners, performance=PERFORMANCE, sensors=SENSORS,
+        accelerations=ACCELERATIONS, modes_hz=modal_frequencies(p),
+    )  # fmt: skip
