@@ -32,7 +32,7 @@ def main() -> None:
     dt = d.dt
     road = wheel_road(d, np.random.default_rng(1))
     n = road.t.size
-    noise = unit_noise(np.random.default_rng(2), n)
+    noise = unit_noise(np.random.default_rng(2), n, sensors=d.car.sensors)
     loop = loop_system(d.truth, ctrl, dt, RMS_SIGNALS)
     e = step_increments(d.truth, road, dt)
     v = sensor_noise(ctrl, noise, n)
@@ -143,7 +143,7 @@ def main() -> None:
         seeds_i = dict(zip(SENSORS, np.random.SeedSequence(50 + i).spawn(len(SENSORS)), strict=True))
         faults_i = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n_nl,
                                seeds_i)  # fmt: skip
-        noise_i = unit_noise(np.random.default_rng(60 + i), n_nl)
+        noise_i = unit_noise(np.random.default_rng(60 + i), n_nl, sensors=d.car.sensors)
         parts.append((kp_nl.inputs, controller_arrays(kp_nl, ctrl, noise_i, faults_i, 0, gate=15.1)))
     inputs_nl, arrays_nl = stack_realisations(parts)
 

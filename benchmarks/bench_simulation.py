@@ -23,7 +23,7 @@ def main() -> None:
     d = design(sc)
     road = wheel_road(d, np.random.default_rng(1))
     n = road.t.size
-    noise = unit_noise(np.random.default_rng(2), n)
+    noise = unit_noise(np.random.default_rng(2), n, sensors=d.car.sensors)
     v = d.vehicle
     dt = sc.simulation.dt
     ir = v.input_index(ROADS)

@@ -107,7 +107,7 @@ def test_lagged_truth_simulation_is_the_exact_loop(act: Design) -> None:
 def test_nonlinear_plant_without_limits_is_the_lagged_linear_truth(act: Design) -> None:
     n = 4000
     road = iso_wheel_inputs(act.road, act.speed, act.params.wheelbase, act.dt, n, np.random.default_rng(4))
-    noise = unit_noise(np.random.default_rng(5), n)
+    noise = unit_noise(np.random.default_rng(5), n, sensors=act.car.sensors)
     ctrls = [act.controllers[c] for c in ("passive", "lqr", "lqr_act", "lqg_act")]
     lin = simulate(act.truth, road, act.dt, ctrls, noise, RMS_SIGNALS)
     plant = nonlinear_plant(act.vehicle, act.params, act.dt, actuator_bandwidth_hz=20.0, lift_off=False, substeps=1)

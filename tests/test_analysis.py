@@ -104,7 +104,7 @@ def test_long_simulation_agrees_with_exact_within_statistical_error(paper_design
     for seed in range(M):
         rng = np.random.default_rng(1000 + seed)
         road = wheel_road(d, rng, n)
-        trs = simulate(d.vehicle, road, 1e-3, ctrls, unit_noise(rng, n), RMS_SIGNALS)
+        trs = simulate(d.vehicle, road, 1e-3, ctrls, unit_noise(rng, n, sensors=d.car.sensors), RMS_SIGNALS)
         for c, tr in trs.items():
             ms[c].append([rms(tr.signals[s], start) ** 2 for s in RMS_SIGNALS])
     for c, rows in ms.items():

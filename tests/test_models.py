@@ -161,11 +161,17 @@ def test_input_roles_are_checked_and_kept_by_select() -> None:
 
 
 def test_no_module_outside_models_names_the_half_cars_inputs() -> None:
-    # the source itself: every module outside ridelab.models picks a vehicle's inputs by role
+    # the source itself: every module outside ridelab.models picks a vehicle's inputs by role and takes its
+    # performance outputs, sensors, accelerations, static loads and modes from its Vehicle
     import re
     from pathlib import Path
 
     import ridelab
 
+    # (config.py, the scenario schema, still lists the half car's sensors and presets: next, `[vehicle] model`)
     for path in Path(ridelab.__file__).parent.glob("*.py"):
-        assert not re.search(r"\b(FORCES|ROADS)\b", path.read_text(encoding="utf-8")), path.name
+        if path.name == "config.py":
+            continue
+        text = path.read_text(encoding="utf-8")
+        assert not re.search(r"\b(FORCES|ROADS|PERFORMANCE|SENSORS|ACCELERATIONS)\b", text), path.name
+        assert "modal_frequencies(" not in text and "static_tyre_loads(" not in text, path.name

@@ -35,7 +35,7 @@ def test_nonlinear_plant_without_active_limits_is_the_linear_plant(paper_design:
     # the continuous road on the plant's substep grid: the linear kernel sums the substep increments
     road = wheel_road(dataclasses.replace(d, scenario=d.scenario.model_copy(update={"plant": NL4})), np.random.default_rng(0), n)
     assert road.drive is not None and road.drive.increments.shape[0] == 4 * n
-    noise = unit_noise(np.random.default_rng(1), n)
+    noise = unit_noise(np.random.default_rng(1), n, sensors=d.car.sensors)
     ctrls = [d.controllers[c] for c in ("passive", "lqr", "lqg")]
     lin = simulate(d.vehicle, road, 1e-3, ctrls, noise, RMS_SIGNALS)
     # limits far away: never active, so every step is the exact linear one

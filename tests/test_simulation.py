@@ -173,7 +173,7 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     assert kf is not None and ctrl.K is not None
     n, R = 1500, 3
     roads = [wheel_road(d, np.random.default_rng(40 + i), n) for i in range(R)]
-    noise = [pipeline_noise(np.random.default_rng(50 + i), n) for i in range(R)]
+    noise = [pipeline_noise(np.random.default_rng(50 + i), n, sensors=d.car.sensors) for i in range(R)]
     v = d.truth
     iu, ir = v.input_index(FORCES), v.input_index(ROADS)
     isens = v.output_index(kf.sensors)
@@ -226,7 +226,7 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
     specs = {s: FaultSpec(spike_rate=0.01, dropouts=((0.2, 0.25),), nan_rate=0.002) for s in kf.sensors}
     parts, singles = [], []
     for i in range(R):
-        noise = pipeline_noise(np.random.default_rng(100 + i), n)
+        noise = pipeline_noise(np.random.default_rng(100 + i), n, sensors=d.car.sensors)
         seeds = dict(zip(kf.sensors, np.random.SeedSequence(200 + i).spawn(len(kf.sensors)), strict=True))
         faults = None if i == 3 else draw_faults(specs, kf.sensors, kf.noise_std, dt, n, seeds)
         parts.append((kp.inputs, controller_arrays(kp, ctrl, noise, faults, 100, gate=15.1)))

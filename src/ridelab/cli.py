@@ -333,12 +333,13 @@ def tune(
         f"front: {len(res.front)} feasible non-dominated designs"
     )
     t = Table(title="Pareto front (by comfort), the scenario's weights and passive", title_justify="left")
-    for col in ("design", f"{res.comfort} m/s²", "body_acc Δ% vs passive", "travel 3σ mm", "DLC", *tuning.TUNED):
+    tuned = list(res.reference.lqr)  # the weights and r, by name
+    for col in ("design", f"{res.comfort} m/s²", "body_acc Δ% vs passive", "travel 3σ mm", "DLC", *tuned):
         t.add_column(col, justify="right" if col != "design" else "left", no_wrap=True)
 
     def row(name: str, p: tuning.TuningPoint) -> list[str]:
         return [name, f"{p.comfort:.4g}", f"{p.change_pct.get('body_acc', 0.0):+.2f}", f"{1e3 * p.travel:.1f}", f"{p.dlc:.3f}",
-                *(f"{p.lqr[k]:.4g}" if k in p.lqr else "-" for k in tuning.TUNED)]  # fmt: skip
+                *(f"{p.lqr[k]:.4g}" if k in p.lqr else "-" for k in tuned)]  # fmt: skip
 
     t.add_row(*row("passive", res.passive))
     t.add_row(*row("scenario's weights", res.reference))
@@ -376,12 +377,9 @@ def _rank_sensors(scenario: Path | None, out: Path, controller: str, min_margin:
     from rich.table import Table
 
     from ridelab import pipeline, report, tuning
-    from ridelab.models.halfcar import SENSORS
 
     try:
         candidates = None if pool is None else tuple(s.strip() for s in pool.split(",") if s.strip())
-        if candidates is not None and (not candidates or not set(candidates) <= set(SENSORS)):
-            raise ScenarioError("--pool", pool, f"comma-separated sensors from {', '.join(SENSORS)}")
         d = pipeline.design(_load(scenario, out))
         ranked, rec = tuning.rank_sensors(d, controller, candidates, min_margin=min_margin)
     except ScenarioError as exc:

@@ -47,7 +47,7 @@ from ridelab.metrics import (
 )
 from ridelab.models.actuator import with_actuator
 from ridelab.models.design import DesignModel, road_augmented
-from ridelab.models.halfcar import PERFORMANCE, SENSORS, HalfCarParams, half_car
+from ridelab.models.halfcar import HalfCarParams, half_car
 from ridelab.models.halfcar import vehicle as vehicle_model
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -300,15 +300,15 @@ def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) 
     return continuous_wheel_inputs_runs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, v.A, B_road, rng, n_runs, m)
 
 
-def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None) -> dict[str, Array]:
-    """Unit-variance white noise per sensor name (every sensor of :data:`SENSORS`, in that order).
+def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:
+    """Unit-variance white noise per sensor name (every sensor the vehicle has, ``Vehicle.sensors``, in that order).
 
     Each controller scales the series of its sensors by their std, so two
     filters that measure the same sensor see the same noise.
     """
-    shape = (n_steps, len(SENSORS)) if n_runs is None else (n_steps, n_runs, len(SENSORS))
+    shape = (n_steps, len(sensors)) if n_runs is None else (n_steps, n_runs, len(sensors))
     w = rng.standard_normal(shape)
-    return {s: w[..., j] for j, s in enumerate(SENSORS)}
+    return {s: w[..., j] for j, s in enumerate(sensors)}
 
 
 @dataclass(frozen=True)
@@ -433,7 +433,8 @@ def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
     runs = wheel_roads(d, rng, n_plant, v.runs)
     roads = np.stack([w.r for w in runs], axis=2)
     incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=2)
-    return PlantCheckInputs(roads=roads, increments=incs, noise=unit_noise(rng, n_plant, v.runs), settle=settle)
+    noise = unit_noise(rng, n_plant, v.runs, sensors=d.car.sensors)
+    return PlantCheckInputs(roads=roads, increments=incs, noise=noise, settle=settle)
 
 
 def run_validation(
@@ -511,7 +512,7 @@ def simulate_scenario(d: Design) -> Simulated:
     streams = _streams(sc)
     road_seq, noise_seq, fault_seq = streams.road, streams.noise, streams.faults
     road = wheel_road(d, np.random.default_rng(road_seq))
-    noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps)
+    noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps, sensors=d.car.sensors)
     to_run = list(d.controllers.values())
     dt = sc.simulation.dt
     events: dict[str, Events] = {}
@@ -524,7 +525,7 @@ def simulate_scenario(d: Design) -> Simulated:
         specs: dict[str, FaultSpec] = {
             k: FaultSpec(**{**f.model_dump(), "dropouts": tuple(tuple(w) for w in f.dropouts)}) for k, f in sc.faults.items()
         }
-        seeds = dict(zip(SENSORS, fault_seq.spawn(len(SENSORS)), strict=True))
+        seeds = dict(zip(d.car.sensors, fault_seq.spawn(len(d.car.sensors)), strict=True))
         faults = {
             c.name: draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, dt, d.n_steps, seeds)
             for c in to_run if c.kalman is not None and sc.faults
@@ -746,7 +747,7 @@ def metrics_document(
                 "states": list(d.lqr.states),
                 "inputs": list(d.lqr.inputs),
                 "K": d.lqr.K.tolist(),
-                "lqr_weights": {**{k: sc.lqr.weights()[k] for k in PERFORMANCE}, "force": sc.lqr.force},
+                "lqr_weights": {**{k: sc.lqr.weights()[k] for k in d.car.performance}, "force": sc.lqr.force},
                 "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
                 "modal_frequencies_hz": dict(d.car.modes_hz),
                 "kalman_gain": sc.kalman.gain,

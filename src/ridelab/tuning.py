@@ -37,7 +37,6 @@ from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import DesignError, ScenarioError
 from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import CHANGE_SIGNALS, change_pct, worst_dlc
-from ridelab.models.halfcar import PERFORMANCE
 from ridelab.parallel import map_parallel
 from ridelab.pipeline import Design, controller_loop, exact_loop_rms
 
@@ -45,7 +44,6 @@ from ridelab.pipeline import Design, controller_loop, exact_loop_rms
 COMFORT = ("body_acc", "a_w")
 
 #: The tuned keys of ``[lqr]``: the five performance weights, then the force weight ``r``.
-TUNED = (*PERFORMANCE, "force")
 
 
 @dataclass(frozen=True)
@@ -238,18 +236,19 @@ def tune(
     from scipy.stats import qmc
 
     m = int(np.ceil(np.log2(max(n_points, 2))))
-    u = qmc.Sobol(d=len(TUNED), scramble=True, seed=seed).random_base2(m)[:n_points]
-    spans = np.array([span] * len(PERFORMANCE) + [force_span])
-    log_centre = np.log10([max(centre[k], 1e-30) for k in TUNED])
+    tuned = (*d.car.performance, "force")  # the weights of the performance outputs, then r
+    u = qmc.Sobol(d=len(tuned), scramble=True, seed=seed).random_base2(m)[:n_points]
+    spans = np.array([span] * len(d.car.performance) + [force_span])
+    log_centre = np.log10([max(centre[k], 1e-30) for k in tuned])
     samples = 10.0 ** (log_centre + (2.0 * u - 1.0) * np.log10(spans))
     points: list[TuningPoint] = []
     unstable = 0
     t0 = time.perf_counter()
 
     def one(row: np.ndarray) -> TuningPoint | None:
-        lq = {k: float(v) for k, v in zip(TUNED, row, strict=True)}
+        lq = {k: float(v) for k, v in zip(tuned, row, strict=True)}
         try:
-            K = lqr(d.model.forces, {k: lq[k] for k in PERFORMANCE}, lq["force"]).K
+            K = lqr(d.model.forces, {k: lq[k] for k in d.car.performance}, lq["force"]).K
         except DesignError:
             return None
         return _evaluate(d, dataclasses.replace(base, K=K), lq, passive_rms, comfort)
@@ -293,7 +292,7 @@ def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target:
         for i in idx:
             if points[i].disk_margin is None:
                 p = points[i]
-                K = lqr(d.model.forces, {k: p.lqr[k] for k in PERFORMANCE}, p.lqr["force"]).K
+                K = lqr(d.model.forces, {k: p.lqr[k] for k in d.car.performance}, p.lqr["force"]).K
                 points[i] = dataclasses.replace(p, disk_margin=disk_margin_of(d.truth, dataclasses.replace(base, K=K), d.dt))
             margin = points[i].disk_margin
             if margin is not None and margin < target:
@@ -360,7 +359,6 @@ def rank_sensors(
 
     from ridelab.config import DEFAULT_NOISE_STD
     from ridelab.estimation import kalman
-    from ridelab.models.halfcar import SENSORS
 
     base = d.controllers.get(controller)
     if base is None or not base.estimates:
@@ -368,7 +366,9 @@ def rank_sensors(
     kal = d.scenario.kalman_for(controller)
     q = base.facts.get("ltr", {}).get("level", 0.0)
     model = base.model if base.model is not None else d.model
-    pool = SENSORS if candidates is None else candidates
+    pool = d.car.sensors if candidates is None else candidates
+    if not pool or not set(pool) <= set(d.car.sensors):
+        raise ScenarioError("--pool", ",".join(pool), f"comma-separated sensors from {', '.join(d.car.sensors)}")
     passive = exact_loop_rms(d, PASSIVE)
 
     def one(subset: tuple[str, ...]) -> SensorSetResult:
