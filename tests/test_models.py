@@ -175,3 +175,58 @@ def test_no_module_outside_models_names_the_half_cars_inputs() -> None:
         text = path.read_text(encoding="utf-8")
         assert not re.search(r"\b(FORCES|ROADS|PERFORMANCE|SENSORS|ACCELERATIONS)\b", text), path.name
         assert "modal_frequencies(" not in text and "static_tyre_loads(" not in text, path.name
+
+
+def _tf(sys: StateSpace, outputs: list[str], inp: str, w: np.ndarray) -> np.ndarray:
+    """Transfer from one input to the named outputs at s = j w, shape (n_w, n_outputs)."""
+    iy, iu = sys.output_index(outputs), sys.input_index([inp])[0]
+    n = sys.A.shape[0]
+    rhs = np.broadcast_to(sys.B[:, iu, None], (w.size, n, 1))
+    X = np.linalg.solve(1j * w[:, None, None] * np.eye(n)[None] - sys.A[None], rhs)[:, :, 0]
+    return X @ sys.C[iy].T + sys.D[iy, iu][None]
+
+
+def test_quarter_car_modes_closed_form() -> None:
+    # the closed form of modal_frequencies against the undamped system's eigenvalues (+- j w)
+    from ridelab.models.quartercar import PRESETS, modal_frequencies, quarter_car
+
+    for p in PRESETS.values():
+        undamped = quarter_car(dataclasses.replace(p, damper=0.0))
+        w = np.sort(np.abs(np.linalg.eigvals(undamped.A).imag))[::2] / (2 * np.pi)
+        f = modal_frequencies(p)
+        assert [f["bounce"], f["wheel_hop"]] == pytest.approx(list(w), rel=1e-10)
+        # the classic estimates: bounce ~ sqrt(k_ride/ms)/2pi with k_ride = ks kt/(ks + kt), hop ~ sqrt((ks+kt)/mu)/2pi
+        k_ride = p.spring * p.tyre / (p.spring + p.tyre)
+        assert f["bounce"] == pytest.approx(np.sqrt(k_ride / p.sprung_mass) / (2 * np.pi), rel=0.05)
+        assert f["wheel_hop"] == pytest.approx(np.sqrt((p.spring + p.tyre) / p.unsprung_mass) / (2 * np.pi), rel=0.05)
+
+
+def test_decoupled_half_car_is_two_quarter_cars() -> None:
+    # with J = ms lf lr the body points over the axles are independent: each half of the half car is a quarter car
+    # carrying its static share of the body (issue 9 invariant), for the road and the actuator inputs alike
+    from ridelab.models.quartercar import front_corner, quarter_car, rear_corner
+
+    p = SPECIAL_VEHICLE
+    half = half_car(dataclasses.replace(p, pitch_inertia=p.sprung_mass * p.cg_to_front * p.cg_to_rear))
+    w = 2 * np.pi * np.geomspace(0.1, 50.0, 40)
+    q_out = ["body_acc", "wheel_acc", "susp", "tyre"]
+    for side, qp, other in (("front", front_corner(p), "rear"), ("rear", rear_corner(p), "front")):
+        h_out = [f"body_acc_{side}", f"wheel_acc_{side}", f"susp_{side}", f"tyre_{side}"]
+        q = quarter_car(qp)
+        for h_in, q_in in ((f"road_{side}", "road"), (f"force_{side}", "force")):
+            H, Q = _tf(half, h_out, h_in, w), _tf(q, q_out, q_in, w)
+            assert np.allclose(H, Q, rtol=1e-9, atol=1e-12 * np.abs(Q).max())
+            cross = _tf(half, [f"body_acc_{other}", f"susp_{other}", f"tyre_{other}"], h_in, w)
+            assert np.abs(cross).max() <= 1e-9 * np.abs(H).max()
+
+
+def test_quarter_car_vehicle() -> None:
+    from ridelab.models.quartercar import PRESETS, vehicle
+
+    car = vehicle(PRESETS["special-vehicle"])
+    (corner,) = car.corners
+    p = PRESETS["special-vehicle"]
+    assert corner.static_load == pytest.approx((p.sprung_mass + p.unsprung_mass) * 9.80665)
+    assert car.system.forces == ("force",) and car.system.roads == ("road",) and car.length == 0.0
+    # the half car's front station: the same bounce and wheel-hop estimate as its decoupled half car
+    assert set(car.modes_hz) == {"bounce", "wheel_hop"}
