@@ -138,7 +138,12 @@ BAD = [
     ),
     ("fault on unknown sensor", "[faults.gps]\nnan_rate = 0.1\n", "faults.gps", "'body_acc'"),
     ("fault on unused sensor", "[faults.body_acc_front]\nnan_rate = 0.1\n", "faults", "kalman.sensors"),
-    ("unknown controller kind", '[controller.x]\nkind = "mpc"\n', "controller.x.kind", "'lqr', 'lqg', 'dlqr' or 'dlqg'"),
+    (
+        "unknown controller kind",
+        '[controller.x]\nkind = "mpc"\n',
+        "controller.x.kind",
+        "'lqr', 'lqg', 'dlqr', 'dlqg', 'skyhook', 'groundhook' or 'hybrid'",
+    ),
     ("controller without kind", "[controller.x]\nforce = 1e-3\n", "controller.x.kind", "Field required"),
     (
         "key not of the kind",

@@ -267,3 +267,72 @@ def test_a_named_controller_simulates_alike_alone_and_in_company() -> None:
     a, b = alone.metrics["controllers"]["hard"], both.metrics["controllers"]["hard"]
     assert a["rms"] == b["rms"] and a["change_pct"] == b["change_pct"]
     assert a["estimation"]["consistency"] == b["estimation"]["consistency"]
+
+
+_DAMPING = {
+    "simulation": {"controllers": ["passive", "sky", "ground", "mix", "sky0", "mix1"], "duration": 6.0, "discard": 1.0},
+    "validation": {"enabled": False},
+    "controller": {
+        "sky": {"kind": "skyhook", "c_sky": 8000.0},
+        "ground": {"kind": "groundhook", "c_ground": 8000.0},
+        "mix": {"kind": "hybrid", "c_sky": 8000.0, "c_ground": 8000.0, "blend": 0.5},
+        "sky0": {"kind": "skyhook", "c_sky": 0.0},
+        "mix1": {"kind": "hybrid", "c_sky": 8000.0, "c_ground": 3000.0, "blend": 1.0},
+    },
+}
+
+
+def test_damping_laws_are_the_velocity_feedbacks_they_name(paper_design: Design) -> None:
+    # closed form: skyhook u_f = -c (dzs - lf dphi), u_r = -c (dzs + lr dphi); groundhook u = +c dzu; hybrid the blend
+    from ridelab.damping import damping_gain
+
+    car, p = paper_design.car, paper_design.params
+    st = car.system.states
+    K = damping_gain(car, 8000.0, 0.0, 1.0)
+    assert K[0, st.index("dzs")] == 8000.0 and K[0, st.index("dphi")] == pytest.approx(-8000.0 * p.cg_to_front)
+    assert K[1, st.index("dphi")] == pytest.approx(8000.0 * p.cg_to_rear) and np.count_nonzero(K) == 4
+    G = damping_gain(car, 0.0, 5000.0, 0.0)
+    assert G[0, st.index("dzuf")] == -5000.0 and G[1, st.index("dzur")] == -5000.0 and np.count_nonzero(G) == 2
+    H = damping_gain(car, 8000.0, 5000.0, 0.25)
+    assert np.allclose(H, 0.25 * damping_gain(car, 8000.0, 0.0, 1.0) + 0.75 * damping_gain(car, 0.0, 5000.0, 0.0))
+    with pytest.raises(ValueError, match="blend"):
+        damping_gain(car, 1.0, 1.0, 1.5)
+
+
+def test_skyhook_with_zero_gain_is_passive_and_the_laws_act_as_they_should() -> None:
+    d = design(parse_scenario(_DAMPING))
+    m = analyze(d.scenario).metrics["controllers"]
+    passive = m["passive"]["rms_exact"]
+    assert m["sky0"]["rms_exact"] == pytest.approx(passive, rel=1e-12)
+    assert m["mix1"]["rms_exact"] == pytest.approx(m["sky"]["rms_exact"], rel=1e-12)  # blend 1 is skyhook
+    # skyhook damps the body (bounce and pitch), groundhook the wheels (at the price of comfort)
+    assert m["sky"]["change_pct_exact"]["body_acc"] < -3.0 and m["sky"]["change_pct_exact"]["pitch_acc"] < -5.0
+    assert m["ground"]["change_pct_exact"]["tyre_front"] < 0.0 < m["ground"]["change_pct_exact"]["body_acc"]
+    for c in ("sky", "ground", "mix"):
+        assert m[c]["design"]["margins"]["disk_margin"]["alpha"] > 1.0  # a damper: large margins
+
+
+def test_skyhook_with_zero_gain_simulates_as_passive() -> None:
+    from ridelab.pipeline import run
+
+    r = run(parse_scenario(_DAMPING))
+    for s in ("body_acc", "susp_front", "tyre_rear"):
+        assert np.array_equal(r.trajectories["sky0"].signals[s], r.trajectories["passive"].signals[s])
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "allowed"),
+    [
+        ({"kind": "skyhook"}, "c_sky", "kind 'skyhook' needs c_sky"),
+        ({"kind": "hybrid", "c_sky": 1.0, "c_ground": 1.0}, "blend", "kind 'hybrid' needs c_sky, c_ground, blend"),
+        ({"kind": "skyhook", "c_sky": 1.0, "c_ground": 2.0}, "c_ground", "does not belong to kind 'skyhook'"),
+        ({"kind": "groundhook", "c_ground": 1.0, "body_acc": 2.0}, "body_acc", "does not belong to kind 'groundhook'"),
+        ({"kind": "lqg", "c_sky": 1.0}, "c_sky", "belongs to kinds skyhook, groundhook and hybrid"),
+    ],
+)
+def test_damping_tables_are_checked(table: dict[str, object], key: str, allowed: str) -> None:
+    from ridelab.errors import ScenarioError
+
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({"simulation": {"controllers": ["passive", "x"]}, "controller": {"x": table}})
+    assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)

@@ -152,9 +152,15 @@ class SimulationSection(_Section):
 
 
 #: Controller kinds of ``[controller.<name>]`` tables (SPEC 10).
-ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg"]
+ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "skyhook", "groundhook", "hybrid"]
 #: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery).
 ESTIMATING_KINDS = ("lqg", "dlqg")
+#: Kinds designed by the LQ cost (they take ``[lqr]`` keys).
+LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg")
+#: Damping laws (:mod:`ridelab.damping`) and the keys each needs.
+DAMPING_KEYS: dict[str, tuple[str, ...]] = {
+    "skyhook": ("c_sky",), "groundhook": ("c_ground",), "hybrid": ("c_sky", "c_ground", "blend"),
+}  # fmt: skip
 _LQR_KEYS = tuple(LqrSection.model_fields)
 _KALMAN_KEYS = tuple(KalmanSection.model_fields)
 _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_-")
@@ -167,10 +173,14 @@ class _ControllerKeys(_Section):
     noise level ``q`` [N s^0.5] or ``"auto"`` (the smallest level on
     :data:`ridelab.recovery.LTR_GRID` whose multiloop disk margin reaches
     ``disk_margin``). ``actuator_model``: design on the model with the
-    ``[plant]`` actuator in it.
+    ``[plant]`` actuator in it. ``c_sky``, ``c_ground`` [N s/m], ``blend``:
+    the damping laws' keys (:mod:`ridelab.damping`).
     """
 
     kind: ControllerKind
+    c_sky: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(None, description="N s/m")
+    c_ground: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(None, description="N s/m")
+    blend: Annotated[float, Field(ge=0, le=1)] | None = Field(None, description="share of skyhook, 0..1")
     ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
     actuator_model: bool | None = None
@@ -478,6 +488,20 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
         raise ScenarioError(key, name, f"built-in controller ({', '.join(CONTROLLERS)}): needs no table, choose another name")
     if not name or not set(name) <= _NAME_CHARS:
         raise ScenarioError(key, name, "controller names use letters, digits, '_' and '-' only")
+    given = t.given()
+    if t.kind in DAMPING_KEYS:
+        needs = DAMPING_KEYS[t.kind]
+        for k in needs:
+            if given.get(k) is None:
+                raise ScenarioError(f"{key}.{k}", None, f"kind {t.kind!r} needs {', '.join(needs)}")
+        for k in ("ltr", "disk_margin", "actuator_model", *_LQR_KEYS, *_KALMAN_KEYS, *DAMPING_KEYS["hybrid"]):
+            if k not in needs and given.get(k) is not None:
+                allowed = f"does not belong to kind {t.kind!r}: it takes {', '.join(needs)}"
+                raise ScenarioError(f"{key}.{k}", getattr(t, k), allowed)
+        return
+    for k in DAMPING_KEYS["hybrid"]:
+        if given.get(k) is not None:
+            raise ScenarioError(f"{key}.{k}", getattr(t, k), "belongs to kinds skyhook, groundhook and hybrid")
     if not t.estimates:
         for k in ("ltr", "disk_margin", *_KALMAN_KEYS):
             if t.given().get(k) is not None:

@@ -26,9 +26,10 @@ from ridelab.analysis import (
     sampled_lq_cost_rate,
 )
 from ridelab.comfort import comfort_class, comfort_from_rms, comfort_from_signals
-from ridelab.config import ESTIMATING_KINDS, Scenario
+from ridelab.config import DAMPING_KEYS, ESTIMATING_KINDS, Scenario
 from ridelab.control import LqrDesign, dlqr, lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
+from ridelab.damping import damping_gain
 from ridelab.errors import DesignError, ScenarioError
 from ridelab.estimation import KalmanDesign, discretise, gain_sequence, kalman, stationary_covariance
 from ridelab.faults import FaultSpec, draw_faults
@@ -181,7 +182,7 @@ def design(sc: Scenario) -> Design:
     n_steps = round(sc.simulation.duration / dt)
     bw = sc.plant.actuator_bandwidth_hz
     truth = vehicle if bw is None else with_actuator(vehicle, bw)
-    builder = _Builder(sc, truth, model, dt, n_steps, lq, kf)
+    builder = _Builder(sc, car, truth, model, dt, n_steps, lq, kf)
     controllers = {"passive": PASSIVE}
     for c in sc.simulation.controllers:
         if c != "passive":
@@ -197,9 +198,10 @@ class _Builder:
     """Designs the controllers of one scenario (reusing the scenario's own LQR and filter where they apply)."""
 
     def __init__(
-        self, sc: Scenario, truth: StateSpace, model: DesignModel, dt: float, n_steps: int, lq: LqrDesign, kf: KalmanDesign
-    ) -> None:
-        self.sc, self.truth, self.model, self.dt, self.n_steps = sc, truth, model, dt, n_steps
+        self, sc: Scenario, car: Vehicle, truth: StateSpace, model: DesignModel, dt: float, n_steps: int, lq: LqrDesign,
+        kf: KalmanDesign,
+    ) -> None:  # fmt: skip
+        self.sc, self.car, self.truth, self.model, self.dt, self.n_steps = sc, car, truth, model, dt, n_steps
         self.base_lqr, self.base_kf = lq, kf
 
     def model_for(self, name: str) -> DesignModel:
@@ -227,9 +229,32 @@ class _Builder:
             return self.base_kf
         return kalman(model, kal.sensors, kal.resolved_noise_std(), self.dt, kal.road_model, ltr=q)
 
+    def damping(self, name: str) -> ControllerDesign:
+        """A damping law (:mod:`ridelab.damping`): state feedback on the vehicle's states (zero on the road states)."""
+        t = self.sc.controller[name]
+        blend = {"skyhook": 1.0, "groundhook": 0.0}.get(t.kind, t.blend)
+        c_sky, c_ground = t.c_sky or 0.0, t.c_ground or 0.0
+        assert blend is not None
+        Kv = damping_gain(self.car, c_sky, c_ground, blend)
+        states = self.model.sys.states
+        K = np.zeros((Kv.shape[0], len(states)))
+        K[:, [states.index(s) for s in self.car.system.states]] = Kv
+        facts = {"kind": t.kind, "c_sky": c_sky, "c_ground": c_ground, "blend": blend, "unit": "N s/m"}
+        ctrl = ControllerDesign(name=name, kind=t.kind, feedback="state", K=K, states=states, model=self.model, facts=facts)
+        self._check_stable(name, ctrl)
+        return ctrl
+
+    def _check_stable(self, name: str, ctrl: ControllerDesign) -> None:
+        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input)
+        rho = float(np.abs(np.linalg.eigvals(loop.A)).max())
+        if rho >= 1.0:
+            raise DesignError(f"controller.{name}", ctrl.kind, f"the sampled loop is unstable (spectral radius {rho:.6g})")
+
     def build(self, name: str) -> ControllerDesign:
         sc = self.sc
         kind = sc.kind_of(name)
+        if kind in DAMPING_KEYS:
+            return self.damping(name)
         discrete = kind in ("dlqr", "dlqg")
         model = self.model_for(name)
         lq = self.gain(name, model, discrete)

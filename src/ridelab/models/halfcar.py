@@ -41,8 +41,10 @@ PAPER_OUTPUTS = (
     "susp_front",
     "susp_rear",
 )
-#: Every named output of :func:`half_car` (units: m/s^2, rad/s^2, m, N).
-OUTPUTS = (*PAPER_OUTPUTS, "body_acc_front", "body_acc_rear", *FORCES)
+#: Absolute vertical velocities of the body points above the axles and of the wheels [m/s] (for damping laws).
+VELOCITIES = ("body_vel_front", "body_vel_rear", "wheel_vel_front", "wheel_vel_rear")
+#: Every named output of :func:`half_car` (units: m/s^2, rad/s^2, m, N, m/s).
+OUTPUTS = (*PAPER_OUTPUTS, "body_acc_front", "body_acc_rear", *FORCES, *VELOCITIES)
 #: Performance outputs of the LQR cost (paper eq. 14), in weight order q1..q5.
 PERFORMANCE = ("body_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear")
 #: Sensors a scenario may choose (SPEC 3).
@@ -218,6 +220,10 @@ def half_car(p: HalfCarParams) -> StateSpace:
     rows["body_acc_rear"] = (ddzs[0] + lr * ddphi[0], ddzs[1] + lr * ddphi[1])
     rows["force_front"] = (zero_x, np.array([1.0, 0, 0, 0]))
     rows["force_rear"] = (zero_x, np.array([0, 1.0, 0, 0]))
+    rows["body_vel_front"] = (np.r_[np.zeros(4), 0, 0, 1.0, -lf], zero_u)
+    rows["body_vel_rear"] = (np.r_[np.zeros(4), 0, 0, 1.0, lr], zero_u)
+    rows["wheel_vel_front"] = (np.r_[np.zeros(4), 1.0, 0, 0, 0], zero_u)
+    rows["wheel_vel_rear"] = (np.r_[np.zeros(4), 0, 1.0, 0, 0], zero_u)
     C = np.array([rows[o][0] for o in OUTPUTS])
     D = np.array([rows[o][1] for o in OUTPUTS])
     return StateSpace(A=A, B=B, C=C, D=D, states=STATES, inputs=INPUTS, outputs=OUTPUTS, forces=FORCES, roads=ROADS)
@@ -270,8 +276,30 @@ def vehicle(p: HalfCarParams) -> Vehicle:
     wheelbase), the paper's performance outputs and sensors (SPEC 3)."""
     Ff, Fr = static_tyre_loads(p)
     corners = (
-        Corner("front", "force_front", "road_front", "susp_front", "tyre_front", p.tyre_front, Ff, 0.0),
-        Corner("rear", "force_rear", "road_rear", "susp_rear", "tyre_rear", p.tyre_rear, Fr, p.wheelbase),
+        Corner(
+            "front",
+            "force_front",
+            "road_front",
+            "susp_front",
+            "tyre_front",
+            p.tyre_front,
+            Ff,
+            0.0,
+            "body_vel_front",
+            "wheel_vel_front",
+        ),
+        Corner(
+            "rear",
+            "force_rear",
+            "road_rear",
+            "susp_rear",
+            "tyre_rear",
+            p.tyre_rear,
+            Fr,
+            p.wheelbase,
+            "body_vel_rear",
+            "wheel_vel_rear",
+        ),
     )
     return Vehicle(
         kind="half", system=half_car(p), corners=corners, performance=PERFORMANCE, sensors=SENSORS,

@@ -9,7 +9,7 @@ body up and the wheel down)::
 
 State ``x = [zu, zs, dzu, dzs]``; inputs ``[force, road]``; outputs
 ``body_acc`` [m/s^2], ``wheel_acc`` [m/s^2], ``susp = zs - zu`` [m],
-``tyre = zu - q`` [m], ``force`` [N] (the same sign conventions as the half car,
+``tyre = zu - q`` [m], ``force`` [N], ``body_vel``, ``wheel_vel`` [m/s] (the same sign conventions as the half car,
 :mod:`ridelab.models.halfcar`, whose corners it reproduces when the half car's
 pitch inertia decouples its axles, ``J = ms lf lr``).
 """
@@ -26,7 +26,7 @@ from ridelab.models.vehicle import Corner, Vehicle
 
 STATES = ("zu", "zs", "dzu", "dzs")
 INPUTS = ("force", "road")
-OUTPUTS = ("body_acc", "wheel_acc", "susp", "tyre", "force")
+OUTPUTS = ("body_acc", "wheel_acc", "susp", "tyre", "force", "body_vel", "wheel_vel")
 #: Performance outputs of the LQR cost, in weight order.
 PERFORMANCE = ("body_acc", "susp", "tyre")
 #: Sensors a scenario may choose.
@@ -104,8 +104,8 @@ def quarter_car(p: QuarterCarParams) -> StateSpace:
         ]
     )
     B = np.array([[0.0, 0.0], [0.0, 0.0], [-1.0 / mu, kt / mu], [1.0 / ms, 0.0]])
-    C = np.vstack([A[3], A[2], [-1.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], np.zeros(4)])
-    D = np.vstack([B[3], B[2], [0.0, 0.0], [0.0, -1.0], [1.0, 0.0]])
+    C = np.vstack([A[3], A[2], [-1.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], np.zeros(4), [0, 0, 0, 1.0], [0, 0, 1.0, 0]])
+    D = np.vstack([B[3], B[2], [0.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
     return StateSpace(A=A, B=B, C=C, D=D, states=STATES, inputs=INPUTS, outputs=OUTPUTS, forces=("force",),
                       roads=("road",))  # fmt: skip
 
@@ -125,7 +125,8 @@ def modal_frequencies(p: QuarterCarParams) -> dict[str, float]:
 
 def vehicle(p: QuarterCarParams) -> Vehicle:
     """The quarter car as a :class:`~ridelab.models.vehicle.Vehicle`: one wheel station (``"wheel"``)."""
-    corner = Corner("wheel", "force", "road", "susp", "tyre", p.tyre, (p.sprung_mass + p.unsprung_mass) * G0, 0.0)
+    load = (p.sprung_mass + p.unsprung_mass) * G0
+    corner = Corner("wheel", "force", "road", "susp", "tyre", p.tyre, load, 0.0, "body_vel", "wheel_vel")
     return Vehicle(
         kind="quarter", system=quarter_car(p), corners=(corner,), performance=PERFORMANCE, sensors=SENSORS,
         accelerations=ACCELERATIONS, modes_hz=modal_frequencies(p),

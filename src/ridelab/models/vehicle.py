@@ -35,6 +35,8 @@ class Corner:
     static_load : float — static tyre load [N]
     road_offset : float — distance behind the foremost axle [m] (its road input is the foremost one delayed by
         ``road_offset / speed``)
+    body_velocity : str — the output of the absolute vertical velocity of the body point above it [m/s]
+    wheel_velocity : str — the output of its wheel's absolute vertical velocity [m/s]
     """
 
     name: str
@@ -45,6 +47,8 @@ class Corner:
     tyre_stiffness: float
     static_load: float
     road_offset: float
+    body_velocity: str
+    wheel_velocity: str
 
     def __post_init__(self) -> None:
         for key in ("tyre_stiffness", "static_load"):
@@ -83,7 +87,8 @@ class Vehicle:
         s = self.system
         if tuple(c.force for c in self.corners) != s.forces or tuple(c.road for c in self.corners) != s.roads:
             raise ValueError(f"corners must list the forces {s.forces} and roads {s.roads} in order")
-        missing = [o for c in self.corners for o in (c.suspension, c.tyre) if o not in s.outputs]
+        missing = [o for c in self.corners for o in (c.suspension, c.tyre, c.body_velocity, c.wheel_velocity)
+                   if o not in s.outputs]  # fmt: skip
         missing += [o for o in (*self.performance, *self.sensors, *self.accelerations.values()) if o not in s.outputs]
         if missing:
             raise ValueError(f"outputs {missing} are not outputs of the model {s.outputs}")

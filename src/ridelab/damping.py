@@ -1,0 +1,57 @@
+"""Skyhook, groundhook and hybrid damping laws: the classic controllers beside LQG (SPEC 10 kinds).
+
+Each actuator ``i`` acts between the body and the wheel of its wheel station
+(pushing the body up and the wheel down, :mod:`ridelab.models.halfcar`). The
+active laws, with ``v_b,i`` the absolute vertical velocity of the body point
+above the station and ``v_w,i`` that of its wheel [m/s]::
+
+    skyhook     F_i = -c_sky v_b,i                       (a damper to the sky on the body)
+    groundhook  F_i =  c_ground v_w,i                    (a damper to the ground on the wheel)
+    hybrid      F_i =  blend (-c_sky v_b,i) + (1 - blend) c_ground v_w,i
+
+(Karnopp, Crosby & Harwood, "Vibration control using semi-active force
+generators", J. Eng. Industry 96(2), 1974; Valasek et al., "Extended ground-hook
+— new concept of semi-active control of truck's suspension", Vehicle System
+Dynamics 27, 1997; Ahmadian & Pare, "A quarter-car experimental analysis of
+alternative semiactive control methods", J. Intelligent Material Systems and
+Structures 11(8), 2000, for the hybrid blend.) Being linear in the state they
+are state feedback ``u = -K x`` on the vehicle's own states, so every analysis
+of ridelab (exact statistics, margins, simulation, robustness) treats them like
+the LQR.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ridelab.models.statespace import Array
+from ridelab.models.vehicle import Vehicle
+
+
+def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> Array:
+    """The gain ``K`` of ``u = -K x`` (one row per actuator, one column per vehicle state) of the hybrid law.
+
+    Skyhook is ``blend = 1``, groundhook ``blend = 0``.
+
+    Parameters
+    ----------
+    car : Vehicle — its corners name the body- and wheel-velocity outputs of each actuator's station
+    c_sky : float — skyhook damping [N s/m], >= 0
+    c_ground : float — groundhook damping [N s/m], >= 0
+    blend : float — share of skyhook, in [0, 1]
+
+    Returns
+    -------
+    array, shape (n_actuators, n_states)
+    """
+    if not (c_sky >= 0 and c_ground >= 0 and 0 <= blend <= 1):
+        raise ValueError(f"c_sky = {c_sky}, c_ground = {c_ground} must be >= 0 and blend = {blend} in [0, 1]")
+    sys = car.system
+    K = np.zeros((len(car.corners), len(sys.states)))
+    for i, c in enumerate(car.corners):
+        jb, jw = sys.output_index([c.body_velocity, c.wheel_velocity])
+        if np.any(sys.D[[jb, jw]] != 0):
+            raise ValueError(f"corner {c.name!r}: the velocity outputs must not feed through an input")
+        # F = -blend c_sky v_b + (1 - blend) c_ground v_w = -K x
+        K[i] = blend * c_sky * sys.C[jb] - (1.0 - blend) * c_ground * sys.C[jw]
+    return K
