@@ -33,6 +33,13 @@ from ridelab.models.statespace import Array
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
 #: NaN and infinity keep their meaning.
 _FAST = {"reassoc", "contract"}
+#: The covariance recursions' licence: fused multiply-add only, every sum in program order, so that a realisation's
+#: arithmetic is the same whether its lanes run one by one or side by side (batch = single run, bit for bit).
+_FMA = {"contract"}
+
+#: Below this many lanes the covariance recursions run lane by lane with the matrix rows innermost (a loop along
+#: the lanes of one or two iterations costs more than its work); from it on, along the lanes (vectorised).
+FEW = 4
 
 #: Feedback kinds of :func:`plant_loop` (as in :mod:`ridelab.simulation`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
@@ -105,7 +112,7 @@ def _nl_from(
     return c0 or c1 or a0 or a1, c0, c1, a0, a1
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FMA, error_model="numpy", cache=True)
 def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
     """``Y = M X`` for ``X`` (n_in, m) and ``Y`` (n_out, m) whose rows hold every lane side by side (the flat views of
     (n, k, R) arrays): each output row a sum of contiguous input rows (vectorised for one lane as for many; zeros of
@@ -122,13 +129,21 @@ def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
                     Y[i, t] += c * X[q, t]
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FMA, error_model="numpy", cache=True)
 def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> None:  # pragma: no cover - compiled
     """``H' = Cy Pp`` (ny, nx, R) (``H = Pp Cy'``, ``Pp`` symmetric) and the prior innovation variances
     ``S_jj = Cy_j H_j + Rv_jj`` (ny, R) of every lane, into the buffers."""
     nx, _, R = Pp.shape
     ny = Cy.shape[0]
     _rows(Cy, Pp.reshape(nx, nx * R), HT.reshape(ny, nx * R))
+    if R < FEW:
+        for b in range(R):
+            for j in range(ny):
+                acc = Rv_diag[j]
+                for i in range(nx):
+                    acc += Cy[j, i] * HT[j, i, b]
+                S[j, b] = acc
+        return
     for j in range(ny):
         for b in range(R):
             S[j, b] = Rv_diag[j]
@@ -139,7 +154,7 @@ def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> N
                     S[j, b] += c * HT[j, i, b]
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FMA, error_model="numpy", cache=True)
 def _update_lanes(
     Pp: Array, HT: Array, Cy: Array, Rv_diag: Array, use: Array, nu: Array, Pf: Array, dx: Array, w: Any
 ) -> None:  # pragma: no cover - compiled
@@ -188,12 +203,23 @@ def _update_lanes(
         for b in range(R):  # s, and the innovation left after the rows before: e = nu_a - Cy_a dx
             s[b] = Rv_diag[a]
             e[b] = nu[a, b]
-        for i in range(nx):
-            c = Cy[a, i]
-            if c != 0.0:
-                for b in range(R):
-                    s[b] += c * h[i, b]
-                    e[b] -= c * dx[i, b]
+        if R < FEW:
+            for b in range(R):
+                sb = s[b]
+                eb = e[b]
+                for i in range(nx):
+                    c = Cy[a, i]
+                    sb += c * h[i, b]
+                    eb -= c * dx[i, b]
+                s[b] = sb
+                e[b] = eb
+        else:
+            for i in range(nx):
+                c = Cy[a, i]
+                if c != 0.0:
+                    for b in range(R):
+                        s[b] += c * h[i, b]
+                        e[b] -= c * dx[i, b]
         for b in range(R):  # 1/s on a used row, 0 on an unused one
             g[b] = 1.0 / s[b] if use[a, b] else 0.0
         for i in range(nx):  # L = h / s, T = s L - h, dx += L e
@@ -218,10 +244,18 @@ def _update_lanes(
     _symmetric(Pf)
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FMA, error_model="numpy", cache=True)
 def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
     """Each lane of ``P`` (n, n, R) made symmetric to the last bit (the mean of its two triangles)."""
     n, _, R = P.shape
+    if R < FEW:
+        for b in range(R):
+            for i in range(n):
+                for j in range(i + 1, n):
+                    v = 0.5 * (P[i, j, b] + P[j, i, b])
+                    P[i, j, b] = v
+                    P[j, i, b] = v
+        return
     for i in range(n):
         for j in range(i + 1, n):
             for b in range(R):
@@ -230,18 +264,35 @@ def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
                 P[j, i, b] = v
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FMA, error_model="numpy", cache=True)
 def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Array, P_ss: Array, dev: Array) -> None:
     """``Pp = Ad Pf Ad' + Qd`` of every lane and its ``dev = max |Pp - P_ss|``, into the buffers (``T``, ``U``
     (nx, nx, R) work): ``T = Ad Pf``, ``U = T' = Pf Ad'`` (lane by lane), ``Pp = Ad U``, symmetric to the last bit.
     """  # pragma: no cover - compiled
     nx, _, R = Pf.shape
     _rows(Ad, Pf.reshape(nx, nx * R), T.reshape(nx, nx * R))
-    for i in range(nx):
-        for j in range(nx):
-            for b in range(R):
-                U[j, i, b] = T[i, j, b]
+    if R < FEW:
+        for b in range(R):
+            for i in range(nx):
+                for j in range(nx):
+                    U[j, i, b] = T[i, j, b]
+    else:
+        for i in range(nx):
+            for j in range(nx):
+                for b in range(R):
+                    U[j, i, b] = T[i, j, b]
     _rows(Ad, U.reshape(nx, nx * R), Pp.reshape(nx, nx * R))
+    if R < FEW:
+        for b in range(R):
+            d = 0.0
+            for i in range(nx):
+                for j in range(i, nx):
+                    v = 0.5 * (Pp[i, j, b] + Pp[j, i, b]) + 0.5 * (Qd[i, j] + Qd[j, i])
+                    Pp[i, j, b] = v
+                    Pp[j, i, b] = v
+                    d = max(d, abs(v - P_ss[i, j]))
+            dev[b] = d
+        return
     for b in range(R):
         dev[b] = 0.0
     for i in range(nx):
@@ -254,11 +305,34 @@ def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Arra
                 dev[b] = max(dev[b], abs(v - P_ss[i, j]))
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
+@njit(fastmath=_FMA, error_model="numpy", cache=True)
 def _definite_lanes(P: Array, Lc: Array, jit: Array, inv: Array, ok: Array) -> None:  # pragma: no cover - compiled
     """Whether each lane's ``P + 1e-12 tr(P)/nx I`` has a Cholesky factor (into ``ok`` (R,); ``Lc`` (nx, nx, R),
     ``jit`` and ``inv`` (R,) work)."""
     nx, _, R = P.shape
+    if R < FEW:  # lane by lane, the rows innermost
+        for b in range(R):
+            tr = 0.0
+            for i in range(nx):
+                tr += P[i, i, b]
+            jb = tr * (1e-12 / nx)
+            good = True
+            for j in range(nx):
+                s = P[j, j, b] + jb
+                for q in range(j):
+                    s -= Lc[j, q, b] * Lc[j, q, b]
+                if not s > 0.0:  # (also NaN)
+                    good = False
+                    s = 1.0
+                Lc[j, j, b] = np.sqrt(s)
+                r = 1.0 / Lc[j, j, b]
+                for i in range(j + 1, nx):
+                    t = P[i, j, b]
+                    for q in range(j):
+                        t -= Lc[i, q, b] * Lc[j, q, b]
+                    Lc[i, j, b] = t * r
+            ok[b] = good
+        return
     for b in range(R):
         ok[b] = True
         jit[b] = 0.0
