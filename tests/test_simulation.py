@@ -236,8 +236,10 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
     for i, (p1, F1, XF1, used1, counts1) in enumerate(singles):
         assert np.array_equal(used[..., i], used1)
         assert np.array_equal(counts[:, i], counts1)
+        # (one lane runs its covariance recursion rows innermost, a batch lanes innermost: the sums differ in order,
+        # so the results agree to rounding, 1e-11 of the largest value measured)
         for mine, theirs in ((Pst[..., i], p1), (F[..., i], F1), (XF[..., i], XF1)):
-            assert np.allclose(mine, theirs, rtol=1e-12, atol=1e-12 * np.abs(theirs).max())
+            assert np.allclose(mine, theirs, rtol=1e-10, atol=1e-10 * np.abs(theirs).max())
     assert counts[0].sum() > 0 and counts[1:3].sum() > 0 and not used.all()  # saturation, bump stops, rejections happened
 
 

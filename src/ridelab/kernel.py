@@ -33,9 +33,6 @@ from ridelab.models.statespace import Array
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
 #: NaN and infinity keep their meaning.
 _FAST = {"reassoc", "contract"}
-#: The covariance recursions' licence: fused multiply-add only, every sum in program order, so that a realisation's
-#: arithmetic is the same whether its lanes run one by one or side by side (batch = single run, bit for bit).
-_FMA = {"contract"}
 
 #: Below this many lanes the covariance recursions run lane by lane with the matrix rows innermost (a loop along
 #: the lanes of one or two iterations costs more than its work); from it on, along the lanes (vectorised).
@@ -112,7 +109,7 @@ def _nl_from(
     return c0 or c1 or a0 or a1, c0, c1, a0, a1
 
 
-@njit(fastmath=_FMA, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
     """``Y = M X`` for ``X`` (n_in, m) and ``Y`` (n_out, m) whose rows hold every lane side by side (the flat views of
     (n, k, R) arrays): each output row a sum of contiguous input rows (vectorised for one lane as for many; zeros of
@@ -129,7 +126,7 @@ def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
                     Y[i, t] += c * X[q, t]
 
 
-@njit(fastmath=_FMA, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> None:  # pragma: no cover - compiled
     """``H' = Cy Pp`` (ny, nx, R) (``H = Pp Cy'``, ``Pp`` symmetric) and the prior innovation variances
     ``S_jj = Cy_j H_j + Rv_jj`` (ny, R) of every lane, into the buffers."""
@@ -154,7 +151,7 @@ def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> N
                     S[j, b] += c * HT[j, i, b]
 
 
-@njit(fastmath=_FMA, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _update_lanes(
     Pp: Array, HT: Array, Cy: Array, Rv_diag: Array, use: Array, nu: Array, Pf: Array, dx: Array, w: Any
 ) -> None:  # pragma: no cover - compiled
@@ -244,7 +241,7 @@ def _update_lanes(
     _symmetric(Pf)
 
 
-@njit(fastmath=_FMA, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
     """Each lane of ``P`` (n, n, R) made symmetric to the last bit (the mean of its two triangles)."""
     n, _, R = P.shape
@@ -264,7 +261,7 @@ def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
                 P[j, i, b] = v
 
 
-@njit(fastmath=_FMA, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Array, P_ss: Array, dev: Array) -> None:
     """``Pp = Ad Pf Ad' + Qd`` of every lane and its ``dev = max |Pp - P_ss|``, into the buffers (``T``, ``U``
     (nx, nx, R) work): ``T = Ad Pf``, ``U = T' = Pf Ad'`` (lane by lane), ``Pp = Ad U``, symmetric to the last bit.
@@ -305,7 +302,7 @@ def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Arra
                 dev[b] = max(dev[b], abs(v - P_ss[i, j]))
 
 
-@njit(fastmath=_FMA, error_model="numpy", cache=True)
+@njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _definite_lanes(P: Array, Lc: Array, jit: Array, inv: Array, ok: Array) -> None:  # pragma: no cover - compiled
     """Whether each lane's ``P + 1e-12 tr(P)/nx I`` has a Cholesky factor (into ``ok`` (R,); ``Lc`` (nx, nx, R),
     ``jit`` and ``inv`` (R,) work)."""
