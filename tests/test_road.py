@@ -53,14 +53,18 @@ def _band_mean_model(spec: RoadSpec, n1: float, n2: float) -> float:
 
 
 def _wheels(kind: str, spec: RoadSpec, u: float, L: float, dt: float, n: int, rng: np.random.Generator) -> WheelInputs:
-    """The held-road sampler or the continuous-road generator (through a small plant: its samples are the road)."""
-    if kind == "held":
-        return iso_wheel_inputs(spec, u, L, dt, n, rng)
+    """The held-road sampler (``held``, or ``held-<generator>``) or the continuous-road generator (through a small
+    plant: its samples are the road)."""
+    if kind.startswith("held"):
+        return iso_wheel_inputs(spec, u, L, dt, n, rng, kind.partition("-")[2] or "ou")
     return continuous_wheel_inputs(spec, u, L, dt, n, np.array([[-1.0]]), np.array([[1.0, 1.0]]), rng)
 
 
-@pytest.mark.parametrize("kind", ["held", "continuous"])
-@pytest.mark.parametrize("dt", [1e-3, 2e-3])
+@pytest.mark.parametrize(
+    ("kind", "dt"),
+    [("held", 1e-3), ("held", 2e-3), ("continuous", 1e-3), ("continuous", 2e-3), ("held-harmonic", 2e-3),
+     ("held-fft", 2e-3)],
+)  # fmt: skip
 def test_welch_psd_matches_iso_in_octave_bands(dt: float, kind: str) -> None:
     """600 s at 50 km/h: Welch band averages within 4 sigma of the formula.
 
@@ -73,7 +77,7 @@ def test_welch_psd_matches_iso_in_octave_bands(dt: float, kind: str) -> None:
     # (the continuous generator draws the road with its path integrals, another realisation per seed; with
     # seed 8608 its 0.04-0.08 band lands at 1.27, 4.1 of the bound's sigma: over 12 seeds the band averages
     # 0.985 +- 0.071 (held sampler 0.989 +- 0.064), unbiased, so it gets a seed of its own)
-    w = _wheels(kind, CLASS_E, u, 3.8, dt, n, np.random.default_rng(8608 if kind == "held" else 8609))
+    w = _wheels(kind, CLASS_E, u, 3.8, dt, n, np.random.default_rng(8609 if kind == "continuous" else 8608))
     ds = u * dt
     f, P = ss.welch(w.front, fs=1 / ds, nperseg=round(2500 / ds), detrend=False)
     edges = [0.02, 0.04, 0.08, 0.16, 0.32, 0.64, 1.28, 2.0]
@@ -142,3 +146,27 @@ def test_profile_interpolation_and_seed() -> None:
     assert np.array_equal(a, b) and not np.array_equal(a, c)
     with pytest.raises(ValueError, match="increasing"):
         RoadProfile(distance=np.array([0.0, 0.0]), height=np.zeros(2))
+
+
+@pytest.mark.parametrize("generator", ["harmonic", "fft"])
+def test_generated_roads_are_seeded_and_keep_the_variance(generator: str) -> None:
+    # the same seed gives the same road; the rear is the front delayed (one profile); the variance is the model's
+    # (a 40 km record holds ~2500 correlation lengths 1/(2 pi nq): the sample variance is within 4 x its ~3 % std)
+    from ridelab.road import PROFILE_GENERATORS
+
+    x = np.arange(200_000) * 0.2
+    a = PROFILE_GENERATORS[generator](CLASS_E, x, np.random.default_rng(5))
+    b = PROFILE_GENERATORS[generator](CLASS_E, x, np.random.default_rng(5))
+    assert np.array_equal(a.height, b.height)
+    assert a.height.var() == pytest.approx(CLASS_E.variance, rel=4 * np.sqrt(2 / 2500))
+    w = iso_wheel_inputs(CLASS_E, 10.0, 3.0, 1e-3, 2000, np.random.default_rng(1), generator)  # 300 steps of delay
+    assert np.array_equal(w.rear[300:], w.front[:-300])
+
+
+def test_generators_other_than_ou_need_the_held_road() -> None:
+    from ridelab.config import parse_scenario
+    from ridelab.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="road_input"):
+        parse_scenario({"road": {"generator": "fft"}})
+    assert parse_scenario({"road": {"generator": "fft"}, "plant": {"road_input": "held"}}).road.generator == "fft"

@@ -89,6 +89,7 @@ class RoadSection(_Section):
     n0: Pos = Field(0.1, description="cycles/m")
     cutoff: Pos = Field(0.01, description="cycles/m")
     seed: Annotated[int, Field(ge=0)] = 1
+    generator: Literal["ou", "harmonic", "fft"] = "ou"
 
     def resolved_gq_n0(self) -> float:
         """``Gq(n0)`` [m^3]: explicit, else the class's geometric mean (default class E)."""
@@ -420,6 +421,11 @@ def check_scenario(sc: Scenario) -> None:
             r.gq_n0,
             f"give either iso_class or gq_n0, not both (class {r.iso_class} is {iso_gq_n0(r.iso_class):g} m^3)",
         )
+    if r.generator != "ou" and sc.plant.road_input != "held":
+        raise ScenarioError(
+            "road.generator", r.generator,
+            'needs [plant] road_input = "held" (the continuous road moves within a step by the OU road\'s exact law)',
+        )  # fmt: skip
     k = sc.kalman
     if len(set(k.sensors)) != len(k.sensors):
         raise ScenarioError("kalman.sensors", k.sensors, "each sensor at most once")

@@ -318,7 +318,8 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
     """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
     if d.road_input == "held":
-        return [iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, rng) for _ in range(n_runs)]
+        gen = d.scenario.road.generator
+        return [iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, rng, gen) for _ in range(n_runs)]
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
     B_road = v.B[:, v.input_index(v.roads)]

@@ -22,6 +22,7 @@ from the stationary distribution, so the front and rear wheel samples (the rear
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -168,6 +169,93 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
     return RoadProfile(distance=s, height=q)
 
 
+def _band_power(spec: RoadSpec, lo: Array, hi: Array) -> Array:
+    """``int_lo^hi G(n) dn`` of the model PSD ``Gq(n0) n0^2 / (n^2 + nq^2)`` [m^2] (closed form, per band)."""
+    c = spec.gq_n0 * spec.n0**2 / spec.cutoff
+    return np.asarray(c * (np.arctan(np.asarray(hi) / spec.cutoff) - np.arctan(np.asarray(lo) / spec.cutoff)))
+
+
+def harmonic_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator, n_bands: int = 400) -> RoadProfile:
+    """A road by harmonic superposition with jittered frequencies, at the given positions.
+
+    ``q(x) = sum_k A_k cos(2 pi n_k x + phi_k)`` over ``n_bands`` log-spaced bands
+    of the spatial frequency from ``nq / 20`` (below: one band from 0) to the
+    positions' Nyquist frequency ``1 / (2 min dx)``; ``n_k`` uniform within band
+    ``k`` (so the profile never repeats), ``phi_k`` uniform, ``A_k = sqrt(2 P_k)``
+    with ``P_k`` the band's exact share of the model PSD (:meth:`RoadSpec.model_psd`):
+    the expected PSD is the model's, the variance exact up to the power above
+    Nyquist (the spectral representation of Shinozuka & Jan, "Digital simulation
+    of random processes and its applications", J. Sound Vib. 25(1), 1972).
+    About 7 us per position with the default 400 bands (numpy); with fewer, a band of the analysis holds fewer
+    harmonics and its power moves by about one harmonic's share (200 bands: 8 % in an octave near 1 cycle/m).
+
+    Parameters
+    ----------
+    spec : RoadSpec
+    positions : array, shape (n_points,) — strictly increasing [m]
+    rng : numpy.random.Generator
+    n_bands : int — number of harmonics
+    """
+    s = np.asarray(positions, dtype=float)
+    n_hi = 0.5 / float(np.diff(s).min()) if s.size > 1 else 1.0
+    n_lo = min(spec.cutoff / 20.0, 0.5 * n_hi)
+    edges = np.concatenate([[0.0], np.geomspace(n_lo, n_hi, n_bands)])
+    lo, hi = edges[:-1], edges[1:]
+    amp = np.sqrt(2.0 * _band_power(spec, lo, hi))
+    freq = lo + rng.random(lo.size) * (hi - lo)
+    phase = rng.random(lo.size) * 2.0 * np.pi
+    q = np.empty(s.size)
+    step = max(1, 2_000_000 // lo.size)  # positions per block (a block's cosines: ~16 MB)
+    for a in range(0, s.size, step):
+        x = s[a : a + step] - s[0]
+        q[a : a + step] = np.cos(2.0 * np.pi * np.outer(x, freq) + phase) @ amp
+    return RoadProfile(distance=s, height=q)
+
+
+def fft_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator) -> RoadProfile:
+    """A road by a shaped FFT of Gaussian white noise, at the given positions.
+
+    On a uniform grid of the positions' smallest spacing ``dx`` (at most 2^21
+    points over their span) and a period ``M dx`` of at least twice the span (so
+    nothing repeats within it), ``q_j = sum_k a_k cos(2 pi k j / M) + b_k sin(2 pi k j / M)``
+    with independent ``a_k, b_k ~ N(0, P_k)``, ``P_k`` the exact model-PSD power
+    of bin ``k`` (one inverse real FFT): a Gaussian profile whose PSD is the
+    model's; positions between grid points are interpolated linearly (the wheel
+    positions of ridelab's grids are grid points whenever the rear delay is a
+    whole number of steps).
+
+    Parameters
+    ----------
+    spec : RoadSpec
+    positions : array, shape (n_points,) — strictly increasing [m]
+    rng : numpy.random.Generator
+    """
+    s = np.asarray(positions, dtype=float)
+    span = float(s[-1] - s[0]) if s.size > 1 else 1.0
+    dx = max(float(np.diff(s).min()) if s.size > 1 else 1.0, span / 2**21)
+    M = 1 << int(np.ceil(np.log2(2.0 * (span / dx + 1.0))))
+    dn = 1.0 / (M * dx)
+    k = np.arange(M // 2 + 1)
+    lo, hi = np.maximum(k - 0.5, 0.0) * dn, np.minimum(k + 0.5, M / 2) * dn
+    P = _band_power(spec, lo, hi)
+    a = rng.standard_normal(k.size) * np.sqrt(P)
+    b = rng.standard_normal(k.size) * np.sqrt(P)
+    b[0] = b[-1] = 0.0  # the mean and the Nyquist bin are real
+    c = 0.5 * M * (a - 1j * b)
+    c[0], c[-1] = M * a[0], M * a[-1]
+    grid = np.fft.irfft(c, n=M)
+    q = np.interp(s - s[0], np.arange(M) * dx, grid)
+    return RoadProfile(distance=s, height=q)
+
+
+#: How a scenario's random road profile is drawn (``[road] generator``): all with the model PSD.
+PROFILE_GENERATORS: dict[str, Callable[[RoadSpec, Array, np.random.Generator], RoadProfile]] = {
+    "ou": sample_ou_profile,
+    "harmonic": harmonic_profile,
+    "fft": fft_profile,
+}
+
+
 @dataclass(frozen=True)
 class RoadDrive:
     """What a continuous road delivers to a linear plant over each integration step.
@@ -247,7 +335,13 @@ def wheel_inputs(
 
 
 def iso_wheel_inputs(
-    spec: RoadSpec, speed: float, wheelbase: float, dt: float, n_steps: int, rng: np.random.Generator
+    spec: RoadSpec,
+    speed: float,
+    wheelbase: float,
+    dt: float,
+    n_steps: int,
+    rng: np.random.Generator,
+    generator: str = "ou",
 ) -> WheelInputs:
     """Exact ISO-road wheel inputs: one stationary profile, the rear delayed.
 
@@ -263,6 +357,7 @@ def iso_wheel_inputs(
     dt : float — [s]
     n_steps : int
     rng : numpy.random.Generator
+    generator : str — how the profile is drawn, a key of :data:`PROFILE_GENERATORS` (``"ou"``: exact OU samples)
 
     Returns
     -------
@@ -271,7 +366,7 @@ def iso_wheel_inputs(
     d = _delay_steps(wheelbase, speed, dt)
     k = np.arange(n_steps, dtype=float)
     grid = np.arange(-int(d), n_steps, dtype=float) if d == round(d) else np.union1d(k, k - d)
-    profile = sample_ou_profile(spec, grid * speed * dt, rng)
+    profile = PROFILE_GENERATORS[generator](spec, grid * speed * dt, rng)
     # both axles sit exactly on grid points: index, do not interpolate
     front = profile.height[np.searchsorted(grid, k)]
     rear = profile.height[np.searchsorted(grid, k - d)]
