@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -170,3 +171,53 @@ def test_generators_other_than_ou_need_the_held_road() -> None:
     with pytest.raises(ScenarioError, match="road_input"):
         parse_scenario({"road": {"generator": "fft"}})
     assert parse_scenario({"road": {"generator": "fft"}, "plant": {"road_input": "held"}}).road.generator == "fft"
+
+
+def _csv(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "track.csv"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+def test_measured_profile_reads_and_resamples(tmp_path: Path) -> None:
+    from ridelab.road import read_profile_csv, wheel_inputs
+
+    x = np.arange(0.0, 200.0, 0.1)
+    h = 0.01 * np.sin(2 * np.pi * x / 7.0)
+    rows = "\n".join(f"{a:.1f},{b:.9g},{-b:.9g}" for a, b in zip(x, h, strict=True))
+    text = "# a test track\ndistance_m,height_m,height_right_m\n" + rows
+    left, right = read_profile_csv(_csv(tmp_path, text))
+    assert right is not None and np.allclose(left.height, h, atol=1e-12) and np.allclose(right.height, -h, atol=1e-12)
+    w = wheel_inputs(left, 10.0, 3.0, 0.001, 15_000, start=5.0)  # resampled for 10 m/s at 1 ms
+    assert np.allclose(w.front, 0.01 * np.sin(2 * np.pi * (5.0 + 10.0 * w.t) / 7.0), atol=2e-5)  # linear interpolation
+
+
+@pytest.mark.parametrize(
+    ("body", "line", "allowed"),
+    [
+        ("distance,height\n0,0\n1,0\n", 1, "header distance_m,height_m"),
+        ("distance_m,height_m\n0,0\n1,abc\n", 3, "2 numbers"),
+        ("distance_m,height_m\n0,0\n1,nan\n", 3, "finite numbers"),
+        ("distance_m,height_m\n0,0\n1,0\n1,0\n", 4, "a distance greater than"),
+        ("distance_m,height_m\n0,0\n1,0\n2,0\n30,0\n", 5, "a gap of 28 m"),
+        ("distance_m,height_m\n0,0\n1,0\n2,35\n3,0\n", 4, "metres, not mm"),
+    ],
+)
+def test_bad_measured_profiles_name_the_line(tmp_path: Path, body: str, line: int, allowed: str) -> None:
+    from ridelab.errors import ScenarioError
+    from ridelab.road import read_profile_csv
+
+    p = _csv(tmp_path, body)
+    with pytest.raises(ScenarioError) as exc:
+        read_profile_csv(p)
+    assert exc.value.key == f"{p}:{line}" and allowed in str(exc.value)
+
+
+def test_measured_profile_needs_two_samples_and_a_file(tmp_path: Path) -> None:
+    from ridelab.errors import ScenarioError
+    from ridelab.road import read_profile_csv
+
+    with pytest.raises(ScenarioError, match="at least two samples"):
+        read_profile_csv(_csv(tmp_path, "distance_m,height_m\n0,0\n"))
+    with pytest.raises(ScenarioError, match="cannot be read"):
+        read_profile_csv(tmp_path / "missing.csv")

@@ -22,8 +22,10 @@ from the stationary distribution, so the front and rear wheel samples (the rear
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -530,3 +532,76 @@ def _split_delay(delay: float, h: float) -> tuple[int, float]:
         return int(r), 0.0
     d = int(np.floor(x))
     return d, float(x - d)
+
+
+#: Largest gap between two samples of a measured profile, in median sample spacings.
+MAX_GAP_SPACINGS = 10.0
+#: Largest plausible height of a measured profile about its median [m].
+MAX_HEIGHT_M = 2.0
+
+
+def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadProfile | None]:
+    """A measured road: the CSV ``distance_m,height_m[,height_right_m]`` (a header line, then one sample per line;
+    ``#`` starts a comment), as the left (or only) track and, if given, the right one.
+
+    Wheel inputs follow with :func:`wheel_inputs` (linear interpolation at the
+    axle positions for any speed and step).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file and line: a header other than the above, a line that is
+        not two (three) numbers, a non-finite value, a distance that does not
+        increase, a gap of more than :data:`MAX_GAP_SPACINGS` median spacings, a
+        height more than :data:`MAX_HEIGHT_M` from the median, fewer than two samples.
+    """
+    from ridelab.errors import ScenarioError
+
+    name = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError("road.profile", name, f"cannot be read ({exc.strerror or exc})") from None
+    rows: list[tuple[int, list[float]]] = []
+    header: list[str] | None = None
+    allowed_headers = (["distance_m", "height_m"], ["distance_m", "height_m", "height_right_m"])
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = [f.strip() for f in line.split(",")]
+        if header is None:
+            if fields not in allowed_headers:
+                raise ScenarioError(f"{name}:{lineno}", line, "header distance_m,height_m[,height_right_m]")
+            header = fields
+            continue
+        try:
+            values = [float(f) for f in fields]
+        except ValueError:
+            values = []
+        if len(values) != len(header):
+            raise ScenarioError(f"{name}:{lineno}", line, f"{len(header)} numbers: {','.join(header)}")
+        if not all(np.isfinite(values)):
+            raise ScenarioError(f"{name}:{lineno}", line, "finite numbers (no NaN or infinity)")
+        if rows and values[0] <= rows[-1][1][0]:
+            raise ScenarioError(f"{name}:{lineno}", line, f"a distance greater than the line before's {rows[-1][1][0]:g} m")
+        rows.append((lineno, values))
+    if len(rows) < 2:
+        raise ScenarioError("road.profile", name, "at least two samples after the header")
+    data = np.array([v for _, v in rows])
+    lines = [n for n, _ in rows]
+    step = np.diff(data[:, 0])
+    limit = MAX_GAP_SPACINGS * float(np.median(step))
+    for j in np.flatnonzero(step > limit)[:1]:
+        raise ScenarioError(
+            f"{name}:{lines[j + 1]}", float(data[j + 1, 0]),
+            f"a gap of {step[j]:g} m after line {lines[j]}: at most {MAX_GAP_SPACINGS:g} median spacings ({limit:g} m)",
+        )  # fmt: skip
+    for col in range(1, data.shape[1]):
+        dev = np.abs(data[:, col] - np.median(data[:, col]))
+        for j in np.flatnonzero(dev > MAX_HEIGHT_M)[:1]:
+            raise ScenarioError(f"{name}:{lines[j]}", float(data[j, col]),
+                                f"a height within {MAX_HEIGHT_M:g} m of the profile's median (metres, not mm?)")  # fmt: skip
+    left = RoadProfile(distance=data[:, 0], height=data[:, 1])
+    right = RoadProfile(distance=data[:, 0], height=data[:, 2]) if data.shape[1] == 3 else None
+    return left, right
