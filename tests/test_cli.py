@@ -10,6 +10,7 @@ import sys
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -322,3 +323,64 @@ def test_worker_processes_give_the_outputs_of_one_process(tmp_path: Path, monkey
     assert json.loads((outs["1"] / "metrics.json").read_text()) == json.loads((outs["2"] / "metrics.json").read_text())
     assert (outs["1"] / "timeseries.csv").read_bytes() == (outs["2"] / "timeseries.csv").read_bytes()
     assert sorted(p.name for p in outs["1"].iterdir()) == sorted(p.name for p in outs["2"].iterdir())
+
+
+BUMP = """
+[road]
+kind = "bump"
+height = 0.08
+length = 2.0
+position = 15.0
+[plant]
+road_input = "held"
+[simulation]
+controllers = ["passive", "lqr"]
+duration = 6.0
+discard = 0.0
+[validation]
+enabled = false
+"""
+
+
+def test_a_road_event_is_simulated_and_its_exact_columns_are_not_applicable(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["run", str(_write(tmp_path, BUMP)), "--out", str(out), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["exact_statistics"].startswith("not applicable")
+    p, lqr = m["controllers"]["passive"], m["controllers"]["lqr"]
+    assert p["rms_exact"] is None and lqr["change_pct_exact"] is None and p["road_holding"]["exact"] is None
+    assert p["comfort"]["mtvv"] > p["comfort"]["a_w"] > 0  # a transient: its peak 1 s window above the record's RMS
+    assert lqr["change_pct"]["body_acc"] < -20.0  # the LQR also rides a bump better
+    assert "n/a" in res.output
+    for command in (["analyze"], ["tune", "--controller", "lqr"], ["robustness"]):
+        bad = runner.invoke(app, [command[0], str(_write(tmp_path, BUMP)), *command[1:], "--out", str(tmp_path / "x")])
+        assert bad.exit_code == 2 and "ridelab: error: road.kind = 'bump'" in bad.stderr, (command, bad.stderr)
+
+
+def test_a_measured_track_is_simulated_and_must_be_long_enough(tmp_path: Path) -> None:
+    x = np.arange(0.0, 120.0, 0.05)
+    (tmp_path / "track.csv").write_text(
+        "distance_m,height_m\n" + "\n".join(f"{a:.2f},{0.02 * np.sin(2 * np.pi * a / 9.0):.6g}" for a in x), encoding="utf-8"
+    )
+    text = '[road]\nkind = "csv"\nfile = "track.csv"\n[plant]\nroad_input = "held"\n[simulation]\ncontrollers = ["passive"]\n'
+    short = text + "duration = 10.0\ndiscard = 1.0\n[validation]\nenabled = false\n"
+    ok = runner.invoke(app, ["run", str(_write(tmp_path, short)), "--out", str(tmp_path / "o"), "--no-figures"])
+    assert ok.exit_code == 0, ok.output
+    # 30 km/h for 60 s is 500 m of road: a 120 m track is too short, and the error says how long it must be
+    bad = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "road.file" in bad.stderr and "it covers 119.95 m" in bad.stderr, bad.stderr
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "allowed"),
+    [
+        ('[road]\nkind = "bump"\nheight = 0.1\n[plant]\nroad_input = "held"\n', "road.length", "needs height, length"),
+        ("[road]\nposition = 3.0\n", "road.position", "does not belong to road kind 'iso'"),
+        ('[road]\nkind = "step"\nheight = 0.05\n', "road.kind", 'needs [plant] road_input = "held"'),
+        ('[road]\nkind = "csv"\n[plant]\nroad_input = "held"\n', "road.file", "needs file"),
+    ],
+)
+def test_road_kind_tables_are_checked(tmp_path: Path, text: str, key: str, allowed: str) -> None:
+    res = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and res.stderr.startswith(f"ridelab: error: {key} =") and allowed in res.stderr, res.stderr

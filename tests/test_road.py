@@ -221,3 +221,32 @@ def test_measured_profile_needs_two_samples_and_a_file(tmp_path: Path) -> None:
         read_profile_csv(_csv(tmp_path, "distance_m,height_m\n0,0\n"))
     with pytest.raises(ScenarioError, match="cannot be read"):
         read_profile_csv(tmp_path / "missing.csv")
+
+
+def test_road_events_closed_form() -> None:
+    from ridelab.road import deterministic_wheel_inputs, event_height
+
+    s = np.array([-1.0, 10.0, 10.5, 11.0, 12.0, 15.0])
+    assert np.allclose(event_height("bump", s, 10.0, 0.1, 1.0), [0, 0, 0.1, 0, 0, 0], atol=1e-15)
+    assert np.allclose(event_height("pothole", s, 10.0, 0.1, 1.0), [0, 0, -0.1, 0, 0, 0], atol=1e-15)
+    assert np.allclose(event_height("ramp", s, 10.0, 0.2, 2.0), [0, 0, 0.05, 0.1, 0.2, 0.2])
+    assert np.allclose(event_height("step", s, 10.0, 0.03), [0, 0.03, 0.03, 0.03, 0.03, 0.03])
+    # the sweep's phase: n_start x + (n_end - n_start) x^2 / (2 l): quarter periods land on the closed form
+    x = np.linspace(0.0, 4.0, 9)
+    phase = 1.0 * x + (3.0 - 1.0) * x**2 / (2 * 4.0)
+    assert np.allclose(event_height("sweep", 10.0 + x, 10.0, 0.02, 4.0, 1.0, 3.0), 0.02 * np.sin(2 * np.pi * phase))
+    w = deterministic_wheel_inputs(lambda q: event_height("bump", q, 10.0, 0.1, 1.0), 5.0, 2.5, 0.01, 600)
+    assert np.allclose(w.rear[50:], w.front[:-50], atol=1e-12) and w.front.max() == pytest.approx(0.1, rel=1e-3)
+
+
+def test_mtvv_closed_form() -> None:
+    # a steady sine of amplitude A: every 1 s running RMS is A / sqrt 2; a single sample a in silence: a / sqrt(m)
+    from ridelab.comfort import mtvv
+
+    dt = 1e-3
+    t = np.arange(5000) * dt
+    assert mtvv(2.0 * np.sin(2 * np.pi * 4.0 * t), dt) == pytest.approx(2.0 / np.sqrt(2.0), rel=1e-3)
+    pulse = np.zeros(3000)
+    pulse[1700] = 5.0
+    assert mtvv(pulse, dt) == pytest.approx(5.0 / np.sqrt(1000), rel=1e-12)
+    assert mtvv(np.ones(999), dt) is None

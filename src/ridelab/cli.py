@@ -223,11 +223,11 @@ def robustness(
 
     try:
         d = pipeline.design(_load(scenario, out))
+        ctrls = [c for c in d.listed() if c.feedback != "none"]
+        points = rb.sweep(d, controllers=ctrls)
     except ScenarioError as exc:
         _fail(exc)
         return
-    ctrls = [c for c in d.listed() if c.feedback != "none"]
-    points = rb.sweep(d, controllers=ctrls)
     marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
     doc = rb.robustness_document(points, marg)
     console = _console()

@@ -128,6 +128,9 @@ class Comfort:
     crest_factor : float — ``max |a_w(t)| / a_w``
     a_w_pitch : float — weighted RMS pitch acceleration (We) [rad/s^2]
     a_v : float — ``sqrt(a_w^2 + (0.4 a_w_pitch)^2)`` [m/s^2]
+    mtvv : float or None — maximum transient vibration value: the largest running RMS of ``a_w(t)`` over
+        ``tau = 1 s`` (ISO 2631-1:1997 6.3.1, linear integration) [m/s^2]; None from exact statistics or a record
+        shorter than ``tau``
     """
 
     a_w: float
@@ -135,6 +138,7 @@ class Comfort:
     crest_factor: float | None
     a_w_pitch: float
     a_v: float
+    mtvv: float | None = None
 
     @property
     def comfort_class(self) -> str:
@@ -150,9 +154,12 @@ class Comfort:
             "class": self.comfort_class,
             "a_w_pitch": self.a_w_pitch,
             "a_v": self.a_v,
+            "mtvv": self.mtvv,
         }
         if self.crest_factor is None:
             del d["crest_factor"]
+        if self.mtvv is None:
+            del d["mtvv"]
         return d
 
 
@@ -175,7 +182,29 @@ def comfort_from_signals(body_acc: Array, pitch_acc: Array, dt: float) -> Comfor
         crest_factor=float(np.max(np.abs(aw_t)) / a_w) if a_w > 0 else None,
         a_w_pitch=a_p,
         a_v=float(np.hypot(a_w, K_PITCH * a_p)),
+        mtvv=mtvv(aw_t, dt),
     )
+
+
+#: Integration time of the running RMS of the MTVV [s] (ISO 2631-1:1997 6.3.1: "tau = 1 s is recommended").
+MTVV_TAU = 1.0
+
+
+def mtvv(a_w_t: Array, dt: float, tau: float = MTVV_TAU) -> float | None:
+    """Maximum transient vibration value ``max_t0 sqrt(1/tau int_{t0-tau}^{t0} a_w(t)^2 dt)`` [m/s^2]
+    (ISO 2631-1:1997 eqs. (4)-(5), linear integration over the last ``tau`` seconds), or None for a record shorter
+    than ``tau``.
+
+    Parameters
+    ----------
+    a_w_t : array, shape (n,) — frequency-weighted acceleration [m/s^2]
+    dt : float — [s]; tau : float — [s]
+    """
+    m = round(tau / dt)
+    if a_w_t.size < m or m < 1:
+        return None
+    c = np.concatenate([[0.0], np.cumsum(np.asarray(a_w_t, dtype=float) ** 2)])
+    return float(np.sqrt(max(float(np.max(c[m:] - c[:-m])), 0.0) / m))
 
 
 def comfort_from_rms(a_w: float, a_w_pitch: float, duration: float) -> Comfort:

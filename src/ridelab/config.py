@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from ridelab.errors import ScenarioError
 from ridelab.models.halfcar import PRESETS, SENSORS, HalfCarParams
-from ridelab.road import ISO_CLASSES, RoadSpec, iso_gq_n0
+from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
 from ridelab.simulation import CONTROLLERS
 
 #: Default noise std of each sensor (SPEC 8) [m/s^2, rad/s^2, m].
@@ -90,6 +90,18 @@ class RoadSection(_Section):
     cutoff: Pos = Field(0.01, description="cycles/m")
     seed: Annotated[int, Field(ge=0)] = 1
     generator: Literal["ou", "harmonic", "fft"] = "ou"
+    kind: Literal["iso", "bump", "pothole", "ramp", "step", "sweep", "csv"] = "iso"
+    position: NonNeg | None = Field(None, description="m (default 10)")
+    height: Pos | None = Field(None, description="m")
+    length: Pos | None = Field(None, description="m")
+    n_start: Pos | None = Field(None, description="cycles/m")
+    n_end: Pos | None = Field(None, description="cycles/m")
+    file: str | None = None
+
+    @property
+    def random(self) -> bool:
+        """Whether the road is the random ISO road (exact statistics apply), not an event or a measured track."""
+        return self.kind == "iso"
 
     def resolved_gq_n0(self) -> float:
         """``Gq(n0)`` [m^3]: explicit, else the class's geometric mean (default class E)."""
@@ -421,6 +433,21 @@ def check_scenario(sc: Scenario) -> None:
             r.gq_n0,
             f"give either iso_class or gq_n0, not both (class {r.iso_class} is {iso_gq_n0(r.iso_class):g} m^3)",
         )
+    shape_keys = ("position", "height", "length", "n_start", "n_end", "file")
+    needs = {"iso": (), "csv": ("file",), **EVENT_KEYS}[r.kind]
+    for key in needs:
+        if getattr(r, key) is None:
+            raise ScenarioError(f"road.{key}", None, f"road kind {r.kind!r} needs {', '.join(needs)}")
+    for key in shape_keys:
+        if getattr(r, key) is not None and key not in needs and not (key == "position" and r.kind in EVENT_KEYS):
+            raise ScenarioError(f"road.{key}", getattr(r, key), f"does not belong to road kind {r.kind!r}")
+    if not r.random:
+        if r.generator != "ou":
+            raise ScenarioError("road.generator", r.generator, 'belongs to the random road (kind = "iso")')
+        if sc.plant.road_input != "held":
+            raise ScenarioError(
+                "road.kind", r.kind, 'needs [plant] road_input = "held" (the continuous road is the random OU road\'s)'
+            )
     if r.generator != "ou" and sc.plant.road_input != "held":
         raise ScenarioError(
             "road.generator", r.generator,
@@ -548,6 +575,9 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError("scenario", str(p), f"not valid TOML ({exc})") from None
+    road = data.get("road")
+    if isinstance(road, dict) and isinstance(road.get("file"), str) and not Path(road["file"]).is_absolute():
+        data["road"] = {**road, "file": str(p.parent / road["file"])}  # a measured track beside the scenario file
     return parse_scenario(data)
 
 

@@ -55,7 +55,15 @@ from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.models.vehicle import Vehicle
 from ridelab.parallel import in_parallel
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
-from ridelab.road import RoadSpec, WheelInputs, continuous_wheel_inputs_runs, iso_wheel_inputs
+from ridelab.road import (
+    RoadSpec,
+    WheelInputs,
+    continuous_wheel_inputs_runs,
+    deterministic_wheel_inputs,
+    event_height,
+    iso_wheel_inputs,
+    read_profile_csv,
+)
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
 
@@ -310,9 +318,32 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
 
     Continuous road (default): with the exact path integrals through the truth
     vehicle on the plant's integration grid (``[plant] substeps`` for the
-    nonlinear plant); held road: the samples only.
+    nonlinear plant); held road: the samples only. A road event or a measured
+    track (``[road] kind``): its heights at the axles, held over each step.
     """
-    return wheel_roads(d, rng, d.n_steps if n_steps is None else n_steps, 1)[0]
+    n = d.n_steps if n_steps is None else n_steps
+    r = d.scenario.road
+    if r.random:
+        return wheel_roads(d, rng, n, 1)[0]
+    L = d.params.wheelbase
+    if r.kind == "csv":
+        assert r.file is not None
+        track, _ = read_profile_csv(r.file)
+        start = float(track.distance[0]) + L  # the rear axle on the track's first sample
+        need = start + d.speed * d.dt * (n - 1)
+        if need > track.distance[-1]:
+            raise ScenarioError(
+                "road.file", r.file, f"a track of at least {need - track.distance[0]:g} m (wheelbase + speed x duration): "
+                f"it covers {track.distance[-1] - track.distance[0]:g} m",
+            )  # fmt: skip
+        return deterministic_wheel_inputs(track.at, d.speed, L, d.dt, n, start)
+    assert r.height is not None
+    position, length, n1, n2 = 10.0 if r.position is None else r.position, r.length or 0.0, r.n_start or 0.0, r.n_end or 0.0
+
+    def height(s: Array) -> Array:
+        return event_height(r.kind, s, position, r.height or 0.0, length, n1, n2)
+
+    return deterministic_wheel_inputs(height, d.speed, L, d.dt, n)
 
 
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
@@ -367,6 +398,13 @@ class RunResult:
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] = RMS_SIGNALS) -> DiscreteLoop:
     """The discrete closed loop of one controller on the scenario's truth (SPEC 6)."""
     return loop_system(d.truth, ctrl, d.dt, outputs, d.road_input)
+
+
+def require_random_road(d: Design, what: str) -> None:
+    """Exact statistics describe the random road: ``what`` (built on them) refuses a road event or a measured track."""
+    if not d.scenario.road.random:
+        allowed = f'{what} works on the exact statistics of the random road (kind = "iso")'
+        raise ScenarioError("road.kind", d.scenario.road.kind, allowed)
 
 
 def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
@@ -718,38 +756,44 @@ def metrics_document(
     controllers = list(sc.simulation.controllers)
     start = first_index(sc.simulation.dt, sc.simulation.discard)
     record = sc.simulation.duration - sc.simulation.discard
-    exact = {c: exact_statistics(d, d.controllers[c]) for c in dict.fromkeys(["passive", *controllers])}
-    passive_exact = exact["passive"]["rms_exact"]
+    if not sc.road.random and trajs is None:
+        raise ScenarioError("road.kind", sc.road.kind, 'exact statistics need the random road (kind = "iso"): simulate it')
+    # exact statistics describe the random road; for an event or a measured track they do not apply (null)
+    exact = {c: exact_statistics(d, d.controllers[c]) for c in dict.fromkeys(["passive", *controllers])} if sc.road.random else {}
+    passive_exact = exact["passive"]["rms_exact"] if exact else None
     passive = rms_table(trajs["passive"], start) if trajs is not None else None
     out: dict[str, Any] = {}
     for c in controllers:
         ctrl = d.controllers[c]
-        ex = exact[c]
+        ex = exact.get(c)
         entry: dict[str, Any] = {}
         if trajs is not None and passive is not None:
             tr = trajs[c]
             entry["rms"] = rms_table(tr, start)
             if c != "passive":
                 entry["change_pct"] = change_pct(entry["rms"], passive)
-        entry["rms_exact"] = ex["rms_exact"]
+        entry["rms_exact"] = ex["rms_exact"] if ex else None
         if c != "passive":
-            entry["change_pct_exact"] = change_pct(ex["rms_exact"], passive_exact)
-        entry["rms_design_model"] = ex["rms_design_model"]
+            entry["change_pct_exact"] = change_pct(ex["rms_exact"], passive_exact) if ex and passive_exact else None
+        entry["rms_design_model"] = ex["rms_design_model"] if ex else None
         if trajs is not None:
             tr = trajs[c]
             comfort = comfort_from_signals(tr.signals["body_acc"][start:], tr.signals["pitch_acc"][start:], sc.simulation.dt)
-            entry["comfort"] = {**comfort.as_dict(), "a_w_exact": ex["a_w"], "class_exact": comfort_class(ex["a_w"])}
+            a_w_exact = ex["a_w"] if ex else None
+            class_exact = None if a_w_exact is None else comfort_class(a_w_exact)
+            entry["comfort"] = {**comfort.as_dict(), "a_w_exact": a_w_exact, "class_exact": class_exact}
             sim = entry["rms"]
             entry["road_holding"] = {
                 **road_holding(d.car.corners, sim),
-                "exact": road_holding(d.car.corners, ex["rms_exact"]),
+                "exact": road_holding(d.car.corners, ex["rms_exact"]) if ex else None,
             }
             peaks = {k.suspension: float(np.abs(tr.signals[k.suspension][start:]).max()) for k in d.car.corners}
             entry["travel"] = {
                 **working_space(d.car.corners, sim, peaks),
-                "exact": working_space(d.car.corners, ex["rms_exact"]),
+                "exact": working_space(d.car.corners, ex["rms_exact"]) if ex else None,
             }
         else:
+            assert ex is not None
             entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record).as_dict()
             entry["road_holding"] = road_holding(d.car.corners, ex["rms_exact"])
             entry["travel"] = working_space(d.car.corners, ex["rms_exact"])
@@ -784,8 +828,10 @@ def metrics_document(
                 "road_input": d.road_input,
             },
             "seed": sc.road.seed,
+            "exact_statistics": "applicable" if sc.road.random
+            else f"not applicable: road.kind = {sc.road.kind!r} is not a random road",
         }
-    )
+    )  # fmt: skip
     if checks is not None:
         add_consistency(doc, checks)
     return doc

@@ -154,7 +154,9 @@ def run_figures(result: RunResult) -> list[Drawer]:
     """Every figure of a run (the most expensive first, so that dealing them out balances the parts; matplotlib is
     loaded by the part that draws)."""
     plots = _Plots()
-    out: list[Drawer] = [lambda folder: plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD)]
+    out: list[Drawer] = []
+    if result.design.scenario.road.random:  # (simulated over exact PSD: the exact one is the random road's)
+        out.append(lambda folder: plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD))
     if result.checks is not None:
         checks = result.checks
         out.append(lambda folder: plots.fig_consistency(checks, folder / FIG_CONSISTENCY))
@@ -193,8 +195,11 @@ def _title(metrics: dict[str, Any]) -> str:
     sc = metrics["scenario"]
     preset = sc["vehicle"]["preset"] + (" (estimated parameters)" if sc["vehicle"]["preset"] == "special-vehicle" else "")
     f = metrics["design"]["modal_frequencies_hz"]
+    r = sc["road"]
+    iso = f"ISO class {r['iso_class'] or '-'} (Gq(n0) = {r['gq_n0']:.4g} m³)"
+    road = iso if r.get("kind", "iso") == "iso" else f"road {r['kind']} (the filters' road model: {iso})"
     return (
-        f"{sc['name']}: ISO class {sc['road']['iso_class'] or '-'} (Gq(n0) = {sc['road']['gq_n0']:.4g} m³), "
+        f"{sc['name']}: {road}, "
         f"{sc['road']['speed_kmh']:g} km/h, seed {sc['road']['seed']}, r = {sc['lqr']['force']:.5g} N⁻²\n"
         f"vehicle {preset}: bounce {f['bounce']:.2f} Hz, pitch {f['pitch']:.2f} Hz, "
         f"wheel hop {f['wheel_hop_front']:.2f}/{f['wheel_hop_rear']:.2f} Hz (front/rear)"
@@ -224,7 +229,8 @@ def results_table(metrics: dict[str, Any]) -> Table:
         for c in names:
             if simulated:
                 row.append(_fmt(ctrl[c]["rms"][s]))
-            row.append(_fmt(ctrl[c]["rms_exact"][s]))
+            ex = ctrl[c]["rms_exact"]
+            row.append("n/a" if ex is None else _fmt(ex[s]))
         t.add_row(*row)
     return t
 
@@ -249,7 +255,8 @@ def changes_table(metrics: dict[str, Any]) -> Table | None:
         for c in changed:
             if simulated:
                 row.append(f"{ctrl[c]['change_pct'][s]:+.2f}")
-            row.append(f"{ctrl[c]['change_pct_exact'][s]:+.2f}")
+            ex = ctrl[c]["change_pct_exact"]
+            row.append("n/a" if ex is None else f"{ex[s]:+.2f}")
         row.append(f"{PAPER_CHANGE_PCT[s]:+.2f}" if s in PAPER_CHANGE_PCT else "")
         t.add_row(*row)
     return t
@@ -258,16 +265,19 @@ def changes_table(metrics: dict[str, Any]) -> Table | None:
 def comfort_table(metrics: dict[str, Any]) -> Table:
     """ISO 2631-1 comfort per controller."""
     ctrl = metrics["controllers"]
-    t = _table("Ride comfort, ISO 2631-1:1997 (a_w: Wk-weighted RMS, m/s²; VDV, m/s^1.75; a_w pitch: We-weighted, rad/s²)")
+    t = _table(
+        "Ride comfort, ISO 2631-1:1997 (a_w: Wk-weighted RMS, m/s²; VDV, m/s^1.75; MTVV: largest 1 s running RMS, "
+        "m/s²; a_w pitch: We-weighted, rad/s²)"
+    )
     t.add_column("controller", no_wrap=True)
-    for col in ("a_w", "comfort class (Annex C)", "VDV", "crest", "a_w pitch", "a_v"):
+    for col in ("a_w", "comfort class (Annex C)", "VDV", "MTVV", "crest", "a_w pitch", "a_v"):
         t.add_column(col, justify="right", no_wrap=True)
     for c, e in ctrl.items():
         cf = e["comfort"]
-        crest = cf.get("crest_factor")
+        crest, peak = cf.get("crest_factor"), cf.get("mtvv")
         t.add_row(
-            c, _fmt(cf["a_w"]), cf["class"], _fmt(cf["vdv"]), f"{crest:.2f}" if crest is not None else "-", _fmt(cf["a_w_pitch"]),
-            _fmt(cf["a_v"]),
+            c, _fmt(cf["a_w"]), cf["class"], _fmt(cf["vdv"]), _fmt(peak) if peak is not None else "-",
+            f"{crest:.2f}" if crest is not None else "-", _fmt(cf["a_w_pitch"]), _fmt(cf["a_v"]),
         )  # fmt: skip
     return t
 

@@ -605,3 +605,67 @@ def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadPro
     left = RoadProfile(distance=data[:, 0], height=data[:, 1])
     right = RoadProfile(distance=data[:, 0], height=data[:, 2]) if data.shape[1] == 3 else None
     return left, right
+
+
+#: Deterministic road events (``[road] kind``): the keys each takes besides ``position``.
+EVENT_KEYS: dict[str, tuple[str, ...]] = {
+    "bump": ("height", "length"),
+    "pothole": ("height", "length"),
+    "ramp": ("height", "length"),
+    "step": ("height",),
+    "sweep": ("height", "length", "n_start", "n_end"),
+}
+
+
+def event_height(
+    kind: str,
+    s: Array,
+    position: float,
+    height: float,
+    length: float = 0.0,
+    n_start: float = 0.0,
+    n_end: float = 0.0,
+) -> Array:
+    """Road height of a deterministic event along the path [m], zero before it.
+
+    With ``x = s - position`` [m]: ``bump`` a half sine ``h sin(pi x / l)`` on
+    ``0 <= x <= l``; ``pothole`` the same downwards; ``ramp`` rising linearly to
+    ``h`` over ``l`` and staying; ``step`` ``h`` from ``x = 0`` on; ``sweep``
+    ``h sin(2 pi (n_start x + (n_end - n_start) x^2 / (2 l)))`` on ``0 <= x <= l``
+    (the spatial frequency rising linearly from ``n_start`` to ``n_end`` [cycles/m]).
+
+    Parameters
+    ----------
+    kind : str — a key of :data:`EVENT_KEYS`
+    s : array — positions along the path [m]
+    position : float — where the event starts [m]
+    height : float — height, depth or amplitude [m]
+    length : float — [m]; n_start, n_end : float — [cycles/m]
+    """
+    x = np.asarray(s, dtype=float) - position
+    inside = (x >= 0) & (x <= length)
+    if kind in ("bump", "pothole"):
+        sign = 1.0 if kind == "bump" else -1.0
+        return np.where(inside, sign * height * np.sin(np.pi * np.clip(x, 0.0, length) / length), 0.0)
+    if kind == "ramp":
+        return height * np.clip(x / length, 0.0, 1.0)
+    if kind == "step":
+        return np.where(x >= 0, height, 0.0)
+    if kind == "sweep":
+        xc = np.clip(x, 0.0, length)
+        phase = n_start * xc + (n_end - n_start) * xc**2 / (2.0 * length)
+        return np.where(inside, height * np.sin(2.0 * np.pi * phase), 0.0)
+    raise ValueError(f"road event {kind!r}: one of {list(EVENT_KEYS)}")
+
+
+def deterministic_wheel_inputs(
+    height_at: Callable[[Array], Array], speed: float, wheelbase: float, dt: float, n_steps: int, start: float = 0.0
+) -> WheelInputs:
+    """Wheel inputs of a road given as a height function of the path position [m] (held over each step).
+
+    The front axle is at ``start + u t_k``, the rear ``wheelbase`` behind: ``qr(t) = qf(t - L/u)`` exactly.
+    """
+    t = np.arange(n_steps) * dt
+    s = start + speed * t
+    return WheelInputs(t=t, front=np.asarray(height_at(s)), rear=np.asarray(height_at(s - wheelbase)),
+                       delay=wheelbase / speed)  # fmt: skip

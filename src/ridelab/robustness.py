@@ -26,7 +26,7 @@ from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS, change_pct, strict_json
 from ridelab.models.actuator import with_actuator
 from ridelab.models.halfcar import half_car
-from ridelab.pipeline import Design, margins_document
+from ridelab.pipeline import Design, margins_document, require_random_road
 
 #: Parameters swept and their factor ranges (one at a time).
 SWEEPS: dict[str, tuple[float, float]] = {
@@ -70,6 +70,7 @@ class SweepPoint:
 
 def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] | None = None) -> list[SweepPoint]:
     """One-at-a-time parameter sweep with the nominal controllers (default: every listed one but passive)."""
+    require_random_road(d, "ridelab robustness")
     ctrls = [c for c in d.listed() if c.feedback != "none"] if controllers is None else list(controllers)
     out = []
     for name, (lo, hi) in SWEEPS.items():

@@ -259,18 +259,19 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     except ScenarioError as exc:
         row["error"] = str(exc)
         return row
-    passive = exact_loop_rms(d, d.controllers["passive"])
+    passive = exact_loop_rms(d, d.controllers["passive"]) if sc.road.random else None  # (exact: random road only)
     sim: dict[str, dict[str, float]] | None = None
     if evaluate == "simulate":  # the simulation of `ridelab run` (same streams), without its Monte Carlo checks
         start = first_index(sc.simulation.dt, sc.simulation.discard)
         sim = {name: rms_table(tr, start) for name, tr in simulate_scenario(d).trajectories.items()}
     for c in d.listed():
-        rms = exact_loop_rms(d, c) if c.name != "passive" else passive
-        ch = change_pct(rms, passive)
-        for s in RMS_SIGNALS:
-            row[f"{c.name}.rms_exact.{s}"] = rms[s]
-        for s in CHANGE_SIGNALS:
-            row[f"{c.name}.change_pct_exact.{s}"] = ch[s] if c.name != "passive" else 0.0
+        if passive is not None:
+            rms = exact_loop_rms(d, c) if c.name != "passive" else passive
+            ch = change_pct(rms, passive)
+            for s in RMS_SIGNALS:
+                row[f"{c.name}.rms_exact.{s}"] = rms[s]
+            for s in CHANGE_SIGNALS:
+                row[f"{c.name}.change_pct_exact.{s}"] = ch[s] if c.name != "passive" else 0.0
         row[f"{c.name}.disk_margin"] = disk_margin(d.truth, c, d.dt) if c.feedback != "none" else None
         if sim is not None:
             sim_ch = change_pct(sim[c.name], sim["passive"])

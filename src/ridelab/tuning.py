@@ -38,7 +38,7 @@ from ridelab.errors import DesignError, ScenarioError
 from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import CHANGE_SIGNALS, change_pct, worst_dlc
 from ridelab.parallel import map_parallel
-from ridelab.pipeline import Design, controller_loop, exact_loop_rms
+from ridelab.pipeline import Design, controller_loop, exact_loop_rms, require_random_road
 
 #: Comfort objectives of :func:`tune`.
 COMFORT = ("body_acc", "a_w")
@@ -224,6 +224,7 @@ def tune(
         raise ScenarioError("--points", n_points, "at least 2 points, spans >= 1")
     if comfort not in COMFORT:
         raise ScenarioError("--comfort", comfort, f"one of {list(COMFORT)}")
+    require_random_road(d, "ridelab tune")
     base = d.controllers[controller]
     travel_limit = max_travel if max_travel is not None else d.scenario.plant.travel_limit
     lq0 = d.scenario.lqr_for(controller)
@@ -360,6 +361,7 @@ def rank_sensors(
     from ridelab.config import DEFAULT_NOISE_STD
     from ridelab.estimation import kalman
 
+    require_random_road(d, "ridelab tune --sensors")
     base = d.controllers.get(controller)
     if base is None or not base.estimates:
         raise ScenarioError("--controller", controller, f"an estimating controller: {[c.name for c in d.estimating()]}")
