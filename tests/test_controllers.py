@@ -336,3 +336,60 @@ def test_damping_tables_are_checked(table: dict[str, object], key: str, allowed:
     with pytest.raises(ScenarioError) as exc:
         parse_scenario({"simulation": {"controllers": ["passive", "x"]}, "controller": {"x": table}})
     assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)
+
+
+_SEMI = {
+    "simulation": {"controllers": ["passive", "semi", "wide"], "duration": 6.0, "discard": 1.0},
+    "validation": {"enabled": False},
+    "controller": {
+        "semi": {"kind": "hybrid", "c_sky": 8000.0, "c_ground": 4000.0, "blend": 0.7, "semi_active": True,
+                 "damper_range": [500.0, 6000.0]},
+        "wide": {"kind": "skyhook", "c_sky": 8000.0, "semi_active": True, "damper_range": [0.0, 1e12]},
+    },
+}  # fmt: skip
+
+
+def test_semi_active_dampers_never_inject_power() -> None:
+    # Karnopp's clip, every step: F v_rel <= 0 and c_min |v| <= |F| <= c_max |v| (F the force held from t_k, v the
+    # station's relative velocity at t_k); with an unbounded range the force is the active command where that
+    # dissipates and zero where it would not
+    from ridelab.damping import damping_gain, relative_velocities
+    from ridelab.pipeline import run
+
+    r = run(parse_scenario(_SEMI))
+    car = r.design.car
+    V = relative_velocities(car)
+    for name, (c_lo, c_hi) in (("semi", (500.0, 6000.0)), ("wide", (0.0, 1e12))):
+        tr = r.trajectories[name]
+        v = tr.x[:, : len(car.system.states)] @ V.T
+        F = tr.u
+        assert np.all(F * v <= 1e-12 * np.abs(F).max() * np.abs(v).max())
+        assert np.all(np.abs(F) <= c_hi * np.abs(v) * (1 + 1e-12) + 1e-9)
+        assert np.all(np.abs(F) >= c_lo * np.abs(v) * (1 - 1e-12) - 1e-9)
+    tr = r.trajectories["wide"]
+    x = tr.x[:, : len(car.system.states)]
+    command = -x @ damping_gain(car, 8000.0, 0.0, 1.0).T
+    v = x @ V.T
+    dissipating = command * v <= 0
+    assert np.allclose(tr.u[dissipating], command[dissipating], rtol=1e-9, atol=1e-9)
+    assert np.all(tr.u[~dissipating] == 0.0) and (~dissipating).mean() > 0.2  # the clip did act
+    m = r.metrics
+    assert m["controllers"]["semi"]["rms_exact"] is None and m["controllers"]["semi"]["design"]["margins"] is None
+    assert "semi" not in m["frequency_response"] and m["nonlinear_controllers"] == ["semi", "wide"]
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "allowed"),
+    [
+        ({"kind": "skyhook", "c_sky": 1.0, "semi_active": True}, "damper_range", "needs damper_range"),
+        ({"kind": "skyhook", "c_sky": 1.0, "damper_range": [0.0, 1.0]}, "damper_range", "belongs to semi_active = true"),
+        ({"kind": "skyhook", "c_sky": 1.0, "semi_active": True, "damper_range": [2.0, 1.0]}, "damper_range", "c_min <= c_max"),
+        ({"kind": "lqr", "semi_active": True}, "semi_active", "belongs to kinds skyhook, groundhook and hybrid"),
+    ],
+)
+def test_semi_active_tables_are_checked(table: dict[str, object], key: str, allowed: str) -> None:
+    from ridelab.errors import ScenarioError
+
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({"simulation": {"controllers": ["passive", "x"]}, "controller": {"x": table}})
+    assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)

@@ -223,7 +223,7 @@ def robustness(
 
     try:
         d = pipeline.design(_load(scenario, out))
-        ctrls = [c for c in d.listed() if c.feedback != "none"]
+        ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]  # (linear loops: exact and margins)
         points = rb.sweep(d, controllers=ctrls)
     except ScenarioError as exc:
         _fail(exc)

@@ -194,6 +194,10 @@ class _ControllerKeys(_Section):
     c_sky: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(None, description="N s/m")
     c_ground: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(None, description="N s/m")
     blend: Annotated[float, Field(ge=0, le=1)] | None = Field(None, description="share of skyhook, 0..1")
+    semi_active: bool | None = None
+    damper_range: (
+        Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False)]], Field(min_length=2, max_length=2)] | None
+    ) = Field(None, description="N s/m, [c_min, c_max]")
     ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
     actuator_model: bool | None = None
@@ -524,6 +528,12 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
     given = t.given()
     if t.kind in DAMPING_KEYS:
         needs = DAMPING_KEYS[t.kind]
+        if t.semi_active and t.damper_range is None:
+            raise ScenarioError(f"{key}.damper_range", None, "semi_active = true needs damper_range = [c_min, c_max] (N s/m)")
+        if t.damper_range is not None and not t.semi_active:
+            raise ScenarioError(f"{key}.damper_range", t.damper_range, "belongs to semi_active = true")
+        if t.damper_range is not None and t.damper_range[0] > t.damper_range[1]:
+            raise ScenarioError(f"{key}.damper_range", t.damper_range, "[c_min, c_max] with c_min <= c_max")
         for k in needs:
             if given.get(k) is None:
                 raise ScenarioError(f"{key}.{k}", None, f"kind {t.kind!r} needs {', '.join(needs)}")
@@ -532,7 +542,7 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
                 allowed = f"does not belong to kind {t.kind!r}: it takes {', '.join(needs)}"
                 raise ScenarioError(f"{key}.{k}", getattr(t, k), allowed)
         return
-    for k in DAMPING_KEYS["hybrid"]:
+    for k in (*DAMPING_KEYS["hybrid"], "semi_active", "damper_range"):
         if given.get(k) is not None:
             raise ScenarioError(f"{key}.{k}", getattr(t, k), "belongs to kinds skyhook, groundhook and hybrid")
     if not t.estimates:

@@ -43,6 +43,11 @@ class ControllerDesign:
     model : DesignModel or None — the design model behind ``K`` and the filter (``None``: the scenario's)
     plain_kalman : KalmanDesign or None — the same filter without loop transfer recovery (what recovery costs)
     facts : dict — design facts for ``metrics.json`` (``controllers.<name>.design``)
+    damper_range : (float, float) or None — semi-active: each actuator is a damper of coefficient in
+        ``[c_min, c_max]`` [N s/m], its force clipped to ``[-c_max v, -c_min v]`` (``v`` its station's relative
+        velocity, ``relative_velocity``): it can only dissipate; None: active
+    relative_velocity : array, shape (n_forces, n_design_states) or None — each actuator's
+        ``v = v_body - v_wheel`` [m/s] from the design state (semi-active)
     """
 
     name: str
@@ -56,12 +61,21 @@ class ControllerDesign:
     model: DesignModel | None = None
     plain_kalman: KalmanDesign | None = None
     facts: dict[str, Any] = field(default_factory=dict)
+    damper_range: tuple[float, float] | None = None
+    relative_velocity: Array | None = None
 
     def __post_init__(self) -> None:
+        if self.damper_range is not None and (self.relative_velocity is None or self.feedback != "state"):
+            raise ValueError(f"controller {self.name!r}: a semi-active law feeds back the state and names its velocities")
         if self.feedback != "none" and self.K is None:
             raise ValueError(f"controller {self.name!r} ({self.feedback} feedback) needs a gain K")
         if self.feedback == "estimate" and self.kalman is None:
             raise ValueError(f"controller {self.name!r} needs a Kalman filter")
+
+    @property
+    def linear(self) -> bool:
+        """Whether the law is linear (exact statistics and margins apply): not semi-active."""
+        return self.damper_range is None
 
     @property
     def estimates(self) -> bool:

@@ -17,7 +17,10 @@ alternative semiactive control methods", J. Intelligent Material Systems and
 Structures 11(8), 2000, for the hybrid blend.) Being linear in the state they
 are state feedback ``u = -K x`` on the vehicle's own states, so every analysis
 of ridelab (exact statistics, margins, simulation, robustness) treats them like
-the LQR.
+the LQR. Their semi-active variants (``semi_active = true``) clip the force to
+what a damper of coefficient ``c_min..c_max`` can give at the station's relative
+velocity ``v``, ``F in [-c_max v, -c_min v]`` (the simulation kernel does it each
+step): nonlinear, so only simulation describes them.
 """
 
 from __future__ import annotations
@@ -55,3 +58,12 @@ def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> A
         # F = -blend c_sky v_b + (1 - blend) c_ground v_w = -K x
         K[i] = blend * c_sky * sys.C[jb] - (1.0 - blend) * c_ground * sys.C[jw]
     return K
+
+
+def relative_velocities(car: Vehicle) -> Array:
+    """Each actuator's relative velocity ``v = v_body - v_wheel`` [m/s] of its station as rows over the vehicle's
+    states, shape (n_actuators, n_states): what a semi-active damper's force range depends on
+    (``F in [-c_max v, -c_min v]``, Karnopp et al. 1974)."""
+    sys = car.system
+    rows = [sys.C[sys.output_index([c.body_velocity])[0]] - sys.C[sys.output_index([c.wheel_velocity])[0]] for c in car.corners]
+    return np.array(rows)

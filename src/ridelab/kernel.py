@@ -675,6 +675,10 @@ def plant_loop(
     commanded: bool,
     count_from: int,
     healthy: bool,
+    Vrel: Array,
+    c_lo: float,
+    c_hi: float,
+    semi: bool,
     b_lo: int,
     b_hi: int,
     Pst: Array,
@@ -694,6 +698,10 @@ def plant_loop(
     ``missing`` (n, ny, R), ``stuck_at`` (ny, R), ``xp0`` (nx, R); ``healthy``: no sample is missing,
     stuck or non-finite (the caller knows). A call runs the realisations
     ``b_lo <= b < b_hi`` (a thread per chunk; each writes only its own columns).
+
+    A semi-active state feedback (``semi``) clips each command to what a damper
+    of coefficient ``c_lo..c_hi`` [N s/m] can give at its relative velocity
+    ``v = Vrel des`` [m/s]: ``F in [-c_hi v, -c_lo v]`` (never power into the car).
 
     ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE). Each
     realisation's filter is in one of three modes: the steady gain (``P`` at
@@ -730,6 +738,7 @@ def plant_loop(
     rk_b = np.zeros((2, R))
     xf = np.zeros((nx, R))
     des = np.zeros((Mp.shape[0], R))
+    v_rel = np.zeros((nu, R))
     u_c = np.zeros((nu, R))
     u_cmd = np.zeros((nu, R))
     F_now = np.zeros((nu, R))
@@ -799,7 +808,7 @@ def plant_loop(
     pd_ok = np.ones(R, dtype=np.bool_)
     # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
     # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
-    invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf
+    invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
     pc1 = np.empty(n_p)
     xp1 = np.empty(nx)
     u1 = np.empty(nu)
@@ -943,6 +952,13 @@ def plant_loop(
                     rk_b[i, b] = r[k, i, b + o]
             _mvb(Mr, rk_b, des, 1.0, True)
             _mvb(K, des, u_cmd, -1.0, False)
+            if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
+                _mvb(Vrel, des, v_rel, 1.0, False)
+                for i in range(nu):
+                    for b in range(R):
+                        damp_hi = -c_hi * v_rel[i, b]
+                        damp_lo = -c_lo * v_rel[i, b]
+                        u_cmd[i, b] = min(max(u_cmd[i, b], min(damp_hi, damp_lo)), max(damp_hi, damp_lo))
         else:
             u_cmd[:, :] = 0.0
         for i in range(nu):

@@ -29,7 +29,7 @@ from ridelab.comfort import comfort_class, comfort_from_rms, comfort_from_signal
 from ridelab.config import DAMPING_KEYS, ESTIMATING_KINDS, Scenario
 from ridelab.control import LqrDesign, dlqr, lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
-from ridelab.damping import damping_gain
+from ridelab.damping import damping_gain, relative_velocities
 from ridelab.errors import DesignError, ScenarioError
 from ridelab.estimation import KalmanDesign, discretise, gain_sequence, kalman, stationary_covariance
 from ridelab.faults import FaultSpec, draw_faults
@@ -247,10 +247,18 @@ class _Builder:
         states = self.model.sys.states
         K = np.zeros((Kv.shape[0], len(states)))
         K[:, [states.index(s) for s in self.car.system.states]] = Kv
-        facts = {"kind": t.kind, "c_sky": c_sky, "c_ground": c_ground, "blend": blend, "unit": "N s/m"}
-        ctrl = ControllerDesign(name=name, kind=t.kind, feedback="state", K=K, states=states, model=self.model, facts=facts)
-        self._check_stable(name, ctrl)
-        return ctrl
+        facts: dict[str, Any] = {"kind": t.kind, "c_sky": c_sky, "c_ground": c_ground, "blend": blend, "unit": "N s/m"}
+        if not t.semi_active:
+            ctrl = ControllerDesign(name=name, kind=t.kind, feedback="state", K=K, states=states, model=self.model, facts=facts)
+            self._check_stable(name, ctrl)
+            return ctrl
+        assert t.damper_range is not None
+        V = np.zeros_like(K)  # each actuator's relative velocity v_body - v_wheel from the design state
+        V[:, [states.index(s) for s in self.car.system.states]] = relative_velocities(self.car)
+        rng = (float(t.damper_range[0]), float(t.damper_range[1]))
+        facts.update({"semi_active": True, "damper_range": list(rng)})
+        return ControllerDesign(name=name, kind=t.kind, feedback="state", K=K, states=states, model=self.model, facts=facts,
+                                damper_range=rng, relative_velocity=V)  # fmt: skip
 
     def _check_stable(self, name: str, ctrl: ControllerDesign) -> None:
         loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input)
@@ -454,11 +462,12 @@ FREQUENCY_GRID_HZ = np.geomspace(0.1, 30.0, 121)
 def frequency_response_document(d: Design, controllers: Sequence[str]) -> dict[str, Any]:
     """Road-to-output magnitudes (rear input delayed) per controller on :data:`FREQUENCY_GRID_HZ`.
 
-    Units per metre of road: (m/s^2)/m, (rad/s^2)/m, m/m, N/m (forces).
+    Units per metre of road: (m/s^2)/m, (rad/s^2)/m, m/m, N/m (forces). Linear laws only (a semi-active one has
+    no frequency response).
     """
     f = FREQUENCY_GRID_HZ[FREQUENCY_GRID_HZ < 0.5 / d.dt]
     doc: dict[str, Any] = {"f_hz": f.tolist()}
-    for c in dict.fromkeys(["passive", *controllers]):
+    for c in dict.fromkeys(["passive", *(c for c in controllers if d.controllers[c].linear)]):
         H = np.abs(frequency_response(controller_loop(d, d.controllers[c]), f, d.delay))
         doc[c] = {s: H[:, j].tolist() for j, s in enumerate(RMS_SIGNALS)}
     return doc
@@ -712,6 +721,9 @@ def analyze(sc: Scenario) -> AnalysisResult:
 def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, float] | None) -> dict[str, Any]:
     """``controllers.<name>.design``: kind, gain, sampled LQ cost, margins at the plant input, what recovery cost."""
     lq = d.scenario.lqr_for(ctrl.name)
+    if not ctrl.linear:  # (a semi-active law: its cost and margins are those of no linear loop)
+        return {**ctrl.facts, "states": list(ctrl.states), "K": None if ctrl.K is None else ctrl.K.tolist(),
+                "margins": None, "sampled_lq_cost_per_s": None}  # fmt: skip
     cost = sampled_lq_cost_rate(_model(d, ctrl), ctrl, lq.weights(), lq.force, d.dt)
     if ctrl.feedback == "none":
         return {"kind": ctrl.kind, "sampled_lq_cost_per_s": cost}
@@ -759,7 +771,10 @@ def metrics_document(
     if not sc.road.random and trajs is None:
         raise ScenarioError("road.kind", sc.road.kind, 'exact statistics need the random road (kind = "iso"): simulate it')
     # exact statistics describe the random road; for an event or a measured track they do not apply (null)
-    exact = {c: exact_statistics(d, d.controllers[c]) for c in dict.fromkeys(["passive", *controllers])} if sc.road.random else {}
+    exact = {
+        c: exact_statistics(d, d.controllers[c])
+        for c in dict.fromkeys(["passive", *controllers]) if sc.road.random and d.controllers[c].linear
+    }  # fmt: skip
     passive_exact = exact["passive"]["rms_exact"] if exact else None
     passive = rms_table(trajs["passive"], start) if trajs is not None else None
     out: dict[str, Any] = {}
@@ -792,8 +807,9 @@ def metrics_document(
                 **working_space(d.car.corners, sim, peaks),
                 "exact": working_space(d.car.corners, ex["rms_exact"]) if ex else None,
             }
+        elif ex is None:  # exact only, for a law that is not linear: nothing to say without simulating
+            entry["comfort"] = entry["road_holding"] = entry["travel"] = None
         else:
-            assert ex is not None
             entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record).as_dict()
             entry["road_holding"] = road_holding(d.car.corners, ex["rms_exact"])
             entry["travel"] = working_space(d.car.corners, ex["rms_exact"])
@@ -830,6 +846,7 @@ def metrics_document(
             "seed": sc.road.seed,
             "exact_statistics": "applicable" if sc.road.random
             else f"not applicable: road.kind = {sc.road.kind!r} is not a random road",
+            "nonlinear_controllers": [c for c in controllers if not d.controllers[c].linear],
         }
     )  # fmt: skip
     if checks is not None:

@@ -207,7 +207,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
         (axes[1, 0], ["susp_front", "susp_rear"], "suspension deflection", "m/m", 1.0),
         (axes[1, 1], ["tyre_front", "tyre_rear"], "dynamic tyre load", "N/m", None),
     ]
-    for i, c in enumerate(dict.fromkeys(["passive", *controllers])):
+    for i, c in enumerate(dict.fromkeys(["passive", *(c for c in controllers if design.controllers[c].linear)])):
         loop = controller_loop(design, design.controllers[c], signals)
         H = np.abs(frequency_response(loop, f, delay))
         color, ls = ("0.3", "-") if c == "passive" else (f"C{i}", "--" if design.controllers[c].estimates else "-")
@@ -246,14 +246,19 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     f = np.geomspace(0.1, min(50.0, 0.5 / dt), 500)
     fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for i, c in enumerate(trajs):
-        loop = controller_loop(design, design.controllers[c], signals)
-        G = response_psd(loop, f, design.road, design.speed, delay)
+        linear = design.controllers[c].linear  # (a semi-active law has no exact PSD: its simulation alone)
+        G = (
+            response_psd(controller_loop(design, design.controllers[c], signals), f, design.road, design.speed, delay)
+            if linear
+            else None
+        )
         for j, (ax, s) in enumerate(zip(axes.flat, signals, strict=True)):
             x = trajs[c].signals[s][start:]
             fw, Pw = welch_psd(x, dt, 8.0)
             keep = (fw >= f[0]) & (fw <= f[-1])
             ax.loglog(fw[keep], Pw[keep], color=f"C{i}", lw=0.7, alpha=0.5, label=f"{c} simulated (Welch)" if j == 0 else None)
-            ax.loglog(f, G[:, j], color=f"C{i}", lw=1.3, label=f"{c} exact" if j == 0 else None)
+            if G is not None:
+                ax.loglog(f, G[:, j], color=f"C{i}", lw=1.3, label=f"{c} exact" if j == 0 else None)
     for ax, s in zip(axes.flat, signals, strict=True):
         _log_ticks(ax)
         ax.set_title(s, loc="left", fontsize=10)

@@ -274,6 +274,9 @@ def comfort_table(metrics: dict[str, Any]) -> Table:
         t.add_column(col, justify="right", no_wrap=True)
     for c, e in ctrl.items():
         cf = e["comfort"]
+        if cf is None:  # (exact statistics of a law that is not linear)
+            t.add_row(c, *["n/a"] * 7)
+            continue
         crest, peak = cf.get("crest_factor"), cf.get("mtvv")
         t.add_row(
             c, _fmt(cf["a_w"]), cf["class"], _fmt(cf["vdv"]), _fmt(peak) if peak is not None else "-",
@@ -291,6 +294,9 @@ def holding_table(metrics: dict[str, Any]) -> Table:
         t.add_column(col, justify="right", no_wrap=True)
     for c, e in ctrl.items():
         rh, tr = e["road_holding"], e["travel"]
+        if rh is None or tr is None:
+            t.add_row(c, *["n/a"] * 4)
+            continue
         peak = f"{1e3 * tr['peak_front']:.1f} / {1e3 * tr['peak_rear']:.1f}" if "peak_front" in tr else "-"
         t.add_row(
             c,
@@ -377,7 +383,7 @@ def design_table(metrics: dict[str, Any]) -> Table:
         t.add_column(col, justify="left" if col in ("controller", "kind", "gain") else "right", no_wrap=True)
     for c, e in metrics["controllers"].items():
         dsg = e.get("design", {})
-        m = dsg.get("margins", {}).get("disk_margin")
+        m = (dsg.get("margins") or {}).get("disk_margin")
         ltr = dsg.get("ltr")
         gains = "-"
         if m is not None:

@@ -71,7 +71,7 @@ class SweepPoint:
 def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] | None = None) -> list[SweepPoint]:
     """One-at-a-time parameter sweep with the nominal controllers (default: every listed one but passive)."""
     require_random_road(d, "ridelab robustness")
-    ctrls = [c for c in d.listed() if c.feedback != "none"] if controllers is None else list(controllers)
+    ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear] if controllers is None else list(controllers)
     out = []
     for name, (lo, hi) in SWEEPS.items():
         for f in np.linspace(lo, hi, n_points):

@@ -139,7 +139,7 @@ def linear_batch(
         missing=np.zeros((n, m, R), dtype=np.bool_), stuck_at=np.full((m, R), n, dtype=np.int64), Ad=_c(kf.model.Ad),
         Bd=_c(kf.model.Bd), Cy=_c(kf.Cy), Dy=_c(kf.Dy), Qd=_c(kf.model.Qd), Rv=_c(kf.Rv), P0=_c(P0), P_ss=_c(kf.P_pred),
         L_sched=_c(L_s), Pp_sched=_c(Pp_s), xp0=_c(xp0), gate=np.inf, partial=True, commanded=True, count_from=0,
-        healthy=bool(np.isfinite(d).all()),
+        healthy=bool(np.isfinite(d).all()), Vrel=np.zeros((2, 1)), c_lo=0.0, c_hi=0.0, semi=False,
     )  # fmt: skip
     S, XF, NU = np.empty((n, ns, R)), np.empty((n, nx, R)), np.empty((n, m, R))
     outputs = (S, np.zeros((0, 2, R)), XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
@@ -454,6 +454,10 @@ class ControllerArrays(NamedTuple):
     commanded: bool
     count_from: int
     healthy: bool
+    Vrel: Array
+    c_lo: float
+    c_hi: float
+    semi: bool
 
 
 def controller_arrays(
@@ -521,6 +525,9 @@ def controller_arrays(
         Ad=_c(Ad), Bd=_c(Bd), Cy=_c(Cy), Dy=_c(Dy), Qd=_c(Qd), Rv=_c(Rv), P0=_c(P0), P_ss=_c(P_ss), L_sched=_c(L_s),
         Pp_sched=_c(Pp_s), xp0=np.zeros((Ad.shape[0], 1)), gate=float(gate), partial=bool(partial),
         commanded=bool(commanded), count_from=int(start), healthy=faults is None and bool(np.isfinite(d).all()),
+        Vrel=_c(c.relative_velocity if c.relative_velocity is not None else np.zeros((2, Mp.shape[0]))),
+        c_lo=float(c.damper_range[0]) if c.damper_range else 0.0, c_hi=float(c.damper_range[1]) if c.damper_range else 0.0,
+        semi=c.damper_range is not None,
     )  # fmt: skip
 
 

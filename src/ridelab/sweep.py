@@ -265,14 +265,14 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
         start = first_index(sc.simulation.dt, sc.simulation.discard)
         sim = {name: rms_table(tr, start) for name, tr in simulate_scenario(d).trajectories.items()}
     for c in d.listed():
-        if passive is not None:
+        if passive is not None and c.linear:
             rms = exact_loop_rms(d, c) if c.name != "passive" else passive
             ch = change_pct(rms, passive)
             for s in RMS_SIGNALS:
                 row[f"{c.name}.rms_exact.{s}"] = rms[s]
             for s in CHANGE_SIGNALS:
                 row[f"{c.name}.change_pct_exact.{s}"] = ch[s] if c.name != "passive" else 0.0
-        row[f"{c.name}.disk_margin"] = disk_margin(d.truth, c, d.dt) if c.feedback != "none" else None
+        row[f"{c.name}.disk_margin"] = disk_margin(d.truth, c, d.dt) if c.feedback != "none" and c.linear else None
         if sim is not None:
             sim_ch = change_pct(sim[c.name], sim["passive"])
             for s in RMS_SIGNALS:
