@@ -384,3 +384,17 @@ def test_a_measured_track_is_simulated_and_must_be_long_enough(tmp_path: Path) -
 def test_road_kind_tables_are_checked(tmp_path: Path, text: str, key: str, allowed: str) -> None:
     res = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and res.stderr.startswith(f"ridelab: error: {key} =") and allowed in res.stderr, res.stderr
+
+
+def test_an_opencrg_track_is_simulated(tmp_path: Path) -> None:
+    pycrg = pytest.importorskip("pycrg")
+    u = np.arange(0.0, 200.0, 0.05)
+    pycrg.write(str(tmp_path / "t.crg"), 0.02 * np.sin(2 * np.pi * u / 9.0)[:, None] * np.ones(3), 0.05, [-1.0, 0.0, 1.0])
+    text = (
+        '[road]\nkind = "crg"\nfile = "t.crg"\nlateral = 0.5\n[plant]\nroad_input = "held"\n[simulation]\n'
+        'controllers = ["passive", "lqr"]\nduration = 10.0\ndiscard = 1.0\n[validation]\nenabled = false\n'
+    )
+    res = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o"), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["controllers"]["lqr"]["rms_exact"] is None and m["controllers"]["passive"]["rms"]["body_acc"] > 0

@@ -250,3 +250,25 @@ def test_mtvv_closed_form() -> None:
     pulse[1700] = 5.0
     assert mtvv(pulse, dt) == pytest.approx(5.0 / np.sqrt(1000), rel=1e-12)
     assert mtvv(np.ones(999), dt) is None
+
+
+def test_opencrg_track_reads_at_a_lateral_position(tmp_path: Path) -> None:
+    # a small OpenCRG file written here with pycrg (straight, 3 long sections); ridelab reads the elevation along the
+    # reference line at a lateral position (linear across: 0.0005 m at v = 0.5 m)
+    pycrg = pytest.importorskip("pycrg")
+    from ridelab.errors import ScenarioError
+    from ridelab.road import read_profile_crg
+
+    u = np.arange(0.0, 60.0, 0.1)
+    v = np.array([-1.0, 0.0, 1.0])
+    path = tmp_path / "track.crg"
+    pycrg.write(str(path), 0.02 * np.sin(2 * np.pi * u / 9.0)[:, None] + 0.001 * v[None, :], 0.1, v, fmt="KDBI")
+    prof = read_profile_crg(path, lateral=0.5)
+    assert prof.distance[0] == 0.0 and prof.distance[-1] == pytest.approx(59.9)
+    assert np.allclose(prof.height, 0.02 * np.sin(2 * np.pi * prof.distance / 9.0) + 0.0005, atol=1e-8)
+    with pytest.raises(ScenarioError, match="a lateral position on the road, -1 to 1 m"):
+        read_profile_crg(path, lateral=2.0)
+    bad = tmp_path / "bad.crg"
+    bad.write_text("not a road\n", encoding="utf-8")
+    with pytest.raises(ScenarioError, match="a readable OpenCRG file"):
+        read_profile_crg(bad)

@@ -90,13 +90,14 @@ class RoadSection(_Section):
     cutoff: Pos = Field(0.01, description="cycles/m")
     seed: Annotated[int, Field(ge=0)] = 1
     generator: Literal["ou", "harmonic", "fft"] = "ou"
-    kind: Literal["iso", "bump", "pothole", "ramp", "step", "sweep", "csv"] = "iso"
+    kind: Literal["iso", "bump", "pothole", "ramp", "step", "sweep", "csv", "crg"] = "iso"
     position: NonNeg | None = Field(None, description="m (default 10)")
     height: Pos | None = Field(None, description="m")
     length: Pos | None = Field(None, description="m")
     n_start: Pos | None = Field(None, description="cycles/m")
     n_end: Pos | None = Field(None, description="cycles/m")
     file: str | None = None
+    lateral: float | None = Field(None, description="m, positive left (crg)")
 
     @property
     def random(self) -> bool:
@@ -437,13 +438,14 @@ def check_scenario(sc: Scenario) -> None:
             r.gq_n0,
             f"give either iso_class or gq_n0, not both (class {r.iso_class} is {iso_gq_n0(r.iso_class):g} m^3)",
         )
-    shape_keys = ("position", "height", "length", "n_start", "n_end", "file")
-    needs = {"iso": (), "csv": ("file",), **EVENT_KEYS}[r.kind]
+    shape_keys = ("position", "height", "length", "n_start", "n_end", "file", "lateral")
+    needs = {"iso": (), "csv": ("file",), "crg": ("file",), **EVENT_KEYS}[r.kind]
     for key in needs:
         if getattr(r, key) is None:
             raise ScenarioError(f"road.{key}", None, f"road kind {r.kind!r} needs {', '.join(needs)}")
     for key in shape_keys:
-        if getattr(r, key) is not None and key not in needs and not (key == "position" and r.kind in EVENT_KEYS):
+        optional = (key == "position" and r.kind in EVENT_KEYS) or (key == "lateral" and r.kind == "crg")
+        if getattr(r, key) is not None and key not in needs and not optional:
             raise ScenarioError(f"road.{key}", getattr(r, key), f"does not belong to road kind {r.kind!r}")
     if not r.random:
         if r.generator != "ou":

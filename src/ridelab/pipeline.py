@@ -62,6 +62,7 @@ from ridelab.road import (
     deterministic_wheel_inputs,
     event_height,
     iso_wheel_inputs,
+    read_profile_crg,
     read_profile_csv,
 )
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
@@ -334,9 +335,9 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     if r.random:
         return wheel_roads(d, rng, n, 1)[0]
     L = d.params.wheelbase
-    if r.kind == "csv":
+    if r.kind in ("csv", "crg"):  # a measured track
         assert r.file is not None
-        track, _ = read_profile_csv(r.file)
+        track = read_profile_csv(r.file)[0] if r.kind == "csv" else read_profile_crg(r.file, r.lateral or 0.0)
         start = float(track.distance[0]) + L  # the rear axle on the track's first sample
         need = start + d.speed * d.dt * (n - 1)
         if need > track.distance[-1]:

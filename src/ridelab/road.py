@@ -669,3 +669,35 @@ def deterministic_wheel_inputs(
     s = start + speed * t
     return WheelInputs(t=t, front=np.asarray(height_at(s)), rear=np.asarray(height_at(s - wheelbase)),
                        delay=wheelbase / speed)  # fmt: skip
+
+
+def read_profile_crg(path: str | os.PathLike[str], lateral: float = 0.0) -> RoadProfile:
+    """A measured road from an ASAM OpenCRG file: the elevation along its reference line at the lateral position
+    ``lateral`` [m] (positive left), at the file's own increment along the road.
+
+    Read through the optional package ``pycrg`` (``pip install 'ridelab[crg]'``; the OpenCRG C library's loader, its
+    modifiers applied). Raises ScenarioError naming the file: no ``pycrg``, not an OpenCRG file, or a lateral
+    position outside the road.
+    """
+    from ridelab.errors import ScenarioError
+
+    name = str(path)
+    try:
+        import pycrg
+    except ImportError:
+        needs = "an OpenCRG file needs the optional package pycrg: pip install 'ridelab[crg]'"
+        raise ScenarioError("road.file", name, needs) from None
+    try:
+        surface = pycrg.RoadSurface.open(name)
+    except (OSError, RuntimeError) as exc:
+        raise ScenarioError("road.file", name, f"a readable OpenCRG file ({exc})") from None
+    try:
+        (u0, u1), (v0, v1) = surface.u_range(), surface.v_range()
+        du = surface.increments()[0]
+        if not v0 <= lateral <= v1:
+            raise ScenarioError("road.lateral", lateral, f"a lateral position on the road, {v0:g} to {v1:g} m (positive left)")
+        u = u0 + du * np.arange(int(np.floor((u1 - u0) / du + 1e-9)) + 1)
+        z = np.asarray(surface.uv_to_z_many(u, np.full(u.size, float(lateral))), dtype=float)
+    finally:
+        surface.close()
+    return RoadProfile(distance=u, height=z)
