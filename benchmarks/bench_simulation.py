@@ -73,6 +73,12 @@ def main() -> None:
     rate = 1000 / t_tune
     print(f"{'ridelab tune, 1000 LQG designs (exact)':<42}{t_tune:>10.3f}   {rate:.0f} designs/s "
           f"(target >= 200/s: {'met' if rate >= 200 else 'NOT met'})")  # fmt: skip
+    from ridelab.tuning import rank_sensors
+
+    t_sensors = best_of(lambda: rank_sensors(d), n=1)
+    print(f"{'ridelab tune --sensors, 255 sensor sets':<42}{t_sensors:>10.3f}")
+    t_aw = best_of(lambda: tune(d, "lqg", n_points=100, max_dlc=1.0, comfort="a_w"), n=1)
+    print(f"{'ridelab tune --comfort a_w, 100 designs':<42}{t_aw:>10.3f}   {100 / t_aw:.0f} designs/s")
 
 
 if __name__ == "__main__":
