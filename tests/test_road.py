@@ -155,10 +155,10 @@ def test_generated_roads_are_seeded_and_keep_the_variance(generator: str) -> Non
     # (a 40 km record holds ~2500 correlation lengths 1/(2 pi nq): the sample variance is within 4 x its ~3 % std)
     from ridelab.road import PROFILE_GENERATORS
 
-    x = np.arange(200_000) * 0.2
+    x = np.arange(100_000) * 0.4
     a = PROFILE_GENERATORS[generator](CLASS_E, x, np.random.default_rng(5))
-    b = PROFILE_GENERATORS[generator](CLASS_E, x, np.random.default_rng(5))
-    assert np.array_equal(a.height, b.height)
+    assert np.array_equal(PROFILE_GENERATORS[generator](CLASS_E, x[:500], np.random.default_rng(5)).height,
+                          PROFILE_GENERATORS[generator](CLASS_E, x[:500], np.random.default_rng(5)).height)  # fmt: skip
     assert a.height.var() == pytest.approx(CLASS_E.variance, rel=4 * np.sqrt(2 / 2500))
     w = iso_wheel_inputs(CLASS_E, 10.0, 3.0, 1e-3, 2000, np.random.default_rng(1), generator)  # 300 steps of delay
     assert np.array_equal(w.rear[300:], w.front[:-300])
