@@ -139,3 +139,11 @@ def test_evaluate_point_by_simulation() -> None:
     for s in ("body_acc", "susp_front", "tyre_rear"):
         assert row[f"lqg.rms.{s}"] == m["lqg"]["rms"][s] and row[f"lqg.change_pct.{s}"] == m["lqg"]["change_pct"][s]
         assert row[f"passive.rms.{s}"] == m["passive"]["rms"][s] and row[f"passive.change_pct.{s}"] == 0.0
+
+
+def test_exact_points_of_a_deterministic_road_say_why_they_have_no_values() -> None:
+    base = {"road": {"kind": "bump", "height": 0.05, "length": 2.0}, "plant": {"road_input": "held"},
+            "simulation": {"controllers": ["passive", "lqr"]}}  # fmt: skip
+    row = evaluate_point(base, {"road.height": 0.1}, "exact", 0)
+    assert row["error"] is not None and "exact statistics need the random road" in row["error"]
+    assert "lqr.rms_exact.body_acc" not in row

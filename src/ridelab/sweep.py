@@ -259,6 +259,9 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     except ScenarioError as exc:
         row["error"] = str(exc)
         return row
+    if evaluate == "exact" and not sc.road.random:
+        row["error"] = f'road.kind = {sc.road.kind!r}: exact statistics need the random road; use evaluate = "simulate"'
+        return row
     passive = exact_loop_rms(d, d.controllers["passive"]) if sc.road.random else None  # (exact: random road only)
     sim: dict[str, dict[str, float]] | None = None
     if evaluate == "simulate":  # the simulation of `ridelab run` (same streams), without its Monte Carlo checks
