@@ -80,3 +80,19 @@ def test_unstabilisable_mode_is_named() -> None:
     sys = StateSpace(A=A, B=B, C=np.eye(2), D=np.zeros((2, 1)), states=("fast", "slow"), inputs=("u",), outputs=("a", "b"))
     with pytest.raises(DesignError, match="not stabilisable"):
         lqr(sys, {"a": 1.0, "b": 1.0}, 1.0)
+
+
+def test_stabilisability_check_is_not_fooled_by_a_badly_scaled_block() -> None:
+    # a damped controllable mode beside a stable, uncontrollable block with huge entries (like a companion-form
+    # Pade delay): the stable modes need no actuator, whatever the scale of the rest of A
+    from ridelab.control import check_stabilisable
+    from ridelab.errors import DesignError
+
+    A = np.zeros((4, 4))
+    A[:2, :2] = [[-13.85, 55.7], [-55.7, -13.85]]
+    A[2:, 2:] = [[-2e11, 1e11], [0.0, -2e11]]
+    B = np.array([[1.0], [0.3], [0.0], [0.0]])
+    check_stabilisable(A, B, ("a", "b", "c", "d"))
+    A[3, 3] = 1e-3  # an unstable mode the actuator cannot reach is still refused
+    with pytest.raises(DesignError, match="not stabilisable"):
+        check_stabilisable(A, B, ("a", "b", "c", "d"))

@@ -66,10 +66,9 @@ def check_stabilisable(A: Array, B: Array, states: tuple[str, ...], tol: float =
     """
     lam, V = np.linalg.eig(A)
     n = A.shape[0]
-    scale = max(1.0, float(np.abs(A).max()))
     for j, mu in enumerate(lam):
-        if mu.real < -tol * scale:
-            continue
+        if mu.real < -tol * max(1.0, abs(mu)):  # clearly stable relative to its own size (not to max |A|: a badly
+            continue  # scaled block elsewhere, e.g. a companion-form delay model, must not make stable modes suspect
         M = np.hstack([A - mu * np.eye(n), B])
         s = np.linalg.svd(M, compute_uv=False)
         if s[-1] < 1e-10 * s[0]:
