@@ -105,11 +105,18 @@ def main() -> None:
     def batch() -> None:
         linear_batch(Ad, Bd, np.zeros((nx, R)), e, ctrl.K, kf.Cy, kf.Dy, v_b, kf, np.zeros((nx, R)))
 
+    reused = (np.empty((nb, nx, R)), np.empty((nb, nx, R)), np.empty((nb, m, R)))  # (truth = the design model)
+
+    def batch_into() -> None:  # the same, into arrays the caller keeps between batches (no first touch of memory)
+        linear_batch(Ad, Bd, np.zeros((nx, R)), e, ctrl.K, kf.Cy, kf.Dy, v_b, kf, np.zeros((nx, R)), out=reused)
+
     batch()
-    t_b = best_of(batch)
-    rate_b = R * nb / t_b
-    print(f"\nbatched LQG ({R} realisations x {nb} steps): {rate_b:.3g} realisation-steps/s — target >= 1e7: "
-          f"{'met' if rate_b >= 1e7 else 'NOT met'}")  # fmt: skip
+    batch_into()
+    t_b, t_bi = best_of(batch), best_of(batch_into)
+    rate_b, rate_bi = R * nb / t_b, R * nb / t_bi
+    print(f"\nbatched LQG ({R} realisations x {nb} steps): {rate_b:.3g} realisation-steps/s with new output arrays, "
+          f"{rate_bi:.3g} into reused ones — target >= 1e7: {'met' if rate_bi >= 1e7 else 'NOT met'} (reused), "
+          f"{'met' if rate_b >= 1e7 else 'NOT met'} (new)")  # fmt: skip
 
     # the nonlinear plant with faults: limits, lift-off, 1 % spikes on every sensor, gating
     from ridelab.faults import FaultSpec, draw_faults

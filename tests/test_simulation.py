@@ -196,6 +196,13 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
         L_s, Pp_s, _ = filter_schedule(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, scale * kf.P_pred, n)
         XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[1]
         assert np.allclose(XF2, XF, rtol=1e-6, atol=1e-9 * np.abs(XF).max()) == same  # (DARE residual ~1e-10)
+    # into the caller's arrays (reused between batches): the same numbers; arrays of other shapes are refused
+    out = (np.full_like(S, np.nan), np.full_like(XF, np.nan), np.full_like(NU, np.nan))
+    got = linear_batch(*args, out=out)
+    assert all(g is o for g, o in zip(got, out, strict=True))
+    assert np.array_equal(out[0], S) and np.array_equal(out[1], XF) and np.array_equal(out[2], NU)
+    with pytest.raises(ValueError, match="out must be"):
+        linear_batch(*args, out=(S[:-1].copy(), XF, NU))
 
 
 def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: Design) -> None:

@@ -100,6 +100,7 @@ def linear_batch(
     kf: KalmanDesign,
     xp0: Array,
     schedule: tuple[Array, Array] | None = None,
+    out: tuple[Array, Array, Array] | None = None,
 ) -> tuple[Array, Array, Array]:
     """Independent realisations of an LQG loop on a linear truth, batched in the compiled kernel (a chunk per core).
 
@@ -117,6 +118,8 @@ def linear_batch(
     kf : KalmanDesign; xp0 : (nx, R)
     schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter
         (:func:`ridelab.kernel.gain_schedule`)
+    out : (S, XF, NU) or None — arrays of the returned shapes to write into (a caller running many batches saves
+        the first touch of fresh memory, about a third of a batch's time here); None: new arrays
 
     Returns
     -------
@@ -141,7 +144,11 @@ def linear_batch(
         L_sched=_c(L_s), Pp_sched=_c(Pp_s), xp0=_c(xp0), gate=np.inf, partial=True, commanded=True, count_from=0,
         healthy=bool(np.isfinite(d).all()), Vrel=np.zeros((2, 1)), c_lo=0.0, c_hi=0.0, semi=False,
     )  # fmt: skip
-    S, XF, NU = np.empty((n, ns, R)), np.empty((n, nx, R)), np.empty((n, m, R))
+    shapes = ((n, ns, R), (n, nx, R), (n, m, R))
+    if out is not None and any(a.shape != s or a.dtype != np.float64 or not a.flags.c_contiguous
+                               for a, s in zip(out, shapes, strict=True)):  # fmt: skip
+        raise ValueError(f"out must be C-contiguous float arrays of shapes {shapes}")
+    S, XF, NU = out if out is not None else tuple(np.empty(s) for s in shapes)
     outputs = (S, np.zeros((0, 2, R)), XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
     run_batch(ESTIMATED, plant, inputs, tuple(ctrl), outputs)
     return S, XF, NU
