@@ -52,9 +52,6 @@ def _write(out: Path, write: Callable[[], list[Path]]) -> None:
     except OSError as exc:
         _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
         return
-    except ScenarioError as exc:
-        _fail(exc)
-        return
     _console().print("wrote " + ", ".join(str(p) for p in written))
 
 

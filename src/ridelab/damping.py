@@ -49,21 +49,24 @@ def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> A
     """
     if not (c_sky >= 0 and c_ground >= 0 and 0 <= blend <= 1):
         raise ValueError(f"c_sky = {c_sky}, c_ground = {c_ground} must be >= 0 and blend = {blend} in [0, 1]")
+    Vb, Vw = _velocity_rows(car)
+    # F = -blend c_sky v_b + (1 - blend) c_ground v_w = -K x
+    return np.asarray(blend * c_sky * Vb - (1.0 - blend) * c_ground * Vw)
+
+
+def _velocity_rows(car: Vehicle) -> tuple[Array, Array]:
+    """Each station's body and wheel velocity [m/s] as rows over the vehicle's states, shapes (n_actuators, n_states)."""
     sys = car.system
-    K = np.zeros((len(car.corners), len(sys.states)))
-    for i, c in enumerate(car.corners):
-        jb, jw = sys.output_index([c.body_velocity, c.wheel_velocity])
-        if np.any(sys.D[[jb, jw]] != 0):
-            raise ValueError(f"corner {c.name!r}: the velocity outputs must not feed through an input")
-        # F = -blend c_sky v_b + (1 - blend) c_ground v_w = -K x
-        K[i] = blend * c_sky * sys.C[jb] - (1.0 - blend) * c_ground * sys.C[jw]
-    return K
+    jb = sys.output_index([c.body_velocity for c in car.corners])
+    jw = sys.output_index([c.wheel_velocity for c in car.corners])
+    if np.any(sys.D[jb + jw] != 0):
+        raise ValueError("the velocity outputs of the wheel stations must not feed through an input")
+    return sys.C[jb], sys.C[jw]
 
 
 def relative_velocities(car: Vehicle) -> Array:
     """Each actuator's relative velocity ``v = v_body - v_wheel`` [m/s] of its station as rows over the vehicle's
     states, shape (n_actuators, n_states): what a semi-active damper's force range depends on
     (``F in [-c_max v, -c_min v]``, Karnopp et al. 1974)."""
-    sys = car.system
-    rows = [sys.C[sys.output_index([c.body_velocity])[0]] - sys.C[sys.output_index([c.wheel_velocity])[0]] for c in car.corners]
-    return np.array(rows)
+    Vb, Vw = _velocity_rows(car)
+    return np.asarray(Vb - Vw)

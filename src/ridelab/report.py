@@ -61,15 +61,6 @@ def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
 Drawer = Callable[[Path], None]
 
 
-def write_metrics(metrics: dict[str, Any], out_dir: Path, figures: Sequence[Drawer] = ()) -> list[Path]:
-    """Write ``metrics.json`` (and the ``figures``, see :func:`drawing_parts`) atomically into ``out_dir``."""
-
-    def fill(tmp: Path) -> None:
-        in_parallel([lambda: _write_json(metrics, tmp), *drawing_parts(figures, tmp)])
-
-    return write_files(out_dir, fill)
-
-
 def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()) -> tuple[dict[str, Any], list[Path]]:
     """``ridelab analyze``'s outputs: the exact-only ``metrics.json`` of ``design`` computed while the ``figures``
     are drawn (:func:`drawing_parts`), all written atomically into ``out_dir``; returns the document and the files."""
