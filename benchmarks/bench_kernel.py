@@ -19,7 +19,7 @@ from _timing import best_of
 
 from ridelab.analysis import loop_system
 from ridelab.config import builtin
-from ridelab.metrics import RMS_SIGNALS
+from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.pipeline import design, unit_noise, wheel_road
 from ridelab.simulation import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
 
@@ -128,8 +128,8 @@ def main() -> None:
     v = d.vehicle
     road4 = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
                                     np.random.default_rng(1), 4)  # fmt: skip
-    plant = nonlinear_plant(v, d.params, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
-    kp4 = nonlinear_kernel_plant(plant, road4, dt, d.params)
+    plant = nonlinear_plant(d.car, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
+    kp4 = nonlinear_kernel_plant(plant, road4, dt)
     seeds = dict(zip(SENSORS, np.random.SeedSequence(5).spawn(len(SENSORS)), strict=True))
     faults = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n, seeds)
     run_controller(kp4, ctrl, noise, faults, 0, gate=15.1)
@@ -145,7 +145,7 @@ def main() -> None:
     R_nl, n_nl, parts = 64, 10_000, []
     road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n_nl, v.A, v.B[:, v.input_index(ROADS)],
                                       np.random.default_rng(8), 4)  # fmt: skip
-    kp_nl = nonlinear_kernel_plant(plant, road_nl, dt, d.params)
+    kp_nl = nonlinear_kernel_plant(plant, road_nl, dt)
     for i in range(R_nl):
         seeds_i = dict(zip(SENSORS, np.random.SeedSequence(50 + i).spawn(len(SENSORS)), strict=True))
         faults_i = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n_nl,

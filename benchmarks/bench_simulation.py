@@ -11,8 +11,7 @@ import scipy.signal as ss
 from _timing import best_of
 
 from ridelab.config import builtin
-from ridelab.metrics import RMS_SIGNALS
-from ridelab.models.halfcar import ROADS
+from ridelab.models.halfcar import RMS_SIGNALS, ROADS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import analyze, design, exact_statistics, run, unit_noise, wheel_road
 from ridelab.simulation import simulate, simulate_plant, step_increments
@@ -37,13 +36,13 @@ def main() -> None:
     t_passive = best_of(lambda: simulate(v, road, dt, [passive], None, RMS_SIGNALS))
     t_lqr = best_of(lambda: simulate(v, road, dt, [lqr], None, RMS_SIGNALS))
     t_lqg = best_of(lambda: simulate(v, road, dt, [lqg], noise, RMS_SIGNALS))
-    plain = nonlinear_plant(v, d.params, dt, lift_off=False, substeps=1)
-    limited = nonlinear_plant(v, d.params, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
+    plain = nonlinear_plant(d.car, dt, lift_off=False, substeps=1)
+    limited = nonlinear_plant(d.car, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
     from ridelab.road import continuous_wheel_inputs
 
     road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, ir], np.random.default_rng(1), 4)
-    t_robust_lin = best_of(lambda: simulate_plant(plain, road, dt, [lqg], noise, None, RMS_SIGNALS, d.params, 0), n=1)
-    t_robust_nl = best_of(lambda: simulate_plant(limited, road_nl, dt, [lqg], noise, None, RMS_SIGNALS, d.params, 0,
+    t_robust_lin = best_of(lambda: simulate_plant(plain, road, dt, [lqg], noise, None, RMS_SIGNALS, 0), n=1)
+    t_robust_nl = best_of(lambda: simulate_plant(limited, road_nl, dt, [lqg], noise, None, RMS_SIGNALS, 0,
                                                  gate=15.1), n=1)  # fmt: skip
     t_design = best_of(lambda: design(sc))
     t_analyze = best_of(lambda: analyze(sc))

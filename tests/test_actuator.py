@@ -9,14 +9,15 @@ import scipy.signal as ss
 from ridelab.analysis import loop_system
 from ridelab.config import parse_scenario
 from ridelab.margins import margins
-from ridelab.metrics import RMS_SIGNALS
-from ridelab.models.actuator import ACTUATOR_STATES, with_actuator
-from ridelab.models.halfcar import FORCES
+from ridelab.models.actuator import actuator_states, with_actuator
+from ridelab.models.halfcar import FORCES, RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import Design, analyze, design, exact_change_pct, unit_noise
 from ridelab.road import iso_wheel_inputs
 from ridelab.simulation import simulate, simulate_plant, static_state
+
+ACTUATOR_STATES = actuator_states(("force_front", "force_rear"))
 
 ACT = {
     "plant": {"actuator_bandwidth_hz": 20.0},
@@ -110,8 +111,8 @@ def test_nonlinear_plant_without_limits_is_the_lagged_linear_truth(act: Design) 
     noise = unit_noise(np.random.default_rng(5), n, sensors=act.car.sensors)
     ctrls = [act.controllers[c] for c in ("passive", "lqr", "lqr_act", "lqg_act")]
     lin = simulate(act.truth, road, act.dt, ctrls, noise, RMS_SIGNALS)
-    plant = nonlinear_plant(act.vehicle, act.params, act.dt, actuator_bandwidth_hz=20.0, lift_off=False, substeps=1)
-    nl = simulate_plant(plant, road, act.dt, ctrls, noise, None, RMS_SIGNALS, act.params, 0)
+    plant = nonlinear_plant(act.car, act.dt, actuator_bandwidth_hz=20.0, lift_off=False, substeps=1)
+    nl = simulate_plant(plant, road, act.dt, ctrls, noise, None, RMS_SIGNALS, 0)
     for c in lin:
         assert np.allclose(nl[c][0].x, lin[c].x, rtol=1e-8, atol=1e-11), c
         assert nl[c][0].states == lin[c].states

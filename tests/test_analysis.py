@@ -18,7 +18,8 @@ from ridelab.analysis import (
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
 from ridelab.estimation import discretise
-from ridelab.metrics import RMS_SIGNALS, first_index, rms
+from ridelab.metrics import first_index, rms
+from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.pipeline import Design, design, exact_change_pct, unit_noise, wheel_road
 from ridelab.road import RoadSpec
 from ridelab.simulation import simulate

@@ -49,7 +49,7 @@ def test_weighted_sine_and_vdv_closed_form() -> None:
     y = weighted_signal(x, dt, "Wk")
     mid = slice(5000, -5000)  # away from the record ends
     assert np.sqrt(np.mean(y[mid] ** 2)) == pytest.approx(abs(weighting("Wk", f0)) * A / np.sqrt(2), rel=1e-3)
-    c = comfort_from_signals(x, np.zeros_like(x), dt)
+    c = comfort_from_signals(x, dt, pitch=np.zeros_like(x))
     a = abs(weighting("Wk", f0)) * A
     # VDV of a sine: (int a^4 sin^4)^(1/4) = a (3T/8)^(1/4); crest factor sqrt(2)
     assert c.vdv == pytest.approx(a * (3 * T / 8) ** 0.25, rel=5e-3)

@@ -8,10 +8,11 @@ from scipy.integrate import trapezoid
 
 from ridelab.analysis import exact_rms, loop_system
 from ridelab.controllers import PASSIVE
-from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS
-from ridelab.models.halfcar import ROADS
+from ridelab.models.halfcar import RMS_SIGNALS, ROADS
 from ridelab.pipeline import Design
 from ridelab.road import RoadSpec, continuous_wheel_inputs, path_integral_law
+
+CHANGE_SIGNALS = RMS_SIGNALS[:6]
 
 ROAD = RoadSpec(gq_n0=4096e-6)
 

@@ -9,7 +9,8 @@ import pytest
 
 from ridelab.config import PlantSection, parse_scenario
 from ridelab.faults import FaultSpec, draw_faults
-from ridelab.metrics import RMS_SIGNALS, first_index, rms_table
+from ridelab.metrics import first_index, rms_table
+from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import Design, run, unit_noise, wheel_road
 from ridelab.road import sample_ou_profile, wheel_inputs
@@ -39,8 +40,8 @@ def test_nonlinear_plant_without_active_limits_is_the_linear_plant(paper_design:
     ctrls = [d.controllers[c] for c in ("passive", "lqr", "lqg")]
     lin = simulate(d.vehicle, road, 1e-3, ctrls, noise, RMS_SIGNALS)
     # limits far away: never active, so every step is the exact linear one
-    plant = nonlinear_plant(d.vehicle, d.params, 1e-3, force_limit=1e9, travel_limit=10.0, lift_off=False, substeps=4)
-    nl = simulate_plant(plant, road, 1e-3, ctrls, noise, None, RMS_SIGNALS, d.params, 0)
+    plant = nonlinear_plant(d.car, 1e-3, force_limit=1e9, travel_limit=10.0, lift_off=False, substeps=4)
+    nl = simulate_plant(plant, road, 1e-3, ctrls, noise, None, RMS_SIGNALS, 0)
     for c in lin:
         assert np.allclose(nl[c][0].x, lin[c].x, rtol=1e-9, atol=1e-12)
         for s in RMS_SIGNALS:
@@ -53,7 +54,7 @@ def test_nonlinear_plant_without_active_limits_is_the_linear_plant(paper_design:
 def test_lagged_actuator_reaches_the_command(paper_design: Design) -> None:
     # first-order lag: the step average of the free response is exact
     d = paper_design
-    plant = nonlinear_plant(d.vehicle, d.params, 1e-3, actuator_bandwidth_hz=20.0, lift_off=False)
+    plant = nonlinear_plant(d.car, 1e-3, actuator_bandwidth_hz=20.0, lift_off=False)
     w = 2 * np.pi * 20.0
     assert plant.lag_gamma == pytest.approx((1 - np.exp(-w * 1e-3)) / (w * 1e-3))
     assert np.allclose(plant.E[8:, 8:], np.exp(-w * 1e-3 / 4) * np.eye(2))
@@ -68,13 +69,14 @@ def test_halving_dt_changes_the_nonlinear_rms_by_less_than_1pct(paper_design: De
         n = round(11.0 / dt)
         road = wheel_inputs(profile, d.speed, d.params.wheelbase, dt, n)
         plant = nonlinear_plant(
-            d.vehicle, d.params, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True
+            d.car, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True
         )
         runs = simulate_plant(
-            plant, road, dt, [d.controllers["passive"], d.controllers["lqr"]], None, None, RMS_SIGNALS, d.params,
+            plant, road, dt, [d.controllers["passive"], d.controllers["lqr"]], None, None, RMS_SIGNALS,
             first_index(dt, 1.0),
         )  # fmt: skip
-        out[dt] = {(c, s): v for c, (tr, _) in runs.items() for s, v in rms_table(tr, first_index(dt, 1.0)).items() if v > 0}
+        rms = {c: rms_table(tr, first_index(dt, 1.0), RMS_SIGNALS) for c, (tr, _) in runs.items()}
+        out[dt] = {(c, s): v for c, t in rms.items() for s, v in t.items() if v > 0}
         ev = runs["lqr"][1]
         assert ev.saturation_pct > 1 and ev.bump_stop_contacts > 0 and ev.lift_off_events > 0  # the limits are really hit
     for key, v in out[1e-3].items():

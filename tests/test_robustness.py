@@ -11,8 +11,8 @@ import scipy.signal as ss
 
 from ridelab.analysis import loop_system
 from ridelab.margins import disk, margins, siso_margins
-from ridelab.metrics import RMS_SIGNALS
-from ridelab.models.halfcar import half_car
+from ridelab.models import halfcar
+from ridelab.models.halfcar import RMS_SIGNALS, half_car
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import Design, exact_change_pct
@@ -94,12 +94,13 @@ def test_perturbed_truth_loop_matches_the_simulated_loop(paper_design: Design) -
     # loop is then driven by the road samples alone, which dlsim can replay)
     d = paper_design
     p = dataclasses.replace(d.params, sprung_mass=1.2 * d.params.sprung_mass)
-    v = half_car(p)
+    car = halfcar.vehicle(p)
+    v = car.system
     n = 3000
     road = iso_wheel_inputs(d.road, d.speed, p.wheelbase, 1e-3, n, np.random.default_rng(2))
-    plant = nonlinear_plant(v, p, 1e-3, lift_off=False, substeps=1)
+    plant = nonlinear_plant(car, 1e-3, lift_off=False, substeps=1)
     lqg = d.controllers["lqg"]
-    sim = simulate_plant(plant, road, 1e-3, [lqg], None, None, RMS_SIGNALS, p, 0)["lqg"][0]
+    sim = simulate_plant(plant, road, 1e-3, [lqg], None, None, RMS_SIGNALS, 0)["lqg"][0]
     loop = loop_system(v, lqg, 1e-3, RMS_SIGNALS, "held")
     x0 = np.zeros(loop.A.shape[0])
     x0[:8] = static_state(v, road.r[0])

@@ -8,8 +8,8 @@ import scipy.signal as ss
 
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
-from ridelab.metrics import RMS_SIGNALS, first_index, rms
-from ridelab.models.halfcar import FORCES, ROADS
+from ridelab.metrics import first_index, rms
+from ridelab.models.halfcar import FORCES, RMS_SIGNALS, ROADS
 from ridelab.pipeline import Design, run, wheel_road
 from ridelab.pipeline import unit_noise as pipeline_noise
 from ridelab.road import iso_wheel_inputs, sample_ou_profile, wheel_inputs
@@ -228,8 +228,8 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
     v = d.vehicle
     road = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
                                    np.random.default_rng(7), 4)  # fmt: skip
-    plant = nonlinear_plant(v, d.params, dt, force_limit=1500.0, actuator_bandwidth_hz=20.0, travel_limit=0.02)
-    kp = nonlinear_kernel_plant(plant, road, dt, d.params)
+    plant = nonlinear_plant(d.car, dt, force_limit=1500.0, actuator_bandwidth_hz=20.0, travel_limit=0.02)
+    kp = nonlinear_kernel_plant(plant, road, dt)
     specs = {s: FaultSpec(spike_rate=0.01, dropouts=((0.2, 0.25),), nan_rate=0.002) for s in kf.sensors}
     parts, singles = [], []
     for i in range(R):

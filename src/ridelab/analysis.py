@@ -98,8 +98,9 @@ def loop_system(
     dt: float,
     outputs: Sequence[str],
     road_input: str = "continuous",
+    axles: Array | None = None,
 ) -> DiscreteLoop:
-    """The discrete closed loop of a controller around the truth half car.
+    """The discrete closed loop of a controller around the truth vehicle.
 
     ``"none"``: ``u = 0``. ``"state"``: ``u = -Kx x - Kr r``. ``"estimate"``: with
     ``x(k|k) = L Cs x + (I - L Cy) x(k|k-1) + L (Ds_u - Dy) u[k-1] + L Ds_r r + L v``
@@ -114,19 +115,24 @@ def loop_system(
     dt : float — [s]
     outputs : sequence of str — vehicle outputs (forces included)
     road_input : str — ``"continuous"`` (road moves within a step; default) or ``"held"``
+    axles : array, shape (n_roads, 2) or None — which axle each road input is at (``Vehicle.axle_map``): the
+        loop is driven by the front and rear axle's road; None: the road inputs are ``[front, rear]``
     """
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
+    P = np.eye(2) if axles is None else np.asarray(axles, dtype=float)
+    if P.shape != (len(ir), 2):
+        raise ValueError(f"axles must have shape ({len(ir)}, 2) for the road inputs {vehicle.roads}, got {P.shape}")
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
-    Gr = G[:, ir] if road_input == "held" else np.zeros((Phi.shape[0], 2))
+    Gr = G[:, ir] @ P if road_input == "held" else np.zeros((Phi.shape[0], 2))
     iy = vehicle.output_index(outputs)
-    Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
+    Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)] @ P
     ns = Phi.shape[0]
     p = len(iy)
     common: dict[str, Any] = {
-        "outputs": tuple(outputs), "dt": dt, "A_v": vehicle.A, "B_road": vehicle.B[:, ir], "road_input": road_input,
+        "outputs": tuple(outputs), "dt": dt, "A_v": vehicle.A, "B_road": vehicle.B[:, ir] @ P, "road_input": road_input,
     }  # fmt: skip
     Ev = np.eye(ns) if road_input == "continuous" else np.zeros((ns, ns))
     if ctrl.feedback == "none":
@@ -135,8 +141,8 @@ def loop_system(
     assert ctrl.K is not None
     K = ctrl.K
     if ctrl.feedback == "state":
-        M, N = state_map(ctrl.states, vehicle.states)
-        Kx, Kr = K @ M, K @ N
+        M, N = state_map(ctrl.states, vehicle.states, ctrl.road_states)
+        Kx, Kr = K @ M, K @ N @ P
         return DiscreteLoop(
             ctrl.name, Phi - Gu @ Kx, Gr - Gu @ Kr, Ev, np.zeros((ns, 0)), Cz - Dzu @ Kx, Dzr - Dzu @ Kr, np.zeros((p, 0)),
             np.zeros((0, 0)), **common,
@@ -144,7 +150,7 @@ def loop_system(
     kf = ctrl.kalman
     assert kf is not None
     isens = vehicle.output_index(kf.sensors)
-    Cs, Dsr, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)], vehicle.D[np.ix_(isens, iu)]
+    Cs, Dsr, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)] @ P, vehicle.D[np.ix_(isens, iu)]
     L = kf.L
     nx = L.shape[0]
     # the truth's force feed-through Dsu u[k-1] against the filter's Dy u[k-1]: they

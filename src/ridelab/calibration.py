@@ -18,7 +18,6 @@ from scipy.optimize import brentq
 from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import ScenarioError
-from ridelab.metrics import CHANGE_SIGNALS
 from ridelab.pipeline import Design, exact_change_pct, exact_loop_rms
 
 #: Search interval for ``r`` [1/N^2].
@@ -66,18 +65,19 @@ def calibrate_force_weight(
         If the signal or controller is unknown, or no ``r`` in
         :data:`R_RANGE` reaches the target.
     """
-    if signal not in CHANGE_SIGNALS:
-        raise ScenarioError("--target", signal, f"signal must be one of {', '.join(CHANGE_SIGNALS)}")
+    if signal not in d.change_signals:
+        raise ScenarioError("--target", signal, f"signal must be one of {', '.join(d.change_signals)}")
     if controller not in ("lqg", "lqr"):
         raise ScenarioError("--controller", controller, "must be 'lqg' or 'lqr'")
-    weights = d.scenario.lqr.weights()
+    weights = d.weights(d.scenario.lqr)
     sys = d.model.forces
     passive = exact_loop_rms(d, PASSIVE)  # does not depend on r
     count = 0
     if controller == "lqr":
-        base = ControllerDesign(name="lqr", kind="lqr", feedback="state", K=d.lqr.K, states=d.lqr.states)
+        base = ControllerDesign(name="lqr", kind="lqr", feedback="state", K=d.lqr.K, states=d.lqr.states, model=d.model)
     else:
-        base = ControllerDesign(name="lqg", kind="lqg", feedback="estimate", K=d.lqr.K, kalman=d.kalman, states=d.lqr.states)
+        base = ControllerDesign(name="lqg", kind="lqg", feedback="estimate", K=d.lqr.K, kalman=d.kalman, states=d.lqr.states,
+                                model=d.model)  # fmt: skip
 
     def at(r: float) -> ControllerDesign:
         return dataclasses.replace(base, K=lqr(sys, weights, r).K)

@@ -52,6 +52,8 @@ COMFORT_CLASSES = (
 #: Multiplying factor for pitch (ry) vibration in the point vibration total value
 #: (ISO 2631-1:1997, 8.2.3, seated, supporting seat surface) [m/rad].
 K_PITCH = 0.4
+#: Multiplying factor of roll (rx) on the seat, ISO 2631-1:1997 8.2.3 / Table 1 [m/rad].
+K_ROLL = 0.63
 
 
 def weighting(name: str, f_hz: Array | float) -> Array:
@@ -126,19 +128,22 @@ class Comfort:
     a_w : float — weighted RMS vertical acceleration (Wk) [m/s^2]
     vdv : float — vibration dose value ``(int a_w(t)^4 dt)^(1/4)`` [m/s^1.75]
     crest_factor : float — ``max |a_w(t)| / a_w``
-    a_w_pitch : float — weighted RMS pitch acceleration (We) [rad/s^2]
-    a_v : float — ``sqrt(a_w^2 + (0.4 a_w_pitch)^2)`` [m/s^2]
+    a_w_pitch : float or None — weighted RMS pitch acceleration (We) [rad/s^2] (None: the vehicle has no pitch)
+    a_v : float — ``sqrt(a_w^2 + (0.4 a_w_pitch)^2 + (0.63 a_w_roll)^2)`` [m/s^2] (ISO 2631-1:1997 8.2.3 and
+        Table 1: the seat's rotational axes with ``k = 0.4`` (pitch, ry) and ``0.63`` (roll, rx) m/rad)
     mtvv : float or None — maximum transient vibration value: the largest running RMS of ``a_w(t)`` over
         ``tau = 1 s`` (ISO 2631-1:1997 6.3.1, linear integration) [m/s^2]; None from exact statistics or a record
         shorter than ``tau``
+    a_w_roll : float or None — weighted RMS roll acceleration (We) [rad/s^2] (None: the vehicle has no roll)
     """
 
     a_w: float
     vdv: float
     crest_factor: float | None
-    a_w_pitch: float
+    a_w_pitch: float | None
     a_v: float
     mtvv: float | None = None
+    a_w_roll: float | None = None
 
     @property
     def comfort_class(self) -> str:
@@ -160,29 +165,41 @@ class Comfort:
             del d["crest_factor"]
         if self.mtvv is None:
             del d["mtvv"]
+        if self.a_w_roll is not None:
+            d["a_w_roll"] = self.a_w_roll
         return d
 
 
-def comfort_from_signals(body_acc: Array, pitch_acc: Array, dt: float) -> Comfort:
-    """ISO 2631-1 figures from sampled body and pitch accelerations.
+def total_value(a_w: float, a_w_pitch: float | None, a_w_roll: float | None) -> float:
+    """Vibration total value ``sqrt(a_w^2 + (k_p a_w_pitch)^2 + (k_r a_w_roll)^2)`` [m/s^2] (ISO 2631-1:1997 eq. 10;
+    an axis the vehicle does not have counts 0)."""
+    return float(np.sqrt(a_w**2 + (K_PITCH * (a_w_pitch or 0.0)) ** 2 + (K_ROLL * (a_w_roll or 0.0)) ** 2))
+
+
+def comfort_from_signals(body_acc: Array, dt: float, pitch: Array | None = None, roll: Array | None = None) -> Comfort:
+    """ISO 2631-1 figures from sampled body accelerations.
 
     Parameters
     ----------
     body_acc : array, shape (n,) — vertical acceleration [m/s^2]
-    pitch_acc : array, shape (n,) — pitch acceleration [rad/s^2]
     dt : float — [s]
+    pitch, roll : array, shape (n,), or None — pitch and roll accelerations [rad/s^2] (None: no such axis)
     """
     aw_t = weighted_signal(body_acc, dt, "Wk")
-    ap_t = weighted_signal(pitch_acc, dt, "We")
     a_w = float(np.sqrt(np.mean(aw_t**2)))
-    a_p = float(np.sqrt(np.mean(ap_t**2)))
+
+    def rotational(x: Array | None) -> float | None:
+        return None if x is None else float(np.sqrt(np.mean(weighted_signal(x, dt, "We") ** 2)))
+
+    a_p, a_r = rotational(pitch), rotational(roll)
     return Comfort(
         a_w=a_w,
         vdv=float(np.sum(aw_t**4) * dt) ** 0.25,
         crest_factor=float(np.max(np.abs(aw_t)) / a_w) if a_w > 0 else None,
         a_w_pitch=a_p,
-        a_v=float(np.hypot(a_w, K_PITCH * a_p)),
+        a_v=total_value(a_w, a_p, a_r),
         mtvv=mtvv(aw_t, dt),
+        a_w_roll=a_r,
     )
 
 
@@ -207,7 +224,7 @@ def mtvv(a_w_t: Array, dt: float, tau: float = MTVV_TAU) -> float | None:
     return float(np.sqrt(max(float(np.max(c[m:] - c[:-m])), 0.0) / m))
 
 
-def comfort_from_rms(a_w: float, a_w_pitch: float, duration: float) -> Comfort:
+def comfort_from_rms(a_w: float, a_w_pitch: float | None, duration: float, a_w_roll: float | None = None) -> Comfort:
     """Comfort figures from exact weighted RMS values (stationary Gaussian response).
 
     The VDV is its expectation over ``duration`` seconds,
@@ -218,5 +235,6 @@ def comfort_from_rms(a_w: float, a_w_pitch: float, duration: float) -> Comfort:
         vdv=float((3.0 * a_w**4 * duration) ** 0.25),
         crest_factor=None,
         a_w_pitch=a_w_pitch,
-        a_v=float(np.hypot(a_w, K_PITCH * a_w_pitch)),
+        a_v=total_value(a_w, a_w_pitch, a_w_roll),
+        a_w_roll=a_w_roll,
     )

@@ -11,42 +11,34 @@ from __future__ import annotations
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal, get_args
+from typing import TYPE_CHECKING, Annotated, Any, Literal, TypeAlias, get_args
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model, field_validator, model_validator
 
 from ridelab.errors import ScenarioError
-from ridelab.models.halfcar import PRESETS, SENSORS, HalfCarParams
+from ridelab.models.registry import DEFAULT_MODEL, MODELS, unit_of
+from ridelab.models.vehicle import Vehicle
 from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
 from ridelab.simulation import CONTROLLERS
 
-#: Default noise std of each sensor (SPEC 8) [m/s^2, rad/s^2, m].
-DEFAULT_NOISE_STD = {
-    "body_acc": 0.05,
-    "pitch_acc": 0.05,
-    "body_acc_front": 0.05,
-    "body_acc_rear": 0.05,
-    "wheel_acc_front": 0.5,
-    "wheel_acc_rear": 0.5,
-    "susp_front": 0.001,
-    "susp_rear": 0.001,
-}
+#: Default noise std of each sensor of every vehicle model (SPEC 8 for the half car) [m/s^2, rad/s^2, m].
+DEFAULT_NOISE_STD: dict[str, float] = {k: v for m in MODELS.values() for k, v in m.noise_std.items()}
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
-Sensor = Literal[
-    "body_acc", "pitch_acc", "body_acc_front", "body_acc_rear", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear"
-]
 IsoClass = Literal["A", "B", "C", "D", "E", "F", "G", "H"]
-Preset = Literal["special-vehicle", "passenger-car"]
+if TYPE_CHECKING:
+    Sensor: TypeAlias = str
+    VehicleKind: TypeAlias = str
+    Preset: TypeAlias = str
+else:
+    #: Every sensor of every vehicle model (which belong to the scenario's model is checked in check_scenario).
+    Sensor = Literal[tuple(DEFAULT_NOISE_STD)]
+    VehicleKind = Literal[tuple(MODELS)]
+    Preset = Literal[tuple(dict.fromkeys(p for m in MODELS.values() for p in m.presets))]
 
-assert set(Sensor.__args__) == set(SENSORS)  # type: ignore[attr-defined]
 assert set(IsoClass.__args__) == set(ISO_CLASSES)  # type: ignore[attr-defined]
-assert set(Preset.__args__) == set(PRESETS)  # type: ignore[attr-defined]
-
-
-_DEFAULT_SENSORS: tuple[Sensor, ...] = ("body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear")
 _DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg", "lqg_robust")
 #: The built-in scenario's named controller (SPEC 10): the paper's LQG with loop transfer recovery.
 DEFAULT_CONTROLLER_TABLES: dict[str, dict[str, Any]] = {"lqg_robust": {"kind": "lqg", "ltr": "auto", "disk_margin": 0.5}}
@@ -56,28 +48,42 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
-class VehicleSection(_Section):
-    """``[vehicle]``: a preset, with any parameter overridden (SI units)."""
+def _vehicle_keys() -> dict[str, Any]:
+    """Every parameter key of every vehicle model, optional (a damper or an anti-roll bar may be 0)."""
+    out: dict[str, Any] = {}
+    for m in MODELS.values():
+        for key in m.keys:
+            kind = NonNeg if key.startswith(("damper", "anti_roll")) else Pos
+            out.setdefault(key, (kind | None, Field(None, description=unit_of(key))))
+    return out
 
+
+class _VehicleKeys(_Section):
+    """``[vehicle]``: the model (``quarter``, ``half``, ``full``), a preset, and any parameter overridden (SI units)."""
+
+    model: VehicleKind = DEFAULT_MODEL
     preset: Preset = "special-vehicle"
-    sprung_mass: Pos | None = Field(None, description="kg")
-    pitch_inertia: Pos | None = Field(None, description="kg m^2")
-    unsprung_mass_front: Pos | None = Field(None, description="kg")
-    unsprung_mass_rear: Pos | None = Field(None, description="kg")
-    spring_front: Pos | None = Field(None, description="N/m")
-    spring_rear: Pos | None = Field(None, description="N/m")
-    damper_front: NonNeg | None = Field(None, description="N s/m")
-    damper_rear: NonNeg | None = Field(None, description="N s/m")
-    tyre_front: Pos | None = Field(None, description="N/m")
-    tyre_rear: Pos | None = Field(None, description="N/m")
-    cg_to_front: Pos | None = Field(None, description="m")
-    cg_to_rear: Pos | None = Field(None, description="m")
 
-    def params(self) -> HalfCarParams:
-        """The preset with the given keys overriding it."""
-        base = PRESETS[self.preset].as_dict()
-        base.update({k: v for k, v in self.model_dump(exclude={"preset"}).items() if v is not None})
-        return HalfCarParams(**base)
+    def overrides(self) -> dict[str, float]:
+        """The parameters given."""
+        return {k: v for k, v in self.model_dump(exclude={"model", "preset"}).items() if v is not None}
+
+    def params(self) -> Any:
+        """The preset with the given keys overriding it (the model's parameter dataclass)."""
+        m = MODELS[self.model]
+        return m.params(**{**m.presets[self.preset].as_dict(), **self.overrides()})
+
+    def build(self) -> Vehicle:
+        """The vehicle model (ScenarioError naming the key of an invalid parameter)."""
+        try:
+            return MODELS[self.model].build(self.params())
+        except ValueError as exc:  # a preset override made a parameter invalid
+            key = str(exc).split(" ", 1)[0]
+            raise ScenarioError(f"vehicle.{key}", getattr(self, key, None), str(exc).split(": ", 1)[-1]) from None
+
+
+#: ``[vehicle]`` (every model's keys; which belong to the chosen model is checked in :func:`check_scenario`).
+VehicleSection = create_model("VehicleSection", __base__=_VehicleKeys, __module__=__name__, **_vehicle_keys())
 
 
 class RoadSection(_Section):
@@ -120,28 +126,32 @@ class RoadSection(_Section):
         return self.speed_kmh / 3.6
 
 
-class LqrSection(_Section):
-    """``[lqr]``: weights q1..q5 of paper eq. 14 and the force weight ``r``."""
+def _weight_unit(output: str) -> str:
+    return "(rad/s^2)^-2" if output.endswith(("pitch_acc", "roll_acc")) else "(m/s^2)^-2" if "acc" in output else "m^-2"
 
-    body_acc: NonNeg = Field(8000.0, description="(m/s^2)^-2")
-    susp_front: NonNeg = Field(100.0, description="m^-2")
-    susp_rear: NonNeg = Field(100.0, description="m^-2")
-    tyre_front: NonNeg = Field(10.0, description="m^-2")
-    tyre_rear: NonNeg = Field(10.0, description="m^-2")
+
+class _LqrKeys(_Section):
+    """``[lqr]``: the weight of each performance output of the vehicle (paper eq. 14's q1..q5 for the half car;
+    unset: the model's default) and the force weight ``r``."""
+
     force: Pos = Field(7.7323e-4, description="N^-2")
 
     def weights(self) -> dict[str, float]:
-        """Performance-output weights by output name."""
-        return self.model_dump(exclude={"force"})
+        """Performance-output weights by output name (those set: the scenario fills in its model's defaults)."""
+        return {k: v for k, v in self.model_dump(exclude={"force"}).items() if v is not None}
+
+
+#: ``[lqr]`` (every model's performance outputs; which belong to the chosen model is checked in check_scenario).
+_WEIGHT_KEYS: dict[str, Any] = {
+    k: (NonNeg | None, Field(None, description=_weight_unit(k))) for m in MODELS.values() for k in m.weights
+}
+LqrSection = create_model("LqrSection", __base__=_LqrKeys, __module__=__name__, **_WEIGHT_KEYS)
 
 
 class KalmanSection(_Section):
     """``[kalman]``: the sensors, their noise, and the gain kind."""
 
-    sensors: list[Sensor] = Field(
-        default_factory=lambda: list(_DEFAULT_SENSORS),
-        min_length=1,
-    )
+    sensors: list[Sensor] = Field(default_factory=lambda: list(MODELS[DEFAULT_MODEL].sensors), min_length=1)
     noise_std: list[Pos] | None = None
     gain: Literal["steady-state", "time-varying"] = "steady-state"
     road_model: Literal["continuous", "held"] = "continuous"
@@ -298,10 +308,25 @@ class Scenario(_Section):
     @model_validator(mode="before")
     @classmethod
     def _merge_default_tables(cls, data: Any) -> Any:
-        """A scenario's ``[controller.<name>]`` tables add to the built-in ``lqg_robust`` (or replace it by name)."""
-        if isinstance(data, dict) and isinstance(data.get("controller"), dict):
+        """A scenario's ``[controller.<name>]`` tables add to the built-in ``lqg_robust`` (or replace it by name);
+        the defaults that depend on the vehicle model (its LQR weights and sensors) are filled in."""
+        if not isinstance(data, dict):
+            return data
+        if isinstance(data.get("controller"), dict):
             data = {**data, "controller": {**DEFAULT_CONTROLLER_TABLES, **data["controller"]}}
+        veh = data.get("vehicle", {})
+        m = MODELS.get(veh.get("model", DEFAULT_MODEL) if isinstance(veh, dict) else DEFAULT_MODEL)
+        if m is not None:
+            lq, kal = data.get("lqr", {}), data.get("kalman", {})
+            if isinstance(lq, dict):
+                data = {**data, "lqr": {**m.weights, **lq}}
+            if isinstance(kal, dict) and "sensors" not in kal:
+                data = {**data, "kalman": {**kal, "sensors": list(m.sensors)}}
         return data
+
+    def car(self) -> Vehicle:
+        """The vehicle model of ``[vehicle]``."""
+        return self.vehicle.build()
 
     def lqr_for(self, name: str) -> LqrSection:
         """The ``[lqr]`` settings of a controller: the scenario's, with its table's overrides."""
@@ -339,7 +364,8 @@ class Scenario(_Section):
     def resolved(self) -> dict[str, Any]:
         """Every section and key with every default filled in (for metrics.json)."""
         d = self.model_dump()
-        d["vehicle"] = {"preset": self.vehicle.preset, **self.vehicle.params().as_dict()}
+        d["vehicle"] = {"model": self.vehicle.model, "preset": self.vehicle.preset, **self.vehicle.params().as_dict()}
+        d["lqr"] = {**self.lqr.weights(), "force": self.lqr.force}
         d["road"]["gq_n0"] = self.road.resolved_gq_n0()
         if self.road.gq_n0 is None and self.road.iso_class is None:
             d["road"]["iso_class"] = "E"
@@ -431,6 +457,7 @@ def check_scenario(sc: Scenario) -> None:
     ------
     ScenarioError
     """
+    _check_vehicle(sc)
     r = sc.road
     if r.iso_class is not None and r.gq_n0 is not None and abs(r.gq_n0 - iso_gq_n0(r.iso_class)) > 1e-9 * r.gq_n0:
         raise ScenarioError(
@@ -519,6 +546,31 @@ def check_scenario(sc: Scenario) -> None:
             v.runs,
             f"runs x (duration + discard)/dt must stay <= {MAX_VALIDATION_STEPS} steps: fewer runs or a shorter duration",
         )
+
+
+def _check_vehicle(sc: Scenario) -> None:
+    """Every ``[vehicle]``, ``[lqr]`` and sensor key belongs to the chosen vehicle model."""
+    m = MODELS[sc.vehicle.model]
+    if sc.vehicle.preset not in m.presets:
+        raise ScenarioError("vehicle.preset", sc.vehicle.preset, f"a preset of the {m.name} model: {', '.join(m.presets)}")
+    for key in sc.vehicle.overrides():
+        if key not in m.keys:
+            raise ScenarioError(f"vehicle.{key}", getattr(sc.vehicle, key),
+                                f"not a parameter of the {m.name} model: allowed keys: {', '.join(m.keys)}")  # fmt: skip
+    tables = [("lqr", sc.lqr.weights())] + [(f"controller.{n}", t.given()) for n, t in sc.controller.items()]
+    for where, given in tables:
+        for key in given:
+            if key in _LQR_KEYS and key != "force" and key not in m.weights:
+                allowed = f"not a performance output of the {m.name} model: {', '.join(m.weights)}"
+                raise ScenarioError(f"{where}.{key}", given[key], allowed)
+    sensor_lists = [("kalman.sensors", sc.kalman.sensors)]
+    sensor_lists += [
+        (f"controller.{n}.sensors", t.given()["sensors"]) for n, t in sc.controller.items() if "sensors" in t.given()
+    ]
+    for where, sensors in sensor_lists:
+        for s in sensors:
+            if s not in m.noise_std:
+                raise ScenarioError(where, s, f"a sensor of the {m.name} model: {', '.join(m.noise_std)}")
 
 
 def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:

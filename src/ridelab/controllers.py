@@ -73,6 +73,13 @@ class ControllerDesign:
             raise ValueError(f"controller {self.name!r} needs a Kalman filter")
 
     @property
+    def road_states(self) -> tuple[str, ...]:
+        """The design states that are road heights (its design model's), in road-input order."""
+        if self.model is not None:
+            return self.model.road_states
+        return self.kalman.model.road_states if self.kalman is not None else ()
+
+    @property
     def linear(self) -> bool:
         """Whether the law is linear (exact statistics and margins apply): not semi-active."""
         return self.damper_range is None

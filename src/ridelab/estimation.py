@@ -29,7 +29,7 @@ import scipy.linalg as sla
 
 from ridelab.control import describe_mode
 from ridelab.errors import DesignError
-from ridelab.models.design import ROAD_NOISES, ROAD_STATES, DesignModel
+from ridelab.models.design import DesignModel
 from ridelab.models.statespace import Array, van_loan, zoh
 
 
@@ -45,6 +45,7 @@ class DiscreteDesign:
     dt : float — [s]
     states, inputs : tuple of str
     road_model : str — ``"continuous"`` or ``"held"`` (see :func:`discretise`)
+    road_states : tuple of str — the design states that are road heights, in road-input order
     """
 
     Ad: Array
@@ -54,6 +55,7 @@ class DiscreteDesign:
     states: tuple[str, ...]
     inputs: tuple[str, ...]
     road_model: str = "continuous"
+    road_states: tuple[str, ...] = ()
 
 
 #: Road models of the discrete design model.
@@ -76,7 +78,7 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
         Ad, Bd = zoh(sys.A, sys.B[:, iu], dt)
         _, Qd = van_loan(sys.A, model.process_noise, dt)
     elif road_model == "held":
-        ir = sys.state_index(ROAD_STATES)
+        ir = sys.state_index(model.road_states)
         iv = [i for i in range(len(sys.states)) if i not in ir]
         Av = sys.A[np.ix_(iv, iv)]
         Bvr = np.hstack([sys.B[np.ix_(iv, iu)], sys.A[np.ix_(iv, ir)]])
@@ -93,7 +95,8 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
         Qd[np.ix_(ir, ir)] = Qd_r
     else:
         raise ValueError(f"road_model must be one of {ROAD_MODELS}, got {road_model!r}")
-    return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=sys.forces, road_model=road_model)
+    return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=sys.forces, road_model=road_model,
+                          road_states=model.road_states)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -317,7 +320,7 @@ def kalman(
     iu = sys.input_index(sys.forces)
     Cy = sys.C[iy]
     Dy = sys.D[np.ix_(iy, iu)]
-    if np.any(sys.D[np.ix_(iy, sys.input_index(ROAD_NOISES))] != 0):
+    if np.any(sys.D[np.ix_(iy, sys.input_index(model.road_noises))] != 0):
         raise ValueError("sensors must not feed white noise through")
     std = np.asarray(noise_std, dtype=float)
     Rv = np.diag(std**2)

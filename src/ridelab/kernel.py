@@ -57,56 +57,52 @@ def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # prag
 
 @njit(cache=True)
 def _nl_forces(
-    p: Array, rv: Array, Mnl: Array, lim: float, kb: Array, kt: Array, fs: Array, lift_off: bool, f: Array
-) -> tuple[bool, bool, bool, bool, bool]:  # pragma: no cover - compiled
-    """Bump-stop and lift-off forces ``f = [F_bs_f, F_bs_r, f_lift_f, f_lift_r]`` [N] (into ``f``), and which are active."""
-    d0 = 0.0
-    d1 = 0.0
-    z0 = 0.0
-    z1 = 0.0
-    for j in range(p.size):
-        d0 += Mnl[0, j] * p[j]
-        d1 += Mnl[1, j] * p[j]
-        z0 += Mnl[2, j] * p[j]
-        z1 += Mnl[3, j] * p[j]
-    return _nl_from(d0, d1, z0, z1, rv[0], rv[1], lim, kb, kt, fs, lift_off, f)
-
-
-@njit(cache=True)
-def _nl_from(
-    d0: float,
-    d1: float,
-    z0: float,
-    z1: float,
-    rv0: float,
-    rv1: float,
+    p: Array,
+    rv: Array,
+    Mnl: Array,
     lim: float,
     kb: Array,
     kt: Array,
     fs: Array,
     lift_off: bool,
+    z: Array,
     f: Array,
-) -> tuple[bool, bool, bool, bool, bool]:  # pragma: no cover - compiled
-    """:func:`_nl_forces` from the deflections ``d0, d1`` [m] and wheel heights ``z0, z1`` [m] (``Mnl p``) and the
-    road heights ``rv0, rv1`` [m]."""
-    c0 = d0 > lim or d0 < -lim
-    c1 = d1 > lim or d1 < -lim
-    f[0] = -kb[0] * (d0 - lim if d0 > lim else d0 + lim) if c0 else 0.0
-    f[1] = -kb[1] * (d1 - lim if d1 > lim else d1 + lim) if c1 else 0.0
-    a0 = False
-    a1 = False
-    f[2] = 0.0
-    f[3] = 0.0
-    if lift_off:
-        l0 = kt[0] * (z0 - rv0) - fs[0]
-        l1 = kt[1] * (z1 - rv1) - fs[1]
-        a0 = l0 > 0.0
-        a1 = l1 > 0.0
-        if a0:
-            f[2] = l0
-        if a1:
-            f[3] = l1
-    return c0 or c1 or a0 or a1, c0, c1, a0, a1
+    on: Array,
+) -> bool:  # pragma: no cover - compiled
+    """:func:`_nl_from` at the plant state ``p``: ``z = Mnl p`` (into ``z``) first."""
+    for i in range(Mnl.shape[0]):
+        acc = 0.0
+        for j in range(p.size):
+            acc += Mnl[i, j] * p[j]
+        z[i] = acc
+    return _nl_from(z, rv, lim, kb, kt, fs, lift_off, f, on)
+
+
+@njit(cache=True)
+def _nl_from(
+    z: Array, rv: Array, lim: float, kb: Array, kt: Array, fs: Array, lift_off: bool, f: Array, on: Array
+) -> bool:  # pragma: no cover - compiled
+    """Bump-stop and lift-off forces ``f = [F_bs per corner, f_lift per corner]`` [N] (into ``f``) from the
+    deflections and wheel heights ``z = [delta per corner, zu per corner]`` [m] (``Mnl p``) and the road heights
+    ``rv`` [m] under the corners; ``on`` (2 n_c) says which are active (contact per corner, then airborne per
+    corner). Returns whether any is."""
+    nc = kt.size
+    any_on = False
+    for c in range(nc):
+        d = z[c]
+        hit = d > lim or d < -lim
+        f[c] = -kb[c] * (d - lim if d > lim else d + lim) if hit else 0.0
+        lift = False
+        f[nc + c] = 0.0
+        if lift_off:
+            load = kt[c] * (z[nc + c] - rv[c]) - fs[c]
+            lift = load > 0.0
+            if lift:
+                f[nc + c] = load
+        on[c] = hit
+        on[nc + c] = lift
+        any_on = any_on or hit or lift
+    return any_on
 
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
@@ -468,6 +464,8 @@ def _steady_tail(
     nx = xp.size
     ny = Cy.shape[0]
     nd = Mp.shape[0]
+    nu = u.size
+    nr = r.shape[1]
     DsDy = Ds_u - Dy
     ABK = Ad - Bd @ K
     rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
@@ -487,7 +485,7 @@ def _steady_tail(
                     acc += Cs[j, i] * p[i]
                 for i in range(nx):
                     acc -= Cy[j, i] * xp[i]
-                for i in range(2):
+                for i in range(nu):
                     acc += DsDy[j, i] * u[i]
                 nu_k[j] = acc
             for i in range(nx):
@@ -495,7 +493,7 @@ def _steady_tail(
                 for j in range(ny):
                     acc += L[i, j] * nu_k[j]
                 xf[i] = acc
-            for i in range(2):
+            for i in range(nu):
                 acc = 0.0
                 for j in range(nx):
                     acc -= K[i, j] * xf[j]
@@ -516,23 +514,27 @@ def _steady_tail(
                     XF[k, i, o] = xf[i]
         elif feedback == FULL_STATE:
             for i in range(nd):
-                acc = Mr[i, 0] * r[k, 0, o] + Mr[i, 1] * r[k, 1, o]
+                acc = 0.0
+                for j in range(nr):
+                    acc += Mr[i, j] * r[k, j, o]
                 for j in range(n_p):
                     acc += Mp[i, j] * p[j]
                 des[i] = acc
-            for i in range(2):
+            for i in range(nu):
                 acc = 0.0
                 for j in range(nd):
                     acc -= K[i, j] * des[j]
                 u[i] = acc
         else:
-            u[0] = 0.0
-            u[1] = 0.0
+            for i in range(nu):
+                u[i] = 0.0
         if rec_f:
-            F_rec[k, 0, o] = u[0]
-            F_rec[k, 1, o] = u[1]
+            for i in range(nu):
+                F_rec[k, i, o] = u[i]
         for i in range(n_p):
-            acc = inc[k, i, o] + G[i, 0] * u[0] + G[i, 1] * u[1]
+            acc = inc[k, i, o]
+            for j in range(nu):
+                acc += G[i, j] * u[j]
             for j in range(n_p):
                 acc += E[i, j] * p[j]
             pn[i] = acc
@@ -569,7 +571,7 @@ def _steady_batch(
     used: Array,
     NU: Array,
 ) -> None:  # pragma: no cover - compiled
-    """:func:`_steady_tail` for a batch: ``p`` (n_p, R), ``xp`` (nx, R), ``u`` (2, R), columns ``o..o+R`` of the
+    """:func:`_steady_tail` for a batch: ``p`` (n_p, R), ``xp`` (nx, R), ``u`` (n_forces, R), columns ``o..o+R`` of the
     records; every matrix-vector product runs along the batch axis (vectorised)."""  # fmt: skip
     n_steps = inc.shape[0]
     n_p, R = p.shape
@@ -582,7 +584,7 @@ def _steady_batch(
     nu_k = np.empty((ny, R))
     xf = np.empty((nx, R))
     des = np.empty((Mp.shape[0], R))
-    rk = np.empty((2, R))
+    rk = np.empty((r.shape[1], R))
     pn = np.empty((n_p, R))
     for k in range(k0, n_steps):
         if rec_p:
@@ -606,7 +608,7 @@ def _steady_batch(
             if rec_x:
                 XF[k, :, o : o + R] = xf
         elif feedback == FULL_STATE:
-            for i in range(2):
+            for i in range(r.shape[1]):
                 for b in range(R):
                     rk[i, b] = r[k, i, o + b]
             _mvb_inline(Mp, p, des, 1.0, False)
@@ -717,7 +719,8 @@ def plant_loop(
     does not need may have no steps (length 0 on its first axis) and is skipped:
     ``Pst`` (n_steps, n_p, R) plant state; ``F_rec`` (n_steps, 2, R) force applied
     from t_k [N]; ``XF`` (n_steps, nx, R) x(k|k); ``used`` (n_steps, ny, R) rows used;
-    ``counts`` (8, R) events (see simulate_plant), zeroed here; ``NU`` (n_steps, ny, R)
+    ``counts`` (2 + 3 n_c, R) events, zeroed here: saturated actuator-steps, covariance repairs, then per corner
+    bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); ``NU`` (n_steps, ny, R)
     innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing).
     """
     n_steps = r.shape[0]
@@ -726,7 +729,9 @@ def plant_loop(
     R = b_hi - b_lo
     nx = Ad.shape[0]
     ny = Cy.shape[0]
-    nu = 2
+    nu = G1u.shape[1]
+    nc = kt.size
+    nr = r.shape[1]
     h_frac = 1.0 / substeps
     rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
                                           NU.shape[0] > 0)  # fmt: skip
@@ -735,7 +740,7 @@ def plant_loop(
     p = p0[:, o : o + R].copy()
     p_new = np.empty((n_p, R))
     xp = xp0[:, o : o + R].copy()
-    rk_b = np.zeros((2, R))
+    rk_b = np.zeros((nr, R))
     xf = np.zeros((nx, R))
     des = np.zeros((Mp.shape[0], R))
     v_rel = np.zeros((nu, R))
@@ -748,18 +753,20 @@ def plant_loop(
     use = np.zeros((ny, R), dtype=np.bool_)
     held = np.zeros((ny, R))
     n_use = np.zeros(R, dtype=np.int64)
-    contact = np.zeros((2, R), dtype=np.bool_)
-    dz = np.zeros((4, R))  # Mnl p at t_k and (dz_new) at the end of the step
-    dz_new = np.zeros((4, R))
-    air = np.zeros((2, R), dtype=np.bool_)
+    contact = np.zeros((nc, R), dtype=np.bool_)
+    dz = np.zeros((2 * nc, R))  # Mnl p at t_k and (dz_new) at the end of the step
+    dz_new = np.zeros((2 * nc, R))
+    air = np.zeros((nc, R), dtype=np.bool_)
     # one realisation's column buffers (the per-realisation paths)
     pc = np.empty(n_p)
     a = np.empty(n_p)
-    rc = np.empty(2)
+    rc = np.empty(nr)
     uc = np.empty(nu)
-    f0 = np.zeros(4)
-    f1 = np.zeros(4)
-    fk = np.zeros(4)
+    zc = np.empty(2 * nc)
+    f0 = np.zeros(2 * nc)
+    f1 = np.zeros(2 * nc)
+    fk = np.zeros(2 * nc)
+    on = np.zeros(2 * nc, dtype=np.bool_)
     eye = np.eye(nx)
     lim = travel_limit
     active = np.isfinite(lim) or lift_off
@@ -839,11 +846,10 @@ def plant_loop(
             _mvb(Ds_u, F_now, y, 1.0, True)
             if active:
                 for b in range(R):
-                    _nl_from(dz[0, b], dz[1, b], dz[2, b], dz[3, b], r[k, 0, b + o], r[k, 1, b + o], lim, bump_k, kt,
-                             static_load, lift_off, fk)  # fmt: skip
+                    _nl_from(_col(dz, b, zc), _col(r[k], b + o, rc), lim, bump_k, kt, static_load, lift_off, fk, on)
                     for j in range(ny):
                         acc = 0.0
-                        for q in range(4):
+                        for q in range(2 * nc):
                             acc += Ds_nl[j, q] * fk[q]
                         y[j, b] += acc
             dk = d[k]
@@ -937,7 +943,7 @@ def plant_loop(
                             xf[i, b] = xp[i, b] + dx[i, b]
                         if not pd_ok[b]:  # keep P(k|k) positive definite
                             _clip_lane(Pf_own, b)
-                            counts[7, b + o] += w_count
+                            counts[1, b + o] += w_count
             if rec_u:
                 used[k, :, o : o + R] = use
             if rec_nu:
@@ -947,7 +953,7 @@ def plant_loop(
             _mvb(K, xf, u_cmd, -1.0, False)
         elif feedback == FULL_STATE:
             _mvb(Mp, p, des, 1.0, False)
-            for i in range(2):
+            for i in range(nr):
                 for b in range(R):
                     rk_b[i, b] = r[k, i, b + o]
             _mvb(Mr, rk_b, des, 1.0, True)
@@ -980,23 +986,21 @@ def plant_loop(
         if active:  # a limit active at either end of the step: substeps
             _mvb(Mnl, p_new, dz_new, 1.0, False)
             for b in range(R):
-                r0 = r0s[k, 0]
-                r1 = r1s[k, substeps - 1]
-                on0 = _nl_from(dz[0, b], dz[1, b], dz[2, b], dz[3, b], r0[0, b + o], r0[1, b + o], lim, bump_k, kt,
-                               static_load, lift_off, f0)[0]  # fmt: skip
-                on1 = _nl_from(dz_new[0, b], dz_new[1, b], dz_new[2, b], dz_new[3, b], r1[0, b + o], r1[1, b + o], lim,
-                               bump_k, kt, static_load, lift_off, f1)[0]  # fmt: skip
+                on0 = _nl_from(_col(dz, b, zc), _col(r0s[k, 0], b + o, rc), lim, bump_k, kt, static_load, lift_off, f0,
+                               on)  # fmt: skip
+                on1 = _nl_from(_col(dz_new, b, zc), _col(r1s[k, substeps - 1], b + o, rc), lim, bump_k, kt,
+                               static_load, lift_off, f1, on)  # fmt: skip
                 if not on0 and not on1:
-                    contact[0, b] = False
-                    contact[1, b] = False
-                    air[0, b] = False
-                    air[1, b] = False
+                    for c in range(nc):
+                        contact[c, b] = False
+                        air[c, b] = False
                     continue
                 # substeps (ETD2) for this realisation
                 _col(p, b, pc)
                 _col(u_c, b, uc)
                 for i in range(substeps):
-                    on0 = _nl_forces(pc, _col(r0s[k, i], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, f0)[0]
+                    on0 = _nl_forces(pc, _col(r0s[k, i], b + o, rc), Mnl, lim, bump_k, kt, static_load, lift_off, zc, f0,
+                                     on)  # fmt: skip
                     _mv(E, pc, a, 1.0, False)
                     _mv(G1u, uc, a, 1.0, True)
                     for j in range(n_p):
@@ -1004,30 +1008,23 @@ def plant_loop(
                     if on0:
                         _mv(G1n, f0, a, 1.0, True)
                     _col(r1s[k, i], b + o, rc)
-                    on1 = _nl_forces(a, rc, Mnl, lim, bump_k, kt, static_load, lift_off, f1)[0]
+                    on1 = _nl_forces(a, rc, Mnl, lim, bump_k, kt, static_load, lift_off, zc, f1, on)
                     for j in range(n_p):
                         pc[j] = a[j]
                     if on0 or on1:
-                        for j in range(4):
+                        for j in range(2 * nc):
                             f1[j] -= f0[j]
                         _mv(G2n, f1, pc, 1.0, True)
-                    _, c0, c1, a0, a1 = _nl_forces(pc, rc, Mnl, lim, bump_k, kt, static_load, lift_off, f0)
-                    if c0 and not contact[0, b]:
-                        counts[1, b + o] += w_count
-                    if c1 and not contact[1, b]:
-                        counts[2, b + o] += w_count
-                    if a0 and not air[0, b]:
-                        counts[3, b + o] += w_count
-                    if a1 and not air[1, b]:
-                        counts[4, b + o] += w_count
-                    if a0:
-                        counts[5, b + o] += w_count * h_frac
-                    if a1:
-                        counts[6, b + o] += w_count * h_frac
-                    contact[0, b] = c0
-                    contact[1, b] = c1
-                    air[0, b] = a0
-                    air[1, b] = a1
+                    _nl_forces(pc, rc, Mnl, lim, bump_k, kt, static_load, lift_off, zc, f0, on)
+                    for c in range(nc):  # counts: [saturation, repairs, contacts per corner, lift-offs, airborne]
+                        if on[c] and not contact[c, b]:
+                            counts[2 + c, b + o] += w_count
+                        if on[nc + c] and not air[c, b]:
+                            counts[2 + nc + c, b + o] += w_count
+                        if on[nc + c]:
+                            counts[2 + 2 * nc + c, b + o] += w_count * h_frac
+                        contact[c, b] = on[c]
+                        air[c, b] = on[nc + c]
                 for j in range(n_p):
                     p_new[j, b] = pc[j]
         p, p_new = p_new, p

@@ -65,7 +65,7 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
     assert K is not None
     if ctrl.feedback == "state":
         nu = K.shape[0]
-        M, _ = state_map(ctrl.states, truth_states)
+        M, _ = state_map(ctrl.states, truth_states, ctrl.road_states)
         return np.zeros((0, 0)), np.zeros((0, len(truth_states))), np.zeros((nu, 0)), -K @ M
     kf = ctrl.kalman
     assert kf is not None

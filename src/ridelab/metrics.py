@@ -16,11 +16,6 @@ from ridelab.models.statespace import Array, StateSpace
 from ridelab.models.vehicle import Corner
 from ridelab.simulation import Trajectory
 
-#: Signals whose RMS is reported (SPEC 9, ``controllers.<c>.rms``).
-RMS_SIGNALS = ("body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear", "force_front", "force_rear")
-#: Signals with a change against passive (forces excluded: passive has none).
-CHANGE_SIGNALS = RMS_SIGNALS[:6]
-
 #: The paper's LQG-vs-passive changes [%] (section 4 of the paper).
 PAPER_CHANGE_PCT = {"body_acc": -35.36, "susp_front": 27.92, "susp_rear": 22.38, "tyre_front": 28.43, "tyre_rear": 16.12}
 
@@ -35,14 +30,12 @@ def rms(x: Array, start: int = 0) -> float:
     return float(np.sqrt(np.mean(np.square(x[start:]))))
 
 
-def rms_table(tr: Trajectory, start: int, signals: Sequence[str] = RMS_SIGNALS) -> dict[str, float]:
+def rms_table(tr: Trajectory, start: int, signals: Sequence[str]) -> dict[str, float]:
     """RMS of each named signal from ``start`` on [signal units]."""
     return {s: rms(tr.signals[s], start) for s in signals}
 
 
-def change_pct(
-    rms_c: Mapping[str, float], rms_passive: Mapping[str, float], signals: Sequence[str] = CHANGE_SIGNALS
-) -> dict[str, float]:
+def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], signals: Sequence[str]) -> dict[str, float]:
     """Change ``100 (rms / rms_passive - 1)`` [%] of each signal."""
     return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) for s in signals}
 
@@ -91,7 +84,7 @@ def estimation_errors(
     """
     if tr.x_est is None:
         raise ValueError("the trajectory has no estimate")
-    err = tr.x_est - tr.design_state(design.states)
+    err = tr.x_est - tr.design_state(design.states, kf.model.road_states)
     rms_err = {s: rms(err[:, j], start) for j, s in enumerate(design.states)}
     acc_err = err @ design.C[design.output_index(list(accelerations.values()))].T
     for j, name in enumerate(accelerations):

@@ -35,8 +35,6 @@ from ridelab.estimation import KalmanDesign, discretise, gain_sequence, kalman, 
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.margins import disk_margin, margins
 from ridelab.metrics import (
-    CHANGE_SIGNALS,
-    RMS_SIGNALS,
     change_pct,
     estimation_errors,
     estimation_errors_predicted,
@@ -48,8 +46,6 @@ from ridelab.metrics import (
 )
 from ridelab.models.actuator import with_actuator
 from ridelab.models.design import DesignModel, road_augmented
-from ridelab.models.halfcar import HalfCarParams, half_car
-from ridelab.models.halfcar import vehicle as vehicle_model
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.models.vehicle import Vehicle
@@ -71,19 +67,6 @@ from ridelab.validation import Consistency, design_model_consistency, plant_cons
 #: Samples per period of the fastest mode that ``dt`` must allow.
 STEPS_PER_PERIOD = 10
 
-_MODE_NAMES = {
-    "zuf": "front wheel hop",
-    "dzuf": "front wheel hop",
-    "zur": "rear wheel hop",
-    "dzur": "rear wheel hop",
-    "zs": "body bounce",
-    "dzs": "body bounce",
-    "phi": "pitch",
-    "dphi": "pitch",
-    "qf": "front road",
-    "qr": "rear road",
-}
-
 
 @dataclass(frozen=True)
 class Design:
@@ -92,11 +75,10 @@ class Design:
     Parameters
     ----------
     scenario : Scenario
-    params : HalfCarParams
     car : Vehicle — the vehicle model (its corners, performance outputs, sensors, modes)
     vehicle : StateSpace — ``car.system`` (inputs forces + road heights)
-    truth : StateSpace — the linear truth: the half car behind the actuators of ``[plant]
-        actuator_bandwidth_hz`` if set (inputs force commands + road heights), else the half car
+    truth : StateSpace — the linear truth: the vehicle behind the actuators of ``[plant]
+        actuator_bandwidth_hz`` if set (inputs force commands + road heights), else the vehicle
     road : RoadSpec
     speed : float — [m/s]
     model : DesignModel — road-augmented design model
@@ -107,7 +89,6 @@ class Design:
     """
 
     scenario: Scenario
-    params: HalfCarParams
     car: Vehicle
     vehicle: StateSpace
     truth: StateSpace
@@ -131,9 +112,29 @@ class Design:
         return self.scenario.simulation.dt
 
     @property
+    def params(self) -> Any:
+        """The vehicle's parameters (its model's dataclass)."""
+        return self.car.params
+
+    @property
     def delay(self) -> float:
-        """Rear-wheel delay ``(lf + lr)/u`` [s]."""
-        return self.params.wheelbase / self.speed
+        """Rear-axle delay ``L/u`` [s] (0 for one axle)."""
+        return self.car.length / self.speed
+
+    @property
+    def signals(self) -> tuple[str, ...]:
+        """The reported signals (``controllers.<c>.rms``), the vehicle's."""
+        return self.car.rms_signals
+
+    @property
+    def change_signals(self) -> tuple[str, ...]:
+        """The reported signals with a change against passive."""
+        return self.car.change_signals
+
+    def weights(self, lq: Any) -> dict[str, float]:
+        """The LQR weights of ``lq`` (a resolved ``[lqr]`` section) on the vehicle's performance outputs."""
+        w = lq.weights()
+        return {k: float(w[k]) for k in self.car.performance}
 
     def listed(self) -> list[ControllerDesign]:
         """The scenario's controllers, in the order of ``[simulation] controllers``."""
@@ -144,12 +145,13 @@ class Design:
         return [c for c in self.listed() if c.estimates]
 
 
-def fastest_mode(A: Array, states: tuple[str, ...]) -> tuple[float, str]:
-    """Frequency ``|lambda|/(2 pi)`` [Hz] and name of the fastest mode of ``A``."""
+def fastest_mode(A: Array, states: tuple[str, ...], names: Any = None) -> tuple[float, str]:
+    """Frequency ``|lambda|/(2 pi)`` [Hz] and name of the fastest mode of ``A`` (``names``: a mode's name by its
+    dominant state, e.g. ``Vehicle.state_modes``; else the state's name)."""
     lam, V = np.linalg.eig(A)
     j = int(np.argmax(np.abs(lam)))
     dominant = states[int(np.argmax(np.abs(V[:, j])))]
-    return float(np.abs(lam[j]) / (2 * np.pi)), _MODE_NAMES.get(dominant, dominant)
+    return float(np.abs(lam[j]) / (2 * np.pi)), (names or {}).get(dominant, dominant)
 
 
 def design(sc: Scenario) -> Design:
@@ -164,20 +166,16 @@ def design(sc: Scenario) -> Design:
         If a gain or a filter cannot be designed, the sampled loop is unstable
         or a recovery target cannot be reached.
     """
-    try:
-        params = sc.vehicle.params()
-    except ValueError as exc:  # a preset override made a parameter invalid
-        key = str(exc).split(" ", 1)[0]
-        raise ScenarioError(f"vehicle.{key}", getattr(sc.vehicle, key, None), str(exc).split(": ", 1)[-1]) from None
-    car = vehicle_model(params)
+    car = sc.car()
     vehicle = car.system
     road = sc.road.spec()
     speed = sc.road.speed
-    model = road_augmented(vehicle, road, speed)
+    model = road_augmented(vehicle, road, speed, car.road_states, car.road_noises)
     dt = sc.simulation.dt
-    f, name = fastest_mode(vehicle.A, vehicle.states)
-    lq = lqr(model.forces, sc.lqr.weights(), sc.lqr.force)
-    f_cl, name_cl = fastest_mode(model.forces.A - model.forces.B @ lq.K, model.sys.states)
+    f, name = fastest_mode(vehicle.A, vehicle.states, car.state_modes)
+    weights = sc.lqr.weights()
+    lq = lqr(model.forces, {k: weights[k] for k in car.performance}, sc.lqr.force)
+    f_cl, name_cl = fastest_mode(model.forces.A - model.forces.B @ lq.K, model.sys.states, car.state_modes)
     if f_cl > f:
         f, name = f_cl, f"{name_cl} (LQR closed loop)"
     if dt > 1.0 / (STEPS_PER_PERIOD * f):
@@ -197,7 +195,7 @@ def design(sc: Scenario) -> Design:
         if c != "passive":
             controllers[c] = builder.build(c)
     return Design(
-        scenario=sc, params=params, car=car, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
+        scenario=sc, car=car, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
         lqr=lq, kalman=kf, controllers=controllers,
         road_input=sc.plant.road_input,
     )  # fmt: skip
@@ -220,15 +218,18 @@ class _Builder:
             return self.model
         bw = self.sc.plant.actuator_bandwidth_hz
         assert bw is not None  # checked with the scenario
-        return road_augmented(with_actuator(half_car(self.sc.vehicle.params()), bw), self.sc.road.spec(), self.sc.road.speed)
+        car = self.car
+        return road_augmented(with_actuator(car.system, bw), self.sc.road.spec(), self.sc.road.speed, car.road_states,
+                              car.road_noises)  # fmt: skip
 
     def gain(self, name: str, model: DesignModel, discrete: bool) -> LqrDesign:
         lq = self.sc.lqr_for(name)
         if not discrete and lq == self.sc.lqr and model is self.model:
             return self.base_lqr
+        weights = {k: lq.weights()[k] for k in self.car.performance}
         if discrete:
-            return dlqr(model.forces, lq.weights(), lq.force, self.dt)
-        return lqr(model.forces, lq.weights(), lq.force)
+            return dlqr(model.forces, weights, lq.force, self.dt)
+        return lqr(model.forces, weights, lq.force)
 
     def filter(self, name: str, model: DesignModel, q: float) -> KalmanDesign:
         kal = self.sc.kalman_for(name)
@@ -262,7 +263,7 @@ class _Builder:
                                 damper_range=rng, relative_velocity=V)  # fmt: skip
 
     def _check_stable(self, name: str, ctrl: ControllerDesign) -> None:
-        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input)
+        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input, self.car.axle_map)
         rho = float(np.abs(np.linalg.eigvals(loop.A)).max())
         if rho >= 1.0:
             raise DesignError(f"controller.{name}", ctrl.kind, f"the sampled loop is unstable (spectral radius {rho:.6g})")
@@ -334,7 +335,13 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     r = d.scenario.road
     if r.random:
         return wheel_roads(d, rng, n, 1)[0]
-    L = d.params.wheelbase
+    return dataclasses.replace(_deterministic_road(d, n), axles=d.car.axle_map)
+
+
+def _deterministic_road(d: Design, n: int) -> WheelInputs:
+    """A road event or a measured track under the axles (held over each step)."""
+    r = d.scenario.road
+    L = d.car.length
     if r.kind in ("csv", "crg"):  # a measured track
         assert r.file is not None
         track = read_profile_csv(r.file)[0] if r.kind == "csv" else read_profile_crg(r.file, r.lateral or 0.0)
@@ -357,13 +364,16 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
 
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
     """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
+    P = d.car.axle_map
     if d.road_input == "held":
         gen = d.scenario.road.generator
-        return [iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, rng, gen) for _ in range(n_runs)]
+        return [dataclasses.replace(iso_wheel_inputs(d.road, d.speed, d.car.length, d.dt, n_steps, rng, gen), axles=P)
+                for _ in range(n_runs)]  # fmt: skip
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
-    B_road = v.B[:, v.input_index(v.roads)]
-    return continuous_wheel_inputs_runs(d.road, d.speed, d.params.wheelbase, d.dt, n_steps, v.A, B_road, rng, n_runs, m)
+    B_axles = v.B[:, v.input_index(v.roads)] @ P  # the plant's columns of the front and the rear axle's road
+    runs = continuous_wheel_inputs_runs(d.road, d.speed, d.car.length, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
+    return [dataclasses.replace(w, axles=P) for w in runs]
 
 
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:
@@ -404,9 +414,9 @@ class RunResult:
         return first_index(s.dt, s.discard)
 
 
-def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] = RMS_SIGNALS) -> DiscreteLoop:
-    """The discrete closed loop of one controller on the scenario's truth (SPEC 6)."""
-    return loop_system(d.truth, ctrl, d.dt, outputs, d.road_input)
+def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
+    """The discrete closed loop of one controller on the scenario's truth (SPEC 6); outputs: the reported signals."""
+    return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.car.axle_map)
 
 
 def require_random_road(d: Design, what: str) -> None:
@@ -423,20 +433,26 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
     -------
     dict
         ``rms_exact`` (the delayed-road plant, SPEC 6), ``rms_design_model``
-        (Lyapunov with the design model as truth), ``a_w`` and ``a_w_pitch``
-        (ISO 2631 Wk / We weighted RMS from the exact PSD).
+        (Lyapunov with the design model as truth), ``a_w``, ``a_w_pitch`` and ``a_w_roll``
+        (ISO 2631 Wk / We weighted RMS from the exact PSD; None for an axis the vehicle does not have).
     """
     rms = exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
-    weighted = integrate_psd(controller_loop(d, ctrl, ("body_acc", "pitch_acc")), d.road, d.speed, d.delay,
-                             {"body_acc": "Wk", "pitch_acc": "We"})  # fmt: skip
+    axes = d.car.comfort
+    weighting = {o: "Wk" if axis == "vertical" else "We" for axis, o in axes.items()}
+    weighted = integrate_psd(controller_loop(d, ctrl, list(weighting)), d.road, d.speed, d.delay, weighting)
     model = _model(d, ctrl)
     filt = ctrl.kalman.model if ctrl.kalman is not None else d.kalman.model
     truth = discretise(model, d.dt, filt.road_model)
+
+    def axis(name: str) -> float | None:
+        return float(np.sqrt(weighted[axes[name]])) if name in axes else None
+
     return {
         "rms_exact": rms,
-        "rms_design_model": design_model_rms(model.sys, truth, ctrl, RMS_SIGNALS),
-        "a_w": float(np.sqrt(weighted["body_acc"])),
-        "a_w_pitch": float(np.sqrt(weighted["pitch_acc"])),
+        "rms_design_model": design_model_rms(model.sys, truth, ctrl, d.signals),
+        "a_w": axis("vertical"),
+        "a_w_pitch": axis("pitch"),
+        "a_w_roll": axis("roll"),
     }
 
 
@@ -453,7 +469,7 @@ def exact_loop_rms(d: Design, ctrl: ControllerDesign) -> dict[str, float]:
 def exact_change_pct(d: Design, ctrl: ControllerDesign, passive: dict[str, float] | None = None) -> dict[str, float]:
     """Exact change of every signal against exact passive [%] (``passive``: its RMS, if already known)."""
     ref = exact_loop_rms(d, PASSIVE) if passive is None else passive
-    return change_pct(exact_loop_rms(d, ctrl), ref)
+    return change_pct(exact_loop_rms(d, ctrl), ref, d.change_signals)
 
 
 #: Frequencies of the frequency-response table in ``metrics.json`` [Hz].
@@ -470,7 +486,7 @@ def frequency_response_document(d: Design, controllers: Sequence[str]) -> dict[s
     doc: dict[str, Any] = {"f_hz": f.tolist()}
     for c in dict.fromkeys(["passive", *(c for c in controllers if d.controllers[c].linear)]):
         H = np.abs(frequency_response(controller_loop(d, d.controllers[c]), f, d.delay))
-        doc[c] = {s: H[:, j].tolist() for j, s in enumerate(RMS_SIGNALS)}
+        doc[c] = {s: H[:, j].tolist() for j, s in enumerate(d.signals)}
     return doc
 
 
@@ -487,7 +503,7 @@ class PlantCheckInputs:
 
     Parameters
     ----------
-    roads : array, shape (n_steps, 2, n_runs) — road samples under the axles [m] (runs last: the kernel's layout)
+    roads : array, shape (n_steps, n_roads, n_runs) — road samples under the tyres [m] (runs last: the kernel's layout)
     increments : array, shape (n_steps, n_truth, n_runs) — the road's exact increment of the truth state per step
     noise : dict of str to array, shape (n_steps, n_runs) — unit sensor noise per sensor name
     settle : int — first step used (the truth starts at rest)
@@ -592,7 +608,7 @@ def simulate_scenario(d: Design) -> Simulated:
     events: dict[str, Events] = {}
     fault_free: dict[str, Trajectory] = {}
     if sc.plant.model == "linear" and not sc.faults:
-        trajs = simulate(d.truth, road, dt, to_run, noise, RMS_SIGNALS)
+        trajs = simulate(d.truth, road, dt, to_run, noise, d.signals)
     else:
         plant = truth_plant(d)
         start = first_index(dt, sc.simulation.discard)
@@ -608,14 +624,14 @@ def simulate_scenario(d: Design) -> Simulated:
 
         gate = float(chdtri(1, 1.0 - sc.kalman.gate_probability)) if sc.kalman.gating else np.inf
         runs = simulate_plant(
-            plant, road, dt, to_run, noise, faults or None, RMS_SIGNALS, d.params, start, gate=gate,
+            plant, road, dt, to_run, noise, faults or None, d.signals, start, gate=gate,
             partial=sc.kalman.partial_updates,
         )  # fmt: skip
         trajs = {c: tr for c, (tr, _) in runs.items()}
         events = {c: ev for c, (_, ev) in runs.items()}
         if faults:
             est = [c for c in to_run if c.name in faults]
-            clean = simulate_plant(plant, road, dt, est, noise, None, RMS_SIGNALS, d.params, start, gate=gate)
+            clean = simulate_plant(plant, road, dt, est, noise, None, d.signals, start, gate=gate)
             fault_free = {c: tr for c, (tr, _) in clean.items()}
     return Simulated(road=road, trajectories=trajs, events=events, fault_free=fault_free)
 
@@ -661,11 +677,9 @@ def truth_plant(d: Design) -> NonlinearPlant:
     pl = d.scenario.plant
     dt = d.scenario.simulation.dt
     if pl.model == "linear":
-        return nonlinear_plant(
-            d.vehicle, d.params, dt, actuator_bandwidth_hz=pl.actuator_bandwidth_hz, lift_off=False, substeps=1
-        )
+        return nonlinear_plant(d.car, dt, actuator_bandwidth_hz=pl.actuator_bandwidth_hz, lift_off=False, substeps=1)
     return nonlinear_plant(
-        d.vehicle, d.params, dt, force_limit=pl.force_limit, actuator_bandwidth_hz=pl.actuator_bandwidth_hz,
+        d.car, dt, force_limit=pl.force_limit, actuator_bandwidth_hz=pl.actuator_bandwidth_hz,
         travel_limit=pl.travel_limit, bump_stop_stiffness=pl.bump_stop_stiffness, lift_off=pl.lift_off, substeps=pl.substeps,
     )  # fmt: skip
 
@@ -689,13 +703,13 @@ def add_plant_metrics(
         entry = metrics["controllers"][c]
         ctrl = d.controllers[c]
         assert ctrl.kalman is not None
-        clean_rms = rms_table(clean, start)
+        clean_rms = rms_table(clean, start, d.signals)
         clean_est = estimation_errors(clean, ctrl.kalman, _model(d, ctrl).sys, d.car.accelerations, start,
                                       ctrl.P_filt)["rms_error"]  # fmt: skip
         faulty_est = entry["estimation"]["rms_error"]
         entry["faults"] = {
             "rms_fault_free": clean_rms,
-            "degradation_pct": {s: 100.0 * (entry["rms"][s] / clean_rms[s] - 1.0) for s in CHANGE_SIGNALS},
+            "degradation_pct": {s: 100.0 * (entry["rms"][s] / clean_rms[s] - 1.0) for s in d.change_signals},
             "estimation_rms_error_fault_free": clean_est,
             "estimation_degradation_pct": {s: 100.0 * (faulty_est[s] / clean_est[s] - 1.0) for s in clean_est},
         }
@@ -725,7 +739,7 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
     if not ctrl.linear:  # (a semi-active law: its cost and margins are those of no linear loop)
         return {**ctrl.facts, "states": list(ctrl.states), "K": None if ctrl.K is None else ctrl.K.tolist(),
                 "margins": None, "sampled_lq_cost_per_s": None}  # fmt: skip
-    cost = sampled_lq_cost_rate(_model(d, ctrl), ctrl, lq.weights(), lq.force, d.dt)
+    cost = sampled_lq_cost_rate(_model(d, ctrl), ctrl, d.weights(lq), lq.force, d.dt)
     if ctrl.feedback == "none":
         return {"kind": ctrl.kind, "sampled_lq_cost_per_s": cost}
     assert ctrl.K is not None
@@ -749,7 +763,7 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
             **ltr,
             "disk_margin_without": disk_margin(d.truth, plain, d.dt) if without is None else without,
             "change_pct_exact_without": plain_change,
-            "cost_pp": {s: exact_change[s] - plain_change[s] for s in CHANGE_SIGNALS},
+            "cost_pp": {s: exact_change[s] - plain_change[s] for s in d.change_signals},
         }
     return facts
 
@@ -777,7 +791,7 @@ def metrics_document(
         for c in dict.fromkeys(["passive", *controllers]) if sc.road.random and d.controllers[c].linear
     }  # fmt: skip
     passive_exact = exact["passive"]["rms_exact"] if exact else None
-    passive = rms_table(trajs["passive"], start) if trajs is not None else None
+    passive = rms_table(trajs["passive"], start, d.signals) if trajs is not None else None
     out: dict[str, Any] = {}
     for c in controllers:
         ctrl = d.controllers[c]
@@ -785,16 +799,22 @@ def metrics_document(
         entry: dict[str, Any] = {}
         if trajs is not None and passive is not None:
             tr = trajs[c]
-            entry["rms"] = rms_table(tr, start)
+            entry["rms"] = rms_table(tr, start, d.signals)
             if c != "passive":
-                entry["change_pct"] = change_pct(entry["rms"], passive)
+                entry["change_pct"] = change_pct(entry["rms"], passive, d.change_signals)
         entry["rms_exact"] = ex["rms_exact"] if ex else None
         if c != "passive":
-            entry["change_pct_exact"] = change_pct(ex["rms_exact"], passive_exact) if ex and passive_exact else None
+            entry["change_pct_exact"] = (change_pct(ex["rms_exact"], passive_exact, d.change_signals) if ex and passive_exact
+                                         else None)  # fmt: skip
         entry["rms_design_model"] = ex["rms_design_model"] if ex else None
         if trajs is not None:
             tr = trajs[c]
-            comfort = comfort_from_signals(tr.signals["body_acc"][start:], tr.signals["pitch_acc"][start:], sc.simulation.dt)
+            axes = d.car.comfort
+            comfort = comfort_from_signals(
+                tr.signals[axes["vertical"]][start:], sc.simulation.dt,
+                pitch=tr.signals[axes["pitch"]][start:] if "pitch" in axes else None,
+                roll=tr.signals[axes["roll"]][start:] if "roll" in axes else None,
+            )  # fmt: skip
             a_w_exact = ex["a_w"] if ex else None
             class_exact = None if a_w_exact is None else comfort_class(a_w_exact)
             entry["comfort"] = {**comfort.as_dict(), "a_w_exact": a_w_exact, "class_exact": class_exact}
@@ -811,7 +831,7 @@ def metrics_document(
         elif ex is None:  # exact only, for a law that is not linear: nothing to say without simulating
             entry["comfort"] = entry["road_holding"] = entry["travel"] = None
         else:
-            entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record).as_dict()
+            entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record, ex["a_w_roll"]).as_dict()
             entry["road_holding"] = road_holding(d.car.corners, ex["rms_exact"])
             entry["travel"] = working_space(d.car.corners, ex["rms_exact"])
         if ctrl.kalman is not None:
@@ -834,7 +854,7 @@ def metrics_document(
                 "states": list(d.lqr.states),
                 "inputs": list(d.lqr.inputs),
                 "K": d.lqr.K.tolist(),
-                "lqr_weights": {**{k: sc.lqr.weights()[k] for k in d.car.performance}, "force": sc.lqr.force},
+                "lqr_weights": {**d.weights(sc.lqr), "force": sc.lqr.force},
                 "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
                 "modal_frequencies_hz": dict(d.car.modes_hz),
                 "kalman_gain": sc.kalman.gain,

@@ -28,18 +28,30 @@ if TYPE_CHECKING:
     from ridelab.tuning import TuningResult
     from ridelab.validation import Consistency
 
-_LABELS = {
-    "body_acc": ("a) body vertical acceleration", "m/s²", 1.0),
-    "susp_front": ("b) front suspension deflection", "mm", 1e3),
-    "susp_rear": ("c) rear suspension deflection", "mm", 1e3),
-    "tyre_front": ("d) front tyre deflection", "mm", 1e3),
-    "tyre_rear": ("e) rear tyre deflection", "mm", 1e3),
-}
-_STATE_UNITS = {
-    "zuf": ("mm", 1e3), "zur": ("mm", 1e3), "zs": ("mm", 1e3), "phi": ("mrad", 1e3),
-    "dzuf": ("m/s", 1.0), "dzur": ("m/s", 1.0), "dzs": ("m/s", 1.0), "dphi": ("rad/s", 1.0),
-    "qf": ("mm", 1e3), "qr": ("mm", 1e3),
-}  # fmt: skip
+_ANGLES = ("phi", "theta")
+
+
+def _signal_unit(name: str) -> tuple[str, float]:
+    """Display unit and scale of an output, by its name (deflections in mm)."""
+    if name.startswith(("pitch_acc", "roll_acc")):
+        return "rad/s²", 1.0
+    if name.startswith(("susp", "tyre")):
+        return "mm", 1e3
+    if name.startswith("force"):
+        return "N", 1.0
+    return ("m/s²", 1.0) if "_acc" in name else ("m/s", 1.0)
+
+
+def _state_unit(name: str) -> tuple[str, float]:
+    """Display unit and scale of a design state, by its name: angles (``phi``, ``theta``) mrad, their rates rad/s,
+    displacements and road heights mm, velocities m/s, actuator forces (``F...``) N."""
+    if name.startswith("F"):
+        return "N", 1.0
+    if name in _ANGLES:
+        return "mrad", 1e3
+    if name.startswith("d"):
+        return ("rad/s", 1.0) if name[1:] in _ANGLES else ("m/s", 1.0)
+    return "mm", 1e3
 
 
 def _subplots(*args: Any, **kwargs: Any) -> tuple[Any, Any]:
@@ -103,20 +115,26 @@ def _window(t: np.ndarray, start: int, seconds: float) -> slice:
     return slice(start, min(t.size, start + round(seconds / dt)))
 
 
-def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, seconds: float = 10.0) -> None:
-    """Five panels of time histories, every controller of the run (paper Fig. 2: passive vs LQG).
+def fig_performance(
+    trajs: dict[str, Trajectory], signals: tuple[str, ...], start: int, path: Path, seconds: float = 10.0
+) -> None:
+    """A panel of time histories per performance output, every controller of the run (the half car's five: paper
+    Fig. 2, passive vs LQG).
 
     Parameters
     ----------
     trajs : dict of str to Trajectory — by controller name (passive drawn grey)
+    signals : tuple of str — the outputs drawn (the vehicle's performance outputs)
     start : int — first sample shown (after ``discard``)
     path : Path — PNG to write
     seconds : float — length of the window shown [s]
     """
-    fig, axes = _subplots(5, 1, figsize=(9, 11), sharex=True)
+    fig, axes = _subplots(len(signals), 1, figsize=(9, 2.2 * len(signals)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
     first = next(iter(trajs.values()))
     w = _window(first.t, start, seconds)
-    for ax, (sig, (title, unit, scale)) in zip(axes, _LABELS.items(), strict=True):
+    for j, (ax, sig) in enumerate(zip(axes, signals, strict=True)):
+        title, (unit, scale) = f"{chr(ord('a') + j)}) {sig.replace('_', ' ')}", _signal_unit(sig)
         for i, (name, tr) in enumerate(trajs.items()):
             style = {"color": "0.45" if name == "passive" else f"C{i}", "lw": 0.9}
             label = name + (" (Kalman filter)" if tr.x_est is not None else "")
@@ -130,7 +148,12 @@ def fig_performance(trajs: dict[str, Trajectory], start: int, path: Path, second
 
 
 def fig_estimation(
-    trajs: list[Trajectory], states_of: list[tuple[str, ...]], start: int, path: Path, seconds: float = 5.0
+    trajs: list[Trajectory],
+    states_of: list[tuple[str, ...]],
+    road_states: tuple[str, ...],
+    start: int,
+    path: Path,
+    seconds: float = 5.0,
 ) -> None:
     """True vs estimated design states of every estimating run, one panel per state (of the first run).
 
@@ -138,6 +161,7 @@ def fig_estimation(
     ----------
     trajs : list of Trajectory — each with ``x_est``
     states_of : list of tuple of str — the names of each run's estimated states
+    road_states : tuple of str — the design states that are road heights (in road-input order)
     start : int — first sample shown
     path : Path — PNG to write
     seconds : float — window length [s]
@@ -146,12 +170,12 @@ def fig_estimation(
         raise ValueError("every trajectory needs an estimate")
     tr = trajs[0]
     design_states = states_of[0]
-    truth = tr.design_state(design_states)
+    truth = tr.design_state(design_states, road_states)
     w = _window(tr.t, start, seconds)
     n = len(design_states)
     fig, axes = _subplots((n + 1) // 2, 2, figsize=(11, 2.0 * ((n + 1) // 2)), sharex=True)
     for j, (ax, name) in enumerate(zip(axes.flat, design_states, strict=False)):
-        unit, scale = _STATE_UNITS.get(name, ("", 1.0))
+        unit, scale = _state_unit(name)
         ax.plot(*_thin(tr.t[w], truth[w, j] * scale), color="k", lw=0.9, label="true")
         for i, (te, names) in enumerate(zip(trajs, states_of, strict=True)):
             assert te.x_est is not None
@@ -170,13 +194,12 @@ def fig_estimation(
 
 
 def _mark_modes(ax: plt.Axes, modes: dict[str, float]) -> None:
-    labels = {"bounce": "bounce", "pitch": "pitch", "wheel_hop_front": "hop f", "wheel_hop_rear": "hop r"}
     for k, f in modes.items():
         ax.axvline(f, color="0.6", ls=":", lw=0.8)
         ax.text(
             f,
             1.0,
-            labels.get(k, k),
+            k.replace("wheel_hop_", "hop ").replace("_", " "),
             transform=ax.get_xaxis_transform(),
             rotation=90,
             va="top",
@@ -189,38 +212,42 @@ def _mark_modes(ax: plt.Axes, modes: dict[str, float]) -> None:
 def fig_frequency_response(design: Design, controllers: list[str], path: Path) -> None:
     """Road-to-output magnitude, 0.1-30 Hz, log axes, passive / LQR / LQG.
 
-    Body and pitch acceleration per metre of road, suspension deflection per
-    metre, dynamic tyre load ``kt |zu - q|`` per metre; body-bounce, pitch and
-    wheel-hop frequencies marked.
+    Body acceleration and the body's rotations (pitch, roll) per metre of road,
+    suspension deflection per metre, dynamic tyre load ``kt |zu - q|`` per metre
+    (every corner); the modal frequencies marked.
     """
     from ridelab.analysis import frequency_response
     from ridelab.pipeline import controller_loop
 
     f = np.geomspace(0.1, 30.0, 600)
-    delay = design.params.wheelbase / design.speed
-    signals = ["body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear"]
-    modes = dict(design.car.modes_hz)
+    delay = design.delay
+    car = design.car
+    rotations = [o for axis, o in car.comfort.items() if axis != "vertical"]
+    corners = car.corners
+    signals = [car.comfort["vertical"], *rotations, *(k.suspension for k in corners), *(k.tyre for k in corners)]
+    kt = {k.tyre: k.tyre_stiffness for k in corners}
+    modes = dict(car.modes_hz)
     fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     panels = [
-        (axes[0, 0], ["body_acc"], "body acceleration", "(m/s²)/m", 1.0),
-        (axes[0, 1], ["pitch_acc"], "pitch acceleration", "(rad/s²)/m", 1.0),
-        (axes[1, 0], ["susp_front", "susp_rear"], "suspension deflection", "m/m", 1.0),
-        (axes[1, 1], ["tyre_front", "tyre_rear"], "dynamic tyre load", "N/m", None),
+        (axes[0, 0], [car.comfort["vertical"]], "body acceleration", "(m/s²)/m"),
+        (axes[0, 1], rotations, "body rotation: " + (", ".join(rotations) or "none (no rotation)"), "(rad/s²)/m"),
+        (axes[1, 0], [k.suspension for k in corners], "suspension deflection", "m/m"),
+        (axes[1, 1], [k.tyre for k in corners], "dynamic tyre load", "N/m"),
     ]
+    styles = ("-", ":", "-.", (0, (5, 1)))
     for i, c in enumerate(dict.fromkeys(["passive", *(c for c in controllers if design.controllers[c].linear)])):
         loop = controller_loop(design, design.controllers[c], signals)
         H = np.abs(frequency_response(loop, f, delay))
         color, ls = ("0.3", "-") if c == "passive" else (f"C{i}", "--" if design.controllers[c].estimates else "-")
-        for ax, names, _, _, scale in panels:
+        for ax, names, _, _ in panels:
             for k, name in enumerate(names):
-                s = (
-                    scale
-                    if scale is not None
-                    else (design.params.tyre_front if name.endswith("front") else design.params.tyre_rear)
-                )
-                ax.loglog(f, H[:, signals.index(name)] * s, color=color, ls=ls if k == 0 else ":", lw=1.0,
-                          label=f"{c} {name.split('_')[-1]}" if len(names) > 1 else c)  # fmt: skip
-    for ax, _, title, unit, _ in panels:
+                ax.loglog(f, H[:, signals.index(name)] * kt.get(name, 1.0), color=color,
+                          ls=ls if k == 0 else styles[k % len(styles)], lw=1.0,
+                          label=f"{c} {name}" if len(names) > 1 else c)  # fmt: skip
+    for ax, names, title, unit in panels:
+        if not names:
+            ax.set_visible(False)
+            continue
         _log_ticks(ax)
         ax.set_title(title, loc="left", fontsize=10)
         ax.set_ylabel(unit)
@@ -229,7 +256,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
         ax.legend(fontsize=7, loc="lower left")
     for ax in axes[1]:
         ax.set_xlabel("frequency [Hz]")
-    fig.suptitle(f"Road-to-output frequency response (rear input delayed {delay:.3f} s)", fontsize=11)
+    fig.suptitle(f"Road-to-output frequency response (rear axle's input delayed {delay:.3f} s)", fontsize=11)
     _save(fig, path, 110)
 
 
@@ -240,9 +267,13 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     from ridelab.pipeline import controller_loop
 
     dt = design.scenario.simulation.dt
-    delay = design.params.wheelbase / design.speed
-    signals = ["body_acc", "pitch_acc", "susp_front", "tyre_front"]
-    units = {"body_acc": "(m/s²)²/Hz", "pitch_acc": "(rad/s²)²/Hz", "susp_front": "m²/Hz", "tyre_front": "m²/Hz"}
+    delay = design.delay
+    car = design.car
+    first = car.corners[0]
+    rotation = [o for axis, o in car.comfort.items() if axis != "vertical"][:1] or [car.corners[-1].suspension]
+    signals = [car.comfort["vertical"], *rotation, first.suspension, first.tyre]
+    units = {s: ("(rad/s²)²/Hz" if s.startswith(("pitch", "roll")) else "(m/s²)²/Hz" if "_acc" in s else "m²/Hz")
+             for s in signals}  # fmt: skip
     f = np.geomspace(0.1, min(50.0, 0.5 / dt), 500)
     fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for i, c in enumerate(trajs):

@@ -18,7 +18,7 @@ import numpy as np
 from rich import box
 from rich.table import Table
 
-from ridelab.metrics import CHANGE_SIGNALS, PAPER_CHANGE_PCT, RMS_SIGNALS
+from ridelab.metrics import PAPER_CHANGE_PCT
 from ridelab.parallel import in_parallel, workers
 from ridelab.pipeline import Design, RunResult
 
@@ -31,10 +31,16 @@ TIMESERIES_FILE = "timeseries.csv"
 FIG_PERFORMANCE = "fig_performance.png"
 FIG_ESTIMATION = "fig_estimation.png"
 
-_UNITS = {
-    "body_acc": "m/s²", "pitch_acc": "rad/s²", "susp_front": "m", "susp_rear": "m",
-    "tyre_front": "m", "tyre_rear": "m", "force_front": "N", "force_rear": "N",
-}  # fmt: skip
+
+def unit(signal: str) -> str:
+    """The unit of a reported signal, by its name (``*_acc`` m/s², ``pitch_acc``/``roll_acc`` rad/s², deflections m,
+    forces N, velocities m/s)."""
+    if signal.startswith(("pitch_acc", "roll_acc")):
+        return "rad/s²"
+    for prefix, u in (("force", "N"), ("susp", "m"), ("tyre", "m"), ("road", "m")):
+        if signal.startswith(prefix):
+            return u
+    return "m/s²" if "_acc" in signal else "m/s" if "_vel" in signal else ""
 
 
 def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
@@ -42,16 +48,19 @@ def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
 
     Returns
     -------
-    header : list of str — ``t, road_front, road_rear, <controller>.<signal>...``
+    header : list of str — ``t``, the road under each tyre (the vehicle's road inputs: half car ``road_front,
+        road_rear``), ``<controller>.<signal>...``
     data : array, shape (n_rows, n_columns)
     """
     k0 = result.start
     controllers = list(result.metrics["controllers"])
-    header = ["t", "road_front", "road_rear"]
-    cols = [result.road.t[k0:], result.road.front[k0:], result.road.rear[k0:]]
+    d = result.design
+    r = result.road.r
+    header = ["t", *d.vehicle.roads]
+    cols = [result.road.t[k0:], *(r[k0:, j] for j in range(r.shape[1]))]
     for c in controllers:
         tr = result.trajectories[c]
-        for s in RMS_SIGNALS:
+        for s in d.signals:
             header.append(f"{c}.{s}")
             cols.append(tr.signals[s][k0:])
     return header, np.column_stack(cols)
@@ -156,10 +165,11 @@ def run_figures(result: RunResult) -> list[Drawer]:
     estimated = [c for c in result.design.listed() if c.estimates]
     if estimated:
         out.append(lambda folder: plots.fig_estimation(
-            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.start,
-            folder / FIG_ESTIMATION,
+            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.design.car.road_states,
+            result.start, folder / FIG_ESTIMATION,
         ))  # fmt: skip
-    out.append(lambda folder: plots.fig_performance(result.trajectories, result.start, folder / FIG_PERFORMANCE))
+    out.append(lambda folder: plots.fig_performance(result.trajectories, result.design.car.performance, result.start,
+                                                    folder / FIG_PERFORMANCE))  # fmt: skip
     return out
 
 
@@ -186,14 +196,14 @@ def _title(metrics: dict[str, Any]) -> str:
     sc = metrics["scenario"]
     preset = sc["vehicle"]["preset"] + (" (estimated parameters)" if sc["vehicle"]["preset"] == "special-vehicle" else "")
     f = metrics["design"]["modal_frequencies_hz"]
+    modes = ", ".join(f"{k.replace('_', ' ')} {v:.2f} Hz" for k, v in f.items())
     r = sc["road"]
     iso = f"ISO class {r['iso_class'] or '-'} (Gq(n0) = {r['gq_n0']:.4g} m³)"
     road = iso if r.get("kind", "iso") == "iso" else f"road {r['kind']} (the filters' road model: {iso})"
     return (
         f"{sc['name']}: {road}, "
         f"{sc['road']['speed_kmh']:g} km/h, seed {sc['road']['seed']}, r = {sc['lqr']['force']:.5g} N⁻²\n"
-        f"vehicle {preset}: bounce {f['bounce']:.2f} Hz, pitch {f['pitch']:.2f} Hz, "
-        f"wheel hop {f['wheel_hop_front']:.2f}/{f['wheel_hop_rear']:.2f} Hz (front/rear)"
+        f"vehicle {sc['vehicle'].get('model', 'half')} car, {preset}: {modes}"
     )
 
 
@@ -215,8 +225,9 @@ def results_table(metrics: dict[str, Any]) -> Table:
         if simulated:
             t.add_column(f"{c} sim", justify="right", no_wrap=True)
         t.add_column(f"{c} exact", justify="right", no_wrap=True)
-    for s in RMS_SIGNALS:
-        row = [s, _UNITS[s]]
+    first = ctrl[names[0]]
+    for s in first["rms"] if simulated else first["rms_exact"] or {}:
+        row = [s, unit(s)]
         for c in names:
             if simulated:
                 row.append(_fmt(ctrl[c]["rms"][s]))
@@ -241,7 +252,8 @@ def changes_table(metrics: dict[str, Any]) -> Table | None:
             t.add_column(f"{c} sim", justify="right", no_wrap=True)
         t.add_column(f"{c} exact", justify="right", no_wrap=True)
     t.add_column("paper", justify="right", style="dim", no_wrap=True)
-    for s in CHANGE_SIGNALS:
+    first = ctrl[changed[0]]
+    for s in (first["change_pct"] if simulated else first["change_pct_exact"]) or {}:
         row = [s]
         for c in changed:
             if simulated:
@@ -258,20 +270,27 @@ def comfort_table(metrics: dict[str, Any]) -> Table:
     ctrl = metrics["controllers"]
     t = _table(
         "Ride comfort, ISO 2631-1:1997 (a_w: Wk-weighted RMS, m/s²; VDV, m/s^1.75; MTVV: largest 1 s running RMS, "
-        "m/s²; a_w pitch: We-weighted, rad/s²)"
+        "m/s²; a_w pitch, roll: We-weighted, rad/s²)"
     )
     t.add_column("controller", no_wrap=True)
-    for col in ("a_w", "comfort class (Annex C)", "VDV", "MTVV", "crest", "a_w pitch", "a_v"):
+    roll = any(e["comfort"] is not None and "a_w_roll" in e["comfort"] for e in ctrl.values())
+    cols = ("a_w", "comfort class (Annex C)", "VDV", "MTVV", "crest", "a_w pitch", *(("a_w roll",) if roll else ()), "a_v")
+    for col in cols:
         t.add_column(col, justify="right", no_wrap=True)
+
+    def opt(v: float | None) -> str:
+        return _fmt(v) if v is not None else "-"
+
     for c, e in ctrl.items():
         cf = e["comfort"]
         if cf is None:  # (exact statistics of a law that is not linear)
-            t.add_row(c, *["n/a"] * 7)
+            t.add_row(c, *["n/a"] * len(cols))
             continue
-        crest, peak = cf.get("crest_factor"), cf.get("mtvv")
+        crest = cf.get("crest_factor")
         t.add_row(
-            c, _fmt(cf["a_w"]), cf["class"], _fmt(cf["vdv"]), _fmt(peak) if peak is not None else "-",
-            f"{crest:.2f}" if crest is not None else "-", _fmt(cf["a_w_pitch"]), _fmt(cf["a_v"]),
+            c, _fmt(cf["a_w"]), cf["class"], _fmt(cf["vdv"]), opt(cf.get("mtvv")),
+            f"{crest:.2f}" if crest is not None else "-", opt(cf["a_w_pitch"]),
+            *((opt(cf.get("a_w_roll")),) if roll else ()), _fmt(cf["a_v"]),
         )  # fmt: skip
     return t
 
@@ -279,23 +298,24 @@ def comfort_table(metrics: dict[str, Any]) -> Table:
 def holding_table(metrics: dict[str, Any]) -> Table:
     """Road holding (dynamic load coefficient, lift-off probability) and working space."""
     ctrl = metrics["controllers"]
-    t = _table("Road holding and suspension working space (front / rear)")
+    known: dict[str, Any] = next((e["road_holding"] for e in ctrl.values() if e["road_holding"] is not None), {})
+    corners = [k[len("dlc_") :] for k in known if k.startswith("dlc_")]
+    t = _table(f"Road holding and suspension working space ({' / '.join(corners)})")
     t.add_column("controller", no_wrap=True)
     for col in ("DLC", "lift-off %", "3σ travel mm", "peak travel mm"):
         t.add_column(col, justify="right", no_wrap=True)
+
+    def per(d: dict[str, Any], key: str, fmt: str, scale: float) -> str:
+        return " / ".join(format(scale * d[f"{key}_{c}"], fmt) for c in corners)
+
     for c, e in ctrl.items():
         rh, tr = e["road_holding"], e["travel"]
         if rh is None or tr is None:
             t.add_row(c, *["n/a"] * 4)
             continue
-        peak = f"{1e3 * tr['peak_front']:.1f} / {1e3 * tr['peak_rear']:.1f}" if "peak_front" in tr else "-"
-        t.add_row(
-            c,
-            f"{rh['dlc_front']:.3f} / {rh['dlc_rear']:.3f}",
-            f"{100 * rh['lift_off_probability_front']:.2f} / {100 * rh['lift_off_probability_rear']:.2f}",
-            f"{1e3 * tr['three_sigma_front']:.1f} / {1e3 * tr['three_sigma_rear']:.1f}",
-            peak,
-        )
+        peak = per(tr, "peak", ".1f", 1e3) if corners and f"peak_{corners[0]}" in tr else "-"
+        t.add_row(c, per(rh, "dlc", ".3f", 1.0), per(rh, "lift_off_probability", ".2f", 100.0),
+                  per(tr, "three_sigma", ".1f", 1e3), peak)  # fmt: skip
     return t
 
 

@@ -285,15 +285,17 @@ class RoadDrive:
 
 @dataclass(frozen=True)
 class WheelInputs:
-    """Road heights under the two axles at the simulation instants.
+    """Road heights under the axles at the simulation instants.
 
     Parameters
     ----------
     t : array, shape (n_steps,) — sample times ``k dt`` [s]
-    front, rear : array, shape (n_steps,) — road height under each tyre [m]
-    delay : float — rear delay ``(lf + lr)/u`` [s]
+    front, rear : array, shape (n_steps,) — road height under the front and the rear axle [m]
+    delay : float — rear delay ``L/u`` [s]
     drive : RoadDrive or None — the continuous road's exact path integrals through the
         truth plant (``None``: the road is held over each step, ``[plant] road_input = "held"``)
+    axles : array, shape (n_roads, 2) or None — which axle each road input of the vehicle is at
+        (:attr:`ridelab.models.vehicle.Vehicle.axle_map`); None: the inputs are ``[front, rear]``
     """
 
     t: Array
@@ -301,11 +303,17 @@ class WheelInputs:
     rear: Array
     delay: float
     drive: RoadDrive | None = None
+    axles: Array | None = None
+
+    def at_roads(self, front: Array, rear: Array) -> Array:
+        """The vehicle's road inputs from axle samples ``front``, ``rear`` (n,), shape (n, n_roads) [m]."""
+        ax = np.column_stack([front, rear])
+        return ax if self.axles is None else np.ascontiguousarray(ax @ self.axles.T)
 
     @property
     def r(self) -> Array:
-        """Stacked inputs ``[qf, qr]``, shape (n_steps, 2) [m]."""
-        return np.column_stack([self.front, self.rear])
+        """The road under each tyre (the vehicle's road inputs), shape (n_steps, n_roads) [m]."""
+        return self.at_roads(self.front, self.rear)
 
 
 def wheel_inputs(

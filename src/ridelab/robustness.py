@@ -1,8 +1,9 @@
 """Robustness of the nominal designs: parameter sweeps and stability margins.
 
 * Sweep: every controller and filter designed for the nominal vehicle drives
-  a perturbed truth (one parameter at a time: sprung mass 0.7-1.3x, pitch
-  inertia, springs +-20 %, dampers +-30 %, tyres +-10 %). At every point:
+  a perturbed truth (one parameter group of the vehicle model at a time:
+  sprung mass 0.7-1.3x, pitch and roll inertia 0.8-1.2x, springs +-20 %,
+  dampers +-30 %, tyres +-10 %, anti-roll bars +-30 %). At every point:
   closed-loop stability (spectral radius of the discrete loop) and the exact
   RMS changes against the passive suspension *of the same perturbed vehicle*
   (:mod:`ridelab.analysis`).
@@ -23,25 +24,21 @@ import numpy as np
 
 from ridelab.analysis import exact_rms, loop_system
 from ridelab.controllers import PASSIVE, ControllerDesign
-from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS, change_pct, strict_json
+from ridelab.metrics import change_pct, strict_json
 from ridelab.models.actuator import with_actuator
-from ridelab.models.halfcar import half_car
+from ridelab.models.registry import MODELS
 from ridelab.pipeline import Design, margins_document, require_random_road
 
-#: Parameters swept and their factor ranges (one at a time).
+#: Factor ranges of the parameter groups swept (one at a time; a vehicle model names its groups,
+#: :attr:`ridelab.models.registry.VehicleModel.sweeps`).
 SWEEPS: dict[str, tuple[float, float]] = {
     "sprung_mass": (0.7, 1.3),
     "pitch_inertia": (0.8, 1.2),
+    "roll_inertia": (0.8, 1.2),
     "spring": (0.8, 1.2),
     "damper": (0.7, 1.3),
     "tyre": (0.9, 1.1),
-}
-_FIELDS = {
-    "sprung_mass": ("sprung_mass",),
-    "pitch_inertia": ("pitch_inertia",),
-    "spring": ("spring_front", "spring_rear"),
-    "damper": ("damper_front", "damper_rear"),
-    "tyre": ("tyre_front", "tyre_rear"),
+    "anti_roll": (0.7, 1.3),
 }
 
 
@@ -73,23 +70,27 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
     require_random_road(d, "ridelab robustness")
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear] if controllers is None else list(controllers)
     out = []
-    for name, (lo, hi) in SWEEPS.items():
+    model = MODELS[d.car.kind]
+    P = d.car.axle_map
+    for name, fields in model.sweeps.items():
+        lo, hi = SWEEPS[name]
         for f in np.linspace(lo, hi, n_points):
-            p = dataclasses.replace(d.params, **{k: getattr(d.params, k) * f for k in _FIELDS[name]})
-            v = half_car(p)
+            p = dataclasses.replace(d.params, **{k: getattr(d.params, k) * f for k in fields})
+            v = model.build(p).system
             bw = d.scenario.plant.actuator_bandwidth_hz
             if bw is not None:
                 v = with_actuator(v, bw)
-            passive = exact_rms(loop_system(v, PASSIVE, d.dt, RMS_SIGNALS, d.road_input), d.road, d.speed, d.delay)
+            loop0 = loop_system(v, PASSIVE, d.dt, d.signals, d.road_input, P)
+            passive = exact_rms(loop0, d.road, d.speed, d.delay)
             rho: dict[str, float] = {}
             ch: dict[str, dict[str, float | None]] = {}
             for c in ctrls:
-                loop = loop_system(v, c, d.dt, RMS_SIGNALS, d.road_input)
+                loop = loop_system(v, c, d.dt, d.signals, d.road_input, P)
                 rho[c.name] = float(np.abs(np.linalg.eigvals(loop.A)).max())
                 if rho[c.name] < 1:
-                    ch[c.name] = dict(change_pct(exact_rms(loop, d.road, d.speed, d.delay), passive))
+                    ch[c.name] = dict(change_pct(exact_rms(loop, d.road, d.speed, d.delay), passive, d.change_signals))
                 else:
-                    ch[c.name] = dict.fromkeys(CHANGE_SIGNALS)
+                    ch[c.name] = dict.fromkeys(d.change_signals)
             out.append(SweepPoint(parameter=name, factor=float(f), spectral_radius=rho, change_pct=ch))
     return out
 

@@ -30,7 +30,6 @@ from ridelab.controllers import ControllerDesign
 from ridelab.estimation import KalmanDesign, stationary_covariance
 from ridelab.faults import FaultSamples
 from ridelab.models.design import state_map
-from ridelab.models.halfcar import HalfCarParams
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.road import WheelInputs
@@ -51,7 +50,7 @@ def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
     held road (``road.drive is None``): ``Gr r[k]`` of the ZOH vehicle.
     """
     ir = vehicle.input_index(vehicle.roads)
-    n_steps = road.front.shape[0]
+    n_steps = road.t.shape[0]
     drive = road.drive
     if drive is None:
         _, G = zoh(vehicle.A, vehicle.B, dt)
@@ -111,10 +110,10 @@ def linear_batch(
 
     Parameters
     ----------
-    Phi : (ns, ns); Gu : (ns, 2); p0 : (ns, R) — initial truth states
+    Phi : (ns, ns); Gu : (ns, n_forces); p0 : (ns, R) — initial truth states
     inc : (n, ns, R) — exogenous increment of the truth per step
-    K : (2, nx) — gain on the estimate
-    Cs : (m, ns); Ds_u : (m, 2); d : (n, m, R) — sensor rows, force feed-through, additive part
+    K : (n_forces, nx) — gain on the estimate
+    Cs : (m, ns); Ds_u : (m, n_forces); d : (n, m, R) — sensor rows, force feed-through, additive part
     kf : KalmanDesign; xp0 : (nx, R)
     schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter
         (:func:`ridelab.kernel.gain_schedule`)
@@ -134,22 +133,23 @@ def linear_batch(
     else:
         L_s, Pp_s = schedule
         P0 = Pp_s[0]
-    zr = np.zeros((n, 2, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
+    nu = Gu.shape[1]
+    zr = np.zeros((n, nu, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
     plant = _linear_arrays(Phi, Gu)
     inputs = (_c(p0), zr, zr[:, None], zr[:, None], _c(inc)[:, None], _c(inc))
     ctrl = ControllerArrays(
-        K=_c(K), Mp=np.zeros((1, ns)), Mr=np.zeros((1, 2)), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=np.zeros((m, 4)), d=_c(d),
+        K=_c(K), Mp=np.zeros((1, ns)), Mr=np.zeros((1, nu)), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=np.zeros((m, 2 * nu)), d=_c(d),
         missing=np.zeros((n, m, R), dtype=np.bool_), stuck_at=np.full((m, R), n, dtype=np.int64), Ad=_c(kf.model.Ad),
         Bd=_c(kf.model.Bd), Cy=_c(kf.Cy), Dy=_c(kf.Dy), Qd=_c(kf.model.Qd), Rv=_c(kf.Rv), P0=_c(P0), P_ss=_c(kf.P_pred),
         L_sched=_c(L_s), Pp_sched=_c(Pp_s), xp0=_c(xp0), gate=np.inf, partial=True, commanded=True, count_from=0,
-        healthy=bool(np.isfinite(d).all()), Vrel=np.zeros((2, 1)), c_lo=0.0, c_hi=0.0, semi=False,
+        healthy=bool(np.isfinite(d).all()), Vrel=np.zeros((nu, 1)), c_lo=0.0, c_hi=0.0, semi=False,
     )  # fmt: skip
     shapes = ((n, ns, R), (n, nx, R), (n, m, R))
     if out is not None and any(a.shape != s or a.dtype != np.float64 or not a.flags.c_contiguous
                                for a, s in zip(out, shapes, strict=True)):  # fmt: skip
         raise ValueError(f"out must be C-contiguous float arrays of shapes {shapes}")
     S, XF, NU = out if out is not None else tuple(np.empty(s) for s in shapes)
-    outputs = (S, np.zeros((0, 2, R)), XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((8, R)), NU)
+    outputs = (S, np.zeros((0, nu, R)), XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((n_counts(nu), R)), NU)
     run_batch(ESTIMATED, plant, inputs, tuple(ctrl), outputs)
     return S, XF, NU
 
@@ -186,8 +186,8 @@ class Trajectory:
     controller : str
     t : array, shape (n_steps,) [s]
     x : array, shape (n_steps, n_states) — truth states (vehicle, and actuator forces if lagged)
-    u : array, shape (n_steps, 2) — forces [N]
-    r : array, shape (n_steps, 2) — road heights [m]
+    u : array, shape (n_steps, n_forces) — forces [N]
+    r : array, shape (n_steps, n_roads) — road heights under the tyres [m]
     signals : dict of str to array, shape (n_steps,) — named outputs
     x_est : array, shape (n_steps, n_design_states) or None — filtered estimate (lqg)
     states : tuple of str — truth state names
@@ -202,9 +202,10 @@ class Trajectory:
     x_est: Array | None
     states: tuple[str, ...]
 
-    def design_state(self, names: tuple[str, ...]) -> Array:
-        """The true value of named design states (truth states or road heights), shape (n_steps, len(names))."""
-        M, N = state_map(names, self.states)
+    def design_state(self, names: tuple[str, ...], road_states: tuple[str, ...]) -> Array:
+        """The true value of named design states (truth states or the road heights ``road_states``, in road-input
+        order), shape (n_steps, len(names))."""
+        M, N = state_map(names, self.states, road_states)
         return np.asarray(self.x @ M.T + self.r @ N.T)
 
 
@@ -275,6 +276,12 @@ def simulate(
     return out
 
 
+def n_counts(n_corners: int) -> int:
+    """Rows of the kernel's event counts: saturated actuator-steps, covariance repairs, then per corner bump-stop
+    contacts, lift-offs and airborne time (in substeps)."""
+    return 2 + 3 * n_corners
+
+
 @dataclass(frozen=True)
 class Events:
     """Limit and estimator events of one run, counted after ``discard``.
@@ -282,12 +289,13 @@ class Events:
     Parameters
     ----------
     saturation_pct : float — share of actuator-time at the force limit [%]
-    bump_stop_contacts : int — entries into bump-stop contact (both axles)
-    lift_off_events : int — tyre lift-offs (both axles)
-    airborne_s : float — time with a tyre in the air, summed over the axles [s]
+    bump_stop_contacts : int — entries into bump-stop contact (every corner)
+    lift_off_events : int — tyre lift-offs (every corner)
+    airborne_s : float — time with a tyre in the air, summed over the corners [s]
     covariance_repairs : int — steps whose ``P(k|k)`` had to be repaired
     rejected_pct : float — share of sensor samples kept out of the update [%] (lqg)
-    per_axle : dict — the counts per axle
+    per_axle : dict — the counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
+        ``airborne_s_<corner>``; the half car's corners are its axles)
     """
 
     saturation_pct: float
@@ -316,7 +324,7 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
 
     Returns
     -------
-    r0s, r1s : array, shape (n_steps, m, 2) — road heights at each substep's start and end [m]
+    r0s, r1s : array, shape (n_steps, m, n_roads) — road heights at each substep's start and end [m]
     inc_sub : array, shape (n_steps, m, n_p) — exact increment of the plant state per substep
     inc_full : array, shape (n_steps, n_p) — the same over the whole control step
     """
@@ -324,8 +332,9 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
     r = road.r
     n_steps = r.shape[0]
     n_p = plant.n_p
+    nc = plant.n_corners
     if road.drive is None:
-        Gr = plant.G1[:, 2:4]
+        Gr = plant.G1[:, nc : 2 * nc]
         r0s = np.repeat(r[:, None, :], m, axis=1)
         one = r @ Gr.T
         inc_sub = np.repeat(one[:, None, :], m, axis=1)
@@ -334,7 +343,7 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
     drive = road.drive
     if abs(drive.h * m - dt) > 1e-9 * dt:
         raise ValueError(f"the road drive's step {drive.h} s is not dt / substeps = {dt / m} s")
-    sub = np.column_stack([drive.front, drive.rear])
+    sub = road.at_roads(drive.front, drive.rear)
     idx = np.arange(n_steps)[:, None] * m + np.arange(m)[None, :]
     inc_sub = np.zeros((n_steps, m, n_p))
     k = min(n_p, drive.increments.shape[1])  # a drive through the lagged truth has zero actuator columns
@@ -353,13 +362,13 @@ class KernelPlant:
     ----------
     states : tuple of str — names of the plant state ``p``
     vehicle : StateSpace — the outputs' source (its states are the first of ``p``)
-    r : array, shape (n_steps, 2) — road samples under the axles [m]
+    r : array, shape (n_steps, n_roads) — road samples under the tyres [m]
     lag : bool — the actuator forces are plant states
     arrays : tuple — the plant's matrices and limits, kernel order: ``E, G1u, G1n, G2n, E_full, G1u_full, substeps,
         force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k, kt, static_load, lift_off``
-    inputs : tuple — the realisation's arrays, batch axis last (``R = 1``): ``p0`` (n_p, 1), ``r`` (n, 2, 1),
-        ``r0s``, ``r1s`` (n, substeps, 2, 1), ``inc_sub`` (n, substeps, n_p, 1), ``inc_full`` (n, n_p, 1)
-    nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 4)
+    inputs : tuple — the realisation's arrays, batch axis last (``R = 1``): ``p0`` (n_p, 1), ``r`` (n, n_roads, 1),
+        ``r0s``, ``r1s`` (n, substeps, n_roads, 1), ``inc_sub`` (n, substeps, n_p, 1), ``inc_full`` (n, n_p, 1)
+    nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 2 n_corners)
     """
 
     states: tuple[str, ...]
@@ -385,12 +394,13 @@ def _no_schedule(nx: int, ny: int) -> tuple[Array, Array]:
 
 
 def _linear_arrays(Phi: Array, Gu: Array) -> tuple[Any, ...]:
-    """The kernel's plant arrays of a linear truth ``x[k+1] = Phi x + Gu u + e[k]``: no substeps, no limits."""
-    n = Phi.shape[0]
-    z4 = np.zeros((n, 4))
+    """The kernel's plant arrays of a linear truth ``x[k+1] = Phi x + Gu u + e[k]``: no substeps, no limits (a corner
+    per actuator)."""
+    n, nc = Phi.shape[0], Gu.shape[1]
+    znl = np.zeros((n, 2 * nc))
     return (
-        _c(Phi), _c(Gu), z4, z4, _c(Phi), _c(Gu), 1, np.inf, False, 0.0, np.zeros((4, n)), np.inf, np.zeros(2),
-        np.zeros(2), np.zeros(2), False,
+        _c(Phi), _c(Gu), znl, znl, _c(Phi), _c(Gu), 1, np.inf, False, 0.0, np.zeros((2 * nc, n)), np.inf, np.zeros(nc),
+        np.zeros(nc), np.zeros(nc), False,
     )  # fmt: skip
 
 
@@ -403,18 +413,19 @@ def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> Ke
     return KernelPlant(
         states=vehicle.states, vehicle=vehicle, r=r, lag=False, arrays=_linear_arrays(Phi, G[:, iu]),
         inputs=_one(static_state(vehicle, r[0]), r, r[:, None, :], r[:, None, :], e[:, None, :], e),
-        nl_rows=lambda names: np.zeros((len(names), 4)),
+        nl_rows=lambda names: np.zeros((len(names), 2 * len(iu))),
     )  # fmt: skip
 
 
-def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, params: HalfCarParams) -> KernelPlant:
+def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) -> KernelPlant:
     """The nonlinear plant (ETD2 substeps, limits) for the kernel."""
     v = plant.vehicle
     r = road.r
+    nc = plant.n_corners
     p0 = np.zeros(plant.n_p)
-    p0[:8] = static_state(v, r[0])
+    p0[: len(v.states)] = static_state(v, r[0])
     r0s, r1s, inc_sub, inc_full = plant_road(plant, road, dt)
-    G1u, G1n, G2n = plant.G1[:, 0:2], plant.G1[:, 4:8], plant.G2[:, 4:8]
+    G1u, G1n, G2n = plant.G1[:, 0:nc], plant.G1[:, 2 * nc : 4 * nc], plant.G2[:, 2 * nc : 4 * nc]
     E_full = np.linalg.matrix_power(plant.E, plant.substeps)
     G1u_full = sum(np.linalg.matrix_power(plant.E, i) for i in range(plant.substeps)) @ G1u
     Mnl = np.vstack([plant.defl_rows, plant.tyre_rows])
@@ -425,7 +436,7 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float, 
     )  # fmt: skip
     return KernelPlant(
         states=plant.states, vehicle=v, r=r, lag=plant.lag, arrays=arrays, inputs=_one(p0, r, r0s, r1s, inc_sub, inc_full),
-        nl_rows=lambda names: plant.output_nl_rows(list(names), params),
+        nl_rows=lambda names: plant.output_nl_rows(list(names)),
     )  # fmt: skip
 
 
@@ -488,10 +499,12 @@ def controller_arrays(
     r = kp.r
     n_steps = r.shape[0]
     n_p = len(kp.states)
+    nu = len(iu)
     kind = _KINDS[c.feedback]
     kf = c.kalman
     nx = max(len(c.states), 1)
-    Mp, Mr = state_map(c.states, kp.states) if c.K is not None else (np.zeros((1, n_p)), np.zeros((1, 2)))
+    nr = r.shape[1]
+    Mp, Mr = state_map(c.states, kp.states, c.road_states) if c.K is not None else (np.zeros((1, n_p)), np.zeros((1, nr)))
     commanded = not kp.lag or any(s in c.states for s in kp.states[len(v.states) :])
     if kf is not None and kind == ESTIMATED:
         isens = v.output_index(kf.sensors)
@@ -518,13 +531,13 @@ def controller_arrays(
             L_s, Pp_s, _ = filter_schedule(Ad, Cy, Qd, Rv, P0, int(c.gains.shape[0]))
     else:
         ny = 0
-        Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, 2)), np.zeros((0, 4)), np.zeros((n_steps, 0))
+        Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, nu)), np.zeros((0, 2 * nu)), np.zeros((n_steps, 0))
         missing, stuck_at = np.zeros((n_steps, 0), dtype=bool), np.zeros(0, dtype=np.int64)
-        Ad, Bd, Cy, Dy = np.eye(nx), np.zeros((nx, 2)), np.zeros((0, nx)), np.zeros((0, 2))
+        Ad, Bd, Cy, Dy = np.eye(nx), np.zeros((nx, nu)), np.zeros((0, nx)), np.zeros((0, nu))
         Qd, Rv = np.zeros((nx, nx)), np.zeros((0, 0))
         P0 = P_ss = np.eye(nx)
         L_s, Pp_s = _no_schedule(nx, 0)
-    K = np.zeros((2, nx)) if c.K is None else c.K
+    K = np.zeros((nu, nx)) if c.K is None else c.K
     return ControllerArrays(
         K=_c(K), Mp=_c(Mp), Mr=_c(Mr), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=_c(Ds_nl), d=_c(d)[..., None],
         missing=np.ascontiguousarray(missing, dtype=np.bool_)[..., None],
@@ -532,7 +545,7 @@ def controller_arrays(
         Ad=_c(Ad), Bd=_c(Bd), Cy=_c(Cy), Dy=_c(Dy), Qd=_c(Qd), Rv=_c(Rv), P0=_c(P0), P_ss=_c(P_ss), L_sched=_c(L_s),
         Pp_sched=_c(Pp_s), xp0=np.zeros((Ad.shape[0], 1)), gate=float(gate), partial=bool(partial),
         commanded=bool(commanded), count_from=int(start), healthy=faults is None and bool(np.isfinite(d).all()),
-        Vrel=_c(c.relative_velocity if c.relative_velocity is not None else np.zeros((2, Mp.shape[0]))),
+        Vrel=_c(c.relative_velocity if c.relative_velocity is not None else np.zeros((nu, Mp.shape[0]))),
         c_lo=float(c.damper_range[0]) if c.damper_range else 0.0, c_hi=float(c.damper_range[1]) if c.damper_range else 0.0,
         semi=c.damper_range is not None,
     )  # fmt: skip
@@ -585,10 +598,12 @@ def run_arrays(
     ``innovations=False`` keeps no innovations (an empty record: less memory to touch).
     """
     n_steps, R = inputs[1].shape[0], inputs[0].shape[-1]
-    n_p, nx, ny = inputs[0].shape[0], ctrl.Ad.shape[0], ctrl.Cy.shape[0]
+    n_p, nx, ny, nu = inputs[0].shape[0], ctrl.Ad.shape[0], ctrl.Cy.shape[0], ctrl.K.shape[0]
+    nc = plant[10].shape[0] // 2  # the plant's Mnl (2 n_c, n_p): a corner's deflection and wheel rows
     outputs = (
-        np.empty((n_steps, n_p, R)), np.empty((n_steps, 2, R)), np.zeros((n_steps, nx, R)),
-        np.zeros((n_steps, ny, R), dtype=np.bool_), np.zeros((8, R)), np.zeros((n_steps if innovations else 0, ny, R)),
+        np.empty((n_steps, n_p, R)), np.empty((n_steps, nu, R)), np.zeros((n_steps, nx, R)),
+        np.zeros((n_steps, ny, R), dtype=np.bool_), np.zeros((n_counts(nc), R)),
+        np.zeros((n_steps if innovations else 0, ny, R)),
     )  # fmt: skip
     run_batch(feedback, plant, inputs, tuple(ctrl), outputs)
     return outputs
@@ -602,7 +617,6 @@ def simulate_plant(
     noise: Mapping[str, Array] | None,
     faults: Mapping[str, FaultSamples] | None,
     signals: Sequence[str],
-    params: HalfCarParams,
     start: int,
     gate: float = np.inf,
     partial: bool = True,
@@ -618,7 +632,6 @@ def simulate_plant(
     noise : mapping of sensor name to unit noise, shape (n_steps,), or None
     faults : mapping of controller name to FaultSamples (on its sensors), or None — healthy sensors
     signals : sequence of str — outputs to record
-    params : HalfCarParams
     start : int — first step of the event counts (after discard)
     gate : float — innovation gate on ``nu_j^2 / S_jj`` (inf: no gating)
     partial : bool — update with the rows present (else skip the update when any is missing)
@@ -627,17 +640,19 @@ def simulate_plant(
     iu, ir = v.input_index(v.forces), v.input_index(v.roads)
     r = road.r
     n_steps = r.shape[0]
-    kp = nonlinear_kernel_plant(plant, road, dt, params)
+    kp = nonlinear_kernel_plant(plant, road, dt)
     iy = v.output_index(signals)
     Cz, Dzu, Dzr = v.C[iy], v.D[np.ix_(iy, iu)], v.D[np.ix_(iy, ir)]
-    Dnl = plant.output_nl_rows(list(signals), params)
+    Dnl = plant.output_nl_rows(list(signals))
+    names = [c.name for c in plant.car.corners]
+    nc, nv = len(names), len(v.states)
     out: dict[str, tuple[Trajectory, Events]] = {}
     n_counted = max(1, n_steps - start)
     for c in controllers:
         fs = None if faults is None else faults.get(c.name)
         Pst, F, XF, used, counts = run_controller(kp, c, noise, fs, start, gate, partial)
         f = plant.nl_forces(Pst, r)
-        Z = _outputs(Cz, Dzu, Dzr, Pst[:, :8], F, r)
+        Z = _outputs(Cz, Dzu, Dzr, Pst[:, :nv], F, r)
         Z += Dnl @ f.T
         est = c.feedback == "estimate"
         tr = Trajectory(
@@ -645,18 +660,20 @@ def simulate_plant(
             x_est=XF if est else None, states=plant.states,
         )  # fmt: skip
         rejected = float(100.0 * (1.0 - used[start:].mean())) if est and used.shape[1] else None
+        contacts, lifts, air = counts[2 : 2 + nc], counts[2 + nc : 2 + 2 * nc], counts[2 + 2 * nc : 2 + 3 * nc] * dt
+        per_corner = {
+            **{f"bump_stop_contacts_{a}": float(x) for a, x in zip(names, contacts, strict=True)},
+            **{f"lift_off_events_{a}": float(x) for a, x in zip(names, lifts, strict=True)},
+            **{f"airborne_s_{a}": float(x) for a, x in zip(names, air, strict=True)},
+        }
         ev = Events(
-            saturation_pct=float(100.0 * counts[0] / (2 * n_counted)),
-            bump_stop_contacts=int(counts[1] + counts[2]),
-            lift_off_events=int(counts[3] + counts[4]),
-            airborne_s=float((counts[5] + counts[6]) * dt),
-            covariance_repairs=int(counts[7]),
+            saturation_pct=float(100.0 * counts[0] / (len(iu) * n_counted)),
+            bump_stop_contacts=int(contacts.sum()),
+            lift_off_events=int(lifts.sum()),
+            airborne_s=float(air.sum()),
+            covariance_repairs=int(counts[1]),
             rejected_pct=rejected,
-            per_axle={
-                "bump_stop_contacts_front": float(counts[1]), "bump_stop_contacts_rear": float(counts[2]),
-                "lift_off_events_front": float(counts[3]), "lift_off_events_rear": float(counts[4]),
-                "airborne_s_front": float(counts[5] * dt), "airborne_s_rear": float(counts[6] * dt),
-            },
-        )  # fmt: skip
+            per_axle=per_corner,
+        )
         out[c.name] = (tr, ev)
     return out

@@ -249,7 +249,7 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     """
     from ridelab.config import parse_scenario
     from ridelab.margins import disk_margin
-    from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS, change_pct, first_index, rms_table
+    from ridelab.metrics import change_pct, first_index, rms_table
     from ridelab.pipeline import design, exact_loop_rms, simulate_scenario
 
     row: dict[str, Any] = {"point": index, **{k: _cell(v) for k, v in assignment.items()}, "error": None}
@@ -266,21 +266,21 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     sim: dict[str, dict[str, float]] | None = None
     if evaluate == "simulate":  # the simulation of `ridelab run` (same streams), without its Monte Carlo checks
         start = first_index(sc.simulation.dt, sc.simulation.discard)
-        sim = {name: rms_table(tr, start) for name, tr in simulate_scenario(d).trajectories.items()}
+        sim = {name: rms_table(tr, start, d.signals) for name, tr in simulate_scenario(d).trajectories.items()}
     for c in d.listed():
         if passive is not None and c.linear:
             rms = exact_loop_rms(d, c) if c.name != "passive" else passive
-            ch = change_pct(rms, passive)
-            for s in RMS_SIGNALS:
+            ch = change_pct(rms, passive, d.change_signals)
+            for s in d.signals:
                 row[f"{c.name}.rms_exact.{s}"] = rms[s]
-            for s in CHANGE_SIGNALS:
+            for s in d.change_signals:
                 row[f"{c.name}.change_pct_exact.{s}"] = ch[s] if c.name != "passive" else 0.0
         row[f"{c.name}.disk_margin"] = disk_margin(d.truth, c, d.dt) if c.feedback != "none" and c.linear else None
         if sim is not None:
-            sim_ch = change_pct(sim[c.name], sim["passive"])
-            for s in RMS_SIGNALS:
+            sim_ch = change_pct(sim[c.name], sim["passive"], d.change_signals)
+            for s in d.signals:
                 row[f"{c.name}.rms.{s}"] = sim[c.name][s]
-            for s in CHANGE_SIGNALS:
+            for s in d.change_signals:
                 row[f"{c.name}.change_pct.{s}"] = sim_ch[s] if c.name != "passive" else 0.0
     return row
 
@@ -288,22 +288,23 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
 def columns(spec: SweepSpec) -> list[tuple[str, str]]:
     """The table's columns and their types (``int``, ``float``, ``str``), fixed before any point runs."""
     from ridelab.config import parse_scenario
-    from ridelab.metrics import CHANGE_SIGNALS, RMS_SIGNALS
 
     cols: list[tuple[str, str]] = [("point", "int")]
     cols += [(p.key, "float" if p.numeric else "str") for p in spec.parameters]
     cols.append(("error", "str"))
     try:
-        listed = parse_scenario(spec.base).simulation.controllers
+        base = parse_scenario(spec.base)
+        car = base.car()
     except ScenarioError as exc:
         raise ScenarioError("scenario", "base", f"the base scenario is invalid: {exc}") from None
-    for c in listed:
-        cols += [(f"{c}.rms_exact.{s}", "float") for s in RMS_SIGNALS]
-        cols += [(f"{c}.change_pct_exact.{s}", "float") for s in CHANGE_SIGNALS]
+    signals, changes = car.rms_signals, car.change_signals  # (the base scenario's vehicle: the table's columns)
+    for c in base.simulation.controllers:
+        cols += [(f"{c}.rms_exact.{s}", "float") for s in signals]
+        cols += [(f"{c}.change_pct_exact.{s}", "float") for s in changes]
         cols.append((f"{c}.disk_margin", "float"))
         if spec.evaluate == "simulate":
-            cols += [(f"{c}.rms.{s}", "float") for s in RMS_SIGNALS]
-            cols += [(f"{c}.change_pct.{s}", "float") for s in CHANGE_SIGNALS]
+            cols += [(f"{c}.rms.{s}", "float") for s in signals]
+            cols += [(f"{c}.change_pct.{s}", "float") for s in changes]
     return cols
 
 

@@ -36,7 +36,7 @@ from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.errors import DesignError, ScenarioError
 from ridelab.margins import disk_margin as disk_margin_of
-from ridelab.metrics import CHANGE_SIGNALS, change_pct, worst_dlc
+from ridelab.metrics import change_pct, worst_dlc
 from ridelab.parallel import map_parallel
 from ridelab.pipeline import Design, controller_loop, exact_loop_rms, require_random_road
 
@@ -154,7 +154,7 @@ def _evaluate(
     if np.abs(np.linalg.eigvals(loop.A)).max() >= 1.0:
         return None
     rms = exact_loop_rms(d, ctrl)
-    return _point(d, ctrl, rms, lq, change_pct(rms, passive), comfort)
+    return _point(d, ctrl, rms, lq, change_pct(rms, passive, d.change_signals), comfort)
 
 
 def _point(
@@ -228,9 +228,9 @@ def tune(
     base = d.controllers[controller]
     travel_limit = max_travel if max_travel is not None else d.scenario.plant.travel_limit
     lq0 = d.scenario.lqr_for(controller)
-    centre = {**lq0.weights(), "force": lq0.force}
+    centre = {**d.weights(lq0), "force": lq0.force}
     passive_rms = exact_loop_rms(d, PASSIVE)
-    passive = _point(d, PASSIVE, passive_rms, {}, dict.fromkeys(CHANGE_SIGNALS, 0.0), comfort)
+    passive = _point(d, PASSIVE, passive_rms, {}, dict.fromkeys(d.change_signals, 0.0), comfort)
     reference = _evaluate(d, base, centre, passive_rms, comfort)
     if reference is None:
         raise DesignError(f"controller.{controller}", controller, "the scenario's own design is unstable")
@@ -381,7 +381,7 @@ def rank_sensors(
         ctrl = dataclasses.replace(base, kalman=kf, gains=None)
         if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
             return SensorSetResult(subset, None, None, "the sampled LQG loop is unstable")
-        ch = change_pct(exact_loop_rms(d, ctrl), passive)["body_acc"]
+        ch = change_pct(exact_loop_rms(d, ctrl), passive, ("body_acc",))["body_acc"]
         return SensorSetResult(subset, ch, disk_margin_of(d.truth, ctrl, d.dt))
 
     subsets = [subset for k in range(1, len(pool) + 1) for subset in combinations(pool, k)]

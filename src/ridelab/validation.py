@@ -300,7 +300,7 @@ def plant_consistency(
     n_runs = roads.shape[2]
     Br = vehicle.B[:, ir]
     s0 = -np.linalg.solve(vehicle.A, Br @ roads[0])  # (n_vehicle, n_runs): at rest on the first road samples
-    Mx, Nr = state_map(kf.model.states, vehicle.states)
+    Mx, Nr = state_map(kf.model.states, vehicle.states, kf.model.road_states)
     nx = len(kf.model.states)
     isens = vehicle.output_index(kf.sensors)
     d = np.matmul(vehicle.D[np.ix_(isens, ir)], roads) + noise

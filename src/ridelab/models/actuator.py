@@ -22,8 +22,15 @@ import numpy as np
 
 from ridelab.models.statespace import StateSpace
 
-#: Names of the actuator-force states, in the order of the vehicle's ``forces``.
-ACTUATOR_STATES = ("Ff", "Fr")
+
+def actuator_states(forces: tuple[str, ...]) -> tuple[str, ...]:
+    """Names of the actuator-force states, in the order of the vehicle's ``forces``: ``F`` and the initials of the
+    force's name after ``force`` (half car ``force_front, force_rear`` -> ``Ff, Fr``; quarter car ``force`` -> ``F``;
+    full car ``force_front_left`` -> ``Ffl``)."""
+    names = tuple("F" + "".join(part[0] for part in f.split("_")[1:] if part) for f in forces)
+    if len(set(names)) != len(names):
+        raise ValueError(f"forces {forces} give the same actuator state names {names}")
+    return names
 
 
 def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
@@ -37,7 +44,7 @@ def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
     Returns
     -------
     StateSpace
-        States ``vehicle.states + ACTUATOR_STATES``; the same inputs (the force
+        States ``vehicle.states + actuator_states(vehicle.forces)``; the same inputs (the force
         inputs are now commands [N]) and outputs.
     """
     if not bandwidth_hz > 0:
@@ -57,5 +64,5 @@ def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
     C = np.hstack([vehicle.C, vehicle.D[:, iu]])
     D = vehicle.D.copy()
     D[:, iu] = 0.0
-    return StateSpace(A=A, B=B, C=C, D=D, states=vehicle.states + ACTUATOR_STATES, inputs=vehicle.inputs,
+    return StateSpace(A=A, B=B, C=C, D=D, states=vehicle.states + actuator_states(vehicle.forces), inputs=vehicle.inputs,
                       outputs=vehicle.outputs, forces=vehicle.forces, roads=vehicle.roads)  # fmt: skip

@@ -271,37 +271,42 @@ def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
     )
 
 
+#: Signals whose RMS is reported (SPEC 9, ``controllers.<c>.rms``).
+RMS_SIGNALS = ("body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear", "force_front", "force_rear")
+#: A mode's name by its dominant state (messages).
+STATE_MODES = {
+    "zuf": "front wheel hop", "dzuf": "front wheel hop", "zur": "rear wheel hop", "dzur": "rear wheel hop",
+    "zs": "body bounce", "dzs": "body bounce", "phi": "pitch", "dphi": "pitch", "qf": "front road", "qr": "rear road",
+}  # fmt: skip
+
+
 def vehicle(p: HalfCarParams) -> Vehicle:
     """The half car as a :class:`~ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
     wheelbase), the paper's performance outputs and sensors (SPEC 3)."""
     Ff, Fr = static_tyre_loads(p)
-    corners = (
+    corners = tuple(
         Corner(
-            "front",
-            "force_front",
-            "road_front",
-            "susp_front",
-            "tyre_front",
-            p.tyre_front,
-            Ff,
-            0.0,
-            "body_vel_front",
-            "wheel_vel_front",
-        ),
-        Corner(
-            "rear",
-            "force_rear",
-            "road_rear",
-            "susp_rear",
-            "tyre_rear",
-            p.tyre_rear,
-            Fr,
-            p.wheelbase,
-            "body_vel_rear",
-            "wheel_vel_rear",
-        ),
+            name=a,
+            force=f"force_{a}",
+            road=f"road_{a}",
+            suspension=f"susp_{a}",
+            tyre=f"tyre_{a}",
+            tyre_stiffness=kt,
+            static_load=load,
+            road_offset=off,
+            body_velocity=f"body_vel_{a}",
+            wheel_velocity=f"wheel_vel_{a}",
+            road_state=q,
+            spring=ks,
+        )
+        for a, kt, load, off, q, ks in (
+            ("front", p.tyre_front, Ff, 0.0, "qf", p.spring_front),
+            ("rear", p.tyre_rear, Fr, p.wheelbase, "qr", p.spring_rear),
+        )
     )
     return Vehicle(
-        kind="half", system=half_car(p), corners=corners, performance=PERFORMANCE, sensors=SENSORS,
-        accelerations=ACCELERATIONS, modes_hz=modal_frequencies(p),
+        kind="half", params=p, system=half_car(p), corners=corners, performance=PERFORMANCE, sensors=SENSORS,
+        accelerations=ACCELERATIONS, modes_hz=modal_frequencies(p), rms_signals=RMS_SIGNALS,
+        comfort={"vertical": "body_acc", "pitch": "pitch_acc"}, acceleration_outputs=tuple(acceleration_rows(p)),
+        state_modes=STATE_MODES,
     )  # fmt: skip

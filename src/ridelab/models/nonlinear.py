@@ -1,7 +1,8 @@
 """Nonlinear truth plant: actuator limit and lag, bump stops, tyre lift-off.
 
-On top of the linear half car (SPEC 3), with ``delta = zsf - zuf`` the
-suspension deflection and ``t = zu - q`` the tyre deflection of an axle:
+On top of the linear vehicle (SPEC 3; any :class:`~ridelab.models.vehicle.Vehicle`),
+with ``delta`` the suspension deflection (half car front: ``zsf - zuf``) and
+``t = zu - q`` the tyre deflection of a corner:
 
 * actuator: the command is clipped to ``+-force_limit`` and, with a bandwidth
   ``f_a``, passes a first-order lag ``dF/dt = (u_c - F) 2 pi f_a``; the force
@@ -34,35 +35,35 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from ridelab.models.actuator import ACTUATOR_STATES
-from ridelab.models.halfcar import HalfCarParams, acceleration_rows
+from ridelab.models.actuator import actuator_states
 from ridelab.models.statespace import Array, StateSpace
+from ridelab.models.vehicle import Vehicle, nonlinear_rows
 
 
 @dataclass(frozen=True)
 class NonlinearPlant:
-    """Discretised nonlinear half car for one control step ``dt``.
+    """Discretised nonlinear vehicle for one control step ``dt`` (``n_c`` corners, one actuator each).
 
     Parameters
     ----------
-    vehicle : StateSpace — the linear half car
-    n_p : int — plant state size (8, or 10 with actuator lag)
-    E, G1, G2 : arrays — substep matrices, shapes (n_p, n_p), (n_p, 8), (n_p, 8) for inputs
-        ``[u_c (2), r (2), f_nl (4)]``
+    car : Vehicle — the linear vehicle and its corners
+    n_p : int — plant state size (the vehicle's, plus ``n_c`` with actuator lag)
+    E, G1, G2 : arrays — substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs
+        ``[u_c (n_c), r (n_c), f_nl (2 n_c)]``
     substeps : int
     force_limit : float — [N] (inf: none)
-    lag : bool — actuator forces are states ``p[8:10]``
+    lag : bool — the actuator forces are the last ``n_c`` states of ``p``
     lag_gamma : float — ``(1 - e^{-w dt})/(w dt)``: the step average of the lag's free response
     travel_limit : float — [m] (inf: none)
-    bump_stiffness : array, shape (2,) — bump-stop stiffness per axle [N/m]
+    bump_stiffness : array, shape (n_c,) — bump-stop stiffness per corner [N/m]
     lift_off : bool
-    defl_rows : array, shape (2, n_p) — ``delta`` of each axle from ``p``
-    tyre_rows : array, shape (2, n_p) — ``zu`` of each axle from ``p``
-    kt : array, shape (2,) — tyre stiffness [N/m]
-    static_load : array, shape (2,) — static tyre loads [N]
+    defl_rows : array, shape (n_c, n_p) — ``delta`` of each corner from ``p``
+    tyre_rows : array, shape (n_c, n_p) — ``zu`` of each corner from ``p``
+    kt : array, shape (n_c,) — tyre stiffness [N/m]
+    static_load : array, shape (n_c,) — static tyre loads [N]
     """
 
-    vehicle: StateSpace
+    car: Vehicle
     n_p: int
     E: Array
     G1: Array
@@ -80,16 +81,26 @@ class NonlinearPlant:
     static_load: Array
 
     @property
+    def vehicle(self) -> StateSpace:
+        """The linear vehicle model."""
+        return self.car.system
+
+    @property
+    def n_corners(self) -> int:
+        """Number of corners ``n_c``."""
+        return len(self.car.corners)
+
+    @property
     def states(self) -> tuple[str, ...]:
         """Names of the plant state ``p``: the vehicle's, then the actuator forces if lagged."""
-        return self.vehicle.states + (ACTUATOR_STATES if self.lag else ())
+        return self.vehicle.states + (actuator_states(self.vehicle.forces) if self.lag else ())
 
     def nl_forces(self, p: Array, r: Array) -> Array:
-        """``[F_bs_front, F_bs_rear, f_lift_front, f_lift_rear]`` [N], shape (..., 4).
+        """``[F_bs per corner, f_lift per corner]`` [N], shape (..., 2 n_c).
 
         Parameters
         ----------
-        p : array, shape (..., n_p); r : array, shape (..., 2)
+        p : array, shape (..., n_p); r : array, shape (..., n_c)
         """
         delta = p @ self.defl_rows.T
         over = np.maximum(np.abs(delta) - self.travel_limit, 0.0) * np.sign(delta)
@@ -101,14 +112,9 @@ class NonlinearPlant:
             lift = np.zeros_like(bump)
         return np.concatenate([bump, lift], axis=-1)
 
-    def output_nl_rows(self, outputs: list[str], p: HalfCarParams) -> Array:
-        """How ``f_nl`` enters each named vehicle output, shape (n_outputs, 4)."""
-        acc = acceleration_rows(p)
-        B = self.vehicle.B
-        iu, ir = self.vehicle.input_index(self.vehicle.forces), self.vehicle.input_index(self.vehicle.roads)
-        Bnl = np.hstack([B[4:8, iu], B[4:8, ir] / self.kt])  # bump acts like the actuator, lift like the tyre
-        rows = [acc[o] @ Bnl if o in acc else np.zeros(4) for o in outputs]
-        return np.array(rows)
+    def output_nl_rows(self, outputs: list[str]) -> Array:
+        """How ``f_nl`` enters each named vehicle output, shape (n_outputs, 2 n_c) (:func:`nonlinear_rows`)."""
+        return nonlinear_rows(self.car, outputs)
 
 
 def _etd_matrices(A: Array, B: Array, h: float) -> tuple[Array, Array, Array]:
@@ -122,8 +128,7 @@ def _etd_matrices(A: Array, B: Array, h: float) -> tuple[Array, Array, Array]:
 
 
 def nonlinear_plant(
-    vehicle: StateSpace,
-    p: HalfCarParams,
+    car: Vehicle,
     dt: float,
     *,
     force_limit: float | None = None,
@@ -137,50 +142,49 @@ def nonlinear_plant(
 
     Parameters
     ----------
-    vehicle : StateSpace — linear half car (inputs forces + road heights)
-    p : HalfCarParams
+    car : Vehicle — the linear vehicle (inputs forces + road heights) and its corners
     dt : float — control step [s]
     force_limit : float or None — [N] per actuator
     actuator_bandwidth_hz : float or None — first-order lag bandwidth [Hz]
     travel_limit : float or None — suspension travel either way before the bump stop [m]
-    bump_stop_stiffness : float or None — [N/m]; default 10 x the suspension spring of each axle
+    bump_stop_stiffness : float or None — [N/m]; default 10 x the suspension spring of each corner
     lift_off : bool — tyre force never pulls
     substeps : int — ETD2 substeps per control step
     """
+    vehicle = car.system
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     A, Bu, Br = vehicle.A, vehicle.B[:, iu], vehicle.B[:, ir]
-    kt = np.array([p.tyre_front, p.tyre_rear])
-    Bnl_v = np.hstack([Bu, Br / kt])
+    corners = car.corners
+    nc, nv = len(corners), len(vehicle.states)
+    kt = np.array([c.tyre_stiffness for c in corners])
+    Bnl_v = np.hstack([Bu, Br / kt])  # a bump stop acts like the actuator, a lift-off like the tyre
     lag = actuator_bandwidth_hz is not None
-    n = 8
+    n = nv
     if lag:
         w = 2 * np.pi * float(actuator_bandwidth_hz)  # type: ignore[arg-type]
-        Ap = np.zeros((10, 10))
-        Ap[:8, :8], Ap[:8, 8:], Ap[8:, 8:] = A, Bu, -w * np.eye(2)
-        Bin = np.zeros((10, 4))
-        Bin[8:, :2], Bin[:8, 2:] = w * np.eye(2), Br
-        Bnl = np.vstack([Bnl_v, np.zeros((2, 4))])
-        n = 10
+        n = nv + nc
+        Ap = np.zeros((n, n))
+        Ap[:nv, :nv], Ap[:nv, nv:], Ap[nv:, nv:] = A, Bu, -w * np.eye(nc)
+        Bin = np.zeros((n, 2 * nc))
+        Bin[nv:, :nc], Bin[:nv, nc:] = w * np.eye(nc), Br
+        Bnl = np.vstack([Bnl_v, np.zeros((nc, 2 * nc))])
     else:
         Ap, Bin, Bnl = A, np.hstack([Bu, Br]), Bnl_v
     E, G1, G2 = _etd_matrices(Ap, np.hstack([Bin, Bnl]), dt / substeps)
     gamma = float((1.0 - np.exp(-w * dt)) / (w * dt)) if lag else 0.0
     C = vehicle.C
     io = vehicle.output_index
-    pad = np.zeros((2, n - 8))
-    defl = np.hstack([C[io(["susp_front", "susp_rear"])], pad])
-    tyre = np.hstack([np.eye(2, 8), pad])  # zuf, zur
-    L = p.wheelbase
-    static = np.array(
-        [(p.sprung_mass * p.cg_to_rear / L + p.unsprung_mass_front), (p.sprung_mass * p.cg_to_front / L + p.unsprung_mass_rear)]
-    )
+    pad = np.zeros((nc, n - nv))
+    defl = np.hstack([C[io([c.suspension for c in corners])], pad])
+    tyre = np.hstack([C[io([c.tyre for c in corners])], pad])  # zu: the tyre deflection zu - q without its road term
+    static = np.array([c.static_load for c in corners])
     if bump_stop_stiffness is not None:
-        kbs = np.full(2, float(bump_stop_stiffness))
+        kbs = np.full(nc, float(bump_stop_stiffness))
     else:
-        kbs = 10.0 * np.array([p.spring_front, p.spring_rear])
+        kbs = 10.0 * np.array([c.spring for c in corners])
     return NonlinearPlant(
-        vehicle=vehicle, n_p=n, E=E, G1=G1, G2=G2, substeps=substeps,
+        car=car, n_p=n, E=E, G1=G1, G2=G2, substeps=substeps,
         force_limit=np.inf if force_limit is None else float(force_limit), lag=lag, lag_gamma=gamma,
         travel_limit=np.inf if travel_limit is None else float(travel_limit), bump_stiffness=kbs, lift_off=lift_off,
-        defl_rows=defl, tyre_rows=tyre, kt=kt, static_load=static * 9.80665,
+        defl_rows=defl, tyre_rows=tyre, kt=kt, static_load=static,
     )  # fmt: skip

@@ -123,11 +123,20 @@ def modal_frequencies(p: QuarterCarParams) -> dict[str, float]:
     return {"bounce": float(np.sqrt(0.5 * (b - root)) / (2 * np.pi)), "wheel_hop": float(np.sqrt(0.5 * (b + root)) / (2 * np.pi))}
 
 
+#: Signals whose RMS is reported.
+RMS_SIGNALS = ("body_acc", "susp", "tyre", "force")
+#: A mode's name by its dominant state (messages).
+STATE_MODES = {"zu": "wheel hop", "dzu": "wheel hop", "zs": "body bounce", "dzs": "body bounce", "q": "road"}
+
+
 def vehicle(p: QuarterCarParams) -> Vehicle:
     """The quarter car as a :class:`~ridelab.models.vehicle.Vehicle`: one wheel station (``"wheel"``)."""
     load = (p.sprung_mass + p.unsprung_mass) * G0
-    corner = Corner("wheel", "force", "road", "susp", "tyre", p.tyre, load, 0.0, "body_vel", "wheel_vel")
+    corner = Corner(name="wheel", force="force", road="road", suspension="susp", tyre="tyre", tyre_stiffness=p.tyre,
+                    static_load=load, road_offset=0.0, body_velocity="body_vel", wheel_velocity="wheel_vel",
+                    road_state="q", spring=p.spring)  # fmt: skip
     return Vehicle(
-        kind="quarter", system=quarter_car(p), corners=(corner,), performance=PERFORMANCE, sensors=SENSORS,
-        accelerations=ACCELERATIONS, modes_hz=modal_frequencies(p),
+        kind="quarter", params=p, system=quarter_car(p), corners=(corner,), performance=PERFORMANCE, sensors=SENSORS,
+        accelerations=ACCELERATIONS, modes_hz=modal_frequencies(p), rms_signals=RMS_SIGNALS,
+        comfort={"vertical": "body_acc"}, acceleration_outputs=("body_acc", "wheel_acc"), state_modes=STATE_MODES,
     )  # fmt: skip

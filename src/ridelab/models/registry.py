@@ -1,0 +1,98 @@
+"""The vehicle models a scenario may choose (``[vehicle] model``), and what each brings to a scenario.
+
+Each :class:`VehicleModel` names its parameter set and presets, builds its
+:class:`~ridelab.models.vehicle.Vehicle`, and gives the scenario defaults that
+depend on the model: the LQR weights of its performance outputs, the default
+sensors and every sensor's default noise (SPEC 8 for the half car), and the
+parameter groups of the robustness sweep. A new vehicle is a new entry here.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+from types import MappingProxyType
+from typing import Any
+
+from ridelab.models import halfcar, quartercar
+from ridelab.models.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class VehicleModel:
+    """One selectable vehicle model.
+
+    Parameters
+    ----------
+    name : str — its ``[vehicle] model`` value
+    params : type — its frozen parameter dataclass (keys are scenario keys, SI units)
+    presets : mapping of str to params — named parameter sets (the first is the default)
+    build : callable — params to :class:`Vehicle`
+    weights : mapping of str to float — default LQR weight of each performance output (paper eq. 14 for the
+        half car) [1/output unit^2]
+    sensors : tuple of str — the default sensor set
+    noise_std : mapping of str to float — default noise std of every sensor it has [sensor units]
+    sweeps : mapping of str to tuple of str — robustness-sweep groups: a name to the parameters scaled together
+    """
+
+    name: str
+    params: type
+    presets: Mapping[str, Any]
+    build: Callable[[Any], Vehicle]
+    weights: Mapping[str, float]
+    sensors: tuple[str, ...]
+    noise_std: Mapping[str, float]
+    sweeps: Mapping[str, tuple[str, ...]]
+
+    def __post_init__(self) -> None:
+        for key in ("presets", "weights", "noise_std", "sweeps"):
+            object.__setattr__(self, key, MappingProxyType(dict(getattr(self, key))))
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        """Its parameter keys, in order."""
+        return tuple(f.name for f in fields(self.params))
+
+    def vehicle(self, preset: str, overrides: Mapping[str, float]) -> Vehicle:
+        """The preset with ``overrides`` applied, built (ValueError naming the key for an invalid value)."""
+        base = self.presets[preset].as_dict()
+        base.update(overrides)
+        return self.build(self.params(**base))
+
+
+def unit_of(key: str) -> str:
+    """The SI unit of a vehicle parameter key, by its name."""
+    for prefix, unit in (("anti_roll", "N m/rad"), ("damper", "N s/m"), ("spring", "N/m"), ("tyre", "N/m"),
+                         ("pitch_inertia", "kg m^2"), ("roll_inertia", "kg m^2"), ("sprung_mass", "kg"),
+                         ("unsprung_mass", "kg"), ("cg_to", "m"), ("track", "m")):  # fmt: skip
+        if key.startswith(prefix):
+            return unit
+    return ""
+
+
+_HALF_NOISE = {
+    "body_acc": 0.05, "pitch_acc": 0.05, "body_acc_front": 0.05, "body_acc_rear": 0.05, "wheel_acc_front": 0.5,
+    "wheel_acc_rear": 0.5, "susp_front": 0.001, "susp_rear": 0.001,
+}  # fmt: skip
+
+HALF = VehicleModel(
+    name="half", params=halfcar.HalfCarParams, presets=halfcar.PRESETS, build=halfcar.vehicle,
+    weights={"body_acc": 8000.0, "susp_front": 100.0, "susp_rear": 100.0, "tyre_front": 10.0, "tyre_rear": 10.0},
+    sensors=("body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear"),
+    noise_std=_HALF_NOISE,
+    sweeps={
+        "sprung_mass": ("sprung_mass",), "pitch_inertia": ("pitch_inertia",), "spring": ("spring_front", "spring_rear"),
+        "damper": ("damper_front", "damper_rear"), "tyre": ("tyre_front", "tyre_rear"),
+    },
+)  # fmt: skip
+
+QUARTER = VehicleModel(
+    name="quarter", params=quartercar.QuarterCarParams, presets=quartercar.PRESETS, build=quartercar.vehicle,
+    weights={"body_acc": 8000.0, "susp": 100.0, "tyre": 10.0}, sensors=("body_acc", "wheel_acc", "susp"),
+    noise_std={"body_acc": 0.05, "wheel_acc": 0.5, "susp": 0.001},
+    sweeps={"sprung_mass": ("sprung_mass",), "spring": ("spring",), "damper": ("damper",), "tyre": ("tyre",)},
+)  # fmt: skip
+
+#: Every vehicle model by its ``[vehicle] model`` name (the half car is the default).
+MODELS: dict[str, VehicleModel] = {m.name: m for m in (QUARTER, HALF)}
+DEFAULT_MODEL = "half"
