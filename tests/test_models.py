@@ -162,19 +162,34 @@ def test_input_roles_are_checked_and_kept_by_select() -> None:
 
 def test_no_module_outside_models_names_the_half_cars_inputs() -> None:
     # the source itself: every module outside ridelab.models picks a vehicle's inputs by role and takes its
-    # performance outputs, sensors, accelerations, static loads and modes from its Vehicle
+    # performance outputs, sensors, reported signals, accelerations, static loads and modes from its Vehicle (and
+    # the scenario defaults of a model from ridelab.models.registry): none names a half-car signal, state or module
     import re
     from pathlib import Path
 
     import ridelab
 
-    # (config.py, the scenario schema, still lists the half car's sensors and presets: next, `[vehicle] model`)
+    half_car_names = (
+        r"\b(FORCES|ROADS|PERFORMANCE|SENSORS|ACCELERATIONS|RMS_SIGNALS|CHANGE_SIGNALS|PAPER_CHANGE_PCT|HalfCarParams"
+        r"|half_car|halfcar|susp_front|susp_rear|tyre_front|tyre_rear|force_front|force_rear|wheel_acc_front|qf|qr|zuf"
+        r"|zur|dzuf|dzur)\b"
+    )
     for path in Path(ridelab.__file__).parent.glob("*.py"):
-        if path.name == "config.py":
-            continue
-        text = path.read_text(encoding="utf-8")
-        assert not re.search(r"\b(FORCES|ROADS|PERFORMANCE|SENSORS|ACCELERATIONS)\b", text), path.name
+        text = _code_only(path.read_text(encoding="utf-8"))  # (the docs may speak of the half car's front and rear)
+        assert not re.search(half_car_names, text), (path.name, re.search(half_car_names, text))
         assert "modal_frequencies(" not in text and "static_tyre_loads(" not in text, path.name
+
+
+def _code_only(source: str) -> str:
+    """A module's code without its comments and docstrings."""
+    import ast
+
+    tree = ast.parse(source)
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            body.pop(0)
+    return ast.unparse(tree)
 
 
 def _tf(sys: StateSpace, outputs: list[str], inp: str, w: np.ndarray) -> np.ndarray:

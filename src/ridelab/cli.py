@@ -160,7 +160,7 @@ def calibrate(
     from rich.table import Table
 
     from ridelab import calibration, pipeline
-    from ridelab.metrics import PAPER_CHANGE_PCT
+    from ridelab.models.registry import MODELS
 
     try:
         signal, pct = _parse_target(target)
@@ -177,8 +177,9 @@ def calibrate(
     t.add_column("signal")
     t.add_column(f"{controller} Δ%", justify="right")
     t.add_column("paper LQG Δ%", justify="right")
+    published = MODELS[sc.vehicle.model].published_change_pct
     for s in cal.change_pct:
-        t.add_row(s, f"{cal.change_pct[s]:+.2f}", f"{PAPER_CHANGE_PCT[s]:+.2f}" if s in PAPER_CHANGE_PCT else "")
+        t.add_row(s, f"{cal.change_pct[s]:+.2f}", f"{published[s]:+.2f}" if s in published else "")
     console.print(t)
     console.print(f"put it in the scenario:  \\[lqr] force = {cal.force:.5g}")
 

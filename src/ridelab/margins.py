@@ -81,7 +81,7 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
 
 
 def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: Array) -> Array:
-    """Loop transfer ``L(e^{jw dt})`` at the plant input, shape (n_f, 2, 2), negative feedback.
+    """Loop transfer ``L(e^{jw dt})`` at the plant input, shape (n_f, m, m) for m actuators, negative feedback.
 
     Parameters
     ----------
@@ -101,7 +101,7 @@ def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Cal
     ns = Phi.shape[0]
     Ac, Bc, Cc, Dc = controller_realisation(ctrl, vehicle.states)
     if ctrl.feedback == "state":
-        Cs, Dsu = np.eye(ns), np.zeros((ns, 2))
+        Cs, Dsu = np.eye(ns), np.zeros((ns, len(iu)))
     else:
         kf = ctrl.kalman
         assert kf is not None
@@ -129,6 +129,30 @@ def mu_two_blocks(M: Array) -> Array:
     F = a[:, 0, 0] ** 2 + a[:, 1, 1] ** 2 + 2.0 * a[:, 0, 1] * a[:, 1, 0]
     det = np.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])
     return np.asarray(np.sqrt(0.5 * (F + np.sqrt(np.maximum(F * F - 4.0 * det * det, 0.0)))))
+
+
+def mu_scalar_blocks(M: Array) -> Array:
+    """Structured singular value (or its upper bound) for one scalar complex block per actuator, shape (n_f,).
+
+    One actuator: ``|M|``; two: the exact closed form (:func:`mu_two_blocks`); more: the D-scaled upper bound
+    ``sigma_max(D M D^-1)`` with ``D`` from Osborne's balancing of ``|M|`` (an upper bound of mu: the disk margin
+    from it is conservative, never optimistic). Reference: J. Doyle, "Analysis of feedback systems with structured
+    uncertainties", IEE Proc. D 129(6), 1982; E. E. Osborne, J. ACM 7(4), 1960.
+    """
+    m = M.shape[1]
+    if m == 1:
+        return np.asarray(np.abs(M[:, 0, 0]))
+    if m == 2:
+        return mu_two_blocks(M)
+    a = np.abs(M) + 1e-300
+    d = np.ones((M.shape[0], m))
+    for _ in range(50):  # Osborne: d_i^2 = (sum_j |m_ji| d_j) / (sum_j |m_ij| / d_j) equalises row and column norms
+        row = np.einsum("fij,fj->fi", a, 1.0 / d) * d
+        col = np.einsum("fji,fj->fi", a, d) / d
+        d = d * np.sqrt(col / row)
+        d = d / d[:, :1]
+    Ms = d[:, :, None] * M / d[:, None, :]
+    return np.asarray(np.linalg.svd(Ms, compute_uv=False)[:, 0])
 
 
 def _balanced_s(L: Array) -> Array:
@@ -194,9 +218,9 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
     L = loop(f)
 
     def mu_at(fq: Array) -> Array:
-        return mu_two_blocks(_balanced_s(loop(fq)))
+        return mu_scalar_blocks(_balanced_s(loop(fq)))
 
-    f_worst, peak = _worst(mu_at, f, mu_two_blocks(_balanced_s(L)))
+    f_worst, peak = _worst(mu_at, f, mu_scalar_blocks(_balanced_s(L)))
     out: dict[str, Any] = {"disk_margin": {**disk(1.0 / peak), "f_hz": f_worst}}
     if not loops:
         return out

@@ -16,9 +16,6 @@ from ridelab.models.statespace import Array, StateSpace
 from ridelab.models.vehicle import Corner
 from ridelab.simulation import Trajectory
 
-#: The paper's LQG-vs-passive changes [%] (section 4 of the paper).
-PAPER_CHANGE_PCT = {"body_acc": -35.36, "susp_front": 27.92, "susp_rear": 22.38, "tyre_front": 28.43, "tyre_rear": 16.12}
-
 
 def first_index(dt: float, discard: float) -> int:
     """Index of the first sample with ``t_k = k dt >= discard``."""

@@ -18,7 +18,7 @@ import numpy as np
 from rich import box
 from rich.table import Table
 
-from ridelab.metrics import PAPER_CHANGE_PCT
+from ridelab.models.registry import MODELS
 from ridelab.parallel import in_parallel, workers
 from ridelab.pipeline import Design, RunResult
 
@@ -253,6 +253,7 @@ def changes_table(metrics: dict[str, Any]) -> Table | None:
         t.add_column(f"{c} exact", justify="right", no_wrap=True)
     t.add_column("paper", justify="right", style="dim", no_wrap=True)
     first = ctrl[changed[0]]
+    published = MODELS[metrics["scenario"]["vehicle"].get("model", "half")].published_change_pct
     for s in (first["change_pct"] if simulated else first["change_pct_exact"]) or {}:
         row = [s]
         for c in changed:
@@ -260,7 +261,7 @@ def changes_table(metrics: dict[str, Any]) -> Table | None:
                 row.append(f"{ctrl[c]['change_pct'][s]:+.2f}")
             ex = ctrl[c]["change_pct_exact"]
             row.append("n/a" if ex is None else f"{ex[s]:+.2f}")
-        row.append(f"{PAPER_CHANGE_PCT[s]:+.2f}" if s in PAPER_CHANGE_PCT else "")
+        row.append(f"{published[s]:+.2f}" if s in published else "")
         t.add_row(*row)
     return t
 

@@ -271,6 +271,8 @@ def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
     )
 
 
+#: The paper's LQG-vs-passive changes [%] (section 4 of the paper).
+PAPER_CHANGE_PCT = {"body_acc": -35.36, "susp_front": 27.92, "susp_rear": 22.38, "tyre_front": 28.43, "tyre_rear": 16.12}
 #: Signals whose RMS is reported (SPEC 9, ``controllers.<c>.rms``).
 RMS_SIGNALS = ("body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear", "force_front", "force_rear")
 #: A mode's name by its dominant state (messages).

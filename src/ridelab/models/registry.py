@@ -10,7 +10,7 @@ parameter groups of the robustness sweep. A new vehicle is a new entry here.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
@@ -33,6 +33,8 @@ class VehicleModel:
     sensors : tuple of str — the default sensor set
     noise_std : mapping of str to float — default noise std of every sensor it has [sensor units]
     sweeps : mapping of str to tuple of str — robustness-sweep groups: a name to the parameters scaled together
+    published_change_pct : mapping of str to float — published LQG changes vs passive to show beside ridelab's
+        (the paper's, for the half car) [%]
     """
 
     name: str
@@ -43,9 +45,10 @@ class VehicleModel:
     sensors: tuple[str, ...]
     noise_std: Mapping[str, float]
     sweeps: Mapping[str, tuple[str, ...]]
+    published_change_pct: Mapping[str, float] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        for key in ("presets", "weights", "noise_std", "sweeps"):
+        for key in ("presets", "weights", "noise_std", "sweeps", "published_change_pct"):
             object.__setattr__(self, key, MappingProxyType(dict(getattr(self, key))))
 
     @property
@@ -84,6 +87,7 @@ HALF = VehicleModel(
         "sprung_mass": ("sprung_mass",), "pitch_inertia": ("pitch_inertia",), "spring": ("spring_front", "spring_rear"),
         "damper": ("damper_front", "damper_rear"), "tyre": ("tyre_front", "tyre_rear"),
     },
+    published_change_pct=halfcar.PAPER_CHANGE_PCT,
 )  # fmt: skip
 
 QUARTER = VehicleModel(
