@@ -7,6 +7,7 @@ whole pipeline (design, closed loops, exact statistics) as in the models.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -19,8 +20,12 @@ from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
 from ridelab.errors import ScenarioError
+from ridelab.models import fullcar, halfcar, quartercar
+from ridelab.models.halfcar import HalfCarParams
 from ridelab.models.quartercar import RMS_SIGNALS as QUARTER_SIGNALS
-from ridelab.pipeline import analyze, controller_loop, design, exact_loop_rms, run
+from ridelab.models.quartercar import QuarterCarParams
+from ridelab.models.statespace import StateSpace
+from ridelab.pipeline import analyze, controller_loop, design, exact_change_pct, exact_loop_rms, run
 
 runner = CliRunner()
 
@@ -133,3 +138,77 @@ def test_mu_of_scalar_blocks_for_one_and_many_actuators() -> None:
     bound = mu_scalar_blocks(M4)
     assert np.all(bound >= mu_two_blocks(M2) * (1 - 1e-9))
     assert np.all(bound <= np.linalg.svd(M4, compute_uv=False)[:, 0] * (1 + 1e-9))
+
+
+# ---------------------------------------------------------------------------------------------------------------- full car
+
+
+def _half_of(p: fullcar.FullCarParams) -> HalfCarParams:
+    """The half car carrying half the body of a full car on each side."""
+    return HalfCarParams(
+        sprung_mass=p.sprung_mass / 2, pitch_inertia=p.pitch_inertia / 2, unsprung_mass_front=p.unsprung_mass_front,
+        unsprung_mass_rear=p.unsprung_mass_rear, spring_front=p.spring_front, spring_rear=p.spring_rear,
+        damper_front=p.damper_front, damper_rear=p.damper_rear, tyre_front=p.tyre_front, tyre_rear=p.tyre_rear,
+        cg_to_front=p.cg_to_front, cg_to_rear=p.cg_to_rear,
+    )  # fmt: skip
+
+
+def _response(sys: StateSpace, outputs: list[str], inputs: list[str], w: np.ndarray) -> np.ndarray:
+    """Transfer from the sum of ``inputs`` (driven together) to ``outputs`` at s = j w, shape (n_w, n_out)."""
+    b = sys.B[:, sys.input_index(inputs)].sum(axis=1)
+    d = sys.D[:, sys.input_index(inputs)].sum(axis=1)
+    n = sys.A.shape[0]
+    X = np.linalg.solve(1j * w[:, None, None] * np.eye(n)[None] - sys.A[None], np.broadcast_to(b[:, None], (w.size, n, 1)))
+    iy = sys.output_index(outputs)
+    return np.asarray((sys.C[iy] @ X)[:, :, 0] + d[iy][None])
+
+
+@pytest.mark.parametrize("preset", ["special-vehicle", "passenger-car"])
+def test_full_car_on_identical_tracks_is_the_half_car_with_no_roll(preset: str) -> None:
+    p = dataclasses.replace(fullcar.PRESETS[preset], anti_roll_front=2e4, anti_roll_rear=1e4)  # (bars: no effect)
+    full, half = fullcar.full_car(p), halfcar.half_car(_half_of(p))
+    w = 2 * np.pi * np.geomspace(0.1, 30.0, 40)
+    pairs = [("body_acc", "body_acc"), ("pitch_acc", "pitch_acc"), ("susp_front_left", "susp_front"),
+             ("susp_rear_right", "susp_rear"), ("tyre_front_right", "tyre_front"), ("wheel_acc_rear_left", "wheel_acc_rear")]
+    for drive_full, drive_half in ((["road_front_left", "road_front_right"], ["road_front"]),
+                                   (["road_rear_left", "road_rear_right"], ["road_rear"]),
+                                   (["force_front_left", "force_front_right"], ["force_front"]),
+                                   (["force_rear_left", "force_rear_right"], ["force_rear"])):  # fmt: skip
+        Hf = _response(full, [a for a, _ in pairs] + ["roll_acc"], drive_full, w)
+        Hh = _response(half, [b for _, b in pairs], drive_half, w)
+        scale = np.abs(Hh).max(axis=0)
+        np.testing.assert_allclose(Hf[:, :-1] / scale, Hh / scale, atol=1e-9, err_msg=str(drive_full))
+        assert np.abs(Hf[:, -1]).max() < 1e-9 * np.abs(Hf[:, 0]).max()  # no roll
+
+
+def test_full_car_modes_decoupled_are_the_quarter_cars_closed_form() -> None:
+    # J = ms lf lr: heave and pitch split into a front and a rear quarter car per wheel (body share ms lr / (2 L))
+    p0 = fullcar.PRESETS["special-vehicle"]
+    p = dataclasses.replace(p0, pitch_inertia=p0.sprung_mass * p0.cg_to_front * p0.cg_to_rear)
+    L = p.wheelbase
+    expected = []
+    for share, mu, ks, kt in ((p.cg_to_rear / L, p.unsprung_mass_front, p.spring_front, p.tyre_front),
+                              (p.cg_to_front / L, p.unsprung_mass_rear, p.spring_rear, p.tyre_rear)):  # fmt: skip
+        q = QuarterCarParams(sprung_mass=p.sprung_mass * share / 2, unsprung_mass=mu, spring=ks, damper=0.0, tyre=kt)
+        expected += list(quartercar.modal_frequencies(q).values())
+    got = sorted(fullcar.modal_frequencies(p).values())
+    for f in expected:
+        assert min(abs(g - f) for g in got) < 1e-9 * f, (f, got)
+    # an anti-roll bar stiffens roll alone: the in-phase modes stay
+    stiff = fullcar.modal_frequencies(dataclasses.replace(p, anti_roll_front=5e4, anti_roll_rear=5e4))
+    soft = fullcar.modal_frequencies(p)
+    assert stiff["roll"] > soft["roll"] and stiff["bounce"] == pytest.approx(soft["bounce"], rel=1e-12)
+
+
+def test_full_car_lqr_on_identical_tracks_is_the_half_cars_on_each_side() -> None:
+    # the full car's default weights are the half car's with twice the body weight (the cost is twice the half car's
+    # on each side): the full car's LQR is the half car's, and so are the exact changes through the whole pipeline
+    sc = {"simulation": {"duration": 4.0, "discard": 1.0, "controllers": ["passive", "lqr"]}, "validation": {"runs": 4,
+          "duration": 1.0}}  # fmt: skip
+    full = design(parse_scenario({**sc, "vehicle": {"model": "full"}}))
+    half = design(parse_scenario({**sc, "vehicle": _half_of(full.params).as_dict()}))
+    cf, ch = exact_change_pct(full, full.controllers["lqr"]), exact_change_pct(half, half.controllers["lqr"])
+    for a, b in (("body_acc", "body_acc"), ("pitch_acc", "pitch_acc"), ("susp_front_left", "susp_front"),
+                 ("tyre_rear_right", "tyre_rear")):  # fmt: skip
+        assert cf[a] == pytest.approx(ch[b], abs=1e-6), (a, cf[a], ch[b])
+    assert exact_loop_rms(full, full.controllers["lqr"])["roll_acc"] < 1e-9

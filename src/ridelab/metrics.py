@@ -33,8 +33,9 @@ def rms_table(tr: Trajectory, start: int, signals: Sequence[str]) -> dict[str, f
 
 
 def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], signals: Sequence[str]) -> dict[str, float]:
-    """Change ``100 (rms / rms_passive - 1)`` [%] of each signal."""
-    return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) for s in signals}
+    """Change ``100 (rms / rms_passive - 1)`` [%] of each signal; NaN (``null`` in ``metrics.json``) where the passive
+    RMS is zero (a full car's roll on identical tracks: there is no change to speak of)."""
+    return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) if rms_passive[s] > 0 else float("nan") for s in signals}
 
 
 def estimation_errors_predicted(

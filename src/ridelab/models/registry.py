@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, fields
 from types import MappingProxyType
 from typing import Any
 
-from ridelab.models import halfcar, quartercar
+from ridelab.models import fullcar, halfcar, quartercar
 from ridelab.models.vehicle import Vehicle
 
 
@@ -97,6 +97,23 @@ QUARTER = VehicleModel(
     sweeps={"sprung_mass": ("sprung_mass",), "spring": ("spring",), "damper": ("damper",), "tyre": ("tyre",)},
 )  # fmt: skip
 
+_CORNERS = [c for c, _ in fullcar.CORNERS]
+FULL = VehicleModel(
+    name="full", params=fullcar.FullCarParams, presets=fullcar.PRESETS, build=fullcar.vehicle,
+    # twice the half car's body weight (the body is both sides): on identical tracks the full car's LQR is the half
+    # car's on each side (tested); roll unweighted unless asked
+    weights={"body_acc": 16000.0, "roll_acc": 0.0, **{f"susp_{c}": 100.0 for c in _CORNERS},
+             **{f"tyre_{c}": 10.0 for c in _CORNERS}},
+    sensors=("body_acc", "pitch_acc", "roll_acc", *(f"wheel_acc_{c}" for c in _CORNERS), *(f"susp_{c}" for c in _CORNERS)),
+    noise_std={"body_acc": 0.05, "pitch_acc": 0.05, "roll_acc": 0.05, **{f"body_acc_{c}": 0.05 for c in _CORNERS},
+               **{f"wheel_acc_{c}": 0.5 for c in _CORNERS}, **{f"susp_{c}": 0.001 for c in _CORNERS}},
+    sweeps={
+        "sprung_mass": ("sprung_mass",), "pitch_inertia": ("pitch_inertia",), "roll_inertia": ("roll_inertia",),
+        "spring": ("spring_front", "spring_rear"), "damper": ("damper_front", "damper_rear"),
+        "tyre": ("tyre_front", "tyre_rear"),
+    },
+)  # fmt: skip
+
 #: Every vehicle model by its ``[vehicle] model`` name (the half car is the default).
-MODELS: dict[str, VehicleModel] = {m.name: m for m in (QUARTER, HALF)}
+MODELS: dict[str, VehicleModel] = {m.name: m for m in (QUARTER, HALF, FULL)}
 DEFAULT_MODEL = "half"

@@ -127,6 +127,8 @@ class Vehicle:
             raise ValueError(f"outputs {missing} are not outputs of the model {s.outputs}")
         if "vertical" not in self.comfort or set(self.comfort) - {"vertical", "pitch", "roll"}:
             raise ValueError(f"comfort axes {list(self.comfort)}: 'vertical' and any of 'pitch', 'roll'")
+        if not set(self.comfort.values()) <= set(self.rms_signals):
+            raise ValueError(f"the comfort outputs {list(self.comfort.values())} must be reported signals {self.rms_signals}")
         names = [c.road_state for c in self.corners]
         if len(set(names)) != len(names) or set(names) & set(s.states):
             raise ValueError(f"road states {names} must be distinct and not vehicle states")
