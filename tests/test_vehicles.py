@@ -212,3 +212,31 @@ def test_full_car_lqr_on_identical_tracks_is_the_half_cars_on_each_side() -> Non
                  ("tyre_rear_right", "tyre_rear")):  # fmt: skip
         assert cf[a] == pytest.approx(ch[b], abs=1e-6), (a, cf[a], ch[b])
     assert exact_loop_rms(full, full.controllers["lqr"])["roll_acc"] < 1e-9
+
+
+def test_full_car_one_wheel_lifting_off_counts_that_wheels_events_only() -> None:
+    # a bump on the left track, run until just before the rear axle reaches it: only the front-left wheel is thrown
+    sc = {
+        "vehicle": {"model": "full"}, "plant": {"model": "nonlinear", "road_input": "held"},
+        "road": {"kind": "bump", "height": 0.12, "length": 0.4, "position": 10.0, "side": "left"},
+        "simulation": {"duration": 1.55, "discard": 0.2, "controllers": ["passive"]}, "validation": {"enabled": False},
+    }  # fmt: skip
+    ev = run(parse_scenario(sc)).metrics["controllers"]["passive"]["events"]
+    per = ev["per_axle"]
+    assert per["lift_off_events_front_left"] >= 1 and per["airborne_s_front_left"] > 0
+    others = [c for c, _ in fullcar.CORNERS if c != "front_left"]
+    assert all(per[f"lift_off_events_{c}"] == 0 and per[f"airborne_s_{c}"] == 0 for c in others), per
+    assert ev["lift_off_events"] == per["lift_off_events_front_left"]
+
+
+def test_an_event_on_one_side_needs_two_wheel_tracks() -> None:
+    sc = {"plant": {"road_input": "held"}, "road": {"kind": "bump", "height": 0.05, "length": 0.5, "side": "left"}}
+    with pytest.raises(ScenarioError) as exc:
+        design_and_road = design(parse_scenario(sc))
+        from ridelab.pipeline import wheel_road
+
+        wheel_road(design_and_road, np.random.default_rng(0))
+    assert exc.value.key == "road.side"
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({"road": {"side": "left"}})
+    assert exc.value.key == "road.side"

@@ -104,6 +104,7 @@ class RoadSection(_Section):
     n_end: Pos | None = Field(None, description="cycles/m")
     file: str | None = None
     lateral: float | None = Field(None, description="m, positive left (crg)")
+    side: Literal["both", "left", "right"] = "both"
 
     @property
     def random(self) -> bool:
@@ -474,6 +475,8 @@ def check_scenario(sc: Scenario) -> None:
         optional = (key == "position" and r.kind in EVENT_KEYS) or (key == "lateral" and r.kind == "crg")
         if getattr(r, key) is not None and key not in needs and not optional:
             raise ScenarioError(f"road.{key}", getattr(r, key), f"does not belong to road kind {r.kind!r}")
+    if r.side != "both" and r.kind not in EVENT_KEYS:
+        raise ScenarioError("road.side", r.side, f"belongs to the road events ({', '.join(EVENT_KEYS)}): one wheel track")
     if not r.random:
         if r.generator != "ou":
             raise ScenarioError("road.generator", r.generator, 'belongs to the random road (kind = "iso")')

@@ -335,16 +335,26 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     r = d.scenario.road
     if r.random:
         return wheel_roads(d, rng, n, 1)[0]
-    return dataclasses.replace(_deterministic_road(d, n), axles=d.car.axle_map)
+    return dataclasses.replace(_deterministic_road(d, n), axles=d.car.track_map)
 
 
 def _deterministic_road(d: Design, n: int) -> WheelInputs:
-    """A road event or a measured track under the axles (held over each step)."""
+    """A road event or a measured track under the axles and wheel tracks (held over each step).
+
+    An event is on both wheel tracks, or on the one ``[road] side`` names (the other flat); a measured CSV track
+    with ``height_right_m`` gives the right track its own road; an OpenCRG road is read along each wheel track
+    (``[road] lateral`` is the vehicle's centre line, the tracks at the corners' mean lateral positions).
+    """
     r = d.scenario.road
     L = d.car.length
+    sides = d.car.sides
     if r.kind in ("csv", "crg"):  # a measured track
         assert r.file is not None
-        track = read_profile_csv(r.file)[0] if r.kind == "csv" else read_profile_crg(r.file, r.lateral or 0.0)
+        if r.kind == "csv":
+            track, right = read_profile_csv(r.file)
+        else:
+            track = read_profile_crg(r.file, (r.lateral or 0.0) + sides["left"])
+            right = read_profile_crg(r.file, (r.lateral or 0.0) + sides["right"]) if "right" in sides else None
         start = float(track.distance[0]) + L  # the rear axle on the track's first sample
         need = start + d.speed * d.dt * (n - 1)
         if need > track.distance[-1]:
@@ -352,28 +362,36 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
                 "road.file", r.file, f"a track of at least {need - track.distance[0]:g} m (wheelbase + speed x duration): "
                 f"it covers {track.distance[-1] - track.distance[0]:g} m",
             )  # fmt: skip
-        return deterministic_wheel_inputs(track.at, d.speed, L, d.dt, n, start)
+        return deterministic_wheel_inputs(track.at, d.speed, L, d.dt, n, start, right.at if right is not None else None)
     assert r.height is not None
     position, length, n1, n2 = 10.0 if r.position is None else r.position, r.length or 0.0, r.n_start or 0.0, r.n_end or 0.0
+    if r.side != "both" and "right" not in sides:
+        raise ScenarioError("road.side", r.side, f'"both": the {d.car.kind} car has one wheel track')
 
     def height(s: Array) -> Array:
         return event_height(r.kind, s, position, r.height or 0.0, length, n1, n2)
 
-    return deterministic_wheel_inputs(height, d.speed, L, d.dt, n)
+    def flat(s: Array) -> Array:
+        return np.zeros_like(s, dtype=float)
+
+    if r.side == "both":
+        return deterministic_wheel_inputs(height, d.speed, L, d.dt, n)
+    left, right_at = (height, flat) if r.side == "left" else (flat, height)
+    return deterministic_wheel_inputs(left, d.speed, L, d.dt, n, height_right_at=right_at)
 
 
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
     """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
-    P = d.car.axle_map
+    P, tracks = d.car.axle_map, d.car.track_map
     if d.road_input == "held":
         gen = d.scenario.road.generator
-        return [dataclasses.replace(iso_wheel_inputs(d.road, d.speed, d.car.length, d.dt, n_steps, rng, gen), axles=P)
-                for _ in range(n_runs)]  # fmt: skip
+        return [dataclasses.replace(iso_wheel_inputs(d.road, d.speed, d.car.length, d.dt, n_steps, rng, gen),
+                                    axles=tracks) for _ in range(n_runs)]  # fmt: skip
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
     B_axles = v.B[:, v.input_index(v.roads)] @ P  # the plant's columns of the front and the rear axle's road
     runs = continuous_wheel_inputs_runs(d.road, d.speed, d.car.length, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
-    return [dataclasses.replace(w, axles=P) for w in runs]
+    return [dataclasses.replace(w, axles=tracks) for w in runs]
 
 
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:

@@ -192,6 +192,11 @@ def _fmt(v: float) -> str:
     return f"{v:.4g}"
 
 
+def _pct(v: float | None) -> str:
+    """A change [%], or "n/a" where it is undefined (null: the passive RMS is zero)."""
+    return "n/a" if v is None else f"{v:+.2f}"
+
+
 def _title(metrics: dict[str, Any]) -> str:
     sc = metrics["scenario"]
     preset = sc["vehicle"]["preset"] + (" (estimated parameters)" if sc["vehicle"]["preset"] == "special-vehicle" else "")
@@ -258,9 +263,9 @@ def changes_table(metrics: dict[str, Any]) -> Table | None:
         row = [s]
         for c in changed:
             if simulated:
-                row.append(f"{ctrl[c]['change_pct'][s]:+.2f}")
+                row.append(_pct(ctrl[c]["change_pct"][s]))
             ex = ctrl[c]["change_pct_exact"]
-            row.append("n/a" if ex is None else f"{ex[s]:+.2f}")
+            row.append("n/a" if ex is None else _pct(ex[s]))
         row.append(f"{published[s]:+.2f}" if s in published else "")
         t.add_row(*row)
     return t

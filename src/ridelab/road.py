@@ -294,8 +294,11 @@ class WheelInputs:
     delay : float — rear delay ``L/u`` [s]
     drive : RoadDrive or None — the continuous road's exact path integrals through the
         truth plant (``None``: the road is held over each step, ``[plant] road_input = "held"``)
-    axles : array, shape (n_roads, 2) or None — which axle each road input of the vehicle is at
-        (:attr:`ridelab.models.vehicle.Vehicle.axle_map`); None: the inputs are ``[front, rear]``
+    axles : array, shape (n_roads, 4) or None — which axle and wheel track each road input of the vehicle is at, over
+        ``[front, rear, front_right, rear_right]`` (:attr:`ridelab.models.vehicle.Vehicle.track_map`); None: the
+        inputs are ``[front, rear]``
+    front_right, rear_right : array, shape (n_steps,), or None — the right wheel track's road under the axles, where
+        it differs from the left (``front``, ``rear``) [m]; None: the same road on both tracks
     """
 
     t: Array
@@ -304,16 +307,22 @@ class WheelInputs:
     delay: float
     drive: RoadDrive | None = None
     axles: Array | None = None
+    front_right: Array | None = None
+    rear_right: Array | None = None
 
-    def at_roads(self, front: Array, rear: Array) -> Array:
-        """The vehicle's road inputs from axle samples ``front``, ``rear`` (n,), shape (n, n_roads) [m]."""
-        ax = np.column_stack([front, rear])
-        return ax if self.axles is None else np.ascontiguousarray(ax @ self.axles.T)
+    def at_roads(self, front: Array, rear: Array, front_right: Array | None = None, rear_right: Array | None = None) -> Array:
+        """The vehicle's road inputs from axle samples ``front``, ``rear`` (n,) of the left track (and of the right,
+        if it differs), shape (n, n_roads) [m]."""
+        if self.axles is None:
+            return np.column_stack([front, rear])
+        fr = front if front_right is None else front_right
+        rr = rear if rear_right is None else rear_right
+        return np.ascontiguousarray(np.column_stack([front, rear, fr, rr]) @ self.axles.T)
 
     @property
     def r(self) -> Array:
         """The road under each tyre (the vehicle's road inputs), shape (n_steps, n_roads) [m]."""
-        return self.at_roads(self.front, self.rear)
+        return self.at_roads(self.front, self.rear, self.front_right, self.rear_right)
 
 
 def wheel_inputs(
@@ -667,16 +676,25 @@ def event_height(
 
 
 def deterministic_wheel_inputs(
-    height_at: Callable[[Array], Array], speed: float, wheelbase: float, dt: float, n_steps: int, start: float = 0.0
+    height_at: Callable[[Array], Array],
+    speed: float,
+    wheelbase: float,
+    dt: float,
+    n_steps: int,
+    start: float = 0.0,
+    height_right_at: Callable[[Array], Array] | None = None,
 ) -> WheelInputs:
     """Wheel inputs of a road given as a height function of the path position [m] (held over each step).
 
     The front axle is at ``start + u t_k``, the rear ``wheelbase`` behind: ``qr(t) = qf(t - L/u)`` exactly.
+    ``height_right_at``: the right wheel track's height, where it differs from ``height_at`` (the left).
     """
     t = np.arange(n_steps) * dt
     s = start + speed * t
+    fr = None if height_right_at is None else np.asarray(height_right_at(s))
+    rr = None if height_right_at is None else np.asarray(height_right_at(s - wheelbase))
     return WheelInputs(t=t, front=np.asarray(height_at(s)), rear=np.asarray(height_at(s - wheelbase)),
-                       delay=wheelbase / speed)  # fmt: skip
+                       delay=wheelbase / speed, front_right=fr, rear_right=rr)  # fmt: skip
 
 
 def read_profile_crg(path: str | os.PathLike[str], lateral: float = 0.0) -> RoadProfile:

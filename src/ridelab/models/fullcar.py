@@ -246,7 +246,7 @@ def vehicle(p: FullCarParams) -> Vehicle:
     """The full car as a :class:`~ridelab.models.vehicle.Vehicle`: four corners (the front pair at 0, the rear pair
     at the wheelbase; left tracks at ``+t/2``, right at ``-t/2``)."""
     Ff, Fr = static_tyre_loads(p)
-    x_c, y_c, _ = _geometry(p)
+    _, y_c, _ = _geometry(p)
     corners = tuple(
         Corner(name=c, force=f"force_{c}", road=f"road_{c}", suspension=f"susp_{c}", tyre=f"tyre_{c}",
                tyre_stiffness=p.tyre_front if t[0] == "f" else p.tyre_rear, static_load=Ff if t[0] == "f" else Fr,

@@ -158,6 +158,28 @@ class Vehicle:
         return P
 
     @property
+    def track_map(self) -> Array:
+        """Which axle and wheel track each road input is at, shape (n_roads, 4) over ``[front, rear, front_right,
+        rear_right]``: a corner right of the centre line (``lateral < 0``) on the right track, the others on the left
+        (a vehicle on the centre line has one track)."""
+        P = np.zeros((len(self.corners), 4))
+        A = self.axle_map
+        for i, c in enumerate(self.corners):
+            if c.lateral < 0:
+                P[i, 2:] = A[i]
+            else:
+                P[i, :2] = A[i]
+        return P
+
+    @property
+    def sides(self) -> dict[str, float]:
+        """The lateral position of each wheel track [m]: ``"left"`` (and ``"right"`` for a vehicle with two), the mean
+        of its corners' (positive left)."""
+        left = [c.lateral for c in self.corners if c.lateral >= 0]
+        right = [c.lateral for c in self.corners if c.lateral < 0]
+        return {"left": float(np.mean(left)), **({"right": float(np.mean(right))} if right else {})}
+
+    @property
     def road_states(self) -> tuple[str, ...]:
         """The road heights in the road-augmented design state, in road-input order."""
         return tuple(c.road_state for c in self.corners)
