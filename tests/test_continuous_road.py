@@ -132,7 +132,8 @@ def test_compiled_drive_equals_its_numpy_formulas() -> None:
     J = N + d + 1
     Za, Zb = rng.standard_normal((R, J, la.sqrt_cov.shape[1])), rng.standard_normal((R, J, lb.sqrt_cov.shape[1]))
     q0 = rng.standard_normal(R) * 0.01
-    front, rear, inc = road_drive(Za, Zb, la.sqrt_cov, lb.sqrt_cov, la.gamma, lb.gamma, la.exp_a, lb.exp_a, q0, d)
+    front, rear, inc = road_drive(Za, Zb, la.sqrt_cov, lb.sqrt_cov, la.gamma[:, None], lb.gamma[:, None], la.exp_a,
+                                  lb.exp_a, q0[:, None], np.ones(1), d)  # (the OU: one state, the height itself)
     za, zb = Za @ la.sqrt_cov.T, Zb @ lb.sqrt_cov.T
     pa, pb = la.gamma[2 * n], lb.gamma[2 * n]
     q = np.empty((R, J + 1))

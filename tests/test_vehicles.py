@@ -205,7 +205,7 @@ def test_full_car_lqr_on_identical_tracks_is_the_half_cars_on_each_side() -> Non
     # on each side): the full car's LQR is the half car's, and so are the exact changes through the whole pipeline
     sc = {"simulation": {"duration": 4.0, "discard": 1.0, "controllers": ["passive", "lqr"]}, "validation": {"runs": 4,
           "duration": 1.0}}  # fmt: skip
-    full = design(parse_scenario({**sc, "vehicle": {"model": "full"}}))
+    full = design(parse_scenario({**sc, "vehicle": {"model": "full"}, "road": {"coherence": "identical"}}))
     half = design(parse_scenario({**sc, "vehicle": _half_of(full.params).as_dict()}))
     cf, ch = exact_change_pct(full, full.controllers["lqr"]), exact_change_pct(half, half.controllers["lqr"])
     for a, b in (("body_acc", "body_acc"), ("pitch_acc", "pitch_acc"), ("susp_front_left", "susp_front"),

@@ -35,6 +35,7 @@ follow from integrating the response PSD of the same joint system
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -46,7 +47,7 @@ from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
 from ridelab.models.design import DesignModel, state_map
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
-from ridelab.road import RoadSpec, path_integral_law
+from ridelab.road import RoadSpec, TrackSource, ou_source, source_law
 
 #: How the truth plant receives the road (SPEC 6): moving within a step, or held.
 ROAD_INPUTS = ("continuous", "held")
@@ -70,6 +71,9 @@ class DiscreteLoop:
     A_v : array, shape (n_v, n_v) — continuous truth vehicle matrix [1/s]
     B_road : array, shape (n_v, 2) — its road columns
     road_input : str — ``"continuous"`` or ``"held"``
+    sources : tuple — the independent road processes and the loop's columns for each: ``(source, Bq, Dq, B_road)``
+        (each as above: how the source's road under the front and the rear axle enters); empty: the ISO road of the
+        statistics' :class:`RoadSpec` on every track through ``Bq``, ``Dq``, ``B_road``
     """
 
     controller: str
@@ -86,6 +90,11 @@ class DiscreteLoop:
     A_v: Array
     B_road: Array
     road_input: str = "continuous"
+    sources: tuple[tuple[TrackSource, Array, Array, Array], ...] = ()
+
+    def road_sources(self, road: RoadSpec, speed: float) -> tuple[tuple[TrackSource, Array, Array, Array], ...]:
+        """The independent road processes driving the loop (see ``sources``)."""
+        return self.sources or ((ou_source(road, speed), self.Bq, self.Dq, self.B_road),)
 
     def output_index(self, names: Sequence[str]) -> list[int]:
         """Indices of the named outputs."""
@@ -99,6 +108,7 @@ def loop_system(
     outputs: Sequence[str],
     road_input: str = "continuous",
     axles: Array | None = None,
+    sources: Sequence[tuple[TrackSource, Array]] = (),
 ) -> DiscreteLoop:
     """The discrete closed loop of a controller around the truth vehicle.
 
@@ -117,7 +127,15 @@ def loop_system(
     road_input : str — ``"continuous"`` (road moves within a step; default) or ``"held"``
     axles : array, shape (n_roads, 2) or None — which axle each road input is at (``Vehicle.axle_map``): the
         loop is driven by the front and rear axle's road; None: the road inputs are ``[front, rear]``
+    sources : sequence of (TrackSource, array (n_roads, 2)) — independent road processes and how each one's road
+        under the front and the rear axle enters the road inputs (two coherent wheel tracks,
+        :func:`ridelab.road.track_sources`); empty: one ISO road through ``axles``
     """
+    if sources:
+        loops = [loop_system(vehicle, ctrl, dt, outputs, road_input, P) for _, P in sources]
+        folds = tuple((src, lp.Bq, lp.Dq, lp.B_road) for (src, _), lp in zip(sources, loops, strict=True))
+        base = loop_system(vehicle, ctrl, dt, outputs, road_input, axles)
+        return dataclasses.replace(base, sources=folds)
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
@@ -190,10 +208,12 @@ def delay_steps(delay: float, dt: float) -> tuple[int, float]:
 
 @dataclass(frozen=True)
 class _RoadSystem:
-    """The joint front/rear system of the module doc, driven by white noise ``n`` (cov ``Sn``).
+    """The joint front/rear system of the module doc for one road process of ``m`` states, driven by white noise
+    ``n`` (cov ``Sn``).
 
-    ``G[k+1] = T G[k] + W n[k]``; ``G = [xi_f, xi_r, y_r, q_a, q_r]``. ``Af``, ``d``: the
-    conditional-mean step of ``[xi_f, q_a]`` and the integer delay.
+    ``G[k+1] = T G[k] + W n[k]``; ``G = [xi_f, xi_r, y_r, s_a, s_r]`` (``s_a`` the road state at the front's sample,
+    ``s_r`` at the rear's). ``Af``, ``d``: the conditional-mean step of ``[xi_f, s_a]`` and the integer delay;
+    ``phi``: the road state's step ``P2 P1`` (m, m); ``Cf``, ``Cr``: the outputs on ``[xi, s]`` front and rear.
     """
 
     T: Array
@@ -203,59 +223,66 @@ class _RoadSystem:
     d: int
     n: int
     nv: int
-    phi: float
-    parts: tuple[Array, ...]
+    m: int
+    phi: Array
+    Cf: Array
+    Cr: Array
 
 
-def _road_system(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> _RoadSystem:
+def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Array], delay: float) -> _RoadSystem:
+    source, Bq, Dq, B_road = fold
     A, Be = loop.A, loop.Be
-    n, nv = A.shape[0], loop.A_v.shape[0]
+    n, nv, m = A.shape[0], loop.A_v.shape[0], source.m
+    c = source.c
     d, eps = delay_steps(delay, loop.dt)
-    la = path_integral_law(road, speed, loop.A_v, loop.B_road, (1.0 - eps) * loop.dt)
-    lb = path_integral_law(road, speed, loop.A_v, loop.B_road, eps * loop.dt)
-    g1f, g1r, p1 = la.gamma[:nv], la.gamma[nv : 2 * nv], float(la.gamma[2 * nv])
-    g2f, g2r, p2 = lb.gamma[:nv], lb.gamma[nv : 2 * nv], float(lb.gamma[2 * nv])
+    la = source_law(source, loop.A_v, B_road, (1.0 - eps) * loop.dt)
+    lb = source_law(source, loop.A_v, B_road, eps * loop.dt)
+    G1f, G1r, P1 = la.gamma[:nv], la.gamma[nv : 2 * nv], la.gamma[2 * nv :]
+    G2f, G2r, P2 = lb.gamma[:nv], lb.gamma[nv : 2 * nv], lb.gamma[2 * nv :]
     E1, E2 = la.exp_a, lb.exp_a
-    bqf, bqr = loop.Bq[:, 0], loop.Bq[:, 1]
-    gamma_f = E2 @ g1f + p1 * g2f  # conditional mean of the front increment per metre of q_a
-    # indices in G and in the noise n = [n1f, n1r, n1q, n2f, n2r, n2q]
+    bqf, bqr = np.outer(Bq[:, 0], c), np.outer(Bq[:, 1], c)  # (n, m): the sampled heights' columns per road state
+    gamma_f = E2 @ G1f + G2f @ P1  # conditional mean of the front increment per unit of s_a
+    # indices in G and in the noise n = [n1f, n1r, n1s, n2f, n2r, n2s]
     iF, iR, iY = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nv)
-    ia, ir_ = 2 * n + nv, 2 * n + nv + 1
-    nG = 2 * n + nv + 2
-    jf1, jr1, jq1 = slice(0, nv), slice(nv, 2 * nv), 2 * nv
-    o = 2 * nv + 1
-    jf2, jr2, jq2 = slice(o, o + nv), slice(o + nv, o + 2 * nv), o + 2 * nv
+    ia, ir_ = slice(2 * n + nv, 2 * n + nv + m), slice(2 * n + nv + m, 2 * n + nv + 2 * m)
+    nG = 2 * n + nv + 2 * m
+    jf1, jr1, jq1 = slice(0, nv), slice(nv, 2 * nv), slice(2 * nv, 2 * nv + m)
+    o = 2 * nv + m
+    jf2, jr2, jq2 = slice(o, o + nv), slice(o + nv, o + 2 * nv), slice(o + 2 * nv, o + 2 * nv + m)
     nn = 2 * o
     T = np.zeros((nG, nG))
     Wn = np.zeros((nG, nn))
     T[iF, iF] = A
     T[iF, ia] = bqf + Be @ gamma_f
     Wn[iF, jf1] = Be @ E2
-    Wn[iF, jq1] = Be @ g2f
+    Wn[iF, jq1] = Be @ G2f
     Wn[iF, jf2] = Be
     T[iR, iR] = A
     T[iR, ir_] = bqr
     T[iR, iY] = Be @ E1
-    T[iR, ia] = Be @ g1r
+    T[iR, ia] = Be @ G1r
     Wn[iR, jr1] = Be
-    T[iY, ia] = p1 * g2r
-    Wn[iY, jq1] = g2r
+    T[iY, ia] = G2r @ P1
+    Wn[iY, jq1] = G2r
     Wn[iY, jr2] = np.eye(nv)
-    T[ia, ia] = p1 * p2
-    Wn[ia, jq1] = p2
-    Wn[ia, jq2] = 1.0
-    T[ir_, ia] = p1
-    Wn[ir_, jq1] = 1.0
+    T[ia, ia] = P2 @ P1
+    Wn[ia, jq1] = P2
+    Wn[ia, jq2] = np.eye(m)
+    T[ir_, ia] = P1
+    Wn[ir_, jq1] = np.eye(m)
     Sn = sla.block_diag(la.cov, lb.cov)
-    Af = np.zeros((n + 1, n + 1))
+    Af = np.zeros((n + m, n + m))
     Af[:n, :n] = A
-    Af[:n, n] = T[iF, ia]
-    Af[n, n] = p1 * p2
-    return _RoadSystem(T=T, W=Wn, Sn=Sn, Af=Af, d=d, n=n, nv=nv, phi=p1 * p2, parts=(E1, E2, g1r, g2f, g2r, np.array([p1, p2])))
+    Af[:n, n:] = T[iF, ia]
+    Af[n:, n:] = P2 @ P1
+    Cf = np.hstack([loop.C, np.outer(Dq[:, 0], c)])
+    Cr = np.hstack([loop.C, np.outer(Dq[:, 1], c)])
+    return _RoadSystem(T=T, W=Wn, Sn=Sn, Af=Af, d=d, n=n, nv=nv, m=m, phi=P2 @ P1, Cf=Cf, Cr=Cr)
 
 
 def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> Array:
-    """Exact stationary covariance of the loop outputs, shape (p, p).
+    """Exact stationary covariance of the loop outputs, shape (p, p): the sum over the independent road processes
+    (:attr:`DiscreteLoop.sources`; one ISO road by default) and the sensor noise.
 
     Parameters
     ----------
@@ -264,18 +291,18 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
     speed : float — [m/s]
     delay : float — rear-wheel delay ``(lf + lr)/u`` [s]
     """
-    rs = _road_system(loop, road, speed, delay)
-    n, nv = rs.n, rs.nv
-    X = _lyap(rs.T, rs.W @ rs.Sn @ rs.W.T)
-    fi = [*range(n), 2 * n + nv]
-    ri = [*range(n, 2 * n), 2 * n + nv + 1]
-    C = loop.C
-    Cf = np.hstack([C, loop.Dq[:, [0]]])
-    Cr = np.hstack([C, loop.Dq[:, [1]]])
-    Xfr = np.linalg.matrix_power(rs.Af, rs.d) @ X[np.ix_(fi, ri)]
-    cross = Cf @ Xfr @ Cr.T
-    cov = Cf @ X[np.ix_(fi, fi)] @ Cf.T + Cr @ X[np.ix_(ri, ri)] @ Cr.T + cross + cross.T
+    cov = np.zeros((len(loop.outputs), len(loop.outputs)))
+    for fold in loop.road_sources(road, speed):
+        rs = _road_system(loop, fold, delay)
+        n, nv, m = rs.n, rs.nv, rs.m
+        X = _lyap(rs.T, rs.W @ rs.Sn @ rs.W.T)
+        fi = [*range(n), *range(2 * n + nv, 2 * n + nv + m)]
+        ri = [*range(n, 2 * n), *range(2 * n + nv + m, 2 * n + nv + 2 * m)]
+        Xfr = np.linalg.matrix_power(rs.Af, rs.d) @ X[np.ix_(fi, ri)]
+        cross = rs.Cf @ Xfr @ rs.Cr.T
+        cov += rs.Cf @ X[np.ix_(fi, fi)] @ rs.Cf.T + rs.Cr @ X[np.ix_(ri, ri)] @ rs.Cr.T + cross + cross.T
     if loop.Bv.shape[1]:
+        C = loop.C
         Xv = _lyap(loop.A, loop.Bv @ loop.Rv @ loop.Bv.T)
         cov = cov + C @ Xv @ C.T + loop.Dv @ loop.Rv @ loop.Dv.T
     return 0.5 * (cov + cov.T)
@@ -434,42 +461,54 @@ def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, 
     ``S = (e^{jwd} H1 + H2) Sn (e^{jwd} H1 + H2)^H``; the noise part is
     ``Hv Rv Hv^H``.
     """
-    rs = _road_system(loop, road, speed, delay)
-    n, nv = rs.n, rs.nv
-    T, Wn = rs.T, rs.W
-    iF, iR, iY = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nv)
-    ia, ir_ = 2 * n + nv, 2 * n + nv + 1
     w = 2 * np.pi * np.asarray(f_hz, dtype=float) * loop.dt
     z = np.exp(1j * w)
-    g = 1.0 / (z - rs.phi)  # q_a(z) = a_row n / (z - phi)
-    a_row = Wn[ia]
-    e1 = Wn[ir_]  # q_r[k+1] = p1 q_a[k] + n1q
-    p1 = T[ir_, ia]
     modal = modal_form(loop.A)
     C = loop.C
-    # front: xi_f = R (T[iF, ia] a_row g + Wn[iF])
-    XF_g = np.outer(T[iF, ia], a_row)
-    # rear: q_r = (p1 a_row g + e1)/z; y_r = (T[iY, ia] a_row g + Wn[iY])/z
-    bqr = T[iR, ir_]
-    BeE1 = T[iR, iY]
-    X_gz = np.outer(bqr, p1 * a_row) + BeE1 @ np.outer(T[iY, ia], a_row)
-    X_z = np.outer(bqr, e1) + BeE1 @ Wn[iY]
-    X_g = np.outer(T[iR, ia], a_row)
-    X_1 = Wn[iR]
-    nn = Wn.shape[1]
-    parts = resolvent_apply(C, modal, z, np.hstack([XF_g, Wn[iF], X_gz, X_z, X_g, X_1]))
-    P = [parts[:, :, i * nn : (i + 1) * nn] for i in range(6)]
-    Y1 = P[0] * g[:, None, None] + P[1]
-    Y2 = P[2] * (g / z)[:, None, None] + P[3] * (1.0 / z)[:, None, None] + P[4] * g[:, None, None] + P[5]
-    Y1 = Y1 + loop.Dq[None, :, [0]] * (a_row[None, None, :] * g[:, None, None])
-    qr_z = (p1 * a_row[None, :] * g[:, None] + e1[None, :]) / z[:, None]
-    Y2 = Y2 + loop.Dq[None, :, [1]] * qr_z[:, None, :]
-    H = np.exp(1j * w * rs.d)[:, None, None] * Y1 + Y2
-    S = np.real(np.sum((H @ rs.Sn) * np.conj(H), axis=2))
+    S = np.zeros((w.size, len(loop.outputs)))
+    for fold in loop.road_sources(road, speed):
+        S = S + _road_psd(loop, _road_system(loop, fold, delay), modal, z, w)
     if loop.Bv.shape[1]:
         Hv = resolvent_apply(C, modal, z, loop.Bv) + loop.Dv[None]
         S = S + np.real(np.sum((Hv @ loop.Rv) * np.conj(Hv), axis=2))
     return np.asarray(2 * loop.dt * S)
+
+
+def _road_psd(loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Array], z: Array, w: Array) -> Array:
+    """Two-sided spectrum of the outputs from one road process (:func:`response_psd`), shape (n_f, p).
+
+    The road state's transfer ``(zI - Phi)^-1`` is split into the modes ``mu_i`` of ``Phi`` (``m`` of them), each
+    a scalar ``g_i = 1/(z - mu_i)`` times fixed matrices, so every frequency costs products with the loop's modal
+    resolvent only.
+    """
+    n, nv, m = rs.n, rs.nv, rs.m
+    T, Wn = rs.T, rs.W
+    iF, iR, iY = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nv)
+    ia, ir_ = slice(2 * n + nv, 2 * n + nv + m), slice(2 * n + nv + m, 2 * n + nv + 2 * m)
+    mu, U = np.linalg.eig(rs.phi)
+    Ui = np.linalg.inv(U)
+    a_rows = Ui @ Wn[ia]  # the road noise seen by each mode of the road state (m, nn)
+    e1 = Wn[ir_]  # s_r[k+1] = P1 s_a[k] + e1 n[k]
+    P1 = T[ir_, ia]
+    C = loop.C
+    Cf_road, Cr_road = rs.Cf[:, n:], rs.Cr[:, n:]
+    Y1 = resolvent_apply(C, modal, z, Wn[iF].astype(complex))
+    X_z = T[iR, ir_] @ e1 + T[iR, iY] @ Wn[iY]
+    Y2 = resolvent_apply(C, modal, z, X_z.astype(complex)) / z[:, None, None]
+    Y2 = Y2 + resolvent_apply(C, modal, z, Wn[iR].astype(complex)) + (Cr_road @ e1)[None] / z[:, None, None]
+    for i in range(m):
+        g = 1.0 / (z - mu[i])
+        va = np.outer(U[:, i], a_rows[i])  # (m, nn): s_a = sum_i va_i g_i n
+        XF_g = T[iF, ia] @ va
+        X_gz = T[iR, ir_] @ P1 @ va + T[iR, iY] @ (T[iY, ia] @ va)
+        X_g = T[iR, ia] @ va
+        parts = resolvent_apply(C, modal, z, np.hstack([XF_g, X_gz, X_g]))
+        nn = va.shape[1]
+        Pf, Pgz, Pg = (parts[:, :, k * nn : (k + 1) * nn] for k in range(3))
+        Y1 = Y1 + (Pf + (Cf_road @ va)[None]) * g[:, None, None]
+        Y2 = Y2 + (Pgz + (Cr_road @ P1 @ va)[None]) * (g / z)[:, None, None] + Pg * g[:, None, None]
+    H = np.exp(1j * w * rs.d)[:, None, None] * Y1 + Y2
+    return np.asarray(np.real(np.sum((H @ rs.Sn) * np.conj(H), axis=2)))
 
 
 def _panels(loop: DiscreteLoop, delay: float) -> tuple[Array, Array]:

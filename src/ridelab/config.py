@@ -105,6 +105,13 @@ class RoadSection(_Section):
     file: str | None = None
     lateral: float | None = Field(None, description="m, positive left (crg)")
     side: Literal["both", "left", "right"] = "both"
+    coherence: Literal["isotropic", "identical", "independent"] | None = None
+
+    def coherence_for(self, two_tracks: bool) -> str | None:
+        """The coherence model of the wheel tracks: as set, else ``"isotropic"`` for a vehicle with two tracks."""
+        if not two_tracks:
+            return None
+        return self.coherence or "isotropic"
 
     @property
     def random(self) -> bool:
@@ -475,6 +482,16 @@ def check_scenario(sc: Scenario) -> None:
         optional = (key == "position" and r.kind in EVENT_KEYS) or (key == "lateral" and r.kind == "crg")
         if getattr(r, key) is not None and key not in needs and not optional:
             raise ScenarioError(f"road.{key}", getattr(r, key), f"does not belong to road kind {r.kind!r}")
+    two_tracks = "right" in sc.car().sides
+    if r.coherence is not None and not two_tracks:
+        allowed = 'belongs to a vehicle with two wheel tracks ([vehicle] model = "full")'
+        raise ScenarioError("road.coherence", r.coherence, allowed)
+    if r.random and r.coherence_for(two_tracks) == "isotropic" and r.generator != "ou":
+        raise ScenarioError(
+            "road.generator", r.generator,
+            'draws a track on its own: two coherent wheel tracks (road.coherence = "isotropic", the full car\'s default) '
+            'are drawn by "ou" (or set coherence = "identical" or "independent")',
+        )  # fmt: skip
     if r.side != "both" and r.kind not in EVENT_KEYS:
         raise ScenarioError("road.side", r.side, f"belongs to the road events ({', '.join(EVENT_KEYS)}): one wheel track")
     if not r.random:

@@ -1051,22 +1051,23 @@ def plant_loop(
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def road_drive(
-    Za: Array, Zb: Array, Sa: Array, Sb: Array, ga: Array, gb: Array, Ea: Array, Eb: Array, q0: Array, d_steps: int
+    Za: Array, Zb: Array, Sa: Array, Sb: Array, Ga: Array, Gb: Array, Ea: Array, Eb: Array, s0: Array, c: Array,
+    d_steps: int,
 ) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
-    """The continuous road's exact drive from its unit normals (:func:`ridelab.road.continuous_wheel_inputs_runs`).
+    """The continuous road's exact drive from its unit normals (:func:`ridelab.road.source_wheel_inputs_runs`).
 
-    Per run ``r`` and front step ``j`` (``J = N + d + 1`` of them): the joint draws
-    ``za = Sa Za[r, j]``, ``zb = Sb Zb[r, j]`` of the two parts of the step, the
-    road ``q[j+1] = pb (pa q[j] + za_q) + zb_q`` with its value at the split
-    ``q_mid[j] = pa q[j] + za_q``, the path integrals ``ya = q[j] ga + za``,
-    ``yb = q_mid[j] gb + zb``; the front wheel's increment over step ``i`` is
+    The road process has ``m`` states ``s`` and the height ``q = c . s``. Per run ``r`` and front step ``j``
+    (``J = N + d + 1`` of them): the joint draws ``za = Sa Za[r, j]``, ``zb = Sb Zb[r, j]`` of the two parts of
+    the step, the state at the split ``s_mid[j] = Pa s[j] + za_s`` and at the step's end
+    ``s[j+1] = Pb s_mid[j] + zb_s`` (``Pa``, ``Pb`` the last ``m`` rows of ``Ga``, ``Gb``), the path integrals
+    ``ya = Ga s[j] + za``, ``yb = Gb s_mid[j] + zb``; the front wheel's increment over step ``i`` is
     ``Eb ya_f[i + d + 1] + yb_f[i + d + 1]``, the rear's ``Ea yb_r[i] + ya_r[i + 1]``.
 
     Parameters
     ----------
-    Za, Zb : (R, J, ra), (R, J, rb) unit normals; Sa, Sb : (2 n + 1, ra), (2 n + 1, rb) the laws' factors;
-    ga, gb : (2 n + 1,) conditional means; Ea, Eb : (n, n) ``e^{A ell}`` of the two parts; q0 : (R,) [m];
-    d_steps : int — whole steps of the rear delay
+    Za, Zb : (R, J, ra), (R, J, rb) unit normals; Sa, Sb : (2 n + m, ra), (2 n + m, rb) the laws' factors;
+    Ga, Gb : (2 n + m, m) conditional means; Ea, Eb : (n, n) ``e^{A ell}`` of the two parts; s0 : (R, m) start
+    states; c : (m,) the height's row; d_steps : int — whole steps of the rear delay
 
     Returns
     -------
@@ -1075,51 +1076,82 @@ def road_drive(
     R, J, ra = Za.shape
     rb = Zb.shape[2]
     n = Ea.shape[0]
+    m = c.size
     off = d_steps + 1
     N = J - off
     nq = 2 * n
-    pa = ga[nq]
-    pb = gb[nq]
     front = np.empty((R, N + 1))
     rear = np.empty((R, N + 1))
     inc = np.zeros((R, N, n))
-    za = np.empty(nq + 1)
-    zb = np.empty(nq + 1)
+    za = np.empty(nq + m)
+    zb = np.empty(nq + m)
+    ya_f = np.empty(n)
     ya_r = np.empty((J, n))
     yb_r = np.empty((J, n))
+    st = np.empty(m)
+    sm = np.empty(m)
     for r in range(R):
-        q = q0[r]
+        for i in range(m):
+            st[i] = s0[r, i]
         for j in range(J):
-            for i in range(nq + 1):
+            for i in range(nq + m):
                 acc = 0.0
-                for c in range(ra):
-                    acc += Sa[i, c] * Za[r, j, c]
+                for k in range(ra):
+                    acc += Sa[i, k] * Za[r, j, k]
                 za[i] = acc
                 acc = 0.0
-                for c in range(rb):
-                    acc += Sb[i, c] * Zb[r, j, c]
+                for k in range(rb):
+                    acc += Sb[i, k] * Zb[r, j, k]
                 zb[i] = acc
-            qm = pa * q + za[nq]
+            q = 0.0
+            qm = 0.0
+            for i in range(m):
+                acc = za[nq + i]
+                for k in range(m):
+                    acc += Ga[nq + i, k] * st[k]
+                sm[i] = acc
+                q += c[i] * st[i]
+            for i in range(m):
+                qm += c[i] * sm[i]
             if j <= N:
                 rear[r, j] = qm
             if j >= off:
                 front[r, j - off] = q
                 ii = j - off
+                for i in range(n):
+                    acc = za[i]
+                    for k in range(m):
+                        acc += Ga[i, k] * st[k]
+                    ya_f[i] = acc
                 for i in range(n):  # front: Eb ya_f + yb_f
-                    acc = qm * gb[i] + zb[i]
-                    for c in range(n):
-                        acc += Eb[i, c] * (q * ga[c] + za[c])
+                    acc = zb[i]
+                    for k in range(m):
+                        acc += Gb[i, k] * sm[k]
+                    for k in range(n):
+                        acc += Eb[i, k] * ya_f[k]
                     inc[r, ii, i] += acc
             for i in range(n):
-                ya_r[j, i] = q * ga[n + i] + za[n + i]
-                yb_r[j, i] = qm * gb[n + i] + zb[n + i]
-            q = pb * qm + zb[nq]
+                acc = za[n + i]
+                acc2 = zb[n + i]
+                for k in range(m):
+                    acc += Ga[n + i, k] * st[k]
+                    acc2 += Gb[n + i, k] * sm[k]
+                ya_r[j, i] = acc
+                yb_r[j, i] = acc2
+            for i in range(m):
+                acc = zb[nq + i]
+                for k in range(m):
+                    acc += Gb[nq + i, k] * sm[k]
+                st[i] = acc
+        q = 0.0
+        for i in range(m):
+            q += c[i] * st[i]
         front[r, N] = q
         for ii in range(N):  # rear: Ea yb_r[i] + ya_r[i + 1]
             for i in range(n):
                 acc = ya_r[ii + 1, i]
-                for c in range(n):
-                    acc += Ea[i, c] * yb_r[ii, c]
+                for k in range(n):
+                    acc += Ea[i, k] * yb_r[ii, k]
                 inc[r, ii, i] += acc
     return front, rear, inc
 

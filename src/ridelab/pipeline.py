@@ -53,13 +53,19 @@ from ridelab.parallel import in_parallel
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.road import (
     RoadSpec,
+    TrackSource,
     WheelInputs,
+    combine_tracks,
     continuous_wheel_inputs_runs,
     deterministic_wheel_inputs,
     event_height,
     iso_wheel_inputs,
+    ou_source,
     read_profile_crg,
     read_profile_csv,
+    source_held_inputs,
+    source_wheel_inputs_runs,
+    track_sources,
 )
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant, step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
@@ -130,6 +136,34 @@ class Design:
     def change_signals(self) -> tuple[str, ...]:
         """The reported signals with a change against passive."""
         return self.car.change_signals
+
+    @property
+    def coherence(self) -> str | None:
+        """The coherence model of the wheel tracks (``[road] coherence``; None: the vehicle has one track)."""
+        return self.scenario.road.coherence_for("right" in self.car.sides)
+
+    @property
+    def track_width(self) -> float:
+        """Distance between the left and the right wheel track [m] (0: one track)."""
+        sides = self.car.sides
+        return sides["left"] - sides.get("right", sides["left"])
+
+    @property
+    def track_parts(self) -> list[tuple[TrackSource, float, float]]:
+        """The independent road processes of the tracks and their weights on the left and the right track
+        (:func:`ridelab.road.track_sources`); one ISO road for a vehicle with one track."""
+        if self.coherence is None:
+            return [(ou_source(self.road, self.speed), 1.0, 1.0)]
+        return track_sources(self.road, self.speed, self.coherence, self.track_width)
+
+    @property
+    def sources(self) -> list[tuple[TrackSource, Array]]:
+        """Each road process with how its road under the front and the rear axle enters the road inputs,
+        ``(source, (n_roads, 2))`` (:func:`ridelab.analysis.loop_system`); empty: one ISO road on one track."""
+        if self.coherence is None:
+            return []
+        T = self.car.track_map
+        return [(src, T @ np.array([[wl, 0.0], [0.0, wl], [wr, 0.0], [0.0, wr]])) for src, wl, wr in self.track_parts]
 
     def weights(self, lq: Any) -> dict[str, float]:
         """The LQR weights of ``lq`` (a resolved ``[lqr]`` section) on the vehicle's performance outputs."""
@@ -263,7 +297,7 @@ class _Builder:
                                 damper_range=rng, relative_velocity=V)  # fmt: skip
 
     def _check_stable(self, name: str, ctrl: ControllerDesign) -> None:
-        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input, self.car.axle_map)
+        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input, self.car.axle_map)  # (stability)
         rho = float(np.abs(np.linalg.eigvals(loop.A)).max())
         if rho >= 1.0:
             raise DesignError(f"controller.{name}", ctrl.kind, f"the sampled loop is unstable (spectral radius {rho:.6g})")
@@ -383,15 +417,39 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
     """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
     P, tracks = d.car.axle_map, d.car.track_map
+    L = d.car.length
+    if d.coherence is not None:  # two wheel tracks: their independent road processes, combined
+        return _two_tracks(d, rng, n_steps, n_runs)
     if d.road_input == "held":
         gen = d.scenario.road.generator
-        return [dataclasses.replace(iso_wheel_inputs(d.road, d.speed, d.car.length, d.dt, n_steps, rng, gen),
-                                    axles=tracks) for _ in range(n_runs)]  # fmt: skip
+        return [dataclasses.replace(iso_wheel_inputs(d.road, d.speed, L, d.dt, n_steps, rng, gen), axles=tracks)
+                for _ in range(n_runs)]  # fmt: skip
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
     B_axles = v.B[:, v.input_index(v.roads)] @ P  # the plant's columns of the front and the rear axle's road
-    runs = continuous_wheel_inputs_runs(d.road, d.speed, d.car.length, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
+    runs = continuous_wheel_inputs_runs(d.road, d.speed, L, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
     return [dataclasses.replace(w, axles=tracks) for w in runs]
+
+
+def _two_tracks(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
+    """Roads of two wheel tracks: each independent road process drawn (its exact path integrals through the truth's
+    columns of its own road) and the tracks combined (:func:`ridelab.road.combine_tracks`)."""
+    L, tracks = d.car.length, d.car.track_map
+    v = d.truth
+    B_roads = v.B[:, v.input_index(v.roads)]
+    m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    per_source = []
+    for (src, wl, wr), (_, P) in zip(d.track_parts, d.sources, strict=True):
+        if d.road_input == "held":
+            runs = [source_held_inputs(src, d.speed, L, d.dt, n_steps, rng) for _ in range(n_runs)]
+        else:
+            runs = source_wheel_inputs_runs(src, d.speed, L, d.dt, n_steps, v.A, B_roads @ P, rng, n_runs, m)
+        per_source.append((runs, wl, wr))
+    out = []
+    for r in range(n_runs):
+        w = combine_tracks([(runs[r], wl, wr) for runs, wl, wr in per_source])
+        out.append(dataclasses.replace(w, axles=tracks))
+    return out
 
 
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:
@@ -434,7 +492,8 @@ class RunResult:
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
     """The discrete closed loop of one controller on the scenario's truth (SPEC 6); outputs: the reported signals."""
-    return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.car.axle_map)
+    return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.car.axle_map,
+                       d.sources)  # fmt: skip
 
 
 def require_random_road(d: Design, what: str) -> None:

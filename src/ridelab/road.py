@@ -23,7 +23,7 @@ from the stationary distribution, so the front and rear wheel samples (the rear
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -102,6 +102,109 @@ class RoadSpec:
     def noise_intensity(self) -> float:
         """Two-sided intensity of ``w`` that makes the road match ISO: 1/2."""
         return 0.5
+
+
+@dataclass(frozen=True)
+class TrackSource:
+    """A linear Markov road process in time: ``ds = A s dt + b dW`` (``W`` of two-sided intensity ``w``), the height
+    ``q = c . s`` [m].
+
+    The ISO road is the one-state OU (:func:`ou_source`); the sum and difference processes of two coherent wheel
+    tracks are the OU through a first-order shaping filter (:func:`track_sources`).
+
+    Parameters
+    ----------
+    A : array, shape (m, m) [1/s]; b : array, shape (m,) [m s^-1/2]; c : array, shape (m,) [-]
+    w : float — two-sided intensity of ``dW/dt``
+    """
+
+    A: Array
+    b: Array
+    c: Array
+    w: float
+
+    @property
+    def m(self) -> int:
+        """Number of states."""
+        return int(self.A.shape[0])
+
+    @property
+    def noise(self) -> Array:
+        """Continuous intensity ``b w b'``, shape (m, m)."""
+        return np.asarray(np.outer(self.b, self.b) * self.w)
+
+    def stationary_covariance(self) -> Array:
+        """``P`` with ``A P + P A' + b w b' = 0``, shape (m, m) [m^2 and state units]."""
+        import scipy.linalg as sla
+
+        P = sla.solve_continuous_lyapunov(self.A, -self.noise)
+        return np.asarray(0.5 * (P + P.T))
+
+
+def ou_source(spec: RoadSpec, speed: float) -> TrackSource:
+    """The ISO road at ``speed`` [m/s] as a one-state :class:`TrackSource`: ``dq = -a q dt + b dW``."""
+    return TrackSource(A=np.array([[-spec.rate(speed)]]), b=np.array([spec.noise_gain(speed)]), c=np.array([1.0]),
+                       w=spec.noise_intensity())  # fmt: skip
+
+
+#: Coherence models of two wheel tracks (``[road] coherence``).
+COHERENCE_MODELS = ("isotropic", "identical", "independent")
+#: The fitted corner of the isotropic coherence, ``x_c`` in ``gamma = 1 / (1 + (2 pi n B / x_c)^2)`` (fit below).
+ISOTROPIC_XC = 1.183
+
+
+def isotropic_coherence(n: Array, track: float) -> Array:
+    """Normalised cross-spectrum ``G_LR(n)/G(n)`` of two parallel tracks ``track`` [m] apart on an isotropic surface of
+    waviness 2 (the ISO 8608 slope): ``x K1(x)``, ``x = 2 pi n B`` (K1 the modified Bessel function of the second
+    kind), real and from 1 at long wavelengths to 0 at short ones.
+
+    Reference: C. J. Dodds, J. D. Robson, "The description of road surface roughness", J. Sound Vib. 31(2), 1973,
+    175-183 (the isotropic surface; its cross-spectrum ``int S2(n, n_y) e^{j 2 pi n_y B} dn_y`` for
+    ``S2 ~ |n|^-3`` is this closed form).
+    """
+    from scipy.special import k1
+
+    x = 2.0 * np.pi * np.asarray(n, dtype=float) * track
+    with np.errstate(invalid="ignore"):
+        return np.where(x > 0, x * k1(np.maximum(x, 1e-300)), 1.0)
+
+
+def model_coherence(n: Array, track: float) -> Array:
+    """ridelab's rational coherence ``G_LR/G = 1 / (1 + (2 pi n B / x_c)^2)``, ``x_c`` = :data:`ISOTROPIC_XC` fitted
+    to :func:`isotropic_coherence` (largest difference 0.033 over all ``n``: tested). Rational, so that the tracks
+    are a finite-state process and the exact statistics stay exact."""
+    x = 2.0 * np.pi * np.asarray(n, dtype=float) * track / ISOTROPIC_XC
+    return 1.0 / (1.0 + x**2)
+
+
+def track_sources(spec: RoadSpec, speed: float, coherence: str, track: float) -> list[tuple[TrackSource, float, float]]:
+    """Independent road processes of two wheel tracks and how each enters them: ``(source, to_left, to_right)``.
+
+    ``"isotropic"``: the half sum ``qs`` and half difference ``qd`` of the tracks are independent (a real
+    cross-spectrum), ``G_s = G (1 + gamma)/2``, ``G_d = G (1 - gamma)/2`` with ``gamma`` of :func:`model_coherence`:
+    two independent ISO OU roads through ``F_s = (s + sqrt(2) w_c)/(sqrt(2)(s + w_c))`` and
+    ``F_d = s/(sqrt(2)(s + w_c))``, ``w_c = 2 pi u x_c/(2 pi B)`` (``|F_s|^2 + |F_d|^2 = 1``: each track keeps the
+    ISO PSD exactly; ``|F_s|^2 - |F_d|^2 = gamma``); ``q_left = qs + qd``, ``q_right = qs - qd``.
+    ``"identical"``: one road on both tracks. ``"independent"``: a road of its own on each.
+
+    Parameters
+    ----------
+    spec : RoadSpec; speed : float [m/s]; coherence : str — one of :data:`COHERENCE_MODELS`; track : float — [m]
+    """
+    ou = ou_source(spec, speed)
+    if coherence == "identical":
+        return [(ou, 1.0, 1.0)]
+    if coherence == "independent":
+        return [(ou, 1.0, 0.0), (ou, 0.0, 1.0)]
+    if coherence != "isotropic":
+        raise ValueError(f"coherence {coherence!r}: one of {COHERENCE_MODELS}")
+    wc = speed * ISOTROPIC_XC / track
+    A = np.array([[ou.A[0, 0], 0.0], [1.0, -wc]])  # s = [q, x]: the OU and the filter state dx = -w_c x + q
+    b = np.array([ou.b[0], 0.0])
+    r2 = np.sqrt(2.0)
+    s_sum = TrackSource(A=A, b=b, c=np.array([1.0, (r2 - 1.0) * wc]) / r2, w=ou.w)
+    s_diff = TrackSource(A=A, b=b, c=np.array([1.0, -wc]) / r2, w=ou.w)
+    return [(s_sum, 1.0, 1.0), (s_diff, 1.0, -1.0)]
 
 
 @dataclass(frozen=True)
@@ -275,12 +378,15 @@ class RoadDrive:
     h : float — integration step [s]
     increments : array, shape (n_sub, n) — per step ``i``, the road's exact contribution [state units]
     front, rear : array, shape (n_sub + 1,) — road height under each tyre at ``t_i = i h`` [m]
+    front_right, rear_right : array, shape (n_sub + 1,), or None — the right wheel track's, where it differs
     """
 
     h: float
     increments: Array
     front: Array
     rear: Array
+    front_right: Array | None = None
+    rear_right: Array | None = None
 
 
 @dataclass(frozen=True)
@@ -406,8 +512,9 @@ class PathIntegralLaw:
     Parameters
     ----------
     ell : float — interval length [s]
-    gamma : array, shape (2 n + 1,) — conditional mean per metre of ``q0``
-    cov : array, shape (2 n + 1, 2 n + 1) — conditional covariance [state units^2, m^2]
+    gamma : array, shape (2 n + 1,) — conditional mean per metre of ``q0`` (a road of ``m`` states,
+        :func:`source_law`: shape (2 n + m, m), per unit of its start state)
+    cov : array, shape (2 n + 1, 2 n + 1) — conditional covariance [state units^2, m^2] (``2 n + m`` for ``m`` states)
     sqrt_cov : array, shape (2 n + 1, r) — ``S`` with ``S S' = cov``: the eigen-factor of numerical rank ``r``
         (components below 1e-15 of the largest are dropped: they are below double precision, and the
         path integrals over a short interval have few that are not; ``ell = 0``: ``r = 0``)
@@ -422,7 +529,8 @@ class PathIntegralLaw:
 
 
 def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell: float) -> PathIntegralLaw:
-    """The :class:`PathIntegralLaw` of an interval of length ``ell`` [s] (``ell = 0`` allowed).
+    """The :class:`PathIntegralLaw` of the ISO (OU) road over an interval of length ``ell`` [s] (``ell = 0`` allowed):
+    :func:`source_law` of :func:`ou_source`, with ``gamma`` a vector (the road has one state).
 
     Parameters
     ----------
@@ -430,28 +538,41 @@ def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell
     A : array, shape (n, n) — plant matrix [1/s]
     B_road : array, shape (n, 2) — plant columns of the front and rear road heights
     ell : float — [s]
+    """
+    law = source_law(ou_source(spec, speed), A, B_road, ell)
+    return PathIntegralLaw(ell=law.ell, gamma=law.gamma[:, 0].copy(), cov=law.cov, sqrt_cov=law.sqrt_cov, exp_a=law.exp_a)
+
+
+def source_law(source: TrackSource, A: Array, B_road: Array, ell: float) -> PathIntegralLaw:
+    """The joint law over ``[t, t + ell]`` of a road process's path integrals and end state, given its start state.
+
+    With the road state ``s`` (``m`` states, height ``q = c.s``), ``w = [y_f, y_r, s(t + ell)]``,
+    ``y_j = int_0^ell e^{A (ell - u)} b_j q(t + u) du``, is Gaussian with mean ``gamma s(t)`` (``gamma`` of shape
+    (2 n + m, m)) and covariance ``cov``: one exponential of
+    ``d/dt [y_f; y_r; s] = [[A, 0, b_f c'], [0, A, b_r c'], [0, 0, A_s]] [y_f; y_r; s] + [0; 0; b_s] w`` (Van Loan).
 
     Reference: C. F. Van Loan, IEEE Trans. Automatic Control 23(3), 1978.
     """
     from ridelab.models.statespace import van_loan
 
-    n = A.shape[0]
-    M = np.zeros((2 * n + 1, 2 * n + 1))
+    n, m = A.shape[0], source.m
+    N = 2 * n + m
+    M = np.zeros((N, N))
     M[:n, :n] = A
     M[n : 2 * n, n : 2 * n] = A
-    M[:n, 2 * n] = B_road[:, 0]
-    M[n : 2 * n, 2 * n] = B_road[:, 1]
-    M[2 * n, 2 * n] = -spec.rate(speed)
+    M[:n, 2 * n :] = np.outer(B_road[:, 0], source.c)
+    M[n : 2 * n, 2 * n :] = np.outer(B_road[:, 1], source.c)
+    M[2 * n :, 2 * n :] = source.A
     Qc = np.zeros_like(M)
-    Qc[2 * n, 2 * n] = spec.noise_gain(speed) ** 2 * spec.noise_intensity()
+    Qc[2 * n :, 2 * n :] = source.noise
     if ell > 0:
         Phi, cov = van_loan(M, Qc, ell)
     else:
-        Phi, cov = np.eye(2 * n + 1), np.zeros_like(M)
+        Phi, cov = np.eye(N), np.zeros_like(M)
     w, V = np.linalg.eigh(cov)
     keep = w > 1e-15 * max(float(w.max()), 0.0)
     return PathIntegralLaw(
-        ell=float(ell), gamma=Phi[:, 2 * n].copy(), cov=cov, sqrt_cov=V[:, keep] * np.sqrt(w[keep]), exp_a=Phi[:n, :n].copy()
+        ell=float(ell), gamma=Phi[:, 2 * n :].copy(), cov=cov, sqrt_cov=V[:, keep] * np.sqrt(w[keep]), exp_a=Phi[:n, :n].copy()
     )
 
 
@@ -514,23 +635,43 @@ def continuous_wheel_inputs_runs(
 
     One run (``n_runs = 1``) draws the same numbers as :func:`continuous_wheel_inputs`.
     """
+    return source_wheel_inputs_runs(ou_source(spec, speed), speed, wheelbase, dt, n_steps, A, B_road, rng, n_runs, substeps)
+
+
+def source_wheel_inputs_runs(
+    source: TrackSource,
+    speed: float,
+    wheelbase: float,
+    dt: float,
+    n_steps: int,
+    A: Array,
+    B_road: Array,
+    rng: np.random.Generator,
+    n_runs: int,
+    substeps: int = 1,
+) -> list[WheelInputs]:
+    """:func:`continuous_wheel_inputs_runs` for any road process (:class:`TrackSource`, ``m`` states): the road under
+    the front and the rear axle and its exact path integrals through the plant's columns ``B_road`` (n, 2), started
+    from the process's stationary law."""
     m = int(substeps)
     h = dt / m
     N = n_steps * m
     R = int(n_runs)
     d_steps, eps = _split_delay(wheelbase / speed, h)
-    law_a = path_integral_law(spec, speed, A, B_road, (1.0 - eps) * h)
-    law_b = path_integral_law(spec, speed, A, B_road, eps * h)
+    law_a = source_law(source, A, B_road, (1.0 - eps) * h)
+    law_b = source_law(source, A, B_road, eps * h)
     J = N + d_steps + 1  # front steps j = -(d+1) .. N-1
     Za = rng.standard_normal((R, J, law_a.sqrt_cov.shape[1]))
     Zb = rng.standard_normal((R, J, law_b.sqrt_cov.shape[1]))
-    q0 = np.sqrt(spec.variance) * rng.standard_normal(R)
+    P0 = source.stationary_covariance()
+    w, V = np.linalg.eigh(P0)
+    s0 = rng.standard_normal((R, source.m)) @ (V * np.sqrt(np.maximum(w, 0.0))).T
     from ridelab.kernel import road_drive, run_compiled  # (numba is imported only by what runs compiled code)
 
     c = np.ascontiguousarray
     front_sub, rear_sub, inc = run_compiled(road_drive, [
-        Za, Zb, c(law_a.sqrt_cov), c(law_b.sqrt_cov), c(law_a.gamma), c(law_b.gamma), c(law_a.exp_a), c(law_b.exp_a), q0,
-        int(d_steps),
+        Za, Zb, c(law_a.sqrt_cov), c(law_b.sqrt_cov), c(law_a.gamma), c(law_b.gamma), c(law_a.exp_a), c(law_b.exp_a),
+        c(s0), c(source.c, dtype=float), int(d_steps),
     ])  # fmt: skip
     k = np.arange(n_steps)
 
@@ -539,6 +680,67 @@ def continuous_wheel_inputs_runs(
         return WheelInputs(t=k * dt, front=front_sub[r, k * m], rear=rear_sub[r, k * m], delay=wheelbase / speed, drive=drive)
 
     return [run(r) for r in range(R)]
+
+
+def combine_tracks(parts: Sequence[tuple[WheelInputs, float, float]]) -> WheelInputs:
+    """The road of two wheel tracks from independent road processes: ``(inputs, to_left, to_right)`` each (the
+    weights of :func:`track_sources`); the heights and the exact increments add up."""
+    first = parts[0][0]
+
+    def mix(get: Callable[[Any], Array], side: int) -> Array:
+        return np.asarray(sum(p[1 + side] * get(p[0]) for p in parts))
+
+    drive = None
+    if first.drive is not None:
+        drives = [(p[0].drive, p[1], p[2]) for p in parts]
+        drive = RoadDrive(
+            h=first.drive.h, increments=np.asarray(sum(dv.increments for dv, _, _ in drives if dv is not None)),
+            front=mix(lambda w: w.drive.front, 0), rear=mix(lambda w: w.drive.rear, 0),
+            front_right=mix(lambda w: w.drive.front, 1), rear_right=mix(lambda w: w.drive.rear, 1),
+        )  # fmt: skip
+    return WheelInputs(
+        t=first.t, front=mix(lambda w: w.front, 0), rear=mix(lambda w: w.rear, 0), delay=first.delay, drive=drive,
+        front_right=mix(lambda w: w.front, 1), rear_right=mix(lambda w: w.rear, 1),
+    )  # fmt: skip
+
+
+def sample_source(source: TrackSource, times: Array, rng: np.random.Generator) -> Array:
+    """Exact samples of a road process's height at increasing ``times`` [s] (from its stationary law; the exact
+    Gaussian transition between neighbours, one per distinct interval), shape (n,) [m]."""
+    from ridelab.models.statespace import van_loan
+
+    t = np.asarray(times, dtype=float)
+    gaps = np.diff(t)
+    keys, inverse = np.unique(np.round(gaps, 12), return_inverse=True)
+    steps = []
+    for g in keys:
+        Phi, Q = van_loan(source.A, source.noise, float(g))
+        w, V = np.linalg.eigh(0.5 * (Q + Q.T))
+        steps.append((Phi, V * np.sqrt(np.maximum(w, 0.0))))
+    P0 = source.stationary_covariance()
+    w, V = np.linalg.eigh(P0)
+    xi = rng.standard_normal((t.size, source.m))
+    s = (V * np.sqrt(np.maximum(w, 0.0))) @ xi[0]
+    q = np.empty(t.size)
+    q[0] = source.c @ s
+    for i, k in enumerate(inverse):
+        Phi, L = steps[k]
+        s = Phi @ s + L @ xi[i + 1]
+        q[i + 1] = source.c @ s
+    return q
+
+
+def source_held_inputs(
+    source: TrackSource, speed: float, wheelbase: float, dt: float, n_steps: int, rng: np.random.Generator
+) -> WheelInputs:
+    """Held-road samples of a road process under the front axle at ``k dt`` and the rear at ``k dt - L/u``
+    (:func:`sample_source` on the union of the two grids)."""
+    d = _delay_steps(wheelbase, speed, dt)
+    k = np.arange(n_steps, dtype=float)
+    grid = np.arange(-int(d), n_steps, dtype=float) if d == round(d) else np.union1d(k, k - d)
+    q = sample_source(source, grid * dt, rng)
+    return WheelInputs(t=k * dt, front=q[np.searchsorted(grid, k)], rear=q[np.searchsorted(grid, k - d)],
+                       delay=wheelbase / speed)  # fmt: skip
 
 
 def _split_delay(delay: float, h: float) -> tuple[int, float]:

@@ -80,12 +80,12 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
             bw = d.scenario.plant.actuator_bandwidth_hz
             if bw is not None:
                 v = with_actuator(v, bw)
-            loop0 = loop_system(v, PASSIVE, d.dt, d.signals, d.road_input, P)
+            loop0 = loop_system(v, PASSIVE, d.dt, d.signals, d.road_input, P, d.sources)
             passive = exact_rms(loop0, d.road, d.speed, d.delay)
             rho: dict[str, float] = {}
             ch: dict[str, dict[str, float | None]] = {}
             for c in ctrls:
-                loop = loop_system(v, c, d.dt, d.signals, d.road_input, P)
+                loop = loop_system(v, c, d.dt, d.signals, d.road_input, P, d.sources)
                 rho[c.name] = float(np.abs(np.linalg.eigvals(loop.A)).max())
                 if rho[c.name] < 1:
                     ch[c.name] = dict(change_pct(exact_rms(loop, d.road, d.speed, d.delay), passive, d.change_signals))

@@ -343,7 +343,7 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
     drive = road.drive
     if abs(drive.h * m - dt) > 1e-9 * dt:
         raise ValueError(f"the road drive's step {drive.h} s is not dt / substeps = {dt / m} s")
-    sub = road.at_roads(drive.front, drive.rear)
+    sub = road.at_roads(drive.front, drive.rear, drive.front_right, drive.rear_right)
     idx = np.arange(n_steps)[:, None] * m + np.arange(m)[None, :]
     inc_sub = np.zeros((n_steps, m, n_p))
     k = min(n_p, drive.increments.shape[1])  # a drive through the lagged truth has zero actuator columns
