@@ -210,7 +210,7 @@ def _mark_modes(ax: plt.Axes, modes: dict[str, float]) -> None:
 
 
 def fig_frequency_response(design: Design, controllers: list[str], path: Path) -> None:
-    """Road-to-output magnitude, 0.1-30 Hz, log axes, passive / LQR / LQG.
+    """Road-to-output magnitude, 0.1-30 Hz, log axes, passive / LQR / LQG (the road in phase on every wheel track).
 
     Body acceleration and the body's rotations (pitch, roll) per metre of road,
     suspension deflection per metre, dynamic tyre load ``kt |zu - q|`` per metre
@@ -240,7 +240,10 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
         H = np.abs(frequency_response(loop, f, delay))
         color, ls = ("0.3", "-") if c == "passive" else (f"C{i}", "--" if design.controllers[c].estimates else "-")
         for ax, names, _, _ in panels:
+            top = max(float(H[:, signals.index(nm)].max()) for nm in names) if names else 0.0
             for k, name in enumerate(names):
+                if H[:, signals.index(name)].max() < 1e-8 * top:  # (no response to this road: e.g. roll, in phase)
+                    continue
                 ax.loglog(f, H[:, signals.index(name)] * kt.get(name, 1.0), color=color,
                           ls=ls if k == 0 else styles[k % len(styles)], lw=1.0,
                           label=f"{c} {name}" if len(names) > 1 else c)  # fmt: skip
