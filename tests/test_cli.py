@@ -143,7 +143,7 @@ BAD = [
         "unknown controller kind",
         '[controller.x]\nkind = "mpc"\n',
         "controller.x.kind",
-        "'lqr', 'lqg', 'dlqr', 'dlqg', 'skyhook', 'groundhook' or 'hybrid'",
+        "'lqr', 'lqg', 'dlqr', 'dlqg', 'preview_lqg', 'skyhook', 'groundhook' or 'hybrid'",
     ),
     ("controller without kind", "[controller.x]\nforce = 1e-3\n", "controller.x.kind", "Field required"),
     (

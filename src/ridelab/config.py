@@ -184,11 +184,11 @@ class SimulationSection(_Section):
 
 
 #: Controller kinds of ``[controller.<name>]`` tables (SPEC 10).
-ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "skyhook", "groundhook", "hybrid"]
+ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "skyhook", "groundhook", "hybrid"]
 #: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery).
-ESTIMATING_KINDS = ("lqg", "dlqg")
+ESTIMATING_KINDS = ("lqg", "dlqg", "preview_lqg")
 #: Kinds designed by the LQ cost (they take ``[lqr]`` keys).
-LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg")
+LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg", "preview_lqg")
 #: Damping laws (:mod:`ridelab.damping`) and the keys each needs.
 DAMPING_KEYS: dict[str, tuple[str, ...]] = {
     "skyhook": ("c_sky",), "groundhook": ("c_ground",), "hybrid": ("c_sky", "c_ground", "blend"),
@@ -220,6 +220,9 @@ class _ControllerKeys(_Section):
     ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
     actuator_model: bool | None = None
+    preview_order: Annotated[int, Field(ge=0, le=60)] | None = Field(
+        None, description="Pade order of each wheelbase delay (preview_lqg; default: following it up to 12 Hz; 0: plain LQG)"
+    )
 
     @field_validator("ltr", mode="before")
     @classmethod
@@ -611,7 +614,8 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
         for k in needs:
             if given.get(k) is None:
                 raise ScenarioError(f"{key}.{k}", None, f"kind {t.kind!r} needs {', '.join(needs)}")
-        for k in ("ltr", "disk_margin", "actuator_model", *_LQR_KEYS, *_KALMAN_KEYS, *DAMPING_KEYS["hybrid"]):
+        for k in ("ltr", "disk_margin", "actuator_model", "preview_order", *_LQR_KEYS, *_KALMAN_KEYS,
+                  *DAMPING_KEYS["hybrid"]):  # fmt: skip
             if k not in needs and given.get(k) is not None:
                 allowed = f"does not belong to kind {t.kind!r}: it takes {', '.join(needs)}"
                 raise ScenarioError(f"{key}.{k}", getattr(t, k), allowed)
@@ -619,6 +623,10 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
     for k in (*DAMPING_KEYS["hybrid"], "semi_active", "damper_range"):
         if given.get(k) is not None:
             raise ScenarioError(f"{key}.{k}", getattr(t, k), "belongs to kinds skyhook, groundhook and hybrid")
+    if t.kind != "preview_lqg" and t.preview_order is not None:
+        raise ScenarioError(f"{key}.preview_order", t.preview_order, "belongs to kind preview_lqg")
+    if t.kind == "preview_lqg" and t.actuator_model:
+        raise ScenarioError(f"{key}.actuator_model", True, "preview_lqg designs on the vehicle without the actuator model")
     if not t.estimates:
         for k in ("ltr", "disk_margin", *_KALMAN_KEYS):
             if t.given().get(k) is not None:

@@ -80,6 +80,11 @@ class ControllerDesign:
         return self.kalman.model.road_states if self.kalman is not None else ()
 
     @property
+    def preview_states(self) -> tuple[str, ...]:
+        """Design states without a truth counterpart (a preview model's delay states; only an estimate knows them)."""
+        return self.model.preview_states if self.model is not None else ()
+
+    @property
     def linear(self) -> bool:
         """Whether the law is linear (exact statistics and margins apply): not semi-active."""
         return self.damper_range is None

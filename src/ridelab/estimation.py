@@ -46,6 +46,7 @@ class DiscreteDesign:
     states, inputs : tuple of str
     road_model : str — ``"continuous"`` or ``"held"`` (see :func:`discretise`)
     road_states : tuple of str — the design states that are road heights, in road-input order
+    preview_states : tuple of str — the road model's states without a truth counterpart (a preview model's)
     """
 
     Ad: Array
@@ -56,6 +57,7 @@ class DiscreteDesign:
     inputs: tuple[str, ...]
     road_model: str = "continuous"
     road_states: tuple[str, ...] = ()
+    preview_states: tuple[str, ...] = ()
 
 
 #: Road models of the discrete design model.
@@ -78,7 +80,7 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
         Ad, Bd = zoh(sys.A, sys.B[:, iu], dt)
         _, Qd = van_loan(sys.A, model.process_noise, dt)
     elif road_model == "held":
-        ir = sys.state_index(model.road_states)
+        ir = sys.state_index(model.road_model_states)
         iv = [i for i in range(len(sys.states)) if i not in ir]
         Av = sys.A[np.ix_(iv, iv)]
         Bvr = np.hstack([sys.B[np.ix_(iv, iu)], sys.A[np.ix_(iv, ir)]])
@@ -96,7 +98,7 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
     else:
         raise ValueError(f"road_model must be one of {ROAD_MODELS}, got {road_model!r}")
     return DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=dt, states=sys.states, inputs=sys.forces, road_model=road_model,
-                          road_states=model.road_states)  # fmt: skip
+                          road_states=model.road_states, preview_states=model.preview_states)  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -82,12 +82,16 @@ def estimation_errors(
     """
     if tr.x_est is None:
         raise ValueError("the trajectory has no estimate")
-    err = tr.x_est - tr.design_state(design.states, kf.model.road_states)
-    rms_err = {s: rms(err[:, j], start) for j, s in enumerate(design.states)}
-    acc_err = err @ design.C[design.output_index(list(accelerations.values()))].T
-    for j, name in enumerate(accelerations):
-        rms_err[name] = rms(acc_err[:, j], start)
+    preview = kf.model.preview_states  # (a preview model's delay states have no truth: not compared)
+    err = tr.x_est - tr.design_state(design.states, kf.model.road_states, preview)
+    rms_err = {s: rms(err[:, j], start) for j, s in enumerate(design.states) if s not in preview}
     std = estimation_errors_predicted(kf, design, accelerations, P_filt)
+    if not preview:  # an acceleration's error needs the error of every state it depends on
+        acc_err = err @ design.C[design.output_index(list(accelerations.values()))].T
+        for j, name in enumerate(accelerations):
+            rms_err[name] = rms(acc_err[:, j], start)
+    else:
+        std = {k: v for k, v in std.items() if k in rms_err}
     return {"rms_error": rms_err, "predicted_std": std}
 
 

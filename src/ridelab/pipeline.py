@@ -45,7 +45,7 @@ from ridelab.metrics import (
     working_space,
 )
 from ridelab.models.actuator import with_actuator
-from ridelab.models.design import DesignModel, road_augmented
+from ridelab.models.design import DesignModel, preview_augmented, preview_order_for, road_augmented
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.models.vehicle import Vehicle
@@ -246,8 +246,17 @@ class _Builder:
         self.base_lqr, self.base_kf = lq, kf
 
     def model_for(self, name: str) -> DesignModel:
-        """The scenario's design model, or with the actuator in it (``actuator_model = true``)."""
+        """The scenario's design model, or with the actuator in it (``actuator_model = true``), or the wheelbase
+        preview's (kind ``preview_lqg``: each rear corner's road the front one's through a Pade delay)."""
         table = self.sc.controller.get(name)
+        if table is not None and table.kind == "preview_lqg":
+            car = self.car
+            # default: the Pade order that follows the wheelbase delay up to PREVIEW_BANDWIDTH_HZ (above wheel hop)
+            order = preview_order_for(car.length / self.sc.road.speed) if table.preview_order is None else table.preview_order
+            return preview_augmented(
+                car.system, self.sc.road.spec(), self.sc.road.speed, car.road_states, car.road_noises,
+                tuple(c.road_offset for c in car.corners), tuple(c.lateral for c in car.corners), order,
+            )  # fmt: skip
         if table is None or not table.actuator_model:
             return self.model
         bw = self.sc.plant.actuator_bandwidth_hz
@@ -311,13 +320,16 @@ class _Builder:
         model = self.model_for(name)
         lq = self.gain(name, model, discrete)
         self._check_sampled(name, model, lq)
+        table = sc.controller.get(name)
         facts: dict[str, Any] = {
             "kind": kind, "gain_design": "discrete (sampled cost)" if discrete else "continuous",
-            "actuator_model": model is not self.model,
+            "actuator_model": bool(table is not None and table.actuator_model),
         }  # fmt: skip
+        if model.preview_states:
+            facts["preview"] = {"pade_order": model.preview_order, "states": list(model.preview_states),
+                                "delay_s": self.car.length / sc.road.speed}  # fmt: skip
         if kind not in ESTIMATING_KINDS:
             return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, model=model, facts=facts)
-        table = sc.controller.get(name)
         ltr = None if table is None else table.ltr
 
         def with_level(q: float) -> ControllerDesign:

@@ -154,6 +154,7 @@ def fig_estimation(
     start: int,
     path: Path,
     seconds: float = 5.0,
+    unmapped: tuple[str, ...] = (),
 ) -> None:
     """True vs estimated design states of every estimating run, one panel per state (of the first run).
 
@@ -162,6 +163,7 @@ def fig_estimation(
     trajs : list of Trajectory — each with ``x_est``
     states_of : list of tuple of str — the names of each run's estimated states
     road_states : tuple of str — the design states that are road heights (in road-input order)
+    unmapped : tuple of str — design states without a truth (a preview model's delay states): not drawn
     start : int — first sample shown
     path : Path — PNG to write
     seconds : float — window length [s]
@@ -169,7 +171,7 @@ def fig_estimation(
     if not trajs or any(tr.x_est is None for tr in trajs):
         raise ValueError("every trajectory needs an estimate")
     tr = trajs[0]
-    design_states = states_of[0]
+    design_states = tuple(s for s in states_of[0] if s not in unmapped)
     truth = tr.design_state(design_states, road_states)
     w = _window(tr.t, start, seconds)
     n = len(design_states)

@@ -166,7 +166,7 @@ def run_figures(result: RunResult) -> list[Drawer]:
     if estimated:
         out.append(lambda folder: plots.fig_estimation(
             [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.design.car.road_states,
-            result.start, folder / FIG_ESTIMATION,
+            result.start, folder / FIG_ESTIMATION, unmapped=tuple(s for c in estimated for s in c.preview_states),
         ))  # fmt: skip
     out.append(lambda folder: plots.fig_performance(result.trajectories, result.design.car.performance, result.start,
                                                     folder / FIG_PERFORMANCE))  # fmt: skip
@@ -454,10 +454,13 @@ def estimation_table(metrics: dict[str, Any]) -> Table | None:
         t.add_column(f"{c} RMS error", justify="right")
         t.add_column(f"{c} predicted std", justify="right")
         t.add_column("ratio", justify="right")
-    first = next(iter(ests.values()))
-    for k in first["rms_error"]:
+    keys = list(dict.fromkeys(k for est in ests.values() for k in est["rms_error"]))  # (designs may differ in states)
+    for k in keys:
         row = [k]
         for est in ests.values():
+            if k not in est["rms_error"]:
+                row += ["-", "-", "-"]
+                continue
             v, p = est["rms_error"][k], est["predicted_std"][k]
             row += [_fmt(v), _fmt(p), f"{v / p:.2f}" if p > 0 else "-"]
         t.add_row(*row)

@@ -202,10 +202,10 @@ class Trajectory:
     x_est: Array | None
     states: tuple[str, ...]
 
-    def design_state(self, names: tuple[str, ...], road_states: tuple[str, ...]) -> Array:
+    def design_state(self, names: tuple[str, ...], road_states: tuple[str, ...], unmapped: tuple[str, ...] = ()) -> Array:
         """The true value of named design states (truth states or the road heights ``road_states``, in road-input
-        order), shape (n_steps, len(names))."""
-        M, N = state_map(names, self.states, road_states)
+        order; zero for the ``unmapped``), shape (n_steps, len(names))."""
+        M, N = state_map(names, self.states, road_states, unmapped)
         return np.asarray(self.x @ M.T + self.r @ N.T)
 
 
@@ -504,7 +504,8 @@ def controller_arrays(
     kf = c.kalman
     nx = max(len(c.states), 1)
     nr = r.shape[1]
-    Mp, Mr = state_map(c.states, kp.states, c.road_states) if c.K is not None else (np.zeros((1, n_p)), np.zeros((1, nr)))
+    Mp, Mr = (state_map(c.states, kp.states, c.road_states, c.preview_states) if c.K is not None
+              else (np.zeros((1, n_p)), np.zeros((1, nr))))  # fmt: skip
     commanded = not kp.lag or any(s in c.states for s in kp.states[len(v.states) :])
     if kf is not None and kind == ESTIMATED:
         isens = v.output_index(kf.sensors)

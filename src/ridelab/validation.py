@@ -300,7 +300,8 @@ def plant_consistency(
     n_runs = roads.shape[2]
     Br = vehicle.B[:, ir]
     s0 = -np.linalg.solve(vehicle.A, Br @ roads[0])  # (n_vehicle, n_runs): at rest on the first road samples
-    Mx, Nr = state_map(kf.model.states, vehicle.states, kf.model.road_states)
+    preview = kf.model.preview_states  # (a preview model's delay states: no truth to compare them with)
+    Mx, Nr = state_map(kf.model.states, vehicle.states, kf.model.road_states, preview)
     nx = len(kf.model.states)
     isens = vehicle.output_index(kf.sensors)
     d = np.matmul(vehicle.D[np.ix_(isens, ir)], roads) + noise
@@ -309,5 +310,6 @@ def plant_consistency(
         Phi, G[:, iu], s0, increments, K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)], d, kf, xp0,
     )  # fmt: skip
     errors = XF - (np.matmul(Mx, S_) + np.matmul(Nr, roads))
-    return evaluate(errors[start:], NU[start:], kf.P_filt, steady_innovation_covariance(kf),
-                    "plant", states=kf.model.states)  # fmt: skip
+    keep = [i for i, s in enumerate(kf.model.states) if s not in preview]  # NEES of the states the truth has
+    return evaluate(errors[start:, keep], NU[start:], kf.P_filt[np.ix_(keep, keep)], steady_innovation_covariance(kf),
+                    "plant", states=tuple(kf.model.states[i] for i in keep))  # fmt: skip

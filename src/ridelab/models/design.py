@@ -33,14 +33,26 @@ class DesignModel:
         the vehicle model (road feed-through folded into ``C``).
     noise_intensity : array, shape (n_roads, n_roads)
         Two-sided intensity ``W`` of the road noises, ``E[w(t)w(s)'] = W delta(t-s)``.
-    road_states : tuple of str — the road heights under the tyres (half car ``qf, qr``), in road-input order
+    road_states : tuple of str — the names of the road heights under the tyres, one per road input, in road-input
+        order (half car ``qf, qr``); the design states among them are heights (a preview model has only the
+        foremost axle's: the others are outputs of its delay model)
     road_noises : tuple of str — their white-noise inputs (half car ``w_front, w_rear``)
+    preview_states : tuple of str — states of the road model with no counterpart in the truth (the Pade delay's of
+        :func:`preview_augmented` and its error model's); empty for :func:`road_augmented`
+    preview_order : int — the Pade order of each delay (0: no preview)
     """
 
     sys: StateSpace
     noise_intensity: Array
     road_states: tuple[str, ...]
     road_noises: tuple[str, ...]
+    preview_states: tuple[str, ...] = ()
+    preview_order: int = 0
+
+    @property
+    def road_model_states(self) -> tuple[str, ...]:
+        """Every state of the road model (heights and preview), in state order."""
+        return tuple(s for s in self.sys.states if s in self.road_states or s in self.preview_states)
 
     @property
     def forces(self) -> StateSpace:
@@ -100,11 +112,17 @@ def road_augmented(
                        road_noises=tuple(road_noises))  # fmt: skip
 
 
-def state_map(design_states: tuple[str, ...], truth_states: tuple[str, ...], road_states: tuple[str, ...]) -> tuple[Array, Array]:
+def state_map(
+    design_states: tuple[str, ...],
+    truth_states: tuple[str, ...],
+    road_states: tuple[str, ...],
+    unmapped: tuple[str, ...] = (),
+) -> tuple[Array, Array]:
     """The design state as seen in the truth: ``xa = M s + N r``, by name (``r`` the road inputs).
 
     Each design state is a truth state of the same name or one of the road
-    heights ``road_states`` (sampled under the tyres, in road-input order).
+    heights ``road_states`` (sampled under the tyres, in road-input order); the
+    ``unmapped`` ones (a preview model's delay states) have no counterpart: zero rows.
 
     Returns
     -------
@@ -122,6 +140,149 @@ def state_map(design_states: tuple[str, ...], truth_states: tuple[str, ...], roa
             M[i, truth_states.index(name)] = 1.0
         elif name in road_states:
             N[i, road_states.index(name)] = 1.0
+        elif name in unmapped:
+            continue
         else:
             raise ValueError(f"design state {name!r} is neither a truth state {truth_states} nor a road height {road_states}")
     return M, N
+
+
+def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
+    """A state-space realisation ``(A, B, C, D)`` of the ``(order, order)`` Pade approximant of ``e^{-s delay}``.
+
+    ``e^{-x} ~ den(-x) / den(x)``, ``den(x) = sum_k c_k x^k``, ``c_k = (2N - k)! N! / ((2N)! k! (N - k)!)`` (G. A.
+    Baker, P. Graves-Morris, *Pade Approximants*, 2nd ed., 1996): an all-pass ``(-1)^N prod_i (x + r_i)/(x - r_i)``
+    over the roots ``r_i`` of ``den`` (found on ``x = N y``, where they are of order one), realised as a cascade of
+    first- and second-order all-pass sections (each well conditioned: a companion form of the whole is not beyond
+    order 5), in seconds (``x = s delay``). Accurate (to 1e-2) up to ``omega delay = 1.7 N - 3`` (N >= 2; tested).
+
+    Parameters
+    ----------
+    delay : float — [s], > 0; order : int — ``N`` >= 1
+    """
+    import math
+
+    N = int(order)
+    ck = [math.factorial(2 * N - k) * math.factorial(N) / (math.factorial(2 * N) * math.factorial(k) * math.factorial(N - k))
+          for k in range(N + 1)]  # fmt: skip
+    roots = np.roots([ck[k] * float(N) ** k for k in range(N, -1, -1)]) * N
+    sections: list[tuple[Array, Array, Array, float]] = []
+    for r in sorted(roots, key=lambda z: (abs(z.imag), z.real)):
+        if r.imag < -1e-9 * abs(r):
+            continue  # (its conjugate makes the pair)
+        a = float(r.real)
+        if abs(r.imag) <= 1e-9 * abs(r):  # (x + r)/(x - r) = 1 + 2 r / (x - r)
+            sections.append((np.array([[a]]), np.array([[1.0]]), np.array([[2.0 * a]]), 1.0))
+        else:  # (x^2 + 2 a x + |r|^2)/(x^2 - 2 a x + |r|^2) = 1 + 4 a x / ((x - a)^2 + b^2), rotation form
+            b = float(r.imag)
+            beta = 2.0 * np.sqrt(-a)
+            A2 = np.array([[a, b], [-b, a]])
+            sections.append((A2, np.array([[beta], [0.0]]), np.array([[4.0 * a / beta, -4.0 * a * a / (b * beta)]]), 1.0))
+    # cascade: u -> section 1 -> section 2 -> ... (y_i = C_i z_i + u_i, u_{i+1} = y_i)
+    n = sum(S[0].shape[0] for S in sections)
+    A = np.zeros((n, n))
+    B = np.zeros((n, 1))
+    C_prev = np.zeros((1, n))  # the running output's dependence on the states so far
+    D_prev = 1.0
+    o = 0
+    for As, Bs, Cs, Ds in sections:
+        k = As.shape[0]
+        A[o : o + k, o : o + k] = As
+        A[o : o + k, :o] = Bs @ C_prev[:, :o]
+        B[o : o + k] = Bs * D_prev
+        C_new = Ds * C_prev
+        C_new[:, o : o + k] += Cs
+        C_prev, D_prev = C_new, Ds * D_prev
+        o += k
+    sign = (-1.0) ** N
+    return A / delay, B / delay, sign * C_prev, np.array([[sign * D_prev]])
+
+
+#: Highest frequency the default preview delay model follows [Hz] (above the wheel-hop modes).
+PREVIEW_BANDWIDTH_HZ = 12.0
+
+
+def preview_order_for(delay: float, bandwidth_hz: float = PREVIEW_BANDWIDTH_HZ) -> int:
+    """The Pade order that follows ``e^{-s delay}`` to 1e-2 up to ``bandwidth_hz``: ``ceil((2 pi f delay + 3)/1.7)``
+    (:func:`pade_delay`)."""
+    return max(2, int(np.ceil((2.0 * np.pi * bandwidth_hz * delay + 3.0) / 1.7)))
+
+
+def preview_augmented(
+    vehicle: StateSpace,
+    road: RoadSpec,
+    speed: float,
+    road_states: tuple[str, ...],
+    road_noises: tuple[str, ...],
+    offsets: tuple[float, ...],
+    sides: tuple[float, ...],
+    order: int,
+) -> DesignModel:
+    """The road-augmented model of a wheelbase-preview design: a road process at each corner of the foremost axle,
+    and each corner behind it driven by its track's front road through a Pade delay of ``offset / speed``.
+
+    ``order = 0`` (or a vehicle with one axle): no preview — :func:`road_augmented`.
+
+    Parameters
+    ----------
+    vehicle : StateSpace — with its ``forces`` and ``roads`` named
+    road : RoadSpec; speed : float — [m/s]
+    road_states, road_noises : tuple of str — one per road input (``Vehicle.road_states``, ``road_noises``)
+    offsets : tuple of float — each corner's distance behind the foremost axle [m]
+    sides : tuple of float — each corner's lateral position [m] (a rear corner follows the front corner on its
+        side: the same sign)
+    order : int — Pade order of each delay (0: none)
+    """
+    if order <= 0 or all(o == 0 for o in offsets):
+        return road_augmented(vehicle, road, speed, road_states, road_noises)
+    n = len(vehicle.states)
+    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
+    nu = len(iu)
+    front = [i for i, o in enumerate(offsets) if o == 0]
+    rear = [i for i, o in enumerate(offsets) if o > 0]
+    a, b = road.rate(speed), road.noise_gain(speed)
+    nf, N = len(front), int(order)
+    nres = len(rear)
+    ns = n + nf + N * nres + 2 * nres
+    A = np.zeros((ns, ns))
+    B = np.zeros((ns, nu + nf + nres))
+    A[:n, :n] = vehicle.A
+    B[:n, :nu] = vehicle.B[:, iu]
+    H = np.zeros((len(ir), ns))  # the road height under each corner on the design state
+    for j, i in enumerate(front):
+        A[n + j, n + j] = -a
+        B[n + j, nu + j] = b
+        H[i, n + j] = 1.0
+    names: list[str] = []
+    for k, i in enumerate(rear):
+        same = [j for j, f in enumerate(front) if np.sign(sides[f]) == np.sign(sides[i])] or [0]
+        j = same[0]
+        Ap, Bp, Cp, Dp = pade_delay(offsets[i] / speed, N)
+        o = n + nf + N * k
+        A[o : o + N, o : o + N] = Ap
+        A[o : o + N, n + j] = Bp[:, 0]
+        H[i, o : o + N] = Cp[0]
+        H[i, n + j] += float(Dp[0, 0])
+        names += [f"{road_states[i]}_pade{m + 1}" for m in range(N)]
+    for k, i in enumerate(rear):
+        # the delay model's error above its bandwidth w_b = (1.7 N - 3) / delay: an independent ISO road through
+        # sqrt(2) s/(s + w_b) (PSD ~ 2 G above w_b, where the Pade phase is lost; ~0 below)
+        wb = max(1.7 * N - 3.0, 0.5) * speed / offsets[i]
+        o = n + nf + N * nres + 2 * k
+        A[o, o] = -a
+        B[o, nu + nf + k] = b
+        A[o + 1, o] = 1.0
+        A[o + 1, o + 1] = -wb
+        H[i, o] += np.sqrt(2.0)
+        H[i, o + 1] += -np.sqrt(2.0) * wb
+        names += [f"{road_states[i]}_err", f"{road_states[i]}_err_hp"]
+    A[:n] += vehicle.B[:, ir] @ H
+    C = np.hstack([vehicle.C, np.zeros((len(vehicle.outputs), ns - n))]) + vehicle.D[:, ir] @ H
+    noises = tuple(road_noises[i] for i in front) + tuple(road_noises[i] for i in rear)
+    D = np.hstack([vehicle.D[:, iu], np.zeros((len(vehicle.outputs), len(noises)))])
+    states = vehicle.states + tuple(road_states[i] for i in front) + tuple(names)
+    sys = StateSpace(A=A, B=B, C=C, D=D, states=states, inputs=vehicle.forces + noises, outputs=vehicle.outputs,
+                     forces=vehicle.forces)  # fmt: skip
+    return DesignModel(sys=sys, noise_intensity=road.noise_intensity() * np.eye(len(noises)),
+                       road_states=tuple(road_states), road_noises=noises,
+                       preview_states=tuple(names), preview_order=N)  # fmt: skip
