@@ -240,3 +240,29 @@ def test_an_event_on_one_side_needs_two_wheel_tracks() -> None:
     with pytest.raises(ScenarioError) as exc:
         parse_scenario({"road": {"side": "left"}})
     assert exc.value.key == "road.side"
+
+
+def test_full_car_cli_run_analyze_and_robustness_with_every_controller_kind(tmp_path: Path) -> None:
+    p = tmp_path / "full.toml"
+    p.write_text(
+        '[vehicle]\nmodel = "full"\nanti_roll_front = 20000.0\n[road]\ncoherence = "isotropic"\n'
+        '[simulation]\nduration = 3.0\ndiscard = 1.0\ncontrollers = ["passive", "prev", "semi"]\n'
+        '[validation]\nruns = 4\nduration = 1.0\n[controller.prev]\nkind = "preview_lqg"\n'
+        '[controller.semi]\nkind = "skyhook"\nc_sky = 8000.0\nsemi_active = true\ndamper_range = [500.0, 20000.0]\n',
+        encoding="utf-8",
+    )
+    light = tmp_path / "light.toml"  # (the exact commands on the preview design alone: a sweep is 30 designs' worth)
+    light.write_text(p.read_text(encoding="utf-8").replace('"passive", "prev", "semi"', '"passive", "prev"'),
+                     encoding="utf-8")  # fmt: skip
+    for args in (["run", str(p), "--out", str(tmp_path / "r"), "--no-figures"],
+                 ["analyze", str(light), "--out", str(tmp_path / "a"), "--no-figures"],
+                 ["robustness", str(light), "--out", str(tmp_path / "b"), "--no-figures"]):  # fmt: skip
+        out = runner.invoke(app, args)
+        assert out.exit_code == 0, (args, out.output)
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text(encoding="utf-8"))
+    assert m["controllers"]["prev"]["rms_exact"]["roll_acc"] > 0 and m["controllers"]["semi"]["rms_exact"] is None
+    assert "a_w_roll" in m["controllers"]["prev"]["comfort"]
+    header = (tmp_path / "r" / "timeseries.csv").read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert header[:5] == ["t", "road_front_left", "road_front_right", "road_rear_left", "road_rear_right"]
+    rob = json.loads((tmp_path / "b" / "robustness.json").read_text(encoding="utf-8"))
+    assert "roll_inertia" in {q["parameter"] for q in rob["sweep"]} and "prev" in rob["margins"]

@@ -227,6 +227,7 @@ class _RoadSystem:
     phi: Array
     Cf: Array
     Cr: Array
+    Ls: Array
 
 
 def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Array], delay: float) -> _RoadSystem:
@@ -277,7 +278,8 @@ def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Arra
     Af[n:, n:] = P2 @ P1
     Cf = np.hstack([loop.C, np.outer(Dq[:, 0], c)])
     Cr = np.hstack([loop.C, np.outer(Dq[:, 1], c)])
-    return _RoadSystem(T=T, W=Wn, Sn=Sn, Af=Af, d=d, n=n, nv=nv, m=m, phi=P2 @ P1, Cf=Cf, Cr=Cr)
+    Ls = sla.block_diag(la.sqrt_cov, lb.sqrt_cov)  # Sn = Ls Ls' (the laws' factors of numerical rank)
+    return _RoadSystem(T=T, W=Wn, Sn=Sn, Af=Af, d=d, n=n, nv=nv, m=m, phi=P2 @ P1, Cf=Cf, Cr=Cr, Ls=Ls)
 
 
 def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> Array:
@@ -482,7 +484,7 @@ def _road_psd(loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Ar
     resolvent only.
     """
     n, nv, m = rs.n, rs.nv, rs.m
-    T, Wn = rs.T, rs.W
+    T, Wn = rs.T, rs.W @ rs.Ls  # the noise n = Ls e with e white of unit covariance: S = sum |H Ls|^2
     iF, iR, iY = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + nv)
     ia, ir_ = slice(2 * n + nv, 2 * n + nv + m), slice(2 * n + nv + m, 2 * n + nv + 2 * m)
     mu, U = np.linalg.eig(rs.phi)
@@ -492,23 +494,26 @@ def _road_psd(loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Ar
     P1 = T[ir_, ia]
     C = loop.C
     Cf_road, Cr_road = rs.Cf[:, n:], rs.Cr[:, n:]
-    Y1 = resolvent_apply(C, modal, z, Wn[iF].astype(complex))
+    nn = Wn.shape[1]
     X_z = T[iR, ir_] @ e1 + T[iR, iY] @ Wn[iY]
-    Y2 = resolvent_apply(C, modal, z, X_z.astype(complex)) / z[:, None, None]
-    Y2 = Y2 + resolvent_apply(C, modal, z, Wn[iR].astype(complex)) + (Cr_road @ e1)[None] / z[:, None, None]
+    blocks = [Wn[iF], X_z, Wn[iR]]
+    vas = []
     for i in range(m):
-        g = 1.0 / (z - mu[i])
         va = np.outer(U[:, i], a_rows[i])  # (m, nn): s_a = sum_i va_i g_i n
-        XF_g = T[iF, ia] @ va
-        X_gz = T[iR, ir_] @ P1 @ va + T[iR, iY] @ (T[iY, ia] @ va)
-        X_g = T[iR, ia] @ va
-        parts = resolvent_apply(C, modal, z, np.hstack([XF_g, X_gz, X_g]))
-        nn = va.shape[1]
-        Pf, Pgz, Pg = (parts[:, :, k * nn : (k + 1) * nn] for k in range(3))
-        Y1 = Y1 + (Pf + (Cf_road @ va)[None]) * g[:, None, None]
-        Y2 = Y2 + (Pgz + (Cr_road @ P1 @ va)[None]) * (g / z)[:, None, None] + Pg * g[:, None, None]
+        vas.append(va)
+        blocks += [T[iF, ia] @ va, T[iR, ir_] @ P1 @ va + T[iR, iY] @ (T[iY, ia] @ va), T[iR, ia] @ va]
+    parts = resolvent_apply(C, modal, z, np.hstack(blocks).astype(complex))  # (every block in one product)
+    P = [parts[:, :, k * nn : (k + 1) * nn] for k in range(len(blocks))]
+    zi = (1.0 / z)[:, None, None]
+    Y1 = P[0]
+    Y2 = P[1] * zi + P[2] + (Cr_road @ e1)[None] * zi
+    for i, va in enumerate(vas):
+        g = (1.0 / (z - mu[i]))[:, None, None]
+        Pf, Pgz, Pg = P[3 + 3 * i], P[4 + 3 * i], P[5 + 3 * i]
+        Y1 = Y1 + (Pf + (Cf_road @ va)[None]) * g
+        Y2 = Y2 + (Pgz + (Cr_road @ P1 @ va)[None]) * (g * zi) + Pg * g
     H = np.exp(1j * w * rs.d)[:, None, None] * Y1 + Y2
-    return np.asarray(np.real(np.sum((H @ rs.Sn) * np.conj(H), axis=2)))
+    return np.asarray(np.sum(H.real**2 + H.imag**2, axis=2))
 
 
 def _panels(loop: DiscreteLoop, delay: float) -> tuple[Array, Array]:
