@@ -132,8 +132,9 @@ def test_compiled_drive_equals_its_numpy_formulas() -> None:
     J = N + d + 1
     Za, Zb = rng.standard_normal((R, J, la.sqrt_cov.shape[1])), rng.standard_normal((R, J, lb.sqrt_cov.shape[1]))
     q0 = rng.standard_normal(R) * 0.01
-    front, rear, inc = road_drive(Za, Zb, la.sqrt_cov, lb.sqrt_cov, la.gamma[:, None], lb.gamma[:, None], la.exp_a,
-                                  lb.exp_a, q0[:, None], np.ones(1), d)  # (the OU: one state, the height itself)
+    c = np.ascontiguousarray  # (the layouts the library passes: one compiled signature)
+    front, rear, inc = road_drive(Za, Zb, c(la.sqrt_cov), c(lb.sqrt_cov), c(la.gamma[:, None]), c(lb.gamma[:, None]),
+                                  c(la.exp_a), c(lb.exp_a), c(q0[:, None]), np.ones(1), d)  # (the OU: one state)
     za, zb = Za @ la.sqrt_cov.T, Zb @ lb.sqrt_cov.T
     pa, pb = la.gamma[2 * n], lb.gamma[2 * n]
     q = np.empty((R, J + 1))

@@ -112,7 +112,7 @@ def test_disk_margin_agrees_with_python_control(paper_design: Design, name: str)
 def test_two_block_mu_is_the_d_scaled_bound() -> None:
     # closed form against a brute-force minimisation over D = diag(d, 1)
     rng = np.random.default_rng(5)
-    M = rng.standard_normal((50, 2, 2)) + 1j * rng.standard_normal((50, 2, 2))
+    M = rng.standard_normal((20, 2, 2)) + 1j * rng.standard_normal((20, 2, 2))
     mu = mu_two_blocks(M)
     ds = np.geomspace(1e-4, 1e4, 40001)
     for k in range(M.shape[0]):

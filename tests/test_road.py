@@ -63,8 +63,8 @@ def _wheels(kind: str, spec: RoadSpec, u: float, L: float, dt: float, n: int, rn
 
 @pytest.mark.parametrize(
     ("kind", "dt"),
-    [("held", 1e-3), ("held", 2e-3), ("continuous", 1e-3), ("continuous", 2e-3), ("held-harmonic", 2e-3),
-     ("held-fft", 2e-3)],
+    [("held", 1e-3), ("held", 2e-3), ("continuous", 1e-3), ("continuous", 2e-3), ("held-harmonic", 5e-3),
+     ("held-fft", 5e-3)],  # (the generators' profiles at 7 cm: Nyquist 7.2 cycles/m, folding little into 2 cycles/m)
 )  # fmt: skip
 def test_welch_psd_matches_iso_in_octave_bands(dt: float, kind: str) -> None:
     """600 s at 50 km/h: Welch band averages within 4 sigma of the formula.

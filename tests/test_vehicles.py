@@ -247,7 +247,7 @@ def test_full_car_cli_run_analyze_and_robustness_with_every_controller_kind(tmp_
     p.write_text(
         '[vehicle]\nmodel = "full"\nanti_roll_front = 20000.0\n[road]\ncoherence = "isotropic"\n'
         '[simulation]\nduration = 3.0\ndiscard = 1.0\ncontrollers = ["passive", "prev", "semi"]\n'
-        '[validation]\nruns = 4\nduration = 1.0\n[controller.prev]\nkind = "preview_lqg"\n'
+        '[validation]\nruns = 4\nduration = 1.0\n[controller.prev]\nkind = "preview_lqg"\npreview_order = 6\n'
         '[controller.semi]\nkind = "skyhook"\nc_sky = 8000.0\nsemi_active = true\ndamper_range = [500.0, 20000.0]\n',
         encoding="utf-8",
     )

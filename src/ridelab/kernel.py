@@ -56,6 +56,20 @@ def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # prag
 
 
 @njit(cache=True)
+def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - compiled
+    """``Ad - Bd K`` in loops (a matrix product here would compile numba's BLAS wrapper: seconds)."""
+    n, m = Bd.shape
+    out = Ad.copy()
+    for i in range(n):
+        for j in range(K.shape[1]):
+            acc = 0.0
+            for k in range(m):
+                acc += Bd[i, k] * K[k, j]
+            out[i, j] -= acc
+    return out
+
+
+@njit(cache=True)
 def _nl_forces(
     p: Array,
     rv: Array,
@@ -370,7 +384,13 @@ def _any_in(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
 def _clip_lane(P: Array, b: int) -> None:  # pragma: no cover - compiled
     """Lane ``b`` of ``P`` (nx, nx, R) with its eigenvalues clipped at 1e-18, in place."""
     w, V = np.linalg.eigh(np.ascontiguousarray(P[:, :, b]))
-    P[:, :, b] = (V * np.maximum(w, 1e-18)) @ V.T
+    n = w.size
+    for i in range(n):
+        for j in range(n):
+            acc = 0.0
+            for k in range(n):
+                acc += V[i, k] * max(w[k], 1e-18) * V[j, k]
+            P[i, j, b] = acc
 
 
 #: Filter modes of one realisation in :func:`plant_loop`: the steady gain, the shared gain schedule, its own
@@ -412,6 +432,47 @@ def _matvec_batch(A: Array, X: Array, out: Array, sign: float, add: bool) -> Non
 #: inlined into the steady batch tail (the hot loop of a Monte Carlo batch).
 _mvb = njit(cache=True)(_matvec_batch)
 _mvb_inline = njit(cache=True, inline="always")(_matvec_batch)
+
+
+@njit(cache=True)
+def _put(dst: Array, k: int, o: int, src: Array) -> None:  # pragma: no cover - compiled
+    """``dst[k, :, o : o + R] = src`` for ``src`` (n, R), in loops (a slice assignment compiles numba's general
+    broadcasting setitem: seconds of compile per call site)."""
+    for i in range(src.shape[0]):
+        for b in range(src.shape[1]):
+            dst[k, i, o + b] = src[i, b]
+
+
+@njit(cache=True)
+def _put_value(dst: Array, k: int, o: int, R: int, value: float) -> None:  # pragma: no cover - compiled
+    """``dst[k, :, o : o + R] = value``."""
+    for i in range(dst.shape[1]):
+        for b in range(R):
+            dst[k, i, o + b] = value
+
+
+@njit(cache=True)
+def _copy(dst: Array, src: Array) -> None:  # pragma: no cover - compiled
+    """``dst[:, :] = src`` (2-D)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
+
+
+@njit(cache=True)
+def _fill(dst: Array, value: float) -> None:  # pragma: no cover - compiled
+    """``dst[:, :] = value`` (2-D)."""
+    for i in range(dst.shape[0]):
+        for j in range(dst.shape[1]):
+            dst[i, j] = value
+
+
+@njit(cache=True)
+def _set_lane(P: Array, b: int, M: Array) -> None:  # pragma: no cover - compiled
+    """``P[:, :, b] = M``."""
+    for i in range(M.shape[0]):
+        for j in range(M.shape[1]):
+            P[i, j, b] = M[i, j]
 
 
 @njit(cache=True)
@@ -467,7 +528,7 @@ def _steady_tail(
     nu = u.size
     nr = r.shape[1]
     DsDy = Ds_u - Dy
-    ABK = Ad - Bd @ K
+    ABK = _closed(Ad, Bd, K)
     rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
                                           NU.shape[0] > 0)  # fmt: skip
     nu_k = np.empty(ny)
@@ -578,7 +639,7 @@ def _steady_batch(
     nx = xp.shape[0]
     ny = Cy.shape[0]
     DsDy = Ds_u - Dy
-    ABK = Ad - Bd @ K
+    ABK = _closed(Ad, Bd, K)
     rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
                                           NU.shape[0] > 0)  # fmt: skip
     nu_k = np.empty((ny, R))
@@ -588,7 +649,7 @@ def _steady_batch(
     pn = np.empty((n_p, R))
     for k in range(k0, n_steps):
         if rec_p:
-            Pst[k, :, o : o + R] = p
+            _put(Pst, k, o, p)
         if feedback == ESTIMATED:
             dk = d[k]
             for j in range(ny):
@@ -597,16 +658,16 @@ def _steady_batch(
             _mvb_inline(Cs, p, nu_k, 1.0, True)
             _mvb_inline(Cy, xp, nu_k, -1.0, True)
             _mvb_inline(DsDy, u, nu_k, 1.0, True)
-            xf[:, :] = xp
+            _copy(xf, xp)
             _mvb_inline(L, nu_k, xf, 1.0, True)
             _mvb_inline(K, xf, u, -1.0, False)
             _mvb_inline(ABK, xf, xp, 1.0, False)
             if rec_nu:
-                NU[k, :, o : o + R] = nu_k
+                _put(NU, k, o, nu_k)
             if rec_u:
-                used[k, :, o : o + R] = True
+                _put_value(used, k, o, R, True)
             if rec_x:
-                XF[k, :, o : o + R] = xf
+                _put(XF, k, o, xf)
         elif feedback == FULL_STATE:
             for i in range(r.shape[1]):
                 for b in range(R):
@@ -615,16 +676,16 @@ def _steady_batch(
             _mvb_inline(Mr, rk, des, 1.0, True)
             _mvb_inline(K, des, u, -1.0, False)
         else:
-            u[:, :] = 0.0
+            _fill(u, 0.0)
         if rec_f:
-            F_rec[k, :, o : o + R] = u
+            _put(F_rec, k, o, u)
         ik = inc[k]
         for i in range(n_p):
             for b in range(R):
                 pn[i, b] = ik[i, o + b]
         _mvb_inline(E, p, pn, 1.0, True)
         _mvb_inline(G, u, pn, 1.0, True)
-        p[:, :] = pn
+        _copy(p, pn)
 
 
 @njit(cache=True, nogil=True)
@@ -669,6 +730,10 @@ def plant_loop(
     Rv: Array,
     P0: Array,
     P_ss: Array,
+    L_ss: Array,
+    Pf_ss: Array,
+    S_ss_diag: Array,
+    steady0: bool,
     L_sched: Array,
     Pp_sched: Array,
     xp0: Array,
@@ -735,7 +800,9 @@ def plant_loop(
     h_frac = 1.0 / substeps
     rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
                                           NU.shape[0] > 0)  # fmt: skip
-    counts[:, o : o + R] = 0.0
+    for i in range(counts.shape[0]):
+        for b in range(R):
+            counts[i, o + b] = 0.0
     # state and work buffers: the loop allocates nothing on the steady, limit-free step
     p = p0[:, o : o + R].copy()
     p_new = np.empty((n_p, R))
@@ -767,30 +834,14 @@ def plant_loop(
     f1 = np.zeros(2 * nc)
     fk = np.zeros(2 * nc)
     on = np.zeros(2 * nc, dtype=np.bool_)
-    eye = np.eye(nx)
     lim = travel_limit
     active = np.isfinite(lim) or lift_off
     Rv_diag = np.zeros(ny)
     for j in range(ny):
         Rv_diag[j] = Rv[j, j]
-    # the steady filter (DARE fixed point)
-    if ny > 0:
-        S_ss = Cy @ P_ss @ Cy.T + Rv
-        L_ss = np.ascontiguousarray(np.linalg.solve(S_ss, Cy @ P_ss).T)
-        IKC_ss = eye - L_ss @ Cy
-        Pf_ss = IKC_ss @ P_ss @ IKC_ss.T + L_ss @ Rv @ L_ss.T
-        S_ss_diag = np.zeros(ny)
-        for j in range(ny):
-            S_ss_diag[j] = S_ss[j, j]
-        scale = np.abs(P_ss).max()
-        tol_back = 1e-9 * scale
-        steady0 = np.abs(P0 - P_ss).max() <= tol_back and np.abs(Ad @ Pf_ss @ Ad.T + Qd - P_ss).max() <= 1e-9 * scale
-    else:
-        L_ss = np.zeros((nx, 0))
-        Pf_ss = np.zeros((nx, nx))
-        S_ss_diag = np.zeros(0)
-        tol_back = 0.0
-        steady0 = False
+    # the steady filter (DARE fixed point: L_ss, Pf_ss, S_ss_diag and whether the prior is at it, steady0, come
+    # computed: ridelab.simulation.steady_filter; linear algebra here would cost the compile seconds)
+    tol_back = 1e-9 * np.abs(P_ss).max() if ny > 0 else 0.0
     n_s = L_sched.shape[0]
     mode0 = STEADY if steady0 else (SCHEDULED if n_s > 0 else OWN)
     mode = np.full(R, mode0, dtype=np.int64)
@@ -799,8 +850,8 @@ def plant_loop(
     Pp_own = np.empty((nx, nx, R))
     Pf_own = np.empty((nx, nx, R))
     for b in range(R):
-        Pp_own[:, :, b] = P0
-        Pf_own[:, :, b] = P0
+        _set_lane(Pp_own, b, P0)
+        _set_lane(Pf_own, b, P0)
     S_sched_diag = np.zeros(ny)
     work = (np.zeros((nx, R)), np.zeros((nx, R)), np.zeros((nx, R)), np.zeros(R), np.zeros(R), np.zeros(R))
     HT_own = np.zeros((ny, nx, R))  # (Pp Cy')' of each realisation's own prior
@@ -833,7 +884,7 @@ def plant_loop(
                 )  # fmt: skip
             break
         if rec_p:
-            Pst[k, :, o : o + R] = p
+            _put(Pst, k, o, p)
         for i in range(nu):
             for b in range(R):
                 F_now[i, b] = p[n_p - nu + i, b] if lag else u_c[i, b]
@@ -924,9 +975,9 @@ def plant_loop(
                         continue
                     # a row missing or gated: this realisation's own recursion from its prior
                     if mb == STEADY:
-                        Pp_own[:, :, b] = P_ss
+                        _set_lane(Pp_own, b, P_ss)
                     elif mb == SCHEDULED:
-                        Pp_own[:, :, b] = Pp_k
+                        _set_lane(Pp_own, b, Pp_k)
                     entered = entered or mb != OWN
                     mode[b] = OWN
                 # the own updates, side by side (sequential rows, Joseph form), and their covariance checks (every
@@ -945,11 +996,11 @@ def plant_loop(
                             _clip_lane(Pf_own, b)
                             counts[1, b + o] += w_count
             if rec_u:
-                used[k, :, o : o + R] = use
+                _put(used, k, o, use)
             if rec_nu:
-                NU[k, :, o : o + R] = nu_k
+                _put(NU, k, o, nu_k)
             if rec_x:
-                XF[k, :, o : o + R] = xf
+                _put(XF, k, o, xf)
             _mvb(K, xf, u_cmd, -1.0, False)
         elif feedback == FULL_STATE:
             _mvb(Mp, p, des, 1.0, False)
@@ -966,7 +1017,7 @@ def plant_loop(
                         damp_lo = -c_lo * v_rel[i, b]
                         u_cmd[i, b] = min(max(u_cmd[i, b], min(damp_hi, damp_lo)), max(damp_hi, damp_lo))
         else:
-            u_cmd[:, :] = 0.0
+            _fill(u_cmd, 0.0)
         for i in range(nu):
             for b in range(R):
                 uc_ib = min(max(u_cmd[i, b], -force_limit), force_limit)
@@ -1040,7 +1091,7 @@ def plant_loop(
                             mode[b] = STEADY
                         elif k + 1 >= n_s:
                             mode[b] = OWN
-                            Pp_own[:, :, b] = Pn
+                            _set_lane(Pp_own, b, Pn)
             # Pp = Ad Pf Ad' + Qd, side by side; a realisation back at the fixed point returns to the steady gain
             if _any_in(mode, OWN):
                 _predict_lanes(Ad, Pf_own, Qd, T_pred, U_pred, Pp_own, P_ss, dev)

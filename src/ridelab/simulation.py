@@ -137,10 +137,12 @@ def linear_batch(
     zr = np.zeros((n, nu, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
     plant = _linear_arrays(Phi, Gu)
     inputs = (_c(p0), zr, zr[:, None], zr[:, None], _c(inc)[:, None], _c(inc))
+    L_ss, Pf_ss, S_diag, steady0 = steady_filter(kf.Cy, kf.Rv, kf.P_pred, P0, kf.model.Ad, kf.model.Qd)
     ctrl = ControllerArrays(
         K=_c(K), Mp=np.zeros((1, ns)), Mr=np.zeros((1, nu)), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=np.zeros((m, 2 * nu)), d=_c(d),
         missing=np.zeros((n, m, R), dtype=np.bool_), stuck_at=np.full((m, R), n, dtype=np.int64), Ad=_c(kf.model.Ad),
         Bd=_c(kf.model.Bd), Cy=_c(kf.Cy), Dy=_c(kf.Dy), Qd=_c(kf.model.Qd), Rv=_c(kf.Rv), P0=_c(P0), P_ss=_c(kf.P_pred),
+        L_ss=L_ss, Pf_ss=Pf_ss, S_ss_diag=S_diag, steady0=steady0,
         L_sched=_c(L_s), Pp_sched=_c(Pp_s), xp0=_c(xp0), gate=np.inf, partial=True, commanded=True, count_from=0,
         healthy=bool(np.isfinite(d).all()), Vrel=np.zeros((nu, 1)), c_lo=0.0, c_hi=0.0, semi=False,
     )  # fmt: skip
@@ -440,6 +442,21 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) 
     )  # fmt: skip
 
 
+def steady_filter(Cy: Array, Rv: Array, P_ss: Array, P0: Array, Ad: Array, Qd: Array) -> tuple[Array, Array, Array, bool]:
+    """The steady filter the kernel starts from: ``L = P Cy' S^-1``, ``P(k|k)`` (Joseph form), ``diag(S)`` and
+    whether the prior ``P0`` is at the fixed point (``S = Cy P Cy' + Rv``, ``P = P_ss`` the DARE's)."""
+    nx, ny = P_ss.shape[0], Cy.shape[0]
+    if ny == 0:
+        return np.zeros((nx, 0)), np.zeros((nx, nx)), np.zeros(0), False
+    S = Cy @ P_ss @ Cy.T + Rv
+    L = np.linalg.solve(S, Cy @ P_ss).T
+    IKC = np.eye(nx) - L @ Cy
+    Pf = IKC @ P_ss @ IKC.T + L @ Rv @ L.T
+    scale = float(np.abs(P_ss).max())
+    steady0 = bool(np.abs(P0 - P_ss).max() <= 1e-9 * scale and np.abs(Ad @ Pf @ Ad.T + Qd - P_ss).max() <= 1e-9 * scale)
+    return _c(L), _c(Pf), _c(np.diag(S)), steady0
+
+
 class ControllerArrays(NamedTuple):
     """A controller and its sensors' samples as :func:`ridelab.kernel.plant_loop` takes them (its argument order).
 
@@ -464,6 +481,10 @@ class ControllerArrays(NamedTuple):
     Rv: Array
     P0: Array
     P_ss: Array
+    L_ss: Array
+    Pf_ss: Array
+    S_ss_diag: Array
+    steady0: bool
     L_sched: Array
     Pp_sched: Array
     xp0: Array
@@ -539,11 +560,13 @@ def controller_arrays(
         P0 = P_ss = np.eye(nx)
         L_s, Pp_s = _no_schedule(nx, 0)
     K = np.zeros((nu, nx)) if c.K is None else c.K
+    L_ss, Pf_ss, S_diag, steady0 = steady_filter(Cy, Rv, P_ss, P0, Ad, Qd)
     return ControllerArrays(
         K=_c(K), Mp=_c(Mp), Mr=_c(Mr), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=_c(Ds_nl), d=_c(d)[..., None],
         missing=np.ascontiguousarray(missing, dtype=np.bool_)[..., None],
         stuck_at=np.ascontiguousarray(stuck_at, dtype=np.int64)[..., None],
-        Ad=_c(Ad), Bd=_c(Bd), Cy=_c(Cy), Dy=_c(Dy), Qd=_c(Qd), Rv=_c(Rv), P0=_c(P0), P_ss=_c(P_ss), L_sched=_c(L_s),
+        Ad=_c(Ad), Bd=_c(Bd), Cy=_c(Cy), Dy=_c(Dy), Qd=_c(Qd), Rv=_c(Rv), P0=_c(P0), P_ss=_c(P_ss),
+        L_ss=L_ss, Pf_ss=Pf_ss, S_ss_diag=S_diag, steady0=steady0, L_sched=_c(L_s),
         Pp_sched=_c(Pp_s), xp0=np.zeros((Ad.shape[0], 1)), gate=float(gate), partial=bool(partial),
         commanded=bool(commanded), count_from=int(start), healthy=faults is None and bool(np.isfinite(d).all()),
         Vrel=_c(c.relative_velocity if c.relative_velocity is not None else np.zeros((nu, Mp.shape[0]))),
