@@ -138,3 +138,30 @@ def test_coherence_keys_are_checked() -> None:
             parse_scenario(bad)
         assert exc.value.key == key
     parse_scenario({**FULL, "road": {"generator": "fft", "coherence": "independent"}, "plant": {"road_input": "held"}})
+
+
+def test_full_car_measured_roads_give_each_track_its_own_road(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from ridelab.pipeline import wheel_road
+
+    s = np.arange(0.0, 80.0, 0.05)
+    left, right = 0.01 * np.sin(2 * np.pi * s / 7.0), 0.01 * np.cos(2 * np.pi * s / 5.0)
+    csv = tmp_path / "two.csv"
+    csv.write_text("distance_m,height_m,height_right_m\n" + "".join(f"{a},{b},{c}\n" for a, b, c in zip(s, left, right,
+                   strict=True)), encoding="utf-8")  # fmt: skip
+    base = {"vehicle": {"model": "full"}, "plant": {"road_input": "held"}, "validation": {"enabled": False},
+            "simulation": {"duration": 2.0, "discard": 0.5, "controllers": ["passive"]}}  # fmt: skip
+    d = design(parse_scenario({**base, "road": {"kind": "csv", "file": str(csv)}}))
+    w = wheel_road(d, np.random.default_rng(0))
+    r, L = w.r, d.car.length
+    pos = L + d.speed * w.t  # the front axle (the rear one on the track's first sample at t = 0)
+    np.testing.assert_allclose(r[:, 0], np.interp(pos, s, left), atol=1e-12)  # front left
+    np.testing.assert_allclose(r[:, 1], np.interp(pos, s, right), atol=1e-12)  # front right
+    np.testing.assert_allclose(r[:, 3], np.interp(pos - L, s, right), atol=1e-12)  # rear right
+    pycrg = pytest.importorskip("pycrg")
+    v = np.array([-1.0, 0.0, 1.0])
+    crg = tmp_path / "t.crg"
+    pycrg.write(str(crg), 0.02 * np.sin(2 * np.pi * s / 9.0)[:, None] + 0.01 * v[None, :], 0.05, v, fmt="KDBI")
+    d = design(parse_scenario({**base, "road": {"kind": "crg", "file": str(crg)}}))
+    r = wheel_road(d, np.random.default_rng(0)).r
+    half = d.car.sides["left"]  # the left track at +t/2, the right at -t/2: the cross slope 0.01 m/m between them
+    np.testing.assert_allclose(r[:, 0] - r[:, 1], 0.01 * 2 * half, atol=1e-8)
