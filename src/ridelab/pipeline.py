@@ -56,7 +56,6 @@ from ridelab.road import (
     TrackSource,
     WheelInputs,
     combine_tracks,
-    continuous_wheel_inputs_runs,
     deterministic_wheel_inputs,
     event_height,
     iso_wheel_inputs,
@@ -439,7 +438,7 @@ def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) 
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
     v = d.truth
     B_axles = v.B[:, v.input_index(v.roads)] @ P  # the plant's columns of the front and the rear axle's road
-    runs = continuous_wheel_inputs_runs(d.road, d.speed, L, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
+    runs = source_wheel_inputs_runs(ou_source(d.road, d.speed), d.speed, L, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
     return [dataclasses.replace(w, axles=tracks) for w in runs]
 
 

@@ -616,26 +616,7 @@ def continuous_wheel_inputs(
         Control-step samples ``front``, ``rear`` and the :class:`RoadDrive` on the
         integration grid (``n_steps * substeps`` steps).
     """
-    return continuous_wheel_inputs_runs(spec, speed, wheelbase, dt, n_steps, A, B_road, rng, 1, substeps)[0]
-
-
-def continuous_wheel_inputs_runs(
-    spec: RoadSpec,
-    speed: float,
-    wheelbase: float,
-    dt: float,
-    n_steps: int,
-    A: Array,
-    B_road: Array,
-    rng: np.random.Generator,
-    n_runs: int,
-    substeps: int = 1,
-) -> list[WheelInputs]:
-    """``n_runs`` independent realisations of :func:`continuous_wheel_inputs`, drawn in one vectorised pass.
-
-    One run (``n_runs = 1``) draws the same numbers as :func:`continuous_wheel_inputs`.
-    """
-    return source_wheel_inputs_runs(ou_source(spec, speed), speed, wheelbase, dt, n_steps, A, B_road, rng, n_runs, substeps)
+    return source_wheel_inputs_runs(ou_source(spec, speed), speed, wheelbase, dt, n_steps, A, B_road, rng, 1, substeps)[0]
 
 
 def source_wheel_inputs_runs(
@@ -650,9 +631,10 @@ def source_wheel_inputs_runs(
     n_runs: int,
     substeps: int = 1,
 ) -> list[WheelInputs]:
-    """:func:`continuous_wheel_inputs_runs` for any road process (:class:`TrackSource`, ``m`` states): the road under
-    the front and the rear axle and its exact path integrals through the plant's columns ``B_road`` (n, 2), started
-    from the process's stationary law."""
+    """``n_runs`` independent realisations of :func:`continuous_wheel_inputs`, drawn in one vectorised pass, for any
+    road process (:class:`TrackSource`, ``m`` states; the ISO road: :func:`ou_source`): the road under the front and
+    the rear axle and its exact path integrals through the plant's columns ``B_road`` (n, 2), started from the
+    process's stationary law. One run draws the same numbers as :func:`continuous_wheel_inputs`."""
     m = int(substeps)
     h = dt / m
     N = n_steps * m

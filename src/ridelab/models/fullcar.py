@@ -21,13 +21,14 @@ and with ``J = ms lf lr`` its corners are quarter cars (tested).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
 from ridelab.models.halfcar import G0, PASSENGER_CAR, SPECIAL_VEHICLE, HalfCarParams
 from ridelab.models.statespace import StateSpace
-from ridelab.models.vehicle import Corner, Vehicle
+from ridelab.models.vehicle import Corner, Params, Vehicle
 
 #: Corner names and short tags (front/rear, left/right), in force and road order.
 CORNERS = (("front_left", "fl"), ("front_right", "fr"), ("rear_left", "rl"), ("rear_right", "rr"))
@@ -59,7 +60,7 @@ ACCELERATIONS = {
 
 
 @dataclass(frozen=True)
-class FullCarParams:
+class FullCarParams(Params):
     """Physical parameters of the full car (per wheel where a key names an axle).
 
     Parameters
@@ -94,21 +95,12 @@ class FullCarParams:
     anti_roll_front: float = 0.0
     anti_roll_rear: float = 0.0
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            zero_ok = f.name.startswith(("damper", "anti_roll"))
-            if not (np.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
-                raise ValueError(f"{f.name} = {v!r}: must be finite and {'>= 0' if zero_ok else '> 0'}")
+    MAY_BE_ZERO: ClassVar[tuple[str, ...]] = ("damper", "anti_roll")
 
     @property
     def wheelbase(self) -> float:
         """Axle distance ``lf + lr`` [m]."""
         return self.cg_to_front + self.cg_to_rear
-
-    def as_dict(self) -> dict[str, float]:
-        """Parameters by scenario key."""
-        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
 
 def from_half_car(p: HalfCarParams, roll_inertia: float, track: float) -> FullCarParams:

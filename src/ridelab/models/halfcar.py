@@ -18,12 +18,12 @@ is :data:`PAPER_OUTPUTS`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from ridelab.models.statespace import StateSpace
-from ridelab.models.vehicle import Corner, Vehicle
+from ridelab.models.vehicle import Corner, Params, Vehicle
 
 STATES = ("zuf", "zur", "zs", "phi", "dzuf", "dzur", "dzs", "dphi")
 FORCES = ("force_front", "force_rear")
@@ -78,7 +78,7 @@ ACCELERATIONS = {"ddzuf": "wheel_acc_front", "ddzur": "wheel_acc_rear", "ddzs": 
 
 
 @dataclass(frozen=True)
-class HalfCarParams:
+class HalfCarParams(Params):
     """Physical parameters of the half car (one side of the vehicle).
 
     Parameters
@@ -105,22 +105,10 @@ class HalfCarParams:
     cg_to_front: float
     cg_to_rear: float
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            ok = v >= 0 if f.name.startswith("damper") else v > 0
-            if not (np.isfinite(v) and ok):
-                allowed = ">= 0" if f.name.startswith("damper") else "> 0"
-                raise ValueError(f"{f.name} = {v!r}: must be finite and {allowed}")
-
     @property
     def wheelbase(self) -> float:
         """Axle distance ``lf + lr`` [m]."""
         return self.cg_to_front + self.cg_to_rear
-
-    def as_dict(self) -> dict[str, float]:
-        """Parameters by scenario key."""
-        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
 
 #: Estimate for one side of a ~6 t 4x4 off-road truck (SPEC 7). The paper's

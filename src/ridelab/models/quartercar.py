@@ -16,13 +16,13 @@ pitch inertia decouples its axles, ``J = ms lf lr``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
 from ridelab.models.halfcar import G0, PASSENGER_CAR, SPECIAL_VEHICLE, HalfCarParams
 from ridelab.models.statespace import StateSpace
-from ridelab.models.vehicle import Corner, Vehicle
+from ridelab.models.vehicle import Corner, Params, Vehicle
 
 STATES = ("zu", "zs", "dzu", "dzs")
 INPUTS = ("force", "road")
@@ -36,7 +36,7 @@ ACCELERATIONS = {"ddzu": "wheel_acc", "ddzs": "body_acc"}
 
 
 @dataclass(frozen=True)
-class QuarterCarParams:
+class QuarterCarParams(Params):
     """Physical parameters of a quarter car (one wheel station).
 
     Parameters
@@ -54,16 +54,6 @@ class QuarterCarParams:
     damper: float
     tyre: float
 
-    def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            ok = v >= 0 if f.name == "damper" else v > 0
-            if not (np.isfinite(v) and ok):
-                raise ValueError(f"{f.name} = {v!r}: must be finite and {'>= 0' if f.name == 'damper' else '> 0'}")
-
-    def as_dict(self) -> dict[str, float]:
-        """Parameters by scenario key."""
-        return {f.name: float(getattr(self, f.name)) for f in fields(self)}
 
 
 def front_corner(p: HalfCarParams) -> QuarterCarParams:

@@ -22,13 +22,31 @@ input belongs to.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from types import MappingProxyType
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from ridelab.models.statespace import Array, StateSpace
+
+
+class Params:
+    """What every vehicle model's parameter dataclass shares: each value finite and positive (``>= 0`` for the keys
+    starting with one of ``MAY_BE_ZERO``, e.g. dampers), and its scenario-key form."""
+
+    MAY_BE_ZERO: ClassVar[tuple[str, ...]] = ("damper",)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):  # type: ignore[arg-type]
+            v = getattr(self, f.name)
+            zero_ok = f.name.startswith(self.MAY_BE_ZERO)
+            if not (np.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
+                raise ValueError(f"{f.name} = {v!r}: must be finite and {'>= 0' if zero_ok else '> 0'}")
+
+    def as_dict(self) -> dict[str, float]:
+        """Parameters by scenario key."""
+        return {f.name: float(getattr(self, f.name)) for f in fields(self)}  # type: ignore[arg-type]
 
 
 @dataclass(frozen=True)
