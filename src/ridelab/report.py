@@ -394,7 +394,8 @@ def design_table(metrics: dict[str, Any]) -> Table:
     """Per controller: kind, how its gain was designed, its sampled LQ cost and its margins at the plant input."""
     t = _table(
         "Designs: LQ cost = exact cost per second of the sampled loop on its own weights (design model as truth); "
-        "disk margin at the plant input, μ (two actuators) | unstructured σ bound"
+        "disk margin at the plant input, μ (a scalar block per actuator; beyond two its D-scaled upper bound) | "
+        "unstructured σ bound"
     )
     for col in ("controller", "kind", "gain", "actuator", "LTR q N s^0.5", "LQ cost 1/s", "disk α", "α σ-bound", "gains"):
         t.add_column(col, justify="left" if col in ("controller", "kind", "gain") else "right", no_wrap=True)
