@@ -353,9 +353,18 @@ def test_a_road_event_is_simulated_and_its_exact_columns_are_not_applicable(tmp_
     assert p["comfort"]["mtvv"] > p["comfort"]["a_w"] > 0  # a transient: its peak 1 s window above the record's RMS
     assert lqr["change_pct"]["body_acc"] < -20.0  # the LQR also rides a bump better
     assert "n/a" in res.output
-    for command in (["analyze"], ["tune", "--controller", "lqr"], ["robustness"]):
-        bad = runner.invoke(app, [command[0], str(_write(tmp_path, BUMP)), *command[1:], "--out", str(tmp_path / "x")])
-        assert bad.exit_code == 2 and "ridelab: error: road.kind = 'bump'" in bad.stderr, (command, bad.stderr)
+    # analyze and robustness: the design facts, margins and stability, the exact columns n/a; tune (which optimises
+    # exact statistics of the random road) refuses in one line
+    for command in ("analyze", "robustness"):
+        ok = runner.invoke(app, [command, str(_write(tmp_path, BUMP)), "--out", str(tmp_path / command), "--no-figures"])
+        assert ok.exit_code == 0, (command, ok.output)
+    a = json.loads((tmp_path / "analyze" / "metrics.json").read_text())
+    assert a["exact_statistics"].startswith("not applicable") and a["controllers"]["lqr"]["rms_exact"] is None
+    assert a["controllers"]["lqr"]["design"]["margins"]["disk_margin"]["alpha"] > 0
+    r = json.loads((tmp_path / "robustness" / "robustness.json").read_text())
+    assert r["all_stable"] and all(p["change_pct"]["lqr"]["body_acc"] is None for p in r["sweep"])
+    bad = runner.invoke(app, ["tune", str(_write(tmp_path, BUMP)), "--controller", "lqr", "--out", str(tmp_path / "x")])
+    assert bad.exit_code == 2 and "ridelab: error: road.kind = 'bump'" in bad.stderr, bad.stderr
 
 
 def test_a_measured_track_is_simulated_and_must_be_long_enough(tmp_path: Path) -> None:

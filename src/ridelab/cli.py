@@ -99,11 +99,15 @@ def _print_tables(metrics: dict[str, Any]) -> None:
     from ridelab import report
 
     console = _console()
-    console.print(report.results_table(metrics))
+    first = next(iter(metrics["controllers"].values()))
+    if "rms" not in first and first["rms_exact"] is None:  # exact only, on a road event or a measured track
+        console.print(f"{report.title(metrics)}\nexact statistics: {metrics['exact_statistics']}")
+        statistics: tuple[Any, ...] = ()
+    else:
+        console.print(report.results_table(metrics))
+        statistics = (report.changes_table(metrics), report.comfort_table(metrics), report.holding_table(metrics))
     tables = (
-        report.changes_table(metrics),
-        report.comfort_table(metrics),
-        report.holding_table(metrics),
+        *statistics,
         report.events_table(metrics),
         report.estimation_table(metrics),
         report.design_table(metrics),
@@ -242,8 +246,8 @@ def robustness(
     for p in points:
         row = [p.parameter, f"{p.factor:.2f}"]
         for c in ctrls:
-            ch = p.change_pct[c.name]["body_acc"]
-            row += [f"{p.spectral_radius[c.name]:.6f}", "UNSTABLE" if ch is None else f"{ch:+.2f}"]
+            ch, rho = p.change_pct[c.name]["body_acc"], p.spectral_radius[c.name]
+            row += [f"{rho:.6f}", "UNSTABLE" if rho >= 1 else "n/a" if ch is None else f"{ch:+.2f}"]
         t.add_row(*row)
     console.print(t)
     m = Table(
@@ -263,7 +267,8 @@ def robustness(
     console.print(m)
     for cname, w in doc["worst_case"].items():
         worst = w["worst_body_acc_change_pct"]
-        worst_txt = "none stable" if worst is None else f"{worst:+.2f} % at {w['worst_body_acc_change_at']}"
+        no_change = "n/a (not a random road)" if not d.scenario.road.random else "none stable"
+        worst_txt = no_change if worst is None else f"{worst:+.2f} % at {w['worst_body_acc_change_at']}"
         verdict = (
             "[green]stable over the whole sweep[/green]"
             if w["stable_everywhere"]

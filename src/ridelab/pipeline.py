@@ -871,8 +871,6 @@ def metrics_document(
     controllers = list(sc.simulation.controllers)
     start = first_index(sc.simulation.dt, sc.simulation.discard)
     record = sc.simulation.duration - sc.simulation.discard
-    if trajs is None:
-        require_random_road(d, "the exact-only document (ridelab analyze)")
     # exact statistics describe the random road; for an event or a measured track they do not apply (null)
     exact = {
         c: exact_statistics(d, d.controllers[c])

@@ -197,7 +197,7 @@ def _pct(v: float | None) -> str:
     return "n/a" if v is None else f"{v:+.2f}"
 
 
-def _title(metrics: dict[str, Any]) -> str:
+def title(metrics: dict[str, Any]) -> str:
     sc = metrics["scenario"]
     preset = sc["vehicle"]["preset"] + (" (estimated parameters)" if sc["vehicle"]["preset"] == "special-vehicle" else "")
     f = metrics["design"]["modal_frequencies_hz"]
@@ -223,7 +223,7 @@ def results_table(metrics: dict[str, Any]) -> Table:
     simulated = "rms" in ctrl[names[0]]
     nonlinear = metrics["scenario"].get("plant", {}).get("model", "linear") != "linear"
     exact = "exact (stationary, linear plant)" if nonlinear else "exact (stationary, no simulation error)"
-    t = _table(_title(metrics) + "\nRMS per controller" + (f": simulated | {exact}" if simulated else ", exact"))
+    t = _table(title(metrics) + "\nRMS per controller" + (f": simulated | {exact}" if simulated else ", exact"))
     t.add_column("signal", no_wrap=True)
     t.add_column("unit", no_wrap=True)
     for c in names:

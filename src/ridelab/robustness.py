@@ -27,7 +27,7 @@ from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.metrics import change_pct, strict_json
 from ridelab.models.actuator import with_actuator
 from ridelab.models.registry import MODELS
-from ridelab.pipeline import Design, margins_document, require_random_road
+from ridelab.pipeline import Design, margins_document
 
 #: Factor ranges of the parameter groups swept (one at a time; a vehicle model names its groups,
 #: :attr:`ridelab.models.registry.VehicleModel.sweeps`).
@@ -66,8 +66,12 @@ class SweepPoint:
 
 
 def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] | None = None) -> list[SweepPoint]:
-    """One-at-a-time parameter sweep with the nominal controllers (default: every listed one but passive)."""
-    require_random_road(d, "ridelab robustness")
+    """One-at-a-time parameter sweep with the nominal controllers (default: every listed one but passive).
+
+    On a road event or a measured track the changes are exact statistics of no random road: ``None``; the stability
+    (spectral radius) and the margins do not depend on the road.
+    """
+    random = d.scenario.road.random
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear] if controllers is None else list(controllers)
     out = []
     model = MODELS[d.car.kind]
@@ -81,13 +85,13 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
             if bw is not None:
                 v = with_actuator(v, bw)
             loop0 = loop_system(v, PASSIVE, d.dt, d.signals, d.road_input, P, d.sources)
-            passive = exact_rms(loop0, d.road, d.speed, d.delay)
+            passive = exact_rms(loop0, d.road, d.speed, d.delay) if random else {}
             rho: dict[str, float] = {}
             ch: dict[str, dict[str, float | None]] = {}
             for c in ctrls:
                 loop = loop_system(v, c, d.dt, d.signals, d.road_input, P, d.sources)
                 rho[c.name] = float(np.abs(np.linalg.eigvals(loop.A)).max())
-                if rho[c.name] < 1:
+                if rho[c.name] < 1 and random:
                     ch[c.name] = dict(change_pct(exact_rms(loop, d.road, d.speed, d.delay), passive, d.change_signals))
                 else:
                     ch[c.name] = dict.fromkeys(d.change_signals)
