@@ -144,6 +144,36 @@ def analyze(
     _console().print("wrote " + ", ".join(str(p) for p in written))
 
 
+@app.command()
+def export(
+    scenario: ScenarioArg = None,
+    controller: Annotated[str, typer.Option(help="The estimating controller to export (e.g. lqg_robust).")] = "lqg_robust",
+    fmt: Annotated[str, typer.Option("--format", help="json, mat (MATLAB, scipy.io) or c (C99 .h/.c).")] = "json",
+    out: OutOpt = Path("ridelab-out"),
+) -> None:
+    """Export a designed controller to run on a target: its discrete filter, gains, names, units and timing."""
+    from ridelab import export as ex
+    from ridelab import pipeline, report
+
+    try:
+        if fmt not in ex.FORMATS:
+            raise ScenarioError("--format", fmt, f"one of {', '.join(ex.FORMATS)}")
+        sc = _load(scenario, out)
+        e = ex.controller_export(pipeline.design(sc), controller)
+        def fill(folder: Path) -> None:
+            ex.write_export(e, fmt, folder)
+
+        written = report.write_files(out, fill)
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    except OSError as exc:
+        _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
+        return
+    _console().print(f"{controller} ({e.kind}): {len(e.states)} states, sensors {', '.join(e.sensors)}, dt = {e.dt:g} s")
+    _console().print("wrote " + ", ".join(str(p) for p in written))
+
+
 def _parse_target(target: str) -> tuple[str, float]:
     name, sep, value = target.partition("=")
     try:

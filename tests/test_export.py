@@ -1,0 +1,110 @@
+"""Deployable controllers (``ridelab export``): JSON, MATLAB and C99, and the C controller against the kernel."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+import scipy.io
+from typer.testing import CliRunner
+
+from ridelab.cli import app
+from ridelab.config import parse_scenario
+from ridelab.errors import ScenarioError
+from ridelab.export import c_source, controller_export, write_export
+from ridelab.faults import FaultSpec, draw_faults
+from ridelab.pipeline import Design, design, unit_noise, wheel_road
+from ridelab.simulation import controller_arrays, linear_kernel_plant, run_controller
+
+runner = CliRunner()
+
+
+def _compile(tmp: Path, name: str, e: object) -> ctypes.CDLL:
+    cc = shutil.which("cc") or shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no C compiler")
+    header, source = c_source(e)  # type: ignore[arg-type]
+    (tmp / f"ridelab_{name}.h").write_text(header, encoding="utf-8")
+    (tmp / f"ridelab_{name}.c").write_text(source, encoding="utf-8")
+    lib = tmp / f"lib{name}.so"
+    subprocess.run([cc, "-std=c99", "-Wall", "-Werror", "-O2", "-shared", "-fPIC", "-o", str(lib),
+                    str(tmp / f"ridelab_{name}.c"), "-lm"], check=True, capture_output=True)  # fmt: skip
+    return ctypes.CDLL(str(lib))
+
+
+def _recorded(d: Design, name: str, faulty: bool) -> tuple[np.ndarray, np.ndarray, object]:
+    """A recorded run of the kernel: the sensor samples the controller saw (NaN where missing) and its forces."""
+    n = 4000
+    road = wheel_road(d, np.random.default_rng(3), n)
+    kp = linear_kernel_plant(d.truth, road, d.dt)
+    c = d.controllers[name]
+    e = controller_export(d, name)
+    noise = unit_noise(np.random.default_rng(4), n, sensors=d.car.sensors)
+    faults = None
+    if faulty:
+        assert c.kalman is not None
+        specs = {s: FaultSpec(nan_rate=0.01, spike_rate=0.002, dropouts=((1.0, 1.2),)) for s in c.kalman.sensors[:3]}
+        seeds = dict(zip(c.kalman.sensors, np.random.SeedSequence(5).spawn(len(c.kalman.sensors)), strict=True))
+        faults = draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, d.dt, n, seeds)
+    S, F, _, _, _ = run_controller(kp, c, noise, faults, 0, e.gate, e.partial)
+    arr = controller_arrays(kp, c, noise, faults, 0, e.gate, e.partial)
+    F_prev = np.vstack([np.zeros((1, F.shape[1])), F[:-1]])
+    y = S @ arr.Cs.T + F_prev @ arr.Ds_u.T + arr.d[..., 0]
+    y[arr.missing[..., 0]] = np.nan
+    assert np.array_equal(np.isfinite(y), ~arr.missing[..., 0] & np.isfinite(arr.d[..., 0]))
+    return y, F, e
+
+
+@pytest.mark.parametrize("faulty", [False, True])
+def test_exported_c_controller_reproduces_the_kernels_forces(tmp_path: Path, paper_design: Design, faulty: bool) -> None:
+    # the C99 controller, compiled with -std=c99 -Wall -Werror, fed the sensor samples of a recorded run (with NaN
+    # samples, spikes and a dropout: its own covariance recursion and the gate), gives the kernel's forces to 1e-9
+    name = "lqg_robust"
+    y, F, e = _recorded(paper_design, name, faulty)
+    lib = _compile(tmp_path, name, e)
+    init, step = getattr(lib, f"{name}_init"), getattr(lib, f"{name}_step")
+    step.restype = ctypes.c_int
+    p, m = y.shape[1], F.shape[1]
+    yb, ub = (ctypes.c_double * p)(), (ctypes.c_double * m)()
+    init()
+    U = np.empty_like(F)
+    rows = []
+    for k in range(y.shape[0]):
+        yb[:] = [float(v) for v in y[k]]
+        rows.append(step(yb, ub))
+        U[k] = ub[:]
+    scale = np.abs(F).max()
+    assert np.abs(U - F).max() <= 1e-9 * scale, np.abs(U - F).max() / scale
+    if faulty:
+        assert min(rows) < p  # rows were missing or gated: the covariance recursion ran
+
+
+def test_export_formats_carry_the_design(tmp_path: Path, paper_design: Design) -> None:
+    e = controller_export(paper_design, "lqg_robust")
+    (js,) = write_export(e, "json", tmp_path)
+    doc = json.loads(js.read_text(encoding="utf-8"), parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    assert doc["states"] == list(paper_design.controllers["lqg_robust"].states) and doc["dt_s"] == paper_design.dt
+    np.testing.assert_array_equal(np.array(doc["K"]), paper_design.controllers["lqg_robust"].K)
+    assert doc["force_limit_N"] is None and doc["force_limit_N_infinite"] is True and "timing" in doc
+    (mat,) = write_export(e, "mat", tmp_path)
+    m = scipy.io.loadmat(str(mat))
+    np.testing.assert_array_equal(m["L"], e.L)
+    assert [str(np.ravel(s)[0]) for s in np.ravel(m["sensors"])] == list(e.sensors)  # (a cell array of strings)
+
+
+def test_export_refuses_what_it_cannot_deploy(tmp_path: Path) -> None:
+    d = design(parse_scenario({"simulation": {"controllers": ["passive", "lqr", "lqg"]}, "validation": {"enabled": False}}))
+    for bad in ("lqr", "nope"):
+        with pytest.raises(ScenarioError) as exc:
+            controller_export(d, bad)
+        assert exc.value.key == "--controller"
+    res = runner.invoke(app, ["export", "--controller", "lqg", "--format", "xls", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "--format" in res.stderr
+    ok = runner.invoke(app, ["export", "--controller", "lqg", "--format", "c", "--out", str(tmp_path / "c")])
+    assert ok.exit_code == 0, ok.output
+    assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["ridelab_lqg.c", "ridelab_lqg.h"]
