@@ -100,6 +100,19 @@ class DiscreteLoop:
         """Indices of the named outputs."""
         return [self.outputs.index(n) for n in names]
 
+    def to_control(self) -> Any:
+        """The loop as a discrete python-control ``StateSpace`` (step ``dt``): inputs the road under the front and
+        the rear axle (``road_front_axle``, ``road_rear_axle``), with the continuous road also the road's exact
+        increment of each truth state (``e_<i>``), and each sensor's noise (``v_<j>``); outputs the loop's."""
+        from ridelab.models.statespace import to_control
+
+        ne, nv = self.Be.shape[1] if self.road_input == "continuous" else 0, self.Bv.shape[1]
+        B = np.hstack([self.Bq, self.Be[:, :ne], self.Bv])
+        D = np.hstack([self.Dq, np.zeros((len(self.outputs), ne)), self.Dv])
+        inputs = ["road_front_axle", "road_rear_axle", *(f"e_{i}" for i in range(ne)), *(f"v_{j}" for j in range(nv))]
+        return to_control(self.A, B, self.C, D, [f"x{i}" for i in range(self.A.shape[0])], inputs, self.outputs,
+                          self.dt, self.controller)  # fmt: skip
+
 
 def loop_system(
     vehicle: StateSpace,

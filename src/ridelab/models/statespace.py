@@ -90,6 +90,31 @@ class StateSpace:
         """Indices of the named outputs."""
         return [_index(self.outputs, s, "output") for s in names]
 
+    def to_control(self, name: str | None = None) -> Any:
+        """The same model as a python-control ``StateSpace`` (continuous), with the state, input and output names
+        (``pip install control``)."""
+        return to_control(self.A, self.B, self.C, self.D, self.states, self.inputs, self.outputs, None, name)
+
+
+def to_control(
+    A: Array, B: Array, C: Array, D: Array, states: Sequence[str], inputs: Sequence[str], outputs: Sequence[str],
+    dt: float | None, name: str | None = None,
+) -> Any:
+    """A python-control ``StateSpace`` with signal names (``dt`` [s]: discrete; None: continuous).
+
+    Raises
+    ------
+    ImportError — python-control is not installed (``pip install control``)
+    """
+    try:
+        import control
+    except ImportError:
+        raise ImportError("to_control needs python-control: pip install control") from None
+    kw: dict[str, Any] = {"states": list(states), "inputs": list(inputs), "outputs": list(outputs)}
+    if name is not None:
+        kw["name"] = name
+    return control.ss(np.asarray(A), np.asarray(B), np.asarray(C), np.asarray(D), *([] if dt is None else [dt]), **kw)
+
 
 def _index(names: tuple[str, ...], name: str, kind: str) -> int:
     try:
