@@ -108,3 +108,23 @@ def test_export_refuses_what_it_cannot_deploy(tmp_path: Path) -> None:
     ok = runner.invoke(app, ["export", "--controller", "lqg", "--format", "c", "--out", str(tmp_path / "c")])
     assert ok.exit_code == 0, ok.output
     assert sorted(p.name for p in (tmp_path / "c").iterdir()) == ["ridelab_lqg.c", "ridelab_lqg.h"]
+
+
+def test_timeseries_as_parquet_and_decimated(tmp_path: Path) -> None:
+    import pyarrow.parquet as pq
+
+    sc = tmp_path / "s.toml"
+    sc.write_text('[simulation]\nduration = 3.0\ndiscard = 1.0\ncontrollers = ["passive", "lqg"]\n[validation]\n'
+                  "enabled = false\n", encoding="utf-8")  # fmt: skip
+    a = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "csv"), "--no-figures"])
+    b = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "pq"), "--no-figures", "--timeseries", "parquet",
+                            "--timeseries-every", "10"])  # fmt: skip
+    assert a.exit_code == 0 and b.exit_code == 0, (a.output, b.output)
+    text = (tmp_path / "csv" / "timeseries.csv").read_text(encoding="utf-8").splitlines()
+    header, csv = text[0].split(","), np.loadtxt(text[1:], delimiter=",")
+    table = pq.read_table(tmp_path / "pq" / "timeseries.parquet")
+    assert table.column_names == header and table.num_rows == (csv.shape[0] + 9) // 10
+    j = header.index("lqg.body_acc")
+    np.testing.assert_allclose(table.column("lqg.body_acc").to_numpy(), csv[::10, j], rtol=1e-8)
+    bad = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "x"), "--timeseries", "hdf5"])
+    assert bad.exit_code == 2 and "--timeseries" in bad.stderr

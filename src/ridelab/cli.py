@@ -78,17 +78,24 @@ def run(
     scenario: ScenarioArg = None,
     out: OutOpt = Path("ridelab-out"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
+    timeseries: Annotated[str, typer.Option(help="Time-series format: csv or parquet (a tenth of the size).")] = "csv",
+    timeseries_every: Annotated[int, typer.Option(help="Keep every N-th step of the time series.")] = 1,
 ) -> None:
     """Simulate passive, LQR and LQG on the scenario's road; print the table; write metrics.json, timeseries.csv, figures."""
     from ridelab import pipeline, report
 
     try:
+        if timeseries not in report.TIMESERIES_FORMATS:
+            raise ScenarioError("--timeseries", timeseries, f"one of {', '.join(report.TIMESERIES_FORMATS)}")
+        if timeseries_every < 1:
+            raise ScenarioError("--timeseries-every", timeseries_every, "an integer >= 1 (steps)")
         result = pipeline.run(_load(scenario, out))
     except ScenarioError as exc:
         _fail(exc)
         return
     _print_tables(result.metrics)
-    _write(out, lambda: report.write_outputs(result, out, figures=figures))
+    _write(out, lambda: report.write_outputs(result, out, figures=figures, timeseries_format=timeseries,
+                                             every=timeseries_every))  # fmt: skip
 
 
 def _console() -> Console:

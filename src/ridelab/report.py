@@ -127,12 +127,36 @@ def write_files(out_dir: Path, fill: Callable[[Path], None]) -> list[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-def write_outputs(result: RunResult, out_dir: Path, figures: bool = True) -> list[Path]:
-    """Write ``metrics.json``, ``timeseries.csv`` and the figures into ``out_dir``.
+#: Formats of the time series (``ridelab run --timeseries``).
+TIMESERIES_FORMATS = ("csv", "parquet")
+TIMESERIES_PARQUET = "timeseries.parquet"
+
+
+def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: int = 1) -> Path:
+    """The time series into ``folder``: ``timeseries.csv`` (9 significant digits) or ``timeseries.parquet`` (float64
+    columns, zstd: a tenth of the CSV's size), every ``every``-th step after discard."""
+    header, data = timeseries(result)
+    data = data[:: max(1, int(every))]
+    if fmt == "csv":
+        path = folder / TIMESERIES_FILE
+        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
+        return path
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = folder / TIMESERIES_PARQUET
+    pq.write_table(pa.table({h: data[:, j] for j, h in enumerate(header)}), path, compression="zstd")
+    return path
+
+
+def write_outputs(
+    result: RunResult, out_dir: Path, figures: bool = True, timeseries_format: str = "csv", every: int = 1
+) -> list[Path]:
+    """Write ``metrics.json``, the time series (:func:`write_timeseries`) and the figures into ``out_dir``.
 
     Everything is written to a temporary folder first and moved into
     ``out_dir`` at the end; on any failure ``out_dir`` is left as it was. The
-    figures are drawn beside the CSV (:func:`drawing_parts`).
+    figures are drawn beside the time series (:func:`drawing_parts`).
 
     Returns
     -------
@@ -140,8 +164,7 @@ def write_outputs(result: RunResult, out_dir: Path, figures: bool = True) -> lis
     """
 
     def files(tmp: Path) -> None:
-        header, data = timeseries(result)
-        np.savetxt(tmp / TIMESERIES_FILE, data, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
+        write_timeseries(result, tmp, timeseries_format, every)
         _write_json(result.metrics, tmp)
 
     def fill(tmp: Path) -> None:
