@@ -151,6 +151,55 @@ def analyze(
     _console().print("wrote " + ", ".join(str(p) for p in written))
 
 
+@app.command("report")
+def report_page(
+    source: Annotated[Path | None, typer.Argument(help="A run folder (its metrics.json and figures), or a scenario "
+                                                  "TOML file (run first); default: the built-in paper scenario.")] = None,
+    out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("ridelab-report.html"),
+) -> None:
+    """One self-contained HTML page of a run (figures embedded, no network, no scripts), for colleagues."""
+    import json
+    import os
+    import tempfile
+
+    from ridelab import page, pipeline, plots, report
+    from ridelab import robustness as rb
+    from ridelab.margins import margins
+
+    try:
+        if out.exists() and out.is_dir():
+            raise ScenarioError("--out", str(out), "is a folder: give the HTML file to write")
+        if source is not None and source.is_dir():
+            if not (source / "metrics.json").exists():
+                raise ScenarioError("source", str(source), "a run folder with a metrics.json (ridelab run), or a scenario file")
+            html = page.from_folder(source)
+        else:
+            sc = _load(source)
+            result = pipeline.run(sc)
+            with tempfile.TemporaryDirectory(prefix="ridelab-report-") as tmp:
+                folder = Path(tmp)
+                report.write_outputs(result, folder)
+                d = result.design
+                ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]
+                points = rb.sweep(d, controllers=ctrls)
+                marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
+                doc = rb.robustness_document(points, marg)
+                (folder / "robustness.json").write_text(json.dumps(doc, allow_nan=False), encoding="utf-8")
+                plots.fig_robustness(points, marg, folder / "fig_robustness.png")
+                html = page.from_folder(folder)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp_file = out.with_name(f".{out.name}.tmp")
+        tmp_file.write_text(html, encoding="utf-8")
+        os.replace(tmp_file, out)
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    except OSError as exc:
+        _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
+        return
+    _console().print(f"wrote {out} ({len(html) // 1024} kB, self-contained)")
+
+
 @app.command()
 def export(
     scenario: ScenarioArg = None,
