@@ -61,12 +61,13 @@ def test_every_json_file_ridelab_writes_is_strict(tmp_path) -> None:  # type: ig
     runner = CliRunner()
     for args in (["run", str(sc), "--no-figures"], ["analyze", str(sc), "--no-figures"], ["robustness", str(sc),
                  "--no-figures"], ["tune", str(sc), "--points", "16", "--no-figures"], ["export", str(sc),
-                 "--controller", "lqg", "--format", "json"]):  # fmt: skip
-        out = tmp_path / args[0]
+                 "--controller", "lqg", "--format", "json"], ["tune", str(sc), "--sensors", "--controller", "lqg",
+                 "--pool", "body_acc,susp_front,susp_rear", "--no-figures"]):  # fmt: skip
+        out = tmp_path / "-".join(a.lstrip("-") for a in args[:1] + args[2:3])
         res = runner.invoke(app, [*args, "--out", str(out)])
         assert res.exit_code == 0, (args, res.output)
     files = sorted(tmp_path.rglob("*.json"))
-    assert len(files) >= 5
+    assert {f.name for f in files} >= {"metrics.json", "robustness.json", "tune.json", "sensors.json", "ridelab_lqg.json"}
 
     def refuse(c: str) -> None:
         raise ValueError(f"non-strict JSON constant {c}")
