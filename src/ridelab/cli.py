@@ -78,7 +78,7 @@ def run(
     scenario: ScenarioArg = None,
     out: OutOpt = Path("ridelab-out"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
-    timeseries: Annotated[str, typer.Option(help="Time-series format: csv or parquet (a tenth of the size).")] = "csv",
+    timeseries: Annotated[str, typer.Option(help="Time-series format: csv or parquet (lossless, about half the size).")] = "csv",
     timeseries_every: Annotated[int, typer.Option(help="Keep every N-th step of the time series.")] = 1,
 ) -> None:
     """Simulate passive, LQR and LQG on the scenario's road; print the table; write metrics.json, timeseries.csv, figures."""

@@ -134,7 +134,8 @@ TIMESERIES_PARQUET = "timeseries.parquet"
 
 def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: int = 1) -> Path:
     """The time series into ``folder``: ``timeseries.csv`` (9 significant digits) or ``timeseries.parquet`` (float64
-    columns, zstd: a tenth of the CSV's size), every ``every``-th step after discard."""
+    columns, lossless: byte-stream split and zstd, about half the CSV's size on the paper run), every ``every``-th
+    step after discard."""
     header, data = timeseries(result)
     data = data[:: max(1, int(every))]
     if fmt == "csv":
@@ -145,7 +146,8 @@ def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: i
     import pyarrow.parquet as pq
 
     path = folder / TIMESERIES_PARQUET
-    pq.write_table(pa.table({h: data[:, j] for j, h in enumerate(header)}), path, compression="zstd")
+    pq.write_table(pa.table({h: data[:, j] for j, h in enumerate(header)}), path, compression="zstd", compression_level=9,
+                   use_byte_stream_split=True, use_dictionary=False)  # fmt: skip
     return path
 
 
