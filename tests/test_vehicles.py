@@ -266,3 +266,15 @@ def test_full_car_cli_run_analyze_and_robustness_with_every_controller_kind(tmp_
     assert header[:5] == ["t", "road_front_left", "road_front_right", "road_rear_left", "road_rear_right"]
     rob = json.loads((tmp_path / "b" / "robustness.json").read_text(encoding="utf-8"))
     assert "roll_inertia" in {q["parameter"] for q in rob["sweep"]} and "prev" in rob["margins"]
+
+
+def test_sensor_ranking_of_the_full_car_needs_a_pool() -> None:
+    from ridelab.tuning import MAX_POOL, rank_sensors
+
+    d = design(parse_scenario({"vehicle": {"model": "full"}, "validation": {"enabled": False}}))
+    assert len(d.car.sensors) > MAX_POOL
+    with pytest.raises(ScenarioError) as exc:
+        rank_sensors(d, "lqg")
+    assert exc.value.key == "--pool"
+    ranked, best = rank_sensors(d, "lqg", candidates=("body_acc", "roll_acc", "susp_front_left"))
+    assert len(ranked) == 7 and best is not None

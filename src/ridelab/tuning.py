@@ -42,6 +42,8 @@ from ridelab.pipeline import Design, controller_loop, exact_loop_rms, require_ra
 
 #: Comfort objectives of :func:`tune`.
 COMFORT = ("body_acc", "a_w")
+#: Most candidate sensors of ``tune --sensors`` (every subset gets its own filter).
+MAX_POOL = 12
 
 #: The tuned keys of ``[lqr]``: the five performance weights, then the force weight ``r``.
 
@@ -371,6 +373,9 @@ def rank_sensors(
     pool = d.car.sensors if candidates is None else candidates
     if not pool or not set(pool) <= set(d.car.sensors):
         raise ScenarioError("--pool", ",".join(pool), f"comma-separated sensors from {', '.join(d.car.sensors)}")
+    if len(pool) > MAX_POOL:  # (2^n - 1 filters: the full car's 15 sensors would be 32767 designs)
+        raise ScenarioError("--pool", ",".join(pool), f"at most {MAX_POOL} candidate sensors ({2**MAX_POOL - 1} subsets): "
+                            "give --pool")  # fmt: skip
     passive = exact_loop_rms(d, PASSIVE)
 
     def one(subset: tuple[str, ...]) -> SensorSetResult:
