@@ -393,11 +393,11 @@ def tune(
     ] = "body_acc",
     figures: Annotated[bool, typer.Option(help="Write the Pareto-front figure.")] = True,
     sensors: Annotated[
-        bool, typer.Option("--sensors", help="Rank every subset of the eight sensors instead (comfort, then margin).")
+        bool, typer.Option("--sensors", help="Rank every subset of the sensors (or of --pool) instead: comfort, then margin.")
     ] = False,
     pool: Annotated[str | None, typer.Option(help="With --sensors: the candidate sensors, comma-separated.")] = None,
 ) -> None:
-    """Pareto front of comfort, working space and tyre load over the five weights and r, by exact statistics."""
+    """Pareto front of comfort, working space and tyre load over the LQR weights and r, by exact statistics."""
     import json
 
     from rich.table import Table
