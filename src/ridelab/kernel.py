@@ -381,6 +381,28 @@ def _any_in(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def _any_other(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
+    """Whether a lane is in a mode other than ``which``."""
+    for b in range(mode.size):
+        if mode[b] != which:
+            return True
+    return False
+
+
+@njit(cache=True)
+def _max_abs_diff(A: Array, B: Array, diff: bool) -> float:  # pragma: no cover - compiled
+    """``max |A - B|`` (``diff``), or ``max |A|``, over 2-D ``A`` (array expressions compile numba's ufunc
+    machinery: seconds)."""
+    v = 0.0
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            x = abs(A[i, j] - B[i, j]) if diff else abs(A[i, j])
+            if x > v:
+                v = x
+    return v
+
+
+@njit(cache=True)
 def _clip_lane(P: Array, b: int) -> None:  # pragma: no cover - compiled
     """Lane ``b`` of ``P`` (nx, nx, R) with its eigenvalues clipped at 1e-18, in place."""
     w, V = np.linalg.eigh(np.ascontiguousarray(P[:, :, b]))
@@ -841,7 +863,7 @@ def plant_loop(
         Rv_diag[j] = Rv[j, j]
     # the steady filter (DARE fixed point: L_ss, Pf_ss, S_ss_diag and whether the prior is at it, steady0, come
     # computed: ridelab.simulation.steady_filter; linear algebra here would cost the compile seconds)
-    tol_back = 1e-9 * np.abs(P_ss).max() if ny > 0 else 0.0
+    tol_back = 1e-9 * _max_abs_diff(P_ss, np.zeros((1, 1)), False) if ny > 0 else 0.0
     n_s = L_sched.shape[0]
     mode0 = STEADY if steady0 else (SCHEDULED if n_s > 0 else OWN)
     mode = np.full(R, mode0, dtype=np.int64)
@@ -871,7 +893,7 @@ def plant_loop(
     xp1 = np.empty(nx)
     u1 = np.empty(nu)
     for k in range(n_steps):
-        if invariant and (feedback != ESTIMATED or (ny > 0 and np.all(mode == STEADY))):
+        if invariant and (feedback != ESTIMATED or (ny > 0 and not _any_other(mode, STEADY))):
             if R == 1:
                 _steady_tail(
                     k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, _col(p, 0, pc1),
@@ -1084,7 +1106,7 @@ def plant_loop(
             _mvb(Bd, u_c if commanded else F_avg, xp, 1.0, True)
             if k + 1 < Pp_sched.shape[0]:  # the schedule's next prior: past its end, or back at the steady state
                 Pn = Pp_sched[k + 1]
-                back = np.abs(Pn - P_ss).max() <= tol_back
+                back = _max_abs_diff(Pn, P_ss, True) <= tol_back
                 for b in range(R):
                     if mode[b] == SCHEDULED:
                         if back:
@@ -1227,9 +1249,51 @@ def ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compi
 
 
 @njit(cache=True)
+def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: no cover - compiled
+    """``out = A B`` (or ``A B'``) in loops (numba's BLAS-backed products cost seconds of compile each)."""
+    n, k = A.shape
+    m = B.shape[0] if transpose_b else B.shape[1]
+    for i in range(n):
+        for j in range(m):
+            acc = 0.0
+            for q in range(k):
+                acc += A[i, q] * (B[j, q] if transpose_b else B[q, j])
+            out[i, j] = acc
+
+
+@njit(cache=True)
+def _chol_solve(S: Array, B: Array, X: Array, C: Array) -> None:  # pragma: no cover - compiled
+    """``X = S^-1 B`` for a symmetric positive definite ``S`` (m, m), ``B`` (m, n): Cholesky ``S = C C'`` (into
+    ``C``), then the two triangular solves, column by column."""
+    m = S.shape[0]
+    for i in range(m):
+        for j in range(i + 1):
+            acc = S[i, j]
+            for q in range(j):
+                acc -= C[i, q] * C[j, q]
+            C[i, j] = np.sqrt(acc) if i == j else acc / C[j, j]
+        for j in range(i + 1, m):
+            C[i, j] = 0.0
+    for c in range(B.shape[1]):
+        for i in range(m):  # C z = b
+            acc = B[i, c]
+            for q in range(i):
+                acc -= C[i, q] * X[q, c]
+            X[i, c] = acc / C[i, i]
+        for i in range(m - 1, -1, -1):  # C' x = z
+            acc = X[i, c]
+            for q in range(i + 1, m):
+                acc -= C[q, i] * X[q, c]
+            X[i, c] = acc / C[i, i]
+
+
+@njit(cache=True)
 def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
     """The time-varying filter from the prior ``P0``: gains ``L[k]`` (n, nx, ny), priors ``P(k|k-1)`` (n + 1, nx, nx)
     and ``P(k|k)`` (n, nx, nx) (Joseph form): the recursion :func:`plant_loop` runs off the steady state.
+
+    ``S = Cy P Cy' + Rv``, ``L = P Cy' S^-1`` (Cholesky), ``P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'``,
+    ``P(k+1|k) = Ad P(k|k) Ad' + Qd``, both symmetrised; written in loops (compiles in a fraction of the time).
     """  # pragma: no cover - compiled
     nx = Ad.shape[0]
     ny = Cy.shape[0]
@@ -1237,19 +1301,58 @@ def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps
     Pp_seq = np.empty((n_steps + 1, nx, nx))
     Pf_seq = np.empty((n_steps, nx, nx))
     Pp = P0.copy()
-    eye = np.eye(nx)
+    CP = np.empty((ny, nx))
+    S = np.empty((ny, ny))
+    X = np.empty((ny, nx))
+    Ch = np.empty((ny, ny))
+    IKC = np.empty((nx, nx))
+    T = np.empty((nx, nx))
+    Pf = np.empty((nx, nx))
+    LR = np.empty((nx, ny))
     for k in range(n_steps):
-        Pp_seq[k] = Pp
-        S = Cy @ Pp @ Cy.T + Rv
-        Lk = np.linalg.solve(S, Cy @ Pp).T
-        L[k] = Lk
-        IKC = eye - Lk @ Cy
-        Pf = IKC @ Pp @ IKC.T + Lk @ Rv @ Lk.T
-        Pf = 0.5 * (Pf + Pf.T)
-        Pf_seq[k] = Pf
-        Pp = Ad @ Pf @ Ad.T + Qd
-        Pp = 0.5 * (Pp + Pp.T)
-    Pp_seq[n_steps] = Pp
+        _copy(Pp_seq[k], Pp)  # (a slice assignment would compile numba's broadcasting setitem)
+        _mm(Cy, Pp, CP, False)  # Cy P
+        _mm(CP, Cy, S, True)  # Cy P Cy'
+        for i in range(ny):
+            for j in range(ny):
+                S[i, j] += Rv[i, j]
+        _chol_solve(S, CP, X, Ch)  # X = S^-1 Cy P = L'
+        for i in range(nx):
+            for j in range(ny):
+                L[k, i, j] = X[j, i]
+        Lk = L[k]
+        for i in range(nx):  # I - L Cy
+            for j in range(nx):
+                acc = 1.0 if i == j else 0.0
+                for q in range(ny):
+                    acc -= Lk[i, q] * Cy[q, j]
+                IKC[i, j] = acc
+        _mm(IKC, Pp, T, False)
+        _mm(T, IKC, Pf, True)
+        _mm(Lk, Rv, LR, False)
+        for i in range(nx):
+            for j in range(nx):
+                acc = 0.0
+                for q in range(ny):
+                    acc += LR[i, q] * Lk[j, q]
+                Pf[i, j] += acc
+        for i in range(nx):
+            for j in range(i + 1):
+                v = 0.5 * (Pf[i, j] + Pf[j, i])
+                Pf[i, j] = v
+                Pf[j, i] = v
+        _copy(Pf_seq[k], Pf)
+        _mm(Ad, Pf, T, False)
+        _mm(T, Ad, Pp, True)
+        for i in range(nx):
+            for j in range(nx):
+                Pp[i, j] += Qd[i, j]
+        for i in range(nx):
+            for j in range(i + 1):
+                v = 0.5 * (Pp[i, j] + Pp[j, i])
+                Pp[i, j] = v
+                Pp[j, i] = v
+    _copy(Pp_seq[n_steps], Pp)
     return L, Pp_seq, Pf_seq
 
 
