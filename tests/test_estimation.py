@@ -169,3 +169,24 @@ def test_slow_road_near_unit_circle_still_designs() -> None:
     F = (np.eye(10) - kf.L @ kf.Cy) @ kf.model.Ad
     assert np.abs(np.linalg.eigvals(F)).max() < 1
     assert np.linalg.eigvalsh(kf.P_filt).min() > 0
+
+
+def test_compiled_gain_schedule_equals_the_numpy_recursion() -> None:
+    # the kernel's time-varying filter (loops, Cholesky) against the same Joseph recursion written with numpy
+    from ridelab.kernel import filter_schedule
+
+    rng = np.random.default_rng(0)
+    n, ny = 10, 6
+    A = 0.9 * np.eye(n) + 0.01 * rng.standard_normal((n, n))
+    C, Q, R = rng.standard_normal((ny, n)), np.eye(n), np.diag(rng.random(ny) + 0.1)
+    L, Pp, Pf = filter_schedule(A, C, Q, R, np.eye(n), 40)
+    P = np.eye(n)
+    for k in range(40):
+        np.testing.assert_allclose(Pp[k], P, rtol=1e-10, atol=1e-12)
+        Lk = np.linalg.solve(C @ P @ C.T + R, C @ P).T
+        IKC = np.eye(n) - Lk @ C
+        Pk = IKC @ P @ IKC.T + Lk @ R @ Lk.T
+        np.testing.assert_allclose(L[k], Lk, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(Pf[k], 0.5 * (Pk + Pk.T), rtol=1e-10, atol=1e-12)
+        P = A @ (0.5 * (Pk + Pk.T)) @ A.T + Q
+        P = 0.5 * (P + P.T)
