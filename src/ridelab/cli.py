@@ -9,7 +9,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
@@ -33,6 +33,9 @@ ScenarioArg = Annotated[Path | None, typer.Argument(help="Scenario TOML file; de
 OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Output folder.")]
 
 
+T = TypeVar("T")
+
+
 def _load(scenario: Path | None, out: Path | None = None) -> Scenario:
     """The scenario (built-in if None), after checking that ``out`` can be a folder."""
     from ridelab import config
@@ -53,6 +56,17 @@ def _write(out: Path, write: Callable[[], list[Path]]) -> None:
         _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
         return
     _console().print("wrote " + ", ".join(str(p) for p in written))
+
+
+def _guarded(out: Path, work: Callable[[], T]) -> T:
+    """Run ``work``; a bad input or an unwritable ``out`` ends the command with one line (exit 2)."""
+    try:
+        return work()
+    except ScenarioError as exc:
+        _fail(exc)
+    except OSError as exc:
+        _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
+    raise AssertionError("unreachable")  # (_fail exits)
 
 
 def _fail(exc: ScenarioError) -> None:
@@ -166,7 +180,7 @@ def report_page(
     from ridelab import robustness as rb
     from ridelab.margins import margins
 
-    try:
+    def work() -> str:
         if out.exists() and out.is_dir():
             raise ScenarioError("--out", str(out), "is a folder: give the HTML file to write")
         if source is not None and source.is_dir():
@@ -174,8 +188,7 @@ def report_page(
                 raise ScenarioError("source", str(source), "a run folder with a metrics.json (ridelab run), or a scenario file")
             html = page.from_folder(source)
         else:
-            sc = _load(source)
-            result = pipeline.run(sc)
+            result = pipeline.run(_load(source))
             with tempfile.TemporaryDirectory(prefix="ridelab-report-") as tmp:
                 folder = Path(tmp)
                 report.write_outputs(result, folder)
@@ -191,12 +204,9 @@ def report_page(
         tmp_file = out.with_name(f".{out.name}.tmp")
         tmp_file.write_text(html, encoding="utf-8")
         os.replace(tmp_file, out)
-    except ScenarioError as exc:
-        _fail(exc)
-        return
-    except OSError as exc:
-        _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
-        return
+        return html
+
+    html = _guarded(out, work)
     _console().print(f"wrote {out} ({len(html) // 1024} kB, self-contained)")
 
 
@@ -211,21 +221,17 @@ def export(
     from ridelab import export as ex
     from ridelab import pipeline, report
 
-    try:
+    def work() -> tuple[ex.ExportedController, list[Path]]:
         if fmt not in ex.FORMATS:
             raise ScenarioError("--format", fmt, f"one of {', '.join(ex.FORMATS)}")
-        sc = _load(scenario, out)
-        e = ex.controller_export(pipeline.design(sc), controller)
+        e = ex.controller_export(pipeline.design(_load(scenario, out)), controller)
+
         def fill(folder: Path) -> None:
             ex.write_export(e, fmt, folder)
 
-        written = report.write_files(out, fill)
-    except ScenarioError as exc:
-        _fail(exc)
-        return
-    except OSError as exc:
-        _fail(ScenarioError("--out", str(out), f"cannot be written ({exc.strerror or exc})"))
-        return
+        return e, report.write_files(out, fill)
+
+    e, written = _guarded(out, work)
     _console().print(f"{controller} ({e.kind}): {len(e.states)} states, sensors {', '.join(e.sensors)}, dt = {e.dt:g} s")
     _console().print("wrote " + ", ".join(str(p) for p in written))
 
