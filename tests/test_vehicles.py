@@ -211,7 +211,8 @@ def test_full_car_lqr_on_identical_tracks_is_the_half_cars_on_each_side() -> Non
     for a, b in (("body_acc", "body_acc"), ("pitch_acc", "pitch_acc"), ("susp_front_left", "susp_front"),
                  ("tyre_rear_right", "tyre_rear")):  # fmt: skip
         assert cf[a] == pytest.approx(ch[b], abs=1e-6), (a, cf[a], ch[b])
-    assert exact_loop_rms(full, full.controllers["lqr"])["roll_acc"] < 1e-9
+    rms = exact_loop_rms(full, full.controllers["lqr"])
+    assert rms["roll_acc"] < 1e-8 * rms["body_acc"]  # no roll, to rounding
 
 
 def test_full_car_one_wheel_lifting_off_counts_that_wheels_events_only() -> None:

@@ -144,26 +144,33 @@ def loop_system(
         under the front and the rear axle enters the road inputs (two coherent wheel tracks,
         :func:`ridelab.road.track_sources`); empty: one ISO road through ``axles``
     """
-    if sources:
-        loops = [loop_system(vehicle, ctrl, dt, outputs, road_input, P) for _, P in sources]
-        folds = tuple((src, lp.Bq, lp.Dq, lp.B_road) for (src, _), lp in zip(sources, loops, strict=True))
-        base = loop_system(vehicle, ctrl, dt, outputs, road_input, axles)
-        return dataclasses.replace(base, sources=folds)
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
-    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
+    ir = vehicle.input_index(vehicle.roads)
     P = np.eye(2) if axles is None else np.asarray(axles, dtype=float)
     if P.shape != (len(ir), 2):
         raise ValueError(f"axles must have shape ({len(ir)}, 2) for the road inputs {vehicle.roads}, got {P.shape}")
+    # the road enters every block linearly on the right: the loop is built once on the road inputs themselves and
+    # folded onto the axles (and onto each road process's axles)
+    raw = _loop_on_roads(vehicle, ctrl, dt, outputs, road_input)
+    folds = tuple((src, raw.Bq @ Ps, raw.Dq @ Ps, raw.B_road @ Ps) for src, Ps in sources)
+    return dataclasses.replace(raw, Bq=raw.Bq @ P, Dq=raw.Dq @ P, B_road=raw.B_road @ P, sources=folds)
+
+
+def _loop_on_roads(
+    vehicle: StateSpace, ctrl: ControllerDesign, dt: float, outputs: Sequence[str], road_input: str
+) -> DiscreteLoop:
+    """:func:`loop_system` with ``Bq``, ``Dq`` and ``B_road`` on the vehicle's road inputs (one column each)."""
+    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
-    Gr = G[:, ir] @ P if road_input == "held" else np.zeros((Phi.shape[0], 2))
+    Gr = G[:, ir] if road_input == "held" else np.zeros((Phi.shape[0], len(ir)))
     iy = vehicle.output_index(outputs)
-    Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)] @ P
+    Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
     ns = Phi.shape[0]
     p = len(iy)
     common: dict[str, Any] = {
-        "outputs": tuple(outputs), "dt": dt, "A_v": vehicle.A, "B_road": vehicle.B[:, ir] @ P, "road_input": road_input,
+        "outputs": tuple(outputs), "dt": dt, "A_v": vehicle.A, "B_road": vehicle.B[:, ir], "road_input": road_input,
     }  # fmt: skip
     Ev = np.eye(ns) if road_input == "continuous" else np.zeros((ns, ns))
     if ctrl.feedback == "none":
@@ -173,7 +180,7 @@ def loop_system(
     K = ctrl.K
     if ctrl.feedback == "state":
         M, N = state_map(ctrl.states, vehicle.states, ctrl.road_states)
-        Kx, Kr = K @ M, K @ N @ P
+        Kx, Kr = K @ M, K @ N
         return DiscreteLoop(
             ctrl.name, Phi - Gu @ Kx, Gr - Gu @ Kr, Ev, np.zeros((ns, 0)), Cz - Dzu @ Kx, Dzr - Dzu @ Kr, np.zeros((p, 0)),
             np.zeros((0, 0)), **common,
@@ -181,7 +188,7 @@ def loop_system(
     kf = ctrl.kalman
     assert kf is not None
     isens = vehicle.output_index(kf.sensors)
-    Cs, Dsr, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)] @ P, vehicle.D[np.ix_(isens, iu)]
+    Cs, Dsr, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)], vehicle.D[np.ix_(isens, iu)]
     L = kf.L
     nx = L.shape[0]
     # the truth's force feed-through Dsu u[k-1] against the filter's Dy u[k-1]: they

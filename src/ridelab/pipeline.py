@@ -148,26 +148,24 @@ class Design:
         return sides["left"] - sides.get("right", sides["left"])
 
     @property
-    def track_parts(self) -> list[tuple[TrackSource, float, float]]:
-        """The independent road processes of the tracks and their weights on the left and the right track
-        (:func:`ridelab.road.track_sources`); one ISO road for a vehicle with one track."""
+    def road_parts(self) -> list[tuple[TrackSource, float, float, Array]]:
+        """The independent road processes of the tracks: ``(source, to_left, to_right, P)`` with ``P`` (n_roads, 2)
+        how its road under the front and the rear axle enters the road inputs (:func:`ridelab.road.track_sources`);
+        one ISO road on every corner for a vehicle with one track."""
         if self.coherence is None:
-            return [(ou_source(self.road, self.speed), 1.0, 1.0)]
-        return track_sources(self.road, self.speed, self.coherence, self.track_width)
+            return [(ou_source(self.road, self.speed), 1.0, 1.0, self.car.axle_map)]
+        T = self.car.track_map
+        return [(src, wl, wr, T @ np.array([[wl, 0.0], [0.0, wl], [wr, 0.0], [0.0, wr]]))
+                for src, wl, wr in track_sources(self.road, self.speed, self.coherence, self.track_width)]  # fmt: skip
 
     @property
     def sources(self) -> list[tuple[TrackSource, Array]]:
-        """Each road process with how its road under the front and the rear axle enters the road inputs,
-        ``(source, (n_roads, 2))`` (:func:`ridelab.analysis.loop_system`); empty: one ISO road on one track."""
-        if self.coherence is None:
-            return []
-        T = self.car.track_map
-        return [(src, T @ np.array([[wl, 0.0], [0.0, wl], [wr, 0.0], [0.0, wr]])) for src, wl, wr in self.track_parts]
+        """The road processes as :func:`ridelab.analysis.loop_system` takes them (empty: one ISO road, one track)."""
+        return [] if self.coherence is None else [(src, P) for src, _, _, P in self.road_parts]
 
     def weights(self, lq: Any) -> dict[str, float]:
         """The LQR weights of ``lq`` (a resolved ``[lqr]`` section) on the vehicle's performance outputs."""
-        w = lq.weights()
-        return {k: float(w[k]) for k in self.car.performance}
+        return performance_weights(self.car, lq)
 
     def listed(self) -> list[ControllerDesign]:
         """The scenario's controllers, in the order of ``[simulation] controllers``."""
@@ -176,6 +174,12 @@ class Design:
     def estimating(self) -> list[ControllerDesign]:
         """The listed controllers that run a Kalman filter."""
         return [c for c in self.listed() if c.estimates]
+
+
+def performance_weights(car: Vehicle, lq: Any) -> dict[str, float]:
+    """The weights of a resolved ``[lqr]`` section on the vehicle's performance outputs, in weight order."""
+    w = lq.weights()
+    return {k: float(w[k]) for k in car.performance}
 
 
 def fastest_mode(A: Array, states: tuple[str, ...], names: Any = None) -> tuple[float, str]:
@@ -206,8 +210,7 @@ def design(sc: Scenario) -> Design:
     model = road_augmented(vehicle, road, speed, car.road_states, car.road_noises)
     dt = sc.simulation.dt
     f, name = fastest_mode(vehicle.A, vehicle.states, car.state_modes)
-    weights = sc.lqr.weights()
-    lq = lqr(model.forces, {k: weights[k] for k in car.performance}, sc.lqr.force)
+    lq = lqr(model.forces, performance_weights(car, sc.lqr), sc.lqr.force)
     f_cl, name_cl = fastest_mode(model.forces.A - model.forces.B @ lq.K, model.sys.states, car.state_modes)
     if f_cl > f:
         f, name = f_cl, f"{name_cl} (LQR closed loop)"
@@ -268,7 +271,7 @@ class _Builder:
         lq = self.sc.lqr_for(name)
         if not discrete and lq == self.sc.lqr and model is self.model:
             return self.base_lqr
-        weights = {k: lq.weights()[k] for k in self.car.performance}
+        weights = performance_weights(self.car, lq)
         if discrete:
             return dlqr(model.forces, weights, lq.force, self.dt)
         return lqr(model.forces, weights, lq.force)
@@ -426,41 +429,32 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
 
 
 def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
-    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass)."""
-    P, tracks = d.car.axle_map, d.car.track_map
+    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass).
+
+    Each independent road process of the tracks (:attr:`Design.road_parts`; one ISO road on a vehicle with one
+    track) is drawn — held: the ISO road by ``[road] generator``, a shaped process exactly; continuous: with its
+    exact path integrals through the truth's columns of its own road — and two tracks are combined
+    (:func:`ridelab.road.combine_tracks`).
+    """
     L = d.car.length
-    if d.coherence is not None:  # two wheel tracks: their independent road processes, combined
-        return _two_tracks(d, rng, n_steps, n_runs)
-    if d.road_input == "held":
-        gen = d.scenario.road.generator
-        return [dataclasses.replace(iso_wheel_inputs(d.road, d.speed, L, d.dt, n_steps, rng, gen), axles=tracks)
-                for _ in range(n_runs)]  # fmt: skip
-    m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
-    v = d.truth
-    B_axles = v.B[:, v.input_index(v.roads)] @ P  # the plant's columns of the front and the rear axle's road
-    runs = source_wheel_inputs_runs(ou_source(d.road, d.speed), d.speed, L, d.dt, n_steps, v.A, B_axles, rng, n_runs, m)
-    return [dataclasses.replace(w, axles=tracks) for w in runs]
-
-
-def _two_tracks(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
-    """Roads of two wheel tracks: each independent road process drawn (its exact path integrals through the truth's
-    columns of its own road) and the tracks combined (:func:`ridelab.road.combine_tracks`)."""
-    L, tracks = d.car.length, d.car.track_map
     v = d.truth
     B_roads = v.B[:, v.input_index(v.roads)]
     m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    gen = d.scenario.road.generator
     per_source = []
-    for (src, wl, wr), (_, P) in zip(d.track_parts, d.sources, strict=True):
-        if d.road_input == "held":
-            runs = [source_held_inputs(src, d.speed, L, d.dt, n_steps, rng) for _ in range(n_runs)]
-        else:
+    for src, wl, wr, P in d.road_parts:
+        if d.road_input == "continuous":
             runs = source_wheel_inputs_runs(src, d.speed, L, d.dt, n_steps, v.A, B_roads @ P, rng, n_runs, m)
+        elif src.m == 1:  # the ISO road itself (one state): any generator
+            runs = [iso_wheel_inputs(d.road, d.speed, L, d.dt, n_steps, rng, gen) for _ in range(n_runs)]
+        else:
+            runs = [source_held_inputs(src, d.speed, L, d.dt, n_steps, rng) for _ in range(n_runs)]
         per_source.append((runs, wl, wr))
-    out = []
-    for r in range(n_runs):
-        w = combine_tracks([(runs[r], wl, wr) for runs, wl, wr in per_source])
-        out.append(dataclasses.replace(w, axles=tracks))
-    return out
+    if d.coherence is None:
+        combined = per_source[0][0]
+    else:
+        combined = [combine_tracks([(runs[r], wl, wr) for runs, wl, wr in per_source]) for r in range(n_runs)]
+    return [dataclasses.replace(w, axles=d.car.track_map) for w in combined]
 
 
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:
