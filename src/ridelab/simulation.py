@@ -137,7 +137,7 @@ def linear_batch(
     zr = np.zeros((n, nu, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
     plant = _linear_arrays(Phi, Gu)
     inputs = (_c(p0), zr, zr[:, None], zr[:, None], _c(inc)[:, None], _c(inc))
-    L_ss, Pf_ss, S_diag, steady0 = steady_filter(kf.Cy, kf.Rv, kf.P_pred, P0, kf.model.Ad, kf.model.Qd)
+    L_ss, Pf_ss, S_diag, steady0 = steady_filter(kf, P0)
     ctrl = ControllerArrays(
         K=_c(K), Mp=np.zeros((1, ns)), Mr=np.zeros((1, nu)), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=np.zeros((m, 2 * nu)), d=_c(d),
         missing=np.zeros((n, m, R), dtype=np.bool_), stuck_at=np.full((m, R), n, dtype=np.int64), Ad=_c(kf.model.Ad),
@@ -442,19 +442,18 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) 
     )  # fmt: skip
 
 
-def steady_filter(Cy: Array, Rv: Array, P_ss: Array, P0: Array, Ad: Array, Qd: Array) -> tuple[Array, Array, Array, bool]:
-    """The steady filter the kernel starts from: ``L = P Cy' S^-1``, ``P(k|k)`` (Joseph form), ``diag(S)`` and
-    whether the prior ``P0`` is at the fixed point (``S = Cy P Cy' + Rv``, ``P = P_ss`` the DARE's)."""
-    nx, ny = P_ss.shape[0], Cy.shape[0]
-    if ny == 0:
-        return np.zeros((nx, 0)), np.zeros((nx, nx)), np.zeros(0), False
-    S = Cy @ P_ss @ Cy.T + Rv
-    L = np.linalg.solve(S, Cy @ P_ss).T
-    IKC = np.eye(nx) - L @ Cy
-    Pf = IKC @ P_ss @ IKC.T + L @ Rv @ L.T
+def steady_filter(kf: KalmanDesign | None, P0: Array) -> tuple[Array, Array, Array, bool]:
+    """What the kernel's steady filter needs of ``kf``: its gain ``L``, ``P(k|k)``, ``diag(S)`` with
+    ``S = Cy P_ss Cy' + Rv``, and whether the prior ``P0`` is at the fixed point (None: no filter)."""
+    if kf is None:
+        n = P0.shape[0]
+        return np.zeros((n, 0)), np.zeros((n, n)), np.zeros(0), False
+    P_ss, Pf = kf.P_pred, kf.P_filt
+    S_diag = np.einsum("ij,jk,ik->i", kf.Cy, P_ss, kf.Cy) + np.diag(kf.Rv)
     scale = float(np.abs(P_ss).max())
-    steady0 = bool(np.abs(P0 - P_ss).max() <= 1e-9 * scale and np.abs(Ad @ Pf @ Ad.T + Qd - P_ss).max() <= 1e-9 * scale)
-    return _c(L), _c(Pf), _c(np.diag(S)), steady0
+    drift = np.abs(kf.model.Ad @ Pf @ kf.model.Ad.T + kf.model.Qd - P_ss).max()
+    steady0 = bool(np.abs(P0 - P_ss).max() <= 1e-9 * scale and drift <= 1e-9 * scale)
+    return _c(kf.L), _c(Pf), _c(S_diag), steady0
 
 
 class ControllerArrays(NamedTuple):
@@ -560,7 +559,7 @@ def controller_arrays(
         P0 = P_ss = np.eye(nx)
         L_s, Pp_s = _no_schedule(nx, 0)
     K = np.zeros((nu, nx)) if c.K is None else c.K
-    L_ss, Pf_ss, S_diag, steady0 = steady_filter(Cy, Rv, P_ss, P0, Ad, Qd)
+    L_ss, Pf_ss, S_diag, steady0 = steady_filter(kf if kind == ESTIMATED else None, P0)
     return ControllerArrays(
         K=_c(K), Mp=_c(Mp), Mr=_c(Mr), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=_c(Ds_nl), d=_c(d)[..., None],
         missing=np.ascontiguousarray(missing, dtype=np.bool_)[..., None],
