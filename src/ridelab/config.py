@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 
 from ridelab.errors import ScenarioError
 from ridelab.models.registry import DEFAULT_MODEL, MODELS, unit_of
-from ridelab.models.vehicle import Vehicle
+from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
 from ridelab.simulation import CONTROLLERS
 
@@ -135,7 +135,8 @@ class RoadSection(_Section):
 
 
 def _weight_unit(output: str) -> str:
-    return "(rad/s^2)^-2" if output.endswith(("pitch_acc", "roll_acc")) else "(m/s^2)^-2" if "acc" in output else "m^-2"
+    u = signal_unit(output)
+    return f"({u})^-2" if "/" in u else f"{u}^-2"
 
 
 class _LqrKeys(_Section):

@@ -25,6 +25,7 @@ import numpy as np
 from ridelab.controllers import ControllerDesign
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
+from ridelab.models.vehicle import signal_unit
 
 #: Export formats of ``ridelab export``.
 FORMATS = ("json", "mat", "c")
@@ -90,12 +91,6 @@ TIMING = (
 )
 
 
-def _unit(sensor: str) -> str:
-    if sensor.startswith(("pitch_acc", "roll_acc")):
-        return "rad/s^2"
-    return "m/s^2" if "_acc" in sensor else "m"
-
-
 def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, force_limit: float) -> ExportedController:
     """The deployable form of an estimating controller (``feedback == "estimate"``).
 
@@ -117,7 +112,7 @@ def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, forc
     return ExportedController(
         name=ctrl.name, kind=ctrl.kind, dt=dt, Ad=kf.model.Ad, Bd=kf.model.Bd, Cy=kf.Cy, Dy=kf.Dy, L=kf.L, K=ctrl.K,
         Qd=kf.model.Qd, Rv=np.diag(kf.Rv).copy(), P_ss=kf.P_pred, P0=P0, states=tuple(kf.model.states),
-        sensors=tuple(kf.sensors), forces=tuple(kf.model.inputs), sensor_units=tuple(_unit(s) for s in kf.sensors),
+        sensors=tuple(kf.sensors), forces=tuple(kf.model.inputs), sensor_units=tuple(signal_unit(s) for s in kf.sensors),
         gate=float(gate), partial=bool(partial), force_limit=float(force_limit),
     )  # fmt: skip
 

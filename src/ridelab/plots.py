@@ -32,14 +32,11 @@ _ANGLES = ("phi", "theta")
 
 
 def _signal_unit(name: str) -> tuple[str, float]:
-    """Display unit and scale of an output, by its name (deflections in mm)."""
-    if name.startswith(("pitch_acc", "roll_acc")):
-        return "rad/s²", 1.0
-    if name.startswith(("susp", "tyre")):
-        return "mm", 1e3
-    if name.startswith("force"):
-        return "N", 1.0
-    return ("m/s²", 1.0) if "_acc" in name else ("m/s", 1.0)
+    """Display unit and scale of an output (:func:`ridelab.models.vehicle.signal_unit`; deflections in mm)."""
+    from ridelab.models.vehicle import signal_unit
+
+    u = signal_unit(name)
+    return ("mm", 1e3) if u == "m" else (u.replace("^2", "²"), 1.0)
 
 
 def _state_unit(name: str) -> tuple[str, float]:
@@ -277,8 +274,9 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     first = car.corners[0]
     rotation = [o for axis, o in car.comfort.items() if axis != "vertical"][:1] or [car.corners[-1].suspension]
     signals = [car.comfort["vertical"], *rotation, first.suspension, first.tyre]
-    units = {s: ("(rad/s²)²/Hz" if s.startswith(("pitch", "roll")) else "(m/s²)²/Hz" if "_acc" in s else "m²/Hz")
-             for s in signals}  # fmt: skip
+    from ridelab.models.vehicle import signal_unit
+
+    units = {s: (f"({u})²/Hz" if "/" in u else f"{u}²/Hz").replace("^2", "²") for s in signals for u in [signal_unit(s)]}
     f = np.geomspace(0.1, min(50.0, 0.5 / dt), 500)
     fig, axes = _subplots(2, 2, figsize=(11, 7.5), sharex=True)
     for i, c in enumerate(trajs):

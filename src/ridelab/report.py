@@ -19,6 +19,7 @@ from rich import box
 from rich.table import Table
 
 from ridelab.models.registry import MODELS
+from ridelab.models.vehicle import signal_unit
 from ridelab.parallel import in_parallel, workers
 from ridelab.pipeline import Design, RunResult
 
@@ -33,14 +34,8 @@ FIG_ESTIMATION = "fig_estimation.png"
 
 
 def unit(signal: str) -> str:
-    """The unit of a reported signal, by its name (``*_acc`` m/s², ``pitch_acc``/``roll_acc`` rad/s², deflections m,
-    forces N, velocities m/s)."""
-    if signal.startswith(("pitch_acc", "roll_acc")):
-        return "rad/s²"
-    for prefix, u in (("force", "N"), ("susp", "m"), ("tyre", "m"), ("road", "m")):
-        if signal.startswith(prefix):
-            return u
-    return "m/s²" if "_acc" in signal else "m/s" if "_vel" in signal else ""
+    """The unit of a reported signal for the tables (:func:`ridelab.models.vehicle.signal_unit`, squares as ²)."""
+    return signal_unit(signal).replace("^2", "²")
 
 
 def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:

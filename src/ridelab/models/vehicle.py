@@ -213,6 +213,17 @@ class Vehicle:
         return tuple(s for s in self.rms_signals if s not in self.system.forces)
 
 
+def signal_unit(name: str) -> str:
+    """The SI unit of a vehicle output or road input by the naming the models share (ASCII): ``pitch_acc*`` and
+    ``roll_acc*`` rad/s^2, other ``*_acc*`` m/s^2, ``force*`` N, ``susp*``/``tyre*``/``road*`` m, ``*_vel*`` m/s."""
+    if name.startswith(("pitch_acc", "roll_acc")):
+        return "rad/s^2"
+    for prefix, u in (("force", "N"), ("susp", "m"), ("tyre", "m"), ("road", "m")):
+        if name.startswith(prefix):
+            return u
+    return "m/s^2" if "_acc" in name else "m/s" if "_vel" in name else ""
+
+
 def nonlinear_rows(vehicle: Vehicle, outputs: list[str] | tuple[str, ...]) -> Array:
     """How the nonlinear plant's forces ``[F_bs (one per corner), f_lift (one per corner)]`` [N] enter the named
     outputs, shape (n_outputs, 2 n_corners).
