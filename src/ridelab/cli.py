@@ -172,13 +172,11 @@ def report_page(
     out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("ridelab-report.html"),
 ) -> None:
     """One self-contained HTML page of a run (figures embedded, no network, no scripts), for colleagues."""
-    import json
     import os
     import tempfile
 
-    from ridelab import page, pipeline, plots, report
+    from ridelab import page, pipeline, report
     from ridelab import robustness as rb
-    from ridelab.margins import margins
 
     def work() -> str:
         if out.exists() and out.is_dir():
@@ -192,13 +190,7 @@ def report_page(
             with tempfile.TemporaryDirectory(prefix="ridelab-report-") as tmp:
                 folder = Path(tmp)
                 report.write_outputs(result, folder)
-                d = result.design
-                ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]
-                points = rb.sweep(d, controllers=ctrls)
-                marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
-                doc = rb.robustness_document(points, marg)
-                (folder / "robustness.json").write_text(json.dumps(doc, allow_nan=False), encoding="utf-8")
-                plots.fig_robustness(points, marg, folder / "fig_robustness.png")
+                rb.report(result.design).write(folder)
                 html = page.from_folder(folder)
         out.parent.mkdir(parents=True, exist_ok=True)
         tmp_file = out.with_name(f".{out.name}.tmp")
@@ -307,23 +299,19 @@ def robustness(
     figures: Annotated[bool, typer.Option(help="Write the robustness figure.")] = True,
 ) -> None:
     """Parameter sweep with every nominal controller (stability, exact changes) and stability margins at the plant input."""
-    import json
 
     from rich.table import Table
 
     from ridelab import pipeline, report
     from ridelab import robustness as rb
-    from ridelab.margins import margins
 
     try:
         d = pipeline.design(_load(scenario, out))
-        ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]  # (linear loops: exact and margins)
-        points = rb.sweep(d, controllers=ctrls)
+        rep = rb.report(d)  # (linear loops: exact and margins)
     except ScenarioError as exc:
         _fail(exc)
         return
-    marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
-    doc = rb.robustness_document(points, marg)
+    ctrls, points, marg, doc = rep.controllers, rep.points, rep.margins, rep.document
     console = _console()
     t = Table(
         title="Nominal controllers on perturbed vehicles: |z|max of the loop and exact body_acc change vs passive "
@@ -372,11 +360,7 @@ def robustness(
         )
 
     def draw(folder: Path) -> None:
-        (folder / "robustness.json").write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
-        if figures:
-            from ridelab import plots
-
-            plots.fig_robustness(points, marg, folder / "fig_robustness.png")
+        rep.write(folder, figures)
 
     _write(out, lambda: report.write_files(out, draw))
 

@@ -144,3 +144,42 @@ def robustness_document(points: list[SweepPoint], marg: dict[str, dict[str, Any]
             "all_stable": all(p.stable for p in points),
         }
     )
+
+
+@dataclass(frozen=True)
+class Robustness:
+    """The robustness report of a design: every linear feedback controller's sweep and margins.
+
+    Parameters
+    ----------
+    controllers : list of ControllerDesign — the listed linear feedback controllers
+    points : list of SweepPoint; margins : dict — per controller, :func:`ridelab.margins.margins`
+    document : dict — ``robustness.json`` (:func:`robustness_document`)
+    """
+
+    controllers: list[ControllerDesign]
+    points: list[SweepPoint]
+    margins: dict[str, dict[str, Any]]
+    document: dict[str, Any]
+
+    def write(self, folder: Any, figure: bool = True) -> None:
+        """``robustness.json`` (strict) and, with ``figure``, ``fig_robustness.png`` into ``folder``."""
+        import json
+        from pathlib import Path
+
+        out = Path(folder)
+        (out / "robustness.json").write_text(json.dumps(self.document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        if figure:
+            from ridelab import plots
+
+            plots.fig_robustness(self.points, self.margins, out / "fig_robustness.png")
+
+
+def report(d: Design) -> Robustness:
+    """Sweep and margins of the design's linear feedback controllers (the loops that have both)."""
+    from ridelab.margins import margins
+
+    ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]
+    points = sweep(d, controllers=ctrls)
+    marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
+    return Robustness(controllers=ctrls, points=points, margins=marg, document=robustness_document(points, marg))
