@@ -168,6 +168,13 @@ class KalmanSection(_Section):
     gate_probability: Annotated[float, Field(gt=0.5, lt=1)] = 0.9999
     partial_updates: bool = True
 
+    def gate(self) -> float:
+        """The innovation gate on ``nu_j^2 / S_jj``: the chi-square(1) quantile of ``gate_probability`` (inf: no
+        gating). ``chi2.ppf(p, 1) = chdtri(1, 1 - p)`` (scipy.stats takes ~0.6 s to import)."""
+        from scipy.special import chdtri
+
+        return float(chdtri(1, 1.0 - self.gate_probability)) if self.gating else float("inf")
+
     def resolved_noise_std(self) -> list[float]:
         """Noise std per sensor: given, else SPEC 8's default for each."""
         if self.noise_std is not None:

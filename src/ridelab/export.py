@@ -313,11 +313,8 @@ def controller_export(d: Any, name: str) -> ExportedController:
         raise ScenarioError("--controller", name, f"a controller of the scenario: {', '.join(d.controllers)}")
     sc = d.scenario
     kal = sc.kalman_for(name)
-    from scipy.special import chdtri  # chi2.ppf(p, 1) = chdtri(1, 1 - p)
-
-    gate = float(chdtri(1, 1.0 - kal.gate_probability)) if kal.gating else float("inf")
     limit = sc.plant.force_limit if sc.plant.model == "nonlinear" and sc.plant.force_limit is not None else float("inf")
-    return exported(d.controllers[name], d.dt, gate, kal.partial_updates, limit)
+    return exported(d.controllers[name], d.dt, kal.gate(), kal.partial_updates, limit)
 
 
 def write_export(e: ExportedController, fmt: str, folder: Any) -> list[Any]:

@@ -702,9 +702,7 @@ def simulate_scenario(d: Design) -> Simulated:
             c.name: draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, dt, d.n_steps, seeds)
             for c in to_run if c.kalman is not None and sc.faults
         }  # fmt: skip
-        from scipy.special import chdtri  # chi2.ppf(p, 1) = chdtri(1, 1 - p) (scipy.stats takes ~0.6 s to import)
-
-        gate = float(chdtri(1, 1.0 - sc.kalman.gate_probability)) if sc.kalman.gating else np.inf
+        gate = sc.kalman.gate()
         runs = simulate_plant(
             plant, road, dt, to_run, noise, faults or None, d.signals, start, gate=gate,
             partial=sc.kalman.partial_updates,
