@@ -70,8 +70,7 @@ class _VehicleKeys(_Section):
 
     def params(self) -> Any:
         """The preset with the given keys overriding it (the model's parameter dataclass)."""
-        m = MODELS[self.model]
-        return m.params(**{**m.presets[self.preset].as_dict(), **self.overrides()})
+        return MODELS[self.model].params_for(self.preset, self.overrides())
 
     def build(self) -> Vehicle:
         """The vehicle model (ScenarioError naming the key of an invalid parameter)."""

@@ -56,11 +56,9 @@ class VehicleModel:
         """Its parameter keys, in order."""
         return tuple(f.name for f in fields(self.params))
 
-    def vehicle(self, preset: str, overrides: Mapping[str, float]) -> Vehicle:
-        """The preset with ``overrides`` applied, built (ValueError naming the key for an invalid value)."""
-        base = self.presets[preset].as_dict()
-        base.update(overrides)
-        return self.build(self.params(**base))
+    def params_for(self, preset: str, overrides: Mapping[str, float]) -> Any:
+        """The preset's parameters with ``overrides`` applied (ValueError naming the key of an invalid value)."""
+        return self.params(**{**self.presets[preset].as_dict(), **overrides})
 
 
 def unit_of(key: str) -> str:
