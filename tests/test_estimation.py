@@ -10,6 +10,7 @@ import scipy.linalg as sla
 from ridelab.config import parse_scenario
 from ridelab.errors import DesignError
 from ridelab.estimation import (
+    _filter_residual,
     check_detectable,
     dare_residual,
     gain_sequence,
@@ -41,8 +42,15 @@ def test_gain_equals_python_control_dlqe(which: str, request: pytest.FixtureRequ
     # (method="scipy": with slycot installed python-control would pick SB02OD, which fails on this
     # ill-conditioned DARE — "roundoff changed values of some complex eigenvalues")
     L_pred, P_ref, _ = control.dlqe(kf.model.Ad, np.eye(n), kf.Cy, kf.model.Qd, kf.Rv, method="scipy")
-    assert np.allclose(kf.model.Ad @ kf.L, L_pred, rtol=1e-8, atol=1e-8 * np.abs(L_pred).max())
-    assert np.allclose(kf.P_pred, P_ref, rtol=1e-8, atol=1e-8 * np.abs(P_ref).max())
+    P_ref = np.asarray(P_ref)
+    # the reference is itself a numerical solution: ridelab's is at least as accurate (DARE residual), and the two
+    # agree to what the reference's residual allows (scipy 1.17 with OpenBLAS 0.3.31 leaves ~1e-10 on the paper's
+    # DARE, whose solution then moves by ~5e-7 of its largest entry; with a residual near 1e-15 they agree to 1e-8)
+    res_ref = _filter_residual(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, P_ref)
+    assert dare_residual(kf) <= max(res_ref, 1e-12)
+    tol = max(1e-8, 1e4 * res_ref)
+    assert np.allclose(kf.model.Ad @ kf.L, L_pred, rtol=tol, atol=tol * np.abs(L_pred).max())
+    assert np.allclose(kf.P_pred, P_ref, rtol=tol, atol=tol * np.abs(P_ref).max())
 
 
 def test_dare_residual_and_covariances(paper_design: Design, car_design: Design) -> None:
