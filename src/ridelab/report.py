@@ -18,6 +18,7 @@ import numpy as np
 from rich import box
 from rich.table import Table
 
+from ridelab.csvout import write_csv
 from ridelab.models.registry import MODELS
 from ridelab.models.vehicle import signal_unit
 from ridelab.parallel import in_parallel, workers
@@ -135,7 +136,7 @@ def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: i
     data = data[:: max(1, int(every))]
     if fmt == "csv":
         path = folder / TIMESERIES_FILE
-        np.savetxt(path, data, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
+        write_csv(path, header, data, digits=9)
         return path
     import pyarrow as pa
     import pyarrow.parquet as pq
