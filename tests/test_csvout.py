@@ -19,8 +19,8 @@ def test_rounding_is_the_nine_digit_decimal() -> None:
     same = np.isnan(ref) == np.isnan(r)
     assert same.all()
     ok = ~np.isnan(ref)
-    # |k| <= 22 covers 1e-14..1e30: the 9-digit decimal exactly; beyond, the value is kept whole
-    inside = ok & (np.abs(x) > 1e-13) & (np.abs(x) < 1e30) | (x == 0) | np.isinf(x)
+    # |k| <= 22 covers 1e-14 <= |x| < 1e31: the 9-digit decimal exactly; beyond, the value is kept whole
+    inside = ok & (np.abs(x) >= 1e-14) & (np.abs(x) < 1e31) | (x == 0) | np.isinf(x)
     assert inside.sum() > 8000
     assert np.array_equal(r[inside], ref[inside])
     assert np.array_equal(r[ok & ~inside], x[ok & ~inside])
