@@ -122,7 +122,7 @@ def test_generated_increments_have_the_law_of_the_exact_analysis(dt: float, spee
 def test_compiled_drive_equals_its_numpy_formulas() -> None:
     # the compiled road drive against the same formulas written with numpy (the previous implementation), on a
     # fractional rear delay (both parts of every step drawn) and three runs
-    from ridelab.kernel import road_drive
+    from ridelab.road_kernels import road_assemble, road_pieces
 
     rng = np.random.default_rng(4)
     n, R, N, d = 3, 3, 50, 7
@@ -133,8 +133,8 @@ def test_compiled_drive_equals_its_numpy_formulas() -> None:
     Za, Zb = rng.standard_normal((R, J, la.sqrt_cov.shape[1])), rng.standard_normal((R, J, lb.sqrt_cov.shape[1]))
     q0 = rng.standard_normal(R) * 0.01
     c = np.ascontiguousarray  # (the layouts the library passes: one compiled signature)
-    front, rear, inc = road_drive(Za, Zb, c(la.sqrt_cov), c(lb.sqrt_cov), c(la.gamma[:, None]), c(lb.gamma[:, None]),
-                                  c(la.exp_a), c(lb.exp_a), c(q0[:, None]), np.ones(1), d)  # (the OU: one state)
+    W = road_pieces(Za, Zb, c(la.sqrt_cov), c(lb.sqrt_cov), c(la.gamma[:, None]), c(lb.gamma[:, None]), c(q0[:, None]))
+    front, rear, inc = road_assemble(W, c(q0[:, None]), np.ones(1), c(la.exp_a), c(lb.exp_a), d)  # (the OU: one state)
     za, zb = Za @ la.sqrt_cov.T, Zb @ lb.sqrt_cov.T
     pa, pb = la.gamma[2 * n], lb.gamma[2 * n]
     q = np.empty((R, J + 1))
@@ -150,3 +150,51 @@ def test_compiled_drive_equals_its_numpy_formulas() -> None:
     assert np.allclose(front, q[:, i1 + off], rtol=1e-12, atol=1e-14 * scale)
     assert np.allclose(rear, q_mid[:, i1], rtol=1e-12, atol=1e-14 * scale)
     assert np.allclose(inc, inc_ref, rtol=1e-12, atol=1e-14 * np.abs(inc_ref).max())
+
+
+def _front_increment_cov(la, lb, var_s: float, n: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """Stationary covariance of the front wheel's increment over one step (parts A then B), in closed form."""
+    f, sl = slice(0, n), slice(2 * n, 2 * n + 1)
+    map_s = lb.exp_a @ la.gamma[f] + lb.gamma[f] @ la.gamma[sl]
+    map_a = lb.exp_a @ la.sqrt_cov[f] + lb.gamma[f] @ la.sqrt_cov[sl]
+    map_b = lb.sqrt_cov[f]
+    return var_s * map_s @ map_s.T + map_a @ map_a.T + map_b @ map_b.T
+
+
+@pytest.mark.parametrize("substeps", [2, 4])
+def test_refined_road_has_the_fine_grids_law_and_the_coarse_road(substeps: int) -> None:
+    # the Gaussian bridge (road.refine_pieces): the road drawn on dt, then filled in on dt/m given it. Each fine step's
+    # front increment has the stationary law of the fine grid (closed form), within 5 standard errors of 20 000
+    # independent runs; the fine steps of one control step compose to the coarse increment, and the road at the
+    # control steps is the coarse one, exactly
+    from ridelab.road import _split_delay, ou_source, source_law, source_wheel_inputs_runs
+
+    speed, dt, L = 8.0, 1e-3, 0.0123  # fractional delay on both grids (1.54 steps; 3.1 / 6.2 substeps)
+    A = np.array([[-1.0, 0.5, 0.0], [-0.5, -2.0, 0.3], [0.0, 0.2, -3.0]]) * 100.0
+    B = np.array([[0.0, 0.0], [2.0, 0.0], [0.5, 0.0]])  # the front road only
+    n, R = 3, 20_000
+    src = ou_source(ROAD, speed)
+    coarse = source_wheel_inputs_runs(src, speed, L, dt, 2, A, B, np.random.default_rng(11), R, 1)
+    fine = source_wheel_inputs_runs(src, speed, L, dt, 2, A, B, np.random.default_rng(11), R, substeps)
+    h = dt / substeps
+    _, eps_h = _split_delay(L / speed, h)
+    assert 0 < eps_h < 1
+    la, lb = source_law(src, A, B, (1 - eps_h) * h), source_law(src, A, B, eps_h * h)
+    ref = _front_increment_cov(la, lb, ROAD.variance, n)
+    inc = np.stack([w.drive.increments for w in fine])  # (R, 2 m, n)
+    for i in range(inc.shape[1]):
+        var = np.mean(inc[:, i, :] ** 2, axis=0)
+        assert np.allclose(var, np.diag(ref), rtol=5 * np.sqrt(2 / R)), (i, var / np.diag(ref))
+    # the heights between the control steps: the OU's fine-step law, var(q(t + h) - q(t)) = 2 var (1 - e^{-a h})
+    q = np.stack([w.drive.front for w in fine])  # (R, 2 m + 1)
+    dq_var = np.mean(np.diff(q, axis=1) ** 2, axis=0)
+    assert np.allclose(dq_var, 2 * ROAD.variance * (1 - np.exp(-ROAD.rate(speed) * h)), rtol=5 * np.sqrt(2 / R))
+    E = la.exp_a if eps_h == 0 else lb.exp_a @ la.exp_a
+    for w_c, w_f in zip(coarse[:50], fine[:50], strict=True):
+        assert np.array_equal(w_f.front, w_c.front) and np.array_equal(w_f.rear, w_c.rear)
+        assert np.array_equal(w_f.drive.front[::substeps], w_c.drive.front)
+        total = w_f.drive.increments[:substeps]
+        acc = total[0]
+        for k in range(1, substeps):
+            acc = E @ acc + total[k]
+        assert np.allclose(acc, w_c.drive.increments[0], rtol=1e-12, atol=1e-13 * np.abs(w_c.drive.increments).max())

@@ -166,3 +166,30 @@ def test_full_issue_scenario_completes_and_stays_honest() -> None:
     assert m["lqg"]["events"]["lift_off_events"] > 0
     assert abs(m["lqg"]["faults"]["degradation_pct"]["body_acc"]) <= 10.0
     assert m["lqg"]["change_pct"]["body_acc"] < -15  # still better than passive on the nonlinear plant
+
+
+def test_one_road_for_every_plant_and_every_substep_count(paper_design: Design) -> None:
+    # common random numbers: the nonlinear plant whose limits are never reached reproduces the linear plant on the
+    # same scenario and seed (the road is drawn on the control steps and refined to the substeps conditionally)
+    from ridelab.pipeline import simulate_scenario
+
+    # (the innovation gate off: the linear healthy plant runs its steady filter without one, the nonlinear plant
+    # gates, and a Gaussian innovation beyond the 0.9999 gate, 1 in 10 000 samples, would be kept out)
+    base = paper_design.scenario
+    sc = base.model_copy(update={"simulation": base.simulation.model_copy(update={"duration": 4.0, "discard": 1.0}),
+                                 "kalman": base.kalman.model_copy(update={"gating": False})})  # fmt: skip
+    lin = simulate_scenario(dataclasses.replace(paper_design, scenario=sc))
+    roads = {}
+    for m in (4, 8):
+        plant = PlantSection(model="nonlinear", substeps=m, force_limit=1e7, travel_limit=5.0, tyre_lift_off=False)
+        d = dataclasses.replace(paper_design, scenario=sc.model_copy(update={"plant": plant}))
+        nl = simulate_scenario(d)
+        roads[m] = nl.road
+        for c, tr in lin.trajectories.items():
+            for s, ref in tr.signals.items():
+                scale = np.abs(ref).max()
+                assert np.allclose(nl.trajectories[c].signals[s], ref, rtol=1e-6, atol=1e-6 * scale), (m, c, s)
+            assert nl.events[c].saturation_pct == 0 and nl.events[c].bump_stop_contacts == 0
+    for m in (4, 8):
+        assert np.array_equal(roads[m].front, lin.road.front) and np.array_equal(roads[m].rear, lin.road.rear)
+        assert roads[m].drive is not None and roads[m].drive.increments.shape[0] == m * lin.road.t.size

@@ -212,7 +212,8 @@ def test_full_car_lqr_on_identical_tracks_is_the_half_cars_on_each_side() -> Non
                  ("tyre_rear_right", "tyre_rear")):  # fmt: skip
         assert cf[a] == pytest.approx(ch[b], abs=1e-6), (a, cf[a], ch[b])
     rms = exact_loop_rms(full, full.controllers["lqr"])
-    assert rms["roll_acc"] < 1e-8 * rms["body_acc"]  # no roll, to rounding
+    # no roll, to rounding: the exact RMS is the square root of a variance that cancels to ~1e-14 of the body's
+    assert rms["roll_acc"] < 1e-6 * rms["body_acc"]
 
 
 def test_full_car_one_wheel_lifting_off_counts_that_wheels_events_only() -> None:

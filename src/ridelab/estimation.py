@@ -131,7 +131,7 @@ class KalmanDesign:
     @property
     def predicted_std(self) -> Array:
         """Square root of the diagonal of ``P(k|k)``, shape (n,)."""
-        return np.sqrt(np.diag(self.P_filt))
+        return np.sqrt(np.maximum(np.diag(self.P_filt), 0.0))  # (exactly known states: 0, not -1e-30)
 
 
 def check_detectable(Ad: Array, Cy: Array, states: tuple[str, ...], sensors: Sequence[str], tol: float = 1e-9) -> None:

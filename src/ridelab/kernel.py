@@ -12,8 +12,8 @@ of the record runs branch-free (:func:`_steady_tail`, :func:`_steady_batch`).
 It is compiled once (``cache=True``: later processes load it from the cache)
 and called through :func:`ridelab.simulation.run_batch` (a chunk of
 realisations per thread; the kernel releases the GIL). The module also holds
-the road's compiled recursions (:func:`road_drive`, :func:`ar1`) and the
-time-varying filter's gain schedule (:func:`gain_schedule`).
+time-varying filter's gain schedule (:func:`gain_schedule`); the road's compiled
+recursions are in :mod:`ridelab.road_kernels`.
 
 Per sample ``k`` (SPEC 5 timing): sample ``y[k]`` (the force applied since
 ``t_{k-1}`` acts), update, compute ``u[k]``, clip, hold it over the step.
@@ -21,13 +21,12 @@ Per sample ``k`` (SPEC 5 timing): sample ``y[k]`` (the force applied since
 
 from __future__ import annotations
 
-import sys
-import threading
 from typing import Any
 
 import numpy as np
 from numba import njit
 
+from ridelab.compiled import run_compiled
 from ridelab.models.statespace import Array
 
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
@@ -1122,132 +1121,6 @@ def plant_loop(
                         mode[b] = STEADY
 
 
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
-def road_drive(
-    Za: Array, Zb: Array, Sa: Array, Sb: Array, Ga: Array, Gb: Array, Ea: Array, Eb: Array, s0: Array, c: Array,
-    d_steps: int,
-) -> tuple[Array, Array, Array]:  # pragma: no cover - compiled
-    """The continuous road's exact drive from its unit normals (:func:`ridelab.road.source_wheel_inputs_runs`).
-
-    The road process has ``m`` states ``s`` and the height ``q = c . s``. Per run ``r`` and front step ``j``
-    (``J = N + d + 1`` of them): the joint draws ``za = Sa Za[r, j]``, ``zb = Sb Zb[r, j]`` of the two parts of
-    the step, the state at the split ``s_mid[j] = Pa s[j] + za_s`` and at the step's end
-    ``s[j+1] = Pb s_mid[j] + zb_s`` (``Pa``, ``Pb`` the last ``m`` rows of ``Ga``, ``Gb``), the path integrals
-    ``ya = Ga s[j] + za``, ``yb = Gb s_mid[j] + zb``; the front wheel's increment over step ``i`` is
-    ``Eb ya_f[i + d + 1] + yb_f[i + d + 1]``, the rear's ``Ea yb_r[i] + ya_r[i + 1]``.
-
-    Parameters
-    ----------
-    Za, Zb : (R, J, ra), (R, J, rb) unit normals; Sa, Sb : (2 n + m, ra), (2 n + m, rb) the laws' factors;
-    Ga, Gb : (2 n + m, m) conditional means; Ea, Eb : (n, n) ``e^{A ell}`` of the two parts; s0 : (R, m) start
-    states; c : (m,) the height's row; d_steps : int — whole steps of the rear delay
-
-    Returns
-    -------
-    front, rear : (R, N + 1) road under the axles on the integration grid [m]; inc : (R, N, n) increments
-    """
-    R, J, ra = Za.shape
-    rb = Zb.shape[2]
-    n = Ea.shape[0]
-    m = c.size
-    off = d_steps + 1
-    N = J - off
-    nq = 2 * n
-    front = np.empty((R, N + 1))
-    rear = np.empty((R, N + 1))
-    inc = np.zeros((R, N, n))
-    za = np.empty(nq + m)
-    zb = np.empty(nq + m)
-    ya_f = np.empty(n)
-    ya_r = np.empty((J, n))
-    yb_r = np.empty((J, n))
-    st = np.empty(m)
-    sm = np.empty(m)
-    for r in range(R):
-        for i in range(m):
-            st[i] = s0[r, i]
-        for j in range(J):
-            for i in range(nq + m):
-                acc = 0.0
-                for k in range(ra):
-                    acc += Sa[i, k] * Za[r, j, k]
-                za[i] = acc
-                acc = 0.0
-                for k in range(rb):
-                    acc += Sb[i, k] * Zb[r, j, k]
-                zb[i] = acc
-            q = 0.0
-            qm = 0.0
-            for i in range(m):
-                acc = za[nq + i]
-                for k in range(m):
-                    acc += Ga[nq + i, k] * st[k]
-                sm[i] = acc
-                q += c[i] * st[i]
-            for i in range(m):
-                qm += c[i] * sm[i]
-            if j <= N:
-                rear[r, j] = qm
-            if j >= off:
-                front[r, j - off] = q
-                ii = j - off
-                for i in range(n):
-                    acc = za[i]
-                    for k in range(m):
-                        acc += Ga[i, k] * st[k]
-                    ya_f[i] = acc
-                for i in range(n):  # front: Eb ya_f + yb_f
-                    acc = zb[i]
-                    for k in range(m):
-                        acc += Gb[i, k] * sm[k]
-                    for k in range(n):
-                        acc += Eb[i, k] * ya_f[k]
-                    inc[r, ii, i] += acc
-            for i in range(n):
-                acc = za[n + i]
-                acc2 = zb[n + i]
-                for k in range(m):
-                    acc += Ga[n + i, k] * st[k]
-                    acc2 += Gb[n + i, k] * sm[k]
-                ya_r[j, i] = acc
-                yb_r[j, i] = acc2
-            for i in range(m):
-                acc = zb[nq + i]
-                for k in range(m):
-                    acc += Gb[nq + i, k] * sm[k]
-                st[i] = acc
-        q = 0.0
-        for i in range(m):
-            q += c[i] * st[i]
-        front[r, N] = q
-        for ii in range(N):  # rear: Ea yb_r[i] + ya_r[i + 1]
-            for i in range(n):
-                acc = ya_r[ii + 1, i]
-                for k in range(n):
-                    acc += Ea[i, k] * yb_r[ii, k]
-                inc[r, ii, i] += acc
-    return front, rear, inc
-
-
-@njit(cache=True)
-def ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compiled
-    """``x[:, 0] = x0``, ``x[:, j + 1] = a[j] x[:, j] + drive[:, j]``: first-order recursions, shape (R, J + 1).
-
-    Parameters
-    ----------
-    a : (J,) coefficients; x0 : (R,) initial values; drive : (R, J)
-    """
-    R, J = drive.shape
-    x = np.empty((R, J + 1))
-    for r in range(R):
-        v = x0[r]
-        x[r, 0] = v
-        for j in range(J):
-            v = a[j] * v + drive[r, j]
-            x[r, j + 1] = v
-    return x
-
-
 @njit(cache=True)
 def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: no cover - compiled
     """``out = A B`` (or ``A B'``) in loops (numba's BLAS-backed products cost seconds of compile each)."""
@@ -1361,39 +1234,3 @@ def filter_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_ste
     args: list[Any] = [np.ascontiguousarray(a, dtype=float) for a in (Ad, Cy, Qd, Rv, P0)]
     L, Pp, Pf = run_compiled(gain_schedule, [*args, int(n_steps)])
     return L, Pp, Pf
-
-
-_COMPILE_LOCK = threading.Lock()
-#: Whether this process has said that it compiles (said once).
-_ANNOUNCED: list[bool] = []
-
-
-def run_compiled(kernel: Any, args: list[Any]) -> Any:
-    """Call a compiled kernel; when it is neither loaded nor in numba's on-disk cache, say that it compiles first.
-
-    The first call in a process compiles (or loads) under a lock, so threads that call the same kernel at once
-    (a batch split over the cores, a threaded Dask worker) never race numba's compiler.
-    """
-    if not kernel.signatures:
-        with _COMPILE_LOCK:
-            if not kernel.signatures:
-                if not _in_cache(kernel, args) and not _ANNOUNCED:
-                    _ANNOUNCED.append(True)
-                    sys.stderr.write("ridelab: compiling the simulation kernels (once, ~30-60 s; then loaded from cache)\n")
-                from numba import typeof
-
-                kernel.compile(tuple(typeof(a) for a in args))
-    return kernel(*args)
-
-
-def _in_cache(kernel: Any, args: list[Any]) -> bool:
-    """Whether numba's on-disk cache holds this signature (its index only: the code is loaded once, by the call)."""
-    from numba import typeof
-
-    try:
-        sig = tuple(typeof(a) for a in args)
-        cache = kernel._cache
-        key = cache._index_key(sig, kernel.targetctx.codegen())
-        return key in cache._cache_file._load_index()
-    except Exception:  # numba internals moved: just do not announce
-        return True

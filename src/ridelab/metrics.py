@@ -44,11 +44,12 @@ def estimation_errors_predicted(
     """The filter's predicted std of each design state and acceleration (no simulation); ``accelerations``: the
     vehicle's acceleration estimates by name, to the output they equal."""
     P = kf.P_filt if P_filt is None else P_filt
-    std = {s: float(np.sqrt(P[j, j])) for j, s in enumerate(design.states)}
+    # (a state known exactly, e.g. a modelled actuator force, has P_jj = 0 up to rounding: -3e-30 is 0)
+    std = {s: float(np.sqrt(max(P[j, j], 0.0))) for j, s in enumerate(design.states)}
     Ca = design.C[design.output_index(list(accelerations.values()))]
     Pa = Ca @ P @ Ca.T
     for j, name in enumerate(accelerations):
-        std[name] = float(np.sqrt(Pa[j, j]))
+        std[name] = float(np.sqrt(max(Pa[j, j], 0.0)))
     return std
 
 

@@ -428,8 +428,13 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
     return deterministic_wheel_inputs(left, d.speed, L, d.dt, n, height_right_at=right_at)
 
 
-def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) -> list[WheelInputs]:
-    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass).
+def wheel_roads(
+    d: Design, rng: np.random.Generator, n_steps: int, n_runs: int, substeps: int | None = None
+) -> list[WheelInputs]:
+    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass), on the
+    truth plant's integration grid (``substeps``: the scenario's plant unless given). The road at the control
+    steps and its path integrals over each control step do not depend on ``substeps`` (the same numbers of ``rng``:
+    :func:`ridelab.road.source_wheel_inputs_runs`).
 
     Each independent road process of the tracks (:attr:`Design.road_parts`; one ISO road on a vehicle with one
     track) is drawn — held: the ISO road by ``[road] generator``, a shaped process exactly; continuous: with its
@@ -439,7 +444,9 @@ def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int) 
     L = d.car.length
     v = d.truth
     B_roads = v.B[:, v.input_index(v.roads)]
-    m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    if substeps is None:
+        substeps = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    m = substeps
     gen = d.scenario.road.generator
     per_source = []
     for src, wl, wr, P in d.road_parts:
@@ -602,7 +609,7 @@ def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
     v = d.scenario.validation
     settle = first_index(d.dt, d.scenario.simulation.discard)
     n_plant = settle + round(v.duration / d.dt)
-    runs = wheel_roads(d, rng, n_plant, v.runs)
+    runs = wheel_roads(d, rng, n_plant, v.runs, substeps=1)  # (the check's truth is the linear plant, step by step)
     roads = np.stack([w.r for w in runs], axis=2)
     incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=2)
     noise = unit_noise(rng, n_plant, v.runs, sensors=d.car.sensors)

@@ -268,7 +268,8 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
     xi = rng.standard_normal(s.size)
     q = np.sqrt(spec.variance) * xi[:1]
     # first-order recursion q[i+1] = phi_i q[i] + sd_i xi[i+1]
-    from ridelab.kernel import ar1, run_compiled  # (numba is imported only by what runs compiled code)
+    from ridelab.compiled import run_compiled
+    from ridelab.road_kernels import ar1  # (numba is imported only by what runs compiled code)
 
     q = run_compiled(ar1, [np.ascontiguousarray(phi), q[:1], np.ascontiguousarray((sd * xi[1:])[None])])[0]
     return RoadProfile(distance=s, height=q)
@@ -634,34 +635,182 @@ def source_wheel_inputs_runs(
     """``n_runs`` independent realisations of :func:`continuous_wheel_inputs`, drawn in one vectorised pass, for any
     road process (:class:`TrackSource`, ``m`` states; the ISO road: :func:`ou_source`): the road under the front and
     the rear axle and its exact path integrals through the plant's columns ``B_road`` (n, 2), started from the
-    process's stationary law. One run draws the same numbers as :func:`continuous_wheel_inputs`."""
+    process's stationary law. One run draws the same numbers as :func:`continuous_wheel_inputs`.
+
+    **One road for every plant** (common random numbers): the road is always drawn on the control steps ``dt``
+    from ``rng`` — the same numbers whatever ``substeps`` is; with ``substeps > 1`` the integration grid
+    ``dt / substeps`` is then filled in conditionally on those pieces (:func:`refine_pieces`, the Gaussian
+    bridge), from a stream of its own (``rng.spawn``), so that the road at the control steps and its path
+    integrals over every control step are the same for any number of substeps.
+    """
+    from ridelab.compiled import run_compiled
+    from ridelab.road_kernels import road_assemble, road_pieces  # (numba is imported only by what runs compiled code)
+
     m = int(substeps)
-    h = dt / m
-    N = n_steps * m
     R = int(n_runs)
-    d_steps, eps = _split_delay(wheelbase / speed, h)
-    law_a = source_law(source, A, B_road, (1.0 - eps) * h)
-    law_b = source_law(source, A, B_road, eps * h)
-    J = N + d_steps + 1  # front steps j = -(d+1) .. N-1
+    d_steps, eps = _split_delay(wheelbase / speed, dt)
+    law_a = source_law(source, A, B_road, (1.0 - eps) * dt)
+    law_b = source_law(source, A, B_road, eps * dt)
+    J = n_steps + d_steps + 1  # front steps j = -(d+1) .. n_steps-1
     Za = rng.standard_normal((R, J, law_a.sqrt_cov.shape[1]))
     Zb = rng.standard_normal((R, J, law_b.sqrt_cov.shape[1]))
     P0 = source.stationary_covariance()
     w, V = np.linalg.eigh(P0)
     s0 = rng.standard_normal((R, source.m)) @ (V * np.sqrt(np.maximum(w, 0.0))).T
-    from ridelab.kernel import road_drive, run_compiled  # (numba is imported only by what runs compiled code)
-
     c = np.ascontiguousarray
-    front_sub, rear_sub, inc = run_compiled(road_drive, [
-        Za, Zb, c(law_a.sqrt_cov), c(law_b.sqrt_cov), c(law_a.gamma), c(law_b.gamma), c(law_a.exp_a), c(law_b.exp_a),
-        c(s0), c(source.c, dtype=float), int(d_steps),
-    ])  # fmt: skip
+    W = run_compiled(road_pieces, [Za, Zb, c(law_a.sqrt_cov), c(law_b.sqrt_cov), c(law_a.gamma), c(law_b.gamma), c(s0)])
+    Ea, Eb, d_grid = law_a.exp_a, law_b.exp_a, d_steps
+    if m > 1:
+        W, s0, Ea, Eb, d_grid = refine_pieces(W, s0, source, A, B_road, dt, m, wheelbase / speed, rng.spawn(1)[0])
+    front_sub, rear_sub, inc = run_compiled(road_assemble, [c(W), c(s0), c(source.c, dtype=float), c(Ea), c(Eb),
+                                                            int(d_grid)])  # fmt: skip
     k = np.arange(n_steps)
+    h = dt / m
 
     def run(r: int) -> WheelInputs:
         drive = RoadDrive(h=h, increments=inc[r], front=front_sub[r], rear=rear_sub[r])
         return WheelInputs(t=k * dt, front=front_sub[r, k * m], rear=rear_sub[r, k * m], delay=wheelbase / speed, drive=drive)
 
     return [run(r) for r in range(R)]
+
+
+#: Relative singular value of the coarse piece's factor below which the bridge does not condition on a direction:
+#: the coarse piece is drawn from its covariance's eigen-factor without the eigenvalues below 1e-15 of the largest
+#: (:func:`source_law`), so it determines only the directions above sqrt(1e-15); the others are left to the fine noise
+#: (conditioning on them would amplify what the coarse factor did not resolve into the fine road's heights).
+BRIDGE_RCOND = float(np.sqrt(1e-15))
+
+
+@dataclass(frozen=True)
+class BridgeLaw:
+    """The law of the fine pieces inside one coarse piece of the road, given the coarse piece (the Gaussian bridge).
+
+    A coarse piece of length ``ell`` (start state ``s0``, vector ``C = [Y_f, Y_r, s_end]``) is the composition of
+    ``p`` fine pieces ``w_i = [y_f,i, y_r,i, s_i]`` (their path integrals over the fine interval and the state at its
+    end): ``Y = sum_i e^{A (ell - t_i)} y_i`` (``t_i`` the end of piece ``i``), ``s_end = s_p``. Stacked, the fine
+    vector is ``F = G s0 + L z`` (``z`` standard normal: the chain of the fine laws) and ``C = T F``; given ``C`` and
+    ``s0``, ``F = K0 s0 + K1 C + Q z*`` with ``K1 = L M^+``, ``M = T L``, ``K0 = G - K1 T G``, ``Q`` a factor of
+    ``L (I - M^+ M) L'`` and ``z*`` standard normal (Matheron's update in the noise coordinates: exact conditioning,
+    to :data:`BRIDGE_RCOND`); the last piece is then set to what the coarse piece leaves,
+    ``y_p = Y - sum_{i<p} E_i y_i``, ``s_p = s_end``, so that the fine pieces compose to the coarse one to rounding.
+
+    Parameters
+    ----------
+    K0 : array, shape (p (2 n + m), m); K1 : array, shape (p (2 n + m), 2 n + m); Q : array, shape (p (2 n + m), r)
+    after : array, shape (p, n, n) — ``E_i = e^{A (ell - t_i)}``, the transition from the end of piece ``i`` to the
+        end of the coarse piece
+    p : int — fine pieces
+    """
+
+    K0: Array
+    K1: Array
+    Q: Array
+    after: Array
+    p: int
+
+
+def bridge_law(laws: Sequence[PathIntegralLaw], m: int) -> BridgeLaw:
+    """:class:`BridgeLaw` of the fine pieces with the laws ``laws`` (in order; ``m`` road states) that make up one
+    coarse piece."""
+    p = len(laws)
+    n = laws[0].exp_a.shape[0]
+    nw = 2 * n + m
+    r = [lw.sqrt_cov.shape[1] for lw in laws]
+    cols = np.concatenate([[0], np.cumsum(r)]).astype(int)
+    G = np.zeros((p * nw, m))
+    L = np.zeros((p * nw, int(cols[-1])))
+    s_mean = np.eye(m)  # the state at the current piece's start: s_mean s0 + s_noise z
+    s_noise = np.zeros((m, int(cols[-1])))
+    for i, lw in enumerate(laws):
+        rows = slice(i * nw, (i + 1) * nw)
+        G[rows] = lw.gamma @ s_mean
+        L[rows] = lw.gamma @ s_noise
+        L[rows, cols[i] : cols[i + 1]] += lw.sqrt_cov
+        s_mean, s_noise = G[rows][2 * n :], L[rows][2 * n :]
+    T = np.zeros((nw, p * nw))
+    afters = np.empty((p, n, n))
+    after = np.eye(n)  # e^{A (ell - t_i)}: the transitions of the pieces after piece i
+    for i in range(p - 1, -1, -1):
+        o = i * nw
+        afters[i] = after
+        T[:n, o : o + n] = after
+        T[n : 2 * n, o + n : o + 2 * n] = after
+        after = after @ laws[i].exp_a
+    T[2 * n :, (p - 1) * nw + 2 * n :] = np.eye(m)
+    M = T @ L
+    U, sv, Vt = np.linalg.svd(M, full_matrices=True)
+    k = int((sv > BRIDGE_RCOND * sv.max()).sum()) if sv.size and sv.max() > 0 else 0
+    M_pinv = Vt[:k].T @ (U[:, :k] / sv[:k]).T
+    K1 = L @ M_pinv
+    K0 = G - K1 @ T @ G
+    null = Vt[k:].T  # the noise directions that leave C unchanged
+    Qfull = L @ null
+    w, V = np.linalg.eigh(Qfull @ Qfull.T)
+    big = w > 1e-15 * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
+    Q = V[:, big] * np.sqrt(w[big])
+    return BridgeLaw(K0=K0, K1=K1, Q=Q, after=afters, p=p)
+
+
+def refine_pieces(
+    W: Array, s0: Array, source: TrackSource, A: Array, B_road: Array, dt: float, m: int, delay: float,
+    rng: np.random.Generator,
+) -> tuple[Array, Array, Array, Array, int]:  # fmt: skip
+    """The road's pieces on the grid ``h = dt / m`` given its pieces on the grid ``dt`` (:class:`BridgeLaw`).
+
+    The fine front and rear sample points include the coarse ones, so every coarse piece is a run of fine pieces:
+    with ``tau / dt = d + eps`` and ``tau / h = d_h + eps_h``, ``q = d_h - m d``, the coarse part ``A_j`` holds the
+    fine parts ``A, B, A, ..., A`` of the fine steps ``j m .. (j + 1) m - q - 1`` (``m - q`` of them, ``m - q - 1``
+    B's between) and ``B_j`` the rest of the step, ``B, A, ..., B``. Each run is drawn from its law given the coarse
+    piece; its last state is set to the coarse piece's end state (the same road at the coarse points, exactly).
+
+    Parameters
+    ----------
+    W : (R, 2 J, 2 n + ms) — coarse pieces (:func:`ridelab.road_kernels.road_pieces`); s0 : (R, ms) — start state
+    source : TrackSource; A : (n, n); B_road : (n, 2); dt : float [s]; m : int — substeps; delay : float [s]
+    rng : numpy.random.Generator — the bridge's own stream
+
+    Returns
+    -------
+    W_fine : (R, 2 J_h, 2 n + ms); s0_fine : (R, ms); Ea, Eb : (n, n) — the fine parts' transitions;
+    d_h : int — whole fine steps of the delay
+    """
+    d, _ = _split_delay(delay, dt)
+    h = dt / m
+    d_h, eps_h = _split_delay(delay, h)
+    q = d_h - m * d
+    if not 0 <= q < m:
+        raise ValueError(f"the rear delay {delay} s splits inconsistently on dt = {dt} s and dt / {m}")
+    fa = source_law(source, A, B_road, (1.0 - eps_h) * h)
+    fb = source_law(source, A, B_road, eps_h * h)
+    in_a = [fa if i % 2 == 0 else fb for i in range(2 * (m - q) - 1)]
+    in_b = [fb if i % 2 == 0 else fa for i in range(2 * q + 1)]
+    ms = source.m
+    R, J2, nw = W.shape
+    J = J2 // 2
+    Wc = W.reshape(R, J, 2, nw)
+    starts_a = np.concatenate([s0[:, None, :], Wc[:, :-1, 1, nw - ms :]], axis=1)
+    starts_b = Wc[:, :, 0, nw - ms :]
+    parts = []
+    for part, pieces, starts in ((0, in_a, starts_a), (1, in_b, starts_b)):
+        law = bridge_law(pieces, ms)
+        C = Wc[:, :, part, :]
+        F = starts @ law.K0.T + C @ law.K1.T
+        if law.Q.shape[1]:
+            F += rng.standard_normal((R, J, law.Q.shape[1])) @ law.Q.T
+        F = F.reshape(R, J, law.p, nw)
+        # the last fine piece: what the coarse piece leaves (the pieces compose to it to rounding), its end state
+        n = A.shape[0]
+        rest = C[:, :, : 2 * n].copy()
+        for i in range(law.p - 1):
+            rest[..., :n] -= F[:, :, i, :n] @ law.after[i].T
+            rest[..., n : 2 * n] -= F[:, :, i, n : 2 * n] @ law.after[i].T
+        F[:, :, -1, : 2 * n] = rest
+        F[:, :, -1, nw - ms :] = C[:, :, nw - ms :]
+        parts.append(F)
+    fine = np.concatenate(parts, axis=2).reshape(R, J * 2 * m, nw)
+    drop = (d + 1) * m - (d_h + 1)  # fine front steps before the first one the assembly needs
+    s0_fine = s0 if drop == 0 else fine[:, 2 * drop - 1, nw - ms :]
+    return np.ascontiguousarray(fine[:, 2 * drop :]), np.ascontiguousarray(s0_fine), fa.exp_a, fb.exp_a, d_h
 
 
 def combine_tracks(parts: Sequence[tuple[WheelInputs, float, float]]) -> WheelInputs:

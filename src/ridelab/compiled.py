@@ -1,0 +1,46 @@
+"""Calling numba-compiled kernels: compile (or load from numba's cache) once per process, under a lock, and say so
+when it compiles.
+
+Used by :mod:`ridelab.kernel` (the closed loop) and :mod:`ridelab.road_kernels` (the road's recursions).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from typing import Any
+
+_COMPILE_LOCK = threading.Lock()
+#: Whether this process has said that it compiles (said once).
+_ANNOUNCED: list[bool] = []
+
+
+def run_compiled(kernel: Any, args: list[Any]) -> Any:
+    """Call a compiled kernel; when it is neither loaded nor in numba's on-disk cache, say that it compiles first.
+
+    The first call in a process compiles (or loads) under a lock, so threads that call the same kernel at once
+    (a batch split over the cores, a threaded Dask worker) never race numba's compiler.
+    """
+    if not kernel.signatures:
+        with _COMPILE_LOCK:
+            if not kernel.signatures:
+                if not _in_cache(kernel, args) and not _ANNOUNCED:
+                    _ANNOUNCED.append(True)
+                    sys.stderr.write("ridelab: compiling the simulation kernels (once, ~30-60 s; then loaded from cache)\n")
+                from numba import typeof
+
+                kernel.compile(tuple(typeof(a) for a in args))
+    return kernel(*args)
+
+
+def _in_cache(kernel: Any, args: list[Any]) -> bool:
+    """Whether numba's on-disk cache holds this signature (its index only: the code is loaded once, by the call)."""
+    from numba import typeof
+
+    try:
+        sig = tuple(typeof(a) for a in args)
+        cache = kernel._cache
+        key = cache._index_key(sig, kernel.targetctx.codegen())
+        return key in cache._cache_file._load_index()
+    except Exception:  # numba internals moved: just do not announce
+        return True
