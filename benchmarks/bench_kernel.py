@@ -19,8 +19,9 @@ from _timing import best_of
 
 from ridelab.analysis import loop_system
 from ridelab.config import builtin
+from ridelab.design import design
+from ridelab.draws import unit_noise, wheel_road
 from ridelab.models.halfcar import RMS_SIGNALS
-from ridelab.pipeline import design, unit_noise, wheel_road
 from ridelab.simulation import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
 
 TARGET_VS_CONTROL = 20.0

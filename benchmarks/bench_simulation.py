@@ -11,9 +11,12 @@ import scipy.signal as ss
 from _timing import best_of
 
 from ridelab.config import builtin
+from ridelab.design import design
+from ridelab.draws import unit_noise, wheel_road
+from ridelab.exact import exact_statistics
 from ridelab.models.halfcar import RMS_SIGNALS, ROADS
 from ridelab.models.nonlinear import nonlinear_plant
-from ridelab.pipeline import analyze, design, exact_statistics, run, unit_noise, wheel_road
+from ridelab.pipeline import analyze, run
 from ridelab.simulation import simulate, simulate_plant, step_increments
 
 

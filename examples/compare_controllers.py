@@ -5,8 +5,9 @@ Run: python examples/compare_controllers.py
 """
 
 from ridelab.config import parse_scenario
+from ridelab.design import design
+from ridelab.exact import exact_change_pct
 from ridelab.margins import disk_margin
-from ridelab.pipeline import design, exact_change_pct
 
 scenario = parse_scenario({
     "simulation": {"controllers": ["passive", "lqg", "lqg_robust", "preview", "sky"]},

@@ -5,7 +5,7 @@ Run: python examples/tune_weights.py
 """
 
 from ridelab.config import builtin
-from ridelab.pipeline import design
+from ridelab.design import design
 from ridelab.tuning import tune
 
 d = design(builtin())

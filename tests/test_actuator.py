@@ -8,12 +8,15 @@ import scipy.signal as ss
 
 from ridelab.analysis import loop_system
 from ridelab.config import parse_scenario
+from ridelab.design import Design, design
+from ridelab.draws import unit_noise
+from ridelab.exact import exact_change_pct
 from ridelab.margins import margins
 from ridelab.models.actuator import actuator_states, with_actuator
 from ridelab.models.halfcar import FORCES, RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
-from ridelab.pipeline import Design, analyze, design, exact_change_pct, unit_noise
+from ridelab.pipeline import analyze
 from ridelab.road import iso_wheel_inputs
 from ridelab.simulation import simulate, simulate_plant, static_state
 

@@ -17,10 +17,12 @@ from ridelab.analysis import (
 )
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
+from ridelab.design import Design, design
+from ridelab.draws import unit_noise, wheel_road
 from ridelab.estimation import discretise
+from ridelab.exact import exact_change_pct
 from ridelab.metrics import first_index, rms
 from ridelab.models.halfcar import RMS_SIGNALS
-from ridelab.pipeline import Design, design, exact_change_pct, unit_noise, wheel_road
 from ridelab.road import RoadSpec
 from ridelab.simulation import simulate
 

@@ -8,8 +8,8 @@ from scipy.integrate import trapezoid
 
 from ridelab.analysis import exact_rms, loop_system
 from ridelab.controllers import PASSIVE
+from ridelab.design import Design
 from ridelab.models.halfcar import RMS_SIGNALS, ROADS
-from ridelab.pipeline import Design
 from ridelab.road import RoadSpec, continuous_wheel_inputs, path_integral_law
 
 CHANGE_SIGNALS = RMS_SIGNALS[:6]

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from ridelab.control import care_residual, check_stabilisable, lqr
+from ridelab.design import Design
 from ridelab.errors import DesignError
 from ridelab.models.statespace import StateSpace
-from ridelab.pipeline import Design
 
 
 def _scalar(a: float, b: float, c: float, d: float) -> StateSpace:

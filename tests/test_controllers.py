@@ -11,12 +11,14 @@ import pytest
 from ridelab.config import parse_scenario
 from ridelab.control import dare_residual, discrete_lqr_gain, dlqr, lqr, sampled_cost, sampled_lq_cost
 from ridelab.controllers import ControllerDesign
+from ridelab.design import Design, design
 from ridelab.errors import DesignError
 from ridelab.estimation import discretise, kalman
+from ridelab.exact import exact_change_pct
 from ridelab.margins import controller_realisation, disk_margin, margin_grid, margins, mu_two_blocks
 from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import zoh
-from ridelab.pipeline import Design, analyze, design, exact_change_pct
+from ridelab.pipeline import analyze
 from ridelab.recovery import LTR_GRID
 
 

@@ -8,6 +8,7 @@ import pytest
 import scipy.linalg as sla
 
 from ridelab.config import parse_scenario
+from ridelab.design import Design, design
 from ridelab.errors import DesignError
 from ridelab.estimation import (
     _filter_residual,
@@ -18,7 +19,6 @@ from ridelab.estimation import (
     steady_state_filter,
 )
 from ridelab.kernel import filter_schedule
-from ridelab.pipeline import Design, design
 from ridelab.simulation import linear_batch
 
 

@@ -15,10 +15,11 @@ from typer.testing import CliRunner
 
 from ridelab.cli import app
 from ridelab.config import parse_scenario
+from ridelab.design import Design, design
+from ridelab.draws import unit_noise, wheel_road
 from ridelab.errors import ScenarioError
 from ridelab.export import c_source, controller_export, write_export
 from ridelab.faults import FaultSpec, draw_faults
-from ridelab.pipeline import Design, design, unit_noise, wheel_road
 from ridelab.simulation import controller_arrays, linear_kernel_plant, run_controller
 
 runner = CliRunner()

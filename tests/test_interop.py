@@ -6,7 +6,8 @@ import control
 import numpy as np
 
 from ridelab.analysis import loop_system
-from ridelab.pipeline import Design, unit_noise
+from ridelab.design import Design
+from ridelab.draws import unit_noise
 from ridelab.road import iso_wheel_inputs
 from ridelab.simulation import simulate
 

@@ -8,11 +8,13 @@ import numpy as np
 import pytest
 
 from ridelab.config import PlantSection, parse_scenario
+from ridelab.design import Design
+from ridelab.draws import unit_noise, wheel_road
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.metrics import first_index, rms_table
 from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
-from ridelab.pipeline import Design, run, unit_noise, wheel_road
+from ridelab.pipeline import run
 from ridelab.road import sample_ou_profile, wheel_inputs
 from ridelab.simulation import simulate, simulate_plant
 
@@ -171,7 +173,7 @@ def test_full_issue_scenario_completes_and_stays_honest() -> None:
 def test_one_road_for_every_plant_and_every_substep_count(paper_design: Design) -> None:
     # common random numbers: the nonlinear plant whose limits are never reached reproduces the linear plant on the
     # same scenario and seed (the road is drawn on the control steps and refined to the substeps conditionally)
-    from ridelab.pipeline import simulate_scenario
+    from ridelab.scenario_simulation import simulate_scenario
 
     # (the innovation gate off: the linear healthy plant runs its steady filter without one, the nonlinear plant
     # gates, and a Gaussian innovation beyond the 0.9999 gate, 1 in 10 000 samples, would be kept out)

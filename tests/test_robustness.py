@@ -10,12 +10,13 @@ import pytest
 import scipy.signal as ss
 
 from ridelab.analysis import loop_system
+from ridelab.design import Design
+from ridelab.exact import exact_change_pct
 from ridelab.margins import disk, margins, siso_margins
 from ridelab.models import halfcar
 from ridelab.models.halfcar import RMS_SIGNALS, half_car
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
-from ridelab.pipeline import Design, exact_change_pct
 from ridelab.road import iso_wheel_inputs
 from ridelab.robustness import sweep
 from ridelab.simulation import simulate_plant, static_state

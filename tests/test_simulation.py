@@ -8,10 +8,12 @@ import scipy.signal as ss
 
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
+from ridelab.design import Design
+from ridelab.draws import unit_noise as pipeline_noise
+from ridelab.draws import wheel_road
 from ridelab.metrics import first_index, rms
 from ridelab.models.halfcar import FORCES, RMS_SIGNALS, ROADS
-from ridelab.pipeline import Design, run, wheel_road
-from ridelab.pipeline import unit_noise as pipeline_noise
+from ridelab.pipeline import run
 from ridelab.road import iso_wheel_inputs, sample_ou_profile, wheel_inputs
 from ridelab.simulation import simulate, static_state, step_increments
 

@@ -9,8 +9,10 @@ import scipy.signal as ss
 from ridelab.analysis import exact_rms, integrate_psd, loop_system
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
+from ridelab.design import design
 from ridelab.errors import ScenarioError
-from ridelab.pipeline import controller_loop, design, exact_loop_rms, run
+from ridelab.exact import controller_loop, exact_loop_rms
+from ridelab.pipeline import run
 from ridelab.road import (
     ISOTROPIC_XC,
     RoadSpec,
@@ -141,7 +143,7 @@ def test_coherence_keys_are_checked() -> None:
 
 
 def test_full_car_measured_roads_give_each_track_its_own_road(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from ridelab.pipeline import wheel_road
+    from ridelab.draws import wheel_road
 
     s = np.arange(0.0, 80.0, 0.05)
     left, right = 0.01 * np.sin(2 * np.pi * s / 7.0), 0.01 * np.cos(2 * np.pi * s / 5.0)

@@ -14,9 +14,10 @@ from typer.testing import CliRunner
 from ridelab.cli import app
 from ridelab.config import load_scenario, parse_scenario
 from ridelab.control import lqr
+from ridelab.design import Design, design
 from ridelab.errors import ScenarioError
+from ridelab.exact import exact_change_pct
 from ridelab.models.halfcar import PERFORMANCE
-from ridelab.pipeline import Design, design, exact_change_pct
 from ridelab.tuning import TuningResult, non_dominated, tune
 
 
@@ -144,7 +145,7 @@ def test_tune_sensors_cli(tmp_path: Path) -> None:
 def test_tune_on_iso_a_w(paper_design: Design) -> None:
     # the ISO 2631-1 comfort objective: each point's a_w is the exact Wk-weighted RMS metrics.json reports, the front
     # is non-dominated in (a_w, travel, DLC) and sorted by a_w, and it is not the body-acceleration ranking
-    from ridelab.pipeline import exact_statistics
+    from ridelab.exact import exact_statistics
     from ridelab.tuning import iso_a_w
 
     d = paper_design

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from ridelab.pipeline import Design
+from ridelab.design import Design
 from ridelab.validation import chi2_band, design_model_consistency, evaluate, scaled_filter
 
 
@@ -73,8 +73,9 @@ def test_plant_check_passes_on_the_continuous_truth_and_detects_the_held_one() -
     seeds 0-9: at most 1.07x the bound; at 10 runs x 8 s, 12 seeds: up to 1.46x). The matched filters
     must stay within 1.5x, the mismatched one is coloured far beyond (> 5x).
     """
+    from ridelab.checks import run_validation
     from ridelab.config import parse_scenario
-    from ridelab.pipeline import design, run_validation
+    from ridelab.design import design
 
     results = {}
     for truth, model in (("continuous", "continuous"), ("held", "continuous"), ("held", "held")):

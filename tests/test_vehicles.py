@@ -19,13 +19,15 @@ from ridelab.analysis import exact_rms
 from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.controllers import PASSIVE
+from ridelab.design import design
 from ridelab.errors import ScenarioError
+from ridelab.exact import controller_loop, exact_change_pct, exact_loop_rms
 from ridelab.models import fullcar, halfcar, quartercar
 from ridelab.models.halfcar import HalfCarParams
 from ridelab.models.quartercar import RMS_SIGNALS as QUARTER_SIGNALS
 from ridelab.models.quartercar import QuarterCarParams
 from ridelab.models.statespace import StateSpace
-from ridelab.pipeline import analyze, controller_loop, design, exact_change_pct, exact_loop_rms, run
+from ridelab.pipeline import analyze, run
 
 runner = CliRunner()
 
@@ -235,7 +237,7 @@ def test_an_event_on_one_side_needs_two_wheel_tracks() -> None:
     sc = {"plant": {"road_input": "held"}, "road": {"kind": "bump", "height": 0.05, "length": 0.5, "side": "left"}}
     with pytest.raises(ScenarioError) as exc:
         design_and_road = design(parse_scenario(sc))
-        from ridelab.pipeline import wheel_road
+        from ridelab.draws import wheel_road
 
         wheel_road(design_and_road, np.random.default_rng(0))
     assert exc.value.key == "road.side"

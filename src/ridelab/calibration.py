@@ -17,8 +17,9 @@ from scipy.optimize import brentq
 
 from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
+from ridelab.design import Design
 from ridelab.errors import ScenarioError
-from ridelab.pipeline import Design, exact_change_pct, exact_loop_rms
+from ridelab.exact import exact_change_pct, exact_loop_rms
 
 #: Search interval for ``r`` [1/N^2].
 R_RANGE = (1e-9, 1e2)

@@ -96,20 +96,34 @@ def run(
     timeseries_every: Annotated[int, typer.Option(help="Keep every N-th step of the time series.")] = 1,
 ) -> None:
     """Simulate passive, LQR and LQG on the scenario's road; print the table; write metrics.json, timeseries.csv, figures."""
-    from ridelab import pipeline, report
+    from ridelab import report
 
     try:
         if timeseries not in report.TIMESERIES_FORMATS:
             raise ScenarioError("--timeseries", timeseries, f"one of {', '.join(report.TIMESERIES_FORMATS)}")
         if timeseries_every < 1:
             raise ScenarioError("--timeseries-every", timeseries_every, "an integer >= 1 (steps)")
-        result = pipeline.run(_load(scenario, out))
+        result = _simulate(_load(scenario, out))
     except ScenarioError as exc:
         _fail(exc)
         return
     _print_tables(result.metrics)
     _write(out, lambda: report.write_outputs(result, out, figures=figures, timeseries_format=timeseries,
                                              every=timeseries_every))  # fmt: skip
+
+
+def _simulate(sc: Any) -> Any:
+    """``pipeline.run`` with the estimators' Monte Carlo checks beside the simulation, in a worker process
+    (:mod:`ridelab.parallel`). The compiled kernels are loaded from numba's cache before the fork, so the workers
+    share them; on a cold cache everything runs here, so that each kernel compiles once."""
+    from ridelab import checks, compiled, parallel, pipeline
+
+    d = pipeline.design(sc)
+    if parallel.workers() > 1 and compiled.load_cached():
+        sim, found = parallel.in_parallel([lambda: pipeline.simulated(d), lambda: checks.estimator_checks(d)])
+    else:
+        sim, found = pipeline.simulated(d), checks.estimator_checks(d)
+    return pipeline.joined(d, sim, found)
 
 
 def _console() -> Console:
@@ -175,7 +189,7 @@ def report_page(
     import os
     import tempfile
 
-    from ridelab import page, pipeline, report
+    from ridelab import page, report
     from ridelab import robustness as rb
 
     def work() -> str:
@@ -186,7 +200,7 @@ def report_page(
                 raise ScenarioError("source", str(source), "a run folder with a metrics.json (ridelab run), or a scenario file")
             html = page.from_folder(source)
         else:
-            result = pipeline.run(_load(source))
+            result = _simulate(_load(source))
             with tempfile.TemporaryDirectory(prefix="ridelab-report-") as tmp:
                 folder = Path(tmp)
                 report.write_outputs(result, folder)

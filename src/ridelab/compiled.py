@@ -44,3 +44,39 @@ def _in_cache(kernel: Any, args: list[Any]) -> bool:
         return key in cache._cache_file._load_index()
     except Exception:  # numba internals moved: just do not announce
         return True
+
+
+#: The compiled kernels a run may call: ``(module, name)``, imported (and numba with them) only by :func:`load_cached`.
+KERNELS = (
+    ("ridelab.kernel", "plant_loop"),
+    ("ridelab.kernel", "gain_schedule"),
+    ("ridelab.road_kernels", "road_pieces"),
+    ("ridelab.road_kernels", "road_assemble"),
+)
+
+
+def load_cached() -> bool:
+    """Load every signature of :data:`KERNELS` that numba's on-disk cache holds into this process (before forking
+    workers, which then share them); False if a kernel has none there yet (a cold cache: it would compile)."""
+    import importlib
+
+    found = True
+    with _COMPILE_LOCK:
+        for module, name in KERNELS:
+            kernel = getattr(importlib.import_module(module), name)
+            sigs = _cached_signatures(kernel)
+            found = found and bool(sigs or kernel.signatures)
+            for sig in sigs:
+                if sig not in kernel.signatures:
+                    kernel.compile(sig)  # (found in the cache: loaded, not compiled)
+    return found
+
+
+def _cached_signatures(kernel: Any) -> list[Any]:
+    """The signatures of ``kernel`` in numba's on-disk cache for this machine's code generator (none if unknown)."""
+    try:
+        cache = kernel._cache
+        magic = kernel.targetctx.codegen().magic_tuple()
+        return [key[0] for key in cache._cache_file._load_index() if key[1] == magic]
+    except Exception:  # numba internals moved: load nothing ahead
+        return []

@@ -23,7 +23,7 @@ import numpy as np
 from ridelab.simulation import Trajectory
 
 if TYPE_CHECKING:
-    from ridelab.pipeline import Design
+    from ridelab.design import Design
     from ridelab.robustness import SweepPoint
     from ridelab.tuning import TuningResult
     from ridelab.validation import Consistency
@@ -216,7 +216,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     (every corner); the modal frequencies marked.
     """
     from ridelab.analysis import frequency_response
-    from ridelab.pipeline import controller_loop
+    from ridelab.exact import controller_loop
 
     f = np.geomspace(0.1, 30.0, 600)
     delay = design.delay
@@ -265,8 +265,8 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
 def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path) -> None:
     """Response PSDs: Welch estimate of the simulation over the exact PSD."""
     from ridelab.analysis import response_psd
+    from ridelab.exact import controller_loop
     from ridelab.metrics import welch_psd
-    from ridelab.pipeline import controller_loop
 
     dt = design.scenario.simulation.dt
     delay = design.delay

@@ -19,10 +19,11 @@ from rich import box
 from rich.table import Table
 
 from ridelab.csvout import write_csv
+from ridelab.design import Design
 from ridelab.models.registry import MODELS
 from ridelab.models.vehicle import signal_unit
 from ridelab.parallel import in_parallel, workers
-from ridelab.pipeline import Design, RunResult
+from ridelab.pipeline import RunResult
 
 FIG_FREQUENCY = "fig_frequency_response.png"
 FIG_PSD = "fig_psd.png"
@@ -69,7 +70,7 @@ Drawer = Callable[[Path], None]
 def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()) -> tuple[dict[str, Any], list[Path]]:
     """``ridelab analyze``'s outputs: the exact-only ``metrics.json`` of ``design`` computed while the ``figures``
     are drawn (:func:`drawing_parts`), all written atomically into ``out_dir``; returns the document and the files."""
-    from ridelab.pipeline import metrics_document
+    from ridelab.document import metrics_document
 
     def document(tmp: Path) -> dict[str, Any]:
         metrics = metrics_document(design, None, None)

@@ -24,10 +24,11 @@ import numpy as np
 
 from ridelab.analysis import exact_rms, loop_system
 from ridelab.controllers import PASSIVE, ControllerDesign
+from ridelab.design import Design
+from ridelab.document import margins_document
 from ridelab.metrics import change_pct, strict_json
 from ridelab.models.actuator import with_actuator
 from ridelab.models.registry import MODELS
-from ridelab.pipeline import Design, margins_document
 
 #: Factor ranges of the parameter groups swept (one at a time; a vehicle model names its groups,
 #: :attr:`ridelab.models.registry.VehicleModel.sweeps`).

@@ -248,9 +248,11 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     ``<controller>.change_pct.<signal>`` from the simulated run.
     """
     from ridelab.config import parse_scenario
+    from ridelab.design import design
+    from ridelab.exact import exact_loop_rms
     from ridelab.margins import disk_margin
     from ridelab.metrics import change_pct, first_index, rms_table
-    from ridelab.pipeline import design, exact_loop_rms, simulate_scenario
+    from ridelab.scenario_simulation import simulate_scenario
 
     row: dict[str, Any] = {"point": index, **{k: _cell(v) for k, v in assignment.items()}, "error": None}
     try:

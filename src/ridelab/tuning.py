@@ -34,11 +34,12 @@ import numpy as np
 from ridelab.analysis import integrate_psd
 from ridelab.control import lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
+from ridelab.design import Design
 from ridelab.errors import DesignError, ScenarioError
+from ridelab.exact import controller_loop, exact_loop_rms, require_random_road
 from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import change_pct, worst_dlc
 from ridelab.parallel import map_parallel
-from ridelab.pipeline import Design, controller_loop, exact_loop_rms, require_random_road
 
 #: Comfort objectives of :func:`tune`.
 COMFORT = ("body_acc", "a_w")

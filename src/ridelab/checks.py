@@ -1,0 +1,89 @@
+"""The estimators' Monte Carlo checks of a run: each filter on its design model and on the plant, on realisations
+shared by every filter (:func:`estimator_checks`)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from ridelab.controllers import ControllerDesign
+from ridelab.design import Design
+from ridelab.draws import named_stream, streams, unit_noise, wheel_roads
+from ridelab.estimation import KalmanDesign, discretise
+from ridelab.metrics import (
+    first_index,
+)
+from ridelab.models.statespace import Array
+from ridelab.simulation import step_increments
+from ridelab.validation import Consistency, design_model_consistency, plant_consistency
+
+
+def _true_filter_model(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
+    """The filter's design model with the noise the world really has (no fictitious recovery noise)."""
+    kf = ctrl.kalman
+    assert kf is not None
+    return dataclasses.replace(kf, model=discretise(d.model_of(ctrl), d.dt, kf.model.road_model))
+
+
+@dataclass(frozen=True)
+class PlantCheckInputs:
+    """The realisations of the plant consistency check, shared by every filter of a run.
+
+    Parameters
+    ----------
+    roads : array, shape (n_steps, n_roads, n_runs) — road samples under the tyres [m] (runs last: the kernel's layout)
+    increments : array, shape (n_steps, n_truth, n_runs) — the road's exact increment of the truth state per step
+    noise : dict of str to array, shape (n_steps, n_runs) — unit sensor noise per sensor name
+    settle : int — first step used (the truth starts at rest)
+    """
+
+    roads: Array
+    increments: Array
+    noise: dict[str, Array]
+    settle: int
+
+
+def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
+    """Draw the plant check's roads and sensor noise (``validation.runs`` of ``discard + validation.duration``)."""
+    v = d.scenario.validation
+    settle = first_index(d.dt, d.scenario.simulation.discard)
+    n_plant = settle + round(v.duration / d.dt)
+    runs = wheel_roads(d, rng, n_plant, v.runs, substeps=1)  # (the check's truth is the linear plant, step by step)
+    roads = np.stack([w.r for w in runs], axis=2)
+    incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=2)
+    noise = unit_noise(rng, n_plant, v.runs, sensors=d.car.sensors)
+    return PlantCheckInputs(roads=roads, increments=incs, noise=noise, settle=settle)
+
+
+def run_validation(
+    d: Design, ctrl: ControllerDesign, rng: np.random.Generator, inputs: PlantCheckInputs | None = None
+) -> dict[str, Consistency]:
+    """Monte Carlo estimator check of one filter, on its design-model truth and on the plant.
+
+    ``inputs``: the plant check's realisations (drawn from ``rng`` if not given); the
+    filter's initial errors and the design-model realisations come from ``rng``.
+    """
+    kf = ctrl.kalman
+    assert kf is not None and ctrl.K is not None
+    v = d.scenario.validation
+    n_steps = round(v.duration / d.dt)
+    pin = plant_check_inputs(d, rng) if inputs is None else inputs
+    design_check = design_model_consistency(_true_filter_model(d, ctrl), kf, ctrl.K, v.runs, n_steps, rng)
+    # plant: the filter starts with an error drawn from its own P(0|-1); skip the first
+    # `discard` seconds all the same (the truth starts at rest, not stationary)
+    noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=1)
+    plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng)
+    return {"plant": plant_check, "design-model": design_check}
+
+
+def estimator_checks(d: Design) -> dict[str, dict[str, Consistency]] | None:
+    """Every estimator's Monte Carlo check (``[validation]``), on realisations of the plant shared by all, from the
+    run's Monte Carlo stream (:func:`ridelab.draws.streams`; one child per controller name, so a controller's check
+    does not depend on which others run); None when the checks are off or no listed controller estimates."""
+    if not d.scenario.validation.enabled or not d.estimating():
+        return None
+    mc_seq = streams(d.scenario).monte_carlo
+    pin = plant_check_inputs(d, np.random.default_rng(named_stream(mc_seq, "plant-check realisations")))
+    return {c.name: run_validation(d, c, np.random.default_rng(named_stream(mc_seq, c.name)), pin) for c in d.estimating()}

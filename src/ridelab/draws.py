@@ -1,0 +1,148 @@
+"""The run's random inputs: the seed's independent streams, the road under the axles (random, an event or a
+measured track) and the unit sensor noise (:func:`wheel_road`, :func:`wheel_roads`, :func:`unit_noise`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from ridelab.config import Scenario
+from ridelab.design import Design
+from ridelab.errors import ScenarioError
+from ridelab.models.statespace import Array
+from ridelab.road import (
+    WheelInputs,
+    combine_tracks,
+    deterministic_wheel_inputs,
+    event_height,
+    iso_wheel_inputs,
+    read_profile_crg,
+    read_profile_csv,
+    source_held_inputs,
+    source_wheel_inputs_runs,
+)
+
+
+def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) -> WheelInputs:
+    """The scenario's road under both axles (rear delayed exactly), as the truth plant receives it.
+
+    Continuous road (default): with the exact path integrals through the truth
+    vehicle on the plant's integration grid (``[plant] substeps`` for the
+    nonlinear plant); held road: the samples only. A road event or a measured
+    track (``[road] kind``): its heights at the axles, held over each step.
+    """
+    n = d.n_steps if n_steps is None else n_steps
+    r = d.scenario.road
+    if r.random:
+        return wheel_roads(d, rng, n, 1)[0]
+    return dataclasses.replace(_deterministic_road(d, n), axles=d.car.track_map)
+
+
+def _deterministic_road(d: Design, n: int) -> WheelInputs:
+    """A road event or a measured track under the axles and wheel tracks (held over each step).
+
+    An event is on both wheel tracks, or on the one ``[road] side`` names (the other flat); a measured CSV track
+    with ``height_right_m`` gives the right track its own road; an OpenCRG road is read along each wheel track
+    (``[road] lateral`` is the vehicle's centre line, the tracks at the corners' mean lateral positions).
+    """
+    r = d.scenario.road
+    L = d.car.length
+    sides = d.car.sides
+    if r.kind in ("csv", "crg"):  # a measured track
+        assert r.file is not None
+        if r.kind == "csv":
+            track, right = read_profile_csv(r.file)
+        else:
+            track = read_profile_crg(r.file, (r.lateral or 0.0) + sides["left"])
+            right = read_profile_crg(r.file, (r.lateral or 0.0) + sides["right"]) if "right" in sides else None
+        start = float(track.distance[0]) + L  # the rear axle on the track's first sample
+        need = start + d.speed * d.dt * (n - 1)
+        if need > track.distance[-1]:
+            raise ScenarioError(
+                "road.file", r.file, f"a track of at least {need - track.distance[0]:g} m (wheelbase + speed x duration): "
+                f"it covers {track.distance[-1] - track.distance[0]:g} m",
+            )  # fmt: skip
+        return deterministic_wheel_inputs(track.at, d.speed, L, d.dt, n, start, right.at if right is not None else None)
+    assert r.height is not None
+    position, length, n1, n2 = 10.0 if r.position is None else r.position, r.length or 0.0, r.n_start or 0.0, r.n_end or 0.0
+    if r.side != "both" and "right" not in sides:
+        raise ScenarioError("road.side", r.side, f'"both": the {d.car.kind} car has one wheel track')
+
+    def height(s: Array) -> Array:
+        return event_height(r.kind, s, position, r.height or 0.0, length, n1, n2)
+
+    def flat(s: Array) -> Array:
+        return np.zeros_like(s, dtype=float)
+
+    if r.side == "both":
+        return deterministic_wheel_inputs(height, d.speed, L, d.dt, n)
+    left, right_at = (height, flat) if r.side == "left" else (flat, height)
+    return deterministic_wheel_inputs(left, d.speed, L, d.dt, n, height_right_at=right_at)
+
+
+def wheel_roads(
+    d: Design, rng: np.random.Generator, n_steps: int, n_runs: int, substeps: int | None = None
+) -> list[WheelInputs]:
+    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass), on the
+    truth plant's integration grid (``substeps``: the scenario's plant unless given). The road at the control
+    steps and its path integrals over each control step do not depend on ``substeps`` (the same numbers of ``rng``:
+    :func:`ridelab.road.source_wheel_inputs_runs`).
+
+    Each independent road process of the tracks (:attr:`Design.road_parts`; one ISO road on a vehicle with one
+    track) is drawn — held: the ISO road by ``[road] generator``, a shaped process exactly; continuous: with its
+    exact path integrals through the truth's columns of its own road — and two tracks are combined
+    (:func:`ridelab.road.combine_tracks`).
+    """
+    L = d.car.length
+    v = d.truth
+    B_roads = v.B[:, v.input_index(v.roads)]
+    if substeps is None:
+        substeps = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    m = substeps
+    gen = d.scenario.road.generator
+    per_source = []
+    for src, wl, wr, P in d.road_parts:
+        if d.road_input == "continuous":
+            runs = source_wheel_inputs_runs(src, d.speed, L, d.dt, n_steps, v.A, B_roads @ P, rng, n_runs, m)
+        elif src.m == 1:  # the ISO road itself (one state): any generator
+            runs = [iso_wheel_inputs(d.road, d.speed, L, d.dt, n_steps, rng, gen) for _ in range(n_runs)]
+        else:
+            runs = [source_held_inputs(src, d.speed, L, d.dt, n_steps, rng) for _ in range(n_runs)]
+        per_source.append((runs, wl, wr))
+    if d.coherence is None:
+        combined = per_source[0][0]
+    else:
+        combined = [combine_tracks([(runs[r], wl, wr) for runs, wl, wr in per_source]) for r in range(n_runs)]
+    return [dataclasses.replace(w, axles=d.car.track_map) for w in combined]
+
+
+def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:
+    """Unit-variance white noise per sensor name (every sensor the vehicle has, ``Vehicle.sensors``, in that order).
+
+    Each controller scales the series of its sensors by their std, so two
+    filters that measure the same sensor see the same noise.
+    """
+    shape = (n_steps, len(sensors)) if n_runs is None else (n_steps, n_runs, len(sensors))
+    w = rng.standard_normal(shape)
+    return {s: w[..., j] for j, s in enumerate(sensors)}
+
+
+class Streams(NamedTuple):
+    road: np.random.SeedSequence
+    noise: np.random.SeedSequence
+    monte_carlo: np.random.SeedSequence
+    faults: np.random.SeedSequence
+
+
+def streams(sc: Scenario) -> Streams:
+    """The run's four independent streams of ``SeedSequence(road.seed)`` (see :func:`run`)."""
+    return Streams(*np.random.SeedSequence(sc.road.seed).spawn(4))
+
+
+def named_stream(parent: np.random.SeedSequence, name: str) -> np.random.SeedSequence:
+    """A child stream of ``parent`` keyed by a name, so a controller's Monte Carlo batch does not depend on the others."""
+    return np.random.SeedSequence(parent.entropy, spawn_key=(*parent.spawn_key, zlib.crc32(name.encode("utf-8"))))

@@ -1,0 +1,97 @@
+"""Exact stationary statistics of a designed controller on the scenario's truth (SPEC 6): the discrete closed
+loop, RMS, ISO 2631 weighted RMS, frequency responses; no simulation."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ridelab.analysis import (
+    DiscreteLoop,
+    design_model_rms,
+    exact_rms,
+    frequency_response,
+    integrate_psd,
+    loop_system,
+)
+from ridelab.controllers import PASSIVE, ControllerDesign
+from ridelab.design import Design
+from ridelab.errors import ScenarioError
+from ridelab.estimation import discretise
+from ridelab.metrics import (
+    change_pct,
+)
+
+
+def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
+    """The discrete closed loop of one controller on the scenario's truth (SPEC 6); outputs: the reported signals."""
+    return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.car.axle_map,
+                       d.sources)  # fmt: skip
+
+
+def require_random_road(d: Design, what: str) -> None:
+    """Exact statistics describe the random road: ``what`` (built on them) refuses a road event or a measured track."""
+    if not d.scenario.road.random:
+        allowed = f'{what} works on the exact statistics of the random road (kind = "iso")'
+        raise ScenarioError("road.kind", d.scenario.road.kind, allowed)
+
+
+def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
+    """Exact stationary statistics of one controller (no simulation).
+
+    Returns
+    -------
+    dict
+        ``rms_exact`` (the delayed-road plant, SPEC 6), ``rms_design_model``
+        (Lyapunov with the design model as truth), ``a_w``, ``a_w_pitch`` and ``a_w_roll``
+        (ISO 2631 Wk / We weighted RMS from the exact PSD; None for an axis the vehicle does not have).
+    """
+    rms = exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
+    axes = d.car.comfort
+    weighting = {o: "Wk" if axis == "vertical" else "We" for axis, o in axes.items()}
+    weighted = integrate_psd(controller_loop(d, ctrl, list(weighting)), d.road, d.speed, d.delay, weighting)
+    model = d.model_of(ctrl)
+    filt = ctrl.kalman.model if ctrl.kalman is not None else d.kalman.model
+    truth = discretise(model, d.dt, filt.road_model)
+
+    def axis(name: str) -> float | None:
+        return float(np.sqrt(weighted[axes[name]])) if name in axes else None
+
+    return {
+        "rms_exact": rms,
+        "rms_design_model": design_model_rms(model.sys, truth, ctrl, d.signals),
+        "a_w": axis("vertical"),
+        "a_w_pitch": axis("pitch"),
+        "a_w_roll": axis("roll"),
+    }
+
+
+def exact_loop_rms(d: Design, ctrl: ControllerDesign) -> dict[str, float]:
+    """Exact stationary RMS of one controller on the scenario's (delayed-road) plant."""
+    return exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
+
+
+def exact_change_pct(d: Design, ctrl: ControllerDesign, passive: dict[str, float] | None = None) -> dict[str, float]:
+    """Exact change of every signal against exact passive [%] (``passive``: its RMS, if already known)."""
+    ref = exact_loop_rms(d, PASSIVE) if passive is None else passive
+    return change_pct(exact_loop_rms(d, ctrl), ref, d.change_signals)
+
+
+#: Frequencies of the frequency-response table in ``metrics.json`` [Hz].
+FREQUENCY_GRID_HZ = np.geomspace(0.1, 30.0, 121)
+
+
+def frequency_response_document(d: Design, controllers: Sequence[str]) -> dict[str, Any]:
+    """Road-to-output magnitudes (rear input delayed) per controller on :data:`FREQUENCY_GRID_HZ`.
+
+    Units per metre of road: (m/s^2)/m, (rad/s^2)/m, m/m, N/m (forces). Linear laws only (a semi-active one has
+    no frequency response).
+    """
+    f = FREQUENCY_GRID_HZ[FREQUENCY_GRID_HZ < 0.5 / d.dt]
+    doc: dict[str, Any] = {"f_hz": f.tolist()}
+    for c in dict.fromkeys(["passive", *(c for c in controllers if d.controllers[c].linear)]):
+        H = np.abs(frequency_response(controller_loop(d, d.controllers[c]), f, d.delay))
+        doc[c] = {s: H[:, j].tolist() for j, s in enumerate(d.signals)}
+    return doc

@@ -1,0 +1,92 @@
+"""Simulating a designed scenario: every controller on the run's road, sensor noise and faults, on the
+scenario's truth plant (:func:`simulate_scenario`)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ridelab.design import Design
+from ridelab.draws import streams, unit_noise, wheel_road
+from ridelab.faults import FaultSpec, draw_faults
+from ridelab.metrics import (
+    first_index,
+)
+from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
+from ridelab.road import (
+    WheelInputs,
+)
+from ridelab.simulation import Events, Trajectory, simulate, simulate_plant
+
+
+@dataclass(frozen=True)
+class Simulated:
+    """The simulated part of :func:`run`: the road, every controller's trajectory, events and fault-free twins.
+
+    Parameters
+    ----------
+    road : WheelInputs
+    trajectories : dict of str to Trajectory — by controller name (passive included)
+    events : dict of str to Events — limit and estimator events (nonlinear plant or faults; else empty)
+    fault_free : dict of str to Trajectory — the estimating controllers again without the faults (when faulty)
+    """
+
+    road: WheelInputs
+    trajectories: dict[str, Trajectory]
+    events: dict[str, Events]
+    fault_free: dict[str, Trajectory]
+
+
+def simulate_scenario(d: Design) -> Simulated:
+    """Simulate every controller of a design on the scenario's road, noise and faults (:func:`ridelab.draws.streams`)."""
+    sc = d.scenario
+    seqs = streams(sc)
+    road_seq, noise_seq, fault_seq = seqs.road, seqs.noise, seqs.faults
+    road = wheel_road(d, np.random.default_rng(road_seq))
+    noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps, sensors=d.car.sensors)
+    to_run = list(d.controllers.values())
+    dt = sc.simulation.dt
+    events: dict[str, Events] = {}
+    fault_free: dict[str, Trajectory] = {}
+    if sc.plant.model == "linear" and not sc.faults:
+        trajs = simulate(d.truth, road, dt, to_run, noise, d.signals)
+    else:
+        plant = truth_plant(d)
+        start = first_index(dt, sc.simulation.discard)
+        specs: dict[str, FaultSpec] = {
+            k: FaultSpec(**{**f.model_dump(), "dropouts": tuple(tuple(w) for w in f.dropouts)}) for k, f in sc.faults.items()
+        }
+        seeds = dict(zip(d.car.sensors, fault_seq.spawn(len(d.car.sensors)), strict=True))
+        faults = {
+            c.name: draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, dt, d.n_steps, seeds)
+            for c in to_run if c.kalman is not None and sc.faults
+        }  # fmt: skip
+        gate = sc.kalman.gate()
+        runs = simulate_plant(
+            plant, road, dt, to_run, noise, faults or None, d.signals, start, gate=gate,
+            partial=sc.kalman.partial_updates,
+        )  # fmt: skip
+        trajs = {c: tr for c, (tr, _) in runs.items()}
+        events = {c: ev for c, (_, ev) in runs.items()}
+        if faults:
+            est = [c for c in to_run if c.name in faults]
+            clean = simulate_plant(plant, road, dt, est, noise, None, d.signals, start, gate=gate)
+            fault_free = {c: tr for c, (tr, _) in clean.items()}
+    return Simulated(road=road, trajectories=trajs, events=events, fault_free=fault_free)
+
+
+def truth_plant(d: Design) -> NonlinearPlant:
+    """The scenario's truth plant for :func:`ridelab.simulation.simulate_plant`.
+
+    The linear plant is the nonlinear one with every limit off and one step per
+    sample (the exact step of SPEC 6).
+    """
+    pl = d.scenario.plant
+    dt = d.scenario.simulation.dt
+    if pl.model == "linear":
+        return nonlinear_plant(d.car, dt, actuator_bandwidth_hz=pl.actuator_bandwidth_hz, lift_off=False, substeps=1)
+    return nonlinear_plant(
+        d.car, dt, force_limit=pl.force_limit, actuator_bandwidth_hz=pl.actuator_bandwidth_hz,
+        travel_limit=pl.travel_limit, bump_stop_stiffness=pl.bump_stop_stiffness, lift_off=pl.lift_off, substeps=pl.substeps,
+    )  # fmt: skip
