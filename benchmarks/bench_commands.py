@@ -1,5 +1,6 @@
-"""Wall-clock time of the everyday commands, side by side in one run (issue 8: ``ridelab run`` < 2 s, ``ridelab
-analyze`` < 1 s on the 2-core machine with a warm cache).
+"""Wall-clock time of the everyday commands, side by side in one run, as ratios to ``B`` = the wall time of
+``python -c "import numpy, scipy.linalg"`` in the same environment (issue 16: ``ridelab run --no-figures`` <= 4 B,
+``ridelab run`` <= 6 B, ``ridelab analyze`` <= 3 B; the machine is shared and noisy, so the ratios are what counts).
 
 Each command runs as a fresh process (what a user waits for: interpreter start, imports, loading the compiled
 kernels from numba's cache, the work, writing the files); the best of three is kept (the machine is shared).
@@ -14,12 +15,15 @@ import sys
 import tempfile
 import time
 
+#: (label, argv, target as a multiple of B or None)
 COMMANDS = [
+    ("B: import numpy, scipy.linalg", [sys.executable, "-c", "import numpy, scipy.linalg"], None),
     ("python -c pass (interpreter start)", [sys.executable, "-c", "pass"], None),
     ("import ridelab.cli (imports alone)", [sys.executable, "-c", "import ridelab.cli"], None),
-    ("ridelab run", ["run"], 2.0),
-    ("ridelab run --no-figures", ["run", "--no-figures"], None),
-    ("ridelab analyze", ["analyze"], 1.0),
+    ("ridelab --help", ["--help"], None),
+    ("ridelab run", ["run"], 6.0),
+    ("ridelab run --no-figures", ["run", "--no-figures"], 4.0),
+    ("ridelab analyze", ["analyze"], 3.0),
     ("ridelab analyze --no-figures", ["analyze", "--no-figures"], None),
 ]
 
@@ -38,13 +42,14 @@ def main() -> None:
         rows = []
         for name, argv, target in COMMANDS:
             if argv[0] != sys.executable:
-                argv = [sys.executable, "-m", "ridelab", *argv, "-o", out]
+                argv = [sys.executable, "-m", "ridelab", *argv, *([] if argv == ["--help"] else ["-o", out])]
                 subprocess.run(argv, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # warm the cache
             rows.append((name, wall(argv), target))
-    print(f"{'command':<40}{'wall [s]':>10}   target")
+    base = rows[0][1]
+    print(f"{'command':<40}{'wall [s]':>10}{'/ B':>8}   target")
     for name, t, target in rows:
-        verdict = "" if target is None else f"< {target:g} s: {'met' if t < target else 'NOT met'}"
-        print(f"{name:<40}{t:>10.2f}   {verdict}")
+        verdict = "" if target is None else f"<= {target:g} B: {'met' if t <= target * base else 'NOT met'}"
+        print(f"{name:<40}{t:>10.2f}{t / base:>8.1f}   {verdict}")
 
 
 if __name__ == "__main__":

@@ -89,6 +89,7 @@ def test_quarter_car_nonlinear_plant_counts_its_one_wheel() -> None:
     res = run(parse_scenario(_quarter(plant=plant, road={"iso_class": "F"}, validation={"enabled": False})))
     ev = res.metrics["controllers"]["passive"]["events"]
     assert set(ev["per_axle"]) == {"bump_stop_contacts_wheel", "lift_off_events_wheel", "airborne_s_wheel"}
+    assert ev["per_corner"] == ev["per_axle"]
     assert ev["bump_stop_contacts"] == ev["per_axle"]["bump_stop_contacts_wheel"] > 0
 
 

@@ -296,8 +296,9 @@ class Events:
     airborne_s : float — time with a tyre in the air, summed over the corners [s]
     covariance_repairs : int — steps whose ``P(k|k)`` had to be repaired
     rejected_pct : float — share of sensor samples kept out of the update [%] (lqg)
-    per_axle : dict — the counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
-        ``airborne_s_<corner>``; the half car's corners are its axles)
+    per_corner : dict — the counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
+        ``airborne_s_<corner>``; the half car's corners are its axles). ``metrics.json`` has them under
+        ``events.per_corner`` and, as before, ``events.per_axle`` (SPEC 9: nothing renamed)
     """
 
     saturation_pct: float
@@ -306,7 +307,7 @@ class Events:
     airborne_s: float
     covariance_repairs: int
     rejected_pct: float | None
-    per_axle: dict[str, float]
+    per_corner: dict[str, float]
 
     def as_dict(self) -> dict[str, float | int | dict[str, float]]:
         """``metrics.json`` form (``controllers.<c>.events``)."""
@@ -316,7 +317,8 @@ class Events:
             "lift_off_events": self.lift_off_events,
             "airborne_s": self.airborne_s,
             "covariance_repairs": self.covariance_repairs,
-            "per_axle": self.per_axle,
+            "per_corner": self.per_corner,
+            "per_axle": self.per_corner,  # (the first name, kept: the half car's corners are its axles)
         }
         return d
 
@@ -696,7 +698,7 @@ def simulate_plant(
             airborne_s=float(air.sum()),
             covariance_repairs=int(counts[1]),
             rejected_pct=rejected,
-            per_axle=per_corner,
+            per_corner=per_corner,
         )
         out[c.name] = (tr, ev)
     return out
