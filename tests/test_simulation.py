@@ -303,3 +303,52 @@ def test_sequential_joseph_update_equals_the_batch_product_form(paper_design: De
     bad[0, 0, 1] = -abs(bad[0, 0, 1])
     _definite_lanes(bad, np.zeros((nx, nx, R)), np.zeros(R), np.zeros(R), ok)
     assert ok.tolist() == [True, False, True, True]
+
+
+@pytest.mark.parametrize("name", ["passive", "lqr", "lqg", "lqg_tv"])
+def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, name: str) -> None:
+    # ridelab.linear_kernel.linear_loop (what run_batch picks for a fixed loop) against the general plant_loop on the
+    # same arrays: one realisation and a batch of three; open loop, state feedback, the steady and a scheduled filter
+    import dataclasses
+
+    from ridelab.compiled import run_compiled
+    from ridelab.estimation import gain_sequence, stationary_covariance
+    from ridelab.kernel import plant_loop
+    from ridelab.simulation import (
+        _KINDS,
+        _fixed_recursion,
+        controller_arrays,
+        linear_kernel_plant,
+        run_batch,
+        stack_realisations,
+    )
+
+    d = paper_design
+    n = 1200
+    ctrl = d.controllers["lqg" if name == "lqg_tv" else name]
+    if name == "lqg_tv":
+        kf = ctrl.kalman
+        assert kf is not None
+        gains, _ = gain_sequence(kf, 30.0 * stationary_covariance(kf.model.Ad, kf.model.Qd), n)
+        ctrl = dataclasses.replace(ctrl, gains=gains)
+    parts = []
+    for i in range(3):
+        kp = linear_kernel_plant(d.truth, wheel_road(d, np.random.default_rng(60 + i), n), d.dt)
+        parts.append((kp.inputs, controller_arrays(kp, ctrl, pipeline_noise(np.random.default_rng(70 + i), n,
+                                                                             sensors=d.car.sensors), None, 0)))  # fmt: skip
+    feedback = _KINDS[ctrl.feedback]
+    for batch in (parts[:1], parts):
+        inputs, c = stack_realisations(batch)
+        assert _fixed_recursion(feedback, kp.arrays, inputs, c) is not None
+        R = inputs[0].shape[-1]
+        ny, nx, nu, n_p = c.Cy.shape[0], c.Ad.shape[0], c.K.shape[0], inputs[0].shape[0]
+        fast, general = (
+            (np.full((n, n_p, R), np.nan), np.full((n, nu, R), np.nan), np.zeros((n, nx, R)),
+             np.zeros((n, ny, R), dtype=bool), np.ones((8, R)), np.zeros((n, ny, R)))
+            for _ in range(2)
+        )  # fmt: skip
+        run_batch(feedback, kp.arrays, inputs, tuple(c), fast)
+        run_compiled(plant_loop, [feedback, *kp.arrays, *inputs, *c, 0, R, *general])
+        for a, b in zip(fast, general, strict=True):
+            scale = float(np.abs(b).max()) if b.size else 1.0
+            assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * scale), name

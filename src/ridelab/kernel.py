@@ -1,4 +1,4 @@
-"""The compiled closed-loop kernel (numba): one time loop for the linear and the nonlinear plant.
+"""The general compiled closed-loop kernel (numba): limits, faults, gating and covariance recursions.
 
 :func:`plant_loop` advances ``R`` realisations of the sampled-data loop at once
 (the batch axis innermost; one realisation is ``R = 1``): the truth plant
@@ -8,12 +8,16 @@ and the controller: none, state feedback on the true design state, or state
 feedback on the estimate of a fault-tolerant Kalman filter (gating, partial
 updates, Joseph form, a covariance check every non-steady step). Once every
 filter of the batch is steady on a linear, limit-free, healthy loop, the rest
-of the record runs branch-free (:func:`_steady_tail`, :func:`_steady_batch`).
-It is compiled once (``cache=True``: later processes load it from the cache)
-and called through :func:`ridelab.simulation.run_batch` (a chunk of
-realisations per thread; the kernel releases the GIL). The module also holds
-time-varying filter's gain schedule (:func:`gain_schedule`); the road's compiled
-recursions are in :mod:`ridelab.road_kernels`.
+of the record runs branch-free: the fixed recursion of
+:func:`ridelab.linear_kernel.linear_steps`, the same steps that
+:func:`ridelab.linear_kernel.linear_loop` runs from the first step for a loop
+that is fixed from the start (most runs: that small kernel compiles in seconds,
+and this one only when a run needs it). Both are compiled once (``cache=True``:
+later processes load them from the cache) and called through
+:func:`ridelab.simulation.run_batch`, which picks the kernel (a chunk of
+realisations per thread; the kernels release the GIL). The module also holds
+the time-varying filter's gain schedule (:func:`gain_schedule`); the road's
+compiled recursions are in :mod:`ridelab.road_kernels`.
 
 Per sample ``k`` (SPEC 5 timing): sample ``y[k]`` (the force applied since
 ``t_{k-1}`` acts), update, compute ``u[k]``, clip, hold it over the step.
@@ -27,6 +31,8 @@ import numpy as np
 from numba import njit
 
 from ridelab.compiled import run_compiled
+from ridelab.kernel_ops import _copy, _fill, _mvb, _put
+from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, LoopRecords, linear_steps
 from ridelab.models.statespace import Array
 
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
@@ -52,20 +58,6 @@ def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # prag
             out[i] += sign * acc
         else:
             out[i] = sign * acc
-
-
-@njit(cache=True)
-def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - compiled
-    """``Ad - Bd K`` in loops (a matrix product here would compile numba's BLAS wrapper: seconds)."""
-    n, m = Bd.shape
-    out = Ad.copy()
-    for i in range(n):
-        for j in range(K.shape[1]):
-            acc = 0.0
-            for k in range(m):
-                acc += Bd[i, k] * K[k, j]
-            out[i, j] -= acc
-    return out
 
 
 @njit(cache=True)
@@ -419,75 +411,6 @@ def _clip_lane(P: Array, b: int) -> None:  # pragma: no cover - compiled
 STEADY, SCHEDULED, OWN = 0, 1, 2
 
 
-def _matvec_batch(A: Array, X: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
-    """``out = sign A X`` or ``out += sign A X`` for a batch ``X`` (n, R), the batch axis innermost, no allocation.
-
-    One realisation (``R = 1``): dot products along the rows of ``A``; a batch: the
-    inner loop runs along the batch (contiguous, vectorised).
-    """
-    n_out, n_in = A.shape
-    R = X.shape[1]
-    if R == 1:
-        for i in range(n_out):
-            acc = 0.0
-            for j in range(n_in):
-                acc += A[i, j] * X[j, 0]
-            if add:
-                out[i, 0] += sign * acc
-            else:
-                out[i, 0] = sign * acc
-        return
-    if not add:
-        for i in range(n_out):
-            for b in range(R):
-                out[i, b] = 0.0
-    for i in range(n_out):
-        for j in range(n_in):
-            c = sign * A[i, j]
-            if c != 0.0:
-                for b in range(R):
-                    out[i, b] += c * X[j, b]
-
-
-#: :func:`_matvec_batch` called from the general step (compiled once: the kernel compiles in about half the time) and
-#: inlined into the steady batch tail (the hot loop of a Monte Carlo batch).
-_mvb = njit(cache=True)(_matvec_batch)
-_mvb_inline = njit(cache=True, inline="always")(_matvec_batch)
-
-
-@njit(cache=True)
-def _put(dst: Array, k: int, o: int, src: Array) -> None:  # pragma: no cover - compiled
-    """``dst[k, :, o : o + R] = src`` for ``src`` (n, R), in loops (a slice assignment compiles numba's general
-    broadcasting setitem: seconds of compile per call site)."""
-    for i in range(src.shape[0]):
-        for b in range(src.shape[1]):
-            dst[k, i, o + b] = src[i, b]
-
-
-@njit(cache=True)
-def _put_value(dst: Array, k: int, o: int, R: int, value: float) -> None:  # pragma: no cover - compiled
-    """``dst[k, :, o : o + R] = value``."""
-    for i in range(dst.shape[1]):
-        for b in range(R):
-            dst[k, i, o + b] = value
-
-
-@njit(cache=True)
-def _copy(dst: Array, src: Array) -> None:  # pragma: no cover - compiled
-    """``dst[:, :] = src`` (2-D)."""
-    for i in range(src.shape[0]):
-        for j in range(src.shape[1]):
-            dst[i, j] = src[i, j]
-
-
-@njit(cache=True)
-def _fill(dst: Array, value: float) -> None:  # pragma: no cover - compiled
-    """``dst[:, :] = value`` (2-D)."""
-    for i in range(dst.shape[0]):
-        for j in range(dst.shape[1]):
-            dst[i, j] = value
-
-
 @njit(cache=True)
 def _set_lane(P: Array, b: int, M: Array) -> None:  # pragma: no cover - compiled
     """``P[:, :, b] = M``."""
@@ -502,211 +425,6 @@ def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
     for i in range(X.shape[0]):
         out[i] = X[i, b]
     return out
-
-
-@njit(fastmath=_FAST, error_model="numpy", cache=True)
-def _steady_tail(
-    k0: int,
-    feedback: int,
-    E: Array,
-    G: Array,
-    K: Array,
-    Mp: Array,
-    Mr: Array,
-    Cs: Array,
-    Ds_u: Array,
-    Cy: Array,
-    Dy: Array,
-    L: Array,
-    Ad: Array,
-    Bd: Array,
-    p: Array,
-    xp: Array,
-    u: Array,
-    r: Array,
-    d: Array,
-    inc: Array,
-    o: int,
-    Pst: Array,
-    F_rec: Array,
-    XF: Array,
-    used: Array,
-    NU: Array,
-) -> None:  # pragma: no cover - compiled
-    """Steps ``k0..n-1`` of one realisation (column ``o``) of a linear, limit-free, healthy loop whose filter is at its
-    steady state: the same arithmetic as :func:`plant_loop` without its branches (the loop is time invariant now)::
-
-        nu = Cs p + (Ds_u - Dy) u[k-1] - Cy xp + d[k];  xf = xp + L nu;  u[k] = -K xf
-        p <- E p + G u[k] + inc[k];  xp <- (Ad - Bd K) xf
-
-    (state feedback: ``u[k] = -K (Mp p + Mr r[k])``; open loop: ``u = 0``). ``p``, ``xp``, ``u`` are 1-D.
-    """  # fmt: skip
-    n_steps = inc.shape[0]
-    n_p = p.size
-    nx = xp.size
-    ny = Cy.shape[0]
-    nd = Mp.shape[0]
-    nu = u.size
-    nr = r.shape[1]
-    DsDy = Ds_u - Dy
-    ABK = _closed(Ad, Bd, K)
-    rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
-                                          NU.shape[0] > 0)  # fmt: skip
-    nu_k = np.empty(ny)
-    xf = np.empty(nx)
-    des = np.empty(nd)
-    pn = np.empty(n_p)
-    for k in range(k0, n_steps):
-        if rec_p:
-            for i in range(n_p):
-                Pst[k, i, o] = p[i]
-        if feedback == ESTIMATED:
-            for j in range(ny):
-                acc = d[k, j, o]
-                for i in range(n_p):
-                    acc += Cs[j, i] * p[i]
-                for i in range(nx):
-                    acc -= Cy[j, i] * xp[i]
-                for i in range(nu):
-                    acc += DsDy[j, i] * u[i]
-                nu_k[j] = acc
-            for i in range(nx):
-                acc = xp[i]
-                for j in range(ny):
-                    acc += L[i, j] * nu_k[j]
-                xf[i] = acc
-            for i in range(nu):
-                acc = 0.0
-                for j in range(nx):
-                    acc -= K[i, j] * xf[j]
-                u[i] = acc
-            for i in range(nx):
-                acc = 0.0
-                for j in range(nx):
-                    acc += ABK[i, j] * xf[j]
-                xp[i] = acc
-            if rec_nu:
-                for j in range(ny):
-                    NU[k, j, o] = nu_k[j]
-            if rec_u:
-                for j in range(ny):
-                    used[k, j, o] = True
-            if rec_x:
-                for i in range(nx):
-                    XF[k, i, o] = xf[i]
-        elif feedback == FULL_STATE:
-            for i in range(nd):
-                acc = 0.0
-                for j in range(nr):
-                    acc += Mr[i, j] * r[k, j, o]
-                for j in range(n_p):
-                    acc += Mp[i, j] * p[j]
-                des[i] = acc
-            for i in range(nu):
-                acc = 0.0
-                for j in range(nd):
-                    acc -= K[i, j] * des[j]
-                u[i] = acc
-        else:
-            for i in range(nu):
-                u[i] = 0.0
-        if rec_f:
-            for i in range(nu):
-                F_rec[k, i, o] = u[i]
-        for i in range(n_p):
-            acc = inc[k, i, o]
-            for j in range(nu):
-                acc += G[i, j] * u[j]
-            for j in range(n_p):
-                acc += E[i, j] * p[j]
-            pn[i] = acc
-        for i in range(n_p):
-            p[i] = pn[i]
-
-
-@njit(cache=True)
-def _steady_batch(
-    k0: int,
-    feedback: int,
-    E: Array,
-    G: Array,
-    K: Array,
-    Mp: Array,
-    Mr: Array,
-    Cs: Array,
-    Ds_u: Array,
-    Cy: Array,
-    Dy: Array,
-    L: Array,
-    Ad: Array,
-    Bd: Array,
-    p: Array,
-    xp: Array,
-    u: Array,
-    r: Array,
-    d: Array,
-    inc: Array,
-    o: int,
-    Pst: Array,
-    F_rec: Array,
-    XF: Array,
-    used: Array,
-    NU: Array,
-) -> None:  # pragma: no cover - compiled
-    """:func:`_steady_tail` for a batch: ``p`` (n_p, R), ``xp`` (nx, R), ``u`` (n_forces, R), columns ``o..o+R`` of the
-    records; every matrix-vector product runs along the batch axis (vectorised)."""  # fmt: skip
-    n_steps = inc.shape[0]
-    n_p, R = p.shape
-    nx = xp.shape[0]
-    ny = Cy.shape[0]
-    DsDy = Ds_u - Dy
-    ABK = _closed(Ad, Bd, K)
-    rec_p, rec_f, rec_x, rec_u, rec_nu = (Pst.shape[0] > 0, F_rec.shape[0] > 0, XF.shape[0] > 0, used.shape[0] > 0,
-                                          NU.shape[0] > 0)  # fmt: skip
-    nu_k = np.empty((ny, R))
-    xf = np.empty((nx, R))
-    des = np.empty((Mp.shape[0], R))
-    rk = np.empty((r.shape[1], R))
-    pn = np.empty((n_p, R))
-    for k in range(k0, n_steps):
-        if rec_p:
-            _put(Pst, k, o, p)
-        if feedback == ESTIMATED:
-            dk = d[k]
-            for j in range(ny):
-                for b in range(R):
-                    nu_k[j, b] = dk[j, o + b]
-            _mvb_inline(Cs, p, nu_k, 1.0, True)
-            _mvb_inline(Cy, xp, nu_k, -1.0, True)
-            _mvb_inline(DsDy, u, nu_k, 1.0, True)
-            _copy(xf, xp)
-            _mvb_inline(L, nu_k, xf, 1.0, True)
-            _mvb_inline(K, xf, u, -1.0, False)
-            _mvb_inline(ABK, xf, xp, 1.0, False)
-            if rec_nu:
-                _put(NU, k, o, nu_k)
-            if rec_u:
-                _put_value(used, k, o, R, True)
-            if rec_x:
-                _put(XF, k, o, xf)
-        elif feedback == FULL_STATE:
-            for i in range(r.shape[1]):
-                for b in range(R):
-                    rk[i, b] = r[k, i, o + b]
-            _mvb_inline(Mp, p, des, 1.0, False)
-            _mvb_inline(Mr, rk, des, 1.0, True)
-            _mvb_inline(K, des, u, -1.0, False)
-        else:
-            _fill(u, 0.0)
-        if rec_f:
-            _put(F_rec, k, o, u)
-        ik = inc[k]
-        for i in range(n_p):
-            for b in range(R):
-                pn[i, b] = ik[i, o + b]
-        _mvb_inline(E, p, pn, 1.0, True)
-        _mvb_inline(G, u, pn, 1.0, True)
-        _copy(p, pn)
 
 
 @njit(cache=True, nogil=True)
@@ -888,21 +606,13 @@ def plant_loop(
     # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
     # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
     invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
-    pc1 = np.empty(n_p)
-    xp1 = np.empty(nx)
-    u1 = np.empty(nu)
     for k in range(n_steps):
         if invariant and (feedback != ESTIMATED or (ny > 0 and not _any_other(mode, STEADY))):
-            if R == 1:
-                _steady_tail(
-                    k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, _col(p, 0, pc1),
-                    _col(xp, 0, xp1), _col(u_c, 0, u1), r, d, inc_full, o, Pst, F_rec, XF, used, NU,
-                )  # fmt: skip
-            else:
-                _steady_batch(
-                    k, feedback, E_full, G1u_full, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, Ad, Bd, p, xp, u_c, r, d, inc_full,
-                    o, Pst, F_rec, XF, used, NU,
-                )  # fmt: skip
+            linear_steps(
+                k, LinearPlant(E_full, G1u_full),
+                LinearLaw(feedback, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, L_sched[:0], Ad, Bd),
+                LoopInputs(p0, xp0, r, d, inc_full), LoopRecords(Pst, F_rec, XF, used, NU), o, p, xp, u_c,
+            )  # fmt: skip
             break
         if rec_p:
             _put(Pst, k, o, p)

@@ -165,11 +165,21 @@ def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ct
     R = inputs[0].shape[-1]
     n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
     bounds = np.linspace(0, R, n_workers + 1).round().astype(int)
+    fixed = _fixed_recursion(feedback, plant, inputs, ControllerArrays(*ctrl))
+    if fixed is not None:
+        from ridelab.compiled import run_compiled
+        from ridelab.linear_kernel import linear_loop  # (numba imported on first use)
 
-    from ridelab.kernel import plant_loop, run_compiled  # (numba imported on first use)
+        outputs[4][:] = 0.0  # (no events on this loop)
 
-    def chunk(lo: int, hi: int) -> None:
-        run_compiled(plant_loop, [feedback, *plant, *inputs, *ctrl, int(lo), int(hi), *outputs])
+        def chunk(lo: int, hi: int) -> None:
+            run_compiled(linear_loop, [*fixed, _records(outputs), int(lo), int(hi)])
+    else:
+        from ridelab.compiled import run_compiled
+        from ridelab.kernel import plant_loop
+
+        def chunk(lo: int, hi: int) -> None:
+            run_compiled(plant_loop, [feedback, *plant, *inputs, *ctrl, int(lo), int(hi), *outputs])
 
     pairs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
     if len(pairs) == 1:
@@ -177,6 +187,35 @@ def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ct
         return
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
         list(pool.map(lambda ab: chunk(*ab), pairs))
+
+
+def _records(outputs: tuple[Array, ...]) -> Any:
+    from ridelab.linear_kernel import LoopRecords
+
+    Pst, F_rec, XF, used, _, NU = outputs
+    return LoopRecords(Pst=Pst, F_rec=F_rec, XF=XF, used=used, NU=NU)
+
+
+def _fixed_recursion(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], c: ControllerArrays) -> Any:
+    """The records of :func:`ridelab.linear_kernel.linear_loop` (plant, law, inputs) when the loop is its fixed
+    recursion — a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from
+    the steady prior) or on a schedule as long as the record — else None (the general kernel runs it)."""
+    from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
+
+    _, _, _, _, E_full, G1u_full, _, force_limit, lag, _, _, travel_limit, _, _, _, lift_off = plant
+    if lag or np.isfinite(force_limit) or np.isfinite(travel_limit) or lift_off:
+        return None
+    if not c.healthy or c.gate != np.inf or c.semi:
+        return None
+    n_steps = inputs[1].shape[0]
+    n_s = c.L_sched.shape[0]
+    if feedback == ESTIMATED:
+        if c.Cy.shape[0] == 0 or not ((n_s == 0 and c.steady0) or (n_s >= n_steps and not c.steady0)):
+            return None
+    p0, r, _, _, _, inc_full = inputs
+    law = LinearLaw(feedback=int(feedback), K=c.K, Mp=c.Mp, Mr=c.Mr, Cs=c.Cs, Ds_u=c.Ds_u, Cy=c.Cy, Dy=c.Dy, L_ss=c.L_ss,
+                    L_sched=c.L_sched, Ad=c.Ad, Bd=c.Bd)  # fmt: skip
+    return LinearPlant(E=E_full, G=G1u_full), law, LoopInputs(p0=p0, xp0=c.xp0, r=r, d=c.d, inc=inc_full)
 
 
 @dataclass(frozen=True)
