@@ -167,7 +167,7 @@ def test_refined_road_has_the_fine_grids_law_and_the_coarse_road(substeps: int) 
     # front increment has the stationary law of the fine grid (closed form), within 5 standard errors of 20 000
     # independent runs; the fine steps of one control step compose to the coarse increment, and the road at the
     # control steps is the coarse one, exactly
-    from ridelab.road import _split_delay, ou_source, source_law, source_wheel_inputs_runs
+    from ridelab.road import ou_source, source_law, source_wheel_inputs_runs, split_delay
 
     speed, dt, L = 8.0, 1e-3, 0.0123  # fractional delay on both grids (1.54 steps; 3.1 / 6.2 substeps)
     A = np.array([[-1.0, 0.5, 0.0], [-0.5, -2.0, 0.3], [0.0, 0.2, -3.0]]) * 100.0
@@ -177,7 +177,7 @@ def test_refined_road_has_the_fine_grids_law_and_the_coarse_road(substeps: int) 
     coarse = source_wheel_inputs_runs(src, speed, L, dt, 2, A, B, np.random.default_rng(11), R, 1)
     fine = source_wheel_inputs_runs(src, speed, L, dt, 2, A, B, np.random.default_rng(11), R, substeps)
     h = dt / substeps
-    _, eps_h = _split_delay(L / speed, h)
+    _, eps_h = split_delay(L / speed, h)
     assert 0 < eps_h < 1
     la, lb = source_law(src, A, B, (1 - eps_h) * h), source_law(src, A, B, eps_h * h)
     ref = _front_increment_cov(la, lb, ROAD.variance, n)

@@ -11,14 +11,15 @@ from ridelab.config import parse_scenario
 from ridelab.design import Design, design
 from ridelab.errors import DesignError
 from ridelab.estimation import (
+    DiscreteDesign,
+    KalmanDesign,
     _filter_residual,
     check_detectable,
     dare_residual,
-    gain_sequence,
-    stationary_covariance,
+    gain_schedule,
     steady_state_filter,
 )
-from ridelab.kernel import filter_schedule
+from ridelab.models.statespace import stationary_covariance
 from ridelab.simulation import linear_batch
 
 
@@ -82,8 +83,9 @@ def test_time_varying_filter_converges_to_steady_state(paper_design: Design) -> 
     kf = paper_design.kalman
     P0 = stationary_covariance(kf.model.Ad, kf.model.Qd)
     # the slowest estimator mode (absolute height) decays with |z| = 0.9999 per ms
-    L, P = gain_sequence(kf, P0, 150_000, rtol=1e-6)
-    assert L.shape[0] < 150_000  # it settled
+    sched = gain_schedule(kf, P0, 150_000, rtol=1e-6)
+    L, P = sched.L, sched.P_filt
+    assert L.shape[0] < 150_000 and sched.P_pred.shape[0] == L.shape[0] + 1  # it settled
     assert np.abs(L[-1] - kf.L).max() <= 1e-6 * np.abs(kf.L).max()
     assert np.abs(P[-1] - kf.P_filt).max() <= 1e-4 * np.abs(kf.P_filt).max()
     # the first gain is larger (prior more uncertain than the settled estimate)
@@ -121,9 +123,9 @@ def test_lqg_estimation_errors_consistent_on_design_model_truth(paper_design: De
     noise = rng.standard_normal((n_steps, kf.Rv.shape[0])) * np.sqrt(np.diag(kf.Rv))
     nx = Ad.shape[0]
     # the filter runs its time-varying gains from the prior X (the compiled kernel's recursion)
-    L_s, Pp_s, _ = filter_schedule(Ad, kf.Cy, kf.model.Qd, kf.Rv, X, n_steps)
+    sched = gain_schedule(kf, X, n_steps, rtol=None)
     S3, XF3, _ = linear_batch(
-        Ad, Bd, s0[:, None], e[..., None], K, kf.Cy, kf.Dy, noise[..., None], kf, np.zeros((nx, 1)), schedule=(L_s, Pp_s),
+        Ad, Bd, s0[:, None], e[..., None], K, kf.Cy, kf.Dy, noise[..., None], kf, np.zeros((nx, 1)), schedule=sched,
     )  # fmt: skip
     S, XF = S3[..., 0], XF3[..., 0]
     err = (XF - S)[start:]
@@ -181,13 +183,19 @@ def test_slow_road_near_unit_circle_still_designs() -> None:
 
 def test_compiled_gain_schedule_equals_the_numpy_recursion() -> None:
     # the kernel's time-varying filter (loops, Cholesky) against the same Joseph recursion written with numpy
-    from ridelab.kernel import filter_schedule
+    from ridelab.estimation import steady_state_filter
 
     rng = np.random.default_rng(0)
     n, ny = 10, 6
     A = 0.9 * np.eye(n) + 0.01 * rng.standard_normal((n, n))
     C, Q, R = rng.standard_normal((ny, n)), np.eye(n), np.diag(rng.random(ny) + 0.1)
-    L, Pp, Pf = filter_schedule(A, C, Q, R, np.eye(n), 40)
+    L_ss, P_ss, Pf_ss = steady_state_filter(A, C, Q, R)
+    model = DiscreteDesign(Ad=A, Bd=np.zeros((n, 1)), Qd=Q, dt=1e-3, states=tuple(f"x{i}" for i in range(n)),
+                           inputs=("u",))  # fmt: skip
+    kf = KalmanDesign(model=model, Cy=C, Dy=np.zeros((ny, 1)), Rv=R, L=L_ss, P_pred=P_ss, P_filt=Pf_ss,
+                      sensors=tuple(f"y{j}" for j in range(ny)), noise_std=tuple(np.sqrt(np.diag(R))))  # fmt: skip
+    sched = gain_schedule(kf, np.eye(n), 40, rtol=None)
+    L, Pp, Pf = sched.L, sched.P_pred, sched.P_filt
     P = np.eye(n)
     for k in range(40):
         np.testing.assert_allclose(Pp[k], P, rtol=1e-10, atol=1e-12)

@@ -166,7 +166,7 @@ def test_time_varying_filter_runs_and_matches_steady_once_settled() -> None:
 
 def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     # the kernel's batched mode (batch innermost, a chunk per thread) against single realisations, one by one
-    from ridelab.kernel import filter_schedule
+    from ridelab.estimation import gain_schedule
     from ridelab.simulation import linear_batch, linear_kernel_plant, run_controller
 
     d = paper_design
@@ -195,8 +195,7 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     # a gain schedule from the steady prior is the steady filter; from a wider prior it differs
     args = (Phi, G[:, iu], p0, inc, ctrl.K, v.C[isens], v.D[np.ix_(isens, iu)], d_add, kf, np.zeros((10, R)))
     for scale, same in ((1.0, True), (10.0, False)):
-        L_s, Pp_s, _ = filter_schedule(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, scale * kf.P_pred, n)
-        XF2 = linear_batch(*args, schedule=(L_s, Pp_s))[1]
+        XF2 = linear_batch(*args, schedule=gain_schedule(kf, scale * kf.P_pred, n, rtol=None))[1]
         assert np.allclose(XF2, XF, rtol=1e-6, atol=1e-9 * np.abs(XF).max()) == same  # (DARE residual ~1e-10)
     # into the caller's arrays (reused between batches): the same numbers; arrays of other shapes are refused
     out = (np.full_like(S, np.nan), np.full_like(XF, np.nan), np.full_like(NU, np.nan))
@@ -312,8 +311,9 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     import dataclasses
 
     from ridelab.compiled import run_compiled
-    from ridelab.estimation import gain_sequence, stationary_covariance
+    from ridelab.estimation import gain_schedule
     from ridelab.kernel import plant_loop
+    from ridelab.models.statespace import stationary_covariance
     from ridelab.simulation import (
         _KINDS,
         _fixed_recursion,
@@ -329,8 +329,8 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     if name == "lqg_tv":
         kf = ctrl.kalman
         assert kf is not None
-        gains, _ = gain_sequence(kf, 30.0 * stationary_covariance(kf.model.Ad, kf.model.Qd), n)
-        ctrl = dataclasses.replace(ctrl, gains=gains)
+        sched = gain_schedule(kf, 30.0 * stationary_covariance(kf.model.Ad, kf.model.Qd), n, rtol=None)
+        ctrl = dataclasses.replace(ctrl, schedule=sched)
     parts = []
     for i in range(3):
         kp = linear_kernel_plant(d.truth, wheel_road(d, np.random.default_rng(60 + i), n), d.dt)

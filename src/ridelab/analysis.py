@@ -46,8 +46,8 @@ import scipy.linalg as sla
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
 from ridelab.models.design import DesignModel, state_map
-from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
-from ridelab.road import RoadSpec, TrackSource, ou_source, source_law
+from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, stationary_covariance, zoh
+from ridelab.road import RoadSpec, TrackSource, ou_source, source_law, split_delay
 
 #: How the truth plant receives the road (SPEC 6): moving within a step, or held.
 ROAD_INPUTS = ("continuous", "held")
@@ -211,21 +211,6 @@ def _loop_on_roads(
     return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common)
 
 
-def _lyap(A: Array, Q: Array) -> Array:
-    X = sla.solve_discrete_lyapunov(A, Q)
-    return 0.5 * (X + X.T)
-
-
-def delay_steps(delay: float, dt: float) -> tuple[int, float]:
-    """Split ``delay / dt`` into an integer ``d`` and a fraction ``0 <= eps < 1``."""
-    x = delay / dt
-    d = round(x)
-    if abs(x - d) < 1e-9 * max(1.0, x):
-        return d, 0.0
-    d = int(np.floor(x))
-    return d, float(x - d)
-
-
 @dataclass(frozen=True)
 class _RoadSystem:
     """The joint front/rear system of the module doc for one road process of ``m`` states, driven by white noise
@@ -255,7 +240,7 @@ def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Arra
     A, Be = loop.A, loop.Be
     n, nv, m = A.shape[0], loop.A_v.shape[0], source.m
     c = source.c
-    d, eps = delay_steps(delay, loop.dt)
+    d, eps = split_delay(delay, loop.dt)
     la = source_law(source, loop.A_v, B_road, (1.0 - eps) * loop.dt)
     lb = source_law(source, loop.A_v, B_road, eps * loop.dt)
     G1f, G1r, P1 = la.gamma[:nv], la.gamma[nv : 2 * nv], la.gamma[2 * nv :]
@@ -317,7 +302,7 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
     for fold in loop.road_sources(road, speed):
         rs = _road_system(loop, fold, delay)
         n, nv, m = rs.n, rs.nv, rs.m
-        X = _lyap(rs.T, rs.W @ rs.Sn @ rs.W.T)
+        X = stationary_covariance(rs.T, rs.W @ rs.Sn @ rs.W.T)
         fi = [*range(n), *range(2 * n + nv, 2 * n + nv + m)]
         ri = [*range(n, 2 * n), *range(2 * n + nv + m, 2 * n + nv + 2 * m)]
         Xfr = np.linalg.matrix_power(rs.Af, rs.d) @ X[np.ix_(fi, ri)]
@@ -325,7 +310,7 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
         cov += rs.Cf @ X[np.ix_(fi, fi)] @ rs.Cf.T + rs.Cr @ X[np.ix_(ri, ri)] @ rs.Cr.T + cross + cross.T
     if loop.Bv.shape[1]:
         C = loop.C
-        Xv = _lyap(loop.A, loop.Bv @ loop.Rv @ loop.Bv.T)
+        Xv = stationary_covariance(loop.A, loop.Bv @ loop.Rv @ loop.Bv.T)
         cov = cov + C @ Xv @ C.T + loop.Dv @ loop.Rv @ loop.Dv.T
     return 0.5 * (cov + cov.T)
 
@@ -358,11 +343,11 @@ def design_model_rms(
     Ca, Da = model_sys.C[iy], model_sys.D[np.ix_(iy, iu)]
     n = Ad.shape[0]
     if ctrl.feedback == "none":
-        cov = Ca @ _lyap(Ad, Qd) @ Ca.T
+        cov = Ca @ stationary_covariance(Ad, Qd) @ Ca.T
     elif ctrl.feedback == "state":
         K = ctrl.K
         assert K is not None
-        cov = (Ca - Da @ K) @ _lyap(Ad - Bd @ K, Qd) @ (Ca - Da @ K).T
+        cov = (Ca - Da @ K) @ stationary_covariance(Ad - Bd @ K, Qd) @ (Ca - Da @ K).T
     else:
         kf = ctrl.kalman
         K = ctrl.K
@@ -372,7 +357,7 @@ def design_model_rms(
         A = np.block([[Ad - Bd @ K @ L @ Cy, -Bd @ K @ (np.eye(n) - L @ Cy)], [F @ L @ Cy, F @ (np.eye(n) - L @ Cy)]])
         Bw = np.vstack([np.eye(n), np.zeros((n, n))])
         Bv = np.vstack([-Bd @ K @ L, F @ L])
-        X = _lyap(A, Bw @ Qd @ Bw.T + Bv @ kf.Rv @ Bv.T)
+        X = stationary_covariance(A, Bw @ Qd @ Bw.T + Bv @ kf.Rv @ Bv.T)
         C = np.hstack([Ca - Da @ K @ L @ Cy, -Da @ K @ (np.eye(n) - L @ Cy)])
         Dv = -Da @ K @ L
         cov = C @ X @ C.T + Dv @ kf.Rv @ Dv.T
@@ -411,11 +396,12 @@ def sampled_lq_cost_rate(
     Ad, Bd, W = truth.Ad, truth.Bd, truth.Qd
     n, m = Bd.shape
     if ctrl.feedback == "none":
-        T, Tv, X, Rv = np.vstack([np.eye(n), np.zeros((m, n))]), np.zeros((n + m, 0)), _lyap(Ad, W), np.zeros((0, 0))
+        T, Tv, Rv = np.vstack([np.eye(n), np.zeros((m, n))]), np.zeros((n + m, 0)), np.zeros((0, 0))
+        X = stationary_covariance(Ad, W)
     elif ctrl.feedback == "state":
         K = ctrl.K
         assert K is not None
-        T, Tv, X, Rv = np.vstack([np.eye(n), -K]), np.zeros((n + m, 0)), _lyap(Ad - Bd @ K, W), np.zeros((0, 0))
+        T, Tv, X, Rv = np.vstack([np.eye(n), -K]), np.zeros((n + m, 0)), stationary_covariance(Ad - Bd @ K, W), np.zeros((0, 0))
     else:
         kf, K = ctrl.kalman, ctrl.K
         assert kf is not None and K is not None
@@ -425,7 +411,7 @@ def sampled_lq_cost_rate(
         A = np.block([[Ad - Bd @ K @ L @ Cy, -Bd @ K @ M], [F @ L @ Cy, F @ M]])
         Bw = np.vstack([np.eye(n), np.zeros((n, n))])
         Bv = np.vstack([-Bd @ K @ L, F @ L])
-        X = _lyap(A, Bw @ W @ Bw.T + Bv @ kf.Rv @ Bv.T)
+        X = stationary_covariance(A, Bw @ W @ Bw.T + Bv @ kf.Rv @ Bv.T)
         T = np.block([[np.eye(n), np.zeros((n, n))], [-K @ L @ Cy, -K @ M]])
         Tv, Rv = np.vstack([np.zeros((n, Cy.shape[0])), -K @ L]), kf.Rv
     E = T @ X @ T.T + Tv @ Rv @ Tv.T

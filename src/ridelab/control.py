@@ -23,7 +23,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ridelab.errors import DesignError
-from ridelab.models.statespace import Array, StateSpace
+from ridelab.models.statespace import Array, StateSpace, stationary_covariance
 
 
 @dataclass(frozen=True)
@@ -243,7 +243,9 @@ def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> 
 
 
 def dare_residual(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array, P: Array) -> float:
-    """Relative residual of the control DARE with cross term (0 for an exact solution)."""
+    """Relative residual ``max|X| / max|P|`` of the control DARE with cross term (0 for an exact solution),
+    ``X = Ad' P Ad - P - (Ad' P Bd + Nd)(Rd + Bd' P Bd)^-1 (Ad' P Bd + Nd)' + Qd``; the filter DARE is this one on the
+    dual pair ``(Ad', Cy')`` with no cross term (:func:`ridelab.estimation.dare_residual`)."""
     S = Ad.T @ P @ Bd + Nd
     X = Ad.T @ P @ Ad - P - S @ np.linalg.solve(Rd + Bd.T @ P @ Bd, S.T) + Qd
     return float(np.abs(X).max() / np.abs(P).max())
@@ -255,8 +257,7 @@ def sampled_lq_cost(Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, W: Ar
     ``X = (Ad - Bd K) X (Ad - Bd K)' + W`` and the cost is
     ``tr([I; -K]' Md [I; -K] X)``: what :func:`dlqr` minimises, for any ``W``.
     """
-    F = Ad - Bd @ K
-    X = sla.solve_discrete_lyapunov(F, W)
+    X = stationary_covariance(Ad - Bd @ K, W)
     T = np.vstack([np.eye(Ad.shape[0]), -K])
     Md = np.block([[Qd, Nd], [Nd.T, Rd]])
     return float(np.trace(T.T @ Md @ T @ X))

@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from ridelab.estimation import KalmanDesign
+from ridelab.estimation import GainSchedule, KalmanDesign
 from ridelab.models.design import DesignModel
 from ridelab.models.statespace import Array
 
@@ -38,8 +38,9 @@ class ControllerDesign:
     K : array, shape (n_forces, n_design_states) or None — state-feedback gain [N per state unit]
     kalman : KalmanDesign or None — the filter (``feedback == "estimate"``)
     states : tuple of str — names of the design states ``K`` acts on
-    gains : array, shape (n_gains, n, n_sensors) or None — time-varying filter gains (``[kalman] gain``)
-    P_filt : array, shape (n, n) or None — the filter's ``P(k|k)`` to report (end of the gains, else steady)
+    schedule : GainSchedule or None — the time-varying filter (``[kalman] gain = "time-varying"``) from the
+        stationary prior, computed once at design time
+    P_filt : array, shape (n, n) or None — the filter's ``P(k|k)`` to report (end of the schedule, else steady)
     model : DesignModel or None — the design model behind ``K`` and the filter (``None``: the scenario's)
     plain_kalman : KalmanDesign or None — the same filter without loop transfer recovery (what recovery costs)
     facts : dict — design facts for ``metrics.json`` (``controllers.<name>.design``)
@@ -56,7 +57,7 @@ class ControllerDesign:
     K: Array | None = None
     kalman: KalmanDesign | None = None
     states: tuple[str, ...] = ()
-    gains: Array | None = None
+    schedule: GainSchedule | None = None
     P_filt: Array | None = None
     model: DesignModel | None = None
     plain_kalman: KalmanDesign | None = None

@@ -17,10 +17,10 @@ from ridelab.control import LqrDesign, dlqr, lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.damping import damping_gain, relative_velocities
 from ridelab.errors import DesignError, ScenarioError
-from ridelab.estimation import KalmanDesign, gain_sequence, kalman, stationary_covariance
+from ridelab.estimation import KalmanDesign, gain_schedule, kalman
 from ridelab.models.actuator import with_actuator
 from ridelab.models.design import DesignModel, preview_augmented, preview_order_for, road_augmented
-from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.models.statespace import Array, StateSpace, stationary_covariance, zoh
 from ridelab.models.vehicle import Vehicle
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.road import (
@@ -320,13 +320,12 @@ class _Builder:
                 facts["ltr"] = {"mode": "level", "level": q, "unit": "N s^0.5"}
         kf = ctrl.kalman
         assert kf is not None
-        gains, P_filt = None, kf.P_filt
-        if sc.kalman_for(name).gain == "time-varying":
-            P0 = stationary_covariance(kf.model.Ad, kf.model.Qd)
-            gains, Ps = gain_sequence(kf, P0, self.n_steps)
-            P_filt = Ps[-1]
+        schedule, P_filt = None, kf.P_filt
+        if sc.kalman_for(name).gain == "time-varying":  # from the stationary prior: the filter knows nothing at t_0
+            schedule = gain_schedule(kf, stationary_covariance(kf.model.Ad, kf.model.Qd), self.n_steps)
+            P_filt = schedule.P_filt[-1]
         plain = kf if q == 0 else self.filter(name, model, 0.0)
-        return dataclasses.replace(ctrl, gains=gains, P_filt=P_filt, plain_kalman=plain, facts=facts)
+        return dataclasses.replace(ctrl, schedule=schedule, P_filt=P_filt, plain_kalman=plain, facts=facts)
 
     def _check_sampled(self, name: str, model: DesignModel, lq: LqrDesign) -> None:
         Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ridelab.control import dare_residual as dare_residual_control
 from ridelab.control import describe_mode
 from ridelab.errors import DesignError
 from ridelab.models.design import DesignModel
@@ -171,9 +172,9 @@ def gain(P_pred: Array, Cy: Array, Rv: Array) -> Array:
 
 
 def _filter_residual(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P: Array) -> float:
-    L = gain(P, Cy, Rv)
-    res = Ad @ joseph(P, L, Cy, Rv) @ Ad.T + Qd - P
-    return float(np.abs(res).max() / max(np.abs(P).max(), np.finfo(float).tiny))
+    """Relative residual of the filter DARE ``P = Ad (P - P Cy' (Cy P Cy' + Rv)^-1 Cy P) Ad' + Qd``: the control
+    DARE's (:func:`ridelab.control.dare_residual`) on the dual pair ``(Ad', Cy')``."""
+    return dare_residual_control(Ad.T, Cy.T, Qd, Rv, np.zeros((Ad.shape[0], Cy.shape[0])), P)
 
 
 def _doubling(Ad: Array, Cy: Array, Qd: Array, Rv: Array, tol: float = 1e-14, max_iter: int = 64) -> Array:
@@ -351,46 +352,49 @@ def kalman(
     )
 
 
-def gain_sequence(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float = 1e-8) -> tuple[Array, Array]:
-    """Time-varying filter gains from the prior ``P(0|-1) = P0``.
+@dataclass(frozen=True)
+class GainSchedule:
+    """The time-varying filter from a prior: data independent, computed once (:func:`gain_schedule`).
 
-    Runs the covariance recursion (independent of the data) until the gain
-    is within ``rtol`` of the steady-state gain or ``n_steps`` is reached.
+    Parameters
+    ----------
+    L : array, shape (n_s, nx, ny) — ``L[k]`` is the update gain at step ``k``
+    P_pred : array, shape (n_s + 1, nx, nx) — ``P(k|k-1)``, the last one the prior after the schedule
+    P_filt : array, shape (n_s, nx, nx) — ``P(k|k)`` (Joseph form)
+    """
+
+    L: Array
+    P_pred: Array
+    P_filt: Array
+
+    @property
+    def n_steps(self) -> int:
+        """Steps the schedule covers (the loop runs the filter's own recursion from ``P_pred[-1]`` after them)."""
+        return int(self.L.shape[0])
+
+
+def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None = 1e-8) -> GainSchedule:
+    """The time-varying filter of ``kf`` from the prior ``P(0|-1) = P0`` (the one implementation of the recursion:
+    the compiled :func:`ridelab.kernel.gain_schedule`, which the loop kernel continues where the schedule ends).
+
+    ``S = Cy P Cy' + Rv``, ``L = P Cy' S^-1``, ``P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'`` (Joseph),
+    ``P(k+1|k) = Ad P(k|k) Ad' + Qd``.
 
     Parameters
     ----------
     kf : KalmanDesign
     P0 : array, shape (n, n) — prior covariance of the initial estimate
     n_steps : int — at most this many gains
-    rtol : float — stop once ``max|L_k - L_ss| <= rtol max|L_ss|``
-
-    Returns
-    -------
-    L : array, shape (n_gains, n, n_sensors) — ``L[k]`` is used at step k,
-        ``L[-1]`` for all later steps
-    P_filt : array, shape (n_gains, n, n) — ``P(k|k)``
+    rtol : float or None — stop once ``max|L_k - L_ss| <= rtol max|L_ss|`` (None: run all ``n_steps``)
     """
-    Ad, _Qd = kf.model.Ad, kf.model.Qd
-    P = 0.5 * (P0 + P0.T)
-    Ls: list[Array] = []
-    Ps: list[Array] = []
-    tol = rtol * np.abs(kf.L).max()
-    for _ in range(n_steps):
-        Lk = gain(P, kf.Cy, kf.Rv)
-        Pf = joseph(P, Lk, kf.Cy, kf.Rv)
-        Ls.append(Lk)
-        Ps.append(Pf)
-        if np.abs(Lk - kf.L).max() <= tol:
-            break
-        P = Ad @ Pf @ Ad.T + kf.model.Qd
-        P = 0.5 * (P + P.T)
-    return np.array(Ls), np.array(Ps)
+    from ridelab.compiled import run_compiled
+    from ridelab.kernel import gain_schedule as compiled  # (numba imported on first use)
 
-
-def stationary_covariance(Ad: Array, Qd: Array) -> Array:
-    """Stationary covariance ``X = Ad X Ad' + Qd`` of a stable discrete system."""
-    X = sla.solve_discrete_lyapunov(Ad, Qd)
-    return 0.5 * (X + X.T)
+    c = np.ascontiguousarray
+    tol = -1.0 if rtol is None else float(rtol * np.abs(kf.L).max())
+    args = [c(a, dtype=float) for a in (kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, P0)]
+    L, Pp, Pf = run_compiled(compiled, [*args, int(n_steps), c(kf.L, dtype=float), tol])
+    return GainSchedule(L=L, P_pred=Pp, P_filt=Pf)
 
 
 def dare_residual(kf: KalmanDesign) -> float:

@@ -103,12 +103,7 @@ def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, forc
     if ctrl.feedback != "estimate" or kf is None or ctrl.K is None:
         raise ScenarioError("--controller", ctrl.name, "an estimating controller (kind lqg, dlqg or preview_lqg): "
                             "the others feed back the true state")  # fmt: skip
-    if ctrl.gains is not None:
-        from ridelab.estimation import stationary_covariance
-
-        P0 = stationary_covariance(kf.model.Ad, kf.model.Qd)
-    else:
-        P0 = kf.P_pred
+    P0 = kf.P_pred if ctrl.schedule is None else ctrl.schedule.P_pred[0]
     return ExportedController(
         name=ctrl.name, kind=ctrl.kind, dt=dt, Ad=kf.model.Ad, Bd=kf.model.Bd, Cy=kf.Cy, Dy=kf.Dy, L=kf.L, K=ctrl.K,
         Qd=kf.model.Qd, Rv=np.diag(kf.Rv).copy(), P_ss=kf.P_pred, P0=P0, states=tuple(kf.model.states),

@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ridelab.compiled import run_compiled
 from ridelab.kernel_ops import _copy, _fill, _mvb, _put
 from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, LoopRecords, linear_steps
 from ridelab.models.statespace import Array
@@ -871,9 +870,13 @@ def _chol_solve(S: Array, B: Array, X: Array, C: Array) -> None:  # pragma: no c
 
 
 @njit(cache=True)
-def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
+def gain_schedule(
+    Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int, L_ss: Array, tol: float
+) -> tuple[Array, Array, Array]:
     """The time-varying filter from the prior ``P0``: gains ``L[k]`` (n, nx, ny), priors ``P(k|k-1)`` (n + 1, nx, nx)
-    and ``P(k|k)`` (n, nx, nx) (Joseph form): the recursion :func:`plant_loop` runs off the steady state.
+    and ``P(k|k)`` (n, nx, nx) (Joseph form): the recursion :func:`plant_loop` runs off the steady state. It stops
+    after the first gain within ``tol`` of ``L_ss`` (``max |L_k - L_ss| <= tol``; ``tol < 0``: never), so ``n`` is
+    at most ``n_steps``.
 
     ``S = Cy P Cy' + Rv``, ``L = P Cy' S^-1`` (Cholesky), ``P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'``,
     ``P(k+1|k) = Ad P(k|k) Ad' + Qd``, both symmetrised; written in loops (compiles in a fraction of the time).
@@ -900,9 +903,11 @@ def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps
             for j in range(ny):
                 S[i, j] += Rv[i, j]
         _chol_solve(S, CP, X, Ch)  # X = S^-1 Cy P = L'
+        dev = 0.0
         for i in range(nx):
             for j in range(ny):
                 L[k, i, j] = X[j, i]
+                dev = max(dev, abs(X[j, i] - L_ss[i, j]))
         Lk = L[k]
         for i in range(nx):  # I - L Cy
             for j in range(nx):
@@ -935,12 +940,8 @@ def gain_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps
                 v = 0.5 * (Pp[i, j] + Pp[j, i])
                 Pp[i, j] = v
                 Pp[j, i] = v
+        if dev <= tol:  # settled: the schedule ends with this gain (and the prior after it)
+            _copy(Pp_seq[k + 1], Pp)
+            return L[: k + 1].copy(), Pp_seq[: k + 2].copy(), Pf_seq[: k + 1].copy()
     _copy(Pp_seq[n_steps], Pp)
     return L, Pp_seq, Pf_seq
-
-
-def filter_schedule(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int) -> tuple[Array, Array, Array]:
-    """:func:`gain_schedule` on contiguous copies of its arguments: ``(L, P(k|k-1), P(k|k))``."""
-    args: list[Any] = [np.ascontiguousarray(a, dtype=float) for a in (Ad, Cy, Qd, Rv, P0)]
-    L, Pp, Pf = run_compiled(gain_schedule, [*args, int(n_steps)])
-    return L, Pp, Pf

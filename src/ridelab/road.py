@@ -240,12 +240,6 @@ class RoadProfile:
         return np.interp(s, self.distance, self.height)
 
 
-def _delay_steps(wheelbase: float, speed: float, dt: float) -> float:
-    d = wheelbase / speed / dt
-    r = round(d)
-    return float(r) if abs(d - r) < 1e-9 * max(1.0, d) else d
-
-
 def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator) -> RoadProfile:
     """Exact sample of the ISO road at the given positions.
 
@@ -489,7 +483,7 @@ def iso_wheel_inputs(
     -------
     WheelInputs
     """
-    d = _delay_steps(wheelbase, speed, dt)
+    d = sum(split_delay(wheelbase / speed, dt))
     k = np.arange(n_steps, dtype=float)
     grid = np.arange(-int(d), n_steps, dtype=float) if d == round(d) else np.union1d(k, k - d)
     profile = PROFILE_GENERATORS[generator](spec, grid * speed * dt, rng)
@@ -648,7 +642,7 @@ def source_wheel_inputs_runs(
 
     m = int(substeps)
     R = int(n_runs)
-    d_steps, eps = _split_delay(wheelbase / speed, dt)
+    d_steps, eps = split_delay(wheelbase / speed, dt)
     law_a = source_law(source, A, B_road, (1.0 - eps) * dt)
     law_b = source_law(source, A, B_road, eps * dt)
     J = n_steps + d_steps + 1  # front steps j = -(d+1) .. n_steps-1
@@ -774,9 +768,9 @@ def refine_pieces(
     W_fine : (R, 2 J_h, 2 n + ms); s0_fine : (R, ms); Ea, Eb : (n, n) — the fine parts' transitions;
     d_h : int — whole fine steps of the delay
     """
-    d, _ = _split_delay(delay, dt)
+    d, _ = split_delay(delay, dt)
     h = dt / m
-    d_h, eps_h = _split_delay(delay, h)
+    d_h, eps_h = split_delay(delay, h)
     q = d_h - m * d
     if not 0 <= q < m:
         raise ValueError(f"the rear delay {delay} s splits inconsistently on dt = {dt} s and dt / {m}")
@@ -866,7 +860,7 @@ def source_held_inputs(
 ) -> WheelInputs:
     """Held-road samples of a road process under the front axle at ``k dt`` and the rear at ``k dt - L/u``
     (:func:`sample_source` on the union of the two grids)."""
-    d = _delay_steps(wheelbase, speed, dt)
+    d = sum(split_delay(wheelbase / speed, dt))
     k = np.arange(n_steps, dtype=float)
     grid = np.arange(-int(d), n_steps, dtype=float) if d == round(d) else np.union1d(k, k - d)
     q = sample_source(source, grid * dt, rng)
@@ -874,8 +868,9 @@ def source_held_inputs(
                        delay=wheelbase / speed)  # fmt: skip
 
 
-def _split_delay(delay: float, h: float) -> tuple[int, float]:
-    """``delay / h = d + eps`` with ``d`` integer and ``0 <= eps < 1`` (snapped to an integer within 1e-9)."""
+def split_delay(delay: float, h: float) -> tuple[int, float]:
+    """The rear axle's delay in steps: ``delay / h = d + eps`` with ``d`` integer and ``0 <= eps < 1`` (snapped to an
+    integer within 1e-9 of one: a delay of a whole number of steps is exact)."""
     x = delay / h
     r = round(x)
     if abs(x - r) < 1e-9 * max(1.0, x):

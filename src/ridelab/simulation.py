@@ -27,7 +27,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ridelab.controllers import ControllerDesign
-from ridelab.estimation import KalmanDesign, stationary_covariance
+from ridelab.estimation import GainSchedule, KalmanDesign
 from ridelab.faults import FaultSamples
 from ridelab.models.design import state_map
 from ridelab.models.nonlinear import NonlinearPlant
@@ -98,7 +98,7 @@ def linear_batch(
     d: Array,
     kf: KalmanDesign,
     xp0: Array,
-    schedule: tuple[Array, Array] | None = None,
+    schedule: GainSchedule | None = None,
     out: tuple[Array, Array, Array] | None = None,
 ) -> tuple[Array, Array, Array]:
     """Independent realisations of an LQG loop on a linear truth, batched in the compiled kernel (a chunk per core).
@@ -115,8 +115,7 @@ def linear_batch(
     K : (n_forces, nx) — gain on the estimate
     Cs : (m, ns); Ds_u : (m, n_forces); d : (n, m, R) — sensor rows, force feed-through, additive part
     kf : KalmanDesign; xp0 : (nx, R)
-    schedule : (L (n_s, nx, m), P(k|k-1) (n_s + 1, nx, nx)) or None — the time-varying filter
-        (:func:`ridelab.kernel.gain_schedule`)
+    schedule : GainSchedule or None — the time-varying filter (:func:`ridelab.estimation.gain_schedule`)
     out : (S, XF, NU) or None — arrays of the returned shapes to write into (a caller running many batches saves
         the first touch of fresh memory, about a third of a batch's time here); None: new arrays
 
@@ -131,7 +130,7 @@ def linear_batch(
     if schedule is None:
         L_s, Pp_s = _no_schedule(nx, m)
     else:
-        L_s, Pp_s = schedule
+        L_s, Pp_s = schedule.L, schedule.P_pred
         P0 = Pp_s[0]
     nu = Gu.shape[1]
     zr = np.zeros((n, nu, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
@@ -551,7 +550,7 @@ def controller_arrays(
     """One realisation's controller arrays on a kernel plant (batch axis of length 1).
 
     The filter runs from its steady ``P(k|k-1)``, or, with time-varying gains
-    (``c.gains``), from the prior ``P(0|-1)`` = the model's stationary covariance.
+    (``c.schedule``), from its prior ``P(0|-1)`` (the model's stationary covariance).
     A filter whose model has the actuator is driven by the commands, else by the
     force applied.
     """
@@ -583,14 +582,12 @@ def controller_arrays(
         Ad, Bd, Cy, Dy, Qd, Rv, P_ss = kf.model.Ad, kf.model.Bd, kf.Cy, kf.Dy, kf.model.Qd, kf.Rv, kf.P_pred
         if np.any(Rv != np.diag(np.diag(Rv))):  # the kernel updates one row after the other (exact for independent rows)
             raise ValueError(f"controller {c.name!r}: the sensor noises must be independent (a diagonal Rv)")
-        if c.gains is None:
+        if c.schedule is None:
             P0 = P_ss
             L_s, Pp_s = _no_schedule(Ad.shape[0], ny)
-        else:  # the time-varying filter from the prior: its gains are data independent, computed once
-            P0 = stationary_covariance(Ad, Qd)
-            from ridelab.kernel import filter_schedule
-
-            L_s, Pp_s, _ = filter_schedule(Ad, Cy, Qd, Rv, P0, int(c.gains.shape[0]))
+        else:  # the time-varying filter from its prior: data independent, computed once (at design time)
+            L_s, Pp_s = c.schedule.L, c.schedule.P_pred
+            P0 = Pp_s[0]
     else:
         ny = 0
         Cs, Ds_u, Ds_nl, d = np.zeros((0, n_p)), np.zeros((0, nu)), np.zeros((0, 2 * nu)), np.zeros((n_steps, 0))

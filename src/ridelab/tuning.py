@@ -384,7 +384,7 @@ def rank_sensors(
             kf = kalman(model, subset, [DEFAULT_NOISE_STD[s] for s in subset], d.dt, kal.road_model, ltr=q)
         except DesignError as exc:
             return SensorSetResult(subset, None, None, str(exc).split(": ", 2)[-1])
-        ctrl = dataclasses.replace(base, kalman=kf, gains=None)
+        ctrl = dataclasses.replace(base, kalman=kf, schedule=None)
         if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
             return SensorSetResult(subset, None, None, "the sampled LQG loop is unstable")
         ch = change_pct(exact_loop_rms(d, ctrl), passive, ("body_acc",))["body_acc"]

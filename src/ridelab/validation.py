@@ -25,9 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ridelab.estimation import KalmanDesign, stationary_covariance
+from ridelab.estimation import KalmanDesign, gain_schedule
 from ridelab.models.design import state_map
-from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.models.statespace import Array, StateSpace, stationary_covariance, zoh
 from ridelab.simulation import linear_batch
 
 #: Lags of the whiteness test.
@@ -237,14 +237,10 @@ def design_model_consistency(
     s0 = _sqrtm_psd(X) @ rng.standard_normal((n, n_runs))
     v = rng.standard_normal((n_steps, m, n_runs)) * np.sqrt(np.diag(truth.Rv))[:, None]
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
-    from ridelab.kernel import filter_schedule  # (numba imported on first use)
-
-    L_s, Pp_s, P_f = filter_schedule(filt.model.Ad, filt.Cy, filt.model.Qd, filt.Rv, X_filter, n_steps)
-    S_, XF, NU = linear_batch(
-        Ad, Bd, s0, e, K, truth.Cy, filt.Dy, v, filt, np.zeros((n, n_runs)), schedule=(L_s, Pp_s),
-    )  # fmt: skip
-    S = filt.Cy @ Pp_s[:n_steps] @ filt.Cy.T + filt.Rv
-    return evaluate(XF - S_, NU, P_f, S, "design-model", states=filt.model.states)
+    sched = gain_schedule(filt, X_filter, n_steps, rtol=None)
+    S_, XF, NU = linear_batch(Ad, Bd, s0, e, K, truth.Cy, filt.Dy, v, filt, np.zeros((n, n_runs)), schedule=sched)
+    S = filt.Cy @ sched.P_pred[:n_steps] @ filt.Cy.T + filt.Rv
+    return evaluate(XF - S_, NU, sched.P_filt, S, "design-model", states=filt.model.states)
 
 
 def steady_innovation_covariance(kf: KalmanDesign) -> Array:

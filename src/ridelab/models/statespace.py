@@ -226,3 +226,12 @@ def resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Ar
     lam, V, Vi = modal
     R = 1.0 / (z[:, None] - lam[None, :])
     return np.asarray(((C @ V)[None, :, :] * R[:, None, :]) @ (Vi @ X))
+
+
+def stationary_covariance(A: Array, Q: Array) -> Array:
+    """Stationary covariance ``X = A X A' + Q`` of a stable discrete system driven by white noise of covariance ``Q``
+    per step (scipy's discrete Lyapunov solver), symmetrised; shape (n, n)."""
+    import scipy.linalg as sla
+
+    X = sla.solve_discrete_lyapunov(A, Q)
+    return 0.5 * (X + X.T)
