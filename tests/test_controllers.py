@@ -221,7 +221,7 @@ def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
     assert m["lqr"]["alpha_unstructured"] == pytest.approx(0.757, abs=1e-3)
     assert m["lqg"]["alpha_unstructured"] == pytest.approx(0.0073, abs=1e-4)
     assert m["ltr"]["alpha"] == pytest.approx(1.2, abs=0.005)
-    w = worst_case(sweep(d, n_points=5, controllers=[d.controllers["lqg"], ltr]))
+    w = worst_case(sweep(d, n_points=5, controllers=[d.controllers["lqg"], ltr]), d.car.comfort["vertical"])
     assert w["ltr"]["stable_everywhere"] and w["lqg"]["unstable_at"] == ["spring x0.80", "spring x0.90"]
 
 

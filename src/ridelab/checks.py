@@ -4,6 +4,7 @@ shared by every filter (:func:`estimator_checks`)."""
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -78,12 +79,21 @@ def run_validation(
     return {"plant": plant_check, "design-model": design_check}
 
 
-def estimator_checks(d: Design) -> dict[str, dict[str, Consistency]] | None:
+def checked(d: Design) -> list[str]:
+    """The controllers whose estimators :func:`estimator_checks` checks (none when ``[validation]`` is off)."""
+    return [c.name for c in d.estimating()] if d.scenario.validation.enabled else []
+
+
+def estimator_checks(d: Design, names: Sequence[str] | None = None) -> dict[str, dict[str, Consistency]] | None:
     """Every estimator's Monte Carlo check (``[validation]``), on realisations of the plant shared by all, from the
     run's Monte Carlo stream (:func:`ridelab.draws.streams`; one child per controller name, so a controller's check
-    does not depend on which others run); None when the checks are off or no listed controller estimates."""
-    if not d.scenario.validation.enabled or not d.estimating():
+    does not depend on which others run); None when the checks are off or no listed controller estimates.
+
+    ``names``: only these of :func:`checked` (each gives what it gives in the whole set: a caller may deal the
+    filters out to processes and join the dictionaries)."""
+    todo = checked(d) if names is None else [c for c in checked(d) if c in names]
+    if not todo:
         return None
     mc_seq = streams(d.scenario).monte_carlo
     pin = plant_check_inputs(d, np.random.default_rng(named_stream(mc_seq, "plant-check realisations")))
-    return {c.name: run_validation(d, c, np.random.default_rng(named_stream(mc_seq, c.name)), pin) for c in d.estimating()}
+    return {c: run_validation(d, d.controllers[c], np.random.default_rng(named_stream(mc_seq, c)), pin) for c in todo}

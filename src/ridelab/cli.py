@@ -113,17 +113,24 @@ def run(
 
 
 def _simulate(sc: Any) -> Any:
-    """``pipeline.run`` with the estimators' Monte Carlo checks beside the simulation, in a worker process
-    (:mod:`ridelab.parallel`). The compiled kernels are loaded from numba's cache before the fork, so the workers
-    share them; on a cold cache everything runs here, so that each kernel compiles once."""
+    """``pipeline.run`` with the work dealt to two processes (:mod:`ridelab.parallel`): the simulation and the first
+    estimators' Monte Carlo checks here, the other checks in a worker (a filter's check costs about what the
+    simulation does). The compiled kernels the run needs are loaded from numba's cache before the fork, so the
+    workers share them; on a cold cache everything runs here, so that each kernel compiles once."""
     from ridelab import checks, compiled, parallel, pipeline
 
     d = pipeline.design(sc)
-    if parallel.workers() > 1 and compiled.load_cached():
-        sim, found = parallel.in_parallel([lambda: pipeline.simulated(d), lambda: checks.estimator_checks(d)])
-    else:
-        sim, found = pipeline.simulated(d), checks.estimator_checks(d)
-    return pipeline.joined(d, sim, found)
+    names = checks.checked(d)
+    if parallel.workers() < 2 or not names or not compiled.load_cached(pipeline.kernels_for(d)):
+        return pipeline.joined(d, pipeline.simulated(d), checks.estimator_checks(d))
+    mine, theirs = names[: (len(names) - 1) // 2], names[(len(names) - 1) // 2 :]
+
+    def here() -> tuple[Any, Any]:
+        return pipeline.simulated(d), checks.estimator_checks(d, mine)
+
+    (sim, first), second = parallel.in_parallel([here, lambda: checks.estimator_checks(d, theirs)])
+    found = {**(first or {}), **(second or {})}
+    return pipeline.joined(d, sim, {c: found[c] for c in names})
 
 
 def _console() -> Console:
@@ -328,7 +335,7 @@ def robustness(
     ctrls, points, marg, doc = rep.controllers, rep.points, rep.margins, rep.document
     console = _console()
     t = Table(
-        title="Nominal controllers on perturbed vehicles: |z|max of the loop and exact body_acc change vs passive "
+        title=f"Nominal controllers on perturbed vehicles: |z|max of the loop and exact {rep.signal} change vs passive "
         "of the same vehicle",
         title_justify="left",
     )
@@ -340,7 +347,7 @@ def robustness(
     for p in points:
         row = [p.parameter, f"{p.factor:.2f}"]
         for c in ctrls:
-            ch, rho = p.change_pct[c.name]["body_acc"], p.spectral_radius[c.name]
+            ch, rho = p.change_pct[c.name][rep.signal], p.spectral_radius[c.name]
             row += [f"{rho:.6f}", "UNSTABLE" if rho >= 1 else "n/a" if ch is None else f"{ch:+.2f}"]
         t.add_row(*row)
     console.print(t)
@@ -413,9 +420,10 @@ def tune(
         return
     try:
         sc = _load(scenario, out)
+        d = pipeline.design(sc)
         res = tuning.tune(
-            pipeline.design(sc), controller, points, seed, span, max_dlc=max_dlc, max_travel=max_travel,
-            disk_margin=disk_margin, comfort=comfort,
+            d, controller, points, seed, span, max_dlc=max_dlc, max_travel=max_travel, disk_margin=disk_margin,
+            comfort=comfort,
         )  # fmt: skip
     except ScenarioError as exc:
         _fail(exc)
@@ -427,11 +435,12 @@ def tune(
     )
     t = Table(title="Pareto front (by comfort), the scenario's weights and passive", title_justify="left")
     tuned = list(res.reference.lqr)  # the weights and r, by name
-    for col in ("design", f"{res.comfort} m/s²", "body_acc Δ% vs passive", "travel 3σ mm", "DLC", *tuned):
+    vertical = d.car.comfort["vertical"]  # (the body acceleration)
+    for col in ("design", f"{res.comfort} m/s²", f"{vertical} Δ% vs passive", "travel 3σ mm", "DLC", *tuned):
         t.add_column(col, justify="right" if col != "design" else "left", no_wrap=True)
 
     def row(name: str, p: tuning.TuningPoint) -> list[str]:
-        return [name, f"{p.comfort:.4g}", f"{p.change_pct.get('body_acc', 0.0):+.2f}", f"{1e3 * p.travel:.1f}", f"{p.dlc:.3f}",
+        return [name, f"{p.comfort:.4g}", f"{p.change_pct.get(vertical, 0.0):+.2f}", f"{1e3 * p.travel:.1f}", f"{p.dlc:.3f}",
                 *(f"{p.lqr[k]:.4g}" if k in p.lqr else "-" for k in tuned)]  # fmt: skip
 
     t.add_row(*row("passive", res.passive))

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 import threading
+from collections.abc import Sequence
 from typing import Any
 
 _COMPILE_LOCK = threading.Lock()
@@ -46,23 +47,27 @@ def _in_cache(kernel: Any, args: list[Any]) -> bool:
         return True
 
 
-#: The compiled kernels a run may call: ``(module, name)``, imported (and numba with them) only by :func:`load_cached`.
-KERNELS = (
-    ("ridelab.kernel", "plant_loop"),
-    ("ridelab.kernel", "gain_schedule"),
-    ("ridelab.road_kernels", "road_pieces"),
-    ("ridelab.road_kernels", "road_assemble"),
-)
+#: The compiled kernels a run may call, by name: ``(module, function)``, imported (and numba with them) only by
+#: :func:`load_cached`.
+KERNELS = {
+    "linear_loop": ("ridelab.linear_kernel", "linear_loop"),
+    "plant_loop": ("ridelab.kernel", "plant_loop"),
+    "gain_schedule": ("ridelab.kernel", "gain_schedule"),
+    "road_pieces": ("ridelab.road_kernels", "road_pieces"),
+    "road_assemble": ("ridelab.road_kernels", "road_assemble"),
+    "ar1": ("ridelab.road_kernels", "ar1"),
+}
 
 
-def load_cached() -> bool:
-    """Load every signature of :data:`KERNELS` that numba's on-disk cache holds into this process (before forking
-    workers, which then share them); False if a kernel has none there yet (a cold cache: it would compile)."""
+def load_cached(names: Sequence[str]) -> bool:
+    """Load every signature of the kernels ``names`` (keys of :data:`KERNELS`) that numba's on-disk cache holds into
+    this process (before forking workers, which then share them); False if one has none there yet (a cold cache:
+    it would compile)."""
     import importlib
 
     found = True
     with _COMPILE_LOCK:
-        for module, name in KERNELS:
+        for module, name in (KERNELS[k] for k in names):
             kernel = getattr(importlib.import_module(module), name)
             sigs = _cached_signatures(kernel)
             found = found and bool(sigs or kernel.signatures)

@@ -20,7 +20,6 @@ from ridelab.errors import ScenarioError
 from ridelab.models.registry import DEFAULT_MODEL, MODELS, unit_of
 from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
-from ridelab.simulation import CONTROLLERS
 
 #: Default noise std of each sensor of every vehicle model (SPEC 8 for the half car) [m/s^2, rad/s^2, m].
 DEFAULT_NOISE_STD: dict[str, float] = {k: v for m in MODELS.values() for k, v in m.noise_std.items()}
@@ -39,6 +38,8 @@ else:
     Preset = Literal[tuple(dict.fromkeys(p for m in MODELS.values() for p in m.presets))]
 
 assert set(IsoClass.__args__) == set(ISO_CLASSES)  # type: ignore[attr-defined]
+#: The built-in controllers (SPEC 10): no ``[controller.<name>]`` table needed.
+CONTROLLERS = ("passive", "lqr", "lqg")
 _DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg", "lqg_robust")
 #: The built-in scenario's named controller (SPEC 10): the paper's LQG with loop transfer recovery.
 DEFAULT_CONTROLLER_TABLES: dict[str, dict[str, Any]] = {"lqg_robust": {"kind": "lqg", "ltr": "auto", "disk_margin": 0.5}}
@@ -49,11 +50,12 @@ class _Section(BaseModel):
 
 
 def _vehicle_keys() -> dict[str, Any]:
-    """Every parameter key of every vehicle model, optional (a damper or an anti-roll bar may be 0)."""
+    """Every parameter key of every vehicle model, optional (those its parameters allow to be 0, ``MAY_BE_ZERO``: a
+    damper, an anti-roll bar)."""
     out: dict[str, Any] = {}
     for m in MODELS.values():
         for key in m.keys:
-            kind = NonNeg if key.startswith(("damper", "anti_roll")) else Pos
+            kind = NonNeg if key.startswith(getattr(m.params, "MAY_BE_ZERO", ())) else Pos
             out.setdefault(key, (kind | None, Field(None, description=unit_of(key))))
     return out
 

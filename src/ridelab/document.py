@@ -153,6 +153,7 @@ def metrics_document(
                 "lqr_weights": {**d.weights(sc.lqr), "force": sc.lqr.force},
                 "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
                 "modal_frequencies_hz": dict(d.car.modes_hz),
+                "comfort_signals": dict(d.car.comfort),
                 "kalman_gain": sc.kalman.gain,
                 "sensors": list(d.kalman.sensors),
                 "noise_std": list(d.kalman.noise_std),

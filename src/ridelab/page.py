@@ -41,7 +41,7 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
     """The template's values from a run's ``metrics.json`` (and ``robustness.json``) and its figures."""
     from ridelab import __version__
     from ridelab.models.registry import MODELS
-    from ridelab.report import unit
+    from ridelab.report import unit, vertical_signal
 
     sc = metrics["scenario"]
     ctrl = metrics["controllers"]
@@ -51,6 +51,7 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
     model = sc["vehicle"].get("model", "half")
     published = dict(MODELS[model].published_change_pct)
     first_change = next((ctrl[c].get("change_pct_exact") or ctrl[c].get("change_pct") for c in changed), None) or {}
+    vertical = vertical_signal(metrics)
     change_rows = []
     for s in first_change:
         values: list[dict[str, str]] = []
@@ -103,7 +104,7 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
         ev = ctrl[c].get("events")
         if ev is None:
             continue
-        deg = (ctrl[c].get("faults") or {}).get("degradation_pct", {}).get("body_acc")
+        deg = (ctrl[c].get("faults") or {}).get("degradation_pct", {}).get(vertical)
         event_rows.append([c, _f(ev["saturation_pct"], ".2f"), ev["bump_stop_contacts"], ev["lift_off_events"],
                            _f(ev["airborne_s"], ".3f"), ev["covariance_repairs"], _f(deg, "+.2f")])  # fmt: skip
     figs = []
@@ -121,7 +122,7 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
     return {
         "name": sc["name"], "version": __version__, "vehicle": f"{model} car, {sc['vehicle']['preset']}", "road": road,
         "seed": metrics["seed"], "dt": sim["dt"], "duration": sim["duration"], "discard": sim["discard"],
-        "summary": _summary(ctrl, changed), "controllers": names, "changed": changed, "simulated": simulated,
+        "summary": _summary(ctrl, changed, vertical), "controllers": names, "changed": changed, "simulated": simulated,
         "published": bool(published) and bool(set(published) & set(first_change)), "change_rows": change_rows,
         "rms_rows": rms_rows, "comfort_rows": comfort_rows, "consistency_rows": consistency_rows,
         "margin_rows": margin_rows, "robustness_rows": robustness_rows, "event_rows": event_rows, "figures": figs,
@@ -134,15 +135,15 @@ def _band(b: Any) -> str:
     return "n/a" if not b else f"[{b[0]:.2f}, {b[1]:.2f}]"
 
 
-def _summary(ctrl: dict[str, Any], changed: list[str]) -> str:
-    """One sentence per controller: its body-acceleration change and its disk margin."""
+def _summary(ctrl: dict[str, Any], changed: list[str], vertical: str) -> str:
+    """One sentence per controller: its change of ``vertical`` (the body acceleration) and its disk margin."""
     parts = []
     for c in changed:
         ch = ctrl[c].get("change_pct_exact") or ctrl[c].get("change_pct") or {}
         dm = ((ctrl[c].get("design") or {}).get("margins") or {}).get("disk_margin")
         margin = f", disk margin {dm['alpha']:.2f}" if dm else ""
-        if "body_acc" in ch and ch["body_acc"] is not None:
-            parts.append(f"{c}: body acceleration {ch['body_acc']:+.1f} % against passive{margin}")
+        if ch.get(vertical) is not None:
+            parts.append(f"{c}: body acceleration {ch[vertical]:+.1f} % against passive{margin}")
     return "; ".join(parts) + "." if parts else "Passive only."
 
 

@@ -55,6 +55,18 @@ class RunResult:
         return first_index(s.dt, s.discard)
 
 
+def kernels_for(d: Design) -> list[str]:
+    """The compiled kernels (:data:`ridelab.compiled.KERNELS`) a run of ``d`` calls: the road's, the fixed loop and
+    the filter schedule (the Monte Carlo check's design-model filter) always; the general loop for a nonlinear plant,
+    sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result)."""
+    sc = d.scenario
+    names = ["road_pieces", "road_assemble", "linear_loop", "gain_schedule"]
+    general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
+        c.damper_range is not None or c.schedule is not None for c in d.listed()
+    )
+    return [*names, "plant_loop"] if general else names
+
+
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:
     """Every controller simulated (:func:`ridelab.scenario_simulation.simulate_scenario`) and its ``metrics.json``
     document without the estimator checks."""

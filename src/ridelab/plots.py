@@ -332,22 +332,23 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
     _save(fig, path, 100)
 
 
-def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path) -> None:
-    """Body-acceleration change vs parameter factor (unstable points marked) and sigma_max(S)."""
+def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path, signal: str) -> None:
+    """The change of ``signal`` (the body acceleration) vs parameter factor (unstable points marked) and
+    sigma_max(S)."""
     params = list(dict.fromkeys(p.parameter for p in points))
     fig, axes = _subplots(2, 3, figsize=(13, 7))
     for ax, name in zip(axes.flat, params, strict=False):
         pts = [p for p in points if p.parameter == name]
         f = np.array([p.factor for p in pts])
         for i, c in enumerate(pts[0].change_pct):
-            ch = np.array([np.nan if (v := p.change_pct[c]["body_acc"]) is None else v for p in pts], dtype=float)
+            ch = np.array([np.nan if (v := p.change_pct[c][signal]) is None else v for p in pts], dtype=float)
             ax.plot(f, ch, "o-", color=f"C{i}", label=c)
             bad = np.array([p.spectral_radius[c] >= 1 for p in pts])
             if bad.any():
                 ax.plot(f[bad], np.zeros(bad.sum()), "x", color=f"C{i}", ms=10, mew=2, label=f"{c} unstable")
         ax.axvline(1.0, color="0.6", ls=":")
         ax.set_title(f"{name} × factor", loc="left", fontsize=10)
-        ax.set_ylabel("body_acc change vs passive [%]")
+        ax.set_ylabel(f"{signal} change vs passive [%]")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     ax = axes.flat[len(params)] if len(params) < 6 else axes.flat[-1]

@@ -438,9 +438,21 @@ def design_table(metrics: dict[str, Any]) -> Table:
     return t
 
 
+def vertical_signal(metrics: dict[str, Any]) -> str:
+    """The vehicle's vertical comfort signal (the body acceleration) of a ``metrics.json`` document: its
+    ``design.comfort_signals.vertical``; a document from before that key: the first reported signal (that one for
+    every vehicle)."""
+    named = (metrics.get("design", {}).get("comfort_signals") or {}).get("vertical")
+    if named:
+        return str(named)
+    first = next(iter(metrics["controllers"].values()))
+    return next(iter(first.get("rms_exact") or first.get("rms") or {"": None}))
+
+
 def margin_lines(metrics: dict[str, Any]) -> list[str]:
     """One line per controller: its multiloop disk margin at the plant input (and its recovery level)."""
     lines = []
+    vertical = vertical_signal(metrics)
     for name, entry in metrics["controllers"].items():
         m = entry.get("design", {}).get("margins")
         if m is None:
@@ -454,7 +466,7 @@ def margin_lines(metrics: dict[str, Any]) -> list[str]:
             extra = f"; loop transfer recovery q = {ltr['level']:.4g} N s^0.5"
             if "cost_pp" in ltr:
                 extra += (
-                    f" (costs {ltr['cost_pp']['body_acc']:+.2f} pp body_acc; "
+                    f" (costs {ltr['cost_pp'][vertical]:+.2f} pp {vertical}; "
                     f"disk margin {ltr['disk_margin_without']:.4f} without)"
                 )
         lines.append(f"{name}: disk margin at the plant input α = {dm['alpha']:.4f} ({rng}, ±{dm['phase_deg']:.1f}°){extra}")

@@ -28,19 +28,7 @@ from ridelab.design import Design
 from ridelab.document import margins_document
 from ridelab.metrics import change_pct, strict_json
 from ridelab.models.actuator import with_actuator
-from ridelab.models.registry import MODELS
-
-#: Factor ranges of the parameter groups swept (one at a time; a vehicle model names its groups,
-#: :attr:`ridelab.models.registry.VehicleModel.sweeps`).
-SWEEPS: dict[str, tuple[float, float]] = {
-    "sprung_mass": (0.7, 1.3),
-    "pitch_inertia": (0.8, 1.2),
-    "roll_inertia": (0.8, 1.2),
-    "spring": (0.8, 1.2),
-    "damper": (0.7, 1.3),
-    "tyre": (0.9, 1.1),
-    "anti_roll": (0.7, 1.3),
-}
+from ridelab.models.registry import MODELS, SWEEP_FACTORS
 
 
 @dataclass(frozen=True)
@@ -78,7 +66,7 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
     model = MODELS[d.car.kind]
     P = d.car.axle_map
     for name, fields in model.sweeps.items():
-        lo, hi = SWEEPS[name]
+        lo, hi = SWEEP_FACTORS[name]
         for f in np.linspace(lo, hi, n_points):
             p = dataclasses.replace(d.params, **{k: getattr(d.params, k) * f for k in fields})
             v = model.build(p).system
@@ -100,15 +88,16 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
     return out
 
 
-def worst_case(points: list[SweepPoint]) -> dict[str, dict[str, Any]]:
-    """Per controller over the sweep: stable everywhere, largest spectral radius, worst body-acceleration change."""
+def worst_case(points: list[SweepPoint], signal: str) -> dict[str, dict[str, Any]]:
+    """Per controller over the sweep: stable everywhere, largest spectral radius, worst change of ``signal`` (the
+    vehicle's vertical comfort signal, ``Vehicle.comfort["vertical"]``: the body acceleration)."""
     names = list(points[0].spectral_radius) if points else []
     out: dict[str, dict[str, Any]] = {}
     for c in names:
         rho = [(p.spectral_radius[c], p) for p in points]
         r_max, p_max = max(rho, key=lambda t: t[0])
         stable = [p for p in points if p.spectral_radius[c] < 1]
-        ch = [(float(v), p) for p in stable if (v := p.change_pct[c]["body_acc"]) is not None]
+        ch = [(float(v), p) for p in stable if (v := p.change_pct[c][signal]) is not None]
         worst = max(ch, key=lambda t: t[0]) if ch else None
         out[c] = {
             "stable_everywhere": all(p.spectral_radius[c] < 1 for p in points),
@@ -122,8 +111,9 @@ def worst_case(points: list[SweepPoint]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def robustness_document(points: list[SweepPoint], marg: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    """``robustness.json``: the sweep, the worst case per controller and the margins (strict JSON).
+def robustness_document(points: list[SweepPoint], marg: dict[str, dict[str, Any]], signal: str) -> dict[str, Any]:
+    """``robustness.json``: the sweep, the worst case per controller (of ``signal``'s change, :func:`worst_case`) and
+    the margins (strict JSON).
 
     Unstable sweep points have ``null`` changes; an infinite margin is ``null`` with
     ``"<key>_infinite": true`` beside it.
@@ -140,7 +130,7 @@ def robustness_document(points: list[SweepPoint], marg: dict[str, dict[str, Any]
                 }
                 for p in points
             ],
-            "worst_case": worst_case(points),
+            "worst_case": worst_case(points, signal),
             "margins": {c: margins_document(m) for c, m in marg.items()},
             "all_stable": all(p.stable for p in points),
         }
@@ -156,12 +146,14 @@ class Robustness:
     controllers : list of ControllerDesign — the listed linear feedback controllers
     points : list of SweepPoint; margins : dict — per controller, :func:`ridelab.margins.margins`
     document : dict — ``robustness.json`` (:func:`robustness_document`)
+    signal : str — the signal whose change is judged (the vehicle's vertical comfort signal)
     """
 
     controllers: list[ControllerDesign]
     points: list[SweepPoint]
     margins: dict[str, dict[str, Any]]
     document: dict[str, Any]
+    signal: str
 
     def write(self, folder: Any, figure: bool = True) -> None:
         """``robustness.json`` (strict) and, with ``figure``, ``fig_robustness.png`` into ``folder``."""
@@ -173,7 +165,7 @@ class Robustness:
         if figure:
             from ridelab import plots
 
-            plots.fig_robustness(self.points, self.margins, out / "fig_robustness.png")
+            plots.fig_robustness(self.points, self.margins, out / "fig_robustness.png", self.signal)
 
 
 def report(d: Design) -> Robustness:
@@ -183,4 +175,6 @@ def report(d: Design) -> Robustness:
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]
     points = sweep(d, controllers=ctrls)
     marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
-    return Robustness(controllers=ctrls, points=points, margins=marg, document=robustness_document(points, marg))
+    signal = d.car.comfort["vertical"]
+    return Robustness(controllers=ctrls, points=points, margins=marg, document=robustness_document(points, marg, signal),
+                      signal=signal)  # fmt: skip

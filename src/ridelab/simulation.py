@@ -35,7 +35,6 @@ from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.road import WheelInputs
 
 #: Built-in controller names (SPEC 10: they need no ``[controller.<name>]`` table).
-CONTROLLERS = ("passive", "lqr", "lqg")
 
 #: Feedback kinds of the kernel (:mod:`ridelab.kernel`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2

@@ -103,6 +103,7 @@ class TuningResult:
     comfort : str — the comfort objective, ``"body_acc"`` (RMS) or ``"a_w"`` (ISO 2631-1 Wk)
     evaluations_per_s : float — designs designed and evaluated per second
     unstable : int — sampled designs whose sampled loop was unstable or could not be designed
+    vertical : str — the vehicle's vertical comfort signal (the body acceleration) whose change the verdict quotes
     """
 
     points: list[TuningPoint]
@@ -113,6 +114,7 @@ class TuningResult:
     constraints: dict[str, float | None]
     evaluations_per_s: float
     unstable: int
+    vertical: str
     comfort: str = "body_acc"
 
     def verdict(self) -> str:
@@ -122,7 +124,8 @@ class TuningResult:
             b = self.points[self.best]
             return (
                 f"beats the scenario's weights: {self.comfort} {b.comfort:.4g} vs {ref.comfort:.4g} m/s^2 "
-                f"(body_acc {b.change_pct['body_acc']:+.2f} vs {ref.change_pct['body_acc']:+.2f} % vs passive) at travel "
+                f"({self.vertical} {b.change_pct[self.vertical]:+.2f} vs {ref.change_pct[self.vertical]:+.2f} % vs passive) "
+                f"at travel "
                 f"{1e3 * b.travel:.1f} <= {1e3 * ref.travel:.1f} mm and DLC {b.dlc:.3f} <= {ref.dlc:.3f}"
             )
         if not self.front:
@@ -165,15 +168,17 @@ def _point(
 ) -> TuningPoint:
     dlc = worst_dlc(d.car.corners, rms)
     travel = 3.0 * max(rms[c.suspension] for c in d.car.corners)
-    value = rms["body_acc"] if comfort == "body_acc" else iso_a_w(d, ctrl)
-    return TuningPoint(lqr=lq, body_acc=rms["body_acc"], comfort=value, travel=travel, dlc=dlc, change_pct=change,
+    vertical = d.car.comfort["vertical"]  # (the body acceleration)
+    value = rms[vertical] if comfort == "body_acc" else iso_a_w(d, ctrl)
+    return TuningPoint(lqr=lq, body_acc=rms[vertical], comfort=value, travel=travel, dlc=dlc, change_pct=change,
                        feasible=True)  # fmt: skip
 
 
 def iso_a_w(d: Design, ctrl: ControllerDesign) -> float:
     """Exact ISO 2631-1 frequency-weighted (Wk) RMS of the body acceleration [m/s^2], as ``metrics.json``'s ``a_w``."""
-    loop = controller_loop(d, ctrl, ("body_acc",))
-    return float(np.sqrt(integrate_psd(loop, d.road, d.speed, d.delay, {"body_acc": "Wk"})["body_acc"]))
+    vertical = d.car.comfort["vertical"]
+    loop = controller_loop(d, ctrl, (vertical,))
+    return float(np.sqrt(integrate_psd(loop, d.road, d.speed, d.delay, {vertical: "Wk"})[vertical]))
 
 
 def non_dominated(objectives: np.ndarray) -> np.ndarray:
@@ -269,7 +274,7 @@ def tune(
     return TuningResult(
         points=points, front=front, reference=reference, passive=passive, best=best,
         constraints={"max_dlc": max_dlc, "max_travel_m": travel_limit, "disk_margin": disk_margin},
-        evaluations_per_s=rate, unstable=unstable, comfort=comfort,
+        evaluations_per_s=rate, unstable=unstable, vertical=d.car.comfort["vertical"], comfort=comfort,
     )  # fmt: skip
 
 
@@ -387,7 +392,8 @@ def rank_sensors(
         ctrl = dataclasses.replace(base, kalman=kf, schedule=None)
         if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
             return SensorSetResult(subset, None, None, "the sampled LQG loop is unstable")
-        ch = change_pct(exact_loop_rms(d, ctrl), passive, ("body_acc",))["body_acc"]
+        vertical = d.car.comfort["vertical"]
+        ch = change_pct(exact_loop_rms(d, ctrl), passive, (vertical,))[vertical]
         return SensorSetResult(subset, ch, disk_margin_of(d.truth, ctrl, d.dt))
 
     subsets = [subset for k in range(1, len(pool) + 1) for subset in combinations(pool, k)]

@@ -71,6 +71,19 @@ def unit_of(key: str) -> str:
     return ""
 
 
+#: Factor ranges of the robustness sweep's parameter groups (one group at a time; a vehicle model names its groups and
+#: the parameters each scales together, :attr:`VehicleModel.sweeps`; :mod:`ridelab.robustness` sweeps them).
+SWEEP_FACTORS: dict[str, tuple[float, float]] = {
+    "sprung_mass": (0.7, 1.3),
+    "pitch_inertia": (0.8, 1.2),
+    "roll_inertia": (0.8, 1.2),
+    "spring": (0.8, 1.2),
+    "damper": (0.7, 1.3),
+    "tyre": (0.9, 1.1),
+    "anti_roll": (0.7, 1.3),
+}
+
+
 _HALF_NOISE = {
     "body_acc": 0.05, "pitch_acc": 0.05, "body_acc_front": 0.05, "body_acc_rear": 0.05, "wheel_acc_front": 0.5,
     "wheel_acc_rear": 0.5, "susp_front": 0.001, "susp_rear": 0.001,

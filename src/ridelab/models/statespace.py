@@ -17,7 +17,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 
 Array = NDArray[Any]
@@ -174,6 +173,8 @@ def zoh(A: Array, B: Array, dt: float) -> tuple[Array, Array]:
     M = np.zeros((n + m, n + m))
     M[:n, :n] = A
     M[:n, n:] = B
+    import scipy.linalg as sla  # (imported where used: the scenario schema imports the models, not scipy)
+
     E = sla.expm(M * dt)
     return E[:n, :n], E[:n, n:]
 
@@ -205,6 +206,8 @@ def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     M[:n, :n] = -A
     M[:n, n:] = Qc
     M[n:, n:] = A.T
+    import scipy.linalg as sla
+
     F = sla.expm(M * dt)
     Ad = F[n:, n:].T
     Qd = Ad @ F[:n, n:]
