@@ -407,3 +407,16 @@ def test_an_opencrg_track_is_simulated(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert m["controllers"]["lqr"]["rms_exact"] is None and m["controllers"]["passive"]["rms"]["body_acc"] > 0
+
+
+def test_the_command_line_and_the_schema_load_neither_scipy_nor_the_simulator() -> None:
+    # issue 16: `ridelab --help` and reading a scenario need no scipy, numba or simulator (they load where used)
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, ridelab.cli, ridelab.config; "
+        "print(sorted(m for m in ('scipy', 'numba', 'matplotlib', 'ridelab.simulation', 'ridelab.kernel') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "[]"
