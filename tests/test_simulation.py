@@ -313,6 +313,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     from ridelab.compiled import run_compiled
     from ridelab.estimation import gain_schedule
     from ridelab.kernel import plant_loop
+    from ridelab.kernel_records import PlantRecords
     from ridelab.models.statespace import stationary_covariance
     from ridelab.simulation import (
         _KINDS,
@@ -347,8 +348,8 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
              np.zeros((n, ny, R), dtype=bool), np.ones((8, R)), np.zeros((n, ny, R)))
             for _ in range(2)
         )  # fmt: skip
-        run_batch(feedback, kp.arrays, inputs, tuple(c), fast)
-        run_compiled(plant_loop, [feedback, *kp.arrays, *inputs, *c, 0, R, *general])
+        run_batch(feedback, kp.arrays, inputs, c, PlantRecords(*fast))
+        run_compiled(plant_loop, [feedback, kp.arrays, inputs, c, 0, R, PlantRecords(*general)])
         for a, b in zip(fast, general, strict=True):
             scale = float(np.abs(b).max()) if b.size else 1.0
             assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * scale), name

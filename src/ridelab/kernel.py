@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from ridelab.kernel_ops import _copy, _fill, _mvb, _put
+from ridelab.kernel_records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
 from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, LoopRecords, linear_steps
 from ridelab.models.statespace import Array
 
@@ -428,73 +429,10 @@ def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def plant_loop(
-    feedback: int,
-    E: Array,
-    G1u: Array,
-    G1n: Array,
-    G2n: Array,
-    E_full: Array,
-    G1u_full: Array,
-    substeps: int,
-    force_limit: float,
-    lag: bool,
-    lag_gamma: float,
-    Mnl: Array,
-    travel_limit: float,
-    bump_k: Array,
-    kt: Array,
-    static_load: Array,
-    lift_off: bool,
-    p0: Array,
-    r: Array,
-    r0s: Array,
-    r1s: Array,
-    inc_sub: Array,
-    inc_full: Array,
-    K: Array,
-    Mp: Array,
-    Mr: Array,
-    Cs: Array,
-    Ds_u: Array,
-    Ds_nl: Array,
-    d: Array,
-    missing: Array,
-    stuck_at: Array,
-    Ad: Array,
-    Bd: Array,
-    Cy: Array,
-    Dy: Array,
-    Qd: Array,
-    Rv: Array,
-    P0: Array,
-    P_ss: Array,
-    L_ss: Array,
-    Pf_ss: Array,
-    S_ss_diag: Array,
-    steady0: bool,
-    L_sched: Array,
-    Pp_sched: Array,
-    xp0: Array,
-    gate: float,
-    partial: bool,
-    commanded: bool,
-    count_from: int,
-    healthy: bool,
-    Vrel: Array,
-    c_lo: float,
-    c_hi: float,
-    semi: bool,
-    b_lo: int,
-    b_hi: int,
-    Pst: Array,
-    F_rec: Array,
-    XF: Array,
-    used: Array,
-    counts: Array,
-    NU: Array,
+    feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords
 ) -> None:  # pragma: no cover - compiled
-    """``R`` realisations of the loop at once, the batch axis innermost; arguments as
-    :func:`ridelab.simulation.run_controller` builds them (one realisation: ``R = 1``).
+    """``R`` realisations of the loop at once, the batch axis innermost; the records (:mod:`ridelab.kernel_records`)
+    as :func:`ridelab.simulation.run_controller` builds them (one realisation: ``R = 1``).
 
     Shared by every realisation: the plant, controller and filter matrices, the
     limits and the gain schedule. Per realisation (last axis ``R``): ``p0`` (n_p, R),
@@ -526,13 +464,20 @@ def plant_loop(
     bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); ``NU`` (n_steps, ny, R)
     innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing).
     """
+    (E, G1u, G1n, G2n, E_full, G1u_full, substeps, force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k,
+     kt, static_load, lift_off) = plant
+    p0, r, r0s, r1s, inc_sub, inc_full = inp
+    (K, Mp, Mr, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_ss, _Pf_ss,
+     S_ss_diag, steady0, L_sched, Pp_sched, xp0, gate, partial, commanded, count_from, healthy, Vrel, c_lo,
+     c_hi, semi) = ctrl
+    Pst, F_rec, XF, used, counts, NU = rec
     n_steps = r.shape[0]
     n_p = p0.shape[0]
     o = b_lo  # this call's realisations: b_lo <= o + b < b_hi
     R = b_hi - b_lo
     nx = Ad.shape[0]
     ny = Cy.shape[0]
-    nu = G1u.shape[1]
+    n_f = G1u.shape[1]  # forces (actuators)
     nc = kt.size
     nr = r.shape[1]
     h_frac = 1.0 / substeps
@@ -548,11 +493,11 @@ def plant_loop(
     rk_b = np.zeros((nr, R))
     xf = np.zeros((nx, R))
     des = np.zeros((Mp.shape[0], R))
-    v_rel = np.zeros((nu, R))
-    u_c = np.zeros((nu, R))
-    u_cmd = np.zeros((nu, R))
-    F_now = np.zeros((nu, R))
-    F_avg = np.zeros((nu, R))
+    v_rel = np.zeros((n_f, R))
+    u_c = np.zeros((n_f, R))
+    u_cmd = np.zeros((n_f, R))
+    F_now = np.zeros((n_f, R))
+    F_avg = np.zeros((n_f, R))
     y = np.zeros((ny, R))
     nu_k = np.zeros((ny, R))
     use = np.zeros((ny, R), dtype=np.bool_)
@@ -566,7 +511,7 @@ def plant_loop(
     pc = np.empty(n_p)
     a = np.empty(n_p)
     rc = np.empty(nr)
-    uc = np.empty(nu)
+    uc = np.empty(n_f)
     zc = np.empty(2 * nc)
     f0 = np.zeros(2 * nc)
     f1 = np.zeros(2 * nc)
@@ -615,9 +560,9 @@ def plant_loop(
             break
         if rec_p:
             _put(Pst, k, o, p)
-        for i in range(nu):
+        for i in range(n_f):
             for b in range(R):
-                F_now[i, b] = p[n_p - nu + i, b] if lag else u_c[i, b]
+                F_now[i, b] = p[n_p - n_f + i, b] if lag else u_c[i, b]
         w_count = 1.0 if k >= count_from else 0.0
         if active:  # deflections and wheel heights of every realisation at t_k (Mnl p)
             _mvb(Mnl, p, dz, 1.0, False)
@@ -741,22 +686,22 @@ def plant_loop(
             _mvb(K, des, u_cmd, -1.0, False)
             if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
                 _mvb(Vrel, des, v_rel, 1.0, False)
-                for i in range(nu):
+                for i in range(n_f):
                     for b in range(R):
                         damp_hi = -c_hi * v_rel[i, b]
                         damp_lo = -c_lo * v_rel[i, b]
                         u_cmd[i, b] = min(max(u_cmd[i, b], min(damp_hi, damp_lo)), max(damp_hi, damp_lo))
         else:
             _fill(u_cmd, 0.0)
-        for i in range(nu):
+        for i in range(n_f):
             for b in range(R):
                 uc_ib = min(max(u_cmd[i, b], -force_limit), force_limit)
                 u_c[i, b] = uc_ib
                 if abs(u_cmd[i, b]) >= force_limit:
                     counts[0, b + o] += w_count
-                F_avg[i, b] = uc_ib + (p[n_p - nu + i, b] - uc_ib) * lag_gamma if lag else uc_ib
+                F_avg[i, b] = uc_ib + (p[n_p - n_f + i, b] - uc_ib) * lag_gamma if lag else uc_ib
                 if rec_f:
-                    F_rec[k, i, b + o] = p[n_p - nu + i, b] if lag else uc_ib
+                    F_rec[k, i, b + o] = p[n_p - n_f + i, b] if lag else uc_ib
         # the whole step at once (exact linear step) unless a limit is active at either end
         _mvb(E_full, p, p_new, 1.0, False)
         _mvb(G1u_full, u_c, p_new, 1.0, True)

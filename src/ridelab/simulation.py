@@ -22,13 +22,14 @@ import os
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import GainSchedule, KalmanDesign
 from ridelab.faults import FaultSamples
+from ridelab.kernel_records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
 from ridelab.models.design import state_map
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
@@ -134,7 +135,7 @@ def linear_batch(
     nu = Gu.shape[1]
     zr = np.zeros((n, nu, R))  # never read: no limits, no state feedback (calloc: untouched pages cost nothing)
     plant = _linear_arrays(Phi, Gu)
-    inputs = (_c(p0), zr, zr[:, None], zr[:, None], _c(inc)[:, None], _c(inc))
+    inputs = PlantInputs(p0=_c(p0), r=zr, r0s=zr[:, None], r1s=zr[:, None], inc_sub=_c(inc)[:, None], inc_full=_c(inc))
     L_ss, Pf_ss, S_diag, steady0 = steady_filter(kf, P0)
     ctrl = ControllerArrays(
         K=_c(K), Mp=np.zeros((1, ns)), Mr=np.zeros((1, nu)), Cs=_c(Cs), Ds_u=_c(Ds_u), Ds_nl=np.zeros((m, 2 * nu)), d=_c(d),
@@ -149,26 +150,27 @@ def linear_batch(
                                for a, s in zip(out, shapes, strict=True)):  # fmt: skip
         raise ValueError(f"out must be C-contiguous float arrays of shapes {shapes}")
     S, XF, NU = out if out is not None else tuple(np.empty(s) for s in shapes)
-    outputs = (S, np.zeros((0, nu, R)), XF, np.zeros((0, m, R), dtype=np.bool_), np.zeros((n_counts(nu), R)), NU)
-    run_batch(ESTIMATED, plant, inputs, tuple(ctrl), outputs)
+    outputs = PlantRecords(Pst=S, F_rec=np.zeros((0, nu, R)), XF=XF, used=np.zeros((0, m, R), dtype=np.bool_),
+                           counts=np.zeros((n_counts(nu), R)), NU=NU)  # fmt: skip
+    run_batch(ESTIMATED, plant, inputs, ctrl, outputs)
     return S, XF, NU
 
 
-def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ctrl: tuple[Any, ...],
-              outputs: tuple[Array, ...]) -> None:  # fmt: skip
+def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
+              outputs: PlantRecords) -> None:  # fmt: skip
     """Run :func:`ridelab.kernel.plant_loop` over a batch (batch axis last), one chunk of realisations per core.
 
     The kernel releases the GIL; each thread writes its own columns of ``outputs``.
     """
-    R = inputs[0].shape[-1]
+    R = inputs.p0.shape[-1]
     n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
     bounds = np.linspace(0, R, n_workers + 1).round().astype(int)
-    fixed = _fixed_recursion(feedback, plant, inputs, ControllerArrays(*ctrl))
+    fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
     if fixed is not None:
         from ridelab.compiled import run_compiled
         from ridelab.linear_kernel import linear_loop  # (numba imported on first use)
 
-        outputs[4][:] = 0.0  # (no events on this loop)
+        outputs.counts[:] = 0.0  # (no events on this loop)
 
         def chunk(lo: int, hi: int) -> None:
             run_compiled(linear_loop, [*fixed, _records(outputs), int(lo), int(hi)])
@@ -177,7 +179,7 @@ def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ct
         from ridelab.kernel import plant_loop
 
         def chunk(lo: int, hi: int) -> None:
-            run_compiled(plant_loop, [feedback, *plant, *inputs, *ctrl, int(lo), int(hi), *outputs])
+            run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs])
 
     pairs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
     if len(pairs) == 1:
@@ -187,33 +189,31 @@ def run_batch(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], ct
         list(pool.map(lambda ab: chunk(*ab), pairs))
 
 
-def _records(outputs: tuple[Array, ...]) -> Any:
+def _records(outputs: PlantRecords) -> Any:
     from ridelab.linear_kernel import LoopRecords
 
-    Pst, F_rec, XF, used, _, NU = outputs
-    return LoopRecords(Pst=Pst, F_rec=F_rec, XF=XF, used=used, NU=NU)
+    return LoopRecords(Pst=outputs.Pst, F_rec=outputs.F_rec, XF=outputs.XF, used=outputs.used, NU=outputs.NU)
 
 
-def _fixed_recursion(feedback: int, plant: tuple[Any, ...], inputs: tuple[Any, ...], c: ControllerArrays) -> Any:
+def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> Any:
     """The records of :func:`ridelab.linear_kernel.linear_loop` (plant, law, inputs) when the loop is its fixed
     recursion — a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from
     the steady prior) or on a schedule as long as the record — else None (the general kernel runs it)."""
     from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
 
-    _, _, _, _, E_full, G1u_full, _, force_limit, lag, _, _, travel_limit, _, _, _, lift_off = plant
-    if lag or np.isfinite(force_limit) or np.isfinite(travel_limit) or lift_off:
+    if plant.lag or np.isfinite(plant.force_limit) or np.isfinite(plant.travel_limit) or plant.lift_off:
         return None
     if not c.healthy or c.gate != np.inf or c.semi:
         return None
-    n_steps = inputs[1].shape[0]
+    n_steps = inputs.r.shape[0]
     n_s = c.L_sched.shape[0]
     if feedback == ESTIMATED:
         if c.Cy.shape[0] == 0 or not ((n_s == 0 and c.steady0) or (n_s >= n_steps and not c.steady0)):
             return None
-    p0, r, _, _, _, inc_full = inputs
     law = LinearLaw(feedback=int(feedback), K=c.K, Mp=c.Mp, Mr=c.Mr, Cs=c.Cs, Ds_u=c.Ds_u, Cy=c.Cy, Dy=c.Dy, L_ss=c.L_ss,
                     L_sched=c.L_sched, Ad=c.Ad, Bd=c.Bd)  # fmt: skip
-    return LinearPlant(E=E_full, G=G1u_full), law, LoopInputs(p0=p0, xp0=c.xp0, r=r, d=c.d, inc=inc_full)
+    return (LinearPlant(E=plant.E_full, G=plant.G1u_full), law,
+            LoopInputs(p0=inputs.p0, xp0=c.xp0, r=inputs.r, d=c.d, inc=inputs.inc_full))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -405,10 +405,8 @@ class KernelPlant:
     vehicle : StateSpace — the outputs' source (its states are the first of ``p``)
     r : array, shape (n_steps, n_roads) — road samples under the tyres [m]
     lag : bool — the actuator forces are plant states
-    arrays : tuple — the plant's matrices and limits, kernel order: ``E, G1u, G1n, G2n, E_full, G1u_full, substeps,
-        force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k, kt, static_load, lift_off``
-    inputs : tuple — the realisation's arrays, batch axis last (``R = 1``): ``p0`` (n_p, 1), ``r`` (n, n_roads, 1),
-        ``r0s``, ``r1s`` (n, substeps, n_roads, 1), ``inc_sub`` (n, substeps, n_p, 1), ``inc_full`` (n, n_p, 1)
+    arrays : PlantArrays — the plant's matrices and limits
+    inputs : PlantInputs — the realisation's arrays, batch axis last (``R = 1``)
     nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 2 n_corners)
     """
 
@@ -416,8 +414,8 @@ class KernelPlant:
     vehicle: StateSpace
     r: Array
     lag: bool
-    arrays: tuple[Any, ...]
-    inputs: tuple[Array, ...]
+    arrays: PlantArrays
+    inputs: PlantInputs
     nl_rows: Any
 
 
@@ -425,23 +423,24 @@ def _c(a: Array) -> Array:
     return np.ascontiguousarray(a, dtype=float)
 
 
-def _one(*arrays: Array) -> tuple[Array, ...]:
-    """One realisation's arrays with the batch axis (length 1) last, contiguous."""
-    return tuple(_c(a)[..., None] for a in arrays)
+def _one(p0: Array, r: Array, r0s: Array, r1s: Array, inc_sub: Array, inc_full: Array) -> PlantInputs:
+    """One realisation's inputs with the batch axis (length 1) last, contiguous."""
+    return PlantInputs(*(_c(a)[..., None] for a in (p0, r, r0s, r1s, inc_sub, inc_full)))
 
 
 def _no_schedule(nx: int, ny: int) -> tuple[Array, Array]:
     return np.zeros((0, nx, ny)), np.zeros((1, nx, nx))
 
 
-def _linear_arrays(Phi: Array, Gu: Array) -> tuple[Any, ...]:
+def _linear_arrays(Phi: Array, Gu: Array) -> PlantArrays:
     """The kernel's plant arrays of a linear truth ``x[k+1] = Phi x + Gu u + e[k]``: no substeps, no limits (a corner
     per actuator)."""
     n, nc = Phi.shape[0], Gu.shape[1]
     znl = np.zeros((n, 2 * nc))
-    return (
-        _c(Phi), _c(Gu), znl, znl, _c(Phi), _c(Gu), 1, np.inf, False, 0.0, np.zeros((2 * nc, n)), np.inf, np.zeros(nc),
-        np.zeros(nc), np.zeros(nc), False,
+    return PlantArrays(
+        E=_c(Phi), G1u=_c(Gu), G1n=znl, G2n=znl, E_full=_c(Phi), G1u_full=_c(Gu), substeps=1, force_limit=np.inf,
+        lag=False, lag_gamma=0.0, Mnl=np.zeros((2 * nc, n)), travel_limit=np.inf, bump_k=np.zeros(nc), kt=np.zeros(nc),
+        static_load=np.zeros(nc), lift_off=False,
     )  # fmt: skip
 
 
@@ -470,10 +469,11 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) 
     E_full = np.linalg.matrix_power(plant.E, plant.substeps)
     G1u_full = sum(np.linalg.matrix_power(plant.E, i) for i in range(plant.substeps)) @ G1u
     Mnl = np.vstack([plant.defl_rows, plant.tyre_rows])
-    arrays = (
-        *map(_c, (plant.E, G1u, G1n, G2n, E_full, G1u_full)), plant.substeps, float(plant.force_limit), plant.lag,
-        float(plant.lag_gamma), _c(Mnl), float(plant.travel_limit), _c(plant.bump_stiffness), _c(plant.kt),
-        _c(plant.static_load), plant.lift_off,
+    arrays = PlantArrays(
+        E=_c(plant.E), G1u=_c(G1u), G1n=_c(G1n), G2n=_c(G2n), E_full=_c(E_full), G1u_full=_c(G1u_full),
+        substeps=plant.substeps, force_limit=float(plant.force_limit),
+        lag=plant.lag, lag_gamma=float(plant.lag_gamma), Mnl=_c(Mnl), travel_limit=float(plant.travel_limit),
+        bump_k=_c(plant.bump_stiffness), kt=_c(plant.kt), static_load=_c(plant.static_load), lift_off=plant.lift_off,
     )  # fmt: skip
     return KernelPlant(
         states=plant.states, vehicle=v, r=r, lag=plant.lag, arrays=arrays, inputs=_one(p0, r, r0s, r1s, inc_sub, inc_full),
@@ -493,48 +493,6 @@ def steady_filter(kf: KalmanDesign | None, P0: Array) -> tuple[Array, Array, Arr
     drift = np.abs(kf.model.Ad @ Pf @ kf.model.Ad.T + kf.model.Qd - P_ss).max()
     steady0 = bool(np.abs(P0 - P_ss).max() <= 1e-9 * scale and drift <= 1e-9 * scale)
     return _c(kf.L), _c(Pf), _c(S_diag), steady0
-
-
-class ControllerArrays(NamedTuple):
-    """A controller and its sensors' samples as :func:`ridelab.kernel.plant_loop` takes them (its argument order).
-
-    Shared by a batch: the matrices, the filter and the flags. Per realisation (batch axis last): ``d`` (n, ny, R)
-    additive sensor part [sensor units], ``missing`` (n, ny, R), ``stuck_at`` (ny, R) [step], ``xp0`` (nx, R).
-    """
-
-    K: Array
-    Mp: Array
-    Mr: Array
-    Cs: Array
-    Ds_u: Array
-    Ds_nl: Array
-    d: Array
-    missing: Array
-    stuck_at: Array
-    Ad: Array
-    Bd: Array
-    Cy: Array
-    Dy: Array
-    Qd: Array
-    Rv: Array
-    P0: Array
-    P_ss: Array
-    L_ss: Array
-    Pf_ss: Array
-    S_ss_diag: Array
-    steady0: bool
-    L_sched: Array
-    Pp_sched: Array
-    xp0: Array
-    gate: float
-    partial: bool
-    commanded: bool
-    count_from: int
-    healthy: bool
-    Vrel: Array
-    c_lo: float
-    c_hi: float
-    semi: bool
 
 
 def controller_arrays(
@@ -631,14 +589,15 @@ def run_controller(
 
 
 def stack_realisations(
-    parts: Sequence[tuple[tuple[Array, ...], ControllerArrays]],
-) -> tuple[tuple[Array, ...], ControllerArrays]:
+    parts: Sequence[tuple[PlantInputs, ControllerArrays]],
+) -> tuple[PlantInputs, ControllerArrays]:
     """Realisations of one plant and controller as one batch.
 
     ``parts``: ``(KernelPlant.inputs, ControllerArrays)`` per realisation; their per-realisation
     arrays are joined along the batch axis (last), the shared ones taken from the first.
     """
-    inputs = tuple(np.ascontiguousarray(np.concatenate(a, axis=-1)) for a in zip(*(p[0] for p in parts), strict=True))
+    inputs = PlantInputs(*(np.ascontiguousarray(np.concatenate(a, axis=-1)) for a in zip(*(p[0] for p in parts),
+                                                                                            strict=True)))  # fmt: skip
     cs = [p[1] for p in parts]
 
     def join(f: str) -> Array:
@@ -651,21 +610,21 @@ def stack_realisations(
 
 
 def run_arrays(
-    feedback: int, plant: tuple[Any, ...], inputs: tuple[Array, ...], ctrl: ControllerArrays, innovations: bool = True
-) -> tuple[Array, ...]:
+    feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays, innovations: bool = True
+) -> PlantRecords:
     """The records of a batch (batch axis last): ``(p, F, x(k|k), rows used, counts, innovations)``.
 
     ``innovations=False`` keeps no innovations (an empty record: less memory to touch).
     """
-    n_steps, R = inputs[1].shape[0], inputs[0].shape[-1]
-    n_p, nx, ny, nu = inputs[0].shape[0], ctrl.Ad.shape[0], ctrl.Cy.shape[0], ctrl.K.shape[0]
-    nc = plant[10].shape[0] // 2  # the plant's Mnl (2 n_c, n_p): a corner's deflection and wheel rows
-    outputs = (
-        np.empty((n_steps, n_p, R)), np.empty((n_steps, nu, R)), np.zeros((n_steps, nx, R)),
-        np.zeros((n_steps, ny, R), dtype=np.bool_), np.zeros((n_counts(nc), R)),
-        np.zeros((n_steps if innovations else 0, ny, R)),
+    n_steps, R = inputs.r.shape[0], inputs.p0.shape[-1]
+    n_p, nx, ny, n_f = inputs.p0.shape[0], ctrl.Ad.shape[0], ctrl.Cy.shape[0], ctrl.K.shape[0]
+    nc = plant.Mnl.shape[0] // 2  # (2 n_c, n_p): a corner's deflection and wheel rows
+    outputs = PlantRecords(
+        Pst=np.empty((n_steps, n_p, R)), F_rec=np.empty((n_steps, n_f, R)), XF=np.zeros((n_steps, nx, R)),
+        used=np.zeros((n_steps, ny, R), dtype=np.bool_), counts=np.zeros((n_counts(nc), R)),
+        NU=np.zeros((n_steps if innovations else 0, ny, R)),
     )  # fmt: skip
-    run_batch(feedback, plant, inputs, tuple(ctrl), outputs)
+    run_batch(feedback, plant, inputs, ctrl, outputs)
     return outputs
 
 

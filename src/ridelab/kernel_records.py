@@ -1,0 +1,126 @@
+"""The records the compiled loop kernels take (numba accepts named tuples of arrays and scalars as arguments):
+what a reader of :func:`ridelab.kernel.plant_loop` and :func:`ridelab.linear_kernel.linear_loop` sees go in and out,
+by name. Shapes: ``n`` steps, ``n_p`` plant states, ``nx`` filter states, ``ny`` sensors, ``n_f`` forces, ``n_c``
+corners, ``m`` substeps, ``R`` realisations (the batch axis, last).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from ridelab.models.statespace import Array
+
+
+class PlantArrays(NamedTuple):
+    """The truth plant (:mod:`ridelab.models.nonlinear`; the linear truth is it with every limit off and one substep).
+
+    Parameters
+    ----------
+    E, G1u, G1n, G2n : array — the substep's transition and its force and nonlinear-force columns (ETD2)
+    E_full, G1u_full : array — the same over a whole control step (every limit inactive)
+    substeps : int — integration steps per control step
+    force_limit : float — actuator force limit [N] (inf: none)
+    lag : bool — the actuator forces are plant states (first-order lag); lag_gamma : float — its step average
+    Mnl : array, shape (2 n_c, n_p) — suspension deflections and wheel heights from the plant state
+    travel_limit : float — suspension travel to the bump stop [m] (inf: none); bump_k : array, shape (n_c,) [N/m]
+    kt : array, shape (n_c,) — tyre stiffness [N/m]; static_load : array, shape (n_c,) — static tyre load [N]
+    lift_off : bool — tyres can lose contact
+    """
+
+    E: Array
+    G1u: Array
+    G1n: Array
+    G2n: Array
+    E_full: Array
+    G1u_full: Array
+    substeps: int
+    force_limit: float
+    lag: bool
+    lag_gamma: float
+    Mnl: Array
+    travel_limit: float
+    bump_k: Array
+    kt: Array
+    static_load: Array
+    lift_off: bool
+
+
+class PlantInputs(NamedTuple):
+    """A batch's road and start (batch axis last).
+
+    Parameters
+    ----------
+    p0 : array, shape (n_p, R) — plant state at t_0
+    r : array, shape (n, n_roads, R) — road under the tyres at the control steps [m]
+    r0s, r1s : array, shape (n, m, n_roads, R) — road at each substep's start and end [m]
+    inc_sub : array, shape (n, m, n_p, R) — the road's exact increment of the plant state per substep
+    inc_full : array, shape (n, n_p, R) — the same over each control step
+    """
+
+    p0: Array
+    r: Array
+    r0s: Array
+    r1s: Array
+    inc_sub: Array
+    inc_full: Array
+
+
+class ControllerArrays(NamedTuple):
+    """A controller and its sensors' samples as :func:`ridelab.kernel.plant_loop` takes them.
+
+    Shared by a batch: the matrices, the filter and the flags. Per realisation (batch axis last): ``d`` (n, ny, R)
+    additive sensor part [sensor units], ``missing`` (n, ny, R), ``stuck_at`` (ny, R) [step], ``xp0`` (nx, R).
+    """
+
+    K: Array
+    Mp: Array
+    Mr: Array
+    Cs: Array
+    Ds_u: Array
+    Ds_nl: Array
+    d: Array
+    missing: Array
+    stuck_at: Array
+    Ad: Array
+    Bd: Array
+    Cy: Array
+    Dy: Array
+    Qd: Array
+    Rv: Array
+    P0: Array
+    P_ss: Array
+    L_ss: Array
+    Pf_ss: Array
+    S_ss_diag: Array
+    steady0: bool
+    L_sched: Array
+    Pp_sched: Array
+    xp0: Array
+    gate: float
+    partial: bool
+    commanded: bool
+    count_from: int
+    healthy: bool
+    Vrel: Array
+    c_lo: float
+    c_hi: float
+    semi: bool
+
+
+class PlantRecords(NamedTuple):
+    """What :func:`ridelab.kernel.plant_loop` writes (a record of no steps, length 0 on its first axis, is skipped).
+
+    Parameters
+    ----------
+    Pst : array, shape (n, n_p, R) — plant state; F_rec : array, shape (n, n_f, R) — force applied from t_k [N]
+    XF : array, shape (n, nx, R) — ``x(k|k)``; used : array of bool, shape (n, ny, R) — rows used
+    counts : array, shape (2 + 3 n_c, R) — events (:func:`ridelab.simulation.n_counts`)
+    NU : array, shape (n, ny, R) — innovations
+    """
+
+    Pst: Array
+    F_rec: Array
+    XF: Array
+    used: Array
+    counts: Array
+    NU: Array
