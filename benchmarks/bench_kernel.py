@@ -33,7 +33,7 @@ def main() -> None:
     dt = d.dt
     road = wheel_road(d, np.random.default_rng(1))
     n = road.t.size
-    noise = unit_noise(np.random.default_rng(2), n, sensors=d.car.sensors)
+    noise = unit_noise(np.random.default_rng(2), n, sensors=d.vehicle.sensors)
     loop = loop_system(d.truth, ctrl, dt, RMS_SIGNALS)
     e = step_increments(d.truth, road, dt)
     v = sensor_noise(ctrl, noise, n)
@@ -126,10 +126,10 @@ def main() -> None:
     from ridelab.road import continuous_wheel_inputs
     from ridelab.simulation import nonlinear_kernel_plant
 
-    v = d.vehicle
+    v = d.system
     road4 = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
                                     np.random.default_rng(1), 4)  # fmt: skip
-    plant = nonlinear_plant(d.car, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
+    plant = nonlinear_plant(d.vehicle, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
     kp4 = nonlinear_kernel_plant(plant, road4, dt)
     seeds = dict(zip(SENSORS, np.random.SeedSequence(5).spawn(len(SENSORS)), strict=True))
     faults = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n, seeds)
@@ -151,7 +151,7 @@ def main() -> None:
         seeds_i = dict(zip(SENSORS, np.random.SeedSequence(50 + i).spawn(len(SENSORS)), strict=True))
         faults_i = draw_faults({s: FaultSpec(spike_rate=0.01) for s in kf.sensors}, kf.sensors, kf.noise_std, dt, n_nl,
                                seeds_i)  # fmt: skip
-        noise_i = unit_noise(np.random.default_rng(60 + i), n_nl, sensors=d.car.sensors)
+        noise_i = unit_noise(np.random.default_rng(60 + i), n_nl, sensors=d.vehicle.sensors)
         parts.append((kp_nl.inputs, controller_arrays(kp_nl, ctrl, noise_i, faults_i, 0, gate=15.1)))
     inputs_nl, arrays_nl = stack_realisations(parts)
 

@@ -25,8 +25,8 @@ def main() -> None:
     d = design(sc)
     road = wheel_road(d, np.random.default_rng(1))
     n = road.t.size
-    noise = unit_noise(np.random.default_rng(2), n, sensors=d.car.sensors)
-    v = d.vehicle
+    noise = unit_noise(np.random.default_rng(2), n, sensors=d.vehicle.sensors)
+    v = d.system
     dt = sc.simulation.dt
     ir = v.input_index(ROADS)
     # dlsim on the same exactly sampled system: state input = the road's increments (continuous road)
@@ -39,8 +39,8 @@ def main() -> None:
     t_passive = best_of(lambda: simulate(v, road, dt, [passive], None, RMS_SIGNALS))
     t_lqr = best_of(lambda: simulate(v, road, dt, [lqr], None, RMS_SIGNALS))
     t_lqg = best_of(lambda: simulate(v, road, dt, [lqg], noise, RMS_SIGNALS))
-    plain = nonlinear_plant(d.car, dt, lift_off=False, substeps=1)
-    limited = nonlinear_plant(d.car, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
+    plain = nonlinear_plant(d.vehicle, dt, lift_off=False, substeps=1)
+    limited = nonlinear_plant(d.vehicle, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
     from ridelab.road import continuous_wheel_inputs
 
     road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, ir], np.random.default_rng(1), 4)

@@ -36,13 +36,13 @@ def act() -> Design:
 
 
 def test_actuator_wrapper_is_a_first_order_lag(paper_design: Design) -> None:
-    v = with_actuator(paper_design.vehicle, 20.0)
-    assert v.states[-2:] == ACTUATOR_STATES and v.inputs == paper_design.vehicle.inputs
+    v = with_actuator(paper_design.system, 20.0)
+    assert v.states[-2:] == ACTUATOR_STATES and v.inputs == paper_design.system.inputs
     w = 2 * np.pi * 20.0
     # a force step: F(t) = 1 - e^{-w t}; static gain 1 (the lagged car settles where the bare one does)
     iu = v.input_index(FORCES)
     G0 = v.C @ np.linalg.solve(-v.A, v.B[:, iu]) + v.D[:, iu]
-    b = paper_design.vehicle
+    b = paper_design.system
     Gb = b.C @ np.linalg.solve(-b.A, b.B[:, iu]) + b.D[:, iu]
     assert np.allclose(G0, Gb, rtol=1e-9, atol=1e-12)
     assert np.allclose(np.sort(np.linalg.eigvals(v.A).real)[:2], -w)
@@ -111,10 +111,10 @@ def test_lagged_truth_simulation_is_the_exact_loop(act: Design) -> None:
 def test_nonlinear_plant_without_limits_is_the_lagged_linear_truth(act: Design) -> None:
     n = 4000
     road = iso_wheel_inputs(act.road, act.speed, act.params.wheelbase, act.dt, n, np.random.default_rng(4))
-    noise = unit_noise(np.random.default_rng(5), n, sensors=act.car.sensors)
+    noise = unit_noise(np.random.default_rng(5), n, sensors=act.vehicle.sensors)
     ctrls = [act.controllers[c] for c in ("passive", "lqr", "lqr_act", "lqg_act")]
     lin = simulate(act.truth, road, act.dt, ctrls, noise, RMS_SIGNALS)
-    plant = nonlinear_plant(act.car, act.dt, actuator_bandwidth_hz=20.0, lift_off=False, substeps=1)
+    plant = nonlinear_plant(act.vehicle, act.dt, actuator_bandwidth_hz=20.0, lift_off=False, substeps=1)
     nl = simulate_plant(plant, road, act.dt, ctrls, noise, None, RMS_SIGNALS, 0)
     for c in lin:
         assert np.allclose(nl[c][0].x, lin[c].x, rtol=1e-8, atol=1e-11), c

@@ -90,7 +90,7 @@ def test_delay_method_equals_psd_integral_fractional(eps: float) -> None:
 def test_psd_integral_equals_exact_on_the_paper_loops(paper_design: Design, road_input: str) -> None:
     d = paper_design
     for c in ("passive", "lqr", "lqg", "lqg_robust"):
-        loop = loop_system(d.vehicle, d.controllers[c], 1e-3, RMS_SIGNALS, road_input)
+        loop = loop_system(d.system, d.controllers[c], 1e-3, RMS_SIGNALS, road_input)
         ex = exact_rms(loop, d.road, d.speed, d.delay)
         ms = integrate_psd(loop, d.road, d.speed, d.delay)
         for s in RMS_SIGNALS:
@@ -107,12 +107,12 @@ def test_long_simulation_agrees_with_exact_within_statistical_error(paper_design
     for seed in range(M):
         rng = np.random.default_rng(1000 + seed)
         road = wheel_road(d, rng, n)
-        trs = simulate(d.vehicle, road, 1e-3, ctrls, unit_noise(rng, n, sensors=d.car.sensors), RMS_SIGNALS)
+        trs = simulate(d.system, road, 1e-3, ctrls, unit_noise(rng, n, sensors=d.vehicle.sensors), RMS_SIGNALS)
         for c, tr in trs.items():
             ms[c].append([rms(tr.signals[s], start) ** 2 for s in RMS_SIGNALS])
     for c, rows in ms.items():
         x = np.array(rows)
-        ex = exact_rms(loop_system(d.vehicle, d.controllers[c], 1e-3, RMS_SIGNALS), d.road, d.speed, d.delay)
+        ex = exact_rms(loop_system(d.system, d.controllers[c], 1e-3, RMS_SIGNALS), d.road, d.speed, d.delay)
         for j, s in enumerate(RMS_SIGNALS):
             if ex[s] == 0:
                 assert np.all(x[:, j] == 0)
@@ -124,7 +124,7 @@ def test_long_simulation_agrees_with_exact_within_statistical_error(paper_design
 def test_frequency_response_matches_continuous_transfer_function(paper_design: Design) -> None:
     # below ~2 Hz the ZOH-sampled loop equals the continuous vehicle to O(w dt)
     d = paper_design
-    v = d.vehicle
+    v = d.system
     loop = loop_system(v, PASSIVE, 1e-3, ["body_acc", "susp_front"], "held")
     f = np.array([0.5, 1.0, 2.0])
     H = frequency_response(loop, f, d.params.wheelbase / d.speed)

@@ -18,7 +18,7 @@ ROAD = RoadSpec(gq_n0=4096e-6)
 
 
 def _passive_exact(d: Design, dt: float, road_input: str) -> dict[str, float]:
-    return exact_rms(loop_system(d.vehicle, PASSIVE, dt, RMS_SIGNALS, road_input), d.road, d.speed, d.delay)
+    return exact_rms(loop_system(d.system, PASSIVE, dt, RMS_SIGNALS, road_input), d.road, d.speed, d.delay)
 
 
 def test_passive_exact_rms_does_not_depend_on_dt(paper_design: Design) -> None:
@@ -47,7 +47,7 @@ def test_passive_exact_equals_the_continuous_time_psd_integral(paper_design: Des
     # independent derivation: the continuous car's transfer function with the exact delay
     # e^{-s tau}, integrated against the road's continuous temporal PSD (no sampling at all)
     d = paper_design
-    v = d.vehicle
+    v = d.system
     ir = v.input_index(ROADS)
     u = d.speed
     signals = list(CHANGE_SIGNALS)

@@ -32,15 +32,15 @@ def _with_level(d: Design, q: float) -> ControllerDesign:
 def test_recovery_raises_the_margin_monotonically_to_a_full_state_like_loop(paper_design: Design) -> None:
     d = paper_design
     levels = LTR_GRID[::10]  # 0, then 1, 3.2, 10, ... 1e7 N s^0.5
-    alpha = np.array([disk_margin(d.vehicle, _with_level(d, float(q)), d.dt) for q in levels])
+    alpha = np.array([disk_margin(d.system, _with_level(d, float(q)), d.dt) for q in levels])
     assert np.all(np.diff(alpha) >= -2e-4), alpha  # rises (flat to 2e-4 once recovered)
     assert alpha[0] == pytest.approx(0.0075, abs=3e-4)  # the paper's LQG: almost none (independent: 0.0073)
     # SPEC 10's independent figure: q = 1e4 gives about 1.2; the loop then stops changing
-    assert disk_margin(d.vehicle, _with_level(d, 1e4), d.dt) == pytest.approx(1.2, abs=0.01)
+    assert disk_margin(d.system, _with_level(d, 1e4), d.dt) == pytest.approx(1.2, abs=0.01)
     assert alpha[-1] == pytest.approx(alpha[-3], abs=1e-3)
     # as robust as state feedback: at least the LQR's own margin (the sensors see no absolute height, so the
     # recovered loop is the filter's best reconstruction of the state, not the LQR loop itself)
-    assert alpha[-1] > disk_margin(d.vehicle, d.controllers["lqr"], d.dt)
+    assert alpha[-1] > disk_margin(d.system, d.controllers["lqr"], d.dt)
     # ... and it costs little comfort
     assert exact_change_pct(d, _with_level(d, 1e4))["body_acc"] == pytest.approx(
         exact_change_pct(d, d.controllers["lqg"])["body_acc"], abs=0.5
@@ -56,8 +56,8 @@ def test_auto_recovery_is_the_smallest_grid_level_that_meets_the_target(paper_de
     i = int(np.flatnonzero(np.isclose(LTR_GRID, ltr["level"]))[0])
     assert ltr["previous_level"] == pytest.approx(LTR_GRID[i - 1])
     # recomputed independently of the search's cache
-    assert disk_margin(d.vehicle, _with_level(d, float(LTR_GRID[i - 1])), d.dt) < 0.5
-    assert disk_margin(d.vehicle, robust, d.dt) == pytest.approx(ltr["disk_margin"], rel=1e-9)
+    assert disk_margin(d.system, _with_level(d, float(LTR_GRID[i - 1])), d.dt) < 0.5
+    assert disk_margin(d.system, robust, d.dt) == pytest.approx(ltr["disk_margin"], rel=1e-9)
     # the issue's target: within 0.5 pp of the paper LQG's comfort gain
     change = exact_change_pct(d, robust)["body_acc"]
     assert abs(change - exact_change_pct(d, d.controllers["lqg"])["body_acc"]) < 0.5
@@ -65,7 +65,7 @@ def test_auto_recovery_is_the_smallest_grid_level_that_meets_the_target(paper_de
     assert ltr["level"] == pytest.approx(2238.7, rel=1e-4) and ltr["previous_disk_margin"] == pytest.approx(0.497, abs=0.002)
     assert ltr["disk_margin"] == pytest.approx(0.569, abs=0.002)
     assert change - exact_change_pct(d, d.controllers["lqg"])["body_acc"] == pytest.approx(0.17, abs=0.02)
-    assert disk_margin(d.vehicle, d.controllers["lqr"], d.dt) == pytest.approx(0.767, abs=0.002)
+    assert disk_margin(d.system, d.controllers["lqr"], d.dt) == pytest.approx(0.767, abs=0.002)
 
 
 def test_unreachable_recovery_target_is_a_design_error() -> None:
@@ -78,10 +78,10 @@ def test_unreachable_recovery_target_is_a_design_error() -> None:
 
 def _loop_ss(d: Design, ctrl: ControllerDesign) -> control.StateSpace:
     """The loop at the plant input built with python-control's interconnection (independent of ridelab.margins)."""
-    v = d.vehicle
+    v = d.system
     Phi, G = zoh(v.A, v.B, d.dt)
     Gu = G[:, v.input_index(FORCES)]
-    Ac, Bc, Cc, Dc = controller_realisation(ctrl, d.vehicle.states)
+    Ac, Bc, Cc, Dc = controller_realisation(ctrl, d.system.states)
     if ctrl.feedback == "state":
         P = control.ss(Phi, Gu, np.eye(8), np.zeros((8, 2)), d.dt)
     else:
@@ -102,7 +102,7 @@ def test_disk_margin_agrees_with_python_control(paper_design: Design, name: str)
     # worst frequency the two agree (AB13MD's bound is within 0.1 % of the exact two-block value)
     pytest.importorskip("slycot")
     d = paper_design
-    m = margins(d.vehicle, d.controllers[name], d.dt)
+    m = margins(d.system, d.controllers[name], d.dt)
     L = _loop_ss(d, d.controllers[name])
     on_grid = control.disk_margins(L, 2 * np.pi * margin_grid(d.dt))[0]
     at_worst = control.disk_margins(L, np.array([2 * np.pi * m["disk_margin"]["f_hz"]]))[0]
@@ -217,11 +217,11 @@ def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
     ltr = dataclasses.replace(_with_level(d, 1e4), name="ltr")
     assert exact_change_pct(d, d.controllers["lqg"])["body_acc"] == pytest.approx(-35.27, abs=0.005)
     assert exact_change_pct(d, ltr)["body_acc"] == pytest.approx(-35.24, abs=0.005)
-    m = {c.name: margins(d.vehicle, c, d.dt)["disk_margin"] for c in (d.controllers["lqr"], d.controllers["lqg"], ltr)}
+    m = {c.name: margins(d.system, c, d.dt)["disk_margin"] for c in (d.controllers["lqr"], d.controllers["lqg"], ltr)}
     assert m["lqr"]["alpha_unstructured"] == pytest.approx(0.757, abs=1e-3)
     assert m["lqg"]["alpha_unstructured"] == pytest.approx(0.0073, abs=1e-4)
     assert m["ltr"]["alpha"] == pytest.approx(1.2, abs=0.005)
-    w = worst_case(sweep(d, n_points=5, controllers=[d.controllers["lqg"], ltr]), d.car.comfort["vertical"])
+    w = worst_case(sweep(d, n_points=5, controllers=[d.controllers["lqg"], ltr]), d.vehicle.comfort["vertical"])
     assert w["ltr"]["stable_everywhere"] and w["lqg"]["unstable_at"] == ["spring x0.80", "spring x0.90"]
 
 
@@ -288,7 +288,7 @@ def test_damping_laws_are_the_velocity_feedbacks_they_name(paper_design: Design)
     # closed form: skyhook u_f = -c (dzs - lf dphi), u_r = -c (dzs + lr dphi); groundhook u = +c dzu; hybrid the blend
     from ridelab.damping import damping_gain
 
-    car, p = paper_design.car, paper_design.params
+    car, p = paper_design.vehicle, paper_design.params
     st = car.system.states
     K = damping_gain(car, 8000.0, 0.0, 1.0)
     assert K[0, st.index("dzs")] == 8000.0 and K[0, st.index("dphi")] == pytest.approx(-8000.0 * p.cg_to_front)
@@ -359,7 +359,7 @@ def test_semi_active_dampers_never_inject_power() -> None:
     from ridelab.pipeline import run
 
     r = run(parse_scenario(_SEMI))
-    car = r.design.car
+    car = r.design.vehicle
     V = relative_velocities(car)
     for name, (c_lo, c_hi) in (("semi", (500.0, 6000.0)), ("wide", (0.0, 1e12))):
         tr = r.trajectories[name]

@@ -45,7 +45,7 @@ def _recorded(d: Design, name: str, faulty: bool) -> tuple[np.ndarray, np.ndarra
     kp = linear_kernel_plant(d.truth, road, d.dt)
     c = d.controllers[name]
     e = controller_export(d, name)
-    noise = unit_noise(np.random.default_rng(4), n, sensors=d.car.sensors)
+    noise = unit_noise(np.random.default_rng(4), n, sensors=d.vehicle.sensors)
     faults = None
     if faulty:
         assert c.kalman is not None

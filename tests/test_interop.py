@@ -13,7 +13,7 @@ from ridelab.simulation import simulate
 
 
 def test_vehicle_to_control_is_the_same_model_with_its_names(paper_design: Design) -> None:
-    v = paper_design.vehicle
+    v = paper_design.system
     sys = v.to_control("half car")
     assert list(sys.input_labels) == list(v.inputs) and list(sys.output_labels) == list(v.outputs)
     assert list(sys.state_labels) == list(v.states) and sys.isctime()
@@ -28,17 +28,17 @@ def test_closed_loop_to_control_simulates_as_ridelab(paper_design: Design) -> No
     d = paper_design
     lqg = d.controllers["lqg"]
     n = 3000
-    road = iso_wheel_inputs(d.road, d.speed, d.car.length, d.dt, n, np.random.default_rng(6))
-    noise = unit_noise(np.random.default_rng(7), n, sensors=d.car.sensors)
-    sim = simulate(d.vehicle, road, d.dt, [lqg], noise, d.signals)["lqg"]
-    loop = loop_system(d.vehicle, lqg, d.dt, d.signals, "held")
+    road = iso_wheel_inputs(d.road, d.speed, d.vehicle.length, d.dt, n, np.random.default_rng(6))
+    noise = unit_noise(np.random.default_rng(7), n, sensors=d.vehicle.sensors)
+    sim = simulate(d.system, road, d.dt, [lqg], noise, d.signals)["lqg"]
+    loop = loop_system(d.system, lqg, d.dt, d.signals, "held")
     sys = loop.to_control()
     assert sys.isdtime() and sys.dt == d.dt and list(sys.output_labels) == list(d.signals)
     assert lqg.kalman is not None
     v = np.column_stack([noise[s][:n] * sd for s, sd in zip(lqg.kalman.sensors, lqg.kalman.noise_std, strict=True)])
     u = np.column_stack([road.r, v]).T
     x0 = np.zeros(loop.A.shape[0])  # the truth at rest on the first road sample, the filter at zero
-    x0[: len(d.vehicle.states)] = -np.linalg.solve(d.vehicle.A, d.vehicle.B[:, d.vehicle.input_index(d.vehicle.roads)]
+    x0[: len(d.system.states)] = -np.linalg.solve(d.system.A, d.system.B[:, d.system.input_index(d.system.roads)]
                                                    @ road.r[0])  # fmt: skip
     y = control.forced_response(sys, T=np.arange(n) * d.dt, U=u, X0=x0).outputs
     for j, s in enumerate(d.signals):

@@ -38,11 +38,11 @@ def test_nonlinear_plant_without_active_limits_is_the_linear_plant(paper_design:
     # the continuous road on the plant's substep grid: the linear kernel sums the substep increments
     road = wheel_road(dataclasses.replace(d, scenario=d.scenario.model_copy(update={"plant": NL4})), np.random.default_rng(0), n)
     assert road.drive is not None and road.drive.increments.shape[0] == 4 * n
-    noise = unit_noise(np.random.default_rng(1), n, sensors=d.car.sensors)
+    noise = unit_noise(np.random.default_rng(1), n, sensors=d.vehicle.sensors)
     ctrls = [d.controllers[c] for c in ("passive", "lqr", "lqg")]
-    lin = simulate(d.vehicle, road, 1e-3, ctrls, noise, RMS_SIGNALS)
+    lin = simulate(d.system, road, 1e-3, ctrls, noise, RMS_SIGNALS)
     # limits far away: never active, so every step is the exact linear one
-    plant = nonlinear_plant(d.car, 1e-3, force_limit=1e9, travel_limit=10.0, lift_off=False, substeps=4)
+    plant = nonlinear_plant(d.vehicle, 1e-3, force_limit=1e9, travel_limit=10.0, lift_off=False, substeps=4)
     nl = simulate_plant(plant, road, 1e-3, ctrls, noise, None, RMS_SIGNALS, 0)
     for c in lin:
         assert np.allclose(nl[c][0].x, lin[c].x, rtol=1e-9, atol=1e-12)
@@ -56,7 +56,7 @@ def test_nonlinear_plant_without_active_limits_is_the_linear_plant(paper_design:
 def test_lagged_actuator_reaches_the_command(paper_design: Design) -> None:
     # first-order lag: the step average of the free response is exact
     d = paper_design
-    plant = nonlinear_plant(d.car, 1e-3, actuator_bandwidth_hz=20.0, lift_off=False)
+    plant = nonlinear_plant(d.vehicle, 1e-3, actuator_bandwidth_hz=20.0, lift_off=False)
     w = 2 * np.pi * 20.0
     assert plant.lag_gamma == pytest.approx((1 - np.exp(-w * 1e-3)) / (w * 1e-3))
     assert np.allclose(plant.E[8:, 8:], np.exp(-w * 1e-3 / 4) * np.eye(2))
@@ -71,7 +71,7 @@ def test_halving_dt_changes_the_nonlinear_rms_by_less_than_1pct(paper_design: De
         n = round(11.0 / dt)
         road = wheel_inputs(profile, d.speed, d.params.wheelbase, dt, n)
         plant = nonlinear_plant(
-            d.car, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True
+            d.vehicle, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True
         )
         runs = simulate_plant(
             plant, road, dt, [d.controllers["passive"], d.controllers["lqr"]], None, None, RMS_SIGNALS,

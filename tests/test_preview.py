@@ -91,7 +91,7 @@ def test_preview_with_recovery_keeps_the_rear_gain_and_gets_a_margin() -> None:
     assert ctrl.facts["ltr"]["disk_margin"] >= 0.5
     ch = exact_change_pct(d, ctrl)
     assert ch["susp_rear"] < 0 and ch["tyre_rear"] < exact_change_pct(d, d.controllers["lqg"])["tyre_rear"] - 8.0
-    doc = robustness_document(sweep(d, n_points=3, controllers=[ctrl]), {}, d.car.comfort["vertical"])
+    doc = robustness_document(sweep(d, n_points=3, controllers=[ctrl]), {}, d.vehicle.comfort["vertical"])
     assert doc["worst_case"]["prev"]["stable_everywhere"]
 
 

@@ -52,11 +52,11 @@ def _rho(v: StateSpace, d: Design, c: str) -> float:
 @pytest.mark.parametrize("controller", ["lqr", "lqg"])
 def test_disk_margin_agrees_with_closed_loop_eigenvalues(paper_design: Design, controller: str) -> None:
     d = paper_design
-    m = margins(d.vehicle, d.controllers[controller], d.dt)
+    m = margins(d.system, d.controllers[controller], d.dt)
     lo, hi = m["disk_margin"]["gain_range"]
     # the disk margin guarantees stability for a common actuator gain inside the range
     for g in (lo + 0.02 * (1 - lo), 1.0, min(hi - 0.02 * (hi - 1), 10.0)):
-        assert _rho(_gain_perturbed(d.vehicle, g), d, controller) < 1.0, g
+        assert _rho(_gain_perturbed(d.system, g), d, controller) < 1.0, g
     # the structured value never exceeds the unstructured bound's 1/sigma_max
     assert m["disk_margin"]["alpha"] >= m["disk_margin"]["alpha_unstructured"]
     if controller == "lqr":
@@ -69,7 +69,7 @@ def test_disk_margin_agrees_with_closed_loop_eigenvalues(paper_design: Design, c
         assert m["disk_margin"]["alpha"] == pytest.approx(0.0074, abs=3e-4)
         assert m["disk_margin"]["alpha_unstructured"] == pytest.approx(0.0072, abs=1e-4)
         assert m["loop_at_a_time"]["force_front"]["phase_margin_deg"] == pytest.approx(0.86, abs=0.03)
-        assert _rho(_gain_perturbed(d.vehicle, 1.01), d, "lqg") > 1.0
+        assert _rho(_gain_perturbed(d.system, 1.01), d, "lqg") > 1.0
 
 
 def test_sweep_points_and_nominal(paper_design: Design) -> None:

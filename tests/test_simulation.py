@@ -27,8 +27,8 @@ def _road(d: Design, n: int, seed: int = 0):  # type: ignore[no-untyped-def]
 def test_passive_equals_open_loop_dlsim(paper_design: Design) -> None:
     d = paper_design
     road = _road(d, 8000)
-    tr = simulate(d.vehicle, road, 1e-3, [PASSIVE], None, SIGNALS)["passive"]
-    v = d.vehicle
+    tr = simulate(d.system, road, 1e-3, [PASSIVE], None, SIGNALS)["passive"]
+    v = d.system
     ir = v.input_index(ROADS)
     sysd = ss.cont2discrete((v.A, v.B[:, ir], v.C, v.D[:, ir]), 1e-3, method="zoh")
     x0 = static_state(v, road.r[0])
@@ -42,8 +42,8 @@ def test_passive_equals_open_loop_dlsim(paper_design: Design) -> None:
 def test_lqr_equals_discrete_closed_loop(paper_design: Design) -> None:
     d = paper_design
     road = _road(d, 8000, seed=1)
-    tr = simulate(d.vehicle, road, 1e-3, [d.controllers["lqr"]], None, SIGNALS)["lqr"]
-    v = d.vehicle
+    tr = simulate(d.system, road, 1e-3, [d.controllers["lqr"]], None, SIGNALS)["lqr"]
+    v = d.system
     Phi, G = ss.cont2discrete((v.A, v.B, v.C, v.D), 1e-3, method="zoh")[:2]
     Gu, Gr = G[:, v.input_index(FORCES)], G[:, v.input_index(ROADS)]
     Kx, Kr = d.lqr.K[:, :8], d.lqr.K[:, 8:]
@@ -61,8 +61,8 @@ def test_continuous_road_lqr_is_the_sampled_loop_driven_by_the_path_integrals(pa
     d = paper_design
     road = wheel_road(d, np.random.default_rng(3), 3000)
     assert road.drive is not None
-    tr = simulate(d.vehicle, road, 1e-3, [d.controllers["lqr"]], None, SIGNALS)["lqr"]
-    v = d.vehicle
+    tr = simulate(d.system, road, 1e-3, [d.controllers["lqr"]], None, SIGNALS)["lqr"]
+    v = d.system
     Phi, G = ss.cont2discrete((v.A, v.B, v.C, v.D), 1e-3, method="zoh")[:2]
     Gu = G[:, v.input_index(FORCES)]
     K = d.controllers["lqr"].K
@@ -81,7 +81,7 @@ def test_step_increments_sum_substeps_exactly(paper_design: Design) -> None:
     from ridelab.road import continuous_wheel_inputs
 
     d = paper_design
-    v = d.vehicle
+    v = d.system
     ir = v.input_index(ROADS)
     w = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, 1e-3, 500, v.A, v.B[:, ir], np.random.default_rng(0), 4)
     assert w.drive is not None and w.drive.increments.shape == (2000, 8)
@@ -100,7 +100,7 @@ def test_step_increments_sum_substeps_exactly(paper_design: Design) -> None:
 
 def test_start_at_rest_on_the_road(paper_design: Design) -> None:
     d = paper_design
-    tr = simulate(d.vehicle, _road(d, 10), 1e-3, [PASSIVE], None, SIGNALS)["passive"]
+    tr = simulate(d.system, _road(d, 10), 1e-3, [PASSIVE], None, SIGNALS)["passive"]
     for s in ("tyre_front", "tyre_rear", "susp_front", "susp_rear", "body_acc"):
         assert tr.signals[s][0] == pytest.approx(0.0, abs=1e-12)
 
@@ -113,7 +113,7 @@ def test_halving_dt_changes_little(paper_design: Design) -> None:
     for dt in (1e-3, 5e-4):
         n = round(14.0 / dt)
         road = wheel_inputs(profile, u, d.params.wheelbase, dt, n)
-        trs = simulate(d.vehicle, road, dt, [PASSIVE, d.controllers["lqr"]], None, SIGNALS)
+        trs = simulate(d.system, road, dt, [PASSIVE, d.controllers["lqr"]], None, SIGNALS)
         k0 = first_index(dt, 2.0)
         out[dt] = {(c, s): rms(tr.signals[s], k0) for c, tr in trs.items() for s in SIGNALS if tr.signals[s].any()}
     for key, v in out[1e-3].items():
@@ -175,7 +175,7 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     assert kf is not None and ctrl.K is not None
     n, R = 1500, 3
     roads = [wheel_road(d, np.random.default_rng(40 + i), n) for i in range(R)]
-    noise = [pipeline_noise(np.random.default_rng(50 + i), n, sensors=d.car.sensors) for i in range(R)]
+    noise = [pipeline_noise(np.random.default_rng(50 + i), n, sensors=d.vehicle.sensors) for i in range(R)]
     v = d.truth
     iu, ir = v.input_index(FORCES), v.input_index(ROADS)
     isens = v.output_index(kf.sensors)
@@ -226,15 +226,15 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
     kf = ctrl.kalman
     assert kf is not None
     n, R, dt = 800, 17, d.dt
-    v = d.vehicle
+    v = d.system
     road = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
                                    np.random.default_rng(7), 4)  # fmt: skip
-    plant = nonlinear_plant(d.car, dt, force_limit=1500.0, actuator_bandwidth_hz=20.0, travel_limit=0.02)
+    plant = nonlinear_plant(d.vehicle, dt, force_limit=1500.0, actuator_bandwidth_hz=20.0, travel_limit=0.02)
     kp = nonlinear_kernel_plant(plant, road, dt)
     specs = {s: FaultSpec(spike_rate=0.01, dropouts=((0.2, 0.25),), nan_rate=0.002) for s in kf.sensors}
     parts, singles = [], []
     for i in range(R):
-        noise = pipeline_noise(np.random.default_rng(100 + i), n, sensors=d.car.sensors)
+        noise = pipeline_noise(np.random.default_rng(100 + i), n, sensors=d.vehicle.sensors)
         seeds = dict(zip(kf.sensors, np.random.SeedSequence(200 + i).spawn(len(kf.sensors)), strict=True))
         faults = None if i == 3 else draw_faults(specs, kf.sensors, kf.noise_std, dt, n, seeds)
         parts.append((kp.inputs, controller_arrays(kp, ctrl, noise, faults, 100, gate=15.1)))
@@ -336,7 +336,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     for i in range(3):
         kp = linear_kernel_plant(d.truth, wheel_road(d, np.random.default_rng(60 + i), n), d.dt)
         parts.append((kp.inputs, controller_arrays(kp, ctrl, pipeline_noise(np.random.default_rng(70 + i), n,
-                                                                             sensors=d.car.sensors), None, 0)))  # fmt: skip
+                                                                             sensors=d.vehicle.sensors), None, 0)))  # fmt: skip
     feedback = _KINDS[ctrl.feedback]
     for batch in (parts[:1], parts):
         inputs, c = stack_realisations(batch)

@@ -154,7 +154,7 @@ def test_full_car_measured_roads_give_each_track_its_own_road(tmp_path) -> None:
             "simulation": {"duration": 2.0, "discard": 0.5, "controllers": ["passive"]}}  # fmt: skip
     d = design(parse_scenario({**base, "road": {"kind": "csv", "file": str(csv)}}))
     w = wheel_road(d, np.random.default_rng(0))
-    r, L = w.r, d.car.length
+    r, L = w.r, d.vehicle.length
     pos = L + d.speed * w.t  # the front axle (the rear one on the track's first sample at t = 0)
     np.testing.assert_allclose(r[:, 0], np.interp(pos, s, left), atol=1e-12)  # front left
     np.testing.assert_allclose(r[:, 1], np.interp(pos, s, right), atol=1e-12)  # front right
@@ -165,5 +165,5 @@ def test_full_car_measured_roads_give_each_track_its_own_road(tmp_path) -> None:
     pycrg.write(str(crg), 0.02 * np.sin(2 * np.pi * s / 9.0)[:, None] + 0.01 * v[None, :], 0.05, v, fmt="KDBI")
     d = design(parse_scenario({**base, "road": {"kind": "crg", "file": str(crg)}}))
     r = wheel_road(d, np.random.default_rng(0)).r
-    half = d.car.sides["left"]  # the left track at +t/2, the right at -t/2: the cross slope 0.01 m/m between them
+    half = d.vehicle.sides["left"]  # the left track at +t/2, the right at -t/2: the cross slope 0.01 m/m between them
     np.testing.assert_allclose(r[:, 0] - r[:, 1], 0.01 * 2 * half, atol=1e-8)

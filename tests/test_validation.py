@@ -55,7 +55,7 @@ def test_held_road_model_is_the_zoh_truth(paper_design: Design) -> None:
 
     d = paper_design
     disc = discretise(d.model, 1e-3, "held")
-    Phi, G = zoh(d.vehicle.A, d.vehicle.B, 1e-3)
+    Phi, G = zoh(d.system.A, d.system.B, 1e-3)
     assert np.allclose(disc.Ad[:8, :8], Phi) and np.allclose(disc.Ad[:8, 8:], G[:, 2:]) and np.allclose(disc.Bd[:8], G[:, :2])
     phi = np.exp(-d.road.rate(d.speed) * 1e-3)
     assert np.allclose(disc.Ad[8:, 8:], phi * np.eye(2))

@@ -47,7 +47,7 @@ def _quarter(**extra: object) -> dict[str, object]:
 
 def test_quarter_car_scenario_is_designed_with_its_own_defaults() -> None:
     d = design(parse_scenario(_quarter()))
-    assert d.car.kind == "quarter" and d.signals == QUARTER_SIGNALS
+    assert d.vehicle.kind == "quarter" and d.signals == QUARTER_SIGNALS
     assert d.model.sys.states == ("zu", "zs", "dzu", "dzs", "q")
     assert d.kalman.sensors == ("body_acc", "wheel_acc", "susp")  # the quarter car's default sensors
     assert set(d.weights(d.scenario.lqr)) == {"body_acc", "susp", "tyre"} and d.delay == 0.0
@@ -277,7 +277,7 @@ def test_sensor_ranking_of_the_full_car_needs_a_pool() -> None:
     from ridelab.tuning import MAX_POOL, rank_sensors
 
     d = design(parse_scenario({"vehicle": {"model": "full"}, "validation": {"enabled": False}}))
-    assert len(d.car.sensors) > MAX_POOL
+    assert len(d.vehicle.sensors) > MAX_POOL
     with pytest.raises(ScenarioError) as exc:
         rank_sensors(d, "lqg")
     assert exc.value.key == "--pool"

@@ -54,7 +54,7 @@ def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
     runs = wheel_roads(d, rng, n_plant, v.runs, substeps=1)  # (the check's truth is the linear plant, step by step)
     roads = np.stack([w.r for w in runs], axis=2)
     incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=2)
-    noise = unit_noise(rng, n_plant, v.runs, sensors=d.car.sensors)
+    noise = unit_noise(rng, n_plant, v.runs, sensors=d.vehicle.sensors)
     return PlantCheckInputs(roads=roads, increments=incs, noise=noise, settle=settle)
 
 

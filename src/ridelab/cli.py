@@ -435,7 +435,7 @@ def tune(
     )
     t = Table(title="Pareto front (by comfort), the scenario's weights and passive", title_justify="left")
     tuned = list(res.reference.lqr)  # the weights and r, by name
-    vertical = d.car.comfort["vertical"]  # (the body acceleration)
+    vertical = d.vehicle.comfort["vertical"]  # (the body acceleration)
     for col in ("design", f"{res.comfort} m/s²", f"{vertical} Δ% vs passive", "travel 3σ mm", "DLC", *tuned):
         t.add_column(col, justify="right" if col != "design" else "left", no_wrap=True)
 

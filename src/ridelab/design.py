@@ -41,8 +41,8 @@ class Design:
     Parameters
     ----------
     scenario : Scenario
-    car : Vehicle — the vehicle model (its corners, performance outputs, sensors, modes)
-    vehicle : StateSpace — ``car.system`` (inputs forces + road heights)
+    vehicle : Vehicle — the vehicle model (its corners, performance outputs, sensors, modes)
+    system : StateSpace — ``vehicle.system``, its state-space model (inputs forces + road heights)
     truth : StateSpace — the linear truth: the vehicle behind the actuators of ``[plant]
         actuator_bandwidth_hz`` if set (inputs force commands + road heights), else the vehicle
     road : RoadSpec
@@ -55,8 +55,8 @@ class Design:
     """
 
     scenario: Scenario
-    car: Vehicle
-    vehicle: StateSpace
+    vehicle: Vehicle
+    system: StateSpace
     truth: StateSpace
     road: RoadSpec
     speed: float
@@ -80,32 +80,32 @@ class Design:
     @property
     def params(self) -> Any:
         """The vehicle's parameters (its model's dataclass)."""
-        return self.car.params
+        return self.vehicle.params
 
     @property
     def delay(self) -> float:
         """Rear-axle delay ``L/u`` [s] (0 for one axle)."""
-        return self.car.length / self.speed
+        return self.vehicle.length / self.speed
 
     @property
     def signals(self) -> tuple[str, ...]:
         """The reported signals (``controllers.<c>.rms``), the vehicle's."""
-        return self.car.rms_signals
+        return self.vehicle.rms_signals
 
     @property
     def change_signals(self) -> tuple[str, ...]:
         """The reported signals with a change against passive."""
-        return self.car.change_signals
+        return self.vehicle.change_signals
 
     @property
     def coherence(self) -> str | None:
         """The coherence model of the wheel tracks (``[road] coherence``; None: the vehicle has one track)."""
-        return self.scenario.road.coherence_for("right" in self.car.sides)
+        return self.scenario.road.coherence_for("right" in self.vehicle.sides)
 
     @property
     def track_width(self) -> float:
         """Distance between the left and the right wheel track [m] (0: one track)."""
-        sides = self.car.sides
+        sides = self.vehicle.sides
         return sides["left"] - sides.get("right", sides["left"])
 
     @property
@@ -114,8 +114,8 @@ class Design:
         how its road under the front and the rear axle enters the road inputs (:func:`ridelab.road.track_sources`);
         one ISO road on every corner for a vehicle with one track."""
         if self.coherence is None:
-            return [(ou_source(self.road, self.speed), 1.0, 1.0, self.car.axle_map)]
-        T = self.car.track_map
+            return [(ou_source(self.road, self.speed), 1.0, 1.0, self.vehicle.axle_map)]
+        T = self.vehicle.track_map
         return [(src, wl, wr, T @ np.array([[wl, 0.0], [0.0, wl], [wr, 0.0], [0.0, wr]]))
                 for src, wl, wr in track_sources(self.road, self.speed, self.coherence, self.track_width)]  # fmt: skip
 
@@ -126,7 +126,7 @@ class Design:
 
     def weights(self, lq: Any) -> dict[str, float]:
         """The LQR weights of ``lq`` (a resolved ``[lqr]`` section) on the vehicle's performance outputs."""
-        return performance_weights(self.car, lq)
+        return performance_weights(self.vehicle, lq)
 
     def listed(self) -> list[ControllerDesign]:
         """The scenario's controllers, in the order of ``[simulation] controllers``."""
@@ -196,7 +196,7 @@ def design(sc: Scenario) -> Design:
         if c != "passive":
             controllers[c] = builder.build(c)
     return Design(
-        scenario=sc, car=car, vehicle=vehicle, truth=truth, road=road, speed=speed, model=model,
+        scenario=sc, vehicle=car, system=car.system, truth=truth, road=road, speed=speed, model=model,
         lqr=lq, kalman=kf, controllers=controllers,
         road_input=sc.plant.road_input,
     )  # fmt: skip
@@ -209,7 +209,7 @@ class _Builder:
         self, sc: Scenario, car: Vehicle, truth: StateSpace, model: DesignModel, dt: float, n_steps: int, lq: LqrDesign,
         kf: KalmanDesign,
     ) -> None:  # fmt: skip
-        self.sc, self.car, self.truth, self.model, self.dt, self.n_steps = sc, car, truth, model, dt, n_steps
+        self.sc, self.vehicle, self.truth, self.model, self.dt, self.n_steps = sc, car, truth, model, dt, n_steps
         self.base_lqr, self.base_kf = lq, kf
 
     def model_for(self, name: str) -> DesignModel:
@@ -217,7 +217,7 @@ class _Builder:
         preview's (kind ``preview_lqg``: each rear corner's road the front one's through a Pade delay)."""
         table = self.sc.controller.get(name)
         if table is not None and table.kind == "preview_lqg":
-            car = self.car
+            car = self.vehicle
             # default: the Pade order that follows the wheelbase delay up to PREVIEW_BANDWIDTH_HZ (above wheel hop)
             order = preview_order_for(car.length / self.sc.road.speed) if table.preview_order is None else table.preview_order
             return preview_augmented(
@@ -228,7 +228,7 @@ class _Builder:
             return self.model
         bw = self.sc.plant.actuator_bandwidth_hz
         assert bw is not None  # checked with the scenario
-        car = self.car
+        car = self.vehicle
         return road_augmented(with_actuator(car.system, bw), self.sc.road.spec(), self.sc.road.speed, car.road_states,
                               car.road_noises)  # fmt: skip
 
@@ -236,7 +236,7 @@ class _Builder:
         lq = self.sc.lqr_for(name)
         if not discrete and lq == self.sc.lqr and model is self.model:
             return self.base_lqr
-        weights = performance_weights(self.car, lq)
+        weights = performance_weights(self.vehicle, lq)
         if discrete:
             return dlqr(model.forces, weights, lq.force, self.dt)
         return lqr(model.forces, weights, lq.force)
@@ -255,10 +255,10 @@ class _Builder:
         blend = {"skyhook": 1.0, "groundhook": 0.0}.get(t.kind, t.blend)
         c_sky, c_ground = t.c_sky or 0.0, t.c_ground or 0.0
         assert blend is not None
-        Kv = damping_gain(self.car, c_sky, c_ground, blend)
+        Kv = damping_gain(self.vehicle, c_sky, c_ground, blend)
         states = self.model.sys.states
         K = np.zeros((Kv.shape[0], len(states)))
-        K[:, [states.index(s) for s in self.car.system.states]] = Kv
+        K[:, [states.index(s) for s in self.vehicle.system.states]] = Kv
         facts: dict[str, Any] = {"kind": t.kind, "c_sky": c_sky, "c_ground": c_ground, "blend": blend, "unit": "N s/m"}
         if not t.semi_active:
             ctrl = ControllerDesign(name=name, kind=t.kind, feedback="state", K=K, states=states, model=self.model, facts=facts)
@@ -266,14 +266,14 @@ class _Builder:
             return ctrl
         assert t.damper_range is not None
         V = np.zeros_like(K)  # each actuator's relative velocity v_body - v_wheel from the design state
-        V[:, [states.index(s) for s in self.car.system.states]] = relative_velocities(self.car)
+        V[:, [states.index(s) for s in self.vehicle.system.states]] = relative_velocities(self.vehicle)
         rng = (float(t.damper_range[0]), float(t.damper_range[1]))
         facts.update({"semi_active": True, "damper_range": list(rng)})
         return ControllerDesign(name=name, kind=t.kind, feedback="state", K=K, states=states, model=self.model, facts=facts,
                                 damper_range=rng, relative_velocity=V)  # fmt: skip
 
     def _check_stable(self, name: str, ctrl: ControllerDesign) -> None:
-        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input, self.car.axle_map)  # (stability)
+        loop = loop_system(self.truth, ctrl, self.dt, (), self.sc.plant.road_input, self.vehicle.axle_map)  # (stability)
         rho = float(np.abs(np.linalg.eigvals(loop.A)).max())
         if rho >= 1.0:
             raise DesignError(f"controller.{name}", ctrl.kind, f"the sampled loop is unstable (spectral radius {rho:.6g})")
@@ -294,7 +294,7 @@ class _Builder:
         }  # fmt: skip
         if model.preview_states:
             facts["preview"] = {"pade_order": model.preview_order, "states": list(model.preview_states),
-                                "delay_s": self.car.length / sc.road.speed}  # fmt: skip
+                                "delay_s": self.vehicle.length / sc.road.speed}  # fmt: skip
         if kind not in ESTIMATING_KINDS:
             return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, model=model, facts=facts)
         ltr = None if table is None else table.ltr

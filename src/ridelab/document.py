@@ -105,7 +105,7 @@ def metrics_document(
         entry["rms_design_model"] = ex["rms_design_model"] if ex else None
         if trajs is not None:
             tr = trajs[c]
-            axes = d.car.comfort
+            axes = d.vehicle.comfort
             comfort = comfort_from_signals(
                 tr.signals[axes["vertical"]][start:], sc.simulation.dt,
                 pitch=tr.signals[axes["pitch"]][start:] if "pitch" in axes else None,
@@ -116,26 +116,26 @@ def metrics_document(
             entry["comfort"] = {**comfort.as_dict(), "a_w_exact": a_w_exact, "class_exact": class_exact}
             sim = entry["rms"]
             entry["road_holding"] = {
-                **road_holding(d.car.corners, sim),
-                "exact": road_holding(d.car.corners, ex["rms_exact"]) if ex else None,
+                **road_holding(d.vehicle.corners, sim),
+                "exact": road_holding(d.vehicle.corners, ex["rms_exact"]) if ex else None,
             }
-            peaks = {k.suspension: float(np.abs(tr.signals[k.suspension][start:]).max()) for k in d.car.corners}
+            peaks = {k.suspension: float(np.abs(tr.signals[k.suspension][start:]).max()) for k in d.vehicle.corners}
             entry["travel"] = {
-                **working_space(d.car.corners, sim, peaks),
-                "exact": working_space(d.car.corners, ex["rms_exact"]) if ex else None,
+                **working_space(d.vehicle.corners, sim, peaks),
+                "exact": working_space(d.vehicle.corners, ex["rms_exact"]) if ex else None,
             }
         elif ex is None:  # exact only, for a law that is not linear: nothing to say without simulating
             entry["comfort"] = entry["road_holding"] = entry["travel"] = None
         else:
             entry["comfort"] = comfort_from_rms(ex["a_w"], ex["a_w_pitch"], record, ex["a_w_roll"]).as_dict()
-            entry["road_holding"] = road_holding(d.car.corners, ex["rms_exact"])
-            entry["travel"] = working_space(d.car.corners, ex["rms_exact"])
+            entry["road_holding"] = road_holding(d.vehicle.corners, ex["rms_exact"])
+            entry["travel"] = working_space(d.vehicle.corners, ex["rms_exact"])
         if ctrl.kalman is not None:
             if trajs is not None:
-                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, d.model_of(ctrl).sys, d.car.accelerations, start,
-                                                        ctrl.P_filt)  # fmt: skip
+                est: dict[str, Any] = estimation_errors(trajs[c], ctrl.kalman, d.model_of(ctrl).sys,
+                                                        d.vehicle.accelerations, start, ctrl.P_filt)  # fmt: skip
             else:
-                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, d.model_of(ctrl).sys, d.car.accelerations,
+                est = {"predicted_std": estimation_errors_predicted(ctrl.kalman, d.model_of(ctrl).sys, d.vehicle.accelerations,
                                                                     ctrl.P_filt)}  # fmt: skip
             entry["estimation"] = est
         entry["design"] = controller_facts(d, ctrl, entry.get("change_pct_exact"))
@@ -152,8 +152,8 @@ def metrics_document(
                 "K": d.lqr.K.tolist(),
                 "lqr_weights": {**d.weights(sc.lqr), "force": sc.lqr.force},
                 "lqr_poles_hz": sorted(float(abs(p) / (2 * np.pi)) for p in d.lqr.poles),
-                "modal_frequencies_hz": dict(d.car.modes_hz),
-                "comfort_signals": dict(d.car.comfort),
+                "modal_frequencies_hz": dict(d.vehicle.modes_hz),
+                "comfort_signals": dict(d.vehicle.comfort),
                 "kalman_gain": sc.kalman.gain,
                 "sensors": list(d.kalman.sensors),
                 "noise_std": list(d.kalman.noise_std),
@@ -192,7 +192,7 @@ def add_plant_metrics(
         ctrl = d.controllers[c]
         assert ctrl.kalman is not None
         clean_rms = rms_table(clean, start, d.signals)
-        clean_est = estimation_errors(clean, ctrl.kalman, d.model_of(ctrl).sys, d.car.accelerations, start,
+        clean_est = estimation_errors(clean, ctrl.kalman, d.model_of(ctrl).sys, d.vehicle.accelerations, start,
                                       ctrl.P_filt)["rms_error"]  # fmt: skip
         faulty_est = entry["estimation"]["rms_error"]
         entry["faults"] = {

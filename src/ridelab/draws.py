@@ -39,7 +39,7 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     r = d.scenario.road
     if r.random:
         return wheel_roads(d, rng, n, 1)[0]
-    return dataclasses.replace(_deterministic_road(d, n), axles=d.car.track_map)
+    return dataclasses.replace(_deterministic_road(d, n), axles=d.vehicle.track_map)
 
 
 def _deterministic_road(d: Design, n: int) -> WheelInputs:
@@ -50,8 +50,8 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
     (``[road] lateral`` is the vehicle's centre line, the tracks at the corners' mean lateral positions).
     """
     r = d.scenario.road
-    L = d.car.length
-    sides = d.car.sides
+    L = d.vehicle.length
+    sides = d.vehicle.sides
     if r.kind in ("csv", "crg"):  # a measured track
         assert r.file is not None
         if r.kind == "csv":
@@ -70,7 +70,7 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
     assert r.height is not None
     position, length, n1, n2 = 10.0 if r.position is None else r.position, r.length or 0.0, r.n_start or 0.0, r.n_end or 0.0
     if r.side != "both" and "right" not in sides:
-        raise ScenarioError("road.side", r.side, f'"both": the {d.car.kind} car has one wheel track')
+        raise ScenarioError("road.side", r.side, f'"both": the {d.vehicle.kind} car has one wheel track')
 
     def height(s: Array) -> Array:
         return event_height(r.kind, s, position, r.height or 0.0, length, n1, n2)
@@ -97,7 +97,7 @@ def wheel_roads(
     exact path integrals through the truth's columns of its own road — and two tracks are combined
     (:func:`ridelab.road.combine_tracks`).
     """
-    L = d.car.length
+    L = d.vehicle.length
     v = d.truth
     B_roads = v.B[:, v.input_index(v.roads)]
     if substeps is None:
@@ -117,7 +117,7 @@ def wheel_roads(
         combined = per_source[0][0]
     else:
         combined = [combine_tracks([(runs[r], wl, wr) for runs, wl, wr in per_source]) for r in range(n_runs)]
-    return [dataclasses.replace(w, axles=d.car.track_map) for w in combined]
+    return [dataclasses.replace(w, axles=d.vehicle.track_map) for w in combined]
 
 
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:

@@ -27,7 +27,7 @@ from ridelab.metrics import (
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
     """The discrete closed loop of one controller on the scenario's truth (SPEC 6); outputs: the reported signals."""
-    return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.car.axle_map,
+    return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.vehicle.axle_map,
                        d.sources)  # fmt: skip
 
 
@@ -49,7 +49,7 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
         (ISO 2631 Wk / We weighted RMS from the exact PSD; None for an axis the vehicle does not have).
     """
     rms = exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
-    axes = d.car.comfort
+    axes = d.vehicle.comfort
     weighting = {o: "Wk" if axis == "vertical" else "We" for axis, o in axes.items()}
     weighted = integrate_psd(controller_loop(d, ctrl, list(weighting)), d.road, d.speed, d.delay, weighting)
     model = d.model_of(ctrl)

@@ -220,7 +220,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
 
     f = np.geomspace(0.1, 30.0, 600)
     delay = design.delay
-    car = design.car
+    car = design.vehicle
     rotations = [o for axis, o in car.comfort.items() if axis != "vertical"]
     corners = car.corners
     signals = [car.comfort["vertical"], *rotations, *(k.suspension for k in corners), *(k.tyre for k in corners)]
@@ -270,7 +270,7 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
 
     dt = design.scenario.simulation.dt
     delay = design.delay
-    car = design.car
+    car = design.vehicle
     first = car.corners[0]
     rotation = [o for axis, o in car.comfort.items() if axis != "vertical"][:1] or [car.corners[-1].suspension]
     signals = [car.comfort["vertical"], *rotation, first.suspension, first.tyre]

@@ -53,7 +53,7 @@ def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
     controllers = list(result.metrics["controllers"])
     d = result.design
     r = result.road.r
-    header = ["t", *d.vehicle.roads]
+    header = ["t", *d.system.roads]
     cols = [result.road.t[k0:], *(r[k0:, j] for j in range(r.shape[1]))]
     for c in controllers:
         tr = result.trajectories[c]
@@ -187,10 +187,10 @@ def run_figures(result: RunResult) -> list[Drawer]:
     estimated = [c for c in result.design.listed() if c.estimates]
     if estimated:
         out.append(lambda folder: plots.fig_estimation(
-            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.design.car.road_states,
+            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.design.vehicle.road_states,
             result.start, folder / FIG_ESTIMATION, unmapped=tuple(s for c in estimated for s in c.preview_states),
         ))  # fmt: skip
-    out.append(lambda folder: plots.fig_performance(result.trajectories, result.design.car.performance, result.start,
+    out.append(lambda folder: plots.fig_performance(result.trajectories, result.design.vehicle.performance, result.start,
                                                     folder / FIG_PERFORMANCE))  # fmt: skip
     return out
 

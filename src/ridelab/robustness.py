@@ -63,8 +63,8 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
     random = d.scenario.road.random
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear] if controllers is None else list(controllers)
     out = []
-    model = MODELS[d.car.kind]
-    P = d.car.axle_map
+    model = MODELS[d.vehicle.kind]
+    P = d.vehicle.axle_map
     for name, fields in model.sweeps.items():
         lo, hi = SWEEP_FACTORS[name]
         for f in np.linspace(lo, hi, n_points):
@@ -175,6 +175,6 @@ def report(d: Design) -> Robustness:
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear]
     points = sweep(d, controllers=ctrls)
     marg = {c.name: margins(d.truth, c, d.dt) for c in ctrls}
-    signal = d.car.comfort["vertical"]
+    signal = d.vehicle.comfort["vertical"]
     return Robustness(controllers=ctrls, points=points, margins=marg, document=robustness_document(points, marg, signal),
                       signal=signal)  # fmt: skip

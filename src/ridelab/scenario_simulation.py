@@ -44,7 +44,7 @@ def simulate_scenario(d: Design) -> Simulated:
     seqs = streams(sc)
     road_seq, noise_seq, fault_seq = seqs.road, seqs.noise, seqs.faults
     road = wheel_road(d, np.random.default_rng(road_seq))
-    noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps, sensors=d.car.sensors)
+    noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps, sensors=d.vehicle.sensors)
     to_run = list(d.controllers.values())
     dt = sc.simulation.dt
     events: dict[str, Events] = {}
@@ -57,7 +57,7 @@ def simulate_scenario(d: Design) -> Simulated:
         specs: dict[str, FaultSpec] = {
             k: FaultSpec(**{**f.model_dump(), "dropouts": tuple(tuple(w) for w in f.dropouts)}) for k, f in sc.faults.items()
         }
-        seeds = dict(zip(d.car.sensors, fault_seq.spawn(len(d.car.sensors)), strict=True))
+        seeds = dict(zip(d.vehicle.sensors, fault_seq.spawn(len(d.vehicle.sensors)), strict=True))
         faults = {
             c.name: draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, dt, d.n_steps, seeds)
             for c in to_run if c.kalman is not None and sc.faults
@@ -85,8 +85,8 @@ def truth_plant(d: Design) -> NonlinearPlant:
     pl = d.scenario.plant
     dt = d.scenario.simulation.dt
     if pl.model == "linear":
-        return nonlinear_plant(d.car, dt, actuator_bandwidth_hz=pl.actuator_bandwidth_hz, lift_off=False, substeps=1)
+        return nonlinear_plant(d.vehicle, dt, actuator_bandwidth_hz=pl.actuator_bandwidth_hz, lift_off=False, substeps=1)
     return nonlinear_plant(
-        d.car, dt, force_limit=pl.force_limit, actuator_bandwidth_hz=pl.actuator_bandwidth_hz,
+        d.vehicle, dt, force_limit=pl.force_limit, actuator_bandwidth_hz=pl.actuator_bandwidth_hz,
         travel_limit=pl.travel_limit, bump_stop_stiffness=pl.bump_stop_stiffness, lift_off=pl.lift_off, substeps=pl.substeps,
     )  # fmt: skip

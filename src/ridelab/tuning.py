@@ -166,9 +166,9 @@ def _evaluate(
 def _point(
     d: Design, ctrl: ControllerDesign, rms: dict[str, float], lq: dict[str, float], change: dict[str, float], comfort: str
 ) -> TuningPoint:
-    dlc = worst_dlc(d.car.corners, rms)
-    travel = 3.0 * max(rms[c.suspension] for c in d.car.corners)
-    vertical = d.car.comfort["vertical"]  # (the body acceleration)
+    dlc = worst_dlc(d.vehicle.corners, rms)
+    travel = 3.0 * max(rms[c.suspension] for c in d.vehicle.corners)
+    vertical = d.vehicle.comfort["vertical"]  # (the body acceleration)
     value = rms[vertical] if comfort == "body_acc" else iso_a_w(d, ctrl)
     return TuningPoint(lqr=lq, body_acc=rms[vertical], comfort=value, travel=travel, dlc=dlc, change_pct=change,
                        feasible=True)  # fmt: skip
@@ -176,7 +176,7 @@ def _point(
 
 def iso_a_w(d: Design, ctrl: ControllerDesign) -> float:
     """Exact ISO 2631-1 frequency-weighted (Wk) RMS of the body acceleration [m/s^2], as ``metrics.json``'s ``a_w``."""
-    vertical = d.car.comfort["vertical"]
+    vertical = d.vehicle.comfort["vertical"]
     loop = controller_loop(d, ctrl, (vertical,))
     return float(np.sqrt(integrate_psd(loop, d.road, d.speed, d.delay, {vertical: "Wk"})[vertical]))
 
@@ -245,9 +245,9 @@ def tune(
     from scipy.stats import qmc
 
     m = int(np.ceil(np.log2(max(n_points, 2))))
-    tuned = (*d.car.performance, "force")  # the weights of the performance outputs, then r
+    tuned = (*d.vehicle.performance, "force")  # the weights of the performance outputs, then r
     u = qmc.Sobol(d=len(tuned), scramble=True, seed=seed).random_base2(m)[:n_points]
-    spans = np.array([span] * len(d.car.performance) + [force_span])
+    spans = np.array([span] * len(d.vehicle.performance) + [force_span])
     log_centre = np.log10([max(centre[k], 1e-30) for k in tuned])
     samples = 10.0 ** (log_centre + (2.0 * u - 1.0) * np.log10(spans))
     points: list[TuningPoint] = []
@@ -257,7 +257,7 @@ def tune(
     def one(row: np.ndarray) -> TuningPoint | None:
         lq = {k: float(v) for k, v in zip(tuned, row, strict=True)}
         try:
-            K = lqr(d.model.forces, {k: lq[k] for k in d.car.performance}, lq["force"]).K
+            K = lqr(d.model.forces, {k: lq[k] for k in d.vehicle.performance}, lq["force"]).K
         except DesignError:
             return None
         return _evaluate(d, dataclasses.replace(base, K=K), lq, passive_rms, comfort)
@@ -274,7 +274,7 @@ def tune(
     return TuningResult(
         points=points, front=front, reference=reference, passive=passive, best=best,
         constraints={"max_dlc": max_dlc, "max_travel_m": travel_limit, "disk_margin": disk_margin},
-        evaluations_per_s=rate, unstable=unstable, vertical=d.car.comfort["vertical"], comfort=comfort,
+        evaluations_per_s=rate, unstable=unstable, vertical=d.vehicle.comfort["vertical"], comfort=comfort,
     )  # fmt: skip
 
 
@@ -301,7 +301,7 @@ def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target:
         for i in idx:
             if points[i].disk_margin is None:
                 p = points[i]
-                K = lqr(d.model.forces, {k: p.lqr[k] for k in d.car.performance}, p.lqr["force"]).K
+                K = lqr(d.model.forces, {k: p.lqr[k] for k in d.vehicle.performance}, p.lqr["force"]).K
                 points[i] = dataclasses.replace(p, disk_margin=disk_margin_of(d.truth, dataclasses.replace(base, K=K), d.dt))
             margin = points[i].disk_margin
             if margin is not None and margin < target:
@@ -376,9 +376,9 @@ def rank_sensors(
     kal = d.scenario.kalman_for(controller)
     q = base.facts.get("ltr", {}).get("level", 0.0)
     model = base.model if base.model is not None else d.model
-    pool = d.car.sensors if candidates is None else candidates
-    if not pool or not set(pool) <= set(d.car.sensors):
-        raise ScenarioError("--pool", ",".join(pool), f"comma-separated sensors from {', '.join(d.car.sensors)}")
+    pool = d.vehicle.sensors if candidates is None else candidates
+    if not pool or not set(pool) <= set(d.vehicle.sensors):
+        raise ScenarioError("--pool", ",".join(pool), f"comma-separated sensors from {', '.join(d.vehicle.sensors)}")
     if len(pool) > MAX_POOL:  # (2^n - 1 filters: the full car's 15 sensors would be 32767 designs)
         raise ScenarioError("--pool", ",".join(pool), f"at most {MAX_POOL} candidate sensors ({2**MAX_POOL - 1} subsets): "
                             "give --pool")  # fmt: skip
@@ -392,7 +392,7 @@ def rank_sensors(
         ctrl = dataclasses.replace(base, kalman=kf, schedule=None)
         if np.abs(np.linalg.eigvals(controller_loop(d, ctrl).A)).max() >= 1.0:
             return SensorSetResult(subset, None, None, "the sampled LQG loop is unstable")
-        vertical = d.car.comfort["vertical"]
+        vertical = d.vehicle.comfort["vertical"]
         ch = change_pct(exact_loop_rms(d, ctrl), passive, (vertical,))[vertical]
         return SensorSetResult(subset, ch, disk_margin_of(d.truth, ctrl, d.dt))
 
