@@ -28,6 +28,9 @@ TARGET_VS_CONTROL = 20.0
 
 
 def main() -> None:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)  # as the command line runs ridelab (ridelab.single_blas_thread): one BLAS thread
     d = design(builtin())
     ctrl = d.controllers["lqg"]
     dt = d.dt
@@ -88,6 +91,26 @@ def main() -> None:
         verdict = "met" if ratio >= TARGET_VS_CONTROL else "NOT met"
         print(f"target: one realisation >= {TARGET_VS_CONTROL:g}x python-control, {what}: {ratio:.1f}x — {verdict}")
     print("(simulate() includes building the loop inputs: exact step matrices, road increments, sensor rows, outputs)")
+
+    # end to end (issue 16): what a user pays per simulated step of an lqg-only scenario (passive is simulated as its
+    # reference), road drawing, sensor noise, outputs and metrics included: pipeline.run at 120 s minus at 5 s over
+    # the extra steps, beside python-control's forced_response per step on the LQG loop with its inputs given
+    from ridelab.config import parse_scenario
+    from ridelab.pipeline import run
+
+    def scenario(seconds: float):  # type: ignore[no-untyped-def]
+        return parse_scenario({"simulation": {"duration": seconds, "discard": 1.0, "controllers": ["passive", "lqg"]},
+                               "validation": {"enabled": False}})  # fmt: skip
+
+    short, long = scenario(5.0), scenario(120.0)
+    run(short)
+    t_short, t_long = best_of(lambda: run(short), n=3), best_of(lambda: run(long), n=3)
+    per_step = (t_long - t_short) / round(115.0 / dt)
+    ctrl_step = t_ctrl / n
+    e2e = ctrl_step / per_step
+    print(f"end to end, pipeline.run per simulated step: {per_step * 1e6:.2f} us vs control.forced_response "
+          f"{ctrl_step * 1e6:.2f} us: {e2e:.1f}x (kernel call alone {t_ctrl / t_kernel:.1f}x) — target >= "
+          f"{TARGET_VS_CONTROL:g}x: {'met' if e2e >= TARGET_VS_CONTROL else 'NOT met'}")  # fmt: skip
 
     # batched realisations (the Monte Carlo path): one thread per core, the kernel releases the GIL
     from ridelab.simulation import linear_batch
