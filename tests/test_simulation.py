@@ -306,7 +306,7 @@ def test_sequential_joseph_update_equals_the_batch_product_form(paper_design: De
 
 @pytest.mark.parametrize("name", ["passive", "lqr", "lqg", "lqg_tv"])
 def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, name: str) -> None:
-    # ridelab.linear_kernel.linear_loop (what run_batch picks for a fixed loop) against the general plant_loop on the
+    # ridelab.linear_kernel.linear_steps (what run_batch picks for a fixed loop) against the general plant_loop on the
     # same arrays: one realisation and a batch of three; open loop, state feedback, the steady and a scheduled filter
     import dataclasses
 

@@ -50,7 +50,7 @@ def _in_cache(kernel: Any, args: list[Any]) -> bool:
 #: The compiled kernels a run may call, by name: ``(module, function)``, imported (and numba with them) only by
 #: :func:`load_cached`.
 KERNELS = {
-    "linear_loop": ("ridelab.linear_kernel", "linear_loop"),
+    "linear_steps": ("ridelab.linear_kernel", "linear_steps"),
     "plant_loop": ("ridelab.kernel", "plant_loop"),
     "gain_schedule": ("ridelab.kernel", "gain_schedule"),
     "road_pieces": ("ridelab.road_kernels", "road_pieces"),

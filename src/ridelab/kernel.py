@@ -9,10 +9,9 @@ feedback on the estimate of a fault-tolerant Kalman filter (gating, partial
 updates, Joseph form, a covariance check every non-steady step). Once every
 filter of the batch is steady on a linear, limit-free, healthy loop, the rest
 of the record runs branch-free: the fixed recursion of
-:func:`ridelab.linear_kernel.linear_steps`, the same steps that
-:func:`ridelab.linear_kernel.linear_loop` runs from the first step for a loop
-that is fixed from the start (most runs: that small kernel compiles in seconds,
-and this one only when a run needs it). Both are compiled once (``cache=True``:
+:func:`ridelab.linear_kernel.linear_steps`, which also runs on its own from
+the first step a loop that is fixed from the start (most runs: that small
+kernel compiles in seconds, and this one only when a run needs it). Both are compiled once (``cache=True``:
 later processes load them from the cache) and called through
 :func:`ridelab.simulation.run_batch`, which picks the kernel (a chunk of
 realisations per thread; the kernels release the GIL). The module also holds

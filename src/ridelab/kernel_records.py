@@ -1,5 +1,5 @@
 """The records the compiled loop kernels take (numba accepts named tuples of arrays and scalars as arguments):
-what a reader of :func:`ridelab.kernel.plant_loop` and :func:`ridelab.linear_kernel.linear_loop` sees go in and out,
+what a reader of :func:`ridelab.kernel.plant_loop` and :func:`ridelab.linear_kernel.linear_steps` sees go in and out,
 by name. Shapes: ``n`` steps, ``n_p`` plant states, ``nx`` filter states, ``ny`` sensors, ``n_f`` forces, ``n_c``
 corners, ``m`` substeps, ``R`` realisations (the batch axis, last).
 """

@@ -13,11 +13,14 @@ per step ``k`` (SPEC 5 timing: sample, update, compute, hold)::
 
 with ``L_k`` the schedule's gain while it lasts, then the steady gain; state
 feedback: ``u[k] = -K (Mp p + Mr r[k])``; open loop ``u = 0``.
-:func:`linear_loop` runs it for a batch of realisations (batch axis innermost,
-one realisation is a batch of one); the general kernel
+:func:`linear_steps` runs it for a batch of realisations (batch axis innermost,
+one realisation is a batch of one: :func:`linear_steps` from its first step, the state
+buffers made by the caller); the general kernel
 (:func:`ridelab.kernel.plant_loop`: limits, faults, gating, covariance
-recursions) runs the same steps once its filters are steady
-(:func:`linear_steps`). :func:`ridelab.simulation.run_batch` picks the kernel.
+recursions) runs the same steps once its filters are steady.
+:func:`ridelab.simulation.run_batch` picks the kernel. (One compiled function
+and its few helpers: numba optimises every callee again inside each caller, so
+a wrapper around it would cost seconds of compile.)
 """
 
 from __future__ import annotations
@@ -109,7 +112,7 @@ class LoopRecords(NamedTuple):
     NU: Array
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def linear_steps(
     k0: int, plant: LinearPlant, law: LinearLaw, inp: LoopInputs, rec: LoopRecords, o: int, p: Array, xp: Array, u: Array
 ) -> None:  # pragma: no cover - compiled
@@ -174,22 +177,3 @@ def linear_steps(
         _gemv(plant.E, p, pn, True)
         _gemv(plant.G, u, pn, True)
         _copy(p, pn)
-
-
-@njit(cache=True, nogil=True)
-def linear_loop(
-    plant: LinearPlant, law: LinearLaw, inp: LoopInputs, rec: LoopRecords, b_lo: int, b_hi: int
-) -> None:  # pragma: no cover - compiled
-    """The realisations ``b_lo <= b < b_hi`` of the loop from ``t_0`` (the force before ``t_0`` is zero); writes
-    columns ``b_lo .. b_hi`` of the records (a thread per chunk)."""
-    R = b_hi - b_lo
-    p = np.empty((inp.p0.shape[0], R))
-    xp = np.empty((inp.xp0.shape[0], R))
-    for i in range(p.shape[0]):
-        for b in range(R):
-            p[i, b] = inp.p0[i, b_lo + b]
-    for i in range(xp.shape[0]):
-        for b in range(R):
-            xp[i, b] = inp.xp0[i, b_lo + b]
-    u = np.zeros((law.K.shape[0], R))
-    linear_steps(0, plant, law, inp, rec, b_lo, p, xp, u)

@@ -60,7 +60,7 @@ def kernels_for(d: Design) -> list[str]:
     the filter schedule (the Monte Carlo check's design-model filter) always; the general loop for a nonlinear plant,
     sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result)."""
     sc = d.scenario
-    names = ["road_pieces", "road_assemble", "linear_loop", "gain_schedule"]
+    names = ["road_pieces", "road_assemble", "linear_steps", "gain_schedule"]
     general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
         c.damper_range is not None or c.schedule is not None for c in d.listed()
     )

@@ -168,12 +168,15 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
     fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
     if fixed is not None:
         from ridelab.compiled import run_compiled
-        from ridelab.linear_kernel import linear_loop  # (numba imported on first use)
+        from ridelab.linear_kernel import linear_steps  # (numba imported on first use)
 
         outputs.counts[:] = 0.0  # (no events on this loop)
+        plant_l, law, inp = fixed
 
-        def chunk(lo: int, hi: int) -> None:
-            run_compiled(linear_loop, [*fixed, _records(outputs), int(lo), int(hi)])
+        def chunk(lo: int, hi: int) -> None:  # from t_0: the plant's and the filter's start, no force before t_0
+            p, xp = inp.p0[:, lo:hi].copy(), inp.xp0[:, lo:hi].copy()  # (updated in place: never the inputs)
+            u = np.zeros((law.K.shape[0], hi - lo))
+            run_compiled(linear_steps, [0, plant_l, law, inp, _records(outputs), int(lo), p, xp, u])
     else:
         from ridelab.compiled import run_compiled
         from ridelab.kernel import plant_loop
@@ -196,7 +199,7 @@ def _records(outputs: PlantRecords) -> Any:
 
 
 def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> Any:
-    """The records of :func:`ridelab.linear_kernel.linear_loop` (plant, law, inputs) when the loop is its fixed
+    """The records of :func:`ridelab.linear_kernel.linear_steps` (plant, law, inputs) when the loop is its fixed
     recursion — a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from
     the steady prior) or on a schedule as long as the record — else None (the general kernel runs it)."""
     from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
