@@ -116,12 +116,19 @@ def _simulate(sc: Any) -> Any:
     """``pipeline.run`` with the work dealt to two processes (:mod:`ridelab.parallel`): the simulation and the first
     estimators' Monte Carlo checks here, the other checks in a worker (a filter's check costs about what the
     simulation does). The compiled kernels the run needs are loaded from numba's cache before the fork, so the
-    workers share them; on a cold cache everything runs here, so that each kernel compiles once."""
+    workers share them; on a cold cache they are compiled first, side by side in worker processes (each writes numba's
+    cache), and loaded here."""
     from ridelab import checks, compiled, parallel, pipeline
 
     d = pipeline.design(sc)
     names = checks.checked(d)
-    if parallel.workers() < 2 or not names or not compiled.load_cached(pipeline.kernels_for(d)):
+    kernels = pipeline.kernels_for(d)
+    loaded = compiled.load_cached(kernels)
+    if not loaded and parallel.workers() > 1:  # a cold cache: compile the kernels side by side, one per process
+        compiled.announce()
+        parallel.in_parallel(pipeline.kernel_warmups(d))
+        loaded = compiled.load_cached(kernels)
+    if parallel.workers() < 2 or not names or not loaded:
         return pipeline.joined(d, pipeline.simulated(d), checks.estimator_checks(d))
     mine, theirs = names[: (len(names) - 1) // 2], names[(len(names) - 1) // 2 :]
 

@@ -25,13 +25,19 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
     if not kernel.signatures:
         with _COMPILE_LOCK:
             if not kernel.signatures:
-                if not _in_cache(kernel, args) and not _ANNOUNCED:
-                    _ANNOUNCED.append(True)
-                    sys.stderr.write("ridelab: compiling the simulation kernels (once, ~30-60 s; then loaded from cache)\n")
+                if not _in_cache(kernel, args):
+                    announce()
                 from numba import typeof
 
                 kernel.compile(tuple(typeof(a) for a in args))
     return kernel(*args)
+
+
+def announce() -> None:
+    """Say once per process (and its forked workers) that the compiled kernels are being compiled."""
+    if not _ANNOUNCED:
+        _ANNOUNCED.append(True)
+        sys.stderr.write("ridelab: compiling the simulation kernels (once, ~5-30 s; then loaded from cache)\n")
 
 
 def _in_cache(kernel: Any, args: list[Any]) -> bool:

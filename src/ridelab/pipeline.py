@@ -14,6 +14,7 @@ cores to spare (the command line) runs :func:`simulated` and
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,6 +66,37 @@ def kernels_for(d: Design) -> list[str]:
         c.damper_range is not None or c.schedule is not None for c in d.listed()
     )
     return [*names, "plant_loop"] if general else names
+
+
+def kernel_warmups(d: Design) -> list[Callable[[], Any]]:
+    """Tiny calls that compile the kernels of :func:`kernels_for` (each compile writes numba's on-disk cache), for a
+    caller with a cold cache to run side by side in worker processes: the road's (a 3-step road), the fixed loop
+    (3 steps on a held road), the filter schedule (2 steps) and, where the run needs it, the general loop (3 steps of
+    the scenario's truth plant). Best effort: a kernel they miss compiles on its first real call."""
+    import numpy as np
+
+    from ridelab.draws import wheel_roads
+    from ridelab.estimation import gain_schedule
+    from ridelab.scenario_simulation import truth_plant
+    from ridelab.simulation import simulate, simulate_plant
+
+    n = 3
+    zero = np.zeros(n)
+    held = WheelInputs(t=np.arange(n) * d.dt, front=zero, rear=zero, delay=d.delay, axles=d.vehicle.track_map)
+    ctrls = [c for c in d.listed() if c.linear]
+    filters = [c.kalman for c in d.listed() if c.kalman is not None]
+    parts: list[Callable[[], Any]] = [
+        lambda: wheel_roads(d, np.random.default_rng(0), n, 1) if d.scenario.road.random else None,
+        lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals),
+    ]
+    if filters:
+        kf = filters[0]
+        parts.append(lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None))
+    if "plant_loop" in kernels_for(d):
+        sc = d.scenario
+        parts.append(lambda: simulate_plant(truth_plant(d), held, d.dt, d.listed(), None, None, d.signals, 0,
+                                            gate=sc.kalman.gate(), partial=sc.kalman.partial_updates))  # fmt: skip
+    return parts
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:

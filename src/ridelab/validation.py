@@ -175,10 +175,12 @@ def evaluate(
     nb, sb = chi2_band(n, n_runs), chi2_band(m, n_runs)
     rho = np.empty(lags)
     csq = np.concatenate([[0.0], np.cumsum(sq)])
+    flat = np.ascontiguousarray(w).reshape(-1)  # (steps outermost: a lag of j steps is a shift of j m R entries)
+    row = m * n_runs
     for lag in range(1, lags + 1):
-        a, b = w[:-lag], w[lag:]
         aa, bb = csq[n_steps - lag] - csq[0], csq[n_steps] - csq[lag]
-        rho[lag - 1] = float(np.einsum("kir,kir->", a, b) / np.sqrt(aa * bb))
+        lagged = float(np.dot(flat[: (n_steps - lag) * row], flat[lag * row :]))  # (one BLAS dot product)
+        rho[lag - 1] = lagged / float(np.sqrt(aa * bb))
     K = n_steps * n_runs * m
     from scipy.special import ndtri  # the standard normal quantile (norm.ppf)
 
@@ -196,7 +198,7 @@ def evaluate(
         whiteness_max=float(np.abs(rho).max()),
         whiteness_bound=float(1.96 / np.sqrt(K)),
         whiteness_bound_family=float(ndtri(1.0 - 0.025 / lags) / np.sqrt(K)),
-        rms_error=np.sqrt(np.mean(errors**2, axis=(0, 2))),
+        rms_error=np.sqrt(np.einsum("kir,kir->i", errors, errors) / (n_steps * n_runs)),
         predicted_std=np.sqrt(np.mean(np.diagonal(P3, axis1=1, axis2=2), axis=0)),
         n_states=n,
         n_sensors=m,
