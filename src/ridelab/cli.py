@@ -6,7 +6,9 @@ stderr naming the key, the value and what is allowed.
 
 from __future__ import annotations
 
+import shutil
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
@@ -103,21 +105,27 @@ def run(
             raise ScenarioError("--timeseries", timeseries, f"one of {', '.join(report.TIMESERIES_FORMATS)}")
         if timeseries_every < 1:
             raise ScenarioError("--timeseries-every", timeseries_every, "an integer >= 1 (steps)")
-        result = _simulate(_load(scenario, out))
+        drawn = Path(tempfile.mkdtemp(prefix="ridelab-figures-")) if figures else None
+        try:
+            result = _simulate(_load(scenario, out), drawn)
+            _print_tables(result.metrics)
+            _write(out, lambda: report.write_outputs(result, out, figures=figures, timeseries_format=timeseries,
+                                                     every=timeseries_every, drawn=drawn))  # fmt: skip
+        finally:
+            if drawn is not None:
+                shutil.rmtree(drawn, ignore_errors=True)
     except ScenarioError as exc:
         _fail(exc)
         return
-    _print_tables(result.metrics)
-    _write(out, lambda: report.write_outputs(result, out, figures=figures, timeseries_format=timeseries,
-                                             every=timeseries_every))  # fmt: skip
 
 
-def _simulate(sc: Any) -> Any:
+def _simulate(sc: Any, drawn: Path | None = None) -> Any:
     """``pipeline.run`` with the work dealt to two processes (:mod:`ridelab.parallel`): the simulation and the first
     estimators' Monte Carlo checks here, the other checks in a worker (a filter's check costs about what the
     simulation does). The compiled kernels the run needs are loaded from numba's cache before the fork, so the
     workers share them; on a cold cache they are compiled first, side by side in worker processes (each writes numba's
-    cache), and loaded here."""
+    cache), and loaded here. ``drawn``: a folder to draw the figures that need only the design into, here, while the
+    worker runs its checks (the frequency response; ``report.write_outputs(..., drawn=)`` takes them)."""
     from ridelab import checks, compiled, parallel, pipeline
 
     d = pipeline.design(sc)
@@ -133,7 +141,13 @@ def _simulate(sc: Any) -> Any:
     mine, theirs = names[: (len(names) - 1) // 2], names[(len(names) - 1) // 2 :]
 
     def here() -> tuple[Any, Any]:
-        return pipeline.simulated(d), checks.estimator_checks(d, mine)
+        out = pipeline.simulated(d), checks.estimator_checks(d, mine)
+        if drawn is not None:
+            from ridelab import report
+
+            for draw in report.analysis_figures(d, list(d.controllers)):
+                draw(drawn)
+        return out
 
     (sim, first), second = parallel.in_parallel([here, lambda: checks.estimator_checks(d, theirs)])
     found = {**(first or {}), **(second or {})}

@@ -149,13 +149,15 @@ def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: i
 
 
 def write_outputs(
-    result: RunResult, out_dir: Path, figures: bool = True, timeseries_format: str = "csv", every: int = 1
+    result: RunResult, out_dir: Path, figures: bool = True, timeseries_format: str = "csv", every: int = 1,
+    drawn: Path | None = None,
 ) -> list[Path]:
     """Write ``metrics.json``, the time series (:func:`write_timeseries`) and the figures into ``out_dir``.
 
     Everything is written to a temporary folder first and moved into
     ``out_dir`` at the end; on any failure ``out_dir`` is left as it was. The
-    figures are drawn beside the time series (:func:`drawing_parts`).
+    figures are drawn beside the time series (:func:`drawing_parts`); those already drawn into the folder ``drawn``
+    (while the run was simulated: the frequency response needs only the design) are moved in, not drawn again.
 
     Returns
     -------
@@ -167,32 +169,36 @@ def write_outputs(
         _write_json(result.metrics, tmp)
 
     def fill(tmp: Path) -> None:
-        in_parallel([lambda: files(tmp), *drawing_parts(run_figures(result) if figures else [], tmp)])
+        ready = sorted(drawn.iterdir()) if drawn is not None and figures else []
+        for f in ready:  # (figures drawn while the run was simulated)
+            shutil.move(f, tmp / f.name)
+        todo = run_figures(result, skip=[f.name for f in ready]) if figures else []
+        in_parallel([lambda: files(tmp), *drawing_parts(todo, tmp)])
 
     return write_files(out_dir, fill)
 
 
-def run_figures(result: RunResult) -> list[Drawer]:
-    """Every figure of a run (the most expensive first, so that dealing them out balances the parts; matplotlib is
-    loaded by the part that draws)."""
+def run_figures(result: RunResult, skip: Sequence[str] = ()) -> list[Drawer]:
+    """Every figure of a run but those named in ``skip`` (file names, drawn already), the most expensive first, so
+    that dealing them out balances the parts (matplotlib is loaded by the part that draws)."""
     plots = _Plots()
-    out: list[Drawer] = []
-    if result.design.scenario.road.random:  # (simulated over exact PSD: the exact one is the random road's)
-        out.append(lambda folder: plots.fig_psd(result.design, result.trajectories, result.start, folder / FIG_PSD))
+    d = result.design
+    out: list[tuple[str, Drawer]] = []
+    if d.scenario.road.random:  # (simulated over exact PSD: the exact one is the random road's)
+        out.append((FIG_PSD, lambda folder: plots.fig_psd(d, result.trajectories, result.start, folder / FIG_PSD)))
     if result.checks is not None:
         checks = result.checks
-        out.append(lambda folder: plots.fig_consistency(checks, folder / FIG_CONSISTENCY))
-    out.append(lambda folder: plots.fig_frequency_response(result.design, list(result.trajectories),
-                                                           folder / FIG_FREQUENCY))  # fmt: skip
-    estimated = [c for c in result.design.listed() if c.estimates]
+        out.append((FIG_CONSISTENCY, lambda folder: plots.fig_consistency(checks, folder / FIG_CONSISTENCY)))
+    out.extend((FIG_FREQUENCY, f) for f in analysis_figures(d, list(result.trajectories)))
+    estimated = [c for c in d.listed() if c.estimates]
     if estimated:
-        out.append(lambda folder: plots.fig_estimation(
-            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], result.design.vehicle.road_states,
+        out.append((FIG_ESTIMATION, lambda folder: plots.fig_estimation(
+            [result.trajectories[c.name] for c in estimated], [c.states for c in estimated], d.vehicle.road_states,
             result.start, folder / FIG_ESTIMATION, unmapped=tuple(s for c in estimated for s in c.preview_states),
-        ))  # fmt: skip
-    out.append(lambda folder: plots.fig_performance(result.trajectories, result.design.vehicle.performance, result.start,
-                                                    folder / FIG_PERFORMANCE))  # fmt: skip
-    return out
+        )))  # fmt: skip
+    out.append((FIG_PERFORMANCE, lambda folder: plots.fig_performance(result.trajectories, d.vehicle.performance,
+                                                                      result.start, folder / FIG_PERFORMANCE)))  # fmt: skip
+    return [draw for name, draw in out if name not in skip]
 
 
 class _Plots:
