@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
-from ridelab.kernel_ops import _copy, _fill, _mvb, _put
+from ridelab.kernel_ops import _combined, _copy, _fill, _gemv, _put
 from ridelab.kernel_records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
 from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, LoopRecords, linear_steps
 from ridelab.models.statespace import Array
@@ -470,6 +470,8 @@ def plant_loop(
      S_ss_diag, steady0, L_sched, Pp_sched, xp0, gate, partial, commanded, count_from, healthy, Vrel, c_lo,
      c_hi, semi) = ctrl
     Pst, F_rec, XF, used, counts, NU = rec
+    # (signs folded into the matrices: every product is out (+)= A X)
+    neg_Cy, neg_Dy, neg_K = _combined(Cy, -1.0, Cy, 0.0), _combined(Dy, -1.0, Dy, 0.0), _combined(K, -1.0, K, 0.0)
     n_steps = r.shape[0]
     n_p = p0.shape[0]
     o = b_lo  # this call's realisations: b_lo <= o + b < b_hi
@@ -564,11 +566,11 @@ def plant_loop(
                 F_now[i, b] = p[n_p - n_f + i, b] if lag else u_c[i, b]
         w_count = 1.0 if k >= count_from else 0.0
         if active:  # deflections and wheel heights of every realisation at t_k (Mnl p)
-            _mvb(Mnl, p, dz, 1.0, False)
+            _gemv(Mnl, p, dz, False)
         if feedback == ESTIMATED:
             # y = Cs p + Ds_u F + Ds_nl f_nl + d[k]
-            _mvb(Cs, p, y, 1.0, False)
-            _mvb(Ds_u, F_now, y, 1.0, True)
+            _gemv(Cs, p, y, False)
+            _gemv(Ds_u, F_now, y, True)
             if active:
                 for b in range(R):
                     _nl_from(_col(dz, b, zc), _col(r[k], b + o, rc), lim, bump_k, kt, static_load, lift_off, fk, on)
@@ -593,8 +595,8 @@ def plant_loop(
             for j in range(ny):
                 for b in range(R):
                     nu_k[j, b] = y[j, b]
-            _mvb(Cy, xp, nu_k, -1.0, True)
-            _mvb(Dy, F_now, nu_k, -1.0, True)
+            _gemv(neg_Cy, xp, nu_k, True)
+            _gemv(neg_Dy, F_now, nu_k, True)
             Pp_k = Pp_sched[k] if k < Pp_sched.shape[0] else P_ss
             if k < n_s:
                 for j in range(ny):
@@ -634,7 +636,7 @@ def plant_loop(
                 for i in range(nx):
                     for b in range(R):
                         xf[i, b] = xp[i, b]
-                _mvb(L_k, nu_k, xf, 1.0, True)
+                _gemv(L_k, nu_k, xf, True)
             else:
                 entered = False
                 for b in range(R):
@@ -675,16 +677,16 @@ def plant_loop(
                 _put(NU, k, o, nu_k)
             if rec_x:
                 _put(XF, k, o, xf)
-            _mvb(K, xf, u_cmd, -1.0, False)
+            _gemv(neg_K, xf, u_cmd, False)
         elif feedback == FULL_STATE:
-            _mvb(Mp, p, des, 1.0, False)
+            _gemv(Mp, p, des, False)
             for i in range(nr):
                 for b in range(R):
                     rk_b[i, b] = r[k, i, b + o]
-            _mvb(Mr, rk_b, des, 1.0, True)
-            _mvb(K, des, u_cmd, -1.0, False)
+            _gemv(Mr, rk_b, des, True)
+            _gemv(neg_K, des, u_cmd, False)
             if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
-                _mvb(Vrel, des, v_rel, 1.0, False)
+                _gemv(Vrel, des, v_rel, False)
                 for i in range(n_f):
                     for b in range(R):
                         damp_hi = -c_hi * v_rel[i, b]
@@ -702,14 +704,14 @@ def plant_loop(
                 if rec_f:
                     F_rec[k, i, b + o] = p[n_p - n_f + i, b] if lag else uc_ib
         # the whole step at once (exact linear step) unless a limit is active at either end
-        _mvb(E_full, p, p_new, 1.0, False)
-        _mvb(G1u_full, u_c, p_new, 1.0, True)
+        _gemv(E_full, p, p_new, False)
+        _gemv(G1u_full, u_c, p_new, True)
         ik = inc_full[k]
         for i in range(n_p):
             for b in range(R):
                 p_new[i, b] += ik[i, b + o]
         if active:  # a limit active at either end of the step: substeps
-            _mvb(Mnl, p_new, dz_new, 1.0, False)
+            _gemv(Mnl, p_new, dz_new, False)
             for b in range(R):
                 on0 = _nl_from(_col(dz, b, zc), _col(r0s[k, 0], b + o, rc), lim, bump_k, kt, static_load, lift_off, f0,
                                on)  # fmt: skip
@@ -754,8 +756,8 @@ def plant_loop(
                     p_new[j, b] = pc[j]
         p, p_new = p_new, p
         if feedback == ESTIMATED:
-            _mvb(Ad, xf, xp, 1.0, False)
-            _mvb(Bd, u_c if commanded else F_avg, xp, 1.0, True)
+            _gemv(Ad, xf, xp, False)
+            _gemv(Bd, u_c if commanded else F_avg, xp, True)
             if k + 1 < Pp_sched.shape[0]:  # the schedule's next prior: past its end, or back at the steady state
                 Pn = Pp_sched[k + 1]
                 back = _max_abs_diff(Pn, P_ss, True) <= tol_back

@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 from numba import njit
 
 from ridelab.models.statespace import Array
@@ -24,40 +25,6 @@ def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - comp
     return out
 
 
-def _matvec_batch(A: Array, X: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
-    """``out = sign A X`` or ``out += sign A X`` for a batch ``X`` (n, R), the batch axis innermost, no allocation.
-
-    One realisation (``R = 1``): dot products along the rows of ``A``; a batch: the
-    inner loop runs along the batch (contiguous, vectorised).
-    """
-    n_out, n_in = A.shape
-    R = X.shape[1]
-    if R == 1:
-        for i in range(n_out):
-            acc = 0.0
-            for j in range(n_in):
-                acc += A[i, j] * X[j, 0]
-            if add:
-                out[i, 0] += sign * acc
-            else:
-                out[i, 0] = sign * acc
-        return
-    if not add:
-        for i in range(n_out):
-            for b in range(R):
-                out[i, b] = 0.0
-    for i in range(n_out):
-        for j in range(n_in):
-            c = sign * A[i, j]
-            if c != 0.0:
-                for b in range(R):
-                    out[i, b] += c * X[j, b]
-
-
-#: :func:`_matvec_batch` called from the general step (compiled once: the kernel compiles in about half the time) and
-#: inlined into the steady batch tail (the hot loop of a Monte Carlo batch).
-_mvb = njit(cache=True)(_matvec_batch)
-_mvb_inline = njit(cache=True, inline="always")(_matvec_batch)
 
 
 @njit(cache=True)
@@ -116,3 +83,13 @@ def _gemv(A: Array, X: Array, out: Array, add: bool) -> None:  # pragma: no cove
             if c != 0.0:
                 for b in range(R):
                     out[i, b] += c * X[j, b]
+
+
+@njit(cache=True)
+def _combined(A: Array, a: float, B: Array, b: float) -> Array:  # pragma: no cover - compiled
+    """``a A + b B`` (same shapes) in loops (an array expression would compile numba's ufunc machinery: seconds)."""
+    out = np.empty(A.shape)
+    for i in range(A.shape[0]):
+        for j in range(A.shape[1]):
+            out[i, j] = a * A[i, j] + b * B[i, j]
+    return out
