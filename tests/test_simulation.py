@@ -349,7 +349,51 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
             for _ in range(2)
         )  # fmt: skip
         run_batch(feedback, kp.arrays, inputs, c, PlantRecords(*fast))
-        run_compiled(plant_loop, [feedback, kp.arrays, inputs, c, 0, R, PlantRecords(*general)])
+        # the general step at every step: told the samples may be unhealthy, plant_loop never hands over to the fixed
+        # recursion (it runs its NaN and gate checks each step; the samples are clean, so it must give the same)
+        k, *_ = run_compiled(plant_loop, [feedback, kp.arrays, inputs, c._replace(healthy=False), 0, R,
+                                          PlantRecords(*general)])  # fmt: skip
+        assert k == n
         for a, b in zip(fast, general, strict=True):
             scale = float(np.abs(b).max()) if b.size else 1.0
             assert np.allclose(a, b, rtol=1e-10, atol=1e-12 * scale), name
+
+
+def test_general_kernel_hands_its_steady_tail_to_the_fixed_recursion() -> None:
+    # plant_loop runs a 5-step schedule, then the filter's own recursion until it is back at the steady state, then
+    # returns and run_batch runs the rest in linear_steps: the whole record equals the time-varying Kalman filter
+    # written with numpy (a toy loop whose filter settles within ~60 steps of 300)
+    from ridelab.estimation import DiscreteDesign, KalmanDesign, gain_schedule, steady_state_filter
+    from ridelab.simulation import linear_batch
+
+    rng = np.random.default_rng(3)
+    n, m, R, N = 2, 2, 3, 300
+    Ad = np.array([[0.6, 0.2], [-0.1, 0.5]])
+    Bd = np.array([[0.1], [0.2]])
+    Cy, Qd, Rv = np.array([[1.0, 0.0], [0.3, 1.0]]), 0.04 * np.eye(n), np.diag([0.01, 0.02])
+    L_ss, P_ss, Pf_ss = steady_state_filter(Ad, Cy, Qd, Rv)
+    model = DiscreteDesign(Ad=Ad, Bd=Bd, Qd=Qd, dt=1e-3, states=("a", "b"), inputs=("u",))
+    kf = KalmanDesign(model=model, Cy=Cy, Dy=np.zeros((m, 1)), Rv=Rv, L=L_ss, P_pred=P_ss, P_filt=Pf_ss,
+                      sensors=("y1", "y2"), noise_std=tuple(np.sqrt(np.diag(Rv))))  # fmt: skip
+    K = np.array([[0.5, 0.3]])
+    P0 = 20.0 * P_ss
+    sched = gain_schedule(kf, P0, 5, rtol=None)
+    e = rng.standard_normal((N, n, R)) * 0.2
+    v = rng.standard_normal((N, m, R)) * np.sqrt(np.diag(Rv))[:, None]
+    s0 = rng.standard_normal((n, R))
+    S, XF, _ = linear_batch(Ad, Bd, s0, e, K, Cy, np.zeros((m, 1)), v, kf, np.zeros((n, R)), schedule=sched)
+    # the numpy reference: truth s, filter from x(0|-1) = 0 with P(0|-1) = P0, u = -K x(k|k), the time-varying gain
+    for b in range(R):
+        s, xp, P = s0[:, b].copy(), np.zeros(n), P0.copy()
+        for k in range(N):
+            y = Cy @ s + v[k, :, b]
+            L = np.linalg.solve(Cy @ P @ Cy.T + Rv, Cy @ P).T
+            xf = xp + L @ (y - Cy @ xp)
+            IKC = np.eye(n) - L @ Cy
+            Pf = IKC @ P @ IKC.T + L @ Rv @ L.T
+            u = -K @ xf
+            assert np.allclose(XF[k, :, b], xf, rtol=1e-7, atol=1e-9), (b, k)
+            assert np.allclose(S[k, :, b], s, rtol=1e-7, atol=1e-9), (b, k)
+            s = Ad @ s + Bd @ u + e[k, :, b]
+            xp = Ad @ xf + Bd @ u
+            P = Ad @ Pf @ Ad.T + Qd

@@ -25,6 +25,7 @@ gives the highest class whose range starts at or below ``a_w``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,8 +107,16 @@ def weighted_signal(x: Array, dt: float, name: str) -> Array:
     n = x.size
     nfft = 2 * n
     X = np.fft.rfft(x, nfft)
-    f = np.fft.rfftfreq(nfft, dt)
-    return np.fft.irfft(X * weighting(name, f), nfft)[:n]
+    return np.fft.irfft(X * _bin_gains(name, nfft, float(dt)), nfft)[:n]
+
+
+@functools.lru_cache(maxsize=8)
+def _bin_gains(name: str, nfft: int, dt: float) -> Array:
+    """The weighting's complex gain at every bin of an ``nfft``-point real FFT of step ``dt`` [s] (read-only; the same
+    for every controller of a run: computed once)."""
+    g = weighting(name, np.fft.rfftfreq(nfft, dt))
+    g.flags.writeable = False
+    return g
 
 
 def comfort_class(a_w: float) -> str:

@@ -7,14 +7,15 @@ active, see :mod:`ridelab.models.nonlinear`), the sensors with their faults,
 and the controller: none, state feedback on the true design state, or state
 feedback on the estimate of a fault-tolerant Kalman filter (gating, partial
 updates, Joseph form, a covariance check every non-steady step). Once every
-filter of the batch is steady on a linear, limit-free, healthy loop, the rest
-of the record runs branch-free: the fixed recursion of
-:func:`ridelab.linear_kernel.linear_steps`, which also runs on its own from
-the first step a loop that is fixed from the start (most runs: that small
-kernel compiles in seconds, and this one only when a run needs it). Both are compiled once (``cache=True``:
-later processes load them from the cache) and called through
-:func:`ridelab.simulation.run_batch`, which picks the kernel (a chunk of
-realisations per thread; the kernels release the GIL). The module also holds
+filter of the batch is steady on a linear, limit-free, healthy loop, it returns
+the step and its state, and the caller runs the rest of the record branch-free
+in :func:`ridelab.linear_kernel.linear_steps` (kept out of this kernel: numba
+optimises every callee again inside its caller), which also runs on its own
+from the first step a loop that is fixed from the start (most runs: that small
+kernel compiles in seconds, and this one only when a run needs it). Both are
+compiled once (``cache=True``: later processes load them from the cache) and
+called through :func:`ridelab.simulation.run_batch`, which picks the kernel (a
+chunk of realisations per thread; the kernels release the GIL). The module also holds
 the time-varying filter's gain schedule (:func:`gain_schedule`); the road's
 compiled recursions are in :mod:`ridelab.road_kernels`.
 
@@ -31,7 +32,6 @@ from numba import njit
 
 from ridelab.kernel_ops import _combined, _copy, _fill, _gemv, _put
 from ridelab.kernel_records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
-from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, LoopRecords, linear_steps
 from ridelab.models.statespace import Array
 
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
@@ -429,7 +429,7 @@ def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords
-) -> None:  # pragma: no cover - compiled
+) -> tuple[int, Array, Array, Array]:  # pragma: no cover - compiled
     """``R`` realisations of the loop at once, the batch axis innermost; the records (:mod:`ridelab.kernel_records`)
     as :func:`ridelab.simulation.run_controller` builds them (one realisation: ``R = 1``).
 
@@ -553,12 +553,7 @@ def plant_loop(
     invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
     for k in range(n_steps):
         if invariant and (feedback != ESTIMATED or (ny > 0 and not _any_other(mode, STEADY))):
-            linear_steps(
-                k, LinearPlant(E_full, G1u_full),
-                LinearLaw(feedback, K, Mp, Mr, Cs, Ds_u, Cy, Dy, L_ss, L_sched[:0], Ad, Bd),
-                LoopInputs(p0, xp0, r, d, inc_full), LoopRecords(Pst, F_rec, XF, used, NU), o, p, xp, u_c,
-            )  # fmt: skip
-            break
+            return k, p, xp, u_c  # the rest is the fixed recursion: the caller runs linear_steps from step k
         if rec_p:
             _put(Pst, k, o, p)
         for i in range(n_f):
@@ -758,7 +753,15 @@ def plant_loop(
         if feedback == ESTIMATED:
             _gemv(Ad, xf, xp, False)
             _gemv(Bd, u_c if commanded else F_avg, xp, True)
-            if k + 1 < Pp_sched.shape[0]:  # the schedule's next prior: past its end, or back at the steady state
+            # Pp = Ad Pf Ad' + Qd, side by side; a realisation back at the fixed point returns to the steady gain
+            if _any_in(mode, OWN):
+                _predict_lanes(Ad, Pf_own, Qd, T_pred, U_pred, Pp_own, P_ss, dev)
+                for b in range(R):
+                    if mode[b] == OWN and ny > 0 and dev[b] <= tol_back:
+                        mode[b] = STEADY
+            # then the schedule's next prior (after the prediction above, which is of the lanes already in their own
+            # recursion): past the schedule's end a lane continues from it in its own recursion, or it is steady
+            if k + 1 < Pp_sched.shape[0]:
                 Pn = Pp_sched[k + 1]
                 back = _max_abs_diff(Pn, P_ss, True) <= tol_back
                 for b in range(R):
@@ -768,12 +771,8 @@ def plant_loop(
                         elif k + 1 >= n_s:
                             mode[b] = OWN
                             _set_lane(Pp_own, b, Pn)
-            # Pp = Ad Pf Ad' + Qd, side by side; a realisation back at the fixed point returns to the steady gain
-            if _any_in(mode, OWN):
-                _predict_lanes(Ad, Pf_own, Qd, T_pred, U_pred, Pp_own, P_ss, dev)
-                for b in range(R):
-                    if mode[b] == OWN and ny > 0 and dev[b] <= tol_back:
-                        mode[b] = STEADY
+    return n_steps, p, xp, u_c
+
 
 
 @njit(cache=True)

@@ -180,9 +180,18 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
     else:
         from ridelab.compiled import run_compiled
         from ridelab.kernel import plant_loop
+        from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, linear_steps
 
-        def chunk(lo: int, hi: int) -> None:
-            run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs])
+        n_steps = inputs.r.shape[0]
+        tail = (LinearPlant(E=plant.E_full, G=plant.G1u_full),
+                LinearLaw(feedback=int(feedback), K=ctrl.K, Mp=ctrl.Mp, Mr=ctrl.Mr, Cs=ctrl.Cs, Ds_u=ctrl.Ds_u, Cy=ctrl.Cy,
+                          Dy=ctrl.Dy, L_ss=ctrl.L_ss, L_sched=ctrl.L_sched[:0], Ad=ctrl.Ad, Bd=ctrl.Bd),
+                LoopInputs(p0=inputs.p0, xp0=ctrl.xp0, r=inputs.r, d=ctrl.d, inc=inputs.inc_full))  # fmt: skip
+
+        def chunk(lo: int, hi: int) -> None:  # the general loop until it is the fixed recursion (if it ever is)
+            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs])
+            if k < n_steps:
+                run_compiled(linear_steps, [int(k), *tail, _records(outputs), int(lo), p, xp, u])
 
     pairs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
     if len(pairs) == 1:
