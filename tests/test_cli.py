@@ -420,3 +420,17 @@ def test_the_command_line_and_the_schema_load_neither_scipy_nor_the_simulator() 
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"
+
+
+@pytest.mark.parametrize("plant", [{}, {"model": "nonlinear", "force_limit": 2000.0}])
+def test_kernel_warmups_run_and_leave_the_run_kernels_loadable(plant: dict) -> None:
+    # what the command line runs side by side on a cold cache: every part completes (here, in this process), and the
+    # kernels of the run are then in numba's cache; the general loop only where the run needs it
+    from ridelab import compiled, pipeline
+
+    d = pipeline.design(parse_scenario({"plant": plant, "simulation": {"duration": 2.0, "discard": 0.5}}))
+    names = pipeline.kernels_for(d)
+    assert ("plant_loop" in names) == bool(plant)
+    for part in pipeline.kernel_warmups(d):
+        part()
+    assert compiled.load_cached(names)
