@@ -123,7 +123,8 @@ def main() -> None:
     Ad, Bd, Qd = kf.model.Ad, kf.model.Bd, kf.model.Qd
     nx, m = Ad.shape[0], kf.Cy.shape[0]
     # drawn in the kernel's layout, batch axis last: (steps, states, realisations)
-    e = np.einsum("ij,kjb->kib", _sqrtm_psd(Qd), rng.standard_normal((nb, nx, R)))
+    Fq = _sqrtm_psd(Qd)
+    e = np.einsum("ij,kjb->kib", Fq, rng.standard_normal((nb, Fq.shape[1], R)))
     v_b = rng.standard_normal((nb, m, R)) * np.sqrt(np.diag(kf.Rv))[:, None]
 
     def batch() -> None:

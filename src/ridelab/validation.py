@@ -209,8 +209,12 @@ def evaluate(
 
 
 def _sqrtm_psd(Q: Array) -> Array:
+    """A factor ``F`` with ``F F' = Q`` (symmetric PSD), shape (n, r): the eigen-factor without the components below
+    1e-15 of the largest eigenvalue (below double precision: a process noise of rank 6 in 10 states, the paper's
+    ``Qd``, needs 6 normal numbers a step, not 10), as the road's path-integral factor (:func:`ridelab.road.source_law`)."""
     w, V = np.linalg.eigh(0.5 * (Q + Q.T))
-    return V * np.sqrt(np.clip(w, 0.0, None))
+    keep = w > 1e-15 * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
+    return np.ascontiguousarray(V[:, keep] * np.sqrt(w[keep]))
 
 
 def design_model_consistency(
@@ -235,8 +239,9 @@ def design_model_consistency(
     n, m = Ad.shape[0], truth.Cy.shape[0]
     X = stationary_covariance(Ad, Qd)
     # drawn in the kernel's layout, runs last: (n_steps, n, n_runs)
-    e = np.matmul(_sqrtm_psd(Qd), rng.standard_normal((n_steps, n, n_runs)))
-    s0 = _sqrtm_psd(X) @ rng.standard_normal((n, n_runs))
+    Fq, Fx = _sqrtm_psd(Qd), _sqrtm_psd(X)
+    e = np.matmul(Fq, rng.standard_normal((n_steps, Fq.shape[1], n_runs)))
+    s0 = Fx @ rng.standard_normal((Fx.shape[1], n_runs))
     v = rng.standard_normal((n_steps, m, n_runs)) * np.sqrt(np.diag(truth.Rv))[:, None]
     X_filter = stationary_covariance(filt.model.Ad, filt.model.Qd)
     sched = gain_schedule(filt, X_filter, n_steps, rtol=None)
@@ -300,10 +305,10 @@ def plant_consistency(
     s0 = -np.linalg.solve(vehicle.A, Br @ roads[0])  # (n_vehicle, n_runs): at rest on the first road samples
     preview = kf.model.preview_states  # (a preview model's delay states: no truth to compare them with)
     Mx, Nr = state_map(kf.model.states, vehicle.states, kf.model.road_states, preview)
-    nx = len(kf.model.states)
     isens = vehicle.output_index(kf.sensors)
     d = np.matmul(vehicle.D[np.ix_(isens, ir)], roads) + noise
-    xp0 = Mx @ s0 + Nr @ roads[0] + _sqrtm_psd(kf.P_pred) @ rng.standard_normal((nx, n_runs))
+    Fp = _sqrtm_psd(kf.P_pred)
+    xp0 = Mx @ s0 + Nr @ roads[0] + Fp @ rng.standard_normal((Fp.shape[1], n_runs))
     S_, XF, NU = linear_batch(
         Phi, G[:, iu], s0, increments, K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)], d, kf, xp0,
     )  # fmt: skip
