@@ -433,4 +433,4 @@ def test_kernel_warmups_run_and_leave_the_run_kernels_loadable(plant: dict) -> N
     assert ("plant_loop" in names) == bool(plant)
     for part in pipeline.kernel_warmups(d):
         part()
-    assert compiled.load_cached(names)
+    assert not compiled.load_cached(names)  # (none missing)

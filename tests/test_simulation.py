@@ -340,7 +340,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     feedback = _KINDS[ctrl.feedback]
     for batch in (parts[:1], parts):
         inputs, c = stack_realisations(batch)
-        assert _fixed_recursion(feedback, kp.arrays, inputs, c) is not None
+        assert _fixed_recursion(feedback, kp.arrays, inputs, c)
         R = inputs[0].shape[-1]
         ny, nx, nu, n_p = c.Cy.shape[0], c.Ad.shape[0], c.K.shape[0], inputs[0].shape[0]
         fast, general = (

@@ -123,7 +123,7 @@ def _simulate(sc: Any, drawn: Path | None = None) -> Any:
     """``pipeline.run`` with the work dealt to two processes (:mod:`ridelab.parallel`): the simulation and the first
     estimators' Monte Carlo checks here, the other checks in a worker (a filter's check costs about what the
     simulation does). The compiled kernels the run needs are loaded from numba's cache before the fork, so the
-    workers share them; on a cold cache they are compiled first, side by side in worker processes (each writes numba's
+    workers share them; those not in the cache are compiled first, side by side in worker processes (each writes numba's
     cache), and loaded here. ``drawn``: a folder to draw the figures that need only the design into, here, while the
     worker runs its checks (the frequency response; ``report.write_outputs(..., drawn=)`` takes them)."""
     from ridelab import checks, compiled, parallel, pipeline
@@ -131,12 +131,13 @@ def _simulate(sc: Any, drawn: Path | None = None) -> Any:
     d = pipeline.design(sc)
     names = checks.checked(d)
     kernels = pipeline.kernels_for(d)
-    loaded = compiled.load_cached(kernels)
-    if not loaded and parallel.workers() > 1:  # a cold cache: compile the kernels side by side, one per process
-        compiled.announce()
-        parallel.in_parallel(pipeline.kernel_warmups(d))
-        loaded = compiled.load_cached(kernels)
-    if parallel.workers() < 2 or not names or not loaded:
+    missing = compiled.load_cached(kernels)
+    if missing and parallel.workers() > 1:  # not in the cache (a new one: none is): compile them side by side
+        if len(missing) == len(kernels):
+            compiled.announce()
+        parallel.in_parallel(pipeline.kernel_warmups(d, missing))
+        compiled.load_cached(missing)
+    if parallel.workers() < 2 or not names:
         return pipeline.joined(d, pipeline.simulated(d), checks.estimator_checks(d))
     mine, theirs = names[: (len(names) - 1) // 2], names[(len(names) - 1) // 2 :]
 

@@ -65,22 +65,24 @@ KERNELS = {
 }
 
 
-def load_cached(names: Sequence[str]) -> bool:
+def load_cached(names: Sequence[str]) -> list[str]:
     """Load every signature of the kernels ``names`` (keys of :data:`KERNELS`) that numba's on-disk cache holds into
-    this process (before forking workers, which then share them); False if one has none there yet (a cold cache:
-    it would compile)."""
+    this process (before forking workers, which then share them); returns the names with none there yet (all of
+    them: a cold cache)."""
     import importlib
 
-    found = True
+    missing = []
     with _COMPILE_LOCK:
-        for module, name in (KERNELS[k] for k in names):
+        for k in names:
+            module, name = KERNELS[k]
             kernel = getattr(importlib.import_module(module), name)
             sigs = _cached_signatures(kernel)
-            found = found and bool(sigs or kernel.signatures)
+            if not (sigs or kernel.signatures):
+                missing.append(k)
             for sig in sigs:
                 if sig not in kernel.signatures:
                     kernel.compile(sig)  # (found in the cache: loaded, not compiled)
-    return found
+    return missing
 
 
 def _cached_signatures(kernel: Any) -> list[Any]:

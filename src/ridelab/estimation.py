@@ -367,11 +367,6 @@ class GainSchedule:
     P_pred: Array
     P_filt: Array
 
-    @property
-    def n_steps(self) -> int:
-        """Steps the schedule covers (the loop runs the filter's own recursion from ``P_pred[-1]`` after them)."""
-        return int(self.L.shape[0])
-
 
 def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None = 1e-8) -> GainSchedule:
     """The time-varying filter of ``kf`` from the prior ``P(0|-1) = P0`` (the one implementation of the recursion:

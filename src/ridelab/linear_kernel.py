@@ -31,6 +31,7 @@ import numpy as np
 from numba import njit
 
 from ridelab.kernel_ops import _closed, _copy, _fill, _gemv, _put, _put_value
+from ridelab.kernel_records import PlantRecords
 from ridelab.models.statespace import Array
 
 #: Feedback kinds (as in :mod:`ridelab.simulation` and :mod:`ridelab.kernel`).
@@ -95,30 +96,13 @@ class LoopInputs(NamedTuple):
     inc: Array
 
 
-class LoopRecords(NamedTuple):
-    """What a loop writes (a record with no steps, length 0 on its first axis, is skipped).
-
-    Parameters
-    ----------
-    Pst : array, shape (n, n_p, R) — truth state; F_rec : array, shape (n, n_forces, R) — force from t_k [N]
-    XF : array, shape (n, nx, R) — ``x(k|k)``; used : array of bool, shape (n, ny, R) — rows used
-    NU : array, shape (n, ny, R) — innovations
-    """
-
-    Pst: Array
-    F_rec: Array
-    XF: Array
-    used: Array
-    NU: Array
-
-
 @njit(cache=True, nogil=True)
 def linear_steps(
-    k0: int, plant: LinearPlant, law: LinearLaw, inp: LoopInputs, rec: LoopRecords, o: int, p: Array, xp: Array, u: Array
+    k0: int, plant: LinearPlant, law: LinearLaw, inp: LoopInputs, rec: PlantRecords, o: int, p: Array, xp: Array, u: Array
 ) -> None:  # pragma: no cover - compiled
     """Steps ``k0..n-1`` of the fixed recursion (module docstring) for the realisations ``o .. o + R`` of the
-    records, from the current plant state ``p`` (n_p, R), prior ``xp`` (nx, R) and force ``u`` (n_forces, R)
-    (updated in place)."""
+    records (:class:`ridelab.kernel_records.PlantRecords`; ``counts`` is not touched: this loop has no events), from
+    the current plant state ``p`` (n_p, R), prior ``xp`` (nx, R) and force ``u`` (n_forces, R) (updated in place)."""
     n_steps = inp.inc.shape[0]
     n_p, R = p.shape
     nx = xp.shape[0]

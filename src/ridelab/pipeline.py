@@ -14,7 +14,7 @@ cores to spare (the command line) runs :func:`simulated` and
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -61,18 +61,19 @@ def kernels_for(d: Design) -> list[str]:
     the filter schedule (the Monte Carlo check's design-model filter) always; the general loop for a nonlinear plant,
     sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result)."""
     sc = d.scenario
-    names = ["road_pieces", "road_assemble", "linear_steps", "gain_schedule"]
+    road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
+    names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
     general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
         c.damper_range is not None or c.schedule is not None for c in d.listed()
     )
     return [*names, "plant_loop"] if general else names
 
 
-def kernel_warmups(d: Design) -> list[Callable[[], Any]]:
-    """Tiny calls that compile the kernels of :func:`kernels_for` (each compile writes numba's on-disk cache), for a
-    caller with a cold cache to run side by side in worker processes: the road's (a 3-step road), the fixed loop
-    (3 steps on a held road), the filter schedule (2 steps) and, where the run needs it, the general loop (3 steps of
-    the scenario's truth plant). Best effort: a kernel they miss compiles on its first real call."""
+def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
+    """Tiny calls that compile the kernels ``names`` (default :func:`kernels_for`; each compile writes numba's on-disk
+    cache), for a caller whose cache misses them to run side by side in worker processes: the road's (a 3-step road),
+    the fixed loop (3 steps on a held road), the filter schedule (2 steps), the general loop (3 steps of the
+    scenario's truth plant). Best effort: a kernel they miss compiles on its first real call."""
     import numpy as np
 
     from ridelab.draws import wheel_roads
@@ -80,23 +81,23 @@ def kernel_warmups(d: Design) -> list[Callable[[], Any]]:
     from ridelab.scenario_simulation import truth_plant
     from ridelab.simulation import simulate, simulate_plant
 
+    todo = set(kernels_for(d) if names is None else names)
     n = 3
     zero = np.zeros(n)
     held = WheelInputs(t=np.arange(n) * d.dt, front=zero, rear=zero, delay=d.delay, axles=d.vehicle.track_map)
-    ctrls = [c for c in d.listed() if c.linear]
+    ctrls = [c for c in d.controllers.values() if c.linear]  # (passive among them)
     filters = [c.kalman for c in d.listed() if c.kalman is not None]
-    parts: list[Callable[[], Any]] = [
-        lambda: wheel_roads(d, np.random.default_rng(0), n, 1) if d.scenario.road.random else None,
-        lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals),
-    ]
+    sc = d.scenario
+    parts: list[tuple[set[str], Callable[[], Any]]] = [
+        ({"road_pieces", "road_assemble", "ar1"}, lambda: wheel_roads(d, np.random.default_rng(0), n, 1)),
+        ({"linear_steps"}, lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals)),
+        ({"plant_loop"}, lambda: simulate_plant(truth_plant(d), held, d.dt, d.listed(), None, None, d.signals, 0,
+                                                gate=sc.kalman.gate(), partial=sc.kalman.partial_updates)),
+    ]  # fmt: skip
     if filters:
         kf = filters[0]
-        parts.append(lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None))
-    if "plant_loop" in kernels_for(d):
-        sc = d.scenario
-        parts.append(lambda: simulate_plant(truth_plant(d), held, d.dt, d.listed(), None, None, d.signals, 0,
-                                            gate=sc.kalman.gate(), partial=sc.kalman.partial_updates))  # fmt: skip
-    return parts
+        parts.append(({"gain_schedule"}, lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None)))
+    return [part for compiles, part in parts if compiles & todo]
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:

@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ridelab.models.statespace import PSD_RTOL, psd_factor
+
 Array = NDArray[Any]
 
 #: ISO 8608 classes: (lower, geometric mean, upper) of Gq(n0) [m^3], n0 = 0.1 cycles/m.
@@ -564,10 +566,8 @@ def source_law(source: TrackSource, A: Array, B_road: Array, ell: float) -> Path
         Phi, cov = van_loan(M, Qc, ell)
     else:
         Phi, cov = np.eye(N), np.zeros_like(M)
-    w, V = np.linalg.eigh(cov)
-    keep = w > 1e-15 * max(float(w.max()), 0.0)
     return PathIntegralLaw(
-        ell=float(ell), gamma=Phi[:, 2 * n :].copy(), cov=cov, sqrt_cov=V[:, keep] * np.sqrt(w[keep]), exp_a=Phi[:n, :n].copy()
+        ell=float(ell), gamma=Phi[:, 2 * n :].copy(), cov=cov, sqrt_cov=psd_factor(cov), exp_a=Phi[:n, :n].copy()
     )
 
 
@@ -672,7 +672,7 @@ def source_wheel_inputs_runs(
 #: the coarse piece is drawn from its covariance's eigen-factor without the eigenvalues below 1e-15 of the largest
 #: (:func:`source_law`), so it determines only the directions above sqrt(1e-15); the others are left to the fine noise
 #: (conditioning on them would amplify what the coarse factor did not resolve into the fine road's heights).
-BRIDGE_RCOND = float(np.sqrt(1e-15))
+BRIDGE_RCOND = float(np.sqrt(PSD_RTOL))
 
 
 @dataclass(frozen=True)
@@ -739,10 +739,7 @@ def bridge_law(laws: Sequence[PathIntegralLaw], m: int) -> BridgeLaw:
     K0 = G - K1 @ T @ G
     null = Vt[k:].T  # the noise directions that leave C unchanged
     Qfull = L @ null
-    w, V = np.linalg.eigh(Qfull @ Qfull.T)
-    big = w > 1e-15 * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
-    Q = V[:, big] * np.sqrt(w[big])
-    return BridgeLaw(K0=K0, K1=K1, Q=Q, after=afters, p=p)
+    return BridgeLaw(K0=K0, K1=K1, Q=psd_factor(Qfull @ Qfull.T), after=afters, p=p)
 
 
 def refine_pieces(
@@ -784,6 +781,7 @@ def refine_pieces(
     Wc = W.reshape(R, J, 2, nw)
     starts_a = np.concatenate([s0[:, None, :], Wc[:, :-1, 1, nw - ms :]], axis=1)
     starts_b = Wc[:, :, 0, nw - ms :]
+    n = A.shape[0]
     parts = []
     for part, pieces, starts in ((0, in_a, starts_a), (1, in_b, starts_b)):
         law = bridge_law(pieces, ms)
@@ -793,7 +791,6 @@ def refine_pieces(
             F += rng.standard_normal((R, J, law.Q.shape[1])) @ law.Q.T
         F = F.reshape(R, J, law.p, nw)
         # the last fine piece: what the coarse piece leaves (the pieces compose to it to rounding), its end state
-        n = A.shape[0]
         rest = C[:, :, : 2 * n].copy()
         for i in range(law.p - 1):
             rest[..., :n] -= F[:, :, i, :n] @ law.after[i].T

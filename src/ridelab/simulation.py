@@ -158,40 +158,34 @@ def linear_batch(
 
 def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
               outputs: PlantRecords) -> None:  # fmt: skip
-    """Run :func:`ridelab.kernel.plant_loop` over a batch (batch axis last), one chunk of realisations per core.
+    """Run the loop over a batch (batch axis last), one chunk of realisations per core: the fixed recursion
+    (:func:`ridelab.linear_kernel.linear_steps`) where the loop is one from its first step, else the general
+    :func:`ridelab.kernel.plant_loop` and, from the step it becomes one, the fixed recursion.
 
-    The kernel releases the GIL; each thread writes its own columns of ``outputs``.
+    The kernels release the GIL; each thread writes its own columns of ``outputs``.
     """
     R = inputs.p0.shape[-1]
     n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
     bounds = np.linspace(0, R, n_workers + 1).round().astype(int)
+    from ridelab.compiled import run_compiled
+    from ridelab.linear_kernel import linear_steps  # (numba imported on first use)
+
     fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
-    if fixed is not None:
-        from ridelab.compiled import run_compiled
-        from ridelab.linear_kernel import linear_steps  # (numba imported on first use)
-
-        outputs.counts[:] = 0.0  # (no events on this loop)
-        plant_l, law, inp = fixed
-
-        def chunk(lo: int, hi: int) -> None:  # from t_0: the plant's and the filter's start, no force before t_0
-            p, xp = inp.p0[:, lo:hi].copy(), inp.xp0[:, lo:hi].copy()  # (updated in place: never the inputs)
-            u = np.zeros((law.K.shape[0], hi - lo))
-            run_compiled(linear_steps, [0, plant_l, law, inp, _records(outputs), int(lo), p, xp, u])
-    else:
-        from ridelab.compiled import run_compiled
+    if not fixed:
         from ridelab.kernel import plant_loop
-        from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs, linear_steps
+    n_steps = inputs.r.shape[0]
+    # the fixed recursion: the whole record (the law's schedule), or the general loop's steady tail (no schedule)
+    linear = _linear_records(feedback, plant, inputs, ctrl, ctrl.L_sched if fixed else ctrl.L_sched[:0])
+    if fixed:
+        outputs.counts[:] = 0.0  # (no events on this loop)
 
-        n_steps = inputs.r.shape[0]
-        tail = (LinearPlant(E=plant.E_full, G=plant.G1u_full),
-                LinearLaw(feedback=int(feedback), K=ctrl.K, Mp=ctrl.Mp, Mr=ctrl.Mr, Cs=ctrl.Cs, Ds_u=ctrl.Ds_u, Cy=ctrl.Cy,
-                          Dy=ctrl.Dy, L_ss=ctrl.L_ss, L_sched=ctrl.L_sched[:0], Ad=ctrl.Ad, Bd=ctrl.Bd),
-                LoopInputs(p0=inputs.p0, xp0=ctrl.xp0, r=inputs.r, d=ctrl.d, inc=inputs.inc_full))  # fmt: skip
-
-        def chunk(lo: int, hi: int) -> None:  # the general loop until it is the fixed recursion (if it ever is)
+    def chunk(lo: int, hi: int) -> None:
+        if fixed:  # from t_0: the plant's and the filter's start, no force before t_0 (copies: updated in place)
+            k, p, xp, u = 0, inputs.p0[:, lo:hi].copy(), ctrl.xp0[:, lo:hi].copy(), np.zeros((ctrl.K.shape[0], hi - lo))
+        else:  # the general loop until it is the fixed recursion (if it ever is)
             k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs])
-            if k < n_steps:
-                run_compiled(linear_steps, [int(k), *tail, _records(outputs), int(lo), p, xp, u])
+        if k < n_steps:
+            run_compiled(linear_steps, [int(k), *linear, outputs, int(lo), p, xp, u])
 
     pairs = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
     if len(pairs) == 1:
@@ -201,29 +195,29 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         list(pool.map(lambda ab: chunk(*ab), pairs))
 
 
-def _records(outputs: PlantRecords) -> Any:
-    from ridelab.linear_kernel import LoopRecords
-
-    return LoopRecords(Pst=outputs.Pst, F_rec=outputs.F_rec, XF=outputs.XF, used=outputs.used, NU=outputs.NU)
-
-
-def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> Any:
-    """The records of :func:`ridelab.linear_kernel.linear_steps` (plant, law, inputs) when the loop is its fixed
-    recursion — a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from
-    the steady prior) or on a schedule as long as the record — else None (the general kernel runs it)."""
-    from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
-
+def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> bool:
+    """Whether the loop is its fixed recursion from the first step (:func:`ridelab.linear_kernel.linear_steps` runs it
+    all): a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from the
+    steady prior) or on a schedule as long as the record; else the general kernel runs it."""
     if plant.lag or np.isfinite(plant.force_limit) or np.isfinite(plant.travel_limit) or plant.lift_off:
-        return None
+        return False
     if not c.healthy or c.gate != np.inf or c.semi:
-        return None
-    n_steps = inputs.r.shape[0]
+        return False
     n_s = c.L_sched.shape[0]
     if feedback == ESTIMATED:
-        if c.Cy.shape[0] == 0 or not ((n_s == 0 and c.steady0) or (n_s >= n_steps and not c.steady0)):
-            return None
+        return c.Cy.shape[0] > 0 and ((n_s == 0 and c.steady0) or (n_s >= inputs.r.shape[0] and not c.steady0))
+    return True
+
+
+def _linear_records(
+    feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays, L_sched: Array
+) -> tuple[Any, Any, Any]:
+    """The plant, law and inputs of :func:`ridelab.linear_kernel.linear_steps` from the general kernel's records, with
+    the gain schedule ``L_sched`` (n_s, nx, ny)."""
+    from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
+
     law = LinearLaw(feedback=int(feedback), K=c.K, Mp=c.Mp, Mr=c.Mr, Cs=c.Cs, Ds_u=c.Ds_u, Cy=c.Cy, Dy=c.Dy, L_ss=c.L_ss,
-                    L_sched=c.L_sched, Ad=c.Ad, Bd=c.Bd)  # fmt: skip
+                    L_sched=L_sched, Ad=c.Ad, Bd=c.Bd)  # fmt: skip
     return (LinearPlant(E=plant.E_full, G=plant.G1u_full), law,
             LoopInputs(p0=inputs.p0, xp0=c.xp0, r=inputs.r, d=c.d, inc=inputs.inc_full))  # fmt: skip
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from ridelab.estimation import KalmanDesign, gain_schedule
 from ridelab.models.design import state_map
-from ridelab.models.statespace import Array, StateSpace, stationary_covariance, zoh
+from ridelab.models.statespace import Array, StateSpace, psd_factor, stationary_covariance, zoh
 from ridelab.simulation import linear_batch
 
 #: Lags of the whiteness test.
@@ -209,12 +209,9 @@ def evaluate(
 
 
 def _sqrtm_psd(Q: Array) -> Array:
-    """A factor ``F`` with ``F F' = Q`` (symmetric PSD), shape (n, r): the eigen-factor without the components below
-    1e-15 of the largest eigenvalue (below double precision: a process noise of rank 6 in 10 states, the paper's
-    ``Qd``, needs 6 normal numbers a step, not 10), as the road's path-integral factor (:func:`ridelab.road.source_law`)."""
-    w, V = np.linalg.eigh(0.5 * (Q + Q.T))
-    keep = w > 1e-15 * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
-    return np.ascontiguousarray(V[:, keep] * np.sqrt(w[keep]))
+    """:func:`ridelab.models.statespace.psd_factor` of ``Q`` symmetrised (a process noise of rank 6 in 10 states, the
+    paper's ``Qd``, needs 6 normal numbers a step, not 10)."""
+    return psd_factor(0.5 * (Q + Q.T))
 
 
 def design_model_consistency(

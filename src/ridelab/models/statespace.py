@@ -238,3 +238,16 @@ def stationary_covariance(A: Array, Q: Array) -> Array:
 
     X = sla.solve_discrete_lyapunov(A, Q)
     return 0.5 * (X + X.T)
+
+
+#: Eigenvalues below this fraction of the largest are dropped from a covariance's factor (:func:`psd_factor`).
+PSD_RTOL = 1e-15
+
+
+def psd_factor(Q: Array) -> Array:
+    """A factor ``F`` with ``F F' = Q`` of a symmetric positive semi-definite ``Q`` (n, n): its eigen-factor without
+    the components below :data:`PSD_RTOL` of the largest eigenvalue (below double precision), shape (n, r) — ``r``
+    normal numbers draw ``N(0, Q)`` (a rank-deficient covariance needs fewer; a zero one none)."""
+    w, V = np.linalg.eigh(Q)
+    keep = w > PSD_RTOL * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
+    return np.ascontiguousarray(V[:, keep] * np.sqrt(w[keep]))
