@@ -311,17 +311,23 @@ def test_bad_worker_count_exits_2_with_one_line(tmp_path: Path, monkeypatch: pyt
     assert not (tmp_path / "o").exists()
 
 
-def test_worker_processes_give_the_outputs_of_one_process(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    # ridelab.parallel: the Monte Carlo checks beside the simulation, the figures beside the CSV; same files either way
+@pytest.mark.parametrize(("options", "series"), [((), "timeseries.csv"),
+                                                 (("--timeseries", "parquet", "--timeseries-every", "3", "--no-figures"),
+                                                  "timeseries.parquet")])  # fmt: skip
+def test_worker_processes_give_the_outputs_of_one_process(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, options: tuple[str, ...], series: str
+) -> None:
+    # ridelab.parallel: the Monte Carlo checks beside the simulation, the time series and the frequency response
+    # written beside the checks, the figures beside the CSV; same files either way
     outs = {}
     for n in ("1", "2"):
         monkeypatch.setenv("RIDELAB_WORKERS", n)
         out = tmp_path / f"o{n}"
-        res = runner.invoke(app, ["run", str(_write(tmp_path, SHORT)), "--out", str(out)])
+        res = runner.invoke(app, ["run", str(_write(tmp_path, SHORT)), "--out", str(out), *options])
         assert res.exit_code == 0, res.output
         outs[n] = out
     assert json.loads((outs["1"] / "metrics.json").read_text()) == json.loads((outs["2"] / "metrics.json").read_text())
-    assert (outs["1"] / "timeseries.csv").read_bytes() == (outs["2"] / "timeseries.csv").read_bytes()
+    assert (outs["1"] / series).read_bytes() == (outs["2"] / series).read_bytes()
     assert sorted(p.name for p in outs["1"].iterdir()) == sorted(p.name for p in outs["2"].iterdir())
 
 

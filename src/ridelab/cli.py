@@ -105,27 +105,27 @@ def run(
             raise ScenarioError("--timeseries", timeseries, f"one of {', '.join(report.TIMESERIES_FORMATS)}")
         if timeseries_every < 1:
             raise ScenarioError("--timeseries-every", timeseries_every, "an integer >= 1 (steps)")
-        drawn = Path(tempfile.mkdtemp(prefix="ridelab-figures-")) if figures else None
+        ready = Path(tempfile.mkdtemp(prefix="ridelab-ready-"))
         try:
-            result = _simulate(_load(scenario, out), drawn)
+            result = _simulate(_load(scenario, out), ready, figures, (timeseries, timeseries_every))
             _print_tables(result.metrics)
             _write(out, lambda: report.write_outputs(result, out, figures=figures, timeseries_format=timeseries,
-                                                     every=timeseries_every, drawn=drawn))  # fmt: skip
+                                                     every=timeseries_every, ready=ready))  # fmt: skip
         finally:
-            if drawn is not None:
-                shutil.rmtree(drawn, ignore_errors=True)
+            shutil.rmtree(ready, ignore_errors=True)
     except ScenarioError as exc:
         _fail(exc)
         return
 
 
-def _simulate(sc: Any, drawn: Path | None = None) -> Any:
+def _simulate(sc: Any, ready: Path | None = None, figures: bool = True, series: tuple[str, int] = ("csv", 1)) -> Any:
     """``pipeline.run`` with the work dealt to two processes (:mod:`ridelab.parallel`): the simulation and the first
     estimators' Monte Carlo checks here, the other checks in a worker (a filter's check costs about what the
     simulation does). The compiled kernels the run needs are loaded from numba's cache before the fork, so the
     workers share them; those not in the cache are compiled first, side by side in worker processes (each writes numba's
-    cache), and loaded here. ``drawn``: a folder to draw the figures that need only the design into, here, while the
-    worker runs its checks (the frequency response; ``report.write_outputs(..., drawn=)`` takes them)."""
+    cache), and loaded here. ``ready``: a folder to write, here, while the worker runs its checks, the time series
+    (format and every how many steps: ``series``) and, with ``figures``, the figures that need only the design (the
+    frequency response); ``report.write_outputs(..., ready=)`` takes them."""
     from ridelab import checks, compiled, parallel, pipeline
 
     d = pipeline.design(sc)
@@ -142,13 +142,14 @@ def _simulate(sc: Any, drawn: Path | None = None) -> Any:
     mine, theirs = names[: (len(names) - 1) // 2], names[(len(names) - 1) // 2 :]
 
     def here() -> tuple[Any, Any]:
-        out = pipeline.simulated(d), checks.estimator_checks(d, mine)
-        if drawn is not None:
+        sim = pipeline.simulated(d)
+        if ready is not None:
             from ridelab import report
 
-            for draw in report.analysis_figures(d, list(d.controllers)):
-                draw(drawn)
-        return out
+            report.write_timeseries(pipeline.joined(d, sim, None), ready, *series)
+            for draw in report.analysis_figures(d, list(d.controllers)) if figures else []:
+                draw(ready)
+        return sim, checks.estimator_checks(d, mine)
 
     (sim, first), second = parallel.in_parallel([here, lambda: checks.estimator_checks(d, theirs)])
     found = {**(first or {}), **(second or {})}

@@ -135,14 +135,13 @@ def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: i
     step after discard."""
     header, data = timeseries(result)
     data = data[:: max(1, int(every))]
+    path = folder / timeseries_name(fmt)
     if fmt == "csv":
-        path = folder / TIMESERIES_FILE
         write_csv(path, header, data, digits=9)
         return path
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    path = folder / TIMESERIES_PARQUET
     pq.write_table(pa.table({h: data[:, j] for j, h in enumerate(header)}), path, compression="zstd", compression_level=9,
                    use_byte_stream_split=True, use_dictionary=False)  # fmt: skip
     return path
@@ -150,32 +149,40 @@ def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: i
 
 def write_outputs(
     result: RunResult, out_dir: Path, figures: bool = True, timeseries_format: str = "csv", every: int = 1,
-    drawn: Path | None = None,
+    ready: Path | None = None,
 ) -> list[Path]:
     """Write ``metrics.json``, the time series (:func:`write_timeseries`) and the figures into ``out_dir``.
 
     Everything is written to a temporary folder first and moved into
     ``out_dir`` at the end; on any failure ``out_dir`` is left as it was. The
-    figures are drawn beside the time series (:func:`drawing_parts`); those already drawn into the folder ``drawn``
-    (while the run was simulated: the frequency response needs only the design) are moved in, not drawn again.
+    figures are drawn beside the time series (:func:`drawing_parts`). Files already written into the folder
+    ``ready`` while the run was computed (the time series once simulated, the frequency response from the design alone:
+    :func:`ready_parts`) are moved in, not written again.
 
     Returns
     -------
     list of Path — the files written
     """
+    done = sorted(ready.iterdir()) if ready is not None else []
+    names = {f.name for f in done}
 
     def files(tmp: Path) -> None:
-        write_timeseries(result, tmp, timeseries_format, every)
+        if timeseries_name(timeseries_format) not in names:
+            write_timeseries(result, tmp, timeseries_format, every)
         _write_json(result.metrics, tmp)
 
     def fill(tmp: Path) -> None:
-        ready = sorted(drawn.iterdir()) if drawn is not None and figures else []
-        for f in ready:  # (figures drawn while the run was simulated)
+        for f in done:
             shutil.move(f, tmp / f.name)
-        todo = run_figures(result, skip=[f.name for f in ready]) if figures else []
+        todo = run_figures(result, skip=sorted(names)) if figures else []
         in_parallel([lambda: files(tmp), *drawing_parts(todo, tmp)])
 
     return write_files(out_dir, fill)
+
+
+def timeseries_name(fmt: str) -> str:
+    """The time series' file name in format ``fmt`` (:data:`TIMESERIES_FORMATS`)."""
+    return TIMESERIES_FILE if fmt == "csv" else TIMESERIES_PARQUET
 
 
 def run_figures(result: RunResult, skip: Sequence[str] = ()) -> list[Drawer]:
