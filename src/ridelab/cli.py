@@ -211,8 +211,13 @@ def analyze(
 
 @app.command("report")
 def report_page(
-    source: Annotated[Path | None, typer.Argument(help="A run folder (its metrics.json and figures), or a scenario "
-                                                  "TOML file (run first); default: the built-in paper scenario.")] = None,
+    source: Annotated[
+        Path | None,
+        typer.Argument(
+            help="A run folder (its metrics.json and figures), or a scenario "
+            "TOML file (run first); default: the built-in paper scenario."
+        ),
+    ] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("ridelab-report.html"),
 ) -> None:
     """One self-contained HTML page of a run (figures embedded, no network, no scripts), for colleagues."""
@@ -575,6 +580,41 @@ def sweep(
         column = plot or next(c for c in cols if ".change_pct_exact.body_acc" in c and not c.startswith("passive."))
         plots.fig_sweep(table, [p.key for p in spec.parameters], column, out / "fig_sweep.png")
         console.print(f"wrote {out / 'fig_sweep.png'}")
+
+
+@app.command()
+def road(
+    profile: Annotated[
+        Path,
+        typer.Argument(
+            help="A measured profile: CSV distance_m,height_m[,height_right_m] (an "
+            "estimate's road_profile.csv too) or an OpenCRG file (.crg)."
+        ),
+    ],
+    segment: Annotated[float, typer.Option(help="IRI segment length [m].")] = 100.0,
+    lateral: Annotated[float, typer.Option(help="OpenCRG: the lateral position of the track [m], positive left.")] = 0.0,
+    out: OutOpt = Path("ridelab-road"),
+    figures: Annotated[bool, typer.Option(help="Write the PSD and IRI figures.")] = True,
+) -> None:
+    """ISO 8608 PSD, fit and class, and IRI (ASTM E1926) of a road profile; write DIR/road.json and figures."""
+    from ridelab import report, roughness
+
+    def work() -> list[Path]:
+        if out.exists() and not out.is_dir():
+            raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
+        if not profile.is_file():
+            raise ScenarioError("profile", str(profile), "an existing profile file (CSV or OpenCRG)")
+        left, right = roughness.load_profile(str(profile), lateral)
+        tracks = {"left" if right is not None else "track": roughness.analyse_track(left, segment, str(profile))}
+        if right is not None:
+            tracks["right"] = roughness.analyse_track(right, segment, str(profile))
+        doc = roughness.road_document(tracks[next(iter(tracks))], tracks.get("right"), left, str(profile), segment)
+        for line in report.road_lines(doc):
+            _console().print(line)
+        return report.write_road(doc, tracks, out, figures)
+
+    written = _guarded(out, work)
+    _console().print("wrote " + ", ".join(str(p) for p in written))
 
 
 def main() -> None:

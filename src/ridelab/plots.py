@@ -7,6 +7,8 @@
 * :func:`fig_psd` — simulated (Welch) over exact response PSDs.
 * :func:`fig_consistency` — NEES/NIS against their bands, innovation whiteness.
 * :func:`fig_robustness` — parameter sweep and input sensitivity.
+* :func:`fig_road_psd` — a profile's ISO 8608 PSD, its fit, the class bands.
+* :func:`fig_iri` — a profile's IRI along the road.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from ridelab.simulation import Trajectory
 if TYPE_CHECKING:
     from ridelab.design import Design
     from ridelab.robustness import SweepPoint
+    from ridelab.roughness import IriResult, Iso8608Fit
     from ridelab.tuning import TuningResult
     from ridelab.validation import Consistency
 
@@ -429,3 +432,59 @@ def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
     ax.grid(alpha=0.3)
     ax.set_title(f"{column} over {', '.join(keys)}", loc="left", fontsize=10)
     _save(fig, path, 100)
+
+
+def fig_road_psd(fits: dict[str, Iso8608Fit], path: Path, title: str = "") -> None:
+    """ISO 8608 displacement PSD of one or two wheel tracks (Welch, the one-third-octave band values, the fitted
+    line over its band) over the class boundaries drawn as ISO 8608 draws them: lines ``G (n/n0)^-2`` at each class's
+    lower and upper bounds of ``Gd(n0)``, the class letters between them."""
+    from ridelab.road import ISO_CLASSES
+    from ridelab.roughness import ISO_BAND, N0
+
+    fig, ax = _subplots(1, 1, figsize=(8.5, 6.0))
+    n = np.geomspace(ISO_BAND[0], ISO_BAND[1], 50)
+    bounds = sorted({b for lo, _, hi in ISO_CLASSES.values() for b in (lo, hi) if b is not None})
+    for b in bounds:
+        ax.loglog(n, b * (n / N0) ** -2.0, color="0.6", lw=0.8)
+    for name, (_, mid, _) in ISO_CLASSES.items():
+        ax.text(ISO_BAND[1] * 0.9, mid * (ISO_BAND[1] * 0.9 / N0) ** -2.0, name, color="0.4", fontsize=9,
+                ha="right", va="center")  # fmt: skip
+    for i, (track, f) in enumerate(fits.items()):
+        keep = (f.n >= ISO_BAND[0] / 2) & (f.n <= ISO_BAND[1] * 2)
+        ax.loglog(f.n[keep], f.psd[keep], color=f"C{i}", lw=0.6, alpha=0.4)
+        ax.loglog(f.centres, f.band_psd, "o", color=f"C{i}", ms=4,
+                  label=f"{track}: one-third-octave bands")  # fmt: skip
+        nb = np.geomspace(*f.band, 20)
+        ax.loglog(nb, f.gd_n0_m3 * (nb / N0) ** -f.waviness, color=f"C{i}", lw=1.6,
+                  label=f"fit: Gd(n0) = {f.gd_n0_m3 * 1e6:.4g}e-6 m³, w = {f.waviness:.2f}, class {f.iso_class}")  # fmt: skip
+    _log_ticks(ax)
+    ax.set_xlabel("spatial frequency n [cycles/m]")
+    ax.set_ylabel("displacement PSD Gd(n) [m³]")
+    ax.set_title(title or "ISO 8608 displacement PSD", loc="left", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="lower left")
+    _save(fig, path, 110)
+
+
+def fig_iri(iris: dict[str, IriResult], path: Path, title: str = "") -> None:
+    """IRI along the road: per segment (steps) and the golden car's rectified slope averaged over 10 m, per track."""
+    fig, ax = _subplots(1, 1, figsize=(10.0, 4.5))
+    for i, (track, r) in enumerate(iris.items()):
+        dx = float(np.median(np.diff(r.distance))) if r.distance.size > 1 else 1.0
+        k = max(1, round(10.0 / dx))
+        m = r.rectified.size // k
+        if m > 0:
+            x = r.distance[: m * k].reshape(m, k).mean(axis=1)
+            ax.plot(x, r.rectified[: m * k].reshape(m, k).mean(axis=1), color=f"C{i}", lw=0.6, alpha=0.5,
+                    label=f"{track}: 10 m means")  # fmt: skip
+        edges = [s.start_m for s in r.segments] + [r.segments[-1].end_m]
+        vals = [s.iri_m_per_km for s in r.segments]
+        ax.stairs(vals, edges, baseline=None, color=f"C{i}", lw=1.6,
+                  label=f"{track}: segments, overall {r.iri_m_per_km:.3g} m/km")  # fmt: skip
+    ax.set_xlabel("distance [m]")
+    ax.set_ylabel("IRI [m/km]")
+    ax.set_ylim(bottom=0.0)
+    ax.set_title(title or "International Roughness Index (ASTM E1926)", loc="left", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    _save(fig, path, 110)

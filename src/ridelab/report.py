@@ -28,6 +28,9 @@ from ridelab.pipeline import RunResult
 FIG_FREQUENCY = "fig_frequency_response.png"
 FIG_PSD = "fig_psd.png"
 FIG_CONSISTENCY = "fig_consistency.png"
+ROAD_FILE = "road.json"
+FIG_ROAD_PSD = "fig_road_psd.png"
+FIG_IRI = "fig_iri.png"
 
 METRICS_FILE = "metrics.json"
 TIMESERIES_FILE = "timeseries.csv"
@@ -148,7 +151,11 @@ def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: i
 
 
 def write_outputs(
-    result: RunResult, out_dir: Path, figures: bool = True, timeseries_format: str = "csv", every: int = 1,
+    result: RunResult,
+    out_dir: Path,
+    figures: bool = True,
+    timeseries_format: str = "csv",
+    every: int = 1,
     ready: Path | None = None,
 ) -> list[Path]:
     """Write ``metrics.json``, the time series (:func:`write_timeseries`) and the figures into ``out_dir``.
@@ -513,3 +520,37 @@ def estimation_table(metrics: dict[str, Any]) -> Table | None:
             row += [_fmt(v), _fmt(p), f"{v / p:.2f}" if p > 0 else "-"]
         t.add_row(*row)
     return t
+
+
+def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figures: bool = True) -> list[Path]:
+    """``ridelab road``'s outputs (SPEC 12), atomically into ``out_dir``: ``road.json`` (the document ``doc``,
+    :func:`ridelab.roughness.road_document`) and, with ``figures``, the PSD with the class bands and the IRI along the
+    road of the ``tracks`` (track name to :class:`ridelab.roughness.TrackAnalysis`), drawn side by side."""
+    plots = _Plots()
+    name = Path(str(doc.get("profile", ""))).name
+
+    def fill(tmp: Path) -> None:
+        (tmp / ROAD_FILE).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        if figures:
+            in_parallel([
+                lambda: plots.fig_road_psd({k: t.iso8608 for k, t in tracks.items()}, tmp / FIG_ROAD_PSD,
+                                           f"ISO 8608 displacement PSD: {name}"),
+                lambda: plots.fig_iri({k: t.iri for k, t in tracks.items()}, tmp / FIG_IRI, f"IRI (ASTM E1926): {name}"),
+            ])  # fmt: skip
+
+    return write_files(out_dir, fill)
+
+
+def road_lines(doc: dict[str, Any]) -> list[str]:
+    """The terminal summary of ``road.json``: per track the ISO 8608 fit and class and the IRI."""
+    out = [f"profile {doc['profile']}: {doc['length_m']:.6g} m at {doc['spacing_m']:.4g} m spacing"]
+    for track, t in (("left" if "right" in doc else "track", doc), ("right", doc.get("right"))):
+        if t is None:
+            continue
+        iso = t["iso8608"]
+        lo, hi = iso["band_cycles_per_m"]
+        out.append(f"{track}: ISO 8608 class {iso['iso_class']}, Gd(n0) = {iso['gd_n0_m3']:.4g} m^3, "
+                   f"w = {iso['waviness']:.3f} (fitted over {lo:.3g}-{hi:.3g} cycles/m); "
+                   f"IRI {t['iri_m_per_km']:.3f} m/km over {len(t['iri_segments'])} segments of "
+                   f"{doc['segment_m']:g} m")  # fmt: skip
+    return out

@@ -882,9 +882,14 @@ MAX_GAP_SPACINGS = 10.0
 MAX_HEIGHT_M = 2.0
 
 
+#: Columns a profile CSV may have after ``distance_m,height_m`` (an estimate's ``road_profile.csv`` has the stds).
+PROFILE_EXTRA_COLUMNS = ("height_right_m", "height_std_m", "height_right_std_m")
+
+
 def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadProfile | None]:
     """A measured road: the CSV ``distance_m,height_m[,height_right_m]`` (a header line, then one sample per line;
-    ``#`` starts a comment), as the left (or only) track and, if given, the right one.
+    ``#`` starts a comment; the std columns of an estimate's ``road_profile.csv`` are read past), as the left (or
+    only) track and, if given, the right one.
 
     Wheel inputs follow with :func:`wheel_inputs` (linear interpolation at the
     axle positions for any speed and step).
@@ -906,15 +911,20 @@ def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadPro
         raise ScenarioError("road.profile", name, f"cannot be read ({exc.strerror or exc})") from None
     rows: list[tuple[int, list[float]]] = []
     header: list[str] | None = None
-    allowed_headers = (["distance_m", "height_m"], ["distance_m", "height_m", "height_right_m"])
     for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
         fields = [f.strip() for f in line.split(",")]
         if header is None:
-            if fields not in allowed_headers:
-                raise ScenarioError(f"{name}:{lineno}", line, "header distance_m,height_m[,height_right_m]")
+            extra = fields[2:]
+            if (
+                fields[:2] != ["distance_m", "height_m"]
+                or len(set(extra)) != len(extra)
+                or not set(extra) <= set(PROFILE_EXTRA_COLUMNS)
+            ):
+                raise ScenarioError(f"{name}:{lineno}", line, "header distance_m,height_m[,height_right_m] (an "
+                                    f"estimate's road_profile.csv may add {', '.join(PROFILE_EXTRA_COLUMNS[1:])})")  # fmt: skip
             header = fields
             continue
         try:
@@ -939,13 +949,14 @@ def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadPro
             f"{name}:{lines[j + 1]}", float(data[j + 1, 0]),
             f"a gap of {step[j]:g} m after line {lines[j]}: at most {MAX_GAP_SPACINGS:g} median spacings ({limit:g} m)",
         )  # fmt: skip
-    for col in range(1, data.shape[1]):
+    for col in [j for j, h in enumerate(header or []) if h in ("height_m", "height_right_m")]:
         dev = np.abs(data[:, col] - np.median(data[:, col]))
         for j in np.flatnonzero(dev > MAX_HEIGHT_M)[:1]:
             raise ScenarioError(f"{name}:{lines[j]}", float(data[j, col]),
                                 f"a height within {MAX_HEIGHT_M:g} m of the profile's median (metres, not mm?)")  # fmt: skip
     left = RoadProfile(distance=data[:, 0], height=data[:, 1])
-    right = RoadProfile(distance=data[:, 0], height=data[:, 2]) if data.shape[1] == 3 else None
+    cols = header or []
+    right = RoadProfile(distance=data[:, 0], height=data[:, cols.index("height_right_m")]) if "height_right_m" in cols else None
     return left, right
 
 
