@@ -177,14 +177,10 @@ def test_no_module_outside_models_names_the_half_cars_inputs() -> None:
     # nor does any look a vehicle's signal up by its name (the Vehicle says which is its comfort axis, its corners'
     # signals, its performance outputs), nor name a vehicle's parameter (the registry holds the sweep groups and which
     # parameters may be zero); a signal name may stand as a command-line choice (tune --comfort body_acc)
-    lookup = (
-        r"""(\[\s*|\.get\(\s*)["'](body_acc|pitch_acc|roll_acc|body_acc_\w+|wheel_acc(_\w+)?"""
-        r"""|susp(_(front|rear)\w*)?|tyre(_(front|rear)\w*)?)["']"""
-    )
-    parameters = (
-        r"\b(pitch_inertia|roll_inertia|anti_roll\w*|sprung_mass|unsprung_mass\w*|cg_to_\w+"
-        r"|(spring|damper)_(front|rear)\w*)\b"
-    )
+    lookup = (r"""(\[\s*|\.get\(\s*)["'](body_acc|pitch_acc|roll_acc|body_acc_\w+|wheel_acc(_\w+)?"""
+              r"""|susp(_(front|rear)\w*)?|tyre(_(front|rear)\w*)?)["']""")
+    parameters = (r"\b(pitch_inertia|roll_inertia|anti_roll\w*|sprung_mass|unsprung_mass\w*|cg_to_\w+"
+                  r"|(spring|damper)_(front|rear)\w*)\b")
     for path in Path(ridelab.__file__).parent.glob("*.py"):
         text = _code_only(path.read_text(encoding="utf-8"))  # (the docs may speak of the half car's front and rear)
         assert not re.search(half_car_names, text), (path.name, re.search(half_car_names, text))

@@ -70,7 +70,9 @@ def test_halving_dt_changes_the_nonlinear_rms_by_less_than_1pct(paper_design: De
     for dt in (1e-3, 5e-4):
         n = round(11.0 / dt)
         road = wheel_inputs(profile, d.speed, d.params.wheelbase, dt, n)
-        plant = nonlinear_plant(d.vehicle, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True)
+        plant = nonlinear_plant(
+            d.vehicle, dt, force_limit=2500.0, actuator_bandwidth_hz=20.0, travel_limit=0.05, lift_off=True
+        )
         runs = simulate_plant(
             plant, road, dt, [d.controllers["passive"], d.controllers["lqr"]], None, None, RMS_SIGNALS,
             first_index(dt, 1.0),

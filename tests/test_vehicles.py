@@ -171,14 +171,8 @@ def test_full_car_on_identical_tracks_is_the_half_car_with_no_roll(preset: str) 
     p = dataclasses.replace(fullcar.PRESETS[preset], anti_roll_front=2e4, anti_roll_rear=1e4)  # (bars: no effect)
     full, half = fullcar.full_car(p), halfcar.half_car(_half_of(p))
     w = 2 * np.pi * np.geomspace(0.1, 30.0, 40)
-    pairs = [
-        ("body_acc", "body_acc"),
-        ("pitch_acc", "pitch_acc"),
-        ("susp_front_left", "susp_front"),
-        ("susp_rear_right", "susp_rear"),
-        ("tyre_front_right", "tyre_front"),
-        ("wheel_acc_rear_left", "wheel_acc_rear"),
-    ]
+    pairs = [("body_acc", "body_acc"), ("pitch_acc", "pitch_acc"), ("susp_front_left", "susp_front"),
+             ("susp_rear_right", "susp_rear"), ("tyre_front_right", "tyre_front"), ("wheel_acc_rear_left", "wheel_acc_rear")]
     for drive_full, drive_half in ((["road_front_left", "road_front_right"], ["road_front"]),
                                    (["road_rear_left", "road_rear_right"], ["road_rear"]),
                                    (["force_front_left", "force_front_right"], ["force_front"]),

@@ -84,7 +84,9 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
     return deterministic_wheel_inputs(left, d.speed, L, d.dt, n, height_right_at=right_at)
 
 
-def wheel_roads(d: Design, rng: np.random.Generator, n_steps: int, n_runs: int, substeps: int | None = None) -> list[WheelInputs]:
+def wheel_roads(
+    d: Design, rng: np.random.Generator, n_steps: int, n_runs: int, substeps: int | None = None
+) -> list[WheelInputs]:
     """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass), on the
     truth plant's integration grid (``substeps``: the scenario's plant unless given). The road at the control
     steps and its path integrals over each control step do not depend on ``substeps`` (the same numbers of ``rng``:

@@ -463,60 +463,12 @@ def plant_loop(
     bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); ``NU`` (n_steps, ny, R)
     innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing).
     """
-    (
-        E,
-        G1u,
-        G1n,
-        G2n,
-        E_full,
-        G1u_full,
-        substeps,
-        force_limit,
-        lag,
-        lag_gamma,
-        Mnl,
-        travel_limit,
-        bump_k,
-        kt,
-        static_load,
-        lift_off,
-    ) = plant
+    (E, G1u, G1n, G2n, E_full, G1u_full, substeps, force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k,
+     kt, static_load, lift_off) = plant
     p0, r, r0s, r1s, inc_sub, inc_full = inp
-    (
-        K,
-        Mp,
-        Mr,
-        Cs,
-        Ds_u,
-        Ds_nl,
-        d,
-        missing,
-        stuck_at,
-        Ad,
-        Bd,
-        Cy,
-        Dy,
-        Qd,
-        Rv,
-        P0,
-        P_ss,
-        L_ss,
-        _Pf_ss,
-        S_ss_diag,
-        steady0,
-        L_sched,
-        Pp_sched,
-        xp0,
-        gate,
-        partial,
-        commanded,
-        count_from,
-        healthy,
-        Vrel,
-        c_lo,
-        c_hi,
-        semi,
-    ) = ctrl
+    (K, Mp, Mr, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_ss, _Pf_ss,
+     S_ss_diag, steady0, L_sched, Pp_sched, xp0, gate, partial, commanded, count_from, healthy, Vrel, c_lo,
+     c_hi, semi) = ctrl
     Pst, F_rec, XF, used, counts, NU = rec
     # (signs folded into the matrices: every product is out (+)= A X)
     neg_Cy, neg_Dy, neg_K = _combined(Cy, -1.0, Cy, 0.0), _combined(Dy, -1.0, Dy, 0.0), _combined(K, -1.0, K, 0.0)
@@ -820,6 +772,7 @@ def plant_loop(
                             mode[b] = OWN
                             _set_lane(Pp_own, b, Pn)
     return n_steps, p, xp, u_c
+
 
 
 @njit(cache=True)

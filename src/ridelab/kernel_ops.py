@@ -25,6 +25,8 @@ def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - comp
     return out
 
 
+
+
 @njit(cache=True)
 def _put(dst: Array, k: int, o: int, src: Array) -> None:  # pragma: no cover - compiled
     """``dst[k, :, o : o + R] = src`` for ``src`` (n, R), in loops (a slice assignment compiles numba's general

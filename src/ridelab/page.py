@@ -56,7 +56,7 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
     for s in first_change:
         values: list[dict[str, str]] = []
         for c in changed:
-            for key in ("change_pct", "change_pct_exact") if simulated else ("change_pct_exact",):
+            for key in (("change_pct", "change_pct_exact") if simulated else ("change_pct_exact",)):
                 v = (ctrl[c].get(key) or {}).get(s)
                 values.append({"text": _f(v, "+.2f"), "cls": "" if v is None else ("good" if v < 0 else "bad")})
         change_rows.append({"signal": s, "cells": values, "paper": _f(published.get(s), "+.2f") if s in published else ""})

@@ -63,10 +63,8 @@ def kernels_for(d: Design) -> list[str]:
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
     names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
-    general = (
-        sc.plant.model == "nonlinear"
-        or bool(sc.faults)
-        or any(c.damper_range is not None or c.schedule is not None for c in d.listed())
+    general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
+        c.damper_range is not None or c.schedule is not None for c in d.listed()
     )
     return [*names, "plant_loop"] if general else names
 

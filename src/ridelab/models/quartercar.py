@@ -55,6 +55,7 @@ class QuarterCarParams(Params):
     tyre: float
 
 
+
 def front_corner(p: HalfCarParams) -> QuarterCarParams:
     """The front wheel station of a half car as a quarter car: the body share ``ms lr / L`` (the mass the front
     axle carries statically) and the front axle's mass, spring, damper and tyre."""

@@ -96,15 +96,8 @@ class StateSpace:
 
 
 def to_control(
-    A: Array,
-    B: Array,
-    C: Array,
-    D: Array,
-    states: Sequence[str],
-    inputs: Sequence[str],
-    outputs: Sequence[str],
-    dt: float | None,
-    name: str | None = None,
+    A: Array, B: Array, C: Array, D: Array, states: Sequence[str], inputs: Sequence[str], outputs: Sequence[str],
+    dt: float | None, name: str | None = None,
 ) -> Any:
     """A python-control ``StateSpace`` with signal names (``dt`` [s]: discrete; None: continuous).
 
