@@ -201,3 +201,62 @@ def test_road_command_reads_opencrg(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "road.json").read_text())
     assert doc["iri_m_per_km"] == pytest.approx(sine_iri(0.004, 10.0, 0.1), rel=0.02)  # (400 m: the start's share)
+
+
+# --- [road] waviness (SPEC 12) ------------------------------------------------------------------------------------
+
+
+def test_waviness_model_psd_integrates_to_its_variance() -> None:
+    from scipy.integrate import quad
+
+    from ridelab.road import RoadSpec, _band_power
+
+    for w in (1.5, 2.5, 3.0):
+        spec = RoadSpec(gq_n0=256e-6, cutoff=0.01, waviness=w)
+        numeric = quad(lambda n, s=spec: float(s.model_psd(np.array(n))), 0.0, np.inf, limit=400)[0]
+        assert spec.variance == pytest.approx(numeric, rel=1e-7)
+        edges = np.array([0.0, 0.003, 0.05, 1.0])
+        parts = _band_power(spec, edges[:-1], edges[1:])
+        for (a, b), p in zip(zip(edges[:-1], edges[1:], strict=True), parts, strict=True):
+            assert p == pytest.approx(quad(lambda n, s=spec: float(s.model_psd(np.array(n))), a, b)[0], rel=1e-7)
+    # the general formula is continuous into the closed form of w = 2 (arctan; pi Gq n0^2 / (2 nq))
+    near = RoadSpec(gq_n0=256e-6, waviness=2.0 + 1e-9)
+    assert near.variance == pytest.approx(RoadSpec(gq_n0=256e-6).variance, rel=1e-7)
+
+
+@pytest.mark.parametrize("generator", ["harmonic", "fft"])
+def test_generators_draw_the_waviness_iso8608_fits(generator: str) -> None:
+    from ridelab.road import PROFILE_GENERATORS, RoadSpec
+
+    spec = RoadSpec(gq_n0=1024e-6, cutoff=0.001, waviness=2.5)  # (cut-off far below the ISO band: a clean power law)
+    x = np.arange(0.0, 2000.0, 0.05)
+    fit = iso8608_fit(PROFILE_GENERATORS[generator](spec, x, np.random.default_rng(11)))
+    assert fit.waviness == pytest.approx(2.5, abs=0.15)
+    assert fit.gd_n0_m3 == pytest.approx(1024e-6, rel=0.2)
+
+
+def test_waviness_belongs_to_the_harmonic_and_fft_generators() -> None:
+    from ridelab.config import parse_scenario
+
+    with pytest.raises(ScenarioError, match=r"road\.waviness = 2\.5.*generator = \"harmonic\" or \"fft\""):
+        parse_scenario({"road": {"waviness": 2.5}})
+    with pytest.raises(ScenarioError, match=r"road\.waviness.*belongs to the random road"):
+        parse_scenario({"road": {"kind": "bump", "height": 0.05, "length": 1.0, "waviness": 2.5},
+                        "plant": {"road_input": "held"}})  # fmt: skip
+    with pytest.raises(ScenarioError, match=r"road\.waviness"):
+        parse_scenario({"road": {"generator": "fft", "waviness": 0.8}, "plant": {"road_input": "held"}})
+    sc = parse_scenario({"road": {"generator": "fft", "waviness": 2.5}, "plant": {"road_input": "held"}})
+    assert sc.road.spec().waviness == 2.5 and not sc.road.exact
+
+
+def test_a_road_of_other_waviness_is_simulated_without_exact_statistics() -> None:
+    from ridelab.config import parse_scenario
+    from ridelab.pipeline import run
+
+    sc = parse_scenario({"road": {"generator": "fft", "waviness": 2.5}, "plant": {"road_input": "held"},
+                         "simulation": {"duration": 3.0, "discard": 0.5, "controllers": ["passive", "lqr"]},
+                         "validation": {"enabled": False}})  # fmt: skip
+    m = run(sc).metrics
+    assert m["exact_statistics"].startswith("not applicable: road.waviness = 2.5")
+    assert m["controllers"]["lqr"]["rms_exact"] is None
+    assert m["controllers"]["lqr"]["rms"]["body_acc"] > 0.0

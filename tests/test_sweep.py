@@ -146,5 +146,5 @@ def test_exact_points_of_a_deterministic_road_say_why_they_have_no_values() -> N
     base = {"road": {"kind": "bump", "height": 0.05, "length": 2.0}, "plant": {"road_input": "held"},
             "simulation": {"controllers": ["passive", "lqr"]}}  # fmt: skip
     row = evaluate_point(base, {"road.height": 0.1}, "exact", 0)
-    assert row["error"] is not None and "exact statistics need the random road" in row["error"]
+    assert row["error"] is not None and "exact statistics do not apply" in row["error"]
     assert "lqr.rms_exact.body_acc" not in row

@@ -396,7 +396,7 @@ def robustness(
     console.print(m)
     for cname, w in doc["worst_case"].items():
         worst = w["worst_body_acc_change_pct"]
-        no_change = "n/a (not a random road)" if not d.scenario.road.random else "none stable"
+        no_change = "n/a (no exact statistics)" if not d.scenario.road.exact else "none stable"
         worst_txt = no_change if worst is None else f"{worst:+.2f} % at {w['worst_body_acc_change_at']}"
         verdict = (
             "[green]stable over the whole sweep[/green]"

@@ -97,6 +97,7 @@ class RoadSection(_Section):
     cutoff: Pos = Field(0.01, description="cycles/m")
     seed: Annotated[int, Field(ge=0)] = 1
     generator: Literal["ou", "harmonic", "fft"] = "ou"
+    waviness: Annotated[float, Field(gt=1.0, le=4.0, description="-, the PSD's exponent w (harmonic, fft)")] = 2.0
     kind: Literal["iso", "bump", "pothole", "ramp", "step", "sweep", "csv", "crg"] = "iso"
     position: NonNeg | None = Field(None, description="m (default 10)")
     height: Pos | None = Field(None, description="m")
@@ -116,8 +117,21 @@ class RoadSection(_Section):
 
     @property
     def random(self) -> bool:
-        """Whether the road is the random ISO road (exact statistics apply), not an event or a measured track."""
+        """Whether the road is the random ISO road, not an event or a measured track."""
         return self.kind == "iso"
+
+    @property
+    def exact(self) -> bool:
+        """Whether the exact statistics apply: the random ISO road with the OU road's PSD (waviness 2)."""
+        return self.random and self.waviness == 2.0
+
+    def not_exact_reason(self) -> str:
+        """Why the exact statistics do not apply ("" when they do)."""
+        if not self.random:
+            return f"road.kind = {self.kind!r} is not a random road"
+        if self.waviness != 2.0:
+            return f"road.waviness = {self.waviness:g}: the exact statistics are the OU road's (waviness 2)"
+        return ""
 
     def resolved_gq_n0(self) -> float:
         """``Gq(n0)`` [m^3]: explicit, else the class's geometric mean (default class E)."""
@@ -127,7 +141,7 @@ class RoadSection(_Section):
 
     def spec(self) -> RoadSpec:
         """The road's statistics."""
-        return RoadSpec(gq_n0=self.resolved_gq_n0(), n0=self.n0, cutoff=self.cutoff)
+        return RoadSpec(gq_n0=self.resolved_gq_n0(), n0=self.n0, cutoff=self.cutoff, waviness=self.waviness)
 
     @property
     def speed(self) -> float:
@@ -506,6 +520,10 @@ def check_scenario(sc: Scenario) -> None:
         )  # fmt: skip
     if r.side != "both" and r.kind not in EVENT_KEYS:
         raise ScenarioError("road.side", r.side, f"belongs to the road events ({', '.join(EVENT_KEYS)}): one wheel track")
+    if r.waviness != 2.0 and (not r.random or r.generator == "ou"):
+        allowed = ('belongs to the random road (kind = "iso")' if not r.random else
+                   'the OU road (generator = "ou") has waviness 2: use generator = "harmonic" or "fft" for another')  # fmt: skip
+        raise ScenarioError("road.waviness", r.waviness, allowed)
     if not r.random:
         if r.generator != "ou":
             raise ScenarioError("road.generator", r.generator, 'belongs to the random road (kind = "iso")')

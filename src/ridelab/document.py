@@ -84,7 +84,7 @@ def metrics_document(
     # exact statistics describe the random road; for an event or a measured track they do not apply (null)
     exact = {
         c: exact_statistics(d, d.controllers[c])
-        for c in dict.fromkeys(["passive", *controllers]) if sc.road.random and d.controllers[c].linear
+        for c in dict.fromkeys(["passive", *controllers]) if sc.road.exact and d.controllers[c].linear
     }  # fmt: skip
     passive_exact = exact["passive"]["rms_exact"] if exact else None
     passive = rms_table(trajs["passive"], start, d.signals) if trajs is not None else None
@@ -162,8 +162,7 @@ def metrics_document(
                 "road_input": d.road_input,
             },
             "seed": sc.road.seed,
-            "exact_statistics": "applicable" if sc.road.random
-            else f"not applicable: road.kind = {sc.road.kind!r} is not a random road",
+            "exact_statistics": "applicable" if sc.road.exact else f"not applicable: {sc.road.not_exact_reason()}",
             "nonlinear_controllers": [c for c in controllers if not d.controllers[c].linear],
         }
     )  # fmt: skip

@@ -33,9 +33,12 @@ def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | 
 
 def require_random_road(d: Design, what: str) -> None:
     """Exact statistics describe the random road: ``what`` (built on them) refuses a road event or a measured track."""
-    if not d.scenario.road.random:
+    r = d.scenario.road
+    if not r.random:
         allowed = f'{what} works on the exact statistics of the random road (kind = "iso")'
-        raise ScenarioError("road.kind", d.scenario.road.kind, allowed)
+        raise ScenarioError("road.kind", r.kind, allowed)
+    if not r.exact:
+        raise ScenarioError("road.waviness", r.waviness, f"{what} works on the exact statistics of the OU road (waviness 2)")
 
 
 def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:

@@ -198,7 +198,7 @@ def run_figures(result: RunResult, skip: Sequence[str] = ()) -> list[Drawer]:
     plots = _Plots()
     d = result.design
     out: list[tuple[str, Drawer]] = []
-    if d.scenario.road.random:  # (simulated over exact PSD: the exact one is the random road's)
+    if d.scenario.road.exact:  # (simulated over exact PSD: the exact one is the OU road's)
         out.append((FIG_PSD, lambda folder: plots.fig_psd(d, result.trajectories, result.start, folder / FIG_PSD)))
     if result.checks is not None:
         checks = result.checks

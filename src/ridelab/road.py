@@ -67,26 +67,38 @@ class RoadSpec:
     gq_n0 : float — displacement PSD at ``n0`` [m^3]
     n0 : float — reference spatial frequency [cycles/m] (ISO: 0.1)
     cutoff : float — spatial cut-off ``nq`` of the filter [cycles/m]
+    waviness : float — the PSD's exponent ``w`` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw
+        any ``1 < w <= 4``)
     """
 
     gq_n0: float
     n0: float = 0.1
     cutoff: float = 0.01
+    waviness: float = 2.0
 
     def psd(self, n: Array) -> Array:
-        """ISO spatial PSD ``Gq(n0) (n/n0)^-2`` [m^3], one-sided; ``n`` [cycles/m]."""
+        """ISO spatial PSD ``Gq(n0) (n/n0)^-w`` [m^3], one-sided; ``n`` [cycles/m]."""
         n = np.asarray(n, dtype=float)
-        return self.gq_n0 * (n / self.n0) ** -2.0
+        return self.gq_n0 * (n / self.n0) ** -self.waviness
 
     def model_psd(self, n: Array) -> Array:
-        """PSD of the filtered-white-noise road ``Gq(n0) n0^2/(n^2 + nq^2)`` [m^3]."""
+        """PSD of the road model ``Gq(n0) n0^w / (n^2 + nq^2)^(w/2)`` [m^3] (w = 2: the filtered white noise's
+        ``Gq(n0) n0^2 / (n^2 + nq^2)``)."""
         n = np.asarray(n, dtype=float)
-        return self.gq_n0 * self.n0**2 / (n**2 + self.cutoff**2)
+        if self.waviness == 2.0:
+            return self.gq_n0 * self.n0**2 / (n**2 + self.cutoff**2)
+        return self.gq_n0 * self.n0**self.waviness / (n**2 + self.cutoff**2) ** (self.waviness / 2.0)
 
     @property
     def variance(self) -> float:
-        """Stationary variance ``pi Gq(n0) n0^2 / (2 nq)`` [m^2]."""
-        return float(np.pi * self.gq_n0 * self.n0**2 / (2.0 * self.cutoff))
+        """Stationary variance: ``pi Gq(n0) n0^2 / (2 nq)`` [m^2] for w = 2; in general
+        ``Gq(n0) n0^w nq^(1-w) B(1/2, (w-1)/2) / 2`` (the model PSD's integral, :func:`_band_power` to infinity)."""
+        if self.waviness == 2.0:
+            return float(np.pi * self.gq_n0 * self.n0**2 / (2.0 * self.cutoff))
+        from scipy.special import beta
+
+        w = self.waviness
+        return float(self.gq_n0 * self.n0**w * self.cutoff ** (1.0 - w) * 0.5 * beta(0.5, (w - 1.0) / 2.0))
 
     @property
     def spatial_rate(self) -> float:
@@ -257,6 +269,8 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
         Heights from the stationary distribution at ``positions[0]`` and the
         exact OU transition between neighbours.
     """
+    if spec.waviness != 2.0:
+        raise ValueError(f"the OU road has waviness 2, not {spec.waviness:g} (the harmonic or FFT generator draws others)")
     s = np.asarray(positions, dtype=float)
     ds = np.diff(s)
     phi = np.exp(-spec.spatial_rate * ds)
@@ -272,9 +286,22 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
 
 
 def _band_power(spec: RoadSpec, lo: Array, hi: Array) -> Array:
-    """``int_lo^hi G(n) dn`` of the model PSD ``Gq(n0) n0^2 / (n^2 + nq^2)`` [m^2] (closed form, per band)."""
-    c = spec.gq_n0 * spec.n0**2 / spec.cutoff
-    return np.asarray(c * (np.arctan(np.asarray(hi) / spec.cutoff) - np.arctan(np.asarray(lo) / spec.cutoff)))
+    """``int_lo^hi G(n) dn`` of the model PSD (:meth:`RoadSpec.model_psd`) [m^2], per band, in closed form:
+    ``Gq(n0) n0^2 / nq (atan(hi/nq) - atan(lo/nq))`` for w = 2; in general, with ``n = nq tan(phi)``,
+    ``int_0^x (n^2 + nq^2)^(-w/2) dn = nq^(1-w) B(x^2/(x^2 + nq^2); 1/2, (w-1)/2) / 2`` (the incomplete beta)."""
+    if spec.waviness == 2.0:
+        c = spec.gq_n0 * spec.n0**2 / spec.cutoff
+        return np.asarray(c * (np.arctan(np.asarray(hi) / spec.cutoff) - np.arctan(np.asarray(lo) / spec.cutoff)))
+    from scipy.special import beta, betainc
+
+    w, nq = spec.waviness, spec.cutoff
+    a, b = 0.5, (w - 1.0) / 2.0
+
+    def F(x: Array) -> Array:
+        x = np.asarray(x, dtype=float)
+        return np.asarray(nq ** (1.0 - w) * 0.5 * beta(a, b) * betainc(a, b, x**2 / (x**2 + nq**2)))
+
+    return np.asarray(spec.gq_n0 * spec.n0**w * (F(hi) - F(lo)))
 
 
 def harmonic_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator, n_bands: int = 400) -> RoadProfile:

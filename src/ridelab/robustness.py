@@ -60,7 +60,7 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
     On a road event or a measured track the changes are exact statistics of no random road: ``None``; the stability
     (spectral radius) and the margins do not depend on the road.
     """
-    random = d.scenario.road.random
+    random = d.scenario.road.exact
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear] if controllers is None else list(controllers)
     out = []
     model = MODELS[d.vehicle.kind]

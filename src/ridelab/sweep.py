@@ -261,10 +261,10 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     except ScenarioError as exc:
         row["error"] = str(exc)
         return row
-    if evaluate == "exact" and not sc.road.random:
-        row["error"] = f'road.kind = {sc.road.kind!r}: exact statistics need the random road; use evaluate = "simulate"'
+    if evaluate == "exact" and not sc.road.exact:
+        row["error"] = f'{sc.road.not_exact_reason()}: exact statistics do not apply; use evaluate = "simulate"'
         return row
-    passive = exact_loop_rms(d, d.controllers["passive"]) if sc.road.random else None  # (exact: random road only)
+    passive = exact_loop_rms(d, d.controllers["passive"]) if sc.road.exact else None  # (exact: the OU road's statistics only)
     sim: dict[str, dict[str, float]] | None = None
     if evaluate == "simulate":  # the simulation of `ridelab run` (same streams), without its Monte Carlo checks
         start = first_index(sc.simulation.dt, sc.simulation.discard)
