@@ -8,6 +8,7 @@ the key, the value and what is allowed.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -90,8 +91,8 @@ VehicleSection = create_model("VehicleSection", __base__=_VehicleKeys, __module_
 class RoadSection(_Section):
     """``[road]``: ISO 8608 class (geometric mean) or explicit ``gq_n0``."""
 
-    iso_class: IsoClass | None = None
-    gq_n0: Pos | None = Field(None, description="m^3")
+    iso_class: IsoClass | Literal["auto"] | None = None
+    gq_n0: Pos | Literal["auto"] | None = Field(None, description="m^3, or \"auto\": fitted to a log (ridelab estimate)")
     speed_kmh: Pos = Field(30.0, description="km/h")
     n0: Pos = Field(0.1, description="cycles/m")
     cutoff: Pos = Field(0.01, description="cycles/m")
@@ -133,11 +134,17 @@ class RoadSection(_Section):
             return f"road.waviness = {self.waviness:g}: the exact statistics are the OU road's (waviness 2)"
         return ""
 
+    @property
+    def auto(self) -> bool:
+        """Whether the road level is to be fitted to a log (``gq_n0 = "auto"`` or ``iso_class = "auto"``, SPEC 11)."""
+        return self.gq_n0 == "auto" or self.iso_class == "auto"
+
     def resolved_gq_n0(self) -> float:
-        """``Gq(n0)`` [m^3]: explicit, else the class's geometric mean (default class E)."""
-        if self.gq_n0 is not None:
+        """``Gq(n0)`` [m^3]: explicit, else the class's geometric mean (default class E; also the start of the fit
+        of ``"auto"``)."""
+        if isinstance(self.gq_n0, float):
             return self.gq_n0
-        return iso_gq_n0(self.iso_class or "E")
+        return iso_gq_n0(self.iso_class if self.iso_class not in (None, "auto") else "E")
 
     def spec(self) -> RoadSpec:
         """The road's statistics."""
@@ -325,6 +332,19 @@ def _default_tables() -> dict[str, ControllerSection]:
     return {k: ControllerSection.model_validate(v) for k, v in DEFAULT_CONTROLLER_TABLES.items()}
 
 
+class LogSection(_Section):
+    """``[log]`` (SPEC 11): a recorded log and how its columns map to ridelab's sensors."""
+
+    file: str | list[str] | None = Field(None, description="CSV or Parquet, relative to the scenario file")
+    time: str = "time_s"
+    columns: dict[str, str] = Field(default_factory=dict)
+    scale: dict[str, float] = Field(default_factory=dict)
+    speed_kmh: Pos | None = Field(None, description="km/h")
+    speed: str | None = None
+    offset_std: dict[str, Pos] = Field(default_factory=dict)
+
+
+
 class Scenario(_Section):
     """A whole scenario file."""
 
@@ -338,6 +358,7 @@ class Scenario(_Section):
     plant: PlantSection = Field(default_factory=PlantSection)
     faults: dict[Sensor, FaultSection] = Field(default_factory=dict)
     controller: dict[str, ControllerSection] = Field(default_factory=lambda: dict(_default_tables()))
+    log: LogSection = Field(default_factory=LogSection)
 
     @model_validator(mode="before")
     @classmethod
@@ -492,8 +513,18 @@ def check_scenario(sc: Scenario) -> None:
     ScenarioError
     """
     _check_vehicle(sc)
+    for key, x in sc.log.scale.items():
+        if not math.isfinite(x) or x == 0.0:
+            raise ScenarioError(f"log.scale.{key}", x, "a finite non-zero number (SI value = logged value * scale)")
+    if sc.log.speed is not None and sc.log.speed_kmh is not None:
+        raise ScenarioError("log.speed", sc.log.speed, "give either speed (a column) or speed_kmh (a number), not both")
     r = sc.road
-    if r.iso_class is not None and r.gq_n0 is not None and abs(r.gq_n0 - iso_gq_n0(r.iso_class)) > 1e-9 * r.gq_n0:
+    if r.auto and r.iso_class is not None and r.gq_n0 is not None and r.iso_class != r.gq_n0:
+        raise ScenarioError("road.gq_n0" if r.gq_n0 != "auto" else "road.iso_class",
+                            r.gq_n0 if r.gq_n0 != "auto" else r.iso_class,
+                            'give either a road level or "auto" (fitted to a log by ridelab estimate), not both')  # fmt: skip
+    if (isinstance(r.gq_n0, float) and isinstance(r.iso_class, str) and r.iso_class != "auto"
+            and abs(r.gq_n0 - iso_gq_n0(r.iso_class)) > 1e-9 * r.gq_n0):  # fmt: skip
         raise ScenarioError(
             "road.gq_n0",
             r.gq_n0,
@@ -697,6 +728,12 @@ def load_scenario(path: str | Path) -> Scenario:
     road = data.get("road")
     if isinstance(road, dict) and isinstance(road.get("file"), str) and not Path(road["file"]).is_absolute():
         data["road"] = {**road, "file": str(p.parent / road["file"])}  # a measured track beside the scenario file
+    log = data.get("log")
+    if isinstance(log, dict) and isinstance(log.get("file"), str | list):  # logs beside the scenario file too
+        files = log["file"]
+        near = [str(p.parent / f) if isinstance(f, str) and not Path(f).is_absolute() else f
+                for f in (files if isinstance(files, list) else [files])]  # fmt: skip
+        data["log"] = {**log, "file": near if isinstance(files, list) else near[0]}
     return parse_scenario(data)
 
 

@@ -168,6 +168,9 @@ def design(sc: Scenario) -> Design:
         If a gain or a filter cannot be designed, the sampled loop is unstable
         or a recovery target cannot be reached.
     """
+    if sc.road.auto:
+        key = "road.gq_n0" if sc.road.gq_n0 == "auto" else "road.iso_class"
+        raise ScenarioError(key, "auto", "a road level to simulate with (\"auto\" is fitted to a log: ridelab estimate)")
     car = sc.car()
     vehicle = car.system
     road = sc.road.spec()
