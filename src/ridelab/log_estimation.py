@@ -1,0 +1,613 @@
+"""State estimation on a recorded log (SPEC 11): the vehicle's states, the road under its wheels and every sensor's
+offset, filtered and smoothed, with their std, the log's likelihood and the model check.
+
+The estimator's model at the log's sample period ``h`` (its state, in order)::
+
+    x = [ x_v (vehicle states), q_t (the front road of each wheel track t),
+          d_t,j = q_t(k - j), j = 1..N (each track's delay line), o_i (each sensor's offset) ]
+
+* the core ``z = [x_v, q]`` is discretised exactly over ``h`` (SPEC 5, Van Loan):
+  the OU road ``dq/dt = -a q + b w`` (SPEC 2; ``w`` of two-sided intensity 1/2)
+  drives the front corners, the forces ``u[k]`` are held, the rear corners see
+  the same road ``tau = L/u`` later — the delay line's value at
+  ``k - tau/h = k - n - f`` (``(1 - f) q(k - n) + f q(k - n - 1)``), linear in
+  time between the samples (first-order hold: the ramp's exact response);
+* the delay line shifts (``d_1 <- q``, ``d_j <- d_{j-1}``); the offsets are constant, with a prior std;
+* sensor ``i``: ``y_i[k] = C_i x_v + D_i r[k] + Du_i u[k-1] + o_i + v_i`` (SPEC 5 timing), ``v_i ~ N(0, s_i^2)``.
+
+The filter starts from the stationary prior of ``[x_v, q, d]`` (the road's level
+scales it: every noise of the model is the road's) and the offsets' prior;
+at each sample it updates with the sensors present (a missing sample or a lost
+row: no update of that sensor) in Joseph form. The smoother is the
+Bryson-Frazier (adjoint) form of the Rauch-Tung-Striebel smoother (G. J.
+Bierman, "Fixed interval smoothing with discrete measurements", Int. J. Control
+18(1), 1973)::
+
+    lam_k = H' S^-1 nu + (I - K H)' F' lam_{k+1},        lam_N = 0
+    Lam_k = H' S^-1 H + (I - K H)' F' Lam_{k+1} F (I - K H),   Lam_N = 0
+    x_s(k) = x(k|k-1) + P(k|k-1) lam_k,    P_s(k) = P(k|k-1) - P(k|k-1) Lam_k P(k|k-1)
+
+(no covariance inverse; only the reported rows of ``P(k|k-1)`` are kept).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ridelab.errors import ScenarioError
+from ridelab.logs import Log
+from ridelab.models.statespace import Array, stationary_covariance
+from ridelab.models.vehicle import Vehicle, signal_unit
+from ridelab.road import RoadSpec
+
+#: Prior std of a sensor's constant offset by its unit (SPEC 11).
+DEFAULT_OFFSET_STD = {"m/s^2": 1.0, "rad/s^2": 1.0, "m": 0.05, "m/s": 0.1, "N": 100.0}
+
+
+@dataclass(frozen=True)
+class LogModel:
+    """The estimator's model of a log (module docstring), for a road level of 1 m^3 (scaled by :meth:`at_level`).
+
+    Parameters
+    ----------
+    states : tuple of str — the estimator's states (vehicle, ``q_<track>``, ``q_<track>_<j>``, ``offset_<sensor>``)
+    core_rows : array of int — the rows with dynamics and noise: vehicle states, tracks' front road, and (fractional
+        delay) the newest delay entries
+    cols : array of int — the columns the core rows depend on
+    Fc : array, shape (n_core, len(cols)) — the core rows of ``F`` on ``cols``
+    src : array of int, shape (n,) — for every other row ``i``, ``x[i] <- x[src[i]]`` (the delay's shift, constants)
+    Gu : array, shape (n_core, n_forces) — the held force's effect on the core rows over ``h``
+    Q : array, shape (n_core, n_core) — process noise of the core rows per step
+    P0 : array, shape (n, n) — prior covariance (stationary for the dynamics, the offsets' prior)
+    H : array, shape (n_sensors, n) — sensor rows; Du : array, shape (n_sensors, n_forces) — on ``u[k-1]``
+    R : array, shape (n_sensors,) — sensor noise variances
+    sensors : tuple of str
+    report : array, shape (n_report, n) — the rows reported: design states, then accelerations, then offsets
+    report_du : array, shape (n_report, n_forces) — the force feed-through of the reported rows (accelerations)
+    report_names : tuple of str
+    road_rows : array, shape (n_tracks, n) — each track's road under its front axle at the sample
+    tracks : tuple of str
+    gq_n0 : float — the road level the model is at [m^3]
+    period, speed, delay : float — [s], [m/s], [s]
+    n_design, n_acc : int — design states and accelerations among ``report``
+    """
+
+    states: tuple[str, ...]
+    core_rows: Array
+    cols: Array
+    Fc: Array
+    src: Array
+    Gu: Array
+    Q: Array
+    P0: Array
+    H: Array
+    Du: Array
+    R: Array
+    sensors: tuple[str, ...]
+    report: Array
+    report_du: Array
+    report_names: tuple[str, ...]
+    road_rows: Array
+    tracks: tuple[str, ...]
+    gq_n0: float
+    period: float
+    speed: float
+    delay: float
+    n_design: int
+    n_acc: int
+    n_dynamic: int
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    def at_level(self, gq_n0: float) -> LogModel:
+        """The same model at road level ``gq_n0`` [m^3]: the process noise and the dynamic prior scale with it."""
+        k = gq_n0 / self.gq_n0
+        P0 = self.P0.copy()
+        nd = self.n_dynamic
+        P0[:nd, :nd] *= k
+        return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
+
+    @property
+    def rest(self) -> Array:
+        """The rows without dynamics (shifted or constant), in order."""
+        return np.setdiff1d(np.arange(self.n), self.core_rows)
+
+    def predict_mean(self, x: Array, u: Array) -> Array:
+        """``F x + Gu u`` (x: (n,), u: (n_forces,))."""
+        out = x[self.src]
+        out[self.core_rows] = self.Fc @ x[self.cols] + self.Gu @ u
+        return out
+
+    def predict_cov(self, P: Array) -> Array:
+        """``F P F' + Q`` with the shift done by indexing (O(n^2)) and the core rows by products."""
+        c, r = self.cols, self.core_rows
+        A = P[self.src, :]
+        A[r] = self.Fc @ P[c, :]
+        Pn = A[:, self.src]
+        Pn[:, r] = A[:, c] @ self.Fc.T
+        Pn[np.ix_(r, r)] += self.Q
+        return 0.5 * (Pn + Pn.T)
+
+    def adjoint_vec(self, lam: Array) -> Array:
+        """``F' lam``."""
+        rest = self._rest
+        out = np.zeros_like(lam)
+        out[self.src[rest]] += lam[rest]
+        out[self.cols] += self.Fc.T @ lam[self.core_rows]
+        return out
+
+    def adjoint_cov(self, L: Array) -> Array:
+        """``F' L F`` for a symmetric ``L``."""
+        rest, r = self._rest, self.core_rows
+        B = np.zeros_like(L)
+        B[self.src[rest], :] += L[rest, :]
+        B[self.cols, :] += self.Fc.T @ L[r, :]
+        C = np.zeros_like(L)
+        C[:, self.src[rest]] += B[:, rest]
+        C[:, self.cols] += B[:, r] @ self.Fc
+        return 0.5 * (C + C.T)
+
+    @property
+    def _rest(self) -> Array:
+        return self.rest
+
+
+def _track_of(lateral: float) -> str:
+    return "right" if lateral < 0 else "left"
+
+
+def log_model(
+    vehicle: Vehicle,
+    road: RoadSpec,
+    speed: float,
+    period: float,
+    sensors: Sequence[str],
+    noise_std: Sequence[float],
+    offset_std: dict[str, float] | None = None,
+) -> LogModel:
+    """Build the estimator's model (module docstring).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    road : RoadSpec — the road level ``gq_n0`` [m^3] and its cut-off (waviness 2: the OU road)
+    speed : float — [m/s]; period : float — the log's sample period [s]
+    sensors : sequence of str — the sensors the filter uses; noise_std : their white-noise std [SI]
+    offset_std : dict — prior std of each sensor's offset [SI] (default by unit: :data:`DEFAULT_OFFSET_STD`)
+
+    Raises
+    ------
+    ScenarioError
+        The period longer than the wheelbase delay (the rear road would be the future), an offset prior of a unit
+        without a default.
+    """
+    from scipy.linalg import expm
+
+    sys = vehicle.system
+    nv = len(sys.states)
+    iu, ir = sys.input_index(sys.forces), sys.input_index(sys.roads)
+    A, Bu, Br = sys.A, sys.B[:, iu], sys.B[:, ir]
+    isens = sys.output_index(tuple(sensors))
+    Cs, Dus, Drs = sys.C[isens], sys.D[np.ix_(isens, iu)], sys.D[np.ix_(isens, ir)]
+    tracks = tuple(dict.fromkeys(_track_of(c.lateral) for c in vehicle.corners))
+    T = len(tracks)
+    L = vehicle.length
+    tau = L / speed if L > 0 else 0.0
+    rear = [c.road_offset > 0 for c in vehicle.corners]
+    n_d, f = 0, 0.0
+    if any(rear):
+        n_d = int(np.floor(tau / period + 1e-9))
+        f = max(tau / period - n_d, 0.0)
+        f = 0.0 if f < 1e-9 else f
+        if n_d < 1:
+            raise ScenarioError("log.file", f"{period:g} s", f"a sample period shorter than the wheelbase delay {tau:g} s")
+    # the delay line D_j, j = 1..N: q(k - j) (whole delay), or q(k + 1 - f - j) (fractional: each step stores the
+    # front road at the point the rear axle will be at a sample, so the rear's sample is a stored value)
+    N = (n_d + (1 if f > 0 else 0)) if any(rear) else 0
+    nv_q = nv + T
+    new_rows = T if f > 0 else 0  # D_1 is a new value (the front road within the step), not a shift
+    nc = nv_q + new_rows
+    base = nv_q
+    n_dyn = nv_q + T * N
+    m = len(sensors)
+    names = [*sys.states, *(f"q_{t}" for t in tracks),
+             *(f"q_{t}_{j}" for t in tracks for j in range(1, N + 1)), *(f"offset_{s}" for s in sensors)]  # fmt: skip
+    n = len(names)
+
+    def d_at(t: int, j: int) -> Array:
+        """The row of the delay entry ``D_j`` of track ``t`` (``D_0``: the front road ``q_t``, whole delays)."""
+        row = np.zeros(n)
+        row[nv + t if j == 0 else base + t * N + (j - 1)] = 1.0
+        return row
+
+    Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
+    for i, c in enumerate(vehicle.corners):
+        (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
+    # the rear road at the sample (rho_k) and at the next one (rho_k+1), per track, as rows of the state
+    R0 = np.zeros((T, n))
+    R1 = np.zeros((T, n))
+    if N:
+        lag = n_d + 1 if f > 0 else n_d
+        for t in range(T):
+            R0[t], R1[t] = d_at(t, lag), d_at(t, lag - 1)
+    a, b = road.rate(speed), road.noise_gain(speed)
+    nf = Bu.shape[1]
+
+    def step(Ac: Array, Bin: Array, Qc: Array, h: float) -> tuple[Array, Array, Array]:
+        """Exact step of ``dz/dt = Ac z + Bin u + noise`` over ``h`` with ``u`` held: ``Phi``, ``Gamma``, ``Qd``."""
+        k = Ac.shape[0]
+        Mx = np.zeros((k + Bin.shape[1], k + Bin.shape[1]))
+        Mx[:k, :k], Mx[:k, k:] = Ac, Bin
+        Ex = expm(Mx * h)
+        V = expm(np.block([[-Ac, Qc], [np.zeros((k, k)), Ac.T]]) * h)
+        Qd = Ex[:k, :k] @ V[:k, k:]
+        return Ex[:k, :k], Ex[:k, k:], 0.5 * (Qd + Qd.T)
+
+    # the front-driven core [x_v, q]: the OU road (two-sided intensity 1/2) under the front corners, forces held
+    Ac = np.zeros((nv_q, nv_q))
+    Ac[:nv, :nv] = A
+    Ac[:nv, nv:] = Br @ Mf
+    Ac[nv:, nv:] = -a * np.eye(T)
+    Bc = np.vstack([Bu, np.zeros((T, nf))])
+    Gw = np.zeros((nv_q, T))
+    Gw[nv:] = b * np.eye(T)
+    Qc = 0.5 * Gw @ Gw.T
+    Fcore = np.zeros((nc, n))
+    Qd = np.zeros((nc, nc))
+    Gu = np.zeros((nc, nf))
+    if f > 0:  # two sub-steps, (1 - f) h then f h: the road at the split is the new delay entry D_1
+        Phi1, Gu1, Q1 = step(Ac, Bc, Qc, (1.0 - f) * period)
+        Phi2, Gu2, Q2 = step(Ac, Bc, Qc, f * period)
+        Fcore[:nv_q, :nv_q] = Phi2 @ Phi1
+        Fcore[nv_q:, :nv_q] = Phi1[nv:]
+        Gu[:nv_q] = Phi2 @ Gu1 + Gu2
+        Qd[:nv_q, :nv_q] = Phi2 @ Q1 @ Phi2.T + Q2
+        Qd[:nv_q, nv_q:] = Phi2 @ Q1[:, nv:]
+        Qd[nv_q:, :nv_q] = Qd[:nv_q, nv_q:].T
+        Qd[nv_q:, nv_q:] = Q1[nv:, nv:]
+    else:
+        Phi, Gu0, Q0 = step(Ac, Bc, Qc, period)
+        Fcore[:, :nv_q], Gu[:], Qd[:] = Phi, Gu0, Q0
+    if N:
+        # the rear corners over the step see the front road between rho_k and rho_k+1 (a piece of the OU path): its
+        # effect on the vehicle is the path's exact law given its two ends (mean G0 rho_k + G1 rho_k+1, the bridge's
+        # covariance Qb), from the joint law of [the vehicle's response to it, the road] over one step
+        Ar = np.zeros((nv + T, nv + T))
+        Ar[:nv, :nv] = A
+        Ar[:nv, nv:] = Br @ Mr
+        Ar[nv:, nv:] = -a * np.eye(T)
+        Gr = np.zeros((nv + T, T))
+        Gr[nv:] = b * np.eye(T)
+        Phr, _, Qr = step(Ar, np.zeros((nv + T, 0)), 0.5 * Gr @ Gr.T, period)
+        QJq, Qqq = Qr[:nv, nv:], Qr[nv:, nv:]
+        G1 = np.linalg.solve(Qqq, QJq.T).T
+        G0 = Phr[:nv, nv:] - G1 @ Phr[nv:, nv:]
+        Fcore[:nv] += G0 @ R0 + G1 @ R1
+        Qd[:nv, :nv] += Qr[:nv, :nv] - G1 @ QJq.T
+        Qd = 0.5 * (Qd + Qd.T)
+    cols = np.flatnonzero(np.abs(Fcore).sum(axis=0) > 0)
+    src = np.arange(n)
+    for t in range(T):
+        for j in range(1, N + 1):
+            i = base + t * N + (j - 1)
+            if j == 1:
+                src[i] = i if f > 0 else nv + t  # (fractional: a core row, computed)
+            else:
+                src[i] = i - 1
+    core_rows = np.array([*range(nv_q), *(base + t * N for t in range(T) if f > 0)], dtype=np.int64)
+    # the stationary prior of the dynamics (stable: the road decays, the line shifts)
+    Fdyn = np.zeros((n_dyn, n_dyn))
+    for i in range(n_dyn):
+        Fdyn[i, src[i]] = 1.0
+    Fdyn[core_rows] = Fcore[:, :n_dyn]
+    Qdyn = np.zeros((n_dyn, n_dyn))
+    Qdyn[np.ix_(core_rows, core_rows)] = Qd
+    P0 = np.zeros((n, n))
+    P0[:n_dyn, :n_dyn] = stationary_covariance(Fdyn, Qdyn)
+    offset_std = dict(offset_std or {})
+    for i, s in enumerate(sensors):
+        if s not in offset_std:
+            unit = signal_unit(s)
+            if unit not in DEFAULT_OFFSET_STD:
+                raise ScenarioError(f"log.offset_std.{s}", None, f"a prior std of the offset of {s} [{unit or '-'}]")
+            offset_std[s] = DEFAULT_OFFSET_STD[unit]
+        P0[n_dyn + i, n_dyn + i] = offset_std[s] ** 2
+    # sensors: vehicle rows, the road under each corner (front: q_t, rear: the delay line), the offset
+    Hs = np.zeros((m, n))
+    Hs[:, :nv] = Cs
+    for i, c in enumerate(vehicle.corners):
+        t = tracks.index(_track_of(c.lateral))
+        row = R0[t] if rear[i] else d_at(t, 0)
+        Hs += np.outer(Drs[:, i], row)
+    Hs[np.arange(m), n_dyn + np.arange(m)] = 1.0
+    # reported rows: design states (vehicle, each corner's road), accelerations, offsets
+    rows, rnames, rdu = [], [], []
+    for j, s in enumerate(sys.states):
+        rows.append(np.eye(n)[j])
+        rnames.append(s)
+        rdu.append(np.zeros(nf))
+    for i, c in enumerate(vehicle.corners):
+        t = tracks.index(_track_of(c.lateral))
+        rows.append(R0[t] if rear[i] else d_at(t, 0))
+        rnames.append(c.road_state)
+        rdu.append(np.zeros(nf))
+    n_design = len(rows)
+    for acc, out in vehicle.accelerations.items():
+        o = sys.output_index((out,))[0]
+        row = np.zeros(n)
+        row[:nv] = sys.C[o]
+        for i, c in enumerate(vehicle.corners):
+            t = tracks.index(_track_of(c.lateral))
+            row += sys.D[o, ir[i]] * (R0[t] if rear[i] else d_at(t, 0))
+        rows.append(row)
+        rnames.append(acc)
+        rdu.append(sys.D[o, iu])
+    n_acc = len(rows) - n_design
+    for i, s in enumerate(sensors):
+        rows.append(np.eye(n)[n_dyn + i])
+        rnames.append(f"offset_{s}")
+        rdu.append(np.zeros(nf))
+    return LogModel(
+        states=tuple(names), core_rows=core_rows, cols=cols, Fc=np.ascontiguousarray(Fcore[:, cols]), src=src, Gu=Gu, Q=Qd, P0=P0,
+        H=Hs, Du=Dus, R=np.asarray(noise_std, dtype=float) ** 2, sensors=tuple(sensors), report=np.array(rows),
+        report_du=np.array(rdu), report_names=tuple(rnames), road_rows=np.array([d_at(t, 0) for t in range(T)]),
+        tracks=tracks, gq_n0=road.gq_n0, period=period, speed=speed, delay=tau, n_design=n_design, n_acc=n_acc,
+        n_dynamic=n_dyn,
+    )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """Filtered and smoothed estimates of a log.
+
+    Parameters
+    ----------
+    names : tuple of str — the reported quantities (:attr:`LogModel.report_names`)
+    filtered, filtered_std : array, shape (n, n_report) — ``x(k|k)`` and its std
+    smoothed, smoothed_std : array, shape (n, n_report) — the smoother's
+    road, road_std : array, shape (n, n_tracks) — smoothed road under each track's front axle and its std [m]
+    innovations : array, shape (n, n_sensors) — ``y - y(k|k-1)`` (NaN where missing)
+    innovation_std : array, shape (n, n_sensors) — ``sqrt(S_ii)`` (NaN where missing)
+    nis : array, shape (n,) — ``nu' S^-1 nu`` of the sensors present; dof : array of int, shape (n,)
+    log_likelihood : float — of the log under the model
+    """
+
+    names: tuple[str, ...]
+    filtered: Array
+    filtered_std: Array
+    smoothed: Array
+    smoothed_std: Array
+    road: Array
+    road_std: Array
+    innovations: Array
+    innovation_std: Array
+    nis: Array
+    dof: Array
+    log_likelihood: float
+
+
+def _measurements(model: LogModel, log: Log) -> Array:
+    """The log's sensors in the model's order, shape (n, n_sensors), NaN where missing."""
+    return np.column_stack([log.sensors[s] for s in model.sensors])
+
+
+def log_likelihood(model: LogModel, log: Log) -> float:
+    """The Gaussian log-likelihood of the log's innovations under ``model`` (the filter only)."""
+    return float(_run(model, log, keep=False).log_likelihood)
+
+
+def estimate(model: LogModel, log: Log) -> Estimate:
+    """Filter and smoother over the whole log (module docstring)."""
+    return _run(model, log, keep=True)
+
+
+def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
+    Y = _measurements(model, log)
+    U = log.forces
+    n_steps, m = Y.shape
+    n = model.n
+    E, Edu = model.report, model.report_du
+    nr = E.shape[0]
+    x = np.zeros(n)
+    P = model.P0.copy()
+    ll = 0.0
+    nis = np.zeros(n_steps)
+    dof = np.zeros(n_steps, dtype=np.int64)
+    innov = np.full((n_steps, m), np.nan)
+    istd = np.full((n_steps, m), np.nan)
+    if keep:
+        f_mean = np.empty((n_steps, nr))
+        f_var = np.empty((n_steps, nr))
+        p_mean = np.empty((n_steps, nr))
+        EP = np.empty((n_steps, nr, n))
+        steps: list[tuple[Array, Array, Array, Array]] = []
+    u_prev = np.zeros(U.shape[1])
+    log2pi = np.log(2.0 * np.pi)
+    for k in range(n_steps):
+        y = Y[k]
+        idx = np.flatnonzero(np.isfinite(y))
+        if keep:
+            p_mean[k] = E @ x
+            EP[k] = E @ P
+        if idx.size:
+            H = model.H[idx]
+            nu = y[idx] - H @ x - model.Du[idx] @ u_prev
+            PHt = P @ H.T
+            S = H @ PHt + np.diag(model.R[idx])
+            cS = np.linalg.cholesky(S)
+            Si = np.linalg.inv(S)
+            Si = 0.5 * (Si + Si.T)
+            K = PHt @ Si
+            w = np.linalg.solve(cS, nu)
+            nis[k] = float(w @ w)
+            dof[k] = idx.size
+            ll -= 0.5 * (2.0 * float(np.log(np.diag(cS)).sum()) + nis[k] + idx.size * log2pi)
+            innov[k, idx] = nu
+            istd[k, idx] = np.sqrt(np.diag(S))
+            x = x + K @ nu
+            # Joseph form (I - K H) P (I - K H)' + K R K', expanded: P - K (P H')' - (P H') K' + K S K'
+            KS = K @ S
+            P = P - K @ PHt.T - PHt @ K.T + KS @ K.T
+            P = 0.5 * (P + P.T)
+            if keep:
+                steps.append((idx, nu, Si, K))
+        elif keep:
+            steps.append((idx, np.zeros(0), np.zeros((0, 0)), np.zeros((n, 0))))
+        if keep:
+            f_mean[k] = E @ x + Edu @ u_prev
+            f_var[k] = ((E @ P) * E).sum(axis=1)
+        u_prev = U[k]
+        x = model.predict_mean(x, U[k])
+        P = model.predict_cov(P)
+    if not keep:
+        return Estimate(names=model.report_names, filtered=np.zeros((0, nr)), filtered_std=np.zeros((0, nr)),
+                        smoothed=np.zeros((0, nr)), smoothed_std=np.zeros((0, nr)), road=np.zeros((0, 0)),
+                        road_std=np.zeros((0, 0)), innovations=innov, innovation_std=istd, nis=nis, dof=dof,
+                        log_likelihood=ll)  # fmt: skip
+    # the smoother (Bryson-Frazier): backwards from lam_N = 0, Lam_N = 0
+    s_mean = np.empty((n_steps, nr))
+    s_var = np.empty((n_steps, nr))
+    lam = np.zeros(n)
+    Lam = np.zeros((n, n))
+    for k in range(n_steps - 1, -1, -1):
+        if k < n_steps - 1:
+            lam = model.adjoint_vec(lam)
+            Lam = model.adjoint_cov(Lam)
+        idx, nu, Si, K = steps[k]
+        if idx.size:
+            H = model.H[idx]
+            # lam = H' S^-1 nu + (I - K H)' lam ; Lam = H' S^-1 H + (I - K H)' Lam (I - K H)
+            lam = H.T @ (Si @ nu) + lam - H.T @ (K.T @ lam)
+            W = Lam @ K
+            Lam = Lam - H.T @ W.T - W @ H + H.T @ (K.T @ W + Si) @ H
+            Lam = 0.5 * (Lam + Lam.T)
+        V = EP[k]
+        u_prev = U[k - 1] if k > 0 else np.zeros(U.shape[1])
+        s_mean[k] = p_mean[k] + V @ lam + Edu @ u_prev
+        prior = np.einsum("ij,ij->i", V, E)  # diag(E P E')
+        s_var[k] = prior - ((V @ Lam) * V).sum(axis=1)
+    roads = [model.report_names.index(n_) for n_ in _road_names(model)]
+    return Estimate(
+        names=model.report_names, filtered=f_mean, filtered_std=np.sqrt(np.maximum(f_var, 0.0)), smoothed=s_mean,
+        smoothed_std=np.sqrt(np.maximum(s_var, 0.0)), road=s_mean[:, roads],
+        road_std=np.sqrt(np.maximum(s_var[:, roads], 0.0)), innovations=innov, innovation_std=istd, nis=nis, dof=dof,
+        log_likelihood=ll,
+    )  # fmt: skip
+
+
+def _road_names(model: LogModel) -> list[str]:
+    """The reported rows that are each track's front road (the first corner of each track on the front axle)."""
+    out = []
+    for t in range(len(model.tracks)):
+        row = model.road_rows[t]
+        for j, name in enumerate(model.report_names[: model.n_design]):
+            if np.array_equal(model.report[j], row):
+                out.append(name)
+                break
+    return out
+
+
+@dataclass(frozen=True)
+class RoadLevel:
+    """The road level by maximum likelihood: ``gq_n0`` [m^3], its 95 % interval (likelihood ratio, 2 dlogL = 3.84)
+    and the ISO class of the estimate."""
+
+    gq_n0: float
+    ci95: tuple[float, float]
+    iso_class: str
+    log_likelihood: float
+
+
+def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
+    """``Gq(n0)`` maximising the log's likelihood (a one-parameter search in ``log Gq(n0)``, Brent's method on the
+    bounds), with its likelihood-ratio 95 % interval."""
+    from scipy.optimize import brentq, minimize_scalar
+
+    from ridelab.roughness import iso_class_of
+
+    lo, hi = np.log(bounds[0]), np.log(bounds[1])
+
+    def nll(z: float) -> float:
+        return -log_likelihood(model.at_level(float(np.exp(z))), log)
+
+    best = minimize_scalar(nll, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+    z0, l0 = float(best.x), -float(best.fun)
+    crit = 0.5 * 3.841458820694124  # chi2(1) 95 %
+
+    def gap(z: float) -> float:
+        return (l0 - (-nll(z))) - crit
+
+    z_lo = brentq(gap, lo, z0, xtol=1e-3) if gap(lo) > 0 else lo
+    z_hi = brentq(gap, z0, hi, xtol=1e-3) if gap(hi) > 0 else hi
+    g = float(np.exp(z0))
+    return RoadLevel(gq_n0=g, ci95=(float(np.exp(z_lo)), float(np.exp(z_hi))), iso_class=iso_class_of(g),
+                     log_likelihood=l0)  # fmt: skip
+
+
+def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[str, Any]:
+    """SPEC 11's model check of a log's innovations: the mean NIS against its 95 % band (chi-square of the log's
+    degrees of freedom over its samples), each sensor's normalised innovation variance ``mean(nu^2 / S_ii)`` against
+    its band (Bonferroni over the sensors), the innovations' whiteness (each sensor's normalised innovations,
+    lags 1..``lags``, against ``1.96 / sqrt(n)`` and the family's bound, Bonferroni over sensors and lags); the
+    verdict names the sensors whose innovations are too large (or too small)."""
+    from scipy.special import chdtri, ndtri
+
+    have = est.dof > 0
+    n_s = int(have.sum())
+    total = int(est.dof.sum())
+    nis_mean = float(est.nis[have].mean()) if n_s else float("nan")
+    band = (float(chdtri(total, 0.975) / n_s), float(chdtri(total, 0.025) / n_s))
+    m = len(sensors)
+    z = est.innovations / est.innovation_std  # (NaN where missing)
+    level = 0.05 / max(m, 1)
+    nvar: dict[str, float] = {}
+    too_large, too_small = [], []
+    rho_max, n_min = 0.0, None
+    for i, s in enumerate(sensors):
+        zi = z[:, i]
+        ok = np.isfinite(zi)
+        ni = int(ok.sum())
+        v = float(np.mean(zi[ok] ** 2)) if ni else float("nan")
+        nvar[s] = v
+        lo_i, hi_i = chdtri(ni, 1.0 - level / 2) / ni, chdtri(ni, level / 2) / ni
+        if v > hi_i:
+            too_large.append(f"{s} ({v:.3g} > {hi_i:.3g})")
+        elif v < lo_i:
+            too_small.append(f"{s} ({v:.3g} < {lo_i:.3g})")
+        zz = np.where(ok, zi, 0.0)
+        for lag in range(1, lags + 1):
+            pairs = ok[lag:] & ok[:-lag]
+            npairs = int(pairs.sum())
+            if npairs < 2:
+                continue
+            r = float(np.dot(zz[lag:], zz[:-lag]) / np.sqrt(np.dot(zz[lag:] ** 2, pairs) * np.dot(zz[:-lag] ** 2, pairs)))
+            rho_max = max(rho_max, abs(r))
+            n_min = npairs if n_min is None else min(n_min, npairs)
+    nn = max(n_min or 1, 1)
+    bound = float(1.96 / np.sqrt(nn))
+    family = float(ndtri(1.0 - 0.025 / (lags * max(m, 1))) / np.sqrt(nn))
+    reasons = []
+    if too_large:
+        reasons.append("innovations too large on " + ", ".join(too_large))
+    if too_small:
+        reasons.append("innovations too small on " + ", ".join(too_small))
+    if not band[0] <= nis_mean <= band[1]:
+        reasons.append(f"NIS mean {nis_mean:.4g} outside its 95 % band [{band[0]:.4g}, {band[1]:.4g}]")
+    if rho_max > family:
+        reasons.append(f"innovations not white (max |rho| {rho_max:.3g} > {family:.3g})")
+    return {
+        "nis_mean": nis_mean,
+        "nis_band95": [band[0], band[1]],
+        "whiteness_max": rho_max,
+        "whiteness_bound": bound,
+        "whiteness_bound_family": family,
+        "normalised_innovation_var": nvar,
+        "consistent": not reasons,
+        "reason": "; ".join(reasons) if reasons else "the model explains the log",
+    }
