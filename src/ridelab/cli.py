@@ -583,6 +583,29 @@ def sweep(
 
 
 @app.command()
+def estimate(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (and the vehicle, sensors, road).")],
+    log: Annotated[Path | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file.")] = None,
+    out: OutOpt = Path("ridelab-estimate"),
+    figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
+) -> None:
+    """States, road profile and sensor offsets from a recorded log (Kalman filter and RTS smoother), with the model
+    check; write DIR/states.parquet, road_profile.csv, estimate.json and figures."""
+    from ridelab import log_pipeline, report
+
+    def work() -> tuple[list[str], list[Path]]:
+        sc = _load(scenario, out)
+        result = log_pipeline.estimate_log(sc, None if log is None else str(log))
+        return report.estimate_lines(result.document), report.write_estimate(result, out, figures)
+
+    lines, written = _guarded(out, work)
+    console = _console()
+    for line in lines:
+        console.print(line, markup=False, highlight=False)
+    console.print("wrote " + ", ".join(str(p) for p in written))
+
+
+@app.command()
 def road(
     profile: Annotated[
         Path,

@@ -116,7 +116,9 @@ class LogModel:
     @property
     def rest(self) -> Array:
         """The rows without dynamics (shifted or constant), in order."""
-        return np.setdiff1d(np.arange(self.n), self.core_rows)
+        keep = np.ones(self.n, dtype=bool)
+        keep[self.core_rows] = False
+        return np.flatnonzero(keep)
 
     def predict_mean(self, x: Array, u: Array) -> Array:
         """``F x + Gu u`` (x: (n,), u: (n_forces,))."""
@@ -407,97 +409,65 @@ def estimate(model: LogModel, log: Log) -> Estimate:
     return _run(model, log, keep=True)
 
 
+#: Samples per smoothing segment (each is filtered again from its checkpoint: memory O(SEGMENT n m)).
+SEGMENT = 512
+
+
+def _csr(M: Array) -> tuple[Array, Array, Array]:
+    """A dense (rows, n) matrix as CSR ``(ptr, idx, val)`` of its nonzeros."""
+    ptr, idx, val = [0], [], []
+    for row in M:
+        nz = np.flatnonzero(row)
+        idx.extend(nz.tolist())
+        val.extend(row[nz].tolist())
+        ptr.append(len(idx))
+    return np.asarray(ptr, dtype=np.int64), np.asarray(idx, dtype=np.int64), np.asarray(val, dtype=float)
+
+
 def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
-    Y = _measurements(model, log)
-    U = log.forces
+    """The compiled filter (and, with ``keep``, the smoother) of :mod:`ridelab.log_kernels` over the log."""
+    from ridelab.compiled import run_compiled
+    from ridelab.log_kernels import log_forward, log_smooth_segment
+
+    c = np.ascontiguousarray
+    Y = c(_measurements(model, log), dtype=float)
+    U = c(log.forces, dtype=float)
     n_steps, m = Y.shape
     n = model.n
-    E, Edu = model.report, model.report_du
-    nr = E.shape[0]
-    x = np.zeros(n)
-    P = model.P0.copy()
-    ll = 0.0
-    nis = np.zeros(n_steps)
-    dof = np.zeros(n_steps, dtype=np.int64)
-    innov = np.full((n_steps, m), np.nan)
-    istd = np.full((n_steps, m), np.nan)
-    if keep:
-        f_mean = np.empty((n_steps, nr))
-        f_var = np.empty((n_steps, nr))
-        p_mean = np.empty((n_steps, nr))
-        EP = np.empty((n_steps, nr, n))
-        steps: list[tuple[Array, Array, Array, Array]] = []
-    u_prev = np.zeros(U.shape[1])
-    log2pi = np.log(2.0 * np.pi)
-    for k in range(n_steps):
-        y = Y[k]
-        idx = np.flatnonzero(np.isfinite(y))
-        if keep:
-            p_mean[k] = E @ x
-            EP[k] = E @ P
-        if idx.size:
-            H = model.H[idx]
-            nu = y[idx] - H @ x - model.Du[idx] @ u_prev
-            PHt = P @ H.T
-            S = H @ PHt + np.diag(model.R[idx])
-            cS = np.linalg.cholesky(S)
-            Si = np.linalg.inv(S)
-            Si = 0.5 * (Si + Si.T)
-            K = PHt @ Si
-            w = np.linalg.solve(cS, nu)
-            nis[k] = float(w @ w)
-            dof[k] = idx.size
-            ll -= 0.5 * (2.0 * float(np.log(np.diag(cS)).sum()) + nis[k] + idx.size * log2pi)
-            innov[k, idx] = nu
-            istd[k, idx] = np.sqrt(np.diag(S))
-            x = x + K @ nu
-            # Joseph form (I - K H) P (I - K H)' + K R K', expanded: P - K (P H')' - (P H') K' + K S K'
-            KS = K @ S
-            P = P - K @ PHt.T - PHt @ K.T + KS @ K.T
-            P = 0.5 * (P + P.T)
-            if keep:
-                steps.append((idx, nu, Si, K))
-        elif keep:
-            steps.append((idx, np.zeros(0), np.zeros((0, 0)), np.zeros((n, 0))))
-        if keep:
-            f_mean[k] = E @ x + Edu @ u_prev
-            f_var[k] = ((E @ P) * E).sum(axis=1)
-        u_prev = U[k]
-        x = model.predict_mean(x, U[k])
-        P = model.predict_cov(P)
+    Hp, Hi, Hv = _csr(model.H)
+    Ep, Ei, Ev = _csr(model.report)
+    nr = model.report.shape[0]
+    structure = [c(model.Fc), c(model.cols, dtype=np.int64), c(model.core_rows, dtype=np.int64)]
+    src = c(model.src, dtype=np.int64)
+    nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
+    innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
+    n_seg = -(-n_steps // SEGMENT)
+    f_mean, f_var = (np.empty((n_steps, nr)), np.empty((n_steps, nr))) if keep else (np.empty((0, nr)), np.empty((0, nr)))
+    ck_P, ck_x = (np.empty((n_seg, n, n)), np.empty((n_seg, n))) if keep else (np.empty((0, n, n)), np.empty((0, n)))
+    ll = run_compiled(log_forward, [*structure, src, c(model.Gu), c(model.Q), c(model.P0), Hp, Hi, Hv, c(model.Du),
+                                    c(model.R), Y, U, Ep, Ei, Ev, c(model.report_du), bool(keep), SEGMENT, nis, dof,
+                                    innov, istd, f_mean, f_var, ck_P, ck_x])  # fmt: skip
     if not keep:
-        return Estimate(names=model.report_names, filtered=np.zeros((0, nr)), filtered_std=np.zeros((0, nr)),
-                        smoothed=np.zeros((0, nr)), smoothed_std=np.zeros((0, nr)), road=np.zeros((0, 0)),
-                        road_std=np.zeros((0, 0)), innovations=innov, innovation_std=istd, nis=nis, dof=dof,
-                        log_likelihood=ll)  # fmt: skip
-    # the smoother (Bryson-Frazier): backwards from lam_N = 0, Lam_N = 0
-    s_mean = np.empty((n_steps, nr))
-    s_var = np.empty((n_steps, nr))
-    lam = np.zeros(n)
-    Lam = np.zeros((n, n))
-    for k in range(n_steps - 1, -1, -1):
-        if k < n_steps - 1:
-            lam = model.adjoint_vec(lam)
-            Lam = model.adjoint_cov(Lam)
-        idx, nu, Si, K = steps[k]
-        if idx.size:
-            H = model.H[idx]
-            # lam = H' S^-1 nu + (I - K H)' lam ; Lam = H' S^-1 H + (I - K H)' Lam (I - K H)
-            lam = H.T @ (Si @ nu) + lam - H.T @ (K.T @ lam)
-            W = Lam @ K
-            Lam = Lam - H.T @ W.T - W @ H + H.T @ (K.T @ W + Si) @ H
-            Lam = 0.5 * (Lam + Lam.T)
-        V = EP[k]
-        u_prev = U[k - 1] if k > 0 else np.zeros(U.shape[1])
-        s_mean[k] = p_mean[k] + V @ lam + Edu @ u_prev
-        prior = np.einsum("ij,ij->i", V, E)  # diag(E P E')
-        s_var[k] = prior - ((V @ Lam) * V).sum(axis=1)
+        e = np.zeros((0, nr))
+        return Estimate(names=model.report_names, filtered=e, filtered_std=e, smoothed=e, smoothed_std=e,
+                        road=np.zeros((0, 0)), road_std=np.zeros((0, 0)), innovations=innov, innovation_std=istd,
+                        nis=nis, dof=dof, log_likelihood=float(ll))  # fmt: skip
+    every = np.array([not name.startswith("offset_") for name in model.report_names])
+    s_mean, s_var = np.empty((n_steps, nr)), np.empty((n_steps, nr))
+    lam, Lam = np.zeros(n), np.zeros((n, n))
+    rest = c(model.rest, dtype=np.int64)
+    for j in range(n_seg - 1, -1, -1):
+        a0, b0 = j * SEGMENT, min(n_steps, (j + 1) * SEGMENT)
+        run_compiled(log_smooth_segment, [*structure, rest, src, c(model.Gu), c(model.Q), Hp, Hi, Hv, c(model.Du),
+                                          c(model.R), Y, U, Ep, Ei, Ev, c(model.report_du), every, a0, b0,
+                                          c(ck_P[j]), c(ck_x[j]), lam, Lam, s_mean, s_var])  # fmt: skip
+    s_var[:, ~every] = s_var[0, ~every]  # (a constant: the same variance at every sample)
     roads = [model.report_names.index(n_) for n_ in _road_names(model)]
     return Estimate(
         names=model.report_names, filtered=f_mean, filtered_std=np.sqrt(np.maximum(f_var, 0.0)), smoothed=s_mean,
         smoothed_std=np.sqrt(np.maximum(s_var, 0.0)), road=s_mean[:, roads],
         road_std=np.sqrt(np.maximum(s_var[:, roads], 0.0)), innovations=innov, innovation_std=istd, nis=nis, dof=dof,
-        log_likelihood=ll,
+        log_likelihood=float(ll),
     )  # fmt: skip
 
 

@@ -488,3 +488,71 @@ def fig_iri(iris: dict[str, IriResult], path: Path, title: str = "") -> None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
     _save(fig, path, 110)
+
+
+def fig_log_states(t: np.ndarray, names: list[str], smoothed: np.ndarray, std: np.ndarray, filtered: np.ndarray,
+                   measured: dict[str, np.ndarray], path: Path) -> None:  # fmt: skip
+    """A log's estimated states (smoothed with its ±2σ band, filtered thin) beside the measured sensors (offsets
+    removed): ``smoothed``, ``std``, ``filtered`` (n, len(names)); ``measured`` by sensor name (n,)."""
+    rows = max(len(names), len(measured))
+    fig, axes = _subplots(rows, 2, figsize=(12.0, 1.9 * rows + 1.0), sharex=True, squeeze=False)
+    for i, s in enumerate(names):
+        ax = axes[i, 0]
+        unit, k = _state_unit(s)
+        j = slice(None, None, max(1, t.size // 2400))  # (a band: every few samples, the same ones above and below)
+        ax.fill_between(t[j], (smoothed[j, i] - 2 * std[j, i]) * k, (smoothed[j, i] + 2 * std[j, i]) * k, color="C0",
+                        alpha=0.25, lw=0, label="smoothed ±2σ" if i == 0 else None)  # fmt: skip
+        ax.plot(*_thin(t, filtered[:, i] * k), color="C1", lw=0.5, alpha=0.7, label="filtered" if i == 0 else None)
+        ax.plot(*_thin(t, smoothed[:, i] * k), color="C0", lw=0.8, label="smoothed" if i == 0 else None)
+        ax.set_title(s, loc="left", fontsize=9)
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+    for i, (s, y) in enumerate(measured.items()):
+        ax = axes[i, 1]
+        unit, k = _signal_unit(s)
+        ok = np.isfinite(y)
+        ax.plot(*_thin(t[ok], y[ok] * k), color="0.3", lw=0.5)
+        ax.set_title(f"{s} (measured, offset removed)", loc="left", fontsize=9)
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+    for ax in axes[len(names):, 0]:
+        ax.set_visible(False)
+    for ax in axes[len(measured):, 1]:
+        ax.set_visible(False)
+    axes[0, 0].legend(fontsize=7, loc="upper right")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    _save(fig, path, 100)
+
+
+def fig_log_innovations(t: np.ndarray, sensors: tuple[str, ...], nu: np.ndarray, nu_std: np.ndarray, path: Path) -> None:
+    """Each sensor's innovation ``y - y(k|k-1)`` with its ±2σ (from the filter's ``S``); NaN where missing."""
+    fig, axes = _subplots(len(sensors), 1, figsize=(10.0, 1.7 * len(sensors) + 1.0), sharex=True, squeeze=False)
+    for i, s in enumerate(sensors):
+        ax = axes[i, 0]
+        unit, k = _signal_unit(s)
+        ok = np.isfinite(nu[:, i])
+        ax.plot(*_thin(t[ok], nu[ok, i] * k), color="C0", lw=0.5)
+        ax.plot(*_thin(t[ok], 2 * nu_std[ok, i] * k), color="C3", lw=0.8)
+        ax.plot(*_thin(t[ok], -2 * nu_std[ok, i] * k), color="C3", lw=0.8)
+        inside = float(np.mean(np.abs(nu[ok, i]) <= 2 * nu_std[ok, i])) * 100 if ok.any() else float("nan")
+        ax.set_title(f"{s}: innovation and ±2σ ({inside:.1f} % inside)", loc="left", fontsize=9)
+        ax.set_ylabel(unit)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    _save(fig, path, 100)
+
+
+def fig_log_road(distance: np.ndarray, heights: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
+    """The road profile reconstructed from a log: smoothed height per track with its ±2σ band, along the distance."""
+    fig, ax = _subplots(1, 1, figsize=(11.0, 4.5))
+    for i, (track, (h, sd)) in enumerate(heights.items()):
+        j = slice(None, None, max(1, distance.size // 2400))
+        ax.fill_between(distance[j], (h[j] - 2 * sd[j]) * 1e3, (h[j] + 2 * sd[j]) * 1e3, color=f"C{i}", alpha=0.25, lw=0)
+        ax.plot(*_thin(distance, h * 1e3), color=f"C{i}", lw=0.8, label=f"{track}: smoothed, ±2σ")
+    ax.set_xlabel("distance [m] (front axle, from the log's start)")
+    ax.set_ylabel("road height [mm]")
+    ax.set_title("road profile from the log", loc="left", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper right")
+    _save(fig, path, 110)

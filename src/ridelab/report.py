@@ -554,3 +554,107 @@ def road_lines(doc: dict[str, Any]) -> list[str]:
                    f"IRI {t['iri_m_per_km']:.3f} m/km over {len(t['iri_segments'])} segments of "
                    f"{doc['segment_m']:g} m")  # fmt: skip
     return out
+
+
+#: ``ridelab estimate``'s files (SPEC 11).
+STATES_FILE = "states.parquet"
+PROFILE_FILE = "road_profile.csv"
+ESTIMATE_FILE = "estimate.json"
+FIG_LOG_STATES = "fig_log_states.png"
+FIG_LOG_INNOVATIONS = "fig_log_innovations.png"
+FIG_LOG_ROAD = "fig_log_road.png"
+
+
+def states_table(result: Any) -> tuple[list[str], np.ndarray]:
+    """``states.parquet``'s columns: ``time_s``; per design state ``<state>``, ``<state>_std``, ``<state>_filtered``,
+    ``<state>_filtered_std``; per acceleration ``dd<state>`` and ``dd<state>_std`` (smoothed)."""
+    est, model = result.estimate, result.model
+    header, cols = ["time_s"], [result.log.t]
+    for j in range(model.n_design):
+        s = est.names[j]
+        header += [s, f"{s}_std", f"{s}_filtered", f"{s}_filtered_std"]
+        cols += [est.smoothed[:, j], est.smoothed_std[:, j], est.filtered[:, j], est.filtered_std[:, j]]
+    for j in range(model.n_design, model.n_design + model.n_acc):
+        s = est.names[j]
+        header += [s, f"{s}_std"]
+        cols += [est.smoothed[:, j], est.smoothed_std[:, j]]
+    return header, np.column_stack(cols)
+
+
+def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
+    """``road_profile.csv``: ``distance_m``, ``height_m``, ``height_std_m`` (the first track), and for a second track
+    ``height_right_m``, ``height_right_std_m``."""
+    est, model = result.estimate, result.model
+    distance = next(iter(result.profiles.values())).distance
+    header, cols = ["distance_m", "height_m", "height_std_m"], [distance, est.road[:, 0], est.road_std[:, 0]]
+    if len(model.tracks) > 1:
+        header += ["height_right_m", "height_right_std_m"]
+        cols += [est.road[:, 1], est.road_std[:, 1]]
+    return header, np.column_stack(cols)
+
+
+def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Path]:
+    """``ridelab estimate``'s outputs (SPEC 11), atomically into ``out_dir``: ``states.parquet``, ``road_profile.csv``,
+    ``estimate.json`` and, with ``figures``, the states beside the sensors, the innovations, the road profile and
+    (when the profile is long enough for it) its PSD against the ISO classes."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    plots = _Plots()
+    est, model, log = result.estimate, result.model, result.log
+
+    def tables(tmp: Path) -> None:
+        header, data = states_table(result)
+        pq.write_table(pa.table({h: data[:, j] for j, h in enumerate(header)}), tmp / STATES_FILE, compression="zstd")
+        header, data = profile_table(result)
+        write_csv(tmp / PROFILE_FILE, header, data, digits=9)
+        (tmp / ESTIMATE_FILE).write_text(json.dumps(result.document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+    def draw_states(tmp: Path) -> None:
+        keep = [j for j in range(model.n_design) if est.names[j] in _LOG_FIGURE_STATES] or list(range(min(4, model.n_design)))
+        offsets = {s: result.document["offsets"][s]["value"] or 0.0 for s in model.sensors}
+        measured = {s: log.sensors[s] - offsets[s] for s in model.sensors}
+        plots.fig_log_states(log.t, [est.names[j] for j in keep], est.smoothed[:, keep], est.smoothed_std[:, keep],
+                             est.filtered[:, keep], measured, tmp / FIG_LOG_STATES)  # fmt: skip
+
+    def draw_rest(tmp: Path) -> None:
+        plots.fig_log_innovations(log.t, model.sensors, est.innovations, est.innovation_std, tmp / FIG_LOG_INNOVATIONS)
+        d = next(iter(result.profiles.values())).distance
+        plots.fig_log_road(d, {t: (est.road[:, i], est.road_std[:, i]) for i, t in enumerate(model.tracks)},
+                           tmp / FIG_LOG_ROAD)  # fmt: skip
+        if result.analysis is not None:
+            plots.fig_road_psd({k: a.iso8608 for k, a in result.analysis.items()}, tmp / FIG_ROAD_PSD,
+                               "ISO 8608 PSD of the road estimated from the log")  # fmt: skip
+
+    def fill(tmp: Path) -> None:
+        in_parallel([lambda: tables(tmp), *([lambda: draw_states(tmp), lambda: draw_rest(tmp)] if figures else [])])
+
+    return write_files(out_dir, fill)
+
+
+#: The design states drawn in ``fig_log_states`` (those a vehicle has; the first four otherwise).
+_LOG_FIGURE_STATES = ("zs", "phi", "theta", "dzs", "dphi", "qf", "zuf", "zu")
+
+
+def estimate_lines(doc: dict[str, Any]) -> list[str]:
+    """The terminal summary of ``estimate.json``, the consistency verdict first."""
+    c = doc["consistency"]
+    verdict = "CONSISTENT: " if c["consistent"] else "NOT consistent: "
+    out = [verdict + c["reason"]]
+    out.append(f"NIS mean {c['nis_mean']:.4g} (95 % band {c['nis_band95'][0]:.4g}-{c['nis_band95'][1]:.4g}), "
+               f"whiteness max {c['whiteness_max']:.3g} (bound {c['whiteness_bound_family']:.3g})")  # fmt: skip
+    out.append("normalised innovation variance: " + ", ".join(
+        f"{s} {v:.3g}" if v is not None else f"{s} -" for s, v in c["normalised_innovation_var"].items()))  # fmt: skip
+    r = doc["road"]
+    ci = f" (95 % {r['gq_n0_ci95'][0]:.4g}-{r['gq_n0_ci95'][1]:.4g})" if r["gq_n0_ci95"] else " (given)"
+    out.append(f"road: Gq(n0) = {r['gq_n0']:.4g} m^3{ci}, ISO class {r['iso_class']}")
+    out.append("offsets: " + ", ".join(f"{s} {o['value']:.4g} ± {o['std']:.2g}" for s, o in doc["offsets"].items()))
+    p = doc["profile"]
+    if "iri_m_per_km" in p:
+        out.append(f"estimated profile: ISO 8608 class {p['iso8608']['iso_class']}, w = {p['iso8608']['waviness']:.3f}, "
+                   f"IRI {p['iri_m_per_km']:.3f} m/km")  # fmt: skip
+    else:
+        out.append(f"estimated profile: {p['note']}")
+    out.append(f"{doc['n_samples']} samples at {doc['sample_period_s']:.4g} s, {doc['speed_kmh']:.4g} km/h, "
+               f"{doc['lost_rows']} lost rows; log-likelihood {doc['log_likelihood']:.6g}")  # fmt: skip
+    return out
