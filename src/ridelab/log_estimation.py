@@ -74,6 +74,9 @@ class LogModel:
     gq_n0 : float — the road level the model is at [m^3]
     period, speed, delay : float — [s], [m/s], [s]
     n_design, n_acc : int — design states and accelerations among ``report``
+    n_dynamic : int — the states with dynamics (all but the offsets, which come last)
+    ring : tuple of int — the delay line's layout ``(base, N, n_tracks)``: entry ``D_j`` of track ``t`` is state
+        ``base + t N + j - 1``
     """
 
     states: tuple[str, ...]
@@ -100,6 +103,7 @@ class LogModel:
     n_design: int
     n_acc: int
     n_dynamic: int
+    ring: tuple[int, int, int]
 
     @property
     def n(self) -> int:
@@ -360,7 +364,7 @@ def log_model(
         H=Hs, Du=Dus, R=np.asarray(noise_std, dtype=float) ** 2, sensors=tuple(sensors), report=np.array(rows),
         report_du=np.array(rdu), report_names=tuple(rnames), road_rows=np.array([d_at(t, 0) for t in range(T)]),
         tracks=tracks, gq_n0=road.gq_n0, period=period, speed=speed, delay=tau, n_design=n_design, n_acc=n_acc,
-        n_dynamic=n_dyn,
+        n_dynamic=n_dyn, ring=(base, N, T),
     )  # fmt: skip
 
 
@@ -424,6 +428,29 @@ def _csr(M: Array) -> tuple[Array, Array, Array]:
     return np.asarray(ptr, dtype=np.int64), np.asarray(idx, dtype=np.int64), np.asarray(val, dtype=float)
 
 
+def _new_rows(model: LogModel) -> tuple[Array, Array, Array, Array, Array]:
+    """The transition's new rows for the compiled ring buffer (:mod:`ridelab.log_kernels`): the core rows and each
+    track's ``D_1`` when it copies the front road (a whole delay), with ``Fn`` on the logical columns ``cols``, the
+    forces' ``Gu`` and the noise ``Q`` of those rows."""
+    base, N, T = model.ring
+    copies = [base + t * N for t in range(T) if N and model.src[base + t * N] != base + t * N]
+    new = np.array([*model.core_rows, *copies], dtype=np.int64)
+    cols = np.array(sorted({*model.cols.tolist(), *(int(model.src[i]) for i in copies)}), dtype=np.int64)
+    Fn = np.zeros((new.size, cols.size))
+    at = {int(c): j for j, c in enumerate(cols)}
+    for a in range(model.core_rows.size):
+        for b, col in enumerate(model.cols):
+            Fn[a, at[int(col)]] = model.Fc[a, b]
+    for a, i in enumerate(copies, start=model.core_rows.size):
+        Fn[a, at[int(model.src[i])]] = 1.0
+    nc, nf = model.core_rows.size, model.Gu.shape[1]
+    Gu = np.zeros((new.size, nf))
+    Gu[:nc] = model.Gu
+    Q = np.zeros((new.size, new.size))
+    Q[:nc, :nc] = model.Q
+    return new, cols, Fn, Gu, Q
+
+
 def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     """The compiled filter (and, with ``keep``, the smoother) of :mod:`ridelab.log_kernels` over the log."""
     from ridelab.compiled import run_compiled
@@ -437,16 +464,18 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     Hp, Hi, Hv = _csr(model.H)
     Ep, Ei, Ev = _csr(model.report)
     nr = model.report.shape[0]
-    structure = [c(model.Fc), c(model.cols, dtype=np.int64), c(model.core_rows, dtype=np.int64)]
-    src = c(model.src, dtype=np.int64)
+    new, cols, Fn, Gu, Q = _new_rows(model)
+    base, N, T = model.ring
+    structure = [c(Fn), cols, new, c(Gu), c(Q), int(base), int(N), int(T)]
     nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
     innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
     n_seg = -(-n_steps // SEGMENT)
     f_mean, f_var = (np.empty((n_steps, nr)), np.empty((n_steps, nr))) if keep else (np.empty((0, nr)), np.empty((0, nr)))
     ck_P, ck_x = (np.empty((n_seg, n, n)), np.empty((n_seg, n))) if keep else (np.empty((0, n, n)), np.empty((0, n)))
-    ll = run_compiled(log_forward, [*structure, src, c(model.Gu), c(model.Q), c(model.P0), Hp, Hi, Hv, c(model.Du),
-                                    c(model.R), Y, U, Ep, Ei, Ev, c(model.report_du), bool(keep), SEGMENT, nis, dof,
-                                    innov, istd, f_mean, f_var, ck_P, ck_x])  # fmt: skip
+    ck_h = np.zeros(n_seg if keep else 0, dtype=np.int64)
+    ll = run_compiled(log_forward, [*structure, c(model.P0), Hp, Hi, Hv, c(model.Du), c(model.R), Y, U, Ep, Ei, Ev,
+                                    c(model.report_du), bool(keep), SEGMENT, nis, dof, innov, istd, f_mean, f_var,
+                                    ck_P, ck_x, ck_h])  # fmt: skip
     if not keep:
         e = np.zeros((0, nr))
         return Estimate(names=model.report_names, filtered=e, filtered_std=e, smoothed=e, smoothed_std=e,
@@ -455,12 +484,11 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     every = np.array([not name.startswith("offset_") for name in model.report_names])
     s_mean, s_var = np.empty((n_steps, nr)), np.empty((n_steps, nr))
     lam, Lam = np.zeros(n), np.zeros((n, n))
-    rest = c(model.rest, dtype=np.int64)
     for j in range(n_seg - 1, -1, -1):
         a0, b0 = j * SEGMENT, min(n_steps, (j + 1) * SEGMENT)
-        run_compiled(log_smooth_segment, [*structure, rest, src, c(model.Gu), c(model.Q), Hp, Hi, Hv, c(model.Du),
-                                          c(model.R), Y, U, Ep, Ei, Ev, c(model.report_du), every, a0, b0,
-                                          c(ck_P[j]), c(ck_x[j]), lam, Lam, s_mean, s_var])  # fmt: skip
+        run_compiled(log_smooth_segment, [*structure, Hp, Hi, Hv, c(model.Du), c(model.R), Y, U, Ep, Ei, Ev,
+                                          c(model.report_du), every, a0, b0, c(ck_P[j]), c(ck_x[j]), int(ck_h[j]), lam,
+                                          Lam, s_mean, s_var])  # fmt: skip
     s_var[:, ~every] = s_var[0, ~every]  # (a constant: the same variance at every sample)
     roads = [model.report_names.index(n_) for n_ in _road_names(model)]
     return Estimate(

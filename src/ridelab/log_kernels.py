@@ -1,18 +1,21 @@
 """The compiled filter and smoother of a log (numba): :func:`log_forward` and :func:`log_smooth_segment`, the
 recursions of :mod:`ridelab.log_estimation` on its structured model.
 
-The transition ``F`` has two kinds of rows: the core rows (``Fc`` on the columns ``cols``) and the others, which
-copy one entry (``x[i] <- x[src[i]]``: the delay line's shift, the constant offsets); products with ``F`` are
-index copies plus small products, ``O(n^2)``. The sensor rows ``H`` and the reported rows ``E`` are sparse (CSR:
-``ptr``, ``idx``, ``val``). Per sample, with the ``m_k`` sensors present (``mask``)::
+The delay line is a ring buffer: logical entry ``D_j`` of track ``t`` sits at the physical index
+``base + t N + (j - 1 + head) mod N``, and the shift ``D_j <- D_{j-1}`` is ``head <- head - 1``, so the
+transition ``F`` (physical) is the identity but for its *new rows* — the core (vehicle, front road, a fractional
+delay's newest entry ``D_1``) and each track's ``D_1`` slot, which reuses the slot of the discarded ``D_N`` —
+given on the logical columns ``cols`` (``Fn``). Products with ``F`` touch those rows and columns only:
+``O(n n_new |cols|)`` instead of ``O(n^2)``. The sensor rows ``H`` and the reported rows ``E`` are sparse (CSR on
+logical columns, mapped to the ring each sample). Per sample, with the ``m_k`` sensors present::
 
     nu = y - H x - Du u[k-1],  S = H P H' + R,  K = P H' S^-1
-    x <- x + K nu,  P <- P - K S K'        (= P - P H' S^-1 H P: the optimal gain's Joseph form, kept symmetric)
+    x <- x + K nu,  P <- P - K S K'        (= P - P H' S^-1 H P, the optimal gain's Joseph form; kept symmetric)
     x <- F x + Gu u[k],  P <- F P F' + Q
 
 The smoother (Bryson-Frazier, :mod:`ridelab.log_estimation`) runs backwards over segments of the log: each is
-filtered again from its checkpoint (``P(k|k-1)`` and ``x(k|k-1)`` kept every ``seg`` samples by the forward
-pass) into small buffers, then smoothed, so memory is ``O(seg n m)``, not ``O(n_samples n^2)``.
+filtered again from its checkpoint (``P(k|k-1)``, ``x(k|k-1)`` and the ring's head, kept every ``seg`` samples by
+the forward pass) into small buffers, then smoothed, so memory is ``O(seg n m)``, not ``O(n_samples n^2)``.
 """
 
 from __future__ import annotations
@@ -23,113 +26,144 @@ from numba import njit
 from ridelab.models.statespace import Array
 
 
+@njit(cache=True, inline="always")
+def _phys(i: int, head: int, base: int, N: int, T: int) -> int:  # pragma: no cover - compiled
+    """The physical index of logical state ``i`` with the ring's ``head``."""
+    if N == 0 or i < base or i >= base + T * N:
+        return i
+    t = (i - base) // N
+    j = (i - base) - t * N
+    return base + t * N + (j + head) % N
+
+
 @njit(cache=True)
-def _predict(P: Array, A: Array, Fc: Array, cols: Array, core: Array, src: Array, Q: Array) -> None:  # pragma: no cover
-    """``P <- F P F' + Q`` in place (``A``: an (n, n) work array)."""
+def _map(idx: Array, out: Array, head: int, base: int, N: int, T: int) -> None:  # pragma: no cover - compiled
+    for q in range(idx.size):
+        out[q] = _phys(idx[q], head, base, N, T)
+
+
+@njit(cache=True)
+def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, head: int,
+             base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array, xn: Array) -> int:  # fmt: skip  # pragma: no cover
+    """``x <- F x + Gu u``, ``P <- F P F' + Q`` in place; returns the new head. ``Tmp`` (n_new, n), ``pc``, ``pn``,
+    ``xn`` work arrays."""
     n = P.shape[0]
-    nc, nb = Fc.shape
-    for i in range(n):
-        s = src[i]
-        for j in range(n):
-            A[i, j] = P[s, j]
-    for a in range(nc):
-        i = core[a]
-        for j in range(n):
-            acc = 0.0
-            for b in range(nb):
-                acc += Fc[a, b] * P[cols[b], j]
-            A[i, j] = acc
-    for i in range(n):
-        for j in range(n):
-            P[i, j] = A[i, src[j]]
-        for a in range(nc):
-            acc = 0.0
-            for b in range(nb):
-                acc += A[i, cols[b]] * Fc[a, b]
-            P[i, core[a]] = acc
-    for a in range(nc):
-        for b in range(nc):
-            P[core[a], core[b]] += Q[a, b]
-    for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (P[i, j] + P[j, i])
-            P[i, j] = v
-            P[j, i] = v
-
-
-@njit(cache=True)
-def _predict_mean(x: Array, w: Array, Fc: Array, cols: Array, core: Array, src: Array, Gu: Array, u: Array) -> None:  # pragma: no cover
-    """``x <- F x + Gu u`` in place (``w``: an (n,) work array)."""
-    n = x.size
-    for i in range(n):
-        w[i] = x[src[i]]
-    for a in range(Fc.shape[0]):
-        acc = 0.0
-        for b in range(Fc.shape[1]):
-            acc += Fc[a, b] * x[cols[b]]
+    nn, nb = Fn.shape
+    _map(cols, pc, head, base, N, T)
+    h2 = (head - 1) % N if N > 0 else 0
+    _map(new, pn, h2, base, N, T)
+    for a in range(nn):
+        v = 0.0
+        for b in range(nb):
+            v += Fn[a, b] * x[pc[b]]
         for f in range(Gu.shape[1]):
-            acc += Gu[a, f] * u[f]
-        w[core[a]] = acc
-    for i in range(n):
-        x[i] = w[i]
+            v += Gu[a, f] * u[f]
+        xn[a] = v
+        for j in range(n):
+            Tmp[a, j] = 0.0
+        for b in range(nb):
+            f = Fn[a, b]
+            if f != 0.0:
+                row = pc[b]
+                for j in range(n):
+                    Tmp[a, j] += f * P[row, j]
+    for a in range(nn):
+        x[pn[a]] = xn[a]
+    # rows and columns of the new entries; their block: Tmp F' + Q
+    blk = np.empty((nn, nn))
+    for a in range(nn):
+        for a2 in range(nn):
+            v = Q[a, a2]
+            for b in range(nb):
+                v += Tmp[a, pc[b]] * Fn[a2, b]
+            blk[a, a2] = v
+    for a in range(nn):
+        r = pn[a]
+        for j in range(n):
+            P[r, j] = Tmp[a, j]
+            P[j, r] = Tmp[a, j]
+    for a in range(nn):
+        for a2 in range(nn):
+            v = 0.5 * (blk[a, a2] + blk[a2, a])
+            P[pn[a], pn[a2]] = v
+    return h2
 
 
 @njit(cache=True)
-def _adjoint(lam: Array, L: Array, B: Array, w: Array, Fc: Array, cols: Array, core: Array, rest: Array, src: Array) -> None:  # pragma: no cover
-    """``lam <- F' lam``, ``L <- F' L F`` in place (``B``: (n, n) and ``w``: (n,) work arrays)."""
+def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int, base: int, N: int, T: int,
+             pc: Array, pn: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """``lam <- F' lam``, ``L <- F' L F`` in place, for ``F`` the step from ``head`` (``F = I + D``, ``D`` nonzero on
+    the new rows only: ``F' L F = L + L D + D' L + D' L D``)."""
     n = lam.size
-    nc, nb = Fc.shape
-    for i in range(n):
-        w[i] = 0.0
-    for i in rest:
-        w[src[i]] += lam[i]
-    for a in range(nc):
+    nn, nb = Fn.shape
+    _map(cols, pc, head, base, N, T)
+    h2 = (head - 1) % N if N > 0 else 0
+    _map(new, pn, h2, base, N, T)
+    # the support of D: the columns cols and the new rows (identity removed)
+    sup = np.empty(nb + nn, dtype=np.int64)
+    ns = 0
+    for b in range(nb):
+        sup[ns] = pc[b]
+        ns += 1
+    for a in range(nn):
+        found = False
+        for q in range(ns):
+            if sup[q] == pn[a]:
+                found = True
+        if not found:
+            sup[ns] = pn[a]
+            ns += 1
+    D = np.zeros((nn, ns))
+    for a in range(nn):
         for b in range(nb):
-            w[cols[b]] += Fc[a, b] * lam[core[a]]
+            for q in range(ns):
+                if sup[q] == pc[b]:
+                    D[a, q] += Fn[a, b]
+        for q in range(ns):
+            if sup[q] == pn[a]:
+                D[a, q] -= 1.0
+    # lam <- lam + D' lam
+    dl = np.zeros(ns)
+    for q in range(ns):
+        v = 0.0
+        for a in range(nn):
+            v += D[a, q] * lam[pn[a]]
+        dl[q] = v
+    for q in range(ns):
+        lam[sup[q]] += dl[q]
+    # M = L D (n, ns) from the original L; then L + M + M' + D' M[new]
+    M = np.zeros((n, ns))
     for i in range(n):
-        lam[i] = w[i]
-    for i in range(n):
-        for j in range(n):
-            B[i, j] = 0.0
-    for i in rest:
-        s = src[i]
-        for j in range(n):
-            B[s, j] += L[i, j]
-    for a in range(nc):
-        i = core[a]
-        for b in range(nb):
-            f = Fc[a, b]
-            c = cols[b]
-            for j in range(n):
-                B[c, j] += f * L[i, j]
-    for i in range(n):
-        for j in range(n):
-            L[i, j] = 0.0
-    for j in rest:
-        s = src[j]
+        for q in range(ns):
+            v = 0.0
+            for a in range(nn):
+                v += L[i, pn[a]] * D[a, q]
+            M[i, q] = v
+    DM = np.zeros((ns, ns))
+    for q in range(ns):
+        for q2 in range(ns):
+            v = 0.0
+            for a in range(nn):
+                v += D[a, q] * M[pn[a], q2]
+            DM[q, q2] = v
+    for q in range(ns):
+        c = sup[q]
         for i in range(n):
-            L[i, s] += B[i, j]
-    for a in range(nc):
-        j = core[a]
-        for b in range(nb):
-            f = Fc[a, b]
-            c = cols[b]
-            for i in range(n):
-                L[i, c] += B[i, j] * f
-    for i in range(n):
-        for j in range(i + 1, n):
-            v = 0.5 * (L[i, j] + L[j, i])
-            L[i, j] = v
-            L[j, i] = v
+            L[i, c] += M[i, q]
+            L[c, i] += M[i, q]
+    for q in range(ns):
+        for q2 in range(ns):
+            L[sup[q], sup[q2]] += DM[q, q2]
 
 
 @njit(cache=True)
 def _update(
-    x: Array, P: Array, y: Array, u_prev: Array, mask: Array, Hp: Array, Hi: Array, Hv: Array, Du: Array, R: Array,
+    x: Array, P: Array, y: Array, u_prev: Array, mask: Array, Hp: Array, Hq: Array, Hv: Array, Du: Array, R: Array,
     PHt: Array, K: Array, nu: Array, Si: Array,
 ) -> tuple[int, float, float]:  # pragma: no cover - compiled
-    """The update with the present sensors (``mask``): ``x``, ``P`` in place; ``PHt``, ``K`` (n, m), ``nu`` (m,),
-    ``Si`` (m, m) hold the present sensors first. Returns ``(m_k, nu' S^-1 nu, log det S)``."""
+    """The update with the present sensors (``mask``; ``Hq``: the sensor rows' columns, physical): ``x``, ``P`` in
+    place; ``PHt``, ``K`` (n, m), ``nu`` (m,), ``Si`` (m, m) hold the present sensors first. Returns
+    ``(m_k, nu' S^-1 nu, log det S)``."""
     n = x.size
     m = y.size
     sel = np.empty(m, dtype=np.int64)
@@ -144,22 +178,23 @@ def _update(
         s = sel[a]
         acc = y[s]
         for q in range(Hp[s], Hp[s + 1]):
-            acc -= Hv[q] * x[Hi[q]]
+            acc -= Hv[q] * x[Hq[q]]
         for f in range(Du.shape[1]):
             acc -= Du[s, f] * u_prev[f]
         nu[a] = acc
         for i in range(n):
-            v = 0.0
-            for q in range(Hp[s], Hp[s + 1]):
-                v += P[i, Hi[q]] * Hv[q]
-            PHt[i, a] = v
+            PHt[i, a] = 0.0
+        for q in range(Hp[s], Hp[s + 1]):
+            c, h = Hq[q], Hv[q]
+            for i in range(n):
+                PHt[i, a] += P[c, i] * h  # (P symmetric: its row, contiguous)
     S = np.empty((mk, mk))
     for a in range(mk):
         s = sel[a]
         for b in range(mk):
             v = 0.0
             for q in range(Hp[s], Hp[s + 1]):
-                v += Hv[q] * PHt[Hi[q], b]
+                v += Hv[q] * PHt[Hq[q], b]
             S[a, b] = v
         S[a, a] += R[s]
     for a in range(mk):
@@ -190,56 +225,60 @@ def _update(
         for a in range(mk):
             v += K[i, a] * nu[a]
         x[i] += v
-    # P <- P - K (P H')' (symmetric: the upper triangle, mirrored)
+    # P <- P - K (P H')' (the upper triangle, mirrored)
     for i in range(n):
         for j in range(i, n):
             v = 0.0
             for a in range(mk):
                 v += K[i, a] * PHt[j, a]
             P[i, j] -= v
-            if j != i:
-                P[j, i] = P[i, j]
+    for i in range(n):
+        for j in range(i + 1, n):
+            P[j, i] = P[i, j]
     return mk, nis, logdet
 
 
 @njit(cache=True)
-def _rows_times(Ep: Array, Ei: Array, Ev: Array, M: Array, out: Array) -> None:  # pragma: no cover - compiled
-    """``out = E M`` for CSR rows ``E`` and a dense (n, n) ``M``."""
-    n = M.shape[1]
-    for r in range(Ep.size - 1):
-        for j in range(n):
-            out[r, j] = 0.0
-        for q in range(Ep[r], Ep[r + 1]):
-            c, v = Ei[q], Ev[q]
-            for j in range(n):
-                out[r, j] += v * M[c, j]
-
-
-@njit(cache=True)
-def _rows_dot(Ep: Array, Ei: Array, Ev: Array, x: Array, out: Array) -> None:  # pragma: no cover - compiled
+def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array, with_M: bool) -> None:  # pragma: no cover
+    """``out_x = E x`` and (``with_M``) ``out_M = E M`` for CSR rows ``E`` (physical columns ``Eq``)."""
+    n = x.size
     for r in range(Ep.size - 1):
         v = 0.0
         for q in range(Ep[r], Ep[r + 1]):
-            v += Ev[q] * x[Ei[q]]
-        out[r] = v
+            v += Ev[q] * x[Eq[q]]
+        out_x[r] = v
+        if with_M:
+            for j in range(n):
+                out_M[r, j] = 0.0
+            for q in range(Ep[r], Ep[r + 1]):
+                c, w = Eq[q], Ev[q]
+                for j in range(n):
+                    out_M[r, j] += w * M[c, j]
 
 
 @njit(cache=True)
 def log_forward(
-    Fc: Array, cols: Array, core: Array, src: Array, Gu: Array, Q: Array, P0: Array, Hp: Array, Hi: Array, Hv: Array,
-    Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array, keep: bool, seg: int,
-    nis: Array, dof: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array, ck_P: Array, ck_x: Array,
+    Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, base: int, N: int, T: int, P0: Array, Hp: Array,
+    Hi: Array, Hv: Array, Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array,
+    keep: bool, seg: int, nis: Array, dof: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array,
+    ck_P: Array, ck_x: Array, ck_h: Array,
 ) -> float:  # pragma: no cover - compiled
     """The filter over the log (module docstring); returns the log-likelihood. Writes ``nis``, ``dof``, ``innov``,
     ``istd`` (n_samples, m; NaN where missing) and, with ``keep``, the reported rows' filtered mean and variance
-    (``f_mean``, ``f_var``: (n_samples, n_report)) and the checkpoints ``ck_P`` (n_seg, n, n), ``ck_x`` (n_seg, n)
-    every ``seg`` samples."""
+    (``f_mean``, ``f_var``: (n_samples, n_report)) and the checkpoints ``ck_P`` (n_seg, n, n), ``ck_x`` (n_seg, n),
+    ``ck_h`` (n_seg,) every ``seg`` samples. ``P0`` is logical (the ring starts at head 0: physical = logical)."""
     n_steps, m = Y.shape
     n = P0.shape[0]
     x = np.zeros(n)
     P = P0.copy()
-    A = np.empty((n, n))
-    w = np.empty(n)
+    head = 0
+    nn = Fn.shape[0]
+    Tmp = np.empty((nn, n))
+    pc = np.empty(cols.size, dtype=np.int64)
+    pn = np.empty(nn, dtype=np.int64)
+    xn = np.empty(nn)
+    Hq = np.empty(Hi.size, dtype=np.int64)
+    Eq = np.empty(Ei.size, dtype=np.int64)
     PHt = np.empty((n, m))
     K = np.empty((n, m))
     nu = np.empty(m)
@@ -248,18 +287,21 @@ def log_forward(
     u_prev = np.zeros(U.shape[1])
     nr = Ep.size - 1
     EP = np.empty((nr, n))
+    Ex = np.empty(nr)
     ll = 0.0
     log2pi = np.log(2.0 * np.pi)
     for k in range(n_steps):
         if keep and k % seg == 0:
             c = k // seg
+            ck_h[c] = head
             for i in range(n):
                 ck_x[c, i] = x[i]
                 for j in range(n):
                     ck_P[c, i, j] = P[i, j]
+        _map(Hi, Hq, head, base, N, T)
         for i in range(m):
             mask[i] = np.isfinite(Y[k, i])
-        mk, q, logdet = _update(x, P, Y[k], u_prev, mask, Hp, Hi, Hv, Du, R, PHt, K, nu, Si)
+        mk, q, logdet = _update(x, P, Y[k], u_prev, mask, Hp, Hq, Hv, Du, R, PHt, K, nu, Si)
         nis[k] = q
         dof[k] = mk
         if mk > 0:
@@ -268,51 +310,59 @@ def log_forward(
         for i in range(m):
             if mask[i]:
                 innov[k, i] = nu[a]
-                # S_ii = (H P H')_ii + R_i, from PHt before the update: sum_q Hv P H'
                 v = 0.0
                 for qq in range(Hp[i], Hp[i + 1]):
-                    v += Hv[qq] * PHt[Hi[qq], a]
+                    v += Hv[qq] * PHt[Hq[qq], a]
                 istd[k, i] = np.sqrt(v + R[i])
                 a += 1
             else:
                 innov[k, i] = np.nan
                 istd[k, i] = np.nan
         if keep:
-            _rows_dot(Ep, Ei, Ev, x, f_mean[k])
-            _rows_times(Ep, Ei, Ev, P, EP)
+            _map(Ei, Eq, head, base, N, T)
+            _rows(Ep, Eq, Ev, x, P, Ex, EP, True)
             for r in range(nr):
                 v = 0.0
                 for qq in range(Ep[r], Ep[r + 1]):
-                    v += EP[r, Ei[qq]] * Ev[qq]
+                    v += EP[r, Eq[qq]] * Ev[qq]
                 f_var[k, r] = v
+                mean = Ex[r]
                 for f in range(Edu.shape[1]):
-                    f_mean[k, r] += Edu[r, f] * u_prev[f]
+                    mean += Edu[r, f] * u_prev[f]
+                f_mean[k, r] = mean
         for f in range(U.shape[1]):
             u_prev[f] = U[k, f]
-        _predict_mean(x, w, Fc, cols, core, src, Gu, U[k])
-        _predict(P, A, Fc, cols, core, src, Q)
+        head = _predict(x, P, U[k], Fn, cols, new, Gu, Q, head, base, N, T, Tmp, pc, pn, xn)
     return ll
 
 
 @njit(cache=True)
 def log_smooth_segment(
-    Fc: Array, cols: Array, core: Array, rest: Array, src: Array, Gu: Array, Q: Array, Hp: Array, Hi: Array, Hv: Array,
-    Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array, every: Array, a0: int,
-    b0: int, P_start: Array, x_start: Array, lam: Array, Lam: Array, s_mean: Array, s_var: Array,
+    Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, base: int, N: int, T: int, Hp: Array, Hi: Array,
+    Hv: Array, Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array, every: Array,
+    a0: int, b0: int, P_start: Array, x_start: Array, h_start: int, lam: Array, Lam: Array, s_mean: Array,
+    s_var: Array,
 ) -> None:  # pragma: no cover - compiled
-    """Smooth the samples ``a0 .. b0 - 1``: filter them again from the checkpoint (``P_start``, ``x_start`` =
-    ``P(a0|a0-1)``, ``x(a0|a0-1)``), then run the Bryson-Frazier recursion backwards from ``lam``, ``Lam`` (the
-    adjoint at ``b0``, updated in place to the one at ``a0``), writing the reported rows' smoothed mean and variance
-    (``s_mean``, ``s_var``; a row with ``every[r]`` false only at sample 0: a constant's variance)."""
+    """Smooth the samples ``a0 .. b0 - 1``: filter them again from the checkpoint (``P_start``, ``x_start``,
+    ``h_start``: ``P(a0|a0-1)``, ``x(a0|a0-1)``, the head), then run the Bryson-Frazier recursion backwards from
+    ``lam``, ``Lam`` (the adjoint at ``b0``, physical; updated in place to the one at ``a0``), writing the reported
+    rows' smoothed mean and variance (``s_mean``, ``s_var``; a row with ``every[r]`` false only at sample 0: a
+    constant's variance)."""
     n_seg = b0 - a0
     m = Y.shape[1]
     n = P_start.shape[0]
     nr = Ep.size - 1
     nf = U.shape[1]
+    nn = Fn.shape[0]
     x = x_start.copy()
     P = P_start.copy()
-    A = np.empty((n, n))
-    w = np.empty(n)
+    head = h_start
+    Tmp = np.empty((nn, n))
+    pc = np.empty(cols.size, dtype=np.int64)
+    pn = np.empty(nn, dtype=np.int64)
+    xn = np.empty(nn)
+    Hq = np.empty(Hi.size, dtype=np.int64)
+    Eq = np.empty(Ei.size, dtype=np.int64)
     PHt = np.empty((n, m))
     nu_k = np.empty(m)
     Si_k = np.empty((m, m))
@@ -322,6 +372,7 @@ def log_smooth_segment(
     nus = np.empty((n_seg, m))
     masks = np.empty((n_seg, m), dtype=np.bool_)
     mks = np.empty(n_seg, dtype=np.int64)
+    heads = np.empty(n_seg, dtype=np.int64)
     p_mean = np.empty((n_seg, nr))
     V = np.empty((n_seg, nr, n))
     mask = np.empty(m, dtype=np.bool_)
@@ -331,12 +382,14 @@ def log_smooth_segment(
             u_prev[f] = U[a0 - 1, f]
     for t in range(n_seg):
         k = a0 + t
-        _rows_dot(Ep, Ei, Ev, x, p_mean[t])
-        _rows_times(Ep, Ei, Ev, P, V[t])
+        heads[t] = head
+        _map(Ei, Eq, head, base, N, T)
+        _rows(Ep, Eq, Ev, x, P, p_mean[t], V[t], True)
+        _map(Hi, Hq, head, base, N, T)
         for i in range(m):
             mask[i] = np.isfinite(Y[k, i])
             masks[t, i] = mask[i]
-        mk, _q, _ld = _update(x, P, Y[k], u_prev, mask, Hp, Hi, Hv, Du, R, PHt, K_k, nu_k, Si_k)
+        mk, _q, _ld = _update(x, P, Y[k], u_prev, mask, Hp, Hq, Hv, Du, R, PHt, K_k, nu_k, Si_k)
         mks[t] = mk
         for i in range(n):
             for a in range(mk):
@@ -347,9 +400,7 @@ def log_smooth_segment(
                 Sis[t, a, b] = Si_k[a, b]
         for f in range(nf):
             u_prev[f] = U[k, f]
-        _predict_mean(x, w, Fc, cols, core, src, Gu, U[k])
-        _predict(P, A, Fc, cols, core, src, Q)
-    B = np.empty((n, n))
+        head = _predict(x, P, U[k], Fn, cols, new, Gu, Q, head, base, N, T, Tmp, pc, pn, xn)
     W = np.empty((n, m))
     g = np.empty(m)
     sel = np.empty(m, dtype=np.int64)
@@ -357,8 +408,11 @@ def log_smooth_segment(
     n_total = Y.shape[0]
     for t in range(n_seg - 1, -1, -1):
         k = a0 + t
+        head = heads[t]
         if k < n_total - 1:
-            _adjoint(lam, Lam, B, w, Fc, cols, core, rest, src)
+            _adjoint(lam, Lam, Fn, cols, new, head, base, N, T, pc, pn)
+        _map(Hi, Hq, head, base, N, T)
+        _map(Ei, Eq, head, base, N, T)
         mk = mks[t]
         if mk > 0:
             c = 0
@@ -366,7 +420,7 @@ def log_smooth_segment(
                 if masks[t, i]:
                     sel[c] = i
                     c += 1
-            # lam <- H' (S^-1 nu - K' lam) + lam
+            # lam <- lam + H' (S^-1 nu - K' lam)
             for a in range(mk):
                 v = 0.0
                 for b in range(mk):
@@ -377,21 +431,22 @@ def log_smooth_segment(
             for a in range(mk):
                 s = sel[a]
                 for q in range(Hp[s], Hp[s + 1]):
-                    lam[Hi[q]] += Hv[q] * g[a]
+                    lam[Hq[q]] += Hv[q] * g[a]
             # W = Lam K; Lam <- Lam - H' W' - W H + H' (K' W + S^-1) H
             for i in range(n):
                 for a in range(mk):
-                    v = 0.0
-                    for j in range(n):
-                        v += Lam[i, j] * Ks[t, j, a]
-                    W[i, a] = v
+                    W[i, a] = 0.0
+                for j in range(n):
+                    lij = Lam[i, j]
+                    for a in range(mk):
+                        W[i, a] += lij * Ks[t, j, a]
             for a in range(mk):
                 s = sel[a]
                 for q in range(Hp[s], Hp[s + 1]):
-                    c, h = Hi[q], Hv[q]
+                    cq, h = Hq[q], Hv[q]
                     for j in range(n):
-                        Lam[c, j] -= h * W[j, a]
-                        Lam[j, c] -= h * W[j, a]
+                        Lam[cq, j] -= h * W[j, a]
+                        Lam[j, cq] -= h * W[j, a]
             for a in range(mk):
                 for b in range(mk):
                     v = Sis[t, a, b]
@@ -400,7 +455,13 @@ def log_smooth_segment(
                     sa, sb = sel[a], sel[b]
                     for q in range(Hp[sa], Hp[sa + 1]):
                         for r in range(Hp[sb], Hp[sb + 1]):
-                            Lam[Hi[q], Hi[r]] += Hv[q] * v * Hv[r]
+                            Lam[Hq[q], Hq[r]] += Hv[q] * v * Hv[r]
+            # symmetric again (the expanded form's antisymmetric rounding grows from sample to sample otherwise)
+            for i in range(n):
+                for j in range(i + 1, n):
+                    v = 0.5 * (Lam[i, j] + Lam[j, i])
+                    Lam[i, j] = v
+                    Lam[j, i] = v
         # smoothed: E x = p_mean + V lam; var = diag(E P E') - diag(V Lam V')
         for r in range(nr):
             v = p_mean[t, r]
@@ -412,12 +473,14 @@ def log_smooth_segment(
             if every[r] or k == 0:
                 prior = 0.0
                 for q in range(Ep[r], Ep[r + 1]):
-                    prior += V[t, r, Ei[q]] * Ev[q]
+                    prior += V[t, r, Eq[q]] * Ev[q]
                 for i in range(n):
-                    vl = 0.0
-                    for j in range(n):
-                        vl += V[t, r, j] * Lam[j, i]
-                    VL[i] = vl
+                    VL[i] = 0.0
+                for j in range(n):
+                    vj = V[t, r, j]
+                    if vj != 0.0:
+                        for i in range(n):
+                            VL[i] += vj * Lam[j, i]
                 quad = 0.0
                 for i in range(n):
                     quad += VL[i] * V[t, r, i]
