@@ -153,7 +153,7 @@ def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int
             L[c, i] += M[i, q]
     for q in range(ns):
         for q2 in range(ns):
-            L[sup[q], sup[q2]] += DM[q, q2]
+            L[sup[q], sup[q2]] += 0.5 * (DM[q, q2] + DM[q2, q])
 
 
 @njit(cache=True)
@@ -162,8 +162,8 @@ def _update(
     PHt: Array, K: Array, nu: Array, Si: Array,
 ) -> tuple[int, float, float]:  # pragma: no cover - compiled
     """The update with the present sensors (``mask``; ``Hq``: the sensor rows' columns, physical): ``x``, ``P`` in
-    place; ``PHt``, ``K`` (n, m), ``nu`` (m,), ``Si`` (m, m) hold the present sensors first. Returns
-    ``(m_k, nu' S^-1 nu, log det S)``."""
+    place; ``PHt = (P H')'`` and ``K'`` (m, n), ``nu`` (m,), ``Si`` (m, m) hold the present sensors first (rows
+    contiguous in the state, so every product below runs along memory). Returns ``(m_k, nu' S^-1 nu, log det S)``."""
     n = x.size
     m = y.size
     sel = np.empty(m, dtype=np.int64)
@@ -183,25 +183,25 @@ def _update(
             acc -= Du[s, f] * u_prev[f]
         nu[a] = acc
         for i in range(n):
-            PHt[i, a] = 0.0
+            PHt[a, i] = 0.0
         for q in range(Hp[s], Hp[s + 1]):
             c, h = Hq[q], Hv[q]
             for i in range(n):
-                PHt[i, a] += P[c, i] * h  # (P symmetric: its row, contiguous)
+                PHt[a, i] += h * P[c, i]  # (P symmetric: its row)
     S = np.empty((mk, mk))
     for a in range(mk):
-        s = sel[a]
         for b in range(mk):
+            sb = sel[b]
             v = 0.0
-            for q in range(Hp[s], Hp[s + 1]):
-                v += Hv[q] * PHt[Hq[q], b]
+            for q in range(Hp[sb], Hp[sb + 1]):
+                v += Hv[q] * PHt[a, Hq[q]]
             S[a, b] = v
-        S[a, a] += R[s]
     for a in range(mk):
         for b in range(a + 1, mk):
             v = 0.5 * (S[a, b] + S[b, a])
             S[a, b] = v
             S[b, a] = v
+        S[a, a] += R[sel[a]]
     Lc = np.linalg.cholesky(S)
     logdet = 0.0
     for a in range(mk):
@@ -214,27 +214,23 @@ def _update(
     for a in range(mk):
         for b in range(mk):
             nis += nu[a] * Si[a, b] * nu[b]
-    for i in range(n):
+    for a in range(mk):
+        for i in range(n):
+            K[a, i] = 0.0
         for b in range(mk):
-            v = 0.0
-            for a in range(mk):
-                v += PHt[i, a] * Si[a, b]
-            K[i, b] = v
+            w = Si[a, b]
+            for i in range(n):
+                K[a, i] += w * PHt[b, i]
+    for a in range(mk):
+        w = nu[a]
+        for i in range(n):
+            x[i] += K[a, i] * w
+    # P <- P - K (P H')'
     for i in range(n):
-        v = 0.0
         for a in range(mk):
-            v += K[i, a] * nu[a]
-        x[i] += v
-    # P <- P - K (P H')' (the upper triangle, mirrored)
-    for i in range(n):
-        for j in range(i, n):
-            v = 0.0
-            for a in range(mk):
-                v += K[i, a] * PHt[j, a]
-            P[i, j] -= v
-    for i in range(n):
-        for j in range(i + 1, n):
-            P[j, i] = P[i, j]
+            w = K[a, i]
+            for j in range(n):
+                P[i, j] -= w * PHt[a, j]
     return mk, nis, logdet
 
 
@@ -279,8 +275,8 @@ def log_forward(
     xn = np.empty(nn)
     Hq = np.empty(Hi.size, dtype=np.int64)
     Eq = np.empty(Ei.size, dtype=np.int64)
-    PHt = np.empty((n, m))
-    K = np.empty((n, m))
+    PHt = np.empty((m, n))
+    K = np.empty((m, n))
     nu = np.empty(m)
     Si = np.empty((m, m))
     mask = np.empty(m, dtype=np.bool_)
@@ -312,7 +308,7 @@ def log_forward(
                 innov[k, i] = nu[a]
                 v = 0.0
                 for qq in range(Hp[i], Hp[i + 1]):
-                    v += Hv[qq] * PHt[Hq[qq], a]
+                    v += Hv[qq] * PHt[a, Hq[qq]]
                 istd[k, i] = np.sqrt(v + R[i])
                 a += 1
             else:
@@ -363,11 +359,11 @@ def log_smooth_segment(
     xn = np.empty(nn)
     Hq = np.empty(Hi.size, dtype=np.int64)
     Eq = np.empty(Ei.size, dtype=np.int64)
-    PHt = np.empty((n, m))
+    PHt = np.empty((m, n))
     nu_k = np.empty(m)
     Si_k = np.empty((m, m))
-    K_k = np.empty((n, m))
-    Ks = np.empty((n_seg, n, m))
+    K_k = np.empty((m, n))
+    Ks = np.empty((n_seg, m, n))
     Sis = np.empty((n_seg, m, m))
     nus = np.empty((n_seg, m))
     masks = np.empty((n_seg, m), dtype=np.bool_)
@@ -391,9 +387,9 @@ def log_smooth_segment(
             masks[t, i] = mask[i]
         mk, _q, _ld = _update(x, P, Y[k], u_prev, mask, Hp, Hq, Hv, Du, R, PHt, K_k, nu_k, Si_k)
         mks[t] = mk
-        for i in range(n):
-            for a in range(mk):
-                Ks[t, i, a] = K_k[i, a]
+        for a in range(mk):
+            for i in range(n):
+                Ks[t, a, i] = K_k[a, i]
         for a in range(mk):
             nus[t, a] = nu_k[a]
             for b in range(mk):
@@ -401,10 +397,10 @@ def log_smooth_segment(
         for f in range(nf):
             u_prev[f] = U[k, f]
         head = _predict(x, P, U[k], Fn, cols, new, Gu, Q, head, base, N, T, Tmp, pc, pn, xn)
-    W = np.empty((n, m))
+    W = np.empty((m, n))
     g = np.empty(m)
     sel = np.empty(m, dtype=np.int64)
-    VL = np.empty(n)
+    VL = np.empty((nr, n))
     n_total = Y.shape[0]
     for t in range(n_seg - 1, -1, -1):
         k = a0 + t
@@ -426,43 +422,55 @@ def log_smooth_segment(
                 for b in range(mk):
                     v += Sis[t, a, b] * nus[t, b]
                 for i in range(n):
-                    v -= Ks[t, i, a] * lam[i]
+                    v -= Ks[t, a, i] * lam[i]
                 g[a] = v
             for a in range(mk):
                 s = sel[a]
                 for q in range(Hp[s], Hp[s + 1]):
                     lam[Hq[q]] += Hv[q] * g[a]
             # W = Lam K; Lam <- Lam - H' W' - W H + H' (K' W + S^-1) H
-            for i in range(n):
+            for a in range(mk):  # (Lam symmetric: W' = K' Lam, each row of Lam read once)
+                for i in range(n):
+                    W[a, i] = 0.0
+            for j in range(n):
                 for a in range(mk):
-                    W[i, a] = 0.0
-                for j in range(n):
-                    lij = Lam[i, j]
-                    for a in range(mk):
-                        W[i, a] += lij * Ks[t, j, a]
+                    w = Ks[t, a, j]
+                    for i in range(n):
+                        W[a, i] += w * Lam[j, i]
             for a in range(mk):
                 s = sel[a]
                 for q in range(Hp[s], Hp[s + 1]):
                     cq, h = Hq[q], Hv[q]
                     for j in range(n):
-                        Lam[cq, j] -= h * W[j, a]
-                        Lam[j, cq] -= h * W[j, a]
+                        Lam[cq, j] -= h * W[a, j]
+                    for j in range(n):
+                        Lam[j, cq] -= h * W[a, j]
+            # (every increment is symmetric to the last bit: the expanded form's antisymmetric rounding would grow
+            # from sample to sample otherwise)
+            KW = np.empty((mk, mk))
             for a in range(mk):
                 for b in range(mk):
-                    v = Sis[t, a, b]
+                    v = 0.0
                     for j in range(n):
-                        v += Ks[t, j, a] * W[j, b]
+                        v += Ks[t, a, j] * W[b, j]
+                    KW[a, b] = v
+            for a in range(mk):
+                for b in range(mk):
+                    v = 0.5 * (KW[a, b] + KW[b, a]) + 0.5 * (Sis[t, a, b] + Sis[t, b, a])
                     sa, sb = sel[a], sel[b]
                     for q in range(Hp[sa], Hp[sa + 1]):
                         for r in range(Hp[sb], Hp[sb + 1]):
                             Lam[Hq[q], Hq[r]] += Hv[q] * v * Hv[r]
-            # symmetric again (the expanded form's antisymmetric rounding grows from sample to sample otherwise)
+        # smoothed: E x = p_mean + V lam; var = diag(E P E') - diag(V Lam V') (V Lam: each row of Lam read once)
+        for r in range(nr):
             for i in range(n):
-                for j in range(i + 1, n):
-                    v = 0.5 * (Lam[i, j] + Lam[j, i])
-                    Lam[i, j] = v
-                    Lam[j, i] = v
-        # smoothed: E x = p_mean + V lam; var = diag(E P E') - diag(V Lam V')
+                VL[r, i] = 0.0
+        for j in range(n):
+            for r in range(nr):
+                if every[r] or k == 0:
+                    vj = V[t, r, j]
+                    for i in range(n):
+                        VL[r, i] += vj * Lam[j, i]
         for r in range(nr):
             v = p_mean[t, r]
             for j in range(n):
@@ -474,14 +482,7 @@ def log_smooth_segment(
                 prior = 0.0
                 for q in range(Ep[r], Ep[r + 1]):
                     prior += V[t, r, Eq[q]] * Ev[q]
-                for i in range(n):
-                    VL[i] = 0.0
-                for j in range(n):
-                    vj = V[t, r, j]
-                    if vj != 0.0:
-                        for i in range(n):
-                            VL[i] += vj * Lam[j, i]
                 quad = 0.0
                 for i in range(n):
-                    quad += VL[i] * V[t, r, i]
+                    quad += VL[r, i] * V[t, r, i]
                 s_var[k, r] = prior - quad
