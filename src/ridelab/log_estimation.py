@@ -75,8 +75,8 @@ class LogModel:
     period, speed, delay : float — [s], [m/s], [s]
     n_design, n_acc : int — design states and accelerations among ``report``
     n_dynamic : int — the states with dynamics (all but the offsets, which come last)
-    ring : tuple of int — the delay line's layout ``(base, N, n_tracks)``: entry ``D_j`` of track ``t`` is state
-        ``base + t N + j - 1``
+    ring : tuple of int — the delay lines' layout ``(base, N, n_rings)``: entry ``j`` (1..N) of ring ``r`` is state
+        ``base + r N + j - 1`` (the rings: each track's road ``D``, then each track's road integral ``M``)
     """
 
     states: tuple[str, ...]
@@ -213,17 +213,23 @@ def log_model(
         f = 0.0 if f < 1e-9 else f
         if n_d < 1:
             raise ScenarioError("log.file", f"{period:g} s", f"a sample period shorter than the wheelbase delay {tau:g} s")
-    # the delay line D_j, j = 1..N: q(k - j) (whole delay), or q(k + 1 - f - j) (fractional: each step stores the
-    # front road at the point the rear axle will be at a sample, so the rear's sample is a stored value)
+    # two rings per track, N entries each: the road D_j and its integral M_j over the step before D_j
+    #   whole delay:      D_j = q(k - j),          M_j = int q over [k - j, k - j + 1]
+    #   fractional delay: D_j = q(k + 1 - f - j),  M_j = int q over [k - f - j, k + 1 - f - j] (each step stores the
+    #                     front road where the rear axle will be at a sample, and the pending integral p since then)
+    # so the rear's road over a step is a stored piece of the front's: its ends and its integral; given those, the
+    # rest of its effect on the vehicle is ~1e-4 of it (at 4 ms) and is kept as process noise.
     N = (n_d + (1 if f > 0 else 0)) if any(rear) else 0
     nv_q = nv + T
-    new_rows = T if f > 0 else 0  # D_1 is a new value (the front road within the step), not a shift
-    nc = nv_q + new_rows
-    base = nv_q
-    n_dyn = nv_q + T * N
+    n_p = T if (N and f > 0) else 0  # the pending integral p_t
+    base = nv_q + n_p
+    R = 2 * T if N else 0  # rings: D of each track, then M of each track
+    n_dyn = base + R * N
     m = len(sensors)
-    names = [*sys.states, *(f"q_{t}" for t in tracks),
-             *(f"q_{t}_{j}" for t in tracks for j in range(1, N + 1)), *(f"offset_{s}" for s in sensors)]  # fmt: skip
+    names = [*sys.states, *(f"q_{t}" for t in tracks), *(f"p_{t}" for t in tracks[: n_p]),
+             *(f"q_{t}_{j}" for t in tracks for j in range(1, N + 1)),
+             *(f"int_q_{t}_{j}" for t in tracks for j in range(1, N + 1)), *(f"offset_{s}" for s in sensors)]  # fmt: skip
+    names = names if N else [*sys.states, *(f"q_{t}" for t in tracks), *(f"offset_{s}" for s in sensors)]
     n = len(names)
 
     def d_at(t: int, j: int) -> Array:
@@ -232,16 +238,21 @@ def log_model(
         row[nv + t if j == 0 else base + t * N + (j - 1)] = 1.0
         return row
 
+    def m_at(t: int, j: int) -> Array:
+        """The row of the integral entry ``M_j`` of track ``t``."""
+        row = np.zeros(n)
+        row[base + (T + t) * N + (j - 1)] = 1.0
+        return row
+
     Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
     for i, c in enumerate(vehicle.corners):
         (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
-    # the rear road at the sample (rho_k) and at the next one (rho_k+1), per track, as rows of the state
-    R0 = np.zeros((T, n))
-    R1 = np.zeros((T, n))
+    # the rear road at the sample (rho_k) and at the next one (rho_k+1), and its integral between, as rows
+    R0, R1, RI = np.zeros((T, n)), np.zeros((T, n)), np.zeros((T, n))
     if N:
         lag = n_d + 1 if f > 0 else n_d
         for t in range(T):
-            R0[t], R1[t] = d_at(t, lag), d_at(t, lag - 1)
+            R0[t], R1[t], RI[t] = d_at(t, lag), d_at(t, lag - 1), m_at(t, n_d)
     a, b = road.rate(speed), road.noise_gain(speed)
     nf = Bu.shape[1]
 
@@ -255,58 +266,83 @@ def log_model(
         Qd = Ex[:k, :k] @ V[:k, k:]
         return Ex[:k, :k], Ex[:k, k:], 0.5 * (Qd + Qd.T)
 
-    # the front-driven core [x_v, q]: the OU road (two-sided intensity 1/2) under the front corners, forces held
-    Ac = np.zeros((nv_q, nv_q))
-    Ac[:nv, :nv] = A
-    Ac[:nv, nv:] = Br @ Mf
-    Ac[nv:, nv:] = -a * np.eye(T)
-    Bc = np.vstack([Bu, np.zeros((T, nf))])
-    Gw = np.zeros((nv_q, T))
-    Gw[nv:] = b * np.eye(T)
-    Qc = 0.5 * Gw @ Gw.T
-    Fcore = np.zeros((nc, n))
-    Qd = np.zeros((nc, nc))
-    Gu = np.zeros((nc, nf))
-    if f > 0:  # two sub-steps, (1 - f) h then f h: the road at the split is the new delay entry D_1
-        Phi1, Gu1, Q1 = step(Ac, Bc, Qc, (1.0 - f) * period)
-        Phi2, Gu2, Q2 = step(Ac, Bc, Qc, f * period)
-        Fcore[:nv_q, :nv_q] = Phi2 @ Phi1
-        Fcore[nv_q:, :nv_q] = Phi1[nv:]
-        Gu[:nv_q] = Phi2 @ Gu1 + Gu2
-        Qd[:nv_q, :nv_q] = Phi2 @ Q1 @ Phi2.T + Q2
-        Qd[:nv_q, nv_q:] = Phi2 @ Q1[:, nv:]
-        Qd[nv_q:, :nv_q] = Qd[:nv_q, nv_q:].T
-        Qd[nv_q:, nv_q:] = Q1[nv:, nv:]
-    else:
-        Phi, Gu0, Q0 = step(Ac, Bc, Qc, period)
-        Fcore[:, :nv_q], Gu[:], Qd[:] = Phi, Gu0, Q0
+    def road_system(Bin_road: Array) -> tuple[Array, Array, Array]:
+        """``[x_v, q, y]``: the vehicle driven by the OU road ``q`` (two-sided intensity 1/2) through ``Bin_road``,
+        ``dy/dt = q`` (the road's integral); the forces' input; the noise intensity."""
+        k = nv + 2 * T
+        Ax = np.zeros((k, k))
+        Ax[:nv, :nv] = A
+        Ax[:nv, nv : nv + T] = Bin_road
+        Ax[nv : nv + T, nv : nv + T] = -a * np.eye(T)
+        Ax[nv + T :, nv : nv + T] = np.eye(T)
+        Bx = np.vstack([Bu, np.zeros((2 * T, nf))])
+        Gx = np.zeros((k, T))
+        Gx[nv : nv + T] = b * np.eye(T)
+        return Ax, Bx, 0.5 * Gx @ Gx.T
+
+    # the new rows of a step, in order: vehicle, q, (p), D_1, M_1 — as [rows over the old state] + noise
+    Ax, Bx, Qx = road_system(Br @ Mf)
+    iq, iy = slice(nv, nv + T), slice(nv + T, nv + 2 * T)
+    n_new = nv_q + n_p + (2 * T if N else 0)
+    Fnew = np.zeros((n_new, n))
+    Gnew = np.zeros((n_new, nf))
+    Lw1: Array
+    Lw2: Array
+    if N and f > 0:  # two stages, (1 - f) h then f h; D_1 = q at the split, M_1 = p + int over stage 1, p' = stage 2
+        P1, G1u, Q1 = step(Ax, Bx, Qx, (1.0 - f) * period)
+        P2, G2u, Q2 = step(Ax, Bx, Qx, f * period)
+        S1 = P1[:, :nv_q]  # (stage 1 from [x_v, q, y = 0])
+        S2 = P2[:, :nv_q]
+        Fnew[:nv_q, :nv_q] = (S2 @ S1[:nv_q])[:nv_q]
+        Fnew[nv_q : nv_q + T, :nv_q] = (S2 @ S1[:nv_q])[nv + T :]
+        Fnew[nv_q + T : nv_q + 2 * T, :nv_q] = S1[iq]
+        Fnew[nv_q + 2 * T :, :nv_q] = S1[iy]
+        Fnew[nv_q + 2 * T :, nv_q : nv_q + T] = np.eye(T)  # (+ p)
+        Gnew[:nv_q] = (S2 @ G1u[:nv_q] + G2u)[:nv_q]
+        Gnew[nv_q : nv_q + T] = (S2 @ G1u[:nv_q] + G2u)[nv + T :]
+        Gnew[nv_q + T : nv_q + 2 * T] = G1u[iq]
+        Gnew[nv_q + 2 * T :] = G1u[iy]
+        # noise: new = Lw1 eta1 + Lw2 eta2
+        Lw1 = np.vstack([(S2 @ np.eye(nv + 2 * T)[:nv_q])[:nv_q], (S2 @ np.eye(nv + 2 * T)[:nv_q])[nv + T :],
+                         np.eye(nv + 2 * T)[iq], np.eye(nv + 2 * T)[iy]])  # fmt: skip
+        Lw2 = np.vstack([np.eye(nv + 2 * T)[:nv_q], np.eye(nv + 2 * T)[nv + T :], np.zeros((2 * T, nv + 2 * T))])
+        Qd = Lw1 @ Q1 @ Lw1.T + Lw2 @ Q2 @ Lw2.T
+    else:  # one stage: the core, and (a delay line) D_1 = the old q, M_1 = the integral over the step
+        P1, G1u, Q1 = step(Ax, Bx, Qx, period)
+        S1 = P1[:, :nv_q]
+        Fnew[:nv_q, :nv_q] = S1[:nv_q]
+        Gnew[:nv_q] = G1u[:nv_q]
+        if N:
+            Fnew[nv_q : nv_q + T, nv : nv + T] = np.eye(T)
+            Fnew[nv_q + T :, :nv_q] = S1[iy]
+            Gnew[nv_q + T :] = G1u[iy]
+        Lw1 = np.vstack([np.eye(nv + 2 * T)[:nv_q], *([np.zeros((T, nv + 2 * T)), np.eye(nv + 2 * T)[iy]] if N else [])])
+        Qd = Lw1 @ Q1 @ Lw1.T
     if N:
-        # the rear corners over the step see the front road between rho_k and rho_k+1 (a piece of the OU path): its
-        # effect on the vehicle is the path's exact law given its two ends (mean G0 rho_k + G1 rho_k+1, the bridge's
-        # covariance Qb), from the joint law of [the vehicle's response to it, the road] over one step
-        Ar = np.zeros((nv + T, nv + T))
-        Ar[:nv, :nv] = A
-        Ar[:nv, nv:] = Br @ Mr
-        Ar[nv:, nv:] = -a * np.eye(T)
-        Gr = np.zeros((nv + T, T))
-        Gr[nv:] = b * np.eye(T)
-        Phr, _, Qr = step(Ar, np.zeros((nv + T, 0)), 0.5 * Gr @ Gr.T, period)
-        QJq, Qqq = Qr[:nv, nv:], Qr[nv:, nv:]
-        G1 = np.linalg.solve(Qqq, QJq.T).T
-        G0 = Phr[:nv, nv:] - G1 @ Phr[nv:, nv:]
-        Fcore[:nv] += G0 @ R0 + G1 @ R1
-        Qd[:nv, :nv] += Qr[:nv, :nv] - G1 @ QJq.T
-        Qd = 0.5 * (Qd + Qd.T)
-    cols = np.flatnonzero(np.abs(Fcore).sum(axis=0) > 0)
+        # the rear corners over the step see a stored piece of the front road: its ends rho_k, rho_k+1 and its integral
+        # mu; its effect on the vehicle is the conditional mean given those (from the joint law of [the vehicle's
+        # response to the piece, the road, its integral] over one step) and the rest, as noise
+        Ar, _, Qr_c = road_system(Br @ Mr)
+        Phr, _, Qr = step(Ar, np.zeros((nv + 2 * T, 0)), Qr_c, period)
+        ends = list(range(nv, nv + 2 * T))  # (q(h), y(h))
+        C = Qr[:nv, ends]
+        Dq = Qr[np.ix_(ends, ends)]
+        Greg = np.linalg.solve(Dq, C.T).T  # (nv, 2T): on [rho_k+1 - mean, mu - mean]
+        base_mean = Phr[:nv, nv : nv + T]  # J given rho_k alone
+        ends_mean = Phr[ends][:, nv : nv + T]  # (q(h), y(h)) given rho_k
+        G0 = base_mean - Greg @ ends_mean
+        Fnew[:nv] += G0 @ R0 + Greg[:, :T] @ R1 + Greg[:, T:] @ RI
+        Qd[:nv, :nv] += Qr[:nv, :nv] - Greg @ C.T
+    Qd = 0.5 * (Qd + Qd.T)
+    new_index = np.array([*range(nv_q + n_p), *(base + t * N for t in range(T) if N),
+                          *(base + (T + t) * N for t in range(T) if N)], dtype=np.int64)  # fmt: skip
     src = np.arange(n)
-    for t in range(T):
-        for j in range(1, N + 1):
-            i = base + t * N + (j - 1)
-            if j == 1:
-                src[i] = i if f > 0 else nv + t  # (fractional: a core row, computed)
-            else:
-                src[i] = i - 1
-    core_rows = np.array([*range(nv_q), *(base + t * N for t in range(T) if f > 0)], dtype=np.int64)
+    for r in range(R):
+        for j in range(2, N + 1):
+            src[base + r * N + (j - 1)] = base + r * N + (j - 2)
+    core_rows = new_index
+    cols = np.flatnonzero(np.abs(Fnew).sum(axis=0) > 0)
+    Fcore, Gu = Fnew, Gnew
     # the stationary prior of the dynamics (stable: the road decays, the line shifts)
     Fdyn = np.zeros((n_dyn, n_dyn))
     for i in range(n_dyn):
@@ -364,7 +400,7 @@ def log_model(
         H=Hs, Du=Dus, R=np.asarray(noise_std, dtype=float) ** 2, sensors=tuple(sensors), report=np.array(rows),
         report_du=np.array(rdu), report_names=tuple(rnames), road_rows=np.array([d_at(t, 0) for t in range(T)]),
         tracks=tracks, gq_n0=road.gq_n0, period=period, speed=speed, delay=tau, n_design=n_design, n_acc=n_acc,
-        n_dynamic=n_dyn, ring=(base, N, T),
+        n_dynamic=n_dyn, ring=(base, N, R),
     )  # fmt: skip
 
 
@@ -523,29 +559,27 @@ class RoadLevel:
 
 
 def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
-    """``Gq(n0)`` maximising the log's likelihood (a one-parameter search in ``log Gq(n0)``, Brent's method on the
-    bounds), with its likelihood-ratio 95 % interval."""
-    from scipy.optimize import brentq, minimize_scalar
+    """``Gq(n0)`` maximising the log's likelihood: a one-parameter search in ``z = log Gq(n0)`` (Brent's method on
+    ``bounds`` [m^3], to 0.5 % in ``Gq(n0)``), each evaluation one pass of the filter; the 95 % interval from the
+    log-likelihood's curvature at the optimum (``z0 +- 1.96 / sqrt(-l''(z0))``, a central difference of 0.05 in
+    ``z``; for a log of thousands of samples the likelihood-ratio interval is the same)."""
+    from scipy.optimize import minimize_scalar
 
     from ridelab.roughness import iso_class_of
 
     lo, hi = np.log(bounds[0]), np.log(bounds[1])
 
-    def nll(z: float) -> float:
-        return -log_likelihood(model.at_level(float(np.exp(z))), log)
+    def ll(z: float) -> float:
+        return log_likelihood(model.at_level(float(np.exp(z))), log)
 
-    best = minimize_scalar(nll, bounds=(lo, hi), method="bounded", options={"xatol": 1e-3})
+    best = minimize_scalar(lambda z: -ll(z), bounds=(lo, hi), method="bounded", options={"xatol": 5e-3})
     z0, l0 = float(best.x), -float(best.fun)
-    crit = 0.5 * 3.841458820694124  # chi2(1) 95 %
-
-    def gap(z: float) -> float:
-        return (l0 - (-nll(z))) - crit
-
-    z_lo = brentq(gap, lo, z0, xtol=1e-3) if gap(lo) > 0 else lo
-    z_hi = brentq(gap, z0, hi, xtol=1e-3) if gap(hi) > 0 else hi
+    dz = 0.05
+    curv = (ll(z0 + dz) + ll(z0 - dz) - 2.0 * l0) / dz**2
+    half = 1.96 / np.sqrt(-curv) if curv < 0 else np.inf
     g = float(np.exp(z0))
-    return RoadLevel(gq_n0=g, ci95=(float(np.exp(z_lo)), float(np.exp(z_hi))), iso_class=iso_class_of(g),
-                     log_likelihood=l0)  # fmt: skip
+    ci = (float(np.exp(max(z0 - half, lo))), float(np.exp(min(z0 + half, hi))))
+    return RoadLevel(gq_n0=g, ci95=ci, iso_class=iso_class_of(g), log_likelihood=l0)
 
 
 def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[str, Any]:
