@@ -10,6 +10,7 @@ states.
 Run: python examples/recorded_log.py   (then: ridelab estimate examples/data/drive.toml; ridelab road ...)
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ from ridelab.pipeline import run
 SEED = 7
 RATE_HZ = 250.0  # (the wheelbase delay 0.456 s is a whole number of samples: 114)
 DURATION_S = 60.0
+SETTLE_S = 5.0  # (ridelab's truth starts at rest on the road; a logger records a vehicle already driving)
 HERE = Path(__file__).parent / "data"
 
 #: ridelab sensor -> (logged name, SI value per logged unit, offset in logged units)
@@ -36,11 +38,13 @@ LOGGER = {
 def main() -> None:
     sc = parse_scenario({
         "road": {"iso_class": "E", "speed_kmh": 30.0, "seed": SEED},
-        "simulation": {"dt": 1.0 / RATE_HZ, "duration": DURATION_S, "discard": 0.0, "controllers": ["passive"]},
+        "simulation": {"dt": 1.0 / RATE_HZ, "duration": DURATION_S + SETTLE_S, "discard": 0.0, "controllers": ["passive"]},
         "validation": {"enabled": False},
     })  # fmt: skip
     res = run(sc)
-    d, tr = res.design, res.trajectories["passive"]
+    d, tr0 = res.design, res.trajectories["passive"]
+    k0 = round(SETTLE_S * RATE_HZ)
+    tr = replace(tr0, t=tr0.t[k0:] - tr0.t[k0], x=tr0.x[k0:], u=tr0.u[k0:], r=tr0.r[k0:], signals={}, x_est=None)
     sensors = list(d.kalman.sensors)
     std = dict(zip(sensors, d.kalman.noise_std, strict=True))
     sys_ = d.vehicle.system
