@@ -27,7 +27,7 @@ def reference_estimate(model, Y, U):  # type: ignore[no-untyped-def]
 
     Y : (n_steps, m) with NaN where missing; U : (n_steps, n_forces)."""
     F, G, Q = dense_transition(model)
-    n_steps, m = Y.shape
+    n_steps, _m = Y.shape
     n = model.n
     E, Edu = model.report, model.report_du
     xp = np.zeros(n)

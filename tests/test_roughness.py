@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
@@ -217,7 +218,7 @@ def test_waviness_model_psd_integrates_to_its_variance() -> None:
         assert spec.variance == pytest.approx(numeric, rel=1e-7)
         edges = np.array([0.0, 0.003, 0.05, 1.0])
         parts = _band_power(spec, edges[:-1], edges[1:])
-        for (a, b), p in zip(zip(edges[:-1], edges[1:], strict=True), parts, strict=True):
+        for (a, b), p in zip(itertools.pairwise(edges), parts, strict=True):
             assert p == pytest.approx(quad(lambda n, s=spec: float(s.model_psd(np.array(n))), a, b)[0], rel=1e-7)
     # the general formula is continuous into the closed form of w = 2 (arctan; pi Gq n0^2 / (2 nq))
     near = RoadSpec(gq_n0=256e-6, waviness=2.0 + 1e-9)

@@ -32,6 +32,7 @@ Bierman, "Fixed interval smoothing with discrete measurements", Int. J. Control
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -43,6 +44,11 @@ from ridelab.logs import Log
 from ridelab.models.statespace import Array, stationary_covariance
 from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.road import RoadSpec
+
+#: The rear axle's road over a step is a stored piece of the front's, summarised by its ends and its first moments:
+#: as many (1 or 2) as leave less than this share of the piece's effect on the vehicle (the trace of its covariance)
+#: unexplained, kept as process noise.
+MOMENT_RTOL = 1e-4
 
 #: Prior std of a sensor's constant offset by its unit (SPEC 11).
 DEFAULT_OFFSET_STD = {"m/s^2": 1.0, "rad/s^2": 1.0, "m": 0.05, "m/s": 0.1, "N": 100.0}
@@ -213,46 +219,16 @@ def log_model(
         f = 0.0 if f < 1e-9 else f
         if n_d < 1:
             raise ScenarioError("log.file", f"{period:g} s", f"a sample period shorter than the wheelbase delay {tau:g} s")
-    # two rings per track, N entries each: the road D_j and its integral M_j over the step before D_j
-    #   whole delay:      D_j = q(k - j),          M_j = int q over [k - j, k - j + 1]
-    #   fractional delay: D_j = q(k + 1 - f - j),  M_j = int q over [k - f - j, k + 1 - f - j] (each step stores the
-    #                     front road where the rear axle will be at a sample, and the pending integral p since then)
-    # so the rear's road over a step is a stored piece of the front's: its ends and its integral; given those, the
-    # rest of its effect on the vehicle is ~1e-4 of it (at 4 ms) and is kept as process noise.
+    # rings per track, N entries each: the road D_j, and the moments M_i,j of the road over the piece before D_j
+    # (about its end: M_0 the integral, M_1 the first moment, ...):
+    #   whole delay:      D_j = q(k - j),          the piece [k - j, k - j + 1]
+    #   fractional delay: D_j = q(k + 1 - f - j),  the piece [k - f - j, k + 1 - f - j] (each step stores the front
+    #                     road where the rear axle will be at a sample, and the pending moments p since then)
+    # so the rear's road over a step is a stored piece of the front's: its ends and its moments; given those, the rest
+    # of its effect on the vehicle is kept as process noise, with as many moments (1 or 2) as it takes to leave less
+    # than MOMENT_RTOL of the piece's effect to it.
     N = (n_d + (1 if f > 0 else 0)) if any(rear) else 0
     nv_q = nv + T
-    n_p = T if (N and f > 0) else 0  # the pending integral p_t
-    base = nv_q + n_p
-    R = 2 * T if N else 0  # rings: D of each track, then M of each track
-    n_dyn = base + R * N
-    m = len(sensors)
-    names = [*sys.states, *(f"q_{t}" for t in tracks), *(f"p_{t}" for t in tracks[: n_p]),
-             *(f"q_{t}_{j}" for t in tracks for j in range(1, N + 1)),
-             *(f"int_q_{t}_{j}" for t in tracks for j in range(1, N + 1)), *(f"offset_{s}" for s in sensors)]  # fmt: skip
-    names = names if N else [*sys.states, *(f"q_{t}" for t in tracks), *(f"offset_{s}" for s in sensors)]
-    n = len(names)
-
-    def d_at(t: int, j: int) -> Array:
-        """The row of the delay entry ``D_j`` of track ``t`` (``D_0``: the front road ``q_t``, whole delays)."""
-        row = np.zeros(n)
-        row[nv + t if j == 0 else base + t * N + (j - 1)] = 1.0
-        return row
-
-    def m_at(t: int, j: int) -> Array:
-        """The row of the integral entry ``M_j`` of track ``t``."""
-        row = np.zeros(n)
-        row[base + (T + t) * N + (j - 1)] = 1.0
-        return row
-
-    Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
-    for i, c in enumerate(vehicle.corners):
-        (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
-    # the rear road at the sample (rho_k) and at the next one (rho_k+1), and its integral between, as rows
-    R0, R1, RI = np.zeros((T, n)), np.zeros((T, n)), np.zeros((T, n))
-    if N:
-        lag = n_d + 1 if f > 0 else n_d
-        for t in range(T):
-            R0[t], R1[t], RI[t] = d_at(t, lag), d_at(t, lag - 1), m_at(t, n_d)
     a, b = road.rate(speed), road.noise_gain(speed)
     nf = Bu.shape[1]
 
@@ -266,76 +242,134 @@ def log_model(
         Qd = Ex[:k, :k] @ V[:k, k:]
         return Ex[:k, :k], Ex[:k, k:], 0.5 * (Qd + Qd.T)
 
-    def road_system(Bin_road: Array) -> tuple[Array, Array, Array]:
-        """``[x_v, q, y]``: the vehicle driven by the OU road ``q`` (two-sided intensity 1/2) through ``Bin_road``,
-        ``dy/dt = q`` (the road's integral); the forces' input; the noise intensity."""
-        k = nv + 2 * T
+    def road_system(Bin_road: Array, K: int) -> tuple[Array, Array, Array]:
+        """``[x_v, q, y_0 .. y_K-1]`` (blocks of T): the vehicle driven by the OU road ``q`` (two-sided intensity 1/2)
+        through ``Bin_road``, ``dy_0/dt = q``, ``dy_i/dt = y_i-1`` (from 0: ``y_i(h) = int (h - s)^i / i! q``);
+        the forces' input; the noise intensity."""
+        k = nv + (1 + K) * T
         Ax = np.zeros((k, k))
         Ax[:nv, :nv] = A
         Ax[:nv, nv : nv + T] = Bin_road
         Ax[nv : nv + T, nv : nv + T] = -a * np.eye(T)
-        Ax[nv + T :, nv : nv + T] = np.eye(T)
-        Bx = np.vstack([Bu, np.zeros((2 * T, nf))])
+        for i in range(K):
+            r0 = nv + (1 + i) * T
+            Ax[r0 : r0 + T, r0 - T : r0] = np.eye(T)
+        Bx = np.vstack([Bu, np.zeros(((1 + K) * T, nf))])
         Gx = np.zeros((k, T))
         Gx[nv : nv + T] = b * np.eye(T)
         return Ax, Bx, 0.5 * Gx @ Gx.T
 
-    # the new rows of a step, in order: vehicle, q, (p), D_1, M_1 — as [rows over the old state] + noise
-    Ax, Bx, Qx = road_system(Br @ Mf)
-    iq, iy = slice(nv, nv + T), slice(nv + T, nv + 2 * T)
-    n_new = nv_q + n_p + (2 * T if N else 0)
+    Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
+    for i, c in enumerate(vehicle.corners):
+        (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
+    K = 0
+    rear_law: tuple[Array, Array, Array] | None = None
+    if N:
+        # the rear corners over the step see a stored piece of the front road: its ends rho_k, rho_k+1 and its K
+        # moments mu; its effect on the vehicle is the conditional mean given those (from the joint law of [the
+        # vehicle's response to the piece, the road, its moments] over one step) and the rest, as noise
+        for K in (1, 2):
+            Ar, _, Qr_c = road_system(Br @ Mr, K)
+            Phr, _, Qr = step(Ar, np.zeros((Ar.shape[0], 0)), Qr_c, period)
+            ends = list(range(nv, nv + (1 + K) * T))  # (q(h), y_0(h), ..)
+            C = Qr[:nv, ends]
+            Greg = np.linalg.solve(Qr[np.ix_(ends, ends)], C.T).T
+            rest = Qr[:nv, :nv] - Greg @ C.T
+            rear_law = (Phr[:nv, nv : nv + T] - Greg @ Phr[ends][:, nv : nv + T], Greg, rest)
+            if np.trace(rest) <= MOMENT_RTOL * np.trace(Qr[:nv, :nv]):
+                break
+    n_p = K * T if (N and f > 0) else 0  # the pending moments p_i,t
+    base = nv_q + n_p
+    R = (1 + K) * T if N else 0  # rings: D of each track, then M_0 of each track, ...
+    n_dyn = base + R * N
+    m = len(sensors)
+    if N:
+        names = [*sys.states, *(f"q_{t}" for t in tracks), *(f"p{i}_{t}" for i in range(K) for t in tracks)][: base]
+        names += [f"q_{t}_{j}" for t in tracks for j in range(1, N + 1)]
+        names += [f"moment{i}_q_{t}_{j}" for i in range(K) for t in tracks for j in range(1, N + 1)]
+    else:
+        names = [*sys.states, *(f"q_{t}" for t in tracks)]
+    names += [f"offset_{s}" for s in sensors]
+    n = len(names)
+
+    def d_at(t: int, j: int) -> Array:
+        """The row of the delay entry ``D_j`` of track ``t`` (``D_0``: the front road ``q_t``, whole delays)."""
+        row = np.zeros(n)
+        row[nv + t if j == 0 else base + t * N + (j - 1)] = 1.0
+        return row
+
+    def m_at(i: int, t: int, j: int) -> Array:
+        """The row of the moment entry ``M_i,j`` of track ``t``."""
+        row = np.zeros(n)
+        row[base + ((1 + i) * T + t) * N + (j - 1)] = 1.0
+        return row
+
+    # the rear road at the sample (rho_k) and at the next one (rho_k+1), and its moments between, as rows
+    R0, R1 = np.zeros((T, n)), np.zeros((T, n))
+    RM = np.zeros((K * T, n))
+    if N:
+        lag = n_d + 1 if f > 0 else n_d
+        for t in range(T):
+            R0[t], R1[t] = d_at(t, lag), d_at(t, lag - 1)
+            for i in range(K):
+                RM[i * T + t] = m_at(i, t, n_d)
+    # the new rows of a step, in order: vehicle, q, (p), D_1, M_i,1 — as [rows over the old state] + noise
+    Ax, Bx, Qx = road_system(Br @ Mf, K)
+    nx = Ax.shape[0]
+    iq = slice(nv, nv + T)
+    iy = [slice(nv + (1 + i) * T, nv + (2 + i) * T) for i in range(K)]
+    I_x = np.eye(nx)
+    n_new = nv_q + n_p + ((1 + K) * T if N else 0)
     Fnew = np.zeros((n_new, n))
     Gnew = np.zeros((n_new, nf))
-    Lw1: Array
-    Lw2: Array
-    if N and f > 0:  # two stages, (1 - f) h then f h; D_1 = q at the split, M_1 = p + int over stage 1, p' = stage 2
-        P1, G1u, Q1 = step(Ax, Bx, Qx, (1.0 - f) * period)
-        P2, G2u, Q2 = step(Ax, Bx, Qx, f * period)
-        S1 = P1[:, :nv_q]  # (stage 1 from [x_v, q, y = 0])
-        S2 = P2[:, :nv_q]
-        Fnew[:nv_q, :nv_q] = (S2 @ S1[:nv_q])[:nv_q]
-        Fnew[nv_q : nv_q + T, :nv_q] = (S2 @ S1[:nv_q])[nv + T :]
-        Fnew[nv_q + T : nv_q + 2 * T, :nv_q] = S1[iq]
-        Fnew[nv_q + 2 * T :, :nv_q] = S1[iy]
-        Fnew[nv_q + 2 * T :, nv_q : nv_q + T] = np.eye(T)  # (+ p)
-        Gnew[:nv_q] = (S2 @ G1u[:nv_q] + G2u)[:nv_q]
-        Gnew[nv_q : nv_q + T] = (S2 @ G1u[:nv_q] + G2u)[nv + T :]
-        Gnew[nv_q + T : nv_q + 2 * T] = G1u[iq]
-        Gnew[nv_q + 2 * T :] = G1u[iy]
-        # noise: new = Lw1 eta1 + Lw2 eta2
-        Lw1 = np.vstack([(S2 @ np.eye(nv + 2 * T)[:nv_q])[:nv_q], (S2 @ np.eye(nv + 2 * T)[:nv_q])[nv + T :],
-                         np.eye(nv + 2 * T)[iq], np.eye(nv + 2 * T)[iy]])  # fmt: skip
-        Lw2 = np.vstack([np.eye(nv + 2 * T)[:nv_q], np.eye(nv + 2 * T)[nv + T :], np.zeros((2 * T, nv + 2 * T))])
+    o_d = nv_q + n_p  # the new rows' offset of D_1, then M_i,1
+    if N and f > 0:  # two stages, (1 - f) h then f h; D_1 = q at the split, M_1 from p and stage 1, p' = stage 2
+        L1, L2 = (1.0 - f) * period, f * period
+        P1, G1u, Q1 = step(Ax, Bx, Qx, L1)
+        P2, G2u, Q2 = step(Ax, Bx, Qx, L2)
+        S1, S2 = P1[:, :nv_q], P2[:, :nv_q]  # (each stage from [x_v, q, y = 0])
+        S21 = S2 @ S1[:nv_q]
+        G21 = S2 @ G1u[:nv_q] + G2u
+        N21 = S2 @ I_x[:nv_q]  # stage 1's noise through stage 2
+        rows_1, rows_2 = [N21[:nv_q]], [I_x[:nv_q]]
+        Fnew[:nv_q, :nv_q], Gnew[:nv_q] = S21[:nv_q], G21[:nv_q]
+        for i in range(K):  # p_i' = y_i of stage 2
+            r = nv_q + i * T
+            Fnew[r : r + T, :nv_q], Gnew[r : r + T] = S21[iy[i]], G21[iy[i]]
+            rows_1.append(N21[iy[i]])
+            rows_2.append(I_x[iy[i]])
+        Fnew[o_d : o_d + T, :nv_q], Gnew[o_d : o_d + T] = S1[iq], G1u[iq]
+        rows_1.append(I_x[iq])
+        rows_2.append(np.zeros((T, nx)))
+        for i in range(K):  # M_i,1 = y_i(stage 1) + sum_j L1^(i-j)/(i-j)! p_j
+            r = o_d + (1 + i) * T
+            Fnew[r : r + T, :nv_q], Gnew[r : r + T] = S1[iy[i]], G1u[iy[i]]
+            for j in range(i + 1):
+                Fnew[r : r + T, nv_q + j * T : nv_q + (j + 1) * T] += L1 ** (i - j) / math.factorial(i - j) * np.eye(T)
+            rows_1.append(I_x[iy[i]])
+            rows_2.append(np.zeros((T, nx)))
+        Lw1, Lw2 = np.vstack(rows_1), np.vstack(rows_2)
         Qd = Lw1 @ Q1 @ Lw1.T + Lw2 @ Q2 @ Lw2.T
-    else:  # one stage: the core, and (a delay line) D_1 = the old q, M_1 = the integral over the step
+    else:  # one stage: the core, and (a delay line) D_1 = the old q, M_i,1 = the moments over the step
         P1, G1u, Q1 = step(Ax, Bx, Qx, period)
         S1 = P1[:, :nv_q]
-        Fnew[:nv_q, :nv_q] = S1[:nv_q]
-        Gnew[:nv_q] = G1u[:nv_q]
+        Fnew[:nv_q, :nv_q], Gnew[:nv_q] = S1[:nv_q], G1u[:nv_q]
+        rows_1 = [I_x[:nv_q]]
         if N:
-            Fnew[nv_q : nv_q + T, nv : nv + T] = np.eye(T)
-            Fnew[nv_q + T :, :nv_q] = S1[iy]
-            Gnew[nv_q + T :] = G1u[iy]
-        Lw1 = np.vstack([np.eye(nv + 2 * T)[:nv_q], *([np.zeros((T, nv + 2 * T)), np.eye(nv + 2 * T)[iy]] if N else [])])
+            Fnew[o_d : o_d + T, nv : nv + T] = np.eye(T)
+            rows_1.append(np.zeros((T, nx)))
+            for i in range(K):
+                r = o_d + (1 + i) * T
+                Fnew[r : r + T, :nv_q], Gnew[r : r + T] = S1[iy[i]], G1u[iy[i]]
+                rows_1.append(I_x[iy[i]])
+        Lw1 = np.vstack(rows_1)
         Qd = Lw1 @ Q1 @ Lw1.T
-    if N:
-        # the rear corners over the step see a stored piece of the front road: its ends rho_k, rho_k+1 and its integral
-        # mu; its effect on the vehicle is the conditional mean given those (from the joint law of [the vehicle's
-        # response to the piece, the road, its integral] over one step) and the rest, as noise
-        Ar, _, Qr_c = road_system(Br @ Mr)
-        Phr, _, Qr = step(Ar, np.zeros((nv + 2 * T, 0)), Qr_c, period)
-        ends = list(range(nv, nv + 2 * T))  # (q(h), y(h))
-        C = Qr[:nv, ends]
-        Dq = Qr[np.ix_(ends, ends)]
-        Greg = np.linalg.solve(Dq, C.T).T  # (nv, 2T): on [rho_k+1 - mean, mu - mean]
-        base_mean = Phr[:nv, nv : nv + T]  # J given rho_k alone
-        ends_mean = Phr[ends][:, nv : nv + T]  # (q(h), y(h)) given rho_k
-        G0 = base_mean - Greg @ ends_mean
-        Fnew[:nv] += G0 @ R0 + Greg[:, :T] @ R1 + Greg[:, T:] @ RI
-        Qd[:nv, :nv] += Qr[:nv, :nv] - Greg @ C.T
+    if rear_law is not None:
+        G0, Greg, rest = rear_law
+        Fnew[:nv] += G0 @ R0 + Greg[:, :T] @ R1 + Greg[:, T:] @ RM
+        Qd[:nv, :nv] += rest
     Qd = 0.5 * (Qd + Qd.T)
-    new_index = np.array([*range(nv_q + n_p), *(base + t * N for t in range(T) if N),
-                          *(base + (T + t) * N for t in range(T) if N)], dtype=np.int64)  # fmt: skip
+    new_index = np.array([*range(nv_q + n_p), *(base + r * N for r in range(R))], dtype=np.int64)
     src = np.arange(n)
     for r in range(R):
         for j in range(2, N + 1):

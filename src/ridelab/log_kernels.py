@@ -235,7 +235,9 @@ def _update(
 
 
 @njit(cache=True)
-def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array, with_M: bool) -> None:  # pragma: no cover
+def _rows(
+    Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array, with_M: bool
+) -> None:  # pragma: no cover - compiled
     """``out_x = E x`` and (``with_M``) ``out_M = E M`` for CSR rows ``E`` (physical columns ``Eq``)."""
     n = x.size
     for r in range(Ep.size - 1):

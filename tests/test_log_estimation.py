@@ -1,0 +1,301 @@
+"""State estimation on recorded logs (SPEC 11): the log reader, the estimator against a dense textbook reference,
+honest std on a log ridelab's truth generates, offsets, road level, the model check, ``ridelab estimate``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from log_reference import reference_estimate
+from ridelab.cli import app
+from ridelab.config import parse_scenario
+from ridelab.errors import ScenarioError
+from ridelab.log_estimation import consistency, estimate, fit_road_level, log_model
+from ridelab.logs import Log, read_log
+from ridelab.models.statespace import psd_factor
+
+runner = CliRunner()
+SETTLE_S = 5.0  # ridelab's truth starts at rest on the road: a logger records a vehicle already driving
+
+
+def _model_log(m, n_steps: int, rng: np.random.Generator, missing: float = 0.05, forces: bool = True) -> tuple:  # type: ignore[no-untyped-def]
+    """A log drawn from the estimator's own model (the reference test's data): Y (n, m) with NaN, U (n, n_forces)."""
+    F0 = psd_factor(m.P0)
+    x = F0 @ rng.standard_normal(F0.shape[1])
+    Fq = psd_factor(m.Q)
+    nf = m.Gu.shape[1]
+    U = 50.0 * rng.standard_normal((n_steps, nf)) if forces else np.zeros((n_steps, nf))
+    Y = np.empty((n_steps, len(m.sensors)))
+    for k in range(n_steps):
+        Y[k] = m.H @ x + np.sqrt(m.R) * rng.standard_normal(len(m.sensors)) + (m.Du @ U[k - 1] if k else 0.0)
+        x = m.predict_mean(x, U[k])
+        x[m.core_rows] += Fq @ rng.standard_normal(Fq.shape[1])
+    Y[rng.random(Y.shape) < missing] = np.nan
+    Y[n_steps // 3] = np.nan  # a lost row
+    return Y, U
+
+
+def _as_log(Y: np.ndarray, U: np.ndarray, sensors: tuple[str, ...], h: float, speed: float) -> Log:
+    return Log(file="test", t=np.arange(Y.shape[0]) * h, period=h, sensors={s: Y[:, i] for i, s in enumerate(sensors)},
+               forces=U, speed=speed, lost_rows=0)  # fmt: skip
+
+
+@pytest.mark.parametrize(("vehicle", "period"), [("quarter", 0.005), ("half", 0.019), ("half", 0.021)])
+def test_compiled_estimator_equals_the_dense_textbook_filter_and_rts_smoother(vehicle: str, period: float) -> None:
+    # reference: tests/log_reference.py — the dense transition, the Kalman filter in Joseph form and the
+    # Rauch-Tung-Striebel smoother with its gain J (every covariance kept), against ridelab's compiled ring buffer and
+    # Bryson-Frazier smoother; a whole delay (0.456 s = 24 samples of 19 ms) and a fractional one (21.7 of 21 ms),
+    # forces, missing samples and a lost row
+    sc = parse_scenario({"vehicle": {"model": vehicle}})
+    car = sc.car()
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(car, sc.road.spec(), 30 / 3.6, period, sensors, sc.kalman.resolved_noise_std())
+    Y, U = _model_log(m, 300, np.random.default_rng(1))
+    est = estimate(m, _as_log(Y, U, sensors, period, 30 / 3.6))
+    f_mean, f_var, s_mean, s_var, ll = reference_estimate(m, Y, U)
+    assert est.log_likelihood == pytest.approx(ll, rel=1e-10)
+    assert np.abs(est.filtered - f_mean).max() <= 1e-9 * np.abs(f_mean).max()
+    assert np.abs(est.filtered_std**2 - f_var).max() <= 1e-9 * f_var.max()
+    assert np.abs(est.smoothed - s_mean).max() <= 1e-9 * np.abs(s_mean).max()
+    assert np.abs(est.smoothed_std**2 - s_var).max() <= 1e-8 * s_var.max()
+    # invariant: the smoother never reports more uncertainty than the filter (equal at the last sample, and for a
+    # constant at every sample there: compared in variance, to the reference's precision)
+    excess = est.smoothed_std**2 - est.filtered_std**2
+    assert excess.max() <= 1e-8 * s_var.max(), excess.max()
+
+
+def test_delay_line_layout() -> None:
+    # 0.456 s at 4 ms is 114 samples exactly: the rear's sample is D_114 (no split); at 5 ms 91.2 (split, pending
+    # moments p). The pieces keep as many moments as leave < 1e-4 of their effect unexplained: 1 at 4 ms (the rest
+    # 2.4e-4 of the rear wheel's velocity increment, measured), 2 at 5 ms and at 8 ms
+    car = parse_scenario({}).car()
+    spec = parse_scenario({}).road.spec()
+    whole = log_model(car, spec, 30 / 3.6, 0.004, ("body_acc",), (0.05,))
+    frac = log_model(car, spec, 30 / 3.6, 0.005, ("body_acc",), (0.05,))
+    assert whole.ring == (9, 114, 2) and frac.ring == (11, 92, 3)
+    assert "p0_left" in frac.states and "p1_left" in frac.states and "p0_left" not in whole.states
+    assert whole.delay == pytest.approx(0.456)
+
+
+# --- honest std on ridelab's own truth ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def drive() -> dict:  # type: ignore[type-arg]
+    """A passive run of the paper's vehicle (continuous-road truth), 8 ms (the wheelbase delay 57 samples), 240 s after
+    settling, its six sensors with SPEC 8 noise, offsets and 1 % missing samples; estimated with the true road level.
+    (240 s: the absolute heights' errors are slow, tens of seconds; over 60 s their RMS ratio spreads 0.5-1.7 from
+    seed to seed, over 240 s 0.8-1.25, measured on seeds 20-25.)"""
+    from ridelab.pipeline import run
+
+    h = 0.008
+    sim = {"dt": h, "duration": 240.0 + SETTLE_S, "discard": 0.0, "controllers": ["passive"]}
+    sc = parse_scenario({"road": {"seed": 21}, "validation": {"enabled": False}, "simulation": sim})
+    res = run(sc)
+    d, tr = res.design, res.trajectories["passive"]
+    k0 = round(SETTLE_S / h)
+    sensors = tuple(d.kalman.sensors)
+    rows = d.vehicle.system.output_index(sensors)
+    true_y = (tr.x @ d.vehicle.system.C[rows].T + np.hstack([tr.u, tr.r]) @ d.vehicle.system.D[rows].T)[k0:]
+    rng = np.random.default_rng(22)
+    offsets = np.array([0.3, -0.2, 0.5, -0.4, 0.01, -0.02])
+    Y = true_y + offsets + np.asarray(d.kalman.noise_std) * rng.standard_normal(true_y.shape)
+    Y[rng.random(Y.shape) < 0.01] = np.nan
+    log = _as_log(Y, np.zeros((Y.shape[0], 2)), sensors, h, d.speed)
+    m = log_model(d.vehicle, d.road, d.speed, h, sensors, d.kalman.noise_std)
+    est = estimate(m, log)
+    truth = np.column_stack([tr.x, tr.r])[k0:]
+    return {"d": d, "model": m, "log": log, "est": est, "truth": truth, "offsets": offsets, "sensors": sensors,
+            "road": tr.r[k0:, 0]}  # fmt: skip
+
+
+def test_states_and_road_are_within_their_reported_std(drive: dict) -> None:  # type: ignore[type-arg]
+    # the issue's bound: RMS error / RMS reported std in [0.7, 1.4] for every design state, filtered and smoothed,
+    # both directions (a filter claiming half or twice its std fails); from the second second on (the first samples'
+    # std is the prior's, tens of times the steady one: one draw of it would dominate the RMS), and the RMS of the
+    # normalised error over every sample
+    est, truth = drive["est"], drive["truth"]
+    k1 = round(1.0 / drive["log"].period)
+    for j, name in enumerate(est.names[: drive["model"].n_design]):
+        for mean, std in ((est.smoothed, est.smoothed_std), (est.filtered, est.filtered_std)):
+            e = mean[:, j] - truth[:, j]
+            ratio = np.sqrt(np.mean(e[k1:] ** 2)) / np.sqrt(np.mean(std[k1:, j] ** 2))
+            assert 0.7 <= ratio <= 1.4, (name, ratio)
+            assert 0.7 <= np.sqrt(np.mean((e / std[:, j]) ** 2)) <= 1.4, name
+    # the smoother (using the rear axle's view of the road) is more accurate than the filter
+    j = est.names.index("dzs")
+    assert np.mean(est.smoothed_std[:, j]) < 0.5 * np.mean(est.filtered_std[:, j])
+
+
+def test_offsets_are_estimated_within_three_std(drive: dict) -> None:  # type: ignore[type-arg]
+    est = drive["est"]
+    for s, true in zip(drive["sensors"], drive["offsets"], strict=True):
+        j = est.names.index(f"offset_{s}")
+        assert abs(est.smoothed[0, j] - true) <= 3.0 * est.smoothed_std[0, j], s
+        assert np.ptp(est.smoothed[:, j]) <= 1e-9 * max(1.0, abs(true))  # a constant: the same at every sample
+
+
+def test_the_model_check_passes_on_its_own_truth(drive: dict) -> None:  # type: ignore[type-arg]
+    c = consistency(drive["est"], drive["sensors"])
+    assert c["consistent"], c["reason"]
+    assert all(abs(v - 1.0) < 0.05 for v in c["normalised_innovation_var"].values())
+
+
+def test_smoothed_profile_gives_the_true_iri(drive: dict) -> None:  # type: ignore[type-arg]
+    # the vehicle as a profilometer: the smoothed road's IRI within a few per cent of the true road's
+    from ridelab.road import RoadProfile
+    from ridelab.roughness import iri
+
+    d, est = drive["d"], drive["est"]
+    s = d.speed * drive["log"].t
+    true = iri(RoadProfile(distance=s, height=drive["road"])).iri_m_per_km
+    smoothed = iri(RoadProfile(distance=s, height=est.road[:, 0])).iri_m_per_km
+    assert smoothed == pytest.approx(true, rel=0.03)
+
+
+def test_road_level_is_within_its_interval(drive: dict) -> None:  # type: ignore[type-arg]
+    full = drive["log"]
+    log = dataclasses.replace(full, t=full.t[:4000], sensors={k: v[:4000] for k, v in full.sensors.items()},
+                              forces=full.forces[:4000])  # fmt: skip
+    m = drive["model"].at_level(1e-3)  # (the search does not start from the answer)
+    lv = fit_road_level(m, log)
+    true = drive["d"].road.gq_n0
+    assert lv.ci95[0] <= true <= lv.ci95[1]
+    assert lv.ci95[1] / lv.ci95[0] < 1.3  # 20 s of six sensors: a few per cent either way
+    assert lv.iso_class == "E"
+
+
+def test_another_vehicles_model_is_not_consistent(drive: dict) -> None:  # type: ignore[type-arg]
+    # the same log estimated with a vehicle 30 % heavier with 30 % softer springs: the model check says NOT
+    # consistent and names sensors whose innovations are too large
+    d = drive["d"]
+    other = parse_scenario({"vehicle": {"sprung_mass": 1.3 * d.params.sprung_mass,
+                                        "spring_front": 0.7 * d.params.spring_front,
+                                        "spring_rear": 0.7 * d.params.spring_rear}}).car()  # fmt: skip
+    log = drive["log"]
+    short = dataclasses.replace(log, t=log.t[:4000], sensors={k: v[:4000] for k, v in log.sensors.items()},
+                                forces=log.forces[:4000])  # fmt: skip
+    m = log_model(other, d.road, d.speed, log.period, drive["sensors"], d.kalman.noise_std)
+    c = consistency(estimate(m, short), drive["sensors"])
+    assert not c["consistent"]
+    assert "innovations too large on" in c["reason"]
+
+
+# --- the log reader ----------------------------------------------------------------------------------------------
+
+
+def _csv(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_log_reader_grid_missing_cells_lost_rows_units(tmp_path: Path) -> None:
+    rows = ["t,az_g,pot_mm"]
+    for k in range(20):
+        if k in (5, 6):  # two lost rows
+            continue
+        az = "" if k == 9 else f"{0.1 * k:.2f}"  # an empty cell
+        rows.append(f"{0.01 * k:.2f},{az},{k}")
+    f = _csv(tmp_path / "log.csv", "\n".join(rows) + "\n")
+    log = read_log(str(f), ("body_acc", "susp_front"), ("force_front", "force_rear"), time="t",
+                   columns={"body_acc": "az_g", "susp_front": "pot_mm"}, scale={"body_acc": 9.81, "susp_front": 1e-3},
+                   speed_kmh=36.0)  # fmt: skip
+    assert log.n == 20 and log.period == pytest.approx(0.01) and log.lost_rows == 2
+    assert log.missing() == {"body_acc": 3, "susp_front": 2}
+    assert log.sensors["susp_front"][7] == pytest.approx(7e-3)
+    assert log.sensors["body_acc"][3] == pytest.approx(0.3 * 9.81)
+    assert log.speed == pytest.approx(10.0)
+    assert (log.forces == 0).all()  # (no force columns: passive)
+
+
+@pytest.mark.parametrize(
+    ("text", "kwargs", "needle"),
+    [
+        ("", {}, "the file is empty"),
+        ("time,body_acc\n0,1\n0.01,2\n", {}, "log.time = 'time_s': the time column"),
+        ("time_s,body_acc\n0,1\n0.02,2\n0.01,3\n", {}, "a time that increases"),
+        ("time_s,x\n0,1\n0.01,2\n", {}, "log.columns.body_acc = 'body_acc': a column of"),
+        ("time_s,body_acc,v\n0,1,30\n0.01,2,36\n", {"speed_column": "v", "speed_kmh": None}, "a speed constant"),
+    ],
+)  # fmt: skip
+def test_log_reader_bad_input_names_the_key(tmp_path: Path, text: str, kwargs: dict, needle: str) -> None:  # type: ignore[type-arg]
+    f = _csv(tmp_path / "log.csv", text)
+    args = {"speed_kmh": 30.0, **kwargs}
+    with pytest.raises(ScenarioError) as exc:
+        read_log(str(f), ("body_acc",), ("force_front",), **args)
+    assert needle in str(exc.value)
+    assert "\n" not in str(exc.value)
+
+
+def test_a_scale_that_is_not_a_number_is_refused() -> None:
+    with pytest.raises(ScenarioError, match=r"log\.scale\.body_acc = 'g'"):
+        parse_scenario({"log": {"scale": {"body_acc": "g"}}})
+
+
+# --- the command -------------------------------------------------------------------------------------------------
+
+
+def _write_log(tmp_path: Path, drive: dict, n: int = 3000) -> Path:  # type: ignore[type-arg]
+    """The fixture's log as a logger would write it (its own names, g and mm) and a scenario for it."""
+    log = drive["log"]
+    names = {"body_acc": ("az_cg_g", 9.80665), "pitch_acc": ("pitch_acc", 1.0),
+             "wheel_acc_front": ("az_f_g", 9.80665), "wheel_acc_rear": ("az_r_g", 9.80665),
+             "susp_front": ("pot_f_mm", 1e-3), "susp_rear": ("pot_r_mm", 1e-3)}  # fmt: skip
+    cols = {names[s][0]: log.sensors[s][:n] / names[s][1] for s in drive["sensors"]}
+    lines = ["t," + ",".join(cols)]
+    for k in range(n):
+        lines.append(f"{log.t[k]:.4f}," + ",".join("" if not np.isfinite(v[k]) else f"{v[k]:.7g}" for v in cols.values()))
+    (tmp_path / "drive.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    columns = ", ".join(f'{s} = "{names[s][0]}"' for s in drive["sensors"])
+    scale = ", ".join(f"{s} = {names[s][1]!r}" for s in drive["sensors"])
+    toml = (f'[road]\ngq_n0 = "auto"\n[log]\nfile = "drive.csv"\ntime = "t"\ncolumns = {{ {columns} }}\n'
+            f"scale = {{ {scale} }}\nspeed_kmh = 30.0\n")  # fmt: skip
+    (tmp_path / "drive.toml").write_text(toml, encoding="utf-8")
+    return tmp_path / "drive.toml"
+
+
+def test_estimate_command_writes_spec_11(tmp_path: Path, drive: dict) -> None:  # type: ignore[type-arg]
+    scenario = _write_log(tmp_path, drive)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["estimate", str(scenario), "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.splitlines()[0].startswith("CONSISTENT")  # the verdict first
+    doc = json.loads((out / "estimate.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    for key in ("sample_period_s", "n_samples", "missing", "speed_kmh", "road", "offsets", "consistency", "profile",
+                "log_likelihood"):  # fmt: skip
+        assert key in doc
+    assert doc["sample_period_s"] == pytest.approx(0.008) and doc["n_samples"] == 3000
+    assert set(doc["road"]) >= {"gq_n0", "gq_n0_ci95", "iso_class"}
+    assert set(doc["consistency"]) >= {"nis_mean", "nis_band95", "whiteness_max", "whiteness_bound",
+                                       "normalised_innovation_var", "consistent", "reason"}  # fmt: skip
+    assert set(doc["offsets"]["body_acc"]) == {"value", "std"}
+    import pyarrow.parquet as pq
+
+    cols = pq.read_table(out / "states.parquet").column_names
+    assert cols[0] == "time_s"
+    for s in ("zs", "phi", "qf", "qr"):
+        assert {s, f"{s}_std", f"{s}_filtered", f"{s}_filtered_std"} <= set(cols)
+    assert "ddzs" in cols
+    header = (out / "road_profile.csv").read_text().splitlines()[0]
+    assert header == "distance_m,height_m,height_std_m"
+    for fig in ("fig_log_states.png", "fig_log_innovations.png", "fig_log_road.png"):
+        assert (out / fig).stat().st_size > 10_000
+    # the estimated profile is a profile ridelab road reads
+    res2 = runner.invoke(app, ["road", str(out / "road_profile.csv"), "--out", str(tmp_path / "road"), "--no-figures"])
+    assert res2.exit_code == 0, res2.output
+
+
+def test_estimate_command_bad_log_is_one_line(tmp_path: Path, drive: dict) -> None:  # type: ignore[type-arg]
+    scenario = _write_log(tmp_path, drive, n=50)
+    text = scenario.read_text().replace('az_cg_g"', 'acc_missing"')
+    scenario.write_text(text)
+    res = runner.invoke(app, ["estimate", str(scenario), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "log.columns.body_acc = 'acc_missing'" in lines[0] and "found:" in lines[0]
+    assert not (tmp_path / "o").exists()
