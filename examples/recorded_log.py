@@ -10,6 +10,7 @@ states.
 Run: python examples/recorded_log.py   (then: ridelab estimate examples/data/drive.toml; ridelab road ...)
 """
 
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -22,7 +23,7 @@ SEED = 7
 RATE_HZ = 250.0  # (the wheelbase delay 0.456 s is a whole number of samples: 114)
 DURATION_S = 60.0
 SETTLE_S = 5.0  # (ridelab's truth starts at rest on the road; a logger records a vehicle already driving)
-HERE = Path(__file__).parent / "data"
+HERE = Path(__file__).parent / "data"  # (or the folder given as the first argument)
 
 #: ridelab sensor -> (logged name, SI value per logged unit, offset in logged units)
 LOGGER = {
@@ -36,6 +37,7 @@ LOGGER = {
 
 
 def main() -> None:
+    out = Path(sys.argv[1]) if len(sys.argv) > 1 else HERE
     sc = parse_scenario({
         "road": {"iso_class": "E", "speed_kmh": 30.0, "seed": SEED},
         "simulation": {"dt": 1.0 / RATE_HZ, "duration": DURATION_S + SETTLE_S, "discard": 0.0, "controllers": ["passive"]},
@@ -60,15 +62,15 @@ def main() -> None:
         cols[name] = v
     cols["pot_f_mm"][(tr.t >= 30.0) & (tr.t < 32.0)] = np.nan  # a dropout
     keep = rng.random(n) >= 0.005  # lost rows
-    HERE.mkdir(exist_ok=True)
-    with open(HERE / "drive.csv", "w", encoding="utf-8") as f:
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "drive.csv", "w", encoding="utf-8") as f:
         f.write("t," + ",".join(cols) + "\n")
         for k in np.flatnonzero(keep):
             cells = ["" if not np.isfinite(cols[c][k]) else f"{cols[c][k]:.6g}" for c in cols]
             f.write(f"{tr.t[k]:.4f}," + ",".join(cells) + "\n")
     mapping = ", ".join(f"{s} = \"{LOGGER[s][0]}\"" for s in sensors)
     scales = ", ".join(f"{s} = {LOGGER[s][1]!r}" for s in sensors)
-    (HERE / "drive.toml").write_text(
+    (out / "drive.toml").write_text(
         f"""# the example log (examples/recorded_log.py, seed {SEED}): ridelab estimate examples/data/drive.toml
 name = "example-drive"
 [vehicle]
@@ -88,13 +90,13 @@ speed_kmh = 30.0
         encoding="utf-8",
     )
     s = d.speed * tr.t
-    with open(HERE / "profile.csv", "w", encoding="utf-8") as f:  # the true road under the front axle
+    with open(out / "profile.csv", "w", encoding="utf-8") as f:  # the true road under the front axle
         f.write("distance_m,height_m\n")
         f.writelines(f"{a:.4f},{h:.6f}\n" for a, h in zip(s, tr.r[:, 0], strict=True))
-    with open(HERE / "truth.csv", "w", encoding="utf-8") as f:
+    with open(out / "truth.csv", "w", encoding="utf-8") as f:
         f.write("time_s," + ",".join(tr.states) + ",road_front,road_rear\n")
         f.writelines(f"{tr.t[k]:.4f}," + ",".join(f"{v:.6g}" for v in (*tr.x[k], *tr.r[k])) + "\n" for k in range(n))
-    print(f"wrote {HERE}/drive.csv ({int(keep.sum())} rows), drive.toml, profile.csv, truth.csv")
+    print(f"wrote {out}/drive.csv ({int(keep.sum())} rows), drive.toml, profile.csv, truth.csv")
 
 
 if __name__ == "__main__":

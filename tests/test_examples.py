@@ -29,5 +29,6 @@ def test_example_runs(script: str, tmp_path: Path, monkeypatch: pytest.MonkeyPat
         "deployable_lqg.py": "ridelab_lqg_robust.c",
         "tune_weights.py": "scenario's weights",
         "measured_road.py": "not applicable",
+        "recorded_log.py": "drive.toml",
     }[script]
     assert expected in out, out

@@ -9,6 +9,7 @@ the key, the value and what is allowed.
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -28,6 +29,7 @@ DEFAULT_NOISE_STD: dict[str, float] = {k: v for m in MODELS.values() for k, v in
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
 IsoClass = Literal["A", "B", "C", "D", "E", "F", "G", "H"]
+IsoClassOrAuto = Literal["A", "B", "C", "D", "E", "F", "G", "H", "auto"]
 if TYPE_CHECKING:
     Sensor: TypeAlias = str
     VehicleKind: TypeAlias = str
@@ -91,7 +93,7 @@ VehicleSection = create_model("VehicleSection", __base__=_VehicleKeys, __module_
 class RoadSection(_Section):
     """``[road]``: ISO 8608 class (geometric mean) or explicit ``gq_n0``."""
 
-    iso_class: IsoClass | Literal["auto"] | None = None
+    iso_class: IsoClassOrAuto | None = None
     gq_n0: Pos | Literal["auto"] | None = Field(None, description="m^3, or \"auto\": fitted to a log (ridelab estimate)")
     speed_kmh: Pos = Field(30.0, description="km/h")
     n0: Pos = Field(0.1, description="cycles/m")
@@ -427,6 +429,8 @@ class Scenario(_Section):
         d["kalman"]["noise_std"] = self.kalman.resolved_noise_std()
         d["plant"]["tyre_lift_off"] = self.plant.lift_off
         d["controller"] = {name: t.given() for name, t in self.controller.items()}
+        if self.log == LogSection():
+            del d["log"]  # (a scenario without a log: metrics.json's scenario as before)
         return d
 
 
@@ -436,10 +440,14 @@ MAX_STEPS = 2_000_000
 MAX_VALIDATION_STEPS = 5_000_000
 
 
+#: Parts of a pydantic error location that name a union's member, not a key (``gq_n0.constrained-float``).
+_UNION_TAGS = re.compile(r"^(constrained-)?(float|int|str|bool)$|^literal\[")
+
+
 def _format_loc(loc: tuple[int | str, ...]) -> str:
     key = ""
     for part in loc:
-        if part == "[key]":
+        if part == "[key]" or (isinstance(part, str) and _UNION_TAGS.match(part)):
             continue
         if isinstance(part, int):
             key += f"[{part}]"

@@ -611,7 +611,9 @@ def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Pat
         (tmp / ESTIMATE_FILE).write_text(json.dumps(result.document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
     def draw_states(tmp: Path) -> None:
-        keep = [j for j in range(model.n_design) if est.names[j] in _LOG_FIGURE_STATES] or list(range(min(4, model.n_design)))
+        car = result.scenario.car()  # (the states its modes are named by, then the first corner's road)
+        wanted = [*dict.fromkeys(car.state_modes), car.corners[0].road_state]
+        keep = [est.names.index(s) for s in wanted if s in est.names[: model.n_design]][:6]
         offsets = {s: result.document["offsets"][s]["value"] or 0.0 for s in model.sensors}
         measured = {s: log.sensors[s] - offsets[s] for s in model.sensors}
         plots.fig_log_states(log.t, [est.names[j] for j in keep], est.smoothed[:, keep], est.smoothed_std[:, keep],
@@ -630,10 +632,6 @@ def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Pat
         in_parallel([lambda: tables(tmp), *([lambda: draw_states(tmp), lambda: draw_rest(tmp)] if figures else [])])
 
     return write_files(out_dir, fill)
-
-
-#: The design states drawn in ``fig_log_states`` (those a vehicle has; the first four otherwise).
-_LOG_FIGURE_STATES = ("zs", "phi", "theta", "dzs", "dphi", "qf", "zuf", "zu")
 
 
 def estimate_lines(doc: dict[str, Any]) -> list[str]:
