@@ -20,6 +20,7 @@ from ridelab.logs import Log, read_log
 from ridelab.models.statespace import psd_factor
 
 runner = CliRunner()
+pytestmark = pytest.mark.xdist_group("log-estimation")  # (one process: one drive fixture, one compile of the kernels)
 SETTLE_S = 5.0  # ridelab's truth starts at rest on the road: a logger records a vehicle already driving
 
 

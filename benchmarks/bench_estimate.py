@@ -1,0 +1,86 @@
+"""``ridelab estimate``'s speed and what it finds on the example log (issue 17).
+
+1. The example log of ``examples/data`` (60 s, 250 Hz, written by ``examples/recorded_log.py``): the fitted road
+   level against the true one, the IRI of the smoothed profile against the true profile's, the time.
+2. A 120 s, 500 Hz, six-sensor half-car log (the paper's vehicle on class E at 30 km/h, ridelab's truth): samples
+   per second of the whole estimate (road-level fit, filter, smoother), beside the issue's target of 10 000.
+   ``--quick``: 20 s instead of 120 (the rate is per sample; the fit's passes are the same number).
+
+Run: ``python benchmarks/bench_estimate.py [--quick]``
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ridelab.config import load_scenario, parse_scenario
+from ridelab.log_pipeline import estimate_log
+from ridelab.logs import Log
+from ridelab.road import read_profile_csv
+from ridelab.roughness import iri
+
+TARGET = 10_000.0
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "data"
+
+
+def example() -> None:
+    sc = load_scenario(EXAMPLE / "drive.toml")
+    estimate_log(sc)  # (compile / load the kernels first)
+    t0 = time.perf_counter()
+    res = estimate_log(sc)
+    t = time.perf_counter() - t0
+    true_level = 4096e-6  # class E's geometric mean: the level the script drew the road with
+    lv = res.level
+    assert lv is not None
+    true_iri = iri(read_profile_csv(EXAMPLE / "profile.csv")[0]).iri_m_per_km
+    est_iri = res.analysis["left"].iri.iri_m_per_km if res.analysis else float("nan")
+    print(f"example log: {res.log.n} samples at {res.log.period * 1e3:g} ms, {res.model.n} states, {t:.1f} s "
+          f"({res.log.n / t:.0f} samples/s)")  # fmt: skip
+    print(f"  road level {lv.gq_n0:.4g} m^3 (95 % {lv.ci95[0]:.4g}-{lv.ci95[1]:.4g}) against the true {true_level:.4g}: "
+          f"{'inside' if lv.ci95[0] <= true_level <= lv.ci95[1] else 'OUTSIDE'}")  # fmt: skip
+    print(f"  IRI of the smoothed profile {est_iri:.3f} m/km, of the true profile {true_iri:.3f} "
+          f"({100 * (est_iri / true_iri - 1):+.2f} %)")  # fmt: skip
+    print(f"  model check: {res.check['reason']}")
+
+
+def rate(seconds: float) -> None:
+    from ridelab.log_estimation import consistency, estimate, fit_road_level, log_model
+    from ridelab.pipeline import run
+
+    h = 0.002
+    sim = {"dt": h, "duration": seconds + 5.0, "discard": 0.0, "controllers": ["passive"]}
+    sc = parse_scenario({"validation": {"enabled": False}, "simulation": sim})
+    r = run(sc)
+    d, tr = r.design, r.trajectories["passive"]
+    k0 = round(5.0 / h)
+    sensors = tuple(d.kalman.sensors)
+    rows = d.vehicle.system.output_index(sensors)
+    Y = (tr.x @ d.vehicle.system.C[rows].T + np.hstack([tr.u, tr.r]) @ d.vehicle.system.D[rows].T)[k0:]
+    Y = Y + np.asarray(d.kalman.noise_std) * np.random.default_rng(1).standard_normal(Y.shape)
+    log = Log(file="bench", t=np.arange(Y.shape[0]) * h, period=h, sensors={s: Y[:, i] for i, s in enumerate(sensors)},
+              forces=np.zeros((Y.shape[0], 2)), speed=d.speed, lost_rows=0)  # fmt: skip
+    m = log_model(d.vehicle, d.road, d.speed, h, sensors, d.kalman.noise_std)
+    t0 = time.perf_counter()
+    lv = fit_road_level(m.at_level(1e-3), log)
+    t1 = time.perf_counter()
+    est = estimate(m.at_level(lv.gq_n0), log)
+    consistency(est, sensors)
+    t2 = time.perf_counter()
+    n = log.n
+    total = t2 - t0
+    print(f"\n{seconds:g} s at 500 Hz, six sensors: {n} samples, {m.n} states")
+    verdict = "met" if n / total >= TARGET else "NOT met"
+    print(f"  road-level fit {t1 - t0:.1f} s, filter + smoother + check {t2 - t1:.1f} s: {n / total:.0f} samples/s "
+          f"(target >= {TARGET:.0f}: {verdict}; without the fit {n / (t2 - t1):.0f})")
+
+
+if __name__ == "__main__":
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1)  # (as the command line runs: one BLAS thread)
+    example()
+    rate(20.0 if "--quick" in sys.argv else 120.0)
