@@ -392,7 +392,7 @@ def test_a_measured_track_is_simulated_and_must_be_long_enough(tmp_path: Path) -
     [
         ('[road]\nkind = "bump"\nheight = 0.1\n[plant]\nroad_input = "held"\n', "road.length", "needs height, length"),
         ("[road]\nposition = 3.0\n", "road.position", "does not belong to road kind 'iso'"),
-        ('[road]\nkind = "step"\nheight = 0.05\n', "road.kind", 'needs [plant] road_input = "held"'),
+        ('[road]\nkind = "step"\nheight = 0.05\ngenerator = "fft"\n', "road.generator", "belongs to the random road"),
         ('[road]\nkind = "csv"\n[plant]\nroad_input = "held"\n', "road.file", "needs file"),
     ],
 )

@@ -563,13 +563,8 @@ def check_scenario(sc: Scenario) -> None:
         allowed = ('belongs to the random road (kind = "iso")' if not r.random else
                    'the OU road (generator = "ou") has waviness 2: use generator = "harmonic" or "fft" for another')  # fmt: skip
         raise ScenarioError("road.waviness", r.waviness, allowed)
-    if not r.random:
-        if r.generator != "ou":
-            raise ScenarioError("road.generator", r.generator, 'belongs to the random road (kind = "iso")')
-        if sc.plant.road_input != "held":
-            raise ScenarioError(
-                "road.kind", r.kind, 'needs [plant] road_input = "held" (the continuous road is the random OU road\'s)'
-            )
+    if not r.random and r.generator != "ou":
+        raise ScenarioError("road.generator", r.generator, 'belongs to the random road (kind = "iso")')
     if r.generator != "ou" and sc.plant.road_input != "held":
         raise ScenarioError(
             "road.generator", r.generator,

@@ -15,11 +15,15 @@ from ridelab.design import Design
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 from ridelab.road import (
+    RoadDrive,
+    RoadProfile,
     WheelInputs,
     combine_tracks,
     deterministic_wheel_inputs,
     event_height,
+    event_profile,
     iso_wheel_inputs,
+    linear_road_drive,
     read_profile_crg,
     read_profile_csv,
     source_held_inputs,
@@ -43,15 +47,20 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
 
 
 def _deterministic_road(d: Design, n: int) -> WheelInputs:
-    """A road event or a measured track under the axles and wheel tracks (held over each step).
+    """A road event or a measured track under the axles and wheel tracks.
 
     An event is on both wheel tracks, or on the one ``[road] side`` names (the other flat); a measured CSV track
     with ``height_right_m`` gives the right track its own road; an OpenCRG road is read along each wheel track
-    (``[road] lateral`` is the vehicle's centre line, the tracks at the corners' mean lateral positions).
+    (``[road] lateral`` is the vehicle's centre line, the tracks at the corners' mean lateral positions). Held
+    (``[plant] road_input = "held"``): the heights at the axles, held over each step. Continuous (default): the
+    profile is a straight line between its samples (an event: sampled every :data:`ridelab.road.EVENT_SPACING_M`)
+    and the truth receives the exact increments of that road over each integration step
+    (:func:`ridelab.road.linear_road_drive`).
     """
     r = d.scenario.road
     L = d.vehicle.length
     sides = d.vehicle.sides
+    start = 0.0
     if r.kind in ("csv", "crg"):  # a measured track
         assert r.file is not None
         if r.kind == "csv":
@@ -60,28 +69,39 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
             track = read_profile_crg(r.file, (r.lateral or 0.0) + sides["left"])
             right = read_profile_crg(r.file, (r.lateral or 0.0) + sides["right"]) if "right" in sides else None
         start = float(track.distance[0]) + L  # the rear axle on the track's first sample
-        need = start + d.speed * d.dt * (n - 1)
+        need = start + d.speed * d.dt * (n if d.road_input == "continuous" else n - 1)  # (continuous: the last step too)
         if need > track.distance[-1]:
             raise ScenarioError(
                 "road.file", r.file, f"a track of at least {need - track.distance[0]:g} m (wheelbase + speed x duration): "
                 f"it covers {track.distance[-1] - track.distance[0]:g} m",
             )  # fmt: skip
-        return deterministic_wheel_inputs(track.at, d.speed, L, d.dt, n, start, right.at if right is not None else None)
-    assert r.height is not None
-    position, length, n1, n2 = 10.0 if r.position is None else r.position, r.length or 0.0, r.n_start or 0.0, r.n_end or 0.0
-    if r.side != "both" and "right" not in sides:
-        raise ScenarioError("road.side", r.side, f'"both": the {d.vehicle.kind} car has one wheel track')
+    else:
+        assert r.height is not None
+        position, length, n1, n2 = 10.0 if r.position is None else r.position, r.length or 0.0, r.n_start or 0.0, r.n_end or 0.0
+        if r.side != "both" and "right" not in sides:
+            raise ScenarioError("road.side", r.side, f'"both": the {d.vehicle.kind} car has one wheel track')
 
-    def height(s: Array) -> Array:
-        return event_height(r.kind, s, position, r.height or 0.0, length, n1, n2)
+        def height(s: Array) -> Array:
+            return event_height(r.kind, s, position, r.height or 0.0, length, n1, n2)
 
-    def flat(s: Array) -> Array:
-        return np.zeros_like(s, dtype=float)
-
-    if r.side == "both":
-        return deterministic_wheel_inputs(height, d.speed, L, d.dt, n)
-    left, right_at = (height, flat) if r.side == "left" else (flat, height)
-    return deterministic_wheel_inputs(left, d.speed, L, d.dt, n, height_right_at=right_at)
+        lo, hi = -L - 1.0, d.speed * d.dt * n + 1.0
+        bump = event_profile(height, lo, hi, (position, position + length))
+        flat = RoadProfile(distance=np.array([lo, hi]), height=np.zeros(2))
+        track, right = (bump, None) if r.side == "both" else (bump, flat) if r.side == "left" else (flat, bump)
+    held = deterministic_wheel_inputs(track.at, d.speed, L, d.dt, n, start, right.at if right is not None else None)
+    if d.road_input != "continuous":
+        return held
+    v = d.truth
+    m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    tracks = {"left": track, "right": right if right is not None else track}
+    profiles = [tracks["right" if c.lateral < 0 else "left"] for c in d.vehicle.corners]
+    offsets = [c.road_offset for c in d.vehicle.corners]
+    inc = linear_road_drive(profiles, offsets, d.speed, start, d.dt, n, v.A, v.B[:, v.input_index(v.roads)], m)
+    sub = deterministic_wheel_inputs(track.at, d.speed, L, d.dt / m, n * m + 1, start,
+                                     right.at if right is not None else None)  # fmt: skip
+    drive = RoadDrive(h=d.dt / m, increments=inc, front=sub.front, rear=sub.rear, front_right=sub.front_right,
+                      rear_right=sub.rear_right)  # fmt: skip
+    return dataclasses.replace(held, drive=drive)
 
 
 def wheel_roads(

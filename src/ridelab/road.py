@@ -1090,3 +1090,104 @@ def read_profile_crg(path: str | os.PathLike[str], lateral: float = 0.0) -> Road
     finally:
         surface.close()
     return RoadProfile(distance=u, height=z)
+
+
+#: Spacing [m] at which a road event (a height function of the path) is sampled for the continuous truth, its kinks
+#: (the event's start and end) on the grid: straight lines between (the default events: well below 1e-4 of the
+#: event's height from the function, and the vehicle's response with them).
+EVENT_SPACING_M = 0.005
+
+
+def event_profile(height_at: Callable[[Array], Array], lo: float, hi: float, kinks: Sequence[float] = ()) -> RoadProfile:
+    """A road event as a straight-line profile for the continuous truth: ``height_at`` sampled every
+    :data:`EVENT_SPACING_M` over ``[lo, hi]`` [m] and at its ``kinks`` (where it is not smooth)."""
+    n = max(2, int(np.ceil((hi - lo) / EVENT_SPACING_M)) + 1)
+    x = np.union1d(np.linspace(lo, hi, n), [k for k in kinks if lo < k < hi])
+    return RoadProfile(distance=x, height=np.asarray(height_at(x), dtype=float))
+
+
+def _ramp_responses(A: Array, b: Array, taus: Array) -> Array:
+    """``int_0^tau e^{A (tau - s)} b s ds`` for every ``tau`` [s], shape (len(taus), n): the state a unit ramp
+    input through ``b`` leaves after ``tau``. By the eigen-decomposition ``A = V diag(l) V^-1`` (each mode
+    ``(e^{l tau} - 1 - l tau) / l^2``, its series for small ``l tau``), or one matrix exponential per ``tau`` when
+    ``V`` is ill-conditioned."""
+    taus = np.asarray(taus, dtype=float)
+    n = A.shape[0]
+    if taus.size == 0:
+        return np.zeros((0, n))
+    lam, V = np.linalg.eig(A)
+    if np.linalg.cond(V) < 1e8:
+        c = np.linalg.solve(V, b.astype(complex))
+        x = np.outer(taus, lam)
+        small = np.abs(x) < 1e-3
+        safe = np.where(small, 1.0, lam[None, :])
+        phi = np.where(small, taus[:, None] ** 2 * (0.5 + x / 6.0 + x**2 / 24.0),
+                       (np.expm1(x) - x) / safe**2)  # fmt: skip
+        return np.asarray(((phi * c[None, :]) @ V.T).real)
+    from scipy.linalg import expm
+
+    M = np.zeros((taus.size, n + 2, n + 2))
+    M[:, :n, :n] = A
+    M[:, :n, n] = b
+    M[:, n, n + 1] = 1.0
+    return np.asarray(expm(M * taus[:, None, None])[:, :n, n + 1])
+
+
+def linear_road_drive(
+    profiles: Sequence[RoadProfile], offsets: Sequence[float], speed: float, start: float, dt: float, n_steps: int,
+    A: Array, B_road: Array, substeps: int = 1,
+) -> Array:  # fmt: skip
+    """The exact increments of a linear plant over each integration step on a straight-line road (SPEC 6 for
+    deterministic roads): road input ``i`` is the profile ``profiles[i]`` (straight between its samples) under a
+    wheel ``offsets[i]`` [m] behind the front axle, which is at ``start + u t``.
+
+    Over a step ``[t_j, t_j + h]`` the input is ``r(t_j) + r'(t_j+) s`` plus a ramp ``dr' (s - beta)_+`` from each
+    profile sample it passes at ``t_j + beta``; the increment is
+    ``Gamma_0 b r(t_j) + Gamma_1 b r'(t_j+) + sum dr' R(h - beta) b`` with ``Gamma_0 = int e^{A (h - s)} ds``,
+    ``Gamma_1 b = R(h) b`` and ``R`` the ramp response (:func:`_ramp_responses`) — no hold, no interpolation error.
+
+    Parameters
+    ----------
+    profiles : sequence of RoadProfile — per road input
+    offsets : sequence of float — per road input, how far behind the front axle [m]
+    speed : float [m/s]; start : float — front axle at t = 0 [m]; dt : float [s]; n_steps : int
+    A : array, shape (n, n); B_road : array, shape (n, n_inputs) — the plant and its road columns
+    substeps : int — integration steps per control step
+
+    Returns
+    -------
+    array, shape (n_steps * substeps, n) — the road's contribution to the state per integration step
+    """
+    from scipy.linalg import expm
+
+    n = A.shape[0]
+    h = dt / substeps
+    n_sub = n_steps * substeps
+    t = np.arange(n_sub + 1) * h
+    inc = np.zeros((n_sub, n))
+    for i, (p, off) in enumerate(zip(profiles, offsets, strict=True)):
+        b = B_road[:, i]
+        M = np.zeros((n + 2, n + 2))
+        M[:n, :n], M[:n, n], M[n, n + 1] = A, b, 1.0
+        E = expm(M * h)
+        g0, g1 = E[:n, n], E[:n, n + 1]  # Gamma_0 b, Gamma_1 b
+        x, y = p.distance, p.height
+        slope = np.diff(y) / np.diff(x) * speed  # [m/s] in time, per segment
+        s = start + speed * t - off
+        if s[0] < x[0] - 1e-9 or s[-1] > x[-1] + 1e-9:
+            raise ValueError(f"road input {i}: positions {s[0]:g}..{s[-1]:g} m outside the profile {x[0]:g}..{x[-1]:g} m")
+        # the segment each step starts on (a sample within 1e-9 of a step from its start counts as passed: rounding
+        # of the positions must not pick the segment before it, nor make it a ramp inside the step)
+        seg = np.clip(np.searchsorted(x, s[:-1] + 1e-9 * speed * h, side="right") - 1, 0, slope.size - 1)
+        inc += np.outer(np.interp(s[:-1], x, y), g0) + np.outer(slope[seg], g1)
+        # the profile's inner samples the wheel passes strictly inside a step: a ramp each
+        xb = x[1:-1]
+        tb = (xb - start + off) / speed
+        j = np.floor(tb / h + 1e-9).astype(np.int64)
+        inside = (j >= 0) & (j < n_sub) & (tb - j * h > 1e-9 * h)
+        if inside.any():
+            jb = j[inside]
+            dslope = (slope[1:] - slope[:-1])[inside]
+            R = _ramp_responses(A, b, (jb + 1) * h - tb[inside])
+            np.add.at(inc, jb, R * dslope[:, None])
+    return inc
