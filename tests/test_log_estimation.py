@@ -289,6 +289,14 @@ def test_estimate_command_writes_spec_11(tmp_path: Path, drive: dict) -> None:  
     # the estimated profile is a profile ridelab road reads
     res2 = runner.invoke(app, ["road", str(out / "road_profile.csv"), "--out", str(tmp_path / "road"), "--no-figures"])
     assert res2.exit_code == 0, res2.output
+    # and ridelab report makes a page of the estimate folder: the verdict, the sensors' table, the figures embedded
+    page = tmp_path / "estimate.html"
+    res3 = runner.invoke(app, ["report", str(out), "--out", str(page)])
+    assert res3.exit_code == 0, res3.output
+    html = page.read_text()
+    assert 'id="verdict" class="good">CONSISTENT' in html
+    assert html.count("data:image/png;base64,") == 4 and "wheel_acc_rear" in html
+    assert "<script" not in html and "http" not in html.split("<body>")[1]
 
 
 def test_estimate_command_bad_log_is_one_line(tmp_path: Path, drive: dict) -> None:  # type: ignore[type-arg]

@@ -231,9 +231,13 @@ def report_page(
         if out.exists() and out.is_dir():
             raise ScenarioError("--out", str(out), "is a folder: give the HTML file to write")
         if source is not None and source.is_dir():
-            if not (source / "metrics.json").exists():
-                raise ScenarioError("source", str(source), "a run folder with a metrics.json (ridelab run), or a scenario file")
-            html = page.from_folder(source)
+            if (source / "estimate.json").exists() and not (source / "metrics.json").exists():
+                html = page.from_estimate_folder(source)  # (an estimate folder: ridelab estimate)
+            elif not (source / "metrics.json").exists():
+                raise ScenarioError("source", str(source), "a run folder with a metrics.json (ridelab run), an estimate "
+                                    "folder with an estimate.json (ridelab estimate), or a scenario file")  # fmt: skip
+            else:
+                html = page.from_folder(source)
         else:
             result = _simulate(_load(source))
             with tempfile.TemporaryDirectory(prefix="ridelab-report-") as tmp:

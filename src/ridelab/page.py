@@ -164,3 +164,54 @@ def from_folder(folder: Path) -> str:
     robustness = json.loads(rob_path.read_text(encoding="utf-8")) if rob_path.exists() else None
     figures = {name: (folder / name).read_bytes() for name in FIGURES if (folder / name).exists()}
     return render(context(metrics, robustness, figures, str(folder)))
+
+
+#: Figures of an estimate folder (``ridelab estimate``) and their captions, in page order.
+ESTIMATE_FIGURES = {
+    "fig_log_states.png": "Estimated states (smoothed with ±2σ, filtered) beside the measured sensors (offsets removed).",
+    "fig_log_innovations.png": "Innovations with their ±2σ.",
+    "fig_log_road.png": "The road profile reconstructed from the log, ±2σ.",
+    "fig_road_psd.png": "The reconstructed profile's ISO 8608 PSD against the classes.",
+}
+
+
+def estimate_context(doc: dict[str, Any], figures: dict[str, bytes], source: str) -> dict[str, Any]:
+    """The estimate template's values from ``estimate.json`` and its figures."""
+    from ridelab import __version__
+
+    c = doc["consistency"]
+    rows = [{"sensor": s, "nvar": _f(v, ".3f"), "missing": doc["missing"].get(s, 0),
+             "offset": _f(doc["offsets"][s]["value"]), "offset_std": _f(doc["offsets"][s]["std"], ".2g")}
+            for s, v in c["normalised_innovation_var"].items()]  # fmt: skip
+    r, p = doc["road"], doc["profile"]
+    profile = (f"The reconstructed profile: ISO 8608 class {p['iso8608']['iso_class']}, Gd(n0) = "
+               f"{p['iso8608']['gd_n0_m3']:.4g} m³, waviness {p['iso8608']['waviness']:.3f}; IRI {p['iri_m_per_km']:.3f} m/km."
+               if "iri_m_per_km" in p else f"The reconstructed profile: {p.get('note', '')}")  # fmt: skip
+    figs = []
+    for name, caption in ESTIMATE_FIGURES.items():
+        data = figures.get(name)
+        if data is not None:
+            w, h = _png_size(data)
+            figs.append({"data": base64.b64encode(data).decode("ascii"), "caption": caption, "width": w, "height": h})
+    return {
+        "log": Path(str(doc["log"])).name, "version": __version__, "vehicle": f"{doc.get('vehicle', '')} car",
+        "n_samples": doc["n_samples"], "period": _f(doc["sample_period_s"]), "speed": _f(doc["speed_kmh"]),
+        "lost_rows": doc.get("lost_rows", 0), "delay": _f(doc.get("wheelbase_delay_s")), "consistent": c["consistent"],
+        "reason": c["reason"], "sensor_rows": rows, "nis_mean": _f(c["nis_mean"]),
+        "nis_band": f"{_f(c['nis_band95'][0])}-{_f(c['nis_band95'][1])}", "whiteness": _f(c["whiteness_max"], ".3g"),
+        "whiteness_bound": _f(c.get("whiteness_bound_family"), ".3g"), "gq_n0": _f(r["gq_n0"]),
+        "gq_ci": f"{_f(r['gq_n0_ci95'][0])}-{_f(r['gq_n0_ci95'][1])}" if r.get("gq_n0_ci95") else "",
+        "iso_class": r["iso_class"], "profile": profile, "figures": figs, "source": source,
+    }  # fmt: skip
+
+
+def from_estimate_folder(folder: Path) -> str:
+    """The page of an estimate folder (``estimate.json`` and the figures there)."""
+    import jinja2
+
+    folder = Path(folder)
+    doc = json.loads((folder / "estimate.json").read_text(encoding="utf-8"))
+    figures = {name: (folder / name).read_bytes() for name in ESTIMATE_FIGURES if (folder / name).exists()}
+    env = jinja2.Environment(loader=jinja2.PackageLoader("ridelab", "templates"), autoescape=True,
+                             undefined=jinja2.StrictUndefined)  # fmt: skip
+    return env.get_template("estimate.html.j2").render(**estimate_context(doc, figures, str(folder)))
