@@ -156,7 +156,10 @@ def test_smoothed_profile_gives_the_true_iri(drive: dict) -> None:  # type: igno
     s = d.speed * drive["log"].t
     true = iri(RoadProfile(distance=s, height=drive["road"])).iri_m_per_km
     smoothed = iri(RoadProfile(distance=s, height=est.road[:, 0])).iri_m_per_km
+    filtered = iri(RoadProfile(distance=s, height=est.filtered[:, est.names.index("qf")])).iri_m_per_km
     assert smoothed == pytest.approx(true, rel=0.03)
+    # it is the smoother that gets there: the filtered road (no rear axle's view yet) falls short
+    assert filtered < 0.9 * true, (filtered, true)
 
 
 def test_road_level_is_within_its_interval(drive: dict) -> None:  # type: ignore[type-arg]
@@ -248,8 +251,12 @@ def _write_log(tmp_path: Path, drive: dict, n: int = 3000) -> Path:  # type: ign
              "wheel_acc_front": ("az_f_g", 9.80665), "wheel_acc_rear": ("az_r_g", 9.80665),
              "susp_front": ("pot_f_mm", 1e-3), "susp_rear": ("pot_r_mm", 1e-3)}  # fmt: skip
     cols = {names[s][0]: log.sensors[s][:n] / names[s][1] for s in drive["sensors"]}
+    cols["pot_f_mm"][1000:1250] = np.nan  # a 2 s dropout of the front deflection sensor
+    lost = set(range(2000, 2010))  # ten lost rows
     lines = ["t," + ",".join(cols)]
     for k in range(n):
+        if k in lost:
+            continue
         lines.append(f"{log.t[k]:.4f}," + ",".join("" if not np.isfinite(v[k]) else f"{v[k]:.7g}" for v in cols.values()))
     (tmp_path / "drive.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
     columns = ", ".join(f'{s} = "{names[s][0]}"' for s in drive["sensors"])
@@ -270,7 +277,8 @@ def test_estimate_command_writes_spec_11(tmp_path: Path, drive: dict) -> None:  
     for key in ("sample_period_s", "n_samples", "missing", "speed_kmh", "road", "offsets", "consistency", "profile",
                 "log_likelihood"):  # fmt: skip
         assert key in doc
-    assert doc["sample_period_s"] == pytest.approx(0.008) and doc["n_samples"] == 3000
+    assert doc["sample_period_s"] == pytest.approx(0.008) and doc["n_samples"] == 3000 and doc["lost_rows"] == 10
+    assert doc["missing"]["susp_front"] >= 260
     assert set(doc["road"]) >= {"gq_n0", "gq_n0_ci95", "iso_class"}
     assert set(doc["consistency"]) >= {"nis_mean", "nis_band95", "whiteness_max", "whiteness_bound",
                                        "normalised_innovation_var", "consistent", "reason"}  # fmt: skip
