@@ -588,8 +588,8 @@ def sweep(
 
 @app.command()
 def estimate(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (and the vehicle, sensors, road).")],
-    log: Annotated[Path | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file.")] = None,
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a \\[log] table (and the vehicle, sensors, road).")],
+    log: Annotated[Path | None, typer.Option("--log", help="The log (CSV or Parquet) instead of \\[log] file.")] = None,
     out: OutOpt = Path("ridelab-estimate"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
