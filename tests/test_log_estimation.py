@@ -316,3 +316,15 @@ def test_estimate_command_bad_log_is_one_line(tmp_path: Path, drive: dict) -> No
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "log.columns.body_acc = 'acc_missing'" in lines[0] and "found:" in lines[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_the_model_without_its_prior_has_the_same_transition() -> None:
+    # prior=False skips the stationary Lyapunov solve (what needs only the transition and the sensors)
+    sc = parse_scenario({})
+    args = (sc.car(), sc.road.spec(), 30 / 3.6, 0.019, tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std())
+    full, bare = log_model(*args), log_model(*args, prior=False)
+    for name in ("Fc", "cols", "core_rows", "src", "Q", "H", "R", "Gu", "Du"):
+        assert np.array_equal(getattr(full, name), getattr(bare, name)), name
+    nd = full.n_dynamic
+    assert not bare.P0[:nd, :nd].any() and np.array_equal(bare.P0[nd:, nd:], full.P0[nd:, nd:])
+    assert np.all(np.linalg.eigvalsh(full.P0[:nd, :nd]) > -1e-12 * np.abs(full.P0).max())  # (PSD)

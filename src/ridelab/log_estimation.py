@@ -182,6 +182,7 @@ def log_model(
     sensors: Sequence[str],
     noise_std: Sequence[float],
     offset_std: dict[str, float] | None = None,
+    prior: bool = True,
 ) -> LogModel:
     """Build the estimator's model (module docstring).
 
@@ -192,6 +193,8 @@ def log_model(
     speed : float — [m/s]; period : float — the log's sample period [s]
     sensors : sequence of str — the sensors the filter uses; noise_std : their white-noise std [SI]
     offset_std : dict — prior std of each sensor's offset [SI] (default by unit: :data:`DEFAULT_OFFSET_STD`)
+    prior : bool — solve the dynamics' stationary prior (a discrete Lyapunov equation of the whole state); False: a
+        zero prior (for what needs only the transition and the sensors: the spectra of :mod:`ridelab.identification`)
 
     Raises
     ------
@@ -385,7 +388,8 @@ def log_model(
     Qdyn = np.zeros((n_dyn, n_dyn))
     Qdyn[np.ix_(core_rows, core_rows)] = Qd
     P0 = np.zeros((n, n))
-    P0[:n_dyn, :n_dyn] = stationary_covariance(Fdyn, Qdyn)
+    if prior:
+        P0[:n_dyn, :n_dyn] = stationary_covariance(Fdyn, Qdyn)
     offset_std = dict(offset_std or {})
     for i, s in enumerate(sensors):
         if s not in offset_std:
