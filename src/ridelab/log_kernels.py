@@ -255,6 +255,16 @@ def _rows(
 
 
 @njit(cache=True)
+def _buffers(n: int, m: int, nn: int, n_cols: int, n_h: int, n_e: int) -> tuple[Array, ...]:  # pragma: no cover
+    """The work arrays of one pass: ``Tmp`` (nn, n), the physical columns ``pc`` (n_cols,) and new rows ``pn`` (nn,),
+    ``xn`` (nn,), the sensors' and reported rows' physical columns ``Hq`` (n_h,), ``Eq`` (n_e,), ``PHt``, ``K``
+    (m, n), ``nu`` (m,), ``Si`` (m, m)."""
+    return (np.empty((nn, n)), np.empty(n_cols, dtype=np.int64), np.empty(nn, dtype=np.int64), np.empty(nn),
+            np.empty(n_h, dtype=np.int64), np.empty(n_e, dtype=np.int64), np.empty((m, n)), np.empty((m, n)),
+            np.empty(m), np.empty((m, m)))  # fmt: skip
+
+
+@njit(cache=True)
 def log_forward(
     Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, base: int, N: int, T: int, P0: Array, Hp: Array,
     Hi: Array, Hv: Array, Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array,
@@ -270,17 +280,7 @@ def log_forward(
     x = np.zeros(n)
     P = P0.copy()
     head = 0
-    nn = Fn.shape[0]
-    Tmp = np.empty((nn, n))
-    pc = np.empty(cols.size, dtype=np.int64)
-    pn = np.empty(nn, dtype=np.int64)
-    xn = np.empty(nn)
-    Hq = np.empty(Hi.size, dtype=np.int64)
-    Eq = np.empty(Ei.size, dtype=np.int64)
-    PHt = np.empty((m, n))
-    K = np.empty((m, n))
-    nu = np.empty(m)
-    Si = np.empty((m, m))
+    Tmp, pc, pn, xn, Hq, Eq, PHt, K, nu, Si = _buffers(n, m, Fn.shape[0], cols.size, Hi.size, Ei.size)
     mask = np.empty(m, dtype=np.bool_)
     u_prev = np.zeros(U.shape[1])
     nr = Ep.size - 1
@@ -351,20 +351,10 @@ def log_smooth_segment(
     n = P_start.shape[0]
     nr = Ep.size - 1
     nf = U.shape[1]
-    nn = Fn.shape[0]
     x = x_start.copy()
     P = P_start.copy()
     head = h_start
-    Tmp = np.empty((nn, n))
-    pc = np.empty(cols.size, dtype=np.int64)
-    pn = np.empty(nn, dtype=np.int64)
-    xn = np.empty(nn)
-    Hq = np.empty(Hi.size, dtype=np.int64)
-    Eq = np.empty(Ei.size, dtype=np.int64)
-    PHt = np.empty((m, n))
-    nu_k = np.empty(m)
-    Si_k = np.empty((m, m))
-    K_k = np.empty((m, n))
+    Tmp, pc, pn, xn, Hq, Eq, PHt, K_k, nu_k, Si_k = _buffers(n, m, Fn.shape[0], cols.size, Hi.size, Ei.size)
     Ks = np.empty((n_seg, m, n))
     Sis = np.empty((n_seg, m, m))
     nus = np.empty((n_seg, m))
