@@ -79,6 +79,7 @@ def test_delay_line_layout() -> None:
     whole = log_model(car, spec, 30 / 3.6, 0.004, ("body_acc",), (0.05,))
     frac = log_model(car, spec, 30 / 3.6, 0.005, ("body_acc",), (0.05,))
     assert whole.ring == (9, 114, 2) and frac.ring == (11, 92, 3)
+    assert log_model(car, spec, 30 / 3.6, 0.008, ("body_acc",), (0.05,)).ring == (9, 57, 3)  # (whole, two moments)
     assert "p0_left" in frac.states and "p1_left" in frac.states and "p0_left" not in whole.states
     assert whole.delay == pytest.approx(0.456)
 
