@@ -214,13 +214,13 @@ def report_page(
     source: Annotated[
         Path | None,
         typer.Argument(
-            help="A run folder (its metrics.json and figures), or a scenario "
-            "TOML file (run first); default: the built-in paper scenario."
+            help="A run folder (its metrics.json and figures), an estimate folder (ridelab estimate), or a "
+            "scenario TOML file (run first); default: the built-in paper scenario."
         ),
     ] = None,
     out: Annotated[Path, typer.Option("--out", "-o", help="The HTML file to write.")] = Path("ridelab-report.html"),
 ) -> None:
-    """One self-contained HTML page of a run (figures embedded, no network, no scripts), for colleagues."""
+    """One self-contained HTML page of a run or an estimate (figures embedded, no network, no scripts), for colleagues."""
     import os
     import tempfile
 
@@ -631,11 +631,7 @@ def road(
             raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
         if not profile.is_file():
             raise ScenarioError("profile", str(profile), "an existing profile file (CSV or OpenCRG)")
-        left, right = roughness.load_profile(str(profile), lateral)
-        tracks = {"left" if right is not None else "track": roughness.analyse_track(left, segment, str(profile))}
-        if right is not None:
-            tracks["right"] = roughness.analyse_track(right, segment, str(profile))
-        doc = roughness.road_document(tracks[next(iter(tracks))], tracks.get("right"), left, str(profile), segment)
+        doc, tracks = roughness.analyse_profile(str(profile), segment, lateral)
         for line in report.road_lines(doc):
             _console().print(line)
         return report.write_road(doc, tracks, out, figures)

@@ -126,7 +126,7 @@ class RoadSection(_Section):
     @property
     def exact(self) -> bool:
         """Whether the exact statistics apply: the random ISO road with the OU road's PSD (waviness 2)."""
-        return self.random and self.waviness == 2.0
+        return not self.not_exact_reason()
 
     def not_exact_reason(self) -> str:
         """Why the exact statistics do not apply ("" when they do)."""
@@ -344,7 +344,6 @@ class LogSection(_Section):
     speed_kmh: Pos | None = Field(None, description="km/h")
     speed: str | None = None
     offset_std: dict[str, Pos] = Field(default_factory=dict)
-
 
 
 class Scenario(_Section):

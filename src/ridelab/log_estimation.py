@@ -75,7 +75,7 @@ class LogModel:
     report : array, shape (n_report, n) — the rows reported: design states, then accelerations, then offsets
     report_du : array, shape (n_report, n_forces) — the force feed-through of the reported rows (accelerations)
     report_names : tuple of str
-    road_rows : array, shape (n_tracks, n) — each track's road under its front axle at the sample
+    road_report : tuple of int — per track, the reported row of its road under the front axle
     tracks : tuple of str
     gq_n0 : float — the road level the model is at [m^3]
     period, speed, delay : float — [s], [m/s], [s]
@@ -100,7 +100,7 @@ class LogModel:
     report: Array
     report_du: Array
     report_names: tuple[str, ...]
-    road_rows: Array
+    road_report: tuple[int, ...]
     tracks: tuple[str, ...]
     gq_n0: float
     period: float
@@ -123,51 +123,11 @@ class LogModel:
         P0[:nd, :nd] *= k
         return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
 
-    @property
-    def rest(self) -> Array:
-        """The rows without dynamics (shifted or constant), in order."""
-        keep = np.ones(self.n, dtype=bool)
-        keep[self.core_rows] = False
-        return np.flatnonzero(keep)
-
     def predict_mean(self, x: Array, u: Array) -> Array:
-        """``F x + Gu u`` (x: (n,), u: (n_forces,))."""
+        """``F x + Gu u`` (x: (n,), u: (n_forces,)): the shift by indexing, the core rows by their product."""
         out = x[self.src]
         out[self.core_rows] = self.Fc @ x[self.cols] + self.Gu @ u
         return out
-
-    def predict_cov(self, P: Array) -> Array:
-        """``F P F' + Q`` with the shift done by indexing (O(n^2)) and the core rows by products."""
-        c, r = self.cols, self.core_rows
-        A = P[self.src, :]
-        A[r] = self.Fc @ P[c, :]
-        Pn = A[:, self.src]
-        Pn[:, r] = A[:, c] @ self.Fc.T
-        Pn[np.ix_(r, r)] += self.Q
-        return 0.5 * (Pn + Pn.T)
-
-    def adjoint_vec(self, lam: Array) -> Array:
-        """``F' lam``."""
-        rest = self._rest
-        out = np.zeros_like(lam)
-        out[self.src[rest]] += lam[rest]
-        out[self.cols] += self.Fc.T @ lam[self.core_rows]
-        return out
-
-    def adjoint_cov(self, L: Array) -> Array:
-        """``F' L F`` for a symmetric ``L``."""
-        rest, r = self._rest, self.core_rows
-        B = np.zeros_like(L)
-        B[self.src[rest], :] += L[rest, :]
-        B[self.cols, :] += self.Fc.T @ L[r, :]
-        C = np.zeros_like(L)
-        C[:, self.src[rest]] += B[:, rest]
-        C[:, self.cols] += B[:, r] @ self.Fc
-        return 0.5 * (C + C.T)
-
-    @property
-    def _rest(self) -> Array:
-        return self.rest
 
 
 def _track_of(lateral: float) -> str:
@@ -412,8 +372,11 @@ def log_model(
         rows.append(np.eye(n)[j])
         rnames.append(s)
         rdu.append(np.zeros(nf))
+    road_report: dict[int, int] = {}
     for i, c in enumerate(vehicle.corners):
         t = tracks.index(_track_of(c.lateral))
+        if not rear[i]:
+            road_report.setdefault(t, len(rows))
         rows.append(R0[t] if rear[i] else d_at(t, 0))
         rnames.append(c.road_state)
         rdu.append(np.zeros(nf))
@@ -436,7 +399,7 @@ def log_model(
     return LogModel(
         states=tuple(names), core_rows=core_rows, cols=cols, Fc=np.ascontiguousarray(Fcore[:, cols]), src=src, Gu=Gu, Q=Qd, P0=P0,
         H=Hs, Du=Dus, R=np.asarray(noise_std, dtype=float) ** 2, sensors=tuple(sensors), report=np.array(rows),
-        report_du=np.array(rdu), report_names=tuple(rnames), road_rows=np.array([d_at(t, 0) for t in range(T)]),
+        report_du=np.array(rdu), report_names=tuple(rnames), road_report=tuple(road_report[t] for t in range(T)),
         tracks=tracks, gq_n0=road.gq_n0, period=period, speed=speed, delay=tau, n_design=n_design, n_acc=n_acc,
         n_dynamic=n_dyn, ring=(base, N, R),
     )  # fmt: skip
@@ -502,29 +465,6 @@ def _csr(M: Array) -> tuple[Array, Array, Array]:
     return np.asarray(ptr, dtype=np.int64), np.asarray(idx, dtype=np.int64), np.asarray(val, dtype=float)
 
 
-def _new_rows(model: LogModel) -> tuple[Array, Array, Array, Array, Array]:
-    """The transition's new rows for the compiled ring buffer (:mod:`ridelab.log_kernels`): the core rows and each
-    track's ``D_1`` when it copies the front road (a whole delay), with ``Fn`` on the logical columns ``cols``, the
-    forces' ``Gu`` and the noise ``Q`` of those rows."""
-    base, N, T = model.ring
-    copies = [base + t * N for t in range(T) if N and model.src[base + t * N] != base + t * N]
-    new = np.array([*model.core_rows, *copies], dtype=np.int64)
-    cols = np.array(sorted({*model.cols.tolist(), *(int(model.src[i]) for i in copies)}), dtype=np.int64)
-    Fn = np.zeros((new.size, cols.size))
-    at = {int(c): j for j, c in enumerate(cols)}
-    for a in range(model.core_rows.size):
-        for b, col in enumerate(model.cols):
-            Fn[a, at[int(col)]] = model.Fc[a, b]
-    for a, i in enumerate(copies, start=model.core_rows.size):
-        Fn[a, at[int(model.src[i])]] = 1.0
-    nc, nf = model.core_rows.size, model.Gu.shape[1]
-    Gu = np.zeros((new.size, nf))
-    Gu[:nc] = model.Gu
-    Q = np.zeros((new.size, new.size))
-    Q[:nc, :nc] = model.Q
-    return new, cols, Fn, Gu, Q
-
-
 def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     """The compiled filter (and, with ``keep``, the smoother) of :mod:`ridelab.log_kernels` over the log."""
     from ridelab.compiled import run_compiled
@@ -538,9 +478,9 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     Hp, Hi, Hv = _csr(model.H)
     Ep, Ei, Ev = _csr(model.report)
     nr = model.report.shape[0]
-    new, cols, Fn, Gu, Q = _new_rows(model)
-    base, N, T = model.ring
-    structure = [c(Fn), cols, new, c(Gu), c(Q), int(base), int(N), int(T)]
+    base, N, T = model.ring  # (the transition's new rows are the core rows: the ring heads among them)
+    structure = [c(model.Fc), c(model.cols, dtype=np.int64), c(model.core_rows, dtype=np.int64), c(model.Gu),
+                 c(model.Q), int(base), int(N), int(T)]  # fmt: skip
     nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
     innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
     n_seg = -(-n_steps // SEGMENT)
@@ -564,25 +504,13 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
                                           c(model.report_du), every, a0, b0, c(ck_P[j]), c(ck_x[j]), int(ck_h[j]), lam,
                                           Lam, s_mean, s_var])  # fmt: skip
     s_var[:, ~every] = s_var[0, ~every]  # (a constant: the same variance at every sample)
-    roads = [model.report_names.index(n_) for n_ in _road_names(model)]
+    roads = list(model.road_report)
     return Estimate(
         names=model.report_names, filtered=f_mean, filtered_std=np.sqrt(np.maximum(f_var, 0.0)), smoothed=s_mean,
         smoothed_std=np.sqrt(np.maximum(s_var, 0.0)), road=s_mean[:, roads],
         road_std=np.sqrt(np.maximum(s_var[:, roads], 0.0)), innovations=innov, innovation_std=istd, nis=nis, dof=dof,
         log_likelihood=float(ll),
     )  # fmt: skip
-
-
-def _road_names(model: LogModel) -> list[str]:
-    """The reported rows that are each track's front road (the first corner of each track on the front axle)."""
-    out = []
-    for t in range(len(model.tracks)):
-        row = model.road_rows[t]
-        for j, name in enumerate(model.report_names[: model.n_design]):
-            if np.array_equal(model.report[j], row):
-                out.append(name)
-                break
-    return out
 
 
 @dataclass(frozen=True)

@@ -235,23 +235,20 @@ def _update(
 
 
 @njit(cache=True)
-def _rows(
-    Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array, with_M: bool
-) -> None:  # pragma: no cover - compiled
-    """``out_x = E x`` and (``with_M``) ``out_M = E M`` for CSR rows ``E`` (physical columns ``Eq``)."""
+def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array) -> None:  # pragma: no cover
+    """``out_x = E x`` and ``out_M = E M`` for CSR rows ``E`` (physical columns ``Eq``)."""
     n = x.size
     for r in range(Ep.size - 1):
         v = 0.0
         for q in range(Ep[r], Ep[r + 1]):
             v += Ev[q] * x[Eq[q]]
         out_x[r] = v
-        if with_M:
+        for j in range(n):
+            out_M[r, j] = 0.0
+        for q in range(Ep[r], Ep[r + 1]):
+            c, w = Eq[q], Ev[q]
             for j in range(n):
-                out_M[r, j] = 0.0
-            for q in range(Ep[r], Ep[r + 1]):
-                c, w = Eq[q], Ev[q]
-                for j in range(n):
-                    out_M[r, j] += w * M[c, j]
+                out_M[r, j] += w * M[c, j]
 
 
 @njit(cache=True)
@@ -318,7 +315,7 @@ def log_forward(
                 istd[k, i] = np.nan
         if keep:
             _map(Ei, Eq, head, base, N, T)
-            _rows(Ep, Eq, Ev, x, P, Ex, EP, True)
+            _rows(Ep, Eq, Ev, x, P, Ex, EP)
             for r in range(nr):
                 v = 0.0
                 for qq in range(Ep[r], Ep[r + 1]):
@@ -372,7 +369,7 @@ def log_smooth_segment(
         k = a0 + t
         heads[t] = head
         _map(Ei, Eq, head, base, N, T)
-        _rows(Ep, Eq, Ev, x, P, p_mean[t], V[t], True)
+        _rows(Ep, Eq, Ev, x, P, p_mean[t], V[t])
         _map(Hi, Hq, head, base, N, T)
         for i in range(m):
             mask[i] = np.isfinite(Y[k, i])

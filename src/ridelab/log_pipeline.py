@@ -81,7 +81,8 @@ def document(
     sc: Scenario, log: Log, model: LogModel, est: Estimate, level: RoadLevel | None, check: dict[str, Any],
     analysis: dict[str, Any] | None, note: str,
 ) -> dict[str, Any]:  # fmt: skip
-    """``estimate.json`` (SPEC 11), strict JSON: every number finite or null."""
+    """``estimate.json`` (SPEC 11), strict JSON (:func:`ridelab.metrics.strict_json`: a non-finite number is null)."""
+    from ridelab.metrics import strict_json
     from ridelab.roughness import iso_class_of
 
     offsets = {}
@@ -102,7 +103,7 @@ def document(
         profile = {**analysis[first].document(), "track": first}
         if len(analysis) > 1:
             profile["right"] = analysis["right"].document()
-    return _finite({
+    return strict_json({
         "log": log.file,
         "sample_period_s": log.period,
         "n_samples": log.n,
@@ -119,18 +120,3 @@ def document(
         "log_likelihood": est.log_likelihood,
         "vehicle": sc.vehicle.model,
     })  # fmt: skip
-
-
-def _finite(x: Any) -> Any:
-    """``x`` with every non-finite float replaced by None (strict JSON)."""
-    if isinstance(x, dict):
-        return {k: _finite(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_finite(v) for v in x]
-    if isinstance(x, float | np.floating):
-        return float(x) if np.isfinite(x) else None
-    if isinstance(x, np.integer):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x

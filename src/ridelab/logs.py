@@ -24,8 +24,6 @@ from ridelab.models.statespace import Array
 
 #: Largest relative spread of the speed over a log (SPEC 11: constant within 2 %).
 SPEED_RTOL = 0.02
-#: A time step longer than this many periods is lost rows.
-GAP_PERIODS = 1.5
 
 
 @dataclass(frozen=True)

@@ -77,7 +77,7 @@ def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()
 
     def document(tmp: Path) -> dict[str, Any]:
         metrics = metrics_document(design, None, None)
-        _write_json(metrics, tmp)
+        _write_json(metrics, tmp / METRICS_FILE)
         return metrics
 
     done: list[dict[str, Any]] = []
@@ -89,8 +89,9 @@ def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()
     return done[0], written
 
 
-def _write_json(metrics: dict[str, Any], tmp: Path) -> None:
-    (tmp / METRICS_FILE).write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+def _write_json(doc: dict[str, Any], path: Path) -> None:
+    """A document as strict JSON (no NaN or Infinity: a non-finite number fails here, never in a reader)."""
+    path.write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
 
 
 def drawing_parts(figures: Sequence[Drawer], folder: Path) -> list[Callable[[], None]]:
@@ -176,7 +177,7 @@ def write_outputs(
     def files(tmp: Path) -> None:
         if timeseries_name(timeseries_format) not in names:
             write_timeseries(result, tmp, timeseries_format, every)
-        _write_json(result.metrics, tmp)
+        _write_json(result.metrics, tmp / METRICS_FILE)
 
     def fill(tmp: Path) -> None:
         for f in done:
@@ -530,7 +531,7 @@ def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figur
     name = Path(str(doc.get("profile", ""))).name
 
     def fill(tmp: Path) -> None:
-        (tmp / ROAD_FILE).write_text(json.dumps(doc, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        _write_json(doc, tmp / ROAD_FILE)
         if figures:
             in_parallel([
                 lambda: plots.fig_road_psd({k: t.iso8608 for k, t in tracks.items()}, tmp / FIG_ROAD_PSD,
@@ -608,7 +609,7 @@ def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Pat
         pq.write_table(pa.table({h: data[:, j] for j, h in enumerate(header)}), tmp / STATES_FILE, compression="zstd")
         header, data = profile_table(result)
         write_csv(tmp / PROFILE_FILE, header, data, digits=9)
-        (tmp / ESTIMATE_FILE).write_text(json.dumps(result.document, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+        _write_json(result.document, tmp / ESTIMATE_FILE)
 
     def draw_states(tmp: Path) -> None:
         car = result.scenario.car()  # (the states its modes are named by, then the first corner's road)

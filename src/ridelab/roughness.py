@@ -177,11 +177,11 @@ def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
     c_used, g_used = centres[ok][keep], band_psd[keep]
     if c_used.size < MIN_BANDS:
         length = float(profile.distance[-1] - profile.distance[0])
-        need = MIN_BAND_BINS * 4.0 / (ISO_BAND[1] * 2.0 ** (-2.0 / 3.0 * MIN_BANDS))
         raise ScenarioError(
             name, f"{length:g} m at {dx:g} m spacing",
             f"a profile long and fine enough for {MIN_BANDS} one-third-octave bands of ISO 8608's 0.011-2.83 "
-            f"cycles/m (at least about {need:.0f} m, spacing at most {0.25 / ISO_BAND[1] * 2 ** (MIN_BANDS / 3):.3g} m)",
+            f"cycles/m (this one supports {MIN_BAND_BINS * df:.3g}-{0.25 / dx:.3g} cycles/m: {MIN_BAND_BINS} Welch "
+            "bins to half its Nyquist frequency)",
         )  # fmt: skip
     x, y = np.log10(c_used / N0), np.log10(g_used)
     slope, intercept = np.polyfit(x, y, 1)
@@ -369,3 +369,15 @@ def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProf
     if str(path).lower().endswith(".crg"):
         return read_profile_crg(path, lateral), None
     return read_profile_csv(path)
+
+
+def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -> tuple[dict[str, Any], dict[str, TrackAnalysis]]:
+    """``ridelab road``'s analysis of a profile file (:func:`load_profile`): each track's :func:`analyse_track` (named
+    ``"track"``, or ``"left"`` and ``"right"`` for two) and the ``road.json`` document (:func:`road_document`)."""
+    left, right = load_profile(path, lateral)
+    if right is None:
+        tracks = {"track": analyse_track(left, segment_m, path)}
+    else:
+        tracks = {"left": analyse_track(left, segment_m, path), "right": analyse_track(right, segment_m, path)}
+    first = next(iter(tracks.values()))
+    return road_document(first, tracks.get("right"), left, path, segment_m), tracks
