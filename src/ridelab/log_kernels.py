@@ -157,6 +157,17 @@ def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int
 
 
 @njit(cache=True)
+def _row_times(ptr: Array, idx: Array, val: Array, r: int, M: Array, out: Array) -> None:  # pragma: no cover
+    """``out = row r of a CSR matrix (ptr, idx, val) times M`` (n,); M symmetric or not, read by its rows."""
+    for j in range(out.size):
+        out[j] = 0.0
+    for q in range(ptr[r], ptr[r + 1]):
+        c, w = idx[q], val[q]
+        for j in range(out.size):
+            out[j] += w * M[c, j]
+
+
+@njit(cache=True)
 def _update(
     x: Array, P: Array, y: Array, u_prev: Array, mask: Array, Hp: Array, Hq: Array, Hv: Array, Du: Array, R: Array,
     PHt: Array, K: Array, nu: Array, Si: Array,
@@ -182,12 +193,7 @@ def _update(
         for f in range(Du.shape[1]):
             acc -= Du[s, f] * u_prev[f]
         nu[a] = acc
-        for i in range(n):
-            PHt[a, i] = 0.0
-        for q in range(Hp[s], Hp[s + 1]):
-            c, h = Hq[q], Hv[q]
-            for i in range(n):
-                PHt[a, i] += h * P[c, i]  # (P symmetric: its row)
+        _row_times(Hp, Hq, Hv, s, P, PHt[a])  # (P H')' row a: P symmetric
     S = np.empty((mk, mk))
     for a in range(mk):
         for b in range(mk):
@@ -237,18 +243,12 @@ def _update(
 @njit(cache=True)
 def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array) -> None:  # pragma: no cover
     """``out_x = E x`` and ``out_M = E M`` for CSR rows ``E`` (physical columns ``Eq``)."""
-    n = x.size
     for r in range(Ep.size - 1):
         v = 0.0
         for q in range(Ep[r], Ep[r + 1]):
             v += Ev[q] * x[Eq[q]]
         out_x[r] = v
-        for j in range(n):
-            out_M[r, j] = 0.0
-        for q in range(Ep[r], Ep[r + 1]):
-            c, w = Eq[q], Ev[q]
-            for j in range(n):
-                out_M[r, j] += w * M[c, j]
+        _row_times(Ep, Eq, Ev, r, M, out_M[r])
 
 
 @njit(cache=True)
