@@ -1,0 +1,783 @@
+"""Identification: the vehicle from its own logs (SPEC 13) — maximum likelihood over free scenario keys, with
+standard errors, an identifiability check and cross-validation (:func:`identify`).
+
+**The likelihood is the debiased Whittle likelihood** (Sykulski et al. 2019, "The debiased Whittle likelihood",
+Biometrika 106(2)) of the sensors' tapered segment periodograms. Each log is cut into segments of ``L`` samples
+(:data:`SEGMENT_S`, half overlapping, the complete ones only), each tapered by a periodic Hann window ``h``
+(``sum h^2 = 1``) and transformed, ``d_k = sum_t h_t y_t e^(-j w_k t)`` at ``w_k = 2 pi k / L``; then::
+
+    l(theta) = - sum_segments sum_k [ m log pi + log det I_k(theta) + d_k^H I_k(theta)^-1 d_k ],   k = 2, 4, .. < L/2
+
+where ``I_k = E[d_k d_k^H] = sum_|tau|<L c(tau) g(tau) e^(-j w_k tau)`` is the *expected* tapered periodogram under
+the model: ``c`` the sampled sensors' autocovariance, ``g(tau) = sum_t h_t h_(t+tau)`` the taper's. Why not the plain
+Whittle form ``I_k = S(w_k)``: the half car's sensor spectrum is nearly rank one (one road, seen by the front axle
+and, delayed, by the rear) and the wheelbase delay turns its direction every ``1/tau`` Hz; a finite record smears
+that direction into the orthogonal one where only the sensors' noise lives, and on data drawn from the model itself
+the whitened plain periodogram is 5-50x its expectation (tapering alone: 2-3x), which biases every estimate.
+``E[d d^H]`` includes that smearing exactly, so the score has mean zero at the truth (the estimate is consistent).
+
+``c`` comes from the spectrum ``S(w)`` of the same exact discrete model the estimator filters with
+(:func:`ridelab.log_estimation.log_model`: the vehicle and the OU road discretised exactly at the log's period, the
+rear axle's road the front's delayed, each stored piece with its ends and moments), evaluated on its core: a delay
+line entry ``j`` samples old is ``z^-(j-1)`` times the ring's newest entry, so the wheelbase delay enters exactly as
+``e^(-j w (j-1))`` and ``S`` is a small core-sized solve per frequency; ``c`` is its inverse FFT on ``2 L`` points.
+
+Why this and not the filter's innovations (the time-domain form): per evaluation it costs ``L + 1`` core solves
+and ``L/4`` 6x6 factorisations (a 120 s, 500 Hz log: ~0.1 s), the log itself is transformed once; the time-domain
+filter costs ``O(N n^2 m)`` with ``n`` ~ 470 states at 500 Hz (~20 s per evaluation, ``benchmarks/bench_estimate.py``).
+Its prices: (1) only complete segments enter (a segment with a missing sample or a lost row is left out: the
+estimator's filter handles gaps, this likelihood skips them); (2) the offsets move only frequency 0, which the Hann
+taper keeps within bins 0 and 1 — left out, so the offsets drop out exactly and are estimated apart as the sensors'
+means; (3) the ordinates of overlapping tapered segments and of neighbouring bins are correlated (only the even
+bins are used, which keeps that small): the Hessian of ``l`` counts them as independent, so the standard errors are
+the sandwich ``kappa * H^-1`` with ``kappa`` the taper's variance factor (:func:`segment_taper`, 1.2-1.4) — exact
+where the spectrum is smooth over a few bins, and checked for coverage in ``benchmarks/bench_identify.py``; (4) with
+logged actuator forces their response ``T(w_k) u_k`` is subtracted from each segment's transform, which neglects
+the forces' transient across the segment's edges (the taper makes it small; passive logs are exact).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ridelab.config import Scenario
+from ridelab.errors import ScenarioError
+from ridelab.log_estimation import LogModel, log_model
+from ridelab.logs import Log
+from ridelab.models.statespace import Array, psd_factor
+
+#: The segments' length [s] (rounded to a power of two of samples): 0.12 Hz between the bins used, which resolves
+#: the body's resonances (half-power widths ~0.5 Hz) and leaves 29 segments in 120 s.
+SEGMENT_S = 8.0
+#: The search's first stages' segment lengths [s]: short segments smooth the likelihood (broad resonances, cheap
+#: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.
+COARSE_SEGMENTS_S = (1.0,)
+#: An eigenvalue of the Fisher information below this fraction of the largest: a direction the logs cannot see.
+IDENTIFIABLE_RTOL = 1e-10
+#: The step in ``log theta`` of the spectra's central differences (gradient, Fisher information).
+DERIVATIVE_STEP = 1e-4
+#: The step in ``log theta`` of the observed information's second differences of the log-likelihood.
+HESSIAN_STEP = 2e-3
+#: The search's iteration limit and the largest change of any ``log theta`` in one iteration.
+MAX_ITERATIONS = 60
+MAX_LOG_STEP = 0.7
+#: Convergence: the Newton decrement ``g' F^-1 g`` (the likelihood still to gain, x2) below this.
+DECREMENT_TOL = 1e-6
+
+#: Physical bounds of the free keys by the key's kind (SI): the search stays inside.
+BOUNDS: dict[str, tuple[float, float]] = {
+    "mass": (1.0, 1e5),  # [kg]
+    "inertia": (1.0, 1e6),  # [kg m^2]
+    "spring": (1e2, 1e8),  # [N/m]
+    "tyre": (1e3, 1e9),  # [N/m]
+    "damper": (1.0, 1e7),  # [N s/m]
+    "cg_to": (0.05, 20.0),  # [m]
+    "gq_n0": (1e-9, 1e-1),  # [m^3]
+}
+
+
+def bounds_of(key: str, start: float) -> tuple[float, float]:
+    """The search's bounds of ``key`` [SI]: :data:`BOUNDS` by the key's kind, else (a sensor noise std, any other
+    vehicle key) ``start / 1000 .. start * 1000``."""
+    name = key.rsplit(".", 1)[-1]
+    for kind, b in BOUNDS.items():
+        if kind in name:
+            return b
+    return start / 1e3, start * 1e3
+
+
+@dataclass(frozen=True)
+class CoreSpectrum:
+    """The sampled sensors' spectral model of a :class:`LogModel` on its core (no ring buffers).
+
+    ``x_c[k+1] = sum_l A_l x_c[k-l] + Gu u[k] + w``, ``y = sum_l C_l x_c[k-l] + Du u[k-1] + v``: ``A`` (n_lags,
+    n_c, n_c) and ``C`` (n_lags, m, n_c) per delay ``l`` [samples] in ``lags``; ``Q`` (n_c, n_c) the core's noise,
+    ``R`` (m,) the sensors'; ``Gu`` (n_c, n_f), ``Du`` (m, n_f) the logged forces' paths.
+    """
+
+    lags: Array
+    A: Array
+    C: Array
+    Q: Array
+    R: Array
+    Gu: Array
+    Du: Array
+
+    def _resolvent(self, omega: Array) -> tuple[Array, Array, Array]:
+        """``z = e^{j w}``, ``M(z) = z I - A(z)`` (n_w, n_c, n_c) and ``C(z)`` (n_w, m, n_c)."""
+        z = np.exp(1j * np.asarray(omega, dtype=float))
+        zl = z[:, None] ** (-self.lags[None, :].astype(float))  # (n_w, n_lags)
+        Az = np.einsum("wl,lij->wij", zl, self.A)
+        Cz = np.einsum("wl,lij->wij", zl, self.C)
+        return z, z[:, None, None] * np.eye(self.A.shape[1])[None] - Az, Cz
+
+    def force_response(self, omega: Array) -> Array:
+        """The sensors' response to the forces, ``C(z) (z I - A(z))^-1 Gu + Du z^-1``, shape (n_w, m, n_f)."""
+        z, M, Cz = self._resolvent(omega)
+        G = np.linalg.solve(M, np.broadcast_to(self.Gu, (z.size, *self.Gu.shape)))
+        return np.asarray(Cz @ G + self.Du[None] / z[:, None, None])
+
+    def density(self, omega: Array) -> Array:
+        """``S(w) = C(z) (z I - A(z))^-1 Q (.)^H C(z)^H + diag(R)``, ``z = e^{j w}``; shape (n_w, m, m) [sensor
+        units^2 per (rad/sample)/(2 pi)]: ``c(0) = (1/2 pi) integral of S over (-pi, pi)``."""
+        z, M, Cz = self._resolvent(omega)
+        Lq = psd_factor(0.5 * (self.Q + self.Q.T))
+        G = np.linalg.solve(M, np.broadcast_to(Lq, (z.size, *Lq.shape)))  # (zI - A)^-1 L, L L' = Q
+        T = Cz @ G
+        return np.asarray(T @ np.conj(np.swapaxes(T, 1, 2)) + np.diag(self.R)[None])
+
+
+def core_spectrum(model: LogModel) -> CoreSpectrum:
+    """The :class:`CoreSpectrum` of ``model``: every ring entry replaced by the ring's newest entry, delayed."""
+    base, N, R = model.ring
+    core = list(map(int, model.core_rows))
+    pos = {c: i for i, c in enumerate(core)}
+    n, n_c, m = model.n, len(core), len(model.sensors)
+
+    def where(col: int) -> tuple[int, int]:
+        """(core index, delay) of state ``col``: a core row itself, or a ring entry j: the ring's head j - 1 ago."""
+        if col in pos:
+            return pos[col], 0
+        if N and base <= col < base + R * N:
+            r, j = divmod(col - base, N)
+            return pos[base + r * N], j
+        raise ValueError(f"state {model.states[col]} is neither a core row nor a ring entry")
+
+    offsets = {i for i, s in enumerate(model.states) if s.startswith("offset_")}
+    entries_A: dict[int, Array] = {}
+    for b, col in enumerate(model.cols):
+        i, lag = where(int(col))
+        entries_A.setdefault(lag, np.zeros((n_c, n_c)))[:, i] += model.Fc[:, b]
+    entries_C: dict[int, Array] = {}
+    for col in range(n):
+        if col in offsets or not np.any(model.H[:, col]):
+            continue
+        i, lag = where(col)
+        entries_C.setdefault(lag, np.zeros((m, n_c)))[:, i] += model.H[:, col]
+    lags = np.array(sorted(set(entries_A) | set(entries_C)), dtype=np.int64)
+    A = np.array([entries_A.get(int(lag), np.zeros((n_c, n_c))) for lag in lags])
+    C = np.array([entries_C.get(int(lag), np.zeros((m, n_c))) for lag in lags])
+    return CoreSpectrum(lags=lags, A=A, C=C, Q=model.Q, R=model.R, Gu=model.Gu, Du=model.Du)
+
+
+# --- the data: tapered segments --------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Taper:
+    """A segment's Hann taper and the bins used.
+
+    Parameters
+    ----------
+    h : array, shape (L,) — the periodic Hann window scaled to ``sum h^2 = 1``
+    g : array, shape (L,) — its autocorrelation ``g(tau) = sum_t h_t h_(t+tau)``, ``tau = 0 .. L-1``
+    bins : array of int, shape (n_b,) — the even bins ``2, 4, .. < L/2`` (bin 0 and 1 hold the offsets)
+    kappa : float — the variance factor of a sum over the used ordinates of every half-overlapping segment
+        (:func:`segment_taper`)
+    """
+
+    h: Array
+    g: Array
+    bins: Array
+    kappa: float
+
+    @property
+    def L(self) -> int:  # noqa: N802 (the segment length's usual name)
+        """Samples per segment."""
+        return int(self.h.size)
+
+
+def segment_taper(period: float, segment_s: float = SEGMENT_S) -> Taper:
+    """The :class:`Taper` of a log of sample period ``period`` [s]: ``L = 2^round(log2(segment_s / period))``.
+
+    ``kappa``: a smooth weighting ``sum_p sum_k w_k |d_pk|^2`` over segments starting every ``L/2`` and the even
+    bins has the variance of ``kappa`` independent ordinates' sum, ``kappa = sum_(Delta, j) |G(j, Delta)|^2`` over
+    the segments' offsets ``Delta`` in ``{0, +-L/2}`` and the bins' offsets ``j`` even, with
+    ``G(j, Delta) = sum_u h_u h_(u - Delta) e^(-2 pi i j u / L)`` (the normalised covariance of two ordinates of a
+    spectrum flat over a few bins; Percival & Walden 1993, sec. 6.17).
+    """
+    from scipy.signal.windows import hann
+
+    L = int(2 ** max(6, round(np.log2(segment_s / period))))
+    h = hann(L, sym=False)
+    h = h / np.sqrt(np.sum(h**2))
+    spec = np.fft.fft(np.concatenate([h, np.zeros(L)]))
+    g = np.fft.ifft(np.abs(spec) ** 2).real[:L]  # (sum_t h_t h_(t+tau), no wrap with the zero padding)
+    kappa = 0.0
+    even = np.arange(0, L, 2)
+    for delta in (0, L // 2):
+        w = h * np.concatenate([np.zeros(delta), h[: L - delta]])  # h_u h_(u - Delta)
+        G = np.fft.fft(w)[even]
+        kappa += (1.0 if delta == 0 else 2.0) * float(np.sum(np.abs(G) ** 2))
+    return Taper(h=h, g=g, bins=np.arange(2, L // 2 - 1, 2), kappa=kappa)
+
+
+@dataclass(frozen=True)
+class LogSpectra:
+    """One log in the frequency domain: the tapered transforms of its complete segments.
+
+    Parameters
+    ----------
+    file : str; period : float [s]; speed : float [m/s]
+    sensors : tuple of str — the sensors in the likelihood (those the log has: a column never logged drops out)
+    taper : Taper
+    D : array, shape (n_seg, n_b, m) — the sensors' transforms ``d_k`` [SI]
+    U : array, shape (n_seg, n_b, n_f) — the logged forces' [N] (zeros: a passive log)
+    gram : array, shape (n_b, m, m) — ``sum_segments d_k d_k^H``
+    n_samples : int — samples inside the segments used
+    means : array, shape (m,) — each sensor's mean over its logged samples (the offset estimate) [SI]
+    counts : array of int, shape (m,) — the samples in each mean
+    """
+
+    file: str
+    period: float
+    speed: float
+    sensors: tuple[str, ...]
+    taper: Taper
+    D: Array
+    U: Array
+    gram: Array
+    n_samples: int
+    means: Array
+    counts: Array
+
+    @property
+    def n_segments(self) -> int:
+        """Segments used."""
+        return int(self.D.shape[0])
+
+    @property
+    def passive(self) -> bool:
+        """No logged force (the gram is the whole data)."""
+        return not np.any(self.U)
+
+
+def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) -> LogSpectra:
+    """The :class:`LogSpectra` of ``log`` for ``sensors`` (those the log never has a sample of are left out), in
+    segments of ``segment_s`` [s] (:func:`segment_taper`).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file: not one complete segment (a stretch of :data:`SEGMENT_S` without a missing sample).
+    """
+    taper = segment_taper(log.period, segment_s)
+    L = taper.L
+    used = tuple(s for s in sensors if np.isfinite(log.sensors[s]).any())
+    if not used:
+        raise ScenarioError(str(log.file), "no sensor samples", "a log with at least one sensor logged")
+    Y = np.column_stack([log.sensors[s] for s in used])
+    complete = np.isfinite(Y).all(axis=1)
+    ok = np.concatenate([[0], np.cumsum(complete)])
+    starts = [s for s in range(0, log.n - L + 1, L // 2) if ok[s + L] - ok[s] == L]
+    if not starts:
+        raise ScenarioError(str(log.file), f"{log.n * log.period:.1f} s", f"at least one stretch of {L * log.period:.2f} "
+                            f"s ({L} samples) with every sensor ({', '.join(used)}) logged at every sample")  # fmt: skip
+    h = taper.h[None, :, None]
+    seg = np.array([Y[s : s + L] for s in starts])  # (n_seg, L, m)
+    D = np.fft.fft(seg * h, axis=1)[:, taper.bins]
+    Useg = np.array([log.forces[s : s + L] for s in starts])
+    U = np.fft.fft(Useg * h, axis=1)[:, taper.bins] if np.any(Useg) else np.zeros((len(starts), taper.bins.size, log.forces.shape[1]))
+    gram = np.einsum("pka,pkb->kab", D, np.conj(D))
+    fin = np.isfinite(Y)
+    counts = fin.sum(axis=0)
+    means = np.where(fin, Y, 0.0).sum(axis=0) / np.maximum(counts, 1)
+    covered = np.zeros(log.n, dtype=bool)
+    for s in starts:
+        covered[s : s + L] = True
+    return LogSpectra(file=str(log.file), period=log.period, speed=log.speed, sensors=used, taper=taper, D=D, U=U,
+                      gram=gram, n_samples=int(covered.sum()), means=means, counts=counts)  # fmt: skip
+
+
+# --- the model: expected periodograms -------------------------------------------------------------------------------
+
+
+def expected_periodogram(spectrum: CoreSpectrum, taper: Taper) -> Array:
+    """``I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) g(tau) e^(-j w_k tau)`` at the taper's bins, shape (n_b, m, m).
+
+    ``c(tau) = (1 / 2L) sum_q S(pi q / L) e^(j pi q tau / L)`` (the inverse FFT of the density on ``2 L`` points: the
+    autocovariance aliased at ``2 L`` lags, where the sensors' is far below double precision), then the lags
+    ``-(L-1) .. -1`` folded onto ``1 .. L-1`` for an FFT of ``L`` points.
+    """
+    L = taper.L
+    S = spectrum.density(np.pi * np.arange(L + 1) / L)  # (L+1, m, m): w in [0, pi] of a real process
+    c = np.fft.irfft(S, n=2 * L, axis=0)  # (2L, m, m): c(tau), tau = 0 .. 2L-1 (negative lags at the end)
+    b = c[:L] * taper.g[:, None, None]
+    b[1:] += c[L + 1 :] * taper.g[1:][::-1][:, None, None]  # c(tau - L) g(L - tau), tau = 1 .. L-1
+    Ik = np.fft.fft(b, axis=0)[taper.bins]
+    return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
+
+
+# --- the scenario's keys ----------------------------------------------------------------------------------------
+
+_FREE_FORMS = "vehicle.<key>, road.gq_n0 or kalman.noise_std.<sensor>"
+
+
+def value_of(sc: Scenario, key: str) -> float:
+    """A free key's value in the scenario (the start of the search) [SI].
+
+    Raises
+    ------
+    ScenarioError
+        A key that is not one of the free forms, or not of the scenario's vehicle or sensors.
+    """
+    section, _, name = key.partition(".")
+    if section == "vehicle":
+        params = sc.vehicle.params().as_dict()
+        if name not in params:
+            raise ScenarioError("--free", key, f"a key of the {sc.vehicle.model} car: {', '.join('vehicle.' + k for k in params)}")
+        return float(params[name])
+    if key == "road.gq_n0":
+        return sc.road.resolved_gq_n0()
+    if key.startswith("kalman.noise_std."):
+        s = key.split(".", 2)[2]
+        if s not in sc.kalman.sensors:
+            raise ScenarioError("--free", key, f"a sensor of [kalman] sensors: {', '.join(sc.kalman.sensors)}")
+        return float(dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))[s])
+    raise ScenarioError("--free", key, _FREE_FORMS)
+
+
+def with_values(sc: Scenario, values: dict[str, float]) -> Scenario:
+    """The scenario with the keys ``values`` set [SI] (:func:`value_of`'s forms)."""
+    veh: dict[str, float] = {}
+    road: dict[str, Any] = {}
+    noise: dict[str, float] = {}
+    for key, v in values.items():
+        section, _, name = key.partition(".")
+        if section == "vehicle":
+            veh[name] = float(v)
+        elif key == "road.gq_n0":
+            road = {"gq_n0": float(v), "iso_class": None}
+        elif key.startswith("kalman.noise_std."):
+            noise[key.split(".", 2)[2]] = float(v)
+        else:
+            raise ScenarioError("--free", key, _FREE_FORMS)
+    out = sc
+    if veh:
+        out = out.model_copy(update={"vehicle": out.vehicle.model_copy(update=veh)})
+    if road:
+        out = out.model_copy(update={"road": out.road.model_copy(update=road)})
+    if noise:
+        std = dict(zip(out.kalman.sensors, out.kalman.resolved_noise_std(), strict=True))
+        std.update(noise)
+        out = out.model_copy(update={"kalman": out.kalman.model_copy(update={"noise_std": [std[s] for s in out.kalman.sensors]})})
+    return out
+
+
+# --- the likelihood -------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Group:
+    """Logs sharing a period, a speed and a sensor set: one model evaluation serves them."""
+
+    period: float
+    speed: float
+    sensors: tuple[str, ...]
+    logs: tuple[int, ...]
+
+
+class Likelihood:
+    """The debiased Whittle log-likelihood (module docstring) of logs over free keys, as a function of
+    ``z = log theta`` (shape (n_keys,)); model evaluations cached by ``z``.
+
+    Parameters
+    ----------
+    sc : Scenario — the fixed keys' values (and the free keys' starts)
+    keys : sequence of str — the free keys (:func:`value_of`)
+    data : sequence of LogSpectra
+    """
+
+    def __init__(self, sc: Scenario, keys: Sequence[str], data: Sequence[LogSpectra]) -> None:
+        self.sc, self.keys, self.data = sc, tuple(keys), tuple(data)
+        groups: dict[tuple[float, float, tuple[str, ...]], list[int]] = {}
+        for i, d in enumerate(self.data):
+            groups.setdefault((round(d.period, 12), round(d.speed, 9), d.sensors), []).append(i)
+        self.groups = tuple(_Group(p, v, s, tuple(ix)) for (p, v, s), ix in groups.items())
+        self._cache: dict[tuple[float, ...], list[tuple[Array, Array | None]]] = {}
+        self.evaluations = 0
+
+    def scenario(self, z: Array) -> Scenario:
+        """The scenario at ``z`` (the free keys at ``exp z``)."""
+        return with_values(self.sc, dict(zip(self.keys, np.exp(np.asarray(z, dtype=float)), strict=True)))
+
+    def model(self, z: Array) -> list[tuple[Array, Array | None]]:
+        """Per log: ``I_k`` (n_b, m, m) and the forces' response ``T(w_k)`` (n_b, m, n_f) or None (passive)."""
+        key = tuple(np.round(np.asarray(z, dtype=float), 15))
+        if key in self._cache:
+            return self._cache[key]
+        sc = self.scenario(z)
+        car = sc.car()
+        std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
+        out: list[tuple[Array, Array | None]] = [(np.zeros(0), None)] * len(self.data)
+        for g in self.groups:
+            m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
+            spec = core_spectrum(m)
+            taper = self.data[g.logs[0]].taper
+            Ik = expected_periodogram(spec, taper)
+            T = None
+            if any(not self.data[i].passive for i in g.logs):
+                T = spec.force_response(2 * np.pi * taper.bins / taper.L)
+            for i in g.logs:
+                out[i] = (Ik, T if not self.data[i].passive else None)
+        self.evaluations += 1
+        if len(self._cache) > 512:
+            self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    def per_log(self, z: Array) -> Array:
+        """Each log's log-likelihood at ``z``, shape (n_logs,)."""
+        out = np.empty(len(self.data))
+        for i, (d, (Ik, T)) in enumerate(zip(self.data, self.model(z), strict=True)):
+            out[i] = _whittle(Ik, _gram(d, T), d.n_segments)
+        return out
+
+    def __call__(self, z: Array) -> float:
+        """The log-likelihood of every log at ``z``."""
+        return float(self.per_log(z).sum())
+
+    def derivatives(self, z: Array, step: float = DERIVATIVE_STEP) -> tuple[float, Array, Array]:
+        """The log-likelihood, its gradient and the (expected) Fisher information at ``z``, the expected
+        periodograms' derivatives by central differences of ``step``::
+
+            dl/dz_i = sum_k [ -P tr(I^-1 dI_i) + tr(I^-1 dI_i I^-1 A_k) ]
+            F_ij = P sum_k tr(I^-1 dI_i I^-1 dI_j)  (+ 2 Re sum_p (dT_i u)^H I^-1 (dT_j u) with logged forces)
+
+        ``P`` the segments, ``A_k = sum_p e_pk e_pk^H`` (``e = d - T u``); shapes (), (n_keys,), (n_keys, n_keys).
+        """
+        z = np.asarray(z, dtype=float)
+        n = z.size
+        base = self.model(z)
+        plus, minus = [], []
+        for i in range(n):
+            e = np.zeros(n)
+            e[i] = step
+            plus.append(self.model(z + e))
+            minus.append(self.model(z - e))
+        ll, grad, F = 0.0, np.zeros(n), np.zeros((n, n))
+        for j, d in enumerate(self.data):
+            Ik, T = base[j]
+            P = d.n_segments
+            Ii = np.linalg.inv(Ik)
+            A = _gram(d, T)
+            ll += _whittle(Ik, A, P)
+            E = d.D - np.einsum("kaf,pkf->pka", T, d.U) if T is not None else d.D
+            IiE = np.einsum("kab,pkb->pka", Ii, E)
+            dI, dR = [], []
+            for i in range(n):
+                dIk = (plus[i][j][0] - minus[i][j][0]) / (2 * step)
+                X = Ii @ dIk
+                dI.append(X)
+                grad[i] += float(np.real(-P * np.einsum("kaa->", X) + np.einsum("kab,kba->", X @ Ii, A)))
+                if T is not None:
+                    Tp, Tm = plus[i][j][1], minus[i][j][1]
+                    assert Tp is not None and Tm is not None
+                    dTu = np.einsum("kaf,pkf->pka", (Tp - Tm) / (2 * step), d.U)  # d(T u)/dz_i
+                    grad[i] += 2.0 * float(np.real(np.sum(np.conj(IiE) * dTu)))
+                    dR.append(dTu)
+            for a in range(n):
+                for b in range(a, n):
+                    v = P * float(np.real(np.einsum("kab,kba->", dI[a], dI[b])))
+                    if T is not None:
+                        v += 2.0 * float(np.real(np.sum(np.conj(dR[a]) * np.einsum("kab,pkb->pka", Ii, dR[b]))))
+                    F[a, b] += v
+                    F[b, a] = F[a, b]
+        return ll, grad, F
+
+    def hessian(self, z: Array, step: float = HESSIAN_STEP) -> Array:
+        """``d^2 l / dz dz'`` by second differences of the log-likelihood (``step`` in ``log theta``), shape
+        (n_keys, n_keys): the observed information is its negative."""
+        z = np.asarray(z, dtype=float)
+        n = z.size
+        f0 = self(z)
+        E = np.eye(n) * step
+        H = np.zeros((n, n))
+        for i in range(n):
+            H[i, i] = (self(z + E[i]) - 2 * f0 + self(z - E[i])) / step**2
+            for j in range(i):
+                H[i, j] = H[j, i] = (self(z + E[i] + E[j]) - self(z + E[i] - E[j]) - self(z - E[i] + E[j])
+                                     + self(z - E[i] - E[j])) / (4 * step**2)  # fmt: skip
+        return H
+
+
+def _gram(d: LogSpectra, T: Array | None) -> Array:
+    """``A_k = sum_p e_pk e_pk^H`` with ``e = d - T u`` (the passive log's ``d d^H`` precomputed)."""
+    if T is None:
+        return d.gram
+    E = d.D - np.einsum("kaf,pkf->pka", T, d.U)
+    return np.einsum("pka,pkb->kab", E, np.conj(E))
+
+
+def _whittle(Ik: Array, A: Array, P: int) -> float:
+    """``-sum_k [P (m log pi + log det I_k) + tr(I_k^-1 A_k)]``."""
+    m = Ik.shape[1]
+    L = np.linalg.cholesky(Ik)
+    logdet = 2.0 * np.log(np.abs(np.diagonal(L, axis1=1, axis2=2))).sum(axis=1)
+    tr = np.real(np.einsum("kaa->k", np.linalg.solve(Ik, A)))
+    return float(-(P * (m * np.log(np.pi) + logdet) + tr).sum())
+
+
+def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
+    """Log ``i``'s normalised spectral innovation statistic at ``z``: ``mean_(p,k) e_pk^H I_k^-1 e_pk / m`` (the
+    frequency domain's NIS per sensor: 1 where the model is right) and its 95 % half-width under the model,
+    ``1.96 sqrt(kappa / (P n_b m))`` (each ordinate a sum of ``m`` unit exponentials)."""
+    d = lik.data[i]
+    Ik, T = lik.model(z)[i]
+    A = _gram(d, T)
+    m, P, nb = Ik.shape[1], d.n_segments, Ik.shape[0]
+    nis = float(np.real(np.einsum("kaa->", np.linalg.solve(Ik, A)))) / (P * nb * m)
+    return nis, 1.96 * float(np.sqrt(d.taper.kappa / (P * nb * m)))
+
+
+# --- identifiability ------------------------------------------------------------------------------------------------
+
+
+def unidentifiable(F: Array, keys: Sequence[str]) -> str | None:
+    """The combination of ``keys`` the Fisher information ``F`` cannot see, or None: the eigenvector of an eigenvalue
+    below :data:`IDENTIFIABLE_RTOL` of the largest, as its keys with components above 0.1 of its largest."""
+    w, V = np.linalg.eigh(0.5 * (F + F.T))
+    if w[-1] <= 0:
+        return " ".join(keys)
+    if w[0] > IDENTIFIABLE_RTOL * w[-1]:
+        return None
+    v = V[:, 0] / V[np.argmax(np.abs(V[:, 0])), 0]
+    return " ".join(k if abs(c - 1) < 0.05 else f"{k} (x{c:.2g})" for k, c in zip(keys, v, strict=True) if abs(c) > 0.1)
+
+
+def _refusal(keys: Sequence[str], combo: str) -> ScenarioError:
+    parts = combo.split()
+    plain = [p for p in parts if p.startswith(("vehicle.", "road.", "kalman."))]
+    if len(plain) == 1:
+        what = f"{plain[0]} changes nothing the logs measure: fix it (or log the sensor it belongs to)"
+    else:
+        what = (f"scaling {combo} together changes nothing the logs measure: fix one of them (a weighed mass, a "
+                "measured spring) or give logs with the actuator forces")  # fmt: skip
+    return ScenarioError("--free", ",".join(keys), what)
+
+
+# --- the search -----------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Identified:
+    """An identification (SPEC 13).
+
+    Parameters
+    ----------
+    keys : tuple of str — the free keys
+    values, start : array, shape (n_keys,) — the estimate and the search's start [SI]
+    log_std : array, shape (n_keys,) — the standard error of ``log theta`` (sandwich, module docstring)
+    correlation : array, shape (n_keys, n_keys)
+    log_likelihood : float — at the estimate
+    iterations : int; converged : bool; message : str — the search's
+    n_samples : int — samples in the segments used, over every log
+    kappa : float — the taper's variance factor applied to the inverse observed information
+    segment_s : float — the first log's segment length [s]
+    offsets : dict of str to (float, float) — each sensor's offset [SI] and its std (mean over every log)
+    validation : list of dict — per log: its file, its spectral NIS under the fit on all logs and (two logs or more)
+        under the fit on the others, with the 95 % half-width
+    scenario : Scenario — the scenario with the estimates
+    """
+
+    keys: tuple[str, ...]
+    values: Array
+    log_std: Array
+    start: Array
+    correlation: Array
+    log_likelihood: float
+    iterations: int
+    converged: bool
+    message: str
+    n_samples: int
+    kappa: float
+    segment_s: float
+    offsets: dict[str, tuple[float, float]]
+    validation: list[dict[str, Any]]
+    scenario: Scenario
+
+    def ci95(self) -> Array:
+        """``exp(log theta +- 1.96 se)`` [SI], shape (n_keys, 2)."""
+        return np.column_stack([self.values * np.exp(-1.96 * self.log_std), self.values * np.exp(1.96 * self.log_std)])
+
+    def document(self) -> dict[str, Any]:
+        """``identified.json`` (SPEC 13; every value in the key's SI unit, ``std`` the value times the log's)."""
+        ci = self.ci95()
+        return {
+            "parameters": {k: {"value": float(v), "std": float(v * s), "ci95": [float(a), float(b)], "start": float(s0)}
+                           for k, v, s, (a, b), s0 in zip(self.keys, self.values, self.log_std, ci, self.start, strict=True)},
+            "correlation": {k: dict(zip(self.keys, map(float, row), strict=True))
+                            for k, row in zip(self.keys, self.correlation, strict=True)},
+            "log_likelihood": float(self.log_likelihood),
+            "n_samples": int(self.n_samples),
+            "iterations": int(self.iterations),
+            "converged": bool(self.converged),
+            "message": self.message,
+            "validation": self.validation,
+            "offsets": {s: {"value": float(v), "std": float(e)} for s, (v, e) in self.offsets.items()},
+            "method": {"likelihood": "debiased Whittle on Hann-tapered half-overlapping segments (even bins)",
+                       "segment_s": float(self.segment_s), "kappa": float(self.kappa)},
+        }  # fmt: skip
+
+
+Progress = Callable[[int, float], None]
+
+
+def _search(lik: Likelihood, z0: Array, lo: Array, hi: Array, progress: Progress | None,
+            done: int = 0) -> tuple[Array, int, bool, str]:  # fmt: skip
+    """Levenberg-Marquardt on Fisher scoring in ``z`` within ``[lo, hi]``: ``z <- z + (F + lam diag F)^-1 g``
+    (each component at most :data:`MAX_LOG_STEP`, clipped to the bounds); ``lam`` down 3x after a step that raises
+    the likelihood, up 4x (same point) after one that does not. ``done``: iterations counted before (progress)."""
+    z = z0.copy()
+    ll, g, F = lik.derivatives(z)
+    lam = 1e-3
+    for it in range(1, MAX_ITERATIONS + 1):
+        free = ~(((z <= lo + 1e-12) & (g < 0)) | ((z >= hi - 1e-12) & (g > 0)))
+        if not free.any():
+            return z, it - 1, True, "converged (every key on its bound)"
+        Ff, gf = F[np.ix_(free, free)], g[free]
+        decrement = float(gf @ np.linalg.solve(Ff, gf))
+        if decrement < DECREMENT_TOL:
+            return z, it - 1, True, "converged (the likelihood left to gain below 1e-6)"
+        while True:
+            step = np.zeros_like(z)
+            step[free] = np.linalg.solve(Ff + lam * np.diag(np.diag(Ff)), gf)
+            big = np.abs(step).max()
+            if big > MAX_LOG_STEP:
+                step *= MAX_LOG_STEP / big
+            z_new = np.clip(z + step, lo, hi)
+            ll_new = lik(z_new)
+            if ll_new > ll:
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 4.0
+            if lam > 1e8:
+                return z, it, False, "no step raised the likelihood (a rough or flat likelihood near the estimate)"
+        z = z_new
+        if progress is not None:
+            progress(done + it, ll_new)
+        ll, g, F = lik.derivatives(z)
+    return z, MAX_ITERATIONS, False, f"the iteration limit ({MAX_ITERATIONS}) reached"
+
+
+def _log_spectral_fit(lik: Likelihood, z0: Array, lo: Array, hi: Array) -> Array:
+    """The search's start: least squares of the log auto-spectra, ``sum_(k, a) (log I_k,aa(z) - log Abar_k,aa)^2``
+    with ``Abar`` the segments' mean periodogram (scipy's trust-region reflective within the bounds). Far from the
+    estimate the likelihood (an Itakura-Saito divergence of the periodogram from the model) is ruled by the
+    frequencies the model misses most, and scoring from a start several times off crawls or strays; the log
+    spectral distance moves misplaced resonances smoothly."""
+    from scipy.optimize import least_squares
+
+    target = [np.log(np.real(np.diagonal(d.gram, axis1=1, axis2=2)) / d.n_segments) for d in lik.data]
+
+    def residuals(z: Array) -> Array:
+        model = lik.model(z)
+        return np.concatenate([(np.log(np.real(np.diagonal(Ik, axis1=1, axis2=2))) - t).ravel()
+                               for (Ik, _), t in zip(model, target, strict=True)])  # fmt: skip
+
+    return np.asarray(least_squares(residuals, np.clip(z0, lo, hi), bounds=(lo, hi), x_scale=1.0, diff_step=1e-4,
+                                    max_nfev=50 * z0.size).x)  # fmt: skip
+
+
+def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: Progress | None = None,
+             validate: bool = True) -> Identified:  # fmt: skip
+    """Maximum likelihood of ``logs`` over the free ``keys`` (module docstring), searched in ``log theta`` within
+    :func:`bounds_of` from the scenario's values.
+
+    Parameters
+    ----------
+    sc : Scenario — the vehicle, road and sensors (fixed keys) and the starts
+    keys : sequence of str — ``vehicle.<key>``, ``road.gq_n0``, ``kalman.noise_std.<sensor>``
+    logs : sequence of Log — at any periods and speeds (the sensors ``[kalman] sensors``)
+    progress : callable (iteration, log-likelihood) or None
+    validate : bool — with two logs or more, refit on all but each (cross-validation)
+
+    Raises
+    ------
+    ScenarioError
+        A key that is not free-able, a repeated key, a log without a complete segment, or a free set the logs cannot
+        determine (the Fisher information's rank at the start, before any search; naming the combination).
+    """
+    keys = tuple(keys)
+    if not keys:
+        raise ScenarioError("--free", "", f"at least one key: {_FREE_FORMS}")
+    if len(set(keys)) != len(keys):
+        raise ScenarioError("--free", ",".join(keys), "each key once")
+    if not logs:
+        raise ScenarioError("log.file", None, "at least one log to identify from")
+    start = np.array([value_of(sc, k) for k in keys])
+    if np.any(start <= 0):
+        bad = keys[int(np.argmax(start <= 0))]
+        raise ScenarioError("--free", bad, f"a positive start (the search is on log {bad}): set it in the scenario")
+    sensors = tuple(sc.kalman.sensors)
+    stages = [Likelihood(sc, keys, [log_spectra(lg, sensors, seg) for lg in logs]) for seg in COARSE_SEGMENTS_S]
+    data = [log_spectra(lg, sensors) for lg in logs]
+    lik = Likelihood(sc, keys, data)
+    z0 = np.log(start)
+    _, _, F0 = (stages[0] if stages else lik).derivatives(z0)  # (the rank is the same at every segment length)
+    combo = unidentifiable(F0, keys)
+    if combo is not None:
+        raise _refusal(keys, combo)
+    b = np.array([bounds_of(k, s) for k, s in zip(keys, start, strict=True)])
+    lo, hi = np.log(b[:, 0]), np.log(b[:, 1])
+    z, iterations = _log_spectral_fit(stages[0] if stages else lik, z0, lo, hi), 0
+    for stage in (*stages, lik):
+        z, it, converged, message = _search(stage, z, lo, hi, progress, iterations)
+        iterations += it
+    kappa = max(d.taper.kappa for d in data)
+    H = -lik.hessian(z)
+    try:
+        np.linalg.cholesky(H)
+        cov = kappa * np.linalg.inv(H)
+    except np.linalg.LinAlgError:
+        converged = False
+        message += "; the observed information is not positive definite there (not a maximum): the expected one used"
+        cov = kappa * np.linalg.inv(lik.derivatives(z)[2])
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    corr = cov / np.outer(sd, sd)
+    at_bound = (z <= lo + 1e-9) | (z >= hi - 1e-9)
+    if at_bound.any():
+        converged = False
+        message = "at a physical bound: " + ", ".join(
+            f"{k} ({np.exp(a):.3g}..{np.exp(c):.3g})" for k, a, c, on in zip(keys, lo, hi, at_bound, strict=True) if on)  # fmt: skip
+    validation = []
+    for i, d in enumerate(data):
+        nis, half = spectral_nis(lik, z, i)
+        row: dict[str, Any] = {"file": d.file, "period_s": d.period, "segments": d.n_segments, "nis": nis,
+                               "nis_band95": [1.0 - half, 1.0 + half]}  # fmt: skip
+        if validate and len(data) > 1:
+            others = Likelihood(sc, keys, [o for j, o in enumerate(data) if j != i])
+            z_cv, _, ok, _ = _search(others, z, lo, hi, None)
+            one = Likelihood(sc, keys, [d])
+            row["nis_cross_validated"] = spectral_nis(one, z_cv, 0)[0]
+            row["cross_validation_converged"] = ok
+        row["consistent"] = bool(abs(row.get("nis_cross_validated", nis) - 1.0) <= half)
+        validation.append(row)
+    offsets = _offsets(lik, z)
+    n_samples = sum(d.n_samples for d in data)
+    return Identified(keys=keys, values=np.exp(z), log_std=sd, start=start, correlation=corr,
+                      log_likelihood=lik(z), iterations=iterations, converged=converged, message=message,
+                      n_samples=n_samples, kappa=kappa, segment_s=data[0].taper.L * data[0].period, offsets=offsets, validation=validation,
+                      scenario=lik.scenario(z))  # fmt: skip
+
+
+def _offsets(lik: Likelihood, z: Array) -> dict[str, tuple[float, float]]:
+    """Each sensor's offset: its mean over every log's samples [SI], with the std ``sqrt(S(0) / n)`` of a mean of
+    ``n`` samples of a process of density ``S(0)`` at frequency 0 (the model's, at ``z``)."""
+    sc = lik.scenario(z)
+    car = sc.car()
+    std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
+    total: dict[str, list[float]] = {}
+    for d in lik.data:
+        m = log_model(car, sc.road.spec(), d.speed, d.period, d.sensors, [std[s] for s in d.sensors], prior=False)
+        S0 = np.real(np.diagonal(core_spectrum(m).density(np.zeros(1))[0]))
+        for j, s in enumerate(d.sensors):
+            acc = total.setdefault(s, [0.0, 0.0, 0.0])
+            acc[0] += d.means[j] * d.counts[j]
+            acc[1] += d.counts[j]
+            acc[2] += S0[j] * d.counts[j]  # (sum of n S0: var of the sum)
+    return {s: (a / n, float(np.sqrt(v)) / n) for s, (a, n, v) in total.items()}

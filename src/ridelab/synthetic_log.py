@@ -1,0 +1,58 @@
+"""A test-drive log drawn from ridelab's own truth (SPEC 6's continuous road, sampled exactly), for checking the
+estimator (SPEC 11) and the identification (SPEC 13) against known parameters, and for planning a test drive:
+how long, how fast a logger, which sensors (:func:`simulated_log`)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ridelab.config import Scenario, parse_scenario
+from ridelab.logs import Log
+
+#: ridelab's truth starts at rest on the road; a logger records a vehicle already driving: this much is dropped [s].
+SETTLE_S = 5.0
+
+
+def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
+                  offsets: Sequence[float] | None = None) -> tuple[Log, Scenario]:  # fmt: skip
+    """The passive drive of ``sc``'s vehicle over its road as a log of its ``[kalman] sensors``.
+
+    Parameters
+    ----------
+    sc : Scenario — the vehicle, the road (its level, speed) and the sensors with their noise std
+    rate_hz : float — the logger's rate [Hz]; duration_s : float — the log's length [s] (after :data:`SETTLE_S`)
+    seed : int — the road's draw (``road.seed``) and the sensors' noise (``numpy.random.default_rng([seed, 1])``)
+    offsets : sequence of float or None — a constant added to each sensor [SI] (default none)
+
+    Returns
+    -------
+    Log — the sensors [SI] on the grid ``t = k / rate_hz``, no forces, nothing missing
+    Scenario — the scenario that drew it (its road seed set)
+    """
+    from ridelab.pipeline import run
+
+    data = sc.model_dump(exclude_none=True)
+    data["road"] = {**data["road"], "seed": int(seed)}
+    data["simulation"] = {**data.get("simulation", {}), "dt": 1.0 / rate_hz, "duration": duration_s + SETTLE_S,
+                          "discard": 0.0, "controllers": ["passive"]}  # fmt: skip
+    data["validation"] = {**data.get("validation", {}), "enabled": False}
+    data.pop("log", None)
+    drawn = parse_scenario(data)
+    res = run(drawn)
+    d, tr = res.design, res.trajectories["passive"]
+    k0 = round(SETTLE_S * rate_hz)
+    sensors = tuple(d.kalman.sensors)
+    sys_ = d.vehicle.system
+    rows = sys_.output_index(sensors)
+    y = (tr.x @ sys_.C[rows].T + np.hstack([tr.u, tr.r]) @ sys_.D[rows].T)[k0:]
+    rng = np.random.default_rng([int(seed), 1])
+    y = y + np.asarray(d.kalman.noise_std) * rng.standard_normal(y.shape)
+    if offsets is not None:
+        y = y + np.asarray(offsets, dtype=float)
+    n = y.shape[0]
+    log = Log(file=f"simulated(seed={seed})", t=np.arange(n) / rate_hz, period=1.0 / rate_hz,
+              sensors={s: y[:, j] for j, s in enumerate(sensors)}, forces=np.zeros((n, len(sys_.forces))),
+              speed=d.speed, lost_rows=0)  # fmt: skip
+    return log, drawn
