@@ -610,6 +610,40 @@ def estimate(
 
 
 @app.command()
+def identify(
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a \\[log] table (one log or a list) and the vehicle to start from.")],
+    free: Annotated[str, typer.Option("--free", help="Comma-separated keys to identify: vehicle.<key>, road.gq_n0, kalman.noise_std.<sensor>.")],
+    out: OutOpt = Path("ridelab-identify"),
+    figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
+) -> None:
+    """The vehicle from its own logs: maximum likelihood of the free keys with standard errors, 95 % intervals and
+    cross-validation; write DIR/identified.json, identified.toml (ready for ridelab run) and figures."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from ridelab import identification, report
+
+    keys = [k.strip() for k in free.split(",") if k.strip()]
+    console = _console()
+
+    def work() -> tuple[list[str], list[Path]]:
+        sc = _load(scenario, out)
+        columns = (TextColumn("identifying"), BarColumn(), TextColumn("iteration {task.completed:.0f}"),
+                   TextColumn("log L {task.fields[ll]}"), TimeElapsedColumn())  # fmt: skip
+        with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+            task = bar.add_task("fit", total=None, ll="-")
+            result = identification.identify_scenario(
+                sc, keys, lambda it, ll: bar.update(task, completed=it, ll=f"{ll:.10g}"))
+        header = (f"ridelab identify {scenario} --free {','.join(result.keys)}: "
+                  + ("converged" if result.converged else "NOT converged: " + result.message))  # fmt: skip
+        return report.identify_lines(result.document()), report.write_identified(result, out, figures, header)
+
+    lines, written = _guarded(out, work)
+    for line in lines:
+        console.print(line, markup=False, highlight=False)
+    console.print("wrote " + ", ".join(str(p) for p in written))
+
+
+@app.command()
 def road(
     profile: Annotated[
         Path,

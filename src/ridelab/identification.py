@@ -56,6 +56,9 @@ SEGMENT_S = 8.0
 #: The search's first stages' segment lengths [s]: short segments smooth the likelihood (broad resonances, cheap
 #: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.
 COARSE_SEGMENTS_S = (1.0,)
+#: The autocovariance is taken from the density on a grid of at least this span [s] (its aliasing at that lag: the
+#: slowest mode, the road's, leaves ~1e-6 of the expected periodogram at 16 s and 2e-2 at 2 s, measured).
+AUTOCOVARIANCE_S = 16.0
 #: An eigenvalue of the Fisher information below this fraction of the largest: a direction the logs cannot see.
 IDENTIFIABLE_RTOL = 1e-10
 #: The step in ``log theta`` of the spectra's central differences (gradient, Fisher information).
@@ -109,11 +112,14 @@ class CoreSpectrum:
 
     def _resolvent(self, omega: Array) -> tuple[Array, Array, Array]:
         """``z = e^{j w}``, ``M(z) = z I - A(z)`` (n_w, n_c, n_c) and ``C(z)`` (n_w, m, n_c)."""
-        z = np.exp(1j * np.asarray(omega, dtype=float))
-        zl = z[:, None] ** (-self.lags[None, :].astype(float))  # (n_w, n_lags)
-        Az = np.einsum("wl,lij->wij", zl, self.A)
-        Cz = np.einsum("wl,lij->wij", zl, self.C)
-        return z, z[:, None, None] * np.eye(self.A.shape[1])[None] - Az, Cz
+        w = np.asarray(omega, dtype=float)
+        z = np.exp(1j * w)
+        zl = np.exp(-1j * np.outer(w, self.lags.astype(float)))  # (n_w, n_lags): z^-l
+        n_c, m = self.A.shape[1], self.C.shape[1]
+        M = -(zl @ self.A.reshape(self.lags.size, -1)).reshape(w.size, n_c, n_c)
+        M[:, np.arange(n_c), np.arange(n_c)] += z[:, None]
+        Cz = (zl @ self.C.reshape(self.lags.size, -1)).reshape(w.size, m, n_c)
+        return z, M, Cz
 
     def force_response(self, omega: Array) -> Array:
         """The sensors' response to the forces, ``C(z) (z I - A(z))^-1 Gu + Du z^-1``, shape (n_w, m, n_f)."""
@@ -296,18 +302,19 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) 
 # --- the model: expected periodograms -------------------------------------------------------------------------------
 
 
-def expected_periodogram(spectrum: CoreSpectrum, taper: Taper) -> Array:
+def expected_periodogram(spectrum: CoreSpectrum, taper: Taper, period: float) -> Array:
     """``I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) g(tau) e^(-j w_k tau)`` at the taper's bins, shape (n_b, m, m).
 
-    ``c(tau) = (1 / 2L) sum_q S(pi q / L) e^(j pi q tau / L)`` (the inverse FFT of the density on ``2 L`` points: the
-    autocovariance aliased at ``2 L`` lags, where the sensors' is far below double precision), then the lags
-    ``-(L-1) .. -1`` folded onto ``1 .. L-1`` for an FFT of ``L`` points.
+    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)`` (the inverse FFT of the density on ``M`` points, the
+    power of two at least ``2 L`` and :data:`AUTOCOVARIANCE_S` / ``period``: the autocovariance aliased at ``M``
+    lags), then the lags ``-(L-1) .. -1`` folded onto ``1 .. L-1`` for an FFT of ``L`` points.
     """
     L = taper.L
-    S = spectrum.density(np.pi * np.arange(L + 1) / L)  # (L+1, m, m): w in [0, pi] of a real process
-    c = np.fft.irfft(S, n=2 * L, axis=0)  # (2L, m, m): c(tau), tau = 0 .. 2L-1 (negative lags at the end)
+    M = int(2 ** np.ceil(np.log2(max(2 * L, AUTOCOVARIANCE_S / period))))
+    S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
+    c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
     b = c[:L] * taper.g[:, None, None]
-    b[1:] += c[L + 1 :] * taper.g[1:][::-1][:, None, None]  # c(tau - L) g(L - tau), tau = 1 .. L-1
+    b[1:] += c[M - L + 1 :] * taper.g[1:][::-1][:, None, None]  # c(tau - L) g(L - tau), tau = 1 .. L-1
     Ik = np.fft.fft(b, axis=0)[taper.bins]
     return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
 
@@ -418,7 +425,7 @@ class Likelihood:
             m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
             spec = core_spectrum(m)
             taper = self.data[g.logs[0]].taper
-            Ik = expected_periodogram(spec, taper)
+            Ik = expected_periodogram(spec, taper, g.period)
             T = None
             if any(not self.data[i].passive for i in g.logs):
                 T = spec.force_response(2 * np.pi * taper.bins / taper.L)
@@ -564,6 +571,35 @@ def _refusal(keys: Sequence[str], combo: str) -> ScenarioError:
 
 
 @dataclass(frozen=True)
+class SpectraPair:
+    """One log's sensor PSD, measured (the segments' mean tapered periodogram) and the model's expectation of it.
+
+    Parameters
+    ----------
+    file : str; sensors : tuple of str
+    frequency_hz : array, shape (n_b,)
+    measured, model : array, shape (n_b, m) — one-sided PSD [SI unit^2/Hz]
+    """
+
+    file: str
+    sensors: tuple[str, ...]
+    frequency_hz: Array
+    measured: Array
+    model: Array
+
+
+def spectra_pairs(lik: Likelihood, z: Array) -> tuple[SpectraPair, ...]:
+    """Each log's :class:`SpectraPair` at ``z``: ``2 h diag(A_k / P)`` and ``2 h diag(I_k)`` (``h`` the period)."""
+    out = []
+    for d, (Ik, T) in zip(lik.data, lik.model(z), strict=True):
+        meas = np.real(np.diagonal(_gram(d, T), axis1=1, axis2=2)) / d.n_segments
+        out.append(SpectraPair(file=d.file, sensors=d.sensors, frequency_hz=d.taper.bins / (d.taper.L * d.period),
+                               measured=2 * d.period * meas,
+                               model=2 * d.period * np.real(np.diagonal(Ik, axis1=1, axis2=2))))  # fmt: skip
+    return tuple(out)
+
+
+@dataclass(frozen=True)
 class Identified:
     """An identification (SPEC 13).
 
@@ -580,8 +616,9 @@ class Identified:
     segment_s : float — the first log's segment length [s]
     offsets : dict of str to (float, float) — each sensor's offset [SI] and its std (mean over every log)
     validation : list of dict — per log: its file, its spectral NIS under the fit on all logs and (two logs or more)
-        under the fit on the others, with the 95 % half-width
+        under the fit on the others, with the 95 % band
     scenario : Scenario — the scenario with the estimates
+    spectra : tuple of SpectraPair — per log, the measured and the identified model's sensor PSD (the figure's)
     """
 
     keys: tuple[str, ...]
@@ -599,6 +636,7 @@ class Identified:
     offsets: dict[str, tuple[float, float]]
     validation: list[dict[str, Any]]
     scenario: Scenario
+    spectra: tuple[SpectraPair, ...]
 
     def ci95(self) -> Array:
         """``exp(log theta +- 1.96 se)`` [SI], shape (n_keys, 2)."""
@@ -762,7 +800,44 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
     return Identified(keys=keys, values=np.exp(z), log_std=sd, start=start, correlation=corr,
                       log_likelihood=lik(z), iterations=iterations, converged=converged, message=message,
                       n_samples=n_samples, kappa=kappa, segment_s=data[0].taper.L * data[0].period, offsets=offsets, validation=validation,
-                      scenario=lik.scenario(z))  # fmt: skip
+                      scenario=lik.scenario(z), spectra=spectra_pairs(lik, z))  # fmt: skip
+
+
+def identify_scenario(sc: Scenario, keys: Sequence[str], progress: Progress | None = None) -> Identified:
+    """:func:`identify` on the scenario's logs (``[log] file``, one or several); ``road.gq_n0 = "auto"`` frees the
+    road level (from class E's) if ``keys`` does not list it.
+
+    Raises
+    ------
+    ScenarioError
+        A bad log or ``[log]`` table, or what :func:`identify` refuses.
+    """
+    from ridelab.logs import log_from_section
+
+    files = sc.log.file if isinstance(sc.log.file, list) else [sc.log.file] if sc.log.file else []
+    if not files:
+        raise ScenarioError("log.file", None, "a log (or a list of logs) to identify from")
+    keys = tuple(keys)
+    if sc.road.auto and "road.gq_n0" not in keys:
+        keys = (*keys, "road.gq_n0")
+    car = sc.car()
+    logs = [log_from_section(sc.log, tuple(sc.kalman.sensors), car.system.forces, sc.road.speed_kmh, str(f))
+            for f in files]  # fmt: skip
+    return identify(sc, keys, logs, progress)
+
+
+def identified_toml(result: Identified, header: str = "") -> str:
+    """The scenario with the identified values as TOML (``ridelab run`` reads it), its logs' paths absolute."""
+    from pathlib import Path
+
+    from ridelab.config import to_toml
+
+    sc = result.scenario
+    files = sc.log.file if isinstance(sc.log.file, list) else [sc.log.file] if sc.log.file else []
+    if files:
+        absolute = [str(Path(f).resolve()) for f in files]
+        sc = sc.model_copy(update={"log": sc.log.model_copy(update={"file": absolute if isinstance(sc.log.file, list) else absolute[0]})})
+    return to_toml(sc, header)
 
 
 def _offsets(lik: Likelihood, z: Array) -> dict[str, tuple[float, float]]:

@@ -556,3 +556,48 @@ def fig_log_road(distance: np.ndarray, heights: dict[str, tuple[np.ndarray, np.n
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper right")
     _save(fig, path, 110)
+
+
+def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: np.ndarray, path: Path) -> None:
+    """Each identified parameter: its estimate with the 95 % interval and the search's start, relative to the
+    estimate (log scale: a start 5x off and an interval of 0.1 % on one axis)."""
+    fig, ax = _subplots(1, 1, figsize=(9.0, 0.45 * len(keys) + 1.6))
+    y = np.arange(len(keys))[::-1]
+    lo, hi = ci95[:, 0] / value, ci95[:, 1] / value
+    ax.errorbar(np.ones(len(keys)), y, xerr=[1 - lo, hi - 1], fmt="o", color="C0", capsize=3, label="estimate, 95 %")
+    ax.plot(start / value, y, "x", color="C3", label="start")
+    ax.set_xscale("log")
+    ax.set_yticks(y, [k.split(".", 1)[-1] for k in keys], fontsize=8)
+    ax.set_xlabel("value / estimate")
+    ax.set_title("identified parameters", loc="left", fontsize=10)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7, loc="lower right")
+    _save(fig, path, 110)
+
+
+def fig_identified_psd(pairs: list[Any], path: Path) -> None:
+    """Each sensor's PSD in every log, measured (the segments' mean tapered periodogram) beside the identified
+    model's expectation of it (``ridelab.identification.SpectraPair``)."""
+    from ridelab.models.vehicle import signal_unit
+
+    sensors = list(dict.fromkeys(s for p in pairs for s in p.sensors))
+    cols = 3 if len(sensors) > 4 else 2 if len(sensors) > 1 else 1
+    rows = -(-len(sensors) // cols)
+    fig, axes = _subplots(rows, cols, figsize=(4.2 * cols, 3.0 * rows), squeeze=False)
+    for ax, s in zip(axes.ravel(), sensors, strict=False):
+        for i, p in enumerate(pairs):
+            if s not in p.sensors:
+                continue
+            j = p.sensors.index(s)
+            ax.loglog(p.frequency_hz, p.measured[:, j], color=f"C{i}", lw=0.6, alpha=0.6,
+                      label=f"{Path(p.file).name}: measured")  # fmt: skip
+            ax.loglog(p.frequency_hz, p.model[:, j], color="k" if i == 0 else f"C{i}", lw=1.0, ls="--",
+                      label="identified model" if i == 0 else None)  # fmt: skip
+        ax.set_title(s, loc="left", fontsize=9)
+        ax.set_xlabel("frequency [Hz]", fontsize=8)
+        ax.set_ylabel(f"PSD [({signal_unit(s)})²/Hz]", fontsize=8)  # (SI, as the spectra are)
+        ax.grid(alpha=0.3, which="both")
+    for ax in axes.ravel()[len(sensors):]:
+        ax.set_visible(False)
+    axes.ravel()[0].legend(fontsize=6, loc="lower left")
+    _save(fig, path, 110)

@@ -657,3 +657,43 @@ def estimate_lines(doc: dict[str, Any]) -> list[str]:
     out.append(f"{doc['n_samples']} samples at {doc['sample_period_s']:.4g} s, {doc['speed_kmh']:.4g} km/h, "
                f"{doc['lost_rows']} lost rows; log-likelihood {doc['log_likelihood']:.6g}")  # fmt: skip
     return out
+
+
+IDENTIFIED_FILE = "identified.json"
+IDENTIFIED_SCENARIO = "identified.toml"
+FIG_IDENTIFIED = "fig_identified.png"
+FIG_IDENTIFIED_PSD = "fig_identified_psd.png"
+
+
+def write_identified(result: Any, out_dir: Path, figures: bool = True, header: str = "") -> list[Path]:
+    """``ridelab identify``'s outputs (SPEC 13), atomically into ``out_dir``: ``identified.json``,
+    ``identified.toml`` (the scenario with the identified values) and, with ``figures``, the parameters against
+    their starts and the sensors' measured PSD beside the identified model's."""
+    from ridelab.identification import identified_toml
+
+    plots = _Plots()
+
+    def fill(tmp: Path) -> None:
+        _write_json(result.document(), tmp / IDENTIFIED_FILE)
+        (tmp / IDENTIFIED_SCENARIO).write_text(identified_toml(result, header), encoding="utf-8")
+        if figures:
+            plots.fig_identified(list(result.keys), result.values, result.ci95(), result.start, tmp / FIG_IDENTIFIED)
+            plots.fig_identified_psd(list(result.spectra), tmp / FIG_IDENTIFIED_PSD)
+
+    return write_files(out_dir, fill)
+
+
+def identify_lines(doc: dict[str, Any]) -> list[str]:
+    """The terminal summary of ``identified.json``: whether the search converged, then each parameter."""
+    out = [("CONVERGED: " if doc["converged"] else "NOT converged: ") + doc["message"]
+           + f" ({doc['iterations']} iterations, {doc['n_samples']} samples, log-likelihood {doc['log_likelihood']:.8g})"]
+    width = max(len(k) for k in doc["parameters"])
+    for k, p in doc["parameters"].items():
+        rel = 100 * p["std"] / p["value"]
+        out.append(f"{k:<{width}}  {p['value']:.6g}  ± {rel:.3g} %  (95 % {p['ci95'][0]:.6g}-{p['ci95'][1]:.6g}; "
+                   f"start {p['start']:.4g})")  # fmt: skip
+    for v in doc["validation"]:
+        cv = f", cross-validated {v['nis_cross_validated']:.4f}" if "nis_cross_validated" in v else ""
+        out.append(f"{Path(v['file']).name}: spectral NIS {v['nis']:.4f}{cv} (95 % band {v['nis_band95'][0]:.4f}-"
+                   f"{v['nis_band95'][1]:.4f}) {'consistent' if v['consistent'] else 'NOT consistent'}")  # fmt: skip
+    return out
