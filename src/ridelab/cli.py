@@ -611,8 +611,10 @@ def estimate(
 
 @app.command()
 def identify(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a \\[log] table (one log or a list) and the vehicle to start from.")],
-    free: Annotated[str, typer.Option("--free", help="Comma-separated keys to identify: vehicle.<key>, road.gq_n0, kalman.noise_std.<sensor>.")],
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a \\[log] table (one log or a list) and the "
+                                                  "vehicle to start from.")],
+    free: Annotated[str, typer.Option("--free", help="Comma-separated keys to identify: vehicle.<key>, road.gq_n0, "
+                                                     "kalman.noise_std.<sensor>.")],
     out: OutOpt = Path("ridelab-identify"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
@@ -627,12 +629,15 @@ def identify(
 
     def work() -> tuple[list[str], list[Path]]:
         sc = _load(scenario, out)
-        columns = (TextColumn("identifying"), BarColumn(), TextColumn("iteration {task.completed:.0f}"),
-                   TextColumn("log L {task.fields[ll]}"), TimeElapsedColumn())  # fmt: skip
-        with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
-            task = bar.add_task("fit", total=None, ll="-")
-            result = identification.identify_scenario(
-                sc, keys, lambda it, ll: bar.update(task, completed=it, ll=f"{ll:.10g}"))
+        if not sys.stderr.isatty():  # (a progress bar only on a terminal: a pipe or a file gets the result alone)
+            result = identification.identify_scenario(sc, keys)
+        else:
+            columns = (TextColumn("identifying"), BarColumn(), TextColumn("iteration {task.completed:.0f}"),
+                       TextColumn("log L {task.fields[ll]}"), TimeElapsedColumn())  # fmt: skip
+            with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+                task = bar.add_task("fit", total=None, ll="-")
+                result = identification.identify_scenario(
+                    sc, keys, lambda it, ll: bar.update(task, completed=it, ll=f"{ll:.10g}"))
         header = (f"ridelab identify {scenario} --free {','.join(result.keys)}: "
                   + ("converged" if result.converged else "NOT converged: " + result.message))  # fmt: skip
         return report.identify_lines(result.document()), report.write_identified(result, out, figures, header)

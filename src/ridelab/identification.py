@@ -48,7 +48,7 @@ from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
 from ridelab.log_estimation import LogModel, log_model
 from ridelab.logs import Log
-from ridelab.models.statespace import Array, psd_factor
+from ridelab.models.statespace import Array
 
 #: The segments' length [s] (rounded to a power of two of samples): 0.12 Hz between the bins used, which resolves
 #: the body's resonances (half-power widths ~0.5 Hz) and leaves 29 segments in 120 s.
@@ -56,9 +56,6 @@ SEGMENT_S = 8.0
 #: The search's first stages' segment lengths [s]: short segments smooth the likelihood (broad resonances, cheap
 #: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.
 COARSE_SEGMENTS_S = (1.0,)
-#: The autocovariance is taken from the density on a grid of at least this span [s] (its aliasing at that lag: the
-#: slowest mode, the road's, leaves ~1e-6 of the expected periodogram at 16 s and 2e-2 at 2 s, measured).
-AUTOCOVARIANCE_S = 16.0
 #: An eigenvalue of the Fisher information below this fraction of the largest: a direction the logs cannot see.
 IDENTIFIABLE_RTOL = 1e-10
 #: The step in ``log theta`` of the spectra's central differences (gradient, Fisher information).
@@ -130,11 +127,10 @@ class CoreSpectrum:
     def density(self, omega: Array) -> Array:
         """``S(w) = C(z) (z I - A(z))^-1 Q (.)^H C(z)^H + diag(R)``, ``z = e^{j w}``; shape (n_w, m, m) [sensor
         units^2 per (rad/sample)/(2 pi)]: ``c(0) = (1/2 pi) integral of S over (-pi, pi)``."""
-        z, M, Cz = self._resolvent(omega)
-        Lq = psd_factor(0.5 * (self.Q + self.Q.T))
-        G = np.linalg.solve(M, np.broadcast_to(Lq, (z.size, *Lq.shape)))  # (zI - A)^-1 L, L L' = Q
-        T = Cz @ G
-        return np.asarray(T @ np.conj(np.swapaxes(T, 1, 2)) + np.diag(self.R)[None])
+        _, M, Cz = self._resolvent(omega)
+        T = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.swapaxes(Cz, 1, 2)), 1, 2)  # C(z) (zI - A(z))^-1
+        S = T @ (0.5 * (self.Q + self.Q.T)) @ np.conj(np.swapaxes(T, 1, 2))
+        return np.asarray(S + np.diag(self.R)[None])
 
 
 def core_spectrum(model: LogModel) -> CoreSpectrum:
@@ -192,7 +188,7 @@ class Taper:
     kappa: float
 
     @property
-    def L(self) -> int:  # noqa: N802 (the segment length's usual name)
+    def L(self) -> int:
         """Samples per segment."""
         return int(self.h.size)
 
@@ -206,10 +202,8 @@ def segment_taper(period: float, segment_s: float = SEGMENT_S) -> Taper:
     ``G(j, Delta) = sum_u h_u h_(u - Delta) e^(-2 pi i j u / L)`` (the normalised covariance of two ordinates of a
     spectrum flat over a few bins; Percival & Walden 1993, sec. 6.17).
     """
-    from scipy.signal.windows import hann
-
     L = int(2 ** max(6, round(np.log2(segment_s / period))))
-    h = hann(L, sym=False)
+    h = np.sin(np.pi * np.arange(L) / L) ** 2  # (the periodic Hann window, 0.5 - 0.5 cos(2 pi t / L))
     h = h / np.sqrt(np.sum(h**2))
     spec = np.fft.fft(np.concatenate([h, np.zeros(L)]))
     g = np.fft.ifft(np.abs(spec) ** 2).real[:L]  # (sum_t h_t h_(t+tau), no wrap with the zero padding)
@@ -287,7 +281,8 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) 
     seg = np.array([Y[s : s + L] for s in starts])  # (n_seg, L, m)
     D = np.fft.fft(seg * h, axis=1)[:, taper.bins]
     Useg = np.array([log.forces[s : s + L] for s in starts])
-    U = np.fft.fft(Useg * h, axis=1)[:, taper.bins] if np.any(Useg) else np.zeros((len(starts), taper.bins.size, log.forces.shape[1]))
+    nf = log.forces.shape[1]
+    U = np.fft.fft(Useg * h, axis=1)[:, taper.bins] if np.any(Useg) else np.zeros((len(starts), taper.bins.size, nf))
     gram = np.einsum("pka,pkb->kab", D, np.conj(D))
     fin = np.isfinite(Y)
     counts = fin.sum(axis=0)
@@ -302,15 +297,16 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) 
 # --- the model: expected periodograms -------------------------------------------------------------------------------
 
 
-def expected_periodogram(spectrum: CoreSpectrum, taper: Taper, period: float) -> Array:
+def expected_periodogram(spectrum: CoreSpectrum, taper: Taper) -> Array:
     """``I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) g(tau) e^(-j w_k tau)`` at the taper's bins, shape (n_b, m, m).
 
-    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)`` (the inverse FFT of the density on ``M`` points, the
-    power of two at least ``2 L`` and :data:`AUTOCOVARIANCE_S` / ``period``: the autocovariance aliased at ``M``
-    lags), then the lags ``-(L-1) .. -1`` folded onto ``1 .. L-1`` for an FFT of ``L`` points.
+    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M = 2 L``
+    points: the autocovariance aliased at ``2 L`` lags (16 s with :data:`SEGMENT_S`, where the slowest mode, the
+    road's, leaves ~1e-6 of ``I_k``; 2 s, the coarse stages', leave 2e-2: they only bring the search's start), then
+    the lags ``-(L-1) .. -1`` folded onto ``1 .. L-1`` for an FFT of ``L`` points.
     """
     L = taper.L
-    M = int(2 ** np.ceil(np.log2(max(2 * L, AUTOCOVARIANCE_S / period))))
+    M = 2 * L
     S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
     c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
     b = c[:L] * taper.g[:, None, None]
@@ -336,7 +332,8 @@ def value_of(sc: Scenario, key: str) -> float:
     if section == "vehicle":
         params = sc.vehicle.params().as_dict()
         if name not in params:
-            raise ScenarioError("--free", key, f"a key of the {sc.vehicle.model} car: {', '.join('vehicle.' + k for k in params)}")
+            known = ", ".join("vehicle." + k for k in params)
+            raise ScenarioError("--free", key, f"a key of the {sc.vehicle.model} car: {known}")
         return float(params[name])
     if key == "road.gq_n0":
         return sc.road.resolved_gq_n0()
@@ -425,7 +422,7 @@ class Likelihood:
             m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
             spec = core_spectrum(m)
             taper = self.data[g.logs[0]].taper
-            Ik = expected_periodogram(spec, taper, g.period)
+            Ik = expected_periodogram(spec, taper)
             T = None
             if any(not self.data[i].passive for i in g.logs):
                 T = spec.force_response(2 * np.pi * taper.bins / taper.L)
@@ -781,7 +778,8 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
     if at_bound.any():
         converged = False
         message = "at a physical bound: " + ", ".join(
-            f"{k} ({np.exp(a):.3g}..{np.exp(c):.3g})" for k, a, c, on in zip(keys, lo, hi, at_bound, strict=True) if on)  # fmt: skip
+            f"{k} ({np.exp(a):.3g}..{np.exp(c):.3g})"
+            for k, a, c, on in zip(keys, lo, hi, at_bound, strict=True) if on)  # fmt: skip
     validation = []
     for i, d in enumerate(data):
         nis, half = spectral_nis(lik, z, i)
@@ -799,7 +797,8 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
     n_samples = sum(d.n_samples for d in data)
     return Identified(keys=keys, values=np.exp(z), log_std=sd, start=start, correlation=corr,
                       log_likelihood=lik(z), iterations=iterations, converged=converged, message=message,
-                      n_samples=n_samples, kappa=kappa, segment_s=data[0].taper.L * data[0].period, offsets=offsets, validation=validation,
+                      n_samples=n_samples, kappa=kappa, segment_s=data[0].taper.L * data[0].period, offsets=offsets,
+                      validation=validation,
                       scenario=lik.scenario(z), spectra=spectra_pairs(lik, z))  # fmt: skip
 
 
@@ -836,7 +835,8 @@ def identified_toml(result: Identified, header: str = "") -> str:
     files = sc.log.file if isinstance(sc.log.file, list) else [sc.log.file] if sc.log.file else []
     if files:
         absolute = [str(Path(f).resolve()) for f in files]
-        sc = sc.model_copy(update={"log": sc.log.model_copy(update={"file": absolute if isinstance(sc.log.file, list) else absolute[0]})})
+        given = absolute if isinstance(sc.log.file, list) else absolute[0]
+        sc = sc.model_copy(update={"log": sc.log.model_copy(update={"file": given})})
     return to_toml(sc, header)
 
 

@@ -11,6 +11,8 @@ import numpy as np
 from ridelab.config import Scenario, parse_scenario
 from ridelab.logs import Log
 
+#: The simulation's longest step [s]: a slower logger's samples are every k-th of a run at ``period / k``.
+MAX_STEP_S = 0.005
 #: ridelab's truth starts at rest on the road; a logger records a vehicle already driving: this much is dropped [s].
 SETTLE_S = 5.0
 
@@ -22,7 +24,9 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
     Parameters
     ----------
     sc : Scenario — the vehicle, the road (its level, speed) and the sensors with their noise std
-    rate_hz : float — the logger's rate [Hz]; duration_s : float — the log's length [s] (after :data:`SETTLE_S`)
+    rate_hz : float — the logger's rate [Hz] (the run's step ``1 / (k rate_hz)`` at most :data:`MAX_STEP_S`, every
+        k-th step logged: exact samples of the continuous truth)
+    duration_s : float — the log's length [s] (after :data:`SETTLE_S`)
     seed : int — the road's draw (``road.seed``) and the sensors' noise (``numpy.random.default_rng([seed, 1])``)
     offsets : sequence of float or None — a constant added to each sensor [SI] (default none)
 
@@ -35,18 +39,19 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
 
     data = sc.model_dump(exclude_none=True)
     data["road"] = {**data["road"], "seed": int(seed)}
-    data["simulation"] = {**data.get("simulation", {}), "dt": 1.0 / rate_hz, "duration": duration_s + SETTLE_S,
+    every = int(np.ceil(1.0 / (rate_hz * MAX_STEP_S) - 1e-9))
+    data["simulation"] = {**data.get("simulation", {}), "dt": 1.0 / (rate_hz * every), "duration": duration_s + SETTLE_S,
                           "discard": 0.0, "controllers": ["passive"]}  # fmt: skip
     data["validation"] = {**data.get("validation", {}), "enabled": False}
     data.pop("log", None)
     drawn = parse_scenario(data)
     res = run(drawn)
     d, tr = res.design, res.trajectories["passive"]
-    k0 = round(SETTLE_S * rate_hz)
+    k0 = round(SETTLE_S * rate_hz) * every
     sensors = tuple(d.kalman.sensors)
     sys_ = d.vehicle.system
     rows = sys_.output_index(sensors)
-    y = (tr.x @ sys_.C[rows].T + np.hstack([tr.u, tr.r]) @ sys_.D[rows].T)[k0:]
+    y = (tr.x @ sys_.C[rows].T + np.hstack([tr.u, tr.r]) @ sys_.D[rows].T)[k0::every]
     rng = np.random.default_rng([int(seed), 1])
     y = y + np.asarray(d.kalman.noise_std) * rng.standard_normal(y.shape)
     if offsets is not None:

@@ -1,0 +1,265 @@
+"""Identification (SPEC 13): the debiased Whittle likelihood's parts against closed forms and dense references,
+recovery and interval coverage on ridelab's own truth, the identifiability refusals and the command."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from log_reference import dense_transition
+from ridelab import identification as idn
+from ridelab.cli import app
+from ridelab.config import load_scenario, parse_scenario
+from ridelab.errors import ScenarioError
+from ridelab.log_estimation import log_model
+from ridelab.logs import Log
+from ridelab.synthetic_log import simulated_log
+
+runner = CliRunner()
+pytestmark = pytest.mark.xdist_group("identification")  # (one process: the logs and the fits are shared)
+
+RATE_HZ = 50.0  # (the wheel hop, 9 Hz, below the 25 Hz Nyquist frequency; the model samples exactly, aliasing included)
+KEYS = ("vehicle.spring_front", "vehicle.spring_rear", "vehicle.damper_front", "vehicle.damper_rear", "road.gq_n0")
+START = np.array([1.3, 0.8, 1.25, 0.75, 2.0])  # the start, relative to the truth
+
+
+def _truth():  # type: ignore[no-untyped-def]
+    return parse_scenario({"road": {"iso_class": "E"}})
+
+
+def _true_values() -> np.ndarray:
+    return np.array([idn.value_of(_truth(), k) for k in KEYS])
+
+
+def _start():  # type: ignore[no-untyped-def]
+    return idn.with_values(_truth(), dict(zip(KEYS, _true_values() * START, strict=True)))
+
+
+# --- closed forms and dense references --------------------------------------------------------------------------
+
+
+def test_expected_periodogram_of_an_ar1_equals_the_dense_quadratic_form() -> None:
+    # closed form: x[k+1] = a x[k] + w, y = x + v has c(0) = q / (1 - a^2) + r, c(tau) = a^|tau| q / (1 - a^2);
+    # E[d_k d_k^*] = h' diag(e^-jwt) C diag(e^jwt) h with the Toeplitz covariance C written out densely
+    a, q, r = 0.95, 0.3, 0.2
+    spec = idn.CoreSpectrum(lags=np.array([0]), A=np.array([[[a]]]), C=np.array([[[1.0]]]), Q=np.array([[q]]),
+                            R=np.array([r]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
+    taper = idn.segment_taper(1.0, 256.0)  # (L = 256 samples)
+    L = taper.L
+    tau = np.abs(np.arange(L)[:, None] - np.arange(L)[None, :])
+    C = a**tau * q / (1 - a**2) + r * (tau == 0)
+    w = 2 * np.pi * taper.bins / L
+    E = taper.h[None, :] * np.exp(-1j * np.outer(w, np.arange(L)))  # (n_b, L): d_k = E y
+    dense = np.real(np.einsum("kt,ts,ks->k", E, C, np.conj(E)))
+    got = idn.expected_periodogram(spec, taper)[:, 0, 0]
+    assert np.allclose(got.real, dense, rtol=1e-9, atol=0)
+    assert np.abs(got.imag).max() <= 1e-12 * dense.max()
+    # and white noise alone: its variance at every bin (sum h^2 = 1)
+    white = idn.CoreSpectrum(lags=np.array([0]), A=np.zeros((1, 1, 1)), C=np.zeros((1, 1, 1)), Q=np.zeros((1, 1)),
+                             R=np.array([r]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
+    assert np.allclose(idn.expected_periodogram(white, taper)[:, 0, 0].real, r, rtol=1e-12)
+
+
+@pytest.mark.parametrize("period", [0.004, 0.02])
+def test_core_spectrum_equals_the_dense_models_transfer(period: float) -> None:
+    # reference: the log model's dense transition (tests/log_reference.py), S = H (zI - F)^-1 Q (.)^H H' + R at a few
+    # frequencies; ridelab evaluates only the core, the delay line's entries as powers of z (a whole delay at 4 ms,
+    # a fractional one with moments at 20 ms)
+    sc = _truth()
+    m = log_model(sc.car(), sc.road.spec(), sc.road.speed, period, tuple(sc.kalman.sensors),
+                  sc.kalman.resolved_noise_std(), prior=False)  # fmt: skip
+    F, _, Q = dense_transition(m)
+    H = m.H.copy()
+    H[:, [i for i, s in enumerate(m.states) if s.startswith("offset_")]] = 0.0
+    w = np.array([0.013, 0.2, 1.1, 2.9])
+    core = idn.core_spectrum(m).density(w)
+    for k, wk in enumerate(w):
+        T = H @ np.linalg.solve(np.exp(1j * wk) * np.eye(m.n) - F, np.eye(m.n))
+        S = T @ Q @ np.conj(T.T) + np.diag(m.R)
+        assert np.abs(core[k] - S).max() <= 1e-9 * np.abs(S).max()
+
+
+def test_kappa_is_the_exact_variance_factor_of_the_ordinates() -> None:
+    # closed form for white noise y ~ N(0, I): the sum of the used ordinates of every half-overlapping segment is
+    # y' B y with B = Re(W^H W) (W stacks the tapered DFT rows), of variance 2 tr(B^2); kappa counts it per
+    # ordinate (interior segments: two neighbours each; P segments have 2 (P - 1) neighbour pairs)
+    taper = idn.segment_taper(1.0, 64.0)
+    L, P = taper.L, 40
+    n = L // 2 * (P + 1)
+    rows = []
+    for p in range(P):
+        s = p * L // 2
+        for k in taper.bins:
+            r = np.zeros(n, dtype=complex)
+            r[s : s + L] = taper.h * np.exp(-2j * np.pi * k * np.arange(L) / L)
+            rows.append(r)
+    W = np.array(rows)
+    B = np.real(np.conj(W.T) @ W)
+    per_ordinate = 2 * np.trace(B @ B) / len(rows)  # (one complex ordinate alone, |d|^2 ~ Exp(1): variance 1)
+    assert per_ordinate == pytest.approx(taper.kappa, rel=0.01)  # (the end segments and bins lack a neighbour: < 1 %)
+    assert 1.05 < taper.kappa < 1.3
+
+
+# --- on ridelab's own truth ---------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def fits() -> list:  # type: ignore[type-arg]
+    """Three seeds' 60 s logs at 50 Hz of the paper's vehicle, each identified alone from a start 20-100 % off."""
+    out = []
+    for seed in (3, 4, 5):
+        log, _ = simulated_log(_truth(), RATE_HZ, 60.0, seed, offsets=[0.3, -0.2, 0.5, -0.4, 0.01, -0.02])
+        out.append((log, idn.identify(_start(), KEYS, [log], validate=False)))
+    return out
+
+
+def test_recovery_and_interval_coverage_on_three_seeds(fits: list) -> None:  # type: ignore[type-arg]
+    # the estimate within 3.5 standard errors of the truth for every key and seed (P ~ 0.7 % that one of 15 honest
+    # intervals misses so far) and 11 of the 15 true values inside their 95 % interval (binomial: P(<= 10) = 0.06 %)
+    true = _true_values()
+    inside = 0
+    for _, r in fits:
+        assert r.converged, r.message
+        z = np.log(r.values / true) / r.log_std
+        assert np.abs(z).max() < 3.5, dict(zip(KEYS, z, strict=True))
+        ci = r.ci95()
+        inside += int(np.sum((ci[:, 0] <= true) & (true <= ci[:, 1])))
+        assert np.abs(r.values / true - 1)[:4].max() < 0.01  # (springs and dampers within 1 % on 60 s at 50 Hz)
+    assert inside >= 11
+
+
+def test_offsets_are_the_sensors_means_within_their_std(fits: list) -> None:  # type: ignore[type-arg]
+    offsets = [0.3, -0.2, 0.5, -0.4, 0.01, -0.02]
+    for _, r in fits:
+        for (s, (v, sd)), o in zip(r.offsets.items(), offsets, strict=True):
+            assert abs(v - o) < 4 * sd, (s, v, o, sd)
+
+
+def test_likelihood_is_higher_at_the_truth_than_at_a_perturbed_vehicle(fits: list) -> None:  # type: ignore[type-arg]
+    log = fits[0][0]
+    lik = idn.Likelihood(_truth(), KEYS, [idn.log_spectra(log, tuple(_truth().kalman.sensors))])
+    z = np.log(_true_values())
+    for i in range(len(KEYS)):
+        for f in (0.95, 1.05):
+            zp = z.copy()
+            zp[i] += np.log(f)
+            assert lik(z) > lik(zp), (KEYS[i], f)
+
+
+def test_fisher_information_matches_the_finite_difference_hessian(fits: list) -> None:  # type: ignore[type-arg]
+    # the expected (Fisher) information from the spectra's first derivatives against the observed one, the second
+    # differences of the log-likelihood, at the estimate: they agree up to the data's noise, O(1/sqrt(ordinates)),
+    # here a few per cent on the diagonal
+    log, r = fits[0]
+    lik = idn.Likelihood(_truth(), KEYS, [idn.log_spectra(log, tuple(_truth().kalman.sensors))])
+    z = np.log(r.values)
+    _, g, F = lik.derivatives(z)
+    H = -lik.hessian(z)
+    assert np.allclose(np.diag(H), np.diag(F), rtol=0.1)
+    corr_F = F / np.sqrt(np.outer(np.diag(F), np.diag(F)))
+    corr_H = H / np.sqrt(np.outer(np.diag(H), np.diag(H)))
+    assert np.abs(corr_F - corr_H).max() < 0.1
+    # the gradient vanishes at the estimate (a Newton step below a hundredth of a standard error)
+    assert np.abs(np.linalg.solve(F, g) / np.sqrt(np.diag(np.linalg.inv(F)))).max() < 0.01
+
+
+def test_a_scale_invariant_free_set_is_refused_naming_it(fits: list) -> None:  # type: ignore[type-arg]
+    # every mass, inertia, spring, damper and tyre scaled by one factor leaves the accelerations and deflections
+    # unchanged: the Fisher information is singular there, refused before any search
+    log = fits[0][0]
+    keys = [f"vehicle.{k}" for k in _truth().vehicle.params().as_dict() if not k.startswith("cg_to")]
+    with pytest.raises(ScenarioError) as e:
+        idn.identify(_truth(), keys, [log])
+    msg = str(e.value)
+    assert "changes nothing the logs measure" in msg and "vehicle.sprung_mass" in msg and "vehicle.tyre_rear" in msg
+    assert "\n" not in msg
+
+
+def test_a_noise_std_of_a_sensor_the_log_lacks_is_refused(fits: list) -> None:  # type: ignore[type-arg]
+    log = fits[0][0]
+    lacking = Log(file="no-pitch.csv", t=log.t, period=log.period,
+                  sensors={**log.sensors, "pitch_acc": np.full(log.n, np.nan)}, forces=log.forces, speed=log.speed,
+                  lost_rows=0)  # fmt: skip
+    with pytest.raises(ScenarioError, match=r"kalman.noise_std.pitch_acc changes nothing the logs measure"):
+        idn.identify(_truth(), ["vehicle.spring_front", "kalman.noise_std.pitch_acc"], [lacking])
+
+
+def test_a_search_that_does_not_converge_says_so(fits: list, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[type-arg]
+    monkeypatch.setattr(idn, "MAX_ITERATIONS", 1)
+    r = idn.identify(_start(), KEYS, [fits[0][0]], validate=False)
+    assert not r.converged and "iteration limit (1)" in r.message
+    assert r.document()["converged"] is False
+
+
+def test_gaps_leave_segments_out_and_a_log_without_one_complete_segment_is_refused(fits: list) -> None:  # type: ignore[type-arg]
+    log = fits[0][0]
+    y = log.sensors["susp_front"].copy()
+    y[1000:1100] = np.nan  # a 2 s dropout
+    gappy = Log(file="gappy.csv", t=log.t, period=log.period, sensors={**log.sensors, "susp_front": y},
+                forces=log.forces, speed=log.speed, lost_rows=0)  # fmt: skip
+    full = idn.log_spectra(log, tuple(log.sensors))
+    part = idn.log_spectra(gappy, tuple(log.sensors))
+    assert part.n_segments < full.n_segments and part.n_samples < full.n_samples
+    y[::300] = np.nan
+    with pytest.raises(ScenarioError, match=r"gappy.csv.*at least one stretch of 10.24 s"):
+        idn.log_spectra(gappy, tuple(log.sensors))
+
+
+# --- the command ------------------------------------------------------------------------------------------------------
+
+
+def _write_logs(tmp_path: Path, fits: list) -> Path:  # type: ignore[type-arg]
+    """Two of the fixture's logs as CSV and a scenario that starts from the fixture's start."""
+    files = []
+    for i, (log, _) in enumerate(fits[:2]):
+        names = list(log.sensors)
+        data = np.column_stack([log.t] + [log.sensors[s] for s in names])
+        f = tmp_path / f"drive{i}.csv"
+        np.savetxt(f, data, delimiter=",", header="time_s," + ",".join(names), comments="", fmt="%.10g")
+        files.append(f.name)
+    start = dict(zip(KEYS, _true_values() * START, strict=True))
+    veh = "\n".join(f"{k.split('.')[1]} = {float(v)!r}" for k, v in start.items() if k.startswith("vehicle."))
+    text = (f'name = "identify-test"\n[vehicle]\nmodel = "half"\n{veh}\n[road]\ngq_n0 = {float(start["road.gq_n0"])!r}\n'
+            f"speed_kmh = 30.0\n[log]\nfile = {json.dumps(files)}\nspeed_kmh = 30.0\n")  # fmt: skip
+    (tmp_path / "start.toml").write_text(text, encoding="utf-8")
+    return tmp_path / "start.toml"
+
+
+def test_identify_command_writes_spec_13(tmp_path: Path, fits: list) -> None:  # type: ignore[type-arg]
+    scenario = _write_logs(tmp_path, fits)
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["identify", str(scenario), "--free", ",".join(KEYS), "--out", str(out), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    assert res.stdout.lstrip().startswith("CONVERGED"), res.stdout
+    doc = json.loads((out / "identified.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict {c}"))
+    assert set(doc) >= {"parameters", "correlation", "log_likelihood", "n_samples", "iterations", "converged",
+                        "validation"}  # fmt: skip
+    for k in KEYS:
+        p = doc["parameters"][k]
+        assert set(p) >= {"value", "std", "ci95", "start"} and p["ci95"][0] < p["value"] < p["ci95"][1]
+        assert doc["correlation"][k][k] == pytest.approx(1.0)
+    assert len(doc["validation"]) == 2 and all("nis_cross_validated" in v for v in doc["validation"])
+    # the scenario with the identified values, ready for ridelab run (its logs found from anywhere)
+    sc = load_scenario(out / "identified.toml")
+    assert sc.vehicle.params().as_dict()["spring_front"] == pytest.approx(doc["parameters"]["vehicle.spring_front"]["value"])
+    assert sc.road.resolved_gq_n0() == pytest.approx(doc["parameters"]["road.gq_n0"]["value"])
+    files = tomllib.loads((out / "identified.toml").read_text())["log"]["file"]
+    assert all(Path(f).is_absolute() and Path(f).is_file() for f in files)
+
+
+@pytest.mark.parametrize(("free", "needle"), [
+    ("vehicle.wheelbase", "--free = 'vehicle.wheelbase': a key of the half car"),
+    ("road.speed_kmh", "vehicle.<key>, road.gq_n0 or kalman.noise_std.<sensor>"),
+    ("vehicle.spring_front,vehicle.spring_front", "each key once"),
+])  # fmt: skip
+def test_identify_command_bad_free_key_is_one_line(tmp_path: Path, fits: list, free: str, needle: str) -> None:  # type: ignore[type-arg]
+    scenario = _write_logs(tmp_path, fits)
+    res = runner.invoke(app, ["identify", str(scenario), "--free", free, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert needle in res.output and res.output.count("\n") == 1, res.output
+    assert not (tmp_path / "o").exists()
