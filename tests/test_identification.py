@@ -43,26 +43,51 @@ def _start():  # type: ignore[no-untyped-def]
 # --- closed forms and dense references --------------------------------------------------------------------------
 
 
-def test_expected_periodogram_of_an_ar1_equals_the_dense_quadratic_form() -> None:
-    # closed form: x[k+1] = a x[k] + w, y = x + v has c(0) = q / (1 - a^2) + r, c(tau) = a^|tau| q / (1 - a^2);
-    # E[d_k d_k^*] = h' diag(e^-jwt) C diag(e^jwt) h with the Toeplitz covariance C written out densely
+def _ar1() -> idn.CoreSpectrum:
     a, q, r = 0.95, 0.3, 0.2
-    spec = idn.CoreSpectrum(lags=np.array([0]), A=np.array([[[a]]]), C=np.array([[[1.0]]]), Q=np.array([[q]]),
+    return idn.CoreSpectrum(lags=np.array([0]), A=np.array([[[a]]]), C=np.array([[[1.0]]]), Q=np.array([[q]]),
                             R=np.array([r]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
-    taper = idn.segment_taper(1.0, 256.0)  # (L = 256 samples)
-    L = taper.L
+
+
+def _ar1_covariance(L: int) -> np.ndarray:
+    a, q, r = 0.95, 0.3, 0.2
     tau = np.abs(np.arange(L)[:, None] - np.arange(L)[None, :])
-    C = a**tau * q / (1 - a**2) + r * (tau == 0)
-    w = 2 * np.pi * taper.bins / L
-    E = taper.h[None, :] * np.exp(-1j * np.outer(w, np.arange(L)))  # (n_b, L): d_k = E y
-    dense = np.real(np.einsum("kt,ts,ks->k", E, C, np.conj(E)))
-    got = idn.expected_periodogram(spec, taper)[:, 0, 0]
+    return a**tau * q / (1 - a**2) + r * (tau == 0)
+
+
+def _one_sensor_log(y: np.ndarray) -> Log:
+    return Log(file="ar1", t=np.arange(y.size), period=1.0, sensors={"y": y}, forces=np.zeros((y.size, 0)), speed=1.0,
+               lost_rows=0)  # fmt: skip
+
+
+@pytest.mark.parametrize("missing", [False, True])
+def test_expected_periodogram_of_an_ar1_equals_the_dense_quadratic_form(missing: bool) -> None:
+    # closed form: x[k+1] = a x[k] + w, y = x + v has c(0) = q / (1 - a^2) + r, c(tau) = a^|tau| q / (1 - a^2);
+    # E[d_k d_k^*] = w' diag(e^-jwt) C diag(e^jwt) w with the Toeplitz covariance C written out densely and w the
+    # taper, zero where a sample is missing (a segment with a 10-sample gap and scattered empty cells)
+    L = 256
+    y = np.ones(2 * L)
+    if missing:
+        y[40:50] = np.nan
+        y[[7, 100, 201]] = np.nan
+    data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L)
+    assert data.taper.L == L and data.n_segments == 3
+    cls = data.classes[0]
+    w = data.taper.h * (np.isfinite(y[:L]) if missing else 1.0)
+    freq = 2 * np.pi * data.taper.bins / L
+    E = w[None, :] * np.exp(-1j * np.outer(freq, np.arange(L)))  # (n_b, L): d_k = E y
+    dense = np.real(np.einsum("kt,ts,ks->k", E, _ar1_covariance(L), np.conj(E)))
+    got = idn.expected_periodogram(idn.autocovariance(_ar1(), 1.0, L), data.taper, cls)[:, 0, 0]
     assert np.allclose(got.real, dense, rtol=1e-9, atol=0)
     assert np.abs(got.imag).max() <= 1e-12 * dense.max()
-    # and white noise alone: its variance at every bin (sum h^2 = 1)
+
+
+def test_expected_periodogram_of_white_noise_is_its_variance() -> None:
     white = idn.CoreSpectrum(lags=np.array([0]), A=np.zeros((1, 1, 1)), C=np.zeros((1, 1, 1)), Q=np.zeros((1, 1)),
-                             R=np.array([r]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
-    assert np.allclose(idn.expected_periodogram(white, taper)[:, 0, 0].real, r, rtol=1e-12)
+                             R=np.array([0.2]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
+    data = idn.log_spectra(_one_sensor_log(np.ones(1024)), ["y"], segment_s=256)
+    got = idn.expected_periodogram(idn.autocovariance(white, 1.0, 256), data.taper, data.classes[0])
+    assert np.allclose(got[:, 0, 0].real, 0.2, rtol=1e-12)  # (sum h^2 = 1)
 
 
 @pytest.mark.parametrize("period", [0.004, 0.02])
@@ -88,7 +113,7 @@ def test_kappa_is_the_exact_variance_factor_of_the_ordinates() -> None:
     # closed form for white noise y ~ N(0, I): the sum of the used ordinates of every half-overlapping segment is
     # y' B y with B = Re(W^H W) (W stacks the tapered DFT rows), of variance 2 tr(B^2); kappa counts it per
     # ordinate (interior segments: two neighbours each; P segments have 2 (P - 1) neighbour pairs)
-    taper = idn.segment_taper(1.0, 64.0)
+    taper = idn.segment_taper(64)
     L, P = taper.L, 40
     n = L // 2 * (P + 1)
     rows = []
@@ -152,19 +177,24 @@ def test_likelihood_is_higher_at_the_truth_than_at_a_perturbed_vehicle(fits: lis
 
 
 def test_fisher_information_matches_the_finite_difference_hessian(fits: list) -> None:  # type: ignore[type-arg]
-    # the expected (Fisher) information from the spectra's first derivatives against the observed one, the second
-    # differences of the log-likelihood, at the estimate: they agree up to the data's noise, O(1/sqrt(ordinates)),
-    # here a few per cent on the diagonal
+    # identity: with the data replaced by their expectation under theta0 (each class's gram = P I_k(theta0)), the
+    # log-likelihood's Hessian at theta0 is minus the Fisher information; here the Fisher information from the
+    # spectra's first derivatives against the second differences of the log-likelihood (different code paths)
+    from dataclasses import replace
+
     log, r = fits[0]
-    lik = idn.Likelihood(_truth(), KEYS, [idn.log_spectra(log, tuple(_truth().kalman.sensors))])
-    z = np.log(r.values)
+    data = idn.log_spectra(log, tuple(_truth().kalman.sensors))
+    lik0 = idn.Likelihood(_truth(), KEYS, [data])
+    z = np.log(_true_values())
+    expected = [replace(cls, gram=cls.n_segments * Ik) for cls, (Ik, _) in zip(data.classes, lik0.model(z), strict=True)]
+    lik = idn.Likelihood(_truth(), KEYS, [replace(data, classes=tuple(expected))])
     _, g, F = lik.derivatives(z)
     H = -lik.hessian(z)
-    assert np.allclose(np.diag(H), np.diag(F), rtol=0.1)
-    corr_F = F / np.sqrt(np.outer(np.diag(F), np.diag(F)))
-    corr_H = H / np.sqrt(np.outer(np.diag(H), np.diag(H)))
-    assert np.abs(corr_F - corr_H).max() < 0.1
-    # the gradient vanishes at the estimate (a Newton step below a hundredth of a standard error)
+    scale = np.sqrt(np.outer(np.diag(F), np.diag(F)))
+    assert np.abs((H - F) / scale).max() < 1e-3
+    assert np.abs(np.linalg.solve(F, g)).max() < 1e-7  # (the expected data's maximum is theta0)
+    # and at the estimate on the log itself, the gradient vanishes (a Newton step below 1 % of a standard error)
+    _, g, F = lik0.derivatives(np.log(r.values))
     assert np.abs(np.linalg.solve(F, g) / np.sqrt(np.diag(np.linalg.inv(F)))).max() < 0.01
 
 
@@ -196,18 +226,27 @@ def test_a_search_that_does_not_converge_says_so(fits: list, monkeypatch: pytest
     assert r.document()["converged"] is False
 
 
-def test_gaps_leave_segments_out_and_a_log_without_one_complete_segment_is_refused(fits: list) -> None:  # type: ignore[type-arg]
+def test_gaps_enter_as_the_segments_sample_pattern(fits: list) -> None:  # type: ignore[type-arg]
+    # a 2 s dropout and 1 % empty cells: the segments keep their samples (zero-filled, the pattern carried into the
+    # expected periodogram); the likelihood at the truth stays higher than at a perturbed vehicle, and a sensor
+    # present in fewer than half the samples of every segment leaves no segment to use
     log = fits[0][0]
-    y = log.sensors["susp_front"].copy()
-    y[1000:1100] = np.nan  # a 2 s dropout
-    gappy = Log(file="gappy.csv", t=log.t, period=log.period, sensors={**log.sensors, "susp_front": y},
-                forces=log.forces, speed=log.speed, lost_rows=0)  # fmt: skip
+    rng = np.random.default_rng(9)
+    sensors = {s: np.where(rng.random(log.n) < 0.01, np.nan, v) for s, v in log.sensors.items()}
+    sensors["susp_front"][1000:1100] = np.nan
+    gappy = Log(file="gappy.csv", t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
+                lost_rows=0)  # fmt: skip
     full = idn.log_spectra(log, tuple(log.sensors))
     part = idn.log_spectra(gappy, tuple(log.sensors))
-    assert part.n_segments < full.n_segments and part.n_samples < full.n_samples
-    y[::300] = np.nan
-    with pytest.raises(ScenarioError, match=r"gappy.csv.*at least one stretch of 10.24 s"):
-        idn.log_spectra(gappy, tuple(log.sensors))
+    assert part.n_segments == full.n_segments and len(part.classes) == part.n_segments
+    assert part.n_samples < full.n_samples
+    lik = idn.Likelihood(_truth(), KEYS, [part])
+    z = np.log(_true_values())
+    assert all(lik(z) > lik(z + d) for d in 0.05 * np.eye(len(KEYS)))
+    sparse = {**sensors, "susp_front": np.where(np.arange(log.n) % 3 == 0, sensors["susp_front"], np.nan)}
+    with pytest.raises(ScenarioError, match=r"gappy.csv.*at least one stretch of 20.48 s"):
+        idn.log_spectra(Log(file="gappy.csv", t=log.t, period=log.period, sensors=sparse, forces=log.forces,
+                            speed=log.speed, lost_rows=0), tuple(log.sensors))  # fmt: skip
 
 
 # --- the command ------------------------------------------------------------------------------------------------------

@@ -52,10 +52,14 @@ from ridelab.models.statespace import Array
 
 #: The segments' length [s] (rounded to a power of two of samples): 0.12 Hz between the bins used, which resolves
 #: the body's resonances (half-power widths ~0.5 Hz) and leaves 29 segments in 120 s.
-SEGMENT_S = 8.0
+SEGMENT_S = 32.0
 #: The search's first stages' segment lengths [s]: short segments smooth the likelihood (broad resonances, cheap
 #: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.
 COARSE_SEGMENTS_S = (1.0,)
+#: The autocovariance is taken from the density on a grid of this span [s] at first (at most twice the segment),
+#: doubled while its value at half the span exceeds ALIAS_RTOL of its value at 0 (:func:`autocovariance`).
+AUTOCOVARIANCE_S = 16.0
+ALIAS_RTOL = 1e-5
 #: An eigenvalue of the Fisher information below this fraction of the largest: a direction the logs cannot see.
 IDENTIFIABLE_RTOL = 1e-10
 #: The step in ``log theta`` of the spectra's central differences (gradient, Fisher information).
@@ -176,14 +180,12 @@ class Taper:
     Parameters
     ----------
     h : array, shape (L,) — the periodic Hann window scaled to ``sum h^2 = 1``
-    g : array, shape (L,) — its autocorrelation ``g(tau) = sum_t h_t h_(t+tau)``, ``tau = 0 .. L-1``
     bins : array of int, shape (n_b,) — the even bins ``2, 4, .. < L/2`` (bin 0 and 1 hold the offsets)
     kappa : float — the variance factor of a sum over the used ordinates of every half-overlapping segment
         (:func:`segment_taper`)
     """
 
     h: Array
-    g: Array
     bins: Array
     kappa: float
 
@@ -193,8 +195,17 @@ class Taper:
         return int(self.h.size)
 
 
-def segment_taper(period: float, segment_s: float = SEGMENT_S) -> Taper:
-    """The :class:`Taper` of a log of sample period ``period`` [s]: ``L = 2^round(log2(segment_s / period))``.
+def segment_length(period: float, n: int, segment_s: float = SEGMENT_S) -> int:
+    """Samples per segment: the power of two nearest ``segment_s / period``, halved until the log of ``n`` samples
+    holds three half-overlapping segments (at least 64)."""
+    L = int(2 ** max(6, round(np.log2(segment_s / period))))
+    while L > 64 and 2 * L > n:
+        L //= 2
+    return L
+
+
+def segment_taper(L: int) -> Taper:
+    """The :class:`Taper` of segments of ``L`` samples.
 
     ``kappa``: a smooth weighting ``sum_p sum_k w_k |d_pk|^2`` over segments starting every ``L/2`` and the even
     bins has the variance of ``kappa`` independent ordinates' sum, ``kappa = sum_(Delta, j) |G(j, Delta)|^2`` over
@@ -202,33 +213,56 @@ def segment_taper(period: float, segment_s: float = SEGMENT_S) -> Taper:
     ``G(j, Delta) = sum_u h_u h_(u - Delta) e^(-2 pi i j u / L)`` (the normalised covariance of two ordinates of a
     spectrum flat over a few bins; Percival & Walden 1993, sec. 6.17).
     """
-    L = int(2 ** max(6, round(np.log2(segment_s / period))))
     h = np.sin(np.pi * np.arange(L) / L) ** 2  # (the periodic Hann window, 0.5 - 0.5 cos(2 pi t / L))
     h = h / np.sqrt(np.sum(h**2))
-    spec = np.fft.fft(np.concatenate([h, np.zeros(L)]))
-    g = np.fft.ifft(np.abs(spec) ** 2).real[:L]  # (sum_t h_t h_(t+tau), no wrap with the zero padding)
     kappa = 0.0
     even = np.arange(0, L, 2)
     for delta in (0, L // 2):
         w = h * np.concatenate([np.zeros(delta), h[: L - delta]])  # h_u h_(u - Delta)
         G = np.fft.fft(w)[even]
         kappa += (1.0 if delta == 0 else 2.0) * float(np.sum(np.abs(G) ** 2))
-    return Taper(h=h, g=g, bins=np.arange(2, L // 2 - 1, 2), kappa=kappa)
+    return Taper(h=h, bins=np.arange(2, L // 2 - 1, 2), kappa=kappa)
+
+
+@dataclass(frozen=True)
+class SegmentClass:
+    """Segments of one log that share their sensors' sample pattern (every complete segment: one class).
+
+    With ``w_a(t) = h_t`` where sensor ``a`` has a sample and 0 where not (the missing samples zero-filled),
+    ``E[d_k,a d_k,b^*] = sum_tau c_ab(tau) G_ab(tau) e^(-j w_k tau)``, ``G_ab(tau) = sum_s w_a(s + tau) w_b(s)``.
+
+    Parameters
+    ----------
+    G_pos : array, shape (L, m, m) or (L, 1, 1) — ``G(tau)``, ``tau = 0 .. L-1``
+    G_neg : array, shape like G_pos — ``G(tau - L)``, ``tau = 0 .. L-1`` (0 at ``tau = 0``)
+    D : array, shape (P, n_b, m) — the sensors' transforms ``d_k`` [SI]
+    U : array, shape (P, n_b, n_f) — the logged forces' [N] (zeros: a passive log)
+    gram : array, shape (n_b, m, m) — ``sum_segments d_k d_k^H``
+    """
+
+    G_pos: Array
+    G_neg: Array
+    D: Array
+    U: Array
+    gram: Array
+
+    @property
+    def n_segments(self) -> int:
+        """Segments in the class."""
+        return int(self.D.shape[0])
 
 
 @dataclass(frozen=True)
 class LogSpectra:
-    """One log in the frequency domain: the tapered transforms of its complete segments.
+    """One log in the frequency domain: the tapered transforms of its segments.
 
     Parameters
     ----------
     file : str; period : float [s]; speed : float [m/s]
     sensors : tuple of str — the sensors in the likelihood (those the log has: a column never logged drops out)
     taper : Taper
-    D : array, shape (n_seg, n_b, m) — the sensors' transforms ``d_k`` [SI]
-    U : array, shape (n_seg, n_b, n_f) — the logged forces' [N] (zeros: a passive log)
-    gram : array, shape (n_b, m, m) — ``sum_segments d_k d_k^H``
-    n_samples : int — samples inside the segments used
+    classes : tuple of SegmentClass
+    n_samples : int — sensor samples (of every sensor) inside the segments used, over the sensors
     means : array, shape (m,) — each sensor's mean over its logged samples (the offset estimate) [SI]
     counts : array of int, shape (m,) — the samples in each mean
     """
@@ -238,9 +272,7 @@ class LogSpectra:
     speed: float
     sensors: tuple[str, ...]
     taper: Taper
-    D: Array
-    U: Array
-    gram: Array
+    classes: tuple[SegmentClass, ...]
     n_samples: int
     means: Array
     counts: Array
@@ -248,69 +280,108 @@ class LogSpectra:
     @property
     def n_segments(self) -> int:
         """Segments used."""
-        return int(self.D.shape[0])
+        return sum(c.n_segments for c in self.classes)
 
     @property
     def passive(self) -> bool:
-        """No logged force (the gram is the whole data)."""
-        return not np.any(self.U)
+        """No logged force (the grams are the whole data)."""
+        return not any(np.any(c.U) for c in self.classes)
+
+
+def _lag_windows(w: Array) -> tuple[Array, Array]:
+    """``G(tau)`` and ``G(tau - L)`` (``tau = 0 .. L-1``) of the masked tapers ``w`` (L, m), shapes (L, m, m)."""
+    L = w.shape[0]
+    W = np.fft.rfft(w, n=2 * L, axis=0)
+    G = np.fft.irfft(W[:, :, None] * np.conj(W[:, None, :]), n=2 * L, axis=0)  # (2L, m, m): lags 0..L-1, -L..-1
+    neg = np.zeros_like(G[:L])
+    neg[1:] = G[L + 1 :]
+    return np.ascontiguousarray(G[:L]), neg
 
 
 def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) -> LogSpectra:
     """The :class:`LogSpectra` of ``log`` for ``sensors`` (those the log never has a sample of are left out), in
-    segments of ``segment_s`` [s] (:func:`segment_taper`).
+    half-overlapping segments of :func:`segment_length` samples: each sensor's mean subtracted, its missing samples
+    (empty cells, lost rows, dropouts) zero-filled and carried into the expected periodogram as the segment's
+    sample pattern (:class:`SegmentClass`); a segment where a sensor has fewer than half its samples is left out.
 
     Raises
     ------
     ScenarioError
-        Naming the file: not one complete segment (a stretch of :data:`SEGMENT_S` without a missing sample).
+        Naming the file: no sensor logged, or not one segment with every sensor at least half there.
     """
-    taper = segment_taper(log.period, segment_s)
-    L = taper.L
     used = tuple(s for s in sensors if np.isfinite(log.sensors[s]).any())
     if not used:
         raise ScenarioError(str(log.file), "no sensor samples", "a log with at least one sensor logged")
+    L = segment_length(log.period, log.n, segment_s)
+    taper = segment_taper(L)
     Y = np.column_stack([log.sensors[s] for s in used])
-    complete = np.isfinite(Y).all(axis=1)
-    ok = np.concatenate([[0], np.cumsum(complete)])
-    starts = [s for s in range(0, log.n - L + 1, L // 2) if ok[s + L] - ok[s] == L]
-    if not starts:
-        raise ScenarioError(str(log.file), f"{log.n * log.period:.1f} s", f"at least one stretch of {L * log.period:.2f} "
-                            f"s ({L} samples) with every sensor ({', '.join(used)}) logged at every sample")  # fmt: skip
-    h = taper.h[None, :, None]
-    seg = np.array([Y[s : s + L] for s in starts])  # (n_seg, L, m)
-    D = np.fft.fft(seg * h, axis=1)[:, taper.bins]
-    Useg = np.array([log.forces[s : s + L] for s in starts])
-    nf = log.forces.shape[1]
-    U = np.fft.fft(Useg * h, axis=1)[:, taper.bins] if np.any(Useg) else np.zeros((len(starts), taper.bins.size, nf))
-    gram = np.einsum("pka,pkb->kab", D, np.conj(D))
     fin = np.isfinite(Y)
     counts = fin.sum(axis=0)
     means = np.where(fin, Y, 0.0).sum(axis=0) / np.maximum(counts, 1)
-    covered = np.zeros(log.n, dtype=bool)
+    Y0 = np.where(fin, Y - means, 0.0)
+    starts = [s for s in range(0, log.n - L + 1, L // 2) if fin[s : s + L].mean(axis=0).min() >= 0.5]
+    if not starts:
+        raise ScenarioError(str(log.file), f"{log.n * log.period:.1f} s", f"at least one stretch of {L * log.period:.2f} s "
+                            f"({L} samples) with every sensor ({', '.join(used)}) at half its samples or more")  # fmt: skip
+    h = taper.h[:, None]
+    nf = log.forces.shape[1]
+    groups: dict[bytes, list[int]] = {}
     for s in starts:
-        covered[s : s + L] = True
-    return LogSpectra(file=str(log.file), period=log.period, speed=log.speed, sensors=used, taper=taper, D=D, U=U,
-                      gram=gram, n_samples=int(covered.sum()), means=means, counts=counts)  # fmt: skip
+        groups.setdefault(b"" if fin[s : s + L].all() else fin[s : s + L].tobytes(), []).append(s)
+    classes = []
+    covered = np.zeros(log.n, dtype=bool)
+    for key, ss in groups.items():
+        D = np.array([np.fft.fft(h * Y0[s : s + L], axis=0)[taper.bins] for s in ss])
+        Useg = np.array([log.forces[s : s + L] for s in ss])
+        U = (np.fft.fft(Useg * h[None], axis=1)[:, taper.bins] if np.any(Useg)
+             else np.zeros((len(ss), taper.bins.size, nf)))  # fmt: skip
+        G_pos, G_neg = _lag_windows(h if not key else h * fin[ss[0] : ss[0] + L])
+        if not key:
+            G_pos, G_neg = G_pos[:, :1, :1], G_neg[:, :1, :1]  # (one taper for every sensor pair)
+        classes.append(SegmentClass(G_pos=G_pos, G_neg=G_neg, D=D, U=U, gram=np.einsum("pka,pkb->kab", D, np.conj(D))))
+        for s in ss:
+            covered[s : s + L] = True
+    n_samples = int(fin[covered].sum())
+    return LogSpectra(file=str(log.file), period=log.period, speed=log.speed, sensors=used, taper=taper,
+                      classes=tuple(classes), n_samples=n_samples, means=means, counts=counts)  # fmt: skip
 
 
 # --- the model: expected periodograms -------------------------------------------------------------------------------
 
 
-def expected_periodogram(spectrum: CoreSpectrum, taper: Taper) -> Array:
-    """``I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) g(tau) e^(-j w_k tau)`` at the taper's bins, shape (n_b, m, m).
+def autocovariance(spectrum: CoreSpectrum, period: float, L: int) -> tuple[Array, Array]:
+    """The sensors' autocovariance ``c(tau)`` for segments of ``L`` samples: ``c_pos[tau] = c(tau)`` and
+    ``c_neg[tau] = c(tau - L)``, ``tau = 0 .. L-1``, shapes (L, m, m) [SI^2].
 
-    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M = 2 L``
-    points: the autocovariance aliased at ``2 L`` lags (16 s with :data:`SEGMENT_S`, where the slowest mode, the
-    road's, leaves ~1e-6 of ``I_k``; 2 s, the coarse stages', leave 2e-2: they only bring the search's start), then
-    the lags ``-(L-1) .. -1`` folded onto ``1 .. L-1`` for an FFT of ``L`` points.
+    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M`` points:
+    the autocovariance aliased at ``M`` lags, taken for ``|tau| < M/2``. ``M`` starts at the power of two spanning
+    :data:`AUTOCOVARIANCE_S` and doubles while a sensor's ``|c(M/2)|`` exceeds :data:`ALIAS_RTOL` of its ``c(0)``,
+    up to ``2 L`` (every lag of the segment: then exact up to the aliasing at ``2 L``). The half car at 16 s: 1e-6
+    (its slowest mode, the road's, is barely seen by the sensors); the coarse stages' 2 s segments stop at 2e-2 —
+    they only bring the search's start.
     """
-    L = taper.L
-    M = 2 * L
-    S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
-    c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
-    b = c[:L] * taper.g[:, None, None]
-    b[1:] += c[M - L + 1 :] * taper.g[1:][::-1][:, None, None]  # c(tau - L) g(L - tau), tau = 1 .. L-1
+    M = int(min(2 * L, 2 ** np.ceil(np.log2(AUTOCOVARIANCE_S / period))))
+    while True:
+        S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
+        c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
+        diag = np.abs(np.diagonal(c, axis1=1, axis2=2))  # (M, m)
+        if M >= 2 * L or (diag[M // 2] <= ALIAS_RTOL * diag[0]).all():
+            break
+        M *= 2
+    K = min(L, M // 2 + (1 if M == 2 * L else 0))  # (lags |tau| < K; all of them when M = 2L)
+    pos = np.zeros((L, *c.shape[1:]))
+    neg = np.zeros_like(pos)
+    pos[:K] = c[:K]
+    k = np.arange(max(1, L - K + 1), L)  # tau - L in -(K-1) .. -1
+    neg[k] = c[M + k - L]
+    return pos, neg
+
+
+def expected_periodogram(c: tuple[Array, Array], taper: Taper, cls: SegmentClass) -> Array:
+    """``I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) G(tau) e^(-j w_k tau)`` at the taper's bins for a segment
+    class (:class:`SegmentClass`; ``c`` from :func:`autocovariance`), shape (n_b, m, m): the lags ``-(L-1) .. -1``
+    folded onto ``1 .. L-1`` for an FFT of ``L`` points."""
+    b = c[0] * cls.G_pos + c[1] * cls.G_neg
     Ik = np.fft.fft(b, axis=0)[taper.bins]
     return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
 
@@ -387,7 +458,9 @@ class _Group:
 
 class Likelihood:
     """The debiased Whittle log-likelihood (module docstring) of logs over free keys, as a function of
-    ``z = log theta`` (shape (n_keys,)); model evaluations cached by ``z``.
+    ``z = log theta`` (shape (n_keys,)); the last few model evaluations cached by ``z``.
+
+    The data are blocks: one per segment class of each log (:class:`SegmentClass`), in order.
 
     Parameters
     ----------
@@ -402,6 +475,7 @@ class Likelihood:
         for i, d in enumerate(self.data):
             groups.setdefault((round(d.period, 12), round(d.speed, 9), d.sensors), []).append(i)
         self.groups = tuple(_Group(p, v, s, tuple(ix)) for (p, v, s), ix in groups.items())
+        self.blocks = tuple((i, c) for i, d in enumerate(self.data) for c in d.classes)
         self._cache: dict[tuple[float, ...], list[tuple[Array, Array | None]]] = {}
         self.evaluations = 0
 
@@ -409,36 +483,45 @@ class Likelihood:
         """The scenario at ``z`` (the free keys at ``exp z``)."""
         return with_values(self.sc, dict(zip(self.keys, np.exp(np.asarray(z, dtype=float)), strict=True)))
 
-    def model(self, z: Array) -> list[tuple[Array, Array | None]]:
-        """Per log: ``I_k`` (n_b, m, m) and the forces' response ``T(w_k)`` (n_b, m, n_f) or None (passive)."""
+    def model(self, z: Array, keep: bool = True) -> list[tuple[Array, Array | None]]:
+        """Per block: ``I_k`` (n_b, m, m) and the forces' response ``T(w_k)`` (n_b, m, n_f) or None (passive);
+        ``keep``: cache it (the search's points; not the derivatives' neighbours)."""
         key = tuple(np.round(np.asarray(z, dtype=float), 15))
         if key in self._cache:
             return self._cache[key]
         sc = self.scenario(z)
         car = sc.car()
         std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
-        out: list[tuple[Array, Array | None]] = [(np.zeros(0), None)] * len(self.data)
+        per_log: dict[int, tuple[CoreSpectrum, tuple[Array, Array]]] = {}
         for g in self.groups:
             m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
             spec = core_spectrum(m)
-            taper = self.data[g.logs[0]].taper
-            Ik = expected_periodogram(spec, taper)
-            T = None
-            if any(not self.data[i].passive for i in g.logs):
-                T = spec.force_response(2 * np.pi * taper.bins / taper.L)
+            cs: dict[int, tuple[Array, Array]] = {}
             for i in g.logs:
-                out[i] = (Ik, T if not self.data[i].passive else None)
+                L = self.data[i].taper.L
+                if L not in cs:
+                    cs[L] = autocovariance(spec, g.period, L)
+                per_log[i] = (spec, cs[L])
+        out: list[tuple[Array, Array | None]] = []
+        forces: dict[int, Array | None] = {}
+        for i, cls in self.blocks:
+            d = self.data[i]
+            spec, c = per_log[i]
+            if i not in forces:
+                forces[i] = None if d.passive else spec.force_response(2 * np.pi * d.taper.bins / d.taper.L)
+            out.append((expected_periodogram(c, d.taper, cls), forces[i]))
         self.evaluations += 1
-        if len(self._cache) > 512:
-            self._cache.clear()
-        self._cache[key] = out
+        if keep:
+            if len(self._cache) >= 4:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = out
         return out
 
     def per_log(self, z: Array) -> Array:
         """Each log's log-likelihood at ``z``, shape (n_logs,)."""
-        out = np.empty(len(self.data))
-        for i, (d, (Ik, T)) in enumerate(zip(self.data, self.model(z), strict=True)):
-            out[i] = _whittle(Ik, _gram(d, T), d.n_segments)
+        out = np.zeros(len(self.data))
+        for (i, cls), (Ik, T) in zip(self.blocks, self.model(z), strict=True):
+            out[i] += _whittle(Ik, _gram(cls, T), cls.n_segments)
         return out
 
     def __call__(self, z: Array) -> float:
@@ -447,48 +530,44 @@ class Likelihood:
 
     def derivatives(self, z: Array, step: float = DERIVATIVE_STEP) -> tuple[float, Array, Array]:
         """The log-likelihood, its gradient and the (expected) Fisher information at ``z``, the expected
-        periodograms' derivatives by central differences of ``step``::
+        periodograms' derivatives by central differences of ``step``; per block::
 
             dl/dz_i = sum_k [ -P tr(I^-1 dI_i) + tr(I^-1 dI_i I^-1 A_k) ]
             F_ij = P sum_k tr(I^-1 dI_i I^-1 dI_j)  (+ 2 Re sum_p (dT_i u)^H I^-1 (dT_j u) with logged forces)
 
-        ``P`` the segments, ``A_k = sum_p e_pk e_pk^H`` (``e = d - T u``); shapes (), (n_keys,), (n_keys, n_keys).
+        ``P`` the block's segments, ``A_k = sum_p e_pk e_pk^H`` (``e = d - T u``); shapes (), (n_keys,),
+        (n_keys, n_keys).
         """
         z = np.asarray(z, dtype=float)
         n = z.size
         base = self.model(z)
-        plus, minus = [], []
+        Ii = [np.linalg.inv(Ik) for Ik, _ in base]
+        X: list[list[Array]] = [[] for _ in self.blocks]  # I^-1 dI_i per block
+        dTu: list[list[Array]] = [[] for _ in self.blocks]
         for i in range(n):
             e = np.zeros(n)
             e[i] = step
-            plus.append(self.model(z + e))
-            minus.append(self.model(z - e))
+            plus, minus = self.model(z + e, keep=False), self.model(z - e, keep=False)
+            for j, (_, blk) in enumerate(self.blocks):
+                X[j].append(Ii[j] @ ((plus[j][0] - minus[j][0]) / (2 * step)))
+                Tp, Tm = plus[j][1], minus[j][1]
+                if Tp is not None and Tm is not None:
+                    dTu[j].append(np.einsum("kaf,pkf->pka", (Tp - Tm) / (2 * step), blk.U))
         ll, grad, F = 0.0, np.zeros(n), np.zeros((n, n))
-        for j, d in enumerate(self.data):
-            Ik, T = base[j]
-            P = d.n_segments
-            Ii = np.linalg.inv(Ik)
-            A = _gram(d, T)
+        for j, ((_, cls), (Ik, T)) in enumerate(zip(self.blocks, base, strict=True)):
+            P = cls.n_segments
+            A = _gram(cls, T)
             ll += _whittle(Ik, A, P)
-            E = d.D - np.einsum("kaf,pkf->pka", T, d.U) if T is not None else d.D
-            IiE = np.einsum("kab,pkb->pka", Ii, E)
-            dI, dR = [], []
-            for i in range(n):
-                dIk = (plus[i][j][0] - minus[i][j][0]) / (2 * step)
-                X = Ii @ dIk
-                dI.append(X)
-                grad[i] += float(np.real(-P * np.einsum("kaa->", X) + np.einsum("kab,kba->", X @ Ii, A)))
-                if T is not None:
-                    Tp, Tm = plus[i][j][1], minus[i][j][1]
-                    assert Tp is not None and Tm is not None
-                    dTu = np.einsum("kaf,pkf->pka", (Tp - Tm) / (2 * step), d.U)  # d(T u)/dz_i
-                    grad[i] += 2.0 * float(np.real(np.sum(np.conj(IiE) * dTu)))
-                    dR.append(dTu)
+            E = cls.D - np.einsum("kaf,pkf->pka", T, cls.U) if T is not None else cls.D
+            IiE = np.einsum("kab,pkb->pka", Ii[j], E)
             for a in range(n):
+                grad[a] += float(np.real(-P * np.einsum("kaa->", X[j][a]) + np.einsum("kab,kba->", X[j][a] @ Ii[j], A)))
+                if dTu[j]:
+                    grad[a] += 2.0 * float(np.real(np.sum(np.conj(IiE) * dTu[j][a])))
                 for b in range(a, n):
-                    v = P * float(np.real(np.einsum("kab,kba->", dI[a], dI[b])))
-                    if T is not None:
-                        v += 2.0 * float(np.real(np.sum(np.conj(dR[a]) * np.einsum("kab,pkb->pka", Ii, dR[b]))))
+                    v = P * float(np.real(np.einsum("kab,kba->", X[j][a], X[j][b])))
+                    if dTu[j]:
+                        v += 2.0 * float(np.real(np.sum(np.conj(dTu[j][a]) * np.einsum("kab,pkb->pka", Ii[j], dTu[j][b]))))
                     F[a, b] += v
                     F[b, a] = F[a, b]
         return ll, grad, F
@@ -500,20 +579,25 @@ class Likelihood:
         n = z.size
         f0 = self(z)
         E = np.eye(n) * step
+
+        def f(x: Array) -> float:
+            return float(sum(_whittle(Ik, _gram(cls, T), cls.n_segments)
+                             for (_, cls), (Ik, T) in zip(self.blocks, self.model(x, keep=False), strict=True)))  # fmt: skip
+
         H = np.zeros((n, n))
         for i in range(n):
-            H[i, i] = (self(z + E[i]) - 2 * f0 + self(z - E[i])) / step**2
+            H[i, i] = (f(z + E[i]) - 2 * f0 + f(z - E[i])) / step**2
             for j in range(i):
-                H[i, j] = H[j, i] = (self(z + E[i] + E[j]) - self(z + E[i] - E[j]) - self(z - E[i] + E[j])
-                                     + self(z - E[i] - E[j])) / (4 * step**2)  # fmt: skip
+                H[i, j] = H[j, i] = (f(z + E[i] + E[j]) - f(z + E[i] - E[j]) - f(z - E[i] + E[j])
+                                     + f(z - E[i] - E[j])) / (4 * step**2)  # fmt: skip
         return H
 
 
-def _gram(d: LogSpectra, T: Array | None) -> Array:
+def _gram(cls: SegmentClass, T: Array | None) -> Array:
     """``A_k = sum_p e_pk e_pk^H`` with ``e = d - T u`` (the passive log's ``d d^H`` precomputed)."""
     if T is None:
-        return d.gram
-    E = d.D - np.einsum("kaf,pkf->pka", T, d.U)
+        return cls.gram
+    E = cls.D - np.einsum("kaf,pkf->pka", T, cls.U)
     return np.einsum("pka,pkb->kab", E, np.conj(E))
 
 
@@ -530,12 +614,15 @@ def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
     """Log ``i``'s normalised spectral innovation statistic at ``z``: ``mean_(p,k) e_pk^H I_k^-1 e_pk / m`` (the
     frequency domain's NIS per sensor: 1 where the model is right) and its 95 % half-width under the model,
     ``1.96 sqrt(kappa / (P n_b m))`` (each ordinate a sum of ``m`` unit exponentials)."""
+    total, count, m = 0.0, 0, 1
+    for (j, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
+        if j != i:
+            continue
+        m = Ik.shape[1]
+        total += float(np.real(np.einsum("kaa->", np.linalg.solve(Ik, _gram(cls, T)))))
+        count += cls.n_segments * Ik.shape[0]
     d = lik.data[i]
-    Ik, T = lik.model(z)[i]
-    A = _gram(d, T)
-    m, P, nb = Ik.shape[1], d.n_segments, Ik.shape[0]
-    nis = float(np.real(np.einsum("kaa->", np.linalg.solve(Ik, A)))) / (P * nb * m)
-    return nis, 1.96 * float(np.sqrt(d.taper.kappa / (P * nb * m)))
+    return total / (count * m), 1.96 * float(np.sqrt(d.taper.kappa / (count * m)))
 
 
 # --- identifiability ------------------------------------------------------------------------------------------------
@@ -586,14 +673,15 @@ class SpectraPair:
 
 
 def spectra_pairs(lik: Likelihood, z: Array) -> tuple[SpectraPair, ...]:
-    """Each log's :class:`SpectraPair` at ``z``: ``2 h diag(A_k / P)`` and ``2 h diag(I_k)`` (``h`` the period)."""
-    out = []
-    for d, (Ik, T) in zip(lik.data, lik.model(z), strict=True):
-        meas = np.real(np.diagonal(_gram(d, T), axis1=1, axis2=2)) / d.n_segments
-        out.append(SpectraPair(file=d.file, sensors=d.sensors, frequency_hz=d.taper.bins / (d.taper.L * d.period),
-                               measured=2 * d.period * meas,
-                               model=2 * d.period * np.real(np.diagonal(Ik, axis1=1, axis2=2))))  # fmt: skip
-    return tuple(out)
+    """Each log's :class:`SpectraPair` at ``z``: ``2 h sum_classes diag(A_k) / P`` and the same of ``P I_k``."""
+    meas = [np.zeros((d.taper.bins.size, len(d.sensors))) for d in lik.data]
+    model = [np.zeros_like(a) for a in meas]
+    for (i, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
+        meas[i] += np.real(np.diagonal(_gram(cls, T), axis1=1, axis2=2))
+        model[i] += cls.n_segments * np.real(np.diagonal(Ik, axis1=1, axis2=2))
+    return tuple(SpectraPair(file=d.file, sensors=d.sensors, frequency_hz=d.taper.bins / (d.taper.L * d.period),
+                             measured=2 * d.period * a / d.n_segments, model=2 * d.period * b / d.n_segments)
+                 for d, a, b in zip(lik.data, meas, model, strict=True))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -707,12 +795,12 @@ def _log_spectral_fit(lik: Likelihood, z0: Array, lo: Array, hi: Array) -> Array
     spectral distance moves misplaced resonances smoothly."""
     from scipy.optimize import least_squares
 
-    target = [np.log(np.real(np.diagonal(d.gram, axis1=1, axis2=2)) / d.n_segments) for d in lik.data]
+    pairs = spectra_pairs(lik, z0)  # (the measured PSD does not depend on z for a passive log)
+    target = [np.log(p.measured) for p in pairs]
 
     def residuals(z: Array) -> Array:
-        model = lik.model(z)
-        return np.concatenate([(np.log(np.real(np.diagonal(Ik, axis1=1, axis2=2))) - t).ravel()
-                               for (Ik, _), t in zip(model, target, strict=True)])  # fmt: skip
+        return np.concatenate([(np.log(p.model) - t).ravel()
+                               for p, t in zip(spectra_pairs(lik, z), target, strict=True)])  # fmt: skip
 
     return np.asarray(least_squares(residuals, np.clip(z0, lo, hi), bounds=(lo, hi), x_scale=1.0, diff_step=1e-4,
                                     max_nfev=50 * z0.size).x)  # fmt: skip
