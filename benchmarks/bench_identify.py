@@ -52,7 +52,7 @@ def cramer_rao(truth, logs) -> np.ndarray:  # type: ignore[no-untyped-def]
         n = log.n
         w = 2 * np.pi * np.arange(1, n // 2) / n
 
-        def density(zz: np.ndarray) -> np.ndarray:
+        def density(zz: np.ndarray, log=log, w=w) -> np.ndarray:  # type: ignore[no-untyped-def]
             sc = idn.with_values(truth, dict(zip(KEYS, np.exp(zz), strict=True)))
             std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
             m = log_model(sc.car(), sc.road.spec(), log.speed, log.period, sensors, [std[s] for s in sensors], prior=False)
@@ -109,7 +109,7 @@ def study(n_seeds: int, plain: bool) -> None:
     cov = inside.mean()
     print(f"accuracy targets met: {ok_acc}; coverage of the 95 % intervals over {inside.size} key-seed pairs: "
           f"{cov:.1%} (target 90-99 %: {'met' if 0.90 <= cov <= 0.99 else 'NOT met'})")  # fmt: skip
-    print(f"spread of the errors / the mean reported se (1 = honest): "
+    print("spread of the errors / the mean reported se (1 = honest): "
           + " ".join(f"{E[:, i].std(ddof=1) / S[:, i].mean():.2f}" for i in range(len(KEYS))) if len(E) > 1 else "")
     print(f"identification without cross-validation: median {np.median(times):.1f} s")
 

@@ -70,7 +70,7 @@ def test_expected_periodogram_of_an_ar1_equals_the_dense_quadratic_form(missing:
     if missing:
         y[40:50] = np.nan
         y[[7, 100, 201]] = np.nan
-    data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L)
+    data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=0)
     assert data.taper.L == L and data.n_segments == 3
     cls = data.classes[0]
     w = data.taper.h * (np.isfinite(y[:L]) if missing else 1.0)
@@ -82,10 +82,40 @@ def test_expected_periodogram_of_an_ar1_equals_the_dense_quadratic_form(missing:
     assert np.abs(got.imag).max() <= 1e-12 * dense.max()
 
 
+def test_prewhitened_expected_periodogram_equals_the_dense_quadratic_form() -> None:
+    # the same closed form through the sensor's prewhitening filter y_f(t) = sum_j a_j y(t - j) (fitted to an AR(1)
+    # draw with a gap): E[d d^*] = e' A C A' e with A the dense filter matrix over the segment and the p samples
+    # before it, w zero where y_f is undefined (its first p samples and after the gap)
+    L, p = 256, 3
+    rng = np.random.default_rng(4)
+    x = np.zeros(2 * L)
+    for k in range(1, 2 * L):
+        x[k] = 0.95 * x[k - 1] + np.sqrt(0.3) * rng.standard_normal()
+    y = x + np.sqrt(0.2) * rng.standard_normal(2 * L)
+    y[60:63] = np.nan
+    data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=p)
+    a = data.prewhitening[0]
+    assert a[0] == 1.0 and a[1] < -0.3  # (a whitening filter of a low-pass sequence: not the identity)
+    cls = data.classes[0]  # (the first segment: its first p samples and the gap's p + 3 undefined)
+    defined = np.ones(L, dtype=bool)
+    defined[:p] = False
+    defined[60 : 63 + p] = False
+    A = np.zeros((L, L + p))  # y_f over the segment from y over (-p .. L-1) + p
+    for t in range(L):
+        A[t, t : t + p + 1] = a[::-1]
+    C = _ar1_covariance(L + p)
+    w = data.taper.h * defined
+    freq = 2 * np.pi * data.taper.bins / L
+    E = w[None, :] * np.exp(-1j * np.outer(freq, np.arange(L)))
+    dense = np.real(np.einsum("kt,ts,ks->k", E, A @ C @ A.T, np.conj(E)))
+    got = idn.expected_periodogram(idn.autocovariance(_ar1(), 1.0, L, data.prewhitening), data.taper, cls)[:, 0, 0]
+    assert np.allclose(got.real, dense, rtol=1e-8, atol=0)
+
+
 def test_expected_periodogram_of_white_noise_is_its_variance() -> None:
     white = idn.CoreSpectrum(lags=np.array([0]), A=np.zeros((1, 1, 1)), C=np.zeros((1, 1, 1)), Q=np.zeros((1, 1)),
                              R=np.array([0.2]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
-    data = idn.log_spectra(_one_sensor_log(np.ones(1024)), ["y"], segment_s=256)
+    data = idn.log_spectra(_one_sensor_log(np.ones(1024)), ["y"], segment_s=256, prewhitening_order=0)
     got = idn.expected_periodogram(idn.autocovariance(white, 1.0, 256), data.taper, data.classes[0])
     assert np.allclose(got[:, 0, 0].real, 0.2, rtol=1e-12)  # (sum h^2 = 1)
 
@@ -156,6 +186,23 @@ def test_recovery_and_interval_coverage_on_three_seeds(fits: list) -> None:  # t
         inside += int(np.sum((ci[:, 0] <= true) & (true <= ci[:, 1])))
         assert np.abs(r.values / true - 1)[:4].max() < 0.01  # (springs and dampers within 1 % on 60 s at 50 Hz)
     assert inside >= 11
+
+
+def test_recovery_on_a_log_with_scattered_gaps_and_a_dropout() -> None:
+    # 1 % empty cells, 0.5 % lost rows and a 2 s dropout of one sensor (the example logger's faults): the gaps enter
+    # as each segment's sample pattern after prewhitening; every key within 3.5 of its standard errors (which are
+    # 5-10x the complete log's for the springs and dampers: measured on seeds 6-9, |z| <= 1.6 there)
+    log, _ = simulated_log(_truth(), RATE_HZ, 60.0, 6)
+    rng = np.random.default_rng(6)
+    lost = rng.random(log.n) < 0.005
+    sensors = {s: np.where((rng.random(log.n) < 0.01) | lost, np.nan, v) for s, v in log.sensors.items()}
+    sensors["susp_front"][1000:1100] = np.nan
+    gappy = Log(file="gappy", t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
+                lost_rows=int(lost.sum()))  # fmt: skip
+    r = idn.identify(_start(), KEYS, [gappy], validate=False)
+    assert r.converged, r.message
+    z = np.log(r.values / _true_values()) / r.log_std
+    assert np.abs(z).max() < 3.5, dict(zip(KEYS, z, strict=True))
 
 
 def test_offsets_are_the_sensors_means_within_their_std(fits: list) -> None:  # type: ignore[type-arg]

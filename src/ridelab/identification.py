@@ -66,6 +66,9 @@ IDENTIFIABLE_RTOL = 1e-10
 DERIVATIVE_STEP = 1e-4
 #: The step in ``log theta`` of the observed information's second differences of the log-likelihood.
 HESSIAN_STEP = 2e-3
+#: The order of each sensor's prewhitening filter (Yule-Walker AR): a missing sample then leaves out this many
+#: more, but a flat spectrum leaks no power through the gaps (see :func:`log_spectra`).
+PREWHITENING_ORDER = 8
 #: The search's iteration limit and the largest change of any ``log theta`` in one iteration.
 MAX_ITERATIONS = 60
 MAX_LOG_STEP = 0.7
@@ -265,6 +268,8 @@ class LogSpectra:
     n_samples : int — sensor samples (of every sensor) inside the segments used, over the sensors
     means : array, shape (m,) — each sensor's mean over its logged samples (the offset estimate) [SI]
     counts : array of int, shape (m,) — the samples in each mean
+    prewhitening : array, shape (m, p+1) — each sensor's prewhitening filter ``a`` (the transforms are of
+        ``sum_j a_j y(t - j)``; the model's density is filtered the same way)
     """
 
     file: str
@@ -276,6 +281,11 @@ class LogSpectra:
     n_samples: int
     means: Array
     counts: Array
+    prewhitening: Array
+
+    def response(self, omega: Array) -> Array:
+        """The prewhitening filters' response ``A_a(w) = sum_j a_j e^(-j w j)``, shape (n_w, m)."""
+        return np.exp(-1j * np.outer(omega, np.arange(self.prewhitening.shape[1]))) @ self.prewhitening.T
 
     @property
     def n_segments(self) -> int:
@@ -298,7 +308,8 @@ def _lag_windows(w: Array) -> tuple[Array, Array]:
     return np.ascontiguousarray(G[:L]), neg
 
 
-def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) -> LogSpectra:
+def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
+                prewhitening_order: int = PREWHITENING_ORDER) -> LogSpectra:  # fmt: skip
     """The :class:`LogSpectra` of ``log`` for ``sensors`` (those the log never has a sample of are left out), in
     half-overlapping segments of :func:`segment_length` samples: each sensor's mean subtracted, its missing samples
     (empty cells, lost rows, dropouts) zero-filled and carried into the expected periodogram as the segment's
@@ -315,10 +326,12 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) 
     L = segment_length(log.period, log.n, segment_s)
     taper = segment_taper(L)
     Y = np.column_stack([log.sensors[s] for s in used])
-    fin = np.isfinite(Y)
-    counts = fin.sum(axis=0)
-    means = np.where(fin, Y, 0.0).sum(axis=0) / np.maximum(counts, 1)
-    Y0 = np.where(fin, Y - means, 0.0)
+    logged = np.isfinite(Y)
+    counts = logged.sum(axis=0)
+    means = np.where(logged, Y, 0.0).sum(axis=0) / np.maximum(counts, 1)
+    a = np.array([_prewhitening_filter(Y[:, j] - means[j], prewhitening_order) for j in range(len(used))])  # (m, p+1)
+    Yf, fin = _prewhiten(np.where(logged, Y - means, np.nan), a)
+    Y0 = np.where(fin, Yf, 0.0)
     starts = [s for s in range(0, log.n - L + 1, L // 2) if fin[s : s + L].mean(axis=0).min() >= 0.5]
     if not starts:
         raise ScenarioError(str(log.file), f"{log.n * log.period:.1f} s", f"at least one stretch of {L * log.period:.2f} s "
@@ -341,17 +354,52 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S) 
         classes.append(SegmentClass(G_pos=G_pos, G_neg=G_neg, D=D, U=U, gram=np.einsum("pka,pkb->kab", D, np.conj(D))))
         for s in ss:
             covered[s : s + L] = True
-    n_samples = int(fin[covered].sum())
+    n_samples = int(logged[covered].sum())
     return LogSpectra(file=str(log.file), period=log.period, speed=log.speed, sensors=used, taper=taper,
-                      classes=tuple(classes), n_samples=n_samples, means=means, counts=counts)  # fmt: skip
+                      classes=tuple(classes), n_samples=n_samples, means=means, counts=counts, prewhitening=a)  # fmt: skip
+
+
+def _prewhitening_filter(y: Array, order: int) -> Array:
+    """The Yule-Walker AR(``order``) prediction-error filter ``[1, -phi_1, .., -phi_p]`` of a demeaned sensor (NaN
+    where missing: each lag's autocovariance over the pairs logged), shape (order + 1,)."""
+    from scipy.linalg import solve_toeplitz
+
+    ok = np.isfinite(y)
+    y0 = np.where(ok, y, 0.0)
+    r = np.array([np.dot(y0[: y.size - k], y0[k:]) / max(1, int(np.sum(ok[: y.size - k] & ok[k:])))
+                  for k in range(order + 1)])  # fmt: skip
+    if r[0] <= 0:
+        return np.concatenate([[1.0], np.zeros(order)])
+    if order == 0:
+        return np.ones(1)
+    r[1:] *= 1.0 - 1e-9  # (a positive definite Toeplitz system for any sequence of estimates)
+    phi = solve_toeplitz(r[:order], r[1:])
+    return np.concatenate([[1.0], -phi])
+
+
+def _prewhiten(Y: Array, a: Array) -> tuple[Array, Array]:
+    """``y_f(t) = sum_j a_j y(t - j)`` per sensor (Y: (n, m) with NaN where missing, a: (m, p+1)) and where it is
+    defined (every sample it uses logged): shapes (n, m), (n, m)."""
+    n, m = Y.shape
+    p = a.shape[1] - 1
+    ok = np.isfinite(Y)
+    Y0 = np.where(ok, Y, 0.0)
+    out = np.zeros((n, m))
+    fin = np.ones((n, m), dtype=bool)
+    fin[:p] = False
+    for j in range(p + 1):
+        out[j:] += a[:, j] * Y0[: n - j]
+        fin[j:] &= ok[: n - j]
+    return out, fin
 
 
 # --- the model: expected periodograms -------------------------------------------------------------------------------
 
 
-def autocovariance(spectrum: CoreSpectrum, period: float, L: int) -> tuple[Array, Array]:
+def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: Array | None = None) -> tuple[Array, Array]:
     """The sensors' autocovariance ``c(tau)`` for segments of ``L`` samples: ``c_pos[tau] = c(tau)`` and
-    ``c_neg[tau] = c(tau - L)``, ``tau = 0 .. L-1``, shapes (L, m, m) [SI^2].
+    ``c_neg[tau] = c(tau - L)``, ``tau = 0 .. L-1``, shapes (L, m, m) [SI^2]; of the prewhitened sensors with
+    ``prewhitening`` (m, p+1) (:class:`LogSpectra`).
 
     ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M`` points:
     the autocovariance aliased at ``M`` lags, taken for ``|tau| < M/2``. ``M`` starts at the power of two spanning
@@ -362,7 +410,11 @@ def autocovariance(spectrum: CoreSpectrum, period: float, L: int) -> tuple[Array
     """
     M = int(min(2 * L, 2 ** np.ceil(np.log2(AUTOCOVARIANCE_S / period))))
     while True:
-        S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
+        w = 2 * np.pi * np.arange(M // 2 + 1) / M
+        S = spectrum.density(w)  # w in [0, pi]: a real process's half
+        if prewhitening is not None:  # (the filtered sensors' density, A_a S_ab A_b^*)
+            A = np.exp(-1j * np.outer(w, np.arange(prewhitening.shape[1]))) @ prewhitening.T
+            S = A[:, :, None] * S * np.conj(A[:, None, :])
         c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
         diag = np.abs(np.diagonal(c, axis1=1, axis2=2))  # (M, m)
         if M >= 2 * L or (diag[M // 2] <= ALIAS_RTOL * diag[0]).all():
@@ -496,19 +548,17 @@ class Likelihood:
         for g in self.groups:
             m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
             spec = core_spectrum(m)
-            cs: dict[int, tuple[Array, Array]] = {}
             for i in g.logs:
-                L = self.data[i].taper.L
-                if L not in cs:
-                    cs[L] = autocovariance(spec, g.period, L)
-                per_log[i] = (spec, cs[L])
+                d = self.data[i]
+                per_log[i] = (spec, autocovariance(spec, g.period, d.taper.L, d.prewhitening))
         out: list[tuple[Array, Array | None]] = []
         forces: dict[int, Array | None] = {}
         for i, cls in self.blocks:
             d = self.data[i]
             spec, c = per_log[i]
             if i not in forces:
-                forces[i] = None if d.passive else spec.force_response(2 * np.pi * d.taper.bins / d.taper.L)
+                wk = 2 * np.pi * d.taper.bins / d.taper.L
+                forces[i] = None if d.passive else d.response(wk)[:, :, None] * spec.force_response(wk)
             out.append((expected_periodogram(c, d.taper, cls), forces[i]))
         self.evaluations += 1
         if keep:
@@ -673,15 +723,20 @@ class SpectraPair:
 
 
 def spectra_pairs(lik: Likelihood, z: Array) -> tuple[SpectraPair, ...]:
-    """Each log's :class:`SpectraPair` at ``z``: ``2 h sum_classes diag(A_k) / P`` and the same of ``P I_k``."""
+    """Each log's :class:`SpectraPair` at ``z``: ``2 h sum_classes diag(A_k) / (P |A(w_k)|^2)`` and the same of
+    ``P I_k`` (the prewhitening filter's gain divided out)."""
     meas = [np.zeros((d.taper.bins.size, len(d.sensors))) for d in lik.data]
     model = [np.zeros_like(a) for a in meas]
     for (i, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
         meas[i] += np.real(np.diagonal(_gram(cls, T), axis1=1, axis2=2))
         model[i] += cls.n_segments * np.real(np.diagonal(Ik, axis1=1, axis2=2))
-    return tuple(SpectraPair(file=d.file, sensors=d.sensors, frequency_hz=d.taper.bins / (d.taper.L * d.period),
-                             measured=2 * d.period * a / d.n_segments, model=2 * d.period * b / d.n_segments)
-                 for d, a, b in zip(lik.data, meas, model, strict=True))  # fmt: skip
+    out = []
+    for d, a, b in zip(lik.data, meas, model, strict=True):
+        gain = np.abs(d.response(2 * np.pi * d.taper.bins / d.taper.L)) ** 2  # (the prewhitening undone)
+        out.append(SpectraPair(file=d.file, sensors=d.sensors, frequency_hz=d.taper.bins / (d.taper.L * d.period),
+                               measured=2 * d.period * a / (d.n_segments * gain),
+                               model=2 * d.period * b / (d.n_segments * gain)))  # fmt: skip
+    return tuple(out)
 
 
 @dataclass(frozen=True)
