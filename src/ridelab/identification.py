@@ -2,38 +2,46 @@
 standard errors, an identifiability check and cross-validation (:func:`identify`).
 
 **The likelihood is the debiased Whittle likelihood** (Sykulski et al. 2019, "The debiased Whittle likelihood",
-Biometrika 106(2)) of the sensors' tapered segment periodograms. Each log is cut into segments of ``L`` samples
-(:data:`SEGMENT_S`, half overlapping, the complete ones only), each tapered by a periodic Hann window ``h``
-(``sum h^2 = 1``) and transformed, ``d_k = sum_t h_t y_t e^(-j w_k t)`` at ``w_k = 2 pi k / L``; then::
+Biometrika 106(2)) of the sensors' tapered segment periodograms. Each sensor's mean is subtracted and the sensor
+prewhitened by a fixed filter ``a`` fitted to it (Yule-Walker AR(8): ``y_f(t) = sum_j a_j y(t - j)``, undefined
+where a sample it uses is missing); each log is cut into half-overlapping segments of ``L`` samples
+(:data:`SEGMENT_S`, :func:`segment_length`), tapered by a periodic Hann window ``h`` (``sum h^2 = 1``) times each
+sensor's sample pattern (0 where ``y_f`` is undefined: ``w_a(t)``) and transformed,
+``d_k,a = sum_t w_a(t) y_f,a(t) e^(-j w_k t)`` at ``w_k = 2 pi k / L``; then::
 
     l(theta) = - sum_segments sum_k [ m log pi + log det I_k(theta) + d_k^H I_k(theta)^-1 d_k ],   k = 2, 4, .. < L/2
 
-where ``I_k = E[d_k d_k^H] = sum_|tau|<L c(tau) g(tau) e^(-j w_k tau)`` is the *expected* tapered periodogram under
-the model: ``c`` the sampled sensors' autocovariance, ``g(tau) = sum_t h_t h_(t+tau)`` the taper's. Why not the plain
-Whittle form ``I_k = S(w_k)``: the half car's sensor spectrum is nearly rank one (one road, seen by the front axle
-and, delayed, by the rear) and the wheelbase delay turns its direction every ``1/tau`` Hz; a finite record smears
-that direction into the orthogonal one where only the sensors' noise lives, and on data drawn from the model itself
-the whitened plain periodogram is 5-50x its expectation (tapering alone: 2-3x), which biases every estimate.
-``E[d d^H]`` includes that smearing exactly, so the score has mean zero at the truth (the estimate is consistent).
+where ``I_k,ab = E[d_k,a d_k,b^*] = sum_|tau|<L c_ab(tau) G_ab(tau) e^(-j w_k tau)`` is the *expected* periodogram
+under the model: ``c`` the prewhitened sensors' autocovariance, ``G_ab(tau) = sum_s w_a(s + tau) w_b(s)`` the
+tapers'. Why not the plain Whittle form ``I_k = S(w_k)``: the half car's sensor spectrum is nearly rank one (one
+road, seen by the front axle and, delayed, by the rear) and the wheelbase delay turns its direction every ``1/tau``
+Hz; a finite record smears that direction into the orthogonal one where only the sensors' noise lives, and on data
+drawn from the model itself the whitened plain periodogram is 5-50x its expectation (tapering alone: 2-3x), which
+biases every estimate. ``E[d d^H]`` includes that smearing, and the gaps, exactly, so the score has mean zero at the
+truth. Why prewhiten: a scattered missing sample makes the sample pattern broadband, and without it the power of the
+low frequencies leaks through it over the band (gq on a log with 1 % empty cells: errors of 3-8 % beside a reported
+0.6 %, measured; within 1.5 % with it) — still, scattered gaps cost information on the cross-sensor structure: with
+the example logger's faults the springs' std is 5-10x a complete log's (a dropout costs only its length).
 
 ``c`` comes from the spectrum ``S(w)`` of the same exact discrete model the estimator filters with
 (:func:`ridelab.log_estimation.log_model`: the vehicle and the OU road discretised exactly at the log's period, the
 rear axle's road the front's delayed, each stored piece with its ends and moments), evaluated on its core: a delay
 line entry ``j`` samples old is ``z^-(j-1)`` times the ring's newest entry, so the wheelbase delay enters exactly as
-``e^(-j w (j-1))`` and ``S`` is a small core-sized solve per frequency; ``c`` is its inverse FFT on ``2 L`` points.
+``e^(-j w (j-1))`` and ``S`` is a small core-sized solve per frequency; ``c`` is its inverse FFT
+(:func:`autocovariance`, with the prewhitening's ``A_a(w) S_ab(w) A_b(w)^*``).
 
-Why this and not the filter's innovations (the time-domain form): per evaluation it costs ``L + 1`` core solves
-and ``L/4`` 6x6 factorisations (a 120 s, 500 Hz log: ~0.1 s), the log itself is transformed once; the time-domain
-filter costs ``O(N n^2 m)`` with ``n`` ~ 470 states at 500 Hz (~20 s per evaluation, ``benchmarks/bench_estimate.py``).
-Its prices: (1) only complete segments enter (a segment with a missing sample or a lost row is left out: the
-estimator's filter handles gaps, this likelihood skips them); (2) the offsets move only frequency 0, which the Hann
-taper keeps within bins 0 and 1 — left out, so the offsets drop out exactly and are estimated apart as the sensors'
-means; (3) the ordinates of overlapping tapered segments and of neighbouring bins are correlated (only the even
-bins are used, which keeps that small): the Hessian of ``l`` counts them as independent, so the standard errors are
-the sandwich ``kappa * H^-1`` with ``kappa`` the taper's variance factor (:func:`segment_taper`, 1.2-1.4) — exact
-where the spectrum is smooth over a few bins, and checked for coverage in ``benchmarks/bench_identify.py``; (4) with
-logged actuator forces their response ``T(w_k) u_k`` is subtracted from each segment's transform, which neglects
-the forces' transient across the segment's edges (the taper makes it small; passive logs are exact).
+Why this and not the filter's innovations (the time-domain form, which handles gaps without loss): per evaluation
+this costs ~8 000 core solves and ``L/4`` 6x6 factorisations per segment pattern (a 120 s, 500 Hz log: ~0.1 s),
+the log itself is transformed once; the time-domain filter costs ``O(N n^2 m)`` with ``n`` ~ 470 states at 500 Hz
+(~20 s per evaluation, ``benchmarks/bench_estimate.py``), and a fit needs ~200 evaluations. Its other prices: (1)
+the offsets move only frequency 0, which the Hann taper keeps within bins 0 and 1 — left out, so the offsets drop
+out and are estimated apart as the sensors' means; (2) the ordinates of overlapping tapered segments and of
+neighbouring bins are correlated (only the even bins are used, which keeps that small): the Hessian of ``l`` counts
+them as independent, so the standard errors are the sandwich ``kappa * H^-1`` with ``kappa`` the taper's variance
+factor (:func:`segment_taper`, 1.14) — exact where the spectrum is smooth over a few bins, and checked for coverage
+in ``benchmarks/bench_identify.py``; (3) with logged actuator forces their response ``T(w_k) u_k`` is subtracted from
+each segment's transform, which neglects the forces' transient across the segment's edges and gaps (passive logs
+are exact).
 """
 
 from __future__ import annotations
@@ -50,8 +58,9 @@ from ridelab.log_estimation import LogModel, log_model
 from ridelab.logs import Log
 from ridelab.models.statespace import Array
 
-#: The segments' length [s] (rounded to a power of two of samples): 0.12 Hz between the bins used, which resolves
-#: the body's resonances (half-power widths ~0.5 Hz) and leaves 29 segments in 120 s.
+#: The segments' length [s] (rounded to a power of two of samples; shorter for a log under three segments): the
+#: longer, the less the record smears the wheelbase delay's turning direction (the tyres' std on two 120 s logs at
+#: 500 Hz: 0.36 % with 4 s, 0.29 % with 8 s, 0.20 % with 16 s, 0.12 % with 32 s; the springs' unchanged, measured).
 SEGMENT_S = 32.0
 #: The search's first stages' segment lengths [s]: short segments smooth the likelihood (broad resonances, cheap
 #: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.

@@ -559,19 +559,27 @@ def fig_log_road(distance: np.ndarray, heights: dict[str, tuple[np.ndarray, np.n
 
 
 def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: np.ndarray, path: Path) -> None:
-    """Each identified parameter: its estimate with the 95 % interval and the search's start, relative to the
-    estimate (log scale: a start 5x off and an interval of 0.1 % on one axis)."""
-    fig, ax = _subplots(1, 1, figsize=(9.0, 0.45 * len(keys) + 1.6))
+    """Each identified parameter: the search's start against the estimate (left, log scale) and the estimate's 95 %
+    interval in per cent of it (right)."""
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10.0, 0.42 * len(keys) + 1.5), sharey=True)
+    fig.subplots_adjust(left=0.17, right=0.98, bottom=0.5 / (0.42 * len(keys) + 1.5) + 0.08, top=0.85, wspace=0.08)
     y = np.arange(len(keys))[::-1]
-    lo, hi = ci95[:, 0] / value, ci95[:, 1] / value
-    ax.errorbar(np.ones(len(keys)), y, xerr=[1 - lo, hi - 1], fmt="o", color="C0", capsize=3, label="estimate, 95 %")
-    ax.plot(start / value, y, "x", color="C3", label="start")
-    ax.set_xscale("log")
-    ax.set_yticks(y, [k.split(".", 1)[-1] for k in keys], fontsize=8)
-    ax.set_xlabel("value / estimate")
-    ax.set_title("identified parameters", loc="left", fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7, loc="lower right")
+    ax0.plot(start / value, y, "x", color="C3", label="start")
+    ax0.plot(np.ones(len(keys)), y, "o", color="C0", label="estimate")
+    ax0.set_xscale("log")
+    ax0.set_yticks(y, [k.split(".", 1)[-1] for k in keys], fontsize=8)
+    ax0.set_xlabel("value / estimate")
+    ax0.set_title("identified parameters: start and estimate", loc="left", fontsize=10)
+    ax0.legend(fontsize=7, loc="best")
+    lo, hi = 100 * (ci95[:, 0] / value - 1), 100 * (ci95[:, 1] / value - 1)
+    ax1.errorbar(np.zeros(len(keys)), y, xerr=[-lo, hi], fmt="o", color="C0", capsize=3)
+    for yi, h in zip(y, hi, strict=True):
+        ax1.annotate(f"±{h:.3g} %", (h, yi), xytext=(4, 3), textcoords="offset points", fontsize=7)
+    ax1.set_xlim(-1.3 * max(float(np.max(-lo)), 1e-9), 1.6 * max(float(np.max(hi)), 1e-9))
+    ax1.set_xlabel("95 % interval [% of the estimate]")
+    ax1.set_title("and its interval", loc="left", fontsize=10)
+    for ax in (ax0, ax1):
+        ax.grid(alpha=0.3, which="both")
     _save(fig, path, 110)
 
 
