@@ -88,19 +88,20 @@ def test_prewhitened_expected_periodogram_equals_the_dense_quadratic_form() -> N
     # before it, w zero where y_f is undefined (its first p samples and after the gap)
     L, p = 256, 3
     rng = np.random.default_rng(4)
-    x = np.zeros(2 * L)
-    for k in range(1, 2 * L):
+    n = 2 * L + p
+    x = np.zeros(n)
+    for k in range(1, n):
         x[k] = 0.95 * x[k - 1] + np.sqrt(0.3) * rng.standard_normal()
-    y = x + np.sqrt(0.2) * rng.standard_normal(2 * L)
+    y = x + np.sqrt(0.2) * rng.standard_normal(n)
     y[60:63] = np.nan
     data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=p)
+    assert data.taper.L == L
     a = data.prewhitening[0]
     assert a[0] == 1.0 and a[1] < -0.3  # (a whitening filter of a low-pass sequence: not the identity)
-    cls = data.classes[0]  # (the first segment: its first p samples and the gap's p + 3 undefined)
+    cls = data.classes[0]  # (the first segment, samples p .. p + L - 1: y_f undefined from the gap to p after it)
     defined = np.ones(L, dtype=bool)
-    defined[:p] = False
-    defined[60 : 63 + p] = False
-    A = np.zeros((L, L + p))  # y_f over the segment from y over (-p .. L-1) + p
+    defined[60 - p : 63] = False
+    A = np.zeros((L, L + p))  # y_f over the segment from y over its p samples before and itself
     for t in range(L):
         A[t, t : t + p + 1] = a[::-1]
     C = _ar1_covariance(L + p)

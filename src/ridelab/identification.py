@@ -332,7 +332,7 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
     used = tuple(s for s in sensors if np.isfinite(log.sensors[s]).any())
     if not used:
         raise ScenarioError(str(log.file), "no sensor samples", "a log with at least one sensor logged")
-    L = segment_length(log.period, log.n, segment_s)
+    L = segment_length(log.period, log.n - prewhitening_order, segment_s)
     taper = segment_taper(L)
     Y = np.column_stack([log.sensors[s] for s in used])
     logged = np.isfinite(Y)
@@ -341,7 +341,8 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
     a = np.array([_prewhitening_filter(Y[:, j] - means[j], prewhitening_order) for j in range(len(used))])  # (m, p+1)
     Yf, fin = _prewhiten(np.where(logged, Y - means, np.nan), a)
     Y0 = np.where(fin, Yf, 0.0)
-    starts = [s for s in range(0, log.n - L + 1, L // 2) if fin[s : s + L].mean(axis=0).min() >= 0.5]
+    p = prewhitening_order  # (the filter's first samples are undefined: the segments start after them)
+    starts = [s for s in range(p, log.n - L + 1, L // 2) if fin[s : s + L].mean(axis=0).min() >= 0.5]
     if not starts:
         raise ScenarioError(str(log.file), f"{log.n * log.period:.1f} s", f"at least one stretch of {L * log.period:.2f} s "
                             f"({L} samples) with every sensor ({', '.join(used)}) at half its samples or more")  # fmt: skip
@@ -405,30 +406,40 @@ def _prewhiten(Y: Array, a: Array) -> tuple[Array, Array]:
 # --- the model: expected periodograms -------------------------------------------------------------------------------
 
 
-def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: Array | None = None) -> tuple[Array, Array]:
-    """The sensors' autocovariance ``c(tau)`` for segments of ``L`` samples: ``c_pos[tau] = c(tau)`` and
-    ``c_neg[tau] = c(tau - L)``, ``tau = 0 .. L-1``, shapes (L, m, m) [SI^2]; of the prewhitened sensors with
-    ``prewhitening`` (m, p+1) (:class:`LogSpectra`).
-
-    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M`` points:
-    the autocovariance aliased at ``M`` lags, taken for ``|tau| < M/2``. ``M`` starts at the power of two spanning
-    :data:`AUTOCOVARIANCE_S` and doubles while a sensor's ``|c(M/2)|`` exceeds :data:`ALIAS_RTOL` of its ``c(0)``,
-    up to ``2 L`` (every lag of the segment: then exact up to the aliasing at ``2 L``). The half car at 16 s: 1e-6
-    (its slowest mode, the road's, is barely seen by the sensors); the coarse stages' 2 s segments stop at 2e-2 —
-    they only bring the search's start.
-    """
+def density_grid(spectrum: CoreSpectrum, period: float, L: int) -> Array:
+    """The density ``S(2 pi q / M)``, ``q = 0 .. M/2``, shape (M/2 + 1, m, m), on the grid of
+    :func:`autocovariance`: ``M`` the power of two spanning :data:`AUTOCOVARIANCE_S` (at most ``2 L``), doubled
+    while a sensor's ``|c(M/2)|`` exceeds :data:`ALIAS_RTOL` of its ``c(0)``."""
     M = int(min(2 * L, 2 ** np.ceil(np.log2(AUTOCOVARIANCE_S / period))))
     while True:
-        w = 2 * np.pi * np.arange(M // 2 + 1) / M
-        S = spectrum.density(w)  # w in [0, pi]: a real process's half
-        if prewhitening is not None:  # (the filtered sensors' density, A_a S_ab A_b^*)
-            A = np.exp(-1j * np.outer(w, np.arange(prewhitening.shape[1]))) @ prewhitening.T
-            S = A[:, :, None] * S * np.conj(A[:, None, :])
-        c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
-        diag = np.abs(np.diagonal(c, axis1=1, axis2=2))  # (M, m)
-        if M >= 2 * L or (diag[M // 2] <= ALIAS_RTOL * diag[0]).all():
-            break
+        S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
+        if M >= 2 * L:
+            return S
+        diag = np.abs(np.fft.irfft(np.real(np.diagonal(S, axis1=1, axis2=2)), n=M, axis=0))  # (M, m): c_aa(tau)
+        if (diag[M // 2] <= ALIAS_RTOL * diag[0]).all():
+            return S
         M *= 2
+
+
+def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: Array | None = None,
+                   grid: Array | None = None) -> tuple[Array, Array]:  # fmt: skip
+    """The sensors' autocovariance ``c(tau)`` for segments of ``L`` samples: ``c_pos[tau] = c(tau)`` and
+    ``c_neg[tau] = c(tau - L)``, ``tau = 0 .. L-1``, shapes (L, m, m) [SI^2]; of the prewhitened sensors with
+    ``prewhitening`` (m, p+1) (:class:`LogSpectra`): ``A_a(w) S_ab(w) A_b(w)^*``.
+
+    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M`` points
+    (:func:`density_grid`, or ``grid`` if given: its result, shared by logs of one period and speed): the
+    autocovariance aliased at ``M`` lags, taken for ``|tau| < M/2`` (all ``|tau| < L`` when ``M = 2 L``). The half
+    car at 16 s: ``|c(M/2)|`` below 4e-6 of ``c(0)`` (its slowest mode, the road's, is barely seen by the sensors);
+    the coarse stages' 2 s segments stop at ``M = 2 L``, aliased by ~2e-2 — they only bring the search's start.
+    """
+    S = density_grid(spectrum, period, L) if grid is None else grid
+    M = 2 * (S.shape[0] - 1)
+    if prewhitening is not None:
+        w = 2 * np.pi * np.arange(M // 2 + 1) / M
+        A = np.exp(-1j * np.outer(w, np.arange(prewhitening.shape[1]))) @ prewhitening.T  # (n_w, m)
+        S = A[:, :, None] * S * np.conj(A[:, None, :])
+    c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
     K = min(L, M // 2 + (1 if M == 2 * L else 0))  # (lags |tau| < K; all of them when M = 2L)
     pos = np.zeros((L, *c.shape[1:]))
     neg = np.zeros_like(pos)
@@ -557,9 +568,12 @@ class Likelihood:
         for g in self.groups:
             m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
             spec = core_spectrum(m)
+            grids: dict[int, Array] = {}
             for i in g.logs:
                 d = self.data[i]
-                per_log[i] = (spec, autocovariance(spec, g.period, d.taper.L, d.prewhitening))
+                if d.taper.L not in grids:
+                    grids[d.taper.L] = density_grid(spec, g.period, d.taper.L)
+                per_log[i] = (spec, autocovariance(spec, g.period, d.taper.L, d.prewhitening, grids[d.taper.L]))
         out: list[tuple[Array, Array | None]] = []
         forces: dict[int, Array | None] = {}
         for i, cls in self.blocks:
