@@ -241,8 +241,13 @@ def test_fisher_information_matches_the_finite_difference_hessian(fits: list) ->
     scale = np.sqrt(np.outer(np.diag(F), np.diag(F)))
     assert np.abs((H - F) / scale).max() < 1e-3
     assert np.abs(np.linalg.solve(F, g)).max() < 1e-7  # (the expected data's maximum is theta0)
-    # and at the estimate on the log itself, the gradient vanishes (a Newton step below 1 % of a standard error)
-    _, g, F = lik0.derivatives(np.log(r.values))
+    # at the estimate on the log itself: the observed information from the spectra's second derivatives (what
+    # identify uses) equals the second differences of the log-likelihood; the gradient vanishes there (a Newton
+    # step below 1 % of a standard error)
+    zr = np.log(r.values)
+    H_fd, H_an = -lik0.hessian(zr), lik0.observed_information(zr)
+    assert np.abs((H_an - H_fd) / np.sqrt(np.outer(np.diag(H_fd), np.diag(H_fd)))).max() < 2e-3
+    _, g, F = lik0.derivatives(zr)
     assert np.abs(np.linalg.solve(F, g) / np.sqrt(np.diag(np.linalg.inv(F)))).max() < 0.01
 
 

@@ -645,6 +645,47 @@ class Likelihood:
                     F[b, a] = F[a, b]
         return ll, grad, F
 
+    def observed_information(self, z: Array, step: float = 1e-3) -> Array:
+        """``-d^2 l / dz dz'`` from the expected periodograms' first and second derivatives (``step`` in
+        ``log theta``: central differences, the mixed ones forward), per block::
+
+            -d2l/dz_i dz_j = sum_k [ P tr(I^-1 I_ij) - P tr(X_j X_i) - tr(I^-1 I_ij I^-1 A)
+                                     + tr((X_j X_i + X_i X_j) I^-1 A) ],   X_i = I^-1 I_i
+
+        ``n (n + 3) / 2`` model evaluations, where :meth:`hessian`'s second differences of ``l`` take ``2 n^2``
+        (tested equal to it); with logged forces (their response moves with ``z`` too) :meth:`hessian`'s."""
+        if not all(self.data[i].passive for i, _ in self.blocks):
+            return -self.hessian(z)
+        z = np.asarray(z, dtype=float)
+        n = z.size
+        base = [Ik for Ik, _ in self.model(z)]
+        Ii = [np.linalg.inv(Ik) for Ik in base]
+        E = np.eye(n) * step
+        plus, first, second = [], [], {}
+        for i in range(n):
+            up = [Ik for Ik, _ in self.model(z + E[i], keep=False)]
+            dn = [Ik for Ik, _ in self.model(z - E[i], keep=False)]
+            plus.append(up)
+            first.append([(u - d) / (2 * step) for u, d in zip(up, dn, strict=True)])
+            second[i, i] = [(u - 2 * b + d) / step**2 for u, b, d in zip(up, base, dn, strict=True)]
+        for i in range(n):
+            for j in range(i):
+                both = [Ik for Ik, _ in self.model(z + E[i] + E[j], keep=False)]
+                second[i, j] = [(b2 - pi - pj + b) / step**2
+                                for b2, pi, pj, b in zip(both, plus[i], plus[j], base, strict=True)]  # fmt: skip
+        info = np.zeros((n, n))
+        for blk, ((_, cls), Inv) in enumerate(zip(self.blocks, Ii, strict=True)):
+            P, B = cls.n_segments, Inv @ cls.gram  # (B = I^-1 A)
+            X = [Inv @ first[i][blk] for i in range(n)]
+            for i in range(n):
+                for j in range(i + 1):
+                    Y = Inv @ second[i, j][blk]
+                    v = (P * np.einsum("kaa->", Y) - P * np.einsum("kab,kba->", X[j], X[i]) - np.einsum("kab,kba->", Y, B)
+                         + np.einsum("kab,kba->", X[j] @ X[i] + X[i] @ X[j], B))  # fmt: skip
+                    info[i, j] += float(np.real(v))
+                    info[j, i] = info[i, j]
+        return info
+
     def hessian(self, z: Array, step: float = HESSIAN_STEP) -> Array:
         """``d^2 l / dz dz'`` by second differences of the log-likelihood (``step`` in ``log theta``), shape
         (n_keys, n_keys): the observed information is its negative."""
@@ -930,7 +971,7 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
         z, it, converged, message = _search(stage, z, lo, hi, progress, iterations)
         iterations += it
     kappa = max(d.taper.kappa for d in data)
-    H = -lik.hessian(z)
+    H = lik.observed_information(z)
     try:
         np.linalg.cholesky(H)
         cov = kappa * np.linalg.inv(H)
