@@ -32,6 +32,7 @@ KEYS = ("vehicle.spring_front", "vehicle.spring_rear", "vehicle.damper_front", "
         "vehicle.tyre_front", "vehicle.tyre_rear", "road.gq_n0")  # fmt: skip
 TARGET_REL = {"spring": 0.01, "damper": 0.01, "tyre": 0.01, "gq_n0": 0.05}
 RATE_HZ, DURATION_S = 500.0, 120.0
+EXACT = idn.expected_periodogram
 
 
 def scenarios():  # type: ignore[no-untyped-def]
@@ -70,9 +71,14 @@ def cramer_rao(truth, logs) -> np.ndarray:  # type: ignore[no-untyped-def]
     return np.sqrt(np.diag(np.linalg.inv(F)))
 
 
-def plain_whittle(spectrum: idn.CoreSpectrum, taper: idn.Taper) -> np.ndarray:
-    """The plain Whittle form: the density itself at the bins (the smearing of the finite record ignored)."""
-    return spectrum.density(2 * np.pi * taper.bins / taper.L)
+def plain_whittle(c: tuple[np.ndarray, np.ndarray], taper: idn.Taper, cls: idn.SegmentClass) -> np.ndarray:
+    """The plain Whittle form: the (prewhitened) density itself at the bins, ``sum_tau c(tau) e^(-j w_k tau)`` —
+    the smearing of the finite, tapered record ignored (the final 32 s stage only: the coarse 1 s stage's
+    autocovariance does not decay within a segment)."""
+    if taper.L < 4096:
+        return EXACT(c, taper, cls)
+    Ik = np.fft.fft(c[0] + c[1], axis=0)[taper.bins]
+    return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
 
 
 def study(n_seeds: int, plain: bool) -> None:
@@ -125,7 +131,7 @@ def study(n_seeds: int, plain: bool) -> None:
         idn.expected_periodogram = plain_whittle  # type: ignore[assignment]
         try:
             Ep = []
-            for seed in range(1, min(n_seeds, 5) + 1):
+            for seed in range(1, min(n_seeds, 3) + 1):
                 logs = [simulated_log(truth, RATE_HZ, DURATION_S, 100 * seed + j)[0] for j in (0, 1)]
                 rp = idn.identify(start, KEYS, logs, validate=False)
                 Ep.append(np.log(rp.values / true) / rp.log_std)

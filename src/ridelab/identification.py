@@ -716,9 +716,13 @@ def _gram(cls: SegmentClass, T: Array | None) -> Array:
 
 
 def _whittle(Ik: Array, A: Array, P: int) -> float:
-    """``-sum_k [P (m log pi + log det I_k) + tr(I_k^-1 A_k)]``."""
+    """``-sum_k [P (m log pi + log det I_k) + tr(I_k^-1 A_k)]`` (``-inf`` where an ``I_k`` is not positive
+    definite)."""
     m = Ik.shape[1]
-    L = np.linalg.cholesky(Ik)
+    try:
+        L = np.linalg.cholesky(Ik)
+    except np.linalg.LinAlgError:  # (not a covariance: a model the search must not step to)
+        return -np.inf
     logdet = 2.0 * np.log(np.abs(np.diagonal(L, axis1=1, axis2=2))).sum(axis=1)
     tr = np.real(np.einsum("kaa->k", np.linalg.solve(Ik, A)))
     return float(-(P * (m * np.log(np.pi) + logdet) + tr).sum())
@@ -960,7 +964,10 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
     data = [log_spectra(lg, sensors) for lg in logs]
     lik = Likelihood(sc, keys, data)
     z0 = np.log(start)
-    _, _, F0 = (stages[0] if stages else lik).derivatives(z0)  # (the rank is the same at every segment length)
+    ll0, _, F0 = (stages[0] if stages else lik).derivatives(z0)  # (the rank is the same at every segment length)
+    if not np.isfinite(ll0) or not np.all(np.isfinite(F0)):
+        raise ScenarioError("--free", ",".join(keys), "a start whose model has a proper spectrum: the scenario's "
+                            "values give a sensor covariance that is not positive definite")  # fmt: skip
     combo = unidentifiable(F0, keys)
     if combo is not None:
         raise _refusal(keys, combo)
