@@ -292,7 +292,7 @@ def test_gaps_enter_as_the_segments_sample_pattern(fits: list) -> None:  # type:
     full = idn.log_spectra(log, tuple(log.sensors))
     part = idn.log_spectra(gappy, tuple(log.sensors))
     assert part.n_segments == full.n_segments and len(part.classes) == part.n_segments
-    assert part.n_samples < full.n_samples
+    assert part.n_samples == full.n_samples and (part.counts < full.counts).all()  # (the same time points, fewer samples)
     lik = idn.Likelihood(_truth(), KEYS, [part])
     z = np.log(_true_values())
     assert all(lik(z) > lik(z + d) for d in 0.05 * np.eye(len(KEYS)))

@@ -274,7 +274,7 @@ class LogSpectra:
     sensors : tuple of str — the sensors in the likelihood (those the log has: a column never logged drops out)
     taper : Taper
     classes : tuple of SegmentClass
-    n_samples : int — sensor samples (of every sensor) inside the segments used, over the sensors
+    n_samples : int — the log's samples (time points) inside the segments used
     means : array, shape (m,) — each sensor's mean over its logged samples (the offset estimate) [SI]
     counts : array of int, shape (m,) — the samples in each mean
     prewhitening : array, shape (m, p+1) — each sensor's prewhitening filter ``a`` (the transforms are of
@@ -364,7 +364,7 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
         classes.append(SegmentClass(G_pos=G_pos, G_neg=G_neg, D=D, U=U, gram=np.einsum("pka,pkb->kab", D, np.conj(D))))
         for s in ss:
             covered[s : s + L] = True
-    n_samples = int(logged[covered].sum())
+    n_samples = int(covered.sum())
     return LogSpectra(file=str(log.file), period=log.period, speed=log.speed, sensors=used, taper=taper,
                       classes=tuple(classes), n_samples=n_samples, means=means, counts=counts, prewhitening=a)  # fmt: skip
 
@@ -819,7 +819,7 @@ class Identified:
     correlation : array, shape (n_keys, n_keys)
     log_likelihood : float — at the estimate
     iterations : int; converged : bool; message : str — the search's
-    n_samples : int — samples in the segments used, over every log
+    n_samples : int — the logs' samples (time points) inside the segments used
     kappa : float — the taper's variance factor applied to the inverse observed information
     segment_s : float — the first log's segment length [s]
     offsets : dict of str to (float, float) — each sensor's offset [SI] and its std (mean over every log)
