@@ -18,6 +18,7 @@ from ridelab.config import load_scenario, parse_scenario
 from ridelab.errors import ScenarioError
 from ridelab.log_estimation import log_model
 from ridelab.logs import Log
+from ridelab.models.statespace import psd_factor
 from ridelab.synthetic_log import simulated_log
 
 runner = CliRunner()
@@ -261,6 +262,40 @@ def test_a_scale_invariant_free_set_is_refused_naming_it(fits: list) -> None:  #
     msg = str(e.value)
     assert "changes nothing the logs measure" in msg and "vehicle.sprung_mass" in msg and "vehicle.tyre_rear" in msg
     assert "\n" not in msg
+
+
+def _forced_log(seed: int, n: int, period: float = 0.02, amp: float = 2000.0) -> Log:
+    """A log drawn from the estimator's own model with white actuator forces of ``amp`` N std logged."""
+    sc = _truth()
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), sc.road.speed, period, sensors, sc.kalman.resolved_noise_std())
+    rng = np.random.default_rng(seed)
+    F0, Fq = psd_factor(m.P0), psd_factor(m.Q)
+    x = F0 @ rng.standard_normal(F0.shape[1])
+    U = amp * rng.standard_normal((n, m.Gu.shape[1]))
+    Y = np.empty((n, len(sensors)))
+    for k in range(n):
+        Y[k] = m.H @ x + np.sqrt(m.R) * rng.standard_normal(len(sensors)) + (m.Du @ U[k - 1] if k else 0.0)
+        x = m.predict_mean(x, U[k])
+        x[m.core_rows] += Fq @ rng.standard_normal(Fq.shape[1])
+    return Log(file=f"forced{seed}", t=np.arange(n) * period, period=period, sensors={s: Y[:, j] for j, s in
+               enumerate(sensors)}, forces=U, speed=sc.road.speed, lost_rows=0)  # fmt: skip
+
+
+def test_logged_forces_recover_the_vehicle_and_make_the_scale_seen() -> None:
+    # with the actuator forces logged their response is subtracted (approximately: the segments' edges) and the
+    # scale the passive log cannot see is seen: the full mass-spring-damper-tyre set is not refused
+    log = _forced_log(1, 3000)
+    keys = KEYS[:3]
+    true = _true_values()[:3]
+    start = idn.with_values(_truth(), dict(zip(keys, true * START[:3], strict=True)))
+    r = idn.identify(start, keys, [log], validate=False)
+    assert r.converged, r.message
+    assert np.abs(np.log(r.values / true) / r.log_std).max() < 3.5
+    every = [f"vehicle.{k}" for k in _truth().vehicle.params().as_dict() if not k.startswith("cg_to")]
+    lik = idn.Likelihood(_truth(), every, [idn.log_spectra(log, tuple(log.sensors), idn.COARSE_SEGMENTS_S[0])])
+    _, _, F = lik.derivatives(np.log([idn.value_of(_truth(), k) for k in every]))
+    assert idn.unidentifiable(F, every) is None
 
 
 def test_a_noise_std_of_a_sensor_the_log_lacks_is_refused(fits: list) -> None:  # type: ignore[type-arg]
