@@ -307,6 +307,15 @@ def test_a_noise_std_of_a_sensor_the_log_lacks_is_refused(fits: list) -> None:  
         idn.identify(_truth(), ["vehicle.spring_front", "kalman.noise_std.pitch_acc"], [lacking])
 
 
+def test_a_log_too_short_to_resolve_the_body_is_refused(fits: list) -> None:  # type: ignore[type-arg]
+    log = fits[0][0]
+    n = int(6.0 / log.period)  # (6 s: the final segments would be 2.56 s)
+    short = Log(file="short.csv", t=log.t[:n], period=log.period, sensors={s: v[:n] for s, v in log.sensors.items()},
+                forces=log.forces[:n], speed=log.speed, lost_rows=0)  # fmt: skip
+    with pytest.raises(ScenarioError, match=r"short.csv = '6.0 s': a log of at least 8 s"):
+        idn.identify(_start(), KEYS, [short])
+
+
 def test_a_search_that_does_not_converge_says_so(fits: list, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[type-arg]
     monkeypatch.setattr(idn, "MAX_ITERATIONS", 1)
     r = idn.identify(_start(), KEYS, [fits[0][0]], validate=False)

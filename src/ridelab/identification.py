@@ -62,6 +62,8 @@ from ridelab.models.statespace import Array
 #: longer, the less the record smears the wheelbase delay's turning direction (the tyres' std on two 120 s logs at
 #: 500 Hz: 0.36 % with 4 s, 0.29 % with 8 s, 0.20 % with 16 s, 0.12 % with 32 s; the springs' unchanged, measured).
 SEGMENT_S = 32.0
+#: The shortest final segment a log may give [s] (a log must hold three half-overlapping ones).
+MIN_SEGMENT_S = 4.0
 #: The search's first stages' segment lengths [s]: short segments smooth the likelihood (broad resonances, cheap
 #: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.
 COARSE_SEGMENTS_S = (1.0,)
@@ -318,7 +320,7 @@ def _lag_windows(w: Array) -> tuple[Array, Array]:
 
 
 def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
-                prewhitening_order: int = PREWHITENING_ORDER) -> LogSpectra:  # fmt: skip
+                prewhitening_order: int = PREWHITENING_ORDER, min_segment_s: float = 0.0) -> LogSpectra:  # fmt: skip
     """The :class:`LogSpectra` of ``log`` for ``sensors`` (those the log never has a sample of are left out), in
     half-overlapping segments of :func:`segment_length` samples: each sensor's mean subtracted, its missing samples
     (empty cells, lost rows, dropouts) zero-filled and carried into the expected periodogram as the segment's
@@ -327,12 +329,17 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
     Raises
     ------
     ScenarioError
-        Naming the file: no sensor logged, or not one segment with every sensor at least half there.
+        Naming the file: no sensor logged, a log too short for three half-overlapping segments of
+        ``min_segment_s``, or not one segment with every sensor at least half there.
     """
     used = tuple(s for s in sensors if np.isfinite(log.sensors[s]).any())
     if not used:
         raise ScenarioError(str(log.file), "no sensor samples", "a log with at least one sensor logged")
     L = segment_length(log.period, log.n - prewhitening_order, segment_s)
+    if L * log.period < min_segment_s:
+        raise ScenarioError(str(log.file), f"{log.n * log.period:.1f} s", f"a log of at least {2 * min_segment_s:g} s "
+                            f"(three half-overlapping segments of {min_segment_s:g} s: the body's modes, ~1 Hz, need "
+                            "that resolution)")  # fmt: skip
     taper = segment_taper(L)
     Y = np.column_stack([log.sensors[s] for s in used])
     logged = np.isfinite(Y)
@@ -960,8 +967,8 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
         bad = keys[int(np.argmax(start <= 0))]
         raise ScenarioError("--free", bad, f"a positive start (the search is on log {bad}): set it in the scenario")
     sensors = tuple(sc.kalman.sensors)
+    data = [log_spectra(lg, sensors, min_segment_s=MIN_SEGMENT_S) for lg in logs]
     stages = [Likelihood(sc, keys, [log_spectra(lg, sensors, seg) for lg in logs]) for seg in COARSE_SEGMENTS_S]
-    data = [log_spectra(lg, sensors) for lg in logs]
     lik = Likelihood(sc, keys, data)
     z0 = np.log(start)
     ll0, _, F0 = (stages[0] if stages else lik).derivatives(z0)  # (the rank is the same at every segment length)
