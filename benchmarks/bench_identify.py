@@ -13,7 +13,9 @@ of the whole records, at the truth) and the coverage of the 95 % intervals over 
 then the time of one identification with the cross-validation (target 60 s), and (``--plain``) the same fit with the
 plain Whittle form ``I_k = S(w_k)`` on the same segments, whose bias the debiasing removes.
 
-Run: ``python benchmarks/bench_identify.py [--seeds N] [--quick] [--plain]`` (``--quick``: 3 seeds)
+First the README's example (``examples/data/identify.toml``): each true value against its interval.
+
+Run: ``python benchmarks/bench_identify.py [--seeds N] [--quick] [--plain] [--example]`` (``--quick``: 3 seeds)
 """
 
 from __future__ import annotations
@@ -141,13 +143,33 @@ def study(n_seeds: int, plain: bool) -> None:
               + " ".join(f"{k.split('.')[1]} {v:+.1f}" for k, v in zip(KEYS, np.mean(Ep, axis=0), strict=True)))
 
 
+def example() -> None:
+    """``examples/data/identify.toml`` (the README's example): each true value against its 95 % interval."""
+    from pathlib import Path
+
+    from ridelab.config import load_scenario
+
+    sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "data" / "identify.toml")
+    keys = [k for k in KEYS if k.startswith("vehicle.")]
+    t0 = time.perf_counter()
+    r = idn.identify_scenario(sc, keys)
+    truth, _ = scenarios()
+    print(f"example (examples/data/identify.toml, {time.perf_counter() - t0:.1f} s): converged {r.converged}")
+    for k, (a, b) in zip(r.keys, r.ci95(), strict=True):
+        true = idn.value_of(truth, k)
+        print(f"  {k:24s} true {true:.6g} in [{a:.6g}, {b:.6g}]: {'inside' if a <= true <= b else 'OUTSIDE'}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--plain", action="store_true")
+    ap.add_argument("--example", action="store_true", help="only the README's example")
     a = ap.parse_args()
-    study(3 if a.quick else a.seeds, a.plain)
+    example()
+    if not a.example:
+        study(3 if a.quick else a.seeds, a.plain)
 
 
 if __name__ == "__main__":
