@@ -18,6 +18,7 @@ import numpy as np
 
 from ridelab.config import parse_scenario
 from ridelab.pipeline import run
+from ridelab.synthetic_log import sensor_values
 
 SEED = 7
 RATE_HZ = 250.0  # (the wheelbase delay 0.456 s is a whole number of samples: 114)
@@ -50,8 +51,7 @@ def main() -> None:
     sensors = list(d.kalman.sensors)
     std = dict(zip(sensors, d.kalman.noise_std, strict=True))
     sys_ = d.vehicle.system
-    rows = sys_.output_index(tuple(sensors))
-    true = tr.x @ sys_.C[rows].T + np.hstack([tr.u, tr.r]) @ sys_.D[rows].T  # (n, 6) [SI]
+    true = sensor_values(sys_, tr, sensors)  # (n, 6) [SI]
     rng = np.random.default_rng(SEED)
     n = tr.t.size
     cols = {}

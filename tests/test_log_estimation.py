@@ -18,6 +18,7 @@ from ridelab.errors import ScenarioError
 from ridelab.log_estimation import consistency, estimate, fit_road_level, log_model
 from ridelab.logs import Log, read_log
 from ridelab.models.statespace import psd_factor
+from ridelab.synthetic_log import sensor_values
 
 runner = CliRunner()
 pytestmark = pytest.mark.xdist_group("log-estimation")  # (one process: one drive fixture, one compile of the kernels)
@@ -102,8 +103,7 @@ def drive() -> dict:  # type: ignore[type-arg]
     d, tr = res.design, res.trajectories["passive"]
     k0 = round(SETTLE_S / h)
     sensors = tuple(d.kalman.sensors)
-    rows = d.vehicle.system.output_index(sensors)
-    true_y = (tr.x @ d.vehicle.system.C[rows].T + np.hstack([tr.u, tr.r]) @ d.vehicle.system.D[rows].T)[k0:]
+    true_y = sensor_values(d.vehicle.system, tr, sensors)[k0:]
     rng = np.random.default_rng(22)
     offsets = np.array([0.3, -0.2, 0.5, -0.4, 0.01, -0.02])
     Y = true_y + offsets + np.asarray(d.kalman.noise_std) * rng.standard_normal(true_y.shape)

@@ -295,8 +295,8 @@ class LogSpectra:
     prewhitening: Array
 
     def response(self, omega: Array) -> Array:
-        """The prewhitening filters' response ``A_a(w) = sum_j a_j e^(-j w j)``, shape (n_w, m)."""
-        return np.exp(-1j * np.outer(omega, np.arange(self.prewhitening.shape[1]))) @ self.prewhitening.T
+        """The prewhitening filters' response (:func:`filter_response`), shape (n_w, m)."""
+        return filter_response(self.prewhitening, omega)
 
     @property
     def n_segments(self) -> int:
@@ -307,6 +307,11 @@ class LogSpectra:
     def passive(self) -> bool:
         """No logged force (the grams are the whole data)."""
         return not any(np.any(c.U) for c in self.classes)
+
+
+def filter_response(a: Array, omega: Array) -> Array:
+    """Each sensor's filter response ``A_a(w) = sum_j a_aj e^(-j w j)`` (a: (m, p+1)), shape (n_w, m)."""
+    return np.exp(-1j * np.outer(omega, np.arange(a.shape[1]))) @ a.T
 
 
 def _lag_windows(w: Array) -> tuple[Array, Array]:
@@ -443,8 +448,7 @@ def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: 
     S = density_grid(spectrum, period, L) if grid is None else grid
     M = 2 * (S.shape[0] - 1)
     if prewhitening is not None:
-        w = 2 * np.pi * np.arange(M // 2 + 1) / M
-        A = np.exp(-1j * np.outer(w, np.arange(prewhitening.shape[1]))) @ prewhitening.T  # (n_w, m)
+        A = filter_response(prewhitening, 2 * np.pi * np.arange(M // 2 + 1) / M)  # (n_w, m)
         S = A[:, :, None] * S * np.conj(A[:, None, :])
     c = np.fft.irfft(S, n=M, axis=0)  # (M, m, m): c(tau), tau = 0 .. M-1 (negative lags at the end)
     K = min(L, M // 2 + (1 if M == 2 * L else 0))  # (lags |tau| < K; all of them when M = 2L)
@@ -597,10 +601,10 @@ class Likelihood:
             self._cache[key] = out
         return out
 
-    def per_log(self, z: Array) -> Array:
-        """Each log's log-likelihood at ``z``, shape (n_logs,)."""
+    def per_log(self, z: Array, keep: bool = True) -> Array:
+        """Each log's log-likelihood at ``z``, shape (n_logs,) (``keep``: :meth:`model`'s)."""
         out = np.zeros(len(self.data))
-        for (i, cls), (Ik, T) in zip(self.blocks, self.model(z), strict=True):
+        for (i, cls), (Ik, T) in zip(self.blocks, self.model(z, keep), strict=True):
             out[i] += _whittle(Ik, _gram(cls, T), cls.n_segments)
         return out
 
@@ -702,8 +706,7 @@ class Likelihood:
         E = np.eye(n) * step
 
         def f(x: Array) -> float:
-            return float(sum(_whittle(Ik, _gram(cls, T), cls.n_segments)
-                             for (_, cls), (Ik, T) in zip(self.blocks, self.model(x, keep=False), strict=True)))  # fmt: skip
+            return float(self.per_log(x, keep=False).sum())
 
         H = np.zeros((n, n))
         for i in range(n):

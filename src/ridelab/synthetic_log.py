@@ -5,16 +5,25 @@ how long, how fast a logger, which sensors (:func:`simulated_log`)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from ridelab.config import Scenario, parse_scenario
 from ridelab.logs import Log
+from ridelab.models.statespace import Array
 
 #: The simulation's longest step [s]: a slower logger's samples are every k-th of a run at ``period / k``.
 MAX_STEP_S = 0.005
 #: ridelab's truth starts at rest on the road; a logger records a vehicle already driving: this much is dropped [s].
 SETTLE_S = 5.0
+
+
+def sensor_values(system: Any, trajectory: Any, sensors: Sequence[str]) -> Array:
+    """The sensors' true values along a run ``C x + D [u, r]`` (the vehicle's ``system``, a
+    :class:`ridelab.simulation.Trajectory`), shape (n_steps, n_sensors) [SI]."""
+    rows = system.output_index(tuple(sensors))
+    return np.asarray(trajectory.x @ system.C[rows].T + np.hstack([trajectory.u, trajectory.r]) @ system.D[rows].T)
 
 
 def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
@@ -50,8 +59,7 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
     k0 = round(SETTLE_S * rate_hz) * every
     sensors = tuple(d.kalman.sensors)
     sys_ = d.vehicle.system
-    rows = sys_.output_index(sensors)
-    y = (tr.x @ sys_.C[rows].T + np.hstack([tr.u, tr.r]) @ sys_.D[rows].T)[k0::every]
+    y = sensor_values(sys_, tr, sensors)[k0::every]
     rng = np.random.default_rng([int(seed), 1])
     y = y + np.asarray(d.kalman.noise_std) * rng.standard_normal(y.shape)
     if offsets is not None:
