@@ -141,9 +141,9 @@ BAD = [
     ("fault on unused sensor", "[faults.body_acc_front]\nnan_rate = 0.1\n", "faults", "kalman.sensors"),
     (
         "unknown controller kind",
-        '[controller.x]\nkind = "mpc"\n',
+        '[controller.x]\nkind = "h_infinity"\n',
         "controller.x.kind",
-        "'lqr', 'lqg', 'dlqr', 'dlqg', 'preview_lqg', 'skyhook', 'groundhook' or 'hybrid'",
+        "'lqr', 'lqg', 'dlqr', 'dlqg', 'preview_lqg', 'mpc', 'skyhook', 'groundhook' or 'hybrid'",
     ),
     ("controller without kind", "[controller.x]\nforce = 1e-3\n", "controller.x.kind", "Field required"),
     (

@@ -240,7 +240,7 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
         parts.append((kp.inputs, controller_arrays(kp, ctrl, noise, faults, 100, gate=15.1)))
         singles.append(run_controller(kp, ctrl, noise, faults, 100, gate=15.1))
     inputs, arrays = stack_realisations(parts)
-    Pst, F, XF, used, counts, _ = run_arrays(ESTIMATED, kp.arrays, inputs, arrays)
+    Pst, F, XF, used, counts, *_ = run_arrays(ESTIMATED, kp.arrays, inputs, arrays)
     for i, (p1, F1, XF1, used1, counts1) in enumerate(singles):
         assert np.array_equal(used[..., i], used1)
         assert np.array_equal(counts[:, i], counts1)

@@ -216,11 +216,20 @@ class SimulationSection(_Section):
 
 
 #: Controller kinds of ``[controller.<name>]`` tables (SPEC 10).
-ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "skyhook", "groundhook", "hybrid"]
-#: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery).
+ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc", "skyhook", "groundhook", "hybrid"]
+#: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery); ``mpc`` does unless
+#: ``feedback = "state"``.
 ESTIMATING_KINDS = ("lqg", "dlqg", "preview_lqg")
 #: Kinds designed by the LQ cost (they take ``[lqr]`` keys).
-LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg", "preview_lqg")
+LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc")
+#: The keys of kind ``mpc`` alone (:mod:`ridelab.mpc`).
+MPC_KEYS = ("horizon", "horizon_s", "feedback", "force_limit", "travel_limit", "tyre_load", "soft_penalty", "preview",
+            "preview_distance", "preview_noise_std")  # fmt: skip
+#: ``soft_penalty`` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
+#: equal to the corner's static load (:func:`ridelab.mpc.soft_weights`).
+DEFAULT_SOFT_PENALTY = 1.0e3
+#: ``horizon`` when neither it nor ``horizon_s`` is given [steps].
+DEFAULT_HORIZON = 20
 #: Damping laws (:mod:`ridelab.damping`) and the keys each needs.
 DAMPING_KEYS: dict[str, tuple[str, ...]] = {
     "skyhook": ("c_sky",), "groundhook": ("c_ground",), "hybrid": ("c_sky", "c_ground", "blend"),
@@ -255,6 +264,32 @@ class _ControllerKeys(_Section):
     preview_order: Annotated[int, Field(ge=0, le=60)] | None = Field(
         None, description="Pade order of each wheelbase delay (preview_lqg; default: following it up to 12 Hz; 0: plain LQG)"
     )
+    horizon: Annotated[int, Field(ge=1, le=500)] | None = Field(None, description="mpc: prediction horizon [steps]")
+    horizon_s: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc: prediction horizon [s] (rounded to steps; instead of horizon)"
+    )
+    feedback: Literal["estimate", "state"] | None = Field(
+        None, description="mpc: on the filter's estimate (default) or on the true state"
+    )
+    force_limit: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc: |u| <= force_limit on every move [N] (hard; default [plant] force_limit)"
+    )
+    travel_limit: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc: predicted suspension travel within +-travel_limit [m] (soft; default [plant] travel_limit)"
+    )
+    tyre_load: bool | None = Field(None, description="mpc: predicted tyre load >= 0 (soft; default false)")
+    soft_penalty: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc: weight of a soft violation (ridelab.mpc.soft_weights; default 1e3)"
+    )
+    preview: Literal["none", "wheelbase", "lookahead"] | None = Field(
+        None, description="mpc: the road ahead (none; the front road for the rear wheels; a look-ahead sensor)"
+    )
+    preview_distance: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc, preview = lookahead: its sensor's distance ahead of the front wheels [m]"
+    )
+    preview_noise_std: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc, preview = lookahead: its sensor's noise std [m]"
+    )
 
     @field_validator("ltr", mode="before")
     @classmethod
@@ -274,7 +309,13 @@ class _ControllerKeys(_Section):
     @property
     def estimates(self) -> bool:
         """Whether this kind runs a Kalman filter."""
-        return self.kind in ESTIMATING_KINDS
+        return self.kind in ESTIMATING_KINDS or (self.kind == "mpc" and self.feedback != "state")
+
+    @property
+    def wheelbase_preview(self) -> bool:
+        """Whether the design model previews the rear road from the front's (``preview_lqg``, ``mpc`` with
+        ``preview = "wheelbase"``)."""
+        return self.kind == "preview_lqg" or (self.kind == "mpc" and self.preview == "wheelbase")
 
 
 def _overrides(*sections: type[BaseModel]) -> dict[str, Any]:
@@ -405,7 +446,8 @@ class Scenario(_Section):
 
     def estimating(self) -> list[str]:
         """The listed controllers that run a Kalman filter, in order."""
-        return [c for c in self.simulation.controllers if self.kind_of(c) in ESTIMATING_KINDS]
+        return [c for c in self.simulation.controllers if self.kind_of(c) in ESTIMATING_KINDS
+                or (c in self.controller and self.controller[c].estimates)]  # fmt: skip
 
     def warnings(self) -> list[str]:
         """Non-fatal remarks (a ``[controller.<name>]`` table that no run lists)."""
@@ -675,7 +717,7 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
             if given.get(k) is None:
                 raise ScenarioError(f"{key}.{k}", None, f"kind {t.kind!r} needs {', '.join(needs)}")
         for k in ("ltr", "disk_margin", "actuator_model", "preview_order", *_LQR_KEYS, *_KALMAN_KEYS,
-                  *DAMPING_KEYS["hybrid"]):  # fmt: skip
+                  *DAMPING_KEYS["hybrid"], *MPC_KEYS):  # fmt: skip
             if k not in needs and given.get(k) is not None:
                 allowed = f"does not belong to kind {t.kind!r}: it takes {', '.join(needs)}"
                 raise ScenarioError(f"{key}.{k}", getattr(t, k), allowed)
@@ -683,15 +725,24 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
     for k in (*DAMPING_KEYS["hybrid"], "semi_active", "damper_range"):
         if given.get(k) is not None:
             raise ScenarioError(f"{key}.{k}", getattr(t, k), "belongs to kinds skyhook, groundhook and hybrid")
-    if t.kind != "preview_lqg" and t.preview_order is not None:
-        raise ScenarioError(f"{key}.preview_order", t.preview_order, "belongs to kind preview_lqg")
-    if t.kind == "preview_lqg" and t.actuator_model:
-        raise ScenarioError(f"{key}.actuator_model", True, "preview_lqg designs on the vehicle without the actuator model")
+    if t.kind == "mpc":
+        _check_mpc(sc, key, t)
+    else:
+        for k in MPC_KEYS:
+            if given.get(k) is not None:
+                raise ScenarioError(f"{key}.{k}", getattr(t, k), "belongs to kind mpc")
+    if not t.wheelbase_preview and t.preview_order is not None:
+        allowed = 'belongs to kind preview_lqg or mpc with preview = "wheelbase"'
+        raise ScenarioError(f"{key}.preview_order", t.preview_order, allowed)
+    if t.wheelbase_preview and t.actuator_model:
+        allowed = "the wheelbase preview is designed on the vehicle without the actuator model"
+        raise ScenarioError(f"{key}.actuator_model", True, allowed)
     if not t.estimates:
         for k in ("ltr", "disk_margin", *_KALMAN_KEYS):
             if t.given().get(k) is not None:
                 raise ScenarioError(
                     f"{key}.{k}", getattr(t, k), f"does not belong to kind {t.kind!r} (no filter): allowed with kind lqg or dlqg"
+                    + (' or mpc on the estimate (feedback = "estimate")' if t.kind == "mpc" else "")
                 )
     if t.actuator_model and sc.plant.actuator_bandwidth_hz is None:
         raise ScenarioError(f"{key}.actuator_model", True, "needs an actuator to model: set [plant] actuator_bandwidth_hz")
@@ -704,6 +755,24 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
         raise ScenarioError(
             f"{key}.noise_std", kal.noise_std, f"one std per sensor: {len(kal.noise_std)} values for {len(kal.sensors)} sensors"
         )
+
+
+def _check_mpc(sc: Scenario, key: str, t: Any) -> None:
+    """The keys of a kind ``mpc`` table (beyond their types)."""
+    if t.horizon is not None and t.horizon_s is not None:
+        raise ScenarioError(f"{key}.horizon_s", t.horizon_s, "horizon (steps) or horizon_s (seconds), not both")
+    if t.horizon_s is not None and round(t.horizon_s / sc.simulation.dt) < 1:
+        raise ScenarioError(f"{key}.horizon_s", t.horizon_s, f"at least one step of simulation.dt = {sc.simulation.dt} s")
+    if t.preview == "lookahead":
+        if t.preview_distance is None:
+            raise ScenarioError(f"{key}.preview_distance", None, 'preview = "lookahead" needs preview_distance (m ahead of '
+                                "the front wheels)")  # fmt: skip
+        raise ScenarioError(f"{key}.preview", "lookahead", 'not available yet: "none" or "wheelbase"')
+    for k in ("preview_distance", "preview_noise_std"):
+        if getattr(t, k) is not None:
+            raise ScenarioError(f"{key}.{k}", getattr(t, k), 'belongs to preview = "lookahead"')
+    if t.preview == "wheelbase" and t.feedback == "state":
+        raise ScenarioError(f"{key}.feedback", "state", 'the wheelbase preview needs the estimate (feedback = "estimate")')
 
 
 def load_scenario(path: str | Path) -> Scenario:

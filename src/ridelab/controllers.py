@@ -22,6 +22,7 @@ from typing import Any, Literal
 from ridelab.estimation import GainSchedule, KalmanDesign
 from ridelab.models.design import DesignModel
 from ridelab.models.statespace import Array
+from ridelab.mpc import MpcProblem
 
 Feedback = Literal["none", "state", "estimate"]
 
@@ -49,6 +50,9 @@ class ControllerDesign:
         velocity, ``relative_velocity``): it can only dissipate; None: active
     relative_velocity : array, shape (n_forces, n_design_states) or None — each actuator's
         ``v = v_body - v_wheel`` [m/s] from the design state (semi-active)
+    mpc : MpcProblem or None — a predictive law (:mod:`ridelab.mpc`): each sample's moves minimise its QP on the fed
+        back state; ``K`` is its unconstrained law (the first move of the QP's unconstrained minimiser, the dLQR gain),
+        what the exact statistics and margins evaluate
     """
 
     name: str
@@ -64,6 +68,7 @@ class ControllerDesign:
     facts: dict[str, Any] = field(default_factory=dict)
     damper_range: tuple[float, float] | None = None
     relative_velocity: Array | None = None
+    mpc: MpcProblem | None = None
 
     def __post_init__(self) -> None:
         if self.damper_range is not None and (self.relative_velocity is None or self.feedback != "state"):
@@ -89,6 +94,12 @@ class ControllerDesign:
     def linear(self) -> bool:
         """Whether the law is linear (exact statistics and margins apply): not semi-active."""
         return self.damper_range is None
+
+    @property
+    def constrained(self) -> bool:
+        """Whether the law is a predictive one with a constraint (its loop is nonlinear where one is active; its
+        exact statistics are those of its unconstrained law ``-K x``)."""
+        return self.mpc is not None and self.mpc.constrained
 
     @property
     def estimates(self) -> bool:

@@ -12,7 +12,7 @@ import numpy as np
 from ridelab.analysis import (
     loop_system,
 )
-from ridelab.config import DAMPING_KEYS, ESTIMATING_KINDS, Scenario
+from ridelab.config import DAMPING_KEYS, DEFAULT_HORIZON, DEFAULT_SOFT_PENALTY, ESTIMATING_KINDS, Scenario
 from ridelab.control import LqrDesign, dlqr, lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.damping import damping_gain, relative_velocities
@@ -22,6 +22,7 @@ from ridelab.models.actuator import with_actuator
 from ridelab.models.design import DesignModel, preview_augmented, preview_order_for, road_augmented
 from ridelab.models.statespace import Array, StateSpace, stationary_covariance, zoh
 from ridelab.models.vehicle import Vehicle
+from ridelab.mpc import MpcProblem, SoftRow, mpc_problem, soft_weights
 from ridelab.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.road import (
     RoadSpec,
@@ -219,7 +220,7 @@ class _Builder:
         """The scenario's design model, or with the actuator in it (``actuator_model = true``), or the wheelbase
         preview's (kind ``preview_lqg``: each rear corner's road the front one's through a Pade delay)."""
         table = self.sc.controller.get(name)
-        if table is not None and table.kind == "preview_lqg":
+        if table is not None and table.wheelbase_preview:
             car = self.vehicle
             # default: the Pade order that follows the wheelbase delay up to PREVIEW_BANDWIDTH_HZ (above wheel hop)
             order = preview_order_for(car.length / self.sc.road.speed) if table.preview_order is None else table.preview_order
@@ -286,7 +287,7 @@ class _Builder:
         kind = sc.kind_of(name)
         if kind in DAMPING_KEYS:
             return self.damping(name)
-        discrete = kind in ("dlqr", "dlqg")
+        discrete = kind in ("dlqr", "dlqg", "mpc")
         model = self.model_for(name)
         lq = self.gain(name, model, discrete)
         self._check_sampled(name, model, lq)
@@ -298,13 +299,20 @@ class _Builder:
         if model.preview_states:
             facts["preview"] = {"pade_order": model.preview_order, "states": list(model.preview_states),
                                 "delay_s": self.vehicle.length / sc.road.speed}  # fmt: skip
-        if kind not in ESTIMATING_KINDS:
-            return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, model=model, facts=facts)
+        problem = None
+        if kind == "mpc":
+            assert table is not None
+            problem = self.predictive(name, table, model, lq)
+            facts["mpc"] = mpc_facts(problem, lq, table, self.dt)
+        if not (kind in ESTIMATING_KINDS or (table is not None and table.estimates)):
+            return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, model=model, facts=facts,
+                                    mpc=problem)  # fmt: skip
         ltr = None if table is None else table.ltr
 
         def with_level(q: float) -> ControllerDesign:
             kf = self.filter(name, model, q)
-            return ControllerDesign(name=name, kind=kind, feedback="estimate", K=lq.K, kalman=kf, states=lq.states, model=model)
+            return ControllerDesign(name=name, kind=kind, feedback="estimate", K=lq.K, kalman=kf, states=lq.states, model=model,
+                                    mpc=problem)  # fmt: skip
 
         if ltr == "auto":
             assert table is not None
@@ -330,9 +338,55 @@ class _Builder:
         plain = kf if q == 0 else self.filter(name, model, 0.0)
         return dataclasses.replace(ctrl, schedule=schedule, P_filt=P_filt, plain_kalman=plain, facts=facts)
 
+    def predictive(self, name: str, table: Any, model: DesignModel, lq: LqrDesign) -> MpcProblem:
+        """The MPC problem of a kind ``mpc`` table on its design model, with the sampled cost and terminal cost of its
+        dLQR design ``lq``: the force limit (the table's, else ``[plant] force_limit``) hard; the suspension travel
+        (the table's ``travel_limit``, else the plant's) and the tyre load (``tyre_load = true``) soft."""
+        car = self.vehicle
+        horizon = table.horizon if table.horizon is not None else (
+            round(table.horizon_s / self.dt) if table.horizon_s is not None else DEFAULT_HORIZON)  # fmt: skip
+        limit = table.force_limit if table.force_limit is not None else self.sc.plant.force_limit
+        travel = table.travel_limit if table.travel_limit is not None else self.sc.plant.travel_limit
+        s = table.soft_penalty if table.soft_penalty is not None else DEFAULT_SOFT_PENALTY
+        Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)
+        rows: list[SoftRow] = []
+        for c in car.corners:
+            if travel is not None:
+                w = soft_weights(lq.R, c.static_load, travel, s)
+                rows += [SoftRow(c.suspension, 1.0, travel, w, f"travel_{c.name}+"),
+                         SoftRow(c.suspension, -1.0, travel, w, f"travel_{c.name}-")]  # fmt: skip
+            if table.tyre_load:  # F_static + kt (q - zu) >= 0: the tyre deflection zu - q <= F_static / kt
+                static_defl = c.static_load / c.tyre_stiffness
+                rows.append(SoftRow(c.tyre, 1.0, static_defl, soft_weights(lq.R, c.static_load, static_defl, s),
+                                    f"tyre_load_{c.name}"))  # fmt: skip
+        sys = model.forces
+        outs = tuple(dict.fromkeys(r.output for r in rows))
+        io = sys.output_index(list(outs))
+        if np.abs(sys.D[io]).max(initial=0.0) > 0.0:
+            raise DesignError(f"controller.{name}", "mpc", "a constrained output has a force feed-through")
+        return mpc_problem(Ad, Bd, lq.Q, lq.N, lq.R, lq.P, int(horizon), np.inf if limit is None else float(limit),
+                           sys.C[io], tuple(rows), outs, sys.states)  # fmt: skip
+
     def _check_sampled(self, name: str, model: DesignModel, lq: LqrDesign) -> None:
         Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)
         rho = float(np.max(np.abs(np.linalg.eigvals(Ad - Bd @ lq.K))))
         if rho >= 1.0:
             key = "simulation.dt" if name in ("lqr", "lqg") else f"controller.{name}"
             raise DesignError(key, self.dt, f"the sampled LQR loop is unstable (spectral radius {rho:.4f}): use a smaller dt")
+
+
+def mpc_facts(problem: MpcProblem, lq: LqrDesign, table: Any, dt: float) -> dict[str, Any]:
+    """``controllers.<name>.design.mpc``: the horizon, the limits, the soft rows and their weights, and how far the
+    QP's unconstrained first move is from the dLQR gain (relative; rounding when it is the dLQR law)."""
+    K = problem.gain
+    lim = float(problem.hi[0]) if problem.hi.size else float("inf")
+    return {
+        "horizon_steps": problem.horizon, "horizon_s": problem.horizon * dt,
+        "force_limit_n": lim if np.isfinite(lim) else None,
+        "soft_rows": [{"label": lab, "weight": float(w)}
+                      for lab, w in zip(problem.labels, problem.rho[: problem.rows_per_step], strict=True)],
+        "soft_penalty": table.soft_penalty if table.soft_penalty is not None else DEFAULT_SOFT_PENALTY,
+        "preview": table.preview or "none",
+        "unconstrained_gain_rel_error": float(np.abs(K - lq.K).max() / np.abs(lq.K).max()),
+        "constrained": problem.constrained,
+    }  # fmt: skip

@@ -66,6 +66,13 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
     return facts
 
 
+def run_lq_cost(weights: dict[str, float], force_weight: float, rms: dict[str, float], forces: tuple[str, ...]) -> float:
+    """The LQ cost rate of a run [cost units / s]: ``sum_i q_i rms(z_i)^2 + r sum_j rms(u_j)^2`` over the record after
+    the discard, the sample mean of the integrand of :func:`ridelab.analysis.sampled_lq_cost_rate` (the performance
+    outputs and the applied forces are reported signals of every vehicle)."""
+    return float(sum(w * rms[k] ** 2 for k, w in weights.items()) + force_weight * sum(rms[f] ** 2 for f in forces))
+
+
 def margins_document(m: dict[str, Any]) -> dict[str, Any]:
     """The JSON form of :func:`ridelab.margins.margins` (no frequency arrays)."""
     return {k: v for k, v in m.items() if k not in ("frequency_hz", "sigma_max_S")}
@@ -98,7 +105,12 @@ def metrics_document(
             entry["rms"] = rms_table(tr, start, d.signals)
             if c != "passive":
                 entry["change_pct"] = change_pct(entry["rms"], passive, d.change_signals)
+            lq = sc.lqr_for(c)
+            entry["lq_cost_run_per_s"] = run_lq_cost(d.weights(lq), lq.force, entry["rms"], d.vehicle.system.forces)
         entry["rms_exact"] = ex["rms_exact"] if ex else None
+        if ctrl.constrained:
+            entry["rms_exact_law"] = ("unconstrained: the exact statistics are those of its law without constraints "
+                                      "(the dLQR gain on the same feedback); rms is the constrained run")  # fmt: skip
         if c != "passive":
             entry["change_pct_exact"] = (change_pct(ex["rms_exact"], passive_exact, d.change_signals) if ex and passive_exact
                                          else None)  # fmt: skip
@@ -164,6 +176,7 @@ def metrics_document(
             "seed": sc.road.seed,
             "exact_statistics": "applicable" if sc.road.exact else f"not applicable: {sc.road.not_exact_reason()}",
             "nonlinear_controllers": [c for c in controllers if not d.controllers[c].linear],
+            "constrained_controllers": [c for c in controllers if d.controllers[c].constrained],
         }
     )  # fmt: skip
     if checks is not None:

@@ -31,8 +31,9 @@ import numpy as np
 from numba import njit
 
 from ridelab.kernel_ops import _combined, _copy, _fill, _gemv, _put
-from ridelab.kernel_records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
+from ridelab.kernel_records import ControllerArrays, MpcArrays, PlantArrays, PlantInputs, PlantRecords
 from ridelab.models.statespace import Array
+from ridelab.mpc import kkt_compiled, solve_compiled, solver_work
 
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
 #: NaN and infinity keep their meaning.
@@ -426,6 +427,32 @@ def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
     return out
 
 
+@njit(cache=True)
+def _predictive(
+    qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
+    stats: Array, o: int, w_count: float, rec: bool,
+) -> None:  # pragma: no cover - compiled
+    """The predictive law's first moves ``u_cmd`` (n_f, R) at the fed back states ``X`` (nx, R): each realisation's QP
+    (:func:`ridelab.mpc.solve_compiled`, warm from its previous sample), its statistics into ``stats`` (QP_ROWS)."""
+    n_f = u_cmd.shape[0]
+    for b in range(u_cmd.shape[1]):
+        for i in range(xq.shape[0]):
+            xq[i] = X[i, b]
+        z = Zq[b]
+        inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_s, qp.rho,
+                                               xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm, work)  # fmt: skip
+        for i in range(n_f):
+            u_cmd[i, b] = z[i]
+        if rec and (outer > 0 or act):
+            res = kkt_compiled(qp.H, qp.F, qp.lo, qp.hi, qp.A_s, qp.rho, xq, z, work[8], gq)
+            stats[0, b + o] += w_count if act else 0.0
+            stats[1, b + o] += w_count
+            stats[2, b + o] += w_count * inner
+            stats[3, b + o] += w_count * outer
+            stats[4, b + o] += w_count if not ok else 0.0
+            stats[5, b + o] = max(stats[5, b + o], res)
+
+
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords
@@ -468,8 +495,8 @@ def plant_loop(
     p0, r, r0s, r1s, inc_sub, inc_full = inp
     (K, Mp, Mr, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_ss, _Pf_ss,
      S_ss_diag, steady0, L_sched, Pp_sched, xp0, gate, partial, commanded, count_from, healthy, Vrel, c_lo,
-     c_hi, semi) = ctrl
-    Pst, F_rec, XF, used, counts, NU = rec
+     c_hi, semi, qp) = ctrl
+    Pst, F_rec, XF, used, counts, NU, qp_rec = rec
     # (signs folded into the matrices: every product is out (+)= A X)
     neg_Cy, neg_Dy, neg_K = _combined(Cy, -1.0, Cy, 0.0), _combined(Dy, -1.0, Dy, 0.0), _combined(K, -1.0, K, 0.0)
     n_steps = r.shape[0]
@@ -550,7 +577,22 @@ def plant_loop(
     pd_ok = np.ones(R, dtype=np.bool_)
     # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
     # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
-    invariant = healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
+    invariant = (healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
+                 and not qp.on)  # fmt: skip
+    # a predictive law (qp.on): each realisation's moves, working set and violated soft rows (warm starts), the
+    # solver's buffers and its statistics (ridelab.kernel_records.QP_ROWS)
+    nz, ns_q = qp.lo.shape[0], qp.c_s.shape[0]
+    Zq = np.zeros((R, nz))
+    Wq = np.zeros((R, nz), dtype=np.int8)
+    Vq = np.zeros((R, ns_q), dtype=np.bool_)
+    xq = np.zeros(qp.F.shape[1])
+    gq = np.zeros(nz)
+    q_work = solver_work(nz, ns_q)
+    rec_qp = qp_rec.shape[0] > 0
+    if rec_qp:
+        for i in range(qp_rec.shape[0]):
+            for b in range(R):
+                qp_rec[i, o + b] = 0.0
     for k in range(n_steps):
         if invariant and (feedback != ESTIMATED or (ny > 0 and not _any_other(mode, STEADY))):
             return k, p, xp, u_c  # the rest is the fixed recursion: the caller runs linear_steps from step k
@@ -673,6 +715,8 @@ def plant_loop(
             if rec_x:
                 _put(XF, k, o, xf)
             _gemv(neg_K, xf, u_cmd, False)
+            if qp.on:
+                _predictive(qp, xf, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
         elif feedback == FULL_STATE:
             _gemv(Mp, p, des, False)
             for i in range(nr):
@@ -680,6 +724,8 @@ def plant_loop(
                     rk_b[i, b] = r[k, i, b + o]
             _gemv(Mr, rk_b, des, True)
             _gemv(neg_K, des, u_cmd, False)
+            if qp.on:
+                _predictive(qp, des, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
             if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
                 _gemv(Vrel, des, v_rel, False)
                 for i in range(n_f):
@@ -693,7 +739,7 @@ def plant_loop(
             for b in range(R):
                 uc_ib = min(max(u_cmd[i, b], -force_limit), force_limit)
                 u_c[i, b] = uc_ib
-                if abs(u_cmd[i, b]) >= force_limit:
+                if abs(u_cmd[i, b]) >= force_limit or (qp.on and (u_cmd[i, b] <= qp.lo[i] or u_cmd[i, b] >= qp.hi[i])):
                     counts[0, b + o] += w_count
                 F_avg[i, b] = uc_ib + (p[n_p - n_f + i, b] - uc_ib) * lag_gamma if lag else uc_ib
                 if rec_f:

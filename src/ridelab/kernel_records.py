@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numpy as np
+
 from ridelab.models.statespace import Array
 
 
@@ -65,6 +67,31 @@ class PlantInputs(NamedTuple):
     inc_full: Array
 
 
+class MpcArrays(NamedTuple):
+    """A predictive law's QP (:class:`ridelab.mpc.MpcProblem`) as the kernel takes it; ``on`` False: no QP (the law is
+    ``-K x``; the arrays are empty). ``nz`` moves, ``ns`` soft rows, ``nx`` design states.
+
+    Parameters
+    ----------
+    on : bool; H, Hinv : (nz, nz) — the Hessian and its inverse; F, G : (nz, nx); lo, hi : (nz,) [N]
+    A_s : (ns, nz); B_s : (ns, nx); c_s, rho : (ns,)
+    rows_per_step : int — soft rows per predicted step
+    """
+
+    on: bool
+    H: Array
+    Hinv: Array
+    F: Array
+    G: Array
+    lo: Array
+    hi: Array
+    A_s: Array
+    B_s: Array
+    c_s: Array
+    rho: Array
+    rows_per_step: int
+
+
 class ControllerArrays(NamedTuple):
     """A controller and its sensors' samples as :func:`ridelab.kernel.plant_loop` takes them.
 
@@ -105,6 +132,7 @@ class ControllerArrays(NamedTuple):
     c_lo: float
     c_hi: float
     semi: bool
+    mpc: MpcArrays
 
 
 class PlantRecords(NamedTuple):
@@ -116,6 +144,8 @@ class PlantRecords(NamedTuple):
     XF : array, shape (n, nx, R) — ``x(k|k)``; used : array of bool, shape (n, ny, R) — rows used
     counts : array, shape (2 + 3 n_c, R) — events (:func:`ridelab.simulation.n_counts`)
     NU : array, shape (n, ny, R) — innovations
+    qp : array, shape (QP_STATS, R) or (0, 0) — a predictive law's solves (:data:`QP_ROWS`), counted from
+        ``count_from`` (the worst KKT residual over every solve)
     """
 
     Pst: Array
@@ -124,3 +154,10 @@ class PlantRecords(NamedTuple):
     used: Array
     counts: Array
     NU: Array
+    qp: Array = np.zeros((0, 0))
+
+
+#: The rows of :attr:`PlantRecords.qp`: samples with a constraint active, QPs solved (not the unconstrained shortcut),
+#: active-set iterations, penalty-set iterations, solves that reached an iteration cap, the worst relative KKT residual.
+QP_ROWS = ("active_samples", "qp_solves", "inner_iterations", "outer_iterations", "not_converged", "kkt_worst")
+QP_STATS = len(QP_ROWS)

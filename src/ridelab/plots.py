@@ -609,3 +609,36 @@ def fig_identified_psd(pairs: list[Any], path: Path) -> None:
         ax.set_visible(False)
     axes.ravel()[0].legend(fontsize=6, loc="lower left")
     _save(fig, path, 110)
+
+
+def fig_mpc_limits(rows: list[dict[str, Any]], path: str | Path, title: str = "") -> None:
+    """Each controller against the actuator's force limit (``benchmarks/bench_mpc.py``'s table): the body
+    acceleration's change against passive [%], the bump-stop contacts and the LQ cost rate of the run.
+
+    ``rows``: dicts with ``limit_n`` (None: unlimited), ``controller``, ``body_acc_pct``, ``bump_stop_contacts``,
+    ``lq_cost_per_s``."""
+    limits = list(dict.fromkeys(r["limit_n"] for r in rows))
+    finite = [lim for lim in limits if lim is not None]
+    x_of = {lim: (lim if lim is not None else 2.0 * max(finite, default=1000.0)) for lim in limits}
+    ctrls = list(dict.fromkeys(r["controller"] for r in rows))
+    fig, axes = _subplots(1, 3, figsize=(13.0, 3.8))
+    for i, c in enumerate(ctrls):
+        mine = [r for r in rows if r["controller"] == c]
+        x = [x_of[r["limit_n"]] for r in mine]
+        ls = "--" if "preview" in c else "-"
+        for ax, key in zip(axes, ("body_acc_pct", "bump_stop_contacts", "lq_cost_per_s"), strict=True):
+            ax.plot(x, [r[key] for r in mine], ls, marker="o", ms=3.5, color="0.3" if c == "passive" else f"C{i}", label=c)
+    ticks = [x_of[lim] for lim in limits]
+    labels = [f"{lim:.0f}" if lim is not None else "none" for lim in limits]
+    for ax, lab in zip(axes, ("body acceleration vs passive [%]", "bump-stop contacts", "LQ cost of the run [1/s]"),
+                       strict=True):  # fmt: skip
+        ax.set_xscale("log")
+        ax.set_xticks(ticks, labels)
+        ax.minorticks_off()
+        ax.set_xlabel("force limit [N]")
+        ax.set_title(lab, loc="left", fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    _save(fig, Path(path), 110)

@@ -49,7 +49,7 @@ def simulate_scenario(d: Design) -> Simulated:
     dt = sc.simulation.dt
     events: dict[str, Events] = {}
     fault_free: dict[str, Trajectory] = {}
-    if sc.plant.model == "linear" and not sc.faults:
+    if sc.plant.model == "linear" and not sc.faults and not any(c.constrained for c in to_run):
         trajs = simulate(d.truth, road, dt, to_run, noise, d.signals)
     else:
         plant = truth_plant(d)

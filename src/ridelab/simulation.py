@@ -29,10 +29,11 @@ import numpy as np
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import GainSchedule, KalmanDesign
 from ridelab.faults import FaultSamples
-from ridelab.kernel_records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
+from ridelab.kernel_records import QP_ROWS, QP_STATS, ControllerArrays, PlantArrays, PlantInputs, PlantRecords
 from ridelab.models.design import state_map
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
+from ridelab.mpc import kernel_arrays
 from ridelab.road import WheelInputs
 
 #: Built-in controller names (SPEC 10: they need no ``[controller.<name>]`` table).
@@ -144,6 +145,7 @@ def linear_batch(
         L_ss=L_ss, Pf_ss=Pf_ss, S_ss_diag=S_diag, steady0=steady0,
         L_sched=_c(L_s), Pp_sched=_c(Pp_s), xp0=_c(xp0), gate=np.inf, partial=True, commanded=True, count_from=0,
         healthy=bool(np.isfinite(d).all()), Vrel=np.zeros((nu, 1)), c_lo=0.0, c_hi=0.0, semi=False,
+        mpc=kernel_arrays(None, nx),
     )  # fmt: skip
     shapes = ((n, ns, R), (n, nx, R), (n, m, R))
     if out is not None and any(a.shape != s or a.dtype != np.float64 or not a.flags.c_contiguous
@@ -201,7 +203,7 @@ def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: 
     steady prior) or on a schedule as long as the record; else the general kernel runs it."""
     if plant.lag or np.isfinite(plant.force_limit) or np.isfinite(plant.travel_limit) or plant.lift_off:
         return False
-    if not c.healthy or c.gate != np.inf or c.semi:
+    if not c.healthy or c.gate != np.inf or c.semi or c.mpc.on:
         return False
     n_s = c.L_sched.shape[0]
     if feedback == ESTIMATED:
@@ -339,6 +341,7 @@ class Events:
     airborne_s : float — time with a tyre in the air, summed over the corners [s]
     covariance_repairs : int — steps whose ``P(k|k)`` had to be repaired
     rejected_pct : float — share of sensor samples kept out of the update [%] (lqg)
+    qp : dict or None — a predictive law's solves (:func:`qp_events`; ``metrics.json`` has them beside the rest)
     per_corner : dict — the counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
         ``airborne_s_<corner>``; the half car's corners are its axles). ``metrics.json`` has them under
         ``events.per_corner`` and, as before, ``events.per_axle`` (SPEC 9: nothing renamed)
@@ -351,6 +354,7 @@ class Events:
     covariance_repairs: int
     rejected_pct: float | None
     per_corner: dict[str, float]
+    qp: dict[str, float] | None = None
 
     def as_dict(self) -> dict[str, float | int | dict[str, float]]:
         """``metrics.json`` form (``controllers.<c>.events``)."""
@@ -363,7 +367,25 @@ class Events:
             "per_corner": self.per_corner,
             "per_axle": self.per_corner,  # (the first name, kept: the half car's corners are its axles)
         }
+        if self.qp is not None:
+            d.update(self.qp)
         return d
+
+
+def qp_events(stats: Array, n_counted: int) -> dict[str, float]:
+    """A predictive law's events from the kernel's ``qp`` record (:data:`ridelab.kernel_records.QP_ROWS`) over
+    ``n_counted`` samples: ``constraint_active_pct`` (samples whose moves a constraint shaped [%]),
+    ``qp_solves_pct`` (samples that needed the QP, not the unconstrained minimiser [%]), ``qp_iterations_mean`` (active-set
+    iterations per QP solved), ``qp_not_converged`` (solves that reached an iteration cap) and ``qp_kkt_worst`` (the
+    worst relative KKT residual of any solve)."""
+    s = dict(zip(QP_ROWS, (float(v) for v in stats), strict=True))
+    return {
+        "constraint_active_pct": 100.0 * s["active_samples"] / n_counted,
+        "qp_solves_pct": 100.0 * s["qp_solves"] / n_counted,
+        "qp_iterations_mean": s["inner_iterations"] / s["qp_solves"] if s["qp_solves"] else 0.0,
+        "qp_not_converged": s["not_converged"],
+        "qp_kkt_worst": s["kkt_worst"],
+    }
 
 
 def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Array, Array, Array, Array]:
@@ -571,7 +593,7 @@ def controller_arrays(
         commanded=bool(commanded), count_from=int(start), healthy=faults is None and bool(np.isfinite(d).all()),
         Vrel=_c(c.relative_velocity if c.relative_velocity is not None else np.zeros((nu, Mp.shape[0]))),
         c_lo=float(c.damper_range[0]) if c.damper_range else 0.0, c_hi=float(c.damper_range[1]) if c.damper_range else 0.0,
-        semi=c.damper_range is not None,
+        semi=c.damper_range is not None, mpc=kernel_arrays(c.mpc, Mp.shape[0]),
     )  # fmt: skip
 
 
@@ -588,10 +610,23 @@ def run_controller(
 
     See :func:`ridelab.kernel.plant_loop` and :func:`controller_arrays`.
     """
+    rec = controller_records(kp, c, noise, faults, start, gate, partial)
+    return rec.Pst, rec.F_rec, rec.XF, rec.used, rec.counts
+
+
+def controller_records(
+    kp: KernelPlant,
+    c: ControllerDesign,
+    noise: Mapping[str, Array] | None,
+    faults: FaultSamples | None,
+    start: int,
+    gate: float = np.inf,
+    partial: bool = True,
+) -> PlantRecords:
+    """:func:`run_controller`'s records, the batch axis dropped (no innovations; ``qp``: a predictive law's solves)."""
     ctrl = controller_arrays(kp, c, noise, faults, start, gate, partial)
     records = run_arrays(_KINDS[c.feedback], kp.arrays, kp.inputs, ctrl, innovations=False)
-    Pst, F, XF, used, counts, _ = (o[..., 0] for o in records)
-    return Pst, F, XF, used, counts
+    return PlantRecords(*(o[..., 0] for o in records))
 
 
 def stack_realisations(
@@ -628,7 +663,7 @@ def run_arrays(
     outputs = PlantRecords(
         Pst=np.empty((n_steps, n_p, R)), F_rec=np.empty((n_steps, n_f, R)), XF=np.zeros((n_steps, nx, R)),
         used=np.zeros((n_steps, ny, R), dtype=np.bool_), counts=np.zeros((n_counts(nc), R)),
-        NU=np.zeros((n_steps if innovations else 0, ny, R)),
+        NU=np.zeros((n_steps if innovations else 0, ny, R)), qp=np.zeros((QP_STATS if ctrl.mpc.on else 0, R)),
     )  # fmt: skip
     run_batch(feedback, plant, inputs, ctrl, outputs)
     return outputs
@@ -675,7 +710,8 @@ def simulate_plant(
     n_counted = max(1, n_steps - start)
     for c in controllers:
         fs = None if faults is None else faults.get(c.name)
-        Pst, F, XF, used, counts = run_controller(kp, c, noise, fs, start, gate, partial)
+        rec = controller_records(kp, c, noise, fs, start, gate, partial)
+        Pst, F, XF, used, counts = rec.Pst, rec.F_rec, rec.XF, rec.used, rec.counts
         f = plant.nl_forces(Pst, r)
         Z = _outputs(Cz, Dzu, Dzr, Pst[:, :nv], F, r)
         Z += Dnl @ f.T
@@ -699,6 +735,7 @@ def simulate_plant(
             covariance_repairs=int(counts[1]),
             rejected_pct=rejected,
             per_corner=per_corner,
+            qp=qp_events(rec.qp, n_counted) if rec.qp.size else None,
         )
         out[c.name] = (tr, ev)
     return out

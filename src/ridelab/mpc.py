@@ -1,0 +1,589 @@
+"""Constrained model predictive control: the sampled LQ cost over a horizon, the force limit hard, the suspension
+travel and the tyre load soft (:func:`mpc_problem`, :func:`solve`, :func:`kkt_residual`).
+
+At each sample ``t_k`` the controller minimises, over the next ``N`` moves
+``U = [u_0; ...; u_{N-1}]`` held over one step each (ZOH), the sampled LQ cost of
+:func:`ridelab.control.dlqr` with the DARE solution ``P`` as terminal cost::
+
+    J(U) = sum_{j<N} [x_j; u_j]' Md [x_j; u_j] + x_N' P x_N,   x_{j+1} = Ad x_j + Bd u_j,  x_0 = x(k|k)
+
+subject to ``lo <= u_j <= hi`` (the force limit, hard) and applies ``u_0``.
+Condensed (the states eliminated, ``X = Sx x_0 + Su U``)::
+
+    J / 2 = 1/2 U' H U + (F x_0)' U + const,
+    H = Su' Qb Su + Rb + Su' Nb + Nb' Su,   F = Su' Qb Sx + Nb' Sx
+
+with ``Qb = blkdiag(Qd, ..., Qd, P)``, ``Rb = blkdiag(Rd)``, ``Nb`` the ``Nd``
+blocks coupling ``x_j`` and ``u_j``. Without an active constraint the minimiser is
+``U = -H^-1 F x_0`` and its first move is the dLQR law ``u_0 = -K x_0`` exactly
+(the DARE terminal cost makes the tail of the horizon infinite; tested to 1e-9).
+
+Soft constraints ``a_i' U + b_i' x_0 <= c_i`` (a predicted suspension deflection
+within ``travel_limit`` either way, a predicted tyre load ``F_static - kt t >= 0``
+at steps ``j = 1..N``) enter as the exact quadratic penalty of their violation,
+``1/2 rho_i max(0, a_i' U + b_i' x_0 - c_i)^2``: the problem stays a box QP on a
+piecewise quadratic. With ``soft_penalty = s`` a violation equal to the limit itself
+costs ``s`` times the sampled cost of holding a force equal to the corner's static
+load over one step (:func:`soft_weights`).
+
+The solver (:func:`solve_compiled`, compiled, called every sample by
+:func:`ridelab.kernel.plant_loop`): the unconstrained minimiser if it is feasible and
+violates no soft row (most samples); else Newton's method on the piecewise
+quadratic (the violated rows' penalties added, ``V``) around a primal active-set
+method for the box (the bounds held, ``W``), both warm-started from the previous
+sample's sets shifted by one step. Each inner step solves the free moves' reduced
+system by Cholesky. The result satisfies the KKT conditions of the whole problem to
+rounding (:func:`kkt_residual`) unless an iteration cap is reached (counted).
+
+References: J. B. Rawlings, D. Q. Mayne, M. M. Diehl, *Model Predictive Control:
+Theory, Computation, and Design*, 2nd ed., 2017, ch. 1-2 (condensing, terminal cost);
+J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., 2006, sec. 16.5
+(primal active-set method); exact penalties for soft constraints: E. C. Kerrigan,
+J. M. Maciejowski, *Soft constraints and exact penalty functions in MPC*, 2000.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+from ridelab.kernel_records import MpcArrays
+from ridelab.models.statespace import Array
+
+_FAST = {"reassoc", "contract"}  # (as the kernel: sums reassociated; inf and NaN kept: the bounds may be infinite)
+#: Inner (active-set) iterations per QP and outer (penalty set) iterations per sample before giving up.
+MAX_INNER = 200
+MAX_OUTER = 30
+#: A penalty row counts as violated beyond this share of its limit's scale (keeps rows at zero violation in place).
+SOFT_TOL = 1e-12
+
+
+@dataclass(frozen=True)
+class SoftRow:
+    """One kind of soft constraint row, repeated at every predicted step ``j = 1..N``: ``sign * y <= bound``.
+
+    Parameters
+    ----------
+    output : str — the design model's output ``y`` (a suspension or tyre deflection) [m]
+    sign : float — +1 or -1
+    bound : float — the limit in the output's unit [m]
+    weight : float — ``rho`` of ``1/2 rho max(0, sign y - bound)^2`` [cost per m^2]
+    label : str — what it stands for (``travel_front+``, ``tyre_load_rear``)
+    """
+
+    output: str
+    sign: float
+    bound: float
+    weight: float
+    label: str
+
+
+@dataclass(frozen=True)
+class MpcProblem:
+    """The condensed QP of one MPC design (module doc). ``nz = N n_u`` moves, ``nx`` design states, ``ns`` soft rows.
+
+    Parameters
+    ----------
+    horizon : int — ``N`` steps
+    n_u : int — forces per move
+    H : array, shape (nz, nz) — Hessian of ``J / 2`` [cost per N^2]; Hinv : its inverse
+    F : array, shape (nz, nx) — ``q = F x_0``
+    G : array, shape (nz, nx) — the unconstrained minimiser ``U = G x_0 = -H^-1 F x_0``
+    lo, hi : array, shape (nz,) — the moves' bounds [N] (+-inf: none)
+    A_soft : array, shape (ns, nz); B_soft : array, shape (ns, nx); c_soft, rho : array, shape (ns,) — soft rows
+        ``A U + B x_0 <= c`` with their penalty weights ``rho``, step after step (``rows_per_step`` each)
+    rows_per_step : int — soft rows per predicted step
+    labels : tuple of str — the soft rows' kinds (one step's)
+    states : tuple of str — the design states ``x_0`` names
+    P : array, shape (nx, nx) — the terminal cost (the DARE solution)
+    """
+
+    horizon: int
+    n_u: int
+    H: Array
+    Hinv: Array
+    F: Array
+    G: Array
+    lo: Array
+    hi: Array
+    A_soft: Array
+    B_soft: Array
+    c_soft: Array
+    rho: Array
+    rows_per_step: int
+    labels: tuple[str, ...]
+    states: tuple[str, ...]
+    P: Array
+
+    @property
+    def gain(self) -> Array:
+        """The unconstrained law's gain ``K`` (n_u, nx): ``u_0 = -K x_0``."""
+        return np.asarray(-self.G[: self.n_u])
+
+    @property
+    def constrained(self) -> bool:
+        """Whether any bound is finite or any soft row exists (else the law is ``-K x`` exactly)."""
+        return bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any() or self.c_soft.size > 0)
+
+    def cost(self, U: Array, x0: Array) -> float:
+        """``1/2 U'HU + (F x0)'U`` plus the soft rows' penalties (the objective the solver minimises, without its
+        constant)."""
+        v = np.maximum(0.0, self.A_soft @ U + self.B_soft @ x0 - self.c_soft)
+        return float(0.5 * U @ self.H @ U + (self.F @ x0) @ U + 0.5 * np.sum(self.rho * v * v))
+
+
+def prediction(Ad: Array, Bd: Array, horizon: int) -> tuple[Array, Array]:
+    """``X = Sx x_0 + Su U`` with ``X = [x_0; ...; x_N]``: ``Sx`` ((N+1) n, n), ``Su`` ((N+1) n, N m)."""
+    n, m = Bd.shape
+    Sx = np.zeros(((horizon + 1) * n, n))
+    Su = np.zeros(((horizon + 1) * n, horizon * m))
+    Ak = np.eye(n)
+    for j in range(horizon + 1):
+        Sx[j * n : (j + 1) * n] = Ak
+        Ak = Ad @ Ak
+    for j in range(1, horizon + 1):  # x_j = Ad x_{j-1} + Bd u_{j-1}
+        Su[j * n : (j + 1) * n] = Ad @ Su[(j - 1) * n : j * n]
+        Su[j * n : (j + 1) * n, (j - 1) * m : j * m] += Bd
+    return Sx, Su
+
+
+def condense(Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, P: Array, horizon: int) -> tuple[Array, Array]:
+    """``H`` (N m, N m) and ``F`` (N m, n) of the module doc's condensed cost.
+
+    Raises
+    ------
+    ValueError
+        If ``horizon < 1``.
+    """
+    if horizon < 1:
+        raise ValueError(f"horizon must be >= 1 step, got {horizon}")
+    n, m = Bd.shape
+    Sx, Su = prediction(Ad, Bd, horizon)
+    Qb = np.zeros(((horizon + 1) * n,) * 2)
+    Nb = np.zeros(((horizon + 1) * n, horizon * m))
+    Rb = np.zeros((horizon * m,) * 2)
+    for j in range(horizon):
+        Qb[j * n : (j + 1) * n, j * n : (j + 1) * n] = Qd
+        Nb[j * n : (j + 1) * n, j * m : (j + 1) * m] = Nd
+        Rb[j * m : (j + 1) * m, j * m : (j + 1) * m] = Rd
+    Qb[horizon * n :, horizon * n :] = P
+    SQ = Su.T @ Qb
+    H = SQ @ Su + Rb + Su.T @ Nb + Nb.T @ Su
+    F = SQ @ Sx + Nb.T @ Sx
+    return 0.5 * (H + H.T), F
+
+
+def mpc_problem(
+    Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, P: Array, horizon: int, force_limit: float,
+    C_out: Array, soft: tuple[SoftRow, ...], outputs: tuple[str, ...], states: tuple[str, ...],
+) -> MpcProblem:  # fmt: skip
+    """The condensed problem of a design model ``(Ad, Bd)`` with the sampled cost ``(Qd, Nd, Rd)`` and the DARE
+    solution ``P``.
+
+    Parameters
+    ----------
+    horizon : int — ``N`` steps, >= 1
+    force_limit : float — ``|u| <= force_limit`` on every move [N] (inf: none)
+    C_out : array, shape (n_out, nx) — the design model's outputs the soft rows name (``outputs``), no force
+        feed-through
+    soft : tuple of SoftRow — the soft rows of one predicted step
+    """
+    H, F = condense(Ad, Bd, Qd, Nd, Rd, P, horizon)
+    n, m = Bd.shape
+    Sx, Su = prediction(Ad, Bd, horizon)
+    nz = horizon * m
+    rows_a, rows_b, cs, rho = [], [], [], []
+    for j in range(1, horizon + 1):
+        Sxj, Suj = Sx[j * n : (j + 1) * n], Su[j * n : (j + 1) * n]
+        for s in soft:
+            c = s.sign * C_out[outputs.index(s.output)]
+            rows_a.append(c @ Suj)
+            rows_b.append(c @ Sxj)
+            cs.append(s.bound)
+            rho.append(s.weight)
+    Hinv = np.linalg.inv(H)
+    lim = float(force_limit)
+    return MpcProblem(
+        horizon=horizon, n_u=m, H=H, Hinv=Hinv, F=F, G=-Hinv @ F, lo=np.full(nz, -lim), hi=np.full(nz, lim),
+        A_soft=np.array(rows_a).reshape(-1, nz), B_soft=np.array(rows_b).reshape(-1, n), c_soft=np.array(cs, dtype=float),
+        rho=np.array(rho, dtype=float), rows_per_step=len(soft), labels=tuple(s.label for s in soft), states=states, P=P,
+    )  # fmt: skip
+
+
+def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: float) -> float:
+    """``rho`` of a soft row of limit ``limit``: a violation equal to ``limit`` costs ``soft_penalty`` times the sampled
+    cost of holding a force equal to ``static_load`` [N] over one step, ``rho limit^2 / 2 = s r F_static^2`` with
+    ``r`` the mean of ``diag(Rd)`` (the objective is half the cost ``J``)."""
+    r = float(np.mean(np.diag(Rd)))
+    return 2.0 * soft_penalty * r * (static_load / limit) ** 2
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the compiled solver
+
+
+@njit(cache=True)
+def _chol_into(M: Array, idx: Array, nf: int, C: Array) -> bool:  # pragma: no cover - compiled
+    """Cholesky ``C C' = M[idx, idx]`` (the first ``nf`` of ``idx``) into ``C[:nf, :nf]``; False if not positive."""
+    for a in range(nf):
+        ia = idx[a]
+        for b in range(a + 1):
+            acc = M[ia, idx[b]]
+            for q in range(b):
+                acc -= C[a, q] * C[b, q]
+            if a == b:
+                if acc <= 0.0:
+                    return False
+                C[a, a] = np.sqrt(acc)
+            else:
+                C[a, b] = acc / C[b, b]
+    return True
+
+
+@njit(cache=True)
+def _chol_solve_vec(C: Array, nf: int, b: Array, x: Array) -> None:  # pragma: no cover - compiled
+    """``x = (C C')^-1 b`` on the first ``nf`` entries."""
+    for i in range(nf):
+        acc = b[i]
+        for q in range(i):
+            acc -= C[i, q] * x[q]
+        x[i] = acc / C[i, i]
+    for i in range(nf - 1, -1, -1):
+        acc = x[i]
+        for q in range(i + 1, nf):
+            acc -= C[q, i] * x[q]
+        x[i] = acc / C[i, i]
+
+
+@njit(fastmath=_FAST, cache=True)
+def box_qp(
+    Hm: Array, qv: Array, lo: Array, hi: Array, z: Array, W: Array, max_iter: int, C: Array, rhs: Array, zt: Array,
+    idx: Array, Hinv: Array, zu: Array, use_inverse: bool, idx_a: Array, mu: Array,
+) -> tuple[int, bool]:  # pragma: no cover - compiled
+    """Minimise ``1/2 z'Hz + q'z`` over ``lo <= z <= hi`` by the primal active-set method from the feasible ``z`` with
+    the working set ``W`` (int8: -1 held at ``lo``, +1 at ``hi``, 0 free; ``z`` is set to the bounds held).
+
+    Each iteration minimises over the free entries with the held ones ``A`` fixed, steps to that minimiser as far as
+    the bounds allow (holding the first bound met), and at a minimiser drops the held bound whose multiplier has the
+    wrong sign (most negative first). The minimiser with ``A`` held: ``use_inverse`` (``Hinv = H^-1`` and the
+    unconstrained minimiser ``zu = -H^-1 q`` given) and no more bounds held than free, by the Schur complement of the
+    held block, ``mu = (Hinv_AA)^-1 (z_A - zu_A)``, ``z = zu + Hinv_:A mu``, the gradient on the held ones
+    ``g_A = mu`` (a Cholesky of the held block); else by the free block ``H_FF z_F = -(q_F + H_FA z_A)`` (a
+    Cholesky of the free block): the smaller system each time. Returns ``(iterations, converged)``; ``z`` and ``W``
+    in place.
+    """
+    n = z.shape[0]
+    for i in range(n):
+        if W[i] < 0:
+            z[i] = lo[i]
+        elif W[i] > 0:
+            z[i] = hi[i]
+        else:
+            z[i] = min(max(z[i], lo[i]), hi[i])
+    q_max = h_max = z_max = 0.0
+    for i in range(n):  # (|H_ij| <= max H_ii: H is positive definite)
+        q_max, h_max, z_max = max(q_max, abs(qv[i])), max(h_max, Hm[i, i]), max(z_max, abs(z[i]))
+    tol = 1e-12 * (q_max + n * h_max * z_max) + 1e-300
+    for it in range(max_iter):
+        nf = 0
+        na = 0
+        for i in range(n):
+            if W[i] == 0:
+                idx[nf] = i
+                nf += 1
+            else:
+                idx_a[na] = i
+                na += 1
+        schur = use_inverse and na <= nf  # the smaller of the two systems
+        if schur:
+            for a in range(na):
+                rhs[a] = z[idx_a[a]] - zu[idx_a[a]]
+            if na > 0:
+                if not _chol_into(Hinv, idx_a, na, C):
+                    return it + 1, False
+                _chol_solve_vec(C, na, rhs, mu)
+            for f in range(nf):
+                i = idx[f]
+                acc = zu[i]
+                for a in range(na):
+                    acc += Hinv[i, idx_a[a]] * mu[a]
+                zt[f] = acc
+        else:
+            for f in range(nf):
+                i = idx[f]
+                acc = -qv[i]
+                for a in range(na):
+                    acc -= Hm[i, idx_a[a]] * z[idx_a[a]]
+                rhs[f] = acc
+            if nf > 0:
+                if not _chol_into(Hm, idx, nf, C):
+                    return it + 1, False
+                _chol_solve_vec(C, nf, rhs, zt)
+        alpha = 1.0
+        block = -1
+        side = 0
+        for f in range(nf):
+            i = idx[f]
+            d = zt[f] - z[i]
+            if d > 0.0 and z[i] + d > hi[i]:
+                t = (hi[i] - z[i]) / d
+                if t < alpha:
+                    alpha, block, side = t, i, 1
+            elif d < 0.0 and z[i] + d < lo[i]:
+                t = (lo[i] - z[i]) / d
+                if t < alpha:
+                    alpha, block, side = t, i, -1
+        for f in range(nf):
+            i = idx[f]
+            z[i] += alpha * (zt[f] - z[i])
+        if block >= 0:
+            W[block] = side
+            z[block] = hi[block] if side > 0 else lo[block]
+            continue
+        worst = -tol
+        jw = -1
+        for a in range(na):
+            j = idx_a[a]
+            if schur:
+                g = mu[a]
+            else:
+                g = qv[j]
+                for i in range(n):
+                    g += Hm[j, i] * z[i]
+            lam = g if W[j] < 0 else -g  # the multiplier of the held bound (>= 0 at the optimum)
+            if lam < worst:
+                worst, jw = lam, j
+        if jw < 0:
+            return it + 1, True
+        W[jw] = 0
+    return max_iter, False
+
+
+@njit(fastmath=_FAST, cache=True)
+def _rows(A_s: Array, z: Array, bx: Array, n_u: int, rows_per_step: int, sr: Array) -> None:  # pragma: no cover
+    """``sr = A_s z - bx``: a row of predicted step ``j`` (1-based) depends on the first ``j`` moves only (``A_s`` is
+    block lower triangular), so only those are summed."""
+    for r in range(bx.shape[0]):
+        m = (r // rows_per_step + 1) * n_u
+        acc = -bx[r]
+        for j in range(m):
+            acc += A_s[r, j] * z[j]
+        sr[r] = acc
+
+
+@njit(fastmath=_FAST, cache=True)
+def solve_compiled(
+    H: Array, Hinv: Array, F: Array, G: Array, lo: Array, hi: Array, A_s: Array, B_s: Array, c_s: Array, rho: Array, x: Array,
+    z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool, work: tuple[Any, ...],
+) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
+    """The MPC problem's minimiser ``z`` (nz,) at the design state ``x`` (nx,) (module doc), in place.
+
+    ``z`` (nz,), ``W`` (nz,) int8 and ``V`` (ns,) bool hold the previous sample's solution, working set and violated
+    soft rows; ``warm``: shift them one step (the last move repeated) and start there, else start cold.
+    ``work``: :func:`solver_work` (its ``sr`` holds the soft rows' ``A z + B x - c`` at the solution after the call).
+    Returns ``(inner iterations, outer iterations, converged, active)`` with ``active`` whether any constraint shaped
+    the solution (a bound held or a soft row violated).
+    """
+    Hv, qv, bx, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen = work
+    nz = z.shape[0]
+    ns = c_s.shape[0]
+    nx = x.shape[0]
+    # the unconstrained minimiser U = G x: the solution when it is feasible and violates no soft row
+    feasible = True
+    for i in range(nz):
+        acc = 0.0
+        for j in range(nx):
+            acc += G[i, j] * x[j]
+        zu[i] = acc
+        feasible = feasible and lo[i] <= acc <= hi[i]
+    for i in range(ns):  # bx = c - B x: the rows' room for A U
+        acc = c_s[i]
+        for j in range(nx):
+            acc -= B_s[i, j] * x[j]
+        bx[i] = acc
+    if feasible:
+        _rows(A_s, zu, bx, n_u, rows_per_step, sr)
+        for r in range(ns):
+            feasible = feasible and sr[r] <= 0.0
+    if feasible:
+        for i in range(nz):
+            z[i] = zu[i]
+            W[i] = 0
+        for i in range(ns):
+            V[i] = False
+        return 0, 0, True, False
+    for i in range(nz):
+        acc = 0.0
+        for j in range(nx):
+            acc += F[i, j] * x[j]
+        qv[i] = acc
+    if warm:  # shift by one move (the last one repeated), the sets with it
+        for i in range(nz - n_u):
+            z[i] = z[i + n_u]
+            W[i] = W[i + n_u]
+        for i in range(ns - rows_per_step):
+            V[i] = V[i + rows_per_step]
+    else:
+        for i in range(nz):
+            z[i] = zu[i]
+            W[i] = 0
+        for i in range(ns):
+            V[i] = False
+    inner = 0
+    converged = False
+    outer = 0
+    scale_b = 0.0
+    for i in range(ns):
+        scale_b = max(scale_b, abs(c_s[i]))
+    while outer < MAX_OUTER:
+        outer += 1
+        penalised = False
+        for r in range(ns):
+            penalised = penalised or V[r]
+        if penalised:  # the violated rows' penalties: H + rho a a', q - rho b a
+            for i in range(nz):
+                rhs[i] = qv[i]
+                for j in range(nz):
+                    Hv[i, j] = H[i, j]
+            for r in range(ns):
+                if V[r]:
+                    w = rho[r]
+                    for i in range(nz):
+                        wa = w * A_s[r, i]
+                        rhs[i] -= wa * bx[r]
+                        for j in range(nz):
+                            Hv[i, j] += wa * A_s[r, j]
+            for i in range(nz):
+                q_pen[i] = rhs[i]
+            it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, False, idx_a, mu)
+        else:
+            it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, True, idx_a, mu)
+        inner += it
+        _rows(A_s, z, bx, n_u, rows_per_step, sr)
+        changed = False
+        for r in range(ns):
+            viol = sr[r] > 0.0 or (V[r] and sr[r] > -SOFT_TOL * scale_b)
+            if viol != V[r]:
+                changed = True
+                V[r] = viol
+        if not changed and ok:
+            converged = True
+            break
+    active = False
+    for i in range(nz):
+        active = active or W[i] != 0
+    for r in range(ns):
+        active = active or V[r]
+    return inner, outer, converged, active
+
+
+@njit(cache=True)
+def solver_work(nz: int, ns: int) -> tuple[Any, ...]:  # pragma: no cover - compiled
+    """The solver's work buffers (allocated once per loop)."""
+    return (np.empty((nz, nz)), np.empty(nz), np.empty(ns), np.empty((nz, nz)), np.empty(nz), np.empty(nz),
+            np.empty(nz, dtype=np.int64), np.empty(nz), np.empty(ns), np.empty(nz, dtype=np.int64), np.empty(nz),
+            np.empty(nz))  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Solution:
+    """One solve (:func:`solve`): the moves ``z`` (nz,) [N], the working set ``W``, the violated soft rows ``V``, the
+    inner and outer iterations, whether it converged and whether a constraint shaped it."""
+
+    z: Array
+    W: Array
+    V: Array
+    inner: int
+    outer: int
+    converged: bool
+    active: bool
+
+
+def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> Solution:
+    """The MPC moves at the design state ``x`` (nx,): :func:`solve_compiled` (warm from ``previous``, shifted one step,
+    or cold)."""
+    p = problem
+    nz, ns = p.H.shape[0], p.c_soft.shape[0]
+    if previous is None:
+        z, W, V = np.zeros(nz), np.zeros(nz, dtype=np.int8), np.zeros(ns, dtype=np.bool_)
+    else:
+        z, W, V = previous.z.copy(), previous.W.copy(), previous.V.copy()
+    inner, outer, ok, active = solve_compiled(
+        p.H, p.Hinv, p.F, p.G, p.lo, p.hi, p.A_soft, p.B_soft, p.c_soft, p.rho, np.ascontiguousarray(x, dtype=float), z, W, V,
+        p.n_u, p.rows_per_step, previous is not None, solver_work(nz, ns),
+    )  # fmt: skip
+    return Solution(z=z, W=W, V=V, inner=inner, outer=outer, converged=ok, active=active)
+
+
+def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
+    """The KKT residual of ``z`` for the problem at ``x``, relative to ``max |q| + max |H z|`` (0 at the minimiser):
+    the largest of ``|g_i|`` on a free move, ``max(0, -g_i)`` at its lower bound, ``max(0, g_i)`` at its upper, with
+    ``g`` the objective's gradient (the violated soft rows' penalties in it) and ``lo <= z <= hi`` (its violation
+    counts too)."""
+    p = problem
+    v = np.maximum(0.0, p.A_soft @ z + p.B_soft @ x - p.c_soft)
+    q = p.F @ x
+    g = p.H @ z + q + p.A_soft.T @ (p.rho * v)
+    span = np.maximum(np.abs(p.hi - p.lo), 1.0)
+    at_lo = np.isclose(z, p.lo, rtol=0.0, atol=1e-12) & np.isfinite(p.lo)
+    at_hi = np.isclose(z, p.hi, rtol=0.0, atol=1e-12) & np.isfinite(p.hi)
+    r = np.where(at_lo, np.maximum(0.0, -g), np.where(at_hi, np.maximum(0.0, g), np.abs(g)))
+    infeas = np.maximum(0.0, np.maximum(p.lo - z, z - p.hi)) / span
+    scale = float(np.abs(q).max() + np.abs(p.H @ z).max()) or 1.0
+    return float(max(r.max() / scale, infeas.max()))
+
+
+@njit(fastmath=_FAST, cache=True)
+def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Array, x: Array, z: Array, sr: Array,
+                 g: Array) -> float:  # fmt: skip  # pragma: no cover - compiled
+    """:func:`kkt_residual` in the kernel, with the soft rows' ``sr = A z + B x - c`` at ``z`` given (the solver leaves
+    them in its work buffer); ``g`` (nz,): a work buffer for the gradient."""
+    nz, ns, nx = z.shape[0], sr.shape[0], x.shape[0]
+    q_max = 0.0
+    hz_max = 0.0
+    for i in range(nz):
+        q = 0.0
+        for j in range(nx):
+            q += F[i, j] * x[j]
+        hz = 0.0
+        for j in range(nz):
+            hz += H[i, j] * z[j]
+        g[i] = q + hz
+        q_max = max(q_max, abs(q))
+        hz_max = max(hz_max, abs(hz))
+    for r in range(ns):
+        if sr[r] > 0.0:
+            w = rho[r] * sr[r]
+            for i in range(nz):
+                g[i] += w * A_s[r, i]
+    scale = q_max + hz_max
+    if scale == 0.0:
+        scale = 1.0
+    worst = 0.0
+    for i in range(nz):
+        span = max(abs(hi[i] - lo[i]), 1.0) if np.isfinite(hi[i] - lo[i]) else 1.0
+        if z[i] < lo[i] or z[i] > hi[i]:
+            worst = max(worst, max(lo[i] - z[i], z[i] - hi[i]) / span)
+        if abs(z[i] - lo[i]) <= 1e-12:
+            res = max(0.0, -g[i])
+        elif abs(z[i] - hi[i]) <= 1e-12:
+            res = max(0.0, g[i])
+        else:
+            res = abs(g[i])
+        worst = max(worst, res / scale)
+    return worst
+
+
+def kernel_arrays(problem: MpcProblem | None, nx: int) -> MpcArrays:
+    """The kernel's record of a predictive law (``problem``), or an empty one (``None``: no QP; ``nx`` design states)."""
+    if problem is None or not problem.constrained:  # (no constraint: the law is -K x exactly)
+        e1, e2 = np.zeros(0), np.zeros((0, nx))
+        return MpcArrays(on=False, H=np.zeros((0, 0)), Hinv=np.zeros((0, 0)), F=e2, G=e2, lo=e1, hi=e1,
+                         A_s=np.zeros((0, 0)), B_s=e2, c_s=e1, rho=e1, rows_per_step=0)  # fmt: skip
+    p = problem
+    c = np.ascontiguousarray
+    return MpcArrays(on=True, H=c(p.H), Hinv=c(p.Hinv), F=c(p.F), G=c(p.G), lo=c(p.lo), hi=c(p.hi), A_s=c(p.A_soft),
+                     B_s=c(p.B_soft), c_s=c(p.c_soft), rho=c(p.rho), rows_per_step=int(p.rows_per_step))  # fmt: skip

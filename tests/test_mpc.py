@@ -1,0 +1,263 @@
+"""Constrained MPC (SPEC 10 kind ``mpc``): the condensed QP (closed forms: the Riccati step, the dLQR law, the optimal
+cost), the compiled solver (KKT to rounding, against scipy's L-BFGS-B, warm = cold), the law in the loop (equal to
+dLQG/dLQR where no constraint is active, never above its force limit) and the table's checks."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.optimize as so
+
+from ridelab.config import parse_scenario
+from ridelab.control import discrete_lqr_gain
+from ridelab.design import design
+from ridelab.errors import ScenarioError
+from ridelab.exact import exact_loop_rms
+from ridelab.mpc import (
+    MpcProblem,
+    SoftRow,
+    condense,
+    kkt_compiled,
+    kkt_residual,
+    mpc_problem,
+    prediction,
+    solve,
+    solver_work,
+)
+from ridelab.scenario_simulation import simulate_scenario
+
+pytestmark = pytest.mark.xdist_group("mpc")
+
+
+def _random_plant(rng: np.random.Generator, n: int = 4, m: int = 2) -> tuple[np.ndarray, ...]:
+    Ad = rng.normal(size=(n, n))
+    Ad *= 1.05 / np.abs(np.linalg.eigvals(Ad)).max()  # mildly unstable (a long horizon's powers stay well scaled)
+    Bd = rng.normal(size=(n, m))
+    M = rng.normal(size=(n + m, n + m))
+    Md = M @ M.T + 0.1 * np.eye(n + m)  # a positive definite stage weight with a cross term
+    Qd, Nd, Rd = Md[:n, :n], Md[:n, n:], Md[n:, n:]
+    K, P = discrete_lqr_gain(Ad, Bd, Qd, Rd, Nd)
+    return Ad, Bd, Qd, Nd, Rd, K, P
+
+
+def _problem(rng: np.random.Generator, horizon: int, limit: float, soft: bool = True) -> tuple[MpcProblem, np.ndarray]:
+    prob, K, _, _ = _problem_plant(rng, horizon, limit, soft)
+    return prob, K
+
+
+def _problem_plant(
+    rng: np.random.Generator, horizon: int, limit: float, soft: bool = True
+) -> tuple[MpcProblem, np.ndarray, np.ndarray, np.ndarray]:
+    Ad, Bd, Qd, Nd, Rd, K, P = _random_plant(rng)
+    C = rng.normal(size=(2, Ad.shape[0]))
+    rows = (SoftRow("y0", 1.0, 0.5, 20.0, "y0+"), SoftRow("y0", -1.0, 0.5, 20.0, "y0-"), SoftRow("y1", 1.0, 0.3, 5.0, "y1+"))
+    prob = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, horizon, limit, C, rows if soft else (), ("y0", "y1"), tuple("abcd"))
+    return prob, K, Ad, Bd
+
+
+def test_horizon_one_is_the_riccati_step_in_closed_form() -> None:
+    # scalar x+ = a x + b u, cost q x^2 + r u^2, terminal p (the DARE root): H = r + b^2 p, F = a b p, so the first
+    # move is -a b p / (r + b^2 p) x: the dLQR gain
+    a, b, q, r = 1.2, 0.5, 2.0, 0.3
+    p = ((a * a - 1) * r / (b * b) + q + np.sqrt(((a * a - 1) * r / (b * b) + q) ** 2 + 4 * q * r / (b * b))) / 2
+    H, F = condense(np.array([[a]]), np.array([[b]]), np.array([[q]]), np.zeros((1, 1)), np.array([[r]]),
+                    np.array([[p]]), 1)  # fmt: skip
+    assert H[0, 0] == pytest.approx(r + b * b * p, rel=1e-14)
+    assert F[0, 0] == pytest.approx(a * b * p, rel=1e-14)
+    K, P = discrete_lqr_gain(np.array([[a]]), np.array([[b]]), np.array([[q]]), np.array([[r]]), np.zeros((1, 1)))
+    assert P[0, 0] == pytest.approx(p, rel=1e-12)
+    assert F[0, 0] / H[0, 0] == pytest.approx(K[0, 0], rel=1e-12)
+
+
+@pytest.mark.parametrize("horizon", [1, 2, 5, 12, 30])
+def test_unconstrained_first_move_is_the_dlqr_law_and_the_cost_is_x_p_x(horizon: int) -> None:
+    rng = np.random.default_rng(horizon)
+    Ad, Bd, Qd, Nd, Rd, K, P = _random_plant(rng)
+    prob = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, horizon, np.inf, np.zeros((0, 4)), (), (), tuple("abcd"))
+    assert not prob.constrained
+    np.testing.assert_allclose(prob.gain, K, rtol=1e-9, atol=1e-9 * np.abs(K).max())
+    # the optimal cost: x' Sx' Qb Sx x - (F x)' H^-1 (F x) = x' P x (the DARE terminal cost makes the horizon infinite)
+    Sx, _ = prediction(Ad, Bd, horizon)
+    n = Ad.shape[0]
+    Qb = np.kron(np.eye(horizon + 1), Qd)
+    Qb[horizon * n :, horizon * n :] = P
+    x = rng.normal(size=n)
+    U = prob.G @ x
+    J = x @ Sx.T @ Qb @ Sx @ x + 2 * prob.cost(U, x)
+    assert J == pytest.approx(x @ P @ x, rel=1e-9)
+
+
+def test_horizon_zero_is_refused() -> None:
+    with pytest.raises(ValueError, match="horizon must be >= 1"):
+        condense(np.eye(2), np.ones((2, 1)), np.eye(2), np.zeros((2, 1)), np.eye(1), np.eye(2), 0)
+
+
+def _lbfgs(prob: MpcProblem, x: np.ndarray, z0: np.ndarray) -> np.ndarray:
+    def f(z: np.ndarray) -> tuple[float, np.ndarray]:
+        v = np.maximum(0.0, prob.A_soft @ z + prob.B_soft @ x - prob.c_soft)
+        return prob.cost(z, x), prob.H @ z + prob.F @ x + prob.A_soft.T @ (prob.rho * v)
+
+    bounds = list(zip(prob.lo, prob.hi, strict=True))
+    res = so.minimize(f, z0, jac=True, method="L-BFGS-B", bounds=bounds, options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 5000})
+    return np.asarray(res.x)
+
+
+def test_solver_meets_kkt_to_rounding_and_no_other_minimiser_is_lower() -> None:
+    rng = np.random.default_rng(7)
+    worst, n_active = 0.0, 0
+    for trial in range(40):
+        prob, _ = _problem(rng, horizon=int(rng.integers(1, 15)), limit=float(rng.uniform(0.2, 2.0)))
+        x = 3.0 * rng.normal(size=4)
+        s = solve(prob, x)
+        assert s.converged
+        assert np.all(s.z >= prob.lo) and np.all(s.z <= prob.hi)  # the bounds hold exactly
+        worst = max(worst, kkt_residual(prob, x, s.z))
+        n_active += s.active
+        ref = _lbfgs(prob, x, np.zeros_like(s.z))
+        # an independent minimiser (scipy's L-BFGS-B on the same smooth objective) finds nothing lower
+        assert prob.cost(s.z, x) <= prob.cost(ref, x) + 1e-9 * abs(prob.cost(ref, x)), trial
+        # the compiled residual (the kernel's) is the same measure
+        g = np.zeros(s.z.size)
+        sr = prob.A_soft @ s.z + prob.B_soft @ x - prob.c_soft
+        r_c = kkt_compiled(prob.H, prob.F, prob.lo, prob.hi, prob.A_soft, prob.rho, x, s.z, sr, g)
+        assert r_c == pytest.approx(kkt_residual(prob, x, s.z), abs=1e-15)
+    assert worst < 1e-12  # measured: ~1e-15
+    assert n_active >= 30  # the trials exercise the constraints
+
+
+def test_kkt_residual_sees_a_non_minimiser() -> None:
+    rng = np.random.default_rng(3)
+    prob, _ = _problem(rng, horizon=6, limit=1.0)
+    x = 3.0 * rng.normal(size=4)
+    s = solve(prob, x)
+    z = s.z.copy()
+    z[1] = 0.5 * (z[1] + (prob.hi[1] if z[1] < prob.hi[1] else prob.lo[1]))
+    assert kkt_residual(prob, x, z) > 1e-3
+
+
+def test_warm_start_changes_iterations_not_results() -> None:
+    rng = np.random.default_rng(12)
+    prob, _, Ad, Bd = _problem_plant(rng, horizon=10, limit=0.8)
+    # the closed loop's states (as in the kernel: the previous sample's plan, shifted, is a good guess)
+    prev = None
+    it_warm = it_cold = n_active = 0
+    x = np.zeros(4)
+    for _ in range(300):
+        x = Ad @ x + Bd @ (prev.z[:2] if prev is not None else np.zeros(2)) + rng.normal(size=4)
+        warm = solve(prob, x, prev)
+        cold = solve(prob, x)
+        np.testing.assert_allclose(warm.z, cold.z, rtol=1e-9, atol=1e-12)
+        it_warm += warm.inner
+        it_cold += cold.inner
+        prev = warm
+        n_active += warm.active
+    assert n_active > 250  # the constraints shape nearly every sample here
+    assert it_warm < 0.8 * it_cold  # measured 3944 against 7313
+
+
+def test_no_active_constraint_is_the_unconstrained_solution_at_no_cost() -> None:
+    rng = np.random.default_rng(5)
+    prob, K = _problem(rng, horizon=8, limit=1e9, soft=False)
+    x = rng.normal(size=4)
+    s = solve(prob, x)
+    assert (s.inner, s.outer, s.active) == (0, 0, False)
+    np.testing.assert_allclose(s.z[:2], -K @ x, rtol=1e-9)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the law in the loop
+
+_RUN = {"simulation": {"duration": 3.0, "discard": 0.5}, "validation": {"enabled": False}}
+
+
+def _sc(controllers: dict[str, dict[str, object]], plant: dict[str, object] | None = None, **sim: object) -> object:
+    return parse_scenario({**_RUN, "simulation": {**_RUN["simulation"], **sim, "controllers": ["passive", *controllers]},
+                           "controller": controllers, **({"plant": plant} if plant else {})})  # fmt: skip
+
+
+def test_mpc_without_an_active_constraint_is_dlqg_and_on_the_state_dlqr() -> None:
+    # a force limit no move reaches: the QP runs every sample (the law is the constrained one) and is never active
+    sc = _sc({"dlqg": {"kind": "dlqg"}, "dlqr": {"kind": "dlqr"}, "m": {"kind": "mpc", "force_limit": 1e9},
+              "ms": {"kind": "mpc", "force_limit": 1e9, "feedback": "state"}})  # fmt: skip
+    d = design(sc)
+    m, ms = d.controllers["m"], d.controllers["ms"]
+    assert m.constrained and m.feedback == "estimate" and ms.feedback == "state"
+    assert m.facts["mpc"]["unconstrained_gain_rel_error"] < 1e-9
+    np.testing.assert_array_equal(m.K, d.controllers["dlqg"].K)
+    sim = simulate_scenario(d)
+    for a, b in (("m", "dlqg"), ("ms", "dlqr")):
+        ua, ub = sim.trajectories[a].u, sim.trajectories[b].u
+        np.testing.assert_allclose(ua, ub, rtol=0, atol=1e-9 * np.abs(ub).max())
+        for s in d.signals:
+            za, zb = sim.trajectories[a].signals[s], sim.trajectories[b].signals[s]
+            np.testing.assert_allclose(za, zb, rtol=0, atol=1e-9 * np.abs(zb).max())
+        ev = sim.events[a].qp
+        assert ev is not None and ev["constraint_active_pct"] == 0.0 and ev["qp_solves_pct"] == 0.0
+    # the exact statistics: those of the same law (the unconstrained one)
+    ra, rb = exact_loop_rms(d, m), exact_loop_rms(d, d.controllers["dlqg"])
+    for s in d.signals:
+        assert ra[s] == pytest.approx(rb[s], rel=1e-12)
+
+
+def test_mpc_never_exceeds_its_force_limit_and_solves_every_qp() -> None:
+    sc = _sc({"m": {"kind": "mpc", "force_limit": 1500.0, "horizon": 15}, "dlqg": {"kind": "dlqg"}},
+             plant={"model": "nonlinear", "force_limit": 2000.0, "travel_limit": 0.03})  # fmt: skip
+    d = design(sc)
+    sim = simulate_scenario(d)
+    u = sim.trajectories["m"].u
+    assert np.abs(u).max() <= 1500.0  # exactly: the bound is a hard constraint of the QP
+    ev = sim.events["m"]
+    assert ev.qp is not None
+    assert ev.qp["qp_not_converged"] == 0
+    assert ev.qp["qp_kkt_worst"] < 1e-10  # measured ~1e-14
+    assert ev.qp["constraint_active_pct"] > 30.0  # the road drives it into its limits
+    assert ev.saturation_pct > 20.0  # the first move at the bound counts as saturation
+    assert sim.events["dlqg"].qp is None
+
+
+def test_wheelbase_preview_mpc_is_the_preview_model_dlqr_law() -> None:
+    sc = _sc({"prev": {"kind": "preview_lqg"}, "mp": {"kind": "mpc", "preview": "wheelbase", "force_limit": 1e9},
+              "m": {"kind": "mpc"}})  # fmt: skip
+    d = design(sc)
+    mp, m = d.controllers["mp"], d.controllers["m"]
+    assert mp.preview_states == d.controllers["prev"].preview_states and mp.preview_states
+    assert mp.facts["mpc"]["unconstrained_gain_rel_error"] < 1e-9
+    assert not m.constrained  # no limit anywhere: the law is -K x exactly (no QP to run)
+    # the preview law's exact statistics: the rear axle gains from knowing its road
+    r_mp, r_m = exact_loop_rms(d, mp), exact_loop_rms(d, m)
+    assert r_mp["susp_rear"] < 0.95 * r_m["susp_rear"]
+    # and the loop with the QP on (never active) is that linear law run as the kernel's fixed recursion
+    plain = dataclasses.replace(mp, mpc=None)
+    d2 = dataclasses.replace(d, controllers={**d.controllers, "mp": plain})
+    a, b = simulate_scenario(d).trajectories["mp"].u, simulate_scenario(d2).trajectories["mp"].u
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+
+
+def test_solver_work_has_the_stated_shapes() -> None:
+    w = solver_work(6, 4)
+    assert [a.shape for a in w] == [(6, 6), (6,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,)]
+
+
+@pytest.mark.parametrize(
+    ("table", "key", "allowed"),
+    [
+        ({"kind": "mpc", "horizon": 0}, "horizon", "greater than or equal to 1"),
+        ({"kind": "mpc", "force_limit": -5.0}, "force_limit", "greater than 0"),
+        ({"kind": "mpc", "travel_limit": 0.0}, "travel_limit", "greater than 0"),
+        ({"kind": "mpc", "preview": "lookahead"}, "preview_distance", "needs preview_distance"),
+        ({"kind": "mpc", "horizon": 5, "horizon_s": 0.1}, "horizon_s", "not both"),
+        ({"kind": "mpc", "horizon_s": 1e-5}, "horizon_s", "at least one step"),
+        ({"kind": "mpc", "preview_distance": 2.0}, "preview_distance", 'belongs to preview = "lookahead"'),
+        ({"kind": "mpc", "feedback": "state", "preview": "wheelbase"}, "feedback", "needs the estimate"),
+        ({"kind": "mpc", "feedback": "state", "sensors": ["body_acc"]}, "sensors", "no filter"),
+        ({"kind": "lqg", "horizon": 5}, "horizon", "belongs to kind mpc"),
+        ({"kind": "skyhook", "c_sky": 1.0, "horizon": 5}, "horizon", "does not belong to kind 'skyhook'"),
+        ({"kind": "mpc", "preview": "ahead"}, "preview", "'none', 'wheelbase' or 'lookahead'"),
+    ],
+)
+def test_mpc_tables_are_checked(table: dict[str, object], key: str, allowed: str) -> None:
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({"simulation": {"controllers": ["passive", "x"]}, "controller": {"x": table}})
+    assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)
