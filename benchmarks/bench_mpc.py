@@ -72,6 +72,17 @@ def speed(duration: float, travel: float) -> None:
     run("mpc10", 1)  # (compile / load the kernels)
     t_lqg, _ = run("dlqg", 3)
     print(f"   clipped dLQG: {t_lqg:.3f} s ({1e6 * t_lqg / n:.2f} us/step)")
+    # the whole simulation of the scenario as `ridelab run` does it (the road drawn, passive beside the controller)
+    whole = {}
+    for name, table in (("dlqg", {"kind": "dlqg"}), ("mpc", {"kind": "mpc", "horizon": 20})):
+        dd = design(scenario(2000.0, travel, duration, {name: table}))
+        simulate_scenario(dd)
+        ts = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            simulate_scenario(dd)
+            ts.append(time.perf_counter() - t0)
+        whole[name] = min(ts)
     print("   horizon   s        us/step   x dLQG   active %   iters/QP   worst KKT   not converged")
     for h in (10, 20, 50):
         t, rec = run(f"mpc{h}", 3 if h < 50 else 1)
@@ -79,6 +90,8 @@ def speed(duration: float, travel: float) -> None:
         flag = f"  (target <= {TARGET_RATIO:.0f}x: {'met' if t / t_lqg <= TARGET_RATIO else 'NOT met'})" if h == 20 else ""
         print(f"   {h:7d}   {t:6.3f}   {1e6 * t / n:7.2f}   {t / t_lqg:6.2f}   {q['constraint_active_pct']:8.1f}   "
               f"{q['qp_iterations_mean']:8.2f}   {q['qp_kkt_worst']:9.1e}   {q['qp_not_converged']:.0f}{flag}")  # fmt: skip
+    print(f"   the whole simulation (road, passive and the controller, as ridelab run): dLQG {whole['dlqg']:.3f} s, "
+          f"MPC N = 20 {whole['mpc']:.3f} s: {whole['mpc'] / whole['dlqg']:.2f}x")  # fmt: skip
 
 
 def table(duration: float, travel: float, limits: tuple[float | None, ...]) -> list[dict[str, Any]]:
@@ -87,7 +100,7 @@ def table(duration: float, travel: float, limits: tuple[float | None, ...]) -> l
     rows: list[dict[str, Any]] = []
     print(f"\n2. against the force limit: nonlinear plant, travel to the bump stops {travel} m, {duration:.0f} s "
           "(5 s discarded), one road")  # fmt: skip
-    print("   limit N   controller     body_acc %   susp_rear %   bump stops   lift-offs   LQ cost/s   active %")
+    print("   limit N   controller     body_acc %   susp_rear %   tyre_rear %   bump stops   lift-offs   LQ cost/s   active %")
     for lim in limits:
         d = design(scenario(lim, travel, duration, ctrls, ("lqg",)))
         sim = simulate_scenario(d)
@@ -101,6 +114,7 @@ def table(duration: float, travel: float, limits: tuple[float | None, ...]) -> l
                 "limit_n": lim, "controller": c,
                 "body_acc_pct": 100.0 * (rms[c]["body_acc"] / rms["passive"]["body_acc"] - 1.0),
                 "susp_rear_pct": 100.0 * (rms[c]["susp_rear"] / rms["passive"]["susp_rear"] - 1.0),
+                "tyre_rear_pct": 100.0 * (rms[c]["tyre_rear"] / rms["passive"]["tyre_rear"] - 1.0),
                 "bump_stop_contacts": ev.bump_stop_contacts, "lift_off_events": ev.lift_off_events,
                 "lq_cost_per_s": run_lq_cost(d.weights(lq), lq.force, rms[c], d.vehicle.system.forces),
                 "active_pct": ev.qp["constraint_active_pct"] if ev.qp else None,
@@ -108,7 +122,8 @@ def table(duration: float, travel: float, limits: tuple[float | None, ...]) -> l
             rows.append(row)
             act = "-" if row["active_pct"] is None else f"{row['active_pct']:.1f}"
             print(f"   {'none' if lim is None else f'{lim:.0f}':>7s}   {c:12s}   {row['body_acc_pct']:+10.2f}   "
-                  f"{row['susp_rear_pct']:+11.2f}   {row['bump_stop_contacts']:10d}   {row['lift_off_events']:9d}   "
+                  f"{row['susp_rear_pct']:+11.2f}   {row['tyre_rear_pct']:+11.2f}   {row['bump_stop_contacts']:10d}   "
+                  f"{row['lift_off_events']:9d}   "
                   f"{row['lq_cost_per_s']:9.0f}   {act:>8s}")  # fmt: skip
     return rows
 

@@ -135,3 +135,31 @@ def test_timeseries_as_parquet_and_decimated(tmp_path: Path) -> None:
     assert size < 0.6, size  # (README: about half the CSV)
     bad = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "x"), "--timeseries", "hdf5"])
     assert bad.exit_code == 2 and "--timeseries" in bad.stderr
+
+
+def test_exported_c_mpc_reproduces_the_kernels_constrained_forces(tmp_path: Path) -> None:
+    # the predictive law in C99 (the QP solver with fixed sizes and iteration caps) fed a recorded run's sensor
+    # samples gives the kernel's forces to 1e-9 with the force limit and a soft travel limit active
+    d = design(parse_scenario({
+        "simulation": {"controllers": ["passive", "m"], "duration": 4.0, "discard": 1.0}, "validation": {"enabled": False},
+        "controller": {"m": {"kind": "mpc", "horizon": 12, "force_limit": 1500.0, "travel_limit": 0.02,
+                             "tyre_load": True}},
+    }))  # fmt: skip
+    y, F, e = _recorded(d, "m", False)
+    assert e.mpc is not None
+    assert (np.abs(F) >= 1500.0 - 1e-9).mean() > 0.2  # the limit shapes the run
+    lib = _compile(tmp_path, "m", e)
+    init, step = lib.m_init, lib.m_step
+    step.restype = ctypes.c_int
+    p, m = y.shape[1], F.shape[1]
+    yb, ub = (ctypes.c_double * p)(), (ctypes.c_double * m)()
+    init()
+    U = np.empty_like(F)
+    for k in range(y.shape[0]):
+        yb[:] = [float(v) for v in y[k]]
+        step(yb, ub)
+        U[k] = ub[:]
+    scale = np.abs(F).max()
+    assert np.abs(U - F).max() <= 1e-9 * scale, np.abs(U - F).max() / scale
+    doc = e.as_dict()
+    assert doc["mpc"]["horizon_steps"] == 12 and len(doc["mpc"]["H"]) == 24

@@ -5,11 +5,15 @@ dLQG/dLQR where no constraint is active, never above its force limit) and the ta
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 import scipy.optimize as so
+from typer.testing import CliRunner
 
+from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.control import discrete_lqr_gain
 from ridelab.design import design
@@ -29,6 +33,7 @@ from ridelab.mpc import (
 from ridelab.scenario_simulation import simulate_scenario
 
 pytestmark = pytest.mark.xdist_group("mpc")
+runner = CliRunner()
 
 
 def _random_plant(rng: np.random.Generator, n: int = 4, m: int = 2) -> tuple[np.ndarray, ...]:
@@ -52,7 +57,7 @@ def _problem_plant(
 ) -> tuple[MpcProblem, np.ndarray, np.ndarray, np.ndarray]:
     Ad, Bd, Qd, Nd, Rd, K, P = _random_plant(rng)
     C = rng.normal(size=(2, Ad.shape[0]))
-    rows = (SoftRow("y0", 1.0, 0.5, 20.0, "y0+"), SoftRow("y0", -1.0, 0.5, 20.0, "y0-"), SoftRow("y1", 1.0, 0.3, 5.0, "y1+"))
+    rows = (SoftRow("y0", -0.5, 0.5, 20.0, "y0"), SoftRow("y1", -np.inf, 0.3, 5.0, "y1+"))
     prob = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, horizon, limit, C, rows if soft else (), ("y0", "y1"), tuple("abcd"))
     return prob, K, Ad, Bd
 
@@ -96,7 +101,7 @@ def test_horizon_zero_is_refused() -> None:
 
 def _lbfgs(prob: MpcProblem, x: np.ndarray, z0: np.ndarray) -> np.ndarray:
     def f(z: np.ndarray) -> tuple[float, np.ndarray]:
-        v = np.maximum(0.0, prob.A_soft @ z + prob.B_soft @ x - prob.c_soft)
+        v = prob.excess(z, x)
         return prob.cost(z, x), prob.H @ z + prob.F @ x + prob.A_soft.T @ (prob.rho * v)
 
     bounds = list(zip(prob.lo, prob.hi, strict=True))
@@ -120,7 +125,7 @@ def test_solver_meets_kkt_to_rounding_and_no_other_minimiser_is_lower() -> None:
         assert prob.cost(s.z, x) <= prob.cost(ref, x) + 1e-9 * abs(prob.cost(ref, x)), trial
         # the compiled residual (the kernel's) is the same measure
         g = np.zeros(s.z.size)
-        sr = prob.A_soft @ s.z + prob.B_soft @ x - prob.c_soft
+        sr = prob.excess(s.z, x)
         r_c = kkt_compiled(prob.H, prob.F, prob.lo, prob.hi, prob.A_soft, prob.rho, x, s.z, sr, g)
         assert r_c == pytest.approx(kkt_residual(prob, x, s.z), abs=1e-15)
     assert worst < 1e-12  # measured: ~1e-15
@@ -237,7 +242,7 @@ def test_wheelbase_preview_mpc_is_the_preview_model_dlqr_law() -> None:
 
 def test_solver_work_has_the_stated_shapes() -> None:
     w = solver_work(6, 4)
-    assert [a.shape for a in w] == [(6, 6), (6,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,)]
+    assert [a.shape for a in w] == [(6, 6), (6,), (4,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,)]
 
 
 @pytest.mark.parametrize(
@@ -261,3 +266,29 @@ def test_mpc_tables_are_checked(table: dict[str, object], key: str, allowed: str
     with pytest.raises(ScenarioError) as exc:
         parse_scenario({"simulation": {"controllers": ["passive", "x"]}, "controller": {"x": table}})
     assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)
+
+
+def test_run_and_analyze_report_the_constrained_law(tmp_path: Path) -> None:
+    sc = tmp_path / "mpc.toml"
+    sc.write_text(
+        '[simulation]\nduration = 3.0\ndiscard = 0.5\ncontrollers = ["passive", "dlqg", "m"]\n[validation]\nenabled = false\n'
+        '[plant]\nmodel = "nonlinear"\nforce_limit = 1500.0\ntravel_limit = 0.05\n'
+        '[controller.dlqg]\nkind = "dlqg"\n[controller.m]\nkind = "mpc"\nhorizon = 10\n',
+        encoding="utf-8",
+    )
+    res = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "run"), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    assert "m: MPC, horizon 10 steps" in res.output and "worst KKT residual" in res.output
+    doc = json.loads((tmp_path / "run" / "metrics.json").read_text(encoding="utf-8"))
+    m, dl = doc["controllers"]["m"], doc["controllers"]["dlqg"]
+    assert m["rms_exact_law"].startswith("unconstrained") and "rms_exact_law" not in dl
+    assert m["rms_exact"] == pytest.approx(dl["rms_exact"], rel=1e-9)  # the unconstrained law is dLQG's
+    assert m["events"]["qp_kkt_worst"] < 1e-10 and m["events"]["constraint_active_pct"] > 0
+    assert m["design"]["mpc"]["horizon_steps"] == 10 and m["design"]["mpc"]["force_limit_n"] == 1500.0
+    assert m["lq_cost_run_per_s"] > 0 and doc["constrained_controllers"] == ["m"]
+    res = runner.invoke(app, ["analyze", str(sc), "--out", str(tmp_path / "an"), "--no-figures"])
+    assert res.exit_code == 0 and "exact statistics: of its law without constraints" in res.output
+    sc.write_text('[simulation]\ncontrollers = ["passive", "m"]\n[controller.m]\nkind = "mpc"\nhorizon = 0\n', encoding="utf-8")
+    bad = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "bad")])
+    assert bad.exit_code == 2 and "controller.m.horizon" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "bad" / "metrics.json").exists()

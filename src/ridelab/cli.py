@@ -180,7 +180,8 @@ def _print_tables(metrics: dict[str, Any]) -> None:
     for table in tables:
         if table is not None:
             console.print(table)
-    for line in [*report.margin_lines(metrics), *report.fault_lines(metrics), *report.consistency_lines(metrics)]:
+    for line in [*report.margin_lines(metrics), *report.predictive_lines(metrics), *report.fault_lines(metrics),
+                 *report.consistency_lines(metrics)]:  # fmt: skip
         console.print(line)
 
 

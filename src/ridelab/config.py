@@ -227,7 +227,7 @@ MPC_KEYS = ("horizon", "horizon_s", "feedback", "force_limit", "travel_limit", "
             "preview_distance", "preview_noise_std")  # fmt: skip
 #: ``soft_penalty`` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
 #: equal to the corner's static load (:func:`ridelab.mpc.soft_weights`).
-DEFAULT_SOFT_PENALTY = 1.0e3
+DEFAULT_SOFT_PENALTY = 100.0
 #: ``horizon`` when neither it nor ``horizon_s`` is given [steps].
 DEFAULT_HORIZON = 20
 #: Damping laws (:mod:`ridelab.damping`) and the keys each needs.
@@ -279,7 +279,7 @@ class _ControllerKeys(_Section):
     )
     tyre_load: bool | None = Field(None, description="mpc: predicted tyre load >= 0 (soft; default false)")
     soft_penalty: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
-        None, description="mpc: weight of a soft violation (ridelab.mpc.soft_weights; default 1e3)"
+        None, description="mpc: weight of a soft violation (ridelab.mpc.soft_weights; default 100)"
     )
     preview: Literal["none", "wheelbase", "lookahead"] | None = Field(
         None, description="mpc: the road ahead (none; the front road for the rear wheels; a look-ahead sensor)"

@@ -353,11 +353,10 @@ class _Builder:
         for c in car.corners:
             if travel is not None:
                 w = soft_weights(lq.R, c.static_load, travel, s)
-                rows += [SoftRow(c.suspension, 1.0, travel, w, f"travel_{c.name}+"),
-                         SoftRow(c.suspension, -1.0, travel, w, f"travel_{c.name}-")]  # fmt: skip
+                rows.append(SoftRow(c.suspension, -travel, travel, w, f"travel_{c.name}"))
             if table.tyre_load:  # F_static + kt (q - zu) >= 0: the tyre deflection zu - q <= F_static / kt
                 static_defl = c.static_load / c.tyre_stiffness
-                rows.append(SoftRow(c.tyre, 1.0, static_defl, soft_weights(lq.R, c.static_load, static_defl, s),
+                rows.append(SoftRow(c.tyre, -np.inf, static_defl, soft_weights(lq.R, c.static_load, static_defl, s),
                                     f"tyre_load_{c.name}"))  # fmt: skip
         sys = model.forces
         outs = tuple(dict.fromkeys(r.output for r in rows))

@@ -26,6 +26,7 @@ from ridelab.controllers import ControllerDesign
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 from ridelab.models.vehicle import signal_unit
+from ridelab.mpc import MAX_INNER, MAX_OUTER, SOFT_TOL, MpcProblem
 
 #: Export formats of ``ridelab export``.
 FORMATS = ("json", "mat", "c")
@@ -47,6 +48,8 @@ class ExportedController:
     states, sensors, forces : tuple of str; sensor_units : tuple of str
     gate : float — innovation gate on ``nu_j^2 / S_jj`` (inf: none); partial : bool — update with the rows present
     force_limit : float — [N] (inf: none)
+    mpc : MpcProblem or None — a predictive law's QP (:mod:`ridelab.mpc`): ``u[k]`` its first move at ``x(k|k)``
+        (then clipped to ``force_limit``) instead of ``-K x(k|k)``
     """
 
     name: str
@@ -69,6 +72,7 @@ class ExportedController:
     gate: float
     partial: bool
     force_limit: float
+    mpc: MpcProblem | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The JSON form (matrices as nested lists; an infinite gate or limit as ``null`` with a flag)."""
@@ -80,6 +84,15 @@ class ExportedController:
                                                                     "P0")},
             "gate": self.gate, "partial_updates": self.partial, "force_limit_N": self.force_limit,
         }  # fmt: skip
+        if self.mpc is not None:
+            q = self.mpc
+            out["mpc"] = {
+                "horizon_steps": q.horizon, "rows_per_step": q.rows_per_step, "soft_rows": list(q.labels),
+                "objective": "1/2 U'HU + (F x)'U + sum 1/2 rho e^2, e the excess of A_soft U + B_soft x beyond "
+                             "[c_lo, c_hi]; lo <= U <= hi; u = U[:n_forces]",
+                **{k: np.asarray(getattr(q, k)).tolist() for k in ("H", "F", "lo", "hi", "A_soft", "B_soft", "c_lo", "c_hi",
+                                                                    "rho")},
+            }  # fmt: skip
         return out
 
 
@@ -101,14 +114,15 @@ def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, forc
     """
     kf = ctrl.kalman
     if ctrl.feedback != "estimate" or kf is None or ctrl.K is None:
-        raise ScenarioError("--controller", ctrl.name, "an estimating controller (kind lqg, dlqg or preview_lqg): "
-                            "the others feed back the true state")  # fmt: skip
+        raise ScenarioError("--controller", ctrl.name, "an estimating controller (kind lqg, dlqg, preview_lqg or mpc on "
+                            "the estimate): the others feed back the true state")  # fmt: skip
     P0 = kf.P_pred if ctrl.schedule is None else ctrl.schedule.P_pred[0]
     return ExportedController(
         name=ctrl.name, kind=ctrl.kind, dt=dt, Ad=kf.model.Ad, Bd=kf.model.Bd, Cy=kf.Cy, Dy=kf.Dy, L=kf.L, K=ctrl.K,
         Qd=kf.model.Qd, Rv=np.diag(kf.Rv).copy(), P_ss=kf.P_pred, P0=P0, states=tuple(kf.model.states),
         sensors=tuple(kf.sensors), forces=tuple(kf.model.inputs), sensor_units=tuple(signal_unit(s) for s in kf.sensors),
         gate=float(gate), partial=bool(partial), force_limit=float(force_limit),
+        mpc=ctrl.mpc if ctrl.constrained else None,
     )  # fmt: skip
 
 
@@ -127,12 +141,14 @@ def write_mat(e: ExportedController, path: str) -> None:
 
 def _c_array(name: str, a: Array) -> str:
     a = np.atleast_2d(np.asarray(a, dtype=float))
+    if a.size == 0:  # (C has no empty arrays: one row of zeros, never read)
+        a = np.zeros((1, max(a.shape[1], 1)))
     rows = ",\n    ".join("{" + ", ".join(repr(float(x)) if np.isfinite(x) else "0.0" for x in row) + "}" for row in a)
     return f"static const double {name}[{a.shape[0]}][{a.shape[1]}] = {{\n    {rows}\n}};\n"
 
 
 def _c_num(x: float) -> str:
-    return "INFINITY" if np.isinf(x) else repr(float(x))
+    return ("INFINITY" if x > 0 else "-INFINITY") if np.isinf(x) else repr(float(x))
 
 
 def c_source(e: ExportedController) -> tuple[str, str]:
@@ -161,8 +177,18 @@ int {c}_step(const double y[{p}], double u[{m}]);
 
 #endif
 """
-    arrays = "".join(_c_array(k, getattr(e, k)) for k in ("Ad", "Bd", "Cy", "Dy", "L", "K", "Qd", "P_ss", "P0"))
+    names = ("Ad", "Bd", "Cy", "Dy", "L", "K", "Qd", "P_ss", "P0") if e.mpc is None else (
+        "Ad", "Bd", "Cy", "Dy", "L", "Qd", "P_ss", "P0")  # (the predictive law's unconstrained gain is in its QP)
+    arrays = "".join(_c_array(k, getattr(e, k)) for k in names)
     arrays += _c_array("Rv", np.asarray(e.Rv)[None, :])
+    if e.mpc is None:
+        law_code, law_call = "", """    for (int i = 0; i < M; ++i) { /* the linear law -K xf */
+        double acc = 0.0;
+        for (int q = 0; q < N; ++q) acc -= K[i][q] * xf[q];
+        u_law[i] = acc;
+    }"""
+    else:
+        law_code, law_call = _c_mpc(e.mpc), "    mpc_law(xf, u_law);"
     source = f"""/* ridelab export of controller "{e.name}": see ridelab_{c}.h. Generated: do not edit. */
 #include <math.h>
 #include <string.h>
@@ -184,6 +210,7 @@ static double u_prev[M]; /* u[k-1], the force held over the last step */
 static int steady;       /* 1: the steady gain (P at P_ss) */
 static double tol_back;
 
+{law_code}
 static double abs_max(const double A[N][N]) {{
     double v = 0.0;
     for (int i = 0; i < N; ++i)
@@ -193,7 +220,7 @@ static double abs_max(const double A[N][N]) {{
 }}
 
 void {c}_init(void) {{
-    memset(xp, 0, sizeof xp);
+    memset(xp, 0, sizeof xp);{"" if e.mpc is None else chr(10) + "    mpc_init();"}
     memset(u_prev, 0, sizeof u_prev);
     memcpy(Pp, P0, sizeof Pp);
     tol_back = 1e-9 * abs_max(P_ss);
@@ -249,9 +276,10 @@ int {c}_step(const double y[P], double u[M]) {{
         }}
         for (int i = 0; i < N; ++i) xf[i] = xp[i] + dx[i];
     }}
-    for (int i = 0; i < M; ++i) {{ /* u = clip(-K xf) */
-        double acc = 0.0;
-        for (int q = 0; q < N; ++q) acc -= K[i][q] * xf[q];
+    double u_law[M];
+{law_call}
+    for (int i = 0; i < M; ++i) {{ /* u = clip(the law's force) */
+        double acc = u_law[i];
         if (acc > FORCE_LIMIT) acc = FORCE_LIMIT;
         if (acc < -FORCE_LIMIT) acc = -FORCE_LIMIT;
         u[i] = acc;
@@ -293,6 +321,258 @@ int {c}_step(const double y[P], double u[M]) {{
 }}
 """
     return header, source
+
+
+def _c_mpc(q: MpcProblem) -> str:
+    """The C99 of a predictive law (:func:`ridelab.mpc.solve_compiled`, the same algorithm, order of operations and
+    iteration caps): ``mpc_init()`` and ``mpc_law(xf, u)``, the first move of the QP at ``x(k|k)``."""
+    nz, ns = q.H.shape[0], q.c_lo.shape[0]
+    arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("H", "Hinv", "F", "G", "A_soft", "B_soft"))
+    arrays += "".join(f"static const double Q_{k}[{max(ns, 1) if k != 'lo' and k != 'hi' else nz}] = {{"
+                      + ", ".join(_c_num(v) for v in (getattr(q, k) if getattr(q, k).size else [0.0])) + "};\n"
+                      for k in ("lo", "hi", "c_lo", "c_hi", "rho"))  # fmt: skip
+    rows = ", ".join(q.labels) or "none"
+    return f"""/* the predictive law: the condensed QP of ridelab.mpc (horizon {q.horizon}, soft rows {rows}) */
+#define NZ {nz}
+#define NS {ns}
+#define NSA {max(ns, 1)}
+#define RPS {max(q.rows_per_step, 1)}
+#define MAX_INNER {MAX_INNER}
+#define MAX_OUTER {MAX_OUTER}
+#define SOFT_TOL {SOFT_TOL!r}
+{arrays}
+static double q_z[NZ];            /* the previous sample's moves */
+static signed char q_W[NZ];       /* its bounds held: -1 lower, +1 upper */
+static signed char q_V[NSA];      /* its penalised soft rows: -1 below, +1 above */
+static int q_warm;
+static double q_Hv[NZ][NZ], q_C[NZ][NZ], q_qv[NZ], q_qpen[NZ], q_rhs[NZ], q_zt[NZ], q_zu[NZ], q_mu[NZ];
+static double q_blo[NSA], q_bhi[NSA], q_sr[NSA];
+static int q_idx[NZ], q_idx_a[NZ];
+
+static void mpc_init(void) {{
+    memset(q_z, 0, sizeof q_z);
+    memset(q_W, 0, sizeof q_W);
+    memset(q_V, 0, sizeof q_V);
+    q_warm = 0;
+}}
+
+static int chol_into(const double Mx[NZ][NZ], const int *idx, int nf) {{ /* q_C q_C' = Mx[idx, idx] */
+    for (int a = 0; a < nf; ++a) {{
+        int ia = idx[a];
+        for (int b = 0; b <= a; ++b) {{
+            double acc = Mx[ia][idx[b]];
+            for (int r = 0; r < b; ++r) acc -= q_C[a][r] * q_C[b][r];
+            if (a == b) {{ /* (the diagonal stored as reciprocals) */
+                if (acc <= 0.0) return 0;
+                q_C[a][a] = 1.0 / sqrt(acc);
+            }} else {{
+                q_C[a][b] = acc * q_C[b][b];
+            }}
+        }}
+    }}
+    return 1;
+}}
+
+static void chol_solve(int nf, const double *b, double *x) {{
+    for (int i = 0; i < nf; ++i) {{
+        double acc = b[i];
+        for (int r = 0; r < i; ++r) acc -= q_C[i][r] * x[r];
+        x[i] = acc * q_C[i][i];
+    }}
+    for (int i = nf - 1; i >= 0; --i) {{
+        double acc = x[i];
+        for (int r = i + 1; r < nf; ++r) acc -= q_C[r][i] * x[r];
+        x[i] = acc * q_C[i][i];
+    }}
+}}
+
+/* the primal active-set method on the box (ridelab.mpc.box_qp); returns 1 when converged */
+static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, int *iters) {{
+    double *z = q_z;
+    for (int i = 0; i < NZ; ++i) {{
+        if (q_W[i] < 0) z[i] = Q_lo[i];
+        else if (q_W[i] > 0) z[i] = Q_hi[i];
+        else z[i] = fmin(fmax(z[i], Q_lo[i]), Q_hi[i]);
+    }}
+    double q_max = 0.0, h_max = 0.0, z_max = 0.0;
+    for (int i = 0; i < NZ; ++i) {{
+        q_max = fmax(q_max, fabs(qv[i]));
+        h_max = fmax(h_max, Hm[i][i]);
+        z_max = fmax(z_max, fabs(z[i]));
+    }}
+    double tol = 1e-12 * (q_max + NZ * h_max * z_max) + 1e-300;
+    for (int it = 0; it < MAX_INNER; ++it) {{
+        int nf = 0, na = 0;
+        for (int i = 0; i < NZ; ++i) {{
+            if (q_W[i] == 0) q_idx[nf++] = i;
+            else q_idx_a[na++] = i;
+        }}
+        int schur = use_inverse && na <= nf;
+        if (schur) {{
+            for (int a = 0; a < na; ++a) q_rhs[a] = z[q_idx_a[a]] - q_zu[q_idx_a[a]];
+            if (na > 0) {{
+                if (!chol_into(Q_Hinv, q_idx_a, na)) {{ *iters += it + 1; return 0; }}
+                chol_solve(na, q_rhs, q_mu);
+            }}
+            for (int f = 0; f < nf; ++f) {{
+                int i = q_idx[f];
+                double acc = q_zu[i];
+                for (int a = 0; a < na; ++a) acc += Q_Hinv[i][q_idx_a[a]] * q_mu[a];
+                q_zt[f] = acc;
+            }}
+        }} else {{
+            for (int f = 0; f < nf; ++f) {{
+                int i = q_idx[f];
+                double acc = -qv[i];
+                for (int a = 0; a < na; ++a) acc -= Hm[i][q_idx_a[a]] * z[q_idx_a[a]];
+                q_rhs[f] = acc;
+            }}
+            if (nf > 0) {{
+                if (!chol_into(Hm, q_idx, nf)) {{ *iters += it + 1; return 0; }}
+                chol_solve(nf, q_rhs, q_zt);
+            }}
+        }}
+        double alpha = 1.0;
+        int block = -1, side = 0;
+        for (int f = 0; f < nf; ++f) {{
+            int i = q_idx[f];
+            double d = q_zt[f] - z[i];
+            if (d > 0.0 && z[i] + d > Q_hi[i]) {{
+                double t = (Q_hi[i] - z[i]) / d;
+                if (t < alpha) {{ alpha = t; block = i; side = 1; }}
+            }} else if (d < 0.0 && z[i] + d < Q_lo[i]) {{
+                double t = (Q_lo[i] - z[i]) / d;
+                if (t < alpha) {{ alpha = t; block = i; side = -1; }}
+            }}
+        }}
+        for (int f = 0; f < nf; ++f) {{
+            int i = q_idx[f];
+            z[i] += alpha * (q_zt[f] - z[i]);
+        }}
+        if (block >= 0) {{
+            q_W[block] = (signed char)side;
+            z[block] = side > 0 ? Q_hi[block] : Q_lo[block];
+            continue;
+        }}
+        double worst = -tol;
+        int jw = -1;
+        for (int a = 0; a < na; ++a) {{
+            int j = q_idx_a[a];
+            double g;
+            if (schur) {{
+                g = q_mu[a];
+            }} else {{
+                g = qv[j];
+                for (int i = 0; i < NZ; ++i) g += Hm[j][i] * z[i];
+            }}
+            double lam = q_W[j] < 0 ? g : -g;
+            if (lam < worst) {{ worst = lam; jw = j; }}
+        }}
+        if (jw < 0) {{ *iters += it + 1; return 1; }}
+        q_W[jw] = 0;
+    }}
+    *iters += MAX_INNER;
+    return 0;
+}}
+
+static int soft_rows(const double *zz) {{ /* q_sr: each row's signed excess beyond its limits */
+    int any = 0;
+    for (int r = 0; r < NS; ++r) {{
+        int m = (r / RPS + 1) * M;
+        double acc = 0.0;
+        for (int j = 0; j < m; ++j) acc += Q_A_soft[r][j] * zz[j];
+        double e = acc > q_bhi[r] ? acc - q_bhi[r] : (acc < q_blo[r] ? acc - q_blo[r] : 0.0);
+        q_sr[r] = e;
+        any = any || e != 0.0;
+    }}
+    return any;
+}}
+
+/* u = the first move of the QP's minimiser at the estimate xf (ridelab.mpc.solve_compiled) */
+static void mpc_law(const double xf[N], double u[M]) {{
+    int feasible = 1;
+    for (int i = 0; i < NZ; ++i) {{
+        double acc = 0.0;
+        for (int j = 0; j < N; ++j) acc += Q_G[i][j] * xf[j];
+        q_zu[i] = acc;
+        feasible = feasible && Q_lo[i] <= acc && acc <= Q_hi[i];
+    }}
+    for (int i = 0; i < NS; ++i) {{
+        double acc = 0.0;
+        for (int j = 0; j < N; ++j) acc += Q_B_soft[i][j] * xf[j];
+        q_blo[i] = Q_c_lo[i] - acc;
+        q_bhi[i] = Q_c_hi[i] - acc;
+    }}
+    if (feasible && NS > 0) feasible = !soft_rows(q_zu);
+    if (feasible) {{
+        memcpy(q_z, q_zu, sizeof q_z);
+        memset(q_W, 0, sizeof q_W);
+        memset(q_V, 0, sizeof q_V);
+    }} else {{
+        for (int i = 0; i < NZ; ++i) {{
+            double acc = 0.0;
+            for (int j = 0; j < N; ++j) acc += Q_F[i][j] * xf[j];
+            q_qv[i] = acc;
+        }}
+        if (q_warm) {{ /* shift by one move, the sets with it */
+            for (int i = 0; i < NZ - M; ++i) {{ q_z[i] = q_z[i + M]; q_W[i] = q_W[i + M]; }}
+            for (int i = 0; i < NS - RPS; ++i) q_V[i] = q_V[i + RPS];
+        }} else {{
+            memcpy(q_z, q_zu, sizeof q_z);
+            memset(q_W, 0, sizeof q_W);
+            memset(q_V, 0, sizeof q_V);
+        }}
+        double scale_b = 0.0;
+        for (int i = 0; i < NS; ++i) {{
+            if (isfinite(q_blo[i])) scale_b = fmax(scale_b, fabs(q_blo[i]));
+            if (isfinite(q_bhi[i])) scale_b = fmax(scale_b, fabs(q_bhi[i]));
+        }}
+        int iters = 0;
+        for (int outer = 0; outer < MAX_OUTER; ++outer) {{
+            int penalised = 0, ok;
+            for (int r = 0; r < NS; ++r) penalised = penalised || q_V[r] != 0;
+            if (penalised) {{
+                for (int i = 0; i < NZ; ++i) {{
+                    q_qpen[i] = q_qv[i];
+                    for (int j = 0; j < NZ; ++j) q_Hv[i][j] = Q_H[i][j];
+                }}
+                for (int r = 0; r < NS; ++r) {{
+                    if (q_V[r] == 0) continue;
+                    double w = Q_rho[r], b = q_V[r] > 0 ? q_bhi[r] : q_blo[r];
+                    for (int i = 0; i < NZ; ++i) {{
+                        double wa = w * Q_A_soft[r][i];
+                        q_qpen[i] -= wa * b;
+                        for (int j = 0; j < NZ; ++j) q_Hv[i][j] += wa * Q_A_soft[r][j];
+                    }}
+                }}
+                ok = box_qp((const double (*)[NZ])q_Hv, q_qpen, 0, &iters);
+            }} else {{
+                ok = box_qp(Q_H, q_qv, 1, &iters);
+            }}
+            int changed = 0;
+            if (NS > 0) {{
+                soft_rows(q_z);
+                double tol = SOFT_TOL * scale_b;
+                for (int r = 0; r < NS; ++r) {{
+                    double e = q_sr[r];
+                    signed char v = e > 0.0 ? 1 : (e < 0.0 ? -1 : 0);
+                    if (v == 0 && q_V[r] != 0) {{ /* at its limit: stays penalised (to rounding) */
+                        int m = (r / RPS + 1) * M;
+                        double acc = 0.0;
+                        for (int j = 0; j < m; ++j) acc += Q_A_soft[r][j] * q_z[j];
+                        double gap = q_V[r] > 0 ? acc - q_bhi[r] : q_blo[r] - acc;
+                        v = gap > -tol ? q_V[r] : 0;
+                    }}
+                    if (v != q_V[r]) {{ changed = 1; q_V[r] = v; }}
+                }}
+            }}
+            if (!changed && ok) break;
+        }}
+    }}
+    q_warm = 1;
+    for (int i = 0; i < M; ++i) u[i] = q_z[i];
+}}
+"""
 
 
 def _ident(name: str) -> str:

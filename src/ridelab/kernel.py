@@ -439,12 +439,12 @@ def _predictive(
         for i in range(xq.shape[0]):
             xq[i] = X[i, b]
         z = Zq[b]
-        inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_s, qp.rho,
-                                               xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm, work)  # fmt: skip
+        inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi,
+                                               qp.rho, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm, work)  # fmt: skip
         for i in range(n_f):
             u_cmd[i, b] = z[i]
         if rec and (outer > 0 or act):
-            res = kkt_compiled(qp.H, qp.F, qp.lo, qp.hi, qp.A_s, qp.rho, xq, z, work[8], gq)
+            res = kkt_compiled(qp.H, qp.F, qp.lo, qp.hi, qp.A_s, qp.rho, xq, z, work[9], gq)
             stats[0, b + o] += w_count if act else 0.0
             stats[1, b + o] += w_count
             stats[2, b + o] += w_count * inner
@@ -581,10 +581,10 @@ def plant_loop(
                  and not qp.on)  # fmt: skip
     # a predictive law (qp.on): each realisation's moves, working set and violated soft rows (warm starts), the
     # solver's buffers and its statistics (ridelab.kernel_records.QP_ROWS)
-    nz, ns_q = qp.lo.shape[0], qp.c_s.shape[0]
+    nz, ns_q = qp.lo.shape[0], qp.c_lo.shape[0]
     Zq = np.zeros((R, nz))
     Wq = np.zeros((R, nz), dtype=np.int8)
-    Vq = np.zeros((R, ns_q), dtype=np.bool_)
+    Vq = np.zeros((R, ns_q), dtype=np.int8)
     xq = np.zeros(qp.F.shape[1])
     gq = np.zeros(nz)
     q_work = solver_work(nz, ns_q)

@@ -74,7 +74,7 @@ class MpcArrays(NamedTuple):
     Parameters
     ----------
     on : bool; H, Hinv : (nz, nz) — the Hessian and its inverse; F, G : (nz, nx); lo, hi : (nz,) [N]
-    A_s : (ns, nz); B_s : (ns, nx); c_s, rho : (ns,)
+    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho : (ns,)
     rows_per_step : int — soft rows per predicted step
     """
 
@@ -87,7 +87,8 @@ class MpcArrays(NamedTuple):
     hi: Array
     A_s: Array
     B_s: Array
-    c_s: Array
+    c_lo: Array
+    c_hi: Array
     rho: Array
     rows_per_step: int
 

@@ -63,20 +63,19 @@ SOFT_TOL = 1e-12
 
 @dataclass(frozen=True)
 class SoftRow:
-    """One kind of soft constraint row, repeated at every predicted step ``j = 1..N``: ``sign * y <= bound``.
+    """One kind of soft constraint row, repeated at every predicted step ``j = 1..N``: ``lower <= y <= upper``.
 
     Parameters
     ----------
     output : str — the design model's output ``y`` (a suspension or tyre deflection) [m]
-    sign : float — +1 or -1
-    bound : float — the limit in the output's unit [m]
-    weight : float — ``rho`` of ``1/2 rho max(0, sign y - bound)^2`` [cost per m^2]
+    lower, upper : float — the limits in the output's unit [m] (-inf / inf: that side free)
+    weight : float — ``rho`` of ``1/2 rho e^2`` with ``e`` the excess beyond a limit [cost per m^2]
     label : str — what it stands for (``travel_front+``, ``tyre_load_rear``)
     """
 
     output: str
-    sign: float
-    bound: float
+    lower: float
+    upper: float
     weight: float
     label: str
 
@@ -93,8 +92,9 @@ class MpcProblem:
     F : array, shape (nz, nx) — ``q = F x_0``
     G : array, shape (nz, nx) — the unconstrained minimiser ``U = G x_0 = -H^-1 F x_0``
     lo, hi : array, shape (nz,) — the moves' bounds [N] (+-inf: none)
-    A_soft : array, shape (ns, nz); B_soft : array, shape (ns, nx); c_soft, rho : array, shape (ns,) — soft rows
-        ``A U + B x_0 <= c`` with their penalty weights ``rho``, step after step (``rows_per_step`` each)
+    A_soft : array, shape (ns, nz); B_soft : array, shape (ns, nx); c_lo, c_hi, rho : array, shape (ns,) — soft
+        rows ``c_lo <= A U + B x_0 <= c_hi`` with their penalty weights ``rho``, step after step (``rows_per_step``
+        each)
     rows_per_step : int — soft rows per predicted step
     labels : tuple of str — the soft rows' kinds (one step's)
     states : tuple of str — the design states ``x_0`` names
@@ -111,7 +111,8 @@ class MpcProblem:
     hi: Array
     A_soft: Array
     B_soft: Array
-    c_soft: Array
+    c_lo: Array
+    c_hi: Array
     rho: Array
     rows_per_step: int
     labels: tuple[str, ...]
@@ -126,12 +127,17 @@ class MpcProblem:
     @property
     def constrained(self) -> bool:
         """Whether any bound is finite or any soft row exists (else the law is ``-K x`` exactly)."""
-        return bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any() or self.c_soft.size > 0)
+        return bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any() or self.c_lo.size > 0)
+
+    def excess(self, U: Array, x0: Array) -> Array:
+        """Each soft row's signed excess beyond its limits (ns,): ``y - c_hi`` above, ``y - c_lo`` below, else 0."""
+        y = self.A_soft @ U + self.B_soft @ x0
+        return np.where(y > self.c_hi, y - self.c_hi, np.where(y < self.c_lo, y - self.c_lo, 0.0))
 
     def cost(self, U: Array, x0: Array) -> float:
         """``1/2 U'HU + (F x0)'U`` plus the soft rows' penalties (the objective the solver minimises, without its
         constant)."""
-        v = np.maximum(0.0, self.A_soft @ U + self.B_soft @ x0 - self.c_soft)
+        v = self.excess(U, x0)
         return float(0.5 * U @ self.H @ U + (self.F @ x0) @ U + 0.5 * np.sum(self.rho * v * v))
 
 
@@ -195,20 +201,22 @@ def mpc_problem(
     n, m = Bd.shape
     Sx, Su = prediction(Ad, Bd, horizon)
     nz = horizon * m
-    rows_a, rows_b, cs, rho = [], [], [], []
+    rows_a, rows_b, c_lo, c_hi, rho = [], [], [], [], []
     for j in range(1, horizon + 1):
         Sxj, Suj = Sx[j * n : (j + 1) * n], Su[j * n : (j + 1) * n]
         for s in soft:
-            c = s.sign * C_out[outputs.index(s.output)]
+            c = C_out[outputs.index(s.output)]
             rows_a.append(c @ Suj)
             rows_b.append(c @ Sxj)
-            cs.append(s.bound)
+            c_lo.append(s.lower)
+            c_hi.append(s.upper)
             rho.append(s.weight)
     Hinv = np.linalg.inv(H)
     lim = float(force_limit)
     return MpcProblem(
         horizon=horizon, n_u=m, H=H, Hinv=Hinv, F=F, G=-Hinv @ F, lo=np.full(nz, -lim), hi=np.full(nz, lim),
-        A_soft=np.array(rows_a).reshape(-1, nz), B_soft=np.array(rows_b).reshape(-1, n), c_soft=np.array(cs, dtype=float),
+        A_soft=np.array(rows_a).reshape(-1, nz), B_soft=np.array(rows_b).reshape(-1, n), c_lo=np.array(c_lo, dtype=float),
+        c_hi=np.array(c_hi, dtype=float),
         rho=np.array(rho, dtype=float), rows_per_step=len(soft), labels=tuple(s.label for s in soft), states=states, P=P,
     )  # fmt: skip
 
@@ -225,9 +233,10 @@ def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: floa
 # the compiled solver
 
 
-@njit(cache=True)
+@njit(fastmath=_FAST, cache=True)
 def _chol_into(M: Array, idx: Array, nf: int, C: Array) -> bool:  # pragma: no cover - compiled
-    """Cholesky ``C C' = M[idx, idx]`` (the first ``nf`` of ``idx``) into ``C[:nf, :nf]``; False if not positive."""
+    """Cholesky ``C C' = M[idx, idx]`` (the first ``nf`` of ``idx``) into ``C[:nf, :nf]``, its diagonal stored as
+    reciprocals (multiplications instead of divisions in the factorisation and the solves); False if not positive."""
     for a in range(nf):
         ia = idx[a]
         for b in range(a + 1):
@@ -237,25 +246,25 @@ def _chol_into(M: Array, idx: Array, nf: int, C: Array) -> bool:  # pragma: no c
             if a == b:
                 if acc <= 0.0:
                     return False
-                C[a, a] = np.sqrt(acc)
+                C[a, a] = 1.0 / np.sqrt(acc)
             else:
-                C[a, b] = acc / C[b, b]
+                C[a, b] = acc * C[b, b]
     return True
 
 
-@njit(cache=True)
+@njit(fastmath=_FAST, cache=True)
 def _chol_solve_vec(C: Array, nf: int, b: Array, x: Array) -> None:  # pragma: no cover - compiled
-    """``x = (C C')^-1 b`` on the first ``nf`` entries."""
+    """``x = (C C')^-1 b`` on the first ``nf`` entries (``C`` from :func:`_chol_into`: reciprocal diagonal)."""
     for i in range(nf):
         acc = b[i]
         for q in range(i):
             acc -= C[i, q] * x[q]
-        x[i] = acc / C[i, i]
+        x[i] = acc * C[i, i]
     for i in range(nf - 1, -1, -1):
         acc = x[i]
         for q in range(i + 1, nf):
             acc -= C[q, i] * x[q]
-        x[i] = acc / C[i, i]
+        x[i] = acc * C[i, i]
 
 
 @njit(fastmath=_FAST, cache=True)
@@ -363,33 +372,38 @@ def box_qp(
 
 
 @njit(fastmath=_FAST, cache=True)
-def _rows(A_s: Array, z: Array, bx: Array, n_u: int, rows_per_step: int, sr: Array) -> None:  # pragma: no cover
-    """``sr = A_s z - bx``: a row of predicted step ``j`` (1-based) depends on the first ``j`` moves only (``A_s`` is
-    block lower triangular), so only those are summed."""
-    for r in range(bx.shape[0]):
+def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, n_u: int, rows_per_step: int, sr: Array) -> bool:
+    """``sr``: each soft row's signed excess ``s - b_hi`` above, ``s - b_lo`` below, else 0, with ``s = A_s z`` (a row
+    of predicted step ``j`` (1-based) depends on the first ``j`` moves only: ``A_s`` is block lower triangular).
+    Returns whether any row is beyond a limit."""  # pragma: no cover - compiled
+    any_out = False
+    for r in range(b_lo.shape[0]):
         m = (r // rows_per_step + 1) * n_u
-        acc = -bx[r]
+        acc = 0.0
         for j in range(m):
             acc += A_s[r, j] * z[j]
-        sr[r] = acc
+        e = acc - b_hi[r] if acc > b_hi[r] else (acc - b_lo[r] if acc < b_lo[r] else 0.0)
+        sr[r] = e
+        any_out = any_out or e != 0.0
+    return any_out
 
 
 @njit(fastmath=_FAST, cache=True)
 def solve_compiled(
-    H: Array, Hinv: Array, F: Array, G: Array, lo: Array, hi: Array, A_s: Array, B_s: Array, c_s: Array, rho: Array, x: Array,
-    z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool, work: tuple[Any, ...],
+    H: Array, Hinv: Array, F: Array, G: Array, lo: Array, hi: Array, A_s: Array, B_s: Array, c_lo: Array, c_hi: Array,
+    rho: Array, x: Array, z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool, work: tuple[Any, ...],
 ) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
     """The MPC problem's minimiser ``z`` (nz,) at the design state ``x`` (nx,) (module doc), in place.
 
-    ``z`` (nz,), ``W`` (nz,) int8 and ``V`` (ns,) bool hold the previous sample's solution, working set and violated
-    soft rows; ``warm``: shift them one step (the last move repeated) and start there, else start cold.
-    ``work``: :func:`solver_work` (its ``sr`` holds the soft rows' ``A z + B x - c`` at the solution after the call).
-    Returns ``(inner iterations, outer iterations, converged, active)`` with ``active`` whether any constraint shaped
-    the solution (a bound held or a soft row violated).
+    ``z`` (nz,), ``W`` (nz,) int8 and ``V`` (ns,) int8 (+1 above its upper limit, -1 below its lower, 0 within) hold
+    the previous sample's solution, working set and penalised soft rows; ``warm``: shift them one step (the last move
+    repeated) and start there, else start cold. ``work``: :func:`solver_work` (its ``sr`` holds the soft rows' signed
+    excess at the solution after the call). Returns ``(inner iterations, outer iterations, converged, active)`` with
+    ``active`` whether any constraint shaped the solution (a bound held or a soft row penalised).
     """
-    Hv, qv, bx, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen = work
+    Hv, qv, b_lo, b_hi, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen = work
     nz = z.shape[0]
-    ns = c_s.shape[0]
+    ns = c_lo.shape[0]
     nx = x.shape[0]
     # the unconstrained minimiser U = G x: the solution when it is feasible and violates no soft row
     feasible = True
@@ -399,21 +413,21 @@ def solve_compiled(
             acc += G[i, j] * x[j]
         zu[i] = acc
         feasible = feasible and lo[i] <= acc <= hi[i]
-    for i in range(ns):  # bx = c - B x: the rows' room for A U
-        acc = c_s[i]
+    for i in range(ns):  # the rows' room for A U: c - B x
+        acc = 0.0
         for j in range(nx):
-            acc -= B_s[i, j] * x[j]
-        bx[i] = acc
-    if feasible:
-        _rows(A_s, zu, bx, n_u, rows_per_step, sr)
-        for r in range(ns):
-            feasible = feasible and sr[r] <= 0.0
+            acc += B_s[i, j] * x[j]
+        b_lo[i] = c_lo[i] - acc
+        b_hi[i] = c_hi[i] - acc
+    if feasible and ns > 0:
+        feasible = not _rows(A_s, zu, b_lo, b_hi, n_u, rows_per_step, sr)
     if feasible:
         for i in range(nz):
             z[i] = zu[i]
             W[i] = 0
         for i in range(ns):
-            V[i] = False
+            V[i] = 0
+            sr[i] = 0.0
         return 0, 0, True, False
     for i in range(nz):
         acc = 0.0
@@ -431,44 +445,58 @@ def solve_compiled(
             z[i] = zu[i]
             W[i] = 0
         for i in range(ns):
-            V[i] = False
+            V[i] = 0
     inner = 0
     converged = False
     outer = 0
     scale_b = 0.0
     for i in range(ns):
-        scale_b = max(scale_b, abs(c_s[i]))
+        scale_b = max(scale_b, abs(b_lo[i]) if np.isfinite(b_lo[i]) else 0.0, abs(b_hi[i]) if np.isfinite(b_hi[i]) else 0.0)
     while outer < MAX_OUTER:
         outer += 1
         penalised = False
         for r in range(ns):
-            penalised = penalised or V[r]
-        if penalised:  # the violated rows' penalties: H + rho a a', q - rho b a
+            penalised = penalised or V[r] != 0
+        if penalised:  # the penalised rows: H + rho a a', q - rho b a (b the limit's room on its side)
             for i in range(nz):
-                rhs[i] = qv[i]
+                q_pen[i] = qv[i]
                 for j in range(nz):
                     Hv[i, j] = H[i, j]
             for r in range(ns):
-                if V[r]:
+                if V[r] != 0:
                     w = rho[r]
+                    b = b_hi[r] if V[r] > 0 else b_lo[r]
                     for i in range(nz):
                         wa = w * A_s[r, i]
-                        rhs[i] -= wa * bx[r]
+                        q_pen[i] -= wa * b
                         for j in range(nz):
                             Hv[i, j] += wa * A_s[r, j]
-            for i in range(nz):
-                q_pen[i] = rhs[i]
             it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, False, idx_a, mu)
         else:
             it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, True, idx_a, mu)
         inner += it
-        _rows(A_s, z, bx, n_u, rows_per_step, sr)
         changed = False
-        for r in range(ns):
-            viol = sr[r] > 0.0 or (V[r] and sr[r] > -SOFT_TOL * scale_b)
-            if viol != V[r]:
-                changed = True
-                V[r] = viol
+        if ns > 0:
+            _rows(A_s, z, b_lo, b_hi, n_u, rows_per_step, sr)
+            tol = SOFT_TOL * scale_b
+            for r in range(ns):
+                e = sr[r]
+                if e > 0.0:
+                    v = 1
+                elif e < 0.0:
+                    v = -1
+                else:  # within its limits: a penalised row stays so while at its limit (to rounding)
+                    v = 0
+                    if V[r] != 0:
+                        m = (r // rows_per_step + 1) * n_u
+                        acc = 0.0
+                        for j in range(m):
+                            acc += A_s[r, j] * z[j]
+                        gap = acc - b_hi[r] if V[r] > 0 else b_lo[r] - acc
+                        v = V[r] if gap > -tol else 0
+                if v != V[r]:
+                    changed = True
+                    V[r] = v
         if not changed and ok:
             converged = True
             break
@@ -476,21 +504,21 @@ def solve_compiled(
     for i in range(nz):
         active = active or W[i] != 0
     for r in range(ns):
-        active = active or V[r]
+        active = active or V[r] != 0
     return inner, outer, converged, active
 
 
 @njit(cache=True)
 def solver_work(nz: int, ns: int) -> tuple[Any, ...]:  # pragma: no cover - compiled
     """The solver's work buffers (allocated once per loop)."""
-    return (np.empty((nz, nz)), np.empty(nz), np.empty(ns), np.empty((nz, nz)), np.empty(nz), np.empty(nz),
-            np.empty(nz, dtype=np.int64), np.empty(nz), np.empty(ns), np.empty(nz, dtype=np.int64), np.empty(nz),
+    return (np.empty((nz, nz)), np.empty(nz), np.empty(ns), np.empty(ns), np.empty((nz, nz)), np.empty(nz), np.empty(nz),
+            np.empty(nz, dtype=np.int64), np.empty(nz), np.zeros(ns), np.empty(nz, dtype=np.int64), np.empty(nz),
             np.empty(nz))  # fmt: skip
 
 
 @dataclass(frozen=True)
 class Solution:
-    """One solve (:func:`solve`): the moves ``z`` (nz,) [N], the working set ``W``, the violated soft rows ``V``, the
+    """One solve (:func:`solve`): the moves ``z`` (nz,) [N], the working set ``W``, the penalised soft rows ``V``, the
     inner and outer iterations, whether it converged and whether a constraint shaped it."""
 
     z: Array
@@ -506,13 +534,14 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> So
     """The MPC moves at the design state ``x`` (nx,): :func:`solve_compiled` (warm from ``previous``, shifted one step,
     or cold)."""
     p = problem
-    nz, ns = p.H.shape[0], p.c_soft.shape[0]
+    nz, ns = p.H.shape[0], p.c_lo.shape[0]
     if previous is None:
-        z, W, V = np.zeros(nz), np.zeros(nz, dtype=np.int8), np.zeros(ns, dtype=np.bool_)
+        z, W, V = np.zeros(nz), np.zeros(nz, dtype=np.int8), np.zeros(ns, dtype=np.int8)
     else:
         z, W, V = previous.z.copy(), previous.W.copy(), previous.V.copy()
     inner, outer, ok, active = solve_compiled(
-        p.H, p.Hinv, p.F, p.G, p.lo, p.hi, p.A_soft, p.B_soft, p.c_soft, p.rho, np.ascontiguousarray(x, dtype=float), z, W, V,
+        p.H, p.Hinv, p.F, p.G, p.lo, p.hi, p.A_soft, p.B_soft, p.c_lo, p.c_hi, p.rho, np.ascontiguousarray(x, dtype=float),
+        z, W, V,
         p.n_u, p.rows_per_step, previous is not None, solver_work(nz, ns),
     )  # fmt: skip
     return Solution(z=z, W=W, V=V, inner=inner, outer=outer, converged=ok, active=active)
@@ -524,7 +553,7 @@ def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
     ``g`` the objective's gradient (the violated soft rows' penalties in it) and ``lo <= z <= hi`` (its violation
     counts too)."""
     p = problem
-    v = np.maximum(0.0, p.A_soft @ z + p.B_soft @ x - p.c_soft)
+    v = p.excess(z, x)
     q = p.F @ x
     g = p.H @ z + q + p.A_soft.T @ (p.rho * v)
     span = np.maximum(np.abs(p.hi - p.lo), 1.0)
@@ -539,8 +568,8 @@ def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
 @njit(fastmath=_FAST, cache=True)
 def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Array, x: Array, z: Array, sr: Array,
                  g: Array) -> float:  # fmt: skip  # pragma: no cover - compiled
-    """:func:`kkt_residual` in the kernel, with the soft rows' ``sr = A z + B x - c`` at ``z`` given (the solver leaves
-    them in its work buffer); ``g`` (nz,): a work buffer for the gradient."""
+    """:func:`kkt_residual` in the kernel, with the soft rows' signed excess ``sr`` at ``z`` given
+    (:meth:`MpcProblem.excess`; the solver leaves it in its work buffer); ``g`` (nz,): a work buffer for the gradient."""
     nz, ns, nx = z.shape[0], sr.shape[0], x.shape[0]
     q_max = 0.0
     hz_max = 0.0
@@ -555,7 +584,7 @@ def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Arra
         q_max = max(q_max, abs(q))
         hz_max = max(hz_max, abs(hz))
     for r in range(ns):
-        if sr[r] > 0.0:
+        if sr[r] != 0.0:
             w = rho[r] * sr[r]
             for i in range(nz):
                 g[i] += w * A_s[r, i]
@@ -582,8 +611,9 @@ def kernel_arrays(problem: MpcProblem | None, nx: int) -> MpcArrays:
     if problem is None or not problem.constrained:  # (no constraint: the law is -K x exactly)
         e1, e2 = np.zeros(0), np.zeros((0, nx))
         return MpcArrays(on=False, H=np.zeros((0, 0)), Hinv=np.zeros((0, 0)), F=e2, G=e2, lo=e1, hi=e1,
-                         A_s=np.zeros((0, 0)), B_s=e2, c_s=e1, rho=e1, rows_per_step=0)  # fmt: skip
+                         A_s=np.zeros((0, 0)), B_s=e2, c_lo=e1, c_hi=e1, rho=e1, rows_per_step=0)  # fmt: skip
     p = problem
     c = np.ascontiguousarray
     return MpcArrays(on=True, H=c(p.H), Hinv=c(p.Hinv), F=c(p.F), G=c(p.G), lo=c(p.lo), hi=c(p.hi), A_s=c(p.A_soft),
-                     B_s=c(p.B_soft), c_s=c(p.c_soft), rho=c(p.rho), rows_per_step=int(p.rows_per_step))  # fmt: skip
+                     B_s=c(p.B_soft), c_lo=c(p.c_lo), c_hi=c(p.c_hi), rho=c(p.rho),
+                     rows_per_step=int(p.rows_per_step))  # fmt: skip

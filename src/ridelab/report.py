@@ -392,6 +392,27 @@ def events_table(metrics: dict[str, Any]) -> Table | None:
     return t
 
 
+def predictive_lines(metrics: dict[str, Any]) -> list[str]:
+    """One line per constrained predictive controller: what its exact statistics are of, and (run) how often a
+    constraint shaped its moves and how well its QPs were solved."""
+    lines = []
+    for name, entry in metrics["controllers"].items():
+        if "rms_exact_law" not in entry:
+            continue
+        mpc = entry.get("design", {}).get("mpc", {})
+        ev = entry.get("events") or {}
+        horizon = f"horizon {mpc.get('horizon_steps')} steps ({1e3 * mpc.get('horizon_s', 0.0):.0f} ms)"
+        head = (f"{name}: MPC, {horizon}, preview {mpc.get('preview', 'none')}; exact statistics: of its law without "
+                "constraints (dLQR gain)")  # fmt: skip
+        if "constraint_active_pct" in ev:
+            head += (f"; run: a constraint active in {ev['constraint_active_pct']:.1f} % of samples, "
+                     f"{ev['qp_iterations_mean']:.2f} active-set iterations per QP, worst KKT residual "
+                     f"{ev['qp_kkt_worst']:.1e}, {ev['qp_not_converged']:.0f} QPs at an iteration cap, "
+                     f"LQ cost {entry.get('lq_cost_run_per_s', float('nan')):.0f} /s")  # fmt: skip
+        lines.append(head)
+    return lines
+
+
 def fault_lines(metrics: dict[str, Any]) -> list[str]:
     """How much the sensor faults cost each estimating controller against the same run with healthy sensors."""
     lines = []
