@@ -242,7 +242,7 @@ def test_wheelbase_preview_mpc_is_the_preview_model_dlqr_law() -> None:
 
 def test_solver_work_has_the_stated_shapes() -> None:
     w = solver_work(6, 4)
-    assert [a.shape for a in w] == [(6, 6), (6,), (4,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,)]
+    assert [a.shape for a in w] == [(6, 6), (6,), (4,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,), (6,)]
 
 
 @pytest.mark.parametrize(

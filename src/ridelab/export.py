@@ -26,7 +26,7 @@ from ridelab.controllers import ControllerDesign
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 from ridelab.models.vehicle import signal_unit
-from ridelab.mpc import MAX_INNER, MAX_OUTER, SOFT_TOL, MpcProblem
+from ridelab.mpc import MAX_INNER, MAX_OUTER, SOFT_TOL, SWITCH_MARGIN, MpcProblem
 
 #: Export formats of ``ridelab export``.
 FORMATS = ("json", "mat", "c")
@@ -340,12 +340,13 @@ def _c_mpc(q: MpcProblem) -> str:
 #define MAX_INNER {MAX_INNER}
 #define MAX_OUTER {MAX_OUTER}
 #define SOFT_TOL {SOFT_TOL!r}
+#define SWITCH_MARGIN {SWITCH_MARGIN}
 {arrays}
 static double q_z[NZ];            /* the previous sample's moves */
 static signed char q_W[NZ];       /* its bounds held: -1 lower, +1 upper */
 static signed char q_V[NSA];      /* its penalised soft rows: -1 below, +1 above */
 static int q_warm;
-static double q_Hv[NZ][NZ], q_C[NZ][NZ], q_qv[NZ], q_qpen[NZ], q_rhs[NZ], q_zt[NZ], q_zu[NZ], q_mu[NZ];
+static double q_Hv[NZ][NZ], q_C[NZ][NZ], q_qv[NZ], q_qpen[NZ], q_rhs[NZ], q_zt[NZ], q_zu[NZ], q_mu[NZ], q_dinv[NZ];
 static double q_blo[NSA], q_bhi[NSA], q_sr[NSA];
 static int q_idx[NZ], q_idx_a[NZ];
 
@@ -356,43 +357,67 @@ static void mpc_init(void) {{
     q_warm = 0;
 }}
 
-static int chol_into(const double Mx[NZ][NZ], const int *idx, int nf) {{ /* q_C q_C' = Mx[idx, idx] */
-    for (int a = 0; a < nf; ++a) {{
+static int chol_rows(const double Mx[NZ][NZ], const int *idx, int start, int n) {{ /* rows start..n-1 of q_C */
+    for (int a = start; a < n; ++a) {{
         int ia = idx[a];
         for (int b = 0; b <= a; ++b) {{
             double acc = Mx[ia][idx[b]];
             for (int r = 0; r < b; ++r) acc -= q_C[a][r] * q_C[b][r];
-            if (a == b) {{ /* (the diagonal stored as reciprocals) */
+            if (a == b) {{
                 if (acc <= 0.0) return 0;
-                q_C[a][a] = 1.0 / sqrt(acc);
+                double d = sqrt(acc);
+                q_C[a][a] = d;
+                q_dinv[a] = 1.0 / d;
             }} else {{
-                q_C[a][b] = acc * q_C[b][b];
+                q_C[a][b] = acc * q_dinv[b];
             }}
         }}
     }}
     return 1;
 }}
 
+static void chol_delete(int *idx, int n, int p) {{ /* variable p leaves the factor (Givens rotations) */
+    for (int i = p; i < n - 1; ++i) {{
+        idx[i] = idx[i + 1];
+        for (int k = 0; k < i + 2; ++k) q_C[i][k] = q_C[i + 1][k];
+    }}
+    for (int k = p; k < n - 1; ++k) {{
+        double a = q_C[k][k], b = q_C[k][k + 1];
+        double r = sqrt(a * a + b * b), c = a / r, s = b / r;
+        for (int i = k; i < n - 1; ++i) {{
+            double t1 = q_C[i][k], t2 = q_C[i][k + 1];
+            q_C[i][k] = c * t1 + s * t2;
+            q_C[i][k + 1] = c * t2 - s * t1;
+        }}
+        q_C[k][k + 1] = 0.0;
+        q_dinv[k] = 1.0 / q_C[k][k];
+    }}
+}}
+
 static void chol_solve(int nf, const double *b, double *x) {{
     for (int i = 0; i < nf; ++i) {{
         double acc = b[i];
         for (int r = 0; r < i; ++r) acc -= q_C[i][r] * x[r];
-        x[i] = acc * q_C[i][i];
+        x[i] = acc * q_dinv[i];
     }}
     for (int i = nf - 1; i >= 0; --i) {{
         double acc = x[i];
         for (int r = i + 1; r < nf; ++r) acc -= q_C[r][i] * x[r];
-        x[i] = acc * q_C[i][i];
+        x[i] = acc * q_dinv[i];
     }}
 }}
 
-/* the primal active-set method on the box (ridelab.mpc.box_qp); returns 1 when converged */
+/* the primal active-set method on the box (ridelab.mpc.box_qp: the factor updated as the sets change); returns 1
+   when converged */
 static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, int *iters) {{
     double *z = q_z;
+    int nf = 0, na = 0;
     for (int i = 0; i < NZ; ++i) {{
         if (q_W[i] < 0) z[i] = Q_lo[i];
         else if (q_W[i] > 0) z[i] = Q_hi[i];
         else z[i] = fmin(fmax(z[i], Q_lo[i]), Q_hi[i]);
+        if (q_W[i] == 0) q_idx[nf++] = i;
+        else q_idx_a[na++] = i;
     }}
     double q_max = 0.0, h_max = 0.0, z_max = 0.0;
     for (int i = 0; i < NZ; ++i) {{
@@ -401,19 +426,24 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
         z_max = fmax(z_max, fabs(z[i]));
     }}
     double tol = 1e-12 * (q_max + NZ * h_max * z_max) + 1e-300;
+    int schur = use_inverse && na <= nf, fresh = 1;
     for (int it = 0; it < MAX_INNER; ++it) {{
-        int nf = 0, na = 0;
-        for (int i = 0; i < NZ; ++i) {{
-            if (q_W[i] == 0) q_idx[nf++] = i;
-            else q_idx_a[na++] = i;
+        if (use_inverse && !fresh && ((schur && na > nf + SWITCH_MARGIN) || (!schur && nf > na + SWITCH_MARGIN))) {{
+            schur = !schur;
+            fresh = 1;
         }}
-        int schur = use_inverse && na <= nf;
+        if (fresh) {{
+            if (schur) {{
+                if (na > 0 && !chol_rows(Q_Hinv, q_idx_a, 0, na)) {{ *iters += it + 1; return 0; }}
+            }} else if (nf > 0 && !chol_rows(Hm, q_idx, 0, nf)) {{
+                *iters += it + 1;
+                return 0;
+            }}
+            fresh = 0;
+        }}
         if (schur) {{
             for (int a = 0; a < na; ++a) q_rhs[a] = z[q_idx_a[a]] - q_zu[q_idx_a[a]];
-            if (na > 0) {{
-                if (!chol_into(Q_Hinv, q_idx_a, na)) {{ *iters += it + 1; return 0; }}
-                chol_solve(na, q_rhs, q_mu);
-            }}
+            chol_solve(na, q_rhs, q_mu);
             for (int f = 0; f < nf; ++f) {{
                 int i = q_idx[f];
                 double acc = q_zu[i];
@@ -427,10 +457,7 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
                 for (int a = 0; a < na; ++a) acc -= Hm[i][q_idx_a[a]] * z[q_idx_a[a]];
                 q_rhs[f] = acc;
             }}
-            if (nf > 0) {{
-                if (!chol_into(Hm, q_idx, nf)) {{ *iters += it + 1; return 0; }}
-                chol_solve(nf, q_rhs, q_zt);
-            }}
+            chol_solve(nf, q_rhs, q_zt);
         }}
         double alpha = 1.0;
         int block = -1, side = 0;
@@ -439,23 +466,29 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
             double d = q_zt[f] - z[i];
             if (d > 0.0 && z[i] + d > Q_hi[i]) {{
                 double t = (Q_hi[i] - z[i]) / d;
-                if (t < alpha) {{ alpha = t; block = i; side = 1; }}
+                if (t < alpha) {{ alpha = t; block = f; side = 1; }}
             }} else if (d < 0.0 && z[i] + d < Q_lo[i]) {{
                 double t = (Q_lo[i] - z[i]) / d;
-                if (t < alpha) {{ alpha = t; block = i; side = -1; }}
+                if (t < alpha) {{ alpha = t; block = f; side = -1; }}
             }}
         }}
         for (int f = 0; f < nf; ++f) {{
             int i = q_idx[f];
             z[i] += alpha * (q_zt[f] - z[i]);
         }}
-        if (block >= 0) {{
-            q_W[block] = (signed char)side;
-            z[block] = side > 0 ? Q_hi[block] : Q_lo[block];
+        if (block >= 0) {{ /* hold the bound met */
+            int j = q_idx[block];
+            q_W[j] = (signed char)side;
+            z[j] = side > 0 ? Q_hi[j] : Q_lo[j];
+            if (!schur) chol_delete(q_idx, nf, block);
+            else for (int f = block; f < nf - 1; ++f) q_idx[f] = q_idx[f + 1];
+            nf -= 1;
+            q_idx_a[na++] = j;
+            if (schur && !chol_rows(Q_Hinv, q_idx_a, na - 1, na)) {{ *iters += it + 1; return 0; }}
             continue;
         }}
         double worst = -tol;
-        int jw = -1;
+        int aw = -1;
         for (int a = 0; a < na; ++a) {{
             int j = q_idx_a[a];
             double g;
@@ -466,10 +499,16 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
                 for (int i = 0; i < NZ; ++i) g += Hm[j][i] * z[i];
             }}
             double lam = q_W[j] < 0 ? g : -g;
-            if (lam < worst) {{ worst = lam; jw = j; }}
+            if (lam < worst) {{ worst = lam; aw = a; }}
         }}
-        if (jw < 0) {{ *iters += it + 1; return 1; }}
-        q_W[jw] = 0;
+        if (aw < 0) {{ *iters += it + 1; return 1; }}
+        int j = q_idx_a[aw]; /* free the bound */
+        q_W[j] = 0;
+        if (schur) chol_delete(q_idx_a, na, aw);
+        else for (int a = aw; a < na - 1; ++a) q_idx_a[a] = q_idx_a[a + 1];
+        na -= 1;
+        q_idx[nf++] = j;
+        if (!schur && !chol_rows(Hm, q_idx, nf - 1, nf)) {{ *iters += it + 1; return 0; }}
     }}
     *iters += MAX_INNER;
     return 0;

@@ -57,6 +57,8 @@ _FAST = {"reassoc", "contract"}  # (as the kernel: sums reassociated; inf and Na
 #: Inner (active-set) iterations per QP and outer (penalty set) iterations per sample before giving up.
 MAX_INNER = 200
 MAX_OUTER = 30
+#: The factored block (held or free) is switched for the other when it is larger by more than this many variables.
+SWITCH_MARGIN = 4
 #: A penalty row counts as violated beyond this share of its limit's scale (keeps rows at zero violation in place).
 SOFT_TOL = 1e-12
 
@@ -234,10 +236,11 @@ def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: floa
 
 
 @njit(fastmath=_FAST, cache=True)
-def _chol_into(M: Array, idx: Array, nf: int, C: Array) -> bool:  # pragma: no cover - compiled
-    """Cholesky ``C C' = M[idx, idx]`` (the first ``nf`` of ``idx``) into ``C[:nf, :nf]``, its diagonal stored as
-    reciprocals (multiplications instead of divisions in the factorisation and the solves); False if not positive."""
-    for a in range(nf):
+def _chol_rows(M: Array, idx: Array, start: int, n: int, C: Array, dinv: Array) -> bool:  # pragma: no cover - compiled
+    """Rows ``start..n-1`` of the Cholesky factor ``C C' = M[idx[:n], idx[:n]]`` (rows before ``start`` already
+    there: ``start = 0`` factors it whole, ``start = n - 1`` appends one variable), ``dinv`` the reciprocal diagonal;
+    False if not positive definite."""
+    for a in range(start, n):
         ia = idx[a]
         for b in range(a + 1):
             acc = M[ia, idx[b]]
@@ -246,45 +249,72 @@ def _chol_into(M: Array, idx: Array, nf: int, C: Array) -> bool:  # pragma: no c
             if a == b:
                 if acc <= 0.0:
                     return False
-                C[a, a] = 1.0 / np.sqrt(acc)
+                d = np.sqrt(acc)
+                C[a, a] = d
+                dinv[a] = 1.0 / d
             else:
-                C[a, b] = acc * C[b, b]
+                C[a, b] = acc * dinv[b]
     return True
 
 
 @njit(fastmath=_FAST, cache=True)
-def _chol_solve_vec(C: Array, nf: int, b: Array, x: Array) -> None:  # pragma: no cover - compiled
-    """``x = (C C')^-1 b`` on the first ``nf`` entries (``C`` from :func:`_chol_into`: reciprocal diagonal)."""
+def _chol_delete(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
+    """Remove variable ``p`` of ``n`` from the factor ``C C' = M[idx, idx]`` and from ``idx``: its row dropped, the
+    rows below it made triangular again by Givens rotations of column pairs ``(k, k+1)``, ``k = p..n-2`` (orthogonal:
+    the product is kept, the diagonal stays positive)."""
+    for i in range(p, n - 1):  # the rows below p move up by one (each keeps its n columns)
+        idx[i] = idx[i + 1]
+        for k in range(i + 2):
+            C[i, k] = C[i + 1, k]
+    for k in range(p, n - 1):
+        a, b = C[k, k], C[k, k + 1]
+        r = np.sqrt(a * a + b * b)
+        c, s = a / r, b / r
+        for i in range(k, n - 1):
+            t1, t2 = C[i, k], C[i, k + 1]
+            C[i, k] = c * t1 + s * t2
+            C[i, k + 1] = c * t2 - s * t1
+        C[k, k + 1] = 0.0
+        dinv[k] = 1.0 / C[k, k]
+
+
+@njit(fastmath=_FAST, cache=True)
+def _chol_solve_vec(C: Array, dinv: Array, nf: int, b: Array, x: Array) -> None:  # pragma: no cover - compiled
+    """``x = (C C')^-1 b`` on the first ``nf`` entries (``C``, ``dinv`` from :func:`_chol_rows`)."""
     for i in range(nf):
         acc = b[i]
         for q in range(i):
             acc -= C[i, q] * x[q]
-        x[i] = acc * C[i, i]
+        x[i] = acc * dinv[i]
     for i in range(nf - 1, -1, -1):
         acc = x[i]
         for q in range(i + 1, nf):
             acc -= C[q, i] * x[q]
-        x[i] = acc * C[i, i]
+        x[i] = acc * dinv[i]
 
 
 @njit(fastmath=_FAST, cache=True)
 def box_qp(
     Hm: Array, qv: Array, lo: Array, hi: Array, z: Array, W: Array, max_iter: int, C: Array, rhs: Array, zt: Array,
-    idx: Array, Hinv: Array, zu: Array, use_inverse: bool, idx_a: Array, mu: Array,
+    idx: Array, Hinv: Array, zu: Array, use_inverse: bool, idx_a: Array, mu: Array, dinv: Array,
 ) -> tuple[int, bool]:  # pragma: no cover - compiled
     """Minimise ``1/2 z'Hz + q'z`` over ``lo <= z <= hi`` by the primal active-set method from the feasible ``z`` with
     the working set ``W`` (int8: -1 held at ``lo``, +1 at ``hi``, 0 free; ``z`` is set to the bounds held).
 
     Each iteration minimises over the free entries with the held ones ``A`` fixed, steps to that minimiser as far as
     the bounds allow (holding the first bound met), and at a minimiser drops the held bound whose multiplier has the
-    wrong sign (most negative first). The minimiser with ``A`` held: ``use_inverse`` (``Hinv = H^-1`` and the
+    wrong sign (most negative first). The minimiser with ``A`` held: with ``use_inverse`` (``Hinv = H^-1`` and the
     unconstrained minimiser ``zu = -H^-1 q`` given) and no more bounds held than free, by the Schur complement of the
     held block, ``mu = (Hinv_AA)^-1 (z_A - zu_A)``, ``z = zu + Hinv_:A mu``, the gradient on the held ones
-    ``g_A = mu`` (a Cholesky of the held block); else by the free block ``H_FF z_F = -(q_F + H_FA z_A)`` (a
-    Cholesky of the free block): the smaller system each time. Returns ``(iterations, converged)``; ``z`` and ``W``
-    in place.
+    ``g_A = mu`` (a Cholesky factor of the held block); else by the free block ``H_FF z_F = -(q_F + H_FA z_A)`` (a
+    Cholesky factor of the free block). The factor is made once per call and then updated as the sets change: a
+    variable joining its block appends a row, one leaving it is deleted by Givens rotations (``O(n^2)`` each); the
+    blocks keep the order in which their variables joined. The other block is factored afresh when it becomes the
+    smaller by more than :data:`SWITCH_MARGIN`. Returns ``(iterations, converged)``; ``z`` and ``W`` in place.
     """
     n = z.shape[0]
+    nf = 0
+    na = 0
     for i in range(n):
         if W[i] < 0:
             z[i] = lo[i]
@@ -292,28 +322,33 @@ def box_qp(
             z[i] = hi[i]
         else:
             z[i] = min(max(z[i], lo[i]), hi[i])
+        if W[i] == 0:
+            idx[nf] = i
+            nf += 1
+        else:
+            idx_a[na] = i
+            na += 1
     q_max = h_max = z_max = 0.0
     for i in range(n):  # (|H_ij| <= max H_ii: H is positive definite)
         q_max, h_max, z_max = max(q_max, abs(qv[i])), max(h_max, Hm[i, i]), max(z_max, abs(z[i]))
     tol = 1e-12 * (q_max + n * h_max * z_max) + 1e-300
+    schur = use_inverse and na <= nf
+    fresh = True  # the factor of the chosen block is to be made
     for it in range(max_iter):
-        nf = 0
-        na = 0
-        for i in range(n):
-            if W[i] == 0:
-                idx[nf] = i
-                nf += 1
-            else:
-                idx_a[na] = i
-                na += 1
-        schur = use_inverse and na <= nf  # the smaller of the two systems
+        if use_inverse and not fresh and ((schur and na > nf + SWITCH_MARGIN) or (not schur and nf > na + SWITCH_MARGIN)):
+            schur = not schur
+            fresh = True
+        if fresh:
+            if schur:
+                if na > 0 and not _chol_rows(Hinv, idx_a, 0, na, C, dinv):
+                    return it + 1, False
+            elif nf > 0 and not _chol_rows(Hm, idx, 0, nf, C, dinv):
+                return it + 1, False
+            fresh = False
         if schur:
             for a in range(na):
                 rhs[a] = z[idx_a[a]] - zu[idx_a[a]]
-            if na > 0:
-                if not _chol_into(Hinv, idx_a, na, C):
-                    return it + 1, False
-                _chol_solve_vec(C, na, rhs, mu)
+            _chol_solve_vec(C, dinv, na, rhs, mu)
             for f in range(nf):
                 i = idx[f]
                 acc = zu[i]
@@ -327,10 +362,7 @@ def box_qp(
                 for a in range(na):
                     acc -= Hm[i, idx_a[a]] * z[idx_a[a]]
                 rhs[f] = acc
-            if nf > 0:
-                if not _chol_into(Hm, idx, nf, C):
-                    return it + 1, False
-                _chol_solve_vec(C, nf, rhs, zt)
+            _chol_solve_vec(C, dinv, nf, rhs, zt)
         alpha = 1.0
         block = -1
         side = 0
@@ -340,20 +372,31 @@ def box_qp(
             if d > 0.0 and z[i] + d > hi[i]:
                 t = (hi[i] - z[i]) / d
                 if t < alpha:
-                    alpha, block, side = t, i, 1
+                    alpha, block, side = t, f, 1
             elif d < 0.0 and z[i] + d < lo[i]:
                 t = (lo[i] - z[i]) / d
                 if t < alpha:
-                    alpha, block, side = t, i, -1
+                    alpha, block, side = t, f, -1
         for f in range(nf):
             i = idx[f]
             z[i] += alpha * (zt[f] - z[i])
-        if block >= 0:
-            W[block] = side
-            z[block] = hi[block] if side > 0 else lo[block]
+        if block >= 0:  # hold the bound met: the variable leaves the free block for the held one
+            j = idx[block]
+            W[j] = side
+            z[j] = hi[j] if side > 0 else lo[j]
+            if not schur:
+                _chol_delete(C, dinv, idx, nf, block)
+            else:
+                for f in range(block, nf - 1):
+                    idx[f] = idx[f + 1]
+            nf -= 1
+            idx_a[na] = j
+            na += 1
+            if schur and not _chol_rows(Hinv, idx_a, na - 1, na, C, dinv):
+                return it + 1, False
             continue
         worst = -tol
-        jw = -1
+        aw = -1
         for a in range(na):
             j = idx_a[a]
             if schur:
@@ -364,10 +407,21 @@ def box_qp(
                     g += Hm[j, i] * z[i]
             lam = g if W[j] < 0 else -g  # the multiplier of the held bound (>= 0 at the optimum)
             if lam < worst:
-                worst, jw = lam, j
-        if jw < 0:
+                worst, aw = lam, a
+        if aw < 0:
             return it + 1, True
-        W[jw] = 0
+        j = idx_a[aw]  # free the bound: the variable leaves the held block for the free one
+        W[j] = 0
+        if schur:
+            _chol_delete(C, dinv, idx_a, na, aw)
+        else:
+            for a in range(aw, na - 1):
+                idx_a[a] = idx_a[a + 1]
+        na -= 1
+        idx[nf] = j
+        nf += 1
+        if not schur and not _chol_rows(Hm, idx, nf - 1, nf, C, dinv):
+            return it + 1, False
     return max_iter, False
 
 
@@ -401,7 +455,7 @@ def solve_compiled(
     excess at the solution after the call). Returns ``(inner iterations, outer iterations, converged, active)`` with
     ``active`` whether any constraint shaped the solution (a bound held or a soft row penalised).
     """
-    Hv, qv, b_lo, b_hi, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen = work
+    Hv, qv, b_lo, b_hi, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen, dinv = work
     nz = z.shape[0]
     ns = c_lo.shape[0]
     nx = x.shape[0]
@@ -471,9 +525,9 @@ def solve_compiled(
                         q_pen[i] -= wa * b
                         for j in range(nz):
                             Hv[i, j] += wa * A_s[r, j]
-            it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, False, idx_a, mu)
+            it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, False, idx_a, mu, dinv)
         else:
-            it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, True, idx_a, mu)
+            it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, True, idx_a, mu, dinv)
         inner += it
         changed = False
         if ns > 0:
@@ -513,7 +567,7 @@ def solver_work(nz: int, ns: int) -> tuple[Any, ...]:  # pragma: no cover - comp
     """The solver's work buffers (allocated once per loop)."""
     return (np.empty((nz, nz)), np.empty(nz), np.empty(ns), np.empty(ns), np.empty((nz, nz)), np.empty(nz), np.empty(nz),
             np.empty(nz, dtype=np.int64), np.empty(nz), np.zeros(ns), np.empty(nz, dtype=np.int64), np.empty(nz),
-            np.empty(nz))  # fmt: skip
+            np.empty(nz), np.empty(nz))  # fmt: skip
 
 
 @dataclass(frozen=True)
