@@ -49,7 +49,7 @@ def scenario(limit: float | None, travel: float, duration: float, controllers: d
 
 def speed(duration: float, travel: float) -> None:
     print(f"1. speed: paper vehicle, nonlinear plant (2 kN, {travel} m travel), {duration:.0f} s at 1 kHz, one process:")
-    print("   the compiled loop alone (truth, filter, law) on the same road and noise, best of 3")
+    print("   the compiled loop alone (truth, filter, law) on the same road and noise, best of 5 interleaved")
     ctrls = {"dlqg": {"kind": "dlqg"}, **{f"mpc{h}": {"kind": "mpc", "horizon": h} for h in (10, 20, 50)}}
     d = design(scenario(2000.0, travel, duration, ctrls))
     seqs = streams(d.scenario)
@@ -70,7 +70,15 @@ def speed(duration: float, travel: float) -> None:
 
     run("dlqg", 1)
     run("mpc10", 1)  # (compile / load the kernels)
-    t_lqg, _ = run("dlqg", 3)
+    best = {name: np.inf for name in d.controllers if name != "passive"}
+    recs: dict[str, Any] = {}
+    for _ in range(5):  # interleaved, best of five each (the machine is shared: the ratio is what counts)
+        for name in best:
+            if name == "mpc50" and best[name] < np.inf:
+                continue
+            t, recs[name] = run(name, 1)
+            best[name] = min(best[name], t)
+    t_lqg = best["dlqg"]
     print(f"   clipped dLQG: {t_lqg:.3f} s ({1e6 * t_lqg / n:.2f} us/step)")
     # the whole simulation of the scenario as `ridelab run` does it (the road drawn, passive beside the controller)
     whole = {}
@@ -85,7 +93,7 @@ def speed(duration: float, travel: float) -> None:
         whole[name] = min(ts)
     print("   horizon   s        us/step   x dLQG   active %   iters/QP   worst KKT   not converged")
     for h in (10, 20, 50):
-        t, rec = run(f"mpc{h}", 3 if h < 50 else 1)
+        t, rec = best[f"mpc{h}"], recs[f"mpc{h}"]
         q = qp_events(rec.qp, n - start)
         flag = f"  (target <= {TARGET_RATIO:.0f}x: {'met' if t / t_lqg <= TARGET_RATIO else 'NOT met'})" if h == 20 else ""
         print(f"   {h:7d}   {t:6.3f}   {1e6 * t / n:7.2f}   {t / t_lqg:6.2f}   {q['constraint_active_pct']:8.1f}   "
@@ -134,10 +142,13 @@ def main() -> None:
     ap.add_argument("--travel", type=float, default=0.08)
     ap.add_argument("--figure", default=None)
     ap.add_argument("--no-speed", action="store_true")
+    ap.add_argument("--no-table", action="store_true")
     a = ap.parse_args()
     duration = 20.0 if a.quick else 60.0
     if not a.no_speed:
         speed(duration, a.travel)
+    if a.no_table:
+        return
     rows = table(duration, a.travel, (1000.0, 2000.0, None) if a.quick else LIMITS)
     if a.figure:
         from ridelab.plots import fig_mpc_limits

@@ -330,7 +330,7 @@ def _c_mpc(q: MpcProblem) -> str:
     arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("H", "Hinv", "F", "G", "A_soft", "B_soft"))
     arrays += "".join(f"static const double Q_{k}[{max(ns, 1) if k != 'lo' and k != 'hi' else nz}] = {{"
                       + ", ".join(_c_num(v) for v in (getattr(q, k) if getattr(q, k).size else [0.0])) + "};\n"
-                      for k in ("lo", "hi", "c_lo", "c_hi", "rho"))  # fmt: skip
+                      for k in ("lo", "hi", "c_lo", "c_hi", "rho", "reach"))  # fmt: skip
     rows = ", ".join(q.labels) or "none"
     return f"""/* the predictive law: the condensed QP of ridelab.mpc (horizon {q.horizon}, soft rows {rows}) */
 #define NZ {nz}
@@ -517,6 +517,7 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
 static int soft_rows(const double *zz) {{ /* q_sr: each row's signed excess beyond its limits */
     int any = 0;
     for (int r = 0; r < NS; ++r) {{
+        if (q_bhi[r] >= Q_reach[r] && q_blo[r] <= -Q_reach[r]) {{ q_sr[r] = 0.0; continue; }} /* out of reach */
         int m = (r / RPS + 1) * M;
         double acc = 0.0;
         for (int j = 0; j < m; ++j) acc += Q_A_soft[r][j] * zz[j];

@@ -440,7 +440,8 @@ def _predictive(
             xq[i] = X[i, b]
         z = Zq[b]
         inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi,
-                                               qp.rho, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm, work)  # fmt: skip
+                                               qp.rho, qp.reach, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm,
+                                               work)  # fmt: skip
         for i in range(n_f):
             u_cmd[i, b] = z[i]
         if rec and (outer > 0 or act):

@@ -74,7 +74,7 @@ class MpcArrays(NamedTuple):
     Parameters
     ----------
     on : bool; H, Hinv : (nz, nz) — the Hessian and its inverse; F, G : (nz, nx); lo, hi : (nz,) [N]
-    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho : (ns,)
+    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho, reach : (ns,) (:attr:`ridelab.mpc.MpcProblem.reach`)
     rows_per_step : int — soft rows per predicted step
     """
 
@@ -90,6 +90,7 @@ class MpcArrays(NamedTuple):
     c_lo: Array
     c_hi: Array
     rho: Array
+    reach: Array
     rows_per_step: int
 
 

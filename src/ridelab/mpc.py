@@ -131,6 +131,15 @@ class MpcProblem:
         """Whether any bound is finite or any soft row exists (else the law is ``-K x`` exactly)."""
         return bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any() or self.c_lo.size > 0)
 
+    @property
+    def reach(self) -> Array:
+        """Each soft row's largest ``|A_soft U|`` within the bounds (ns,): ``sum_j |A_rj| max(|lo_j|, |hi_j|)`` (inf
+        with an unbounded move); a row whose limits lie beyond it is never violated by the moves."""
+        m = np.maximum(np.abs(self.lo), np.abs(self.hi))
+        with np.errstate(invalid="ignore"):
+            r = np.where(np.abs(self.A_soft) > 0, np.abs(self.A_soft) * m, 0.0).sum(axis=1)
+        return np.asarray(r, dtype=float)
+
     def excess(self, U: Array, x0: Array) -> Array:
         """Each soft row's signed excess beyond its limits (ns,): ``y - c_hi`` above, ``y - c_lo`` below, else 0."""
         y = self.A_soft @ U + self.B_soft @ x0
@@ -426,12 +435,17 @@ def box_qp(
 
 
 @njit(fastmath=_FAST, cache=True)
-def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, n_u: int, rows_per_step: int, sr: Array) -> bool:
+def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, reach: Array, n_u: int, rows_per_step: int,
+          sr: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
     """``sr``: each soft row's signed excess ``s - b_hi`` above, ``s - b_lo`` below, else 0, with ``s = A_s z`` (a row
-    of predicted step ``j`` (1-based) depends on the first ``j`` moves only: ``A_s`` is block lower triangular).
-    Returns whether any row is beyond a limit."""  # pragma: no cover - compiled
+    of predicted step ``j`` (1-based) depends on the first ``j`` moves only: ``A_s`` is block lower triangular). A row
+    whose limits lie beyond its ``reach`` (the largest ``|A_s z|`` the bounds allow) is within them: not summed.
+    Returns whether any row is beyond a limit."""
     any_out = False
     for r in range(b_lo.shape[0]):
+        if b_hi[r] >= reach[r] and b_lo[r] <= -reach[r]:
+            sr[r] = 0.0
+            continue
         m = (r // rows_per_step + 1) * n_u
         acc = 0.0
         for j in range(m):
@@ -445,7 +459,8 @@ def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, n_u: int, rows_per_ste
 @njit(fastmath=_FAST, cache=True)
 def solve_compiled(
     H: Array, Hinv: Array, F: Array, G: Array, lo: Array, hi: Array, A_s: Array, B_s: Array, c_lo: Array, c_hi: Array,
-    rho: Array, x: Array, z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool, work: tuple[Any, ...],
+    rho: Array, reach: Array, x: Array, z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool,
+    work: tuple[Any, ...],
 ) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
     """The MPC problem's minimiser ``z`` (nz,) at the design state ``x`` (nx,) (module doc), in place.
 
@@ -474,7 +489,7 @@ def solve_compiled(
         b_lo[i] = c_lo[i] - acc
         b_hi[i] = c_hi[i] - acc
     if feasible and ns > 0:
-        feasible = not _rows(A_s, zu, b_lo, b_hi, n_u, rows_per_step, sr)
+        feasible = not _rows(A_s, zu, b_lo, b_hi, reach, n_u, rows_per_step, sr)
     if feasible:
         for i in range(nz):
             z[i] = zu[i]
@@ -531,7 +546,7 @@ def solve_compiled(
         inner += it
         changed = False
         if ns > 0:
-            _rows(A_s, z, b_lo, b_hi, n_u, rows_per_step, sr)
+            _rows(A_s, z, b_lo, b_hi, reach, n_u, rows_per_step, sr)
             tol = SOFT_TOL * scale_b
             for r in range(ns):
                 e = sr[r]
@@ -594,8 +609,8 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> So
     else:
         z, W, V = previous.z.copy(), previous.W.copy(), previous.V.copy()
     inner, outer, ok, active = solve_compiled(
-        p.H, p.Hinv, p.F, p.G, p.lo, p.hi, p.A_soft, p.B_soft, p.c_lo, p.c_hi, p.rho, np.ascontiguousarray(x, dtype=float),
-        z, W, V,
+        p.H, p.Hinv, p.F, p.G, p.lo, p.hi, p.A_soft, p.B_soft, p.c_lo, p.c_hi, p.rho, p.reach,
+        np.ascontiguousarray(x, dtype=float), z, W, V,
         p.n_u, p.rows_per_step, previous is not None, solver_work(nz, ns),
     )  # fmt: skip
     return Solution(z=z, W=W, V=V, inner=inner, outer=outer, converged=ok, active=active)
@@ -665,9 +680,9 @@ def kernel_arrays(problem: MpcProblem | None, nx: int) -> MpcArrays:
     if problem is None or not problem.constrained:  # (no constraint: the law is -K x exactly)
         e1, e2 = np.zeros(0), np.zeros((0, nx))
         return MpcArrays(on=False, H=np.zeros((0, 0)), Hinv=np.zeros((0, 0)), F=e2, G=e2, lo=e1, hi=e1,
-                         A_s=np.zeros((0, 0)), B_s=e2, c_lo=e1, c_hi=e1, rho=e1, rows_per_step=0)  # fmt: skip
+                         A_s=np.zeros((0, 0)), B_s=e2, c_lo=e1, c_hi=e1, rho=e1, reach=e1, rows_per_step=0)  # fmt: skip
     p = problem
     c = np.ascontiguousarray
     return MpcArrays(on=True, H=c(p.H), Hinv=c(p.Hinv), F=c(p.F), G=c(p.G), lo=c(p.lo), hi=c(p.hi), A_s=c(p.A_soft),
-                     B_s=c(p.B_soft), c_lo=c(p.c_lo), c_hi=c(p.c_hi), rho=c(p.rho),
+                     B_s=c(p.B_soft), c_lo=c(p.c_lo), c_hi=c(p.c_hi), rho=c(p.rho), reach=c(p.reach),
                      rows_per_step=int(p.rows_per_step))  # fmt: skip
