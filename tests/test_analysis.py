@@ -188,3 +188,75 @@ def test_unreachable_target_is_a_clear_error(paper_design: Design) -> None:
         calibrate_force_weight(paper_design, "body_acc", +50.0)
     with pytest.raises(ScenarioError, match="signal must be one of"):
         calibrate_force_weight(paper_design, "force_front", -10.0)
+
+
+def _with_ahead(loop: DiscreteLoop, rng: np.random.Generator, m: int) -> DiscreteLoop:
+    import dataclasses
+
+    n, p = loop.A.shape[0], loop.C.shape[0]
+    return dataclasses.replace(loop, Bq_ahead=rng.standard_normal((n, 1)), Dq_ahead=rng.standard_normal((p, 1)),
+                               ahead_steps=m)  # fmt: skip
+
+
+def _brute_force_ahead(loop: DiscreteLoop, phi: float, var: float, m: int, d: int) -> np.ndarray:
+    # independent derivation: the road AR(1) state at the look-ahead point, q(k+m), and a shift register of the m + d
+    # samples behind it: the front wheels' road q(k) in slot m, the rear's q(k-d) in slot m + d
+    assert loop.Bq_ahead is not None and loop.Dq_ahead is not None
+    n = loop.A.shape[0]
+    N = n + 1 + m + d
+    A = np.zeros((N, N))
+    Bw = np.zeros((N, 1))
+    A[:n, :n] = loop.A
+    slot = [n + j for j in range(m + d + 1)]  # slot j: q(k + m - j)
+    A[:n, slot[0]] += loop.Bq_ahead[:, 0]
+    A[:n, slot[m]] += loop.Bq[:, 0]
+    A[:n, slot[m + d]] += loop.Bq[:, 1]
+    A[n, n] = phi
+    Bw[n, 0] = 1.0
+    for j in range(m + d):
+        A[slot[j + 1], slot[j]] = 1.0
+    X = sla.solve_discrete_lyapunov(A, Bw @ Bw.T * var * (1 - phi**2))
+    C = np.zeros((loop.C.shape[0], N))
+    C[:, :n] = loop.C
+    C[:, slot[0]] += loop.Dq_ahead[:, 0]
+    C[:, slot[m]] += loop.Dq[:, 0]
+    C[:, slot[m + d]] += loop.Dq[:, 1]
+    Xv = sla.solve_discrete_lyapunov(loop.A, loop.Bv @ loop.Rv @ loop.Bv.T)
+    return C @ X @ C.T + loop.C @ Xv @ loop.C.T + loop.Dv @ loop.Rv @ loop.Dv.T
+
+
+@pytest.mark.parametrize(("m", "d"), [(1, 0), (3, 7), (12, 40)])
+def test_look_ahead_delay_method_equals_brute_force_shift_register(m: int, d: int) -> None:
+    # a look-ahead sensor's sample, m steps before the front wheels reach it, enters the loop beside the axles'
+    rng = np.random.default_rng(10 * m + d)
+    loop = _with_ahead(_toy_loop(rng), rng, m)
+    speed = 10.0
+    phi = float(np.exp(-ROAD.rate(speed) * loop.dt))
+    cov = output_covariance(loop, ROAD, speed, d * loop.dt)
+    ref = _brute_force_ahead(loop, phi, ROAD.variance, m, d)
+    assert np.allclose(cov, ref, rtol=1e-9, atol=1e-12 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("eps", [0.0, 0.41])
+def test_look_ahead_psd_integral_equals_delay_method(eps: float) -> None:
+    rng = np.random.default_rng(5)
+    loop = _with_ahead(_toy_loop(rng, dt=0.002), rng, 30)
+    delay = (25 + eps) * loop.dt
+    cov = output_covariance(loop, ROAD, 12.0, delay)
+    ms = integrate_psd(loop, ROAD, 12.0, delay)
+    for j, name in enumerate(loop.outputs):
+        assert ms[name] == pytest.approx(cov[j, j], rel=1e-6)
+
+
+def test_look_ahead_frequency_response_is_the_sensor_sample_advanced() -> None:
+    rng = np.random.default_rng(8)
+    base = _toy_loop(rng)
+    loop = _with_ahead(base, rng, 6)
+    assert loop.Bq_ahead is not None and loop.Dq_ahead is not None
+    f = np.array([0.3, 2.0, 11.0])
+    w = 2 * np.pi * f
+    z = np.exp(1j * w * loop.dt)
+    H0, H = frequency_response(base, f, 0.07), frequency_response(loop, f, 0.07)
+    for k in range(f.size):  # the road phasor's value m steps later: z^m
+        HL = loop.C @ np.linalg.solve(z[k] * np.eye(3) - loop.A, loop.Bq_ahead[:, 0]) + loop.Dq_ahead[:, 0]
+        np.testing.assert_allclose(H[k], H0[k] + HL * z[k] ** 6, rtol=1e-10)

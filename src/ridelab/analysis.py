@@ -45,7 +45,7 @@ import scipy.linalg as sla
 
 from ridelab.controllers import ControllerDesign
 from ridelab.estimation import DiscreteDesign
-from ridelab.models.design import DesignModel, state_map
+from ridelab.models.design import LOOKAHEAD_SENSOR, DesignModel, sensor_rows, state_map
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, stationary_covariance, zoh
 from ridelab.road import RoadSpec, TrackSource, ou_source, source_law, split_delay
 
@@ -74,6 +74,9 @@ class DiscreteLoop:
     sources : tuple — the independent road processes and the loop's columns for each: ``(source, Bq, Dq, B_road)``
         (each as above: how the source's road under the front and the rear axle enters); empty: the ISO road of the
         statistics' :class:`RoadSpec` on every track through ``Bq``, ``Dq``, ``B_road``
+    Bq_ahead : array, shape (n, 1) or None; Dq_ahead : array, shape (p, 1) or None — from a look-ahead sensor's road
+        sample, the road ``ahead_steps`` samples before it reaches the front wheels (None: no look-ahead)
+    ahead_steps : int — that lead in samples
     """
 
     controller: str
@@ -91,6 +94,9 @@ class DiscreteLoop:
     B_road: Array
     road_input: str = "continuous"
     sources: tuple[tuple[TrackSource, Array, Array, Array], ...] = ()
+    Bq_ahead: Array | None = None
+    Dq_ahead: Array | None = None
+    ahead_steps: int = 0
 
     def road_sources(self, road: RoadSpec, speed: float) -> tuple[tuple[TrackSource, Array, Array, Array], ...]:
         """The independent road processes driving the loop (see ``sources``)."""
@@ -187,8 +193,7 @@ def _loop_on_roads(
         )  # fmt: skip
     kf = ctrl.kalman
     assert kf is not None
-    isens = vehicle.output_index(kf.sensors)
-    Cs, Dsr, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)], vehicle.D[np.ix_(isens, iu)]
+    Cs, Dsr, Dsu = sensor_rows(vehicle, kf.sensors)
     L = kf.L
     nx = L.shape[0]
     # the truth's force feed-through Dsu u[k-1] against the filter's Dy u[k-1]: they
@@ -202,13 +207,28 @@ def _loop_on_roads(
         Bv = np.vstack([-GK @ Mv, F @ Mv])
         C = np.hstack([Cz - DK @ Mx, -DK @ Mp])
         Be = np.vstack([Ev, np.zeros((nx, ns))])
-        return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common)
+        return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common,
+                            **_ahead(ctrl, dt, L, [-GK, F], -DK))  # fmt: skip
     A = np.block([[Phi - GK @ Mx, -GK @ Mp, -GK @ Mu], [F @ Mx, F @ Mp, F @ Mu], [-K @ Mx, -K @ Mp, -K @ Mu]])
     Bq = np.vstack([Gr - GK @ Mr, F @ Mr, -K @ Mr])
     Bv = np.vstack([-GK @ Mv, F @ Mv, -K @ Mv])
     C = np.hstack([Cz - DK @ Mx, -DK @ Mp, -DK @ Mu])
     Be = np.vstack([Ev, np.zeros((nx + K.shape[0], ns))])
-    return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common)
+    return DiscreteLoop(ctrl.name, A, Bq, Be, Bv, C, Dzr - DK @ Mr, -DK @ Mv, kf.Rv, **common,
+                        **_ahead(ctrl, dt, L, [-GK, F, -K], -DK))  # fmt: skip
+
+
+def _ahead(ctrl: ControllerDesign, dt: float, L: Array, blocks: list[Array], DK: Array) -> dict[str, Any]:
+    """A look-ahead sensor's columns of the loop (``Bq_ahead``, ``Dq_ahead``, ``ahead_steps``): its sample enters the
+    filter's update through its column of ``L``, then every block as the other sensors' road samples do."""
+    kf = ctrl.kalman
+    if kf is None or LOOKAHEAD_SENSOR not in kf.sensors:
+        return {}
+    la = L[:, [kf.sensors.index(LOOKAHEAD_SENSOR)]]
+    steps = round(ctrl.lookahead_s / dt)
+    if steps < 1 or abs(steps * dt - ctrl.lookahead_s) > 1e-9 * ctrl.lookahead_s:
+        raise ValueError(f"controller {ctrl.name!r}: its look-ahead {ctrl.lookahead_s} s is not a whole number of steps")
+    return {"Bq_ahead": np.vstack([b @ la for b in blocks]), "Dq_ahead": DK @ la, "ahead_steps": steps}
 
 
 @dataclass(frozen=True)
@@ -287,6 +307,14 @@ def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Arra
     return _RoadSystem(T=T, W=Wn, Sn=Sn, Af=Af, d=d, n=n, nv=nv, m=m, phi=P2 @ P1, Cf=Cf, Cr=Cr, Ls=Ls)
 
 
+def _ahead_columns(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Array]) -> tuple[Array, Array]:
+    """A look-ahead sensor's loop columns on the road process's state: ``bql`` (n, m) into the loop state and ``CL``
+    (p, n + m), the outputs on ``[x_L, s]``."""
+    assert loop.Bq_ahead is not None and loop.Dq_ahead is not None
+    c = fold[0].c
+    return np.outer(loop.Bq_ahead[:, 0], c), np.hstack([loop.C, np.outer(loop.Dq_ahead[:, 0], c)])
+
+
 def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> Array:
     """Exact stationary covariance of the loop outputs, shape (p, p): the sum over the independent road processes
     (:attr:`DiscreteLoop.sources`; one ISO road by default) and the sensor noise.
@@ -299,15 +327,36 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
     delay : float — rear-wheel delay ``(lf + lr)/u`` [s]
     """
     cov = np.zeros((len(loop.outputs), len(loop.outputs)))
-    for fold in loop.road_sources(road, speed):
+    folds = loop.road_sources(road, speed)
+    if loop.Bq_ahead is not None and len(folds) != 1:
+        raise ValueError("a look-ahead sensor needs one road process (a vehicle with one wheel track)")
+    for fold in folds:
         rs = _road_system(loop, fold, delay)
         n, nv, m = rs.n, rs.nv, rs.m
-        X = stationary_covariance(rs.T, rs.W @ rs.Sn @ rs.W.T)
+        T, Q = rs.T, rs.W @ rs.Sn @ rs.W.T
+        if loop.Bq_ahead is not None:  # the look-ahead replica, driven by the front's road state (aligned in time)
+            bql, CL = _ahead_columns(loop, fold)
+            nG = T.shape[0]
+            T = np.block([[T, np.zeros((nG, n))], [np.zeros((n, nG)), loop.A]])
+            T[nG:, 2 * n + nv : 2 * n + nv + m] = bql
+            Q = sla.block_diag(Q, np.zeros((n, n)))
+        X = stationary_covariance(T, Q)
         fi = [*range(n), *range(2 * n + nv, 2 * n + nv + m)]
         ri = [*range(n, 2 * n), *range(2 * n + nv + m, 2 * n + nv + 2 * m)]
         Xfr = np.linalg.matrix_power(rs.Af, rs.d) @ X[np.ix_(fi, ri)]
         cross = rs.Cf @ Xfr @ rs.Cr.T
         cov += rs.Cf @ X[np.ix_(fi, fi)] @ rs.Cf.T + rs.Cr @ X[np.ix_(ri, ri)] @ rs.Cr.T + cross + cross.T
+        if loop.Bq_ahead is not None:
+            # the true look-ahead replica at t_k is the aligned one ahead_steps later: E[yL(k) yF(k)'] =
+            # CL AfL^m X[L, F] Cf', E[yL(k) yR(k)'] = CL AfL^(m + d) X[L, R] Cr' (AfL its conditional-mean step)
+            nG = rs.T.shape[0]
+            li = [*range(nG, nG + n), *range(2 * n + nv, 2 * n + nv + m)]
+            AfL = np.zeros((n + m, n + m))
+            AfL[:n, :n], AfL[:n, n:], AfL[n:, n:] = loop.A, bql, rs.phi
+            Pm = np.linalg.matrix_power(AfL, loop.ahead_steps)
+            c_lf = CL @ Pm @ X[np.ix_(li, fi)] @ rs.Cf.T
+            c_lr = CL @ Pm @ np.linalg.matrix_power(AfL, rs.d) @ X[np.ix_(li, ri)] @ rs.Cr.T
+            cov += CL @ X[np.ix_(li, li)] @ CL.T + c_lf + c_lf.T + c_lr + c_lr.T
     if loop.Bv.shape[1]:
         C = loop.C
         Xv = stationary_covariance(loop.A, loop.Bv @ loop.Rv @ loop.Bv.T)
@@ -455,6 +504,9 @@ def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
         X = np.einsum("nv,fvj->fnj", Vi @ loop.Be, psi)
         base = base + np.einsum("pn,fn,fnj->fpj", loop.C @ V, R, X)
     H[:] = base[:, :, 0] + base[:, :, 1] * np.exp(-1j * w * delay)[:, None]
+    if loop.Bq_ahead is not None and loop.Dq_ahead is not None:  # the look-ahead sample: the road ahead_steps earlier
+        ahead = resolvent_apply(loop.C, modal, z, loop.Bq_ahead)[:, :, 0] + loop.Dq_ahead[None, :, 0]
+        H += ahead * np.exp(1j * w * loop.ahead_steps * loop.dt)[:, None]
     return H
 
 
@@ -475,14 +527,17 @@ def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, 
     C = loop.C
     S = np.zeros((w.size, len(loop.outputs)))
     for fold in loop.road_sources(road, speed):
-        S = S + _road_psd(loop, _road_system(loop, fold, delay), modal, z, w)
+        S = S + _road_psd(loop, _road_system(loop, fold, delay), modal, z, w, fold)
     if loop.Bv.shape[1]:
         Hv = resolvent_apply(C, modal, z, loop.Bv) + loop.Dv[None]
         S = S + np.real(np.sum((Hv @ loop.Rv) * np.conj(Hv), axis=2))
     return np.asarray(2 * loop.dt * S)
 
 
-def _road_psd(loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Array], z: Array, w: Array) -> Array:
+def _road_psd(
+    loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Array], z: Array, w: Array,
+    fold: tuple[TrackSource, Array, Array, Array],
+) -> Array:  # fmt: skip
     """Two-sided spectrum of the outputs from one road process (:func:`response_psd`), shape (n_f, p).
 
     The road state's transfer ``(zI - Phi)^-1`` is split into the modes ``mu_i`` of ``Phi`` (``m`` of them), each
@@ -519,6 +574,13 @@ def _road_psd(loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Ar
         Y1 = Y1 + (Pf + (Cf_road @ va)[None]) * g
         Y2 = Y2 + (Pgz + (Cr_road @ P1 @ va)[None]) * (g * zi) + Pg * g
     H = np.exp(1j * w * rs.d)[:, None, None] * Y1 + Y2
+    if loop.Bq_ahead is not None:  # the look-ahead replica, driven by s_a, ahead_steps before the front
+        bql, CL = _ahead_columns(loop, fold)
+        YL = np.zeros_like(Y1)
+        for i, va in enumerate(vas):
+            g = (1.0 / (z - mu[i]))[:, None, None]
+            YL = YL + (resolvent_apply(C, modal, z, (bql @ va).astype(complex)) + (CL[:, n:] @ va)[None]) * g
+        H = H + np.exp(1j * w * (rs.d + loop.ahead_steps))[:, None, None] * YL
     return np.asarray(np.sum(H.real**2 + H.imag**2, axis=2))
 
 

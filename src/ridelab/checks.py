@@ -11,11 +11,12 @@ import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.design import Design
-from ridelab.draws import named_stream, streams, unit_noise, wheel_roads
+from ridelab.draws import front_road_index, named_stream, road_ahead, streams, unit_noise, wheel_roads
 from ridelab.estimation import KalmanDesign, discretise
 from ridelab.metrics import (
     first_index,
 )
+from ridelab.models.design import LOOKAHEAD_SENSOR
 from ridelab.models.statespace import Array
 from ridelab.simulation import step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
@@ -38,16 +39,20 @@ class PlantCheckInputs:
     increments : array, shape (n_steps, n_truth, n_runs) — the road's exact increment of the truth state per step
     noise : dict of str to array, shape (n_steps, n_runs) — unit sensor noise per sensor name
     settle : int — first step used (the truth starts at rest)
+    seq : numpy.random.SeedSequence — a child of the realisations' stream: what a look-ahead sensor reads beyond them
+        and its noise come from its named children (:func:`ridelab.draws.named_stream`), drawing nothing from the rest
     """
 
     roads: Array
     increments: Array
     noise: dict[str, Array]
     settle: int
+    seq: np.random.SeedSequence
 
 
 def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
-    """Draw the plant check's roads and sensor noise (``validation.runs`` of ``discard + validation.duration``)."""
+    """Draw the plant check's roads and sensor noise (``validation.runs`` of ``discard + validation.duration``); a
+    look-ahead sensor's draws come from the run's Monte Carlo stream's child ``"look-ahead check"``."""
     v = d.scenario.validation
     settle = first_index(d.dt, d.scenario.simulation.discard)
     n_plant = settle + round(v.duration / d.dt)
@@ -55,7 +60,8 @@ def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
     roads = np.stack([w.r for w in runs], axis=2)
     incs = np.stack([step_increments(d.truth, w, d.dt) for w in runs], axis=2)
     noise = unit_noise(rng, n_plant, v.runs, sensors=d.vehicle.sensors)
-    return PlantCheckInputs(roads=roads, increments=incs, noise=noise, settle=settle)
+    seq = named_stream(streams(d.scenario).monte_carlo, "look-ahead check")
+    return PlantCheckInputs(roads=roads, increments=incs, noise=noise, settle=settle, seq=seq)
 
 
 def run_validation(
@@ -74,8 +80,15 @@ def run_validation(
     design_check = design_model_consistency(_true_filter_model(d, ctrl), kf, ctrl.K, v.runs, n_steps, rng)
     # plant: the filter starts with an error drawn from its own P(0|-1); skip the first
     # `discard` seconds all the same (the truth starts at rest, not stationary)
+    ahead = None
+    if ctrl.lookahead_s > 0:  # the sensor of the road ahead: that road and its unit noise from streams of their own
+        steps = round(ctrl.lookahead_s / d.dt)
+        front = pin.roads[:, front_road_index(d)]
+        ahead = road_ahead(d, front, steps, np.random.default_rng(named_stream(pin.seq, f"ahead-{steps}")))
+        unit = np.random.default_rng(named_stream(pin.seq, LOOKAHEAD_SENSOR)).standard_normal(front.shape)
+        pin = dataclasses.replace(pin, noise={**pin.noise, LOOKAHEAD_SENSOR: unit})
     noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=1)
-    plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng)
+    plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng, ahead)
     return {"plant": plant_check, "design-model": design_check}
 
 

@@ -228,6 +228,8 @@ MPC_KEYS = ("horizon", "horizon_s", "feedback", "force_limit", "travel_limit", "
 #: ``soft_penalty`` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
 #: equal to the corner's static load (:func:`ridelab.mpc.soft_weights`).
 DEFAULT_SOFT_PENALTY = 100.0
+#: ``preview_noise_std`` when not given: a look-ahead height sensor's noise [m].
+DEFAULT_PREVIEW_NOISE_STD = 1.0e-3
 #: ``horizon`` when neither it nor ``horizon_s`` is given [steps].
 DEFAULT_HORIZON = 20
 #: Damping laws (:mod:`ridelab.damping`) and the keys each needs.
@@ -288,7 +290,7 @@ class _ControllerKeys(_Section):
         None, description="mpc, preview = lookahead: its sensor's distance ahead of the front wheels [m]"
     )
     preview_noise_std: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
-        None, description="mpc, preview = lookahead: its sensor's noise std [m]"
+        None, description="mpc, preview = lookahead: its sensor's noise std [m] (default 1e-3)"
     )
 
     @field_validator("ltr", mode="before")
@@ -310,6 +312,11 @@ class _ControllerKeys(_Section):
     def estimates(self) -> bool:
         """Whether this kind runs a Kalman filter."""
         return self.kind in ESTIMATING_KINDS or (self.kind == "mpc" and self.feedback != "state")
+
+    @property
+    def lookahead(self) -> bool:
+        """Whether the design has a look-ahead road sensor (``mpc`` with ``preview = "lookahead"``)."""
+        return self.kind == "mpc" and self.preview == "lookahead"
 
     @property
     def wheelbase_preview(self) -> bool:
@@ -767,12 +774,21 @@ def _check_mpc(sc: Scenario, key: str, t: Any) -> None:
         if t.preview_distance is None:
             raise ScenarioError(f"{key}.preview_distance", None, 'preview = "lookahead" needs preview_distance (m ahead of '
                                 "the front wheels)")  # fmt: skip
-        raise ScenarioError(f"{key}.preview", "lookahead", 'not available yet: "none" or "wheelbase"')
-    for k in ("preview_distance", "preview_noise_std"):
-        if getattr(t, k) is not None:
-            raise ScenarioError(f"{key}.{k}", getattr(t, k), 'belongs to preview = "lookahead"')
-    if t.preview == "wheelbase" and t.feedback == "state":
-        raise ScenarioError(f"{key}.feedback", "state", 'the wheelbase preview needs the estimate (feedback = "estimate")')
+        if sc.vehicle.model == "full":
+            raise ScenarioError(f"{key}.preview", "lookahead", "a look-ahead sensor on a vehicle with one wheel track "
+                                "(vehicle.model quarter or half)")  # fmt: skip
+        if not (sc.road.random and sc.road.exact):
+            raise ScenarioError(f"{key}.preview", "lookahead", 'reads the random OU road ahead: [road] kind = "iso" '
+                                "with waviness 2 (the exact road)")  # fmt: skip
+        step = sc.road.speed * sc.simulation.dt
+        if round(t.preview_distance / step) < 1:
+            raise ScenarioError(f"{key}.preview_distance", t.preview_distance, f"at least one step ahead ({step:.4g} m)")
+    else:
+        for k in ("preview_distance", "preview_noise_std"):
+            if getattr(t, k) is not None:
+                raise ScenarioError(f"{key}.{k}", getattr(t, k), 'belongs to preview = "lookahead"')
+    if t.preview in ("wheelbase", "lookahead") and t.feedback == "state":
+        raise ScenarioError(f"{key}.feedback", "state", f'the {t.preview} preview needs the estimate (feedback = "estimate")')
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -91,6 +91,12 @@ class ControllerDesign:
         return self.model.preview_states if self.model is not None else ()
 
     @property
+    def lookahead_s(self) -> float:
+        """A look-ahead preview's lead [s] (its design model's; 0: none): its sensor ``road_ahead`` reads the road
+        this long before the front wheels reach it."""
+        return self.model.lookahead_s if self.model is not None else 0.0
+
+    @property
     def linear(self) -> bool:
         """Whether the law is linear (exact statistics and margins apply): not semi-active."""
         return self.damper_range is None

@@ -12,14 +12,21 @@ import numpy as np
 from ridelab.analysis import (
     loop_system,
 )
-from ridelab.config import DAMPING_KEYS, DEFAULT_HORIZON, DEFAULT_SOFT_PENALTY, ESTIMATING_KINDS, Scenario
+from ridelab.config import (
+    DAMPING_KEYS,
+    DEFAULT_HORIZON,
+    DEFAULT_PREVIEW_NOISE_STD,
+    DEFAULT_SOFT_PENALTY,
+    ESTIMATING_KINDS,
+    Scenario,
+)
 from ridelab.control import LqrDesign, dlqr, lqr
 from ridelab.controllers import PASSIVE, ControllerDesign
 from ridelab.damping import damping_gain, relative_velocities
 from ridelab.errors import DesignError, ScenarioError
 from ridelab.estimation import KalmanDesign, gain_schedule, kalman
 from ridelab.models.actuator import with_actuator
-from ridelab.models.design import DesignModel, preview_augmented, preview_order_for, road_augmented
+from ridelab.models.design import LOOKAHEAD_SENSOR, DesignModel, preview_augmented, preview_order_for, road_augmented
 from ridelab.models.statespace import Array, StateSpace, stationary_covariance, zoh
 from ridelab.models.vehicle import Vehicle
 from ridelab.mpc import MpcProblem, SoftRow, mpc_problem, soft_weights
@@ -220,6 +227,17 @@ class _Builder:
         """The scenario's design model, or with the actuator in it (``actuator_model = true``), or the wheelbase
         preview's (kind ``preview_lqg``: each rear corner's road the front one's through a Pade delay)."""
         table = self.sc.controller.get(name)
+        if table is not None and table.lookahead:
+            car, u = self.vehicle, self.sc.road.speed
+            assert table.preview_distance is not None  # (checked with the scenario)
+            lead = lookahead_distance(table.preview_distance, u, self.dt)
+            offsets = tuple(c.road_offset for c in car.corners)
+            orders = tuple(preview_order_for((o + lead) / u) if table.preview_order is None else table.preview_order
+                           for o in offsets)  # fmt: skip
+            return preview_augmented(
+                car.system, self.sc.road.spec(), u, car.road_states, car.road_noises, offsets,
+                tuple(c.lateral for c in car.corners), max(orders), lead=lead, orders=orders,
+            )  # fmt: skip
         if table is not None and table.wheelbase_preview:
             car = self.vehicle
             # default: the Pade order that follows the wheelbase delay up to PREVIEW_BANDWIDTH_HZ (above wheel hop)
@@ -251,7 +269,12 @@ class _Builder:
             self.sc.kalman.sensors, self.sc.kalman.resolved_noise_std(), self.sc.kalman.road_model,
         ):  # fmt: skip
             return self.base_kf
-        return kalman(model, kal.sensors, kal.resolved_noise_std(), self.dt, kal.road_model, ltr=q)
+        sensors, std = list(kal.sensors), kal.resolved_noise_std()
+        table = self.sc.controller.get(name)
+        if table is not None and table.lookahead:  # its road sensor beside the vehicle's
+            sensors.append(LOOKAHEAD_SENSOR)
+            std.append(DEFAULT_PREVIEW_NOISE_STD if table.preview_noise_std is None else table.preview_noise_std)
+        return kalman(model, sensors, std, self.dt, kal.road_model, ltr=q)
 
     def damping(self, name: str) -> ControllerDesign:
         """A damping law (:mod:`ridelab.damping`): state feedback on the vehicle's states (zero on the road states)."""
@@ -299,6 +322,13 @@ class _Builder:
         if model.preview_states:
             facts["preview"] = {"pade_order": model.preview_order, "states": list(model.preview_states),
                                 "delay_s": self.vehicle.length / sc.road.speed}  # fmt: skip
+        if model.lookahead_s > 0:
+            assert table is not None
+            facts["preview"].update({
+                "kind": "lookahead", "distance_m": model.lookahead_s * sc.road.speed, "lead_s": model.lookahead_s,
+                "noise_std_m": DEFAULT_PREVIEW_NOISE_STD if table.preview_noise_std is None else table.preview_noise_std,
+                "sensor": LOOKAHEAD_SENSOR,
+            })  # fmt: skip
         problem = None
         if kind == "mpc":
             assert table is not None
@@ -372,6 +402,12 @@ class _Builder:
         if rho >= 1.0:
             key = "simulation.dt" if name in ("lqr", "lqg") else f"controller.{name}"
             raise DesignError(key, self.dt, f"the sampled LQR loop is unstable (spectral radius {rho:.4f}): use a smaller dt")
+
+
+def lookahead_distance(distance: float, speed: float, dt: float) -> float:
+    """A look-ahead sensor's distance ahead of the front wheels [m], rounded to whole steps of the road under them
+    (``speed dt`` each: its reading is the front road a whole number of samples later, exactly)."""
+    return round(distance / (speed * dt)) * speed * dt
 
 
 def mpc_facts(problem: MpcProblem, lq: LqrDesign, table: Any, dt: float) -> dict[str, Any]:

@@ -166,3 +166,32 @@ def streams(sc: Scenario) -> Streams:
 def named_stream(parent: np.random.SeedSequence, name: str) -> np.random.SeedSequence:
     """A child stream of ``parent`` keyed by a name, so a controller's Monte Carlo batch does not depend on the others."""
     return np.random.SeedSequence(parent.entropy, spawn_key=(*parent.spawn_key, zlib.crc32(name.encode("utf-8"))))
+
+
+def road_ahead(d: Design, front: Array, steps: int, rng: np.random.Generator) -> Array:
+    """What a look-ahead sensor reads: the road under the front wheels ``steps`` samples later, shape of ``front``
+    ((n_steps,) or (n_steps, n_runs)) [m].
+
+    Inside the record it is the front road itself, ``front[k + steps]``; beyond its end the road continues by its
+    own law from the last sample (the OU road sampled every ``dt`` is the AR(1) recursion
+    ``q[k+1] = phi q[k] + sqrt(var (1 - phi^2)) xi``, ``phi = e^{-a dt}``: exact), drawn from ``rng`` — a stream of
+    its own, so that the other controllers' road does not depend on it.
+    """
+    spec = d.road
+    phi = float(np.exp(-spec.rate(d.speed) * d.dt))
+    sd = float(np.sqrt(spec.variance * (1.0 - phi * phi)))
+    n = front.shape[0]
+    out = np.empty_like(front)
+    k = min(steps, n)
+    out[: n - k] = front[k:]
+    q = front[-1].copy() if front.ndim > 1 else np.array(front[-1])
+    for i in range(n - k, n):
+        q = phi * q + sd * rng.standard_normal(np.shape(q))
+        out[i] = q
+    return out
+
+
+def front_road_index(d: Design) -> int:
+    """The road input under the foremost wheel (one wheel track: a look-ahead sensor reads the road ahead of it)."""
+    front = [c for c in d.vehicle.corners if c.road_offset == 0]
+    return d.vehicle.system.roads.index(front[0].road)

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from ridelab.controllers import ControllerDesign
-from ridelab.models.design import state_map
+from ridelab.models.design import sensor_rows, state_map
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
 
 #: Frequencies of the margin grid per decade.
@@ -105,8 +105,7 @@ def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Cal
     else:
         kf = ctrl.kalman
         assert kf is not None
-        isens = vehicle.output_index(kf.sensors)
-        Cs, Dsu = vehicle.C[isens], vehicle.D[np.ix_(isens, iu)]
+        Cs, _, Dsu = sensor_rows(vehicle, kf.sensors)  # (a look-ahead sensor sees no plant state: zero rows)
 
     plant = _frd(Phi, Gu, Cs, np.zeros_like(Dsu))
     controller = _frd(Ac, Bc, Cc, Dc)

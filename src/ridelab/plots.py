@@ -314,7 +314,7 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
     for row, (name, c) in enumerate(checks.items()):
         k = np.arange(c.nees_series.size)
         for ax, series, band, label, expected in (
-            (axes[row, 0], c.nees_series, c.nees_band, "NEES", c.n_states),
+            (axes[row, 0], c.nees_series, c.nees_band, "NEES", c.nees_dof or c.n_states),
             (axes[row, 1], c.nis_series, c.nis_band, "NIS", c.n_sensors),
         ):
             ax.plot(*_thin(k, series), lw=0.5, color="C0")

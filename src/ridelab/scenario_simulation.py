@@ -7,12 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ridelab.controllers import ControllerDesign
 from ridelab.design import Design
-from ridelab.draws import streams, unit_noise, wheel_road
+from ridelab.draws import front_road_index, named_stream, road_ahead, streams, unit_noise, wheel_road
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.metrics import (
     first_index,
 )
+from ridelab.models.design import LOOKAHEAD_SENSOR
 from ridelab.models.nonlinear import NonlinearPlant, nonlinear_plant
 from ridelab.road import (
     WheelInputs,
@@ -46,11 +48,12 @@ def simulate_scenario(d: Design) -> Simulated:
     road = wheel_road(d, np.random.default_rng(road_seq))
     noise = unit_noise(np.random.default_rng(noise_seq), d.n_steps, sensors=d.vehicle.sensors)
     to_run = list(d.controllers.values())
+    ahead = lookahead_inputs(d, road.r, to_run, road_seq, noise_seq, noise)
     dt = sc.simulation.dt
     events: dict[str, Events] = {}
     fault_free: dict[str, Trajectory] = {}
     if sc.plant.model == "linear" and not sc.faults and not any(c.constrained for c in to_run):
-        trajs = simulate(d.truth, road, dt, to_run, noise, d.signals)
+        trajs = simulate(d.truth, road, dt, to_run, noise, d.signals, ahead)
     else:
         plant = truth_plant(d)
         start = first_index(dt, sc.simulation.discard)
@@ -65,15 +68,35 @@ def simulate_scenario(d: Design) -> Simulated:
         gate = sc.kalman.gate()
         runs = simulate_plant(
             plant, road, dt, to_run, noise, faults or None, d.signals, start, gate=gate,
-            partial=sc.kalman.partial_updates,
+            partial=sc.kalman.partial_updates, ahead=ahead,
         )  # fmt: skip
         trajs = {c: tr for c, (tr, _) in runs.items()}
         events = {c: ev for c, (_, ev) in runs.items()}
         if faults:
             est = [c for c in to_run if c.name in faults]
-            clean = simulate_plant(plant, road, dt, est, noise, None, d.signals, start, gate=gate)
+            clean = simulate_plant(plant, road, dt, est, noise, None, d.signals, start, gate=gate, ahead=ahead)
             fault_free = {c: tr for c, (tr, _) in clean.items()}
     return Simulated(road=road, trajectories=trajs, events=events, fault_free=fault_free)
+
+
+def lookahead_inputs(
+    d: Design, r: np.ndarray, controllers: list[ControllerDesign], road_seq: np.random.SeedSequence,
+    noise_seq: np.random.SeedSequence, noise: dict[str, np.ndarray],
+) -> dict[str, np.ndarray]:  # fmt: skip
+    """The road each look-ahead sensor reads (by controller name; :func:`ridelab.draws.road_ahead`), ``r``
+    (n_steps, n_roads) the road under the wheels; the road beyond the record and the sensors' unit noise
+    (``noise[LOOKAHEAD_SENSOR]``, added in place) come from streams of their own (named children of the road's and the
+    noise's), so that no other controller's inputs depend on them."""
+    out: dict[str, np.ndarray] = {}
+    users = [c for c in controllers if c.lookahead_s > 0]
+    if not users:
+        return out
+    front = r[:, front_road_index(d)]
+    noise[LOOKAHEAD_SENSOR] = np.random.default_rng(named_stream(noise_seq, LOOKAHEAD_SENSOR)).standard_normal(size=(r.shape[0],))
+    for c in users:
+        steps = round(c.lookahead_s / d.dt)
+        out[c.name] = road_ahead(d, front, steps, np.random.default_rng(named_stream(road_seq, f"ahead-{steps}")))
+    return out
 
 
 def truth_plant(d: Design) -> NonlinearPlant:

@@ -30,7 +30,7 @@ from ridelab.controllers import ControllerDesign
 from ridelab.estimation import GainSchedule, KalmanDesign
 from ridelab.faults import FaultSamples
 from ridelab.kernel_records import QP_ROWS, QP_STATS, ControllerArrays, PlantArrays, PlantInputs, PlantRecords
-from ridelab.models.design import state_map
+from ridelab.models.design import LOOKAHEAD_SENSOR, sensor_rows, state_map
 from ridelab.models.nonlinear import NonlinearPlant
 from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.mpc import kernel_arrays
@@ -277,6 +277,7 @@ def simulate(
     controllers: Sequence[ControllerDesign],
     noise: Mapping[str, Array] | None,
     signals: Sequence[str],
+    ahead: Mapping[str, Array] | None = None,
 ) -> dict[str, Trajectory]:
     """Simulate every controller on the same road and sensor noise (linear plant, healthy sensors).
 
@@ -295,6 +296,7 @@ def simulate(
     noise : mapping of sensor name to array, shape (n_steps,), or None
         Unit-variance noise per sensor; each controller scales it by its sensors' std.
     signals : sequence of str — vehicle outputs to record
+    ahead : mapping of controller name to array, shape (n_steps,), or None — the road a look-ahead sensor reads
 
     Returns
     -------
@@ -308,7 +310,7 @@ def simulate(
     Cz, Dzu, Dzr = vehicle.C[iy], vehicle.D[np.ix_(iy, iu)], vehicle.D[np.ix_(iy, ir)]
     out: dict[str, Trajectory] = {}
     for c in controllers:
-        S, U, XF, _, _ = run_controller(kp, c, noise, None, 0)
+        S, U, XF, _, _ = run_controller(kp, c, noise, None, 0, ahead=None if ahead is None else ahead.get(c.name))
         Z = _outputs(Cz, Dzu, Dzr, S, U, r)
         out[c.name] = Trajectory(
             controller=c.name,
@@ -531,16 +533,17 @@ def controller_arrays(
     start: int,
     gate: float = np.inf,
     partial: bool = True,
+    ahead: Array | None = None,
 ) -> ControllerArrays:
     """One realisation's controller arrays on a kernel plant (batch axis of length 1).
 
     The filter runs from its steady ``P(k|k-1)``, or, with time-varying gains
     (``c.schedule``), from its prior ``P(0|-1)`` (the model's stationary covariance).
     A filter whose model has the actuator is driven by the commands, else by the
-    force applied.
+    force applied. ``ahead`` (n_steps,): the road a look-ahead sensor reads [m] (:func:`ridelab.draws.road_ahead`).
     """
     v = kp.vehicle
-    iu, ir = v.input_index(v.forces), v.input_index(v.roads)
+    iu = v.input_index(v.forces)
     r = kp.r
     n_steps = r.shape[0]
     n_p = len(kp.states)
@@ -553,12 +556,17 @@ def controller_arrays(
               else (np.zeros((1, n_p)), np.zeros((1, nr))))  # fmt: skip
     commanded = not kp.lag or any(s in c.states for s in kp.states[len(v.states) :])
     if kf is not None and kind == ESTIMATED:
-        isens = v.output_index(kf.sensors)
-        ny = len(isens)
-        Cs = np.hstack([v.C[isens], np.zeros((ny, n_p - len(v.states)))])
-        Ds_u = v.D[np.ix_(isens, iu)]
-        Ds_nl = kp.nl_rows(kf.sensors)
-        d = add_sensor_noise(r @ v.D[np.ix_(isens, ir)].T, c, noise)
+        Cs_v, Dsr, Ds_u = sensor_rows(v, kf.sensors)
+        ny = len(kf.sensors)
+        Cs = np.hstack([Cs_v, np.zeros((ny, n_p - len(v.states)))])
+        real = [j for j, s in enumerate(kf.sensors) if s != LOOKAHEAD_SENSOR]
+        Ds_nl = np.zeros((ny, 2 * nu))
+        Ds_nl[real] = kp.nl_rows([kf.sensors[j] for j in real])
+        d = add_sensor_noise(r @ Dsr.T, c, noise)
+        if LOOKAHEAD_SENSOR in kf.sensors:  # the road ahead, exogenous (ridelab.draws.road_ahead)
+            if ahead is None:
+                raise ValueError(f"controller {c.name!r}: its look-ahead sensor needs the road ahead")
+            d[:, kf.sensors.index(LOOKAHEAD_SENSOR)] += ahead
         if faults is not None:
             d = d + faults.additive + faults.corrupt
             missing, stuck_at = faults.missing, faults.stuck_at
@@ -605,12 +613,13 @@ def run_controller(
     start: int,
     gate: float = np.inf,
     partial: bool = True,
+    ahead: Array | None = None,
 ) -> tuple[Array, Array, Array, Array, Array]:
     """One controller on a kernel plant: ``(p, F, x(k|k), rows used, event counts)``.
 
     See :func:`ridelab.kernel.plant_loop` and :func:`controller_arrays`.
     """
-    rec = controller_records(kp, c, noise, faults, start, gate, partial)
+    rec = controller_records(kp, c, noise, faults, start, gate, partial, ahead)
     return rec.Pst, rec.F_rec, rec.XF, rec.used, rec.counts
 
 
@@ -622,9 +631,10 @@ def controller_records(
     start: int,
     gate: float = np.inf,
     partial: bool = True,
+    ahead: Array | None = None,
 ) -> PlantRecords:
     """:func:`run_controller`'s records, the batch axis dropped (no innovations; ``qp``: a predictive law's solves)."""
-    ctrl = controller_arrays(kp, c, noise, faults, start, gate, partial)
+    ctrl = controller_arrays(kp, c, noise, faults, start, gate, partial, ahead)
     records = run_arrays(_KINDS[c.feedback], kp.arrays, kp.inputs, ctrl, innovations=False)
     return PlantRecords(*(o[..., 0] for o in records))
 
@@ -680,6 +690,7 @@ def simulate_plant(
     start: int,
     gate: float = np.inf,
     partial: bool = True,
+    ahead: Mapping[str, Array] | None = None,
 ) -> dict[str, tuple[Trajectory, Events]]:
     """Simulate every controller on the nonlinear plant (and/or with sensor faults).
 
@@ -695,6 +706,7 @@ def simulate_plant(
     start : int — first step of the event counts (after discard)
     gate : float — innovation gate on ``nu_j^2 / S_jj`` (inf: no gating)
     partial : bool — update with the rows present (else skip the update when any is missing)
+    ahead : mapping of controller name to array, shape (n_steps,), or None — the road a look-ahead sensor reads
     """
     v = plant.vehicle
     iu, ir = v.input_index(v.forces), v.input_index(v.roads)
@@ -710,7 +722,7 @@ def simulate_plant(
     n_counted = max(1, n_steps - start)
     for c in controllers:
         fs = None if faults is None else faults.get(c.name)
-        rec = controller_records(kp, c, noise, fs, start, gate, partial)
+        rec = controller_records(kp, c, noise, fs, start, gate, partial, None if ahead is None else ahead.get(c.name))
         Pst, F, XF, used, counts = rec.Pst, rec.F_rec, rec.XF, rec.used, rec.counts
         f = plant.nl_forces(Pst, r)
         Z = _outputs(Cz, Dzu, Dzr, Pst[:, :nv], F, r)

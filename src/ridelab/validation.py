@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ridelab.estimation import KalmanDesign, gain_schedule
-from ridelab.models.design import state_map
+from ridelab.models.design import LOOKAHEAD_SENSOR, sensor_rows, state_map
 from ridelab.models.statespace import Array, StateSpace, psd_factor, stationary_covariance, zoh
 from ridelab.simulation import linear_batch
 
@@ -54,6 +54,8 @@ class Consistency:
     n_states, n_sensors : int
     nees_series, nis_series : array, shape (n_steps,) — run-averaged NEES and NIS per step
     states : tuple of str — names of the estimated states (for the per-state report)
+    nees_dof : int — the NEES's degrees of freedom per run (0: ``n_states``; fewer where ``P(k|k)`` is singular to
+        rounding, :data:`PINV_RTOL`)
     """
 
     truth: str
@@ -76,6 +78,7 @@ class Consistency:
     nees_series: Array
     nis_series: Array
     states: tuple[str, ...] = ()
+    nees_dof: int = 0
 
     @property
     def nees_ok(self) -> bool:
@@ -105,7 +108,7 @@ class Consistency:
             "n_steps": self.n_steps,
             "nees_mean": self.nees_mean,
             "nees_band": list(self.nees_band),
-            "nees_expected": self.n_states,
+            "nees_expected": self.nees_dof or self.n_states,
             "nees_inside_pct": self.nees_inside_pct,
             "nis_mean": self.nis_mean,
             "nis_band": list(self.nis_band),
@@ -122,6 +125,11 @@ class Consistency:
 
     def _names(self) -> tuple[str, ...]:
         return self.states if len(self.states) == self.n_states else tuple(f"x{i}" for i in range(self.n_states))
+
+
+#: Eigenvalues of ``P(k|k)`` below this share of its largest are directions the filter knows (the NEES leaves them
+#: out, its degrees of freedom with them) when ``P`` is singular to rounding.
+PINV_RTOL = 1e-10
 
 
 def chi2_band(dof_per_run: int, n_runs: int, level: float = 0.95) -> tuple[float, float]:
@@ -167,12 +175,20 @@ def evaluate(
         Li = np.linalg.inv(np.linalg.cholesky(M))
         return np.asarray(np.matmul(Li, x))  # broadcast over the steps when M is one matrix
 
-    w_e = whiten(errors, np.asarray(P_filt))
+    dof = n
+    try:
+        w_e = whiten(errors, np.asarray(P_filt))
+    except np.linalg.LinAlgError:  # P(k|k) singular to rounding (a delay chain the filter knows exactly): the NEES
+        # on the directions it is uncertain in, P's eigenvectors above PINV_RTOL of its largest eigenvalue
+        lam, V = np.linalg.eigh(0.5 * (P3 + np.swapaxes(P3, 1, 2)))
+        dof = int(np.sum(lam[-1] > PINV_RTOL * lam[-1, -1]))
+        lam, V = lam[:, n - dof :], V[:, :, n - dof :]
+        w_e = np.matmul(np.swapaxes(V, 1, 2), errors) / np.sqrt(lam)[:, :, None]
     w = whiten(innovations, np.asarray(S))  # (n_steps, m, n_runs), white with unit variance if consistent
     nees = np.einsum("kir,kir->k", w_e, w_e) / n_runs
     sq = np.einsum("kir,kir->k", w, w)  # per step (also the lagged sums of squares below, as cumulative sums)
     nis = sq / n_runs
-    nb, sb = chi2_band(n, n_runs), chi2_band(m, n_runs)
+    nb, sb = chi2_band(dof, n_runs), chi2_band(m, n_runs)
     rho = np.empty(lags)
     csq = np.concatenate([[0.0], np.cumsum(sq)])
     flat = np.ascontiguousarray(w).reshape(-1)  # (steps outermost: a lag of j steps is a shift of j m R entries)
@@ -205,6 +221,7 @@ def evaluate(
         nees_series=nees,
         nis_series=nis,
         states=states,
+        nees_dof=0 if dof == n else dof,
     )
 
 
@@ -274,6 +291,7 @@ def plant_consistency(
     noise: Array,
     start: int,
     rng: np.random.Generator,
+    ahead: Array | None = None,
 ) -> Consistency:
     """Monte Carlo check on the scenario's plant (one road, rear delayed).
 
@@ -294,6 +312,7 @@ def plant_consistency(
     noise : array, shape (n_steps, m, n_runs) — sensor noise per run
     start : int — first step used
     rng : numpy.random.Generator — for the initial estimation error
+    ahead : array, shape (n_steps, n_runs) or None — the road a look-ahead sensor reads per run [m]
     """
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
@@ -302,13 +321,13 @@ def plant_consistency(
     s0 = -np.linalg.solve(vehicle.A, Br @ roads[0])  # (n_vehicle, n_runs): at rest on the first road samples
     preview = kf.model.preview_states  # (a preview model's delay states: no truth to compare them with)
     Mx, Nr = state_map(kf.model.states, vehicle.states, kf.model.road_states, preview)
-    isens = vehicle.output_index(kf.sensors)
-    d = np.matmul(vehicle.D[np.ix_(isens, ir)], roads) + noise
+    Cs, Dsr, Dsu = sensor_rows(vehicle, kf.sensors)
+    d = np.matmul(Dsr, roads) + noise
+    if ahead is not None:  # a look-ahead sensor's road (ridelab.draws.road_ahead), (n_steps, n_runs)
+        d[:, kf.sensors.index(LOOKAHEAD_SENSOR)] += ahead
     Fp = _sqrtm_psd(kf.P_pred)
     xp0 = Mx @ s0 + Nr @ roads[0] + Fp @ rng.standard_normal((Fp.shape[1], n_runs))
-    S_, XF, NU = linear_batch(
-        Phi, G[:, iu], s0, increments, K, vehicle.C[isens], vehicle.D[np.ix_(isens, iu)], d, kf, xp0,
-    )  # fmt: skip
+    S_, XF, NU = linear_batch(Phi, G[:, iu], s0, increments, K, Cs, Dsu, d, kf, xp0)
     errors = XF - (np.matmul(Mx, S_) + np.matmul(Nr, roads))
     keep = [i for i, s in enumerate(kf.model.states) if s not in preview]  # NEES of the states the truth has
     return evaluate(errors[start:, keep], NU[start:], kf.P_filt[np.ix_(keep, keep)], steady_innovation_covariance(kf),

@@ -13,6 +13,7 @@ intensity 1/2 (ISO-matching, see :mod:`ridelab.road`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +41,8 @@ class DesignModel:
     preview_states : tuple of str — states of the road model with no counterpart in the truth (the Pade delay's of
         :func:`preview_augmented` and its error model's); empty for :func:`road_augmented`
     preview_order : int — the Pade order of each delay (0: no preview)
+    lookahead_s : float — a look-ahead preview's lead [s]: its output ``road_ahead`` is the road this long before
+        it reaches the front wheels (0: none)
     """
 
     sys: StateSpace
@@ -48,6 +51,7 @@ class DesignModel:
     road_noises: tuple[str, ...]
     preview_states: tuple[str, ...] = ()
     preview_order: int = 0
+    lookahead_s: float = 0.0
 
     @property
     def road_model_states(self) -> tuple[str, ...]:
@@ -147,6 +151,19 @@ def state_map(
     return M, N
 
 
+def sensor_rows(vehicle: StateSpace, sensors: Sequence[str]) -> tuple[Array, Array, Array]:
+    """The truth's rows of the sensors ``sensors``: ``y = Cs x + Dsr r + Dsu u`` (shapes (m, n), (m, n_roads),
+    (m, n_forces)); a look-ahead sensor (:data:`ridelab.models.design.LOOKAHEAD_SENSOR`) reads the road ahead, no
+    vehicle state: zero rows (its road sample enters as the loop's ``Bq_ahead``)."""
+    iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
+    m = len(sensors)
+    Cs, Dsr, Dsu = np.zeros((m, vehicle.C.shape[1])), np.zeros((m, len(ir))), np.zeros((m, len(iu)))
+    real = [j for j, s in enumerate(sensors) if s != LOOKAHEAD_SENSOR]
+    isens = vehicle.output_index([sensors[j] for j in real])
+    Cs[real], Dsr[real], Dsu[real] = vehicle.C[isens], vehicle.D[np.ix_(isens, ir)], vehicle.D[np.ix_(isens, iu)]
+    return Cs, Dsr, Dsu
+
+
 def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
     """A state-space realisation ``(A, B, C, D)`` of the ``(order, order)`` Pade approximant of ``e^{-s delay}``.
 
@@ -198,6 +215,8 @@ def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
     return A / delay, B / delay, sign * C_prev, np.array([[sign * D_prev]])
 
 
+#: The output of a look-ahead preview model: the road height ``preview_distance`` ahead of the front wheels [m].
+LOOKAHEAD_SENSOR = "road_ahead"
 #: Highest frequency the default preview delay model follows [Hz] (above the wheel-hop modes).
 PREVIEW_BANDWIDTH_HZ = 12.0
 
@@ -217,11 +236,16 @@ def preview_augmented(
     offsets: tuple[float, ...],
     sides: tuple[float, ...],
     order: int,
+    lead: float = 0.0,
+    orders: tuple[int, ...] | None = None,
 ) -> DesignModel:
-    """The road-augmented model of a wheelbase-preview design: a road process at each corner of the foremost axle,
-    and each corner behind it driven by its track's front road through a Pade delay of ``offset / speed``.
+    """The road-augmented model of a preview design: a road process at each corner of the foremost axle, and each
+    corner behind it driven by its track's front road through a Pade delay of ``offset / speed``; or, with a
+    look-ahead ``lead`` [m] > 0, a road process at the point ``lead`` ahead of each front corner (states
+    ``<front road state>_ahead``, output ``road_ahead``, the height a look-ahead sensor measures; a vehicle with one
+    wheel track) and every corner driven by it through a Pade delay of ``(offset + lead) / speed``.
 
-    ``order = 0`` (or a vehicle with one axle): no preview — :func:`road_augmented`.
+    ``order = 0`` (or a vehicle with one axle and no look-ahead): no preview — :func:`road_augmented`.
 
     Parameters
     ----------
@@ -232,18 +256,25 @@ def preview_augmented(
     sides : tuple of float — each corner's lateral position [m] (a rear corner follows the front corner on its
         side: the same sign)
     order : int — Pade order of each delay (0: none)
+    lead : float — the look-ahead point's distance ahead of the foremost axle [m] (0: none)
+    orders : tuple of int or None — with ``lead``: the Pade order of each corner's delay (None: ``order`` for all)
     """
-    if order <= 0 or all(o == 0 for o in offsets):
+    if order <= 0 or (lead <= 0 and all(o == 0 for o in offsets)):
         return road_augmented(vehicle, road, speed, road_states, road_noises)
     n = len(vehicle.states)
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     nu = len(iu)
     front = [i for i, o in enumerate(offsets) if o == 0]
-    rear = [i for i, o in enumerate(offsets) if o > 0]
+    if lead > 0 and len(front) != 1:
+        raise ValueError(f"a look-ahead preview needs a vehicle with one wheel track: {len(front)} front corners")
+    rear = [i for i, o in enumerate(offsets) if o > 0] if lead <= 0 else list(range(len(offsets)))
+    delays = [(offsets[i] + lead) / speed for i in rear]
+    Ns = [int(order)] * len(rear) if orders is None else [int(k) for k in orders]
     a, b = road.rate(speed), road.noise_gain(speed)
-    nf, N = len(front), int(order)
+    nf = len(front)
     nres = len(rear)
-    ns = n + nf + N * nres + 2 * nres
+    n_pade = sum(Ns)
+    ns = n + nf + n_pade + 2 * nres
     A = np.zeros((ns, ns))
     B = np.zeros((ns, nu + nf + nres))
     A[:n, :n] = vehicle.A
@@ -252,23 +283,26 @@ def preview_augmented(
     for j, i in enumerate(front):
         A[n + j, n + j] = -a
         B[n + j, nu + j] = b
-        H[i, n + j] = 1.0
+        if lead <= 0:
+            H[i, n + j] = 1.0
     names: list[str] = []
+    o = n + nf
     for k, i in enumerate(rear):
         same = [j for j, f in enumerate(front) if np.sign(sides[f]) == np.sign(sides[i])] or [0]
         j = same[0]
-        Ap, Bp, Cp, Dp = pade_delay(offsets[i] / speed, N)
-        o = n + nf + N * k
+        N = Ns[k]
+        Ap, Bp, Cp, Dp = pade_delay(delays[k], N)
         A[o : o + N, o : o + N] = Ap
         A[o : o + N, n + j] = Bp[:, 0]
         H[i, o : o + N] = Cp[0]
         H[i, n + j] += float(Dp[0, 0])
         names += [f"{road_states[i]}_pade{m + 1}" for m in range(N)]
+        o += N
     for k, i in enumerate(rear):
         # the delay model's error above its bandwidth w_b = (1.7 N - 3) / delay: an independent ISO road through
         # sqrt(2) s/(s + w_b) (PSD ~ 2 G above w_b, where the Pade phase is lost; ~0 below)
-        wb = max(1.7 * N - 3.0, 0.5) * speed / offsets[i]
-        o = n + nf + N * nres + 2 * k
+        wb = max(1.7 * Ns[k] - 3.0, 0.5) / delays[k]
+        o = n + nf + n_pade + 2 * k
         A[o, o] = -a
         B[o, nu + nf + k] = b
         A[o + 1, o] = 1.0
@@ -278,11 +312,23 @@ def preview_augmented(
         names += [f"{road_states[i]}_err", f"{road_states[i]}_err_hp"]
     A[:n] += vehicle.B[:, ir] @ H
     C = np.hstack([vehicle.C, np.zeros((len(vehicle.outputs), ns - n))]) + vehicle.D[:, ir] @ H
-    noises = tuple(road_noises[i] for i in front) + tuple(road_noises[i] for i in rear)
+    if lead > 0:  # the error models' own noises beside the look-ahead point's (the front corners' names)
+        noises = tuple(road_noises[i] for i in front) + tuple(f"{road_noises[i]}_err" for i in rear)
+        heads = tuple(f"{road_states[i]}_ahead" for i in front)
+    else:
+        noises = tuple(road_noises[i] for i in front) + tuple(road_noises[i] for i in rear)
+        heads = tuple(road_states[i] for i in front)
+    outputs = vehicle.outputs
+    if lead > 0:  # the height the look-ahead sensor measures
+        C = np.vstack([C, np.eye(ns)[n : n + 1]])
+        outputs = (*outputs, LOOKAHEAD_SENSOR)
     D = np.hstack([vehicle.D[:, iu], np.zeros((len(vehicle.outputs), len(noises)))])
-    states = vehicle.states + tuple(road_states[i] for i in front) + tuple(names)
-    sys = StateSpace(A=A, B=B, C=C, D=D, states=states, inputs=vehicle.forces + noises, outputs=vehicle.outputs,
+    if lead > 0:
+        D = np.vstack([D, np.zeros((1, D.shape[1]))])
+    states = vehicle.states + heads + tuple(names)
+    sys = StateSpace(A=A, B=B, C=C, D=D, states=states, inputs=vehicle.forces + noises, outputs=outputs,
                      forces=vehicle.forces)  # fmt: skip
     return DesignModel(sys=sys, noise_intensity=road.noise_intensity() * np.eye(len(noises)),
                        road_states=tuple(road_states), road_noises=noises,
-                       preview_states=tuple(names), preview_order=N)  # fmt: skip
+                       preview_states=(heads if lead > 0 else ()) + tuple(names), preview_order=max(Ns),
+                       lookahead_s=max(lead, 0.0) / speed)  # fmt: skip
