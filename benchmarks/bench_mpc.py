@@ -7,7 +7,8 @@ constraints buy.
    the ratio to the dLQG run (issue 19's target: within 5x at N = 20), the share of samples a constraint shaped, the
    active-set iterations per QP and the worst KKT residual of any solve.
 2. What it buys: for force limits 500 N .. unlimited, passive, clipped LQG, clipped dLQG, MPC (N = 20) and MPC with
-   the 0.456 s wheelbase preview (beside the clipped ``preview_lqg``) on the same road: the body acceleration's change
+   the 0.456 s wheelbase preview (beside the clipped ``preview_lqg``) and MPC with a look-ahead road sensor 5 m ahead
+   of the front wheels (``mpc_ahead``, 1 mm noise) on the same road: the body acceleration's change
    against passive [%], the rear suspension travel's, the bump-stop contacts and the LQ cost rate of the run
    (``controllers.<c>.lq_cost_run_per_s``). ``--travel 0.03`` reruns the table with the issue's tighter bump stops.
    ``--figure PATH`` draws the table (:func:`ridelab.plots.fig_mpc_limits`).
@@ -33,7 +34,9 @@ from ridelab.simulation import controller_records, nonlinear_kernel_plant, qp_ev
 
 TARGET_RATIO = 5.0
 LIMITS = (500.0, 1000.0, 2000.0, 4000.0, None)
-COLUMNS = ("passive", "lqg", "dlqg", "mpc", "preview_lqg", "mpc_preview")
+COLUMNS = ("passive", "lqg", "dlqg", "mpc", "preview_lqg", "mpc_preview", "mpc_ahead")
+#: The look-ahead sensor of the table's ``mpc_ahead``: 5 m ahead of the front wheels (0.6 s at 30 km/h), 1 mm noise.
+AHEAD_M = 5.0
 
 
 def scenario(limit: float | None, travel: float, duration: float, controllers: dict[str, dict[str, Any]],
@@ -104,7 +107,8 @@ def speed(duration: float, travel: float) -> None:
 
 def table(duration: float, travel: float, limits: tuple[float | None, ...]) -> list[dict[str, Any]]:
     ctrls = {"dlqg": {"kind": "dlqg"}, "mpc": {"kind": "mpc"}, "preview_lqg": {"kind": "preview_lqg"},
-             "mpc_preview": {"kind": "mpc", "preview": "wheelbase"}}  # fmt: skip
+             "mpc_preview": {"kind": "mpc", "preview": "wheelbase"},
+             "mpc_ahead": {"kind": "mpc", "preview": "lookahead", "preview_distance": AHEAD_M}}  # fmt: skip
     rows: list[dict[str, Any]] = []
     print(f"\n2. against the force limit: nonlinear plant, travel to the bump stops {travel} m, {duration:.0f} s "
           "(5 s discarded), one road")  # fmt: skip

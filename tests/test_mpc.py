@@ -252,6 +252,9 @@ def test_solver_work_has_the_stated_shapes() -> None:
         ({"kind": "mpc", "force_limit": -5.0}, "force_limit", "greater than 0"),
         ({"kind": "mpc", "travel_limit": 0.0}, "travel_limit", "greater than 0"),
         ({"kind": "mpc", "preview": "lookahead"}, "preview_distance", "needs preview_distance"),
+        ({"kind": "mpc", "preview": "lookahead", "preview_distance": 1e-4}, "preview_distance", "at least one step"),
+        ({"kind": "mpc", "preview": "lookahead", "preview_distance": 2.0, "feedback": "state"}, "feedback",
+         "needs the estimate"),
         ({"kind": "mpc", "horizon": 5, "horizon_s": 0.1}, "horizon_s", "not both"),
         ({"kind": "mpc", "horizon_s": 1e-5}, "horizon_s", "at least one step"),
         ({"kind": "mpc", "preview_distance": 2.0}, "preview_distance", 'belongs to preview = "lookahead"'),
@@ -292,3 +295,76 @@ def test_run_and_analyze_report_the_constrained_law(tmp_path: Path) -> None:
     bad = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "bad")])
     assert bad.exit_code == 2 and "controller.m.horizon" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "bad" / "metrics.json").exists()
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the look-ahead preview
+
+_AHEAD = {"kind": "mpc", "preview": "lookahead", "preview_distance": 2.0}
+
+
+def test_look_ahead_model_reads_the_road_ahead() -> None:
+    from ridelab.models.design import LOOKAHEAD_SENSOR
+
+    d = design(_sc({"ml": _AHEAD}))
+    ml = d.controllers["ml"]
+    model = d.model_of(ml)
+    assert ml.lookahead_s == pytest.approx(round(2.0 / (d.speed * d.dt)) * d.dt, rel=1e-12)  # whole steps
+    assert ml.kalman is not None and ml.kalman.sensors[-1] == LOOKAHEAD_SENSOR
+    assert ml.kalman.noise_std[-1] == 1e-3
+    sys = model.sys
+    j = sys.output_index([LOOKAHEAD_SENSOR])[0]
+    np.testing.assert_array_equal(sys.C[j], np.eye(len(sys.states))[sys.states.index("qf_ahead")])
+    assert "qf_ahead" in ml.preview_states and "qf" not in sys.states  # no wheel road is a state: all are delayed
+    assert ml.facts["preview"]["kind"] == "lookahead" and ml.facts["preview"]["lead_s"] == ml.lookahead_s
+
+
+def test_look_ahead_mpc_unconstrained_is_its_linear_law_and_its_exact_statistics_hold() -> None:
+    # no limit anywhere: the look-ahead MPC is -K x(k|k) on its model; the exact statistics of that loop against
+    # M independent runs (the road ahead and its sensor noise drawn as the run draws them): within 4 standard errors
+    M = 4
+    ms: list[list[float]] = []
+    for seed in range(M):
+        sc = parse_scenario({"road": {"seed": 40 + seed}, "simulation": {"duration": 40.0, "discard": 5.0,
+                             "controllers": ["passive", "ml"]}, "validation": {"enabled": False},
+                             "controller": {"ml": _AHEAD}})  # fmt: skip
+        d = design(sc)
+        assert not d.controllers["ml"].constrained
+        tr = simulate_scenario(d).trajectories["ml"]
+        ms.append([float(np.mean(tr.signals[s][5000:] ** 2)) for s in d.signals])
+    ex = exact_loop_rms(d, d.controllers["ml"])
+    x = np.array(ms)
+    for j, s in enumerate(d.signals):
+        se = x[:, j].std(ddof=1) / np.sqrt(M)
+        assert abs(x[:, j].mean() - ex[s] ** 2) < 4 * se, (s, x[:, j].mean(), ex[s] ** 2, se)
+
+
+def test_look_ahead_beats_the_wheelbase_preview_on_the_front_axle() -> None:
+    d = design(_sc({"mp": {"kind": "mpc", "preview": "wheelbase"}, "ml": _AHEAD}))
+    mp, ml = exact_loop_rms(d, d.controllers["mp"]), exact_loop_rms(d, d.controllers["ml"])
+    # measured (exact, paper scenario, 2 m ahead, 1 mm sensor noise): front suspension 0.0270 -> 0.0244 m, front
+    # tyre 0.0137 -> 0.0121 m, body 1.66 -> 1.47 m/s^2
+    assert ml["susp_front"] < 0.93 * mp["susp_front"] and ml["tyre_front"] < 0.93 * mp["tyre_front"]
+    assert ml["body_acc"] < 0.92 * mp["body_acc"]
+
+
+def test_constrained_look_ahead_mpc_never_active_is_its_linear_law() -> None:
+    # the QP run every sample beside the same law without it, in one run (both on the plant path, gated alike)
+    d = design(_sc({"ml": {**_AHEAD, "force_limit": 1e9}, "lin": _AHEAD}))
+    assert d.controllers["ml"].constrained and not d.controllers["lin"].constrained
+    sim = simulate_scenario(d)
+    a, b = sim.trajectories["ml"].u, sim.trajectories["lin"].u
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+
+
+@pytest.mark.parametrize(
+    ("extra", "key", "allowed"),
+    [
+        ({"vehicle": {"model": "full"}}, "preview", "one wheel track"),
+        ({"road": {"kind": "bump", "height": 0.05, "length": 1.0}}, "preview", "the random OU road"),
+    ],
+)
+def test_look_ahead_needs_one_track_and_the_ou_road(extra: dict[str, object], key: str, allowed: str) -> None:
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({**extra, "simulation": {"controllers": ["passive", "x"]}, "controller": {"x": _AHEAD}})
+    assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)
