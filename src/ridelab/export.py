@@ -407,6 +407,15 @@ static void chol_solve(int nf, const double *b, double *x) {{
     }}
 }}
 
+/* move the variable at p of src to the end of dst, keeping the factor of the block it is of (ridelab.mpc._transfer) */
+static int transfer(int *src, int n_src, int p, int *dst, int n_dst, int factored, const double Mx[NZ][NZ]) {{
+    int j = src[p];
+    if (factored == 1) chol_delete(src, n_src, p);
+    else for (int i = p; i < n_src - 1; ++i) src[i] = src[i + 1];
+    dst[n_dst] = j;
+    return factored != 2 || chol_rows(Mx, dst, n_dst, n_dst + 1);
+}}
+
 /* the primal active-set method on the box (ridelab.mpc.box_qp: the factor updated as the sets change); returns 1
    when converged */
 static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, int *iters) {{
@@ -480,11 +489,10 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
             int j = q_idx[block];
             q_W[j] = (signed char)side;
             z[j] = side > 0 ? Q_hi[j] : Q_lo[j];
-            if (!schur) chol_delete(q_idx, nf, block);
-            else for (int f = block; f < nf - 1; ++f) q_idx[f] = q_idx[f + 1];
+            int ok = transfer(q_idx, nf, block, q_idx_a, na, schur ? 2 : 1, Q_Hinv);
             nf -= 1;
-            q_idx_a[na++] = j;
-            if (schur && !chol_rows(Q_Hinv, q_idx_a, na - 1, na)) {{ *iters += it + 1; return 0; }}
+            na += 1;
+            if (!ok) {{ *iters += it + 1; return 0; }}
             continue;
         }}
         double worst = -tol;
@@ -502,13 +510,11 @@ static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, in
             if (lam < worst) {{ worst = lam; aw = a; }}
         }}
         if (aw < 0) {{ *iters += it + 1; return 1; }}
-        int j = q_idx_a[aw]; /* free the bound */
-        q_W[j] = 0;
-        if (schur) chol_delete(q_idx_a, na, aw);
-        else for (int a = aw; a < na - 1; ++a) q_idx_a[a] = q_idx_a[a + 1];
+        q_W[q_idx_a[aw]] = 0; /* free the bound */
+        int ok = transfer(q_idx_a, na, aw, q_idx, nf, schur ? 1 : 2, Hm);
         na -= 1;
-        q_idx[nf++] = j;
-        if (!schur && !chol_rows(Hm, q_idx, nf - 1, nf)) {{ *iters += it + 1; return 0; }}
+        nf += 1;
+        if (!ok) {{ *iters += it + 1; return 0; }}
     }}
     *iters += MAX_INNER;
     return 0;

@@ -303,6 +303,22 @@ def _chol_solve_vec(C: Array, dinv: Array, nf: int, b: Array, x: Array) -> None:
 
 
 @njit(fastmath=_FAST, cache=True)
+def _transfer(src: Array, n_src: int, p: int, dst: Array, n_dst: int, factored: int, M: Array, C: Array,
+              dinv: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
+    """Move the variable at position ``p`` of the block ``src`` (``n_src`` long) to the end of ``dst``, keeping the
+    factor of the block it is of: ``factored`` 1 (``src``'s: its row deleted) or 2 (``dst``'s, of ``M``: a row
+    appended). False if the appended factor is not positive definite."""
+    j = src[p]
+    if factored == 1:
+        _chol_delete(C, dinv, src, n_src, p)
+    else:
+        for i in range(p, n_src - 1):
+            src[i] = src[i + 1]
+    dst[n_dst] = j
+    return factored != 2 or _chol_rows(M, dst, n_dst, n_dst + 1, C, dinv)
+
+
+@njit(fastmath=_FAST, cache=True)
 def box_qp(
     Hm: Array, qv: Array, lo: Array, hi: Array, z: Array, W: Array, max_iter: int, C: Array, rhs: Array, zt: Array,
     idx: Array, Hinv: Array, zu: Array, use_inverse: bool, idx_a: Array, mu: Array, dinv: Array,
@@ -393,15 +409,10 @@ def box_qp(
             j = idx[block]
             W[j] = side
             z[j] = hi[j] if side > 0 else lo[j]
-            if not schur:
-                _chol_delete(C, dinv, idx, nf, block)
-            else:
-                for f in range(block, nf - 1):
-                    idx[f] = idx[f + 1]
+            ok = _transfer(idx, nf, block, idx_a, na, 2 if schur else 1, Hinv, C, dinv)
             nf -= 1
-            idx_a[na] = j
             na += 1
-            if schur and not _chol_rows(Hinv, idx_a, na - 1, na, C, dinv):
+            if not ok:
                 return it + 1, False
             continue
         worst = -tol
@@ -419,17 +430,11 @@ def box_qp(
                 worst, aw = lam, a
         if aw < 0:
             return it + 1, True
-        j = idx_a[aw]  # free the bound: the variable leaves the held block for the free one
-        W[j] = 0
-        if schur:
-            _chol_delete(C, dinv, idx_a, na, aw)
-        else:
-            for a in range(aw, na - 1):
-                idx_a[a] = idx_a[a + 1]
+        W[idx_a[aw]] = 0  # free the bound: the variable leaves the held block for the free one
+        ok = _transfer(idx_a, na, aw, idx, nf, 1 if schur else 2, Hm, C, dinv)
         na -= 1
-        idx[nf] = j
         nf += 1
-        if not schur and not _chol_rows(Hm, idx, nf - 1, nf, C, dinv):
+        if not ok:
             return it + 1, False
     return max_iter, False
 
