@@ -277,7 +277,7 @@ class _ControllerKeys(_Section):
         None, description="mpc: |u| <= force_limit on every move [N] (hard; default [plant] force_limit)"
     )
     travel_limit: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
-        None, description="mpc: predicted suspension travel within +-travel_limit [m] (soft; default [plant] travel_limit)"
+        None, description="mpc: predicted suspension travel within +-travel_limit [m] (soft; default 0.95 [plant] travel_limit)"
     )
     tyre_load: bool | None = Field(None, description="mpc: predicted tyre load >= 0 (soft; default false)")
     soft_penalty: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(

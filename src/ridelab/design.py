@@ -38,6 +38,10 @@ from ridelab.road import (
     track_sources,
 )
 
+#: An MPC's soft travel limit when its table sets none: this share of ``[plant] travel_limit`` (measured on the paper
+#: scenario at 2 kN, 0.08 m stops: at the stops themselves 6 contacts as clipped dLQG; at 0.95 of them 4, the body
+#: better: the quadratic penalty acts only beyond its limit, and 20 ms ahead a contact is too close to avoid).
+TRAVEL_MARGIN = 0.95
 #: Samples per period of the fastest mode that ``dt`` must allow.
 STEPS_PER_PERIOD = 10
 
@@ -371,12 +375,16 @@ class _Builder:
     def predictive(self, name: str, table: Any, model: DesignModel, lq: LqrDesign) -> MpcProblem:
         """The MPC problem of a kind ``mpc`` table on its design model, with the sampled cost and terminal cost of its
         dLQR design ``lq``: the force limit (the table's, else ``[plant] force_limit``) hard; the suspension travel
-        (the table's ``travel_limit``, else the plant's) and the tyre load (``tyre_load = true``) soft."""
+        (the table's ``travel_limit``, else :data:`TRAVEL_MARGIN` of the plant's) and the tyre load
+        (``tyre_load = true``) soft."""
         car = self.vehicle
         horizon = table.horizon if table.horizon is not None else (
             round(table.horizon_s / self.dt) if table.horizon_s is not None else DEFAULT_HORIZON)  # fmt: skip
         limit = table.force_limit if table.force_limit is not None else self.sc.plant.force_limit
-        travel = table.travel_limit if table.travel_limit is not None else self.sc.plant.travel_limit
+        travel = table.travel_limit
+        if travel is None and self.sc.plant.travel_limit is not None:  # inside the bump stops: a soft limit acts only
+            travel = TRAVEL_MARGIN * self.sc.plant.travel_limit  # beyond itself
+
         s = table.soft_penalty if table.soft_penalty is not None else DEFAULT_SOFT_PENALTY
         Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)
         rows: list[SoftRow] = []
