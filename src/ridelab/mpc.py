@@ -1,45 +1,42 @@
 """Constrained model predictive control: the sampled LQ cost over a horizon, the force limit hard, the suspension
-travel and the tyre load soft (:func:`mpc_problem`, :func:`solve`, :func:`kkt_residual`).
+travel and the tyre load soft (`mpc_problem`, `solve`, `kkt_residual`).
 
-At each sample ``t_k`` the controller minimises, over the next ``N`` moves
-``U = [u_0; ...; u_{N-1}]`` held over one step each (ZOH), the sampled LQ cost of
-:func:`ridelab.control.dlqr` with the DARE solution ``P`` as terminal cost::
+At each sample `t_k` the controller minimises, over the next `N` moves `U = [u_0; ...; u_{N-1}]` held over one step
+each (ZOH), the sampled LQ cost of `ridelab.control.dlqr` with the DARE solution `P` as terminal cost
 
-    J(U) = sum_{j<N} [x_j; u_j]' Md [x_j; u_j] + x_N' P x_N,   x_{j+1} = Ad x_j + Bd u_j,  x_0 = x(k|k)
+```text
+J(U) = sum_{j<N} [x_j; u_j]' Md [x_j; u_j] + x_N' P x_N,   x_{j+1} = Ad x_j + Bd u_j,   x_0 = x(k|k)
+```
 
-subject to ``lo <= u_j <= hi`` (the force limit, hard) and applies ``u_0``.
-Condensed (the states eliminated, ``X = Sx x_0 + Su U``)::
+subject to `lo <= u_j <= hi` (the force limit, hard), and applies `u_0`. Condensed (the states eliminated,
+`X = Sx x_0 + Su U`):
 
-    J / 2 = 1/2 U' H U + (F x_0)' U + const,
-    H = Su' Qb Su + Rb + Su' Nb + Nb' Su,   F = Su' Qb Sx + Nb' Sx
+```text
+J / 2 = 1/2 U' H U + (F x_0)' U + const,   H = Su' Qb Su + Rb + Su' Nb + Nb' Su,   F = Su' Qb Sx + Nb' Sx
+```
 
-with ``Qb = blkdiag(Qd, ..., Qd, P)``, ``Rb = blkdiag(Rd)``, ``Nb`` the ``Nd``
-blocks coupling ``x_j`` and ``u_j``. Without an active constraint the minimiser is
-``U = -H^-1 F x_0`` and its first move is the dLQR law ``u_0 = -K x_0`` exactly
-(the DARE terminal cost makes the tail of the horizon infinite; tested to 1e-9).
+with `Qb = blkdiag(Qd, ..., Qd, P)`, `Rb = blkdiag(Rd)` and `Nb` the `Nd` blocks coupling `x_j` and `u_j`. Without an
+active constraint the minimiser is `U = -H^-1 F x_0` and its first move is the dLQR law `u_0 = -K x_0` exactly (the
+DARE terminal cost makes the tail of the horizon infinite; tested to 1e-9).
 
-Soft constraints ``a_i' U + b_i' x_0 <= c_i`` (a predicted suspension deflection
-within ``travel_limit`` either way, a predicted tyre load ``F_static - kt t >= 0``
-at steps ``j = 1..N``) enter as the exact quadratic penalty of their violation,
-``1/2 rho_i max(0, a_i' U + b_i' x_0 - c_i)^2``: the problem stays a box QP on a
-piecewise quadratic. With ``soft_penalty = s`` a violation equal to the limit itself
-costs ``s`` times the sampled cost of holding a force equal to the corner's static
-load over one step (:func:`soft_weights`).
+Soft rows `c_lo <= a_i' U + b_i' x_0 <= c_hi` (a predicted suspension deflection within `travel_limit` either way, a
+predicted tyre load `F_static - kt t >= 0`, at steps `j = 1..N`) enter as the exact quadratic penalty of their
+excess `e`, `1/2 rho_i e^2`: the problem stays a box QP on a piecewise quadratic. With `soft_penalty = s` a violation
+as large as its limit costs `s` times the sampled cost of holding a force equal to the corner's static load over one
+step (`soft_weights`).
 
-The solver (:func:`solve_compiled`, compiled, called every sample by
-:func:`ridelab.kernel.plant_loop`): the unconstrained minimiser if it is feasible and
-violates no soft row (most samples); else Newton's method on the piecewise
-quadratic (the violated rows' penalties added, ``V``) around a primal active-set
-method for the box (the bounds held, ``W``), both warm-started from the previous
-sample's sets shifted by one step. Each inner step solves the free moves' reduced
-system by Cholesky. The result satisfies the KKT conditions of the whole problem to
-rounding (:func:`kkt_residual`) unless an iteration cap is reached (counted).
+The solver (`solve_compiled`, compiled, called every sample by `ridelab.kernel.plant_loop`): the unconstrained
+minimiser if it is feasible and violates no soft row (most samples); else Newton's method on the piecewise quadratic
+(the violated rows' penalties added, `V`) around a primal active-set method for the box (the bounds held, `W`), both
+warm-started from the previous sample's sets shifted by one step; the Cholesky factor of the smaller block (held or
+free) is updated as the working set changes. The result satisfies the KKT conditions of the whole problem to
+rounding (`kkt_residual`) unless an iteration cap is reached (counted). The method and what it measures:
+`docs/explanation/mpc.md` (the site's "Predictive control and its solver").
 
-References: J. B. Rawlings, D. Q. Mayne, M. M. Diehl, *Model Predictive Control:
-Theory, Computation, and Design*, 2nd ed., 2017, ch. 1-2 (condensing, terminal cost);
-J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., 2006, sec. 16.5
-(primal active-set method); exact penalties for soft constraints: E. C. Kerrigan,
-J. M. Maciejowski, *Soft constraints and exact penalty functions in MPC*, 2000.
+References: J. B. Rawlings, D. Q. Mayne, M. M. Diehl, *Model Predictive Control: Theory, Computation, and Design*,
+2nd ed., 2017, ch. 1-2 (condensing, terminal cost); J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed.,
+2006, sec. 16.5 (primal active-set method); E. C. Kerrigan, J. M. Maciejowski, *Soft constraints and exact penalty
+functions in MPC*, 2000.
 """
 
 from __future__ import annotations
@@ -65,14 +62,20 @@ SOFT_TOL = 1e-12
 
 @dataclass(frozen=True)
 class SoftRow:
-    """One kind of soft constraint row, repeated at every predicted step ``j = 1..N``: ``lower <= y <= upper``.
+    """One kind of soft constraint row, repeated at every predicted step `j = 1..N`: `lower <= y <= upper`.
 
     Parameters
     ----------
-    output : str — the design model's output ``y`` (a suspension or tyre deflection) [m]
-    lower, upper : float — the limits in the output's unit [m] (-inf / inf: that side free)
-    weight : float — ``rho`` of ``1/2 rho e^2`` with ``e`` the excess beyond a limit [cost per m^2]
-    label : str — what it stands for (``travel_front+``, ``tyre_load_rear``)
+    output : str
+        The design model's output `y` (a suspension or a tyre deflection) [m].
+    lower : float
+        Its lower limit [m] (`-inf`: none).
+    upper : float
+        Its upper limit [m] (`inf`: none).
+    weight : float
+        `rho` of the penalty `1/2 rho e^2`, `e` the excess beyond a limit [cost per m^2].
+    label : str
+        What it stands for (`travel_front`, `tyre_load_rear`).
     """
 
     output: str
@@ -84,23 +87,45 @@ class SoftRow:
 
 @dataclass(frozen=True)
 class MpcProblem:
-    """The condensed QP of one MPC design (module doc). ``nz = N n_u`` moves, ``nx`` design states, ``ns`` soft rows.
+    """The condensed QP of one MPC design (the module's equations): `nz = N n_u` moves, `nx` design states, `ns` soft
+    rows.
 
     Parameters
     ----------
-    horizon : int — ``N`` steps
-    n_u : int — forces per move
-    H : array, shape (nz, nz) — Hessian of ``J / 2`` [cost per N^2]; Hinv : its inverse
-    F : array, shape (nz, nx) — ``q = F x_0``
-    G : array, shape (nz, nx) — the unconstrained minimiser ``U = G x_0 = -H^-1 F x_0``
-    lo, hi : array, shape (nz,) — the moves' bounds [N] (+-inf: none)
-    A_soft : array, shape (ns, nz); B_soft : array, shape (ns, nx); c_lo, c_hi, rho : array, shape (ns,) — soft
-        rows ``c_lo <= A U + B x_0 <= c_hi`` with their penalty weights ``rho``, step after step (``rows_per_step``
-        each)
-    rows_per_step : int — soft rows per predicted step
-    labels : tuple of str — the soft rows' kinds (one step's)
-    states : tuple of str — the design states ``x_0`` names
-    P : array, shape (nx, nx) — the terminal cost (the DARE solution)
+    horizon : int
+        `N`, the prediction horizon [steps].
+    n_u : int
+        Forces per move.
+    H : ndarray, shape (nz, nz)
+        Hessian of `J / 2` [cost per N^2].
+    Hinv : ndarray, shape (nz, nz)
+        Its inverse.
+    F : ndarray, shape (nz, nx)
+        The linear term's map, `q = F x_0`.
+    G : ndarray, shape (nz, nx)
+        The unconstrained minimiser's map, `U = G x_0 = -H^-1 F x_0`.
+    lo : ndarray, shape (nz,)
+        The moves' lower bounds [N] (`-inf`: none).
+    hi : ndarray, shape (nz,)
+        The moves' upper bounds [N] (`inf`: none).
+    A_soft : ndarray, shape (ns, nz)
+        The soft rows on the moves: `c_lo <= A_soft U + B_soft x_0 <= c_hi`, step after step.
+    B_soft : ndarray, shape (ns, nx)
+        The soft rows on the state.
+    c_lo : ndarray, shape (ns,)
+        Their lower limits [m].
+    c_hi : ndarray, shape (ns,)
+        Their upper limits [m].
+    rho : ndarray, shape (ns,)
+        Their penalty weights [cost per m^2].
+    rows_per_step : int
+        Soft rows per predicted step.
+    labels : tuple of str
+        The soft rows' kinds (one step's).
+    states : tuple of str
+        The names of the design states `x_0`.
+    P : ndarray, shape (nx, nx)
+        The terminal cost, the DARE solution.
     """
 
     horizon: int
@@ -123,37 +148,79 @@ class MpcProblem:
 
     @property
     def gain(self) -> Array:
-        """The unconstrained law's gain ``K`` (n_u, nx): ``u_0 = -K x_0``."""
+        """The unconstrained law's gain `K`, shape (n_u, nx): `u_0 = -K x_0`."""
         return np.asarray(-self.G[: self.n_u])
 
     @property
     def constrained(self) -> bool:
-        """Whether any bound is finite or any soft row exists (else the law is ``-K x`` exactly)."""
+        """Whether any bound is finite or any soft row exists (else the law is `-K x` exactly)."""
         return bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any() or self.c_lo.size > 0)
 
     @property
     def reach(self) -> Array:
-        """Each soft row's largest ``|A_soft U|`` within the bounds (ns,): ``sum_j |A_rj| max(|lo_j|, |hi_j|)`` (inf
-        with an unbounded move); a row whose limits lie beyond it is never violated by the moves."""
+        """Each soft row's largest `|A_soft U|` within the bounds, shape (ns,): `sum_j |A_rj| max(|lo_j|, |hi_j|)`
+        (`inf` with an unbounded move); a row whose limits lie beyond it is never violated by the moves."""
         m = np.maximum(np.abs(self.lo), np.abs(self.hi))
         with np.errstate(invalid="ignore"):
             r = np.where(np.abs(self.A_soft) > 0, np.abs(self.A_soft) * m, 0.0).sum(axis=1)
         return np.asarray(r, dtype=float)
 
     def excess(self, U: Array, x0: Array) -> Array:
-        """Each soft row's signed excess beyond its limits (ns,): ``y - c_hi`` above, ``y - c_lo`` below, else 0."""
+        """Each soft row's signed excess beyond its limits, shape (ns,): `y - c_hi` above, `y - c_lo` below, else 0.
+
+        Parameters
+        ----------
+        U : ndarray, shape (nz,)
+            The moves [N].
+        x0 : ndarray, shape (nx,)
+            The design state.
+
+        Returns
+        -------
+        ndarray, shape (ns,)
+            The excess [m].
+        """
         y = self.A_soft @ U + self.B_soft @ x0
         return np.where(y > self.c_hi, y - self.c_hi, np.where(y < self.c_lo, y - self.c_lo, 0.0))
 
     def cost(self, U: Array, x0: Array) -> float:
-        """``1/2 U'HU + (F x0)'U`` plus the soft rows' penalties (the objective the solver minimises, without its
-        constant)."""
+        """The objective the solver minimises, without its constant: `1/2 U'HU + (F x0)'U` plus the soft rows' penalties.
+
+        Parameters
+        ----------
+        U : ndarray, shape (nz,)
+            The moves [N].
+        x0 : ndarray, shape (nx,)
+            The design state.
+
+        Returns
+        -------
+        float
+            Half the LQ cost over the horizon, up to a constant [cost].
+        """
         v = self.excess(U, x0)
         return float(0.5 * U @ self.H @ U + (self.F @ x0) @ U + 0.5 * np.sum(self.rho * v * v))
 
 
 def prediction(Ad: Array, Bd: Array, horizon: int) -> tuple[Array, Array]:
-    """``X = Sx x_0 + Su U`` with ``X = [x_0; ...; x_N]``: ``Sx`` ((N+1) n, n), ``Su`` ((N+1) n, N m)."""
+    """The prediction `X = Sx x_0 + Su U` of the states `X = [x_0; ...; x_N]`.
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        The sampled model's transition.
+    Bd : ndarray, shape (n, m)
+        Its input matrix (the force held over the step).
+    horizon : int
+        `N` [steps].
+
+    Returns
+    -------
+    Sx : ndarray, shape ((N+1) n, n)
+        The free response.
+    Su : ndarray, shape ((N+1) n, N m)
+        The forced response.
+    """
     n, m = Bd.shape
     Sx = np.zeros(((horizon + 1) * n, n))
     Su = np.zeros(((horizon + 1) * n, horizon * m))
@@ -168,12 +235,48 @@ def prediction(Ad: Array, Bd: Array, horizon: int) -> tuple[Array, Array]:
 
 
 def condense(Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, P: Array, horizon: int) -> tuple[Array, Array]:
-    """``H`` (N m, N m) and ``F`` (N m, n) of the module doc's condensed cost.
+    """The condensed cost's `H` and `F` (the module's equations).
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        The sampled model's transition.
+    Bd : ndarray, shape (n, m)
+        Its input matrix.
+    Qd : ndarray, shape (n, n)
+        The sampled cost's state weight.
+    Nd : ndarray, shape (n, m)
+        Its cross weight.
+    Rd : ndarray, shape (m, m)
+        Its force weight.
+    P : ndarray, shape (n, n)
+        The terminal cost (the DARE solution).
+    horizon : int
+        `N` [steps], at least 1.
+
+    Returns
+    -------
+    H : ndarray, shape (N m, N m)
+        The Hessian of `J / 2`.
+    F : ndarray, shape (N m, n)
+        The linear term's map.
 
     Raises
     ------
     ValueError
-        If ``horizon < 1``.
+        If `horizon < 1`.
+
+    Examples
+    --------
+    A horizon of one step is the Riccati step: the first move is the dLQR gain.
+
+    >>> import numpy as np
+    >>> from ridelab.control import discrete_lqr_gain
+    >>> A, B, Q, R, N0 = np.array([[1.2]]), np.array([[0.5]]), np.array([[2.0]]), np.array([[0.3]]), np.zeros((1, 1))
+    >>> K, P = discrete_lqr_gain(A, B, Q, R, N0)
+    >>> H, F = condense(A, B, Q, N0, R, P, 1)
+    >>> bool(np.isclose(F[0, 0] / H[0, 0], K[0, 0]))
+    True
     """
     if horizon < 1:
         raise ValueError(f"horizon must be >= 1 step, got {horizon}")
@@ -197,16 +300,29 @@ def mpc_problem(
     Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, P: Array, horizon: int, force_limit: float,
     C_out: Array, soft: tuple[SoftRow, ...], outputs: tuple[str, ...], states: tuple[str, ...],
 ) -> MpcProblem:  # fmt: skip
-    """The condensed problem of a design model ``(Ad, Bd)`` with the sampled cost ``(Qd, Nd, Rd)`` and the DARE
-    solution ``P``.
+    """The condensed problem of a design model `(Ad, Bd)` with the sampled cost `(Qd, Nd, Rd)` and the DARE solution
+    `P`.
 
     Parameters
     ----------
-    horizon : int — ``N`` steps, >= 1
-    force_limit : float — ``|u| <= force_limit`` on every move [N] (inf: none)
-    C_out : array, shape (n_out, nx) — the design model's outputs the soft rows name (``outputs``), no force
-        feed-through
-    soft : tuple of SoftRow — the soft rows of one predicted step
+    Ad, Bd, Qd, Nd, Rd, P : ndarray
+        As for `condense`.
+    horizon : int
+        `N` [steps], at least 1.
+    force_limit : float
+        `|u| <= force_limit` on every move [N] (`inf`: none).
+    C_out : ndarray, shape (n_out, nx)
+        The design model's outputs that the soft rows name (`outputs`), without force feed-through.
+    soft : tuple of SoftRow
+        The soft rows of one predicted step.
+    outputs : tuple of str
+        The names of the rows of `C_out`.
+    states : tuple of str
+        The design states' names.
+
+    Returns
+    -------
+    MpcProblem
     """
     H, F = condense(Ad, Bd, Qd, Nd, Rd, P, horizon)
     n, m = Bd.shape
@@ -233,9 +349,26 @@ def mpc_problem(
 
 
 def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: float) -> float:
-    """``rho`` of a soft row of limit ``limit``: a violation equal to ``limit`` costs ``soft_penalty`` times the sampled
-    cost of holding a force equal to ``static_load`` [N] over one step, ``rho limit^2 / 2 = s r F_static^2`` with
-    ``r`` the mean of ``diag(Rd)`` (the objective is half the cost ``J``)."""
+    """The penalty weight `rho` of a soft row: a violation as large as `limit` costs `soft_penalty` times the sampled
+    cost of holding a force equal to `static_load` over one step, `rho limit^2 / 2 = s r F_static^2` with `r` the mean
+    of `diag(Rd)` (the objective is half the cost `J`).
+
+    Parameters
+    ----------
+    Rd : ndarray, shape (m, m)
+        The sampled cost's force weight [1/N^2].
+    static_load : float
+        The corner's static tyre load [N].
+    limit : float
+        The row's limit [m].
+    soft_penalty : float
+        `s`, dimensionless.
+
+    Returns
+    -------
+    float
+        `rho` [cost per m^2].
+    """
     r = float(np.mean(np.diag(Rd)))
     return 2.0 * soft_penalty * r * (static_load / limit) ** 2
 
@@ -592,8 +725,25 @@ def solver_work(nz: int, ns: int) -> tuple[Any, ...]:  # pragma: no cover - comp
 
 @dataclass(frozen=True)
 class Solution:
-    """One solve (:func:`solve`): the moves ``z`` (nz,) [N], the working set ``W``, the penalised soft rows ``V``, the
-    inner and outer iterations, whether it converged and whether a constraint shaped it."""
+    """One solve (`solve`).
+
+    Parameters
+    ----------
+    z : ndarray, shape (nz,)
+        The moves [N].
+    W : ndarray of int8, shape (nz,)
+        The working set: -1 held at the lower bound, +1 at the upper, 0 free.
+    V : ndarray of int8, shape (ns,)
+        The penalised soft rows: +1 above, -1 below, 0 within.
+    inner : int
+        Active-set iterations.
+    outer : int
+        Penalty-set (Newton) iterations.
+    converged : bool
+        Whether it stopped at a minimiser (not at an iteration cap).
+    active : bool
+        Whether a constraint shaped the moves.
+    """
 
     z: Array
     W: Array
@@ -605,8 +755,20 @@ class Solution:
 
 
 def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> Solution:
-    """The MPC moves at the design state ``x`` (nx,): :func:`solve_compiled` (warm from ``previous``, shifted one step,
-    or cold)."""
+    """The MPC moves at the design state `x`: `solve_compiled`, warm from `previous` (shifted one step) or cold.
+
+    Parameters
+    ----------
+    problem : MpcProblem
+    x : ndarray, shape (nx,)
+        The design state.
+    previous : Solution or None
+        The previous sample's solution (a warm start), or None.
+
+    Returns
+    -------
+    Solution
+    """
     p = problem
     nz, ns = p.H.shape[0], p.c_lo.shape[0]
     if previous is None:
@@ -622,10 +784,24 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> So
 
 
 def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
-    """The KKT residual of ``z`` for the problem at ``x``, relative to ``max |q| + max |H z|`` (0 at the minimiser):
-    the largest of ``|g_i|`` on a free move, ``max(0, -g_i)`` at its lower bound, ``max(0, g_i)`` at its upper, with
-    ``g`` the objective's gradient (the violated soft rows' penalties in it) and ``lo <= z <= hi`` (its violation
-    counts too)."""
+    """The KKT residual of `z` for the problem at `x`, relative to `max |q| + max |H z|` (0 at the minimiser).
+
+    The largest of `|g_i|` on a free move, `max(0, -g_i)` at its lower bound and `max(0, g_i)` at its upper, `g` the
+    objective's gradient (the penalised soft rows in it); a bound violated counts too.
+
+    Parameters
+    ----------
+    problem : MpcProblem
+    x : ndarray, shape (nx,)
+        The design state.
+    z : ndarray, shape (nz,)
+        The moves [N].
+
+    Returns
+    -------
+    float
+        The relative residual.
+    """
     p = problem
     v = p.excess(z, x)
     q = p.F @ x

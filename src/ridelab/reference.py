@@ -1,0 +1,207 @@
+"""The documentation's reference pages, generated from the code so that they cannot drift from it: the command line
+from the typer app (:func:`cli_reference`) and the scenario file from its pydantic schema (:func:`scenario_reference`).
+
+``docs/hooks.py`` writes them into the site at build time (``mkdocs build``); ``tests/test_docs.py`` checks that
+every command, option, section and key is there.
+"""
+
+from __future__ import annotations
+
+import re
+import types
+import typing
+from typing import Any
+
+from pydantic import BaseModel
+from pydantic.fields import FieldInfo
+
+#: The scenario file's sections in reading order, with what each is for.
+SECTIONS: dict[str, str] = {
+    "vehicle": "the vehicle model and its parameters (a key of another model is an error)",
+    "road": "the road: ISO 8608 class or level, speed, the random generator, or a deterministic or measured road",
+    "lqr": "the LQ weights on the vehicle's performance outputs and on the force",
+    "kalman": "the Kalman filter: sensors, their noise, the gain and the gate",
+    "simulation": "step, length, discard and the controllers compared",
+    "validation": "the Monte Carlo check of every filter",
+    "plant": "the truth plant: linear, or with the actuator's limit and lag, bump stops and tyre lift-off",
+    "faults": "one table per faulty sensor (`[faults.<sensor>]`)",
+    "controller": "one table per named controller (`[controller.<name>]`); any `[lqr]` or `[kalman]` key may be set "
+    "in it for that controller alone",
+    "log": "a recorded log and how its columns map to the sensors (`ridelab estimate`, `ridelab identify`)",
+}
+
+
+def _type_name(annotation: Any) -> str:
+    """A readable name of a field's type (``float``, ``int >= 1``, ``"a" | "b"``, ``list of float``, ...)."""
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin is typing.Annotated:
+        return _type_name(args[0])
+    if origin is typing.Literal:
+        return " \\| ".join(f'`"{a}"`' if isinstance(a, str) else f"`{a}`" for a in args)
+    if origin in (typing.Union, types.UnionType):
+        parts = [_type_name(a) for a in args if a is not type(None)]
+        return " \\| ".join(dict.fromkeys(parts))
+    if origin in (list, tuple):
+        return f"list of {_type_name(args[0])}" if args else "list"
+    if origin is dict:
+        return f"table of {_type_name(args[1])}" if len(args) == 2 else "table"
+    if isinstance(annotation, type):
+        if issubclass(annotation, BaseModel):
+            return "table"
+        return {"float": "number", "int": "integer", "str": "string", "bool": "boolean"}.get(annotation.__name__,
+                                                                                             annotation.__name__)
+    return str(annotation)
+
+
+def _bounds(f: FieldInfo) -> str:
+    """The range a field allows (``> 0``, ``0 .. 1``), from its constraints (also those inside its annotation)."""
+    found: list[str] = []
+
+    def visit(meta: Any) -> None:
+        for name, sym in (("gt", ">"), ("ge", ">="), ("lt", "<"), ("le", "<="), ("min_length", "length >="),
+                          ("max_length", "length <=")):  # fmt: skip
+            v = getattr(meta, name, None)
+            if v is not None:
+                found.append(f"{sym} {v}")
+
+    for m in f.metadata:
+        visit(m)
+    stack = [f.annotation]
+    while stack:
+        a = stack.pop()
+        if typing.get_origin(a) is typing.Annotated:
+            for m in typing.get_args(a)[1:]:
+                if isinstance(m, FieldInfo):
+                    for mm in m.metadata:
+                        visit(mm)
+                else:
+                    visit(m)
+        stack.extend(typing.get_args(a)[:1] if typing.get_origin(a) is typing.Annotated else typing.get_args(a))
+    return ", ".join(dict.fromkeys(found))
+
+
+def _default(f: FieldInfo) -> str:
+    if f.default_factory is not None:
+        try:
+            v = f.default_factory()  # type: ignore[call-arg]
+        except TypeError:
+            return "(built in)"
+        return "(built in)" if isinstance(v, dict) and v and not isinstance(next(iter(v.values())), str | int | float) else (
+            f"`{v}`" if v not in ({}, []) else "none")  # fmt: skip
+    if f.default is None:
+        return "absent"
+    return f"`{f.default}`"
+
+
+def _escape(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def model_table(model: type[BaseModel]) -> str:
+    """One section's keys as a markdown table: key, type, default, allowed range, unit and meaning."""
+    rows = ["| key | type | default | allowed | unit and meaning |", "|---|---|---|---|---|"]
+    for name, f in model.model_fields.items():
+        rows.append(f"| `{name}` | {_type_name(f.annotation)} | {_default(f)} | {_bounds(f) or '-'} | "
+                    f"{_escape(f.description or '')} |")  # fmt: skip
+    return "\n".join(rows)
+
+
+def scenario_reference() -> str:
+    """The scenario file's reference page (markdown): every section and key with its type, default, range and unit,
+    from :class:`ridelab.config.Scenario`."""
+    from ridelab.config import ControllerSection, FaultSection, Scenario
+
+    out = [
+        "# The scenario file",
+        "",
+        "Generated from the scenario schema (`ridelab.config.Scenario`): every key with its type, default, allowed range "
+        "and unit. An unknown section or key, a value of the wrong type or out of range is a one-line error naming "
+        "the key, the value and what is allowed (exit status 2 on the command line). `ridelab scenario` prints the "
+        "built-in paper scenario with every default filled in.",
+        "",
+        "| top-level key | type | default | meaning |",
+        "|---|---|---|---|",
+        f"| `name` | string | `{Scenario.model_fields['name'].default}` | the scenario's name in the outputs |",
+    ]
+    out.append("")
+    for section, what in SECTIONS.items():
+        f = Scenario.model_fields[section]
+        model: type[BaseModel]
+        if section == "faults":
+            model = FaultSection
+        elif section == "controller":
+            model = ControllerSection
+        else:
+            ann = f.annotation
+            assert isinstance(ann, type) and issubclass(ann, BaseModel)
+            model = ann
+        head = f"[{section}.<sensor>]" if section == "faults" else (
+            f"[{section}.<name>]" if section == "controller" else f"[{section}]")  # fmt: skip
+        out += [f"## `{head}`", "", f"{what[0].upper()}{what[1:]}.", ""]
+        doc = (model.__doc__ or "").strip()
+        if doc and section not in ("controller",):
+            out += [re.sub(r"\s+", " ", doc.split("\n\n")[0]), ""]
+        out += [model_table(model), ""]
+    return "\n".join(out)
+
+
+def _summary(text: str | None) -> str:
+    """The first paragraph of a help text, on one line."""
+    return re.sub(r"\s+", " ", (text or "").strip().split("\n\n")[0])
+
+
+def _commands(group: Any, prefix: str) -> list[tuple[str, Any]]:
+    """Every command under a click group, sub-groups' commands included, with its full name."""
+    out: list[tuple[str, Any]] = []
+    for name, cmd in group.commands.items():
+        full = f"{prefix} {name}"
+        sub = getattr(cmd, "commands", None)
+        if sub:
+            out += _commands(cmd, full)
+        else:
+            out.append((full, cmd))
+    return out
+
+
+def cli_reference() -> str:
+    """The command line's reference page (markdown): every command with its help, arguments and options, from the
+    typer app :data:`ridelab.cli.app`."""
+    import typer.main
+
+    from ridelab.cli import app
+
+    group: Any = typer.main.get_command(app)  # (a click group: typer's own copy of click, read by duck typing)
+    out = [
+        "# The command line",
+        "",
+        "Generated from the command-line app (`ridelab.cli`). Every command takes an optional scenario file (the "
+        "built-in paper scenario when absent) and writes into `--out DIR` atomically: a bad input is a one-line "
+        "error with exit status 2 and leaves no half-written output.",
+        "",
+        "| command | what it does |",
+        "|---|---|",
+    ]
+    commands = _commands(group, "ridelab")
+    for full, cmd in commands:
+        anchor = full.replace(" ", "-")
+        out.append(f"| [`{full}`](#{anchor}) | {_escape(_summary(cmd.help))} |")
+    out.append("")
+    for full, cmd in commands:
+        out += [f"## `{full}`", "", (cmd.help or "").strip(), ""]
+        args = [p for p in cmd.params if p.param_type_name == "argument"]
+        opts = [p for p in cmd.params if p.param_type_name == "option"]
+        usage = " ".join([full, *(f"[{a.name.upper()}]" if not a.required else a.name.upper() for a in args if a.name),
+                          "[OPTIONS]"])  # fmt: skip
+        out += ["```text", usage, "```", ""]
+        if args or opts:
+            out += ["| argument or option | default | meaning |", "|---|---|---|"]
+            for p in [*args, *opts]:
+                label = ", ".join(f"`{o}`" for o in [*p.opts, *p.secondary_opts]) if p.param_type_name == "option" else (
+                    f"`{(p.name or '').upper()}`")  # fmt: skip
+                default = p.default
+                shown = "-" if default is None or callable(default) else f"`{default}`"
+                helptext = getattr(p, "help", None) or ""
+                out.append(f"| {label} | {shown} | {_escape(helptext)} |")
+            out.append("")
+    return "\n".join(out)

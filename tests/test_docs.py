@@ -1,0 +1,85 @@
+"""The documentation (docs/, mkdocs.yml): the generated reference pages hold every command, option, section and key;
+the tutorials' code runs; the public examples run as doctests; the site's navigation names only pages that exist."""
+
+from __future__ import annotations
+
+import doctest
+import re
+from pathlib import Path
+
+import pytest
+import typer.main
+
+from ridelab import mpc
+from ridelab.cli import app
+from ridelab.config import ControllerSection, FaultSection, Scenario
+from ridelab.reference import SECTIONS, _commands, cli_reference, scenario_reference
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def test_cli_reference_has_every_command_and_option() -> None:
+    page = cli_reference()
+    commands = _commands(typer.main.get_command(app), "ridelab")
+    assert len(commands) >= 12
+    for full, cmd in commands:
+        assert f"## `{full}`" in page, full
+        for p in cmd.params:
+            if p.param_type_name == "option":
+                assert f"`{p.opts[0]}`" in page, (full, p.opts)
+
+
+def test_scenario_reference_has_every_section_and_key_with_its_unit() -> None:
+    page = scenario_reference()
+    assert set(SECTIONS) == set(Scenario.model_fields) - {"name"}
+    for section, f in Scenario.model_fields.items():
+        if section == "name":
+            continue
+        model = FaultSection if section == "faults" else ControllerSection if section == "controller" else f.annotation
+        assert model is not None and hasattr(model, "model_fields")
+        part = page.split(f"## `[{section}")[1].split("\n## ")[0]  # (the same key may be in two sections)
+        for key, field in model.model_fields.items():
+            row = next((line for line in part.splitlines() if line.startswith(f"| `{key}` |")), None)
+            assert row is not None, (section, key)
+            if field.description:  # the unit and meaning the schema gives are on the row
+                assert field.description.split(" ")[0].replace("|", "\\|") in row, (section, key, row)
+    # ranges come from the schema's constraints
+    assert "| `speed_kmh` | number | `30.0` | > 0 | km/h |" in page
+    assert re.search(r"\| `horizon` \| integer \| absent \| >= 1, <= 500 \|", page)
+
+
+def test_public_examples_run_as_doctests() -> None:
+    result = doctest.testmod(mpc, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 1 and result.failed == 0
+
+
+def _python_blocks(page: Path) -> list[str]:
+    return re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S)
+
+
+def test_every_page_the_site_names_exists_and_every_tutorial_block_runs() -> None:
+    nav = (DOCS.parent / "mkdocs.yml").read_text(encoding="utf-8")
+    generated = {"reference/cli.md", "reference/scenario.md"}  # (written by docs/hooks.py at build time)
+    pages = re.findall(r":\s+([\w/.-]+\.md)\s*$", nav, flags=re.M)
+    assert pages and "index.md" in pages
+    for p in pages:
+        assert p in generated or (DOCS / p).is_file(), p
+    blocks = [b for page in sorted((DOCS / "tutorials").glob("*.md")) for b in _python_blocks(page)]
+    assert blocks
+    for block in blocks:
+        exec(compile(block, "<tutorial>", "exec"), {})  # (the tutorial's own code)
+
+
+@pytest.mark.parametrize("page", sorted(p.name for p in (DOCS / "how-to").glob("*.md")))
+def test_how_to_pages_name_only_keys_the_schema_has(page: str) -> None:
+    # a TOML block in a guide uses only keys of the scenario schema (a renamed key would leave the guide wrong)
+    text = (DOCS / "how-to" / page).read_text(encoding="utf-8")
+    keys = set()
+    for sec, f in Scenario.model_fields.items():
+        model = FaultSection if sec == "faults" else ControllerSection if sec == "controller" else f.annotation
+        keys |= set(getattr(model, "model_fields", {}))
+    for block in re.findall(r"```toml\n(.*?)```", text, flags=re.S):
+        for line in block.splitlines():
+            m = re.match(r"\s*([a-z_0-9]+)\s*=", line)
+            if m:
+                assert m.group(1) in keys, (page, m.group(1))
