@@ -36,11 +36,24 @@ nav:
   - Home: index.md
   - Tutorials:
       - Reproduce the paper in five minutes: tutorials/paper.md
+      - The Python API: tutorials/python.md
+      - The example scripts: tutorials/examples.md
   - How-to guides:
       - Constrained MPC with preview: how-to/mpc.md
+      - Recorded data, logs and road profiles: how-to/recorded-data.md
+      - Identify a vehicle from its logs: how-to/identification.md
+      - Deploy a controller and export it: how-to/deploy.md
+      - Share results: how-to/share.md
   - Reference:
       - Command line: reference/cli.md
+      - The commands at a glance: reference/command-overview.md
       - Scenario file: reference/scenario.md
+      - An annotated scenario file: reference/scenario-example.md
+      - Output files: reference/outputs.md
       - "API: predictive control": reference/api-mpc.md
   - Explanation:
+      - The method: explanation/method.md
+      - Vehicles, preview and roads: explanation/vehicles.md
       - Predictive control and its solver: explanation/mpc.md
+      - What it finds on the paper scenario: explanation/results.md
+      - Tests, the compiled kernel and the benchmarks: explanation/kernel.md

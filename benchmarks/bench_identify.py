@@ -13,7 +13,7 @@ of the whole records, at the truth) and the coverage of the 95 % intervals over 
 then the time of one identification with the cross-validation (target 60 s), and (``--plain``) the same fit with the
 plain Whittle form ``I_k = S(w_k)`` on the same segments, whose bias the debiasing removes.
 
-First the README's example (``examples/data/identify.toml``): each true value against its interval.
+First the documented example (``examples/data/identify.toml``): each true value against its interval.
 
 Run: ``python benchmarks/bench_identify.py [--seeds N] [--quick] [--plain] [--example]`` (``--quick``: 3 seeds)
 """
@@ -144,7 +144,7 @@ def study(n_seeds: int, plain: bool) -> None:
 
 
 def example() -> None:
-    """``examples/data/identify.toml`` (the README's example): each true value against its 95 % interval."""
+    """``examples/data/identify.toml`` (the documented example): each true value against its 95 % interval."""
     from pathlib import Path
 
     from ridelab.config import load_scenario
@@ -165,7 +165,7 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--plain", action="store_true")
-    ap.add_argument("--example", action="store_true", help="only the README's example")
+    ap.add_argument("--example", action="store_true", help="only the documented example")
     a = ap.parse_args()
     example()
     if not a.example:

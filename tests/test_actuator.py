@@ -59,7 +59,7 @@ def test_modelling_the_actuator_recovers_comfort_and_margin(act: Design) -> None
     assert ch["lqg_act"] < ch["lqg"]
     a = {c: margins(act.truth, act.controllers[c], act.dt)["disk_margin"]["alpha"] for c in ("lqr", "lqr_act")}
     assert a["lqr_act"] > 1.5 > a["lqr"]  # the full-state loop with the actuator state: the LQR's own guarantees
-    # the README's figures
+    # the documented figures (docs/explanation/results.md)
     assert ch["lqr"] == pytest.approx(-28.3, abs=0.1) and ch["lqr_act"] == pytest.approx(-32.7, abs=0.1)
     assert ch["lqg"] == pytest.approx(-32.2, abs=0.1) and ch["lqg_act"] == pytest.approx(-32.6, abs=0.1)
     assert a["lqr"] == pytest.approx(0.78, abs=0.01) and a["lqr_act"] == pytest.approx(1.82, abs=0.01)

@@ -132,7 +132,7 @@ def test_timeseries_as_parquet_and_decimated(tmp_path: Path) -> None:
     lossless = pq.read_table(tmp_path / "pq1" / "timeseries.parquet").column("lqg.body_acc").to_numpy()
     np.testing.assert_allclose(lossless, csv[:, j], rtol=1e-8)  # (the CSV keeps 9 digits)
     size = (tmp_path / "pq1" / "timeseries.parquet").stat().st_size / (tmp_path / "csv" / "timeseries.csv").stat().st_size
-    assert size < 0.6, size  # (README: about half the CSV)
+    assert size < 0.6, size  # (the docs: about half the CSV)
     bad = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / "x"), "--timeseries", "hdf5"])
     assert bad.exit_code == 2 and "--timeseries" in bad.stderr
 

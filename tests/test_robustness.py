@@ -85,7 +85,7 @@ def test_sweep_points_and_nominal(paper_design: Design) -> None:
         assert p.spectral_radius["lqr"] < 1  # LQR is stable over the whole sweep
         if p.spectral_radius["lqg"] >= 1:
             assert p.change_pct["lqg"]["body_acc"] is None
-    # the README's claim: the paper's LQG loses stability on the softer springs
+    # the documented claim (docs/explanation/results.md): the paper's LQG loses stability on the softer springs
     soft = [p for p in pts if p.parameter == "spring" and p.factor < 1]
     assert soft and all(not p.stable for p in soft)
 
