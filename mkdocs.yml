@@ -27,6 +27,7 @@ plugins:
             heading_level: 2
 markdown_extensions:
   - admonition
+  - attr_list
   - tables
   - toc:
       permalink: true

@@ -61,7 +61,8 @@ def test_auto_recovery_is_the_smallest_grid_level_that_meets_the_target(paper_de
     # the target: within 0.5 pp of the paper LQG's comfort gain
     change = exact_change_pct(d, robust)["body_acc"]
     assert abs(change - exact_change_pct(d, d.controllers["lqg"])["body_acc"]) < 0.5
-    # the documented figures (docs/explanation/results.md): q = 2239 N s^0.5 (the level below, 1995, reaches 0.497), alpha 0.569, 0.17 pp
+    # the documented figures (docs/explanation/results.md): q = 2239 N s^0.5 (the level below, 1995, reaches 0.497),
+    # alpha 0.569, 0.17 pp
     assert ltr["level"] == pytest.approx(2238.7, rel=1e-4) and ltr["previous_disk_margin"] == pytest.approx(0.497, abs=0.002)
     assert ltr["disk_margin"] == pytest.approx(0.569, abs=0.002)
     assert change - exact_change_pct(d, d.controllers["lqg"])["body_acc"] == pytest.approx(0.17, abs=0.02)

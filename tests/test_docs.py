@@ -83,3 +83,20 @@ def test_how_to_pages_name_only_keys_the_schema_has(page: str) -> None:
             m = re.match(r"\s*([a-z_0-9]+)\s*=", line)
             if m:
                 assert m.group(1) in keys, (page, m.group(1))
+
+
+def test_the_code_cites_pages_of_the_repository_that_exist() -> None:
+    # the method lives in the repository: the code cites docs pages (and their sections), never a file outside it
+    src = Path(__file__).resolve().parents[1] / "src" / "ridelab"
+    text = "\n".join(p.read_text(encoding="utf-8") for p in src.rglob("*.py"))
+    text += "\n".join(p.read_text(encoding="utf-8") for p in src.rglob("*.toml"))
+    assert not re.search(r"\bSPEC (section )?\d", text)
+    cited = set(re.findall(r"docs/([\w/-]+\.md)(?:#([\w-]+))?", text))
+    assert len({page for page, _ in cited}) >= 6
+    generated = {"reference/cli.md", "reference/scenario.md"}
+    for page, anchor in cited:
+        assert page in generated or (DOCS / page).is_file(), page
+        if anchor:
+            headings = (DOCS / page).read_text(encoding="utf-8")
+            assert f"{{#{anchor}}}" in headings or re.search(rf"^#+ .*{anchor.replace('-', '.')}", headings, re.M | re.I), (
+                page, anchor)

@@ -100,7 +100,8 @@ def test_tune_cli_writes_a_ready_scenario(tmp_path: Path) -> None:
 
 
 def test_a_wide_run_on_the_paper_scenario(wide: TuningResult) -> None:
-    # the documented figures (docs/explanation/results.md): none beats the paper's weights; the front goes beyond -60 % at ~110 mm, DLC near 1
+    # the documented figures (docs/explanation/results.md): none beats the paper's weights; the front goes beyond -60 %
+    # at ~110 mm, DLC near 1
     res = wide
     assert res.best is None and "no front design beats" in res.verdict()
     top = res.points[res.front[0]]

@@ -1,4 +1,4 @@
-"""Exact stationary statistics and frequency responses of the closed loops (SPEC 6).
+"""Exact stationary statistics and frequency responses of the closed loops (docs/explanation/method.md#truth-plant).
 
 Each controller closes a linear discrete loop around the exactly sampled
 truth plant::
@@ -9,7 +9,7 @@ truth plant::
 driven by the road samples ``qf[k] = q(k dt)``, ``qr[k] = q(k dt - tau)`` (``q``
 the stationary OU road of :mod:`ridelab.road`; sensors and the ideal LQR see
 them), the road's exact increment ``e[k]`` of the vehicle state over the
-step and white sensor noise ``v``. With the continuous road (SPEC 6, revised,
+step and white sensor noise ``v``. With the continuous road (docs/explanation/method.md#truth-plant,
 the default) ``e[k] = int_0^dt e^{A_v (dt-s)} B_road r(t_k + s) ds``; with the
 held road (``[plant] road_input = "held"``) ``e = 0`` and ``Bq`` carries the
 ZOH road columns instead. This is the very system the simulation kernels
@@ -49,7 +49,7 @@ from ridelab.models.design import LOOKAHEAD_SENSOR, DesignModel, sensor_rows, st
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, stationary_covariance, zoh
 from ridelab.road import RoadSpec, TrackSource, ou_source, source_law, split_delay
 
-#: How the truth plant receives the road (SPEC 6): moving within a step, or held.
+#: How the truth plant receives the road (docs/explanation/method.md#truth-plant): moving within a step, or held.
 ROAD_INPUTS = ("continuous", "held")
 
 
@@ -375,7 +375,7 @@ def design_model_rms(
 ) -> dict[str, float]:
     """Exact RMS with the design model as truth (independent rear road, Van Loan road noise).
 
-    A Lyapunov solution alone is exact here (SPEC 6). For an estimating
+    A Lyapunov solution alone is exact here (docs/explanation/method.md#truth-plant). For an estimating
     controller the loop state is ``[xa, x(k|k-1)]``; its filter may model more
     noise than the truth has (loop transfer recovery), the truth keeps ``truth.Qd``.
 

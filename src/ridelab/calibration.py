@@ -1,4 +1,4 @@
-"""Calibrating the LQR force weight ``r`` to a target change (SPEC 7).
+"""Calibrating the LQR force weight ``r`` to a target change (docs/explanation/results.md).
 
 The paper does not give its control weight; ridelab finds the ``r`` for
 which the exact stationary change of one signal against passive equals a

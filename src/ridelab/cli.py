@@ -521,7 +521,7 @@ def _rank_sensors(scenario: Path | None, out: Path, controller: str, min_margin:
         _fail(exc)
         return
     console = _console()
-    t = Table(title=f"Sensor sets for {controller} (its LQR gain, SPEC 8 noise), by exact comfort", title_justify="left")
+    t = Table(title=f"Sensor sets for {controller} (its LQR gain, default sensor noise), by exact comfort", title_justify="left")
     for col in ("rank", "sensors", "body_acc Δ%", "disk α"):
         t.add_column(col, justify="right" if col != "sensors" else "left")
     for i, r in enumerate(ranked[:20]):

@@ -1,4 +1,4 @@
-"""Scenario schema (SPEC 9) and its validation.
+"""Scenario schema (docs/reference/outputs.md) and its validation.
 
 A scenario is a TOML file; every section and key is optional and defaults to
 the built-in paper scenario (``ridelab scenario show`` prints it). Unknown keys
@@ -23,7 +23,7 @@ from ridelab.models.registry import DEFAULT_MODEL, MODELS, unit_of
 from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
 
-#: Default noise std of each sensor of every vehicle model (SPEC 8 for the half car) [m/s^2, rad/s^2, m].
+#: Default noise std of each sensor of every vehicle model (docs/explanation/method.md#kalman-filter) [m/s^2, rad/s^2, m].
 DEFAULT_NOISE_STD: dict[str, float] = {k: v for m in MODELS.values() for k, v in m.noise_std.items()}
 
 Pos = Annotated[float, Field(gt=0)]
@@ -41,10 +41,10 @@ else:
     Preset = Literal[tuple(dict.fromkeys(p for m in MODELS.values() for p in m.presets))]
 
 assert set(IsoClass.__args__) == set(ISO_CLASSES)  # type: ignore[attr-defined]
-#: The built-in controllers (SPEC 10): no ``[controller.<name>]`` table needed.
+#: The built-in controllers (docs/reference/scenario.md): no ``[controller.<name>]`` table needed.
 CONTROLLERS = ("passive", "lqr", "lqg")
 _DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg", "lqg_robust")
-#: The built-in scenario's named controller (SPEC 10): the paper's LQG with loop transfer recovery.
+#: The built-in scenario's named controller (docs/reference/scenario.md): the paper's LQG with loop transfer recovery.
 DEFAULT_CONTROLLER_TABLES: dict[str, dict[str, Any]] = {"lqg_robust": {"kind": "lqg", "ltr": "auto", "disk_margin": 0.5}}
 
 
@@ -138,7 +138,8 @@ class RoadSection(_Section):
 
     @property
     def auto(self) -> bool:
-        """Whether the road level is to be fitted to a log (``gq_n0 = "auto"`` or ``iso_class = "auto"``, SPEC 11)."""
+        """Whether the road level is to be fitted to a log (``gq_n0 = "auto"`` or ``iso_class = "auto"``,
+        docs/how-to/recorded-data.md)."""
         return self.gq_n0 == "auto" or self.iso_class == "auto"
 
     def resolved_gq_n0(self) -> float:
@@ -200,7 +201,7 @@ class KalmanSection(_Section):
         return float(chdtri(1, 1.0 - self.gate_probability)) if self.gating else float("inf")
 
     def resolved_noise_std(self) -> list[float]:
-        """Noise std per sensor: given, else SPEC 8's default for each."""
+        """Noise std per sensor: given, else the default of each (docs/explanation/method.md#kalman-filter)."""
         if self.noise_std is not None:
             return list(self.noise_std)
         return [DEFAULT_NOISE_STD[s] for s in self.sensors]
@@ -215,7 +216,7 @@ class SimulationSection(_Section):
     controllers: list[str] = Field(default_factory=lambda: list(_DEFAULT_CONTROLLERS), min_length=1)
 
 
-#: Controller kinds of ``[controller.<name>]`` tables (SPEC 10).
+#: Controller kinds of ``[controller.<name>]`` tables (docs/reference/scenario.md).
 ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc", "skyhook", "groundhook", "hybrid"]
 #: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery); ``mpc`` does unless
 #: ``feedback = "state"``.
@@ -335,14 +336,16 @@ def _overrides(*sections: type[BaseModel]) -> dict[str, Any]:
     return out
 
 
-#: ``[controller.<name>]``: a named controller (SPEC 10), any ``[lqr]``/``[kalman]`` key overridden for it alone.
+#: ``[controller.<name>]``: a named controller (docs/reference/scenario.md), any ``[lqr]``/``[kalman]`` key overridden for it
+#: alone.
 ControllerSection = create_model(
     "ControllerSection", __base__=_ControllerKeys, __module__=__name__, **_overrides(LqrSection, KalmanSection)
 )
 
 
 class PlantSection(_Section):
-    """``[plant]``: the truth plant — linear (SPEC 3) or with actuator and travel limits and tyre lift-off."""
+    """``[plant]``: the truth plant — linear (docs/explanation/vehicles.md) or with actuator and travel limits and tyre
+    lift-off."""
 
     model: Literal["linear", "nonlinear"] = "linear"
     force_limit: Pos | None = Field(None, description="N")
@@ -383,7 +386,7 @@ def _default_tables() -> dict[str, ControllerSection]:
 
 
 class LogSection(_Section):
-    """``[log]`` (SPEC 11): a recorded log and how its columns map to ridelab's sensors."""
+    """``[log]`` (docs/how-to/recorded-data.md): a recorded log and how its columns map to ridelab's sensors."""
 
     file: str | list[str] | None = Field(None, description="CSV or Parquet, relative to the scenario file")
     time: str = "time_s"
@@ -443,7 +446,7 @@ class Scenario(_Section):
         t = self.controller.get(name)
         over = {} if t is None else {k: v for k, v in t.given().items() if k in _KALMAN_KEYS}
         if "sensors" in over and "noise_std" not in over:
-            over["noise_std"] = None  # new sensors: their SPEC 8 defaults, not the scenario's list
+            over["noise_std"] = None  # new sensors: their defaults, not the scenario's list
         return self.kalman.model_copy(update=over)
 
     def kind_of(self, name: str) -> str:

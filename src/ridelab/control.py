@@ -1,4 +1,4 @@
-"""Linear-quadratic regulator with a cross term (paper section 4, SPEC 4).
+"""Linear-quadratic regulator with a cross term (paper section 4, docs/explanation/method.md#lqr).
 
 Cost ``J = E[z' Wq z + u' (r I) u]`` on the performance outputs
 ``z = Cz xa + Dz u``. Expanding,

@@ -1,4 +1,4 @@
-"""Controllers as named instances (SPEC 10): what each one feeds back and with which gains.
+"""Controllers as named instances (docs/reference/scenario.md): what each one feeds back and with which gains.
 
 Every controller of a run, built-in (``passive``, ``lqr``, ``lqg``) or named in
 a ``[controller.<name>]`` table, is a :class:`ControllerDesign`: a feedback
@@ -11,7 +11,7 @@ Feedback structures:
 * ``"none"``: ``u = 0`` (passive suspension).
 * ``"state"``: ``u[k] = -K xa[k]``, the true design state sampled at ``t_k``
   (ideal full-state LQR).
-* ``"estimate"``: ``u[k] = -K x(k|k)`` with the Kalman filter of SPEC 5 (LQG).
+* ``"estimate"``: ``u[k] = -K x(k|k)`` with the Kalman filter (docs/explanation/method.md#kalman-filter) (LQG).
 """
 
 from __future__ import annotations

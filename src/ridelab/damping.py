@@ -1,4 +1,4 @@
-"""Skyhook, groundhook and hybrid damping laws: the classic controllers beside LQG (SPEC 10 kinds).
+"""Skyhook, groundhook and hybrid damping laws: the classic controllers beside LQG (docs/reference/scenario.md).
 
 Each actuator ``i`` acts between the body and the wheel of its wheel station
 (pushing the body up and the wheel down, :mod:`ridelab.models.halfcar`). The

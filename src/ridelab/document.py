@@ -1,4 +1,4 @@
-"""``metrics.json`` (SPEC 9): the document of a designed scenario from its exact statistics, its simulated
+"""``metrics.json`` (docs/reference/outputs.md): the document of a designed scenario from its exact statistics, its simulated
 trajectories and its estimator checks (:func:`metrics_document`)."""
 
 from __future__ import annotations
@@ -83,7 +83,7 @@ def metrics_document(
     trajs: dict[str, Trajectory] | None,
     checks: dict[str, dict[str, Consistency]] | None,
 ) -> dict[str, Any]:
-    """The ``metrics.json`` document (SPEC 9); ``trajs=None`` for the exact-only form."""
+    """The ``metrics.json`` document (docs/reference/outputs.md); ``trajs=None`` for the exact-only form."""
     sc = d.scenario
     controllers = list(sc.simulation.controllers)
     start = first_index(sc.simulation.dt, sc.simulation.discard)

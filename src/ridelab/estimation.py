@@ -1,4 +1,4 @@
-"""Kalman filter for the road-augmented design model (paper section 3, SPEC 5).
+"""Kalman filter for the road-augmented design model (paper section 3, docs/explanation/method.md#kalman-filter).
 
 Discrete design model (zero-order hold on ``u``, Van Loan for the road's
 white noise)::
@@ -6,7 +6,7 @@ white noise)::
     xa[k+1] = Ad xa[k] + Bd u[k] + w[k],   E[w w'] = Qd
     y[k]    = Cy xa[k] + Dy u[k-1] + v[k], E[v v'] = Rv
 
-Filter, corrected from the paper (SPEC 5)::
+Filter, corrected from the paper (docs/explanation/method.md#kalman-filter)::
 
     predict:  x(k|k-1) = Ad x(k-1|k-1) + Bd u(k-1)
               P(k|k-1) = Ad P(k-1|k-1) Ad' + Qd
@@ -68,12 +68,12 @@ ROAD_MODELS = ("continuous", "held")
 def discretise(model: DesignModel, dt: float, road_model: str = "continuous") -> DiscreteDesign:
     """Discretise the design model exactly with step ``dt`` [s].
 
-    ``"continuous"`` (SPEC 5): zero-order hold on the forces, Van Loan for the
+    ``"continuous"`` (docs/explanation/method.md#kalman-filter): zero-order hold on the forces, Van Loan for the
     road's white noise on the whole augmented model, so the road moves
     continuously within a step. ``"held"``: the road heights are held over the
     step like the forces — the vehicle block is ``[Phi, Gr]`` of the ZOH
     vehicle and only the road states carry noise (their exact AR(1)
-    transition); this is the truth plant of SPEC 6 exactly.
+    transition); this is the truth plant of docs/explanation/method.md#truth-plant exactly.
     """
     sys = model.sys
     iu = sys.input_index(sys.forces)
@@ -292,7 +292,7 @@ def kalman(
     """Steady-state Kalman filter for the named sensors.
 
     With loop transfer recovery at the plant input (Doyle & Stein 1979,
-    SPEC 10) the filter is designed for fictitious white force noise of
+    docs/reference/scenario.md) the filter is designed for fictitious white force noise of
     intensity ``ltr^2`` [N^2 s] at each actuator on top of the road's:
     ``Qc = G W G' + ltr^2 Bu Bu'``, discretised by Van Loan like the rest.
     As ``ltr`` grows the loop at the plant input approaches the full-state
@@ -305,7 +305,7 @@ def kalman(
     sensors : sequence of str — output names of ``model.sys`` that are measured
     noise_std : sequence of float — white noise std of each sensor [its unit], > 0
     dt : float — sample period [s]
-    road_model : str — ``"continuous"`` (SPEC 5, default) or ``"held"``, see :func:`discretise`
+    road_model : str — ``"continuous"`` (docs/explanation/method.md#kalman-filter, default) or ``"held"``, see :func:`discretise`
     ltr : float — recovery level ``q`` [N s^0.5], >= 0 (0: the plain filter)
 
     Returns

@@ -1,5 +1,5 @@
-"""Exact stationary statistics of a designed controller on the scenario's truth (SPEC 6): the discrete closed
-loop, RMS, ISO 2631 weighted RMS, frequency responses; no simulation."""
+"""Exact stationary statistics of a designed controller on the scenario's truth (docs/explanation/method.md#truth-plant): the
+discrete closed loop, RMS, ISO 2631 weighted RMS, frequency responses; no simulation."""
 
 from __future__ import annotations
 
@@ -26,7 +26,8 @@ from ridelab.metrics import (
 
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
-    """The discrete closed loop of one controller on the scenario's truth (SPEC 6); outputs: the reported signals."""
+    """The discrete closed loop of one controller on the scenario's truth (docs/explanation/method.md#truth-plant); outputs:
+    the reported signals."""
     return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.vehicle.axle_map,
                        d.sources)  # fmt: skip
 
@@ -47,7 +48,7 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``rms_exact`` (the delayed-road plant, SPEC 6), ``rms_design_model``
+        ``rms_exact`` (the delayed-road plant, docs/explanation/method.md#truth-plant), ``rms_design_model``
         (Lyapunov with the design model as truth), ``a_w``, ``a_w_pitch`` and ``a_w_roll``
         (ISO 2631 Wk / We weighted RMS from the exact PSD; None for an axis the vehicle does not have).
     """

@@ -1,6 +1,7 @@
 """Deployable controllers: a designed estimating controller as data (JSON, MATLAB .mat) and as dependency-free C99.
 
-The timing contract (SPEC 5, the compiled kernel's, :func:`ridelab.kernel.plant_loop`), at every sample ``t_k``::
+The timing contract (docs/explanation/method.md#kalman-filter, the compiled kernel's, :func:`ridelab.kernel.plant_loop`), at
+every sample ``t_k``::
 
     sample   y[k] (NaN: a missing sample)
     update   nu = y - Cy x(k|k-1) - Dy u[k-1];  rows used: finite, and nu_j^2 <= gate S_jj (gating);

@@ -1,5 +1,5 @@
-"""Identification: the vehicle from its own logs (SPEC 13) — maximum likelihood over free scenario keys, with
-standard errors, an identifiability check and cross-validation (:func:`identify`).
+"""Identification: the vehicle from its own logs (docs/how-to/identification.md) — maximum likelihood over free scenario
+keys, with standard errors, an identifiability check and cross-validation (:func:`identify`).
 
 **The likelihood is the debiased Whittle likelihood** (Sykulski et al. 2019, "The debiased Whittle likelihood",
 Biometrika 106(2)) of the sensors' tapered segment periodograms. Each sensor's mean is subtracted and the sensor
@@ -819,7 +819,7 @@ def spectra_pairs(lik: Likelihood, z: Array) -> tuple[SpectraPair, ...]:
 
 @dataclass(frozen=True)
 class Identified:
-    """An identification (SPEC 13).
+    """An identification (docs/how-to/identification.md).
 
     Parameters
     ----------
@@ -861,7 +861,8 @@ class Identified:
         return np.column_stack([self.values * np.exp(-1.96 * self.log_std), self.values * np.exp(1.96 * self.log_std)])
 
     def document(self) -> dict[str, Any]:
-        """``identified.json`` (SPEC 13; every value in the key's SI unit, ``std`` the value times the log's)."""
+        """``identified.json`` (docs/how-to/identification.md; every value in the key's SI unit, ``std`` the value times the
+        log's)."""
         ci = self.ci95()
         return {
             "parameters": {k: {"value": float(v), "std": float(v * s), "ci95": [float(a), float(b)], "start": float(s0)}

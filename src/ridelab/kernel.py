@@ -19,7 +19,7 @@ chunk of realisations per thread; the kernels release the GIL). The module also 
 the time-varying filter's gain schedule (:func:`gain_schedule`); the road's
 compiled recursions are in :mod:`ridelab.road_kernels`.
 
-Per sample ``k`` (SPEC 5 timing): sample ``y[k]`` (the force applied since
+Per sample ``k`` (docs/explanation/method.md#kalman-filter timing): sample ``y[k]`` (the force applied since
 ``t_{k-1}`` acts), update, compute ``u[k]``, clip, hold it over the step.
 """
 

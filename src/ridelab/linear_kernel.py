@@ -1,10 +1,10 @@
 """The compiled loop of a linear, limit-free plant with healthy sensors (numba): small, so it compiles in seconds.
 
-Most runs are this case: the linear truth (SPEC 6), or the nonlinear plant with
+Most runs are this case: the linear truth (docs/explanation/method.md#truth-plant), or the nonlinear plant with
 no limit set, sensors without faults, no innovation gate, a linear law (open
 loop, state feedback, or state feedback on a Kalman filter whose gain is the
 steady one or a data-independent schedule). Then the loop is a fixed recursion
-per step ``k`` (SPEC 5 timing: sample, update, compute, hold)::
+per step ``k`` (docs/explanation/method.md#kalman-filter timing: sample, update, compute, hold)::
 
     nu   = Cs p + (Ds_u - Dy) u[k-1] - Cy xp + d[k]        (innovation)
     xf   = xp + L_k nu,   u[k] = -K xf                     (update, law)

@@ -1,19 +1,20 @@
-"""State estimation on a recorded log (SPEC 11): the vehicle's states, the road under its wheels and every sensor's
-offset, filtered and smoothed, with their std, the log's likelihood and the model check.
+"""State estimation on a recorded log (docs/how-to/recorded-data.md): the vehicle's states, the road under its wheels and
+every sensor's offset, filtered and smoothed, with their std, the log's likelihood and the model check.
 
 The estimator's model at the log's sample period ``h`` (its state, in order)::
 
     x = [ x_v (vehicle states), q_t (the front road of each wheel track t),
           d_t,j = q_t(k - j), j = 1..N (each track's delay line), o_i (each sensor's offset) ]
 
-* the core ``z = [x_v, q]`` is discretised exactly over ``h`` (SPEC 5, Van Loan):
-  the OU road ``dq/dt = -a q + b w`` (SPEC 2; ``w`` of two-sided intensity 1/2)
+* the core ``z = [x_v, q]`` is discretised exactly over ``h`` (docs/explanation/method.md#kalman-filter, Van Loan):
+  the OU road ``dq/dt = -a q + b w`` (docs/explanation/method.md#road; ``w`` of two-sided intensity 1/2)
   drives the front corners, the forces ``u[k]`` are held, the rear corners see
   the same road ``tau = L/u`` later — the delay line's value at
   ``k - tau/h = k - n - f`` (``(1 - f) q(k - n) + f q(k - n - 1)``), linear in
   time between the samples (first-order hold: the ramp's exact response);
 * the delay line shifts (``d_1 <- q``, ``d_j <- d_{j-1}``); the offsets are constant, with a prior std;
-* sensor ``i``: ``y_i[k] = C_i x_v + D_i r[k] + Du_i u[k-1] + o_i + v_i`` (SPEC 5 timing), ``v_i ~ N(0, s_i^2)``.
+* sensor ``i``: ``y_i[k] = C_i x_v + D_i r[k] + Du_i u[k-1] + o_i + v_i`` (docs/explanation/method.md#kalman-filter timing),
+``v_i ~ N(0, s_i^2)``.
 
 The filter starts from the stationary prior of ``[x_v, q, d]`` (the road's level
 scales it: every noise of the model is the road's) and the offsets' prior;
@@ -50,7 +51,7 @@ from ridelab.road import RoadSpec
 #: unexplained, kept as process noise.
 MOMENT_RTOL = 1e-4
 
-#: Prior std of a sensor's constant offset by its unit (SPEC 11).
+#: Prior std of a sensor's constant offset by its unit (docs/how-to/recorded-data.md).
 DEFAULT_OFFSET_STD = {"m/s^2": 1.0, "rad/s^2": 1.0, "m": 0.05, "m/s": 0.1, "N": 100.0}
 
 
@@ -549,8 +550,9 @@ def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-
 
 
 def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[str, Any]:
-    """SPEC 11's model check of a log's innovations: the mean NIS against its 95 % band (chi-square of the log's
-    degrees of freedom over its samples), each sensor's normalised innovation variance ``mean(nu^2 / S_ii)`` against
+    """The model check (docs/how-to/recorded-data.md) of a log's innovations: the mean NIS against its 95 % band (chi-square
+    of the log's degrees of freedom over its samples), each sensor's normalised innovation variance ``mean(nu^2 /
+    S_ii)`` against
     its band (Bonferroni over the sensors), the innovations' whiteness (each sensor's normalised innovations,
     lags 1..``lags``, against ``1.96 / sqrt(n)`` and the family's bound, Bonferroni over sensors and lags); the
     verdict names the sensors whose innovations are too large (or too small)."""

@@ -1,5 +1,6 @@
-"""``ridelab estimate`` as a library call (SPEC 11): read the scenario's log, fit the road level if asked, filter and
-smooth, check the model, analyse the reconstructed profile (SPEC 12) and assemble ``estimate.json``
+"""``ridelab estimate`` as a library call (docs/how-to/recorded-data.md): read the scenario's log, fit the road level if
+asked, filter and smooth, check the model, analyse the reconstructed profile (docs/how-to/recorded-data.md) and
+assemble ``estimate.json``
 (:func:`estimate_log`)."""
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ class LogResult:
     level : RoadLevel or None — the fit (``[road] gq_n0 = "auto"``), else None
     check : dict — :func:`ridelab.log_estimation.consistency`
     profiles : dict of str to RoadProfile — the smoothed road under each track's front axle along the distance
-    analysis : dict of str to TrackAnalysis or None — SPEC 12 of each profile (None: too short; ``analysis_note``)
+    analysis : dict of str to TrackAnalysis or None — each profile's analysis (docs/how-to/recorded-data.md) (None: too
+    short; ``analysis_note``)
     document : dict — ``estimate.json``
     """
 
@@ -81,7 +83,8 @@ def document(
     sc: Scenario, log: Log, model: LogModel, est: Estimate, level: RoadLevel | None, check: dict[str, Any],
     analysis: dict[str, Any] | None, note: str,
 ) -> dict[str, Any]:  # fmt: skip
-    """``estimate.json`` (SPEC 11), strict JSON (:func:`ridelab.metrics.strict_json`: a non-finite number is null)."""
+    """``estimate.json`` (docs/how-to/recorded-data.md), strict JSON (:func:`ridelab.metrics.strict_json`: a non-finite
+    number is null)."""
     from ridelab.metrics import strict_json
     from ridelab.roughness import iso_class_of
 

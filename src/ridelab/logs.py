@@ -1,5 +1,5 @@
-"""Recorded sensor logs (SPEC 11): a CSV or Parquet table read into ridelab's sensor names, SI units and a regular
-time grid.
+"""Recorded sensor logs (docs/how-to/recorded-data.md): a CSV or Parquet table read into ridelab's sensor names, SI units and
+a regular time grid.
 
 One row per sample: a time column [s], one column per sensor, optionally force
 columns (``force_front``, ... [N]; absent: passive) and a speed column. The
@@ -22,7 +22,7 @@ import numpy as np
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 
-#: Largest relative spread of the speed over a log (SPEC 11: constant within 2 %).
+#: Largest relative spread of the speed over a log (docs/how-to/recorded-data.md: constant within 2 %).
 SPEED_RTOL = 0.02
 
 
@@ -166,7 +166,7 @@ def read_log(
     F = np.zeros((n, len(forces)))
     for j, f in enumerate(present):
         g = gridded(column(f, f"log.columns.{f}"))
-        # lost rows and empty cells: the force held from the sample before (ZOH, SPEC 5)
+        # lost rows and empty cells: the force held from the sample before (ZOH, docs/explanation/method.md#kalman-filter)
         idx = np.maximum.accumulate(np.where(np.isfinite(g), np.arange(n), 0))
         F[:, j] = np.where(np.isfinite(g[idx]), g[idx], 0.0)
     if speed_column is not None:

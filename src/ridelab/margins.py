@@ -52,7 +52,7 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
     ``"state"``: the measurement is the truth state (the road does not move
     with the force), ``u = -Kx x`` with ``Kx`` the gain on the design states that
     are truth states (by name). ``"estimate"``: the measurement is ``y[k]``;
-    the state ``[x(k|k-1), u[k-1]]`` (SPEC 5 timing)::
+    the state ``[x(k|k-1), u[k-1]]`` (docs/explanation/method.md#kalman-filter timing)::
 
         x(k|k) = M x(k|k-1) - L Dy u[k-1] + L y,   M = I - L Cy
         u[k]   = -K x(k|k),   x(k+1|k) = (Ad - Bd K) x(k|k)

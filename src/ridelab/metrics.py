@@ -1,4 +1,4 @@
-"""Ride metrics from simulated time histories (SPEC 6).
+"""Ride metrics from simulated time histories (docs/explanation/method.md#truth-plant).
 
 RMS values are taken over the samples at ``t >= discard``; the change of a
 controller against passive on the same road is ``100 (rms / rms_passive - 1)``.

@@ -1,4 +1,4 @@
-"""Loop transfer recovery at the plant input (Doyle & Stein 1979; SPEC 10).
+"""Loop transfer recovery at the plant input (Doyle & Stein 1979; docs/reference/scenario.md).
 
 The LQG loop broken at the actuators can have almost no margin (Doyle 1978:
 "guaranteed margins for LQG regulators — there are none"). Adding fictitious

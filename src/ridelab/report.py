@@ -1,4 +1,4 @@
-"""Writing a run's outputs (SPEC 9) and the terminal table.
+"""Writing a run's outputs (docs/reference/outputs.md) and the terminal table.
 
 Outputs are written into a temporary folder beside ``DIR`` and moved in only
 when all of them are complete, so a failure never leaves a half-written file.
@@ -545,7 +545,8 @@ def estimation_table(metrics: dict[str, Any]) -> Table | None:
 
 
 def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figures: bool = True) -> list[Path]:
-    """``ridelab road``'s outputs (SPEC 12), atomically into ``out_dir``: ``road.json`` (the document ``doc``,
+    """``ridelab road``'s outputs (docs/how-to/recorded-data.md), atomically into ``out_dir``: ``road.json`` (the document
+    ``doc``,
     :func:`ridelab.roughness.road_document`) and, with ``figures``, the PSD with the class bands and the IRI along the
     road of the ``tracks`` (track name to :class:`ridelab.roughness.TrackAnalysis`), drawn side by side."""
     plots = _Plots()
@@ -578,7 +579,7 @@ def road_lines(doc: dict[str, Any]) -> list[str]:
     return out
 
 
-#: ``ridelab estimate``'s files (SPEC 11).
+#: ``ridelab estimate``'s files (docs/how-to/recorded-data.md).
 STATES_FILE = "states.parquet"
 PROFILE_FILE = "road_profile.csv"
 ESTIMATE_FILE = "estimate.json"
@@ -616,7 +617,8 @@ def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
 
 
 def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Path]:
-    """``ridelab estimate``'s outputs (SPEC 11), atomically into ``out_dir``: ``states.parquet``, ``road_profile.csv``,
+    """``ridelab estimate``'s outputs (docs/how-to/recorded-data.md), atomically into ``out_dir``: ``states.parquet``,
+    ``road_profile.csv``,
     ``estimate.json`` and, with ``figures``, the states beside the sensors, the innovations, the road profile and
     (when the profile is long enough for it) its PSD against the ISO classes."""
     import pyarrow as pa
@@ -687,7 +689,7 @@ FIG_IDENTIFIED_PSD = "fig_identified_psd.png"
 
 
 def write_identified(result: Any, out_dir: Path, figures: bool = True, header: str = "") -> list[Path]:
-    """``ridelab identify``'s outputs (SPEC 13), atomically into ``out_dir``: ``identified.json``,
+    """``ridelab identify``'s outputs (docs/how-to/identification.md), atomically into ``out_dir``: ``identified.json``,
     ``identified.toml`` (the scenario with the identified values) and, with ``figures``, the parameters against
     their starts and the sensors' measured PSD beside the identified model's."""
     from ridelab.identification import identified_toml

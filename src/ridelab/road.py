@@ -5,7 +5,7 @@ Spatial displacement PSD (one-sided), ISO 8608:2016::
     Gq(n) = Gq(n0) * (n/n0)^(-W),   n0 = 0.1 cycles/m,  W = 2
 
 The generator is the paper's eq. (2) with its noise scaled so that the road
-matches ISO 8608 (SPEC 2)::
+matches ISO 8608 (docs/explanation/method.md#road)::
 
     dq/dt = -a q + b w(t),   a = 2 pi nq u,   b = 2 pi n0 sqrt(Gq(n0) u)
 
@@ -395,7 +395,7 @@ class RoadDrive:
 
     ``increments[i] = int_0^h e^{A (h - s)} B_road [qf(t_i + s), qr(t_i + s)] ds``
 
-    (SPEC 6, revised truth): the road moves within the step.
+    (docs/explanation/method.md#truth-plant): the road moves within the step.
 
     Parameters
     ----------
@@ -609,7 +609,7 @@ def continuous_wheel_inputs(
     rng: np.random.Generator,
     substeps: int = 1,
 ) -> WheelInputs:
-    """Exact ISO-road wheel inputs with the continuous road's path integrals (SPEC 6, revised).
+    """Exact ISO-road wheel inputs with the continuous road's path integrals (docs/explanation/method.md#truth-plant).
 
     The road is one stationary OU profile; with the integration step
     ``h = dt / substeps`` and the rear delay ``tau = (d + eps) h`` (``d``
@@ -1137,7 +1137,7 @@ def linear_road_drive(
     profiles: Sequence[RoadProfile], offsets: Sequence[float], speed: float, start: float, dt: float, n_steps: int,
     A: Array, B_road: Array, substeps: int = 1,
 ) -> Array:  # fmt: skip
-    """The exact increments of a linear plant over each integration step on a straight-line road (SPEC 6 for
+    """The exact increments of a linear plant over each integration step on a straight-line road (docs/explanation/method.md for
     deterministic roads): road input ``i`` is the profile ``profiles[i]`` (straight between its samples) under a
     wheel ``offsets[i]`` [m] behind the front axle, which is at ``start + u t``.
 

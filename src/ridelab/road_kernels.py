@@ -1,7 +1,7 @@
 """The road's compiled recursions (numba): the continuous road's pieces and their assembly into wheel drives, and
 first-order recursions.
 
-The continuous road (SPEC 6, revised) is drawn interval by interval of its
+The continuous road (docs/explanation/method.md#truth-plant) is drawn interval by interval of its
 sampling grid: per front step ``j`` the two parts ``A_j`` (up to the rear's
 sample point) and ``B_j`` (the rest), each a joint Gaussian vector
 ``w = [y_f, y_r, s_end]`` of the path integrals through the plant's front and

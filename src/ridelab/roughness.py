@@ -1,5 +1,5 @@
 """Road profiles as a profilometer's software reads them: the ISO 8608 displacement PSD, its fit and class, and
-the International Roughness Index (SPEC 12).
+the International Roughness Index (docs/how-to/recorded-data.md).
 
 ISO 8608:2016 (:func:`iso8608_fit`)::
 
@@ -132,7 +132,7 @@ class Iso8608Fit:
     psd: Array
 
     def document(self) -> dict[str, Any]:
-        """``road.json``'s ``iso8608`` object (SPEC 12), with the band values."""
+        """``road.json``'s ``iso8608`` object (docs/how-to/recorded-data.md), with the band values."""
         return {
             "gd_n0_m3": self.gd_n0_m3,
             "waviness": self.waviness,
@@ -217,7 +217,7 @@ def golden_car_gain(wavelength: Array) -> Array:
 
 
 def sine_iri(amplitude: float, wavelength: float, spacing: float = 0.0) -> float:
-    """The closed-form IRI of a long sine [m/km] (SPEC 12):
+    """The closed-form IRI of a long sine [m/km] (docs/how-to/recorded-data.md):
     ``1000 (2/π) |H(2πV/λ)| 2πA/λ · sinc(b/λ)`` with ``b`` the moving average's base (250 mm, or its nearest
     whole number of samples at ``spacing`` [m] > 0)."""
     base = IRI_BASE_M if spacing <= 0.0 else max(1, round(IRI_BASE_M / spacing)) * spacing
@@ -252,7 +252,7 @@ class IriResult:
     rectified: Array
 
     def document(self) -> dict[str, Any]:
-        """``road.json``'s IRI keys (SPEC 12)."""
+        """``road.json``'s IRI keys (docs/how-to/recorded-data.md)."""
         return {
             "iri_m_per_km": self.iri_m_per_km,
             "iri_segments": [{"start_m": s.start_m, "end_m": s.end_m, "iri_m_per_km": s.iri_m_per_km} for s in self.segments],
@@ -329,7 +329,7 @@ def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -
 
 @dataclass(frozen=True)
 class TrackAnalysis:
-    """SPEC 12's analysis of one wheel track: its ISO 8608 fit and IRI."""
+    """The analysis (docs/how-to/recorded-data.md) of one wheel track: its ISO 8608 fit and IRI."""
 
     iso8608: Iso8608Fit
     iri: IriResult
@@ -346,7 +346,8 @@ def analyse_track(profile: RoadProfile, segment_m: float = 100.0, name: str = "p
 def road_document(
     left: TrackAnalysis, right: TrackAnalysis | None, profile: RoadProfile, source: str, segment_m: float
 ) -> dict[str, Any]:
-    """``road.json`` (SPEC 12): ``length_m``, ``spacing_m``, ``iso8608``, ``iri_m_per_km``, ``iri_segments`` of
+    """``road.json`` (docs/how-to/recorded-data.md): ``length_m``, ``spacing_m``, ``iso8608``, ``iri_m_per_km``,
+    ``iri_segments`` of
     the (left or only) track; ``right`` the same for a right track; ``profile`` the file, ``segment_m``."""
     doc: dict[str, Any] = {
         "profile": source,

@@ -103,7 +103,7 @@ def truth_plant(d: Design) -> NonlinearPlant:
     """The scenario's truth plant for :func:`ridelab.simulation.simulate_plant`.
 
     The linear plant is the nonlinear one with every limit off and one step per
-    sample (the exact step of SPEC 6).
+    sample (the exact step of docs/explanation/method.md#truth-plant).
     """
     pl = d.scenario.plant
     dt = d.scenario.simulation.dt

@@ -1,4 +1,4 @@
-"""Closed-loop simulation (SPEC 6).
+"""Closed-loop simulation (docs/explanation/method.md#truth-plant).
 
 The truth plant is advanced exactly over each step with the force held
 (zero-order hold) and the road as it is: moving within the step (the
@@ -36,7 +36,7 @@ from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.mpc import kernel_arrays
 from ridelab.road import WheelInputs
 
-#: Built-in controller names (SPEC 10: they need no ``[controller.<name>]`` table).
+#: Built-in controller names (docs/reference/scenario.md: they need no ``[controller.<name>]`` table).
 
 #: Feedback kinds of the kernel (:mod:`ridelab.kernel`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
@@ -346,7 +346,7 @@ class Events:
     qp : dict or None — a predictive law's solves (:func:`qp_events`; ``metrics.json`` has them beside the rest)
     per_corner : dict — the counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
         ``airborne_s_<corner>``; the half car's corners are its axles). ``metrics.json`` has them under
-        ``events.per_corner`` and, as before, ``events.per_axle`` (SPEC 9: nothing renamed)
+        ``events.per_corner`` and, as before, ``events.per_axle`` (docs/reference/outputs.md: nothing renamed)
     """
 
     saturation_pct: float

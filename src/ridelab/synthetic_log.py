@@ -1,5 +1,7 @@
-"""A test-drive log drawn from ridelab's own truth (SPEC 6's continuous road, sampled exactly), for checking the
-estimator (SPEC 11) and the identification (SPEC 13) against known parameters, and for planning a test drive:
+"""A test-drive log drawn from ridelab's own truth (the continuous road (docs/explanation/method.md#truth-plant), sampled
+exactly), for checking the
+estimator (docs/how-to/recorded-data.md) and the identification (docs/how-to/identification.md) against known parameters, and
+for planning a test drive:
 how long, how fast a logger, which sensors (:func:`simulated_log`)."""
 
 from __future__ import annotations

@@ -347,7 +347,7 @@ def rank_sensors(
 ) -> tuple[list[SensorSetResult], SensorSetResult | None]:
     """Every non-empty subset of the sensors, ranked by the comfort its LQG reaches, then by margin.
 
-    Each subset gets its Kalman filter (SPEC 8 noise of each sensor, the controller's road model and
+    Each subset gets its Kalman filter (the default noise of each sensor, the controller's road model and
     recovery level) with the controller's LQR gain; sets the filter cannot be designed on (a mode no
     sensor sees) are listed with the reason. Exact statistics and exact margins, no simulation.
 

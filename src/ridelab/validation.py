@@ -101,7 +101,7 @@ class Consistency:
         return self.nees_ok and self.nis_ok and self.white
 
     def as_dict(self) -> dict[str, object]:
-        """The ``metrics.json`` form (SPEC 9 keys plus details)."""
+        """The ``metrics.json`` form (docs/reference/outputs.md keys plus details)."""
         return {
             "truth": self.truth,
             "n_runs": self.n_runs,

@@ -1,4 +1,4 @@
-"""Road-augmented design model (SPEC 4-5).
+"""Road-augmented design model (docs/explanation/method.md).
 
 The vehicle is augmented with one first-order road process per road input
 (each independent of the others: the delay from the front to the rear axle

@@ -1,4 +1,4 @@
-"""Four-degree-of-freedom half-car model (paper eqs. 3-7, SPEC section 3).
+"""Four-degree-of-freedom half-car model (paper eqs. 3-7, docs/explanation/vehicles.md).
 
 Equations of motion (displacements up, pitch ``phi`` nose down, so the body
 points above the axles are ``zsf = zs - lf*phi`` and ``zsr = zs + lr*phi``;
@@ -47,7 +47,7 @@ VELOCITIES = ("body_vel_front", "body_vel_rear", "wheel_vel_front", "wheel_vel_r
 OUTPUTS = (*PAPER_OUTPUTS, "body_acc_front", "body_acc_rear", *FORCES, *VELOCITIES)
 #: Performance outputs of the LQR cost (paper eq. 14), in weight order q1..q5.
 PERFORMANCE = ("body_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear")
-#: Sensors a scenario may choose (SPEC 3).
+#: Sensors a scenario may choose (docs/explanation/vehicles.md).
 SENSORS = (
     "body_acc",
     "pitch_acc",
@@ -111,7 +111,7 @@ class HalfCarParams(Params):
         return self.cg_to_front + self.cg_to_rear
 
 
-#: Estimate for one side of a ~6 t 4x4 off-road truck (SPEC 7). The paper's
+#: Estimate for one side of a ~6 t 4x4 off-road truck (docs/explanation/results.md). The paper's
 #: Table 1 is missing from our copy: these are NOT the paper's values, only a
 #: plausible special vehicle (bounce ~1.3 Hz, pitch ~1.8 Hz, wheel hop ~7.6/8.9 Hz).
 SPECIAL_VEHICLE = HalfCarParams(
@@ -261,7 +261,7 @@ def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
 
 #: The paper's LQG-vs-passive changes [%] (section 4 of the paper).
 PAPER_CHANGE_PCT = {"body_acc": -35.36, "susp_front": 27.92, "susp_rear": 22.38, "tyre_front": 28.43, "tyre_rear": 16.12}
-#: Signals whose RMS is reported (SPEC 9, ``controllers.<c>.rms``).
+#: Signals whose RMS is reported (docs/reference/outputs.md, ``controllers.<c>.rms``).
 RMS_SIGNALS = ("body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear", "force_front", "force_rear")
 #: A mode's name by its dominant state (messages).
 STATE_MODES = {
@@ -272,7 +272,7 @@ STATE_MODES = {
 
 def vehicle(p: HalfCarParams) -> Vehicle:
     """The half car as a :class:`~ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
-    wheelbase), the paper's performance outputs and sensors (SPEC 3)."""
+    wheelbase), the paper's performance outputs and sensors (docs/explanation/vehicles.md)."""
     Ff, Fr = static_tyre_loads(p)
     corners = tuple(
         Corner(

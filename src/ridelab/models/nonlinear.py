@@ -1,6 +1,6 @@
 """Nonlinear truth plant: actuator limit and lag, bump stops, tyre lift-off.
 
-On top of the linear vehicle (SPEC 3; any :class:`~ridelab.models.vehicle.Vehicle`),
+On top of the linear vehicle (docs/explanation/vehicles.md; any :class:`~ridelab.models.vehicle.Vehicle`),
 with ``delta`` the suspension deflection (half car front: ``zsf - zuf``) and
 ``t = zu - q`` the tyre deflection of a corner:
 

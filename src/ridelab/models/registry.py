@@ -3,7 +3,7 @@
 Each :class:`VehicleModel` names its parameter set and presets, builds its
 :class:`~ridelab.models.vehicle.Vehicle`, and gives the scenario defaults that
 depend on the model: the LQR weights of its performance outputs, the default
-sensors and every sensor's default noise (SPEC 8 for the half car), and the
+sensors and every sensor's default noise (docs/explanation/method.md#kalman-filter), and the
 parameter groups of the robustness sweep. A new vehicle is a new entry here.
 """
 
