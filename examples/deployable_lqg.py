@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ridelab.config import builtin
 from ridelab.design import design
-from ridelab.export import controller_export, write_export
+from ridelab.export import controller_export, recorded_run, write_export
 
 d = design(builtin())  # its lqg_robust: ltr = "auto", disk_margin = 0.5
 ctrl = d.controllers["lqg_robust"]
@@ -26,12 +26,25 @@ cc = shutil.which("cc")
 if cc is None:
     print("no C compiler here: compile ridelab_lqg_robust.c on the target (C99, libm only)")
 else:
+    # one second of the paper road's sensor samples, from a recorded run of ridelab's compiled loop, and the forces
+    # the controller gave there: the C program must give the same
+    rec = recorded_run(d, "lqg_robust", 1000, seed=1)
+    rows = ",\n".join("    {" + ", ".join(repr(float(v)) for v in row) + "}" for row in rec.y)
+    ref = ",\n".join("    {" + ", ".join(repr(float(v)) for v in row) + "}" for row in rec.u)
+    (out / "samples.h").write_text(
+        f"static const double Y[{rec.y.shape[0]}][{rec.y.shape[1]}] = {{\n{rows}\n}};\n"
+        f"static const double U_REF[{rec.u.shape[0]}][{rec.u.shape[1]}] = {{\n{ref}\n}};\n",
+        encoding="utf-8",
+    )
     main = out / "main.c"
     main.write_text(
-        '#include <stdio.h>\n#include "ridelab_lqg_robust.h"\nint main(void) {\n'
-        f"    double y[{len(e.sensors)}] = {{0}}, u[{len(e.forces)}];\n    lqg_robust_init();\n"
-        "    for (int k = 0; k < 1000; ++k) lqg_robust_step(y, u);\n"
-        '    printf("u = %g %g N after 1 s of zero sensor samples\\n", u[0], u[1]);\n    return 0;\n}\n',
+        '#include <math.h>\n#include <stdio.h>\n#include "ridelab_lqg_robust.h"\n#include "samples.h"\n'
+        "int main(void) {\n"
+        f"    double u[{len(e.forces)}], worst = 0.0;\n    lqg_robust_init();\n"
+        f"    for (int k = 0; k < {rec.y.shape[0]}; ++k) {{\n        lqg_robust_step(Y[k], u);\n"
+        f"        for (int i = 0; i < {len(e.forces)}; ++i) worst = fmax(worst, fabs(u[i] - U_REF[k][i]));\n    }}\n"
+        f'    printf("1 s of the paper road\'s sensor samples: last u = %g %g N; largest difference from ridelab\'s '
+        f'forces %.3g N\\n", u[0], u[1], worst);\n    return 0;\n}}\n',
         encoding="utf-8",
     )
     exe = out / "controller"

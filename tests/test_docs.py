@@ -100,3 +100,21 @@ def test_the_code_cites_pages_of_the_repository_that_exist() -> None:
             headings = (DOCS / page).read_text(encoding="utf-8")
             assert f"{{#{anchor}}}" in headings or re.search(rf"^#+ .*{anchor.replace('-', '.')}", headings, re.M | re.I), (
                 page, anchor)
+
+
+def test_a_verdict_says_why() -> None:
+    # the words the tool shows are documentation too: a failed check names the statistic, and a recovered filter's
+    # over-stated uncertainty is by design
+    from ridelab.page import consistency_reason
+
+    c = {"consistent": False, "nees_mean": 9.0, "nees_band": [8.1, 12.1], "nis_mean": 3.95, "nis_band": [4.58, 7.61],
+         "whiteness_max": 0.001, "whiteness_bound_family": 0.0028}  # fmt: skip
+    recovered = {"design": {"ltr": {"level": 2239.0}}}
+    assert consistency_reason(recovered, c) == ("NIS 3.95 below its band's 4.58: by design — loop transfer recovery "
+                                                "adds fictitious actuator noise to the filter, so it over-states its "
+                                                "uncertainty")  # fmt: skip
+    assert consistency_reason({"design": {}}, c) == "NIS 3.95 below its band's 4.58"
+    high = {**c, "nis_mean": 9.0}
+    assert "above its band's 7.61" in consistency_reason(recovered, high)
+    assert "by design" not in consistency_reason(recovered, high)  # (too confident is no design)
+    assert consistency_reason(recovered, {**c, "consistent": True}) == ""

@@ -32,3 +32,6 @@ def test_example_runs(script: str, tmp_path: Path, monkeypatch: pytest.MonkeyPat
         "recorded_log.py": "drive.toml",
     }[script]
     assert expected in out, out
+    if script == "deployable_lqg.py" and "largest difference" in out:  # (with a C compiler) it does what it says
+        worst = float(out.rsplit("forces ", 1)[1].split(" N")[0])
+        assert worst < 1e-6, out

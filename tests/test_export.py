@@ -16,11 +16,9 @@ from typer.testing import CliRunner
 from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.design import Design, design
-from ridelab.draws import unit_noise, wheel_road
 from ridelab.errors import ScenarioError
-from ridelab.export import c_source, controller_export, write_export
+from ridelab.export import c_source, controller_export, recorded_run, write_export
 from ridelab.faults import FaultSpec, draw_faults
-from ridelab.simulation import controller_arrays, linear_kernel_plant, run_controller
 
 runner = CliRunner()
 
@@ -41,24 +39,17 @@ def _compile(tmp: Path, name: str, e: object) -> ctypes.CDLL:
 def _recorded(d: Design, name: str, faulty: bool) -> tuple[np.ndarray, np.ndarray, object]:
     """A recorded run of the kernel: the sensor samples the controller saw (NaN where missing) and its forces."""
     n = 4000
-    road = wheel_road(d, np.random.default_rng(3), n)
-    kp = linear_kernel_plant(d.truth, road, d.dt)
     c = d.controllers[name]
-    e = controller_export(d, name)
-    noise = unit_noise(np.random.default_rng(4), n, sensors=d.vehicle.sensors)
     faults = None
     if faulty:
         assert c.kalman is not None
         specs = {s: FaultSpec(nan_rate=0.01, spike_rate=0.002, dropouts=((1.0, 1.2),)) for s in c.kalman.sensors[:3]}
         seeds = dict(zip(c.kalman.sensors, np.random.SeedSequence(5).spawn(len(c.kalman.sensors)), strict=True))
         faults = draw_faults(specs, c.kalman.sensors, c.kalman.noise_std, d.dt, n, seeds)
-    S, F, _, _, _ = run_controller(kp, c, noise, faults, 0, e.gate, e.partial)
-    arr = controller_arrays(kp, c, noise, faults, 0, e.gate, e.partial)
-    F_prev = np.vstack([np.zeros((1, F.shape[1])), F[:-1]])
-    y = S @ arr.Cs.T + F_prev @ arr.Ds_u.T + arr.d[..., 0]
-    y[arr.missing[..., 0]] = np.nan
-    assert np.array_equal(np.isfinite(y), ~arr.missing[..., 0] & np.isfinite(arr.d[..., 0]))
-    return y, F, e
+    rec = recorded_run(d, name, n, 3, faults)
+    if faulty:
+        assert np.isnan(rec.y).any()
+    return rec.y, rec.u, controller_export(d, name)
 
 
 @pytest.mark.parametrize("faulty", [False, True])

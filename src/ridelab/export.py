@@ -663,3 +663,57 @@ def write_export(e: ExportedController, fmt: str, folder: Any) -> list[Any]:
         s.write_text(source, encoding="utf-8")
         return [h, s]
     raise ScenarioError("--format", fmt, f"one of {', '.join(FORMATS)}")
+
+
+@dataclass(frozen=True)
+class RecordedRun:
+    """What an exported controller sees and does on a recorded run of the compiled loop, to check a deployment with.
+
+    Parameters
+    ----------
+    y : ndarray, shape (n_steps, n_sensors)
+        The sensor samples at each `t_k`, in the export's sensor order and units (NaN where a sample is missing).
+    u : ndarray, shape (n_steps, n_forces)
+        The forces the controller commanded from them [N].
+    """
+
+    y: Array
+    u: Array
+
+
+def recorded_run(d: Any, name: str, n_steps: int, seed: int, faults: Any = None) -> RecordedRun:
+    """The sensor samples and forces of controller `name` on `n_steps` of the scenario's road, run through the compiled
+    kernel on the linear truth: fed `y` one sample after the other, an exported controller (`c_source`) must give `u`.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design (`ridelab.design.design`).
+    name : str
+        An estimating controller of it.
+    n_steps : int
+        Samples to record.
+    seed : int
+        The seed of the road and of the sensor noise (two child streams).
+    faults : FaultSamples or None
+        Sensor faults on the run (`ridelab.faults.draw_faults`), or None.
+
+    Returns
+    -------
+    RecordedRun
+    """
+    from ridelab.draws import unit_noise, wheel_road
+    from ridelab.simulation import controller_arrays, linear_kernel_plant, run_controller
+
+    e = controller_export(d, name)
+    road_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)
+    road = wheel_road(d, np.random.default_rng(road_seq), n_steps)
+    kp = linear_kernel_plant(d.truth, road, d.dt)
+    c = d.controllers[name]
+    noise = unit_noise(np.random.default_rng(noise_seq), n_steps, sensors=d.vehicle.sensors)
+    S, F, _, _, _ = run_controller(kp, c, noise, faults, 0, e.gate, e.partial)
+    arr = controller_arrays(kp, c, noise, faults, 0, e.gate, e.partial)
+    F_prev = np.vstack([np.zeros((1, F.shape[1])), F[:-1]])  # (the sensors see the force held since t_{k-1})
+    y = S @ arr.Cs.T + F_prev @ arr.Ds_u.T + arr.d[..., 0]
+    y[arr.missing[..., 0]] = np.nan
+    return RecordedRun(y=y, u=F)

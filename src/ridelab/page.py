@@ -25,6 +25,43 @@ FIGURES = {
 }
 
 
+
+def consistency_reason(entry: dict[str, Any], c: dict[str, Any]) -> str:
+    """Why an estimator check failed, in words: which statistic left its band and, for a filter with loop transfer
+    recovery that over-states its uncertainty, that this is by design.
+
+    Parameters
+    ----------
+    entry : dict
+        The controller's block of ``metrics.json`` (``controllers.<name>``).
+    c : dict
+        One of its consistency checks (``estimation.consistency`` or ``consistency_design_model``).
+
+    Returns
+    -------
+    str
+        Empty for a consistent filter.
+    """
+    if c["consistent"]:
+        return ""
+    parts = []
+    for stat in ("nees", "nis"):
+        mean, (lo, hi) = c[f"{stat}_mean"], c[f"{stat}_band"]
+        if mean < lo:
+            parts.append(f"{stat.upper()} {mean:.2f} below its band's {lo:.2f}")
+        elif mean > hi:
+            parts.append(f"{stat.upper()} {mean:.2f} above its band's {hi:.2f}")
+    if c["whiteness_max"] > c["whiteness_bound_family"]:
+        parts.append(f"innovations coloured ({c['whiteness_max']:.4f} > {c['whiteness_bound_family']:.4f})")
+    why = "; ".join(parts) or "outside a band"
+    ltr = (entry.get("design") or {}).get("ltr") or {}
+    low = c["nis_mean"] < c["nis_band"][0] or c["nees_mean"] < c["nees_band"][0]
+    if ltr.get("level", 0) > 0 and low:
+        why += (": by design — loop transfer recovery adds fictitious actuator noise to the filter, so it over-states its "
+                "uncertainty")  # fmt: skip
+    return why
+
+
 def _png_size(data: bytes) -> tuple[int, int]:
     """Width and height of a PNG from its IHDR chunk [px]."""
     if data[:8] != b"\x89PNG\r\n\x1a\n":
@@ -82,7 +119,7 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
             if k:
                 consistency_rows.append([c, truth, _f(k.get("nees_mean"), ".2f"), _band(k.get("nees_band")),
                                          _f(k.get("nis_mean"), ".2f"), _band(k.get("nis_band")),
-                                         "yes" if k.get("consistent") else "no"])  # fmt: skip
+                                         "yes" if k.get("consistent") else f"no: {consistency_reason(ctrl[c], k)}"])  # fmt: skip
     margin_rows = []
     for c in changed:
         des = ctrl[c].get("design") or {}

@@ -22,6 +22,7 @@ from ridelab.csvout import write_csv
 from ridelab.design import Design
 from ridelab.models.registry import MODELS
 from ridelab.models.vehicle import signal_unit
+from ridelab.page import consistency_reason
 from ridelab.parallel import in_parallel, workers
 from ridelab.pipeline import RunResult
 
@@ -440,10 +441,7 @@ def consistency_lines(metrics: dict[str, Any]) -> list[str]:
             c = est.get(key)
             if c is None:
                 continue
-            verdict = "CONSISTENT" if c["consistent"] else "NOT consistent"
-            ltr = entry.get("design", {}).get("ltr") or {}
-            if not c["consistent"] and ltr.get("level", 0) > 0:
-                verdict += " (by design: loop transfer recovery models fictitious force noise)"
+            verdict = "CONSISTENT" if c["consistent"] else f"NOT consistent ({consistency_reason(entry, c)})"
             lines.append(
                 f"{name}: Kalman filter on {label} ({c['n_runs']} runs): {verdict} — "
                 f"NEES {c['nees_mean']:.2f} (95% band [{c['nees_band'][0]:.2f}, {c['nees_band'][1]:.2f}], "
