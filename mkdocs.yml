@@ -5,6 +5,7 @@ site_dir: site
 strict: true
 theme:
   name: material
+  font: false                 # (no fonts from the network: the site works offline)
   features:
     - navigation.sections
     - navigation.top

@@ -118,3 +118,84 @@ def test_a_verdict_says_why() -> None:
     assert "above its band's 7.61" in consistency_reason(recovered, high)
     assert "by design" not in consistency_reason(recovered, high)  # (too confident is no design)
     assert consistency_reason(recovered, {**c, "consistent": True}) == ""
+
+
+#: Injected into every page of a copy of the built site (the test's only script): each page reports its console
+#: errors, uncaught errors and undecoded images to the page that frames it.
+PAGE_PROBE = """<script>
+(function () {
+  var errs = [];
+  window.addEventListener("error", function (e) {
+    var t = e.target || {};
+    errs.push("error: " + (e.message || t.src || t.href || (t.tagName + " " + (t.outerHTML || "").slice(0, 120))));
+  }, true);
+  var _err = console.error; console.error = function () { errs.push("console: " + Array.from(arguments).join(" "));
+    _err.apply(console, arguments); };
+  window.addEventListener("load", function () {
+    setTimeout(function () {
+      var imgs = Array.from(document.images);
+      var bad = imgs.filter(function (i) { return !(i.complete && i.naturalWidth > 0); }).map(function (i) { return i.src; });
+      top.__results = top.__results || {};
+      top.__results[location.pathname] = {images: imgs.length, undecoded: bad, errors: errs};
+    }, 300);
+  });
+})();
+</script>"""
+
+
+def test_built_site_loads_in_chromium_without_errors(tmp_path: Path) -> None:
+    import functools
+    import http.server
+    import json
+    import shutil
+    import subprocess
+    import threading
+
+    mkdocs = shutil.which("mkdocs")
+    exe = shutil.which("chromium") or shutil.which("chromium-browser") or shutil.which("google-chrome")
+    if mkdocs is None or exe is None:
+        pytest.skip("needs mkdocs (the docs extra) and Chromium (.ci/run installs both)")
+    site = tmp_path / "site"
+    subprocess.run([mkdocs, "build", "--strict", "--quiet", "--site-dir", str(site)], cwd=DOCS.parent, check=True,
+                   capture_output=True, env={**__import__("os").environ, "NO_MKDOCS_2_WARNING": "1"})  # fmt: skip
+    index = json.loads((site / "search" / "search_index.json").read_text(encoding="utf-8"))
+    assert len(index["docs"]) > 50  # the search index exists and holds the pages' sections
+    pages = sorted(p.relative_to(site).as_posix() for p in site.rglob("index.html"))
+    assert len(pages) >= 15
+    for p in pages:
+        f = site / p
+        f.write_text(f.read_text(encoding="utf-8").replace("<head>", "<head>" + PAGE_PROBE, 1), encoding="utf-8")
+    frames = "".join(f'<iframe src="/{p}" width="1200" height="900"></iframe>' for p in pages)
+    (site / "__probe.html").write_text(
+        "<html><body>" + frames + "<pre id='probe'></pre><script>window.addEventListener('load', function () {"
+        "setTimeout(function () { document.getElementById('probe').textContent = JSON.stringify(window.__results || {});"
+        "}, 2000); });</script></body></html>", encoding="utf-8")  # fmt: skip
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(site))
+
+    class Quiet(http.server.ThreadingHTTPServer):
+        def handle_error(self, request: object, client_address: object) -> None:  # (a closed connection: not ours)
+            pass
+
+    server = Quiet(("127.0.0.1", 0), handler)
+    server.RequestHandlerClass.log_message = lambda *a, **k: None  # type: ignore[method-assign]
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        url = f"http://127.0.0.1:{server.server_address[1]}/__probe.html"
+        dom = subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                              "--virtual-time-budget=30000", "--dump-dom", url],
+                             capture_output=True, text=True, timeout=180, check=True).stdout  # fmt: skip
+    finally:
+        server.shutdown()
+        server.server_close()
+    m = re.search(r"<pre id=\"probe\">(.*?)</pre>", dom, flags=re.S)
+    assert m is not None, dom[-2000:]
+    import html as html_mod
+
+    results = json.loads(html_mod.unescape(m.group(1)))
+    assert len(results) == len(pages), sorted(set(f"/{p}" for p in pages) - set(results))
+    images = 0
+    for path, r in results.items():
+        assert not r["errors"], (path, r["errors"])
+        assert not r["undecoded"], (path, r["undecoded"])
+        images += r["images"]
+    assert images >= 5  # the measured figures are on their pages
