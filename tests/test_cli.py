@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.config import Scenario, builtin, builtin_text, parse_scenario
 
@@ -45,6 +46,7 @@ def test_run_writes_the_contracted_outputs(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "-35.36" in res.stdout and "body_acc" in res.stdout  # the paper's change beside ridelab's
     m = json.loads((out / "metrics.json").read_text())
+    conforms(m, "metrics")
     assert set(m) >= {"version", "scenario", "controllers", "design"}
     assert m["scenario"]["name"] == "short" and m["scenario"]["vehicle"]["sprung_mass"] == 3000.0
     assert set(m["scenario"]) == {
@@ -267,6 +269,7 @@ def test_analyze_writes_exact_metrics_only(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "-35.36" in res.stdout and "exact" in res.stdout
     m = json.loads((out / "metrics.json").read_text())
+    conforms(m, "metrics")
     for e in m["controllers"].values():
         assert "rms" not in e and set(e["rms_exact"]) == RMS_KEYS
         assert set(e["comfort"]) >= {"a_w", "vdv", "class"}
@@ -299,6 +302,7 @@ def test_table_defined_but_not_listed_warns_and_runs(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "ridelab: warning: controller.spare: defined but not listed" in res.stderr
     m = json.loads((tmp_path / "w" / "metrics.json").read_text())
+    conforms(m, "metrics")
     assert list(m["controllers"]) == ["passive", "lqr"]
 
 
@@ -353,6 +357,7 @@ def test_a_road_event_is_simulated_and_its_exact_columns_are_not_applicable(tmp_
     res = runner.invoke(app, ["run", str(_write(tmp_path, BUMP)), "--out", str(out), "--no-figures"])
     assert res.exit_code == 0, res.output
     m = json.loads((out / "metrics.json").read_text())
+    conforms(m, "metrics")
     assert m["exact_statistics"].startswith("not applicable")
     p, lqr = m["controllers"]["passive"], m["controllers"]["lqr"]
     assert p["rms_exact"] is None and lqr["change_pct_exact"] is None and p["road_holding"]["exact"] is None
@@ -365,9 +370,11 @@ def test_a_road_event_is_simulated_and_its_exact_columns_are_not_applicable(tmp_
         ok = runner.invoke(app, [command, str(_write(tmp_path, BUMP)), "--out", str(tmp_path / command), "--no-figures"])
         assert ok.exit_code == 0, (command, ok.output)
     a = json.loads((tmp_path / "analyze" / "metrics.json").read_text())
+    conforms(a, "metrics")
     assert a["exact_statistics"].startswith("not applicable") and a["controllers"]["lqr"]["rms_exact"] is None
     assert a["controllers"]["lqr"]["design"]["margins"]["disk_margin"]["alpha"] > 0
     r = json.loads((tmp_path / "robustness" / "robustness.json").read_text())
+    conforms(r, "robustness")
     assert r["all_stable"] and all(p["change_pct"]["lqr"]["body_acc"] is None for p in r["sweep"])
     bad = runner.invoke(app, ["tune", str(_write(tmp_path, BUMP)), "--controller", "lqr", "--out", str(tmp_path / "x")])
     assert bad.exit_code == 2 and "ridelab: error: road.kind = 'bump'" in bad.stderr, bad.stderr
@@ -412,6 +419,7 @@ def test_an_opencrg_track_is_simulated(tmp_path: Path) -> None:
     res = runner.invoke(app, ["run", str(_write(tmp_path, text)), "--out", str(tmp_path / "o"), "--no-figures"])
     assert res.exit_code == 0, res.output
     m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    conforms(m, "metrics")
     assert m["controllers"]["lqr"]["rms_exact"] is None and m["controllers"]["passive"]["rms"]["body_acc"] > 0
 
 

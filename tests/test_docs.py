@@ -199,3 +199,17 @@ def test_built_site_loads_in_chromium_without_errors(tmp_path: Path) -> None:
         assert not r["undecoded"], (path, r["undecoded"])
         images += r["images"]
     assert images >= 5  # the measured figures are on their pages
+
+
+def test_every_json_output_has_a_valid_schema() -> None:
+    import json
+
+    import jsonschema
+
+    names = {p.name.split(".")[0] for p in (DOCS / "reference" / "schemas").glob("*.schema.json")}
+    assert names >= {"metrics", "robustness", "tune", "estimate", "road", "identified"}
+    for n in names:
+        schema = json.loads((DOCS / "reference" / "schemas" / f"{n}.schema.json").read_text(encoding="utf-8"))
+        jsonschema.Draft202012Validator.check_schema(schema)
+    outputs = (DOCS / "reference" / "outputs.md").read_text(encoding="utf-8")
+    assert all(f"schemas/{n}.schema.json" in outputs for n in names)

@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from log_reference import dense_transition
+from output_schemas import conforms
 from ridelab import identification as idn
 from ridelab.cli import app
 from ridelab.config import load_scenario, parse_scenario
@@ -373,6 +374,7 @@ def test_identify_command_writes_spec_13(tmp_path: Path, fits: list) -> None:  #
     assert res.exit_code == 0, res.output
     assert res.stdout.lstrip().startswith("CONVERGED"), res.stdout
     doc = json.loads((out / "identified.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict {c}"))
+    conforms(doc, "identified")
     assert set(doc) >= {"parameters", "correlation", "log_likelihood", "n_samples", "iterations", "converged",
                         "validation"}  # fmt: skip
     for k in KEYS:

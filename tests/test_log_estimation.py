@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from log_reference import reference_estimate
+from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.errors import ScenarioError
@@ -275,6 +276,7 @@ def test_estimate_command_writes_spec_11(tmp_path: Path, drive: dict) -> None:  
     assert res.exit_code == 0, res.output
     assert res.stdout.splitlines()[0].startswith("CONSISTENT")  # the verdict first
     doc = json.loads((out / "estimate.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    conforms(doc, "estimate")
     for key in ("sample_period_s", "n_samples", "missing", "speed_kmh", "road", "offsets", "consistency", "profile",
                 "log_likelihood"):  # fmt: skip
         assert key in doc

@@ -13,6 +13,7 @@ import pytest
 import scipy.optimize as so
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.control import discrete_lqr_gain
@@ -283,6 +284,7 @@ def test_run_and_analyze_report_the_constrained_law(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "m: MPC, horizon 10 steps" in res.output and "worst KKT residual" in res.output
     doc = json.loads((tmp_path / "run" / "metrics.json").read_text(encoding="utf-8"))
+    conforms(doc, "metrics")
     m, dl = doc["controllers"]["m"], doc["controllers"]["dlqg"]
     assert m["rms_exact_law"].startswith("unconstrained") and "rms_exact_law" not in dl
     assert m["rms_exact"] == pytest.approx(dl["rms_exact"], rel=1e-9)  # the unconstrained law is dLQG's

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.cli import app
 
 runner = CliRunner()
@@ -71,6 +72,7 @@ def test_report_of_a_run_folder_renders_in_chromium(tmp_path: Path) -> None:
     html = html_path.read_text(encoding="utf-8")
     assert "<script" not in html.lower() and "http://" not in html and "https://" not in html  # self-contained
     metrics = json.loads((run_dir / "metrics.json").read_text(encoding="utf-8"))
+    conforms(metrics, "metrics")
     # the comparison table holds the run's numbers
     lqg = metrics["controllers"]["lqg"]["change_pct_exact"]["body_acc"]
     assert f"{lqg:+.2f}" in html

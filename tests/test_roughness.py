@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.errors import ScenarioError
 from ridelab.road import RoadProfile
@@ -180,6 +181,7 @@ def test_road_command_writes_spec_12(tmp_path: Path) -> None:
     res = runner.invoke(app, ["road", str(f), "--out", str(out), "--segment", "50"])
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "road.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
+    conforms(doc, "road")
     assert doc["length_m"] == pytest.approx(599.9) and doc["spacing_m"] == pytest.approx(0.1)
     assert set(doc["iso8608"]) >= {"gd_n0_m3", "waviness", "band_cycles_per_m", "iso_class"}
     assert len(doc["iri_segments"]) == 12
@@ -201,6 +203,7 @@ def test_road_command_reads_opencrg(tmp_path: Path) -> None:
     res = runner.invoke(app, ["road", str(tmp_path / "t.crg"), "--out", str(out), "--no-figures"])
     assert res.exit_code == 0, res.output
     doc = json.loads((out / "road.json").read_text())
+    conforms(doc, "road")
     assert doc["iri_m_per_km"] == pytest.approx(sine_iri(0.004, 10.0, 0.1), rel=0.02)  # (400 m: the start's share)
 
 

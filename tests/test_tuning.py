@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.config import load_scenario, parse_scenario
 from ridelab.control import lqr
@@ -89,6 +90,7 @@ def test_tune_cli_writes_a_ready_scenario(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert "Pareto front" in res.stdout and "designs/s" in res.stdout
     doc = json.loads((out / "tune.json").read_text())
+    conforms(doc, "tune")
     assert set(doc) >= {"constraints", "reference", "passive", "front", "best", "verdict"}
     tuned = load_scenario(out / "tuned.toml")  # a ready scenario file, with the chosen design's weights
     chosen = doc["best"] or doc["front"][0]

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.analysis import exact_rms
 from ridelab.cli import app
 from ridelab.config import parse_scenario
@@ -119,6 +120,7 @@ def test_quarter_car_cli_run_analyze_and_robustness(tmp_path: Path) -> None:
     header = (tmp_path / "r" / "timeseries.csv").read_text(encoding="utf-8").splitlines()[0].split(",")
     assert header[:2] == ["t", "road"] and "lqg.susp" in header
     rob = json.loads((tmp_path / "b" / "robustness.json").read_text(encoding="utf-8"))
+    conforms(rob, "robustness")
     assert {p["parameter"] for p in rob["sweep"]} == {"sprung_mass", "spring", "damper", "tyre"}
     assert analyze(parse_scenario(_quarter())).metrics["controllers"]["lqg"]["rms_exact"]["susp"] > 0
 
@@ -265,11 +267,13 @@ def test_full_car_cli_run_analyze_and_robustness_with_every_controller_kind(tmp_
         out = runner.invoke(app, args)
         assert out.exit_code == 0, (args, out.output)
     m = json.loads((tmp_path / "r" / "metrics.json").read_text(encoding="utf-8"))
+    conforms(m, "metrics")
     assert m["controllers"]["prev"]["rms_exact"]["roll_acc"] > 0 and m["controllers"]["semi"]["rms_exact"] is None
     assert "a_w_roll" in m["controllers"]["prev"]["comfort"]
     header = (tmp_path / "r" / "timeseries.csv").read_text(encoding="utf-8").splitlines()[0].split(",")
     assert header[:5] == ["t", "road_front_left", "road_front_right", "road_rear_left", "road_rear_right"]
     rob = json.loads((tmp_path / "b" / "robustness.json").read_text(encoding="utf-8"))
+    conforms(rob, "robustness")
     assert "roll_inertia" in {q["parameter"] for q in rob["sweep"]} and "prev" in rob["margins"]
 
 
