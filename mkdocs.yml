@@ -52,6 +52,7 @@ nav:
       - Scenario file: reference/scenario.md
       - An annotated scenario file: reference/scenario-example.md
       - Output files: reference/outputs.md
+      - "API: the first calls": reference/api.md
       - "API: predictive control": reference/api-mpc.md
   - Explanation:
       - The method: explanation/method.md

@@ -213,3 +213,32 @@ def test_every_json_output_has_a_valid_schema() -> None:
         jsonschema.Draft202012Validator.check_schema(schema)
     outputs = (DOCS / "reference" / "outputs.md").read_text(encoding="utf-8")
     assert all(f"schemas/{n}.schema.json" in outputs for n in names)
+
+
+#: The public API the docs' reference documents: numpydoc-validated. The functions a user calls first need an
+#: Examples section too (run as doctests below).
+FIRST_CALLS = ("ridelab.pipeline.run", "ridelab.config.load_scenario", "ridelab.config.parse_scenario",
+               "ridelab.config.builtin", "ridelab.design.design", "ridelab.exact.exact_statistics")  # fmt: skip
+PUBLIC = (*FIRST_CALLS, "ridelab.mpc.condense", "ridelab.mpc.solve", "ridelab.mpc.mpc_problem", "ridelab.mpc.kkt_residual",
+          "ridelab.mpc.prediction", "ridelab.mpc.soft_weights", "ridelab.mpc.MpcProblem", "ridelab.mpc.SoftRow",
+          "ridelab.mpc.Solution", "ridelab.export.recorded_run", "ridelab.export.RecordedRun")  # fmt: skip
+#: The allow-list: no See Also sections (SA01) nor extended summaries everywhere (ES01); Examples (EX01) only where
+#: FIRST_CALLS does not require them.
+ALLOWED = {"SA01", "ES01", "EX01"}
+
+
+@pytest.mark.parametrize("name", PUBLIC)
+def test_public_docstrings_are_numpydoc(name: str) -> None:
+    from numpydoc.validate import validate
+
+    errors = [(code, msg) for code, msg in validate(name)["errors"]
+              if code not in ALLOWED or (code == "EX01" and name in FIRST_CALLS)]  # fmt: skip
+    assert not errors, errors
+
+
+@pytest.mark.parametrize("module", sorted({n.rsplit(".", 1)[0] for n in FIRST_CALLS}))
+def test_first_calls_examples_run(module: str) -> None:
+    import importlib
+
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
+    assert result.failed == 0 and result.attempted >= 1

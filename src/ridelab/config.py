@@ -545,11 +545,30 @@ def _allowed(err: Any, model: type[BaseModel], loc: tuple[int | str, ...]) -> st
 def parse_scenario(data: dict[str, Any]) -> Scenario:
     """Validate a scenario mapping (as read from TOML).
 
+    The mapping has the scenario file's sections and keys (docs/reference/scenario.md); what it leaves out takes its
+    default.
+
+    Parameters
+    ----------
+    data : dict
+        The scenario's sections and keys.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
+
     Raises
     ------
     ScenarioError
-        On the first bad key: unknown key, wrong type, value out of range, or
-        an inconsistent combination (see :func:`check_scenario`).
+        On the first bad key: unknown key, wrong type, value out of range, or an inconsistent combination (see
+        `check_scenario`).
+
+    Examples
+    --------
+    >>> sc = parse_scenario({"road": {"iso_class": "D"}, "simulation": {"controllers": ["passive", "lqg"]}})
+    >>> sc.road.iso_class, sc.simulation.dt
+    ('D', 0.001)
     """
     try:
         sc = Scenario.model_validate(data)
@@ -797,10 +816,30 @@ def _check_mpc(sc: Scenario, key: str, t: Any) -> None:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file.
 
+    Every key is checked: its type, its range and its combination with the others (docs/reference/scenario.md).
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML file.
+
+    Returns
+    -------
+    Scenario
+        The validated scenario, every default filled in.
+
     Raises
     ------
     ScenarioError
         If the file is missing, unreadable or not TOML, or any key is bad.
+
+    Examples
+    --------
+    >>> import pathlib, tempfile
+    >>> f = pathlib.Path(tempfile.mkdtemp()) / "s.toml"
+    >>> _ = f.write_text('[road]\\niso_class = "D"\\nspeed_kmh = 50.0\\n', encoding="utf-8")
+    >>> load_scenario(f).road.speed_kmh
+    50.0
     """
     p = Path(path)
     try:
@@ -833,7 +872,18 @@ def builtin_text() -> str:
 
 
 def builtin() -> Scenario:
-    """The built-in paper scenario."""
+    """The built-in paper scenario: the special vehicle's half car on an ISO 8608 class-E road at 30 km/h.
+
+    Returns
+    -------
+    Scenario
+        The scenario of `ridelab run` without a file (`ridelab scenario show` prints it).
+
+    Examples
+    --------
+    >>> builtin().simulation.controllers
+    ['passive', 'lqr', 'lqg', 'lqg_robust']
+    """
     return parse_scenario(tomllib.loads(builtin_text()))
 
 

@@ -171,6 +171,19 @@ def fastest_mode(A: Array, states: tuple[str, ...], names: Any = None) -> tuple[
 def design(sc: Scenario) -> Design:
     """Build the models and design every controller of the scenario.
 
+    Everything is checked before anything is simulated: the vehicle's parameters, the step against the fastest mode,
+    each gain, filter and recovery level, each sampled loop's stability.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A validated scenario.
+
+    Returns
+    -------
+    Design
+        The models, the scenario's LQR and filter and every listed controller (`Design.controllers`, passive first).
+
     Raises
     ------
     ScenarioError
@@ -179,6 +192,13 @@ def design(sc: Scenario) -> Design:
     DesignError
         If a gain or a filter cannot be designed, the sampled loop is unstable
         or a recovery target cannot be reached.
+
+    Examples
+    --------
+    >>> from ridelab.config import builtin
+    >>> d = design(builtin())
+    >>> list(d.controllers), d.controllers["lqg"].feedback
+    (['passive', 'lqr', 'lqg', 'lqg_robust'], 'estimate')
     """
     if sc.road.auto:
         key = "road.gq_n0" if sc.road.gq_n0 == "auto" else "road.iso_class"

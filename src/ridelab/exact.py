@@ -45,12 +45,29 @@ def require_random_road(d: Design, what: str) -> None:
 def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
     """Exact stationary statistics of one controller (no simulation).
 
+    The closed loop on the scenario's truth, the rear road delayed exactly (docs/explanation/method.md#exact-statistics).
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design (`ridelab.design.design`).
+    ctrl : ControllerDesign
+        One of its controllers (`d.controllers[name]`).
+
     Returns
     -------
     dict
-        ``rms_exact`` (the delayed-road plant, docs/explanation/method.md#truth-plant), ``rms_design_model``
-        (Lyapunov with the design model as truth), ``a_w``, ``a_w_pitch`` and ``a_w_roll``
-        (ISO 2631 Wk / We weighted RMS from the exact PSD; None for an axis the vehicle does not have).
+        `rms_exact` (the delayed-road plant), `rms_design_model` (Lyapunov with the design model as truth), `a_w`,
+        `a_w_pitch` and `a_w_roll` (ISO 2631 Wk / We weighted RMS from the exact PSD; None for an axis the vehicle does
+        not have), in the signals' units.
+
+    Examples
+    --------
+    >>> from ridelab.config import builtin
+    >>> from ridelab.design import design
+    >>> d = design(builtin())
+    >>> round(exact_statistics(d, d.controllers["lqg"])["rms_exact"]["body_acc"], 3)
+    1.815
     """
     rms = exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
     axes = d.vehicle.comfort

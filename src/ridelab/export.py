@@ -682,8 +682,10 @@ class RecordedRun:
 
 
 def recorded_run(d: Any, name: str, n_steps: int, seed: int, faults: Any = None) -> RecordedRun:
-    """The sensor samples and forces of controller `name` on `n_steps` of the scenario's road, run through the compiled
-    kernel on the linear truth: fed `y` one sample after the other, an exported controller (`c_source`) must give `u`.
+    """The sensor samples and forces of a controller on a recorded run, to check an exported controller with.
+
+    Controller `name` on `n_steps` of the scenario's road, run through the compiled kernel on the linear truth: fed `y`
+    one sample after the other, an exported controller (`c_source`) must give `u`.
 
     Parameters
     ----------
@@ -701,6 +703,7 @@ def recorded_run(d: Any, name: str, n_steps: int, seed: int, faults: Any = None)
     Returns
     -------
     RecordedRun
+        The samples `y` and the forces `u`.
     """
     from ridelab.draws import unit_noise, wheel_road
     from ridelab.simulation import controller_arrays, linear_kernel_plant, run_controller

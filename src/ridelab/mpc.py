@@ -87,8 +87,9 @@ class SoftRow:
 
 @dataclass(frozen=True)
 class MpcProblem:
-    """The condensed QP of one MPC design (the module's equations): `nz = N n_u` moves, `nx` design states, `ns` soft
-    rows.
+    """The condensed QP of one MPC design (the module's equations).
+
+    `nz = N n_u` moves, `nx` design states, `ns` soft rows.
 
     Parameters
     ----------
@@ -300,13 +301,12 @@ def mpc_problem(
     Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, P: Array, horizon: int, force_limit: float,
     C_out: Array, soft: tuple[SoftRow, ...], outputs: tuple[str, ...], states: tuple[str, ...],
 ) -> MpcProblem:  # fmt: skip
-    """The condensed problem of a design model `(Ad, Bd)` with the sampled cost `(Qd, Nd, Rd)` and the DARE solution
-    `P`.
+    """The condensed problem of a design model with its sampled cost and the DARE solution as terminal cost.
 
     Parameters
     ----------
     Ad, Bd, Qd, Nd, Rd, P : ndarray
-        As for `condense`.
+        The sampled model, its sampled cost and the terminal cost, as for `condense`.
     horizon : int
         `N` [steps], at least 1.
     force_limit : float
@@ -323,6 +323,7 @@ def mpc_problem(
     Returns
     -------
     MpcProblem
+        The condensed problem with its bounds and soft rows.
     """
     H, F = condense(Ad, Bd, Qd, Nd, Rd, P, horizon)
     n, m = Bd.shape
@@ -349,9 +350,11 @@ def mpc_problem(
 
 
 def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: float) -> float:
-    """The penalty weight `rho` of a soft row: a violation as large as `limit` costs `soft_penalty` times the sampled
-    cost of holding a force equal to `static_load` over one step, `rho limit^2 / 2 = s r F_static^2` with `r` the mean
-    of `diag(Rd)` (the objective is half the cost `J`).
+    """The penalty weight `rho` of a soft row.
+
+    A violation as large as `limit` costs `soft_penalty` times the sampled cost of holding a force equal to
+    `static_load` over one step, `rho limit^2 / 2 = s r F_static^2` with `r` the mean of `diag(Rd)` (the objective is
+    half the cost `J`).
 
     Parameters
     ----------
@@ -760,6 +763,7 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> So
     Parameters
     ----------
     problem : MpcProblem
+        The condensed problem.
     x : ndarray, shape (nx,)
         The design state.
     previous : Solution or None
@@ -768,6 +772,7 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> So
     Returns
     -------
     Solution
+        The moves, the sets and the iterations.
     """
     p = problem
     nz, ns = p.H.shape[0], p.c_lo.shape[0]
@@ -792,6 +797,7 @@ def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
     Parameters
     ----------
     problem : MpcProblem
+        The condensed problem.
     x : ndarray, shape (nx,)
         The design state.
     z : ndarray, shape (nz,)

@@ -120,13 +120,29 @@ def joined(d: Design, sim: tuple[Simulated, dict[str, Any]], checks: dict[str, d
 def run(sc: Scenario) -> RunResult:
     """Design, simulate every controller of the scenario and compute the metrics.
 
-    The road and the sensor noise come from two independent streams of
-    ``numpy.random.SeedSequence(road.seed)`` (a third feeds the estimators'
-    Monte Carlo checks: the plant check's roads and noise, shared by every filter,
-    and one child per controller name; a fourth the sensor faults, one child per
-    sensor), so changing the sensors does not change the
+    The road and the sensor noise come from two independent streams of `numpy.random.SeedSequence(road.seed)` (a third
+    feeds the estimators' Monte Carlo checks: the plant check's roads and noise, shared by every filter, and one child
+    per controller name; a fourth the sensor faults, one child per sensor), so changing the sensors does not change the
     road, and a controller's numbers do not depend on which others run. Passive is always simulated as the reference
-    for ``change_pct``.
+    for `change_pct`. `ridelab run` is this call and the files it writes.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A validated scenario (`ridelab.config.parse_scenario`, `load_scenario` or `builtin`).
+
+    Returns
+    -------
+    RunResult
+        The design, the road, every controller's trajectory, the estimators' checks and `metrics`, the
+        `metrics.json` document (docs/reference/outputs.md).
+
+    Examples
+    --------
+    >>> from ridelab.config import parse_scenario
+    >>> result = run(parse_scenario({"simulation": {"duration": 3.0, "discard": 1.0}, "validation": {"enabled": False}}))
+    >>> round(result.metrics["controllers"]["lqg"]["change_pct_exact"]["body_acc"], 1)
+    -35.4
     """
     d = design(sc)
     return joined(d, simulated(d), estimator_checks(d))
