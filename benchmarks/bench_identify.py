@@ -1,6 +1,7 @@
 """``ridelab identify`` against the truth over many seeds, beside the Cramér–Rao bound, and its time (issue 18).
 
-The issue's study: logs ridelab generates (the continuous-road truth of SPEC 6, sampled exactly, SPEC 8's sensor
+The issue's study: logs ridelab generates (the continuous-road truth of docs/explanation/method.md#truth-plant, sampled
+exactly, the default sensor
 noise, six sensors) of the paper's vehicle (the "special-vehicle" preset) on class E at 30 km/h, two logs of 120 s
 at 500 Hz per seed; the fit starts from another preset ("passenger-car": springs 6.7x, dampers 8-10x and tyres
 4.5x too soft) with the masses and geometry known, and from a road level 4x too low; free: both springs, dampers,

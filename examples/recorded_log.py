@@ -2,7 +2,7 @@
 
 A passive run of the paper's vehicle on an ISO class E road at 30 km/h (ridelab's continuous-road truth), its six
 sensors as a data logger writes them: its own column names and units (accelerations in g and deg/s^2, deflections
-in mm), a constant offset on every sensor, white noise of SPEC 8's std, 1 % of the cells empty, 0.5 % of the rows
+in mm), a constant offset on every sensor, white noise of the default sensors' std, 1 % of the cells empty, 0.5 % of the rows
 lost and a 2 s dropout of the front deflection sensor; ``drive.toml`` maps it back (``[log]``). ``profile.csv`` is
 the true road under the front axle (for ``ridelab road`` and to compare the estimate with), ``truth.csv`` the true
 states.

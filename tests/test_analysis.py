@@ -1,4 +1,4 @@
-"""Exact statistics (SPEC 6): delay method vs brute force and PSD, vs long simulation."""
+"""Exact statistics (docs/explanation/method.md#truth-plant): delay method vs brute force and PSD, vs long simulation."""
 
 from __future__ import annotations
 
@@ -158,7 +158,7 @@ def test_design_model_lqg_error_covariance_is_the_filters(paper_design: Design) 
 
 
 def test_builtin_force_weight_is_the_calibrated_one(paper_design: Design) -> None:
-    # SPEC 7: the built-in r gives the paper's -35.36 % body acceleration for LQG, exactly
+    # docs/explanation/results.md: the built-in r gives the paper's -35.36 % body acceleration for LQG, exactly
     assert exact_change_pct(paper_design, paper_design.controllers["lqg"])["body_acc"] == pytest.approx(-35.36, abs=0.005)
 
 

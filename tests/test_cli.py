@@ -1,4 +1,4 @@
-"""Command line and scenario file (SPEC 9): outputs, layout, and every bad input."""
+"""Command line and scenario file (docs/reference/outputs.md): outputs, layout, and every bad input."""
 
 from __future__ import annotations
 

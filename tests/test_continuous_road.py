@@ -1,4 +1,4 @@
-"""The continuous-road truth (SPEC 6, revised): the continuous world sampled without error."""
+"""The continuous-road truth (docs/explanation/method.md#truth-plant, revised): the continuous world sampled without error."""
 
 from __future__ import annotations
 
@@ -60,7 +60,7 @@ def test_passive_exact_equals_the_continuous_time_psd_integral(paper_design: Des
     G = np.linalg.solve(s[:, None, None] * np.eye(8)[None] - v.A[None], np.broadcast_to(v.B[:, ir], (f.size, 8, 2)))
     H = v.C[iy][None] @ G + v.D[np.ix_(iy, ir)][None]
     Ht = H[:, :, 0] + H[:, :, 1] * np.exp(-s * d.delay)[:, None]
-    # one-sided temporal PSD of the road: Gq(n) / u at n = f / u (the OU model's, SPEC 2)
+    # one-sided temporal PSD of the road: Gq(n) / u at n = f / u (the OU model's, docs/explanation/method.md#road)
     Gt = d.road.model_psd(f / u) / u
     for j, name in enumerate(signals):
         D = v.D[iy[j], ir[0]] + v.D[iy[j], ir[1]] * np.exp(-s * d.delay)

@@ -1,4 +1,4 @@
-"""LQR with cross term (SPEC 4): closed form, python-control, residuals, checks."""
+"""LQR with cross term (docs/explanation/method.md#lqr): closed form, python-control, residuals, checks."""
 
 from __future__ import annotations
 

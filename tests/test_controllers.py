@@ -1,4 +1,4 @@
-"""Named controllers (SPEC 10): loop transfer recovery, discrete-time LQR, margins, one code path."""
+"""Named controllers (docs/reference/scenario.md): loop transfer recovery, discrete-time LQR, margins, one code path."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def test_recovery_raises_the_margin_monotonically_to_a_full_state_like_loop(pape
     alpha = np.array([disk_margin(d.system, _with_level(d, float(q)), d.dt) for q in levels])
     assert np.all(np.diff(alpha) >= -2e-4), alpha  # rises (flat to 2e-4 once recovered)
     assert alpha[0] == pytest.approx(0.0075, abs=3e-4)  # the paper's LQG: almost none (independent: 0.0073)
-    # SPEC 10's independent figure: q = 1e4 gives about 1.2; the loop then stops changing
+    # an independent figure: q = 1e4 gives about 1.2; the loop then stops changing
     assert disk_margin(d.system, _with_level(d, 1e4), d.dt) == pytest.approx(1.2, abs=0.01)
     assert alpha[-1] == pytest.approx(alpha[-3], abs=1e-3)
     # as robust as state feedback: at least the LQR's own margin (the sensors see no absolute height, so the
@@ -208,7 +208,7 @@ def test_two_differently_tuned_lqg_instances_report_what_each_gives_alone() -> N
 
 
 def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
-    # SPEC 10 (an independent derivation, r = 7.8e-4, the road held over a step as the truth then did):
+    # docs/reference/scenario.md (an independent derivation, r = 7.8e-4, the road held over a step as the truth then did):
     # q = 1e4 raises the disk margin from 0.0073 to about 1.2 (LQR alone 0.757), keeps the loop stable
     # over the sweep, and moves the LQG body-acceleration change from -35.27 % to -35.24 %
     from ridelab.robustness import sweep, worst_case

@@ -1,4 +1,5 @@
-"""Road events and measured tracks on the continuous truth (SPEC 6 for deterministic roads, issue 17): a profile is
+"""Road events and measured tracks on the continuous truth (docs/explanation/method.md#truth-plant for deterministic
+roads, issue 17): a profile is
 a straight line between its samples, and the truth receives that road's exact increments over each step."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Kalman filter (SPEC 5): closed form, python-control, Van Loan, consistency."""
+"""Kalman filter (docs/explanation/method.md#kalman-filter): closed form, python-control, Van Loan, consistency."""
 
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def test_gain_equals_python_control_dlqe(which: str, request: pytest.FixtureRequ
     dz: Design = request.getfixturevalue(which)
     kf = dz.kalman
     n = kf.model.Ad.shape[0]
-    # python-control 0.10 control.dlqe returns the predictor-form gain Ad L (SPEC 5)
+    # python-control 0.10 control.dlqe returns the predictor-form gain Ad L (docs/explanation/method.md#kalman-filter)
     # (method="scipy": with slycot installed python-control would pick SB02OD, which fails on this
     # ill-conditioned DARE — "roundoff changed values of some complex eigenvalues")
     L_pred, P_ref, _ = control.dlqe(kf.model.Ad, np.eye(n), kf.Cy, kf.model.Qd, kf.Rv, method="scipy")

@@ -1,4 +1,5 @@
-"""Identification (SPEC 13): the debiased Whittle likelihood's parts against closed forms and dense references,
+"""Identification (docs/how-to/identification.md): the debiased Whittle likelihood's parts against closed forms and
+dense references,
 recovery and interval coverage on ridelab's own truth, the identifiability refusals and the command."""
 
 from __future__ import annotations

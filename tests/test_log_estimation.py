@@ -1,4 +1,5 @@
-"""State estimation on recorded logs (SPEC 11): the log reader, the estimator against a dense textbook reference,
+"""State estimation on recorded logs (docs/how-to/recorded-data.md): the log reader, the estimator against a dense
+textbook reference,
 honest std on a log ridelab's truth generates, offsets, road level, the model check, ``ridelab estimate``."""
 
 from __future__ import annotations
@@ -92,7 +93,7 @@ def test_delay_line_layout() -> None:
 @pytest.fixture(scope="module")
 def drive() -> dict:  # type: ignore[type-arg]
     """A passive run of the paper's vehicle (continuous-road truth), 8 ms (the wheelbase delay 57 samples), 240 s after
-    settling, its six sensors with SPEC 8 noise, offsets and 1 % missing samples; estimated with the true road level.
+    settling, its six sensors with the default sensor noise, offsets and 1 % missing samples; estimated with the true road level.
     (240 s: the absolute heights' errors are slow, tens of seconds; over 60 s their RMS ratio spreads 0.5-1.7 from
     seed to seed, over 240 s 0.8-1.25, measured on seeds 20-25.)"""
     from ridelab.pipeline import run

@@ -1,4 +1,4 @@
-"""Half-car model (SPEC 3): closed-form frequencies, statics, names, discretisation."""
+"""Half-car model (docs/explanation/vehicles.md): closed-form frequencies, statics, names, discretisation."""
 
 from __future__ import annotations
 

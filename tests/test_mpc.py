@@ -1,6 +1,6 @@
-"""Constrained MPC (SPEC 10 kind ``mpc``): the condensed QP (closed forms: the Riccati step, the dLQR law, the optimal
-cost), the compiled solver (KKT to rounding, against scipy's L-BFGS-B, warm = cold), the law in the loop (equal to
-dLQG/dLQR where no constraint is active, never above its force limit) and the table's checks."""
+"""Constrained MPC (kind ``mpc``, docs/reference/scenario.md): the condensed QP (closed forms: the Riccati step, the
+dLQR law, the optimal cost), the compiled solver (KKT to rounding, against scipy's L-BFGS-B, warm = cold), the law in
+the loop (equal to dLQG/dLQR where no constraint is active, never above its force limit) and the table's checks."""
 
 from __future__ import annotations
 

@@ -91,7 +91,7 @@ def test_events_are_counted(paper_design: Design) -> None:
     assert ev["lqr"]["saturation_pct"] > 5 and ev["passive"]["saturation_pct"] == 0
     assert ev["passive"]["bump_stop_contacts"] > 0 and ev["passive"]["lift_off_events"] > 0 and ev["passive"]["airborne_s"] > 0
     assert set(ev["lqg"]) >= {"saturation_pct", "bump_stop_contacts", "lift_off_events", "airborne_s"}
-    # the linear default reports no events section at all (SPEC 9: absent means linear)
+    # the linear default reports no events section at all (docs/reference/outputs.md: absent means linear)
     lin = run(parse_scenario(SHORT)).metrics["controllers"]["lqg"]
     assert "events" not in lin
 

@@ -1,4 +1,5 @@
-"""Wheelbase-preview LQG (SPEC 10 kind ``preview_lqg``): the delay model, the design, its measured gain on the rear
+"""Wheelbase-preview LQG (docs/reference/scenario.md kind ``preview_lqg``): the delay model, the design, its measured
+gain on the rear
 axle, its margins and robustness report."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Road input (SPEC 2): closed-form variance, ISO PSD, exact delay."""
+"""Road input (docs/explanation/method.md#road): closed-form variance, ISO PSD, exact delay."""
 
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ def test_iso_classes_geometric_mean_and_bounds() -> None:
 
 
 def test_stationary_variance_closed_form() -> None:
-    # pi*Gq*n0^2/(2*nq): class E, nq = 0.01 -> sigma = 80.2 mm (SPEC 2)
+    # pi*Gq*n0^2/(2*nq): class E, nq = 0.01 -> sigma = 80.2 mm (docs/explanation/method.md#road)
     assert CLASS_E.variance == pytest.approx(np.pi * 4096e-6 * 0.1**2 / (2 * 0.01), rel=1e-14)
     assert np.sqrt(CLASS_E.variance) == pytest.approx(0.0802, abs=5e-5)
     # the filter's b^2 * (1/2) / (2a) is the same variance at any speed

@@ -1,4 +1,4 @@
-"""Road profiles (SPEC 12): ISO 8608 fit and class, IRI (ASTM E1926), and ``ridelab road``."""
+"""Road profiles (docs/how-to/recorded-data.md): ISO 8608 fit and class, IRI (ASTM E1926), and ``ridelab road``."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def _write(path: Path, profile: RoadProfile, right: RoadProfile | None = None, s
 
 @pytest.mark.parametrize("wavelength", [2.0, 5.0, 10.0, 30.0])
 def test_iri_of_a_long_sine_is_its_closed_form(wavelength: float) -> None:
-    # SPEC 12: IRI = 1000 (2/pi) |H(2 pi V / lambda)| 2 pi A / lambda sinc(0.25 / lambda) for a long sine
+    # docs/how-to/recorded-data.md: IRI = 1000 (2/pi) |H(2 pi V / lambda)| 2 pi A / lambda sinc(0.25 / lambda) for a long sine
     dx, A = 0.05, 0.004
     x = np.arange(0.0, 4000.0, dx)
     r = iri(RoadProfile(distance=x, height=A * np.sin(2 * np.pi * x / wavelength)))
@@ -96,7 +96,7 @@ def test_segments_partition_the_profile_and_average_to_the_whole() -> None:
 
 
 def test_iso_classes_by_their_bounds() -> None:
-    # SPEC 2: A < 32e-6 <= B ... the geometric means inside, a bound belongs to the lower class
+    # docs/explanation/method.md#road: A < 32e-6 <= B ... the geometric means inside, a bound belongs to the lower class
     assert [iso_class_of(g) for g in (16e-6, 64e-6, 256e-6, 1024e-6, 4096e-6, 16384e-6, 65536e-6, 262144e-6)] == list("ABCDEFGH")
     assert iso_class_of(8192e-6) == "E"
     assert iso_class_of(8192e-6 * (1 + 1e-9)) == "F"
@@ -207,7 +207,7 @@ def test_road_command_reads_opencrg(tmp_path: Path) -> None:
     assert doc["iri_m_per_km"] == pytest.approx(sine_iri(0.004, 10.0, 0.1), rel=0.02)  # (400 m: the start's share)
 
 
-# --- [road] waviness (SPEC 12) ------------------------------------------------------------------------------------
+# --- [road] waviness (docs/how-to/recorded-data.md) ------------------------------------------------------------------------
 
 
 def test_waviness_model_psd_integrates_to_its_variance() -> None:

@@ -1,4 +1,4 @@
-"""Closed-loop simulation (SPEC 6): invariants against independent computations."""
+"""Closed-loop simulation (docs/explanation/method.md#truth-plant): invariants against independent computations."""
 
 from __future__ import annotations
 

@@ -63,7 +63,7 @@ def test_held_road_model_is_the_zoh_truth(paper_design: Design) -> None:
 
 
 def test_plant_check_passes_on_the_continuous_truth_and_detects_the_held_one() -> None:
-    """SPEC 6 (revised): on the continuous-road truth the SPEC-default (Van Loan) filter is consistent;
+    """docs/explanation/method.md#truth-plant (revised): on the continuous-road truth the default (Van Loan) filter is consistent;
     on a truth that holds the road its innovations are coloured (the check fails), and a filter built
     for the held road passes there: the check tells the two worlds apart, it is not tuned.
 
