@@ -38,6 +38,8 @@ nav:
   - Home: index.md
   - Tutorials:
       - Reproduce the paper in five minutes: tutorials/paper.md
+      - Your own vehicle from a scenario file: tutorials/own-vehicle.md
+      - From a test-drive log to states, road and parameters: tutorials/test-drive.md
       - The Python API: tutorials/python.md
       - The example scripts: tutorials/examples.md
   - How-to guides:
@@ -46,6 +48,7 @@ nav:
       - Identify a vehicle from its logs: how-to/identification.md
       - Deploy a controller and export it: how-to/deploy.md
       - Share results: how-to/share.md
+      - Add a vehicle model or a controller kind: how-to/extend.md
   - Reference:
       - Command line: reference/cli.md
       - The commands at a glance: reference/command-overview.md

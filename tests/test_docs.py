@@ -64,16 +64,24 @@ def test_every_page_the_site_names_exists_and_every_tutorial_block_runs() -> Non
     assert pages and "index.md" in pages
     for p in pages:
         assert p in generated or (DOCS / p).is_file(), p
-    blocks = [b for page in sorted((DOCS / "tutorials").glob("*.md")) for b in _python_blocks(page)]
-    assert blocks
-    for block in blocks:
-        exec(compile(block, "<tutorial>", "exec"), {})  # (the tutorial's own code)
+    blocks = [b for d in ("tutorials", "how-to") for page in sorted((DOCS / d).glob("*.md")) for b in _python_blocks(page)]
+    assert len(blocks) >= 4
+    import os
+
+    here = os.getcwd()
+    os.chdir(DOCS.parent)  # (the pages' paths are the repository's)
+    try:
+        for block in blocks:
+            exec(compile(block, "<docs>", "exec"), {})  # (the page's own code)
+    finally:
+        os.chdir(here)
 
 
-@pytest.mark.parametrize("page", sorted(p.name for p in (DOCS / "how-to").glob("*.md")))
+@pytest.mark.parametrize("page", sorted(f"{p.parent.name}/{p.name}" for d in ("how-to", "tutorials")
+                                         for p in (DOCS / d).glob("*.md")))  # fmt: skip
 def test_how_to_pages_name_only_keys_the_schema_has(page: str) -> None:
     # a TOML block in a guide uses only keys of the scenario schema (a renamed key would leave the guide wrong)
-    text = (DOCS / "how-to" / page).read_text(encoding="utf-8")
+    text = (DOCS / page).read_text(encoding="utf-8")
     keys = set()
     for sec, f in Scenario.model_fields.items():
         model = FaultSection if sec == "faults" else ControllerSection if sec == "controller" else f.annotation
