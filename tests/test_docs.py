@@ -41,8 +41,8 @@ def test_scenario_reference_has_every_section_and_key_with_its_unit() -> None:
         for key, field in model.model_fields.items():
             row = next((line for line in part.splitlines() if line.startswith(f"| `{key}` |")), None)
             assert row is not None, (section, key)
-            if field.description:  # the unit and meaning the schema gives are on the row
-                assert field.description.split(" ")[0].replace("|", "\\|") in row, (section, key, row)
+            assert field.description, (section, key)  # every key says what it is and in which unit
+            assert field.description.split(" ")[0].replace("|", "\\|") in row, (section, key, row)
     # ranges come from the schema's constraints
     assert "| `speed_kmh` | number | `30.0` | > 0 | km/h |" in page
     assert re.search(r"\| `horizon` \| integer \| absent \| >= 1, <= 500 \|", page)

@@ -66,8 +66,8 @@ def _vehicle_keys() -> dict[str, Any]:
 class _VehicleKeys(_Section):
     """``[vehicle]``: the model (``quarter``, ``half``, ``full``), a preset, and any parameter overridden (SI units)."""
 
-    model: VehicleKind = DEFAULT_MODEL
-    preset: Preset = "special-vehicle"
+    model: VehicleKind = Field(DEFAULT_MODEL, description="the vehicle model: quarter, half or full car")
+    preset: Preset = Field("special-vehicle", description="the parameter set the keys below start from")
 
     def overrides(self) -> dict[str, float]:
         """The parameters given."""
@@ -93,24 +93,34 @@ VehicleSection = create_model("VehicleSection", __base__=_VehicleKeys, __module_
 class RoadSection(_Section):
     """``[road]``: ISO 8608 class (geometric mean) or explicit ``gq_n0``."""
 
-    iso_class: IsoClassOrAuto | None = None
+    iso_class: IsoClassOrAuto | None = Field(
+        None, description="ISO 8608 class (its geometric-mean level), or \"auto\": fitted to a log"
+    )
     gq_n0: Pos | Literal["auto"] | None = Field(None, description="m^3, or \"auto\": fitted to a log (ridelab estimate)")
     speed_kmh: Pos = Field(30.0, description="km/h")
     n0: Pos = Field(0.1, description="cycles/m")
     cutoff: Pos = Field(0.01, description="cycles/m")
-    seed: Annotated[int, Field(ge=0)] = 1
-    generator: Literal["ou", "harmonic", "fft"] = "ou"
+    seed: Annotated[int, Field(ge=0)] = Field(
+        1, description="the seed of every random stream of a run (road, noise, checks, faults)"
+    )
+    generator: Literal["ou", "harmonic", "fft"] = Field(
+        "ou", description="the random road: exact OU samples, harmonic superposition or shaped FFT"
+    )
     waviness: Annotated[float, Field(gt=1.0, le=4.0, description="-, the PSD's exponent w (harmonic, fft)")] = 2.0
-    kind: Literal["iso", "bump", "pothole", "ramp", "step", "sweep", "csv", "crg"] = "iso"
+    kind: Literal["iso", "bump", "pothole", "ramp", "step", "sweep", "csv", "crg"] = Field(
+        "iso", description="the random ISO road, an event, or a measured track (csv, OpenCRG)"
+    )
     position: NonNeg | None = Field(None, description="m (default 10)")
     height: Pos | None = Field(None, description="m")
     length: Pos | None = Field(None, description="m")
     n_start: Pos | None = Field(None, description="cycles/m")
     n_end: Pos | None = Field(None, description="cycles/m")
-    file: str | None = None
+    file: str | None = Field(None, description="a measured track's file (kind csv or crg), relative to the scenario file")
     lateral: float | None = Field(None, description="m, positive left (crg)")
-    side: Literal["both", "left", "right"] = "both"
-    coherence: Literal["isotropic", "identical", "independent"] | None = None
+    side: Literal["both", "left", "right"] = Field("both", description="the wheel track(s) an event is on (full car)")
+    coherence: Literal["isotropic", "identical", "independent"] | None = Field(
+        None, description="the full car's two tracks: the isotropic surface's coherence (default), identical or independent"
+    )
 
     def coherence_for(self, two_tracks: bool) -> str | None:
         """The coherence model of the wheel tracks: as set, else ``"isotropic"`` for a vehicle with two tracks."""
@@ -185,13 +195,20 @@ LqrSection = create_model("LqrSection", __base__=_LqrKeys, __module__=__name__, 
 class KalmanSection(_Section):
     """``[kalman]``: the sensors, their noise, and the gain kind."""
 
-    sensors: list[Sensor] = Field(default_factory=lambda: list(MODELS[DEFAULT_MODEL].sensors), min_length=1)
-    noise_std: list[Pos] | None = None
-    gain: Literal["steady-state", "time-varying"] = "steady-state"
-    road_model: Literal["continuous", "held"] = "continuous"
-    gating: bool = True
-    gate_probability: Annotated[float, Field(gt=0.5, lt=1)] = 0.9999
-    partial_updates: bool = True
+    sensors: list[Sensor] = Field(default_factory=lambda: list(MODELS[DEFAULT_MODEL].sensors), min_length=1,
+                                  description="the sensors the filter measures (default: the vehicle model's)")  # fmt: skip
+    noise_std: list[Pos] | None = Field(None, description="each sensor's noise std, in its unit (default per sensor)")
+    gain: Literal["steady-state", "time-varying"] = Field(
+        "steady-state", description="the DARE's steady gain, or the time-varying filter from the stationary prior"
+    )
+    road_model: Literal["continuous", "held"] = Field(
+        "continuous", description="the road noise by Van Loan (a moving road), or held over a step"
+    )
+    gating: bool = Field(True, description="leave a sensor's sample out when its innovation is outside the gate")
+    gate_probability: Annotated[float, Field(gt=0.5, lt=1)] = Field(
+        0.9999, description="the gate: the chi-square probability of a healthy innovation inside it"
+    )
+    partial_updates: bool = Field(True, description="update with the rows present when some are missing (else skip)")
 
     def gate(self) -> float:
         """The innovation gate on ``nu_j^2 / S_jj``: the chi-square(1) quantile of ``gate_probability`` (inf: no
@@ -213,7 +230,8 @@ class SimulationSection(_Section):
     dt: Pos = Field(0.001, description="s")
     duration: Pos = Field(60.0, description="s")
     discard: NonNeg = Field(5.0, description="s")
-    controllers: list[str] = Field(default_factory=lambda: list(_DEFAULT_CONTROLLERS), min_length=1)
+    controllers: list[str] = Field(default_factory=lambda: list(_DEFAULT_CONTROLLERS), min_length=1,
+                                   description="the controllers compared: built-in or [controller.<name>] tables")  # fmt: skip
 
 
 #: Controller kinds of ``[controller.<name>]`` tables (docs/reference/scenario.md).
@@ -253,17 +271,17 @@ class _ControllerKeys(_Section):
     the damping laws' keys (:mod:`ridelab.damping`).
     """
 
-    kind: ControllerKind
+    kind: ControllerKind = Field(description="the controller kind (the keys below belong to some kinds only)")
     c_sky: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(None, description="N s/m")
     c_ground: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(None, description="N s/m")
     blend: Annotated[float, Field(ge=0, le=1)] | None = Field(None, description="share of skyhook, 0..1")
-    semi_active: bool | None = None
+    semi_active: bool | None = Field(None, description="a damping law as a semi-active damper (needs damper_range)")
     damper_range: (
         Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False)]], Field(min_length=2, max_length=2)] | None
     ) = Field(None, description="N s/m, [c_min, c_max]")
     ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
-    actuator_model: bool | None = None
+    actuator_model: bool | None = Field(None, description="design with the [plant] actuator lag in the model")
     preview_order: Annotated[int, Field(ge=0, le=60)] | None = Field(
         None, description="Pade order of each wheelbase delay (preview_lqg; default: following it up to 12 Hz; 0: plain LQG)"
     )
@@ -347,14 +365,20 @@ class PlantSection(_Section):
     """``[plant]``: the truth plant — linear (docs/explanation/vehicles.md) or with actuator and travel limits and tyre
     lift-off."""
 
-    model: Literal["linear", "nonlinear"] = "linear"
+    model: Literal["linear", "nonlinear"] = Field(
+        "linear", description="the linear truth, or with force limit and lag, bump stops and tyre lift-off"
+    )
     force_limit: Pos | None = Field(None, description="N")
     actuator_bandwidth_hz: Pos | None = Field(None, description="Hz")
     travel_limit: Pos | None = Field(None, description="m")
     bump_stop_stiffness: Pos | None = Field(None, description="N/m")
-    tyre_lift_off: bool | None = None
-    substeps: Annotated[int, Field(ge=1, le=64)] = 4
-    road_input: Literal["continuous", "held"] = "continuous"
+    tyre_lift_off: bool | None = Field(None, description="tyre force never pulls (default: with the nonlinear plant)")
+    substeps: Annotated[int, Field(ge=1, le=64)] = Field(
+        4, description="the nonlinear plant's integration steps per control step"
+    )
+    road_input: Literal["continuous", "held"] = Field(
+        "continuous", description="the road moves within a step (default), or is held"
+    )
 
     @property
     def lift_off(self) -> bool:
@@ -366,8 +390,8 @@ class FaultSection(_Section):
     """``[faults.<sensor>]``: faults of one sensor."""
 
     dropouts: list[Annotated[list[NonNeg], Field(min_length=2, max_length=2)]] = Field(default_factory=list, description="s")
-    nan_rate: Annotated[float, Field(ge=0, lt=1)] = 0.0
-    spike_rate: Annotated[float, Field(ge=0, lt=1)] = 0.0
+    nan_rate: Annotated[float, Field(ge=0, lt=1)] = Field(0.0, description="share of the samples that are NaN")
+    spike_rate: Annotated[float, Field(ge=0, lt=1)] = Field(0.0, description="share of the samples carrying a spike")
     spike_size: Pos = Field(20.0, description="noise std")
     stuck_from: NonNeg | None = Field(None, description="s")
     bias_rate: float = Field(0.0, description="sensor units per s")
@@ -376,9 +400,9 @@ class FaultSection(_Section):
 class ValidationSection(_Section):
     """``[validation]``: size of the Monte Carlo batch of the estimator check."""
 
-    runs: Annotated[int, Field(ge=2, le=1000)] = 20
+    runs: Annotated[int, Field(ge=2, le=1000)] = Field(20, description="Monte Carlo runs of each filter's check")
     duration: Pos = Field(10.0, description="s")
-    enabled: bool = True
+    enabled: bool = Field(True, description="run the estimators' checks")
 
 
 def _default_tables() -> dict[str, ControllerSection]:
@@ -389,12 +413,12 @@ class LogSection(_Section):
     """``[log]`` (docs/how-to/recorded-data.md): a recorded log and how its columns map to ridelab's sensors."""
 
     file: str | list[str] | None = Field(None, description="CSV or Parquet, relative to the scenario file")
-    time: str = "time_s"
-    columns: dict[str, str] = Field(default_factory=dict)
-    scale: dict[str, float] = Field(default_factory=dict)
+    time: str = Field("time_s", description="the log's time column [s]")
+    columns: dict[str, str] = Field(default_factory=dict, description="ridelab sensor name to the log's column")
+    scale: dict[str, float] = Field(default_factory=dict, description="a column's SI value per logged unit")
     speed_kmh: Pos | None = Field(None, description="km/h")
-    speed: str | None = None
-    offset_std: dict[str, Pos] = Field(default_factory=dict)
+    speed: str | None = Field(None, description="the log's speed column [km/h] (instead of speed_kmh)")
+    offset_std: dict[str, Pos] = Field(default_factory=dict, description="prior std of a sensor's constant offset, in its unit")
 
 
 class Scenario(_Section):
