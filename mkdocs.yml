@@ -44,6 +44,9 @@ nav:
       - The example scripts: tutorials/examples.md
   - How-to guides:
       - Constrained MPC with preview: how-to/mpc.md
+      - Drive a measured road: how-to/measured-road.md
+      - Tune the weights and choose the sensors: how-to/tune.md
+      - Sweep on a Dask cluster: how-to/sweep.md
       - Recorded data, logs and road profiles: how-to/recorded-data.md
       - Identify a vehicle from its logs: how-to/identification.md
       - Deploy a controller and export it: how-to/deploy.md

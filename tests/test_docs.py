@@ -87,6 +87,8 @@ def test_how_to_pages_name_only_keys_the_schema_has(page: str) -> None:
         model = FaultSection if sec == "faults" else ControllerSection if sec == "controller" else f.annotation
         keys |= set(getattr(model, "model_fields", {}))
     for block in re.findall(r"```toml\n(.*?)```", text, flags=re.S):
+        if block.startswith("# a sweep file"):  # (a sweep file's own keys; its parameters are dotted scenario keys)
+            continue
         for line in block.splitlines():
             m = re.match(r"\s*([a-z_0-9]+)\s*=", line)
             if m:
