@@ -62,7 +62,9 @@ nav:
       - "API: predictive control": reference/api-mpc.md
   - Explanation:
       - The method: explanation/method.md
+      - Loop transfer recovery and disk margins: explanation/margins.md
       - Vehicles, preview and roads: explanation/vehicles.md
       - Predictive control and its solver: explanation/mpc.md
       - What it finds on the paper scenario: explanation/results.md
+      - The measured figures and how to reproduce them: explanation/figures.md
       - Tests, the compiled kernel and the benchmarks: explanation/kernel.md
