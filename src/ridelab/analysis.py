@@ -61,22 +61,33 @@ class DiscreteLoop:
     ----------
     controller : str
     A : array, shape (n, n)
-    Bq : array, shape (n, 2) — from the road samples ``[qf, qr]`` [per m]
-    Be : array, shape (n, n_v) — from the road's exact increment of the truth vehicle state (zero: held road)
-    Bv : array, shape (n, m) — from the sensor noise
+    Bq : array, shape (n, 2)
+        From the road samples ``[qf, qr]`` [per m].
+    Be : array, shape (n, n_v)
+        From the road's exact increment of the truth vehicle state (zero: held road).
+    Bv : array, shape (n, m)
+        From the sensor noise.
     C : array, shape (p, n); Dq : array, shape (p, 2); Dv : array, shape (p, m)
-    Rv : array, shape (m, m) — sensor noise covariance per sample
-    outputs : tuple of str — names of the ``p`` outputs
-    dt : float — [s]
-    A_v : array, shape (n_v, n_v) — continuous truth vehicle matrix [1/s]
-    B_road : array, shape (n_v, 2) — its road columns
-    road_input : str — ``"continuous"`` or ``"held"``
-    sources : tuple — the independent road processes and the loop's columns for each: ``(source, Bq, Dq, B_road)``
-        (each as above: how the source's road under the front and the rear axle enters); empty: the ISO road of the
-        statistics' :class:`RoadSpec` on every track through ``Bq``, ``Dq``, ``B_road``
+    Rv : array, shape (m, m)
+        Sensor noise covariance per sample.
+    outputs : tuple of str
+        Names of the ``p`` outputs.
+    dt : float
+        [s].
+    A_v : array, shape (n_v, n_v)
+        Continuous truth vehicle matrix [1/s].
+    B_road : array, shape (n_v, 2)
+        Its road columns.
+    road_input : str
+        ``"continuous"`` or ``"held"``.
+    sources : tuple
+        The independent road processes and the loop's columns for each: ``(source, Bq, Dq, B_road)`` (each as above:
+        how the source's road under the front and the rear axle enters); empty: the ISO road of the statistics'
+        :class:`RoadSpec` on every track through ``Bq``, ``Dq``, ``B_road``.
     Bq_ahead : array, shape (n, 1) or None; Dq_ahead : array, shape (p, 1) or None — from a look-ahead sensor's road
         sample, the road ``ahead_steps`` samples before it reaches the front wheels (None: no look-ahead)
-    ahead_steps : int — that lead in samples
+    ahead_steps : int
+        That lead in samples.
     """
 
     controller: str
@@ -139,16 +150,21 @@ def loop_system(
 
     Parameters
     ----------
-    vehicle : StateSpace — truth vehicle, inputs forces + road heights
+    vehicle : StateSpace
+        Truth vehicle, inputs forces + road heights.
     ctrl : ControllerDesign
-    dt : float — [s]
-    outputs : sequence of str — vehicle outputs (forces included)
-    road_input : str — ``"continuous"`` (road moves within a step; default) or ``"held"``
-    axles : array, shape (n_roads, 2) or None — which axle each road input is at (``Vehicle.axle_map``): the
-        loop is driven by the front and rear axle's road; None: the road inputs are ``[front, rear]``
-    sources : sequence of (TrackSource, array (n_roads, 2)) — independent road processes and how each one's road
-        under the front and the rear axle enters the road inputs (two coherent wheel tracks,
-        :func:`ridelab.road.track_sources`); empty: one ISO road through ``axles``
+    dt : float
+        [s].
+    outputs : sequence of str
+        Vehicle outputs (forces included).
+    road_input : str
+        ``"continuous"`` (road moves within a step; default) or ``"held"``.
+    axles : array, shape (n_roads, 2) or None
+        Which axle each road input is at (``Vehicle.axle_map``): the loop is driven by the front and rear axle's
+        road; None: the road inputs are ``[front, rear]``.
+    sources : sequence of (TrackSource, array (n_roads, 2))
+        Independent road processes and how each one's road under the front and the rear axle enters the road inputs
+        (two coherent wheel tracks, :func:`ridelab.road.track_sources`); empty: one ISO road through ``axles``.
     """
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
@@ -323,8 +339,10 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
     ----------
     loop : DiscreteLoop
     road : RoadSpec
-    speed : float — [m/s]
-    delay : float — rear-wheel delay ``(lf + lr)/u`` [s]
+    speed : float
+        [m/s].
+    delay : float
+        Rear-wheel delay ``(lf + lr)/u`` [s].
     """
     cov = np.zeros((len(loop.outputs), len(loop.outputs)))
     folds = loop.road_sources(road, speed)
@@ -381,8 +399,10 @@ def design_model_rms(
 
     Parameters
     ----------
-    model_sys : StateSpace — the design model (outputs with road folded into ``C``)
-    truth : DiscreteDesign — its exact discretisation (``Ad``, ``Bd``, ``Qd``)
+    model_sys : StateSpace
+        The design model (outputs with road folded into ``C``).
+    truth : DiscreteDesign
+        Its exact discretisation (``Ad``, ``Bd``, ``Qd``).
     ctrl : ControllerDesign
     outputs : sequence of str
     """
@@ -429,10 +449,12 @@ def sampled_lq_cost_rate(
 
     Parameters
     ----------
-    model : DesignModel — the controller's design model
+    model : DesignModel
+        The controller's design model.
     ctrl : ControllerDesign
     weights : mapping of output name to weight; force_weight : float [1/N^2]
-    dt : float — [s]
+    dt : float
+        [s].
     """
     from ridelab.control import sampled_cost
     from ridelab.estimation import discretise

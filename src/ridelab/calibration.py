@@ -31,12 +31,18 @@ class Calibration:
 
     Parameters
     ----------
-    force : float — calibrated ``r`` [1/N^2]
-    signal : str — the signal whose change was targeted
-    target_pct : float — the target change [%]
-    controller : str — ``"lqg"`` or ``"lqr"``
-    change_pct : dict — exact changes of every signal at ``force`` [%]
-    evaluations : int — exact evaluations used by the search
+    force : float
+        Calibrated ``r`` [1/N^2].
+    signal : str
+        The signal whose change was targeted.
+    target_pct : float
+        The target change [%].
+    controller : str
+        ``"lqg"`` or ``"lqr"``.
+    change_pct : dict
+        Exact changes of every signal at ``force`` [%].
+    evaluations : int
+        Exact evaluations used by the search.
     """
 
     force: float
@@ -54,11 +60,16 @@ def calibrate_force_weight(
 
     Parameters
     ----------
-    d : Design — the scenario's design (its weights q1..q5 are kept)
-    signal : str — one of the change signals, e.g. ``"body_acc"``
-    target_pct : float — target change against passive [%]
-    controller : str — ``"lqg"`` (default) or ``"lqr"``
-    xtol : float — tolerance on ``log10 r``
+    d : Design
+        The scenario's design (its weights q1..q5 are kept).
+    signal : str
+        One of the change signals, e.g. ``"body_acc"``.
+    target_pct : float
+        Target change against passive [%].
+    controller : str
+        ``"lqg"`` (default) or ``"lqr"``.
+    xtol : float
+        Tolerance on ``log10 r``.
 
     Raises
     ------

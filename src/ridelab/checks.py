@@ -35,12 +35,17 @@ class PlantCheckInputs:
 
     Parameters
     ----------
-    roads : array, shape (n_steps, n_roads, n_runs) — road samples under the tyres [m] (runs last: the kernel's layout)
-    increments : array, shape (n_steps, n_truth, n_runs) — the road's exact increment of the truth state per step
-    noise : dict of str to array, shape (n_steps, n_runs) — unit sensor noise per sensor name
-    settle : int — first step used (the truth starts at rest)
-    seq : numpy.random.SeedSequence — a child of the realisations' stream: what a look-ahead sensor reads beyond them
-        and its noise come from its named children (:func:`ridelab.draws.named_stream`), drawing nothing from the rest
+    roads : array, shape (n_steps, n_roads, n_runs)
+        Road samples under the tyres [m] (runs last: the kernel's layout).
+    increments : array, shape (n_steps, n_truth, n_runs)
+        The road's exact increment of the truth state per step.
+    noise : dict of str to array, shape (n_steps, n_runs)
+        Unit sensor noise per sensor name.
+    settle : int
+        First step used (the truth starts at rest).
+    seq : numpy.random.SeedSequence
+        A child of the realisations' stream: what a look-ahead sensor reads beyond them and its noise come from its
+        named children (:func:`ridelab.draws.named_stream`), drawing nothing from the rest.
     """
 
     roads: Array

@@ -62,8 +62,10 @@ def weighting(name: str, f_hz: Array | float) -> Array:
 
     Parameters
     ----------
-    name : str — ``"Wk"``, ``"Wd"`` or ``"We"``
-    f_hz : float or array — frequency [Hz], > 0
+    name : str
+        ``"Wk"``, ``"Wd"`` or ``"We"``.
+    f_hz : float or array
+        Frequency [Hz], > 0.
 
     Returns
     -------
@@ -100,9 +102,12 @@ def weighted_signal(x: Array, dt: float, name: str) -> Array:
 
     Parameters
     ----------
-    x : array, shape (n,) — acceleration [m/s^2 or rad/s^2]
-    dt : float — sample period [s]
-    name : str — weighting name
+    x : array, shape (n,)
+        Acceleration [m/s^2 or rad/s^2].
+    dt : float
+        Sample period [s].
+    name : str
+        Weighting name.
     """
     n = x.size
     nfft = 2 * n
@@ -134,16 +139,22 @@ class Comfort:
 
     Parameters
     ----------
-    a_w : float — weighted RMS vertical acceleration (Wk) [m/s^2]
-    vdv : float — vibration dose value ``(int a_w(t)^4 dt)^(1/4)`` [m/s^1.75]
-    crest_factor : float — ``max |a_w(t)| / a_w``
-    a_w_pitch : float or None — weighted RMS pitch acceleration (We) [rad/s^2] (None: the vehicle has no pitch)
-    a_v : float — ``sqrt(a_w^2 + (0.4 a_w_pitch)^2 + (0.63 a_w_roll)^2)`` [m/s^2] (ISO 2631-1:1997 8.2.3 and
-        Table 1: the seat's rotational axes with ``k = 0.4`` (pitch, ry) and ``0.63`` (roll, rx) m/rad)
-    mtvv : float or None — maximum transient vibration value: the largest running RMS of ``a_w(t)`` over
-        ``tau = 1 s`` (ISO 2631-1:1997 6.3.1, linear integration) [m/s^2]; None from exact statistics or a record
-        shorter than ``tau``
-    a_w_roll : float or None — weighted RMS roll acceleration (We) [rad/s^2] (None: the vehicle has no roll)
+    a_w : float
+        Weighted RMS vertical acceleration (Wk) [m/s^2].
+    vdv : float
+        Vibration dose value ``(int a_w(t)^4 dt)^(1/4)`` [m/s^1.75].
+    crest_factor : float
+        ``max |a_w(t)| / a_w``.
+    a_w_pitch : float or None
+        Weighted RMS pitch acceleration (We) [rad/s^2] (None: the vehicle has no pitch).
+    a_v : float
+        ``sqrt(a_w^2 + (0.4 a_w_pitch)^2 + (0.63 a_w_roll)^2)`` [m/s^2] (ISO 2631-1:1997 8.2.3 and Table 1: the
+        seat's rotational axes with ``k = 0.4`` (pitch, ry) and ``0.63`` (roll, rx) m/rad).
+    mtvv : float or None
+        Maximum transient vibration value: the largest running RMS of ``a_w(t)`` over ``tau = 1 s`` (ISO 2631-1:1997
+        6.3.1, linear integration) [m/s^2]; None from exact statistics or a record shorter than ``tau``.
+    a_w_roll : float or None
+        Weighted RMS roll acceleration (We) [rad/s^2] (None: the vehicle has no roll).
     """
 
     a_w: float
@@ -190,9 +201,12 @@ def comfort_from_signals(body_acc: Array, dt: float, pitch: Array | None = None,
 
     Parameters
     ----------
-    body_acc : array, shape (n,) — vertical acceleration [m/s^2]
-    dt : float — [s]
-    pitch, roll : array, shape (n,), or None — pitch and roll accelerations [rad/s^2] (None: no such axis)
+    body_acc : array, shape (n,)
+        Vertical acceleration [m/s^2].
+    dt : float
+        [s].
+    pitch, roll : array, shape (n,), or None
+        Pitch and roll accelerations [rad/s^2] (None: no such axis).
     """
     aw_t = weighted_signal(body_acc, dt, "Wk")
     a_w = float(np.sqrt(np.mean(aw_t**2)))
@@ -223,8 +237,10 @@ def mtvv(a_w_t: Array, dt: float, tau: float = MTVV_TAU) -> float | None:
 
     Parameters
     ----------
-    a_w_t : array, shape (n,) — frequency-weighted acceleration [m/s^2]
-    dt : float — [s]; tau : float — [s]
+    a_w_t : array, shape (n,)
+        Frequency-weighted acceleration [m/s^2].
+    dt : float
+        [s]; tau : float — [s].
     """
     m = round(tau / dt)
     if a_w_t.size < m or m < 1:

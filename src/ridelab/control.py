@@ -32,11 +32,15 @@ class LqrDesign:
 
     Parameters
     ----------
-    K : array, shape (n_inputs, n_states) — gain, ``u = -K x`` [N per state unit]
-    P : array, shape (n_states, n_states) — Riccati solution
-    Q, R, N : arrays — the weights actually used
+    K : array, shape (n_inputs, n_states)
+        Gain, ``u = -K x`` [N per state unit].
+    P : array, shape (n_states, n_states)
+        Riccati solution.
+    Q, R, N : arrays
+        The weights actually used.
     states, inputs : tuple of str
-    poles : array, shape (n_states,) — closed-loop eigenvalues of ``A - B K`` [1/s]
+    poles : array, shape (n_states,)
+        Closed-loop eigenvalues of ``A - B K`` [1/s].
     """
 
     K: Array
@@ -92,7 +96,8 @@ def lqr(
         Plant whose inputs are all control inputs (e.g. the design model with
         only the forces) and whose outputs include the weighted ones.
     weights : mapping of output name to weight ``q_i`` [1/unit^2]
-    force_weight : float — ``r`` on each input [1/N^2], > 0
+    force_weight : float
+        ``r`` on each input [1/N^2], > 0.
 
     Returns
     -------
@@ -158,8 +163,10 @@ def sampled_cost(
 
     Returns
     -------
-    Ad, Bd : arrays — ZOH model, shapes (n, n), (n, m)
-    Qd, Nd, Rd : arrays — ``Md`` blocks, shapes (n, n), (n, m), (m, m)
+    Ad, Bd : arrays
+        ZOH model, shapes (n, n), (n, m).
+    Qd, Nd, Rd : arrays
+        ``Md`` blocks, shapes (n, n), (n, m), (m, m).
     """
     from ridelab.models.statespace import van_loan, zoh
 
@@ -187,10 +194,13 @@ def dlqr(sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt:
 
     Parameters
     ----------
-    sys : StateSpace — inputs are the control inputs (as for :func:`lqr`)
+    sys : StateSpace
+        Inputs are the control inputs (as for :func:`lqr`).
     weights : mapping of output name to weight [1/unit^2]
-    force_weight : float — ``r`` [1/N^2], > 0
-    dt : float — sample period [s]
+    force_weight : float
+        ``r`` [1/N^2], > 0.
+    dt : float
+        Sample period [s].
 
     Returns
     -------

@@ -33,26 +33,39 @@ class ControllerDesign:
 
     Parameters
     ----------
-    name : str — its column name (``[simulation] controllers``)
-    kind : str — the scenario kind (``passive``, ``lqr``, ``lqg``, ``dlqr``, ``dlqg``)
-    feedback : {"none", "state", "estimate"} — what it feeds back (module doc)
-    K : array, shape (n_forces, n_design_states) or None — state-feedback gain [N per state unit]
-    kalman : KalmanDesign or None — the filter (``feedback == "estimate"``)
-    states : tuple of str — names of the design states ``K`` acts on
-    schedule : GainSchedule or None — the time-varying filter (``[kalman] gain = "time-varying"``) from the
-        stationary prior, computed once at design time
-    P_filt : array, shape (n, n) or None — the filter's ``P(k|k)`` to report (end of the schedule, else steady)
-    model : DesignModel or None — the design model behind ``K`` and the filter (``None``: the scenario's)
-    plain_kalman : KalmanDesign or None — the same filter without loop transfer recovery (what recovery costs)
-    facts : dict — design facts for ``metrics.json`` (``controllers.<name>.design``)
-    damper_range : (float, float) or None — semi-active: each actuator is a damper of coefficient in
-        ``[c_min, c_max]`` [N s/m], its force clipped to ``[-c_max v, -c_min v]`` (``v`` its station's relative
-        velocity, ``relative_velocity``): it can only dissipate; None: active
-    relative_velocity : array, shape (n_forces, n_design_states) or None — each actuator's
-        ``v = v_body - v_wheel`` [m/s] from the design state (semi-active)
-    mpc : MpcProblem or None — a predictive law (:mod:`ridelab.mpc`): each sample's moves minimise its QP on the fed
-        back state; ``K`` is its unconstrained law (the first move of the QP's unconstrained minimiser, the dLQR gain),
-        what the exact statistics and margins evaluate
+    name : str
+        Its column name (``[simulation] controllers``).
+    kind : str
+        The scenario kind (``passive``, ``lqr``, ``lqg``, ``dlqr``, ``dlqg``).
+    feedback : {"none", "state", "estimate"}
+        What it feeds back (module doc).
+    K : array, shape (n_forces, n_design_states) or None
+        State-feedback gain [N per state unit].
+    kalman : KalmanDesign or None
+        The filter (``feedback == "estimate"``).
+    states : tuple of str
+        Names of the design states ``K`` acts on.
+    schedule : GainSchedule or None
+        The time-varying filter (``[kalman] gain = "time-varying"``) from the stationary prior, computed once at
+        design time.
+    P_filt : array, shape (n, n) or None
+        The filter's ``P(k|k)`` to report (end of the schedule, else steady).
+    model : DesignModel or None
+        The design model behind ``K`` and the filter (``None``: the scenario's).
+    plain_kalman : KalmanDesign or None
+        The same filter without loop transfer recovery (what recovery costs).
+    facts : dict
+        Design facts for ``metrics.json`` (``controllers.<name>.design``).
+    damper_range : (float, float) or None
+        Semi-active: each actuator is a damper of coefficient in ``[c_min, c_max]`` [N s/m], its force clipped to
+        ``[-c_max v, -c_min v]`` (``v`` its station's relative velocity, ``relative_velocity``): it can only
+        dissipate; None: active.
+    relative_velocity : array, shape (n_forces, n_design_states) or None
+        Each actuator's ``v = v_body - v_wheel`` [m/s] from the design state (semi-active).
+    mpc : MpcProblem or None
+        A predictive law (:mod:`ridelab.mpc`): each sample's moves minimise its QP on the fed back state; ``K`` is
+        its unconstrained law (the first move of the QP's unconstrained minimiser, the dLQR gain), what the exact
+        statistics and margins evaluate.
     """
 
     name: str

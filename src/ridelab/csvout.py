@@ -28,8 +28,10 @@ def round_significant(x: Array, digits: int = 9) -> Array:
 
     Parameters
     ----------
-    x : array — any shape
-    digits : int — significant digits, 1..15
+    x : array
+        Any shape.
+    digits : int
+        Significant digits, 1..15.
     """
     x = np.asarray(x, dtype=float)
     ax = np.abs(x)

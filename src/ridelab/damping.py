@@ -38,10 +38,14 @@ def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> A
 
     Parameters
     ----------
-    car : Vehicle — its corners name the body- and wheel-velocity outputs of each actuator's station
-    c_sky : float — skyhook damping [N s/m], >= 0
-    c_ground : float — groundhook damping [N s/m], >= 0
-    blend : float — share of skyhook, in [0, 1]
+    car : Vehicle
+        Its corners name the body- and wheel-velocity outputs of each actuator's station.
+    c_sky : float
+        Skyhook damping [N s/m], >= 0.
+    c_ground : float
+        Groundhook damping [N s/m], >= 0.
+    blend : float
+        Share of skyhook, in [0, 1].
 
     Returns
     -------

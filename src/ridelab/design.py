@@ -53,17 +53,26 @@ class Design:
     Parameters
     ----------
     scenario : Scenario
-    vehicle : Vehicle — the vehicle model (its corners, performance outputs, sensors, modes)
-    system : StateSpace — ``vehicle.system``, its state-space model (inputs forces + road heights)
-    truth : StateSpace — the linear truth: the vehicle behind the actuators of ``[plant]
-        actuator_bandwidth_hz`` if set (inputs force commands + road heights), else the vehicle
+    vehicle : Vehicle
+        The vehicle model (its corners, performance outputs, sensors, modes).
+    system : StateSpace
+        ``vehicle.system``, its state-space model (inputs forces + road heights).
+    truth : StateSpace
+        The linear truth: the vehicle behind the actuators of ``[plant] actuator_bandwidth_hz`` if set (inputs force
+        commands + road heights), else the vehicle.
     road : RoadSpec
-    speed : float — [m/s]
-    model : DesignModel — road-augmented design model
-    lqr : LqrDesign — the scenario's ``[lqr]`` design (the paper's)
-    kalman : KalmanDesign — the scenario's ``[kalman]`` filter (the paper's)
-    controllers : dict of str to ControllerDesign — ``passive`` first, then every listed controller
-    road_input : str — how the truth receives the road (``[plant] road_input``)
+    speed : float
+        [m/s].
+    model : DesignModel
+        Road-augmented design model.
+    lqr : LqrDesign
+        The scenario's ``[lqr]`` design (the paper's).
+    kalman : KalmanDesign
+        The scenario's ``[kalman]`` filter (the paper's).
+    controllers : dict of str to ControllerDesign
+        ``passive`` first, then every listed controller.
+    road_input : str
+        How the truth receives the road (``[plant] road_input``).
     """
 
     scenario: Scenario

@@ -41,13 +41,19 @@ class DiscreteDesign:
     Parameters
     ----------
     Ad : array, shape (n, n)
-    Bd : array, shape (n, n_forces) — zero-order hold on the forces
-    Qd : array, shape (n, n) — process noise covariance per step (Van Loan)
-    dt : float — [s]
+    Bd : array, shape (n, n_forces)
+        Zero-order hold on the forces.
+    Qd : array, shape (n, n)
+        Process noise covariance per step (Van Loan).
+    dt : float
+        [s].
     states, inputs : tuple of str
-    road_model : str — ``"continuous"`` or ``"held"`` (see :func:`discretise`)
-    road_states : tuple of str — the design states that are road heights, in road-input order
-    preview_states : tuple of str — the road model's states without a truth counterpart (a preview model's)
+    road_model : str
+        ``"continuous"`` or ``"held"`` (see :func:`discretise`).
+    road_states : tuple of str
+        The design states that are road heights, in road-input order.
+    preview_states : tuple of str
+        The road model's states without a truth counterpart (a preview model's).
     """
 
     Ad: Array
@@ -109,14 +115,21 @@ class KalmanDesign:
     Parameters
     ----------
     model : DiscreteDesign
-    Cy : array, shape (n_sensors, n) — sensor rows on the design state
-    Dy : array, shape (n_sensors, n_forces) — force feed-through (accelerometers)
-    Rv : array, shape (n_sensors, n_sensors) — sensor noise covariance
-    L : array, shape (n, n_sensors) — filter (update) gain
-    P_pred : array, shape (n, n) — steady ``P(k|k-1)`` (DARE)
-    P_filt : array, shape (n, n) — steady ``P(k|k)`` (Joseph form)
+    Cy : array, shape (n_sensors, n)
+        Sensor rows on the design state.
+    Dy : array, shape (n_sensors, n_forces)
+        Force feed-through (accelerometers).
+    Rv : array, shape (n_sensors, n_sensors)
+        Sensor noise covariance.
+    L : array, shape (n, n_sensors)
+        Filter (update) gain.
+    P_pred : array, shape (n, n)
+        Steady ``P(k|k-1)`` (DARE).
+    P_filt : array, shape (n, n)
+        Steady ``P(k|k)`` (Joseph form).
     sensors : tuple of str
-    noise_std : tuple of float — sensor noise standard deviations [sensor units]
+    noise_std : tuple of float
+        Sensor noise standard deviations [sensor units].
     """
 
     model: DiscreteDesign
@@ -251,9 +264,12 @@ def steady_state_filter(Ad: Array, Cy: Array, Qd: Array, Rv: Array) -> tuple[Arr
 
     Returns
     -------
-    L : array, shape (n, m) — update gain ``P Cy' S^-1``
-    P_pred : array, shape (n, n) — ``P(k|k-1)``
-    P_filt : array, shape (n, n) — ``P(k|k)`` (Joseph form)
+    L : array, shape (n, m)
+        Update gain ``P Cy' S^-1``.
+    P_pred : array, shape (n, n)
+        ``P(k|k-1)``.
+    P_filt : array, shape (n, n)
+        ``P(k|k)`` (Joseph form).
 
     Raises
     ------
@@ -302,11 +318,16 @@ def kalman(
     Parameters
     ----------
     model : DesignModel
-    sensors : sequence of str — output names of ``model.sys`` that are measured
-    noise_std : sequence of float — white noise std of each sensor [its unit], > 0
-    dt : float — sample period [s]
-    road_model : str — ``"continuous"`` (docs/explanation/method.md#kalman-filter, default) or ``"held"``, see :func:`discretise`
-    ltr : float — recovery level ``q`` [N s^0.5], >= 0 (0: the plain filter)
+    sensors : sequence of str
+        Output names of ``model.sys`` that are measured.
+    noise_std : sequence of float
+        White noise std of each sensor [its unit], > 0.
+    dt : float
+        Sample period [s].
+    road_model : str
+        ``"continuous"`` (docs/explanation/method.md#kalman-filter, default) or ``"held"``, see :func:`discretise`.
+    ltr : float
+        Recovery level ``q`` [N s^0.5], >= 0 (0: the plain filter).
 
     Returns
     -------
@@ -358,9 +379,12 @@ class GainSchedule:
 
     Parameters
     ----------
-    L : array, shape (n_s, nx, ny) — ``L[k]`` is the update gain at step ``k``
-    P_pred : array, shape (n_s + 1, nx, nx) — ``P(k|k-1)``, the last one the prior after the schedule
-    P_filt : array, shape (n_s, nx, nx) — ``P(k|k)`` (Joseph form)
+    L : array, shape (n_s, nx, ny)
+        ``L[k]`` is the update gain at step ``k``.
+    P_pred : array, shape (n_s + 1, nx, nx)
+        ``P(k|k-1)``, the last one the prior after the schedule.
+    P_filt : array, shape (n_s, nx, nx)
+        ``P(k|k)`` (Joseph form).
     """
 
     L: Array
@@ -378,9 +402,12 @@ def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None 
     Parameters
     ----------
     kf : KalmanDesign
-    P0 : array, shape (n, n) — prior covariance of the initial estimate
-    n_steps : int — at most this many gains
-    rtol : float or None — stop once ``max|L_k - L_ss| <= rtol max|L_ss|`` (None: run all ``n_steps``)
+    P0 : array, shape (n, n)
+        Prior covariance of the initial estimate.
+    n_steps : int
+        At most this many gains.
+    rtol : float or None
+        Stop once ``max|L_k - L_ss| <= rtol max|L_ss|`` (None: run all ``n_steps``).
     """
     from ridelab.compiled import run_compiled
     from ridelab.kernel import gain_schedule as compiled  # (numba imported on first use)

@@ -40,17 +40,23 @@ class ExportedController:
     Parameters
     ----------
     name, kind : str
-    dt : float — sample period [s]
+    dt : float
+        Sample period [s].
     Ad : (n, n); Bd : (n, m) — the filter's discrete design model (forces held)
     Cy : (p, n); Dy : (p, m) — its sensor rows and force feed-through
-    L : (n, p) — the steady filter gain; K : (m, n) — the state-feedback gain [N per state unit]
+    L : (n, p)
+        The steady filter gain; K : (m, n) — the state-feedback gain [N per state unit].
     Qd : (n, n); Rv : (p,) — process and sensor noise (diagonal) per sample; P_ss : (n, n) — steady ``P(k|k-1)``;
-    P0 : (n, n) — the prior ``P(0|-1)`` (``P_ss``: steady from the start)
+    P0 : (n, n)
+        The prior ``P(0|-1)`` (``P_ss``: steady from the start).
     states, sensors, forces : tuple of str; sensor_units : tuple of str
-    gate : float — innovation gate on ``nu_j^2 / S_jj`` (inf: none); partial : bool — update with the rows present
-    force_limit : float — [N] (inf: none)
-    mpc : MpcProblem or None — a predictive law's QP (:mod:`ridelab.mpc`): ``u[k]`` its first move at ``x(k|k)``
-        (then clipped to ``force_limit``) instead of ``-K x(k|k)``
+    gate : float
+        Innovation gate on ``nu_j^2 / S_jj`` (inf: none); partial : bool — update with the rows present.
+    force_limit : float
+        [N] (inf: none).
+    mpc : MpcProblem or None
+        A predictive law's QP (:mod:`ridelab.mpc`): ``u[k]`` its first move at ``x(k|k)`` (then clipped to
+        ``force_limit``) instead of ``-K x(k|k)``.
     """
 
     name: str

@@ -28,12 +28,18 @@ class FaultSpec:
 
     Parameters
     ----------
-    dropouts : tuple of (float, float) — windows without samples [s]
-    nan_rate : float — share of NaN/Inf samples
-    spike_rate : float — share of samples with a spike
-    spike_size : float — spike amplitude in noise standard deviations
-    stuck_from : float or None — time from which the value repeats [s]
-    bias_rate : float — bias drift [sensor units / s]
+    dropouts : tuple of (float, float)
+        Windows without samples [s].
+    nan_rate : float
+        Share of NaN/Inf samples.
+    spike_rate : float
+        Share of samples with a spike.
+    spike_size : float
+        Spike amplitude in noise standard deviations.
+    stuck_from : float or None
+        Time from which the value repeats [s].
+    bias_rate : float
+        Bias drift [sensor units / s].
     """
 
     dropouts: tuple[tuple[float, float], ...] = ()
@@ -50,10 +56,14 @@ class FaultSamples:
 
     Parameters
     ----------
-    additive : array, shape (n_steps, n_sensors) — bias + spikes, added to ``y``
-    missing : array of bool, shape (n_steps, n_sensors) — dropouts
-    corrupt : array, shape (n_steps, n_sensors) — NaN/+-Inf where set, else 0 (added to ``y``)
-    stuck_at : array of int, shape (n_sensors,) — first stuck step (``n_steps`` = never)
+    additive : array, shape (n_steps, n_sensors)
+        Bias + spikes, added to ``y``.
+    missing : array of bool, shape (n_steps, n_sensors)
+        Dropouts.
+    corrupt : array, shape (n_steps, n_sensors)
+        NaN/+-Inf where set, else 0 (added to ``y``).
+    stuck_at : array of int, shape (n_sensors,)
+        First stuck step (``n_steps`` = never).
     """
 
     additive: Array
@@ -82,11 +92,15 @@ def draw_faults(
     Parameters
     ----------
     faults : mapping of sensor name to FaultSpec
-    sensors : sequence of str — the filter's sensors, in order
-    noise_std : sequence of float — their noise std (spike unit)
-    dt : float — [s]; n_steps : int
-    seeds : mapping of sensor name to numpy.random.SeedSequence — one stream per sensor, so that
-        every filter measuring a sensor meets the same faulty samples whatever its other sensors
+    sensors : sequence of str
+        The filter's sensors, in order.
+    noise_std : sequence of float
+        Their noise std (spike unit).
+    dt : float
+        [s]; n_steps : int.
+    seeds : mapping of sensor name to numpy.random.SeedSequence
+        One stream per sensor, so that every filter measuring a sensor meets the same faulty samples whatever its
+        other sensors.
     """
     ny = len(sensors)
     t = np.arange(n_steps) * dt

@@ -193,10 +193,13 @@ class Taper:
 
     Parameters
     ----------
-    h : array, shape (L,) — the periodic Hann window scaled to ``sum h^2 = 1``
-    bins : array of int, shape (n_b,) — the even bins ``2, 4, .. < L/2`` (bin 0 and 1 hold the offsets)
-    kappa : float — the variance factor of a sum over the used ordinates of every half-overlapping segment
-        (:func:`segment_taper`)
+    h : array, shape (L,)
+        The periodic Hann window scaled to ``sum h^2 = 1``.
+    bins : array of int, shape (n_b,)
+        The even bins ``2, 4, .. < L/2`` (bin 0 and 1 hold the offsets).
+    kappa : float
+        The variance factor of a sum over the used ordinates of every half-overlapping segment
+        (:func:`segment_taper`).
     """
 
     h: Array
@@ -247,11 +250,16 @@ class SegmentClass:
 
     Parameters
     ----------
-    G_pos : array, shape (L, m, m) or (L, 1, 1) — ``G(tau)``, ``tau = 0 .. L-1``
-    G_neg : array, shape like G_pos — ``G(tau - L)``, ``tau = 0 .. L-1`` (0 at ``tau = 0``)
-    D : array, shape (P, n_b, m) — the sensors' transforms ``d_k`` [SI]
-    U : array, shape (P, n_b, n_f) — the logged forces' [N] (zeros: a passive log)
-    gram : array, shape (n_b, m, m) — ``sum_segments d_k d_k^H``
+    G_pos : array, shape (L, m, m) or (L, 1, 1)
+        ``G(tau)``, ``tau = 0 .. L-1``.
+    G_neg : array, shape like G_pos
+        ``G(tau - L)``, ``tau = 0 .. L-1`` (0 at ``tau = 0``).
+    D : array, shape (P, n_b, m)
+        The sensors' transforms ``d_k`` [SI].
+    U : array, shape (P, n_b, n_f)
+        The logged forces' [N] (zeros: a passive log).
+    gram : array, shape (n_b, m, m)
+        ``sum_segments d_k d_k^H``.
     """
 
     G_pos: Array
@@ -273,14 +281,19 @@ class LogSpectra:
     Parameters
     ----------
     file : str; period : float [s]; speed : float [m/s]
-    sensors : tuple of str — the sensors in the likelihood (those the log has: a column never logged drops out)
+    sensors : tuple of str
+        The sensors in the likelihood (those the log has: a column never logged drops out).
     taper : Taper
     classes : tuple of SegmentClass
-    n_samples : int — the log's samples (time points) inside the segments used
-    means : array, shape (m,) — each sensor's mean over its logged samples (the offset estimate) [SI]
-    counts : array of int, shape (m,) — the samples in each mean
-    prewhitening : array, shape (m, p+1) — each sensor's prewhitening filter ``a`` (the transforms are of
-        ``sum_j a_j y(t - j)``; the model's density is filtered the same way)
+    n_samples : int
+        The log's samples (time points) inside the segments used.
+    means : array, shape (m,)
+        Each sensor's mean over its logged samples (the offset estimate) [SI].
+    counts : array of int, shape (m,)
+        The samples in each mean.
+    prewhitening : array, shape (m, p+1)
+        Each sensor's prewhitening filter ``a`` (the transforms are of ``sum_j a_j y(t - j)``; the model's density is
+        filtered the same way).
     """
 
     file: str
@@ -547,8 +560,10 @@ class Likelihood:
 
     Parameters
     ----------
-    sc : Scenario — the fixed keys' values (and the free keys' starts)
-    keys : sequence of str — the free keys (:func:`value_of`)
+    sc : Scenario
+        The fixed keys' values (and the free keys' starts).
+    keys : sequence of str
+        The free keys (:func:`value_of`).
     data : sequence of LogSpectra
     """
 
@@ -790,7 +805,8 @@ class SpectraPair:
     ----------
     file : str; sensors : tuple of str
     frequency_hz : array, shape (n_b,)
-    measured, model : array, shape (n_b, m) — one-sided PSD [SI unit^2/Hz]
+    measured, model : array, shape (n_b, m)
+        One-sided PSD [SI unit^2/Hz].
     """
 
     file: str
@@ -823,20 +839,31 @@ class Identified:
 
     Parameters
     ----------
-    keys : tuple of str — the free keys
-    values, start : array, shape (n_keys,) — the estimate and the search's start [SI]
-    log_std : array, shape (n_keys,) — the standard error of ``log theta`` (sandwich, module docstring)
+    keys : tuple of str
+        The free keys.
+    values, start : array, shape (n_keys,)
+        The estimate and the search's start [SI].
+    log_std : array, shape (n_keys,)
+        The standard error of ``log theta`` (sandwich, module docstring).
     correlation : array, shape (n_keys, n_keys)
-    log_likelihood : float — at the estimate
+    log_likelihood : float
+        At the estimate.
     iterations : int; converged : bool; message : str — the search's
-    n_samples : int — the logs' samples (time points) inside the segments used
-    kappa : float — the taper's variance factor applied to the inverse observed information
-    segment_s : float — the first log's segment length [s]
-    offsets : dict of str to (float, float) — each sensor's offset [SI] and its std (mean over every log)
-    validation : list of dict — per log: its file, its spectral NIS under the fit on all logs and (two logs or more)
-        under the fit on the others, with the 95 % band
-    scenario : Scenario — the scenario with the estimates
-    spectra : tuple of SpectraPair — per log, the measured and the identified model's sensor PSD (the figure's)
+    n_samples : int
+        The logs' samples (time points) inside the segments used.
+    kappa : float
+        The taper's variance factor applied to the inverse observed information.
+    segment_s : float
+        The first log's segment length [s].
+    offsets : dict of str to (float, float)
+        Each sensor's offset [SI] and its std (mean over every log).
+    validation : list of dict
+        Per log: its file, its spectral NIS under the fit on all logs and (two logs or more) under the fit on the
+        others, with the 95 % band.
+    scenario : Scenario
+        The scenario with the estimates.
+    spectra : tuple of SpectraPair
+        Per log, the measured and the identified model's sensor PSD (the figure's).
     """
 
     keys: tuple[str, ...]
@@ -947,11 +974,15 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
 
     Parameters
     ----------
-    sc : Scenario — the vehicle, road and sensors (fixed keys) and the starts
-    keys : sequence of str — ``vehicle.<key>``, ``road.gq_n0``, ``kalman.noise_std.<sensor>``
-    logs : sequence of Log — at any periods and speeds (the sensors ``[kalman] sensors``)
+    sc : Scenario
+        The vehicle, road and sensors (fixed keys) and the starts.
+    keys : sequence of str
+        ``vehicle.<key>``, ``road.gq_n0``, ``kalman.noise_std.<sensor>``.
+    logs : sequence of Log
+        At any periods and speeds (the sensors ``[kalman] sensors``).
     progress : callable (iteration, log-likelihood) or None
-    validate : bool — with two logs or more, refit on all but each (cross-validation)
+    validate : bool
+        With two logs or more, refit on all but each (cross-validation).
 
     Raises
     ------

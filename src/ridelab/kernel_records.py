@@ -18,15 +18,24 @@ class PlantArrays(NamedTuple):
 
     Parameters
     ----------
-    E, G1u, G1n, G2n : array — the substep's transition and its force and nonlinear-force columns (ETD2)
-    E_full, G1u_full : array — the same over a whole control step (every limit inactive)
-    substeps : int — integration steps per control step
-    force_limit : float — actuator force limit [N] (inf: none)
-    lag : bool — the actuator forces are plant states (first-order lag); lag_gamma : float — its step average
-    Mnl : array, shape (2 n_c, n_p) — suspension deflections and wheel heights from the plant state
-    travel_limit : float — suspension travel to the bump stop [m] (inf: none); bump_k : array, shape (n_c,) [N/m]
-    kt : array, shape (n_c,) — tyre stiffness [N/m]; static_load : array, shape (n_c,) — static tyre load [N]
-    lift_off : bool — tyres can lose contact
+    E, G1u, G1n, G2n : array
+        The substep's transition and its force and nonlinear-force columns (ETD2).
+    E_full, G1u_full : array
+        The same over a whole control step (every limit inactive).
+    substeps : int
+        Integration steps per control step.
+    force_limit : float
+        Actuator force limit [N] (inf: none).
+    lag : bool
+        The actuator forces are plant states (first-order lag); lag_gamma : float — its step average.
+    Mnl : array, shape (2 n_c, n_p)
+        Suspension deflections and wheel heights from the plant state.
+    travel_limit : float
+        Suspension travel to the bump stop [m] (inf: none); bump_k : array, shape (n_c,) [N/m].
+    kt : array, shape (n_c,)
+        Tyre stiffness [N/m]; static_load : array, shape (n_c,) — static tyre load [N].
+    lift_off : bool
+        Tyres can lose contact.
     """
 
     E: Array
@@ -52,11 +61,16 @@ class PlantInputs(NamedTuple):
 
     Parameters
     ----------
-    p0 : array, shape (n_p, R) — plant state at t_0
-    r : array, shape (n, n_roads, R) — road under the tyres at the control steps [m]
-    r0s, r1s : array, shape (n, m, n_roads, R) — road at each substep's start and end [m]
-    inc_sub : array, shape (n, m, n_p, R) — the road's exact increment of the plant state per substep
-    inc_full : array, shape (n, n_p, R) — the same over each control step
+    p0 : array, shape (n_p, R)
+        Plant state at t_0.
+    r : array, shape (n, n_roads, R)
+        Road under the tyres at the control steps [m].
+    r0s, r1s : array, shape (n, m, n_roads, R)
+        Road at each substep's start and end [m].
+    inc_sub : array, shape (n, m, n_p, R)
+        The road's exact increment of the plant state per substep.
+    inc_full : array, shape (n, n_p, R)
+        The same over each control step.
     """
 
     p0: Array
@@ -75,7 +89,8 @@ class MpcArrays(NamedTuple):
     ----------
     on : bool; H, Hinv : (nz, nz) — the Hessian and its inverse; F, G : (nz, nx); lo, hi : (nz,) [N]
     A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho, reach : (ns,) (:attr:`ridelab.mpc.MpcProblem.reach`)
-    rows_per_step : int — soft rows per predicted step
+    rows_per_step : int
+        Soft rows per predicted step.
     """
 
     on: bool
@@ -142,12 +157,17 @@ class PlantRecords(NamedTuple):
 
     Parameters
     ----------
-    Pst : array, shape (n, n_p, R) — plant state; F_rec : array, shape (n, n_f, R) — force applied from t_k [N]
-    XF : array, shape (n, nx, R) — ``x(k|k)``; used : array of bool, shape (n, ny, R) — rows used
-    counts : array, shape (2 + 3 n_c, R) — events (:func:`ridelab.simulation.n_counts`)
-    NU : array, shape (n, ny, R) — innovations
-    qp : array, shape (QP_STATS, R) or (0, 0) — a predictive law's solves (:data:`QP_ROWS`), counted from
-        ``count_from`` (the worst KKT residual over every solve)
+    Pst : array, shape (n, n_p, R)
+        Plant state; F_rec : array, shape (n, n_f, R) — force applied from t_k [N].
+    XF : array, shape (n, nx, R)
+        ``x(k|k)``; used : array of bool, shape (n, ny, R) — rows used.
+    counts : array, shape (2 + 3 n_c, R)
+        Events (:func:`ridelab.simulation.n_counts`).
+    NU : array, shape (n, ny, R)
+        Innovations.
+    qp : array, shape (QP_STATS, R) or (0, 0)
+        A predictive law's solves (:data:`QP_ROWS`), counted from ``count_from`` (the worst KKT residual over every
+        solve).
     """
 
     Pst: Array

@@ -55,13 +55,20 @@ class LinearLaw(NamedTuple):
 
     Parameters
     ----------
-    feedback : int — ``OPEN_LOOP``, ``FULL_STATE`` or ``ESTIMATED``
-    K : array, shape (n_forces, nx) — gain [N per state unit]
-    Mp, Mr : array, shape (nx, n_p), (nx, n_roads) — the design state from the plant state and the road (state feedback)
-    Cs, Ds_u : array, shape (ny, n_p), (ny, n_forces) — the sensors of the truth
-    Cy, Dy : array, shape (ny, nx), (ny, n_forces) — the filter's sensor model
-    L_ss : array, shape (nx, ny) — steady gain; L_sched : array, shape (n_s, nx, ny) — the schedule's gains
-    Ad, Bd : array, shape (nx, nx), (nx, n_forces) — the filter's model
+    feedback : int
+        ``OPEN_LOOP``, ``FULL_STATE`` or ``ESTIMATED``.
+    K : array, shape (n_forces, nx)
+        Gain [N per state unit].
+    Mp, Mr : array, shape (nx, n_p), (nx, n_roads)
+        The design state from the plant state and the road (state feedback).
+    Cs, Ds_u : array, shape (ny, n_p), (ny, n_forces)
+        The sensors of the truth.
+    Cy, Dy : array, shape (ny, nx), (ny, n_forces)
+        The filter's sensor model.
+    L_ss : array, shape (nx, ny)
+        Steady gain; L_sched : array, shape (n_s, nx, ny) — the schedule's gains.
+    Ad, Bd : array, shape (nx, nx), (nx, n_forces)
+        The filter's model.
     """
 
     feedback: int
@@ -83,10 +90,14 @@ class LoopInputs(NamedTuple):
 
     Parameters
     ----------
-    p0 : array, shape (n_p, R) — truth at t_0; xp0 : array, shape (nx, R) — ``x(0|-1)``
-    r : array, shape (n, n_roads, R) — road under the tyres [m] (state feedback)
-    d : array, shape (n, ny, R) — the sensors' additive part (road feed-through, noise) [sensor units]
-    inc : array, shape (n, n_p, R) — the road's exact increment of the truth per step
+    p0 : array, shape (n_p, R)
+        Truth at t_0; xp0 : array, shape (nx, R) — ``x(0|-1)``.
+    r : array, shape (n, n_roads, R)
+        Road under the tyres [m] (state feedback).
+    d : array, shape (n, ny, R)
+        The sensors' additive part (road feed-through, noise) [sensor units].
+    inc : array, shape (n, n_p, R)
+        The road's exact increment of the truth per step.
     """
 
     p0: Array

@@ -61,29 +61,47 @@ class LogModel:
 
     Parameters
     ----------
-    states : tuple of str — the estimator's states (vehicle, ``q_<track>``, ``q_<track>_<j>``, ``offset_<sensor>``)
-    core_rows : array of int — the rows with dynamics and noise: vehicle states, tracks' front road, and (fractional
-        delay) the newest delay entries
-    cols : array of int — the columns the core rows depend on
-    Fc : array, shape (n_core, len(cols)) — the core rows of ``F`` on ``cols``
-    src : array of int, shape (n,) — for every other row ``i``, ``x[i] <- x[src[i]]`` (the delay's shift, constants)
-    Gu : array, shape (n_core, n_forces) — the held force's effect on the core rows over ``h``
-    Q : array, shape (n_core, n_core) — process noise of the core rows per step
-    P0 : array, shape (n, n) — prior covariance (stationary for the dynamics, the offsets' prior)
-    H : array, shape (n_sensors, n) — sensor rows; Du : array, shape (n_sensors, n_forces) — on ``u[k-1]``
-    R : array, shape (n_sensors,) — sensor noise variances
+    states : tuple of str
+        The estimator's states (vehicle, ``q_<track>``, ``q_<track>_<j>``, ``offset_<sensor>``).
+    core_rows : array of int
+        The rows with dynamics and noise: vehicle states, tracks' front road, and (fractional delay) the newest delay
+        entries.
+    cols : array of int
+        The columns the core rows depend on.
+    Fc : array, shape (n_core, len(cols))
+        The core rows of ``F`` on ``cols``.
+    src : array of int, shape (n,)
+        For every other row ``i``, ``x[i] <- x[src[i]]`` (the delay's shift, constants).
+    Gu : array, shape (n_core, n_forces)
+        The held force's effect on the core rows over ``h``.
+    Q : array, shape (n_core, n_core)
+        Process noise of the core rows per step.
+    P0 : array, shape (n, n)
+        Prior covariance (stationary for the dynamics, the offsets' prior).
+    H : array, shape (n_sensors, n)
+        Sensor rows; Du : array, shape (n_sensors, n_forces) — on ``u[k-1]``.
+    R : array, shape (n_sensors,)
+        Sensor noise variances.
     sensors : tuple of str
-    report : array, shape (n_report, n) — the rows reported: design states, then accelerations, then offsets
-    report_du : array, shape (n_report, n_forces) — the force feed-through of the reported rows (accelerations)
+    report : array, shape (n_report, n)
+        The rows reported: design states, then accelerations, then offsets.
+    report_du : array, shape (n_report, n_forces)
+        The force feed-through of the reported rows (accelerations).
     report_names : tuple of str
-    road_report : tuple of int — per track, the reported row of its road under the front axle
+    road_report : tuple of int
+        Per track, the reported row of its road under the front axle.
     tracks : tuple of str
-    gq_n0 : float — the road level the model is at [m^3]
-    period, speed, delay : float — [s], [m/s], [s]
-    n_design, n_acc : int — design states and accelerations among ``report``
-    n_dynamic : int — the states with dynamics (all but the offsets, which come last)
-    ring : tuple of int — the delay lines' layout ``(base, N, n_rings)``: entry ``j`` (1..N) of ring ``r`` is state
-        ``base + r N + j - 1`` (the rings: each track's road ``D``, then each track's road integral ``M``)
+    gq_n0 : float
+        The road level the model is at [m^3].
+    period, speed, delay : float
+        [s], [m/s], [s].
+    n_design, n_acc : int
+        Design states and accelerations among ``report``.
+    n_dynamic : int
+        The states with dynamics (all but the offsets, which come last).
+    ring : tuple of int
+        The delay lines' layout ``(base, N, n_rings)``: entry ``j`` (1..N) of ring ``r`` is state ``base + r N + j -
+        1`` (the rings: each track's road ``D``, then each track's road integral ``M``).
     """
 
     states: tuple[str, ...]
@@ -150,12 +168,17 @@ def log_model(
     Parameters
     ----------
     vehicle : Vehicle
-    road : RoadSpec — the road level ``gq_n0`` [m^3] and its cut-off (waviness 2: the OU road)
-    speed : float — [m/s]; period : float — the log's sample period [s]
-    sensors : sequence of str — the sensors the filter uses; noise_std : their white-noise std [SI]
-    offset_std : dict — prior std of each sensor's offset [SI] (default by unit: :data:`DEFAULT_OFFSET_STD`)
-    prior : bool — solve the dynamics' stationary prior (a discrete Lyapunov equation of the whole state); False: a
-        zero prior (for what needs only the transition and the sensors: the spectra of :mod:`ridelab.identification`)
+    road : RoadSpec
+        The road level ``gq_n0`` [m^3] and its cut-off (waviness 2: the OU road).
+    speed : float
+        [m/s]; period : float — the log's sample period [s].
+    sensors : sequence of str
+        The sensors the filter uses; noise_std : their white-noise std [SI].
+    offset_std : dict
+        Prior std of each sensor's offset [SI] (default by unit: :data:`DEFAULT_OFFSET_STD`).
+    prior : bool
+        Solve the dynamics' stationary prior (a discrete Lyapunov equation of the whole state); False: a zero prior
+        (for what needs only the transition and the sensors: the spectra of :mod:`ridelab.identification`).
 
     Raises
     ------
@@ -412,14 +435,22 @@ class Estimate:
 
     Parameters
     ----------
-    names : tuple of str — the reported quantities (:attr:`LogModel.report_names`)
-    filtered, filtered_std : array, shape (n, n_report) — ``x(k|k)`` and its std
-    smoothed, smoothed_std : array, shape (n, n_report) — the smoother's
-    road, road_std : array, shape (n, n_tracks) — smoothed road under each track's front axle and its std [m]
-    innovations : array, shape (n, n_sensors) — ``y - y(k|k-1)`` (NaN where missing)
-    innovation_std : array, shape (n, n_sensors) — ``sqrt(S_ii)`` (NaN where missing)
-    nis : array, shape (n,) — ``nu' S^-1 nu`` of the sensors present; dof : array of int, shape (n,)
-    log_likelihood : float — of the log under the model
+    names : tuple of str
+        The reported quantities (:attr:`LogModel.report_names`).
+    filtered, filtered_std : array, shape (n, n_report)
+        ``x(k|k)`` and its std.
+    smoothed, smoothed_std : array, shape (n, n_report)
+        The smoother's.
+    road, road_std : array, shape (n, n_tracks)
+        Smoothed road under each track's front axle and its std [m].
+    innovations : array, shape (n, n_sensors)
+        ``y - y(k|k-1)`` (NaN where missing).
+    innovation_std : array, shape (n, n_sensors)
+        ``sqrt(S_ii)`` (NaN where missing).
+    nis : array, shape (n,)
+        ``nu' S^-1 nu`` of the sensors present; dof : array of int, shape (n,).
+    log_likelihood : float
+        Of the log under the model.
     """
 
     names: tuple[str, ...]

@@ -25,14 +25,20 @@ class LogResult:
     ----------
     scenario : Scenario
     log : Log
-    model : LogModel — at the road level used
+    model : LogModel
+        At the road level used.
     estimate : Estimate
-    level : RoadLevel or None — the fit (``[road] gq_n0 = "auto"``), else None
-    check : dict — :func:`ridelab.log_estimation.consistency`
-    profiles : dict of str to RoadProfile — the smoothed road under each track's front axle along the distance
-    analysis : dict of str to TrackAnalysis or None — each profile's analysis (docs/how-to/recorded-data.md) (None: too
+    level : RoadLevel or None
+        The fit (``[road] gq_n0 = "auto"``), else None.
+    check : dict
+        :func:`ridelab.log_estimation.consistency`.
+    profiles : dict of str to RoadProfile
+        The smoothed road under each track's front axle along the distance.
+    analysis : dict of str to TrackAnalysis or None
+        Each profile's analysis (docs/how-to/recorded-data.md) (None: too.
     short; ``analysis_note``)
-    document : dict — ``estimate.json``
+    document : dict
+        ``estimate.json``.
     """
 
     scenario: Scenario

@@ -32,13 +32,20 @@ class Log:
 
     Parameters
     ----------
-    file : str — where it was read from
-    t : array, shape (n,) — the grid's times [s] (``t0 + k h``)
-    period : float — the sample period ``h`` [s] (the median time step)
-    sensors : dict of str to array, shape (n,) — each sensor in SI units, NaN where missing
-    forces : array, shape (n, n_forces) — the logged forces [N] (zeros for a passive log; held over lost rows)
-    speed : float — [m/s], constant within :data:`SPEED_RTOL`
-    lost_rows : int — grid points without a row
+    file : str
+        Where it was read from.
+    t : array, shape (n,)
+        The grid's times [s] (``t0 + k h``).
+    period : float
+        The sample period ``h`` [s] (the median time step).
+    sensors : dict of str to array, shape (n,)
+        Each sensor in SI units, NaN where missing.
+    forces : array, shape (n, n_forces)
+        The logged forces [N] (zeros for a passive log; held over lost rows).
+    speed : float
+        [m/s], constant within :data:`SPEED_RTOL`.
+    lost_rows : int
+        Grid points without a row.
     """
 
     file: str
@@ -105,14 +112,22 @@ def read_log(
 
     Parameters
     ----------
-    path : str — CSV or Parquet file
-    sensors : sequence of str — ridelab sensor names the filter uses (each must be in the log)
-    forces : sequence of str — the vehicle's force names (read if present: all or none)
-    time : str — the time column [s] (logged name)
-    columns : dict — ridelab name to logged name (names not in it are looked up as they are)
-    scale : dict — ridelab name to the factor to SI
-    speed_kmh : float or None — the speed [km/h] if not a column
-    speed_column : str or None — the logged speed column [km/h after scale]
+    path : str
+        CSV or Parquet file.
+    sensors : sequence of str
+        Ridelab sensor names the filter uses (each must be in the log).
+    forces : sequence of str
+        The vehicle's force names (read if present: all or none).
+    time : str
+        The time column [s] (logged name).
+    columns : dict
+        Ridelab name to logged name (names not in it are looked up as they are).
+    scale : dict
+        Ridelab name to the factor to SI.
+    speed_kmh : float or None
+        The speed [km/h] if not a column.
+    speed_column : str or None
+        The logged speed column [km/h after scale].
 
     Raises
     ------

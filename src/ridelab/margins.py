@@ -59,7 +59,8 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
 
     Returns
     -------
-    Ac, Bc, Cc, Dc : arrays — ``xc[k+1] = Ac xc + Bc m``, ``u = Cc xc + Dc m``
+    Ac, Bc, Cc, Dc : arrays
+        ``xc[k+1] = Ac xc + Bc m``, ``u = Cc xc + Dc m``.
     """
     K = ctrl.K
     assert K is not None
@@ -85,10 +86,14 @@ def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: 
 
     Parameters
     ----------
-    vehicle : StateSpace — the truth vehicle (inputs forces + road heights)
-    ctrl : ControllerDesign — not ``"none"``
-    dt : float — [s]
-    f_hz : array, shape (n_f,) — [Hz], below Nyquist
+    vehicle : StateSpace
+        The truth vehicle (inputs forces + road heights).
+    ctrl : ControllerDesign
+        Not ``"none"``.
+    dt : float
+        [s].
+    f_hz : array, shape (n_f,)
+        [Hz], below Nyquist.
     """
     return loop_function(vehicle, ctrl, dt)(f_hz)
 

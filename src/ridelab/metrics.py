@@ -69,12 +69,17 @@ def estimation_errors(
 
     Parameters
     ----------
-    tr : Trajectory — an ``lqg`` run (``x_est`` set)
+    tr : Trajectory
+        An ``lqg`` run (``x_est`` set).
     kf : KalmanDesign
-    design : StateSpace — the design model (for the acceleration rows)
-    accelerations : mapping of str to str — acceleration estimates by name, to the output they equal
-    start : int — first sample of the statistics
-    P_filt : array, shape (n, n), optional — covariance to compare with (default the steady one)
+    design : StateSpace
+        The design model (for the acceleration rows).
+    accelerations : mapping of str to str
+        Acceleration estimates by name, to the output they equal.
+    start : int
+        First sample of the statistics.
+    P_filt : array, shape (n, n), optional
+        Covariance to compare with (default the steady one).
 
     Returns
     -------
@@ -105,8 +110,10 @@ def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> di
 
     Parameters
     ----------
-    corners : sequence of Corner — the vehicle's wheel stations (their tyre stiffness and static load)
-    rms_tyre : mapping — RMS tyre deflection [m] by each corner's tyre output
+    corners : sequence of Corner
+        The vehicle's wheel stations (their tyre stiffness and static load).
+    rms_tyre : mapping
+        RMS tyre deflection [m] by each corner's tyre output.
 
     Returns
     -------
@@ -177,14 +184,19 @@ def welch_psd(x: Array, dt: float, segment_s: float) -> tuple[Array, Array]:
 
     Parameters
     ----------
-    x : array, shape (n,) — signal [unit]
-    dt : float — sample period [s]
-    segment_s : float — segment length [s] (at most the record)
+    x : array, shape (n,)
+        Signal [unit].
+    dt : float
+        Sample period [s].
+    segment_s : float
+        Segment length [s] (at most the record).
 
     Returns
     -------
-    f : array, shape (N // 2 + 1,) — [Hz]
-    G : array, shape (N // 2 + 1,) — [unit^2/Hz]
+    f : array, shape (N // 2 + 1,)
+        [Hz].
+    G : array, shape (N // 2 + 1,)
+        [unit^2/Hz].
     """
     x = np.asarray(x, dtype=float)
     N = min(x.size, round(segment_s / dt))

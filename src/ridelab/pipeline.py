@@ -37,10 +37,12 @@ class RunResult:
     ----------
     design : Design
     road : WheelInputs
-    trajectories : dict of str to Trajectory — per controller
-    metrics : dict — the ``metrics.json`` document
-    checks : dict of str to dict of str to Consistency — per estimating controller, the
-        estimator checks (``"plant"``, ``"design-model"``)
+    trajectories : dict of str to Trajectory
+        Per controller.
+    metrics : dict
+        The ``metrics.json`` document.
+    checks : dict of str to dict of str to Consistency
+        Per estimating controller, the estimator checks (``"plant"``, ``"design-model"``).
     """
 
     design: Design

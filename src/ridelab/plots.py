@@ -94,8 +94,10 @@ def _thin(x: np.ndarray, y: np.ndarray, width_px: int = 1200) -> tuple[np.ndarra
 
     Parameters
     ----------
-    x, y : array, shape (n,) — x increasing
-    width_px : int — columns to keep (more than the figure's width in pixels)
+    x, y : array, shape (n,)
+        X increasing.
+    width_px : int
+        Columns to keep (more than the figure's width in pixels).
     """
     n = x.size
     if n <= 4 * width_px:
@@ -123,11 +125,16 @@ def fig_performance(
 
     Parameters
     ----------
-    trajs : dict of str to Trajectory — by controller name (passive drawn grey)
-    signals : tuple of str — the outputs drawn (the vehicle's performance outputs)
-    start : int — first sample shown (after ``discard``)
-    path : Path — PNG to write
-    seconds : float — length of the window shown [s]
+    trajs : dict of str to Trajectory
+        By controller name (passive drawn grey).
+    signals : tuple of str
+        The outputs drawn (the vehicle's performance outputs).
+    start : int
+        First sample shown (after ``discard``).
+    path : Path
+        PNG to write.
+    seconds : float
+        Length of the window shown [s].
     """
     fig, axes = _subplots(len(signals), 1, figsize=(9, 2.2 * len(signals)), sharex=True, squeeze=False)
     axes = axes[:, 0]
@@ -160,13 +167,20 @@ def fig_estimation(
 
     Parameters
     ----------
-    trajs : list of Trajectory — each with ``x_est``
-    states_of : list of tuple of str — the names of each run's estimated states
-    road_states : tuple of str — the design states that are road heights (in road-input order)
-    unmapped : tuple of str — design states without a truth (a preview model's delay states): not drawn
-    start : int — first sample shown
-    path : Path — PNG to write
-    seconds : float — window length [s]
+    trajs : list of Trajectory
+        Each with ``x_est``.
+    states_of : list of tuple of str
+        The names of each run's estimated states.
+    road_states : tuple of str
+        The design states that are road heights (in road-input order).
+    unmapped : tuple of str
+        Design states without a truth (a preview model's delay states): not drawn.
+    start : int
+        First sample shown.
+    path : Path
+        PNG to write.
+    seconds : float
+        Window length [s].
     """
     if not trajs or any(tr.x_est is None for tr in trajs):
         raise ValueError("every trajectory needs an estimate")

@@ -38,14 +38,22 @@ class Recovery:
 
     Parameters
     ----------
-    level : float — chosen ``q`` [N s^0.5]
-    disk_margin : float — multiloop disk margin at ``level``
-    target : float — the target disk margin
-    previous_level : float or None — the next smaller level on the grid (None if ``level`` is the first)
-    previous_disk_margin : float or None — its disk margin (below the target)
-    evaluations : int — filter designs and margin computations used
-    design : ControllerDesign — the controller at ``level``
-    disk_margin_without : float — the disk margin with no recovery (level 0)
+    level : float
+        Chosen ``q`` [N s^0.5].
+    disk_margin : float
+        Multiloop disk margin at ``level``.
+    target : float
+        The target disk margin.
+    previous_level : float or None
+        The next smaller level on the grid (None if ``level`` is the first).
+    previous_disk_margin : float or None
+        Its disk margin (below the target).
+    evaluations : int
+        Filter designs and margin computations used.
+    design : ControllerDesign
+        The controller at ``level``.
+    disk_margin_without : float
+        The disk margin with no recovery (level 0).
     """
 
     level: float
@@ -65,11 +73,16 @@ def auto_recovery(
 
     Parameters
     ----------
-    build : callable — ``q`` [N s^0.5] to the controller designed with that recovery level
-    vehicle : StateSpace — the truth vehicle of the margins
-    dt : float — [s]
-    target : float — disk margin to reach, in (0, 2)
-    key : str — scenario key for the error message
+    build : callable
+        ``q`` [N s^0.5] to the controller designed with that recovery level.
+    vehicle : StateSpace
+        The truth vehicle of the margins.
+    dt : float
+        [s].
+    target : float
+        Disk margin to reach, in (0, 2).
+    key : str
+        Scenario key for the error message.
 
     Raises
     ------

@@ -49,8 +49,9 @@ def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
 
     Returns
     -------
-    header : list of str — ``t``, the road under each tyre (the vehicle's road inputs: half car ``road_front,
-        road_rear``), ``<controller>.<signal>...``
+    header : list of str
+        ``t``, the road under each tyre (the vehicle's road inputs: half car ``road_front, road_rear``),
+        ``<controller>.<signal>...``.
     data : array, shape (n_rows, n_columns)
     """
     k0 = result.start

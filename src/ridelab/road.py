@@ -53,7 +53,8 @@ def iso_gq_n0(iso_class: str) -> float:
 
     Parameters
     ----------
-    iso_class : str — one of ``"A"`` .. ``"H"``
+    iso_class : str
+        One of ``"A"`` .. ``"H"``.
     """
     return ISO_CLASSES[iso_class][1]
 
@@ -64,11 +65,15 @@ class RoadSpec:
 
     Parameters
     ----------
-    gq_n0 : float — displacement PSD at ``n0`` [m^3]
-    n0 : float — reference spatial frequency [cycles/m] (ISO: 0.1)
-    cutoff : float — spatial cut-off ``nq`` of the filter [cycles/m]
-    waviness : float — the PSD's exponent ``w`` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw
-        any ``1 < w <= 4``)
+    gq_n0 : float
+        Displacement PSD at ``n0`` [m^3].
+    n0 : float
+        Reference spatial frequency [cycles/m] (ISO: 0.1).
+    cutoff : float
+        Spatial cut-off ``nq`` of the filter [cycles/m].
+    waviness : float
+        The PSD's exponent ``w`` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw any ``1 < w <=
+        4``).
     """
 
     gq_n0: float
@@ -129,7 +134,8 @@ class TrackSource:
     Parameters
     ----------
     A : array, shape (m, m) [1/s]; b : array, shape (m,) [m s^-1/2]; c : array, shape (m,) [-]
-    w : float — two-sided intensity of ``dW/dt``
+    w : float
+        Two-sided intensity of ``dW/dt``.
     """
 
     A: Array
@@ -227,8 +233,10 @@ class RoadProfile:
 
     Parameters
     ----------
-    distance : array, shape (n_points,) — strictly increasing positions [m]
-    height : array, shape (n_points,) — road height at those positions [m]
+    distance : array, shape (n_points,)
+        Strictly increasing positions [m].
+    height : array, shape (n_points,)
+        Road height at those positions [m].
     """
 
     distance: Array
@@ -260,7 +268,8 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
     Parameters
     ----------
     spec : RoadSpec
-    positions : array, shape (n_points,) — strictly increasing [m]
+    positions : array, shape (n_points,)
+        Strictly increasing [m].
     rng : numpy.random.Generator
 
     Returns
@@ -321,9 +330,11 @@ def harmonic_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator,
     Parameters
     ----------
     spec : RoadSpec
-    positions : array, shape (n_points,) — strictly increasing [m]
+    positions : array, shape (n_points,)
+        Strictly increasing [m].
     rng : numpy.random.Generator
-    n_bands : int — number of harmonics
+    n_bands : int
+        Number of harmonics.
     """
     s = np.asarray(positions, dtype=float)
     n_hi = 0.5 / float(np.diff(s).min()) if s.size > 1 else 1.0
@@ -356,7 +367,8 @@ def fft_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator) -> R
     Parameters
     ----------
     spec : RoadSpec
-    positions : array, shape (n_points,) — strictly increasing [m]
+    positions : array, shape (n_points,)
+        Strictly increasing [m].
     rng : numpy.random.Generator
     """
     s = np.asarray(positions, dtype=float)
@@ -399,10 +411,14 @@ class RoadDrive:
 
     Parameters
     ----------
-    h : float — integration step [s]
-    increments : array, shape (n_sub, n) — per step ``i``, the road's exact contribution [state units]
-    front, rear : array, shape (n_sub + 1,) — road height under each tyre at ``t_i = i h`` [m]
-    front_right, rear_right : array, shape (n_sub + 1,), or None — the right wheel track's, where it differs
+    h : float
+        Integration step [s].
+    increments : array, shape (n_sub, n)
+        Per step ``i``, the road's exact contribution [state units].
+    front, rear : array, shape (n_sub + 1,)
+        Road height under each tyre at ``t_i = i h`` [m].
+    front_right, rear_right : array, shape (n_sub + 1,), or None
+        The right wheel track's, where it differs.
     """
 
     h: float
@@ -419,16 +435,21 @@ class WheelInputs:
 
     Parameters
     ----------
-    t : array, shape (n_steps,) — sample times ``k dt`` [s]
-    front, rear : array, shape (n_steps,) — road height under the front and the rear axle [m]
-    delay : float — rear delay ``L/u`` [s]
-    drive : RoadDrive or None — the continuous road's exact path integrals through the
-        truth plant (``None``: the road is held over each step, ``[plant] road_input = "held"``)
-    axles : array, shape (n_roads, 4) or None — which axle and wheel track each road input of the vehicle is at, over
-        ``[front, rear, front_right, rear_right]`` (:attr:`ridelab.models.vehicle.Vehicle.track_map`); None: the
-        inputs are ``[front, rear]``
-    front_right, rear_right : array, shape (n_steps,), or None — the right wheel track's road under the axles, where
-        it differs from the left (``front``, ``rear``) [m]; None: the same road on both tracks
+    t : array, shape (n_steps,)
+        Sample times ``k dt`` [s].
+    front, rear : array, shape (n_steps,)
+        Road height under the front and the rear axle [m].
+    delay : float
+        Rear delay ``L/u`` [s].
+    drive : RoadDrive or None
+        The continuous road's exact path integrals through the truth plant (``None``: the road is held over each
+        step, ``[plant] road_input = "held"``).
+    axles : array, shape (n_roads, 4) or None
+        Which axle and wheel track each road input of the vehicle is at, over ``[front, rear, front_right,
+        rear_right]`` (:attr:`ridelab.models.vehicle.Vehicle.track_map`); None: the inputs are ``[front, rear]``.
+    front_right, rear_right : array, shape (n_steps,), or None
+        The right wheel track's road under the axles, where it differs from the left (``front``, ``rear``) [m]; None:
+        the same road on both tracks.
     """
 
     t: Array
@@ -467,11 +488,15 @@ def wheel_inputs(
     Parameters
     ----------
     profile : RoadProfile
-    speed : float — vehicle speed ``u`` [m/s]
-    wheelbase : float — ``lf + lr`` [m]
-    dt : float — sample period [s]
+    speed : float
+        Vehicle speed ``u`` [m/s].
+    wheelbase : float
+        ``lf + lr`` [m].
+    dt : float
+        Sample period [s].
     n_steps : int
-    start : float — front-axle position at t = 0 [m]
+    start : float
+        Front-axle position at t = 0 [m].
     """
     t = np.arange(n_steps) * dt
     s_front = start + speed * t
@@ -501,12 +526,16 @@ def iso_wheel_inputs(
     Parameters
     ----------
     spec : RoadSpec
-    speed : float — [m/s]
-    wheelbase : float — [m]
-    dt : float — [s]
+    speed : float
+        [m/s].
+    wheelbase : float
+        [m].
+    dt : float
+        [s].
     n_steps : int
     rng : numpy.random.Generator
-    generator : str — how the profile is drawn, a key of :data:`PROFILE_GENERATORS` (``"ou"``: exact OU samples)
+    generator : str
+        How the profile is drawn, a key of :data:`PROFILE_GENERATORS` (``"ou"``: exact OU samples).
 
     Returns
     -------
@@ -535,14 +564,19 @@ class PathIntegralLaw:
 
     Parameters
     ----------
-    ell : float — interval length [s]
-    gamma : array, shape (2 n + 1,) — conditional mean per metre of ``q0`` (a road of ``m`` states,
-        :func:`source_law`: shape (2 n + m, m), per unit of its start state)
-    cov : array, shape (2 n + 1, 2 n + 1) — conditional covariance [state units^2, m^2] (``2 n + m`` for ``m`` states)
-    sqrt_cov : array, shape (2 n + 1, r) — ``S`` with ``S S' = cov``: the eigen-factor of numerical rank ``r``
-        (components below 1e-15 of the largest are dropped: they are below double precision, and the
-        path integrals over a short interval have few that are not; ``ell = 0``: ``r = 0``)
-    exp_a : array, shape (n, n) — ``e^{A ell}``
+    ell : float
+        Interval length [s].
+    gamma : array, shape (2 n + 1,)
+        Conditional mean per metre of ``q0`` (a road of ``m`` states, :func:`source_law`: shape (2 n + m, m), per
+        unit of its start state).
+    cov : array, shape (2 n + 1, 2 n + 1)
+        Conditional covariance [state units^2, m^2] (``2 n + m`` for ``m`` states).
+    sqrt_cov : array, shape (2 n + 1, r)
+        ``S`` with ``S S' = cov``: the eigen-factor of numerical rank ``r`` (components below 1e-15 of the largest
+        are dropped: they are below double precision, and the path integrals over a short interval have few that are
+        not; ``ell = 0``: ``r = 0``).
+    exp_a : array, shape (n, n)
+        ``e^{A ell}``.
     """
 
     ell: float
@@ -559,9 +593,12 @@ def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell
     Parameters
     ----------
     spec : RoadSpec; speed : float [m/s]
-    A : array, shape (n, n) — plant matrix [1/s]
-    B_road : array, shape (n, 2) — plant columns of the front and rear road heights
-    ell : float — [s]
+    A : array, shape (n, n)
+        Plant matrix [1/s].
+    B_road : array, shape (n, 2)
+        Plant columns of the front and rear road heights.
+    ell : float
+        [s].
     """
     law = source_law(ou_source(spec, speed), A, B_road, ell)
     return PathIntegralLaw(ell=law.ell, gamma=law.gamma[:, 0].copy(), cov=law.cov, sqrt_cov=law.sqrt_cov, exp_a=law.exp_a)
@@ -627,10 +664,12 @@ def continuous_wheel_inputs(
     Parameters
     ----------
     spec : RoadSpec; speed : float [m/s]; wheelbase : float [m]
-    dt : float — control step [s]; n_steps : int — control steps
+    dt : float
+        Control step [s]; n_steps : int — control steps.
     A : array, shape (n, n); B_road : array, shape (n, 2) — the truth plant's matrix and road columns
     rng : numpy.random.Generator
-    substeps : int — integration steps per control step (the nonlinear plant's substeps)
+    substeps : int
+        Integration steps per control step (the nonlinear plant's substeps).
 
     Returns
     -------
@@ -718,9 +757,10 @@ class BridgeLaw:
     Parameters
     ----------
     K0 : array, shape (p (2 n + m), m); K1 : array, shape (p (2 n + m), 2 n + m); Q : array, shape (p (2 n + m), r)
-    after : array, shape (p, n, n) — ``E_i = e^{A (ell - t_i)}``, the transition from the end of piece ``i`` to the
-        end of the coarse piece
-    p : int — fine pieces
+    after : array, shape (p, n, n)
+        ``E_i = e^{A (ell - t_i)}``, the transition from the end of piece ``i`` to the end of the coarse piece.
+    p : int
+        Fine pieces.
     """
 
     K0: Array
@@ -783,14 +823,17 @@ def refine_pieces(
 
     Parameters
     ----------
-    W : (R, 2 J, 2 n + ms) — coarse pieces (:func:`ridelab.road_kernels.road_pieces`); s0 : (R, ms) — start state
+    W : (R, 2 J, 2 n + ms)
+        Coarse pieces (:func:`ridelab.road_kernels.road_pieces`); s0 : (R, ms) — start state.
     source : TrackSource; A : (n, n); B_road : (n, 2); dt : float [s]; m : int — substeps; delay : float [s]
-    rng : numpy.random.Generator — the bridge's own stream
+    rng : numpy.random.Generator
+        The bridge's own stream.
 
     Returns
     -------
     W_fine : (R, 2 J_h, 2 n + ms); s0_fine : (R, ms); Ea, Eb : (n, n) — the fine parts' transitions;
-    d_h : int — whole fine steps of the delay
+    d_h : int
+        Whole fine steps of the delay.
     """
     d, _ = split_delay(delay, dt)
     h = dt / m
@@ -1016,11 +1059,16 @@ def event_height(
 
     Parameters
     ----------
-    kind : str — a key of :data:`EVENT_KEYS`
-    s : array — positions along the path [m]
-    position : float — where the event starts [m]
-    height : float — height, depth or amplitude [m]
-    length : float — [m]; n_start, n_end : float — [cycles/m]
+    kind : str
+        A key of :data:`EVENT_KEYS`.
+    s : array
+        Positions along the path [m].
+    position : float
+        Where the event starts [m].
+    height : float
+        Height, depth or amplitude [m].
+    length : float
+        [m]; n_start, n_end : float — [cycles/m].
     """
     x = np.asarray(s, dtype=float) - position
     inside = (x >= 0) & (x <= length)
@@ -1148,11 +1196,14 @@ def linear_road_drive(
 
     Parameters
     ----------
-    profiles : sequence of RoadProfile — per road input
-    offsets : sequence of float — per road input, how far behind the front axle [m]
+    profiles : sequence of RoadProfile
+        Per road input.
+    offsets : sequence of float
+        Per road input, how far behind the front axle [m].
     speed : float [m/s]; start : float — front axle at t = 0 [m]; dt : float [s]; n_steps : int
     A : array, shape (n, n); B_road : array, shape (n, n_inputs) — the plant and its road columns
-    substeps : int — integration steps per control step
+    substeps : int
+        Integration steps per control step.
 
     Returns
     -------

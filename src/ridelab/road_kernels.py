@@ -33,14 +33,19 @@ def road_pieces(
 
     Parameters
     ----------
-    Za, Zb : (R, J, ra), (R, J, rb) — unit normals
-    Sa, Sb : (2 n + m, ra), (2 n + m, rb) — the parts' law factors
-    Ga, Gb : (2 n + m, m) — the parts' conditional means per unit start state
-    s0 : (R, m) — start states
+    Za, Zb : (R, J, ra), (R, J, rb)
+        Unit normals.
+    Sa, Sb : (2 n + m, ra), (2 n + m, rb)
+        The parts' law factors.
+    Ga, Gb : (2 n + m, m)
+        The parts' conditional means per unit start state.
+    s0 : (R, m)
+        Start states.
 
     Returns
     -------
-    W : (R, 2 J, 2 n + m) — ``W[r, 2 j] = w_a``, ``W[r, 2 j + 1] = w_b``
+    W : (R, 2 J, 2 n + m)
+        ``W[r, 2 j] = w_a``, ``W[r, 2 j + 1] = w_b``.
     """
     R, J, ra = Za.shape
     rb = Zb.shape[2]
@@ -88,7 +93,8 @@ def road_assemble(W: Array, s0: Array, c: Array, Ea: Array, Eb: Array, d_steps: 
 
     Returns
     -------
-    front, rear : (R, N + 1) — road under the axles on the grid [m]; inc : (R, N, n) — increments [state units]
+    front, rear : (R, N + 1)
+        Road under the axles on the grid [m]; inc : (R, N, n) — increments [state units].
     """
     R = W.shape[0]
     J = W.shape[1] // 2

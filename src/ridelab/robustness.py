@@ -38,9 +38,11 @@ class SweepPoint:
     Parameters
     ----------
     parameter : str; factor : float — multiplier of the nominal value
-    spectral_radius : dict — per controller, of the discrete closed loop (< 1: stable)
-    change_pct : dict — per controller, exact change of every signal vs passive of the same vehicle [%]
-        (``None`` where the loop is unstable)
+    spectral_radius : dict
+        Per controller, of the discrete closed loop (< 1: stable).
+    change_pct : dict
+        Per controller, exact change of every signal vs passive of the same vehicle [%] (``None`` where the loop is
+        unstable).
     """
 
     parameter: str
@@ -143,10 +145,13 @@ class Robustness:
 
     Parameters
     ----------
-    controllers : list of ControllerDesign — the listed linear feedback controllers
+    controllers : list of ControllerDesign
+        The listed linear feedback controllers.
     points : list of SweepPoint; margins : dict — per controller, :func:`ridelab.margins.margins`
-    document : dict — ``robustness.json`` (:func:`robustness_document`)
-    signal : str — the signal whose change is judged (the vehicle's vertical comfort signal)
+    document : dict
+        ``robustness.json`` (:func:`robustness_document`).
+    signal : str
+        The signal whose change is judged (the vehicle's vertical comfort signal).
     """
 
     controllers: list[ControllerDesign]

@@ -89,14 +89,19 @@ def welch_psd(height: Array, spacing: float) -> tuple[Array, Array, float]:
 
     Parameters
     ----------
-    height : array, shape (n,) — heights [m]
-    spacing : float — sample spacing [m]
+    height : array, shape (n,)
+        Heights [m].
+    spacing : float
+        Sample spacing [m].
 
     Returns
     -------
-    n : array, shape (n_bins,) — spatial frequencies [cycles/m] (from 0)
-    gd : array, shape (n_bins,) — ``Gd(n)`` [m^3]
-    df : float — bin width [cycles/m]
+    n : array, shape (n_bins,)
+        Spatial frequencies [cycles/m] (from 0).
+    gd : array, shape (n_bins,)
+        ``Gd(n)`` [m^3].
+    df : float
+        Bin width [cycles/m].
     """
     from scipy.signal import welch
 
@@ -113,13 +118,20 @@ class Iso8608Fit:
 
     Parameters
     ----------
-    gd_n0_m3 : float — fitted ``Gd(n0)`` [m^3]
-    waviness : float — fitted ``w`` [-]
-    band : tuple of float — the fitted band's edges [cycles/m]
-    iso_class : str — A..H by ``gd_n0_m3``
-    centres : array, shape (n_bands,) — one-third-octave band centres used [cycles/m]
-    band_psd : array, shape (n_bands,) — the Welch PSD averaged over each band [m^3]
-    n, psd : array, shape (n_bins,) — the Welch PSD [cycles/m], [m^3] (for the figure)
+    gd_n0_m3 : float
+        Fitted ``Gd(n0)`` [m^3].
+    waviness : float
+        Fitted ``w`` [-].
+    band : tuple of float
+        The fitted band's edges [cycles/m].
+    iso_class : str
+        A..H by ``gd_n0_m3``.
+    centres : array, shape (n_bands,)
+        One-third-octave band centres used [cycles/m].
+    band_psd : array, shape (n_bands,)
+        The Welch PSD averaged over each band [m^3].
+    n, psd : array, shape (n_bins,)
+        The Welch PSD [cycles/m], [m^3] (for the figure).
     """
 
     gd_n0_m3: float
@@ -240,10 +252,14 @@ class IriResult:
 
     Parameters
     ----------
-    iri_m_per_km : float — over the whole profile [m/km]
-    segments : tuple of IriSegment — per segment
-    distance : array, shape (n,) — where each rectified sample ends [m]
-    rectified : array, shape (n,) — ``|Z1 - Z3|`` per sample interval [m/km]
+    iri_m_per_km : float
+        Over the whole profile [m/km].
+    segments : tuple of IriSegment
+        Per segment.
+    distance : array, shape (n,)
+        Where each rectified sample ends [m].
+    rectified : array, shape (n,)
+        ``|Z1 - Z3|`` per sample interval [m/km].
     """
 
     iri_m_per_km: float

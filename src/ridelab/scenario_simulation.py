@@ -29,9 +29,12 @@ class Simulated:
     Parameters
     ----------
     road : WheelInputs
-    trajectories : dict of str to Trajectory — by controller name (passive included)
-    events : dict of str to Events — limit and estimator events (nonlinear plant or faults; else empty)
-    fault_free : dict of str to Trajectory — the estimating controllers again without the faults (when faulty)
+    trajectories : dict of str to Trajectory
+        By controller name (passive included).
+    events : dict of str to Events
+        Limit and estimator events (nonlinear plant or faults; else empty).
+    fault_free : dict of str to Trajectory
+        The estimating controllers again without the faults (when faulty).
     """
 
     road: WheelInputs

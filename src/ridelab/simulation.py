@@ -112,13 +112,17 @@ def linear_batch(
     Parameters
     ----------
     Phi : (ns, ns); Gu : (ns, n_forces); p0 : (ns, R) — initial truth states
-    inc : (n, ns, R) — exogenous increment of the truth per step
-    K : (n_forces, nx) — gain on the estimate
+    inc : (n, ns, R)
+        Exogenous increment of the truth per step.
+    K : (n_forces, nx)
+        Gain on the estimate.
     Cs : (m, ns); Ds_u : (m, n_forces); d : (n, m, R) — sensor rows, force feed-through, additive part
     kf : KalmanDesign; xp0 : (nx, R)
-    schedule : GainSchedule or None — the time-varying filter (:func:`ridelab.estimation.gain_schedule`)
-    out : (S, XF, NU) or None — arrays of the returned shapes to write into (a caller running many batches saves
-        the first touch of fresh memory, about a third of a batch's time here); None: new arrays
+    schedule : GainSchedule or None
+        The time-varying filter (:func:`ridelab.estimation.gain_schedule`).
+    out : (S, XF, NU) or None
+        Arrays of the returned shapes to write into (a caller running many batches saves the first touch of fresh
+        memory, about a third of a batch's time here); None: new arrays.
 
     Returns
     -------
@@ -232,12 +236,18 @@ class Trajectory:
     ----------
     controller : str
     t : array, shape (n_steps,) [s]
-    x : array, shape (n_steps, n_states) — truth states (vehicle, and actuator forces if lagged)
-    u : array, shape (n_steps, n_forces) — forces [N]
-    r : array, shape (n_steps, n_roads) — road heights under the tyres [m]
-    signals : dict of str to array, shape (n_steps,) — named outputs
-    x_est : array, shape (n_steps, n_design_states) or None — filtered estimate (lqg)
-    states : tuple of str — truth state names
+    x : array, shape (n_steps, n_states)
+        Truth states (vehicle, and actuator forces if lagged).
+    u : array, shape (n_steps, n_forces)
+        Forces [N].
+    r : array, shape (n_steps, n_roads)
+        Road heights under the tyres [m].
+    signals : dict of str to array, shape (n_steps,)
+        Named outputs.
+    x_est : array, shape (n_steps, n_design_states) or None
+        Filtered estimate (lqg).
+    states : tuple of str
+        Truth state names.
     """
 
     controller: str
@@ -291,12 +301,15 @@ def simulate(
     road : WheelInputs
         Road under each axle at ``t_k = k dt`` (with its :class:`~ridelab.road.RoadDrive`
         for the continuous road; without, the road is held over each step).
-    dt : float — sample period [s]
+    dt : float
+        Sample period [s].
     controllers : sequence of ControllerDesign
     noise : mapping of sensor name to array, shape (n_steps,), or None
         Unit-variance noise per sensor; each controller scales it by its sensors' std.
-    signals : sequence of str — vehicle outputs to record
-    ahead : mapping of controller name to array, shape (n_steps,), or None — the road a look-ahead sensor reads
+    signals : sequence of str
+        Vehicle outputs to record.
+    ahead : mapping of controller name to array, shape (n_steps,), or None
+        The road a look-ahead sensor reads.
 
     Returns
     -------
@@ -337,16 +350,24 @@ class Events:
 
     Parameters
     ----------
-    saturation_pct : float — share of actuator-time at the force limit [%]
-    bump_stop_contacts : int — entries into bump-stop contact (every corner)
-    lift_off_events : int — tyre lift-offs (every corner)
-    airborne_s : float — time with a tyre in the air, summed over the corners [s]
-    covariance_repairs : int — steps whose ``P(k|k)`` had to be repaired
-    rejected_pct : float — share of sensor samples kept out of the update [%] (lqg)
-    qp : dict or None — a predictive law's solves (:func:`qp_events`; ``metrics.json`` has them beside the rest)
-    per_corner : dict — the counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
+    saturation_pct : float
+        Share of actuator-time at the force limit [%].
+    bump_stop_contacts : int
+        Entries into bump-stop contact (every corner).
+    lift_off_events : int
+        Tyre lift-offs (every corner).
+    airborne_s : float
+        Time with a tyre in the air, summed over the corners [s].
+    covariance_repairs : int
+        Steps whose ``P(k|k)`` had to be repaired.
+    rejected_pct : float
+        Share of sensor samples kept out of the update [%] (lqg).
+    qp : dict or None
+        A predictive law's solves (:func:`qp_events`; ``metrics.json`` has them beside the rest).
+    per_corner : dict
+        The counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
         ``airborne_s_<corner>``; the half car's corners are its axles). ``metrics.json`` has them under
-        ``events.per_corner`` and, as before, ``events.per_axle`` (docs/reference/outputs.md: nothing renamed)
+        ``events.per_corner`` and, as before, ``events.per_axle`` (docs/reference/outputs.md: nothing renamed).
     """
 
     saturation_pct: float
@@ -395,9 +416,12 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
 
     Returns
     -------
-    r0s, r1s : array, shape (n_steps, m, n_roads) — road heights at each substep's start and end [m]
-    inc_sub : array, shape (n_steps, m, n_p) — exact increment of the plant state per substep
-    inc_full : array, shape (n_steps, n_p) — the same over the whole control step
+    r0s, r1s : array, shape (n_steps, m, n_roads)
+        Road heights at each substep's start and end [m].
+    inc_sub : array, shape (n_steps, m, n_p)
+        Exact increment of the plant state per substep.
+    inc_full : array, shape (n_steps, n_p)
+        The same over the whole control step.
     """
     m = plant.substeps
     r = road.r
@@ -431,13 +455,20 @@ class KernelPlant:
 
     Parameters
     ----------
-    states : tuple of str — names of the plant state ``p``
-    vehicle : StateSpace — the outputs' source (its states are the first of ``p``)
-    r : array, shape (n_steps, n_roads) — road samples under the tyres [m]
-    lag : bool — the actuator forces are plant states
-    arrays : PlantArrays — the plant's matrices and limits
-    inputs : PlantInputs — the realisation's arrays, batch axis last (``R = 1``)
-    nl_rows : callable — sensor names to their rows on the nonlinear forces, shape (n, 2 n_corners)
+    states : tuple of str
+        Names of the plant state ``p``.
+    vehicle : StateSpace
+        The outputs' source (its states are the first of ``p``).
+    r : array, shape (n_steps, n_roads)
+        Road samples under the tyres [m].
+    lag : bool
+        The actuator forces are plant states.
+    arrays : PlantArrays
+        The plant's matrices and limits.
+    inputs : PlantInputs
+        The realisation's arrays, batch axis last (``R = 1``).
+    nl_rows : callable
+        Sensor names to their rows on the nonlinear forces, shape (n, 2 n_corners).
     """
 
     states: tuple[str, ...]
@@ -696,17 +727,25 @@ def simulate_plant(
 
     Parameters
     ----------
-    plant : NonlinearPlant — from :func:`ridelab.models.nonlinear.nonlinear_plant`
-    road : WheelInputs — with a drive of step ``dt / plant.substeps`` (continuous road) or none (held)
+    plant : NonlinearPlant
+        From :func:`ridelab.models.nonlinear.nonlinear_plant`.
+    road : WheelInputs
+        With a drive of step ``dt / plant.substeps`` (continuous road) or none (held).
     dt : float [s]
     controllers : sequence of ControllerDesign
     noise : mapping of sensor name to unit noise, shape (n_steps,), or None
-    faults : mapping of controller name to FaultSamples (on its sensors), or None — healthy sensors
-    signals : sequence of str — outputs to record
-    start : int — first step of the event counts (after discard)
-    gate : float — innovation gate on ``nu_j^2 / S_jj`` (inf: no gating)
-    partial : bool — update with the rows present (else skip the update when any is missing)
-    ahead : mapping of controller name to array, shape (n_steps,), or None — the road a look-ahead sensor reads
+    faults : mapping of controller name to FaultSamples (on its sensors), or None
+        Healthy sensors.
+    signals : sequence of str
+        Outputs to record.
+    start : int
+        First step of the event counts (after discard).
+    gate : float
+        Innovation gate on ``nu_j^2 / S_jj`` (inf: no gating).
+    partial : bool
+        Update with the rows present (else skip the update when any is missing).
+    ahead : mapping of controller name to array, shape (n_steps,), or None
+        The road a look-ahead sensor reads.
     """
     v = plant.vehicle
     iu, ir = v.input_index(v.forces), v.input_index(v.roads)

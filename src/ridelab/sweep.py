@@ -53,9 +53,12 @@ class Parameter:
 
     Parameters
     ----------
-    key : str — dotted scenario key, e.g. ``"road.speed_kmh"``
-    values : tuple or None — the grid values / choices
-    low, high : float or None — a range; log : bool — log-uniform; num : int or None — grid points of a range
+    key : str
+        Dotted scenario key, e.g. ``"road.speed_kmh"``.
+    values : tuple or None
+        The grid values / choices.
+    low, high : float or None
+        A range; log : bool — log-uniform; num : int or None — grid points of a range.
     """
 
     key: str
@@ -97,7 +100,8 @@ class SweepSpec:
 
     Parameters
     ----------
-    base : dict — the base scenario mapping (as read from TOML)
+    base : dict
+        The base scenario mapping (as read from TOML).
     parameters : tuple of Parameter
     method : str; points : int; seed : int; evaluate : str
     """
@@ -370,11 +374,16 @@ def run_sweep(
     Parameters
     ----------
     spec : SweepSpec
-    folder : Path — the Parquet dataset (created; existing parts are kept and their points skipped)
-    scheduler : str or None — a Dask scheduler address; None: local processes (one per core)
-    chunk : int — points per written part
-    progress : callable or None — called with (points done, points in all) after each part
-    stop_after : int or None — stop after this many new points, as an interruption would (resume later)
+    folder : Path
+        The Parquet dataset (created; existing parts are kept and their points skipped).
+    scheduler : str or None
+        A Dask scheduler address; None: local processes (one per core).
+    chunk : int
+        Points per written part.
+    progress : callable or None
+        Called with (points done, points in all) after each part.
+    stop_after : int or None
+        Stop after this many new points, as an interruption would (resume later).
     """
     folder.mkdir(parents=True, exist_ok=True)
     cols = columns(spec)

@@ -34,12 +34,17 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
 
     Parameters
     ----------
-    sc : Scenario — the vehicle, the road (its level, speed) and the sensors with their noise std
-    rate_hz : float — the logger's rate [Hz] (the run's step ``1 / (k rate_hz)`` at most :data:`MAX_STEP_S`, every
-        k-th step logged: exact samples of the continuous truth)
-    duration_s : float — the log's length [s] (after :data:`SETTLE_S`)
-    seed : int — the road's draw (``road.seed``) and the sensors' noise (``numpy.random.default_rng([seed, 1])``)
-    offsets : sequence of float or None — a constant added to each sensor [SI] (default none)
+    sc : Scenario
+        The vehicle, the road (its level, speed) and the sensors with their noise std.
+    rate_hz : float
+        The logger's rate [Hz] (the run's step ``1 / (k rate_hz)`` at most :data:`MAX_STEP_S`, every k-th step
+        logged: exact samples of the continuous truth).
+    duration_s : float
+        The log's length [s] (after :data:`SETTLE_S`).
+    seed : int
+        The road's draw (``road.seed``) and the sensors' noise (``numpy.random.default_rng([seed, 1])``).
+    offsets : sequence of float or None
+        A constant added to each sensor [SI] (default none).
 
     Returns
     -------

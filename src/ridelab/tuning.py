@@ -55,14 +55,22 @@ class TuningPoint:
 
     Parameters
     ----------
-    lqr : dict — the ``[lqr]`` keys of the design (weights and ``force``)
-    body_acc : float — exact RMS body acceleration [m/s^2]
-    comfort : float — the comfort objective: ``body_acc``, or ``a_w`` [m/s^2]
-    travel : float — working space, 3 sigma of the larger suspension deflection [m]
-    dlc : float — dynamic tyre load coefficient of the worse axle [-]
-    change_pct : dict — exact change of every signal against passive [%]
-    feasible : bool — meets the DLC, travel and (where checked) margin constraints
-    disk_margin : float or None — multiloop disk margin, where computed
+    lqr : dict
+        The ``[lqr]`` keys of the design (weights and ``force``).
+    body_acc : float
+        Exact RMS body acceleration [m/s^2].
+    comfort : float
+        The comfort objective: ``body_acc``, or ``a_w`` [m/s^2].
+    travel : float
+        Working space, 3 sigma of the larger suspension deflection [m].
+    dlc : float
+        Dynamic tyre load coefficient of the worse axle [-].
+    change_pct : dict
+        Exact change of every signal against passive [%].
+    feasible : bool
+        Meets the DLC, travel and (where checked) margin constraints.
+    disk_margin : float or None
+        Multiloop disk margin, where computed.
     """
 
     lqr: dict[str, float]
@@ -93,17 +101,27 @@ class TuningResult:
 
     Parameters
     ----------
-    points : list of TuningPoint — every stable design evaluated
-    front : list of int — indices into ``points`` of the feasible non-dominated designs, by comfort
-    reference : TuningPoint — the scenario's own weights, evaluated alike
-    passive : TuningPoint — the passive suspension
-    best : int or None — the front design that beats ``reference`` on comfort at no more travel
-        and tyre load (the most comfortable such), if any
-    constraints : dict — ``max_dlc``, ``max_travel_m``, ``disk_margin``
-    comfort : str — the comfort objective, ``"body_acc"`` (RMS) or ``"a_w"`` (ISO 2631-1 Wk)
-    evaluations_per_s : float — designs designed and evaluated per second
-    unstable : int — sampled designs whose sampled loop was unstable or could not be designed
-    vertical : str — the vehicle's vertical comfort signal (the body acceleration) whose change the verdict quotes
+    points : list of TuningPoint
+        Every stable design evaluated.
+    front : list of int
+        Indices into ``points`` of the feasible non-dominated designs, by comfort.
+    reference : TuningPoint
+        The scenario's own weights, evaluated alike.
+    passive : TuningPoint
+        The passive suspension.
+    best : int or None
+        The front design that beats ``reference`` on comfort at no more travel and tyre load (the most comfortable
+        such), if any.
+    constraints : dict
+        ``max_dlc``, ``max_travel_m``, ``disk_margin``.
+    comfort : str
+        The comfort objective, ``"body_acc"`` (RMS) or ``"a_w"`` (ISO 2631-1 Wk).
+    evaluations_per_s : float
+        Designs designed and evaluated per second.
+    unstable : int
+        Sampled designs whose sampled loop was unstable or could not be designed.
+    vertical : str
+        The vehicle's vertical comfort signal (the body acceleration) whose change the verdict quotes.
     """
 
     points: list[TuningPoint]
@@ -210,15 +228,22 @@ def tune(
 
     Parameters
     ----------
-    d : Design — the scenario's design (its filter and truth are kept)
-    controller : str — a listed controller of kind ``lqr`` or ``lqg`` (its ``[lqr]`` keys are the centre)
-    n_points : int — designs sampled
-    seed : int — scrambling seed of the Sobol sequence
-    span : float — each performance weight ranges over ``x [1/span, span]``; ``force_span`` likewise for ``r``
-    max_dlc : float — DLC limit; max_travel : float or None — working-space limit [m]
-        (default ``[plant] travel_limit``)
-    disk_margin : float or None — least multiloop disk margin (estimating controllers)
-    comfort : str — ``"body_acc"`` (RMS body acceleration) or ``"a_w"`` (ISO 2631-1 Wk-weighted RMS)
+    d : Design
+        The scenario's design (its filter and truth are kept).
+    controller : str
+        A listed controller of kind ``lqr`` or ``lqg`` (its ``[lqr]`` keys are the centre).
+    n_points : int
+        Designs sampled.
+    seed : int
+        Scrambling seed of the Sobol sequence.
+    span : float
+        Each performance weight ranges over ``x [1/span, span]``; ``force_span`` likewise for ``r``.
+    max_dlc : float
+        DLC limit; max_travel : float or None — working-space limit [m] (default ``[plant] travel_limit``).
+    disk_margin : float or None
+        Least multiloop disk margin (estimating controllers).
+    comfort : str
+        ``"body_acc"`` (RMS body acceleration) or ``"a_w"`` (ISO 2631-1 Wk-weighted RMS).
 
     Raises
     ------
@@ -320,9 +345,12 @@ class SensorSetResult:
     Parameters
     ----------
     sensors : tuple of str
-    body_acc_change_pct : float or None — exact LQG body-acceleration change vs passive [%] (None: no filter)
-    disk_margin : float or None — multiloop disk margin at the plant input of that LQG
-    note : str — why there is no design ("" when there is one)
+    body_acc_change_pct : float or None
+        Exact LQG body-acceleration change vs passive [%] (None: no filter).
+    disk_margin : float or None
+        Multiloop disk margin at the plant input of that LQG.
+    note : str
+        Why there is no design ("" when there is one).
     """
 
     sensors: tuple[str, ...]
@@ -354,15 +382,21 @@ def rank_sensors(
     Parameters
     ----------
     d : Design
-    controller : str — an estimating controller of the scenario (its gain and filter options)
-    candidates : tuple of str or None — the sensors to choose from (default: all eight)
-    tolerance_pp : float — the recommendation: the smallest set within this many percentage points of the best
-    min_margin : float or None — and, if given, with at least this disk margin
+    controller : str
+        An estimating controller of the scenario (its gain and filter options).
+    candidates : tuple of str or None
+        The sensors to choose from (default: all eight).
+    tolerance_pp : float
+        The recommendation: the smallest set within this many percentage points of the best.
+    min_margin : float or None
+        And, if given, with at least this disk margin.
 
     Returns
     -------
-    ranked : list of SensorSetResult — best comfort first, then the sets without a filter
-    recommended : SensorSetResult or None — the fewest sensors within ``tolerance_pp`` of the best
+    ranked : list of SensorSetResult
+        Best comfort first, then the sets without a filter.
+    recommended : SensorSetResult or None
+        The fewest sensors within ``tolerance_pp`` of the best.
     """
     from itertools import combinations
 

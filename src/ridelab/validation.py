@@ -40,22 +40,35 @@ class Consistency:
 
     Parameters
     ----------
-    truth : str — ``"design-model"`` or ``"plant"``
-    n_runs, n_steps : int — Monte Carlo size (steps used per run)
-    nees_mean : float — time average of the run-averaged NEES (expected ``n``)
-    nees_band : (float, float) — 95% band of the run-averaged NEES at one step
-    nees_inside_pct : float — share of steps whose run-averaged NEES is inside the band [%]
+    truth : str
+        ``"design-model"`` or ``"plant"``.
+    n_runs, n_steps : int
+        Monte Carlo size (steps used per run).
+    nees_mean : float
+        Time average of the run-averaged NEES (expected ``n``).
+    nees_band : (float, float)
+        95% band of the run-averaged NEES at one step.
+    nees_inside_pct : float
+        Share of steps whose run-averaged NEES is inside the band [%].
     nis_mean, nis_band, nis_inside_pct : the same for the NIS (expected ``m``)
-    whiteness : array, shape (20,) — normalised autocorrelation at lags 1..20
-    whiteness_max : float — ``max |whiteness|``
-    whiteness_bound : float — ``1.96/sqrt(K)``
-    whiteness_bound_family : float — Bonferroni bound for all 20 lags at once, ``z(1 - 0.025/20)/sqrt(K)``
-    rms_error, predicted_std : array, shape (n,) — per-state error RMS and pooled predicted std
+    whiteness : array, shape (20,)
+        Normalised autocorrelation at lags 1..20.
+    whiteness_max : float
+        ``max |whiteness|``.
+    whiteness_bound : float
+        ``1.96/sqrt(K)``.
+    whiteness_bound_family : float
+        Bonferroni bound for all 20 lags at once, ``z(1 - 0.025/20)/sqrt(K)``.
+    rms_error, predicted_std : array, shape (n,)
+        Per-state error RMS and pooled predicted std.
     n_states, n_sensors : int
-    nees_series, nis_series : array, shape (n_steps,) — run-averaged NEES and NIS per step
-    states : tuple of str — names of the estimated states (for the per-state report)
-    nees_dof : int — the NEES's degrees of freedom per run (0: ``n_states``; fewer where ``P(k|k)`` is singular to
-        rounding, :data:`PINV_RTOL`)
+    nees_series, nis_series : array, shape (n_steps,)
+        Run-averaged NEES and NIS per step.
+    states : tuple of str
+        Names of the estimated states (for the per-state report).
+    nees_dof : int
+        The NEES's degrees of freedom per run (0: ``n_states``; fewer where ``P(k|k)`` is singular to rounding,
+        :data:`PINV_RTOL`).
     """
 
     truth: str
@@ -158,13 +171,19 @@ def evaluate(
 
     Parameters
     ----------
-    errors : array, shape (n_steps, n, n_runs) — ``x(k|k) - x(k)`` (runs last: the kernel's batch layout)
+    errors : array, shape (n_steps, n, n_runs)
+        ``x(k|k) - x(k)`` (runs last: the kernel's batch layout).
     innovations : array, shape (n_steps, m, n_runs)
-    P_filt : array, shape (n_steps, n, n) or (n, n) — predicted ``P(k|k)``
-    S : array, shape (n_steps, m, m) or (m, m) — predicted innovation covariance
-    truth : str — label of the truth used
-    lags : int — whiteness lags 1..lags
-    states : tuple of str — state names, optional
+    P_filt : array, shape (n_steps, n, n) or (n, n)
+        Predicted ``P(k|k)``.
+    S : array, shape (n_steps, m, m) or (m, m)
+        Predicted innovation covariance.
+    truth : str
+        Label of the truth used.
+    lags : int
+        Whiteness lags 1..lags.
+    states : tuple of str
+        State names, optional.
     """
     n_steps, n, n_runs = errors.shape
     m = innovations.shape[1]
@@ -243,9 +262,12 @@ def design_model_consistency(
 
     Parameters
     ----------
-    truth : KalmanDesign — supplies the true ``Ad, Bd, Qd, Cy, Rv``
-    filt : KalmanDesign — the filter under test (same states and sensors)
-    K : array, shape (nu, n) — LQR gain closing the loop
+    truth : KalmanDesign
+        Supplies the true ``Ad, Bd, Qd, Cy, Rv``.
+    filt : KalmanDesign
+        The filter under test (same states and sensors).
+    K : array, shape (nu, n)
+        LQR gain closing the loop.
     n_runs, n_steps : int
     rng : numpy.random.Generator
     """
@@ -302,17 +324,26 @@ def plant_consistency(
 
     Parameters
     ----------
-    vehicle : StateSpace — truth half car (inputs forces + road heights)
-    roads : array, shape (n_steps, 2, n_runs) — road heights under the axles per run [m] (runs last)
-    increments : array, shape (n_steps, n_vehicle, n_runs) — the road's exact increment of the vehicle
-        state per step (:func:`ridelab.simulation.step_increments`)
-    kf : KalmanDesign — steady-state filter
-    K : array, shape (2, n) — LQR gain
-    dt : float — [s]
-    noise : array, shape (n_steps, m, n_runs) — sensor noise per run
-    start : int — first step used
-    rng : numpy.random.Generator — for the initial estimation error
-    ahead : array, shape (n_steps, n_runs) or None — the road a look-ahead sensor reads per run [m]
+    vehicle : StateSpace
+        Truth half car (inputs forces + road heights).
+    roads : array, shape (n_steps, 2, n_runs)
+        Road heights under the axles per run [m] (runs last).
+    increments : array, shape (n_steps, n_vehicle, n_runs)
+        The road's exact increment of the vehicle state per step (:func:`ridelab.simulation.step_increments`).
+    kf : KalmanDesign
+        Steady-state filter.
+    K : array, shape (2, n)
+        LQR gain.
+    dt : float
+        [s].
+    noise : array, shape (n_steps, m, n_runs)
+        Sensor noise per run.
+    start : int
+        First step used.
+    rng : numpy.random.Generator
+        For the initial estimation error.
+    ahead : array, shape (n_steps, n_runs) or None
+        The road a look-ahead sensor reads per run [m].
     """
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)

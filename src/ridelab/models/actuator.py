@@ -38,8 +38,10 @@ def with_actuator(vehicle: StateSpace, bandwidth_hz: float) -> StateSpace:
 
     Parameters
     ----------
-    vehicle : StateSpace — with its ``forces`` named
-    bandwidth_hz : float — actuator bandwidth ``f_a`` [Hz], > 0
+    vehicle : StateSpace
+        With its ``forces`` named.
+    bandwidth_hz : float
+        Actuator bandwidth ``f_a`` [Hz], > 0.
 
     Returns
     -------

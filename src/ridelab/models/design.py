@@ -34,15 +34,20 @@ class DesignModel:
         the vehicle model (road feed-through folded into ``C``).
     noise_intensity : array, shape (n_roads, n_roads)
         Two-sided intensity ``W`` of the road noises, ``E[w(t)w(s)'] = W delta(t-s)``.
-    road_states : tuple of str — the names of the road heights under the tyres, one per road input, in road-input
-        order (half car ``qf, qr``); the design states among them are heights (a preview model has only the
-        foremost axle's: the others are outputs of its delay model)
-    road_noises : tuple of str — their white-noise inputs (half car ``w_front, w_rear``)
-    preview_states : tuple of str — states of the road model with no counterpart in the truth (the Pade delay's of
-        :func:`preview_augmented` and its error model's); empty for :func:`road_augmented`
-    preview_order : int — the Pade order of each delay (0: no preview)
-    lookahead_s : float — a look-ahead preview's lead [s]: its output ``road_ahead`` is the road this long before
-        it reaches the front wheels (0: none)
+    road_states : tuple of str
+        The names of the road heights under the tyres, one per road input, in road-input order (half car ``qf, qr``);
+        the design states among them are heights (a preview model has only the foremost axle's: the others are
+        outputs of its delay model).
+    road_noises : tuple of str
+        Their white-noise inputs (half car ``w_front, w_rear``).
+    preview_states : tuple of str
+        States of the road model with no counterpart in the truth (the Pade delay's of :func:`preview_augmented` and
+        its error model's); empty for :func:`road_augmented`.
+    preview_order : int
+        The Pade order of each delay (0: no preview).
+    lookahead_s : float
+        A look-ahead preview's lead [s]: its output ``road_ahead`` is the road this long before it reaches the front
+        wheels (0: none).
     """
 
     sys: StateSpace
@@ -82,9 +87,11 @@ def road_augmented(
     vehicle : StateSpace
         With its ``forces`` and ``roads`` inputs named.
     road : RoadSpec
-    speed : float — vehicle speed [m/s]
-    road_states, road_noises : tuple of str — names of the road heights and their noises, one per road input
-        (``Vehicle.road_states``, ``Vehicle.road_noises``)
+    speed : float
+        Vehicle speed [m/s].
+    road_states, road_noises : tuple of str
+        Names of the road heights and their noises, one per road input (``Vehicle.road_states``,
+        ``Vehicle.road_noises``).
     """
     n = len(vehicle.states)
     iu = vehicle.input_index(vehicle.forces)
@@ -175,7 +182,8 @@ def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
 
     Parameters
     ----------
-    delay : float — [s], > 0; order : int — ``N`` >= 1
+    delay : float
+        [s], > 0; order : int — ``N`` >= 1.
     """
     import math
 
@@ -249,15 +257,21 @@ def preview_augmented(
 
     Parameters
     ----------
-    vehicle : StateSpace — with its ``forces`` and ``roads`` named
+    vehicle : StateSpace
+        With its ``forces`` and ``roads`` named.
     road : RoadSpec; speed : float — [m/s]
-    road_states, road_noises : tuple of str — one per road input (``Vehicle.road_states``, ``road_noises``)
-    offsets : tuple of float — each corner's distance behind the foremost axle [m]
-    sides : tuple of float — each corner's lateral position [m] (a rear corner follows the front corner on its
-        side: the same sign)
-    order : int — Pade order of each delay (0: none)
-    lead : float — the look-ahead point's distance ahead of the foremost axle [m] (0: none)
-    orders : tuple of int or None — with ``lead``: the Pade order of each corner's delay (None: ``order`` for all)
+    road_states, road_noises : tuple of str
+        One per road input (``Vehicle.road_states``, ``road_noises``).
+    offsets : tuple of float
+        Each corner's distance behind the foremost axle [m].
+    sides : tuple of float
+        Each corner's lateral position [m] (a rear corner follows the front corner on its side: the same sign).
+    order : int
+        Pade order of each delay (0: none).
+    lead : float
+        The look-ahead point's distance ahead of the foremost axle [m] (0: none).
+    orders : tuple of int or None
+        With ``lead``: the Pade order of each corner's delay (None: ``order`` for all).
     """
     if order <= 0 or (lead <= 0 and all(o == 0 for o in offsets)):
         return road_augmented(vehicle, road, speed, road_states, road_noises)

@@ -65,16 +65,26 @@ class FullCarParams(Params):
 
     Parameters
     ----------
-    sprung_mass : float — body mass ``ms`` [kg]
-    pitch_inertia : float — body pitch moment of inertia ``J`` [kg m^2]
-    roll_inertia : float — body roll moment of inertia ``Ix`` [kg m^2]
-    unsprung_mass_front, unsprung_mass_rear : float — mass of each front / rear wheel station [kg]
-    spring_front, spring_rear : float — suspension stiffness of each front / rear wheel [N/m]
-    damper_front, damper_rear : float — suspension damping of each front / rear wheel [N s/m]
-    tyre_front, tyre_rear : float — tyre stiffness of each front / rear wheel [N/m]
-    cg_to_front, cg_to_rear : float — centre of gravity to axle ``lf``, ``lr`` [m]
-    track_front, track_rear : float — distance between the left and right wheels of an axle ``t`` [m]
-    anti_roll_front, anti_roll_rear : float — anti-roll bar torsional stiffness [N m/rad] (0: none)
+    sprung_mass : float
+        Body mass ``ms`` [kg].
+    pitch_inertia : float
+        Body pitch moment of inertia ``J`` [kg m^2].
+    roll_inertia : float
+        Body roll moment of inertia ``Ix`` [kg m^2].
+    unsprung_mass_front, unsprung_mass_rear : float
+        Mass of each front / rear wheel station [kg].
+    spring_front, spring_rear : float
+        Suspension stiffness of each front / rear wheel [N/m].
+    damper_front, damper_rear : float
+        Suspension damping of each front / rear wheel [N s/m].
+    tyre_front, tyre_rear : float
+        Tyre stiffness of each front / rear wheel [N/m].
+    cg_to_front, cg_to_rear : float
+        Centre of gravity to axle ``lf``, ``lr`` [m].
+    track_front, track_rear : float
+        Distance between the left and right wheels of an axle ``t`` [m].
+    anti_roll_front, anti_roll_rear : float
+        Anti-roll bar torsional stiffness [N m/rad] (0: none).
     """
 
     sprung_mass: float

@@ -83,13 +83,20 @@ class HalfCarParams(Params):
 
     Parameters
     ----------
-    sprung_mass : float — body mass ``ms`` [kg]
-    pitch_inertia : float — body pitch moment of inertia ``J`` [kg m^2]
-    unsprung_mass_front, unsprung_mass_rear : float — axle masses ``muf``, ``mur`` [kg]
-    spring_front, spring_rear : float — suspension stiffness ``ksf``, ``ksr`` [N/m]
-    damper_front, damper_rear : float — suspension damping ``csf``, ``csr`` [N s/m]
-    tyre_front, tyre_rear : float — tyre stiffness ``ktf``, ``ktr`` [N/m]
-    cg_to_front, cg_to_rear : float — centre of gravity to axle ``lf``, ``lr`` [m]
+    sprung_mass : float
+        Body mass ``ms`` [kg].
+    pitch_inertia : float
+        Body pitch moment of inertia ``J`` [kg m^2].
+    unsprung_mass_front, unsprung_mass_rear : float
+        Axle masses ``muf``, ``mur`` [kg].
+    spring_front, spring_rear : float
+        Suspension stiffness ``ksf``, ``ksr`` [N/m].
+    damper_front, damper_rear : float
+        Suspension damping ``csf``, ``csr`` [N s/m].
+    tyre_front, tyre_rear : float
+        Tyre stiffness ``ktf``, ``ktr`` [N/m].
+    cg_to_front, cg_to_rear : float
+        Centre of gravity to axle ``lf``, ``lr`` [m].
     """
 
     sprung_mass: float

@@ -46,21 +46,33 @@ class NonlinearPlant:
 
     Parameters
     ----------
-    car : Vehicle — the linear vehicle and its corners
-    n_p : int — plant state size (the vehicle's, plus ``n_c`` with actuator lag)
-    E, G1, G2 : arrays — substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs
-        ``[u_c (n_c), r (n_c), f_nl (2 n_c)]``
+    car : Vehicle
+        The linear vehicle and its corners.
+    n_p : int
+        Plant state size (the vehicle's, plus ``n_c`` with actuator lag).
+    E, G1, G2 : arrays
+        Substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs ``[u_c (n_c), r (n_c), f_nl (2
+        n_c)]``.
     substeps : int
-    force_limit : float — [N] (inf: none)
-    lag : bool — the actuator forces are the last ``n_c`` states of ``p``
-    lag_gamma : float — ``(1 - e^{-w dt})/(w dt)``: the step average of the lag's free response
-    travel_limit : float — [m] (inf: none)
-    bump_stiffness : array, shape (n_c,) — bump-stop stiffness per corner [N/m]
+    force_limit : float
+        [N] (inf: none).
+    lag : bool
+        The actuator forces are the last ``n_c`` states of ``p``.
+    lag_gamma : float
+        ``(1 - e^{-w dt})/(w dt)``: the step average of the lag's free response.
+    travel_limit : float
+        [m] (inf: none).
+    bump_stiffness : array, shape (n_c,)
+        Bump-stop stiffness per corner [N/m].
     lift_off : bool
-    defl_rows : array, shape (n_c, n_p) — ``delta`` of each corner from ``p``
-    tyre_rows : array, shape (n_c, n_p) — ``zu`` of each corner from ``p``
-    kt : array, shape (n_c,) — tyre stiffness [N/m]
-    static_load : array, shape (n_c,) — static tyre loads [N]
+    defl_rows : array, shape (n_c, n_p)
+        ``delta`` of each corner from ``p``.
+    tyre_rows : array, shape (n_c, n_p)
+        ``zu`` of each corner from ``p``.
+    kt : array, shape (n_c,)
+        Tyre stiffness [N/m].
+    static_load : array, shape (n_c,)
+        Static tyre loads [N].
     """
 
     car: Vehicle
@@ -142,14 +154,22 @@ def nonlinear_plant(
 
     Parameters
     ----------
-    car : Vehicle — the linear vehicle (inputs forces + road heights) and its corners
-    dt : float — control step [s]
-    force_limit : float or None — [N] per actuator
-    actuator_bandwidth_hz : float or None — first-order lag bandwidth [Hz]
-    travel_limit : float or None — suspension travel either way before the bump stop [m]
-    bump_stop_stiffness : float or None — [N/m]; default 10 x the suspension spring of each corner
-    lift_off : bool — tyre force never pulls
-    substeps : int — ETD2 substeps per control step
+    car : Vehicle
+        The linear vehicle (inputs forces + road heights) and its corners.
+    dt : float
+        Control step [s].
+    force_limit : float or None
+        [N] per actuator.
+    actuator_bandwidth_hz : float or None
+        First-order lag bandwidth [Hz].
+    travel_limit : float or None
+        Suspension travel either way before the bump stop [m].
+    bump_stop_stiffness : float or None
+        [N/m]; default 10 x the suspension spring of each corner.
+    lift_off : bool
+        Tyre force never pulls.
+    substeps : int
+        ETD2 substeps per control step.
     """
     vehicle = car.system
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)

@@ -41,11 +41,16 @@ class QuarterCarParams(Params):
 
     Parameters
     ----------
-    sprung_mass : float — the body mass the station carries ``ms`` [kg]
-    unsprung_mass : float — wheel and axle share ``mu`` [kg]
-    spring : float — suspension stiffness ``ks`` [N/m]
-    damper : float — suspension damping ``cs`` [N s/m]
-    tyre : float — tyre stiffness ``kt`` [N/m]
+    sprung_mass : float
+        The body mass the station carries ``ms`` [kg].
+    unsprung_mass : float
+        Wheel and axle share ``mu`` [kg].
+    spring : float
+        Suspension stiffness ``ks`` [N/m].
+    damper : float
+        Suspension damping ``cs`` [N s/m].
+    tyre : float
+        Tyre stiffness ``kt`` [N/m].
     """
 
     sprung_mass: float

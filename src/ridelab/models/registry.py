@@ -24,17 +24,24 @@ class VehicleModel:
 
     Parameters
     ----------
-    name : str — its ``[vehicle] model`` value
-    params : type — its frozen parameter dataclass (keys are scenario keys, SI units)
-    presets : mapping of str to params — named parameter sets (the first is the default)
-    build : callable — params to :class:`Vehicle`
-    weights : mapping of str to float — default LQR weight of each performance output (paper eq. 14 for the
-        half car) [1/output unit^2]
-    sensors : tuple of str — the default sensor set
-    noise_std : mapping of str to float — default noise std of every sensor it has [sensor units]
-    sweeps : mapping of str to tuple of str — robustness-sweep groups: a name to the parameters scaled together
-    published_change_pct : mapping of str to float — published LQG changes vs passive to show beside ridelab's
-        (the paper's, for the half car) [%]
+    name : str
+        Its ``[vehicle] model`` value.
+    params : type
+        Its frozen parameter dataclass (keys are scenario keys, SI units).
+    presets : mapping of str to params
+        Named parameter sets (the first is the default).
+    build : callable
+        Params to :class:`Vehicle`.
+    weights : mapping of str to float
+        Default LQR weight of each performance output (paper eq. 14 for the half car) [1/output unit^2].
+    sensors : tuple of str
+        The default sensor set.
+    noise_std : mapping of str to float
+        Default noise std of every sensor it has [sensor units].
+    sweeps : mapping of str to tuple of str
+        Robustness-sweep groups: a name to the parameters scaled together.
+    published_change_pct : mapping of str to float
+        Published LQG changes vs passive to show beside ridelab's (the paper's, for the half car) [%].
     """
 
     name: str

@@ -162,7 +162,8 @@ def zoh(A: Array, B: Array, dt: float) -> tuple[Array, Array]:
     ----------
     A : array, shape (n, n)
     B : array, shape (n, m)
-    dt : float — sample period [s]
+    dt : float
+        Sample period [s].
 
     Returns
     -------
@@ -193,8 +194,10 @@ def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     Parameters
     ----------
     A : array, shape (n, n)
-    Qc : array, shape (n, n) — continuous noise intensity (two-sided)
-    dt : float — sample period [s]
+    Qc : array, shape (n, n)
+        Continuous noise intensity (two-sided).
+    dt : float
+        Sample period [s].
 
     Returns
     -------

@@ -55,20 +55,33 @@ class Corner:
 
     Parameters
     ----------
-    name : str — used in output keys (``dlc_<name>``, ``three_sigma_<name>``), e.g. ``"front"``
-    force : str — its actuator's force input [N]
-    road : str — the road-height input under its tyre [m]
-    suspension : str — its suspension-deflection output [m]
-    tyre : str — its tyre-deflection output ``zu - q`` [m]
-    tyre_stiffness : float — ``kt`` [N/m]
-    static_load : float — static tyre load [N]
-    road_offset : float — distance behind the foremost axle [m] (its road input is its track's road at the
-        foremost axle delayed by ``road_offset / speed``)
-    body_velocity : str — the output of the absolute vertical velocity of the body point above it [m/s]
-    wheel_velocity : str — the output of its wheel's absolute vertical velocity [m/s]
-    road_state : str — the name of its road height in the road-augmented design state (e.g. ``"qf"``)
-    spring : float — its suspension stiffness [N/m] (the default bump stop is ten times it)
-    lateral : float — lateral position of its wheel track [m], positive left (0: the vehicle's centre line)
+    name : str
+        Used in output keys (``dlc_<name>``, ``three_sigma_<name>``), e.g. ``"front"``.
+    force : str
+        Its actuator's force input [N].
+    road : str
+        The road-height input under its tyre [m].
+    suspension : str
+        Its suspension-deflection output [m].
+    tyre : str
+        Its tyre-deflection output ``zu - q`` [m].
+    tyre_stiffness : float
+        ``kt`` [N/m].
+    static_load : float
+        Static tyre load [N].
+    road_offset : float
+        Distance behind the foremost axle [m] (its road input is its track's road at the foremost axle delayed by
+        ``road_offset / speed``).
+    body_velocity : str
+        The output of the absolute vertical velocity of the body point above it [m/s].
+    wheel_velocity : str
+        The output of its wheel's absolute vertical velocity [m/s].
+    road_state : str
+        The name of its road height in the road-augmented design state (e.g. ``"qf"``).
+    spring : float
+        Its suspension stiffness [N/m] (the default bump stop is ten times it).
+    lateral : float
+        Lateral position of its wheel track [m], positive left (0: the vehicle's centre line).
     """
 
     name: str
@@ -101,22 +114,32 @@ class Vehicle:
 
     Parameters
     ----------
-    kind : str — the model (``"quarter"``, ``"half"``, ``"full"``)
-    params : object — its parameters (a frozen dataclass with ``as_dict()``; SI units)
-    system : StateSpace — continuous model; inputs ``forces`` [N] and ``roads`` [m] (its roles), outputs the
-        named signals [m/s^2, rad/s^2, m, N, m/s]
-    corners : tuple of Corner — in the order of ``system.forces`` and ``system.roads``
-    performance : tuple of str — outputs of the LQR cost, in weight order (q1, q2, ...)
-    sensors : tuple of str — outputs a scenario may measure
-    accelerations : mapping of str to str — acceleration estimates reported beside the states, by name, to the
-        output they equal
-    modes_hz : mapping of str to float — undamped natural frequencies of the passive vehicle [Hz]
-    rms_signals : tuple of str — the outputs whose RMS is reported (``controllers.<c>.rms``), forces last
-    comfort : mapping of str to str — ISO 2631-1 axes to outputs: ``"vertical"`` (Wk, m/s^2) and any of
-        ``"pitch"``, ``"roll"`` (We, rad/s^2)
-    acceleration_outputs : tuple of str — the outputs that are accelerations (a bump-stop or lift-off force of the
-        nonlinear plant acts on them, :func:`nonlinear_rows`)
-    state_modes : mapping of str to str — a mode's name by the state that dominates it (for messages)
+    kind : str
+        The model (``"quarter"``, ``"half"``, ``"full"``).
+    params : object
+        Its parameters (a frozen dataclass with ``as_dict()``; SI units).
+    system : StateSpace
+        Continuous model; inputs ``forces`` [N] and ``roads`` [m] (its roles), outputs the named signals [m/s^2,
+        rad/s^2, m, N, m/s].
+    corners : tuple of Corner
+        In the order of ``system.forces`` and ``system.roads``.
+    performance : tuple of str
+        Outputs of the LQR cost, in weight order (q1, q2, ...).
+    sensors : tuple of str
+        Outputs a scenario may measure.
+    accelerations : mapping of str to str
+        Acceleration estimates reported beside the states, by name, to the output they equal.
+    modes_hz : mapping of str to float
+        Undamped natural frequencies of the passive vehicle [Hz].
+    rms_signals : tuple of str
+        The outputs whose RMS is reported (``controllers.<c>.rms``), forces last.
+    comfort : mapping of str to str
+        ISO 2631-1 axes to outputs: ``"vertical"`` (Wk, m/s^2) and any of ``"pitch"``, ``"roll"`` (We, rad/s^2).
+    acceleration_outputs : tuple of str
+        The outputs that are accelerations (a bump-stop or lift-off force of the nonlinear plant acts on them,
+        :func:`nonlinear_rows`).
+    state_modes : mapping of str to str
+        A mode's name by the state that dominates it (for messages).
     """
 
     kind: str
