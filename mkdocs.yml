@@ -59,6 +59,7 @@ nav:
       - An annotated scenario file: reference/scenario-example.md
       - Output files: reference/outputs.md
       - "API: the first calls": reference/api.md
+      - "API: design and analysis": reference/api-design.md
       - "API: predictive control": reference/api-mpc.md
   - Explanation:
       - The method: explanation/method.md

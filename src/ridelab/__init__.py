@@ -1,10 +1,10 @@
 """ridelab: design and judge active vehicle suspensions.
 
-Layout mirrors the control loop: :mod:`ridelab.road` -> :mod:`ridelab.models`
--> design (:mod:`ridelab.control`, :mod:`ridelab.estimation`) ->
-:mod:`ridelab.simulation` -> :mod:`ridelab.metrics` -> :mod:`ridelab.plots` /
-:mod:`ridelab.report`, with :mod:`ridelab.config` (the scenario schema) and a
-thin :mod:`ridelab.cli`.
+Layout mirrors the control loop: `ridelab.road` -> `ridelab.models`
+-> design (`ridelab.control`, `ridelab.estimation`) ->
+`ridelab.simulation` -> `ridelab.metrics` -> `ridelab.plots` /
+`ridelab.report`, with `ridelab.config` (the scenario schema) and a
+thin `ridelab.cli`.
 """
 
 __version__ = "0.1.0"

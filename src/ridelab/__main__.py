@@ -1,4 +1,4 @@
-"""``python -m ridelab``: the command line."""
+"""`python -m ridelab`: the command line."""
 
 from ridelab.cli import main
 

@@ -6,31 +6,31 @@ truth plant::
     xi[k+1] = A xi[k] + Bq [qf[k], qr[k]] + Be e[k] + Bv v[k]
     z[k]    = C xi[k] + Dq [qf[k], qr[k]] + Dv v[k]
 
-driven by the road samples ``qf[k] = q(k dt)``, ``qr[k] = q(k dt - tau)`` (``q``
-the stationary OU road of :mod:`ridelab.road`; sensors and the ideal LQR see
-them), the road's exact increment ``e[k]`` of the vehicle state over the
-step and white sensor noise ``v``. With the continuous road (docs/explanation/method.md#truth-plant,
-the default) ``e[k] = int_0^dt e^{A_v (dt-s)} B_road r(t_k + s) ds``; with the
-held road (``[plant] road_input = "held"``) ``e = 0`` and ``Bq`` carries the
+driven by the road samples `qf[k] = q(k dt)`, `qr[k] = q(k dt - tau)` (`q`
+the stationary OU road of `ridelab.road`; sensors and the ideal LQR see
+them), the road's exact increment `e[k]` of the vehicle state over the
+step and white sensor noise `v`. With the continuous road (docs/explanation/method.md#truth-plant,
+the default) `e[k] = int_0^dt e^{A_v (dt-s)} B_road r(t_k + s) ds`; with the
+held road (`[plant] road_input = "held"`) `e = 0` and `Bq` carries the
 ZOH road columns instead. This is the very system the simulation kernels
 run, so simulation and these values agree to within statistical error.
 
 The variance is computed without simulation or quadrature error. With
-``tau = (d + eps) dt`` (``d`` integer, ``0 <= eps < 1``) every road step
-``[j dt, (j+1) dt]`` splits at the rear's sample point into parts of lengths
-``(1 - eps) dt`` and ``eps dt``; over each, the road's end value and its path
+`tau = (d + eps) dt` (`d` integer, `0 <= eps < 1`) every road step
+`[j dt, (j+1) dt]` splits at the rear's sample point into parts of lengths
+`(1 - eps) dt` and `eps dt`; over each, the road's end value and its path
 integrals through the vehicle are jointly Gaussian given the start
-(:func:`ridelab.road.path_integral_law`). The OU road is Markov, so one
+(`ridelab.road.path_integral_law`). The OU road is Markov, so one
 Lyapunov equation on the joint state
-``G[k] = [xi_f[k-d], xi_r[k], y_r[k], q((k-d) dt), qr[k]]`` (``xi_f``, ``xi_r``
-the responses to the front and the rear input; ``y_r`` the rear path integral
-over the part ``[k dt - tau, (k-d) dt]`` already driven) gives every
-covariance, and the front-rear cross term is ``A_f^d E[s_f[k-d] s_r[k]']``
-with ``s_f = [xi_f; q]`` and ``A_f`` the conditional-mean step of ``s_f``:
-the road after ``(k-d) dt`` is independent of everything the rear input has
+`G[k] = [xi_f[k-d], xi_r[k], y_r[k], q((k-d) dt), qr[k]]` (`xi_f`, `xi_r`
+the responses to the front and the rear input; `y_r` the rear path integral
+over the part `[k dt - tau, (k-d) dt]` already driven) gives every
+covariance, and the front-rear cross term is `A_f^d E[s_f[k-d] s_r[k]']`
+with `s_f = [xi_f; q]` and `A_f` the conditional-mean step of `s_f`:
+the road after `(k-d) dt` is independent of everything the rear input has
 seen. The sensor-noise part is a second Lyapunov equation. The same numbers
 follow from integrating the response PSD of the same joint system
-(:func:`response_psd`), which the tests check.
+(`response_psd`), which the tests check.
 """
 
 from __future__ import annotations
@@ -62,7 +62,7 @@ class DiscreteLoop:
     controller : str
     A : array, shape (n, n)
     Bq : array, shape (n, 2)
-        From the road samples ``[qf, qr]`` [per m].
+        From the road samples `[qf, qr]` [per m].
     Be : array, shape (n, n_v)
         From the road's exact increment of the truth vehicle state (zero: held road).
     Bv : array, shape (n, m)
@@ -71,7 +71,7 @@ class DiscreteLoop:
     Rv : array, shape (m, m)
         Sensor noise covariance per sample.
     outputs : tuple of str
-        Names of the ``p`` outputs.
+        Names of the `p` outputs.
     dt : float
         [s].
     A_v : array, shape (n_v, n_v)
@@ -79,13 +79,13 @@ class DiscreteLoop:
     B_road : array, shape (n_v, 2)
         Its road columns.
     road_input : str
-        ``"continuous"`` or ``"held"``.
+        `"continuous"` or `"held"`.
     sources : tuple
-        The independent road processes and the loop's columns for each: ``(source, Bq, Dq, B_road)`` (each as above:
+        The independent road processes and the loop's columns for each: `(source, Bq, Dq, B_road)` (each as above:
         how the source's road under the front and the rear axle enters); empty: the ISO road of the statistics'
-        :class:`RoadSpec` on every track through ``Bq``, ``Dq``, ``B_road``.
+        `RoadSpec` on every track through `Bq`, `Dq`, `B_road`.
     Bq_ahead : array, shape (n, 1) or None; Dq_ahead : array, shape (p, 1) or None — from a look-ahead sensor's road
-        sample, the road ``ahead_steps`` samples before it reaches the front wheels (None: no look-ahead)
+        sample, the road `ahead_steps` samples before it reaches the front wheels (None: no look-ahead)
     ahead_steps : int
         That lead in samples.
     """
@@ -110,7 +110,7 @@ class DiscreteLoop:
     ahead_steps: int = 0
 
     def road_sources(self, road: RoadSpec, speed: float) -> tuple[tuple[TrackSource, Array, Array, Array], ...]:
-        """The independent road processes driving the loop (see ``sources``)."""
+        """The independent road processes driving the loop (see `sources`)."""
         return self.sources or ((ou_source(road, speed), self.Bq, self.Dq, self.B_road),)
 
     def output_index(self, names: Sequence[str]) -> list[int]:
@@ -118,9 +118,9 @@ class DiscreteLoop:
         return [self.outputs.index(n) for n in names]
 
     def to_control(self) -> Any:
-        """The loop as a discrete python-control ``StateSpace`` (step ``dt``): inputs the road under the front and
-        the rear axle (``road_front_axle``, ``road_rear_axle``), with the continuous road also the road's exact
-        increment of each truth state (``e_<i>``), and each sensor's noise (``v_<j>``); outputs the loop's."""
+        """The loop as a discrete python-control `StateSpace` (step `dt`): inputs the road under the front and
+        the rear axle (`road_front_axle`, `road_rear_axle`), with the continuous road also the road's exact
+        increment of each truth state (`e_<i>`), and each sensor's noise (`v_<j>`); outputs the loop's."""
         from ridelab.models.statespace import to_control
 
         ne, nv = self.Be.shape[1] if self.road_input == "continuous" else 0, self.Bv.shape[1]
@@ -142,11 +142,11 @@ def loop_system(
 ) -> DiscreteLoop:
     """The discrete closed loop of a controller around the truth vehicle.
 
-    ``"none"``: ``u = 0``. ``"state"``: ``u = -Kx x - Kr r``. ``"estimate"``: with
-    ``x(k|k) = L Cs x + (I - L Cy) x(k|k-1) + L (Ds_u - Dy) u[k-1] + L Ds_r r + L v``
-    (``Ds_u`` the truth's, ``Dy`` the filter's force feed-through: equal for the
-    design vehicle), ``u = -K x(k|k)`` and ``x(k+1|k) = (Ad - Bd K) x(k|k)``;
-    the loop state is ``[x, x(k|k-1), u[k-1]]`` (``u[k-1]`` dropped when the two agree).
+    `"none"`: `u = 0`. `"state"`: `u = -Kx x - Kr r`. `"estimate"`: with
+    `x(k|k) = L Cs x + (I - L Cy) x(k|k-1) + L (Ds_u - Dy) u[k-1] + L Ds_r r + L v`
+    (`Ds_u` the truth's, `Dy` the filter's force feed-through: equal for the
+    design vehicle), `u = -K x(k|k)` and `x(k+1|k) = (Ad - Bd K) x(k|k)`;
+    the loop state is `[x, x(k|k-1), u[k-1]]` (`u[k-1]` dropped when the two agree).
 
     Parameters
     ----------
@@ -158,13 +158,13 @@ def loop_system(
     outputs : sequence of str
         Vehicle outputs (forces included).
     road_input : str
-        ``"continuous"`` (road moves within a step; default) or ``"held"``.
+        `"continuous"` (road moves within a step; default) or `"held"`.
     axles : array, shape (n_roads, 2) or None
-        Which axle each road input is at (``Vehicle.axle_map``): the loop is driven by the front and rear axle's
-        road; None: the road inputs are ``[front, rear]``.
+        Which axle each road input is at (`Vehicle.axle_map`): the loop is driven by the front and rear axle's
+        road; None: the road inputs are `[front, rear]`.
     sources : sequence of (TrackSource, array (n_roads, 2))
         Independent road processes and how each one's road under the front and the rear axle enters the road inputs
-        (two coherent wheel tracks, :func:`ridelab.road.track_sources`); empty: one ISO road through ``axles``.
+        (two coherent wheel tracks, `ridelab.road.track_sources`); empty: one ISO road through `axles`.
     """
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
@@ -182,7 +182,7 @@ def loop_system(
 def _loop_on_roads(
     vehicle: StateSpace, ctrl: ControllerDesign, dt: float, outputs: Sequence[str], road_input: str
 ) -> DiscreteLoop:
-    """:func:`loop_system` with ``Bq``, ``Dq`` and ``B_road`` on the vehicle's road inputs (one column each)."""
+    """`loop_system` with `Bq`, `Dq` and `B_road` on the vehicle's road inputs (one column each)."""
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
@@ -235,8 +235,8 @@ def _loop_on_roads(
 
 
 def _ahead(ctrl: ControllerDesign, dt: float, L: Array, blocks: list[Array], DK: Array) -> dict[str, Any]:
-    """A look-ahead sensor's columns of the loop (``Bq_ahead``, ``Dq_ahead``, ``ahead_steps``): its sample enters the
-    filter's update through its column of ``L``, then every block as the other sensors' road samples do."""
+    """A look-ahead sensor's columns of the loop (`Bq_ahead`, `Dq_ahead`, `ahead_steps`): its sample enters the
+    filter's update through its column of `L`, then every block as the other sensors' road samples do."""
     kf = ctrl.kalman
     if kf is None or LOOKAHEAD_SENSOR not in kf.sensors:
         return {}
@@ -249,12 +249,12 @@ def _ahead(ctrl: ControllerDesign, dt: float, L: Array, blocks: list[Array], DK:
 
 @dataclass(frozen=True)
 class _RoadSystem:
-    """The joint front/rear system of the module doc for one road process of ``m`` states, driven by white noise
-    ``n`` (cov ``Sn``).
+    """The joint front/rear system of the module doc for one road process of `m` states, driven by white noise
+    `n` (cov `Sn`).
 
-    ``G[k+1] = T G[k] + W n[k]``; ``G = [xi_f, xi_r, y_r, s_a, s_r]`` (``s_a`` the road state at the front's sample,
-    ``s_r`` at the rear's). ``Af``, ``d``: the conditional-mean step of ``[xi_f, s_a]`` and the integer delay;
-    ``phi``: the road state's step ``P2 P1`` (m, m); ``Cf``, ``Cr``: the outputs on ``[xi, s]`` front and rear.
+    `G[k+1] = T G[k] + W n[k]`; `G = [xi_f, xi_r, y_r, s_a, s_r]` (`s_a` the road state at the front's sample,
+    `s_r` at the rear's). `Af`, `d`: the conditional-mean step of `[xi_f, s_a]` and the integer delay;
+    `phi`: the road state's step `P2 P1` (m, m); `Cf`, `Cr`: the outputs on `[xi, s]` front and rear.
     """
 
     T: Array
@@ -324,8 +324,8 @@ def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Arra
 
 
 def _ahead_columns(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Array]) -> tuple[Array, Array]:
-    """A look-ahead sensor's loop columns on the road process's state: ``bql`` (n, m) into the loop state and ``CL``
-    (p, n + m), the outputs on ``[x_L, s]``."""
+    """A look-ahead sensor's loop columns on the road process's state: `bql` (n, m) into the loop state and `CL`
+    (p, n + m), the outputs on `[x_L, s]`."""
     assert loop.Bq_ahead is not None and loop.Dq_ahead is not None
     c = fold[0].c
     return np.outer(loop.Bq_ahead[:, 0], c), np.hstack([loop.C, np.outer(loop.Dq_ahead[:, 0], c)])
@@ -333,7 +333,7 @@ def _ahead_columns(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Ar
 
 def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> Array:
     """Exact stationary covariance of the loop outputs, shape (p, p): the sum over the independent road processes
-    (:attr:`DiscreteLoop.sources`; one ISO road by default) and the sensor noise.
+    (`DiscreteLoop.sources`; one ISO road by default) and the sensor noise.
 
     Parameters
     ----------
@@ -342,7 +342,7 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
     speed : float
         [m/s].
     delay : float
-        Rear-wheel delay ``(lf + lr)/u`` [s].
+        Rear-wheel delay `(lf + lr)/u` [s].
     """
     cov = np.zeros((len(loop.outputs), len(loop.outputs)))
     folds = loop.road_sources(road, speed)
@@ -394,15 +394,15 @@ def design_model_rms(
     """Exact RMS with the design model as truth (independent rear road, Van Loan road noise).
 
     A Lyapunov solution alone is exact here (docs/explanation/method.md#truth-plant). For an estimating
-    controller the loop state is ``[xa, x(k|k-1)]``; its filter may model more
-    noise than the truth has (loop transfer recovery), the truth keeps ``truth.Qd``.
+    controller the loop state is `[xa, x(k|k-1)]`; its filter may model more
+    noise than the truth has (loop transfer recovery), the truth keeps `truth.Qd`.
 
     Parameters
     ----------
     model_sys : StateSpace
-        The design model (outputs with road folded into ``C``).
+        The design model (outputs with road folded into `C`).
     truth : DiscreteDesign
-        Its exact discretisation (``Ad``, ``Bd``, ``Qd``).
+        Its exact discretisation (`Ad`, `Bd`, `Qd`).
     ctrl : ControllerDesign
     outputs : sequence of str
     """
@@ -438,14 +438,14 @@ def sampled_lq_cost_rate(
 ) -> float:
     """Exact stationary LQ cost per unit time of the sampled loop, design model as truth [cost units / s].
 
-    ``J = lim (1/T) E int_0^T (z' Wq z + r u' u) dt`` with the force held over
+    `J = lim (1/T) E int_0^T (z' Wq z + r u' u) dt` with the force held over
     each step and the road noise of the design model (Van Loan):
-    ``J = (E[[xa; u]' Md [xa; u]] + int_0^dt tr(Q Qd(s)) ds) / dt``
-    (:func:`ridelab.control.sampled_cost`; ``Q = Cz' Wq Cz``, ``Qd(s)`` the noise
-    accumulated within the step — the same for every controller). ``u = -K xa``
-    (state feedback), ``u = -K x(k|k)`` (estimate; the joint covariance of
-    ``[xa, x(k|k-1)]`` from one Lyapunov equation) or ``u = 0``. What
-    :func:`ridelab.control.dlqr` minimises for state feedback.
+    `J = (E[[xa; u]' Md [xa; u]] + int_0^dt tr(Q Qd(s)) ds) / dt`
+    (`ridelab.control.sampled_cost`; `Q = Cz' Wq Cz`, `Qd(s)` the noise
+    accumulated within the step — the same for every controller). `u = -K xa`
+    (state feedback), `u = -K x(k|k)` (estimate; the joint covariance of
+    `[xa, x(k|k-1)]` from one Lyapunov equation) or `u = 0`. What
+    `ridelab.control.dlqr` minimises for state feedback.
 
     Parameters
     ----------
@@ -501,13 +501,13 @@ def sampled_lq_cost_rate(
 def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
     """Road-to-output frequency response, shape (n_f, p): complex gain per metre of road height.
 
-    For a road ``q(t) = e^{j w t}`` under the front tyre (the rear ``tau``
-    later) the sampled loop answers with ``H(w) e^{j w t_k}``,
-    ``H = Hf + Hr e^{-j w tau}``, ``Hi = C (zI - A)^-1 (Bq_i + Be Psi(w) b_i) + Dq_i``,
-    ``z = e^{j w dt}``; ``Psi(w) = (j w I - A_v)^-1 (z I - e^{A_v dt})`` is the
+    For a road `q(t) = e^{j w t}` under the front tyre (the rear `tau`
+    later) the sampled loop answers with `H(w) e^{j w t_k}`,
+    `H = Hf + Hr e^{-j w tau}`, `Hi = C (zI - A)^-1 (Bq_i + Be Psi(w) b_i) + Dq_i`,
+    `z = e^{j w dt}`; `Psi(w) = (j w I - A_v)^-1 (z I - e^{A_v dt})` is the
     exact increment of the vehicle state over one step per unit road phasor
-    (zero for the held road, whose ``Bq`` carries the ZOH columns). At
-    ``f_hz`` [Hz], below Nyquist.
+    (zero for the held road, whose `Bq` carries the ZOH columns). At
+    `f_hz` [Hz], below Nyquist.
     """
     w = 2 * np.pi * np.asarray(f_hz, dtype=float)
     z = np.exp(1j * w * loop.dt)
@@ -533,15 +533,15 @@ def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
 
 
 def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, delay: float) -> Array:
-    """One-sided PSD of every output at ``f_hz`` [unit^2/Hz], shape (n_f, p).
+    """One-sided PSD of every output at `f_hz` [unit^2/Hz], shape (n_f, p).
 
-    ``G(f) = 2 dt S(w)``, ``w = 2 pi f dt``, with ``S`` the two-sided spectrum
+    `G(f) = 2 dt S(w)`, `w = 2 pi f dt`, with `S` the two-sided spectrum
     of the sampled outputs. The road part comes from the joint system of the
-    module doc, driven by white noise ``n`` of covariance ``Sn``: its outputs
-    ``y1[k] = Cf s_f[k-d]`` and ``y2[k] = Cr s_r[k]`` have transfers ``H1``,
-    ``H2`` from ``n``, and ``z[k] = y1[k+d] + y2[k]``, so
-    ``S = (e^{jwd} H1 + H2) Sn (e^{jwd} H1 + H2)^H``; the noise part is
-    ``Hv Rv Hv^H``.
+    module doc, driven by white noise `n` of covariance `Sn`: its outputs
+    `y1[k] = Cf s_f[k-d]` and `y2[k] = Cr s_r[k]` have transfers `H1`,
+    `H2` from `n`, and `z[k] = y1[k+d] + y2[k]`, so
+    `S = (e^{jwd} H1 + H2) Sn (e^{jwd} H1 + H2)^H`; the noise part is
+    `Hv Rv Hv^H`.
     """
     w = 2 * np.pi * np.asarray(f_hz, dtype=float) * loop.dt
     z = np.exp(1j * w)
@@ -560,10 +560,10 @@ def _road_psd(
     loop: DiscreteLoop, rs: _RoadSystem, modal: tuple[Array, Array, Array], z: Array, w: Array,
     fold: tuple[TrackSource, Array, Array, Array],
 ) -> Array:  # fmt: skip
-    """Two-sided spectrum of the outputs from one road process (:func:`response_psd`), shape (n_f, p).
+    """Two-sided spectrum of the outputs from one road process (`response_psd`), shape (n_f, p).
 
-    The road state's transfer ``(zI - Phi)^-1`` is split into the modes ``mu_i`` of ``Phi`` (``m`` of them), each
-    a scalar ``g_i = 1/(z - mu_i)`` times fixed matrices, so every frequency costs products with the loop's modal
+    The road state's transfer `(zI - Phi)^-1` is split into the modes `mu_i` of `Phi` (`m` of them), each
+    a scalar `g_i = 1/(z - mu_i)` times fixed matrices, so every frequency costs products with the loop's modal
     resolvent only.
     """
     n, nv, m = rs.n, rs.nv, rs.m
@@ -610,8 +610,8 @@ def _panels(loop: DiscreteLoop, delay: float) -> tuple[Array, Array]:
     """Gauss-Legendre nodes and weights on [0, Nyquist] [Hz].
 
     Panels: geometric from 1e-7 Hz to 1 Hz (the road's corner and the body
-    modes), uniform of width ``min(0.25, 1/(8 tau))`` Hz up to 60 Hz (the
-    delay's ripple, period ``1/tau``), geometric to Nyquist.
+    modes), uniform of width `min(0.25, 1/(8 tau))` Hz up to 60 Hz (the
+    delay's ripple, period `1/tau`), geometric to Nyquist.
     """
     f_nyq = 0.5 / loop.dt
     h = min(0.25, 1.0 / (8.0 * max(delay, 1e-9)))
@@ -641,9 +641,9 @@ def integrate_psd(
 ) -> dict[str, float]:
     """Mean square of every output by integrating its (optionally weighted) PSD.
 
-    ``ms = int_0^{f_N} |W(f)|^2 G(f) df`` by composite Gauss-Legendre
-    quadrature (see :func:`_panels`); without weights this reproduces
-    :func:`output_covariance` (checked to 1e-6 by the tests).
+    `ms = int_0^{f_N} |W(f)|^2 G(f) df` by composite Gauss-Legendre
+    quadrature (see `_panels`); without weights this reproduces
+    `output_covariance` (checked to 1e-6 by the tests).
 
     Parameters
     ----------

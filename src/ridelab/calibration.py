@@ -1,10 +1,10 @@
-"""Calibrating the LQR force weight ``r`` to a target change (docs/explanation/results.md).
+"""Calibrating the LQR force weight `r` to a target change (docs/explanation/results.md).
 
-The paper does not give its control weight; ridelab finds the ``r`` for
+The paper does not give its control weight; ridelab finds the `r` for
 which the exact stationary change of one signal against passive equals a
 target (the paper's -35.36 % in body acceleration, for LQG), by a 1-D root
-search (Brent) on ``log10 r`` using the exact statistics of
-:mod:`ridelab.analysis` — no simulation noise.
+search (Brent) on `log10 r` using the exact statistics of
+`ridelab.analysis` — no simulation noise.
 """
 
 from __future__ import annotations
@@ -21,26 +21,26 @@ from ridelab.design import Design
 from ridelab.errors import ScenarioError
 from ridelab.exact import exact_change_pct, exact_loop_rms
 
-#: Search interval for ``r`` [1/N^2].
+#: Search interval for `r` [1/N^2].
 R_RANGE = (1e-9, 1e2)
 
 
 @dataclass(frozen=True)
 class Calibration:
-    """Result of :func:`calibrate_force_weight`.
+    """Result of `calibrate_force_weight`.
 
     Parameters
     ----------
     force : float
-        Calibrated ``r`` [1/N^2].
+        Calibrated `r` [1/N^2].
     signal : str
         The signal whose change was targeted.
     target_pct : float
         The target change [%].
     controller : str
-        ``"lqg"`` or ``"lqr"``.
+        `"lqg"` or `"lqr"`.
     change_pct : dict
-        Exact changes of every signal at ``force`` [%].
+        Exact changes of every signal at `force` [%].
     evaluations : int
         Exact evaluations used by the search.
     """
@@ -56,26 +56,26 @@ class Calibration:
 def calibrate_force_weight(
     d: Design, signal: str, target_pct: float, controller: str = "lqg", xtol: float = 1e-10
 ) -> Calibration:
-    """Find ``r`` with exact ``change_pct[signal] == target_pct`` for ``controller``.
+    """Find `r` with exact `change_pct[signal] == target_pct` for `controller`.
 
     Parameters
     ----------
     d : Design
         The scenario's design (its weights q1..q5 are kept).
     signal : str
-        One of the change signals, e.g. ``"body_acc"``.
+        One of the change signals, e.g. `"body_acc"`.
     target_pct : float
         Target change against passive [%].
     controller : str
-        ``"lqg"`` (default) or ``"lqr"``.
+        `"lqg"` (default) or `"lqr"`.
     xtol : float
-        Tolerance on ``log10 r``.
+        Tolerance on `log10 r`.
 
     Raises
     ------
     ScenarioError
-        If the signal or controller is unknown, or no ``r`` in
-        :data:`R_RANGE` reaches the target.
+        If the signal or controller is unknown, or no `r` in
+        `R_RANGE` reaches the target.
     """
     if signal not in d.change_signals:
         raise ScenarioError("--target", signal, f"signal must be one of {', '.join(d.change_signals)}")

@@ -1,5 +1,5 @@
 """The estimators' Monte Carlo checks of a run: each filter on its design model and on the plant, on realisations
-shared by every filter (:func:`estimator_checks`)."""
+shared by every filter (`estimator_checks`)."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ class PlantCheckInputs:
         First step used (the truth starts at rest).
     seq : numpy.random.SeedSequence
         A child of the realisations' stream: what a look-ahead sensor reads beyond them and its noise come from its
-        named children (:func:`ridelab.draws.named_stream`), drawing nothing from the rest.
+        named children (`ridelab.draws.named_stream`), drawing nothing from the rest.
     """
 
     roads: Array
@@ -56,8 +56,8 @@ class PlantCheckInputs:
 
 
 def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
-    """Draw the plant check's roads and sensor noise (``validation.runs`` of ``discard + validation.duration``); a
-    look-ahead sensor's draws come from the run's Monte Carlo stream's child ``"look-ahead check"``."""
+    """Draw the plant check's roads and sensor noise (`validation.runs` of `discard + validation.duration`); a
+    look-ahead sensor's draws come from the run's Monte Carlo stream's child `"look-ahead check"`."""
     v = d.scenario.validation
     settle = first_index(d.dt, d.scenario.simulation.discard)
     n_plant = settle + round(v.duration / d.dt)
@@ -74,8 +74,8 @@ def run_validation(
 ) -> dict[str, Consistency]:
     """Monte Carlo estimator check of one filter, on its design-model truth and on the plant.
 
-    ``inputs``: the plant check's realisations (drawn from ``rng`` if not given); the
-    filter's initial errors and the design-model realisations come from ``rng``.
+    `inputs`: the plant check's realisations (drawn from `rng` if not given); the
+    filter's initial errors and the design-model realisations come from `rng`.
     """
     kf = ctrl.kalman
     assert kf is not None and ctrl.K is not None
@@ -98,16 +98,16 @@ def run_validation(
 
 
 def checked(d: Design) -> list[str]:
-    """The controllers whose estimators :func:`estimator_checks` checks (none when ``[validation]`` is off)."""
+    """The controllers whose estimators `estimator_checks` checks (none when `[validation]` is off)."""
     return [c.name for c in d.estimating()] if d.scenario.validation.enabled else []
 
 
 def estimator_checks(d: Design, names: Sequence[str] | None = None) -> dict[str, dict[str, Consistency]] | None:
-    """Every estimator's Monte Carlo check (``[validation]``), on realisations of the plant shared by all, from the
-    run's Monte Carlo stream (:func:`ridelab.draws.streams`; one child per controller name, so a controller's check
+    """Every estimator's Monte Carlo check (`[validation]`), on realisations of the plant shared by all, from the
+    run's Monte Carlo stream (`ridelab.draws.streams`; one child per controller name, so a controller's check
     does not depend on which others run); None when the checks are off or no listed controller estimates.
 
-    ``names``: only these of :func:`checked` (each gives what it gives in the whole set: a caller may deal the
+    `names`: only these of `checked` (each gives what it gives in the whole set: a caller may deal the
     filters out to processes and join the dictionaries)."""
     todo = checked(d) if names is None else [c for c in checked(d) if c in names]
     if not todo:

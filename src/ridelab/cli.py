@@ -1,4 +1,4 @@
-"""Command line: ``ridelab run``, ``ridelab scenario show``.
+"""Command line: `ridelab run`, `ridelab scenario show`.
 
 Thin wiring of library calls. Bad input exits with status 2 and one line on
 stderr naming the key, the value and what is allowed.
@@ -39,7 +39,7 @@ T = TypeVar("T")
 
 
 def _load(scenario: Path | None, out: Path | None = None) -> Scenario:
-    """The scenario (built-in if None), after checking that ``out`` can be a folder."""
+    """The scenario (built-in if None), after checking that `out` can be a folder."""
     from ridelab import config
 
     if out is not None and out.exists() and not out.is_dir():
@@ -51,7 +51,7 @@ def _load(scenario: Path | None, out: Path | None = None) -> Scenario:
 
 
 def _write(out: Path, write: Callable[[], list[Path]]) -> None:
-    """Run ``write`` (atomic), report the files or fail with one line."""
+    """Run `write` (atomic), report the files or fail with one line."""
     try:
         written = write()
     except OSError as exc:
@@ -61,7 +61,7 @@ def _write(out: Path, write: Callable[[], list[Path]]) -> None:
 
 
 def _guarded(out: Path, work: Callable[[], T]) -> T:
-    """Run ``work``; a bad input or an unwritable ``out`` ends the command with one line (exit 2)."""
+    """Run `work`; a bad input or an unwritable `out` ends the command with one line (exit 2)."""
     try:
         return work()
     except ScenarioError as exc:
@@ -119,13 +119,13 @@ def run(
 
 
 def _simulate(sc: Any, ready: Path | None = None, figures: bool = True, series: tuple[str, int] = ("csv", 1)) -> Any:
-    """``pipeline.run`` with the work dealt to two processes (:mod:`ridelab.parallel`): the simulation and the first
+    """`pipeline.run` with the work dealt to two processes (`ridelab.parallel`): the simulation and the first
     estimators' Monte Carlo checks here, the other checks in a worker (a filter's check costs about what the
     simulation does). The compiled kernels the run needs are loaded from numba's cache before the fork, so the
     workers share them; those not in the cache are compiled first, side by side in worker processes (each writes numba's
-    cache), and loaded here. ``ready``: a folder to write, here, while the worker runs its checks, the time series
-    (format and every how many steps: ``series``) and, with ``figures``, the figures that need only the design (the
-    frequency response); ``report.write_outputs(..., ready=)`` takes them."""
+    cache), and loaded here. `ready`: a folder to write, here, while the worker runs its checks, the time series
+    (format and every how many steps: `series`) and, with `figures`, the figures that need only the design (the
+    frequency response); `report.write_outputs(..., ready=)` takes them."""
     from ridelab import checks, compiled, parallel, pipeline
 
     d = pipeline.design(sc)
@@ -506,7 +506,7 @@ def tune(
 
 
 def _rank_sensors(scenario: Path | None, out: Path, controller: str, min_margin: float | None, pool: str | None) -> None:
-    """``ridelab tune --sensors``: every sensor subset's LQG comfort and margin; the fewest sensors near the best."""
+    """`ridelab tune --sensors`: every sensor subset's LQG comfort and margin; the fewest sensors near the best."""
     import json
 
     from rich.table import Table

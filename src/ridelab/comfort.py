@@ -1,6 +1,6 @@
 """Ride comfort to ISO 2631-1:1997: frequency weighting, a_w, VDV, crest factor, class.
 
-Frequency weightings (ISO 2631-1:1997, Annex A), with ``p = j 2 pi f``::
+Frequency weightings (ISO 2631-1:1997, Annex A), with `p = j 2 pi f`::
 
     band limiting   Hh = 1 / (1 + sqrt2 w1/p + (w1/p)^2)          (high pass, f1)
                     Hl = 1 / (1 + sqrt2 p/w2 + (p/w2)^2)          (low pass, f2)
@@ -16,11 +16,11 @@ Wd     0.4   100  2.0   2.0   0.63  -     -     -     -      horizontal (x, y)
 We     0.4   100  1.0   1.0   0.63  -     -     -     -      rotational (rx, ry, rz)
 =====  ====  ===  ====  ====  ====  ====  ====  ====  ====
 
-Comfort reactions (Annex C) by weighted RMS acceleration ``a_w``: less than
+Comfort reactions (Annex C) by weighted RMS acceleration `a_w`: less than
 0.315 m/s^2 not uncomfortable; 0.315-0.63 a little uncomfortable; 0.5-1 fairly
 uncomfortable; 0.8-1.6 uncomfortable; 1.25-2.5 very uncomfortable; greater
-than 2 extremely uncomfortable. The ranges overlap; :func:`comfort_class`
-gives the highest class whose range starts at or below ``a_w``.
+than 2 extremely uncomfortable. The ranges overlap; `comfort_class`
+gives the highest class whose range starts at or below `a_w`.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ _PARAMS: dict[str, dict[str, float]] = {
     "Wd": {"f1": 0.4, "f2": 100.0, "f3": 2.0, "f4": 2.0, "Q4": 0.63},
     "We": {"f1": 0.4, "f2": 100.0, "f3": 1.0, "f4": 1.0, "Q4": 0.63},
 }
-#: Weightings :func:`weighting` knows.
+#: Weightings `weighting` knows.
 WEIGHTINGS = tuple(_PARAMS)
 
 #: Annex C: (lower bound of the range [m/s^2], reaction), in increasing order.
@@ -63,13 +63,13 @@ def weighting(name: str, f_hz: Array | float) -> Array:
     Parameters
     ----------
     name : str
-        ``"Wk"``, ``"Wd"`` or ``"We"``.
+        `"Wk"`, `"Wd"` or `"We"`.
     f_hz : float or array
         Frequency [Hz], > 0.
 
     Returns
     -------
-    array of complex, shape of ``f_hz``
+    array of complex, shape of `f_hz`
 
     Examples
     --------
@@ -117,7 +117,7 @@ def weighted_signal(x: Array, dt: float, name: str) -> Array:
 
 @functools.lru_cache(maxsize=8)
 def _bin_gains(name: str, nfft: int, dt: float) -> Array:
-    """The weighting's complex gain at every bin of an ``nfft``-point real FFT of step ``dt`` [s] (read-only; the same
+    """The weighting's complex gain at every bin of an `nfft`-point real FFT of step `dt` [s] (read-only; the same
     for every controller of a run: computed once)."""
     g = weighting(name, np.fft.rfftfreq(nfft, dt))
     g.flags.writeable = False
@@ -125,7 +125,7 @@ def _bin_gains(name: str, nfft: int, dt: float) -> Array:
 
 
 def comfort_class(a_w: float) -> str:
-    """ISO 2631-1 Annex C reaction for a weighted RMS acceleration ``a_w`` [m/s^2]."""
+    """ISO 2631-1 Annex C reaction for a weighted RMS acceleration `a_w` [m/s^2]."""
     label = COMFORT_CLASSES[0][1]
     for lower, name in COMFORT_CLASSES:
         if a_w >= lower:
@@ -142,17 +142,17 @@ class Comfort:
     a_w : float
         Weighted RMS vertical acceleration (Wk) [m/s^2].
     vdv : float
-        Vibration dose value ``(int a_w(t)^4 dt)^(1/4)`` [m/s^1.75].
+        Vibration dose value `(int a_w(t)^4 dt)^(1/4)` [m/s^1.75].
     crest_factor : float
-        ``max |a_w(t)| / a_w``.
+        `max |a_w(t)| / a_w`.
     a_w_pitch : float or None
         Weighted RMS pitch acceleration (We) [rad/s^2] (None: the vehicle has no pitch).
     a_v : float
-        ``sqrt(a_w^2 + (0.4 a_w_pitch)^2 + (0.63 a_w_roll)^2)`` [m/s^2] (ISO 2631-1:1997 8.2.3 and Table 1: the
-        seat's rotational axes with ``k = 0.4`` (pitch, ry) and ``0.63`` (roll, rx) m/rad).
+        `sqrt(a_w^2 + (0.4 a_w_pitch)^2 + (0.63 a_w_roll)^2)` [m/s^2] (ISO 2631-1:1997 8.2.3 and Table 1: the
+        seat's rotational axes with `k = 0.4` (pitch, ry) and `0.63` (roll, rx) m/rad).
     mtvv : float or None
-        Maximum transient vibration value: the largest running RMS of ``a_w(t)`` over ``tau = 1 s`` (ISO 2631-1:1997
-        6.3.1, linear integration) [m/s^2]; None from exact statistics or a record shorter than ``tau``.
+        Maximum transient vibration value: the largest running RMS of `a_w(t)` over `tau = 1 s` (ISO 2631-1:1997
+        6.3.1, linear integration) [m/s^2]; None from exact statistics or a record shorter than `tau`.
     a_w_roll : float or None
         Weighted RMS roll acceleration (We) [rad/s^2] (None: the vehicle has no roll).
     """
@@ -167,11 +167,11 @@ class Comfort:
 
     @property
     def comfort_class(self) -> str:
-        """Annex C reaction for ``a_w``."""
+        """Annex C reaction for `a_w`."""
         return comfort_class(self.a_w)
 
     def as_dict(self) -> dict[str, float | str | None]:
-        """``metrics.json`` form."""
+        """`metrics.json` form."""
         d: dict[str, float | str | None] = {
             "a_w": self.a_w,
             "vdv": self.vdv,
@@ -191,7 +191,7 @@ class Comfort:
 
 
 def total_value(a_w: float, a_w_pitch: float | None, a_w_roll: float | None) -> float:
-    """Vibration total value ``sqrt(a_w^2 + (k_p a_w_pitch)^2 + (k_r a_w_roll)^2)`` [m/s^2] (ISO 2631-1:1997 eq. 10;
+    """Vibration total value `sqrt(a_w^2 + (k_p a_w_pitch)^2 + (k_r a_w_roll)^2)` [m/s^2] (ISO 2631-1:1997 eq. 10;
     an axis the vehicle does not have counts 0)."""
     return float(np.sqrt(a_w**2 + (K_PITCH * (a_w_pitch or 0.0)) ** 2 + (K_ROLL * (a_w_roll or 0.0)) ** 2))
 
@@ -231,9 +231,9 @@ MTVV_TAU = 1.0
 
 
 def mtvv(a_w_t: Array, dt: float, tau: float = MTVV_TAU) -> float | None:
-    """Maximum transient vibration value ``max_t0 sqrt(1/tau int_{t0-tau}^{t0} a_w(t)^2 dt)`` [m/s^2]
-    (ISO 2631-1:1997 eqs. (4)-(5), linear integration over the last ``tau`` seconds), or None for a record shorter
-    than ``tau``.
+    """Maximum transient vibration value `max_t0 sqrt(1/tau int_{t0-tau}^{t0} a_w(t)^2 dt)` [m/s^2]
+    (ISO 2631-1:1997 eqs. (4)-(5), linear integration over the last `tau` seconds), or None for a record shorter
+    than `tau`.
 
     Parameters
     ----------
@@ -252,8 +252,8 @@ def mtvv(a_w_t: Array, dt: float, tau: float = MTVV_TAU) -> float | None:
 def comfort_from_rms(a_w: float, a_w_pitch: float | None, duration: float, a_w_roll: float | None = None) -> Comfort:
     """Comfort figures from exact weighted RMS values (stationary Gaussian response).
 
-    The VDV is its expectation over ``duration`` seconds,
-    ``(3 a_w^4 duration)^(1/4)`` (``E[a^4] = 3 sigma^4``); no crest factor.
+    The VDV is its expectation over `duration` seconds,
+    `(3 a_w^4 duration)^(1/4)` (`E[a^4] = 3 sigma^4`); no crest factor.
     """
     return Comfort(
         a_w=a_w,

@@ -1,7 +1,7 @@
 """Calling numba-compiled kernels: compile (or load from numba's cache) once per process, under a lock, and say so
 when it compiles.
 
-Used by :mod:`ridelab.kernel` (the closed loop) and :mod:`ridelab.road_kernels` (the road's recursions).
+Used by `ridelab.kernel` (the closed loop) and `ridelab.road_kernels` (the road's recursions).
 """
 
 from __future__ import annotations
@@ -53,8 +53,8 @@ def _in_cache(kernel: Any, args: list[Any]) -> bool:
         return True
 
 
-#: The compiled kernels a run may call, by name: ``(module, function)``, imported (and numba with them) only by
-#: :func:`load_cached`.
+#: The compiled kernels a run may call, by name: `(module, function)`, imported (and numba with them) only by
+#: `load_cached`.
 KERNELS = {
     "linear_steps": ("ridelab.linear_kernel", "linear_steps"),
     "plant_loop": ("ridelab.kernel", "plant_loop"),
@@ -66,7 +66,7 @@ KERNELS = {
 
 
 def load_cached(names: Sequence[str]) -> list[str]:
-    """Load every signature of the kernels ``names`` (keys of :data:`KERNELS`) that numba's on-disk cache holds into
+    """Load every signature of the kernels `names` (keys of `KERNELS`) that numba's on-disk cache holds into
     this process (before forking workers, which then share them); returns the names with none there yet (all of
     them: a cold cache)."""
     import importlib
@@ -86,7 +86,7 @@ def load_cached(names: Sequence[str]) -> list[str]:
 
 
 def _cached_signatures(kernel: Any) -> list[Any]:
-    """The signatures of ``kernel`` in numba's on-disk cache for this machine's code generator (none if unknown)."""
+    """The signatures of `kernel` in numba's on-disk cache for this machine's code generator (none if unknown)."""
     try:
         cache = kernel._cache
         magic = kernel.targetctx.codegen().magic_tuple()

@@ -1,8 +1,8 @@
 """Scenario schema (docs/reference/outputs.md) and its validation.
 
 A scenario is a TOML file; every section and key is optional and defaults to
-the built-in paper scenario (``ridelab scenario show`` prints it). Unknown keys
-are errors. Every failure is a :class:`~ridelab.errors.ScenarioError` naming
+the built-in paper scenario (`ridelab scenario show` prints it). Unknown keys
+are errors. Every failure is a `ridelab.errors.ScenarioError` naming
 the key, the value and what is allowed.
 """
 
@@ -41,7 +41,7 @@ else:
     Preset = Literal[tuple(dict.fromkeys(p for m in MODELS.values() for p in m.presets))]
 
 assert set(IsoClass.__args__) == set(ISO_CLASSES)  # type: ignore[attr-defined]
-#: The built-in controllers (docs/reference/scenario.md): no ``[controller.<name>]`` table needed.
+#: The built-in controllers (docs/reference/scenario.md): no `[controller.<name>]` table needed.
 CONTROLLERS = ("passive", "lqr", "lqg")
 _DEFAULT_CONTROLLERS: tuple[str, ...] = ("passive", "lqr", "lqg", "lqg_robust")
 #: The built-in scenario's named controller (docs/reference/scenario.md): the paper's LQG with loop transfer recovery.
@@ -53,7 +53,7 @@ class _Section(BaseModel):
 
 
 def _vehicle_keys() -> dict[str, Any]:
-    """Every parameter key of every vehicle model, optional (those its parameters allow to be 0, ``MAY_BE_ZERO``: a
+    """Every parameter key of every vehicle model, optional (those its parameters allow to be 0, `MAY_BE_ZERO`: a
     damper, an anti-roll bar)."""
     out: dict[str, Any] = {}
     for m in MODELS.values():
@@ -64,7 +64,7 @@ def _vehicle_keys() -> dict[str, Any]:
 
 
 class _VehicleKeys(_Section):
-    """``[vehicle]``: the model (``quarter``, ``half``, ``full``), a preset, and any parameter overridden (SI units)."""
+    """`[vehicle]`: the model (`quarter`, `half`, `full`), a preset, and any parameter overridden (SI units)."""
 
     model: VehicleKind = Field(DEFAULT_MODEL, description="the vehicle model: quarter, half or full car")
     preset: Preset = Field("special-vehicle", description="the parameter set the keys below start from")
@@ -86,12 +86,12 @@ class _VehicleKeys(_Section):
             raise ScenarioError(f"vehicle.{key}", getattr(self, key, None), str(exc).split(": ", 1)[-1]) from None
 
 
-#: ``[vehicle]`` (every model's keys; which belong to the chosen model is checked in :func:`check_scenario`).
+#: `[vehicle]` (every model's keys; which belong to the chosen model is checked in `check_scenario`).
 VehicleSection = create_model("VehicleSection", __base__=_VehicleKeys, __module__=__name__, **_vehicle_keys())
 
 
 class RoadSection(_Section):
-    """``[road]``: ISO 8608 class (geometric mean) or explicit ``gq_n0``."""
+    """`[road]`: ISO 8608 class (geometric mean) or explicit `gq_n0`."""
 
     iso_class: IsoClassOrAuto | None = Field(
         None, description="ISO 8608 class (its geometric-mean level), or \"auto\": fitted to a log"
@@ -123,7 +123,7 @@ class RoadSection(_Section):
     )
 
     def coherence_for(self, two_tracks: bool) -> str | None:
-        """The coherence model of the wheel tracks: as set, else ``"isotropic"`` for a vehicle with two tracks."""
+        """The coherence model of the wheel tracks: as set, else `"isotropic"` for a vehicle with two tracks."""
         if not two_tracks:
             return None
         return self.coherence or "isotropic"
@@ -148,13 +148,13 @@ class RoadSection(_Section):
 
     @property
     def auto(self) -> bool:
-        """Whether the road level is to be fitted to a log (``gq_n0 = "auto"`` or ``iso_class = "auto"``,
+        """Whether the road level is to be fitted to a log (`gq_n0 = "auto"` or `iso_class = "auto"`,
         docs/how-to/recorded-data.md)."""
         return self.gq_n0 == "auto" or self.iso_class == "auto"
 
     def resolved_gq_n0(self) -> float:
-        """``Gq(n0)`` [m^3]: explicit, else the class's geometric mean (default class E; also the start of the fit
-        of ``"auto"``)."""
+        """`Gq(n0)` [m^3]: explicit, else the class's geometric mean (default class E; also the start of the fit
+        of `"auto"`)."""
         if isinstance(self.gq_n0, float):
             return self.gq_n0
         return iso_gq_n0(self.iso_class if self.iso_class not in (None, "auto") else "E")
@@ -175,8 +175,8 @@ def _weight_unit(output: str) -> str:
 
 
 class _LqrKeys(_Section):
-    """``[lqr]``: the weight of each performance output of the vehicle (paper eq. 14's q1..q5 for the half car;
-    unset: the model's default) and the force weight ``r``."""
+    """`[lqr]`: the weight of each performance output of the vehicle (paper eq. 14's q1..q5 for the half car;
+    unset: the model's default) and the force weight `r`."""
 
     force: Pos = Field(7.7323e-4, description="N^-2")
 
@@ -185,7 +185,7 @@ class _LqrKeys(_Section):
         return {k: v for k, v in self.model_dump(exclude={"force"}).items() if v is not None}
 
 
-#: ``[lqr]`` (every model's performance outputs; which belong to the chosen model is checked in check_scenario).
+#: `[lqr]` (every model's performance outputs; which belong to the chosen model is checked in check_scenario).
 _WEIGHT_KEYS: dict[str, Any] = {
     k: (NonNeg | None, Field(None, description=_weight_unit(k))) for m in MODELS.values() for k in m.weights
 }
@@ -193,7 +193,7 @@ LqrSection = create_model("LqrSection", __base__=_LqrKeys, __module__=__name__, 
 
 
 class KalmanSection(_Section):
-    """``[kalman]``: the sensors, their noise, and the gain kind."""
+    """`[kalman]`: the sensors, their noise, and the gain kind."""
 
     sensors: list[Sensor] = Field(default_factory=lambda: list(MODELS[DEFAULT_MODEL].sensors), min_length=1,
                                   description="the sensors the filter measures (default: the vehicle model's)")  # fmt: skip
@@ -211,8 +211,8 @@ class KalmanSection(_Section):
     partial_updates: bool = Field(True, description="update with the rows present when some are missing (else skip)")
 
     def gate(self) -> float:
-        """The innovation gate on ``nu_j^2 / S_jj``: the chi-square(1) quantile of ``gate_probability`` (inf: no
-        gating). ``chi2.ppf(p, 1) = chdtri(1, 1 - p)`` (scipy.stats takes ~0.6 s to import)."""
+        """The innovation gate on `nu_j^2 / S_jj`: the chi-square(1) quantile of `gate_probability` (inf: no
+        gating). `chi2.ppf(p, 1) = chdtri(1, 1 - p)` (scipy.stats takes ~0.6 s to import)."""
         from scipy.special import chdtri
 
         return float(chdtri(1, 1.0 - self.gate_probability)) if self.gating else float("inf")
@@ -225,7 +225,7 @@ class KalmanSection(_Section):
 
 
 class SimulationSection(_Section):
-    """``[simulation]``: step, length, start-up discard and controllers."""
+    """`[simulation]`: step, length, start-up discard and controllers."""
 
     dt: Pos = Field(0.001, description="s")
     duration: Pos = Field(60.0, description="s")
@@ -234,24 +234,24 @@ class SimulationSection(_Section):
                                    description="the controllers compared: built-in or [controller.<name>] tables")  # fmt: skip
 
 
-#: Controller kinds of ``[controller.<name>]`` tables (docs/reference/scenario.md).
+#: Controller kinds of `[controller.<name>]` tables (docs/reference/scenario.md).
 ControllerKind = Literal["lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc", "skyhook", "groundhook", "hybrid"]
-#: Kinds that run a Kalman filter (and so take ``[kalman]`` keys and loop transfer recovery); ``mpc`` does unless
-#: ``feedback = "state"``.
+#: Kinds that run a Kalman filter (and so take `[kalman]` keys and loop transfer recovery); `mpc` does unless
+#: `feedback = "state"`.
 ESTIMATING_KINDS = ("lqg", "dlqg", "preview_lqg")
-#: Kinds designed by the LQ cost (they take ``[lqr]`` keys).
+#: Kinds designed by the LQ cost (they take `[lqr]` keys).
 LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc")
-#: The keys of kind ``mpc`` alone (:mod:`ridelab.mpc`).
+#: The keys of kind `mpc` alone (`ridelab.mpc`).
 MPC_KEYS = ("horizon", "horizon_s", "feedback", "force_limit", "travel_limit", "tyre_load", "soft_penalty", "preview",
             "preview_distance", "preview_noise_std")  # fmt: skip
-#: ``soft_penalty`` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
-#: equal to the corner's static load (:func:`ridelab.mpc.soft_weights`).
+#: `soft_penalty` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
+#: equal to the corner's static load (`ridelab.mpc.soft_weights`).
 DEFAULT_SOFT_PENALTY = 100.0
-#: ``preview_noise_std`` when not given: a look-ahead height sensor's noise [m].
+#: `preview_noise_std` when not given: a look-ahead height sensor's noise [m].
 DEFAULT_PREVIEW_NOISE_STD = 1.0e-3
-#: ``horizon`` when neither it nor ``horizon_s`` is given [steps].
+#: `horizon` when neither it nor `horizon_s` is given [steps].
 DEFAULT_HORIZON = 20
-#: Damping laws (:mod:`ridelab.damping`) and the keys each needs.
+#: Damping laws (`ridelab.damping`) and the keys each needs.
 DAMPING_KEYS: dict[str, tuple[str, ...]] = {
     "skyhook": ("c_sky",), "groundhook": ("c_ground",), "hybrid": ("c_sky", "c_ground", "blend"),
 }  # fmt: skip
@@ -261,14 +261,14 @@ _NAME_CHARS = set("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ012345678
 
 
 class _ControllerKeys(_Section):
-    """The keys of a ``[controller.<name>]`` table of its own (the ``[lqr]``/``[kalman]`` overrides are added below).
+    """The keys of a `[controller.<name>]` table of its own (the `[lqr]`/`[kalman]` overrides are added below).
 
-    ``ltr``: loop transfer recovery at the plant input, the fictitious force
-    noise level ``q`` [N s^0.5] or ``"auto"`` (the smallest level on
-    :data:`ridelab.recovery.LTR_GRID` whose multiloop disk margin reaches
-    ``disk_margin``). ``actuator_model``: design on the model with the
-    ``[plant]`` actuator in it. ``c_sky``, ``c_ground`` [N s/m], ``blend``:
-    the damping laws' keys (:mod:`ridelab.damping`).
+    `ltr`: loop transfer recovery at the plant input, the fictitious force
+    noise level `q` [N s^0.5] or `"auto"` (the smallest level on
+    `ridelab.recovery.LTR_GRID` whose multiloop disk margin reaches
+    `disk_margin`). `actuator_model`: design on the model with the
+    `[plant]` actuator in it. `c_sky`, `c_ground` [N s/m], `blend`:
+    the damping laws' keys (`ridelab.damping`).
     """
 
     kind: ControllerKind = Field(description="the controller kind (the keys below belong to some kinds only)")
@@ -334,13 +334,13 @@ class _ControllerKeys(_Section):
 
     @property
     def lookahead(self) -> bool:
-        """Whether the design has a look-ahead road sensor (``mpc`` with ``preview = "lookahead"``)."""
+        """Whether the design has a look-ahead road sensor (`mpc` with `preview = "lookahead"`)."""
         return self.kind == "mpc" and self.preview == "lookahead"
 
     @property
     def wheelbase_preview(self) -> bool:
-        """Whether the design model previews the rear road from the front's (``preview_lqg``, ``mpc`` with
-        ``preview = "wheelbase"``)."""
+        """Whether the design model previews the rear road from the front's (`preview_lqg`, `mpc` with
+        `preview = "wheelbase"`)."""
         return self.kind == "preview_lqg" or (self.kind == "mpc" and self.preview == "wheelbase")
 
 
@@ -354,7 +354,7 @@ def _overrides(*sections: type[BaseModel]) -> dict[str, Any]:
     return out
 
 
-#: ``[controller.<name>]``: a named controller (docs/reference/scenario.md), any ``[lqr]``/``[kalman]`` key overridden for it
+#: `[controller.<name>]`: a named controller (docs/reference/scenario.md), any `[lqr]`/`[kalman]` key overridden for it
 #: alone.
 ControllerSection = create_model(
     "ControllerSection", __base__=_ControllerKeys, __module__=__name__, **_overrides(LqrSection, KalmanSection)
@@ -362,7 +362,7 @@ ControllerSection = create_model(
 
 
 class PlantSection(_Section):
-    """``[plant]``: the truth plant — linear (docs/explanation/vehicles.md) or with actuator and travel limits and tyre
+    """`[plant]`: the truth plant — linear (docs/explanation/vehicles.md) or with actuator and travel limits and tyre
     lift-off."""
 
     model: Literal["linear", "nonlinear"] = Field(
@@ -387,7 +387,7 @@ class PlantSection(_Section):
 
 
 class FaultSection(_Section):
-    """``[faults.<sensor>]``: faults of one sensor."""
+    """`[faults.<sensor>]`: faults of one sensor."""
 
     dropouts: list[Annotated[list[NonNeg], Field(min_length=2, max_length=2)]] = Field(default_factory=list, description="s")
     nan_rate: Annotated[float, Field(ge=0, lt=1)] = Field(0.0, description="share of the samples that are NaN")
@@ -398,7 +398,7 @@ class FaultSection(_Section):
 
 
 class ValidationSection(_Section):
-    """``[validation]``: size of the Monte Carlo batch of the estimator check."""
+    """`[validation]`: size of the Monte Carlo batch of the estimator check."""
 
     runs: Annotated[int, Field(ge=2, le=1000)] = Field(20, description="Monte Carlo runs of each filter's check")
     duration: Pos = Field(10.0, description="s")
@@ -410,7 +410,7 @@ def _default_tables() -> dict[str, ControllerSection]:
 
 
 class LogSection(_Section):
-    """``[log]`` (docs/how-to/recorded-data.md): a recorded log and how its columns map to ridelab's sensors."""
+    """`[log]` (docs/how-to/recorded-data.md): a recorded log and how its columns map to ridelab's sensors."""
 
     file: str | list[str] | None = Field(None, description="CSV or Parquet, relative to the scenario file")
     time: str = Field("time_s", description="the log's time column [s]")
@@ -439,7 +439,7 @@ class Scenario(_Section):
     @model_validator(mode="before")
     @classmethod
     def _merge_default_tables(cls, data: Any) -> Any:
-        """A scenario's ``[controller.<name>]`` tables add to the built-in ``lqg_robust`` (or replace it by name);
+        """A scenario's `[controller.<name>]` tables add to the built-in `lqg_robust` (or replace it by name);
         the defaults that depend on the vehicle model (its LQR weights and sensors) are filled in."""
         if not isinstance(data, dict):
             return data
@@ -456,17 +456,17 @@ class Scenario(_Section):
         return data
 
     def car(self) -> Vehicle:
-        """The vehicle model of ``[vehicle]``."""
+        """The vehicle model of `[vehicle]`."""
         return self.vehicle.build()
 
     def lqr_for(self, name: str) -> LqrSection:
-        """The ``[lqr]`` settings of a controller: the scenario's, with its table's overrides."""
+        """The `[lqr]` settings of a controller: the scenario's, with its table's overrides."""
         t = self.controller.get(name)
         over = {} if t is None else {k: v for k, v in t.given().items() if k in _LQR_KEYS}
         return self.lqr.model_copy(update=over)
 
     def kalman_for(self, name: str) -> KalmanSection:
-        """The ``[kalman]`` settings of a controller: the scenario's, with its table's overrides."""
+        """The `[kalman]` settings of a controller: the scenario's, with its table's overrides."""
         t = self.controller.get(name)
         over = {} if t is None else {k: v for k, v in t.given().items() if k in _KALMAN_KEYS}
         if "sensors" in over and "noise_std" not in over:
@@ -484,7 +484,7 @@ class Scenario(_Section):
                 or (c in self.controller and self.controller[c].estimates)]  # fmt: skip
 
     def warnings(self) -> list[str]:
-        """Non-fatal remarks (a ``[controller.<name>]`` table that no run lists)."""
+        """Non-fatal remarks (a `[controller.<name>]` table that no run lists)."""
         listed = set(self.simulation.controllers)
         defaults = _default_tables()
         return [
@@ -515,7 +515,7 @@ MAX_STEPS = 2_000_000
 MAX_VALIDATION_STEPS = 5_000_000
 
 
-#: Parts of a pydantic error location that name a union's member, not a key (``gq_n0.constrained-float``).
+#: Parts of a pydantic error location that name a union's member, not a key (`gq_n0.constrained-float`).
 _UNION_TAGS = re.compile(r"^(constrained-)?(float|int|str|bool)$|^literal\[")
 
 
@@ -532,7 +532,7 @@ def _format_loc(loc: tuple[int | str, ...]) -> str:
 
 
 def _model_of(annotation: Any) -> type[BaseModel] | None:
-    """The pydantic model inside an annotation (``Model``, ``Model | None``, ``dict[str, Model]``)."""
+    """The pydantic model inside an annotation (`Model`, `Model | None`, `dict[str, Model]`)."""
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return annotation
     for arg in get_args(annotation):
@@ -727,7 +727,7 @@ def check_scenario(sc: Scenario) -> None:
 
 
 def _check_vehicle(sc: Scenario) -> None:
-    """Every ``[vehicle]``, ``[lqr]`` and sensor key belongs to the chosen vehicle model."""
+    """Every `[vehicle]`, `[lqr]` and sensor key belongs to the chosen vehicle model."""
     m = MODELS[sc.vehicle.model]
     if sc.vehicle.preset not in m.presets:
         raise ScenarioError("vehicle.preset", sc.vehicle.preset, f"a preset of the {m.name} model: {', '.join(m.presets)}")
@@ -811,7 +811,7 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
 
 
 def _check_mpc(sc: Scenario, key: str, t: Any) -> None:
-    """The keys of a kind ``mpc`` table (beyond their types)."""
+    """The keys of a kind `mpc` table (beyond their types)."""
     if t.horizon is not None and t.horizon_s is not None:
         raise ScenarioError(f"{key}.horizon_s", t.horizon_s, "horizon (steps) or horizon_s (seconds), not both")
     if t.horizon_s is not None and round(t.horizon_s / sc.simulation.dt) < 1:
@@ -924,7 +924,7 @@ def _toml_value(v: Any) -> str:
 
 
 def to_toml(sc: Scenario, header: str = "") -> str:
-    """A scenario as a TOML file that :func:`load_scenario` reads back to the same scenario (keys left unset stay unset)."""
+    """A scenario as a TOML file that `load_scenario` reads back to the same scenario (keys left unset stay unset)."""
     data = sc.model_dump(exclude_none=True)
     lines = [f"# {line}" for line in header.splitlines()] if header else []
     lines += [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]

@@ -1,17 +1,17 @@
 """Linear-quadratic regulator with a cross term (paper section 4, docs/explanation/method.md#lqr).
 
-Cost ``J = E[z' Wq z + u' (r I) u]`` on the performance outputs
-``z = Cz xa + Dz u``. Expanding,
+Cost `J = E[z' Wq z + u' (r I) u]` on the performance outputs
+`z = Cz xa + Dz u`. Expanding,
 
     Q = Cz' Wq Cz,   N = Cz' Wq Dz,   R = Dz' Wq Dz + r I,
 
-and the optimal law is ``u = -K xa`` with ``K = R^-1 (B' P + N')``, ``P`` the
+and the optimal law is `u = -K xa` with `K = R^-1 (B' P + N')`, `P` the
 stabilising solution of the continuous algebraic Riccati equation
 
     A' P + P A - (P B + N) R^-1 (B' P + N') + Q = 0.
 
-``Dz' Wq Dz`` alone is singular (both forces push the body the same way), so
-``r > 0`` is needed.
+`Dz' Wq Dz` alone is singular (both forces push the body the same way), so
+`r > 0` is needed.
 """
 
 from __future__ import annotations
@@ -28,19 +28,19 @@ from ridelab.models.statespace import Array, StateSpace, stationary_covariance
 
 @dataclass(frozen=True)
 class LqrDesign:
-    """Result of :func:`lqr`.
+    """Result of `lqr`.
 
     Parameters
     ----------
     K : array, shape (n_inputs, n_states)
-        Gain, ``u = -K x`` [N per state unit].
+        Gain, `u = -K x` [N per state unit].
     P : array, shape (n_states, n_states)
         Riccati solution.
     Q, R, N : arrays
         The weights actually used.
     states, inputs : tuple of str
     poles : array, shape (n_states,)
-        Closed-loop eigenvalues of ``A - B K`` [1/s].
+        Closed-loop eigenvalues of `A - B K` [1/s].
     """
 
     K: Array
@@ -61,7 +61,7 @@ def describe_mode(v: Array, states: tuple[str, ...]) -> str:
 
 
 def check_stabilisable(A: Array, B: Array, states: tuple[str, ...], tol: float = 1e-9) -> None:
-    """PBH test: every mode with ``Re(lambda) >= 0`` must be reachable.
+    """PBH test: every mode with `Re(lambda) >= 0` must be reachable.
 
     Raises
     ------
@@ -95,9 +95,9 @@ def lqr(
     sys : StateSpace
         Plant whose inputs are all control inputs (e.g. the design model with
         only the forces) and whose outputs include the weighted ones.
-    weights : mapping of output name to weight ``q_i`` [1/unit^2]
+    weights : mapping of output name to weight `q_i` [1/unit^2]
     force_weight : float
-        ``r`` on each input [1/N^2], > 0.
+        `r` on each input [1/N^2], > 0.
 
     Returns
     -------
@@ -106,7 +106,7 @@ def lqr(
     Raises
     ------
     DesignError
-        If ``R`` is not positive definite, ``Q - N R^-1 N'`` is not positive
+        If `R` is not positive definite, `Q - N R^-1 N'` is not positive
         semi-definite, or the plant is not stabilisable.
     """
     names = list(weights)
@@ -152,11 +152,11 @@ def sampled_cost(
 ) -> tuple[Array, Array, Array, Array, Array]:
     """The continuous LQR cost integrated exactly over one step with the force held.
 
-    With ``x(t_k + s) = e^{A s} x_k + int_0^s e^{A v} dv B u_k`` (ZOH) and
-    ``Mc = [[Q, N], [N', R]]`` the continuous weights of :func:`lqr`,
+    With `x(t_k + s) = e^{A s} x_k + int_0^s e^{A v} dv B u_k` (ZOH) and
+    `Mc = [[Q, N], [N', R]]` the continuous weights of `lqr`,
 
-    ``int_0^dt [x; u]' Mc [x; u] dt = [x_k; u_k]' Md [x_k; u_k]``,
-    ``Md = int_0^dt e^{F' s} Mc e^{F s} ds``, ``F = [[A, B], [0, 0]]``,
+    `int_0^dt [x; u]' Mc [x; u] dt = [x_k; u_k]' Md [x_k; u_k]`,
+    `Md = int_0^dt e^{F' s} Mc e^{F s} ds`, `F = [[A, B], [0, 0]]`,
 
     by Van Loan's method (Van Loan 1978; Franklin, Powell, Workman, *Digital
     Control of Dynamic Systems*, 3rd ed., section 9.4.4).
@@ -166,7 +166,7 @@ def sampled_cost(
     Ad, Bd : arrays
         ZOH model, shapes (n, n), (n, m).
     Qd, Nd, Rd : arrays
-        ``Md`` blocks, shapes (n, n), (n, m), (m, m).
+        `Md` blocks, shapes (n, n), (n, m), (m, m).
     """
     from ridelab.models.statespace import van_loan, zoh
 
@@ -187,31 +187,31 @@ def sampled_cost(
 def dlqr(sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt: float) -> LqrDesign:
     """Discrete LQR, optimal for the sampled loop that is run (ZOH force, cost integrated over the step).
 
-    Minimises ``sum_k [x_k; u_k]' Md [x_k; u_k]`` (see :func:`sampled_cost`) on the exact
-    ZOH model: ``P`` from the DARE with cross term
-    ``P = Ad' P Ad - (Ad' P Bd + Nd) (Rd + Bd' P Bd)^-1 (Bd' P Ad + Nd') + Qd``,
-    ``K = (Rd + Bd' P Bd)^-1 (Bd' P Ad + Nd')``, ``u_k = -K x_k``.
+    Minimises `sum_k [x_k; u_k]' Md [x_k; u_k]` (see `sampled_cost`) on the exact
+    ZOH model: `P` from the DARE with cross term
+    `P = Ad' P Ad - (Ad' P Bd + Nd) (Rd + Bd' P Bd)^-1 (Bd' P Ad + Nd') + Qd`,
+    `K = (Rd + Bd' P Bd)^-1 (Bd' P Ad + Nd')`, `u_k = -K x_k`.
 
     Parameters
     ----------
     sys : StateSpace
-        Inputs are the control inputs (as for :func:`lqr`).
+        Inputs are the control inputs (as for `lqr`).
     weights : mapping of output name to weight [1/unit^2]
     force_weight : float
-        ``r`` [1/N^2], > 0.
+        `r` [1/N^2], > 0.
     dt : float
         Sample period [s].
 
     Returns
     -------
     LqrDesign
-        ``poles`` are the discrete closed-loop eigenvalues of ``Ad - Bd K``; ``Q``, ``R``,
-        ``N`` the discrete weights ``Qd``, ``Rd``, ``Nd``.
+        `poles` are the discrete closed-loop eigenvalues of `Ad - Bd K`; `Q`, `R`,
+        `N` the discrete weights `Qd`, `Rd`, `Nd`.
 
     Raises
     ------
     DesignError
-        As :func:`lqr`, and if the DARE has no stabilising solution.
+        As `lqr`, and if the DARE has no stabilising solution.
     """
     lqr(sys, weights, force_weight)  # same checks on the weights and stabilisability
     Ad, Bd, Qd, Nd, Rd = sampled_cost(sys, weights, force_weight, dt)
@@ -226,7 +226,7 @@ def dlqr(sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt:
 
 
 def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> tuple[Array, Array]:
-    """Gain and Riccati solution of the discrete LQR with cross term (see :func:`dlqr`).
+    """Gain and Riccati solution of the discrete LQR with cross term (see `dlqr`).
 
     Returns
     -------
@@ -235,7 +235,7 @@ def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> 
     P = sla.solve_discrete_are(Ad, Bd, Qd, Rd, s=Nd)
     P = 0.5 * (P + P.T)
     # scipy's Schur solution loses digits on the slow road modes (|z| ~ 0.9995/ms): Newton-Hewer steps
-    # ``P = F' P F + [I; -K]' Md [I; -K]`` with ``F = Ad - Bd K`` restore them (quadratic convergence)
+    # `P = F' P F + [I; -K]' Md [I; -K]` with `F = Ad - Bd K` restore them (quadratic convergence)
     Md = np.block([[Qd, Nd], [Nd.T, Rd]])
     n = Ad.shape[0]
     for _ in range(4):
@@ -253,19 +253,19 @@ def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> 
 
 
 def dare_residual(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array, P: Array) -> float:
-    """Relative residual ``max|X| / max|P|`` of the control DARE with cross term (0 for an exact solution),
-    ``X = Ad' P Ad - P - (Ad' P Bd + Nd)(Rd + Bd' P Bd)^-1 (Ad' P Bd + Nd)' + Qd``; the filter DARE is this one on the
-    dual pair ``(Ad', Cy')`` with no cross term (:func:`ridelab.estimation.dare_residual`)."""
+    """Relative residual `max|X| / max|P|` of the control DARE with cross term (0 for an exact solution),
+    `X = Ad' P Ad - P - (Ad' P Bd + Nd)(Rd + Bd' P Bd)^-1 (Ad' P Bd + Nd)' + Qd`; the filter DARE is this one on the
+    dual pair `(Ad', Cy')` with no cross term (`ridelab.estimation.dare_residual`)."""
     S = Ad.T @ P @ Bd + Nd
     X = Ad.T @ P @ Ad - P - S @ np.linalg.solve(Rd + Bd.T @ P @ Bd, S.T) + Qd
     return float(np.abs(X).max() / np.abs(P).max())
 
 
 def sampled_lq_cost(Ad: Array, Bd: Array, Qd: Array, Nd: Array, Rd: Array, W: Array, K: Array) -> float:
-    """Stationary sampled cost per step ``E[[x; u]' Md [x; u]]`` of ``u = -K x`` with process noise ``W`` per step.
+    """Stationary sampled cost per step `E[[x; u]' Md [x; u]]` of `u = -K x` with process noise `W` per step.
 
-    ``X = (Ad - Bd K) X (Ad - Bd K)' + W`` and the cost is
-    ``tr([I; -K]' Md [I; -K] X)``: what :func:`dlqr` minimises, for any ``W``.
+    `X = (Ad - Bd K) X (Ad - Bd K)' + W` and the cost is
+    `tr([I; -K]' Md [I; -K] X)`: what `dlqr` minimises, for any `W`.
     """
     X = stationary_covariance(Ad - Bd @ K, W)
     T = np.vstack([np.eye(Ad.shape[0]), -K])

@@ -1,11 +1,11 @@
 """Numeric tables as CSV, fast: 9 significant digits, written by pyarrow's CSV writer.
 
-``numpy.savetxt`` formats every number in Python (about 1 s for the paper run's
-55 000 x 42 table). Here the values are first rounded to ``digits`` significant
-digits in a few vectorised passes, ``round(x 10^k) / 10^k`` with
-``k = digits - 1 - floor(log10 |x|)``: the power is exact for ``|k| <= 22`` and
+`numpy.savetxt` formats every number in Python (about 1 s for the paper run's
+55 000 x 42 table). Here the values are first rounded to `digits` significant
+digits in a few vectorised passes, `round(x 10^k) / 10^k` with
+`k = digits - 1 - floor(log10 |x|)`: the power is exact for `|k| <= 22` and
 IEEE division is correctly rounded, so the result is the double nearest to the
-``digits``-digit decimal, whose shortest representation (what pyarrow writes)
+`digits`-digit decimal, whose shortest representation (what pyarrow writes)
 is that decimal. The file reads back to the same numbers as ``savetxt(...,
 fmt="%.{digits}g")`` would give (tested).
 """
@@ -23,7 +23,7 @@ _POW10 = 10.0 ** np.arange(23)
 
 
 def round_significant(x: Array, digits: int = 9) -> Array:
-    """``x`` rounded to ``digits`` significant decimal digits, same shape (0, NaN, infinities and magnitudes whose
+    """`x` rounded to `digits` significant decimal digits, same shape (0, NaN, infinities and magnitudes whose
     power of ten is not exact, below about 1e-14 or above 1e30, unchanged).
 
     Parameters
@@ -48,7 +48,7 @@ def round_significant(x: Array, digits: int = 9) -> Array:
 
 
 def write_csv(path: str | os.PathLike[str], header: Sequence[str], data: Array, digits: int = 9) -> None:
-    """Write ``data`` (n_rows, n_columns) under a one-line ``header`` (no quotes) as CSV with ``digits`` significant
+    """Write `data` (n_rows, n_columns) under a one-line `header` (no quotes) as CSV with `digits` significant
     digits per number."""
     import pyarrow as pa
     import pyarrow.csv as pcsv

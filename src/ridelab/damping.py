@@ -1,9 +1,9 @@
 """Skyhook, groundhook and hybrid damping laws: the classic controllers beside LQG (docs/reference/scenario.md).
 
-Each actuator ``i`` acts between the body and the wheel of its wheel station
-(pushing the body up and the wheel down, :mod:`ridelab.models.halfcar`). The
-active laws, with ``v_b,i`` the absolute vertical velocity of the body point
-above the station and ``v_w,i`` that of its wheel [m/s]::
+Each actuator `i` acts between the body and the wheel of its wheel station
+(pushing the body up and the wheel down, `ridelab.models.halfcar`). The
+active laws, with `v_b,i` the absolute vertical velocity of the body point
+above the station and `v_w,i` that of its wheel [m/s]::
 
     skyhook     F_i = -c_sky v_b,i                       (a damper to the sky on the body)
     groundhook  F_i =  c_ground v_w,i                    (a damper to the ground on the wheel)
@@ -15,11 +15,11 @@ generators", J. Eng. Industry 96(2), 1974; Valasek et al., "Extended ground-hook
 Dynamics 27, 1997; Ahmadian & Pare, "A quarter-car experimental analysis of
 alternative semiactive control methods", J. Intelligent Material Systems and
 Structures 11(8), 2000, for the hybrid blend.) Being linear in the state they
-are state feedback ``u = -K x`` on the vehicle's own states, so every analysis
+are state feedback `u = -K x` on the vehicle's own states, so every analysis
 of ridelab (exact statistics, margins, simulation, robustness) treats them like
-the LQR. Their semi-active variants (``semi_active = true``) clip the force to
-what a damper of coefficient ``c_min..c_max`` can give at the station's relative
-velocity ``v``, ``F in [-c_max v, -c_min v]`` (the simulation kernel does it each
+the LQR. Their semi-active variants (`semi_active = true`) clip the force to
+what a damper of coefficient `c_min..c_max` can give at the station's relative
+velocity `v`, `F in [-c_max v, -c_min v]` (the simulation kernel does it each
 step): nonlinear, so only simulation describes them.
 """
 
@@ -32,9 +32,9 @@ from ridelab.models.vehicle import Vehicle
 
 
 def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> Array:
-    """The gain ``K`` of ``u = -K x`` (one row per actuator, one column per vehicle state) of the hybrid law.
+    """The gain `K` of `u = -K x` (one row per actuator, one column per vehicle state) of the hybrid law.
 
-    Skyhook is ``blend = 1``, groundhook ``blend = 0``.
+    Skyhook is `blend = 1`, groundhook `blend = 0`.
 
     Parameters
     ----------
@@ -69,8 +69,8 @@ def _velocity_rows(car: Vehicle) -> tuple[Array, Array]:
 
 
 def relative_velocities(car: Vehicle) -> Array:
-    """Each actuator's relative velocity ``v = v_body - v_wheel`` [m/s] of its station as rows over the vehicle's
+    """Each actuator's relative velocity `v = v_body - v_wheel` [m/s] of its station as rows over the vehicle's
     states, shape (n_actuators, n_states): what a semi-active damper's force range depends on
-    (``F in [-c_max v, -c_min v]``, Karnopp et al. 1974)."""
+    (`F in [-c_max v, -c_min v]`, Karnopp et al. 1974)."""
     Vb, Vw = _velocity_rows(car)
     return np.asarray(Vb - Vw)

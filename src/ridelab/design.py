@@ -1,5 +1,5 @@
 """Designing a scenario's controllers: the models, the LQR and Kalman designs, every listed controller, checked
-before anything is simulated or written (:func:`design`, :class:`Design`)."""
+before anything is simulated or written (`design`, `Design`)."""
 
 from __future__ import annotations
 
@@ -38,11 +38,11 @@ from ridelab.road import (
     track_sources,
 )
 
-#: An MPC's soft travel limit when its table sets none: this share of ``[plant] travel_limit`` (measured on the paper
+#: An MPC's soft travel limit when its table sets none: this share of `[plant] travel_limit` (measured on the paper
 #: scenario at 2 kN, 0.08 m stops: at the stops themselves 6 contacts as clipped dLQG; at 0.95 of them 4, the body
 #: better: the quadratic penalty acts only beyond its limit, and 20 ms ahead a contact is too close to avoid).
 TRAVEL_MARGIN = 0.95
-#: Samples per period of the fastest mode that ``dt`` must allow.
+#: Samples per period of the fastest mode that `dt` must allow.
 STEPS_PER_PERIOD = 10
 
 
@@ -56,9 +56,9 @@ class Design:
     vehicle : Vehicle
         The vehicle model (its corners, performance outputs, sensors, modes).
     system : StateSpace
-        ``vehicle.system``, its state-space model (inputs forces + road heights).
+        `vehicle.system`, its state-space model (inputs forces + road heights).
     truth : StateSpace
-        The linear truth: the vehicle behind the actuators of ``[plant] actuator_bandwidth_hz`` if set (inputs force
+        The linear truth: the vehicle behind the actuators of `[plant] actuator_bandwidth_hz` if set (inputs force
         commands + road heights), else the vehicle.
     road : RoadSpec
     speed : float
@@ -66,13 +66,13 @@ class Design:
     model : DesignModel
         Road-augmented design model.
     lqr : LqrDesign
-        The scenario's ``[lqr]`` design (the paper's).
+        The scenario's `[lqr]` design (the paper's).
     kalman : KalmanDesign
-        The scenario's ``[kalman]`` filter (the paper's).
+        The scenario's `[kalman]` filter (the paper's).
     controllers : dict of str to ControllerDesign
-        ``passive`` first, then every listed controller.
+        `passive` first, then every listed controller.
     road_input : str
-        How the truth receives the road (``[plant] road_input``).
+        How the truth receives the road (`[plant] road_input`).
     """
 
     scenario: Scenario
@@ -105,12 +105,12 @@ class Design:
 
     @property
     def delay(self) -> float:
-        """Rear-axle delay ``L/u`` [s] (0 for one axle)."""
+        """Rear-axle delay `L/u` [s] (0 for one axle)."""
         return self.vehicle.length / self.speed
 
     @property
     def signals(self) -> tuple[str, ...]:
-        """The reported signals (``controllers.<c>.rms``), the vehicle's."""
+        """The reported signals (`controllers.<c>.rms`), the vehicle's."""
         return self.vehicle.rms_signals
 
     @property
@@ -120,7 +120,7 @@ class Design:
 
     @property
     def coherence(self) -> str | None:
-        """The coherence model of the wheel tracks (``[road] coherence``; None: the vehicle has one track)."""
+        """The coherence model of the wheel tracks (`[road] coherence`; None: the vehicle has one track)."""
         return self.scenario.road.coherence_for("right" in self.vehicle.sides)
 
     @property
@@ -131,8 +131,8 @@ class Design:
 
     @property
     def road_parts(self) -> list[tuple[TrackSource, float, float, Array]]:
-        """The independent road processes of the tracks: ``(source, to_left, to_right, P)`` with ``P`` (n_roads, 2)
-        how its road under the front and the rear axle enters the road inputs (:func:`ridelab.road.track_sources`);
+        """The independent road processes of the tracks: `(source, to_left, to_right, P)` with `P` (n_roads, 2)
+        how its road under the front and the rear axle enters the road inputs (`ridelab.road.track_sources`);
         one ISO road on every corner for a vehicle with one track."""
         if self.coherence is None:
             return [(ou_source(self.road, self.speed), 1.0, 1.0, self.vehicle.axle_map)]
@@ -142,15 +142,15 @@ class Design:
 
     @property
     def sources(self) -> list[tuple[TrackSource, Array]]:
-        """The road processes as :func:`ridelab.analysis.loop_system` takes them (empty: one ISO road, one track)."""
+        """The road processes as `ridelab.analysis.loop_system` takes them (empty: one ISO road, one track)."""
         return [] if self.coherence is None else [(src, P) for src, _, _, P in self.road_parts]
 
     def weights(self, lq: Any) -> dict[str, float]:
-        """The LQR weights of ``lq`` (a resolved ``[lqr]`` section) on the vehicle's performance outputs."""
+        """The LQR weights of `lq` (a resolved `[lqr]` section) on the vehicle's performance outputs."""
         return performance_weights(self.vehicle, lq)
 
     def listed(self) -> list[ControllerDesign]:
-        """The scenario's controllers, in the order of ``[simulation] controllers``."""
+        """The scenario's controllers, in the order of `[simulation] controllers`."""
         return [self.controllers[c] for c in self.scenario.simulation.controllers]
 
     def estimating(self) -> list[ControllerDesign]:
@@ -163,14 +163,14 @@ class Design:
 
 
 def performance_weights(car: Vehicle, lq: Any) -> dict[str, float]:
-    """The weights of a resolved ``[lqr]`` section on the vehicle's performance outputs, in weight order."""
+    """The weights of a resolved `[lqr]` section on the vehicle's performance outputs, in weight order."""
     w = lq.weights()
     return {k: float(w[k]) for k in car.performance}
 
 
 def fastest_mode(A: Array, states: tuple[str, ...], names: Any = None) -> tuple[float, str]:
-    """Frequency ``|lambda|/(2 pi)`` [Hz] and name of the fastest mode of ``A`` (``names``: a mode's name by its
-    dominant state, e.g. ``Vehicle.state_modes``; else the state's name)."""
+    """Frequency `|lambda|/(2 pi)` [Hz] and name of the fastest mode of `A` (`names`: a mode's name by its
+    dominant state, e.g. `Vehicle.state_modes`; else the state's name)."""
     lam, V = np.linalg.eig(A)
     j = int(np.argmax(np.abs(lam)))
     dominant = states[int(np.argmax(np.abs(V[:, j])))]
@@ -196,7 +196,7 @@ def design(sc: Scenario) -> Design:
     Raises
     ------
     ScenarioError
-        If a parameter is out of range or ``dt`` is too coarse for the
+        If a parameter is out of range or `dt` is too coarse for the
         fastest mode (of the passive vehicle or the LQR closed loop).
     DesignError
         If a gain or a filter cannot be designed, the sampled loop is unstable
@@ -257,8 +257,8 @@ class _Builder:
         self.base_lqr, self.base_kf = lq, kf
 
     def model_for(self, name: str) -> DesignModel:
-        """The scenario's design model, or with the actuator in it (``actuator_model = true``), or the wheelbase
-        preview's (kind ``preview_lqg``: each rear corner's road the front one's through a Pade delay)."""
+        """The scenario's design model, or with the actuator in it (`actuator_model = true`), or the wheelbase
+        preview's (kind `preview_lqg`: each rear corner's road the front one's through a Pade delay)."""
         table = self.sc.controller.get(name)
         if table is not None and table.lookahead:
             car, u = self.vehicle, self.sc.road.speed
@@ -310,7 +310,7 @@ class _Builder:
         return kalman(model, sensors, std, self.dt, kal.road_model, ltr=q)
 
     def damping(self, name: str) -> ControllerDesign:
-        """A damping law (:mod:`ridelab.damping`): state feedback on the vehicle's states (zero on the road states)."""
+        """A damping law (`ridelab.damping`): state feedback on the vehicle's states (zero on the road states)."""
         t = self.sc.controller[name]
         blend = {"skyhook": 1.0, "groundhook": 0.0}.get(t.kind, t.blend)
         c_sky, c_ground = t.c_sky or 0.0, t.c_ground or 0.0
@@ -402,10 +402,10 @@ class _Builder:
         return dataclasses.replace(ctrl, schedule=schedule, P_filt=P_filt, plain_kalman=plain, facts=facts)
 
     def predictive(self, name: str, table: Any, model: DesignModel, lq: LqrDesign) -> MpcProblem:
-        """The MPC problem of a kind ``mpc`` table on its design model, with the sampled cost and terminal cost of its
-        dLQR design ``lq``: the force limit (the table's, else ``[plant] force_limit``) hard; the suspension travel
-        (the table's ``travel_limit``, else :data:`TRAVEL_MARGIN` of the plant's) and the tyre load
-        (``tyre_load = true``) soft."""
+        """The MPC problem of a kind `mpc` table on its design model, with the sampled cost and terminal cost of its
+        dLQR design `lq`: the force limit (the table's, else `[plant] force_limit`) hard; the suspension travel
+        (the table's `travel_limit`, else `TRAVEL_MARGIN` of the plant's) and the tyre load
+        (`tyre_load = true`) soft."""
         car = self.vehicle
         horizon = table.horizon if table.horizon is not None else (
             round(table.horizon_s / self.dt) if table.horizon_s is not None else DEFAULT_HORIZON)  # fmt: skip
@@ -443,12 +443,12 @@ class _Builder:
 
 def lookahead_distance(distance: float, speed: float, dt: float) -> float:
     """A look-ahead sensor's distance ahead of the front wheels [m], rounded to whole steps of the road under them
-    (``speed dt`` each: its reading is the front road a whole number of samples later, exactly)."""
+    (`speed dt` each: its reading is the front road a whole number of samples later, exactly)."""
     return round(distance / (speed * dt)) * speed * dt
 
 
 def mpc_facts(problem: MpcProblem, lq: LqrDesign, table: Any, dt: float) -> dict[str, Any]:
-    """``controllers.<name>.design.mpc``: the horizon, the limits, the soft rows and their weights, and how far the
+    """`controllers.<name>.design.mpc`: the horizon, the limits, the soft rows and their weights, and how far the
     QP's unconstrained first move is from the dLQR gain (relative; rounding when it is the dLQR law)."""
     K = problem.gain
     lim = float(problem.hi[0]) if problem.hi.size else float("inf")

@@ -1,5 +1,5 @@
-"""``metrics.json`` (docs/reference/outputs.md): the document of a designed scenario from its exact statistics, its simulated
-trajectories and its estimator checks (:func:`metrics_document`)."""
+"""`metrics.json` (docs/reference/outputs.md): the document of a designed scenario from its exact statistics, its simulated
+trajectories and its estimator checks (`metrics_document`)."""
 
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ from ridelab.validation import Consistency
 
 
 def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, float] | None) -> dict[str, Any]:
-    """``controllers.<name>.design``: kind, gain, sampled LQ cost, margins at the plant input, what recovery cost."""
+    """`controllers.<name>.design`: kind, gain, sampled LQ cost, margins at the plant input, what recovery cost."""
     lq = d.scenario.lqr_for(ctrl.name)
     if not ctrl.linear:  # (a semi-active law: its cost and margins are those of no linear loop)
         return {**ctrl.facts, "states": list(ctrl.states), "K": None if ctrl.K is None else ctrl.K.tolist(),
@@ -67,14 +67,14 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
 
 
 def run_lq_cost(weights: dict[str, float], force_weight: float, rms: dict[str, float], forces: tuple[str, ...]) -> float:
-    """The LQ cost rate of a run [cost units / s]: ``sum_i q_i rms(z_i)^2 + r sum_j rms(u_j)^2`` over the record after
-    the discard, the sample mean of the integrand of :func:`ridelab.analysis.sampled_lq_cost_rate` (the performance
+    """The LQ cost rate of a run [cost units / s]: `sum_i q_i rms(z_i)^2 + r sum_j rms(u_j)^2` over the record after
+    the discard, the sample mean of the integrand of `ridelab.analysis.sampled_lq_cost_rate` (the performance
     outputs and the applied forces are reported signals of every vehicle)."""
     return float(sum(w * rms[k] ** 2 for k, w in weights.items()) + force_weight * sum(rms[f] ** 2 for f in forces))
 
 
 def margins_document(m: dict[str, Any]) -> dict[str, Any]:
-    """The JSON form of :func:`ridelab.margins.margins` (no frequency arrays)."""
+    """The JSON form of `ridelab.margins.margins` (no frequency arrays)."""
     return {k: v for k, v in m.items() if k not in ("frequency_hz", "sigma_max_S")}
 
 
@@ -83,7 +83,7 @@ def metrics_document(
     trajs: dict[str, Trajectory] | None,
     checks: dict[str, dict[str, Consistency]] | None,
 ) -> dict[str, Any]:
-    """The ``metrics.json`` document (docs/reference/outputs.md); ``trajs=None`` for the exact-only form."""
+    """The `metrics.json` document (docs/reference/outputs.md); `trajs=None` for the exact-only form."""
     sc = d.scenario
     controllers = list(sc.simulation.controllers)
     start = first_index(sc.simulation.dt, sc.simulation.discard)
@@ -187,7 +187,7 @@ def metrics_document(
 def add_plant_metrics(
     metrics: dict[str, Any], d: Design, trajs: dict[str, Trajectory], events: dict[str, Events], fault_free: dict[str, Trajectory]
 ) -> None:
-    """Add ``events`` per controller, ``estimation.rejected_pct`` and the fault degradation (in place)."""
+    """Add `events` per controller, `estimation.rejected_pct` and the fault degradation (in place)."""
     sc = d.scenario
     start = first_index(sc.simulation.dt, sc.simulation.discard)
     for c, entry in metrics["controllers"].items():
@@ -216,7 +216,7 @@ def add_plant_metrics(
 
 
 def add_consistency(metrics: dict[str, Any], checks: dict[str, dict[str, Consistency]]) -> None:
-    """Add each estimator's consistency (plant and design model) to its ``estimation`` entry (in place)."""
+    """Add each estimator's consistency (plant and design model) to its `estimation` entry (in place)."""
     for c, per in checks.items():
         entry = metrics["controllers"].get(c)
         if entry is not None and "estimation" in entry:

@@ -1,5 +1,5 @@
 """The run's random inputs: the seed's independent streams, the road under the axles (random, an event or a
-measured track) and the unit sensor noise (:func:`wheel_road`, :func:`wheel_roads`, :func:`unit_noise`)."""
+measured track) and the unit sensor noise (`wheel_road`, `wheel_roads`, `unit_noise`)."""
 
 from __future__ import annotations
 
@@ -35,9 +35,9 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     """The scenario's road under both axles (rear delayed exactly), as the truth plant receives it.
 
     Continuous road (default): with the exact path integrals through the truth
-    vehicle on the plant's integration grid (``[plant] substeps`` for the
+    vehicle on the plant's integration grid (`[plant] substeps` for the
     nonlinear plant); held road: the samples only. A road event or a measured
-    track (``[road] kind``): its heights at the axles, held over each step.
+    track (`[road] kind`): its heights at the axles, held over each step.
     """
     n = d.n_steps if n_steps is None else n_steps
     r = d.scenario.road
@@ -49,13 +49,13 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
 def _deterministic_road(d: Design, n: int) -> WheelInputs:
     """A road event or a measured track under the axles and wheel tracks.
 
-    An event is on both wheel tracks, or on the one ``[road] side`` names (the other flat); a measured CSV track
-    with ``height_right_m`` gives the right track its own road; an OpenCRG road is read along each wheel track
-    (``[road] lateral`` is the vehicle's centre line, the tracks at the corners' mean lateral positions). Held
-    (``[plant] road_input = "held"``): the heights at the axles, held over each step. Continuous (default): the
-    profile is a straight line between its samples (an event: sampled every :data:`ridelab.road.EVENT_SPACING_M`)
+    An event is on both wheel tracks, or on the one `[road] side` names (the other flat); a measured CSV track
+    with `height_right_m` gives the right track its own road; an OpenCRG road is read along each wheel track
+    (`[road] lateral` is the vehicle's centre line, the tracks at the corners' mean lateral positions). Held
+    (`[plant] road_input = "held"`): the heights at the axles, held over each step. Continuous (default): the
+    profile is a straight line between its samples (an event: sampled every `ridelab.road.EVENT_SPACING_M`)
     and the truth receives the exact increments of that road over each integration step
-    (:func:`ridelab.road.linear_road_drive`).
+    (`ridelab.road.linear_road_drive`).
     """
     r = d.scenario.road
     L = d.vehicle.length
@@ -107,15 +107,15 @@ def _deterministic_road(d: Design, n: int) -> WheelInputs:
 def wheel_roads(
     d: Design, rng: np.random.Generator, n_steps: int, n_runs: int, substeps: int | None = None
 ) -> list[WheelInputs]:
-    """``n_runs`` independent roads as :func:`wheel_road` gives one (the continuous road drawn in one pass), on the
-    truth plant's integration grid (``substeps``: the scenario's plant unless given). The road at the control
-    steps and its path integrals over each control step do not depend on ``substeps`` (the same numbers of ``rng``:
-    :func:`ridelab.road.source_wheel_inputs_runs`).
+    """`n_runs` independent roads as `wheel_road` gives one (the continuous road drawn in one pass), on the
+    truth plant's integration grid (`substeps`: the scenario's plant unless given). The road at the control
+    steps and its path integrals over each control step do not depend on `substeps` (the same numbers of `rng`:
+    `ridelab.road.source_wheel_inputs_runs`).
 
-    Each independent road process of the tracks (:attr:`Design.road_parts`; one ISO road on a vehicle with one
-    track) is drawn — held: the ISO road by ``[road] generator``, a shaped process exactly; continuous: with its
+    Each independent road process of the tracks (`Design.road_parts`; one ISO road on a vehicle with one
+    track) is drawn — held: the ISO road by `[road] generator`, a shaped process exactly; continuous: with its
     exact path integrals through the truth's columns of its own road — and two tracks are combined
-    (:func:`ridelab.road.combine_tracks`).
+    (`ridelab.road.combine_tracks`).
     """
     L = d.vehicle.length
     v = d.truth
@@ -141,7 +141,7 @@ def wheel_roads(
 
 
 def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None, *, sensors: Sequence[str]) -> dict[str, Array]:
-    """Unit-variance white noise per sensor name (every sensor the vehicle has, ``Vehicle.sensors``, in that order).
+    """Unit-variance white noise per sensor name (every sensor the vehicle has, `Vehicle.sensors`, in that order).
 
     Each controller scales the series of its sensors by their std, so two
     filters that measure the same sensor see the same noise.
@@ -159,22 +159,22 @@ class Streams(NamedTuple):
 
 
 def streams(sc: Scenario) -> Streams:
-    """The run's four independent streams of ``SeedSequence(road.seed)`` (see :func:`run`)."""
+    """The run's four independent streams of `SeedSequence(road.seed)` (see `run`)."""
     return Streams(*np.random.SeedSequence(sc.road.seed).spawn(4))
 
 
 def named_stream(parent: np.random.SeedSequence, name: str) -> np.random.SeedSequence:
-    """A child stream of ``parent`` keyed by a name, so a controller's Monte Carlo batch does not depend on the others."""
+    """A child stream of `parent` keyed by a name, so a controller's Monte Carlo batch does not depend on the others."""
     return np.random.SeedSequence(parent.entropy, spawn_key=(*parent.spawn_key, zlib.crc32(name.encode("utf-8"))))
 
 
 def road_ahead(d: Design, front: Array, steps: int, rng: np.random.Generator) -> Array:
-    """What a look-ahead sensor reads: the road under the front wheels ``steps`` samples later, shape of ``front``
+    """What a look-ahead sensor reads: the road under the front wheels `steps` samples later, shape of `front`
     ((n_steps,) or (n_steps, n_runs)) [m].
 
-    Inside the record it is the front road itself, ``front[k + steps]``; beyond its end the road continues by its
-    own law from the last sample (the OU road sampled every ``dt`` is the AR(1) recursion
-    ``q[k+1] = phi q[k] + sqrt(var (1 - phi^2)) xi``, ``phi = e^{-a dt}``: exact), drawn from ``rng`` — a stream of
+    Inside the record it is the front road itself, `front[k + steps]`; beyond its end the road continues by its
+    own law from the last sample (the OU road sampled every `dt` is the AR(1) recursion
+    `q[k+1] = phi q[k] + sqrt(var (1 - phi^2)) xi`, `phi = e^{-a dt}`: exact), drawn from `rng` — a stream of
     its own, so that the other controllers' road does not depend on it.
     """
     spec = d.road

@@ -1,6 +1,6 @@
 """Errors ridelab raises for bad input.
 
-Every user-facing failure is a :class:`ScenarioError` that names the offending
+Every user-facing failure is a `ScenarioError` that names the offending
 key, the value it had and what is allowed, so that the command line can print
 it as one line and exit with status 2.
 """
@@ -14,7 +14,7 @@ class ScenarioError(ValueError):
     Parameters
     ----------
     key : str
-        Dotted scenario key, e.g. ``"vehicle.sprung_mass"`` (or a file path
+        Dotted scenario key, e.g. `"vehicle.sprung_mass"` (or a file path
         for file-level errors).
     value : object
         The value that was given.

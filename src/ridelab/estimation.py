@@ -1,6 +1,6 @@
 """Kalman filter for the road-augmented design model (paper section 3, docs/explanation/method.md#kalman-filter).
 
-Discrete design model (zero-order hold on ``u``, Van Loan for the road's
+Discrete design model (zero-order hold on `u`, Van Loan for the road's
 white noise)::
 
     xa[k+1] = Ad xa[k] + Bd u[k] + w[k],   E[w w'] = Qd
@@ -14,8 +14,8 @@ Filter, corrected from the paper (docs/explanation/method.md#kalman-filter)::
               x(k|k)  = x(k|k-1) + L [y(k) - Cy x(k|k-1) - Dy u(k-1)]
               P(k|k)  = (I - L Cy) P(k|k-1) (I - L Cy)' + L Rv L'   (Joseph)
 
-Timing in one period: sample ``y(k)`` (the force ``u(k-1)`` still acts),
-update, compute ``u(k) = -K x(k|k)``, hold it over ``[t_k, t_k + dt)``.
+Timing in one period: sample `y(k)` (the force `u(k-1)` still acts),
+update, compute `u(k) = -K x(k|k)`, hold it over `[t_k, t_k + dt)`.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from ridelab.models.statespace import Array, van_loan, zoh
 
 @dataclass(frozen=True)
 class DiscreteDesign:
-    """Exact discretisation of a :class:`DesignModel`.
+    """Exact discretisation of a `DesignModel`.
 
     Parameters
     ----------
@@ -49,7 +49,7 @@ class DiscreteDesign:
         [s].
     states, inputs : tuple of str
     road_model : str
-        ``"continuous"`` or ``"held"`` (see :func:`discretise`).
+        `"continuous"` or `"held"` (see `discretise`).
     road_states : tuple of str
         The design states that are road heights, in road-input order.
     preview_states : tuple of str
@@ -72,12 +72,12 @@ ROAD_MODELS = ("continuous", "held")
 
 
 def discretise(model: DesignModel, dt: float, road_model: str = "continuous") -> DiscreteDesign:
-    """Discretise the design model exactly with step ``dt`` [s].
+    """Discretise the design model exactly with step `dt` [s].
 
-    ``"continuous"`` (docs/explanation/method.md#kalman-filter): zero-order hold on the forces, Van Loan for the
+    `"continuous"` (docs/explanation/method.md#kalman-filter): zero-order hold on the forces, Van Loan for the
     road's white noise on the whole augmented model, so the road moves
-    continuously within a step. ``"held"``: the road heights are held over the
-    step like the forces — the vehicle block is ``[Phi, Gr]`` of the ZOH
+    continuously within a step. `"held"`: the road heights are held over the
+    step like the forces — the vehicle block is `[Phi, Gr]` of the ZOH
     vehicle and only the road states carry noise (their exact AR(1)
     transition); this is the truth plant of docs/explanation/method.md#truth-plant exactly.
     """
@@ -124,9 +124,9 @@ class KalmanDesign:
     L : array, shape (n, n_sensors)
         Filter (update) gain.
     P_pred : array, shape (n, n)
-        Steady ``P(k|k-1)`` (DARE).
+        Steady `P(k|k-1)` (DARE).
     P_filt : array, shape (n, n)
-        Steady ``P(k|k)`` (Joseph form).
+        Steady `P(k|k)` (Joseph form).
     sensors : tuple of str
     noise_std : tuple of float
         Sensor noise standard deviations [sensor units].
@@ -144,12 +144,12 @@ class KalmanDesign:
 
     @property
     def predicted_std(self) -> Array:
-        """Square root of the diagonal of ``P(k|k)``, shape (n,)."""
+        """Square root of the diagonal of `P(k|k)`, shape (n,)."""
         return np.sqrt(np.maximum(np.diag(self.P_filt), 0.0))  # (exactly known states: 0, not -1e-30)
 
 
 def check_detectable(Ad: Array, Cy: Array, states: tuple[str, ...], sensors: Sequence[str], tol: float = 1e-9) -> None:
-    """PBH test: every mode with ``|lambda| >= 1`` must be seen by a sensor.
+    """PBH test: every mode with `|lambda| >= 1` must be seen by a sensor.
 
     Raises
     ------
@@ -172,34 +172,34 @@ def check_detectable(Ad: Array, Cy: Array, states: tuple[str, ...], sensors: Seq
 
 
 def joseph(P_pred: Array, L: Array, Cy: Array, Rv: Array) -> Array:
-    """Joseph-form update ``(I - L C) P (I - L C)' + L R L'``, symmetrised."""
+    """Joseph-form update `(I - L C) P (I - L C)' + L R L'`, symmetrised."""
     IKC = np.eye(P_pred.shape[0]) - L @ Cy
     P = IKC @ P_pred @ IKC.T + L @ Rv @ L.T
     return 0.5 * (P + P.T)
 
 
 def gain(P_pred: Array, Cy: Array, Rv: Array) -> Array:
-    """Update gain ``L = P Cy' (Cy P Cy' + Rv)^-1``, shape (n, n_sensors)."""
+    """Update gain `L = P Cy' (Cy P Cy' + Rv)^-1`, shape (n, n_sensors)."""
     S = Cy @ P_pred @ Cy.T + Rv
     return np.linalg.solve(S.T, (P_pred @ Cy.T).T).T
 
 
 def _filter_residual(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P: Array) -> float:
-    """Relative residual of the filter DARE ``P = Ad (P - P Cy' (Cy P Cy' + Rv)^-1 Cy P) Ad' + Qd``: the control
-    DARE's (:func:`ridelab.control.dare_residual`) on the dual pair ``(Ad', Cy')``."""
+    """Relative residual of the filter DARE `P = Ad (P - P Cy' (Cy P Cy' + Rv)^-1 Cy P) Ad' + Qd`: the control
+    DARE's (`ridelab.control.dare_residual`) on the dual pair `(Ad', Cy')`."""
     return dare_residual_control(Ad.T, Cy.T, Qd, Rv, np.zeros((Ad.shape[0], Cy.shape[0])), P)
 
 
 def _doubling(Ad: Array, Cy: Array, Qd: Array, Rv: Array, tol: float = 1e-14, max_iter: int = 64) -> Array:
     """Structure-preserving doubling for the filter DARE (Chu, Fan, Lin 2005).
 
-    On the dual (control-form) data ``A0 = Ad'``, ``G0 = Cy' Rv^-1 Cy``,
-    ``H0 = Qd``::
+    On the dual (control-form) data `A0 = Ad'`, `G0 = Cy' Rv^-1 Cy`,
+    `H0 = Qd`::
 
         W = I + G H
         A <- A W^-1 A,   G <- G + A W^-1 G A',   H <- H + A' H W^-1 A
 
-    ``H`` converges quadratically to ``P(k|k-1)``, also when slow modes put the
+    `H` converges quadratically to `P(k|k-1)`, also when slow modes put the
     estimator poles next to the unit circle (where the Schur method loses its
     reordering).
 
@@ -230,8 +230,8 @@ def _doubling(Ad: Array, Cy: Array, Qd: Array, Rv: Array, tol: float = 1e-14, ma
 def _newton(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P: Array, steps: int = 2) -> Array:
     """Newton (Kleinman-Hewer) refinement of a DARE solution.
 
-    With ``Lp = Ad L`` from the current ``P``, the next iterate solves the
-    Stein equation ``P = (Ad - Lp Cy) P (Ad - Lp Cy)' + Lp Rv Lp' + Qd``.
+    With `Lp = Ad L` from the current `P`, the next iterate solves the
+    Stein equation `P = (Ad - Lp Cy) P (Ad - Lp Cy)' + Lp Rv Lp' + Qd`.
     """
     for _ in range(steps):
         Lp = Ad @ gain(P, Cy, Rv)
@@ -248,12 +248,12 @@ DARE_TOL = 1e-10
 def steady_state_filter(Ad: Array, Cy: Array, Qd: Array, Rv: Array) -> tuple[Array, Array, Array]:
     """Steady-state filter gain and covariances.
 
-    ``P(k|k-1)`` is the stabilising solution of the filter DARE
+    `P(k|k-1)` is the stabilising solution of the filter DARE
 
-    ``P = Ad (P - P Cy' (Cy P Cy' + Rv)^-1 Cy P) Ad' + Qd``
+    `P = Ad (P - P Cy' (Cy P Cy' + Rv)^-1 Cy P) Ad' + Qd`
 
-    from scipy's ``solve_discrete_are`` on the dual pair ``(Ad', Cy')``; where
-    that fails or leaves a residual above :data:`DARE_TOL` (estimator poles
+    from scipy's `solve_discrete_are` on the dual pair `(Ad', Cy')`; where
+    that fails or leaves a residual above `DARE_TOL` (estimator poles
     within ~1e-4 of the unit circle: slow road, weakly observable heights),
     from the structure-preserving doubling algorithm refined by Newton steps.
 
@@ -265,11 +265,11 @@ def steady_state_filter(Ad: Array, Cy: Array, Qd: Array, Rv: Array) -> tuple[Arr
     Returns
     -------
     L : array, shape (n, m)
-        Update gain ``P Cy' S^-1``.
+        Update gain `P Cy' S^-1`.
     P_pred : array, shape (n, n)
-        ``P(k|k-1)``.
+        `P(k|k-1)`.
     P_filt : array, shape (n, n)
-        ``P(k|k)`` (Joseph form).
+        `P(k|k)` (Joseph form).
 
     Raises
     ------
@@ -309,25 +309,25 @@ def kalman(
 
     With loop transfer recovery at the plant input (Doyle & Stein 1979,
     docs/reference/scenario.md) the filter is designed for fictitious white force noise of
-    intensity ``ltr^2`` [N^2 s] at each actuator on top of the road's:
-    ``Qc = G W G' + ltr^2 Bu Bu'``, discretised by Van Loan like the rest.
-    As ``ltr`` grows the loop at the plant input approaches the full-state
-    loop; the filter then no longer models the true noise (its ``P`` is
+    intensity `ltr^2` [N^2 s] at each actuator on top of the road's:
+    `Qc = G W G' + ltr^2 Bu Bu'`, discretised by Van Loan like the rest.
+    As `ltr` grows the loop at the plant input approaches the full-state
+    loop; the filter then no longer models the true noise (its `P` is
     pessimistic).
 
     Parameters
     ----------
     model : DesignModel
     sensors : sequence of str
-        Output names of ``model.sys`` that are measured.
+        Output names of `model.sys` that are measured.
     noise_std : sequence of float
         White noise std of each sensor [its unit], > 0.
     dt : float
         Sample period [s].
     road_model : str
-        ``"continuous"`` (docs/explanation/method.md#kalman-filter, default) or ``"held"``, see :func:`discretise`.
+        `"continuous"` (docs/explanation/method.md#kalman-filter, default) or `"held"`, see `discretise`.
     ltr : float
-        Recovery level ``q`` [N s^0.5], >= 0 (0: the plain filter).
+        Recovery level `q` [N s^0.5], >= 0 (0: the plain filter).
 
     Returns
     -------
@@ -375,16 +375,16 @@ def kalman(
 
 @dataclass(frozen=True)
 class GainSchedule:
-    """The time-varying filter from a prior: data independent, computed once (:func:`gain_schedule`).
+    """The time-varying filter from a prior: data independent, computed once (`gain_schedule`).
 
     Parameters
     ----------
     L : array, shape (n_s, nx, ny)
-        ``L[k]`` is the update gain at step ``k``.
+        `L[k]` is the update gain at step `k`.
     P_pred : array, shape (n_s + 1, nx, nx)
-        ``P(k|k-1)``, the last one the prior after the schedule.
+        `P(k|k-1)`, the last one the prior after the schedule.
     P_filt : array, shape (n_s, nx, nx)
-        ``P(k|k)`` (Joseph form).
+        `P(k|k)` (Joseph form).
     """
 
     L: Array
@@ -393,11 +393,11 @@ class GainSchedule:
 
 
 def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None = 1e-8) -> GainSchedule:
-    """The time-varying filter of ``kf`` from the prior ``P(0|-1) = P0`` (the one implementation of the recursion:
-    the compiled :func:`ridelab.kernel.gain_schedule`, which the loop kernel continues where the schedule ends).
+    """The time-varying filter of `kf` from the prior `P(0|-1) = P0` (the one implementation of the recursion:
+    the compiled `ridelab.kernel.gain_schedule`, which the loop kernel continues where the schedule ends).
 
-    ``S = Cy P Cy' + Rv``, ``L = P Cy' S^-1``, ``P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'`` (Joseph),
-    ``P(k+1|k) = Ad P(k|k) Ad' + Qd``.
+    `S = Cy P Cy' + Rv`, `L = P Cy' S^-1`, `P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'` (Joseph),
+    `P(k+1|k) = Ad P(k|k) Ad' + Qd`.
 
     Parameters
     ----------
@@ -407,7 +407,7 @@ def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None 
     n_steps : int
         At most this many gains.
     rtol : float or None
-        Stop once ``max|L_k - L_ss| <= rtol max|L_ss|`` (None: run all ``n_steps``).
+        Stop once `max|L_k - L_ss| <= rtol max|L_ss|` (None: run all `n_steps`).
     """
     from ridelab.compiled import run_compiled
     from ridelab.kernel import gain_schedule as compiled  # (numba imported on first use)
@@ -420,5 +420,5 @@ def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None 
 
 
 def dare_residual(kf: KalmanDesign) -> float:
-    """Relative residual of the filter DARE for ``P(k|k-1)`` (0 for an exact solution)."""
+    """Relative residual of the filter DARE for `P(k|k-1)` (0 for an exact solution)."""
     return _filter_residual(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, kf.P_pred)

@@ -33,7 +33,7 @@ def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | 
 
 
 def require_random_road(d: Design, what: str) -> None:
-    """Exact statistics describe the random road: ``what`` (built on them) refuses a road event or a measured track."""
+    """Exact statistics describe the random road: `what` (built on them) refuses a road event or a measured track."""
     r = d.scenario.road
     if not r.random:
         allowed = f'{what} works on the exact statistics of the random road (kind = "iso")'
@@ -95,17 +95,17 @@ def exact_loop_rms(d: Design, ctrl: ControllerDesign) -> dict[str, float]:
 
 
 def exact_change_pct(d: Design, ctrl: ControllerDesign, passive: dict[str, float] | None = None) -> dict[str, float]:
-    """Exact change of every signal against exact passive [%] (``passive``: its RMS, if already known)."""
+    """Exact change of every signal against exact passive [%] (`passive`: its RMS, if already known)."""
     ref = exact_loop_rms(d, PASSIVE) if passive is None else passive
     return change_pct(exact_loop_rms(d, ctrl), ref, d.change_signals)
 
 
-#: Frequencies of the frequency-response table in ``metrics.json`` [Hz].
+#: Frequencies of the frequency-response table in `metrics.json` [Hz].
 FREQUENCY_GRID_HZ = np.geomspace(0.1, 30.0, 121)
 
 
 def frequency_response_document(d: Design, controllers: Sequence[str]) -> dict[str, Any]:
-    """Road-to-output magnitudes (rear input delayed) per controller on :data:`FREQUENCY_GRID_HZ`.
+    """Road-to-output magnitudes (rear input delayed) per controller on `FREQUENCY_GRID_HZ`.
 
     Units per metre of road: (m/s^2)/m, (rad/s^2)/m, m/m, N/m (forces). Linear laws only (a semi-active one has
     no frequency response).

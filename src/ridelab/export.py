@@ -1,7 +1,7 @@
 """Deployable controllers: a designed estimating controller as data (JSON, MATLAB .mat) and as dependency-free C99.
 
-The timing contract (docs/explanation/method.md#kalman-filter, the compiled kernel's, :func:`ridelab.kernel.plant_loop`), at
-every sample ``t_k``::
+The timing contract (docs/explanation/method.md#kalman-filter, the compiled kernel's, `ridelab.kernel.plant_loop`), at
+every sample `t_k`::
 
     sample   y[k] (NaN: a missing sample)
     update   nu = y - Cy x(k|k-1) - Dy u[k-1];  rows used: finite, and nu_j^2 <= gate S_jj (gating);
@@ -13,7 +13,7 @@ every sample ``t_k``::
     predict  x(k+1|k) = Ad x(k|k) + Bd u[k];  P(k+1|k) = Ad P(k|k) Ad' + Qd, back to the steady gain when within
              1e-9 max|P_ss| of P_ss
 
-The C code (:func:`c_source`) does exactly this with fixed-size arrays (no allocation, no library but libm).
+The C code (`c_source`) does exactly this with fixed-size arrays (no allocation, no library but libm).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from ridelab.models.statespace import Array
 from ridelab.models.vehicle import signal_unit
 from ridelab.mpc import MAX_INNER, MAX_OUTER, SOFT_TOL, SWITCH_MARGIN, MpcProblem
 
-#: Export formats of ``ridelab export``.
+#: Export formats of `ridelab export`.
 FORMATS = ("json", "mat", "c")
 
 
@@ -46,17 +46,17 @@ class ExportedController:
     Cy : (p, n); Dy : (p, m) — its sensor rows and force feed-through
     L : (n, p)
         The steady filter gain; K : (m, n) — the state-feedback gain [N per state unit].
-    Qd : (n, n); Rv : (p,) — process and sensor noise (diagonal) per sample; P_ss : (n, n) — steady ``P(k|k-1)``;
+    Qd : (n, n); Rv : (p,) — process and sensor noise (diagonal) per sample; P_ss : (n, n) — steady `P(k|k-1)`;
     P0 : (n, n)
-        The prior ``P(0|-1)`` (``P_ss``: steady from the start).
+        The prior `P(0|-1)` (`P_ss`: steady from the start).
     states, sensors, forces : tuple of str; sensor_units : tuple of str
     gate : float
-        Innovation gate on ``nu_j^2 / S_jj`` (inf: none); partial : bool — update with the rows present.
+        Innovation gate on `nu_j^2 / S_jj` (inf: none); partial : bool — update with the rows present.
     force_limit : float
         [N] (inf: none).
     mpc : MpcProblem or None
-        A predictive law's QP (:mod:`ridelab.mpc`): ``u[k]`` its first move at ``x(k|k)`` (then clipped to
-        ``force_limit``) instead of ``-K x(k|k)``.
+        A predictive law's QP (`ridelab.mpc`): `u[k]` its first move at `x(k|k)` (then clipped to
+        `force_limit`) instead of `-K x(k|k)`.
     """
 
     name: str
@@ -82,7 +82,7 @@ class ExportedController:
     mpc: MpcProblem | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """The JSON form (matrices as nested lists; an infinite gate or limit as ``null`` with a flag)."""
+        """The JSON form (matrices as nested lists; an infinite gate or limit as `null` with a flag)."""
         out: dict[str, Any] = {
             "name": self.name, "kind": self.kind, "dt_s": self.dt, "states": list(self.states),
             "sensors": list(self.sensors), "sensor_units": list(self.sensor_units), "forces": list(self.forces),
@@ -112,7 +112,7 @@ TIMING = (
 
 
 def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, force_limit: float) -> ExportedController:
-    """The deployable form of an estimating controller (``feedback == "estimate"``).
+    """The deployable form of an estimating controller (`feedback == "estimate"`).
 
     Raises
     ------
@@ -134,7 +134,7 @@ def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, forc
 
 
 def write_mat(e: ExportedController, path: str) -> None:
-    """A MATLAB ``.mat`` file (``scipy.io.savemat``): every matrix by its name, the names as cell arrays."""
+    """A MATLAB `.mat` file (`scipy.io.savemat`): every matrix by its name, the names as cell arrays."""
     import scipy.io
 
     data: dict[str, Any] = {k: np.atleast_2d(np.asarray(getattr(e, k), dtype=float)) for k in
@@ -159,8 +159,8 @@ def _c_num(x: float) -> str:
 
 
 def c_source(e: ExportedController) -> tuple[str, str]:
-    """``ridelab_<name>.h`` and ``ridelab_<name>.c``: C99, fixed-size arrays, ``<name>_init`` and
-    ``<name>_step(const double y[], double u[])`` (the timing contract of the module doc)."""
+    """`ridelab_<name>.h` and `ridelab_<name>.c`: C99, fixed-size arrays, `<name>_init` and
+    `<name>_step(const double y[], double u[])` (the timing contract of the module doc)."""
     n, m = e.Bd.shape
     p = e.Cy.shape[0]
     c = _ident(e.name)
@@ -331,8 +331,8 @@ int {c}_step(const double y[P], double u[M]) {{
 
 
 def _c_mpc(q: MpcProblem) -> str:
-    """The C99 of a predictive law (:func:`ridelab.mpc.solve_compiled`, the same algorithm, order of operations and
-    iteration caps): ``mpc_init()`` and ``mpc_law(xf, u)``, the first move of the QP at ``x(k|k)``."""
+    """The C99 of a predictive law (`ridelab.mpc.solve_compiled`, the same algorithm, order of operations and
+    iteration caps): `mpc_init()` and `mpc_law(xf, u)`, the first move of the QP at `x(k|k)`."""
     nz, ns = q.H.shape[0], q.c_lo.shape[0]
     arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("H", "Hinv", "F", "G", "A_soft", "B_soft"))
     arrays += "".join(f"static const double Q_{k}[{max(ns, 1) if k != 'lo' and k != 'hi' else nz}] = {{"
@@ -629,14 +629,14 @@ static void mpc_law(const double xf[N], double u[M]) {{
 
 
 def _ident(name: str) -> str:
-    """A C identifier from a controller name (letters, digits, ``_``)."""
+    """A C identifier from a controller name (letters, digits, `_`)."""
     out = "".join(ch if ch.isalnum() or ch == "_" else "_" for ch in name)
     return out if out and not out[0].isdigit() else f"c_{out}"
 
 
 def controller_export(d: Any, name: str) -> ExportedController:
-    """The deployable form of the scenario's controller ``name`` (its gate, partial updates and force limit from
-    the scenario). ``d``: a :class:`ridelab.pipeline.Design`."""
+    """The deployable form of the scenario's controller `name` (its gate, partial updates and force limit from
+    the scenario). `d`: a `ridelab.pipeline.Design`."""
     if name not in d.controllers:
         raise ScenarioError("--controller", name, f"a controller of the scenario: {', '.join(d.controllers)}")
     sc = d.scenario
@@ -646,7 +646,7 @@ def controller_export(d: Any, name: str) -> ExportedController:
 
 
 def write_export(e: ExportedController, fmt: str, folder: Any) -> list[Any]:
-    """Write ``e`` in ``fmt`` (:data:`FORMATS`) into ``folder``; returns the paths written."""
+    """Write `e` in `fmt` (`FORMATS`) into `folder`; returns the paths written."""
     import json
     from pathlib import Path
 

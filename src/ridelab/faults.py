@@ -1,15 +1,15 @@
-"""Sensor faults (``[faults.<sensor>]``): dropouts, NaN/Inf samples, spikes, stuck sensors, bias drift.
+"""Sensor faults (`[faults.<sensor>]`): dropouts, NaN/Inf samples, spikes, stuck sensors, bias drift.
 
 Faults are drawn once per run from their own random stream, so every
 controller of a run meets the same faulty samples. They act on the sampled
-measurement ``y[k]``:
+measurement `y[k]`:
 
-* bias drift: ``+ bias_rate * t_k`` [sensor units];
-* spikes: a share ``spike_rate`` of the samples carries ``+-spike_size`` noise
+* bias drift: `+ bias_rate * t_k` [sensor units];
+* spikes: a share `spike_rate` of the samples carries `+-spike_size` noise
   standard deviations (random sign);
-* stuck: from ``stuck_from`` on the sensor repeats its value at that time;
-* NaN: a share ``nan_rate`` of the samples is NaN (half of them +-Inf);
-* dropouts: no sample inside each ``[start, end)`` window.
+* stuck: from `stuck_from` on the sensor repeats its value at that time;
+* NaN: a share `nan_rate` of the samples is NaN (half of them +-Inf);
+* dropouts: no sample inside each `[start, end)` window.
 """
 
 from __future__ import annotations
@@ -57,13 +57,13 @@ class FaultSamples:
     Parameters
     ----------
     additive : array, shape (n_steps, n_sensors)
-        Bias + spikes, added to ``y``.
+        Bias + spikes, added to `y`.
     missing : array of bool, shape (n_steps, n_sensors)
         Dropouts.
     corrupt : array, shape (n_steps, n_sensors)
-        NaN/+-Inf where set, else 0 (added to ``y``).
+        NaN/+-Inf where set, else 0 (added to `y`).
     stuck_at : array of int, shape (n_sensors,)
-        First stuck step (``n_steps`` = never).
+        First stuck step (`n_steps` = never).
     """
 
     additive: Array
@@ -87,7 +87,7 @@ def draw_faults(
     n_steps: int,
     seeds: Mapping[str, np.random.SeedSequence],
 ) -> FaultSamples:
-    """Lay the configured faults onto ``n_steps`` samples of the sensors.
+    """Lay the configured faults onto `n_steps` samples of the sensors.
 
     Parameters
     ----------

@@ -1,45 +1,45 @@
 """Identification: the vehicle from its own logs (docs/how-to/identification.md) — maximum likelihood over free scenario
-keys, with standard errors, an identifiability check and cross-validation (:func:`identify`).
+keys, with standard errors, an identifiability check and cross-validation (`identify`).
 
 **The likelihood is the debiased Whittle likelihood** (Sykulski et al. 2019, "The debiased Whittle likelihood",
 Biometrika 106(2)) of the sensors' tapered segment periodograms. Each sensor's mean is subtracted and the sensor
-prewhitened by a fixed filter ``a`` fitted to it (Yule-Walker AR(8): ``y_f(t) = sum_j a_j y(t - j)``, undefined
-where a sample it uses is missing); each log is cut into half-overlapping segments of ``L`` samples
-(:data:`SEGMENT_S`, :func:`segment_length`), tapered by a periodic Hann window ``h`` (``sum h^2 = 1``) times each
-sensor's sample pattern (0 where ``y_f`` is undefined: ``w_a(t)``) and transformed,
-``d_k,a = sum_t w_a(t) y_f,a(t) e^(-j w_k t)`` at ``w_k = 2 pi k / L``; then::
+prewhitened by a fixed filter `a` fitted to it (Yule-Walker AR(8): `y_f(t) = sum_j a_j y(t - j)`, undefined
+where a sample it uses is missing); each log is cut into half-overlapping segments of `L` samples
+(`SEGMENT_S`, `segment_length`), tapered by a periodic Hann window `h` (`sum h^2 = 1`) times each
+sensor's sample pattern (0 where `y_f` is undefined: `w_a(t)`) and transformed,
+`d_k,a = sum_t w_a(t) y_f,a(t) e^(-j w_k t)` at `w_k = 2 pi k / L`; then::
 
     l(theta) = - sum_segments sum_k [ m log pi + log det I_k(theta) + d_k^H I_k(theta)^-1 d_k ],   k = 2, 4, .. < L/2
 
-where ``I_k,ab = E[d_k,a d_k,b^*] = sum_|tau|<L c_ab(tau) G_ab(tau) e^(-j w_k tau)`` is the *expected* periodogram
-under the model: ``c`` the prewhitened sensors' autocovariance, ``G_ab(tau) = sum_s w_a(s + tau) w_b(s)`` the
-tapers'. Why not the plain Whittle form ``I_k = S(w_k)``: the half car's sensor spectrum is nearly rank one (one
-road, seen by the front axle and, delayed, by the rear) and the wheelbase delay turns its direction every ``1/tau``
+where `I_k,ab = E[d_k,a d_k,b^*] = sum_|tau|<L c_ab(tau) G_ab(tau) e^(-j w_k tau)` is the *expected* periodogram
+under the model: `c` the prewhitened sensors' autocovariance, `G_ab(tau) = sum_s w_a(s + tau) w_b(s)` the
+tapers'. Why not the plain Whittle form `I_k = S(w_k)`: the half car's sensor spectrum is nearly rank one (one
+road, seen by the front axle and, delayed, by the rear) and the wheelbase delay turns its direction every `1/tau`
 Hz; a finite record smears that direction into the orthogonal one where only the sensors' noise lives, and on data
 drawn from the model itself the whitened plain periodogram is 5-50x its expectation (tapering alone: 2-3x), which
-biases every estimate. ``E[d d^H]`` includes that smearing, and the gaps, exactly, so the score has mean zero at the
+biases every estimate. `E[d d^H]` includes that smearing, and the gaps, exactly, so the score has mean zero at the
 truth. Why prewhiten: a scattered missing sample makes the sample pattern broadband, and without it the power of the
 low frequencies leaks through it over the band (gq on a log with 1 % empty cells: errors of 3-8 % beside a reported
 0.6 %, measured; within 1.5 % with it) — still, scattered gaps cost information on the cross-sensor structure: with
 the example logger's faults the springs' std is 5-10x a complete log's (a dropout costs only its length).
 
-``c`` comes from the spectrum ``S(w)`` of the same exact discrete model the estimator filters with
-(:func:`ridelab.log_estimation.log_model`: the vehicle and the OU road discretised exactly at the log's period, the
+`c` comes from the spectrum `S(w)` of the same exact discrete model the estimator filters with
+(`ridelab.log_estimation.log_model`: the vehicle and the OU road discretised exactly at the log's period, the
 rear axle's road the front's delayed, each stored piece with its ends and moments), evaluated on its core: a delay
-line entry ``j`` samples old is ``z^-(j-1)`` times the ring's newest entry, so the wheelbase delay enters exactly as
-``e^(-j w (j-1))`` and ``S`` is a small core-sized solve per frequency; ``c`` is its inverse FFT
-(:func:`autocovariance`, with the prewhitening's ``A_a(w) S_ab(w) A_b(w)^*``).
+line entry `j` samples old is `z^-(j-1)` times the ring's newest entry, so the wheelbase delay enters exactly as
+`e^(-j w (j-1))` and `S` is a small core-sized solve per frequency; `c` is its inverse FFT
+(`autocovariance`, with the prewhitening's `A_a(w) S_ab(w) A_b(w)^*`).
 
 Why this and not the filter's innovations (the time-domain form, which handles gaps without loss): per evaluation
-this costs ~8 000 core solves and ``L/4`` 6x6 factorisations per segment pattern (a 120 s, 500 Hz log: ~0.1 s),
-the log itself is transformed once; the time-domain filter costs ``O(N n^2 m)`` with ``n`` ~ 470 states at 500 Hz
-(~20 s per evaluation, ``benchmarks/bench_estimate.py``), and a fit needs ~200 evaluations. Its other prices: (1)
+this costs ~8 000 core solves and `L/4` 6x6 factorisations per segment pattern (a 120 s, 500 Hz log: ~0.1 s),
+the log itself is transformed once; the time-domain filter costs `O(N n^2 m)` with `n` ~ 470 states at 500 Hz
+(~20 s per evaluation, `benchmarks/bench_estimate.py`), and a fit needs ~200 evaluations. Its other prices: (1)
 the offsets move only frequency 0, which the Hann taper keeps within bins 0 and 1 — left out, so the offsets drop
 out and are estimated apart as the sensors' means; (2) the ordinates of overlapping tapered segments and of
-neighbouring bins are correlated (only the even bins are used, which keeps that small): the Hessian of ``l`` counts
-them as independent, so the standard errors are the sandwich ``kappa * H^-1`` with ``kappa`` the taper's variance
-factor (:func:`segment_taper`, 1.14) — exact where the spectrum is smooth over a few bins, and checked for coverage
-in ``benchmarks/bench_identify.py``; (3) with logged actuator forces their response ``T(w_k) u_k`` is subtracted from
+neighbouring bins are correlated (only the even bins are used, which keeps that small): the Hessian of `l` counts
+them as independent, so the standard errors are the sandwich `kappa * H^-1` with `kappa` the taper's variance
+factor (`segment_taper`, 1.14) — exact where the spectrum is smooth over a few bins, and checked for coverage
+in `benchmarks/bench_identify.py`; (3) with logged actuator forces their response `T(w_k) u_k` is subtracted from
 each segment's transform, which neglects the forces' transient across the segment's edges and gaps (passive logs
 are exact).
 """
@@ -68,22 +68,22 @@ MIN_SEGMENT_S = 4.0
 #: evaluations) and bring a start that is several times off near the estimate; the last stage uses SEGMENT_S.
 COARSE_SEGMENTS_S = (1.0,)
 #: The autocovariance is taken from the density on a grid of this span [s] at first (at most twice the segment),
-#: doubled while its value at half the span exceeds ALIAS_RTOL of its value at 0 (:func:`autocovariance`).
+#: doubled while its value at half the span exceeds ALIAS_RTOL of its value at 0 (`autocovariance`).
 AUTOCOVARIANCE_S = 16.0
 ALIAS_RTOL = 1e-5
 #: An eigenvalue of the Fisher information below this fraction of the largest: a direction the logs cannot see.
 IDENTIFIABLE_RTOL = 1e-10
-#: The step in ``log theta`` of the spectra's central differences (gradient, Fisher information).
+#: The step in `log theta` of the spectra's central differences (gradient, Fisher information).
 DERIVATIVE_STEP = 1e-4
-#: The step in ``log theta`` of the observed information's second differences of the log-likelihood.
+#: The step in `log theta` of the observed information's second differences of the log-likelihood.
 HESSIAN_STEP = 2e-3
 #: The order of each sensor's prewhitening filter (Yule-Walker AR): a missing sample then leaves out this many
-#: more, but a flat spectrum leaks no power through the gaps (see :func:`log_spectra`).
+#: more, but a flat spectrum leaks no power through the gaps (see `log_spectra`).
 PREWHITENING_ORDER = 8
-#: The search's iteration limit and the largest change of any ``log theta`` in one iteration.
+#: The search's iteration limit and the largest change of any `log theta` in one iteration.
 MAX_ITERATIONS = 60
 MAX_LOG_STEP = 0.7
-#: Convergence: the Newton decrement ``g' F^-1 g`` (the likelihood still to gain, x2) below this.
+#: Convergence: the Newton decrement `g' F^-1 g` (the likelihood still to gain, x2) below this.
 DECREMENT_TOL = 1e-6
 
 #: Physical bounds of the free keys by the key's kind (SI): the search stays inside.
@@ -99,8 +99,8 @@ BOUNDS: dict[str, tuple[float, float]] = {
 
 
 def bounds_of(key: str, start: float) -> tuple[float, float]:
-    """The search's bounds of ``key`` [SI]: :data:`BOUNDS` by the key's kind, else (a sensor noise std, any other
-    vehicle key) ``start / 1000 .. start * 1000``."""
+    """The search's bounds of `key` [SI]: `BOUNDS` by the key's kind, else (a sensor noise std, any other
+    vehicle key) `start / 1000 .. start * 1000`."""
     name = key.rsplit(".", 1)[-1]
     for kind, b in BOUNDS.items():
         if kind in name:
@@ -110,11 +110,11 @@ def bounds_of(key: str, start: float) -> tuple[float, float]:
 
 @dataclass(frozen=True)
 class CoreSpectrum:
-    """The sampled sensors' spectral model of a :class:`LogModel` on its core (no ring buffers).
+    """The sampled sensors' spectral model of a `LogModel` on its core (no ring buffers).
 
-    ``x_c[k+1] = sum_l A_l x_c[k-l] + Gu u[k] + w``, ``y = sum_l C_l x_c[k-l] + Du u[k-1] + v``: ``A`` (n_lags,
-    n_c, n_c) and ``C`` (n_lags, m, n_c) per delay ``l`` [samples] in ``lags``; ``Q`` (n_c, n_c) the core's noise,
-    ``R`` (m,) the sensors'; ``Gu`` (n_c, n_f), ``Du`` (m, n_f) the logged forces' paths.
+    `x_c[k+1] = sum_l A_l x_c[k-l] + Gu u[k] + w`, `y = sum_l C_l x_c[k-l] + Du u[k-1] + v`: `A` (n_lags,
+    n_c, n_c) and `C` (n_lags, m, n_c) per delay `l` [samples] in `lags`; `Q` (n_c, n_c) the core's noise,
+    `R` (m,) the sensors'; `Gu` (n_c, n_f), `Du` (m, n_f) the logged forces' paths.
     """
 
     lags: Array
@@ -126,7 +126,7 @@ class CoreSpectrum:
     Du: Array
 
     def _resolvent(self, omega: Array) -> tuple[Array, Array, Array]:
-        """``z = e^{j w}``, ``M(z) = z I - A(z)`` (n_w, n_c, n_c) and ``C(z)`` (n_w, m, n_c)."""
+        """`z = e^{j w}`, `M(z) = z I - A(z)` (n_w, n_c, n_c) and `C(z)` (n_w, m, n_c)."""
         w = np.asarray(omega, dtype=float)
         z = np.exp(1j * w)
         zl = np.exp(-1j * np.outer(w, self.lags.astype(float)))  # (n_w, n_lags): z^-l
@@ -137,14 +137,14 @@ class CoreSpectrum:
         return z, M, Cz
 
     def force_response(self, omega: Array) -> Array:
-        """The sensors' response to the forces, ``C(z) (z I - A(z))^-1 Gu + Du z^-1``, shape (n_w, m, n_f)."""
+        """The sensors' response to the forces, `C(z) (z I - A(z))^-1 Gu + Du z^-1`, shape (n_w, m, n_f)."""
         z, M, Cz = self._resolvent(omega)
         G = np.linalg.solve(M, np.broadcast_to(self.Gu, (z.size, *self.Gu.shape)))
         return np.asarray(Cz @ G + self.Du[None] / z[:, None, None])
 
     def density(self, omega: Array) -> Array:
-        """``S(w) = C(z) (z I - A(z))^-1 Q (.)^H C(z)^H + diag(R)``, ``z = e^{j w}``; shape (n_w, m, m) [sensor
-        units^2 per (rad/sample)/(2 pi)]: ``c(0) = (1/2 pi) integral of S over (-pi, pi)``."""
+        """`S(w) = C(z) (z I - A(z))^-1 Q (.)^H C(z)^H + diag(R)`, `z = e^{j w}`; shape (n_w, m, m) [sensor
+        units^2 per (rad/sample)/(2 pi)]: `c(0) = (1/2 pi) integral of S over (-pi, pi)`."""
         _, M, Cz = self._resolvent(omega)
         T = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.swapaxes(Cz, 1, 2)), 1, 2)  # C(z) (zI - A(z))^-1
         S = T @ (0.5 * (self.Q + self.Q.T)) @ np.conj(np.swapaxes(T, 1, 2))
@@ -152,14 +152,14 @@ class CoreSpectrum:
 
 
 def core_spectrum(model: LogModel) -> CoreSpectrum:
-    """The :class:`CoreSpectrum` of ``model``: every ring entry replaced by the ring's newest entry, delayed."""
+    """The `CoreSpectrum` of `model`: every ring entry replaced by the ring's newest entry, delayed."""
     base, N, R = model.ring
     core = list(map(int, model.core_rows))
     pos = {c: i for i, c in enumerate(core)}
     n, n_c, m = model.n, len(core), len(model.sensors)
 
     def where(col: int) -> tuple[int, int]:
-        """(core index, delay) of state ``col``: a core row itself, or a ring entry j: the ring's head j - 1 ago."""
+        """(core index, delay) of state `col`: a core row itself, or a ring entry j: the ring's head j - 1 ago."""
         if col in pos:
             return pos[col], 0
         if N and base <= col < base + R * N:
@@ -194,12 +194,12 @@ class Taper:
     Parameters
     ----------
     h : array, shape (L,)
-        The periodic Hann window scaled to ``sum h^2 = 1``.
+        The periodic Hann window scaled to `sum h^2 = 1`.
     bins : array of int, shape (n_b,)
-        The even bins ``2, 4, .. < L/2`` (bin 0 and 1 hold the offsets).
+        The even bins `2, 4, .. < L/2` (bin 0 and 1 hold the offsets).
     kappa : float
         The variance factor of a sum over the used ordinates of every half-overlapping segment
-        (:func:`segment_taper`).
+        (`segment_taper`).
     """
 
     h: Array
@@ -213,7 +213,7 @@ class Taper:
 
 
 def segment_length(period: float, n: int, segment_s: float = SEGMENT_S) -> int:
-    """Samples per segment: the power of two nearest ``segment_s / period``, halved until the log of ``n`` samples
+    """Samples per segment: the power of two nearest `segment_s / period`, halved until the log of `n` samples
     holds three half-overlapping segments (at least 64)."""
     L = int(2 ** max(6, round(np.log2(segment_s / period))))
     while L > 64 and 2 * L > n:
@@ -222,12 +222,12 @@ def segment_length(period: float, n: int, segment_s: float = SEGMENT_S) -> int:
 
 
 def segment_taper(L: int) -> Taper:
-    """The :class:`Taper` of segments of ``L`` samples.
+    """The `Taper` of segments of `L` samples.
 
-    ``kappa``: a smooth weighting ``sum_p sum_k w_k |d_pk|^2`` over segments starting every ``L/2`` and the even
-    bins has the variance of ``kappa`` independent ordinates' sum, ``kappa = sum_(Delta, j) |G(j, Delta)|^2`` over
-    the segments' offsets ``Delta`` in ``{0, +-L/2}`` and the bins' offsets ``j`` even, with
-    ``G(j, Delta) = sum_u h_u h_(u - Delta) e^(-2 pi i j u / L)`` (the normalised covariance of two ordinates of a
+    `kappa`: a smooth weighting `sum_p sum_k w_k |d_pk|^2` over segments starting every `L/2` and the even
+    bins has the variance of `kappa` independent ordinates' sum, `kappa = sum_(Delta, j) |G(j, Delta)|^2` over
+    the segments' offsets `Delta` in `{0, +-L/2}` and the bins' offsets `j` even, with
+    `G(j, Delta) = sum_u h_u h_(u - Delta) e^(-2 pi i j u / L)` (the normalised covariance of two ordinates of a
     spectrum flat over a few bins; Percival & Walden 1993, sec. 6.17).
     """
     h = np.sin(np.pi * np.arange(L) / L) ** 2  # (the periodic Hann window, 0.5 - 0.5 cos(2 pi t / L))
@@ -245,21 +245,21 @@ def segment_taper(L: int) -> Taper:
 class SegmentClass:
     """Segments of one log that share their sensors' sample pattern (every complete segment: one class).
 
-    With ``w_a(t) = h_t`` where sensor ``a`` has a sample and 0 where not (the missing samples zero-filled),
-    ``E[d_k,a d_k,b^*] = sum_tau c_ab(tau) G_ab(tau) e^(-j w_k tau)``, ``G_ab(tau) = sum_s w_a(s + tau) w_b(s)``.
+    With `w_a(t) = h_t` where sensor `a` has a sample and 0 where not (the missing samples zero-filled),
+    `E[d_k,a d_k,b^*] = sum_tau c_ab(tau) G_ab(tau) e^(-j w_k tau)`, `G_ab(tau) = sum_s w_a(s + tau) w_b(s)`.
 
     Parameters
     ----------
     G_pos : array, shape (L, m, m) or (L, 1, 1)
-        ``G(tau)``, ``tau = 0 .. L-1``.
+        `G(tau)`, `tau = 0 .. L-1`.
     G_neg : array, shape like G_pos
-        ``G(tau - L)``, ``tau = 0 .. L-1`` (0 at ``tau = 0``).
+        `G(tau - L)`, `tau = 0 .. L-1` (0 at `tau = 0`).
     D : array, shape (P, n_b, m)
-        The sensors' transforms ``d_k`` [SI].
+        The sensors' transforms `d_k` [SI].
     U : array, shape (P, n_b, n_f)
         The logged forces' [N] (zeros: a passive log).
     gram : array, shape (n_b, m, m)
-        ``sum_segments d_k d_k^H``.
+        `sum_segments d_k d_k^H`.
     """
 
     G_pos: Array
@@ -292,7 +292,7 @@ class LogSpectra:
     counts : array of int, shape (m,)
         The samples in each mean.
     prewhitening : array, shape (m, p+1)
-        Each sensor's prewhitening filter ``a`` (the transforms are of ``sum_j a_j y(t - j)``; the model's density is
+        Each sensor's prewhitening filter `a` (the transforms are of `sum_j a_j y(t - j)`; the model's density is
         filtered the same way).
     """
 
@@ -308,7 +308,7 @@ class LogSpectra:
     prewhitening: Array
 
     def response(self, omega: Array) -> Array:
-        """The prewhitening filters' response (:func:`filter_response`), shape (n_w, m)."""
+        """The prewhitening filters' response (`filter_response`), shape (n_w, m)."""
         return filter_response(self.prewhitening, omega)
 
     @property
@@ -323,12 +323,12 @@ class LogSpectra:
 
 
 def filter_response(a: Array, omega: Array) -> Array:
-    """Each sensor's filter response ``A_a(w) = sum_j a_aj e^(-j w j)`` (a: (m, p+1)), shape (n_w, m)."""
+    """Each sensor's filter response `A_a(w) = sum_j a_aj e^(-j w j)` (a: (m, p+1)), shape (n_w, m)."""
     return np.exp(-1j * np.outer(omega, np.arange(a.shape[1]))) @ a.T
 
 
 def _lag_windows(w: Array) -> tuple[Array, Array]:
-    """``G(tau)`` and ``G(tau - L)`` (``tau = 0 .. L-1``) of the masked tapers ``w`` (L, m), shapes (L, m, m)."""
+    """`G(tau)` and `G(tau - L)` (`tau = 0 .. L-1`) of the masked tapers `w` (L, m), shapes (L, m, m)."""
     L = w.shape[0]
     W = np.fft.rfft(w, n=2 * L, axis=0)
     G = np.fft.irfft(W[:, :, None] * np.conj(W[:, None, :]), n=2 * L, axis=0)  # (2L, m, m): lags 0..L-1, -L..-1
@@ -339,16 +339,16 @@ def _lag_windows(w: Array) -> tuple[Array, Array]:
 
 def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
                 prewhitening_order: int = PREWHITENING_ORDER, min_segment_s: float = 0.0) -> LogSpectra:  # fmt: skip
-    """The :class:`LogSpectra` of ``log`` for ``sensors`` (those the log never has a sample of are left out), in
-    half-overlapping segments of :func:`segment_length` samples: each sensor's mean subtracted, its missing samples
+    """The `LogSpectra` of `log` for `sensors` (those the log never has a sample of are left out), in
+    half-overlapping segments of `segment_length` samples: each sensor's mean subtracted, its missing samples
     (empty cells, lost rows, dropouts) zero-filled and carried into the expected periodogram as the segment's
-    sample pattern (:class:`SegmentClass`); a segment where a sensor has fewer than half its samples is left out.
+    sample pattern (`SegmentClass`); a segment where a sensor has fewer than half its samples is left out.
 
     Raises
     ------
     ScenarioError
         Naming the file: no sensor logged, a log too short for three half-overlapping segments of
-        ``min_segment_s``, or not one segment with every sensor at least half there.
+        `min_segment_s`, or not one segment with every sensor at least half there.
     """
     used = tuple(s for s in sensors if np.isfinite(log.sensors[s]).any())
     if not used:
@@ -395,7 +395,7 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
 
 
 def _prewhitening_filter(y: Array, order: int) -> Array:
-    """The Yule-Walker AR(``order``) prediction-error filter ``[1, -phi_1, .., -phi_p]`` of a demeaned sensor (NaN
+    """The Yule-Walker AR(`order`) prediction-error filter `[1, -phi_1, .., -phi_p]` of a demeaned sensor (NaN
     where missing: each lag's autocovariance over the pairs logged), shape (order + 1,)."""
     from scipy.linalg import solve_toeplitz
 
@@ -413,7 +413,7 @@ def _prewhitening_filter(y: Array, order: int) -> Array:
 
 
 def _prewhiten(Y: Array, a: Array) -> tuple[Array, Array]:
-    """``y_f(t) = sum_j a_j y(t - j)`` per sensor (Y: (n, m) with NaN where missing, a: (m, p+1)) and where it is
+    """`y_f(t) = sum_j a_j y(t - j)` per sensor (Y: (n, m) with NaN where missing, a: (m, p+1)) and where it is
     defined (every sample it uses logged): shapes (n, m), (n, m)."""
     n, m = Y.shape
     p = a.shape[1] - 1
@@ -432,9 +432,9 @@ def _prewhiten(Y: Array, a: Array) -> tuple[Array, Array]:
 
 
 def density_grid(spectrum: CoreSpectrum, period: float, L: int) -> Array:
-    """The density ``S(2 pi q / M)``, ``q = 0 .. M/2``, shape (M/2 + 1, m, m), on the grid of
-    :func:`autocovariance`: ``M`` the power of two spanning :data:`AUTOCOVARIANCE_S` (at most ``2 L``), doubled
-    while a sensor's ``|c(M/2)|`` exceeds :data:`ALIAS_RTOL` of its ``c(0)``."""
+    """The density `S(2 pi q / M)`, `q = 0 .. M/2`, shape (M/2 + 1, m, m), on the grid of
+    `autocovariance`: `M` the power of two spanning `AUTOCOVARIANCE_S` (at most `2 L`), doubled
+    while a sensor's `|c(M/2)|` exceeds `ALIAS_RTOL` of its `c(0)`."""
     M = int(min(2 * L, 2 ** np.ceil(np.log2(AUTOCOVARIANCE_S / period))))
     while True:
         S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
@@ -448,15 +448,15 @@ def density_grid(spectrum: CoreSpectrum, period: float, L: int) -> Array:
 
 def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: Array | None = None,
                    grid: Array | None = None) -> tuple[Array, Array]:  # fmt: skip
-    """The sensors' autocovariance ``c(tau)`` for segments of ``L`` samples: ``c_pos[tau] = c(tau)`` and
-    ``c_neg[tau] = c(tau - L)``, ``tau = 0 .. L-1``, shapes (L, m, m) [SI^2]; of the prewhitened sensors with
-    ``prewhitening`` (m, p+1) (:class:`LogSpectra`): ``A_a(w) S_ab(w) A_b(w)^*``.
+    """The sensors' autocovariance `c(tau)` for segments of `L` samples: `c_pos[tau] = c(tau)` and
+    `c_neg[tau] = c(tau - L)`, `tau = 0 .. L-1`, shapes (L, m, m) [SI^2]; of the prewhitened sensors with
+    `prewhitening` (m, p+1) (`LogSpectra`): `A_a(w) S_ab(w) A_b(w)^*`.
 
-    ``c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)``, the inverse FFT of the density on ``M`` points
-    (:func:`density_grid`, or ``grid`` if given: its result, shared by logs of one period and speed): the
-    autocovariance aliased at ``M`` lags, taken for ``|tau| < M/2`` (all ``|tau| < L`` when ``M = 2 L``). The half
-    car at 16 s: ``|c(M/2)|`` below 4e-6 of ``c(0)`` (its slowest mode, the road's, is barely seen by the sensors);
-    the coarse stages' 2 s segments stop at ``M = 2 L``, aliased by ~2e-2 — they only bring the search's start.
+    `c(tau) = (1/M) sum_q S(2 pi q / M) e^(j 2 pi q tau / M)`, the inverse FFT of the density on `M` points
+    (`density_grid`, or `grid` if given: its result, shared by logs of one period and speed): the
+    autocovariance aliased at `M` lags, taken for `|tau| < M/2` (all `|tau| < L` when `M = 2 L`). The half
+    car at 16 s: `|c(M/2)|` below 4e-6 of `c(0)` (its slowest mode, the road's, is barely seen by the sensors);
+    the coarse stages' 2 s segments stop at `M = 2 L`, aliased by ~2e-2 — they only bring the search's start.
     """
     S = density_grid(spectrum, period, L) if grid is None else grid
     M = 2 * (S.shape[0] - 1)
@@ -474,9 +474,9 @@ def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: 
 
 
 def expected_periodogram(c: tuple[Array, Array], taper: Taper, cls: SegmentClass) -> Array:
-    """``I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) G(tau) e^(-j w_k tau)`` at the taper's bins for a segment
-    class (:class:`SegmentClass`; ``c`` from :func:`autocovariance`), shape (n_b, m, m): the lags ``-(L-1) .. -1``
-    folded onto ``1 .. L-1`` for an FFT of ``L`` points."""
+    """`I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) G(tau) e^(-j w_k tau)` at the taper's bins for a segment
+    class (`SegmentClass`; `c` from `autocovariance`), shape (n_b, m, m): the lags `-(L-1) .. -1`
+    folded onto `1 .. L-1` for an FFT of `L` points."""
     b = c[0] * cls.G_pos + c[1] * cls.G_neg
     Ik = np.fft.fft(b, axis=0)[taper.bins]
     return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
@@ -513,7 +513,7 @@ def value_of(sc: Scenario, key: str) -> float:
 
 
 def with_values(sc: Scenario, values: dict[str, float]) -> Scenario:
-    """The scenario with the keys ``values`` set [SI] (:func:`value_of`'s forms)."""
+    """The scenario with the keys `values` set [SI] (`value_of`'s forms)."""
     veh: dict[str, float] = {}
     road: dict[str, Any] = {}
     noise: dict[str, float] = {}
@@ -554,16 +554,16 @@ class _Group:
 
 class Likelihood:
     """The debiased Whittle log-likelihood (module docstring) of logs over free keys, as a function of
-    ``z = log theta`` (shape (n_keys,)); the last few model evaluations cached by ``z``.
+    `z = log theta` (shape (n_keys,)); the last few model evaluations cached by `z`.
 
-    The data are blocks: one per segment class of each log (:class:`SegmentClass`), in order.
+    The data are blocks: one per segment class of each log (`SegmentClass`), in order.
 
     Parameters
     ----------
     sc : Scenario
         The fixed keys' values (and the free keys' starts).
     keys : sequence of str
-        The free keys (:func:`value_of`).
+        The free keys (`value_of`).
     data : sequence of LogSpectra
     """
 
@@ -578,12 +578,12 @@ class Likelihood:
         self.evaluations = 0
 
     def scenario(self, z: Array) -> Scenario:
-        """The scenario at ``z`` (the free keys at ``exp z``)."""
+        """The scenario at `z` (the free keys at `exp z`)."""
         return with_values(self.sc, dict(zip(self.keys, np.exp(np.asarray(z, dtype=float)), strict=True)))
 
     def model(self, z: Array, keep: bool = True) -> list[tuple[Array, Array | None]]:
-        """Per block: ``I_k`` (n_b, m, m) and the forces' response ``T(w_k)`` (n_b, m, n_f) or None (passive);
-        ``keep``: cache it (the search's points; not the derivatives' neighbours)."""
+        """Per block: `I_k` (n_b, m, m) and the forces' response `T(w_k)` (n_b, m, n_f) or None (passive);
+        `keep`: cache it (the search's points; not the derivatives' neighbours)."""
         key = tuple(np.round(np.asarray(z, dtype=float), 15))
         if key in self._cache:
             return self._cache[key]
@@ -617,24 +617,24 @@ class Likelihood:
         return out
 
     def per_log(self, z: Array, keep: bool = True) -> Array:
-        """Each log's log-likelihood at ``z``, shape (n_logs,) (``keep``: :meth:`model`'s)."""
+        """Each log's log-likelihood at `z`, shape (n_logs,) (`keep`: `model`'s)."""
         out = np.zeros(len(self.data))
         for (i, cls), (Ik, T) in zip(self.blocks, self.model(z, keep), strict=True):
             out[i] += _whittle(Ik, _gram(cls, T), cls.n_segments)
         return out
 
     def __call__(self, z: Array) -> float:
-        """The log-likelihood of every log at ``z``."""
+        """The log-likelihood of every log at `z`."""
         return float(self.per_log(z).sum())
 
     def derivatives(self, z: Array, step: float = DERIVATIVE_STEP) -> tuple[float, Array, Array]:
-        """The log-likelihood, its gradient and the (expected) Fisher information at ``z``, the expected
-        periodograms' derivatives by central differences of ``step``; per block::
+        """The log-likelihood, its gradient and the (expected) Fisher information at `z`, the expected
+        periodograms' derivatives by central differences of `step`; per block::
 
             dl/dz_i = sum_k [ -P tr(I^-1 dI_i) + tr(I^-1 dI_i I^-1 A_k) ]
             F_ij = P sum_k tr(I^-1 dI_i I^-1 dI_j)  (+ 2 Re sum_p (dT_i u)^H I^-1 (dT_j u) with logged forces)
 
-        ``P`` the block's segments, ``A_k = sum_p e_pk e_pk^H`` (``e = d - T u``); shapes (), (n_keys,),
+        `P` the block's segments, `A_k = sum_p e_pk e_pk^H` (`e = d - T u`); shapes (), (n_keys,),
         (n_keys, n_keys).
         """
         z = np.asarray(z, dtype=float)
@@ -672,14 +672,14 @@ class Likelihood:
         return ll, grad, F
 
     def observed_information(self, z: Array, step: float = 1e-3) -> Array:
-        """``-d^2 l / dz dz'`` from the expected periodograms' first and second derivatives (``step`` in
-        ``log theta``: central differences, the mixed ones forward), per block::
+        """`-d^2 l / dz dz'` from the expected periodograms' first and second derivatives (`step` in
+        `log theta`: central differences, the mixed ones forward), per block::
 
             -d2l/dz_i dz_j = sum_k [ P tr(I^-1 I_ij) - P tr(X_j X_i) - tr(I^-1 I_ij I^-1 A)
                                      + tr((X_j X_i + X_i X_j) I^-1 A) ],   X_i = I^-1 I_i
 
-        ``n (n + 3) / 2`` model evaluations, where :meth:`hessian`'s second differences of ``l`` take ``2 n^2``
-        (tested equal to it); with logged forces (their response moves with ``z`` too) :meth:`hessian`'s."""
+        `n (n + 3) / 2` model evaluations, where `hessian`'s second differences of `l` take `2 n^2`
+        (tested equal to it); with logged forces (their response moves with `z` too) `hessian`'s."""
         if not all(self.data[i].passive for i, _ in self.blocks):
             return -self.hessian(z)
         z = np.asarray(z, dtype=float)
@@ -713,7 +713,7 @@ class Likelihood:
         return info
 
     def hessian(self, z: Array, step: float = HESSIAN_STEP) -> Array:
-        """``d^2 l / dz dz'`` by second differences of the log-likelihood (``step`` in ``log theta``), shape
+        """`d^2 l / dz dz'` by second differences of the log-likelihood (`step` in `log theta`), shape
         (n_keys, n_keys): the observed information is its negative."""
         z = np.asarray(z, dtype=float)
         n = z.size
@@ -733,7 +733,7 @@ class Likelihood:
 
 
 def _gram(cls: SegmentClass, T: Array | None) -> Array:
-    """``A_k = sum_p e_pk e_pk^H`` with ``e = d - T u`` (the passive log's ``d d^H`` precomputed)."""
+    """`A_k = sum_p e_pk e_pk^H` with `e = d - T u` (the passive log's `d d^H` precomputed)."""
     if T is None:
         return cls.gram
     E = cls.D - np.einsum("kaf,pkf->pka", T, cls.U)
@@ -741,7 +741,7 @@ def _gram(cls: SegmentClass, T: Array | None) -> Array:
 
 
 def _whittle(Ik: Array, A: Array, P: int) -> float:
-    """``-sum_k [P (m log pi + log det I_k) + tr(I_k^-1 A_k)]`` (``-inf`` where an ``I_k`` is not positive
+    """`-sum_k [P (m log pi + log det I_k) + tr(I_k^-1 A_k)]` (`-inf` where an `I_k` is not positive
     definite)."""
     m = Ik.shape[1]
     try:
@@ -754,9 +754,9 @@ def _whittle(Ik: Array, A: Array, P: int) -> float:
 
 
 def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
-    """Log ``i``'s normalised spectral innovation statistic at ``z``: ``mean_(p,k) e_pk^H I_k^-1 e_pk / m`` (the
+    """Log `i`'s normalised spectral innovation statistic at `z`: `mean_(p,k) e_pk^H I_k^-1 e_pk / m` (the
     frequency domain's NIS per sensor: 1 where the model is right) and its 95 % half-width under the model,
-    ``1.96 sqrt(kappa / (P n_b m))`` (each ordinate a sum of ``m`` unit exponentials)."""
+    `1.96 sqrt(kappa / (P n_b m))` (each ordinate a sum of `m` unit exponentials)."""
     total, count, m = 0.0, 0, 1
     for (j, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
         if j != i:
@@ -772,8 +772,8 @@ def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
 
 
 def unidentifiable(F: Array, keys: Sequence[str]) -> str | None:
-    """The combination of ``keys`` the Fisher information ``F`` cannot see, or None: the eigenvector of an eigenvalue
-    below :data:`IDENTIFIABLE_RTOL` of the largest, as its keys with components above 0.1 of its largest."""
+    """The combination of `keys` the Fisher information `F` cannot see, or None: the eigenvector of an eigenvalue
+    below `IDENTIFIABLE_RTOL` of the largest, as its keys with components above 0.1 of its largest."""
     w, V = np.linalg.eigh(0.5 * (F + F.T))
     if w[-1] <= 0:
         return " ".join(keys)
@@ -817,8 +817,8 @@ class SpectraPair:
 
 
 def spectra_pairs(lik: Likelihood, z: Array) -> tuple[SpectraPair, ...]:
-    """Each log's :class:`SpectraPair` at ``z``: ``2 h sum_classes diag(A_k) / (P |A(w_k)|^2)`` and the same of
-    ``P I_k`` (the prewhitening filter's gain divided out)."""
+    """Each log's `SpectraPair` at `z`: `2 h sum_classes diag(A_k) / (P |A(w_k)|^2)` and the same of
+    `P I_k` (the prewhitening filter's gain divided out)."""
     meas = [np.zeros((d.taper.bins.size, len(d.sensors))) for d in lik.data]
     model = [np.zeros_like(a) for a in meas]
     for (i, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
@@ -844,7 +844,7 @@ class Identified:
     values, start : array, shape (n_keys,)
         The estimate and the search's start [SI].
     log_std : array, shape (n_keys,)
-        The standard error of ``log theta`` (sandwich, module docstring).
+        The standard error of `log theta` (sandwich, module docstring).
     correlation : array, shape (n_keys, n_keys)
     log_likelihood : float
         At the estimate.
@@ -884,11 +884,11 @@ class Identified:
     spectra: tuple[SpectraPair, ...]
 
     def ci95(self) -> Array:
-        """``exp(log theta +- 1.96 se)`` [SI], shape (n_keys, 2)."""
+        """`exp(log theta +- 1.96 se)` [SI], shape (n_keys, 2)."""
         return np.column_stack([self.values * np.exp(-1.96 * self.log_std), self.values * np.exp(1.96 * self.log_std)])
 
     def document(self) -> dict[str, Any]:
-        """``identified.json`` (docs/how-to/identification.md; every value in the key's SI unit, ``std`` the value times the
+        """`identified.json` (docs/how-to/identification.md; every value in the key's SI unit, `std` the value times the
         log's)."""
         ci = self.ci95()
         return {
@@ -913,9 +913,9 @@ Progress = Callable[[int, float], None]
 
 def _search(lik: Likelihood, z0: Array, lo: Array, hi: Array, progress: Progress | None,
             done: int = 0) -> tuple[Array, int, bool, str]:  # fmt: skip
-    """Levenberg-Marquardt on Fisher scoring in ``z`` within ``[lo, hi]``: ``z <- z + (F + lam diag F)^-1 g``
-    (each component at most :data:`MAX_LOG_STEP`, clipped to the bounds); ``lam`` down 3x after a step that raises
-    the likelihood, up 4x (same point) after one that does not. ``done``: iterations counted before (progress)."""
+    """Levenberg-Marquardt on Fisher scoring in `z` within `[lo, hi]`: `z <- z + (F + lam diag F)^-1 g`
+    (each component at most `MAX_LOG_STEP`, clipped to the bounds); `lam` down 3x after a step that raises
+    the likelihood, up 4x (same point) after one that does not. `done`: iterations counted before (progress)."""
     z = z0.copy()
     ll, g, F = lik.derivatives(z)
     lam = 1e-3
@@ -949,8 +949,8 @@ def _search(lik: Likelihood, z0: Array, lo: Array, hi: Array, progress: Progress
 
 
 def _log_spectral_fit(lik: Likelihood, z0: Array, lo: Array, hi: Array) -> Array:
-    """The search's start: least squares of the log auto-spectra, ``sum_(k, a) (log I_k,aa(z) - log Abar_k,aa)^2``
-    with ``Abar`` the segments' mean periodogram (scipy's trust-region reflective within the bounds). Far from the
+    """The search's start: least squares of the log auto-spectra, `sum_(k, a) (log I_k,aa(z) - log Abar_k,aa)^2`
+    with `Abar` the segments' mean periodogram (scipy's trust-region reflective within the bounds). Far from the
     estimate the likelihood (an Itakura-Saito divergence of the periodogram from the model) is ruled by the
     frequencies the model misses most, and scoring from a start several times off crawls or strays; the log
     spectral distance moves misplaced resonances smoothly."""
@@ -969,17 +969,17 @@ def _log_spectral_fit(lik: Likelihood, z0: Array, lo: Array, hi: Array) -> Array
 
 def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: Progress | None = None,
              validate: bool = True) -> Identified:  # fmt: skip
-    """Maximum likelihood of ``logs`` over the free ``keys`` (module docstring), searched in ``log theta`` within
-    :func:`bounds_of` from the scenario's values.
+    """Maximum likelihood of `logs` over the free `keys` (module docstring), searched in `log theta` within
+    `bounds_of` from the scenario's values.
 
     Parameters
     ----------
     sc : Scenario
         The vehicle, road and sensors (fixed keys) and the starts.
     keys : sequence of str
-        ``vehicle.<key>``, ``road.gq_n0``, ``kalman.noise_std.<sensor>``.
+        `vehicle.<key>`, `road.gq_n0`, `kalman.noise_std.<sensor>`.
     logs : sequence of Log
-        At any periods and speeds (the sensors ``[kalman] sensors``).
+        At any periods and speeds (the sensors `[kalman] sensors`).
     progress : callable (iteration, log-likelihood) or None
     validate : bool
         With two logs or more, refit on all but each (cross-validation).
@@ -1059,13 +1059,13 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
 
 
 def identify_scenario(sc: Scenario, keys: Sequence[str], progress: Progress | None = None) -> Identified:
-    """:func:`identify` on the scenario's logs (``[log] file``, one or several); ``road.gq_n0 = "auto"`` frees the
-    road level (from class E's) if ``keys`` does not list it.
+    """`identify` on the scenario's logs (`[log] file`, one or several); `road.gq_n0 = "auto"` frees the
+    road level (from class E's) if `keys` does not list it.
 
     Raises
     ------
     ScenarioError
-        A bad log or ``[log]`` table, or what :func:`identify` refuses.
+        A bad log or `[log]` table, or what `identify` refuses.
     """
     from ridelab.logs import log_from_section
 
@@ -1082,7 +1082,7 @@ def identify_scenario(sc: Scenario, keys: Sequence[str], progress: Progress | No
 
 
 def identified_toml(result: Identified, header: str = "") -> str:
-    """The scenario with the identified values as TOML (``ridelab run`` reads it), its logs' paths absolute."""
+    """The scenario with the identified values as TOML (`ridelab run` reads it), its logs' paths absolute."""
     from pathlib import Path
 
     from ridelab.config import to_toml
@@ -1097,8 +1097,8 @@ def identified_toml(result: Identified, header: str = "") -> str:
 
 
 def _offsets(lik: Likelihood, z: Array) -> dict[str, tuple[float, float]]:
-    """Each sensor's offset: its mean over every log's samples [SI], with the std ``sqrt(S(0) / n)`` of a mean of
-    ``n`` samples of a process of density ``S(0)`` at frequency 0 (the model's, at ``z``)."""
+    """Each sensor's offset: its mean over every log's samples [SI], with the std `sqrt(S(0) / n)` of a mean of
+    `n` samples of a process of density `S(0)` at frequency 0 (the model's, at `z`)."""
     sc = lik.scenario(z)
     car = sc.car()
     std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))

@@ -1,26 +1,26 @@
 """The general compiled closed-loop kernel (numba): limits, faults, gating and covariance recursions.
 
-:func:`plant_loop` advances ``R`` realisations of the sampled-data loop at once
-(the batch axis innermost; one realisation is ``R = 1``): the truth plant
+`plant_loop` advances `R` realisations of the sampled-data loop at once
+(the batch axis innermost; one realisation is `R = 1`): the truth plant
 (ETD2 substeps that reduce to the exact linear step wherever no limit is
-active, see :mod:`ridelab.models.nonlinear`), the sensors with their faults,
+active, see `ridelab.models.nonlinear`), the sensors with their faults,
 and the controller: none, state feedback on the true design state, or state
 feedback on the estimate of a fault-tolerant Kalman filter (gating, partial
 updates, Joseph form, a covariance check every non-steady step). Once every
 filter of the batch is steady on a linear, limit-free, healthy loop, it returns
 the step and its state, and the caller runs the rest of the record branch-free
-in :func:`ridelab.linear_kernel.linear_steps` (kept out of this kernel: numba
+in `ridelab.linear_kernel.linear_steps` (kept out of this kernel: numba
 optimises every callee again inside its caller), which also runs on its own
 from the first step a loop that is fixed from the start (most runs: that small
 kernel compiles in seconds, and this one only when a run needs it). Both are
-compiled once (``cache=True``: later processes load them from the cache) and
-called through :func:`ridelab.simulation.run_batch`, which picks the kernel (a
+compiled once (`cache=True`: later processes load them from the cache) and
+called through `ridelab.simulation.run_batch`, which picks the kernel (a
 chunk of realisations per thread; the kernels release the GIL). The module also holds
-the time-varying filter's gain schedule (:func:`gain_schedule`); the road's
-compiled recursions are in :mod:`ridelab.road_kernels`.
+the time-varying filter's gain schedule (`gain_schedule`); the road's
+compiled recursions are in `ridelab.road_kernels`.
 
-Per sample ``k`` (docs/explanation/method.md#kalman-filter timing): sample ``y[k]`` (the force applied since
-``t_{k-1}`` acts), update, compute ``u[k]``, clip, hold it over the step.
+Per sample `k` (docs/explanation/method.md#kalman-filter timing): sample `y[k]` (the force applied since
+`t_{k-1}` acts), update, compute `u[k]`, clip, hold it over the step.
 """
 
 from __future__ import annotations
@@ -43,13 +43,13 @@ _FAST = {"reassoc", "contract"}
 #: the lanes of one or two iterations costs more than its work); from it on, along the lanes (vectorised).
 FEW = 4
 
-#: Feedback kinds of :func:`plant_loop` (as in :mod:`ridelab.simulation`).
+#: Feedback kinds of `plant_loop` (as in `ridelab.simulation`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 
 
 @njit(cache=True)
 def _mv(A: Array, x: Array, out: Array, sign: float, add: bool) -> None:  # pragma: no cover - compiled
-    """``out = sign A x`` or ``out += sign A x``, without allocating."""
+    """`out = sign A x` or `out += sign A x`, without allocating."""
     for i in range(A.shape[0]):
         acc = 0.0
         for j in range(A.shape[1]):
@@ -74,7 +74,7 @@ def _nl_forces(
     f: Array,
     on: Array,
 ) -> bool:  # pragma: no cover - compiled
-    """:func:`_nl_from` at the plant state ``p``: ``z = Mnl p`` (into ``z``) first."""
+    """`_nl_from` at the plant state `p`: `z = Mnl p` (into `z`) first."""
     for i in range(Mnl.shape[0]):
         acc = 0.0
         for j in range(p.size):
@@ -87,9 +87,9 @@ def _nl_forces(
 def _nl_from(
     z: Array, rv: Array, lim: float, kb: Array, kt: Array, fs: Array, lift_off: bool, f: Array, on: Array
 ) -> bool:  # pragma: no cover - compiled
-    """Bump-stop and lift-off forces ``f = [F_bs per corner, f_lift per corner]`` [N] (into ``f``) from the
-    deflections and wheel heights ``z = [delta per corner, zu per corner]`` [m] (``Mnl p``) and the road heights
-    ``rv`` [m] under the corners; ``on`` (2 n_c) says which are active (contact per corner, then airborne per
+    """Bump-stop and lift-off forces `f = [F_bs per corner, f_lift per corner]` [N] (into `f`) from the
+    deflections and wheel heights `z = [delta per corner, zu per corner]` [m] (`Mnl p`) and the road heights
+    `rv` [m] under the corners; `on` (2 n_c) says which are active (contact per corner, then airborne per
     corner). Returns whether any is."""
     nc = kt.size
     any_on = False
@@ -112,9 +112,9 @@ def _nl_from(
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
-    """``Y = M X`` for ``X`` (n_in, m) and ``Y`` (n_out, m) whose rows hold every lane side by side (the flat views of
+    """`Y = M X` for `X` (n_in, m) and `Y` (n_out, m) whose rows hold every lane side by side (the flat views of
     (n, k, R) arrays): each output row a sum of contiguous input rows (vectorised for one lane as for many; zeros of
-    ``M`` skipped)."""
+    `M` skipped)."""
     n_out, n_in = M.shape
     m = X.shape[1]
     for i in range(n_out):
@@ -129,8 +129,8 @@ def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> None:  # pragma: no cover - compiled
-    """``H' = Cy Pp`` (ny, nx, R) (``H = Pp Cy'``, ``Pp`` symmetric) and the prior innovation variances
-    ``S_jj = Cy_j H_j + Rv_jj`` (ny, R) of every lane, into the buffers."""
+    """`H' = Cy Pp` (ny, nx, R) (`H = Pp Cy'`, `Pp` symmetric) and the prior innovation variances
+    `S_jj = Cy_j H_j + Rv_jj` (ny, R) of every lane, into the buffers."""
     nx, _, R = Pp.shape
     ny = Cy.shape[0]
     _rows(Cy, Pp.reshape(nx, nx * R), HT.reshape(ny, nx * R))
@@ -158,21 +158,21 @@ def _update_lanes(
 ) -> None:  # pragma: no cover - compiled
     """The update with the used rows of every lane, one scalar row after the other in Joseph form.
 
-    With a diagonal ``Rv`` the update with the used rows equals their scalar
+    With a diagonal `Rv` the update with the used rows equals their scalar
     updates one after the other (sequential processing: Bierman, *Factorization
     Methods for Discrete Sequential Estimation*, 1977, ch. II; Grewal & Andrews,
-    *Kalman Filtering*, 4th ed., sec. 4.2). For each used row ``a``, from the
-    current ``P`` and ``dx`` (``h = P Cy_a'``, ``s = Cy_a h + Rv_aa``, ``L = h / s``)::
+    *Kalman Filtering*, 4th ed., sec. 4.2). For each used row `a`, from the
+    current `P` and `dx` (`h = P Cy_a'`, `s = Cy_a h + Rv_aa`, `L = h / s`)::
 
         dx += L (nu_a - Cy_a dx)
         P   = (I - L Cy_a) P (I - L Cy_a)' + L Rv_aa L'  =  P + L (s L - h)' - h L'
 
     (the Joseph form expanded: the same polynomial in the gain, so just as
-    insensitive to an error in it). An unused row has ``L = 0`` in its lanes, so
-    the lanes run branch-free; a row no lane uses is skipped. Into ``Pf``
-    (nx, nx, R) and ``dx`` (nx, R) = ``x(k|k) - x(k|k-1)``, from the prior ``Pp``
-    and ``H' = Cy Pp`` (:func:`_cross_lanes`); ``use``, ``nu`` (ny, R); ``w``
-    holds the work buffers ``(h, L, T, s, e, g)``: three (nx, R), three (R,).
+    insensitive to an error in it). An unused row has `L = 0` in its lanes, so
+    the lanes run branch-free; a row no lane uses is skipped. Into `Pf`
+    (nx, nx, R) and `dx` (nx, R) = `x(k|k) - x(k|k-1)`, from the prior `Pp`
+    and `H' = Cy Pp` (`_cross_lanes`); `use`, `nu` (ny, R); `w`
+    holds the work buffers `(h, L, T, s, e, g)`: three (nx, R), three (R,).
     """
     h, L, T, s, e, g = w
     nx, _, R = Pp.shape
@@ -244,7 +244,7 @@ def _update_lanes(
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
-    """Each lane of ``P`` (n, n, R) made symmetric to the last bit (the mean of its two triangles)."""
+    """Each lane of `P` (n, n, R) made symmetric to the last bit (the mean of its two triangles)."""
     n, _, R = P.shape
     if R < FEW:
         for b in range(R):
@@ -264,8 +264,8 @@ def _symmetric(P: Array) -> None:  # pragma: no cover - compiled
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Array, P_ss: Array, dev: Array) -> None:
-    """``Pp = Ad Pf Ad' + Qd`` of every lane and its ``dev = max |Pp - P_ss|``, into the buffers (``T``, ``U``
-    (nx, nx, R) work): ``T = Ad Pf``, ``U = T' = Pf Ad'`` (lane by lane), ``Pp = Ad U``, symmetric to the last bit.
+    """`Pp = Ad Pf Ad' + Qd` of every lane and its `dev = max |Pp - P_ss|`, into the buffers (`T`, `U`
+    (nx, nx, R) work): `T = Ad Pf`, `U = T' = Pf Ad'` (lane by lane), `Pp = Ad U`, symmetric to the last bit.
     """  # pragma: no cover - compiled
     nx, _, R = Pf.shape
     _rows(Ad, Pf.reshape(nx, nx * R), T.reshape(nx, nx * R))
@@ -305,8 +305,8 @@ def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Arra
 
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _definite_lanes(P: Array, Lc: Array, jit: Array, inv: Array, ok: Array) -> None:  # pragma: no cover - compiled
-    """Whether each lane's ``P + 1e-12 tr(P)/nx I`` has a Cholesky factor (into ``ok`` (R,); ``Lc`` (nx, nx, R),
-    ``jit`` and ``inv`` (R,) work)."""
+    """Whether each lane's `P + 1e-12 tr(P)/nx I` has a Cholesky factor (into `ok` (R,); `Lc` (nx, nx, R),
+    `jit` and `inv` (R,) work)."""
     nx, _, R = P.shape
     if R < FEW:  # lane by lane, the rows innermost
         for b in range(R):
@@ -364,7 +364,7 @@ def _definite_lanes(P: Array, Lc: Array, jit: Array, inv: Array, ok: Array) -> N
 
 @njit(cache=True)
 def _any_in(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
-    """Whether a lane is in mode ``which``."""
+    """Whether a lane is in mode `which`."""
     for b in range(mode.size):
         if mode[b] == which:
             return True
@@ -373,7 +373,7 @@ def _any_in(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _any_other(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
-    """Whether a lane is in a mode other than ``which``."""
+    """Whether a lane is in a mode other than `which`."""
     for b in range(mode.size):
         if mode[b] != which:
             return True
@@ -382,7 +382,7 @@ def _any_other(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _max_abs_diff(A: Array, B: Array, diff: bool) -> float:  # pragma: no cover - compiled
-    """``max |A - B|`` (``diff``), or ``max |A|``, over 2-D ``A`` (array expressions compile numba's ufunc
+    """`max |A - B|` (`diff`), or `max |A|`, over 2-D `A` (array expressions compile numba's ufunc
     machinery: seconds)."""
     v = 0.0
     for i in range(A.shape[0]):
@@ -395,7 +395,7 @@ def _max_abs_diff(A: Array, B: Array, diff: bool) -> float:  # pragma: no cover 
 
 @njit(cache=True)
 def _clip_lane(P: Array, b: int) -> None:  # pragma: no cover - compiled
-    """Lane ``b`` of ``P`` (nx, nx, R) with its eigenvalues clipped at 1e-18, in place."""
+    """Lane `b` of `P` (nx, nx, R) with its eigenvalues clipped at 1e-18, in place."""
     w, V = np.linalg.eigh(np.ascontiguousarray(P[:, :, b]))
     n = w.size
     for i in range(n):
@@ -406,14 +406,14 @@ def _clip_lane(P: Array, b: int) -> None:  # pragma: no cover - compiled
             P[i, j, b] = acc
 
 
-#: Filter modes of one realisation in :func:`plant_loop`: the steady gain, the shared gain schedule, its own
+#: Filter modes of one realisation in `plant_loop`: the steady gain, the shared gain schedule, its own
 #: covariance recursion (after a missing or rejected row, until back at the steady state).
 STEADY, SCHEDULED, OWN = 0, 1, 2
 
 
 @njit(cache=True)
 def _set_lane(P: Array, b: int, M: Array) -> None:  # pragma: no cover - compiled
-    """``P[:, :, b] = M``."""
+    """`P[:, :, b] = M`."""
     for i in range(M.shape[0]):
         for j in range(M.shape[1]):
             P[i, j, b] = M[i, j]
@@ -421,7 +421,7 @@ def _set_lane(P: Array, b: int, M: Array) -> None:  # pragma: no cover - compile
 
 @njit(cache=True)
 def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
-    """Column ``b`` of ``X`` (n, R) into the vector ``out``."""
+    """Column `b` of `X` (n, R) into the vector `out`."""
     for i in range(X.shape[0]):
         out[i] = X[i, b]
     return out
@@ -432,8 +432,8 @@ def _predictive(
     qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
     stats: Array, o: int, w_count: float, rec: bool,
 ) -> None:  # pragma: no cover - compiled
-    """The predictive law's first moves ``u_cmd`` (n_f, R) at the fed back states ``X`` (nx, R): each realisation's QP
-    (:func:`ridelab.mpc.solve_compiled`, warm from its previous sample), its statistics into ``stats`` (QP_ROWS)."""
+    """The predictive law's first moves `u_cmd` (n_f, R) at the fed back states `X` (nx, R): each realisation's QP
+    (`ridelab.mpc.solve_compiled`, warm from its previous sample), its statistics into `stats` (QP_ROWS)."""
     n_f = u_cmd.shape[0]
     for b in range(u_cmd.shape[1]):
         for i in range(xq.shape[0]):
@@ -458,38 +458,38 @@ def _predictive(
 def plant_loop(
     feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords
 ) -> tuple[int, Array, Array, Array]:  # pragma: no cover - compiled
-    """``R`` realisations of the loop at once, the batch axis innermost; the records (:mod:`ridelab.kernel_records`)
-    as :func:`ridelab.simulation.run_controller` builds them (one realisation: ``R = 1``).
+    """`R` realisations of the loop at once, the batch axis innermost; the records (`ridelab.kernel_records`)
+    as `ridelab.simulation.run_controller` builds them (one realisation: `R = 1`).
 
     Shared by every realisation: the plant, controller and filter matrices, the
-    limits and the gain schedule. Per realisation (last axis ``R``): ``p0`` (n_p, R),
-    ``r`` (n, 2, R), ``r0s``/``r1s`` (n, substeps, 2, R) road at the substep ends,
-    ``inc_sub`` (n, substeps, n_p, R), ``inc_full`` (n, n_p, R), ``d`` (n, ny, R),
-    ``missing`` (n, ny, R), ``stuck_at`` (ny, R), ``xp0`` (nx, R); ``healthy``: no sample is missing,
+    limits and the gain schedule. Per realisation (last axis `R`): `p0` (n_p, R),
+    `r` (n, 2, R), `r0s`/`r1s` (n, substeps, 2, R) road at the substep ends,
+    `inc_sub` (n, substeps, n_p, R), `inc_full` (n, n_p, R), `d` (n, ny, R),
+    `missing` (n, ny, R), `stuck_at` (ny, R), `xp0` (nx, R); `healthy`: no sample is missing,
     stuck or non-finite (the caller knows). A call runs the realisations
-    ``b_lo <= b < b_hi`` (a thread per chunk; each writes only its own columns).
+    `b_lo <= b < b_hi` (a thread per chunk; each writes only its own columns).
 
-    A semi-active state feedback (``semi``) clips each command to what a damper
-    of coefficient ``c_lo..c_hi`` [N s/m] can give at its relative velocity
-    ``v = Vrel des`` [m/s]: ``F in [-c_hi v, -c_lo v]`` (never power into the car).
+    A semi-active state feedback (`semi`) clips each command to what a damper
+    of coefficient `c_lo..c_hi` [N s/m] can give at its relative velocity
+    `v = Vrel des` [m/s]: `F in [-c_hi v, -c_lo v]` (never power into the car).
 
-    ``P0`` is the prior ``P(0|-1)``, ``P_ss`` the steady ``P(k|k-1)`` (DARE). Each
-    realisation's filter is in one of three modes: the steady gain (``P`` at
-    ``P_ss`` and every row used: no covariance update), the shared gain schedule
-    (time-varying filter from ``P0``, data independent: ``L_sched[k]`` (n_s, nx, ny)
-    with the priors ``Pp_sched[k]`` (n_s + 1, nx, nx), while every row is used), or
+    `P0` is the prior `P(0|-1)`, `P_ss` the steady `P(k|k-1)` (DARE). Each
+    realisation's filter is in one of three modes: the steady gain (`P` at
+    `P_ss` and every row used: no covariance update), the shared gain schedule
+    (time-varying filter from `P0`, data independent: `L_sched[k]` (n_s, nx, ny)
+    with the priors `Pp_sched[k]` (n_s + 1, nx, nx), while every row is used), or
     its own Riccati/Joseph recursion (after a missing or gated row, or past the
-    schedule), until its ``P`` is back at ``P_ss``. While every realisation runs
+    schedule), until its `P` is back at `P_ss`. While every realisation runs
     the same gain the step is done for the whole batch at once.
 
     The results go into the caller's arrays (so that a batch split over threads
     writes into one array, and nothing is allocated per call); a record the caller
     does not need may have no steps (length 0 on its first axis) and is skipped:
-    ``Pst`` (n_steps, n_p, R) plant state; ``F_rec`` (n_steps, 2, R) force applied
-    from t_k [N]; ``XF`` (n_steps, nx, R) x(k|k); ``used`` (n_steps, ny, R) rows used;
-    ``counts`` (2 + 3 n_c, R) events, zeroed here: saturated actuator-steps, covariance repairs, then per corner
-    bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); ``NU`` (n_steps, ny, R)
-    innovations ``y - Cy x(k|k-1) - Dy F`` (0 where a row is missing).
+    `Pst` (n_steps, n_p, R) plant state; `F_rec` (n_steps, 2, R) force applied
+    from t_k [N]; `XF` (n_steps, nx, R) x(k|k); `used` (n_steps, ny, R) rows used;
+    `counts` (2 + 3 n_c, R) events, zeroed here: saturated actuator-steps, covariance repairs, then per corner
+    bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); `NU` (n_steps, ny, R)
+    innovations `y - Cy x(k|k-1) - Dy F` (0 where a row is missing).
     """
     (E, G1u, G1n, G2n, E_full, G1u_full, substeps, force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k,
      kt, static_load, lift_off) = plant
@@ -577,7 +577,7 @@ def plant_loop(
     inv = np.zeros(R)
     pd_ok = np.ones(R, dtype=np.bool_)
     # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
-    # steady: the rest of the record runs branch-free (``healthy``: no missing, stuck or non-finite sample)
+    # steady: the rest of the record runs branch-free (`healthy`: no missing, stuck or non-finite sample)
     invariant = (healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
                  and not qp.on)  # fmt: skip
     # a predictive law (qp.on): each realisation's moves, working set and violated soft rows (warm starts), the
@@ -824,7 +824,7 @@ def plant_loop(
 
 @njit(cache=True)
 def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: no cover - compiled
-    """``out = A B`` (or ``A B'``) in loops (numba's BLAS-backed products cost seconds of compile each)."""
+    """`out = A B` (or `A B'`) in loops (numba's BLAS-backed products cost seconds of compile each)."""
     n, k = A.shape
     m = B.shape[0] if transpose_b else B.shape[1]
     for i in range(n):
@@ -837,8 +837,8 @@ def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: n
 
 @njit(cache=True)
 def _chol_solve(S: Array, B: Array, X: Array, C: Array) -> None:  # pragma: no cover - compiled
-    """``X = S^-1 B`` for a symmetric positive definite ``S`` (m, m), ``B`` (m, n): Cholesky ``S = C C'`` (into
-    ``C``), then the two triangular solves, column by column."""
+    """`X = S^-1 B` for a symmetric positive definite `S` (m, m), `B` (m, n): Cholesky `S = C C'` (into
+    `C`), then the two triangular solves, column by column."""
     m = S.shape[0]
     for i in range(m):
         for j in range(i + 1):
@@ -865,13 +865,13 @@ def _chol_solve(S: Array, B: Array, X: Array, C: Array) -> None:  # pragma: no c
 def gain_schedule(
     Ad: Array, Cy: Array, Qd: Array, Rv: Array, P0: Array, n_steps: int, L_ss: Array, tol: float
 ) -> tuple[Array, Array, Array]:
-    """The time-varying filter from the prior ``P0``: gains ``L[k]`` (n, nx, ny), priors ``P(k|k-1)`` (n + 1, nx, nx)
-    and ``P(k|k)`` (n, nx, nx) (Joseph form): the recursion :func:`plant_loop` runs off the steady state. It stops
-    after the first gain within ``tol`` of ``L_ss`` (``max |L_k - L_ss| <= tol``; ``tol < 0``: never), so ``n`` is
-    at most ``n_steps``.
+    """The time-varying filter from the prior `P0`: gains `L[k]` (n, nx, ny), priors `P(k|k-1)` (n + 1, nx, nx)
+    and `P(k|k)` (n, nx, nx) (Joseph form): the recursion `plant_loop` runs off the steady state. It stops
+    after the first gain within `tol` of `L_ss` (`max |L_k - L_ss| <= tol`; `tol < 0`: never), so `n` is
+    at most `n_steps`.
 
-    ``S = Cy P Cy' + Rv``, ``L = P Cy' S^-1`` (Cholesky), ``P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'``,
-    ``P(k+1|k) = Ad P(k|k) Ad' + Qd``, both symmetrised; written in loops (compiles in a fraction of the time).
+    `S = Cy P Cy' + Rv`, `L = P Cy' S^-1` (Cholesky), `P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'`,
+    `P(k+1|k) = Ad P(k|k) Ad' + Qd`, both symmetrised; written in loops (compiles in a fraction of the time).
     """  # pragma: no cover - compiled
     nx = Ad.shape[0]
     ny = Cy.shape[0]

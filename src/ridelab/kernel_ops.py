@@ -1,5 +1,5 @@
-"""Small compiled building blocks of the loop kernels (numba), shared by :mod:`ridelab.kernel` and
-:mod:`ridelab.linear_kernel`: matrix-vector products along a batch axis and record writes, written as loops
+"""Small compiled building blocks of the loop kernels (numba), shared by `ridelab.kernel` and
+`ridelab.linear_kernel`: matrix-vector products along a batch axis and record writes, written as loops
 (numba's slice assignments, array expressions and BLAS-backed products compile for seconds per call site).
 """
 
@@ -13,7 +13,7 @@ from ridelab.models.statespace import Array
 
 @njit(cache=True)
 def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - compiled
-    """``Ad - Bd K`` in loops (a matrix product here would compile numba's BLAS wrapper: seconds)."""
+    """`Ad - Bd K` in loops (a matrix product here would compile numba's BLAS wrapper: seconds)."""
     n, m = Bd.shape
     out = Ad.copy()
     for i in range(n):
@@ -29,7 +29,7 @@ def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - comp
 
 @njit(cache=True)
 def _put(dst: Array, k: int, o: int, src: Array) -> None:  # pragma: no cover - compiled
-    """``dst[k, :, o : o + R] = src`` for ``src`` (n, R), in loops (a slice assignment compiles numba's general
+    """`dst[k, :, o : o + R] = src` for `src` (n, R), in loops (a slice assignment compiles numba's general
     broadcasting setitem: seconds of compile per call site)."""
     for i in range(src.shape[0]):
         for b in range(src.shape[1]):
@@ -38,7 +38,7 @@ def _put(dst: Array, k: int, o: int, src: Array) -> None:  # pragma: no cover - 
 
 @njit(cache=True)
 def _put_value(dst: Array, k: int, o: int, R: int, value: float) -> None:  # pragma: no cover - compiled
-    """``dst[k, :, o : o + R] = value``."""
+    """`dst[k, :, o : o + R] = value`."""
     for i in range(dst.shape[1]):
         for b in range(R):
             dst[k, i, o + b] = value
@@ -46,7 +46,7 @@ def _put_value(dst: Array, k: int, o: int, R: int, value: float) -> None:  # pra
 
 @njit(cache=True)
 def _copy(dst: Array, src: Array) -> None:  # pragma: no cover - compiled
-    """``dst[:, :] = src`` (2-D)."""
+    """`dst[:, :] = src` (2-D)."""
     for i in range(src.shape[0]):
         for j in range(src.shape[1]):
             dst[i, j] = src[i, j]
@@ -54,7 +54,7 @@ def _copy(dst: Array, src: Array) -> None:  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _fill(dst: Array, value: float) -> None:  # pragma: no cover - compiled
-    """``dst[:, :] = value`` (2-D)."""
+    """`dst[:, :] = value` (2-D)."""
     for i in range(dst.shape[0]):
         for j in range(dst.shape[1]):
             dst[i, j] = value
@@ -62,8 +62,8 @@ def _fill(dst: Array, value: float) -> None:  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _gemv(A: Array, X: Array, out: Array, add: bool) -> None:  # pragma: no cover - compiled
-    """``out = A X`` (``add``: ``out += A X``) for a batch ``X`` (n, R), the batch axis innermost (vectorised), no
-    allocation; one realisation (``R = 1``): dot products along the rows of ``A``."""
+    """`out = A X` (`add`: `out += A X`) for a batch `X` (n, R), the batch axis innermost (vectorised), no
+    allocation; one realisation (`R = 1`): dot products along the rows of `A`."""
     n_out, n_in = A.shape
     R = X.shape[1]
     if R == 1:
@@ -87,7 +87,7 @@ def _gemv(A: Array, X: Array, out: Array, add: bool) -> None:  # pragma: no cove
 
 @njit(cache=True)
 def _combined(A: Array, a: float, B: Array, b: float) -> Array:  # pragma: no cover - compiled
-    """``a A + b B`` (same shapes) in loops (an array expression would compile numba's ufunc machinery: seconds)."""
+    """`a A + b B` (same shapes) in loops (an array expression would compile numba's ufunc machinery: seconds)."""
     out = np.empty(A.shape)
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):

@@ -1,7 +1,7 @@
 """The records the compiled loop kernels take (numba accepts named tuples of arrays and scalars as arguments):
-what a reader of :func:`ridelab.kernel.plant_loop` and :func:`ridelab.linear_kernel.linear_steps` sees go in and out,
-by name. Shapes: ``n`` steps, ``n_p`` plant states, ``nx`` filter states, ``ny`` sensors, ``n_f`` forces, ``n_c``
-corners, ``m`` substeps, ``R`` realisations (the batch axis, last).
+what a reader of `ridelab.kernel.plant_loop` and `ridelab.linear_kernel.linear_steps` sees go in and out,
+by name. Shapes: `n` steps, `n_p` plant states, `nx` filter states, `ny` sensors, `n_f` forces, `n_c`
+corners, `m` substeps, `R` realisations (the batch axis, last).
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from ridelab.models.statespace import Array
 
 
 class PlantArrays(NamedTuple):
-    """The truth plant (:mod:`ridelab.models.nonlinear`; the linear truth is it with every limit off and one substep).
+    """The truth plant (`ridelab.models.nonlinear`; the linear truth is it with every limit off and one substep).
 
     Parameters
     ----------
@@ -82,13 +82,13 @@ class PlantInputs(NamedTuple):
 
 
 class MpcArrays(NamedTuple):
-    """A predictive law's QP (:class:`ridelab.mpc.MpcProblem`) as the kernel takes it; ``on`` False: no QP (the law is
-    ``-K x``; the arrays are empty). ``nz`` moves, ``ns`` soft rows, ``nx`` design states.
+    """A predictive law's QP (`ridelab.mpc.MpcProblem`) as the kernel takes it; `on` False: no QP (the law is
+    `-K x`; the arrays are empty). `nz` moves, `ns` soft rows, `nx` design states.
 
     Parameters
     ----------
     on : bool; H, Hinv : (nz, nz) — the Hessian and its inverse; F, G : (nz, nx); lo, hi : (nz,) [N]
-    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho, reach : (ns,) (:attr:`ridelab.mpc.MpcProblem.reach`)
+    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho, reach : (ns,) (`ridelab.mpc.MpcProblem.reach`)
     rows_per_step : int
         Soft rows per predicted step.
     """
@@ -110,10 +110,10 @@ class MpcArrays(NamedTuple):
 
 
 class ControllerArrays(NamedTuple):
-    """A controller and its sensors' samples as :func:`ridelab.kernel.plant_loop` takes them.
+    """A controller and its sensors' samples as `ridelab.kernel.plant_loop` takes them.
 
-    Shared by a batch: the matrices, the filter and the flags. Per realisation (batch axis last): ``d`` (n, ny, R)
-    additive sensor part [sensor units], ``missing`` (n, ny, R), ``stuck_at`` (ny, R) [step], ``xp0`` (nx, R).
+    Shared by a batch: the matrices, the filter and the flags. Per realisation (batch axis last): `d` (n, ny, R)
+    additive sensor part [sensor units], `missing` (n, ny, R), `stuck_at` (ny, R) [step], `xp0` (nx, R).
     """
 
     K: Array
@@ -153,20 +153,20 @@ class ControllerArrays(NamedTuple):
 
 
 class PlantRecords(NamedTuple):
-    """What :func:`ridelab.kernel.plant_loop` writes (a record of no steps, length 0 on its first axis, is skipped).
+    """What `ridelab.kernel.plant_loop` writes (a record of no steps, length 0 on its first axis, is skipped).
 
     Parameters
     ----------
     Pst : array, shape (n, n_p, R)
         Plant state; F_rec : array, shape (n, n_f, R) — force applied from t_k [N].
     XF : array, shape (n, nx, R)
-        ``x(k|k)``; used : array of bool, shape (n, ny, R) — rows used.
+        `x(k|k)`; used : array of bool, shape (n, ny, R) — rows used.
     counts : array, shape (2 + 3 n_c, R)
-        Events (:func:`ridelab.simulation.n_counts`).
+        Events (`ridelab.simulation.n_counts`).
     NU : array, shape (n, ny, R)
         Innovations.
     qp : array, shape (QP_STATS, R) or (0, 0)
-        A predictive law's solves (:data:`QP_ROWS`), counted from ``count_from`` (the worst KKT residual over every
+        A predictive law's solves (`QP_ROWS`), counted from `count_from` (the worst KKT residual over every
         solve).
     """
 
@@ -179,7 +179,7 @@ class PlantRecords(NamedTuple):
     qp: Array = np.zeros((0, 0))
 
 
-#: The rows of :attr:`PlantRecords.qp`: samples with a constraint active, QPs solved (not the unconstrained shortcut),
+#: The rows of `PlantRecords.qp`: samples with a constraint active, QPs solved (not the unconstrained shortcut),
 #: active-set iterations, penalty-set iterations, solves that reached an iteration cap, the worst relative KKT residual.
 QP_ROWS = ("active_samples", "qp_solves", "inner_iterations", "outer_iterations", "not_converged", "kkt_worst")
 QP_STATS = len(QP_ROWS)

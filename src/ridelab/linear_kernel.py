@@ -4,21 +4,21 @@ Most runs are this case: the linear truth (docs/explanation/method.md#truth-plan
 no limit set, sensors without faults, no innovation gate, a linear law (open
 loop, state feedback, or state feedback on a Kalman filter whose gain is the
 steady one or a data-independent schedule). Then the loop is a fixed recursion
-per step ``k`` (docs/explanation/method.md#kalman-filter timing: sample, update, compute, hold)::
+per step `k` (docs/explanation/method.md#kalman-filter timing: sample, update, compute, hold)::
 
     nu   = Cs p + (Ds_u - Dy) u[k-1] - Cy xp + d[k]        (innovation)
     xf   = xp + L_k nu,   u[k] = -K xf                     (update, law)
     xp  <- (Ad - Bd K) xf                                  (prediction)
     p   <- E p + G u[k] + inc[k]                           (exact step of the truth)
 
-with ``L_k`` the schedule's gain while it lasts, then the steady gain; state
-feedback: ``u[k] = -K (Mp p + Mr r[k])``; open loop ``u = 0``.
-:func:`linear_steps` runs it for a batch of realisations (batch axis innermost,
-one realisation is a batch of one: :func:`linear_steps` from its first step, the state
+with `L_k` the schedule's gain while it lasts, then the steady gain; state
+feedback: `u[k] = -K (Mp p + Mr r[k])`; open loop `u = 0`.
+`linear_steps` runs it for a batch of realisations (batch axis innermost,
+one realisation is a batch of one: `linear_steps` from its first step, the state
 buffers made by the caller); the general kernel
-(:func:`ridelab.kernel.plant_loop`: limits, faults, gating, covariance
+(`ridelab.kernel.plant_loop`: limits, faults, gating, covariance
 recursions) runs the same steps once its filters are steady.
-:func:`ridelab.simulation.run_batch` picks the kernel. (One compiled function
+`ridelab.simulation.run_batch` picks the kernel. (One compiled function
 and its few helpers: numba optimises every callee again inside each caller, so
 a wrapper around it would cost seconds of compile.)
 """
@@ -34,12 +34,12 @@ from ridelab.kernel_ops import _closed, _copy, _fill, _gemv, _put, _put_value
 from ridelab.kernel_records import PlantRecords
 from ridelab.models.statespace import Array
 
-#: Feedback kinds (as in :mod:`ridelab.simulation` and :mod:`ridelab.kernel`).
+#: Feedback kinds (as in `ridelab.simulation` and `ridelab.kernel`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 
 
 class LinearPlant(NamedTuple):
-    """The truth's exact step ``p <- E p + G u + inc[k]`` over one control step.
+    """The truth's exact step `p <- E p + G u + inc[k]` over one control step.
 
     Parameters
     ----------
@@ -51,12 +51,12 @@ class LinearPlant(NamedTuple):
 
 
 class LinearLaw(NamedTuple):
-    """A linear law and, for ``feedback = ESTIMATED``, its filter.
+    """A linear law and, for `feedback = ESTIMATED`, its filter.
 
     Parameters
     ----------
     feedback : int
-        ``OPEN_LOOP``, ``FULL_STATE`` or ``ESTIMATED``.
+        `OPEN_LOOP`, `FULL_STATE` or `ESTIMATED`.
     K : array, shape (n_forces, nx)
         Gain [N per state unit].
     Mp, Mr : array, shape (nx, n_p), (nx, n_roads)
@@ -91,7 +91,7 @@ class LoopInputs(NamedTuple):
     Parameters
     ----------
     p0 : array, shape (n_p, R)
-        Truth at t_0; xp0 : array, shape (nx, R) — ``x(0|-1)``.
+        Truth at t_0; xp0 : array, shape (nx, R) — `x(0|-1)`.
     r : array, shape (n, n_roads, R)
         Road under the tyres [m] (state feedback).
     d : array, shape (n, ny, R)
@@ -111,9 +111,9 @@ class LoopInputs(NamedTuple):
 def linear_steps(
     k0: int, plant: LinearPlant, law: LinearLaw, inp: LoopInputs, rec: PlantRecords, o: int, p: Array, xp: Array, u: Array
 ) -> None:  # pragma: no cover - compiled
-    """Steps ``k0..n-1`` of the fixed recursion (module docstring) for the realisations ``o .. o + R`` of the
-    records (:class:`ridelab.kernel_records.PlantRecords`; ``counts`` is not touched: this loop has no events), from
-    the current plant state ``p`` (n_p, R), prior ``xp`` (nx, R) and force ``u`` (n_forces, R) (updated in place)."""
+    """Steps `k0..n-1` of the fixed recursion (module docstring) for the realisations `o .. o + R` of the
+    records (`ridelab.kernel_records.PlantRecords`; `counts` is not touched: this loop has no events), from
+    the current plant state `p` (n_p, R), prior `xp` (nx, R) and force `u` (n_forces, R) (updated in place)."""
     n_steps = inp.inc.shape[0]
     n_p, R = p.shape
     nx = xp.shape[0]

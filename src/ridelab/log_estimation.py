@@ -1,22 +1,22 @@
 """State estimation on a recorded log (docs/how-to/recorded-data.md): the vehicle's states, the road under its wheels and
 every sensor's offset, filtered and smoothed, with their std, the log's likelihood and the model check.
 
-The estimator's model at the log's sample period ``h`` (its state, in order)::
+The estimator's model at the log's sample period `h` (its state, in order)::
 
     x = [ x_v (vehicle states), q_t (the front road of each wheel track t),
           d_t,j = q_t(k - j), j = 1..N (each track's delay line), o_i (each sensor's offset) ]
 
-* the core ``z = [x_v, q]`` is discretised exactly over ``h`` (docs/explanation/method.md#kalman-filter, Van Loan):
-  the OU road ``dq/dt = -a q + b w`` (docs/explanation/method.md#road; ``w`` of two-sided intensity 1/2)
-  drives the front corners, the forces ``u[k]`` are held, the rear corners see
-  the same road ``tau = L/u`` later — the delay line's value at
-  ``k - tau/h = k - n - f`` (``(1 - f) q(k - n) + f q(k - n - 1)``), linear in
+* the core `z = [x_v, q]` is discretised exactly over `h` (docs/explanation/method.md#kalman-filter, Van Loan):
+  the OU road `dq/dt = -a q + b w` (docs/explanation/method.md#road; `w` of two-sided intensity 1/2)
+  drives the front corners, the forces `u[k]` are held, the rear corners see
+  the same road `tau = L/u` later — the delay line's value at
+  `k - tau/h = k - n - f` (`(1 - f) q(k - n) + f q(k - n - 1)`), linear in
   time between the samples (first-order hold: the ramp's exact response);
-* the delay line shifts (``d_1 <- q``, ``d_j <- d_{j-1}``); the offsets are constant, with a prior std;
-* sensor ``i``: ``y_i[k] = C_i x_v + D_i r[k] + Du_i u[k-1] + o_i + v_i`` (docs/explanation/method.md#kalman-filter timing),
-``v_i ~ N(0, s_i^2)``.
+* the delay line shifts (`d_1 <- q`, `d_j <- d_{j-1}`); the offsets are constant, with a prior std;
+* sensor `i`: `y_i[k] = C_i x_v + D_i r[k] + Du_i u[k-1] + o_i + v_i` (docs/explanation/method.md#kalman-filter timing),
+`v_i ~ N(0, s_i^2)`.
 
-The filter starts from the stationary prior of ``[x_v, q, d]`` (the road's level
+The filter starts from the stationary prior of `[x_v, q, d]` (the road's level
 scales it: every noise of the model is the road's) and the offsets' prior;
 at each sample it updates with the sensors present (a missing sample or a lost
 row: no update of that sensor) in Joseph form. The smoother is the
@@ -28,7 +28,7 @@ Bierman, "Fixed interval smoothing with discrete measurements", Int. J. Control
     Lam_k = H' S^-1 H + (I - K H)' F' Lam_{k+1} F (I - K H),   Lam_N = 0
     x_s(k) = x(k|k-1) + P(k|k-1) lam_k,    P_s(k) = P(k|k-1) - P(k|k-1) Lam_k P(k|k-1)
 
-(no covariance inverse; only the reported rows of ``P(k|k-1)`` are kept).
+(no covariance inverse; only the reported rows of `P(k|k-1)` are kept).
 """
 
 from __future__ import annotations
@@ -57,29 +57,29 @@ DEFAULT_OFFSET_STD = {"m/s^2": 1.0, "rad/s^2": 1.0, "m": 0.05, "m/s": 0.1, "N": 
 
 @dataclass(frozen=True)
 class LogModel:
-    """The estimator's model of a log (module docstring), for a road level of 1 m^3 (scaled by :meth:`at_level`).
+    """The estimator's model of a log (module docstring), for a road level of 1 m^3 (scaled by `at_level`).
 
     Parameters
     ----------
     states : tuple of str
-        The estimator's states (vehicle, ``q_<track>``, ``q_<track>_<j>``, ``offset_<sensor>``).
+        The estimator's states (vehicle, `q_<track>`, `q_<track>_<j>`, `offset_<sensor>`).
     core_rows : array of int
         The rows with dynamics and noise: vehicle states, tracks' front road, and (fractional delay) the newest delay
         entries.
     cols : array of int
         The columns the core rows depend on.
     Fc : array, shape (n_core, len(cols))
-        The core rows of ``F`` on ``cols``.
+        The core rows of `F` on `cols`.
     src : array of int, shape (n,)
-        For every other row ``i``, ``x[i] <- x[src[i]]`` (the delay's shift, constants).
+        For every other row `i`, `x[i] <- x[src[i]]` (the delay's shift, constants).
     Gu : array, shape (n_core, n_forces)
-        The held force's effect on the core rows over ``h``.
+        The held force's effect on the core rows over `h`.
     Q : array, shape (n_core, n_core)
         Process noise of the core rows per step.
     P0 : array, shape (n, n)
         Prior covariance (stationary for the dynamics, the offsets' prior).
     H : array, shape (n_sensors, n)
-        Sensor rows; Du : array, shape (n_sensors, n_forces) — on ``u[k-1]``.
+        Sensor rows; Du : array, shape (n_sensors, n_forces) — on `u[k-1]`.
     R : array, shape (n_sensors,)
         Sensor noise variances.
     sensors : tuple of str
@@ -96,12 +96,12 @@ class LogModel:
     period, speed, delay : float
         [s], [m/s], [s].
     n_design, n_acc : int
-        Design states and accelerations among ``report``.
+        Design states and accelerations among `report`.
     n_dynamic : int
         The states with dynamics (all but the offsets, which come last).
     ring : tuple of int
-        The delay lines' layout ``(base, N, n_rings)``: entry ``j`` (1..N) of ring ``r`` is state ``base + r N + j -
-        1`` (the rings: each track's road ``D``, then each track's road integral ``M``).
+        The delay lines' layout `(base, N, n_rings)`: entry `j` (1..N) of ring `r` is state ``base + r N + j -
+        1` (the rings: each track's road `D`, then each track's road integral `M``).
     """
 
     states: tuple[str, ...]
@@ -135,7 +135,7 @@ class LogModel:
         return len(self.states)
 
     def at_level(self, gq_n0: float) -> LogModel:
-        """The same model at road level ``gq_n0`` [m^3]: the process noise and the dynamic prior scale with it."""
+        """The same model at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it."""
         k = gq_n0 / self.gq_n0
         P0 = self.P0.copy()
         nd = self.n_dynamic
@@ -143,7 +143,7 @@ class LogModel:
         return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
 
     def predict_mean(self, x: Array, u: Array) -> Array:
-        """``F x + Gu u`` (x: (n,), u: (n_forces,)): the shift by indexing, the core rows by their product."""
+        """`F x + Gu u` (x: (n,), u: (n_forces,)): the shift by indexing, the core rows by their product."""
         out = x[self.src]
         out[self.core_rows] = self.Fc @ x[self.cols] + self.Gu @ u
         return out
@@ -169,16 +169,16 @@ def log_model(
     ----------
     vehicle : Vehicle
     road : RoadSpec
-        The road level ``gq_n0`` [m^3] and its cut-off (waviness 2: the OU road).
+        The road level `gq_n0` [m^3] and its cut-off (waviness 2: the OU road).
     speed : float
         [m/s]; period : float — the log's sample period [s].
     sensors : sequence of str
         The sensors the filter uses; noise_std : their white-noise std [SI].
     offset_std : dict
-        Prior std of each sensor's offset [SI] (default by unit: :data:`DEFAULT_OFFSET_STD`).
+        Prior std of each sensor's offset [SI] (default by unit: `DEFAULT_OFFSET_STD`).
     prior : bool
         Solve the dynamics' stationary prior (a discrete Lyapunov equation of the whole state); False: a zero prior
-        (for what needs only the transition and the sensors: the spectra of :mod:`ridelab.identification`).
+        (for what needs only the transition and the sensors: the spectra of `ridelab.identification`).
 
     Raises
     ------
@@ -220,7 +220,7 @@ def log_model(
     nf = Bu.shape[1]
 
     def step(Ac: Array, Bin: Array, Qc: Array, h: float) -> tuple[Array, Array, Array]:
-        """Exact step of ``dz/dt = Ac z + Bin u + noise`` over ``h`` with ``u`` held: ``Phi``, ``Gamma``, ``Qd``."""
+        """Exact step of `dz/dt = Ac z + Bin u + noise` over `h` with `u` held: `Phi`, `Gamma`, `Qd`."""
         k = Ac.shape[0]
         Mx = np.zeros((k + Bin.shape[1], k + Bin.shape[1]))
         Mx[:k, :k], Mx[:k, k:] = Ac, Bin
@@ -230,8 +230,8 @@ def log_model(
         return Ex[:k, :k], Ex[:k, k:], 0.5 * (Qd + Qd.T)
 
     def road_system(Bin_road: Array, K: int) -> tuple[Array, Array, Array]:
-        """``[x_v, q, y_0 .. y_K-1]`` (blocks of T): the vehicle driven by the OU road ``q`` (two-sided intensity 1/2)
-        through ``Bin_road``, ``dy_0/dt = q``, ``dy_i/dt = y_i-1`` (from 0: ``y_i(h) = int (h - s)^i / i! q``);
+        """`[x_v, q, y_0 .. y_K-1]` (blocks of T): the vehicle driven by the OU road `q` (two-sided intensity 1/2)
+        through `Bin_road`, `dy_0/dt = q`, `dy_i/dt = y_i-1` (from 0: `y_i(h) = int (h - s)^i / i! q`);
         the forces' input; the noise intensity."""
         k = nv + (1 + K) * T
         Ax = np.zeros((k, k))
@@ -280,13 +280,13 @@ def log_model(
     n = len(names)
 
     def d_at(t: int, j: int) -> Array:
-        """The row of the delay entry ``D_j`` of track ``t`` (``D_0``: the front road ``q_t``, whole delays)."""
+        """The row of the delay entry `D_j` of track `t` (`D_0`: the front road `q_t`, whole delays)."""
         row = np.zeros(n)
         row[nv + t if j == 0 else base + t * N + (j - 1)] = 1.0
         return row
 
     def m_at(i: int, t: int, j: int) -> Array:
-        """The row of the moment entry ``M_i,j`` of track ``t``."""
+        """The row of the moment entry `M_i,j` of track `t`."""
         row = np.zeros(n)
         row[base + ((1 + i) * T + t) * N + (j - 1)] = 1.0
         return row
@@ -436,19 +436,19 @@ class Estimate:
     Parameters
     ----------
     names : tuple of str
-        The reported quantities (:attr:`LogModel.report_names`).
+        The reported quantities (`LogModel.report_names`).
     filtered, filtered_std : array, shape (n, n_report)
-        ``x(k|k)`` and its std.
+        `x(k|k)` and its std.
     smoothed, smoothed_std : array, shape (n, n_report)
         The smoother's.
     road, road_std : array, shape (n, n_tracks)
         Smoothed road under each track's front axle and its std [m].
     innovations : array, shape (n, n_sensors)
-        ``y - y(k|k-1)`` (NaN where missing).
+        `y - y(k|k-1)` (NaN where missing).
     innovation_std : array, shape (n, n_sensors)
-        ``sqrt(S_ii)`` (NaN where missing).
+        `sqrt(S_ii)` (NaN where missing).
     nis : array, shape (n,)
-        ``nu' S^-1 nu`` of the sensors present; dof : array of int, shape (n,).
+        `nu' S^-1 nu` of the sensors present; dof : array of int, shape (n,).
     log_likelihood : float
         Of the log under the model.
     """
@@ -473,7 +473,7 @@ def _measurements(model: LogModel, log: Log) -> Array:
 
 
 def log_likelihood(model: LogModel, log: Log) -> float:
-    """The Gaussian log-likelihood of the log's innovations under ``model`` (the filter only)."""
+    """The Gaussian log-likelihood of the log's innovations under `model` (the filter only)."""
     return float(_run(model, log, keep=False).log_likelihood)
 
 
@@ -487,7 +487,7 @@ SEGMENT = 512
 
 
 def _csr(M: Array) -> tuple[Array, Array, Array]:
-    """A dense (rows, n) matrix as CSR ``(ptr, idx, val)`` of its nonzeros."""
+    """A dense (rows, n) matrix as CSR `(ptr, idx, val)` of its nonzeros."""
     ptr, idx, val = [0], [], []
     for row in M:
         nz = np.flatnonzero(row)
@@ -498,7 +498,7 @@ def _csr(M: Array) -> tuple[Array, Array, Array]:
 
 
 def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
-    """The compiled filter (and, with ``keep``, the smoother) of :mod:`ridelab.log_kernels` over the log."""
+    """The compiled filter (and, with `keep`, the smoother) of `ridelab.log_kernels` over the log."""
     from ridelab.compiled import run_compiled
     from ridelab.log_kernels import log_forward, log_smooth_segment
 
@@ -547,7 +547,7 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
 
 @dataclass(frozen=True)
 class RoadLevel:
-    """The road level by maximum likelihood: ``gq_n0`` [m^3], its 95 % interval (likelihood ratio, 2 dlogL = 3.84)
+    """The road level by maximum likelihood: `gq_n0` [m^3], its 95 % interval (likelihood ratio, 2 dlogL = 3.84)
     and the ISO class of the estimate."""
 
     gq_n0: float
@@ -557,10 +557,10 @@ class RoadLevel:
 
 
 def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
-    """``Gq(n0)`` maximising the log's likelihood: a one-parameter search in ``z = log Gq(n0)`` (Brent's method on
-    ``bounds`` [m^3], to 0.5 % in ``Gq(n0)``), each evaluation one pass of the filter; the 95 % interval from the
-    log-likelihood's curvature at the optimum (``z0 +- 1.96 / sqrt(-l''(z0))``, a central difference of 0.05 in
-    ``z``; for a log of thousands of samples the likelihood-ratio interval is the same)."""
+    """`Gq(n0)` maximising the log's likelihood: a one-parameter search in `z = log Gq(n0)` (Brent's method on
+    `bounds` [m^3], to 0.5 % in `Gq(n0)`), each evaluation one pass of the filter; the 95 % interval from the
+    log-likelihood's curvature at the optimum (`z0 +- 1.96 / sqrt(-l''(z0))`, a central difference of 0.05 in
+    `z`; for a log of thousands of samples the likelihood-ratio interval is the same)."""
     from scipy.optimize import minimize_scalar
 
     from ridelab.roughness import iso_class_of
@@ -585,7 +585,7 @@ def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[s
     of the log's degrees of freedom over its samples), each sensor's normalised innovation variance ``mean(nu^2 /
     S_ii)`` against
     its band (Bonferroni over the sensors), the innovations' whiteness (each sensor's normalised innovations,
-    lags 1..``lags``, against ``1.96 / sqrt(n)`` and the family's bound, Bonferroni over sensors and lags); the
+    lags 1..`lags`, against `1.96 / sqrt(n)` and the family's bound, Bonferroni over sensors and lags); the
     verdict names the sensors whose innovations are too large (or too small)."""
     from scipy.special import chdtri, ndtri
 

@@ -1,21 +1,21 @@
-"""The compiled filter and smoother of a log (numba): :func:`log_forward` and :func:`log_smooth_segment`, the
-recursions of :mod:`ridelab.log_estimation` on its structured model.
+"""The compiled filter and smoother of a log (numba): `log_forward` and `log_smooth_segment`, the
+recursions of `ridelab.log_estimation` on its structured model.
 
-The delay line is a ring buffer: logical entry ``D_j`` of track ``t`` sits at the physical index
-``base + t N + (j - 1 + head) mod N``, and the shift ``D_j <- D_{j-1}`` is ``head <- head - 1``, so the
-transition ``F`` (physical) is the identity but for its *new rows* — the core (vehicle, front road, a fractional
-delay's newest entry ``D_1``) and each track's ``D_1`` slot, which reuses the slot of the discarded ``D_N`` —
-given on the logical columns ``cols`` (``Fn``). Products with ``F`` touch those rows and columns only:
-``O(n n_new |cols|)`` instead of ``O(n^2)``. The sensor rows ``H`` and the reported rows ``E`` are sparse (CSR on
-logical columns, mapped to the ring each sample). Per sample, with the ``m_k`` sensors present::
+The delay line is a ring buffer: logical entry `D_j` of track `t` sits at the physical index
+`base + t N + (j - 1 + head) mod N`, and the shift `D_j <- D_{j-1}` is `head <- head - 1`, so the
+transition `F` (physical) is the identity but for its *new rows* — the core (vehicle, front road, a fractional
+delay's newest entry `D_1`) and each track's `D_1` slot, which reuses the slot of the discarded `D_N` —
+given on the logical columns `cols` (`Fn`). Products with `F` touch those rows and columns only:
+`O(n n_new |cols|)` instead of `O(n^2)`. The sensor rows `H` and the reported rows `E` are sparse (CSR on
+logical columns, mapped to the ring each sample). Per sample, with the `m_k` sensors present::
 
     nu = y - H x - Du u[k-1],  S = H P H' + R,  K = P H' S^-1
     x <- x + K nu,  P <- P - K S K'        (= P - P H' S^-1 H P, the optimal gain's Joseph form; kept symmetric)
     x <- F x + Gu u[k],  P <- F P F' + Q
 
-The smoother (Bryson-Frazier, :mod:`ridelab.log_estimation`) runs backwards over segments of the log: each is
-filtered again from its checkpoint (``P(k|k-1)``, ``x(k|k-1)`` and the ring's head, kept every ``seg`` samples by
-the forward pass) into small buffers, then smoothed, so memory is ``O(seg n m)``, not ``O(n_samples n^2)``.
+The smoother (Bryson-Frazier, `ridelab.log_estimation`) runs backwards over segments of the log: each is
+filtered again from its checkpoint (`P(k|k-1)`, `x(k|k-1)` and the ring's head, kept every `seg` samples by
+the forward pass) into small buffers, then smoothed, so memory is `O(seg n m)`, not `O(n_samples n^2)`.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from ridelab.models.statespace import Array
 
 @njit(cache=True, inline="always")
 def _phys(i: int, head: int, base: int, N: int, T: int) -> int:  # pragma: no cover - compiled
-    """The physical index of logical state ``i`` with the ring's ``head``."""
+    """The physical index of logical state `i` with the ring's `head`."""
     if N == 0 or i < base or i >= base + T * N:
         return i
     t = (i - base) // N
@@ -45,8 +45,8 @@ def _map(idx: Array, out: Array, head: int, base: int, N: int, T: int) -> None: 
 @njit(cache=True)
 def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, head: int,
              base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array, xn: Array) -> int:  # fmt: skip  # pragma: no cover
-    """``x <- F x + Gu u``, ``P <- F P F' + Q`` in place; returns the new head. ``Tmp`` (n_new, n), ``pc``, ``pn``,
-    ``xn`` work arrays."""
+    """`x <- F x + Gu u`, `P <- F P F' + Q` in place; returns the new head. `Tmp` (n_new, n), `pc`, `pn`,
+    `xn` work arrays."""
     n = P.shape[0]
     nn, nb = Fn.shape
     _map(cols, pc, head, base, N, T)
@@ -92,8 +92,8 @@ def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, G
 @njit(cache=True)
 def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int, base: int, N: int, T: int,
              pc: Array, pn: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
-    """``lam <- F' lam``, ``L <- F' L F`` in place, for ``F`` the step from ``head`` (``F = I + D``, ``D`` nonzero on
-    the new rows only: ``F' L F = L + L D + D' L + D' L D``)."""
+    """`lam <- F' lam`, `L <- F' L F` in place, for `F` the step from `head` (`F = I + D`, `D` nonzero on
+    the new rows only: `F' L F = L + L D + D' L + D' L D`)."""
     n = lam.size
     nn, nb = Fn.shape
     _map(cols, pc, head, base, N, T)
@@ -158,7 +158,7 @@ def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int
 
 @njit(cache=True)
 def _row_times(ptr: Array, idx: Array, val: Array, r: int, M: Array, out: Array) -> None:  # pragma: no cover
-    """``out = row r of a CSR matrix (ptr, idx, val) times M`` (n,); M symmetric or not, read by its rows."""
+    """`out = row r of a CSR matrix (ptr, idx, val) times M` (n,); M symmetric or not, read by its rows."""
     for j in range(out.size):
         out[j] = 0.0
     for q in range(ptr[r], ptr[r + 1]):
@@ -172,9 +172,9 @@ def _update(
     x: Array, P: Array, y: Array, u_prev: Array, mask: Array, Hp: Array, Hq: Array, Hv: Array, Du: Array, R: Array,
     PHt: Array, K: Array, nu: Array, Si: Array,
 ) -> tuple[int, float, float]:  # pragma: no cover - compiled
-    """The update with the present sensors (``mask``; ``Hq``: the sensor rows' columns, physical): ``x``, ``P`` in
-    place; ``PHt = (P H')'`` and ``K'`` (m, n), ``nu`` (m,), ``Si`` (m, m) hold the present sensors first (rows
-    contiguous in the state, so every product below runs along memory). Returns ``(m_k, nu' S^-1 nu, log det S)``."""
+    """The update with the present sensors (`mask`; `Hq`: the sensor rows' columns, physical): `x`, `P` in
+    place; `PHt = (P H')'` and `K'` (m, n), `nu` (m,), `Si` (m, m) hold the present sensors first (rows
+    contiguous in the state, so every product below runs along memory). Returns `(m_k, nu' S^-1 nu, log det S)`."""
     n = x.size
     m = y.size
     sel = np.empty(m, dtype=np.int64)
@@ -242,7 +242,7 @@ def _update(
 
 @njit(cache=True)
 def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out_M: Array) -> None:  # pragma: no cover
-    """``out_x = E x`` and ``out_M = E M`` for CSR rows ``E`` (physical columns ``Eq``)."""
+    """`out_x = E x` and `out_M = E M` for CSR rows `E` (physical columns `Eq`)."""
     for r in range(Ep.size - 1):
         v = 0.0
         for q in range(Ep[r], Ep[r + 1]):
@@ -253,9 +253,9 @@ def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out
 
 @njit(cache=True)
 def _buffers(n: int, m: int, nn: int, n_cols: int, n_h: int, n_e: int) -> tuple[Array, ...]:  # pragma: no cover
-    """The work arrays of one pass: ``Tmp`` (nn, n), the physical columns ``pc`` (n_cols,) and new rows ``pn`` (nn,),
-    ``xn`` (nn,), the sensors' and reported rows' physical columns ``Hq`` (n_h,), ``Eq`` (n_e,), ``PHt``, ``K``
-    (m, n), ``nu`` (m,), ``Si`` (m, m)."""
+    """The work arrays of one pass: `Tmp` (nn, n), the physical columns `pc` (n_cols,) and new rows `pn` (nn,),
+    `xn` (nn,), the sensors' and reported rows' physical columns `Hq` (n_h,), `Eq` (n_e,), `PHt`, `K`
+    (m, n), `nu` (m,), `Si` (m, m)."""
     return (np.empty((nn, n)), np.empty(n_cols, dtype=np.int64), np.empty(nn, dtype=np.int64), np.empty(nn),
             np.empty(n_h, dtype=np.int64), np.empty(n_e, dtype=np.int64), np.empty((m, n)), np.empty((m, n)),
             np.empty(m), np.empty((m, m)))  # fmt: skip
@@ -268,10 +268,10 @@ def log_forward(
     keep: bool, seg: int, nis: Array, dof: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array,
     ck_P: Array, ck_x: Array, ck_h: Array,
 ) -> float:  # pragma: no cover - compiled
-    """The filter over the log (module docstring); returns the log-likelihood. Writes ``nis``, ``dof``, ``innov``,
-    ``istd`` (n_samples, m; NaN where missing) and, with ``keep``, the reported rows' filtered mean and variance
-    (``f_mean``, ``f_var``: (n_samples, n_report)) and the checkpoints ``ck_P`` (n_seg, n, n), ``ck_x`` (n_seg, n),
-    ``ck_h`` (n_seg,) every ``seg`` samples. ``P0`` is logical (the ring starts at head 0: physical = logical)."""
+    """The filter over the log (module docstring); returns the log-likelihood. Writes `nis`, `dof`, `innov`,
+    `istd` (n_samples, m; NaN where missing) and, with `keep`, the reported rows' filtered mean and variance
+    (`f_mean`, `f_var`: (n_samples, n_report)) and the checkpoints `ck_P` (n_seg, n, n), `ck_x` (n_seg, n),
+    `ck_h` (n_seg,) every `seg` samples. `P0` is logical (the ring starts at head 0: physical = logical)."""
     n_steps, m = Y.shape
     n = P0.shape[0]
     x = np.zeros(n)
@@ -338,10 +338,10 @@ def log_smooth_segment(
     a0: int, b0: int, P_start: Array, x_start: Array, h_start: int, lam: Array, Lam: Array, s_mean: Array,
     s_var: Array,
 ) -> None:  # pragma: no cover - compiled
-    """Smooth the samples ``a0 .. b0 - 1``: filter them again from the checkpoint (``P_start``, ``x_start``,
-    ``h_start``: ``P(a0|a0-1)``, ``x(a0|a0-1)``, the head), then run the Bryson-Frazier recursion backwards from
-    ``lam``, ``Lam`` (the adjoint at ``b0``, physical; updated in place to the one at ``a0``), writing the reported
-    rows' smoothed mean and variance (``s_mean``, ``s_var``; a row with ``every[r]`` false only at sample 0: a
+    """Smooth the samples `a0 .. b0 - 1`: filter them again from the checkpoint (`P_start`, `x_start`,
+    `h_start`: `P(a0|a0-1)`, `x(a0|a0-1)`, the head), then run the Bryson-Frazier recursion backwards from
+    `lam`, `Lam` (the adjoint at `b0`, physical; updated in place to the one at `a0`), writing the reported
+    rows' smoothed mean and variance (`s_mean`, `s_var`; a row with `every[r]` false only at sample 0: a
     constant's variance)."""
     n_seg = b0 - a0
     m = Y.shape[1]

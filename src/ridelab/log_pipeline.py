@@ -1,7 +1,7 @@
-"""``ridelab estimate`` as a library call (docs/how-to/recorded-data.md): read the scenario's log, fit the road level if
+"""`ridelab estimate` as a library call (docs/how-to/recorded-data.md): read the scenario's log, fit the road level if
 asked, filter and smooth, check the model, analyse the reconstructed profile (docs/how-to/recorded-data.md) and
-assemble ``estimate.json``
-(:func:`estimate_log`)."""
+assemble `estimate.json`
+(`estimate_log`)."""
 
 from __future__ import annotations
 
@@ -29,16 +29,16 @@ class LogResult:
         At the road level used.
     estimate : Estimate
     level : RoadLevel or None
-        The fit (``[road] gq_n0 = "auto"``), else None.
+        The fit (`[road] gq_n0 = "auto"`), else None.
     check : dict
-        :func:`ridelab.log_estimation.consistency`.
+        `ridelab.log_estimation.consistency`.
     profiles : dict of str to RoadProfile
         The smoothed road under each track's front axle along the distance.
     analysis : dict of str to TrackAnalysis or None
         Each profile's analysis (docs/how-to/recorded-data.md) (None: too.
-    short; ``analysis_note``)
+    short; `analysis_note`)
     document : dict
-        ``estimate.json``.
+        `estimate.json`.
     """
 
     scenario: Scenario
@@ -53,12 +53,12 @@ class LogResult:
 
 
 def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
-    """Estimate the scenario's log (``[log]``; ``file`` instead of ``[log] file`` if given).
+    """Estimate the scenario's log (`[log]`; `file` instead of `[log] file` if given).
 
     Raises
     ------
     ScenarioError
-        A bad log or ``[log]`` table (one line naming the file, the column or the key).
+        A bad log or `[log]` table (one line naming the file, the column or the key).
     """
     from ridelab.roughness import analyse_track
 
@@ -89,7 +89,7 @@ def document(
     sc: Scenario, log: Log, model: LogModel, est: Estimate, level: RoadLevel | None, check: dict[str, Any],
     analysis: dict[str, Any] | None, note: str,
 ) -> dict[str, Any]:  # fmt: skip
-    """``estimate.json`` (docs/how-to/recorded-data.md), strict JSON (:func:`ridelab.metrics.strict_json`: a non-finite
+    """`estimate.json` (docs/how-to/recorded-data.md), strict JSON (`ridelab.metrics.strict_json`: a non-finite
     number is null)."""
     from ridelab.metrics import strict_json
     from ridelab.roughness import iso_class_of

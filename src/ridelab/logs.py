@@ -2,12 +2,12 @@
 a regular time grid.
 
 One row per sample: a time column [s], one column per sensor, optionally force
-columns (``force_front``, ... [N]; absent: passive) and a speed column. The
-sample period ``h`` is the median time step; row ``i`` goes to the grid index
-``round((t_i - t_0) / h)``, so a gap of more than 1.5 periods is one or more
+columns (`force_front`, ... [N]; absent: passive) and a speed column. The
+sample period `h` is the median time step; row `i` goes to the grid index
+`round((t_i - t_0) / h)`, so a gap of more than 1.5 periods is one or more
 lost rows (every sensor missing there); an empty cell or NaN is a missing sample
-of that sensor. ``[log] columns`` maps ridelab's names to the logger's and
-``[log] scale`` converts to SI (``SI value = logged value * scale``).
+of that sensor. `[log] columns` maps ridelab's names to the logger's and
+`[log] scale` converts to SI (`SI value = logged value * scale`).
 """
 
 from __future__ import annotations
@@ -35,15 +35,15 @@ class Log:
     file : str
         Where it was read from.
     t : array, shape (n,)
-        The grid's times [s] (``t0 + k h``).
+        The grid's times [s] (`t0 + k h`).
     period : float
-        The sample period ``h`` [s] (the median time step).
+        The sample period `h` [s] (the median time step).
     sensors : dict of str to array, shape (n,)
         Each sensor in SI units, NaN where missing.
     forces : array, shape (n, n_forces)
         The logged forces [N] (zeros for a passive log; held over lost rows).
     speed : float
-        [m/s], constant within :data:`SPEED_RTOL`.
+        [m/s], constant within `SPEED_RTOL`.
     lost_rows : int
         Grid points without a row.
     """
@@ -67,7 +67,7 @@ class Log:
 
 
 def _read_table(path: str) -> dict[str, Array]:
-    """The log's columns as float arrays (empty cells NaN): CSV (``,``, a header line) or Parquet (by suffix)."""
+    """The log's columns as float arrays (empty cells NaN): CSV (`,`, a header line) or Parquet (by suffix)."""
     p = Path(path)
     if not p.is_file():
         raise ScenarioError("log.file", path, "an existing CSV or Parquet file")
@@ -134,7 +134,7 @@ def read_log(
     ScenarioError
         Naming the file, the column or the key: no time column, a time that does not increase, a sensor listed but
         absent (with the columns found), a column that is not numbers, a speed that varies by more than
-        :data:`SPEED_RTOL` or is missing, an empty file.
+        `SPEED_RTOL` or is missing, an empty file.
     """
     columns, scale = dict(columns or {}), dict(scale or {})
     data = _read_table(path)
@@ -203,8 +203,8 @@ def read_log(
 
 def log_from_section(section: Any, sensors: Sequence[str], forces: Sequence[str], road_speed_kmh: float,
                      file: str | None = None) -> Log:  # fmt: skip
-    """:func:`read_log` with a scenario's ``[log]`` table (its first file unless ``file`` is given; the speed
-    ``[road] speed_kmh`` when the table gives none)."""
+    """`read_log` with a scenario's `[log]` table (its first file unless `file` is given; the speed
+    `[road] speed_kmh` when the table gives none)."""
     files = section.file if isinstance(section.file, list) else [section.file] if section.file else []
     path = file or (files[0] if files else None)
     if path is None:

@@ -1,26 +1,26 @@
 """Stability margins at the plant input (loop broken at the actuators).
 
-For any :class:`~ridelab.controllers.ControllerDesign` the loop transfer at
-the plant input, in negative feedback, is ``L(z) = -C(z) P(z)`` with ``P``
+For any `ridelab.controllers.ControllerDesign` the loop transfer at
+the plant input, in negative feedback, is `L(z) = -C(z) P(z)` with `P`
 the sampled truth vehicle from force to what the controller measures and
-``C`` the controller from measurement to force. Reported:
+`C` the controller from measurement to force. Reported:
 
 * loop-at-a-time gain and phase margins (the other loop closed) and disk
   margins;
-* the multiloop disk margin ``alpha = 1 / max_w mu(S - I/2)``,
-  ``S = (I + L)^-1`` (balanced disk, skew 0; Seiler, Packard, Gahinet, "An
+* the multiloop disk margin `alpha = 1 / max_w mu(S - I/2)`,
+  `S = (I + L)^-1` (balanced disk, skew 0; Seiler, Packard, Gahinet, "An
   introduction to disk margins", IEEE Control Systems Magazine 40(5), 2020),
-  with ``mu`` for the two independent complex perturbations of the two
+  with `mu` for the two independent complex perturbations of the two
   actuators. For two scalar blocks the D-scaled upper bound is exact (Doyle
-  1982) and has a closed form: with ``M = S - I/2``,
-  ``inf_D ||D M D^-1||_F^2 = |m11|^2 + |m22|^2 + 2 |m12| |m21|``
-  and, ``det M`` being invariant under ``D``,
-  ``mu^2 = (F + sqrt(F^2 - 4 |det M|^2)) / 2`` with that ``F``.
+  1982) and has a closed form: with `M = S - I/2`,
+  `inf_D ||D M D^-1||_F^2 = |m11|^2 + |m22|^2 + 2 |m12| |m21|`
+  and, `det M` being invariant under `D`,
+  `mu^2 = (F + sqrt(F^2 - 4 |det M|^2)) / 2` with that `F`.
 
-A disk margin ``alpha`` guarantees gains in ``[(1 - alpha/2)/(1 + alpha/2),
-(1 + alpha/2)/(1 - alpha/2)]`` and phases within ``+-2 atan(alpha/2)`` at
+A disk margin `alpha` guarantees gains in ``[(1 - alpha/2)/(1 + alpha/2),
+(1 + alpha/2)/(1 - alpha/2)]` and phases within `+-2 atan(alpha/2)`` at
 both actuators at once. The frequency grid is refined around the worst
-frequency (golden-section search on ``log f``), so sharp peaks are not missed.
+frequency (golden-section search on `log f`), so sharp peaks are not missed.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ POINTS_PER_DECADE = 400
 
 
 def _frd(A: Array, B: Array, C: Array, D: Array) -> Callable[[Array], Array]:
-    """The frequency response ``z -> C (zI - A)^-1 B + D``, shape (n_f, p, m), with ``A`` decomposed once."""
+    """The frequency response `z -> C (zI - A)^-1 B + D`, shape (n_f, p, m), with `A` decomposed once."""
     if A.shape[0] == 0:
         return lambda z: np.broadcast_to(D, (z.size, *D.shape)).astype(complex)
     modal = modal_form(A)
@@ -49,10 +49,10 @@ def _frd(A: Array, B: Array, C: Array, D: Array) -> Callable[[Array], Array]:
 def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]) -> tuple[Array, Array, Array, Array]:
     """The controller as a discrete LTI system from its measurement to the force.
 
-    ``"state"``: the measurement is the truth state (the road does not move
-    with the force), ``u = -Kx x`` with ``Kx`` the gain on the design states that
-    are truth states (by name). ``"estimate"``: the measurement is ``y[k]``;
-    the state ``[x(k|k-1), u[k-1]]`` (docs/explanation/method.md#kalman-filter timing)::
+    `"state"`: the measurement is the truth state (the road does not move
+    with the force), `u = -Kx x` with `Kx` the gain on the design states that
+    are truth states (by name). `"estimate"`: the measurement is `y[k]`;
+    the state `[x(k|k-1), u[k-1]]` (docs/explanation/method.md#kalman-filter timing)::
 
         x(k|k) = M x(k|k-1) - L Dy u[k-1] + L y,   M = I - L Cy
         u[k]   = -K x(k|k),   x(k+1|k) = (Ad - Bd K) x(k|k)
@@ -60,7 +60,7 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
     Returns
     -------
     Ac, Bc, Cc, Dc : arrays
-        ``xc[k+1] = Ac xc + Bc m``, ``u = Cc xc + Dc m``.
+        `xc[k+1] = Ac xc + Bc m`, `u = Cc xc + Dc m`.
     """
     K = ctrl.K
     assert K is not None
@@ -82,14 +82,14 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
 
 
 def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: Array) -> Array:
-    """Loop transfer ``L(e^{jw dt})`` at the plant input, shape (n_f, m, m) for m actuators, negative feedback.
+    """Loop transfer `L(e^{jw dt})` at the plant input, shape (n_f, m, m) for m actuators, negative feedback.
 
     Parameters
     ----------
     vehicle : StateSpace
         The truth vehicle (inputs forces + road heights).
     ctrl : ControllerDesign
-        Not ``"none"``.
+        Not `"none"`.
     dt : float
         [s].
     f_hz : array, shape (n_f,)
@@ -99,7 +99,7 @@ def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: 
 
 
 def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Callable[[Array], Array]:
-    """:func:`loop_at_input` as a function of the frequencies [Hz], the plant's step and the controller built once."""
+    """`loop_at_input` as a function of the frequencies [Hz], the plant's step and the controller built once."""
     iu = vehicle.input_index(vehicle.forces)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
@@ -138,8 +138,8 @@ def mu_two_blocks(M: Array) -> Array:
 def mu_scalar_blocks(M: Array) -> Array:
     """Structured singular value (or its upper bound) for one scalar complex block per actuator, shape (n_f,).
 
-    One actuator: ``|M|``; two: the exact closed form (:func:`mu_two_blocks`); more: the D-scaled upper bound
-    ``sigma_max(D M D^-1)`` with ``D`` from Osborne's balancing of ``|M|`` (an upper bound of mu: the disk margin
+    One actuator: `|M|`; two: the exact closed form (`mu_two_blocks`); more: the D-scaled upper bound
+    `sigma_max(D M D^-1)` with `D` from Osborne's balancing of `|M|` (an upper bound of mu: the disk margin
     from it is conservative, never optimistic). Reference: J. Doyle, "Analysis of feedback systems with structured
     uncertainties", IEE Proc. D 129(6), 1982; E. E. Osborne, J. ACM 7(4), 1960.
     """
@@ -165,8 +165,8 @@ def _balanced_s(L: Array) -> Array:
 
 
 def _worst(fun: Any, f: Array, values: Array) -> tuple[float, float]:
-    """Refine the maximum of ``fun(f)`` around the grid maximum: golden-section search on ``log f`` between the grid
-    neighbours, to 1e-7 in ``log f`` (written out: the search is 10 lines, importing scipy.optimize for it ~0.3 s)."""
+    """Refine the maximum of `fun(f)` around the grid maximum: golden-section search on `log f` between the grid
+    neighbours, to 1e-7 in `log f` (written out: the search is 10 lines, importing scipy.optimize for it ~0.3 s)."""
     j = int(np.argmax(values))
     lo, hi = float(np.log(f[max(j - 1, 0)])), float(np.log(f[min(j + 1, f.size - 1)]))
     if hi <= lo:
@@ -201,7 +201,7 @@ def margin_grid(dt: float) -> Array:
 
 
 def disk_margin(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> float:
-    """Multiloop disk margin ``alpha`` at the plant input (0 if the nominal loop is unstable)."""
+    """Multiloop disk margin `alpha` at the plant input (0 if the nominal loop is unstable)."""
     return float(margins(vehicle, ctrl, dt, loops=False)["disk_margin"]["alpha"])
 
 
@@ -211,11 +211,11 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
     Returns
     -------
     dict
-        ``disk_margin``: multiloop ``alpha`` with its ``gain_range``, ``gain_margin_db``,
-        ``phase_deg`` and the worst frequency ``f_hz``; with ``loops`` also its unstructured
-        (sigma_max) bound ``alpha_unstructured`` and
-        ``loop_at_a_time``: per input ``{gain_margin_db, phase_margin_deg, disk_margin}``
-        and the arrays ``frequency_hz``, ``sigma_max_S`` (for the figure).
+        `disk_margin`: multiloop `alpha` with its `gain_range`, `gain_margin_db`,
+        `phase_deg` and the worst frequency `f_hz`; with `loops` also its unstructured
+        (sigma_max) bound `alpha_unstructured` and
+        `loop_at_a_time`: per input `{gain_margin_db, phase_margin_deg, disk_margin}`
+        and the arrays `frequency_hz`, `sigma_max_S` (for the figure).
     """
     f = margin_grid(dt)
     loop = loop_function(vehicle, ctrl, dt)
@@ -254,9 +254,9 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
 def siso_margins(Li: Array) -> tuple[float, float]:
     """Gain margin [dB] and phase margin [deg] of a SISO loop sampled on a frequency grid.
 
-    Gain margin: at every crossing of the negative real axis, ``|20 log10(1/|L|)|``
+    Gain margin: at every crossing of the negative real axis, `|20 log10(1/|L|)|`
     (the smallest); phase margin: at every unit-magnitude crossing,
-    ``180 - |arg L|`` (the smallest). ``inf`` where there is no crossing.
+    `180 - |arg L|` (the smallest). `inf` where there is no crossing.
     """
     gm = np.inf
     re, im = Li.real, Li.imag
@@ -275,10 +275,10 @@ def siso_margins(Li: Array) -> tuple[float, float]:
 
 
 def disk(alpha: float) -> dict[str, Any]:
-    """Gain range, gain margin [dB] and phase margin [deg] guaranteed by a disk margin ``alpha``.
+    """Gain range, gain margin [dB] and phase margin [deg] guaranteed by a disk margin `alpha`.
 
-    ``alpha >= 2`` guarantees every gain above ``(1 - alpha/2)/(1 + alpha/2)``: the upper end is
-    infinite (``inf`` here; strict JSON writers turn it into ``null``).
+    `alpha >= 2` guarantees every gain above `(1 - alpha/2)/(1 + alpha/2)`: the upper end is
+    infinite (`inf` here; strict JSON writers turn it into `null`).
     """
     lo = (1 - alpha / 2) / (1 + alpha / 2) if alpha < 2 else 0.0
     hi = (1 + alpha / 2) / (1 - alpha / 2) if alpha < 2 else float("inf")

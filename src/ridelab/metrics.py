@@ -1,7 +1,7 @@
 """Ride metrics from simulated time histories (docs/explanation/method.md#truth-plant).
 
-RMS values are taken over the samples at ``t >= discard``; the change of a
-controller against passive on the same road is ``100 (rms / rms_passive - 1)``.
+RMS values are taken over the samples at `t >= discard`; the change of a
+controller against passive on the same road is `100 (rms / rms_passive - 1)`.
 """
 
 from __future__ import annotations
@@ -18,22 +18,22 @@ from ridelab.simulation import Trajectory
 
 
 def first_index(dt: float, discard: float) -> int:
-    """Index of the first sample with ``t_k = k dt >= discard``."""
+    """Index of the first sample with `t_k = k dt >= discard`."""
     return int(np.ceil(discard / dt - 1e-9))
 
 
 def rms(x: Array, start: int = 0) -> float:
-    """Root mean square of ``x[start:]`` along axis 0 (about zero, not the mean)."""
+    """Root mean square of `x[start:]` along axis 0 (about zero, not the mean)."""
     return float(np.sqrt(np.mean(np.square(x[start:]))))
 
 
 def rms_table(tr: Trajectory, start: int, signals: Sequence[str]) -> dict[str, float]:
-    """RMS of each named signal from ``start`` on [signal units]."""
+    """RMS of each named signal from `start` on [signal units]."""
     return {s: rms(tr.signals[s], start) for s in signals}
 
 
 def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], signals: Sequence[str]) -> dict[str, float]:
-    """Change ``100 (rms / rms_passive - 1)`` [%] of each signal; NaN (``null`` in ``metrics.json``) where the passive
+    """Change `100 (rms / rms_passive - 1)` [%] of each signal; NaN (`null` in `metrics.json`) where the passive
     RMS is zero (a full car's roll on identical tracks: there is no change to speak of)."""
     return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) if rms_passive[s] > 0 else float("nan") for s in signals}
 
@@ -41,7 +41,7 @@ def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], sig
 def estimation_errors_predicted(
     kf: KalmanDesign, design: StateSpace, accelerations: Mapping[str, str], P_filt: Array | None = None
 ) -> dict[str, float]:
-    """The filter's predicted std of each design state and acceleration (no simulation); ``accelerations``: the
+    """The filter's predicted std of each design state and acceleration (no simulation); `accelerations`: the
     vehicle's acceleration estimates by name, to the output they equal."""
     P = kf.P_filt if P_filt is None else P_filt
     # (a state known exactly, e.g. a modelled actuator force, has P_jj = 0 up to rounding: -3e-30 is 0)
@@ -63,14 +63,14 @@ def estimation_errors(
 ) -> dict[str, dict[str, float]]:
     """RMS estimation error of each design state and acceleration beside its predicted std.
 
-    The accelerations (the vehicle's, e.g. ``ddzuf, ddzur, ddzs, ddphi``) are computed from the
+    The accelerations (the vehicle's, e.g. `ddzuf, ddzur, ddzs, ddphi`) are computed from the
     estimated state with the design model's output rows
-    (``a = Ca xa + Da u``; the force term cancels in the error).
+    (`a = Ca xa + Da u`; the force term cancels in the error).
 
     Parameters
     ----------
     tr : Trajectory
-        An ``lqg`` run (``x_est`` set).
+        An `lqg` run (`x_est` set).
     kf : KalmanDesign
     design : StateSpace
         The design model (for the acceleration rows).
@@ -84,7 +84,7 @@ def estimation_errors(
     Returns
     -------
     dict
-        ``{"rms_error": {name: value}, "predicted_std": {name: value}}``.
+        `{"rms_error": {name: value}, "predicted_std": {name: value}}`.
     """
     if tr.x_est is None:
         raise ValueError("the trajectory has no estimate")
@@ -104,9 +104,9 @@ def estimation_errors(
 def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> dict[str, float]:
     """Dynamic load coefficient and implied lift-off probability per wheel station.
 
-    ``DLC = RMS(F_dyn) / F_static`` with ``F_dyn = kt (q - zu)``; for a Gaussian
+    `DLC = RMS(F_dyn) / F_static` with `F_dyn = kt (q - zu)`; for a Gaussian
     response the share of time the tyre would need to pull on the road is
-    ``P(F_dyn < -F_static) = Phi(-1/DLC)``.
+    `P(F_dyn < -F_static) = Phi(-1/DLC)`.
 
     Parameters
     ----------
@@ -117,7 +117,7 @@ def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> di
 
     Returns
     -------
-    dict — ``dlc_<corner>``, ``lift_off_probability_<corner>``, ``static_load_<corner>`` [N]
+    dict — `dlc_<corner>`, `lift_off_probability_<corner>`, `static_load_<corner>` [N]
     """
     dlc = {c.name: c.tyre_stiffness * rms_tyre[c.tyre] / c.static_load for c in corners}
     return {
@@ -128,12 +128,12 @@ def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> di
 
 
 def worst_dlc(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> float:
-    """The largest dynamic load coefficient of the wheel stations (see :func:`road_holding`)."""
+    """The largest dynamic load coefficient of the wheel stations (see `road_holding`)."""
     return max(c.tyre_stiffness * rms_tyre[c.tyre] / c.static_load for c in corners)
 
 
 def _normal_cdf(x: float) -> float:
-    """Standard normal distribution function ``Phi(x) = erfc(-x / sqrt 2) / 2`` (no scipy.stats import: ~0.6 s)."""
+    """Standard normal distribution function `Phi(x) = erfc(-x / sqrt 2) / 2` (no scipy.stats import: ~0.6 s)."""
     import math
 
     return 0.5 * math.erfc(-x / math.sqrt(2.0))
@@ -144,7 +144,7 @@ def working_space(
 ) -> dict[str, float]:
     """Suspension working space per wheel station: 3 sigma of the deflection and, from a record, the peak [m].
 
-    ``rms_susp`` (and ``peaks``): by each corner's suspension output; keys ``three_sigma_<corner>``, ``peak_<corner>``.
+    `rms_susp` (and `peaks`): by each corner's suspension output; keys `three_sigma_<corner>`, `peak_<corner>`.
     """
     out = {f"three_sigma_{c.name}": 3.0 * rms_susp[c.suspension] for c in corners}
     if peaks is not None:
@@ -153,10 +153,10 @@ def working_space(
 
 
 def strict_json(obj: Any) -> Any:
-    """A JSON-ready copy with no ``NaN``/``Infinity``: non-finite floats become ``None``.
+    """A JSON-ready copy with no `NaN`/`Infinity`: non-finite floats become `None`.
 
     An infinite value (a margin without a crossing) is flagged by a sibling
-    key ``"<key>_infinite": true`` (for a list holding one, on the list's key).
+    key `"<key>_infinite": true` (for a list holding one, on the list's key).
     """
     if isinstance(obj, dict):
         out: dict[str, Any] = {}
@@ -175,12 +175,12 @@ def strict_json(obj: Any) -> Any:
 
 
 def welch_psd(x: Array, dt: float, segment_s: float) -> tuple[Array, Array]:
-    """One-sided PSD estimate by Welch's method: Hann segments of ``segment_s`` [s] overlapping by half, no
+    """One-sided PSD estimate by Welch's method: Hann segments of `segment_s` [s] overlapping by half, no
     detrending, averaged periodograms.
 
-    ``G(f_j) = 2 dt / (sum w^2) * mean_s |sum_k w_k x_{s,k} e^{-2 pi i j k / N}|^2`` (the ends ``j = 0`` and, for
-    an even ``N``, ``j = N/2`` not doubled); Welch, IEEE Trans. Audio Electroacoust. 15(2), 1967. The same estimate
-    as ``scipy.signal.welch(x, fs=1/dt, nperseg=N, detrend=False)`` (tested), without loading scipy.signal (~0.5 s).
+    `G(f_j) = 2 dt / (sum w^2) * mean_s |sum_k w_k x_{s,k} e^{-2 pi i j k / N}|^2` (the ends `j = 0` and, for
+    an even `N`, `j = N/2` not doubled); Welch, IEEE Trans. Audio Electroacoust. 15(2), 1967. The same estimate
+    as `scipy.signal.welch(x, fs=1/dt, nperseg=N, detrend=False)` (tested), without loading scipy.signal (~0.5 s).
 
     Parameters
     ----------

@@ -382,8 +382,8 @@ def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: floa
 
 @njit(fastmath=_FAST, cache=True)
 def _chol_rows(M: Array, idx: Array, start: int, n: int, C: Array, dinv: Array) -> bool:  # pragma: no cover - compiled
-    """Rows ``start..n-1`` of the Cholesky factor ``C C' = M[idx[:n], idx[:n]]`` (rows before ``start`` already
-    there: ``start = 0`` factors it whole, ``start = n - 1`` appends one variable), ``dinv`` the reciprocal diagonal;
+    """Rows `start..n-1` of the Cholesky factor `C C' = M[idx[:n], idx[:n]]` (rows before `start` already
+    there: `start = 0` factors it whole, `start = n - 1` appends one variable), `dinv` the reciprocal diagonal;
     False if not positive definite."""
     for a in range(start, n):
         ia = idx[a]
@@ -404,8 +404,8 @@ def _chol_rows(M: Array, idx: Array, start: int, n: int, C: Array, dinv: Array) 
 
 @njit(fastmath=_FAST, cache=True)
 def _chol_delete(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
-    """Remove variable ``p`` of ``n`` from the factor ``C C' = M[idx, idx]`` and from ``idx``: its row dropped, the
-    rows below it made triangular again by Givens rotations of column pairs ``(k, k+1)``, ``k = p..n-2`` (orthogonal:
+    """Remove variable `p` of `n` from the factor `C C' = M[idx, idx]` and from `idx`: its row dropped, the
+    rows below it made triangular again by Givens rotations of column pairs `(k, k+1)`, `k = p..n-2` (orthogonal:
     the product is kept, the diagonal stays positive)."""
     for i in range(p, n - 1):  # the rows below p move up by one (each keeps its n columns)
         idx[i] = idx[i + 1]
@@ -425,7 +425,7 @@ def _chol_delete(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # 
 
 @njit(fastmath=_FAST, cache=True)
 def _chol_solve_vec(C: Array, dinv: Array, nf: int, b: Array, x: Array) -> None:  # pragma: no cover - compiled
-    """``x = (C C')^-1 b`` on the first ``nf`` entries (``C``, ``dinv`` from :func:`_chol_rows`)."""
+    """`x = (C C')^-1 b` on the first `nf` entries (`C`, `dinv` from `_chol_rows`)."""
     for i in range(nf):
         acc = b[i]
         for q in range(i):
@@ -441,8 +441,8 @@ def _chol_solve_vec(C: Array, dinv: Array, nf: int, b: Array, x: Array) -> None:
 @njit(fastmath=_FAST, cache=True)
 def _transfer(src: Array, n_src: int, p: int, dst: Array, n_dst: int, factored: int, M: Array, C: Array,
               dinv: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
-    """Move the variable at position ``p`` of the block ``src`` (``n_src`` long) to the end of ``dst``, keeping the
-    factor of the block it is of: ``factored`` 1 (``src``'s: its row deleted) or 2 (``dst``'s, of ``M``: a row
+    """Move the variable at position `p` of the block `src` (`n_src` long) to the end of `dst`, keeping the
+    factor of the block it is of: `factored` 1 (`src`'s: its row deleted) or 2 (`dst`'s, of `M`: a row
     appended). False if the appended factor is not positive definite."""
     j = src[p]
     if factored == 1:
@@ -459,19 +459,19 @@ def box_qp(
     Hm: Array, qv: Array, lo: Array, hi: Array, z: Array, W: Array, max_iter: int, C: Array, rhs: Array, zt: Array,
     idx: Array, Hinv: Array, zu: Array, use_inverse: bool, idx_a: Array, mu: Array, dinv: Array,
 ) -> tuple[int, bool]:  # pragma: no cover - compiled
-    """Minimise ``1/2 z'Hz + q'z`` over ``lo <= z <= hi`` by the primal active-set method from the feasible ``z`` with
-    the working set ``W`` (int8: -1 held at ``lo``, +1 at ``hi``, 0 free; ``z`` is set to the bounds held).
+    """Minimise `1/2 z'Hz + q'z` over `lo <= z <= hi` by the primal active-set method from the feasible `z` with
+    the working set `W` (int8: -1 held at `lo`, +1 at `hi`, 0 free; `z` is set to the bounds held).
 
-    Each iteration minimises over the free entries with the held ones ``A`` fixed, steps to that minimiser as far as
+    Each iteration minimises over the free entries with the held ones `A` fixed, steps to that minimiser as far as
     the bounds allow (holding the first bound met), and at a minimiser drops the held bound whose multiplier has the
-    wrong sign (most negative first). The minimiser with ``A`` held: with ``use_inverse`` (``Hinv = H^-1`` and the
-    unconstrained minimiser ``zu = -H^-1 q`` given) and no more bounds held than free, by the Schur complement of the
-    held block, ``mu = (Hinv_AA)^-1 (z_A - zu_A)``, ``z = zu + Hinv_:A mu``, the gradient on the held ones
-    ``g_A = mu`` (a Cholesky factor of the held block); else by the free block ``H_FF z_F = -(q_F + H_FA z_A)`` (a
+    wrong sign (most negative first). The minimiser with `A` held: with `use_inverse` (`Hinv = H^-1` and the
+    unconstrained minimiser `zu = -H^-1 q` given) and no more bounds held than free, by the Schur complement of the
+    held block, `mu = (Hinv_AA)^-1 (z_A - zu_A)`, `z = zu + Hinv_:A mu`, the gradient on the held ones
+    `g_A = mu` (a Cholesky factor of the held block); else by the free block `H_FF z_F = -(q_F + H_FA z_A)` (a
     Cholesky factor of the free block). The factor is made once per call and then updated as the sets change: a
-    variable joining its block appends a row, one leaving it is deleted by Givens rotations (``O(n^2)`` each); the
+    variable joining its block appends a row, one leaving it is deleted by Givens rotations (`O(n^2)` each); the
     blocks keep the order in which their variables joined. The other block is factored afresh when it becomes the
-    smaller by more than :data:`SWITCH_MARGIN`. Returns ``(iterations, converged)``; ``z`` and ``W`` in place.
+    smaller by more than `SWITCH_MARGIN`. Returns `(iterations, converged)`; `z` and `W` in place.
     """
     n = z.shape[0]
     nf = 0
@@ -578,9 +578,9 @@ def box_qp(
 @njit(fastmath=_FAST, cache=True)
 def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, reach: Array, n_u: int, rows_per_step: int,
           sr: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
-    """``sr``: each soft row's signed excess ``s - b_hi`` above, ``s - b_lo`` below, else 0, with ``s = A_s z`` (a row
-    of predicted step ``j`` (1-based) depends on the first ``j`` moves only: ``A_s`` is block lower triangular). A row
-    whose limits lie beyond its ``reach`` (the largest ``|A_s z|`` the bounds allow) is within them: not summed.
+    """`sr`: each soft row's signed excess `s - b_hi` above, `s - b_lo` below, else 0, with `s = A_s z` (a row
+    of predicted step `j` (1-based) depends on the first `j` moves only: `A_s` is block lower triangular). A row
+    whose limits lie beyond its `reach` (the largest `|A_s z|` the bounds allow) is within them: not summed.
     Returns whether any row is beyond a limit."""
     any_out = False
     for r in range(b_lo.shape[0]):
@@ -603,13 +603,13 @@ def solve_compiled(
     rho: Array, reach: Array, x: Array, z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool,
     work: tuple[Any, ...],
 ) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
-    """The MPC problem's minimiser ``z`` (nz,) at the design state ``x`` (nx,) (module doc), in place.
+    """The MPC problem's minimiser `z` (nz,) at the design state `x` (nx,) (module doc), in place.
 
-    ``z`` (nz,), ``W`` (nz,) int8 and ``V`` (ns,) int8 (+1 above its upper limit, -1 below its lower, 0 within) hold
-    the previous sample's solution, working set and penalised soft rows; ``warm``: shift them one step (the last move
-    repeated) and start there, else start cold. ``work``: :func:`solver_work` (its ``sr`` holds the soft rows' signed
-    excess at the solution after the call). Returns ``(inner iterations, outer iterations, converged, active)`` with
-    ``active`` whether any constraint shaped the solution (a bound held or a soft row penalised).
+    `z` (nz,), `W` (nz,) int8 and `V` (ns,) int8 (+1 above its upper limit, -1 below its lower, 0 within) hold
+    the previous sample's solution, working set and penalised soft rows; `warm`: shift them one step (the last move
+    repeated) and start there, else start cold. `work`: `solver_work` (its `sr` holds the soft rows' signed
+    excess at the solution after the call). Returns `(inner iterations, outer iterations, converged, active)` with
+    `active` whether any constraint shaped the solution (a bound held or a soft row penalised).
     """
     Hv, qv, b_lo, b_hi, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen, dinv = work
     nz = z.shape[0]
@@ -824,8 +824,8 @@ def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
 @njit(fastmath=_FAST, cache=True)
 def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Array, x: Array, z: Array, sr: Array,
                  g: Array) -> float:  # fmt: skip  # pragma: no cover - compiled
-    """:func:`kkt_residual` in the kernel, with the soft rows' signed excess ``sr`` at ``z`` given
-    (:meth:`MpcProblem.excess`; the solver leaves it in its work buffer); ``g`` (nz,): a work buffer for the gradient."""
+    """`kkt_residual` in the kernel, with the soft rows' signed excess `sr` at `z` given
+    (`MpcProblem.excess`; the solver leaves it in its work buffer); `g` (nz,): a work buffer for the gradient."""
     nz, ns, nx = z.shape[0], sr.shape[0], x.shape[0]
     q_max = 0.0
     hz_max = 0.0
@@ -863,7 +863,7 @@ def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Arra
 
 
 def kernel_arrays(problem: MpcProblem | None, nx: int) -> MpcArrays:
-    """The kernel's record of a predictive law (``problem``), or an empty one (``None``: no QP; ``nx`` design states)."""
+    """The kernel's record of a predictive law (`problem`), or an empty one (`None`: no QP; `nx` design states)."""
     if problem is None or not problem.constrained:  # (no constraint: the law is -K x exactly)
         e1, e2 = np.zeros(0), np.zeros((0, nx))
         return MpcArrays(on=False, H=np.zeros((0, 0)), Hinv=np.zeros((0, 0)), F=e2, G=e2, lo=e1, hi=e1,

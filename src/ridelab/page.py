@@ -1,8 +1,8 @@
-"""``ridelab report``: one self-contained HTML page of a run, for colleagues without Python.
+"""`ridelab report`: one self-contained HTML page of a run, for colleagues without Python.
 
-The page (Jinja2 template ``templates/report.html.j2``) holds the scenario, the change against passive beside the
+The page (Jinja2 template `templates/report.html.j2`) holds the scenario, the change against passive beside the
 paper's published values, the RMS values, ISO 2631 comfort, the estimator's consistency, margins, robustness when
-a ``robustness.json`` is there, plant events and fault degradation when present, and every figure of the run
+a `robustness.json` is there, plant events and fault degradation when present, and every figure of the run
 embedded as PNG data: no network, no scripts.
 """
 
@@ -33,9 +33,9 @@ def consistency_reason(entry: dict[str, Any], c: dict[str, Any]) -> str:
     Parameters
     ----------
     entry : dict
-        The controller's block of ``metrics.json`` (``controllers.<name>``).
+        The controller's block of `metrics.json` (`controllers.<name>`).
     c : dict
-        One of its consistency checks (``estimation.consistency`` or ``consistency_design_model``).
+        One of its consistency checks (`estimation.consistency` or `consistency_design_model`).
 
     Returns
     -------
@@ -75,7 +75,7 @@ def _f(v: Any, fmt: str = ".4g") -> str:
 
 
 def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures: dict[str, bytes], source: str) -> dict[str, Any]:
-    """The template's values from a run's ``metrics.json`` (and ``robustness.json``) and its figures."""
+    """The template's values from a run's `metrics.json` (and `robustness.json`) and its figures."""
     from ridelab import __version__
     from ridelab.models.registry import MODELS
     from ridelab.report import unit, vertical_signal
@@ -173,7 +173,7 @@ def _band(b: Any) -> str:
 
 
 def _summary(ctrl: dict[str, Any], changed: list[str], vertical: str) -> str:
-    """One sentence per controller: its change of ``vertical`` (the body acceleration) and its disk margin."""
+    """One sentence per controller: its change of `vertical` (the body acceleration) and its disk margin."""
     parts = []
     for c in changed:
         ch = ctrl[c].get("change_pct_exact") or ctrl[c].get("change_pct") or {}
@@ -194,7 +194,7 @@ def render(ctx: dict[str, Any]) -> str:
 
 
 def from_folder(folder: Path) -> str:
-    """The page of a run folder (``metrics.json``, optionally ``robustness.json``, and the figures there)."""
+    """The page of a run folder (`metrics.json`, optionally `robustness.json`, and the figures there)."""
     folder = Path(folder)
     metrics = json.loads((folder / "metrics.json").read_text(encoding="utf-8"))
     rob_path = folder / "robustness.json"
@@ -203,7 +203,7 @@ def from_folder(folder: Path) -> str:
     return render(context(metrics, robustness, figures, str(folder)))
 
 
-#: Figures of an estimate folder (``ridelab estimate``) and their captions, in page order.
+#: Figures of an estimate folder (`ridelab estimate`) and their captions, in page order.
 ESTIMATE_FIGURES = {
     "fig_log_states.png": "Estimated states (smoothed with ±2σ, filtered) beside the measured sensors (offsets removed).",
     "fig_log_innovations.png": "Innovations with their ±2σ.",
@@ -213,7 +213,7 @@ ESTIMATE_FIGURES = {
 
 
 def estimate_context(doc: dict[str, Any], figures: dict[str, bytes], source: str) -> dict[str, Any]:
-    """The estimate template's values from ``estimate.json`` and its figures."""
+    """The estimate template's values from `estimate.json` and its figures."""
     from ridelab import __version__
 
     c = doc["consistency"]
@@ -243,7 +243,7 @@ def estimate_context(doc: dict[str, Any], figures: dict[str, bytes], source: str
 
 
 def from_estimate_folder(folder: Path) -> str:
-    """The page of an estimate folder (``estimate.json`` and the figures there)."""
+    """The page of an estimate folder (`estimate.json` and the figures there)."""
     import jinja2
 
     folder = Path(folder)

@@ -1,12 +1,12 @@
 """Independent parts of one command at the same time, in forked worker processes (one per part, the first part here).
 
-``ridelab run`` has parts that need none of each other's results: the
+`ridelab run` has parts that need none of each other's results: the
 estimators' Monte Carlo checks and the simulation with its metrics; the
 figures and the CSV. Threads would not help (most of that time is spent holding
 Python's interpreter lock); forked processes share the parent's memory
 copy-on-write, so a part needs no input copied, only its result sent back
-(pickled, through a pipe). Where ``os.fork`` does not exist (Windows), with one
-core, or with ``RIDELAB_WORKERS=1`` in the environment, the parts run one after
+(pickled, through a pipe). Where `os.fork` does not exist (Windows), with one
+core, or with `RIDELAB_WORKERS=1` in the environment, the parts run one after
 the other in this process, with the same results. While parts run side by side
 every process uses one BLAS thread (threadpoolctl).
 """
@@ -28,7 +28,7 @@ WORKERS_ENV = "RIDELAB_WORKERS"
 
 
 def workers() -> int:
-    """Processes a command may use: ``RIDELAB_WORKERS`` if set, else the cores (1 without ``os.fork``)."""
+    """Processes a command may use: `RIDELAB_WORKERS` if set, else the cores (1 without `os.fork`)."""
     if not hasattr(os, "fork"):
         return 1
     value = os.environ.get(WORKERS_ENV, "").strip()
@@ -41,7 +41,7 @@ def workers() -> int:
 
 
 def in_parallel(parts: Sequence[Callable[[], Any]]) -> list[Any]:
-    """The results of ``parts`` (functions of no arguments), in order.
+    """The results of `parts` (functions of no arguments), in order.
 
     The first part runs in this process, each other in a child forked before it
     starts; a part that raises raises here (after every child has ended). Parts
@@ -106,7 +106,7 @@ def _forked(parts: Sequence[Callable[[], Any]]) -> list[Any]:
 
 
 def map_parallel(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
-    """``[fn(x) for x in items]``, the items dealt in contiguous chunks to one process per core (:func:`in_parallel`).
+    """`[fn(x) for x in items]`, the items dealt in contiguous chunks to one process per core (`in_parallel`).
 
     For many independent evaluations of a few milliseconds each (a tuning sample, a sensor set): one fork per core,
     not per item.

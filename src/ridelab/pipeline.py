@@ -1,15 +1,15 @@
-"""From a scenario to its results: the library form of ``ridelab run`` and ``ridelab analyze``.
+"""From a scenario to its results: the library form of `ridelab run` and `ridelab analyze`.
 
 The loop's rooms, in the order a run visits them:
-:mod:`ridelab.design` (models and controllers, checked before anything runs),
-:mod:`ridelab.draws` (the seed's streams, roads and sensor noise),
-:mod:`ridelab.scenario_simulation` (every controller on the truth plant),
-:mod:`ridelab.exact` (exact statistics), :mod:`ridelab.checks` (the
-estimators' Monte Carlo checks) and :mod:`ridelab.document` (``metrics.json``).
-:func:`run` visits them one after the other in this process; a caller with
-cores to spare (the command line) runs :func:`simulated` and
-:func:`ridelab.checks.estimator_checks` side by side and joins them with
-:func:`joined`.
+`ridelab.design` (models and controllers, checked before anything runs),
+`ridelab.draws` (the seed's streams, roads and sensor noise),
+`ridelab.scenario_simulation` (every controller on the truth plant),
+`ridelab.exact` (exact statistics), `ridelab.checks` (the
+estimators' Monte Carlo checks) and `ridelab.document` (`metrics.json`).
+`run` visits them one after the other in this process; a caller with
+cores to spare (the command line) runs `simulated` and
+`ridelab.checks.estimator_checks` side by side and joins them with
+`joined`.
 """
 
 from __future__ import annotations
@@ -40,9 +40,9 @@ class RunResult:
     trajectories : dict of str to Trajectory
         Per controller.
     metrics : dict
-        The ``metrics.json`` document.
+        The `metrics.json` document.
     checks : dict of str to dict of str to Consistency
-        Per estimating controller, the estimator checks (``"plant"``, ``"design-model"``).
+        Per estimating controller, the estimator checks (`"plant"`, `"design-model"`).
     """
 
     design: Design
@@ -53,13 +53,13 @@ class RunResult:
 
     @property
     def start(self) -> int:
-        """First sample index of the statistics (after ``discard``)."""
+        """First sample index of the statistics (after `discard`)."""
         s = self.design.scenario.simulation
         return first_index(s.dt, s.discard)
 
 
 def kernels_for(d: Design) -> list[str]:
-    """The compiled kernels (:data:`ridelab.compiled.KERNELS`) a run of ``d`` calls: the road's, the fixed loop and
+    """The compiled kernels (`ridelab.compiled.KERNELS`) a run of `d` calls: the road's, the fixed loop and
     the filter schedule (the Monte Carlo check's design-model filter) always; the general loop for a nonlinear plant,
     sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result)."""
     sc = d.scenario
@@ -72,7 +72,7 @@ def kernels_for(d: Design) -> list[str]:
 
 
 def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
-    """Tiny calls that compile the kernels ``names`` (default :func:`kernels_for`; each compile writes numba's on-disk
+    """Tiny calls that compile the kernels `names` (default `kernels_for`; each compile writes numba's on-disk
     cache), for a caller whose cache misses them to run side by side in worker processes: the road's (a 3-step road),
     the fixed loop (3 steps on a held road), the filter schedule (2 steps), the general loop (3 steps of the
     scenario's truth plant). Best effort: a kernel they miss compiles on its first real call."""
@@ -103,7 +103,7 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:
-    """Every controller simulated (:func:`ridelab.scenario_simulation.simulate_scenario`) and its ``metrics.json``
+    """Every controller simulated (`ridelab.scenario_simulation.simulate_scenario`) and its `metrics.json`
     document without the estimator checks."""
     sim = simulate_scenario(d)
     metrics = metrics_document(d, sim.trajectories, None)
@@ -112,7 +112,7 @@ def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:
 
 
 def joined(d: Design, sim: tuple[Simulated, dict[str, Any]], checks: dict[str, dict[str, Consistency]] | None) -> RunResult:
-    """The :class:`RunResult` of a simulation (:func:`simulated`) and its estimator checks (or None)."""
+    """The `RunResult` of a simulation (`simulated`) and its estimator checks (or None)."""
     simulation, metrics = sim
     if checks is not None:
         add_consistency(metrics, checks)
@@ -152,7 +152,7 @@ def run(sc: Scenario) -> RunResult:
 
 @dataclass(frozen=True)
 class AnalysisResult:
-    """An analysed scenario: the design and its exact-only ``metrics.json`` document."""
+    """An analysed scenario: the design and its exact-only `metrics.json` document."""
 
     design: Design
     metrics: dict[str, Any]
@@ -161,8 +161,8 @@ class AnalysisResult:
 def analyze(sc: Scenario) -> AnalysisResult:
     """Exact statistics, comfort and predicted estimation quality without simulating.
 
-    The document has the layout of :func:`run`, with ``rms_exact`` and
-    without the simulated ``rms``.
+    The document has the layout of `run`, with `rms_exact` and
+    without the simulated `rms`.
     """
     d = design(sc)
     return AnalysisResult(design=d, metrics=metrics_document(d, None, None))

@@ -1,14 +1,14 @@
 """Figures (the only module that imports matplotlib).
 
-* :func:`fig_performance` — like the paper's Fig. 2: the five performance
+* `fig_performance` — like the paper's Fig. 2: the five performance
   outputs, passive vs every controller, over time.
-* :func:`fig_estimation` — true vs Kalman-estimated design states (every estimating controller).
-* :func:`fig_frequency_response` — road-to-output magnitude, modes marked.
-* :func:`fig_psd` — simulated (Welch) over exact response PSDs.
-* :func:`fig_consistency` — NEES/NIS against their bands, innovation whiteness.
-* :func:`fig_robustness` — parameter sweep and input sensitivity.
-* :func:`fig_road_psd` — a profile's ISO 8608 PSD, its fit, the class bands.
-* :func:`fig_iri` — a profile's IRI along the road.
+* `fig_estimation` — true vs Kalman-estimated design states (every estimating controller).
+* `fig_frequency_response` — road-to-output magnitude, modes marked.
+* `fig_psd` — simulated (Welch) over exact response PSDs.
+* `fig_consistency` — NEES/NIS against their bands, innovation whiteness.
+* `fig_robustness` — parameter sweep and input sensitivity.
+* `fig_road_psd` — a profile's ISO 8608 PSD, its fit, the class bands.
+* `fig_iri` — a profile's IRI along the road.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ _ANGLES = ("phi", "theta")
 
 
 def _signal_unit(name: str) -> tuple[str, float]:
-    """Display unit and scale of an output (:func:`ridelab.models.vehicle.signal_unit`; deflections in mm)."""
+    """Display unit and scale of an output (`ridelab.models.vehicle.signal_unit`; deflections in mm)."""
     from ridelab.models.vehicle import signal_unit
 
     u = signal_unit(name)
@@ -43,8 +43,8 @@ def _signal_unit(name: str) -> tuple[str, float]:
 
 
 def _state_unit(name: str) -> tuple[str, float]:
-    """Display unit and scale of a design state, by its name: angles (``phi``, ``theta``) mrad, their rates rad/s,
-    displacements and road heights mm, velocities m/s, actuator forces (``F...``) N."""
+    """Display unit and scale of a design state, by its name: angles (`phi`, `theta`) mrad, their rates rad/s,
+    displacements and road heights mm, velocities m/s, actuator forces (`F...`) N."""
     if name.startswith("F"):
         return "N", 1.0
     if name in _ANGLES:
@@ -55,7 +55,7 @@ def _state_unit(name: str) -> tuple[str, float]:
 
 
 def _subplots(*args: Any, **kwargs: Any) -> tuple[Any, Any]:
-    """``plt.subplots`` with fixed margins and gaps in inches (a layout engine draws every figure twice or more to
+    """`plt.subplots` with fixed margins and gaps in inches (a layout engine draws every figure twice or more to
     place it; these figures have known contents)."""
     fig, axes = plt.subplots(*args, **kwargs)
     w, h = fig.get_size_inches()
@@ -130,7 +130,7 @@ def fig_performance(
     signals : tuple of str
         The outputs drawn (the vehicle's performance outputs).
     start : int
-        First sample shown (after ``discard``).
+        First sample shown (after `discard`).
     path : Path
         PNG to write.
     seconds : float
@@ -168,7 +168,7 @@ def fig_estimation(
     Parameters
     ----------
     trajs : list of Trajectory
-        Each with ``x_est``.
+        Each with `x_est`.
     states_of : list of tuple of str
         The names of each run's estimated states.
     road_states : tuple of str
@@ -229,7 +229,7 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     """Road-to-output magnitude, 0.1-30 Hz, log axes, passive / LQR / LQG (the road in phase on every wheel track).
 
     Body acceleration and the body's rotations (pitch, roll) per metre of road,
-    suspension deflection per metre, dynamic tyre load ``kt |zu - q|`` per metre
+    suspension deflection per metre, dynamic tyre load `kt |zu - q|` per metre
     (every corner); the modal frequencies marked.
     """
     from ridelab.analysis import frequency_response
@@ -350,7 +350,7 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
 
 
 def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path, signal: str) -> None:
-    """The change of ``signal`` (the body acceleration) vs parameter factor (unstable points marked) and
+    """The change of `signal` (the body acceleration) vs parameter factor (unstable points marked) and
     sigma_max(S)."""
     params = list(dict.fromkeys(p.parameter for p in points))
     fig, axes = _subplots(2, 3, figsize=(13, 7))
@@ -450,8 +450,8 @@ def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
 
 def fig_road_psd(fits: dict[str, Iso8608Fit], path: Path, title: str = "") -> None:
     """ISO 8608 displacement PSD of one or two wheel tracks (Welch, the one-third-octave band values, the fitted
-    line over its band) over the class boundaries drawn as ISO 8608 draws them: lines ``G (n/n0)^-2`` at each class's
-    lower and upper bounds of ``Gd(n0)``, the class letters between them."""
+    line over its band) over the class boundaries drawn as ISO 8608 draws them: lines `G (n/n0)^-2` at each class's
+    lower and upper bounds of `Gd(n0)`, the class letters between them."""
     from ridelab.road import ISO_CLASSES
     from ridelab.roughness import ISO_BAND, N0
 
@@ -507,7 +507,7 @@ def fig_iri(iris: dict[str, IriResult], path: Path, title: str = "") -> None:
 def fig_log_states(t: np.ndarray, names: list[str], smoothed: np.ndarray, std: np.ndarray, filtered: np.ndarray,
                    measured: dict[str, np.ndarray], path: Path) -> None:  # fmt: skip
     """A log's estimated states (smoothed with its ±2σ band, filtered thin) beside the measured sensors (offsets
-    removed): ``smoothed``, ``std``, ``filtered`` (n, len(names)); ``measured`` by sensor name (n,)."""
+    removed): `smoothed`, `std`, `filtered` (n, len(names)); `measured` by sensor name (n,)."""
     rows = max(len(names), len(measured))
     fig, axes = _subplots(rows, 2, figsize=(12.0, 1.9 * rows + 1.0), sharex=True, squeeze=False)
     for i, s in enumerate(names):
@@ -540,7 +540,7 @@ def fig_log_states(t: np.ndarray, names: list[str], smoothed: np.ndarray, std: n
 
 
 def fig_log_innovations(t: np.ndarray, sensors: tuple[str, ...], nu: np.ndarray, nu_std: np.ndarray, path: Path) -> None:
-    """Each sensor's innovation ``y - y(k|k-1)`` with its ±2σ (from the filter's ``S``); NaN where missing."""
+    """Each sensor's innovation `y - y(k|k-1)` with its ±2σ (from the filter's `S`); NaN where missing."""
     fig, axes = _subplots(len(sensors), 1, figsize=(10.0, 1.7 * len(sensors) + 1.0), sharex=True, squeeze=False)
     for i, s in enumerate(sensors):
         ax = axes[i, 0]
@@ -599,7 +599,7 @@ def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: 
 
 def fig_identified_psd(pairs: list[Any], path: Path) -> None:
     """Each sensor's PSD in every log, measured (the segments' mean tapered periodogram) beside the identified
-    model's expectation of it (``ridelab.identification.SpectraPair``)."""
+    model's expectation of it (`ridelab.identification.SpectraPair`)."""
     from ridelab.models.vehicle import signal_unit
 
     sensors = list(dict.fromkeys(s for p in pairs for s in p.sensors))
@@ -626,11 +626,11 @@ def fig_identified_psd(pairs: list[Any], path: Path) -> None:
 
 
 def fig_mpc_limits(rows: list[dict[str, Any]], path: str | Path, title: str = "") -> None:
-    """Each controller against the actuator's force limit (``benchmarks/bench_mpc.py``'s table): the body
+    """Each controller against the actuator's force limit (`benchmarks/bench_mpc.py`'s table): the body
     acceleration's change against passive [%], the bump-stop contacts and the LQ cost rate of the run.
 
-    ``rows``: dicts with ``limit_n`` (None: unlimited), ``controller``, ``body_acc_pct``, ``bump_stop_contacts``,
-    ``lq_cost_per_s``."""
+    `rows`: dicts with `limit_n` (None: unlimited), `controller`, `body_acc_pct`, `bump_stop_contacts`,
+    `lq_cost_per_s`."""
     limits = list(dict.fromkeys(r["limit_n"] for r in rows))
     finite = [lim for lim in limits if lim is not None]
     x_of = {lim: (lim if lim is not None else 2.0 * max(finite, default=1000.0)) for lim in limits}

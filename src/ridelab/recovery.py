@@ -2,16 +2,16 @@
 
 The LQG loop broken at the actuators can have almost no margin (Doyle 1978:
 "guaranteed margins for LQG regulators — there are none"). Adding fictitious
-white force noise of intensity ``q^2`` [N^2 s] at each actuator to the
-filter's process noise, ``Qc = G W G' + q^2 Bu Bu'`` (see
-:func:`ridelab.estimation.kalman`), makes the filter trust the model less
-where the force enters; as ``q`` grows the loop transfer at the plant input
+white force noise of intensity `q^2` [N^2 s] at each actuator to the
+filter's process noise, `Qc = G W G' + q^2 Bu Bu'` (see
+`ridelab.estimation.kalman`), makes the filter trust the model less
+where the force enters; as `q` grows the loop transfer at the plant input
 approaches that of the full-state LQR.
 
-``ltr = "auto"`` chooses the smallest level on :data:`LTR_GRID` (0, then 20
+`ltr = "auto"` chooses the smallest level on `LTR_GRID` (0, then 20
 levels per decade from 1 to 1e7 N s^0.5) whose exact multiloop disk margin
-(:func:`ridelab.margins.disk_margin`) reaches the target, by bisection on
-the grid (the margin rises with ``q``; the tests check that on this grid).
+(`ridelab.margins.disk_margin`) reaches the target, by bisection on
+the grid (the margin rises with `q`; the tests check that on this grid).
 """
 
 from __future__ import annotations
@@ -26,32 +26,32 @@ from ridelab.errors import DesignError
 from ridelab.margins import disk_margin
 from ridelab.models.statespace import StateSpace
 
-#: Recovery levels ``q`` [N s^0.5] that ``ltr = "auto"`` chooses from.
+#: Recovery levels `q` [N s^0.5] that `ltr = "auto"` chooses from.
 LTR_GRID = np.concatenate([[0.0], 10.0 ** (np.arange(0, 141) / 20.0)])
-#: Default target of ``ltr = "auto"``.
+#: Default target of `ltr = "auto"`.
 DEFAULT_DISK_MARGIN = 0.5
 
 
 @dataclass(frozen=True)
 class Recovery:
-    """Result of :func:`auto_recovery`.
+    """Result of `auto_recovery`.
 
     Parameters
     ----------
     level : float
-        Chosen ``q`` [N s^0.5].
+        Chosen `q` [N s^0.5].
     disk_margin : float
-        Multiloop disk margin at ``level``.
+        Multiloop disk margin at `level`.
     target : float
         The target disk margin.
     previous_level : float or None
-        The next smaller level on the grid (None if ``level`` is the first).
+        The next smaller level on the grid (None if `level` is the first).
     previous_disk_margin : float or None
         Its disk margin (below the target).
     evaluations : int
         Filter designs and margin computations used.
     design : ControllerDesign
-        The controller at ``level``.
+        The controller at `level`.
     disk_margin_without : float
         The disk margin with no recovery (level 0).
     """
@@ -69,12 +69,12 @@ class Recovery:
 def auto_recovery(
     build: Callable[[float], ControllerDesign], vehicle: StateSpace, dt: float, target: float, key: str
 ) -> Recovery:
-    """The smallest level of :data:`LTR_GRID` whose disk margin reaches ``target``.
+    """The smallest level of `LTR_GRID` whose disk margin reaches `target`.
 
     Parameters
     ----------
     build : callable
-        ``q`` [N s^0.5] to the controller designed with that recovery level.
+        `q` [N s^0.5] to the controller designed with that recovery level.
     vehicle : StateSpace
         The truth vehicle of the margins.
     dt : float

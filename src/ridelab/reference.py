@@ -1,7 +1,7 @@
 """The documentation's reference pages, generated from the code so that they cannot drift from it: the command line
-from the typer app (:func:`cli_reference`) and the scenario file from its pydantic schema (:func:`scenario_reference`).
+from the typer app (`cli_reference`) and the scenario file from its pydantic schema (`scenario_reference`).
 
-``docs/hooks.py`` writes them into the site at build time (``mkdocs build``); ``tests/test_docs.py`` checks that
+`docs/hooks.py` writes them into the site at build time (`mkdocs build`); `tests/test_docs.py` checks that
 every command, option, section and key is there.
 """
 
@@ -32,7 +32,7 @@ SECTIONS: dict[str, str] = {
 
 
 def _type_name(annotation: Any) -> str:
-    """A readable name of a field's type (``float``, ``int >= 1``, ``"a" | "b"``, ``list of float``, ...)."""
+    """A readable name of a field's type (`float`, `int >= 1`, `"a" | "b"`, `list of float`, ...)."""
     origin = typing.get_origin(annotation)
     args = typing.get_args(annotation)
     if origin is typing.Annotated:
@@ -55,7 +55,7 @@ def _type_name(annotation: Any) -> str:
 
 
 def _bounds(f: FieldInfo) -> str:
-    """The range a field allows (``> 0``, ``0 .. 1``), from its constraints (also those inside its annotation)."""
+    """The range a field allows (`> 0`, `0 .. 1`), from its constraints (also those inside its annotation)."""
     found: list[str] = []
 
     def visit(meta: Any) -> None:
@@ -109,7 +109,7 @@ def model_table(model: type[BaseModel]) -> str:
 
 def scenario_reference() -> str:
     """The scenario file's reference page (markdown): every section and key with its type, default, range and unit,
-    from :class:`ridelab.config.Scenario`."""
+    from `ridelab.config.Scenario`."""
     from ridelab.config import ControllerSection, FaultSection, Scenario
 
     out = [
@@ -166,7 +166,7 @@ def _commands(group: Any, prefix: str) -> list[tuple[str, Any]]:
 
 def cli_reference() -> str:
     """The command line's reference page (markdown): every command with its help, arguments and options, from the
-    typer app :data:`ridelab.cli.app`."""
+    typer app `ridelab.cli.app`."""
     import typer.main
 
     from ridelab.cli import app

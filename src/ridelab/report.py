@@ -1,6 +1,6 @@
 """Writing a run's outputs (docs/reference/outputs.md) and the terminal table.
 
-Outputs are written into a temporary folder beside ``DIR`` and moved in only
+Outputs are written into a temporary folder beside `DIR` and moved in only
 when all of them are complete, so a failure never leaves a half-written file.
 """
 
@@ -40,18 +40,18 @@ FIG_ESTIMATION = "fig_estimation.png"
 
 
 def unit(signal: str) -> str:
-    """The unit of a reported signal for the tables (:func:`ridelab.models.vehicle.signal_unit`, squares as ²)."""
+    """The unit of a reported signal for the tables (`ridelab.models.vehicle.signal_unit`, squares as ²)."""
     return signal_unit(signal).replace("^2", "²")
 
 
 def timeseries(result: RunResult) -> tuple[list[str], np.ndarray]:
-    """Columns and rows of ``timeseries.csv``: one row per step after discard.
+    """Columns and rows of `timeseries.csv`: one row per step after discard.
 
     Returns
     -------
     header : list of str
-        ``t``, the road under each tyre (the vehicle's road inputs: half car ``road_front, road_rear``),
-        ``<controller>.<signal>...``.
+        `t`, the road under each tyre (the vehicle's road inputs: half car `road_front, road_rear`),
+        `<controller>.<signal>...`.
     data : array, shape (n_rows, n_columns)
     """
     k0 = result.start
@@ -73,8 +73,8 @@ Drawer = Callable[[Path], None]
 
 
 def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()) -> tuple[dict[str, Any], list[Path]]:
-    """``ridelab analyze``'s outputs: the exact-only ``metrics.json`` of ``design`` computed while the ``figures``
-    are drawn (:func:`drawing_parts`), all written atomically into ``out_dir``; returns the document and the files."""
+    """`ridelab analyze`'s outputs: the exact-only `metrics.json` of `design` computed while the `figures`
+    are drawn (`drawing_parts`), all written atomically into `out_dir`; returns the document and the files."""
     from ridelab.document import metrics_document
 
     def document(tmp: Path) -> dict[str, Any]:
@@ -97,8 +97,8 @@ def _write_json(doc: dict[str, Any], path: Path) -> None:
 
 
 def drawing_parts(figures: Sequence[Drawer], folder: Path) -> list[Callable[[], None]]:
-    """The figures as parts for :func:`ridelab.parallel.in_parallel`: dealt round-robin to one part per core (each
-    part loads matplotlib once and draws its figures into ``folder``)."""
+    """The figures as parts for `ridelab.parallel.in_parallel`: dealt round-robin to one part per core (each
+    part loads matplotlib once and draws its figures into `folder`)."""
     n = min(len(figures), max(1, workers()))
     groups = [list(figures[i::n]) for i in range(n)]
 
@@ -113,7 +113,7 @@ def drawing_parts(figures: Sequence[Drawer], folder: Path) -> list[Callable[[], 
 
 
 def write_files(out_dir: Path, fill: Callable[[Path], None]) -> list[Path]:
-    """Let ``fill(folder)`` write files into a temporary folder, then move them into ``out_dir``."""
+    """Let `fill(folder)` write files into a temporary folder, then move them into `out_dir`."""
     out_dir = Path(out_dir)
     parent = out_dir.resolve().parent
     parent.mkdir(parents=True, exist_ok=True)
@@ -130,14 +130,14 @@ def write_files(out_dir: Path, fill: Callable[[Path], None]) -> list[Path]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
-#: Formats of the time series (``ridelab run --timeseries``).
+#: Formats of the time series (`ridelab run --timeseries`).
 TIMESERIES_FORMATS = ("csv", "parquet")
 TIMESERIES_PARQUET = "timeseries.parquet"
 
 
 def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: int = 1) -> Path:
-    """The time series into ``folder``: ``timeseries.csv`` (9 significant digits) or ``timeseries.parquet`` (float64
-    columns, lossless: byte-stream split and zstd, about half the CSV's size on the paper run), every ``every``-th
+    """The time series into `folder`: `timeseries.csv` (9 significant digits) or `timeseries.parquet` (float64
+    columns, lossless: byte-stream split and zstd, about half the CSV's size on the paper run), every `every`-th
     step after discard."""
     header, data = timeseries(result)
     data = data[:: max(1, int(every))]
@@ -161,13 +161,13 @@ def write_outputs(
     every: int = 1,
     ready: Path | None = None,
 ) -> list[Path]:
-    """Write ``metrics.json``, the time series (:func:`write_timeseries`) and the figures into ``out_dir``.
+    """Write `metrics.json`, the time series (`write_timeseries`) and the figures into `out_dir`.
 
     Everything is written to a temporary folder first and moved into
-    ``out_dir`` at the end; on any failure ``out_dir`` is left as it was. The
-    figures are drawn beside the time series (:func:`drawing_parts`). Files already written into the folder
-    ``ready`` while the run was computed (the time series once simulated, the frequency response from the design alone:
-    :func:`ready_parts`) are moved in, not written again.
+    `out_dir` at the end; on any failure `out_dir` is left as it was. The
+    figures are drawn beside the time series (`drawing_parts`). Files already written into the folder
+    `ready` while the run was computed (the time series once simulated, the frequency response from the design alone:
+    `ready_parts`) are moved in, not written again.
 
     Returns
     -------
@@ -191,12 +191,12 @@ def write_outputs(
 
 
 def timeseries_name(fmt: str) -> str:
-    """The time series' file name in format ``fmt`` (:data:`TIMESERIES_FORMATS`)."""
+    """The time series' file name in format `fmt` (`TIMESERIES_FORMATS`)."""
     return TIMESERIES_FILE if fmt == "csv" else TIMESERIES_PARQUET
 
 
 def run_figures(result: RunResult, skip: Sequence[str] = ()) -> list[Drawer]:
-    """Every figure of a run but those named in ``skip`` (file names, drawn already), the most expensive first, so
+    """Every figure of a run but those named in `skip` (file names, drawn already), the most expensive first, so
     that dealing them out balances the parts (matplotlib is loaded by the part that draws)."""
     plots = _Plots()
     d = result.design
@@ -219,7 +219,7 @@ def run_figures(result: RunResult, skip: Sequence[str] = ()) -> list[Drawer]:
 
 
 class _Plots:
-    """:mod:`ridelab.plots` loaded on first use (so that only the process that draws loads matplotlib)."""
+    """`ridelab.plots` loaded on first use (so that only the process that draws loads matplotlib)."""
 
     def __getattr__(self, name: str) -> Any:
         from ridelab import plots
@@ -228,7 +228,7 @@ class _Plots:
 
 
 def analysis_figures(design: Design, controllers: list[str]) -> list[Drawer]:
-    """The figures of ``ridelab analyze``."""
+    """The figures of `ridelab analyze`."""
     plots = _Plots()
     return [lambda folder: plots.fig_frequency_response(design, controllers, folder / FIG_FREQUENCY)]
 
@@ -480,8 +480,8 @@ def design_table(metrics: dict[str, Any]) -> Table:
 
 
 def vertical_signal(metrics: dict[str, Any]) -> str:
-    """The vehicle's vertical comfort signal (the body acceleration) of a ``metrics.json`` document: its
-    ``design.comfort_signals.vertical``; a document from before that key: the first reported signal (that one for
+    """The vehicle's vertical comfort signal (the body acceleration) of a `metrics.json` document: its
+    `design.comfort_signals.vertical`; a document from before that key: the first reported signal (that one for
     every vehicle)."""
     named = (metrics.get("design", {}).get("comfort_signals") or {}).get("vertical")
     if named:
@@ -544,10 +544,10 @@ def estimation_table(metrics: dict[str, Any]) -> Table | None:
 
 
 def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figures: bool = True) -> list[Path]:
-    """``ridelab road``'s outputs (docs/how-to/recorded-data.md), atomically into ``out_dir``: ``road.json`` (the document
-    ``doc``,
-    :func:`ridelab.roughness.road_document`) and, with ``figures``, the PSD with the class bands and the IRI along the
-    road of the ``tracks`` (track name to :class:`ridelab.roughness.TrackAnalysis`), drawn side by side."""
+    """`ridelab road`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`: `road.json` (the document
+    `doc`,
+    `ridelab.roughness.road_document`) and, with `figures`, the PSD with the class bands and the IRI along the
+    road of the `tracks` (track name to `ridelab.roughness.TrackAnalysis`), drawn side by side."""
     plots = _Plots()
     name = Path(str(doc.get("profile", ""))).name
 
@@ -564,7 +564,7 @@ def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figur
 
 
 def road_lines(doc: dict[str, Any]) -> list[str]:
-    """The terminal summary of ``road.json``: per track the ISO 8608 fit and class and the IRI."""
+    """The terminal summary of `road.json`: per track the ISO 8608 fit and class and the IRI."""
     out = [f"profile {doc['profile']}: {doc['length_m']:.6g} m at {doc['spacing_m']:.4g} m spacing"]
     for track, t in (("left" if "right" in doc else "track", doc), ("right", doc.get("right"))):
         if t is None:
@@ -578,7 +578,7 @@ def road_lines(doc: dict[str, Any]) -> list[str]:
     return out
 
 
-#: ``ridelab estimate``'s files (docs/how-to/recorded-data.md).
+#: `ridelab estimate`'s files (docs/how-to/recorded-data.md).
 STATES_FILE = "states.parquet"
 PROFILE_FILE = "road_profile.csv"
 ESTIMATE_FILE = "estimate.json"
@@ -588,8 +588,8 @@ FIG_LOG_ROAD = "fig_log_road.png"
 
 
 def states_table(result: Any) -> tuple[list[str], np.ndarray]:
-    """``states.parquet``'s columns: ``time_s``; per design state ``<state>``, ``<state>_std``, ``<state>_filtered``,
-    ``<state>_filtered_std``; per acceleration ``dd<state>`` and ``dd<state>_std`` (smoothed)."""
+    """`states.parquet`'s columns: `time_s`; per design state `<state>`, `<state>_std`, `<state>_filtered`,
+    `<state>_filtered_std`; per acceleration `dd<state>` and `dd<state>_std` (smoothed)."""
     est, model = result.estimate, result.model
     header, cols = ["time_s"], [result.log.t]
     for j in range(model.n_design):
@@ -604,8 +604,8 @@ def states_table(result: Any) -> tuple[list[str], np.ndarray]:
 
 
 def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
-    """``road_profile.csv``: ``distance_m``, ``height_m``, ``height_std_m`` (the first track), and for a second track
-    ``height_right_m``, ``height_right_std_m``."""
+    """`road_profile.csv`: `distance_m`, `height_m`, `height_std_m` (the first track), and for a second track
+    `height_right_m`, `height_right_std_m`."""
     est, model = result.estimate, result.model
     distance = next(iter(result.profiles.values())).distance
     header, cols = ["distance_m", "height_m", "height_std_m"], [distance, est.road[:, 0], est.road_std[:, 0]]
@@ -616,9 +616,9 @@ def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
 
 
 def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Path]:
-    """``ridelab estimate``'s outputs (docs/how-to/recorded-data.md), atomically into ``out_dir``: ``states.parquet``,
-    ``road_profile.csv``,
-    ``estimate.json`` and, with ``figures``, the states beside the sensors, the innovations, the road profile and
+    """`ridelab estimate`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`: `states.parquet`,
+    `road_profile.csv`,
+    `estimate.json` and, with `figures`, the states beside the sensors, the innovations, the road profile and
     (when the profile is long enough for it) its PSD against the ISO classes."""
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -658,7 +658,7 @@ def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Pat
 
 
 def estimate_lines(doc: dict[str, Any]) -> list[str]:
-    """The terminal summary of ``estimate.json``, the consistency verdict first."""
+    """The terminal summary of `estimate.json`, the consistency verdict first."""
     c = doc["consistency"]
     verdict = "CONSISTENT: " if c["consistent"] else "NOT consistent: "
     out = [verdict + c["reason"]]
@@ -688,8 +688,8 @@ FIG_IDENTIFIED_PSD = "fig_identified_psd.png"
 
 
 def write_identified(result: Any, out_dir: Path, figures: bool = True, header: str = "") -> list[Path]:
-    """``ridelab identify``'s outputs (docs/how-to/identification.md), atomically into ``out_dir``: ``identified.json``,
-    ``identified.toml`` (the scenario with the identified values) and, with ``figures``, the parameters against
+    """`ridelab identify`'s outputs (docs/how-to/identification.md), atomically into `out_dir`: `identified.json`,
+    `identified.toml` (the scenario with the identified values) and, with `figures`, the parameters against
     their starts and the sensors' measured PSD beside the identified model's."""
     from ridelab.identification import identified_toml
 
@@ -706,7 +706,7 @@ def write_identified(result: Any, out_dir: Path, figures: bool = True, header: s
 
 
 def identify_lines(doc: dict[str, Any]) -> list[str]:
-    """The terminal summary of ``identified.json``: whether the search converged, then each parameter."""
+    """The terminal summary of `identified.json`: whether the search converged, then each parameter."""
     out = [("CONVERGED: " if doc["converged"] else "NOT converged: ") + doc["message"]
            + f" ({doc['iterations']} iterations, {doc['n_samples']} samples, log-likelihood {doc['log_likelihood']:.8g})"]
     width = max(len(k) for k in doc["parameters"])

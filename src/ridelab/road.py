@@ -9,15 +9,15 @@ matches ISO 8608 (docs/explanation/method.md#road)::
 
     dq/dt = -a q + b w(t),   a = 2 pi nq u,   b = 2 pi n0 sqrt(Gq(n0) u)
 
-with ``w`` of *one-sided* PSD 1 (two-sided intensity 1/2). Its spatial PSD is
-``Gq(n0) n0^2 / (n^2 + nq^2)`` and its stationary variance
-``pi Gq(n0) n0^2 / (2 nq)`` (class E: sigma = 80.2 mm).
+with `w` of *one-sided* PSD 1 (two-sided intensity 1/2). Its spatial PSD is
+`Gq(n0) n0^2 / (n^2 + nq^2)` and its stationary variance
+`pi Gq(n0) n0^2 / (2 nq)` (class E: sigma = 80.2 mm).
 
-As a process in distance ``s`` the same road is an Ornstein-Uhlenbeck process
-with spatial rate ``alpha = 2 pi nq``; it is sampled exactly at any set of
-positions (``q_{i+1} = e^{-alpha ds} q_i + sqrt(var (1 - e^{-2 alpha ds})) xi_i``)
+As a process in distance `s` the same road is an Ornstein-Uhlenbeck process
+with spatial rate `alpha = 2 pi nq`; it is sampled exactly at any set of
+positions (`q_{i+1} = e^{-alpha ds} q_i + sqrt(var (1 - e^{-2 alpha ds})) xi_i`)
 from the stationary distribution, so the front and rear wheel samples (the rear
-``L = lf + lr`` behind) are exact samples of one profile for any delay.
+`L = lf + lr` behind) are exact samples of one profile for any delay.
 """
 
 from __future__ import annotations
@@ -49,12 +49,12 @@ ISO_CLASSES: dict[str, tuple[float | None, float, float | None]] = {
 
 
 def iso_gq_n0(iso_class: str) -> float:
-    """Geometric-mean ``Gq(n0)`` of an ISO 8608 class [m^3].
+    """Geometric-mean `Gq(n0)` of an ISO 8608 class [m^3].
 
     Parameters
     ----------
     iso_class : str
-        One of ``"A"`` .. ``"H"``.
+        One of `"A"` .. `"H"`.
     """
     return ISO_CLASSES[iso_class][1]
 
@@ -66,13 +66,13 @@ class RoadSpec:
     Parameters
     ----------
     gq_n0 : float
-        Displacement PSD at ``n0`` [m^3].
+        Displacement PSD at `n0` [m^3].
     n0 : float
         Reference spatial frequency [cycles/m] (ISO: 0.1).
     cutoff : float
-        Spatial cut-off ``nq`` of the filter [cycles/m].
+        Spatial cut-off `nq` of the filter [cycles/m].
     waviness : float
-        The PSD's exponent ``w`` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw any ``1 < w <=
+        The PSD's exponent `w` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw any ``1 < w <=
         4``).
     """
 
@@ -82,13 +82,13 @@ class RoadSpec:
     waviness: float = 2.0
 
     def psd(self, n: Array) -> Array:
-        """ISO spatial PSD ``Gq(n0) (n/n0)^-w`` [m^3], one-sided; ``n`` [cycles/m]."""
+        """ISO spatial PSD `Gq(n0) (n/n0)^-w` [m^3], one-sided; `n` [cycles/m]."""
         n = np.asarray(n, dtype=float)
         return self.gq_n0 * (n / self.n0) ** -self.waviness
 
     def model_psd(self, n: Array) -> Array:
-        """PSD of the road model ``Gq(n0) n0^w / (n^2 + nq^2)^(w/2)`` [m^3] (w = 2: the filtered white noise's
-        ``Gq(n0) n0^2 / (n^2 + nq^2)``)."""
+        """PSD of the road model `Gq(n0) n0^w / (n^2 + nq^2)^(w/2)` [m^3] (w = 2: the filtered white noise's
+        `Gq(n0) n0^2 / (n^2 + nq^2)`)."""
         n = np.asarray(n, dtype=float)
         if self.waviness == 2.0:
             return self.gq_n0 * self.n0**2 / (n**2 + self.cutoff**2)
@@ -96,8 +96,8 @@ class RoadSpec:
 
     @property
     def variance(self) -> float:
-        """Stationary variance: ``pi Gq(n0) n0^2 / (2 nq)`` [m^2] for w = 2; in general
-        ``Gq(n0) n0^w nq^(1-w) B(1/2, (w-1)/2) / 2`` (the model PSD's integral, :func:`_band_power` to infinity)."""
+        """Stationary variance: `pi Gq(n0) n0^2 / (2 nq)` [m^2] for w = 2; in general
+        `Gq(n0) n0^w nq^(1-w) B(1/2, (w-1)/2) / 2` (the model PSD's integral, `_band_power` to infinity)."""
         if self.waviness == 2.0:
             return float(np.pi * self.gq_n0 * self.n0**2 / (2.0 * self.cutoff))
         from scipy.special import beta
@@ -107,35 +107,35 @@ class RoadSpec:
 
     @property
     def spatial_rate(self) -> float:
-        """OU rate in distance ``alpha = 2 pi nq`` [1/m]."""
+        """OU rate in distance `alpha = 2 pi nq` [1/m]."""
         return float(2.0 * np.pi * self.cutoff)
 
     def rate(self, speed: float) -> float:
-        """Time-domain pole ``a = 2 pi nq u`` [1/s] at ``speed`` [m/s]."""
+        """Time-domain pole `a = 2 pi nq u` [1/s] at `speed` [m/s]."""
         return self.spatial_rate * speed
 
     def noise_gain(self, speed: float) -> float:
-        """Noise gain ``b = 2 pi n0 sqrt(Gq(n0) u)`` [m s^-1/2] at ``speed`` [m/s]."""
+        """Noise gain `b = 2 pi n0 sqrt(Gq(n0) u)` [m s^-1/2] at `speed` [m/s]."""
         return float(2.0 * np.pi * self.n0 * np.sqrt(self.gq_n0 * speed))
 
     def noise_intensity(self) -> float:
-        """Two-sided intensity of ``w`` that makes the road match ISO: 1/2."""
+        """Two-sided intensity of `w` that makes the road match ISO: 1/2."""
         return 0.5
 
 
 @dataclass(frozen=True)
 class TrackSource:
-    """A linear Markov road process in time: ``ds = A s dt + b dW`` (``W`` of two-sided intensity ``w``), the height
-    ``q = c . s`` [m].
+    """A linear Markov road process in time: `ds = A s dt + b dW` (`W` of two-sided intensity `w`), the height
+    `q = c . s` [m].
 
-    The ISO road is the one-state OU (:func:`ou_source`); the sum and difference processes of two coherent wheel
-    tracks are the OU through a first-order shaping filter (:func:`track_sources`).
+    The ISO road is the one-state OU (`ou_source`); the sum and difference processes of two coherent wheel
+    tracks are the OU through a first-order shaping filter (`track_sources`).
 
     Parameters
     ----------
     A : array, shape (m, m) [1/s]; b : array, shape (m,) [m s^-1/2]; c : array, shape (m,) [-]
     w : float
-        Two-sided intensity of ``dW/dt``.
+        Two-sided intensity of `dW/dt`.
     """
 
     A: Array
@@ -150,11 +150,11 @@ class TrackSource:
 
     @property
     def noise(self) -> Array:
-        """Continuous intensity ``b w b'``, shape (m, m)."""
+        """Continuous intensity `b w b'`, shape (m, m)."""
         return np.asarray(np.outer(self.b, self.b) * self.w)
 
     def stationary_covariance(self) -> Array:
-        """``P`` with ``A P + P A' + b w b' = 0``, shape (m, m) [m^2 and state units]."""
+        """`P` with `A P + P A' + b w b' = 0`, shape (m, m) [m^2 and state units]."""
         import scipy.linalg as sla
 
         P = sla.solve_continuous_lyapunov(self.A, -self.noise)
@@ -162,25 +162,25 @@ class TrackSource:
 
 
 def ou_source(spec: RoadSpec, speed: float) -> TrackSource:
-    """The ISO road at ``speed`` [m/s] as a one-state :class:`TrackSource`: ``dq = -a q dt + b dW``."""
+    """The ISO road at `speed` [m/s] as a one-state `TrackSource`: `dq = -a q dt + b dW`."""
     return TrackSource(A=np.array([[-spec.rate(speed)]]), b=np.array([spec.noise_gain(speed)]), c=np.array([1.0]),
                        w=spec.noise_intensity())  # fmt: skip
 
 
-#: Coherence models of two wheel tracks (``[road] coherence``).
+#: Coherence models of two wheel tracks (`[road] coherence`).
 COHERENCE_MODELS = ("isotropic", "identical", "independent")
-#: The fitted corner of the isotropic coherence, ``x_c`` in ``gamma = 1 / (1 + (2 pi n B / x_c)^2)`` (fit below).
+#: The fitted corner of the isotropic coherence, `x_c` in `gamma = 1 / (1 + (2 pi n B / x_c)^2)` (fit below).
 ISOTROPIC_XC = 1.183
 
 
 def isotropic_coherence(n: Array, track: float) -> Array:
-    """Normalised cross-spectrum ``G_LR(n)/G(n)`` of two parallel tracks ``track`` [m] apart on an isotropic surface of
-    waviness 2 (the ISO 8608 slope): ``x K1(x)``, ``x = 2 pi n B`` (K1 the modified Bessel function of the second
+    """Normalised cross-spectrum `G_LR(n)/G(n)` of two parallel tracks `track` [m] apart on an isotropic surface of
+    waviness 2 (the ISO 8608 slope): `x K1(x)`, `x = 2 pi n B` (K1 the modified Bessel function of the second
     kind), real and from 1 at long wavelengths to 0 at short ones.
 
     Reference: C. J. Dodds, J. D. Robson, "The description of road surface roughness", J. Sound Vib. 31(2), 1973,
-    175-183 (the isotropic surface; its cross-spectrum ``int S2(n, n_y) e^{j 2 pi n_y B} dn_y`` for
-    ``S2 ~ |n|^-3`` is this closed form).
+    175-183 (the isotropic surface; its cross-spectrum `int S2(n, n_y) e^{j 2 pi n_y B} dn_y` for
+    `S2 ~ |n|^-3` is this closed form).
     """
     from scipy.special import k1
 
@@ -190,26 +190,26 @@ def isotropic_coherence(n: Array, track: float) -> Array:
 
 
 def model_coherence(n: Array, track: float) -> Array:
-    """ridelab's rational coherence ``G_LR/G = 1 / (1 + (2 pi n B / x_c)^2)``, ``x_c`` = :data:`ISOTROPIC_XC` fitted
-    to :func:`isotropic_coherence` (largest difference 0.033 over all ``n``: tested). Rational, so that the tracks
+    """ridelab's rational coherence `G_LR/G = 1 / (1 + (2 pi n B / x_c)^2)`, `x_c` = `ISOTROPIC_XC` fitted
+    to `isotropic_coherence` (largest difference 0.033 over all `n`: tested). Rational, so that the tracks
     are a finite-state process and the exact statistics stay exact."""
     x = 2.0 * np.pi * np.asarray(n, dtype=float) * track / ISOTROPIC_XC
     return 1.0 / (1.0 + x**2)
 
 
 def track_sources(spec: RoadSpec, speed: float, coherence: str, track: float) -> list[tuple[TrackSource, float, float]]:
-    """Independent road processes of two wheel tracks and how each enters them: ``(source, to_left, to_right)``.
+    """Independent road processes of two wheel tracks and how each enters them: `(source, to_left, to_right)`.
 
-    ``"isotropic"``: the half sum ``qs`` and half difference ``qd`` of the tracks are independent (a real
-    cross-spectrum), ``G_s = G (1 + gamma)/2``, ``G_d = G (1 - gamma)/2`` with ``gamma`` of :func:`model_coherence`:
-    two independent ISO OU roads through ``F_s = (s + sqrt(2) w_c)/(sqrt(2)(s + w_c))`` and
-    ``F_d = s/(sqrt(2)(s + w_c))``, ``w_c = 2 pi u x_c/(2 pi B)`` (``|F_s|^2 + |F_d|^2 = 1``: each track keeps the
-    ISO PSD exactly; ``|F_s|^2 - |F_d|^2 = gamma``); ``q_left = qs + qd``, ``q_right = qs - qd``.
-    ``"identical"``: one road on both tracks. ``"independent"``: a road of its own on each.
+    `"isotropic"`: the half sum `qs` and half difference `qd` of the tracks are independent (a real
+    cross-spectrum), `G_s = G (1 + gamma)/2`, `G_d = G (1 - gamma)/2` with `gamma` of `model_coherence`:
+    two independent ISO OU roads through `F_s = (s + sqrt(2) w_c)/(sqrt(2)(s + w_c))` and
+    `F_d = s/(sqrt(2)(s + w_c))`, `w_c = 2 pi u x_c/(2 pi B)` (`|F_s|^2 + |F_d|^2 = 1`: each track keeps the
+    ISO PSD exactly; `|F_s|^2 - |F_d|^2 = gamma`); `q_left = qs + qd`, `q_right = qs - qd`.
+    `"identical"`: one road on both tracks. `"independent"`: a road of its own on each.
 
     Parameters
     ----------
-    spec : RoadSpec; speed : float [m/s]; coherence : str — one of :data:`COHERENCE_MODELS`; track : float — [m]
+    spec : RoadSpec; speed : float [m/s]; coherence : str — one of `COHERENCE_MODELS`; track : float — [m]
     """
     ou = ou_source(spec, speed)
     if coherence == "identical":
@@ -255,7 +255,7 @@ class RoadProfile:
         object.__setattr__(self, "height", h)
 
     def at(self, s: Array) -> Array:
-        """Height at positions ``s`` [m], linearly interpolated (exact at the samples)."""
+        """Height at positions `s` [m], linearly interpolated (exact at the samples)."""
         s = np.asarray(s, dtype=float)
         if s.size and (s.min() < self.distance[0] - 1e-9 or s.max() > self.distance[-1] + 1e-9):
             raise ValueError("positions outside the profile")
@@ -275,7 +275,7 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
     Returns
     -------
     RoadProfile
-        Heights from the stationary distribution at ``positions[0]`` and the
+        Heights from the stationary distribution at `positions[0]` and the
         exact OU transition between neighbours.
     """
     if spec.waviness != 2.0:
@@ -295,9 +295,9 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
 
 
 def _band_power(spec: RoadSpec, lo: Array, hi: Array) -> Array:
-    """``int_lo^hi G(n) dn`` of the model PSD (:meth:`RoadSpec.model_psd`) [m^2], per band, in closed form:
-    ``Gq(n0) n0^2 / nq (atan(hi/nq) - atan(lo/nq))`` for w = 2; in general, with ``n = nq tan(phi)``,
-    ``int_0^x (n^2 + nq^2)^(-w/2) dn = nq^(1-w) B(x^2/(x^2 + nq^2); 1/2, (w-1)/2) / 2`` (the incomplete beta)."""
+    """`int_lo^hi G(n) dn` of the model PSD (`RoadSpec.model_psd`) [m^2], per band, in closed form:
+    `Gq(n0) n0^2 / nq (atan(hi/nq) - atan(lo/nq))` for w = 2; in general, with `n = nq tan(phi)`,
+    `int_0^x (n^2 + nq^2)^(-w/2) dn = nq^(1-w) B(x^2/(x^2 + nq^2); 1/2, (w-1)/2) / 2` (the incomplete beta)."""
     if spec.waviness == 2.0:
         c = spec.gq_n0 * spec.n0**2 / spec.cutoff
         return np.asarray(c * (np.arctan(np.asarray(hi) / spec.cutoff) - np.arctan(np.asarray(lo) / spec.cutoff)))
@@ -316,11 +316,11 @@ def _band_power(spec: RoadSpec, lo: Array, hi: Array) -> Array:
 def harmonic_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator, n_bands: int = 400) -> RoadProfile:
     """A road by harmonic superposition with jittered frequencies, at the given positions.
 
-    ``q(x) = sum_k A_k cos(2 pi n_k x + phi_k)`` over ``n_bands`` log-spaced bands
-    of the spatial frequency from ``nq / 20`` (below: one band from 0) to the
-    positions' Nyquist frequency ``1 / (2 min dx)``; ``n_k`` uniform within band
-    ``k`` (so the profile never repeats), ``phi_k`` uniform, ``A_k = sqrt(2 P_k)``
-    with ``P_k`` the band's exact share of the model PSD (:meth:`RoadSpec.model_psd`):
+    `q(x) = sum_k A_k cos(2 pi n_k x + phi_k)` over `n_bands` log-spaced bands
+    of the spatial frequency from `nq / 20` (below: one band from 0) to the
+    positions' Nyquist frequency `1 / (2 min dx)`; `n_k` uniform within band
+    `k` (so the profile never repeats), `phi_k` uniform, `A_k = sqrt(2 P_k)`
+    with `P_k` the band's exact share of the model PSD (`RoadSpec.model_psd`):
     the expected PSD is the model's, the variance exact up to the power above
     Nyquist (the spectral representation of Shinozuka & Jan, "Digital simulation
     of random processes and its applications", J. Sound Vib. 25(1), 1972).
@@ -355,11 +355,11 @@ def harmonic_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator,
 def fft_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator) -> RoadProfile:
     """A road by a shaped FFT of Gaussian white noise, at the given positions.
 
-    On a uniform grid of the positions' smallest spacing ``dx`` (at most 2^21
-    points over their span) and a period ``M dx`` of at least twice the span (so
-    nothing repeats within it), ``q_j = sum_k a_k cos(2 pi k j / M) + b_k sin(2 pi k j / M)``
-    with independent ``a_k, b_k ~ N(0, P_k)``, ``P_k`` the exact model-PSD power
-    of bin ``k`` (one inverse real FFT): a Gaussian profile whose PSD is the
+    On a uniform grid of the positions' smallest spacing `dx` (at most 2^21
+    points over their span) and a period `M dx` of at least twice the span (so
+    nothing repeats within it), `q_j = sum_k a_k cos(2 pi k j / M) + b_k sin(2 pi k j / M)`
+    with independent `a_k, b_k ~ N(0, P_k)`, `P_k` the exact model-PSD power
+    of bin `k` (one inverse real FFT): a Gaussian profile whose PSD is the
     model's; positions between grid points are interpolated linearly (the wheel
     positions of ridelab's grids are grid points whenever the rear delay is a
     whole number of steps).
@@ -389,7 +389,7 @@ def fft_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator) -> R
     return RoadProfile(distance=s, height=q)
 
 
-#: How a scenario's random road profile is drawn (``[road] generator``): all with the model PSD.
+#: How a scenario's random road profile is drawn (`[road] generator`): all with the model PSD.
 PROFILE_GENERATORS: dict[str, Callable[[RoadSpec, Array, np.random.Generator], RoadProfile]] = {
     "ou": sample_ou_profile,
     "harmonic": harmonic_profile,
@@ -401,11 +401,11 @@ PROFILE_GENERATORS: dict[str, Callable[[RoadSpec, Array, np.random.Generator], R
 class RoadDrive:
     """What a continuous road delivers to a linear plant over each integration step.
 
-    For a plant ``dx/dt = A x + B_road [qf(t), qr(t)]`` (and any other input
-    held), the exact increment of the state over ``[t_i, t_i + h)`` is
-    ``x[i+1] = e^{A h} x[i] + (held-input terms) + increments[i]`` with
+    For a plant `dx/dt = A x + B_road [qf(t), qr(t)]` (and any other input
+    held), the exact increment of the state over `[t_i, t_i + h)` is
+    `x[i+1] = e^{A h} x[i] + (held-input terms) + increments[i]` with
 
-    ``increments[i] = int_0^h e^{A (h - s)} B_road [qf(t_i + s), qr(t_i + s)] ds``
+    `increments[i] = int_0^h e^{A (h - s)} B_road [qf(t_i + s), qr(t_i + s)] ds`
 
     (docs/explanation/method.md#truth-plant): the road moves within the step.
 
@@ -414,9 +414,9 @@ class RoadDrive:
     h : float
         Integration step [s].
     increments : array, shape (n_sub, n)
-        Per step ``i``, the road's exact contribution [state units].
+        Per step `i`, the road's exact contribution [state units].
     front, rear : array, shape (n_sub + 1,)
-        Road height under each tyre at ``t_i = i h`` [m].
+        Road height under each tyre at `t_i = i h` [m].
     front_right, rear_right : array, shape (n_sub + 1,), or None
         The right wheel track's, where it differs.
     """
@@ -436,19 +436,19 @@ class WheelInputs:
     Parameters
     ----------
     t : array, shape (n_steps,)
-        Sample times ``k dt`` [s].
+        Sample times `k dt` [s].
     front, rear : array, shape (n_steps,)
         Road height under the front and the rear axle [m].
     delay : float
-        Rear delay ``L/u`` [s].
+        Rear delay `L/u` [s].
     drive : RoadDrive or None
-        The continuous road's exact path integrals through the truth plant (``None``: the road is held over each
-        step, ``[plant] road_input = "held"``).
+        The continuous road's exact path integrals through the truth plant (`None`: the road is held over each
+        step, `[plant] road_input = "held"`).
     axles : array, shape (n_roads, 4) or None
         Which axle and wheel track each road input of the vehicle is at, over ``[front, rear, front_right,
-        rear_right]`` (:attr:`ridelab.models.vehicle.Vehicle.track_map`); None: the inputs are ``[front, rear]``.
+        rear_right]`` (`ridelab.models.vehicle.Vehicle.track_map`); None: the inputs are `[front, rear]`.
     front_right, rear_right : array, shape (n_steps,), or None
-        The right wheel track's road under the axles, where it differs from the left (``front``, ``rear``) [m]; None:
+        The right wheel track's road under the axles, where it differs from the left (`front`, `rear`) [m]; None:
         the same road on both tracks.
     """
 
@@ -462,7 +462,7 @@ class WheelInputs:
     rear_right: Array | None = None
 
     def at_roads(self, front: Array, rear: Array, front_right: Array | None = None, rear_right: Array | None = None) -> Array:
-        """The vehicle's road inputs from axle samples ``front``, ``rear`` (n,) of the left track (and of the right,
+        """The vehicle's road inputs from axle samples `front`, `rear` (n,) of the left track (and of the right,
         if it differs), shape (n, n_roads) [m]."""
         if self.axles is None:
             return np.column_stack([front, rear])
@@ -481,17 +481,17 @@ def wheel_inputs(
 ) -> WheelInputs:
     """Front and rear road heights for a vehicle at constant speed.
 
-    The front axle is at ``start + u t_k``, the rear ``wheelbase`` behind, so
-    ``qr(t) = qf(t - L/u)`` exactly; positions between profile samples are
+    The front axle is at `start + u t_k`, the rear `wheelbase` behind, so
+    `qr(t) = qf(t - L/u)` exactly; positions between profile samples are
     linearly interpolated.
 
     Parameters
     ----------
     profile : RoadProfile
     speed : float
-        Vehicle speed ``u`` [m/s].
+        Vehicle speed `u` [m/s].
     wheelbase : float
-        ``lf + lr`` [m].
+        `lf + lr` [m].
     dt : float
         Sample period [s].
     n_steps : int
@@ -520,7 +520,7 @@ def iso_wheel_inputs(
     """Exact ISO-road wheel inputs: one stationary profile, the rear delayed.
 
     The profile is sampled exactly at the union of the front positions
-    ``u k dt`` and the rear positions ``u k dt - L`` (for an integer number of
+    `u k dt` and the rear positions `u k dt - L` (for an integer number of
     steps of delay these coincide, so no interpolation happens at all).
 
     Parameters
@@ -535,7 +535,7 @@ def iso_wheel_inputs(
     n_steps : int
     rng : numpy.random.Generator
     generator : str
-        How the profile is drawn, a key of :data:`PROFILE_GENERATORS` (``"ou"``: exact OU samples).
+        How the profile is drawn, a key of `PROFILE_GENERATORS` (`"ou"`: exact OU samples).
 
     Returns
     -------
@@ -553,13 +553,13 @@ def iso_wheel_inputs(
 
 @dataclass(frozen=True)
 class PathIntegralLaw:
-    """Joint Gaussian law of the road over one interval of length ``ell`` and its path integrals.
+    """Joint Gaussian law of the road over one interval of length `ell` and its path integrals.
 
-    Over ``[t, t + ell]`` with ``q(t) = q0`` given, the vector
-    ``w = [y_f, y_r, q(t + ell)]`` with ``y_j = int_0^ell e^{A (ell - s)} b_j q(t + s) ds``
-    (``b_j`` the plant's road column ``j``) is Gaussian with mean ``gamma q0`` and
-    covariance ``cov``. Both follow from one exponential of the augmented system
-    ``d/dt [y_f; y_r; q] = [[A, 0, b_f], [0, A, b_r], [0, 0, -a]] [y_f; y_r; q] + [0; 0; b] w(t)``
+    Over `[t, t + ell]` with `q(t) = q0` given, the vector
+    `w = [y_f, y_r, q(t + ell)]` with `y_j = int_0^ell e^{A (ell - s)} b_j q(t + s) ds`
+    (`b_j` the plant's road column `j`) is Gaussian with mean `gamma q0` and
+    covariance `cov`. Both follow from one exponential of the augmented system
+    `d/dt [y_f; y_r; q] = [[A, 0, b_f], [0, A, b_r], [0, 0, -a]] [y_f; y_r; q] + [0; 0; b] w(t)`
     by Van Loan's method.
 
     Parameters
@@ -567,16 +567,16 @@ class PathIntegralLaw:
     ell : float
         Interval length [s].
     gamma : array, shape (2 n + 1,)
-        Conditional mean per metre of ``q0`` (a road of ``m`` states, :func:`source_law`: shape (2 n + m, m), per
+        Conditional mean per metre of `q0` (a road of `m` states, `source_law`: shape (2 n + m, m), per
         unit of its start state).
     cov : array, shape (2 n + 1, 2 n + 1)
-        Conditional covariance [state units^2, m^2] (``2 n + m`` for ``m`` states).
+        Conditional covariance [state units^2, m^2] (`2 n + m` for `m` states).
     sqrt_cov : array, shape (2 n + 1, r)
-        ``S`` with ``S S' = cov``: the eigen-factor of numerical rank ``r`` (components below 1e-15 of the largest
+        `S` with `S S' = cov`: the eigen-factor of numerical rank `r` (components below 1e-15 of the largest
         are dropped: they are below double precision, and the path integrals over a short interval have few that are
-        not; ``ell = 0``: ``r = 0``).
+        not; `ell = 0`: `r = 0`).
     exp_a : array, shape (n, n)
-        ``e^{A ell}``.
+        `e^{A ell}`.
     """
 
     ell: float
@@ -587,8 +587,8 @@ class PathIntegralLaw:
 
 
 def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell: float) -> PathIntegralLaw:
-    """The :class:`PathIntegralLaw` of the ISO (OU) road over an interval of length ``ell`` [s] (``ell = 0`` allowed):
-    :func:`source_law` of :func:`ou_source`, with ``gamma`` a vector (the road has one state).
+    """The `PathIntegralLaw` of the ISO (OU) road over an interval of length `ell` [s] (`ell = 0` allowed):
+    `source_law` of `ou_source`, with `gamma` a vector (the road has one state).
 
     Parameters
     ----------
@@ -605,12 +605,12 @@ def path_integral_law(spec: RoadSpec, speed: float, A: Array, B_road: Array, ell
 
 
 def source_law(source: TrackSource, A: Array, B_road: Array, ell: float) -> PathIntegralLaw:
-    """The joint law over ``[t, t + ell]`` of a road process's path integrals and end state, given its start state.
+    """The joint law over `[t, t + ell]` of a road process's path integrals and end state, given its start state.
 
-    With the road state ``s`` (``m`` states, height ``q = c.s``), ``w = [y_f, y_r, s(t + ell)]``,
-    ``y_j = int_0^ell e^{A (ell - u)} b_j q(t + u) du``, is Gaussian with mean ``gamma s(t)`` (``gamma`` of shape
-    (2 n + m, m)) and covariance ``cov``: one exponential of
-    ``d/dt [y_f; y_r; s] = [[A, 0, b_f c'], [0, A, b_r c'], [0, 0, A_s]] [y_f; y_r; s] + [0; 0; b_s] w`` (Van Loan).
+    With the road state `s` (`m` states, height `q = c.s`), `w = [y_f, y_r, s(t + ell)]`,
+    `y_j = int_0^ell e^{A (ell - u)} b_j q(t + u) du`, is Gaussian with mean `gamma s(t)` (`gamma` of shape
+    (2 n + m, m)) and covariance `cov`: one exponential of
+    `d/dt [y_f; y_r; s] = [[A, 0, b_f c'], [0, A, b_r c'], [0, 0, A_s]] [y_f; y_r; s] + [0; 0; b_s] w` (Van Loan).
 
     Reference: C. F. Van Loan, IEEE Trans. Automatic Control 23(3), 1978.
     """
@@ -649,16 +649,16 @@ def continuous_wheel_inputs(
     """Exact ISO-road wheel inputs with the continuous road's path integrals (docs/explanation/method.md#truth-plant).
 
     The road is one stationary OU profile; with the integration step
-    ``h = dt / substeps`` and the rear delay ``tau = (d + eps) h`` (``d``
-    integer, ``0 <= eps < 1``), every front step ``[j h, (j + 1) h]`` of road
-    time is split at the rear's sample point ``(j + 1 - eps) h`` into
-    ``A_j`` (length ``(1 - eps) h``) and ``B_j`` (``eps h``). Over each part the
+    `h = dt / substeps` and the rear delay `tau = (d + eps) h` (`d`
+    integer, `0 <= eps < 1`), every front step `[j h, (j + 1) h]` of road
+    time is split at the rear's sample point `(j + 1 - eps) h` into
+    `A_j` (length `(1 - eps) h`) and `B_j` (`eps h`). Over each part the
     road's end value and the path integrals through the plant's front and
     rear road columns are drawn from their joint law
-    (:func:`path_integral_law`). The front wheel receives
-    ``e^{A eps h} y_f(A_j) + y_f(B_j)`` over step ``j``, the rear wheel, ``tau``
-    later, ``e^{A (1 - eps) h} y_r(B_{i-d-1}) + y_r(A_{i-d})`` over step ``i``.
-    Nothing is held and nothing interpolated: the plant sampled every ``h``
+    (`path_integral_law`). The front wheel receives
+    `e^{A eps h} y_f(A_j) + y_f(B_j)` over step `j`, the rear wheel, `tau`
+    later, `e^{A (1 - eps) h} y_r(B_{i-d-1}) + y_r(A_{i-d})` over step `i`.
+    Nothing is held and nothing interpolated: the plant sampled every `h`
     is the continuous plant on the continuous road.
 
     Parameters
@@ -674,8 +674,8 @@ def continuous_wheel_inputs(
     Returns
     -------
     WheelInputs
-        Control-step samples ``front``, ``rear`` and the :class:`RoadDrive` on the
-        integration grid (``n_steps * substeps`` steps).
+        Control-step samples `front`, `rear` and the `RoadDrive` on the
+        integration grid (`n_steps * substeps` steps).
     """
     return source_wheel_inputs_runs(ou_source(spec, speed), speed, wheelbase, dt, n_steps, A, B_road, rng, 1, substeps)[0]
 
@@ -692,15 +692,15 @@ def source_wheel_inputs_runs(
     n_runs: int,
     substeps: int = 1,
 ) -> list[WheelInputs]:
-    """``n_runs`` independent realisations of :func:`continuous_wheel_inputs`, drawn in one vectorised pass, for any
-    road process (:class:`TrackSource`, ``m`` states; the ISO road: :func:`ou_source`): the road under the front and
-    the rear axle and its exact path integrals through the plant's columns ``B_road`` (n, 2), started from the
-    process's stationary law. One run draws the same numbers as :func:`continuous_wheel_inputs`.
+    """`n_runs` independent realisations of `continuous_wheel_inputs`, drawn in one vectorised pass, for any
+    road process (`TrackSource`, `m` states; the ISO road: `ou_source`): the road under the front and
+    the rear axle and its exact path integrals through the plant's columns `B_road` (n, 2), started from the
+    process's stationary law. One run draws the same numbers as `continuous_wheel_inputs`.
 
-    **One road for every plant** (common random numbers): the road is always drawn on the control steps ``dt``
-    from ``rng`` — the same numbers whatever ``substeps`` is; with ``substeps > 1`` the integration grid
-    ``dt / substeps`` is then filled in conditionally on those pieces (:func:`refine_pieces`, the Gaussian
-    bridge), from a stream of its own (``rng.spawn``), so that the road at the control steps and its path
+    **One road for every plant** (common random numbers): the road is always drawn on the control steps `dt`
+    from `rng` — the same numbers whatever `substeps` is; with `substeps > 1` the integration grid
+    `dt / substeps` is then filled in conditionally on those pieces (`refine_pieces`, the Gaussian
+    bridge), from a stream of its own (`rng.spawn`), so that the road at the control steps and its path
     integrals over every control step are the same for any number of substeps.
     """
     from ridelab.compiled import run_compiled
@@ -736,7 +736,7 @@ def source_wheel_inputs_runs(
 
 #: Relative singular value of the coarse piece's factor below which the bridge does not condition on a direction:
 #: the coarse piece is drawn from its covariance's eigen-factor without the eigenvalues below 1e-15 of the largest
-#: (:func:`source_law`), so it determines only the directions above sqrt(1e-15); the others are left to the fine noise
+#: (`source_law`), so it determines only the directions above sqrt(1e-15); the others are left to the fine noise
 #: (conditioning on them would amplify what the coarse factor did not resolve into the fine road's heights).
 BRIDGE_RCOND = float(np.sqrt(PSD_RTOL))
 
@@ -745,20 +745,20 @@ BRIDGE_RCOND = float(np.sqrt(PSD_RTOL))
 class BridgeLaw:
     """The law of the fine pieces inside one coarse piece of the road, given the coarse piece (the Gaussian bridge).
 
-    A coarse piece of length ``ell`` (start state ``s0``, vector ``C = [Y_f, Y_r, s_end]``) is the composition of
-    ``p`` fine pieces ``w_i = [y_f,i, y_r,i, s_i]`` (their path integrals over the fine interval and the state at its
-    end): ``Y = sum_i e^{A (ell - t_i)} y_i`` (``t_i`` the end of piece ``i``), ``s_end = s_p``. Stacked, the fine
-    vector is ``F = G s0 + L z`` (``z`` standard normal: the chain of the fine laws) and ``C = T F``; given ``C`` and
-    ``s0``, ``F = K0 s0 + K1 C + Q z*`` with ``K1 = L M^+``, ``M = T L``, ``K0 = G - K1 T G``, ``Q`` a factor of
-    ``L (I - M^+ M) L'`` and ``z*`` standard normal (Matheron's update in the noise coordinates: exact conditioning,
-    to :data:`BRIDGE_RCOND`); the last piece is then set to what the coarse piece leaves,
-    ``y_p = Y - sum_{i<p} E_i y_i``, ``s_p = s_end``, so that the fine pieces compose to the coarse one to rounding.
+    A coarse piece of length `ell` (start state `s0`, vector `C = [Y_f, Y_r, s_end]`) is the composition of
+    `p` fine pieces `w_i = [y_f,i, y_r,i, s_i]` (their path integrals over the fine interval and the state at its
+    end): `Y = sum_i e^{A (ell - t_i)} y_i` (`t_i` the end of piece `i`), `s_end = s_p`. Stacked, the fine
+    vector is `F = G s0 + L z` (`z` standard normal: the chain of the fine laws) and `C = T F`; given `C` and
+    `s0`, `F = K0 s0 + K1 C + Q z*` with `K1 = L M^+`, `M = T L`, `K0 = G - K1 T G`, `Q` a factor of
+    `L (I - M^+ M) L'` and `z*` standard normal (Matheron's update in the noise coordinates: exact conditioning,
+    to `BRIDGE_RCOND`); the last piece is then set to what the coarse piece leaves,
+    `y_p = Y - sum_{i<p} E_i y_i`, `s_p = s_end`, so that the fine pieces compose to the coarse one to rounding.
 
     Parameters
     ----------
     K0 : array, shape (p (2 n + m), m); K1 : array, shape (p (2 n + m), 2 n + m); Q : array, shape (p (2 n + m), r)
     after : array, shape (p, n, n)
-        ``E_i = e^{A (ell - t_i)}``, the transition from the end of piece ``i`` to the end of the coarse piece.
+        `E_i = e^{A (ell - t_i)}`, the transition from the end of piece `i` to the end of the coarse piece.
     p : int
         Fine pieces.
     """
@@ -771,7 +771,7 @@ class BridgeLaw:
 
 
 def bridge_law(laws: Sequence[PathIntegralLaw], m: int) -> BridgeLaw:
-    """:class:`BridgeLaw` of the fine pieces with the laws ``laws`` (in order; ``m`` road states) that make up one
+    """`BridgeLaw` of the fine pieces with the laws `laws` (in order; `m` road states) that make up one
     coarse piece."""
     p = len(laws)
     n = laws[0].exp_a.shape[0]
@@ -813,18 +813,18 @@ def refine_pieces(
     W: Array, s0: Array, source: TrackSource, A: Array, B_road: Array, dt: float, m: int, delay: float,
     rng: np.random.Generator,
 ) -> tuple[Array, Array, Array, Array, int]:  # fmt: skip
-    """The road's pieces on the grid ``h = dt / m`` given its pieces on the grid ``dt`` (:class:`BridgeLaw`).
+    """The road's pieces on the grid `h = dt / m` given its pieces on the grid `dt` (`BridgeLaw`).
 
     The fine front and rear sample points include the coarse ones, so every coarse piece is a run of fine pieces:
-    with ``tau / dt = d + eps`` and ``tau / h = d_h + eps_h``, ``q = d_h - m d``, the coarse part ``A_j`` holds the
-    fine parts ``A, B, A, ..., A`` of the fine steps ``j m .. (j + 1) m - q - 1`` (``m - q`` of them, ``m - q - 1``
-    B's between) and ``B_j`` the rest of the step, ``B, A, ..., B``. Each run is drawn from its law given the coarse
+    with `tau / dt = d + eps` and `tau / h = d_h + eps_h`, `q = d_h - m d`, the coarse part `A_j` holds the
+    fine parts `A, B, A, ..., A` of the fine steps `j m .. (j + 1) m - q - 1` (`m - q` of them, `m - q - 1`
+    B's between) and `B_j` the rest of the step, `B, A, ..., B`. Each run is drawn from its law given the coarse
     piece; its last state is set to the coarse piece's end state (the same road at the coarse points, exactly).
 
     Parameters
     ----------
     W : (R, 2 J, 2 n + ms)
-        Coarse pieces (:func:`ridelab.road_kernels.road_pieces`); s0 : (R, ms) — start state.
+        Coarse pieces (`ridelab.road_kernels.road_pieces`); s0 : (R, ms) — start state.
     source : TrackSource; A : (n, n); B_road : (n, 2); dt : float [s]; m : int — substeps; delay : float [s]
     rng : numpy.random.Generator
         The bridge's own stream.
@@ -875,8 +875,8 @@ def refine_pieces(
 
 
 def combine_tracks(parts: Sequence[tuple[WheelInputs, float, float]]) -> WheelInputs:
-    """The road of two wheel tracks from independent road processes: ``(inputs, to_left, to_right)`` each (the
-    weights of :func:`track_sources`); the heights and the exact increments add up."""
+    """The road of two wheel tracks from independent road processes: `(inputs, to_left, to_right)` each (the
+    weights of `track_sources`); the heights and the exact increments add up."""
     first = parts[0][0]
 
     def mix(get: Callable[[Any], Array], side: int) -> Array:
@@ -897,7 +897,7 @@ def combine_tracks(parts: Sequence[tuple[WheelInputs, float, float]]) -> WheelIn
 
 
 def sample_source(source: TrackSource, times: Array, rng: np.random.Generator) -> Array:
-    """Exact samples of a road process's height at increasing ``times`` [s] (from its stationary law; the exact
+    """Exact samples of a road process's height at increasing `times` [s] (from its stationary law; the exact
     Gaussian transition between neighbours, one per distinct interval), shape (n,) [m]."""
     from ridelab.models.statespace import van_loan
 
@@ -925,8 +925,8 @@ def sample_source(source: TrackSource, times: Array, rng: np.random.Generator) -
 def source_held_inputs(
     source: TrackSource, speed: float, wheelbase: float, dt: float, n_steps: int, rng: np.random.Generator
 ) -> WheelInputs:
-    """Held-road samples of a road process under the front axle at ``k dt`` and the rear at ``k dt - L/u``
-    (:func:`sample_source` on the union of the two grids)."""
+    """Held-road samples of a road process under the front axle at `k dt` and the rear at `k dt - L/u`
+    (`sample_source` on the union of the two grids)."""
     d = sum(split_delay(wheelbase / speed, dt))
     k = np.arange(n_steps, dtype=float)
     grid = np.arange(-int(d), n_steps, dtype=float) if d == round(d) else np.union1d(k, k - d)
@@ -936,7 +936,7 @@ def source_held_inputs(
 
 
 def split_delay(delay: float, h: float) -> tuple[int, float]:
-    """The rear axle's delay in steps: ``delay / h = d + eps`` with ``d`` integer and ``0 <= eps < 1`` (snapped to an
+    """The rear axle's delay in steps: `delay / h = d + eps` with `d` integer and `0 <= eps < 1` (snapped to an
     integer within 1e-9 of one: a delay of a whole number of steps is exact)."""
     x = delay / h
     r = round(x)
@@ -952,16 +952,16 @@ MAX_GAP_SPACINGS = 10.0
 MAX_HEIGHT_M = 2.0
 
 
-#: Columns a profile CSV may have after ``distance_m,height_m`` (an estimate's ``road_profile.csv`` has the stds).
+#: Columns a profile CSV may have after `distance_m,height_m` (an estimate's `road_profile.csv` has the stds).
 PROFILE_EXTRA_COLUMNS = ("height_right_m", "height_std_m", "height_right_std_m")
 
 
 def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured road: the CSV ``distance_m,height_m[,height_right_m]`` (a header line, then one sample per line;
-    ``#`` starts a comment; the std columns of an estimate's ``road_profile.csv`` are read past), as the left (or
+    """A measured road: the CSV `distance_m,height_m[,height_right_m]` (a header line, then one sample per line;
+    `#` starts a comment; the std columns of an estimate's `road_profile.csv` are read past), as the left (or
     only) track and, if given, the right one.
 
-    Wheel inputs follow with :func:`wheel_inputs` (linear interpolation at the
+    Wheel inputs follow with `wheel_inputs` (linear interpolation at the
     axle positions for any speed and step).
 
     Raises
@@ -969,8 +969,8 @@ def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadPro
     ScenarioError
         Naming the file and line: a header other than the above, a line that is
         not two (three) numbers, a non-finite value, a distance that does not
-        increase, a gap of more than :data:`MAX_GAP_SPACINGS` median spacings, a
-        height more than :data:`MAX_HEIGHT_M` from the median, fewer than two samples.
+        increase, a gap of more than `MAX_GAP_SPACINGS` median spacings, a
+        height more than `MAX_HEIGHT_M` from the median, fewer than two samples.
     """
     from ridelab.errors import ScenarioError
 
@@ -1030,7 +1030,7 @@ def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadPro
     return left, right
 
 
-#: Deterministic road events (``[road] kind``): the keys each takes besides ``position``.
+#: Deterministic road events (`[road] kind`): the keys each takes besides `position`.
 EVENT_KEYS: dict[str, tuple[str, ...]] = {
     "bump": ("height", "length"),
     "pothole": ("height", "length"),
@@ -1051,16 +1051,16 @@ def event_height(
 ) -> Array:
     """Road height of a deterministic event along the path [m], zero before it.
 
-    With ``x = s - position`` [m]: ``bump`` a half sine ``h sin(pi x / l)`` on
-    ``0 <= x <= l``; ``pothole`` the same downwards; ``ramp`` rising linearly to
-    ``h`` over ``l`` and staying; ``step`` ``h`` from ``x = 0`` on; ``sweep``
-    ``h sin(2 pi (n_start x + (n_end - n_start) x^2 / (2 l)))`` on ``0 <= x <= l``
-    (the spatial frequency rising linearly from ``n_start`` to ``n_end`` [cycles/m]).
+    With `x = s - position` [m]: `bump` a half sine `h sin(pi x / l)` on
+    `0 <= x <= l`; `pothole` the same downwards; `ramp` rising linearly to
+    `h` over `l` and staying; `step` `h` from `x = 0` on; `sweep`
+    `h sin(2 pi (n_start x + (n_end - n_start) x^2 / (2 l)))` on `0 <= x <= l`
+    (the spatial frequency rising linearly from `n_start` to `n_end` [cycles/m]).
 
     Parameters
     ----------
     kind : str
-        A key of :data:`EVENT_KEYS`.
+        A key of `EVENT_KEYS`.
     s : array
         Positions along the path [m].
     position : float
@@ -1097,8 +1097,8 @@ def deterministic_wheel_inputs(
 ) -> WheelInputs:
     """Wheel inputs of a road given as a height function of the path position [m] (held over each step).
 
-    The front axle is at ``start + u t_k``, the rear ``wheelbase`` behind: ``qr(t) = qf(t - L/u)`` exactly.
-    ``height_right_at``: the right wheel track's height, where it differs from ``height_at`` (the left).
+    The front axle is at `start + u t_k`, the rear `wheelbase` behind: `qr(t) = qf(t - L/u)` exactly.
+    `height_right_at`: the right wheel track's height, where it differs from `height_at` (the left).
     """
     t = np.arange(n_steps) * dt
     s = start + speed * t
@@ -1110,10 +1110,10 @@ def deterministic_wheel_inputs(
 
 def read_profile_crg(path: str | os.PathLike[str], lateral: float = 0.0) -> RoadProfile:
     """A measured road from an ASAM OpenCRG file: the elevation along its reference line at the lateral position
-    ``lateral`` [m] (positive left), at the file's own increment along the road.
+    `lateral` [m] (positive left), at the file's own increment along the road.
 
-    Read through the optional package ``pycrg`` (``pip install 'ridelab[crg]'``; the OpenCRG C library's loader, its
-    modifiers applied). Raises ScenarioError naming the file: no ``pycrg``, not an OpenCRG file, or a lateral
+    Read through the optional package `pycrg` (`pip install 'ridelab[crg]'`; the OpenCRG C library's loader, its
+    modifiers applied). Raises ScenarioError naming the file: no `pycrg`, not an OpenCRG file, or a lateral
     position outside the road.
     """
     from ridelab.errors import ScenarioError
@@ -1147,18 +1147,18 @@ EVENT_SPACING_M = 0.005
 
 
 def event_profile(height_at: Callable[[Array], Array], lo: float, hi: float, kinks: Sequence[float] = ()) -> RoadProfile:
-    """A road event as a straight-line profile for the continuous truth: ``height_at`` sampled every
-    :data:`EVENT_SPACING_M` over ``[lo, hi]`` [m] and at its ``kinks`` (where it is not smooth)."""
+    """A road event as a straight-line profile for the continuous truth: `height_at` sampled every
+    `EVENT_SPACING_M` over `[lo, hi]` [m] and at its `kinks` (where it is not smooth)."""
     n = max(2, int(np.ceil((hi - lo) / EVENT_SPACING_M)) + 1)
     x = np.union1d(np.linspace(lo, hi, n), [k for k in kinks if lo < k < hi])
     return RoadProfile(distance=x, height=np.asarray(height_at(x), dtype=float))
 
 
 def _ramp_responses(A: Array, b: Array, taus: Array) -> Array:
-    """``int_0^tau e^{A (tau - s)} b s ds`` for every ``tau`` [s], shape (len(taus), n): the state a unit ramp
-    input through ``b`` leaves after ``tau``. By the eigen-decomposition ``A = V diag(l) V^-1`` (each mode
-    ``(e^{l tau} - 1 - l tau) / l^2``, its series for small ``l tau``), or one matrix exponential per ``tau`` when
-    ``V`` is ill-conditioned."""
+    """`int_0^tau e^{A (tau - s)} b s ds` for every `tau` [s], shape (len(taus), n): the state a unit ramp
+    input through `b` leaves after `tau`. By the eigen-decomposition `A = V diag(l) V^-1` (each mode
+    `(e^{l tau} - 1 - l tau) / l^2`, its series for small `l tau`), or one matrix exponential per `tau` when
+    `V` is ill-conditioned."""
     taus = np.asarray(taus, dtype=float)
     n = A.shape[0]
     if taus.size == 0:
@@ -1186,13 +1186,13 @@ def linear_road_drive(
     A: Array, B_road: Array, substeps: int = 1,
 ) -> Array:  # fmt: skip
     """The exact increments of a linear plant over each integration step on a straight-line road (docs/explanation/method.md for
-    deterministic roads): road input ``i`` is the profile ``profiles[i]`` (straight between its samples) under a
-    wheel ``offsets[i]`` [m] behind the front axle, which is at ``start + u t``.
+    deterministic roads): road input `i` is the profile `profiles[i]` (straight between its samples) under a
+    wheel `offsets[i]` [m] behind the front axle, which is at `start + u t`.
 
-    Over a step ``[t_j, t_j + h]`` the input is ``r(t_j) + r'(t_j+) s`` plus a ramp ``dr' (s - beta)_+`` from each
-    profile sample it passes at ``t_j + beta``; the increment is
-    ``Gamma_0 b r(t_j) + Gamma_1 b r'(t_j+) + sum dr' R(h - beta) b`` with ``Gamma_0 = int e^{A (h - s)} ds``,
-    ``Gamma_1 b = R(h) b`` and ``R`` the ramp response (:func:`_ramp_responses`) — no hold, no interpolation error.
+    Over a step `[t_j, t_j + h]` the input is `r(t_j) + r'(t_j+) s` plus a ramp `dr' (s - beta)_+` from each
+    profile sample it passes at `t_j + beta`; the increment is
+    `Gamma_0 b r(t_j) + Gamma_1 b r'(t_j+) + sum dr' R(h - beta) b` with `Gamma_0 = int e^{A (h - s)} ds`,
+    `Gamma_1 b = R(h) b` and `R` the ramp response (`_ramp_responses`) — no hold, no interpolation error.
 
     Parameters
     ----------

@@ -2,14 +2,14 @@
 first-order recursions.
 
 The continuous road (docs/explanation/method.md#truth-plant) is drawn interval by interval of its
-sampling grid: per front step ``j`` the two parts ``A_j`` (up to the rear's
-sample point) and ``B_j`` (the rest), each a joint Gaussian vector
-``w = [y_f, y_r, s_end]`` of the path integrals through the plant's front and
-rear road columns and the road state at its end (:class:`ridelab.road.PathIntegralLaw`).
-:func:`road_pieces` draws these vectors, :func:`road_assemble` turns a sequence
+sampling grid: per front step `j` the two parts `A_j` (up to the rear's
+sample point) and `B_j` (the rest), each a joint Gaussian vector
+`w = [y_f, y_r, s_end]` of the path integrals through the plant's front and
+rear road columns and the road state at its end (`ridelab.road.PathIntegralLaw`).
+`road_pieces` draws these vectors, `road_assemble` turns a sequence
 of them into the road under each axle and the exact increments the plant
-receives (the rear ones ``tau`` later). Between the two, a finer grid can be
-filled in conditionally on the pieces (:func:`ridelab.road.refine_pieces`), so
+receives (the rear ones `tau` later). Between the two, a finer grid can be
+filled in conditionally on the pieces (`ridelab.road.refine_pieces`), so
 that every integration step of a plant sees the same road at the control steps.
 """
 
@@ -27,9 +27,9 @@ def road_pieces(
 ) -> Array:  # pragma: no cover - compiled
     """The pieces of the continuous road from their unit normals.
 
-    Per run ``r`` and front step ``j`` (``J`` of them), with the road state ``s[j]`` at the step's start:
-    ``w_a = Ga s[j] + Sa Za[r, j]`` (part ``A_j``; its last ``m`` entries the state at the split ``s_mid``),
-    ``w_b = Gb s_mid + Sb Zb[r, j]`` (part ``B_j``; its last ``m`` entries ``s[j + 1]``).
+    Per run `r` and front step `j` (`J` of them), with the road state `s[j]` at the step's start:
+    `w_a = Ga s[j] + Sa Za[r, j]` (part `A_j`; its last `m` entries the state at the split `s_mid`),
+    `w_b = Gb s_mid + Sb Zb[r, j]` (part `B_j`; its last `m` entries `s[j + 1]`).
 
     Parameters
     ----------
@@ -45,7 +45,7 @@ def road_pieces(
     Returns
     -------
     W : (R, 2 J, 2 n + m)
-        ``W[r, 2 j] = w_a``, ``W[r, 2 j + 1] = w_b``.
+        `W[r, 2 j] = w_a`, `W[r, 2 j + 1] = w_b`.
     """
     R, J, ra = Za.shape
     rb = Zb.shape[2]
@@ -63,7 +63,7 @@ def road_pieces(
 
 @njit(cache=True)
 def _piece(W: Array, r: int, o: int, G: Array, S: Array, z: Array, st: Array, rk: int) -> None:  # pragma: no cover
-    """``W[r, o] = G st + S z``; then ``st`` = its last ``m`` entries (the state at the piece's end)."""
+    """`W[r, o] = G st + S z`; then `st` = its last `m` entries (the state at the piece's end)."""
     nw, m = G.shape
     for i in range(nw):
         acc = 0.0
@@ -78,17 +78,17 @@ def _piece(W: Array, r: int, o: int, G: Array, S: Array, z: Array, st: Array, rk
 
 @njit(fastmath={"reassoc", "contract"}, error_model="numpy", cache=True)
 def road_assemble(W: Array, s0: Array, c: Array, Ea: Array, Eb: Array, d_steps: int) -> tuple[Array, Array, Array]:
-    """The road under the axles and the plant's exact increments from the road's pieces (:func:`road_pieces`).
+    """The road under the axles and the plant's exact increments from the road's pieces (`road_pieces`).
 
-    With ``J = N + d + 1`` front steps ``j`` (``d`` whole steps of the rear delay), pieces ``ya[j] = W[:, 2 j]`` and
-    ``yb[j] = W[:, 2 j + 1]`` (``[y_f, y_r, s_end]``), the road height ``q = c . s``: the front axle is at the start
-    of ``A_j`` (step ``i = j - d - 1``), the rear at its end; the front wheel's increment over step ``i`` is
-    ``Eb ya_f[i + d + 1] + yb_f[i + d + 1]``, the rear's ``Ea yb_r[i] + ya_r[i + 1]`` (``Ea``, ``Eb`` the state
-    transitions ``e^{A ell}`` over the two parts).
+    With `J = N + d + 1` front steps `j` (`d` whole steps of the rear delay), pieces `ya[j] = W[:, 2 j]` and
+    `yb[j] = W[:, 2 j + 1]` (`[y_f, y_r, s_end]`), the road height `q = c . s`: the front axle is at the start
+    of `A_j` (step `i = j - d - 1`), the rear at its end; the front wheel's increment over step `i` is
+    `Eb ya_f[i + d + 1] + yb_f[i + d + 1]`, the rear's `Ea yb_r[i] + ya_r[i + 1]` (`Ea`, `Eb` the state
+    transitions `e^{A ell}` over the two parts).
 
     Parameters
     ----------
-    W : (R, 2 J, 2 n + m); s0 : (R, m) — the state at the start of ``A_0``; c : (m,) — the height's row
+    W : (R, 2 J, 2 n + m); s0 : (R, m) — the state at the start of `A_0`; c : (m,) — the height's row
     Ea, Eb : (n, n); d_steps : int
 
     Returns
@@ -139,7 +139,7 @@ def road_assemble(W: Array, s0: Array, c: Array, Ea: Array, Eb: Array, d_steps: 
 
 @njit(cache=True)
 def ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compiled
-    """``x[:, 0] = x0``, ``x[:, j + 1] = a[j] x[:, j] + drive[:, j]``: first-order recursions, shape (R, J + 1).
+    """`x[:, 0] = x0`, `x[:, j + 1] = a[j] x[:, j] + drive[:, j]`: first-order recursions, shape (R, J + 1).
 
     Parameters
     ----------

@@ -6,11 +6,11 @@
   dampers +-30 %, tyres +-10 %, anti-roll bars +-30 %). At every point:
   closed-loop stability (spectral radius of the discrete loop) and the exact
   RMS changes against the passive suspension *of the same perturbed vehicle*
-  (:mod:`ridelab.analysis`).
-* Margins at the plant input: :mod:`ridelab.margins`.
+  (`ridelab.analysis`).
+* Margins at the plant input: `ridelab.margins`.
 * Worst case per controller over the sweep: the worst body-acceleration
   change, the largest spectral radius (the smallest stability margin
-  ``1 - |z|max``) and whether it is stable over the whole sweep.
+  `1 - |z|max`) and whether it is stable over the whole sweep.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ class SweepPoint:
     spectral_radius : dict
         Per controller, of the discrete closed loop (< 1: stable).
     change_pct : dict
-        Per controller, exact change of every signal vs passive of the same vehicle [%] (``None`` where the loop is
+        Per controller, exact change of every signal vs passive of the same vehicle [%] (`None` where the loop is
         unstable).
     """
 
@@ -59,7 +59,7 @@ class SweepPoint:
 def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] | None = None) -> list[SweepPoint]:
     """One-at-a-time parameter sweep with the nominal controllers (default: every listed one but passive).
 
-    On a road event or a measured track the changes are exact statistics of no random road: ``None``; the stability
+    On a road event or a measured track the changes are exact statistics of no random road: `None`; the stability
     (spectral radius) and the margins do not depend on the road.
     """
     random = d.scenario.road.exact
@@ -91,8 +91,8 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
 
 
 def worst_case(points: list[SweepPoint], signal: str) -> dict[str, dict[str, Any]]:
-    """Per controller over the sweep: stable everywhere, largest spectral radius, worst change of ``signal`` (the
-    vehicle's vertical comfort signal, ``Vehicle.comfort["vertical"]``: the body acceleration)."""
+    """Per controller over the sweep: stable everywhere, largest spectral radius, worst change of `signal` (the
+    vehicle's vertical comfort signal, `Vehicle.comfort["vertical"]`: the body acceleration)."""
     names = list(points[0].spectral_radius) if points else []
     out: dict[str, dict[str, Any]] = {}
     for c in names:
@@ -114,11 +114,11 @@ def worst_case(points: list[SweepPoint], signal: str) -> dict[str, dict[str, Any
 
 
 def robustness_document(points: list[SweepPoint], marg: dict[str, dict[str, Any]], signal: str) -> dict[str, Any]:
-    """``robustness.json``: the sweep, the worst case per controller (of ``signal``'s change, :func:`worst_case`) and
+    """`robustness.json`: the sweep, the worst case per controller (of `signal`'s change, `worst_case`) and
     the margins (strict JSON).
 
-    Unstable sweep points have ``null`` changes; an infinite margin is ``null`` with
-    ``"<key>_infinite": true`` beside it.
+    Unstable sweep points have `null` changes; an infinite margin is `null` with
+    `"<key>_infinite": true` beside it.
     """
     return strict_json(
         {
@@ -147,9 +147,9 @@ class Robustness:
     ----------
     controllers : list of ControllerDesign
         The listed linear feedback controllers.
-    points : list of SweepPoint; margins : dict — per controller, :func:`ridelab.margins.margins`
+    points : list of SweepPoint; margins : dict — per controller, `ridelab.margins.margins`
     document : dict
-        ``robustness.json`` (:func:`robustness_document`).
+        `robustness.json` (`robustness_document`).
     signal : str
         The signal whose change is judged (the vehicle's vertical comfort signal).
     """
@@ -161,7 +161,7 @@ class Robustness:
     signal: str
 
     def write(self, folder: Any, figure: bool = True) -> None:
-        """``robustness.json`` (strict) and, with ``figure``, ``fig_robustness.png`` into ``folder``."""
+        """`robustness.json` (strict) and, with `figure`, `fig_robustness.png` into `folder`."""
         import json
         from pathlib import Path
 

@@ -1,29 +1,29 @@
 """Road profiles as a profilometer's software reads them: the ISO 8608 displacement PSD, its fit and class, and
 the International Roughness Index (docs/how-to/recorded-data.md).
 
-ISO 8608:2016 (:func:`iso8608_fit`)::
+ISO 8608:2016 (`iso8608_fit`)::
 
     Gd(n) = Gd(n0) (n / n0)^(-w),   n0 = 0.1 cycles/m
 
 fitted by least squares in log-log to the Welch PSD of the profile (Hann
 window, 50 % overlap, segments detrended linearly) averaged in one-third-octave
 bands, over the bands the record supports within 0.011-2.83 cycles/m; the class
-follows from ``Gd(n0)`` against the bounds of :data:`ridelab.road.ISO_CLASSES`.
+follows from `Gd(n0)` against the bounds of `ridelab.road.ISO_CLASSES`.
 
 IRI (ASTM E1926; M. W. Sayers, "On the calculation of International Roughness
 Index from longitudinal road profile", Transportation Research Record 1501,
-1995) (:func:`iri`): the golden quarter car, per unit sprung mass::
+1995) (`iri`): the golden quarter car, per unit sprung mass::
 
     z1'' = -k2 (z1 - z2) - c (z1' - z2')
     mu z2'' = k2 (z1 - z2) + c (z1' - z2') - k1 (z2 - y)
 
-``k1 = 653 s^-2``, ``k2 = 63.3 s^-2``, ``c = 6 s^-1``, ``mu = 0.15``, at
+`k1 = 653 s^-2`, `k2 = 63.3 s^-2`, `c = 6 s^-1`, `mu = 0.15`, at
 80 km/h, driven by the slope of the profile smoothed by a 250 mm moving
-average; the states ``Z = (Z1, Z2, Z3, Z4)`` are the sprung and unsprung
-"slopes" ``z1/x, z2/x`` and their rates (the equations driven by the slope), the
+average; the states `Z = (Z1, Z2, Z3, Z4)` are the sprung and unsprung
+"slopes" `z1/x, z2/x` and their rates (the equations driven by the slope), the
 transition exact over each sample interval (the slope held: the profile a
-straight line between samples), the start ``Z1 = Z3`` = the slope of the first
-11 m, and ``IRI = mean |Z1 - Z3|`` over the samples [m/m, reported as m/km].
+straight line between samples), the start `Z1 = Z3` = the slope of the first
+11 m, and `IRI = mean |Z1 - Z3|` over the samples [m/m, reported as m/km].
 """
 
 from __future__ import annotations
@@ -58,8 +58,8 @@ IRI_INIT_M = 11.0
 
 
 def uniform_spacing(profile: RoadProfile, name: str) -> float:
-    """The profile's sample spacing [m] (the median); ScenarioError naming ``name`` if a spacing deviates from it by
-    more than :data:`SPACING_RTOL`."""
+    """The profile's sample spacing [m] (the median); ScenarioError naming `name` if a spacing deviates from it by
+    more than `SPACING_RTOL`."""
     step = np.diff(profile.distance)
     dx = float(np.median(step))
     dev = np.abs(step - dx) / dx
@@ -74,7 +74,7 @@ def uniform_spacing(profile: RoadProfile, name: str) -> float:
 
 
 def iso_class_of(gd_n0: float) -> str:
-    """The ISO 8608 class (A..H) whose bounds hold ``Gd(n0)`` [m^3] (a bound belongs to the lower class)."""
+    """The ISO 8608 class (A..H) whose bounds hold `Gd(n0)` [m^3] (a bound belongs to the lower class)."""
     for name, (_, _, upper) in ISO_CLASSES.items():
         if upper is None or gd_n0 <= upper:
             return name
@@ -99,7 +99,7 @@ def welch_psd(height: Array, spacing: float) -> tuple[Array, Array, float]:
     n : array, shape (n_bins,)
         Spatial frequencies [cycles/m] (from 0).
     gd : array, shape (n_bins,)
-        ``Gd(n)`` [m^3].
+        `Gd(n)` [m^3].
     df : float
         Bin width [cycles/m].
     """
@@ -119,13 +119,13 @@ class Iso8608Fit:
     Parameters
     ----------
     gd_n0_m3 : float
-        Fitted ``Gd(n0)`` [m^3].
+        Fitted `Gd(n0)` [m^3].
     waviness : float
-        Fitted ``w`` [-].
+        Fitted `w` [-].
     band : tuple of float
         The fitted band's edges [cycles/m].
     iso_class : str
-        A..H by ``gd_n0_m3``.
+        A..H by `gd_n0_m3`.
     centres : array, shape (n_bands,)
         One-third-octave band centres used [cycles/m].
     band_psd : array, shape (n_bands,)
@@ -144,7 +144,7 @@ class Iso8608Fit:
     psd: Array
 
     def document(self) -> dict[str, Any]:
-        """``road.json``'s ``iso8608`` object (docs/how-to/recorded-data.md), with the band values."""
+        """`road.json`'s `iso8608` object (docs/how-to/recorded-data.md), with the band values."""
         return {
             "gd_n0_m3": self.gd_n0_m3,
             "waviness": self.waviness,
@@ -157,23 +157,23 @@ class Iso8608Fit:
 
 
 def third_octave_centres() -> Array:
-    """The one-third-octave band centres ``2^(j/3)`` whose bands tile :data:`ISO_BAND` [cycles/m]."""
+    """The one-third-octave band centres `2^(j/3)` whose bands tile `ISO_BAND` [cycles/m]."""
     return np.asarray(2.0 ** (np.arange(-19, 5) / 3.0))
 
 
 def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
     """ISO 8608 fit of an evenly spaced profile (module docstring).
 
-    Bands: the one-third-octave bands of :func:`third_octave_centres` whose lower edge lies at or above
-    :data:`MIN_BAND_BINS` Welch bins and whose upper edge at or below half the Nyquist frequency; each band's value
+    Bands: the one-third-octave bands of `third_octave_centres` whose lower edge lies at or above
+    `MIN_BAND_BINS` Welch bins and whose upper edge at or below half the Nyquist frequency; each band's value
     is the mean of the Welch PSD over the bins inside it. The fit is the least-squares line through
-    ``(log n_c, log Gd_band)``.
+    `(log n_c, log Gd_band)`.
 
     Raises
     ------
     ScenarioError
-        Naming ``name``: uneven spacing (:func:`uniform_spacing`), or a record too short (or too coarse) for
-        :data:`MIN_BANDS` bands.
+        Naming `name`: uneven spacing (`uniform_spacing`), or a record too short (or too coarse) for
+        `MIN_BANDS` bands.
     """
     dx = uniform_spacing(profile, name)
     n, gd, df = welch_psd(profile.height, dx)
@@ -204,8 +204,8 @@ def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
 
 
 def golden_car() -> tuple[Array, Array, Array]:
-    """The golden car driven by the profile's slope ``y'``: ``dZ/dt = A Z + B y'`` with ``Z = (Z1, Z2, Z3, Z4)``
-    (sprung, its rate, unsprung, its rate; module docstring) and the row ``C`` of the rectified ``Z1 - Z3``.
+    """The golden car driven by the profile's slope `y'`: `dZ/dt = A Z + B y'` with `Z = (Z1, Z2, Z3, Z4)`
+    (sprung, its rate, unsprung, its rate; module docstring) and the row `C` of the rectified `Z1 - Z3`.
 
     Returns
     -------
@@ -220,8 +220,8 @@ def golden_car() -> tuple[Array, Array, Array]:
 
 
 def golden_car_gain(wavelength: Array) -> Array:
-    """``|H|`` of the golden car from the profile's slope to ``Z1 - Z3`` at 80 km/h for a sine of
-    ``wavelength`` [m] (ω = 2π V / λ)."""
+    """`|H|` of the golden car from the profile's slope to `Z1 - Z3` at 80 km/h for a sine of
+    `wavelength` [m] (ω = 2π V / λ)."""
     A, B, C = golden_car()
     w = 2.0 * np.pi * IRI_SPEED / np.atleast_1d(np.asarray(wavelength, dtype=float))
     H = np.array([C @ np.linalg.solve(1j * wk * np.eye(4) - A, B) for wk in w])
@@ -230,8 +230,8 @@ def golden_car_gain(wavelength: Array) -> Array:
 
 def sine_iri(amplitude: float, wavelength: float, spacing: float = 0.0) -> float:
     """The closed-form IRI of a long sine [m/km] (docs/how-to/recorded-data.md):
-    ``1000 (2/π) |H(2πV/λ)| 2πA/λ · sinc(b/λ)`` with ``b`` the moving average's base (250 mm, or its nearest
-    whole number of samples at ``spacing`` [m] > 0)."""
+    `1000 (2/π) |H(2πV/λ)| 2πA/λ · sinc(b/λ)` with `b` the moving average's base (250 mm, or its nearest
+    whole number of samples at `spacing` [m] > 0)."""
     base = IRI_BASE_M if spacing <= 0.0 else max(1, round(IRI_BASE_M / spacing)) * spacing
     slope = 2.0 * np.pi * amplitude / wavelength * float(np.sinc(base / wavelength))
     return float(1000.0 * (2.0 / np.pi) * golden_car_gain(np.array([wavelength]))[0] * abs(slope))
@@ -239,7 +239,7 @@ def sine_iri(amplitude: float, wavelength: float, spacing: float = 0.0) -> float
 
 @dataclass(frozen=True)
 class IriSegment:
-    """One segment's IRI: ``start_m``, ``end_m`` [m along the profile], ``iri_m_per_km``."""
+    """One segment's IRI: `start_m`, `end_m` [m along the profile], `iri_m_per_km`."""
 
     start_m: float
     end_m: float
@@ -259,7 +259,7 @@ class IriResult:
     distance : array, shape (n,)
         Where each rectified sample ends [m].
     rectified : array, shape (n,)
-        ``|Z1 - Z3|`` per sample interval [m/km].
+        `|Z1 - Z3|` per sample interval [m/km].
     """
 
     iri_m_per_km: float
@@ -268,7 +268,7 @@ class IriResult:
     rectified: Array
 
     def document(self) -> dict[str, Any]:
-        """``road.json``'s IRI keys (docs/how-to/recorded-data.md)."""
+        """`road.json`'s IRI keys (docs/how-to/recorded-data.md)."""
         return {
             "iri_m_per_km": self.iri_m_per_km,
             "iri_segments": [{"start_m": s.start_m, "end_m": s.end_m, "iri_m_per_km": s.iri_m_per_km} for s in self.segments],
@@ -276,7 +276,7 @@ class IriResult:
 
 
 def _transition(dt: float) -> tuple[Array, Array]:
-    """The golden car's exact step over ``dt`` [s] with the slope held: ``z <- Φ z + Γ y'``."""
+    """The golden car's exact step over `dt` [s] with the slope held: `z <- Φ z + Γ y'`."""
     from scipy.linalg import expm
 
     A, B, _ = golden_car()
@@ -287,12 +287,12 @@ def _transition(dt: float) -> tuple[Array, Array]:
 
 
 def rectified_slope(height: Array, spacing: float) -> Array:
-    """``|Z1 - Z3|`` of the golden car after each sample interval [m/m] over evenly spaced ``height`` [m] (module
-    docstring): the 250 mm moving average's slope ``(y[i+k] - y[i]) / (k dx)``, ``k = max(1, round(0.25 / dx))``,
+    """`|Z1 - Z3|` of the golden car after each sample interval [m/m] over evenly spaced `height` [m] (module
+    docstring): the 250 mm moving average's slope `(y[i+k] - y[i]) / (k dx)`, `k = max(1, round(0.25 / dx))`,
     the start from the first 11 m's slope, the exact transition per interval.
 
-    The four modes of the transition are run as first-order complex recursions (``scipy.signal.lfilter``: the state
-    ``w = V^-1 z`` with ``Φ = V Λ V^-1``), exact as the real recursion is, in compiled code.
+    The four modes of the transition are run as first-order complex recursions (`scipy.signal.lfilter`: the state
+    `w = V^-1 z` with `Φ = V Λ V^-1`), exact as the real recursion is, in compiled code.
     """
     from scipy.signal import lfilter
 
@@ -315,13 +315,13 @@ def rectified_slope(height: Array, spacing: float) -> Array:
 
 
 def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -> IriResult:
-    """IRI of an evenly spaced profile [m/km], overall and per ``segment_m`` [m] from the profile's start (the last
+    """IRI of an evenly spaced profile [m/km], overall and per `segment_m` [m] from the profile's start (the last
     segment may be shorter); the golden car runs once through the whole profile.
 
     Raises
     ------
     ScenarioError
-        Uneven spacing (:func:`uniform_spacing`), a profile shorter than the 11 m initialisation, or a segment
+        Uneven spacing (`uniform_spacing`), a profile shorter than the 11 m initialisation, or a segment
         length that is not positive.
     """
     if not segment_m > 0.0:
@@ -355,16 +355,16 @@ class TrackAnalysis:
 
 
 def analyse_track(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -> TrackAnalysis:
-    """:func:`iso8608_fit` and :func:`iri` of one track."""
+    """`iso8608_fit` and `iri` of one track."""
     return TrackAnalysis(iso8608=iso8608_fit(profile, name), iri=iri(profile, segment_m, name))
 
 
 def road_document(
     left: TrackAnalysis, right: TrackAnalysis | None, profile: RoadProfile, source: str, segment_m: float
 ) -> dict[str, Any]:
-    """``road.json`` (docs/how-to/recorded-data.md): ``length_m``, ``spacing_m``, ``iso8608``, ``iri_m_per_km``,
-    ``iri_segments`` of
-    the (left or only) track; ``right`` the same for a right track; ``profile`` the file, ``segment_m``."""
+    """`road.json` (docs/how-to/recorded-data.md): `length_m`, `spacing_m`, `iso8608`, `iri_m_per_km`,
+    `iri_segments` of
+    the (left or only) track; `right` the same for a right track; `profile` the file, `segment_m`."""
     doc: dict[str, Any] = {
         "profile": source,
         "length_m": float(profile.distance[-1] - profile.distance[0]),
@@ -378,9 +378,9 @@ def road_document(
 
 
 def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured profile for :func:`analyse_track`: an OpenCRG file (suffix ``.crg``: its reference line at
-    ``lateral`` [m], positive left) or a CSV ``distance_m,height_m[,height_right_m]`` (an estimate's
-    ``road_profile.csv`` too); the left (or only) track and the right one if the file has it."""
+    """A measured profile for `analyse_track`: an OpenCRG file (suffix `.crg`: its reference line at
+    `lateral` [m], positive left) or a CSV `distance_m,height_m[,height_right_m]` (an estimate's
+    `road_profile.csv` too); the left (or only) track and the right one if the file has it."""
     from ridelab.road import read_profile_crg, read_profile_csv
 
     if str(path).lower().endswith(".crg"):
@@ -389,8 +389,8 @@ def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProf
 
 
 def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -> tuple[dict[str, Any], dict[str, TrackAnalysis]]:
-    """``ridelab road``'s analysis of a profile file (:func:`load_profile`): each track's :func:`analyse_track` (named
-    ``"track"``, or ``"left"`` and ``"right"`` for two) and the ``road.json`` document (:func:`road_document`)."""
+    """`ridelab road`'s analysis of a profile file (`load_profile`): each track's `analyse_track` (named
+    `"track"`, or `"left"` and `"right"` for two) and the `road.json` document (`road_document`)."""
     left, right = load_profile(path, lateral)
     if right is None:
         tracks = {"track": analyse_track(left, segment_m, path)}

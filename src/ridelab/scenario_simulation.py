@@ -1,5 +1,5 @@
 """Simulating a designed scenario: every controller on the run's road, sensor noise and faults, on the
-scenario's truth plant (:func:`simulate_scenario`)."""
+scenario's truth plant (`simulate_scenario`)."""
 
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ from ridelab.simulation import Events, Trajectory, simulate, simulate_plant
 
 @dataclass(frozen=True)
 class Simulated:
-    """The simulated part of :func:`run`: the road, every controller's trajectory, events and fault-free twins.
+    """The simulated part of `run`: the road, every controller's trajectory, events and fault-free twins.
 
     Parameters
     ----------
@@ -44,7 +44,7 @@ class Simulated:
 
 
 def simulate_scenario(d: Design) -> Simulated:
-    """Simulate every controller of a design on the scenario's road, noise and faults (:func:`ridelab.draws.streams`)."""
+    """Simulate every controller of a design on the scenario's road, noise and faults (`ridelab.draws.streams`)."""
     sc = d.scenario
     seqs = streams(sc)
     road_seq, noise_seq, fault_seq = seqs.road, seqs.noise, seqs.faults
@@ -86,9 +86,9 @@ def lookahead_inputs(
     d: Design, r: np.ndarray, controllers: list[ControllerDesign], road_seq: np.random.SeedSequence,
     noise_seq: np.random.SeedSequence, noise: dict[str, np.ndarray],
 ) -> dict[str, np.ndarray]:  # fmt: skip
-    """The road each look-ahead sensor reads (by controller name; :func:`ridelab.draws.road_ahead`), ``r``
+    """The road each look-ahead sensor reads (by controller name; `ridelab.draws.road_ahead`), `r`
     (n_steps, n_roads) the road under the wheels; the road beyond the record and the sensors' unit noise
-    (``noise[LOOKAHEAD_SENSOR]``, added in place) come from streams of their own (named children of the road's and the
+    (`noise[LOOKAHEAD_SENSOR]`, added in place) come from streams of their own (named children of the road's and the
     noise's), so that no other controller's inputs depend on them."""
     out: dict[str, np.ndarray] = {}
     users = [c for c in controllers if c.lookahead_s > 0]
@@ -103,7 +103,7 @@ def lookahead_inputs(
 
 
 def truth_plant(d: Design) -> NonlinearPlant:
-    """The scenario's truth plant for :func:`ridelab.simulation.simulate_plant`.
+    """The scenario's truth plant for `ridelab.simulation.simulate_plant`.
 
     The linear plant is the nonlinear one with every limit off and one step per
     sample (the exact step of docs/explanation/method.md#truth-plant).

@@ -2,17 +2,17 @@
 
 The truth plant is advanced exactly over each step with the force held
 (zero-order hold) and the road as it is: moving within the step (the
-default; its exact contribution ``e[k]`` comes with the wheel inputs, see
-:func:`ridelab.road.continuous_wheel_inputs`) or held at its sample values
-(``[plant] road_input = "held"``, ``e[k] = Gr r[k]``)::
+default; its exact contribution `e[k]` comes with the wheel inputs, see
+`ridelab.road.continuous_wheel_inputs`) or held at its sample values
+(`[plant] road_input = "held"`, `e[k] = Gr r[k]`)::
 
     x[k+1] = Phi x[k] + Gu u[k] + e[k]
 
 and every controller of a run sees the same road and the same sensor noise.
-The loop itself is the compiled kernel :func:`ridelab.kernel.plant_loop` over
+The loop itself is the compiled kernel `ridelab.kernel.plant_loop` over
 plain arrays (all exogenous terms precomputed), one realisation
-(:func:`run_controller`) or a batch (:func:`run_arrays` on
-:func:`stack_realisations`, :func:`linear_batch`), a chunk per core.
+(`run_controller`) or a batch (`run_arrays` on
+`stack_realisations`, `linear_batch`), a chunk per core.
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.mpc import kernel_arrays
 from ridelab.road import WheelInputs
 
-#: Built-in controller names (docs/reference/scenario.md: they need no ``[controller.<name>]`` table).
+#: Built-in controller names (docs/reference/scenario.md: they need no `[controller.<name>]` table).
 
-#: Feedback kinds of the kernel (:mod:`ridelab.kernel`).
+#: Feedback kinds of the kernel (`ridelab.kernel`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 _KINDS = {"none": OPEN_LOOP, "state": FULL_STATE, "estimate": ESTIMATED}
 
@@ -46,9 +46,9 @@ _KINDS = {"none": OPEN_LOOP, "state": FULL_STATE, "estimate": ESTIMATED}
 def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
     """The road's exact increment of the vehicle state over each control step, shape (n_steps, n).
 
-    Continuous road: the path integrals of ``road.drive`` summed over the
-    integration steps of one control step (``sum_i e^{A h (m-1-i)} inc[k m + i]``);
-    held road (``road.drive is None``): ``Gr r[k]`` of the ZOH vehicle.
+    Continuous road: the path integrals of `road.drive` summed over the
+    integration steps of one control step (`sum_i e^{A h (m-1-i)} inc[k m + i]`);
+    held road (`road.drive is None`): `Gr r[k]` of the ZOH vehicle.
     """
     ir = vehicle.input_index(vehicle.roads)
     n_steps = road.t.shape[0]
@@ -78,8 +78,8 @@ def sensor_noise(ctrl: ControllerDesign, noise: Mapping[str, Array] | None, n_st
 
 
 def add_sensor_noise(d: Array, ctrl: ControllerDesign, noise: Mapping[str, Array] | None) -> Array:
-    """``d`` (n_steps, n_sensors) plus the noise on the controller's sensors (unit noise per sensor name times its
-    std), in place; returns ``d``."""
+    """`d` (n_steps, n_sensors) plus the noise on the controller's sensors (unit noise per sensor name times its
+    std), in place; returns `d`."""
     kf = ctrl.kalman
     if kf is None or noise is None:
         return d
@@ -104,10 +104,10 @@ def linear_batch(
 ) -> tuple[Array, Array, Array]:
     """Independent realisations of an LQG loop on a linear truth, batched in the compiled kernel (a chunk per core).
 
-    Truth ``s[k+1] = Phi s[k] + Gu u[k] + inc[k]``, sensors ``y = Cs s + Ds_u u[k-1] + d[k]``,
-    ``u[k] = -K x(k|k)`` from the filter ``kf`` started at ``x(0|-1) = xp0``: with its steady gain, or
-    the time-varying gains of ``schedule`` first (shared by every realisation: healthy sensors).
-    :func:`ridelab.kernel.plant_loop` with the batch axis innermost (last), no limits, no faults.
+    Truth `s[k+1] = Phi s[k] + Gu u[k] + inc[k]`, sensors `y = Cs s + Ds_u u[k-1] + d[k]`,
+    `u[k] = -K x(k|k)` from the filter `kf` started at `x(0|-1) = xp0`: with its steady gain, or
+    the time-varying gains of `schedule` first (shared by every realisation: healthy sensors).
+    `ridelab.kernel.plant_loop` with the batch axis innermost (last), no limits, no faults.
 
     Parameters
     ----------
@@ -119,14 +119,14 @@ def linear_batch(
     Cs : (m, ns); Ds_u : (m, n_forces); d : (n, m, R) — sensor rows, force feed-through, additive part
     kf : KalmanDesign; xp0 : (nx, R)
     schedule : GainSchedule or None
-        The time-varying filter (:func:`ridelab.estimation.gain_schedule`).
+        The time-varying filter (`ridelab.estimation.gain_schedule`).
     out : (S, XF, NU) or None
         Arrays of the returned shapes to write into (a caller running many batches saves the first touch of fresh
         memory, about a third of a batch's time here); None: new arrays.
 
     Returns
     -------
-    S : (n, ns, R); XF : (n, nx, R) — x(k|k); NU : (n, m, R) — innovations (the forces are ``-K XF``: not kept)
+    S : (n, ns, R); XF : (n, nx, R) — x(k|k); NU : (n, m, R) — innovations (the forces are `-K XF`: not kept)
     """
     n, ns, R = inc.shape
     nx = kf.model.Ad.shape[0]
@@ -165,10 +165,10 @@ def linear_batch(
 def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
               outputs: PlantRecords) -> None:  # fmt: skip
     """Run the loop over a batch (batch axis last), one chunk of realisations per core: the fixed recursion
-    (:func:`ridelab.linear_kernel.linear_steps`) where the loop is one from its first step, else the general
-    :func:`ridelab.kernel.plant_loop` and, from the step it becomes one, the fixed recursion.
+    (`ridelab.linear_kernel.linear_steps`) where the loop is one from its first step, else the general
+    `ridelab.kernel.plant_loop` and, from the step it becomes one, the fixed recursion.
 
-    The kernels release the GIL; each thread writes its own columns of ``outputs``.
+    The kernels release the GIL; each thread writes its own columns of `outputs`.
     """
     R = inputs.p0.shape[-1]
     n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
@@ -202,7 +202,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
 
 def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> bool:
-    """Whether the loop is its fixed recursion from the first step (:func:`ridelab.linear_kernel.linear_steps` runs it
+    """Whether the loop is its fixed recursion from the first step (`ridelab.linear_kernel.linear_steps` runs it
     all): a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from the
     steady prior) or on a schedule as long as the record; else the general kernel runs it."""
     if plant.lag or np.isfinite(plant.force_limit) or np.isfinite(plant.travel_limit) or plant.lift_off:
@@ -218,8 +218,8 @@ def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: 
 def _linear_records(
     feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays, L_sched: Array
 ) -> tuple[Any, Any, Any]:
-    """The plant, law and inputs of :func:`ridelab.linear_kernel.linear_steps` from the general kernel's records, with
-    the gain schedule ``L_sched`` (n_s, nx, ny)."""
+    """The plant, law and inputs of `ridelab.linear_kernel.linear_steps` from the general kernel's records, with
+    the gain schedule `L_sched` (n_s, nx, ny)."""
     from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
 
     law = LinearLaw(feedback=int(feedback), K=c.K, Mp=c.Mp, Mr=c.Mr, Cs=c.Cs, Ds_u=c.Ds_u, Cy=c.Cy, Dy=c.Dy, L_ss=c.L_ss,
@@ -260,20 +260,20 @@ class Trajectory:
     states: tuple[str, ...]
 
     def design_state(self, names: tuple[str, ...], road_states: tuple[str, ...], unmapped: tuple[str, ...] = ()) -> Array:
-        """The true value of named design states (truth states or the road heights ``road_states``, in road-input
-        order; zero for the ``unmapped``), shape (n_steps, len(names))."""
+        """The true value of named design states (truth states or the road heights `road_states`, in road-input
+        order; zero for the `unmapped`), shape (n_steps, len(names))."""
         M, N = state_map(names, self.states, road_states, unmapped)
         return np.asarray(self.x @ M.T + self.r @ N.T)
 
 
 def static_state(vehicle: StateSpace, r0: Array) -> Array:
-    """Equilibrium ``x = -A^-1 Br r0`` of the vehicle resting on road heights ``r0``."""
+    """Equilibrium `x = -A^-1 Br r0` of the vehicle resting on road heights `r0`."""
     Br = vehicle.B[:, vehicle.input_index(vehicle.roads)]
     return np.asarray(-np.linalg.solve(vehicle.A, Br @ r0), dtype=float)
 
 
 def _outputs(Cz: Array, Dzu: Array, Dzr: Array, X: Array, U: Array, r: Array) -> Array:
-    """The recorded outputs ``z = Cz x + Dzu u + Dzr r``, one contiguous row per signal, shape (n_signals, n_steps)."""
+    """The recorded outputs `z = Cz x + Dzu u + Dzr r`, one contiguous row per signal, shape (n_signals, n_steps)."""
     Z = Cz @ X.T
     Z += Dzu @ U.T
     Z += Dzr @ r.T
@@ -291,7 +291,7 @@ def simulate(
 ) -> dict[str, Trajectory]:
     """Simulate every controller on the same road and sensor noise (linear plant, healthy sensors).
 
-    The compiled kernel (:func:`ridelab.kernel.plant_loop`) on the exact ZOH
+    The compiled kernel (`ridelab.kernel.plant_loop`) on the exact ZOH
     step of the linear truth, no limits, no gating.
 
     Parameters
@@ -299,7 +299,7 @@ def simulate(
     vehicle : StateSpace
         Truth model, inputs forces + road heights.
     road : WheelInputs
-        Road under each axle at ``t_k = k dt`` (with its :class:`~ridelab.road.RoadDrive`
+        Road under each axle at `t_k = k dt` (with its `ridelab.road.RoadDrive`
         for the continuous road; without, the road is held over each step).
     dt : float
         Sample period [s].
@@ -346,7 +346,7 @@ def n_counts(n_corners: int) -> int:
 
 @dataclass(frozen=True)
 class Events:
-    """Limit and estimator events of one run, counted after ``discard``.
+    """Limit and estimator events of one run, counted after `discard`.
 
     Parameters
     ----------
@@ -359,15 +359,15 @@ class Events:
     airborne_s : float
         Time with a tyre in the air, summed over the corners [s].
     covariance_repairs : int
-        Steps whose ``P(k|k)`` had to be repaired.
+        Steps whose `P(k|k)` had to be repaired.
     rejected_pct : float
         Share of sensor samples kept out of the update [%] (lqg).
     qp : dict or None
-        A predictive law's solves (:func:`qp_events`; ``metrics.json`` has them beside the rest).
+        A predictive law's solves (`qp_events`; `metrics.json` has them beside the rest).
     per_corner : dict
-        The counts per corner (``bump_stop_contacts_<corner>``, ``lift_off_events_<corner>``,
-        ``airborne_s_<corner>``; the half car's corners are its axles). ``metrics.json`` has them under
-        ``events.per_corner`` and, as before, ``events.per_axle`` (docs/reference/outputs.md: nothing renamed).
+        The counts per corner (`bump_stop_contacts_<corner>`, `lift_off_events_<corner>`,
+        `airborne_s_<corner>`; the half car's corners are its axles). `metrics.json` has them under
+        `events.per_corner` and, as before, `events.per_axle` (docs/reference/outputs.md: nothing renamed).
     """
 
     saturation_pct: float
@@ -380,7 +380,7 @@ class Events:
     qp: dict[str, float] | None = None
 
     def as_dict(self) -> dict[str, float | int | dict[str, float]]:
-        """``metrics.json`` form (``controllers.<c>.events``)."""
+        """`metrics.json` form (`controllers.<c>.events`)."""
         d: dict[str, float | int | dict[str, float]] = {
             "saturation_pct": self.saturation_pct,
             "bump_stop_contacts": self.bump_stop_contacts,
@@ -396,10 +396,10 @@ class Events:
 
 
 def qp_events(stats: Array, n_counted: int) -> dict[str, float]:
-    """A predictive law's events from the kernel's ``qp`` record (:data:`ridelab.kernel_records.QP_ROWS`) over
-    ``n_counted`` samples: ``constraint_active_pct`` (samples whose moves a constraint shaped [%]),
-    ``qp_solves_pct`` (samples that needed the QP, not the unconstrained minimiser [%]), ``qp_iterations_mean`` (active-set
-    iterations per QP solved), ``qp_not_converged`` (solves that reached an iteration cap) and ``qp_kkt_worst`` (the
+    """A predictive law's events from the kernel's `qp` record (`ridelab.kernel_records.QP_ROWS`) over
+    `n_counted` samples: `constraint_active_pct` (samples whose moves a constraint shaped [%]),
+    `qp_solves_pct` (samples that needed the QP, not the unconstrained minimiser [%]), `qp_iterations_mean` (active-set
+    iterations per QP solved), `qp_not_converged` (solves that reached an iteration cap) and `qp_kkt_worst` (the
     worst relative KKT residual of any solve)."""
     s = dict(zip(QP_ROWS, (float(v) for v in stats), strict=True))
     return {
@@ -451,14 +451,14 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
 
 @dataclass(frozen=True)
 class KernelPlant:
-    """A truth plant as the compiled kernel takes it (:func:`ridelab.kernel.plant_loop`), one realisation.
+    """A truth plant as the compiled kernel takes it (`ridelab.kernel.plant_loop`), one realisation.
 
     Parameters
     ----------
     states : tuple of str
-        Names of the plant state ``p``.
+        Names of the plant state `p`.
     vehicle : StateSpace
-        The outputs' source (its states are the first of ``p``).
+        The outputs' source (its states are the first of `p`).
     r : array, shape (n_steps, n_roads)
         Road samples under the tyres [m].
     lag : bool
@@ -466,7 +466,7 @@ class KernelPlant:
     arrays : PlantArrays
         The plant's matrices and limits.
     inputs : PlantInputs
-        The realisation's arrays, batch axis last (``R = 1``).
+        The realisation's arrays, batch axis last (`R = 1`).
     nl_rows : callable
         Sensor names to their rows on the nonlinear forces, shape (n, 2 n_corners).
     """
@@ -494,7 +494,7 @@ def _no_schedule(nx: int, ny: int) -> tuple[Array, Array]:
 
 
 def _linear_arrays(Phi: Array, Gu: Array) -> PlantArrays:
-    """The kernel's plant arrays of a linear truth ``x[k+1] = Phi x + Gu u + e[k]``: no substeps, no limits (a corner
+    """The kernel's plant arrays of a linear truth `x[k+1] = Phi x + Gu u + e[k]`: no substeps, no limits (a corner
     per actuator)."""
     n, nc = Phi.shape[0], Gu.shape[1]
     znl = np.zeros((n, 2 * nc))
@@ -506,7 +506,7 @@ def _linear_arrays(Phi: Array, Gu: Array) -> PlantArrays:
 
 
 def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> KernelPlant:
-    """The linear truth ``x[k+1] = Phi x + Gu u + e[k]`` (exact ZOH step, the road's increment ``e``) for the kernel."""
+    """The linear truth `x[k+1] = Phi x + Gu u + e[k]` (exact ZOH step, the road's increment `e`) for the kernel."""
     iu = vehicle.input_index(vehicle.forces)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     r = road.r
@@ -543,8 +543,8 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) 
 
 
 def steady_filter(kf: KalmanDesign | None, P0: Array) -> tuple[Array, Array, Array, bool]:
-    """What the kernel's steady filter needs of ``kf``: its gain ``L``, ``P(k|k)``, ``diag(S)`` with
-    ``S = Cy P_ss Cy' + Rv``, and whether the prior ``P0`` is at the fixed point (None: no filter)."""
+    """What the kernel's steady filter needs of `kf`: its gain `L`, `P(k|k)`, `diag(S)` with
+    `S = Cy P_ss Cy' + Rv`, and whether the prior `P0` is at the fixed point (None: no filter)."""
     if kf is None:
         n = P0.shape[0]
         return np.zeros((n, 0)), np.zeros((n, n)), np.zeros(0), False
@@ -568,10 +568,10 @@ def controller_arrays(
 ) -> ControllerArrays:
     """One realisation's controller arrays on a kernel plant (batch axis of length 1).
 
-    The filter runs from its steady ``P(k|k-1)``, or, with time-varying gains
-    (``c.schedule``), from its prior ``P(0|-1)`` (the model's stationary covariance).
+    The filter runs from its steady `P(k|k-1)`, or, with time-varying gains
+    (`c.schedule`), from its prior `P(0|-1)` (the model's stationary covariance).
     A filter whose model has the actuator is driven by the commands, else by the
-    force applied. ``ahead`` (n_steps,): the road a look-ahead sensor reads [m] (:func:`ridelab.draws.road_ahead`).
+    force applied. `ahead` (n_steps,): the road a look-ahead sensor reads [m] (`ridelab.draws.road_ahead`).
     """
     v = kp.vehicle
     iu = v.input_index(v.forces)
@@ -646,9 +646,9 @@ def run_controller(
     partial: bool = True,
     ahead: Array | None = None,
 ) -> tuple[Array, Array, Array, Array, Array]:
-    """One controller on a kernel plant: ``(p, F, x(k|k), rows used, event counts)``.
+    """One controller on a kernel plant: `(p, F, x(k|k), rows used, event counts)`.
 
-    See :func:`ridelab.kernel.plant_loop` and :func:`controller_arrays`.
+    See `ridelab.kernel.plant_loop` and `controller_arrays`.
     """
     rec = controller_records(kp, c, noise, faults, start, gate, partial, ahead)
     return rec.Pst, rec.F_rec, rec.XF, rec.used, rec.counts
@@ -664,7 +664,7 @@ def controller_records(
     partial: bool = True,
     ahead: Array | None = None,
 ) -> PlantRecords:
-    """:func:`run_controller`'s records, the batch axis dropped (no innovations; ``qp``: a predictive law's solves)."""
+    """`run_controller`'s records, the batch axis dropped (no innovations; `qp`: a predictive law's solves)."""
     ctrl = controller_arrays(kp, c, noise, faults, start, gate, partial, ahead)
     records = run_arrays(_KINDS[c.feedback], kp.arrays, kp.inputs, ctrl, innovations=False)
     return PlantRecords(*(o[..., 0] for o in records))
@@ -675,7 +675,7 @@ def stack_realisations(
 ) -> tuple[PlantInputs, ControllerArrays]:
     """Realisations of one plant and controller as one batch.
 
-    ``parts``: ``(KernelPlant.inputs, ControllerArrays)`` per realisation; their per-realisation
+    `parts`: `(KernelPlant.inputs, ControllerArrays)` per realisation; their per-realisation
     arrays are joined along the batch axis (last), the shared ones taken from the first.
     """
     inputs = PlantInputs(*(np.ascontiguousarray(np.concatenate(a, axis=-1)) for a in zip(*(p[0] for p in parts),
@@ -694,9 +694,9 @@ def stack_realisations(
 def run_arrays(
     feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays, innovations: bool = True
 ) -> PlantRecords:
-    """The records of a batch (batch axis last): ``(p, F, x(k|k), rows used, counts, innovations)``.
+    """The records of a batch (batch axis last): `(p, F, x(k|k), rows used, counts, innovations)`.
 
-    ``innovations=False`` keeps no innovations (an empty record: less memory to touch).
+    `innovations=False` keeps no innovations (an empty record: less memory to touch).
     """
     n_steps, R = inputs.r.shape[0], inputs.p0.shape[-1]
     n_p, nx, ny, n_f = inputs.p0.shape[0], ctrl.Ad.shape[0], ctrl.Cy.shape[0], ctrl.K.shape[0]
@@ -728,9 +728,9 @@ def simulate_plant(
     Parameters
     ----------
     plant : NonlinearPlant
-        From :func:`ridelab.models.nonlinear.nonlinear_plant`.
+        From `ridelab.models.nonlinear.nonlinear_plant`.
     road : WheelInputs
-        With a drive of step ``dt / plant.substeps`` (continuous road) or none (held).
+        With a drive of step `dt / plant.substeps` (continuous road) or none (held).
     dt : float [s]
     controllers : sequence of ControllerDesign
     noise : mapping of sensor name to unit noise, shape (n_steps,), or None
@@ -741,7 +741,7 @@ def simulate_plant(
     start : int
         First step of the event counts (after discard).
     gate : float
-        Innovation gate on ``nu_j^2 / S_jj`` (inf: no gating).
+        Innovation gate on `nu_j^2 / S_jj` (inf: no gating).
     partial : bool
         Update with the rows present (else skip the update when any is missing).
     ahead : mapping of controller name to array, shape (n_steps,), or None

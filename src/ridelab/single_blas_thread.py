@@ -2,8 +2,8 @@
 
 ridelab's matrices are small (tens of states): BLAS worker threads cost more
 than they bring and compete with ridelab's own worker processes
-(:mod:`ridelab.parallel`) and kernel threads (measured on the 2-core machine:
-``run()`` 1.6-1.8 s with OpenBLAS's threads, 1.2-1.3 s without). Only takes
+(`ridelab.parallel`) and kernel threads (measured on the 2-core machine:
+`run()` 1.6-1.8 s with OpenBLAS's threads, 1.2-1.3 s without). Only takes
 effect if numpy is not loaded yet; a setting of the user's own wins.
 """
 

@@ -1,4 +1,4 @@
-"""Parameter sweeps over any scenario key (``ridelab sweep SWEEP.toml``).
+"""Parameter sweeps over any scenario key (`ridelab sweep SWEEP.toml`).
 
 A sweep file names a base scenario, the keys to vary and how::
 
@@ -17,11 +17,11 @@ Every point is the base scenario with the keys set, validated like any
 scenario; one row per point holds its inputs and, per listed controller, the
 exact RMS and change of every signal and the disk margin (``evaluate =
 "simulate"``: the simulated ones too). Rows are written in chunks to a Parquet
-dataset (``DIR/sweep.parquet/part-*.parquet``, each part written atomically),
+dataset (`DIR/sweep.parquet/part-*.parquet`, each part written atomically),
 so an interrupted sweep resumes with the points it has not done and loses
 nothing. Locally the points of a chunk are dealt to a process per core; with a
 Dask scheduler address the same points run on the cluster
-(``dask.distributed``), giving the same table.
+(`dask.distributed`), giving the same table.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class Parameter:
     Parameters
     ----------
     key : str
-        Dotted scenario key, e.g. ``"road.speed_kmh"``.
+        Dotted scenario key, e.g. `"road.speed_kmh"`.
     values : tuple or None
         The grid values / choices.
     low, high : float or None
@@ -85,7 +85,7 @@ class Parameter:
         return [float(v) for v in np.linspace(self.low, self.high, self.num)]
 
     def at(self, u: float) -> Any:
-        """The value at ``u`` in [0, 1) (random / Sobol draws)."""
+        """The value at `u` in [0, 1) (random / Sobol draws)."""
         if self.values is not None:
             return self.values[min(int(u * len(self.values)), len(self.values) - 1)]
         assert self.low is not None and self.high is not None
@@ -130,7 +130,7 @@ class SweepSpec:
 
 
 def _set(data: dict[str, Any], key: str, value: Any) -> dict[str, Any]:
-    """A copy of the scenario mapping with the dotted ``key`` set."""
+    """A copy of the scenario mapping with the dotted `key` set."""
     out = {k: (dict(v) if isinstance(v, dict) else v) for k, v in data.items()}
     parts = key.split(".")
     node = out
@@ -245,11 +245,11 @@ def _cell(v: Any) -> Any:
 
 
 def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: str, index: int) -> dict[str, Any]:
-    """One row: ``point``, the inputs, ``error`` and per listed controller the outputs (None where not defined).
+    """One row: `point`, the inputs, `error` and per listed controller the outputs (None where not defined).
 
-    Output columns: ``<controller>.rms_exact.<signal>`` [signal units], ``<controller>.change_pct_exact.<signal>``
-    [%], ``<controller>.disk_margin`` [-]; with ``evaluate = "simulate"`` also ``<controller>.rms.<signal>`` and
-    ``<controller>.change_pct.<signal>`` from the simulated run.
+    Output columns: `<controller>.rms_exact.<signal>` [signal units], `<controller>.change_pct_exact.<signal>`
+    [%], `<controller>.disk_margin` [-]; with `evaluate = "simulate"` also `<controller>.rms.<signal>` and
+    `<controller>.change_pct.<signal>` from the simulated run.
     """
     from ridelab.config import parse_scenario
     from ridelab.design import design
@@ -292,7 +292,7 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
 
 
 def columns(spec: SweepSpec) -> list[tuple[str, str]]:
-    """The table's columns and their types (``int``, ``float``, ``str``), fixed before any point runs."""
+    """The table's columns and their types (`int`, `float`, `str`), fixed before any point runs."""
     from ridelab.config import parse_scenario
 
     cols: list[tuple[str, str]] = [("point", "int")]
@@ -322,7 +322,7 @@ def _schema(cols: list[tuple[str, str]]) -> Any:
 
 
 def done_points(folder: Path) -> set[int]:
-    """The point indices already written in ``folder`` (a Parquet dataset of parts)."""
+    """The point indices already written in `folder` (a Parquet dataset of parts)."""
     import pyarrow.parquet as pq
 
     done: set[int] = set()
@@ -369,7 +369,7 @@ def run_sweep(
     progress: Callable[[int, int], None] | None = None,
     stop_after: int | None = None,
 ) -> Any:
-    """Evaluate every point not yet in ``folder`` and return the whole table (pyarrow.Table, by point).
+    """Evaluate every point not yet in `folder` and return the whole table (pyarrow.Table, by point).
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 exactly), for checking the
 estimator (docs/how-to/recorded-data.md) and the identification (docs/how-to/identification.md) against known parameters, and
 for planning a test drive:
-how long, how fast a logger, which sensors (:func:`simulated_log`)."""
+how long, how fast a logger, which sensors (`simulated_log`)."""
 
 from __future__ import annotations
 
@@ -15,40 +15,40 @@ from ridelab.config import Scenario, parse_scenario
 from ridelab.logs import Log
 from ridelab.models.statespace import Array
 
-#: The simulation's longest step [s]: a slower logger's samples are every k-th of a run at ``period / k``.
+#: The simulation's longest step [s]: a slower logger's samples are every k-th of a run at `period / k`.
 MAX_STEP_S = 0.005
 #: ridelab's truth starts at rest on the road; a logger records a vehicle already driving: this much is dropped [s].
 SETTLE_S = 5.0
 
 
 def sensor_values(system: Any, trajectory: Any, sensors: Sequence[str]) -> Array:
-    """The sensors' true values along a run ``C x + D [u, r]`` (the vehicle's ``system``, a
-    :class:`ridelab.simulation.Trajectory`), shape (n_steps, n_sensors) [SI]."""
+    """The sensors' true values along a run `C x + D [u, r]` (the vehicle's `system`, a
+    `ridelab.simulation.Trajectory`), shape (n_steps, n_sensors) [SI]."""
     rows = system.output_index(tuple(sensors))
     return np.asarray(trajectory.x @ system.C[rows].T + np.hstack([trajectory.u, trajectory.r]) @ system.D[rows].T)
 
 
 def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
                   offsets: Sequence[float] | None = None) -> tuple[Log, Scenario]:  # fmt: skip
-    """The passive drive of ``sc``'s vehicle over its road as a log of its ``[kalman] sensors``.
+    """The passive drive of `sc`'s vehicle over its road as a log of its `[kalman] sensors`.
 
     Parameters
     ----------
     sc : Scenario
         The vehicle, the road (its level, speed) and the sensors with their noise std.
     rate_hz : float
-        The logger's rate [Hz] (the run's step ``1 / (k rate_hz)`` at most :data:`MAX_STEP_S`, every k-th step
+        The logger's rate [Hz] (the run's step `1 / (k rate_hz)` at most `MAX_STEP_S`, every k-th step
         logged: exact samples of the continuous truth).
     duration_s : float
-        The log's length [s] (after :data:`SETTLE_S`).
+        The log's length [s] (after `SETTLE_S`).
     seed : int
-        The road's draw (``road.seed``) and the sensors' noise (``numpy.random.default_rng([seed, 1])``).
+        The road's draw (`road.seed`) and the sensors' noise (`numpy.random.default_rng([seed, 1])`).
     offsets : sequence of float or None
         A constant added to each sensor [SI] (default none).
 
     Returns
     -------
-    Log — the sensors [SI] on the grid ``t = k / rate_hz``, no forces, nothing missing
+    Log — the sensors [SI] on the grid `t = k / rate_hz`, no forces, nothing missing
     Scenario — the scenario that drew it (its road seed set)
     """
     from ridelab.pipeline import run

@@ -1,22 +1,22 @@
 """Weight tuning by exact statistics: the Pareto front of comfort, working space and tyre load.
 
-The paper tuned its weights "through repeated debugging". :func:`tune` samples
-the five performance weights ``q1..q5`` and the force weight ``r`` around the
-scenario's values by a scrambled Sobol sequence (``scipy.stats.qmc``,
-log-uniform within ``x [1/span, span]`` of each), designs the LQR for each
+The paper tuned its weights "through repeated debugging". `tune` samples
+the five performance weights `q1..q5` and the force weight `r` around the
+scenario's values by a scrambled Sobol sequence (`scipy.stats.qmc`,
+log-uniform within `x [1/span, span]` of each), designs the LQR for each
 point, keeps the scenario's Kalman filter (it does not depend on the weights),
 and evaluates the exact stationary statistics of the sampled loop on the
-delayed-road truth (:mod:`ridelab.analysis`) — no simulation noise, about a
+delayed-road truth (`ridelab.analysis`) — no simulation noise, about a
 millisecond per design.
 
 Objectives (all minimised): comfort — the body acceleration RMS [m/s^2], or
-with ``comfort="a_w"`` the ISO 2631-1 Wk-weighted RMS ``a_w`` [m/s^2] from the
-exact PSD (:func:`ridelab.analysis.integrate_psd`, ~30x the cost of the RMS) —, suspension working
-space ``3 sigma`` of the larger deflection [m], dynamic tyre load coefficient
-of the worse axle (``kt sigma_tyre / F_static``). Constraints: DLC <=
-``max_dlc`` (default 1/3), working space <= ``max_travel`` (default ``[plant]
+with `comfort="a_w"` the ISO 2631-1 Wk-weighted RMS `a_w` [m/s^2] from the
+exact PSD (`ridelab.analysis.integrate_psd`, ~30x the cost of the RMS) —, suspension working
+space `3 sigma` of the larger deflection [m], dynamic tyre load coefficient
+of the worse axle (`kt sigma_tyre / F_static`). Constraints: DLC <=
+`max_dlc` (default 1/3), working space <= `max_travel` (default ``[plant]
 travel_limit`` when set), and for an estimating controller a multiloop disk
-margin >= ``disk_margin`` when given (checked on the front, where it matters,
+margin >= `disk_margin` when given (checked on the front, where it matters,
 and the front recomputed without the points that fail). The front is the
 non-dominated set of the feasible points (Deb et al.'s dominance on three
 objectives; a plain pairwise filter is exact at these sizes).
@@ -41,12 +41,12 @@ from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import change_pct, worst_dlc
 from ridelab.parallel import map_parallel
 
-#: Comfort objectives of :func:`tune`.
+#: Comfort objectives of `tune`.
 COMFORT = ("body_acc", "a_w")
-#: Most candidate sensors of ``tune --sensors`` (every subset gets its own filter).
+#: Most candidate sensors of `tune --sensors` (every subset gets its own filter).
 MAX_POOL = 12
 
-#: The tuned keys of ``[lqr]``: the five performance weights, then the force weight ``r``.
+#: The tuned keys of `[lqr]`: the five performance weights, then the force weight `r`.
 
 
 @dataclass(frozen=True)
@@ -56,11 +56,11 @@ class TuningPoint:
     Parameters
     ----------
     lqr : dict
-        The ``[lqr]`` keys of the design (weights and ``force``).
+        The `[lqr]` keys of the design (weights and `force`).
     body_acc : float
         Exact RMS body acceleration [m/s^2].
     comfort : float
-        The comfort objective: ``body_acc``, or ``a_w`` [m/s^2].
+        The comfort objective: `body_acc`, or `a_w` [m/s^2].
     travel : float
         Working space, 3 sigma of the larger suspension deflection [m].
     dlc : float
@@ -83,7 +83,7 @@ class TuningPoint:
     disk_margin: float | None = None
 
     def objectives(self) -> tuple[float, float, float]:
-        """``(comfort, travel, dlc)``."""
+        """`(comfort, travel, dlc)`."""
         return self.comfort, self.travel, self.dlc
 
     def as_dict(self) -> dict[str, Any]:
@@ -97,25 +97,25 @@ class TuningPoint:
 
 @dataclass(frozen=True)
 class TuningResult:
-    """Result of :func:`tune`.
+    """Result of `tune`.
 
     Parameters
     ----------
     points : list of TuningPoint
         Every stable design evaluated.
     front : list of int
-        Indices into ``points`` of the feasible non-dominated designs, by comfort.
+        Indices into `points` of the feasible non-dominated designs, by comfort.
     reference : TuningPoint
         The scenario's own weights, evaluated alike.
     passive : TuningPoint
         The passive suspension.
     best : int or None
-        The front design that beats ``reference`` on comfort at no more travel and tyre load (the most comfortable
+        The front design that beats `reference` on comfort at no more travel and tyre load (the most comfortable
         such), if any.
     constraints : dict
-        ``max_dlc``, ``max_travel_m``, ``disk_margin``.
+        `max_dlc`, `max_travel_m`, `disk_margin`.
     comfort : str
-        The comfort objective, ``"body_acc"`` (RMS) or ``"a_w"`` (ISO 2631-1 Wk).
+        The comfort objective, `"body_acc"` (RMS) or `"a_w"` (ISO 2631-1 Wk).
     evaluations_per_s : float
         Designs designed and evaluated per second.
     unstable : int
@@ -156,7 +156,7 @@ class TuningResult:
         )
 
     def as_dict(self) -> dict[str, Any]:
-        """``tune.json``."""
+        """`tune.json`."""
         return {
             "constraints": self.constraints,
             "comfort": self.comfort,
@@ -193,7 +193,7 @@ def _point(
 
 
 def iso_a_w(d: Design, ctrl: ControllerDesign) -> float:
-    """Exact ISO 2631-1 frequency-weighted (Wk) RMS of the body acceleration [m/s^2], as ``metrics.json``'s ``a_w``."""
+    """Exact ISO 2631-1 frequency-weighted (Wk) RMS of the body acceleration [m/s^2], as `metrics.json`'s `a_w`."""
     vertical = d.vehicle.comfort["vertical"]
     loop = controller_loop(d, ctrl, (vertical,))
     return float(np.sqrt(integrate_psd(loop, d.road, d.speed, d.delay, {vertical: "Wk"})[vertical]))
@@ -231,24 +231,24 @@ def tune(
     d : Design
         The scenario's design (its filter and truth are kept).
     controller : str
-        A listed controller of kind ``lqr`` or ``lqg`` (its ``[lqr]`` keys are the centre).
+        A listed controller of kind `lqr` or `lqg` (its `[lqr]` keys are the centre).
     n_points : int
         Designs sampled.
     seed : int
         Scrambling seed of the Sobol sequence.
     span : float
-        Each performance weight ranges over ``x [1/span, span]``; ``force_span`` likewise for ``r``.
+        Each performance weight ranges over `x [1/span, span]`; `force_span` likewise for `r`.
     max_dlc : float
-        DLC limit; max_travel : float or None — working-space limit [m] (default ``[plant] travel_limit``).
+        DLC limit; max_travel : float or None — working-space limit [m] (default `[plant] travel_limit`).
     disk_margin : float or None
         Least multiloop disk margin (estimating controllers).
     comfort : str
-        ``"body_acc"`` (RMS body acceleration) or ``"a_w"`` (ISO 2631-1 Wk-weighted RMS).
+        `"body_acc"` (RMS body acceleration) or `"a_w"` (ISO 2631-1 Wk-weighted RMS).
 
     Raises
     ------
     ScenarioError
-        For a controller that is not listed or not an ``lqr``/``lqg`` kind, or bad ranges.
+        For a controller that is not listed or not an `lqr`/`lqg` kind, or bad ranges.
     """
     if controller not in d.controllers or d.controllers[controller].kind not in ("lqr", "lqg"):
         kinds = [c.name for c in d.listed() if c.kind in ("lqr", "lqg")]
@@ -304,7 +304,7 @@ def tune(
 
 
 def beating(points: list[TuningPoint], front: list[int], reference: TuningPoint) -> int | None:
-    """The most comfortable front design, better than ``reference`` on comfort at no more travel and DLC.
+    """The most comfortable front design, better than `reference` on comfort at no more travel and DLC.
 
     (If any sampled design beats the reference so, a front design does too: the front dominates every feasible point.)
     """
@@ -340,7 +340,7 @@ def _front(d: Design, base: ControllerDesign, points: list[TuningPoint], target:
 
 @dataclass(frozen=True)
 class SensorSetResult:
-    """One sensor set of :func:`rank_sensors`.
+    """One sensor set of `rank_sensors`.
 
     Parameters
     ----------
@@ -396,7 +396,7 @@ def rank_sensors(
     ranked : list of SensorSetResult
         Best comfort first, then the sets without a filter.
     recommended : SensorSetResult or None
-        The fewest sensors within ``tolerance_pp`` of the best.
+        The fewest sensors within `tolerance_pp` of the best.
     """
     from itertools import combinations
 

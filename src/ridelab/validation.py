@@ -3,14 +3,14 @@
 For a consistent filter (Bar-Shalom, Li, Kirubarajan, *Estimation with
 Applications to Tracking and Navigation*, Wiley 2001, section 5.4):
 
-* NEES ``eps_k = e_k' P(k|k)^-1 e_k`` averaged over ``N`` runs is distributed
-  as ``chi2(N n) / N`` (``n`` states); its two-sided 95% band is
-  ``[chi2.ppf(0.025, N n), chi2.ppf(0.975, N n)] / N``.
-* NIS ``nu_k' S_k^-1 nu_k`` likewise with ``m`` sensors,
-  ``S_k = Cy P(k|k-1) Cy' + Rv``.
-* The whitened innovations ``S_k^-1/2 nu_k`` are white: their normalised
+* NEES `eps_k = e_k' P(k|k)^-1 e_k` averaged over `N` runs is distributed
+  as `chi2(N n) / N` (`n` states); its two-sided 95% band is
+  `[chi2.ppf(0.025, N n), chi2.ppf(0.975, N n)] / N`.
+* NIS `nu_k' S_k^-1 nu_k` likewise with `m` sensors,
+  `S_k = Cy P(k|k-1) Cy' + Rv`.
+* The whitened innovations `S_k^-1/2 nu_k` are white: their normalised
   autocorrelation at lags 1..20, pooled over runs and sensors, lies within
-  ``+-1.96/sqrt(K)`` (``K`` pooled samples) at 95% per lag.
+  `+-1.96/sqrt(K)` (`K` pooled samples) at 95% per lag.
 
 Two truths are offered: the filter's own design model (independent rear road,
 Van Loan road noise) — the filter must pass there, and a mistuned filter must
@@ -41,24 +41,24 @@ class Consistency:
     Parameters
     ----------
     truth : str
-        ``"design-model"`` or ``"plant"``.
+        `"design-model"` or `"plant"`.
     n_runs, n_steps : int
         Monte Carlo size (steps used per run).
     nees_mean : float
-        Time average of the run-averaged NEES (expected ``n``).
+        Time average of the run-averaged NEES (expected `n`).
     nees_band : (float, float)
         95% band of the run-averaged NEES at one step.
     nees_inside_pct : float
         Share of steps whose run-averaged NEES is inside the band [%].
-    nis_mean, nis_band, nis_inside_pct : the same for the NIS (expected ``m``)
+    nis_mean, nis_band, nis_inside_pct : the same for the NIS (expected `m`)
     whiteness : array, shape (20,)
         Normalised autocorrelation at lags 1..20.
     whiteness_max : float
-        ``max |whiteness|``.
+        `max |whiteness|`.
     whiteness_bound : float
-        ``1.96/sqrt(K)``.
+        `1.96/sqrt(K)`.
     whiteness_bound_family : float
-        Bonferroni bound for all 20 lags at once, ``z(1 - 0.025/20)/sqrt(K)``.
+        Bonferroni bound for all 20 lags at once, `z(1 - 0.025/20)/sqrt(K)`.
     rms_error, predicted_std : array, shape (n,)
         Per-state error RMS and pooled predicted std.
     n_states, n_sensors : int
@@ -67,8 +67,8 @@ class Consistency:
     states : tuple of str
         Names of the estimated states (for the per-state report).
     nees_dof : int
-        The NEES's degrees of freedom per run (0: ``n_states``; fewer where ``P(k|k)`` is singular to rounding,
-        :data:`PINV_RTOL`).
+        The NEES's degrees of freedom per run (0: `n_states`; fewer where `P(k|k)` is singular to rounding,
+        `PINV_RTOL`).
     """
 
     truth: str
@@ -114,7 +114,7 @@ class Consistency:
         return self.nees_ok and self.nis_ok and self.white
 
     def as_dict(self) -> dict[str, object]:
-        """The ``metrics.json`` form (docs/reference/outputs.md keys plus details)."""
+        """The `metrics.json` form (docs/reference/outputs.md keys plus details)."""
         return {
             "truth": self.truth,
             "n_runs": self.n_runs,
@@ -140,15 +140,15 @@ class Consistency:
         return self.states if len(self.states) == self.n_states else tuple(f"x{i}" for i in range(self.n_states))
 
 
-#: Eigenvalues of ``P(k|k)`` below this share of its largest are directions the filter knows (the NEES leaves them
-#: out, its degrees of freedom with them) when ``P`` is singular to rounding.
+#: Eigenvalues of `P(k|k)` below this share of its largest are directions the filter knows (the NEES leaves them
+#: out, its degrees of freedom with them) when `P` is singular to rounding.
 PINV_RTOL = 1e-10
 
 
 def chi2_band(dof_per_run: int, n_runs: int, level: float = 0.95) -> tuple[float, float]:
-    """Two-sided band of a run-averaged chi-square statistic: ``chi2.ppf(., N dof) / N``.
+    """Two-sided band of a run-averaged chi-square statistic: `chi2.ppf(., N dof) / N`.
 
-    (``scipy.special.chdtri``, the inverse survival function: ``chi2.ppf(p, k) = chdtri(k, 1 - p)``;
+    (`scipy.special.chdtri`, the inverse survival function: `chi2.ppf(p, k) = chdtri(k, 1 - p)`;
     scipy.stats is not imported, it takes ~0.6 s.)
     """
     from scipy.special import chdtri
@@ -172,10 +172,10 @@ def evaluate(
     Parameters
     ----------
     errors : array, shape (n_steps, n, n_runs)
-        ``x(k|k) - x(k)`` (runs last: the kernel's batch layout).
+        `x(k|k) - x(k)` (runs last: the kernel's batch layout).
     innovations : array, shape (n_steps, m, n_runs)
     P_filt : array, shape (n_steps, n, n) or (n, n)
-        Predicted ``P(k|k)``.
+        Predicted `P(k|k)`.
     S : array, shape (n_steps, m, m) or (m, m)
         Predicted innovation covariance.
     truth : str
@@ -245,8 +245,8 @@ def evaluate(
 
 
 def _sqrtm_psd(Q: Array) -> Array:
-    """:func:`ridelab.models.statespace.psd_factor` of ``Q`` symmetrised (a process noise of rank 6 in 10 states, the
-    paper's ``Qd``, needs 6 normal numbers a step, not 10)."""
+    """`ridelab.models.statespace.psd_factor` of `Q` symmetrised (a process noise of rank 6 in 10 states, the
+    paper's `Qd`, needs 6 normal numbers a step, not 10)."""
     return psd_factor(0.5 * (Q + Q.T))
 
 
@@ -255,15 +255,15 @@ def design_model_consistency(
 ) -> Consistency:
     """Monte Carlo check with the design model as truth.
 
-    The truth ``xa[k+1] = Ad xa + Bd u + w``, ``y = Cy xa + Dy u[k-1] + v``
-    starts from its stationary distribution ``X``; the filter ``filt`` (which
-    may be mistuned) starts from ``x(0|-1) = 0`` with prior ``X`` and runs its
+    The truth `xa[k+1] = Ad xa + Bd u + w`, `y = Cy xa + Dy u[k-1] + v`
+    starts from its stationary distribution `X`; the filter `filt` (which
+    may be mistuned) starts from `x(0|-1) = 0` with prior `X` and runs its
     time-varying gains, so a correct filter is consistent from the first step.
 
     Parameters
     ----------
     truth : KalmanDesign
-        Supplies the true ``Ad, Bd, Qd, Cy, Rv``.
+        Supplies the true `Ad, Bd, Qd, Cy, Rv`.
     filt : KalmanDesign
         The filter under test (same states and sensors).
     K : array, shape (nu, n)
@@ -287,12 +287,12 @@ def design_model_consistency(
 
 
 def steady_innovation_covariance(kf: KalmanDesign) -> Array:
-    """``S = Cy P(k|k-1) Cy' + Rv`` of the steady-state filter."""
+    """`S = Cy P(k|k-1) Cy' + Rv` of the steady-state filter."""
     return np.asarray(kf.Cy @ kf.P_pred @ kf.Cy.T + kf.Rv)
 
 
 def scaled_filter(kf: KalmanDesign, q_scale: float = 1.0, r_scale: float = 1.0) -> KalmanDesign:
-    """The same filter designed with ``Qd`` and ``Rv`` scaled (a deliberately mistuned filter)."""
+    """The same filter designed with `Qd` and `Rv` scaled (a deliberately mistuned filter)."""
     from dataclasses import replace
 
     from ridelab.estimation import steady_state_filter
@@ -318,7 +318,7 @@ def plant_consistency(
     """Monte Carlo check on the scenario's plant (one road, rear delayed).
 
     The filter starts from the true design state plus an error drawn from its
-    own ``P(k|k-1)``, so that a filter whose model were right would be
+    own `P(k|k-1)`, so that a filter whose model were right would be
     consistent from the first step; the slow, weakly observable height modes
     (time constant ~10 s) need no settling time then.
 
@@ -329,7 +329,7 @@ def plant_consistency(
     roads : array, shape (n_steps, 2, n_runs)
         Road heights under the axles per run [m] (runs last).
     increments : array, shape (n_steps, n_vehicle, n_runs)
-        The road's exact increment of the vehicle state per step (:func:`ridelab.simulation.step_increments`).
+        The road's exact increment of the vehicle state per step (`ridelab.simulation.step_increments`).
     kf : KalmanDesign
         Steady-state filter.
     K : array, shape (2, n)

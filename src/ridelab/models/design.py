@@ -7,8 +7,8 @@ half car::
 
     xa = [x, qf, qr],   d/dt [qf, qr] = -a [qf, qr] + b [w_front, w_rear]
 
-with ``a = 2 pi nq u``, ``b = 2 pi n0 sqrt(Gq(n0) u)`` and ``w`` of two-sided
-intensity 1/2 (ISO-matching, see :mod:`ridelab.road`).
+with `a = 2 pi nq u`, `b = 2 pi n0 sqrt(Gq(n0) u)` and `w` of two-sided
+intensity 1/2 (ISO-matching, see `ridelab.road`).
 """
 
 from __future__ import annotations
@@ -29,24 +29,24 @@ class DesignModel:
     Parameters
     ----------
     sys : StateSpace
-        States ``vehicle states + road_states``; inputs ``forces + road_noises``
-        (half car: ``force_front, force_rear, w_front, w_rear``); outputs those of
-        the vehicle model (road feed-through folded into ``C``).
+        States `vehicle states + road_states`; inputs `forces + road_noises`
+        (half car: `force_front, force_rear, w_front, w_rear`); outputs those of
+        the vehicle model (road feed-through folded into `C`).
     noise_intensity : array, shape (n_roads, n_roads)
-        Two-sided intensity ``W`` of the road noises, ``E[w(t)w(s)'] = W delta(t-s)``.
+        Two-sided intensity `W` of the road noises, `E[w(t)w(s)'] = W delta(t-s)`.
     road_states : tuple of str
-        The names of the road heights under the tyres, one per road input, in road-input order (half car ``qf, qr``);
+        The names of the road heights under the tyres, one per road input, in road-input order (half car `qf, qr`);
         the design states among them are heights (a preview model has only the foremost axle's: the others are
         outputs of its delay model).
     road_noises : tuple of str
-        Their white-noise inputs (half car ``w_front, w_rear``).
+        Their white-noise inputs (half car `w_front, w_rear`).
     preview_states : tuple of str
-        States of the road model with no counterpart in the truth (the Pade delay's of :func:`preview_augmented` and
-        its error model's); empty for :func:`road_augmented`.
+        States of the road model with no counterpart in the truth (the Pade delay's of `preview_augmented` and
+        its error model's); empty for `road_augmented`.
     preview_order : int
         The Pade order of each delay (0: no preview).
     lookahead_s : float
-        A look-ahead preview's lead [s]: its output ``road_ahead`` is the road this long before it reaches the front
+        A look-ahead preview's lead [s]: its output `road_ahead` is the road this long before it reaches the front
         wheels (0: none).
     """
 
@@ -72,7 +72,7 @@ class DesignModel:
 
     @property
     def process_noise(self) -> Array:
-        """Continuous process-noise intensity ``Qc = G W G'``, shape (n, n)."""
+        """Continuous process-noise intensity `Qc = G W G'`, shape (n, n)."""
         G = self.sys.B[:, self.sys.input_index(self.road_noises)]
         return G @ self.noise_intensity @ G.T
 
@@ -85,13 +85,13 @@ def road_augmented(
     Parameters
     ----------
     vehicle : StateSpace
-        With its ``forces`` and ``roads`` inputs named.
+        With its `forces` and `roads` inputs named.
     road : RoadSpec
     speed : float
         Vehicle speed [m/s].
     road_states, road_noises : tuple of str
-        Names of the road heights and their noises, one per road input (``Vehicle.road_states``,
-        ``Vehicle.road_noises``).
+        Names of the road heights and their noises, one per road input (`Vehicle.road_states`,
+        `Vehicle.road_noises`).
     """
     n = len(vehicle.states)
     iu = vehicle.input_index(vehicle.forces)
@@ -129,11 +129,11 @@ def state_map(
     road_states: tuple[str, ...],
     unmapped: tuple[str, ...] = (),
 ) -> tuple[Array, Array]:
-    """The design state as seen in the truth: ``xa = M s + N r``, by name (``r`` the road inputs).
+    """The design state as seen in the truth: `xa = M s + N r`, by name (`r` the road inputs).
 
     Each design state is a truth state of the same name or one of the road
-    heights ``road_states`` (sampled under the tyres, in road-input order); the
-    ``unmapped`` ones (a preview model's delay states) have no counterpart: zero rows.
+    heights `road_states` (sampled under the tyres, in road-input order); the
+    `unmapped` ones (a preview model's delay states) have no counterpart: zero rows.
 
     Returns
     -------
@@ -159,9 +159,9 @@ def state_map(
 
 
 def sensor_rows(vehicle: StateSpace, sensors: Sequence[str]) -> tuple[Array, Array, Array]:
-    """The truth's rows of the sensors ``sensors``: ``y = Cs x + Dsr r + Dsu u`` (shapes (m, n), (m, n_roads),
-    (m, n_forces)); a look-ahead sensor (:data:`ridelab.models.design.LOOKAHEAD_SENSOR`) reads the road ahead, no
-    vehicle state: zero rows (its road sample enters as the loop's ``Bq_ahead``)."""
+    """The truth's rows of the sensors `sensors`: `y = Cs x + Dsr r + Dsu u` (shapes (m, n), (m, n_roads),
+    (m, n_forces)); a look-ahead sensor (`ridelab.models.design.LOOKAHEAD_SENSOR`) reads the road ahead, no
+    vehicle state: zero rows (its road sample enters as the loop's `Bq_ahead`)."""
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     m = len(sensors)
     Cs, Dsr, Dsu = np.zeros((m, vehicle.C.shape[1])), np.zeros((m, len(ir))), np.zeros((m, len(iu)))
@@ -172,18 +172,18 @@ def sensor_rows(vehicle: StateSpace, sensors: Sequence[str]) -> tuple[Array, Arr
 
 
 def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
-    """A state-space realisation ``(A, B, C, D)`` of the ``(order, order)`` Pade approximant of ``e^{-s delay}``.
+    """A state-space realisation `(A, B, C, D)` of the `(order, order)` Pade approximant of `e^{-s delay}`.
 
-    ``e^{-x} ~ den(-x) / den(x)``, ``den(x) = sum_k c_k x^k``, ``c_k = (2N - k)! N! / ((2N)! k! (N - k)!)`` (G. A.
-    Baker, P. Graves-Morris, *Pade Approximants*, 2nd ed., 1996): an all-pass ``(-1)^N prod_i (x + r_i)/(x - r_i)``
-    over the roots ``r_i`` of ``den`` (found on ``x = N y``, where they are of order one), realised as a cascade of
+    `e^{-x} ~ den(-x) / den(x)`, `den(x) = sum_k c_k x^k`, `c_k = (2N - k)! N! / ((2N)! k! (N - k)!)` (G. A.
+    Baker, P. Graves-Morris, *Pade Approximants*, 2nd ed., 1996): an all-pass `(-1)^N prod_i (x + r_i)/(x - r_i)`
+    over the roots `r_i` of `den` (found on `x = N y`, where they are of order one), realised as a cascade of
     first- and second-order all-pass sections (each well conditioned: a companion form of the whole is not beyond
-    order 5), in seconds (``x = s delay``). Accurate (to 1e-2) up to ``omega delay = 1.7 N - 3`` (N >= 2; tested).
+    order 5), in seconds (`x = s delay`). Accurate (to 1e-2) up to `omega delay = 1.7 N - 3` (N >= 2; tested).
 
     Parameters
     ----------
     delay : float
-        [s], > 0; order : int — ``N`` >= 1.
+        [s], > 0; order : int — `N` >= 1.
     """
     import math
 
@@ -223,15 +223,15 @@ def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
     return A / delay, B / delay, sign * C_prev, np.array([[sign * D_prev]])
 
 
-#: The output of a look-ahead preview model: the road height ``preview_distance`` ahead of the front wheels [m].
+#: The output of a look-ahead preview model: the road height `preview_distance` ahead of the front wheels [m].
 LOOKAHEAD_SENSOR = "road_ahead"
 #: Highest frequency the default preview delay model follows [Hz] (above the wheel-hop modes).
 PREVIEW_BANDWIDTH_HZ = 12.0
 
 
 def preview_order_for(delay: float, bandwidth_hz: float = PREVIEW_BANDWIDTH_HZ) -> int:
-    """The Pade order that follows ``e^{-s delay}`` to 1e-2 up to ``bandwidth_hz``: ``ceil((2 pi f delay + 3)/1.7)``
-    (:func:`pade_delay`)."""
+    """The Pade order that follows `e^{-s delay}` to 1e-2 up to `bandwidth_hz`: `ceil((2 pi f delay + 3)/1.7)`
+    (`pade_delay`)."""
     return max(2, int(np.ceil((2.0 * np.pi * bandwidth_hz * delay + 3.0) / 1.7)))
 
 
@@ -248,20 +248,20 @@ def preview_augmented(
     orders: tuple[int, ...] | None = None,
 ) -> DesignModel:
     """The road-augmented model of a preview design: a road process at each corner of the foremost axle, and each
-    corner behind it driven by its track's front road through a Pade delay of ``offset / speed``; or, with a
-    look-ahead ``lead`` [m] > 0, a road process at the point ``lead`` ahead of each front corner (states
-    ``<front road state>_ahead``, output ``road_ahead``, the height a look-ahead sensor measures; a vehicle with one
-    wheel track) and every corner driven by it through a Pade delay of ``(offset + lead) / speed``.
+    corner behind it driven by its track's front road through a Pade delay of `offset / speed`; or, with a
+    look-ahead `lead` [m] > 0, a road process at the point `lead` ahead of each front corner (states
+    `<front road state>_ahead`, output `road_ahead`, the height a look-ahead sensor measures; a vehicle with one
+    wheel track) and every corner driven by it through a Pade delay of `(offset + lead) / speed`.
 
-    ``order = 0`` (or a vehicle with one axle and no look-ahead): no preview — :func:`road_augmented`.
+    `order = 0` (or a vehicle with one axle and no look-ahead): no preview — `road_augmented`.
 
     Parameters
     ----------
     vehicle : StateSpace
-        With its ``forces`` and ``roads`` named.
+        With its `forces` and `roads` named.
     road : RoadSpec; speed : float — [m/s]
     road_states, road_noises : tuple of str
-        One per road input (``Vehicle.road_states``, ``road_noises``).
+        One per road input (`Vehicle.road_states`, `road_noises`).
     offsets : tuple of float
         Each corner's distance behind the foremost axle [m].
     sides : tuple of float
@@ -271,7 +271,7 @@ def preview_augmented(
     lead : float
         The look-ahead point's distance ahead of the foremost axle [m] (0: none).
     orders : tuple of int or None
-        With ``lead``: the Pade order of each corner's delay (None: ``order`` for all).
+        With `lead`: the Pade order of each corner's delay (None: `order` for all).
     """
     if order <= 0 or (lead <= 0 and all(o == 0 for o in offsets)):
         return road_augmented(vehicle, road, speed, road_states, road_noises)

@@ -1,22 +1,22 @@
 """Seven-degree-of-freedom full car: heave, pitch, roll and four wheels, an actuator at each corner.
 
-Coordinates ``g = [zufl, zufr, zurl, zurr, zs, phi, theta]`` (displacements up; pitch ``phi`` nose down as in the
-half car, :mod:`ridelab.models.halfcar`; roll ``theta`` left side up). The body point above corner ``c`` at
-``(x_c, y_c)`` (``x`` = ``lf`` front, ``-lr`` rear; ``y`` = ``+t/2`` left, ``-t/2`` right) is
-``z_bc = zs - x_c phi + y_c theta``; its suspension deflection ``susp_c = z_bc - zu_c = -e_c . g``. With the
-suspension force ``Fs_c = ks_c e_c.g + cs_c e_c.dg`` and the actuator force ``u_c`` (body up, wheel down), both
-acting on ``g`` through ``-e_c``::
+Coordinates `g = [zufl, zufr, zurl, zurr, zs, phi, theta]` (displacements up; pitch `phi` nose down as in the
+half car, `ridelab.models.halfcar`; roll `theta` left side up). The body point above corner `c` at
+`(x_c, y_c)` (`x` = `lf` front, `-lr` rear; `y` = `+t/2` left, `-t/2` right) is
+`z_bc = zs - x_c phi + y_c theta`; its suspension deflection `susp_c = z_bc - zu_c = -e_c . g`. With the
+suspension force `Fs_c = ks_c e_c.g + cs_c e_c.dg` and the actuator force `u_c` (body up, wheel down), both
+acting on `g` through `-e_c`::
 
     M ddg + Cs dg + (Ks + Karb + Kt) g = Kt r - [e_fl e_fr e_rl e_rr] u
     Ks = sum_c ks_c e_c e_c',  Karb = sum_axles (k_arb / t^2) (e_left - e_right)(e_left - e_right)'
 
-(an anti-roll bar of torsional stiffness ``k_arb`` [N m/rad] resists the difference of its axle's left and right
-deflections, the relative roll ``(susp_left - susp_right)/t``). State ``x = [g, dg]``; inputs the four forces
-``force_<corner>`` [N] and road heights ``road_<corner>`` [m] (corners ``front_left, front_right, rear_left,
+(an anti-roll bar of torsional stiffness `k_arb` [N m/rad] resists the difference of its axle's left and right
+deflections, the relative roll `(susp_left - susp_right)/t`). State `x = [g, dg]`; inputs the four forces
+`force_<corner>` [N] and road heights `road_<corner>` [m] (corners ``front_left, front_right, rear_left,
 rear_right``).
 
 On identical left and right tracks the full car is the half car carrying half the body on each side (with no roll),
-and with ``J = ms lf lr`` its corners are quarter cars (tested).
+and with `J = ms lf lr` its corners are quarter cars (tested).
 """
 
 from __future__ import annotations
@@ -66,11 +66,11 @@ class FullCarParams(Params):
     Parameters
     ----------
     sprung_mass : float
-        Body mass ``ms`` [kg].
+        Body mass `ms` [kg].
     pitch_inertia : float
-        Body pitch moment of inertia ``J`` [kg m^2].
+        Body pitch moment of inertia `J` [kg m^2].
     roll_inertia : float
-        Body roll moment of inertia ``Ix`` [kg m^2].
+        Body roll moment of inertia `Ix` [kg m^2].
     unsprung_mass_front, unsprung_mass_rear : float
         Mass of each front / rear wheel station [kg].
     spring_front, spring_rear : float
@@ -80,9 +80,9 @@ class FullCarParams(Params):
     tyre_front, tyre_rear : float
         Tyre stiffness of each front / rear wheel [N/m].
     cg_to_front, cg_to_rear : float
-        Centre of gravity to axle ``lf``, ``lr`` [m].
+        Centre of gravity to axle `lf`, `lr` [m].
     track_front, track_rear : float
-        Distance between the left and right wheels of an axle ``t`` [m].
+        Distance between the left and right wheels of an axle `t` [m].
     anti_roll_front, anti_roll_rear : float
         Anti-roll bar torsional stiffness [N m/rad] (0: none).
     """
@@ -109,12 +109,12 @@ class FullCarParams(Params):
 
     @property
     def wheelbase(self) -> float:
-        """Axle distance ``lf + lr`` [m]."""
+        """Axle distance `lf + lr` [m]."""
         return self.cg_to_front + self.cg_to_rear
 
 
 def from_half_car(p: HalfCarParams, roll_inertia: float, track: float) -> FullCarParams:
-    """The full car whose two sides are the half car ``p`` (so its body is twice the half car's), track ``t`` [m]."""
+    """The full car whose two sides are the half car `p` (so its body is twice the half car's), track `t` [m]."""
     return FullCarParams(
         sprung_mass=2.0 * p.sprung_mass, pitch_inertia=2.0 * p.pitch_inertia, roll_inertia=roll_inertia,
         unsprung_mass_front=p.unsprung_mass_front, unsprung_mass_rear=p.unsprung_mass_rear, spring_front=p.spring_front,
@@ -123,9 +123,9 @@ def from_half_car(p: HalfCarParams, roll_inertia: float, track: float) -> FullCa
     )  # fmt: skip
 
 
-#: Presets: both sides of the half-car presets (:mod:`ridelab.models.halfcar`, where their sources are given). The
+#: Presets: both sides of the half-car presets (`ridelab.models.halfcar`, where their sources are given). The
 #: tracks and roll inertias are OUR estimates, not published values: the special vehicle (a ~6 t 4x4 truck) 1.9 m
-#: and ``Ix = ms (0.65 m)^2`` (roll radius of gyration 0.65 m); the passenger car 1.5 m and ``ms (0.55 m)^2``.
+#: and `Ix = ms (0.65 m)^2` (roll radius of gyration 0.65 m); the passenger car 1.5 m and `ms (0.55 m)^2`.
 PRESETS: dict[str, FullCarParams] = {
     "special-vehicle": from_half_car(SPECIAL_VEHICLE, 2.0 * SPECIAL_VEHICLE.sprung_mass * 0.65**2, 1.9),
     "passenger-car": from_half_car(PASSENGER_CAR, 2.0 * PASSENGER_CAR.sprung_mass * 0.55**2, 1.5),
@@ -133,7 +133,7 @@ PRESETS: dict[str, FullCarParams] = {
 
 
 def _geometry(p: FullCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per corner: longitudinal ``x_c`` [m], lateral ``y_c`` [m] and the deflection vectors ``e_c`` (4, 7)."""
+    """Per corner: longitudinal `x_c` [m], lateral `y_c` [m] and the deflection vectors `e_c` (4, 7)."""
     x = np.array([p.cg_to_front, p.cg_to_front, -p.cg_to_rear, -p.cg_to_rear])
     y = np.array([p.track_front / 2, -p.track_front / 2, p.track_rear / 2, -p.track_rear / 2])
     E = np.zeros((4, 7))
@@ -144,7 +144,7 @@ def _geometry(p: FullCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def matrices(p: FullCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mass, damping and stiffness (suspension, anti-roll bars and tyres) on ``g``, each shape (7, 7)."""
+    """Mass, damping and stiffness (suspension, anti-roll bars and tyres) on `g`, each shape (7, 7)."""
     _, _, E = _geometry(p)
     ks = np.array([p.spring_front, p.spring_front, p.spring_rear, p.spring_rear])
     cs = np.array([p.damper_front, p.damper_front, p.damper_rear, p.damper_rear])
@@ -160,8 +160,8 @@ def matrices(p: FullCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def full_car(p: FullCarParams) -> StateSpace:
-    """State-space full car ``dx = A x + B [u; r]``, ``y = C x + D [u; r]`` (states :data:`STATES`, inputs
-    :data:`FORCES` + :data:`ROADS`, outputs :data:`OUTPUTS`)."""
+    """State-space full car `dx = A x + B [u; r]`, `y = C x + D [u; r]` (states `STATES`, inputs
+    `FORCES` + `ROADS`, outputs `OUTPUTS`)."""
     x_c, y_c, E = _geometry(p)
     M, Cs, K = matrices(p)
     kt = np.array([p.tyre_front, p.tyre_front, p.tyre_rear, p.tyre_rear])
@@ -202,10 +202,10 @@ def full_car(p: FullCarParams) -> StateSpace:
 
 
 def modal_frequencies(p: FullCarParams) -> dict[str, float]:
-    """Undamped natural frequencies of the passive full car [Hz] (``det(K - w^2 M) = 0``, tyres grounded).
+    """Undamped natural frequencies of the passive full car [Hz] (`det(K - w^2 M) = 0`, tyres grounded).
 
-    Each mode is named by its dominant coordinate (kinetic-energy share): ``bounce``, ``pitch``, ``roll``, and per
-    axle ``wheel_hop_<axle>`` (its wheels in phase) and ``axle_tramp_<axle>`` (in antiphase).
+    Each mode is named by its dominant coordinate (kinetic-energy share): `bounce`, `pitch`, `roll`, and per
+    axle `wheel_hop_<axle>` (its wheels in phase) and `axle_tramp_<axle>` (in antiphase).
     """
     import scipy.linalg as sla
 
@@ -228,7 +228,7 @@ def modal_frequencies(p: FullCarParams) -> dict[str, float]:
 
 
 def static_tyre_loads(p: FullCarParams) -> tuple[float, float]:
-    """Static load of each front and each rear tyre ``(ms lr / (2 L) + muf) g``, ``(ms lf / (2 L) + mur) g`` [N]."""
+    """Static load of each front and each rear tyre `(ms lr / (2 L) + muf) g`, `(ms lf / (2 L) + mur) g` [N]."""
     L = p.wheelbase
     return (
         (p.sprung_mass * p.cg_to_rear / (2 * L) + p.unsprung_mass_front) * G0,
@@ -245,8 +245,8 @@ STATE_MODES = {
 
 
 def vehicle(p: FullCarParams) -> Vehicle:
-    """The full car as a :class:`~ridelab.models.vehicle.Vehicle`: four corners (the front pair at 0, the rear pair
-    at the wheelbase; left tracks at ``+t/2``, right at ``-t/2``)."""
+    """The full car as a `ridelab.models.vehicle.Vehicle`: four corners (the front pair at 0, the rear pair
+    at the wheelbase; left tracks at `+t/2`, right at `-t/2`)."""
     Ff, Fr = static_tyre_loads(p)
     _, y_c, _ = _geometry(p)
     corners = tuple(

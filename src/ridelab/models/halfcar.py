@@ -1,8 +1,8 @@
 """Four-degree-of-freedom half-car model (paper eqs. 3-7, docs/explanation/vehicles.md).
 
-Equations of motion (displacements up, pitch ``phi`` nose down, so the body
-points above the axles are ``zsf = zs - lf*phi`` and ``zsr = zs + lr*phi``;
-actuator force ``u`` pushes the body up and the wheel down)::
+Equations of motion (displacements up, pitch `phi` nose down, so the body
+points above the axles are `zsf = zs - lf*phi` and `zsr = zs + lr*phi`;
+actuator force `u` pushes the body up and the wheel down)::
 
     muf*ddzuf = ktf*(qf-zuf) - Fsf - uf
     mur*ddzur = ktr*(qr-zur) - Fsr - ur
@@ -10,10 +10,10 @@ actuator force ``u`` pushes the body up and the wheel down)::
     J  *ddphi = -lf*(Fsf + uf) + lr*(Fsr + ur)
     Fsf = csf*(dzuf-dzsf) + ksf*(zuf-zsf),  Fsr likewise
 
-State ``x = [zuf, zur, zs, phi, dzuf, dzur, dzs, dphi]``; inputs
-``[force_front, force_rear, road_front, road_rear]``. The outputs are a
-catalogue of named signals (see :data:`OUTPUTS`); the paper's ``Y`` of eq. (7)
-is :data:`PAPER_OUTPUTS`.
+State `x = [zuf, zur, zs, phi, dzuf, dzur, dzs, dphi]`; inputs
+`[force_front, force_rear, road_front, road_rear]`. The outputs are a
+catalogue of named signals (see `OUTPUTS`); the paper's `Y` of eq. (7)
+is `PAPER_OUTPUTS`.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ PAPER_OUTPUTS = (
 )
 #: Absolute vertical velocities of the body points above the axles and of the wheels [m/s] (for damping laws).
 VELOCITIES = ("body_vel_front", "body_vel_rear", "wheel_vel_front", "wheel_vel_rear")
-#: Every named output of :func:`half_car` (units: m/s^2, rad/s^2, m, N, m/s).
+#: Every named output of `half_car` (units: m/s^2, rad/s^2, m, N, m/s).
 OUTPUTS = (*PAPER_OUTPUTS, "body_acc_front", "body_acc_rear", *FORCES, *VELOCITIES)
 #: Performance outputs of the LQR cost (paper eq. 14), in weight order q1..q5.
 PERFORMANCE = ("body_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear")
@@ -61,7 +61,7 @@ SENSORS = (
 
 
 def acceleration_rows(p: HalfCarParams) -> dict[str, np.ndarray]:
-    """Acceleration outputs as combinations of ``[ddzuf, ddzur, ddzs, ddphi]``."""
+    """Acceleration outputs as combinations of `[ddzuf, ddzur, ddzs, ddphi]`."""
     lf, lr = p.cg_to_front, p.cg_to_rear
     return {
         "wheel_acc_front": np.array([1.0, 0, 0, 0]),
@@ -84,19 +84,19 @@ class HalfCarParams(Params):
     Parameters
     ----------
     sprung_mass : float
-        Body mass ``ms`` [kg].
+        Body mass `ms` [kg].
     pitch_inertia : float
-        Body pitch moment of inertia ``J`` [kg m^2].
+        Body pitch moment of inertia `J` [kg m^2].
     unsprung_mass_front, unsprung_mass_rear : float
-        Axle masses ``muf``, ``mur`` [kg].
+        Axle masses `muf`, `mur` [kg].
     spring_front, spring_rear : float
-        Suspension stiffness ``ksf``, ``ksr`` [N/m].
+        Suspension stiffness `ksf`, `ksr` [N/m].
     damper_front, damper_rear : float
-        Suspension damping ``csf``, ``csr`` [N s/m].
+        Suspension damping `csf`, `csr` [N s/m].
     tyre_front, tyre_rear : float
-        Tyre stiffness ``ktf``, ``ktr`` [N/m].
+        Tyre stiffness `ktf`, `ktr` [N/m].
     cg_to_front, cg_to_rear : float
-        Centre of gravity to axle ``lf``, ``lr`` [m].
+        Centre of gravity to axle `lf`, `lr` [m].
     """
 
     sprung_mass: float
@@ -114,7 +114,7 @@ class HalfCarParams(Params):
 
     @property
     def wheelbase(self) -> float:
-        """Axle distance ``lf + lr`` [m]."""
+        """Axle distance `lf + lr` [m]."""
         return self.cg_to_front + self.cg_to_rear
 
 
@@ -161,7 +161,7 @@ PRESETS: dict[str, HalfCarParams] = {"special-vehicle": SPECIAL_VEHICLE, "passen
 
 
 def half_car(p: HalfCarParams) -> StateSpace:
-    """State-space half car ``dx = A x + B [u; r]``, ``y = C x + D [u; r]``.
+    """State-space half car `dx = A x + B [u; r]`, `y = C x + D [u; r]`.
 
     Parameters
     ----------
@@ -170,16 +170,16 @@ def half_car(p: HalfCarParams) -> StateSpace:
     Returns
     -------
     StateSpace
-        States :data:`STATES`, inputs :data:`INPUTS` (forces [N], road
-        heights [m]), outputs :data:`OUTPUTS`.
+        States `STATES`, inputs `INPUTS` (forces [N], road
+        heights [m]), outputs `OUTPUTS`.
 
     Notes
     -----
-    With generalised coordinates ``g = [zuf, zur, zs, phi]`` the front
-    deflection is ``zuf - zsf = e_f . g`` with ``e_f = [1, 0, -1, lf]`` (rear:
-    ``e_r = [0, 1, -1, -lr]``); the suspension and actuator forces act on ``g``
-    through ``-e_f`` and ``-e_r``, so ``M ddg + Cs dg + (Ks + Kt) g = Kt r - [e_f e_r] u``
-    with ``Ks = ksf e_f e_f' + ksr e_r e_r'`` and ``Cs`` likewise.
+    With generalised coordinates `g = [zuf, zur, zs, phi]` the front
+    deflection is `zuf - zsf = e_f . g` with `e_f = [1, 0, -1, lf]` (rear:
+    `e_r = [0, 1, -1, -lr]`); the suspension and actuator forces act on `g`
+    through `-e_f` and `-e_r`, so `M ddg + Cs dg + (Ks + Kt) g = Kt r - [e_f e_r] u`
+    with `Ks = ksf e_f e_f' + ksr e_r e_r'` and `Cs` likewise.
     """
     lf, lr = p.cg_to_front, p.cg_to_rear
     e_f = np.array([1.0, 0.0, -1.0, lf])
@@ -227,13 +227,13 @@ def half_car(p: HalfCarParams) -> StateSpace:
 def modal_frequencies(p: HalfCarParams) -> dict[str, float]:
     """Undamped natural frequencies of the passive half car [Hz].
 
-    Solves ``det(K - w^2 M) = 0`` with the tyres grounded and classifies the
+    Solves `det(K - w^2 M) = 0` with the tyres grounded and classifies the
     four modes by their dominant coordinate (energy share).
 
     Returns
     -------
     dict
-        ``{"bounce", "pitch", "wheel_hop_front", "wheel_hop_rear"}`` [Hz].
+        `{"bounce", "pitch", "wheel_hop_front", "wheel_hop_rear"}` [Hz].
     """
     import scipy.linalg as sla
 
@@ -258,7 +258,7 @@ G0 = 9.80665
 
 
 def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
-    """Static tyre loads ``(ms lr/L + muf) g`` and ``(ms lf/L + mur) g`` [N]."""
+    """Static tyre loads `(ms lr/L + muf) g` and `(ms lf/L + mur) g` [N]."""
     L = p.wheelbase
     return (
         (p.sprung_mass * p.cg_to_rear / L + p.unsprung_mass_front) * G0,
@@ -268,7 +268,7 @@ def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
 
 #: The paper's LQG-vs-passive changes [%] (section 4 of the paper).
 PAPER_CHANGE_PCT = {"body_acc": -35.36, "susp_front": 27.92, "susp_rear": 22.38, "tyre_front": 28.43, "tyre_rear": 16.12}
-#: Signals whose RMS is reported (docs/reference/outputs.md, ``controllers.<c>.rms``).
+#: Signals whose RMS is reported (docs/reference/outputs.md, `controllers.<c>.rms`).
 RMS_SIGNALS = ("body_acc", "pitch_acc", "susp_front", "susp_rear", "tyre_front", "tyre_rear", "force_front", "force_rear")
 #: A mode's name by its dominant state (messages).
 STATE_MODES = {
@@ -278,7 +278,7 @@ STATE_MODES = {
 
 
 def vehicle(p: HalfCarParams) -> Vehicle:
-    """The half car as a :class:`~ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
+    """The half car as a `ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
     wheelbase), the paper's performance outputs and sensors (docs/explanation/vehicles.md)."""
     Ff, Fr = static_tyre_loads(p)
     corners = tuple(

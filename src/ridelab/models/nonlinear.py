@@ -1,30 +1,30 @@
 """Nonlinear truth plant: actuator limit and lag, bump stops, tyre lift-off.
 
-On top of the linear vehicle (docs/explanation/vehicles.md; any :class:`~ridelab.models.vehicle.Vehicle`),
-with ``delta`` the suspension deflection (half car front: ``zsf - zuf``) and
-``t = zu - q`` the tyre deflection of a corner:
+On top of the linear vehicle (docs/explanation/vehicles.md; any `ridelab.models.vehicle.Vehicle`),
+with `delta` the suspension deflection (half car front: `zsf - zuf`) and
+`t = zu - q` the tyre deflection of a corner:
 
-* actuator: the command is clipped to ``+-force_limit`` and, with a bandwidth
-  ``f_a``, passes a first-order lag ``dF/dt = (u_c - F) 2 pi f_a``; the force
-  applied is ``F``;
-* bump stop: beyond ``|delta| > travel_limit`` a stiff spring ``k_bs`` acts in
-  parallel with the suspension: ``F_bs = -k_bs (delta -+ travel_limit)``
+* actuator: the command is clipped to `+-force_limit` and, with a bandwidth
+  `f_a`, passes a first-order lag `dF/dt = (u_c - F) 2 pi f_a`; the force
+  applied is `F`;
+* bump stop: beyond `|delta| > travel_limit` a stiff spring `k_bs` acts in
+  parallel with the suspension: `F_bs = -k_bs (delta -+ travel_limit)`
   (acting on body and axle like the actuator force);
-* tyre lift-off: the tyre force is ``max(0, F_static + kt (q - zu))``; the
-  dynamic part differs from the linear ``-kt t`` by the correction
-  ``f_lift = max(0, kt t - F_static)`` pushing the wheel up.
+* tyre lift-off: the tyre force is `max(0, F_static + kt (q - zu))`; the
+  dynamic part differs from the linear `-kt t` by the correction
+  `f_lift = max(0, kt t - F_static)` pushing the wheel up.
 
-With ``p`` the linear state (vehicle, plus the actuator forces if lagged),
-``dp/dt = A p + B_in [u_c, r] + B_nl f_nl(p, r)``. Each control step is
-split into ``substeps`` of length ``h`` advanced by the second-order
+With `p` the linear state (vehicle, plus the actuator forces if lagged),
+`dp/dt = A p + B_in [u_c, r] + B_nl f_nl(p, r)`. Each control step is
+split into `substeps` of length `h` advanced by the second-order
 exponential integrator (ETD2, Cox & Matthews, J. Comput. Phys. 176, 2002)::
 
     a      = E p + G1 [u_c, r, f_nl(p)]
     p(h)   = a + G2_nl (f_nl(a) - f_nl(p))
 
-with ``E = e^{A h}``, ``G1 = int_0^h e^{A s} ds B`` and
-``G2 = int_0^h e^{A (h - s)} (s/h) ds B``. Where no limit is active
-``f_nl = 0`` and the step is the exact matrix-exponential step of the linear
+with `E = e^{A h}`, `G1 = int_0^h e^{A s} ds B` and
+`G2 = int_0^h e^{A (h - s)} (s/h) ds B`. Where no limit is active
+`f_nl = 0` and the step is the exact matrix-exponential step of the linear
 plant: the nonlinear plant reproduces the linear one to rounding.
 """
 
@@ -42,14 +42,14 @@ from ridelab.models.vehicle import Vehicle, nonlinear_rows
 
 @dataclass(frozen=True)
 class NonlinearPlant:
-    """Discretised nonlinear vehicle for one control step ``dt`` (``n_c`` corners, one actuator each).
+    """Discretised nonlinear vehicle for one control step `dt` (`n_c` corners, one actuator each).
 
     Parameters
     ----------
     car : Vehicle
         The linear vehicle and its corners.
     n_p : int
-        Plant state size (the vehicle's, plus ``n_c`` with actuator lag).
+        Plant state size (the vehicle's, plus `n_c` with actuator lag).
     E, G1, G2 : arrays
         Substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs ``[u_c (n_c), r (n_c), f_nl (2
         n_c)]``.
@@ -57,18 +57,18 @@ class NonlinearPlant:
     force_limit : float
         [N] (inf: none).
     lag : bool
-        The actuator forces are the last ``n_c`` states of ``p``.
+        The actuator forces are the last `n_c` states of `p`.
     lag_gamma : float
-        ``(1 - e^{-w dt})/(w dt)``: the step average of the lag's free response.
+        `(1 - e^{-w dt})/(w dt)`: the step average of the lag's free response.
     travel_limit : float
         [m] (inf: none).
     bump_stiffness : array, shape (n_c,)
         Bump-stop stiffness per corner [N/m].
     lift_off : bool
     defl_rows : array, shape (n_c, n_p)
-        ``delta`` of each corner from ``p``.
+        `delta` of each corner from `p`.
     tyre_rows : array, shape (n_c, n_p)
-        ``zu`` of each corner from ``p``.
+        `zu` of each corner from `p`.
     kt : array, shape (n_c,)
         Tyre stiffness [N/m].
     static_load : array, shape (n_c,)
@@ -99,16 +99,16 @@ class NonlinearPlant:
 
     @property
     def n_corners(self) -> int:
-        """Number of corners ``n_c``."""
+        """Number of corners `n_c`."""
         return len(self.car.corners)
 
     @property
     def states(self) -> tuple[str, ...]:
-        """Names of the plant state ``p``: the vehicle's, then the actuator forces if lagged."""
+        """Names of the plant state `p`: the vehicle's, then the actuator forces if lagged."""
         return self.vehicle.states + (actuator_states(self.vehicle.forces) if self.lag else ())
 
     def nl_forces(self, p: Array, r: Array) -> Array:
-        """``[F_bs per corner, f_lift per corner]`` [N], shape (..., 2 n_c).
+        """`[F_bs per corner, f_lift per corner]` [N], shape (..., 2 n_c).
 
         Parameters
         ----------
@@ -125,7 +125,7 @@ class NonlinearPlant:
         return np.concatenate([bump, lift], axis=-1)
 
     def output_nl_rows(self, outputs: list[str]) -> Array:
-        """How ``f_nl`` enters each named vehicle output, shape (n_outputs, 2 n_c) (:func:`nonlinear_rows`)."""
+        """How `f_nl` enters each named vehicle output, shape (n_outputs, 2 n_c) (`nonlinear_rows`)."""
         return nonlinear_rows(self.car, outputs)
 
 
@@ -150,7 +150,7 @@ def nonlinear_plant(
     lift_off: bool = True,
     substeps: int = 4,
 ) -> NonlinearPlant:
-    """Build the nonlinear plant for control step ``dt`` [s].
+    """Build the nonlinear plant for control step `dt` [s].
 
     Parameters
     ----------

@@ -1,17 +1,17 @@
 """Two-degree-of-freedom quarter car: one wheel station, one actuator.
 
-Equations of motion (displacements up; the actuator force ``u`` pushes the
+Equations of motion (displacements up; the actuator force `u` pushes the
 body up and the wheel down)::
 
     mu*ddzu = kt*(q - zu) - Fs - u
     ms*ddzs = Fs + u
     Fs = cs*(dzu - dzs) + ks*(zu - zs)
 
-State ``x = [zu, zs, dzu, dzs]``; inputs ``[force, road]``; outputs
-``body_acc`` [m/s^2], ``wheel_acc`` [m/s^2], ``susp = zs - zu`` [m],
-``tyre = zu - q`` [m], ``force`` [N], ``body_vel``, ``wheel_vel`` [m/s] (the same sign conventions as the half car,
-:mod:`ridelab.models.halfcar`, whose corners it reproduces when the half car's
-pitch inertia decouples its axles, ``J = ms lf lr``).
+State `x = [zu, zs, dzu, dzs]`; inputs `[force, road]`; outputs
+`body_acc` [m/s^2], `wheel_acc` [m/s^2], `susp = zs - zu` [m],
+`tyre = zu - q` [m], `force` [N], `body_vel`, `wheel_vel` [m/s] (the same sign conventions as the half car,
+`ridelab.models.halfcar`, whose corners it reproduces when the half car's
+pitch inertia decouples its axles, `J = ms lf lr`).
 """
 
 from __future__ import annotations
@@ -42,15 +42,15 @@ class QuarterCarParams(Params):
     Parameters
     ----------
     sprung_mass : float
-        The body mass the station carries ``ms`` [kg].
+        The body mass the station carries `ms` [kg].
     unsprung_mass : float
-        Wheel and axle share ``mu`` [kg].
+        Wheel and axle share `mu` [kg].
     spring : float
-        Suspension stiffness ``ks`` [N/m].
+        Suspension stiffness `ks` [N/m].
     damper : float
-        Suspension damping ``cs`` [N s/m].
+        Suspension damping `cs` [N s/m].
     tyre : float
-        Tyre stiffness ``kt`` [N/m].
+        Tyre stiffness `kt` [N/m].
     """
 
     sprung_mass: float
@@ -62,7 +62,7 @@ class QuarterCarParams(Params):
 
 
 def front_corner(p: HalfCarParams) -> QuarterCarParams:
-    """The front wheel station of a half car as a quarter car: the body share ``ms lr / L`` (the mass the front
+    """The front wheel station of a half car as a quarter car: the body share `ms lr / L` (the mass the front
     axle carries statically) and the front axle's mass, spring, damper and tyre."""
     return QuarterCarParams(
         sprung_mass=p.sprung_mass * p.cg_to_rear / p.wheelbase, unsprung_mass=p.unsprung_mass_front,
@@ -71,14 +71,14 @@ def front_corner(p: HalfCarParams) -> QuarterCarParams:
 
 
 def rear_corner(p: HalfCarParams) -> QuarterCarParams:
-    """The rear wheel station of a half car as a quarter car (body share ``ms lf / L``)."""
+    """The rear wheel station of a half car as a quarter car (body share `ms lf / L`)."""
     return QuarterCarParams(
         sprung_mass=p.sprung_mass * p.cg_to_front / p.wheelbase, unsprung_mass=p.unsprung_mass_rear,
         spring=p.spring_rear, damper=p.damper_rear, tyre=p.tyre_rear,
     )  # fmt: skip
 
 
-#: Presets: the front wheel stations of the half-car presets (:mod:`ridelab.models.halfcar`, where their sources
+#: Presets: the front wheel stations of the half-car presets (`ridelab.models.halfcar`, where their sources
 #: are given), so that a quarter-car study and a half-car study of the same vehicle agree where they should.
 PRESETS: dict[str, QuarterCarParams] = {
     "special-vehicle": front_corner(SPECIAL_VEHICLE),
@@ -87,8 +87,8 @@ PRESETS: dict[str, QuarterCarParams] = {
 
 
 def quarter_car(p: QuarterCarParams) -> StateSpace:
-    """State-space quarter car ``dx = A x + B [u; q]``, ``y = C x + D [u; q]`` (states :data:`STATES`, inputs
-    :data:`INPUTS`, outputs :data:`OUTPUTS`)."""
+    """State-space quarter car `dx = A x + B [u; q]`, `y = C x + D [u; q]` (states `STATES`, inputs
+    `INPUTS`, outputs `OUTPUTS`)."""
     ms, mu, ks, cs, kt = p.sprung_mass, p.unsprung_mass, p.spring, p.damper, p.tyre
     A = np.array(
         [
@@ -106,11 +106,11 @@ def quarter_car(p: QuarterCarParams) -> StateSpace:
 
 
 def modal_frequencies(p: QuarterCarParams) -> dict[str, float]:
-    """Undamped natural frequencies of the passive quarter car [Hz]: ``{"bounce", "wheel_hop"}``.
+    """Undamped natural frequencies of the passive quarter car [Hz]: `{"bounce", "wheel_hop"}`.
 
-    The roots of ``det(K - w^2 M) = 0`` with ``M = diag(mu, ms)``,
-    ``K = [[ks + kt, -ks], [-ks, ks]]``:
-    ``w^2 = (b -+ sqrt(b^2 - 4 ks kt / (ms mu))) / 2``, ``b = ks/ms + (ks + kt)/mu``.
+    The roots of `det(K - w^2 M) = 0` with `M = diag(mu, ms)`,
+    `K = [[ks + kt, -ks], [-ks, ks]]`:
+    `w^2 = (b -+ sqrt(b^2 - 4 ks kt / (ms mu))) / 2`, `b = ks/ms + (ks + kt)/mu`.
     """
     ms, mu, ks, kt = p.sprung_mass, p.unsprung_mass, p.spring, p.tyre
     b = ks / ms + (ks + kt) / mu
@@ -125,7 +125,7 @@ STATE_MODES = {"zu": "wheel hop", "dzu": "wheel hop", "zs": "body bounce", "dzs"
 
 
 def vehicle(p: QuarterCarParams) -> Vehicle:
-    """The quarter car as a :class:`~ridelab.models.vehicle.Vehicle`: one wheel station (``"wheel"``)."""
+    """The quarter car as a `ridelab.models.vehicle.Vehicle`: one wheel station (`"wheel"`)."""
     load = (p.sprung_mass + p.unsprung_mass) * G0
     corner = Corner(name="wheel", force="force", road="road", suspension="susp", tyre="tyre", tyre_stiffness=p.tyre,
                     static_load=load, road_offset=0.0, body_velocity="body_vel", wheel_velocity="wheel_vel",

@@ -1,7 +1,7 @@
-"""The vehicle models a scenario may choose (``[vehicle] model``), and what each brings to a scenario.
+"""The vehicle models a scenario may choose (`[vehicle] model`), and what each brings to a scenario.
 
-Each :class:`VehicleModel` names its parameter set and presets, builds its
-:class:`~ridelab.models.vehicle.Vehicle`, and gives the scenario defaults that
+Each `VehicleModel` names its parameter set and presets, builds its
+`ridelab.models.vehicle.Vehicle`, and gives the scenario defaults that
 depend on the model: the LQR weights of its performance outputs, the default
 sensors and every sensor's default noise (docs/explanation/method.md#kalman-filter), and the
 parameter groups of the robustness sweep. A new vehicle is a new entry here.
@@ -25,13 +25,13 @@ class VehicleModel:
     Parameters
     ----------
     name : str
-        Its ``[vehicle] model`` value.
+        Its `[vehicle] model` value.
     params : type
         Its frozen parameter dataclass (keys are scenario keys, SI units).
     presets : mapping of str to params
         Named parameter sets (the first is the default).
     build : callable
-        Params to :class:`Vehicle`.
+        Params to `Vehicle`.
     weights : mapping of str to float
         Default LQR weight of each performance output (paper eq. 14 for the half car) [1/output unit^2].
     sensors : tuple of str
@@ -64,7 +64,7 @@ class VehicleModel:
         return tuple(f.name for f in fields(self.params))
 
     def params_for(self, preset: str, overrides: Mapping[str, float]) -> Any:
-        """The preset's parameters with ``overrides`` applied (ValueError naming the key of an invalid value)."""
+        """The preset's parameters with `overrides` applied (ValueError naming the key of an invalid value)."""
         return self.params(**{**self.presets[preset].as_dict(), **overrides})
 
 
@@ -79,7 +79,7 @@ def unit_of(key: str) -> str:
 
 
 #: Factor ranges of the robustness sweep's parameter groups (one group at a time; a vehicle model names its groups and
-#: the parameters each scales together, :attr:`VehicleModel.sweeps`; :mod:`ridelab.robustness` sweeps them).
+#: the parameters each scales together, `VehicleModel.sweeps`; `ridelab.robustness` sweeps them).
 SWEEP_FACTORS: dict[str, tuple[float, float]] = {
     "sprung_mass": (0.7, 1.3),
     "pitch_inertia": (0.8, 1.2),
@@ -132,6 +132,6 @@ FULL = VehicleModel(
     },
 )  # fmt: skip
 
-#: Every vehicle model by its ``[vehicle] model`` name (the half car is the default).
+#: Every vehicle model by its `[vehicle] model` name (the half car is the default).
 MODELS: dict[str, VehicleModel] = {m.name: m for m in (QUARTER, HALF, FULL)}
 DEFAULT_MODEL = "half"

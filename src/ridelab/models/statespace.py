@@ -1,8 +1,8 @@
 """Named linear state-space models and their exact discretisation.
 
-A :class:`StateSpace` is immutable and carries the names of its states, inputs
+A `StateSpace` is immutable and carries the names of its states, inputs
 and outputs, so that no code needs magic indices: rows and columns are picked
-by name with :func:`select`.
+by name with `select`.
 
 References
 ----------
@@ -32,7 +32,7 @@ def _frozen(a: object, shape: tuple[int, int], name: str) -> Array:
 
 @dataclass(frozen=True)
 class StateSpace:
-    """Continuous-time LTI model ``dx/dt = A x + B u``, ``y = C x + D u``.
+    """Continuous-time LTI model `dx/dt = A x + B u`, `y = C x + D u`.
 
     Parameters
     ----------
@@ -47,7 +47,7 @@ class StateSpace:
         (what a controller drives); empty for none.
     roads : tuple of str
         The inputs that are road heights under the tyres [m], in road order; empty for none.
-        With ``forces`` they let every module outside :mod:`ridelab.models` pick a
+        With `forces` they let every module outside `ridelab.models` pick a
         vehicle's inputs without knowing how many actuators or wheels it has.
     """
 
@@ -90,8 +90,8 @@ class StateSpace:
         return [_index(self.outputs, s, "output") for s in names]
 
     def to_control(self, name: str | None = None) -> Any:
-        """The same model as a python-control ``StateSpace`` (continuous), with the state, input and output names
-        (``pip install control``)."""
+        """The same model as a python-control `StateSpace` (continuous), with the state, input and output names
+        (`pip install control`)."""
         return to_control(self.A, self.B, self.C, self.D, self.states, self.inputs, self.outputs, None, name)
 
 
@@ -99,11 +99,11 @@ def to_control(
     A: Array, B: Array, C: Array, D: Array, states: Sequence[str], inputs: Sequence[str], outputs: Sequence[str],
     dt: float | None, name: str | None = None,
 ) -> Any:
-    """A python-control ``StateSpace`` with signal names (``dt`` [s]: discrete; None: continuous).
+    """A python-control `StateSpace` with signal names (`dt` [s]: discrete; None: continuous).
 
     Raises
     ------
-    ImportError — python-control is not installed (``pip install control``)
+    ImportError — python-control is not installed (`pip install control`)
     """
     try:
         import control
@@ -134,7 +134,7 @@ def select(
     ----------
     sys : StateSpace
     inputs, outputs : sequence of str, optional
-        Names to keep, in the order wanted; ``None`` keeps all.
+        Names to keep, in the order wanted; `None` keeps all.
     """
     iu = sys.input_index(inputs) if inputs is not None else list(range(len(sys.inputs)))
     iy = sys.output_index(outputs) if outputs is not None else list(range(len(sys.outputs)))
@@ -155,8 +155,8 @@ def select(
 def zoh(A: Array, B: Array, dt: float) -> tuple[Array, Array]:
     """Exact zero-order-hold discretisation.
 
-    ``Ad = e^{A dt}``, ``Bd = int_0^dt e^{A s} ds B``, both read off one
-    matrix exponential ``expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]``.
+    `Ad = e^{A dt}`, `Bd = int_0^dt e^{A s} ds B`, both read off one
+    matrix exponential `expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]`.
 
     Parameters
     ----------
@@ -183,13 +183,13 @@ def zoh(A: Array, B: Array, dt: float) -> tuple[Array, Array]:
 def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     """Exact discretisation of continuous white process noise (Van Loan 1978).
 
-    For ``dx = A x dt + G dW`` with ``E[dW dW'] = W dt`` and ``Qc = G W G'``,
+    For `dx = A x dt + G dW` with `E[dW dW'] = W dt` and `Qc = G W G'`,
     the discrete noise covariance is
 
-    ``Qd = int_0^dt e^{A s} Qc e^{A' s} ds``.
+    `Qd = int_0^dt e^{A s} Qc e^{A' s} ds`.
 
-    With ``F = expm([[-A, Qc], [0, A']] dt) = [[., F12], [0, F22]]``:
-    ``Ad = F22'`` and ``Qd = Ad F12``.
+    With `F = expm([[-A, Qc], [0, A']] dt) = [[., F12], [0, F22]]`:
+    `Ad = F22'` and `Qd = Ad F12`.
 
     Parameters
     ----------
@@ -218,15 +218,15 @@ def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
 
 
 def modal_form(A: Array) -> tuple[Array, Array, Array]:
-    """Eigenvalues ``lam`` (n,), eigenvectors ``V`` (n, n) and ``V^-1`` of ``A``, for :func:`resolvent_apply`."""
+    """Eigenvalues `lam` (n,), eigenvectors `V` (n, n) and `V^-1` of `A`, for `resolvent_apply`."""
     lam, V = np.linalg.eig(A)
     return lam, V, np.linalg.inv(V)
 
 
 def resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Array) -> Array:
-    """``C (z I - A)^-1 X`` at every ``z`` (n_f,), shape (n_f, p, m), from ``modal_form(A)``.
+    """`C (z I - A)^-1 X` at every `z` (n_f,), shape (n_f, p, m), from `modal_form(A)`.
 
-    ``(z I - A)^-1 = V diag(1 / (z - lam)) V^-1``: one decomposition for the whole
+    `(z I - A)^-1 = V diag(1 / (z - lam)) V^-1`: one decomposition for the whole
     frequency grid instead of a linear solve per frequency.
     """
     lam, V, Vi = modal
@@ -235,7 +235,7 @@ def resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Ar
 
 
 def stationary_covariance(A: Array, Q: Array) -> Array:
-    """Stationary covariance ``X = A X A' + Q`` of a stable discrete system driven by white noise of covariance ``Q``
+    """Stationary covariance `X = A X A' + Q` of a stable discrete system driven by white noise of covariance `Q`
     per step (scipy's discrete Lyapunov solver), symmetrised; shape (n, n)."""
     import scipy.linalg as sla
 
@@ -243,14 +243,14 @@ def stationary_covariance(A: Array, Q: Array) -> Array:
     return 0.5 * (X + X.T)
 
 
-#: Eigenvalues below this fraction of the largest are dropped from a covariance's factor (:func:`psd_factor`).
+#: Eigenvalues below this fraction of the largest are dropped from a covariance's factor (`psd_factor`).
 PSD_RTOL = 1e-15
 
 
 def psd_factor(Q: Array) -> Array:
-    """A factor ``F`` with ``F F' = Q`` of a symmetric positive semi-definite ``Q`` (n, n): its eigen-factor without
-    the components below :data:`PSD_RTOL` of the largest eigenvalue (below double precision), shape (n, r) — ``r``
-    normal numbers draw ``N(0, Q)`` (a rank-deficient covariance needs fewer; a zero one none)."""
+    """A factor `F` with `F F' = Q` of a symmetric positive semi-definite `Q` (n, n): its eigen-factor without
+    the components below `PSD_RTOL` of the largest eigenvalue (below double precision), shape (n, r) — `r`
+    normal numbers draw `N(0, Q)` (a rank-deficient covariance needs fewer; a zero one none)."""
     w, V = np.linalg.eigh(Q)
     keep = w > PSD_RTOL * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
     return np.ascontiguousarray(V[:, keep] * np.sqrt(w[keep]))

@@ -1,21 +1,21 @@
 """What ridelab needs of a vehicle model, whatever its wheels and actuators.
 
-Every vehicle model (:mod:`ridelab.models.quartercar`, :mod:`ridelab.models.halfcar`,
-:mod:`ridelab.models.fullcar`) builds a :class:`Vehicle`: its named continuous
+Every vehicle model (`ridelab.models.quartercar`, `ridelab.models.halfcar`,
+`ridelab.models.fullcar`) builds a `Vehicle`: its named continuous
 state-space model (with the roles of its inputs: actuator forces and road
-heights), its wheel stations (:class:`Corner`: which force, road, deflection
+heights), its wheel stations (`Corner`: which force, road, deflection
 and tyre outputs belong to a wheel, its tyre stiffness, static load and
 position on the vehicle), the performance outputs of the LQR cost, the sensors
 a scenario may choose, the signals reported, the comfort axes, the
 accelerations reported beside the estimated states and the modal frequencies.
-Modules outside :mod:`ridelab.models` use these alone: a new vehicle is a new
-builder (registered in :mod:`ridelab.models.registry`), not a branch in the
+Modules outside `ridelab.models` use these alone: a new vehicle is a new
+builder (registered in `ridelab.models.registry`), not a branch in the
 pipeline.
 
 The road under the corners: every corner's tyre runs on a wheel track (its
 lateral position) at its axle (its distance behind the foremost axle). A
 corner's road input is the road of its track delayed by ``road_offset /
-speed``; :attr:`Vehicle.axle_map` says which of the (at most two) axles a road
+speed``; `Vehicle.axle_map` says which of the (at most two) axles a road
 input belongs to.
 """
 
@@ -32,8 +32,8 @@ from ridelab.models.statespace import Array, StateSpace
 
 
 class Params:
-    """What every vehicle model's parameter dataclass shares: each value finite and positive (``>= 0`` for the keys
-    starting with one of ``MAY_BE_ZERO``, e.g. dampers), and its scenario-key form."""
+    """What every vehicle model's parameter dataclass shares: each value finite and positive (`>= 0` for the keys
+    starting with one of `MAY_BE_ZERO`, e.g. dampers), and its scenario-key form."""
 
     MAY_BE_ZERO: ClassVar[tuple[str, ...]] = ("damper",)
 
@@ -56,7 +56,7 @@ class Corner:
     Parameters
     ----------
     name : str
-        Used in output keys (``dlc_<name>``, ``three_sigma_<name>``), e.g. ``"front"``.
+        Used in output keys (`dlc_<name>`, `three_sigma_<name>`), e.g. `"front"`.
     force : str
         Its actuator's force input [N].
     road : str
@@ -64,20 +64,20 @@ class Corner:
     suspension : str
         Its suspension-deflection output [m].
     tyre : str
-        Its tyre-deflection output ``zu - q`` [m].
+        Its tyre-deflection output `zu - q` [m].
     tyre_stiffness : float
-        ``kt`` [N/m].
+        `kt` [N/m].
     static_load : float
         Static tyre load [N].
     road_offset : float
         Distance behind the foremost axle [m] (its road input is its track's road at the foremost axle delayed by
-        ``road_offset / speed``).
+        `road_offset / speed`).
     body_velocity : str
         The output of the absolute vertical velocity of the body point above it [m/s].
     wheel_velocity : str
         The output of its wheel's absolute vertical velocity [m/s].
     road_state : str
-        The name of its road height in the road-augmented design state (e.g. ``"qf"``).
+        The name of its road height in the road-augmented design state (e.g. `"qf"`).
     spring : float
         Its suspension stiffness [N/m] (the default bump stop is ten times it).
     lateral : float
@@ -115,14 +115,14 @@ class Vehicle:
     Parameters
     ----------
     kind : str
-        The model (``"quarter"``, ``"half"``, ``"full"``).
+        The model (`"quarter"`, `"half"`, `"full"`).
     params : object
-        Its parameters (a frozen dataclass with ``as_dict()``; SI units).
+        Its parameters (a frozen dataclass with `as_dict()`; SI units).
     system : StateSpace
-        Continuous model; inputs ``forces`` [N] and ``roads`` [m] (its roles), outputs the named signals [m/s^2,
+        Continuous model; inputs `forces` [N] and `roads` [m] (its roles), outputs the named signals [m/s^2,
         rad/s^2, m, N, m/s].
     corners : tuple of Corner
-        In the order of ``system.forces`` and ``system.roads``.
+        In the order of `system.forces` and `system.roads`.
     performance : tuple of str
         Outputs of the LQR cost, in weight order (q1, q2, ...).
     sensors : tuple of str
@@ -132,12 +132,12 @@ class Vehicle:
     modes_hz : mapping of str to float
         Undamped natural frequencies of the passive vehicle [Hz].
     rms_signals : tuple of str
-        The outputs whose RMS is reported (``controllers.<c>.rms``), forces last.
+        The outputs whose RMS is reported (`controllers.<c>.rms`), forces last.
     comfort : mapping of str to str
-        ISO 2631-1 axes to outputs: ``"vertical"`` (Wk, m/s^2) and any of ``"pitch"``, ``"roll"`` (We, rad/s^2).
+        ISO 2631-1 axes to outputs: `"vertical"` (Wk, m/s^2) and any of `"pitch"`, `"roll"` (We, rad/s^2).
     acceleration_outputs : tuple of str
         The outputs that are accelerations (a bump-stop or lift-off force of the nonlinear plant acts on them,
-        :func:`nonlinear_rows`).
+        `nonlinear_rows`).
     state_modes : mapping of str to str
         A mode's name by the state that dominates it (for messages).
     """
@@ -190,8 +190,8 @@ class Vehicle:
 
     @property
     def axle_map(self) -> Array:
-        """Which axle each road input is at, shape (n_roads, 2): row ``i`` is ``[1, 0]`` for a corner on the
-        foremost axle, ``[0, 1]`` on the rear one; the road inputs are ``[q_front, q_rear] @ axle_map.T`` for a
+        """Which axle each road input is at, shape (n_roads, 2): row `i` is `[1, 0]` for a corner on the
+        foremost axle, `[0, 1]` on the rear one; the road inputs are `[q_front, q_rear] @ axle_map.T` for a
         road that is the same on every track (a one-axle vehicle has no rear column: zeros)."""
         P = np.zeros((len(self.corners), 2))
         for i, c in enumerate(self.corners):
@@ -201,7 +201,7 @@ class Vehicle:
     @property
     def track_map(self) -> Array:
         """Which axle and wheel track each road input is at, shape (n_roads, 4) over ``[front, rear, front_right,
-        rear_right]``: a corner right of the centre line (``lateral < 0``) on the right track, the others on the left
+        rear_right]`: a corner right of the centre line (`lateral < 0``) on the right track, the others on the left
         (a vehicle on the centre line has one track)."""
         P = np.zeros((len(self.corners), 4))
         A = self.axle_map
@@ -214,7 +214,7 @@ class Vehicle:
 
     @property
     def sides(self) -> dict[str, float]:
-        """The lateral position of each wheel track [m]: ``"left"`` (and ``"right"`` for a vehicle with two), the mean
+        """The lateral position of each wheel track [m]: `"left"` (and `"right"` for a vehicle with two), the mean
         of its corners' (positive left)."""
         left = [c.lateral for c in self.corners if c.lateral >= 0]
         right = [c.lateral for c in self.corners if c.lateral < 0]
@@ -227,7 +227,7 @@ class Vehicle:
 
     @property
     def road_noises(self) -> tuple[str, ...]:
-        """The white-noise inputs of the design model's road states (``w_<corner>``), in road-input order."""
+        """The white-noise inputs of the design model's road states (`w_<corner>`), in road-input order."""
         return tuple(f"w_{c.name}" for c in self.corners)
 
     @property
@@ -237,8 +237,8 @@ class Vehicle:
 
 
 def signal_unit(name: str) -> str:
-    """The SI unit of a vehicle output or road input by the naming the models share (ASCII): ``pitch_acc*`` and
-    ``roll_acc*`` rad/s^2, other ``*_acc*`` m/s^2, ``force*`` N, ``susp*``/``tyre*``/``road*`` m, ``*_vel*`` m/s."""
+    """The SI unit of a vehicle output or road input by the naming the models share (ASCII): `pitch_acc*` and
+    `roll_acc*` rad/s^2, other `*_acc*` m/s^2, `force*` N, `susp*`/`tyre*`/`road*` m, `*_vel*` m/s."""
     if name.startswith(("pitch_acc", "roll_acc")):
         return "rad/s^2"
     for prefix, u in (("force", "N"), ("susp", "m"), ("tyre", "m"), ("road", "m")):
@@ -248,11 +248,11 @@ def signal_unit(name: str) -> str:
 
 
 def nonlinear_rows(vehicle: Vehicle, outputs: list[str] | tuple[str, ...]) -> Array:
-    """How the nonlinear plant's forces ``[F_bs (one per corner), f_lift (one per corner)]`` [N] enter the named
+    """How the nonlinear plant's forces `[F_bs (one per corner), f_lift (one per corner)]` [N] enter the named
     outputs, shape (n_outputs, 2 n_corners).
 
     A bump-stop force acts on body and wheel like its corner's actuator (the force input's feed-through); a
-    lift-off correction on the wheel like its tyre (the road input's feed-through over ``kt``). Only the
+    lift-off correction on the wheel like its tyre (the road input's feed-through over `kt`). Only the
     accelerations see them (a deflection or a force output does not jump with a force).
     """
     s = vehicle.system
