@@ -120,7 +120,8 @@ class DiscreteLoop:
     def to_control(self) -> Any:
         """The loop as a discrete python-control `StateSpace` (step `dt`): inputs the road under the front and
         the rear axle (`road_front_axle`, `road_rear_axle`), with the continuous road also the road's exact
-        increment of each truth state (`e_<i>`), and each sensor's noise (`v_<j>`); outputs the loop's."""
+        increment of each truth state (`e_<i>`), and each sensor's noise (`v_<j>`); outputs the loop's.
+        """
         from ridelab.models.statespace import to_control
 
         ne, nv = self.Be.shape[1] if self.road_input == "continuous" else 0, self.Bv.shape[1]
@@ -236,7 +237,8 @@ def _loop_on_roads(
 
 def _ahead(ctrl: ControllerDesign, dt: float, L: Array, blocks: list[Array], DK: Array) -> dict[str, Any]:
     """A look-ahead sensor's columns of the loop (`Bq_ahead`, `Dq_ahead`, `ahead_steps`): its sample enters the
-    filter's update through its column of `L`, then every block as the other sensors' road samples do."""
+    filter's update through its column of `L`, then every block as the other sensors' road samples do.
+    """
     kf = ctrl.kalman
     if kf is None or LOOKAHEAD_SENSOR not in kf.sensors:
         return {}
@@ -325,7 +327,8 @@ def _road_system(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Arra
 
 def _ahead_columns(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Array]) -> tuple[Array, Array]:
     """A look-ahead sensor's loop columns on the road process's state: `bql` (n, m) into the loop state and `CL`
-    (p, n + m), the outputs on `[x_L, s]`."""
+    (p, n + m), the outputs on `[x_L, s]`.
+    """
     assert loop.Bq_ahead is not None and loop.Dq_ahead is not None
     c = fold[0].c
     return np.outer(loop.Bq_ahead[:, 0], c), np.hstack([loop.C, np.outer(loop.Dq_ahead[:, 0], c)])

@@ -57,7 +57,8 @@ class PlantCheckInputs:
 
 def plant_check_inputs(d: Design, rng: np.random.Generator) -> PlantCheckInputs:
     """Draw the plant check's roads and sensor noise (`validation.runs` of `discard + validation.duration`); a
-    look-ahead sensor's draws come from the run's Monte Carlo stream's child `"look-ahead check"`."""
+    look-ahead sensor's draws come from the run's Monte Carlo stream's child `"look-ahead check"`.
+    """
     v = d.scenario.validation
     settle = first_index(d.dt, d.scenario.simulation.discard)
     n_plant = settle + round(v.duration / d.dt)
@@ -108,7 +109,8 @@ def estimator_checks(d: Design, names: Sequence[str] | None = None) -> dict[str,
     does not depend on which others run); None when the checks are off or no listed controller estimates.
 
     `names`: only these of `checked` (each gives what it gives in the whole set: a caller may deal the
-    filters out to processes and join the dictionaries)."""
+    filters out to processes and join the dictionaries).
+    """
     todo = checked(d) if names is None else [c for c in checked(d) if c in names]
     if not todo:
         return None

@@ -125,7 +125,8 @@ def _simulate(sc: Any, ready: Path | None = None, figures: bool = True, series: 
     workers share them; those not in the cache are compiled first, side by side in worker processes (each writes numba's
     cache), and loaded here. `ready`: a folder to write, here, while the worker runs its checks, the time series
     (format and every how many steps: `series`) and, with `figures`, the figures that need only the design (the
-    frequency response); `report.write_outputs(..., ready=)` takes them."""
+    frequency response); `report.write_outputs(..., ready=)` takes them.
+    """
     from ridelab import checks, compiled, parallel, pipeline
 
     d = pipeline.design(sc)
@@ -595,7 +596,8 @@ def estimate(
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
     """States, road profile and sensor offsets from a recorded log (Kalman filter and RTS smoother), with the model
-    check; write DIR/states.parquet, road_profile.csv, estimate.json and figures."""
+    check; write DIR/states.parquet, road_profile.csv, estimate.json and figures.
+    """
     from ridelab import log_pipeline, report
 
     def work() -> tuple[list[str], list[Path]]:
@@ -620,7 +622,8 @@ def identify(
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
     """The vehicle from its own logs: maximum likelihood of the free keys with standard errors, 95 % intervals and
-    cross-validation; write DIR/identified.json, identified.toml (ready for ridelab run) and figures."""
+    cross-validation; write DIR/identified.json, identified.toml (ready for ridelab run) and figures.
+    """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ridelab import identification, report

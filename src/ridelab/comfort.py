@@ -118,7 +118,8 @@ def weighted_signal(x: Array, dt: float, name: str) -> Array:
 @functools.lru_cache(maxsize=8)
 def _bin_gains(name: str, nfft: int, dt: float) -> Array:
     """The weighting's complex gain at every bin of an `nfft`-point real FFT of step `dt` [s] (read-only; the same
-    for every controller of a run: computed once)."""
+    for every controller of a run: computed once).
+    """
     g = weighting(name, np.fft.rfftfreq(nfft, dt))
     g.flags.writeable = False
     return g
@@ -192,7 +193,8 @@ class Comfort:
 
 def total_value(a_w: float, a_w_pitch: float | None, a_w_roll: float | None) -> float:
     """Vibration total value `sqrt(a_w^2 + (k_p a_w_pitch)^2 + (k_r a_w_roll)^2)` [m/s^2] (ISO 2631-1:1997 eq. 10;
-    an axis the vehicle does not have counts 0)."""
+    an axis the vehicle does not have counts 0).
+    """
     return float(np.sqrt(a_w**2 + (K_PITCH * (a_w_pitch or 0.0)) ** 2 + (K_ROLL * (a_w_roll or 0.0)) ** 2))
 
 

@@ -68,7 +68,8 @@ KERNELS = {
 def load_cached(names: Sequence[str]) -> list[str]:
     """Load every signature of the kernels `names` (keys of `KERNELS`) that numba's on-disk cache holds into
     this process (before forking workers, which then share them); returns the names with none there yet (all of
-    them: a cold cache)."""
+    them: a cold cache).
+    """
     import importlib
 
     missing = []

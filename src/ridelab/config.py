@@ -54,7 +54,8 @@ class _Section(BaseModel):
 
 def _vehicle_keys() -> dict[str, Any]:
     """Every parameter key of every vehicle model, optional (those its parameters allow to be 0, `MAY_BE_ZERO`: a
-    damper, an anti-roll bar)."""
+    damper, an anti-roll bar).
+    """
     out: dict[str, Any] = {}
     for m in MODELS.values():
         for key in m.keys:
@@ -149,12 +150,14 @@ class RoadSection(_Section):
     @property
     def auto(self) -> bool:
         """Whether the road level is to be fitted to a log (`gq_n0 = "auto"` or `iso_class = "auto"`,
-        docs/how-to/recorded-data.md)."""
+        docs/how-to/recorded-data.md).
+        """
         return self.gq_n0 == "auto" or self.iso_class == "auto"
 
     def resolved_gq_n0(self) -> float:
         """`Gq(n0)` [m^3]: explicit, else the class's geometric mean (default class E; also the start of the fit
-        of `"auto"`)."""
+        of `"auto"`).
+        """
         if isinstance(self.gq_n0, float):
             return self.gq_n0
         return iso_gq_n0(self.iso_class if self.iso_class not in (None, "auto") else "E")
@@ -176,7 +179,8 @@ def _weight_unit(output: str) -> str:
 
 class _LqrKeys(_Section):
     """`[lqr]`: the weight of each performance output of the vehicle (paper eq. 14's q1..q5 for the half car;
-    unset: the model's default) and the force weight `r`."""
+    unset: the model's default) and the force weight `r`.
+    """
 
     force: Pos = Field(7.7323e-4, description="N^-2")
 
@@ -212,7 +216,8 @@ class KalmanSection(_Section):
 
     def gate(self) -> float:
         """The innovation gate on `nu_j^2 / S_jj`: the chi-square(1) quantile of `gate_probability` (inf: no
-        gating). `chi2.ppf(p, 1) = chdtri(1, 1 - p)` (scipy.stats takes ~0.6 s to import)."""
+        gating). `chi2.ppf(p, 1) = chdtri(1, 1 - p)` (scipy.stats takes ~0.6 s to import).
+        """
         from scipy.special import chdtri
 
         return float(chdtri(1, 1.0 - self.gate_probability)) if self.gating else float("inf")
@@ -340,7 +345,8 @@ class _ControllerKeys(_Section):
     @property
     def wheelbase_preview(self) -> bool:
         """Whether the design model previews the rear road from the front's (`preview_lqg`, `mpc` with
-        `preview = "wheelbase"`)."""
+        `preview = "wheelbase"`).
+        """
         return self.kind == "preview_lqg" or (self.kind == "mpc" and self.preview == "wheelbase")
 
 
@@ -363,7 +369,8 @@ ControllerSection = create_model(
 
 class PlantSection(_Section):
     """`[plant]`: the truth plant — linear (docs/explanation/vehicles.md) or with actuator and travel limits and tyre
-    lift-off."""
+    lift-off.
+    """
 
     model: Literal["linear", "nonlinear"] = Field(
         "linear", description="the linear truth, or with force limit and lag, bump stops and tyre lift-off"
@@ -440,7 +447,8 @@ class Scenario(_Section):
     @classmethod
     def _merge_default_tables(cls, data: Any) -> Any:
         """A scenario's `[controller.<name>]` tables add to the built-in `lqg_robust` (or replace it by name);
-        the defaults that depend on the vehicle model (its LQR weights and sensors) are filled in."""
+        the defaults that depend on the vehicle model (its LQR weights and sensors) are filled in.
+        """
         if not isinstance(data, dict):
             return data
         if isinstance(data.get("controller"), dict):

@@ -255,7 +255,8 @@ def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> 
 def dare_residual(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array, P: Array) -> float:
     """Relative residual `max|X| / max|P|` of the control DARE with cross term (0 for an exact solution),
     `X = Ad' P Ad - P - (Ad' P Bd + Nd)(Rd + Bd' P Bd)^-1 (Ad' P Bd + Nd)' + Qd`; the filter DARE is this one on the
-    dual pair `(Ad', Cy')` with no cross term (`ridelab.estimation.dare_residual`)."""
+    dual pair `(Ad', Cy')` with no cross term (`ridelab.estimation.dare_residual`).
+    """
     S = Ad.T @ P @ Bd + Nd
     X = Ad.T @ P @ Ad - P - S @ np.linalg.solve(Rd + Bd.T @ P @ Bd, S.T) + Qd
     return float(np.abs(X).max() / np.abs(P).max())

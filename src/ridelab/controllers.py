@@ -106,7 +106,8 @@ class ControllerDesign:
     @property
     def lookahead_s(self) -> float:
         """A look-ahead preview's lead [s] (its design model's; 0: none): its sensor `road_ahead` reads the road
-        this long before the front wheels reach it."""
+        this long before the front wheels reach it.
+        """
         return self.model.lookahead_s if self.model is not None else 0.0
 
     @property
@@ -117,7 +118,8 @@ class ControllerDesign:
     @property
     def constrained(self) -> bool:
         """Whether the law is a predictive one with a constraint (its loop is nonlinear where one is active; its
-        exact statistics are those of its unconstrained law `-K x`)."""
+        exact statistics are those of its unconstrained law `-K x`).
+        """
         return self.mpc is not None and self.mpc.constrained
 
     @property

@@ -49,7 +49,8 @@ def round_significant(x: Array, digits: int = 9) -> Array:
 
 def write_csv(path: str | os.PathLike[str], header: Sequence[str], data: Array, digits: int = 9) -> None:
     """Write `data` (n_rows, n_columns) under a one-line `header` (no quotes) as CSV with `digits` significant
-    digits per number."""
+    digits per number.
+    """
     import pyarrow as pa
     import pyarrow.csv as pcsv
 

@@ -71,6 +71,7 @@ def _velocity_rows(car: Vehicle) -> tuple[Array, Array]:
 def relative_velocities(car: Vehicle) -> Array:
     """Each actuator's relative velocity `v = v_body - v_wheel` [m/s] of its station as rows over the vehicle's
     states, shape (n_actuators, n_states): what a semi-active damper's force range depends on
-    (`F in [-c_max v, -c_min v]`, Karnopp et al. 1974)."""
+    (`F in [-c_max v, -c_min v]`, Karnopp et al. 1974).
+    """
     Vb, Vw = _velocity_rows(car)
     return np.asarray(Vb - Vw)

@@ -133,7 +133,8 @@ class Design:
     def road_parts(self) -> list[tuple[TrackSource, float, float, Array]]:
         """The independent road processes of the tracks: `(source, to_left, to_right, P)` with `P` (n_roads, 2)
         how its road under the front and the rear axle enters the road inputs (`ridelab.road.track_sources`);
-        one ISO road on every corner for a vehicle with one track."""
+        one ISO road on every corner for a vehicle with one track.
+        """
         if self.coherence is None:
             return [(ou_source(self.road, self.speed), 1.0, 1.0, self.vehicle.axle_map)]
         T = self.vehicle.track_map
@@ -170,7 +171,8 @@ def performance_weights(car: Vehicle, lq: Any) -> dict[str, float]:
 
 def fastest_mode(A: Array, states: tuple[str, ...], names: Any = None) -> tuple[float, str]:
     """Frequency `|lambda|/(2 pi)` [Hz] and name of the fastest mode of `A` (`names`: a mode's name by its
-    dominant state, e.g. `Vehicle.state_modes`; else the state's name)."""
+    dominant state, e.g. `Vehicle.state_modes`; else the state's name).
+    """
     lam, V = np.linalg.eig(A)
     j = int(np.argmax(np.abs(lam)))
     dominant = states[int(np.argmax(np.abs(V[:, j])))]
@@ -258,7 +260,8 @@ class _Builder:
 
     def model_for(self, name: str) -> DesignModel:
         """The scenario's design model, or with the actuator in it (`actuator_model = true`), or the wheelbase
-        preview's (kind `preview_lqg`: each rear corner's road the front one's through a Pade delay)."""
+        preview's (kind `preview_lqg`: each rear corner's road the front one's through a Pade delay).
+        """
         table = self.sc.controller.get(name)
         if table is not None and table.lookahead:
             car, u = self.vehicle, self.sc.road.speed
@@ -405,7 +408,8 @@ class _Builder:
         """The MPC problem of a kind `mpc` table on its design model, with the sampled cost and terminal cost of its
         dLQR design `lq`: the force limit (the table's, else `[plant] force_limit`) hard; the suspension travel
         (the table's `travel_limit`, else `TRAVEL_MARGIN` of the plant's) and the tyre load
-        (`tyre_load = true`) soft."""
+        (`tyre_load = true`) soft.
+        """
         car = self.vehicle
         horizon = table.horizon if table.horizon is not None else (
             round(table.horizon_s / self.dt) if table.horizon_s is not None else DEFAULT_HORIZON)  # fmt: skip
@@ -443,13 +447,15 @@ class _Builder:
 
 def lookahead_distance(distance: float, speed: float, dt: float) -> float:
     """A look-ahead sensor's distance ahead of the front wheels [m], rounded to whole steps of the road under them
-    (`speed dt` each: its reading is the front road a whole number of samples later, exactly)."""
+    (`speed dt` each: its reading is the front road a whole number of samples later, exactly).
+    """
     return round(distance / (speed * dt)) * speed * dt
 
 
 def mpc_facts(problem: MpcProblem, lq: LqrDesign, table: Any, dt: float) -> dict[str, Any]:
     """`controllers.<name>.design.mpc`: the horizon, the limits, the soft rows and their weights, and how far the
-    QP's unconstrained first move is from the dLQR gain (relative; rounding when it is the dLQR law)."""
+    QP's unconstrained first move is from the dLQR gain (relative; rounding when it is the dLQR law).
+    """
     K = problem.gain
     lim = float(problem.hi[0]) if problem.hi.size else float("inf")
     return {

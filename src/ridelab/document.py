@@ -69,7 +69,8 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
 def run_lq_cost(weights: dict[str, float], force_weight: float, rms: dict[str, float], forces: tuple[str, ...]) -> float:
     """The LQ cost rate of a run [cost units / s]: `sum_i q_i rms(z_i)^2 + r sum_j rms(u_j)^2` over the record after
     the discard, the sample mean of the integrand of `ridelab.analysis.sampled_lq_cost_rate` (the performance
-    outputs and the applied forces are reported signals of every vehicle)."""
+    outputs and the applied forces are reported signals of every vehicle).
+    """
     return float(sum(w * rms[k] ** 2 for k, w in weights.items()) + force_weight * sum(rms[f] ** 2 for f in forces))
 
 

@@ -186,7 +186,8 @@ def gain(P_pred: Array, Cy: Array, Rv: Array) -> Array:
 
 def _filter_residual(Ad: Array, Cy: Array, Qd: Array, Rv: Array, P: Array) -> float:
     """Relative residual of the filter DARE `P = Ad (P - P Cy' (Cy P Cy' + Rv)^-1 Cy P) Ad' + Qd`: the control
-    DARE's (`ridelab.control.dare_residual`) on the dual pair `(Ad', Cy')`."""
+    DARE's (`ridelab.control.dare_residual`) on the dual pair `(Ad', Cy')`.
+    """
     return dare_residual_control(Ad.T, Cy.T, Qd, Rv, np.zeros((Ad.shape[0], Cy.shape[0])), P)
 
 

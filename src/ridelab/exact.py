@@ -27,7 +27,8 @@ from ridelab.metrics import (
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
     """The discrete closed loop of one controller on the scenario's truth (docs/explanation/method.md#truth-plant); outputs:
-    the reported signals."""
+    the reported signals.
+    """
     return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.vehicle.axle_map,
                        d.sources)  # fmt: skip
 

@@ -160,7 +160,8 @@ def _c_num(x: float) -> str:
 
 def c_source(e: ExportedController) -> tuple[str, str]:
     """`ridelab_<name>.h` and `ridelab_<name>.c`: C99, fixed-size arrays, `<name>_init` and
-    `<name>_step(const double y[], double u[])` (the timing contract of the module doc)."""
+    `<name>_step(const double y[], double u[])` (the timing contract of the module doc).
+    """
     n, m = e.Bd.shape
     p = e.Cy.shape[0]
     c = _ident(e.name)
@@ -332,7 +333,8 @@ int {c}_step(const double y[P], double u[M]) {{
 
 def _c_mpc(q: MpcProblem) -> str:
     """The C99 of a predictive law (`ridelab.mpc.solve_compiled`, the same algorithm, order of operations and
-    iteration caps): `mpc_init()` and `mpc_law(xf, u)`, the first move of the QP at `x(k|k)`."""
+    iteration caps): `mpc_init()` and `mpc_law(xf, u)`, the first move of the QP at `x(k|k)`.
+    """
     nz, ns = q.H.shape[0], q.c_lo.shape[0]
     arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("H", "Hinv", "F", "G", "A_soft", "B_soft"))
     arrays += "".join(f"static const double Q_{k}[{max(ns, 1) if k != 'lo' and k != 'hi' else nz}] = {{"
@@ -636,7 +638,8 @@ def _ident(name: str) -> str:
 
 def controller_export(d: Any, name: str) -> ExportedController:
     """The deployable form of the scenario's controller `name` (its gate, partial updates and force limit from
-    the scenario). `d`: a `ridelab.pipeline.Design`."""
+    the scenario). `d`: a `ridelab.pipeline.Design`.
+    """
     if name not in d.controllers:
         raise ScenarioError("--controller", name, f"a controller of the scenario: {', '.join(d.controllers)}")
     sc = d.scenario

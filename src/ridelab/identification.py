@@ -100,7 +100,8 @@ BOUNDS: dict[str, tuple[float, float]] = {
 
 def bounds_of(key: str, start: float) -> tuple[float, float]:
     """The search's bounds of `key` [SI]: `BOUNDS` by the key's kind, else (a sensor noise std, any other
-    vehicle key) `start / 1000 .. start * 1000`."""
+    vehicle key) `start / 1000 .. start * 1000`.
+    """
     name = key.rsplit(".", 1)[-1]
     for kind, b in BOUNDS.items():
         if kind in name:
@@ -144,7 +145,8 @@ class CoreSpectrum:
 
     def density(self, omega: Array) -> Array:
         """`S(w) = C(z) (z I - A(z))^-1 Q (.)^H C(z)^H + diag(R)`, `z = e^{j w}`; shape (n_w, m, m) [sensor
-        units^2 per (rad/sample)/(2 pi)]: `c(0) = (1/2 pi) integral of S over (-pi, pi)`."""
+        units^2 per (rad/sample)/(2 pi)]: `c(0) = (1/2 pi) integral of S over (-pi, pi)`.
+        """
         _, M, Cz = self._resolvent(omega)
         T = np.swapaxes(np.linalg.solve(np.swapaxes(M, 1, 2), np.swapaxes(Cz, 1, 2)), 1, 2)  # C(z) (zI - A(z))^-1
         S = T @ (0.5 * (self.Q + self.Q.T)) @ np.conj(np.swapaxes(T, 1, 2))
@@ -214,7 +216,8 @@ class Taper:
 
 def segment_length(period: float, n: int, segment_s: float = SEGMENT_S) -> int:
     """Samples per segment: the power of two nearest `segment_s / period`, halved until the log of `n` samples
-    holds three half-overlapping segments (at least 64)."""
+    holds three half-overlapping segments (at least 64).
+    """
     L = int(2 ** max(6, round(np.log2(segment_s / period))))
     while L > 64 and 2 * L > n:
         L //= 2
@@ -396,7 +399,8 @@ def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
 
 def _prewhitening_filter(y: Array, order: int) -> Array:
     """The Yule-Walker AR(`order`) prediction-error filter `[1, -phi_1, .., -phi_p]` of a demeaned sensor (NaN
-    where missing: each lag's autocovariance over the pairs logged), shape (order + 1,)."""
+    where missing: each lag's autocovariance over the pairs logged), shape (order + 1,).
+    """
     from scipy.linalg import solve_toeplitz
 
     ok = np.isfinite(y)
@@ -414,7 +418,8 @@ def _prewhitening_filter(y: Array, order: int) -> Array:
 
 def _prewhiten(Y: Array, a: Array) -> tuple[Array, Array]:
     """`y_f(t) = sum_j a_j y(t - j)` per sensor (Y: (n, m) with NaN where missing, a: (m, p+1)) and where it is
-    defined (every sample it uses logged): shapes (n, m), (n, m)."""
+    defined (every sample it uses logged): shapes (n, m), (n, m).
+    """
     n, m = Y.shape
     p = a.shape[1] - 1
     ok = np.isfinite(Y)
@@ -434,7 +439,8 @@ def _prewhiten(Y: Array, a: Array) -> tuple[Array, Array]:
 def density_grid(spectrum: CoreSpectrum, period: float, L: int) -> Array:
     """The density `S(2 pi q / M)`, `q = 0 .. M/2`, shape (M/2 + 1, m, m), on the grid of
     `autocovariance`: `M` the power of two spanning `AUTOCOVARIANCE_S` (at most `2 L`), doubled
-    while a sensor's `|c(M/2)|` exceeds `ALIAS_RTOL` of its `c(0)`."""
+    while a sensor's `|c(M/2)|` exceeds `ALIAS_RTOL` of its `c(0)`.
+    """
     M = int(min(2 * L, 2 ** np.ceil(np.log2(AUTOCOVARIANCE_S / period))))
     while True:
         S = spectrum.density(2 * np.pi * np.arange(M // 2 + 1) / M)  # w in [0, pi]: a real process's half
@@ -476,7 +482,8 @@ def autocovariance(spectrum: CoreSpectrum, period: float, L: int, prewhitening: 
 def expected_periodogram(c: tuple[Array, Array], taper: Taper, cls: SegmentClass) -> Array:
     """`I_k = E[d_k d_k^H] = sum_(|tau| < L) c(tau) G(tau) e^(-j w_k tau)` at the taper's bins for a segment
     class (`SegmentClass`; `c` from `autocovariance`), shape (n_b, m, m): the lags `-(L-1) .. -1`
-    folded onto `1 .. L-1` for an FFT of `L` points."""
+    folded onto `1 .. L-1` for an FFT of `L` points.
+    """
     b = c[0] * cls.G_pos + c[1] * cls.G_neg
     Ik = np.fft.fft(b, axis=0)[taper.bins]
     return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
@@ -583,7 +590,8 @@ class Likelihood:
 
     def model(self, z: Array, keep: bool = True) -> list[tuple[Array, Array | None]]:
         """Per block: `I_k` (n_b, m, m) and the forces' response `T(w_k)` (n_b, m, n_f) or None (passive);
-        `keep`: cache it (the search's points; not the derivatives' neighbours)."""
+        `keep`: cache it (the search's points; not the derivatives' neighbours).
+        """
         key = tuple(np.round(np.asarray(z, dtype=float), 15))
         if key in self._cache:
             return self._cache[key]
@@ -679,7 +687,8 @@ class Likelihood:
                                      + tr((X_j X_i + X_i X_j) I^-1 A) ],   X_i = I^-1 I_i
 
         `n (n + 3) / 2` model evaluations, where `hessian`'s second differences of `l` take `2 n^2`
-        (tested equal to it); with logged forces (their response moves with `z` too) `hessian`'s."""
+        (tested equal to it); with logged forces (their response moves with `z` too) `hessian`'s.
+        """
         if not all(self.data[i].passive for i, _ in self.blocks):
             return -self.hessian(z)
         z = np.asarray(z, dtype=float)
@@ -714,7 +723,8 @@ class Likelihood:
 
     def hessian(self, z: Array, step: float = HESSIAN_STEP) -> Array:
         """`d^2 l / dz dz'` by second differences of the log-likelihood (`step` in `log theta`), shape
-        (n_keys, n_keys): the observed information is its negative."""
+        (n_keys, n_keys): the observed information is its negative.
+        """
         z = np.asarray(z, dtype=float)
         n = z.size
         f0 = self(z)
@@ -742,7 +752,8 @@ def _gram(cls: SegmentClass, T: Array | None) -> Array:
 
 def _whittle(Ik: Array, A: Array, P: int) -> float:
     """`-sum_k [P (m log pi + log det I_k) + tr(I_k^-1 A_k)]` (`-inf` where an `I_k` is not positive
-    definite)."""
+    definite).
+    """
     m = Ik.shape[1]
     try:
         L = np.linalg.cholesky(Ik)
@@ -756,7 +767,8 @@ def _whittle(Ik: Array, A: Array, P: int) -> float:
 def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
     """Log `i`'s normalised spectral innovation statistic at `z`: `mean_(p,k) e_pk^H I_k^-1 e_pk / m` (the
     frequency domain's NIS per sensor: 1 where the model is right) and its 95 % half-width under the model,
-    `1.96 sqrt(kappa / (P n_b m))` (each ordinate a sum of `m` unit exponentials)."""
+    `1.96 sqrt(kappa / (P n_b m))` (each ordinate a sum of `m` unit exponentials).
+    """
     total, count, m = 0.0, 0, 1
     for (j, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
         if j != i:
@@ -773,7 +785,8 @@ def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
 
 def unidentifiable(F: Array, keys: Sequence[str]) -> str | None:
     """The combination of `keys` the Fisher information `F` cannot see, or None: the eigenvector of an eigenvalue
-    below `IDENTIFIABLE_RTOL` of the largest, as its keys with components above 0.1 of its largest."""
+    below `IDENTIFIABLE_RTOL` of the largest, as its keys with components above 0.1 of its largest.
+    """
     w, V = np.linalg.eigh(0.5 * (F + F.T))
     if w[-1] <= 0:
         return " ".join(keys)
@@ -818,7 +831,8 @@ class SpectraPair:
 
 def spectra_pairs(lik: Likelihood, z: Array) -> tuple[SpectraPair, ...]:
     """Each log's `SpectraPair` at `z`: `2 h sum_classes diag(A_k) / (P |A(w_k)|^2)` and the same of
-    `P I_k` (the prewhitening filter's gain divided out)."""
+    `P I_k` (the prewhitening filter's gain divided out).
+    """
     meas = [np.zeros((d.taper.bins.size, len(d.sensors))) for d in lik.data]
     model = [np.zeros_like(a) for a in meas]
     for (i, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
@@ -889,7 +903,8 @@ class Identified:
 
     def document(self) -> dict[str, Any]:
         """`identified.json` (docs/how-to/identification.md; every value in the key's SI unit, `std` the value times the
-        log's)."""
+        log's).
+        """
         ci = self.ci95()
         return {
             "parameters": {k: {"value": float(v), "std": float(v * s), "ci95": [float(a), float(b)], "start": float(s0)}
@@ -915,7 +930,8 @@ def _search(lik: Likelihood, z0: Array, lo: Array, hi: Array, progress: Progress
             done: int = 0) -> tuple[Array, int, bool, str]:  # fmt: skip
     """Levenberg-Marquardt on Fisher scoring in `z` within `[lo, hi]`: `z <- z + (F + lam diag F)^-1 g`
     (each component at most `MAX_LOG_STEP`, clipped to the bounds); `lam` down 3x after a step that raises
-    the likelihood, up 4x (same point) after one that does not. `done`: iterations counted before (progress)."""
+    the likelihood, up 4x (same point) after one that does not. `done`: iterations counted before (progress).
+    """
     z = z0.copy()
     ll, g, F = lik.derivatives(z)
     lam = 1e-3
@@ -953,7 +969,8 @@ def _log_spectral_fit(lik: Likelihood, z0: Array, lo: Array, hi: Array) -> Array
     with `Abar` the segments' mean periodogram (scipy's trust-region reflective within the bounds). Far from the
     estimate the likelihood (an Itakura-Saito divergence of the periodogram from the model) is ruled by the
     frequencies the model misses most, and scoring from a start several times off crawls or strays; the log
-    spectral distance moves misplaced resonances smoothly."""
+    spectral distance moves misplaced resonances smoothly.
+    """
     from scipy.optimize import least_squares
 
     pairs = spectra_pairs(lik, z0)  # (the measured PSD does not depend on z for a passive log)
@@ -1098,7 +1115,8 @@ def identified_toml(result: Identified, header: str = "") -> str:
 
 def _offsets(lik: Likelihood, z: Array) -> dict[str, tuple[float, float]]:
     """Each sensor's offset: its mean over every log's samples [SI], with the std `sqrt(S(0) / n)` of a mean of
-    `n` samples of a process of density `S(0)` at frequency 0 (the model's, at `z`)."""
+    `n` samples of a process of density `S(0)` at frequency 0 (the model's, at `z`).
+    """
     sc = lik.scenario(z)
     car = sc.car()
     std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))

@@ -90,7 +90,8 @@ def _nl_from(
     """Bump-stop and lift-off forces `f = [F_bs per corner, f_lift per corner]` [N] (into `f`) from the
     deflections and wheel heights `z = [delta per corner, zu per corner]` [m] (`Mnl p`) and the road heights
     `rv` [m] under the corners; `on` (2 n_c) says which are active (contact per corner, then airborne per
-    corner). Returns whether any is."""
+    corner). Returns whether any is.
+    """
     nc = kt.size
     any_on = False
     for c in range(nc):
@@ -114,7 +115,8 @@ def _nl_from(
 def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
     """`Y = M X` for `X` (n_in, m) and `Y` (n_out, m) whose rows hold every lane side by side (the flat views of
     (n, k, R) arrays): each output row a sum of contiguous input rows (vectorised for one lane as for many; zeros of
-    `M` skipped)."""
+    `M` skipped).
+    """
     n_out, n_in = M.shape
     m = X.shape[1]
     for i in range(n_out):
@@ -130,7 +132,8 @@ def _rows(M: Array, X: Array, Y: Array) -> None:  # pragma: no cover - compiled
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _cross_lanes(Pp: Array, Cy: Array, Rv_diag: Array, HT: Array, S: Array) -> None:  # pragma: no cover - compiled
     """`H' = Cy Pp` (ny, nx, R) (`H = Pp Cy'`, `Pp` symmetric) and the prior innovation variances
-    `S_jj = Cy_j H_j + Rv_jj` (ny, R) of every lane, into the buffers."""
+    `S_jj = Cy_j H_j + Rv_jj` (ny, R) of every lane, into the buffers.
+    """
     nx, _, R = Pp.shape
     ny = Cy.shape[0]
     _rows(Cy, Pp.reshape(nx, nx * R), HT.reshape(ny, nx * R))
@@ -306,7 +309,8 @@ def _predict_lanes(Ad: Array, Pf: Array, Qd: Array, T: Array, U: Array, Pp: Arra
 @njit(fastmath=_FAST, error_model="numpy", cache=True)
 def _definite_lanes(P: Array, Lc: Array, jit: Array, inv: Array, ok: Array) -> None:  # pragma: no cover - compiled
     """Whether each lane's `P + 1e-12 tr(P)/nx I` has a Cholesky factor (into `ok` (R,); `Lc` (nx, nx, R),
-    `jit` and `inv` (R,) work)."""
+    `jit` and `inv` (R,) work).
+    """
     nx, _, R = P.shape
     if R < FEW:  # lane by lane, the rows innermost
         for b in range(R):
@@ -383,7 +387,8 @@ def _any_other(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
 @njit(cache=True)
 def _max_abs_diff(A: Array, B: Array, diff: bool) -> float:  # pragma: no cover - compiled
     """`max |A - B|` (`diff`), or `max |A|`, over 2-D `A` (array expressions compile numba's ufunc
-    machinery: seconds)."""
+    machinery: seconds).
+    """
     v = 0.0
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
@@ -433,7 +438,8 @@ def _predictive(
     stats: Array, o: int, w_count: float, rec: bool,
 ) -> None:  # pragma: no cover - compiled
     """The predictive law's first moves `u_cmd` (n_f, R) at the fed back states `X` (nx, R): each realisation's QP
-    (`ridelab.mpc.solve_compiled`, warm from its previous sample), its statistics into `stats` (QP_ROWS)."""
+    (`ridelab.mpc.solve_compiled`, warm from its previous sample), its statistics into `stats` (QP_ROWS).
+    """
     n_f = u_cmd.shape[0]
     for b in range(u_cmd.shape[1]):
         for i in range(xq.shape[0]):
@@ -838,7 +844,8 @@ def _mm(A: Array, B: Array, out: Array, transpose_b: bool) -> None:  # pragma: n
 @njit(cache=True)
 def _chol_solve(S: Array, B: Array, X: Array, C: Array) -> None:  # pragma: no cover - compiled
     """`X = S^-1 B` for a symmetric positive definite `S` (m, m), `B` (m, n): Cholesky `S = C C'` (into
-    `C`), then the two triangular solves, column by column."""
+    `C`), then the two triangular solves, column by column.
+    """
     m = S.shape[0]
     for i in range(m):
         for j in range(i + 1):

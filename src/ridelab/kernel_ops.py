@@ -30,7 +30,8 @@ def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - comp
 @njit(cache=True)
 def _put(dst: Array, k: int, o: int, src: Array) -> None:  # pragma: no cover - compiled
     """`dst[k, :, o : o + R] = src` for `src` (n, R), in loops (a slice assignment compiles numba's general
-    broadcasting setitem: seconds of compile per call site)."""
+    broadcasting setitem: seconds of compile per call site).
+    """
     for i in range(src.shape[0]):
         for b in range(src.shape[1]):
             dst[k, i, o + b] = src[i, b]
@@ -63,7 +64,8 @@ def _fill(dst: Array, value: float) -> None:  # pragma: no cover - compiled
 @njit(cache=True)
 def _gemv(A: Array, X: Array, out: Array, add: bool) -> None:  # pragma: no cover - compiled
     """`out = A X` (`add`: `out += A X`) for a batch `X` (n, R), the batch axis innermost (vectorised), no
-    allocation; one realisation (`R = 1`): dot products along the rows of `A`."""
+    allocation; one realisation (`R = 1`): dot products along the rows of `A`.
+    """
     n_out, n_in = A.shape
     R = X.shape[1]
     if R == 1:

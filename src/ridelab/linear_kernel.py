@@ -113,7 +113,8 @@ def linear_steps(
 ) -> None:  # pragma: no cover - compiled
     """Steps `k0..n-1` of the fixed recursion (module docstring) for the realisations `o .. o + R` of the
     records (`ridelab.kernel_records.PlantRecords`; `counts` is not touched: this loop has no events), from
-    the current plant state `p` (n_p, R), prior `xp` (nx, R) and force `u` (n_forces, R) (updated in place)."""
+    the current plant state `p` (n_p, R), prior `xp` (nx, R) and force `u` (n_forces, R) (updated in place).
+    """
     n_steps = inp.inc.shape[0]
     n_p, R = p.shape
     nx = xp.shape[0]

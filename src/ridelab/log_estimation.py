@@ -232,7 +232,8 @@ def log_model(
     def road_system(Bin_road: Array, K: int) -> tuple[Array, Array, Array]:
         """`[x_v, q, y_0 .. y_K-1]` (blocks of T): the vehicle driven by the OU road `q` (two-sided intensity 1/2)
         through `Bin_road`, `dy_0/dt = q`, `dy_i/dt = y_i-1` (from 0: `y_i(h) = int (h - s)^i / i! q`);
-        the forces' input; the noise intensity."""
+        the forces' input; the noise intensity.
+        """
         k = nv + (1 + K) * T
         Ax = np.zeros((k, k))
         Ax[:nv, :nv] = A
@@ -548,7 +549,8 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
 @dataclass(frozen=True)
 class RoadLevel:
     """The road level by maximum likelihood: `gq_n0` [m^3], its 95 % interval (likelihood ratio, 2 dlogL = 3.84)
-    and the ISO class of the estimate."""
+    and the ISO class of the estimate.
+    """
 
     gq_n0: float
     ci95: tuple[float, float]
@@ -560,7 +562,8 @@ def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-
     """`Gq(n0)` maximising the log's likelihood: a one-parameter search in `z = log Gq(n0)` (Brent's method on
     `bounds` [m^3], to 0.5 % in `Gq(n0)`), each evaluation one pass of the filter; the 95 % interval from the
     log-likelihood's curvature at the optimum (`z0 +- 1.96 / sqrt(-l''(z0))`, a central difference of 0.05 in
-    `z`; for a log of thousands of samples the likelihood-ratio interval is the same)."""
+    `z`; for a log of thousands of samples the likelihood-ratio interval is the same).
+    """
     from scipy.optimize import minimize_scalar
 
     from ridelab.roughness import iso_class_of
@@ -586,7 +589,8 @@ def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[s
     S_ii)`` against
     its band (Bonferroni over the sensors), the innovations' whiteness (each sensor's normalised innovations,
     lags 1..`lags`, against `1.96 / sqrt(n)` and the family's bound, Bonferroni over sensors and lags); the
-    verdict names the sensors whose innovations are too large (or too small)."""
+    verdict names the sensors whose innovations are too large (or too small).
+    """
     from scipy.special import chdtri, ndtri
 
     have = est.dof > 0

@@ -46,7 +46,8 @@ def _map(idx: Array, out: Array, head: int, base: int, N: int, T: int) -> None: 
 def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, head: int,
              base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array, xn: Array) -> int:  # fmt: skip  # pragma: no cover
     """`x <- F x + Gu u`, `P <- F P F' + Q` in place; returns the new head. `Tmp` (n_new, n), `pc`, `pn`,
-    `xn` work arrays."""
+    `xn` work arrays.
+    """
     n = P.shape[0]
     nn, nb = Fn.shape
     _map(cols, pc, head, base, N, T)
@@ -93,7 +94,8 @@ def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, G
 def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int, base: int, N: int, T: int,
              pc: Array, pn: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
     """`lam <- F' lam`, `L <- F' L F` in place, for `F` the step from `head` (`F = I + D`, `D` nonzero on
-    the new rows only: `F' L F = L + L D + D' L + D' L D`)."""
+    the new rows only: `F' L F = L + L D + D' L + D' L D`).
+    """
     n = lam.size
     nn, nb = Fn.shape
     _map(cols, pc, head, base, N, T)
@@ -174,7 +176,8 @@ def _update(
 ) -> tuple[int, float, float]:  # pragma: no cover - compiled
     """The update with the present sensors (`mask`; `Hq`: the sensor rows' columns, physical): `x`, `P` in
     place; `PHt = (P H')'` and `K'` (m, n), `nu` (m,), `Si` (m, m) hold the present sensors first (rows
-    contiguous in the state, so every product below runs along memory). Returns `(m_k, nu' S^-1 nu, log det S)`."""
+    contiguous in the state, so every product below runs along memory). Returns `(m_k, nu' S^-1 nu, log det S)`.
+    """
     n = x.size
     m = y.size
     sel = np.empty(m, dtype=np.int64)
@@ -255,7 +258,8 @@ def _rows(Ep: Array, Eq: Array, Ev: Array, x: Array, M: Array, out_x: Array, out
 def _buffers(n: int, m: int, nn: int, n_cols: int, n_h: int, n_e: int) -> tuple[Array, ...]:  # pragma: no cover
     """The work arrays of one pass: `Tmp` (nn, n), the physical columns `pc` (n_cols,) and new rows `pn` (nn,),
     `xn` (nn,), the sensors' and reported rows' physical columns `Hq` (n_h,), `Eq` (n_e,), `PHt`, `K`
-    (m, n), `nu` (m,), `Si` (m, m)."""
+    (m, n), `nu` (m,), `Si` (m, m).
+    """
     return (np.empty((nn, n)), np.empty(n_cols, dtype=np.int64), np.empty(nn, dtype=np.int64), np.empty(nn),
             np.empty(n_h, dtype=np.int64), np.empty(n_e, dtype=np.int64), np.empty((m, n)), np.empty((m, n)),
             np.empty(m), np.empty((m, m)))  # fmt: skip
@@ -271,7 +275,8 @@ def log_forward(
     """The filter over the log (module docstring); returns the log-likelihood. Writes `nis`, `dof`, `innov`,
     `istd` (n_samples, m; NaN where missing) and, with `keep`, the reported rows' filtered mean and variance
     (`f_mean`, `f_var`: (n_samples, n_report)) and the checkpoints `ck_P` (n_seg, n, n), `ck_x` (n_seg, n),
-    `ck_h` (n_seg,) every `seg` samples. `P0` is logical (the ring starts at head 0: physical = logical)."""
+    `ck_h` (n_seg,) every `seg` samples. `P0` is logical (the ring starts at head 0: physical = logical).
+    """
     n_steps, m = Y.shape
     n = P0.shape[0]
     x = np.zeros(n)
@@ -342,7 +347,8 @@ def log_smooth_segment(
     `h_start`: `P(a0|a0-1)`, `x(a0|a0-1)`, the head), then run the Bryson-Frazier recursion backwards from
     `lam`, `Lam` (the adjoint at `b0`, physical; updated in place to the one at `a0`), writing the reported
     rows' smoothed mean and variance (`s_mean`, `s_var`; a row with `every[r]` false only at sample 0: a
-    constant's variance)."""
+    constant's variance).
+    """
     n_seg = b0 - a0
     m = Y.shape[1]
     n = P_start.shape[0]

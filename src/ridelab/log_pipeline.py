@@ -90,7 +90,8 @@ def document(
     analysis: dict[str, Any] | None, note: str,
 ) -> dict[str, Any]:  # fmt: skip
     """`estimate.json` (docs/how-to/recorded-data.md), strict JSON (`ridelab.metrics.strict_json`: a non-finite
-    number is null)."""
+    number is null).
+    """
     from ridelab.metrics import strict_json
     from ridelab.roughness import iso_class_of
 

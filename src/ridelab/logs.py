@@ -204,7 +204,8 @@ def read_log(
 def log_from_section(section: Any, sensors: Sequence[str], forces: Sequence[str], road_speed_kmh: float,
                      file: str | None = None) -> Log:  # fmt: skip
     """`read_log` with a scenario's `[log]` table (its first file unless `file` is given; the speed
-    `[road] speed_kmh` when the table gives none)."""
+    `[road] speed_kmh` when the table gives none).
+    """
     files = section.file if isinstance(section.file, list) else [section.file] if section.file else []
     path = file or (files[0] if files else None)
     if path is None:

@@ -166,7 +166,8 @@ def _balanced_s(L: Array) -> Array:
 
 def _worst(fun: Any, f: Array, values: Array) -> tuple[float, float]:
     """Refine the maximum of `fun(f)` around the grid maximum: golden-section search on `log f` between the grid
-    neighbours, to 1e-7 in `log f` (written out: the search is 10 lines, importing scipy.optimize for it ~0.3 s)."""
+    neighbours, to 1e-7 in `log f` (written out: the search is 10 lines, importing scipy.optimize for it ~0.3 s).
+    """
     j = int(np.argmax(values))
     lo, hi = float(np.log(f[max(j - 1, 0)])), float(np.log(f[min(j + 1, f.size - 1)]))
     if hi <= lo:

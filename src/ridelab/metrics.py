@@ -34,7 +34,8 @@ def rms_table(tr: Trajectory, start: int, signals: Sequence[str]) -> dict[str, f
 
 def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], signals: Sequence[str]) -> dict[str, float]:
     """Change `100 (rms / rms_passive - 1)` [%] of each signal; NaN (`null` in `metrics.json`) where the passive
-    RMS is zero (a full car's roll on identical tracks: there is no change to speak of)."""
+    RMS is zero (a full car's roll on identical tracks: there is no change to speak of).
+    """
     return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) if rms_passive[s] > 0 else float("nan") for s in signals}
 
 
@@ -42,7 +43,8 @@ def estimation_errors_predicted(
     kf: KalmanDesign, design: StateSpace, accelerations: Mapping[str, str], P_filt: Array | None = None
 ) -> dict[str, float]:
     """The filter's predicted std of each design state and acceleration (no simulation); `accelerations`: the
-    vehicle's acceleration estimates by name, to the output they equal."""
+    vehicle's acceleration estimates by name, to the output they equal.
+    """
     P = kf.P_filt if P_filt is None else P_filt
     # (a state known exactly, e.g. a modelled actuator force, has P_jj = 0 up to rounding: -3e-30 is 0)
     std = {s: float(np.sqrt(max(P[j, j], 0.0))) for j, s in enumerate(design.states)}

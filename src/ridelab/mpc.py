@@ -160,7 +160,8 @@ class MpcProblem:
     @property
     def reach(self) -> Array:
         """Each soft row's largest `|A_soft U|` within the bounds, shape (ns,): `sum_j |A_rj| max(|lo_j|, |hi_j|)`
-        (`inf` with an unbounded move); a row whose limits lie beyond it is never violated by the moves."""
+        (`inf` with an unbounded move); a row whose limits lie beyond it is never violated by the moves.
+        """
         m = np.maximum(np.abs(self.lo), np.abs(self.hi))
         with np.errstate(invalid="ignore"):
             r = np.where(np.abs(self.A_soft) > 0, np.abs(self.A_soft) * m, 0.0).sum(axis=1)
@@ -384,7 +385,8 @@ def soft_weights(Rd: Array, static_load: float, limit: float, soft_penalty: floa
 def _chol_rows(M: Array, idx: Array, start: int, n: int, C: Array, dinv: Array) -> bool:  # pragma: no cover - compiled
     """Rows `start..n-1` of the Cholesky factor `C C' = M[idx[:n], idx[:n]]` (rows before `start` already
     there: `start = 0` factors it whole, `start = n - 1` appends one variable), `dinv` the reciprocal diagonal;
-    False if not positive definite."""
+    False if not positive definite.
+    """
     for a in range(start, n):
         ia = idx[a]
         for b in range(a + 1):
@@ -406,7 +408,8 @@ def _chol_rows(M: Array, idx: Array, start: int, n: int, C: Array, dinv: Array) 
 def _chol_delete(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
     """Remove variable `p` of `n` from the factor `C C' = M[idx, idx]` and from `idx`: its row dropped, the
     rows below it made triangular again by Givens rotations of column pairs `(k, k+1)`, `k = p..n-2` (orthogonal:
-    the product is kept, the diagonal stays positive)."""
+    the product is kept, the diagonal stays positive).
+    """
     for i in range(p, n - 1):  # the rows below p move up by one (each keeps its n columns)
         idx[i] = idx[i + 1]
         for k in range(i + 2):
@@ -443,7 +446,8 @@ def _transfer(src: Array, n_src: int, p: int, dst: Array, n_dst: int, factored: 
               dinv: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
     """Move the variable at position `p` of the block `src` (`n_src` long) to the end of `dst`, keeping the
     factor of the block it is of: `factored` 1 (`src`'s: its row deleted) or 2 (`dst`'s, of `M`: a row
-    appended). False if the appended factor is not positive definite."""
+    appended). False if the appended factor is not positive definite.
+    """
     j = src[p]
     if factored == 1:
         _chol_delete(C, dinv, src, n_src, p)
@@ -581,7 +585,8 @@ def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, reach: Array, n_u: int
     """`sr`: each soft row's signed excess `s - b_hi` above, `s - b_lo` below, else 0, with `s = A_s z` (a row
     of predicted step `j` (1-based) depends on the first `j` moves only: `A_s` is block lower triangular). A row
     whose limits lie beyond its `reach` (the largest `|A_s z|` the bounds allow) is within them: not summed.
-    Returns whether any row is beyond a limit."""
+    Returns whether any row is beyond a limit.
+    """
     any_out = False
     for r in range(b_lo.shape[0]):
         if b_hi[r] >= reach[r] and b_lo[r] <= -reach[r]:
@@ -825,7 +830,8 @@ def kkt_residual(problem: MpcProblem, x: Array, z: Array) -> float:
 def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Array, x: Array, z: Array, sr: Array,
                  g: Array) -> float:  # fmt: skip  # pragma: no cover - compiled
     """`kkt_residual` in the kernel, with the soft rows' signed excess `sr` at `z` given
-    (`MpcProblem.excess`; the solver leaves it in its work buffer); `g` (nz,): a work buffer for the gradient."""
+    (`MpcProblem.excess`; the solver leaves it in its work buffer); `g` (nz,): a work buffer for the gradient.
+    """
     nz, ns, nx = z.shape[0], sr.shape[0], x.shape[0]
     q_max = 0.0
     hz_max = 0.0

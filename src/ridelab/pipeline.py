@@ -61,7 +61,8 @@ class RunResult:
 def kernels_for(d: Design) -> list[str]:
     """The compiled kernels (`ridelab.compiled.KERNELS`) a run of `d` calls: the road's, the fixed loop and
     the filter schedule (the Monte Carlo check's design-model filter) always; the general loop for a nonlinear plant,
-    sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result)."""
+    sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result).
+    """
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
     names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
@@ -75,7 +76,8 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
     """Tiny calls that compile the kernels `names` (default `kernels_for`; each compile writes numba's on-disk
     cache), for a caller whose cache misses them to run side by side in worker processes: the road's (a 3-step road),
     the fixed loop (3 steps on a held road), the filter schedule (2 steps), the general loop (3 steps of the
-    scenario's truth plant). Best effort: a kernel they miss compiles on its first real call."""
+    scenario's truth plant). Best effort: a kernel they miss compiles on its first real call.
+    """
     import numpy as np
 
     from ridelab.draws import wheel_roads
@@ -104,7 +106,8 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:
     """Every controller simulated (`ridelab.scenario_simulation.simulate_scenario`) and its `metrics.json`
-    document without the estimator checks."""
+    document without the estimator checks.
+    """
     sim = simulate_scenario(d)
     metrics = metrics_document(d, sim.trajectories, None)
     add_plant_metrics(metrics, d, sim.trajectories, sim.events, sim.fault_free)

@@ -44,7 +44,8 @@ def _signal_unit(name: str) -> tuple[str, float]:
 
 def _state_unit(name: str) -> tuple[str, float]:
     """Display unit and scale of a design state, by its name: angles (`phi`, `theta`) mrad, their rates rad/s,
-    displacements and road heights mm, velocities m/s, actuator forces (`F...`) N."""
+    displacements and road heights mm, velocities m/s, actuator forces (`F...`) N.
+    """
     if name.startswith("F"):
         return "N", 1.0
     if name in _ANGLES:
@@ -56,7 +57,8 @@ def _state_unit(name: str) -> tuple[str, float]:
 
 def _subplots(*args: Any, **kwargs: Any) -> tuple[Any, Any]:
     """`plt.subplots` with fixed margins and gaps in inches (a layout engine draws every figure twice or more to
-    place it; these figures have known contents)."""
+    place it; these figures have known contents).
+    """
     fig, axes = plt.subplots(*args, **kwargs)
     w, h = fig.get_size_inches()
     rows, cols = (*args, 1, 1)[:2]
@@ -351,7 +353,8 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
 
 def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path, signal: str) -> None:
     """The change of `signal` (the body acceleration) vs parameter factor (unstable points marked) and
-    sigma_max(S)."""
+    sigma_max(S).
+    """
     params = list(dict.fromkeys(p.parameter for p in points))
     fig, axes = _subplots(2, 3, figsize=(13, 7))
     for ax, name in zip(axes.flat, params, strict=False):
@@ -451,7 +454,8 @@ def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
 def fig_road_psd(fits: dict[str, Iso8608Fit], path: Path, title: str = "") -> None:
     """ISO 8608 displacement PSD of one or two wheel tracks (Welch, the one-third-octave band values, the fitted
     line over its band) over the class boundaries drawn as ISO 8608 draws them: lines `G (n/n0)^-2` at each class's
-    lower and upper bounds of `Gd(n0)`, the class letters between them."""
+    lower and upper bounds of `Gd(n0)`, the class letters between them.
+    """
     from ridelab.road import ISO_CLASSES
     from ridelab.roughness import ISO_BAND, N0
 
@@ -507,7 +511,8 @@ def fig_iri(iris: dict[str, IriResult], path: Path, title: str = "") -> None:
 def fig_log_states(t: np.ndarray, names: list[str], smoothed: np.ndarray, std: np.ndarray, filtered: np.ndarray,
                    measured: dict[str, np.ndarray], path: Path) -> None:  # fmt: skip
     """A log's estimated states (smoothed with its ±2σ band, filtered thin) beside the measured sensors (offsets
-    removed): `smoothed`, `std`, `filtered` (n, len(names)); `measured` by sensor name (n,)."""
+    removed): `smoothed`, `std`, `filtered` (n, len(names)); `measured` by sensor name (n,).
+    """
     rows = max(len(names), len(measured))
     fig, axes = _subplots(rows, 2, figsize=(12.0, 1.9 * rows + 1.0), sharex=True, squeeze=False)
     for i, s in enumerate(names):
@@ -574,7 +579,8 @@ def fig_log_road(distance: np.ndarray, heights: dict[str, tuple[np.ndarray, np.n
 
 def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: np.ndarray, path: Path) -> None:
     """Each identified parameter: the search's start against the estimate (left, log scale) and the estimate's 95 %
-    interval in per cent of it (right)."""
+    interval in per cent of it (right).
+    """
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10.0, 0.42 * len(keys) + 1.5), sharey=True)
     fig.subplots_adjust(left=0.17, right=0.98, bottom=0.5 / (0.42 * len(keys) + 1.5) + 0.08, top=0.85, wspace=0.08)
     y = np.arange(len(keys))[::-1]
@@ -599,7 +605,8 @@ def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: 
 
 def fig_identified_psd(pairs: list[Any], path: Path) -> None:
     """Each sensor's PSD in every log, measured (the segments' mean tapered periodogram) beside the identified
-    model's expectation of it (`ridelab.identification.SpectraPair`)."""
+    model's expectation of it (`ridelab.identification.SpectraPair`).
+    """
     from ridelab.models.vehicle import signal_unit
 
     sensors = list(dict.fromkeys(s for p in pairs for s in p.sensors))
@@ -630,7 +637,8 @@ def fig_mpc_limits(rows: list[dict[str, Any]], path: str | Path, title: str = ""
     acceleration's change against passive [%], the bump-stop contacts and the LQ cost rate of the run.
 
     `rows`: dicts with `limit_n` (None: unlimited), `controller`, `body_acc_pct`, `bump_stop_contacts`,
-    `lq_cost_per_s`."""
+    `lq_cost_per_s`.
+    """
     limits = list(dict.fromkeys(r["limit_n"] for r in rows))
     finite = [lim for lim in limits if lim is not None]
     x_of = {lim: (lim if lim is not None else 2.0 * max(finite, default=1000.0)) for lim in limits}

@@ -109,7 +109,8 @@ def model_table(model: type[BaseModel]) -> str:
 
 def scenario_reference() -> str:
     """The scenario file's reference page (markdown): every section and key with its type, default, range and unit,
-    from `ridelab.config.Scenario`."""
+    from `ridelab.config.Scenario`.
+    """
     from ridelab.config import ControllerSection, FaultSection, Scenario
 
     out = [
@@ -166,7 +167,8 @@ def _commands(group: Any, prefix: str) -> list[tuple[str, Any]]:
 
 def cli_reference() -> str:
     """The command line's reference page (markdown): every command with its help, arguments and options, from the
-    typer app `ridelab.cli.app`."""
+    typer app `ridelab.cli.app`.
+    """
     import typer.main
 
     from ridelab.cli import app

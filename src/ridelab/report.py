@@ -74,7 +74,8 @@ Drawer = Callable[[Path], None]
 
 def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()) -> tuple[dict[str, Any], list[Path]]:
     """`ridelab analyze`'s outputs: the exact-only `metrics.json` of `design` computed while the `figures`
-    are drawn (`drawing_parts`), all written atomically into `out_dir`; returns the document and the files."""
+    are drawn (`drawing_parts`), all written atomically into `out_dir`; returns the document and the files.
+    """
     from ridelab.document import metrics_document
 
     def document(tmp: Path) -> dict[str, Any]:
@@ -98,7 +99,8 @@ def _write_json(doc: dict[str, Any], path: Path) -> None:
 
 def drawing_parts(figures: Sequence[Drawer], folder: Path) -> list[Callable[[], None]]:
     """The figures as parts for `ridelab.parallel.in_parallel`: dealt round-robin to one part per core (each
-    part loads matplotlib once and draws its figures into `folder`)."""
+    part loads matplotlib once and draws its figures into `folder`).
+    """
     n = min(len(figures), max(1, workers()))
     groups = [list(figures[i::n]) for i in range(n)]
 
@@ -138,7 +140,8 @@ TIMESERIES_PARQUET = "timeseries.parquet"
 def write_timeseries(result: RunResult, folder: Path, fmt: str = "csv", every: int = 1) -> Path:
     """The time series into `folder`: `timeseries.csv` (9 significant digits) or `timeseries.parquet` (float64
     columns, lossless: byte-stream split and zstd, about half the CSV's size on the paper run), every `every`-th
-    step after discard."""
+    step after discard.
+    """
     header, data = timeseries(result)
     data = data[:: max(1, int(every))]
     path = folder / timeseries_name(fmt)
@@ -197,7 +200,8 @@ def timeseries_name(fmt: str) -> str:
 
 def run_figures(result: RunResult, skip: Sequence[str] = ()) -> list[Drawer]:
     """Every figure of a run but those named in `skip` (file names, drawn already), the most expensive first, so
-    that dealing them out balances the parts (matplotlib is loaded by the part that draws)."""
+    that dealing them out balances the parts (matplotlib is loaded by the part that draws).
+    """
     plots = _Plots()
     d = result.design
     out: list[tuple[str, Drawer]] = []
@@ -396,7 +400,8 @@ def events_table(metrics: dict[str, Any]) -> Table | None:
 
 def predictive_lines(metrics: dict[str, Any]) -> list[str]:
     """One line per constrained predictive controller: what its exact statistics are of, and (run) how often a
-    constraint shaped its moves and how well its QPs were solved."""
+    constraint shaped its moves and how well its QPs were solved.
+    """
     lines = []
     for name, entry in metrics["controllers"].items():
         if "rms_exact_law" not in entry:
@@ -482,7 +487,8 @@ def design_table(metrics: dict[str, Any]) -> Table:
 def vertical_signal(metrics: dict[str, Any]) -> str:
     """The vehicle's vertical comfort signal (the body acceleration) of a `metrics.json` document: its
     `design.comfort_signals.vertical`; a document from before that key: the first reported signal (that one for
-    every vehicle)."""
+    every vehicle).
+    """
     named = (metrics.get("design", {}).get("comfort_signals") or {}).get("vertical")
     if named:
         return str(named)
@@ -547,7 +553,8 @@ def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figur
     """`ridelab road`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`: `road.json` (the document
     `doc`,
     `ridelab.roughness.road_document`) and, with `figures`, the PSD with the class bands and the IRI along the
-    road of the `tracks` (track name to `ridelab.roughness.TrackAnalysis`), drawn side by side."""
+    road of the `tracks` (track name to `ridelab.roughness.TrackAnalysis`), drawn side by side.
+    """
     plots = _Plots()
     name = Path(str(doc.get("profile", ""))).name
 
@@ -589,7 +596,8 @@ FIG_LOG_ROAD = "fig_log_road.png"
 
 def states_table(result: Any) -> tuple[list[str], np.ndarray]:
     """`states.parquet`'s columns: `time_s`; per design state `<state>`, `<state>_std`, `<state>_filtered`,
-    `<state>_filtered_std`; per acceleration `dd<state>` and `dd<state>_std` (smoothed)."""
+    `<state>_filtered_std`; per acceleration `dd<state>` and `dd<state>_std` (smoothed).
+    """
     est, model = result.estimate, result.model
     header, cols = ["time_s"], [result.log.t]
     for j in range(model.n_design):
@@ -605,7 +613,8 @@ def states_table(result: Any) -> tuple[list[str], np.ndarray]:
 
 def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
     """`road_profile.csv`: `distance_m`, `height_m`, `height_std_m` (the first track), and for a second track
-    `height_right_m`, `height_right_std_m`."""
+    `height_right_m`, `height_right_std_m`.
+    """
     est, model = result.estimate, result.model
     distance = next(iter(result.profiles.values())).distance
     header, cols = ["distance_m", "height_m", "height_std_m"], [distance, est.road[:, 0], est.road_std[:, 0]]
@@ -619,7 +628,8 @@ def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Pat
     """`ridelab estimate`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`: `states.parquet`,
     `road_profile.csv`,
     `estimate.json` and, with `figures`, the states beside the sensors, the innovations, the road profile and
-    (when the profile is long enough for it) its PSD against the ISO classes."""
+    (when the profile is long enough for it) its PSD against the ISO classes.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -690,7 +700,8 @@ FIG_IDENTIFIED_PSD = "fig_identified_psd.png"
 def write_identified(result: Any, out_dir: Path, figures: bool = True, header: str = "") -> list[Path]:
     """`ridelab identify`'s outputs (docs/how-to/identification.md), atomically into `out_dir`: `identified.json`,
     `identified.toml` (the scenario with the identified values) and, with `figures`, the parameters against
-    their starts and the sensors' measured PSD beside the identified model's."""
+    their starts and the sensors' measured PSD beside the identified model's.
+    """
     from ridelab.identification import identified_toml
 
     plots = _Plots()

@@ -88,7 +88,8 @@ class RoadSpec:
 
     def model_psd(self, n: Array) -> Array:
         """PSD of the road model `Gq(n0) n0^w / (n^2 + nq^2)^(w/2)` [m^3] (w = 2: the filtered white noise's
-        `Gq(n0) n0^2 / (n^2 + nq^2)`)."""
+        `Gq(n0) n0^2 / (n^2 + nq^2)`).
+        """
         n = np.asarray(n, dtype=float)
         if self.waviness == 2.0:
             return self.gq_n0 * self.n0**2 / (n**2 + self.cutoff**2)
@@ -97,7 +98,8 @@ class RoadSpec:
     @property
     def variance(self) -> float:
         """Stationary variance: `pi Gq(n0) n0^2 / (2 nq)` [m^2] for w = 2; in general
-        `Gq(n0) n0^w nq^(1-w) B(1/2, (w-1)/2) / 2` (the model PSD's integral, `_band_power` to infinity)."""
+        `Gq(n0) n0^w nq^(1-w) B(1/2, (w-1)/2) / 2` (the model PSD's integral, `_band_power` to infinity).
+        """
         if self.waviness == 2.0:
             return float(np.pi * self.gq_n0 * self.n0**2 / (2.0 * self.cutoff))
         from scipy.special import beta
@@ -192,7 +194,8 @@ def isotropic_coherence(n: Array, track: float) -> Array:
 def model_coherence(n: Array, track: float) -> Array:
     """ridelab's rational coherence `G_LR/G = 1 / (1 + (2 pi n B / x_c)^2)`, `x_c` = `ISOTROPIC_XC` fitted
     to `isotropic_coherence` (largest difference 0.033 over all `n`: tested). Rational, so that the tracks
-    are a finite-state process and the exact statistics stay exact."""
+    are a finite-state process and the exact statistics stay exact.
+    """
     x = 2.0 * np.pi * np.asarray(n, dtype=float) * track / ISOTROPIC_XC
     return 1.0 / (1.0 + x**2)
 
@@ -297,7 +300,8 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
 def _band_power(spec: RoadSpec, lo: Array, hi: Array) -> Array:
     """`int_lo^hi G(n) dn` of the model PSD (`RoadSpec.model_psd`) [m^2], per band, in closed form:
     `Gq(n0) n0^2 / nq (atan(hi/nq) - atan(lo/nq))` for w = 2; in general, with `n = nq tan(phi)`,
-    `int_0^x (n^2 + nq^2)^(-w/2) dn = nq^(1-w) B(x^2/(x^2 + nq^2); 1/2, (w-1)/2) / 2` (the incomplete beta)."""
+    `int_0^x (n^2 + nq^2)^(-w/2) dn = nq^(1-w) B(x^2/(x^2 + nq^2); 1/2, (w-1)/2) / 2` (the incomplete beta).
+    """
     if spec.waviness == 2.0:
         c = spec.gq_n0 * spec.n0**2 / spec.cutoff
         return np.asarray(c * (np.arctan(np.asarray(hi) / spec.cutoff) - np.arctan(np.asarray(lo) / spec.cutoff)))
@@ -463,7 +467,8 @@ class WheelInputs:
 
     def at_roads(self, front: Array, rear: Array, front_right: Array | None = None, rear_right: Array | None = None) -> Array:
         """The vehicle's road inputs from axle samples `front`, `rear` (n,) of the left track (and of the right,
-        if it differs), shape (n, n_roads) [m]."""
+        if it differs), shape (n, n_roads) [m].
+        """
         if self.axles is None:
             return np.column_stack([front, rear])
         fr = front if front_right is None else front_right
@@ -772,7 +777,8 @@ class BridgeLaw:
 
 def bridge_law(laws: Sequence[PathIntegralLaw], m: int) -> BridgeLaw:
     """`BridgeLaw` of the fine pieces with the laws `laws` (in order; `m` road states) that make up one
-    coarse piece."""
+    coarse piece.
+    """
     p = len(laws)
     n = laws[0].exp_a.shape[0]
     nw = 2 * n + m
@@ -876,7 +882,8 @@ def refine_pieces(
 
 def combine_tracks(parts: Sequence[tuple[WheelInputs, float, float]]) -> WheelInputs:
     """The road of two wheel tracks from independent road processes: `(inputs, to_left, to_right)` each (the
-    weights of `track_sources`); the heights and the exact increments add up."""
+    weights of `track_sources`); the heights and the exact increments add up.
+    """
     first = parts[0][0]
 
     def mix(get: Callable[[Any], Array], side: int) -> Array:
@@ -898,7 +905,8 @@ def combine_tracks(parts: Sequence[tuple[WheelInputs, float, float]]) -> WheelIn
 
 def sample_source(source: TrackSource, times: Array, rng: np.random.Generator) -> Array:
     """Exact samples of a road process's height at increasing `times` [s] (from its stationary law; the exact
-    Gaussian transition between neighbours, one per distinct interval), shape (n,) [m]."""
+    Gaussian transition between neighbours, one per distinct interval), shape (n,) [m].
+    """
     from ridelab.models.statespace import van_loan
 
     t = np.asarray(times, dtype=float)
@@ -926,7 +934,8 @@ def source_held_inputs(
     source: TrackSource, speed: float, wheelbase: float, dt: float, n_steps: int, rng: np.random.Generator
 ) -> WheelInputs:
     """Held-road samples of a road process under the front axle at `k dt` and the rear at `k dt - L/u`
-    (`sample_source` on the union of the two grids)."""
+    (`sample_source` on the union of the two grids).
+    """
     d = sum(split_delay(wheelbase / speed, dt))
     k = np.arange(n_steps, dtype=float)
     grid = np.arange(-int(d), n_steps, dtype=float) if d == round(d) else np.union1d(k, k - d)
@@ -937,7 +946,8 @@ def source_held_inputs(
 
 def split_delay(delay: float, h: float) -> tuple[int, float]:
     """The rear axle's delay in steps: `delay / h = d + eps` with `d` integer and `0 <= eps < 1` (snapped to an
-    integer within 1e-9 of one: a delay of a whole number of steps is exact)."""
+    integer within 1e-9 of one: a delay of a whole number of steps is exact).
+    """
     x = delay / h
     r = round(x)
     if abs(x - r) < 1e-9 * max(1.0, x):
@@ -1148,7 +1158,8 @@ EVENT_SPACING_M = 0.005
 
 def event_profile(height_at: Callable[[Array], Array], lo: float, hi: float, kinks: Sequence[float] = ()) -> RoadProfile:
     """A road event as a straight-line profile for the continuous truth: `height_at` sampled every
-    `EVENT_SPACING_M` over `[lo, hi]` [m] and at its `kinks` (where it is not smooth)."""
+    `EVENT_SPACING_M` over `[lo, hi]` [m] and at its `kinks` (where it is not smooth).
+    """
     n = max(2, int(np.ceil((hi - lo) / EVENT_SPACING_M)) + 1)
     x = np.union1d(np.linspace(lo, hi, n), [k for k in kinks if lo < k < hi])
     return RoadProfile(distance=x, height=np.asarray(height_at(x), dtype=float))
@@ -1158,7 +1169,8 @@ def _ramp_responses(A: Array, b: Array, taus: Array) -> Array:
     """`int_0^tau e^{A (tau - s)} b s ds` for every `tau` [s], shape (len(taus), n): the state a unit ramp
     input through `b` leaves after `tau`. By the eigen-decomposition `A = V diag(l) V^-1` (each mode
     `(e^{l tau} - 1 - l tau) / l^2`, its series for small `l tau`), or one matrix exponential per `tau` when
-    `V` is ill-conditioned."""
+    `V` is ill-conditioned.
+    """
     taus = np.asarray(taus, dtype=float)
     n = A.shape[0]
     if taus.size == 0:

@@ -92,7 +92,8 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
 
 def worst_case(points: list[SweepPoint], signal: str) -> dict[str, dict[str, Any]]:
     """Per controller over the sweep: stable everywhere, largest spectral radius, worst change of `signal` (the
-    vehicle's vertical comfort signal, `Vehicle.comfort["vertical"]`: the body acceleration)."""
+    vehicle's vertical comfort signal, `Vehicle.comfort["vertical"]`: the body acceleration).
+    """
     names = list(points[0].spectral_radius) if points else []
     out: dict[str, dict[str, Any]] = {}
     for c in names:

@@ -59,7 +59,8 @@ IRI_INIT_M = 11.0
 
 def uniform_spacing(profile: RoadProfile, name: str) -> float:
     """The profile's sample spacing [m] (the median); ScenarioError naming `name` if a spacing deviates from it by
-    more than `SPACING_RTOL`."""
+    more than `SPACING_RTOL`.
+    """
     step = np.diff(profile.distance)
     dx = float(np.median(step))
     dev = np.abs(step - dx) / dx
@@ -221,7 +222,8 @@ def golden_car() -> tuple[Array, Array, Array]:
 
 def golden_car_gain(wavelength: Array) -> Array:
     """`|H|` of the golden car from the profile's slope to `Z1 - Z3` at 80 km/h for a sine of
-    `wavelength` [m] (ω = 2π V / λ)."""
+    `wavelength` [m] (ω = 2π V / λ).
+    """
     A, B, C = golden_car()
     w = 2.0 * np.pi * IRI_SPEED / np.atleast_1d(np.asarray(wavelength, dtype=float))
     H = np.array([C @ np.linalg.solve(1j * wk * np.eye(4) - A, B) for wk in w])
@@ -231,7 +233,8 @@ def golden_car_gain(wavelength: Array) -> Array:
 def sine_iri(amplitude: float, wavelength: float, spacing: float = 0.0) -> float:
     """The closed-form IRI of a long sine [m/km] (docs/how-to/recorded-data.md):
     `1000 (2/π) |H(2πV/λ)| 2πA/λ · sinc(b/λ)` with `b` the moving average's base (250 mm, or its nearest
-    whole number of samples at `spacing` [m] > 0)."""
+    whole number of samples at `spacing` [m] > 0).
+    """
     base = IRI_BASE_M if spacing <= 0.0 else max(1, round(IRI_BASE_M / spacing)) * spacing
     slope = 2.0 * np.pi * amplitude / wavelength * float(np.sinc(base / wavelength))
     return float(1000.0 * (2.0 / np.pi) * golden_car_gain(np.array([wavelength]))[0] * abs(slope))
@@ -364,7 +367,8 @@ def road_document(
 ) -> dict[str, Any]:
     """`road.json` (docs/how-to/recorded-data.md): `length_m`, `spacing_m`, `iso8608`, `iri_m_per_km`,
     `iri_segments` of
-    the (left or only) track; `right` the same for a right track; `profile` the file, `segment_m`."""
+    the (left or only) track; `right` the same for a right track; `profile` the file, `segment_m`.
+    """
     doc: dict[str, Any] = {
         "profile": source,
         "length_m": float(profile.distance[-1] - profile.distance[0]),
@@ -380,7 +384,8 @@ def road_document(
 def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProfile | None]:
     """A measured profile for `analyse_track`: an OpenCRG file (suffix `.crg`: its reference line at
     `lateral` [m], positive left) or a CSV `distance_m,height_m[,height_right_m]` (an estimate's
-    `road_profile.csv` too); the left (or only) track and the right one if the file has it."""
+    `road_profile.csv` too); the left (or only) track and the right one if the file has it.
+    """
     from ridelab.road import read_profile_crg, read_profile_csv
 
     if str(path).lower().endswith(".crg"):
@@ -390,7 +395,8 @@ def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProf
 
 def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -> tuple[dict[str, Any], dict[str, TrackAnalysis]]:
     """`ridelab road`'s analysis of a profile file (`load_profile`): each track's `analyse_track` (named
-    `"track"`, or `"left"` and `"right"` for two) and the `road.json` document (`road_document`)."""
+    `"track"`, or `"left"` and `"right"` for two) and the `road.json` document (`road_document`).
+    """
     left, right = load_profile(path, lateral)
     if right is None:
         tracks = {"track": analyse_track(left, segment_m, path)}

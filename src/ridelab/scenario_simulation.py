@@ -89,7 +89,8 @@ def lookahead_inputs(
     """The road each look-ahead sensor reads (by controller name; `ridelab.draws.road_ahead`), `r`
     (n_steps, n_roads) the road under the wheels; the road beyond the record and the sensors' unit noise
     (`noise[LOOKAHEAD_SENSOR]`, added in place) come from streams of their own (named children of the road's and the
-    noise's), so that no other controller's inputs depend on them."""
+    noise's), so that no other controller's inputs depend on them.
+    """
     out: dict[str, np.ndarray] = {}
     users = [c for c in controllers if c.lookahead_s > 0]
     if not users:

@@ -79,7 +79,8 @@ def sensor_noise(ctrl: ControllerDesign, noise: Mapping[str, Array] | None, n_st
 
 def add_sensor_noise(d: Array, ctrl: ControllerDesign, noise: Mapping[str, Array] | None) -> Array:
     """`d` (n_steps, n_sensors) plus the noise on the controller's sensors (unit noise per sensor name times its
-    std), in place; returns `d`."""
+    std), in place; returns `d`.
+    """
     kf = ctrl.kalman
     if kf is None or noise is None:
         return d
@@ -204,7 +205,8 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> bool:
     """Whether the loop is its fixed recursion from the first step (`ridelab.linear_kernel.linear_steps` runs it
     all): a linear, limit-free plant, healthy sensors, no gate, a linear law, a filter on its steady gain (from the
-    steady prior) or on a schedule as long as the record; else the general kernel runs it."""
+    steady prior) or on a schedule as long as the record; else the general kernel runs it.
+    """
     if plant.lag or np.isfinite(plant.force_limit) or np.isfinite(plant.travel_limit) or plant.lift_off:
         return False
     if not c.healthy or c.gate != np.inf or c.semi or c.mpc.on:
@@ -219,7 +221,8 @@ def _linear_records(
     feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays, L_sched: Array
 ) -> tuple[Any, Any, Any]:
     """The plant, law and inputs of `ridelab.linear_kernel.linear_steps` from the general kernel's records, with
-    the gain schedule `L_sched` (n_s, nx, ny)."""
+    the gain schedule `L_sched` (n_s, nx, ny).
+    """
     from ridelab.linear_kernel import LinearLaw, LinearPlant, LoopInputs
 
     law = LinearLaw(feedback=int(feedback), K=c.K, Mp=c.Mp, Mr=c.Mr, Cs=c.Cs, Ds_u=c.Ds_u, Cy=c.Cy, Dy=c.Dy, L_ss=c.L_ss,
@@ -261,7 +264,8 @@ class Trajectory:
 
     def design_state(self, names: tuple[str, ...], road_states: tuple[str, ...], unmapped: tuple[str, ...] = ()) -> Array:
         """The true value of named design states (truth states or the road heights `road_states`, in road-input
-        order; zero for the `unmapped`), shape (n_steps, len(names))."""
+        order; zero for the `unmapped`), shape (n_steps, len(names)).
+        """
         M, N = state_map(names, self.states, road_states, unmapped)
         return np.asarray(self.x @ M.T + self.r @ N.T)
 
@@ -340,7 +344,8 @@ def simulate(
 
 def n_counts(n_corners: int) -> int:
     """Rows of the kernel's event counts: saturated actuator-steps, covariance repairs, then per corner bump-stop
-    contacts, lift-offs and airborne time (in substeps)."""
+    contacts, lift-offs and airborne time (in substeps).
+    """
     return 2 + 3 * n_corners
 
 
@@ -400,7 +405,8 @@ def qp_events(stats: Array, n_counted: int) -> dict[str, float]:
     `n_counted` samples: `constraint_active_pct` (samples whose moves a constraint shaped [%]),
     `qp_solves_pct` (samples that needed the QP, not the unconstrained minimiser [%]), `qp_iterations_mean` (active-set
     iterations per QP solved), `qp_not_converged` (solves that reached an iteration cap) and `qp_kkt_worst` (the
-    worst relative KKT residual of any solve)."""
+    worst relative KKT residual of any solve).
+    """
     s = dict(zip(QP_ROWS, (float(v) for v in stats), strict=True))
     return {
         "constraint_active_pct": 100.0 * s["active_samples"] / n_counted,
@@ -495,7 +501,8 @@ def _no_schedule(nx: int, ny: int) -> tuple[Array, Array]:
 
 def _linear_arrays(Phi: Array, Gu: Array) -> PlantArrays:
     """The kernel's plant arrays of a linear truth `x[k+1] = Phi x + Gu u + e[k]`: no substeps, no limits (a corner
-    per actuator)."""
+    per actuator).
+    """
     n, nc = Phi.shape[0], Gu.shape[1]
     znl = np.zeros((n, 2 * nc))
     return PlantArrays(
@@ -544,7 +551,8 @@ def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) 
 
 def steady_filter(kf: KalmanDesign | None, P0: Array) -> tuple[Array, Array, Array, bool]:
     """What the kernel's steady filter needs of `kf`: its gain `L`, `P(k|k)`, `diag(S)` with
-    `S = Cy P_ss Cy' + Rv`, and whether the prior `P0` is at the fixed point (None: no filter)."""
+    `S = Cy P_ss Cy' + Rv`, and whether the prior `P0` is at the fixed point (None: no filter).
+    """
     if kf is None:
         n = P0.shape[0]
         return np.zeros((n, 0)), np.zeros((n, n)), np.zeros(0), False

@@ -23,7 +23,8 @@ SETTLE_S = 5.0
 
 def sensor_values(system: Any, trajectory: Any, sensors: Sequence[str]) -> Array:
     """The sensors' true values along a run `C x + D [u, r]` (the vehicle's `system`, a
-    `ridelab.simulation.Trajectory`), shape (n_steps, n_sensors) [SI]."""
+    `ridelab.simulation.Trajectory`), shape (n_steps, n_sensors) [SI].
+    """
     rows = system.output_index(tuple(sensors))
     return np.asarray(trajectory.x @ system.C[rows].T + np.hstack([trajectory.u, trajectory.r]) @ system.D[rows].T)
 

@@ -246,7 +246,8 @@ def evaluate(
 
 def _sqrtm_psd(Q: Array) -> Array:
     """`ridelab.models.statespace.psd_factor` of `Q` symmetrised (a process noise of rank 6 in 10 states, the
-    paper's `Qd`, needs 6 normal numbers a step, not 10)."""
+    paper's `Qd`, needs 6 normal numbers a step, not 10).
+    """
     return psd_factor(0.5 * (Q + Q.T))
 
 

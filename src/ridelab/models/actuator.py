@@ -26,7 +26,8 @@ from ridelab.models.statespace import StateSpace
 def actuator_states(forces: tuple[str, ...]) -> tuple[str, ...]:
     """Names of the actuator-force states, in the order of the vehicle's `forces`: `F` and the initials of the
     force's name after `force` (half car `force_front, force_rear` -> `Ff, Fr`; quarter car `force` -> `F`;
-    full car `force_front_left` -> `Ffl`)."""
+    full car `force_front_left` -> `Ffl`).
+    """
     names = tuple("F" + "".join(part[0] for part in f.split("_")[1:] if part) for f in forces)
     if len(set(names)) != len(names):
         raise ValueError(f"forces {forces} give the same actuator state names {names}")

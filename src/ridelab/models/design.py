@@ -161,7 +161,8 @@ def state_map(
 def sensor_rows(vehicle: StateSpace, sensors: Sequence[str]) -> tuple[Array, Array, Array]:
     """The truth's rows of the sensors `sensors`: `y = Cs x + Dsr r + Dsu u` (shapes (m, n), (m, n_roads),
     (m, n_forces)); a look-ahead sensor (`ridelab.models.design.LOOKAHEAD_SENSOR`) reads the road ahead, no
-    vehicle state: zero rows (its road sample enters as the loop's `Bq_ahead`)."""
+    vehicle state: zero rows (its road sample enters as the loop's `Bq_ahead`).
+    """
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     m = len(sensors)
     Cs, Dsr, Dsu = np.zeros((m, vehicle.C.shape[1])), np.zeros((m, len(ir))), np.zeros((m, len(iu)))
@@ -231,7 +232,8 @@ PREVIEW_BANDWIDTH_HZ = 12.0
 
 def preview_order_for(delay: float, bandwidth_hz: float = PREVIEW_BANDWIDTH_HZ) -> int:
     """The Pade order that follows `e^{-s delay}` to 1e-2 up to `bandwidth_hz`: `ceil((2 pi f delay + 3)/1.7)`
-    (`pade_delay`)."""
+    (`pade_delay`).
+    """
     return max(2, int(np.ceil((2.0 * np.pi * bandwidth_hz * delay + 3.0) / 1.7)))
 
 

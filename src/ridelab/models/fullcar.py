@@ -161,7 +161,8 @@ def matrices(p: FullCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def full_car(p: FullCarParams) -> StateSpace:
     """State-space full car `dx = A x + B [u; r]`, `y = C x + D [u; r]` (states `STATES`, inputs
-    `FORCES` + `ROADS`, outputs `OUTPUTS`)."""
+    `FORCES` + `ROADS`, outputs `OUTPUTS`).
+    """
     x_c, y_c, E = _geometry(p)
     M, Cs, K = matrices(p)
     kt = np.array([p.tyre_front, p.tyre_front, p.tyre_rear, p.tyre_rear])
@@ -246,7 +247,8 @@ STATE_MODES = {
 
 def vehicle(p: FullCarParams) -> Vehicle:
     """The full car as a `ridelab.models.vehicle.Vehicle`: four corners (the front pair at 0, the rear pair
-    at the wheelbase; left tracks at `+t/2`, right at `-t/2`)."""
+    at the wheelbase; left tracks at `+t/2`, right at `-t/2`).
+    """
     Ff, Fr = static_tyre_loads(p)
     _, y_c, _ = _geometry(p)
     corners = tuple(

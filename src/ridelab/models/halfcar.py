@@ -279,7 +279,8 @@ STATE_MODES = {
 
 def vehicle(p: HalfCarParams) -> Vehicle:
     """The half car as a `ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
-    wheelbase), the paper's performance outputs and sensors (docs/explanation/vehicles.md)."""
+    wheelbase), the paper's performance outputs and sensors (docs/explanation/vehicles.md).
+    """
     Ff, Fr = static_tyre_loads(p)
     corners = tuple(
         Corner(

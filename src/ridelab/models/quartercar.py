@@ -63,7 +63,8 @@ class QuarterCarParams(Params):
 
 def front_corner(p: HalfCarParams) -> QuarterCarParams:
     """The front wheel station of a half car as a quarter car: the body share `ms lr / L` (the mass the front
-    axle carries statically) and the front axle's mass, spring, damper and tyre."""
+    axle carries statically) and the front axle's mass, spring, damper and tyre.
+    """
     return QuarterCarParams(
         sprung_mass=p.sprung_mass * p.cg_to_rear / p.wheelbase, unsprung_mass=p.unsprung_mass_front,
         spring=p.spring_front, damper=p.damper_front, tyre=p.tyre_front,
@@ -88,7 +89,8 @@ PRESETS: dict[str, QuarterCarParams] = {
 
 def quarter_car(p: QuarterCarParams) -> StateSpace:
     """State-space quarter car `dx = A x + B [u; q]`, `y = C x + D [u; q]` (states `STATES`, inputs
-    `INPUTS`, outputs `OUTPUTS`)."""
+    `INPUTS`, outputs `OUTPUTS`).
+    """
     ms, mu, ks, cs, kt = p.sprung_mass, p.unsprung_mass, p.spring, p.damper, p.tyre
     A = np.array(
         [

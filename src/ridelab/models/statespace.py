@@ -91,7 +91,8 @@ class StateSpace:
 
     def to_control(self, name: str | None = None) -> Any:
         """The same model as a python-control `StateSpace` (continuous), with the state, input and output names
-        (`pip install control`)."""
+        (`pip install control`).
+        """
         return to_control(self.A, self.B, self.C, self.D, self.states, self.inputs, self.outputs, None, name)
 
 
@@ -236,7 +237,8 @@ def resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Ar
 
 def stationary_covariance(A: Array, Q: Array) -> Array:
     """Stationary covariance `X = A X A' + Q` of a stable discrete system driven by white noise of covariance `Q`
-    per step (scipy's discrete Lyapunov solver), symmetrised; shape (n, n)."""
+    per step (scipy's discrete Lyapunov solver), symmetrised; shape (n, n).
+    """
     import scipy.linalg as sla
 
     X = sla.solve_discrete_lyapunov(A, Q)
@@ -250,7 +252,8 @@ PSD_RTOL = 1e-15
 def psd_factor(Q: Array) -> Array:
     """A factor `F` with `F F' = Q` of a symmetric positive semi-definite `Q` (n, n): its eigen-factor without
     the components below `PSD_RTOL` of the largest eigenvalue (below double precision), shape (n, r) — `r`
-    normal numbers draw `N(0, Q)` (a rank-deficient covariance needs fewer; a zero one none)."""
+    normal numbers draw `N(0, Q)` (a rank-deficient covariance needs fewer; a zero one none).
+    """
     w, V = np.linalg.eigh(Q)
     keep = w > PSD_RTOL * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
     return np.ascontiguousarray(V[:, keep] * np.sqrt(w[keep]))

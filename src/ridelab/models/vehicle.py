@@ -33,7 +33,8 @@ from ridelab.models.statespace import Array, StateSpace
 
 class Params:
     """What every vehicle model's parameter dataclass shares: each value finite and positive (`>= 0` for the keys
-    starting with one of `MAY_BE_ZERO`, e.g. dampers), and its scenario-key form."""
+    starting with one of `MAY_BE_ZERO`, e.g. dampers), and its scenario-key form.
+    """
 
     MAY_BE_ZERO: ClassVar[tuple[str, ...]] = ("damper",)
 
@@ -192,7 +193,8 @@ class Vehicle:
     def axle_map(self) -> Array:
         """Which axle each road input is at, shape (n_roads, 2): row `i` is `[1, 0]` for a corner on the
         foremost axle, `[0, 1]` on the rear one; the road inputs are `[q_front, q_rear] @ axle_map.T` for a
-        road that is the same on every track (a one-axle vehicle has no rear column: zeros)."""
+        road that is the same on every track (a one-axle vehicle has no rear column: zeros).
+        """
         P = np.zeros((len(self.corners), 2))
         for i, c in enumerate(self.corners):
             P[i, 0 if c.road_offset == 0 else 1] = 1.0
@@ -202,7 +204,8 @@ class Vehicle:
     def track_map(self) -> Array:
         """Which axle and wheel track each road input is at, shape (n_roads, 4) over ``[front, rear, front_right,
         rear_right]`: a corner right of the centre line (`lateral < 0``) on the right track, the others on the left
-        (a vehicle on the centre line has one track)."""
+        (a vehicle on the centre line has one track).
+        """
         P = np.zeros((len(self.corners), 4))
         A = self.axle_map
         for i, c in enumerate(self.corners):
@@ -215,7 +218,8 @@ class Vehicle:
     @property
     def sides(self) -> dict[str, float]:
         """The lateral position of each wheel track [m]: `"left"` (and `"right"` for a vehicle with two), the mean
-        of its corners' (positive left)."""
+        of its corners' (positive left).
+        """
         left = [c.lateral for c in self.corners if c.lateral >= 0]
         right = [c.lateral for c in self.corners if c.lateral < 0]
         return {"left": float(np.mean(left)), **({"right": float(np.mean(right))} if right else {})}
@@ -238,7 +242,8 @@ class Vehicle:
 
 def signal_unit(name: str) -> str:
     """The SI unit of a vehicle output or road input by the naming the models share (ASCII): `pitch_acc*` and
-    `roll_acc*` rad/s^2, other `*_acc*` m/s^2, `force*` N, `susp*`/`tyre*`/`road*` m, `*_vel*` m/s."""
+    `roll_acc*` rad/s^2, other `*_acc*` m/s^2, `force*` N, `susp*`/`tyre*`/`road*` m, `*_vel*` m/s.
+    """
     if name.startswith(("pitch_acc", "roll_acc")):
         return "rad/s^2"
     for prefix, u in (("force", "N"), ("susp", "m"), ("tyre", "m"), ("road", "m")):
