@@ -231,7 +231,10 @@ FIRST_CALLS = ("ridelab.pipeline.run", "ridelab.config.load_scenario", "ridelab.
                "ridelab.config.builtin", "ridelab.design.design", "ridelab.exact.exact_statistics")  # fmt: skip
 PUBLIC = (*FIRST_CALLS, "ridelab.mpc.condense", "ridelab.mpc.solve", "ridelab.mpc.mpc_problem", "ridelab.mpc.kkt_residual",
           "ridelab.mpc.prediction", "ridelab.mpc.soft_weights", "ridelab.mpc.MpcProblem", "ridelab.mpc.SoftRow",
-          "ridelab.mpc.Solution", "ridelab.export.recorded_run", "ridelab.export.RecordedRun")  # fmt: skip
+          "ridelab.mpc.Solution", "ridelab.export.recorded_run", "ridelab.export.RecordedRun", "ridelab.control.lqr",
+          "ridelab.control.dlqr", "ridelab.control.sampled_cost", "ridelab.estimation.kalman", "ridelab.margins.margins",
+          "ridelab.margins.disk_margin", "ridelab.exact.exact_change_pct", "ridelab.exact.exact_loop_rms",
+          "ridelab.exact.controller_loop", "ridelab.comfort.weighting")  # fmt: skip
 #: The allow-list: no See Also sections (SA01) nor extended summaries everywhere (ES01); Examples (EX01) only where
 #: FIRST_CALLS does not require them.
 ALLOWED = {"SA01", "ES01", "EX01"}

@@ -70,6 +70,7 @@ def weighting(name: str, f_hz: Array | float) -> Array:
     Returns
     -------
     array of complex, shape of `f_hz`
+        The weighting's complex gain at each frequency (dimensionless).
 
     Examples
     --------

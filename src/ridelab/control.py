@@ -88,20 +88,22 @@ def lqr(
     weights: Mapping[str, float],
     force_weight: float,
 ) -> LqrDesign:
-    """Continuous LQR on named performance outputs.
+    """Design the continuous LQR on named performance outputs.
 
     Parameters
     ----------
     sys : StateSpace
         Plant whose inputs are all control inputs (e.g. the design model with
         only the forces) and whose outputs include the weighted ones.
-    weights : mapping of output name to weight `q_i` [1/unit^2]
+    weights : mapping of str to float
+        The weight `q_i` of each named output [1/unit^2].
     force_weight : float
         `r` on each input [1/N^2], > 0.
 
     Returns
     -------
     LqrDesign
+        The gain, the Riccati solution, the weights used and the closed-loop poles.
 
     Raises
     ------
@@ -161,6 +163,17 @@ def sampled_cost(
     by Van Loan's method (Van Loan 1978; Franklin, Powell, Workman, *Digital
     Control of Dynamic Systems*, 3rd ed., section 9.4.4).
 
+    Parameters
+    ----------
+    sys : StateSpace
+        The plant; its inputs are the control inputs (as for `lqr`).
+    weights : mapping of str to float
+        The weight of each named output [1/unit^2].
+    force_weight : float
+        `r` on each input [1/N^2], > 0.
+    dt : float
+        The sample period [s].
+
     Returns
     -------
     Ad, Bd : arrays
@@ -196,7 +209,8 @@ def dlqr(sys: StateSpace, weights: Mapping[str, float], force_weight: float, dt:
     ----------
     sys : StateSpace
         Inputs are the control inputs (as for `lqr`).
-    weights : mapping of output name to weight [1/unit^2]
+    weights : mapping of str to float
+        The weight of each named output [1/unit^2].
     force_weight : float
         `r` [1/N^2], > 0.
     dt : float

@@ -319,6 +319,7 @@ def kalman(
     Parameters
     ----------
     model : DesignModel
+        The road-augmented design model (`ridelab.models.design.road_augmented` or a preview model).
     sensors : sequence of str
         Output names of `model.sys` that are measured.
     noise_std : sequence of float
@@ -333,6 +334,7 @@ def kalman(
     Returns
     -------
     KalmanDesign
+        The discrete model, the steady gain `L`, `P(k|k-1)`, `P(k|k)` and the sensors with their noise.
 
     Raises
     ------

@@ -26,8 +26,24 @@ from ridelab.metrics import (
 
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
-    """The discrete closed loop of one controller on the scenario's truth (docs/explanation/method.md#truth-plant); outputs:
-    the reported signals.
+    """The discrete closed loop of one controller on the scenario's truth.
+
+    The loop of docs/explanation/method.md#truth-plant, driven by the road samples, their increments and the sensor
+    noise.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design.
+    ctrl : ControllerDesign
+        One of its controllers.
+    outputs : sequence of str or None
+        The loop's outputs (None: the reported signals).
+
+    Returns
+    -------
+    DiscreteLoop
+        The closed loop as a discrete LTI system.
     """
     return loop_system(d.truth, ctrl, d.dt, d.signals if outputs is None else outputs, d.road_input, d.vehicle.axle_map,
                        d.sources)  # fmt: skip
@@ -91,12 +107,40 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
 
 
 def exact_loop_rms(d: Design, ctrl: ControllerDesign) -> dict[str, float]:
-    """Exact stationary RMS of one controller on the scenario's (delayed-road) plant."""
+    """Exact stationary RMS of one controller on the scenario's (delayed-road) plant.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design.
+    ctrl : ControllerDesign
+        One of its controllers (a linear law).
+
+    Returns
+    -------
+    dict of str to float
+        The RMS of every reported signal, in its unit.
+    """
     return exact_rms(controller_loop(d, ctrl), d.road, d.speed, d.delay)
 
 
 def exact_change_pct(d: Design, ctrl: ControllerDesign, passive: dict[str, float] | None = None) -> dict[str, float]:
-    """Exact change of every signal against exact passive [%] (`passive`: its RMS, if already known)."""
+    """Exact change of every signal against exact passive [%].
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design.
+    ctrl : ControllerDesign
+        One of its controllers (a linear law).
+    passive : dict of str to float or None
+        The passive RMS, if already known (else computed).
+
+    Returns
+    -------
+    dict of str to float
+        `100 (rms / rms_passive - 1)` of every signal with a change [%].
+    """
     ref = exact_loop_rms(d, PASSIVE) if passive is None else passive
     return change_pct(exact_loop_rms(d, ctrl), ref, d.change_signals)
 

@@ -202,12 +202,38 @@ def margin_grid(dt: float) -> Array:
 
 
 def disk_margin(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> float:
-    """Multiloop disk margin `alpha` at the plant input (0 if the nominal loop is unstable)."""
+    """Multiloop disk margin `alpha` at the plant input (0 if the nominal loop is unstable).
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The truth vehicle, e.g. `Design.truth`.
+    ctrl : ControllerDesign
+        A linear controller.
+    dt : float
+        The sample period [s].
+
+    Returns
+    -------
+    float
+        `alpha` of `margins`' `disk_margin`.
+    """
     return float(margins(vehicle, ctrl, dt, loops=False)["disk_margin"]["alpha"])
 
 
 def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool = True) -> dict[str, Any]:
     """Stability margins at the plant input.
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The truth vehicle (forces and road inputs named), e.g. `Design.truth`.
+    ctrl : ControllerDesign
+        A linear controller.
+    dt : float
+        The sample period [s].
+    loops : bool
+        Also the unstructured bound and the loop-at-a-time margins.
 
     Returns
     -------
