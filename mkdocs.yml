@@ -60,6 +60,7 @@ nav:
       - Output files: reference/outputs.md
       - "API: the first calls": reference/api.md
       - "API: design and analysis": reference/api-design.md
+      - "API: roads, simulation and metrics": reference/api-simulation.md
       - "API: predictive control": reference/api-mpc.md
   - Explanation:
       - The method: explanation/method.md

@@ -234,7 +234,9 @@ PUBLIC = (*FIRST_CALLS, "ridelab.mpc.condense", "ridelab.mpc.solve", "ridelab.mp
           "ridelab.mpc.Solution", "ridelab.export.recorded_run", "ridelab.export.RecordedRun", "ridelab.control.lqr",
           "ridelab.control.dlqr", "ridelab.control.sampled_cost", "ridelab.estimation.kalman", "ridelab.margins.margins",
           "ridelab.margins.disk_margin", "ridelab.exact.exact_change_pct", "ridelab.exact.exact_loop_rms",
-          "ridelab.exact.controller_loop", "ridelab.comfort.weighting")  # fmt: skip
+          "ridelab.exact.controller_loop", "ridelab.comfort.weighting", "ridelab.road.RoadSpec",
+          "ridelab.simulation.simulate", "ridelab.simulation.Trajectory", "ridelab.metrics.rms",
+          "ridelab.comfort.comfort_from_signals")  # fmt: skip
 #: The allow-list: no See Also sections (SA01) nor extended summaries everywhere (ES01); Examples (EX01) only where
 #: FIRST_CALLS does not require them.
 ALLOWED = {"SA01", "ES01", "EX01"}

@@ -207,9 +207,15 @@ def comfort_from_signals(body_acc: Array, dt: float, pitch: Array | None = None,
     body_acc : array, shape (n,)
         Vertical acceleration [m/s^2].
     dt : float
-        [s].
+        The sample period [s].
     pitch, roll : array, shape (n,), or None
         Pitch and roll accelerations [rad/s^2] (None: no such axis).
+
+    Returns
+    -------
+    Comfort
+        `a_w` (Wk-weighted RMS) [m/s^2], VDV [m/s^1.75], crest factor, MTVV [m/s^2], the pitch and roll We-weighted
+        RMS [rad/s^2], the total value `a_v` and the ISO 2631-1 Annex C class.
     """
     aw_t = weighted_signal(body_acc, dt, "Wk")
     a_w = float(np.sqrt(np.mean(aw_t**2)))

@@ -23,7 +23,20 @@ def first_index(dt: float, discard: float) -> int:
 
 
 def rms(x: Array, start: int = 0) -> float:
-    """Root mean square of `x[start:]` along axis 0 (about zero, not the mean)."""
+    """Root mean square of `x[start:]` along axis 0 (about zero, not the mean).
+
+    Parameters
+    ----------
+    x : array, shape (n_steps, ...)
+        A record [its unit].
+    start : int
+        The first sample counted (after the discard).
+
+    Returns
+    -------
+    float
+        The RMS [the record's unit].
+    """
     return float(np.sqrt(np.mean(np.square(x[start:]))))
 
 

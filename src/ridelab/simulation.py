@@ -238,7 +238,9 @@ class Trajectory:
     Parameters
     ----------
     controller : str
-    t : array, shape (n_steps,) [s]
+        The controller's name.
+    t : array, shape (n_steps,)
+        The sample times [s].
     x : array, shape (n_steps, n_states)
         Truth states (vehicle, and actuator forces if lagged).
     u : array, shape (n_steps, n_forces)
@@ -308,6 +310,7 @@ def simulate(
     dt : float
         Sample period [s].
     controllers : sequence of ControllerDesign
+        The controllers to run (`Design.controllers`), each on the same road and noise.
     noise : mapping of sensor name to array, shape (n_steps,), or None
         Unit-variance noise per sensor; each controller scales it by its sensors' std.
     signals : sequence of str
@@ -317,7 +320,8 @@ def simulate(
 
     Returns
     -------
-    dict of str to Trajectory — by controller name
+    dict of str to Trajectory
+        Each controller's run, by its name.
     """
     iu = vehicle.input_index(vehicle.forces)
     ir = vehicle.input_index(vehicle.roads)
