@@ -62,24 +62,20 @@ def speed(duration: float, travel: float) -> None:
     start = first_index(d.dt, d.scenario.simulation.discard)
     n = d.n_steps
 
-    def run(name: str, repeat: int) -> tuple[float, Any]:
-        c = d.controllers[name]
-        best, rec = np.inf, None
-        for _ in range(repeat):
-            t = time.perf_counter()
-            rec = controller_records(kp, c, noise, None, start)
-            best = min(best, time.perf_counter() - t)
-        return best, rec
+    def run(name: str) -> tuple[float, Any]:
+        t = time.perf_counter()
+        rec = controller_records(kp, d.controllers[name], noise, None, start)
+        return time.perf_counter() - t, rec
 
-    run("dlqg", 1)
-    run("mpc10", 1)  # (compile / load the kernels)
+    run("dlqg")
+    run("mpc10")  # (compile / load the kernels)
     best = {name: np.inf for name in d.controllers if name != "passive"}
     recs: dict[str, Any] = {}
     for _ in range(5):  # interleaved, best of five each (the machine is shared: the ratio is what counts)
         for name in best:
             if name == "mpc50" and best[name] < np.inf:
                 continue
-            t, recs[name] = run(name, 1)
+            t, recs[name] = run(name)
             best[name] = min(best[name], t)
     t_lqg = best["dlqg"]
     print(f"   clipped dLQG: {t_lqg:.3f} s ({1e6 * t_lqg / n:.2f} us/step)")

@@ -11,7 +11,7 @@ import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.design import Design
-from ridelab.draws import front_road_index, named_stream, road_ahead, streams, unit_noise, wheel_roads
+from ridelab.draws import lookahead_draws, named_stream, streams, unit_noise, wheel_roads
 from ridelab.estimation import KalmanDesign, discretise
 from ridelab.metrics import (
     first_index,
@@ -88,10 +88,7 @@ def run_validation(
     # `discard` seconds all the same (the truth starts at rest, not stationary)
     ahead = None
     if ctrl.lookahead_s > 0:  # the sensor of the road ahead: that road and its unit noise from streams of their own
-        steps = round(ctrl.lookahead_s / d.dt)
-        front = pin.roads[:, front_road_index(d)]
-        ahead = road_ahead(d, front, steps, np.random.default_rng(named_stream(pin.seq, f"ahead-{steps}")))
-        unit = np.random.default_rng(named_stream(pin.seq, LOOKAHEAD_SENSOR)).standard_normal(front.shape)
+        ahead, unit = lookahead_draws(d, pin.roads, ctrl.lookahead_s, pin.seq, pin.seq)
         pin = dataclasses.replace(pin, noise={**pin.noise, LOOKAHEAD_SENSOR: unit})
     noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=1)
     plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng, ahead)

@@ -191,6 +191,39 @@ def road_ahead(d: Design, front: Array, steps: int, rng: np.random.Generator) ->
     return out
 
 
+def lookahead_draws(
+    d: Design, roads: Array, lead_s: float, road_seq: np.random.SeedSequence, noise_seq: np.random.SeedSequence
+) -> tuple[Array, Array]:  # fmt: skip
+    """A look-ahead sensor's road and unit noise on a record of the road under the wheels.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design (one wheel track).
+    roads : array, shape (n_steps, n_roads) or (n_steps, n_roads, n_runs)
+        The road under the wheels [m].
+    lead_s : float
+        The sensor's lead (`ControllerDesign.lookahead_s`) [s], a whole number of steps.
+    road_seq, noise_seq : numpy.random.SeedSequence
+        The streams whose named children draw the road beyond the record and the sensor's noise, so that nothing
+        else drawn from them changes.
+
+    Returns
+    -------
+    ahead : array, shape (n_steps,) or (n_steps, n_runs)
+        What the sensor reads (`road_ahead`) [m].
+    unit : array, the same shape
+        Its unit-variance noise.
+    """
+    from ridelab.models.design import LOOKAHEAD_SENSOR
+
+    front = roads[:, front_road_index(d)]
+    steps = round(lead_s / d.dt)
+    ahead = road_ahead(d, front, steps, np.random.default_rng(named_stream(road_seq, f"ahead-{steps}")))
+    unit = np.random.default_rng(named_stream(noise_seq, LOOKAHEAD_SENSOR)).standard_normal(front.shape)
+    return ahead, unit
+
+
 def front_road_index(d: Design) -> int:
     """The road input under the foremost wheel (one wheel track: a look-ahead sensor reads the road ahead of it)."""
     front = [c for c in d.vehicle.corners if c.road_offset == 0]

@@ -450,7 +450,7 @@ def _predictive(
                                                work)  # fmt: skip
         for i in range(n_f):
             u_cmd[i, b] = z[i]
-        if rec and (outer > 0 or act):
+        if rec and outer > 0:  # (the QP ran: not the unconstrained shortcut)
             res = kkt_compiled(qp.H, qp.F, qp.lo, qp.hi, qp.A_s, qp.rho, xq, z, work[9], gq)
             stats[0, b + o] += w_count if act else 0.0
             stats[1, b + o] += w_count

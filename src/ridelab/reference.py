@@ -87,8 +87,10 @@ def _default(f: FieldInfo) -> str:
             v = f.default_factory()  # type: ignore[call-arg]
         except TypeError:
             return "(built in)"
-        return "(built in)" if isinstance(v, dict) and v and not isinstance(next(iter(v.values())), str | int | float) else (
-            f"`{v}`" if v not in ({}, []) else "none")  # fmt: skip
+        if v in ({}, []):
+            return "none"
+        nested = isinstance(v, dict) and not all(isinstance(x, str | int | float) for x in v.values())
+        return "(built in)" if nested else f"`{v}`"
     if f.default is None:
         return "absent"
     return f"`{f.default}`"

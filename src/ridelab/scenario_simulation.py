@@ -9,7 +9,7 @@ import numpy as np
 
 from ridelab.controllers import ControllerDesign
 from ridelab.design import Design
-from ridelab.draws import front_road_index, named_stream, road_ahead, streams, unit_noise, wheel_road
+from ridelab.draws import lookahead_draws, streams, unit_noise, wheel_road
 from ridelab.faults import FaultSpec, draw_faults
 from ridelab.metrics import (
     first_index,
@@ -92,14 +92,9 @@ def lookahead_inputs(
     noise's), so that no other controller's inputs depend on them.
     """
     out: dict[str, np.ndarray] = {}
-    users = [c for c in controllers if c.lookahead_s > 0]
-    if not users:
-        return out
-    front = r[:, front_road_index(d)]
-    noise[LOOKAHEAD_SENSOR] = np.random.default_rng(named_stream(noise_seq, LOOKAHEAD_SENSOR)).standard_normal(size=(r.shape[0],))
-    for c in users:
-        steps = round(c.lookahead_s / d.dt)
-        out[c.name] = road_ahead(d, front, steps, np.random.default_rng(named_stream(road_seq, f"ahead-{steps}")))
+    for c in controllers:
+        if c.lookahead_s > 0:  # (the noise is one stream: the same for every look-ahead sensor)
+            out[c.name], noise[LOOKAHEAD_SENSOR] = lookahead_draws(d, r, c.lookahead_s, road_seq, noise_seq)
     return out
 
 
