@@ -49,6 +49,11 @@ from ridelab.models.design import LOOKAHEAD_SENSOR, DesignModel, sensor_rows, st
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, stationary_covariance, zoh
 from ridelab.road import RoadSpec, TrackSource, ou_source, source_law, split_delay
 
+__all__ = [
+    "DiscreteLoop", "loop_system", "output_covariance", "exact_rms", "frequency_response", "response_psd",
+    "integrate_psd",
+]
+
 #: How the truth plant receives the road (docs/explanation/method.md#truth-plant): moving within a step, or held.
 ROAD_INPUTS = ("continuous", "held")
 

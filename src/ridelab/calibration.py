@@ -21,6 +21,8 @@ from ridelab.design import Design
 from ridelab.errors import ScenarioError
 from ridelab.exact import exact_change_pct, exact_loop_rms
 
+__all__ = ["Calibration", "calibrate_force_weight"]
+
 #: Search interval for `r` [1/N^2].
 R_RANGE = (1e-9, 1e2)
 

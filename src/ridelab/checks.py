@@ -21,6 +21,8 @@ from ridelab.models.statespace import Array
 from ridelab.simulation import step_increments
 from ridelab.validation import Consistency, design_model_consistency, plant_consistency
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 def _true_filter_model(d: Design, ctrl: ControllerDesign) -> KalmanDesign:
     """The filter's design model with the noise the world really has (no fictitious recovery noise)."""

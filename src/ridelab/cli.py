@@ -20,6 +20,8 @@ from ridelab import __version__, single_blas_thread  # noqa: F401 (before numpy 
 from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
 
+__all__ = ["main"]
+
 app = typer.Typer(
     name="ridelab",
     help="Design and judge active vehicle suspensions (ISO 8608 roads, half-car LQR/LQG with a Kalman filter).",

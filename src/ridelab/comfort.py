@@ -32,6 +32,11 @@ import numpy as np
 
 from ridelab.models.statespace import Array
 
+__all__ = [
+    "Comfort", "weighting", "weighted_signal", "comfort_class", "total_value", "mtvv", "comfort_from_signals",
+    "comfort_from_rms",
+]
+
 _PARAMS: dict[str, dict[str, float]] = {
     "Wk": {"f1": 0.4, "f2": 100.0, "f3": 12.5, "f4": 12.5, "Q4": 0.63, "f5": 2.37, "Q5": 0.91, "f6": 3.35, "Q6": 0.91},
     "Wd": {"f1": 0.4, "f2": 100.0, "f3": 2.0, "f4": 2.0, "Q4": 0.63},

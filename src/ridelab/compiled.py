@@ -11,6 +11,8 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 _COMPILE_LOCK = threading.Lock()
 #: Whether this process has said that it compiles (said once).
 _ANNOUNCED: list[bool] = []

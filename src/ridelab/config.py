@@ -23,6 +23,12 @@ from ridelab.models.registry import DEFAULT_MODEL, MODELS, unit_of
 from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
 
+__all__ = [
+    "Scenario", "VehicleSection", "RoadSection", "LqrSection", "KalmanSection", "SimulationSection",
+    "ControllerSection", "PlantSection", "FaultSection", "ValidationSection", "LogSection", "parse_scenario",
+    "load_scenario", "check_scenario", "builtin", "builtin_text", "to_toml",
+]
+
 #: Default noise std of each sensor of every vehicle model (docs/explanation/method.md#kalman-filter) [m/s^2, rad/s^2, m].
 DEFAULT_NOISE_STD: dict[str, float] = {k: v for m in MODELS.values() for k, v in m.noise_std.items()}
 

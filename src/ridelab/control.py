@@ -25,6 +25,8 @@ import scipy.linalg as sla
 from ridelab.errors import DesignError
 from ridelab.models.statespace import Array, StateSpace, stationary_covariance
 
+__all__ = ["LqrDesign", "lqr", "dlqr", "sampled_cost", "care_residual", "dare_residual", "check_stabilisable"]
+
 
 @dataclass(frozen=True)
 class LqrDesign:

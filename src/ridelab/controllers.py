@@ -24,6 +24,8 @@ from ridelab.models.design import DesignModel
 from ridelab.models.statespace import Array
 from ridelab.mpc import MpcProblem
 
+__all__ = ["ControllerDesign"]
+
 Feedback = Literal["none", "state", "estimate"]
 
 

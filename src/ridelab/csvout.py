@@ -19,6 +19,8 @@ import numpy as np
 
 from ridelab.models.statespace import Array
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 _POW10 = 10.0 ** np.arange(23)
 
 

@@ -30,6 +30,8 @@ import numpy as np
 from ridelab.models.statespace import Array
 from ridelab.models.vehicle import Vehicle
 
+__all__ = ["damping_gain", "relative_velocities"]
+
 
 def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> Array:
     """The gain `K` of `u = -K x` (one row per actuator, one column per vehicle state) of the hybrid law.

@@ -38,6 +38,8 @@ from ridelab.road import (
     track_sources,
 )
 
+__all__ = ["Design", "design", "performance_weights"]
+
 #: An MPC's soft travel limit when its table sets none: this share of `[plant] travel_limit` (measured on the paper
 #: scenario at 2 kN, 0.08 m stops: at the stops themselves 6 contacts as clipped dLQG; at 0.95 of them 4, the body
 #: better: the quadratic penalty acts only beyond its limit, and 20 ms ahead a contact is too close to avoid).

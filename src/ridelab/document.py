@@ -30,6 +30,8 @@ from ridelab.metrics import (
 from ridelab.simulation import Events, Trajectory
 from ridelab.validation import Consistency
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, float] | None) -> dict[str, Any]:
     """`controllers.<name>.design`: kind, gain, sampled LQ cost, margins at the plant input, what recovery cost."""

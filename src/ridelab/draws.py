@@ -30,6 +30,8 @@ from ridelab.road import (
     source_wheel_inputs_runs,
 )
 
+__all__ = ["Streams", "streams", "named_stream", "wheel_road", "unit_noise"]
+
 
 def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) -> WheelInputs:
     """The scenario's road under both axles (rear delayed exactly), as the truth plant receives it.

@@ -7,6 +7,8 @@ it as one line and exit with status 2.
 
 from __future__ import annotations
 
+__all__ = ["ScenarioError", "DesignError"]
+
 
 class ScenarioError(ValueError):
     """Bad input: a scenario key whose value is not allowed.

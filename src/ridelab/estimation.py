@@ -33,6 +33,11 @@ from ridelab.errors import DesignError
 from ridelab.models.design import DesignModel
 from ridelab.models.statespace import Array, van_loan, zoh
 
+__all__ = [
+    "DiscreteDesign", "discretise", "KalmanDesign", "kalman", "joseph", "steady_state_filter", "GainSchedule",
+    "gain_schedule", "check_detectable", "dare_residual",
+]
+
 
 @dataclass(frozen=True)
 class DiscreteDesign:

@@ -24,6 +24,8 @@ from ridelab.metrics import (
     change_pct,
 )
 
+__all__ = ["exact_statistics", "exact_loop_rms", "exact_change_pct", "controller_loop"]
+
 
 def controller_loop(d: Design, ctrl: ControllerDesign, outputs: Sequence[str] | None = None) -> DiscreteLoop:
     """The discrete closed loop of one controller on the scenario's truth.

@@ -29,6 +29,11 @@ from ridelab.models.statespace import Array
 from ridelab.models.vehicle import signal_unit
 from ridelab.mpc import MAX_INNER, MAX_OUTER, SOFT_TOL, SWITCH_MARGIN, MpcProblem
 
+__all__ = [
+    "ExportedController", "exported", "controller_export", "c_source", "write_export", "write_mat",
+    "RecordedRun", "recorded_run",
+]
+
 #: Export formats of `ridelab export`.
 FORMATS = ("json", "mat", "c")
 

@@ -21,6 +21,8 @@ import numpy as np
 
 from ridelab.models.statespace import Array
 
+__all__ = ["FaultSpec", "FaultSamples", "draw_faults"]
+
 
 @dataclass(frozen=True)
 class FaultSpec:

@@ -58,6 +58,11 @@ from ridelab.log_estimation import LogModel, log_model
 from ridelab.logs import Log
 from ridelab.models.statespace import Array
 
+__all__ = [
+    "Identified", "identify", "identify_scenario", "identified_toml", "LogSpectra", "log_spectra",
+    "Likelihood", "spectral_nis",
+]
+
 #: The segments' length [s] (rounded to a power of two of samples; shorter for a log under three segments): the
 #: longer, the less the record smears the wheelbase delay's turning direction (the tyres' std on two 120 s logs at
 #: 500 Hz: 0.36 % with 4 s, 0.29 % with 8 s, 0.20 % with 16 s, 0.12 % with 32 s; the springs' unchanged, measured).

@@ -35,6 +35,8 @@ from ridelab.kernel_records import ControllerArrays, MpcArrays, PlantArrays, Pla
 from ridelab.models.statespace import Array
 from ridelab.mpc import kkt_compiled, solve_compiled, solver_work
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 #: Floating-point licences of the branch-free tail: reassociation (vectorised dot products) and fused multiply-add;
 #: NaN and infinity keep their meaning.
 _FAST = {"reassoc", "contract"}

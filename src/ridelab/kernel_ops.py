@@ -10,6 +10,8 @@ from numba import njit
 
 from ridelab.models.statespace import Array
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 @njit(cache=True)
 def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - compiled

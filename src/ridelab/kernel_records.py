@@ -12,6 +12,8 @@ import numpy as np
 
 from ridelab.models.statespace import Array
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 class PlantArrays(NamedTuple):
     """The truth plant (`ridelab.models.nonlinear`; the linear truth is it with every limit off and one substep).

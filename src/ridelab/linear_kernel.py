@@ -34,6 +34,8 @@ from ridelab.kernel_ops import _closed, _copy, _fill, _gemv, _put, _put_value
 from ridelab.kernel_records import PlantRecords
 from ridelab.models.statespace import Array
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 #: Feedback kinds (as in `ridelab.simulation` and `ridelab.kernel`).
 OPEN_LOOP, FULL_STATE, ESTIMATED = 0, 1, 2
 

@@ -46,6 +46,11 @@ from ridelab.models.statespace import Array, stationary_covariance
 from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.road import RoadSpec
 
+__all__ = [
+    "LogModel", "log_model", "Estimate", "estimate", "log_likelihood", "RoadLevel", "fit_road_level",
+    "consistency",
+]
+
 #: The rear axle's road over a step is a stored piece of the front's, summarised by its ends and its first moments:
 #: as many (1 or 2) as leave less than this share of the piece's effect on the vehicle (the trace of its covariance)
 #: unexplained, kept as process noise.

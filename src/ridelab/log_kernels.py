@@ -25,6 +25,8 @@ from numba import njit
 
 from ridelab.models.statespace import Array
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 @njit(cache=True, inline="always")
 def _phys(i: int, head: int, base: int, N: int, T: int) -> int:  # pragma: no cover - compiled

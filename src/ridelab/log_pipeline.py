@@ -16,6 +16,8 @@ from ridelab.log_estimation import Estimate, LogModel, RoadLevel, consistency, e
 from ridelab.logs import Log, log_from_section
 from ridelab.road import RoadProfile
 
+__all__ = ["LogResult", "estimate_log"]
+
 
 @dataclass(frozen=True)
 class LogResult:

@@ -22,6 +22,8 @@ import numpy as np
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 
+__all__ = ["Log", "read_log", "log_from_section"]
+
 #: Largest relative spread of the speed over a log (docs/how-to/recorded-data.md: constant within 2 %).
 SPEED_RTOL = 0.02
 

@@ -34,6 +34,11 @@ from ridelab.controllers import ControllerDesign
 from ridelab.models.design import sensor_rows, state_map
 from ridelab.models.statespace import Array, StateSpace, modal_form, resolvent_apply, zoh
 
+__all__ = [
+    "margins", "disk_margin", "disk", "siso_margins", "loop_at_input", "loop_function",
+    "controller_realisation",
+]
+
 #: Frequencies of the margin grid per decade.
 POINTS_PER_DECADE = 400
 

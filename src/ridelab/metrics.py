@@ -16,6 +16,11 @@ from ridelab.models.statespace import Array, StateSpace
 from ridelab.models.vehicle import Corner
 from ridelab.simulation import Trajectory
 
+__all__ = [
+    "rms", "rms_table", "change_pct", "estimation_errors", "estimation_errors_predicted", "road_holding",
+    "working_space", "worst_dlc", "welch_psd", "strict_json",
+]
+
 
 def first_index(dt: float, discard: float) -> int:
     """Index of the first sample with `t_k = k dt >= discard`."""

@@ -50,6 +50,11 @@ from numba import njit
 from ridelab.kernel_records import MpcArrays
 from ridelab.models.statespace import Array
 
+__all__ = [
+    "SoftRow", "MpcProblem", "prediction", "condense", "mpc_problem", "soft_weights", "Solution", "solve",
+    "kkt_residual",
+]
+
 _FAST = {"reassoc", "contract"}  # (as the kernel: sums reassociated; inf and NaN kept: the bounds may be infinite)
 #: Inner (active-set) iterations per QP and outer (penalty set) iterations per sample before giving up.
 MAX_INNER = 200

@@ -14,6 +14,8 @@ import struct
 from pathlib import Path
 from typing import Any
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 #: Figures of a run folder and their captions, in page order.
 FIGURES = {
     "fig_performance.png": "Time histories of the performance outputs, every controller (the paper's Fig. 2).",

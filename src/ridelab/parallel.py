@@ -23,6 +23,8 @@ from typing import Any
 
 from ridelab.errors import ScenarioError
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 #: Environment variable: the number of processes a command may use (1: everything in this process).
 WORKERS_ENV = "RIDELAB_WORKERS"
 

@@ -28,6 +28,8 @@ from ridelab.scenario_simulation import Simulated, simulate_scenario
 from ridelab.simulation import Trajectory
 from ridelab.validation import Consistency
 
+__all__ = ["RunResult", "run", "AnalysisResult", "analyze"]
+
 
 @dataclass(frozen=True)
 class RunResult:

@@ -18,6 +18,12 @@ from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
+__all__ = [
+    "fig_performance", "fig_estimation", "fig_frequency_response", "fig_psd", "fig_consistency",
+    "fig_robustness", "fig_tuning", "fig_sweep", "fig_road_psd", "fig_iri", "fig_log_states",
+    "fig_log_innovations", "fig_log_road", "fig_identified", "fig_identified_psd", "fig_mpc_limits",
+]
+
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np

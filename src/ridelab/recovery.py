@@ -26,6 +26,8 @@ from ridelab.errors import DesignError
 from ridelab.margins import disk_margin
 from ridelab.models.statespace import StateSpace
 
+__all__ = ["Recovery", "auto_recovery"]
+
 #: Recovery levels `q` [N s^0.5] that `ltr = "auto"` chooses from.
 LTR_GRID = np.concatenate([[0.0], 10.0 ** (np.arange(0, 141) / 20.0)])
 #: Default target of `ltr = "auto"`.

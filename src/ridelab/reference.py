@@ -15,6 +15,8 @@ from typing import Any
 from pydantic import BaseModel
 from pydantic.fields import FieldInfo
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 #: The scenario file's sections in reading order, with what each is for.
 SECTIONS: dict[str, str] = {
     "vehicle": "the vehicle model and its parameters (a key of another model is an error)",

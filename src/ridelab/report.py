@@ -26,6 +26,8 @@ from ridelab.page import consistency_reason
 from ridelab.parallel import in_parallel, workers
 from ridelab.pipeline import RunResult
 
+__all__ = ["write_outputs", "write_analysis", "write_road", "write_estimate", "write_identified"]
+
 FIG_FREQUENCY = "fig_frequency_response.png"
 FIG_PSD = "fig_psd.png"
 FIG_CONSISTENCY = "fig_consistency.png"

@@ -33,6 +33,13 @@ from numpy.typing import NDArray
 
 from ridelab.models.statespace import PSD_RTOL, psd_factor
 
+__all__ = [
+    "RoadSpec", "RoadProfile", "sample_ou_profile", "harmonic_profile", "fft_profile", "iso_gq_n0",
+    "RoadDrive", "WheelInputs", "wheel_inputs", "iso_wheel_inputs", "continuous_wheel_inputs",
+    "deterministic_wheel_inputs", "read_profile_csv", "read_profile_crg", "event_profile", "TrackSource",
+    "track_sources", "isotropic_coherence",
+]
+
 Array = NDArray[Any]
 
 #: ISO 8608 classes: (lower, geometric mean, upper) of Gq(n0) [m^3], n0 = 0.1 cycles/m.

@@ -20,6 +20,8 @@ from numba import njit
 
 from ridelab.models.statespace import Array
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 @njit(cache=True)
 def road_pieces(

@@ -30,6 +30,8 @@ from ridelab.metrics import change_pct, strict_json
 from ridelab.models.actuator import with_actuator
 from ridelab.models.registry import MODELS, SWEEP_FACTORS
 
+__all__ = ["SweepPoint", "sweep", "worst_case", "Robustness"]
+
 
 @dataclass(frozen=True)
 class SweepPoint:

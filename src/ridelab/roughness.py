@@ -37,6 +37,12 @@ from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 from ridelab.road import ISO_CLASSES, RoadProfile
 
+__all__ = [
+    "Iso8608Fit", "iso8608_fit", "iso_class_of", "welch_psd", "third_octave_centres", "IriResult",
+    "IriSegment", "iri", "golden_car", "sine_iri", "TrackAnalysis", "analyse_track", "analyse_profile",
+    "load_profile",
+]
+
 #: ISO 8608 reference spatial frequency [cycles/m].
 N0 = 0.1
 #: The spatial frequencies ISO 8608 fits over [cycles/m]: 2^-6.5 .. 2^1.5 (0.011 .. 2.83), eight octaves.

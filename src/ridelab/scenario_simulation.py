@@ -21,6 +21,8 @@ from ridelab.road import (
 )
 from ridelab.simulation import Events, Trajectory, simulate, simulate_plant
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 
 @dataclass(frozen=True)
 class Simulated:

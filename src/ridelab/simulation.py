@@ -36,6 +36,11 @@ from ridelab.models.statespace import Array, StateSpace, zoh
 from ridelab.mpc import kernel_arrays
 from ridelab.road import WheelInputs
 
+__all__ = [
+    "simulate", "Trajectory", "Events", "KernelPlant", "linear_kernel_plant", "nonlinear_kernel_plant",
+    "simulate_plant", "run_batch", "sensor_noise", "add_sensor_noise", "static_state", "step_increments",
+]
+
 #: Built-in controller names (docs/reference/scenario.md: they need no `[controller.<name>]` table).
 
 #: Feedback kinds of the kernel (`ridelab.kernel`).

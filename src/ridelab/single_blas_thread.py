@@ -9,5 +9,7 @@ effect if numpy is not loaded yet; a setting of the user's own wins.
 
 import os
 
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
 for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")

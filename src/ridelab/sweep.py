@@ -40,6 +40,8 @@ import numpy as np
 from ridelab.errors import ScenarioError
 from ridelab.parallel import map_parallel
 
+__all__ = ["Parameter", "SweepSpec", "load_sweep", "point_scenario", "evaluate_point", "run_sweep", "read_table"]
+
 #: Sweep methods.
 METHODS = ("grid", "random", "sobol")
 #: How a point is evaluated.

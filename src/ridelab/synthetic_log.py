@@ -15,6 +15,8 @@ from ridelab.config import Scenario, parse_scenario
 from ridelab.logs import Log
 from ridelab.models.statespace import Array
 
+__all__ = ["simulated_log", "sensor_values"]
+
 #: The simulation's longest step [s]: a slower logger's samples are every k-th of a run at `period / k`.
 MAX_STEP_S = 0.005
 #: ridelab's truth starts at rest on the road; a logger records a vehicle already driving: this much is dropped [s].

@@ -41,6 +41,8 @@ from ridelab.margins import disk_margin as disk_margin_of
 from ridelab.metrics import change_pct, worst_dlc
 from ridelab.parallel import map_parallel
 
+__all__ = ["TuningPoint", "TuningResult", "tune", "non_dominated", "SensorSetResult", "rank_sensors"]
+
 #: Comfort objectives of `tune`.
 COMFORT = ("body_acc", "a_w")
 #: Most candidate sensors of `tune --sensors` (every subset gets its own filter).

@@ -30,6 +30,11 @@ from ridelab.models.design import LOOKAHEAD_SENSOR, sensor_rows, state_map
 from ridelab.models.statespace import Array, StateSpace, psd_factor, stationary_covariance, zoh
 from ridelab.simulation import linear_batch
 
+__all__ = [
+    "Consistency", "chi2_band", "evaluate", "design_model_consistency", "plant_consistency",
+    "steady_innovation_covariance", "scaled_filter",
+]
+
 #: Lags of the whiteness test.
 WHITENESS_LAGS = 20
 

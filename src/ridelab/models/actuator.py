@@ -22,6 +22,8 @@ import numpy as np
 
 from ridelab.models.statespace import StateSpace
 
+__all__ = ["with_actuator"]
+
 
 def actuator_states(forces: tuple[str, ...]) -> tuple[str, ...]:
     """Names of the actuator-force states, in the order of the vehicle's `forces`: `F` and the initials of the

@@ -21,6 +21,8 @@ import numpy as np
 from ridelab.models.statespace import Array, StateSpace
 from ridelab.road import RoadSpec
 
+__all__ = ["DesignModel", "road_augmented", "preview_augmented", "pade_delay", "sensor_rows"]
+
 
 @dataclass(frozen=True)
 class DesignModel:

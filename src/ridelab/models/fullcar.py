@@ -30,6 +30,8 @@ from ridelab.models.halfcar import G0, PASSENGER_CAR, SPECIAL_VEHICLE, HalfCarPa
 from ridelab.models.statespace import StateSpace
 from ridelab.models.vehicle import Corner, Params, Vehicle
 
+__all__ = ["FullCarParams", "full_car", "from_half_car", "modal_frequencies", "static_tyre_loads", "vehicle"]
+
 #: Corner names and short tags (front/rear, left/right), in force and road order.
 CORNERS = (("front_left", "fl"), ("front_right", "fr"), ("rear_left", "rl"), ("rear_right", "rr"))
 COORDINATES = (*(f"zu{t}" for _, t in CORNERS), "zs", "phi", "theta")

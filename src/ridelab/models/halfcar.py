@@ -25,6 +25,8 @@ import numpy as np
 from ridelab.models.statespace import StateSpace
 from ridelab.models.vehicle import Corner, Params, Vehicle
 
+__all__ = ["HalfCarParams", "half_car", "modal_frequencies", "static_tyre_loads", "vehicle"]
+
 STATES = ("zuf", "zur", "zs", "phi", "dzuf", "dzur", "dzs", "dphi")
 FORCES = ("force_front", "force_rear")
 ROADS = ("road_front", "road_rear")

@@ -39,6 +39,8 @@ from ridelab.models.actuator import actuator_states
 from ridelab.models.statespace import Array, StateSpace
 from ridelab.models.vehicle import Vehicle, nonlinear_rows
 
+__all__ = ["NonlinearPlant", "nonlinear_plant"]
+
 
 @dataclass(frozen=True)
 class NonlinearPlant:

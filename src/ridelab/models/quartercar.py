@@ -24,6 +24,8 @@ from ridelab.models.halfcar import G0, PASSENGER_CAR, SPECIAL_VEHICLE, HalfCarPa
 from ridelab.models.statespace import StateSpace
 from ridelab.models.vehicle import Corner, Params, Vehicle
 
+__all__ = ["QuarterCarParams", "quarter_car", "front_corner", "rear_corner", "modal_frequencies", "vehicle"]
+
 STATES = ("zu", "zs", "dzu", "dzs")
 INPUTS = ("force", "road")
 OUTPUTS = ("body_acc", "wheel_acc", "susp", "tyre", "force", "body_vel", "wheel_vel")

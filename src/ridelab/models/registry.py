@@ -17,6 +17,8 @@ from typing import Any
 from ridelab.models import fullcar, halfcar, quartercar
 from ridelab.models.vehicle import Vehicle
 
+__all__ = ["VehicleModel"]
+
 
 @dataclass(frozen=True)
 class VehicleModel:

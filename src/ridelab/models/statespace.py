@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = ["StateSpace", "to_control", "select", "zoh", "van_loan", "stationary_covariance"]
+
 Array = NDArray[Any]
 
 

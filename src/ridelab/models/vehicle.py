@@ -30,6 +30,8 @@ import numpy as np
 
 from ridelab.models.statespace import Array, StateSpace
 
+__all__ = ["Params", "Corner", "Vehicle"]
+
 
 class Params:
     """What every vehicle model's parameter dataclass shares: each value finite and positive (`>= 0` for the keys
