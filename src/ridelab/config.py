@@ -8,6 +8,7 @@ the key, the value and what is allowed.
 
 from __future__ import annotations
 
+import inspect
 import math
 import re
 import tomllib
@@ -960,3 +961,16 @@ def to_toml(sc: Scenario, header: str = "") -> str:
             else:
                 table(k, v)
     return "\n".join(lines) + "\n"
+
+
+def _document_keys() -> None:
+    """Every section's docstring gets its keys as numpydoc `Parameters` (from the schema, as the reference page)."""
+    from ridelab.reference import field_parameters
+
+    for cls in (VehicleSection, RoadSection, LqrSection, KalmanSection, SimulationSection, ControllerSection,
+                PlantSection, FaultSection, ValidationSection, LogSection, Scenario):  # fmt: skip
+        summary = (inspect.getdoc(cls) or "").strip()
+        cls.__doc__ = f"{summary}\n\n{field_parameters(cls)}\n"
+
+
+_document_keys()

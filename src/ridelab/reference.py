@@ -111,6 +111,51 @@ def model_table(model: type[BaseModel]) -> str:
     return "\n".join(rows)
 
 
+def field_parameters(model: type[BaseModel]) -> str:
+    """A numpydoc `Parameters` section of a scenario section's keys, generated from its schema.
+
+    Parameters
+    ----------
+    model : type of pydantic.BaseModel
+        One section of the scenario schema (`ridelab.config`).
+
+    Returns
+    -------
+    str
+        The section: every key with its type, its unit and meaning, its allowed range and its default.
+    """
+    out = ["Parameters", "----------"]
+    for name, f in model.model_fields.items():
+        if f.default_factory is not None:
+            default = "default: the built-in table"
+        elif f.default is None:
+            default = "optional"
+        else:
+            default = f"default {f.default!r}"
+        extra = "; ".join(b for b in (_bounds(f), default) if b)
+        human = name.replace("_", " ").capitalize()
+        out += [f"{name} : {_python_type(f.annotation)}", f"    {human} — {f.description or name} ({extra})."]
+    return "\n".join(out)
+
+
+def _python_type(annotation: Any) -> str:
+    """A field's type in numpydoc words: `float`, `{"a", "b"}`, `list of str`, `dict of str to float`, `or None`."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Annotated:
+        return _python_type(args[0])
+    if origin is typing.Literal:
+        return "{" + ", ".join(repr(a).replace("'", '"') for a in args) + "}"
+    if origin in (typing.Union, types.UnionType):
+        parts = [_python_type(a) for a in args if a is not type(None)]
+        text = " or ".join(dict.fromkeys(parts))
+        return f"{text} or None" if type(None) in args else text
+    if origin in (list, tuple):
+        return f"list of {_python_type(args[0])}" if args else "list"
+    if origin is dict:
+        return f"dict of {_python_type(args[0])} to {_python_type(args[1])}" if len(args) == 2 else "dict"
+    return getattr(annotation, "__name__", str(annotation))
+
+
 def scenario_reference() -> str:
     """The scenario file's reference page (markdown): every section and key with its type, default, range and unit,
     from `ridelab.config.Scenario`.

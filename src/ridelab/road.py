@@ -62,6 +62,11 @@ def iso_gq_n0(iso_class: str) -> float:
     ----------
     iso_class : str
         One of `"A"` .. `"H"`.
+
+    Returns
+    -------
+    float
+        `Gq(n0)` at `n0 = 0.1` cycles/m [m^3]: `16e-6 * 4^k` for class number `k` (A = 0, so E = 4096e-6; ISO 8608 table of classes).
     """
     return ISO_CLASSES[iso_class][1]
 
@@ -134,15 +139,19 @@ class RoadSpec:
 
 @dataclass(frozen=True)
 class TrackSource:
-    """A linear Markov road process in time: `ds = A s dt + b dW` (`W` of two-sided intensity `w`), the height
-    `q = c . s` [m].
+    """A linear Markov road process in time: `ds = A s dt + b dW`, the height `q = c . s` [m].
 
-    The ISO road is the one-state OU (`ou_source`); the sum and difference processes of two coherent wheel
-    tracks are the OU through a first-order shaping filter (`track_sources`).
+    `W` is of two-sided intensity `w`. The ISO road is the one-state OU (`ou_source`); the sum and difference
+    processes of two coherent wheel tracks are the OU through a first-order shaping filter (`track_sources`).
 
     Parameters
     ----------
-    A : array, shape (m, m) [1/s]; b : array, shape (m,) [m s^-1/2]; c : array, shape (m,) [-]
+    A : array, shape (m, m)
+        State matrix [1/s].
+    b : array, shape (m,)
+        Noise input [m s^-1/2].
+    c : array, shape (m,)
+        Height output [-].
     w : float
         Two-sided intensity of `dW/dt`.
     """
@@ -183,13 +192,26 @@ ISOTROPIC_XC = 1.183
 
 
 def isotropic_coherence(n: Array, track: float) -> Array:
-    """Normalised cross-spectrum `G_LR(n)/G(n)` of two parallel tracks `track` [m] apart on an isotropic surface of
-    waviness 2 (the ISO 8608 slope): `x K1(x)`, `x = 2 pi n B` (K1 the modified Bessel function of the second
+    """Normalised cross-spectrum `G_LR(n)/G(n)` of two parallel tracks on an isotropic surface.
+
+    For waviness 2 (the ISO 8608 slope): `x K1(x)`, `x = 2 pi n B` (K1 the modified Bessel function of the second
     kind), real and from 1 at long wavelengths to 0 at short ones.
 
     Reference: C. J. Dodds, J. D. Robson, "The description of road surface roughness", J. Sound Vib. 31(2), 1973,
     175-183 (the isotropic surface; its cross-spectrum `int S2(n, n_y) e^{j 2 pi n_y B} dn_y` for
     `S2 ~ |n|^-3` is this closed form).
+
+    Parameters
+    ----------
+    n : array, shape (n_freq,)
+        Spatial frequencies [cycles/m].
+    track : float
+        Distance `B` between the tracks [m].
+
+    Returns
+    -------
+    array, shape (n_freq,)
+        The coherence function `gamma(n)` [-].
     """
     from scipy.special import k1
 
@@ -208,7 +230,7 @@ def model_coherence(n: Array, track: float) -> Array:
 
 
 def track_sources(spec: RoadSpec, speed: float, coherence: str, track: float) -> list[tuple[TrackSource, float, float]]:
-    """Independent road processes of two wheel tracks and how each enters them: `(source, to_left, to_right)`.
+    """Independent road processes of two wheel tracks and how each enters them.
 
     `"isotropic"`: the half sum `qs` and half difference `qd` of the tracks are independent (a real
     cross-spectrum), `G_s = G (1 + gamma)/2`, `G_d = G (1 - gamma)/2` with `gamma` of `model_coherence`:
@@ -219,7 +241,19 @@ def track_sources(spec: RoadSpec, speed: float, coherence: str, track: float) ->
 
     Parameters
     ----------
-    spec : RoadSpec; speed : float [m/s]; coherence : str — one of `COHERENCE_MODELS`; track : float — [m]
+    spec : RoadSpec
+        The random road of each track.
+    speed : float
+        Vehicle speed [m/s].
+    coherence : str
+        One of `COHERENCE_MODELS`.
+    track : float
+        Distance between the wheel tracks [m].
+
+    Returns
+    -------
+    list of tuple of (TrackSource, float, float)
+        Each independent process with its weights into the left and the right track `(source, to_left, to_right)`.
     """
     ou = ou_source(spec, speed)
     if coherence == "identical":
@@ -278,9 +312,11 @@ def sample_ou_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator
     Parameters
     ----------
     spec : RoadSpec
+        The road: ISO level `Gq(n0)`, `n0`, cut-off and speed.
     positions : array, shape (n_points,)
         Strictly increasing [m].
     rng : numpy.random.Generator
+        The road's random stream.
 
     Returns
     -------
@@ -341,11 +377,18 @@ def harmonic_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator,
     Parameters
     ----------
     spec : RoadSpec
+        The road: ISO level, `n0`, cut-off and waviness.
     positions : array, shape (n_points,)
         Strictly increasing [m].
     rng : numpy.random.Generator
+        The road's random stream (frequencies and phases).
     n_bands : int
         Number of harmonics.
+
+    Returns
+    -------
+    RoadProfile
+        The heights at `positions` [m].
     """
     s = np.asarray(positions, dtype=float)
     n_hi = 0.5 / float(np.diff(s).min()) if s.size > 1 else 1.0
@@ -378,9 +421,16 @@ def fft_profile(spec: RoadSpec, positions: Array, rng: np.random.Generator) -> R
     Parameters
     ----------
     spec : RoadSpec
+        The road: ISO level, `n0`, cut-off and waviness.
     positions : array, shape (n_points,)
         Strictly increasing [m].
     rng : numpy.random.Generator
+        The road's random stream (the Fourier coefficients).
+
+    Returns
+    -------
+    RoadProfile
+        The heights at `positions` [m].
     """
     s = np.asarray(positions, dtype=float)
     span = float(s[-1] - s[0]) if s.size > 1 else 1.0
@@ -500,6 +550,7 @@ def wheel_inputs(
     Parameters
     ----------
     profile : RoadProfile
+        The road under both axles (one wheel track).
     speed : float
         Vehicle speed `u` [m/s].
     wheelbase : float
@@ -507,8 +558,14 @@ def wheel_inputs(
     dt : float
         Sample period [s].
     n_steps : int
+        Number of samples.
     start : float
         Front-axle position at t = 0 [m].
+
+    Returns
+    -------
+    WheelInputs
+        The heights held over each step (`drive = None`).
     """
     t = np.arange(n_steps) * dt
     s_front = start + speed * t
@@ -538,20 +595,24 @@ def iso_wheel_inputs(
     Parameters
     ----------
     spec : RoadSpec
+        The random road.
     speed : float
-        [m/s].
+        Vehicle speed [m/s].
     wheelbase : float
-        [m].
+        Axle distance `L` [m].
     dt : float
-        [s].
+        Sample period [s].
     n_steps : int
+        Number of samples.
     rng : numpy.random.Generator
+        The road's random stream.
     generator : str
         How the profile is drawn, a key of `PROFILE_GENERATORS` (`"ou"`: exact OU samples).
 
     Returns
     -------
     WheelInputs
+        Front and rear heights held over each step (`drive = None`).
     """
     d = sum(split_delay(wheelbase / speed, dt))
     k = np.arange(n_steps, dtype=float)
@@ -675,11 +736,22 @@ def continuous_wheel_inputs(
 
     Parameters
     ----------
-    spec : RoadSpec; speed : float [m/s]; wheelbase : float [m]
+    spec : RoadSpec
+        The random road (OU generator).
+    speed : float
+        Vehicle speed [m/s].
+    wheelbase : float
+        Axle distance `L` [m].
     dt : float
-        Control step [s]; n_steps : int — control steps.
-    A : array, shape (n, n); B_road : array, shape (n, 2) — the truth plant's matrix and road columns
+        Control step [s].
+    n_steps : int
+        Number of control steps.
+    A : array, shape (n, n)
+        The truth plant's state matrix [1/s].
+    B_road : array, shape (n, 2)
+        The truth plant's front and rear road columns.
     rng : numpy.random.Generator
+        The road's random stream.
     substeps : int
         Integration steps per control step (the nonlinear plant's substeps).
 
@@ -974,12 +1046,21 @@ PROFILE_EXTRA_COLUMNS = ("height_right_m", "height_std_m", "height_right_std_m")
 
 
 def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured road: the CSV `distance_m,height_m[,height_right_m]` (a header line, then one sample per line;
-    `#` starts a comment; the std columns of an estimate's `road_profile.csv` are read past), as the left (or
-    only) track and, if given, the right one.
+    """A measured road from a CSV file `distance_m,height_m[,height_right_m]`.
 
-    Wheel inputs follow with `wheel_inputs` (linear interpolation at the
+    A header line, then one sample per line; `#` starts a comment; the std columns of an estimate's
+    `road_profile.csv` are read past. Wheel inputs follow with `wheel_inputs` (linear interpolation at the
     axle positions for any speed and step).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The CSV file.
+
+    Returns
+    -------
+    tuple of (RoadProfile, RoadProfile or None)
+        The left (or only) wheel track and, if the file has `height_right_m`, the right one.
 
     Raises
     ------
@@ -1112,10 +1193,31 @@ def deterministic_wheel_inputs(
     start: float = 0.0,
     height_right_at: Callable[[Array], Array] | None = None,
 ) -> WheelInputs:
-    """Wheel inputs of a road given as a height function of the path position [m] (held over each step).
+    """Wheel inputs of a road given as a height function of the path position (held over each step).
 
     The front axle is at `start + u t_k`, the rear `wheelbase` behind: `qr(t) = qf(t - L/u)` exactly.
-    `height_right_at`: the right wheel track's height, where it differs from `height_at` (the left).
+
+    Parameters
+    ----------
+    height_at : callable
+        Road height [m] of the (left) wheel track as a function of the path position [m] (vectorised).
+    speed : float
+        Vehicle speed [m/s].
+    wheelbase : float
+        Axle distance `L` [m].
+    dt : float
+        Sample period [s].
+    n_steps : int
+        Number of samples.
+    start : float
+        Front-axle position at t = 0 [m].
+    height_right_at : callable or None
+        The right wheel track's height, where it differs from `height_at` (the left).
+
+    Returns
+    -------
+    WheelInputs
+        The heights under the axles (`right_front`, `right_rear` set when `height_right_at` is given).
     """
     t = np.arange(n_steps) * dt
     s = start + speed * t
@@ -1126,12 +1228,27 @@ def deterministic_wheel_inputs(
 
 
 def read_profile_crg(path: str | os.PathLike[str], lateral: float = 0.0) -> RoadProfile:
-    """A measured road from an ASAM OpenCRG file: the elevation along its reference line at the lateral position
-    `lateral` [m] (positive left), at the file's own increment along the road.
+    """A measured road from an ASAM OpenCRG file: the elevation along its reference line.
 
     Read through the optional package `pycrg` (`pip install 'ridelab[crg]'`; the OpenCRG C library's loader, its
-    modifiers applied). Raises ScenarioError naming the file: no `pycrg`, not an OpenCRG file, or a lateral
-    position outside the road.
+    modifiers applied), at the file's own increment along the road.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The `.crg` file.
+    lateral : float
+        Lateral position of the wheel track from the reference line [m] (positive left).
+
+    Returns
+    -------
+    RoadProfile
+        The elevation along the reference line at `lateral` [m].
+
+    Raises
+    ------
+    ScenarioError
+        Naming the file: no `pycrg`, not an OpenCRG file, or a lateral position outside the road.
     """
     from ridelab.errors import ScenarioError
 
@@ -1164,8 +1281,23 @@ EVENT_SPACING_M = 0.005
 
 
 def event_profile(height_at: Callable[[Array], Array], lo: float, hi: float, kinks: Sequence[float] = ()) -> RoadProfile:
-    """A road event as a straight-line profile for the continuous truth: `height_at` sampled every
-    `EVENT_SPACING_M` over `[lo, hi]` [m] and at its `kinks` (where it is not smooth).
+    """A road event as a straight-line profile for the continuous truth.
+
+    `height_at` is sampled every `EVENT_SPACING_M` over `[lo, hi]` and at its `kinks` (where it is not smooth).
+
+    Parameters
+    ----------
+    height_at : callable
+        Road height [m] as a function of the path position [m] (vectorised).
+    lo, hi : float
+        The span sampled [m].
+    kinks : sequence of float
+        Positions where the height is not smooth [m] (sampled exactly).
+
+    Returns
+    -------
+    RoadProfile
+        The sampled profile (straight lines between samples).
     """
     n = max(2, int(np.ceil((hi - lo) / EVENT_SPACING_M)) + 1)
     x = np.union1d(np.linspace(lo, hi, n), [k for k in kinks if lo < k < hi])

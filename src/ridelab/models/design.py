@@ -89,11 +89,17 @@ def road_augmented(
     vehicle : StateSpace
         With its `forces` and `roads` inputs named.
     road : RoadSpec
+        The random road (its OU model drives each road state).
     speed : float
         Vehicle speed [m/s].
     road_states, road_noises : tuple of str
         Names of the road heights and their noises, one per road input (`Vehicle.road_states`,
         `Vehicle.road_noises`).
+
+    Returns
+    -------
+    DesignModel
+        The augmented model: states the vehicle's then the roads', inputs the forces, noise the road noises.
     """
     n = len(vehicle.states)
     iu = vehicle.input_index(vehicle.forces)
@@ -161,9 +167,26 @@ def state_map(
 
 
 def sensor_rows(vehicle: StateSpace, sensors: Sequence[str]) -> tuple[Array, Array, Array]:
-    """The truth's rows of the sensors `sensors`: `y = Cs x + Dsr r + Dsu u` (shapes (m, n), (m, n_roads),
-    (m, n_forces)); a look-ahead sensor (`ridelab.models.design.LOOKAHEAD_SENSOR`) reads the road ahead, no
-    vehicle state: zero rows (its road sample enters as the loop's `Bq_ahead`).
+    """The truth's rows of the sensors: `y = Cs x + Dsr r + Dsu u`.
+
+    A look-ahead sensor (`ridelab.models.design.LOOKAHEAD_SENSOR`) reads the road ahead, no vehicle state: zero
+    rows (its road sample enters as the loop's `Bq_ahead`).
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The truth vehicle (inputs forces + road heights).
+    sensors : sequence of str
+        The sensor names, in measurement order.
+
+    Returns
+    -------
+    Cs : array, shape (m, n)
+        State rows.
+    Dsr : array, shape (m, n_roads)
+        Road feedthrough.
+    Dsu : array, shape (m, n_forces)
+        Force feedthrough.
     """
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     m = len(sensors)
@@ -186,7 +209,20 @@ def pade_delay(delay: float, order: int) -> tuple[Array, Array, Array, Array]:
     Parameters
     ----------
     delay : float
-        [s], > 0; order : int — `N` >= 1.
+        The delay [s], > 0.
+    order : int
+        `N` >= 1.
+
+    Returns
+    -------
+    A : array, shape (N, N)
+        State matrix [1/s].
+    B : array, shape (N, 1)
+        Input column.
+    C : array, shape (1, N)
+        Output row.
+    D : array, shape (1, 1)
+        Feedthrough (`(-1)^N`).
     """
     import math
 
@@ -251,11 +287,13 @@ def preview_augmented(
     lead: float = 0.0,
     orders: tuple[int, ...] | None = None,
 ) -> DesignModel:
-    """The road-augmented model of a preview design: a road process at each corner of the foremost axle, and each
-    corner behind it driven by its track's front road through a Pade delay of `offset / speed`; or, with a
-    look-ahead `lead` [m] > 0, a road process at the point `lead` ahead of each front corner (states
-    `<front road state>_ahead`, output `road_ahead`, the height a look-ahead sensor measures; a vehicle with one
-    wheel track) and every corner driven by it through a Pade delay of `(offset + lead) / speed`.
+    """The road-augmented model of a preview design: the roads behind the front driven through Pade delays.
+
+    A road process sits at each corner of the foremost axle, and each corner behind it is driven by its track's
+    front road through a Pade delay of `offset / speed`; or, with a look-ahead `lead` [m] > 0, a road process at
+    the point `lead` ahead of each front corner (states `<front road state>_ahead`, output `road_ahead`, the
+    height a look-ahead sensor measures; a vehicle with one wheel track) and every corner driven by it through a
+    Pade delay of `(offset + lead) / speed`.
 
     `order = 0` (or a vehicle with one axle and no look-ahead): no preview — `road_augmented`.
 
@@ -263,7 +301,10 @@ def preview_augmented(
     ----------
     vehicle : StateSpace
         With its `forces` and `roads` named.
-    road : RoadSpec; speed : float — [m/s]
+    road : RoadSpec
+        The random road.
+    speed : float
+        Vehicle speed [m/s].
     road_states, road_noises : tuple of str
         One per road input (`Vehicle.road_states`, `road_noises`).
     offsets : tuple of float
@@ -276,6 +317,11 @@ def preview_augmented(
         The look-ahead point's distance ahead of the foremost axle [m] (0: none).
     orders : tuple of int or None
         With `lead`: the Pade order of each corner's delay (None: `order` for all).
+
+    Returns
+    -------
+    DesignModel
+        The augmented model (delay states named `<road state>_pade<k>`).
     """
     if order <= 0 or (lead <= 0 and all(o == 0 for o in offsets)):
         return road_augmented(vehicle, road, speed, road_states, road_noises)

@@ -116,7 +116,22 @@ class FullCarParams(Params):
 
 
 def from_half_car(p: HalfCarParams, roll_inertia: float, track: float) -> FullCarParams:
-    """The full car whose two sides are the half car `p` (so its body is twice the half car's), track `t` [m]."""
+    """The full car whose two sides are the half car `p` (so its body is twice the half car's).
+
+    Parameters
+    ----------
+    p : HalfCarParams
+        Each side of the car.
+    roll_inertia : float
+        Body roll inertia [kg m^2].
+    track : float
+        Track `t` of both axles [m].
+
+    Returns
+    -------
+    FullCarParams
+        The full car (no anti-roll bars).
+    """
     return FullCarParams(
         sprung_mass=2.0 * p.sprung_mass, pitch_inertia=2.0 * p.pitch_inertia, roll_inertia=roll_inertia,
         unsprung_mass_front=p.unsprung_mass_front, unsprung_mass_rear=p.unsprung_mass_rear, spring_front=p.spring_front,
@@ -162,8 +177,18 @@ def matrices(p: FullCarParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def full_car(p: FullCarParams) -> StateSpace:
-    """State-space full car `dx = A x + B [u; r]`, `y = C x + D [u; r]` (states `STATES`, inputs
-    `FORCES` + `ROADS`, outputs `OUTPUTS`).
+    """State-space full car `dx = A x + B [u; r]`, `y = C x + D [u; r]`.
+
+    Parameters
+    ----------
+    p : FullCarParams
+        The full car's masses [kg], inertias [kg m^2], springs, tyres and anti-roll bars [N/m], dampers [N s/m],
+        axle distances and tracks [m].
+
+    Returns
+    -------
+    StateSpace
+        States `STATES`, inputs `FORCES` + `ROADS` (forces [N], road heights [m]), outputs `OUTPUTS`.
     """
     x_c, y_c, E = _geometry(p)
     M, Cs, K = matrices(p)
@@ -209,6 +234,16 @@ def modal_frequencies(p: FullCarParams) -> dict[str, float]:
 
     Each mode is named by its dominant coordinate (kinetic-energy share): `bounce`, `pitch`, `roll`, and per
     axle `wheel_hop_<axle>` (its wheels in phase) and `axle_tramp_<axle>` (in antiphase).
+
+    Parameters
+    ----------
+    p : FullCarParams
+        The full car.
+
+    Returns
+    -------
+    dict
+        Mode name to frequency [Hz].
     """
     import scipy.linalg as sla
 
@@ -231,7 +266,18 @@ def modal_frequencies(p: FullCarParams) -> dict[str, float]:
 
 
 def static_tyre_loads(p: FullCarParams) -> tuple[float, float]:
-    """Static load of each front and each rear tyre `(ms lr / (2 L) + muf) g`, `(ms lf / (2 L) + mur) g` [N]."""
+    """Static load of each front and each rear tyre.
+
+    Parameters
+    ----------
+    p : FullCarParams
+        The full car.
+
+    Returns
+    -------
+    tuple of float
+        `(ms lr / (2 L) + muf) g` and `(ms lf / (2 L) + mur) g` [N].
+    """
     L = p.wheelbase
     return (
         (p.sprung_mass * p.cg_to_rear / (2 * L) + p.unsprung_mass_front) * G0,
@@ -248,8 +294,19 @@ STATE_MODES = {
 
 
 def vehicle(p: FullCarParams) -> Vehicle:
-    """The full car as a `ridelab.models.vehicle.Vehicle`: four corners (the front pair at 0, the rear pair
-    at the wheelbase; left tracks at `+t/2`, right at `-t/2`).
+    """The full car as a `ridelab.models.vehicle.Vehicle`: four corners.
+
+    The front pair is at 0, the rear pair at the wheelbase; left tracks at `+t/2`, right at `-t/2`.
+
+    Parameters
+    ----------
+    p : FullCarParams
+        The full car.
+
+    Returns
+    -------
+    Vehicle
+        The model with its corners, performance outputs, sensors and names.
     """
     Ff, Fr = static_tyre_loads(p)
     _, y_c, _ = _geometry(p)

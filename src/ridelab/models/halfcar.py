@@ -168,6 +168,8 @@ def half_car(p: HalfCarParams) -> StateSpace:
     Parameters
     ----------
     p : HalfCarParams
+        The half car's masses [kg], pitch inertia [kg m^2], springs and tyres [N/m], dampers [N s/m] and axle
+        distances [m].
 
     Returns
     -------
@@ -232,6 +234,11 @@ def modal_frequencies(p: HalfCarParams) -> dict[str, float]:
     Solves `det(K - w^2 M) = 0` with the tyres grounded and classifies the
     four modes by their dominant coordinate (energy share).
 
+    Parameters
+    ----------
+    p : HalfCarParams
+        The half car.
+
     Returns
     -------
     dict
@@ -260,7 +267,18 @@ G0 = 9.80665
 
 
 def static_tyre_loads(p: HalfCarParams) -> tuple[float, float]:
-    """Static tyre loads `(ms lr/L + muf) g` and `(ms lf/L + mur) g` [N]."""
+    """Static tyre loads of the half car's front and rear tyres.
+
+    Parameters
+    ----------
+    p : HalfCarParams
+        The half car.
+
+    Returns
+    -------
+    tuple of float
+        `(ms lr/L + muf) g` and `(ms lf/L + mur) g` [N].
+    """
     L = p.wheelbase
     return (
         (p.sprung_mass * p.cg_to_rear / L + p.unsprung_mass_front) * G0,
@@ -280,8 +298,19 @@ STATE_MODES = {
 
 
 def vehicle(p: HalfCarParams) -> Vehicle:
-    """The half car as a `ridelab.models.vehicle.Vehicle`: two corners (front at 0, rear at the
-    wheelbase), the paper's performance outputs and sensors (docs/explanation/vehicles.md).
+    """The half car as a `ridelab.models.vehicle.Vehicle` (docs/explanation/vehicles.md).
+
+    Two corners (front at 0, rear at the wheelbase), the paper's performance outputs and sensors.
+
+    Parameters
+    ----------
+    p : HalfCarParams
+        The half car.
+
+    Returns
+    -------
+    Vehicle
+        The model with its corners, performance outputs, sensors and names.
     """
     Ff, Fr = static_tyre_loads(p)
     corners = tuple(

@@ -53,9 +53,10 @@ class NonlinearPlant:
     n_p : int
         Plant state size (the vehicle's, plus `n_c` with actuator lag).
     E, G1, G2 : arrays
-        Substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs ``[u_c (n_c), r (n_c), f_nl (2
-        n_c)]``.
+        Substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs `[u_c (n_c), r (n_c), f_nl (2
+        n_c)]`.
     substeps : int
+        ETD2 substeps per control step.
     force_limit : float
         [N] (inf: none).
     lag : bool
@@ -67,6 +68,7 @@ class NonlinearPlant:
     bump_stiffness : array, shape (n_c,)
         Bump-stop stiffness per corner [N/m].
     lift_off : bool
+        The tyre force never pulls (the tyre leaves the road).
     defl_rows : array, shape (n_c, n_p)
         `delta` of each corner from `p`.
     tyre_rows : array, shape (n_c, n_p)
@@ -172,6 +174,11 @@ def nonlinear_plant(
         Tyre force never pulls.
     substeps : int
         ETD2 substeps per control step.
+
+    Returns
+    -------
+    NonlinearPlant
+        The substep matrices and the limits, as the compiled kernel steps them.
     """
     vehicle = car.system
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)

@@ -64,8 +64,20 @@ class QuarterCarParams(Params):
 
 
 def front_corner(p: HalfCarParams) -> QuarterCarParams:
-    """The front wheel station of a half car as a quarter car: the body share `ms lr / L` (the mass the front
-    axle carries statically) and the front axle's mass, spring, damper and tyre.
+    """The front wheel station of a half car as a quarter car.
+
+    The body share is `ms lr / L` (the mass the front axle carries statically), with the front axle's mass,
+    spring, damper and tyre.
+
+    Parameters
+    ----------
+    p : HalfCarParams
+        The half car.
+
+    Returns
+    -------
+    QuarterCarParams
+        The front corner.
     """
     return QuarterCarParams(
         sprung_mass=p.sprung_mass * p.cg_to_rear / p.wheelbase, unsprung_mass=p.unsprung_mass_front,
@@ -74,7 +86,18 @@ def front_corner(p: HalfCarParams) -> QuarterCarParams:
 
 
 def rear_corner(p: HalfCarParams) -> QuarterCarParams:
-    """The rear wheel station of a half car as a quarter car (body share `ms lf / L`)."""
+    """The rear wheel station of a half car as a quarter car (body share `ms lf / L`).
+
+    Parameters
+    ----------
+    p : HalfCarParams
+        The half car.
+
+    Returns
+    -------
+    QuarterCarParams
+        The rear corner.
+    """
     return QuarterCarParams(
         sprung_mass=p.sprung_mass * p.cg_to_front / p.wheelbase, unsprung_mass=p.unsprung_mass_rear,
         spring=p.spring_rear, damper=p.damper_rear, tyre=p.tyre_rear,
@@ -90,8 +113,17 @@ PRESETS: dict[str, QuarterCarParams] = {
 
 
 def quarter_car(p: QuarterCarParams) -> StateSpace:
-    """State-space quarter car `dx = A x + B [u; q]`, `y = C x + D [u; q]` (states `STATES`, inputs
-    `INPUTS`, outputs `OUTPUTS`).
+    """State-space quarter car `dx = A x + B [u; q]`, `y = C x + D [u; q]`.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        The quarter car's masses [kg], spring and tyre [N/m] and damper [N s/m].
+
+    Returns
+    -------
+    StateSpace
+        States `STATES`, inputs `INPUTS` (force [N], road height [m]), outputs `OUTPUTS`.
     """
     ms, mu, ks, cs, kt = p.sprung_mass, p.unsprung_mass, p.spring, p.damper, p.tyre
     A = np.array(
@@ -110,11 +142,21 @@ def quarter_car(p: QuarterCarParams) -> StateSpace:
 
 
 def modal_frequencies(p: QuarterCarParams) -> dict[str, float]:
-    """Undamped natural frequencies of the passive quarter car [Hz]: `{"bounce", "wheel_hop"}`.
+    """Undamped natural frequencies of the passive quarter car [Hz].
 
     The roots of `det(K - w^2 M) = 0` with `M = diag(mu, ms)`,
     `K = [[ks + kt, -ks], [-ks, ks]]`:
     `w^2 = (b -+ sqrt(b^2 - 4 ks kt / (ms mu))) / 2`, `b = ks/ms + (ks + kt)/mu`.
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        The quarter car.
+
+    Returns
+    -------
+    dict
+        `{"bounce", "wheel_hop"}` [Hz].
     """
     ms, mu, ks, kt = p.sprung_mass, p.unsprung_mass, p.spring, p.tyre
     b = ks / ms + (ks + kt) / mu
@@ -129,7 +171,18 @@ STATE_MODES = {"zu": "wheel hop", "dzu": "wheel hop", "zs": "body bounce", "dzs"
 
 
 def vehicle(p: QuarterCarParams) -> Vehicle:
-    """The quarter car as a `ridelab.models.vehicle.Vehicle`: one wheel station (`"wheel"`)."""
+    """The quarter car as a `ridelab.models.vehicle.Vehicle`: one wheel station (`"wheel"`).
+
+    Parameters
+    ----------
+    p : QuarterCarParams
+        The quarter car.
+
+    Returns
+    -------
+    Vehicle
+        The model with its corner, performance outputs, sensors and names.
+    """
     load = (p.sprung_mass + p.unsprung_mass) * G0
     corner = Corner(name="wheel", force="force", road="road", suspension="susp", tyre="tyre", tyre_stiffness=p.tyre,
                     static_load=load, road_offset=0.0, body_velocity="body_vel", wheel_velocity="wheel_vel",

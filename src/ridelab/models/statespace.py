@@ -39,9 +39,13 @@ class StateSpace:
     Parameters
     ----------
     A : array, shape (n_states, n_states)
+        State matrix [1/s].
     B : array, shape (n_states, n_inputs)
+        Input matrix.
     C : array, shape (n_outputs, n_states)
+        Output matrix.
     D : array, shape (n_outputs, n_inputs)
+        Feedthrough matrix.
     states, inputs, outputs : tuple of str
         Names, in the order of the matrix rows/columns.
     forces : tuple of str
@@ -102,11 +106,28 @@ def to_control(
     A: Array, B: Array, C: Array, D: Array, states: Sequence[str], inputs: Sequence[str], outputs: Sequence[str],
     dt: float | None, name: str | None = None,
 ) -> Any:
-    """A python-control `StateSpace` with signal names (`dt` [s]: discrete; None: continuous).
+    """A python-control `StateSpace` with signal names.
+
+    Parameters
+    ----------
+    A, B, C, D : array
+        The model's matrices (shapes (n, n), (n, m), (p, n), (p, m)).
+    states, inputs, outputs : sequence of str
+        Names of the n states, m inputs and p outputs.
+    dt : float or None
+        Sample period [s] of a discrete model; None: continuous.
+    name : str or None
+        The system's name.
+
+    Returns
+    -------
+    control.StateSpace
+        The same model as python-control sees it.
 
     Raises
     ------
-    ImportError — python-control is not installed (`pip install control`)
+    ImportError
+        python-control is not installed (`pip install control`).
     """
     try:
         import control
@@ -136,8 +157,14 @@ def select(
     Parameters
     ----------
     sys : StateSpace
+        The model.
     inputs, outputs : sequence of str, optional
         Names to keep, in the order wanted; `None` keeps all.
+
+    Returns
+    -------
+    StateSpace
+        The sub-model (its `forces` and `roads` those of the kept inputs).
     """
     iu = sys.input_index(inputs) if inputs is not None else list(range(len(sys.inputs)))
     iy = sys.output_index(outputs) if outputs is not None else list(range(len(sys.outputs)))
@@ -164,14 +191,18 @@ def zoh(A: Array, B: Array, dt: float) -> tuple[Array, Array]:
     Parameters
     ----------
     A : array, shape (n, n)
+        Continuous state matrix [1/s].
     B : array, shape (n, m)
+        Continuous input matrix.
     dt : float
         Sample period [s].
 
     Returns
     -------
     Ad : array, shape (n, n)
+        Discrete state matrix.
     Bd : array, shape (n, m)
+        Discrete input matrix of an input held over the step.
     """
     n, m = B.shape
     M = np.zeros((n + m, n + m))
@@ -197,6 +228,7 @@ def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     Parameters
     ----------
     A : array, shape (n, n)
+        Continuous state matrix [1/s].
     Qc : array, shape (n, n)
         Continuous noise intensity (two-sided).
     dt : float
@@ -205,7 +237,9 @@ def van_loan(A: Array, Qc: Array, dt: float) -> tuple[Array, Array]:
     Returns
     -------
     Ad : array, shape (n, n)
-    Qd : array, shape (n, n), symmetric positive semi-definite
+        Discrete state matrix `e^{A dt}`.
+    Qd : array, shape (n, n)
+        Discrete process-noise covariance per step, symmetric positive semi-definite.
     """
     n = A.shape[0]
     M = np.zeros((2 * n, 2 * n))
@@ -238,8 +272,21 @@ def resolvent_apply(C: Array, modal: tuple[Array, Array, Array], z: Array, X: Ar
 
 
 def stationary_covariance(A: Array, Q: Array) -> Array:
-    """Stationary covariance `X = A X A' + Q` of a stable discrete system driven by white noise of covariance `Q`
-    per step (scipy's discrete Lyapunov solver), symmetrised; shape (n, n).
+    """Stationary covariance of a stable discrete system driven by white noise.
+
+    Solves `X = A X A' + Q` with scipy's discrete Lyapunov solver and symmetrises the result.
+
+    Parameters
+    ----------
+    A : array, shape (n, n)
+        Discrete state matrix (all eigenvalues inside the unit circle).
+    Q : array, shape (n, n)
+        Noise covariance per step.
+
+    Returns
+    -------
+    array, shape (n, n)
+        The stationary state covariance `X`.
     """
     import scipy.linalg as sla
 

@@ -34,8 +34,9 @@ __all__ = ["Params", "Corner", "Vehicle"]
 
 
 class Params:
-    """What every vehicle model's parameter dataclass shares: each value finite and positive (`>= 0` for the keys
-    starting with one of `MAY_BE_ZERO`, e.g. dampers), and its scenario-key form.
+    """What every vehicle model's parameter dataclass shares: validation and the scenario-key form.
+
+    Each value is finite and positive (`>= 0` for the keys starting with one of `MAY_BE_ZERO`, e.g. dampers).
     """
 
     MAY_BE_ZERO: ClassVar[tuple[str, ...]] = ("damper",)
