@@ -114,6 +114,11 @@ def weighted_signal(x: Array, dt: float, name: str) -> Array:
         Sample period [s].
     name : str
         Weighting name.
+
+    Returns
+    -------
+    array, shape (n,)
+        The weighted acceleration [m/s^2 or rad/s^2].
     """
     n = x.size
     nfft = 2 * n
@@ -132,7 +137,18 @@ def _bin_gains(name: str, nfft: int, dt: float) -> Array:
 
 
 def comfort_class(a_w: float) -> str:
-    """ISO 2631-1 Annex C reaction for a weighted RMS acceleration `a_w` [m/s^2]."""
+    """ISO 2631-1 Annex C reaction for a weighted RMS acceleration.
+
+    Parameters
+    ----------
+    a_w : float
+        Frequency-weighted RMS acceleration [m/s^2].
+
+    Returns
+    -------
+    str
+        The likely reaction, from "not uncomfortable" to "extremely uncomfortable".
+    """
     label = COMFORT_CLASSES[0][1]
     for lower, name in COMFORT_CLASSES:
         if a_w >= lower:
@@ -198,8 +214,21 @@ class Comfort:
 
 
 def total_value(a_w: float, a_w_pitch: float | None, a_w_roll: float | None) -> float:
-    """Vibration total value `sqrt(a_w^2 + (k_p a_w_pitch)^2 + (k_r a_w_roll)^2)` [m/s^2] (ISO 2631-1:1997 eq. 10;
-    an axis the vehicle does not have counts 0).
+    """Vibration total value `sqrt(a_w^2 + (k_p a_w_pitch)^2 + (k_r a_w_roll)^2)` (ISO 2631-1:1997 eq. 10).
+
+    Parameters
+    ----------
+    a_w : float
+        Weighted vertical RMS acceleration (W_k) [m/s^2].
+    a_w_pitch : float or None
+        Weighted pitch RMS acceleration (W_e) [rad/s^2]; None: the vehicle has no pitch (counts 0).
+    a_w_roll : float or None
+        Weighted roll RMS acceleration (W_e) [rad/s^2]; None: the vehicle has no roll (counts 0).
+
+    Returns
+    -------
+    float
+        The total value [m/s^2].
     """
     return float(np.sqrt(a_w**2 + (K_PITCH * (a_w_pitch or 0.0)) ** 2 + (K_ROLL * (a_w_roll or 0.0)) ** 2))
 
@@ -245,16 +274,23 @@ MTVV_TAU = 1.0
 
 
 def mtvv(a_w_t: Array, dt: float, tau: float = MTVV_TAU) -> float | None:
-    """Maximum transient vibration value `max_t0 sqrt(1/tau int_{t0-tau}^{t0} a_w(t)^2 dt)` [m/s^2]
-    (ISO 2631-1:1997 eqs. (4)-(5), linear integration over the last `tau` seconds), or None for a record shorter
-    than `tau`.
+    """Maximum transient vibration value `max_t0 sqrt(1/tau int_{t0-tau}^{t0} a_w(t)^2 dt)`.
+
+    ISO 2631-1:1997 eqs. (4)-(5), linear integration over the last `tau` seconds.
 
     Parameters
     ----------
     a_w_t : array, shape (n,)
         Frequency-weighted acceleration [m/s^2].
     dt : float
-        [s]; tau : float — [s].
+        Sample period [s].
+    tau : float
+        Integration time [s].
+
+    Returns
+    -------
+    float or None
+        The MTVV [m/s^2], or None for a record shorter than `tau`.
     """
     m = round(tau / dt)
     if a_w_t.size < m or m < 1:
@@ -268,6 +304,22 @@ def comfort_from_rms(a_w: float, a_w_pitch: float | None, duration: float, a_w_r
 
     The VDV is its expectation over `duration` seconds,
     `(3 a_w^4 duration)^(1/4)` (`E[a^4] = 3 sigma^4`); no crest factor.
+
+    Parameters
+    ----------
+    a_w : float
+        Weighted vertical RMS acceleration [m/s^2].
+    a_w_pitch : float or None
+        Weighted pitch RMS acceleration [rad/s^2] (None: no pitch).
+    duration : float
+        Exposure for the VDV [s].
+    a_w_roll : float or None
+        Weighted roll RMS acceleration [rad/s^2] (None: no roll).
+
+    Returns
+    -------
+    Comfort
+        `a_w`, the total value, the expected VDV and the Annex C class (no MTVV or crest factor).
     """
     return Comfort(
         a_w=a_w,

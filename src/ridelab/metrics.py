@@ -46,13 +46,44 @@ def rms(x: Array, start: int = 0) -> float:
 
 
 def rms_table(tr: Trajectory, start: int, signals: Sequence[str]) -> dict[str, float]:
-    """RMS of each named signal from `start` on [signal units]."""
+    """RMS of each named signal from `start` on.
+
+    Parameters
+    ----------
+    tr : Trajectory
+        A recorded run.
+    start : int
+        First sample of the statistics (after the discard).
+    signals : sequence of str
+        The outputs to evaluate.
+
+    Returns
+    -------
+    dict of str to float
+        RMS per signal [signal units].
+    """
     return {s: rms(tr.signals[s], start) for s in signals}
 
 
 def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], signals: Sequence[str]) -> dict[str, float]:
-    """Change `100 (rms / rms_passive - 1)` [%] of each signal; NaN (`null` in `metrics.json`) where the passive
-    RMS is zero (a full car's roll on identical tracks: there is no change to speak of).
+    """Change `100 (rms / rms_passive - 1)` [%] of each signal.
+
+    NaN (`null` in `metrics.json`) where the passive RMS is zero (a full car's roll on identical tracks: there is
+    no change to speak of).
+
+    Parameters
+    ----------
+    rms_c : mapping of str to float
+        A controller's RMS per signal.
+    rms_passive : mapping of str to float
+        The passive suspension's RMS per signal.
+    signals : sequence of str
+        The signals compared.
+
+    Returns
+    -------
+    dict of str to float
+        The change per signal [%].
     """
     return {s: 100.0 * (rms_c[s] / rms_passive[s] - 1.0) if rms_passive[s] > 0 else float("nan") for s in signals}
 
@@ -60,8 +91,23 @@ def change_pct(rms_c: Mapping[str, float], rms_passive: Mapping[str, float], sig
 def estimation_errors_predicted(
     kf: KalmanDesign, design: StateSpace, accelerations: Mapping[str, str], P_filt: Array | None = None
 ) -> dict[str, float]:
-    """The filter's predicted std of each design state and acceleration (no simulation); `accelerations`: the
-    vehicle's acceleration estimates by name, to the output they equal.
+    """The filter's predicted std of each design state and acceleration (no simulation).
+
+    Parameters
+    ----------
+    kf : KalmanDesign
+        The filter.
+    design : StateSpace
+        The design model (for the acceleration rows).
+    accelerations : mapping of str to str
+        The vehicle's acceleration estimates by name, to the output they equal.
+    P_filt : array, shape (n, n), optional
+        Covariance to use (default the steady filtered one).
+
+    Returns
+    -------
+    dict of str to float
+        Predicted std per state and acceleration [state units].
     """
     P = kf.P_filt if P_filt is None else P_filt
     # (a state known exactly, e.g. a modelled actuator force, has P_jj = 0 up to rounding: -3e-30 is 0)
@@ -92,6 +138,7 @@ def estimation_errors(
     tr : Trajectory
         An `lqg` run (`x_est` set).
     kf : KalmanDesign
+        The filter that produced the estimates.
     design : StateSpace
         The design model (for the acceleration rows).
     accelerations : mapping of str to str
@@ -137,7 +184,8 @@ def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> di
 
     Returns
     -------
-    dict — `dlc_<corner>`, `lift_off_probability_<corner>`, `static_load_<corner>` [N]
+    dict of str to float
+        `dlc_<corner>` [-], `lift_off_probability_<corner>` [-], `static_load_<corner>` [N].
     """
     dlc = {c.name: c.tyre_stiffness * rms_tyre[c.tyre] / c.static_load for c in corners}
     return {
@@ -148,7 +196,20 @@ def road_holding(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> di
 
 
 def worst_dlc(corners: Sequence[Corner], rms_tyre: Mapping[str, float]) -> float:
-    """The largest dynamic load coefficient of the wheel stations (see `road_holding`)."""
+    """The largest dynamic load coefficient of the wheel stations (see `road_holding`).
+
+    Parameters
+    ----------
+    corners : sequence of Corner
+        The vehicle's wheel stations.
+    rms_tyre : mapping of str to float
+        RMS tyre deflection [m] by each corner's tyre output.
+
+    Returns
+    -------
+    float
+        The worst DLC [-].
+    """
     return max(c.tyre_stiffness * rms_tyre[c.tyre] / c.static_load for c in corners)
 
 
@@ -162,9 +223,21 @@ def _normal_cdf(x: float) -> float:
 def working_space(
     corners: Sequence[Corner], rms_susp: Mapping[str, float], peaks: Mapping[str, float] | None = None
 ) -> dict[str, float]:
-    """Suspension working space per wheel station: 3 sigma of the deflection and, from a record, the peak [m].
+    """Suspension working space per wheel station: 3 sigma of the deflection and, from a record, the peak.
 
-    `rms_susp` (and `peaks`): by each corner's suspension output; keys `three_sigma_<corner>`, `peak_<corner>`.
+    Parameters
+    ----------
+    corners : sequence of Corner
+        The vehicle's wheel stations.
+    rms_susp : mapping of str to float
+        RMS suspension deflection [m] by each corner's suspension output.
+    peaks : mapping of str to float, optional
+        Peak deflection [m] by the same outputs (from a record).
+
+    Returns
+    -------
+    dict of str to float
+        `three_sigma_<corner>` and `peak_<corner>` [m].
     """
     out = {f"three_sigma_{c.name}": 3.0 * rms_susp[c.suspension] for c in corners}
     if peaks is not None:
@@ -177,6 +250,16 @@ def strict_json(obj: Any) -> Any:
 
     An infinite value (a margin without a crossing) is flagged by a sibling
     key `"<key>_infinite": true` (for a list holding one, on the list's key).
+
+    Parameters
+    ----------
+    obj : object
+        Nested dicts, lists, tuples, numbers, numpy scalars and arrays, strings.
+
+    Returns
+    -------
+    object
+        The same structure of plain Python values, safe for `json.dumps(..., allow_nan=False)`.
     """
     if isinstance(obj, dict):
         out: dict[str, Any] = {}
@@ -195,12 +278,12 @@ def strict_json(obj: Any) -> Any:
 
 
 def welch_psd(x: Array, dt: float, segment_s: float) -> tuple[Array, Array]:
-    """One-sided PSD estimate by Welch's method: Hann segments of `segment_s` [s] overlapping by half, no
-    detrending, averaged periodograms.
+    """One-sided PSD estimate by Welch's method: Hann segments overlapping by half, averaged periodograms.
 
-    `G(f_j) = 2 dt / (sum w^2) * mean_s |sum_k w_k x_{s,k} e^{-2 pi i j k / N}|^2` (the ends `j = 0` and, for
-    an even `N`, `j = N/2` not doubled); Welch, IEEE Trans. Audio Electroacoust. 15(2), 1967. The same estimate
-    as `scipy.signal.welch(x, fs=1/dt, nperseg=N, detrend=False)` (tested), without loading scipy.signal (~0.5 s).
+    No detrending. `G(f_j) = 2 dt / (sum w^2) * mean_s |sum_k w_k x_{s,k} e^{-2 pi i j k / N}|^2` (the ends
+    `j = 0` and, for an even `N`, `j = N/2` not doubled); Welch, IEEE Trans. Audio Electroacoust. 15(2), 1967.
+    The same estimate as `scipy.signal.welch(x, fs=1/dt, nperseg=N, detrend=False)` (tested), without loading
+    scipy.signal (~0.5 s).
 
     Parameters
     ----------
@@ -214,9 +297,9 @@ def welch_psd(x: Array, dt: float, segment_s: float) -> tuple[Array, Array]:
     Returns
     -------
     f : array, shape (N // 2 + 1,)
-        [Hz].
+        Frequencies [Hz].
     G : array, shape (N // 2 + 1,)
-        [unit^2/Hz].
+        PSD [unit^2/Hz].
     """
     x = np.asarray(x, dtype=float)
     N = min(x.size, round(segment_s / dt))

@@ -49,11 +49,25 @@ _KINDS = {"none": OPEN_LOOP, "state": FULL_STATE, "estimate": ESTIMATED}
 
 
 def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
-    """The road's exact increment of the vehicle state over each control step, shape (n_steps, n).
+    """The road's exact increment of the vehicle state over each control step.
 
     Continuous road: the path integrals of `road.drive` summed over the
     integration steps of one control step (`sum_i e^{A h (m-1-i)} inc[k m + i]`);
     held road (`road.drive is None`): `Gr r[k]` of the ZOH vehicle.
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The vehicle (inputs forces + road heights).
+    road : WheelInputs
+        The road under the wheels.
+    dt : float
+        Control step [s].
+
+    Returns
+    -------
+    array, shape (n_steps, n)
+        The increments.
     """
     ir = vehicle.input_index(vehicle.roads)
     n_steps = road.t.shape[0]
@@ -77,14 +91,42 @@ def step_increments(vehicle: StateSpace, road: WheelInputs, dt: float) -> Array:
 
 
 def sensor_noise(ctrl: ControllerDesign, noise: Mapping[str, Array] | None, n_steps: int) -> Array:
-    """The noise on a controller's sensors, shape (n_steps, n_sensors): unit noise per sensor name times its std."""
+    """The noise on a controller's sensors: unit noise per sensor name times its std.
+
+    Parameters
+    ----------
+    ctrl : ControllerDesign
+        The controller (its sensors and their noise std).
+    noise : mapping of str to array, or None
+        Unit noise per sensor name, shape (n_steps,) (None: zeros).
+    n_steps : int
+        Number of steps.
+
+    Returns
+    -------
+    array, shape (n_steps, n_sensors)
+        The noise in the sensors' units.
+    """
     kf = ctrl.kalman
     return add_sensor_noise(np.zeros((n_steps, 0 if kf is None else len(kf.sensors))), ctrl, noise)
 
 
 def add_sensor_noise(d: Array, ctrl: ControllerDesign, noise: Mapping[str, Array] | None) -> Array:
-    """`d` (n_steps, n_sensors) plus the noise on the controller's sensors (unit noise per sensor name times its
-    std), in place; returns `d`.
+    """Add the noise on the controller's sensors to `d`, in place.
+
+    Parameters
+    ----------
+    d : array, shape (n_steps, n_sensors)
+        Noise-free measurements.
+    ctrl : ControllerDesign
+        The controller (its sensors and their noise std).
+    noise : mapping of str to array, or None
+        Unit noise per sensor name, shape (n_steps,) (None: nothing added).
+
+    Returns
+    -------
+    array, shape (n_steps, n_sensors)
+        `d` itself, with the noise added.
     """
     kf = ctrl.kalman
     if kf is None or noise is None:
@@ -170,11 +212,24 @@ def linear_batch(
 
 def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
               outputs: PlantRecords) -> None:  # fmt: skip
-    """Run the loop over a batch (batch axis last), one chunk of realisations per core: the fixed recursion
-    (`ridelab.linear_kernel.linear_steps`) where the loop is one from its first step, else the general
-    `ridelab.kernel.plant_loop` and, from the step it becomes one, the fixed recursion.
+    """Run the loop over a batch (batch axis last), one chunk of realisations per core.
 
-    The kernels release the GIL; each thread writes its own columns of `outputs`.
+    The fixed recursion (`ridelab.linear_kernel.linear_steps`) runs where the loop is one from its first step,
+    else the general `ridelab.kernel.plant_loop` and, from the step it becomes one, the fixed recursion. The
+    kernels release the GIL; each thread writes its own columns of `outputs`.
+
+    Parameters
+    ----------
+    feedback : int
+        How the law is fed: `OPEN_LOOP`, `FULL_STATE` or `ESTIMATED`.
+    plant : PlantArrays
+        The truth plant's arrays.
+    inputs : PlantInputs
+        Road, noise and fault inputs of every realisation (batch axis last).
+    ctrl : ControllerArrays
+        The controller's arrays.
+    outputs : PlantRecords
+        Preallocated records, written in place.
     """
     R = inputs.p0.shape[-1]
     n_workers = max(1, min(R // 8 if R >= 16 else 1, os.cpu_count() or 1))
@@ -278,7 +333,20 @@ class Trajectory:
 
 
 def static_state(vehicle: StateSpace, r0: Array) -> Array:
-    """Equilibrium `x = -A^-1 Br r0` of the vehicle resting on road heights `r0`."""
+    """Equilibrium `x = -A^-1 Br r0` of the vehicle resting on road heights `r0`.
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The vehicle (inputs forces + road heights).
+    r0 : array, shape (n_roads,)
+        Road heights under the tyres [m].
+
+    Returns
+    -------
+    array, shape (n,)
+        The static state.
+    """
     Br = vehicle.B[:, vehicle.input_index(vehicle.roads)]
     return np.asarray(-np.linalg.solve(vehicle.A, Br @ r0), dtype=float)
 
@@ -376,12 +444,12 @@ class Events:
         Steps whose `P(k|k)` had to be repaired.
     rejected_pct : float
         Share of sensor samples kept out of the update [%] (lqg).
-    qp : dict or None
-        A predictive law's solves (`qp_events`; `metrics.json` has them beside the rest).
     per_corner : dict
         The counts per corner (`bump_stop_contacts_<corner>`, `lift_off_events_<corner>`,
         `airborne_s_<corner>`; the half car's corners are its axles). `metrics.json` has them under
         `events.per_corner` and, as before, `events.per_axle` (docs/reference/outputs.md: nothing renamed).
+    qp : dict or None
+        A predictive law's solves (`qp_events`; `metrics.json` has them beside the rest).
     """
 
     saturation_pct: float
@@ -522,7 +590,22 @@ def _linear_arrays(Phi: Array, Gu: Array) -> PlantArrays:
 
 
 def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> KernelPlant:
-    """The linear truth `x[k+1] = Phi x + Gu u + e[k]` (exact ZOH step, the road's increment `e`) for the kernel."""
+    """The linear truth `x[k+1] = Phi x + Gu u + e[k]` for the compiled kernel (exact ZOH step, the road's increment `e`).
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The truth vehicle (inputs forces + road heights).
+    road : WheelInputs
+        The road under the wheels (continuous or held).
+    dt : float
+        Control step [s].
+
+    Returns
+    -------
+    KernelPlant
+        The plant's arrays and the road's increments per step.
+    """
     iu = vehicle.input_index(vehicle.forces)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     r = road.r
@@ -535,7 +618,22 @@ def linear_kernel_plant(vehicle: StateSpace, road: WheelInputs, dt: float) -> Ke
 
 
 def nonlinear_kernel_plant(plant: NonlinearPlant, road: WheelInputs, dt: float) -> KernelPlant:
-    """The nonlinear plant (ETD2 substeps, limits) for the kernel."""
+    """The nonlinear plant (ETD2 substeps, limits) for the compiled kernel.
+
+    Parameters
+    ----------
+    plant : NonlinearPlant
+        From `ridelab.models.nonlinear.nonlinear_plant`.
+    road : WheelInputs
+        With a drive of step `dt / plant.substeps` (continuous road) or none (held).
+    dt : float
+        Control step [s].
+
+    Returns
+    -------
+    KernelPlant
+        The plant's arrays and the road's inputs per substep.
+    """
     v = plant.vehicle
     r = road.r
     nc = plant.n_corners
@@ -748,11 +846,14 @@ def simulate_plant(
         From `ridelab.models.nonlinear.nonlinear_plant`.
     road : WheelInputs
         With a drive of step `dt / plant.substeps` (continuous road) or none (held).
-    dt : float [s]
+    dt : float
+        Control step [s].
     controllers : sequence of ControllerDesign
-    noise : mapping of sensor name to unit noise, shape (n_steps,), or None
-    faults : mapping of controller name to FaultSamples (on its sensors), or None
-        Healthy sensors.
+        The designs to run, each on the same road and noise.
+    noise : mapping of str to array, or None
+        Unit noise per sensor name, shape (n_steps,) (None: noise-free sensors).
+    faults : mapping of str to FaultSamples, or None
+        Per controller name, the faults on its sensors (None: healthy sensors).
     signals : sequence of str
         Outputs to record.
     start : int
@@ -761,8 +862,13 @@ def simulate_plant(
         Innovation gate on `nu_j^2 / S_jj` (inf: no gating).
     partial : bool
         Update with the rows present (else skip the update when any is missing).
-    ahead : mapping of controller name to array, shape (n_steps,), or None
-        The road a look-ahead sensor reads.
+    ahead : mapping of str to array, or None
+        Per controller name, the road a look-ahead sensor reads, shape (n_steps,).
+
+    Returns
+    -------
+    dict of str to tuple of (Trajectory, Events)
+        Per controller name, its trajectory and its events.
     """
     v = plant.vehicle
     iu, ir = v.input_index(v.forces), v.input_index(v.roads)
