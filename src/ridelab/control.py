@@ -41,6 +41,7 @@ class LqrDesign:
     Q, R, N : arrays
         The weights actually used.
     states, inputs : tuple of str
+        Names of the states and the forces, in the order of `K`'s columns and rows.
     poles : array, shape (n_states,)
         Closed-loop eigenvalues of `A - B K` [1/s].
     """
@@ -64,6 +65,17 @@ def describe_mode(v: Array, states: tuple[str, ...]) -> str:
 
 def check_stabilisable(A: Array, B: Array, states: tuple[str, ...], tol: float = 1e-9) -> None:
     """PBH test: every mode with `Re(lambda) >= 0` must be reachable.
+
+    Parameters
+    ----------
+    A : array, shape (n, n)
+        State matrix [1/s].
+    B : array, shape (n, m)
+        Input matrix of the forces.
+    states : tuple of str
+        State names (for the message).
+    tol : float
+        Relative tolerance of the rank test.
 
     Raises
     ------
@@ -144,7 +156,20 @@ def lqr(
 
 
 def care_residual(sys: StateSpace, d: LqrDesign) -> float:
-    """Relative residual of the CARE with cross term (0 for an exact solution)."""
+    """Relative residual of the CARE with cross term (0 for an exact solution).
+
+    Parameters
+    ----------
+    sys : StateSpace
+        The model the gain was designed on.
+    d : LqrDesign
+        The design.
+
+    Returns
+    -------
+    float
+        `max|X| / max|P|` with `X = A'P + PA - (PB + N) R^-1 (PB + N)' + Q`.
+    """
     A, B, P, Q, R, N = sys.A, sys.B, d.P, d.Q, d.R, d.N
     PBN = P @ B + N
     res = A.T @ P + P @ A - PBN @ np.linalg.solve(R, PBN.T) + Q
@@ -269,9 +294,30 @@ def discrete_lqr_gain(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array) -> 
 
 
 def dare_residual(Ad: Array, Bd: Array, Qd: Array, Rd: Array, Nd: Array, P: Array) -> float:
-    """Relative residual `max|X| / max|P|` of the control DARE with cross term (0 for an exact solution),
-    `X = Ad' P Ad - P - (Ad' P Bd + Nd)(Rd + Bd' P Bd)^-1 (Ad' P Bd + Nd)' + Qd`; the filter DARE is this one on the
-    dual pair `(Ad', Cy')` with no cross term (`ridelab.estimation.dare_residual`).
+    """Relative residual `max|X| / max|P|` of the control DARE with cross term (0 for an exact solution).
+
+    `X = Ad' P Ad - P - (Ad' P Bd + Nd)(Rd + Bd' P Bd)^-1 (Ad' P Bd + Nd)' + Qd`; the filter DARE is this one on
+    the dual pair `(Ad', Cy')` with no cross term (`ridelab.estimation.dare_residual`).
+
+    Parameters
+    ----------
+    Ad : array, shape (n, n)
+        Discrete state matrix.
+    Bd : array, shape (n, m)
+        Discrete input matrix.
+    Qd : array, shape (n, n)
+        Sampled state weight.
+    Rd : array, shape (m, m)
+        Sampled input weight.
+    Nd : array, shape (n, m)
+        Sampled cross weight.
+    P : array, shape (n, n)
+        The solution to check.
+
+    Returns
+    -------
+    float
+        The relative residual.
     """
     S = Ad.T @ P @ Bd + Nd
     X = Ad.T @ P @ Ad - P - S @ np.linalg.solve(Rd + Bd.T @ P @ Bd, S.T) + Qd

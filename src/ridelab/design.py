@@ -55,6 +55,7 @@ class Design:
     Parameters
     ----------
     scenario : Scenario
+        The validated scenario.
     vehicle : Vehicle
         The vehicle model (its corners, performance outputs, sensors, modes).
     system : StateSpace
@@ -63,8 +64,9 @@ class Design:
         The linear truth: the vehicle behind the actuators of `[plant] actuator_bandwidth_hz` if set (inputs force
         commands + road heights), else the vehicle.
     road : RoadSpec
+        The scenario's random road.
     speed : float
-        [m/s].
+        Vehicle speed [m/s].
     model : DesignModel
         Road-augmented design model.
     lqr : LqrDesign
@@ -166,7 +168,20 @@ class Design:
 
 
 def performance_weights(car: Vehicle, lq: Any) -> dict[str, float]:
-    """The weights of a resolved `[lqr]` section on the vehicle's performance outputs, in weight order."""
+    """The weights of a resolved `[lqr]` section on the vehicle's performance outputs, in weight order.
+
+    Parameters
+    ----------
+    car : Vehicle
+        The vehicle (its performance outputs and default weights).
+    lq : LqrSection
+        The resolved `[lqr]` keys (a controller's own over the scenario's).
+
+    Returns
+    -------
+    dict of str to float
+        Weight per performance output [1/unit^2].
+    """
     w = lq.weights()
     return {k: float(w[k]) for k in car.performance}
 

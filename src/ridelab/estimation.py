@@ -46,13 +46,15 @@ class DiscreteDesign:
     Parameters
     ----------
     Ad : array, shape (n, n)
+        State transition over one step.
     Bd : array, shape (n, n_forces)
         Zero-order hold on the forces.
     Qd : array, shape (n, n)
         Process noise covariance per step (Van Loan).
     dt : float
-        [s].
+        Sample period [s].
     states, inputs : tuple of str
+        Names of the design states and the forces.
     road_model : str
         `"continuous"` or `"held"` (see `discretise`).
     road_states : tuple of str
@@ -77,7 +79,7 @@ ROAD_MODELS = ("continuous", "held")
 
 
 def discretise(model: DesignModel, dt: float, road_model: str = "continuous") -> DiscreteDesign:
-    """Discretise the design model exactly with step `dt` [s].
+    """Discretise the design model exactly with step `dt`.
 
     `"continuous"` (docs/explanation/method.md#kalman-filter): zero-order hold on the forces, Van Loan for the
     road's white noise on the whole augmented model, so the road moves
@@ -85,6 +87,20 @@ def discretise(model: DesignModel, dt: float, road_model: str = "continuous") ->
     step like the forces — the vehicle block is `[Phi, Gr]` of the ZOH
     vehicle and only the road states carry noise (their exact AR(1)
     transition); this is the truth plant of docs/explanation/method.md#truth-plant exactly.
+
+    Parameters
+    ----------
+    model : DesignModel
+        The road-augmented design model.
+    dt : float
+        Sample period [s].
+    road_model : str
+        `"continuous"` or `"held"`.
+
+    Returns
+    -------
+    DiscreteDesign
+        `Ad`, `Bd`, `Qd` and the names.
     """
     sys = model.sys
     iu = sys.input_index(sys.forces)
@@ -120,6 +136,7 @@ class KalmanDesign:
     Parameters
     ----------
     model : DiscreteDesign
+        The discrete design model.
     Cy : array, shape (n_sensors, n)
         Sensor rows on the design state.
     Dy : array, shape (n_sensors, n_forces)
@@ -133,6 +150,7 @@ class KalmanDesign:
     P_filt : array, shape (n, n)
         Steady `P(k|k)` (Joseph form).
     sensors : tuple of str
+        The sensor names, in measurement order.
     noise_std : tuple of float
         Sensor noise standard deviations [sensor units].
     """
@@ -156,6 +174,19 @@ class KalmanDesign:
 def check_detectable(Ad: Array, Cy: Array, states: tuple[str, ...], sensors: Sequence[str], tol: float = 1e-9) -> None:
     """PBH test: every mode with `|lambda| >= 1` must be seen by a sensor.
 
+    Parameters
+    ----------
+    Ad : array, shape (n, n)
+        State transition over one step.
+    Cy : array, shape (m, n)
+        Sensor rows.
+    states : tuple of str
+        State names (for the message).
+    sensors : sequence of str
+        Sensor names (for the message).
+    tol : float
+        Relative tolerance of the rank test.
+
     Raises
     ------
     DesignError
@@ -177,7 +208,24 @@ def check_detectable(Ad: Array, Cy: Array, states: tuple[str, ...], sensors: Seq
 
 
 def joseph(P_pred: Array, L: Array, Cy: Array, Rv: Array) -> Array:
-    """Joseph-form update `(I - L C) P (I - L C)' + L R L'`, symmetrised."""
+    """Joseph-form update `(I - L C) P (I - L C)' + L R L'`, symmetrised.
+
+    Parameters
+    ----------
+    P_pred : array, shape (n, n)
+        Prior covariance `P(k|k-1)`.
+    L : array, shape (n, m)
+        Update gain.
+    Cy : array, shape (m, n)
+        Sensor rows.
+    Rv : array, shape (m, m)
+        Sensor noise covariance.
+
+    Returns
+    -------
+    array, shape (n, n)
+        Posterior covariance `P(k|k)` (positive semi-definite for any gain).
+    """
     IKC = np.eye(P_pred.shape[0]) - L @ Cy
     P = IKC @ P_pred @ IKC.T + L @ Rv @ L.T
     return 0.5 * (P + P.T)
@@ -265,8 +313,14 @@ def steady_state_filter(Ad: Array, Cy: Array, Qd: Array, Rv: Array) -> tuple[Arr
 
     Parameters
     ----------
-    Ad : array, shape (n, n); Cy : array, shape (m, n)
-    Qd : array, shape (n, n); Rv : array, shape (m, m)
+    Ad : array, shape (n, n)
+        State transition over one step.
+    Cy : array, shape (m, n)
+        Sensor rows.
+    Qd : array, shape (n, n)
+        Process noise covariance per step.
+    Rv : array, shape (m, m)
+        Sensor noise covariance.
 
     Returns
     -------
@@ -401,21 +455,27 @@ class GainSchedule:
 
 
 def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None = 1e-8) -> GainSchedule:
-    """The time-varying filter of `kf` from the prior `P(0|-1) = P0` (the one implementation of the recursion:
-    the compiled `ridelab.kernel.gain_schedule`, which the loop kernel continues where the schedule ends).
+    """The time-varying filter of `kf` from the prior `P(0|-1) = P0`.
 
-    `S = Cy P Cy' + Rv`, `L = P Cy' S^-1`, `P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'` (Joseph),
-    `P(k+1|k) = Ad P(k|k) Ad' + Qd`.
+    The one implementation of the recursion is the compiled `ridelab.kernel.gain_schedule`, which the loop kernel
+    continues where the schedule ends: `S = Cy P Cy' + Rv`, `L = P Cy' S^-1`,
+    `P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'` (Joseph), `P(k+1|k) = Ad P(k|k) Ad' + Qd`.
 
     Parameters
     ----------
     kf : KalmanDesign
+        The filter (its steady gain is the schedule's limit).
     P0 : array, shape (n, n)
         Prior covariance of the initial estimate.
     n_steps : int
         At most this many gains.
     rtol : float or None
         Stop once `max|L_k - L_ss| <= rtol max|L_ss|` (None: run all `n_steps`).
+
+    Returns
+    -------
+    GainSchedule
+        The gains and covariances until convergence.
     """
     from ridelab.compiled import run_compiled
     from ridelab.kernel import gain_schedule as compiled  # (numba imported on first use)
@@ -428,5 +488,16 @@ def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None 
 
 
 def dare_residual(kf: KalmanDesign) -> float:
-    """Relative residual of the filter DARE for `P(k|k-1)` (0 for an exact solution)."""
+    """Relative residual of the filter DARE for `P(k|k-1)` (0 for an exact solution).
+
+    Parameters
+    ----------
+    kf : KalmanDesign
+        The filter.
+
+    Returns
+    -------
+    float
+        `max|X| / max|P|` of the DARE written for `P = kf.P_pred`.
+    """
     return _filter_residual(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, kf.P_pred)
