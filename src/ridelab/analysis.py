@@ -65,20 +65,27 @@ class DiscreteLoop:
     Parameters
     ----------
     controller : str
+        The controller's feedback kind (`"none"`, `"state"` or `"estimate"`).
     A : array, shape (n, n)
+        Loop state transition over one step.
     Bq : array, shape (n, 2)
         From the road samples `[qf, qr]` [per m].
     Be : array, shape (n, n_v)
         From the road's exact increment of the truth vehicle state (zero: held road).
     Bv : array, shape (n, m)
         From the sensor noise.
-    C : array, shape (p, n); Dq : array, shape (p, 2); Dv : array, shape (p, m)
+    C : array, shape (p, n)
+        Output rows.
+    Dq : array, shape (p, 2)
+        Road feedthrough to the outputs.
+    Dv : array, shape (p, m)
+        Sensor-noise feedthrough to the outputs.
     Rv : array, shape (m, m)
         Sensor noise covariance per sample.
     outputs : tuple of str
         Names of the `p` outputs.
     dt : float
-        [s].
+        Sample period [s].
     A_v : array, shape (n_v, n_v)
         Continuous truth vehicle matrix [1/s].
     B_road : array, shape (n_v, 2)
@@ -89,8 +96,11 @@ class DiscreteLoop:
         The independent road processes and the loop's columns for each: `(source, Bq, Dq, B_road)` (each as above:
         how the source's road under the front and the rear axle enters); empty: the ISO road of the statistics'
         `RoadSpec` on every track through `Bq`, `Dq`, `B_road`.
-    Bq_ahead : array, shape (n, 1) or None; Dq_ahead : array, shape (p, 1) or None — from a look-ahead sensor's road
-        sample, the road `ahead_steps` samples before it reaches the front wheels (None: no look-ahead)
+    Bq_ahead : array, shape (n, 1), or None
+        From a look-ahead sensor's road sample, the road `ahead_steps` samples before it reaches the front wheels
+        (None: no look-ahead).
+    Dq_ahead : array, shape (p, 1), or None
+        Its feedthrough to the outputs.
     ahead_steps : int
         That lead in samples.
     """
@@ -159,8 +169,9 @@ def loop_system(
     vehicle : StateSpace
         Truth vehicle, inputs forces + road heights.
     ctrl : ControllerDesign
+        The controller (a linear law).
     dt : float
-        [s].
+        Sample period [s].
     outputs : sequence of str
         Vehicle outputs (forces included).
     road_input : str
@@ -171,6 +182,11 @@ def loop_system(
     sources : sequence of (TrackSource, array (n_roads, 2))
         Independent road processes and how each one's road under the front and the rear axle enters the road inputs
         (two coherent wheel tracks, `ridelab.road.track_sources`); empty: one ISO road through `axles`.
+
+    Returns
+    -------
+    DiscreteLoop
+        The closed loop.
     """
     if road_input not in ROAD_INPUTS:
         raise ValueError(f"road_input must be one of {ROAD_INPUTS}, got {road_input!r}")
@@ -340,17 +356,26 @@ def _ahead_columns(loop: DiscreteLoop, fold: tuple[TrackSource, Array, Array, Ar
 
 
 def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> Array:
-    """Exact stationary covariance of the loop outputs, shape (p, p): the sum over the independent road processes
-    (`DiscreteLoop.sources`; one ISO road by default) and the sensor noise.
+    """Exact stationary covariance of the loop outputs.
+
+    The sum over the independent road processes (`DiscreteLoop.sources`; one ISO road by default) and the sensor
+    noise.
 
     Parameters
     ----------
     loop : DiscreteLoop
+        The closed loop.
     road : RoadSpec
+        The random road.
     speed : float
-        [m/s].
+        Vehicle speed [m/s].
     delay : float
         Rear-wheel delay `(lf + lr)/u` [s].
+
+    Returns
+    -------
+    array, shape (p, p)
+        The covariance [output units squared].
     """
     cov = np.zeros((len(loop.outputs), len(loop.outputs)))
     folds = loop.road_sources(road, speed)
@@ -391,7 +416,24 @@ def output_covariance(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: f
 
 
 def exact_rms(loop: DiscreteLoop, road: RoadSpec, speed: float, delay: float) -> dict[str, float]:
-    """Exact stationary RMS of every loop output [output units]."""
+    """Exact stationary RMS of every loop output.
+
+    Parameters
+    ----------
+    loop : DiscreteLoop
+        The closed loop.
+    road : RoadSpec
+        The random road.
+    speed : float
+        Vehicle speed [m/s].
+    delay : float
+        Rear-wheel delay [s].
+
+    Returns
+    -------
+    dict of str to float
+        RMS per output [output units].
+    """
     cov = output_covariance(loop, road, speed, delay)
     return {name: float(np.sqrt(max(cov[j, j], 0.0))) for j, name in enumerate(loop.outputs)}
 
@@ -507,15 +549,28 @@ def sampled_lq_cost_rate(
 
 
 def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
-    """Road-to-output frequency response, shape (n_f, p): complex gain per metre of road height.
+    """Road-to-output frequency response: complex gain per metre of road height.
 
     For a road `q(t) = e^{j w t}` under the front tyre (the rear `tau`
     later) the sampled loop answers with `H(w) e^{j w t_k}`,
     `H = Hf + Hr e^{-j w tau}`, `Hi = C (zI - A)^-1 (Bq_i + Be Psi(w) b_i) + Dq_i`,
     `z = e^{j w dt}`; `Psi(w) = (j w I - A_v)^-1 (z I - e^{A_v dt})` is the
     exact increment of the vehicle state over one step per unit road phasor
-    (zero for the held road, whose `Bq` carries the ZOH columns). At
-    `f_hz` [Hz], below Nyquist.
+    (zero for the held road, whose `Bq` carries the ZOH columns).
+
+    Parameters
+    ----------
+    loop : DiscreteLoop
+        The closed loop.
+    f_hz : array, shape (n_f,)
+        Frequencies [Hz], below Nyquist.
+    delay : float
+        Rear-wheel delay `tau` [s].
+
+    Returns
+    -------
+    array, shape (n_f, p)
+        Complex gain per output [output unit per m].
     """
     w = 2 * np.pi * np.asarray(f_hz, dtype=float)
     z = np.exp(1j * w * loop.dt)
@@ -541,7 +596,7 @@ def frequency_response(loop: DiscreteLoop, f_hz: Array, delay: float) -> Array:
 
 
 def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, delay: float) -> Array:
-    """One-sided PSD of every output at `f_hz` [unit^2/Hz], shape (n_f, p).
+    """One-sided PSD of every output.
 
     `G(f) = 2 dt S(w)`, `w = 2 pi f dt`, with `S` the two-sided spectrum
     of the sampled outputs. The road part comes from the joint system of the
@@ -550,6 +605,24 @@ def response_psd(loop: DiscreteLoop, f_hz: Array, road: RoadSpec, speed: float, 
     `H2` from `n`, and `z[k] = y1[k+d] + y2[k]`, so
     `S = (e^{jwd} H1 + H2) Sn (e^{jwd} H1 + H2)^H`; the noise part is
     `Hv Rv Hv^H`.
+
+    Parameters
+    ----------
+    loop : DiscreteLoop
+        The closed loop.
+    f_hz : array, shape (n_f,)
+        Frequencies [Hz], below Nyquist.
+    road : RoadSpec
+        The random road.
+    speed : float
+        Vehicle speed [m/s].
+    delay : float
+        Rear-wheel delay [s].
+
+    Returns
+    -------
+    array, shape (n_f, p)
+        PSD per output [unit^2/Hz].
     """
     w = 2 * np.pi * np.asarray(f_hz, dtype=float) * loop.dt
     z = np.exp(1j * w)
@@ -656,12 +729,20 @@ def integrate_psd(
     Parameters
     ----------
     loop : DiscreteLoop
-    road : RoadSpec; speed : float [m/s]; delay : float [s]
-    weights : dict of output name to ISO 2631 weighting name, optional
+        The closed loop.
+    road : RoadSpec
+        The random road.
+    speed : float
+        Vehicle speed [m/s].
+    delay : float
+        Rear-wheel delay [s].
+    weights : dict of str to str, optional
+        Output name to ISO 2631 weighting name (`"Wk"`, `"We"`).
 
     Returns
     -------
-    dict — mean square per output [unit^2]
+    dict of str to float
+        Mean square per output [unit^2].
     """
     from ridelab.comfort import weighting
 

@@ -57,15 +57,30 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
     `"state"`: the measurement is the truth state (the road does not move
     with the force), `u = -Kx x` with `Kx` the gain on the design states that
     are truth states (by name). `"estimate"`: the measurement is `y[k]`;
-    the state `[x(k|k-1), u[k-1]]` (docs/explanation/method.md#kalman-filter timing)::
+    the state `[x(k|k-1), u[k-1]]` (docs/explanation/method.md#kalman-filter timing):
 
-        x(k|k) = M x(k|k-1) - L Dy u[k-1] + L y,   M = I - L Cy
-        u[k]   = -K x(k|k),   x(k+1|k) = (Ad - Bd K) x(k|k)
+    ```
+    x(k|k) = M x(k|k-1) - L Dy u[k-1] + L y,   M = I - L Cy
+    u[k]   = -K x(k|k),   x(k+1|k) = (Ad - Bd K) x(k|k)
+    ```
+
+    Parameters
+    ----------
+    ctrl : ControllerDesign
+        A linear law on the state or the estimate.
+    truth_states : tuple of str
+        The truth vehicle's state names.
 
     Returns
     -------
-    Ac, Bc, Cc, Dc : arrays
-        `xc[k+1] = Ac xc + Bc m`, `u = Cc xc + Dc m`.
+    Ac : array, shape (n_c, n_c)
+        Controller state transition: `xc[k+1] = Ac xc + Bc m`.
+    Bc : array, shape (n_c, n_m)
+        From the measurement `m`.
+    Cc : array, shape (n_forces, n_c)
+        To the force: `u = Cc xc + Dc m`.
+    Dc : array, shape (n_forces, n_m)
+        Measurement feedthrough.
     """
     K = ctrl.K
     assert K is not None
@@ -87,7 +102,7 @@ def controller_realisation(ctrl: ControllerDesign, truth_states: tuple[str, ...]
 
 
 def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: Array) -> Array:
-    """Loop transfer `L(e^{jw dt})` at the plant input, shape (n_f, m, m) for m actuators, negative feedback.
+    """Loop transfer `L(e^{jw dt})` at the plant input for m actuators, negative feedback.
 
     Parameters
     ----------
@@ -96,15 +111,35 @@ def loop_at_input(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, f_hz: 
     ctrl : ControllerDesign
         Not `"none"`.
     dt : float
-        [s].
+        Sample period [s].
     f_hz : array, shape (n_f,)
-        [Hz], below Nyquist.
+        Frequencies [Hz], below Nyquist.
+
+    Returns
+    -------
+    array, shape (n_f, m, m)
+        The loop broken at the actuators (complex).
     """
     return loop_function(vehicle, ctrl, dt)(f_hz)
 
 
 def loop_function(vehicle: StateSpace, ctrl: ControllerDesign, dt: float) -> Callable[[Array], Array]:
-    """`loop_at_input` as a function of the frequencies [Hz], the plant's step and the controller built once."""
+    """`loop_at_input` as a function of the frequencies, the plant's step and the controller built once.
+
+    Parameters
+    ----------
+    vehicle : StateSpace
+        The truth vehicle (inputs forces + road heights).
+    ctrl : ControllerDesign
+        Not `"none"`.
+    dt : float
+        Sample period [s].
+
+    Returns
+    -------
+    callable
+        `f_hz (n_f,) [Hz] -> L (n_f, m, m)`.
+    """
     iu = vehicle.input_index(vehicle.forces)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
     Gu = G[:, iu]
@@ -284,11 +319,23 @@ def margins(vehicle: StateSpace, ctrl: ControllerDesign, dt: float, loops: bool 
 
 
 def siso_margins(Li: Array) -> tuple[float, float]:
-    """Gain margin [dB] and phase margin [deg] of a SISO loop sampled on a frequency grid.
+    """Gain margin and phase margin of a SISO loop sampled on a frequency grid.
 
     Gain margin: at every crossing of the negative real axis, `|20 log10(1/|L|)|`
     (the smallest); phase margin: at every unit-magnitude crossing,
     `180 - |arg L|` (the smallest). `inf` where there is no crossing.
+
+    Parameters
+    ----------
+    Li : array, shape (n_f,)
+        The loop transfer on an increasing frequency grid (complex).
+
+    Returns
+    -------
+    gain_margin_db : float
+        [dB].
+    phase_margin_deg : float
+        [deg].
     """
     gm = np.inf
     re, im = Li.real, Li.imag
@@ -307,10 +354,20 @@ def siso_margins(Li: Array) -> tuple[float, float]:
 
 
 def disk(alpha: float) -> dict[str, Any]:
-    """Gain range, gain margin [dB] and phase margin [deg] guaranteed by a disk margin `alpha`.
+    """Gain range, gain margin and phase margin guaranteed by a disk margin `alpha`.
 
     `alpha >= 2` guarantees every gain above `(1 - alpha/2)/(1 + alpha/2)`: the upper end is
     infinite (`inf` here; strict JSON writers turn it into `null`).
+
+    Parameters
+    ----------
+    alpha : float
+        The (symmetric) disk margin [-].
+
+    Returns
+    -------
+    dict
+        `alpha`, `gain_range` [-], `gain_margin_db` [dB] and `phase_deg` [deg].
     """
     lo = (1 - alpha / 2) / (1 + alpha / 2) if alpha < 2 else 0.0
     hi = (1 + alpha / 2) / (1 - alpha / 2) if alpha < 2 else float("inf")
