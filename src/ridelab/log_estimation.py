@@ -84,29 +84,34 @@ class LogModel:
     P0 : array, shape (n, n)
         Prior covariance (stationary for the dynamics, the offsets' prior).
     H : array, shape (n_sensors, n)
-        Sensor rows; Du : array, shape (n_sensors, n_forces) — on `u[k-1]`.
+        Sensor rows.
+    Du : array, shape (n_sensors, n_forces)
+        Sensor rows on the force `u[k-1]`.
     R : array, shape (n_sensors,)
         Sensor noise variances.
     sensors : tuple of str
+        The sensor names, in column order.
     report : array, shape (n_report, n)
         The rows reported: design states, then accelerations, then offsets.
     report_du : array, shape (n_report, n_forces)
         The force feed-through of the reported rows (accelerations).
     report_names : tuple of str
+        Names of the reported rows.
     road_report : tuple of int
         Per track, the reported row of its road under the front axle.
     tracks : tuple of str
+        The wheel tracks' names.
     gq_n0 : float
         The road level the model is at [m^3].
     period, speed, delay : float
-        [s], [m/s], [s].
+        The log's sample period [s], the speed [m/s] and the wheelbase delay [s].
     n_design, n_acc : int
         Design states and accelerations among `report`.
     n_dynamic : int
         The states with dynamics (all but the offsets, which come last).
     ring : tuple of int
-        The delay lines' layout `(base, N, n_rings)`: entry `j` (1..N) of ring `r` is state ``base + r N + j -
-        1` (the rings: each track's road `D`, then each track's road integral `M``).
+        The delay lines' layout `(base, N, n_rings)`: entry `j` (1..N) of ring `r` is state `base + r N + j - 1`
+        (the rings: each track's road `D`, then each track's road integral `M`).
     """
 
     states: tuple[str, ...]
@@ -168,22 +173,32 @@ def log_model(
     offset_std: dict[str, float] | None = None,
     prior: bool = True,
 ) -> LogModel:
-    """Build the estimator's model (module docstring).
+    """Build the estimator's model of a log (module docstring).
 
     Parameters
     ----------
     vehicle : Vehicle
+        The vehicle that drove the log.
     road : RoadSpec
         The road level `gq_n0` [m^3] and its cut-off (waviness 2: the OU road).
     speed : float
-        [m/s]; period : float — the log's sample period [s].
+        Vehicle speed [m/s].
+    period : float
+        The log's sample period [s].
     sensors : sequence of str
-        The sensors the filter uses; noise_std : their white-noise std [SI].
+        The sensors the filter uses.
+    noise_std : sequence of float
+        Their white-noise std [SI].
     offset_std : dict
         Prior std of each sensor's offset [SI] (default by unit: `DEFAULT_OFFSET_STD`).
     prior : bool
         Solve the dynamics' stationary prior (a discrete Lyapunov equation of the whole state); False: a zero prior
         (for what needs only the transition and the sensors: the spectra of `ridelab.identification`).
+
+    Returns
+    -------
+    LogModel
+        The model at the road level `road.gq_n0`.
 
     Raises
     ------
@@ -454,7 +469,9 @@ class Estimate:
     innovation_std : array, shape (n, n_sensors)
         `sqrt(S_ii)` (NaN where missing).
     nis : array, shape (n,)
-        `nu' S^-1 nu` of the sensors present; dof : array of int, shape (n,).
+        `nu' S^-1 nu` of the sensors present.
+    dof : array of int, shape (n,)
+        The number of sensors present at each sample.
     log_likelihood : float
         Of the log under the model.
     """
@@ -479,12 +496,38 @@ def _measurements(model: LogModel, log: Log) -> Array:
 
 
 def log_likelihood(model: LogModel, log: Log) -> float:
-    """The Gaussian log-likelihood of the log's innovations under `model` (the filter only)."""
+    """The Gaussian log-likelihood of the log's innovations under `model` (the filter only).
+
+    Parameters
+    ----------
+    model : LogModel
+        The estimator's model.
+    log : Log
+        The recorded samples.
+
+    Returns
+    -------
+    float
+        `-1/2 sum_k (nu' S^-1 nu + log det(2 pi S))` over the samples.
+    """
     return float(_run(model, log, keep=False).log_likelihood)
 
 
 def estimate(model: LogModel, log: Log) -> Estimate:
-    """Filter and smoother over the whole log (module docstring)."""
+    """Filter and smoother over the whole log (module docstring).
+
+    Parameters
+    ----------
+    model : LogModel
+        The estimator's model.
+    log : Log
+        The recorded samples.
+
+    Returns
+    -------
+    Estimate
+        Filtered and smoothed states with their std, the road, the innovations and the likelihood.
+    """
     return _run(model, log, keep=True)
 
 
@@ -553,8 +596,18 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
 
 @dataclass(frozen=True)
 class RoadLevel:
-    """The road level by maximum likelihood: `gq_n0` [m^3], its 95 % interval (likelihood ratio, 2 dlogL = 3.84)
-    and the ISO class of the estimate.
+    """The road level by maximum likelihood, its 95 % interval and ISO class.
+
+    Parameters
+    ----------
+    gq_n0 : float
+        The estimate of `Gq(n0)` [m^3].
+    ci95 : tuple of float
+        Its 95 % interval [m^3] (likelihood ratio, 2 dlogL = 3.84).
+    iso_class : str
+        The ISO 8608 class of the estimate.
+    log_likelihood : float
+        The log-likelihood at the estimate.
     """
 
     gq_n0: float
@@ -564,10 +617,26 @@ class RoadLevel:
 
 
 def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
-    """`Gq(n0)` maximising the log's likelihood: a one-parameter search in `z = log Gq(n0)` (Brent's method on
-    `bounds` [m^3], to 0.5 % in `Gq(n0)`), each evaluation one pass of the filter; the 95 % interval from the
-    log-likelihood's curvature at the optimum (`z0 +- 1.96 / sqrt(-l''(z0))`, a central difference of 0.05 in
-    `z`; for a log of thousands of samples the likelihood-ratio interval is the same).
+    """`Gq(n0)` maximising the log's likelihood, with its 95 % interval.
+
+    A one-parameter search in `z = log Gq(n0)` (Brent's method on `bounds`, to 0.5 % in `Gq(n0)`), each
+    evaluation one pass of the filter; the 95 % interval from the log-likelihood's curvature at the optimum
+    (`z0 +- 1.96 / sqrt(-l''(z0))`, a central difference of 0.05 in `z`; for a log of thousands of samples the
+    likelihood-ratio interval is the same).
+
+    Parameters
+    ----------
+    model : LogModel
+        The estimator's model (at any road level).
+    log : Log
+        The recorded samples.
+    bounds : tuple of float
+        The search interval of `Gq(n0)` [m^3].
+
+    Returns
+    -------
+    RoadLevel
+        The estimate, its interval and class.
     """
     from scipy.optimize import minimize_scalar
 
@@ -589,12 +658,27 @@ def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-
 
 
 def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[str, Any]:
-    """The model check (docs/how-to/recorded-data.md) of a log's innovations: the mean NIS against its 95 % band (chi-square
-    of the log's degrees of freedom over its samples), each sensor's normalised innovation variance ``mean(nu^2 /
-    S_ii)`` against
-    its band (Bonferroni over the sensors), the innovations' whiteness (each sensor's normalised innovations,
-    lags 1..`lags`, against `1.96 / sqrt(n)` and the family's bound, Bonferroni over sensors and lags); the
-    verdict names the sensors whose innovations are too large (or too small).
+    """The model check (docs/how-to/recorded-data.md) of a log's innovations.
+
+    The mean NIS against its 95 % band (chi-square of the log's degrees of freedom over its samples), each
+    sensor's normalised innovation variance `mean(nu^2 / S_ii)` against its band (Bonferroni over the sensors),
+    the innovations' whiteness (each sensor's normalised innovations, lags 1..`lags`, against `1.96 / sqrt(n)`
+    and the family's bound, Bonferroni over sensors and lags); the verdict names the sensors whose innovations are
+    too large (or too small).
+
+    Parameters
+    ----------
+    est : Estimate
+        The filter's output on the log.
+    sensors : sequence of str
+        The sensor names, in column order.
+    lags : int
+        Largest lag of the whiteness test.
+
+    Returns
+    -------
+    dict
+        The `consistency` block of `estimate.json` (docs/reference/outputs.md).
     """
     from scipy.special import chdtri, ndtri
 
