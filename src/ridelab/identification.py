@@ -288,11 +288,18 @@ class LogSpectra:
 
     Parameters
     ----------
-    file : str; period : float [s]; speed : float [m/s]
+    file : str
+        The log's file.
+    period : float
+        Sample period [s].
+    speed : float
+        Vehicle speed [m/s].
     sensors : tuple of str
         The sensors in the likelihood (those the log has: a column never logged drops out).
     taper : Taper
+        The segments' data taper.
     classes : tuple of SegmentClass
+        The segments grouped by their pattern of missing samples.
     n_samples : int
         The log's samples (time points) inside the segments used.
     means : array, shape (m,)
@@ -347,10 +354,30 @@ def _lag_windows(w: Array) -> tuple[Array, Array]:
 
 def log_spectra(log: Log, sensors: Sequence[str], segment_s: float = SEGMENT_S,
                 prewhitening_order: int = PREWHITENING_ORDER, min_segment_s: float = 0.0) -> LogSpectra:  # fmt: skip
-    """The `LogSpectra` of `log` for `sensors` (those the log never has a sample of are left out), in
-    half-overlapping segments of `segment_length` samples: each sensor's mean subtracted, its missing samples
-    (empty cells, lost rows, dropouts) zero-filled and carried into the expected periodogram as the segment's
-    sample pattern (`SegmentClass`); a segment where a sensor has fewer than half its samples is left out.
+    """The `LogSpectra` of `log` for `sensors`, in half-overlapping segments.
+
+    Sensors the log never has a sample of are left out. In segments of `segment_length` samples, each sensor's
+    mean is subtracted, its missing samples (empty cells, lost rows, dropouts) zero-filled and carried into the
+    expected periodogram as the segment's sample pattern (`SegmentClass`); a segment where a sensor has fewer than
+    half its samples is left out.
+
+    Parameters
+    ----------
+    log : Log
+        The recorded samples.
+    sensors : sequence of str
+        The sensors of the likelihood.
+    segment_s : float
+        Segment length [s] (shortened for a short log).
+    prewhitening_order : int
+        Order `p` of each sensor's prewhitening filter.
+    min_segment_s : float
+        The shortest segment accepted [s].
+
+    Returns
+    -------
+    LogSpectra
+        The log's segment transforms.
 
     Raises
     ------
@@ -565,10 +592,10 @@ class _Group:
 
 
 class Likelihood:
-    """The debiased Whittle log-likelihood (module docstring) of logs over free keys, as a function of
-    `z = log theta` (shape (n_keys,)); the last few model evaluations cached by `z`.
+    """The debiased Whittle log-likelihood (module docstring) of logs over free keys, as a function of `z = log theta`.
 
-    The data are blocks: one per segment class of each log (`SegmentClass`), in order.
+    `z` has shape (n_keys,); the last few model evaluations are cached by `z`. The data are blocks: one per
+    segment class of each log (`SegmentClass`), in order.
 
     Parameters
     ----------
@@ -577,6 +604,7 @@ class Likelihood:
     keys : sequence of str
         The free keys (`value_of`).
     data : sequence of LogSpectra
+        The logs in the frequency domain.
     """
 
     def __init__(self, sc: Scenario, keys: Sequence[str], data: Sequence[LogSpectra]) -> None:
@@ -770,9 +798,27 @@ def _whittle(Ik: Array, A: Array, P: int) -> float:
 
 
 def spectral_nis(lik: Likelihood, z: Array, i: int) -> tuple[float, float]:
-    """Log `i`'s normalised spectral innovation statistic at `z`: `mean_(p,k) e_pk^H I_k^-1 e_pk / m` (the
-    frequency domain's NIS per sensor: 1 where the model is right) and its 95 % half-width under the model,
-    `1.96 sqrt(kappa / (P n_b m))` (each ordinate a sum of `m` unit exponentials).
+    """Log `i`'s normalised spectral innovation statistic at `z`, and its 95 % half-width under the model.
+
+    The statistic is `mean_(p,k) e_pk^H I_k^-1 e_pk / m` (the frequency domain's NIS per sensor: 1 where the
+    model is right); the half-width `1.96 sqrt(kappa / (P n_b m))` (each ordinate a sum of `m` unit
+    exponentials).
+
+    Parameters
+    ----------
+    lik : Likelihood
+        The likelihood of the logs.
+    z : array, shape (n_keys,)
+        The free keys' `log theta`.
+    i : int
+        The log's index in `lik`'s data.
+
+    Returns
+    -------
+    nis : float
+        The statistic [-].
+    half_width : float
+        Its 95 % half-width [-].
     """
     total, count, m = 0.0, 0, 1
     for (j, cls), (Ik, T) in zip(lik.blocks, lik.model(z), strict=True):
@@ -860,14 +906,22 @@ class Identified:
     ----------
     keys : tuple of str
         The free keys.
-    values, start : array, shape (n_keys,)
-        The estimate and the search's start [SI].
+    values : array, shape (n_keys,)
+        The estimate [SI].
     log_std : array, shape (n_keys,)
         The standard error of `log theta` (sandwich, module docstring).
+    start : array, shape (n_keys,)
+        The search's start [SI].
     correlation : array, shape (n_keys, n_keys)
+        The estimates' correlation matrix [-].
     log_likelihood : float
         At the estimate.
-    iterations : int; converged : bool; message : str — the search's
+    iterations : int
+        The search's iterations.
+    converged : bool
+        Whether the search met its tolerance.
+    message : str
+        The search's closing message.
     n_samples : int
         The logs' samples (time points) inside the segments used.
     kappa : float
@@ -991,8 +1045,9 @@ def _log_spectral_fit(lik: Likelihood, z0: Array, lo: Array, hi: Array) -> Array
 
 def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: Progress | None = None,
              validate: bool = True) -> Identified:  # fmt: skip
-    """Maximum likelihood of `logs` over the free `keys` (module docstring), searched in `log theta` within
-    `bounds_of` from the scenario's values.
+    """Maximum likelihood of `logs` over the free `keys` (module docstring), searched in `log theta`.
+
+    The search stays within `bounds_of` from the scenario's values.
 
     Parameters
     ----------
@@ -1002,9 +1057,15 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
         `vehicle.<key>`, `road.gq_n0`, `kalman.noise_std.<sensor>`.
     logs : sequence of Log
         At any periods and speeds (the sensors `[kalman] sensors`).
-    progress : callable (iteration, log-likelihood) or None
+    progress : callable or None
+        Called with `(iteration, log-likelihood)` after every iteration.
     validate : bool
         With two logs or more, refit on all but each (cross-validation).
+
+    Returns
+    -------
+    Identified
+        The estimate, its standard errors and correlation, the validation and the identified scenario.
 
     Raises
     ------
@@ -1081,8 +1142,23 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
 
 
 def identify_scenario(sc: Scenario, keys: Sequence[str], progress: Progress | None = None) -> Identified:
-    """`identify` on the scenario's logs (`[log] file`, one or several); `road.gq_n0 = "auto"` frees the
-    road level (from class E's) if `keys` does not list it.
+    """`identify` on the scenario's logs (`[log] file`, one or several).
+
+    `road.gq_n0 = "auto"` frees the road level (from class E's) if `keys` does not list it.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario with its `[log]` table.
+    keys : sequence of str
+        The free keys.
+    progress : callable or None
+        Called with `(iteration, log-likelihood)` after every iteration.
+
+    Returns
+    -------
+    Identified
+        As `identify`.
 
     Raises
     ------
@@ -1104,7 +1180,20 @@ def identify_scenario(sc: Scenario, keys: Sequence[str], progress: Progress | No
 
 
 def identified_toml(result: Identified, header: str = "") -> str:
-    """The scenario with the identified values as TOML (`ridelab run` reads it), its logs' paths absolute."""
+    """The scenario with the identified values as TOML (`ridelab run` reads it), its logs' paths absolute.
+
+    Parameters
+    ----------
+    result : Identified
+        The identification.
+    header : str
+        Comment lines to start the file with.
+
+    Returns
+    -------
+    str
+        The TOML text.
+    """
     from pathlib import Path
 
     from ridelab.config import to_toml

@@ -26,10 +26,13 @@ class LogResult:
     Parameters
     ----------
     scenario : Scenario
+        The scenario (with the fitted road level where it was `"auto"`).
     log : Log
+        The recorded samples.
     model : LogModel
         At the road level used.
     estimate : Estimate
+        The filter's and the smoother's output.
     level : RoadLevel or None
         The fit (`[road] gq_n0 = "auto"`), else None.
     check : dict
@@ -37,8 +40,7 @@ class LogResult:
     profiles : dict of str to RoadProfile
         The smoothed road under each track's front axle along the distance.
     analysis : dict of str to TrackAnalysis or None
-        Each profile's analysis (docs/how-to/recorded-data.md) (None: too.
-    short; `analysis_note`)
+        Each profile's analysis (docs/how-to/recorded-data.md); None: too short (`analysis_note`).
     document : dict
         `estimate.json`.
     """
@@ -56,6 +58,18 @@ class LogResult:
 
 def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
     """Estimate the scenario's log (`[log]`; `file` instead of `[log] file` if given).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario with its `[log]` table.
+    file : str or None
+        The log to read instead of `[log] file`.
+
+    Returns
+    -------
+    LogResult
+        The estimate, its check, the road profiles and `estimate.json`.
 
     Raises
     ------

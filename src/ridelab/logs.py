@@ -131,6 +131,11 @@ def read_log(
     speed_column : str or None
         The logged speed column [km/h after scale].
 
+    Returns
+    -------
+    Log
+        The samples on the log's own time grid, missing values NaN.
+
     Raises
     ------
     ScenarioError
@@ -205,8 +210,25 @@ def read_log(
 
 def log_from_section(section: Any, sensors: Sequence[str], forces: Sequence[str], road_speed_kmh: float,
                      file: str | None = None) -> Log:  # fmt: skip
-    """`read_log` with a scenario's `[log]` table (its first file unless `file` is given; the speed
-    `[road] speed_kmh` when the table gives none).
+    """`read_log` with a scenario's `[log]` table.
+
+    Parameters
+    ----------
+    section : LogSection
+        The `[log]` table.
+    sensors : sequence of str
+        The sensors the filter uses.
+    forces : sequence of str
+        The vehicle's force names.
+    road_speed_kmh : float
+        `[road] speed_kmh`, the speed when the table gives none [km/h].
+    file : str or None
+        The file to read instead of the table's first.
+
+    Returns
+    -------
+    Log
+        As `read_log`.
     """
     files = section.file if isinstance(section.file, list) else [section.file] if section.file else []
     path = file or (files[0] if files else None)
