@@ -39,7 +39,10 @@ class SweepPoint:
 
     Parameters
     ----------
-    parameter : str; factor : float — multiplier of the nominal value
+    parameter : str
+        The perturbed vehicle key.
+    factor : float
+        Multiplier of the nominal value.
     spectral_radius : dict
         Per controller, of the discrete closed loop (< 1: stable).
     change_pct : dict
@@ -59,10 +62,24 @@ class SweepPoint:
 
 
 def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] | None = None) -> list[SweepPoint]:
-    """One-at-a-time parameter sweep with the nominal controllers (default: every listed one but passive).
+    """One-at-a-time parameter sweep with the nominal controllers.
 
     On a road event or a measured track the changes are exact statistics of no random road: `None`; the stability
     (spectral radius) and the margins do not depend on the road.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design.
+    n_points : int
+        Factors per parameter (over `SWEEP_FACTORS`).
+    controllers : sequence of ControllerDesign or None
+        The controllers kept fixed (default: every listed one but passive).
+
+    Returns
+    -------
+    list of SweepPoint
+        One per parameter and factor.
     """
     random = d.scenario.road.exact
     ctrls = [c for c in d.listed() if c.feedback != "none" and c.linear] if controllers is None else list(controllers)
@@ -93,8 +110,20 @@ def sweep(d: Design, n_points: int = 5, controllers: Sequence[ControllerDesign] 
 
 
 def worst_case(points: list[SweepPoint], signal: str) -> dict[str, dict[str, Any]]:
-    """Per controller over the sweep: stable everywhere, largest spectral radius, worst change of `signal` (the
-    vehicle's vertical comfort signal, `Vehicle.comfort["vertical"]`: the body acceleration).
+    """Per controller over the sweep: stable everywhere, largest spectral radius, worst change of `signal`.
+
+    Parameters
+    ----------
+    points : list of SweepPoint
+        The sweep.
+    signal : str
+        The vehicle's vertical comfort signal (`Vehicle.comfort["vertical"]`: the body acceleration).
+
+    Returns
+    -------
+    dict
+        Per controller: `stable_everywhere`, `unstable_at`, `max_spectral_radius` (and where), `stability_margin`
+        and the worst change of `signal` with where it occurs (the `robustness.json` keys).
     """
     names = list(points[0].spectral_radius) if points else []
     out: dict[str, dict[str, Any]] = {}
@@ -150,7 +179,10 @@ class Robustness:
     ----------
     controllers : list of ControllerDesign
         The listed linear feedback controllers.
-    points : list of SweepPoint; margins : dict — per controller, `ridelab.margins.margins`
+    points : list of SweepPoint
+        The sweep.
+    margins : dict
+        Per controller, `ridelab.margins.margins`.
     document : dict
         `robustness.json` (`robustness_document`).
     signal : str

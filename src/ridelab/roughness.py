@@ -81,7 +81,18 @@ def uniform_spacing(profile: RoadProfile, name: str) -> float:
 
 
 def iso_class_of(gd_n0: float) -> str:
-    """The ISO 8608 class (A..H) whose bounds hold `Gd(n0)` [m^3] (a bound belongs to the lower class)."""
+    """The ISO 8608 class (A..H) whose bounds hold `Gd(n0)` (a bound belongs to the lower class).
+
+    Parameters
+    ----------
+    gd_n0 : float
+        Displacement PSD at `n0 = 0.1` cycles/m [m^3].
+
+    Returns
+    -------
+    str
+        The class letter.
+    """
     for name, (_, _, upper) in ISO_CLASSES.items():
         if upper is None or gd_n0 <= upper:
             return name
@@ -164,7 +175,13 @@ class Iso8608Fit:
 
 
 def third_octave_centres() -> Array:
-    """The one-third-octave band centres `2^(j/3)` whose bands tile `ISO_BAND` [cycles/m]."""
+    """The one-third-octave band centres `2^(j/3)` whose bands tile `ISO_BAND`.
+
+    Returns
+    -------
+    array, shape (n_bands,)
+        Band centres [cycles/m].
+    """
     return np.asarray(2.0 ** (np.arange(-19, 5) / 3.0))
 
 
@@ -175,6 +192,18 @@ def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
     `MIN_BAND_BINS` Welch bins and whose upper edge at or below half the Nyquist frequency; each band's value
     is the mean of the Welch PSD over the bins inside it. The fit is the least-squares line through
     `(log n_c, log Gd_band)`.
+
+    Parameters
+    ----------
+    profile : RoadProfile
+        Evenly spaced heights [m].
+    name : str
+        The profile's name in error messages.
+
+    Returns
+    -------
+    Iso8608Fit
+        The band values, the fitted `Gd(n0)` [m^3] and waviness, and the ISO class.
 
     Raises
     ------
@@ -211,12 +240,18 @@ def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
 
 
 def golden_car() -> tuple[Array, Array, Array]:
-    """The golden car driven by the profile's slope `y'`: `dZ/dt = A Z + B y'` with `Z = (Z1, Z2, Z3, Z4)`
-    (sprung, its rate, unsprung, its rate; module docstring) and the row `C` of the rectified `Z1 - Z3`.
+    """The golden car driven by the profile's slope `y'`: `dZ/dt = A Z + B y'`, and the row of `Z1 - Z3`.
+
+    `Z = (Z1, Z2, Z3, Z4)`: sprung, its rate, unsprung, its rate (module docstring).
 
     Returns
     -------
-    A : array, shape (4, 4) [1/s, 1/s^2]; B : array, shape (4,) [1/s^2]; C : array, shape (4,)
+    A : array, shape (4, 4)
+        State matrix [1/s, 1/s^2].
+    B : array, shape (4,)
+        Slope input [1/s^2].
+    C : array, shape (4,)
+        The row of the rectified `Z1 - Z3`.
     """
     k1, k2, c, mu = GOLDEN_K1, GOLDEN_K2, GOLDEN_C, GOLDEN_MU
     A = np.array([[0.0, 1.0, 0.0, 0.0], [-k2, -c, k2, c], [0.0, 0.0, 0.0, 1.0],
@@ -237,9 +272,24 @@ def golden_car_gain(wavelength: Array) -> Array:
 
 
 def sine_iri(amplitude: float, wavelength: float, spacing: float = 0.0) -> float:
-    """The closed-form IRI of a long sine [m/km] (docs/how-to/recorded-data.md):
-    `1000 (2/π) |H(2πV/λ)| 2πA/λ · sinc(b/λ)` with `b` the moving average's base (250 mm, or its nearest
-    whole number of samples at `spacing` [m] > 0).
+    """The closed-form IRI of a long sine (docs/how-to/recorded-data.md).
+
+    `1000 (2/π) |H(2πV/λ)| 2πA/λ · sinc(b/λ)` with `b` the moving average's base (250 mm, or its nearest whole
+    number of samples at `spacing` > 0).
+
+    Parameters
+    ----------
+    amplitude : float
+        The sine's amplitude `A` [m].
+    wavelength : float
+        Its wavelength `λ` [m].
+    spacing : float
+        The profile's sample spacing [m] (0: continuous).
+
+    Returns
+    -------
+    float
+        The IRI [m/km].
     """
     base = IRI_BASE_M if spacing <= 0.0 else max(1, round(IRI_BASE_M / spacing)) * spacing
     slope = 2.0 * np.pi * amplitude / wavelength * float(np.sinc(base / wavelength))
@@ -248,7 +298,15 @@ def sine_iri(amplitude: float, wavelength: float, spacing: float = 0.0) -> float
 
 @dataclass(frozen=True)
 class IriSegment:
-    """One segment's IRI: `start_m`, `end_m` [m along the profile], `iri_m_per_km`."""
+    """One segment's IRI.
+
+    Parameters
+    ----------
+    start_m, end_m : float
+        Where the segment starts and ends along the profile [m].
+    iri_m_per_km : float
+        Its IRI [m/km].
+    """
 
     start_m: float
     end_m: float
@@ -324,8 +382,23 @@ def rectified_slope(height: Array, spacing: float) -> Array:
 
 
 def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -> IriResult:
-    """IRI of an evenly spaced profile [m/km], overall and per `segment_m` [m] from the profile's start (the last
-    segment may be shorter); the golden car runs once through the whole profile.
+    """IRI of an evenly spaced profile, overall and per segment from the profile's start.
+
+    The last segment may be shorter; the golden car runs once through the whole profile.
+
+    Parameters
+    ----------
+    profile : RoadProfile
+        Evenly spaced heights [m].
+    segment_m : float
+        Segment length [m].
+    name : str
+        The profile's name in error messages.
+
+    Returns
+    -------
+    IriResult
+        The IRI [m/km] overall and per segment, and the rectified slope.
 
     Raises
     ------
@@ -354,7 +427,15 @@ def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -
 
 @dataclass(frozen=True)
 class TrackAnalysis:
-    """The analysis (docs/how-to/recorded-data.md) of one wheel track: its ISO 8608 fit and IRI."""
+    """The analysis (docs/how-to/recorded-data.md) of one wheel track: its ISO 8608 fit and IRI.
+
+    Parameters
+    ----------
+    iso8608 : Iso8608Fit
+        The ISO 8608 fit.
+    iri : IriResult
+        The IRI.
+    """
 
     iso8608: Iso8608Fit
     iri: IriResult
@@ -364,7 +445,22 @@ class TrackAnalysis:
 
 
 def analyse_track(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -> TrackAnalysis:
-    """`iso8608_fit` and `iri` of one track."""
+    """`iso8608_fit` and `iri` of one track.
+
+    Parameters
+    ----------
+    profile : RoadProfile
+        Evenly spaced heights [m].
+    segment_m : float
+        IRI segment length [m].
+    name : str
+        The track's name in error messages.
+
+    Returns
+    -------
+    TrackAnalysis
+        Both analyses.
+    """
     return TrackAnalysis(iso8608=iso8608_fit(profile, name), iri=iri(profile, segment_m, name))
 
 
@@ -388,9 +484,22 @@ def road_document(
 
 
 def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured profile for `analyse_track`: an OpenCRG file (suffix `.crg`: its reference line at
-    `lateral` [m], positive left) or a CSV `distance_m,height_m[,height_right_m]` (an estimate's
-    `road_profile.csv` too); the left (or only) track and the right one if the file has it.
+    """A measured profile for `analyse_track`: OpenCRG or CSV.
+
+    An OpenCRG file (suffix `.crg`: its reference line at `lateral`, positive left) or a CSV
+    `distance_m,height_m[,height_right_m]` (an estimate's `road_profile.csv` too).
+
+    Parameters
+    ----------
+    path : str
+        The file.
+    lateral : float
+        An OpenCRG file's lateral position [m].
+
+    Returns
+    -------
+    tuple of (RoadProfile, RoadProfile or None)
+        The left (or only) track and the right one if the file has it.
     """
     from ridelab.road import read_profile_crg, read_profile_csv
 
@@ -400,8 +509,26 @@ def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProf
 
 
 def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -> tuple[dict[str, Any], dict[str, TrackAnalysis]]:
-    """`ridelab road`'s analysis of a profile file (`load_profile`): each track's `analyse_track` (named
-    `"track"`, or `"left"` and `"right"` for two) and the `road.json` document (`road_document`).
+    """`ridelab road`'s analysis of a profile file (`load_profile`).
+
+    Each track's `analyse_track` (named `"track"`, or `"left"` and `"right"` for two) and the `road.json`
+    document (`road_document`).
+
+    Parameters
+    ----------
+    path : str
+        A `.crg` or CSV profile.
+    segment_m : float
+        IRI segment length [m].
+    lateral : float
+        An OpenCRG file's lateral position [m] (positive left).
+
+    Returns
+    -------
+    document : dict
+        `road.json`.
+    tracks : dict of str to TrackAnalysis
+        Each track's analysis.
     """
     left, right = load_profile(path, lateral)
     if right is None:

@@ -60,7 +60,11 @@ class Parameter:
     values : tuple or None
         The grid values / choices.
     low, high : float or None
-        A range; log : bool — log-uniform; num : int or None — grid points of a range.
+        A range.
+    log : bool
+        Log-uniform over the range.
+    num : int or None
+        Grid points of a range.
     """
 
     key: str
@@ -105,7 +109,15 @@ class SweepSpec:
     base : dict
         The base scenario mapping (as read from TOML).
     parameters : tuple of Parameter
-    method : str; points : int; seed : int; evaluate : str
+        The swept keys.
+    method : str
+        `"grid"`, `"random"` or `"sobol"`.
+    points : int
+        Points of a random or Sobol design.
+    seed : int
+        Seed of a random or Sobol design.
+    evaluate : str
+        `"exact"` (exact statistics) or `"simulate"` (also a simulated run).
     """
 
     base: dict[str, Any]
@@ -146,7 +158,20 @@ def _set(data: dict[str, Any], key: str, value: Any) -> dict[str, Any]:
 
 
 def point_scenario(base: dict[str, Any], assignment: dict[str, Any]) -> dict[str, Any]:
-    """The scenario mapping of one point."""
+    """The scenario mapping of one point.
+
+    Parameters
+    ----------
+    base : dict
+        The base scenario mapping.
+    assignment : dict
+        Dotted key to value.
+
+    Returns
+    -------
+    dict
+        A copy of `base` with every assigned key set.
+    """
     data = base
     for k, v in assignment.items():
         data = _set(data, k, v)
@@ -155,6 +180,16 @@ def point_scenario(base: dict[str, Any], assignment: dict[str, Any]) -> dict[str
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file (every point's scenario is validated when it runs).
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep TOML file.
+
+    Returns
+    -------
+    SweepSpec
+        The parsed file.
 
     Raises
     ------
@@ -247,11 +282,27 @@ def _cell(v: Any) -> Any:
 
 
 def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: str, index: int) -> dict[str, Any]:
-    """One row: `point`, the inputs, `error` and per listed controller the outputs (None where not defined).
+    """One row of the sweep table: `point`, the inputs, `error` and per listed controller the outputs.
 
     Output columns: `<controller>.rms_exact.<signal>` [signal units], `<controller>.change_pct_exact.<signal>`
     [%], `<controller>.disk_margin` [-]; with `evaluate = "simulate"` also `<controller>.rms.<signal>` and
-    `<controller>.change_pct.<signal>` from the simulated run.
+    `<controller>.change_pct.<signal>` from the simulated run (None where not defined).
+
+    Parameters
+    ----------
+    base : dict
+        The base scenario mapping.
+    assignment : dict
+        Dotted key to value.
+    evaluate : str
+        `"exact"` or `"simulate"`.
+    index : int
+        The point's number.
+
+    Returns
+    -------
+    dict
+        Column name to value.
     """
     from ridelab.config import parse_scenario
     from ridelab.design import design
@@ -347,7 +398,18 @@ def _write_part(folder: Path, rows: list[dict[str, Any]], cols: list[tuple[str, 
 
 
 def read_table(folder: Path) -> Any:
-    """The sweep table (pyarrow.Table), sorted by point."""
+    """The sweep table, sorted by point.
+
+    Parameters
+    ----------
+    folder : Path
+        The Parquet dataset.
+
+    Returns
+    -------
+    pyarrow.Table
+        Every point's row.
+    """
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -371,11 +433,12 @@ def run_sweep(
     progress: Callable[[int, int], None] | None = None,
     stop_after: int | None = None,
 ) -> Any:
-    """Evaluate every point not yet in `folder` and return the whole table (pyarrow.Table, by point).
+    """Evaluate every point not yet in `folder` and return the whole table, by point.
 
     Parameters
     ----------
     spec : SweepSpec
+        The parsed sweep file.
     folder : Path
         The Parquet dataset (created; existing parts are kept and their points skipped).
     scheduler : str or None
@@ -386,6 +449,11 @@ def run_sweep(
         Called with (points done, points in all) after each part.
     stop_after : int or None
         Stop after this many new points, as an interruption would (resume later).
+
+    Returns
+    -------
+    pyarrow.Table
+        Every point's row, sorted by point.
     """
     folder.mkdir(parents=True, exist_ok=True)
     cols = columns(spec)

@@ -116,14 +116,14 @@ class TuningResult:
         such), if any.
     constraints : dict
         `max_dlc`, `max_travel_m`, `disk_margin`.
-    comfort : str
-        The comfort objective, `"body_acc"` (RMS) or `"a_w"` (ISO 2631-1 Wk).
     evaluations_per_s : float
         Designs designed and evaluated per second.
     unstable : int
         Sampled designs whose sampled loop was unstable or could not be designed.
     vertical : str
         The vehicle's vertical comfort signal (the body acceleration) whose change the verdict quotes.
+    comfort : str
+        The comfort objective, `"body_acc"` (RMS) or `"a_w"` (ISO 2631-1 Wk).
     """
 
     points: list[TuningPoint]
@@ -202,7 +202,18 @@ def iso_a_w(d: Design, ctrl: ControllerDesign) -> float:
 
 
 def non_dominated(objectives: np.ndarray) -> np.ndarray:
-    """Indices of the rows no other row dominates (all objectives minimised), shape (n,) -> (k,)."""
+    """Find the rows no other row dominates (all objectives minimised).
+
+    Parameters
+    ----------
+    objectives : array, shape (n, n_objectives)
+        One row per design.
+
+    Returns
+    -------
+    array of int, shape (k,)
+        The indices of the non-dominated rows.
+    """
     F = np.asarray(objectives, dtype=float)
     keep = np.ones(F.shape[0], dtype=bool)
     for i in range(F.shape[0]):
@@ -239,13 +250,22 @@ def tune(
     seed : int
         Scrambling seed of the Sobol sequence.
     span : float
-        Each performance weight ranges over `x [1/span, span]`; `force_span` likewise for `r`.
+        Each performance weight ranges over `x [1/span, span]`.
+    force_span : float
+        The force weight `r` ranges over `x [1/force_span, force_span]`.
     max_dlc : float
-        DLC limit; max_travel : float or None — working-space limit [m] (default `[plant] travel_limit`).
+        DLC limit [-].
+    max_travel : float or None
+        Working-space limit [m] (default `[plant] travel_limit`).
     disk_margin : float or None
         Least multiloop disk margin (estimating controllers).
     comfort : str
         `"body_acc"` (RMS body acceleration) or `"a_w"` (ISO 2631-1 Wk-weighted RMS).
+
+    Returns
+    -------
+    TuningResult
+        Every design, the feasible Pareto front and the recommendation.
 
     Raises
     ------
@@ -347,6 +367,7 @@ class SensorSetResult:
     Parameters
     ----------
     sensors : tuple of str
+        The sensors of the set.
     body_acc_change_pct : float or None
         Exact LQG body-acceleration change vs passive [%] (None: no filter).
     disk_margin : float or None
@@ -384,6 +405,7 @@ def rank_sensors(
     Parameters
     ----------
     d : Design
+        The scenario's design.
     controller : str
         An estimating controller of the scenario (its gain and filter options).
     candidates : tuple of str or None
