@@ -73,6 +73,11 @@ def calibrate_force_weight(
     xtol : float
         Tolerance on `log10 r`.
 
+    Returns
+    -------
+    Calibration
+        The force weight found and the exact changes there.
+
     Raises
     ------
     ScenarioError

@@ -52,6 +52,7 @@ def damping_gain(car: Vehicle, c_sky: float, c_ground: float, blend: float) -> A
     Returns
     -------
     array, shape (n_actuators, n_states)
+        The gain [N per state unit].
     """
     if not (c_sky >= 0 and c_ground >= 0 and 0 <= blend <= 1):
         raise ValueError(f"c_sky = {c_sky}, c_ground = {c_ground} must be >= 0 and blend = {blend} in [0, 1]")
@@ -71,9 +72,19 @@ def _velocity_rows(car: Vehicle) -> tuple[Array, Array]:
 
 
 def relative_velocities(car: Vehicle) -> Array:
-    """Each actuator's relative velocity `v = v_body - v_wheel` [m/s] of its station as rows over the vehicle's
-    states, shape (n_actuators, n_states): what a semi-active damper's force range depends on
-    (`F in [-c_max v, -c_min v]`, Karnopp et al. 1974).
+    """Each actuator's relative velocity `v = v_body - v_wheel` [m/s] of its station, as rows over the states.
+
+    What a semi-active damper's force range depends on (`F in [-c_max v, -c_min v]`, Karnopp et al. 1974).
+
+    Parameters
+    ----------
+    car : Vehicle
+        The vehicle (its corners' velocity outputs).
+
+    Returns
+    -------
+    array, shape (n_actuators, n_states)
+        The rows.
     """
     Vb, Vw = _velocity_rows(car)
     return np.asarray(Vb - Vw)

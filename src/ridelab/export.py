@@ -44,19 +44,44 @@ class ExportedController:
 
     Parameters
     ----------
-    name, kind : str
+    name : str
+        The controller's name in the scenario.
+    kind : str
+        Its kind (`lqg`, `dlqg`, `preview_lqg`, `mpc`, ...).
     dt : float
         Sample period [s].
-    Ad : (n, n); Bd : (n, m) — the filter's discrete design model (forces held)
-    Cy : (p, n); Dy : (p, m) — its sensor rows and force feed-through
-    L : (n, p)
-        The steady filter gain; K : (m, n) — the state-feedback gain [N per state unit].
-    Qd : (n, n); Rv : (p,) — process and sensor noise (diagonal) per sample; P_ss : (n, n) — steady `P(k|k-1)`;
-    P0 : (n, n)
+    Ad : array, shape (n, n)
+        The filter's discrete design model (forces held).
+    Bd : array, shape (n, m)
+        Its force columns.
+    Cy : array, shape (p, n)
+        Sensor rows.
+    Dy : array, shape (p, m)
+        Sensor force feed-through.
+    L : array, shape (n, p)
+        The steady filter gain.
+    K : array, shape (m, n)
+        The state-feedback gain [N per state unit].
+    Qd : array, shape (n, n)
+        Process noise per sample.
+    Rv : array, shape (p,)
+        Sensor noise variance per sample (diagonal).
+    P_ss : array, shape (n, n)
+        Steady `P(k|k-1)`.
+    P0 : array, shape (n, n)
         The prior `P(0|-1)` (`P_ss`: steady from the start).
-    states, sensors, forces : tuple of str; sensor_units : tuple of str
+    states : tuple of str
+        The design states.
+    sensors : tuple of str
+        The sensors, in the order of `y`.
+    forces : tuple of str
+        The forces, in the order of `u`.
+    sensor_units : tuple of str
+        Each sensor's SI unit.
     gate : float
-        Innovation gate on `nu_j^2 / S_jj` (inf: none); partial : bool — update with the rows present.
+        Innovation gate on `nu_j^2 / S_jj` (inf: none).
+    partial : bool
+        Update with the rows present.
     force_limit : float
         [N] (inf: none).
     mpc : MpcProblem or None
@@ -119,6 +144,24 @@ TIMING = (
 def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, force_limit: float) -> ExportedController:
     """The deployable form of an estimating controller (`feedback == "estimate"`).
 
+    Parameters
+    ----------
+    ctrl : ControllerDesign
+        The controller (with a filter).
+    dt : float
+        Sample period [s].
+    gate : float
+        Innovation gate (inf: none).
+    partial : bool
+        Update with the rows present.
+    force_limit : float
+        [N] (inf: none).
+
+    Returns
+    -------
+    ExportedController
+        Its matrices and names.
+
     Raises
     ------
     ScenarioError
@@ -139,7 +182,15 @@ def exported(ctrl: ControllerDesign, dt: float, gate: float, partial: bool, forc
 
 
 def write_mat(e: ExportedController, path: str) -> None:
-    """A MATLAB `.mat` file (`scipy.io.savemat`): every matrix by its name, the names as cell arrays."""
+    """Write a MATLAB `.mat` file (`scipy.io.savemat`): every matrix by its name, the names as cell arrays.
+
+    Parameters
+    ----------
+    e : ExportedController
+        The controller.
+    path : str
+        The file to write.
+    """
     import scipy.io
 
     data: dict[str, Any] = {k: np.atleast_2d(np.asarray(getattr(e, k), dtype=float)) for k in
@@ -164,8 +215,21 @@ def _c_num(x: float) -> str:
 
 
 def c_source(e: ExportedController) -> tuple[str, str]:
-    """`ridelab_<name>.h` and `ridelab_<name>.c`: C99, fixed-size arrays, `<name>_init` and
-    `<name>_step(const double y[], double u[])` (the timing contract of the module doc).
+    """The controller in C99: fixed-size arrays, `<name>_init` and `<name>_step(const double y[], double u[])`.
+
+    The timing contract is the module doc's.
+
+    Parameters
+    ----------
+    e : ExportedController
+        The controller.
+
+    Returns
+    -------
+    header : str
+        `ridelab_<name>.h`.
+    source : str
+        `ridelab_<name>.c`.
     """
     n, m = e.Bd.shape
     p = e.Cy.shape[0]
@@ -642,8 +706,21 @@ def _ident(name: str) -> str:
 
 
 def controller_export(d: Any, name: str) -> ExportedController:
-    """The deployable form of the scenario's controller `name` (its gate, partial updates and force limit from
-    the scenario). `d`: a `ridelab.pipeline.Design`.
+    """The deployable form of the scenario's controller `name`.
+
+    Its gate, partial updates and force limit come from the scenario.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design (`ridelab.design.design`).
+    name : str
+        A listed estimating controller.
+
+    Returns
+    -------
+    ExportedController
+        Its matrices and names.
     """
     if name not in d.controllers:
         raise ScenarioError("--controller", name, f"a controller of the scenario: {', '.join(d.controllers)}")
@@ -654,7 +731,22 @@ def controller_export(d: Any, name: str) -> ExportedController:
 
 
 def write_export(e: ExportedController, fmt: str, folder: Any) -> list[Any]:
-    """Write `e` in `fmt` (`FORMATS`) into `folder`; returns the paths written."""
+    """Write `e` in `fmt` (`FORMATS`) into `folder`.
+
+    Parameters
+    ----------
+    e : ExportedController
+        The controller.
+    fmt : str
+        `"json"`, `"mat"` or `"c"`.
+    folder : path-like
+        The output folder (created).
+
+    Returns
+    -------
+    list of Path
+        The files written.
+    """
     import json
     from pathlib import Path
 

@@ -93,16 +93,24 @@ def draw_faults(
 
     Parameters
     ----------
-    faults : mapping of sensor name to FaultSpec
+    faults : mapping of str to FaultSpec
+        Per sensor name, its fault.
     sensors : sequence of str
         The filter's sensors, in order.
     noise_std : sequence of float
         Their noise std (spike unit).
     dt : float
-        [s]; n_steps : int.
+        Sample period [s].
+    n_steps : int
+        Number of samples.
     seeds : mapping of sensor name to numpy.random.SeedSequence
         One stream per sensor, so that every filter measuring a sensor meets the same faulty samples whatever its
         other sensors.
+
+    Returns
+    -------
+    FaultSamples
+        The faulty samples' masks and values.
     """
     ny = len(sensors)
     t = np.arange(n_steps) * dt

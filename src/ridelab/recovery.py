@@ -80,11 +80,16 @@ def auto_recovery(
     vehicle : StateSpace
         The truth vehicle of the margins.
     dt : float
-        [s].
+        Sample period [s].
     target : float
         Disk margin to reach, in (0, 2).
     key : str
         Scenario key for the error message.
+
+    Returns
+    -------
+    Recovery
+        The level chosen and its margin.
 
     Raises
     ------

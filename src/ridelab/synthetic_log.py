@@ -24,8 +24,21 @@ SETTLE_S = 5.0
 
 
 def sensor_values(system: Any, trajectory: Any, sensors: Sequence[str]) -> Array:
-    """The sensors' true values along a run `C x + D [u, r]` (the vehicle's `system`, a
-    `ridelab.simulation.Trajectory`), shape (n_steps, n_sensors) [SI].
+    """The sensors' true values `C x + D [u, r]` along a run.
+
+    Parameters
+    ----------
+    system : StateSpace
+        The vehicle's state-space model.
+    trajectory : Trajectory
+        A run (`ridelab.simulation.Trajectory`).
+    sensors : sequence of str
+        The sensors, in column order.
+
+    Returns
+    -------
+    array, shape (n_steps, n_sensors)
+        The true values [SI].
     """
     rows = system.output_index(tuple(sensors))
     return np.asarray(trajectory.x @ system.C[rows].T + np.hstack([trajectory.u, trajectory.r]) @ system.D[rows].T)
@@ -51,8 +64,10 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
 
     Returns
     -------
-    Log — the sensors [SI] on the grid `t = k / rate_hz`, no forces, nothing missing
-    Scenario — the scenario that drew it (its road seed set)
+    log : Log
+        The sensors [SI] on the grid `t = k / rate_hz`, no forces, nothing missing.
+    scenario : Scenario
+        The scenario that drew it (its road seed set).
     """
     from ridelab.pipeline import run
 

@@ -55,7 +55,12 @@ class Consistency:
         95% band of the run-averaged NEES at one step.
     nees_inside_pct : float
         Share of steps whose run-averaged NEES is inside the band [%].
-    nis_mean, nis_band, nis_inside_pct : the same for the NIS (expected `m`)
+    nis_mean : float
+        Time average of the run-averaged NIS (expected `m`).
+    nis_band : (float, float)
+        95% band of the run-averaged NIS at one step.
+    nis_inside_pct : float
+        Share of steps whose run-averaged NIS is inside the band [%].
     whiteness : array, shape (20,)
         Normalised autocorrelation at lags 1..20.
     whiteness_max : float
@@ -67,6 +72,7 @@ class Consistency:
     rms_error, predicted_std : array, shape (n,)
         Per-state error RMS and pooled predicted std.
     n_states, n_sensors : int
+        The filter's state and sensor counts.
     nees_series, nis_series : array, shape (n_steps,)
         Run-averaged NEES and NIS per step.
     states : tuple of str
@@ -155,6 +161,20 @@ def chi2_band(dof_per_run: int, n_runs: int, level: float = 0.95) -> tuple[float
 
     (`scipy.special.chdtri`, the inverse survival function: `chi2.ppf(p, k) = chdtri(k, 1 - p)`;
     scipy.stats is not imported, it takes ~0.6 s.)
+
+    Parameters
+    ----------
+    dof_per_run : int
+        Degrees of freedom of one run's statistic.
+    n_runs : int
+        Runs averaged `N`.
+    level : float
+        Probability inside the band.
+
+    Returns
+    -------
+    tuple of float
+        The lower and the upper end.
     """
     from scipy.special import chdtri
 
@@ -179,6 +199,7 @@ def evaluate(
     errors : array, shape (n_steps, n, n_runs)
         `x(k|k) - x(k)` (runs last: the kernel's batch layout).
     innovations : array, shape (n_steps, m, n_runs)
+        `y - y(k|k-1)` per run.
     P_filt : array, shape (n_steps, n, n) or (n, n)
         Predicted `P(k|k)`.
     S : array, shape (n_steps, m, m) or (m, m)
@@ -189,6 +210,11 @@ def evaluate(
         Whiteness lags 1..lags.
     states : tuple of str
         State names, optional.
+
+    Returns
+    -------
+    Consistency
+        NEES, NIS and whiteness against their bands.
     """
     n_steps, n, n_runs = errors.shape
     m = innovations.shape[1]
@@ -274,8 +300,17 @@ def design_model_consistency(
         The filter under test (same states and sensors).
     K : array, shape (nu, n)
         LQR gain closing the loop.
-    n_runs, n_steps : int
+    n_runs : int
+        Monte Carlo runs.
+    n_steps : int
+        Steps per run.
     rng : numpy.random.Generator
+        The check's random stream.
+
+    Returns
+    -------
+    Consistency
+        The statistics (`truth = "design-model"`).
     """
     Ad, Bd, Qd = truth.model.Ad, truth.model.Bd, truth.model.Qd
     n, m = Ad.shape[0], truth.Cy.shape[0]
@@ -293,12 +328,38 @@ def design_model_consistency(
 
 
 def steady_innovation_covariance(kf: KalmanDesign) -> Array:
-    """`S = Cy P(k|k-1) Cy' + Rv` of the steady-state filter."""
+    """`S = Cy P(k|k-1) Cy' + Rv` of the steady-state filter.
+
+    Parameters
+    ----------
+    kf : KalmanDesign
+        The filter.
+
+    Returns
+    -------
+    array, shape (m, m)
+        The innovation covariance [sensor units squared].
+    """
     return np.asarray(kf.Cy @ kf.P_pred @ kf.Cy.T + kf.Rv)
 
 
 def scaled_filter(kf: KalmanDesign, q_scale: float = 1.0, r_scale: float = 1.0) -> KalmanDesign:
-    """The same filter designed with `Qd` and `Rv` scaled (a deliberately mistuned filter)."""
+    """The same filter designed with `Qd` and `Rv` scaled (a deliberately mistuned filter).
+
+    Parameters
+    ----------
+    kf : KalmanDesign
+        The filter.
+    q_scale : float
+        Factor on `Qd`.
+    r_scale : float
+        Factor on `Rv`.
+
+    Returns
+    -------
+    KalmanDesign
+        The mistuned filter (on the same model).
+    """
     from dataclasses import replace
 
     from ridelab.estimation import steady_state_filter
@@ -341,7 +402,7 @@ def plant_consistency(
     K : array, shape (2, n)
         LQR gain.
     dt : float
-        [s].
+        Sample period [s].
     noise : array, shape (n_steps, m, n_runs)
         Sensor noise per run.
     start : int
@@ -350,6 +411,11 @@ def plant_consistency(
         For the initial estimation error.
     ahead : array, shape (n_steps, n_runs) or None
         The road a look-ahead sensor reads per run [m].
+
+    Returns
+    -------
+    Consistency
+        The statistics (`truth = "plant"`).
     """
     iu, ir = vehicle.input_index(vehicle.forces), vehicle.input_index(vehicle.roads)
     Phi, G = zoh(vehicle.A, vehicle.B, dt)
