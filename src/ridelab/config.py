@@ -185,8 +185,9 @@ def _weight_unit(output: str) -> str:
 
 
 class _LqrKeys(_Section):
-    """`[lqr]`: the weight of each performance output of the vehicle (paper eq. 14's q1..q5 for the half car;
-    unset: the model's default) and the force weight `r`.
+    """`[lqr]`: the weight of each performance output of the vehicle and the force weight `r`.
+
+    The half car's are the paper's eq. 14 q1..q5; a weight left unset is the model's default.
     """
 
     force: Pos = Field(7.7323e-4, description="N^-2")
@@ -375,8 +376,9 @@ ControllerSection = create_model(
 
 
 class PlantSection(_Section):
-    """`[plant]`: the truth plant — linear (docs/explanation/vehicles.md) or with actuator and travel limits and tyre
-    lift-off.
+    """`[plant]`: the truth plant — linear or with actuator and travel limits and tyre lift-off.
+
+    See docs/explanation/vehicles.md.
     """
 
     model: Literal["linear", "nonlinear"] = Field(
@@ -623,11 +625,17 @@ def parse_scenario(data: dict[str, Any]) -> Scenario:
 
 
 def check_scenario(sc: Scenario) -> None:
-    """Checks across keys that the schema cannot express.
+    """Check what the schema cannot express: the rules across keys.
+
+    Parameters
+    ----------
+    sc : Scenario
+        A scenario the schema accepted.
 
     Raises
     ------
     ScenarioError
+        Naming the key, its value and what is allowed.
     """
     _check_vehicle(sc)
     for key, x in sc.log.scale.items():
@@ -906,7 +914,13 @@ def load_scenario(path: str | Path) -> Scenario:
 
 
 def builtin_text() -> str:
-    """The built-in paper scenario, as TOML text."""
+    """The built-in paper scenario, as TOML text.
+
+    Returns
+    -------
+    str
+        The text of `ridelab scenario show`.
+    """
     return resources.files("ridelab").joinpath("scenarios/paper-e30.toml").read_text(encoding="utf-8")
 
 
@@ -939,7 +953,20 @@ def _toml_value(v: Any) -> str:
 
 
 def to_toml(sc: Scenario, header: str = "") -> str:
-    """A scenario as a TOML file that `load_scenario` reads back to the same scenario (keys left unset stay unset)."""
+    """A scenario as a TOML file that `load_scenario` reads back to the same scenario (keys left unset stay unset).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    header : str
+        Comment lines to start the file with.
+
+    Returns
+    -------
+    str
+        The TOML text.
+    """
     data = sc.model_dump(exclude_none=True)
     lines = [f"# {line}" for line in header.splitlines()] if header else []
     lines += [f"{k} = {_toml_value(v)}" for k, v in data.items() if not isinstance(v, dict)]

@@ -40,6 +40,20 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     vehicle on the plant's integration grid (`[plant] substeps` for the
     nonlinear plant); held road: the samples only. A road event or a measured
     track (`[road] kind`): its heights at the axles, held over each step.
+
+    Parameters
+    ----------
+    d : Design
+        The scenario's design.
+    rng : numpy.random.Generator
+        The road's random stream.
+    n_steps : int or None
+        Number of control steps (default the scenario's duration).
+
+    Returns
+    -------
+    WheelInputs
+        The road under the axles.
     """
     n = d.n_steps if n_steps is None else n_steps
     r = d.scenario.road
@@ -147,6 +161,22 @@ def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None
 
     Each controller scales the series of its sensors by their std, so two
     filters that measure the same sensor see the same noise.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The noise stream.
+    n_steps : int
+        Number of samples.
+    n_runs : int or None
+        Number of realisations (None: one, without a run axis).
+    sensors : sequence of str
+        The sensor names.
+
+    Returns
+    -------
+    dict of str to array
+        Per sensor, shape (n_steps,) or (n_steps, n_runs).
     """
     shape = (n_steps, len(sensors)) if n_runs is None else (n_steps, n_runs, len(sensors))
     w = rng.standard_normal(shape)
@@ -154,6 +184,19 @@ def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None
 
 
 class Streams(NamedTuple):
+    """The run's four independent random streams.
+
+    Parameters
+    ----------
+    road : numpy.random.SeedSequence
+        The road's draw.
+    noise : numpy.random.SeedSequence
+        The sensors' noise.
+    monte_carlo : numpy.random.SeedSequence
+        The estimator checks' runs.
+    faults : numpy.random.SeedSequence
+        The sensor faults.
+    """
     road: np.random.SeedSequence
     noise: np.random.SeedSequence
     monte_carlo: np.random.SeedSequence
@@ -161,12 +204,36 @@ class Streams(NamedTuple):
 
 
 def streams(sc: Scenario) -> Streams:
-    """The run's four independent streams of `SeedSequence(road.seed)` (see `run`)."""
+    """The run's four independent streams of `SeedSequence(road.seed)` (see `run`).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario (its `[road] seed`).
+
+    Returns
+    -------
+    Streams
+        Road, noise, Monte Carlo and fault streams.
+    """
     return Streams(*np.random.SeedSequence(sc.road.seed).spawn(4))
 
 
 def named_stream(parent: np.random.SeedSequence, name: str) -> np.random.SeedSequence:
-    """A child stream of `parent` keyed by a name, so a controller's Monte Carlo batch does not depend on the others."""
+    """A child stream of `parent` keyed by a name, so a controller's Monte Carlo batch does not depend on the others.
+
+    Parameters
+    ----------
+    parent : numpy.random.SeedSequence
+        The parent stream.
+    name : str
+        The key (a controller's name).
+
+    Returns
+    -------
+    numpy.random.SeedSequence
+        The child, the same for the same parent and name.
+    """
     return np.random.SeedSequence(parent.entropy, spawn_key=(*parent.spawn_key, zlib.crc32(name.encode("utf-8"))))
 
 

@@ -37,4 +37,13 @@ class DesignError(ScenarioError):
     Raised for a plant that cannot be stabilised by the actuators, a sensor
     set that cannot detect an unstable mode, or weights that make the Riccati
     equation ill-posed. The message names the failing mode.
+
+    Parameters
+    ----------
+    key : str
+        Dotted scenario key of the design that failed (e.g. `"kalman.sensors"`).
+    value : object
+        The value that was given.
+    allowed : str
+        What failed and what would work, in words.
     """

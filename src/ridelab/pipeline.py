@@ -38,7 +38,9 @@ class RunResult:
     Parameters
     ----------
     design : Design
+        Everything designed for the scenario.
     road : WheelInputs
+        The road the truth plant received.
     trajectories : dict of str to Trajectory
         Per controller.
     metrics : dict
@@ -157,7 +159,15 @@ def run(sc: Scenario) -> RunResult:
 
 @dataclass(frozen=True)
 class AnalysisResult:
-    """An analysed scenario: the design and its exact-only `metrics.json` document."""
+    """An analysed scenario: the design and its exact-only `metrics.json` document.
+
+    Parameters
+    ----------
+    design : Design
+        Everything designed for the scenario.
+    metrics : dict
+        The exact-only `metrics.json` document.
+    """
 
     design: Design
     metrics: dict[str, Any]
@@ -168,6 +178,16 @@ def analyze(sc: Scenario) -> AnalysisResult:
 
     The document has the layout of `run`, with `rms_exact` and
     without the simulated `rms`.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+
+    Returns
+    -------
+    AnalysisResult
+        The design and the document.
     """
     d = design(sc)
     return AnalysisResult(design=d, metrics=metrics_document(d, None, None))

@@ -128,8 +128,9 @@ def _window(t: np.ndarray, start: int, seconds: float) -> slice:
 def fig_performance(
     trajs: dict[str, Trajectory], signals: tuple[str, ...], start: int, path: Path, seconds: float = 10.0
 ) -> None:
-    """A panel of time histories per performance output, every controller of the run (the half car's five: paper
-    Fig. 2, passive vs LQG).
+    """A panel of time histories per performance output, every controller of the run.
+
+    The half car's five are the paper's Fig. 2 (passive vs LQG).
 
     Parameters
     ----------
@@ -181,14 +182,14 @@ def fig_estimation(
         The names of each run's estimated states.
     road_states : tuple of str
         The design states that are road heights (in road-input order).
-    unmapped : tuple of str
-        Design states without a truth (a preview model's delay states): not drawn.
     start : int
         First sample shown.
     path : Path
         PNG to write.
     seconds : float
         Window length [s].
+    unmapped : tuple of str
+        Design states without a truth (a preview model's delay states): not drawn.
     """
     if not trajs or any(tr.x_est is None for tr in trajs):
         raise ValueError("every trajectory needs an estimate")
@@ -239,6 +240,15 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     Body acceleration and the body's rotations (pitch, roll) per metre of road,
     suspension deflection per metre, dynamic tyre load `kt |zu - q|` per metre
     (every corner); the modal frequencies marked.
+
+    Parameters
+    ----------
+    design : Design
+        The scenario's design.
+    controllers : list of str
+        The controllers drawn.
+    path : Path
+        PNG to write.
     """
     from ridelab.analysis import frequency_response
     from ridelab.exact import controller_loop
@@ -288,7 +298,19 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
 
 
 def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path) -> None:
-    """Response PSDs: Welch estimate of the simulation over the exact PSD."""
+    """Response PSDs: Welch estimate of the simulation over the exact PSD.
+
+    Parameters
+    ----------
+    design : Design
+        The scenario's design.
+    trajs : dict of str to Trajectory
+        By controller name.
+    start : int
+        First sample of the estimate (after `discard`).
+    path : Path
+        PNG to write.
+    """
     from ridelab.analysis import response_psd
     from ridelab.exact import controller_loop
     from ridelab.metrics import welch_psd
@@ -330,7 +352,15 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
 
 
 def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path) -> None:
-    """NEES and NIS per step against their 95% bands, and innovation whiteness (a row per filter and truth)."""
+    """NEES and NIS per step against their 95% bands, and innovation whiteness (a row per filter and truth).
+
+    Parameters
+    ----------
+    by_controller : dict of str to dict of str to Consistency
+        Per estimating controller, its checks by truth.
+    path : Path
+        PNG to write.
+    """
     checks = {f"{c} on {truth}": chk for c, per in by_controller.items() for truth, chk in per.items()}
     fig, axes = _subplots(len(checks), 3, figsize=(13, 3.3 * len(checks)), squeeze=False)
     for row, (name, c) in enumerate(checks.items()):
@@ -358,8 +388,18 @@ def fig_consistency(by_controller: dict[str, dict[str, Consistency]], path: Path
 
 
 def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], path: Path, signal: str) -> None:
-    """The change of `signal` (the body acceleration) vs parameter factor (unstable points marked) and
-    sigma_max(S).
+    """The change of `signal` vs parameter factor (unstable points marked) and sigma_max(S).
+
+    Parameters
+    ----------
+    points : list of SweepPoint
+        The one-at-a-time sweep.
+    marg : dict
+        Per controller, `ridelab.margins.margins`.
+    path : Path
+        PNG to write.
+    signal : str
+        The signal whose change is drawn (the body acceleration).
     """
     params = list(dict.fromkeys(p.parameter for p in points))
     fig, axes = _subplots(2, 3, figsize=(13, 7))
@@ -390,7 +430,15 @@ def fig_robustness(points: list[SweepPoint], marg: dict[str, dict[str, Any]], pa
 
 
 def fig_tuning(res: TuningResult, path: Path) -> None:
-    """Comfort against working space, coloured by tyre load; the front, the scenario's weights and passive marked."""
+    """Comfort against working space, coloured by tyre load; the front, the scenario's weights and passive marked.
+
+    Parameters
+    ----------
+    res : TuningResult
+        The search.
+    path : Path
+        PNG to write.
+    """
     fig, axes = _subplots(1, 2, figsize=(13, 5.5))
     pts = res.points
     comfort_label = "body acceleration RMS [m/s²]" if res.comfort == "body_acc" else "ISO 2631-1 a_w (Wk) [m/s²]"
@@ -421,7 +469,19 @@ def fig_tuning(res: TuningResult, path: Path) -> None:
 
 
 def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
-    """One output over the swept keys: a line over one numeric key (one line per value of a second), or a heatmap."""
+    """One output over the swept keys: a line over one numeric key (one line per value of a second), or a heatmap.
+
+    Parameters
+    ----------
+    table : pyarrow.Table
+        The sweep table.
+    keys : list of str
+        The swept keys (one or two drawn).
+    column : str
+        The output column drawn.
+    path : Path
+        PNG to write.
+    """
     data = {k: table.column(k).to_pylist() for k in [*keys, column]}
     y = np.array([np.nan if v is None else v for v in data[column]], dtype=float)
     fig, ax = _subplots(1, 1, figsize=(8, 5))
@@ -458,9 +518,20 @@ def fig_sweep(table: Any, keys: list[str], column: str, path: Path) -> None:
 
 
 def fig_road_psd(fits: dict[str, Iso8608Fit], path: Path, title: str = "") -> None:
-    """ISO 8608 displacement PSD of one or two wheel tracks (Welch, the one-third-octave band values, the fitted
-    line over its band) over the class boundaries drawn as ISO 8608 draws them: lines `G (n/n0)^-2` at each class's
-    lower and upper bounds of `Gd(n0)`, the class letters between them.
+    """ISO 8608 displacement PSD of one or two wheel tracks over the class boundaries.
+
+    Welch, the one-third-octave band values and the fitted line over its band, over the class boundaries drawn
+    as ISO 8608 draws them: lines `G (n/n0)^-2` at each class's lower and upper bounds of `Gd(n0)`, the class
+    letters between them.
+
+    Parameters
+    ----------
+    fits : dict of str to Iso8608Fit
+        Per track name.
+    path : Path
+        PNG to write.
+    title : str
+        The figure's title.
     """
     from ridelab.road import ISO_CLASSES
     from ridelab.roughness import ISO_BAND, N0
@@ -491,7 +562,17 @@ def fig_road_psd(fits: dict[str, Iso8608Fit], path: Path, title: str = "") -> No
 
 
 def fig_iri(iris: dict[str, IriResult], path: Path, title: str = "") -> None:
-    """IRI along the road: per segment (steps) and the golden car's rectified slope averaged over 10 m, per track."""
+    """IRI along the road: per segment (steps) and the golden car's rectified slope averaged over 10 m, per track.
+
+    Parameters
+    ----------
+    iris : dict of str to IriResult
+        Per track name.
+    path : Path
+        PNG to write.
+    title : str
+        The figure's title.
+    """
     fig, ax = _subplots(1, 1, figsize=(10.0, 4.5))
     for i, (track, r) in enumerate(iris.items()):
         dx = float(np.median(np.diff(r.distance))) if r.distance.size > 1 else 1.0
@@ -516,8 +597,26 @@ def fig_iri(iris: dict[str, IriResult], path: Path, title: str = "") -> None:
 
 def fig_log_states(t: np.ndarray, names: list[str], smoothed: np.ndarray, std: np.ndarray, filtered: np.ndarray,
                    measured: dict[str, np.ndarray], path: Path) -> None:  # fmt: skip
-    """A log's estimated states (smoothed with its ±2σ band, filtered thin) beside the measured sensors (offsets
-    removed): `smoothed`, `std`, `filtered` (n, len(names)); `measured` by sensor name (n,).
+    """A log's estimated states (smoothed with its ±2σ band, filtered thin) beside the measured sensors.
+
+    The sensors are drawn with their offsets removed.
+
+    Parameters
+    ----------
+    t : array, shape (n,)
+        Time [s].
+    names : list of str
+        The states drawn.
+    smoothed : array, shape (n, len(names))
+        Smoothed estimates [SI].
+    std : array, shape (n, len(names))
+        Their std [SI].
+    filtered : array, shape (n, len(names))
+        Filtered estimates [SI].
+    measured : dict of str to array
+        Per sensor name, shape (n,) [SI].
+    path : Path
+        PNG to write.
     """
     rows = max(len(names), len(measured))
     fig, axes = _subplots(rows, 2, figsize=(12.0, 1.9 * rows + 1.0), sharex=True, squeeze=False)
@@ -551,7 +650,21 @@ def fig_log_states(t: np.ndarray, names: list[str], smoothed: np.ndarray, std: n
 
 
 def fig_log_innovations(t: np.ndarray, sensors: tuple[str, ...], nu: np.ndarray, nu_std: np.ndarray, path: Path) -> None:
-    """Each sensor's innovation `y - y(k|k-1)` with its ±2σ (from the filter's `S`); NaN where missing."""
+    """Each sensor's innovation `y - y(k|k-1)` with its ±2σ (from the filter's `S`); NaN where missing.
+
+    Parameters
+    ----------
+    t : array, shape (n,)
+        Time [s].
+    sensors : tuple of str
+        The sensors, in column order.
+    nu : array, shape (n, n_sensors)
+        Innovations [SI].
+    nu_std : array, shape (n, n_sensors)
+        Their predicted std [SI].
+    path : Path
+        PNG to write.
+    """
     fig, axes = _subplots(len(sensors), 1, figsize=(10.0, 1.7 * len(sensors) + 1.0), sharex=True, squeeze=False)
     for i, s in enumerate(sensors):
         ax = axes[i, 0]
@@ -569,7 +682,17 @@ def fig_log_innovations(t: np.ndarray, sensors: tuple[str, ...], nu: np.ndarray,
 
 
 def fig_log_road(distance: np.ndarray, heights: dict[str, tuple[np.ndarray, np.ndarray]], path: Path) -> None:
-    """The road profile reconstructed from a log: smoothed height per track with its ±2σ band, along the distance."""
+    """The road profile reconstructed from a log: smoothed height per track with its ±2σ band, along the distance.
+
+    Parameters
+    ----------
+    distance : array, shape (n,)
+        Distance along the road [m].
+    heights : dict of str to (array, array)
+        Per track, the smoothed height and its std, shapes (n,) [m].
+    path : Path
+        PNG to write.
+    """
     fig, ax = _subplots(1, 1, figsize=(11.0, 4.5))
     for i, (track, (h, sd)) in enumerate(heights.items()):
         j = slice(None, None, max(1, distance.size // 2400))
@@ -584,8 +707,23 @@ def fig_log_road(distance: np.ndarray, heights: dict[str, tuple[np.ndarray, np.n
 
 
 def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: np.ndarray, path: Path) -> None:
-    """Each identified parameter: the search's start against the estimate (left, log scale) and the estimate's 95 %
-    interval in per cent of it (right).
+    """Each identified parameter: the start against the estimate, and the estimate's 95 % interval.
+
+    Left, on a log scale: the search's start against the estimate; right: the interval in per cent of the
+    estimate.
+
+    Parameters
+    ----------
+    keys : list of str
+        The free keys.
+    value : array, shape (n_keys,)
+        The estimates [SI].
+    ci95 : array, shape (n_keys, 2)
+        Their 95 % intervals [SI].
+    start : array, shape (n_keys,)
+        The search's starts [SI].
+    path : Path
+        PNG to write.
     """
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10.0, 0.42 * len(keys) + 1.5), sharey=True)
     fig.subplots_adjust(left=0.17, right=0.98, bottom=0.5 / (0.42 * len(keys) + 1.5) + 0.08, top=0.85, wspace=0.08)
@@ -610,8 +748,16 @@ def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: 
 
 
 def fig_identified_psd(pairs: list[Any], path: Path) -> None:
-    """Each sensor's PSD in every log, measured (the segments' mean tapered periodogram) beside the identified
-    model's expectation of it (`ridelab.identification.SpectraPair`).
+    """Each sensor's PSD in every log, measured beside the identified model's expectation of it.
+
+    Measured: the segments' mean tapered periodogram (`ridelab.identification.SpectraPair`).
+
+    Parameters
+    ----------
+    pairs : list of SpectraPair
+        Per log.
+    path : Path
+        PNG to write.
     """
     from ridelab.models.vehicle import signal_unit
 
@@ -639,11 +785,18 @@ def fig_identified_psd(pairs: list[Any], path: Path) -> None:
 
 
 def fig_mpc_limits(rows: list[dict[str, Any]], path: str | Path, title: str = "") -> None:
-    """Each controller against the actuator's force limit (`benchmarks/bench_mpc.py`'s table): the body
-    acceleration's change against passive [%], the bump-stop contacts and the LQ cost rate of the run.
+    """Each controller against the actuator's force limit (`benchmarks/bench_mpc.py`'s table).
 
-    `rows`: dicts with `limit_n` (None: unlimited), `controller`, `body_acc_pct`, `bump_stop_contacts`,
-    `lq_cost_per_s`.
+    The body acceleration's change against passive [%], the bump-stop contacts and the LQ cost rate of the run.
+
+    Parameters
+    ----------
+    rows : list of dict
+        With `limit_n` (None: unlimited), `controller`, `body_acc_pct`, `bump_stop_contacts`, `lq_cost_per_s`.
+    path : str or Path
+        PNG to write.
+    title : str
+        The figure's title.
     """
     limits = list(dict.fromkeys(r["limit_n"] for r in rows))
     finite = [lim for lim in limits if lim is not None]

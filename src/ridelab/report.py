@@ -75,8 +75,25 @@ Drawer = Callable[[Path], None]
 
 
 def write_analysis(design: Design, out_dir: Path, figures: Sequence[Drawer] = ()) -> tuple[dict[str, Any], list[Path]]:
-    """`ridelab analyze`'s outputs: the exact-only `metrics.json` of `design` computed while the `figures`
-    are drawn (`drawing_parts`), all written atomically into `out_dir`; returns the document and the files.
+    """`ridelab analyze`'s outputs, written atomically into `out_dir`.
+
+    The exact-only `metrics.json` of `design` is computed while the `figures` are drawn (`drawing_parts`).
+
+    Parameters
+    ----------
+    design : Design
+        The scenario's design.
+    out_dir : Path
+        The output folder.
+    figures : sequence of callable
+        The figure drawers.
+
+    Returns
+    -------
+    document : dict
+        The `metrics.json` document.
+    files : list of Path
+        The files written.
     """
     from ridelab.document import metrics_document
 
@@ -174,9 +191,25 @@ def write_outputs(
     `ready` while the run was computed (the time series once simulated, the frequency response from the design alone:
     `ready_parts`) are moved in, not written again.
 
+    Parameters
+    ----------
+    result : RunResult
+        The simulated scenario.
+    out_dir : Path
+        The output folder.
+    figures : bool
+        Draw the figures.
+    timeseries_format : str
+        `"csv"` or `"parquet"`.
+    every : int
+        Write every `every`-th sample of the time series.
+    ready : Path or None
+        A folder of parts already written.
+
     Returns
     -------
-    list of Path — the files written
+    list of Path
+        The files written.
     """
     done = sorted(ready.iterdir()) if ready is not None else []
     names = {f.name for f in done}
@@ -552,10 +585,26 @@ def estimation_table(metrics: dict[str, Any]) -> Table | None:
 
 
 def write_road(doc: dict[str, Any], tracks: dict[str, Any], out_dir: Path, figures: bool = True) -> list[Path]:
-    """`ridelab road`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`: `road.json` (the document
-    `doc`,
-    `ridelab.roughness.road_document`) and, with `figures`, the PSD with the class bands and the IRI along the
-    road of the `tracks` (track name to `ridelab.roughness.TrackAnalysis`), drawn side by side.
+    """`ridelab road`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`.
+
+    `road.json` and, with `figures`, the PSD with the class bands and the IRI along the road of the `tracks`,
+    drawn side by side.
+
+    Parameters
+    ----------
+    doc : dict
+        The document (`ridelab.roughness.road_document`).
+    tracks : dict of str to TrackAnalysis
+        Per track name.
+    out_dir : Path
+        The output folder.
+    figures : bool
+        Draw the figures.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     plots = _Plots()
     name = Path(str(doc.get("profile", ""))).name
@@ -627,10 +676,24 @@ def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
 
 
 def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Path]:
-    """`ridelab estimate`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`: `states.parquet`,
-    `road_profile.csv`,
-    `estimate.json` and, with `figures`, the states beside the sensors, the innovations, the road profile and
-    (when the profile is long enough for it) its PSD against the ISO classes.
+    """`ridelab estimate`'s outputs (docs/how-to/recorded-data.md), atomically into `out_dir`.
+
+    `states.parquet`, `road_profile.csv`, `estimate.json` and, with `figures`, the states beside the sensors, the
+    innovations, the road profile and (when the profile is long enough for it) its PSD against the ISO classes.
+
+    Parameters
+    ----------
+    result : LogResult
+        The estimated log (`ridelab.log_pipeline.estimate_log`).
+    out_dir : Path
+        The output folder.
+    figures : bool
+        Draw the figures.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     import pyarrow as pa
     import pyarrow.parquet as pq
@@ -700,9 +763,26 @@ FIG_IDENTIFIED_PSD = "fig_identified_psd.png"
 
 
 def write_identified(result: Any, out_dir: Path, figures: bool = True, header: str = "") -> list[Path]:
-    """`ridelab identify`'s outputs (docs/how-to/identification.md), atomically into `out_dir`: `identified.json`,
-    `identified.toml` (the scenario with the identified values) and, with `figures`, the parameters against
-    their starts and the sensors' measured PSD beside the identified model's.
+    """`ridelab identify`'s outputs (docs/how-to/identification.md), atomically into `out_dir`.
+
+    `identified.json`, `identified.toml` (the scenario with the identified values) and, with `figures`, the
+    parameters against their starts and the sensors' measured PSD beside the identified model's.
+
+    Parameters
+    ----------
+    result : Identified
+        The identification.
+    out_dir : Path
+        The output folder.
+    figures : bool
+        Draw the figures.
+    header : str
+        Comment lines at the top of `identified.toml`.
+
+    Returns
+    -------
+    list of Path
+        The files written.
     """
     from ridelab.identification import identified_toml
 
