@@ -26,6 +26,7 @@ plugins:
             show_root_heading: true
             members_order: source
             heading_level: 2
+            filters: public          # a module's public names are its __all__
 markdown_extensions:
   - admonition
   - attr_list
@@ -59,9 +60,13 @@ nav:
       - An annotated scenario file: reference/scenario-example.md
       - Output files: reference/outputs.md
       - "API: the first calls": reference/api.md
+      - "API: vehicle models": reference/api-models.md
       - "API: design and analysis": reference/api-design.md
       - "API: roads, simulation and metrics": reference/api-simulation.md
       - "API: predictive control": reference/api-mpc.md
+      - "API: recorded data": reference/api-recorded.md
+      - "API: tuning, sweeps and robustness": reference/api-studies.md
+      - "API: runs, files and figures": reference/api-outputs.md
   - Explanation:
       - The method: explanation/method.md
       - Loop transfer recovery and disk margins: explanation/margins.md

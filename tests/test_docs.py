@@ -13,7 +13,7 @@ import typer.main
 from ridelab import mpc
 from ridelab.cli import app
 from ridelab.config import ControllerSection, FaultSection, Scenario
-from ridelab.reference import SECTIONS, _commands, cli_reference, scenario_reference
+from ridelab.reference import FIRST_CALLS, SECTIONS, _commands, cli_reference, scenario_reference
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
@@ -59,7 +59,10 @@ def _python_blocks(page: Path) -> list[str]:
 
 def test_every_page_the_site_names_exists_and_every_tutorial_block_runs() -> None:
     nav = (DOCS.parent / "mkdocs.yml").read_text(encoding="utf-8")
-    generated = {"reference/cli.md", "reference/scenario.md"}  # (written by docs/hooks.py at build time)
+    from ridelab.reference import api_pages
+
+    # (written by docs/hooks.py at build time)
+    generated = {"reference/cli.md", "reference/scenario.md", *api_pages()}
     pages = re.findall(r":\s+([\w/.-]+\.md)\s*$", nav, flags=re.M)
     assert pages and "index.md" in pages
     for p in pages:
@@ -225,21 +228,53 @@ def test_every_json_output_has_a_valid_schema() -> None:
     assert all(f"schemas/{n}.schema.json" in outputs for n in names)
 
 
-#: The public API the docs' reference documents: numpydoc-validated. The functions a user calls first need an
-#: Examples section too (run as doctests below).
-FIRST_CALLS = ("ridelab.pipeline.run", "ridelab.config.load_scenario", "ridelab.config.parse_scenario",
-               "ridelab.config.builtin", "ridelab.design.design", "ridelab.exact.exact_statistics")  # fmt: skip
-PUBLIC = (*FIRST_CALLS, "ridelab.mpc.condense", "ridelab.mpc.solve", "ridelab.mpc.mpc_problem", "ridelab.mpc.kkt_residual",
-          "ridelab.mpc.prediction", "ridelab.mpc.soft_weights", "ridelab.mpc.MpcProblem", "ridelab.mpc.SoftRow",
-          "ridelab.mpc.Solution", "ridelab.export.recorded_run", "ridelab.export.RecordedRun", "ridelab.control.lqr",
-          "ridelab.control.dlqr", "ridelab.control.sampled_cost", "ridelab.estimation.kalman", "ridelab.margins.margins",
-          "ridelab.margins.disk_margin", "ridelab.exact.exact_change_pct", "ridelab.exact.exact_loop_rms",
-          "ridelab.exact.controller_loop", "ridelab.comfort.weighting", "ridelab.road.RoadSpec",
-          "ridelab.simulation.simulate", "ridelab.simulation.Trajectory", "ridelab.metrics.rms",
-          "ridelab.comfort.comfort_from_signals")  # fmt: skip
+def _modules() -> list[str]:
+    import importlib
+    import pkgutil
+
+    import ridelab
+
+    names = [m.name for m in pkgutil.walk_packages(ridelab.__path__, "ridelab.")
+             if not m.ispkg and not m.name.endswith("__main__")]  # fmt: skip
+    for n in names:
+        importlib.import_module(n)
+    return names
+
+
+def _public() -> list[str]:
+    import importlib
+    import inspect
+
+    out = []
+    for mod in _modules():
+        m = importlib.import_module(mod)
+        out += [f"{mod}.{k}" for k in m.__all__ if inspect.isfunction(getattr(m, k)) or inspect.isclass(getattr(m, k))]
+    return out
+
+
+#: The public API: every module's `__all__` (its functions and classes), numpydoc-validated. The functions a user
+#: calls first (`ridelab.reference.FIRST_CALLS`) need an Examples section too (run as doctests below).
+PUBLIC = _public()
 #: The allow-list: no See Also sections (SA01) nor extended summaries everywhere (ES01); Examples (EX01) only where
 #: FIRST_CALLS does not require them.
 ALLOWED = {"SA01", "ES01", "EX01"}
+
+
+def test_every_module_declares_its_public_names() -> None:
+    """A module's `__all__` is its public API: declared everywhere, names defined there, and every module with public
+    names documented on an API page of the reference."""
+    import importlib
+
+    from ridelab.reference import API_PAGES
+
+    on_pages = {m for *_, mods in API_PAGES for m in mods}
+    assert len(PUBLIC) > 250
+    for mod in _modules():
+        m = importlib.import_module(mod)
+        assert isinstance(getattr(m, "__all__", None), list), mod
+        for k in m.__all__:
+            assert getattr(getattr(m, k), "__module__", mod) == mod, f"{mod}.{k} is re-exported"
+        assert (mod in on_pages) == bool(m.__all__), mod
 
 
 @pytest.mark.parametrize("name", PUBLIC)
@@ -249,6 +284,18 @@ def test_public_docstrings_are_numpydoc(name: str) -> None:
     errors = [(code, msg) for code, msg in validate(name)["errors"]
               if code not in ALLOWED or (code == "EX01" and name in FIRST_CALLS)]  # fmt: skip
     assert not errors, errors
+
+
+def test_scenario_sections_document_their_keys() -> None:
+    """The sections' Parameters are generated from the schema: every key, with its description."""
+    from numpydoc.docscrape import ClassDoc
+
+    from ridelab.config import Scenario, VehicleSection
+
+    for cls in (Scenario, VehicleSection):
+        params = {p.name: p for p in ClassDoc(cls)["Parameters"]}
+        assert set(params) == set(cls.model_fields)
+        assert all(p.desc and p.type for p in params.values())
 
 
 @pytest.mark.parametrize("module", sorted({n.rsplit(".", 1)[0] for n in FIRST_CALLS}))

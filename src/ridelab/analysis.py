@@ -1,10 +1,12 @@
 """Exact stationary statistics and frequency responses of the closed loops (docs/explanation/method.md#truth-plant).
 
 Each controller closes a linear discrete loop around the exactly sampled
-truth plant::
+truth plant:
 
-    xi[k+1] = A xi[k] + Bq [qf[k], qr[k]] + Be e[k] + Bv v[k]
-    z[k]    = C xi[k] + Dq [qf[k], qr[k]] + Dv v[k]
+```text
+xi[k+1] = A xi[k] + Bq [qf[k], qr[k]] + Be e[k] + Bv v[k]
+z[k]    = C xi[k] + Dq [qf[k], qr[k]] + Dv v[k]
+```
 
 driven by the road samples `qf[k] = q(k dt)`, `qr[k] = q(k dt - tau)` (`q`
 the stationary OU road of `ridelab.road`; sensors and the ideal LQR see

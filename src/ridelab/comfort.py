@@ -1,12 +1,14 @@
 """Ride comfort to ISO 2631-1:1997: frequency weighting, a_w, VDV, crest factor, class.
 
-Frequency weightings (ISO 2631-1:1997, Annex A), with `p = j 2 pi f`::
+Frequency weightings (ISO 2631-1:1997, Annex A), with `p = j 2 pi f`:
 
-    band limiting   Hh = 1 / (1 + sqrt2 w1/p + (w1/p)^2)          (high pass, f1)
-                    Hl = 1 / (1 + sqrt2 p/w2 + (p/w2)^2)          (low pass, f2)
-    a-v transition  Ht = (1 + p/w3) / (1 + p/(Q4 w4) + (p/w4)^2)
-    upward step     Hs = (1 + p/(Q5 w5) + (p/w5)^2) / (1 + p/(Q6 w6) + (p/w6)^2) * (w5/w6)^2
-    W = Hh Hl Ht Hs
+```text
+band limiting   Hh = 1 / (1 + sqrt2 w1/p + (w1/p)^2)          (high pass, f1)
+                Hl = 1 / (1 + sqrt2 p/w2 + (p/w2)^2)          (low pass, f2)
+a-v transition  Ht = (1 + p/w3) / (1 + p/(Q4 w4) + (p/w4)^2)
+upward step     Hs = (1 + p/(Q5 w5) + (p/w5)^2) / (1 + p/(Q6 w6) + (p/w6)^2) * (w5/w6)^2
+W = Hh Hl Ht Hs
+```
 
 =====  ====  ===  ====  ====  ====  ====  ====  ====  ====
 name   f1    f2   f3    f4    Q4    f5    Q5    f6    Q6

@@ -6,8 +6,8 @@ digits in a few vectorised passes, `round(x 10^k) / 10^k` with
 `k = digits - 1 - floor(log10 |x|)`: the power is exact for `|k| <= 22` and
 IEEE division is correctly rounded, so the result is the double nearest to the
 `digits`-digit decimal, whose shortest representation (what pyarrow writes)
-is that decimal. The file reads back to the same numbers as ``savetxt(...,
-fmt="%.{digits}g")`` would give (tested).
+is that decimal. The file reads back to the same numbers as `savetxt(...,
+fmt="%.{digits}g")` would give (tested).
 """
 
 from __future__ import annotations

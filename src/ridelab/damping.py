@@ -3,11 +3,13 @@
 Each actuator `i` acts between the body and the wheel of its wheel station
 (pushing the body up and the wheel down, `ridelab.models.halfcar`). The
 active laws, with `v_b,i` the absolute vertical velocity of the body point
-above the station and `v_w,i` that of its wheel [m/s]::
+above the station and `v_w,i` that of its wheel [m/s]:
 
-    skyhook     F_i = -c_sky v_b,i                       (a damper to the sky on the body)
-    groundhook  F_i =  c_ground v_w,i                    (a damper to the ground on the wheel)
-    hybrid      F_i =  blend (-c_sky v_b,i) + (1 - blend) c_ground v_w,i
+```text
+skyhook     F_i = -c_sky v_b,i                       (a damper to the sky on the body)
+groundhook  F_i =  c_ground v_w,i                    (a damper to the ground on the wheel)
+hybrid      F_i =  blend (-c_sky v_b,i) + (1 - blend) c_ground v_w,i
+```
 
 (Karnopp, Crosby & Harwood, "Vibration control using semi-active force
 generators", J. Eng. Industry 96(2), 1974; Valasek et al., "Extended ground-hook

@@ -6,7 +6,6 @@ from __future__ import annotations
 import dataclasses
 import zlib
 from collections.abc import Sequence
-from typing import NamedTuple
 
 import numpy as np
 
@@ -183,7 +182,8 @@ def unit_noise(rng: np.random.Generator, n_steps: int, n_runs: int | None = None
     return {s: w[..., j] for j, s in enumerate(sensors)}
 
 
-class Streams(NamedTuple):
+@dataclasses.dataclass(frozen=True)
+class Streams:
     """The run's four independent random streams.
 
     Parameters

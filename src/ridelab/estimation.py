@@ -1,18 +1,22 @@
 """Kalman filter for the road-augmented design model (paper section 3, docs/explanation/method.md#kalman-filter).
 
 Discrete design model (zero-order hold on `u`, Van Loan for the road's
-white noise)::
+white noise):
 
-    xa[k+1] = Ad xa[k] + Bd u[k] + w[k],   E[w w'] = Qd
-    y[k]    = Cy xa[k] + Dy u[k-1] + v[k], E[v v'] = Rv
+```text
+xa[k+1] = Ad xa[k] + Bd u[k] + w[k],   E[w w'] = Qd
+y[k]    = Cy xa[k] + Dy u[k-1] + v[k], E[v v'] = Rv
+```
 
-Filter, corrected from the paper (docs/explanation/method.md#kalman-filter)::
+Filter, corrected from the paper (docs/explanation/method.md#kalman-filter):
 
-    predict:  x(k|k-1) = Ad x(k-1|k-1) + Bd u(k-1)
-              P(k|k-1) = Ad P(k-1|k-1) Ad' + Qd
-    update:   S = Cy P(k|k-1) Cy' + Rv,   L = P(k|k-1) Cy' S^-1
-              x(k|k)  = x(k|k-1) + L [y(k) - Cy x(k|k-1) - Dy u(k-1)]
-              P(k|k)  = (I - L Cy) P(k|k-1) (I - L Cy)' + L Rv L'   (Joseph)
+```text
+predict:  x(k|k-1) = Ad x(k-1|k-1) + Bd u(k-1)
+          P(k|k-1) = Ad P(k-1|k-1) Ad' + Qd
+update:   S = Cy P(k|k-1) Cy' + Rv,   L = P(k|k-1) Cy' S^-1
+          x(k|k)  = x(k|k-1) + L [y(k) - Cy x(k|k-1) - Dy u(k-1)]
+          P(k|k)  = (I - L Cy) P(k|k-1) (I - L Cy)' + L Rv L'   (Joseph)
+```
 
 Timing in one period: sample `y(k)` (the force `u(k-1)` still acts),
 update, compute `u(k) = -K x(k|k)`, hold it over `[t_k, t_k + dt)`.
@@ -248,10 +252,12 @@ def _doubling(Ad: Array, Cy: Array, Qd: Array, Rv: Array, tol: float = 1e-14, ma
     """Structure-preserving doubling for the filter DARE (Chu, Fan, Lin 2005).
 
     On the dual (control-form) data `A0 = Ad'`, `G0 = Cy' Rv^-1 Cy`,
-    `H0 = Qd`::
+    `H0 = Qd`:
 
-        W = I + G H
-        A <- A W^-1 A,   G <- G + A W^-1 G A',   H <- H + A' H W^-1 A
+    ```text
+    W = I + G H
+    A <- A W^-1 A,   G <- G + A W^-1 G A',   H <- H + A' H W^-1 A
+    ```
 
     `H` converges quadratically to `P(k|k-1)`, also when slow modes put the
     estimator poles next to the unit circle (where the Schur method loses its

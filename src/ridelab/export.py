@@ -1,17 +1,19 @@
 """Deployable controllers: a designed estimating controller as data (JSON, MATLAB .mat) and as dependency-free C99.
 
 The timing contract (docs/explanation/method.md#kalman-filter, the compiled kernel's, `ridelab.kernel.plant_loop`), at
-every sample `t_k`::
+every sample `t_k`:
 
-    sample   y[k] (NaN: a missing sample)
-    update   nu = y - Cy x(k|k-1) - Dy u[k-1];  rows used: finite, and nu_j^2 <= gate S_jj (gating);
-             all used and the filter steady: x(k|k) = x(k|k-1) + L nu (the steady gain);
-             else its own covariance recursion: the used rows one scalar row after the other in Joseph form
-             (from P(k|k-1) = P_ss when it leaves the steady state), without partial updates none when a row is missing
-    compute  u[k] = clip(-K x(k|k), +-force_limit)
-    hold     u[k] over [t_k, t_k + dt)
-    predict  x(k+1|k) = Ad x(k|k) + Bd u[k];  P(k+1|k) = Ad P(k|k) Ad' + Qd, back to the steady gain when within
-             1e-9 max|P_ss| of P_ss
+```text
+sample   y[k] (NaN: a missing sample)
+update   nu = y - Cy x(k|k-1) - Dy u[k-1];  rows used: finite, and nu_j^2 <= gate S_jj (gating);
+         all used and the filter steady: x(k|k) = x(k|k-1) + L nu (the steady gain);
+         else its own covariance recursion: the used rows one scalar row after the other in Joseph form
+         (from P(k|k-1) = P_ss when it leaves the steady state), without partial updates none when a row is missing
+compute  u[k] = clip(-K x(k|k), +-force_limit)
+hold     u[k] over [t_k, t_k + dt)
+predict  x(k+1|k) = Ad x(k|k) + Bd u[k];  P(k+1|k) = Ad P(k|k) Ad' + Qd, back to the steady gain when within
+         1e-9 max|P_ss| of P_ss
+```
 
 The C code (`c_source`) does exactly this with fixed-size arrays (no allocation, no library but libm).
 """

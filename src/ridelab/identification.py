@@ -7,9 +7,11 @@ prewhitened by a fixed filter `a` fitted to it (Yule-Walker AR(8): `y_f(t) = sum
 where a sample it uses is missing); each log is cut into half-overlapping segments of `L` samples
 (`SEGMENT_S`, `segment_length`), tapered by a periodic Hann window `h` (`sum h^2 = 1`) times each
 sensor's sample pattern (0 where `y_f` is undefined: `w_a(t)`) and transformed,
-`d_k,a = sum_t w_a(t) y_f,a(t) e^(-j w_k t)` at `w_k = 2 pi k / L`; then::
+`d_k,a = sum_t w_a(t) y_f,a(t) e^(-j w_k t)` at `w_k = 2 pi k / L`; then:
 
-    l(theta) = - sum_segments sum_k [ m log pi + log det I_k(theta) + d_k^H I_k(theta)^-1 d_k ],   k = 2, 4, .. < L/2
+```text
+l(theta) = - sum_segments sum_k [ m log pi + log det I_k(theta) + d_k^H I_k(theta)^-1 d_k ],   k = 2, 4, .. < L/2
+```
 
 where `I_k,ab = E[d_k,a d_k,b^*] = sum_|tau|<L c_ab(tau) G_ab(tau) e^(-j w_k tau)` is the *expected* periodogram
 under the model: `c` the prewhitened sensors' autocovariance, `G_ab(tau) = sum_s w_a(s + tau) w_b(s)` the
@@ -670,10 +672,12 @@ class Likelihood:
 
     def derivatives(self, z: Array, step: float = DERIVATIVE_STEP) -> tuple[float, Array, Array]:
         """The log-likelihood, its gradient and the (expected) Fisher information at `z`, the expected
-        periodograms' derivatives by central differences of `step`; per block::
+        periodograms' derivatives by central differences of `step`; per block:
 
-            dl/dz_i = sum_k [ -P tr(I^-1 dI_i) + tr(I^-1 dI_i I^-1 A_k) ]
-            F_ij = P sum_k tr(I^-1 dI_i I^-1 dI_j)  (+ 2 Re sum_p (dT_i u)^H I^-1 (dT_j u) with logged forces)
+        ```text
+        dl/dz_i = sum_k [ -P tr(I^-1 dI_i) + tr(I^-1 dI_i I^-1 A_k) ]
+        F_ij = P sum_k tr(I^-1 dI_i I^-1 dI_j)  (+ 2 Re sum_p (dT_i u)^H I^-1 (dT_j u) with logged forces)
+        ```
 
         `P` the block's segments, `A_k = sum_p e_pk e_pk^H` (`e = d - T u`); shapes (), (n_keys,),
         (n_keys, n_keys).
@@ -714,10 +718,12 @@ class Likelihood:
 
     def observed_information(self, z: Array, step: float = 1e-3) -> Array:
         """`-d^2 l / dz dz'` from the expected periodograms' first and second derivatives (`step` in
-        `log theta`: central differences, the mixed ones forward), per block::
+        `log theta`: central differences, the mixed ones forward), per block:
 
-            -d2l/dz_i dz_j = sum_k [ P tr(I^-1 I_ij) - P tr(X_j X_i) - tr(I^-1 I_ij I^-1 A)
-                                     + tr((X_j X_i + X_i X_j) I^-1 A) ],   X_i = I^-1 I_i
+        ```text
+        -d2l/dz_i dz_j = sum_k [ P tr(I^-1 I_ij) - P tr(X_j X_i) - tr(I^-1 I_ij I^-1 A)
+                                 + tr((X_j X_i + X_i X_j) I^-1 A) ],   X_i = I^-1 I_i
+        ```
 
         `n (n + 3) / 2` model evaluations, where `hessian`'s second differences of `l` take `2 n^2`
         (tested equal to it); with logged forces (their response moves with `z` too) `hessian`'s.

@@ -167,10 +167,12 @@ def _update_lanes(
     updates one after the other (sequential processing: Bierman, *Factorization
     Methods for Discrete Sequential Estimation*, 1977, ch. II; Grewal & Andrews,
     *Kalman Filtering*, 4th ed., sec. 4.2). For each used row `a`, from the
-    current `P` and `dx` (`h = P Cy_a'`, `s = Cy_a h + Rv_aa`, `L = h / s`)::
+    current `P` and `dx` (`h = P Cy_a'`, `s = Cy_a h + Rv_aa`, `L = h / s`):
 
-        dx += L (nu_a - Cy_a dx)
-        P   = (I - L Cy_a) P (I - L Cy_a)' + L Rv_aa L'  =  P + L (s L - h)' - h L'
+    ```text
+    dx += L (nu_a - Cy_a dx)
+    P   = (I - L Cy_a) P (I - L Cy_a)' + L Rv_aa L'  =  P + L (s L - h)' - h L'
+    ```
 
     (the Joseph form expanded: the same polynomial in the gain, so just as
     insensitive to an error in it). An unused row has `L = 0` in its lanes, so

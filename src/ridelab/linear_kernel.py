@@ -4,12 +4,14 @@ Most runs are this case: the linear truth (docs/explanation/method.md#truth-plan
 no limit set, sensors without faults, no innovation gate, a linear law (open
 loop, state feedback, or state feedback on a Kalman filter whose gain is the
 steady one or a data-independent schedule). Then the loop is a fixed recursion
-per step `k` (docs/explanation/method.md#kalman-filter timing: sample, update, compute, hold)::
+per step `k` (docs/explanation/method.md#kalman-filter timing: sample, update, compute, hold):
 
-    nu   = Cs p + (Ds_u - Dy) u[k-1] - Cy xp + d[k]        (innovation)
-    xf   = xp + L_k nu,   u[k] = -K xf                     (update, law)
-    xp  <- (Ad - Bd K) xf                                  (prediction)
-    p   <- E p + G u[k] + inc[k]                           (exact step of the truth)
+```text
+nu   = Cs p + (Ds_u - Dy) u[k-1] - Cy xp + d[k]        (innovation)
+xf   = xp + L_k nu,   u[k] = -K xf                     (update, law)
+xp  <- (Ad - Bd K) xf                                  (prediction)
+p   <- E p + G u[k] + inc[k]                           (exact step of the truth)
+```
 
 with `L_k` the schedule's gain while it lasts, then the steady gain; state
 feedback: `u[k] = -K (Mp p + Mr r[k])`; open loop `u = 0`.

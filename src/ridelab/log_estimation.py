@@ -1,10 +1,12 @@
 """State estimation on a recorded log (docs/how-to/recorded-data.md): the vehicle's states, the road under its wheels and
 every sensor's offset, filtered and smoothed, with their std, the log's likelihood and the model check.
 
-The estimator's model at the log's sample period `h` (its state, in order)::
+The estimator's model at the log's sample period `h` (its state, in order):
 
-    x = [ x_v (vehicle states), q_t (the front road of each wheel track t),
-          d_t,j = q_t(k - j), j = 1..N (each track's delay line), o_i (each sensor's offset) ]
+```text
+x = [ x_v (vehicle states), q_t (the front road of each wheel track t),
+      d_t,j = q_t(k - j), j = 1..N (each track's delay line), o_i (each sensor's offset) ]
+```
 
 * the core `z = [x_v, q]` is discretised exactly over `h` (docs/explanation/method.md#kalman-filter, Van Loan):
   the OU road `dq/dt = -a q + b w` (docs/explanation/method.md#road; `w` of two-sided intensity 1/2)
@@ -22,11 +24,13 @@ at each sample it updates with the sensors present (a missing sample or a lost
 row: no update of that sensor) in Joseph form. The smoother is the
 Bryson-Frazier (adjoint) form of the Rauch-Tung-Striebel smoother (G. J.
 Bierman, "Fixed interval smoothing with discrete measurements", Int. J. Control
-18(1), 1973)::
+18(1), 1973):
 
-    lam_k = H' S^-1 nu + (I - K H)' F' lam_{k+1},        lam_N = 0
-    Lam_k = H' S^-1 H + (I - K H)' F' Lam_{k+1} F (I - K H),   Lam_N = 0
-    x_s(k) = x(k|k-1) + P(k|k-1) lam_k,    P_s(k) = P(k|k-1) - P(k|k-1) Lam_k P(k|k-1)
+```text
+lam_k = H' S^-1 nu + (I - K H)' F' lam_{k+1},        lam_N = 0
+Lam_k = H' S^-1 H + (I - K H)' F' Lam_{k+1} F (I - K H),   Lam_N = 0
+x_s(k) = x(k|k-1) + P(k|k-1) lam_k,    P_s(k) = P(k|k-1) - P(k|k-1) Lam_k P(k|k-1)
+```
 
 (no covariance inverse; only the reported rows of `P(k|k-1)` are kept).
 """

@@ -7,11 +7,13 @@ transition `F` (physical) is the identity but for its *new rows* — the core (v
 delay's newest entry `D_1`) and each track's `D_1` slot, which reuses the slot of the discarded `D_N` —
 given on the logical columns `cols` (`Fn`). Products with `F` touch those rows and columns only:
 `O(n n_new |cols|)` instead of `O(n^2)`. The sensor rows `H` and the reported rows `E` are sparse (CSR on
-logical columns, mapped to the ring each sample). Per sample, with the `m_k` sensors present::
+logical columns, mapped to the ring each sample). Per sample, with the `m_k` sensors present:
 
-    nu = y - H x - Du u[k-1],  S = H P H' + R,  K = P H' S^-1
-    x <- x + K nu,  P <- P - K S K'        (= P - P H' S^-1 H P, the optimal gain's Joseph form; kept symmetric)
-    x <- F x + Gu u[k],  P <- F P F' + Q
+```text
+nu = y - H x - Du u[k-1],  S = H P H' + R,  K = P H' S^-1
+x <- x + K nu,  P <- P - K S K'        (= P - P H' S^-1 H P, the optimal gain's Joseph form; kept symmetric)
+x <- F x + Gu u[k],  P <- F P F' + Q
+```
 
 The smoother (Bryson-Frazier, `ridelab.log_estimation`) runs backwards over segments of the log: each is
 filtered again from its checkpoint (`P(k|k-1)`, `x(k|k-1)` and the ring's head, kept every `seg` samples by

@@ -17,8 +17,8 @@ the sampled truth vehicle from force to what the controller measures and
   and, `det M` being invariant under `D`,
   `mu^2 = (F + sqrt(F^2 - 4 |det M|^2)) / 2` with that `F`.
 
-A disk margin `alpha` guarantees gains in ``[(1 - alpha/2)/(1 + alpha/2),
-(1 + alpha/2)/(1 - alpha/2)]` and phases within `+-2 atan(alpha/2)`` at
+A disk margin `alpha` guarantees gains in `[(1 - alpha/2)/(1 + alpha/2),
+(1 + alpha/2)/(1 - alpha/2)]` and phases within `+-2 atan(alpha/2)` at
 both actuators at once. The frequency grid is refined around the worst
 frequency (golden-section search on `log f`), so sharp peaks are not missed.
 """

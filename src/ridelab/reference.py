@@ -256,3 +256,80 @@ def cli_reference() -> str:
                 out.append(f"| {label} | {shown} | {_escape(helptext)} |")
             out.append("")
     return "\n".join(out)
+
+
+#: The functions a user calls first: the API reference's first page, each with an Examples section (run as doctests).
+FIRST_CALLS = ("ridelab.config.load_scenario", "ridelab.config.parse_scenario", "ridelab.config.builtin",
+               "ridelab.design.design", "ridelab.pipeline.run", "ridelab.exact.exact_statistics")  # fmt: skip
+
+#: The API reference: per page, its title, what it covers and the modules it documents (each module's `__all__`,
+#: in that order, less what the first page shows). Every module with public names is on one page (tested).
+API_PAGES: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
+    ("api-models", "API: vehicle models",
+     "State-space models with named signals, the three vehicles and their parameters, the actuator lag, the nonlinear "
+     "truth plant and the road-augmented design models (docs/explanation/vehicles.md).",
+     ("ridelab.models.statespace", "ridelab.models.vehicle", "ridelab.models.registry", "ridelab.models.quartercar",
+      "ridelab.models.halfcar", "ridelab.models.fullcar", "ridelab.models.actuator", "ridelab.models.nonlinear",
+      "ridelab.models.design")),
+    ("api-design", "API: design and analysis",
+     "The scenario's design, the LQ designs, the Kalman filter, the closed loop and its exact statistics, the "
+     "margins and loop transfer recovery, the semi-active laws and the force-weight calibration.",
+     ("ridelab.design", "ridelab.controllers", "ridelab.control", "ridelab.estimation", "ridelab.exact",
+      "ridelab.analysis", "ridelab.margins", "ridelab.recovery", "ridelab.damping", "ridelab.calibration")),
+    ("api-simulation", "API: roads, simulation and metrics",
+     "The road model and its samples, measured roads, a run of the closed loops on the compiled kernel, sensor "
+     "faults, the estimator checks and the ride metrics of a record.",
+     ("ridelab.road", "ridelab.draws", "ridelab.simulation", "ridelab.faults", "ridelab.validation", "ridelab.metrics",
+      "ridelab.comfort")),
+    ("api-mpc", "API: predictive control",
+     "The condensed problem, the compiled solver and its checks (`ridelab.mpc`); the scenario's tables build these "
+     "through `ridelab.design`.",
+     ("ridelab.mpc",)),
+    ("api-recorded", "API: recorded data",
+     "Logs, the estimator of a log (filter, smoother, road level), road profiles (ISO 8608, IRI) and the "
+     "identification of a vehicle from its logs.",
+     ("ridelab.logs", "ridelab.log_estimation", "ridelab.log_pipeline", "ridelab.synthetic_log", "ridelab.roughness",
+      "ridelab.identification")),
+    ("api-studies", "API: tuning, sweeps and robustness",
+     "The weight search with exact statistics, the sensor ranking, parameter sweeps on Dask and the robustness "
+     "sweep.",
+     ("ridelab.tuning", "ridelab.sweep", "ridelab.robustness")),
+    ("api-outputs", "API: runs, files and figures",
+     "The pipeline, the scenario schema, the export of a controller, the output files, the figures, the errors "
+     "and the command line's entry point.",
+     ("ridelab.pipeline", "ridelab.config", "ridelab.export", "ridelab.report", "ridelab.plots", "ridelab.errors",
+      "ridelab.cli")),
+)  # fmt: skip
+
+
+def _directive(name: str, members: list[str] | None = None) -> str:
+    if members is None:
+        return f"::: {name}\n"
+    return f"::: {name}\n    options:\n      members: [{', '.join(members)}]\n"
+
+
+def api_pages() -> dict[str, str]:
+    """The API reference's pages (markdown), generated from the modules' `__all__`.
+
+    Returns
+    -------
+    dict of str to str
+        Page path under `docs/` (`reference/api.md`, `reference/api-<topic>.md`) to its text.
+    """
+    import importlib
+
+    first = ["# API: the first calls", "",
+             "A scenario goes from its file to its metrics in three calls; the exact statistics of one controller are "
+             "a fourth. The rest of the package is organised like the control loop: road → models → design (control, "
+             "estimation) → simulation → metrics → plots and report (see [the Python tutorial](../tutorials/python.md)"
+             "); the other API pages document every public name, module by module.", ""]  # fmt: skip
+    first += [_directive(n) for n in FIRST_CALLS]
+    pages = {"reference/api.md": "\n".join(first)}
+    for uri, title, what, modules in API_PAGES:
+        out = [f"# {title}", "", what, ""]
+        for mod in modules:
+            names = [n for n in importlib.import_module(mod).__all__ if f"{mod}.{n}" not in FIRST_CALLS]
+            if names:
+                out.append(_directive(mod, names))
+        pages[f"reference/{uri}.md"] = "\n".join(out)
+    return pages

@@ -1,13 +1,17 @@
 """Road input (ISO 8608) as filtered white noise, and the wheel inputs.
 
-Spatial displacement PSD (one-sided), ISO 8608:2016::
+Spatial displacement PSD (one-sided), ISO 8608:2016:
 
-    Gq(n) = Gq(n0) * (n/n0)^(-W),   n0 = 0.1 cycles/m,  W = 2
+```text
+Gq(n) = Gq(n0) * (n/n0)^(-W),   n0 = 0.1 cycles/m,  W = 2
+```
 
 The generator is the paper's eq. (2) with its noise scaled so that the road
-matches ISO 8608 (docs/explanation/method.md#road)::
+matches ISO 8608 (docs/explanation/method.md#road):
 
-    dq/dt = -a q + b w(t),   a = 2 pi nq u,   b = 2 pi n0 sqrt(Gq(n0) u)
+```text
+dq/dt = -a q + b w(t),   a = 2 pi nq u,   b = 2 pi n0 sqrt(Gq(n0) u)
+```
 
 with `w` of *one-sided* PSD 1 (two-sided intensity 1/2). Its spatial PSD is
 `Gq(n0) n0^2 / (n^2 + nq^2)` and its stationary variance
@@ -66,7 +70,8 @@ def iso_gq_n0(iso_class: str) -> float:
     Returns
     -------
     float
-        `Gq(n0)` at `n0 = 0.1` cycles/m [m^3]: `16e-6 * 4^k` for class number `k` (A = 0, so E = 4096e-6; ISO 8608 table of classes).
+        `Gq(n0)` at `n0 = 0.1` cycles/m [m^3]: `16e-6 * 4^k` for class number `k` (A = 0, so E = 4096e-6;
+        ISO 8608's table of classes).
     """
     return ISO_CLASSES[iso_class][1]
 
@@ -84,8 +89,8 @@ class RoadSpec:
     cutoff : float
         Spatial cut-off `nq` of the filter [cycles/m].
     waviness : float
-        The PSD's exponent `w` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw any ``1 < w <=
-        4``).
+        The PSD's exponent `w` (ISO 8608: 2, the OU road's; the harmonic and FFT generators draw any `1 < w <=
+        4`).
     """
 
     gq_n0: float
@@ -506,8 +511,8 @@ class WheelInputs:
         The continuous road's exact path integrals through the truth plant (`None`: the road is held over each
         step, `[plant] road_input = "held"`).
     axles : array, shape (n_roads, 4) or None
-        Which axle and wheel track each road input of the vehicle is at, over ``[front, rear, front_right,
-        rear_right]`` (`ridelab.models.vehicle.Vehicle.track_map`); None: the inputs are `[front, rear]`.
+        Which axle and wheel track each road input of the vehicle is at, over `[front, rear, front_right,
+        rear_right]` (`ridelab.models.vehicle.Vehicle.track_map`); None: the inputs are `[front, rear]`.
     front_right, rear_right : array, shape (n_steps,), or None
         The right wheel track's road under the axles, where it differs from the left (`front`, `rear`) [m]; None:
         the same road on both tracks.

@@ -1,9 +1,11 @@
 """Road profiles as a profilometer's software reads them: the ISO 8608 displacement PSD, its fit and class, and
 the International Roughness Index (docs/how-to/recorded-data.md).
 
-ISO 8608:2016 (`iso8608_fit`)::
+ISO 8608:2016 (`iso8608_fit`):
 
-    Gd(n) = Gd(n0) (n / n0)^(-w),   n0 = 0.1 cycles/m
+```text
+Gd(n) = Gd(n0) (n / n0)^(-w),   n0 = 0.1 cycles/m
+```
 
 fitted by least squares in log-log to the Welch PSD of the profile (Hann
 window, 50 % overlap, segments detrended linearly) averaged in one-third-octave
@@ -12,10 +14,12 @@ follows from `Gd(n0)` against the bounds of `ridelab.road.ISO_CLASSES`.
 
 IRI (ASTM E1926; M. W. Sayers, "On the calculation of International Roughness
 Index from longitudinal road profile", Transportation Research Record 1501,
-1995) (`iri`): the golden quarter car, per unit sprung mass::
+1995) (`iri`): the golden quarter car, per unit sprung mass:
 
-    z1'' = -k2 (z1 - z2) - c (z1' - z2')
-    mu z2'' = k2 (z1 - z2) + c (z1' - z2') - k1 (z2 - y)
+```text
+z1'' = -k2 (z1 - z2) - c (z1' - z2')
+mu z2'' = k2 (z1 - z2) + c (z1' - z2') - k1 (z2 - y)
+```
 
 `k1 = 653 s^-2`, `k2 = 63.3 s^-2`, `c = 6 s^-1`, `mu = 0.15`, at
 80 km/h, driven by the slope of the profile smoothed by a 250 mm moving

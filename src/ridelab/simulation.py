@@ -4,9 +4,11 @@ The truth plant is advanced exactly over each step with the force held
 (zero-order hold) and the road as it is: moving within the step (the
 default; its exact contribution `e[k]` comes with the wheel inputs, see
 `ridelab.road.continuous_wheel_inputs`) or held at its sample values
-(`[plant] road_input = "held"`, `e[k] = Gr r[k]`)::
+(`[plant] road_input = "held"`, `e[k] = Gr r[k]`):
 
-    x[k+1] = Phi x[k] + Gu u[k] + e[k]
+```text
+x[k+1] = Phi x[k] + Gu u[k] + e[k]
+```
 
 and every controller of a run sees the same road and the same sensor noise.
 The loop itself is the compiled kernel `ridelab.kernel.plant_loop` over

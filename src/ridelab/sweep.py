@@ -1,22 +1,24 @@
 """Parameter sweeps over any scenario key (`ridelab sweep SWEEP.toml`).
 
-A sweep file names a base scenario, the keys to vary and how::
+A sweep file names a base scenario, the keys to vary and how:
 
-    scenario = "my-car.toml"         # optional, relative to the sweep file; default the built-in scenario
-    method = "grid"                  # grid | random | sobol
-    points = 64                      # random / sobol: how many
-    seed = 0
-    evaluate = "exact"               # exact (exact statistics and margins) | simulate (ridelab run's simulation)
+```text
+scenario = "my-car.toml"         # optional, relative to the sweep file; default the built-in scenario
+method = "grid"                  # grid | random | sobol
+points = 64                      # random / sobol: how many
+seed = 0
+evaluate = "exact"               # exact (exact statistics and margins) | simulate (ridelab run's simulation)
 
-    [parameters]
-    "road.speed_kmh" = [20.0, 30.0, 40.0]                      # a list: grid values (or choices to draw from)
-    "lqr.force" = { min = 1e-4, max = 1e-2, log = true }       # a range (grid: with num = ...)
-    "kalman.sensors" = [["body_acc"], ["body_acc", "susp_front"]]
+[parameters]
+"road.speed_kmh" = [20.0, 30.0, 40.0]                      # a list: grid values (or choices to draw from)
+"lqr.force" = { min = 1e-4, max = 1e-2, log = true }       # a range (grid: with num = ...)
+"kalman.sensors" = [["body_acc"], ["body_acc", "susp_front"]]
+```
 
 Every point is the base scenario with the keys set, validated like any
 scenario; one row per point holds its inputs and, per listed controller, the
-exact RMS and change of every signal and the disk margin (``evaluate =
-"simulate"``: the simulated ones too). Rows are written in chunks to a Parquet
+exact RMS and change of every signal and the disk margin (`evaluate =
+"simulate"`: the simulated ones too). Rows are written in chunks to a Parquet
 dataset (`DIR/sweep.parquet/part-*.parquet`, each part written atomically),
 so an interrupted sweep resumes with the points it has not done and loses
 nothing. Locally the points of a chunk are dealt to a process per core; with a

@@ -14,8 +14,8 @@ with `comfort="a_w"` the ISO 2631-1 Wk-weighted RMS `a_w` [m/s^2] from the
 exact PSD (`ridelab.analysis.integrate_psd`, ~30x the cost of the RMS) —, suspension working
 space `3 sigma` of the larger deflection [m], dynamic tyre load coefficient
 of the worse axle (`kt sigma_tyre / F_static`). Constraints: DLC <=
-`max_dlc` (default 1/3), working space <= `max_travel` (default ``[plant]
-travel_limit`` when set), and for an estimating controller a multiloop disk
+`max_dlc` (default 1/3), working space <= `max_travel` (default `[plant]
+travel_limit` when set), and for an estimating controller a multiloop disk
 margin >= `disk_margin` when given (checked on the front, where it matters,
 and the front recomputed without the points that fail). The front is the
 non-dominated set of the feasible points (Deb et al.'s dominance on three

@@ -1,13 +1,17 @@
 """First-order actuators in front of a vehicle model (`[plant] actuator_bandwidth_hz`).
 
-Each actuator force follows its command with a first-order lag::
+Each actuator force follows its command with a first-order lag:
 
-    dF/dt = w (u_c - F),   w = 2 pi f_a
+```text
+dF/dt = w (u_c - F),   w = 2 pi f_a
+```
 
 so the vehicle `dx/dt = A x + Bu F + Br r` becomes, with the state
-`[x, F]` and the *commands* as the force inputs::
+`[x, F]` and the *commands* as the force inputs:
 
-    d/dt [x; F] = [[A, Bu], [0, -w I]] [x; F] + [[0, Br], [w I, 0]] [u_c; r]
+```text
+d/dt [x; F] = [[A, Bu], [0, -w I]] [x; F] + [[0, Br], [w I, 0]] [u_c; r]
+```
 
 Every output keeps its name; what depended on the force now depends on the
 state `F` (the accelerometers see the force actually applied, the force

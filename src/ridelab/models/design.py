@@ -3,9 +3,11 @@
 The vehicle is augmented with one first-order road process per road input
 (each independent of the others: the delay from the front to the rear axle
 and the relation between the tracks are known only to the truth); for the
-half car::
+half car:
 
-    xa = [x, qf, qr],   d/dt [qf, qr] = -a [qf, qr] + b [w_front, w_rear]
+```text
+xa = [x, qf, qr],   d/dt [qf, qr] = -a [qf, qr] + b [w_front, w_rear]
+```
 
 with `a = 2 pi nq u`, `b = 2 pi n0 sqrt(Gq(n0) u)` and `w` of two-sided
 intensity 1/2 (ISO-matching, see `ridelab.road`).

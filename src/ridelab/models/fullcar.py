@@ -5,15 +5,17 @@ half car, `ridelab.models.halfcar`; roll `theta` left side up). The body point a
 `(x_c, y_c)` (`x` = `lf` front, `-lr` rear; `y` = `+t/2` left, `-t/2` right) is
 `z_bc = zs - x_c phi + y_c theta`; its suspension deflection `susp_c = z_bc - zu_c = -e_c . g`. With the
 suspension force `Fs_c = ks_c e_c.g + cs_c e_c.dg` and the actuator force `u_c` (body up, wheel down), both
-acting on `g` through `-e_c`::
+acting on `g` through `-e_c`:
 
-    M ddg + Cs dg + (Ks + Karb + Kt) g = Kt r - [e_fl e_fr e_rl e_rr] u
-    Ks = sum_c ks_c e_c e_c',  Karb = sum_axles (k_arb / t^2) (e_left - e_right)(e_left - e_right)'
+```text
+M ddg + Cs dg + (Ks + Karb + Kt) g = Kt r - [e_fl e_fr e_rl e_rr] u
+Ks = sum_c ks_c e_c e_c',  Karb = sum_axles (k_arb / t^2) (e_left - e_right)(e_left - e_right)'
+```
 
 (an anti-roll bar of torsional stiffness `k_arb` [N m/rad] resists the difference of its axle's left and right
 deflections, the relative roll `(susp_left - susp_right)/t`). State `x = [g, dg]`; inputs the four forces
-`force_<corner>` [N] and road heights `road_<corner>` [m] (corners ``front_left, front_right, rear_left,
-rear_right``).
+`force_<corner>` [N] and road heights `road_<corner>` [m] (corners `front_left, front_right, rear_left,
+rear_right`).
 
 On identical left and right tracks the full car is the half car carrying half the body on each side (with no roll),
 and with `J = ms lf lr` its corners are quarter cars (tested).

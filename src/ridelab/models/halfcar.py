@@ -2,13 +2,15 @@
 
 Equations of motion (displacements up, pitch `phi` nose down, so the body
 points above the axles are `zsf = zs - lf*phi` and `zsr = zs + lr*phi`;
-actuator force `u` pushes the body up and the wheel down)::
+actuator force `u` pushes the body up and the wheel down):
 
-    muf*ddzuf = ktf*(qf-zuf) - Fsf - uf
-    mur*ddzur = ktr*(qr-zur) - Fsr - ur
-    ms *ddzs  = Fsf + Fsr + uf + ur
-    J  *ddphi = -lf*(Fsf + uf) + lr*(Fsr + ur)
-    Fsf = csf*(dzuf-dzsf) + ksf*(zuf-zsf),  Fsr likewise
+```text
+muf*ddzuf = ktf*(qf-zuf) - Fsf - uf
+mur*ddzur = ktr*(qr-zur) - Fsr - ur
+ms *ddzs  = Fsf + Fsr + uf + ur
+J  *ddphi = -lf*(Fsf + uf) + lr*(Fsr + ur)
+Fsf = csf*(dzuf-dzsf) + ksf*(zuf-zsf),  Fsr likewise
+```
 
 State `x = [zuf, zur, zs, phi, dzuf, dzur, dzs, dphi]`; inputs
 `[force_front, force_rear, road_front, road_rear]`. The outputs are a

@@ -17,10 +17,12 @@ with `delta` the suspension deflection (half car front: `zsf - zuf`) and
 With `p` the linear state (vehicle, plus the actuator forces if lagged),
 `dp/dt = A p + B_in [u_c, r] + B_nl f_nl(p, r)`. Each control step is
 split into `substeps` of length `h` advanced by the second-order
-exponential integrator (ETD2, Cox & Matthews, J. Comput. Phys. 176, 2002)::
+exponential integrator (ETD2, Cox & Matthews, J. Comput. Phys. 176, 2002):
 
-    a      = E p + G1 [u_c, r, f_nl(p)]
-    p(h)   = a + G2_nl (f_nl(a) - f_nl(p))
+```text
+a      = E p + G1 [u_c, r, f_nl(p)]
+p(h)   = a + G2_nl (f_nl(a) - f_nl(p))
+```
 
 with `E = e^{A h}`, `G1 = int_0^h e^{A s} ds B` and
 `G2 = int_0^h e^{A (h - s)} (s/h) ds B`. Where no limit is active

@@ -1,11 +1,13 @@
 """Two-degree-of-freedom quarter car: one wheel station, one actuator.
 
 Equations of motion (displacements up; the actuator force `u` pushes the
-body up and the wheel down)::
+body up and the wheel down):
 
-    mu*ddzu = kt*(q - zu) - Fs - u
-    ms*ddzs = Fs + u
-    Fs = cs*(dzu - dzs) + ks*(zu - zs)
+```text
+mu*ddzu = kt*(q - zu) - Fs - u
+ms*ddzs = Fs + u
+Fs = cs*(dzu - dzs) + ks*(zu - zs)
+```
 
 State `x = [zu, zs, dzu, dzs]`; inputs `[force, road]`; outputs
 `body_acc` [m/s^2], `wheel_acc` [m/s^2], `susp = zs - zu` [m],

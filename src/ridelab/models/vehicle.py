@@ -14,8 +14,8 @@ pipeline.
 
 The road under the corners: every corner's tyre runs on a wheel track (its
 lateral position) at its axle (its distance behind the foremost axle). A
-corner's road input is the road of its track delayed by ``road_offset /
-speed``; `Vehicle.axle_map` says which of the (at most two) axles a road
+corner's road input is the road of its track delayed by `road_offset /
+speed`; `Vehicle.axle_map` says which of the (at most two) axles a road
 input belongs to.
 """
 
@@ -205,8 +205,8 @@ class Vehicle:
 
     @property
     def track_map(self) -> Array:
-        """Which axle and wheel track each road input is at, shape (n_roads, 4) over ``[front, rear, front_right,
-        rear_right]`: a corner right of the centre line (`lateral < 0``) on the right track, the others on the left
+        """Which axle and wheel track each road input is at, shape (n_roads, 4) over `[front, rear, front_right,
+        rear_right]`: a corner right of the centre line (`lateral < 0`) on the right track, the others on the left
         (a vehicle on the centre line has one track).
         """
         P = np.zeros((len(self.corners), 4))
