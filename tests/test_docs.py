@@ -265,9 +265,9 @@ def test_every_module_declares_its_public_names() -> None:
     names documented on an API page of the reference."""
     import importlib
 
-    from ridelab.reference import API_PAGES
+    from ridelab.reference import API_PAGES, api_modules
 
-    on_pages = {m for *_, mods in API_PAGES for m in mods}
+    on_pages = {m for *_, mods in API_PAGES for m in api_modules(mods)}
     assert len(PUBLIC) > 250
     for mod in _modules():
         m = importlib.import_module(mod)

@@ -263,14 +263,13 @@ FIRST_CALLS = ("ridelab.config.load_scenario", "ridelab.config.parse_scenario", 
                "ridelab.design.design", "ridelab.pipeline.run", "ridelab.exact.exact_statistics")  # fmt: skip
 
 #: The API reference: per page, its title, what it covers and the modules it documents (each module's `__all__`,
-#: in that order, less what the first page shows). Every module with public names is on one page (tested).
+#: in that order, less what the first page shows; `package.*`: the package's other modules). Every module with public
+#: names is on one page (tested).
 API_PAGES: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
     ("api-models", "API: vehicle models",
      "State-space models with named signals, the three vehicles and their parameters, the actuator lag, the nonlinear "
      "truth plant and the road-augmented design models (docs/explanation/vehicles.md).",
-     ("ridelab.models.statespace", "ridelab.models.vehicle", "ridelab.models.registry", "ridelab.models.quartercar",
-      "ridelab.models.halfcar", "ridelab.models.fullcar", "ridelab.models.actuator", "ridelab.models.nonlinear",
-      "ridelab.models.design")),
+     ("ridelab.models.statespace", "ridelab.models.vehicle", "ridelab.models.registry", "ridelab.models.*")),
     ("api-design", "API: design and analysis",
      "The scenario's design, the LQ designs, the Kalman filter, the closed loop and its exact statistics, the "
      "margins and loop transfer recovery, the semi-active laws and the force-weight calibration.",
@@ -308,6 +307,32 @@ def _directive(name: str, members: list[str] | None = None) -> str:
     return f"::: {name}\n    options:\n      members: [{', '.join(members)}]\n"
 
 
+def api_modules(modules: tuple[str, ...]) -> list[str]:
+    """One API page's modules, `package.*` expanded to the package's modules not named before it.
+
+    Parameters
+    ----------
+    modules : tuple of str
+        Module names, or `package.*`.
+
+    Returns
+    -------
+    list of str
+        The module names, in order.
+    """
+    import importlib
+    import pkgutil
+
+    out: list[str] = []
+    for mod in modules:
+        if mod.endswith(".*"):
+            package = importlib.import_module(mod[:-2])
+            out += [m.name for m in pkgutil.iter_modules(package.__path__, f"{mod[:-2]}.") if m.name not in out]
+        else:
+            out.append(mod)
+    return out
+
+
 def api_pages() -> dict[str, str]:
     """The API reference's pages (markdown), generated from the modules' `__all__`.
 
@@ -327,7 +352,7 @@ def api_pages() -> dict[str, str]:
     pages = {"reference/api.md": "\n".join(first)}
     for uri, title, what, modules in API_PAGES:
         out = [f"# {title}", "", what, ""]
-        for mod in modules:
+        for mod in api_modules(modules):
             names = [n for n in importlib.import_module(mod).__all__ if f"{mod}.{n}" not in FIRST_CALLS]
             if names:
                 out.append(_directive(mod, names))
