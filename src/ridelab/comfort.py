@@ -244,8 +244,10 @@ def comfort_from_signals(body_acc: Array, dt: float, pitch: Array | None = None,
         Vertical acceleration [m/s^2].
     dt : float
         The sample period [s].
-    pitch, roll : array, shape (n,), or None
-        Pitch and roll accelerations [rad/s^2] (None: no such axis).
+    pitch : array, shape (n,), or None
+        Pitch acceleration [rad/s^2] (None: no pitch).
+    roll : array, shape (n,), or None
+        Roll acceleration [rad/s^2] (None: no roll).
 
     Returns
     -------

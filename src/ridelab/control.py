@@ -38,10 +38,16 @@ class LqrDesign:
         Gain, `u = -K x` [N per state unit].
     P : array, shape (n_states, n_states)
         Riccati solution.
-    Q, R, N : arrays
-        The weights actually used.
-    states, inputs : tuple of str
-        Names of the states and the forces, in the order of `K`'s columns and rows.
+    Q : array, shape (n_states, n_states)
+        The state weight actually used.
+    R : array, shape (n_inputs, n_inputs)
+        The force weight actually used [1/N^2].
+    N : array, shape (n_states, n_inputs)
+        The cross weight actually used.
+    states : tuple of str
+        Names of the states, in the order of `K`'s columns.
+    inputs : tuple of str
+        Names of the forces, in the order of `K`'s rows.
     poles : array, shape (n_states,)
         Closed-loop eigenvalues of `A - B K` [1/s].
     """
@@ -203,10 +209,16 @@ def sampled_cost(
 
     Returns
     -------
-    Ad, Bd : arrays
-        ZOH model, shapes (n, n), (n, m).
-    Qd, Nd, Rd : arrays
-        `Md` blocks, shapes (n, n), (n, m), (m, m).
+    Ad : array, shape (n, n)
+        ZOH state transition.
+    Bd : array, shape (n, m)
+        ZOH force columns.
+    Qd : array, shape (n, n)
+        State block of `Md`.
+    Nd : array, shape (n, m)
+        Cross block of `Md`.
+    Rd : array, shape (m, m)
+        Force block of `Md`.
     """
     from ridelab.models.statespace import van_loan, zoh
 

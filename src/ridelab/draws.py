@@ -273,9 +273,10 @@ def lookahead_draws(
         The road under the wheels [m].
     lead_s : float
         The sensor's lead (`ControllerDesign.lookahead_s`) [s], a whole number of steps.
-    road_seq, noise_seq : numpy.random.SeedSequence
-        The streams whose named children draw the road beyond the record and the sensor's noise, so that nothing
-        else drawn from them changes.
+    road_seq : numpy.random.SeedSequence
+        The road's stream, whose named child draws the road beyond the record (nothing else drawn from it changes).
+    noise_seq : numpy.random.SeedSequence
+        The noise's stream, whose named child draws the sensor's noise (nothing else drawn from it changes).
 
     Returns
     -------

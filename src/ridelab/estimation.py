@@ -57,8 +57,10 @@ class DiscreteDesign:
         Process noise covariance per step (Van Loan).
     dt : float
         Sample period [s].
-    states, inputs : tuple of str
-        Names of the design states and the forces.
+    states : tuple of str
+        Names of the design states.
+    inputs : tuple of str
+        Names of the forces.
     road_model : str
         `"continuous"` or `"held"` (see `discretise`).
     road_states : tuple of str

@@ -875,8 +875,10 @@ class SpectraPair:
     ----------
     file : str; sensors : tuple of str
     frequency_hz : array, shape (n_b,)
-    measured, model : array, shape (n_b, m)
-        One-sided PSD [SI unit^2/Hz].
+    measured : array, shape (n_b, m)
+        The measured one-sided PSD [SI unit^2/Hz].
+    model : array, shape (n_b, m)
+        The identified model's expectation of it [SI unit^2/Hz].
     """
 
     file: str

@@ -107,10 +107,16 @@ class LogModel:
         The wheel tracks' names.
     gq_n0 : float
         The road level the model is at [m^3].
-    period, speed, delay : float
-        The log's sample period [s], the speed [m/s] and the wheelbase delay [s].
-    n_design, n_acc : int
-        Design states and accelerations among `report`.
+    period : float
+        The log's sample period [s].
+    speed : float
+        The vehicle's speed [m/s].
+    delay : float
+        The wheelbase delay [s].
+    n_design : int
+        The number of design states among `report`.
+    n_acc : int
+        The number of accelerations among `report`.
     n_dynamic : int
         The states with dynamics (all but the offsets, which come last).
     ring : tuple of int
@@ -462,12 +468,18 @@ class Estimate:
     ----------
     names : tuple of str
         The reported quantities (`LogModel.report_names`).
-    filtered, filtered_std : array, shape (n, n_report)
-        `x(k|k)` and its std.
-    smoothed, smoothed_std : array, shape (n, n_report)
-        The smoother's.
-    road, road_std : array, shape (n, n_tracks)
-        Smoothed road under each track's front axle and its std [m].
+    filtered : array, shape (n, n_report)
+        The filtered estimates `x(k|k)` [SI].
+    filtered_std : array, shape (n, n_report)
+        Their std [SI].
+    smoothed : array, shape (n, n_report)
+        The smoothed estimates (Rauch–Tung–Striebel) [SI].
+    smoothed_std : array, shape (n, n_report)
+        Their std [SI].
+    road : array, shape (n, n_tracks)
+        Smoothed road under each track's front axle [m].
+    road_std : array, shape (n, n_tracks)
+        Its std [m].
     innovations : array, shape (n, n_sensors)
         `y - y(k|k-1)` (NaN where missing).
     innovation_std : array, shape (n, n_sensors)

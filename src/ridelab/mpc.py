@@ -311,8 +311,18 @@ def mpc_problem(
 
     Parameters
     ----------
-    Ad, Bd, Qd, Nd, Rd, P : ndarray
-        The sampled model, its sampled cost and the terminal cost, as for `condense`.
+    Ad : ndarray, shape (n, n)
+        The sampled model's state transition, as for `condense`.
+    Bd : ndarray, shape (n, m)
+        Its force columns.
+    Qd : ndarray, shape (n, n)
+        The sampled cost's state weight.
+    Nd : ndarray, shape (n, m)
+        Its cross weight.
+    Rd : ndarray, shape (m, m)
+        Its force weight.
+    P : ndarray, shape (n, n)
+        The terminal cost (the DARE's solution).
     horizon : int
         `N` [steps], at least 1.
     force_limit : float

@@ -102,8 +102,10 @@ def _thin(x: np.ndarray, y: np.ndarray, width_px: int = 1200) -> tuple[np.ndarra
 
     Parameters
     ----------
-    x, y : array, shape (n,)
-        X increasing.
+    x : array, shape (n,)
+        Abscissae, increasing.
+    y : array, shape (n,)
+        Ordinates.
     width_px : int
         Columns to keep (more than the figure's width in pixels).
     """

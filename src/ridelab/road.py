@@ -481,10 +481,14 @@ class RoadDrive:
         Integration step [s].
     increments : array, shape (n_sub, n)
         Per step `i`, the road's exact contribution [state units].
-    front, rear : array, shape (n_sub + 1,)
-        Road height under each tyre at `t_i = i h` [m].
-    front_right, rear_right : array, shape (n_sub + 1,), or None
-        The right wheel track's, where it differs.
+    front : array, shape (n_sub + 1,)
+        Road height under the front tyre at `t_i = i h` [m].
+    rear : array, shape (n_sub + 1,)
+        Road height under the rear tyre at `t_i = i h` [m].
+    front_right : array, shape (n_sub + 1,), or None
+        The right wheel track's `front`, where it differs.
+    rear_right : array, shape (n_sub + 1,), or None
+        The right wheel track's `rear`, where it differs.
     """
 
     h: float
@@ -503,8 +507,10 @@ class WheelInputs:
     ----------
     t : array, shape (n_steps,)
         Sample times `k dt` [s].
-    front, rear : array, shape (n_steps,)
-        Road height under the front and the rear axle [m].
+    front : array, shape (n_steps,)
+        Road height under the front axle [m].
+    rear : array, shape (n_steps,)
+        Road height under the rear axle [m].
     delay : float
         Rear delay `L/u` [s].
     drive : RoadDrive or None
@@ -513,8 +519,11 @@ class WheelInputs:
     axles : array, shape (n_roads, 4) or None
         Which axle and wheel track each road input of the vehicle is at, over `[front, rear, front_right,
         rear_right]` (`ridelab.models.vehicle.Vehicle.track_map`); None: the inputs are `[front, rear]`.
-    front_right, rear_right : array, shape (n_steps,), or None
-        The right wheel track's road under the axles, where it differs from the left (`front`, `rear`) [m]; None:
+    front_right : array, shape (n_steps,), or None
+        The right wheel track's road under the axles, where it differs from the left (`front`) [m]; None:
+        the same road on both tracks.
+    rear_right : array, shape (n_steps,), or None
+        The right wheel track's road under the axles, where it differs from the left (`rear`) [m]; None:
         the same road on both tracks.
     """
 
@@ -1294,8 +1303,10 @@ def event_profile(height_at: Callable[[Array], Array], lo: float, hi: float, kin
     ----------
     height_at : callable
         Road height [m] as a function of the path position [m] (vectorised).
-    lo, hi : float
-        The span sampled [m].
+    lo : float
+        Where the span sampled starts [m].
+    hi : float
+        Where it ends [m].
     kinks : sequence of float
         Positions where the height is not smooth [m] (sampled exactly).
 

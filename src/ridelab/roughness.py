@@ -152,8 +152,10 @@ class Iso8608Fit:
         One-third-octave band centres used [cycles/m].
     band_psd : array, shape (n_bands,)
         The Welch PSD averaged over each band [m^3].
-    n, psd : array, shape (n_bins,)
-        The Welch PSD [cycles/m], [m^3] (for the figure).
+    n : array, shape (n_bins,)
+        The Welch PSD's spatial frequencies [cycles/m] (for the figure).
+    psd : array, shape (n_bins,)
+        The Welch PSD [m^3] (for the figure).
     """
 
     gd_n0_m3: float
@@ -306,8 +308,10 @@ class IriSegment:
 
     Parameters
     ----------
-    start_m, end_m : float
-        Where the segment starts and ends along the profile [m].
+    start_m : float
+        Where the segment starts along the profile [m].
+    end_m : float
+        Where it ends [m].
     iri_m_per_km : float
         Its IRI [m/km].
     """

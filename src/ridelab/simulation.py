@@ -501,8 +501,10 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
 
     Returns
     -------
-    r0s, r1s : array, shape (n_steps, m, n_roads)
-        Road heights at each substep's start and end [m].
+    r0s : array, shape (n_steps, m, n_roads)
+        Road heights at each substep's start [m].
+    r1s : array, shape (n_steps, m, n_roads)
+        Road heights at each substep's end [m].
     inc_sub : array, shape (n_steps, m, n_p)
         Exact increment of the plant state per substep.
     inc_full : array, shape (n_steps, n_p)

@@ -61,8 +61,10 @@ class Parameter:
         Dotted scenario key, e.g. `"road.speed_kmh"`.
     values : tuple or None
         The grid values / choices.
-    low, high : float or None
-        A range.
+    low : float or None
+        A range's lower end.
+    high : float or None
+        A range's upper end.
     log : bool
         Log-uniform over the range.
     num : int or None

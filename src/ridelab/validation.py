@@ -47,8 +47,10 @@ class Consistency:
     ----------
     truth : str
         `"design-model"` or `"plant"`.
-    n_runs, n_steps : int
-        Monte Carlo size (steps used per run).
+    n_runs : int
+        Monte Carlo runs.
+    n_steps : int
+        Steps used per run.
     nees_mean : float
         Time average of the run-averaged NEES (expected `n`).
     nees_band : (float, float)
@@ -69,12 +71,18 @@ class Consistency:
         `1.96/sqrt(K)`.
     whiteness_bound_family : float
         Bonferroni bound for all 20 lags at once, `z(1 - 0.025/20)/sqrt(K)`.
-    rms_error, predicted_std : array, shape (n,)
-        Per-state error RMS and pooled predicted std.
-    n_states, n_sensors : int
-        The filter's state and sensor counts.
-    nees_series, nis_series : array, shape (n_steps,)
-        Run-averaged NEES and NIS per step.
+    rms_error : array, shape (n,)
+        Per-state RMS estimation error [state units].
+    predicted_std : array, shape (n,)
+        Per-state pooled predicted std [state units].
+    n_states : int
+        The filter's state count.
+    n_sensors : int
+        Its sensor count.
+    nees_series : array, shape (n_steps,)
+        Run-averaged NEES per step.
+    nis_series : array, shape (n_steps,)
+        Run-averaged NIS per step.
     states : tuple of str
         Names of the estimated states (for the per-state report).
     nees_dof : int

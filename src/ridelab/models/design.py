@@ -94,9 +94,10 @@ def road_augmented(
         The random road (its OU model drives each road state).
     speed : float
         Vehicle speed [m/s].
-    road_states, road_noises : tuple of str
-        Names of the road heights and their noises, one per road input (`Vehicle.road_states`,
-        `Vehicle.road_noises`).
+    road_states : tuple of str
+        Names of the road heights, one per road input (`Vehicle.road_states`).
+    road_noises : tuple of str
+        Names of their noises, one per road input (`Vehicle.road_noises`).
 
     Returns
     -------
@@ -307,8 +308,10 @@ def preview_augmented(
         The random road.
     speed : float
         Vehicle speed [m/s].
-    road_states, road_noises : tuple of str
-        One per road input (`Vehicle.road_states`, `road_noises`).
+    road_states : tuple of str
+        Names of the road heights, one per road input (`Vehicle.road_states`).
+    road_noises : tuple of str
+        Names of their noises, one per road input (`Vehicle.road_noises`).
     offsets : tuple of float
         Each corner's distance behind the foremost axle [m].
     sides : tuple of float

@@ -75,20 +75,34 @@ class FullCarParams(Params):
         Body pitch moment of inertia `J` [kg m^2].
     roll_inertia : float
         Body roll moment of inertia `Ix` [kg m^2].
-    unsprung_mass_front, unsprung_mass_rear : float
-        Mass of each front / rear wheel station [kg].
-    spring_front, spring_rear : float
-        Suspension stiffness of each front / rear wheel [N/m].
-    damper_front, damper_rear : float
-        Suspension damping of each front / rear wheel [N s/m].
-    tyre_front, tyre_rear : float
-        Tyre stiffness of each front / rear wheel [N/m].
-    cg_to_front, cg_to_rear : float
-        Centre of gravity to axle `lf`, `lr` [m].
-    track_front, track_rear : float
-        Distance between the left and right wheels of an axle `t` [m].
-    anti_roll_front, anti_roll_rear : float
-        Anti-roll bar torsional stiffness [N m/rad] (0: none).
+    unsprung_mass_front : float
+        Mass of each front wheel station [kg].
+    unsprung_mass_rear : float
+        Mass of each rear wheel station [kg].
+    spring_front : float
+        Suspension stiffness of each front wheel [N/m].
+    spring_rear : float
+        Suspension stiffness of each rear wheel [N/m].
+    damper_front : float
+        Suspension damping of each front wheel [N s/m].
+    damper_rear : float
+        Suspension damping of each rear wheel [N s/m].
+    tyre_front : float
+        Tyre stiffness of each front wheel [N/m].
+    tyre_rear : float
+        Tyre stiffness of each rear wheel [N/m].
+    cg_to_front : float
+        Centre of gravity to the front axle `lf` [m].
+    cg_to_rear : float
+        Centre of gravity to the rear axle `lr` [m].
+    track_front : float
+        Distance between the left and right front wheels `t` [m].
+    track_rear : float
+        Distance between the left and right rear wheels `t` [m].
+    anti_roll_front : float
+        Front anti-roll bar torsional stiffness [N m/rad] (0: none).
+    anti_roll_rear : float
+        Rear anti-roll bar torsional stiffness [N m/rad] (0: none).
     """
 
     sprung_mass: float

@@ -91,16 +91,26 @@ class HalfCarParams(Params):
         Body mass `ms` [kg].
     pitch_inertia : float
         Body pitch moment of inertia `J` [kg m^2].
-    unsprung_mass_front, unsprung_mass_rear : float
-        Axle masses `muf`, `mur` [kg].
-    spring_front, spring_rear : float
-        Suspension stiffness `ksf`, `ksr` [N/m].
-    damper_front, damper_rear : float
-        Suspension damping `csf`, `csr` [N s/m].
-    tyre_front, tyre_rear : float
-        Tyre stiffness `ktf`, `ktr` [N/m].
-    cg_to_front, cg_to_rear : float
-        Centre of gravity to axle `lf`, `lr` [m].
+    unsprung_mass_front : float
+        Front axle mass `muf` [kg].
+    unsprung_mass_rear : float
+        Rear axle mass `mur` [kg].
+    spring_front : float
+        Front suspension stiffness `ksf` [N/m].
+    spring_rear : float
+        Rear suspension stiffness `ksr` [N/m].
+    damper_front : float
+        Front suspension damping `csf` [N s/m].
+    damper_rear : float
+        Rear suspension damping `csr` [N s/m].
+    tyre_front : float
+        Front tyre stiffness `ktf` [N/m].
+    tyre_rear : float
+        Rear tyre stiffness `ktr` [N/m].
+    cg_to_front : float
+        Centre of gravity to the front axle `lf` [m].
+    cg_to_rear : float
+        Centre of gravity to the rear axle `lr` [m].
     """
 
     sprung_mass: float

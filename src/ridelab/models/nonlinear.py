@@ -54,9 +54,12 @@ class NonlinearPlant:
         The linear vehicle and its corners.
     n_p : int
         Plant state size (the vehicle's, plus `n_c` with actuator lag).
-    E, G1, G2 : arrays
-        Substep matrices, shapes (n_p, n_p), (n_p, 4 n_c), (n_p, 4 n_c) for inputs `[u_c (n_c), r (n_c), f_nl (2
-        n_c)]`.
+    E : array, shape (n_p, n_p)
+        The substep's state transition.
+    G1 : array, shape (n_p, 4 n_c)
+        `int_0^h e^{A s} ds B` for the inputs `[u_c (n_c), r (n_c), f_nl (2 n_c)]` (held over the substep).
+    G2 : array, shape (n_p, 4 n_c)
+        `int_0^h e^{A (h - s)} (s/h) ds B`: the ETD2 correction for the inputs' change over the substep.
     substeps : int
         ETD2 substeps per control step.
     force_limit : float

@@ -46,8 +46,12 @@ class StateSpace:
         Output matrix.
     D : array, shape (n_outputs, n_inputs)
         Feedthrough matrix.
-    states, inputs, outputs : tuple of str
-        Names, in the order of the matrix rows/columns.
+    states : tuple of str
+        State names, in the order of the rows of `A`.
+    inputs : tuple of str
+        Input names, in the order of the columns of `B`.
+    outputs : tuple of str
+        Output names, in the order of the rows of `C`.
     forces : tuple of str
         The inputs that are actuator forces [N] (or their commands), in actuator order
         (what a controller drives); empty for none.
@@ -110,10 +114,20 @@ def to_control(
 
     Parameters
     ----------
-    A, B, C, D : array
-        The model's matrices (shapes (n, n), (n, m), (p, n), (p, m)).
-    states, inputs, outputs : sequence of str
-        Names of the n states, m inputs and p outputs.
+    A : array, shape (n, n)
+        State matrix.
+    B : array, shape (n, m)
+        Input matrix.
+    C : array, shape (p, n)
+        Output matrix.
+    D : array, shape (p, m)
+        Feedthrough matrix.
+    states : sequence of str
+        Names of the n states.
+    inputs : sequence of str
+        Names of the m inputs.
+    outputs : sequence of str
+        Names of the p outputs.
     dt : float or None
         Sample period [s] of a discrete model; None: continuous.
     name : str or None
@@ -158,8 +172,10 @@ def select(
     ----------
     sys : StateSpace
         The model.
-    inputs, outputs : sequence of str, optional
-        Names to keep, in the order wanted; `None` keeps all.
+    inputs : sequence of str, optional
+        Inputs to keep, in the order wanted; `None` keeps all.
+    outputs : sequence of str, optional
+        Outputs to keep, in the order wanted; `None` keeps all.
 
     Returns
     -------
