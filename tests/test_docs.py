@@ -284,6 +284,16 @@ def test_public_docstrings_are_numpydoc(name: str) -> None:
     errors = [(code, msg) for code, msg in validate(name)["errors"]
               if code not in ALLOWED or (code == "EX01" and name in FIRST_CALLS)]  # fmt: skip
     assert not errors, errors
+    # one parameter (and one returned value) per entry, each with its type
+    import importlib
+    import inspect
+
+    from numpydoc.docscrape import ClassDoc, FunctionDoc
+
+    obj = getattr(importlib.import_module(name.rsplit(".", 1)[0]), name.rsplit(".", 1)[1])
+    doc = ClassDoc(obj) if inspect.isclass(obj) else FunctionDoc(obj)
+    assert all("," not in e.name for e in doc["Parameters"]), [e.name for e in doc["Parameters"]]
+    assert all("," not in e.name and e.type for e in doc["Returns"]), [(e.name, e.type) for e in doc["Returns"]]
 
 
 def test_scenario_sections_document_their_keys() -> None:
