@@ -323,6 +323,30 @@ def test_skyhook_with_zero_gain_simulates_as_passive() -> None:
         assert np.array_equal(r.trajectories["sky0"].signals[s], r.trajectories["passive"].signals[s])
 
 
+def test_a_law_on_the_vehicle_states_alone_is_the_same_law(paper_design: Design) -> None:
+    # a hand-built ControllerDesign whose gain names only vehicle states (no design model, no road state: the
+    # extension how-to's worked example) is the scenario's skyhook law: the same exact statistics and margin, and
+    # the same simulated records on the same road and noise
+    import numpy as np
+
+    from ridelab.damping import damping_gain
+    from ridelab.draws import unit_noise, wheel_road
+    from ridelab.simulation import simulate
+
+    d = design(parse_scenario(_DAMPING))
+    sky = d.controllers["sky"]
+    K = damping_gain(d.vehicle, 8000.0, 0.0, 1.0)
+    mine = ControllerDesign(name="mine", kind="mine", feedback="state", K=K, states=d.vehicle.system.states)
+    assert mine.road_states == () and sky.road_states  # (the kind's own law is on the road-augmented states)
+    assert exact_change_pct(d, mine) == pytest.approx(exact_change_pct(d, sky), rel=1e-12, abs=1e-12)
+    assert disk_margin(d.truth, mine, d.dt) == pytest.approx(disk_margin(d.truth, sky, d.dt), rel=1e-9)
+    road = wheel_road(d, np.random.default_rng(3), 2000)
+    noise = unit_noise(np.random.default_rng(4), 2000, sensors=d.vehicle.sensors)
+    out = simulate(d.truth, road, d.dt, [sky, mine], noise, ["body_acc", "tyre_rear"])
+    for s in ("body_acc", "tyre_rear"):
+        assert np.allclose(out["mine"].signals[s], out["sky"].signals[s], rtol=1e-12, atol=1e-15)
+
+
 @pytest.mark.parametrize(
     ("table", "key", "allowed"),
     [

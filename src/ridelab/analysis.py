@@ -225,7 +225,7 @@ def _loop_on_roads(
     assert ctrl.K is not None
     K = ctrl.K
     if ctrl.feedback == "state":
-        M, N = state_map(ctrl.states, vehicle.states, ctrl.road_states)
+        M, N = state_map(ctrl.states, vehicle.states, ctrl.road_states, n_roads=Gr.shape[1])
         Kx, Kr = K @ M, K @ N
         return DiscreteLoop(
             ctrl.name, Phi - Gu @ Kx, Gr - Gu @ Kr, Ev, np.zeros((ns, 0)), Cz - Dzu @ Kx, Dzr - Dzu @ Kr, np.zeros((p, 0)),

@@ -330,7 +330,7 @@ class Trajectory:
         """The true value of named design states (truth states or the road heights `road_states`, in road-input
         order; zero for the `unmapped`), shape (n_steps, len(names)).
         """
-        M, N = state_map(names, self.states, road_states, unmapped)
+        M, N = state_map(names, self.states, road_states, unmapped, n_roads=self.r.shape[1])
         return np.asarray(self.x @ M.T + self.r @ N.T)
 
 
@@ -702,7 +702,7 @@ def controller_arrays(
     kf = c.kalman
     nx = max(len(c.states), 1)
     nr = r.shape[1]
-    Mp, Mr = (state_map(c.states, kp.states, c.road_states, c.preview_states) if c.K is not None
+    Mp, Mr = (state_map(c.states, kp.states, c.road_states, c.preview_states, n_roads=nr) if c.K is not None
               else (np.zeros((1, n_p)), np.zeros((1, nr))))  # fmt: skip
     commanded = not kp.lag or any(s in c.states for s in kp.states[len(v.states) :])
     if kf is not None and kind == ESTIMATED:

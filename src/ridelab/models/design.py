@@ -139,12 +139,14 @@ def state_map(
     truth_states: tuple[str, ...],
     road_states: tuple[str, ...],
     unmapped: tuple[str, ...] = (),
+    n_roads: int | None = None,
 ) -> tuple[Array, Array]:
     """The design state as seen in the truth: `xa = M s + N r`, by name (`r` the road inputs).
 
     Each design state is a truth state of the same name or one of the road
     heights `road_states` (sampled under the tyres, in road-input order); the
     `unmapped` ones (a preview model's delay states) have no counterpart: zero rows.
+    A law on the vehicle's states alone (no road state, e.g. a damping law) has `N = 0` over the `n_roads` inputs.
 
     Returns
     -------
@@ -156,7 +158,7 @@ def state_map(
         If a design state is neither.
     """
     M = np.zeros((len(design_states), len(truth_states)))
-    N = np.zeros((len(design_states), len(road_states)))
+    N = np.zeros((len(design_states), len(road_states) or (n_roads or 0)))
     for i, name in enumerate(design_states):
         if name in truth_states:
             M[i, truth_states.index(name)] = 1.0
