@@ -67,15 +67,19 @@ def test_every_page_the_site_names_exists_and_every_tutorial_block_runs() -> Non
     assert pages and "index.md" in pages
     for p in pages:
         assert p in generated or (DOCS / p).is_file(), p
-    blocks = [b for d in ("tutorials", "how-to") for page in sorted((DOCS / d).glob("*.md")) for b in _python_blocks(page)]
-    assert len(blocks) >= 4
+    # a page's blocks run in order in one namespace, as its reader runs them (a notebook-like page builds on its
+    # earlier cells)
+    by_page = {page: _python_blocks(page) for d in ("tutorials", "how-to") for page in sorted((DOCS / d).glob("*.md"))}
+    assert sum(map(len, by_page.values())) >= 10
     import os
 
     here = os.getcwd()
     os.chdir(DOCS.parent)  # (the pages' paths are the repository's)
     try:
-        for block in blocks:
-            exec(compile(block, "<docs>", "exec"), {})  # (the page's own code)
+        for page, blocks in by_page.items():
+            namespace: dict[str, object] = {}
+            for block in blocks:
+                exec(compile(block, str(page), "exec"), namespace)  # (the page's own code)
     finally:
         os.chdir(here)
 
