@@ -318,3 +318,12 @@ def test_first_calls_examples_run(module: str) -> None:
 
     result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS)
     assert result.failed == 0 and result.attempted >= 1
+
+
+def test_every_measured_figure_is_listed_with_the_command_that_draws_it() -> None:
+    table = (DOCS / "explanation" / "figures.md").read_text(encoding="utf-8")
+    rows = {m.group(1): m.group(2) for m in re.finditer(r"^\| \[`([\w.]+\.png)`\][^|]*\|[^|]*\| `([^`]+)`", table, flags=re.M)}
+    pngs = {p.name for p in (DOCS.parent / "examples" / "data" / "figures").glob("*.png")}
+    assert pngs and pngs == set(rows), pngs ^ set(rows)
+    assert all(cmd.startswith(("ridelab ", "python ")) for cmd in rows.values()), rows
+
