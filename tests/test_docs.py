@@ -137,6 +137,10 @@ def test_a_verdict_says_why() -> None:
     assert consistency_reason(recovered, {**c, "consistent": True}) == ""
 
 
+#: Injected into every page but the home page: the search worker is a no-op there (its messages are never answered).
+NO_SEARCH_WORKER = """<script>window.Worker = function () { this.postMessage = function () {};
+  this.addEventListener = function () {}; this.terminate = function () {}; };</script>"""
+
 #: Injected into every page of a copy of the built site (the test's only script): each page reports its console
 #: errors, uncaught errors and undecoded images to the page that frames it.
 PAGE_PROBE = """<script>
@@ -181,7 +185,10 @@ def test_built_site_loads_in_chromium_without_errors(tmp_path: Path) -> None:
     assert len(pages) >= 15
     for p in pages:
         f = site / p
-        f.write_text(f.read_text(encoding="utf-8").replace("<head>", "<head>" + PAGE_PROBE, 1), encoding="utf-8")
+        # (the home page builds the search index in its worker; the others skip building it again: 37 builds of a
+        # 0.5 MB index were half of the browser's time)
+        probe = PAGE_PROBE if p == "index.html" else NO_SEARCH_WORKER + PAGE_PROBE
+        f.write_text(f.read_text(encoding="utf-8").replace("<head>", "<head>" + probe, 1), encoding="utf-8")
     frames = "".join(f'<iframe src="/{p}" width="1200" height="900"></iframe>' for p in pages)
     (site / "__probe.html").write_text(
         "<html><body>" + frames + "<pre id='probe'></pre><script>window.addEventListener('load', function () {"
