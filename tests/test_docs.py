@@ -334,3 +334,14 @@ def test_every_measured_figure_is_listed_with_the_command_that_draws_it() -> Non
     assert pngs and pngs == set(rows), pngs ^ set(rows)
     assert all(cmd.startswith(("ridelab ", "python ")) for cmd in rows.values()), rows
 
+
+def test_the_outputs_page_names_every_key_of_every_schema() -> None:
+    # the reference describes each JSON file's keys: every top-level key its schema fixes is named on the page
+    import json
+
+    page = (DOCS / "reference" / "outputs.md").read_text(encoding="utf-8")
+    for f in sorted((DOCS / "reference" / "schemas").glob("*.schema.json")):
+        keys = json.loads(f.read_text(encoding="utf-8")).get("properties", {})
+        missing = [k for k in keys if f"`{k}`" not in page]
+        assert keys and not missing, (f.name, missing)
+

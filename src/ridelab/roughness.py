@@ -475,9 +475,8 @@ def analyse_track(profile: RoadProfile, segment_m: float = 100.0, name: str = "p
 def road_document(
     left: TrackAnalysis, right: TrackAnalysis | None, profile: RoadProfile, source: str, segment_m: float
 ) -> dict[str, Any]:
-    """`road.json` (docs/how-to/recorded-data.md): `length_m`, `spacing_m`, `iso8608`, `iri_m_per_km`,
-    `iri_segments` of
-    the (left or only) track; `right` the same for a right track; `profile` the file, `segment_m`.
+    """`road.json` (docs/reference/outputs.md): `length_m`, `spacing_m`, `iso8608`, `iri_m_per_km`, `iri_segments`
+    of the (left or only) track; `right` the same for a right track; `profile` the file, `segment_m`.
     """
     doc: dict[str, Any] = {
         "profile": source,
