@@ -345,3 +345,46 @@ def test_the_outputs_page_names_every_key_of_every_schema() -> None:
         missing = [k for k in keys if f"`{k}`" not in page]
         assert keys and not missing, (f.name, missing)
 
+
+def _shell_commands() -> list[tuple[str, str]]:
+    """Every `ridelab ...` command in a shell block of the README, the home page, the tutorials and the guides."""
+    pages = [DOCS.parent / "README.md", DOCS / "index.md", *sorted((DOCS / "tutorials").glob("*.md")),
+             *sorted((DOCS / "how-to").glob("*.md"))]  # fmt: skip
+    out = []
+    for page in pages:
+        for block in re.findall(r"```(?:bash|sh|console)\n(.*?)```", page.read_text(encoding="utf-8"), flags=re.S):
+            for line in block.splitlines():
+                for part in line.split("#")[0].split("&&"):
+                    part = part.strip().rstrip("&").strip()
+                    if part.startswith("ridelab"):
+                        out.append((page.name, part))
+    return out
+
+
+def _parse_command(args: list[str]) -> None:
+    """Parse a command line as `ridelab` would (options, types, choices), without running it."""
+    command = typer.main.get_command(app)
+    path = ["ridelab"]
+    while hasattr(command, "commands"):
+        path.append(args[0])
+        command, args = command.commands[args[0]], args[1:]
+    command.make_context(" ".join(path), list(args))
+
+
+def test_every_command_the_pages_show_parses_and_its_example_files_exist() -> None:
+    # the shell blocks are run by their reader: every `ridelab` line names a command and options that exist, with
+    # values of the right type, and the example files it names are in the repository (running them all is
+    # tests/test_cli.py's, on smaller runs)
+    import shlex
+
+    commands = _shell_commands()
+    assert len(commands) >= 15
+    for page, line in commands:
+        args = shlex.split(line)[1:]
+        _parse_command(args)
+        for a in args:
+            if a.startswith("examples/"):
+                assert (DOCS.parent / a).exists(), (page, line, a)
+    with pytest.raises(Exception, match="No such option"):  # (the check can fail: a renamed option)
+        _parse_command(["run", "--no-such-option"])
+
