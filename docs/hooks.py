@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -23,3 +24,20 @@ def on_files(files: Any, config: Any) -> Any:
     for png in sorted(FIGURES.glob("*.png")):
         files.append(File.generated(config, f"figures/{png.name}", abs_src_path=str(png)))
     return files
+
+
+_CITATION = re.compile(r"(?<![\w/\"'=.-])docs/((?:[\w-]+/)*[\w-]+)\.md(#[\w-]+)?")
+
+
+def on_page_content(html: str, page: Any, config: Any, files: Any) -> str:
+    """Make the docstrings' citations of the documentation (`docs/explanation/method.md#road`) links on the API pages
+    (the tests check that every cited page and anchor exists)."""
+    if not page.file.src_uri.startswith("reference/api"):
+        return html
+    depth = page.file.src_uri.count("/") + 1  # (directory URLs: reference/api-x.md is served at reference/api-x/)
+
+    def link(m: re.Match[str]) -> str:
+        target = "../" * depth + ("" if m.group(1) == "index" else m.group(1) + "/") + (m.group(2) or "")
+        return f'<a href="{target}">{m.group(0)}</a>'
+
+    return _CITATION.sub(link, html)

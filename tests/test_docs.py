@@ -183,6 +183,16 @@ def test_built_site_loads_in_chromium_without_errors(tmp_path: Path) -> None:
     assert len(index["docs"]) > 50  # the search index exists and holds the pages' sections
     pages = sorted(p.relative_to(site).as_posix() for p in site.rglob("index.html"))
     assert len(pages) >= 15
+    # the API pages' links to the documentation the docstrings cite (docs/hooks.py) land on a page and its anchor
+    cited = 0
+    for api in site.glob("reference/api*/index.html"):
+        for href in re.findall(r'<a href="(\.\./[^"]*)">docs/', api.read_text(encoding="utf-8")):
+            path, _, anchor = href.partition("#")
+            target = (api.parent / path / "index.html").resolve()
+            assert target.is_file(), (api, href)
+            assert not anchor or f'id="{anchor}"' in target.read_text(encoding="utf-8"), (api, href)
+            cited += 1
+    assert cited >= 20
     for p in pages:
         f = site / p
         # (the home page builds the search index in its worker; the others skip building it again: 37 builds of a
