@@ -1,11 +1,10 @@
-"""MkDocs hook: the reference pages generated from the code at build time (``ridelab.reference``)."""
+"""MkDocs hook: the reference pages generated from the code at build time (`ridelab.reference`)."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
 from typing import Any
-
 
 FIGURES = Path(__file__).resolve().parents[1] / "examples" / "data" / "figures"
 
