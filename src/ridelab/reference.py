@@ -33,26 +33,49 @@ SECTIONS: dict[str, str] = {
 }
 
 
-def _type_name(annotation: Any) -> str:
-    """A readable name of a field's type (`float`, `int >= 1`, `"a" | "b"`, `list of float`, ...)."""
-    origin = typing.get_origin(annotation)
-    args = typing.get_args(annotation)
+class _Words(typing.NamedTuple):
+    """How `_type_words` writes a type: for the scenario file's reader (TOML words, markdown) or for numpydoc."""
+
+    literal: typing.Callable[[tuple[Any, ...]], str]
+    union: str  # (between the alternatives)
+    optional: str  # (after them, when None is one of them)
+    mapping: typing.Callable[[str, str], str]  # (key type, value type)
+    scalars: dict[str, str]
+    model: str | None  # (a nested section; None: its class name)
+
+
+#: The scenario reference page's words: `float` is a TOML number, a nested section a table, alternatives `a | b`.
+TOML_WORDS = _Words(
+    literal=lambda args: " \\| ".join(f'`"{a}"`' if isinstance(a, str) else f"`{a}`" for a in args),
+    union=" \\| ", optional="", mapping=lambda _k, v: f"table of {v}",
+    scalars={"float": "number", "int": "integer", "str": "string", "bool": "boolean", "dict": "table"}, model="table",
+)
+#: numpydoc's words: `{"a", "b"}`, `float or None`, `dict of str to float`.
+NUMPYDOC_WORDS = _Words(
+    literal=lambda args: "{" + ", ".join(repr(a).replace("'", '"') for a in args) + "}",
+    union=" or ", optional=" or None", mapping=lambda k, v: f"dict of {k} to {v}", scalars={}, model=None,
+)
+
+
+def _type_words(annotation: Any, words: _Words) -> str:
+    """A field's type in words (`TOML_WORDS`: `number`, `"a" | "b"`, `list of number`; `NUMPYDOC_WORDS`: `float`,
+    `{"a", "b"}`, `list of float`, `float or None`)."""
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
     if origin is typing.Annotated:
-        return _type_name(args[0])
+        return _type_words(args[0], words)
     if origin is typing.Literal:
-        return " \\| ".join(f'`"{a}"`' if isinstance(a, str) else f"`{a}`" for a in args)
+        return words.literal(args)
     if origin in (typing.Union, types.UnionType):
-        parts = [_type_name(a) for a in args if a is not type(None)]
-        return " \\| ".join(dict.fromkeys(parts))
+        text = words.union.join(dict.fromkeys(_type_words(a, words) for a in args if a is not type(None)))
+        return text + words.optional if type(None) in args else text
     if origin in (list, tuple):
-        return f"list of {_type_name(args[0])}" if args else "list"
-    if origin is dict:
-        return f"table of {_type_name(args[1])}" if len(args) == 2 else "table"
+        return f"list of {_type_words(args[0], words)}" if args else "list"
+    if origin is dict:  # (dict[K, V]; a bare dict is a scalar below)
+        return words.mapping(_type_words(args[0], words), _type_words(args[1], words))
     if isinstance(annotation, type):
-        if issubclass(annotation, BaseModel):
-            return "table"
-        return {"float": "number", "int": "integer", "str": "string", "bool": "boolean"}.get(annotation.__name__,
-                                                                                             annotation.__name__)
+        if issubclass(annotation, BaseModel) and words.model is not None:
+            return words.model
+        return words.scalars.get(annotation.__name__, annotation.__name__)
     return str(annotation)
 
 
@@ -106,7 +129,7 @@ def model_table(model: type[BaseModel]) -> str:
     """One section's keys as a markdown table: key, type, default, allowed range, unit and meaning."""
     rows = ["| key | type | default | allowed | unit and meaning |", "|---|---|---|---|---|"]
     for name, f in model.model_fields.items():
-        rows.append(f"| `{name}` | {_type_name(f.annotation)} | {_default(f)} | {_bounds(f) or '-'} | "
+        rows.append(f"| `{name}` | {_type_words(f.annotation, TOML_WORDS)} | {_default(f)} | {_bounds(f) or '-'} | "
                     f"{_escape(f.description or '')} |")  # fmt: skip
     return "\n".join(rows)
 
@@ -134,26 +157,8 @@ def field_parameters(model: type[BaseModel]) -> str:
             default = f"default {f.default!r}"
         extra = "; ".join(b for b in (_bounds(f), default) if b)
         human = name.replace("_", " ").capitalize()
-        out += [f"{name} : {_python_type(f.annotation)}", f"    {human} — {f.description or name} ({extra})."]
+        out += [f"{name} : {_type_words(f.annotation, NUMPYDOC_WORDS)}", f"    {human} — {f.description or name} ({extra})."]
     return "\n".join(out)
-
-
-def _python_type(annotation: Any) -> str:
-    """A field's type in numpydoc words: `float`, `{"a", "b"}`, `list of str`, `dict of str to float`, `or None`."""
-    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
-    if origin is typing.Annotated:
-        return _python_type(args[0])
-    if origin is typing.Literal:
-        return "{" + ", ".join(repr(a).replace("'", '"') for a in args) + "}"
-    if origin in (typing.Union, types.UnionType):
-        parts = [_python_type(a) for a in args if a is not type(None)]
-        text = " or ".join(dict.fromkeys(parts))
-        return f"{text} or None" if type(None) in args else text
-    if origin in (list, tuple):
-        return f"list of {_python_type(args[0])}" if args else "list"
-    if origin is dict:
-        return f"dict of {_python_type(args[0])} to {_python_type(args[1])}" if len(args) == 2 else "dict"
-    return getattr(annotation, "__name__", str(annotation))
 
 
 def scenario_reference() -> str:
