@@ -1,0 +1,74 @@
+"""The same seed gives the same numbers after the package's reorganisation (issue 27).
+
+Reference values: `tests/data/*_before_move.json` are the `metrics.json` that `ridelab run` wrote for the built-in
+paper scenario and for `tests/data/limits_faults_mpc.toml` (nonlinear plant, bump stops, actuator lag, a faulty
+sensor, constrained MPC beside clipped dLQG) at commit 4695ffc, before any module moved. Every number must agree to
+1e-12 relative (exact zeros exactly); every string, key and list length exactly (the version string aside).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from ridelab.cli import app
+
+DATA = Path(__file__).parent / "data"
+RTOL = 1e-12
+
+
+def _differences(a: Any, b: Any, where: str, out: list[str]) -> None:
+    """Append to `out` every place where `a` (now) and `b` (before) differ."""
+    if isinstance(b, dict):
+        if not isinstance(a, dict) or list(a) != list(b):
+            out.append(f"{where}: keys {list(a) if isinstance(a, dict) else type(a)} != {list(b)}")
+            return
+        for k in b:
+            if where == "" and k == "version":
+                continue
+            _differences(a[k], b[k], f"{where}.{k}", out)
+    elif isinstance(b, list):
+        if not isinstance(a, list) or len(a) != len(b):
+            out.append(f"{where}: {type(a).__name__} of another length")
+            return
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _differences(x, y, f"{where}[{i}]", out)
+    elif isinstance(b, float) or (isinstance(b, int) and not isinstance(b, bool)):
+        ok = isinstance(a, (int, float)) and not isinstance(a, bool)
+        if ok and not (a == b or math.isclose(a, b, rel_tol=RTOL, abs_tol=0.0)):
+            ok = False
+        if not ok:
+            out.append(f"{where}: {a!r} != {b!r}")
+    elif a != b:
+        out.append(f"{where}: {a!r} != {b!r}")
+
+
+def test_the_comparison_sees_a_change_in_the_thirteenth_digit() -> None:
+    out: list[str] = []
+    _differences({"x": [1.0, {"y": 2.0}]}, {"x": [1.0, {"y": 2.0 * (1 + 3e-12)}]}, "", out)
+    assert out == [".x[1].y: 2.0 != 2.000000000006"]
+    out.clear()
+    _differences({"x": 0.0, "s": "a"}, {"x": 1e-300, "s": "b"}, "", out)
+    assert len(out) == 2
+
+
+@pytest.mark.parametrize(
+    ("scenario", "reference"),
+    [(None, "paper_metrics_before_move.json"), ("limits_faults_mpc.toml", "limits_faults_mpc_metrics_before_move.json")],
+)
+def test_metrics_equal_those_written_before_the_move(tmp_path: Path, scenario: str | None, reference: str) -> None:
+    args = ["run", "--out", str(tmp_path), "--no-figures"]
+    if scenario is not None:
+        args.insert(1, str(DATA / scenario))
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    now = json.loads((tmp_path / "metrics.json").read_text(encoding="utf-8"))
+    before = json.loads((DATA / reference).read_text(encoding="utf-8"))
+    out: list[str] = []
+    _differences(now, before, "", out)
+    assert not out, f"{len(out)} differences, first: " + "; ".join(out[:5])
