@@ -62,7 +62,8 @@ nav:
       - "API: the first calls": reference/api.md
       - "API: vehicle models": reference/api-models.md
       - "API: design and analysis": reference/api-design.md
-      - "API: roads, simulation and metrics": reference/api-simulation.md
+      - "API: roads": reference/api-roads.md
+      - "API: simulation and metrics": reference/api-simulation.md
       - "API: predictive control": reference/api-mpc.md
       - "API: recorded data": reference/api-recorded.md
       - "API: tuning, sweeps and robustness": reference/api-studies.md

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from ridelab.config import load_scenario, parse_scenario
-from ridelab.log_pipeline import estimate_log
-from ridelab.logs import Log
-from ridelab.road import read_profile_csv
-from ridelab.roughness import iri
+from ridelab.recorded.logs import Log
+from ridelab.recorded.pipeline import estimate_log
+from ridelab.roads.measured import read_profile_csv
+from ridelab.roads.roughness import iri
 
 TARGET = 10_000.0
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "data"
@@ -48,8 +48,8 @@ def example() -> None:
 
 
 def rate(seconds: float) -> None:
-    from ridelab.log_estimation import consistency, estimate, fit_road_level, log_model
     from ridelab.pipeline import run
+    from ridelab.recorded.estimation import consistency, estimate, fit_road_level, log_model
 
     h = 0.002
     sim = {"dt": h, "duration": seconds + 5.0, "discard": 0.0, "controllers": ["passive"]}

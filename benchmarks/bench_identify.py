@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from ridelab import identification as idn
 from ridelab.config import parse_scenario
-from ridelab.log_estimation import log_model
-from ridelab.synthetic_log import simulated_log
+from ridelab.recorded import identification as idn
+from ridelab.recorded.estimation import log_model
+from ridelab.recorded.synthetic import simulated_log
 
 KEYS = ("vehicle.spring_front", "vehicle.spring_rear", "vehicle.damper_front", "vehicle.damper_rear",
         "vehicle.tyre_front", "vehicle.tyre_rear", "road.gq_n0")  # fmt: skip

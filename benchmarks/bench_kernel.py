@@ -3,7 +3,7 @@
 One process, one closed loop (the paper's LQG on the continuous-road truth,
 60 s at 1 ms), the same inputs: ridelab's kernel (`simulate`), python-control's
 `forced_response` and `scipy.signal.dlsim` on the exact discrete loop
-(`ridelab.analysis.loop_system`, driven by the road samples, the road's
+(`ridelab.control.analysis.loop_system`, driven by the road samples, the road's
 increments and the sensor noise), and a plain numpy time loop over the same
 matrices. Checks that all four agree to 1e-9 and prints steps/s and ratios
 beside issue 8's targets (the machine is shared and noisy: read the ratios).
@@ -17,12 +17,12 @@ import numpy as np
 import scipy.signal as ss
 from _timing import best_of
 
-from ridelab.analysis import loop_system
 from ridelab.config import builtin
-from ridelab.design import design
-from ridelab.draws import unit_noise, wheel_road
+from ridelab.control.analysis import loop_system
+from ridelab.control.scenario import design
 from ridelab.models.halfcar import RMS_SIGNALS
-from ridelab.simulation import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
+from ridelab.simulation.draws import unit_noise, wheel_road
+from ridelab.simulation.loop import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
 
 TARGET_VS_CONTROL = 20.0
 
@@ -113,8 +113,8 @@ def main() -> None:
           f"{TARGET_VS_CONTROL:g}x: {'met' if e2e >= TARGET_VS_CONTROL else 'NOT met'}")  # fmt: skip
 
     # batched realisations (the Monte Carlo path): one thread per core, the kernel releases the GIL
-    from ridelab.simulation import linear_batch
-    from ridelab.validation import _sqrtm_psd
+    from ridelab.simulation.loop import linear_batch
+    from ridelab.simulation.validation import _sqrtm_psd
 
     R, nb = 64, 10_000
     kf = ctrl.kalman
@@ -144,11 +144,11 @@ def main() -> None:
           f"{'met' if rate_b >= 1e7 else 'NOT met'} (new)")  # fmt: skip
 
     # the nonlinear plant with faults: limits, lift-off, 1 % spikes on every sensor, gating
-    from ridelab.faults import FaultSpec, draw_faults
     from ridelab.models.halfcar import ROADS, SENSORS
     from ridelab.models.nonlinear import nonlinear_plant
-    from ridelab.road import continuous_wheel_inputs
-    from ridelab.simulation import nonlinear_kernel_plant
+    from ridelab.roads.continuous import continuous_wheel_inputs
+    from ridelab.simulation.faults import FaultSpec, draw_faults
+    from ridelab.simulation.loop import nonlinear_kernel_plant
 
     v = d.system
     road4 = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
@@ -165,7 +165,7 @@ def main() -> None:
           f"every sensor, gated")  # fmt: skip
     print(f"  one realisation (kernel call): {rate_nl:.3g} steps/s")
     # the same, batched (the Monte Carlo path): each realisation its own noise and faults, filter mode and recursion
-    from ridelab.simulation import ESTIMATED, controller_arrays, run_arrays, stack_realisations
+    from ridelab.simulation.loop import ESTIMATED, controller_arrays, run_arrays, stack_realisations
 
     R_nl, n_nl, parts = 64, 10_000, []
     road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n_nl, v.A, v.B[:, v.input_index(ROADS)],

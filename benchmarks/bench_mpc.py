@@ -11,7 +11,7 @@ constraints buy.
    of the front wheels (``mpc_ahead``, 1 mm noise) on the same road: the body acceleration's change
    against passive [%], the rear suspension travel's, the bump-stop contacts and the LQ cost rate of the run
    (``controllers.<c>.lq_cost_run_per_s``). ``--travel 0.03`` reruns the table with the issue's tighter bump stops.
-   ``--figure PATH`` draws the table (:func:`ridelab.plots.fig_mpc_limits`).
+   ``--figure PATH`` draws the table (:func:`ridelab.outputs.plots.fig_mpc_limits`).
 
 Run: ``python benchmarks/bench_mpc.py [--quick] [--travel 0.08] [--figure examples/data/figures/fig_mpc_limits.png]``.
 """
@@ -25,12 +25,12 @@ from typing import Any
 import numpy as np
 
 from ridelab.config import parse_scenario
-from ridelab.design import design
-from ridelab.document import run_lq_cost
-from ridelab.draws import streams, unit_noise, wheel_road
-from ridelab.metrics import first_index
-from ridelab.scenario_simulation import simulate_scenario, truth_plant
-from ridelab.simulation import controller_records, nonlinear_kernel_plant, qp_events
+from ridelab.control.scenario import design
+from ridelab.outputs.document import run_lq_cost
+from ridelab.simulation.draws import streams, unit_noise, wheel_road
+from ridelab.simulation.loop import controller_records, nonlinear_kernel_plant, qp_events
+from ridelab.simulation.metrics import first_index
+from ridelab.simulation.scenario import simulate_scenario, truth_plant
 
 TARGET_RATIO = 5.0
 LIMITS = (500.0, 1000.0, 2000.0, 4000.0, None)
@@ -151,7 +151,7 @@ def main() -> None:
         return
     rows = table(duration, a.travel, (1000.0, 2000.0, None) if a.quick else LIMITS)
     if a.figure:
-        from ridelab.plots import fig_mpc_limits
+        from ridelab.outputs.plots import fig_mpc_limits
 
         fig_mpc_limits(rows, a.figure, f"paper vehicle, class E, 30 km/h, bump stops at {a.travel} m")
         print(f"\nwrote {a.figure}")

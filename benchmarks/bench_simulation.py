@@ -11,13 +11,13 @@ import scipy.signal as ss
 from _timing import best_of
 
 from ridelab.config import builtin
-from ridelab.design import design
-from ridelab.draws import unit_noise, wheel_road
-from ridelab.exact import exact_statistics
+from ridelab.control.exact import exact_statistics
+from ridelab.control.scenario import design
 from ridelab.models.halfcar import RMS_SIGNALS, ROADS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import analyze, run
-from ridelab.simulation import simulate, simulate_plant, step_increments
+from ridelab.simulation.draws import unit_noise, wheel_road
+from ridelab.simulation.loop import simulate, simulate_plant, step_increments
 
 
 def main() -> None:
@@ -41,7 +41,7 @@ def main() -> None:
     t_lqg = best_of(lambda: simulate(v, road, dt, [lqg], noise, RMS_SIGNALS))
     plain = nonlinear_plant(d.vehicle, dt, lift_off=False, substeps=1)
     limited = nonlinear_plant(d.vehicle, dt, force_limit=8000.0, actuator_bandwidth_hz=20.0, travel_limit=0.1)
-    from ridelab.road import continuous_wheel_inputs
+    from ridelab.roads.continuous import continuous_wheel_inputs
 
     road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, ir], np.random.default_rng(1), 4)
     t_robust_lin = best_of(lambda: simulate_plant(plain, road, dt, [lqg], noise, None, RMS_SIGNALS, 0), n=1)
@@ -69,13 +69,13 @@ def main() -> None:
     print(f"{'analyze() (exact, no simulation)':<42}{t_analyze:>10.3f}")
     print(f"{f'run() whole scenario, {n_c} controllers':<42}{t_run:>10.3f}{'':>10}{t_run / t_dlsim:>10.2f}")
     print(f"ratio run() / analyze(): {t_run / t_analyze:.1f}")
-    from ridelab.tuning import tune
+    from ridelab.studies.tuning import tune
 
     t_tune = best_of(lambda: tune(d, "lqg", n_points=1000, max_dlc=1.0), n=1)
     rate = 1000 / t_tune
     print(f"{'ridelab tune, 1000 LQG designs (exact)':<42}{t_tune:>10.3f}   {rate:.0f} designs/s "
           f"(target >= 200/s: {'met' if rate >= 200 else 'NOT met'})")  # fmt: skip
-    from ridelab.tuning import rank_sensors
+    from ridelab.studies.tuning import rank_sensors
 
     t_sensors = best_of(lambda: rank_sensors(d), n=1)
     print(f"{'ridelab tune --sensors, 255 sensor sets':<42}{t_sensors:>10.3f}")

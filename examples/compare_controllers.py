@@ -5,9 +5,9 @@ Run: python examples/compare_controllers.py
 """
 
 from ridelab.config import parse_scenario
-from ridelab.design import design
-from ridelab.exact import exact_change_pct
-from ridelab.margins import disk_margin
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.margins import disk_margin
+from ridelab.control.scenario import design
 
 scenario = parse_scenario({
     "simulation": {"controllers": ["passive", "lqg", "lqg_robust", "preview", "sky"]},

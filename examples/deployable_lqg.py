@@ -11,8 +11,8 @@ import tempfile
 from pathlib import Path
 
 from ridelab.config import builtin
-from ridelab.design import design
-from ridelab.export import controller_export, recorded_run, write_export
+from ridelab.control.scenario import design
+from ridelab.outputs.export import controller_export, recorded_run, write_export
 
 d = design(builtin())  # its lqg_robust: ltr = "auto", disk_margin = 0.5
 ctrl = d.controllers["lqg_robust"]

@@ -18,7 +18,7 @@ import numpy as np
 
 from ridelab.config import parse_scenario
 from ridelab.pipeline import run
-from ridelab.synthetic_log import sensor_values
+from ridelab.recorded.synthetic import sensor_values
 
 SEED = 7
 RATE_HZ = 250.0  # (the wheelbase delay 0.456 s is a whole number of samples: 114)

@@ -5,8 +5,8 @@ Run: python examples/tune_weights.py
 """
 
 from ridelab.config import builtin
-from ridelab.design import design
-from ridelab.tuning import tune
+from ridelab.control.scenario import design
+from ridelab.studies.tuning import tune
 
 d = design(builtin())
 # class E at 30 km/h: even passive has a dynamic load coefficient of 0.71, so the road-holding limit is set at 0.8

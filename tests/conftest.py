@@ -7,7 +7,7 @@ import pytest
 from threadpoolctl import threadpool_limits
 
 from ridelab.config import Scenario, builtin, parse_scenario
-from ridelab.design import Design, design
+from ridelab.control.scenario import Design, design
 
 # the library as the command line runs it: one BLAS thread per process (ridelab.single_blas_thread), so in-process,
 # forked and Dask runs compare like with like (multi-threaded OpenBLAS rounds differently from one thread)

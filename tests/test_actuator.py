@@ -6,19 +6,19 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.analysis import loop_system
 from ridelab.config import parse_scenario
-from ridelab.design import Design, design
-from ridelab.draws import unit_noise
-from ridelab.exact import exact_change_pct
-from ridelab.margins import margins
+from ridelab.control.analysis import loop_system
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.margins import margins
+from ridelab.control.scenario import Design, design
 from ridelab.models.actuator import actuator_states, with_actuator
 from ridelab.models.halfcar import FORCES, RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import analyze
-from ridelab.road import iso_wheel_inputs
-from ridelab.simulation import simulate, simulate_plant, static_state
+from ridelab.roads.inputs import iso_wheel_inputs
+from ridelab.simulation.draws import unit_noise
+from ridelab.simulation.loop import simulate, simulate_plant, static_state
 
 ACTUATOR_STATES = actuator_states(("force_front", "force_rear"))
 

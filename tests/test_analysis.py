@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from ridelab.analysis import (
+from ridelab.config import parse_scenario
+from ridelab.control.analysis import (
     DiscreteLoop,
     design_model_rms,
     exact_rms,
@@ -15,16 +16,15 @@ from ridelab.analysis import (
     loop_system,
     output_covariance,
 )
-from ridelab.config import parse_scenario
-from ridelab.controllers import PASSIVE
-from ridelab.design import Design, design
-from ridelab.draws import unit_noise, wheel_road
-from ridelab.estimation import discretise
-from ridelab.exact import exact_change_pct
-from ridelab.metrics import first_index, rms
+from ridelab.control.controllers import PASSIVE
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.kalman import discretise
+from ridelab.control.scenario import Design, design
 from ridelab.models.halfcar import RMS_SIGNALS
-from ridelab.road import RoadSpec
-from ridelab.simulation import simulate
+from ridelab.roads.spec import RoadSpec
+from ridelab.simulation.draws import unit_noise, wheel_road
+from ridelab.simulation.loop import simulate
+from ridelab.simulation.metrics import first_index, rms
 
 ROAD = RoadSpec(gq_n0=4096e-6)
 
@@ -163,7 +163,7 @@ def test_builtin_force_weight_is_the_calibrated_one(paper_design: Design) -> Non
 
 
 def test_calibrate_recovers_the_builtin_weight(paper_design: Design) -> None:
-    from ridelab.calibration import calibrate_force_weight
+    from ridelab.control.calibration import calibrate_force_weight
 
     cal = calibrate_force_weight(paper_design, "body_acc", -35.36)
     assert cal.force == pytest.approx(paper_design.scenario.lqr.force, rel=2e-4)
@@ -181,7 +181,7 @@ def test_calibrate_recovers_the_builtin_weight(paper_design: Design) -> None:
 
 
 def test_unreachable_target_is_a_clear_error(paper_design: Design) -> None:
-    from ridelab.calibration import calibrate_force_weight
+    from ridelab.control.calibration import calibrate_force_weight
     from ridelab.errors import ScenarioError
 
     with pytest.raises(ScenarioError, match="reachable"):

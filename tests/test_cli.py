@@ -430,7 +430,8 @@ def test_the_command_line_and_the_schema_load_neither_scipy_nor_the_simulator() 
 
     code = (
         "import sys, ridelab.cli, ridelab.config; "
-        "print(sorted(m for m in ('scipy', 'numba', 'matplotlib', 'ridelab.simulation', 'ridelab.kernel') if m in sys.modules))"
+        "print(sorted(m for m in ('scipy', 'numba', 'matplotlib', 'ridelab.simulation.loop', "
+        "'ridelab.simulation.kernels.loop') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "[]"

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from ridelab.comfort import comfort_class, comfort_from_rms, comfort_from_signals, weighted_signal, weighting
-from ridelab.metrics import road_holding, working_space, worst_dlc
 from ridelab.models.halfcar import SPECIAL_VEHICLE, vehicle
+from ridelab.simulation.comfort import comfort_class, comfort_from_rms, comfort_from_signals, weighted_signal, weighting
+from ridelab.simulation.metrics import road_holding, working_space, worst_dlc
 
 # ISO 2631-1:1997 Table 3, principal weighting Wk (factor x 1000), one-third octave bands
 WK_TABLE = {
@@ -89,7 +89,7 @@ def test_lift_off_probability_is_the_normal_tail() -> None:
     # reference: scipy.stats.norm.cdf (ridelab uses erfc, sparing the scipy.stats import)
     from scipy.stats import norm
 
-    from ridelab.metrics import _normal_cdf
+    from ridelab.simulation.metrics import _normal_cdf
 
     for x in (-6.0, -3.0, -1.2, 0.0, 0.7, 2.5):
         assert _normal_cdf(x) == pytest.approx(float(norm.cdf(x)), rel=1e-13, abs=1e-300)
@@ -100,7 +100,7 @@ def test_welch_psd_equals_scipy_signal_welch() -> None:
     # even and odd segment lengths, a record shorter than one segment, a signal with a mean
     import scipy.signal as ss
 
-    from ridelab.metrics import welch_psd
+    from ridelab.simulation.metrics import welch_psd
 
     rng = np.random.default_rng(0)
     for n, dt, seg in ((55000, 1e-3, 8.0), (1001, 0.01, 2.55), (999, 0.01, 20.0)):

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 from scipy.integrate import trapezoid
 
-from ridelab.analysis import exact_rms, loop_system
-from ridelab.controllers import PASSIVE
-from ridelab.design import Design
+from ridelab.control.analysis import exact_rms, loop_system
+from ridelab.control.controllers import PASSIVE
+from ridelab.control.scenario import Design
 from ridelab.models.halfcar import RMS_SIGNALS, ROADS
-from ridelab.road import RoadSpec, continuous_wheel_inputs, path_integral_law
+from ridelab.roads.continuous import continuous_wheel_inputs, path_integral_law
+from ridelab.roads.spec import RoadSpec
 
 CHANGE_SIGNALS = RMS_SIGNALS[:6]
 
@@ -122,7 +123,7 @@ def test_generated_increments_have_the_law_of_the_exact_analysis(dt: float, spee
 def test_compiled_drive_equals_its_numpy_formulas() -> None:
     # the compiled road drive against the same formulas written with numpy (the previous implementation), on a
     # fractional rear delay (both parts of every step drawn) and three runs
-    from ridelab.road_kernels import road_assemble, road_pieces
+    from ridelab.roads.kernels import road_assemble, road_pieces
 
     rng = np.random.default_rng(4)
     n, R, N, d = 3, 3, 50, 7
@@ -167,7 +168,9 @@ def test_refined_road_has_the_fine_grids_law_and_the_coarse_road(substeps: int) 
     # front increment has the stationary law of the fine grid (closed form), within 5 standard errors of 20 000
     # independent runs; the fine steps of one control step compose to the coarse increment, and the road at the
     # control steps is the coarse one, exactly
-    from ridelab.road import ou_source, source_law, source_wheel_inputs_runs, split_delay
+    from ridelab.roads.continuous import source_law, source_wheel_inputs_runs
+    from ridelab.roads.inputs import split_delay
+    from ridelab.roads.spec import ou_source
 
     speed, dt, L = 8.0, 1e-3, 0.0123  # fractional delay on both grids (1.54 steps; 3.1 / 6.2 substeps)
     A = np.array([[-1.0, 0.5, 0.0], [-0.5, -2.0, 0.3], [0.0, 0.2, -3.0]]) * 100.0

@@ -6,8 +6,8 @@ import control
 import numpy as np
 import pytest
 
-from ridelab.control import care_residual, check_stabilisable, lqr
-from ridelab.design import Design
+from ridelab.control.lq import care_residual, check_stabilisable, lqr
+from ridelab.control.scenario import Design
 from ridelab.errors import DesignError
 from ridelab.models.statespace import StateSpace
 
@@ -85,7 +85,7 @@ def test_unstabilisable_mode_is_named() -> None:
 def test_stabilisability_check_is_not_fooled_by_a_badly_scaled_block() -> None:
     # a damped controllable mode beside a stable, uncontrollable block with huge entries (like a companion-form
     # Pade delay): the stable modes need no actuator, whatever the scale of the rest of A
-    from ridelab.control import check_stabilisable
+    from ridelab.control.lq import check_stabilisable
     from ridelab.errors import DesignError
 
     A = np.zeros((4, 4))

@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 
 from ridelab.config import parse_scenario
-from ridelab.control import dare_residual, discrete_lqr_gain, dlqr, lqr, sampled_cost, sampled_lq_cost
-from ridelab.controllers import ControllerDesign
-from ridelab.design import Design, design
+from ridelab.control.controllers import ControllerDesign
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.kalman import discretise, kalman
+from ridelab.control.lq import dare_residual, discrete_lqr_gain, dlqr, lqr, sampled_cost, sampled_lq_cost
+from ridelab.control.margins import controller_realisation, disk_margin, margin_grid, margins, mu_two_blocks
+from ridelab.control.recovery import LTR_GRID
+from ridelab.control.scenario import Design, design
 from ridelab.errors import DesignError
-from ridelab.estimation import discretise, kalman
-from ridelab.exact import exact_change_pct
-from ridelab.margins import controller_realisation, disk_margin, margin_grid, margins, mu_two_blocks
 from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import zoh
 from ridelab.pipeline import analyze
-from ridelab.recovery import LTR_GRID
 
 
 def _with_level(d: Design, q: float) -> ControllerDesign:
@@ -78,7 +78,7 @@ def test_unreachable_recovery_target_is_a_design_error() -> None:
 
 
 def _loop_ss(d: Design, ctrl: ControllerDesign) -> control.StateSpace:
-    """The loop at the plant input built with python-control's interconnection (independent of ridelab.margins)."""
+    """The loop at the plant input built with python-control's interconnection (independent of ridelab.control.margins)."""
     v = d.system
     Phi, G = zoh(v.A, v.B, d.dt)
     Gu = G[:, v.input_index(FORCES)]
@@ -211,7 +211,7 @@ def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
     # docs/reference/scenario.md (an independent derivation, r = 7.8e-4, the road held over a step as the truth then did):
     # q = 1e4 raises the disk margin from 0.0073 to about 1.2 (LQR alone 0.757), keeps the loop stable
     # over the sweep, and moves the LQG body-acceleration change from -35.27 % to -35.24 %
-    from ridelab.robustness import sweep, worst_case
+    from ridelab.studies.robustness import sweep, worst_case
 
     d = design(parse_scenario({"lqr": {"force": 7.8e-4}, "plant": {"road_input": "held"},
                                "simulation": {"controllers": ["passive", "lqr", "lqg"]}}))  # fmt: skip
@@ -229,8 +229,8 @@ def test_spec_10_independent_figures_on_the_held_road_truth() -> None:
 def test_sampled_cost_rate_closed_forms(paper_design: Design) -> None:
     import scipy.linalg as sla
 
-    from ridelab.analysis import sampled_lq_cost_rate
-    from ridelab.controllers import PASSIVE
+    from ridelab.control.analysis import sampled_lq_cost_rate
+    from ridelab.control.controllers import PASSIVE
 
     d = paper_design
     w, r = d.scenario.lqr.weights(), d.scenario.lqr.force
@@ -287,7 +287,7 @@ _DAMPING = {
 
 def test_damping_laws_are_the_velocity_feedbacks_they_name(paper_design: Design) -> None:
     # closed form: skyhook u_f = -c (dzs - lf dphi), u_r = -c (dzs + lr dphi); groundhook u = +c dzu; hybrid the blend
-    from ridelab.damping import damping_gain
+    from ridelab.control.damping import damping_gain
 
     car, p = paper_design.vehicle, paper_design.params
     st = car.system.states
@@ -329,9 +329,9 @@ def test_a_law_on_the_vehicle_states_alone_is_the_same_law(paper_design: Design)
     # the same simulated records on the same road and noise
     import numpy as np
 
-    from ridelab.damping import damping_gain
-    from ridelab.draws import unit_noise, wheel_road
-    from ridelab.simulation import simulate
+    from ridelab.control.damping import damping_gain
+    from ridelab.simulation.draws import unit_noise, wheel_road
+    from ridelab.simulation.loop import simulate
 
     d = design(parse_scenario(_DAMPING))
     sky = d.controllers["sky"]
@@ -380,7 +380,7 @@ def test_semi_active_dampers_never_inject_power() -> None:
     # Karnopp's clip, every step: F v_rel <= 0 and c_min |v| <= |F| <= c_max |v| (F the force held from t_k, v the
     # station's relative velocity at t_k); with an unbounded range the force is the active command where that
     # dissipates and zero where it would not
-    from ridelab.damping import damping_gain, relative_velocities
+    from ridelab.control.damping import damping_gain, relative_velocities
     from ridelab.pipeline import run
 
     r = run(parse_scenario(_SEMI))

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ridelab.csvout import round_significant, write_csv
+from ridelab.outputs.tables import round_significant, write_csv
 
 
 def test_rounding_is_the_nine_digit_decimal() -> None:

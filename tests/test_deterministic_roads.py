@@ -12,7 +12,8 @@ import scipy.signal as ss
 
 from ridelab.config import parse_scenario
 from ridelab.pipeline import run
-from ridelab.road import RoadProfile, _ramp_responses, linear_road_drive
+from ridelab.roads.events import _ramp_responses, linear_road_drive
+from ridelab.roads.profiles import RoadProfile
 
 QUIET = {"validation": {"enabled": False}}
 

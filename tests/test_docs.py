@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 import typer.main
 
-from ridelab import mpc
 from ridelab.cli import app
 from ridelab.config import ControllerSection, FaultSection, Scenario
+from ridelab.mpc import problem as mpc
 from ridelab.reference import FIRST_CALLS, SECTIONS, _commands, cli_reference, scenario_reference
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
@@ -122,7 +122,7 @@ def test_the_code_cites_pages_of_the_repository_that_exist() -> None:
 def test_a_verdict_says_why() -> None:
     # the words the tool shows are documentation too: a failed check names the statistic, and a recovered filter's
     # over-stated uncertainty is by design
-    from ridelab.page import consistency_reason
+    from ridelab.outputs.document import consistency_reason
 
     c = {"consistent": False, "nees_mean": 9.0, "nees_band": [8.1, 12.1], "nis_mean": 3.95, "nis_band": [4.58, 7.61],
          "whiteness_max": 0.001, "whiteness_bound_family": 0.0028}  # fmt: skip

@@ -8,9 +8,7 @@ import pytest
 import scipy.linalg as sla
 
 from ridelab.config import parse_scenario
-from ridelab.design import Design, design
-from ridelab.errors import DesignError
-from ridelab.estimation import (
+from ridelab.control.kalman import (
     DiscreteDesign,
     KalmanDesign,
     _filter_residual,
@@ -19,8 +17,10 @@ from ridelab.estimation import (
     gain_schedule,
     steady_state_filter,
 )
+from ridelab.control.scenario import Design, design
+from ridelab.errors import DesignError
 from ridelab.models.statespace import stationary_covariance
-from ridelab.simulation import linear_batch
+from ridelab.simulation.loop import linear_batch
 
 
 def test_scalar_kalman_closed_form() -> None:
@@ -159,7 +159,7 @@ def test_blind_sensor_set_fails_with_the_mode() -> None:
 
 
 def test_doubling_fallback_agrees_with_scipy(paper_design: Design) -> None:
-    from ridelab.estimation import _doubling, _newton
+    from ridelab.control.kalman import _doubling, _newton
 
     kf = paper_design.kalman
     Ad, Cy, Qd, Rv = kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv
@@ -183,7 +183,7 @@ def test_slow_road_near_unit_circle_still_designs() -> None:
 
 def test_compiled_gain_schedule_equals_the_numpy_recursion() -> None:
     # the kernel's time-varying filter (loops, Cholesky) against the same Joseph recursion written with numpy
-    from ridelab.estimation import steady_state_filter
+    from ridelab.control.kalman import steady_state_filter
 
     rng = np.random.default_rng(0)
     n, ny = 10, 6

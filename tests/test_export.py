@@ -15,10 +15,10 @@ from typer.testing import CliRunner
 
 from ridelab.cli import app
 from ridelab.config import parse_scenario
-from ridelab.design import Design, design
+from ridelab.control.scenario import Design, design
 from ridelab.errors import ScenarioError
-from ridelab.export import c_source, controller_export, recorded_run, write_export
-from ridelab.faults import FaultSpec, draw_faults
+from ridelab.outputs.export import c_source, controller_export, recorded_run, write_export
+from ridelab.simulation.faults import FaultSpec, draw_faults
 
 runner = CliRunner()
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import control
 import numpy as np
 
-from ridelab.analysis import loop_system
-from ridelab.design import Design
-from ridelab.draws import unit_noise
-from ridelab.road import iso_wheel_inputs
-from ridelab.simulation import simulate
+from ridelab.control.analysis import loop_system
+from ridelab.control.scenario import Design
+from ridelab.roads.inputs import iso_wheel_inputs
+from ridelab.simulation.draws import unit_noise
+from ridelab.simulation.loop import simulate
 
 
 def test_vehicle_to_control_is_the_same_model_with_its_names(paper_design: Design) -> None:

@@ -17,10 +17,10 @@ from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.config import parse_scenario
 from ridelab.errors import ScenarioError
-from ridelab.log_estimation import consistency, estimate, fit_road_level, log_model
-from ridelab.logs import Log, read_log
 from ridelab.models.statespace import psd_factor
-from ridelab.synthetic_log import sensor_values
+from ridelab.recorded.estimation import consistency, estimate, fit_road_level, log_model
+from ridelab.recorded.logs import Log, read_log
+from ridelab.recorded.synthetic import sensor_values
 
 runner = CliRunner()
 pytestmark = pytest.mark.xdist_group("log-estimation")  # (one process: one drive fixture, one compile of the kernels)
@@ -152,8 +152,8 @@ def test_the_model_check_passes_on_its_own_truth(drive: dict) -> None:  # type: 
 
 def test_smoothed_profile_gives_the_true_iri(drive: dict) -> None:  # type: ignore[type-arg]
     # the vehicle as a profilometer: the smoothed road's IRI within a few per cent of the true road's
-    from ridelab.road import RoadProfile
-    from ridelab.roughness import iri
+    from ridelab.roads.profiles import RoadProfile
+    from ridelab.roads.roughness import iri
 
     d, est = drive["d"], drive["est"]
     s = d.speed * drive["log"].t

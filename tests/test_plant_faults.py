@@ -8,15 +8,16 @@ import numpy as np
 import pytest
 
 from ridelab.config import PlantSection, parse_scenario
-from ridelab.design import Design
-from ridelab.draws import unit_noise, wheel_road
-from ridelab.faults import FaultSpec, draw_faults
-from ridelab.metrics import first_index, rms_table
+from ridelab.control.scenario import Design
 from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import run
-from ridelab.road import sample_ou_profile, wheel_inputs
-from ridelab.simulation import simulate, simulate_plant
+from ridelab.roads.inputs import wheel_inputs
+from ridelab.roads.profiles import sample_ou_profile
+from ridelab.simulation.draws import unit_noise, wheel_road
+from ridelab.simulation.faults import FaultSpec, draw_faults
+from ridelab.simulation.loop import simulate, simulate_plant
+from ridelab.simulation.metrics import first_index, rms_table
 
 ALL_SENSORS = ["body_acc", "pitch_acc", "wheel_acc_front", "wheel_acc_rear", "susp_front", "susp_rear"]
 SHORT = {
@@ -27,7 +28,7 @@ NL4 = PlantSection(model="nonlinear", substeps=4, tyre_lift_off=False)
 
 
 def _road(d: Design, n: int, seed: int = 0):  # type: ignore[no-untyped-def]
-    from ridelab.road import iso_wheel_inputs
+    from ridelab.roads.inputs import iso_wheel_inputs
 
     return iso_wheel_inputs(d.road, d.speed, d.params.wheelbase, 1e-3, n, np.random.default_rng(seed))
 
@@ -173,7 +174,7 @@ def test_full_issue_scenario_completes_and_stays_honest() -> None:
 def test_one_road_for_every_plant_and_every_substep_count(paper_design: Design) -> None:
     # common random numbers: the nonlinear plant whose limits are never reached reproduces the linear plant on the
     # same scenario and seed (the road is drawn on the control steps and refined to the substeps conditionally)
-    from ridelab.scenario_simulation import simulate_scenario
+    from ridelab.simulation.scenario import simulate_scenario
 
     # (the innovation gate off: the linear healthy plant runs its steady filter without one, the nonlinear plant
     # gates, and a Gaussian innovation beyond the 0.9999 gate, 1 in 10 000 samples, would be kept out)

@@ -9,17 +9,10 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.road import (
-    ISO_CLASSES,
-    RoadProfile,
-    RoadSpec,
-    WheelInputs,
-    continuous_wheel_inputs,
-    iso_gq_n0,
-    iso_wheel_inputs,
-    sample_ou_profile,
-    wheel_inputs,
-)
+from ridelab.roads.continuous import continuous_wheel_inputs
+from ridelab.roads.inputs import WheelInputs, iso_wheel_inputs, wheel_inputs
+from ridelab.roads.profiles import RoadProfile, sample_ou_profile
+from ridelab.roads.spec import ISO_CLASSES, RoadSpec, iso_gq_n0
 
 CLASS_E = RoadSpec(gq_n0=4096e-6)
 
@@ -153,7 +146,7 @@ def test_profile_interpolation_and_seed() -> None:
 def test_generated_roads_are_seeded_and_keep_the_variance(generator: str) -> None:
     # the same seed gives the same road; the rear is the front delayed (one profile); the variance is the model's
     # (a 40 km record holds ~2500 correlation lengths 1/(2 pi nq): the sample variance is within 4 x its ~3 % std)
-    from ridelab.road import PROFILE_GENERATORS
+    from ridelab.roads.profiles import PROFILE_GENERATORS
 
     x = np.arange(100_000) * 0.4
     a = PROFILE_GENERATORS[generator](CLASS_E, x, np.random.default_rng(5))
@@ -180,7 +173,8 @@ def _csv(tmp_path: Path, text: str) -> Path:
 
 
 def test_measured_profile_reads_and_resamples(tmp_path: Path) -> None:
-    from ridelab.road import read_profile_csv, wheel_inputs
+    from ridelab.roads.inputs import wheel_inputs
+    from ridelab.roads.measured import read_profile_csv
 
     x = np.arange(0.0, 200.0, 0.1)
     h = 0.01 * np.sin(2 * np.pi * x / 7.0)
@@ -205,7 +199,7 @@ def test_measured_profile_reads_and_resamples(tmp_path: Path) -> None:
 )
 def test_bad_measured_profiles_name_the_line(tmp_path: Path, body: str, line: int, allowed: str) -> None:
     from ridelab.errors import ScenarioError
-    from ridelab.road import read_profile_csv
+    from ridelab.roads.measured import read_profile_csv
 
     p = _csv(tmp_path, body)
     with pytest.raises(ScenarioError) as exc:
@@ -215,7 +209,7 @@ def test_bad_measured_profiles_name_the_line(tmp_path: Path, body: str, line: in
 
 def test_measured_profile_needs_two_samples_and_a_file(tmp_path: Path) -> None:
     from ridelab.errors import ScenarioError
-    from ridelab.road import read_profile_csv
+    from ridelab.roads.measured import read_profile_csv
 
     with pytest.raises(ScenarioError, match="at least two samples"):
         read_profile_csv(_csv(tmp_path, "distance_m,height_m\n0,0\n"))
@@ -224,7 +218,7 @@ def test_measured_profile_needs_two_samples_and_a_file(tmp_path: Path) -> None:
 
 
 def test_road_events_closed_form() -> None:
-    from ridelab.road import deterministic_wheel_inputs, event_height
+    from ridelab.roads.events import deterministic_wheel_inputs, event_height
 
     s = np.array([-1.0, 10.0, 10.5, 11.0, 12.0, 15.0])
     assert np.allclose(event_height("bump", s, 10.0, 0.1, 1.0), [0, 0, 0.1, 0, 0, 0], atol=1e-15)
@@ -241,7 +235,7 @@ def test_road_events_closed_form() -> None:
 
 def test_mtvv_closed_form() -> None:
     # a steady sine of amplitude A: every 1 s running RMS is A / sqrt 2; a single sample a in silence: a / sqrt(m)
-    from ridelab.comfort import mtvv
+    from ridelab.simulation.comfort import mtvv
 
     dt = 1e-3
     t = np.arange(5000) * dt
@@ -257,7 +251,7 @@ def test_opencrg_track_reads_at_a_lateral_position(tmp_path: Path) -> None:
     # reference line at a lateral position (linear across: 0.0005 m at v = 0.5 m)
     pycrg = pytest.importorskip("pycrg")
     from ridelab.errors import ScenarioError
-    from ridelab.road import read_profile_crg
+    from ridelab.roads.measured import read_profile_crg
 
     u = np.arange(0.0, 60.0, 0.1)
     v = np.array([-1.0, 0.0, 1.0])

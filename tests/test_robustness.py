@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.analysis import loop_system
-from ridelab.design import Design
-from ridelab.exact import exact_change_pct
-from ridelab.margins import disk, margins, siso_margins
+from ridelab.control.analysis import loop_system
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.margins import disk, margins, siso_margins
+from ridelab.control.scenario import Design
 from ridelab.models import halfcar
 from ridelab.models.halfcar import RMS_SIGNALS, half_car
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
-from ridelab.road import iso_wheel_inputs
-from ridelab.robustness import sweep
-from ridelab.simulation import simulate_plant, static_state
+from ridelab.roads.inputs import iso_wheel_inputs
+from ridelab.simulation.loop import simulate_plant, static_state
+from ridelab.studies.robustness import sweep
 
 
 def test_siso_margins_closed_form() -> None:

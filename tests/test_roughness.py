@@ -13,15 +13,8 @@ from typer.testing import CliRunner
 from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.errors import ScenarioError
-from ridelab.road import RoadProfile
-from ridelab.roughness import (
-    IRI_BASE_M,
-    golden_car_gain,
-    iri,
-    iso8608_fit,
-    iso_class_of,
-    sine_iri,
-)
+from ridelab.roads.profiles import RoadProfile
+from ridelab.roads.roughness import IRI_BASE_M, golden_car_gain, iri, iso8608_fit, iso_class_of, sine_iri
 
 runner = CliRunner()
 
@@ -213,7 +206,8 @@ def test_road_command_reads_opencrg(tmp_path: Path) -> None:
 def test_waviness_model_psd_integrates_to_its_variance() -> None:
     from scipy.integrate import quad
 
-    from ridelab.road import RoadSpec, _band_power
+    from ridelab.roads.profiles import _band_power
+    from ridelab.roads.spec import RoadSpec
 
     for w in (1.5, 2.5, 3.0):
         spec = RoadSpec(gq_n0=256e-6, cutoff=0.01, waviness=w)
@@ -230,7 +224,8 @@ def test_waviness_model_psd_integrates_to_its_variance() -> None:
 
 @pytest.mark.parametrize("generator", ["harmonic", "fft"])
 def test_generators_draw_the_waviness_iso8608_fits(generator: str) -> None:
-    from ridelab.road import PROFILE_GENERATORS, RoadSpec
+    from ridelab.roads.profiles import PROFILE_GENERATORS
+    from ridelab.roads.spec import RoadSpec
 
     spec = RoadSpec(gq_n0=1024e-6, cutoff=0.001, waviness=2.5)  # (cut-off far below the ISO band: a clean power law)
     x = np.arange(0.0, 2000.0, 0.05)

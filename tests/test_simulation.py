@@ -7,15 +7,16 @@ import pytest
 import scipy.signal as ss
 
 from ridelab.config import parse_scenario
-from ridelab.controllers import PASSIVE
-from ridelab.design import Design
-from ridelab.draws import unit_noise as pipeline_noise
-from ridelab.draws import wheel_road
-from ridelab.metrics import first_index, rms
+from ridelab.control.controllers import PASSIVE
+from ridelab.control.scenario import Design
 from ridelab.models.halfcar import FORCES, RMS_SIGNALS, ROADS
 from ridelab.pipeline import run
-from ridelab.road import iso_wheel_inputs, sample_ou_profile, wheel_inputs
-from ridelab.simulation import simulate, static_state, step_increments
+from ridelab.roads.inputs import iso_wheel_inputs, wheel_inputs
+from ridelab.roads.profiles import sample_ou_profile
+from ridelab.simulation.draws import unit_noise as pipeline_noise
+from ridelab.simulation.draws import wheel_road
+from ridelab.simulation.loop import simulate, static_state, step_increments
+from ridelab.simulation.metrics import first_index, rms
 
 SIGNALS = list(RMS_SIGNALS)
 
@@ -78,7 +79,7 @@ def test_continuous_road_lqr_is_the_sampled_loop_driven_by_the_path_integrals(pa
 def test_step_increments_sum_substeps_exactly(paper_design: Design) -> None:
     # a drive on a 4x finer grid, summed over each control step, is the exact increment of the control step:
     # both give the same state sequence when stepped with their own transition matrices
-    from ridelab.road import continuous_wheel_inputs
+    from ridelab.roads.continuous import continuous_wheel_inputs
 
     d = paper_design
     v = d.system
@@ -166,8 +167,8 @@ def test_time_varying_filter_runs_and_matches_steady_once_settled() -> None:
 
 def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     # the kernel's batched mode (batch innermost, a chunk per thread) against single realisations, one by one
-    from ridelab.estimation import gain_schedule
-    from ridelab.simulation import linear_batch, linear_kernel_plant, run_controller
+    from ridelab.control.kalman import gain_schedule
+    from ridelab.simulation.loop import linear_batch, linear_kernel_plant, run_controller
 
     d = paper_design
     ctrl = d.controllers["lqg"]
@@ -209,10 +210,10 @@ def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
 def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: Design) -> None:
     # the kernel's batch mode off the steady state: every realisation of a batch (two threads) has its own faults, its
     # own filter mode and covariance recursion, limits and lift-off; each must equal its run alone
-    from ridelab.faults import FaultSpec, draw_faults
     from ridelab.models.nonlinear import nonlinear_plant
-    from ridelab.road import continuous_wheel_inputs
-    from ridelab.simulation import (
+    from ridelab.roads.continuous import continuous_wheel_inputs
+    from ridelab.simulation.faults import FaultSpec, draw_faults
+    from ridelab.simulation.loop import (
         ESTIMATED,
         controller_arrays,
         nonlinear_kernel_plant,
@@ -255,7 +256,7 @@ def test_sequential_joseph_update_equals_the_batch_product_form(paper_design: De
     # the fault-tolerant filter's update (scalar rows one after the other, Joseph form expanded, realisations side by
     # side) against the batch update (I - L Cu) P (I - L Cu)' + L Ru L' with L = P Cu' S^-1 on the rows used; one
     # batch of four lanes with their own priors and row sets (one lane uses no row: nothing changes)
-    from ridelab.kernel import _cross_lanes, _definite_lanes, _predict_lanes, _update_lanes
+    from ridelab.simulation.kernels.loop import _cross_lanes, _definite_lanes, _predict_lanes, _update_lanes
 
     kf = paper_design.kalman
     Ad, Qd, Cy, Rv = (np.ascontiguousarray(a) for a in (kf.model.Ad, kf.model.Qd, kf.Cy, kf.Rv))
@@ -306,16 +307,16 @@ def test_sequential_joseph_update_equals_the_batch_product_form(paper_design: De
 
 @pytest.mark.parametrize("name", ["passive", "lqr", "lqg", "lqg_tv"])
 def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, name: str) -> None:
-    # ridelab.linear_kernel.linear_steps (what run_batch picks for a fixed loop) against the general plant_loop on the
+    # ridelab.simulation.kernels.linear.linear_steps (what run_batch picks for a fixed loop) against the general plant_loop on the
     # same arrays: one realisation and a batch of three; open loop, state feedback, the steady and a scheduled filter
     import dataclasses
 
     from ridelab.compiled import run_compiled
-    from ridelab.estimation import gain_schedule
-    from ridelab.kernel import plant_loop
-    from ridelab.kernel_records import PlantRecords
+    from ridelab.control.kalman import gain_schedule
     from ridelab.models.statespace import stationary_covariance
-    from ridelab.simulation import (
+    from ridelab.simulation.kernels.loop import plant_loop
+    from ridelab.simulation.kernels.records import PlantRecords
+    from ridelab.simulation.loop import (
         _KINDS,
         _fixed_recursion,
         controller_arrays,
@@ -363,8 +364,8 @@ def test_general_kernel_hands_its_steady_tail_to_the_fixed_recursion() -> None:
     # plant_loop runs a 5-step schedule, then the filter's own recursion until it is back at the steady state, then
     # returns and run_batch runs the rest in linear_steps: the whole record equals the time-varying Kalman filter
     # written with numpy (a toy loop whose filter settles within ~60 steps of 300)
-    from ridelab.estimation import DiscreteDesign, KalmanDesign, gain_schedule, steady_state_filter
-    from ridelab.simulation import linear_batch
+    from ridelab.control.kalman import DiscreteDesign, KalmanDesign, gain_schedule, steady_state_filter
+    from ridelab.simulation.loop import linear_batch
 
     rng = np.random.default_rng(3)
     n, m, R, N = 2, 2, 3, 300

@@ -12,10 +12,10 @@ from pathlib import Path
 import pytest
 
 from ridelab.config import parse_scenario
-from ridelab.design import design
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
-from ridelab.exact import exact_change_pct
-from ridelab.sweep import evaluate_point, load_sweep, run_sweep
+from ridelab.studies.sweep import evaluate_point, load_sweep, run_sweep
 
 BASE = '[simulation]\ncontrollers = ["passive", "lqr", "lqg"]\n'
 

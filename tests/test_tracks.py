@@ -6,23 +6,15 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.analysis import exact_rms, integrate_psd, loop_system
 from ridelab.config import parse_scenario
-from ridelab.controllers import PASSIVE
-from ridelab.design import design
+from ridelab.control.analysis import exact_rms, integrate_psd, loop_system
+from ridelab.control.controllers import PASSIVE
+from ridelab.control.exact import controller_loop, exact_loop_rms
+from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
-from ridelab.exact import controller_loop, exact_loop_rms
 from ridelab.pipeline import run
-from ridelab.road import (
-    ISOTROPIC_XC,
-    RoadSpec,
-    TrackSource,
-    isotropic_coherence,
-    model_coherence,
-    ou_source,
-    sample_source,
-    track_sources,
-)
+from ridelab.roads.inputs import sample_source
+from ridelab.roads.spec import ISOTROPIC_XC, RoadSpec, TrackSource, isotropic_coherence, model_coherence, ou_source, track_sources
 
 ROAD = RoadSpec(gq_n0=4096e-6)
 SPEED = 30.0 / 3.6
@@ -143,7 +135,7 @@ def test_coherence_keys_are_checked() -> None:
 
 
 def test_full_car_measured_roads_give_each_track_its_own_road(tmp_path) -> None:  # type: ignore[no-untyped-def]
-    from ridelab.draws import wheel_road
+    from ridelab.simulation.draws import wheel_road
 
     s = np.arange(0.0, 80.0, 0.05)
     left, right = 0.01 * np.sin(2 * np.pi * s / 7.0), 0.01 * np.cos(2 * np.pi * s / 5.0)

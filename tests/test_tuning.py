@@ -14,12 +14,12 @@ from typer.testing import CliRunner
 from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.config import load_scenario, parse_scenario
-from ridelab.control import lqr
-from ridelab.design import Design, design
+from ridelab.control.exact import exact_change_pct
+from ridelab.control.lq import lqr
+from ridelab.control.scenario import Design, design
 from ridelab.errors import ScenarioError
-from ridelab.exact import exact_change_pct
 from ridelab.models.halfcar import PERFORMANCE
-from ridelab.tuning import TuningResult, non_dominated, tune
+from ridelab.studies.tuning import TuningResult, non_dominated, tune
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_the_weights_move_along_one_trade_off_curve(wide: TuningResult) -> None:
 
 
 def test_beating_picks_the_most_comfortable_dominating_front_design() -> None:
-    from ridelab.tuning import TuningPoint, beating
+    from ridelab.studies.tuning import TuningPoint, beating
 
     def pt(b: float, t: float, g: float) -> TuningPoint:
         return TuningPoint(lqr={}, body_acc=b, comfort=b, travel=t, dlc=g, change_pct={}, feasible=True)
@@ -111,7 +111,7 @@ def test_a_wide_run_on_the_paper_scenario(wide: TuningResult) -> None:
 
 
 def test_sensor_sets_ranked(paper_design: Design) -> None:
-    from ridelab.tuning import rank_sensors
+    from ridelab.studies.tuning import rank_sensors
 
     pool = ("body_acc", "pitch_acc", "susp_front", "susp_rear")
     ranked, rec = rank_sensors(paper_design, "lqg", candidates=pool)
@@ -148,8 +148,8 @@ def test_tune_sensors_cli(tmp_path: Path) -> None:
 def test_tune_on_iso_a_w(paper_design: Design) -> None:
     # the ISO 2631-1 comfort objective: each point's a_w is the exact Wk-weighted RMS metrics.json reports, the front
     # is non-dominated in (a_w, travel, DLC) and sorted by a_w, and it is not the body-acceleration ranking
-    from ridelab.exact import exact_statistics
-    from ridelab.tuning import iso_a_w
+    from ridelab.control.exact import exact_statistics
+    from ridelab.studies.tuning import iso_a_w
 
     d = paper_design
     res = tune(d, "lqg", n_points=24, max_dlc=1.0, comfort="a_w")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from ridelab.design import Design
-from ridelab.validation import chi2_band, design_model_consistency, evaluate, scaled_filter
+from ridelab.control.scenario import Design
+from ridelab.simulation.validation import chi2_band, design_model_consistency, evaluate, scaled_filter
 
 
 def test_chi2_band_closed_form() -> None:
@@ -50,7 +50,7 @@ def test_mistuned_filter_leaves_the_nees_band(paper_design: Design, q_scale: flo
 
 
 def test_held_road_model_is_the_zoh_truth(paper_design: Design) -> None:
-    from ridelab.estimation import discretise
+    from ridelab.control.kalman import discretise
     from ridelab.models.statespace import zoh
 
     d = paper_design
@@ -73,9 +73,9 @@ def test_plant_check_passes_on_the_continuous_truth_and_detects_the_held_one() -
     seeds 0-9: at most 1.07x the bound; at 10 runs x 8 s, 12 seeds: up to 1.46x). The matched filters
     must stay within 1.5x, the mismatched one is coloured far beyond (> 5x).
     """
-    from ridelab.checks import run_validation
     from ridelab.config import parse_scenario
-    from ridelab.design import design
+    from ridelab.control.scenario import design
+    from ridelab.simulation.checks import run_validation
 
     results = {}
     for truth, model in (("continuous", "continuous"), ("held", "continuous"), ("held", "held")):

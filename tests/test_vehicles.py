@@ -16,13 +16,13 @@ import pytest
 from typer.testing import CliRunner
 
 from output_schemas import conforms
-from ridelab.analysis import exact_rms
 from ridelab.cli import app
 from ridelab.config import parse_scenario
-from ridelab.controllers import PASSIVE
-from ridelab.design import design
+from ridelab.control.analysis import exact_rms
+from ridelab.control.controllers import PASSIVE
+from ridelab.control.exact import controller_loop, exact_change_pct, exact_loop_rms
+from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
-from ridelab.exact import controller_loop, exact_change_pct, exact_loop_rms
 from ridelab.models import fullcar, halfcar, quartercar
 from ridelab.models.halfcar import HalfCarParams
 from ridelab.models.quartercar import RMS_SIGNALS as QUARTER_SIGNALS
@@ -126,7 +126,7 @@ def test_quarter_car_cli_run_analyze_and_robustness(tmp_path: Path) -> None:
 
 
 def test_mu_of_scalar_blocks_for_one_and_many_actuators() -> None:
-    from ridelab.margins import mu_scalar_blocks, mu_two_blocks
+    from ridelab.control.margins import mu_scalar_blocks, mu_two_blocks
 
     rng = np.random.default_rng(3)
     one = rng.standard_normal((5, 1, 1)) + 1j * rng.standard_normal((5, 1, 1))
@@ -240,7 +240,7 @@ def test_an_event_on_one_side_needs_two_wheel_tracks() -> None:
     sc = {"plant": {"road_input": "held"}, "road": {"kind": "bump", "height": 0.05, "length": 0.5, "side": "left"}}
     with pytest.raises(ScenarioError) as exc:
         design_and_road = design(parse_scenario(sc))
-        from ridelab.draws import wheel_road
+        from ridelab.simulation.draws import wheel_road
 
         wheel_road(design_and_road, np.random.default_rng(0))
     assert exc.value.key == "road.side"
@@ -278,7 +278,7 @@ def test_full_car_cli_run_analyze_and_robustness_with_every_controller_kind(tmp_
 
 
 def test_sensor_ranking_of_the_full_car_needs_a_pool() -> None:
-    from ridelab.tuning import MAX_POOL, rank_sensors
+    from ridelab.studies.tuning import MAX_POOL, rank_sensors
 
     d = design(parse_scenario({"vehicle": {"model": "full"}, "validation": {"enabled": False}}))
     assert len(d.vehicle.sensors) > MAX_POOL

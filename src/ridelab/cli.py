@@ -16,7 +16,8 @@ from typing import Annotated, Any, TypeVar
 import typer
 from rich.console import Console
 
-from ridelab import __version__, single_blas_thread  # noqa: F401 (before numpy loads)
+from ridelab import single_blas_thread  # noqa: F401 (before numpy loads)
+from ridelab.version import __version__
 from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
 
@@ -100,7 +101,7 @@ def run(
     timeseries_every: Annotated[int, typer.Option(help="Keep every N-th step of the time series.")] = 1,
 ) -> None:
     """Simulate passive, LQR and LQG on the scenario's road; print the table; write metrics.json, timeseries.csv, figures."""
-    from ridelab import report
+    from ridelab.outputs import files as report
 
     try:
         if timeseries not in report.TIMESERIES_FORMATS:
@@ -129,7 +130,8 @@ def _simulate(sc: Any, ready: Path | None = None, figures: bool = True, series: 
     (format and every how many steps: `series`) and, with `figures`, the figures that need only the design (the
     frequency response); `report.write_outputs(..., ready=)` takes them.
     """
-    from ridelab import checks, compiled, parallel, pipeline
+    from ridelab import compiled, parallel, pipeline
+    from ridelab.simulation import checks
 
     d = pipeline.design(sc)
     names = checks.checked(d)
@@ -147,7 +149,7 @@ def _simulate(sc: Any, ready: Path | None = None, figures: bool = True, series: 
     def here() -> tuple[Any, Any]:
         sim = pipeline.simulated(d)
         if ready is not None:
-            from ridelab import report
+            from ridelab.outputs import files as report
 
             report.write_timeseries(pipeline.joined(d, sim, None), ready, *series)
             for draw in report.analysis_figures(d, list(d.controllers)) if figures else []:
@@ -164,7 +166,7 @@ def _console() -> Console:
 
 
 def _print_tables(metrics: dict[str, Any]) -> None:
-    from ridelab import report
+    from ridelab.outputs import files as report
 
     console = _console()
     first = next(iter(metrics["controllers"].values()))
@@ -195,7 +197,8 @@ def analyze(
     figures: Annotated[bool, typer.Option(help="Write the frequency-response figure.")] = True,
 ) -> None:
     """Exact statistics, comfort and frequency responses without simulating; write DIR/metrics.json."""
-    from ridelab import pipeline, report
+    from ridelab import pipeline
+    from ridelab.outputs import files as report
 
     try:
         sc = _load(scenario, out)
@@ -228,8 +231,9 @@ def report_page(
     import os
     import tempfile
 
-    from ridelab import page, report
-    from ridelab import robustness as rb
+    from ridelab.outputs import files as report
+    from ridelab.outputs import page
+    from ridelab.studies import robustness as rb
 
     def work() -> str:
         if out.exists() and out.is_dir():
@@ -267,8 +271,9 @@ def export(
     out: OutOpt = Path("ridelab-out"),
 ) -> None:
     """Export a designed controller to run on a target: its discrete filter, gains, names, units and timing."""
-    from ridelab import export as ex
-    from ridelab import pipeline, report
+    from ridelab import pipeline
+    from ridelab.outputs import export as ex
+    from ridelab.outputs import files as report
 
     def work() -> tuple[ex.ExportedController, list[Path]]:
         if fmt not in ex.FORMATS:
@@ -304,7 +309,8 @@ def calibrate(
     """Find the force weight r that gives the target change exactly (exact statistics, Brent's method)."""
     from rich.table import Table
 
-    from ridelab import calibration, pipeline
+    from ridelab import pipeline
+    from ridelab.control import calibration
     from ridelab.models.registry import MODELS
 
     try:
@@ -359,8 +365,9 @@ def robustness(
 
     from rich.table import Table
 
-    from ridelab import pipeline, report
-    from ridelab import robustness as rb
+    from ridelab import pipeline
+    from ridelab.outputs import files as report
+    from ridelab.studies import robustness as rb
 
     try:
         d = pipeline.design(_load(scenario, out))
@@ -449,7 +456,9 @@ def tune(
 
     from rich.table import Table
 
-    from ridelab import config, pipeline, report, tuning
+    from ridelab import config, pipeline
+    from ridelab.outputs import files as report
+    from ridelab.studies import tuning
 
     if sensors:
         _rank_sensors(scenario, out, controller, disk_margin, pool)
@@ -501,7 +510,7 @@ def tune(
             text = config.to_toml(tuned, f"ridelab tune: {why} ({controller}); {res.verdict()}")
             (folder / "tuned.toml").write_text(text, encoding="utf-8")
         if figures:
-            from ridelab import plots
+            from ridelab.outputs import plots
 
             plots.fig_tuning(res, folder / "fig_tuning.png")
 
@@ -514,7 +523,9 @@ def _rank_sensors(scenario: Path | None, out: Path, controller: str, min_margin:
 
     from rich.table import Table
 
-    from ridelab import pipeline, report, tuning
+    from ridelab import pipeline
+    from ridelab.outputs import files as report
+    from ridelab.studies import tuning
 
     try:
         candidates = None if pool is None else tuple(s.strip() for s in pool.split(",") if s.strip())
@@ -557,7 +568,7 @@ def sweep(
     """Sweep scenario keys (grid, random or Sobol), evaluated exactly or by simulation; results to Parquet, resumable."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from ridelab import sweep as sw
+    from ridelab.studies import sweep as sw
 
     try:
         spec = sw.load_sweep(sweep_file)
@@ -583,7 +594,7 @@ def sweep(
     errors = sum(1 for e in table.column("error").to_pylist() if e)
     console.print(f"{table.num_rows} points in {folder} ({errors} with a design error, see the 'error' column)")
     if figures:
-        from ridelab import plots
+        from ridelab.outputs import plots
 
         column = plot or next(c for c in cols if ".change_pct_exact.body_acc" in c and not c.startswith("passive."))
         plots.fig_sweep(table, [p.key for p in spec.parameters], column, out / "fig_sweep.png")
@@ -600,7 +611,8 @@ def estimate(
     """States, road profile and sensor offsets from a recorded log (Kalman filter and RTS smoother), with the model
     check; write DIR/states.parquet, road_profile.csv, estimate.json and figures.
     """
-    from ridelab import log_pipeline, report
+    from ridelab.outputs import files as report
+    from ridelab.recorded import pipeline as log_pipeline
 
     def work() -> tuple[list[str], list[Path]]:
         sc = _load(scenario, out)
@@ -628,7 +640,8 @@ def identify(
     """
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from ridelab import identification, report
+    from ridelab.outputs import files as report
+    from ridelab.recorded import identification
 
     keys = [k.strip() for k in free.split(",") if k.strip()]
     console = _console()
@@ -669,7 +682,8 @@ def road(
     figures: Annotated[bool, typer.Option(help="Write the PSD and IRI figures.")] = True,
 ) -> None:
     """ISO 8608 PSD, fit and class, and IRI (ASTM E1926) of a road profile; write DIR/road.json and figures."""
-    from ridelab import report, roughness
+    from ridelab.outputs import files as report
+    from ridelab.roads import roughness
 
     def work() -> list[Path]:
         if out.exists() and not out.is_dir():

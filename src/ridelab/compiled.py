@@ -1,7 +1,7 @@
 """Calling numba-compiled kernels: compile (or load from numba's cache) once per process, under a lock, and say so
 when it compiles.
 
-Used by `ridelab.kernel` (the closed loop) and `ridelab.road_kernels` (the road's recursions).
+Used by `ridelab.simulation.kernels.loop` (the closed loop) and `ridelab.roads.kernels` (the road's recursions).
 """
 
 from __future__ import annotations
@@ -59,12 +59,12 @@ def _in_cache(kernel: Any, args: list[Any]) -> bool:
 #: The compiled kernels a run may call, by name: `(module, function)`, imported (and numba with them) only by
 #: `load_cached`.
 KERNELS = {
-    "linear_steps": ("ridelab.linear_kernel", "linear_steps"),
-    "plant_loop": ("ridelab.kernel", "plant_loop"),
-    "gain_schedule": ("ridelab.kernel", "gain_schedule"),
-    "road_pieces": ("ridelab.road_kernels", "road_pieces"),
-    "road_assemble": ("ridelab.road_kernels", "road_assemble"),
-    "ar1": ("ridelab.road_kernels", "ar1"),
+    "linear_steps": ("ridelab.simulation.kernels.linear", "linear_steps"),
+    "plant_loop": ("ridelab.simulation.kernels.loop", "plant_loop"),
+    "gain_schedule": ("ridelab.simulation.kernels.loop", "gain_schedule"),
+    "road_pieces": ("ridelab.roads.kernels", "road_pieces"),
+    "road_assemble": ("ridelab.roads.kernels", "road_assemble"),
+    "ar1": ("ridelab.roads.kernels", "ar1"),
 }
 
 

@@ -22,7 +22,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, create_model
 from ridelab.errors import ScenarioError
 from ridelab.models.registry import DEFAULT_MODEL, MODELS, unit_of
 from ridelab.models.vehicle import Vehicle, signal_unit
-from ridelab.road import EVENT_KEYS, ISO_CLASSES, RoadSpec, iso_gq_n0
+from ridelab.roads.events import EVENT_KEYS
+from ridelab.roads.spec import ISO_CLASSES, RoadSpec, iso_gq_n0
 
 __all__ = [
     "Scenario", "VehicleSection", "RoadSection", "LqrSection", "KalmanSection", "SimulationSection",
@@ -258,13 +259,13 @@ LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc")
 MPC_KEYS = ("horizon", "horizon_s", "feedback", "force_limit", "travel_limit", "tyre_load", "soft_penalty", "preview",
             "preview_distance", "preview_noise_std")  # fmt: skip
 #: `soft_penalty` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
-#: equal to the corner's static load (`ridelab.mpc.soft_weights`).
+#: equal to the corner's static load (`ridelab.mpc.problem.soft_weights`).
 DEFAULT_SOFT_PENALTY = 100.0
 #: `preview_noise_std` when not given: a look-ahead height sensor's noise [m].
 DEFAULT_PREVIEW_NOISE_STD = 1.0e-3
 #: `horizon` when neither it nor `horizon_s` is given [steps].
 DEFAULT_HORIZON = 20
-#: Damping laws (`ridelab.damping`) and the keys each needs.
+#: Damping laws (`ridelab.control.damping`) and the keys each needs.
 DAMPING_KEYS: dict[str, tuple[str, ...]] = {
     "skyhook": ("c_sky",), "groundhook": ("c_ground",), "hybrid": ("c_sky", "c_ground", "blend"),
 }  # fmt: skip
@@ -278,10 +279,10 @@ class _ControllerKeys(_Section):
 
     `ltr`: loop transfer recovery at the plant input, the fictitious force
     noise level `q` [N s^0.5] or `"auto"` (the smallest level on
-    `ridelab.recovery.LTR_GRID` whose multiloop disk margin reaches
+    `ridelab.control.recovery.LTR_GRID` whose multiloop disk margin reaches
     `disk_margin`). `actuator_model`: design on the model with the
     `[plant]` actuator in it. `c_sky`, `c_ground` [N s/m], `blend`:
-    the damping laws' keys (`ridelab.damping`).
+    the damping laws' keys (`ridelab.control.damping`).
     """
 
     kind: ControllerKind = Field(description="the controller kind (the keys below belong to some kinds only)")
@@ -313,7 +314,7 @@ class _ControllerKeys(_Section):
     )
     tyre_load: bool | None = Field(None, description="mpc: predicted tyre load >= 0 (soft; default false)")
     soft_penalty: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
-        None, description="mpc: weight of a soft violation (ridelab.mpc.soft_weights; default 100)"
+        None, description="mpc: weight of a soft violation (ridelab.mpc.problem.soft_weights; default 100)"
     )
     preview: Literal["none", "wheelbase", "lookahead"] | None = Field(
         None, description="mpc: the road ahead (none; the front road for the rear wheels; a look-ahead sensor)"
@@ -992,7 +993,7 @@ def to_toml(sc: Scenario, header: str = "") -> str:
 
 def _document_keys() -> None:
     """Every section's docstring gets its keys as numpydoc `Parameters` (from the schema, as the reference page)."""
-    from ridelab.reference import field_parameters
+    from ridelab.schema_docs import field_parameters
 
     for cls in (VehicleSection, RoadSection, LqrSection, KalmanSection, SimulationSection, ControllerSection,
                 PlantSection, FaultSection, ValidationSection, LogSection, Scenario):  # fmt: skip

@@ -1,14 +1,14 @@
 """From a scenario to its results: the library form of `ridelab run` and `ridelab analyze`.
 
 The loop's rooms, in the order a run visits them:
-`ridelab.design` (models and controllers, checked before anything runs),
-`ridelab.draws` (the seed's streams, roads and sensor noise),
-`ridelab.scenario_simulation` (every controller on the truth plant),
-`ridelab.exact` (exact statistics), `ridelab.checks` (the
-estimators' Monte Carlo checks) and `ridelab.document` (`metrics.json`).
+`ridelab.control.scenario` (models and controllers, checked before anything runs),
+`ridelab.simulation.draws` (the seed's streams, roads and sensor noise),
+`ridelab.simulation.scenario` (every controller on the truth plant),
+`ridelab.control.exact` (exact statistics), `ridelab.simulation.checks` (the
+estimators' Monte Carlo checks) and `ridelab.outputs.document` (`metrics.json`).
 `run` visits them one after the other in this process; a caller with
 cores to spare (the command line) runs `simulated` and
-`ridelab.checks.estimator_checks` side by side and joins them with
+`ridelab.simulation.checks.estimator_checks` side by side and joins them with
 `joined`.
 """
 
@@ -18,15 +18,15 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ridelab.checks import estimator_checks
 from ridelab.config import Scenario
-from ridelab.design import Design, design
-from ridelab.document import add_consistency, add_plant_metrics, metrics_document
-from ridelab.metrics import first_index
-from ridelab.road import WheelInputs
-from ridelab.scenario_simulation import Simulated, simulate_scenario
-from ridelab.simulation import Trajectory
-from ridelab.validation import Consistency
+from ridelab.control.scenario import Design, design
+from ridelab.outputs.document import add_consistency, add_plant_metrics, metrics_document
+from ridelab.roads.inputs import WheelInputs
+from ridelab.simulation.checks import estimator_checks
+from ridelab.simulation.loop import Trajectory
+from ridelab.simulation.metrics import first_index
+from ridelab.simulation.scenario import Simulated, simulate_scenario
+from ridelab.simulation.validation import Consistency
 
 __all__ = ["RunResult", "run", "AnalysisResult", "analyze"]
 
@@ -84,10 +84,10 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
     """
     import numpy as np
 
-    from ridelab.draws import wheel_roads
-    from ridelab.estimation import gain_schedule
-    from ridelab.scenario_simulation import truth_plant
-    from ridelab.simulation import simulate, simulate_plant
+    from ridelab.control.kalman import gain_schedule
+    from ridelab.simulation.draws import wheel_roads
+    from ridelab.simulation.loop import simulate, simulate_plant
+    from ridelab.simulation.scenario import truth_plant
 
     todo = set(kernels_for(d) if names is None else names)
     n = 3
@@ -109,7 +109,7 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:
-    """Every controller simulated (`ridelab.scenario_simulation.simulate_scenario`) and its `metrics.json`
+    """Every controller simulated (`ridelab.simulation.scenario.simulate_scenario`) and its `metrics.json`
     document without the estimator checks.
     """
     sim = simulate_scenario(d)

@@ -10,7 +10,7 @@ xa = [x, qf, qr],   d/dt [qf, qr] = -a [qf, qr] + b [w_front, w_rear]
 ```
 
 with `a = 2 pi nq u`, `b = 2 pi n0 sqrt(Gq(n0) u)` and `w` of two-sided
-intensity 1/2 (ISO-matching, see `ridelab.road`).
+intensity 1/2 (ISO-matching, see `ridelab.roads`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ridelab.models.statespace import Array, StateSpace
-from ridelab.road import RoadSpec
+from ridelab.roads.spec import RoadSpec
 
 __all__ = ["DesignModel", "road_augmented", "preview_augmented", "pade_delay", "sensor_rows"]
 

@@ -81,7 +81,7 @@ def unit_of(key: str) -> str:
 
 
 #: Factor ranges of the robustness sweep's parameter groups (one group at a time; a vehicle model names its groups and
-#: the parameters each scales together, `VehicleModel.sweeps`; `ridelab.robustness` sweeps them).
+#: the parameters each scales together, `VehicleModel.sweeps`; `ridelab.studies.robustness` sweeps them).
 SWEEP_FACTORS: dict[str, tuple[float, float]] = {
     "sprung_mass": (0.7, 1.3),
     "pitch_inertia": (0.8, 1.2),
