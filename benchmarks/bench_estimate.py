@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ridelab.config import load_scenario, parse_scenario
 from ridelab.recorded.logs import Log
 from ridelab.recorded.pipeline import estimate_log
 from ridelab.roads.measured import read_profile_csv
 from ridelab.roads.roughness import iri
+from ridelab.scenario.files import load_scenario, parse_scenario
 
 TARGET = 10_000.0
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "data"

@@ -26,10 +26,10 @@ import time
 
 import numpy as np
 
-from ridelab.config import parse_scenario
 from ridelab.recorded import identification as idn
 from ridelab.recorded.estimation import log_model
 from ridelab.recorded.synthetic import simulated_log
+from ridelab.scenario.files import parse_scenario
 
 KEYS = ("vehicle.spring_front", "vehicle.spring_rear", "vehicle.damper_front", "vehicle.damper_rear",
         "vehicle.tyre_front", "vehicle.tyre_rear", "road.gq_n0")  # fmt: skip
@@ -148,7 +148,7 @@ def example() -> None:
     """``examples/data/identify.toml`` (the documented example): each true value against its 95 % interval."""
     from pathlib import Path
 
-    from ridelab.config import load_scenario
+    from ridelab.scenario.files import load_scenario
 
     sc = load_scenario(Path(__file__).resolve().parents[1] / "examples" / "data" / "identify.toml")
     keys = [k for k in KEYS if k.startswith("vehicle.")]

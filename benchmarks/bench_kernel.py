@@ -17,10 +17,10 @@ import numpy as np
 import scipy.signal as ss
 from _timing import best_of
 
-from ridelab.config import builtin
 from ridelab.control.analysis import loop_system
 from ridelab.control.scenario import design
 from ridelab.models.halfcar import RMS_SIGNALS
+from ridelab.scenario.files import builtin
 from ridelab.simulation.draws import unit_noise, wheel_road
 from ridelab.simulation.loop import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
 
@@ -95,8 +95,8 @@ def main() -> None:
     # end to end (issue 16): what a user pays per simulated step of an lqg-only scenario (passive is simulated as its
     # reference), road drawing, sensor noise, outputs and metrics included: pipeline.run at 120 s minus at 5 s over
     # the extra steps, beside python-control's forced_response per step on the LQG loop with its inputs given
-    from ridelab.config import parse_scenario
     from ridelab.pipeline import run
+    from ridelab.scenario.files import parse_scenario
 
     def scenario(seconds: float):  # type: ignore[no-untyped-def]
         return parse_scenario({"simulation": {"duration": seconds, "discard": 1.0, "controllers": ["passive", "lqg"]},

@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.config import parse_scenario
 from ridelab.control.scenario import design
 from ridelab.outputs.document import run_lq_cost
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.draws import streams, unit_noise, wheel_road
 from ridelab.simulation.loop import controller_records, nonlinear_kernel_plant, qp_events
 from ridelab.simulation.metrics import first_index

@@ -10,12 +10,12 @@ import numpy as np
 import scipy.signal as ss
 from _timing import best_of
 
-from ridelab.config import builtin
 from ridelab.control.exact import exact_statistics
 from ridelab.control.scenario import design
 from ridelab.models.halfcar import RMS_SIGNALS, ROADS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import analyze, run
+from ridelab.scenario.files import builtin
 from ridelab.simulation.draws import unit_noise, wheel_road
 from ridelab.simulation.loop import simulate, simulate_plant, step_increments
 

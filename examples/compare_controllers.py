@@ -4,10 +4,10 @@ by exact statistics, with each one's disk margin at the plant input.
 Run: python examples/compare_controllers.py
 """
 
-from ridelab.config import parse_scenario
 from ridelab.control.exact import exact_change_pct
 from ridelab.control.margins import disk_margin
 from ridelab.control.scenario import design
+from ridelab.scenario.files import parse_scenario
 
 scenario = parse_scenario({
     "simulation": {"controllers": ["passive", "lqg", "lqg_robust", "preview", "sky"]},

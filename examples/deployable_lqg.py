@@ -10,9 +10,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-from ridelab.config import builtin
 from ridelab.control.scenario import design
 from ridelab.outputs.export import controller_export, recorded_run, write_export
+from ridelab.scenario.files import builtin
 
 d = design(builtin())  # its lqg_robust: ltr = "auto", disk_margin = 0.5
 ctrl = d.controllers["lqg_robust"]

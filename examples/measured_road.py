@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ridelab.config import parse_scenario
 from ridelab.pipeline import run
+from ridelab.scenario.files import parse_scenario
 
 folder = Path(tempfile.mkdtemp(prefix="ridelab-track-"))
 s = np.arange(0.0, 150.0, 0.05)

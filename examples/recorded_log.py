@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ridelab.config import parse_scenario
 from ridelab.pipeline import run
 from ridelab.recorded.synthetic import sensor_values
+from ridelab.scenario.files import parse_scenario
 
 SEED = 7
 RATE_HZ = 250.0  # (the wheelbase delay 0.456 s is a whole number of samples: 114)

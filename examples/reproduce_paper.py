@@ -3,9 +3,9 @@
 Run: python examples/reproduce_paper.py
 """
 
-from ridelab.config import builtin
 from ridelab.models.registry import MODELS
 from ridelab.pipeline import analyze
+from ridelab.scenario.files import builtin
 
 result = analyze(builtin())  # exact statistics: no simulation error, about a second
 lqg = result.metrics["controllers"]["lqg"]["change_pct_exact"]

@@ -4,8 +4,8 @@ comfort, suspension travel and tyre load, and the design that beats the scenario
 Run: python examples/tune_weights.py
 """
 
-from ridelab.config import builtin
 from ridelab.control.scenario import design
+from ridelab.scenario.files import builtin
 from ridelab.studies.tuning import tune
 
 d = design(builtin())

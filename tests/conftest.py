@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from ridelab.config import Scenario, builtin, parse_scenario
 from ridelab.control.scenario import Design, design
+from ridelab.scenario.files import builtin, parse_scenario
+from ridelab.scenario.schema import Scenario
 
 # the library as the command line runs it: one BLAS thread per process (ridelab.single_blas_thread), so in-process,
 # forked and Dask runs compare like with like (multi-threaded OpenBLAS rounds differently from one thread)

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.config import parse_scenario
 from ridelab.control.analysis import loop_system
 from ridelab.control.exact import exact_change_pct
 from ridelab.control.margins import margins
@@ -17,6 +16,7 @@ from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import analyze
 from ridelab.roads.inputs import iso_wheel_inputs
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.draws import unit_noise
 from ridelab.simulation.loop import simulate, simulate_plant, static_state
 

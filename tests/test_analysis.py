@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from ridelab.config import parse_scenario
 from ridelab.control.analysis import (
     DiscreteLoop,
     design_model_rms,
@@ -22,6 +21,7 @@ from ridelab.control.kalman import discretise
 from ridelab.control.scenario import Design, design
 from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.roads.spec import RoadSpec
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.draws import unit_noise, wheel_road
 from ridelab.simulation.loop import simulate
 from ridelab.simulation.metrics import first_index, rms

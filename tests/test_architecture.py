@@ -21,13 +21,20 @@ def _module_name(path: Path) -> str:
 
 
 def import_graph() -> dict[str, set[str]]:
-    """Every ridelab module's ridelab imports, function-level ones included (from the source, not by importing)."""
+    """Every ridelab module's ridelab imports, function-level ones included (from the source, not by importing); those
+    under `if TYPE_CHECKING:` never run and are left out."""
     modules = {_module_name(p): p for p in PACKAGE.rglob("*.py")}
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
         package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
         deps: set[str] = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        # (imports under `if TYPE_CHECKING:` are for the type checker alone: they never run)
+        type_only = {id(n) for top in ast.walk(tree) if isinstance(top, ast.If) and "TYPE_CHECKING" in ast.unparse(top.test)
+                     for n in ast.walk(top)}
+        for node in ast.walk(tree):
+            if id(node) in type_only:
+                continue
             targets: list[str] = []
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
@@ -84,7 +91,7 @@ def test_the_import_graph_is_acyclic() -> None:
 
 def test_the_folders_are_the_loop() -> None:
     rooms = {p.name for p in PACKAGE.iterdir() if (p / "__init__.py").exists()}
-    assert rooms == {"models", "roads", "control", "mpc", "simulation", "recorded", "studies", "outputs"}
+    assert rooms == {"scenario", "models", "roads", "control", "mpc", "simulation", "recorded", "studies", "outputs"}
     assert (PACKAGE / "simulation" / "kernels" / "__init__.py").exists()
     top = sorted(p.stem for p in PACKAGE.glob("*.py"))
     assert len(top) <= 14, top  # the schema, the pipeline, the errors, the command line and their helpers
@@ -133,7 +140,7 @@ def test_the_check_sees_numba_when_a_command_simulates(tmp_path: Path) -> None:
 
 def test_import_ridelab_is_cheap_and_the_first_calls_are_at_the_top() -> None:
     code = ("import sys, ridelab; print(sorted(m for m in ('numpy', 'scipy', 'pydantic', 'numba') if m in sys.modules)); "
-            "import ridelab.pipeline as p, ridelab.config as c, ridelab.control.scenario as d; "
+            "import ridelab.pipeline as p, ridelab.scenario as c, ridelab.control.scenario as d; "
             "import ridelab.recorded.pipeline as rp, ridelab.recorded.identification as i; "
             "print(ridelab.run is p.run, ridelab.analyze is p.analyze, ridelab.load_scenario is c.load_scenario, "
             "ridelab.parse_scenario is c.parse_scenario, ridelab.design is d.design, ridelab.estimate is rp.estimate_log, "

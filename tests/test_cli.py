@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 
 from output_schemas import conforms
 from ridelab.cli import app
-from ridelab.config import Scenario, builtin, builtin_text, parse_scenario
+from ridelab.scenario.files import builtin, builtin_text, parse_scenario
+from ridelab.scenario.schema import Scenario
 
 runner = CliRunner()
 
@@ -429,7 +430,7 @@ def test_the_command_line_and_the_schema_load_neither_scipy_nor_the_simulator() 
     import sys
 
     code = (
-        "import sys, ridelab.cli, ridelab.config; "
+        "import sys, ridelab.cli, ridelab.scenario; "
         "print(sorted(m for m in ('scipy', 'numba', 'matplotlib', 'ridelab.simulation.loop', "
         "'ridelab.simulation.kernels.loop') if m in sys.modules))"
     )

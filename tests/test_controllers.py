@@ -8,7 +8,6 @@ import control
 import numpy as np
 import pytest
 
-from ridelab.config import parse_scenario
 from ridelab.control.controllers import ControllerDesign
 from ridelab.control.exact import exact_change_pct
 from ridelab.control.kalman import discretise, kalman
@@ -20,6 +19,7 @@ from ridelab.errors import DesignError
 from ridelab.models.halfcar import FORCES
 from ridelab.models.statespace import zoh
 from ridelab.pipeline import analyze
+from ridelab.scenario.files import parse_scenario
 
 
 def _with_level(d: Design, q: float) -> ControllerDesign:

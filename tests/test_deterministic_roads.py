@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.config import parse_scenario
 from ridelab.pipeline import run
 from ridelab.roads.events import _ramp_responses, linear_road_drive
 from ridelab.roads.profiles import RoadProfile
+from ridelab.scenario.files import parse_scenario
 
 QUIET = {"validation": {"enabled": False}}
 

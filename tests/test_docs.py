@@ -11,9 +11,9 @@ import pytest
 import typer.main
 
 from ridelab.cli import app
-from ridelab.config import ControllerSection, FaultSection, Scenario
 from ridelab.mpc import problem as mpc
 from ridelab.reference import FIRST_CALLS, SECTIONS, _commands, cli_reference, scenario_reference
+from ridelab.scenario.schema import ControllerSection, FaultSection, Scenario
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 
@@ -321,7 +321,7 @@ def test_scenario_sections_document_their_keys() -> None:
     """The sections' Parameters are generated from the schema: every key, with its description."""
     from numpydoc.docscrape import ClassDoc
 
-    from ridelab.config import Scenario, VehicleSection
+    from ridelab.scenario.schema import Scenario, VehicleSection
 
     for cls in (Scenario, VehicleSection):
         params = {p.name: p for p in ClassDoc(cls)["Parameters"]}

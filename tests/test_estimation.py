@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from ridelab.config import parse_scenario
 from ridelab.control.kalman import (
     DiscreteDesign,
     KalmanDesign,
@@ -20,6 +19,7 @@ from ridelab.control.kalman import (
 from ridelab.control.scenario import Design, design
 from ridelab.errors import DesignError
 from ridelab.models.statespace import stationary_covariance
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.loop import linear_batch
 
 

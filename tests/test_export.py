@@ -14,10 +14,10 @@ import scipy.io
 from typer.testing import CliRunner
 
 from ridelab.cli import app
-from ridelab.config import parse_scenario
 from ridelab.control.scenario import Design, design
 from ridelab.errors import ScenarioError
 from ridelab.outputs.export import c_source, controller_export, recorded_run, write_export
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.faults import FaultSpec, draw_faults
 
 runner = CliRunner()

@@ -15,13 +15,13 @@ from typer.testing import CliRunner
 from log_reference import dense_transition
 from output_schemas import conforms
 from ridelab.cli import app
-from ridelab.config import load_scenario, parse_scenario
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import psd_factor
 from ridelab.recorded import identification as idn
 from ridelab.recorded.estimation import log_model
 from ridelab.recorded.logs import Log
 from ridelab.recorded.synthetic import simulated_log
+from ridelab.scenario.files import load_scenario, parse_scenario
 
 runner = CliRunner()
 pytestmark = pytest.mark.xdist_group("identification")  # (one process: the logs and the fits are shared)

@@ -15,12 +15,12 @@ from typer.testing import CliRunner
 from log_reference import reference_estimate
 from output_schemas import conforms
 from ridelab.cli import app
-from ridelab.config import parse_scenario
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import psd_factor
 from ridelab.recorded.estimation import consistency, estimate, fit_road_level, log_model
 from ridelab.recorded.logs import Log, read_log
 from ridelab.recorded.synthetic import sensor_values
+from ridelab.scenario.files import parse_scenario
 
 runner = CliRunner()
 pytestmark = pytest.mark.xdist_group("log-estimation")  # (one process: one drive fixture, one compile of the kernels)

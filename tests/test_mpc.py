@@ -15,13 +15,13 @@ from typer.testing import CliRunner
 
 from output_schemas import conforms
 from ridelab.cli import app
-from ridelab.config import parse_scenario
 from ridelab.control.exact import exact_loop_rms
 from ridelab.control.lq import discrete_lqr_gain
 from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
 from ridelab.mpc.problem import MpcProblem, SoftRow, condense, kkt_residual, mpc_problem, prediction, solve
 from ridelab.mpc.solver import kkt_compiled, solver_work
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.scenario import simulate_scenario
 
 pytestmark = pytest.mark.xdist_group("mpc")

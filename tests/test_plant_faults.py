@@ -7,13 +7,14 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ridelab.config import PlantSection, parse_scenario
 from ridelab.control.scenario import Design
 from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import run
 from ridelab.roads.inputs import wheel_inputs
 from ridelab.roads.profiles import sample_ou_profile
+from ridelab.scenario.files import parse_scenario
+from ridelab.scenario.schema import PlantSection
 from ridelab.simulation.draws import unit_noise, wheel_road
 from ridelab.simulation.faults import FaultSpec, draw_faults
 from ridelab.simulation.loop import simulate, simulate_plant

@@ -7,12 +7,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ridelab.config import parse_scenario
 from ridelab.control.exact import exact_change_pct, exact_loop_rms
 from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
 from ridelab.models.design import pade_delay, preview_order_for
 from ridelab.pipeline import run
+from ridelab.scenario.files import parse_scenario
 from ridelab.studies.robustness import robustness_document, sweep
 
 BASE = {"simulation": {"duration": 4.0, "discard": 1.0}, "validation": {"runs": 4, "duration": 1.0}}

@@ -158,8 +158,8 @@ def test_generated_roads_are_seeded_and_keep_the_variance(generator: str) -> Non
 
 
 def test_generators_other_than_ou_need_the_held_road() -> None:
-    from ridelab.config import parse_scenario
     from ridelab.errors import ScenarioError
+    from ridelab.scenario.files import parse_scenario
 
     with pytest.raises(ScenarioError, match="road_input"):
         parse_scenario({"road": {"generator": "fft"}})

@@ -235,7 +235,7 @@ def test_generators_draw_the_waviness_iso8608_fits(generator: str) -> None:
 
 
 def test_waviness_belongs_to_the_harmonic_and_fft_generators() -> None:
-    from ridelab.config import parse_scenario
+    from ridelab.scenario.files import parse_scenario
 
     with pytest.raises(ScenarioError, match=r"road\.waviness = 2\.5.*generator = \"harmonic\" or \"fft\""):
         parse_scenario({"road": {"waviness": 2.5}})
@@ -249,8 +249,8 @@ def test_waviness_belongs_to_the_harmonic_and_fft_generators() -> None:
 
 
 def test_a_road_of_other_waviness_is_simulated_without_exact_statistics() -> None:
-    from ridelab.config import parse_scenario
     from ridelab.pipeline import run
+    from ridelab.scenario.files import parse_scenario
 
     sc = parse_scenario({"road": {"generator": "fft", "waviness": 2.5}, "plant": {"road_input": "held"},
                          "simulation": {"duration": 3.0, "discard": 0.5, "controllers": ["passive", "lqr"]},

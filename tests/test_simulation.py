@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.config import parse_scenario
 from ridelab.control.controllers import PASSIVE
 from ridelab.control.scenario import Design
 from ridelab.models.halfcar import FORCES, RMS_SIGNALS, ROADS
 from ridelab.pipeline import run
 from ridelab.roads.inputs import iso_wheel_inputs, wheel_inputs
 from ridelab.roads.profiles import sample_ou_profile
+from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.draws import unit_noise as pipeline_noise
 from ridelab.simulation.draws import wheel_road
 from ridelab.simulation.loop import simulate, static_state, step_increments

@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from ridelab.config import parse_scenario
 from ridelab.control.exact import exact_change_pct
 from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
+from ridelab.scenario.files import parse_scenario
 from ridelab.studies.sweep import evaluate_point, load_sweep, run_sweep
 
 BASE = '[simulation]\ncontrollers = ["passive", "lqr", "lqg"]\n'
@@ -130,8 +130,8 @@ def test_evaluate_point_by_simulation() -> None:
     )  # fmt: skip
     assert row["error"] is None and row["lqg.rms.body_acc"] > 0 and "lqg.change_pct.body_acc" in row
     # the same numbers as `ridelab run` of that point (its simulation, without the Monte Carlo checks)
-    from ridelab.config import parse_scenario
     from ridelab.pipeline import run
+    from ridelab.scenario.files import parse_scenario
 
     m = run(parse_scenario({
         "simulation": {"controllers": ["passive", "lqg"], "duration": 3.0, "discard": 1.0}, "validation": {"enabled": False},

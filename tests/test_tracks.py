@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.config import parse_scenario
 from ridelab.control.analysis import exact_rms, integrate_psd, loop_system
 from ridelab.control.controllers import PASSIVE
 from ridelab.control.exact import controller_loop, exact_loop_rms
@@ -15,6 +14,7 @@ from ridelab.errors import ScenarioError
 from ridelab.pipeline import run
 from ridelab.roads.inputs import sample_source
 from ridelab.roads.spec import ISOTROPIC_XC, RoadSpec, TrackSource, isotropic_coherence, model_coherence, ou_source, track_sources
+from ridelab.scenario.files import parse_scenario
 
 ROAD = RoadSpec(gq_n0=4096e-6)
 SPEED = 30.0 / 3.6

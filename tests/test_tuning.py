@@ -13,12 +13,12 @@ from typer.testing import CliRunner
 
 from output_schemas import conforms
 from ridelab.cli import app
-from ridelab.config import load_scenario, parse_scenario
 from ridelab.control.exact import exact_change_pct
 from ridelab.control.lq import lqr
 from ridelab.control.scenario import Design, design
 from ridelab.errors import ScenarioError
 from ridelab.models.halfcar import PERFORMANCE
+from ridelab.scenario.files import load_scenario, parse_scenario
 from ridelab.studies.tuning import TuningResult, non_dominated, tune
 
 

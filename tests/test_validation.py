@@ -73,8 +73,8 @@ def test_plant_check_passes_on_the_continuous_truth_and_detects_the_held_one() -
     seeds 0-9: at most 1.07x the bound; at 10 runs x 8 s, 12 seeds: up to 1.46x). The matched filters
     must stay within 1.5x, the mismatched one is coloured far beyond (> 5x).
     """
-    from ridelab.config import parse_scenario
     from ridelab.control.scenario import design
+    from ridelab.scenario.files import parse_scenario
     from ridelab.simulation.checks import run_validation
 
     results = {}

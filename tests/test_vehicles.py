@@ -17,7 +17,6 @@ from typer.testing import CliRunner
 
 from output_schemas import conforms
 from ridelab.cli import app
-from ridelab.config import parse_scenario
 from ridelab.control.analysis import exact_rms
 from ridelab.control.controllers import PASSIVE
 from ridelab.control.exact import controller_loop, exact_change_pct, exact_loop_rms
@@ -29,6 +28,7 @@ from ridelab.models.quartercar import RMS_SIGNALS as QUARTER_SIGNALS
 from ridelab.models.quartercar import QuarterCarParams
 from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import analyze, run
+from ridelab.scenario.files import parse_scenario
 
 runner = CliRunner()
 

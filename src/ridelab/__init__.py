@@ -5,7 +5,7 @@ The folders are the loop (docs/explanation/kernel.md#layout): `ridelab.models` (
 `ridelab.mpc` (predictive control) -> `ridelab.simulation` (the closed loop on the truth plant, its compiled kernels,
 metrics and comfort) -> `ridelab.outputs` (metrics.json, files, figures, the HTML page, the export);
 `ridelab.recorded` reads test-drive logs and identifies vehicles, `ridelab.studies` tunes, sweeps and tests
-robustness. At the top: the scenario schema (`ridelab.config`), the pipeline (`ridelab.pipeline`), the errors and
+robustness. At the top: the scenario schema (`ridelab.scenario`), the pipeline (`ridelab.pipeline`), the errors and
 the command line (`ridelab.cli`).
 
 The first calls are here, imported when first used (so `import ridelab` stays cheap):
@@ -25,8 +25,8 @@ __all__ = ["__version__", "load_scenario", "parse_scenario", "run", "analyze", "
 
 #: The first calls: name at the top -> (module, name there).
 _FIRST_CALLS = {
-    "load_scenario": ("ridelab.config", "load_scenario"),
-    "parse_scenario": ("ridelab.config", "parse_scenario"),
+    "load_scenario": ("ridelab.scenario", "load_scenario"),
+    "parse_scenario": ("ridelab.scenario", "parse_scenario"),
     "run": ("ridelab.pipeline", "run"),
     "analyze": ("ridelab.pipeline", "analyze"),
     "design": ("ridelab.control.scenario", "design"),

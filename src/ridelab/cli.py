@@ -17,9 +17,9 @@ import typer
 from rich.console import Console
 
 from ridelab import single_blas_thread  # noqa: F401 (before numpy loads)
-from ridelab.version import __version__
-from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
+from ridelab.scenario.schema import Scenario
+from ridelab.version import __version__
 
 __all__ = ["main"]
 

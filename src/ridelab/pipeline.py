@@ -18,10 +18,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from ridelab.config import Scenario
 from ridelab.control.scenario import Design, design
 from ridelab.outputs.document import add_consistency, add_plant_metrics, metrics_document
 from ridelab.roads.inputs import WheelInputs
+from ridelab.scenario.schema import Scenario
 from ridelab.simulation.checks import estimator_checks
 from ridelab.simulation.loop import Trajectory
 from ridelab.simulation.metrics import first_index
@@ -138,7 +138,7 @@ def run(sc: Scenario) -> RunResult:
     Parameters
     ----------
     sc : Scenario
-        A validated scenario (`ridelab.config.parse_scenario`, `load_scenario` or `builtin`).
+        A validated scenario (`ridelab.scenario.files.parse_scenario`, `load_scenario` or `builtin`).
 
     Returns
     -------
@@ -148,7 +148,7 @@ def run(sc: Scenario) -> RunResult:
 
     Examples
     --------
-    >>> from ridelab.config import parse_scenario
+    >>> from ridelab.scenario import parse_scenario
     >>> result = run(parse_scenario({"simulation": {"duration": 3.0, "discard": 1.0}, "validation": {"enabled": False}}))
     >>> round(result.metrics["controllers"]["lqg"]["change_pct_exact"]["body_acc"], 1)
     -35.4

@@ -12,7 +12,7 @@ from typing import Any
 
 from pydantic import BaseModel
 
-from ridelab.schema_docs import _escape, model_table
+from ridelab.scenario.keys import _escape, model_table
 
 __all__: list[str] = []  # internal: no public names (see the API reference)
 
@@ -34,14 +34,15 @@ SECTIONS: dict[str, str] = {
 
 def scenario_reference() -> str:
     """The scenario file's reference page (markdown): every section and key with its type, default, range and unit,
-    from `ridelab.config.Scenario`.
+    from `ridelab.scenario.schema.Scenario`.
     """
-    from ridelab.config import ControllerSection, FaultSection, Scenario
+    from ridelab.scenario.schema import ControllerSection, FaultSection, Scenario
 
     out = [
         "# The scenario file",
         "",
-        "Generated from the scenario schema (`ridelab.config.Scenario`): every key with its type, default, allowed range "
+        "Generated from the scenario schema (`ridelab.scenario.schema.Scenario`): every key with its type, default, allowed "
+        "range "
         "and unit. An unknown section or key, a value of the wrong type or out of range is a one-line error naming "
         "the key, the value and what is allowed (exit status 2 on the command line). `ridelab scenario` prints the "
         "built-in paper scenario with every default filled in.",
@@ -135,7 +136,7 @@ def cli_reference() -> str:
 
 
 #: The functions a user calls first: the API reference's first page, each with an Examples section (run as doctests).
-FIRST_CALLS = ("ridelab.config.load_scenario", "ridelab.config.parse_scenario", "ridelab.config.builtin",
+FIRST_CALLS = ("ridelab.scenario.files.load_scenario", "ridelab.scenario.files.parse_scenario", "ridelab.scenario.files.builtin",
                "ridelab.control.scenario.design", "ridelab.pipeline.run", "ridelab.control.exact.exact_statistics")  # fmt: skip
 
 #: The API reference: per page, its title, what it covers and the modules it documents (each module's `__all__`,
@@ -174,7 +175,7 @@ API_PAGES: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
     ("api-outputs", "API: runs, files and figures",
      "The pipeline, the scenario schema, the export of a controller, the output files, the figures, the errors "
      "and the command line's entry point.",
-     ("ridelab.pipeline", "ridelab.config", "ridelab.outputs.*", "ridelab.errors", "ridelab.cli")),
+     ("ridelab.pipeline", "ridelab.scenario", "ridelab.outputs.*", "ridelab.errors", "ridelab.cli")),
 )  # fmt: skip
 
 

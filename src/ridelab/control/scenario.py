@@ -9,14 +9,6 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.config import (
-    DAMPING_KEYS,
-    DEFAULT_HORIZON,
-    DEFAULT_PREVIEW_NOISE_STD,
-    DEFAULT_SOFT_PENALTY,
-    ESTIMATING_KINDS,
-    Scenario,
-)
 from ridelab.control.analysis import loop_system
 from ridelab.control.controllers import PASSIVE, ControllerDesign
 from ridelab.control.damping import damping_gain, relative_velocities
@@ -30,6 +22,14 @@ from ridelab.models.statespace import Array, StateSpace, stationary_covariance, 
 from ridelab.models.vehicle import Vehicle
 from ridelab.mpc.problem import MpcProblem, SoftRow, mpc_problem, soft_weights
 from ridelab.roads.spec import RoadSpec, TrackSource, ou_source, track_sources
+from ridelab.scenario.schema import (
+    DAMPING_KEYS,
+    DEFAULT_HORIZON,
+    DEFAULT_PREVIEW_NOISE_STD,
+    DEFAULT_SOFT_PENALTY,
+    ESTIMATING_KINDS,
+    Scenario,
+)
 
 __all__ = ["Design", "design", "performance_weights"]
 
@@ -216,7 +216,7 @@ def design(sc: Scenario) -> Design:
 
     Examples
     --------
-    >>> from ridelab.config import builtin
+    >>> from ridelab.scenario import builtin
     >>> d = design(builtin())
     >>> list(d.controllers), d.controllers["lqg"].feedback
     (['passive', 'lqr', 'lqg', 'lqg_robust'], 'estimate')

@@ -25,7 +25,8 @@ excess `e`, `1/2 rho_i e^2`: the problem stays a box QP on a piecewise quadratic
 as large as its limit costs `s` times the sampled cost of holding a force equal to the corner's static load over one
 step (`soft_weights`).
 
-The solver (`solve_compiled`, compiled, called every sample by `ridelab.simulation.kernels.loop.plant_loop`): the unconstrained
+The solver (`ridelab.mpc.solver.solve_compiled`, compiled, called every sample by
+`ridelab.simulation.kernels.loop.plant_loop`): the unconstrained
 minimiser if it is feasible and violates no soft row (most samples); else Newton's method on the piecewise quadratic
 (the violated rows' penalties added, `V`) around a primal active-set method for the box (the bounds held, `W`), both
 warm-started from the previous sample's sets shifted by one step; the Cholesky factor of the smaller block (held or
@@ -46,7 +47,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from ridelab.models.statespace import Array
-from ridelab.mpc.solver import solve_compiled, solver_work
 from ridelab.simulation.kernels.records import MpcArrays
 
 __all__ = [
@@ -437,6 +437,8 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None) -> So
     Solution
         The moves, the sets and the iterations.
     """
+    from ridelab.mpc.solver import solve_compiled, solver_work  # (numba: imported when a QP is solved here)
+
     p = problem
     nz, ns = p.H.shape[0], p.c_lo.shape[0]
     if previous is None:

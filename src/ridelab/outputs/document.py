@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.version import __version__
 from ridelab.control.analysis import sampled_lq_cost_rate
 from ridelab.control.controllers import ControllerDesign
 from ridelab.control.exact import exact_change_pct, exact_statistics, frequency_response_document
@@ -27,6 +26,7 @@ from ridelab.simulation.metrics import (
     working_space,
 )
 from ridelab.simulation.validation import Consistency
+from ridelab.version import __version__
 
 __all__: list[str] = []  # internal: no public names (see the API reference)
 

@@ -44,10 +44,10 @@ def _f(v: Any, fmt: str = ".4g") -> str:
 
 def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures: dict[str, bytes], source: str) -> dict[str, Any]:
     """The template's values from a run's `metrics.json` (and `robustness.json`) and its figures."""
-    from ridelab.version import __version__
     from ridelab.models.registry import MODELS
     from ridelab.outputs.document import consistency_reason
     from ridelab.outputs.files import unit, vertical_signal
+    from ridelab.version import __version__
 
     sc = metrics["scenario"]
     ctrl = metrics["controllers"]

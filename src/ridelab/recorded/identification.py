@@ -54,11 +54,11 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 from ridelab.recorded.estimation import LogModel, log_model
 from ridelab.recorded.logs import Log
+from ridelab.scenario.schema import Scenario
 
 __all__ = [
     "Identified", "identify", "identify_scenario", "identified_toml", "LogSpectra", "log_spectra",
@@ -1204,7 +1204,7 @@ def identified_toml(result: Identified, header: str = "") -> str:
     """
     from pathlib import Path
 
-    from ridelab.config import to_toml
+    from ridelab.scenario.files import to_toml
 
     sc = result.scenario
     files = sc.log.file if isinstance(sc.log.file, list) else [sc.log.file] if sc.log.file else []

@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.config import Scenario
 from ridelab.errors import ScenarioError
 from ridelab.recorded.estimation import Estimate, LogModel, RoadLevel, consistency, estimate, fit_road_level, log_model
 from ridelab.recorded.logs import Log, log_from_section
 from ridelab.roads.profiles import RoadProfile
+from ridelab.scenario.schema import Scenario
 
 __all__ = ["LogResult", "estimate_log"]
 

@@ -11,9 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.config import Scenario, parse_scenario
 from ridelab.models.statespace import Array
 from ridelab.recorded.logs import Log
+from ridelab.scenario.files import parse_scenario
+from ridelab.scenario.schema import Scenario
 
 __all__ = ["simulated_log", "sensor_values"]
 

@@ -9,7 +9,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ridelab.config import Scenario
 from ridelab.control.scenario import Design
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
@@ -18,6 +17,7 @@ from ridelab.roads.events import deterministic_wheel_inputs, event_height, event
 from ridelab.roads.inputs import RoadDrive, WheelInputs, combine_tracks, iso_wheel_inputs, source_held_inputs
 from ridelab.roads.measured import read_profile_crg, read_profile_csv
 from ridelab.roads.profiles import RoadProfile
+from ridelab.scenario.schema import Scenario
 
 __all__ = ["Streams", "streams", "named_stream", "wheel_road", "unit_noise"]
 

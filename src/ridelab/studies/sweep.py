@@ -200,7 +200,7 @@ def load_sweep(path: str | Path) -> SweepSpec:
     ScenarioError
         On a missing file, bad TOML, an unknown key, or a bad parameter specification.
     """
-    from ridelab.config import builtin_text, load_scenario
+    from ridelab.scenario.files import builtin_text, load_scenario
 
     p = Path(path)
     try:
@@ -308,10 +308,10 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
     dict
         Column name to value.
     """
-    from ridelab.config import parse_scenario
     from ridelab.control.exact import exact_loop_rms
     from ridelab.control.margins import disk_margin
     from ridelab.control.scenario import design
+    from ridelab.scenario.files import parse_scenario
     from ridelab.simulation.metrics import change_pct, first_index, rms_table
     from ridelab.simulation.scenario import simulate_scenario
 
@@ -350,7 +350,7 @@ def evaluate_point(base: dict[str, Any], assignment: dict[str, Any], evaluate: s
 
 def columns(spec: SweepSpec) -> list[tuple[str, str]]:
     """The table's columns and their types (`int`, `float`, `str`), fixed before any point runs."""
-    from ridelab.config import parse_scenario
+    from ridelab.scenario.files import parse_scenario
 
     cols: list[tuple[str, str]] = [("point", "int")]
     cols += [(p.key, "float" if p.numeric else "str") for p in spec.parameters]

@@ -424,8 +424,8 @@ def rank_sensors(
     """
     from itertools import combinations
 
-    from ridelab.config import DEFAULT_NOISE_STD
     from ridelab.control.kalman import kalman
+    from ridelab.scenario.schema import DEFAULT_NOISE_STD
 
     require_random_road(d, "ridelab tune --sensors")
     base = d.controllers.get(controller)

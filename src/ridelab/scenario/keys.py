@@ -1,6 +1,6 @@
 """How the scenario schema words its keys: each key's type (as TOML or numpydoc words), default, allowed range,
 unit and meaning, for the scenario reference page (`ridelab.reference`) and the sections' own docstrings
-(`ridelab.config`). Imports nothing of ridelab: the schema can use it without the command line.
+(`ridelab.scenario`). Imports nothing of ridelab: the schema can use it without the command line.
 """
 
 from __future__ import annotations
@@ -122,7 +122,7 @@ def field_parameters(model: type[BaseModel]) -> str:
     Parameters
     ----------
     model : type of pydantic.BaseModel
-        One section of the scenario schema (`ridelab.config`).
+        One section of the scenario schema (`ridelab.scenario`).
 
     Returns
     -------
