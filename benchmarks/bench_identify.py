@@ -27,6 +27,8 @@ import time
 import numpy as np
 
 from ridelab.recorded import identification as idn
+from ridelab.recorded import likelihood as lkh
+from ridelab.recorded import spectra as spc
 from ridelab.recorded.estimation import log_model
 from ridelab.recorded.synthetic import simulated_log
 from ridelab.scenario.files import parse_scenario
@@ -35,7 +37,7 @@ KEYS = ("vehicle.spring_front", "vehicle.spring_rear", "vehicle.damper_front", "
         "vehicle.tyre_front", "vehicle.tyre_rear", "road.gq_n0")  # fmt: skip
 TARGET_REL = {"spring": 0.01, "damper": 0.01, "tyre": 0.01, "gq_n0": 0.05}
 RATE_HZ, DURATION_S = 500.0, 120.0
-EXACT = idn.expected_periodogram
+EXACT = spc.expected_periodogram
 
 
 def scenarios():  # type: ignore[no-untyped-def]
@@ -49,7 +51,7 @@ def cramer_rao(truth, logs) -> np.ndarray:  # type: ignore[no-untyped-def]
     """The std of ``log theta`` from the plain Whittle Fisher information of the exact spectrum over every Fourier
     frequency of each whole record (the issue's bound), at the truth."""
     sensors = tuple(truth.kalman.sensors)
-    z = np.log([idn.value_of(truth, k) for k in KEYS])
+    z = np.log([lkh.value_of(truth, k) for k in KEYS])
     step = 1e-4
     F = np.zeros((len(KEYS), len(KEYS)))
     for log in logs:
@@ -57,10 +59,10 @@ def cramer_rao(truth, logs) -> np.ndarray:  # type: ignore[no-untyped-def]
         w = 2 * np.pi * np.arange(1, n // 2) / n
 
         def density(zz: np.ndarray, log=log, w=w) -> np.ndarray:  # type: ignore[no-untyped-def]
-            sc = idn.with_values(truth, dict(zip(KEYS, np.exp(zz), strict=True)))
+            sc = lkh.with_values(truth, dict(zip(KEYS, np.exp(zz), strict=True)))
             std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
             m = log_model(sc.car(), sc.road.spec(), log.speed, log.period, sensors, [std[s] for s in sensors], prior=False)
-            return idn.core_spectrum(m).density(w)
+            return spc.core_spectrum(m).density(w)
 
         Si = np.linalg.inv(density(z))
         dS = []
@@ -74,7 +76,7 @@ def cramer_rao(truth, logs) -> np.ndarray:  # type: ignore[no-untyped-def]
     return np.sqrt(np.diag(np.linalg.inv(F)))
 
 
-def plain_whittle(c: tuple[np.ndarray, np.ndarray], taper: idn.Taper, cls: idn.SegmentClass) -> np.ndarray:
+def plain_whittle(c: tuple[np.ndarray, np.ndarray], taper: spc.Taper, cls: spc.SegmentClass) -> np.ndarray:
     """The plain Whittle form: the (prewhitened) density itself at the bins, ``sum_tau c(tau) e^(-j w_k tau)`` —
     the smearing of the finite, tapered record ignored (the final 32 s stage only: the coarse 1 s stage's
     autocovariance does not decay within a segment)."""
@@ -86,7 +88,7 @@ def plain_whittle(c: tuple[np.ndarray, np.ndarray], taper: idn.Taper, cls: idn.S
 
 def study(n_seeds: int, plain: bool) -> None:
     truth, start = scenarios()
-    true = np.array([idn.value_of(truth, k) for k in KEYS])
+    true = np.array([lkh.value_of(truth, k) for k in KEYS])
     errors, stds, times = [], [], []
     crb = None
     for seed in range(1, n_seeds + 1):
@@ -130,8 +132,8 @@ def study(n_seeds: int, plain: bool) -> None:
           "spectral NIS " + ", ".join(f"{v['nis']:.4f} / cv {v['nis_cross_validated']:.4f}" for v in r.validation))  # fmt: skip
 
     if plain:
-        exact = idn.expected_periodogram
-        idn.expected_periodogram = plain_whittle  # type: ignore[assignment]
+        exact = spc.expected_periodogram
+        spc.expected_periodogram = plain_whittle  # type: ignore[assignment]
         try:
             Ep = []
             for seed in range(1, min(n_seeds, 3) + 1):
@@ -139,7 +141,7 @@ def study(n_seeds: int, plain: bool) -> None:
                 rp = idn.identify(start, KEYS, logs, validate=False)
                 Ep.append(np.log(rp.values / true) / rp.log_std)
         finally:
-            idn.expected_periodogram = exact
+            spc.expected_periodogram = exact
         print("plain Whittle (I_k = S(w_k)) on the same logs, error / its own se, mean over seeds: "
               + " ".join(f"{k.split('.')[1]} {v:+.1f}" for k, v in zip(KEYS, np.mean(Ep, axis=0), strict=True)))
 
@@ -157,7 +159,7 @@ def example() -> None:
     truth, _ = scenarios()
     print(f"example (examples/data/identify.toml, {time.perf_counter() - t0:.1f} s): converged {r.converged}")
     for k, (a, b) in zip(r.keys, r.ci95(), strict=True):
-        true = idn.value_of(truth, k)
+        true = lkh.value_of(truth, k)
         print(f"  {k:24s} true {true:.6g} in [{a:.6g}, {b:.6g}]: {'inside' if a <= true <= b else 'OUTSIDE'}")
 
 

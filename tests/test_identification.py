@@ -18,6 +18,8 @@ from ridelab.cli import app
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import psd_factor
 from ridelab.recorded import identification as idn
+from ridelab.recorded import likelihood as lkh
+from ridelab.recorded import spectra as spc
 from ridelab.recorded.estimation import log_model
 from ridelab.recorded.logs import Log
 from ridelab.recorded.synthetic import simulated_log
@@ -36,19 +38,19 @@ def _truth():  # type: ignore[no-untyped-def]
 
 
 def _true_values() -> np.ndarray:
-    return np.array([idn.value_of(_truth(), k) for k in KEYS])
+    return np.array([lkh.value_of(_truth(), k) for k in KEYS])
 
 
 def _start():  # type: ignore[no-untyped-def]
-    return idn.with_values(_truth(), dict(zip(KEYS, _true_values() * START, strict=True)))
+    return lkh.with_values(_truth(), dict(zip(KEYS, _true_values() * START, strict=True)))
 
 
 # --- closed forms and dense references --------------------------------------------------------------------------
 
 
-def _ar1() -> idn.CoreSpectrum:
+def _ar1() -> spc.CoreSpectrum:
     a, q, r = 0.95, 0.3, 0.2
-    return idn.CoreSpectrum(lags=np.array([0]), A=np.array([[[a]]]), C=np.array([[[1.0]]]), Q=np.array([[q]]),
+    return spc.CoreSpectrum(lags=np.array([0]), A=np.array([[[a]]]), C=np.array([[[1.0]]]), Q=np.array([[q]]),
                             R=np.array([r]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
 
 
@@ -73,14 +75,14 @@ def test_expected_periodogram_of_an_ar1_equals_the_dense_quadratic_form(missing:
     if missing:
         y[40:50] = np.nan
         y[[7, 100, 201]] = np.nan
-    data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=0)
+    data = spc.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=0)
     assert data.taper.L == L and data.n_segments == 3
     cls = data.classes[0]
     w = data.taper.h * (np.isfinite(y[:L]) if missing else 1.0)
     freq = 2 * np.pi * data.taper.bins / L
     E = w[None, :] * np.exp(-1j * np.outer(freq, np.arange(L)))  # (n_b, L): d_k = E y
     dense = np.real(np.einsum("kt,ts,ks->k", E, _ar1_covariance(L), np.conj(E)))
-    got = idn.expected_periodogram(idn.autocovariance(_ar1(), 1.0, L), data.taper, cls)[:, 0, 0]
+    got = spc.expected_periodogram(spc.autocovariance(_ar1(), 1.0, L), data.taper, cls)[:, 0, 0]
     assert np.allclose(got.real, dense, rtol=1e-9, atol=0)
     assert np.abs(got.imag).max() <= 1e-12 * dense.max()
 
@@ -97,7 +99,7 @@ def test_prewhitened_expected_periodogram_equals_the_dense_quadratic_form() -> N
         x[k] = 0.95 * x[k - 1] + np.sqrt(0.3) * rng.standard_normal()
     y = x + np.sqrt(0.2) * rng.standard_normal(n)
     y[60:63] = np.nan
-    data = idn.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=p)
+    data = spc.log_spectra(_one_sensor_log(y), ["y"], segment_s=L, prewhitening_order=p)
     assert data.taper.L == L
     a = data.prewhitening[0]
     assert a[0] == 1.0 and a[1] < -0.3  # (a whitening filter of a low-pass sequence: not the identity)
@@ -112,15 +114,15 @@ def test_prewhitened_expected_periodogram_equals_the_dense_quadratic_form() -> N
     freq = 2 * np.pi * data.taper.bins / L
     E = w[None, :] * np.exp(-1j * np.outer(freq, np.arange(L)))
     dense = np.real(np.einsum("kt,ts,ks->k", E, A @ C @ A.T, np.conj(E)))
-    got = idn.expected_periodogram(idn.autocovariance(_ar1(), 1.0, L, data.prewhitening), data.taper, cls)[:, 0, 0]
+    got = spc.expected_periodogram(spc.autocovariance(_ar1(), 1.0, L, data.prewhitening), data.taper, cls)[:, 0, 0]
     assert np.allclose(got.real, dense, rtol=1e-8, atol=0)
 
 
 def test_expected_periodogram_of_white_noise_is_its_variance() -> None:
-    white = idn.CoreSpectrum(lags=np.array([0]), A=np.zeros((1, 1, 1)), C=np.zeros((1, 1, 1)), Q=np.zeros((1, 1)),
+    white = spc.CoreSpectrum(lags=np.array([0]), A=np.zeros((1, 1, 1)), C=np.zeros((1, 1, 1)), Q=np.zeros((1, 1)),
                              R=np.array([0.2]), Gu=np.zeros((1, 0)), Du=np.zeros((1, 0)))  # fmt: skip
-    data = idn.log_spectra(_one_sensor_log(np.ones(1024)), ["y"], segment_s=256, prewhitening_order=0)
-    got = idn.expected_periodogram(idn.autocovariance(white, 1.0, 256), data.taper, data.classes[0])
+    data = spc.log_spectra(_one_sensor_log(np.ones(1024)), ["y"], segment_s=256, prewhitening_order=0)
+    got = spc.expected_periodogram(spc.autocovariance(white, 1.0, 256), data.taper, data.classes[0])
     assert np.allclose(got[:, 0, 0].real, 0.2, rtol=1e-12)  # (sum h^2 = 1)
 
 
@@ -136,7 +138,7 @@ def test_core_spectrum_equals_the_dense_models_transfer(period: float) -> None:
     H = m.H.copy()
     H[:, [i for i, s in enumerate(m.states) if s.startswith("offset_")]] = 0.0
     w = np.array([0.013, 0.2, 1.1, 2.9])
-    core = idn.core_spectrum(m).density(w)
+    core = spc.core_spectrum(m).density(w)
     for k, wk in enumerate(w):
         T = H @ np.linalg.solve(np.exp(1j * wk) * np.eye(m.n) - F, np.eye(m.n))
         S = T @ Q @ np.conj(T.T) + np.diag(m.R)
@@ -147,7 +149,7 @@ def test_kappa_is_the_exact_variance_factor_of_the_ordinates() -> None:
     # closed form for white noise y ~ N(0, I): the sum of the used ordinates of every half-overlapping segment is
     # y' B y with B = Re(W^H W) (W stacks the tapered DFT rows), of variance 2 tr(B^2); kappa counts it per
     # ordinate (interior segments: two neighbours each; P segments have 2 (P - 1) neighbour pairs)
-    taper = idn.segment_taper(64)
+    taper = spc.segment_taper(64)
     L, P = taper.L, 40
     n = L // 2 * (P + 1)
     rows = []
@@ -218,7 +220,7 @@ def test_offsets_are_the_sensors_means_within_their_std(fits: list) -> None:  # 
 
 def test_likelihood_is_higher_at_the_truth_than_at_a_perturbed_vehicle(fits: list) -> None:  # type: ignore[type-arg]
     log = fits[0][0]
-    lik = idn.Likelihood(_truth(), KEYS, [idn.log_spectra(log, tuple(_truth().kalman.sensors))])
+    lik = lkh.Likelihood(_truth(), KEYS, [spc.log_spectra(log, tuple(_truth().kalman.sensors))])
     z = np.log(_true_values())
     for i in range(len(KEYS)):
         for f in (0.95, 1.05):
@@ -234,11 +236,11 @@ def test_fisher_information_matches_the_finite_difference_hessian(fits: list) ->
     from dataclasses import replace
 
     log, r = fits[0]
-    data = idn.log_spectra(log, tuple(_truth().kalman.sensors))
-    lik0 = idn.Likelihood(_truth(), KEYS, [data])
+    data = spc.log_spectra(log, tuple(_truth().kalman.sensors))
+    lik0 = lkh.Likelihood(_truth(), KEYS, [data])
     z = np.log(_true_values())
     expected = [replace(cls, gram=cls.n_segments * Ik) for cls, (Ik, _) in zip(data.classes, lik0.model(z), strict=True)]
-    lik = idn.Likelihood(_truth(), KEYS, [replace(data, classes=tuple(expected))])
+    lik = lkh.Likelihood(_truth(), KEYS, [replace(data, classes=tuple(expected))])
     _, g, F = lik.derivatives(z)
     H = -lik.hessian(z)
     scale = np.sqrt(np.outer(np.diag(F), np.diag(F)))
@@ -290,13 +292,13 @@ def test_logged_forces_recover_the_vehicle_and_make_the_scale_seen() -> None:
     log = _forced_log(1, 3000)
     keys = KEYS[:3]
     true = _true_values()[:3]
-    start = idn.with_values(_truth(), dict(zip(keys, true * START[:3], strict=True)))
+    start = lkh.with_values(_truth(), dict(zip(keys, true * START[:3], strict=True)))
     r = idn.identify(start, keys, [log], validate=False)
     assert r.converged, r.message
     assert np.abs(np.log(r.values / true) / r.log_std).max() < 3.5
     every = [f"vehicle.{k}" for k in _truth().vehicle.params().as_dict() if not k.startswith("cg_to")]
-    lik = idn.Likelihood(_truth(), every, [idn.log_spectra(log, tuple(log.sensors), idn.COARSE_SEGMENTS_S[0])])
-    _, _, F = lik.derivatives(np.log([idn.value_of(_truth(), k) for k in every]))
+    lik = lkh.Likelihood(_truth(), every, [spc.log_spectra(log, tuple(log.sensors), spc.COARSE_SEGMENTS_S[0])])
+    _, _, F = lik.derivatives(np.log([lkh.value_of(_truth(), k) for k in every]))
     assert idn.unidentifiable(F, every) is None
 
 
@@ -335,16 +337,16 @@ def test_gaps_enter_as_the_segments_sample_pattern(fits: list) -> None:  # type:
     sensors["susp_front"][1000:1100] = np.nan
     gappy = Log(file="gappy.csv", t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
                 lost_rows=0)  # fmt: skip
-    full = idn.log_spectra(log, tuple(log.sensors))
-    part = idn.log_spectra(gappy, tuple(log.sensors))
+    full = spc.log_spectra(log, tuple(log.sensors))
+    part = spc.log_spectra(gappy, tuple(log.sensors))
     assert part.n_segments == full.n_segments and len(part.classes) == part.n_segments
     assert part.n_samples == full.n_samples and (part.counts < full.counts).all()  # (the same time points, fewer samples)
-    lik = idn.Likelihood(_truth(), KEYS, [part])
+    lik = lkh.Likelihood(_truth(), KEYS, [part])
     z = np.log(_true_values())
     assert all(lik(z) > lik(z + d) for d in 0.05 * np.eye(len(KEYS)))
     sparse = {**sensors, "susp_front": np.where(np.arange(log.n) % 3 == 0, sensors["susp_front"], np.nan)}
     with pytest.raises(ScenarioError, match=r"gappy.csv.*at least one stretch of 20.48 s"):
-        idn.log_spectra(Log(file="gappy.csv", t=log.t, period=log.period, sensors=sparse, forces=log.forces,
+        spc.log_spectra(Log(file="gappy.csv", t=log.t, period=log.period, sensors=sparse, forces=log.forces,
                             speed=log.speed, lost_rows=0), tuple(log.sensors))  # fmt: skip
 
 

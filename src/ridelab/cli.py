@@ -43,7 +43,7 @@ T = TypeVar("T")
 
 def _load(scenario: Path | None, out: Path | None = None) -> Scenario:
     """The scenario (built-in if None), after checking that `out` can be a folder."""
-    from ridelab import config
+    from ridelab.scenario import files as config
 
     if out is not None and out.exists() and not out.is_dir():
         raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
@@ -338,7 +338,7 @@ def calibrate(
 @scenario_app.command("show")
 def scenario_show() -> None:
     """Print the built-in paper scenario as TOML (copy it to start your own)."""
-    from ridelab import config
+    from ridelab.scenario import files as config
 
     typer.echo(config.builtin_text(), nl=False)
 
@@ -456,8 +456,9 @@ def tune(
 
     from rich.table import Table
 
-    from ridelab import config, pipeline
+    from ridelab import pipeline
     from ridelab.outputs import files as report
+    from ridelab.scenario import files as config
     from ridelab.studies import tuning
 
     if sensors:

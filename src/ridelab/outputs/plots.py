@@ -752,7 +752,7 @@ def fig_identified(keys: list[str], value: np.ndarray, ci95: np.ndarray, start: 
 def fig_identified_psd(pairs: list[Any], path: Path) -> None:
     """Each sensor's PSD in every log, measured beside the identified model's expectation of it.
 
-    Measured: the segments' mean tapered periodogram (`ridelab.recorded.identification.SpectraPair`).
+    Measured: the segments' mean tapered periodogram (`ridelab.recorded.likelihood.SpectraPair`).
 
     Parameters
     ----------
