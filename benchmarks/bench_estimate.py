@@ -49,7 +49,8 @@ def example() -> None:
 
 def rate(seconds: float) -> None:
     from ridelab.pipeline import run
-    from ridelab.recorded.estimation import consistency, estimate, fit_road_level, log_model
+    from ridelab.recorded.estimation import consistency, estimate, fit_road_level
+    from ridelab.recorded.model import log_model
 
     h = 0.002
     sim = {"dt": h, "duration": seconds + 5.0, "discard": 0.0, "controllers": ["passive"]}

@@ -29,7 +29,7 @@ import numpy as np
 from ridelab.recorded import identification as idn
 from ridelab.recorded import likelihood as lkh
 from ridelab.recorded import spectra as spc
-from ridelab.recorded.estimation import log_model
+from ridelab.recorded.model import log_model
 from ridelab.recorded.synthetic import simulated_log
 from ridelab.scenario.files import parse_scenario
 

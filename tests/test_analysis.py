@@ -6,17 +6,10 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from ridelab.control.analysis import (
-    DiscreteLoop,
-    design_model_rms,
-    exact_rms,
-    frequency_response,
-    integrate_psd,
-    loop_system,
-    output_covariance,
-)
+from ridelab.control.analysis import DiscreteLoop, design_model_rms, exact_rms, loop_system, output_covariance
 from ridelab.control.controllers import PASSIVE
 from ridelab.control.exact import exact_change_pct
+from ridelab.control.frequency import frequency_response, integrate_psd
 from ridelab.control.kalman import discretise
 from ridelab.control.scenario import Design, design
 from ridelab.models.halfcar import RMS_SIGNALS

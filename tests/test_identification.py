@@ -20,8 +20,8 @@ from ridelab.models.statespace import psd_factor
 from ridelab.recorded import identification as idn
 from ridelab.recorded import likelihood as lkh
 from ridelab.recorded import spectra as spc
-from ridelab.recorded.estimation import log_model
 from ridelab.recorded.logs import Log
+from ridelab.recorded.model import log_model
 from ridelab.recorded.synthetic import simulated_log
 from ridelab.scenario.files import load_scenario, parse_scenario
 

@@ -17,8 +17,9 @@ from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import psd_factor
-from ridelab.recorded.estimation import consistency, estimate, fit_road_level, log_model
+from ridelab.recorded.estimation import consistency, estimate, fit_road_level
 from ridelab.recorded.logs import Log, read_log
+from ridelab.recorded.model import log_model
 from ridelab.recorded.synthetic import sensor_values
 from ridelab.scenario.files import parse_scenario
 

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import scipy.signal as ss
 
-from ridelab.control.analysis import exact_rms, integrate_psd, loop_system
+from ridelab.control.analysis import exact_rms, loop_system
 from ridelab.control.controllers import PASSIVE
 from ridelab.control.exact import controller_loop, exact_loop_rms
+from ridelab.control.frequency import integrate_psd
 from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
 from ridelab.pipeline import run

@@ -8,8 +8,9 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.control.analysis import DiscreteLoop, design_model_rms, exact_rms, frequency_response, integrate_psd, loop_system
+from ridelab.control.analysis import DiscreteLoop, design_model_rms, exact_rms, loop_system
 from ridelab.control.controllers import PASSIVE, ControllerDesign
+from ridelab.control.frequency import frequency_response, integrate_psd
 from ridelab.control.kalman import discretise
 from ridelab.control.scenario import Design
 from ridelab.errors import ScenarioError

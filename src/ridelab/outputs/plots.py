@@ -252,8 +252,8 @@ def fig_frequency_response(design: Design, controllers: list[str], path: Path) -
     path : Path
         PNG to write.
     """
-    from ridelab.control.analysis import frequency_response
     from ridelab.control.exact import controller_loop
+    from ridelab.control.frequency import frequency_response
 
     f = np.geomspace(0.1, 30.0, 600)
     delay = design.delay
@@ -313,8 +313,8 @@ def fig_psd(design: Design, trajs: dict[str, Trajectory], start: int, path: Path
     path : Path
         PNG to write.
     """
-    from ridelab.control.analysis import response_psd
     from ridelab.control.exact import controller_loop
+    from ridelab.control.frequency import response_psd
     from ridelab.simulation.metrics import welch_psd
 
     dt = design.scenario.simulation.dt

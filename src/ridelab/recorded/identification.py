@@ -13,9 +13,9 @@ import numpy as np
 
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
-from ridelab.recorded.estimation import log_model
 from ridelab.recorded.likelihood import _FREE_FORMS, Likelihood, SpectraPair, bounds_of, spectra_pairs, spectral_nis, value_of
 from ridelab.recorded.logs import Log
+from ridelab.recorded.model import log_model
 from ridelab.recorded.spectra import COARSE_SEGMENTS_S, MIN_SEGMENT_S, core_spectrum, log_spectra
 from ridelab.scenario.schema import Scenario
 

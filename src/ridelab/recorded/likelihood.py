@@ -25,7 +25,7 @@ low frequencies leaks through it over the band (gq on a log with 1 % empty cells
 the example logger's faults the springs' std is 5-10x a complete log's (a dropout costs only its length).
 
 `c` comes from the spectrum `S(w)` of the same exact discrete model the estimator filters with
-(`ridelab.recorded.estimation.log_model`: the vehicle and the OU road discretised exactly at the log's period, the
+(`ridelab.recorded.model.log_model`: the vehicle and the OU road discretised exactly at the log's period, the
 rear axle's road the front's delayed, each stored piece with its ends and moments), evaluated on its core: a delay
 line entry `j` samples old is `z^-(j-1)` times the ring's newest entry, so the wheelbase delay enters exactly as
 `e^(-j w (j-1))` and `S` is a small core-sized solve per frequency; `c` is its inverse FFT
@@ -55,7 +55,7 @@ import numpy as np
 
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
-from ridelab.recorded.estimation import log_model
+from ridelab.recorded.model import log_model
 from ridelab.recorded.spectra import (
     CoreSpectrum,
     LogSpectra,

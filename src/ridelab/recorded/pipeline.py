@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 
 from ridelab.errors import ScenarioError
-from ridelab.recorded.estimation import Estimate, LogModel, RoadLevel, consistency, estimate, fit_road_level, log_model
+from ridelab.recorded.estimation import Estimate, RoadLevel, consistency, estimate, fit_road_level
 from ridelab.recorded.logs import Log, log_from_section
+from ridelab.recorded.model import LogModel, log_model
 from ridelab.roads.profiles import RoadProfile
 from ridelab.scenario.schema import Scenario
 

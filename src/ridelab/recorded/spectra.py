@@ -12,8 +12,8 @@ import numpy as np
 
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
-from ridelab.recorded.estimation import LogModel
 from ridelab.recorded.logs import Log
+from ridelab.recorded.model import LogModel
 
 __all__ = [
     "LogSpectra",

@@ -11,7 +11,7 @@ millisecond per design.
 
 Objectives (all minimised): comfort — the body acceleration RMS [m/s^2], or
 with `comfort="a_w"` the ISO 2631-1 Wk-weighted RMS `a_w` [m/s^2] from the
-exact PSD (`ridelab.control.analysis.integrate_psd`, ~30x the cost of the RMS) —, suspension working
+exact PSD (`ridelab.control.frequency.integrate_psd`, ~30x the cost of the RMS) —, suspension working
 space `3 sigma` of the larger deflection [m], dynamic tyre load coefficient
 of the worse axle (`kt sigma_tyre / F_static`). Constraints: DLC <=
 `max_dlc` (default 1/3), working space <= `max_travel` (default `[plant]
@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from ridelab.control.analysis import integrate_psd
 from ridelab.control.controllers import PASSIVE, ControllerDesign
 from ridelab.control.exact import controller_loop, exact_loop_rms, require_random_road
+from ridelab.control.frequency import integrate_psd
 from ridelab.control.lq import lqr
 from ridelab.control.margins import disk_margin as disk_margin_of
 from ridelab.control.scenario import Design
