@@ -140,7 +140,7 @@ def test_the_check_sees_numba_when_a_command_simulates(tmp_path: Path) -> None:
 
 def test_import_ridelab_is_cheap_and_the_first_calls_are_at_the_top() -> None:
     code = ("import sys, ridelab; print(sorted(m for m in ('numpy', 'scipy', 'pydantic', 'numba') if m in sys.modules)); "
-            "import ridelab.pipeline as p, ridelab.scenario as c, ridelab.control.scenario as d; "
+            "import ridelab.pipeline as p, ridelab.scenario.files as c, ridelab.control.scenario as d; "
             "import ridelab.recorded.pipeline as rp, ridelab.recorded.identification as i; "
             "print(ridelab.run is p.run, ridelab.analyze is p.analyze, ridelab.load_scenario is c.load_scenario, "
             "ridelab.parse_scenario is c.parse_scenario, ridelab.design is d.design, ridelab.estimate is rp.estimate_log, "

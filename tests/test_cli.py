@@ -430,7 +430,7 @@ def test_the_command_line_and_the_schema_load_neither_scipy_nor_the_simulator() 
     import sys
 
     code = (
-        "import sys, ridelab.cli, ridelab.scenario; "
+        "import sys, ridelab.cli, ridelab.scenario.files; "
         "print(sorted(m for m in ('scipy', 'numba', 'matplotlib', 'ridelab.simulation.loop', "
         "'ridelab.simulation.kernels.loop') if m in sys.modules))"
     )

@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 from ridelab.cli import app
 from ridelab.control.scenario import Design, design
 from ridelab.errors import ScenarioError
-from ridelab.outputs.export import c_source, controller_export, recorded_run, write_export
+from ridelab.outputs.c_export import c_source
+from ridelab.outputs.export import controller_export, recorded_run, write_export
 from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.faults import FaultSpec, draw_faults
 

@@ -25,8 +25,8 @@ __all__ = ["__version__", "load_scenario", "parse_scenario", "run", "analyze", "
 
 #: The first calls: name at the top -> (module, name there).
 _FIRST_CALLS = {
-    "load_scenario": ("ridelab.scenario", "load_scenario"),
-    "parse_scenario": ("ridelab.scenario", "parse_scenario"),
+    "load_scenario": ("ridelab.scenario.files", "load_scenario"),
+    "parse_scenario": ("ridelab.scenario.files", "parse_scenario"),
     "run": ("ridelab.pipeline", "run"),
     "analyze": ("ridelab.pipeline", "analyze"),
     "design": ("ridelab.control.scenario", "design"),

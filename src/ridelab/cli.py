@@ -166,27 +166,27 @@ def _console() -> Console:
 
 
 def _print_tables(metrics: dict[str, Any]) -> None:
-    from ridelab.outputs import files as report
+    from ridelab.outputs import terminal
 
     console = _console()
     first = next(iter(metrics["controllers"].values()))
     if "rms" not in first and first["rms_exact"] is None:  # exact only, on a road event or a measured track
-        console.print(f"{report.title(metrics)}\nexact statistics: {metrics['exact_statistics']}")
+        console.print(f"{terminal.title(metrics)}\nexact statistics: {metrics['exact_statistics']}")
         statistics: tuple[Any, ...] = ()
     else:
-        console.print(report.results_table(metrics))
-        statistics = (report.changes_table(metrics), report.comfort_table(metrics), report.holding_table(metrics))
+        console.print(terminal.results_table(metrics))
+        statistics = (terminal.changes_table(metrics), terminal.comfort_table(metrics), terminal.holding_table(metrics))
     tables = (
         *statistics,
-        report.events_table(metrics),
-        report.estimation_table(metrics),
-        report.design_table(metrics),
+        terminal.events_table(metrics),
+        terminal.estimation_table(metrics),
+        terminal.design_table(metrics),
     )
     for table in tables:
         if table is not None:
             console.print(table)
-    for line in [*report.margin_lines(metrics), *report.predictive_lines(metrics), *report.fault_lines(metrics),
-                 *report.consistency_lines(metrics)]:  # fmt: skip
+    for line in [*terminal.margin_lines(metrics), *terminal.predictive_lines(metrics), *terminal.fault_lines(metrics),
+                 *terminal.consistency_lines(metrics)]:  # fmt: skip
         console.print(line)
 
 
@@ -613,12 +613,13 @@ def estimate(
     check; write DIR/states.parquet, road_profile.csv, estimate.json and figures.
     """
     from ridelab.outputs import files as report
+    from ridelab.outputs import terminal
     from ridelab.recorded import pipeline as log_pipeline
 
     def work() -> tuple[list[str], list[Path]]:
         sc = _load(scenario, out)
         result = log_pipeline.estimate_log(sc, None if log is None else str(log))
-        return report.estimate_lines(result.document), report.write_estimate(result, out, figures)
+        return terminal.estimate_lines(result.document), report.write_estimate(result, out, figures)
 
     lines, written = _guarded(out, work)
     console = _console()
@@ -642,6 +643,7 @@ def identify(
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from ridelab.outputs import files as report
+    from ridelab.outputs import terminal
     from ridelab.recorded import identification
 
     keys = [k.strip() for k in free.split(",") if k.strip()]
@@ -660,7 +662,7 @@ def identify(
                     sc, keys, lambda it, ll: bar.update(task, completed=it, ll=f"{ll:.10g}"))
         header = (f"ridelab identify {scenario} --free {','.join(result.keys)}: "
                   + ("converged" if result.converged else "NOT converged: " + result.message))  # fmt: skip
-        return report.identify_lines(result.document()), report.write_identified(result, out, figures, header)
+        return terminal.identify_lines(result.document()), report.write_identified(result, out, figures, header)
 
     lines, written = _guarded(out, work)
     for line in lines:
@@ -684,6 +686,7 @@ def road(
 ) -> None:
     """ISO 8608 PSD, fit and class, and IRI (ASTM E1926) of a road profile; write DIR/road.json and figures."""
     from ridelab.outputs import files as report
+    from ridelab.outputs import terminal
     from ridelab.roads import roughness
 
     def work() -> list[Path]:
@@ -692,7 +695,7 @@ def road(
         if not profile.is_file():
             raise ScenarioError("profile", str(profile), "an existing profile file (CSV or OpenCRG)")
         doc, tracks = roughness.analyse_profile(str(profile), segment, lateral)
-        for line in report.road_lines(doc):
+        for line in terminal.road_lines(doc):
             _console().print(line)
         return report.write_road(doc, tracks, out, figures)
 

@@ -148,7 +148,7 @@ def run(sc: Scenario) -> RunResult:
 
     Examples
     --------
-    >>> from ridelab.scenario import parse_scenario
+    >>> from ridelab.scenario.files import parse_scenario
     >>> result = run(parse_scenario({"simulation": {"duration": 3.0, "discard": 1.0}, "validation": {"enabled": False}}))
     >>> round(result.metrics["controllers"]["lqg"]["change_pct_exact"]["body_acc"], 1)
     -35.4

@@ -136,8 +136,9 @@ def cli_reference() -> str:
 
 
 #: The functions a user calls first: the API reference's first page, each with an Examples section (run as doctests).
-FIRST_CALLS = ("ridelab.scenario.files.load_scenario", "ridelab.scenario.files.parse_scenario", "ridelab.scenario.files.builtin",
-               "ridelab.control.scenario.design", "ridelab.pipeline.run", "ridelab.control.exact.exact_statistics")  # fmt: skip
+FIRST_CALLS = ("ridelab.scenario.files.load_scenario", "ridelab.scenario.files.parse_scenario",
+               "ridelab.scenario.files.builtin", "ridelab.control.scenario.design", "ridelab.pipeline.run",
+               "ridelab.control.exact.exact_statistics")  # fmt: skip
 
 #: The API reference: per page, its title, what it covers and the modules it documents (each module's `__all__`,
 #: in that order, less what the first page shows; `package.*`: the package's other modules). Every module with public
@@ -175,7 +176,7 @@ API_PAGES: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
     ("api-outputs", "API: runs, files and figures",
      "The pipeline, the scenario schema, the export of a controller, the output files, the figures, the errors "
      "and the command line's entry point.",
-     ("ridelab.pipeline", "ridelab.scenario", "ridelab.outputs.*", "ridelab.errors", "ridelab.cli")),
+     ("ridelab.pipeline", "ridelab.scenario.*", "ridelab.outputs.*", "ridelab.errors", "ridelab.cli")),
 )  # fmt: skip
 
 
@@ -225,9 +226,14 @@ def api_pages() -> dict[str, str]:
 
     first = ["# API: the first calls", "",
              "A scenario goes from its file to its metrics in three calls; the exact statistics of one controller are "
-             "a fourth. The rest of the package is organised like the control loop: road → models → design (control, "
-             "estimation) → simulation → metrics → plots and report (see [the Python tutorial](../tutorials/python.md)"
-             "); the other API pages document every public name, module by module.", ""]  # fmt: skip
+             "a fourth. The first calls are at the package's top, imported when first used (`import ridelab` stays "
+             "cheap): `ridelab.load_scenario`, `ridelab.parse_scenario`, `ridelab.run`, `ridelab.analyze`, "
+             "`ridelab.design`, `ridelab.estimate` (`ridelab.recorded.pipeline.estimate_log`) and `ridelab.identify` "
+             "(`ridelab.recorded.identification.identify_scenario`). The package's folders are the control loop "
+             "(`models`, `roads` → `control`, `mpc` → `simulation` → `outputs`; `recorded`, `studies`; see "
+             "[the layout](../explanation/kernel.md#the-layout-folders-that-are-the-loop) and [the Python "
+             "tutorial](../tutorials/python.md)); the other API pages document every public name, module by module.",
+             ""]  # fmt: skip
     first += [_directive(n) for n in FIRST_CALLS]
     pages = {"reference/api.md": "\n".join(first)}
     for uri, title, what, modules in API_PAGES:

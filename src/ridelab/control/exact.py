@@ -74,7 +74,7 @@ def exact_statistics(d: Design, ctrl: ControllerDesign) -> dict[str, Any]:
 
     Examples
     --------
-    >>> from ridelab.scenario import builtin
+    >>> from ridelab.scenario.files import builtin
     >>> from ridelab.control.scenario import design
     >>> d = design(builtin())
     >>> round(exact_statistics(d, d.controllers["lqg"])["rms_exact"]["body_acc"], 3)

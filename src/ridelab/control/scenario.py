@@ -216,7 +216,7 @@ def design(sc: Scenario) -> Design:
 
     Examples
     --------
-    >>> from ridelab.scenario import builtin
+    >>> from ridelab.scenario.files import builtin
     >>> d = design(builtin())
     >>> list(d.controllers), d.controllers["lqg"].feedback
     (['passive', 'lqr', 'lqg', 'lqg_robust'], 'estimate')

@@ -46,7 +46,8 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
     """The template's values from a run's `metrics.json` (and `robustness.json`) and its figures."""
     from ridelab.models.registry import MODELS
     from ridelab.outputs.document import consistency_reason
-    from ridelab.outputs.files import unit, vertical_signal
+    from ridelab.outputs.files import unit
+    from ridelab.outputs.terminal import vertical_signal
     from ridelab.version import __version__
 
     sc = metrics["scenario"]
