@@ -21,8 +21,9 @@ from ridelab.control.analysis import loop_system
 from ridelab.control.scenario import design
 from ridelab.models.halfcar import RMS_SIGNALS
 from ridelab.scenario.files import builtin
+from ridelab.simulation.arrays import linear_kernel_plant, sensor_noise, static_state, step_increments
 from ridelab.simulation.draws import unit_noise, wheel_road
-from ridelab.simulation.loop import linear_kernel_plant, run_controller, sensor_noise, simulate, static_state, step_increments
+from ridelab.simulation.loop import run_controller, simulate
 
 TARGET_VS_CONTROL = 20.0
 
@@ -147,8 +148,8 @@ def main() -> None:
     from ridelab.models.halfcar import ROADS, SENSORS
     from ridelab.models.nonlinear import nonlinear_plant
     from ridelab.roads.continuous import continuous_wheel_inputs
+    from ridelab.simulation.arrays import nonlinear_kernel_plant
     from ridelab.simulation.faults import FaultSpec, draw_faults
-    from ridelab.simulation.loop import nonlinear_kernel_plant
 
     v = d.system
     road4 = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n, v.A, v.B[:, v.input_index(ROADS)],
@@ -165,7 +166,8 @@ def main() -> None:
           f"every sensor, gated")  # fmt: skip
     print(f"  one realisation (kernel call): {rate_nl:.3g} steps/s")
     # the same, batched (the Monte Carlo path): each realisation its own noise and faults, filter mode and recursion
-    from ridelab.simulation.loop import ESTIMATED, controller_arrays, run_arrays, stack_realisations
+    from ridelab.simulation.arrays import ESTIMATED, controller_arrays, stack_realisations
+    from ridelab.simulation.loop import run_arrays
 
     R_nl, n_nl, parts = 64, 10_000, []
     road_nl = continuous_wheel_inputs(d.road, d.speed, d.params.wheelbase, dt, n_nl, v.A, v.B[:, v.input_index(ROADS)],

@@ -27,8 +27,9 @@ import numpy as np
 from ridelab.control.scenario import design
 from ridelab.outputs.document import run_lq_cost
 from ridelab.scenario.files import parse_scenario
+from ridelab.simulation.arrays import nonlinear_kernel_plant
 from ridelab.simulation.draws import streams, unit_noise, wheel_road
-from ridelab.simulation.loop import controller_records, nonlinear_kernel_plant, qp_events
+from ridelab.simulation.loop import controller_records, qp_events
 from ridelab.simulation.metrics import first_index
 from ridelab.simulation.scenario import simulate_scenario, truth_plant
 

@@ -16,8 +16,9 @@ from ridelab.models.halfcar import RMS_SIGNALS, ROADS
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.pipeline import analyze, run
 from ridelab.scenario.files import builtin
+from ridelab.simulation.arrays import step_increments
 from ridelab.simulation.draws import unit_noise, wheel_road
-from ridelab.simulation.loop import simulate, simulate_plant, step_increments
+from ridelab.simulation.loop import simulate, simulate_plant
 
 
 def main() -> None:

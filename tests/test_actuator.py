@@ -17,8 +17,9 @@ from ridelab.models.statespace import StateSpace
 from ridelab.pipeline import analyze
 from ridelab.roads.inputs import iso_wheel_inputs
 from ridelab.scenario.files import parse_scenario
+from ridelab.simulation.arrays import static_state
 from ridelab.simulation.draws import unit_noise
-from ridelab.simulation.loop import simulate, simulate_plant, static_state
+from ridelab.simulation.loop import simulate, simulate_plant
 
 ACTUATOR_STATES = actuator_states(("force_front", "force_rear"))
 

@@ -18,7 +18,8 @@ from ridelab.models.halfcar import RMS_SIGNALS, half_car
 from ridelab.models.nonlinear import nonlinear_plant
 from ridelab.models.statespace import StateSpace
 from ridelab.roads.inputs import iso_wheel_inputs
-from ridelab.simulation.loop import simulate_plant, static_state
+from ridelab.simulation.arrays import static_state
+from ridelab.simulation.loop import simulate_plant
 from ridelab.studies.robustness import sweep
 
 

@@ -13,9 +13,10 @@ from ridelab.pipeline import run
 from ridelab.roads.inputs import iso_wheel_inputs, wheel_inputs
 from ridelab.roads.profiles import sample_ou_profile
 from ridelab.scenario.files import parse_scenario
+from ridelab.simulation.arrays import static_state, step_increments
 from ridelab.simulation.draws import unit_noise as pipeline_noise
 from ridelab.simulation.draws import wheel_road
-from ridelab.simulation.loop import simulate, static_state, step_increments
+from ridelab.simulation.loop import simulate
 from ridelab.simulation.metrics import first_index, rms
 
 SIGNALS = list(RMS_SIGNALS)
@@ -168,7 +169,8 @@ def test_time_varying_filter_runs_and_matches_steady_once_settled() -> None:
 def test_batched_kernel_equals_the_general_kernel(paper_design: Design) -> None:
     # the kernel's batched mode (batch innermost, a chunk per thread) against single realisations, one by one
     from ridelab.control.kalman import gain_schedule
-    from ridelab.simulation.loop import linear_batch, linear_kernel_plant, run_controller
+    from ridelab.simulation.arrays import linear_kernel_plant
+    from ridelab.simulation.loop import linear_batch, run_controller
 
     d = paper_design
     ctrl = d.controllers["lqg"]
@@ -212,15 +214,9 @@ def test_batched_faulty_nonlinear_realisations_equal_single_runs(paper_design: D
     # own filter mode and covariance recursion, limits and lift-off; each must equal its run alone
     from ridelab.models.nonlinear import nonlinear_plant
     from ridelab.roads.continuous import continuous_wheel_inputs
+    from ridelab.simulation.arrays import ESTIMATED, controller_arrays, nonlinear_kernel_plant, stack_realisations
     from ridelab.simulation.faults import FaultSpec, draw_faults
-    from ridelab.simulation.loop import (
-        ESTIMATED,
-        controller_arrays,
-        nonlinear_kernel_plant,
-        run_arrays,
-        run_controller,
-        stack_realisations,
-    )
+    from ridelab.simulation.loop import run_arrays, run_controller
 
     d = paper_design
     ctrl = d.controllers["lqg"]
@@ -314,16 +310,10 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     from ridelab.compiled import run_compiled
     from ridelab.control.kalman import gain_schedule
     from ridelab.models.statespace import stationary_covariance
+    from ridelab.simulation.arrays import _KINDS, controller_arrays, linear_kernel_plant, stack_realisations
     from ridelab.simulation.kernels.loop import plant_loop
     from ridelab.simulation.kernels.records import PlantRecords
-    from ridelab.simulation.loop import (
-        _KINDS,
-        _fixed_recursion,
-        controller_arrays,
-        linear_kernel_plant,
-        run_batch,
-        stack_realisations,
-    )
+    from ridelab.simulation.loop import _fixed_recursion, run_batch
 
     d = paper_design
     n = 1200

@@ -310,8 +310,9 @@ def recorded_run(d: Any, name: str, n_steps: int, seed: int, faults: Any = None)
     RecordedRun
         The samples `y` and the forces `u`.
     """
+    from ridelab.simulation.arrays import controller_arrays, linear_kernel_plant
     from ridelab.simulation.draws import unit_noise, wheel_road
-    from ridelab.simulation.loop import controller_arrays, linear_kernel_plant, run_controller
+    from ridelab.simulation.loop import run_controller
 
     e = controller_export(d, name)
     road_seq, noise_seq = np.random.SeedSequence(seed).spawn(2)

@@ -14,8 +14,8 @@ from ridelab.control.kalman import KalmanDesign, discretise
 from ridelab.control.scenario import Design
 from ridelab.models.design import LOOKAHEAD_SENSOR
 from ridelab.models.statespace import Array
+from ridelab.simulation.arrays import step_increments
 from ridelab.simulation.draws import lookahead_draws, named_stream, streams, unit_noise, wheel_roads
-from ridelab.simulation.loop import step_increments
 from ridelab.simulation.metrics import first_index
 from ridelab.simulation.validation import Consistency, design_model_consistency, plant_consistency
 

@@ -404,7 +404,7 @@ def plant_consistency(
     roads : array, shape (n_steps, 2, n_runs)
         Road heights under the axles per run [m] (runs last).
     increments : array, shape (n_steps, n_vehicle, n_runs)
-        The road's exact increment of the vehicle state per step (`ridelab.simulation.loop.step_increments`).
+        The road's exact increment of the vehicle state per step (`ridelab.simulation.arrays.step_increments`).
     kf : KalmanDesign
         Steady-state filter.
     K : array, shape (2, n)

@@ -562,7 +562,7 @@ def plant_loop(
     for j in range(ny):
         Rv_diag[j] = Rv[j, j]
     # the steady filter (DARE fixed point: L_ss, Pf_ss, S_ss_diag and whether the prior is at it, steady0, come
-    # taken from the KalmanDesign: ridelab.simulation.loop.steady_filter; linear algebra here would cost the compile seconds)
+    # taken from the KalmanDesign: ridelab.simulation.arrays.steady_filter; linear algebra here would cost the compile seconds)
     tol_back = 1e-9 * _max_abs_diff(P_ss, np.zeros((1, 1)), False) if ny > 0 else 0.0
     n_s = L_sched.shape[0]
     mode0 = STEADY if steady0 else (SCHEDULED if n_s > 0 else OWN)

@@ -164,7 +164,7 @@ class PlantRecords(NamedTuple):
     XF : array, shape (n, nx, R)
         `x(k|k)`; used : array of bool, shape (n, ny, R) — rows used.
     counts : array, shape (2 + 3 n_c, R)
-        Events (`ridelab.simulation.loop.n_counts`).
+        Events (`ridelab.simulation.arrays.n_counts`).
     NU : array, shape (n, ny, R)
         Innovations.
     qp : array, shape (QP_STATS, R) or (0, 0)
