@@ -122,7 +122,7 @@ def field_parameters(model: type[BaseModel]) -> str:
     Parameters
     ----------
     model : type of pydantic.BaseModel
-        One section of the scenario schema (`ridelab.scenario`).
+        One section of the scenario schema (`ridelab.scenario.schema`).
 
     Returns
     -------
