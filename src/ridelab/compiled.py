@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 import threading
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 __all__: list[str] = []  # internal: no public names (see the API reference)
@@ -18,21 +19,59 @@ _COMPILE_LOCK = threading.Lock()
 _ANNOUNCED: list[bool] = []
 
 
+@dataclass(frozen=True)
+class Callee:
+    """A compiled function passed to a kernel as a first-class function (a function pointer, not compiled into it).
+
+    Parameters
+    ----------
+    kernel : numba dispatcher
+        The compiled function.
+    signature : numba signature
+        The signature the kernel calls it with (compiled or loaded before the kernel is).
+    """
+
+    kernel: Any
+    signature: Any
+
+
+def _types(args: Sequence[Any]) -> tuple[Any, ...]:
+    """The numba types of a kernel's arguments: a `Callee` is a function pointer of its signature."""
+    from numba import typeof, types
+
+    return tuple(types.FunctionType(a.signature) if isinstance(a, Callee) else typeof(a) for a in args)
+
+
 def run_compiled(kernel: Any, args: list[Any]) -> Any:
     """Call a compiled kernel; when it is neither loaded nor in numba's on-disk cache, say that it compiles first.
 
     The first call in a process compiles (or loads) under a lock, so threads that call the same kernel at once
-    (a batch split over the cores, a threaded Dask worker) never race numba's compiler.
+    (a batch split over the cores, a threaded Dask worker) never race numba's compiler. A `Callee` argument is
+    compiled (or loaded) for its signature first and passed as a function pointer.
     """
-    if not kernel.signatures:
+    callees = [a for a in args if isinstance(a, Callee)]
+    if not callees:
+        if not kernel.signatures:
+            with _COMPILE_LOCK:
+                if not kernel.signatures:
+                    _compile(kernel, _types(args))
+        return kernel(*args)
+    sig = _types(args)
+    if sig not in kernel.overloads:
         with _COMPILE_LOCK:
-            if not kernel.signatures:
-                if not _in_cache(kernel, args):
-                    announce()
-                from numba import typeof
+            for c in callees:
+                if c.signature.args not in c.kernel.overloads:
+                    _compile(c.kernel, c.signature)
+            if sig not in kernel.overloads:
+                _compile(kernel, sig)
+    return kernel.overloads[sig].entry_point(*[a.kernel if isinstance(a, Callee) else a for a in args])
 
-                kernel.compile(tuple(typeof(a) for a in args))
-    return kernel(*args)
+
+def _compile(kernel: Any, sig: Any) -> None:
+    """Compile (or load from the cache) one signature, saying so once when it compiles."""
+    if not _in_cache(kernel, sig):
+        announce()
+    kernel.compile(sig)
 
 
 def announce() -> None:
@@ -43,14 +82,11 @@ def announce() -> None:
                          "or MPC; then loaded from cache)\n")
 
 
-def _in_cache(kernel: Any, args: list[Any]) -> bool:
+def _in_cache(kernel: Any, sig: Any) -> bool:
     """Whether numba's on-disk cache holds this signature (its index only: the code is loaded once, by the call)."""
-    from numba import typeof
-
     try:
-        sig = tuple(typeof(a) for a in args)
         cache = kernel._cache
-        key = cache._index_key(sig, kernel.targetctx.codegen())
+        key = cache._index_key(getattr(sig, "args", sig), kernel.targetctx.codegen())
         return key in cache._cache_file._load_index()
     except Exception:  # numba internals moved: just do not announce
         return True
@@ -61,6 +97,8 @@ def _in_cache(kernel: Any, args: list[Any]) -> bool:
 KERNELS = {
     "linear_steps": ("ridelab.simulation.kernels.linear", "linear_steps"),
     "plant_loop": ("ridelab.simulation.kernels.loop", "plant_loop"),
+    "predictive_moves": ("ridelab.simulation.kernels.predictive", "predictive_moves"),
+    "no_moves": ("ridelab.simulation.kernels.predictive", "no_moves"),
     "gain_schedule": ("ridelab.simulation.kernels.loop", "gain_schedule"),
     "road_pieces": ("ridelab.roads.kernels", "road_pieces"),
     "road_assemble": ("ridelab.roads.kernels", "road_assemble"),

@@ -70,10 +70,12 @@ def kernels_for(d: Design) -> list[str]:
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
     names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
-    general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
+    predictive = any(c.constrained for c in d.listed())
+    general = sc.plant.model == "nonlinear" or bool(sc.faults) or predictive or any(
         c.damper_range is not None or c.schedule is not None for c in d.listed()
     )
-    return [*names, "plant_loop"] if general else names
+    # (the general loop calls the QP's step through a pointer: the solver's, or the empty step of a run without one)
+    return [*names, "plant_loop", "predictive_moves" if predictive else "no_moves"] if general else names
 
 
 def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
@@ -96,16 +98,34 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
     ctrls = [c for c in d.controllers.values() if c.linear]  # (passive among them)
     filters = [c.kalman for c in d.listed() if c.kalman is not None]
     sc = d.scenario
+    unconstrained = [c for c in d.listed() if not c.constrained]
     parts: list[tuple[set[str], Callable[[], Any]]] = [
         ({"road_pieces", "road_assemble", "ar1"}, lambda: wheel_roads(d, np.random.default_rng(0), n, 1)),
         ({"linear_steps"}, lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals)),
-        ({"plant_loop"}, lambda: simulate_plant(truth_plant(d), held, d.dt, d.listed(), None, None, d.signals, 0,
-                                                gate=sc.kalman.gate(), partial=sc.kalman.partial_updates)),
+        # (the loop without the QP's step, which compiles beside it: the loop's signature is the same with either)
+        ({"plant_loop", "no_moves"}, lambda: simulate_plant(truth_plant(d), held, d.dt, unconstrained, None, None,
+                                                            d.signals, 0, gate=sc.kalman.gate(),
+                                                            partial=sc.kalman.partial_updates)),
+        ({"predictive_moves"}, lambda: _compile_predictive(d)),
     ]  # fmt: skip
     if filters:
         kf = filters[0]
         parts.append(({"gain_schedule"}, lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None)))
     return [part for compiles, part in parts if compiles & todo]
+
+
+def _compile_predictive(d: Design) -> None:
+    """Compile (or load) the QP's step of the loop (`ridelab.simulation.kernels.predictive`) for the first
+    constrained predictive law of `d`."""
+    import numpy as np
+
+    from ridelab.mpc.problem import kernel_arrays
+    from ridelab.simulation.kernels.predictive import kernel_step
+    from ridelab.simulation.kernels.records import QP_STATS
+
+    problem = next(c.mpc for c in d.listed() if c.constrained and c.mpc is not None)
+    step, sig = kernel_step(kernel_arrays(problem, problem.F.shape[1]), np.zeros((QP_STATS, 1)))
+    step.compile(sig)
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:

@@ -163,7 +163,11 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
     fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
     if not fixed:
+        from ridelab.compiled import Callee
         from ridelab.simulation.kernels.loop import plant_loop
+        from ridelab.simulation.kernels.predictive import kernel_step
+
+        predictive = Callee(*kernel_step(ctrl.mpc, outputs.qp))  # (the QP's step, compiled apart from the loop)
     n_steps = inputs.r.shape[0]
     # the fixed recursion: the whole record (the law's schedule), or the general loop's steady tail (no schedule)
     linear = _linear_records(feedback, plant, inputs, ctrl, ctrl.L_sched if fixed else ctrl.L_sched[:0])
@@ -174,7 +178,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         if fixed:  # from t_0: the plant's and the filter's start, no force before t_0 (copies: updated in place)
             k, p, xp, u = 0, inputs.p0[:, lo:hi].copy(), ctrl.xp0[:, lo:hi].copy(), np.zeros((ctrl.K.shape[0], hi - lo))
         else:  # the general loop until it is the fixed recursion (if it ever is)
-            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs])
+            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs, predictive])
         if k < n_steps:
             run_compiled(linear_steps, [int(k), *linear, outputs, int(lo), p, xp, u])
 

@@ -31,9 +31,9 @@ import numpy as np
 from numba import njit
 
 from ridelab.models.statespace import Array
-from ridelab.mpc.solver import kkt_compiled, solve_compiled, solver_work
+from ridelab.mpc.solver import solver_work
 from ridelab.simulation.kernels.ops import _combined, _copy, _fill, _gemv, _put
-from ridelab.simulation.kernels.records import ControllerArrays, MpcArrays, PlantArrays, PlantInputs, PlantRecords
+from ridelab.simulation.kernels.records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
 
 __all__: list[str] = []  # internal: no public names (see the API reference)
 
@@ -436,37 +436,12 @@ def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
     return out
 
 
-@njit(cache=True)
-def _predictive(
-    qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
-    stats: Array, o: int, w_count: float, rec: bool,
-) -> None:  # pragma: no cover - compiled
-    """The predictive law's first moves `u_cmd` (n_f, R) at the fed back states `X` (nx, R): each realisation's QP
-    (`ridelab.mpc.solver.solve_compiled`, warm from its previous sample), its statistics into `stats` (QP_ROWS).
-    """
-    n_f = u_cmd.shape[0]
-    for b in range(u_cmd.shape[1]):
-        for i in range(xq.shape[0]):
-            xq[i] = X[i, b]
-        z = Zq[b]
-        inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi,
-                                               qp.rho, qp.reach, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm,
-                                               work)  # fmt: skip
-        for i in range(n_f):
-            u_cmd[i, b] = z[i]
-        if rec and outer > 0:  # (the QP ran: not the unconstrained shortcut)
-            res = kkt_compiled(qp.H, qp.F, qp.lo, qp.hi, qp.A_s, qp.rho, xq, z, work[9], gq)
-            stats[0, b + o] += w_count if act else 0.0
-            stats[1, b + o] += w_count
-            stats[2, b + o] += w_count * inner
-            stats[3, b + o] += w_count * outer
-            stats[4, b + o] += w_count if not ok else 0.0
-            stats[5, b + o] = max(stats[5, b + o], res)
 
 
 @njit(cache=True, nogil=True)
 def plant_loop(
-    feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords
+    feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords,
+    predictive: Any,
 ) -> tuple[int, Array, Array, Array]:  # pragma: no cover - compiled
     """`R` realisations of the loop at once, the batch axis innermost; the records (`ridelab.simulation.kernels.records`)
     as `ridelab.simulation.loop.run_controller` builds them (one realisation: `R = 1`).
@@ -727,7 +702,7 @@ def plant_loop(
                 _put(XF, k, o, xf)
             _gemv(neg_K, xf, u_cmd, False)
             if qp.on:
-                _predictive(qp, xf, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
+                predictive(qp, xf, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
         elif feedback == FULL_STATE:
             _gemv(Mp, p, des, False)
             for i in range(nr):
@@ -736,7 +711,7 @@ def plant_loop(
             _gemv(Mr, rk_b, des, True)
             _gemv(neg_K, des, u_cmd, False)
             if qp.on:
-                _predictive(qp, des, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
+                predictive(qp, des, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
             if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
                 _gemv(Vrel, des, v_rel, False)
                 for i in range(n_f):

@@ -1,0 +1,72 @@
+"""The predictive law's step inside the compiled loop (numba): each realisation's QP at its fed back state, warm from
+its previous sample, and the solver's statistics.
+
+`ridelab.simulation.kernels.loop.plant_loop` takes this step as a first-class function (a function pointer of the
+signature `signature`), not as a callee compiled into it: the solver (`ridelab.mpc.solver`) is compiled on its own,
+once, and only by a run with a predictive law (`kernel_step`); every other run passes `no_moves`, which is never
+called. (A callee would be compiled and optimised again inside the loop: about 13 of the loop's 38 s cold.)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from numba import njit, typeof, types
+
+from ridelab.models.statespace import Array
+from ridelab.mpc.solver import kkt_compiled, solve_compiled, solver_work
+from ridelab.simulation.kernels.records import MpcArrays
+
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
+
+@njit(cache=True)
+def predictive_moves(
+    qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
+    stats: Array, o: int, w_count: float, rec: bool,
+) -> None:  # pragma: no cover - compiled
+    """The predictive law's first moves `u_cmd` (n_f, R) at the fed back states `X` (nx, R): each realisation's QP
+    (`ridelab.mpc.solver.solve_compiled`, warm from its previous sample), its statistics into `stats` (QP_ROWS).
+    """
+    n_f = u_cmd.shape[0]
+    for b in range(u_cmd.shape[1]):
+        for i in range(xq.shape[0]):
+            xq[i] = X[i, b]
+        z = Zq[b]
+        inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi,
+                                               qp.rho, qp.reach, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm,
+                                               work)  # fmt: skip
+        for i in range(n_f):
+            u_cmd[i, b] = z[i]
+        if rec and outer > 0:  # (the QP ran: not the unconstrained shortcut)
+            res = kkt_compiled(qp.H, qp.F, qp.lo, qp.hi, qp.A_s, qp.rho, xq, z, work[9], gq)
+            stats[0, b + o] += w_count if act else 0.0
+            stats[1, b + o] += w_count
+            stats[2, b + o] += w_count * inner
+            stats[3, b + o] += w_count * outer
+            stats[4, b + o] += w_count if not ok else 0.0
+            stats[5, b + o] = max(stats[5, b + o], res)
+
+
+
+@njit(cache=True)
+def no_moves(
+    qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
+    stats: Array, o: int, w_count: float, rec: bool,
+) -> None:  # pragma: no cover - compiled
+    """The step of a loop without a predictive law (never called: the loop calls its step only when `qp.on`)."""
+
+
+def signature(qp: MpcArrays, stats: Array) -> Any:
+    """The numba signature of the step for the loop's arrays: the QP `qp`, the statistics record `stats` and the
+    loop's own buffers (C-contiguous float64 and int8 matrices and vectors, the solver's work tuple)."""
+    f2, f1, i2 = types.float64[:, ::1], types.float64[::1], types.int8[:, ::1]
+    work = typeof(solver_work.py_func(1, 1))
+    return types.void(typeof(qp), f2, f2, i2, i2, f1, f1, work, f2, types.boolean, typeof(stats), types.int64,
+                      types.float64, types.boolean)
+
+
+def kernel_step(qp: MpcArrays, stats: Array) -> tuple[Any, Any]:
+    """The step to pass to the loop and its signature: `predictive_moves` for a predictive law (`qp.on`), else
+    `no_moves` (neither compiled here: `ridelab.compiled.run_compiled` compiles or loads it with the loop)."""
+    return (predictive_moves if qp.on else no_moves), signature(qp, stats)
