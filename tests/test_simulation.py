@@ -252,7 +252,7 @@ def test_sequential_joseph_update_equals_the_batch_product_form(paper_design: De
     # the fault-tolerant filter's update (scalar rows one after the other, Joseph form expanded, realisations side by
     # side) against the batch update (I - L Cu) P (I - L Cu)' + L Ru L' with L = P Cu' S^-1 on the rows used; one
     # batch of four lanes with their own priors and row sets (one lane uses no row: nothing changes)
-    from ridelab.simulation.kernels.loop import _cross_lanes, _definite_lanes, _predict_lanes, _update_lanes
+    from ridelab.simulation.kernels.covariance import _cross_lanes, _definite_lanes, _predict_lanes, _update_lanes
 
     kf = paper_design.kalman
     Ad, Qd, Cy, Rv = (np.ascontiguousarray(a) for a in (kf.model.Ad, kf.model.Qd, kf.Cy, kf.Rv))
@@ -313,7 +313,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     from ridelab.simulation.arrays import _KINDS, controller_arrays, linear_kernel_plant, stack_realisations
     from ridelab.simulation.kernels.loop import plant_loop
     from ridelab.simulation.kernels.records import PlantRecords
-    from ridelab.simulation.loop import _fixed_recursion, run_batch
+    from ridelab.simulation.loop import _fixed_recursion, loop_callees, run_batch
 
     d = paper_design
     n = 1200
@@ -342,8 +342,10 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
         run_batch(feedback, kp.arrays, inputs, c, PlantRecords(*fast))
         # the general step at every step: told the samples may be unhealthy, plant_loop never hands over to the fixed
         # recursion (it runs its NaN and gate checks each step; the samples are clean, so it must give the same)
-        k, *_ = run_compiled(plant_loop, [feedback, kp.arrays, inputs, c._replace(healthy=False), 0, R,
-                                          PlantRecords(*general)])  # fmt: skip
+        rec = PlantRecords(*general)
+        unhealthy = c._replace(healthy=False)
+        k, *_ = run_compiled(plant_loop, [feedback, kp.arrays, inputs, unhealthy, 0, R, rec,
+                                          *loop_callees(feedback, kp.arrays, inputs, unhealthy, rec)])  # fmt: skip
         assert k == n
         for a, b in zip(fast, general, strict=True):
             scale = float(np.abs(b).max()) if b.size else 1.0

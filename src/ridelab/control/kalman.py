@@ -465,8 +465,8 @@ class GainSchedule:
 def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None = 1e-8) -> GainSchedule:
     """The time-varying filter of `kf` from the prior `P(0|-1) = P0`.
 
-    The one implementation of the recursion is the compiled `ridelab.simulation.kernels.loop.gain_schedule`, which the loop kernel
-    continues where the schedule ends: `S = Cy P Cy' + Rv`, `L = P Cy' S^-1`,
+    The one implementation of the recursion is the compiled `ridelab.simulation.kernels.schedule.gain_schedule`,
+    which the loop kernel continues where the schedule ends: `S = Cy P Cy' + Rv`, `L = P Cy' S^-1`,
     `P(k|k) = (I - L Cy) P (I - L Cy)' + L Rv L'` (Joseph), `P(k+1|k) = Ad P(k|k) Ad' + Qd`.
 
     Parameters
@@ -486,7 +486,7 @@ def gain_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float | None 
         The gains and covariances until convergence.
     """
     from ridelab.compiled import run_compiled
-    from ridelab.simulation.kernels.loop import gain_schedule as compiled  # (numba imported on first use)
+    from ridelab.simulation.kernels.schedule import gain_schedule as compiled  # (numba imported on first use)
 
     c = np.ascontiguousarray
     tol = -1.0 if rtol is None else float(rtol * np.abs(kf.L).max())

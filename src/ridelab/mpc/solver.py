@@ -332,9 +332,10 @@ def solve_compiled(
                         q_pen[i] -= wa * b
                         for j in range(nz):
                             Hv[i, j] += wa * A_s[r, j]
-            it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, False, idx_a, mu, dinv)
+            # (`not penalised`, not a literal: one compiled box_qp for both calls)
+            it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, not penalised, idx_a, mu, dinv)
         else:
-            it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, True, idx_a, mu, dinv)
+            it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, not penalised, idx_a, mu, dinv)
         inner += it
         changed = False
         if ns > 0:

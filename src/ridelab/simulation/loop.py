@@ -163,11 +163,9 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
     fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
     if not fixed:
-        from ridelab.compiled import Callee
         from ridelab.simulation.kernels.loop import plant_loop
-        from ridelab.simulation.kernels.predictive import kernel_step
 
-        predictive = Callee(*kernel_step(ctrl.mpc, outputs.qp))  # (the QP's step, compiled apart from the loop)
+        callees = loop_callees(feedback, plant, inputs, ctrl, outputs)
     n_steps = inputs.r.shape[0]
     # the fixed recursion: the whole record (the law's schedule), or the general loop's steady tail (no schedule)
     linear = _linear_records(feedback, plant, inputs, ctrl, ctrl.L_sched if fixed else ctrl.L_sched[:0])
@@ -178,7 +176,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         if fixed:  # from t_0: the plant's and the filter's start, no force before t_0 (copies: updated in place)
             k, p, xp, u = 0, inputs.p0[:, lo:hi].copy(), ctrl.xp0[:, lo:hi].copy(), np.zeros((ctrl.K.shape[0], hi - lo))
         else:  # the general loop until it is the fixed recursion (if it ever is)
-            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs, predictive])
+            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs, *callees])
         if k < n_steps:
             run_compiled(linear_steps, [int(k), *linear, outputs, int(lo), p, xp, u])
 
@@ -188,6 +186,39 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         return
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
         list(pool.map(lambda ab: chunk(*ab), pairs))
+
+
+def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
+                 outputs: PlantRecords) -> list[Any]:
+    """The parts `ridelab.simulation.kernels.loop.plant_loop` calls through pointers, for this loop: the QP's step,
+    the filters' own recursions and the limits' substeps (`ridelab.compiled.Callee`s), each compiled apart from the
+    loop and only for a loop that calls it (else an empty function of the same signature).
+
+    Parameters
+    ----------
+    feedback : int
+        How the law is fed: `OPEN_LOOP`, `FULL_STATE` or `ESTIMATED`.
+    plant : PlantArrays
+        The truth plant's arrays.
+    inputs : PlantInputs
+        Road, noise and fault inputs (batch axis last).
+    ctrl : ControllerArrays
+        The controller's arrays.
+    outputs : PlantRecords
+        The records the loop writes.
+
+    Returns
+    -------
+    list of Callee
+        The loop's last three arguments.
+    """
+    from ridelab.compiled import Callee
+    from ridelab.simulation.kernels.covariance import kernel_own
+    from ridelab.simulation.kernels.limits import kernel_substeps
+    from ridelab.simulation.kernels.predictive import kernel_step
+
+    return [Callee(*kernel_step(ctrl.mpc, outputs.qp)), Callee(*kernel_own(ctrl, feedback == ESTIMATED)),
+            Callee(*kernel_substeps(plant, inputs, outputs.counts))]  # fmt: skip
 
 
 def _fixed_recursion(feedback: int, plant: PlantArrays, inputs: PlantInputs, c: ControllerArrays) -> bool:

@@ -13,6 +13,11 @@ from ridelab.models.statespace import Array
 __all__: list[str] = []  # internal: no public names (see the API reference)
 
 
+#: Floating-point licences of the covariance recursions: reassociation (vectorised dot products) and fused multiply-add;
+#: NaN and infinity keep their meaning.
+_FAST = {"reassoc", "contract"}
+
+
 @njit(cache=True)
 def _closed(Ad: Array, Bd: Array, K: Array) -> Array:  # pragma: no cover - compiled
     """`Ad - Bd K` in loops (a matrix product here would compile numba's BLAS wrapper: seconds)."""
@@ -96,4 +101,12 @@ def _combined(A: Array, a: float, B: Array, b: float) -> Array:  # pragma: no co
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
             out[i, j] = a * A[i, j] + b * B[i, j]
+    return out
+
+
+@njit(cache=True)
+def _col(X: Array, b: int, out: Array) -> Array:  # pragma: no cover - compiled
+    """Column `b` of `X` (n, R) into the vector `out`."""
+    for i in range(X.shape[0]):
+        out[i] = X[i, b]
     return out
