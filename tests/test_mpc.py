@@ -347,7 +347,14 @@ def test_constrained_look_ahead_mpc_never_active_is_its_linear_law() -> None:
     assert d.controllers["ml"].constrained and not d.controllers["lin"].constrained
     sim = simulate_scenario(d)
     a, b = sim.trajectories["ml"].u, sim.trajectories["lin"].u
-    np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+    # the two laws agree to the precision of their gains: the QP's unconstrained minimiser G x (the condensed problem
+    # with the DARE's terminal cost) against -K x (the DARE's gain), 1.2e-9 apart relative here; the closed loop then
+    # amplifies a gain difference by its sensitivity (measured <= 10 on this road): the bound is 30x the gain gap
+    ml = d.controllers["ml"]
+    assert ml.mpc is not None and ml.K is not None
+    gap = np.abs(-ml.mpc.G[: ml.K.shape[0]] - ml.K).max() / np.abs(ml.K).max()
+    assert gap < 1e-8
+    np.testing.assert_allclose(a, b, rtol=0, atol=max(1e-9, 30 * gap) * np.abs(b).max())
 
 
 @pytest.mark.parametrize(
