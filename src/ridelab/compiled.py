@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +42,52 @@ def _types(args: Sequence[Any]) -> tuple[Any, ...]:
     return tuple(types.FunctionType(a.signature) if isinstance(a, Callee) else typeof(a) for a in args)
 
 
+class WarmUpEndError(Exception):
+    """Raised by a warm-up (`warm_up`) at the first kernel call it cannot make: what it was to compile is compiled."""
+
+
+#: The kernels (`KERNELS` keys) this process is warming up (`warm_up`); empty: not a warm-up.
+_WARMING: set[str] = set()
+
+
+def warm_up(names: Sequence[str], part: Callable[[], Any]) -> None:
+    """Run `part` only to compile the kernels `names` (keys of `KERNELS`, each writes numba's on-disk cache).
+
+    Every kernel call on the way compiles what it needs of `names`; a kernel (or a function it calls by pointer)
+    that is neither named, nor loaded, nor in the on-disk cache ends the warm-up there (`WarmUpEndError`), as does a call
+    that needs one: a warm-up never compiles what another warm-up compiles beside it.
+    """
+    _WARMING.update(names)
+    try:
+        part()
+    except WarmUpEndError:
+        pass
+    finally:
+        _WARMING.clear()
+
+
+def _key(kernel: Any) -> str:
+    """The `KERNELS` key of a compiled kernel (its function's name if it has none)."""
+    import importlib
+
+    for key, (module, name) in KERNELS.items():
+        mod = sys.modules.get(module) or importlib.import_module(module)
+        if getattr(mod, name, None) is kernel:
+            return key
+    return str(kernel.py_func.__name__)
+
+
+def _ready(kernel: Any, sig: Any) -> bool:
+    """Make `kernel` ready for `sig` in a warm-up: compiled if named, loaded if cached; False if it would compile."""
+    args = getattr(sig, "args", sig)
+    if args in kernel.overloads:
+        return True
+    if _key(kernel) in _WARMING or _in_cache(kernel, sig, strict=True):
+        kernel.compile(sig)
+        return True
+    return False
+
+
 def run_compiled(kernel: Any, args: list[Any]) -> Any:
     """Call a compiled kernel; when it is neither loaded nor in numba's on-disk cache, say that it compiles first.
 
@@ -50,6 +96,11 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
     compiled (or loaded) for its signature first and passed as a function pointer.
     """
     callees = [a for a in args if isinstance(a, Callee)]
+    if _WARMING:
+        with _COMPILE_LOCK:
+            ready = [_ready(c.kernel, c.signature) for c in callees]  # (each named one compiled, whatever follows)
+            if not (_ready(kernel, _types(args)) and all(ready)):
+                raise WarmUpEndError
     if not callees:
         if not kernel.signatures:
             with _COMPILE_LOCK:
@@ -82,21 +133,24 @@ def announce() -> None:
                          "or MPC; then loaded from cache)\n")
 
 
-def _in_cache(kernel: Any, sig: Any) -> bool:
-    """Whether numba's on-disk cache holds this signature (its index only: the code is loaded once, by the call)."""
+def _in_cache(kernel: Any, sig: Any, strict: bool = False) -> bool:
+    """Whether numba's on-disk cache holds this signature (its index only: the code is loaded once, by the call);
+    when numba's internals cannot tell, True (do not announce), or False with `strict`."""
     try:
         cache = kernel._cache
         key = cache._index_key(getattr(sig, "args", sig), kernel.targetctx.codegen())
         return key in cache._cache_file._load_index()
-    except Exception:  # numba internals moved: just do not announce
-        return True
+    except Exception:  # numba internals moved
+        return not strict
 
 
 #: The compiled kernels a run may call, by name: `(module, function)`, imported (and numba with them) only by
 #: `load_cached`.
 KERNELS = {
     "linear_steps": ("ridelab.simulation.kernels.linear", "linear_steps"),
-    "plant_loop": ("ridelab.simulation.kernels.loop", "plant_loop"),
+    "open_loop": ("ridelab.simulation.kernels.loop", "open_loop"),
+    "state_loop": ("ridelab.simulation.kernels.loop", "state_loop"),
+    "estimated_loop": ("ridelab.simulation.kernels.loop", "estimated_loop"),
     "predictive_moves": ("ridelab.simulation.kernels.predictive", "predictive_moves"),
     "no_moves": ("ridelab.simulation.kernels.predictive", "no_moves"),
     "own_filter": ("ridelab.simulation.kernels.covariance", "own_filter"),

@@ -14,10 +14,14 @@ cores to spare (the command line) runs `simulated` and
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
+from ridelab.control.controllers import ControllerDesign
 from ridelab.control.scenario import Design, design
 from ridelab.outputs.document import add_consistency, add_plant_metrics, metrics_document
 from ridelab.roads.inputs import WheelInputs
@@ -25,7 +29,7 @@ from ridelab.scenario.schema import Scenario
 from ridelab.simulation.checks import estimator_checks
 from ridelab.simulation.loop import Trajectory
 from ridelab.simulation.metrics import first_index
-from ridelab.simulation.scenario import Simulated, simulate_scenario
+from ridelab.simulation.scenario import Simulated, simulate_scenario, truth_plant
 from ridelab.simulation.validation import Consistency
 
 __all__ = ["RunResult", "run", "AnalysisResult", "analyze"]
@@ -62,70 +66,84 @@ class RunResult:
         return first_index(s.dt, s.discard)
 
 
+#: The general loop compiled for each kind of feedback (`ridelab.compiled.KERNELS` keys).
+_LOOPS = {"none": "open_loop", "state": "state_loop", "estimate": "estimated_loop"}
+
+
 def kernels_for(d: Design) -> list[str]:
     """The compiled kernels (`ridelab.compiled.KERNELS`) a run of `d` calls: the road's, the fixed loop and
-    the filter schedule (the Monte Carlo check's design-model filter) always; the general loop for a nonlinear plant,
-    sensor faults, a semi-active law or a time-varying filter (a guess on the safe side costs a load, not a result).
+    the filter schedule (the Monte Carlo check's design-model filter) always; for a nonlinear plant, sensor faults,
+    a semi-active law, a time-varying filter or a constrained MPC, the general loop of each kind of feedback its
+    controllers use and what it calls by pointer — the QP's step, the filters' own recursions, the limits' substeps,
+    or their empty stand-ins (a guess on the safe side costs a load, not a result).
     """
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
     names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
-    predictive = any(c.constrained for c in d.listed())
-    general = sc.plant.model == "nonlinear" or bool(sc.faults) or predictive or any(
-        c.damper_range is not None or c.schedule is not None for c in d.listed()
+    ctrls = d.listed()
+    general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
+        c.constrained or c.damper_range is not None or c.schedule is not None for c in ctrls
     )
-    # (the general loop calls the QP's step through a pointer: the solver's, or the empty step of a run without one)
-    return [*names, "plant_loop", "predictive_moves" if predictive else "no_moves"] if general else names
+    if not general:
+        return names
+    plant = truth_plant(d)
+    limits = bool(np.isfinite(plant.travel_limit) or plant.lift_off)
+    callees = {
+        **{("predictive_moves" if c.constrained else "no_moves"): None for c in ctrls},
+        **{("own_filter" if c.feedback == "estimate" else "no_own_filter"): None for c in ctrls},
+        ("limit_substeps" if limits else "no_substeps"): None,
+    }
+    return [*names, *dict.fromkeys(_LOOPS[c.feedback] for c in ctrls), *callees]
 
 
 def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
     """Tiny calls that compile the kernels `names` (default `kernels_for`; each compile writes numba's on-disk
-    cache), for a caller whose cache misses them to run side by side in worker processes: the road's (a 3-step road),
-    the fixed loop (3 steps on a held road), the filter schedule (2 steps), the general loop (3 steps of the
-    scenario's truth plant). Best effort: a kernel they miss compiles on its first real call.
+    cache), one kernel each, for a caller whose cache misses them to run side by side in worker processes: the
+    road's (a 3-step road), the fixed loop (3 steps on a held road), the filter schedule (2 steps), and the general
+    loop and each function it calls by pointer (3 steps of the scenario's truth plant with a controller that calls
+    it, `ridelab.compiled.warm_up`: each part compiles its own kernel and none of the others'). Best effort: a
+    kernel they miss compiles on its first real call.
     """
-    import numpy as np
-
+    from ridelab.compiled import warm_up
     from ridelab.control.kalman import gain_schedule
     from ridelab.simulation.draws import wheel_roads
     from ridelab.simulation.loop import simulate, simulate_plant
-    from ridelab.simulation.scenario import truth_plant
 
-    todo = set(kernels_for(d) if names is None else names)
+    todo = list(dict.fromkeys(kernels_for(d) if names is None else names))
     n = 3
     zero = np.zeros(n)
     held = WheelInputs(t=np.arange(n) * d.dt, front=zero, rear=zero, delay=d.delay, axles=d.vehicle.track_map)
     ctrls = [c for c in d.controllers.values() if c.linear]  # (passive among them)
     filters = [c.kalman for c in d.listed() if c.kalman is not None]
     sc = d.scenario
-    unconstrained = [c for c in d.listed() if not c.constrained]
-    parts: list[tuple[set[str], Callable[[], Any]]] = [
-        ({"road_pieces", "road_assemble", "ar1"}, lambda: wheel_roads(d, np.random.default_rng(0), n, 1)),
-        ({"linear_steps"}, lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals)),
-        # (the loop without the QP's step, which compiles beside it: the loop's signature is the same with either)
-        ({"plant_loop", "no_moves"}, lambda: simulate_plant(truth_plant(d), held, d.dt, unconstrained, None, None,
-                                                            d.signals, 0, gate=sc.kalman.gate(),
-                                                            partial=sc.kalman.partial_updates)),
-        ({"predictive_moves"}, lambda: _compile_predictive(d)),
-    ]  # fmt: skip
+
+    def on_plant(controllers: list[ControllerDesign]) -> Callable[[], Any]:
+        return lambda: simulate_plant(truth_plant(d), held, d.dt, controllers, None, None, d.signals, 0,
+                                      gate=sc.kalman.gate(), partial=sc.kalman.partial_updates)  # fmt: skip
+
+    def calling(test: Callable[[ControllerDesign], bool]) -> list[ControllerDesign]:
+        return [c for c in d.listed() if test(c)][:1]
+
+    calls: dict[str, Callable[[], Any]] = {
+        "road_pieces": lambda: wheel_roads(d, np.random.default_rng(0), n, 1),
+        "linear_steps": lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals),
+        **{loop: on_plant([c for c in d.listed() if c.feedback == kind][:1]) for kind, loop in _LOOPS.items()},
+        "predictive_moves": on_plant(calling(lambda c: c.constrained)),
+        "no_moves": on_plant(calling(lambda c: not c.constrained)),
+        "own_filter": on_plant(calling(lambda c: c.feedback == "estimate")),
+        "no_own_filter": on_plant(calling(lambda c: c.feedback != "estimate")),
+        "limit_substeps": on_plant(d.listed()[:1]),
+        "no_substeps": on_plant(d.listed()[:1]),
+    }
+    calls["road_assemble"] = calls["ar1"] = calls["road_pieces"]
     if filters:
         kf = filters[0]
-        parts.append(({"gain_schedule"}, lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None)))
-    return [part for compiles, part in parts if compiles & todo]
-
-
-def _compile_predictive(d: Design) -> None:
-    """Compile (or load) the QP's step of the loop (`ridelab.simulation.kernels.predictive`) for the first
-    constrained predictive law of `d`."""
-    import numpy as np
-
-    from ridelab.mpc.problem import kernel_arrays
-    from ridelab.simulation.kernels.predictive import kernel_step
-    from ridelab.simulation.kernels.records import QP_STATS
-
-    problem = next(c.mpc for c in d.listed() if c.constrained and c.mpc is not None)
-    step, sig = kernel_step(kernel_arrays(problem, problem.F.shape[1]), np.zeros((QP_STATS, 1)))
-    step.compile(sig)
+        calls["gain_schedule"] = lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None)
+    road_names = ("road_pieces", "road_assemble", "ar1")
+    road = [k for k in todo if k in road_names]
+    parts = [(road, calls["road_pieces"])] if road else []
+    parts += [([k], calls[k]) for k in todo if k not in road_names and k in calls]
+    return [functools.partial(warm_up, ks, call) for ks, call in parts]
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:

@@ -26,7 +26,7 @@ as large as its limit costs `s` times the sampled cost of holding a force equal 
 step (`soft_weights`).
 
 The solver (`ridelab.mpc.solver.solve_compiled`, compiled, called every sample by
-`ridelab.simulation.kernels.loop.plant_loop`): the unconstrained
+`ridelab.simulation.kernels.loop`): the unconstrained
 minimiser if it is feasible and violates no soft row (most samples); else Newton's method on the piecewise quadratic
 (the violated rows' penalties added, `V`) around a primal active-set method for the box (the bounds held, `W`), both
 warm-started from the previous sample's sets shifted by one step; the Cholesky factor of the smaller block (held or

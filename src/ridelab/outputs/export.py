@@ -1,7 +1,7 @@
 """Deployable controllers: a designed estimating controller as data (JSON, MATLAB .mat) and as dependency-free C99.
 
 The timing contract (docs/explanation/method.md#kalman-filter, the compiled kernel's,
-`ridelab.simulation.kernels.loop.plant_loop`), at every sample `t_k`:
+`ridelab.simulation.kernels.loop`), at every sample `t_k`:
 
 ```text
 sample   y[k] (NaN: a missing sample)

@@ -194,7 +194,7 @@ def plant_road(plant: NonlinearPlant, road: WheelInputs, dt: float) -> tuple[Arr
 
 @dataclass(frozen=True)
 class KernelPlant:
-    """A truth plant as the compiled kernel takes it (`ridelab.simulation.kernels.loop.plant_loop`), one realisation.
+    """A truth plant as the compiled kernel takes it (`ridelab.simulation.kernels.loop`), one realisation.
 
     Parameters
     ----------

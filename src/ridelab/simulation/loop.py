@@ -11,7 +11,7 @@ x[k+1] = Phi x[k] + Gu u[k] + e[k]
 ```
 
 and every controller of a run sees the same road and the same sensor noise.
-The loop itself is the compiled kernel `ridelab.simulation.kernels.loop.plant_loop` over
+The loop itself is the compiled kernel `ridelab.simulation.kernels.loop` over
 plain arrays (all exogenous terms precomputed), one realisation
 (`run_controller`) or a batch (`run_arrays` on
 `stack_realisations`, `linear_batch`), a chunk per core.
@@ -79,7 +79,7 @@ def linear_batch(
     Truth `s[k+1] = Phi s[k] + Gu u[k] + inc[k]`, sensors `y = Cs s + Ds_u u[k-1] + d[k]`,
     `u[k] = -K x(k|k)` from the filter `kf` started at `x(0|-1) = xp0`: with its steady gain, or
     the time-varying gains of `schedule` first (shared by every realisation: healthy sensors).
-    `ridelab.simulation.kernels.loop.plant_loop` with the batch axis innermost (last), no limits, no faults.
+    `ridelab.simulation.kernels.loop` with the batch axis innermost (last), no limits, no faults.
 
     Parameters
     ----------
@@ -139,7 +139,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
     """Run the loop over a batch (batch axis last), one chunk of realisations per core.
 
     The fixed recursion (`ridelab.simulation.kernels.linear.linear_steps`) runs where the loop is one from its first step,
-    else the general `ridelab.simulation.kernels.loop.plant_loop` and, from the step it becomes one, the fixed recursion. The
+    else the general `ridelab.simulation.kernels.loop` and, from the step it becomes one, the fixed recursion. The
     kernels release the GIL; each thread writes its own columns of `outputs`.
 
     Parameters
@@ -163,8 +163,9 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
     fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
     if not fixed:
-        from ridelab.simulation.kernels.loop import plant_loop
+        from ridelab.simulation.kernels.loop import LOOPS
 
+        kernel = LOOPS[feedback]  # (the loop compiled for this kind of feedback alone)
         callees = loop_callees(feedback, plant, inputs, ctrl, outputs)
     n_steps = inputs.r.shape[0]
     # the fixed recursion: the whole record (the law's schedule), or the general loop's steady tail (no schedule)
@@ -176,7 +177,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         if fixed:  # from t_0: the plant's and the filter's start, no force before t_0 (copies: updated in place)
             k, p, xp, u = 0, inputs.p0[:, lo:hi].copy(), ctrl.xp0[:, lo:hi].copy(), np.zeros((ctrl.K.shape[0], hi - lo))
         else:  # the general loop until it is the fixed recursion (if it ever is)
-            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs, *callees])
+            k, p, xp, u = run_compiled(kernel, [plant, inputs, ctrl, int(lo), int(hi), outputs, *callees])
         if k < n_steps:
             run_compiled(linear_steps, [int(k), *linear, outputs, int(lo), p, xp, u])
 
@@ -190,7 +191,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
 def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
                  outputs: PlantRecords) -> list[Any]:
-    """The parts `ridelab.simulation.kernels.loop.plant_loop` calls through pointers, for this loop: the QP's step,
+    """The parts `ridelab.simulation.kernels.loop` calls through pointers, for this loop: the QP's step,
     the filters' own recursions and the limits' substeps (`ridelab.compiled.Callee`s), each compiled apart from the
     loop and only for a loop that calls it (else an empty function of the same signature).
 
@@ -310,7 +311,7 @@ def simulate(
 ) -> dict[str, Trajectory]:
     """Simulate every controller on the same road and sensor noise (linear plant, healthy sensors).
 
-    The compiled kernel (`ridelab.simulation.kernels.loop.plant_loop`) on the exact ZOH
+    The compiled kernel (`ridelab.simulation.kernels.loop`) on the exact ZOH
     step of the linear truth, no limits, no gating.
 
     Parameters
@@ -439,7 +440,7 @@ def run_controller(
 ) -> tuple[Array, Array, Array, Array, Array]:
     """One controller on a kernel plant: `(p, F, x(k|k), rows used, event counts)`.
 
-    See `ridelab.simulation.kernels.loop.plant_loop` and `controller_arrays`.
+    See `ridelab.simulation.kernels.loop` and `controller_arrays`.
     """
     rec = controller_records(kp, c, noise, faults, start, gate, partial, ahead)
     return rec.Pst, rec.F_rec, rec.XF, rec.used, rec.counts

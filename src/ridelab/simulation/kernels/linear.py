@@ -18,7 +18,7 @@ feedback: `u[k] = -K (Mp p + Mr r[k])`; open loop `u = 0`.
 `linear_steps` runs it for a batch of realisations (batch axis innermost,
 one realisation is a batch of one: `linear_steps` from its first step, the state
 buffers made by the caller); the general kernel
-(`ridelab.simulation.kernels.loop.plant_loop`: limits, faults, gating, covariance
+(`ridelab.simulation.kernels.loop`: limits, faults, gating, covariance
 recursions) runs the same steps once its filters are steady.
 `ridelab.simulation.loop.run_batch` picks the kernel. (One compiled function
 and its few helpers: numba optimises every callee again inside each caller, so

@@ -1,7 +1,7 @@
 """The predictive law's step inside the compiled loop (numba): each realisation's QP at its fed back state, warm from
 its previous sample, and the solver's statistics.
 
-`ridelab.simulation.kernels.loop.plant_loop` takes this step as a first-class function (a function pointer of the
+`ridelab.simulation.kernels.loop` takes this step as a first-class function (a function pointer of the
 signature `signature`), not as a callee compiled into it: the solver (`ridelab.mpc.solver`) is compiled on its own,
 once, and only by a run with a predictive law (`kernel_step`); every other run passes `no_moves`, which is never
 called. (A callee would be compiled and optimised again inside the loop: about 13 of the loop's 38 s cold.)

@@ -1,5 +1,5 @@
 """The records the compiled loop kernels take (numba accepts named tuples of arrays and scalars as arguments):
-what a reader of `ridelab.simulation.kernels.loop.plant_loop` and `ridelab.simulation.kernels.linear.linear_steps`
+what a reader of `ridelab.simulation.kernels.loop` and `ridelab.simulation.kernels.linear.linear_steps`
 sees go in and out, by name. Shapes: `n` steps, `n_p` plant states, `nx` filter states, `ny` sensors, `n_f` forces, `n_c`
 corners, `m` substeps, `R` realisations (the batch axis, last).
 """
@@ -112,7 +112,7 @@ class MpcArrays(NamedTuple):
 
 
 class ControllerArrays(NamedTuple):
-    """A controller and its sensors' samples as `ridelab.simulation.kernels.loop.plant_loop` takes them.
+    """A controller and its sensors' samples as `ridelab.simulation.kernels.loop` takes them.
 
     Shared by a batch: the matrices, the filter and the flags. Per realisation (batch axis last): `d` (n, ny, R)
     additive sensor part [sensor units], `missing` (n, ny, R), `stuck_at` (ny, R) [step], `xp0` (nx, R).
@@ -155,7 +155,7 @@ class ControllerArrays(NamedTuple):
 
 
 class PlantRecords(NamedTuple):
-    """What `ridelab.simulation.kernels.loop.plant_loop` writes (a record of no steps, length 0 on its first axis, is skipped).
+    """What `ridelab.simulation.kernels.loop` writes (a record of no steps, length 0 on its first axis, is skipped).
 
     Parameters
     ----------
