@@ -11,8 +11,14 @@ import pytest
 
 SRC = Path(__file__).resolve().parents[1] / "src"
 PACKAGE = SRC / "ridelab"
-#: A module reads in one sitting: at most this many lines.
+#: A module reads in one sitting: at most this many lines ...
 MAX_LINES = 700
+#: ... unless it does one job that does not split by job (then at most `MAX_ONE_JOB` lines): its job.
+ONE_JOB = {
+    "ridelab.outputs.plots": "the figures: one function a figure, the only module that imports matplotlib",
+    "ridelab.cli": "the command line: one thin function a command",
+}
+MAX_ONE_JOB = 900
 
 
 def _module_name(path: Path) -> str:
@@ -99,8 +105,9 @@ def test_the_folders_are_the_loop() -> None:
 
 def test_every_module_reads_in_one_sitting() -> None:
     sizes = {_module_name(p): len(p.read_text(encoding="utf-8").splitlines()) for p in PACKAGE.rglob("*.py")}
-    long = {m: n for m, n in sizes.items() if n > MAX_LINES}
+    long = {m: n for m, n in sizes.items() if n > (MAX_ONE_JOB if m in ONE_JOB else MAX_LINES)}
     assert not long, long
+    assert all(sizes[m] > MAX_LINES for m in ONE_JOB)  # (an exception no longer needed is taken off the list)
 
 
 def test_only_the_plots_import_matplotlib() -> None:
