@@ -166,3 +166,17 @@ def test_a_first_call_runs_from_the_top(tmp_path: Path) -> None:
     assert set(res.metrics["controllers"]) == {"passive", "lqr"}
     with pytest.raises(AttributeError, match="no attribute 'nothing'"):
         _ = ridelab.nothing  # type: ignore[attr-defined]
+
+
+def test_the_readme_python_block_runs_from_the_top_and_prints_its_comment() -> None:
+    import contextlib
+    import io
+    import re
+
+    text = (SRC.parent / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"```python\n(.*?)```", text, re.S)
+    assert block is not None and "import ridelab\n" in block.group(1)
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        exec(compile(block.group(1), "README.md", "exec"), {})
+    assert out.getvalue().strip() == "-35.36"
