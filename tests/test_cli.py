@@ -446,7 +446,7 @@ def test_kernel_warmups_run_and_leave_the_run_kernels_loadable(plant: dict) -> N
 
     d = pipeline.design(parse_scenario({"plant": plant, "simulation": {"duration": 2.0, "discard": 0.5}}))
     names = pipeline.kernels_for(d)
-    assert ("estimated_loop" in names) == ("open_loop" in names) == ("limit_substeps" in names) == bool(plant)
+    assert ("plant_loop" in names) == ("limit_substeps" in names) == bool(plant)
     for part in pipeline.kernel_warmups(d):
         part()
     assert not compiled.load_cached(names)  # (none missing)

@@ -311,7 +311,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     from ridelab.control.kalman import gain_schedule
     from ridelab.models.statespace import stationary_covariance
     from ridelab.simulation.arrays import _KINDS, controller_arrays, linear_kernel_plant, stack_realisations
-    from ridelab.simulation.kernels.loop import LOOPS
+    from ridelab.simulation.kernels.loop import plant_loop
     from ridelab.simulation.kernels.records import PlantRecords
     from ridelab.simulation.loop import _fixed_recursion, loop_callees, run_batch
 
@@ -344,8 +344,8 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
         # recursion (it runs its NaN and gate checks each step; the samples are clean, so it must give the same)
         rec = PlantRecords(*general)
         unhealthy = c._replace(healthy=False)
-        k, *_ = run_compiled(LOOPS[feedback], [kp.arrays, inputs, unhealthy, 0, R, rec,
-                                               *loop_callees(feedback, kp.arrays, inputs, unhealthy, rec)])  # fmt: skip
+        k, *_ = run_compiled(plant_loop, [feedback, kp.arrays, inputs, unhealthy, 0, R, rec,
+                                          *loop_callees(feedback, kp.arrays, inputs, unhealthy, rec)])  # fmt: skip
         assert k == n
         for a, b in zip(fast, general, strict=True):
             scale = float(np.abs(b).max()) if b.size else 1.0

@@ -148,9 +148,7 @@ def _in_cache(kernel: Any, sig: Any, strict: bool = False) -> bool:
 #: `load_cached`.
 KERNELS = {
     "linear_steps": ("ridelab.simulation.kernels.linear", "linear_steps"),
-    "open_loop": ("ridelab.simulation.kernels.loop", "open_loop"),
-    "state_loop": ("ridelab.simulation.kernels.loop", "state_loop"),
-    "estimated_loop": ("ridelab.simulation.kernels.loop", "estimated_loop"),
+    "plant_loop": ("ridelab.simulation.kernels.loop", "plant_loop"),
     "predictive_moves": ("ridelab.simulation.kernels.predictive", "predictive_moves"),
     "no_moves": ("ridelab.simulation.kernels.predictive", "no_moves"),
     "own_filter": ("ridelab.simulation.kernels.covariance", "own_filter"),

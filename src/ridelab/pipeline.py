@@ -66,16 +66,12 @@ class RunResult:
         return first_index(s.dt, s.discard)
 
 
-#: The general loop compiled for each kind of feedback (`ridelab.compiled.KERNELS` keys).
-_LOOPS = {"none": "open_loop", "state": "state_loop", "estimate": "estimated_loop"}
-
-
 def kernels_for(d: Design) -> list[str]:
     """The compiled kernels (`ridelab.compiled.KERNELS`) a run of `d` calls: the road's, the fixed loop and
     the filter schedule (the Monte Carlo check's design-model filter) always; for a nonlinear plant, sensor faults,
-    a semi-active law, a time-varying filter or a constrained MPC, the general loop of each kind of feedback its
-    controllers use and what it calls by pointer — the QP's step, the filters' own recursions, the limits' substeps,
-    or their empty stand-ins (a guess on the safe side costs a load, not a result).
+    a semi-active law, a time-varying filter or a constrained MPC, the general loop and what it calls by pointer —
+    the QP's step, the filters' own recursions, the limits' substeps, or their empty stand-ins (a guess on the safe
+    side costs a load, not a result).
     """
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
@@ -93,7 +89,7 @@ def kernels_for(d: Design) -> list[str]:
         **{("own_filter" if c.feedback == "estimate" else "no_own_filter"): None for c in ctrls},
         ("limit_substeps" if limits else "no_substeps"): None,
     }
-    return [*names, *dict.fromkeys(_LOOPS[c.feedback] for c in ctrls), *callees]
+    return [*names, "plant_loop", *callees]
 
 
 def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
@@ -127,7 +123,7 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
     calls: dict[str, Callable[[], Any]] = {
         "road_pieces": lambda: wheel_roads(d, np.random.default_rng(0), n, 1),
         "linear_steps": lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals),
-        **{loop: on_plant([c for c in d.listed() if c.feedback == kind][:1]) for kind, loop in _LOOPS.items()},
+        "plant_loop": on_plant(d.listed()[:1]),
         "predictive_moves": on_plant(calling(lambda c: c.constrained)),
         "no_moves": on_plant(calling(lambda c: not c.constrained)),
         "own_filter": on_plant(calling(lambda c: c.feedback == "estimate")),

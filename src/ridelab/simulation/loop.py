@@ -163,9 +163,8 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
     fixed = _fixed_recursion(feedback, plant, inputs, ctrl)
     if not fixed:
-        from ridelab.simulation.kernels.loop import LOOPS
+        from ridelab.simulation.kernels.loop import plant_loop
 
-        kernel = LOOPS[feedback]  # (the loop compiled for this kind of feedback alone)
         callees = loop_callees(feedback, plant, inputs, ctrl, outputs)
     n_steps = inputs.r.shape[0]
     # the fixed recursion: the whole record (the law's schedule), or the general loop's steady tail (no schedule)
@@ -177,7 +176,7 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         if fixed:  # from t_0: the plant's and the filter's start, no force before t_0 (copies: updated in place)
             k, p, xp, u = 0, inputs.p0[:, lo:hi].copy(), ctrl.xp0[:, lo:hi].copy(), np.zeros((ctrl.K.shape[0], hi - lo))
         else:  # the general loop until it is the fixed recursion (if it ever is)
-            k, p, xp, u = run_compiled(kernel, [plant, inputs, ctrl, int(lo), int(hi), outputs, *callees])
+            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs, *callees])
         if k < n_steps:
             run_compiled(linear_steps, [int(k), *linear, outputs, int(lo), p, xp, u])
 
