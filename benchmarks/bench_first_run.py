@@ -31,6 +31,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CASES = {"paper scenario": None, "limits, faults, MPC": ROOT / "benchmarks" / "data" / "first_run_limits_faults_mpc.toml"}
 TARGET_RATIO = 2.0
 TARGET_COMPILE_S = 10.0
+ROAD = ("road_pieces", "road_assemble", "ar1")
 
 
 def timed(argv: list[str], cwd: Path, env: dict[str, str]) -> float:
@@ -46,12 +47,12 @@ def kernel_names(py: Path, scenario: Path) -> list[str]:
     return list(json.loads(out.strip().splitlines()[-1]))
 
 
-def cold_compile(py: Path, scenario: Path, name: str, work: Path) -> float:
+def cold_compile(py: Path, scenario: Path, names: list[str], work: Path) -> float:
     """Seconds of one kernel's warm-up alone, in a fresh process with an empty numba cache."""
     code = (
         "import time, ridelab; from ridelab import pipeline\n"
         f"d = pipeline.design(ridelab.load_scenario({str(scenario)!r}))\n"
-        f"parts = pipeline.kernel_warmups(d, [{name!r}])\n"
+        f"parts = pipeline.kernel_warmups(d, {names!r})\n"
         "t0 = time.perf_counter()\n"
         "for part in parts: part()\n"
         "print(time.perf_counter() - t0)\n"
@@ -78,10 +79,14 @@ def main() -> None:
         if not args.skip_kernels:
             print(f"each kernel's cold compile, alone (target <= {TARGET_COMPILE_S:g} s):")
             worst = 0.0
-            for name in kernel_names(py, mpc_case):
-                t = cold_compile(py, mpc_case, name, work)
+            names = kernel_names(py, mpc_case)
+            # (the road's two kernels are one warm-up: the second needs the first's pieces)
+            groups = [[n for n in names if n in ROAD]] + [[n] for n in names if n not in ROAD]
+            for group in (g for g in groups if g):
+                name = " + ".join(group)
+                t = cold_compile(py, mpc_case, group, work)
                 worst = max(worst, t)
-                print(f"  {name:18s} {t:6.1f} s  {'ok' if t <= TARGET_COMPILE_S else 'OVER'}")
+                print(f"  {name:32s} {t:6.1f} s  {'ok' if t <= TARGET_COMPILE_S else 'OVER'}")
             print(f"  worst {worst:.1f} s: target {'met' if worst <= TARGET_COMPILE_S else 'NOT met'}\n")
         ridelab = venv / "bin" / "ridelab"
         for case, scenario in CASES.items():
