@@ -129,8 +129,8 @@ def announce() -> None:
     """Say once per process (and its forked workers) that the compiled kernels are being compiled."""
     if not _ANNOUNCED:
         _ANNOUNCED.append(True)
-        sys.stderr.write("ridelab: compiling the simulation kernels (once: ~10 s, up to a minute with limits, faults "
-                         "or MPC; then loaded from cache)\n")
+        sys.stderr.write("ridelab: compiling the simulation kernels (once: ~10 s; 30-40 s with limits, faults or MPC; "
+                         "then loaded from cache)\n")
 
 
 def _in_cache(kernel: Any, sig: Any, strict: bool = False) -> bool:
