@@ -86,7 +86,8 @@ def kernels_for(d: Design) -> list[str]:
     limits = bool(np.isfinite(plant.travel_limit) or plant.lift_off)
     callees = {
         **{("predictive_moves" if c.constrained else "no_moves"): None for c in ctrls},
-        **{("own_filter" if c.feedback == "estimate" else "no_own_filter"): None for c in ctrls},
+        **{k: None for c in ctrls
+           for k in (("own_update", "own_predict") if c.feedback == "estimate" else ("no_own_filter",))},
         ("limit_substeps" if limits else "no_substeps"): None,
     }
     return [*names, "plant_loop", *callees]
@@ -126,7 +127,8 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
         "plant_loop": on_plant(d.listed()[:1]),
         "predictive_moves": on_plant(calling(lambda c: c.constrained)),
         "no_moves": on_plant(calling(lambda c: not c.constrained)),
-        "own_filter": on_plant(calling(lambda c: c.feedback == "estimate")),
+        "own_update": on_plant(calling(lambda c: c.feedback == "estimate")),
+        "own_predict": on_plant(calling(lambda c: c.feedback == "estimate")),
         "no_own_filter": on_plant(calling(lambda c: c.feedback != "estimate")),
         "limit_substeps": on_plant(d.listed()[:1]),
         "no_substeps": on_plant(d.listed()[:1]),

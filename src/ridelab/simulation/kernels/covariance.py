@@ -299,13 +299,14 @@ def _set_lane(P: Array, b: int, M: Array) -> None:  # pragma: no cover - compile
             P[i, j, b] = M[i, j]
 
 
-#: The stages of `own_filter`.
+#: The stages of `own_update` (and `own_predict`'s).
 CROSS, UPDATE, REPAIR, PREDICT = 0, 1, 2, 3
 
 
 @njit(cache=True)
-def own_filter(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) -> None:  # pragma: no cover - compiled
-    """One stage of the filters' own covariance recursions, every lane side by side (the loop passes it by pointer).
+def own_update(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) -> None:  # pragma: no cover - compiled
+    """One stage of the filters' own covariance update, every lane side by side (the loop passes it by pointer; the
+    prediction is `own_predict`, compiled apart: each compiles in a few seconds).
 
     `mats`: `(Cy, Ad, Qd, P_ss)`; `bufs`: the loop's buffers `(Pp, Pf, HT, S, Rv_diag, dx, work, Lc, jit, inv, ok, T,
     U, dev)`.
@@ -313,10 +314,10 @@ def own_filter(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) 
     `CROSS`: `HT = (Pp Cy')'` and the innovation variances `S` (ny, R) of the priors `Pp` (nx, nx, R);
     `UPDATE`: the sequential Joseph-form update with the rows `use` (ny, R) and innovations `nu` into `Pf` and the
     state correction `dx` (nx, R), then the positive-definiteness check of `Pf` into `ok` (R,); `REPAIR`: lane `b`'s
-    `Pf` made positive definite; `PREDICT`: `Pp = Ad Pf Ad' + Qd` and each lane's distance `dev` (R,) from `P_ss`.
+    `Pf` made positive definite.
     """
-    Cy, Ad, Qd, P_ss = mats
-    Pp, Pf, HT, S, Rv_diag, dx, work, Lc, jit, inv, ok, T, U, dev = bufs
+    Cy = mats[0]
+    Pp, Pf, HT, S, Rv_diag, dx, work, Lc, jit, inv, ok = bufs[:11]
     if stage == CROSS:
         _cross_lanes(Pp, Cy, Rv_diag, HT, S)
     elif stage == UPDATE:
@@ -324,17 +325,28 @@ def own_filter(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) 
         _definite_lanes(Pf, Lc, jit, inv, ok)
     elif stage == REPAIR:
         _clip_lane(Pf, b)
-    else:
-        _predict_lanes(Ad, Pf, Qd, T, U, Pp, P_ss, dev)
+
+
+@njit(cache=True)
+def own_predict(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) -> None:  # pragma: no cover - compiled
+    """The filters' own covariance prediction, every lane side by side (`PREDICT`; the arguments as `own_update`'s):
+    `Pp = Ad Pf Ad' + Qd` and each lane's distance `dev` (R,) from `P_ss`.
+    """
+    _Cy, Ad, Qd, P_ss = mats
+    Pp, Pf = bufs[0], bufs[1]
+    T, U, dev = bufs[11], bufs[12], bufs[13]
+    _predict_lanes(Ad, Pf, Qd, T, U, Pp, P_ss, dev)
 
 
 @njit(cache=True)
 def no_own_filter(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) -> None:  # pragma: no cover - compiled
-    """The recursions of a loop without a filter (never called: only an estimating loop has its own recursions)."""
+    """The recursions of a loop without a filter (never called: only an estimating loop has its own recursions; it
+    stands for `own_update` and `own_predict`)."""
 
 
 def own_signature(ctrl: ControllerArrays) -> Any:
-    """The numba signature of `own_filter` for the loop's arrays (its own buffers: C-contiguous float64 and bool)."""
+    """The numba signature of `own_update` and `own_predict` for the loop's arrays (its own buffers: C-contiguous
+    float64 and bool)."""
     f3, f2, f1 = types.float64[:, :, ::1], types.float64[:, ::1], types.float64[::1]
     work = types.Tuple((f2, f2, f2, f1, f1, f1))
     mats = types.Tuple((typeof(ctrl.Cy), typeof(ctrl.Ad), typeof(ctrl.Qd), typeof(ctrl.P_ss)))
@@ -342,7 +354,8 @@ def own_signature(ctrl: ControllerArrays) -> Any:
     return types.void(types.int64, types.int64, mats, bufs, types.boolean[:, ::1], f2)
 
 
-def kernel_own(ctrl: ControllerArrays, estimating: bool) -> tuple[Any, Any]:
-    """The recursions to pass to the loop and their signature: `own_filter` for an estimating loop, else
-    `no_own_filter`."""
-    return (own_filter if estimating else no_own_filter), own_signature(ctrl)
+def kernel_own(ctrl: ControllerArrays, estimating: bool) -> tuple[tuple[Any, Any], tuple[Any, Any]]:
+    """The update and the prediction to pass to the loop, each with its signature: `own_update` and `own_predict`
+    for an estimating loop, else `no_own_filter` for both."""
+    sig = own_signature(ctrl)
+    return ((own_update, sig), (own_predict, sig)) if estimating else ((no_own_filter, sig), (no_own_filter, sig))

@@ -87,7 +87,7 @@ STEADY, SCHEDULED, OWN = 0, 1, 2
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords,
-    predictive: Any, own: Any, substeps_of: Any,
+    predictive: Any, own: Any, own_next: Any, substeps_of: Any,
 ) -> tuple[int, Array, Array, Array]:  # pragma: no cover - compiled
     """`R` realisations of the loop at once, the batch axis innermost; the records (`ridelab.simulation.kernels.records`)
     as `ridelab.simulation.loop.run_controller` builds them (one realisation: `R = 1`).
@@ -122,10 +122,11 @@ def plant_loop(
     bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); `NU` (n_steps, ny, R)
     innovations `y - Cy x(k|k-1) - Dy F` (0 where a row is missing).
 
-    Three parts are compiled apart and passed in as function pointers (so that each compiles on its own, and only
-    for a run that needs it): `predictive`, the QP's step (`ridelab.simulation.kernels.predictive`); `own`, the
-    filters' own covariance recursions (`ridelab.simulation.kernels.covariance.own_filter`); `substeps_of`, the
-    ETD2 substeps of a step where a limit is active (`ridelab.simulation.kernels.limits.limit_substeps`).
+    Four parts are compiled apart and passed in as function pointers (so that each compiles on its own, and only
+    for a run that needs it): `predictive`, the QP's step (`ridelab.simulation.kernels.predictive`); `own` and
+    `own_next`, the filters' own covariance update and prediction (`ridelab.simulation.kernels.covariance`);
+    `substeps_of`, the ETD2 substeps of a step where a limit is active
+    (`ridelab.simulation.kernels.limits.limit_substeps`).
     """
     (_E, G1u, _G1n, _G2n, E_full, G1u_full, _substeps, force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k,
      kt, static_load, lift_off) = plant
@@ -397,7 +398,7 @@ def plant_loop(
             _gemv(Bd, u_c if commanded else F_avg, xp, True)
             # Pp = Ad Pf Ad' + Qd, side by side; a realisation back at the fixed point returns to the steady gain
             if _any_in(mode, OWN):
-                own(PREDICT, 0, mats, bufs, use, nu_k)
+                own_next(PREDICT, 0, mats, bufs, use, nu_k)
                 for b in range(R):
                     if mode[b] == OWN and ny > 0 and dev[b] <= tol_back:
                         mode[b] = STEADY
