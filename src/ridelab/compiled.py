@@ -151,6 +151,8 @@ KERNELS = {
     "plant_loop": ("ridelab.simulation.kernels.loop", "plant_loop"),
     "predictive_moves": ("ridelab.simulation.kernels.predictive", "predictive_moves"),
     "no_moves": ("ridelab.simulation.kernels.predictive", "no_moves"),
+    "solve_compiled": ("ridelab.mpc.solver", "solve_compiled"),
+    "no_solve": ("ridelab.simulation.kernels.predictive", "no_solve"),
     "own_update": ("ridelab.simulation.kernels.covariance", "own_update"),
     "own_predict": ("ridelab.simulation.kernels.covariance", "own_predict"),
     "no_own_filter": ("ridelab.simulation.kernels.covariance", "no_own_filter"),

@@ -85,7 +85,8 @@ def kernels_for(d: Design) -> list[str]:
     plant = truth_plant(d)
     limits = bool(np.isfinite(plant.travel_limit) or plant.lift_off)
     callees = {
-        **{("predictive_moves" if c.constrained else "no_moves"): None for c in ctrls},
+        **{k: None for c in ctrls
+           for k in (("predictive_moves", "solve_compiled") if c.constrained else ("no_moves", "no_solve"))},
         **{k: None for c in ctrls
            for k in (("own_update", "own_predict") if c.feedback == "estimate" else ("no_own_filter",))},
         ("limit_substeps" if limits else "no_substeps"): None,
@@ -127,6 +128,8 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
         "plant_loop": on_plant(d.listed()[:1]),
         "predictive_moves": on_plant(calling(lambda c: c.constrained)),
         "no_moves": on_plant(calling(lambda c: not c.constrained)),
+        "solve_compiled": on_plant(calling(lambda c: c.constrained)),
+        "no_solve": on_plant(calling(lambda c: not c.constrained)),
         "own_update": on_plant(calling(lambda c: c.feedback == "estimate")),
         "own_predict": on_plant(calling(lambda c: c.feedback == "estimate")),
         "no_own_filter": on_plant(calling(lambda c: c.feedback != "estimate")),

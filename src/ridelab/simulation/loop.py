@@ -190,8 +190,8 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
 
 def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
                  outputs: PlantRecords) -> list[Any]:
-    """The parts `ridelab.simulation.kernels.loop` calls through pointers, for this loop: the QP's step, the filters'
-    own covariance update and prediction and the limits' substeps (`ridelab.compiled.Callee`s), each compiled apart
+    """The parts `ridelab.simulation.kernels.loop` calls through pointers, for this loop: the QP's step and its solver, the
+    filters' own covariance update and prediction and the limits' substeps (`ridelab.compiled.Callee`s), each compiled apart
     from the loop and only for a loop that calls it (else an empty function of the same signature).
 
     Parameters
@@ -210,15 +210,15 @@ def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: C
     Returns
     -------
     list of Callee
-        The loop's last four arguments.
+        The loop's last five arguments.
     """
     from ridelab.compiled import Callee
     from ridelab.simulation.kernels.covariance import kernel_own
     from ridelab.simulation.kernels.limits import kernel_substeps
-    from ridelab.simulation.kernels.predictive import kernel_step
+    from ridelab.simulation.kernels.predictive import kernel_solver, kernel_step
 
     update, predict = kernel_own(ctrl, feedback == ESTIMATED)
-    return [Callee(*kernel_step(ctrl.mpc, outputs.qp)), Callee(*update), Callee(*predict),
+    return [Callee(*kernel_step(ctrl.mpc, outputs.qp)), Callee(*kernel_solver(ctrl.mpc)), Callee(*update), Callee(*predict),
             Callee(*kernel_substeps(plant, inputs, outputs.counts))]  # fmt: skip
 
 

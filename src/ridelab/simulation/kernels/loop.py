@@ -87,7 +87,7 @@ STEADY, SCHEDULED, OWN = 0, 1, 2
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords,
-    predictive: Any, own: Any, own_next: Any, substeps_of: Any,
+    predictive: Any, solver: Any, own: Any, own_next: Any, substeps_of: Any,
 ) -> tuple[int, Array, Array, Array]:  # pragma: no cover - compiled
     """`R` realisations of the loop at once, the batch axis innermost; the records (`ridelab.simulation.kernels.records`)
     as `ridelab.simulation.loop.run_controller` builds them (one realisation: `R = 1`).
@@ -122,8 +122,9 @@ def plant_loop(
     bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); `NU` (n_steps, ny, R)
     innovations `y - Cy x(k|k-1) - Dy F` (0 where a row is missing).
 
-    Four parts are compiled apart and passed in as function pointers (so that each compiles on its own, and only
-    for a run that needs it): `predictive`, the QP's step (`ridelab.simulation.kernels.predictive`); `own` and
+    Five parts are compiled apart and passed in as function pointers (so that each compiles on its own, and only
+    for a run that needs it): `predictive`, the QP's step (`ridelab.simulation.kernels.predictive`), which calls
+    `solver` (`ridelab.mpc.solver.solve_compiled`); `own` and
     `own_next`, the filters' own covariance update and prediction (`ridelab.simulation.kernels.covariance`);
     `substeps_of`, the ETD2 substeps of a step where a limit is active
     (`ridelab.simulation.kernels.limits.limit_substeps`).
@@ -355,7 +356,7 @@ def plant_loop(
                 _put(XF, k, o, xf)
             _gemv(neg_K, xf, u_cmd, False)
             if qp.on:
-                predictive(qp, xf, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
+                predictive(qp, xf, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp, solver)
         elif feedback == FULL_STATE:
             _gemv(Mp, p, des, False)
             for i in range(nr):
@@ -364,7 +365,7 @@ def plant_loop(
             _gemv(Mr, rk_b, des, True)
             _gemv(neg_K, des, u_cmd, False)
             if qp.on:
-                predictive(qp, des, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp)
+                predictive(qp, des, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp, solver)
             if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
                 _gemv(Vrel, des, v_rel, False)
                 for i in range(n_f):

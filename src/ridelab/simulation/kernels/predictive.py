@@ -23,19 +23,20 @@ __all__: list[str] = []  # internal: no public names (see the API reference)
 @njit(cache=True)
 def predictive_moves(
     qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
-    stats: Array, o: int, w_count: float, rec: bool,
+    stats: Array, o: int, w_count: float, rec: bool, solve: Any,
 ) -> None:  # pragma: no cover - compiled
     """The predictive law's first moves `u_cmd` (n_f, R) at the fed back states `X` (nx, R): each realisation's QP
-    (`ridelab.mpc.solver.solve_compiled`, warm from its previous sample), its statistics into `stats` (QP_ROWS).
+    (`solve`: `ridelab.mpc.solver.solve_compiled` by pointer, warm from its previous sample), its statistics into
+    `stats` (QP_ROWS).
     """
     n_f = u_cmd.shape[0]
     for b in range(u_cmd.shape[1]):
         for i in range(xq.shape[0]):
             xq[i] = X[i, b]
         z = Zq[b]
-        inner, outer, ok, act = solve_compiled(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi,
-                                               qp.rho, qp.reach, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm,
-                                               work)  # fmt: skip
+        inner, outer, ok, act = solve(qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi,
+                                      qp.rho, qp.reach, xq, z, Wq[b], Vq[b], n_f, qp.rows_per_step, warm,
+                                      work)  # fmt: skip
         for i in range(n_f):
             u_cmd[i, b] = z[i]
         if rec and outer > 0:  # (the QP ran: not the unconstrained shortcut)
@@ -52,7 +53,7 @@ def predictive_moves(
 @njit(cache=True)
 def no_moves(
     qp: MpcArrays, X: Array, Zq: Array, Wq: Array, Vq: Array, xq: Array, gq: Array, work: Any, u_cmd: Array, warm: bool,
-    stats: Array, o: int, w_count: float, rec: bool,
+    stats: Array, o: int, w_count: float, rec: bool, solve: Any,
 ) -> None:  # pragma: no cover - compiled
     """The step of a loop without a predictive law (never called: the loop calls its step only when `qp.on`)."""
 
@@ -63,7 +64,33 @@ def signature(qp: MpcArrays, stats: Array) -> Any:
     f2, f1, i2 = types.float64[:, ::1], types.float64[::1], types.int8[:, ::1]
     work = typeof(solver_work.py_func(1, 1))
     return types.void(typeof(qp), f2, f2, i2, i2, f1, f1, work, f2, types.boolean, typeof(stats), types.int64,
-                      types.float64, types.boolean)
+                      types.float64, types.boolean, types.FunctionType(solver_signature(qp)))
+
+
+def solver_signature(qp: MpcArrays) -> Any:
+    """The numba signature of the solver (`ridelab.mpc.solver.solve_compiled`) as the step calls it: the QP's arrays,
+    the state, the moves and the working sets (C-contiguous rows of the loop's buffers), the solver's work tuple."""
+    f1, i1 = types.float64[::1], types.int8[::1]
+    mats = [typeof(a) for a in (qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi, qp.rho, qp.reach)]
+    work = typeof(solver_work.py_func(1, 1))
+    out = types.Tuple((types.int64, types.int64, types.boolean, types.boolean))
+    return out(*mats, f1, f1, i1, i1, types.int64, typeof(qp.rows_per_step), types.boolean, work)
+
+
+@njit(cache=True)
+def no_solve(
+    H: Array, Hinv: Array, F: Array, G: Array, lo: Array, hi: Array, A_s: Array, B_s: Array, c_lo: Array, c_hi: Array,
+    rho: Array, reach: Array, x: Array, z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool,
+    work: Any,
+) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
+    """The solver of a loop without a predictive law (never called)."""
+    return 0, 0, True, False
+
+
+def kernel_solver(qp: MpcArrays) -> tuple[Any, Any]:
+    """The solver to pass to the loop (which hands it to the step) and its signature: `solve_compiled` for a
+    predictive law (`qp.on`), else `no_solve`."""
+    return (solve_compiled if qp.on else no_solve), solver_signature(qp)
 
 
 def kernel_step(qp: MpcArrays, stats: Array) -> tuple[Any, Any]:
