@@ -313,7 +313,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
     from ridelab.simulation.arrays import _KINDS, controller_arrays, linear_kernel_plant, stack_realisations
     from ridelab.simulation.kernels.loop import plant_loop
     from ridelab.simulation.kernels.records import PlantRecords
-    from ridelab.simulation.loop import _fixed_recursion, loop_callees, run_batch
+    from ridelab.simulation.loop import _fixed_recursion, loop_callees, run_batch, solver_buffers
 
     d = paper_design
     n = 1200
@@ -345,6 +345,7 @@ def test_fixed_recursion_kernel_equals_the_general_kernel(paper_design: Design, 
         rec = PlantRecords(*general)
         unhealthy = c._replace(healthy=False)
         k, *_ = run_compiled(plant_loop, [feedback, kp.arrays, inputs, unhealthy, 0, R, rec,
+                                          solver_buffers(unhealthy),
                                           *loop_callees(feedback, kp.arrays, inputs, unhealthy, rec)])  # fmt: skip
         assert k == n
         for a, b in zip(fast, general, strict=True):

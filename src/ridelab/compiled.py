@@ -153,6 +153,8 @@ KERNELS = {
     "no_moves": ("ridelab.simulation.kernels.predictive", "no_moves"),
     "solve_compiled": ("ridelab.mpc.solver", "solve_compiled"),
     "no_solve": ("ridelab.simulation.kernels.predictive", "no_solve"),
+    "estimate_update": ("ridelab.simulation.kernels.estimate", "estimate_update"),
+    "no_estimate": ("ridelab.simulation.kernels.estimate", "no_estimate"),
     "own_update": ("ridelab.simulation.kernels.covariance", "own_update"),
     "own_predict": ("ridelab.simulation.kernels.covariance", "own_predict"),
     "no_own_filter": ("ridelab.simulation.kernels.covariance", "no_own_filter"),

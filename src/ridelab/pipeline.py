@@ -88,7 +88,8 @@ def kernels_for(d: Design) -> list[str]:
         **{k: None for c in ctrls
            for k in (("predictive_moves", "solve_compiled") if c.constrained else ("no_moves", "no_solve"))},
         **{k: None for c in ctrls
-           for k in (("own_update", "own_predict") if c.feedback == "estimate" else ("no_own_filter",))},
+           for k in (("estimate_update", "own_update", "own_predict") if c.feedback == "estimate"
+                     else ("no_estimate", "no_own_filter"))},
         ("limit_substeps" if limits else "no_substeps"): None,
     }
     return [*names, "plant_loop", *callees]
@@ -130,6 +131,8 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
         "no_moves": on_plant(calling(lambda c: not c.constrained)),
         "solve_compiled": on_plant(calling(lambda c: c.constrained)),
         "no_solve": on_plant(calling(lambda c: not c.constrained)),
+        "estimate_update": on_plant(calling(lambda c: c.feedback == "estimate")),
+        "no_estimate": on_plant(calling(lambda c: c.feedback != "estimate")),
         "own_update": on_plant(calling(lambda c: c.feedback == "estimate")),
         "own_predict": on_plant(calling(lambda c: c.feedback == "estimate")),
         "no_own_filter": on_plant(calling(lambda c: c.feedback != "estimate")),

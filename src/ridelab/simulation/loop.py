@@ -176,7 +176,8 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         if fixed:  # from t_0: the plant's and the filter's start, no force before t_0 (copies: updated in place)
             k, p, xp, u = 0, inputs.p0[:, lo:hi].copy(), ctrl.xp0[:, lo:hi].copy(), np.zeros((ctrl.K.shape[0], hi - lo))
         else:  # the general loop until it is the fixed recursion (if it ever is)
-            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs, *callees])
+            k, p, xp, u = run_compiled(plant_loop, [feedback, plant, inputs, ctrl, int(lo), int(hi), outputs,
+                                                    solver_buffers(ctrl), *callees])  # fmt: skip
         if k < n_steps:
             run_compiled(linear_steps, [int(k), *linear, outputs, int(lo), p, xp, u])
 
@@ -188,11 +189,31 @@ def run_batch(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: Cont
         list(pool.map(lambda ab: chunk(*ab), pairs))
 
 
+def solver_buffers(ctrl: ControllerArrays) -> tuple[Array, ...]:
+    """The QP solver's work buffers for one call of the general loop (each thread its own): numpy arrays as
+    `ridelab.mpc.solver.solver_work` makes them.
+
+    Parameters
+    ----------
+    ctrl : ControllerArrays
+        The controller's arrays (its QP's sizes; an empty QP: empty buffers).
+
+    Returns
+    -------
+    tuple of array
+        The buffers, as `ridelab.mpc.solver.solve_compiled` takes them.
+    """
+    from ridelab.mpc.solver import solver_work
+
+    return tuple(solver_work.py_func(ctrl.mpc.lo.shape[0], ctrl.mpc.c_lo.shape[0]))
+
+
 def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,
                  outputs: PlantRecords) -> list[Any]:
-    """The parts `ridelab.simulation.kernels.loop` calls through pointers, for this loop: the QP's step and its solver, the
-    filters' own covariance update and prediction and the limits' substeps (`ridelab.compiled.Callee`s), each compiled apart
-    from the loop and only for a loop that calls it (else an empty function of the same signature).
+    """The parts `ridelab.simulation.kernels.loop` calls through pointers, for this loop: the QP's step and its
+    solver, the filters' step (sensors, gate, update), their own covariance update and prediction, and the limits'
+    substeps (`ridelab.compiled.Callee`s), each compiled apart from the loop and only for a loop that calls it (else
+    an empty function of the same signature).
 
     Parameters
     ----------
@@ -210,15 +231,19 @@ def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: C
     Returns
     -------
     list of Callee
-        The loop's last five arguments.
+        The loop's last six arguments.
     """
     from ridelab.compiled import Callee
     from ridelab.simulation.kernels.covariance import kernel_own
+    from ridelab.simulation.kernels.estimate import kernel_estimate
     from ridelab.simulation.kernels.limits import kernel_substeps
     from ridelab.simulation.kernels.predictive import kernel_solver, kernel_step
 
-    update, predict = kernel_own(ctrl, feedback == ESTIMATED)
-    return [Callee(*kernel_step(ctrl.mpc, outputs.qp)), Callee(*kernel_solver(ctrl.mpc)), Callee(*update), Callee(*predict),
+    estimating = feedback == ESTIMATED
+    update, predict = kernel_own(ctrl, estimating)
+    estimate = kernel_estimate(plant, inputs, ctrl, outputs.counts, estimating)
+    return [Callee(*kernel_step(ctrl.mpc, outputs.qp)), Callee(*kernel_solver(ctrl.mpc)), Callee(*estimate),
+            Callee(*update), Callee(*predict),
             Callee(*kernel_substeps(plant, inputs, outputs.counts))]  # fmt: skip
 
 

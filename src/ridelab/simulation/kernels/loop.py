@@ -30,10 +30,8 @@ import numpy as np
 from numba import njit
 
 from ridelab.models.statespace import Array
-from ridelab.mpc.solver import solver_work
-from ridelab.simulation.kernels.covariance import CROSS, PREDICT, REPAIR, UPDATE, _set_lane
-from ridelab.simulation.kernels.limits import _nl_from
-from ridelab.simulation.kernels.ops import _col, _combined, _fill, _gemv, _put
+from ridelab.simulation.kernels.covariance import PREDICT, _set_lane
+from ridelab.simulation.kernels.ops import _combined, _fill, _gemv, _put
 from ridelab.simulation.kernels.records import ControllerArrays, PlantArrays, PlantInputs, PlantRecords
 
 __all__: list[str] = []  # internal: no public names (see the API reference)
@@ -62,14 +60,12 @@ def _any_other(mode: Array, which: int) -> bool:  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _max_abs_diff(A: Array, B: Array, diff: bool) -> float:  # pragma: no cover - compiled
-    """`max |A - B|` (`diff`), or `max |A|`, over 2-D `A` (array expressions compile numba's ufunc
-    machinery: seconds).
-    """
+def _max_abs_diff(A: Array, B: Array) -> float:  # pragma: no cover - compiled
+    """`max |A - B|` over 2-D `A` and `B` (array expressions compile numba's ufunc machinery: seconds)."""
     v = 0.0
     for i in range(A.shape[0]):
         for j in range(A.shape[1]):
-            x = abs(A[i, j] - B[i, j]) if diff else abs(A[i, j])
+            x = abs(A[i, j] - B[i, j])
             if x > v:
                 v = x
     return v
@@ -87,7 +83,7 @@ STEADY, SCHEDULED, OWN = 0, 1, 2
 @njit(cache=True, nogil=True)
 def plant_loop(
     feedback: int, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, b_lo: int, b_hi: int, rec: PlantRecords,
-    predictive: Any, solver: Any, own: Any, own_next: Any, substeps_of: Any,
+    q_work: Any, predictive: Any, solver: Any, estimate: Any, own: Any, own_next: Any, substeps_of: Any,
 ) -> tuple[int, Array, Array, Array]:  # pragma: no cover - compiled
     """`R` realisations of the loop at once, the batch axis innermost; the records (`ridelab.simulation.kernels.records`)
     as `ridelab.simulation.loop.run_controller` builds them (one realisation: `R = 1`).
@@ -122,18 +118,19 @@ def plant_loop(
     bump-stop contacts, lift-offs and airborne substep fractions (see simulate_plant); `NU` (n_steps, ny, R)
     innovations `y - Cy x(k|k-1) - Dy F` (0 where a row is missing).
 
-    Five parts are compiled apart and passed in as function pointers (so that each compiles on its own, and only
-    for a run that needs it): `predictive`, the QP's step (`ridelab.simulation.kernels.predictive`), which calls
-    `solver` (`ridelab.mpc.solver.solve_compiled`); `own` and
-    `own_next`, the filters' own covariance update and prediction (`ridelab.simulation.kernels.covariance`);
-    `substeps_of`, the ETD2 substeps of a step where a limit is active
-    (`ridelab.simulation.kernels.limits.limit_substeps`).
+    `q_work` is the QP solver's work tuple (`ridelab.mpc.solver.solver_work`, this call's own). Six parts are
+    compiled apart and passed in as function pointers (so that each compiles on its own, and only for a run that
+    needs it): `predictive`, the QP's step (`ridelab.simulation.kernels.predictive`), which calls `solver`
+    (`ridelab.mpc.solver.solve_compiled`); `estimate`, the filters' sensors, gating and update
+    (`ridelab.simulation.kernels.estimate.estimate_update`), which calls `own` and `own_next`, the filters' own
+    covariance update and prediction (`ridelab.simulation.kernels.covariance`); `substeps_of`, the ETD2 substeps of
+    a step where a limit is active (`ridelab.simulation.kernels.limits.limit_substeps`).
     """
-    (_E, G1u, _G1n, _G2n, E_full, G1u_full, _substeps, force_limit, lag, lag_gamma, Mnl, travel_limit, bump_k,
-     kt, static_load, lift_off) = plant
+    (_E, G1u, _G1n, _G2n, E_full, G1u_full, _substeps, force_limit, lag, lag_gamma, Mnl, travel_limit, _bump_k,
+     kt, _static_load, lift_off) = plant
     p0, r, _r0s, _r1s, _inc_sub, inc_full = inp
-    (K, Mp, Mr, Cs, Ds_u, Ds_nl, d, missing, stuck_at, Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, L_ss, _Pf_ss,
-     S_ss_diag, steady0, L_sched, Pp_sched, xp0, gate, partial, commanded, count_from, healthy, Vrel, c_lo,
+    (K, Mp, Mr, _Cs, _Ds_u, _Ds_nl, _d, _missing, _stuck_at, Ad, Bd, Cy, Dy, Qd, Rv, P0, P_ss, _L_ss, _Pf_ss,
+     _S_ss_diag, steady0, L_sched, Pp_sched, xp0, gate, _partial, commanded, count_from, healthy, Vrel, c_lo,
      c_hi, semi, qp) = ctrl
     Pst, F_rec, XF, used, counts, NU, qp_rec = rec
     # (signs folded into the matrices: every product is out (+)= A X)
@@ -191,7 +188,7 @@ def plant_loop(
         Rv_diag[j] = Rv[j, j]
     # the steady filter (DARE fixed point: L_ss, Pf_ss, S_ss_diag and whether the prior is at it, steady0, come
     # taken from the KalmanDesign: ridelab.simulation.arrays.steady_filter; linear algebra here would cost the compile seconds)
-    tol_back = 1e-9 * _max_abs_diff(P_ss, np.zeros((1, 1)), False) if ny > 0 else 0.0
+    tol_back = 1e-9 * _max_abs_diff(P_ss, np.zeros(P_ss.shape)) if ny > 0 else 0.0  # (1e-9 max|P_ss|)
     n_s = L_sched.shape[0]
     mode0 = STEADY if steady0 else (SCHEDULED if n_s > 0 else OWN)
     mode = np.full(R, mode0, dtype=np.int64)
@@ -216,6 +213,7 @@ def plant_loop(
     pd_ok = np.ones(R, dtype=np.bool_)
     mats = (Cy, Ad, Qd, P_ss)
     bufs = (Pp_own, Pf_own, HT_own, S_own, Rv_diag, dx, work, Lc_buf, jit, inv, pd_ok, T_pred, U_pred, dev)
+    sense = (y, nu_k, use, held, n_use, S_sched_diag, mode, neg_Cy, neg_Dy, zc, rc, fk, on)
     # a linear, limit-free loop with healthy sensors and no gate is time invariant once every filter of the batch is
     # steady: the rest of the record runs branch-free (`healthy`: no missing, stuck or non-finite sample)
     invariant = (healthy and not active and not lag and not np.isfinite(force_limit) and gate == np.inf and not semi
@@ -228,7 +226,6 @@ def plant_loop(
     Vq = np.zeros((R, ns_q), dtype=np.int8)
     xq = np.zeros(qp.F.shape[1])
     gq = np.zeros(nz)
-    q_work = solver_work(nz, ns_q)
     rec_qp = qp_rec.shape[0] > 0
     if rec_qp:
         for i in range(qp_rec.shape[0]):
@@ -246,108 +243,7 @@ def plant_loop(
         if active:  # deflections and wheel heights of every realisation at t_k (Mnl p)
             _gemv(Mnl, p, dz, False)
         if feedback == ESTIMATED:
-            # y = Cs p + Ds_u F + Ds_nl f_nl + d[k]
-            _gemv(Cs, p, y, False)
-            _gemv(Ds_u, F_now, y, True)
-            if active:
-                for b in range(R):
-                    _nl_from(_col(dz, b, zc), _col(r[k], b + o, rc), lim, bump_k, kt, static_load, lift_off, fk, on)
-                    for j in range(ny):
-                        acc = 0.0
-                        for q in range(2 * nc):
-                            acc += Ds_nl[j, q] * fk[q]
-                        y[j, b] += acc
-            dk = d[k]
-            mk = missing[k]
-            for j in range(ny):
-                for b in range(R):
-                    yj = y[j, b] + dk[j, b + o]
-                    if k >= stuck_at[j, b + o]:
-                        if k == stuck_at[j, b + o]:
-                            held[j, b] = yj
-                        yj = held[j, b]
-                    ok = np.isfinite(yj) and not mk[j, b + o]
-                    y[j, b] = yj if ok else 0.0
-                    use[j, b] = ok
-            # innovation nu = y - Cy xp - Dy F
-            for j in range(ny):
-                for b in range(R):
-                    nu_k[j, b] = y[j, b]
-            _gemv(neg_Cy, xp, nu_k, True)
-            _gemv(neg_Dy, F_now, nu_k, True)
-            Pp_k = Pp_sched[k] if k < Pp_sched.shape[0] else P_ss
-            if k < n_s:
-                for j in range(ny):
-                    acc = 0.0
-                    for i in range(nx):
-                        for q in range(nx):
-                            acc += Cy[j, i] * Pp_k[i, q] * Cy[j, q]
-                    S_sched_diag[j] = Rv_diag[j] + acc
-            # rows kept: present and inside the gate nu_j^2 <= gate S_jj (S_jj = Rv_jj + Cy_j Pp Cy_j' in mode OWN,
-            # with H = Pp Cy' kept for the update)
-            if _any_in(mode, OWN):
-                own(CROSS, 0, mats, bufs, use, nu_k)
-            uniform = True
-            for b in range(R):
-                mb = mode[b]
-                all_ok = True
-                for j in range(ny):
-                    all_ok = all_ok and use[j, b]
-                for j in range(ny):
-                    if mb == STEADY:
-                        s_jj = S_ss_diag[j]
-                    elif mb == SCHEDULED:
-                        s_jj = S_sched_diag[j]
-                    else:
-                        s_jj = S_own[j, b]
-                    use[j, b] = use[j, b] and nu_k[j, b] * nu_k[j, b] <= gate * s_jj
-                n_b = 0
-                for j in range(ny):
-                    if not partial and not all_ok:
-                        use[j, b] = False
-                    if use[j, b]:
-                        n_b += 1
-                n_use[b] = n_b
-                uniform = uniform and mb == mode[0] and mb != OWN and n_b == ny
-            if uniform and R > 0:  # the whole batch on one gain: xf = xp + L nu
-                L_k = L_ss if mode[0] == STEADY else L_sched[k]
-                for i in range(nx):
-                    for b in range(R):
-                        xf[i, b] = xp[i, b]
-                _gemv(L_k, nu_k, xf, True)
-            else:
-                entered = False
-                for b in range(R):
-                    mb = mode[b]
-                    if mb != OWN and n_use[b] == ny:
-                        L_k = L_ss if mb == STEADY else L_sched[k]
-                        for i in range(nx):
-                            acc = xp[i, b]
-                            for j in range(ny):
-                                acc += L_k[i, j] * nu_k[j, b]
-                            xf[i, b] = acc
-                        continue
-                    # a row missing or gated: this realisation's own recursion from its prior
-                    if mb == STEADY:
-                        _set_lane(Pp_own, b, P_ss)
-                    elif mb == SCHEDULED:
-                        _set_lane(Pp_own, b, Pp_k)
-                    entered = entered or mb != OWN
-                    mode[b] = OWN
-                # the own updates, side by side (sequential rows, Joseph form), and their covariance checks (every
-                # lane is computed; those not in their own recursion are ignored)
-                if _any_in(mode, OWN):
-                    if entered:
-                        own(CROSS, 0, mats, bufs, use, nu_k)
-                    own(UPDATE, 0, mats, bufs, use, nu_k)
-                    for b in range(R):
-                        if mode[b] != OWN:
-                            continue
-                        for i in range(nx):
-                            xf[i, b] = xp[i, b] + dx[i, b]
-                        if not pd_ok[b]:  # keep P(k|k) positive definite
-                            own(REPAIR, b, mats, bufs, use, nu_k)
-                            counts[1, b + o] += w_count
+            estimate(k, o, w_count, plant, inp, ctrl, p, F_now, dz, xp, xf, sense, mats, bufs, own, counts)
             if rec_u:
                 _put(used, k, o, use)
             if rec_nu:
@@ -407,7 +303,7 @@ def plant_loop(
             # recursion): past the schedule's end a lane continues from it in its own recursion, or it is steady
             if k + 1 < Pp_sched.shape[0]:
                 Pn = Pp_sched[k + 1]
-                back = _max_abs_diff(Pn, P_ss, True) <= tol_back
+                back = _max_abs_diff(Pn, P_ss) <= tol_back
                 for b in range(R):
                     if mode[b] == SCHEDULED:
                         if back:
