@@ -68,7 +68,12 @@ def _fill(dst: Array, value: float) -> None:  # pragma: no cover - compiled
             dst[i, j] = value
 
 
-@njit(cache=True)
+#: `_gemv`'s one signature, given: C-contiguous float64 matrices and a plain bool (numba would otherwise compile it
+#: once per literal `add`, `True` and `False`, at every caller).
+_GEMV_SIGNATURE = "void(float64[:, ::1], float64[:, ::1], float64[:, ::1], boolean)"
+
+
+@njit(_GEMV_SIGNATURE, cache=True)
 def _gemv(A: Array, X: Array, out: Array, add: bool) -> None:  # pragma: no cover - compiled
     """`out = A X` (`add`: `out += A X`) for a batch `X` (n, R), the batch axis innermost (vectorised), no
     allocation; one realisation (`R = 1`): dot products along the rows of `A`.
