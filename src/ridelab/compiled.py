@@ -96,18 +96,18 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
     compiled (or loaded) for its signature first and passed as a function pointer.
     """
     callees = [a for a in args if isinstance(a, Callee)]
+    sig = _types(args) if callees or _WARMING or not kernel.signatures else None
     if _WARMING:
         with _COMPILE_LOCK:
             ready = [_ready(c.kernel, c.signature) for c in callees]  # (each named one compiled, whatever follows)
-            if not (_ready(kernel, _types(args)) and all(ready)):
+            if not (_ready(kernel, sig) and all(ready)):
                 raise WarmUpEndError
     if not callees:
         if not kernel.signatures:
             with _COMPILE_LOCK:
                 if not kernel.signatures:
-                    _compile(kernel, _types(args))
+                    _compile(kernel, sig)
         return kernel(*args)
-    sig = _types(args)
     if sig not in kernel.overloads:
         with _COMPILE_LOCK:
             for c in callees:

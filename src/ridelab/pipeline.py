@@ -66,33 +66,52 @@ class RunResult:
         return first_index(s.dt, s.discard)
 
 
+#: The parts the general loop calls by pointer, as the controllers call them: per part, its kernels, the empty
+#: stand-ins a controller that does not call it passes, and which controllers call it.
+_POINTER_PARTS: tuple[tuple[tuple[str, ...], tuple[str, ...], Callable[[ControllerDesign], bool]], ...] = (
+    (("predictive_moves", "solve_compiled"), ("no_moves", "no_solve"), lambda c: c.constrained),
+    (("estimate_update", "own_update", "own_predict"), ("no_estimate", "no_own_filter"),
+     lambda c: c.feedback == "estimate"),
+)  # fmt: skip
+
+
+def _calls_the_general_loop(d: Design) -> bool:
+    """Whether a run of `d` calls the general loop: a nonlinear plant, sensor faults, a constrained MPC, a semi-active
+    law or a time-varying filter."""
+    sc = d.scenario
+    return sc.plant.model == "nonlinear" or bool(sc.faults) or any(
+        c.constrained or c.damper_range is not None or c.schedule is not None for c in d.listed()
+    )
+
+
+def _kernel_callers(d: Design) -> dict[str, list[ControllerDesign]]:
+    """Each kernel the general loop calls by pointer in a run of `d`, with the controllers (the first of them) whose
+    loop calls it: the parts and stand-ins of `_POINTER_PARTS`, and the limits' substeps (or their stand-in) that
+    every loop on the plant calls."""
+    ctrls = d.listed()
+    out: dict[str, list[ControllerDesign]] = {}
+    for kernels, stand_ins, calls in _POINTER_PARTS:
+        for names, callers in ((kernels, [c for c in ctrls if calls(c)]), (stand_ins, [c for c in ctrls if not calls(c)])):
+            if callers:
+                out.update(dict.fromkeys(names, callers[:1]))
+    plant = truth_plant(d)
+    out["limit_substeps" if np.isfinite(plant.travel_limit) or plant.lift_off else "no_substeps"] = ctrls[:1]
+    return out
+
+
 def kernels_for(d: Design) -> list[str]:
     """The compiled kernels (`ridelab.compiled.KERNELS`) a run of `d` calls: the road's, the fixed loop and
     the filter schedule (the Monte Carlo check's design-model filter) always; for a nonlinear plant, sensor faults,
     a semi-active law, a time-varying filter or a constrained MPC, the general loop and what it calls by pointer —
-    the QP's step, the filters' own recursions, the limits' substeps, or their empty stand-ins (a guess on the safe
-    side costs a load, not a result).
+    the QP's step and its solver, the filters' step and own recursions, the limits' substeps, or their empty
+    stand-ins (a guess on the safe side costs a load, not a result).
     """
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
     names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
-    ctrls = d.listed()
-    general = sc.plant.model == "nonlinear" or bool(sc.faults) or any(
-        c.constrained or c.damper_range is not None or c.schedule is not None for c in ctrls
-    )
-    if not general:
+    if not _calls_the_general_loop(d):
         return names
-    plant = truth_plant(d)
-    limits = bool(np.isfinite(plant.travel_limit) or plant.lift_off)
-    callees = {
-        **{k: None for c in ctrls
-           for k in (("predictive_moves", "solve_compiled") if c.constrained else ("no_moves", "no_solve"))},
-        **{k: None for c in ctrls
-           for k in (("estimate_update", "own_update", "own_predict") if c.feedback == "estimate"
-                     else ("no_estimate", "no_own_filter"))},
-        ("limit_substeps" if limits else "no_substeps"): None,
-    }
-    return [*names, "plant_loop", *callees]
+    return [*names, "plant_loop", *_kernel_callers(d)]
 
 
 def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
@@ -120,24 +139,11 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
         return lambda: simulate_plant(truth_plant(d), held, d.dt, controllers, None, None, d.signals, 0,
                                       gate=sc.kalman.gate(), partial=sc.kalman.partial_updates)  # fmt: skip
 
-    def calling(test: Callable[[ControllerDesign], bool]) -> list[ControllerDesign]:
-        return [c for c in d.listed() if test(c)][:1]
-
     calls: dict[str, Callable[[], Any]] = {
         "road_pieces": lambda: wheel_roads(d, np.random.default_rng(0), n, 1),
         "linear_steps": lambda: simulate(d.truth, held, d.dt, ctrls, None, d.signals),
         "plant_loop": on_plant(d.listed()[:1]),
-        "predictive_moves": on_plant(calling(lambda c: c.constrained)),
-        "no_moves": on_plant(calling(lambda c: not c.constrained)),
-        "solve_compiled": on_plant(calling(lambda c: c.constrained)),
-        "no_solve": on_plant(calling(lambda c: not c.constrained)),
-        "estimate_update": on_plant(calling(lambda c: c.feedback == "estimate")),
-        "no_estimate": on_plant(calling(lambda c: c.feedback != "estimate")),
-        "own_update": on_plant(calling(lambda c: c.feedback == "estimate")),
-        "own_predict": on_plant(calling(lambda c: c.feedback == "estimate")),
-        "no_own_filter": on_plant(calling(lambda c: c.feedback != "estimate")),
-        "limit_substeps": on_plant(d.listed()[:1]),
-        "no_substeps": on_plant(d.listed()[:1]),
+        **{name: on_plant(callers) for name, callers in _kernel_callers(d).items()},
     }
     calls["road_assemble"] = calls["ar1"] = calls["road_pieces"]
     if filters:

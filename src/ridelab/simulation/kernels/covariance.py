@@ -316,8 +316,8 @@ def own_update(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) 
     state correction `dx` (nx, R), then the positive-definiteness check of `Pf` into `ok` (R,); `REPAIR`: lane `b`'s
     `Pf` made positive definite.
     """
-    Cy = mats[0]
-    Pp, Pf, HT, S, Rv_diag, dx, work, Lc, jit, inv, ok = bufs[:11]
+    Cy, _Ad, _Qd, _P_ss = mats
+    Pp, Pf, HT, S, Rv_diag, dx, work, Lc, jit, inv, ok, _T, _U, _dev = bufs
     if stage == CROSS:
         _cross_lanes(Pp, Cy, Rv_diag, HT, S)
     elif stage == UPDATE:
@@ -333,8 +333,7 @@ def own_predict(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array)
     `Pp = Ad Pf Ad' + Qd` and each lane's distance `dev` (R,) from `P_ss`.
     """
     _Cy, Ad, Qd, P_ss = mats
-    Pp, Pf = bufs[0], bufs[1]
-    T, U, dev = bufs[11], bufs[12], bufs[13]
+    Pp, Pf, _HT, _S, _Rv_diag, _dx, _work, _Lc, _jit, _inv, _ok, T, U, dev = bufs
     _predict_lanes(Ad, Pf, Qd, T, U, Pp, P_ss, dev)
 
 

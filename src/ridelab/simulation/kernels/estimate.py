@@ -40,7 +40,7 @@ def estimate_update(
      S_ss_diag, _steady0, L_sched, Pp_sched, _xp0, gate, partial, _commanded, _count_from, _healthy, _Vrel, _c_lo,
      _c_hi, _semi, _qp) = ctrl
     y, nu_k, use, held, n_use, S_sched_diag, mode, neg_Cy, neg_Dy, zc, rc, fk, on = sense
-    Pp_own, S_own, Rv_diag, dx, pd_ok = bufs[0], bufs[3], bufs[4], bufs[5], bufs[10]
+    Pp_own, _Pf, _HT, S_own, Rv_diag, dx, _work, _Lc, _jit, _inv, pd_ok, _T, _U, _dev = bufs
     R = p.shape[1]
     ny = Cy.shape[0]
     nx = Cy.shape[1]

@@ -58,11 +58,16 @@ def no_moves(
     """The step of a loop without a predictive law (never called: the loop calls its step only when `qp.on`)."""
 
 
+def _work_type() -> Any:
+    """The numba type of the solver's work tuple (`ridelab.mpc.solver.solver_work`, as numpy makes it)."""
+    return typeof(solver_work.py_func(1, 1))
+
+
 def signature(qp: MpcArrays, stats: Array) -> Any:
     """The numba signature of the step for the loop's arrays: the QP `qp`, the statistics record `stats` and the
     loop's own buffers (C-contiguous float64 and int8 matrices and vectors, the solver's work tuple)."""
     f2, f1, i2 = types.float64[:, ::1], types.float64[::1], types.int8[:, ::1]
-    work = typeof(solver_work.py_func(1, 1))
+    work = _work_type()
     return types.void(typeof(qp), f2, f2, i2, i2, f1, f1, work, f2, types.boolean, typeof(stats), types.int64,
                       types.float64, types.boolean, types.FunctionType(solver_signature(qp)))
 
@@ -72,7 +77,7 @@ def solver_signature(qp: MpcArrays) -> Any:
     the state, the moves and the working sets (C-contiguous rows of the loop's buffers), the solver's work tuple."""
     f1, i1 = types.float64[::1], types.int8[::1]
     mats = [typeof(a) for a in (qp.H, qp.Hinv, qp.F, qp.G, qp.lo, qp.hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi, qp.rho, qp.reach)]
-    work = typeof(solver_work.py_func(1, 1))
+    work = _work_type()
     out = types.Tuple((types.int64, types.int64, types.boolean, types.boolean))
     return out(*mats, f1, f1, i1, i1, types.int64, typeof(qp.rows_per_step), types.boolean, work)
 
