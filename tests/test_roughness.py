@@ -156,6 +156,16 @@ def test_road_command_bad_input_is_one_line(tmp_path: Path, content: str, needle
     assert not (tmp_path / "out").exists()  # nothing half-written
 
 
+def test_road_command_binary_file_is_one_line(tmp_path: Path) -> None:
+    f = tmp_path / "p.csv"
+    f.write_bytes(b"distance_m,height_m\n0,0\n\x89PNG\r\n\x1a\n\xd0\xff\x00")
+    res = runner.invoke(app, ["road", str(f), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ridelab: error: road.profile") and "not UTF-8 text" in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
 def test_road_command_missing_file(tmp_path: Path) -> None:
     res = runner.invoke(app, ["road", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2

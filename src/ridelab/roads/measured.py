@@ -58,6 +58,8 @@ def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadPro
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError("road.profile", name, f"cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:  # (a binary file)
+        raise ScenarioError("road.profile", name, f"a text table (byte {exc.start} is not UTF-8 text)") from None
     rows: list[tuple[int, list[float]]] = []
     header: list[str] | None = None
     for lineno, raw in enumerate(text.splitlines(), start=1):
