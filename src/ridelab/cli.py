@@ -140,7 +140,7 @@ def _simulate(sc: Any, ready: Path | None = None, figures: bool = True, series: 
     if missing and parallel.workers() > 1:  # not in the cache (a new one: none is): compile them side by side
         if len(missing) == len(kernels):
             compiled.announce()
-        parallel.in_parallel(pipeline.kernel_warmups(d, missing))
+        parallel.in_pool(pipeline.kernel_warmups(d, missing))
         compiled.load_cached(missing)
     if parallel.workers() < 2 or not names:
         return pipeline.joined(d, pipeline.simulated(d), checks.estimator_checks(d))

@@ -66,6 +66,19 @@ def warm_up(names: Sequence[str], part: Callable[[], Any]) -> None:
         _WARMING.clear()
 
 
+def stand_in(kernel: Any, stub: Any, signature: Any) -> Any:
+    """What a kernel passes for a part it never calls: `kernel` itself when it is ready for `signature` (loaded in
+    this process or in numba's on-disk cache: a run that calls it compiles it anyway), else `stub`, an empty function
+    of the same signature (which then compiles: a fraction of a second to seconds), and `stub` in a warm-up that
+    names it (`warm_up`: it compiles what it names). Never called, so the choice changes no number; it saves
+    compiling the stub in a run that calls the part somewhere else.
+    """
+    if _WARMING and _key(stub) in _WARMING:
+        return stub
+    args = getattr(signature, "args", signature)
+    return kernel if args in kernel.overloads or _in_cache(kernel, signature, strict=True) else stub
+
+
 def _key(kernel: Any) -> str:
     """The `KERNELS` key of a compiled kernel (its function's name if it has none)."""
     import importlib

@@ -107,6 +107,90 @@ def _forked(parts: Sequence[Callable[[], Any]]) -> list[Any]:
     return results
 
 
+def in_pool(parts: Sequence[Callable[[], Any]]) -> list[Any]:
+    """The results of `parts` (functions of no arguments), in order, at most `workers()` at a time: this process
+    and `workers() - 1` forked children each take the next part not yet taken (in the order given: put the longest
+    first) until none is left.
+
+    For more parts than cores (one compile per kernel): one process per part would run them all at once and slow
+    each (measured: 14 kernel compiles on 2 cores, all at once 32.2 s and 62 s of CPU; two at a time 28.6 s and
+    56 s). A part that raises raises here (after every child has ended); the rest as `in_parallel`.
+    """
+    n = min(workers(), len(parts))
+    if n < 2:
+        return [part() for part in parts]
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1):
+        return _pooled(parts, n)
+
+
+def _take(parts: Sequence[Callable[[], Any]], tokens: int) -> list[tuple[int, bool, Any]]:
+    """Run the parts whose indices this process reads from the pipe `tokens` (one byte each, taken one at a time by
+    whoever reads first) until it is empty: `(index, ok, result or exception)`."""
+    done: list[tuple[int, bool, Any]] = []
+    while token := os.read(tokens, 1):
+        i = token[0]
+        try:
+            done.append((i, True, parts[i]()))
+        except Exception as exc:  # every failure goes back to the caller
+            done.append((i, False, exc))
+    return done
+
+
+def _pooled(parts: Sequence[Callable[[], Any]], n: int) -> list[Any]:
+    if len(parts) > 255:
+        raise ValueError(f"in_pool takes at most 255 parts, got {len(parts)}")
+    sys.stdout.flush()
+    sys.stderr.flush()
+    tokens_read, tokens_write = os.pipe()
+    os.write(tokens_write, bytes(range(len(parts))))
+    os.close(tokens_write)
+    children = []
+    for _ in range(n - 1):
+        read_end, write_end = os.pipe()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # (as in _forked)
+            pid = os.fork()
+        if pid == 0:
+            os.close(read_end)
+            code = 0
+            try:
+                done = _take(parts, tokens_read)
+                try:
+                    payload = pickle.dumps(done, protocol=pickle.HIGHEST_PROTOCOL)
+                except Exception:  # a result or an exception that does not pickle
+                    payload = pickle.dumps([(i, False, RuntimeError(f"part {i}: its result does not pickle"))
+                                            for i, _, _ in done])  # fmt: skip
+                with os.fdopen(write_end, "wb") as f:
+                    f.write(payload)
+            except BaseException:
+                code = 1
+            os._exit(code)
+        os.close(write_end)
+        children.append((pid, read_end))
+    received: list[bytes] = []
+    try:
+        done = _take(parts, tokens_read)
+    finally:
+        os.close(tokens_read)
+        for pid, read_end in children:
+            with os.fdopen(read_end, "rb") as f:
+                received.append(f.read())
+            os.waitpid(pid, 0)
+    for data in received:
+        if not data:
+            raise RuntimeError("a worker process ended without a result (killed?)")
+        done.extend(pickle.loads(data))
+    by_index = {i: (ok, value) for i, ok, value in done}
+    if len(by_index) != len(parts):
+        raise RuntimeError("a worker process ended before its parts were done (killed?)")
+    for ok, value in by_index.values():
+        if not ok:
+            raise value
+    return [by_index[i][1] for i in range(len(parts))]
+
+
 def map_parallel(fn: Callable[[Any], Any], items: Sequence[Any]) -> list[Any]:
     """`[fn(x) for x in items]`, the items dealt in contiguous chunks to one process per core (`in_parallel`).
 

@@ -91,9 +91,9 @@ def _kernel_callers(d: Design) -> dict[str, list[ControllerDesign]]:
     ctrls = d.listed()
     out: dict[str, list[ControllerDesign]] = {}
     for kernels, stand_ins, calls in _POINTER_PARTS:
-        for names, callers in ((kernels, [c for c in ctrls if calls(c)]), (stand_ins, [c for c in ctrls if not calls(c)])):
-            if callers:
-                out.update(dict.fromkeys(names, callers[:1]))
+        callers = [c for c in ctrls if calls(c)]
+        # (a loop that does not call a part passes the part itself when the run compiles it: ridelab.compiled.stand_in)
+        out.update(dict.fromkeys(kernels if callers else stand_ins, callers[:1] or ctrls[:1]))
     plant = truth_plant(d)
     out["limit_substeps" if np.isfinite(plant.travel_limit) or plant.lift_off else "no_substeps"] = ctrls[:1]
     return out
@@ -116,7 +116,8 @@ def kernels_for(d: Design) -> list[str]:
 
 def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callable[[], Any]]:
     """Tiny calls that compile the kernels `names` (default `kernels_for`; each compile writes numba's on-disk
-    cache), one kernel each, for a caller whose cache misses them to run side by side in worker processes: the
+    cache), one kernel each, longest first, for a caller whose cache misses them to run side by side in worker
+    processes (`ridelab.parallel.in_pool`): the
     road's (a 3-step road), the fixed loop (3 steps on a held road), the filter schedule (2 steps), and the general
     loop and each function it calls by pointer (3 steps of the scenario's truth plant with a controller that calls
     it, `ridelab.compiled.warm_up`: each part compiles its own kernel and none of the others'). Best effort: a
@@ -153,7 +154,15 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
     road = [k for k in todo if k in road_names]
     parts = [(road, calls["road_pieces"])] if road else []
     parts += [([k], calls[k]) for k in todo if k not in road_names and k in calls]
+    parts.sort(key=lambda part: -sum(_COLD_COMPILE_S.get(k, 1.0) for k in part[0]))  # (longest first: stable)
     return [functools.partial(warm_up, ks, call) for ks, call in parts]
+
+
+#: Each kernel's cold compile alone [s], roughly (``benchmarks/bench_first_run.py`` on the 2-core machine): only the
+#: order of the warm-ups (`kernel_warmups`: longest first, for `ridelab.parallel.in_pool`); one not named counts 1 s.
+_COLD_COMPILE_S = {"plant_loop": 10.0, "solve_compiled": 9.5, "own_update": 7.0, "estimate_update": 6.5, "own_predict": 4.0,
+                   "linear_steps": 3.5, "gain_schedule": 3.0, "limit_substeps": 2.9,
+                   "no_estimate": 2.4, "predictive_moves": 2.3, "road_pieces": 1.5, "road_assemble": 1.3}  # fmt: skip
 
 
 def simulated(d: Design) -> tuple[Simulated, dict[str, Any]]:

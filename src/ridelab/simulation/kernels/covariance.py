@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from numba import njit, typeof, types
 
+from ridelab.compiled import stand_in
 from ridelab.models.statespace import Array
 from ridelab.simulation.kernels.ops import _FAST
 from ridelab.simulation.kernels.records import ControllerArrays
@@ -313,8 +314,8 @@ def own_update(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) 
 
     `CROSS`: `HT = (Pp Cy')'` and the innovation variances `S` (ny, R) of the priors `Pp` (nx, nx, R);
     `UPDATE`: the sequential Joseph-form update with the rows `use` (ny, R) and innovations `nu` into `Pf` and the
-    state correction `dx` (nx, R), then the positive-definiteness check of `Pf` into `ok` (R,); `REPAIR`: lane `b`'s
-    `Pf` made positive definite.
+    state correction `dx` (nx, R), then the positive-definiteness check of `Pf` into `ok` (R,). (The repair of a lane
+    that fails it is `own_predict`'s: the eigen-decomposition it calls compiles in seconds of its own.)
     """
     Cy, _Ad, _Qd, _P_ss = mats
     Pp, Pf, HT, S, Rv_diag, dx, work, Lc, jit, inv, ok, _T, _U, _dev = bufs
@@ -323,18 +324,20 @@ def own_update(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) 
     elif stage == UPDATE:
         _update_lanes(Pp, HT, Cy, Rv_diag, use, nu, Pf, dx, work)
         _definite_lanes(Pf, Lc, jit, inv, ok)
-    elif stage == REPAIR:
-        _clip_lane(Pf, b)
 
 
 @njit(cache=True)
 def own_predict(stage: int, b: int, mats: Any, bufs: Any, use: Array, nu: Array) -> None:  # pragma: no cover - compiled
-    """The filters' own covariance prediction, every lane side by side (`PREDICT`; the arguments as `own_update`'s):
-    `Pp = Ad Pf Ad' + Qd` and each lane's distance `dev` (R,) from `P_ss`.
+    """The filters' own covariance prediction, every lane side by side, and the repair of one lane (the arguments as
+    `own_update`'s). `PREDICT`: `Pp = Ad Pf Ad' + Qd` and each lane's distance `dev` (R,) from `P_ss`; `REPAIR`: lane
+    `b`'s `Pf` made positive definite (its eigenvalues clipped at 1e-18).
     """
     _Cy, Ad, Qd, P_ss = mats
     Pp, Pf, _HT, _S, _Rv_diag, _dx, _work, _Lc, _jit, _inv, _ok, T, U, dev = bufs
-    _predict_lanes(Ad, Pf, Qd, T, U, Pp, P_ss, dev)
+    if stage == REPAIR:
+        _clip_lane(Pf, b)
+    else:
+        _predict_lanes(Ad, Pf, Qd, T, U, Pp, P_ss, dev)
 
 
 @njit(cache=True)
@@ -355,6 +358,9 @@ def own_signature(ctrl: ControllerArrays) -> Any:
 
 def kernel_own(ctrl: ControllerArrays, estimating: bool) -> tuple[tuple[Any, Any], tuple[Any, Any]]:
     """The update and the prediction to pass to the loop, each with its signature: `own_update` and `own_predict`
-    for an estimating loop, else `no_own_filter` for both."""
+    for an estimating loop, else their stand-ins (`ridelab.compiled.stand_in`: each itself if ready, else
+    `no_own_filter`)."""
     sig = own_signature(ctrl)
-    return ((own_update, sig), (own_predict, sig)) if estimating else ((no_own_filter, sig), (no_own_filter, sig))
+    if estimating:
+        return (own_update, sig), (own_predict, sig)
+    return (stand_in(own_update, no_own_filter, sig), sig), (stand_in(own_predict, no_own_filter, sig), sig)

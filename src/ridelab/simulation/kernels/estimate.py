@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from numba import njit, typeof, types
 
+from ridelab.compiled import stand_in
 from ridelab.models.statespace import Array
 from ridelab.simulation.kernels.covariance import CROSS, REPAIR, UPDATE, _set_lane, own_signature
 from ridelab.simulation.kernels.limits import _nl_from
@@ -24,14 +25,15 @@ __all__: list[str] = []  # internal: no public names (see the API reference)
 @njit(cache=True)
 def estimate_update(
     k: int, o: int, w_count: float, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, p: Array, F_now: Array,
-    dz: Array, xp: Array, xf: Array, sense: Any, mats: Any, bufs: Any, own: Any, counts: Array,
+    dz: Array, xp: Array, xf: Array, sense: Any, mats: Any, bufs: Any, own: Any, own_next: Any,
+    counts: Array,
 ) -> None:  # pragma: no cover - compiled
     """Step `k` of every realisation's filter (`R` columns, the first at `o` of the batch): sample the sensors at the
     plant state `p` (n_p, R) with the force `F_now` (n_f, R) acting (and the limits' forces at the deflections `dz`),
     apply the faults, gate the innovations against the prior `xp` (nx, R) and update into `xf` (nx, R); covariance
     repairs counted into `counts` (weighted by `w_count`). `sense`: the loop's buffers `(y, nu, use, held, n_use,
-    S_sched_diag, mode, neg_Cy, neg_Dy, zc, rc, fk, on)`; `mats`, `bufs`, `own`: the own recursions' (see
-    `ridelab.simulation.kernels.covariance.own_update`).
+    S_sched_diag, mode, neg_Cy, neg_Dy, zc, rc, fk, on)`; `mats`, `bufs`, `own`, `own_next`: the own recursions'
+    (see `ridelab.simulation.kernels.covariance.own_update`; the repair is `own_next`'s, `own_predict`).
     """
     (_E, _G1u, _G1n, _G2n, _E_full, _G1u_full, _substeps, _force_limit, _lag, _lag_gamma, _Mnl, lim, bump_k, kt,
      static_load, lift_off) = plant
@@ -147,14 +149,15 @@ def estimate_update(
                 for i in range(nx):
                     xf[i, b] = xp[i, b] + dx[i, b]
                 if not pd_ok[b]:  # keep P(k|k) positive definite
-                    own(REPAIR, b, mats, bufs, use, nu_k)
+                    own_next(REPAIR, b, mats, bufs, use, nu_k)
                     counts[1, b + o] += w_count
 
 
 @njit(cache=True)
 def no_estimate(
     k: int, o: int, w_count: float, plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, p: Array, F_now: Array,
-    dz: Array, xp: Array, xf: Array, sense: Any, mats: Any, bufs: Any, own: Any, counts: Array,
+    dz: Array, xp: Array, xf: Array, sense: Any, mats: Any, bufs: Any, own: Any, own_next: Any,
+    counts: Array,
 ) -> None:  # pragma: no cover - compiled
     """The filters' step of a loop without a filter (never called)."""
 
@@ -167,11 +170,13 @@ def estimate_signature(plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArr
     own = own_signature(ctrl)
     mats, bufs = own.args[2], own.args[3]
     return types.void(types.int64, types.int64, types.float64, typeof(plant), typeof(inp), typeof(ctrl), f2, f2, f2,
-                      f2, f2, sense, mats, bufs, types.FunctionType(own), typeof(counts))
+                      f2, f2, sense, mats, bufs, types.FunctionType(own), types.FunctionType(own),
+                      typeof(counts))
 
 
 def kernel_estimate(plant: PlantArrays, inp: PlantInputs, ctrl: ControllerArrays, counts: Array,
                     estimating: bool) -> tuple[Any, Any]:
-    """The filters' step to pass to the loop and its signature: `estimate_update` for an estimating loop, else
-    `no_estimate`."""
-    return (estimate_update if estimating else no_estimate), estimate_signature(plant, inp, ctrl, counts)
+    """The filters' step to pass to the loop and its signature: `estimate_update` for an estimating loop, else its
+    stand-in (`ridelab.compiled.stand_in`: `estimate_update` if ready, else `no_estimate`)."""
+    sig = estimate_signature(plant, inp, ctrl, counts)
+    return (estimate_update if estimating else stand_in(estimate_update, no_estimate, sig)), sig

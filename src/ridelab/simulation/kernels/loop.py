@@ -243,7 +243,7 @@ def plant_loop(
         if active:  # deflections and wheel heights of every realisation at t_k (Mnl p)
             _gemv(Mnl, p, dz, False)
         if feedback == ESTIMATED:
-            estimate(k, o, w_count, plant, inp, ctrl, p, F_now, dz, xp, xf, sense, mats, bufs, own, counts)
+            estimate(k, o, w_count, plant, inp, ctrl, p, F_now, dz, xp, xf, sense, mats, bufs, own, own_next, counts)
             if rec_u:
                 _put(used, k, o, use)
             if rec_nu:

@@ -13,6 +13,7 @@ from typing import Any
 
 from numba import njit, typeof, types
 
+from ridelab.compiled import stand_in
 from ridelab.models.statespace import Array
 from ridelab.mpc.solver import kkt_compiled, solve_compiled, solver_work
 from ridelab.simulation.kernels.records import MpcArrays
@@ -94,11 +95,15 @@ def no_solve(
 
 def kernel_solver(qp: MpcArrays) -> tuple[Any, Any]:
     """The solver to pass to the loop (which hands it to the step) and its signature: `solve_compiled` for a
-    predictive law (`qp.on`), else `no_solve`."""
-    return (solve_compiled if qp.on else no_solve), solver_signature(qp)
+    predictive law (`qp.on`), else its stand-in (`ridelab.compiled.stand_in`: `solve_compiled` if ready, else
+    `no_solve`)."""
+    sig = solver_signature(qp)
+    return (solve_compiled if qp.on else stand_in(solve_compiled, no_solve, sig)), sig
 
 
 def kernel_step(qp: MpcArrays, stats: Array) -> tuple[Any, Any]:
     """The step to pass to the loop and its signature: `predictive_moves` for a predictive law (`qp.on`), else
-    `no_moves` (neither compiled here: `ridelab.compiled.run_compiled` compiles or loads it with the loop)."""
-    return (predictive_moves if qp.on else no_moves), signature(qp, stats)
+    its stand-in (`ridelab.compiled.stand_in`: `predictive_moves` if ready, else `no_moves`; neither compiled here:
+    `ridelab.compiled.run_compiled` compiles or loads it with the loop)."""
+    sig = signature(qp, stats)
+    return (predictive_moves if qp.on else stand_in(predictive_moves, no_moves, sig)), sig
