@@ -191,6 +191,109 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
 
 
 @dataclass(frozen=True)
+class Forward:
+    """The fast exact filter's pass over a log (`forward`).
+
+    Parameters
+    ----------
+    log_likelihood : float
+        Of the log under the model.
+    nis : array, shape (n,)
+        `nu' S^-1 nu` of the sensors present.
+    dof : array of int, shape (n,)
+        The number of sensors present at each sample.
+    innovations : array, shape (n, n_sensors)
+        `y - y(k|k-1)` (NaN where missing).
+    innovation_std : array, shape (n, n_sensors)
+        `sqrt(S_ii)` (NaN where missing).
+    filtered : array, shape (n, n_report)
+        The reported rows' `x(k|k)` [SI] (no rows without `keep`).
+    filtered_var : array, shape (n, n_report)
+        Their variance [SI^2].
+    ranks : array of int, shape (n,)
+        The rank of the covariance's deviation from the steady one after each sample.
+    """
+
+    log_likelihood: float
+    nis: Array
+    dof: Array
+    innovations: Array
+    innovation_std: Array
+    filtered: Array
+    filtered_var: Array
+    ranks: Array
+
+
+def _shift_order(src: Array, core: Array, nd: int) -> Array:
+    """The delay line's rows (`x[i] <- x[src[i]]`, not core rows) in an order where each is read before it is written:
+    deepest in its chain first."""
+    is_core = np.zeros(nd, dtype=bool)
+    is_core[core] = True
+    rows = [i for i in range(nd) if not is_core[i] and src[i] != i]
+    depth = {}
+    for i in rows:
+        d, j = 0, i
+        while not is_core[src[j]] and src[j] != j:
+            j = src[j]
+            d += 1
+        depth[i] = d
+    return np.array(sorted(rows, key=lambda i: -depth[i]), dtype=np.int64)
+
+
+def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
+    """The log filter in its fast exact form (`ridelab.recorded.lowrank`, `ridelab.recorded.steady`): the same numbers
+    as the dense Joseph-form filter to its rounding (SPEC 11, "Exact, and fast").
+
+    Parameters
+    ----------
+    model : LogModel
+        The estimator's model.
+    log : Log
+        The recorded samples.
+    keep : bool
+        Also the reported rows' filtered means and variances (else only the likelihood and the innovations).
+
+    Returns
+    -------
+    Forward
+        The likelihood, the innovations and (with `keep`) the filtered reported rows.
+    """
+    from ridelab.compiled import run_compiled
+    from ridelab.recorded.lowrank import lowrank_forward
+    from ridelab.recorded.steady import steady_filter
+
+    c = np.ascontiguousarray
+    st = steady_filter(model)
+    nd = model.n_dynamic
+    sc = st.scale
+    core = np.asarray(model.core_rows, dtype=np.int64)
+    cols = np.asarray(model.cols, dtype=np.int64)
+    if np.any(cols >= nd) or np.any(core >= nd):
+        raise ValueError("the log model's dynamics read an offset")
+    src = np.asarray(model.src[:nd], dtype=np.int64)
+    gain = sc[src] / sc
+    Fc = model.Fc * sc[cols][None, :] / sc[core][:, None]
+    Gu = model.Gu / sc[core][:, None]
+    Hp, Hi, Hv = _csr(model.H[:, :nd] * sc[None, :])
+    Ep, Ei, Ev = _csr(model.report[:, :nd] * sc[None, :])
+    Eo = c(model.report[:, nd:])
+    P_o0 = c(np.diag(model.P0)[nd:])
+    Y = c(_measurements(model, log), dtype=float)
+    U = c(log.forces, dtype=float)
+    n_steps, m = Y.shape
+    nr = model.report.shape[0]
+    nis, dof, ranks = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64), np.zeros(n_steps, dtype=np.int64)
+    innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
+    f_mean, f_var = (np.empty((n_steps, nr)), np.empty((n_steps, nr))) if keep else (np.empty((0, nr)), np.empty((0, nr)))
+    ll = run_compiled(lowrank_forward, [_shift_order(src, core, nd), src, c(gain), core, cols, c(Fc), c(Gu), Hp, Hi, Hv,
+                                        c(model.Du), c(st.PHt), c(st.S_bar), c(st.L0), P_o0, Y, U, Ep, Ei, Ev, Eo,
+                                        c(model.report_du), c(st.Pf_report), bool(keep), nis, dof, innov, istd, f_mean,
+                                        f_var, ranks])  # fmt: skip
+    return Forward(log_likelihood=float(ll), nis=nis, dof=dof, innovations=innov, innovation_std=istd, filtered=f_mean,
+                   filtered_var=f_var, ranks=ranks)  # fmt: skip
+
+
+@dataclass(frozen=True)
 class RoadLevel:
     """The road level by maximum likelihood, its 95 % interval and ISO class.
 

@@ -1,0 +1,485 @@
+"""The fast exact log filter (numba): the offsets apart, the steady gain, the covariance's low-rank deviation
+(`ridelab.recorded.steady` states the three pieces and solves the steady part).
+
+Per sample `k`, with the sensors present `s` (`m_k` of them) and those missing `x` (scaled dynamic states; `E_s` the
+rows of `I_m` of the present sensors):
+
+```text
+G = H_s L,   T = H_s A + E_s,   nu~ = y_s - H_s a - Du_s u[k-1]               (bias-free innovation)
+S~ = S_bar_ss + G G',   P H_s' = P_bar H_s' + L G'                            (P = P_bar + L L')
+nu = nu~ - T o^,   S = S~ + T J^-1 T'                                          (the full filter's innovation)
+K = P H_s' S~^-1:   a += K nu~,   A -= K T,   J += T' S~^-1 T,   h += T' S~^-1 nu~,   o^ = J^-1 h
+L_f = [(L - K_bar G) Z,  M C_x^-T]                                             (P_f = P_bar_f + L_f L_f')
+a <- F a + Gu u[k],   A <- F A,   L <- F L_f
+```
+
+with `K_bar = P_bar H_s' S_bar_ss^-1`, `Z = I - G' C~^-T (C~ + C_bar)^-1 G` a square root of
+`I - G' S~^-1 G` (`C~`, `C_bar` the Cholesky factors of `S~`, `S_bar_ss`: A. Andrews, "A square root formulation of
+the Kalman covariance equations", AIAA J. 6(6), 1968), and for the missing rows `M = P_bar H_x' - K_bar S_bar_sx`,
+`C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx` (the information of the rows not taken). The log-likelihood
+is the full filter's, `-1/2 sum (nu' S^-1 nu + log det 2 pi S)`. Every `COMPRESS_EVERY` samples, or when `L` has
+grown, its columns are rotated onto the eigenvectors of `L' L` and those below `RANK_TOL` (a variance in units of the
+stationary one) dropped. A lost row (`m_k = 0`) is the case `s` empty.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ridelab.models.statespace import Array
+
+__all__: list[str] = []  # internal: no public names (see the API reference)
+
+#: Columns of the deviation whose variance (in units of each state's stationary variance) is below this are dropped.
+RANK_TOL = 1e-22
+#: The deviation is compressed at least this often (samples) while it has columns.
+COMPRESS_EVERY = 64
+
+
+@njit(cache=True)
+def _chol(M: Array, k: int, C: Array) -> bool:  # pragma: no cover - compiled
+    """Lower Cholesky factor `C` of the leading `k x k` block of `M`; False if not positive definite."""
+    for j in range(k):
+        s = M[j, j]
+        for q in range(j):
+            s -= C[j, q] * C[j, q]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        C[j, j] = d
+        for i in range(j + 1, k):
+            t = M[i, j]
+            for q in range(j):
+                t -= C[i, q] * C[j, q]
+            C[i, j] = t / d
+        for i in range(j):
+            C[i, j] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _lower_solve(C: Array, k: int, B: Array, ncol: int) -> None:  # pragma: no cover - compiled
+    """`B <- C^-1 B` for lower-triangular `C` (k x k) and the first `ncol` columns of `B` (k rows)."""
+    for c in range(ncol):
+        for i in range(k):
+            t = B[i, c]
+            for q in range(i):
+                t -= C[i, q] * B[q, c]
+            B[i, c] = t / C[i, i]
+
+
+@njit(cache=True)
+def _upper_solve(C: Array, k: int, B: Array, ncol: int) -> None:  # pragma: no cover - compiled
+    """`B <- C^-T B` for lower-triangular `C` (k x k) and the first `ncol` columns of `B` (k rows)."""
+    for c in range(ncol):
+        for i in range(k - 1, -1, -1):
+            t = B[i, c]
+            for q in range(i + 1, k):
+                t -= C[q, i] * B[q, c]
+            B[i, c] = t / C[i, i]
+
+
+@njit(cache=True)
+def _inverse(C: Array, k: int, out: Array) -> None:  # pragma: no cover - compiled
+    """`out = (C C')^-1` (k x k) from the lower Cholesky factor `C`."""
+    for i in range(k):
+        for j in range(k):
+            out[i, j] = 1.0 if i == j else 0.0
+    _lower_solve(C, k, out, k)
+    _upper_solve(C, k, out, k)
+    for i in range(k):
+        for j in range(i + 1, k):
+            v = 0.5 * (out[i, j] + out[j, i])
+            out[i, j] = v
+            out[j, i] = v
+
+
+@njit(cache=True)
+def _shift(X: Array, ncol: int, order: Array, src: Array, gain: Array, core: Array, new: Array) -> None:  # pragma: no cover
+    """`X <- F X` on the first `ncol` columns, the core rows' new values `new` (n_core, ncol) given: the delay line's
+    rows in `order` (`X[i] = gain[i] X[src[i]]`, each read before it is written), then the core rows."""
+    for q in range(order.size):
+        i = order[q]
+        g = gain[i]
+        s = src[i]
+        for c in range(ncol):
+            X[i, c] = g * X[s, c]
+    for a in range(core.size):
+        r = core[a]
+        for c in range(ncol):
+            X[r, c] = new[a, c]
+
+
+@njit(cache=True)
+def _core(X: Array, ncol: int, Fc: Array, cols: Array, out: Array) -> None:  # pragma: no cover - compiled
+    """`out = Fc X[cols]` on the first `ncol` columns (the core rows' new values, before `_shift`)."""
+    for a in range(Fc.shape[0]):
+        for c in range(ncol):
+            out[a, c] = 0.0
+        for b in range(cols.size):
+            f = Fc[a, b]
+            if f != 0.0:
+                row = cols[b]
+                for c in range(ncol):
+                    out[a, c] += f * X[row, c]
+
+
+@njit(cache=True)
+def _compress(L: Array, r: int, tol: float, work: Array) -> int:  # pragma: no cover - compiled
+    """Rotate the first `r` columns of `L` onto the eigenvectors of `L' L`, keep those above `tol`; the new `r`."""
+    n = L.shape[0]
+    Gm = np.zeros((r, r))
+    for i in range(n):
+        for p in range(r):
+            lp = L[i, p]
+            if lp != 0.0:
+                for q in range(p, r):
+                    Gm[p, q] += lp * L[i, q]
+    for p in range(r):
+        for q in range(p):
+            Gm[p, q] = Gm[q, p]
+    w, V = np.linalg.eigh(Gm)
+    keep = 0
+    for q in range(r):
+        if w[q] > tol:
+            keep += 1
+    first = r - keep  # (eigh: ascending)
+    for i in range(n):
+        for c in range(keep):
+            v = 0.0
+            for p in range(r):
+                v += L[i, p] * V[p, first + c]
+            work[c] = v
+        for c in range(keep):
+            L[i, c] = work[c]
+    return keep
+
+
+@njit(cache=True)
+def lowrank_forward(
+    order: Array, src: Array, gain: Array, core: Array, cols: Array, Fc: Array, Gu: Array, Hp: Array, Hi: Array,
+    Hv: Array, Du: Array, PHt: Array, S_bar: Array, L0: Array, P_o0: Array, Y: Array, U: Array, Ep: Array, Ei: Array,
+    Ev: Array, Eo: Array, Edu: Array, Pf_report: Array, keep: bool, nis: Array, dof: Array, innov: Array,
+    istd: Array, f_mean: Array, f_var: Array, ranks: Array,
+) -> float:  # pragma: no cover - compiled
+    """The filter over the log (module docstring); returns the log-likelihood.
+
+    Shapes: `n_d` dynamic states, `m` sensors, `n_r` reported rows. The transition: the delay line's rows `order`,
+    their sources `src` and gains `gain` (n_d,), the core rows `core` (n_core,) with `Fc` (n_core, len(cols)) on the
+    columns `cols` and the forces' `Gu` (n_core, n_f); the sensors' dynamic rows `H` as CSR (`Hp`, `Hi`, `Hv`) and
+    `Du` (m, n_f); the steady `PHt` (n_d, m) and `S_bar` (m, m); the prior's deviation `L0` (n_d, r0); the offsets'
+    prior variances `P_o0` (m,); the log `Y` (n, m; NaN where missing) and `U` (n, n_f). With `keep`, the reported
+    rows' dynamic part as CSR (`Ep`, `Ei`, `Ev`), on the offsets `Eo` (n_r, m), on the force `Edu` (n_r, n_f) and
+    their steady posterior variance `Pf_report` (n_r,) give `f_mean`, `f_var` (n, n_r). Always written: `nis`, `dof`
+    (n,), `innov`, `istd` (n, m; NaN where missing) and the deviation's rank after each sample, `ranks` (n,).
+    """
+    n_steps, m = Y.shape
+    nd = PHt.shape[0]
+    nf = U.shape[1]
+    n_core = core.size
+    cap = nd + 2 * m + L0.shape[1]
+    L = np.zeros((nd, cap))
+    r = L0.shape[1]
+    for i in range(nd):
+        for c in range(r):
+            L[i, c] = L0[i, c]
+    a = np.zeros((nd, 1))
+    A = np.zeros((nd, m))
+    J = np.zeros((m, m))
+    Jinv = np.zeros((m, m))
+    h = np.zeros(m)
+    o_hat = np.zeros(m)
+    for i in range(m):
+        J[i, i] = 1.0 / P_o0[i]
+        Jinv[i, i] = P_o0[i]
+    sel = np.empty(m, dtype=np.int64)
+    mis = np.empty(m, dtype=np.int64)
+    G = np.empty((m, cap))
+    X = np.empty((m, cap))
+    T = np.empty((m, m))
+    nut = np.empty(m)
+    nu = np.empty(m)
+    St = np.empty((m, m))
+    Ct = np.empty((m, m))
+    Cb = np.empty((m, m))
+    Sfull = np.empty((m, m))
+    Cf = np.empty((m, m))
+    Sti = np.empty((m, m))
+    Sbi = np.empty((m, m))
+    W = np.empty((m, m))
+    PH = np.empty((nd, m))
+    Kb = np.empty((nd, m))
+    LG = np.empty((nd, m))
+    TJ = np.empty((m, m))
+    tmp = np.empty(m)
+    new_a = np.empty((n_core, 1))
+    new_A = np.empty((n_core, m))
+    new_L = np.empty((n_core, cap))
+    work = np.empty(cap)
+    u_prev = np.zeros(nf)
+    nr = Edu.shape[0]
+    EL = np.empty(cap)
+    EA = np.empty(m)
+    ll = 0.0
+    log2pi = np.log(2.0 * np.pi)
+    r_last = r
+    since = 0
+    for k in range(n_steps):
+        mk = 0
+        mx = 0
+        for i in range(m):
+            if np.isfinite(Y[k, i]):
+                sel[mk] = i
+                mk += 1
+            else:
+                mis[mx] = i
+                mx += 1
+        # G = H_s L, T = H_s A + E_s, nu~
+        for p in range(mk):
+            s = sel[p]
+            for c in range(r):
+                G[p, c] = 0.0
+            for c in range(m):
+                T[p, c] = 1.0 if c == s else 0.0
+            v = Y[k, s]
+            for f in range(nf):
+                v -= Du[s, f] * u_prev[f]
+            for q in range(Hp[s], Hp[s + 1]):
+                j, w = Hi[q], Hv[q]
+                v -= w * a[j, 0]
+                for c in range(r):
+                    G[p, c] += w * L[j, c]
+                for c in range(m):
+                    T[p, c] += w * A[j, c]
+            nut[p] = v
+        # S~ = S_bar_ss + G G', P H_s' = P_bar H_s' + L G'
+        for p in range(mk):
+            for q in range(mk):
+                v = S_bar[sel[p], sel[q]]
+                for c in range(r):
+                    v += G[p, c] * G[q, c]
+                St[p, q] = v
+        for i in range(nd):
+            for p in range(mk):
+                v = PHt[i, sel[p]]
+                for c in range(r):
+                    v += L[i, c] * G[p, c]
+                PH[i, p] = v
+        # the full filter's innovation and its variance: nu = nu~ - T o^, S = S~ + T J^-1 T'
+        for p in range(mk):
+            v = nut[p]
+            for c in range(m):
+                v -= T[p, c] * o_hat[c]
+            nu[p] = v
+            for c in range(m):
+                t = 0.0
+                for d in range(m):
+                    t += T[p, d] * Jinv[d, c]
+                TJ[p, c] = t
+        for p in range(mk):
+            for q in range(mk):
+                v = St[p, q]
+                for c in range(m):
+                    v += TJ[p, c] * T[q, c]
+                Sfull[p, q] = v
+        for p in range(mk):
+            for q in range(p):
+                v = 0.5 * (Sfull[p, q] + Sfull[q, p])
+                Sfull[p, q] = v
+                Sfull[q, p] = v
+        if mk > 0:
+            _chol(Sfull, mk, Cf)
+            logdet = 0.0
+            for p in range(mk):
+                logdet += 2.0 * np.log(Cf[p, p])
+                tmp[p] = nu[p]
+            for p in range(mk):  # (Cf^-1 nu)
+                t = tmp[p]
+                for q in range(p):
+                    t -= Cf[p, q] * tmp[q]
+                tmp[p] = t / Cf[p, p]
+            q_nis = 0.0
+            for p in range(mk):
+                q_nis += tmp[p] * tmp[p]
+            ll -= 0.5 * (q_nis + logdet + mk * log2pi)
+            nis[k] = q_nis
+        else:
+            nis[k] = 0.0
+        dof[k] = mk
+        p = 0
+        for i in range(m):
+            if p < mk and sel[p] == i:
+                innov[k, i] = nu[p]
+                istd[k, i] = np.sqrt(Sfull[p, p])
+                p += 1
+            else:
+                innov[k, i] = np.nan
+                istd[k, i] = np.nan
+        # the bias-free update: K = P H_s' S~^-1 (through S~'s factor), a, A; the offsets' information
+        if mk > 0:
+            for p in range(mk):
+                for q in range(mk):
+                    St[p, q] = 0.5 * (St[p, q] + St[q, p])
+            _chol(St, mk, Ct)
+            _inverse(Ct, mk, Sti)
+            for p in range(mk):
+                v = 0.0
+                for q in range(mk):
+                    v += Sti[p, q] * nut[q]
+                tmp[p] = v  # S~^-1 nu~
+            for i in range(nd):
+                v = 0.0
+                for p in range(mk):
+                    v += PH[i, p] * tmp[p]
+                a[i, 0] += v
+            for p in range(mk):  # W = S~^-1 T (mk, m)
+                for c in range(m):
+                    v = 0.0
+                    for q in range(mk):
+                        v += Sti[p, q] * T[q, c]
+                    W[p, c] = v
+            for i in range(nd):
+                for c in range(m):
+                    v = 0.0
+                    for p in range(mk):
+                        v += PH[i, p] * W[p, c]
+                    A[i, c] -= v
+            for c in range(m):
+                v = 0.0
+                for p in range(mk):
+                    v += T[p, c] * tmp[p]
+                h[c] += v
+                for d in range(m):
+                    v = 0.0
+                    for p in range(mk):
+                        v += T[p, c] * W[p, d]
+                    J[c, d] += v
+            for c in range(m):
+                for d in range(c):
+                    v = 0.5 * (J[c, d] + J[d, c])
+                    J[c, d] = v
+                    J[d, c] = v
+            _chol(J, m, Cf)
+            _inverse(Cf, m, Jinv)
+            for c in range(m):
+                v = 0.0
+                for d in range(m):
+                    v += Jinv[c, d] * h[d]
+                o_hat[c] = v
+        # the deviation's posterior factor: (L - K_bar G) Z, then a column per missing row
+        for p in range(mk):
+            for q in range(mk):
+                Sbi[p, q] = S_bar[sel[p], sel[q]]
+        if mk > 0:
+            _chol(Sbi, mk, Cb)
+            _inverse(Cb, mk, Sbi)  # (now S_bar_ss^-1)
+        for i in range(nd):
+            for p in range(mk):
+                v = 0.0
+                for q in range(mk):
+                    v += PHt[i, sel[q]] * Sbi[q, p]
+                Kb[i, p] = v
+        if mk > 0 and r > 0:
+            for i in range(nd):  # L <- L - K_bar G
+                for c in range(r):
+                    v = 0.0
+                    for p in range(mk):
+                        v += Kb[i, p] * G[p, c]
+                    L[i, c] -= v
+            # X = C~^-T (C~ + C_bar)^-1 G
+            for p in range(mk):
+                for q in range(mk):
+                    W[p, q] = Ct[p, q] + Cb[p, q]
+                for c in range(r):
+                    X[p, c] = G[p, c]
+            _lower_solve(W, mk, X, r)
+            _upper_solve(Ct, mk, X, r)
+            for i in range(nd):  # L <- L - (L G') X
+                for p in range(mk):
+                    v = 0.0
+                    for c in range(r):
+                        v += L[i, c] * G[p, c]
+                    LG[i, p] = v
+                for c in range(r):
+                    v = 0.0
+                    for p in range(mk):
+                        v += LG[i, p] * X[p, c]
+                    L[i, c] -= v
+        if mx > 0:
+            # C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx;  M = P_bar H_x' - K_bar S_bar_sx; columns M C_x^-T
+            for p in range(mx):
+                for q in range(mx):
+                    v = S_bar[mis[p], mis[q]]
+                    for u1 in range(mk):
+                        for u2 in range(mk):
+                            v -= S_bar[mis[p], sel[u1]] * Sbi[u1, u2] * S_bar[sel[u2], mis[q]]
+                    W[p, q] = v
+            for p in range(mx):
+                for q in range(p):
+                    v = 0.5 * (W[p, q] + W[q, p])
+                    W[p, q] = v
+                    W[q, p] = v
+            _chol(W, mx, Cb)
+            for i in range(nd):
+                for p in range(mx):
+                    v = PHt[i, mis[p]]
+                    for q in range(mk):
+                        v -= Kb[i, q] * S_bar[sel[q], mis[p]]
+                    tmp[p] = v
+                for p in range(mx):  # (row of M C_x^-T: solve C_x y = M_i')
+                    t = tmp[p]
+                    for q in range(p):
+                        t -= Cb[p, q] * tmp[q]
+                    tmp[p] = t / Cb[p, p]
+                for p in range(mx):
+                    L[i, r + p] = tmp[p]
+            r += mx
+        # the reported rows at x(k|k): E_d (a + A o^) + E_o o^ + Edu u[k-1]; var = steady + |E_d L_f|^2 + C J^-1 C'
+        if keep:
+            for rr in range(nr):
+                for c in range(r):
+                    EL[c] = 0.0
+                for c in range(m):
+                    EA[c] = Eo[rr, c]
+                mean = 0.0
+                for q in range(Ep[rr], Ep[rr + 1]):
+                    j, w = Ei[q], Ev[q]
+                    mean += w * a[j, 0]
+                    for c in range(r):
+                        EL[c] += w * L[j, c]
+                    for c in range(m):
+                        EA[c] += w * A[j, c]
+                for c in range(m):
+                    mean += EA[c] * o_hat[c]
+                for f in range(nf):
+                    mean += Edu[rr, f] * u_prev[f]
+                f_mean[k, rr] = mean
+                var = Pf_report[rr]
+                for c in range(r):
+                    var += EL[c] * EL[c]
+                for c in range(m):
+                    t = 0.0
+                    for d in range(m):
+                        t += Jinv[c, d] * EA[d]
+                    var += EA[c] * t
+                f_var[k, rr] = var
+        since += 1
+        if r > 0 and (since >= COMPRESS_EVERY or r > r_last + m or r > nd or r + m > cap):
+            r = _compress(L, r, RANK_TOL, work)
+            r_last = r
+            since = 0
+        ranks[k] = r
+        # the prediction: a <- F a + Gu u[k], A <- F A, L <- F L_f
+        _core(a, 1, Fc, cols, new_a)
+        for c in range(n_core):
+            for f in range(nf):
+                new_a[c, 0] += Gu[c, f] * U[k, f]
+        _core(A, m, Fc, cols, new_A)
+        _core(L, r, Fc, cols, new_L)
+        _shift(a, 1, order, src, gain, core, new_a)
+        _shift(A, m, order, src, gain, core, new_A)
+        _shift(L, r, order, src, gain, core, new_L)
+        for f in range(nf):
+            u_prev[f] = U[k, f]
+    return ll
