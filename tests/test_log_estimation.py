@@ -17,7 +17,7 @@ from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import psd_factor
-from ridelab.recorded.estimation import consistency, estimate, fit_road_level
+from ridelab.recorded.estimation import consistency, estimate, fit_road_level, forward
 from ridelab.recorded.logs import Log, read_log
 from ridelab.recorded.model import log_model
 from ridelab.recorded.synthetic import sensor_values
@@ -72,6 +72,51 @@ def test_compiled_estimator_equals_the_dense_textbook_filter_and_rts_smoother(ve
     # constant at every sample there: compared in variance, to the reference's precision)
     excess = est.smoothed_std**2 - est.filtered_std**2
     assert excess.max() <= 1e-8 * s_var.max(), excess.max()
+
+
+@pytest.mark.parametrize(("vehicle", "period", "forces"), [("quarter", 0.005, True), ("half", 0.019, True),
+                                                        ("half", 0.021, False)])  # fmt: skip
+def test_fast_exact_filter_equals_the_dense_textbook_filter(vehicle: str, period: float, forces: bool) -> None:
+    # reference: tests/log_reference.py (the dense Joseph-form filter on the whole state, offsets included) against
+    # ridelab.recorded.lowrank (the offsets apart, the steady covariance plus its low-rank deviation, scaled states):
+    # the specification asks 1e-9 ("Exact, and fast"); a whole and a fractional delay, missing samples (5 %) and a lost row
+    sc = parse_scenario({"vehicle": {"model": vehicle}})
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, period, sensors, sc.kalman.resolved_noise_std())
+    Y, U = _model_log(m, 300, np.random.default_rng(1), forces=forces)
+    f_mean, f_var, _s_mean, _s_var, ll = reference_estimate(m, Y, U)
+    fw = forward(m, _as_log(Y, U, sensors, period, 30 / 3.6))
+    assert fw.log_likelihood == pytest.approx(ll, rel=1e-9)
+    assert np.abs(fw.filtered - f_mean).max() <= 1e-9 * np.abs(f_mean).max()
+    assert np.abs(fw.filtered_var - f_var).max() <= 1e-9 * f_var.max()
+    # the same innovations as the dense kernel's (the model check's input)
+    est = estimate(m, _as_log(Y, U, sensors, period, 30 / 3.6))
+    ok = np.isfinite(est.innovations)
+    assert np.array_equal(ok, np.isfinite(fw.innovations)) and np.array_equal(fw.dof, est.dof)
+    assert np.abs(fw.innovations[ok] - est.innovations[ok]).max() <= 1e-9 * np.abs(est.innovations[ok]).max()
+    assert np.abs(fw.innovation_std[ok] - est.innovation_std[ok]).max() <= 1e-9 * est.innovation_std[ok].max()
+    # invariant: the deviation from the steady covariance has at most as many columns as there are dynamic states
+    # (after each compression) and none left once it has decayed on a complete stretch
+    assert fw.ranks.max() <= m.n_dynamic + 2 * len(sensors)
+
+
+def test_steady_prior_is_the_riccati_fixed_point() -> None:
+    # closed form: P_bar = F (P_bar - P_bar H' S^-1 H P_bar) F' + Q, and the stationary prior lies above it
+    from ridelab.recorded.steady import _dense_dynamics, steady_filter
+
+    sc = parse_scenario({"vehicle": {"model": "half"}})
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.01, sensors, sc.kalman.resolved_noise_std())
+    st = steady_filter(m)
+    F, Q = _dense_dynamics(m, st.scale)
+    H = m.H[:, : m.n_dynamic] * st.scale[None, :]
+    P = st.P_bar
+    S = H @ P @ H.T + np.diag(m.R)
+    P_next = F @ (P - P @ H.T @ np.linalg.solve(S, H @ P)) @ F.T + Q
+    assert np.abs(P_next - P).max() <= 1e-12 * np.abs(P).max()
+    assert st.residual <= 1e-12
+    assert np.allclose(st.L0 @ st.L0.T, m.P0[: m.n_dynamic, : m.n_dynamic] / np.outer(st.scale, st.scale) - P, atol=1e-12)
+    assert np.allclose(st.S_bar, S)
 
 
 def test_delay_line_layout() -> None:

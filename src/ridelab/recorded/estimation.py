@@ -242,7 +242,7 @@ def _shift_order(src: Array, core: Array, nd: int) -> Array:
 
 def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
     """The log filter in its fast exact form (`ridelab.recorded.lowrank`, `ridelab.recorded.steady`): the same numbers
-    as the dense Joseph-form filter to its rounding (SPEC 11, "Exact, and fast").
+    as the dense Joseph-form filter to its rounding (docs/how-to/recorded-data.md: exact, and fast).
 
     Parameters
     ----------
@@ -257,6 +257,15 @@ def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
     -------
     Forward
         The likelihood, the innovations and (with `keep`) the filtered reported rows.
+
+    Notes
+    -----
+    Not yet what `estimate` and `fit_road_level` run: its cost per sample grows with the deviation's rank, and on the
+    paper's half car at 500 Hz (465 dynamic states) the rank starts at 465 (the stationary prior) and, on a log with
+    1 % empty cells and 0.5 % lost rows, stays at a median of 57-104 (as `RANK_TOL` goes from 1e-12 to 1e-22): the
+    closed loop keeps a deviation for seconds (its slowest pair of modes has modulus 0.99985 per sample). Measured on
+    10 000 samples: 367-880 samples/s with those gaps and 1 066-2 445 complete, against 2 900-4 200 for the dense
+    kernel's likelihood (`log_likelihood`), the same numbers to 1e-11.
     """
     from ridelab.compiled import run_compiled
     from ridelab.recorded.lowrank import lowrank_forward

@@ -1,4 +1,4 @@
-"""The log filter's steady solution (docs/how-to/recorded-data.md, SPEC 11 "Exact, and fast"): what the fast exact
+"""The log filter's steady solution (docs/how-to/recorded-data.md: exact, and fast): what the fast exact
 filter of `ridelab.recorded.lowrank` needs of a `LogModel` before its first sample.
 
 The filter is the textbook one on `[x_d, o]` (the dynamic states, the sensors' constant offsets) in three exact
