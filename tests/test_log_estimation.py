@@ -223,6 +223,55 @@ def test_road_level_is_within_its_interval(drive: dict) -> None:  # type: ignore
     assert lv.iso_class == "E"
 
 
+def test_the_model_check_says_not_consistent_at_its_level_on_logs_the_model_explains() -> None:
+    # the verdict's false-alarm rate over 400 logs drawn from the estimator's own model (quarter car, 1 500 samples,
+    # complete, no forces; drawn side by side): CHECK_LEVEL = 5 %, shared by three tests. Binomial(400, 0.05): mean 20, sd 4.4;
+    # [8, 34] (2-8.5 %) holds a check at its level with probability 0.995; measured 20. The three tests at 5 % each,
+    # as before, gave 54 on these logs (13.5 %: outside)
+    from ridelab.recorded.estimation import CHECK_LEVEL
+
+    sc = parse_scenario({"vehicle": {"model": "quarter"}})
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.005, sensors, sc.kalman.resolved_noise_std())
+    n_logs, n_steps = 400, 1500
+    rng = np.random.default_rng(5000)
+    F0, Fq = psd_factor(m.P0), psd_factor(m.Q)
+    x = F0 @ rng.standard_normal((F0.shape[1], n_logs))  # (every log at once: a column each)
+    Ys = np.empty((n_steps, len(sensors), n_logs))
+    for k in range(n_steps):
+        Ys[k] = m.H @ x + np.sqrt(m.R)[:, None] * rng.standard_normal((len(sensors), n_logs))
+        x_next = x[m.src]
+        x_next[m.core_rows] = m.Fc @ x[m.cols] + Fq @ rng.standard_normal((Fq.shape[1], n_logs))
+        x = x_next
+    U = np.zeros((n_steps, m.Gu.shape[1]))
+    alarms = 0
+    for i in range(n_logs):
+        c = consistency(forward(m, _as_log(Ys[:, :, i], U, sensors, 0.005, 30 / 3.6), keep=False), sensors)
+        assert c["levels"]["verdict"] == CHECK_LEVEL and c["levels"]["whiteness"] == pytest.approx(CHECK_LEVEL / 3)
+        alarms += not c["consistent"]
+    assert 8 <= alarms <= 34, alarms
+
+
+def test_the_whiteness_test_names_the_sensor_and_the_lag() -> None:
+    # one sensor's noise made coloured (AR(1), a = 0.5: its innovations correlate at lag 1 by ~0.5 of their noise
+    # share): the check names that sensor and lag 1
+    sc = parse_scenario({"vehicle": {"model": "quarter"}})
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.005, sensors, sc.kalman.resolved_noise_std())
+    rng = np.random.default_rng(3)
+    Y, U = _model_log(m, 4000, rng, missing=0.0)
+    j = len(sensors) - 1
+    e = np.sqrt(m.R[j]) * rng.standard_normal(Y.shape[0])
+    ar = np.zeros_like(e)
+    for k in range(1, e.size):
+        ar[k] = 0.5 * ar[k - 1] + e[k]
+    Y[:, j] += 3.0 * ar
+    c = consistency(estimate(m, _as_log(Y, U, sensors, 0.005, 30 / 3.6)), sensors)
+    assert not c["consistent"]
+    assert c["whiteness_sensor"] == sensors[j] and c["whiteness_lag"] == 1
+    assert f"not white on {sensors[j]} at lag 1" in c["reason"]
+
+
 def test_another_vehicles_model_is_not_consistent(drive: dict) -> None:  # type: ignore[type-arg]
     # the same log estimated with a vehicle 30 % heavier with 30 % softer springs: the model check says NOT
     # consistent and names sensors whose innovations are too large

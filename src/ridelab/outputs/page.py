@@ -205,7 +205,7 @@ def estimate_context(doc: dict[str, Any], figures: dict[str, bytes], source: str
         "n_samples": doc["n_samples"], "period": _f(doc["sample_period_s"]), "speed": _f(doc["speed_kmh"]),
         "lost_rows": doc.get("lost_rows", 0), "delay": _f(doc.get("wheelbase_delay_s")), "consistent": c["consistent"],
         "reason": c["reason"], "sensor_rows": rows, "nis_mean": _f(c["nis_mean"]),
-        "nis_band": f"{_f(c['nis_band95'][0])}-{_f(c['nis_band95'][1])}", "whiteness": _f(c["whiteness_max"], ".3g"),
+        "nis_band": f"{_f(c['nis_band'][0])}-{_f(c['nis_band'][1])}", "whiteness": _f(c["whiteness_max"], ".3g"),
         "whiteness_bound": _f(c.get("whiteness_bound_family"), ".3g"), "gq_n0": _f(r["gq_n0"]),
         "gq_ci": f"{_f(r['gq_n0_ci95'][0])}-{_f(r['gq_n0_ci95'][1])}" if r.get("gq_n0_ci95") else "",
         "iso_class": r["iso_class"], "profile": profile, "figures": figs, "source": source,

@@ -350,8 +350,10 @@ def estimate_lines(doc: dict[str, Any]) -> list[str]:
     c = doc["consistency"]
     verdict = "CONSISTENT: " if c["consistent"] else "NOT consistent: "
     out = [verdict + c["reason"]]
-    out.append(f"NIS mean {c['nis_mean']:.4g} (95 % band {c['nis_band95'][0]:.4g}-{c['nis_band95'][1]:.4g}), "
-               f"whiteness max {c['whiteness_max']:.3g} (bound {c['whiteness_bound_family']:.3g})")  # fmt: skip
+    lv = c["levels"]
+    out.append(f"NIS mean {c['nis_mean']:.4g} (band {c['nis_band'][0]:.4g}-{c['nis_band'][1]:.4g}), "
+               f"whiteness max {c['whiteness_max']:.3g} (bound {c['whiteness_bound_family']:.3g}); each test at "
+               f"{100 * lv['nis_mean']:.3g} %, the verdict at {100 * lv['verdict']:.3g} %")  # fmt: skip
     out.append("normalised innovation variance: " + ", ".join(
         f"{s} {v:.3g}" if v is not None else f"{s} -" for s, v in c["normalised_innovation_var"].items()))  # fmt: skip
     r = doc["road"]

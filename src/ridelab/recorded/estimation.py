@@ -33,6 +33,8 @@ from ridelab.recorded.model import LogModel
 __all__ = [
     "Estimate",
     "estimate",
+    "Forward",
+    "forward",
     "log_likelihood",
     "RoadLevel",
     "fit_road_level",
@@ -241,8 +243,10 @@ def _shift_order(src: Array, core: Array, nd: int) -> Array:
 
 
 def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
-    """The log filter in its fast exact form (`ridelab.recorded.lowrank`, `ridelab.recorded.steady`): the same numbers
-    as the dense Joseph-form filter to its rounding (docs/how-to/recorded-data.md: exact, and fast).
+    """The log filter in its fast exact form: the dense Joseph-form filter's numbers to its rounding.
+
+    The offsets apart, the steady covariance and its low-rank deviation (`ridelab.recorded.lowrank`,
+    `ridelab.recorded.steady`; docs/how-to/recorded-data.md: exact, and fast).
 
     Parameters
     ----------
@@ -365,23 +369,32 @@ def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-
     return RoadLevel(gq_n0=g, ci95=ci, iso_class=iso_class_of(g), log_likelihood=l0)
 
 
-def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[str, Any]:
+#: The model check's level: the probability that it says "not consistent" on a log the model explains, shared
+#: equally by its three tests (Bonferroni: each at a third of it).
+CHECK_LEVEL = 0.05
+
+
+def consistency(est: Estimate | Forward, sensors: Sequence[str], lags: int = 20, level: float = CHECK_LEVEL) -> dict[str, Any]:
     """The model check (docs/how-to/recorded-data.md) of a log's innovations.
 
-    The mean NIS against its 95 % band (chi-square of the log's degrees of freedom over its samples), each
-    sensor's normalised innovation variance `mean(nu^2 / S_ii)` against its band (Bonferroni over the sensors),
-    the innovations' whiteness (each sensor's normalised innovations, lags 1..`lags`, against `1.96 / sqrt(n)`
-    and the family's bound, Bonferroni over sensors and lags); the verdict names the sensors whose innovations are
-    too large (or too small).
+    Three tests, each at `level / 3`, so that the verdict says "not consistent" on a log the model explains with
+    probability at most `level` (Bonferroni; measured: `benchmarks/bench_model_check.py`): the mean NIS against its
+    two-sided band (chi-square of the log's degrees of freedom over its samples); each sensor's normalised
+    innovation variance `mean(nu^2 / S_ii)` against its two-sided band (Bonferroni over the sensors); the
+    innovations' whiteness (each sensor's normalised innovations at lags 1..`lags` against the family's bound,
+    Bonferroni over sensors and lags, normal approximation of the correlation). The verdict names the sensors whose
+    innovations are too large (or too small), and for whiteness the sensor and the lag.
 
     Parameters
     ----------
-    est : Estimate
+    est : Estimate or Forward
         The filter's output on the log.
     sensors : sequence of str
         The sensor names, in column order.
     lags : int
         Largest lag of the whiteness test.
+    level : float
+        The verdict's false-alarm probability.
 
     Returns
     -------
@@ -390,24 +403,26 @@ def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[s
     """
     from scipy.special import chdtri, ndtri
 
+    test_level = level / 3.0
     have = est.dof > 0
     n_s = int(have.sum())
     total = int(est.dof.sum())
     nis_mean = float(est.nis[have].mean()) if n_s else float("nan")
-    band = (float(chdtri(total, 0.975) / n_s), float(chdtri(total, 0.025) / n_s))
+    band95 = (float(chdtri(total, 0.975) / n_s), float(chdtri(total, 0.025) / n_s))
+    band = (float(chdtri(total, 1.0 - test_level / 2) / n_s), float(chdtri(total, test_level / 2) / n_s))
     m = len(sensors)
     z = est.innovations / est.innovation_std  # (NaN where missing)
-    level = 0.05 / max(m, 1)
+    per_sensor = test_level / max(m, 1)
     nvar: dict[str, float] = {}
     too_large, too_small = [], []
-    rho_max, n_min = 0.0, None
+    rho_max, n_min, worst = 0.0, None, ("", 0)
     for i, s in enumerate(sensors):
         zi = z[:, i]
         ok = np.isfinite(zi)
         ni = int(ok.sum())
         v = float(np.mean(zi[ok] ** 2)) if ni else float("nan")
         nvar[s] = v
-        lo_i, hi_i = chdtri(ni, 1.0 - level / 2) / ni, chdtri(ni, level / 2) / ni
+        lo_i, hi_i = chdtri(ni, 1.0 - per_sensor / 2) / ni, chdtri(ni, per_sensor / 2) / ni
         if v > hi_i:
             too_large.append(f"{s} ({v:.3g} > {hi_i:.3g})")
         elif v < lo_i:
@@ -419,27 +434,32 @@ def consistency(est: Estimate, sensors: Sequence[str], lags: int = 20) -> dict[s
             if npairs < 2:
                 continue
             r = float(np.dot(zz[lag:], zz[:-lag]) / np.sqrt(np.dot(zz[lag:] ** 2, pairs) * np.dot(zz[:-lag] ** 2, pairs)))
-            rho_max = max(rho_max, abs(r))
+            if abs(r) > rho_max:
+                rho_max, worst = abs(r), (s, lag)
             n_min = npairs if n_min is None else min(n_min, npairs)
     nn = max(n_min or 1, 1)
     bound = float(1.96 / np.sqrt(nn))
-    family = float(ndtri(1.0 - 0.025 / (lags * max(m, 1))) / np.sqrt(nn))
+    family = float(ndtri(1.0 - test_level / 2 / (lags * max(m, 1))) / np.sqrt(nn))
     reasons = []
     if too_large:
         reasons.append("innovations too large on " + ", ".join(too_large))
     if too_small:
         reasons.append("innovations too small on " + ", ".join(too_small))
     if not band[0] <= nis_mean <= band[1]:
-        reasons.append(f"NIS mean {nis_mean:.4g} outside its 95 % band [{band[0]:.4g}, {band[1]:.4g}]")
+        reasons.append(f"NIS mean {nis_mean:.4g} outside its band [{band[0]:.4g}, {band[1]:.4g}]")
     if rho_max > family:
-        reasons.append(f"innovations not white (max |rho| {rho_max:.3g} > {family:.3g})")
+        reasons.append(f"innovations not white on {worst[0]} at lag {worst[1]} (|rho| {rho_max:.3g} > {family:.3g})")
     return {
         "nis_mean": nis_mean,
-        "nis_band95": [band[0], band[1]],
+        "nis_band95": [band95[0], band95[1]],
+        "nis_band": [band[0], band[1]],
         "whiteness_max": rho_max,
+        "whiteness_sensor": worst[0] or None,
+        "whiteness_lag": worst[1] or None,
         "whiteness_bound": bound,
         "whiteness_bound_family": family,
         "normalised_innovation_var": nvar,
+        "levels": {"verdict": level, "nis_mean": test_level, "innovation_var": test_level, "whiteness": test_level},
         "consistent": not reasons,
         "reason": "; ".join(reasons) if reasons else "the model explains the log",
     }
