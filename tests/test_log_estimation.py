@@ -74,18 +74,23 @@ def test_compiled_estimator_equals_the_dense_textbook_filter_and_rts_smoother(ve
     assert excess.max() <= 1e-8 * s_var.max(), excess.max()
 
 
-@pytest.mark.parametrize(("vehicle", "period", "forces"), [("quarter", 0.005, True), ("half", 0.019, True),
-                                                        ("half", 0.021, False)])  # fmt: skip
-def test_fast_exact_filter_equals_the_dense_textbook_filter(vehicle: str, period: float, forces: bool) -> None:
+@pytest.mark.parametrize(("vehicle", "period", "forces", "dense_start"),
+                         [("quarter", 0.005, True, False), ("half", 0.019, True, False), ("half", 0.021, False, False),
+                          ("half", 0.019, True, True)])  # fmt: skip
+def test_fast_exact_filter_equals_the_dense_textbook_filter(vehicle: str, period: float, forces: bool,
+                                                            dense_start: bool) -> None:  # fmt: skip
     # reference: tests/log_reference.py (the dense Joseph-form filter on the whole state, offsets included) against
     # ridelab.recorded.lowrank (the offsets apart, the steady covariance plus its low-rank deviation, scaled states):
-    # the specification asks 1e-9 ("Exact, and fast"); a whole and a fractional delay, missing samples (5 %) and a lost row
+    # the specification asks 1e-9 ("Exact, and fast"); a whole and a fractional delay, missing samples (5 %) and a lost
+    # row; the deviation from the first sample, or the covariance dense for 304 samples (DENSE_START + 2 x 24) first
     sc = parse_scenario({"vehicle": {"model": vehicle}})
     sensors = tuple(sc.kalman.sensors)
     m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, period, sensors, sc.kalman.resolved_noise_std())
-    Y, U = _model_log(m, 300, np.random.default_rng(1), forces=forces)
+    Y, U = _model_log(m, 600 if dense_start else 300, np.random.default_rng(1), forces=forces)
     f_mean, f_var, _s_mean, _s_var, ll = reference_estimate(m, Y, U)
-    fw = forward(m, _as_log(Y, U, sensors, period, 30 / 3.6))
+    fw = forward(m, _as_log(Y, U, sensors, period, 30 / 3.6), dense_start=dense_start)
+    if dense_start:  # (the dense samples report the state's size; then the deviation's rank, below it)
+        assert (fw.ranks[:304] == m.n_dynamic).all() and fw.ranks[304:].max() < m.n_dynamic
     assert fw.log_likelihood == pytest.approx(ll, rel=1e-9)
     assert np.abs(fw.filtered - f_mean).max() <= 1e-9 * np.abs(f_mean).max()
     assert np.abs(fw.filtered_var - f_var).max() <= 1e-9 * f_var.max()

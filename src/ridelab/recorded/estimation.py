@@ -242,7 +242,12 @@ def _shift_order(src: Array, core: Array, nd: int) -> Array:
     return np.array(sorted(rows, key=lambda i: -depth[i]), dtype=np.int64)
 
 
-def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
+#: Samples the fast filter carries its covariance dense from the stationary prior, beyond twice the delay line's
+#: length (`forward`: until the road before the log has shifted out and the deviation's rank has fallen).
+DENSE_START = 256
+
+
+def forward(model: LogModel, log: Log, keep: bool = True, dense_start: bool = True) -> Forward:
     """The log filter in its fast exact form: the dense Joseph-form filter's numbers to its rounding.
 
     The offsets apart, the steady covariance and its low-rank deviation (`ridelab.recorded.lowrank`,
@@ -256,6 +261,9 @@ def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
         The recorded samples.
     keep : bool
         Also the reported rows' filtered means and variances (else only the likelihood and the innovations).
+    dense_start : bool
+        Carry the covariance dense for the first `DENSE_START` + 2 N samples (N: the delay line's length), then its
+        deviation from the steady one (False: the deviation from the first sample; the same numbers).
 
     Returns
     -------
@@ -264,12 +272,11 @@ def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
 
     Notes
     -----
-    Not yet what `estimate` and `fit_road_level` run: its cost per sample grows with the deviation's rank, and on the
-    paper's half car at 500 Hz (465 dynamic states) the rank starts at 465 (the stationary prior) and, on a log with
-    1 % empty cells and 0.5 % lost rows, stays at a median of 57-104 (as `RANK_TOL` goes from 1e-12 to 1e-22): the
-    closed loop keeps a deviation for seconds (its slowest pair of modes has modulus 0.99985 per sample). Measured on
-    10 000 samples: 367-880 samples/s with those gaps and 1 066-2 445 complete, against 2 900-4 200 for the dense
-    kernel's likelihood (`log_likelihood`), the same numbers to 1e-11.
+    Not yet what `estimate` and `fit_road_level` run (`benchmarks/bench_log_filter.py`, the paper's half car at
+    500 Hz, 465 dynamic states, 20 000 samples): on a complete log 5 667 samples/s against the dense kernel's 4 132
+    (the deviation's rank 2 after the dense start; 1.3 s of it the steady solution), on one with 1 % empty cells,
+    0.5 % lost rows and a dropout 2 533 against 3 438 (its rank stays at a median of 74: the closed loop has 44 modes
+    above 0.99 per sample, the slowest 0.99985, so a missing sample's deviation lives for thousands of samples).
     """
     from ridelab.compiled import run_compiled
     from ridelab.recorded.lowrank import lowrank_forward
@@ -298,10 +305,14 @@ def forward(model: LogModel, log: Log, keep: bool = True) -> Forward:
     nis, dof, ranks = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64), np.zeros(n_steps, dtype=np.int64)
     innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
     f_mean, f_var = (np.empty((n_steps, nr)), np.empty((n_steps, nr))) if keep else (np.empty((0, nr)), np.empty((0, nr)))
-    ll = run_compiled(lowrank_forward, [_shift_order(src, core, nd), src, c(gain), core, cols, c(Fc), c(Gu), Hp, Hi, Hv,
-                                        c(model.Du), c(st.PHt), c(st.S_bar), c(st.L0), P_o0, Y, U, Ep, Ei, Ev, Eo,
-                                        c(model.report_du), c(st.Pf_report), bool(keep), nis, dof, innov, istd, f_mean,
-                                        f_var, ranks])  # fmt: skip
+    Qc = model.Q / np.outer(sc[core], sc[core])
+    P0 = model.P0[:nd, :nd] / np.outer(sc, sc)
+    _base, N, _rings = model.ring
+    k_dense = min(n_steps, DENSE_START + 2 * N) if dense_start else 0
+    ll = run_compiled(lowrank_forward, [_shift_order(src, core, nd), src, c(gain), core, cols, c(Fc), c(Gu), c(Qc), Hp,
+                                        Hi, Hv, c(model.Du), c(model.R), c(st.PHt), c(st.S_bar), c(st.P_bar), c(P0),
+                                        int(k_dense), c(st.L0), P_o0, Y, U, Ep, Ei, Ev, Eo, c(model.report_du),
+                                        c(st.Pf_report), bool(keep), nis, dof, innov, istd, f_mean, f_var, ranks])  # fmt: skip
     return Forward(log_likelihood=float(ll), nis=nis, dof=dof, innovations=innov, innovation_std=istd, filtered=f_mean,
                    filtered_var=f_var, ranks=ranks)  # fmt: skip
 

@@ -20,6 +20,11 @@ the Kalman covariance equations", AIAA J. 6(6), 1968), and for the missing rows 
 is the full filter's, `-1/2 sum (nu' S^-1 nu + log det 2 pi S)`. Every `COMPRESS_EVERY` samples, or when `L` has
 grown, its columns are rotated onto the eigenvectors of `L' L` and those below `RANK_TOL` (a variance in units of the
 stationary one) dropped. A lost row (`m_k = 0`) is the case `s` empty.
+
+The first `k_dense` samples carry the bias-free covariance `P` itself (the textbook update `P <- P - P H_s' S~^-1
+H_s P` and the structured prediction): from the stationary prior the deviation has the rank of the whole state
+until the delay line has shifted out the road before the log (`P_0 - P_bar` is full rank), where a dense step costs
+a quarter of a low-rank one; then `L L' = P - P_bar` (its eigen-factor) and the low-rank steps.
 """
 
 from __future__ import annotations
@@ -29,10 +34,12 @@ from numba import njit
 
 from ridelab.models.statespace import Array
 
+_FAST = {"reassoc", "contract"}  # (sums reassociated: the long products vectorise; inf and NaN kept)
+
 __all__: list[str] = []  # internal: no public names (see the API reference)
 
 #: Columns of the deviation whose variance (in units of each state's stationary variance) is below this are dropped.
-RANK_TOL = 1e-22
+RANK_TOL = 1e-14
 #: The deviation is compressed at least this often (samples) while it has columns.
 COMPRESS_EVERY = 64
 
@@ -156,34 +163,93 @@ def _compress(L: Array, r: int, tol: float, work: Array) -> int:  # pragma: no c
     return keep
 
 
+@njit(fastmath=_FAST, cache=True)
+def _dense_predict(P: Array, order: Array, src: Array, gain: Array, core: Array, cols: Array, Fc: Array, Qc: Array,
+                   rows: Array, colsbuf: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`P <- F P F' + Q` in place (n_d, n_d): the rows (`F P`), then the columns (`(F P) F'`), then the core block's
+    noise `Qc`; `rows` (n_core, n_d) and `colsbuf` (n_d, n_core) work."""
+    n = P.shape[0]
+    _core(P, n, Fc, cols, rows)
+    _shift(P, n, order, src, gain, core, rows)
+    for i in range(n):
+        for a in range(core.size):
+            v = 0.0
+            for b in range(cols.size):
+                v += P[i, cols[b]] * Fc[a, b]
+            colsbuf[i, a] = v
+    for i in range(n):
+        for q in range(order.size):
+            j = order[q]
+            P[i, j] = gain[j] * P[i, src[j]]
+        for a in range(core.size):
+            P[i, core[a]] = colsbuf[i, a]
+    for a in range(core.size):
+        for b in range(core.size):
+            P[core[a], core[b]] += Qc[a, b]
+    for i in range(n):
+        for j in range(i + 1, n):
+            v = 0.5 * (P[i, j] + P[j, i])
+            P[i, j] = v
+            P[j, i] = v
+
+
 @njit(cache=True)
+def _deviation(P: Array, P_bar: Array, tol: float, L: Array) -> int:  # pragma: no cover - compiled
+    """`L L' = P - P_bar` (its eigen-factor, the eigenvalues above `tol`) into the first columns of `L`; their
+    number."""
+    n = P.shape[0]
+    D = np.empty((n, n))
+    for i in range(n):
+        for j in range(n):
+            D[i, j] = P[i, j] - P_bar[i, j]
+    w, V = np.linalg.eigh(D)
+    r = 0
+    for q in range(n - 1, -1, -1):
+        if w[q] > tol:
+            d = np.sqrt(w[q])
+            for i in range(n):
+                L[i, r] = V[i, q] * d
+            r += 1
+    return r
+
+
+@njit(fastmath=_FAST, cache=True)
 def lowrank_forward(
-    order: Array, src: Array, gain: Array, core: Array, cols: Array, Fc: Array, Gu: Array, Hp: Array, Hi: Array,
-    Hv: Array, Du: Array, PHt: Array, S_bar: Array, L0: Array, P_o0: Array, Y: Array, U: Array, Ep: Array, Ei: Array,
-    Ev: Array, Eo: Array, Edu: Array, Pf_report: Array, keep: bool, nis: Array, dof: Array, innov: Array,
-    istd: Array, f_mean: Array, f_var: Array, ranks: Array,
+    order: Array, src: Array, gain: Array, core: Array, cols: Array, Fc: Array, Gu: Array, Qc: Array, Hp: Array,
+    Hi: Array, Hv: Array, Du: Array, R: Array, PHt: Array, S_bar: Array, P_bar: Array, P0: Array, k_dense: int,
+    L0: Array, P_o0: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Eo: Array, Edu: Array,
+    Pf_report: Array, keep: bool, nis: Array, dof: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array,
+    ranks: Array,
 ) -> float:  # pragma: no cover - compiled
     """The filter over the log (module docstring); returns the log-likelihood.
 
     Shapes: `n_d` dynamic states, `m` sensors, `n_r` reported rows. The transition: the delay line's rows `order`,
     their sources `src` and gains `gain` (n_d,), the core rows `core` (n_core,) with `Fc` (n_core, len(cols)) on the
-    columns `cols` and the forces' `Gu` (n_core, n_f); the sensors' dynamic rows `H` as CSR (`Hp`, `Hi`, `Hv`) and
-    `Du` (m, n_f); the steady `PHt` (n_d, m) and `S_bar` (m, m); the prior's deviation `L0` (n_d, r0); the offsets'
-    prior variances `P_o0` (m,); the log `Y` (n, m; NaN where missing) and `U` (n, n_f). With `keep`, the reported
-    rows' dynamic part as CSR (`Ep`, `Ei`, `Ev`), on the offsets `Eo` (n_r, m), on the force `Edu` (n_r, n_f) and
-    their steady posterior variance `Pf_report` (n_r,) give `f_mean`, `f_var` (n, n_r). Always written: `nis`, `dof`
-    (n,), `innov`, `istd` (n, m; NaN where missing) and the deviation's rank after each sample, `ranks` (n,).
+    columns `cols`, the forces' `Gu` (n_core, n_f) and the noise `Qc` (n_core, n_core); the sensors' dynamic rows `H`
+    as CSR (`Hp`, `Hi`, `Hv`), `Du` (m, n_f) and their noise variances `R` (m,); the steady `PHt` (n_d, m), `S_bar`
+    (m, m) and `P_bar` (n_d, n_d); the stationary prior `P0` (n_d, n_d), carried dense for the first `k_dense`
+    samples, or (`k_dense` 0) its deviation `L0` (n_d, r0); the offsets' prior variances `P_o0` (m,); the log `Y`
+    (n, m; NaN where missing) and `U` (n, n_f). With `keep`, the reported rows' dynamic part as CSR (`Ep`, `Ei`,
+    `Ev`), on the offsets `Eo` (n_r, m), on the force `Edu` (n_r, n_f) and their steady posterior variance
+    `Pf_report` (n_r,) give `f_mean`, `f_var` (n, n_r). Always written: `nis`, `dof` (n,), `innov`, `istd` (n, m;
+    NaN where missing) and the deviation's rank after each sample, `ranks` (n,; the state's size while dense).
     """
     n_steps, m = Y.shape
     nd = PHt.shape[0]
     nf = U.shape[1]
     n_core = core.size
-    cap = nd + 2 * m + L0.shape[1]
+    dense = k_dense > 0
+    cap = nd + 2 * m + (0 if dense else L0.shape[1])
     L = np.zeros((nd, cap))
-    r = L0.shape[1]
-    for i in range(nd):
-        for c in range(r):
-            L[i, c] = L0[i, c]
+    r = 0
+    if dense:
+        P = P0.copy()
+    else:
+        P = np.zeros((1, 1))
+        r = L0.shape[1]
+        for i in range(nd):
+            for c in range(r):
+                L[i, c] = L0[i, c]
     a = np.zeros((nd, 1))
     A = np.zeros((nd, m))
     J = np.zeros((m, m))
@@ -209,6 +275,7 @@ def lowrank_forward(
     Sbi = np.empty((m, m))
     W = np.empty((m, m))
     PH = np.empty((nd, m))
+    PHT = np.empty((m, nd))
     Kb = np.empty((nd, m))
     LG = np.empty((nd, m))
     TJ = np.empty((m, m))
@@ -216,6 +283,8 @@ def lowrank_forward(
     new_a = np.empty((n_core, 1))
     new_A = np.empty((n_core, m))
     new_L = np.empty((n_core, cap))
+    rows_buf = np.empty((n_core, nd)) if dense else np.empty((n_core, 1))
+    cols_buf = np.empty((nd, n_core)) if dense else np.empty((1, n_core))
     work = np.empty(cap)
     u_prev = np.zeros(nf)
     nr = Edu.shape[0]
@@ -226,6 +295,11 @@ def lowrank_forward(
     r_last = r
     since = 0
     for k in range(n_steps):
+        if dense and k == k_dense:  # (the prior at k: from here on its deviation)
+            dense = False
+            r = _deviation(P, P_bar, RANK_TOL, L)
+            r_last = r
+            since = 0
         mk = 0
         mx = 0
         for i in range(m):
@@ -235,11 +309,9 @@ def lowrank_forward(
             else:
                 mis[mx] = i
                 mx += 1
-        # G = H_s L, T = H_s A + E_s, nu~
+        # T = H_s A + E_s, nu~; G = H_s L (low rank) or H_s P (dense)
         for p in range(mk):
             s = sel[p]
-            for c in range(r):
-                G[p, c] = 0.0
             for c in range(m):
                 T[p, c] = 1.0 if c == s else 0.0
             v = Y[k, s]
@@ -248,24 +320,49 @@ def lowrank_forward(
             for q in range(Hp[s], Hp[s + 1]):
                 j, w = Hi[q], Hv[q]
                 v -= w * a[j, 0]
-                for c in range(r):
-                    G[p, c] += w * L[j, c]
                 for c in range(m):
                     T[p, c] += w * A[j, c]
             nut[p] = v
-        # S~ = S_bar_ss + G G', P H_s' = P_bar H_s' + L G'
-        for p in range(mk):
-            for q in range(mk):
-                v = S_bar[sel[p], sel[q]]
-                for c in range(r):
-                    v += G[p, c] * G[q, c]
-                St[p, q] = v
-        for i in range(nd):
+        if dense:
+            for p in range(mk):  # (P H_s')' = H_s P, rows of P
+                s = sel[p]
+                for j in range(nd):
+                    PHT[p, j] = 0.0
+                for q in range(Hp[s], Hp[s + 1]):
+                    c0, w = Hi[q], Hv[q]
+                    for j in range(nd):
+                        PHT[p, j] += w * P[c0, j]
             for p in range(mk):
-                v = PHt[i, sel[p]]
+                for i in range(nd):
+                    PH[i, p] = PHT[p, i]
+                for q in range(mk):
+                    v = R[sel[p]] if p == q else 0.0
+                    sq = sel[q]
+                    for qq in range(Hp[sq], Hp[sq + 1]):
+                        v += Hv[qq] * PHT[p, Hi[qq]]
+                    St[p, q] = v
+        else:
+            for p in range(mk):
+                s = sel[p]
                 for c in range(r):
-                    v += L[i, c] * G[p, c]
-                PH[i, p] = v
+                    G[p, c] = 0.0
+                for q in range(Hp[s], Hp[s + 1]):
+                    j, w = Hi[q], Hv[q]
+                    for c in range(r):
+                        G[p, c] += w * L[j, c]
+            # S~ = S_bar_ss + G G', P H_s' = P_bar H_s' + L G'
+            for p in range(mk):
+                for q in range(mk):
+                    v = S_bar[sel[p], sel[q]]
+                    for c in range(r):
+                        v += G[p, c] * G[q, c]
+                    St[p, q] = v
+            for i in range(nd):
+                for p in range(mk):
+                    v = PHt[i, sel[p]]
+                    for c in range(r):
+                        v += L[i, c] * G[p, c]
+                    PH[i, p] = v
         # the full filter's innovation and its variance: nu = nu~ - T o^, S = S~ + T J^-1 T'
         for p in range(mk):
             v = nut[p]
@@ -340,11 +437,10 @@ def lowrank_forward(
                         v += Sti[p, q] * T[q, c]
                     W[p, c] = v
             for i in range(nd):
-                for c in range(m):
-                    v = 0.0
-                    for p in range(mk):
-                        v += PH[i, p] * W[p, c]
-                    A[i, c] -= v
+                for p in range(mk):
+                    w = PH[i, p]
+                    for c in range(m):
+                        A[i, c] -= w * W[p, c]
             for c in range(m):
                 v = 0.0
                 for p in range(mk):
@@ -367,75 +463,88 @@ def lowrank_forward(
                 for d in range(m):
                     v += Jinv[c, d] * h[d]
                 o_hat[c] = v
-        # the deviation's posterior factor: (L - K_bar G) Z, then a column per missing row
-        for p in range(mk):
-            for q in range(mk):
-                Sbi[p, q] = S_bar[sel[p], sel[q]]
-        if mk > 0:
-            _chol(Sbi, mk, Cb)
-            _inverse(Cb, mk, Sbi)  # (now S_bar_ss^-1)
-        for i in range(nd):
-            for p in range(mk):
-                v = 0.0
-                for q in range(mk):
-                    v += PHt[i, sel[q]] * Sbi[q, p]
-                Kb[i, p] = v
-        if mk > 0 and r > 0:
-            for i in range(nd):  # L <- L - K_bar G
-                for c in range(r):
-                    v = 0.0
+        if dense:
+            # P <- P - P H_s' S~^-1 H_s P (K = P H_s' S~^-1 into Kb; each row of P against the rows of H_s P)
+            if mk > 0:
+                for i in range(nd):
                     for p in range(mk):
-                        v += Kb[i, p] * G[p, c]
-                    L[i, c] -= v
-            # X = C~^-T (C~ + C_bar)^-1 G
+                        v = 0.0
+                        for q in range(mk):
+                            v += PH[i, q] * Sti[q, p]
+                        Kb[i, p] = v
+                for i in range(nd):
+                    for p in range(mk):
+                        w = Kb[i, p]
+                        for j in range(nd):
+                            P[i, j] -= w * PHT[p, j]
+        else:
+            # the deviation's posterior factor: (L - K_bar G) Z, then a column per missing row
             for p in range(mk):
                 for q in range(mk):
-                    W[p, q] = Ct[p, q] + Cb[p, q]
-                for c in range(r):
-                    X[p, c] = G[p, c]
-            _lower_solve(W, mk, X, r)
-            _upper_solve(Ct, mk, X, r)
-            for i in range(nd):  # L <- L - (L G') X
+                    Sbi[p, q] = S_bar[sel[p], sel[q]]
+            if mk > 0:
+                _chol(Sbi, mk, Cb)
+                _inverse(Cb, mk, Sbi)  # (now S_bar_ss^-1)
+            for i in range(nd):
                 for p in range(mk):
                     v = 0.0
-                    for c in range(r):
-                        v += L[i, c] * G[p, c]
-                    LG[i, p] = v
-                for c in range(r):
-                    v = 0.0
-                    for p in range(mk):
-                        v += LG[i, p] * X[p, c]
-                    L[i, c] -= v
-        if mx > 0:
-            # C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx;  M = P_bar H_x' - K_bar S_bar_sx; columns M C_x^-T
-            for p in range(mx):
-                for q in range(mx):
-                    v = S_bar[mis[p], mis[q]]
-                    for u1 in range(mk):
-                        for u2 in range(mk):
-                            v -= S_bar[mis[p], sel[u1]] * Sbi[u1, u2] * S_bar[sel[u2], mis[q]]
-                    W[p, q] = v
-            for p in range(mx):
-                for q in range(p):
-                    v = 0.5 * (W[p, q] + W[q, p])
-                    W[p, q] = v
-                    W[q, p] = v
-            _chol(W, mx, Cb)
-            for i in range(nd):
-                for p in range(mx):
-                    v = PHt[i, mis[p]]
                     for q in range(mk):
-                        v -= Kb[i, q] * S_bar[sel[q], mis[p]]
-                    tmp[p] = v
-                for p in range(mx):  # (row of M C_x^-T: solve C_x y = M_i')
-                    t = tmp[p]
-                    for q in range(p):
-                        t -= Cb[p, q] * tmp[q]
-                    tmp[p] = t / Cb[p, p]
+                        v += PHt[i, sel[q]] * Sbi[q, p]
+                    Kb[i, p] = v
+            if mk > 0 and r > 0:
+                for i in range(nd):  # L <- L - K_bar G
+                    for p in range(mk):
+                        w = Kb[i, p]
+                        for c in range(r):
+                            L[i, c] -= w * G[p, c]
+                # X = C~^-T (C~ + C_bar)^-1 G
+                for p in range(mk):
+                    for q in range(mk):
+                        W[p, q] = Ct[p, q] + Cb[p, q]
+                    for c in range(r):
+                        X[p, c] = G[p, c]
+                _lower_solve(W, mk, X, r)
+                _upper_solve(Ct, mk, X, r)
+                for i in range(nd):  # L <- L - (L G') X
+                    for p in range(mk):
+                        v = 0.0
+                        for c in range(r):
+                            v += L[i, c] * G[p, c]
+                        LG[i, p] = v
+                    for p in range(mk):
+                        w = LG[i, p]
+                        for c in range(r):
+                            L[i, c] -= w * X[p, c]
+            if mx > 0:
+                # C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx;  M = P_bar H_x' - K_bar S_bar_sx; columns M C_x^-T
                 for p in range(mx):
-                    L[i, r + p] = tmp[p]
-            r += mx
-        # the reported rows at x(k|k): E_d (a + A o^) + E_o o^ + Edu u[k-1]; var = steady + |E_d L_f|^2 + C J^-1 C'
+                    for q in range(mx):
+                        v = S_bar[mis[p], mis[q]]
+                        for u1 in range(mk):
+                            for u2 in range(mk):
+                                v -= S_bar[mis[p], sel[u1]] * Sbi[u1, u2] * S_bar[sel[u2], mis[q]]
+                        W[p, q] = v
+                for p in range(mx):
+                    for q in range(p):
+                        v = 0.5 * (W[p, q] + W[q, p])
+                        W[p, q] = v
+                        W[q, p] = v
+                _chol(W, mx, Cb)
+                for i in range(nd):
+                    for p in range(mx):
+                        v = PHt[i, mis[p]]
+                        for q in range(mk):
+                            v -= Kb[i, q] * S_bar[sel[q], mis[p]]
+                        tmp[p] = v
+                    for p in range(mx):  # (row of M C_x^-T: solve C_x y = M_i')
+                        t = tmp[p]
+                        for q in range(p):
+                            t -= Cb[p, q] * tmp[q]
+                        tmp[p] = t / Cb[p, p]
+                    for p in range(mx):
+                        L[i, r + p] = tmp[p]
+                r += mx
+        # the reported rows at x(k|k): E_d (a + A o^) + E_o o^ + Edu u[k-1]; var = E_d P_f E_d' + C J^-1 C'
         if keep:
             for rr in range(nr):
                 for c in range(r):
@@ -443,11 +552,16 @@ def lowrank_forward(
                 for c in range(m):
                     EA[c] = Eo[rr, c]
                 mean = 0.0
+                var = 0.0 if dense else Pf_report[rr]
                 for q in range(Ep[rr], Ep[rr + 1]):
                     j, w = Ei[q], Ev[q]
                     mean += w * a[j, 0]
-                    for c in range(r):
-                        EL[c] += w * L[j, c]
+                    if dense:
+                        for q2 in range(Ep[rr], Ep[rr + 1]):
+                            var += w * P[j, Ei[q2]] * Ev[q2]
+                    else:
+                        for c in range(r):
+                            EL[c] += w * L[j, c]
                     for c in range(m):
                         EA[c] += w * A[j, c]
                 for c in range(m):
@@ -455,7 +569,6 @@ def lowrank_forward(
                 for f in range(nf):
                     mean += Edu[rr, f] * u_prev[f]
                 f_mean[k, rr] = mean
-                var = Pf_report[rr]
                 for c in range(r):
                     var += EL[c] * EL[c]
                 for c in range(m):
@@ -464,22 +577,26 @@ def lowrank_forward(
                         t += Jinv[c, d] * EA[d]
                     var += EA[c] * t
                 f_var[k, rr] = var
-        since += 1
-        if r > 0 and (since >= COMPRESS_EVERY or r > r_last + m or r > nd or r + m > cap):
-            r = _compress(L, r, RANK_TOL, work)
-            r_last = r
-            since = 0
-        ranks[k] = r
-        # the prediction: a <- F a + Gu u[k], A <- F A, L <- F L_f
+        if not dense:
+            since += 1
+            if r > 0 and (since >= COMPRESS_EVERY or r > r_last + m or r > nd or r + m > cap):
+                r = _compress(L, r, RANK_TOL, work)
+                r_last = r
+                since = 0
+        ranks[k] = nd if dense else r
+        # the prediction: a <- F a + Gu u[k], A <- F A, L <- F L_f (or P <- F P F' + Q)
         _core(a, 1, Fc, cols, new_a)
         for c in range(n_core):
             for f in range(nf):
                 new_a[c, 0] += Gu[c, f] * U[k, f]
         _core(A, m, Fc, cols, new_A)
-        _core(L, r, Fc, cols, new_L)
         _shift(a, 1, order, src, gain, core, new_a)
         _shift(A, m, order, src, gain, core, new_A)
-        _shift(L, r, order, src, gain, core, new_L)
+        if dense:
+            _dense_predict(P, order, src, gain, core, cols, Fc, Qc, rows_buf, cols_buf)
+        else:
+            _core(L, r, Fc, cols, new_L)
+            _shift(L, r, order, src, gain, core, new_L)
         for f in range(nf):
             u_prev[f] = U[k, f]
     return ll
