@@ -277,6 +277,30 @@ def test_the_whiteness_test_names_the_sensor_and_the_lag() -> None:
     assert f"not white on {sensors[j]} at lag 1" in c["reason"]
 
 
+def test_the_road_levels_search_finds_a_known_maximum_with_its_curvature() -> None:
+    # closed form: f = -1e4 u^2 + 300 u^3 (u = z + 5.5) has its maximum at z = -5.5 with f'' = -2e4 there; from
+    # z = -6.9 (the tests' start 1e-3) the search ends within LEVEL_XATOL, its curvature within the cubic's change
+    # over it, in a handful of evaluations
+    from ridelab.recorded.estimation import LEVEL_XATOL, _maximise
+
+    calls = []
+
+    def f(z: float) -> float:
+        calls.append(z)
+        u = z + 5.5
+        return -1e4 * u**2 + 300.0 * u**3
+
+    z, value, curv = _maximise(f, -6.9, 0.5, np.log(1e-7), 0.0)
+    assert abs(z + 5.5) <= LEVEL_XATOL
+    assert curv == pytest.approx(-2e4, rel=1800 * LEVEL_XATOL / 2e4 + 1e-9)
+    assert value == pytest.approx(f(z), abs=1.0) and len(calls) <= 12
+    # not concave where it starts (a bump): uphill steps, then the maximum; a rising function: its bound
+    z, _, curv = _maximise(lambda x: float(np.exp(-((x - 2.0) ** 2))), -2.0, 0.5, -10.0, 10.0)
+    assert abs(z - 2.0) <= LEVEL_XATOL and curv == pytest.approx(-2.0, rel=0.01)
+    z, _, _ = _maximise(lambda x: x, 0.0, 0.5, -3.0, 1.0)
+    assert z == pytest.approx(1.0 - 0.05)
+
+
 def test_another_vehicles_model_is_not_consistent(drive: dict) -> None:  # type: ignore[type-arg]
     # the same log estimated with a vehicle 30 % heavier with 30 % softer springs: the model check says NOT
     # consistent and names sensors whose innovations are too large

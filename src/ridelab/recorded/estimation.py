@@ -21,7 +21,7 @@ x_s(k) = x(k|k-1) + P(k|k-1) lam_k,    P_s(k) = P(k|k-1) - P(k|k-1) Lam_k P(k|k-
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -339,11 +339,67 @@ class RoadLevel:
     log_likelihood: float
 
 
+#: The road level's search (`fit_road_level`): its tolerance in `z = log Gq(n0)` (0.5 % in `Gq(n0)`), the step of the
+#: curvature's central difference, the first stencil's half-width, and the coarse stage's share of the log (at least
+#: `COARSE_MIN` samples; a log shorter than twice that has no coarse stage).
+LEVEL_XATOL = 5e-3
+LEVEL_DZ = 0.05
+LEVEL_FIRST_STEP = 0.5
+COARSE_SHARE = 0.1
+COARSE_MIN = 2000
+
+
+def _maximise(f: Any, z: float, step: float, lo: float, hi: float) -> tuple[float, float, float]:
+    """`(z*, f(z*), f''(z*))` of a smooth one-dimensional `f` by Newton steps on a three-point stencil.
+
+    Each iteration evaluates `f` at `z - s, z, z + s` (cached), moves to the stencil parabola's vertex (at most
+    `4 s`; uphill by `4 s` where it is not concave) and narrows the stencil to `LEVEL_DZ` once the moves are small;
+    it ends on the `LEVEL_DZ` stencil whose parabola has its vertex between its outer points: `z*` that vertex,
+    `f(z*)` the parabola's value there and `f''` the stencil's central difference. `z` stays in
+    `[lo + LEVEL_DZ, hi - LEVEL_DZ]`.
+    """
+    seen: dict[float, float] = {}
+
+    def at(x: float) -> float:
+        if x not in seen:
+            seen[x] = float(f(x))
+        return seen[x]
+
+    a, b = lo + LEVEL_DZ, hi - LEVEL_DZ
+    z = min(max(z, a), b)
+    s = step
+    curv = 0.0
+    for _ in range(60):
+        s = min(s, max(z - lo, LEVEL_DZ), max(hi - z, LEVEL_DZ))
+        f0, f1, f2 = at(z - s), at(z), at(z + s)
+        curv = (f0 - 2.0 * f1 + f2) / s**2
+        slope = (f2 - f0) / (2.0 * s)
+        move = min(max(-slope / curv, -4.0 * s), 4.0 * s) if curv < 0 else float(np.sign(slope)) * 4.0 * s
+        z_new = min(max(z + move, a), b)
+        if s <= LEVEL_DZ and curv < 0 and abs(z_new - z) <= s:
+            # the vertex of a parabola through three points 0.05 apart, within them: its error is the cubic term's,
+            # far below LEVEL_XATOL; the value there is the parabola's
+            return z_new, f1 - 0.5 * slope**2 / curv, curv
+        if abs(z_new - z) <= LEVEL_XATOL:
+            s = LEVEL_DZ  # (the centre stays: two new points)
+            continue
+        s = LEVEL_DZ if abs(move) < 2.0 * LEVEL_DZ else max(LEVEL_DZ, min(s, 2.0 * abs(move)))
+        z = z_new
+    return z, at(z), curv
+
+
+def _first_samples(log: Log, n: int) -> Log:
+    """The log's first `n` samples."""
+    return replace(log, t=log.t[:n], sensors={k: v[:n] for k, v in log.sensors.items()}, forces=log.forces[:n])
+
+
 def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
     """`Gq(n0)` maximising the log's likelihood, with its 95 % interval.
 
-    A one-parameter search in `z = log Gq(n0)` (Brent's method on `bounds`, to 0.5 % in `Gq(n0)`), each
-    evaluation one pass of the filter; the 95 % interval from the log-likelihood's curvature at the optimum
+    A one-parameter search in `z = log Gq(n0)` (`_maximise`: Newton steps on a three-point stencil, to 0.5 % in
+    `Gq(n0)`) from the model's level, each evaluation one pass of the filter; on a long log it first finds the
+    maximum of its first tenth's likelihood (a tenth of the cost per pass: the full log's search then starts within
+    its interval and takes two or three stencils). The 95 % interval from the log-likelihood's curvature at the optimum
     (`z0 +- 1.96 / sqrt(-l''(z0))`, a central difference of 0.05 in `z`; for a log of thousands of samples the
     likelihood-ratio interval is the same).
 
@@ -361,19 +417,16 @@ def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-
     RoadLevel
         The estimate, its interval and class.
     """
-    from scipy.optimize import minimize_scalar
-
     from ridelab.roads.roughness import iso_class_of
 
-    lo, hi = np.log(bounds[0]), np.log(bounds[1])
-
-    def ll(z: float) -> float:
-        return log_likelihood(model.at_level(float(np.exp(z))), log)
-
-    best = minimize_scalar(lambda z: -ll(z), bounds=(lo, hi), method="bounded", options={"xatol": 5e-3})
-    z0, l0 = float(best.x), -float(best.fun)
-    dz = 0.05
-    curv = (ll(z0 + dz) + ll(z0 - dz) - 2.0 * l0) / dz**2
+    lo, hi = float(np.log(bounds[0])), float(np.log(bounds[1]))
+    z, step = float(np.log(model.gq_n0)), LEVEL_FIRST_STEP
+    n_coarse = max(COARSE_MIN, round(COARSE_SHARE * log.n))
+    if log.n >= 2 * n_coarse:
+        piece = _first_samples(log, n_coarse)
+        z, _, _ = _maximise(lambda x: log_likelihood(model.at_level(float(np.exp(x))), piece), z, step, lo, hi)
+        step = LEVEL_DZ
+    z0, l0, curv = _maximise(lambda x: log_likelihood(model.at_level(float(np.exp(x))), log), z, step, lo, hi)
     half = 1.96 / np.sqrt(-curv) if curv < 0 else np.inf
     g = float(np.exp(z0))
     ci = (float(np.exp(max(z0 - half, lo))), float(np.exp(min(z0 + half, hi))))
