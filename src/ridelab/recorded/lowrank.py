@@ -214,6 +214,325 @@ def _deviation(P: Array, P_bar: Array, tol: float, L: Array) -> int:  # pragma: 
 
 
 @njit(fastmath=_FAST, cache=True)
+def _present(y: Array, sel: Array, mis: Array) -> tuple[int, int]:  # pragma: no cover - compiled
+    """The sensors present (`sel`) and missing (`mis`) at a sample `y` (m,): their numbers."""
+    mk = 0
+    mx = 0
+    for i in range(y.size):
+        if np.isfinite(y[i]):
+            sel[mk] = i
+            mk += 1
+        else:
+            mis[mx] = i
+            mx += 1
+    return mk, mx
+
+
+@njit(fastmath=_FAST, cache=True)
+def _innovation(y: Array, u_prev: Array, mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, Du: Array, a: Array,
+                A: Array, T: Array, nut: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The bias-free innovation `nu~ = y_s - H_s a - Du_s u[k-1]` and `T = H_s A + E_s` (mk, m)."""
+    m = A.shape[1]
+    for p in range(mk):
+        s = sel[p]
+        for c in range(m):
+            T[p, c] = 1.0 if c == s else 0.0
+        v = y[s]
+        for f in range(u_prev.size):
+            v -= Du[s, f] * u_prev[f]
+        for q in range(Hp[s], Hp[s + 1]):
+            j, w = Hi[q], Hv[q]
+            v -= w * a[j, 0]
+            for c in range(m):
+                T[p, c] += w * A[j, c]
+        nut[p] = v
+
+
+@njit(fastmath=_FAST, cache=True)
+def _gain_dense(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, R: Array, P: Array, PHT: Array, PH: Array,
+                St: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`P H_s'` (into `PH` (n_d, mk) and its transpose `PHT`) and `S~ = H_s P H_s' + R_s` of the dense covariance."""
+    nd = P.shape[0]
+    for p in range(mk):  # ((P H_s')' = H_s P: rows of P)
+        s = sel[p]
+        for j in range(nd):
+            PHT[p, j] = 0.0
+        for q in range(Hp[s], Hp[s + 1]):
+            c0, w = Hi[q], Hv[q]
+            for j in range(nd):
+                PHT[p, j] += w * P[c0, j]
+    for p in range(mk):
+        for i in range(nd):
+            PH[i, p] = PHT[p, i]
+        for q in range(mk):
+            v = R[sel[p]] if p == q else 0.0
+            sq = sel[q]
+            for qq in range(Hp[sq], Hp[sq + 1]):
+                v += Hv[qq] * PHT[p, Hi[qq]]
+            St[p, q] = v
+
+
+@njit(fastmath=_FAST, cache=True)
+def _gain_lowrank(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, PHt: Array, S_bar: Array, L: Array, r: int,
+                  G: Array, PH: Array, St: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`G = H_s L`, `P H_s' = P_bar H_s' + L G'` (into `PH`) and `S~ = S_bar_ss + G G'` of the low-rank covariance."""
+    nd = L.shape[0]
+    for p in range(mk):
+        s = sel[p]
+        for c in range(r):
+            G[p, c] = 0.0
+        for q in range(Hp[s], Hp[s + 1]):
+            j, w = Hi[q], Hv[q]
+            for c in range(r):
+                G[p, c] += w * L[j, c]
+    for p in range(mk):
+        for q in range(mk):
+            v = S_bar[sel[p], sel[q]]
+            for c in range(r):
+                v += G[p, c] * G[q, c]
+            St[p, q] = v
+    for i in range(nd):
+        for p in range(mk):
+            v = PHt[i, sel[p]]
+            for c in range(r):
+                v += L[i, c] * G[p, c]
+            PH[i, p] = v
+
+
+@njit(fastmath=_FAST, cache=True)
+def _full_filter(mk: int, nut: Array, T: Array, o_hat: Array, Jinv: Array, St: Array, nu: Array, TJ: Array,
+                 S: Array, C: Array, tmp: Array) -> tuple[float, float]:  # fmt: skip  # pragma: no cover - compiled
+    """The full filter's innovation `nu = nu~ - T o^` and its variance `S = S~ + T J^-1 T'` (its factor into `C`):
+    `(nu' S^-1 nu, log det S)`."""
+    m = T.shape[1]
+    for p in range(mk):
+        v = nut[p]
+        for c in range(m):
+            v -= T[p, c] * o_hat[c]
+        nu[p] = v
+        for c in range(m):
+            t = 0.0
+            for d in range(m):
+                t += T[p, d] * Jinv[d, c]
+            TJ[p, c] = t
+    for p in range(mk):
+        for q in range(mk):
+            v = St[p, q]
+            for c in range(m):
+                v += TJ[p, c] * T[q, c]
+            S[p, q] = v
+    for p in range(mk):
+        for q in range(p):
+            v = 0.5 * (S[p, q] + S[q, p])
+            S[p, q] = v
+            S[q, p] = v
+    if mk == 0:
+        return 0.0, 0.0
+    _chol(S, mk, C)
+    logdet = 0.0
+    for p in range(mk):
+        logdet += 2.0 * np.log(C[p, p])
+        tmp[p] = nu[p]
+    for p in range(mk):  # (C^-1 nu)
+        t = tmp[p]
+        for q in range(p):
+            t -= C[p, q] * tmp[q]
+        tmp[p] = t / C[p, p]
+    q_nis = 0.0
+    for p in range(mk):
+        q_nis += tmp[p] * tmp[p]
+    return q_nis, logdet
+
+
+@njit(fastmath=_FAST, cache=True)
+def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: Array, PH: Array, a: Array, A: Array,
+                      W: Array, tmp: Array, J: Array, h: Array, Cj: Array, Jinv: Array,
+                      o_hat: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`K = P H_s' S~^-1`: `a += K nu~`, `A -= K T`; the offsets' `J += T' S~^-1 T`, `h += T' S~^-1 nu~`, `o^ = J^-1 h`
+    (`Ct`: S~'s factor, `Sti` its inverse, `W = S~^-1 T`, all for what follows)."""
+    nd, m = A.shape
+    for p in range(mk):
+        for q in range(mk):
+            St[p, q] = 0.5 * (St[p, q] + St[q, p])
+    _chol(St, mk, Ct)
+    _inverse(Ct, mk, Sti)
+    for p in range(mk):
+        v = 0.0
+        for q in range(mk):
+            v += Sti[p, q] * nut[q]
+        tmp[p] = v  # S~^-1 nu~
+    for i in range(nd):
+        v = 0.0
+        for p in range(mk):
+            v += PH[i, p] * tmp[p]
+        a[i, 0] += v
+    for p in range(mk):
+        for c in range(m):
+            v = 0.0
+            for q in range(mk):
+                v += Sti[p, q] * T[q, c]
+            W[p, c] = v
+    for i in range(nd):
+        for p in range(mk):
+            w = PH[i, p]
+            for c in range(m):
+                A[i, c] -= w * W[p, c]
+    for c in range(m):
+        v = 0.0
+        for p in range(mk):
+            v += T[p, c] * tmp[p]
+        h[c] += v
+        for d in range(m):
+            v = 0.0
+            for p in range(mk):
+                v += T[p, c] * W[p, d]
+            J[c, d] += v
+    for c in range(m):
+        for d in range(c):
+            v = 0.5 * (J[c, d] + J[d, c])
+            J[c, d] = v
+            J[d, c] = v
+    _chol(J, m, Cj)
+    _inverse(Cj, m, Jinv)
+    for c in range(m):
+        v = 0.0
+        for d in range(m):
+            v += Jinv[c, d] * h[d]
+        o_hat[c] = v
+
+
+@njit(fastmath=_FAST, cache=True)
+def _dense_update(mk: int, PH: Array, PHT: Array, Sti: Array, K: Array, P: Array) -> None:  # pragma: no cover - compiled
+    """`P <- P - P H_s' S~^-1 H_s P` (`K = P H_s' S~^-1` into `K`; each row of P against the rows of `H_s P`)."""
+    nd = P.shape[0]
+    for i in range(nd):
+        for p in range(mk):
+            v = 0.0
+            for q in range(mk):
+                v += PH[i, q] * Sti[q, p]
+            K[i, p] = v
+    for i in range(nd):
+        for p in range(mk):
+            w = K[i, p]
+            for j in range(nd):
+                P[i, j] -= w * PHT[p, j]
+
+
+@njit(fastmath=_FAST, cache=True)
+def _deviation_update(mk: int, mx: int, sel: Array, mis: Array, S_bar: Array, PHt: Array, L: Array, r: int, G: Array,
+                      Ct: Array, Sbi: Array, Cb: Array, Kb: Array, W: Array, X: Array, LG: Array,
+                      tmp: Array) -> int:  # fmt: skip  # pragma: no cover - compiled
+    """The deviation's posterior factor in place, `L <- [(L - K_bar G) Z, M C_x^-T]` (module docstring); its new
+    number of columns."""
+    nd = L.shape[0]
+    for p in range(mk):
+        for q in range(mk):
+            Sbi[p, q] = S_bar[sel[p], sel[q]]
+    if mk > 0:
+        _chol(Sbi, mk, Cb)
+        _inverse(Cb, mk, Sbi)  # (now S_bar_ss^-1)
+    for i in range(nd):
+        for p in range(mk):
+            v = 0.0
+            for q in range(mk):
+                v += PHt[i, sel[q]] * Sbi[q, p]
+            Kb[i, p] = v
+    if mk > 0 and r > 0:
+        for i in range(nd):  # L <- L - K_bar G
+            for p in range(mk):
+                w = Kb[i, p]
+                for c in range(r):
+                    L[i, c] -= w * G[p, c]
+        for p in range(mk):  # X = C~^-T (C~ + C_bar)^-1 G
+            for q in range(mk):
+                W[p, q] = Ct[p, q] + Cb[p, q]
+            for c in range(r):
+                X[p, c] = G[p, c]
+        _lower_solve(W, mk, X, r)
+        _upper_solve(Ct, mk, X, r)
+        for i in range(nd):  # L <- L - (L G') X
+            for p in range(mk):
+                v = 0.0
+                for c in range(r):
+                    v += L[i, c] * G[p, c]
+                LG[i, p] = v
+            for p in range(mk):
+                w = LG[i, p]
+                for c in range(r):
+                    L[i, c] -= w * X[p, c]
+    if mx == 0:
+        return r
+    # C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx;  M = P_bar H_x' - K_bar S_bar_sx; columns M C_x^-T
+    for p in range(mx):
+        for q in range(mx):
+            v = S_bar[mis[p], mis[q]]
+            for u1 in range(mk):
+                for u2 in range(mk):
+                    v -= S_bar[mis[p], sel[u1]] * Sbi[u1, u2] * S_bar[sel[u2], mis[q]]
+            W[p, q] = v
+    for p in range(mx):
+        for q in range(p):
+            v = 0.5 * (W[p, q] + W[q, p])
+            W[p, q] = v
+            W[q, p] = v
+    _chol(W, mx, Cb)
+    for i in range(nd):
+        for p in range(mx):
+            v = PHt[i, mis[p]]
+            for q in range(mk):
+                v -= Kb[i, q] * S_bar[sel[q], mis[p]]
+            tmp[p] = v
+        for p in range(mx):  # (row of M C_x^-T: solve C_x y = M_i')
+            t = tmp[p]
+            for q in range(p):
+                t -= Cb[p, q] * tmp[q]
+            tmp[p] = t / Cb[p, p]
+        for p in range(mx):
+            L[i, r + p] = tmp[p]
+    return r + mx
+
+
+@njit(fastmath=_FAST, cache=True)
+def _reported(k: int, dense: bool, P: Array, L: Array, r: int, a: Array, A: Array, o_hat: Array, Jinv: Array,
+              u_prev: Array, Ep: Array, Ei: Array, Ev: Array, Eo: Array, Edu: Array, Pf_report: Array, EL: Array,
+              EA: Array, f_mean: Array, f_var: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The reported rows at `x(k|k)`: `E_d (a + A o^) + E_o o^ + Edu u[k-1]`; variance `E_d P_f E_d' + C J^-1 C'`
+    (`P_f = P` dense, else the steady posterior's `Pf_report` plus `|E_d L_f|^2`; `C = E_d A + E_o`)."""
+    m = A.shape[1]
+    for rr in range(Edu.shape[0]):
+        for c in range(r):
+            EL[c] = 0.0
+        for c in range(m):
+            EA[c] = Eo[rr, c]
+        mean = 0.0
+        var = 0.0 if dense else Pf_report[rr]
+        for q in range(Ep[rr], Ep[rr + 1]):
+            j, w = Ei[q], Ev[q]
+            mean += w * a[j, 0]
+            if dense:
+                for q2 in range(Ep[rr], Ep[rr + 1]):
+                    var += w * P[j, Ei[q2]] * Ev[q2]
+            else:
+                for c in range(r):
+                    EL[c] += w * L[j, c]
+            for c in range(m):
+                EA[c] += w * A[j, c]
+        for c in range(m):
+            mean += EA[c] * o_hat[c]
+        for f in range(u_prev.size):
+            mean += Edu[rr, f] * u_prev[f]
+        f_mean[k, rr] = mean
+        for c in range(r):
+            var += EL[c] * EL[c]
+        for c in range(m):
+            t = 0.0
+            for d in range(m):
+                t += Jinv[c, d] * EA[d]
+            var += EA[c] * t
+        f_var[k, rr] = var
+
+
+@njit(fastmath=_FAST, cache=True)
 def lowrank_forward(
     order: Array, src: Array, gain: Array, core: Array, cols: Array, Fc: Array, Gu: Array, Qc: Array, Hp: Array,
     Hi: Array, Hv: Array, Du: Array, R: Array, PHt: Array, S_bar: Array, P_bar: Array, P0: Array, k_dense: int,
@@ -261,35 +580,18 @@ def lowrank_forward(
         Jinv[i, i] = P_o0[i]
     sel = np.empty(m, dtype=np.int64)
     mis = np.empty(m, dtype=np.int64)
-    G = np.empty((m, cap))
-    X = np.empty((m, cap))
-    T = np.empty((m, m))
-    nut = np.empty(m)
-    nu = np.empty(m)
-    St = np.empty((m, m))
-    Ct = np.empty((m, m))
-    Cb = np.empty((m, m))
-    Sfull = np.empty((m, m))
-    Cf = np.empty((m, m))
-    Sti = np.empty((m, m))
-    Sbi = np.empty((m, m))
-    W = np.empty((m, m))
-    PH = np.empty((nd, m))
+    G, X = np.empty((m, cap)), np.empty((m, cap))
+    T, St, Ct, Cb, Sfull, Cf, Sti, Sbi, W, TJ = (np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m)),
+                                                 np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m)),
+                                                 np.empty((m, m)), np.empty((m, m)))  # fmt: skip
+    nut, nu, tmp = np.empty(m), np.empty(m), np.empty(m)
+    PH, Kb, LG = np.empty((nd, m)), np.empty((nd, m)), np.empty((nd, m))
     PHT = np.empty((m, nd))
-    Kb = np.empty((nd, m))
-    LG = np.empty((nd, m))
-    TJ = np.empty((m, m))
-    tmp = np.empty(m)
-    new_a = np.empty((n_core, 1))
-    new_A = np.empty((n_core, m))
-    new_L = np.empty((n_core, cap))
+    new_a, new_A, new_L = np.empty((n_core, 1)), np.empty((n_core, m)), np.empty((n_core, cap))
     rows_buf = np.empty((n_core, nd)) if dense else np.empty((n_core, 1))
     cols_buf = np.empty((nd, n_core)) if dense else np.empty((1, n_core))
-    work = np.empty(cap)
+    work, EL, EA = np.empty(cap), np.empty(cap), np.empty(m)
     u_prev = np.zeros(nf)
-    nr = Edu.shape[0]
-    EL = np.empty(cap)
-    EA = np.empty(m)
     ll = 0.0
     log2pi = np.log(2.0 * np.pi)
     r_last = r
@@ -300,109 +602,16 @@ def lowrank_forward(
             r = _deviation(P, P_bar, RANK_TOL, L)
             r_last = r
             since = 0
-        mk = 0
-        mx = 0
-        for i in range(m):
-            if np.isfinite(Y[k, i]):
-                sel[mk] = i
-                mk += 1
-            else:
-                mis[mx] = i
-                mx += 1
-        # T = H_s A + E_s, nu~; G = H_s L (low rank) or H_s P (dense)
-        for p in range(mk):
-            s = sel[p]
-            for c in range(m):
-                T[p, c] = 1.0 if c == s else 0.0
-            v = Y[k, s]
-            for f in range(nf):
-                v -= Du[s, f] * u_prev[f]
-            for q in range(Hp[s], Hp[s + 1]):
-                j, w = Hi[q], Hv[q]
-                v -= w * a[j, 0]
-                for c in range(m):
-                    T[p, c] += w * A[j, c]
-            nut[p] = v
+        mk, mx = _present(Y[k], sel, mis)
+        _innovation(Y[k], u_prev, mk, sel, Hp, Hi, Hv, Du, a, A, T, nut)
         if dense:
-            for p in range(mk):  # (P H_s')' = H_s P, rows of P
-                s = sel[p]
-                for j in range(nd):
-                    PHT[p, j] = 0.0
-                for q in range(Hp[s], Hp[s + 1]):
-                    c0, w = Hi[q], Hv[q]
-                    for j in range(nd):
-                        PHT[p, j] += w * P[c0, j]
-            for p in range(mk):
-                for i in range(nd):
-                    PH[i, p] = PHT[p, i]
-                for q in range(mk):
-                    v = R[sel[p]] if p == q else 0.0
-                    sq = sel[q]
-                    for qq in range(Hp[sq], Hp[sq + 1]):
-                        v += Hv[qq] * PHT[p, Hi[qq]]
-                    St[p, q] = v
+            _gain_dense(mk, sel, Hp, Hi, Hv, R, P, PHT, PH, St)
         else:
-            for p in range(mk):
-                s = sel[p]
-                for c in range(r):
-                    G[p, c] = 0.0
-                for q in range(Hp[s], Hp[s + 1]):
-                    j, w = Hi[q], Hv[q]
-                    for c in range(r):
-                        G[p, c] += w * L[j, c]
-            # S~ = S_bar_ss + G G', P H_s' = P_bar H_s' + L G'
-            for p in range(mk):
-                for q in range(mk):
-                    v = S_bar[sel[p], sel[q]]
-                    for c in range(r):
-                        v += G[p, c] * G[q, c]
-                    St[p, q] = v
-            for i in range(nd):
-                for p in range(mk):
-                    v = PHt[i, sel[p]]
-                    for c in range(r):
-                        v += L[i, c] * G[p, c]
-                    PH[i, p] = v
-        # the full filter's innovation and its variance: nu = nu~ - T o^, S = S~ + T J^-1 T'
-        for p in range(mk):
-            v = nut[p]
-            for c in range(m):
-                v -= T[p, c] * o_hat[c]
-            nu[p] = v
-            for c in range(m):
-                t = 0.0
-                for d in range(m):
-                    t += T[p, d] * Jinv[d, c]
-                TJ[p, c] = t
-        for p in range(mk):
-            for q in range(mk):
-                v = St[p, q]
-                for c in range(m):
-                    v += TJ[p, c] * T[q, c]
-                Sfull[p, q] = v
-        for p in range(mk):
-            for q in range(p):
-                v = 0.5 * (Sfull[p, q] + Sfull[q, p])
-                Sfull[p, q] = v
-                Sfull[q, p] = v
+            _gain_lowrank(mk, sel, Hp, Hi, Hv, PHt, S_bar, L, r, G, PH, St)
+        q_nis, logdet = _full_filter(mk, nut, T, o_hat, Jinv, St, nu, TJ, Sfull, Cf, tmp)
         if mk > 0:
-            _chol(Sfull, mk, Cf)
-            logdet = 0.0
-            for p in range(mk):
-                logdet += 2.0 * np.log(Cf[p, p])
-                tmp[p] = nu[p]
-            for p in range(mk):  # (Cf^-1 nu)
-                t = tmp[p]
-                for q in range(p):
-                    t -= Cf[p, q] * tmp[q]
-                tmp[p] = t / Cf[p, p]
-            q_nis = 0.0
-            for p in range(mk):
-                q_nis += tmp[p] * tmp[p]
             ll -= 0.5 * (q_nis + logdet + mk * log2pi)
-            nis[k] = q_nis
-        else:
-            nis[k] = 0.0
+        nis[k] = q_nis
         dof[k] = mk
         p = 0
         for i in range(m):
@@ -413,170 +622,16 @@ def lowrank_forward(
             else:
                 innov[k, i] = np.nan
                 istd[k, i] = np.nan
-        # the bias-free update: K = P H_s' S~^-1 (through S~'s factor), a, A; the offsets' information
         if mk > 0:
-            for p in range(mk):
-                for q in range(mk):
-                    St[p, q] = 0.5 * (St[p, q] + St[q, p])
-            _chol(St, mk, Ct)
-            _inverse(Ct, mk, Sti)
-            for p in range(mk):
-                v = 0.0
-                for q in range(mk):
-                    v += Sti[p, q] * nut[q]
-                tmp[p] = v  # S~^-1 nu~
-            for i in range(nd):
-                v = 0.0
-                for p in range(mk):
-                    v += PH[i, p] * tmp[p]
-                a[i, 0] += v
-            for p in range(mk):  # W = S~^-1 T (mk, m)
-                for c in range(m):
-                    v = 0.0
-                    for q in range(mk):
-                        v += Sti[p, q] * T[q, c]
-                    W[p, c] = v
-            for i in range(nd):
-                for p in range(mk):
-                    w = PH[i, p]
-                    for c in range(m):
-                        A[i, c] -= w * W[p, c]
-            for c in range(m):
-                v = 0.0
-                for p in range(mk):
-                    v += T[p, c] * tmp[p]
-                h[c] += v
-                for d in range(m):
-                    v = 0.0
-                    for p in range(mk):
-                        v += T[p, c] * W[p, d]
-                    J[c, d] += v
-            for c in range(m):
-                for d in range(c):
-                    v = 0.5 * (J[c, d] + J[d, c])
-                    J[c, d] = v
-                    J[d, c] = v
-            _chol(J, m, Cf)
-            _inverse(Cf, m, Jinv)
-            for c in range(m):
-                v = 0.0
-                for d in range(m):
-                    v += Jinv[c, d] * h[d]
-                o_hat[c] = v
+            _bias_free_update(mk, St, Ct, Sti, nut, T, PH, a, A, W, tmp, J, h, Cf, Jinv, o_hat)
         if dense:
-            # P <- P - P H_s' S~^-1 H_s P (K = P H_s' S~^-1 into Kb; each row of P against the rows of H_s P)
             if mk > 0:
-                for i in range(nd):
-                    for p in range(mk):
-                        v = 0.0
-                        for q in range(mk):
-                            v += PH[i, q] * Sti[q, p]
-                        Kb[i, p] = v
-                for i in range(nd):
-                    for p in range(mk):
-                        w = Kb[i, p]
-                        for j in range(nd):
-                            P[i, j] -= w * PHT[p, j]
+                _dense_update(mk, PH, PHT, Sti, Kb, P)
         else:
-            # the deviation's posterior factor: (L - K_bar G) Z, then a column per missing row
-            for p in range(mk):
-                for q in range(mk):
-                    Sbi[p, q] = S_bar[sel[p], sel[q]]
-            if mk > 0:
-                _chol(Sbi, mk, Cb)
-                _inverse(Cb, mk, Sbi)  # (now S_bar_ss^-1)
-            for i in range(nd):
-                for p in range(mk):
-                    v = 0.0
-                    for q in range(mk):
-                        v += PHt[i, sel[q]] * Sbi[q, p]
-                    Kb[i, p] = v
-            if mk > 0 and r > 0:
-                for i in range(nd):  # L <- L - K_bar G
-                    for p in range(mk):
-                        w = Kb[i, p]
-                        for c in range(r):
-                            L[i, c] -= w * G[p, c]
-                # X = C~^-T (C~ + C_bar)^-1 G
-                for p in range(mk):
-                    for q in range(mk):
-                        W[p, q] = Ct[p, q] + Cb[p, q]
-                    for c in range(r):
-                        X[p, c] = G[p, c]
-                _lower_solve(W, mk, X, r)
-                _upper_solve(Ct, mk, X, r)
-                for i in range(nd):  # L <- L - (L G') X
-                    for p in range(mk):
-                        v = 0.0
-                        for c in range(r):
-                            v += L[i, c] * G[p, c]
-                        LG[i, p] = v
-                    for p in range(mk):
-                        w = LG[i, p]
-                        for c in range(r):
-                            L[i, c] -= w * X[p, c]
-            if mx > 0:
-                # C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx;  M = P_bar H_x' - K_bar S_bar_sx; columns M C_x^-T
-                for p in range(mx):
-                    for q in range(mx):
-                        v = S_bar[mis[p], mis[q]]
-                        for u1 in range(mk):
-                            for u2 in range(mk):
-                                v -= S_bar[mis[p], sel[u1]] * Sbi[u1, u2] * S_bar[sel[u2], mis[q]]
-                        W[p, q] = v
-                for p in range(mx):
-                    for q in range(p):
-                        v = 0.5 * (W[p, q] + W[q, p])
-                        W[p, q] = v
-                        W[q, p] = v
-                _chol(W, mx, Cb)
-                for i in range(nd):
-                    for p in range(mx):
-                        v = PHt[i, mis[p]]
-                        for q in range(mk):
-                            v -= Kb[i, q] * S_bar[sel[q], mis[p]]
-                        tmp[p] = v
-                    for p in range(mx):  # (row of M C_x^-T: solve C_x y = M_i')
-                        t = tmp[p]
-                        for q in range(p):
-                            t -= Cb[p, q] * tmp[q]
-                        tmp[p] = t / Cb[p, p]
-                    for p in range(mx):
-                        L[i, r + p] = tmp[p]
-                r += mx
-        # the reported rows at x(k|k): E_d (a + A o^) + E_o o^ + Edu u[k-1]; var = E_d P_f E_d' + C J^-1 C'
+            r = _deviation_update(mk, mx, sel, mis, S_bar, PHt, L, r, G, Ct, Sbi, Cb, Kb, W, X, LG, tmp)
         if keep:
-            for rr in range(nr):
-                for c in range(r):
-                    EL[c] = 0.0
-                for c in range(m):
-                    EA[c] = Eo[rr, c]
-                mean = 0.0
-                var = 0.0 if dense else Pf_report[rr]
-                for q in range(Ep[rr], Ep[rr + 1]):
-                    j, w = Ei[q], Ev[q]
-                    mean += w * a[j, 0]
-                    if dense:
-                        for q2 in range(Ep[rr], Ep[rr + 1]):
-                            var += w * P[j, Ei[q2]] * Ev[q2]
-                    else:
-                        for c in range(r):
-                            EL[c] += w * L[j, c]
-                    for c in range(m):
-                        EA[c] += w * A[j, c]
-                for c in range(m):
-                    mean += EA[c] * o_hat[c]
-                for f in range(nf):
-                    mean += Edu[rr, f] * u_prev[f]
-                f_mean[k, rr] = mean
-                for c in range(r):
-                    var += EL[c] * EL[c]
-                for c in range(m):
-                    t = 0.0
-                    for d in range(m):
-                        t += Jinv[c, d] * EA[d]
-                    var += EA[c] * t
-                f_var[k, rr] = var
+            _reported(k, dense, P, L, r, a, A, o_hat, Jinv, u_prev, Ep, Ei, Ev, Eo, Edu, Pf_report, EL, EA, f_mean,
+                      f_var)  # fmt: skip
         if not dense:
             since += 1
             if r > 0 and (since >= COMPRESS_EVERY or r > r_last + m or r > nd or r + m > cap):
