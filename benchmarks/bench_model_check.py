@@ -5,7 +5,9 @@
 road level, complete and with what real logs have (1 % empty cells, 0.5 % lost rows — rows of NaN — and a 0.2 s
 dropout of the front deflection sensor): how often the verdict says "not consistent" (its stated level: 5 %; with 40
 logs its statistical error is +-3.4 %, so 2-8 % is what "at its level" can be told apart from here), and which test
-said so. Then the same logs with a vehicle 30 % heavier and 30 % softer: how often it is caught.
+said so; the NIS mean and each sensor's normalised innovation variance averaged over the logs with their standard
+error (a modelling difference shows as a mean away from 1). Then the same logs with a vehicle 30 % heavier and
+30 % softer: how often it is caught.
 
 Run: ``python benchmarks/bench_model_check.py [--logs 40]`` (a few minutes).
 """
@@ -55,6 +57,8 @@ def main() -> None:
     alarms = {"complete": [], "with gaps": []}
     caught = {"complete": 0, "with gaps": 0}
     model = wrong = None
+    nvar: dict[str, list[dict[str, float]]] = {"complete": [], "with gaps": []}
+    nis: dict[str, list[float]] = {"complete": [], "with gaps": []}
     for i in range(args.logs):
         log, drawn = simulated_log(sc, RATE_HZ, DURATION_S, seed=100 + i)
         if model is None:
@@ -62,7 +66,10 @@ def main() -> None:
             wrong = log_model(wrong_car, drawn.road.spec(), log.speed, log.period, sensors, noise)
         assert wrong is not None
         for name, lg in (("complete", log), ("with gaps", with_gaps(log, np.random.default_rng(i)))):
-            c = consistency(forward(model, lg, keep=False), sensors)
+            fw = forward(model, lg, keep=False)
+            c = consistency(fw, sensors)
+            nvar[name].append(c["normalised_innovation_var"])
+            nis[name].append(c["nis_mean"] / float(fw.dof[fw.dof > 0].mean()))  # (its expectation: the mean dof)
             if not c["consistent"]:
                 alarms[name].append(c["reason"])
             caught[name] += not consistency(forward(wrong, lg, keep=False), sensors)["consistent"]
@@ -76,6 +83,12 @@ def main() -> None:
               f"the wrong vehicle caught on {caught[name]} of {n}")  # fmt: skip
         for r in alarms[name]:
             print(f"    {r}")
+        # a modelling difference shows as a mean over the logs away from 1 by more than its standard error
+        v = np.array(nis[name])
+        print(f"    NIS mean / its expectation over the logs {v.mean():.4f} +- {v.std(ddof=1) / np.sqrt(n):.4f} (se); per sensor, the "
+              "normalised innovation variance: " + ", ".join(
+                  f"{s} {np.mean([x[s] for x in nvar[name]]):.4f} +- "
+                  f"{np.std([x[s] for x in nvar[name]], ddof=1) / np.sqrt(n):.4f}" for s in sensors))  # fmt: skip
 
 
 if __name__ == "__main__":
