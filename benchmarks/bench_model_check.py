@@ -85,8 +85,8 @@ def main() -> None:
             print(f"    {r}")
         # a modelling difference shows as a mean over the logs away from 1 by more than its standard error
         v = np.array(nis[name])
-        print(f"    NIS mean / its expectation over the logs {v.mean():.4f} +- {v.std(ddof=1) / np.sqrt(n):.4f} (se); per sensor, the "
-              "normalised innovation variance: " + ", ".join(
+        print(f"    NIS mean / its expectation over the logs {v.mean():.4f} +- {v.std(ddof=1) / np.sqrt(n):.4f} (se); "
+              "per sensor, the normalised innovation variance: " + ", ".join(
                   f"{s} {np.mean([x[s] for x in nvar[name]]):.4f} +- "
                   f"{np.std([x[s] for x in nvar[name]], ddof=1) / np.sqrt(n):.4f}" for s in sensors))  # fmt: skip
 

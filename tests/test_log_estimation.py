@@ -105,6 +105,29 @@ def test_fast_exact_filter_equals_the_dense_textbook_filter(vehicle: str, period
     assert fw.ranks.max() <= m.n_dynamic + 2 * len(sensors)
 
 
+def test_the_smoothed_numbers_do_not_depend_on_the_segment_length(monkeypatch: pytest.MonkeyPatch) -> None:
+    # invariant: each segment is filtered again from its checkpoint by the same operations, so 37 samples per segment
+    # (17 segments, the last short) and one segment of the whole log give the same smoothed states and std
+    from ridelab.recorded import estimation
+
+    picked = estimation.segment_length
+    sc = parse_scenario({"vehicle": {"model": "half"}})
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.019, sensors, sc.kalman.resolved_noise_std())
+    Y, U = _model_log(m, 600, np.random.default_rng(4))
+    log = _as_log(Y, U, sensors, 0.019, 30 / 3.6)
+    out = []
+    for seg in (37, 600):
+        monkeypatch.setattr(estimation, "segment_length", lambda n_steps, n, m_, nr, seg=seg: seg)
+        out.append(estimate(m, log))
+    a, b = out
+    assert np.abs(a.smoothed - b.smoothed).max() <= 1e-12 * np.abs(b.smoothed).max()
+    assert np.abs(a.smoothed_std - b.smoothed_std).max() <= 1e-12 * b.smoothed_std.max()
+    # the length the smoother picks: the memory's minimum, never below SEGMENT
+    assert picked(600_000, 471, 6, 17) == 3506
+    assert picked(1000, 87, 6, 17) == estimation.SEGMENT
+
+
 def test_steady_prior_is_the_riccati_fixed_point() -> None:
     # closed form: P_bar = F (P_bar - P_bar H' S^-1 H P_bar) F' + Q, and the stationary prior lies above it
     from ridelab.recorded.steady import _dense_dynamics, steady_filter

@@ -129,8 +129,20 @@ def estimate(model: LogModel, log: Log) -> Estimate:
     return _run(model, log, keep=True)
 
 
-#: Samples per smoothing segment (each is filtered again from its checkpoint: memory O(SEGMENT n m)).
+#: The fewest samples per smoothing segment (`segment_length`).
 SEGMENT = 512
+
+
+def segment_length(n_steps: int, n: int, m: int, n_report: int) -> int:
+    """Samples per smoothing segment: the smoother keeps a checkpoint `P(k|k-1)` (n x n) at the start of each
+    segment and, for the segment it smooths, each sample's gain and reported rows (`(m + n_report) n` numbers), so its
+    memory is `8 (n_steps / seg) n^2 + 8 seg (m + n_report) n` bytes, least at `seg = sqrt(n_steps n / (m +
+    n_report))` (at least `SEGMENT`). The smoothed numbers do not depend on it (each segment is filtered again from
+    its checkpoint by the same operations). By the formula, a 20-minute log at 500 Hz (600 000 samples, 471 states,
+    six sensors, 17 reported rows) holds 2.1 GB of checkpoints at 512 samples per segment, and at its best length
+    (3 506) 0.3 GB of checkpoints and 0.3 GB of segment.
+    """
+    return max(SEGMENT, int(np.ceil(np.sqrt(n_steps * n / max(m + n_report, 1)))))
 
 
 def _csr(M: Array) -> tuple[Array, Array, Array]:
@@ -162,12 +174,13 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
                  c(model.Q), int(base), int(N), int(T)]  # fmt: skip
     nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
     innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
-    n_seg = -(-n_steps // SEGMENT)
+    seg = segment_length(n_steps, n, m, nr)
+    n_seg = -(-n_steps // seg)
     f_mean, f_var = (np.empty((n_steps, nr)), np.empty((n_steps, nr))) if keep else (np.empty((0, nr)), np.empty((0, nr)))
     ck_P, ck_x = (np.empty((n_seg, n, n)), np.empty((n_seg, n))) if keep else (np.empty((0, n, n)), np.empty((0, n)))
     ck_h = np.zeros(n_seg if keep else 0, dtype=np.int64)
     ll = run_compiled(log_forward, [*structure, c(model.P0), Hp, Hi, Hv, c(model.Du), c(model.R), Y, U, Ep, Ei, Ev,
-                                    c(model.report_du), bool(keep), SEGMENT, nis, dof, innov, istd, f_mean, f_var,
+                                    c(model.report_du), bool(keep), seg, nis, dof, innov, istd, f_mean, f_var,
                                     ck_P, ck_x, ck_h])  # fmt: skip
     if not keep:
         e = np.zeros((0, nr))
@@ -178,7 +191,7 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     s_mean, s_var = np.empty((n_steps, nr)), np.empty((n_steps, nr))
     lam, Lam = np.zeros(n), np.zeros((n, n))
     for j in range(n_seg - 1, -1, -1):
-        a0, b0 = j * SEGMENT, min(n_steps, (j + 1) * SEGMENT)
+        a0, b0 = j * seg, min(n_steps, (j + 1) * seg)
         run_compiled(log_smooth_segment, [*structure, Hp, Hi, Hv, c(model.Du), c(model.R), Y, U, Ep, Ei, Ev,
                                           c(model.report_du), every, a0, b0, c(ck_P[j]), c(ck_x[j]), int(ck_h[j]), lam,
                                           Lam, s_mean, s_var])  # fmt: skip
