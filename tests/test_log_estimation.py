@@ -322,6 +322,10 @@ def test_the_road_levels_search_finds_a_known_maximum_with_its_curvature() -> No
     assert abs(z - 2.0) <= LEVEL_XATOL and curv == pytest.approx(-2.0, rel=0.01)
     z, _, _ = _maximise(lambda x: x, 0.0, 0.5, -3.0, 1.0)
     assert z == pytest.approx(1.0 - 0.05)
+    # a start far from the maximum on the narrow stencil (a first tenth unlike the rest): the stencil widens
+    calls.clear()
+    z, _, _ = _maximise(f, -9.5, 0.05, np.log(1e-7), 0.0)
+    assert abs(z + 5.5) <= LEVEL_XATOL and len(calls) <= 30
 
 
 def test_another_vehicles_model_is_not_consistent(drive: dict) -> None:  # type: ignore[type-arg]

@@ -366,7 +366,8 @@ def _maximise(f: Any, z: float, step: float, lo: float, hi: float) -> tuple[floa
     """`(z*, f(z*), f''(z*))` of a smooth one-dimensional `f` by Newton steps on a three-point stencil.
 
     Each iteration evaluates `f` at `z - s, z, z + s` (cached), moves to the stencil parabola's vertex (at most
-    `4 s`; uphill by `4 s` where it is not concave) and narrows the stencil to `LEVEL_DZ` once the moves are small;
+    `4 s`; uphill by `4 s` where it is not concave), then takes a stencil half as wide as the move (at most
+    `LEVEL_FIRST_STEP`) and `LEVEL_DZ` once the moves are small;
     it ends on the `LEVEL_DZ` stencil whose parabola has its vertex between its outer points: `z*` that vertex,
     `f(z*)` the parabola's value there and `f''` the stencil's central difference. `z` stays in
     `[lo + LEVEL_DZ, hi - LEVEL_DZ]`.
@@ -396,7 +397,9 @@ def _maximise(f: Any, z: float, step: float, lo: float, hi: float) -> tuple[floa
         if abs(z_new - z) <= LEVEL_XATOL:
             s = LEVEL_DZ  # (the centre stays: two new points)
             continue
-        s = LEVEL_DZ if abs(move) < 2.0 * LEVEL_DZ else max(LEVEL_DZ, min(s, 2.0 * abs(move)))
+        # (small moves: the curvature's stencil; large ones: a stencil half as wide as the move, up to the first
+        # one's, so that a start far from the maximum (a first tenth unlike the rest) is left in a few steps)
+        s = LEVEL_DZ if abs(move) < 2.0 * LEVEL_DZ else max(LEVEL_DZ, min(0.5 * abs(move), LEVEL_FIRST_STEP))
         z = z_new
     return z, at(z), curv
 
