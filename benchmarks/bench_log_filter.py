@@ -1,9 +1,9 @@
 """The fast exact log filter against the dense one, side by side (issue 28): what each costs per sample, on a complete
 log and on one with the gaps real logs have, and why.
 
-The paper's half car at 500 Hz on class E at 30 km/h (ridelab's own truth, six sensors, 465 dynamic states): 40 s
-complete, and the same log with 1 % empty cells, 0.5 % lost rows and a 0.2 s dropout. For each: the dense kernel's
-log-likelihood pass (``ridelab.recorded.estimation.log_likelihood``) and the fast filter's
+The paper's half car at 500 Hz on class E at 30 km/h (ridelab's own truth: ``ridelab.recorded.synthetic.simulated_log``,
+six sensors, 465 dynamic states): 40 s complete, and the same log with 1 % empty cells, 0.5 % lost rows and a 0.2 s
+dropout. For each: the dense kernel's log-likelihood pass (``ridelab.recorded.estimation.log_likelihood``) and the fast filter's
 (``ridelab.recorded.estimation.forward``, ``keep=False``; its steady solution and dense start included), the better
 of two runs each, their agreement, and the rank of the covariance's deviation from the steady one. Also: the steady
 solution's time and the closed loop's slowest modes (how long a deviation lives).
@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 
-from ridelab.pipeline import run
 from ridelab.recorded.estimation import forward, log_likelihood
 from ridelab.recorded.logs import Log
 from ridelab.recorded.model import log_model
 from ridelab.recorded.steady import _dense_dynamics, steady_filter
+from ridelab.recorded.synthetic import simulated_log
 from ridelab.scenario.files import parse_scenario
 
 H_S = 0.002
@@ -29,22 +29,17 @@ SECONDS = 40.0
 
 
 def drive() -> tuple:  # type: ignore[type-arg]
-    sim = {"dt": H_S, "duration": SECONDS + 5.0, "discard": 0.0, "controllers": ["passive"]}
-    r = run(parse_scenario({"validation": {"enabled": False}, "simulation": sim}))
-    d, tr = r.design, r.trajectories["passive"]
-    k0 = round(5.0 / H_S)
-    sensors = tuple(d.kalman.sensors)
-    rows = d.vehicle.system.output_index(sensors)
-    Y = (tr.x @ d.vehicle.system.C[rows].T + np.hstack([tr.u, tr.r]) @ d.vehicle.system.D[rows].T)[k0:]
+    log, drawn = simulated_log(parse_scenario({}), 1.0 / H_S, SECONDS, seed=1)
+    sensors = tuple(drawn.kalman.sensors)
+    Y = np.column_stack([log.sensors[s] for s in sensors])
     rng = np.random.default_rng(1)
-    Y = Y + np.asarray(d.kalman.noise_std) * rng.standard_normal(Y.shape)
     gaps = Y.copy()
     gaps[rng.random(Y.shape) < 0.01] = np.nan
     gaps[rng.random(Y.shape[0]) < 0.005] = np.nan
     a = Y.shape[0] // 4
     gaps[a : a + 100] = np.nan
-    m = log_model(d.vehicle, d.road, d.speed, H_S, sensors, d.kalman.noise_std)
-    return m, sensors, Y, gaps, d.speed
+    m = log_model(drawn.car(), drawn.road.spec(), log.speed, H_S, sensors, drawn.kalman.resolved_noise_std())
+    return m, sensors, Y, gaps, log.speed
 
 
 def as_log(Y: np.ndarray, sensors: tuple[str, ...], speed: float) -> Log:

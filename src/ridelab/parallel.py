@@ -13,6 +13,7 @@ every process uses one BLAS thread (threadpoolctl).
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import pickle
@@ -60,42 +61,65 @@ def in_parallel(parts: Sequence[Callable[[], Any]]) -> list[Any]:
         return _forked(parts)
 
 
+def _spawn(work: Callable[[], bytes]) -> tuple[int, int]:
+    """Fork a child that sends `work()` (bytes) through a pipe and leaves without cleanup handlers: `(pid, read end)`."""
+    read_end, write_end = os.pipe()
+    with warnings.catch_warnings():
+        # Python >= 3.12 warns on a fork while other (here: idle BLAS) threads exist
+        warnings.simplefilter("ignore", DeprecationWarning)
+        pid = os.fork()
+    if pid == 0:
+        os.close(read_end)
+        code = 0
+        try:
+            payload = work()
+            with os.fdopen(write_end, "wb") as f:
+                f.write(payload)
+        except BaseException:  # (the pipe is gone)
+            code = 1
+        os._exit(code)
+    os.close(write_end)
+    return pid, read_end
+
+
+def _collect(children: Sequence[tuple[int, int]]) -> list[bytes]:
+    """What each child (`_spawn`) sent, once it has ended (empty: it ended without sending)."""
+    received = []
+    for pid, read_end in children:
+        with os.fdopen(read_end, "rb") as f:
+            received.append(f.read())
+        os.waitpid(pid, 0)
+    return received
+
+
+def _outcome(part: Callable[[], Any]) -> bytes:
+    """`(ok, result or exception)` of one part, pickled: every failure goes back to the parent."""
+    try:
+        return pickle.dumps((True, part()), protocol=pickle.HIGHEST_PROTOCOL)
+    except BaseException as exc:
+        try:
+            return pickle.dumps((False, exc))
+        except Exception:  # an exception that does not pickle
+            return pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
+
+
+def _taken(parts: Sequence[Callable[[], Any]], tokens: int) -> bytes:
+    """`_take`'s list of `(index, ok, result or exception)`, pickled."""
+    done = _take(parts, tokens)
+    try:
+        return pickle.dumps(done, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception:  # a result or an exception that does not pickle
+        return pickle.dumps([(i, False, RuntimeError(f"part {i}: its result does not pickle")) for i, _, _ in done])
+
+
 def _forked(parts: Sequence[Callable[[], Any]]) -> list[Any]:
     sys.stdout.flush()
     sys.stderr.flush()
-    children = []
-    for part in parts[1:]:
-        read_end, write_end = os.pipe()
-        with warnings.catch_warnings():
-            # Python >= 3.12 warns on a fork while other (here: idle BLAS) threads exist
-            warnings.simplefilter("ignore", DeprecationWarning)
-            pid = os.fork()
-        if pid == 0:  # the child: run the part, send (ok, result or exception), leave without cleanup handlers
-            os.close(read_end)
-            code = 0
-            try:
-                try:
-                    payload = pickle.dumps((True, part()), protocol=pickle.HIGHEST_PROTOCOL)
-                except BaseException as exc:  # every failure goes back to the parent
-                    try:
-                        payload = pickle.dumps((False, exc))
-                    except Exception:  # an exception that does not pickle
-                        payload = pickle.dumps((False, RuntimeError(f"{type(exc).__name__}: {exc}")))
-                with os.fdopen(write_end, "wb") as f:
-                    f.write(payload)
-            except BaseException:  # (the pipe is gone)
-                code = 1
-            os._exit(code)
-        os.close(write_end)
-        children.append((pid, read_end))
-    received: list[bytes] = []
+    children = [_spawn(functools.partial(_outcome, part)) for part in parts[1:]]
     try:
         first = parts[0]()
     finally:
-        for pid, read_end in children:
-            with os.fdopen(read_end, "rb") as f:
-                received.append(f.read())
-            os.waitpid(pid, 0)
+        received = _collect(children)
     results = [first]
     for data in received:
         if not data:
@@ -146,38 +170,12 @@ def _pooled(parts: Sequence[Callable[[], Any]], n: int) -> list[Any]:
     tokens_read, tokens_write = os.pipe()
     os.write(tokens_write, bytes(range(len(parts))))
     os.close(tokens_write)
-    children = []
-    for _ in range(n - 1):
-        read_end, write_end = os.pipe()
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)  # (as in _forked)
-            pid = os.fork()
-        if pid == 0:
-            os.close(read_end)
-            code = 0
-            try:
-                done = _take(parts, tokens_read)
-                try:
-                    payload = pickle.dumps(done, protocol=pickle.HIGHEST_PROTOCOL)
-                except Exception:  # a result or an exception that does not pickle
-                    payload = pickle.dumps([(i, False, RuntimeError(f"part {i}: its result does not pickle"))
-                                            for i, _, _ in done])  # fmt: skip
-                with os.fdopen(write_end, "wb") as f:
-                    f.write(payload)
-            except BaseException:
-                code = 1
-            os._exit(code)
-        os.close(write_end)
-        children.append((pid, read_end))
-    received: list[bytes] = []
+    children = [_spawn(functools.partial(_taken, parts, tokens_read)) for _ in range(n - 1)]
     try:
         done = _take(parts, tokens_read)
     finally:
         os.close(tokens_read)
-        for pid, read_end in children:
-            with os.fdopen(read_end, "rb") as f:
-                received.append(f.read())
-            os.waitpid(pid, 0)
+        received = _collect(children)
     for data in received:
         if not data:
             raise RuntimeError("a worker process ended without a result (killed?)")

@@ -286,10 +286,10 @@ def forward(model: LogModel, log: Log, keep: bool = True, dense_start: bool = Tr
     Notes
     -----
     Not yet what `estimate` and `fit_road_level` run (`benchmarks/bench_log_filter.py`, the paper's half car at
-    500 Hz, 465 dynamic states, 20 000 samples): on a complete log 5 667 samples/s against the dense kernel's 4 132
-    (the deviation's rank 2 after the dense start; 1.3 s of it the steady solution), on one with 1 % empty cells,
-    0.5 % lost rows and a dropout 2 533 against 3 438 (its rank stays at a median of 74: the closed loop has 44 modes
-    above 0.99 per sample, the slowest 0.99985, so a missing sample's deviation lives for thousands of samples).
+    500 Hz, 465 dynamic states, 20 000 samples, two runs): on a complete log 1.37-1.48x the dense kernel's rate (the
+    deviation's rank 2 after the dense start; 1.2-1.3 s of it the steady solution), on one with 1 % empty cells,
+    0.5 % lost rows and a dropout 0.62-0.74x (its rank stays at a median of 74-77: the closed loop has 44 modes above
+    0.99 per sample, the slowest 0.99985, so a missing sample's deviation lives for thousands of samples).
     """
     from ridelab.compiled import run_compiled
     from ridelab.recorded.lowrank import lowrank_forward

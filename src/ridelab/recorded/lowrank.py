@@ -88,6 +88,27 @@ def _upper_solve(C: Array, k: int, B: Array, ncol: int) -> None:  # pragma: no c
 
 
 @njit(cache=True)
+def _symmetrise(M: Array, k: int) -> None:  # pragma: no cover - compiled
+    """The leading `k x k` block of `M` made symmetric to the last bit (the mean of its two triangles)."""
+    for i in range(k):
+        for j in range(i):
+            v = 0.5 * (M[i, j] + M[j, i])
+            M[i, j] = v
+            M[j, i] = v
+
+
+@njit(cache=True)
+def _product(A: Array, B: Array, n: int, k: int, c: int, out: Array) -> None:  # pragma: no cover - compiled
+    """`out[:n, :c] = A[:n, :k] B[:k, :c]` (the small blocks of the sensors and offsets)."""
+    for i in range(n):
+        for j in range(c):
+            v = 0.0
+            for q in range(k):
+                v += A[i, q] * B[q, j]
+            out[i, j] = v
+
+
+@njit(cache=True)
 def _inverse(C: Array, k: int, out: Array) -> None:  # pragma: no cover - compiled
     """`out = (C C')^-1` (k x k) from the lower Cholesky factor `C`."""
     for i in range(k):
@@ -95,11 +116,7 @@ def _inverse(C: Array, k: int, out: Array) -> None:  # pragma: no cover - compil
             out[i, j] = 1.0 if i == j else 0.0
     _lower_solve(C, k, out, k)
     _upper_solve(C, k, out, k)
-    for i in range(k):
-        for j in range(i + 1, k):
-            v = 0.5 * (out[i, j] + out[j, i])
-            out[i, j] = v
-            out[j, i] = v
+    _symmetrise(out, k)
 
 
 @njit(cache=True)
@@ -321,11 +338,7 @@ def _full_filter(mk: int, nut: Array, T: Array, o_hat: Array, Jinv: Array, St: A
             for c in range(m):
                 v += TJ[p, c] * T[q, c]
             S[p, q] = v
-    for p in range(mk):
-        for q in range(p):
-            v = 0.5 * (S[p, q] + S[q, p])
-            S[p, q] = v
-            S[q, p] = v
+    _symmetrise(S, mk)
     if mk == 0:
         return 0.0, 0.0
     _chol(S, mk, C)
@@ -351,9 +364,7 @@ def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: 
     """`K = P H_s' S~^-1`: `a += K nu~`, `A -= K T`; the offsets' `J += T' S~^-1 T`, `h += T' S~^-1 nu~`, `o^ = J^-1 h`
     (`Ct`: S~'s factor, `Sti` its inverse, `W = S~^-1 T`, all for what follows)."""
     nd, m = A.shape
-    for p in range(mk):
-        for q in range(mk):
-            St[p, q] = 0.5 * (St[p, q] + St[q, p])
+    _symmetrise(St, mk)
     _chol(St, mk, Ct)
     _inverse(Ct, mk, Sti)
     for p in range(mk):
@@ -366,12 +377,7 @@ def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: 
         for p in range(mk):
             v += PH[i, p] * tmp[p]
         a[i, 0] += v
-    for p in range(mk):
-        for c in range(m):
-            v = 0.0
-            for q in range(mk):
-                v += Sti[p, q] * T[q, c]
-            W[p, c] = v
+    _product(Sti, T, mk, mk, m, W)  # (W = S~^-1 T)
     for i in range(nd):
         for p in range(mk):
             w = PH[i, p]
@@ -387,11 +393,7 @@ def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: 
             for p in range(mk):
                 v += T[p, c] * W[p, d]
             J[c, d] += v
-    for c in range(m):
-        for d in range(c):
-            v = 0.5 * (J[c, d] + J[d, c])
-            J[c, d] = v
-            J[d, c] = v
+    _symmetrise(J, m)
     _chol(J, m, Cj)
     _inverse(Cj, m, Jinv)
     for c in range(m):
@@ -405,12 +407,7 @@ def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: 
 def _dense_update(mk: int, PH: Array, PHT: Array, Sti: Array, K: Array, P: Array) -> None:  # pragma: no cover - compiled
     """`P <- P - P H_s' S~^-1 H_s P` (`K = P H_s' S~^-1` into `K`; each row of P against the rows of `H_s P`)."""
     nd = P.shape[0]
-    for i in range(nd):
-        for p in range(mk):
-            v = 0.0
-            for q in range(mk):
-                v += PH[i, q] * Sti[q, p]
-            K[i, p] = v
+    _product(PH, Sti, nd, mk, mk, K)
     for i in range(nd):
         for p in range(mk):
             w = K[i, p]
@@ -470,11 +467,7 @@ def _deviation_update(mk: int, mx: int, sel: Array, mis: Array, S_bar: Array, PH
                 for u2 in range(mk):
                     v -= S_bar[mis[p], sel[u1]] * Sbi[u1, u2] * S_bar[sel[u2], mis[q]]
             W[p, q] = v
-    for p in range(mx):
-        for q in range(p):
-            v = 0.5 * (W[p, q] + W[q, p])
-            W[p, q] = v
-            W[q, p] = v
+    _symmetrise(W, mx)
     _chol(W, mx, Cb)
     for i in range(nd):
         for p in range(mx):
