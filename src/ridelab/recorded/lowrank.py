@@ -109,6 +109,16 @@ def _product(A: Array, B: Array, n: int, k: int, c: int, out: Array) -> None:  #
 
 
 @njit(cache=True)
+def _matvec(A: Array, x: Array, n: int, k: int, out: Array) -> None:  # pragma: no cover - compiled
+    """`out[:n] = A[:n, :k] x[:k]`."""
+    for i in range(n):
+        v = 0.0
+        for q in range(k):
+            v += A[i, q] * x[q]
+        out[i] = v
+
+
+@njit(cache=True)
 def _inverse(C: Array, k: int, out: Array) -> None:  # pragma: no cover - compiled
     """`out = (C C')^-1` (k x k) from the lower Cholesky factor `C`."""
     for i in range(k):
@@ -266,18 +276,25 @@ def _innovation(y: Array, u_prev: Array, mk: int, sel: Array, Hp: Array, Hi: Arr
 
 
 @njit(fastmath=_FAST, cache=True)
+def _sensor_rows(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, X: Array, ncol: int,
+                 out: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`out[:mk, :ncol] = H_s X[:, :ncol]` for the present sensors' rows of the CSR `H` (`Hp`, `Hi`, `Hv`)."""
+    for p in range(mk):
+        s = sel[p]
+        for c in range(ncol):
+            out[p, c] = 0.0
+        for q in range(Hp[s], Hp[s + 1]):
+            j, w = Hi[q], Hv[q]
+            for c in range(ncol):
+                out[p, c] += w * X[j, c]
+
+
+@njit(fastmath=_FAST, cache=True)
 def _gain_dense(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, R: Array, P: Array, PHT: Array, PH: Array,
                 St: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
     """`P H_s'` (into `PH` (n_d, mk) and its transpose `PHT`) and `S~ = H_s P H_s' + R_s` of the dense covariance."""
     nd = P.shape[0]
-    for p in range(mk):  # ((P H_s')' = H_s P: rows of P)
-        s = sel[p]
-        for j in range(nd):
-            PHT[p, j] = 0.0
-        for q in range(Hp[s], Hp[s + 1]):
-            c0, w = Hi[q], Hv[q]
-            for j in range(nd):
-                PHT[p, j] += w * P[c0, j]
+    _sensor_rows(mk, sel, Hp, Hi, Hv, P, nd, PHT)  # ((P H_s')' = H_s P: rows of P)
     for p in range(mk):
         for i in range(nd):
             PH[i, p] = PHT[p, i]
@@ -294,14 +311,7 @@ def _gain_lowrank(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, PHt: Arr
                   G: Array, PH: Array, St: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
     """`G = H_s L`, `P H_s' = P_bar H_s' + L G'` (into `PH`) and `S~ = S_bar_ss + G G'` of the low-rank covariance."""
     nd = L.shape[0]
-    for p in range(mk):
-        s = sel[p]
-        for c in range(r):
-            G[p, c] = 0.0
-        for q in range(Hp[s], Hp[s + 1]):
-            j, w = Hi[q], Hv[q]
-            for c in range(r):
-                G[p, c] += w * L[j, c]
+    _sensor_rows(mk, sel, Hp, Hi, Hv, L, r, G)
     for p in range(mk):
         for q in range(mk):
             v = S_bar[sel[p], sel[q]]
@@ -367,11 +377,7 @@ def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: 
     _symmetrise(St, mk)
     _chol(St, mk, Ct)
     _inverse(Ct, mk, Sti)
-    for p in range(mk):
-        v = 0.0
-        for q in range(mk):
-            v += Sti[p, q] * nut[q]
-        tmp[p] = v  # S~^-1 nu~
+    _matvec(Sti, nut, mk, mk, tmp)  # (S~^-1 nu~)
     for i in range(nd):
         v = 0.0
         for p in range(mk):
@@ -396,11 +402,7 @@ def _bias_free_update(mk: int, St: Array, Ct: Array, Sti: Array, nut: Array, T: 
     _symmetrise(J, m)
     _chol(J, m, Cj)
     _inverse(Cj, m, Jinv)
-    for c in range(m):
-        v = 0.0
-        for d in range(m):
-            v += Jinv[c, d] * h[d]
-        o_hat[c] = v
+    _matvec(Jinv, h, m, m, o_hat)
 
 
 @njit(fastmath=_FAST, cache=True)
