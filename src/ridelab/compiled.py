@@ -76,7 +76,11 @@ def stand_in(kernel: Any, stub: Any, signature: Any) -> Any:
     if _WARMING and _key(stub) in _WARMING:
         return stub
     args = getattr(signature, "args", signature)
-    return kernel if args in kernel.overloads or _in_cache(kernel, signature, strict=True) else stub
+    if args in kernel.overloads:
+        return kernel
+    if args in stub.overloads:  # (the stub already loaded: no look at the cache's index on disk, call after call)
+        return stub
+    return kernel if _in_cache(kernel, signature, strict=True) else stub
 
 
 def _key(kernel: Any) -> str:

@@ -424,6 +424,8 @@ def _deviation_update(mk: int, mx: int, sel: Array, mis: Array, S_bar: Array, PH
     """The deviation's posterior factor in place, `L <- [(L - K_bar G) Z, M C_x^-T]` (module docstring); its new
     number of columns."""
     nd = L.shape[0]
+    if (r == 0 or mk == 0) and mx == 0:  # (nothing to update: K_bar is not needed)
+        return r
     for p in range(mk):
         for q in range(mk):
             Sbi[p, q] = S_bar[sel[p], sel[q]]
