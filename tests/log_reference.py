@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from ridelab.models.statespace import psd_factor
+from ridelab.recorded.logs import Log
+
 
 def dense_transition(model):  # type: ignore[no-untyped-def]
     """The logical ``F`` (n, n), ``Gu`` (n, n_forces) and ``Q`` (n, n) of a LogModel."""
@@ -70,3 +73,25 @@ def reference_estimate(model, Y, U):  # type: ignore[no-untyped-def]
     s_mean = np.array(XS) @ E.T + du
     s_var = np.array([np.diag(E @ P @ E.T) for P in PS])
     return f_mean, f_var, s_mean, s_var, ll
+
+
+def model_log(m, n_steps: int, rng: np.random.Generator, missing: float = 0.05, forces: bool = True) -> tuple:  # type: ignore[no-untyped-def]
+    """A log drawn from the estimator's own model (the reference test's data): Y (n, m) with NaN, U (n, n_forces)."""
+    F0 = psd_factor(m.P0)
+    x = F0 @ rng.standard_normal(F0.shape[1])
+    Fq = psd_factor(m.Q)
+    nf = m.Gu.shape[1]
+    U = 50.0 * rng.standard_normal((n_steps, nf)) if forces else np.zeros((n_steps, nf))
+    Y = np.empty((n_steps, len(m.sensors)))
+    for k in range(n_steps):
+        Y[k] = m.H @ x + np.sqrt(m.R) * rng.standard_normal(len(m.sensors)) + (m.Du @ U[k - 1] if k else 0.0)
+        x = m.predict_mean(x, U[k])
+        x[m.core_rows] += Fq @ rng.standard_normal(Fq.shape[1])
+    Y[rng.random(Y.shape) < missing] = np.nan
+    Y[n_steps // 3] = np.nan  # a lost row
+    return Y, U
+
+
+def as_log(Y: np.ndarray, U: np.ndarray, sensors: tuple[str, ...], h: float, speed: float) -> Log:
+    return Log(file="test", t=np.arange(Y.shape[0]) * h, period=h, sensors={s: Y[:, i] for i, s in enumerate(sensors)},
+               forces=U, speed=speed, lost_rows=0)  # fmt: skip
