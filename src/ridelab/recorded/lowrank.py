@@ -307,23 +307,17 @@ def _gain_dense(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, R: Array, 
 
 
 @njit(fastmath=_FAST, cache=True)
-def _gain_lowrank(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, PHt: Array, S_bar: Array, L: Array, r: int,
-                  G: Array, PH: Array, St: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
-    """`G = H_s L`, `P H_s' = P_bar H_s' + L G'` (into `PH`) and `S~ = S_bar_ss + G G'` of the low-rank covariance."""
-    nd = L.shape[0]
+def _gain_lowrank(mk: int, sel: Array, Hp: Array, Hi: Array, Hv: Array, S_bar: Array, L: Array, r: int, G: Array,
+                  St: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`G = H_s L` and `S~ = S_bar_ss + G G'` of the low-rank covariance (`P H_s'`: `_lowrank_update`)."""
     _sensor_rows(mk, sel, Hp, Hi, Hv, L, r, G)
     for p in range(mk):
-        for q in range(mk):
+        for q in range(p + 1):
             v = S_bar[sel[p], sel[q]]
             for c in range(r):
                 v += G[p, c] * G[q, c]
             St[p, q] = v
-    for i in range(nd):
-        for p in range(mk):
-            v = PHt[i, sel[p]]
-            for c in range(r):
-                v += L[i, c] * G[p, c]
-            PH[i, p] = v
+            St[q, p] = v
 
 
 @njit(fastmath=_FAST, cache=True)
@@ -418,49 +412,61 @@ def _dense_update(mk: int, PH: Array, PHT: Array, Sti: Array, K: Array, P: Array
 
 
 @njit(fastmath=_FAST, cache=True)
-def _deviation_update(mk: int, mx: int, sel: Array, mis: Array, S_bar: Array, PHt: Array, L: Array, r: int, G: Array,
-                      Ct: Array, Sbi: Array, Cb: Array, Kb: Array, W: Array, X: Array, LG: Array,
-                      tmp: Array) -> int:  # fmt: skip  # pragma: no cover - compiled
-    """The deviation's posterior factor in place, `L <- [(L - K_bar G) Z, M C_x^-T]` (module docstring); its new
-    number of columns."""
-    nd = L.shape[0]
-    if (r == 0 or mk == 0) and mx == 0:  # (nothing to update: K_bar is not needed)
-        return r
+def _steady_rows(mk: int, sel: Array, S_bar: Array, PHt: Array, Sbi: Array, Cb: Array,
+                 Kb: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """`S_bar_ss`'s factor `Cb`, its inverse `Sbi` and `K_bar = P_bar H_s' S_bar_ss^-1` (into `Kb`) of the present
+    sensors `sel`."""
+    nd = PHt.shape[0]
     for p in range(mk):
         for q in range(mk):
             Sbi[p, q] = S_bar[sel[p], sel[q]]
-    if mk > 0:
-        _chol(Sbi, mk, Cb)
-        _inverse(Cb, mk, Sbi)  # (now S_bar_ss^-1)
+    _chol(Sbi, mk, Cb)
+    _inverse(Cb, mk, Sbi)
     for i in range(nd):
         for p in range(mk):
             v = 0.0
             for q in range(mk):
                 v += PHt[i, sel[q]] * Sbi[q, p]
             Kb[i, p] = v
+
+
+@njit(fastmath=_FAST, cache=True)
+def _lowrank_update(mk: int, mx: int, sel: Array, mis: Array, S_bar: Array, PHt: Array, L: Array, r: int, G: Array,
+                    Ct: Array, Sbi: Array, Cb: Array, Kb: Array, W: Array, X: Array, GG: Array, PH: Array, lg: Array,
+                    tmp: Array) -> int:  # fmt: skip  # pragma: no cover - compiled
+    """`P H_s' = P_bar H_s' + L G'` (into `PH`) and the deviation's posterior factor in place, in one pass over the
+    rows of `L`: `L <- [(L - K_bar G) Z, M C_x^-T]` (module docstring); its new number of columns. `Sbi`, `Cb`, `Kb`
+    hold `_steady_rows` of `sel`."""
+    nd = L.shape[0]
     if mk > 0 and r > 0:
-        for i in range(nd):  # L <- L - K_bar G
-            for p in range(mk):
-                w = Kb[i, p]
-                for c in range(r):
-                    L[i, c] -= w * G[p, c]
-        for p in range(mk):  # X = C~^-T (C~ + C_bar)^-1 G
+        for p in range(mk):  # X = C~^-T (C~ + C_bar)^-1 G;  GG = G G'
             for q in range(mk):
                 W[p, q] = Ct[p, q] + Cb[p, q]
+                v = 0.0
+                for c in range(r):
+                    v += G[p, c] * G[q, c]
+                GG[p, q] = v
             for c in range(r):
                 X[p, c] = G[p, c]
         _lower_solve(W, mk, X, r)
         _upper_solve(Ct, mk, X, r)
-        for i in range(nd):  # L <- L - (L G') X
+    for i in range(nd):
+        for p in range(mk):  # (L G')_i
+            v = 0.0
+            for c in range(r):
+                v += L[i, c] * G[p, c]
+            lg[p] = v
+            PH[i, p] = PHt[i, sel[p]] + v
+        if mk > 0 and r > 0:
+            for p in range(mk):  # ((L - K_bar G) G')_i
+                v = lg[p]
+                for q in range(mk):
+                    v -= Kb[i, q] * GG[q, p]
+                tmp[p] = v
             for p in range(mk):
-                v = 0.0
+                w, t = Kb[i, p], tmp[p]
                 for c in range(r):
-                    v += L[i, c] * G[p, c]
-                LG[i, p] = v
-            for p in range(mk):
-                w = LG[i, p]
-                for c in range(r):
-                    L[i, c] -= w * X[p, c]
+                    L[i, c] -= w * G[p, c] + t * X[p, c]
     if mx == 0:
         return r
     # C_x C_x' = S_bar_xx - S_bar_xs S_bar_ss^-1 S_bar_sx;  M = P_bar H_x' - K_bar S_bar_sx; columns M C_x^-T
@@ -582,7 +588,11 @@ def lowrank_forward(
                                                  np.empty((m, m)), np.empty((m, m)), np.empty((m, m)), np.empty((m, m)),
                                                  np.empty((m, m)), np.empty((m, m)))  # fmt: skip
     nut, nu, tmp = np.empty(m), np.empty(m), np.empty(m)
-    PH, Kb, LG = np.empty((nd, m)), np.empty((nd, m)), np.empty((nd, m))
+    PH, Kb, Kb_all = np.empty((nd, m)), np.empty((nd, m)), np.empty((nd, m))
+    GG, lg, Sbi_all, Cb_all = np.empty((m, m)), np.empty(m), np.empty((m, m)), np.empty((m, m))
+    for i in range(m):  # (the steady gain of a complete sample, once)
+        sel[i] = i
+    _steady_rows(m, sel, S_bar, PHt, Sbi_all, Cb_all, Kb_all)
     PHT = np.empty((m, nd))
     new_a, new_A, new_L = np.empty((n_core, 1)), np.empty((n_core, m)), np.empty((n_core, cap))
     rows_buf = np.empty((n_core, nd)) if dense else np.empty((n_core, 1))
@@ -604,7 +614,16 @@ def lowrank_forward(
         if dense:
             _gain_dense(mk, sel, Hp, Hi, Hv, R, P, PHT, PH, St)
         else:
-            _gain_lowrank(mk, sel, Hp, Hi, Hv, PHt, S_bar, L, r, G, PH, St)
+            _gain_lowrank(mk, sel, Hp, Hi, Hv, S_bar, L, r, G, St)
+            if mk > 0:
+                _chol(St, mk, Ct)
+            if mx == 0:
+                r = _lowrank_update(mk, mx, sel, mis, S_bar, PHt, L, r, G, Ct, Sbi_all, Cb_all, Kb_all, W, X, GG,
+                                    PH, lg, tmp)  # fmt: skip
+            else:
+                if mk > 0:
+                    _steady_rows(mk, sel, S_bar, PHt, Sbi, Cb, Kb)
+                r = _lowrank_update(mk, mx, sel, mis, S_bar, PHt, L, r, G, Ct, Sbi, Cb, Kb, W, X, GG, PH, lg, tmp)
         q_nis, logdet = _full_filter(mk, nut, T, o_hat, Jinv, St, nu, TJ, Sfull, Cf, tmp)
         if mk > 0:
             ll -= 0.5 * (q_nis + logdet + mk * log2pi)
@@ -621,11 +640,8 @@ def lowrank_forward(
                 istd[k, i] = np.nan
         if mk > 0:
             _bias_free_update(mk, St, Ct, Sti, nut, T, PH, a, A, W, tmp, J, h, Cf, Jinv, o_hat)
-        if dense:
-            if mk > 0:
-                _dense_update(mk, PH, PHT, Sti, Kb, P)
-        else:
-            r = _deviation_update(mk, mx, sel, mis, S_bar, PHt, L, r, G, Ct, Sbi, Cb, Kb, W, X, LG, tmp)
+        if dense and mk > 0:
+            _dense_update(mk, PH, PHT, Sti, Kb, P)
         if keep:
             _reported(k, dense, P, L, r, a, A, o_hat, Jinv, u_prev, Ep, Ei, Ev, Eo, Edu, Pf_report, EL, EA, f_mean,
                       f_var)  # fmt: skip
