@@ -194,21 +194,29 @@ def test_recovery_and_interval_coverage_on_three_seeds(fits: list) -> None:  # t
     assert inside >= 11
 
 
-def test_recovery_on_a_log_with_scattered_gaps_and_a_dropout() -> None:
-    # 1 % empty cells, 0.5 % lost rows and a 2 s dropout of one sensor (the example logger's faults): the gaps enter
-    # as each segment's sample pattern after prewhitening; every key within 3.5 of its standard errors (which are
-    # 5-10x the complete log's for the springs and dampers: measured on seeds 6-9, |z| <= 1.6 there)
-    log, _ = simulated_log(_truth(), RATE_HZ, 60.0, 6)
-    rng = np.random.default_rng(6)
+def _with_gaps(log: Log, seed: int) -> Log:
+    """1 % empty cells, 0.5 % lost rows and a 2 s dropout of one sensor (the example logger's faults)."""
+    rng = np.random.default_rng(seed)
     lost = rng.random(log.n) < 0.005
     sensors = {s: np.where((rng.random(log.n) < 0.01) | lost, np.nan, v) for s, v in log.sensors.items()}
     sensors["susp_front"][1000:1100] = np.nan
-    gappy = Log(file="gappy", t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
-                lost_rows=int(lost.sum()))  # fmt: skip
-    r = idn.identify(_start(), KEYS, [gappy], validate=False)
+    return Log(file="gappy", t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
+               lost_rows=int(lost.sum()))  # fmt: skip
+
+
+def test_a_log_with_scattered_gaps_is_identified_as_precisely_as_complete(fits: list) -> None:  # type: ignore[type-arg]
+    # the exact likelihood loses about what the gaps hold (here ~2.5 % of the samples): the std on the log with its
+    # gaps within 1.2x of the same log's complete (measured 1.006-1.018 on seed 3; the spectral likelihood alone,
+    # 5-10x), every key within 3.5 of its standard errors of the truth and within one of the complete log's estimate
+    # (the two share 97.5 % of their data: their difference's std is sqrt(s_gaps^2 - s_complete^2) ~ 0.2 s)
+    log, complete = fits[0]
+    r = idn.identify(_start(), KEYS, [_with_gaps(log, 6)], validate=False)
     assert r.converged, r.message
+    ratio = r.log_std / complete.log_std
+    assert (ratio >= 0.99).all() and (ratio <= 1.2).all(), ratio  # (fewer samples: less information)
     z = np.log(r.values / _true_values()) / r.log_std
     assert np.abs(z).max() < 3.5, dict(zip(KEYS, z, strict=True))
+    assert np.abs(np.log(r.values / complete.values) / r.log_std).max() < 1.0
 
 
 def test_offsets_are_the_sensors_means_within_their_std(fits: list) -> None:  # type: ignore[type-arg]
@@ -246,10 +254,11 @@ def test_fisher_information_matches_the_finite_difference_hessian(fits: list) ->
     scale = np.sqrt(np.outer(np.diag(F), np.diag(F)))
     assert np.abs((H - F) / scale).max() < 1e-3
     assert np.abs(np.linalg.solve(F, g)).max() < 1e-7  # (the expected data's maximum is theta0)
-    # at the estimate on the log itself: the observed information from the spectra's second derivatives (what
-    # identify uses) equals the second differences of the log-likelihood; the gradient vanishes there (a Newton
-    # step below 1 % of a standard error)
-    zr = np.log(r.values)
+    # at the spectral search's maximum on the log itself (identify's start for the exact likelihood): the observed
+    # information from the spectra's second derivatives equals the second differences of the log-likelihood; the
+    # gradient vanishes there (a Newton step below 1 % of a standard error)
+    b = np.log([lkh.bounds_of(k, v) for k, v in zip(KEYS, _true_values(), strict=True)])
+    zr = idn._search(lik0, np.log(r.values), b[:, 0], b[:, 1], None)[0]
     H_fd, H_an = -lik0.hessian(zr), lik0.observed_information(zr)
     assert np.abs((H_an - H_fd) / np.sqrt(np.outer(np.diag(H_fd), np.diag(H_fd)))).max() < 2e-3
     _, g, F = lik0.derivatives(zr)
@@ -321,9 +330,12 @@ def test_a_log_too_short_to_resolve_the_body_is_refused(fits: list) -> None:  # 
 
 
 def test_a_search_that_does_not_converge_says_so(fits: list, monkeypatch: pytest.MonkeyPatch) -> None:  # type: ignore[type-arg]
+    from ridelab.recorded import timedomain
+
     monkeypatch.setattr(idn, "MAX_ITERATIONS", 1)
+    monkeypatch.setattr(timedomain, "MAX_STEPS", 1)
     r = idn.identify(_start(), KEYS, [fits[0][0]], validate=False)
-    assert not r.converged and "iteration limit (1)" in r.message
+    assert not r.converged and "iteration limit (1)" in r.message and "step limit (1)" in r.message
     assert r.document()["converged"] is False
 
 
@@ -404,3 +416,23 @@ def test_identify_command_bad_free_key_is_one_line(tmp_path: Path, fits: list, f
     assert res.exit_code == 2
     assert needle in res.output and res.output.count("\n") == 1, res.output
     assert not (tmp_path / "o").exists()
+
+
+def test_the_exact_estimate_is_the_exact_likelihoods_maximum_and_its_information_the_scores(fits: list) -> None:  # type: ignore[type-arg]
+    # at identify's estimate: the exact likelihood's gradient (each sample's term's forward differences) vanishes —
+    # the Newton step under the observed information within 0.15 of a standard error (the search stops when the
+    # likelihood left to gain is below 5e-3: a step of at most 0.1 std) — and the scores' outer product (BHHH) is
+    # the observed information within its statistical error: 3 000 samples, each diagonal entry a sum of squared
+    # scores, relative sd ~ sqrt(8 / 3000) = 5 %: within [0.8, 1.25] is 4 sd
+    from ridelab.recorded import timedomain
+
+    log, r = fits[0]
+    lik = lkh.Likelihood(_truth(), KEYS, [spc.log_spectra(log, tuple(_truth().kalman.sensors))])
+    z = np.log(r.values)
+    ll, g, B = timedomain._scores(lik.scenario, [log], z)
+    assert ll == pytest.approx(r.log_likelihood, rel=1e-12)
+    assert ll == pytest.approx(float(timedomain.log_likelihood_terms(lik.scenario(z), [log]).sum()), rel=1e-12)
+    info = np.linalg.inv(np.diag(r.log_std) @ r.correlation @ np.diag(r.log_std))
+    assert np.abs(np.linalg.solve(info, g) / r.log_std).max() < 0.15
+    ratio = np.diag(B) / np.diag(info)
+    assert (ratio > 0.8).all() and (ratio < 1.25).all(), ratio

@@ -217,6 +217,9 @@ class Forward:
         `nu' S^-1 nu` of the sensors present.
     dof : array of int, shape (n,)
         The number of sensors present at each sample.
+    terms : array, shape (n,)
+        Each sample's term of the log-likelihood, `log p(y_k | y_0..k-1) = -1/2 (nu' S^-1 nu + log det 2 pi S)` (0
+        on a lost row; their sum is `log_likelihood`).
     innovations : array, shape (n, n_sensors)
         `y - y(k|k-1)` (NaN where missing).
     innovation_std : array, shape (n, n_sensors)
@@ -232,6 +235,7 @@ class Forward:
     log_likelihood: float
     nis: Array
     dof: Array
+    terms: Array
     innovations: Array
     innovation_std: Array
     filtered: Array
@@ -316,6 +320,7 @@ def forward(model: LogModel, log: Log, keep: bool = True, dense_start: bool = Tr
     n_steps, m = Y.shape
     nr = model.report.shape[0]
     nis, dof, ranks = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64), np.zeros(n_steps, dtype=np.int64)
+    terms = np.zeros(n_steps)
     innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
     f_mean, f_var = (np.empty((n_steps, nr)), np.empty((n_steps, nr))) if keep else (np.empty((0, nr)), np.empty((0, nr)))
     Qc = model.Q / np.outer(sc[core], sc[core])
@@ -325,9 +330,10 @@ def forward(model: LogModel, log: Log, keep: bool = True, dense_start: bool = Tr
     ll = run_compiled(lowrank_forward, [_shift_order(src, core, nd), src, c(gain), core, cols, c(Fc), c(Gu), c(Qc), Hp,
                                         Hi, Hv, c(model.Du), c(model.R), c(st.PHt), c(st.S_bar), c(st.P_bar), c(P0),
                                         int(k_dense), c(st.L0), P_o0, Y, U, Ep, Ei, Ev, Eo, c(model.report_du),
-                                        c(st.Pf_report), bool(keep), nis, dof, innov, istd, f_mean, f_var, ranks])  # fmt: skip
-    return Forward(log_likelihood=float(ll), nis=nis, dof=dof, innovations=innov, innovation_std=istd, filtered=f_mean,
-                   filtered_var=f_var, ranks=ranks)  # fmt: skip
+                                        c(st.Pf_report), bool(keep), nis, dof, terms, innov, istd, f_mean, f_var,
+                                        ranks])  # fmt: skip
+    return Forward(log_likelihood=float(ll), nis=nis, dof=dof, terms=terms, innovations=innov, innovation_std=istd,
+                   filtered=f_mean, filtered_var=f_var, ranks=ranks)  # fmt: skip
 
 
 @dataclass(frozen=True)

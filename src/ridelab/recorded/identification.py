@@ -1,6 +1,7 @@
 """Identification: the vehicle from its own logs (docs/how-to/identification.md) — maximum likelihood over free scenario
-keys (`ridelab.recorded.likelihood`), with standard errors from the Fisher information, an identifiability check
-and cross-validation (`identify`, `identify_scenario`), and the identified scenario as TOML.
+keys: a frequency-domain search (`ridelab.recorded.likelihood`) for the start, then the exact time-domain likelihood
+of the logs as they are (`ridelab.recorded.timedomain`), with standard errors from its observed information; an
+identifiability check and cross-validation (`identify`, `identify_scenario`), and the identified scenario as TOML.
 """
 
 from __future__ import annotations
@@ -32,6 +33,10 @@ MAX_ITERATIONS = 60
 MAX_LOG_STEP = 0.7
 #: Convergence: the Newton decrement `g' F^-1 g` (the likelihood still to gain, x2) below this.
 DECREMENT_TOL = 1e-6
+#: The likelihoods: of the estimate and its information, and of the search's start (`identified.json`'s `method`).
+WHITTLE = "debiased Whittle on Hann-tapered half-overlapping segments (even bins)"
+EXACT = ("exact time-domain (the fast exact filter's innovations, gaps as they are; BHHH steps from the debiased "
+         "Whittle estimate; observed information by second differences)")  # fmt: skip
 
 
 # --- identifiability ------------------------------------------------------------------------------------------------
@@ -72,7 +77,7 @@ class Identified:
     values : array, shape (n_keys,)
         The estimate [SI].
     log_std : array, shape (n_keys,)
-        The standard error of `log theta` (sandwich, module docstring).
+        The standard error of `log theta` (the exact likelihood's inverse observed information).
     start : array, shape (n_keys,)
         The search's start [SI].
     correlation : array, shape (n_keys, n_keys)
@@ -86,9 +91,10 @@ class Identified:
     message : str
         The search's closing message.
     n_samples : int
-        The logs' samples (time points) inside the segments used.
+        The logs' samples (time points).
     kappa : float
-        The taper's variance factor applied to the inverse observed information.
+        The variance factor applied to the inverse observed information: 1 (the exact likelihood needs no sandwich;
+        the spectral start's taper factor is `ridelab.recorded.spectra.Taper.kappa`).
     segment_s : float
         The first log's segment length [s].
     offsets : dict of str to (float, float)
@@ -140,8 +146,8 @@ class Identified:
             "message": self.message,
             "validation": self.validation,
             "offsets": {s: {"value": float(v), "std": float(e)} for s, (v, e) in self.offsets.items()},
-            "method": {"likelihood": "debiased Whittle on Hann-tapered half-overlapping segments (even bins)",
-                       "segment_s": float(self.segment_s), "kappa": float(self.kappa)},
+            "method": {"likelihood": EXACT, "start": WHITTLE, "segment_s": float(self.segment_s),
+                       "kappa": float(self.kappa)},
         }  # fmt: skip
 
 
@@ -265,15 +271,12 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
     for stage in (*stages, lik):
         z, it, converged, message = _search(stage, z, lo, hi, progress, iterations)
         iterations += it
-    kappa = max(d.taper.kappa for d in data)
-    H = lik.observed_information(z)
-    try:
-        np.linalg.cholesky(H)
-        cov = kappa * np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        converged = False
-        message += "; the observed information is not positive definite there (not a maximum): the expected one used"
-        cov = kappa * np.linalg.inv(lik.derivatives(z)[2])
+    from ridelab.recorded.timedomain import exact_fit  # (the exact likelihood from the spectral estimate)
+
+    fit = exact_fit(lik.scenario, logs, z, lo, hi, progress, iterations)
+    z, cov, log_likelihood = fit.z, np.linalg.inv(fit.information), fit.log_likelihood
+    iterations += fit.steps
+    converged, message = fit.converged, f"exact likelihood {fit.message} (spectral start: {message})"
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     corr = cov / np.outer(sd, sd)
     at_bound = (z <= lo + 1e-9) | (z >= hi - 1e-9)
@@ -296,10 +299,10 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
         row["consistent"] = bool(abs(row.get("nis_cross_validated", nis) - 1.0) <= half)
         validation.append(row)
     offsets = _offsets(lik, z)
-    n_samples = sum(d.n_samples for d in data)
+    n_samples = fit.n_samples
     return Identified(keys=keys, values=np.exp(z), log_std=sd, start=start, correlation=corr,
-                      log_likelihood=lik(z), iterations=iterations, converged=converged, message=message,
-                      n_samples=n_samples, kappa=kappa, segment_s=data[0].taper.L * data[0].period, offsets=offsets,
+                      log_likelihood=log_likelihood, iterations=iterations, converged=converged, message=message,
+                      n_samples=n_samples, kappa=1.0, segment_s=data[0].taper.L * data[0].period, offsets=offsets,
                       validation=validation,
                       scenario=lik.scenario(z), spectra=spectra_pairs(lik, z))  # fmt: skip
 

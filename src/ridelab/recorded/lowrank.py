@@ -540,7 +540,7 @@ def lowrank_forward(
     order: Array, src: Array, gain: Array, core: Array, cols: Array, Fc: Array, Gu: Array, Qc: Array, Hp: Array,
     Hi: Array, Hv: Array, Du: Array, R: Array, PHt: Array, S_bar: Array, P_bar: Array, P0: Array, k_dense: int,
     L0: Array, P_o0: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Eo: Array, Edu: Array,
-    Pf_report: Array, keep: bool, nis: Array, dof: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array,
+    Pf_report: Array, keep: bool, nis: Array, dof: Array, terms: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array,
     ranks: Array,
 ) -> float:  # pragma: no cover - compiled
     """The filter over the log (module docstring); returns the log-likelihood.
@@ -553,7 +553,8 @@ def lowrank_forward(
     samples, or (`k_dense` 0) its deviation `L0` (n_d, r0); the offsets' prior variances `P_o0` (m,); the log `Y`
     (n, m; NaN where missing) and `U` (n, n_f). With `keep`, the reported rows' dynamic part as CSR (`Ep`, `Ei`,
     `Ev`), on the offsets `Eo` (n_r, m), on the force `Edu` (n_r, n_f) and their steady posterior variance
-    `Pf_report` (n_r,) give `f_mean`, `f_var` (n, n_r). Always written: `nis`, `dof` (n,), `innov`, `istd` (n, m;
+    `Pf_report` (n_r,) give `f_mean`, `f_var` (n, n_r). Always written: `nis`, `dof`, each sample's log-likelihood
+    term `terms` (n,), `innov`, `istd` (n, m;
     NaN where missing) and the deviation's rank after each sample, `ranks` (n,; the state's size while dense).
     """
     n_steps, m = Y.shape
@@ -625,8 +626,9 @@ def lowrank_forward(
                     _steady_rows(mk, sel, S_bar, PHt, Sbi, Cb, Kb)
                 r = _lowrank_update(mk, mx, sel, mis, S_bar, PHt, L, r, G, Ct, Sbi, Cb, Kb, W, X, GG, PH, lg, tmp)
         q_nis, logdet = _full_filter(mk, nut, T, o_hat, Jinv, St, nu, TJ, Sfull, Cf, tmp)
-        if mk > 0:
-            ll -= 0.5 * (q_nis + logdet + mk * log2pi)
+        term = -0.5 * (q_nis + logdet + mk * log2pi) if mk > 0 else 0.0
+        ll += term
+        terms[k] = term
         nis[k] = q_nis
         dof[k] = mk
         p = 0
