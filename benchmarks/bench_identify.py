@@ -16,7 +16,14 @@ plain Whittle form ``I_k = S(w_k)`` on the same segments, whose bias the debiasi
 
 First the documented example (``examples/data/identify.toml``): each true value against its interval.
 
-Run: ``python benchmarks/bench_identify.py [--seeds N] [--quick] [--plain] [--example]`` (``--quick``: 3 seeds)
+``--gaps``: each seed's two logs also with what real logs have (1 % empty cells, 0.5 % lost rows and a 0.2 s
+dropout of every sensor), identified both ways: the std with the gaps over the std of the same logs complete
+(target <= 1.2), the accuracy and the coverage on the logs with gaps (issue 28), the times side by side.
+``--rate``/``--duration`` change the logs (default 500 Hz, 120 s; the exact likelihood's passes cost ~ the state's
+size, which grows with the rate: a 20-seed study at 500 Hz takes hours on 2 cores, at 100 Hz minutes).
+
+Run: ``python benchmarks/bench_identify.py [--seeds N] [--quick] [--plain] [--example] [--gaps] [--rate HZ]
+[--duration S]`` (``--quick``: 3 seeds)
 """
 
 from __future__ import annotations
@@ -29,6 +36,7 @@ import numpy as np
 from ridelab.recorded import identification as idn
 from ridelab.recorded import likelihood as lkh
 from ridelab.recorded import spectra as spc
+from ridelab.recorded.logs import Log
 from ridelab.recorded.model import log_model
 from ridelab.recorded.synthetic import simulated_log
 from ridelab.scenario.files import parse_scenario
@@ -86,27 +94,49 @@ def plain_whittle(c: tuple[np.ndarray, np.ndarray], taper: spc.Taper, cls: spc.S
     return 0.5 * (Ik + np.conj(np.swapaxes(Ik, 1, 2)))
 
 
-def study(n_seeds: int, plain: bool) -> None:
+def with_gaps(log: Log, seed: int) -> Log:
+    """The log with 1 % empty cells, 0.5 % lost rows and a 0.2 s dropout of every sensor (at a quarter of it)."""
+    rng = np.random.default_rng(seed)
+    lost = rng.random(log.n) < 0.005
+    a, b = log.n // 4, log.n // 4 + round(0.2 / log.period)
+    lost[a:b] = True
+    sensors = {s: np.where((rng.random(log.n) < 0.01) | lost, np.nan, v) for s, v in log.sensors.items()}
+    return Log(file=log.file, t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
+               lost_rows=int(lost.sum()))  # fmt: skip
+
+
+def study(n_seeds: int, plain: bool, rate: float, duration: float, gaps: bool) -> None:
     truth, start = scenarios()
     true = np.array([lkh.value_of(truth, k) for k in KEYS])
-    errors, stds, times = [], [], []
+    errors, stds, times, ratios, times_c = [], [], [], [], []
     crb = None
     for seed in range(1, n_seeds + 1):
-        logs = [simulated_log(truth, RATE_HZ, DURATION_S, 100 * seed + j)[0] for j in (0, 1)]
+        logs = [simulated_log(truth, rate, duration, 100 * seed + j)[0] for j in (0, 1)]
         if crb is None:
             crb = cramer_rao(truth, logs)
+        if gaps:
+            t0 = time.perf_counter()
+            rc = idn.identify(start, KEYS, logs, validate=False)
+            times_c.append(time.perf_counter() - t0)
+            logs = [with_gaps(lg, 100 * seed + j) for j, lg in enumerate(logs)]
         t0 = time.perf_counter()
         r = idn.identify(start, KEYS, logs, validate=False)
         times.append(time.perf_counter() - t0)
         errors.append(np.log(r.values / true))
         stds.append(r.log_std)
         z = errors[-1] / r.log_std
+        extra = ""
+        if gaps:
+            ratios.append(r.log_std / rc.log_std)
+            extra = f" (complete {times_c[-1]:.1f} s); std with gaps / complete " + " ".join(f"{v:.3f}" for v in ratios[-1])
         print(f"seed {seed:2d}: {times[-1]:5.1f} s, {r.iterations} iterations, converged {r.converged}; "
-              "z " + " ".join(f"{v:+.2f}" for v in z), flush=True)  # fmt: skip
+              "z " + " ".join(f"{v:+.2f}" for v in z) + extra + ("" if r.converged else f" ({r.message})"),
+              flush=True)  # fmt: skip
     E, S = np.array(errors), np.array(stds)
     inside = np.abs(E) <= 1.96 * S
     assert crb is not None
-    print(f"\n{n_seeds} seeds, two {DURATION_S:g} s logs at {RATE_HZ:g} Hz each; start: the passenger-car preset")
+    print(f"\n{n_seeds} seeds, two {duration:g} s logs at {rate:g} Hz each{' with gaps' if gaps else ''}; start: the "
+          "passenger-car preset")  # fmt: skip
     print(f"{'key':24s} {'max |err| %':>11s} {'target %':>8s} {'bias % (se)':>16s} {'mean se %':>9s} {'CRB %':>7s} "
           f"{'se/CRB':>6s} {'inside':>6s}")  # fmt: skip
     for i, k in enumerate(KEYS):
@@ -122,9 +152,15 @@ def study(n_seeds: int, plain: bool) -> None:
           f"{cov:.1%} (target 90-99 %: {'met' if 0.90 <= cov <= 0.99 else 'NOT met'})")  # fmt: skip
     print("spread of the errors / the mean reported se (1 = honest): "
           + " ".join(f"{E[:, i].std(ddof=1) / S[:, i].mean():.2f}" for i in range(len(KEYS))) if len(E) > 1 else "")
-    print(f"identification without cross-validation: median {np.median(times):.1f} s")
-
-    logs = [simulated_log(truth, RATE_HZ, DURATION_S, 100 * (n_seeds + 1) + j)[0] for j in (0, 1)]
+    print(f"identification without cross-validation: median {np.median(times):.1f} s"
+          + (f" with the gaps (target 120 s: {'met' if np.median(times) <= 120 else 'NOT met'}), "
+             f"{np.median(times_c):.1f} s complete" if gaps else ""))  # fmt: skip
+    if gaps:
+        Rt = np.array(ratios)
+        print(f"std with the gaps / std of the same logs complete: median {np.median(Rt):.3f}, max {Rt.max():.3f} "
+              f"(target <= 1.2: {'met' if Rt.max() <= 1.2 else 'NOT met'})")  # fmt: skip
+        return
+    logs = [simulated_log(truth, rate, duration, 100 * (n_seeds + 1) + j)[0] for j in (0, 1)]
     t0 = time.perf_counter()
     r = idn.identify(start, KEYS, logs, validate=True)
     t = time.perf_counter() - t0
@@ -137,7 +173,7 @@ def study(n_seeds: int, plain: bool) -> None:
         try:
             Ep = []
             for seed in range(1, min(n_seeds, 3) + 1):
-                logs = [simulated_log(truth, RATE_HZ, DURATION_S, 100 * seed + j)[0] for j in (0, 1)]
+                logs = [simulated_log(truth, rate, duration, 100 * seed + j)[0] for j in (0, 1)]
                 rp = idn.identify(start, KEYS, logs, validate=False)
                 Ep.append(np.log(rp.values / true) / rp.log_std)
         finally:
@@ -169,10 +205,14 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--plain", action="store_true")
     ap.add_argument("--example", action="store_true", help="only the documented example")
+    ap.add_argument("--gaps", action="store_true", help="also with gaps: the std ratio and the coverage with them")
+    ap.add_argument("--rate", type=float, default=RATE_HZ)
+    ap.add_argument("--duration", type=float, default=DURATION_S)
     a = ap.parse_args()
-    example()
+    if not a.gaps:
+        example()
     if not a.example:
-        study(3 if a.quick else a.seeds, a.plain)
+        study(3 if a.quick else a.seeds, a.plain, a.rate, a.duration, a.gaps)
 
 
 if __name__ == "__main__":

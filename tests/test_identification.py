@@ -429,7 +429,7 @@ def test_the_exact_estimate_is_the_exact_likelihoods_maximum_and_its_information
     log, r = fits[0]
     lik = lkh.Likelihood(_truth(), KEYS, [spc.log_spectra(log, tuple(_truth().kalman.sensors))])
     z = np.log(r.values)
-    ll, g, B = timedomain._scores(lik.scenario, [log], z)
+    ll, g, B = timedomain._scores(lik.scenario, [log], z, r.log_std)
     assert ll == pytest.approx(r.log_likelihood, rel=1e-12)
     assert ll == pytest.approx(float(timedomain.log_likelihood_terms(lik.scenario(z), [log]).sum()), rel=1e-12)
     info = np.linalg.inv(np.diag(r.log_std) @ r.correlation @ np.diag(r.log_std))

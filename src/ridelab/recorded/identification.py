@@ -273,7 +273,8 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
         iterations += it
     from ridelab.recorded.timedomain import exact_fit  # (the exact likelihood from the spectral estimate)
 
-    fit = exact_fit(lik.scenario, logs, z, lo, hi, progress, iterations)
+    se = np.sqrt(np.abs(np.diag(np.linalg.inv(lik.derivatives(z)[2]))))  # (the spectral std: the first steps' scale)
+    fit = exact_fit(lik.scenario, logs, z, se, lo, hi, progress, iterations)
     z, cov, log_likelihood = fit.z, np.linalg.inv(fit.information), fit.log_likelihood
     iterations += fit.steps
     converged, message = fit.converged, f"exact likelihood {fit.message} (spectral start: {message})"

@@ -46,6 +46,25 @@ MOMENT_RTOL = 1e-4
 DEFAULT_OFFSET_STD = {"m/s^2": 1.0, "rad/s^2": 1.0, "m": 0.05, "m/s": 0.1, "N": 100.0}
 
 
+def balanced_stationary_covariance(F: Array, Q: Array) -> Array:
+    """The stationary covariance `X = F X F' + Q` (n, n) solved again in states scaled by a first solution's std, then
+    refined once (one more solve for the residual's correction).
+
+    The log model's states span twelve decades (road heights, their moments over a sample period): solved as it
+    stands, the small states' entries carry the rounding of the large ones (measured: the first samples'
+    log-likelihood terms moved by 1e-4 for a 1e-9 change of a spring, whose derivative is ~1e-6; balanced, by its
+    derivative).
+    """
+    X = stationary_covariance(F, Q)
+    d = np.diag(X)
+    scale = np.sqrt(np.where(d > 0, d, max(float(d.max()), 1.0)))
+    Fs = F * scale[None, :] / scale[:, None]
+    Qs = Q / np.outer(scale, scale)
+    Xs = stationary_covariance(Fs, Qs)
+    Xs = Xs + stationary_covariance(Fs, Fs @ Xs @ Fs.T + Qs - Xs)
+    return 0.5 * (Xs + Xs.T) * np.outer(scale, scale)
+
+
 @dataclass(frozen=True)
 class LogModel:
     """The estimator's model of a log (module docstring), for a road level of 1 m^3 (scaled by `at_level`).
@@ -386,7 +405,7 @@ def log_model(
     Qdyn[np.ix_(core_rows, core_rows)] = Qd
     P0 = np.zeros((n, n))
     if prior:
-        P0[:n_dyn, :n_dyn] = stationary_covariance(Fdyn, Qdyn)
+        P0[:n_dyn, :n_dyn] = balanced_stationary_covariance(Fdyn, Qdyn)
     offset_std = dict(offset_std or {})
     for i, s in enumerate(sensors):
         if s not in offset_std:

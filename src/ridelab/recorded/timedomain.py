@@ -12,10 +12,11 @@ in `z = log theta`. The terms are the log-densities of independent innovations, 
 `s_k = d l_k / d z` are a martingale difference sequence and their outer product `B = sum_k s_k s_k'` estimates the
 Fisher information (E. K. Berndt, B. H. Hall, R. E. Hall, J. A. Hausman, "Estimation and inference in nonlinear
 structural models", Ann. Econ. Soc. Meas. 3(4), 1974). The search takes BHHH steps `z <- z + B^-1 g` (`g = sum_k
-s_k`; each term's score by a forward difference of `SCORE_STEP` in each key: `n_keys + 1` passes per log) until
+s_k`; each term's score by a forward difference of `SCORE_STEP` standard errors in each key: `n_keys + 1` passes per
+log) until
 the likelihood left to gain, `g' B^-1 g / 2`, is below `DECREMENT_TOL`; a step that lowers the likelihood is halved.
 At the estimate the standard errors come from the observed information `-d^2 l / dz dz'` (forward second
-differences of `HESSIAN_STEP` on the points `z`, `z + d e_i`, `z + 2 d e_i`, `z + d (e_i + e_j)`).
+differences of `HESSIAN_STEP` standard errors on the points `z`, `z + d e_i`, `z + 2 d e_i`, `z + d (e_i + e_j)`).
 
 Why after the frequency-domain fit and not instead of it: a pass of the filter costs what the whole spectral search
 costs (`benchmarks/bench_identify.py`), and from the spectral estimate two or three steps reach the maximum. Why at
@@ -42,10 +43,14 @@ __all__ = [
     "log_likelihood_terms",
 ]
 
-#: The forward difference of each term's score, in `log theta`.
-SCORE_STEP = 1e-5
-#: The second differences of the observed information, in `log theta`.
-HESSIAN_STEP = 1e-3
+#: The forward difference of each term's score, in standard errors of its key (the latest estimate of them): its bias
+#: moves a step by half of it, the likelihood's rounding (~1e-4 absolute, from the stationary prior's at the log's
+#: start; measured) by `1e-4 / SCORE_STEP` of a standard error.
+SCORE_STEP = 0.01
+#: The second differences of the observed information, in standard errors of each key.
+HESSIAN_STEP = 0.3
+#: The differences' steps stay within these [log theta].
+STEP_BOUNDS = (1e-7, 1e-2)
 #: Convergence: `g' B^-1 g` (twice the likelihood still to gain) below this.
 DECREMENT_TOL = 1e-2
 #: BHHH steps at most; halvings of a step that lowers the likelihood at most.
@@ -124,32 +129,43 @@ def _terms_at(scenario_of: ScenarioOf, logs: Sequence[Log], points: Sequence[Arr
     return in_pool([lambda z=z: log_likelihood_terms(scenario_of(z), logs) for z in points])
 
 
-def _scores(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array) -> tuple[float, Array, Array]:
-    """The log-likelihood, its gradient `g` and the scores' outer product `B` at `z` (module docstring)."""
-    n = z.size
-    runs = _terms_at(scenario_of, logs, [z, *(z + SCORE_STEP * np.eye(n)[i] for i in range(n))])
+def _steps(se: Array, share: float) -> Array:
+    """`share` of the standard errors `se` within `STEP_BOUNDS` [log theta]."""
+    return np.clip(share * se, *STEP_BOUNDS)
+
+
+def _scores(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array, se: Array) -> tuple[float, Array, Array]:
+    """The log-likelihood, its gradient `g` and the scores' outer product `B` at `z` (module docstring), each key's
+    difference `SCORE_STEP` of its standard error `se`."""
+    h = _steps(se, SCORE_STEP)
+    runs = _terms_at(scenario_of, logs, [z, *(z + np.diag(h))])
     base = runs[0]
-    s = np.column_stack([(r - base) / SCORE_STEP for r in runs[1:]])  # (n_samples, n_keys)
+    s = np.column_stack([(r - base) / hi for r, hi in zip(runs[1:], h, strict=True)])  # (n_samples, n_keys)
     return float(base.sum()), s.sum(axis=0), s.T @ s
 
 
-def _observed(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array) -> Array:
+def _se(B: Array) -> Array:
+    """The standard errors of the information `B`."""
+    return np.sqrt(np.abs(np.diag(np.linalg.inv(B))))
+
+
+def _observed(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array, se: Array) -> Array:
     """The observed information at `z` by the second differences of the module docstring (`2 n + n (n - 1) / 2`
-    passes besides `z`'s)."""
-    n, d = z.size, HESSIAN_STEP
-    e = np.eye(n)
+    passes besides `z`'s), each key's step `HESSIAN_STEP` of its standard error `se`."""
+    n, d = z.size, _steps(se, HESSIAN_STEP)
+    e = np.diag(d)
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    points = [z, *(z + d * e[i] for i in range(n)), *(z + 2 * d * e[i] for i in range(n)),
-              *(z + d * (e[i] + e[j]) for i, j in pairs)]  # fmt: skip
+    points = [z, *(z + e[i] for i in range(n)), *(z + 2 * e[i] for i in range(n)),
+              *(z + e[i] + e[j] for i, j in pairs)]  # fmt: skip
     ll = np.array([float(r.sum()) for r in _terms_at(scenario_of, logs, points)])
     l0, l1, l2 = ll[0], ll[1 : n + 1], ll[n + 1 : 2 * n + 1]
     H = np.diag((l2 - 2 * l1 + l0) / d**2)
     for (i, j), lij in zip(pairs, ll[2 * n + 1 :], strict=True):
-        H[i, j] = H[j, i] = (lij - l1[i] - l1[j] + l0) / d**2
+        H[i, j] = H[j, i] = (lij - l1[i] - l1[j] + l0) / (d[i] * d[j])
     return -H
 
 
-def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, lo: Array, hi: Array,
+def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, se0: Array, lo: Array, hi: Array,
               progress: Callable[[int, float], None] | None = None, done: int = 0) -> ExactFit:  # fmt: skip
     """The maximum of the exact likelihood of `logs` from `z0` within `[lo, hi]` (module docstring).
 
@@ -161,6 +177,8 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, lo: Array
         The logs as they are (NaN where missing).
     z0 : array, shape (n_keys,)
         The start (the frequency-domain estimate).
+    se0 : array, shape (n_keys,)
+        Standard errors of `z` to scale the first differences by (the frequency-domain ones; then the scores').
     lo, hi : array, shape (n_keys,)
         The bounds of `z`.
     progress : callable or None
@@ -174,7 +192,7 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, lo: Array
         The estimate and its observed information.
     """
     z = np.clip(np.asarray(z0, dtype=float), lo, hi)
-    ll, g, B = _scores(scenario_of, logs, z)
+    ll, g, B = _scores(scenario_of, logs, z, se0)
     steps, converged, message = 0, False, f"the step limit ({MAX_STEPS}) reached"
     while steps < MAX_STEPS:
         step = np.linalg.solve(B, g)
@@ -186,7 +204,7 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, lo: Array
             step *= MAX_LOG_STEP / big
         for _ in range(MAX_HALVINGS + 1):
             z_new = np.clip(z + step, lo, hi)
-            ll_new, g_new, B_new = _scores(scenario_of, logs, z_new)
+            ll_new, g_new, B_new = _scores(scenario_of, logs, z_new, _se(B))
             if ll_new > ll:
                 break
             step = step / 2
@@ -197,7 +215,7 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, lo: Array
         steps += 1
         if progress is not None:
             progress(done + steps, ll)
-    info = _observed(scenario_of, logs, z)
+    info = _observed(scenario_of, logs, z, _se(B))
     try:
         np.linalg.cholesky(info)
     except np.linalg.LinAlgError:
