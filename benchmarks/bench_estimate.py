@@ -6,8 +6,10 @@
    and with 1 % empty cells, 0.5 % lost rows and a 0.2 s dropout: samples per second of the whole estimate
    (road-level fit, filter, smoother, check), beside issue 28's targets (50 000 complete, 10 000 with gaps).
    ``--quick``: 20 s instead of 120 (the rate is per sample; the fit's passes are the same number).
+3. ``--long``: a 20-minute drive at 500 Hz (600 000 samples, with the same gaps): the whole estimate's time and its
+   peak memory (the estimating process's peak resident set, the log loaded from a file: issue 28's target 2 GB).
 
-Run: ``python benchmarks/bench_estimate.py [--quick]``
+Run: ``python benchmarks/bench_estimate.py [--quick] [--long]``
 """
 
 from __future__ import annotations
@@ -51,14 +53,10 @@ TARGET_GAPS = 10_000.0
 TARGET_COMPLETE = 50_000.0
 
 
-def rate(seconds: float) -> None:
-    """The whole estimate (road-level fit, filter, smoother, check) on the 500 Hz log, complete and with what real logs
-    have (1 % empty cells, 0.5 % lost rows, a 0.2 s dropout), side by side."""
+def drive(seconds: float, h: float = 0.002) -> tuple:  # type: ignore[type-arg]
+    """The 500 Hz half-car log of `seconds` (ridelab's truth, six sensors), complete and with the gaps; the design."""
     from ridelab.pipeline import run
-    from ridelab.recorded.estimation import consistency, estimate, fit_road_level
-    from ridelab.recorded.model import log_model
 
-    h = 0.002
     sim = {"dt": h, "duration": seconds + 5.0, "discard": 0.0, "controllers": ["passive"]}
     sc = parse_scenario({"validation": {"enabled": False}, "simulation": sim})
     r = run(sc)
@@ -74,28 +72,92 @@ def rate(seconds: float) -> None:
     gaps[rng.random(Y.shape[0]) < 0.005] = np.nan
     a = Y.shape[0] // 3
     gaps[a : a + round(0.2 / h)] = np.nan
+    return Y, gaps, d
+
+
+def _log(data: np.ndarray, sensors: tuple[str, ...], h: float, speed: float) -> Log:
+    return Log(file="bench", t=np.arange(data.shape[0]) * h, period=h, sensors={s: data[:, i] for i, s in enumerate(sensors)},
+               forces=np.zeros((data.shape[0], 2)), speed=speed, lost_rows=0)  # fmt: skip
+
+
+def _whole(m, log: Log, sensors: tuple[str, ...]) -> tuple[float, float]:  # type: ignore[no-untyped-def]
+    """The whole estimate: its fit's and the rest's times [s]."""
+    from ridelab.recorded.estimation import consistency, estimate, fit_road_level
+
+    t0 = time.perf_counter()
+    lv = fit_road_level(m.at_level(1e-3), log)
+    t1 = time.perf_counter()
+    est = estimate(m.at_level(lv.gq_n0), log)
+    consistency(est, sensors)
+    return t1 - t0, time.perf_counter() - t1
+
+
+def rate(seconds: float) -> None:
+    """The whole estimate (road-level fit, filter, smoother, check) on the 500 Hz log, complete and with what real logs
+    have (1 % empty cells, 0.5 % lost rows, a 0.2 s dropout), side by side."""
+    from ridelab.recorded.model import log_model
+
+    h = 0.002
+    Y, gaps, d = drive(seconds, h)
+    sensors = tuple(d.kalman.sensors)
     m = log_model(d.vehicle, d.road, d.speed, h, sensors, d.kalman.noise_std)
     print(f"\n{seconds:g} s at 500 Hz, six sensors: {Y.shape[0]} samples, {m.n} states")
     for name, data, target in (("complete", Y, TARGET_COMPLETE), ("with gaps", gaps, TARGET_GAPS)):
-        log = Log(file="bench", t=np.arange(data.shape[0]) * h, period=h,
-                  sensors={s: data[:, i] for i, s in enumerate(sensors)}, forces=np.zeros((data.shape[0], 2)),
-                  speed=d.speed, lost_rows=0)  # fmt: skip
-        t0 = time.perf_counter()
-        lv = fit_road_level(m.at_level(1e-3), log)
-        t1 = time.perf_counter()
-        est = estimate(m.at_level(lv.gq_n0), log)
-        consistency(est, sensors)
-        t2 = time.perf_counter()
+        log = _log(data, sensors, h, d.speed)
+        t_fit, t_rest = _whole(m, log, sensors)
         n = log.n
-        total = t2 - t0
+        total = t_fit + t_rest
         verdict = "met" if n / total >= target else "NOT met"
-        print(f"  {name}: road-level fit {t1 - t0:.1f} s, filter + smoother + check {t2 - t1:.1f} s: {n / total:.0f} "
-              f"samples/s (target >= {target:.0f}: {verdict}; without the fit {n / (t2 - t1):.0f})")  # fmt: skip
+        print(f"  {name}: road-level fit {t_fit:.1f} s, filter + smoother + check {t_rest:.1f} s: {n / total:.0f} "
+              f"samples/s (target >= {target:.0f}: {verdict}; without the fit {n / t_rest:.0f})")  # fmt: skip
+
+
+def long_drive(seconds: float = 1200.0) -> None:
+    """A 20-minute drive with the gaps: written to a file, estimated in a process of its own (its peak memory)."""
+    import subprocess
+    import tempfile
+
+    h = 0.002
+    _Y, gaps, _d = drive(seconds, h)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "long.npy"
+        np.save(path, gaps)
+        del _Y, gaps
+        out = subprocess.run([sys.executable, __file__, "--long-child", str(path), str(seconds)], check=True,
+                             capture_output=True, text=True).stdout  # fmt: skip
+    print(out.strip())
+
+
+def long_child(path: str, seconds: float) -> None:
+    """The estimate of the saved log (`long_drive`), its time and this process's peak resident set."""
+    import resource
+
+    from ridelab.recorded.model import log_model
+    from ridelab.scenario.files import parse_scenario as parse
+
+    h = 0.002
+    sc = parse({})  # (drive's scenario: the paper's, passive)
+    sensors = tuple(sc.kalman.sensors)
+    gaps = np.load(path)
+    speed = sc.road.speed_kmh / 3.6
+    m = log_model(sc.car(), sc.road.spec(), speed, h, sensors, sc.kalman.resolved_noise_std())
+    log = _log(gaps, sensors, h, speed)
+    t_fit, t_rest = _whole(m, log, sensors)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20  # (kB on Linux)
+    print(f"\n{seconds / 60:g} minutes at 500 Hz with the gaps ({log.n} samples, {m.n} states): the whole estimate "
+          f"{t_fit + t_rest:.0f} s (fit {t_fit:.0f} s, filter + smoother + check {t_rest:.0f} s; {log.n / (t_fit + t_rest):.0f} "
+          f"samples/s); peak memory {peak:.2f} GB (target <= 2 GB: {'met' if peak <= 2 else 'NOT met'})")  # fmt: skip
 
 
 if __name__ == "__main__":
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1)  # (as the command line runs: one BLAS thread)
-    example()
-    rate(20.0 if "--quick" in sys.argv else 120.0)
+    if "--long-child" in sys.argv:
+        i = sys.argv.index("--long-child")
+        long_child(sys.argv[i + 1], float(sys.argv[i + 2]))
+    elif "--long" in sys.argv:
+        long_drive()
+    else:
+        example()
+        rate(20.0 if "--quick" in sys.argv else 120.0)
