@@ -95,8 +95,7 @@ ScenarioOf = Callable[[Array], Scenario]
 
 
 def log_likelihood_terms(sc: Scenario, logs: Sequence[Log]) -> Array:
-    """Each sample's log-likelihood term `l_k` of every log under `sc`, the logs one after the other, shape
-    (sum of the logs' samples,).
+    """Each sample's log-likelihood term `l_k` of every log under `sc`, the logs one after the other.
 
     Parameters
     ----------
@@ -107,7 +106,7 @@ def log_likelihood_terms(sc: Scenario, logs: Sequence[Log]) -> Array:
 
     Returns
     -------
-    array
+    array, shape (sum of the logs' samples,)
         `log p(y_k | y_0..k-1)` (0 on a lost row).
     """
     from ridelab.recorded.estimation import forward
@@ -167,7 +166,7 @@ def _observed(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array, se: Array)
 
 def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, se0: Array, lo: Array, hi: Array,
               progress: Callable[[int, float], None] | None = None, done: int = 0) -> ExactFit:  # fmt: skip
-    """The maximum of the exact likelihood of `logs` from `z0` within `[lo, hi]` (module docstring).
+    """The maximum of the exact likelihood of `logs` from `z0` within `[lo, hi]` (the module docstring's search).
 
     Parameters
     ----------
@@ -179,8 +178,10 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, se0: Arra
         The start (the frequency-domain estimate).
     se0 : array, shape (n_keys,)
         Standard errors of `z` to scale the first differences by (the frequency-domain ones; then the scores').
-    lo, hi : array, shape (n_keys,)
-        The bounds of `z`.
+    lo : array, shape (n_keys,)
+        The lower bounds of `z`.
+    hi : array, shape (n_keys,)
+        The upper bounds of `z`.
     progress : callable or None
         Called with `(iteration, log-likelihood)` after every step, the iterations counted from `done`.
     done : int
