@@ -95,3 +95,23 @@ def test_the_model_check_says_not_consistent_at_its_level_on_logs_the_model_expl
         assert c["levels"]["verdict"] == CHECK_LEVEL and c["levels"]["whiteness"] == pytest.approx(CHECK_LEVEL / 3)
         alarms += not c["consistent"]
     assert 8 <= alarms <= 34, alarms
+
+
+def test_stationary_prior_solves_its_lyapunov_equation_in_every_states_own_units() -> None:
+    # closed form: a scalar AR(1), x' = a x + w, var q / (1 - a^2); invariant: the log model's prior satisfies
+    # X = F X F' + Q to rounding relative to each pair of states' own std (the residual / sqrt(X_ii X_jj)); solved as
+    # it stands it left 1.9e-7 there at 10 ms (the states span 11 decades of variance), which moved the first
+    # samples' log-likelihood terms by 1e-4 for a 1e-9 change of a spring (measured)
+    from ridelab.recorded.model import balanced_stationary_covariance
+    from ridelab.recorded.steady import _dense_dynamics
+
+    a, q = 0.9, 2.0
+    assert balanced_stationary_covariance(np.array([[a]]), np.array([[q]]))[0, 0] == pytest.approx(q / (1 - a * a), rel=1e-14)
+    sc = parse_scenario({"vehicle": {"model": "half"}})
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.01, tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std())
+    nd = m.n_dynamic
+    F, Q = _dense_dynamics(m, np.ones(nd))
+    X = m.P0[:nd, :nd]
+    d = np.sqrt(np.diag(X))
+    assert np.abs((F @ X @ F.T + Q - X) / np.outer(d, d)).max() <= 1e-13
+    assert np.diag(X).max() / np.diag(X).min() > 1e10  # (the decades the balancing is for)
