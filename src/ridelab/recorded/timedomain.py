@@ -148,18 +148,17 @@ def _se(B: Array) -> Array:
     return np.sqrt(np.abs(np.diag(np.linalg.inv(B))))
 
 
-def _observed(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array, se: Array) -> Array:
-    """The observed information at `z` by the second differences of the module docstring (`2 n + n (n - 1) / 2`
-    passes besides `z`'s), each key's step `HESSIAN_STEP` of its standard error `se`."""
+def _observed(scenario_of: ScenarioOf, logs: Sequence[Log], z: Array, l0: float, se: Array) -> Array:
+    """The observed information at `z` (where the log-likelihood is `l0`) by the second differences of the module
+    docstring (`2 n + n (n - 1) / 2` passes), each key's step `HESSIAN_STEP` of its standard error `se`."""
     n, d = z.size, _steps(se, HESSIAN_STEP)
     e = np.diag(d)
     pairs = [(i, j) for i in range(n) for j in range(i + 1, n)]
-    points = [z, *(z + e[i] for i in range(n)), *(z + 2 * e[i] for i in range(n)),
-              *(z + e[i] + e[j] for i, j in pairs)]  # fmt: skip
+    points = [*(z + e[i] for i in range(n)), *(z + 2 * e[i] for i in range(n)), *(z + e[i] + e[j] for i, j in pairs)]
     ll = np.array([float(r.sum()) for r in _terms_at(scenario_of, logs, points)])
-    l0, l1, l2 = ll[0], ll[1 : n + 1], ll[n + 1 : 2 * n + 1]
+    l1, l2 = ll[:n], ll[n : 2 * n]
     H = np.diag((l2 - 2 * l1 + l0) / d**2)
-    for (i, j), lij in zip(pairs, ll[2 * n + 1 :], strict=True):
+    for (i, j), lij in zip(pairs, ll[2 * n :], strict=True):
         H[i, j] = H[j, i] = (lij - l1[i] - l1[j] + l0) / (d[i] * d[j])
     return -H
 
@@ -198,7 +197,7 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, se0: Arra
     while steps < MAX_STEPS:
         step = np.linalg.solve(B, g)
         if float(g @ step) < DECREMENT_TOL:
-            converged, message = True, "converged (the likelihood left to gain below 5e-3)"
+            converged, message = True, f"converged (the likelihood left to gain below {DECREMENT_TOL / 2:g})"
             break
         big = np.abs(step).max()
         if big > MAX_LOG_STEP:
@@ -216,7 +215,7 @@ def exact_fit(scenario_of: ScenarioOf, logs: Sequence[Log], z0: Array, se0: Arra
         steps += 1
         if progress is not None:
             progress(done + steps, ll)
-    info = _observed(scenario_of, logs, z, _se(B))
+    info = _observed(scenario_of, logs, z, ll, _se(B))
     try:
         np.linalg.cholesky(info)
     except np.linalg.LinAlgError:
