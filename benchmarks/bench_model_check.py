@@ -29,7 +29,7 @@ RATE_HZ = 250.0
 DURATION_S = 30.0
 
 
-def with_gaps(log: Log, rng: np.random.Generator) -> Log:
+def with_gaps(log: Log, rng: np.random.Generator, rate_hz: float) -> Log:
     sensors = {}
     lost = rng.random(log.n) < 0.005
     for s, y in log.sensors.items():
@@ -38,7 +38,7 @@ def with_gaps(log: Log, rng: np.random.Generator) -> Log:
         y[lost] = np.nan
         sensors[s] = y
     a = log.n // 2
-    sensors["susp_front"][a : a + round(0.2 * RATE_HZ)] = np.nan
+    sensors["susp_front"][a : a + round(0.2 * rate_hz)] = np.nan
     return Log(file=log.file, t=log.t, period=log.period, sensors=sensors, forces=log.forces, speed=log.speed,
                lost_rows=log.lost_rows)  # fmt: skip
 
@@ -46,6 +46,8 @@ def with_gaps(log: Log, rng: np.random.Generator) -> Log:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--logs", type=int, default=40)
+    ap.add_argument("--rate", type=float, default=RATE_HZ, help="the logs' sample rate [Hz]")
+    ap.add_argument("--duration", type=float, default=DURATION_S, help="each log's length [s]")
     args = ap.parse_args()
     sc = parse_scenario({})
     p = sc.vehicle.params()
@@ -60,12 +62,12 @@ def main() -> None:
     nvar: dict[str, list[dict[str, float]]] = {"complete": [], "with gaps": []}
     nis: dict[str, list[float]] = {"complete": [], "with gaps": []}
     for i in range(args.logs):
-        log, drawn = simulated_log(sc, RATE_HZ, DURATION_S, seed=100 + i)
+        log, drawn = simulated_log(sc, args.rate, args.duration, seed=100 + i)
         if model is None:
             model = log_model(drawn.car(), drawn.road.spec(), log.speed, log.period, sensors, noise)
             wrong = log_model(wrong_car, drawn.road.spec(), log.speed, log.period, sensors, noise)
         assert wrong is not None
-        for name, lg in (("complete", log), ("with gaps", with_gaps(log, np.random.default_rng(i)))):
+        for name, lg in (("complete", log), ("with gaps", with_gaps(log, np.random.default_rng(i), args.rate))):
             fw = forward(model, lg, keep=False)
             c = consistency(fw, sensors)
             nvar[name].append(c["normalised_innovation_var"])
@@ -75,7 +77,10 @@ def main() -> None:
             caught[name] += not consistency(forward(wrong, lg, keep=False), sensors)["consistent"]
     n = args.logs
     sd = np.sqrt(CHECK_LEVEL * (1 - CHECK_LEVEL) / n)
-    print(f"{n} logs of {DURATION_S:g} s at {RATE_HZ:g} Hz from ridelab's continuous truth ({time.perf_counter() - t0:.0f} s)")
+    assert model is not None
+    print(f"{n} logs of {args.duration:g} s at {args.rate:g} Hz from ridelab's continuous truth "
+          f"({time.perf_counter() - t0:.0f} s; the model: {len(model.states)} states, "
+          f"{1 + any(x.startswith('moment1_') for x in model.states)} moments of the rear's road)")  # fmt: skip
     for name in alarms:
         k = len(alarms[name])
         print(f"  {name}: 'not consistent' on {k} of {n} ({100 * k / n:.1f} %; stated level {100 * CHECK_LEVEL:g} % "

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import tomllib
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -450,3 +451,30 @@ def test_kernel_warmups_run_and_leave_the_run_kernels_loadable(plant: dict) -> N
     for part in pipeline.kernel_warmups(d):
         part()
     assert not compiled.load_cached(names)  # (none missing)
+
+
+def test_every_unit_in_an_options_help_is_shown() -> None:
+    # the help's markup once swallowed every unit written "[m]" ("IRI segment length ."): each option or argument
+    # whose help names a unit in brackets shows it in the rendered --help
+    import re
+
+    import typer
+
+    root = typer.main.get_command(app)
+    runner = CliRunner()
+    checked = 0
+
+    def walk(cmd: Any, path: list[str]) -> None:
+        nonlocal checked
+        if hasattr(cmd, "commands"):  # (a group)
+            for name, sub in cmd.commands.items():
+                walk(sub, [*path, name])
+            return
+        shown = " ".join(runner.invoke(app, [*path, "--help"], env={"COLUMNS": "200"}).output.split())
+        for p in cmd.params:
+            for unit in re.findall(r"\[[^\]\s]{1,12}\]", getattr(p, "help", None) or ""):
+                assert unit in shown, (path, p.name, unit)
+                checked += 1
+
+    walk(root, [])
+    assert checked >= 5  # (7 today: road --segment, --lateral, tune --max-travel, ...)

@@ -77,15 +77,19 @@ def test_the_smoothed_numbers_do_not_depend_on_the_segment_length(monkeypatch: p
 
 
 def test_delay_line_layout() -> None:
-    # 0.456 s at 4 ms is 114 samples exactly: the rear's sample is D_114 (no split); at 5 ms 91.2 (split, pending
-    # moments p). The pieces keep as many moments as leave < 1e-4 of their effect unexplained: 1 at 4 ms (the rest
-    # 2.4e-4 of the rear wheel's velocity increment, measured), 2 at 5 ms and at 8 ms
+    # 0.456 s at 2 ms is 228 samples exactly: the rear's sample is D_228 (no split); at 5 ms 91.2 (split, pending
+    # moments p). The pieces keep as many moments as leave each sensor < 1e-4 of its noise variance from the rest of
+    # their effect: 1 at 2 ms (the rest: 2.6e-6 of the body accelerometer's noise variance at 0.05 m/s^2, measured),
+    # 2 at 4 ms (1.0e-4 with one), 5 ms and 8 ms
     car = parse_scenario({}).car()
     spec = parse_scenario({}).road.spec()
-    whole = log_model(car, spec, 30 / 3.6, 0.004, ("body_acc",), (0.05,))
+    whole = log_model(car, spec, 30 / 3.6, 0.002, ("body_acc",), (0.05,))
     frac = log_model(car, spec, 30 / 3.6, 0.005, ("body_acc",), (0.05,))
-    assert whole.ring == (9, 114, 2) and frac.ring == (11, 92, 3)
-    assert log_model(car, spec, 30 / 3.6, 0.008, ("body_acc",), (0.05,)).ring == (9, 57, 3)  # (whole, two moments)
+    assert whole.ring == (9, 228, 2) and frac.ring == (11, 92, 3)
+    assert log_model(car, spec, 30 / 3.6, 0.004, ("body_acc",), (0.05,)).ring == (9, 114, 3)  # (whole, two moments)
+    assert log_model(car, spec, 30 / 3.6, 0.008, ("body_acc",), (0.05,)).ring == (9, 57, 3)
+    # a sensor that sees less of the piece (the front deflection: 6e-8 of its noise with one moment at 10 ms) keeps one
+    assert log_model(car, spec, 30 / 3.6, 0.01, ("susp_front",), (0.001,)).ring[2] == 2
     assert "p0_left" in frac.states and "p1_left" in frac.states and "p0_left" not in whole.states
     assert whole.delay == pytest.approx(0.456)
 

@@ -29,8 +29,9 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=True,
+    rich_markup_mode=None,  # (help texts are plain: a unit written "[m]" is shown, not taken for markup)
 )
-scenario_app = typer.Typer(help="Inspect scenarios.", no_args_is_help=True)
+scenario_app = typer.Typer(help="Inspect scenarios.", no_args_is_help=True, rich_markup_mode=None)
 app.add_typer(scenario_app, name="scenario")
 
 

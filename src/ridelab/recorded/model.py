@@ -38,8 +38,9 @@ __all__ = [
 ]
 
 #: The rear axle's road over a step is a stored piece of the front's, summarised by its ends and its first moments:
-#: as many (1 or 2) as leave less than this share of the piece's effect on the vehicle (the trace of its covariance)
-#: unexplained, kept as process noise.
+#: as many (1 or 2) as leave each sensor less than this share of its noise variance from the rest of the piece's
+#: effect (kept as process noise: it overstates the innovations' variance by about that share times the samples a
+#: wheel's motion lasts; docs/how-to/recorded-data.md, "model check").
 MOMENT_RTOL = 1e-4
 
 #: Prior std of a sensor's constant offset by its unit (docs/how-to/recorded-data.md).
@@ -243,8 +244,8 @@ def log_model(
     #   fractional delay: D_j = q(k + 1 - f - j),  the piece [k - f - j, k + 1 - f - j] (each step stores the front
     #                     road where the rear axle will be at a sample, and the pending moments p since then)
     # so the rear's road over a step is a stored piece of the front's: its ends and its moments; given those, the rest
-    # of its effect on the vehicle is kept as process noise, with as many moments (1 or 2) as it takes to leave less
-    # than MOMENT_RTOL of the piece's effect to it.
+    # of its effect on the vehicle is kept as process noise, with as many moments (1 or 2) as it takes to leave each
+    # sensor less than MOMENT_RTOL of its noise variance from it.
     N = (n_d + (1 if f > 0 else 0)) if any(rear) else 0
     nv_q = nv + T
     a, b = road.rate(speed), road.noise_gain(speed)
@@ -295,7 +296,7 @@ def log_model(
             Greg = np.linalg.solve(Qr[np.ix_(ends, ends)], C.T).T
             rest = Qr[:nv, :nv] - Greg @ C.T
             rear_law = (Phr[:nv, nv : nv + T] - Greg @ Phr[ends][:, nv : nv + T], Greg, rest)
-            if np.trace(rest) <= MOMENT_RTOL * np.trace(Qr[:nv, :nv]):
+            if np.all(np.einsum("ij,jk,ik->i", Cs, rest, Cs) <= MOMENT_RTOL * np.square(noise_std)):
                 break
     n_p = K * T if (N and f > 0) else 0  # the pending moments p_i,t
     base = nv_q + n_p
