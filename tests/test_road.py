@@ -189,12 +189,12 @@ def test_measured_profile_reads_and_resamples(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("body", "line", "allowed"),
     [
-        ("distance,height\n0,0\n1,0\n", 1, "header distance_m,height_m"),
+        ("distance_m,height_m,width_m\n0,0,1\n1,0,1\n", 1, "header distance_m,height_m"),
         ("distance_m,height_m\n0,0\n1,abc\n", 3, "2 numbers"),
+        ("0 0\n1 0\n2\n", 3, "2 numbers, as on line 1"),
         ("distance_m,height_m\n0,0\n1,nan\n", 3, "finite numbers"),
         ("distance_m,height_m\n0,0\n1,0\n1,0\n", 4, "a distance greater than"),
         ("distance_m,height_m\n0,0\n1,0\n2,0\n30,0\n", 5, "a gap of 28 m"),
-        ("distance_m,height_m\n0,0\n1,0\n2,35\n3,0\n", 4, "metres, not mm"),
     ],
 )
 def test_bad_measured_profiles_name_the_line(tmp_path: Path, body: str, line: int, allowed: str) -> None:

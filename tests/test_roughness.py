@@ -121,11 +121,8 @@ def test_iso8608_band_follows_what_the_record_supports() -> None:
 # --- bad input ---------------------------------------------------------------------------------------------------
 
 
-def test_uneven_and_short_profiles_are_refused() -> None:
+def test_short_profiles_are_refused() -> None:
     x = np.arange(0.0, 500.0, 0.1)
-    x[100:] += 0.002  # one spacing 2 % long
-    with pytest.raises(ScenarioError, match="evenly spaced"):
-        iso8608_fit(RoadProfile(distance=x, height=np.zeros_like(x)), "p.csv")
     short = np.arange(0.0, 10.0, 0.1)
     with pytest.raises(ScenarioError, match="long and fine enough"):
         iso8608_fit(RoadProfile(distance=short, height=np.sin(short)), "p.csv")
@@ -138,10 +135,10 @@ def test_uneven_and_short_profiles_are_refused() -> None:
 @pytest.mark.parametrize(
     ("content", "needle"),
     [
-        ("", "at least two samples"),
-        ("distance,height\n0,0\n1,0\n", "header distance_m,height_m"),
-        ("distance_m,height_m\n" + "".join(f"{0.1 * i * (1.03 if i > 50 else 1):.4f},0\n" for i in range(3000)),
-         "evenly spaced"),
+        ("", "the file is empty"),
+        ("distance,height\n", "no line of numbers"),
+        ("distance_m,height_m\n" + "".join(f"{0.1 * i:.1f},{5 * np.sin(i):.3f}\n" for i in range(3000)),
+         "give the units with --units"),  # (heights in mm)
         ("distance_m,height_m\n" + "".join(f"{0.1 * i:.1f},0\n" for i in range(60)), "long and fine enough"),
     ],
 )  # fmt: skip
@@ -162,7 +159,7 @@ def test_road_command_binary_file_is_one_line(tmp_path: Path) -> None:
     res = runner.invoke(app, ["road", str(f), "--out", str(tmp_path / "out"), "--no-figures"])
     assert res.exit_code == 2
     lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("ridelab: error: road.profile") and "not UTF-8 text" in lines[0]
+    assert len(lines) == 1 and lines[0].startswith("ridelab: error: road.profile") and "a binary file" in lines[0]
     assert not (tmp_path / "out").exists()
 
 

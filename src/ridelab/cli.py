@@ -676,12 +676,23 @@ def road(
     profile: Annotated[
         Path,
         typer.Argument(
-            help="A measured profile: CSV distance_m,height_m[,height_right_m] (an "
-            "estimate's road_profile.csv too) or an OpenCRG file (.crg)."
+            help="A measured profile: ridelab's CSV distance_m,height_m[,height_right_m] (an estimate's "
+            "road_profile.csv too), a profiler's numeric text (with or without a header; whitespace, comma, "
+            "semicolon or tab separated; distance, then one or two elevations) or an OpenCRG file (.crg)."
         ),
     ],
     segment: Annotated[float, typer.Option(help="IRI segment length [m].")] = 100.0,
     lateral: Annotated[float, typer.Option(help="OpenCRG: the lateral position of the track [m], positive left.")] = 0.0,
+    columns: Annotated[
+        str | None,
+        typer.Option(help="A text table's distance column, then one or two elevation columns, by header name or "
+                     "number (1 = first), e.g. 1,3 or dist,left,right."),
+    ] = None,
+    units: Annotated[
+        str | None,
+        typer.Option(help="A text table's units: m, mm, ft or in, for every column or the distance's and the "
+                     "elevations' (ft,in); default metres, or a header name's suffix (height_mm)."),
+    ] = None,
     out: OutOpt = Path("ridelab-road"),
     figures: Annotated[bool, typer.Option(help="Write the PSD and IRI figures.")] = True,
 ) -> None:
@@ -694,8 +705,10 @@ def road(
         if out.exists() and not out.is_dir():
             raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
         if not profile.is_file():
-            raise ScenarioError("profile", str(profile), "an existing profile file (CSV or OpenCRG)")
-        doc, tracks = roughness.analyse_profile(str(profile), segment, lateral)
+            raise ScenarioError("profile", str(profile), "an existing profile file (a text table or OpenCRG)")
+        cols = None if columns is None else tuple(c.strip() for c in columns.split(","))
+        unit = None if units is None else tuple(u.strip() for u in units.split(","))
+        doc, tracks = roughness.analyse_profile(str(profile), segment, lateral, cols, unit)
         for line in terminal.road_lines(doc):
             _console().print(line)
         return report.write_road(doc, tracks, out, figures)

@@ -156,3 +156,23 @@ def ar1(a: Array, x0: Array, drive: Array) -> Array:  # pragma: no cover - compi
             v = a[j] * v + drive[r, j]
             x[r, j + 1] = v
     return x
+
+
+@njit(cache=True)
+def modal_steps(lam: Array, w0: Array, drive: Array) -> Array:  # pragma: no cover - compiled
+    """`w[0] = lam[0] w0 + drive[0]`, `w[j] = lam[j] w[j - 1] + drive[j]`: decoupled complex first-order recursions
+    with a coefficient per step (a linear system in its modes over steps of any length), shape (J, M).
+
+    Parameters
+    ----------
+    lam : (J, M) complex each step's mode multipliers; w0 : (M,) complex the modes before the first step;
+    drive : (J, M) complex each step's input to each mode
+    """
+    J, M = drive.shape
+    w = np.empty((J, M), dtype=np.complex128)
+    v = w0.copy()
+    for j in range(J):
+        for i in range(M):
+            v[i] = lam[j, i] * v[i] + drive[j, i]
+            w[j, i] = v[i]
+    return w

@@ -1,10 +1,11 @@
-"""Measured road profiles read from files: ridelab's CSV and OpenCRG (docs/how-to/measured-road.md).
+"""Measured road profiles read from files: text tables (ridelab's CSV, profilers' exports) and OpenCRG
+(docs/how-to/measured-road.md).
 """
 
 from __future__ import annotations
 
 import os
-from pathlib import Path
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -16,99 +17,34 @@ __all__ = [
 ]
 
 
-#: Largest gap between two samples of a measured profile, in median sample spacings.
-MAX_GAP_SPACINGS = 10.0
-#: Largest plausible height of a measured profile about its median [m].
-MAX_HEIGHT_M = 2.0
-
-
-#: Columns a profile CSV may have after `distance_m,height_m` (an estimate's `road_profile.csv` has the stds).
-PROFILE_EXTRA_COLUMNS = ("height_right_m", "height_std_m", "height_right_std_m")
-
-
-def read_profile_csv(path: str | os.PathLike[str]) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured road from a CSV file `distance_m,height_m[,height_right_m]`.
-
-    A header line, then one sample per line; `#` starts a comment; the std columns of an estimate's
-    `road_profile.csv` are read past. Wheel inputs follow with `wheel_inputs` (linear interpolation at the
-    axle positions for any speed and step).
+def read_profile_csv(
+    path: str | os.PathLike[str], columns: Sequence[str] | None = None, units: Sequence[str] | None = None
+) -> tuple[RoadProfile, RoadProfile | None]:
+    """A measured road from a text table: ridelab's CSV `distance_m,height_m[,height_right_m]` or a profiler's
+    export (`ridelab.roads.text_profiles.read_profile_text`).
 
     Parameters
     ----------
     path : str or os.PathLike
-        The CSV file.
+        The file.
+    columns : sequence of str or None
+        The distance column and one or two elevation columns, by header name or 1-based number.
+    units : sequence of str or None
+        `m`, `mm`, `ft` or `in`, for every column or the distance's and the elevations'.
 
     Returns
     -------
     tuple of (RoadProfile, RoadProfile or None)
-        The left (or only) wheel track and, if the file has `height_right_m`, the right one.
+        The left (or only) wheel path and, with two elevation columns, the right one [m].
 
     Raises
     ------
     ScenarioError
-        Naming the file and line: a header other than the above, a line that is
-        not two (three) numbers, a non-finite value, a distance that does not
-        increase, a gap of more than `MAX_GAP_SPACINGS` median spacings, a
-        height more than `MAX_HEIGHT_M` from the median, fewer than two samples.
+        Naming the file and line (`read_profile_text`).
     """
-    from ridelab.errors import ScenarioError
+    from ridelab.roads.text_profiles import read_profile_text
 
-    name = str(path)
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError("road.profile", name, f"cannot be read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:  # (a binary file)
-        raise ScenarioError("road.profile", name, f"a text table (byte {exc.start} is not UTF-8 text)") from None
-    rows: list[tuple[int, list[float]]] = []
-    header: list[str] | None = None
-    for lineno, raw in enumerate(text.splitlines(), start=1):
-        line = raw.split("#", 1)[0].strip()
-        if not line:
-            continue
-        fields = [f.strip() for f in line.split(",")]
-        if header is None:
-            extra = fields[2:]
-            if (
-                fields[:2] != ["distance_m", "height_m"]
-                or len(set(extra)) != len(extra)
-                or not set(extra) <= set(PROFILE_EXTRA_COLUMNS)
-            ):
-                raise ScenarioError(f"{name}:{lineno}", line, "header distance_m,height_m[,height_right_m] (an "
-                                    f"estimate's road_profile.csv may add {', '.join(PROFILE_EXTRA_COLUMNS[1:])})")  # fmt: skip
-            header = fields
-            continue
-        try:
-            values = [float(f) for f in fields]
-        except ValueError:
-            values = []
-        if len(values) != len(header):
-            raise ScenarioError(f"{name}:{lineno}", line, f"{len(header)} numbers: {','.join(header)}")
-        if not all(np.isfinite(values)):
-            raise ScenarioError(f"{name}:{lineno}", line, "finite numbers (no NaN or infinity)")
-        if rows and values[0] <= rows[-1][1][0]:
-            raise ScenarioError(f"{name}:{lineno}", line, f"a distance greater than the line before's {rows[-1][1][0]:g} m")
-        rows.append((lineno, values))
-    if len(rows) < 2:
-        raise ScenarioError("road.profile", name, "at least two samples after the header")
-    data = np.array([v for _, v in rows])
-    lines = [n for n, _ in rows]
-    step = np.diff(data[:, 0])
-    limit = MAX_GAP_SPACINGS * float(np.median(step))
-    for j in np.flatnonzero(step > limit)[:1]:
-        raise ScenarioError(
-            f"{name}:{lines[j + 1]}", float(data[j + 1, 0]),
-            f"a gap of {step[j]:g} m after line {lines[j]}: at most {MAX_GAP_SPACINGS:g} median spacings ({limit:g} m)",
-        )  # fmt: skip
-    for col in [j for j, h in enumerate(header or []) if h in ("height_m", "height_right_m")]:
-        dev = np.abs(data[:, col] - np.median(data[:, col]))
-        for j in np.flatnonzero(dev > MAX_HEIGHT_M)[:1]:
-            raise ScenarioError(f"{name}:{lines[j]}", float(data[j, col]),
-                                f"a height within {MAX_HEIGHT_M:g} m of the profile's median (metres, not mm?)")  # fmt: skip
-    left = RoadProfile(distance=data[:, 0], height=data[:, 1])
-    cols = header or []
-    right = RoadProfile(distance=data[:, 0], height=data[:, cols.index("height_right_m")]) if "height_right_m" in cols else None
-    return left, right
+    return read_profile_text(path, columns, units)
 
 
 def read_profile_crg(path: str | os.PathLike[str], lateral: float = 0.0) -> RoadProfile:

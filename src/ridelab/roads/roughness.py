@@ -32,6 +32,7 @@ straight line between samples), the start `Z1 = Z3` = the slope of the first
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -68,21 +69,22 @@ IRI_BASE_M = 0.25
 IRI_INIT_M = 11.0
 
 
-def uniform_spacing(profile: RoadProfile, name: str) -> float:
-    """The profile's sample spacing [m] (the median); ScenarioError naming `name` if a spacing deviates from it by
-    more than `SPACING_RTOL`.
-    """
+def even_spacing(profile: RoadProfile) -> tuple[float, bool]:
+    """The profile's median sample spacing [m], and whether every spacing is within `SPACING_RTOL` of it."""
     step = np.diff(profile.distance)
     dx = float(np.median(step))
-    dev = np.abs(step - dx) / dx
-    j = int(np.argmax(dev))
-    if dev[j] > SPACING_RTOL:
-        raise ScenarioError(
-            name, f"{step[j]:g} m at {profile.distance[j]:g} m",
-            f"evenly spaced samples: every spacing within {100 * SPACING_RTOL:g} % of the median {dx:g} m "
-            "(resample the profile first)",
-        )  # fmt: skip
-    return dx
+    return dx, bool(np.max(np.abs(step - dx)) <= SPACING_RTOL * dx)
+
+
+def evenly_spaced(profile: RoadProfile) -> tuple[Array, float]:
+    """The heights [m] on an even grid and its spacing [m]: the profile itself, or (uneven spacing) the straight
+    lines between its samples resampled at its median spacing from its first sample."""
+    dx, even = even_spacing(profile)
+    if even:
+        return np.asarray(profile.height), dx
+    x = profile.distance
+    grid = x[0] + dx * np.arange(int(np.floor((x[-1] - x[0]) / dx + 1e-9)) + 1)
+    return np.interp(grid, x, profile.height), dx
 
 
 def iso_class_of(gd_n0: float) -> str:
@@ -193,7 +195,7 @@ def third_octave_centres() -> Array:
 
 
 def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
-    """ISO 8608 fit of an evenly spaced profile (module docstring).
+    """ISO 8608 fit of a profile (module docstring), unevenly spaced ones resampled at their median spacing.
 
     Bands: the one-third-octave bands of `third_octave_centres` whose lower edge lies at or above
     `MIN_BAND_BINS` Welch bins and whose upper edge at or below half the Nyquist frequency; each band's value
@@ -203,7 +205,7 @@ def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
     Parameters
     ----------
     profile : RoadProfile
-        Evenly spaced heights [m].
+        Heights [m].
     name : str
         The profile's name in error messages.
 
@@ -215,11 +217,10 @@ def iso8608_fit(profile: RoadProfile, name: str = "profile") -> Iso8608Fit:
     Raises
     ------
     ScenarioError
-        Naming `name`: uneven spacing (`uniform_spacing`), or a record too short (or too coarse) for
-        `MIN_BANDS` bands.
+        Naming `name`: a record too short (or too coarse) for `MIN_BANDS` bands.
     """
-    dx = uniform_spacing(profile, name)
-    n, gd, df = welch_psd(profile.height, dx)
+    heights, dx = evenly_spaced(profile)
+    n, gd, df = welch_psd(heights, dx)
     centres = third_octave_centres()
     lo, hi = centres * 2.0 ** (-1.0 / 6.0), centres * 2.0 ** (1.0 / 6.0)
     ok = (lo >= MIN_BAND_BINS * df * (1.0 - 1e-9)) & (hi <= 0.25 / dx * (1.0 + 1e-9))
@@ -362,43 +363,60 @@ def _transition(dt: float) -> tuple[Array, Array]:
     return E[:4, :4], E[:4, 4]
 
 
-def rectified_slope(height: Array, spacing: float) -> Array:
-    """`|Z1 - Z3|` of the golden car after each sample interval [m/m] over evenly spaced `height` [m] (module
-    docstring): the 250 mm moving average's slope `(y[i+k] - y[i]) / (k dx)`, `k = max(1, round(0.25 / dx))`,
-    the start from the first 11 m's slope, the exact transition per interval.
+def rectified_slope(distance: Array, height: Array) -> Array:
+    """`|Z1 - Z3|` of the golden car after each sample interval [m/m] (module docstring), spacing even or not.
 
-    The four modes of the transition are run as first-order complex recursions (`scipy.signal.lfilter`: the state
-    `w = V^-1 z` with `Φ = V Λ V^-1`), exact as the real recursion is, in compiled code.
+    The 250 mm moving average's slope over the interval from `x_j`, `(z(x_j + b) - z(x_j)) / b` with
+    `b = k dx`, `k = max(1, round(0.25 / dx))` (`dx` the median spacing; `z` the straight lines between the
+    samples, so that on an even grid it is ASTM E1926's `(y[j+k] - y[j]) / (k dx)`), held over the interval
+    `[x_j, x_j+1]`; the start from the slope to the sample nearest 11 m; the exact transition over each interval's
+    own length. The golden car runs in its modes (`A = V diag(mu) V^-1`; per interval of `dt = dx_j / V`:
+    `w <- e^(mu dt) w + (e^(mu dt) - 1) / mu (V^-1 B) y'`), exact as the real recursion is, in compiled code.
+
+    Parameters
+    ----------
+    distance : array, shape (n,)
+        Increasing positions [m].
+    height : array, shape (n,)
+        Heights [m].
+
+    Returns
+    -------
+    array, shape (n_intervals,)
+        `|Z1 - Z3|` [m/m] after each interval `[x_j, x_j+1]` whose moving-average base lies inside the profile.
     """
-    from scipy.signal import lfilter
+    from ridelab.compiled import run_compiled
+    from ridelab.roads.kernels import modal_steps
 
-    y = np.asarray(height, dtype=float)
-    k = max(1, round(IRI_BASE_M / spacing))
-    slope = (y[k:] - y[:-k]) / (k * spacing)
-    i11 = min(round(IRI_INIT_M / spacing), y.size - 1)
-    s0 = (y[i11] - y[0]) / (i11 * spacing) if i11 > 0 else 0.0
-    Phi, Gam = _transition(spacing / IRI_SPEED)
-    _, _, C = golden_car()
-    lam, V = np.linalg.eig(Phi)
-    g = np.linalg.solve(V, Gam.astype(complex))
+    x, y = np.asarray(distance, dtype=float), np.asarray(height, dtype=float)
+    dx = float(np.median(np.diff(x)))
+    base = max(1, round(IRI_BASE_M / dx)) * dx
+    m = int(np.searchsorted(x, x[-1] - base * (1.0 - 1e-9), side="right"))  # (intervals whose base fits)
+    slope = (np.interp(x[:m] + base, x, y) - y[:m]) / base
+    i11 = int(np.argmin(np.abs(x - (x[0] + IRI_INIT_M))))
+    s0 = (y[i11] - y[0]) / (x[i11] - x[0]) if i11 > 0 else 0.0
+    A, B, C = golden_car()
+    mu, V = np.linalg.eig(A)
+    g = np.linalg.solve(V, B.astype(complex))
     w0 = np.linalg.solve(V, np.array([s0, 0.0, s0, 0.0], dtype=complex))
-    cv = C @ V
-    out = np.zeros(slope.size)
-    for i in range(4):  # w_i[k+1] = lam_i w_i[k] + g_i y'[k]: the state after each interval
-        wi = lfilter(np.array([g[i]]), np.array([1.0, -lam[i]]), slope.astype(complex), zi=np.array([lam[i] * w0[i]]))[0]
-        out += (cv[i] * wi).real
-    return np.asarray(np.abs(out))
+    dt = np.diff(x[: m + 1]) / IRI_SPEED
+    lam = np.exp(np.outer(dt, mu))
+    drive = (lam - 1.0) / mu * g * slope[:, None]
+    w = run_compiled(modal_steps, [np.ascontiguousarray(lam), w0, np.ascontiguousarray(drive)])
+    return np.asarray(np.abs((w @ (C @ V)).real))
 
 
 def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -> IriResult:
-    """IRI of an evenly spaced profile, overall and per segment from the profile's start.
+    """IRI of a profile, overall and per segment from the profile's start.
 
-    The last segment may be shorter; the golden car runs once through the whole profile.
+    The last segment may be shorter; the golden car runs once through the whole profile; a segment's IRI is the
+    mean of the rectified slope over its length (each interval weighted by its length: the mean over the samples
+    when the spacing is even).
 
     Parameters
     ----------
     profile : RoadProfile
-        Evenly spaced heights [m].
+        Heights [m], spacing even or not.
     segment_m : float
         Segment length [m].
     name : str
@@ -412,17 +430,17 @@ def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -
     Raises
     ------
     ScenarioError
-        Uneven spacing (`uniform_spacing`), a profile shorter than the 11 m initialisation, or a segment
-        length that is not positive.
+        A profile shorter than the 11 m initialisation, or a segment length that is not positive.
     """
     if not segment_m > 0.0:
         raise ScenarioError("--segment", segment_m, "a segment length > 0 (m)")
-    dx = uniform_spacing(profile, name)
+    dx, _ = even_spacing(profile)
     length = float(profile.distance[-1] - profile.distance[0])
     if length < IRI_INIT_M + IRI_BASE_M:
         raise ScenarioError(name, f"{length:g} m", f"a profile of at least {IRI_INIT_M + IRI_BASE_M:g} m for the IRI")
-    rs = 1000.0 * rectified_slope(profile.height, dx)
+    rs = 1000.0 * rectified_slope(profile.distance, profile.height)
     ends = profile.distance[1 : 1 + rs.size]  # (the car at the end of each interval)
+    weight = np.diff(profile.distance[: 1 + rs.size])
     idx = ((ends - profile.distance[0] - 1e-9 * dx) // segment_m).astype(int)
     segments = []
     for j in range(int(idx.max()) + 1):
@@ -430,8 +448,10 @@ def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -
         if sel.any():
             start = float(profile.distance[0] + j * segment_m)
             end = float(min(profile.distance[0] + (j + 1) * segment_m, ends[sel][-1]))
-            segments.append(IriSegment(start_m=start, end_m=end, iri_m_per_km=float(rs[sel].mean())))
-    return IriResult(iri_m_per_km=float(rs.mean()), segments=tuple(segments), distance=ends, rectified=rs)
+            segments.append(IriSegment(start_m=start, end_m=end,
+                                       iri_m_per_km=float(np.average(rs[sel], weights=weight[sel]))))  # fmt: skip
+    return IriResult(iri_m_per_km=float(np.average(rs, weights=weight)), segments=tuple(segments), distance=ends,
+                     rectified=rs)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -491,11 +511,14 @@ def road_document(
     return doc
 
 
-def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured profile for `analyse_track`: OpenCRG or CSV.
+def load_profile(
+    path: str, lateral: float = 0.0, columns: Sequence[str] | None = None, units: Sequence[str] | None = None
+) -> tuple[RoadProfile, RoadProfile | None]:
+    """A measured profile for `analyse_track`: OpenCRG or a text table.
 
-    An OpenCRG file (suffix `.crg`: its reference line at `lateral`, positive left) or a CSV
-    `distance_m,height_m[,height_right_m]` (an estimate's `road_profile.csv` too).
+    An OpenCRG file (suffix `.crg`: its reference line at `lateral`, positive left) or a text table
+    (`ridelab.roads.text_profiles.read_profile_text`: ridelab's CSV, an estimate's `road_profile.csv`, a
+    profiler's numeric export).
 
     Parameters
     ----------
@@ -503,20 +526,26 @@ def load_profile(path: str, lateral: float = 0.0) -> tuple[RoadProfile, RoadProf
         The file.
     lateral : float
         An OpenCRG file's lateral position [m].
+    columns : sequence of str or None
+        A text table's distance and elevation columns, by name or 1-based number.
+    units : sequence of str or None
+        A text table's units (`m`, `mm`, `ft`, `in`).
 
     Returns
     -------
     tuple of (RoadProfile, RoadProfile or None)
         The left (or only) track and the right one if the file has it.
     """
-    from ridelab.roads.measured import read_profile_crg, read_profile_csv
+    from ridelab.roads.measured import read_profile_crg
+    from ridelab.roads.text_profiles import read_profile_text
 
     if str(path).lower().endswith(".crg"):
         return read_profile_crg(path, lateral), None
-    return read_profile_csv(path)
+    return read_profile_text(path, columns, units)
 
 
-def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -> tuple[dict[str, Any], dict[str, TrackAnalysis]]:
+def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0, columns: Sequence[str] | None = None,
+                    units: Sequence[str] | None = None) -> tuple[dict[str, Any], dict[str, TrackAnalysis]]:  # fmt: skip
     """`ridelab road`'s analysis of a profile file (`load_profile`).
 
     Each track's `analyse_track` (named `"track"`, or `"left"` and `"right"` for two) and the `road.json`
@@ -525,11 +554,15 @@ def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -
     Parameters
     ----------
     path : str
-        A `.crg` or CSV profile.
+        A `.crg` file or a text table.
     segment_m : float
         IRI segment length [m].
     lateral : float
         An OpenCRG file's lateral position [m] (positive left).
+    columns : sequence of str or None
+        A text table's distance and elevation columns, by name or 1-based number.
+    units : sequence of str or None
+        A text table's units (`m`, `mm`, `ft`, `in`).
 
     Returns
     -------
@@ -538,7 +571,7 @@ def analyse_profile(path: str, segment_m: float = 100.0, lateral: float = 0.0) -
     tracks : dict of str to TrackAnalysis
         Each track's analysis.
     """
-    left, right = load_profile(path, lateral)
+    left, right = load_profile(path, lateral, columns, units)
     if right is None:
         tracks = {"track": analyse_track(left, segment_m, path)}
     else:

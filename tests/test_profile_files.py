@@ -1,0 +1,194 @@
+"""Profiles as profilers export them: headerless text, other separators and names, units, grade and altitude,
+uneven spacing (docs/how-to/measured-road.md)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ridelab.cli import app
+from ridelab.errors import ScenarioError
+from ridelab.roads.profiles import RoadProfile
+from ridelab.roads.roughness import IRI_BASE_M, IRI_INIT_M, IRI_SPEED, golden_car, iri, iso8608_fit, sine_iri
+from ridelab.roads.text_profiles import read_profile_text
+
+runner = CliRunner()
+
+
+def _road(n: int = 4000, dx: float = 0.25, seed: int = 3) -> tuple[np.ndarray, np.ndarray]:
+    """A rough road (random walk of slopes, ~class C), heights about 0 [m]."""
+    rng = np.random.default_rng(seed)
+    x = dx * np.arange(n)
+    h = np.cumsum(np.cumsum(rng.standard_normal(n)) * 1e-4)
+    return x, h - h.mean()
+
+
+def _write(tmp_path: Path, name: str, text: str) -> Path:
+    p = tmp_path / name
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+# --- formats ------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("fmt", "sep"),
+    [("{:.4f} {:.9f}", "whitespace"), ("{:.4f},{:.9f}", "comma"), ("{:.4f}\t{:.9f}", "tab"),
+     ("{:.4f};{:.9f}", "semicolon")],
+)  # fmt: skip
+def test_headerless_text_in_every_separator_reads_the_same(tmp_path: Path, fmt: str, sep: str) -> None:
+    x, h = _road(200)
+    text = "\n".join(fmt.format(a, b) for a, b in zip(x, h, strict=True))
+    left, right = read_profile_text(_write(tmp_path, f"{sep}.txt", text))
+    assert right is None
+    assert np.allclose(left.distance, x, atol=1e-12) and np.allclose(left.height, h, atol=1e-9)
+
+
+def test_semicolons_with_decimal_commas(tmp_path: Path) -> None:
+    # 0,25;583,125 is 0.25 m, 583.125 m (the European spreadsheet export)
+    text = "Station;Elevation\n0,00;583,100\n0,25;583,125\n0,50;583,150\n"
+    left, _ = read_profile_text(_write(tmp_path, "eu.csv", text))
+    assert np.allclose(left.distance, [0.0, 0.25, 0.5]) and np.allclose(left.height, [583.1, 583.125, 583.15])
+
+
+def test_columns_by_name_and_number_and_units(tmp_path: Path) -> None:
+    x, h = _road(300)
+    rows = "\n".join(f"{i},{a / 0.3048:.6f},{1000 * b:.6f},{-1000 * b:.6f},7" for i, (a, b) in
+                     enumerate(zip(x, h, strict=True)))  # fmt: skip
+    p = _write(tmp_path, "export.csv", "# profiler export\nn,dist,left,right,flag\n" + rows)
+    with pytest.raises(ScenarioError, match="--columns"):  # five columns: which?
+        read_profile_text(p)
+    by_name = read_profile_text(p, ("dist", "left", "right"), ("ft", "mm"))
+    by_number = read_profile_text(p, ("2", "3", "4"), ("ft", "mm"))
+    for left, right in (by_name, by_number):
+        assert right is not None
+        assert np.allclose(left.distance, x, atol=1e-6) and np.allclose(left.height, h, atol=1e-9)
+        assert np.allclose(right.height, -h, atol=1e-9)
+    with pytest.raises(ScenarioError, match=r"names: n, dist, left, right, flag"):
+        read_profile_text(p, ("dist", "elevation"))
+    with pytest.raises(ScenarioError, match=r"1\.\.5"):
+        read_profile_text(p, ("2", "9"))
+    with pytest.raises(ScenarioError, match="--units"):
+        read_profile_text(p, ("2", "3"), ("furlong",))
+
+
+def test_a_header_names_unit_suffix(tmp_path: Path) -> None:
+    x, h = _road(200)
+    p = _write(tmp_path, "mm.csv", "distance_m,elevation_mm\n" + "\n".join(
+        f"{a:.4f},{1000 * b:.6f}" for a, b in zip(x, h, strict=True)))  # fmt: skip
+    left, _ = read_profile_text(p)
+    assert np.allclose(left.height, h, atol=1e-9)
+
+
+def test_units_are_judged_by_the_slope_not_the_height(tmp_path: Path) -> None:
+    # an altitude of 583 m and a 3 % grade are a road; the same road's heights in mm read as metres are not
+    x, h = _road(2000)
+    hilly = 583.0 + 0.03 * x + h
+    p = _write(tmp_path, "hilly.txt", "\n".join(f"{a:.4f} {b:.9f}" for a, b in zip(x, hilly, strict=True)))
+    left, _ = read_profile_text(p)
+    assert np.allclose(left.height, hilly, atol=1e-9)
+    mm = _write(tmp_path, "mm.txt", "\n".join(f"{a:.4f} {1000 * b:.6f}" for a, b in zip(x, h, strict=True)))
+    with pytest.raises(ScenarioError, match="--units") as exc:
+        read_profile_text(mm)
+    assert exc.value.key == str(mm)
+    assert np.allclose(read_profile_text(mm, units=("m", "mm"))[0].height, h, atol=1e-9)
+
+
+def test_grade_and_altitude_change_neither_the_iri_nor_the_psd_fit() -> None:
+    # closed form: a constant slope g is the golden car's rest state [g, 0, g, 0] from its 11 m start, so Z1 - Z3
+    # gains nothing; Welch removes each segment's linear trend, so a grade leaves the PSD
+    x, h = _road(8000)
+    flat, hilly = RoadProfile(distance=x, height=h), RoadProfile(distance=x, height=583.0 + 0.03 * x + h)
+    a, b = iri(flat, 100.0), iri(hilly, 100.0)
+    assert b.iri_m_per_km == pytest.approx(a.iri_m_per_km, rel=1e-9)
+    assert [s.iri_m_per_km for s in b.segments] == pytest.approx([s.iri_m_per_km for s in a.segments], rel=1e-9)
+    fa, fb = iso8608_fit(flat), iso8608_fit(hilly)
+    assert fb.gd_n0_m3 == pytest.approx(fa.gd_n0_m3, rel=1e-6) and fb.waviness == pytest.approx(fa.waviness, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("content", "needle"),
+    [(b"", "the file is empty"), (b"   \n\n", "the file is empty"), (b"\x89PNG\r\n\x1a\n\x00\x00", "a binary file"),
+     (b"distance,height\nabout,this road\n", "no line of numbers"), (b"0 0\n1 0\n\xff\xfe 1\n", "not UTF-8 text")],
+)  # fmt: skip
+def test_unreadable_files_are_one_line_errors_on_the_command_line(tmp_path: Path, content: bytes, needle: str) -> None:
+    f = tmp_path / "p.csv"
+    f.write_bytes(content)
+    res = runner.invoke(app, ["road", str(f), "--out", str(tmp_path / "out"), "--no-figures"])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("ridelab: error:") and needle in lines[0] and str(f) in lines[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_road_command_reads_a_headerless_export_with_columns_and_units(tmp_path: Path) -> None:
+    import json
+
+    x, h = _road(4000)
+    f = _write(tmp_path, "run1.txt", "\n".join(f"{a / 0.3048:.6f}\t{b / 0.0254:.6f}\t{-b / 0.0254:.6f}" for a, b in
+                                               zip(x, h, strict=True)))  # fmt: skip
+    res = runner.invoke(app, ["road", str(f), "--units", "ft,in", "--out", str(tmp_path / "o"), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "o" / "road.json").read_text())
+    ref = iri(RoadProfile(distance=x, height=h), 100.0).iri_m_per_km
+    assert doc["iri_m_per_km"] == pytest.approx(ref, rel=1e-5) and doc["right"]["iri_m_per_km"] == pytest.approx(ref, rel=1e-5)
+
+
+# --- uneven spacing -----------------------------------------------------------------------------------------------
+
+
+def _iri_by_expm(x: np.ndarray, y: np.ndarray) -> float:
+    """An independent IRI of an unevenly spaced profile: the real golden car stepped interval by interval with
+    `scipy.linalg.expm` of the augmented matrix, the moving-average slope over the base ahead of each sample (the
+    straight lines between samples), the start from the slope to the sample nearest 11 m; the length-weighted mean."""
+    from scipy.linalg import expm
+
+    A, B, C = golden_car()
+    dx = float(np.median(np.diff(x)))
+    base = max(1, round(IRI_BASE_M / dx)) * dx
+    i11 = int(np.argmin(np.abs(x - x[0] - IRI_INIT_M)))
+    s0 = (y[i11] - y[0]) / (x[i11] - x[0])
+    z = np.array([s0, 0.0, s0, 0.0])
+    total = length = 0.0
+    for j in range(x.size - 1):
+        if x[j] + base > x[-1] * (1 + 1e-12):
+            break
+        slope = (np.interp(x[j] + base, x, y) - y[j]) / base
+        M = np.zeros((5, 5))
+        h = (x[j + 1] - x[j]) / IRI_SPEED
+        M[:4, :4], M[:4, 4] = A * h, B * h
+        E = expm(M)
+        z = E[:4, :4] @ z + E[:4, 4] * slope
+        total += abs(C @ z) * (x[j + 1] - x[j])
+        length += x[j + 1] - x[j]
+    return 1000.0 * total / length
+
+
+def test_uneven_spacing_iri_is_exact_per_interval() -> None:
+    rng = np.random.default_rng(7)
+    x = np.cumsum(rng.uniform(0.1, 0.4, 1500))
+    y = np.interp(x, *_road(3000, 0.25))
+    r = iri(RoadProfile(distance=x, height=y), 1000.0)
+    assert r.iri_m_per_km == pytest.approx(_iri_by_expm(x, y), rel=1e-10)
+
+
+def test_uneven_spacing_of_a_long_sine_is_near_its_closed_form() -> None:
+    # the straight lines between jittered samples 0.2-0.3 m apart of a 10 m sine: its closed form within 1 %
+    rng = np.random.default_rng(1)
+    x = np.cumsum(rng.uniform(0.2, 0.3, 8000))
+    r = iri(RoadProfile(distance=x, height=0.005 * np.sin(2 * np.pi * x / 10.0)), 100.0)
+    assert r.iri_m_per_km == pytest.approx(sine_iri(0.005, 10.0, float(np.median(np.diff(x)))), rel=0.01)
+
+
+def test_uneven_spacing_psd_is_the_resampled_profiles() -> None:
+    x, h = _road(16000, 0.1)
+    rng = np.random.default_rng(2)
+    xu = np.sort(np.concatenate([x[::2], x[1::2][rng.random(x[1::2].size) < 0.5]]))  # (a sample in four dropped)
+    even = iso8608_fit(RoadProfile(distance=x, height=h))
+    uneven = iso8608_fit(RoadProfile(distance=xu, height=np.interp(xu, x, h)))
+    assert uneven.gd_n0_m3 == pytest.approx(even.gd_n0_m3, rel=0.1)
+    assert uneven.waviness == pytest.approx(even.waviness, abs=0.1)
