@@ -192,3 +192,27 @@ def test_uneven_spacing_psd_is_the_resampled_profiles() -> None:
     uneven = iso8608_fit(RoadProfile(distance=xu, height=np.interp(xu, x, h)))
     assert uneven.gd_n0_m3 == pytest.approx(even.gd_n0_m3, rel=0.1)
     assert uneven.waviness == pytest.approx(even.waviness, abs=0.1)
+
+
+def test_a_track_with_altitude_and_grade_simulates_from_its_first_sample(tmp_path: Path) -> None:
+    # the truth is driven by the road's increments (and starts at rest on the track): an altitude added to every
+    # height changes nothing, held or continuous
+    import json
+
+    x = np.arange(0.0, 120.0, 0.05)
+    h = 0.02 * np.sin(2 * np.pi * x / 9.0) + 0.01 * x / 120.0
+    outs = []
+    for name, z, mode in (("low", h, "held"), ("high", 583.0 + h, "held"), ("low_c", h, "continuous"),
+                          ("high_c", 583.0 + h, "continuous")):  # fmt: skip
+        (tmp_path / f"{name}.csv").write_text("\n".join(f"{a:.2f} {b:.9f}" for a, b in zip(x, z, strict=True)))
+        sc = tmp_path / f"{name}.toml"
+        sc.write_text(f'[road]\nkind = "csv"\nfile = "{name}.csv"\n[plant]\nroad_input = "{mode}"\n[simulation]\n'
+                      'controllers = ["passive"]\nduration = 10.0\ndiscard = 1.0\n[validation]\nenabled = false\n')  # fmt: skip
+        res = runner.invoke(app, ["run", str(sc), "--out", str(tmp_path / name), "--no-figures"])
+        assert res.exit_code == 0, res.output
+        outs.append(json.loads((tmp_path / name / "metrics.json").read_text()))
+    for a, b in ((outs[0], outs[1]), (outs[2], outs[3])):
+        ra, rb = a["controllers"]["passive"]["rms"], b["controllers"]["passive"]["rms"]
+        assert set(ra) >= {"body_acc", "pitch_acc", "susp_front", "tyre_rear"} and ra["body_acc"] > 0.1
+        for key in ra:
+            assert rb[key] == pytest.approx(ra[key], rel=1e-6, abs=1e-12), key
