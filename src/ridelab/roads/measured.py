@@ -20,8 +20,9 @@ __all__ = [
 def read_profile_csv(
     path: str | os.PathLike[str], columns: Sequence[str] | None = None, units: Sequence[str] | None = None
 ) -> tuple[RoadProfile, RoadProfile | None]:
-    """A measured road from a text table: ridelab's CSV `distance_m,height_m[,height_right_m]` or a profiler's
-    export (`ridelab.roads.text_profiles.read_profile_text`).
+    """A measured road from a text table (`ridelab.roads.text_profiles.read_profile_text`).
+
+    ridelab's CSV `distance_m,height_m[,height_right_m]` or a profiler's numeric export.
 
     Parameters
     ----------
