@@ -405,10 +405,19 @@ def test_identify_command_writes_spec_13(tmp_path: Path, fits: list) -> None:  #
     assert all(Path(f).is_absolute() and Path(f).is_file() for f in files)
 
 
+def test_a_bare_vehicle_key_is_the_vehicle_key() -> None:
+    sc = _truth()
+    assert lkh.canonical_key(sc, "spring_front") == "vehicle.spring_front"
+    assert lkh.canonical_key(sc, "road.gq_n0") == "road.gq_n0" and lkh.canonical_key(sc, "gq_n0") == "gq_n0"
+    assert lkh.value_of(sc, lkh.canonical_key(sc, "damper_rear")) == sc.vehicle.params().as_dict()["damper_rear"]
+
+
 @pytest.mark.parametrize(("free", "needle"), [
     ("vehicle.wheelbase", "--free = 'vehicle.wheelbase': a key of the half car"),
-    ("road.speed_kmh", "vehicle.<key>, road.gq_n0 or kalman.noise_std.<sensor>"),
+    ("road.speed_kmh", "(or the bare [vehicle] key), road.gq_n0 or kalman.noise_std.<sensor>"),
     ("vehicle.spring_front,vehicle.spring_front", "each key once"),
+    ("spring_front,vehicle.spring_front", "each key once"),  # (a bare [vehicle] key is the same key)
+    ("spring_fornt", "(or the bare [vehicle] key)"),
 ])  # fmt: skip
 def test_identify_command_bad_free_key_is_one_line(tmp_path: Path, fits: list, free: str, needle: str) -> None:  # type: ignore[type-arg]
     scenario = _write_logs(tmp_path, fits)

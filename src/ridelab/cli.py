@@ -605,8 +605,8 @@ def sweep(
 
 @app.command()
 def estimate(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a \\[log] table (and the vehicle, sensors, road).")],
-    log: Annotated[Path | None, typer.Option("--log", help="The log (CSV or Parquet) instead of \\[log] file.")] = None,
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (and the vehicle, sensors, road).")],
+    log: Annotated[Path | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file.")] = None,
     out: OutOpt = Path("ridelab-estimate"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
@@ -631,10 +631,10 @@ def estimate(
 
 @app.command()
 def identify(
-    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a \\[log] table (one log or a list) and the "
+    scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (one log or a list) and the "
                                                   "vehicle to start from.")],
-    free: Annotated[str, typer.Option("--free", help="Comma-separated keys to identify: vehicle.<key>, road.gq_n0, "
-                                                     "kalman.noise_std.<sensor>.")],
+    free: Annotated[str, typer.Option("--free", help="Comma-separated keys to identify: vehicle.<key> (or the bare "
+                                                     "key: spring_front), road.gq_n0, kalman.noise_std.<sensor>.")],
     out: OutOpt = Path("ridelab-identify"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:

@@ -14,7 +14,16 @@ import numpy as np
 
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
-from ridelab.recorded.likelihood import _FREE_FORMS, Likelihood, SpectraPair, bounds_of, spectra_pairs, spectral_nis, value_of
+from ridelab.recorded.likelihood import (
+    _FREE_FORMS,
+    Likelihood,
+    SpectraPair,
+    bounds_of,
+    canonical_key,
+    spectra_pairs,
+    spectral_nis,
+    value_of,
+)
 from ridelab.recorded.logs import Log
 from ridelab.recorded.model import log_model
 from ridelab.recorded.spectra import COARSE_SEGMENTS_S, MIN_SEGMENT_S, core_spectrum, log_spectra
@@ -242,7 +251,7 @@ def identify(sc: Scenario, keys: Sequence[str], logs: Sequence[Log], progress: P
         A key that is not free-able, a repeated key, a log without a complete segment, or a free set the logs cannot
         determine (the Fisher information's rank at the start, before any search; naming the combination).
     """
-    keys = tuple(keys)
+    keys = tuple(canonical_key(sc, k) for k in keys)
     if not keys:
         raise ScenarioError("--free", "", f"at least one key: {_FREE_FORMS}")
     if len(set(keys)) != len(keys):

@@ -101,7 +101,15 @@ def bounds_of(key: str, start: float) -> tuple[float, float]:
 
 # --- the scenario's keys ----------------------------------------------------------------------------------------
 
-_FREE_FORMS = "vehicle.<key>, road.gq_n0 or kalman.noise_std.<sensor>"
+_FREE_FORMS = "vehicle.<key> (or the bare [vehicle] key), road.gq_n0 or kalman.noise_std.<sensor>"
+
+
+def canonical_key(sc: Scenario, key: str) -> str:
+    """A free key in its full form: a bare `[vehicle]` key (`spring_front`) as `vehicle.spring_front`; any other
+    key as given (`value_of` checks it)."""
+    if "." not in key and key in sc.vehicle.params().as_dict():
+        return "vehicle." + key
+    return key
 
 
 def value_of(sc: Scenario, key: str) -> float:
