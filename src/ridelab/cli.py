@@ -6,6 +6,7 @@ stderr naming the key, the value and what is allowed.
 
 from __future__ import annotations
 
+import glob
 import shutil
 import sys
 import tempfile
@@ -673,12 +674,14 @@ def identify(
 
 @app.command()
 def road(
-    profile: Annotated[
-        Path,
+    profiles: Annotated[
+        list[str],
         typer.Argument(
-            help="A measured profile: ridelab's CSV distance_m,height_m[,height_right_m] (an estimate's "
+            help="Measured profiles: ridelab's CSV distance_m,height_m[,height_right_m] (an estimate's "
             "road_profile.csv too), a profiler's numeric text (with or without a header; whitespace, comma, "
-            "semicolon or tab separated; distance, then one or two elevations) or an OpenCRG file (.crg)."
+            "semicolon or tab separated; distance, then one or two elevations) or an OpenCRG file (.crg). "
+            "Several files, a glob or a folder: a folder per file and summary tables.",
+            metavar="PROFILE...",
         ),
     ],
     segment: Annotated[float, typer.Option(help="IRI segment length [m].")] = 100.0,
@@ -694,27 +697,64 @@ def road(
                      "elevations' (ft,in); default metres, or a header name's suffix (height_mm)."),
     ] = None,
     out: OutOpt = Path("ridelab-road"),
+    scheduler: Annotated[str | None, typer.Option(help="Several files: a Dask scheduler address; default: this "
+                                                       "machine's cores.")] = None,
     figures: Annotated[bool, typer.Option(help="Write the PSD and IRI figures.")] = True,
 ) -> None:
-    """ISO 8608 PSD, fit and class, and IRI (ASTM E1926) of a road profile; write DIR/road.json and figures."""
+    """ISO 8608 PSD, fit and class, and IRI (ASTM E1926; MRI for two wheel paths) of road profiles; write
+    DIR/road.json and figures (several files: DIR/<file>/ each, and DIR/summary.csv, summary.parquet, segments.csv).
+    """
     from ridelab.outputs import files as report
     from ridelab.outputs import terminal
     from ridelab.roads import roughness
+    from ridelab.studies import batch, road_files
 
-    def work() -> list[Path]:
+    cols = None if columns is None else tuple(c.strip() for c in columns.split(","))
+    unit = None if units is None else tuple(u.strip() for u in units.split(","))
+    if len(profiles) == 1 and not Path(profiles[0]).is_dir() and not glob.has_magic(profiles[0]):
+        profile = Path(profiles[0])
+
+        def work() -> list[Path]:
+            if out.exists() and not out.is_dir():
+                raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
+            if not profile.is_file():
+                raise ScenarioError("profile", str(profile), "an existing profile file (a text table or OpenCRG)")
+            doc, tracks = roughness.analyse_profile(str(profile), segment, lateral, cols, unit)
+            for line in terminal.road_lines(doc):
+                _console().print(line)
+            return report.write_road(doc, tracks, out, figures)
+
+        written = _guarded(out, work)
+        _console().print("wrote " + ", ".join(str(p) for p in written))
+        return
+    try:
+        files = batch.input_files(profiles)
         if out.exists() and not out.is_dir():
             raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
-        if not profile.is_file():
-            raise ScenarioError("profile", str(profile), "an existing profile file (a text table or OpenCRG)")
-        cols = None if columns is None else tuple(c.strip() for c in columns.split(","))
-        unit = None if units is None else tuple(u.strip() for u in units.split(","))
-        doc, tracks = roughness.analyse_profile(str(profile), segment, lateral, cols, unit)
-        for line in terminal.road_lines(doc):
-            _console().print(line)
-        return report.write_road(doc, tracks, out, figures)
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    rows = _run_batch(files, out, road_files.road_job(segment, lateral, cols, unit, figures), scheduler, "profiles")
+    bad = [r for r in rows if r["error"]]
+    for r in bad:
+        _console().print(f"{r['file']}: {r['error']}", markup=False, highlight=False)
+    _console().print(f"{len(rows)} profiles ({len(bad)} with an error, see the 'error' column): wrote "
+                     f"{out / batch.SUMMARY_CSV}, {out / batch.SUMMARY_PARQUET}, {out / batch.SEGMENTS_CSV}")  # fmt: skip
 
-    written = _guarded(out, work)
-    _console().print("wrote " + ", ".join(str(p) for p in written))
+
+def _run_batch(files: list[Path], out: Path, job: Any, scheduler: str | None, what: str) -> list[dict[str, Any]]:
+    """`ridelab.studies.batch.run_files` with a progress bar on a terminal."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from ridelab.studies import batch
+
+    if not sys.stderr.isatty():
+        return batch.run_files(files, out, job, scheduler=scheduler)
+    columns = (TextColumn(what), BarColumn(), MofNCompleteColumn(), TimeRemainingColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(what, total=len(files))
+        return batch.run_files(files, out, job, scheduler=scheduler,
+                               progress=lambda done, total: bar.update(task, completed=done, total=total))  # fmt: skip
 
 
 def main() -> None:

@@ -342,6 +342,8 @@ def road_lines(doc: dict[str, Any]) -> list[str]:
                    f"w = {iso['waviness']:.3f} (fitted over {lo:.3g}-{hi:.3g} cycles/m); "
                    f"IRI {t['iri_m_per_km']:.3f} m/km over {len(t['iri_segments'])} segments of "
                    f"{doc['segment_m']:g} m")  # fmt: skip
+    if "mri_m_per_km" in doc:
+        out.append(f"MRI (the two paths' mean IRI) {doc['mri_m_per_km']:.3f} m/km")
     return out
 
 

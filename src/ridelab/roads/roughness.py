@@ -46,7 +46,7 @@ from ridelab.roads.spec import ISO_CLASSES
 __all__ = [
     "Iso8608Fit", "iso8608_fit", "iso_class_of", "welch_psd", "third_octave_centres", "IriResult",
     "IriSegment", "iri", "golden_car", "sine_iri", "TrackAnalysis", "analyse_track", "analyse_profile",
-    "load_profile",
+    "load_profile", "mri_document",
 ]
 
 #: ISO 8608 reference spatial frequency [cycles/m].
@@ -508,7 +508,33 @@ def road_document(
     }
     if right is not None:
         doc["right"] = right.document()
+        doc.update(mri_document(left.iri, right.iri))
     return doc
+
+
+def mri_document(left: IriResult, right: IriResult) -> dict[str, Any]:
+    """The Mean Roughness Index of two wheel paths (the mean of their IRI, as road agencies report it): `road.json`'s
+    `mri_m_per_km` and `mri_segments` [{`start_m`, `end_m`, `mri_m_per_km`}] (segment by segment of the same
+    distances).
+
+    Parameters
+    ----------
+    left : IriResult
+        The left path's IRI.
+    right : IriResult
+        The right path's, over the same segments.
+
+    Returns
+    -------
+    dict
+        `mri_m_per_km` [m/km] and `mri_segments`.
+    """
+    pairs = zip(left.segments, right.segments, strict=True)
+    return {
+        "mri_m_per_km": 0.5 * (left.iri_m_per_km + right.iri_m_per_km),
+        "mri_segments": [{"start_m": a.start_m, "end_m": a.end_m, "mri_m_per_km": 0.5 * (a.iri_m_per_km + b.iri_m_per_km)}
+                         for a, b in pairs],
+    }  # fmt: skip
 
 
 def load_profile(
