@@ -377,6 +377,32 @@ def test_estimate_command_bad_log_is_one_line(tmp_path: Path, drive: dict) -> No
     assert not (tmp_path / "o").exists()
 
 
+def test_estimate_command_on_several_logs_writes_a_summary(tmp_path: Path, drive: dict) -> None:  # type: ignore[type-arg]
+    # --log repeated: a folder per log as one log's command writes it, the summary row of each (a log without the
+    # scenario's columns reported with its one-line error, the others carry on) and the estimated profiles' segments
+    import csv
+
+    scenario = _write_log(tmp_path, drive, n=1500)
+    bad = tmp_path / "other.csv"
+    bad.write_text("t,x\n0,1\n0.008,2\n", encoding="utf-8")
+    out = tmp_path / "many"
+    res = runner.invoke(app, ["estimate", str(scenario), "--log", str(tmp_path / "drive.csv"), "--log", str(bad),
+                              "--out", str(out), "--no-figures"])  # fmt: skip
+    assert res.exit_code == 0, res.output
+    assert "2 logs (0 NOT consistent, 1 with an error" in res.output
+    with (out / "summary.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    good, worse = rows
+    doc = json.loads((out / "drive.csv" / "estimate.json").read_text())
+    assert good["consistent"] == str(doc["consistency"]["consistent"]) and good["error"] == ""
+    assert float(good["gq_n0_m3"]) == pytest.approx(doc["road"]["gq_n0"], rel=1e-8)
+    assert float(good["gq_n0_ci95_low_m3"]) < float(good["gq_n0_m3"]) < float(good["gq_n0_ci95_high_m3"])
+    assert float(good["offset_susp_front"]) == pytest.approx(doc["offsets"]["susp_front"]["value"], rel=1e-8)
+    assert worse["file"] == str(bad) and "log.columns.body_acc" in worse["error"] and worse["gq_n0_m3"] == ""
+    segs = (out / "segments.csv").read_text().splitlines()
+    assert segs[0] == "file,start_m,end_m,iri_m_per_km,iri_right_m_per_km,mri_m_per_km" and len(segs) >= 2
+
+
 def test_the_model_without_its_prior_has_the_same_transition() -> None:
     # prior=False skips the stationary Lyapunov solve (what needs only the transition and the sensors)
     sc = parse_scenario({})

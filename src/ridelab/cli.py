@@ -607,27 +607,54 @@ def sweep(
 @app.command()
 def estimate(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (and the vehicle, sensors, road).")],
-    log: Annotated[Path | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file.")] = None,
+    log: Annotated[list[str] | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file; "
+                                                  "repeated, a glob or a folder: several logs.")] = None,
     out: OutOpt = Path("ridelab-estimate"),
+    scheduler: Annotated[str | None, typer.Option(help="Several logs: a Dask scheduler address; default: this "
+                                                       "machine's cores.")] = None,
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
     """States, road profile and sensor offsets from a recorded log (Kalman filter and RTS smoother), with the model
-    check; write DIR/states.parquet, road_profile.csv, estimate.json and figures.
+    check; write DIR/states.parquet, road_profile.csv, estimate.json and figures (several logs: DIR/<log>/ each, and
+    DIR/summary.csv, summary.parquet, segments.csv).
     """
     from ridelab.outputs import files as report
     from ridelab.outputs import terminal
     from ridelab.recorded import pipeline as log_pipeline
+    from ridelab.studies import batch, log_files
 
-    def work() -> tuple[list[str], list[Path]]:
+    try:
         sc = _load(scenario, out)
-        result = log_pipeline.estimate_log(sc, None if log is None else str(log))
-        return terminal.estimate_lines(result.document), report.write_estimate(result, out, figures)
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    listed = sc.log.file if sc.log is not None and isinstance(sc.log.file, list) else None
+    specs = log if log else listed
+    if specs is None or (len(specs) == 1 and not Path(specs[0]).is_dir() and not glob.has_magic(specs[0])):
+        one = None if not specs else specs[0]
 
-    lines, written = _guarded(out, work)
-    console = _console()
-    for line in lines:
-        console.print(line, markup=False, highlight=False)
-    console.print("wrote " + ", ".join(str(p) for p in written))
+        def work() -> tuple[list[str], list[Path]]:
+            result = log_pipeline.estimate_log(sc, one)
+            return terminal.estimate_lines(result.document), report.write_estimate(result, out, figures)
+
+        lines, written = _guarded(out, work)
+        console = _console()
+        for line in lines:
+            console.print(line, markup=False, highlight=False)
+        console.print("wrote " + ", ".join(str(p) for p in written))
+        return
+    try:
+        files = batch.input_files(specs, "log.file")
+    except ScenarioError as exc:
+        _fail(exc)
+        return
+    rows = _run_batch(files, out, log_files.estimate_job(sc, figures), scheduler, "logs")
+    bad = [r for r in rows if r["error"]]
+    for r in bad:
+        _console().print(f"{r['file']}: {r['error']}", markup=False, highlight=False)
+    n_not = sum(1 for r in rows if r["consistent"] is False)
+    _console().print(f"{len(rows)} logs ({n_not} NOT consistent, {len(bad)} with an error, see the 'error' column): "
+                     f"wrote {out / batch.SUMMARY_CSV}, {out / batch.SUMMARY_PARQUET}, {out / batch.SEGMENTS_CSV}")  # fmt: skip
 
 
 @app.command()

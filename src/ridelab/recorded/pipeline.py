@@ -109,7 +109,7 @@ def document(
     """`estimate.json` (docs/how-to/recorded-data.md), strict JSON (`ridelab.simulation.metrics.strict_json`: a non-finite
     number is null).
     """
-    from ridelab.roads.roughness import iso_class_of
+    from ridelab.roads.roughness import iso_class_of, mri_document
     from ridelab.simulation.metrics import strict_json
 
     offsets = {}
@@ -130,6 +130,7 @@ def document(
         profile = {**analysis[first].document(), "track": first}
         if len(analysis) > 1:
             profile["right"] = analysis["right"].document()
+            profile.update(mri_document(analysis[first].iri, analysis["right"].iri))
     return strict_json({
         "log": log.file,
         "sample_period_s": log.period,

@@ -48,7 +48,7 @@ class FileJob:
         `run(file, folder) -> (row, segments)`: analyse `file`, write its outputs into `folder` (created by it), and
         return its summary row (column to value) and its segment rows; a module-level function (Dask pickles it).
     columns : tuple of (str, str)
-        The summary's columns after `file`, each with its Arrow type name (`"float64"`, `"string"`, `"bool"`).
+        The summary's columns after `file`, each with its type: `"float64"`, `"string"` or `"bool"`.
     segment_columns : tuple of str
         The segment rows' columns after `file`.
     """
@@ -222,7 +222,8 @@ def _write_tables(out: Path, job: FileJob, rows: list[dict[str, Any]], outcomes:
     import pyarrow.parquet as pq
 
     names = ["file", *(c for c, _ in job.columns), "error"]
-    types = {"file": pa.string(), "error": pa.string(), **{c: getattr(pa, t)() for c, t in job.columns}}
+    arrow = {"float64": pa.float64(), "string": pa.string(), "bool": pa.bool_()}
+    types = {"file": pa.string(), "error": pa.string(), **{c: arrow[t] for c, t in job.columns}}
     table = pa.Table.from_pylist(rows, schema=pa.schema([(n, types[n]) for n in names]))
     _atomic(out / SUMMARY_PARQUET, lambda p: pq.write_table(table, p))
     _atomic(out / SUMMARY_CSV, lambda p: _csv(p, names, rows))
