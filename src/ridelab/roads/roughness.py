@@ -513,9 +513,10 @@ def road_document(
 
 
 def mri_document(left: IriResult, right: IriResult) -> dict[str, Any]:
-    """The Mean Roughness Index of two wheel paths (the mean of their IRI, as road agencies report it): `road.json`'s
-    `mri_m_per_km` and `mri_segments` [{`start_m`, `end_m`, `mri_m_per_km`}] (segment by segment of the same
-    distances).
+    """The Mean Roughness Index of two wheel paths: the mean of their IRI, as road agencies report it.
+
+    `road.json`'s `mri_m_per_km` and `mri_segments` [{`start_m`, `end_m`, `mri_m_per_km`}], segment by segment of
+    the same distances.
 
     Parameters
     ----------

@@ -59,8 +59,9 @@ class FileJob:
 
 
 def input_files(specs: Sequence[str], what: str = "profile") -> list[Path]:
-    """The files named by `specs`: files, glob patterns and folders (each file in a folder, by name, hidden ones
-    left out), in the order given, each once.
+    """The files named by `specs` (files, glob patterns, folders), in the order given, each once.
+
+    A folder gives each file in it, by name, hidden ones left out.
 
     Parameters
     ----------
