@@ -20,13 +20,14 @@ pytestmark = pytest.mark.xdist_group("log-fast-filter")  # (one process: one com
 
 @pytest.mark.parametrize(("vehicle", "period", "forces", "dense_start"),
                          [("quarter", 0.005, True, False), ("half", 0.019, True, False), ("half", 0.021, False, False),
-                          ("half", 0.019, True, True)])  # fmt: skip
+                          ("half", 0.019, True, True), ("full", 0.021, True, False)])  # fmt: skip
 def test_fast_exact_filter_equals_the_dense_textbook_filter(vehicle: str, period: float, forces: bool,
                                                             dense_start: bool) -> None:  # fmt: skip
     # reference: tests/log_reference.py (the dense Joseph-form filter on the whole state, offsets included) against
     # ridelab.recorded.lowrank (the offsets apart, the steady covariance plus its low-rank deviation, scaled states):
     # the specification asks 1e-9 ("Exact, and fast"); a whole and a fractional delay, missing samples (5 %) and a lost
-    # row; the deviation from the first sample, or the covariance dense for 304 samples (DENSE_START + 2 x 24) first
+    # row; the deviation from the first sample, or the covariance dense for 304 samples (DENSE_START + 2 x 24) first;
+    # the full car's two tracks on one isotropic surface (their shaping filters' states in the model)
     sc = parse_scenario({"vehicle": {"model": vehicle}})
     sensors = tuple(sc.kalman.sensors)
     m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, period, sensors, sc.kalman.resolved_noise_std())

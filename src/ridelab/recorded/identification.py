@@ -392,7 +392,8 @@ def _offsets(lik: Likelihood, z: Array) -> dict[str, tuple[float, float]]:
     std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
     total: dict[str, list[float]] = {}
     for d in lik.data:
-        m = log_model(car, sc.road.spec(), d.speed, d.period, d.sensors, [std[s] for s in d.sensors], prior=False)
+        m = log_model(car, sc.road.spec(), d.speed, d.period, d.sensors, [std[s] for s in d.sensors], prior=False,
+                      coherence=sc.road.coherence)
         S0 = np.real(np.diagonal(core_spectrum(m).density(np.zeros(1))[0]))
         for j, s in enumerate(d.sensors):
             acc = total.setdefault(s, [0.0, 0.0, 0.0])

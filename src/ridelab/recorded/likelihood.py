@@ -219,7 +219,8 @@ class Likelihood:
         std = dict(zip(sc.kalman.sensors, sc.kalman.resolved_noise_std(), strict=True))
         per_log: dict[int, tuple[CoreSpectrum, tuple[Array, Array]]] = {}
         for g in self.groups:
-            m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False)
+            m = log_model(car, sc.road.spec(), g.speed, g.period, g.sensors, [std[s] for s in g.sensors], prior=False,
+                          coherence=sc.road.coherence)
             spec = core_spectrum(m)
             grids: dict[int, Array] = {}
             for i in g.logs:

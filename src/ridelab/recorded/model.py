@@ -35,6 +35,7 @@ from ridelab.roads.spec import RoadSpec
 __all__ = [
     "LogModel",
     "log_model",
+    "road_block",
 ]
 
 #: The rear axle's road over a step is a stored piece of the front's, summarised by its ends and its first moments:
@@ -175,6 +176,81 @@ def _track_of(lateral: float) -> str:
     return "right" if lateral < 0 else "left"
 
 
+def road_block(road: RoadSpec, speed: float, n_tracks: int, coherence: str | None,
+               sides: dict[str, float]) -> tuple[Array, Array, Array, Array]:  # fmt: skip
+    """The road under the front axle as a linear process in time whose first states are each track's height.
+
+    One track: the OU road `dq/dt = -a q + b w`. Two: the independent processes of
+    `ridelab.roads.spec.track_sources` (the isotropic surface's sum and difference tracks, each the OU through a
+    shaping filter, as the truth draws them; or two independent OU roads), in the states `[q_left, q_right, w]`:
+    `z` the sources' states, `[q; w] = M z` with `q = C z` and `w` the orthonormal complement of `C`'s rows.
+
+    Parameters
+    ----------
+    road : RoadSpec
+        The road level and cut-off.
+    speed : float
+        Vehicle speed [m/s].
+    n_tracks : int
+        1 or 2.
+    coherence : str or None
+        Two tracks: `"isotropic"` (None) or `"independent"`.
+    sides : dict of str to float
+        The tracks' lateral positions [m] (their distance is the coherence's track width).
+
+    Returns
+    -------
+    A : array, shape (D, D)
+        The road's state matrix [1/s] (`D = n_tracks` + the filters' states).
+    G : array, shape (D, n_noises)
+        Its white-noise input (two-sided intensity 1/2) [m s^-1/2].
+    K_wq : array, shape (D - n_tracks, n_tracks)
+        The filters' stationary regression on the heights, `E[w | q] = K_wq q`.
+    P_wq : array, shape (D - n_tracks, D - n_tracks)
+        Their stationary covariance given the heights [m^2].
+
+    Raises
+    ------
+    ScenarioError
+        `"identical"` (one road on both tracks: the estimator's model would be singular).
+    """
+    from ridelab.roads.spec import ou_source, track_sources
+
+    if n_tracks == 1:
+        sources = [(ou_source(road, speed), 1.0, 0.0)]
+    else:
+        coh = coherence or "isotropic"
+        if coh == "identical":
+            raise ScenarioError("road.coherence", coh, '"isotropic" or "independent" for a log\'s estimator (one road '
+                                "on both tracks makes its model singular)")  # fmt: skip
+        sources = track_sources(road, speed, coh, abs(sides["left"] - sides["right"]))
+    dims = [s.A.shape[0] for s, _, _ in sources]
+    nz = sum(dims)
+    Az, Gz, C = np.zeros((nz, nz)), np.zeros((nz, len(sources))), np.zeros((n_tracks, nz))
+    o = 0
+    for j, (src, to_left, to_right) in enumerate(sources):
+        sl = slice(o, o + dims[j])
+        Az[sl, sl], Gz[sl, j] = src.A, src.b
+        C[0, sl] = to_left * src.c
+        if n_tracks == 2:
+            C[1, sl] = to_right * src.c
+        o += dims[j]
+    _, _, Vt = np.linalg.svd(C)
+    M = np.vstack([C, Vt[n_tracks:]])  # [q; w] = M z
+    Minv = np.linalg.inv(M)
+    A_r, G_r = M @ Az @ Minv, M @ Gz
+    from scipy.linalg import solve_continuous_lyapunov
+
+    T = n_tracks
+    X = solve_continuous_lyapunov(A_r, -0.5 * G_r @ G_r.T) if nz > T else np.zeros((nz, nz))
+    if nz > T:
+        K_wq = np.linalg.solve(X[:T, :T], X[:T, T:]).T
+        P_wq = X[T:, T:] - K_wq @ X[:T, T:]
+    else:
+        K_wq, P_wq = np.zeros((0, T)), np.zeros((0, 0))
+    return A_r, G_r, K_wq, 0.5 * (P_wq + P_wq.T)
+
+
 def log_model(
     vehicle: Vehicle,
     road: RoadSpec,
@@ -184,6 +260,7 @@ def log_model(
     noise_std: Sequence[float],
     offset_std: dict[str, float] | None = None,
     prior: bool = True,
+    coherence: str | None = None,
 ) -> LogModel:
     """Build the estimator's model of a log (module docstring).
 
@@ -206,6 +283,9 @@ def log_model(
     prior : bool
         Solve the dynamics' stationary prior (a discrete Lyapunov equation of the whole state); False: a zero prior
         (for what needs only the transition and the sensors: the spectra of `ridelab.recorded.identification`).
+    coherence : str or None
+        Two wheel tracks: `"isotropic"` (one surface: the tracks' rational coherence of
+        `ridelab.roads.spec.track_sources`, as the truth draws them) or `"independent"`; None: `"isotropic"`.
 
     Returns
     -------
@@ -216,7 +296,7 @@ def log_model(
     ------
     ScenarioError
         The period longer than the wheelbase delay (the rear road would be the future), an offset prior of a unit
-        without a default.
+        without a default, the coherence `"identical"` (one road on both tracks: a singular model).
     """
     from scipy.linalg import expm
 
@@ -247,8 +327,9 @@ def log_model(
     # of its effect on the vehicle is kept as process noise, with as many moments (1 or 2) as it takes to leave each
     # sensor less than MOMENT_RTOL of its noise variance from it.
     N = (n_d + (1 if f > 0 else 0)) if any(rear) else 0
-    nv_q = nv + T
-    a, b = road.rate(speed), road.noise_gain(speed)
+    Ar_road, Gr_road, Wq, Pw = road_block(road, speed, T, coherence, vehicle.sides)
+    D = Ar_road.shape[0]  # the road's states: q of each track, then the shaping filters' (none for the OU road)
+    nv_q = nv + D
     nf = Bu.shape[1]
 
     def step(Ac: Array, Bin: Array, Qc: Array, h: float) -> tuple[Array, Array, Array]:
@@ -262,21 +343,22 @@ def log_model(
         return Ex[:k, :k], Ex[:k, k:], 0.5 * (Qd + Qd.T)
 
     def road_system(Bin_road: Array, K: int) -> tuple[Array, Array, Array]:
-        """`[x_v, q, y_0 .. y_K-1]` (blocks of T): the vehicle driven by the OU road `q` (two-sided intensity 1/2)
-        through `Bin_road`, `dy_0/dt = q`, `dy_i/dt = y_i-1` (from 0: `y_i(h) = int (h - s)^i / i! q`);
-        the forces' input; the noise intensity.
+        """`[x_v, q, w, y_0 .. y_K-1]` (q and each y a block of T): the vehicle driven by the road `q` (its states
+        `[q, w]` of `road_block`, white noise of two-sided intensity 1/2) through `Bin_road`, `dy_0/dt = q`,
+        `dy_i/dt = y_i-1` (from 0: `y_i(h) = int (h - s)^i / i! q`); the forces' input; the noise intensity.
         """
-        k = nv + (1 + K) * T
+        k = nv + D + K * T
         Ax = np.zeros((k, k))
         Ax[:nv, :nv] = A
         Ax[:nv, nv : nv + T] = Bin_road
-        Ax[nv : nv + T, nv : nv + T] = -a * np.eye(T)
+        Ax[nv : nv + D, nv : nv + D] = Ar_road
         for i in range(K):
-            r0 = nv + (1 + i) * T
-            Ax[r0 : r0 + T, r0 - T : r0] = np.eye(T)
-        Bx = np.vstack([Bu, np.zeros(((1 + K) * T, nf))])
-        Gx = np.zeros((k, T))
-        Gx[nv : nv + T] = b * np.eye(T)
+            r0 = nv + D + i * T
+            src = slice(nv, nv + T) if i == 0 else slice(r0 - T, r0)
+            Ax[r0 : r0 + T, src] = np.eye(T)
+        Bx = np.vstack([Bu, np.zeros((D + K * T, nf))])
+        Gx = np.zeros((k, Gr_road.shape[1]))
+        Gx[nv : nv + D] = Gr_road
         return Ax, Bx, 0.5 * Gx @ Gx.T
 
     Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
@@ -291,7 +373,12 @@ def log_model(
         for K in (1, 2):
             Ar, _, Qr_c = road_system(Br @ Mr, K)
             Phr, _, Qr = step(Ar, np.zeros((Ar.shape[0], 0)), Qr_c, period)
-            ends = list(range(nv, nv + (1 + K) * T))  # (q(h), y_0(h), ..)
+            if D > T:  # the piece's shaping-filter states at its start are not stored: their law given q there
+                Pw_r = Phr[:, nv + T : nv + D]
+                Phr = Phr.copy()
+                Phr[:, nv : nv + T] += Pw_r @ Wq
+                Qr = Qr + Pw_r @ Pw @ Pw_r.T
+            ends = [*range(nv, nv + T), *range(nv + D, nv + D + K * T)]  # (q(h), y_0(h), ..)
             C = Qr[:nv, ends]
             Greg = np.linalg.solve(Qr[np.ix_(ends, ends)], C.T).T
             rest = Qr[:nv, :nv] - Greg @ C.T
@@ -303,12 +390,14 @@ def log_model(
     R = (1 + K) * T if N else 0  # rings: D of each track, then M_0 of each track, ...
     n_dyn = base + R * N
     m = len(sensors)
+    road_w = [f"road_filter{i}" for i in range(D - T)]  # (the coherent tracks' shaping filters)
     if N:
-        names = [*sys.states, *(f"q_{t}" for t in tracks), *(f"p{i}_{t}" for i in range(K) for t in tracks)][: base]
+        names = [*sys.states, *(f"q_{t}" for t in tracks), *road_w,
+                 *(f"p{i}_{t}" for i in range(K) for t in tracks)][: base]  # fmt: skip
         names += [f"q_{t}_{j}" for t in tracks for j in range(1, N + 1)]
         names += [f"moment{i}_q_{t}_{j}" for i in range(K) for t in tracks for j in range(1, N + 1)]
     else:
-        names = [*sys.states, *(f"q_{t}" for t in tracks)]
+        names = [*sys.states, *(f"q_{t}" for t in tracks), *road_w]
     names += [f"offset_{s}" for s in sensors]
     n = len(names)
 
@@ -337,7 +426,7 @@ def log_model(
     Ax, Bx, Qx = road_system(Br @ Mf, K)
     nx = Ax.shape[0]
     iq = slice(nv, nv + T)
-    iy = [slice(nv + (1 + i) * T, nv + (2 + i) * T) for i in range(K)]
+    iy = [slice(nv + D + i * T, nv + D + (1 + i) * T) for i in range(K)]
     I_x = np.eye(nx)
     n_new = nv_q + n_p + ((1 + K) * T if N else 0)
     Fnew = np.zeros((n_new, n))

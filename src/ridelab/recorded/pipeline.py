@@ -83,7 +83,8 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
     sensors = tuple(sc.kalman.sensors)
     log = log_from_section(sc.log, sensors, car.system.forces, sc.road.speed_kmh, file)
     spec = sc.road.spec()
-    model = log_model(car, spec, log.speed, log.period, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std)
+    model = log_model(car, spec, log.speed, log.period, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
+                      coherence=sc.road.coherence)
     level = fit_road_level(model, log) if sc.road.auto else None
     if level is not None:
         model = model.at_level(level.gq_n0)

@@ -116,7 +116,7 @@ def log_likelihood_terms(sc: Scenario, logs: Sequence[Log]) -> Array:
     noise = sc.kalman.resolved_noise_std()
     out = []
     for lg in logs:
-        m = log_model(car, sc.road.spec(), lg.speed, lg.period, sensors, noise)
+        m = log_model(car, sc.road.spec(), lg.speed, lg.period, sensors, noise, coherence=sc.road.coherence)
         out.append(forward(m, lg, keep=False).terms)
     return np.concatenate(out)
 
