@@ -216,3 +216,61 @@ def test_a_track_with_altitude_and_grade_simulates_from_its_first_sample(tmp_pat
         assert set(ra) >= {"body_acc", "pitch_acc", "susp_front", "tyre_rear"} and ra["body_acc"] > 0.1
         for key in ra:
             assert rb[key] == pytest.approx(ra[key], rel=1e-6, abs=1e-12), key
+
+
+# --- ProVAL's ERD text format ---------------------------------------------------------------------------------------
+
+
+def _erd(x_spacing: float, columns: list[np.ndarray], units: str = "mm      mm      ", x_units: str = "m",
+         names: str = "Left    Right   ") -> str:  # fmt: skip
+    """An ERD text file as the format describes it (UMTRI, "The ERD File Specification"; the layout of LTPP's
+    profile files): ERDFILEV2.00, the format line (channels, samples, -1, 1, 5, the distance between samples, -1),
+    keyword lines of an 8-character keyword and 8-character fields per channel, END, then the samples as text."""
+    n = columns[0].size
+    head = [
+        "ERDFILEV2.00",
+        f"{len(columns):7d},{n:7d},     -1,      1,      5,{x_spacing:13.6f},     -1,",
+        "TITLE   a test section: run 1",
+        f"SHORTNAM{names}",
+        f"UNITSNAM{units}",
+        f"XUNITS  {x_units}",
+        "DATE    11/Apr/1997",
+        "",
+        "END",
+    ]
+    data = [" ".join(f"{c[k]:.4f}" for c in columns) for k in range(n)]
+    return "\n".join(head + data) + "\n"
+
+
+def test_an_erd_file_reads_its_channels_spacing_and_units(tmp_path: Path) -> None:
+    x, h = _road(3000)
+    p = _write(tmp_path, "run1.erd", _erd(0.25, [1000 * h, -1000 * h]))
+    left, right = read_profile_text(p)
+    assert right is not None
+    assert np.allclose(left.distance, x, atol=1e-12) and np.allclose(left.height, h, atol=1e-7)
+    assert np.allclose(right.height, -h, atol=1e-7)
+    only = read_profile_text(p, ("Right",))
+    assert only[1] is None and np.allclose(only[0].height, -h, atol=1e-7)
+    # in feet and inches (ProVAL's US exports)
+    q = _write(tmp_path, "run2.erd", _erd(0.25 / 0.3048, [h / 0.0254], units="in      ", x_units="ft", names="Left    "))
+    l2, r2 = read_profile_text(q)
+    assert r2 is None and np.allclose(l2.distance, x, atol=1e-4) and np.allclose(l2.height, h, atol=1e-5)  # (rounding)
+    # the IRI equals the same profile read from ridelab's CSV
+    assert iri(left, 100.0).iri_m_per_km == pytest.approx(iri(RoadProfile(distance=x, height=h), 100.0).iri_m_per_km,
+                                                          rel=1e-4)  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("edit", "needle"),
+    [(lambda t: t.replace("END\n", "EMD\n"), "ends in a line END"),
+     (lambda t: t.rsplit("\n", 3)[0] + "\n", "3000 samples = 6000"),
+     (lambda t: t.replace("UNITSNAMmm", "UNITSNAMkg"), "a length unit"),
+     (lambda t: t.split("END\n")[0] + "END\n", "binary ERD"),
+     (lambda t: t.replace(" 0.250000,", " 0.000000,"), "the distance between samples")],
+)  # fmt: skip
+def test_bad_erd_files_are_one_line_errors(tmp_path: Path, edit: object, needle: str) -> None:
+    _, h = _road(3000)
+    p = _write(tmp_path, "bad.erd", edit(_erd(0.25, [1000 * h, -1000 * h])))  # type: ignore[operator]
+    with pytest.raises(ScenarioError) as exc:
+        read_profile_text(p)
+    assert needle in str(exc.value) and str(p) in str(exc.value)

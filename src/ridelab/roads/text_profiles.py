@@ -7,6 +7,13 @@ columns, unless `columns` picks them (by name or by 1-based number). Units are m
 (`m`, `mm`, `ft`, `in`; one for every column, or the distance's and the elevations' as two) or a header name ends in
 one (`height_mm`, `Elevation (in)`, `z [mm]`). Elevations may carry a grade and an altitude: units are judged by the
 slope (`MAX_MEDIAN_SLOPE`), not by the height. Spacing may be uneven (ridelab.roads.roughness analyses it exactly).
+
+ProVAL's and LTPP's ERD text files too (UMTRI's Engineering Research Division format: "The ERD File
+Specification", University of Michigan Transportation Research Institute, umtri.umich.edu): the line `ERDFILEV2.00`,
+a format line of comma-separated numbers — the channels, the samples per channel, ..., the distance between samples
+(the sixth) —, keyword lines (an 8-character keyword, then one 8-character field per channel: `SHORTNAM` the channels'
+names, `UNITSNAM` their units, `XUNITS` the distance's), `END`, then the samples as text, the channels of a sample
+together. The elevation channels are the one or two there are, or those `columns` names (by `SHORTNAM` or number).
 """
 
 from __future__ import annotations
@@ -168,6 +175,8 @@ def read_profile_text(
     name = str(path)
     text = _text_of(path)
     lines = text.splitlines()
+    if text.lstrip().startswith("ERDFILEV"):
+        return _read_erd(lines, name, columns, units)
     names: list[str] | None = None
     header_line = 0
     sep: str | None = None
@@ -252,3 +261,82 @@ def _check(data: Array, rows: Array, name: str) -> None:
             raise ScenarioError(name, f"median |slope| {med:.3g}",
                                 f"a road's slopes (median |dz/dx| <= {MAX_MEDIAN_SLOPE:g}): give the units with "
                                 "--units (heights in mm, distance in m: --units m,mm)")  # fmt: skip
+
+
+#: ERD unit names read as `UNITS_M` keys.
+_ERD_UNITS = {"m": "m", "mm": "mm", "ft": "ft", "feet": "ft", "in": "in", "inch": "in", "inches": "in"}
+
+
+def _erd_fields(value: str) -> list[str]:
+    """A keyword line's per-channel fields (8 characters each), stripped."""
+    return [value[i : i + 8].strip() for i in range(0, len(value), 8)]
+
+
+def _read_erd(lines: list[str], name: str, columns: Sequence[str] | None,
+              units: Sequence[str] | None) -> tuple[RoadProfile, RoadProfile | None]:  # fmt: skip
+    """An ERD text file (module docstring)."""
+    body = [(i + 1, ln) for i, ln in enumerate(lines) if ln.strip()]
+    if len(body) < 3:
+        raise ScenarioError("road.profile", name, "an ERD file: ERDFILEV2.00, a format line, END, then the samples")
+    fmt_line, fmt = body[1]
+    try:
+        fields = [float(f) for f in fmt.split(",") if f.strip()]
+    except ValueError:
+        fields = []
+    if len(fields) < 6 or fields[0] < 1 or fields[1] < 2 or not fields[5] > 0:
+        raise ScenarioError(f"{name}:{fmt_line}", fmt.strip(), "an ERD format line: the channels, the samples, ..., "
+                            "the distance between samples (the sixth number, > 0)")  # fmt: skip
+    n_chan, n_samp, dx = int(fields[0]), int(fields[1]), fields[5]
+    keys: dict[str, str] = {}
+    end = None
+    for lineno, ln in body[2:]:
+        if ln.strip() == "END":
+            end = lineno
+            break
+        keys[ln[:8].strip().upper()] = ln[8:]
+    if end is None:
+        raise ScenarioError("road.profile", name, "an ERD header that ends in a line END")
+    if not any(i > end for i, _ in body):  # (nothing after END: the samples are in a binary .bin file)
+        raise ScenarioError("road.profile", name, "an ERD file with its samples as text after END (binary ERD: "
+                            "export the profile as text)")  # fmt: skip
+    flat = " ".join(ln for i, ln in body if i > end).replace(",", " ").split()
+    try:
+        values = np.array(flat, dtype=float)
+    except ValueError:
+        bad = next(i for i, ln in body if i > end and _numbers(ln.replace(",", " ").split(), False) is None)
+        raise ScenarioError(f"{name}:{bad}", lines[bad - 1].strip(), "numbers after END") from None
+    if values.size != n_chan * n_samp:
+        raise ScenarioError(name, f"{values.size} numbers after END",
+                            f"{n_chan} channels x {n_samp} samples = {n_chan * n_samp} (the format line)")  # fmt: skip
+    data = values.reshape(n_samp, n_chan)
+    chan_names = _erd_fields(keys.get("SHORTNAM", ""))[:n_chan]
+    chan_names += [""] * (n_chan - len(chan_names))
+    if columns is not None:
+        if not 1 <= len(columns) <= 2:
+            raise ScenarioError("--columns", ",".join(columns), "one or two of an ERD file's channels (its distance "
+                                "is its header's)")  # fmt: skip
+        picked = [_pick(c.strip(), chan_names if any(chan_names) else None, n_chan, name) for c in columns]
+    elif n_chan <= 2:
+        picked = list(range(n_chan))
+    else:
+        raise ScenarioError("--columns", f"{n_chan} channels ({', '.join(chan_names)}) in {name}",
+                            "the one or two elevation channels to use, by SHORTNAM or number (1 = first)")  # fmt: skip
+    if units is not None:
+        scale = _scales(None, [0, *picked], units)
+    else:
+        unit_names = _erd_fields(keys.get("UNITSNAM", ""))
+        x_unit = keys.get("XUNITS", "m").strip().lower() or "m"
+        if x_unit not in _ERD_UNITS:
+            raise ScenarioError(f"{name}:XUNITS", x_unit, f"a length unit ({', '.join(_ERD_UNITS)}), or --units")
+        scale = [UNITS_M[_ERD_UNITS[x_unit]]]
+        for j in picked:
+            u = (unit_names[j] if j < len(unit_names) else "").lower() or "m"
+            if u not in _ERD_UNITS:
+                raise ScenarioError(f"{name}:UNITSNAM", u, f"a length unit ({', '.join(_ERD_UNITS)}), or --units")
+            scale.append(UNITS_M[_ERD_UNITS[u]])
+    table = np.column_stack([dx * np.arange(n_samp), data[:, picked]]) * np.asarray(scale)
+    rows = np.arange(n_samp) + end + 1  # (a sample's line if one per line)
+    _check(table, rows, name)
+    left = RoadProfile(distance=table[:, 0], height=table[:, 1])
+    right = RoadProfile(distance=table[:, 0], height=table[:, 2]) if table.shape[1] == 3 else None
+    return left, right
