@@ -662,7 +662,7 @@ def identify(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (one log or a list) and the "
                                                   "vehicle to start from.")],
     free: Annotated[str, typer.Option("--free", help="Comma-separated keys to identify: vehicle.<key> (or the bare "
-                                                     "key: spring_front), road.gq_n0, kalman.noise_std.<sensor>.")],
+                                                     "[vehicle] key), road.gq_n0, kalman.noise_std.<sensor>.")],
     out: OutOpt = Path("ridelab-identify"),
     figures: Annotated[bool, typer.Option(help="Write the figures.")] = True,
 ) -> None:
@@ -706,7 +706,7 @@ def road(
         typer.Argument(
             help="Measured profiles: ridelab's CSV distance_m,height_m[,height_right_m] (an estimate's "
             "road_profile.csv too), a profiler's numeric text (with or without a header; whitespace, comma, "
-            "semicolon or tab separated; distance, then one or two elevations) or an OpenCRG file (.crg). "
+            "semicolon or tab separated; distance, then one or two elevations), an ERD text file or an OpenCRG file (.crg). "
             "Several files, a glob or a folder: a folder per file and summary tables.",
             metavar="PROFILE...",
         ),

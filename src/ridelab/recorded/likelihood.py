@@ -105,8 +105,8 @@ _FREE_FORMS = "vehicle.<key> (or the bare [vehicle] key), road.gq_n0 or kalman.n
 
 
 def canonical_key(sc: Scenario, key: str) -> str:
-    """A free key in its full form: a bare `[vehicle]` key (`spring_front`) as `vehicle.spring_front`; any other
-    key as given (`value_of` checks it)."""
+    """A free key in its full form: a bare `[vehicle]` key (`<key>`) as `vehicle.<key>`; any other key as given
+    (`value_of` checks it)."""
     if "." not in key and key in sc.vehicle.params().as_dict():
         return "vehicle." + key
     return key
