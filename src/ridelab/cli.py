@@ -607,8 +607,8 @@ def sweep(
 @app.command()
 def estimate(
     scenario: Annotated[Path, typer.Argument(help="Scenario TOML file with a [log] table (and the vehicle, sensors, road).")],
-    log: Annotated[list[str] | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file; "
-                                                  "repeated, a glob or a folder: several logs.")] = None,
+    log: Annotated[list[Path] | None, typer.Option("--log", help="The log (CSV or Parquet) instead of [log] file; "
+                                                   "repeated, a glob or a folder: several logs.")] = None,
     out: OutOpt = Path("ridelab-estimate"),
     scheduler: Annotated[str | None, typer.Option(help="Several logs: a Dask scheduler address; default: this "
                                                        "machine's cores.")] = None,
@@ -629,7 +629,7 @@ def estimate(
         _fail(exc)
         return
     listed = sc.log.file if sc.log is not None and isinstance(sc.log.file, list) else None
-    specs = log if log else listed
+    specs = [str(p) for p in log] if log else listed
     if specs is None or (len(specs) == 1 and not Path(specs[0]).is_dir() and not glob.has_magic(specs[0])):
         one = None if not specs else specs[0]
 
@@ -702,13 +702,13 @@ def identify(
 @app.command()
 def road(
     profiles: Annotated[
-        list[str],
+        list[Path],
         typer.Argument(
             help="Measured profiles: ridelab's CSV distance_m,height_m[,height_right_m] (an estimate's "
             "road_profile.csv too), a profiler's numeric text (with or without a header; whitespace, comma, "
             "semicolon or tab separated; distance, then one or two elevations), an ERD text file or an OpenCRG file (.crg). "
             "Several files, a glob or a folder: a folder per file and summary tables.",
-            metavar="PROFILE...",
+            metavar="PROFILE",
         ),
     ],
     segment: Annotated[float, typer.Option(help="IRI segment length [m].")] = 100.0,
@@ -738,8 +738,8 @@ def road(
 
     cols = None if columns is None else tuple(c.strip() for c in columns.split(","))
     unit = None if units is None else tuple(u.strip() for u in units.split(","))
-    if len(profiles) == 1 and not Path(profiles[0]).is_dir() and not glob.has_magic(profiles[0]):
-        profile = Path(profiles[0])
+    if len(profiles) == 1 and not profiles[0].is_dir() and not glob.has_magic(str(profiles[0])):
+        profile = profiles[0]
 
         def work() -> list[Path]:
             if out.exists() and not out.is_dir():
@@ -755,7 +755,7 @@ def road(
         _console().print("wrote " + ", ".join(str(p) for p in written))
         return
     try:
-        files = batch.input_files(profiles)
+        files = batch.input_files([str(p) for p in profiles])
         if out.exists() and not out.is_dir():
             raise ScenarioError("--out", str(out), "is a file: give a folder (created if missing)")
     except ScenarioError as exc:

@@ -27,6 +27,7 @@ __all__ = [
     "FileJob",
     "input_files",
     "run_files",
+    "segment_rows",
 ]
 
 #: Where each file's outcome is kept (inside the output folder).
@@ -56,6 +57,31 @@ class FileJob:
     run: Callable[[Path, Path], tuple[dict[str, Any], list[dict[str, Any]]]]
     columns: tuple[tuple[str, str], ...]
     segment_columns: tuple[str, ...]
+
+
+def segment_rows(doc: dict[str, Any]) -> list[dict[str, Any]]:
+    """The segments table's rows of a profile analysis (`road.json`, or an estimate's `profile`): per IRI segment
+    its `start_m`, `end_m`, `iri_m_per_km` and, with a right path, `iri_right_m_per_km` and `mri_m_per_km`.
+
+    Parameters
+    ----------
+    doc : dict
+        The analysis: `iri_segments`, and `right` with `mri_segments` for two paths.
+
+    Returns
+    -------
+    list of dict
+        One row per segment.
+    """
+    right = doc.get("right")
+    rows = []
+    for j, s in enumerate(doc["iri_segments"]):
+        seg = {"start_m": s["start_m"], "end_m": s["end_m"], "iri_m_per_km": s["iri_m_per_km"]}
+        if right is not None:
+            seg.update(iri_right_m_per_km=right["iri_segments"][j]["iri_m_per_km"],
+                       mri_m_per_km=doc["mri_segments"][j]["mri_m_per_km"])  # fmt: skip
+        rows.append(seg)
+    return rows
 
 
 def input_files(specs: Sequence[str], what: str = "profile") -> list[Path]:

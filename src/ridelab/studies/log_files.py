@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from ridelab.scenario.schema import Scenario
-from ridelab.studies.batch import FileJob
+from ridelab.studies.batch import FileJob, segment_rows
 
 __all__ = [
     "estimate_job",
@@ -78,12 +78,7 @@ def estimate_file(file: Path, folder: Path, sc: Scenario, figures: bool) -> tupl
                    waviness=prof["iso8608"]["waviness"], iri_m_per_km=prof["iri_m_per_km"])  # fmt: skip
         if right is not None:
             row.update(iri_right_m_per_km=right["iri_m_per_km"], mri_m_per_km=prof["mri_m_per_km"])
-        for j, s in enumerate(prof["iri_segments"]):
-            seg = {"start_m": s["start_m"], "end_m": s["end_m"], "iri_m_per_km": s["iri_m_per_km"]}
-            if right is not None:
-                seg.update(iri_right_m_per_km=right["iri_segments"][j]["iri_m_per_km"],
-                           mri_m_per_km=prof["mri_segments"][j]["mri_m_per_km"])  # fmt: skip
-            segments.append(seg)
+        segments = segment_rows(prof)
     return row, segments
 
 

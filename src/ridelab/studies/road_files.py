@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from ridelab.studies.batch import FileJob
+from ridelab.studies.batch import FileJob, segment_rows
 
 __all__ = [
     "road_job",
@@ -74,14 +74,7 @@ def road_file(
         row.update(iso_class_right=right["iso8608"]["iso_class"], gd_n0_right_m3=right["iso8608"]["gd_n0_m3"],
                    waviness_right=right["iso8608"]["waviness"], iri_right_m_per_km=right["iri_m_per_km"],
                    mri_m_per_km=doc["mri_m_per_km"])  # fmt: skip
-    segments = []
-    for j, s in enumerate(doc["iri_segments"]):
-        seg = {"start_m": s["start_m"], "end_m": s["end_m"], "iri_m_per_km": s["iri_m_per_km"]}
-        if right is not None:
-            seg.update(iri_right_m_per_km=right["iri_segments"][j]["iri_m_per_km"],
-                       mri_m_per_km=doc["mri_segments"][j]["mri_m_per_km"])  # fmt: skip
-        segments.append(seg)
-    return row, segments
+    return row, segment_rows(doc)
 
 
 def road_job(
