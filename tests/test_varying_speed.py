@@ -1,0 +1,113 @@
+"""The continuous road at a varying speed (ridelab.roads.varying): closed forms, the constant-speed laws, and an
+independent quadrature of the plant's increments."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ridelab.roads.continuous import source_law
+from ridelab.roads.inputs import split_delay
+from ridelab.roads.spec import TrackSource, ou_source
+from ridelab.roads.varying import SpeedProfile, in_distance, piece_drive, piece_laws, piece_plan, varying_wheel_inputs
+from ridelab.scenario.files import parse_scenario
+
+
+def _plant() -> tuple[np.ndarray, np.ndarray, float]:
+    """The paper's half car's truth: its state matrix, front and rear road columns, wheelbase."""
+    from ridelab.control.scenario import design
+
+    d = design(parse_scenario({}))
+    v = d.truth
+    return v.A, v.B[:, v.input_index(v.roads)], d.vehicle.length
+
+
+def test_the_distance_is_the_speed_profiles_integral() -> None:
+    # closed form: 0 -> 36 km/h (10 m/s) in 10 s is 50 m, then 10 m/s held
+    p = SpeedProfile(t=np.array([0.0, 10.0, 20.0]), kmh=np.array([0.0, 36.0, 36.0]))
+    assert p.distance(np.array([0.0, 5.0, 10.0, 20.0, 25.0])) == pytest.approx([0.0, 12.5, 50.0, 150.0, 200.0])
+    assert p.speed(np.array([5.0, 30.0])) == pytest.approx([5.0, 10.0])
+
+
+def test_at_a_constant_speed_the_pieces_and_their_laws_are_the_constant_speed_truths() -> None:
+    # the front's and the rear's bounds cut each step at the rear's sample point: parts (1 - eps) h and eps h, whose
+    # laws are ridelab.roads.continuous's A_j and B_j (to rounding)
+    A, B, L = _plant()
+    spec, u, h = parse_scenario({}).road.spec(), 31 / 3.6, 0.001  # (a fractional delay: 441.3 steps)
+    _, eps = split_delay(L / u, h)
+    plan = piece_plan(u * h * np.arange(1200), L, h)
+    ell = np.diff(plan.bounds)
+    both = (plan.front_step >= 0) & (plan.rear_step >= 0)
+    assert set(np.round(ell[both] / (u * h), 9)) == {round(1 - eps, 9), round(eps, 9)}
+    gamma, cov, _ = piece_laws(plan, in_distance(ou_source(spec, u), u), A, B, 0, ell.size)
+    for part in (1 - eps, eps):
+        ref = source_law(ou_source(spec, u), A, B, part * h)
+        e = int(np.flatnonzero(both & np.isclose(ell, part * u * h, rtol=1e-9))[0])
+        assert np.allclose(gamma[e], ref.gamma, rtol=1e-9, atol=1e-12 * np.abs(ref.gamma).max())
+        assert np.allclose(cov[e], ref.cov, rtol=1e-8, atol=1e-10 * np.abs(ref.cov).max())
+
+
+def test_the_increments_are_the_plants_exact_integral_of_a_road_at_a_varying_speed() -> None:
+    # an independent derivation: with the road's noise off, the road is its mean from a start state, q(sigma) =
+    # c e^{A_s (sigma - sigma_0)} z0 (a shaped road: two states), and each step's increment is
+    # int e^{A (t_k+1 - t)} (b_f q(s(t)) + b_r q(s(t) - L)) dt, here by adaptive quadrature, at a speed
+    # accelerating from 20 to 60 km/h, stopping and starting again (within a step the axles move at the step's
+    # speed: the step's road law over the distance it covers)
+    from scipy.integrate import quad_vec
+    from scipy.linalg import expm
+
+    A, B, L = _plant()
+    src = TrackSource(A=np.array([[-0.3, 0.0], [1.0, -2.0]]), b=np.zeros(2), c=np.array([1.0, 0.4]), w=0.5)
+    prof = SpeedProfile(t=np.array([0.0, 0.1, 0.2, 0.25, 0.3, 0.4]), kmh=np.array([20.0, 60.0, 20.0, 0.0, 0.0, 30.0]))
+    h, K = 0.005, 80
+    s = prof.distance(h * np.arange(K + 1))
+    plan = piece_plan(s, L, h)
+    z0 = np.array([0.02, -0.03])
+    inc, states = piece_drive(plan, src, A, B, z0, np.random.default_rng(0))
+    sig0 = plan.bounds[0]
+
+    def q(sig: float) -> float:
+        return float(src.c @ expm(src.A * (sig - sig0)) @ z0)
+
+    assert states[-1] @ src.c == pytest.approx(q(plan.bounds[-1]), rel=1e-10)
+    grid = h * np.arange(K + 1)
+
+    def pos(t: float) -> float:
+        return float(np.interp(t, grid, s))
+
+    for k in (0, 10, 20, 37, 50, 55, 62, 79):  # (accelerating, braking, standing, starting)
+        t0, t1 = k * h, (k + 1) * h
+
+        def f(t: float, t1: float = t1) -> np.ndarray:
+            return expm(A * (t1 - t)) @ (B[:, 0] * q(pos(t)) + B[:, 1] * q(pos(t) - L))
+
+        ref, _ = quad_vec(f, t0, t1, epsabs=1e-15, epsrel=1e-11)
+        assert np.allclose(inc[k], ref, rtol=1e-7, atol=1e-9 * np.abs(ref).max() + 1e-300), k
+    stop = [k for k in range(K) if s[k + 1] == s[k]]
+    assert 50 in stop and 55 in stop  # (standing: the road held under the axles, checked above)
+
+
+def test_the_road_under_the_front_axle_has_the_iso_law_in_distance() -> None:
+    # the front's heights over many runs at a varying speed: their variance the OU's stationary one, and their
+    # correlation over a distance D e^{-2 pi nq D}, whatever the speed (within 4 standard errors)
+    A, B, L = _plant()
+    spec = parse_scenario({}).road.spec()
+    u = 30 / 3.6
+    prof = SpeedProfile(t=np.array([0.0, 2.0, 4.0]), kmh=np.array([20.0, 60.0, 20.0]))
+    rng = np.random.default_rng(3)
+    R = 200
+    heights = []
+    for _ in range(R):
+        w = varying_wheel_inputs(ou_source(spec, u), u, prof, L, 0.01, 400, A, B, rng)
+        heights.append(w.front)
+    H = np.array(heights)
+    s = prof.distance(0.01 * np.arange(400))
+    var = 0.5 * spec.noise_gain(u) ** 2 / spec.rate(u) / 2  # (two-sided intensity 1/2: b^2 / (4 a))
+    sd_var = var * np.sqrt(2.0 / R)
+    for k in (0, 150, 399):
+        assert abs(H[:, k].var() - var) < 4 * sd_var, k
+    a_s = spec.rate(u) / u
+    for k1, k2 in ((100, 110), (200, 260)):
+        rho = np.exp(-a_s * (s[k2] - s[k1]))
+        r = np.corrcoef(H[:, k1], H[:, k2])[0, 1]
+        assert abs(r - rho) < 4 * (1 - rho**2) / np.sqrt(R), (k1, k2, r, rho)
