@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.studies import batch, road_files
 
@@ -60,6 +61,11 @@ def test_the_summary_has_every_file_a_bad_one_with_its_error(tmp_path: Path) -> 
             assert r["iri_m_per_km"] == doc["iri_m_per_km"] and r["iso_class"] == doc["iso8608"]["iso_class"]
     two = rows[1]
     assert two["mri_m_per_km"] == pytest.approx(0.5 * (two["iri_m_per_km"] + two["iri_right_m_per_km"]), rel=1e-12)
+    doc2 = json.loads((tmp_path / "o" / paths[1].name / "road.json").read_text())
+    conforms(doc2, "road")  # (the MRI keys in the schema)
+    assert [s["mri_m_per_km"] for s in doc2["mri_segments"]] == pytest.approx(
+        [0.5 * (a["iri_m_per_km"] + b["iri_m_per_km"]) for a, b in zip(doc2["iri_segments"], doc2["right"]["iri_segments"],
+                                                                       strict=True)], rel=1e-12)  # fmt: skip
     assert rows[0]["mri_m_per_km"] is None and not (tmp_path / "o" / "notes.txt").exists()
     import pyarrow.parquet as pq
 

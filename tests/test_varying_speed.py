@@ -111,3 +111,52 @@ def test_the_road_under_the_front_axle_has_the_iso_law_in_distance() -> None:
         rho = np.exp(-a_s * (s[k2] - s[k1]))
         r = np.corrcoef(H[:, k1], H[:, k2])[0, 1]
         assert abs(r - rho) < 4 * (1 - rho**2) / np.sqrt(R), (k1, k2, r, rho)
+
+
+# --- [road] speed_profile in a run ----------------------------------------------------------------------------------
+
+
+def _run(road: dict, controllers: tuple[str, ...] = ("passive", "lqr"), vehicle: dict | None = None) -> dict:  # type: ignore[type-arg]
+    from ridelab.pipeline import run
+
+    sc = parse_scenario({"road": road, "vehicle": vehicle or {}, "validation": {"enabled": False},
+                         "simulation": {"duration": 6.0, "discard": 1.0, "controllers": list(controllers)}})  # fmt: skip
+    return run(sc).metrics  # type: ignore[no-any-return]
+
+
+def test_a_profile_at_the_design_speed_is_the_constant_speed_run() -> None:
+    a = _run({})
+    b = _run({"speed_profile": [[0.0, 30.0], [3.0, 30.0]]})
+    assert a["controllers"] == b["controllers"] and a["exact_statistics"] == b["exact_statistics"]
+
+
+def test_a_varying_speed_run_is_seeded_and_has_no_exact_statistics() -> None:
+    road = {"speed_profile": [[0.0, 20.0], [2.0, 60.0], [4.0, 0.0], [4.5, 0.0], [6.0, 30.0]]}
+    a, b = _run(road), _run(road)
+    assert a["controllers"] == b["controllers"]  # (the road seed decides the road)
+    assert "speed_profile" in a["exact_statistics"] and a["controllers"]["lqr"]["rms_exact"] is None
+    c = _run({**road, "seed": 2})
+    assert c["controllers"]["passive"]["rms"]["body_acc"] != a["controllers"]["passive"]["rms"]["body_acc"]
+    # a full car on one isotropic surface too (its two coherent tracks each at the profile)
+    full = _run(road, ("passive",), {"model": "full"})
+    assert full["controllers"]["passive"]["rms"]["body_acc"] > 0
+
+
+@pytest.mark.parametrize(
+    ("road", "extra", "key", "allowed"),
+    [({"speed_profile": [[1.0, 30.0]]}, {}, "road.speed_profile", "points from time 0"),
+     ({"speed_profile": [[0.0, 30.0], [0.0, 40.0]]}, {}, "road.speed_profile[1]", "a time after"),
+     ({"speed_profile": [[0.0, 0.0], [5.0, 0.0]]}, {}, "road.speed_profile", "a speed above 0"),
+     ({"speed_profile": [[0.0, 30.0, 1.0]]}, {}, "road.speed_profile[0]", ""),
+     ({"speed_profile": [[0.0, 20.0], [5.0, 40.0]]}, {"plant": {"road_input": "held"}}, "road.speed_profile",
+      "continuous truth"),
+     ({"speed_profile": [[0.0, 20.0], [5.0, 40.0]]},
+      {"controller": {"pv": {"kind": "preview_lqg"}}, "simulation": {"controllers": ["pv"]}}, "controller.pv.kind",
+      "without preview")],
+)  # fmt: skip
+def test_bad_speed_profiles_are_one_line_errors(road: dict, extra: dict, key: str, allowed: str) -> None:  # type: ignore[type-arg]
+    from ridelab.errors import ScenarioError
+
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({"road": road, **extra})
+    assert exc.value.key == key and allowed in str(exc.value)

@@ -35,9 +35,14 @@ def title(metrics: dict[str, Any]) -> str:
     r = sc["road"]
     iso = f"ISO class {r['iso_class'] or '-'} (Gq(n0) = {r['gq_n0']:.4g} m³)"
     road = iso if r.get("kind", "iso") == "iso" else f"road {r['kind']} (the filters' road model: {iso})"
+    speed = f"{r['speed_kmh']:g} km/h"
+    profile = r.get("speed_profile")
+    if profile and any(v != r["speed_kmh"] for _, v in profile):
+        kmh = [v for _, v in profile]
+        speed = f"{min(kmh):g}-{max(kmh):g} km/h (speed_profile; designed at {r['speed_kmh']:g})"
     return (
         f"{sc['name']}: {road}, "
-        f"{sc['road']['speed_kmh']:g} km/h, seed {sc['road']['seed']}, r = {sc['lqr']['force']:.5g} N⁻²\n"
+        f"{speed}, seed {sc['road']['seed']}, r = {sc['lqr']['force']:.5g} N⁻²\n"
         f"vehicle {sc['vehicle'].get('model', 'half')} car, {preset}: {modes}"
     )
 

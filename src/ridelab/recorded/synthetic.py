@@ -70,8 +70,12 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
     scenario : Scenario
         The scenario that drew it (its road seed set).
     """
+    from ridelab.errors import ScenarioError
     from ridelab.pipeline import run
 
+    if sc.road.varying_speed:
+        raise ScenarioError("road.speed_profile", sc.road.speed_profile, "a constant speed for a log (the estimator "
+                            "reads a log at one speed; a varying speed's log is not written yet)")  # fmt: skip
     data = sc.model_dump(exclude_none=True)
     data["road"] = {**data["road"], "seed": int(seed)}
     every = int(np.ceil(1.0 / (rate_hz * MAX_STEP_S) - 1e-9))

@@ -90,6 +90,8 @@ def check_scenario(sc: Scenario) -> None:
         allowed = ('belongs to the random road (kind = "iso")' if not r.random else
                    'the OU road (generator = "ou") has waviness 2: use generator = "harmonic" or "fft" for another')  # fmt: skip
         raise ScenarioError("road.waviness", r.waviness, allowed)
+    if r.speed_profile is not None:
+        _check_speed_profile(sc)
     if not r.random and r.generator != "ou":
         raise ScenarioError("road.generator", r.generator, 'belongs to the random road (kind = "iso")')
     if r.generator != "ou" and sc.plant.road_input != "held":
@@ -157,6 +159,30 @@ def check_scenario(sc: Scenario) -> None:
             v.runs,
             f"runs x (duration + discard)/dt must stay <= {MAX_VALIDATION_STEPS} steps: fewer runs or a shorter duration",
         )
+
+
+def _check_speed_profile(sc: Scenario) -> None:
+    """`[road] speed_profile`: times from 0, increasing; a speed somewhere; the random road's continuous truth; no
+    controller whose design assumes the speed (a preview by the wheelbase delay or a look-ahead distance)."""
+    r = sc.road
+    pts = r.speed_profile or []
+    if not pts or pts[0][0] != 0.0:
+        raise ScenarioError("road.speed_profile", pts, "[[0, km/h], [s, km/h], ...]: points from time 0")
+    for j in range(1, len(pts)):
+        if not pts[j][0] > pts[j - 1][0]:
+            raise ScenarioError(f"road.speed_profile[{j}]", list(pts[j]), f"a time after the point before's {pts[j - 1][0]:g} s")
+    if max(v for _, v in pts) <= 0.0:
+        raise ScenarioError("road.speed_profile", pts, "a speed above 0 somewhere")
+    if not r.varying_speed:
+        return
+    if not r.random or r.generator != "ou" or sc.plant.road_input != "continuous":
+        raise ScenarioError("road.speed_profile", pts, 'a varying speed drives the random road on the continuous truth '
+                            '(kind = "iso", generator = "ou", [plant] road_input = "continuous")')  # fmt: skip
+    for cname in sc.simulation.controllers:
+        t = sc.controller.get(cname)
+        if t is not None and (t.wheelbase_preview or t.lookahead):
+            raise ScenarioError(f"controller.{cname}.kind", t.kind, "a controller without preview with a varying speed "
+                                "(its preview is designed for speed_kmh's wheelbase delay and look-ahead time)")  # fmt: skip
 
 
 def _check_vehicle(sc: Scenario) -> None:

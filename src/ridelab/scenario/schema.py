@@ -133,6 +133,16 @@ class RoadSection(_Section):
     coherence: Literal["isotropic", "identical", "independent"] | None = Field(
         None, description="the full car's two tracks: the isotropic surface's coherence (default), identical or independent"
     )
+    speed_profile: list[Annotated[list[NonNeg], Field(min_length=2, max_length=2)]] | None = Field(
+        None, description="[[s, km/h], ...]: the truth's speed over time, straight lines between the points (the "
+        "controllers and filters are designed at speed_kmh)",
+    )
+
+    @property
+    def varying_speed(self) -> bool:
+        """Whether the truth drives at another speed than `speed_kmh` somewhere (`speed_profile`; a profile at
+        `speed_kmh` throughout is the constant-speed run)."""
+        return self.speed_profile is not None and any(v != self.speed_kmh for _, v in self.speed_profile)
 
     def coherence_for(self, two_tracks: bool) -> str | None:
         """The coherence model of the wheel tracks: as set, else `"isotropic"` for a vehicle with two tracks."""
@@ -156,6 +166,8 @@ class RoadSection(_Section):
             return f"road.kind = {self.kind!r} is not a random road"
         if self.waviness != 2.0:
             return f"road.waviness = {self.waviness:g}: the exact statistics are the OU road's (waviness 2)"
+        if self.varying_speed:
+            return "road.speed_profile: the exact statistics are those of a constant speed"
         return ""
 
     @property

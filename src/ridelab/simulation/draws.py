@@ -46,9 +46,26 @@ def wheel_road(d: Design, rng: np.random.Generator, n_steps: int | None = None) 
     """
     n = d.n_steps if n_steps is None else n_steps
     r = d.scenario.road
+    if r.random and r.varying_speed:
+        return _varying_road(d, rng, n)
     if r.random:
         return wheel_roads(d, rng, n, 1)[0]
     return dataclasses.replace(_deterministic_road(d, n), axles=d.vehicle.track_map)
+
+
+def _varying_road(d: Design, rng: np.random.Generator, n: int) -> WheelInputs:
+    """The random road at `[road] speed_profile` (`ridelab.roads.varying`): each independent road process of the
+    tracks through the truth's columns of its own road, combined as `wheel_roads` combines them."""
+    from ridelab.roads.varying import speed_profile_of, varying_wheel_inputs
+
+    v = d.truth
+    B_roads = v.B[:, v.input_index(v.roads)]
+    m = d.scenario.plant.substeps if d.scenario.plant.model == "nonlinear" else 1
+    profile = speed_profile_of(d.scenario.road.speed_profile or [])
+    parts = [(varying_wheel_inputs(src, d.speed, profile, d.vehicle.length, d.dt, n, v.A, B_roads @ P, rng, m), wl, wr)
+             for src, wl, wr, P in d.road_parts]  # fmt: skip
+    combined = parts[0][0] if d.coherence is None else combine_tracks(parts)
+    return dataclasses.replace(combined, axles=d.vehicle.track_map)
 
 
 def _deterministic_road(d: Design, n: int) -> WheelInputs:

@@ -60,8 +60,10 @@ class FileJob:
 
 
 def segment_rows(doc: dict[str, Any]) -> list[dict[str, Any]]:
-    """The segments table's rows of a profile analysis (`road.json`, or an estimate's `profile`): per IRI segment
-    its `start_m`, `end_m`, `iri_m_per_km` and, with a right path, `iri_right_m_per_km` and `mri_m_per_km`.
+    """The segments table's rows of a profile analysis (`road.json`, or an estimate's `profile`).
+
+    Per IRI segment its `start_m`, `end_m`, `iri_m_per_km` and, with a right path, `iri_right_m_per_km` and
+    `mri_m_per_km`.
 
     Parameters
     ----------
