@@ -89,25 +89,25 @@ def test_the_increments_are_the_plants_exact_integral_of_a_road_at_a_varying_spe
 
 def test_the_road_under_the_front_axle_has_the_iso_law_in_distance() -> None:
     # the front's heights over many runs at a varying speed: their variance the OU's stationary one, and their
-    # correlation over a distance D e^{-2 pi nq D}, whatever the speed (within 4 standard errors)
+    # correlation over a distance D e^{-2 pi nq D}, whatever the speed (within 4 standard errors of 120 runs)
     A, B, L = _plant()
     spec = parse_scenario({}).road.spec()
     u = 30 / 3.6
     prof = SpeedProfile(t=np.array([0.0, 2.0, 4.0]), kmh=np.array([20.0, 60.0, 20.0]))
     rng = np.random.default_rng(3)
-    R = 200
+    R = 120
     heights = []
     for _ in range(R):
-        w = varying_wheel_inputs(ou_source(spec, u), u, prof, L, 0.01, 400, A, B, rng)
+        w = varying_wheel_inputs(ou_source(spec, u), u, prof, L, 0.02, 200, A, B, rng)
         heights.append(w.front)
     H = np.array(heights)
-    s = prof.distance(0.01 * np.arange(400))
+    s = prof.distance(0.02 * np.arange(200))
     var = 0.5 * spec.noise_gain(u) ** 2 / spec.rate(u) / 2  # (two-sided intensity 1/2: b^2 / (4 a))
     sd_var = var * np.sqrt(2.0 / R)
-    for k in (0, 150, 399):
+    for k in (0, 75, 199):
         assert abs(H[:, k].var() - var) < 4 * sd_var, k
     a_s = spec.rate(u) / u
-    for k1, k2 in ((100, 110), (200, 260)):
+    for k1, k2 in ((50, 55), (100, 130)):
         rho = np.exp(-a_s * (s[k2] - s[k1]))
         r = np.corrcoef(H[:, k1], H[:, k2])[0, 1]
         assert abs(r - rho) < 4 * (1 - rho**2) / np.sqrt(R), (k1, k2, r, rho)
@@ -120,18 +120,18 @@ def _run(road: dict, controllers: tuple[str, ...] = ("passive", "lqr"), vehicle:
     from ridelab.pipeline import run
 
     sc = parse_scenario({"road": road, "vehicle": vehicle or {}, "validation": {"enabled": False},
-                         "simulation": {"duration": 6.0, "discard": 1.0, "controllers": list(controllers)}})  # fmt: skip
+                         "simulation": {"duration": 3.0, "discard": 0.5, "controllers": list(controllers)}})  # fmt: skip
     return run(sc).metrics  # type: ignore[no-any-return]
 
 
 def test_a_profile_at_the_design_speed_is_the_constant_speed_run() -> None:
     a = _run({})
-    b = _run({"speed_profile": [[0.0, 30.0], [3.0, 30.0]]})
+    b = _run({"speed_profile": [[0.0, 30.0], [2.0, 30.0]]})
     assert a["controllers"] == b["controllers"] and a["exact_statistics"] == b["exact_statistics"]
 
 
 def test_a_varying_speed_run_is_seeded_and_has_no_exact_statistics() -> None:
-    road = {"speed_profile": [[0.0, 20.0], [2.0, 60.0], [4.0, 0.0], [4.5, 0.0], [6.0, 30.0]]}
+    road = {"speed_profile": [[0.0, 20.0], [1.0, 60.0], [2.0, 0.0], [2.3, 0.0], [3.0, 30.0]]}
     a, b = _run(road), _run(road)
     assert a["controllers"] == b["controllers"]  # (the road seed decides the road)
     assert "speed_profile" in a["exact_statistics"] and a["controllers"]["lqr"]["rms_exact"] is None

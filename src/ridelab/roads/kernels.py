@@ -176,3 +176,56 @@ def modal_steps(lam: Array, w0: Array, drive: Array) -> Array:  # pragma: no cov
             v[i] = lam[j, i] * v[i] + drive[j, i]
             w[j, i] = v[i]
     return w
+
+
+@njit(cache=True)
+def piece_steps(gamma: Array, S: Array, Phi: Array, xi: Array, z0: Array, front_step: Array, rear_step: Array,
+                inc: Array, states: Array, acc: Array, last: Array) -> None:  # pragma: no cover - compiled
+    """A chunk of the varying-speed road's pieces (`ridelab.roads.varying.piece_drive`), drawn in order and added to
+    each integration step's increment.
+
+    Piece `e`: `w = gamma[e] z + S[e] xi[e]` (`[y_f, y_r, z_end]`), `z <- z_end`; the front's step `front_step[e]`
+    (-1: none) accumulates `acc[0] <- Phi[e, :n, :n] acc[0] + y_f` and the rear's `acc[1] <- Phi[e, n:2n, n:2n] acc[1]
+    + y_r`, flushed into `inc[step]` when the step changes (`last` holds the steps being accumulated).
+
+    Parameters
+    ----------
+    gamma : (p, N, m); S : (p, N, N); Phi : (p, N, N); xi : (p, N); z0 : (m,) — the state before the chunk
+    front_step, rear_step : (p,) int; inc : (K, n) — increments (updated); states : (p, m) — each piece's end state
+    (written); acc : (2, n), last : (2,) int — the open accumulators (updated)
+    """
+    p, N, m = gamma.shape
+    n = acc.shape[1]
+    z = z0.copy()
+    w = np.empty(N)
+    tmp = np.empty(n)
+    for e in range(p):
+        for i in range(N):
+            v = 0.0
+            for j in range(m):
+                v += gamma[e, i, j] * z[j]
+            for j in range(N):
+                v += S[e, i, j] * xi[e, j]
+            w[i] = v
+        for j in range(m):
+            z[j] = w[2 * n + j]
+            states[e, j] = z[j]
+        for a in range(2):
+            k = front_step[e] if a == 0 else rear_step[e]
+            if k < 0:
+                continue
+            if k != last[a]:
+                if last[a] >= 0:
+                    for i in range(n):
+                        inc[last[a], i] += acc[a, i]
+                for i in range(n):
+                    acc[a, i] = 0.0
+                last[a] = k
+            o = a * n
+            for i in range(n):
+                v = w[o + i]
+                for j in range(n):
+                    v += Phi[e, o + i, o + j] * acc[a, j]
+                tmp[i] = v
+            for i in range(n):
+                acc[a, i] = tmp[i]

@@ -143,8 +143,9 @@ def piece_laws(plan: PiecePlan, source: TrackSource, A: Array, B_road: Array, lo
 
     n, m = A.shape[0], source.m
     N = 2 * n + m
-    ell = np.diff(plan.bounds)[lo:hi]
-    uf, ur = plan.u_front[lo:hi], plan.u_rear[lo:hi]
+    key = np.column_stack([np.diff(plan.bounds)[lo:hi], plan.u_front[lo:hi], plan.u_rear[lo:hi]])
+    uniq, back = np.unique(key, axis=0, return_inverse=True)  # (a held speed repeats its pieces: one exponential)
+    ell, uf, ur = uniq[:, 0], uniq[:, 1], uniq[:, 2]
     p = ell.size
     M = np.zeros((p, N, N))
     M[:, :n, :n] = A[None] / uf[:, None, None]
@@ -161,7 +162,9 @@ def piece_laws(plan: PiecePlan, source: TrackSource, A: Array, B_road: Array, lo
     E = expm(big * ell[:, None, None])
     Phi = np.swapaxes(E[:, N:, N:], 1, 2)
     cov = Phi @ E[:, :N, N:]
-    return np.ascontiguousarray(Phi[:, :, 2 * n :]), 0.5 * (cov + np.swapaxes(cov, 1, 2)), Phi
+    back = back.ravel()
+    return (np.ascontiguousarray(Phi[:, :, 2 * n :][back]), (0.5 * (cov + np.swapaxes(cov, 1, 2)))[back],
+            np.ascontiguousarray(Phi[back]))  # fmt: skip
 
 
 def piece_drive(plan: PiecePlan, dist: TrackSource, A: Array, B_road: Array, z0: Array,
@@ -191,38 +194,28 @@ def piece_drive(plan: PiecePlan, dist: TrackSource, A: Array, B_road: Array, z0:
     states : array, shape (n_pieces + 1, m)
         The road's state at every bound.
     """
+    from ridelab.compiled import run_compiled
+    from ridelab.roads.kernels import piece_steps
+
     n, m = A.shape[0], dist.m
     n_pieces = plan.bounds.size - 1
     states = np.empty((n_pieces + 1, m))
-    states[0] = z = np.asarray(z0, dtype=float)
+    states[0] = np.asarray(z0, dtype=float)
     inc = np.zeros((plan.front_at.size - 1, n))
-    acc = {"f": np.zeros(n), "r": np.zeros(n)}
-    last = {"f": -1, "r": -1}
-
-    def add(axle: str, k: int, E: Array, y: Array) -> None:
-        if k != last[axle]:
-            if last[axle] >= 0:
-                inc[last[axle]] += acc[axle]
-            acc[axle], last[axle] = np.zeros(n), k
-        acc[axle] = E @ acc[axle] + y
-
+    acc = np.zeros((2, n))
+    last = np.full(2, -1, dtype=np.int64)
+    c = np.ascontiguousarray
     for lo in range(0, n_pieces, CHUNK):
         hi = min(lo + CHUNK, n_pieces)
         gamma, cov, Phi = piece_laws(plan, dist, A, B_road, lo, hi)
         wv, Vv = np.linalg.eigh(cov)
         S = Vv * np.sqrt(np.maximum(wv, 0.0))[:, None, :]
         xi = rng.standard_normal((hi - lo, 2 * n + m))
-        for e in range(hi - lo):
-            w = gamma[e] @ z + S[e] @ xi[e]
-            z = w[2 * n :]
-            states[lo + e + 1] = z
-            if plan.front_step[lo + e] >= 0:
-                add("f", int(plan.front_step[lo + e]), Phi[e, :n, :n], w[:n])
-            if plan.rear_step[lo + e] >= 0:
-                add("r", int(plan.rear_step[lo + e]), Phi[e, n : 2 * n, n : 2 * n], w[n : 2 * n])
-    for axle in ("f", "r"):
-        if last[axle] >= 0:
-            inc[last[axle]] += acc[axle]
+        run_compiled(piece_steps, [c(gamma), c(S), c(Phi), xi, c(states[lo]), c(plan.front_step[lo:hi]),
+                                   c(plan.rear_step[lo:hi]), inc, states[lo + 1 : hi + 1], acc, last])  # fmt: skip
+    for a in range(2):
+        if last[a] >= 0:
+            inc[last[a]] += acc[a]
     standing = np.flatnonzero(plan.front_at[1:] == plan.front_at[:-1])
     if standing.size:  # (a step that covers no road: the road under the axles held, `int_0^h e^{A t} dt B q`)
         from scipy.linalg import expm
