@@ -271,8 +271,15 @@ def test_log_reader_grid_missing_cells_lost_rows_units(tmp_path: Path) -> None:
     assert log.missing() == {"body_acc": 3, "susp_front": 2}
     assert log.sensors["susp_front"][7] == pytest.approx(7e-3)
     assert log.sensors["body_acc"][3] == pytest.approx(0.3 * 9.81)
-    assert log.speed == pytest.approx(10.0)
+    assert log.speed == pytest.approx(10.0) and log.speed_range is None  # (given, not logged)
     assert (log.forces == 0).all()  # (no force columns: passive)
+    # a GPS speed at its own lower rate (empty cells between fixes): its median the model's, its range reported
+    rows = ["t,az_g,v"] + [f"{0.01 * k:.2f},0.1,{'' if k % 5 else 36.0 + 0.1 * (k % 10 == 0)}" for k in range(20)]
+    g = read_log(str(_csv(tmp_path / "gps.csv", "\n".join(rows) + "\n")), ("body_acc",), (), time="t",
+                 columns={"body_acc": "az_g"}, speed_column="v")  # fmt: skip
+    assert g.speed == pytest.approx(36.05 / 3.6) and g.speed_range is not None  # (the fixes 36.1, 36.0, 36.1, 36.0)
+    assert g.speed_range[1] * 3.6 == pytest.approx(36.0) and g.speed_range[2] * 3.6 == pytest.approx(36.1)
+    assert g.speed_range[0] * 3.6 == pytest.approx(36.05)
 
 
 @pytest.mark.parametrize(
@@ -333,6 +340,7 @@ def test_estimate_command_writes_spec_11(tmp_path: Path, drive: dict) -> None:  
     assert res.stdout.splitlines()[0].startswith("CONSISTENT")  # the verdict first
     doc = json.loads((out / "estimate.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-strict JSON {c}"))
     conforms(doc, "estimate")
+    assert doc["speed"] == {"mean_kmh": pytest.approx(30.0), "min_kmh": pytest.approx(30.0), "max_kmh": pytest.approx(30.0)}
     for key in ("sample_period_s", "n_samples", "missing", "speed_kmh", "road", "offsets", "consistency", "profile",
                 "log_likelihood"):  # fmt: skip
         assert key in doc

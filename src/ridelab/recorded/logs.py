@@ -48,6 +48,8 @@ class Log:
         [m/s], constant within `SPEED_RTOL`.
     lost_rows : int
         Grid points without a row.
+    speed_range : tuple of (float, float, float) or None
+        The speed column's mean, least and greatest values [m/s] (None: the speed was given, not logged).
     """
 
     file: str
@@ -57,6 +59,7 @@ class Log:
     forces: Array
     speed: float
     lost_rows: int
+    speed_range: tuple[float, float, float] | None = None
 
     @property
     def n(self) -> int:
@@ -191,6 +194,7 @@ def read_log(
         # lost rows and empty cells: the force held from the sample before (ZOH, docs/explanation/method.md#kalman-filter)
         idx = np.maximum.accumulate(np.where(np.isfinite(g), np.arange(n), 0))
         F[:, j] = np.where(np.isfinite(g[idx]), g[idx], 0.0)
+    speed_range: tuple[float, float, float] | None = None
     if speed_column is not None:
         sp = column(speed_column, "log.speed")
         sp = sp[np.isfinite(sp)]
@@ -201,11 +205,13 @@ def read_log(
             raise ScenarioError("log.speed", speed_column, f"a speed constant within {100 * SPEED_RTOL:g} % (the log's "
                                 f"runs from {lo:g} to {hi:g} km/h; a varying speed is not supported yet)")  # fmt: skip
         speed = mid / 3.6
+        speed_range = (float(sp.mean()) / 3.6, lo / 3.6, hi / 3.6)
     elif speed_kmh is not None:
         speed = speed_kmh / 3.6
     else:
         raise ScenarioError("log.speed_kmh", None, "the log's speed: [log] speed_kmh or speed (a column)")
-    return Log(file=path, t=t, period=h, sensors=sens, forces=F, speed=float(speed), lost_rows=n - int(k.size))
+    return Log(file=path, t=t, period=h, sensors=sens, forces=F, speed=float(speed), lost_rows=n - int(k.size),
+               speed_range=speed_range)  # fmt: skip
 
 
 def log_from_section(section: Any, sensors: Sequence[str], forces: Sequence[str], road_speed_kmh: float,

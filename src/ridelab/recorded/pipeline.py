@@ -139,6 +139,8 @@ def document(
         "lost_rows": log.lost_rows,
         "missing": log.missing(),
         "speed_kmh": log.speed * 3.6,
+        "speed": dict(zip(("mean_kmh", "min_kmh", "max_kmh"), [3.6 * v for v in log.speed_range or (log.speed,) * 3],
+                          strict=True)),
         "wheelbase_delay_s": model.delay,
         "sensors": list(model.sensors),
         "noise_std": [float(np.sqrt(r)) for r in model.R],
