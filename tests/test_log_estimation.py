@@ -290,6 +290,8 @@ def test_log_reader_grid_missing_cells_lost_rows_units(tmp_path: Path) -> None:
         ("time_s,body_acc\n0,1\n0.02,2\n0.01,3\n", {}, "a time that increases"),
         ("time_s,x\n0,1\n0.01,2\n", {}, "log.columns.body_acc = 'body_acc': a column of"),
         ("time_s,body_acc,v\n0,1,30\n0.01,2,36\n", {"speed_column": "v", "speed_kmh": None}, "a speed constant"),
+        ("time_s,body_acc,v\n0,1,30\n0.01,2,30\n0.02,2,\n0.03,2,46\n", {"speed_column": "v", "speed_kmh": None},
+         "log.csv:v = 46.0: a speed that changes by at most 50 % from one value to the next (sample 3 at 0.03 s"),
     ],
 )  # fmt: skip
 def test_log_reader_bad_input_names_the_key(tmp_path: Path, text: str, kwargs: dict, needle: str) -> None:  # type: ignore[type-arg]

@@ -24,6 +24,9 @@ from ridelab.models.statespace import Array
 
 __all__ = ["Log", "read_log", "log_from_section"]
 
+#: Largest change of the speed column from one value to the next, relative to the first (or to 0.5 m/s): a jump no
+#: vehicle makes in a sample period (a unit or a logging fault).
+MAX_SPEED_STEP = 0.5
 #: Largest relative spread of the speed over a log (docs/how-to/recorded-data.md: constant within 2 %).
 SPEED_RTOL = 0.02
 
@@ -196,8 +199,17 @@ def read_log(
         F[:, j] = np.where(np.isfinite(g[idx]), g[idx], 0.0)
     speed_range: tuple[float, float, float] | None = None
     if speed_column is not None:
-        sp = column(speed_column, "log.speed")
-        sp = sp[np.isfinite(sp)]
+        sp = gridded(column(speed_column, "log.speed"))
+        fix = np.flatnonzero(np.isfinite(sp))  # (a GPS speed: fixes between empty cells)
+        if fix.size > 1:
+            prev, nxt = sp[fix[:-1]], sp[fix[1:]]
+            jump = np.flatnonzero(np.abs(nxt - prev) > MAX_SPEED_STEP * np.maximum(prev, 0.5 * 3.6))
+            if jump.size:
+                j = int(fix[jump[0] + 1])
+                raise ScenarioError(f"{path}:{speed_column}", float(sp[j]),
+                                    f"a speed that changes by at most {100 * MAX_SPEED_STEP:g} % from one value to the "
+                                    f"next (sample {j} at {t[j]:g} s after {float(prev[jump[0]]):g} km/h)")  # fmt: skip
+        sp = sp[fix]
         if sp.size == 0:
             raise ScenarioError("log.speed", speed_column, f"a speed column with values in {path}")
         lo, hi, mid = float(sp.min()), float(sp.max()), float(np.median(sp))
