@@ -102,7 +102,15 @@ def test_a_killed_run_resumes_to_the_same_tables(tmp_path: Path) -> None:
 
 
 def test_a_dask_cluster_gives_the_same_tables(tmp_path: Path) -> None:
+    import pickle
+
+    from ridelab.scenario.files import parse_scenario
+    from ridelab.studies import log_files
+
     distributed = pytest.importorskip("distributed")
+    for job in (road_files.road_job(), log_files.estimate_job(parse_scenario({}))):  # (what a cluster's processes get)
+        again = pickle.loads(pickle.dumps(job))
+        assert again.columns == job.columns and again.run.keywords.keys() == job.run.keywords.keys()  # type: ignore[attr-defined]
     paths = _profiles(tmp_path / "p")
     batch.run_files(paths, tmp_path / "local", road_files.road_job(figures=False))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None) as cluster:

@@ -138,16 +138,20 @@ def run_compiled(kernel: Any, args: list[Any]) -> Any:
 def _compile(kernel: Any, sig: Any) -> None:
     """Compile (or load from the cache) one signature, saying so once when it compiles."""
     if not _in_cache(kernel, sig):
-        announce()
+        announce(getattr(kernel, "py_func", kernel).__module__)
     kernel.compile(sig)
 
 
-def announce() -> None:
-    """Say once per process (and its forked workers) that the compiled kernels are being compiled."""
+def announce(module: str = "ridelab.simulation") -> None:
+    """Say once per process (and its forked workers) that the compiled kernels are being compiled (the simulation's,
+    or the kernel's module's: a road's recursions compile in a second or two)."""
     if not _ANNOUNCED:
         _ANNOUNCED.append(True)
-        sys.stderr.write("ridelab: compiling the simulation kernels (once: ~10 s; 30-40 s with limits, faults or MPC; "
-                         "then loaded from cache)\n")
+        if module.startswith(("ridelab.simulation", "ridelab.mpc", "ridelab.recorded")):
+            sys.stderr.write("ridelab: compiling the simulation kernels (once: ~10 s; 30-40 s with limits, faults or "
+                             "MPC; then loaded from cache)\n")  # fmt: skip
+        else:
+            sys.stderr.write("ridelab: compiling a kernel (once, a few seconds; then loaded from cache)\n")
 
 
 def _in_cache(kernel: Any, sig: Any, strict: bool = False) -> bool:
