@@ -76,6 +76,17 @@ def test_columns_by_name_and_number_and_units(tmp_path: Path) -> None:
         read_profile_text(p, ("2", "3"), ("furlong",))
 
 
+def test_a_windows_export_with_a_units_line(tmp_path: Path) -> None:
+    # Latin-1 names (an umlaut), then a line of units under them: the heights in mm
+    x, h = _road(200)
+    body = "\n".join(f"{a:.4f};{1000 * b:.6f}" for a, b in zip(x, h, strict=True))
+    p = tmp_path / "win.csv"
+    p.write_bytes(("Strecke;H\xf6he\nm;mm\n" + body + "\n").encode("latin-1"))
+    left, _ = read_profile_text(p)
+    assert np.allclose(left.height, h, atol=1e-9)
+    assert np.allclose(read_profile_text(p, ("Strecke", "H\xf6he"))[0].height, h, atol=1e-9)
+
+
 def test_a_header_names_unit_suffix(tmp_path: Path) -> None:
     x, h = _road(200)
     p = _write(tmp_path, "mm.csv", "distance_m,elevation_mm\n" + "\n".join(
@@ -113,7 +124,7 @@ def test_grade_and_altitude_change_neither_the_iri_nor_the_psd_fit() -> None:
 @pytest.mark.parametrize(
     ("content", "needle"),
     [(b"", "the file is empty"), (b"   \n\n", "the file is empty"), (b"\x89PNG\r\n\x1a\n\x00\x00", "a binary file"),
-     (b"distance,height\nabout,this road\n", "no line of numbers"), (b"0 0\n1 0\n\xff\xfe 1\n", "not UTF-8 text")],
+     (b"distance,height\nabout,this road\n", "no line of numbers"), (b"0 0\n1 0\n\xff\xfe 1\n", "2 numbers, as on line 1")],
 )  # fmt: skip
 def test_unreadable_files_are_one_line_errors_on_the_command_line(tmp_path: Path, content: bytes, needle: str) -> None:
     f = tmp_path / "p.csv"

@@ -4,8 +4,9 @@ ridelab's own CSV (`distance_m,height_m[,height_right_m]`, an estimate's `road_p
 without a header or with a header of other names: whitespace-, comma-, semicolon- or tab-separated (a semicolon file
 may write decimal commas), `#` starting a comment. The first column is the distance, then one or two elevation
 columns, unless `columns` picks them (by name or by 1-based number). Units are metres unless `units` says otherwise
-(`m`, `mm`, `ft`, `in`; one for every column, or the distance's and the elevations' as two) or a header name ends in
-one (`height_mm`, `Elevation (in)`, `z [mm]`). Elevations may carry a grade and an altitude: units are judged by the
+(`m`, `mm`, `ft`, `in`; one for every column, or the distance's and the elevations' as two), or a header name ends in
+one (`height_mm`, `Elevation (in)`, `z [mm]`), or a line of units follows the names (`m;mm;mm`). A file that is not
+UTF-8 is read as Latin-1 (a Windows export's header). Elevations may carry a grade and an altitude: units are judged by the
 slope (`MAX_MEDIAN_SLOPE`), not by the height. Spacing may be uneven (ridelab.roads.roughness analyses it exactly).
 
 ProVAL's and LTPP's ERD text files too (UMTRI's Engineering Research Division format: "The ERD File
@@ -61,8 +62,8 @@ def _text_of(path: str | os.PathLike[str]) -> str:
         raise ScenarioError("road.profile", name, f"a text table (byte {nul} is a NUL: a binary file)")
     try:
         text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        raise ScenarioError("road.profile", name, f"a text table (byte {exc.start} is not UTF-8 text)") from None
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")  # (a profiler's export in a Windows code page: its header's umlauts)
     if not text.strip():
         raise ScenarioError("road.profile", name, "a text table with samples (the file is empty)")
     return text
@@ -182,6 +183,7 @@ def read_profile_text(
     sep: str | None = None
     decimal_comma = False
     first = -1
+    unit_row: list[str] | None = None
     for i, raw in enumerate(lines):
         line = raw.split("#", 1)[0].strip()
         if not line:
@@ -192,7 +194,10 @@ def read_profile_text(
         if _numbers(f, comma) is not None:
             sep, decimal_comma, first = s, comma, i
             break
-        names, header_line = f, i + 1  # (the last non-numeric line before the numbers names the columns)
+        if names is not None and all(x.strip("[]()").lower() in UNITS_M for x in f):
+            unit_row = [x.strip("[]()").lower() for x in f]  # (a units line under the names)
+            continue
+        names, header_line, unit_row = f, i + 1, None  # (the last non-numeric line before the numbers names the columns)
     if first < 0:
         raise ScenarioError("road.profile", name, "a text table of numbers (no line of numbers found)")
     n_fields = len(_fields(lines[first].split("#", 1)[0].strip(), sep))
@@ -201,6 +206,8 @@ def read_profile_text(
             raise ScenarioError(f"{name}:{first + 1}", lines[first].strip(), f"{len(names)} numbers: {','.join(names)}")
         names = None  # (a title, not the columns' names)
     picked = _columns(names, n_fields, columns, name, header_line)
+    if unit_row is not None and names is not None and len(unit_row) == len(names):
+        names = [f"{a} [{u}]" for a, u in zip(names, unit_row, strict=True)]  # (read as the names' suffixes)
     scale = _scales(names, picked, units)
     data, rows = _parse(lines, first, sep, decimal_comma, n_fields, name)
     data = data[:, picked] * np.asarray(scale)
