@@ -78,6 +78,20 @@ def test_the_summary_has_every_file_a_bad_one_with_its_error(tmp_path: Path) -> 
     assert len(mine) == 4 and all(float(s["mri_m_per_km"]) > 0 for s in mine)  # (400 m in segments of 100 m)
 
 
+def _breaks(file: Path, folder: Path) -> tuple[dict, list]:  # type: ignore[type-arg]
+    if "1" in file.name:
+        raise ZeroDivisionError("a bug\non two lines")
+    return {"length_m": 1.0}, []
+
+
+def test_a_file_that_breaks_the_analysis_does_not_stop_the_others(tmp_path: Path) -> None:
+    paths = _profiles(tmp_path / "p")
+    job = batch.FileJob(run=_breaks, columns=(("length_m", "float64"),), segment_columns=())
+    rows = batch.run_files(paths, tmp_path / "o", job)
+    assert rows[1]["error"] == f"internal error on {paths[1]}: ZeroDivisionError: a bug on two lines"
+    assert [r["length_m"] for r in rows] == [1.0, None, 1.0, 1.0]
+
+
 def test_two_workers_and_one_process_give_the_same_tables(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     paths = _profiles(tmp_path / "p")
     monkeypatch.setenv("RIDELAB_WORKERS", "1")

@@ -4,9 +4,10 @@
 Each file's job writes its outputs into `DIR/<file name>/` and returns its summary row and its segment rows; its
 outcome is kept in `DIR/.files/<file name>.json` (written atomically after its outputs), so that a run killed part
 way resumes with the files not yet done. A file whose job raises a `ScenarioError` gets a row with that one-line
-error and the others carry on. Local worker processes by default (`ridelab.parallel.in_pool`: each takes the next
-file), a Dask scheduler if one is given (as `ridelab sweep` does). The tables are written at the end, in the order the
-files were given: `summary.csv` and `summary.parquet`, and `segments.csv`.
+error (any other exception: "internal error" with its type and message) and the others carry on. Local worker
+processes by default (`ridelab.parallel.in_pool`: each takes the next file), a Dask scheduler if one is given (as
+`ridelab sweep` does). The tables are written at the end, in the order the files were given: `summary.csv` and
+`summary.parquet`, and `segments.csv`.
 """
 
 from __future__ import annotations
@@ -149,6 +150,9 @@ def _outcome(job: FileJob, file: Path, folder: Path, store: Path) -> dict[str, A
         outcome = {"file": str(file), "row": row, "segments": segments, "error": None}
     except ScenarioError as exc:
         outcome = {"file": str(file), "row": {}, "segments": [], "error": f"{exc.key} = {exc.value!r}: {exc.allowed}"}
+    except Exception as exc:  # (a file that breaks the analysis must not stop the others: its row says what broke)
+        text = " ".join(f"{type(exc).__name__}: {exc}".split())
+        outcome = {"file": str(file), "row": {}, "segments": [], "error": f"internal error on {file}: {text}"}
     tmp = store.with_name(f".{store.name}.tmp")
     tmp.write_text(json.dumps(outcome, default=_strict, allow_nan=False), encoding="utf-8")
     os.replace(tmp, store)  # atomic: a killed run keeps whole outcomes only
