@@ -185,6 +185,7 @@ KERNELS = {
     "road_pieces": ("ridelab.roads.kernels", "road_pieces"),
     "road_assemble": ("ridelab.roads.kernels", "road_assemble"),
     "ar1": ("ridelab.roads.kernels", "ar1"),
+    "piece_steps": ("ridelab.roads.kernels", "piece_steps"),
 }
 
 

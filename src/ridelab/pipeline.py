@@ -108,6 +108,8 @@ def kernels_for(d: Design) -> list[str]:
     """
     sc = d.scenario
     road = ["ar1"] if d.road_input == "held" else ["road_pieces", "road_assemble"]  # (the held ISO road's samples)
+    if sc.road.varying_speed:
+        road = ["piece_steps"]  # (the road in distance at the speed profile, ridelab.roads.varying)
     names = [*(road if sc.road.random else []), "linear_steps", "gain_schedule"]
     if not _calls_the_general_loop(d):
         return names
@@ -125,7 +127,7 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
     """
     from ridelab.compiled import warm_up
     from ridelab.control.kalman import gain_schedule
-    from ridelab.simulation.draws import wheel_roads
+    from ridelab.simulation.draws import wheel_road, wheel_roads
     from ridelab.simulation.loop import simulate, simulate_plant
 
     todo = list(dict.fromkeys(kernels_for(d) if names is None else names))
@@ -147,12 +149,13 @@ def kernel_warmups(d: Design, names: Sequence[str] | None = None) -> list[Callab
         **{name: on_plant(callers) for name, callers in _kernel_callers(d).items()},
     }
     calls["road_assemble"] = calls["ar1"] = calls["road_pieces"]
+    calls["piece_steps"] = lambda: wheel_road(d, np.random.default_rng(0), n)
     if filters:
         kf = filters[0]
         calls["gain_schedule"] = lambda: gain_schedule(kf, kf.P_pred, 2, rtol=None)
-    road_names = ("road_pieces", "road_assemble", "ar1")
+    road_names = ("road_pieces", "road_assemble", "ar1", "piece_steps")
     road = [k for k in todo if k in road_names]
-    parts = [(road, calls["road_pieces"])] if road else []
+    parts = [(road, calls[road[0]])] if road else []
     parts += [([k], calls[k]) for k in todo if k not in road_names and k in calls]
     parts.sort(key=lambda part: -sum(_COLD_COMPILE_S.get(k, 1.0) for k in part[0]))  # (longest first: stable)
     return [functools.partial(warm_up, ks, call) for ks, call in parts]
