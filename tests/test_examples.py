@@ -30,6 +30,7 @@ def test_example_runs(script: str, tmp_path: Path, monkeypatch: pytest.MonkeyPat
         "tune_weights.py": "scenario's weights",
         "measured_road.py": "not applicable",
         "recorded_log.py": "drive.toml",
+        "road_survey.py": "f_two_paths.csv        class E, Gd(n0) 0.003748 m^3, IRI 33.141 m/km, MRI",
     }[script]
     assert expected in out, out
     if script == "deployable_lqg.py" and "largest difference" in out:  # (with a C compiler) it does what it says

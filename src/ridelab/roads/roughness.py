@@ -370,7 +370,9 @@ def rectified_slope(distance: Array, height: Array) -> Array:
     `b = k dx`, `k = max(1, round(0.25 / dx))` (`dx` the median spacing; `z` the straight lines between the
     samples, so that on an even grid it is ASTM E1926's `(y[j+k] - y[j]) / (k dx)`), held over the interval
     `[x_j, x_j+1]`; the start from the slope to the sample nearest 11 m; the exact transition over each interval's
-    own length. The golden car runs in its modes (`A = V diag(mu) V^-1`; per interval of `dt = dx_j / V`:
+    own length. A profile even to within `SPACING_RTOL` (a distance column's rounding) runs on its median spacing,
+    as ASTM E1926 and the published implementations do with their constant sample interval. The golden car runs in
+    its modes (`A = V diag(mu) V^-1`; per interval of `dt = dx_j / V`:
     `w <- e^(mu dt) w + (e^(mu dt) - 1) / mu (V^-1 B) y'`), exact as the real recursion is, in compiled code.
 
     Parameters
@@ -390,6 +392,8 @@ def rectified_slope(distance: Array, height: Array) -> Array:
 
     x, y = np.asarray(distance, dtype=float), np.asarray(height, dtype=float)
     dx = float(np.median(np.diff(x)))
+    if np.max(np.abs(np.diff(x) - dx)) <= SPACING_RTOL * dx:  # (even to its rounding: ASTM's constant interval)
+        x = x[0] + dx * np.arange(x.size)
     base = max(1, round(IRI_BASE_M / dx)) * dx
     m = int(np.searchsorted(x, x[-1] - base * (1.0 - 1e-9), side="right"))  # (intervals whose base fits)
     slope = (np.interp(x[:m] + base, x, y) - y[:m]) / base
@@ -434,13 +438,13 @@ def iri(profile: RoadProfile, segment_m: float = 100.0, name: str = "profile") -
     """
     if not segment_m > 0.0:
         raise ScenarioError("--segment", segment_m, "a segment length > 0 (m)")
-    dx, _ = even_spacing(profile)
+    dx, even = even_spacing(profile)
     length = float(profile.distance[-1] - profile.distance[0])
     if length < IRI_INIT_M + IRI_BASE_M:
         raise ScenarioError(name, f"{length:g} m", f"a profile of at least {IRI_INIT_M + IRI_BASE_M:g} m for the IRI")
     rs = 1000.0 * rectified_slope(profile.distance, profile.height)
     ends = profile.distance[1 : 1 + rs.size]  # (the car at the end of each interval)
-    weight = np.diff(profile.distance[: 1 + rs.size])
+    weight = np.full(rs.size, dx) if even else np.diff(profile.distance[: 1 + rs.size])  # (even: ASTM's mean)
     idx = ((ends - profile.distance[0] - 1e-9 * dx) // segment_m).astype(int)
     segments = []
     for j in range(int(idx.max()) + 1):
