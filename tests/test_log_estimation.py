@@ -19,7 +19,7 @@ from output_schemas import conforms
 from ridelab.cli import app
 from ridelab.errors import ScenarioError
 from ridelab.recorded.estimation import consistency, estimate, fit_road_level
-from ridelab.recorded.logs import read_log
+from ridelab.recorded.logs import Log, read_log
 from ridelab.recorded.model import log_model
 from ridelab.recorded.synthetic import sensor_values
 from ridelab.scenario.files import parse_scenario
@@ -282,6 +282,25 @@ def test_log_reader_grid_missing_cells_lost_rows_units(tmp_path: Path) -> None:
     assert g.speed_range[0] * 3.6 == pytest.approx(36.05)
 
 
+def test_a_varying_speed_is_read_and_the_half_car_refuses_it_in_one_line() -> None:
+    from ridelab.recorded.varying_speed import step_models
+
+    log = read_log_text("time_s,body_acc,v\n0,1,30\n0.01,2,36\n0.02,2,40\n")
+    assert log.varying_speed and log.speed_series is not None and log.speed_series[2] == pytest.approx(40 / 3.6)
+    sc = parse_scenario({})
+    with pytest.raises(ScenarioError) as exc:
+        step_models(sc.car(), sc.road.spec(), log, ("body_acc",), [0.05], None)
+    assert exc.value.key == "log.speed" and "a speed constant within 2 % for a vehicle with a rear axle" in str(exc.value)
+
+
+def read_log_text(text: str) -> Log:
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        f = _csv(Path(tmp) / "log.csv", text)
+        return read_log(str(f), ("body_acc",), ("force_front",), speed_column="v")
+
+
 @pytest.mark.parametrize(
     ("text", "kwargs", "needle"),
     [
@@ -289,7 +308,6 @@ def test_log_reader_grid_missing_cells_lost_rows_units(tmp_path: Path) -> None:
         ("time,body_acc\n0,1\n0.01,2\n", {}, "log.time = 'time_s': the time column"),
         ("time_s,body_acc\n0,1\n0.02,2\n0.01,3\n", {}, "a time that increases"),
         ("time_s,x\n0,1\n0.01,2\n", {}, "log.columns.body_acc = 'body_acc': a column of"),
-        ("time_s,body_acc,v\n0,1,30\n0.01,2,36\n", {"speed_column": "v", "speed_kmh": None}, "a speed constant"),
         ("time_s,body_acc,v\n0,1,30\n0.01,2,30\n0.02,2,\n0.03,2,46\n", {"speed_column": "v", "speed_kmh": None},
          "log.csv:v = 46.0: a speed that changes by at most 50 % from one value to the next (sample 3 at 0.03 s"),
     ],

@@ -160,3 +160,93 @@ def test_bad_speed_profiles_are_one_line_errors(road: dict, extra: dict, key: st
     with pytest.raises(ScenarioError) as exc:
         parse_scenario({"road": road, **extra})
     assert exc.value.key == key and allowed in str(exc.value)
+
+
+# --- the estimator at a varying speed (a vehicle without a rear axle) ----------------------------------------------
+
+
+def test_the_time_varying_filter_at_a_constant_speed_is_the_estimator() -> None:
+    # the per-step models all one: the dense time-varying Kalman filter and RTS smoother equal ridelab's estimator
+    # (its compiled Bryson-Frazier smoother on the ring buffer) to 1e-9
+    from log_reference import as_log, model_log
+    from ridelab.recorded.estimation import estimate
+    from ridelab.recorded.model import log_model
+    from ridelab.recorded.varying_speed import _dense, varying_estimate
+
+    sc = parse_scenario({"vehicle": {"model": "quarter"}})
+    sensors = tuple(sc.kalman.sensors)
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.01, sensors, sc.kalman.resolved_noise_std())
+    Y, U = model_log(m, 400, np.random.default_rng(4), forces=True)
+    log = as_log(Y, U, sensors, 0.01, 30 / 3.6)
+    ref = estimate(m, log)
+    got = varying_estimate(m, [_dense(m)], np.zeros(log.n - 1, dtype=int), log)
+    assert got.log_likelihood == pytest.approx(ref.log_likelihood, rel=1e-9)
+    for a, b in ((got.filtered, ref.filtered), (got.smoothed, ref.smoothed), (got.smoothed_std, ref.smoothed_std)):
+        assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max()
+
+
+@pytest.fixture(scope="module")
+def quarter_drive() -> dict:  # type: ignore[type-arg]
+    """A quarter car of the paper's vehicle driving 20 -> 60 -> 20 km/h, braking to a 3 s stop and driving off
+    again, over 150 s of ridelab's truth at 100 Hz, its sensors with their noise; estimated with the road level
+    fitted. Below 0.5 m/s the estimator freezes the road, as the specification says, so the truth's stop is what that
+    rule assumes: from 0.5 m/s (1.8 km/h) to standing within a sample, and off again. (Measured: where the truth
+    crawls below 0.5 m/s for 0.2-1.4 s, the frozen road takes the smoothed states' error to 1.8-2.0x their std over
+    the whole log; with the road moving at the logged speed down to 0, 0.8-1.1x.)"""
+    from ridelab.pipeline import run
+    from ridelab.recorded.logs import Log
+    from ridelab.recorded.synthetic import SETTLE_S, sensor_values
+    from ridelab.recorded.varying_speed import _at_level, fit_varying_level, step_models, step_speeds, varying_estimate
+    from ridelab.roads.varying import speed_profile_of
+
+    h, every, T = 0.01, 2, 150.0
+    profile = [[0.0, 20.0], [40.0, 60.0], [80.0, 20.0], [93.0, 20.0], [94.8, 1.8], [94.81, 0.0], [97.81, 0.0],
+               [97.82, 1.8], [99.6, 20.0], [160.0, 20.0]]  # fmt: skip
+    sim = {"dt": h / every, "duration": T + SETTLE_S, "discard": 0.0, "controllers": ["passive"]}
+    sc = parse_scenario({"vehicle": {"model": "quarter"}, "road": {"seed": 7, "speed_profile": profile},
+                         "validation": {"enabled": False}, "simulation": sim})  # fmt: skip
+    res = run(sc)
+    d, tr = res.design, res.trajectories["passive"]
+    k0 = round(SETTLE_S / h) * every
+    sensors = tuple(d.kalman.sensors)
+    rng = np.random.default_rng(8)
+    Y = sensor_values(d.vehicle.system, tr, sensors)[k0::every]
+    Y = Y + np.asarray(d.kalman.noise_std) * rng.standard_normal(Y.shape)
+    n = Y.shape[0]
+    v = speed_profile_of(profile).speed(SETTLE_S + h * np.arange(n))
+    log = Log(file="quarter", t=h * np.arange(n), period=h, sensors={s: Y[:, j] for j, s in enumerate(sensors)},
+              forces=np.zeros((n, len(d.vehicle.system.forces))), speed=float(np.median(v)), lost_rows=0,
+              speed_range=(float(v.mean()), float(v.min()), float(v.max())), speed_series=v)  # fmt: skip
+    m, mats, index = step_models(d.vehicle, d.road, log, sensors, list(d.kalman.noise_std), None)
+    level = fit_varying_level(m, mats, index, log)
+    m, mats = _at_level(m, mats, level.gq_n0)
+    truth = np.column_stack([tr.x, tr.r])[k0::every]
+    return {"log": log, "model": m, "est": varying_estimate(m, mats, index, log), "truth": truth, "level": level,
+            "ds": step_speeds(log) * h, "road": tr.r[k0::every, 0], "gq_n0": d.road.gq_n0}  # fmt: skip
+
+
+def test_states_at_a_varying_speed_with_a_stop_are_within_their_reported_std(quarter_drive: dict) -> None:  # type: ignore[type-arg]
+    # the issue's bound: RMS error / RMS reported std in [0.7, 1.4] for every design state, smoothed and filtered,
+    # from the second second on
+    est, truth, m = quarter_drive["est"], quarter_drive["truth"], quarter_drive["model"]
+    k1 = round(1.0 / quarter_drive["log"].period)
+    assert quarter_drive["log"].varying_speed and quarter_drive["ds"].min() == 0.0  # (it stood)
+    for j, name in enumerate(est.names[: m.n_design]):
+        for mean, std in ((est.smoothed, est.smoothed_std), (est.filtered, est.filtered_std)):
+            e = mean[:, j] - truth[:, j]
+            ratio = np.sqrt(np.mean(e[k1:] ** 2)) / np.sqrt(np.mean(std[k1:, j] ** 2))
+            assert 0.7 <= ratio <= 1.4, (name, ratio)
+    lv = quarter_drive["level"]
+    assert lv.ci95[0] <= quarter_drive["gq_n0"] <= lv.ci95[1]
+
+
+def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(quarter_drive: dict) -> None:  # type: ignore[type-arg]
+    from ridelab.roads.profiles import RoadProfile
+    from ridelab.roads.roughness import iri
+
+    ds = quarter_drive["ds"]
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    moving = np.concatenate([[True], ds > 0])  # (standing: no samples)
+    true = iri(RoadProfile(distance=s[moving], height=quarter_drive["road"][moving])).iri_m_per_km
+    got = iri(RoadProfile(distance=s[moving], height=quarter_drive["est"].road[moving, 0])).iri_m_per_km
+    assert got == pytest.approx(true, rel=0.02), (got, true)

@@ -342,12 +342,12 @@ def profile_table(result: Any) -> tuple[list[str], np.ndarray]:
     """`road_profile.csv`: `distance_m`, `height_m`, `height_std_m` (the first track), and for a second track
     `height_right_m`, `height_right_std_m`.
     """
-    est, model = result.estimate, result.model
+    est, model, rows = result.estimate, result.model, result.profile_rows
     distance = next(iter(result.profiles.values())).distance
-    header, cols = ["distance_m", "height_m", "height_std_m"], [distance, est.road[:, 0], est.road_std[:, 0]]
+    header, cols = ["distance_m", "height_m", "height_std_m"], [distance, est.road[rows, 0], est.road_std[rows, 0]]
     if len(model.tracks) > 1:
         header += ["height_right_m", "height_right_std_m"]
-        cols += [est.road[:, 1], est.road_std[:, 1]]
+        cols += [est.road[rows, 1], est.road_std[rows, 1]]
     return header, np.column_stack(cols)
 
 
@@ -396,7 +396,8 @@ def write_estimate(result: Any, out_dir: Path, figures: bool = True) -> list[Pat
     def draw_rest(tmp: Path) -> None:
         plots.fig_log_innovations(log.t, model.sensors, est.innovations, est.innovation_std, tmp / FIG_LOG_INNOVATIONS)
         d = next(iter(result.profiles.values())).distance
-        plots.fig_log_road(d, {t: (est.road[:, i], est.road_std[:, i]) for i, t in enumerate(model.tracks)},
+        rows = result.profile_rows
+        plots.fig_log_road(d, {t: (est.road[rows, i], est.road_std[rows, i]) for i, t in enumerate(model.tracks)},
                            tmp / FIG_LOG_ROAD)  # fmt: skip
         if result.analysis is not None:
             plots.fig_road_psd({k: a.iso8608 for k, a in result.analysis.items()}, tmp / FIG_ROAD_PSD,

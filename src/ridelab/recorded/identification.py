@@ -352,6 +352,11 @@ def identify_scenario(sc: Scenario, keys: Sequence[str], progress: Progress | No
     car = sc.car()
     logs = [log_from_section(sc.log, tuple(sc.kalman.sensors), car.system.forces, sc.road.speed_kmh, str(f))
             for f in files]  # fmt: skip
+    for lg in logs:
+        if lg.varying_speed and lg.speed_range is not None:
+            _, lo, hi = lg.speed_range
+            raise ScenarioError("log.speed", f"{3.6 * lo:g}-{3.6 * hi:g} km/h in {lg.file}", "a speed constant within "
+                                "2 % for identify (its likelihood is the constant-speed model's)")  # fmt: skip
     return identify(sc, keys, logs, progress)
 
 

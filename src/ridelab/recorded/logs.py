@@ -24,9 +24,11 @@ from ridelab.models.statespace import Array
 
 __all__ = ["Log", "read_log", "log_from_section"]
 
-#: Largest change of the speed column from one value to the next, relative to the first (or to 0.5 m/s): a jump no
-#: vehicle makes in a sample period (a unit or a logging fault).
+#: Largest change of the speed column from one value to the next, relative to the first (or to
+#: `SPEED_STEP_FLOOR_KMH`, so that a wheel-speed sensor's drop to 0 at a stop is not one): a jump no vehicle makes in a
+#: sample period (a unit or a logging fault).
 MAX_SPEED_STEP = 0.5
+SPEED_STEP_FLOOR_KMH = 7.2
 #: Largest relative spread of the speed over a log (docs/how-to/recorded-data.md: constant within 2 %).
 SPEED_RTOL = 0.02
 
@@ -53,6 +55,8 @@ class Log:
         Grid points without a row.
     speed_range : tuple of (float, float, float) or None
         The speed column's mean, least and greatest values [m/s] (None: the speed was given, not logged).
+    speed_series : array, shape (n,), or None
+        The speed at every sample [m/s] (a speed column, straight between its values; None: given, not logged).
     """
 
     file: str
@@ -63,6 +67,15 @@ class Log:
     speed: float
     lost_rows: int
     speed_range: tuple[float, float, float] | None = None
+    speed_series: Array | None = None
+
+    @property
+    def varying_speed(self) -> bool:
+        """Whether the logged speed varies by more than `SPEED_RTOL` (what only a varying-speed model reads)."""
+        if self.speed_range is None:
+            return False
+        _, lo, hi = self.speed_range
+        return bool((hi - lo) > 2 * SPEED_RTOL * self.speed)
 
     @property
     def n(self) -> int:
@@ -198,32 +211,33 @@ def read_log(
         idx = np.maximum.accumulate(np.where(np.isfinite(g), np.arange(n), 0))
         F[:, j] = np.where(np.isfinite(g[idx]), g[idx], 0.0)
     speed_range: tuple[float, float, float] | None = None
+    series = np.zeros(0)
     if speed_column is not None:
         sp = gridded(column(speed_column, "log.speed"))
         fix = np.flatnonzero(np.isfinite(sp))  # (a GPS speed: fixes between empty cells)
         if fix.size > 1:
             prev, nxt = sp[fix[:-1]], sp[fix[1:]]
-            jump = np.flatnonzero(np.abs(nxt - prev) > MAX_SPEED_STEP * np.maximum(prev, 0.5 * 3.6))
+            jump = np.flatnonzero(np.abs(nxt - prev) > MAX_SPEED_STEP * np.maximum(prev, SPEED_STEP_FLOOR_KMH))
             if jump.size:
                 j = int(fix[jump[0] + 1])
                 raise ScenarioError(f"{path}:{speed_column}", float(sp[j]),
                                     f"a speed that changes by at most {100 * MAX_SPEED_STEP:g} % from one value to the "
                                     f"next (sample {j} at {t[j]:g} s after {float(prev[jump[0]]):g} km/h)")  # fmt: skip
-        sp = sp[fix]
-        if sp.size == 0:
+        if fix.size == 0:
             raise ScenarioError("log.speed", speed_column, f"a speed column with values in {path}")
+        series = np.interp(np.arange(n), fix, sp[fix]) / 3.6  # (between a GPS speed's fixes: straight lines)
+        sp = sp[fix]
         lo, hi, mid = float(sp.min()), float(sp.max()), float(np.median(sp))
-        if mid <= 0 or (hi - lo) > 2 * SPEED_RTOL * mid:
-            raise ScenarioError("log.speed", speed_column, f"a speed constant within {100 * SPEED_RTOL:g} % (the log's "
-                                f"runs from {lo:g} to {hi:g} km/h; a varying speed is not supported yet)")  # fmt: skip
-        speed = mid / 3.6
+        if hi <= 0:
+            raise ScenarioError("log.speed", speed_column, f"a vehicle that moves in {path} (the speed is 0 throughout)")
+        speed = (mid if mid > 0 else float(sp.mean())) / 3.6  # (the median; a log standing half the time: the mean)
         speed_range = (float(sp.mean()) / 3.6, lo / 3.6, hi / 3.6)
     elif speed_kmh is not None:
         speed = speed_kmh / 3.6
     else:
         raise ScenarioError("log.speed_kmh", None, "the log's speed: [log] speed_kmh or speed (a column)")
     return Log(file=path, t=t, period=h, sensors=sens, forces=F, speed=float(speed), lost_rows=n - int(k.size),
-               speed_range=speed_range)  # fmt: skip
+               speed_range=speed_range, speed_series=series if speed_column is not None else None)  # fmt: skip
 
 
 def log_from_section(section: Any, sensors: Sequence[str], forces: Sequence[str], road_speed_kmh: float,

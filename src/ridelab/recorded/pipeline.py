@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from ridelab.errors import ScenarioError
+from ridelab.models.statespace import Array
 from ridelab.recorded.estimation import Estimate, RoadLevel, consistency, estimate, fit_road_level
 from ridelab.recorded.logs import Log, log_from_section
 from ridelab.recorded.model import LogModel, log_model
@@ -44,6 +45,8 @@ class LogResult:
         Each profile's analysis (docs/how-to/recorded-data.md); None: too short (`analysis_note`).
     document : dict
         `estimate.json`.
+    profile_rows : array of int, shape (n_profile,)
+        The samples the profiles have (a vehicle standing still adds none).
     """
 
     scenario: Scenario
@@ -55,6 +58,7 @@ class LogResult:
     profiles: dict[str, RoadProfile]
     analysis: dict[str, Any] | None
     document: dict[str, Any]
+    profile_rows: Array
 
 
 def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
@@ -83,15 +87,28 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
     sensors = tuple(sc.kalman.sensors)
     log = log_from_section(sc.log, sensors, car.system.forces, sc.road.speed_kmh, file)
     spec = sc.road.spec()
-    model = log_model(car, spec, log.speed, log.period, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
-                      coherence=sc.road.coherence)
-    level = fit_road_level(model, log) if sc.road.auto else None
-    if level is not None:
-        model = model.at_level(level.gq_n0)
-    est = estimate(model, log)
+    if log.varying_speed:  # (ridelab.recorded.varying_speed: a model per step at the step's speed)
+        from ridelab.recorded.varying_speed import _at_level, fit_varying_level, step_models, step_speeds, varying_estimate
+
+        model, mats, index = step_models(car, spec, log, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std)
+        level = fit_varying_level(model, mats, index, log) if sc.road.auto else None
+        if level is not None:
+            model, mats = _at_level(model, mats, level.gq_n0)
+        est = varying_estimate(model, mats, index, log)
+        ds = step_speeds(log) * log.period
+        distance = np.concatenate([[0.0], np.cumsum(ds)])
+        moving = np.concatenate([[True], ds > 0])  # (standing: no profile samples)
+    else:
+        model = log_model(car, spec, log.speed, log.period, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
+                          coherence=sc.road.coherence)
+        level = fit_road_level(model, log) if sc.road.auto else None
+        if level is not None:
+            model = model.at_level(level.gq_n0)
+        est = estimate(model, log)
+        distance = log.speed * (log.t - log.t[0])
+        moving = np.ones(log.n, dtype=bool)
     check = consistency(est, sensors)
-    distance = log.speed * (log.t - log.t[0])
-    profiles = {t: RoadProfile(distance=distance, height=est.road[:, i]) for i, t in enumerate(model.tracks)}
+    profiles = {t: RoadProfile(distance=distance[moving], height=est.road[moving, i]) for i, t in enumerate(model.tracks)}
     analysis: dict[str, Any] | None
     note = ""
     try:
@@ -100,7 +117,7 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
         analysis, note = None, str(exc)
     doc = document(sc, log, model, est, level, check, analysis, note)
     return LogResult(scenario=sc, log=log, model=model, estimate=est, level=level, check=check, profiles=profiles,
-                     analysis=analysis, document=doc)  # fmt: skip
+                     analysis=analysis, document=doc, profile_rows=np.flatnonzero(moving))  # fmt: skip
 
 
 def document(

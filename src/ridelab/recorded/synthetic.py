@@ -70,12 +70,8 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
     scenario : Scenario
         The scenario that drew it (its road seed set).
     """
-    from ridelab.errors import ScenarioError
     from ridelab.pipeline import run
 
-    if sc.road.varying_speed:
-        raise ScenarioError("road.speed_profile", sc.road.speed_profile, "a constant speed for a log (the estimator "
-                            "reads a log at one speed; a varying speed's log is not written yet)")  # fmt: skip
     data = sc.model_dump(exclude_none=True)
     data["road"] = {**data["road"], "seed": int(seed)}
     every = int(np.ceil(1.0 / (rate_hz * MAX_STEP_S) - 1e-9))
@@ -95,7 +91,13 @@ def simulated_log(sc: Scenario, rate_hz: float, duration_s: float, seed: int,
     if offsets is not None:
         y = y + np.asarray(offsets, dtype=float)
     n = y.shape[0]
+    speed, speed_range, series = d.speed, None, None
+    if drawn.road.varying_speed:  # (the speed column a logger writes: the truth's speed at each sample)
+        from ridelab.roads.varying import speed_profile_of
+
+        series = speed_profile_of(drawn.road.speed_profile or []).speed(SETTLE_S + np.arange(n) / rate_hz)
+        speed, speed_range = float(np.median(series)), (float(series.mean()), float(series.min()), float(series.max()))
     log = Log(file=f"simulated(seed={seed})", t=np.arange(n) / rate_hz, period=1.0 / rate_hz,
               sensors={s: y[:, j] for j, s in enumerate(sensors)}, forces=np.zeros((n, len(sys_.forces))),
-              speed=d.speed, lost_rows=0)  # fmt: skip
+              speed=speed, lost_rows=0, speed_range=speed_range, speed_series=series)  # fmt: skip
     return log, drawn
