@@ -3,6 +3,8 @@ independent quadrature of the plant's increments."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -250,3 +252,32 @@ def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(quarter_dri
     true = iri(RoadProfile(distance=s[moving], height=quarter_drive["road"][moving])).iri_m_per_km
     got = iri(RoadProfile(distance=s[moving], height=quarter_drive["est"].road[moving, 0])).iri_m_per_km
     assert got == pytest.approx(true, rel=0.02), (got, true)
+
+
+def test_estimate_command_on_a_varying_speed_log(tmp_path: Path) -> None:
+    # end to end: a quarter car's log with its speed column (20 -> 40 km/h, a stop), written as a logger would,
+    # through `ridelab estimate`: the speed range in estimate.json, the profile by distance without the standing samples
+    import json
+
+    from typer.testing import CliRunner
+
+    from ridelab.cli import app
+    from ridelab.recorded.synthetic import simulated_log
+
+    sc = parse_scenario({"vehicle": {"model": "quarter"}, "road": {"speed_profile": [
+        [0.0, 20.0], [8.0, 40.0], [12.0, 1.8], [12.01, 0.0], [14.0, 0.0], [14.01, 1.8], [18.0, 30.0]]}})  # fmt: skip
+    log, _ = simulated_log(sc, 50.0, 20.0, seed=3)
+    assert log.speed_series is not None
+    cols = list(log.sensors)
+    rows = ["t,v," + ",".join(cols)] + [f"{log.t[k]:.3f},{3.6 * log.speed_series[k]:.4f}," + ",".join(
+        f"{log.sensors[c][k]:.7g}" for c in cols) for k in range(log.n)]  # fmt: skip
+    (tmp_path / "drive.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "drive.toml").write_text('[vehicle]\nmodel = "quarter"\n[road]\ngq_n0 = "auto"\n[log]\nfile = "drive.csv"\n'
+                                         'time = "t"\nspeed = "v"\n')  # fmt: skip
+    res = CliRunner().invoke(app, ["estimate", str(tmp_path / "drive.toml"), "--out", str(tmp_path / "o"), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads((tmp_path / "o" / "estimate.json").read_text())
+    assert doc["speed"]["min_kmh"] == pytest.approx(0.0) and doc["speed"]["max_kmh"] == pytest.approx(40.0, rel=1e-3)
+    d = np.loadtxt(tmp_path / "o" / "road_profile.csv", delimiter=",", skiprows=1)[:, 0]
+    assert np.all(np.diff(d) > 0) and d.size < log.n  # (standing: no samples)
+    assert d[-1] == pytest.approx(float(np.trapezoid(log.speed_series, log.t)), rel=1e-3)
