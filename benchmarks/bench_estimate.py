@@ -6,7 +6,8 @@
    and with 1 % empty cells, 0.5 % lost rows and a 0.2 s dropout: samples per second of the whole estimate
    (road-level fit, filter, smoother, check), beside issue 28's targets (50 000 complete, 10 000 with gaps).
    ``--quick``: 20 s instead of 120 (the rate is per sample; the fit's passes are the same number).
-3. ``--long``: a 20-minute drive at 500 Hz (600 000 samples, with the same gaps): the whole estimate's time and its
+3. A quarter car at 20-60 km/h (a model per step) beside its constant-speed estimate: samples per second.
+4. ``--long``: a 20-minute drive at 500 Hz (600 000 samples, with the same gaps): the whole estimate's time and its
    peak memory (the estimating process's peak resident set, the log loaded from a file: issue 28's target 2 GB).
 
 Run: ``python benchmarks/bench_estimate.py [--quick] [--long]``
@@ -149,6 +150,39 @@ def long_child(path: str, seconds: float) -> None:
           f"samples/s); peak memory {peak:.2f} GB (target <= 2 GB: {'met' if peak <= 2 else 'NOT met'})")  # fmt: skip
 
 
+def varying(seconds: float) -> None:
+    """A quarter car's log at 500 Hz driving 20-60 km/h (ridelab's truth), estimated with a model per step (the
+    dense time-varying filter), beside the same vehicle's constant-speed estimate of as many samples; the half car's
+    varying-speed model (a delay line by distance) is not built yet, so issue 29's target (>= 2 000 samples/s on the
+    six-sensor half car) cannot be measured."""
+    from ridelab.recorded.estimation import consistency, estimate, fit_road_level
+    from ridelab.recorded.model import log_model
+    from ridelab.recorded.synthetic import simulated_log
+    from ridelab.recorded.varying_speed import _at_level, fit_varying_level, step_models, varying_estimate
+
+    times = []
+    for profile in ([[0.0, 20.0], [seconds / 2, 60.0], [seconds, 20.0]], None):
+        road = {"speed_kmh": 40.0, **({"speed_profile": profile} if profile else {})}
+        sc = parse_scenario({"vehicle": {"model": "quarter"}, "road": road})
+        log, _ = simulated_log(sc, 500.0, seconds, seed=5)
+        sensors, noise = tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std()
+        t0 = time.perf_counter()
+        if log.varying_speed:  # (what `ridelab estimate` runs: ridelab.recorded.pipeline.estimate_log)
+            m, mats, index = step_models(sc.car(), sc.road.spec(), log, sensors, noise, None)
+            m, mats = _at_level(m, mats, fit_varying_level(m, mats, index, log).gq_n0)
+            est = varying_estimate(m, mats, index, log)
+        else:
+            m = log_model(sc.car(), sc.road.spec(), log.speed, log.period, sensors, noise)
+            m = m.at_level(fit_road_level(m, log).gq_n0)
+            est = estimate(m, log)
+        consistency(est, sensors)
+        times.append((log.n, time.perf_counter() - t0))
+    (n_v, t_v), (n_c, t_c) = times
+    print(f"\nquarter car, {seconds:g} s at 500 Hz, the whole estimate (fit, filter, smoother, check): 20-60 km/h "
+          f"{n_v / t_v:.0f} samples/s against {n_c / t_c:.0f} at a constant 40 km/h; the six-sensor half car at a "
+          "varying speed: not built (issue 29's 2 000 samples/s not measured)")  # fmt: skip
+
+
 if __name__ == "__main__":
     from threadpoolctl import threadpool_limits
 
@@ -161,3 +195,4 @@ if __name__ == "__main__":
     else:
         example()
         rate(20.0 if "--quick" in sys.argv else 120.0)
+        varying(20.0 if "--quick" in sys.argv else 120.0)

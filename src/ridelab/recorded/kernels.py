@@ -485,3 +485,90 @@ def log_smooth_segment(
                 for i in range(n):
                     quad += VL[r, i] * V[t, r, i]
                 s_var[k, r] = prior - quad
+
+
+@njit(cache=True)
+def tv_forward(F: Array, G: Array, Q: Array, index: Array, P0: Array, H: Array, Du: Array, R: Array, Y: Array,
+               U: Array, keep: bool, nis: Array, dof: Array, innov: Array, istd: Array, XP: Array, PP: Array,
+               XF: Array, PF: Array) -> float:  # pragma: no cover - compiled
+    """The dense time-varying Joseph-form filter (`ridelab.recorded.varying_speed.varying_estimate`): step `k`'s
+    transition `F[index[k]]`, force input `G[index[k]]`, noise `Q[index[k]]`; the sensors present at each sample.
+
+    Parameters
+    ----------
+    F, Q : (n_models, n, n); G : (n_models, n, n_forces); index : (n_steps - 1,) int; P0 : (n, n); H : (m, n);
+    Du : (m, n_forces); R : (m,); Y : (n_steps, m) NaN where missing; U : (n_steps, n_forces); keep : bool
+    nis, dof, innov, istd : outputs (n_steps,), (n_steps,), (n_steps, m), (n_steps, m); XP, PP, XF, PF : the predicted
+    and filtered means (n_steps, n) and covariances (n_steps, n, n), written with `keep` (else unused)
+
+    Returns
+    -------
+    float
+        The log-likelihood.
+    """
+    n_steps, m = Y.shape
+    n = P0.shape[0]
+    nf = U.shape[1]
+    xp = np.zeros(n)
+    Pp = P0.copy()
+    ll = 0.0
+    u_prev = np.zeros(nf)
+    for k in range(n_steps):
+        idx = np.empty(m, dtype=np.int64)
+        c = 0
+        for i in range(m):
+            if not np.isnan(Y[k, i]):
+                idx[c] = i
+                c += 1
+        x = xp.copy()
+        P = Pp.copy()
+        for i in range(m):
+            innov[k, i] = np.nan
+            istd[k, i] = np.nan
+        if c > 0:
+            Hk = np.empty((c, n))
+            nu = np.empty(c)
+            for a in range(c):
+                Hk[a] = H[idx[a]]
+                v = Y[k, idx[a]]
+                for j in range(n):
+                    v -= H[idx[a], j] * xp[j]
+                for j in range(nf):
+                    v -= Du[idx[a], j] * u_prev[j]
+                nu[a] = v
+            PHt = Pp @ np.ascontiguousarray(Hk.T)
+            S = Hk @ PHt
+            for a in range(c):
+                S[a, a] += R[idx[a]]
+            Sinv = np.linalg.inv(S)
+            K = PHt @ Sinv
+            x = xp + K @ nu
+            IKH = np.eye(n) - K @ Hk
+            P = IKH @ Pp @ np.ascontiguousarray(IKH.T)
+            for a in range(c):
+                for i in range(n):
+                    for j in range(n):
+                        P[i, j] += K[i, a] * R[idx[a]] * K[j, a]
+            P = 0.5 * (P + np.ascontiguousarray(P.T))
+            w = Sinv @ nu
+            q = 0.0
+            for a in range(c):
+                q += nu[a] * w[a]
+                innov[k, idx[a]] = nu[a]
+                istd[k, idx[a]] = np.sqrt(S[a, a])
+            nis[k] = q
+            dof[k] = c
+            _sign, logdet = np.linalg.slogdet(2.0 * np.pi * S)
+            ll -= 0.5 * (logdet + q)
+        if keep:
+            XP[k] = xp
+            PP[k] = Pp
+            XF[k] = x
+            PF[k] = P
+        for j in range(nf):
+            u_prev[j] = U[k, j]
+        if k < n_steps - 1:
+            s = index[k]
+            xp = F[s] @ x + G[s] @ U[k]
+            Pp = F[s] @ P @ np.ascontiguousarray(F[s].T) + Q[s]
+    return ll

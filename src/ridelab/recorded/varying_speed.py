@@ -147,44 +147,23 @@ def varying_estimate(model: LogModel, mats: list[tuple[Array, Array, Array]], in
     Estimate
         As `ridelab.recorded.estimation.estimate`.
     """
-    Y = np.column_stack([log.sensors[s] for s in model.sensors])
-    U = log.forces
+    from ridelab.compiled import run_compiled
+    from ridelab.recorded.kernels import tv_forward
+
+    c = np.ascontiguousarray
+    Y = c(np.column_stack([log.sensors[s] for s in model.sensors]), dtype=float)
+    U = c(log.forces, dtype=float)
     n_steps, m = Y.shape
     n = model.n
     E, Edu = model.report, model.report_du
     nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
-    innov, istd = np.full((n_steps, m), np.nan), np.full((n_steps, m), np.nan)
-    xp, Pp = np.zeros(n), model.P0.copy()
-    XP, PP, XF, PF = [], [], [], []
-    ll = 0.0
-    u_prev = np.zeros(U.shape[1])
-    for k in range(n_steps):
-        idx = np.flatnonzero(np.isfinite(Y[k]))
-        x, P = xp, Pp
-        if idx.size:
-            H = model.H[idx]
-            Rk = np.diag(model.R[idx])
-            nu = Y[k, idx] - H @ xp - model.Du[idx] @ u_prev
-            S = H @ Pp @ H.T + Rk
-            K = np.linalg.solve(S, H @ Pp).T
-            x = xp + K @ nu
-            IKH = np.eye(n) - K @ H
-            P = IKH @ Pp @ IKH.T + K @ Rk @ K.T
-            P = 0.5 * (P + P.T)
-            w = np.linalg.solve(S, nu)
-            nis[k], dof[k] = float(nu @ w), idx.size
-            innov[k, idx], istd[k, idx] = nu, np.sqrt(np.diag(S))
-            ll -= 0.5 * (np.linalg.slogdet(2 * np.pi * S)[1] + nu @ w)
-        if keep:
-            XP.append(xp)
-            PP.append(Pp)
-            XF.append(x)
-            PF.append(P)
-        u_prev = U[k]
-        if k < n_steps - 1:
-            F, G, Q = mats[index[k]]
-            xp = F @ x + G @ U[k]
-            Pp = F @ P @ F.T + Q
+    innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
+    rows = n_steps if keep else 0
+    XP, XF = np.empty((rows, n)), np.empty((rows, n))
+    PP, PF = np.empty((rows, n, n)), np.empty((rows, n, n))
+    Fs, Gs, Qs = (c(np.array([mt[i] for mt in mats]), dtype=float) for i in range(3))
+    ll = run_compiled(tv_forward, [Fs, Gs, Qs, c(index, dtype=np.int64), c(model.P0), c(model.H), c(model.Du),
+                                   c(model.R), Y, U, bool(keep), nis, dof, innov, istd, XP, PP, XF, PF])  # fmt: skip
     if not keep:
         e = np.zeros((0, E.shape[0]))
         return Estimate(names=model.report_names, filtered=e, filtered_std=e, smoothed=e, smoothed_std=e,
@@ -194,7 +173,7 @@ def varying_estimate(model: LogModel, mats: list[tuple[Array, Array, Array]], in
     XS, PS = [xs], [Ps]
     for k in range(n_steps - 2, -1, -1):
         F = mats[index[k]][0]
-        J = np.linalg.lstsq(PP[k + 1].T, (PF[k] @ F.T).T, rcond=None)[0].T  # P(k|k) F' P(k+1|k)^-1
+        J = np.linalg.lstsq(PP[k + 1].T, (PF[k] @ F.T).T, rcond=None)[0].T  # P(k|k) F' P(k+1|k)^-1 (least squares: robust)
         xs = XF[k] + J @ (xs - XP[k + 1])
         Ps = PF[k] + J @ (Ps - PP[k + 1]) @ J.T
         XS.append(xs)
@@ -202,8 +181,8 @@ def varying_estimate(model: LogModel, mats: list[tuple[Array, Array, Array]], in
     XS.reverse()
     PS.reverse()
     du = np.vstack([np.zeros((1, U.shape[1])), U[:-1]]) @ Edu.T
-    f_mean = np.array(XF) @ E.T + du
-    f_var = np.einsum("ij,kjl,il->ki", E, np.array(PF), E)
+    f_mean = XF @ E.T + du
+    f_var = np.einsum("ij,kjl,il->ki", E, PF, E)
     s_mean = np.array(XS) @ E.T + du
     s_var = np.einsum("ij,kjl,il->ki", E, np.array(PS), E)
     roads = list(model.road_report)
