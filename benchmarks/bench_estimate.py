@@ -158,7 +158,7 @@ def varying(seconds: float) -> None:
     from ridelab.recorded.estimation import consistency, estimate, fit_road_level
     from ridelab.recorded.model import log_model
     from ridelab.recorded.synthetic import simulated_log
-    from ridelab.recorded.varying_speed import _at_level, fit_varying_level, step_models, varying_estimate
+    from ridelab.recorded.varying_speed import fit_varying_level, models_at_level, step_models, varying_estimate
 
     times = []
     for profile in ([[0.0, 20.0], [seconds / 2, 60.0], [seconds, 20.0]], None):
@@ -169,7 +169,7 @@ def varying(seconds: float) -> None:
         t0 = time.perf_counter()
         if log.varying_speed:  # (what `ridelab estimate` runs: ridelab.recorded.pipeline.estimate_log)
             m, mats, index = step_models(sc.car(), sc.road.spec(), log, sensors, noise, None)
-            m, mats = _at_level(m, mats, fit_varying_level(m, mats, index, log).gq_n0)
+            m, mats = models_at_level(m, mats, fit_varying_level(m, mats, index, log).gq_n0)
             est = varying_estimate(m, mats, index, log)
         else:
             m = log_model(sc.car(), sc.road.spec(), log.speed, log.period, sensors, noise)

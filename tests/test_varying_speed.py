@@ -173,7 +173,7 @@ def test_the_time_varying_filter_at_a_constant_speed_is_the_estimator() -> None:
     from log_reference import as_log, model_log
     from ridelab.recorded.estimation import estimate
     from ridelab.recorded.model import log_model
-    from ridelab.recorded.varying_speed import _dense, varying_estimate
+    from ridelab.recorded.varying_speed import varying_estimate
 
     sc = parse_scenario({"vehicle": {"model": "quarter"}})
     sensors = tuple(sc.kalman.sensors)
@@ -181,7 +181,7 @@ def test_the_time_varying_filter_at_a_constant_speed_is_the_estimator() -> None:
     Y, U = model_log(m, 400, np.random.default_rng(4), forces=True)
     log = as_log(Y, U, sensors, 0.01, 30 / 3.6)
     ref = estimate(m, log)
-    got = varying_estimate(m, [_dense(m)], np.zeros(log.n - 1, dtype=int), log)
+    got = varying_estimate(m, [m.dense_transition()], np.zeros(log.n - 1, dtype=int), log)
     assert got.log_likelihood == pytest.approx(ref.log_likelihood, rel=1e-9)
     for a, b in ((got.filtered, ref.filtered), (got.smoothed, ref.smoothed), (got.smoothed_std, ref.smoothed_std)):
         assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max()
@@ -198,7 +198,7 @@ def quarter_drive() -> dict:  # type: ignore[type-arg]
     from ridelab.pipeline import run
     from ridelab.recorded.logs import Log
     from ridelab.recorded.synthetic import SETTLE_S, sensor_values
-    from ridelab.recorded.varying_speed import _at_level, fit_varying_level, step_models, step_speeds, varying_estimate
+    from ridelab.recorded.varying_speed import fit_varying_level, models_at_level, step_models, step_speeds, varying_estimate
     from ridelab.roads.varying import speed_profile_of
 
     h, every, T = 0.01, 2, 150.0
@@ -221,7 +221,7 @@ def quarter_drive() -> dict:  # type: ignore[type-arg]
               speed_range=(float(v.mean()), float(v.min()), float(v.max())), speed_series=v)  # fmt: skip
     m, mats, index = step_models(d.vehicle, d.road, log, sensors, list(d.kalman.noise_std), None)
     level = fit_varying_level(m, mats, index, log)
-    m, mats = _at_level(m, mats, level.gq_n0)
+    m, mats = models_at_level(m, mats, level.gq_n0)
     truth = np.column_stack([tr.x, tr.r])[k0::every]
     return {"log": log, "model": m, "est": varying_estimate(m, mats, index, log), "truth": truth, "level": level,
             "ds": step_speeds(log) * h, "road": tr.r[k0::every, 0], "gq_n0": d.road.gq_n0}  # fmt: skip

@@ -38,6 +38,7 @@ __all__ = [
     "log_likelihood",
     "RoadLevel",
     "fit_road_level",
+    "fit_level",
     "consistency",
 ]
 
@@ -439,16 +440,41 @@ def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-
     RoadLevel
         The estimate, its interval and class.
     """
+    n_coarse = max(COARSE_MIN, round(COARSE_SHARE * log.n))
+    coarse = None
+    if log.n >= 2 * n_coarse:
+        piece = _first_samples(log, n_coarse)
+        coarse = lambda g: log_likelihood(model.at_level(g), piece)  # noqa: E731
+    return fit_level(lambda g: log_likelihood(model.at_level(g), log), model.gq_n0, bounds, coarse)
+
+
+def fit_level(loglik: Any, start: float, bounds: tuple[float, float] = (1e-7, 1.0), coarse: Any = None) -> RoadLevel:
+    """The road level maximising a log-likelihood of `Gq(n0)`, with its 95 % interval (`fit_road_level`'s search).
+
+    Parameters
+    ----------
+    loglik : callable
+        `loglik(gq_n0)`: the log's log-likelihood at a road level [m^3].
+    start : float
+        The search's start [m^3].
+    bounds : tuple of float
+        The search interval of `Gq(n0)` [m^3].
+    coarse : callable or None
+        A cheaper log-likelihood (a part of the log) whose maximum the search starts from.
+
+    Returns
+    -------
+    RoadLevel
+        The estimate, its interval (`z0 +- 1.96 / sqrt(-l''(z0))` in `z = log Gq(n0)`) and class.
+    """
     from ridelab.roads.roughness import iso_class_of
 
     lo, hi = float(np.log(bounds[0])), float(np.log(bounds[1]))
-    z, step = float(np.log(model.gq_n0)), LEVEL_FIRST_STEP
-    n_coarse = max(COARSE_MIN, round(COARSE_SHARE * log.n))
-    if log.n >= 2 * n_coarse:
-        piece = _first_samples(log, n_coarse)
-        z, _, _ = _maximise(lambda x: log_likelihood(model.at_level(float(np.exp(x))), piece), z, step, lo, hi)
+    z, step = float(np.log(start)), LEVEL_FIRST_STEP
+    if coarse is not None:
+        z, _, _ = _maximise(lambda x: coarse(float(np.exp(x))), z, step, lo, hi)
         step = LEVEL_DZ
-    z0, l0, curv = _maximise(lambda x: log_likelihood(model.at_level(float(np.exp(x))), log), z, step, lo, hi)
+    z0, l0, curv = _maximise(lambda x: loglik(float(np.exp(x))), z, step, lo, hi)
     half = 1.96 / np.sqrt(-curv) if curv < 0 else np.inf
     g = float(np.exp(z0))
     ci = (float(np.exp(max(z0 - half, lo))), float(np.exp(min(z0 + half, hi))))

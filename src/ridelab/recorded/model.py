@@ -165,6 +165,20 @@ class LogModel:
         P0[:nd, :nd] *= k
         return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
 
+    def dense_transition(self) -> tuple[Array, Array, Array]:
+        """The whole state's transition `F` (n, n), force input `G` (n, n_forces) and process noise `Q` (n, n): the
+        ring's shift with the core rows in place (what the compiled filters apply by structure)."""
+        n = self.n
+        F = np.zeros((n, n))
+        F[np.arange(n), self.src] = 1.0
+        F[self.core_rows] = 0.0
+        F[np.ix_(self.core_rows, self.cols)] = self.Fc
+        G = np.zeros((n, self.Gu.shape[1]))
+        G[self.core_rows] = self.Gu
+        Q = np.zeros((n, n))
+        Q[np.ix_(self.core_rows, self.core_rows)] = self.Q
+        return F, G, Q
+
     def predict_mean(self, x: Array, u: Array) -> Array:
         """`F x + Gu u` (x: (n,), u: (n_forces,)): the shift by indexing, the core rows by their product."""
         out = x[self.src]

@@ -88,12 +88,12 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
     log = log_from_section(sc.log, sensors, car.system.forces, sc.road.speed_kmh, file)
     spec = sc.road.spec()
     if log.varying_speed:  # (ridelab.recorded.varying_speed: a model per step at the step's speed)
-        from ridelab.recorded.varying_speed import _at_level, fit_varying_level, step_models, step_speeds, varying_estimate
+        from ridelab.recorded.varying_speed import fit_varying_level, models_at_level, step_models, step_speeds, varying_estimate
 
         model, mats, index = step_models(car, spec, log, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std)
         level = fit_varying_level(model, mats, index, log) if sc.road.auto else None
         if level is not None:
-            model, mats = _at_level(model, mats, level.gq_n0)
+            model, mats = models_at_level(model, mats, level.gq_n0)
         est = varying_estimate(model, mats, index, log)
         ds = step_speeds(log) * log.period
         distance = np.concatenate([[0.0], np.cumsum(ds)])

@@ -129,14 +129,8 @@ def riccati_doubling(A: Array, G: Array, H: Array) -> tuple[Array, int]:
 def _dense_dynamics(model: LogModel, scale: Array) -> tuple[Array, Array]:
     """The scaled dynamic transition `F` and process noise `Q` (n_d, n_d) of `model`."""
     nd = model.n_dynamic
-    F = np.zeros((nd, nd))
-    F[np.arange(nd), model.src[:nd]] = 1.0
-    core = model.core_rows
-    F[core] = 0.0
-    dyn_cols = model.cols < nd  # (the core rows never read an offset)
-    F[np.ix_(core, model.cols[dyn_cols])] = model.Fc[:, dyn_cols]
-    Q = np.zeros((nd, nd))
-    Q[np.ix_(core, core)] = model.Q
+    F_all, _, Q_all = model.dense_transition()  # (the core rows never read an offset)
+    F, Q = F_all[:nd, :nd], Q_all[:nd, :nd]
     return F * scale[None, :] / scale[:, None], Q / np.outer(scale, scale)
 
 

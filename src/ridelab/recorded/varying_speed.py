@@ -34,6 +34,7 @@ from ridelab.recorded.model import LogModel, log_model
 __all__ = [
     "STOP_MPS",
     "fit_varying_level",
+    "models_at_level",
     "step_models",
     "step_speeds",
     "varying_estimate",
@@ -61,20 +62,6 @@ def step_speeds(log: Log) -> Array:
     v = np.asarray(log.speed_series, dtype=float)
     u = 0.5 * (v[1:] + v[:-1])
     return np.where(u < STOP_MPS, 0.0, u)
-
-
-def _dense(model: LogModel) -> tuple[Array, Array, Array]:
-    """The model's `F` (n, n), `G` (n, n_forces) and `Q` (n, n) (the ring's shift and the core rows)."""
-    n = model.n
-    F = np.zeros((n, n))
-    F[np.arange(n), model.src] = 1.0
-    F[model.core_rows] = 0.0
-    F[np.ix_(model.core_rows, model.cols)] = model.Fc
-    G = np.zeros((n, model.Gu.shape[1]))
-    G[model.core_rows] = model.Gu
-    Q = np.zeros((n, n))
-    Q[np.ix_(model.core_rows, model.core_rows)] = model.Q
-    return F, G, Q
 
 
 def step_models(vehicle: Any, road: Any, log: Log, sensors: tuple[str, ...], noise_std: list[float],
@@ -121,7 +108,7 @@ def step_models(vehicle: Any, road: Any, log: Log, sensors: tuple[str, ...], noi
     mats = []
     for sp in speeds:
         m = log_model(vehicle, road, float(sp), log.period, sensors, noise_std, offset_std, prior=False)
-        mats.append(_dense(m))
+        mats.append(m.dense_transition())
     return first, mats, np.asarray(index).ravel()
 
 
@@ -194,9 +181,24 @@ def varying_estimate(model: LogModel, mats: list[tuple[Array, Array, Array]], in
     )  # fmt: skip
 
 
-def _at_level(model: LogModel, mats: list[tuple[Array, Array, Array]],
+def models_at_level(model: LogModel, mats: list[tuple[Array, Array, Array]],
               gq_n0: float) -> tuple[LogModel, list[tuple[Array, Array, Array]]]:  # fmt: skip
-    """The models at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it."""
+    """The models at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it.
+
+    Parameters
+    ----------
+    model : LogModel
+        The first step's model.
+    mats : list of (F, G, Q)
+        Each distinct step speed's transition, force input and noise.
+    gq_n0 : float
+        The road level [m^3].
+
+    Returns
+    -------
+    tuple of (LogModel, list of (F, G, Q))
+        Both at `gq_n0`.
+    """
     k = gq_n0 / model.gq_n0
     return model.at_level(gq_n0), [(F, G, Q * k) for F, G, Q in mats]
 
@@ -225,17 +227,10 @@ def fit_varying_level(model: LogModel, mats: list[tuple[Array, Array, Array]], i
     RoadLevel
         The estimate, its interval and class.
     """
-    from ridelab.recorded.estimation import LEVEL_FIRST_STEP, RoadLevel, _maximise
-    from ridelab.roads.roughness import iso_class_of
+    from ridelab.recorded.estimation import fit_level
 
-    lo, hi = float(np.log(bounds[0])), float(np.log(bounds[1]))
-
-    def ll(z: float) -> float:
-        m, ms = _at_level(model, mats, float(np.exp(z)))
+    def ll(gq_n0: float) -> float:
+        m, ms = models_at_level(model, mats, gq_n0)
         return varying_estimate(m, ms, index, log, keep=False).log_likelihood
 
-    z0, l0, curv = _maximise(ll, float(np.log(model.gq_n0)), LEVEL_FIRST_STEP, lo, hi)
-    half = 1.96 / np.sqrt(-curv) if curv < 0 else np.inf
-    g = float(np.exp(z0))
-    ci = (float(np.exp(max(z0 - half, lo))), float(np.exp(min(z0 + half, hi))))
-    return RoadLevel(gq_n0=g, ci95=ci, iso_class=iso_class_of(g), log_likelihood=l0)
+    return fit_level(ll, model.gq_n0, bounds)

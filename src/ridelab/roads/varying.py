@@ -125,9 +125,8 @@ def piece_plan(s: Array, wheelbase: float, h: float) -> PiecePlan:
     n_pieces = lo.size
     front_step = np.full(n_pieces, -1, dtype=np.int64)
     rear_step = np.full(n_pieces, -1, dtype=np.int64)
-    for at_k, step in ((front_at, front_step), (rear_at, rear_step)):
-        for k in range(at_k.size - 1):  # (the pieces between the axle's bounds at k and k + 1)
-            step[at_k[k] : at_k[k + 1]] = k
+    for at_k, step in ((front_at, front_step), (rear_at, rear_step)):  # (the pieces between its bounds at k, k + 1)
+        step[at_k[0] : at_k[-1]] = np.repeat(np.arange(at_k.size - 1), np.diff(at_k))
     ds = np.diff(s)
     u_front = np.where(front_step >= 0, ds[np.maximum(front_step, 0)] / h, 1.0)
     u_rear = np.where(rear_step >= 0, ds[np.maximum(rear_step, 0)] / h, 1.0)
