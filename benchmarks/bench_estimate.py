@@ -6,11 +6,12 @@
    and with 1 % empty cells, 0.5 % lost rows and a 0.2 s dropout: samples per second of the whole estimate
    (road-level fit, filter, smoother, check), beside issue 28's targets (50 000 complete, 10 000 with gaps).
    ``--quick``: 20 s instead of 120 (the rate is per sample; the fit's passes are the same number).
-3. A quarter car at 20-60 km/h (a model per step) beside its constant-speed estimate: samples per second.
+3. The six-sensor half car at 20-60-20 km/h (a model per step) beside its estimate at a constant 40 km/h: samples
+   per second of the whole estimate and of its parts (issue 29's target: 2 000 at the varying speed).
 4. ``--long``: a 20-minute drive at 500 Hz (600 000 samples, with the same gaps): the whole estimate's time and its
    peak memory (the estimating process's peak resident set, the log loaded from a file: issue 28's target 2 GB).
 
-Run: ``python benchmarks/bench_estimate.py [--quick] [--long]``
+Run: ``python benchmarks/bench_estimate.py [--quick] [--long | --varying]``
 """
 
 from __future__ import annotations
@@ -151,36 +152,41 @@ def long_child(path: str, seconds: float) -> None:
 
 
 def varying(seconds: float) -> None:
-    """A quarter car's log at 500 Hz driving 20-60 km/h (ridelab's truth), estimated with a model per step (the
-    dense time-varying filter), beside the same vehicle's constant-speed estimate of as many samples; the half car's
-    varying-speed model (a delay line by distance) is not built yet, so issue 29's target (>= 2 000 samples/s on the
-    six-sensor half car) cannot be measured."""
+    """The six-sensor half car's log at 500 Hz driving 20-60-20 km/h (ridelab's truth), estimated with a model per
+    step (`ridelab.recorded.varying_speed`: the rear's road delayed by distance), beside the same vehicle's estimate
+    of as many samples at a constant 40 km/h: samples per second of the whole estimate (model, road-level fit,
+    filter, smoother, check) and of its parts (issue 29's target: >= 2 000 samples/s)."""
     from ridelab.recorded.estimation import consistency, estimate, fit_road_level
     from ridelab.recorded.model import log_model
     from ridelab.recorded.synthetic import simulated_log
-    from ridelab.recorded.varying_speed import fit_varying_level, models_at_level, step_models, varying_estimate
+    from ridelab.recorded.varying_speed import step_speeds, varying_log_model
 
-    times = []
+    rows = []
     for profile in ([[0.0, 20.0], [seconds / 2, 60.0], [seconds, 20.0]], None):
         road = {"speed_kmh": 40.0, **({"speed_profile": profile} if profile else {})}
-        sc = parse_scenario({"vehicle": {"model": "quarter"}, "road": road})
+        sc = parse_scenario({"road": road})
         log, _ = simulated_log(sc, 500.0, seconds, seed=5)
         sensors, noise = tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std()
         t0 = time.perf_counter()
         if log.varying_speed:  # (what `ridelab estimate` runs: ridelab.recorded.pipeline.estimate_log)
-            m, mats, index = step_models(sc.car(), sc.road.spec(), log, sensors, noise, None)
-            m, mats = models_at_level(m, mats, fit_varying_level(m, mats, index, log).gq_n0)
-            est = varying_estimate(m, mats, index, log)
+            m = varying_log_model(sc.car(), sc.road.spec(), log.period, step_speeds(log), sensors, noise)
         else:
             m = log_model(sc.car(), sc.road.spec(), log.speed, log.period, sensors, noise)
-            m = m.at_level(fit_road_level(m, log).gq_n0)
-            est = estimate(m, log)
+        t1 = time.perf_counter()
+        m = m.at_level(fit_road_level(m, log).gq_n0)
+        t2 = time.perf_counter()
+        est = estimate(m, log)
         consistency(est, sensors)
-        times.append((log.n, time.perf_counter() - t0))
-    (n_v, t_v), (n_c, t_c) = times
-    print(f"\nquarter car, {seconds:g} s at 500 Hz, the whole estimate (fit, filter, smoother, check): 20-60 km/h "
-          f"{n_v / t_v:.0f} samples/s against {n_c / t_c:.0f} at a constant 40 km/h; the six-sensor half car at a "
-          "varying speed: not built (issue 29's 2 000 samples/s not measured)")  # fmt: skip
+        t3 = time.perf_counter()
+        rows.append((log.n, m.n, t1 - t0, t2 - t1, t3 - t2))
+    (n_v, s_v, *tv), (n_c, s_c, *tc) = rows
+    for name, n, states, (tm, tf, te) in (("20-60-20 km/h", n_v, s_v, tv), ("40 km/h", n_c, s_c, tc)):
+        print(f"\nhalf car, six sensors, {seconds:g} s at 500 Hz, {name} ({states} states): the whole estimate "
+              f"{n / (tm + tf + te):.0f} samples/s (model {tm:.1f} s, level fit {tf:.1f} s, filter + smoother + check "
+              f"{te:.1f} s: {n / te:.0f} samples/s)", end="")  # fmt: skip
+    rate_v = n_v / sum(tv)
+    print(f"\nvarying / constant speed, the whole estimate: {rate_v / (n_c / sum(tc)):.2f}; issue 29's target "
+          f">= 2 000 samples/s at a varying speed: {'met' if rate_v >= 2000 else 'NOT met'}")  # fmt: skip
 
 
 if __name__ == "__main__":
@@ -192,6 +198,8 @@ if __name__ == "__main__":
         long_child(sys.argv[i + 1], float(sys.argv[i + 2]))
     elif "--long" in sys.argv:
         long_drive()
+    elif "--varying" in sys.argv:
+        varying(20.0 if "--quick" in sys.argv else 120.0)
     else:
         example()
         rate(20.0 if "--quick" in sys.argv else 120.0)

@@ -322,3 +322,4 @@ def psd_factor(Q: Array) -> Array:
     w, V = np.linalg.eigh(Q)
     keep = w > PSD_RTOL * max(float(w.max()), 0.0) if w.size else np.zeros(0, dtype=bool)
     return np.ascontiguousarray(V[:, keep] * np.sqrt(w[keep]))
+

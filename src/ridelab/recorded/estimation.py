@@ -22,13 +22,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ridelab.models.statespace import Array
 from ridelab.recorded.logs import Log
 from ridelab.recorded.model import LogModel
+
+if TYPE_CHECKING:
+    from ridelab.recorded.varying_speed import StepModels
 
 __all__ = [
     "Estimate",
@@ -89,12 +92,12 @@ class Estimate:
     log_likelihood: float
 
 
-def _measurements(model: LogModel, log: Log) -> Array:
+def _measurements(model: LogModel | StepModels, log: Log) -> Array:
     """The log's sensors in the model's order, shape (n, n_sensors), NaN where missing."""
     return np.column_stack([log.sensors[s] for s in model.sensors])
 
 
-def log_likelihood(model: LogModel, log: Log) -> float:
+def log_likelihood(model: LogModel | StepModels, log: Log) -> float:
     """The Gaussian log-likelihood of the log's innovations under `model` (the filter only).
 
     Parameters
@@ -112,7 +115,7 @@ def log_likelihood(model: LogModel, log: Log) -> float:
     return float(_run(model, log, keep=False).log_likelihood)
 
 
-def estimate(model: LogModel, log: Log) -> Estimate:
+def estimate(model: LogModel | StepModels, log: Log) -> Estimate:
     """Filter and smoother over the whole log (module docstring).
 
     Parameters
@@ -157,7 +160,7 @@ def _csr(M: Array) -> tuple[Array, Array, Array]:
     return np.asarray(ptr, dtype=np.int64), np.asarray(idx, dtype=np.int64), np.asarray(val, dtype=float)
 
 
-def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
+def _run(model: LogModel | StepModels, log: Log, keep: bool) -> Estimate:
     """The compiled filter (and, with `keep`, the smoother) of `ridelab.recorded.kernels` over the log."""
     from ridelab.compiled import run_compiled
     from ridelab.recorded.kernels import log_forward, log_smooth_segment
@@ -170,9 +173,7 @@ def _run(model: LogModel, log: Log, keep: bool) -> Estimate:
     Hp, Hi, Hv = _csr(model.H)
     Ep, Ei, Ev = _csr(model.report)
     nr = model.report.shape[0]
-    base, N, T = model.ring  # (the transition's new rows are the core rows: the ring heads among them)
-    structure = [c(model.Fc), c(model.cols, dtype=np.int64), c(model.core_rows, dtype=np.int64), c(model.Gu),
-                 c(model.Q), int(base), int(N), int(T)]  # fmt: skip
+    structure = model.kernel_steps(n_steps)
     nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
     innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
     seg = segment_length(n_steps, n, m, nr)
@@ -416,7 +417,7 @@ def _first_samples(log: Log, n: int) -> Log:
     return replace(log, t=log.t[:n], sensors={k: v[:n] for k, v in log.sensors.items()}, forces=log.forces[:n])
 
 
-def fit_road_level(model: LogModel, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
+def fit_road_level(model: LogModel | StepModels, log: Log, bounds: tuple[float, float] = (1e-7, 1.0)) -> RoadLevel:
     """`Gq(n0)` maximising the log's likelihood, with its 95 % interval.
 
     A one-parameter search in `z = log Gq(n0)` (`_maximise`: Newton steps on a three-point stencil, to 0.5 % in

@@ -5,7 +5,10 @@ The delay line is a ring buffer: logical entry `D_j` of track `t` sits at the ph
 `base + t N + (j - 1 + head) mod N`, and the shift `D_j <- D_{j-1}` is `head <- head - 1`, so the
 transition `F` (physical) is the identity but for its *new rows* — the core (vehicle, front road, a fractional
 delay's newest entry `D_1`) and each track's `D_1` slot, which reuses the slot of the discarded `D_N` —
-given on the logical columns `cols` (`Fn`). Products with `F` touch those rows and columns only:
+given on the logical columns `cols` (`Fn`). Each step `k` has its model `step_model[k]` (`Fn`, `cols`, `Gu`, `Q`
+and `shift`: whether the ring shifts — at a constant speed one model that shifts every step; at a varying speed
+(`ridelab.recorded.varying_model`) one per step, shifting where a new entry is stored). Products with `F` touch those
+rows and columns only:
 `O(n n_new |cols|)` instead of `O(n^2)`. The sensor rows `H` and the reported rows `E` are sparse (CSR on
 logical columns, mapped to the ring each sample). Per sample, with the `m_k` sensors present:
 
@@ -47,15 +50,15 @@ def _map(idx: Array, out: Array, head: int, base: int, N: int, T: int) -> None: 
 
 
 @njit(cache=True)
-def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, head: int,
-             base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array, xn: Array) -> int:  # fmt: skip  # pragma: no cover
-    """`x <- F x + Gu u`, `P <- F P F' + Q` in place; returns the new head. `Tmp` (n_new, n), `pc`, `pn`,
-    `xn` work arrays.
+def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, shift: int,
+             head: int, base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array, xn: Array) -> int:  # fmt: skip  # pragma: no cover
+    """`x <- F x + Gu u`, `P <- F P F' + Q` in place; returns the new head (`shift`: 1 if the ring shifts, else 0).
+    `Tmp` (n_new, n), `pc`, `pn`, `xn` work arrays.
     """
     n = P.shape[0]
     nn, nb = Fn.shape
     _map(cols, pc, head, base, N, T)
-    h2 = (head - 1) % N if N > 0 else 0
+    h2 = (head - shift) % N if N > 0 else 0
     _map(new, pn, h2, base, N, T)
     for a in range(nn):
         v = 0.0
@@ -95,29 +98,27 @@ def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, G
 
 
 @njit(cache=True)
-def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, head: int, base: int, N: int, T: int,
-             pc: Array, pn: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+def _adjoint(lam: Array, L: Array, Fn: Array, cols: Array, new: Array, shift: int, head: int, base: int, N: int,
+             T: int, pc: Array, pn: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
     """`lam <- F' lam`, `L <- F' L F` in place, for `F` the step from `head` (`F = I + D`, `D` nonzero on
     the new rows only: `F' L F = L + L D + D' L + D' L D`).
     """
     n = lam.size
     nn, nb = Fn.shape
     _map(cols, pc, head, base, N, T)
-    h2 = (head - 1) % N if N > 0 else 0
+    h2 = (head - shift) % N if N > 0 else 0
     _map(new, pn, h2, base, N, T)
     # the support of D: the columns cols and the new rows (identity removed)
     sup = np.empty(nb + nn, dtype=np.int64)
     ns = 0
-    for b in range(nb):
-        sup[ns] = pc[b]
-        ns += 1
-    for a in range(nn):
+    for b in range(nb + nn):  # (each once: a column may be named twice)
+        c = pc[b] if b < nb else pn[b - nb]
         found = False
         for q in range(ns):
-            if sup[q] == pn[a]:
+            if sup[q] == c:
                 found = True
         if not found:
-            sup[ns] = pn[a]
+            sup[ns] = c
             ns += 1
     D = np.zeros((nn, ns))
     for a in range(nn):
@@ -271,12 +272,15 @@ def _buffers(n: int, m: int, nn: int, n_cols: int, n_h: int, n_e: int) -> tuple[
 
 @njit(cache=True)
 def log_forward(
-    Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, base: int, N: int, T: int, P0: Array, Hp: Array,
+    Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, shift: Array, step_model: Array, base: int, N: int,
+    T: int, P0: Array, Hp: Array,
     Hi: Array, Hv: Array, Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array,
     keep: bool, seg: int, nis: Array, dof: Array, innov: Array, istd: Array, f_mean: Array, f_var: Array,
     ck_P: Array, ck_x: Array, ck_h: Array,
 ) -> float:  # pragma: no cover - compiled
-    """The filter over the log (module docstring); returns the log-likelihood. Writes `nis`, `dof`, `innov`,
+    """The filter over the log (module docstring); returns the log-likelihood. `Fn` (n_models, n_new, n_cols),
+    `cols` (n_models, n_cols), `Gu` (n_models, n_new, n_forces), `Q` (n_models, n_new, n_new), `shift` (n_models,),
+    `step_model` (n_samples,): each step's model (the last unused). Writes `nis`, `dof`, `innov`,
     `istd` (n_samples, m; NaN where missing) and, with `keep`, the reported rows' filtered mean and variance
     (`f_mean`, `f_var`: (n_samples, n_report)) and the checkpoints `ck_P` (n_seg, n, n), `ck_x` (n_seg, n),
     `ck_h` (n_seg,) every `seg` samples. `P0` is logical (the ring starts at head 0: physical = logical).
@@ -286,7 +290,7 @@ def log_forward(
     x = np.zeros(n)
     P = P0.copy()
     head = 0
-    Tmp, pc, pn, xn, Hq, Eq, PHt, K, nu, Si = _buffers(n, m, Fn.shape[0], cols.size, Hi.size, Ei.size)
+    Tmp, pc, pn, xn, Hq, Eq, PHt, K, nu, Si = _buffers(n, m, Fn.shape[1], cols.shape[1], Hi.size, Ei.size)
     mask = np.empty(m, dtype=np.bool_)
     u_prev = np.zeros(U.shape[1])
     nr = Ep.size - 1
@@ -336,13 +340,15 @@ def log_forward(
                 f_mean[k, r] = mean
         for f in range(U.shape[1]):
             u_prev[f] = U[k, f]
-        head = _predict(x, P, U[k], Fn, cols, new, Gu, Q, head, base, N, T, Tmp, pc, pn, xn)
+        s = step_model[k]
+        head = _predict(x, P, U[k], Fn[s], cols[s], new, Gu[s], Q[s], shift[s], head, base, N, T, Tmp, pc, pn, xn)
     return ll
 
 
 @njit(cache=True)
 def log_smooth_segment(
-    Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, base: int, N: int, T: int, Hp: Array, Hi: Array,
+    Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, shift: Array, step_model: Array, base: int, N: int,
+    T: int, Hp: Array, Hi: Array,
     Hv: Array, Du: Array, R: Array, Y: Array, U: Array, Ep: Array, Ei: Array, Ev: Array, Edu: Array, every: Array,
     a0: int, b0: int, P_start: Array, x_start: Array, h_start: int, lam: Array, Lam: Array, s_mean: Array,
     s_var: Array,
@@ -361,7 +367,7 @@ def log_smooth_segment(
     x = x_start.copy()
     P = P_start.copy()
     head = h_start
-    Tmp, pc, pn, xn, Hq, Eq, PHt, K_k, nu_k, Si_k = _buffers(n, m, Fn.shape[0], cols.size, Hi.size, Ei.size)
+    Tmp, pc, pn, xn, Hq, Eq, PHt, K_k, nu_k, Si_k = _buffers(n, m, Fn.shape[1], cols.shape[1], Hi.size, Ei.size)
     Ks = np.empty((n_seg, m, n))
     Sis = np.empty((n_seg, m, m))
     nus = np.empty((n_seg, m))
@@ -395,7 +401,8 @@ def log_smooth_segment(
                 Sis[t, a, b] = Si_k[a, b]
         for f in range(nf):
             u_prev[f] = U[k, f]
-        head = _predict(x, P, U[k], Fn, cols, new, Gu, Q, head, base, N, T, Tmp, pc, pn, xn)
+        s = step_model[k]
+        head = _predict(x, P, U[k], Fn[s], cols[s], new, Gu[s], Q[s], shift[s], head, base, N, T, Tmp, pc, pn, xn)
     W = np.empty((m, n))
     g = np.empty(m)
     sel = np.empty(m, dtype=np.int64)
@@ -405,7 +412,8 @@ def log_smooth_segment(
         k = a0 + t
         head = heads[t]
         if k < n_total - 1:
-            _adjoint(lam, Lam, Fn, cols, new, head, base, N, T, pc, pn)
+            s = step_model[k]
+            _adjoint(lam, Lam, Fn[s], cols[s], new, shift[s], head, base, N, T, pc, pn)
         _map(Hi, Hq, head, base, N, T)
         _map(Ei, Eq, head, base, N, T)
         mk = mks[t]
@@ -485,90 +493,3 @@ def log_smooth_segment(
                 for i in range(n):
                     quad += VL[r, i] * V[t, r, i]
                 s_var[k, r] = prior - quad
-
-
-@njit(cache=True)
-def tv_forward(F: Array, G: Array, Q: Array, index: Array, P0: Array, H: Array, Du: Array, R: Array, Y: Array,
-               U: Array, keep: bool, nis: Array, dof: Array, innov: Array, istd: Array, XP: Array, PP: Array,
-               XF: Array, PF: Array) -> float:  # pragma: no cover - compiled
-    """The dense time-varying Joseph-form filter (`ridelab.recorded.varying_speed.varying_estimate`): step `k`'s
-    transition `F[index[k]]`, force input `G[index[k]]`, noise `Q[index[k]]`; the sensors present at each sample.
-
-    Parameters
-    ----------
-    F, Q : (n_models, n, n); G : (n_models, n, n_forces); index : (n_steps - 1,) int; P0 : (n, n); H : (m, n);
-    Du : (m, n_forces); R : (m,); Y : (n_steps, m) NaN where missing; U : (n_steps, n_forces); keep : bool
-    nis, dof, innov, istd : outputs (n_steps,), (n_steps,), (n_steps, m), (n_steps, m); XP, PP, XF, PF : the predicted
-    and filtered means (n_steps, n) and covariances (n_steps, n, n), written with `keep` (else unused)
-
-    Returns
-    -------
-    float
-        The log-likelihood.
-    """
-    n_steps, m = Y.shape
-    n = P0.shape[0]
-    nf = U.shape[1]
-    xp = np.zeros(n)
-    Pp = P0.copy()
-    ll = 0.0
-    u_prev = np.zeros(nf)
-    for k in range(n_steps):
-        idx = np.empty(m, dtype=np.int64)
-        c = 0
-        for i in range(m):
-            if not np.isnan(Y[k, i]):
-                idx[c] = i
-                c += 1
-        x = xp.copy()
-        P = Pp.copy()
-        for i in range(m):
-            innov[k, i] = np.nan
-            istd[k, i] = np.nan
-        if c > 0:
-            Hk = np.empty((c, n))
-            nu = np.empty(c)
-            for a in range(c):
-                Hk[a] = H[idx[a]]
-                v = Y[k, idx[a]]
-                for j in range(n):
-                    v -= H[idx[a], j] * xp[j]
-                for j in range(nf):
-                    v -= Du[idx[a], j] * u_prev[j]
-                nu[a] = v
-            PHt = Pp @ np.ascontiguousarray(Hk.T)
-            S = Hk @ PHt
-            for a in range(c):
-                S[a, a] += R[idx[a]]
-            Sinv = np.linalg.inv(S)
-            K = PHt @ Sinv
-            x = xp + K @ nu
-            IKH = np.eye(n) - K @ Hk
-            P = IKH @ Pp @ np.ascontiguousarray(IKH.T)
-            for a in range(c):
-                for i in range(n):
-                    for j in range(n):
-                        P[i, j] += K[i, a] * R[idx[a]] * K[j, a]
-            P = 0.5 * (P + np.ascontiguousarray(P.T))
-            w = Sinv @ nu
-            q = 0.0
-            for a in range(c):
-                q += nu[a] * w[a]
-                innov[k, idx[a]] = nu[a]
-                istd[k, idx[a]] = np.sqrt(S[a, a])
-            nis[k] = q
-            dof[k] = c
-            _sign, logdet = np.linalg.slogdet(2.0 * np.pi * S)
-            ll -= 0.5 * (logdet + q)
-        if keep:
-            XP[k] = xp
-            PP[k] = Pp
-            XF[k] = x
-            PF[k] = P
-        for j in range(nf):
-            u_prev[j] = U[k, j]
-        if k < n_steps - 1:
-            s = index[k]
-            xp = F[s] @ x + G[s] @ U[k]
-            Pp = F[s] @ P @ np.ascontiguousarray(F[s].T) + Q[s]
-    return ll

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -178,6 +179,15 @@ class LogModel:
         Q = np.zeros((n, n))
         Q[np.ix_(self.core_rows, self.core_rows)] = self.Q
         return F, G, Q
+
+    def kernel_steps(self, n_steps: int) -> list[Any]:
+        """The transition as the compiled filter takes it (`ridelab.recorded.kernels`): one model, its new rows the
+        core rows (the ring's heads among them), shifting the ring every step, for each of `n_steps` samples."""
+        c = np.ascontiguousarray
+        base, N, T = self.ring
+        return [c(self.Fc[None]), c(self.cols[None], dtype=np.int64), c(self.core_rows, dtype=np.int64),
+                c(self.Gu[None]), c(self.Q[None]), np.ones(1, dtype=np.int64), np.zeros(n_steps, dtype=np.int64),
+                int(base), int(N), int(T)]  # fmt: skip
 
     def predict_mean(self, x: Array, u: Array) -> Array:
         """`F x + Gu u` (x: (n,), u: (n_forces,)): the shift by indexing, the core rows by their product."""

@@ -15,6 +15,7 @@ from ridelab.models.statespace import Array
 from ridelab.recorded.estimation import Estimate, RoadLevel, consistency, estimate, fit_road_level
 from ridelab.recorded.logs import Log, log_from_section
 from ridelab.recorded.model import LogModel, log_model
+from ridelab.recorded.varying_speed import StepModels, step_speeds, varying_log_model
 from ridelab.roads.profiles import RoadProfile
 from ridelab.scenario.schema import Scenario
 
@@ -31,8 +32,8 @@ class LogResult:
         The scenario (with the fitted road level where it was `"auto"`).
     log : Log
         The recorded samples.
-    model : LogModel
-        At the road level used.
+    model : LogModel or StepModels
+        At the road level used (a varying speed: one transition per step).
     estimate : Estimate
         The filter's and the smoother's output.
     level : RoadLevel or None
@@ -51,7 +52,7 @@ class LogResult:
 
     scenario: Scenario
     log: Log
-    model: LogModel
+    model: LogModel | StepModels
     estimate: Estimate
     level: RoadLevel | None
     check: dict[str, Any]
@@ -88,16 +89,15 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
     log = log_from_section(sc.log, sensors, car.system.forces, sc.road.speed_kmh, file)
     spec = sc.road.spec()
     if log.varying_speed:  # (ridelab.recorded.varying_speed: a model per step at the step's speed)
-        from ridelab.recorded.varying_speed import fit_varying_level, models_at_level, step_models, step_speeds, varying_estimate
-
-        model, mats, index = step_models(car, spec, log, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std)
-        level = fit_varying_level(model, mats, index, log) if sc.road.auto else None
+        u = step_speeds(log)
+        model = varying_log_model(car, spec, log.period, u, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
+                                  coherence=sc.road.coherence)  # fmt: skip
+        level = fit_road_level(model, log) if sc.road.auto else None
         if level is not None:
-            model, mats = models_at_level(model, mats, level.gq_n0)
-        est = varying_estimate(model, mats, index, log)
-        ds = step_speeds(log) * log.period
-        distance = np.concatenate([[0.0], np.cumsum(ds)])
-        moving = np.concatenate([[True], ds > 0])  # (standing: no profile samples)
+            model = model.at_level(level.gq_n0)
+        est = estimate(model, log)
+        distance = np.concatenate([[0.0], np.cumsum(u * log.period)])
+        moving = np.concatenate([[True], u > 0])  # (standing: no profile samples)
     else:
         model = log_model(car, spec, log.speed, log.period, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
                           coherence=sc.road.coherence)
@@ -121,7 +121,7 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
 
 
 def document(
-    sc: Scenario, log: Log, model: LogModel, est: Estimate, level: RoadLevel | None, check: dict[str, Any],
+    sc: Scenario, log: Log, model: LogModel | StepModels, est: Estimate, level: RoadLevel | None, check: dict[str, Any],
     analysis: dict[str, Any] | None, note: str,
 ) -> dict[str, Any]:  # fmt: skip
     """`estimate.json` (docs/how-to/recorded-data.md), strict JSON (`ridelab.simulation.metrics.strict_json`: a non-finite

@@ -1,47 +1,66 @@
-"""A log at a varying speed (docs/how-to/recorded-data.md): the estimator's model per step at the step's speed, and the
-dense time-varying Kalman filter and Rauch–Tung–Striebel smoother over it.
+"""A log at a varying speed (docs/how-to/recorded-data.md): the estimator's model per step at the step's speed, with
+the rear axle's road delayed by distance, for the compiled filter and smoother of `ridelab.recorded.kernels`.
 
-The road is a process in distance; over step `k` the front axle covers `ds_k = h (v_k + v_k+1) / 2` (the speed column
-straight between its samples, exact for a speed that is), so the step's model is `ridelab.recorded.model.log_model`
-at `u_k = ds_k / h` — the OU road at that speed over the distance the step covers. Where the vehicle stands (`u_k`
-below `STOP_MPS`) the road input is frozen: the model at speed 0 (the road neither moves nor gathers noise). So far a
-vehicle without a rear axle (the quarter car): a delay line by distance is not built yet.
-
-For each step `k` with its model `(F_k, Q_k)`, the Joseph-form filter and the RTS smoother
+The road is a process in distance, `dz/dsigma = A_s z + G_s w` (`ridelab.recorded.model.road_block` at 1 m/s; its
+first states each track's height). Over step `k` the front axle covers `ds_k = h u_k`, `u_k = (v_k + v_k+1) / 2` (the
+speed column straight between its samples); below `STOP_MPS` the vehicle stands (`u_k = 0`: the road input frozen).
+The state (in order):
 
 ```text
-x(k|k) = x(k|k-1) + K nu,   P(k|k) = (I - K H) P(k|k-1) (I - K H)' + K R K',   K = P H' S^-1
-x(k+1|k) = F_k x(k|k) + G_k u_k,   P(k+1|k) = F_k P(k|k) F_k' + Q_k
-x(k|N) = x(k|k) + J (x(k+1|N) - x(k+1|k)),   J = P(k|k) F_k' P(k+1|k)^-1
+x = [ x_v (vehicle), z_f (the road under the front axle), rho (the road under the rear axle),
+      d_r,j (the road stored at points behind the front axle, j = 1 newest .. N), o_i (each sensor's offset) ]
 ```
 
-(R. E. Kalman 1960; H. E. Rauch, F. Tung, C. T. Striebel, AIAA J. 3(8), 1965), the stationary prior at the first
-step's speed.
+* the front axle stores its road `z_f` where it has moved at least `spacing` (the longest step's distance: at most
+  one point a step) since the last point; the points' positions are known from the speed column;
+* over a step, `[x_v, z_f, rho]` moves exactly (Van Loan) as the vehicle driven by both roads, each the road process
+  at the step's speed, the forces held; the rear's road is one surface with the front's: the Markov road's bridge
+  towards the next stored point `d_b` ahead of the rear axle, at `l` beyond it (`d_b = e^{A_s l} rho + eta`,
+  `eta ~ N(0, V(l))`):
+
+  ```text
+  [x, z, rho]' = Phi w + g,  g ~ N(0, Q)   ->   given d_b:  Phi_c = Phi - K E Phi_rho,  K = Q_.rho E' S^+,
+  S = E Q_rho,rho E' + V,  Q_c = Q - K S K'
+  ```
+
+  and where the rear passes a point `d_c` within the step, the two parts: up to it (`rho` equal to `d_c` there) and
+  from it (towards `d_b`);
+* sensors as `ridelab.recorded.model.log_model`'s: front corners on `z_f`, rear corners on `rho`.
+
+Given the stored points the rear's road is exact (the bridge of the Markov road); what the front's measurements saw
+of the road between the points is not kept (the information the filter forgoes). The prior is the stationary law of
+the model driven at the first moving speed (the state after one period of its points: one Lyapunov solve). At a
+constant speed with the points at every sample (`spacing = u h`), a vehicle without a rear axle is
+`ridelab.recorded.model.log_model`'s model.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
 
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
-from ridelab.recorded.estimation import Estimate
+from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.recorded.logs import Log
-from ridelab.recorded.model import LogModel, log_model
+from ridelab.recorded.model import DEFAULT_OFFSET_STD, _track_of, balanced_stationary_covariance, road_block
+from ridelab.roads.spec import RoadSpec
 
 __all__ = [
     "STOP_MPS",
-    "fit_varying_level",
-    "models_at_level",
-    "step_models",
+    "StepModels",
     "step_speeds",
-    "varying_estimate",
+    "varying_log_model",
 ]
 
 #: Below this speed [m/s] the vehicle stands: the road input is frozen and the profile has no samples.
 STOP_MPS = 0.5
+#: Steps whose exponentials are computed at a time (memory: `(2 n_w)^2` numbers each).
+CHUNK = 4096
 
 
 def step_speeds(log: Log) -> Array:
@@ -64,173 +83,448 @@ def step_speeds(log: Log) -> Array:
     return np.where(u < STOP_MPS, 0.0, u)
 
 
-def step_models(vehicle: Any, road: Any, log: Log, sensors: tuple[str, ...], noise_std: list[float],
-                offset_std: dict[str, float] | None) -> tuple[LogModel, list[tuple[Array, Array, Array]], Array]:  # fmt: skip
-    """The first step's model and each distinct step speed's transition, with each step's index into them.
+@dataclass(frozen=True)
+class StepModels:
+    """The estimator's model of a log at a varying speed (module docstring): one transition per step, for a road
+    level of `gq_n0` (scaled by `at_level`).
+
+    Parameters
+    ----------
+    states : tuple of str
+        The estimator's states (logical order: vehicle, `q_<track>`, `q_<track>_rear`, `q_<track>_<j>`, offsets).
+    Fn : array, shape (n_steps, n_new, n_cols)
+        Each step's new rows on its columns `cols`.
+    cols : array of int, shape (n_steps, n_cols)
+        Each step's columns (logical, before the step).
+    new : array of int, shape (n_new,)
+        The new rows (logical, after the step): vehicle, front and rear road, each ring's newest entry.
+    Gu : array, shape (n_steps, n_new, n_forces)
+        The held forces' effect on the new rows.
+    Q : array, shape (n_steps, n_new, n_new)
+        The new rows' process noise.
+    shift : array of int, shape (n_steps,)
+        1 where the step stores a point (the ring shifts), else 0.
+    P0 : array, shape (n, n)
+        Prior covariance (logical).
+    H : array, shape (n_sensors, n)
+        Sensor rows.
+    Du : array, shape (n_sensors, n_forces)
+        Sensor rows on the force `u[k-1]`.
+    R : array, shape (n_sensors,)
+        Sensor noise variances.
+    sensors : tuple of str
+        The sensor names, in column order.
+    report : array, shape (n_report, n)
+        The rows reported: design states, then accelerations, then offsets.
+    report_du : array, shape (n_report, n_forces)
+        The force feed-through of the reported rows.
+    report_names : tuple of str
+        Names of the reported rows.
+    road_report : tuple of int
+        Per track, the reported row of its road under the front axle.
+    tracks : tuple of str
+        The wheel tracks' names.
+    gq_n0 : float
+        The road level the model is at [m^3].
+    period : float
+        The log's sample period [s].
+    speed : float
+        The mean speed of the steps that move [m/s].
+    delay : float
+        The wheelbase delay at that speed [s].
+    spacing : float
+        The least distance between stored points [m].
+    n_design : int
+        The number of design states among `report`.
+    n_acc : int
+        The number of accelerations among `report`.
+    n_dynamic : int
+        The states with dynamics (all but the offsets, which come last).
+    ring : tuple of int
+        `(base, N, n_rings)`: entry `j` (1..N) of ring `r` (the road state `r`) is state `base + r N + j - 1`.
+    """
+
+    states: tuple[str, ...]
+    Fn: Array
+    cols: Array
+    new: Array
+    Gu: Array
+    Q: Array
+    shift: Array
+    P0: Array
+    H: Array
+    Du: Array
+    R: Array
+    sensors: tuple[str, ...]
+    report: Array
+    report_du: Array
+    report_names: tuple[str, ...]
+    road_report: tuple[int, ...]
+    tracks: tuple[str, ...]
+    gq_n0: float
+    period: float
+    speed: float
+    delay: float
+    spacing: float
+    n_design: int
+    n_acc: int
+    n_dynamic: int
+    ring: tuple[int, int, int]
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    def at_level(self, gq_n0: float) -> StepModels:
+        """The same model at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it."""
+        k = gq_n0 / self.gq_n0
+        P0 = self.P0.copy()
+        nd = self.n_dynamic
+        P0[:nd, :nd] *= k
+        return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
+
+    def kernel_steps(self, n_steps: int) -> list[Any]:
+        """The transitions as the compiled filter takes them (`ridelab.recorded.kernels`): step `k`'s model `k`, for
+        the first `n_steps` samples."""
+        c = np.ascontiguousarray
+        base, N, T = self.ring
+        index = np.zeros(n_steps, dtype=np.int64)
+        index[: n_steps - 1] = np.arange(n_steps - 1)
+        return [c(self.Fn), c(self.cols, dtype=np.int64), c(self.new, dtype=np.int64), c(self.Gu), c(self.Q),
+                c(self.shift, dtype=np.int64), index, int(base), int(N), int(T)]  # fmt: skip
+
+    def dense_transition(self, k: int) -> tuple[Array, Array, Array]:
+        """Step `k`'s transition `F` (n, n), force input `G` (n, n_forces) and noise `Q` (n, n), logical (the ring's
+        shift where it stores a point)."""
+        return _dense(self.Fn[k], self.cols[k], self.new, self.Gu[k], self.Q[k], int(self.shift[k]), self.n, self.ring)
+
+
+def _dense(Fn: Array, cols: Array, new: Array, Gu: Array, Qn: Array, shift: int, n: int,
+           ring: tuple[int, int, int]) -> tuple[Array, Array, Array]:  # fmt: skip
+    F = np.eye(n)
+    base, N, R = ring
+    if shift and N:
+        for r in range(R):
+            o = base + r * N
+            F[o + 1 : o + N] = np.eye(n)[o : o + N - 1]
+    F[new] = 0.0
+    np.add.at(F, (new[:, None], cols[None, :]), Fn)
+    G = np.zeros((n, Gu.shape[1]))
+    G[new] = Gu
+    Q = np.zeros((n, n))
+    Q[np.ix_(new, new)] = Qn
+    return F, G, Q
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """Where the points are stored and what the rear axle sees, step by step (the run-in period first)."""
+
+    speeds: Array  # (n_all,) [m/s]
+    push: Array  # (n_all,) bool
+    cross: Array  # (n_all,) bool: the rear passes a point within the step
+    t1: Array  # (n_all,) [s] up to that point
+    ell: Array  # (n_all,) [m] from the rear's end to the next point
+    jb: Array  # (n_all,) logical entry of the next point
+    jc: Array  # (n_all,) logical entry of the point passed (jb where none)
+    N: int
+    m: int  # run-in steps (one period of the points at the first moving speed)
+    spacing: float
+
+
+def _plan(u: Array, h: float, L: float) -> _Plan:
+    """The points and the rear's view of them (module docstring) for step speeds `u` (n_steps,), period `h` [s] and
+    wheelbase `L` [m], after a run-in period at the first moving speed."""
+    moving = u[u > 0]
+    if moving.size == 0:
+        raise ScenarioError("log.speed", "0 km/h throughout", f"a log in which the vehicle moves (at {STOP_MPS:g} m/s "
+                            "or more)")  # fmt: skip
+    u_p = float(moving[0])
+    spacing = max(float(u.max()), u_p) * h
+    if L <= 0:
+        n_all = u.size + 1
+        z = np.zeros(n_all)
+        return _Plan(np.concatenate([[u_p], u]), z.astype(bool), z.astype(bool), z, z, z.astype(np.int64),
+                     z.astype(np.int64), 0, 1, spacing)  # fmt: skip
+    m = max(1, math.ceil(spacing / (u_p * h) - 1e-9))
+    M = m * u_p * h
+    speeds = np.concatenate([np.full(m, u_p), u])
+    n_all = speeds.size
+    s = np.empty(n_all + 1)
+    s[: m + 1] = (np.arange(m + 1) - m) * u_p * h
+    s[m + 1 :] = np.cumsum(u * h)
+    n_init = math.ceil((L + 2 * M) / M) + 2
+    pos = [-i * M for i in range(n_init, 0, -1)] + [0.0]
+    at = [-1] * n_init + [m]
+    last = 0.0
+    for i in range(m, n_all):
+        if s[i + 1] - last >= spacing * (1 - 1e-9):
+            pos.append(float(s[i + 1]))
+            at.append(i + 1)
+            last = float(s[i + 1])
+    p, a = np.asarray(pos), np.asarray(at)
+    stored = np.searchsorted(a, np.arange(n_all), side="right")  # points stored by each step's start
+    push = np.searchsorted(a, np.arange(1, n_all + 1), side="right") > stored
+    r0, r1 = s[:-1] - L, s[1:] - L
+    tol = 1e-9 * spacing
+    b = np.searchsorted(p, r1 - tol, side="left")
+    if np.any(b >= stored):
+        raise ScenarioError("log.speed", f"{3.6 * spacing / h:g} km/h", f"a wheelbase ({L:g} m) longer than two "
+                            f"samples' travel ({2 * spacing:g} m at the log's top speed)")  # fmt: skip
+    c = b - 1
+    cross = (c >= 0) & (p[np.maximum(c, 0)] > r0 + tol)
+    ell = np.maximum(p[b] - r1, 0.0)
+    t1 = np.where(cross, (p[np.maximum(c, 0)] - r0) / np.where(speeds > 0, speeds, 1.0), 0.0)
+    jb = stored - b
+    jc = np.where(cross, stored - c, jb)
+    return _Plan(speeds, push, cross, np.minimum(t1, h), ell, jb, jc, int(max(jb.max(), jc.max())), m, spacing)
+
+
+def _expm(M: Array) -> Array:
+    from scipy.linalg import expm
+
+    out = np.empty_like(M)
+    for a in range(0, M.shape[0], CHUNK):
+        out[a : a + CHUNK] = expm(M[a : a + CHUNK])
+    return out
+
+
+def _van_loan(A: Array, Qc: Array, t: Array) -> tuple[Array, Array]:
+    """`Phi = e^{A t}` and `Q = int_0^t e^{A s} Qc e^{A' s} ds` for stacks `A`, `Qc` (k, n, n), `t` (k,)."""
+    k, n, _ = A.shape
+    M = np.zeros((k, 2 * n, 2 * n))
+    M[:, :n, :n], M[:, :n, n:], M[:, n:, n:] = -A, Qc, np.swapaxes(A, 1, 2)
+    E = _expm(M * t[:, None, None])
+    Phi = np.swapaxes(E[:, n:, n:], 1, 2)
+    Q = Phi @ E[:, :n, n:]
+    return Phi, 0.5 * (Q + np.swapaxes(Q, 1, 2))
+
+
+@dataclass(frozen=True)
+class _Joint:
+    """The vehicle driven by the front and the rear roads, the forces held: `w = [x_v, z_f, rho, f]` in time at a
+    speed `u`: `dw/dt = Aw(u) w + noise of intensity Qw(u)`."""
+
+    A0: Array  # (n_w, n_w): the speed-independent part
+    A1: Array  # (n_w, n_w): the road blocks at 1 m/s (times u)
+    Q1: Array  # (n_w, n_w): the noise intensity at 1 m/s (times u)
+    nx: int  # the rows kept: [x_v, z_f, rho]
+    rho: slice
+
+    def steps(self, u: Array, t: Array) -> tuple[Array, Array]:
+        """`Phi` (k, nx, n_w) and `Q` (k, nx, nx) over times `t` (k,) at speeds `u` (k,)."""
+        A = self.A0[None] + u[:, None, None] * self.A1[None]
+        Phi, Q = _van_loan(A, u[:, None, None] * self.Q1[None], t)
+        return Phi[:, : self.nx], Q[:, : self.nx, : self.nx]
+
+
+def _road_law(A_s: Array, Q_s: Array, ell: Array) -> tuple[Array, Array]:
+    """The road in distance over `ell` (k,) [m]: `E = e^{A_s l}` (k, D, D) and its noise `V` (k, D, D)."""
+    k = ell.size
+    return _van_loan(np.broadcast_to(A_s, (k, *A_s.shape)), np.broadcast_to(Q_s, (k, *Q_s.shape)), ell)
+
+
+def _condition(Phi: Array, Q: Array, rho: slice, E: Array, V: Array) -> tuple[Array, Array, Array]:
+    """Condition a step's `[x, z, rho]' = Phi w + g` on the point `d = E rho' + eta` (module docstring): `Phi_c`,
+    `K` (the point's coefficient) and `Q_c`, stacks."""
+    Qr = Q[:, :, rho]  # (k, nx, D)
+    S = E @ Q[:, rho, rho] @ np.swapaxes(E, 1, 2) + V
+    C = Qr @ np.swapaxes(E, 1, 2)
+    K = C @ np.linalg.pinv(0.5 * (S + np.swapaxes(S, 1, 2)), rcond=1e-14, hermitian=True)
+    Phi_c = Phi - K @ E @ Phi[:, rho, :]
+    Qc = Q - K @ np.swapaxes(C, 1, 2)
+    return Phi_c, K, 0.5 * (Qc + np.swapaxes(Qc, 1, 2))
+
+
+def varying_log_model(
+    vehicle: Vehicle,
+    road: RoadSpec,
+    period: float,
+    speeds: Array,
+    sensors: Sequence[str],
+    noise_std: Sequence[float],
+    offset_std: dict[str, float] | None = None,
+    coherence: str | None = None,
+) -> StepModels:
+    """Build the estimator's model of a log at a varying speed (module docstring).
 
     Parameters
     ----------
     vehicle : Vehicle
-        The vehicle that drove the log (no rear axle, so far).
+        The vehicle that drove the log.
     road : RoadSpec
-        The road level and cut-off.
-    log : Log
-        The samples and their speed.
-    sensors : tuple of str
+        The road level `gq_n0` [m^3] and its cut-off.
+    period : float
+        The log's sample period [s].
+    speeds : array, shape (n_samples - 1,)
+        Each step's speed [m/s] (`step_speeds`: 0 where the vehicle stands).
+    sensors : sequence of str
         The sensors the filter uses.
-    noise_std : list of float
+    noise_std : sequence of float
         Their white-noise std [SI].
     offset_std : dict or None
-        Prior std of each sensor's offset [SI].
+        Prior std of each sensor's offset [SI] (default by unit).
+    coherence : str or None
+        Two wheel tracks: `"isotropic"` (None) or `"independent"` (`ridelab.recorded.model.road_block`).
 
     Returns
     -------
-    model : LogModel
-        At the first step's speed: its prior, sensors, noise and reported rows.
-    mats : list of (F, G, Q)
-        Each distinct speed's transition (n, n), force input (n, n_forces) and noise (n, n).
-    index : array of int, shape (n_samples - 1,)
-        Each step's entry of `mats`.
+    StepModels
+        The model at the road level `road.gq_n0`.
 
     Raises
     ------
     ScenarioError
-        A vehicle with a rear axle (its road delayed by distance is not built yet).
+        A log in which the vehicle never moves, a wheelbase shorter than two samples' travel, an offset prior of a
+        unit without a default, the coherence `"identical"`.
     """
-    series = np.asarray(log.speed_series if log.speed_series is not None else [log.speed])
-    if vehicle.length > 0:
-        raise ScenarioError("log.speed", f"{3.6 * float(series.min()):g}-{3.6 * float(series.max()):g} km/h",
-                            f"a speed constant within 2 % for a vehicle with a rear axle (a varying speed's delay line "
-                            f"by distance is not built yet; the {vehicle.kind} car has a wheelbase)")  # fmt: skip
-    u = step_speeds(log)
-    speeds, index = np.unique(u, return_inverse=True)
-    first = log_model(vehicle, road, float(max(u[0], STOP_MPS)), log.period, sensors, noise_std, offset_std)
-    mats = []
-    for sp in speeds:
-        m = log_model(vehicle, road, float(sp), log.period, sensors, noise_std, offset_std, prior=False)
-        mats.append(m.dense_transition())
-    return first, mats, np.asarray(index).ravel()
+    sys = vehicle.system
+    nv, h = len(sys.states), float(period)
+    iu, ir = sys.input_index(sys.forces), sys.input_index(sys.roads)
+    A, Bu, Br = sys.A, sys.B[:, iu], sys.B[:, ir]
+    isens = sys.output_index(tuple(sensors))
+    Cs, Dus, Drs = sys.C[isens], sys.D[np.ix_(isens, iu)], sys.D[np.ix_(isens, ir)]
+    tracks = tuple(dict.fromkeys(_track_of(c.lateral) for c in vehicle.corners))
+    T = len(tracks)
+    rear = [c.road_offset > 0 for c in vehicle.corners]
+    L = vehicle.length if any(rear) else 0.0
+    A_s, G_s, _, _ = road_block(road, 1.0, T, coherence, vehicle.sides)  # (in distance: the road at 1 m/s)
+    Q_s = 0.5 * G_s @ G_s.T
+    D = A_s.shape[0]
+    Dr = D if L > 0 else 0
+    nf = Bu.shape[1]
+    u = np.asarray(speeds, dtype=float)
+    plan = _plan(u, h, L)
+    N = plan.N
+    # the joint system w = [x_v, z_f, rho, f]
+    Cq = np.eye(T, D)
+    Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
+    for i, c in enumerate(vehicle.corners):
+        (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
+    nx = nv + D + Dr
+    nw = nx + nf
+    iz, irho = slice(nv, nv + D), slice(nv + D, nx)
+    A0, A1, Q1 = np.zeros((nw, nw)), np.zeros((nw, nw)), np.zeros((nw, nw))
+    A0[:nv, :nv], A0[:nv, iz], A0[:nv, nx:] = A, Br @ Mf @ Cq, Bu
+    A1[iz, iz], Q1[iz, iz] = A_s, Q_s
+    if Dr:
+        A0[:nv, irho] = Br @ Mr @ Cq
+        A1[irho, irho], Q1[irho, irho] = A_s, Q_s
+    joint = _Joint(A0, A1, Q1, nx, irho)
+    n_all = plan.speeds.size
+    Fw = np.zeros((n_all, nx, nw))  # each step's rows [x, z, rho] on [x, z, rho, f]
+    Kc, Kb = np.zeros((n_all, nx, Dr)), np.zeros((n_all, nx, Dr))
+    Qs = np.zeros((n_all, nx, nx))
+    whole = ~plan.cross
+    Phi, Q = joint.steps(plan.speeds[whole], np.full(int(whole.sum()), h))
+    if Dr:
+        Phi, Kb[whole], Q = _condition(Phi, Q, irho, *_road_law(A_s, Q_s, plan.ell[whole]))
+    Fw[whole], Qs[whole] = Phi, Q
+    if plan.cross.any():
+        cr = plan.cross
+        k = int(cr.sum())
+        P1, Q1s = joint.steps(plan.speeds[cr], plan.t1[cr])
+        E0, V0 = np.broadcast_to(np.eye(D), (k, D, D)), np.zeros((k, D, D))
+        P1, K1, Q1s = _condition(P1, Q1s, irho, E0, V0)
+        P1[:, irho], K1[:, irho], Q1s[:, irho], Q1s[:, :, irho] = 0.0, np.eye(D), 0.0, 0.0  # (rho at the point)
+        P2, Q2s = joint.steps(plan.speeds[cr], h - plan.t1[cr])
+        P2, K2, Q2s = _condition(P2, Q2s, irho, *_road_law(A_s, Q_s, plan.ell[cr]))
+        xz = slice(0, nv + D)
+        F = P2[:, :, xz] @ P1[:, xz, :]
+        F[:, :, nx:] += P2[:, :, nx:]
+        Fw[cr], Kb[cr] = F, K2
+        Kc[cr] = P2[:, :, xz] @ K1[:, xz] + P2[:, :, irho]
+        Qs[cr] = P2[:, :, xz] @ Q1s[:, xz, xz] @ np.swapaxes(P2[:, :, xz], 1, 2) + Q2s
+    # the kernel's rows and columns: new rows [x, z, rho, d_1 of each ring]; columns [x, z, rho, d_c, d_b, d_1]
+    base = nx
+    n_dyn = base + D * N
+    nd1 = D if N else 0
+    nn, nb = nx + nd1, nx + 3 * nd1
+    new = np.array([*range(nx), *(base + r * N for r in range(nd1))], dtype=np.int64)
+    cols = np.zeros((n_all, nb), dtype=np.int64)
+    cols[:, :nx] = np.arange(nx)
+    Fn = np.zeros((n_all, nn, nb))
+    Gu = np.zeros((n_all, nn, nf))
+    Qn = np.zeros((n_all, nn, nn))
+    Fn[:, :nx, :nx], Gu[:, :nx], Qn[:, :nx, :nx] = Fw[:, :, :nx], Fw[:, :, nx:], Qs
+    if nd1:
+        ring = base + np.arange(D) * N
+        cols[:, nx : nx + D] = ring[None] + plan.jc[:, None] - 1
+        cols[:, nx + D : nx + 2 * D] = ring[None] + plan.jb[:, None] - 1
+        cols[:, nx + 2 * D :] = ring[None]
+        Fn[:, :nx, nx : nx + D], Fn[:, :nx, nx + D : nx + 2 * D] = Kc, Kb
+        p = plan.push
+        d1 = slice(nx, nn)
+        Fn[p, d1], Gu[p, d1] = Fn[p][:, iz], Gu[p][:, iz]
+        Qn[p, d1, :] = Qn[p][:, iz, :]
+        Qn[p, :, d1] = Qn[p][:, :, iz]
+        Fn[~p, d1, nx + 2 * D :] = np.eye(D)
+    n = n_dyn + len(sensors)
+    ring_t = (base, N, nd1)
+    # the prior: the stationary law after one period of the points at the first moving speed
+    m = plan.m
+    Ap, Qp = np.eye(n_dyn), np.zeros((n_dyn, n_dyn))
+    for k in range(m):
+        Fk, _, Qk = _dense(Fn[k], cols[k], new, Gu[k], Qn[k], int(plan.push[k]), n_dyn, ring_t)
+        Ap, Qp = Fk @ Ap, Fk @ Qp @ Fk.T + Qk
+    P0 = np.zeros((n, n))
+    P0[:n_dyn, :n_dyn] = balanced_stationary_covariance(Ap, 0.5 * (Qp + Qp.T))
+    offset_std = dict(offset_std or {})
+    for i, s in enumerate(sensors):
+        if s not in offset_std:
+            unit = signal_unit(s)
+            if unit not in DEFAULT_OFFSET_STD:
+                raise ScenarioError(f"log.offset_std.{s}", None, f"a prior std of the offset of {s} [{unit or '-'}]")
+            offset_std[s] = DEFAULT_OFFSET_STD[unit]
+        P0[n_dyn + i, n_dyn + i] = offset_std[s] ** 2
+    # names, sensors and reported rows
+    comp = [*(f"q_{t}" for t in tracks), *(f"road_filter{i}" for i in range(D - T))]
+    names = [*sys.states, *comp, *[f"{c}_rear" for c in comp][:Dr]]
+    names += [f"{c}_{j}" for c in comp[:nd1] for j in range(1, N + 1)]
+    names += [f"offset_{s}" for s in sensors]
 
+    def road_row(i: int) -> Array:
+        row = np.zeros(n)
+        t = tracks.index(_track_of(vehicle.corners[i].lateral))
+        row[(nv + D + t) if rear[i] else (nv + t)] = 1.0
+        return row
 
-def varying_estimate(model: LogModel, mats: list[tuple[Array, Array, Array]], index: Array, log: Log,
-                     keep: bool = True) -> Estimate:  # fmt: skip
-    """The time-varying filter and (with `keep`) smoother over `log` (module docstring).
-
-    Parameters
-    ----------
-    model : LogModel
-        The first step's model: its prior, sensors, noise and reported rows.
-    mats : list of (F, G, Q)
-        Each distinct step speed's transition (n, n), force input (n, n_forces) and noise (n, n).
-    index : array of int, shape (n_samples - 1,)
-        Each step's entry of `mats`.
-    log : Log
-        The samples.
-    keep : bool
-        Smooth and keep the filtered and smoothed rows (else the innovations and the likelihood only).
-
-    Returns
-    -------
-    Estimate
-        As `ridelab.recorded.estimation.estimate`.
-    """
-    from ridelab.compiled import run_compiled
-    from ridelab.recorded.kernels import tv_forward
-
-    c = np.ascontiguousarray
-    Y = c(np.column_stack([log.sensors[s] for s in model.sensors]), dtype=float)
-    U = c(log.forces, dtype=float)
-    n_steps, m = Y.shape
-    n = model.n
-    E, Edu = model.report, model.report_du
-    nis, dof = np.zeros(n_steps), np.zeros(n_steps, dtype=np.int64)
-    innov, istd = np.empty((n_steps, m)), np.empty((n_steps, m))
-    rows = n_steps if keep else 0
-    XP, XF = np.empty((rows, n)), np.empty((rows, n))
-    PP, PF = np.empty((rows, n, n)), np.empty((rows, n, n))
-    Fs, Gs, Qs = (c(np.array([mt[i] for mt in mats]), dtype=float) for i in range(3))
-    ll = run_compiled(tv_forward, [Fs, Gs, Qs, c(index, dtype=np.int64), c(model.P0), c(model.H), c(model.Du),
-                                   c(model.R), Y, U, bool(keep), nis, dof, innov, istd, XP, PP, XF, PF])  # fmt: skip
-    if not keep:
-        e = np.zeros((0, E.shape[0]))
-        return Estimate(names=model.report_names, filtered=e, filtered_std=e, smoothed=e, smoothed_std=e,
-                        road=np.zeros((0, 0)), road_std=np.zeros((0, 0)), innovations=innov, innovation_std=istd,
-                        nis=nis, dof=dof, log_likelihood=float(ll))  # fmt: skip
-    xs, Ps = XF[-1], PF[-1]
-    XS, PS = [xs], [Ps]
-    for k in range(n_steps - 2, -1, -1):
-        F = mats[index[k]][0]
-        J = np.linalg.lstsq(PP[k + 1].T, (PF[k] @ F.T).T, rcond=None)[0].T  # P(k|k) F' P(k+1|k)^-1 (least squares: robust)
-        xs = XF[k] + J @ (xs - XP[k + 1])
-        Ps = PF[k] + J @ (Ps - PP[k + 1]) @ J.T
-        XS.append(xs)
-        PS.append(Ps)
-    XS.reverse()
-    PS.reverse()
-    du = np.vstack([np.zeros((1, U.shape[1])), U[:-1]]) @ Edu.T
-    f_mean = XF @ E.T + du
-    f_var = np.einsum("ij,kjl,il->ki", E, PF, E)
-    s_mean = np.array(XS) @ E.T + du
-    s_var = np.einsum("ij,kjl,il->ki", E, np.array(PS), E)
-    roads = list(model.road_report)
-    return Estimate(
-        names=model.report_names, filtered=f_mean, filtered_std=np.sqrt(np.maximum(f_var, 0.0)), smoothed=s_mean,
-        smoothed_std=np.sqrt(np.maximum(s_var, 0.0)), road=s_mean[:, roads],
-        road_std=np.sqrt(np.maximum(s_var[:, roads], 0.0)), innovations=innov, innovation_std=istd, nis=nis, dof=dof,
-        log_likelihood=float(ll),
+    m_s = len(sensors)
+    Hs = np.zeros((m_s, n))
+    Hs[:, :nv] = Cs
+    for i in range(len(vehicle.corners)):
+        Hs += np.outer(Drs[:, i], road_row(i))
+    Hs[np.arange(m_s), n_dyn + np.arange(m_s)] = 1.0
+    rows, rnames, rdu = [np.eye(n)[j] for j in range(nv)], list(sys.states), [np.zeros(nf)] * nv
+    road_report: dict[int, int] = {}
+    for i, c in enumerate(vehicle.corners):
+        if not rear[i]:
+            road_report.setdefault(tracks.index(_track_of(c.lateral)), len(rows))
+        rows.append(road_row(i))
+        rnames.append(c.road_state)
+        rdu.append(np.zeros(nf))
+    n_design = len(rows)
+    for acc, out in vehicle.accelerations.items():
+        o = sys.output_index((out,))[0]
+        row = np.zeros(n)
+        row[:nv] = sys.C[o]
+        for i in range(len(vehicle.corners)):
+            row += sys.D[o, ir[i]] * road_row(i)
+        rows.append(row)
+        rnames.append(acc)
+        rdu.append(sys.D[o, iu])
+    n_acc = len(rows) - n_design
+    for i, s in enumerate(sensors):
+        rows.append(np.eye(n)[n_dyn + i])
+        rnames.append(f"offset_{s}")
+        rdu.append(np.zeros(nf))
+    lg = slice(m, n_all)  # (the log's steps, after the run-in period)
+    mean_u = float(moving.mean()) if (moving := u[u > 0]).size else 0.0
+    return StepModels(
+        states=tuple(names), Fn=np.ascontiguousarray(Fn[lg]), cols=np.ascontiguousarray(cols[lg]), new=new,
+        Gu=np.ascontiguousarray(Gu[lg]), Q=np.ascontiguousarray(Qn[lg]), shift=plan.push[lg].astype(np.int64), P0=P0,
+        H=Hs, Du=Dus, R=np.asarray(noise_std, dtype=float) ** 2, sensors=tuple(sensors), report=np.array(rows),
+        report_du=np.array(rdu), report_names=tuple(rnames), road_report=tuple(road_report[t] for t in range(T)),
+        tracks=tracks, gq_n0=road.gq_n0, period=h, speed=mean_u, delay=L / mean_u if L > 0 else 0.0,
+        spacing=plan.spacing, n_design=n_design, n_acc=n_acc, n_dynamic=n_dyn, ring=ring_t,
     )  # fmt: skip
-
-
-def models_at_level(model: LogModel, mats: list[tuple[Array, Array, Array]],
-              gq_n0: float) -> tuple[LogModel, list[tuple[Array, Array, Array]]]:  # fmt: skip
-    """The models at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it.
-
-    Parameters
-    ----------
-    model : LogModel
-        The first step's model.
-    mats : list of (F, G, Q)
-        Each distinct step speed's transition, force input and noise.
-    gq_n0 : float
-        The road level [m^3].
-
-    Returns
-    -------
-    tuple of (LogModel, list of (F, G, Q))
-        Both at `gq_n0`.
-    """
-    k = gq_n0 / model.gq_n0
-    return model.at_level(gq_n0), [(F, G, Q * k) for F, G, Q in mats]
-
-
-def fit_varying_level(model: LogModel, mats: list[tuple[Array, Array, Array]], index: Array, log: Log,
-                      bounds: tuple[float, float] = (1e-7, 1.0)) -> Any:  # fmt: skip
-    """`Gq(n0)` maximising the log's likelihood under the per-step models, with its 95 % interval.
-
-    `ridelab.recorded.estimation.fit_road_level`'s search and interval.
-
-    Parameters
-    ----------
-    model : LogModel
-        The first step's model.
-    mats : list of (F, G, Q)
-        Each distinct step speed's transition, force input and noise (at `model`'s level).
-    index : array of int, shape (n_samples - 1,)
-        Each step's entry of `mats`.
-    log : Log
-        The samples.
-    bounds : tuple of float
-        The search interval of `Gq(n0)` [m^3].
-
-    Returns
-    -------
-    RoadLevel
-        The estimate, its interval and class.
-    """
-    from ridelab.recorded.estimation import fit_level
-
-    def ll(gq_n0: float) -> float:
-        m, ms = models_at_level(model, mats, gq_n0)
-        return varying_estimate(m, ms, index, log, keep=False).log_likelihood
-
-    return fit_level(ll, model.gq_n0, bounds)
