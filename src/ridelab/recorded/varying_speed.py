@@ -230,6 +230,9 @@ class _Plan:
     N: int
     m: int  # run-in steps (one period of the points at the first moving speed)
     spacing: float
+    front: Array  # (n_all + 1,) [m] the front axle's position at each sample (the log's first at 0)
+    points: Array  # (n_points,) [m] the stored points' positions
+    stored: Array  # (n_all,) the points stored by each step's start
 
 
 def _plan(u: Array, h: float, L: float) -> _Plan:
@@ -244,8 +247,9 @@ def _plan(u: Array, h: float, L: float) -> _Plan:
     if L <= 0:
         n_all = u.size + 1
         z = np.zeros(n_all)
+        front = np.concatenate([[-u_p * h, 0.0], np.cumsum(u * h)])
         return _Plan(np.concatenate([[u_p], u]), z.astype(bool), z.astype(bool), z, z, z.astype(np.int64),
-                     z.astype(np.int64), 0, 1, spacing)  # fmt: skip
+                     z.astype(np.int64), 0, 1, spacing, front, np.zeros(0), z.astype(np.int64))  # fmt: skip
     m = max(1, math.ceil(spacing / (u_p * h) - 1e-9))
     M = m * u_p * h
     speeds = np.concatenate([np.full(m, u_p), u])
@@ -277,7 +281,8 @@ def _plan(u: Array, h: float, L: float) -> _Plan:
     t1 = np.where(cross, (p[np.maximum(c, 0)] - r0) / np.where(speeds > 0, speeds, 1.0), 0.0)
     jb = stored - b
     jc = np.where(cross, stored - c, jb)
-    return _Plan(speeds, push, cross, np.minimum(t1, h), ell, jb, jc, int(max(jb.max(), jc.max())), m, spacing)
+    return _Plan(speeds, push, cross, np.minimum(t1, h), ell, jb, jc, int(max(jb.max(), jc.max())), m, spacing, s, p,
+                 stored)  # fmt: skip
 
 
 def _expm(M: Array) -> Array:
@@ -401,66 +406,82 @@ def varying_log_model(
     Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
     for i, c in enumerate(vehicle.corners):
         (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
-    nx = nv + D + Dr
+    Tr = T if L > 0 else 0  # (the interval integrals: the front's since its last point, the rear's since its last)
+    iz = slice(nv, nv + D)
+    ip = slice(nv + D, nv + D + Tr)
+    irho = slice(ip.stop, ip.stop + Dr)
+    iy = slice(irho.stop, irho.stop + Tr)
+    ry = slice(irho.start, iy.stop)  # (the rear's [rho, y]: what a point's [d, M] is observed through)
+    nx = iy.stop
     nw = nx + nf
-    iz, irho = slice(nv, nv + D), slice(nv + D, nx)
     A0, A1, Q1 = np.zeros((nw, nw)), np.zeros((nw, nw)), np.zeros((nw, nw))
     A0[:nv, :nv], A0[:nv, iz], A0[:nv, nx:] = A, Br @ Mf @ Cq, Bu
     A1[iz, iz], Q1[iz, iz] = A_s, Q_s
     if Dr:
         A0[:nv, irho] = Br @ Mr @ Cq
         A1[irho, irho], Q1[irho, irho] = A_s, Q_s
-    joint = _Joint(A0, A1, Q1, nx, irho)
+        A1[ip, iz], A1[iy, irho] = Cq, Cq  # (d/dt of a distance integral: u q)
+    joint = _Joint(A0, A1, Q1, nx, ry)
+    # the road and its integral in distance, for a point's [d; M] ahead of the rear's [rho; y]
+    A_m, Q_m = np.zeros((D + Tr, D + Tr)), np.zeros((D + Tr, D + Tr))
+    A_m[:D, :D], A_m[D:, :D], Q_m[:D, :D] = A_s, Cq[:Tr], Q_s
     n_all = plan.speeds.size
-    Fw = np.zeros((n_all, nx, nw))  # each step's rows [x, z, rho] on [x, z, rho, f]
-    Kc, Kb = np.zeros((n_all, nx, Dr)), np.zeros((n_all, nx, Dr))
+    no = D + Tr  # (a point's numbers: its road state and its interval's integral)
+    Fw = np.zeros((n_all, nx, nw))  # each step's rows [x, z, p, rho, y] on [x, z, p, rho, y, f]
+    Kc, Kb = np.zeros((n_all, nx, no if Dr else 0)), np.zeros((n_all, nx, no if Dr else 0))
     Qs = np.zeros((n_all, nx, nx))
     whole = ~plan.cross
     Phi, Q = joint.steps(plan.speeds[whole], np.full(int(whole.sum()), h))
     if Dr:
-        Phi, Kb[whole], Q = _condition(Phi, Q, irho, *_road_law(A_s, Q_s, plan.ell[whole]))
+        Phi, Kb[whole], Q = _condition(Phi, Q, ry, *_road_law(A_m, Q_m, plan.ell[whole]))
     Fw[whole], Qs[whole] = Phi, Q
     if plan.cross.any():
         cr = plan.cross
         k = int(cr.sum())
         P1, Q1s = joint.steps(plan.speeds[cr], plan.t1[cr])
-        E0, V0 = np.broadcast_to(np.eye(D), (k, D, D)), np.zeros((k, D, D))
-        P1, K1, Q1s = _condition(P1, Q1s, irho, E0, V0)
-        P1[:, irho], K1[:, irho], Q1s[:, irho], Q1s[:, :, irho] = 0.0, np.eye(D), 0.0, 0.0  # (rho at the point)
+        P1, K1, Q1s = _condition(P1, Q1s, ry, np.broadcast_to(np.eye(no), (k, no, no)), np.zeros((k, no, no)))
+        P1[:, ry], K1[:, ry], Q1s[:, ry], Q1s[:, :, ry] = 0.0, np.eye(no), 0.0, 0.0  # ([rho, y] the point's there)
         P2, Q2s = joint.steps(plan.speeds[cr], h - plan.t1[cr])
-        P2, K2, Q2s = _condition(P2, Q2s, irho, *_road_law(A_s, Q_s, plan.ell[cr]))
-        xz = slice(0, nv + D)
-        F = P2[:, :, xz] @ P1[:, xz, :]
+        P2, K2, Q2s = _condition(P2, Q2s, ry, *_road_law(A_m, Q_m, plan.ell[cr]))
+        # from the point on: rho = d_c, y = 0 (a new interval)
+        xp = slice(0, irho.start)
+        F = P2[:, :, xp] @ P1[:, xp, :]
         F[:, :, nx:] += P2[:, :, nx:]
         Fw[cr], Kb[cr] = F, K2
-        Kc[cr] = P2[:, :, xz] @ K1[:, xz] + P2[:, :, irho]
-        Qs[cr] = P2[:, :, xz] @ Q1s[:, xz, xz] @ np.swapaxes(P2[:, :, xz], 1, 2) + Q2s
-    # the kernel's rows and columns: new rows [x, z, rho, d_1 of each ring]; columns [x, z, rho, d_c, d_b, d_1]
+        Kcr = P2[:, :, xp] @ K1[:, xp]
+        Kcr[:, :, :D] += P2[:, :, irho]
+        Kc[cr] = Kcr
+        Qs[cr] = P2[:, :, xp] @ Q1s[:, xp, xp] @ np.swapaxes(P2[:, :, xp], 1, 2) + Q2s
+    # the kernel's rows and columns: new rows [x, z, p, rho, y, each ring's newest entry]; columns [x, z, p, rho, y,
+    # the point passed, the next point, each ring's newest entry]; the rings: the points' road states, then their
+    # intervals' integrals
     base = nx
-    n_dyn = base + D * N
-    nd1 = D if N else 0
-    nn, nb = nx + nd1, nx + 3 * nd1
-    new = np.array([*range(nx), *(base + r * N for r in range(nd1))], dtype=np.int64)
+    nr = no if N else 0
+    n_dyn = base + nr * N
+    nn, nb = nx + nr, nx + 3 * nr
+    new = np.array([*range(nx), *(base + r * N for r in range(nr))], dtype=np.int64)
     cols = np.zeros((n_all, nb), dtype=np.int64)
     cols[:, :nx] = np.arange(nx)
     Fn = np.zeros((n_all, nn, nb))
     Gu = np.zeros((n_all, nn, nf))
     Qn = np.zeros((n_all, nn, nn))
     Fn[:, :nx, :nx], Gu[:, :nx], Qn[:, :nx, :nx] = Fw[:, :, :nx], Fw[:, :, nx:], Qs
-    if nd1:
-        ring = base + np.arange(D) * N
-        cols[:, nx : nx + D] = ring[None] + plan.jc[:, None] - 1
-        cols[:, nx + D : nx + 2 * D] = ring[None] + plan.jb[:, None] - 1
-        cols[:, nx + 2 * D :] = ring[None]
-        Fn[:, :nx, nx : nx + D], Fn[:, :nx, nx + D : nx + 2 * D] = Kc, Kb
+    if nr:
+        ring = base + np.arange(nr) * N
+        cols[:, nx : nx + nr] = ring[None] + plan.jc[:, None] - 1
+        cols[:, nx + nr : nx + 2 * nr] = ring[None] + plan.jb[:, None] - 1
+        cols[:, nx + 2 * nr :] = ring[None]
+        Fn[:, :nx, nx : nx + nr], Fn[:, :nx, nx + nr : nx + 2 * nr] = Kc, Kb
         p = plan.push
+        src = np.r_[iz, ip]  # (a new point: the front's road state and its interval's integral, which restarts)
         d1 = slice(nx, nn)
-        Fn[p, d1], Gu[p, d1] = Fn[p][:, iz], Gu[p][:, iz]
-        Qn[p, d1, :] = Qn[p][:, iz, :]
-        Qn[p, :, d1] = Qn[p][:, :, iz]
-        Fn[~p, d1, nx + 2 * D :] = np.eye(D)
+        Fn[p, d1], Gu[p, d1] = Fn[p][:, src], Gu[p][:, src]
+        Qn[p, d1, :] = Qn[p][:, src, :]
+        Qn[p, :, d1] = Qn[p][:, :, src]
+        Fn[p, ip], Gu[p, ip], Qn[p, ip, :], Qn[p, :, ip] = 0.0, 0.0, 0.0, 0.0
+        Fn[~p, d1, nx + 2 * nr :] = np.eye(nr)
     n = n_dyn + len(sensors)
-    ring_t = (base, N, nd1)
+    ring_t = (base, N, nr)
     # the prior: the stationary law after one period of the points at the first moving speed
     m = plan.m
     Ap, Qp = np.eye(n_dyn), np.zeros((n_dyn, n_dyn))
@@ -479,14 +500,15 @@ def varying_log_model(
         P0[n_dyn + i, n_dyn + i] = offset_std[s] ** 2
     # names, sensors and reported rows
     comp = [*(f"q_{t}" for t in tracks), *(f"road_filter{i}" for i in range(D - T))]
-    names = [*sys.states, *comp, *[f"{c}_rear" for c in comp][:Dr]]
-    names += [f"{c}_{j}" for c in comp[:nd1] for j in range(1, N + 1)]
+    ints = [f"p0_{t}" for t in tracks][:Tr]
+    names = [*sys.states, *comp, *ints, *[f"{c}_rear" for c in [*comp, *ints]][: Dr + Tr]]
+    names += [f"{c}_{j}" for c in [*comp, *(f"moment0_q_{t}" for t in tracks[:Tr])][:nr] for j in range(1, N + 1)]
     names += [f"offset_{s}" for s in sensors]
 
     def road_row(i: int) -> Array:
         row = np.zeros(n)
         t = tracks.index(_track_of(vehicle.corners[i].lateral))
-        row[(nv + D + t) if rear[i] else (nv + t)] = 1.0
+        row[(irho.start + t) if rear[i] else (nv + t)] = 1.0
         return row
 
     m_s = len(sensors)
