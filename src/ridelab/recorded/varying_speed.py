@@ -275,14 +275,17 @@ def _plan(u: Array, h: float, L: float) -> _Plan:
     if np.any(b >= stored):
         raise ScenarioError("log.speed", f"{3.6 * spacing / h:g} km/h", f"a wheelbase ({L:g} m) longer than two "
                             f"samples' travel ({2 * spacing:g} m at the log's top speed)")  # fmt: skip
+    # a point is ahead of the rear (b) until a step starts within `tol` of it or beyond it; the step that passes it
+    # (c, within `(r0 - tol, r1 - tol)`: each point passed by one step) restarts the rear's interval there, at once
+    # (`t1 = 0`) where the rear stood on it at the step's start
     c = b - 1
-    cross = (c >= 0) & (p[np.maximum(c, 0)] > r0 + tol)
+    cross = (c >= 0) & (p[np.maximum(c, 0)] > r0 - tol)
     ell = np.maximum(p[b] - r1, 0.0)
     t1 = np.where(cross, (p[np.maximum(c, 0)] - r0) / np.where(speeds > 0, speeds, 1.0), 0.0)
     jb = stored - b
     jc = np.where(cross, stored - c, jb)
-    return _Plan(speeds, push, cross, np.minimum(t1, h), ell, jb, jc, int(max(jb.max(), jc.max())), m, spacing, s, p,
-                 stored)  # fmt: skip
+    return _Plan(speeds, push, cross, np.clip(t1, 0.0, h), ell, jb, jc, int(max(jb.max(), jc.max())), m, spacing, s,
+                 p, stored)  # fmt: skip
 
 
 def _expm(M: Array) -> Array:
