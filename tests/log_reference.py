@@ -25,11 +25,35 @@ def dense_transition(model):  # type: ignore[no-untyped-def]
     return F, G, Q
 
 
-def reference_estimate(model, Y, U):  # type: ignore[no-untyped-def]
+def step_transition(model, k: int):  # type: ignore[no-untyped-def]
+    """Step ``k``'s logical ``F``, ``Gu``, ``Q`` of a StepModels (the varying-speed model), from its sparse rows: the
+    rings shift by one entry where the step stores a point, then the new rows are set on their columns."""
+    n = model.n
+    F = np.eye(n)
+    base, N, R = model.ring
+    if model.shift[k]:
+        for r in range(R):
+            for j in range(N - 1, 0, -1):  # entry j+1 (state base + r N + j) takes entry j's
+                F[base + r * N + j] = 0.0
+                F[base + r * N + j, base + r * N + j - 1] = 1.0
+    F[model.new] = 0.0
+    for a, row in enumerate(model.new):
+        for b, col in enumerate(model.cols[k]):
+            F[row, col] += model.Fn[k, a, b]
+    G = np.zeros((n, model.Gu.shape[2]))
+    G[model.new] = model.Gu[k]
+    Q = np.zeros((n, n))
+    Q[np.ix_(model.new, model.new)] = model.Q[k]
+    return F, G, Q
+
+
+def reference_estimate(model, Y, U, steps=None, smooth=True):  # type: ignore[no-untyped-def]
     """Filtered and smoothed means and covariances of the reported rows, and the log-likelihood.
 
-    Y : (n_steps, m) with NaN where missing; U : (n_steps, n_forces)."""
-    F, G, Q = dense_transition(model)
+    Y : (n_steps, m) with NaN where missing; U : (n_steps, n_forces); steps: each step's ``(F, G, Q)`` (a model at a
+    varying speed), else the LogModel's one; with ``smooth`` False the smoothed numbers are None (a varying-speed
+    model's ``P(k+1|k)`` is singular, a point stored a copy of the front's road: ``fixed_point_smooth`` instead)."""
+    steps = [dense_transition(model)] * Y.shape[0] if steps is None else [*steps, steps[-1]]  # (the last: unused)
     n_steps, _m = Y.shape
     n = model.n
     E, Edu = model.report, model.report_du
@@ -55,11 +79,18 @@ def reference_estimate(model, Y, U):  # type: ignore[no-untyped-def]
         XF.append(x)
         PF.append(P)
         u_prev = U[k]
+        F, G, Q = steps[k]
         xp = F @ x + G @ U[k]
         Pp = F @ P @ F.T + Q
+    du = np.vstack([np.zeros((1, U.shape[1])), U[:-1]]) @ Edu.T
+    f_mean = np.array(XF) @ E.T + du
+    f_var = np.array([np.diag(E @ P @ E.T) for P in PF])
+    if not smooth:
+        return f_mean, f_var, None, None, ll
     xs, Ps = XF[-1], PF[-1]
     XS, PS = [xs], [Ps]
     for k in range(n_steps - 2, -1, -1):
+        F = steps[k][0]
         J = np.linalg.solve(PP[k + 1].T, (PF[k] @ F.T).T).T  # P(k|k) F' P(k+1|k)^-1
         xs = XF[k] + J @ (xs - XP[k + 1])
         Ps = PF[k] + J @ (Ps - PP[k + 1]) @ J.T
@@ -67,9 +98,6 @@ def reference_estimate(model, Y, U):  # type: ignore[no-untyped-def]
         PS.append(Ps)
     XS.reverse()
     PS.reverse()
-    du = np.vstack([np.zeros((1, U.shape[1])), U[:-1]]) @ Edu.T
-    f_mean = np.array(XF) @ E.T + du
-    f_var = np.array([np.diag(E @ P @ E.T) for P in PF])
     s_mean = np.array(XS) @ E.T + du
     s_var = np.array([np.diag(E @ P @ E.T) for P in PS])
     return f_mean, f_var, s_mean, s_var, ll
@@ -87,6 +115,58 @@ def model_log(m, n_steps: int, rng: np.random.Generator, missing: float = 0.05, 
         Y[k] = m.H @ x + np.sqrt(m.R) * rng.standard_normal(len(m.sensors)) + (m.Du @ U[k - 1] if k else 0.0)
         x = m.predict_mean(x, U[k])
         x[m.core_rows] += Fq @ rng.standard_normal(Fq.shape[1])
+    Y[rng.random(Y.shape) < missing] = np.nan
+    Y[n_steps // 3] = np.nan  # a lost row
+    return Y, U
+
+
+def fixed_point_smooth(model, Y, U, steps, at: int):  # type: ignore[no-untyped-def]
+    """The smoothed mean and variance of the reported rows at sample ``at`` by the fixed-point smoother: the state
+    augmented at ``at`` with a copy of itself, which the Kalman filter (Joseph form) carries, unchanged, to the end —
+    no covariance inverted but the innovations' (an oracle for a model whose ``P(k+1|k)`` is singular)."""
+    n = model.n
+    x, P = np.zeros(2 * n), np.zeros((2 * n, 2 * n))
+    P[:n, :n] = model.P0
+    u_prev = np.zeros(U.shape[1])
+    for k in range(Y.shape[0]):
+        if k == at:
+            x[n:], P[n:], P[:, n:] = x[:n], P[:n], P[:, :n]
+        idx = np.flatnonzero(np.isfinite(Y[k]))
+        if idx.size:
+            H = np.zeros((idx.size, 2 * n))
+            H[:, :n] = model.H[idx]
+            nu = Y[k, idx] - H @ x - model.Du[idx] @ u_prev
+            S = H @ P @ H.T + np.diag(model.R[idx])
+            K = P @ H.T @ np.linalg.inv(S)
+            x = x + K @ nu
+            IKH = np.eye(2 * n) - K @ H
+            P = IKH @ P @ IKH.T + K @ np.diag(model.R[idx]) @ K.T
+        u_prev = U[k]
+        if k < Y.shape[0] - 1:
+            F, G, Q = steps[k]
+            x[:n] = F @ x[:n] + G @ U[k]
+            P[:n] = F @ P[:n]
+            P[:, :n] = P[:, :n] @ F.T
+            P[:n, :n] += Q
+    E = model.report
+    du = model.report_du @ U[at - 1] if at else 0.0
+    return E @ x[n:] + du, np.diag(E @ P[n:, n:] @ E.T)
+
+
+def step_model_log(m, steps, rng: np.random.Generator, missing: float = 0.05) -> tuple:  # type: ignore[no-untyped-def]
+    """A log drawn from a varying-speed model's own steps ``(F, G, Q)`` (n_steps - 1 of them): Y (n, m) with NaN,
+    U (n, n_forces)."""
+    n_steps = len(steps) + 1
+    F0 = psd_factor(m.P0)
+    x = F0 @ rng.standard_normal(F0.shape[1])
+    U = 50.0 * rng.standard_normal((n_steps, m.Gu.shape[2]))
+    Y = np.empty((n_steps, len(m.sensors)))
+    for k in range(n_steps):
+        Y[k] = m.H @ x + np.sqrt(m.R) * rng.standard_normal(len(m.sensors)) + (m.Du @ U[k - 1] if k else 0.0)
+        if k < n_steps - 1:
+            F, G, Q = steps[k]
+            Fq = psd_factor(Q)
+            x = F @ x + G @ U[k] + Fq @ rng.standard_normal(Fq.shape[1])
     Y[rng.random(Y.shape) < missing] = np.nan
     Y[n_steps // 3] = np.nan  # a lost row
     return Y, U

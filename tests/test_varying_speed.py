@@ -164,94 +164,141 @@ def test_bad_speed_profiles_are_one_line_errors(road: dict, extra: dict, key: st
     assert exc.value.key == key and allowed in str(exc.value)
 
 
-# --- the estimator at a varying speed (a vehicle without a rear axle) ----------------------------------------------
+# --- the estimator at a varying speed ---------------------------------------------------------------------------
 
 
-def test_the_time_varying_filter_at_a_constant_speed_is_the_estimator() -> None:
-    # the per-step models all one: the dense time-varying Kalman filter and RTS smoother equal ridelab's estimator
-    # (its compiled Bryson-Frazier smoother on the ring buffer) to 1e-9
+def test_a_vehicle_without_a_rear_axle_at_a_constant_speed_is_the_estimator() -> None:
+    # the per-step models all one (no points: nothing behind the front axle): the constant-speed estimator to 1e-9
     from log_reference import as_log, model_log
     from ridelab.recorded.estimation import estimate
     from ridelab.recorded.model import log_model
-    from ridelab.recorded.varying_speed import varying_estimate
+    from ridelab.recorded.varying_speed import varying_log_model
 
     sc = parse_scenario({"vehicle": {"model": "quarter"}})
-    sensors = tuple(sc.kalman.sensors)
-    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.01, sensors, sc.kalman.resolved_noise_std())
+    sensors, noise = tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std()
+    m = log_model(sc.car(), sc.road.spec(), 30 / 3.6, 0.01, sensors, noise)
     Y, U = model_log(m, 400, np.random.default_rng(4), forces=True)
     log = as_log(Y, U, sensors, 0.01, 30 / 3.6)
     ref = estimate(m, log)
-    got = varying_estimate(m, [m.dense_transition()], np.zeros(log.n - 1, dtype=int), log)
+    vm = varying_log_model(sc.car(), sc.road.spec(), 0.01, np.full(log.n - 1, 30 / 3.6), sensors, noise)
+    assert vm.states[: m.n_dynamic] == m.states[: m.n_dynamic]
+    got = estimate(vm, log)
     assert got.log_likelihood == pytest.approx(ref.log_likelihood, rel=1e-9)
-    for a, b in ((got.filtered, ref.filtered), (got.smoothed, ref.smoothed), (got.smoothed_std, ref.smoothed_std)):
-        assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max()
+    for x, y in ((got.filtered, ref.filtered), (got.smoothed, ref.smoothed), (got.smoothed_std, ref.smoothed_std)):
+        assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
 
 
-@pytest.fixture(scope="module")
-def quarter_drive() -> dict:  # type: ignore[type-arg]
-    """A quarter car of the paper's vehicle driving 20 -> 60 -> 20 km/h, braking to a 3 s stop and driving off
-    again, over 150 s of ridelab's truth at 100 Hz, its sensors with their noise; estimated with the road level
-    fitted. Below 0.5 m/s the estimator freezes the road, as the specification says, so the truth's stop is what that
-    rule assumes: from 0.5 m/s (1.8 km/h) to standing within a sample, and off again. (Measured: where the truth
-    crawls below 0.5 m/s for 0.2-1.4 s, the frozen road takes the smoothed states' error to 1.8-2.0x their std over
-    the whole log; with the road moving at the logged speed down to 0, 0.8-1.1x.)"""
-    from ridelab.pipeline import run
-    from ridelab.recorded.logs import Log
-    from ridelab.recorded.synthetic import SETTLE_S, sensor_values
-    from ridelab.recorded.varying_speed import fit_varying_level, models_at_level, step_models, step_speeds, varying_estimate
-    from ridelab.roads.varying import speed_profile_of
-
-    h, every, T = 0.01, 2, 150.0
-    profile = [[0.0, 20.0], [40.0, 60.0], [80.0, 20.0], [93.0, 20.0], [94.8, 1.8], [94.81, 0.0], [97.81, 0.0],
-               [97.82, 1.8], [99.6, 20.0], [160.0, 20.0]]  # fmt: skip
-    sim = {"dt": h / every, "duration": T + SETTLE_S, "discard": 0.0, "controllers": ["passive"]}
-    sc = parse_scenario({"vehicle": {"model": "quarter"}, "road": {"seed": 7, "speed_profile": profile},
-                         "validation": {"enabled": False}, "simulation": sim})  # fmt: skip
-    res = run(sc)
-    d, tr = res.design, res.trajectories["passive"]
-    k0 = round(SETTLE_S / h) * every
-    sensors = tuple(d.kalman.sensors)
-    rng = np.random.default_rng(8)
-    Y = sensor_values(d.vehicle.system, tr, sensors)[k0::every]
-    Y = Y + np.asarray(d.kalman.noise_std) * rng.standard_normal(Y.shape)
-    n = Y.shape[0]
-    v = speed_profile_of(profile).speed(SETTLE_S + h * np.arange(n))
-    log = Log(file="quarter", t=h * np.arange(n), period=h, sensors={s: Y[:, j] for j, s in enumerate(sensors)},
-              forces=np.zeros((n, len(d.vehicle.system.forces))), speed=float(np.median(v)), lost_rows=0,
-              speed_range=(float(v.mean()), float(v.min()), float(v.max())), speed_series=v)  # fmt: skip
-    m, mats, index = step_models(d.vehicle, d.road, log, sensors, list(d.kalman.noise_std), None)
-    level = fit_varying_level(m, mats, index, log)
-    m, mats = models_at_level(m, mats, level.gq_n0)
-    truth = np.column_stack([tr.x, tr.r])[k0::every]
-    return {"log": log, "model": m, "est": varying_estimate(m, mats, index, log), "truth": truth, "level": level,
-            "ds": step_speeds(log) * h, "road": tr.r[k0::every, 0], "gq_n0": d.road.gq_n0}  # fmt: skip
+#: Step speeds [m/s] at 100 Hz: 20 -> 60 km/h, a stop of 0.3 s, off again; and 30 km/h at 250 Hz, where the rear
+#: axle (3.8 m behind) lands on a stored point at every sample.
+_SPEEDS = {
+    "accelerate-stop": (0.01, np.concatenate([np.linspace(20, 60, 150), np.zeros(30), np.linspace(5, 40, 120)]) / 3.6),
+    "rear-on-points": (0.004, np.full(300, 30 / 3.6)),
+}
 
 
-def test_states_at_a_varying_speed_with_a_stop_are_within_their_reported_std(quarter_drive: dict) -> None:  # type: ignore[type-arg]
-    # the issue's bound: RMS error / RMS reported std in [0.7, 1.4] for every design state, smoothed and filtered,
-    # from the second second on
-    est, truth, m = quarter_drive["est"], quarter_drive["truth"], quarter_drive["model"]
-    k1 = round(1.0 / quarter_drive["log"].period)
-    assert quarter_drive["log"].varying_speed and quarter_drive["ds"].min() == 0.0  # (it stood)
-    for j, name in enumerate(est.names[: m.n_design]):
-        for mean, std in ((est.smoothed, est.smoothed_std), (est.filtered, est.filtered_std)):
-            e = mean[:, j] - truth[:, j]
-            ratio = np.sqrt(np.mean(e[k1:] ** 2)) / np.sqrt(np.mean(std[k1:, j] ** 2))
-            assert 0.7 <= ratio <= 1.4, (name, ratio)
-    lv = quarter_drive["level"]
-    assert lv.ci95[0] <= quarter_drive["gq_n0"] <= lv.ci95[1]
+@pytest.mark.parametrize("case", sorted(_SPEEDS))
+def test_the_compiled_filter_and_smoother_at_a_varying_speed_equal_a_dense_reference(case: str) -> None:
+    # the half car's per-step models (rings that shift where a point is stored, columns that repeat) through the
+    # compiled filter and Bryson-Frazier smoother against the textbook Kalman filter on the dense
+    # transitions (tests/log_reference.py; the smoother's numbers by the fixed-point smoother, at four samples), on a
+    # log drawn from the model (forces, missing samples, a lost row)
+    from log_reference import as_log, fixed_point_smooth, reference_estimate, step_model_log, step_transition
+    from ridelab.recorded.estimation import estimate
+    from ridelab.recorded.varying_speed import varying_log_model
+
+    h, u = _SPEEDS[case]
+    sc = parse_scenario({})
+    sensors = tuple(sc.kalman.sensors)
+    m = varying_log_model(sc.car(), sc.road.spec(), h, u, sensors, sc.kalman.resolved_noise_std())
+    steps = [step_transition(m, k) for k in range(u.size)]
+    for k in (0, u.size // 2, u.size - 1):  # (the model's own dense transition: the same)
+        assert all(np.array_equal(x, y) for x, y in zip(m.dense_transition(k), steps[k], strict=True))
+    Y, U = step_model_log(m, steps, np.random.default_rng(11))
+    f_mean, f_var, _, _, ll = reference_estimate(m, Y, U, steps, smooth=False)
+    got = estimate(m, as_log(Y, U, sensors, h, float(u.mean())))
+    assert got.log_likelihood == pytest.approx(ll, rel=1e-10)
+    for x, y in ((got.filtered, f_mean), (got.filtered_std**2, f_var)):
+        assert np.abs(x - y).max() <= 1e-8 * np.abs(y).max(), np.abs(x - y).max() / np.abs(y).max()
+    for k in (5, 155, 178, u.size - 40):  # (standing from 150 to 180)
+        s_mean, s_var = fixed_point_smooth(m, Y, U, steps, k)
+        assert np.abs(got.smoothed[k] - s_mean).max() <= 1e-8 * np.abs(s_mean).max()
+        assert np.abs(got.smoothed_std[k] ** 2 - s_var).max() <= 1e-8 * s_var.max()
 
 
-def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(quarter_drive: dict) -> None:  # type: ignore[type-arg]
-    from ridelab.roads.profiles import RoadProfile
-    from ridelab.roads.roughness import iri
+def _road_law_at(quants: list[tuple[str, float, float]], A: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """The exact covariance of road quantities: `("z", s, s)` the road's state at `s`, `("I", a, b)` the integral of
+    the height (the first state) from `a` to `b` [m]; the road `dz/ds = A z + noise` (intensity `Q`) stationary.
+    The positions sorted; between two consecutive ones `[z'; J] = e^{Am d} [z; 0] + eta` (`Am`: `dJ/ds = q`), `eta`
+    by Van Loan; every quantity a linear map of independent normal numbers."""
+    from scipy.linalg import expm, solve_continuous_lyapunov
 
-    ds = quarter_drive["ds"]
-    s = np.concatenate([[0.0], np.cumsum(ds)])
-    moving = np.concatenate([[True], ds > 0])  # (standing: no samples)
-    true = iri(RoadProfile(distance=s[moving], height=quarter_drive["road"][moving])).iri_m_per_km
-    got = iri(RoadProfile(distance=s[moving], height=quarter_drive["est"].road[moving, 0])).iri_m_per_km
-    assert got == pytest.approx(true, rel=0.02), (got, true)
+    D = A.shape[0]
+    Am, Qm = np.zeros((D + 1, D + 1)), np.zeros((D + 1, D + 1))
+    Am[:D, :D], Am[D, 0], Qm[:D, :D] = A, 1.0, Q
+    nodes = np.unique([x for _, a, b in quants for x in (a, b)])
+    n_src = D + (D + 1) * (nodes.size - 1)
+    z = np.zeros((D, n_src))
+    z[:, :D] = np.linalg.cholesky(solve_continuous_lyapunov(A, -Q))
+    at, cum = [z], [np.zeros(n_src)]  # the state at each node; the integral from the first node
+    for i, d in enumerate(np.diff(nodes)):
+        M = np.zeros((2 * D + 2, 2 * D + 2))
+        M[: D + 1, : D + 1], M[: D + 1, D + 1 :], M[D + 1 :, D + 1 :] = -Am, Qm, Am.T
+        E = expm(M * d)
+        Phi = E[D + 1 :, D + 1 :].T
+        V = Phi @ E[: D + 1, D + 1 :]
+        w, U = np.linalg.eigh(0.5 * (V + V.T))
+        noise = np.zeros((D + 1, n_src))
+        noise[:, D + (D + 1) * i : D + (D + 1) * (i + 1)] = U * np.sqrt(np.maximum(w, 0.0))
+        nxt = Phi[:, :D] @ at[-1] + noise
+        at.append(nxt[:D])
+        cum.append(cum[-1] + nxt[D])
+    rows = []
+    for kind, a, b in quants:
+        ia, ib = np.searchsorted(nodes, a), np.searchsorted(nodes, b)
+        rows.append(at[ib][0] if kind == "z" else cum[ib] - cum[ia])
+    R = np.array(rows)
+    return R @ R.T
+
+
+def test_the_models_road_is_one_surface_with_the_road_law_in_distance() -> None:
+    # the half car's prior propagated through every step of a drive that accelerates, stops and drives off: the
+    # covariance of its road quantities (the road under each axle, the points stored behind the front axle, the
+    # integrals of the heights between them) equals the road's exact law at their positions (an independent
+    # construction: `_road_law_at`), at every sample
+    from ridelab.recorded.model import road_block
+    from ridelab.recorded.varying_speed import _plan, varying_log_model
+
+    h, u = _SPEEDS["accelerate-stop"]
+    sc = parse_scenario({})
+    car = sc.car()
+    m = varying_log_model(car, sc.road.spec(), h, u, tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std())
+    plan = _plan(u, h, car.length)
+    A, G, _, _ = road_block(sc.road.spec(), 1.0, 1, None, car.sides)
+    assert A.shape == (1, 1)  # (one track: the road's one state is its height)
+    names = m.states
+    iz, ip, ir, iy = (names.index(k) for k in ("q_left", "p0_left", "q_left_rear", "p0_left_rear"))
+    base, N, _ = m.ring
+    assert names[base] == "q_left_1" and names[base + N] == "moment0_q_left_1"
+    P = m.P0
+    var, tol, worst = float(-0.5 * G[0, 0] ** 2 / (2 * A[0, 0])), 1e-9 * plan.spacing, 0.0
+    for k in range(u.size + 1):
+        if k:
+            F, _, Q = m.dense_transition(k - 1)
+            P = F @ P @ F.T + Q
+        if k % 5 and k not in (150, 151, 179, 180, 181):  # (every fifth sample, and where it stops and starts)
+            continue
+        i = plan.m + k  # (sample k: after the run-in period)
+        f = plan.front[i]
+        pts = plan.points[: int(plan.stored[i]) if i < plan.stored.size else int(plan.stored[-1] + plan.push[-1])]
+        r = f - car.length
+        c = pts[pts < r - tol].max()  # (the last point the rear has passed: one it stands on is still ahead)
+        quants, idx = [("z", f, f), ("I", pts[-1], f), ("z", r, r), ("I", c, r)], [iz, ip, ir, iy]
+        for j in range(1, N + 1):
+            quants += [("z", pts[-j], pts[-j]), ("I", pts[-j - 1], pts[-j])]
+            idx += [base + j - 1, base + N + j - 1]
+        exact = _road_law_at(quants, A, 0.5 * G @ G.T)
+        worst = max(worst, float(np.abs(P[np.ix_(idx, idx)] - exact).max()) / var)
+    assert worst <= 1e-9, worst
 
 
 def test_estimate_command_on_a_varying_speed_log(tmp_path: Path) -> None:
