@@ -27,15 +27,15 @@ def dense_transition(model):  # type: ignore[no-untyped-def]
 
 def step_transition(model, k: int):  # type: ignore[no-untyped-def]
     """Step ``k``'s logical ``F``, ``Gu``, ``Q`` of a StepModels (the varying-speed model), from its sparse rows: the
-    rings shift by one entry where the step stores a point, then the new rows are set on their columns."""
+    rings shift by as many entries as the step stores points, then the new rows are set on their columns."""
     n = model.n
     F = np.eye(n)
     base, N, R = model.ring
-    if model.shift[k]:
-        for r in range(R):
-            for j in range(N - 1, 0, -1):  # entry j+1 (state base + r N + j) takes entry j's
-                F[base + r * N + j] = 0.0
-                F[base + r * N + j, base + r * N + j - 1] = 1.0
+    s = int(model.shift[k])
+    for r in range(R if s else 0):
+        for j in range(N - 1, s - 1, -1):  # entry j+1 (state base + r N + j) takes entry j+1-s's
+            F[base + r * N + j] = 0.0
+            F[base + r * N + j, base + r * N + j - s] = 1.0
     F[model.new] = 0.0
     for a, row in enumerate(model.new):
         for b, col in enumerate(model.cols[k]):

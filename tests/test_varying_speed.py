@@ -266,13 +266,14 @@ def test_the_models_road_is_one_surface_with_the_road_law_in_distance() -> None:
     # integrals of the heights between them) equals the road's exact law at their positions (an independent
     # construction: `_road_law_at`), at every sample
     from ridelab.recorded.model import road_block
-    from ridelab.recorded.varying_speed import _plan, varying_log_model
+    from ridelab.recorded.delay_points import point_plan
+    from ridelab.recorded.varying_speed import varying_log_model
 
     h, u = _SPEEDS["accelerate-stop"]
     sc = parse_scenario({})
     car = sc.car()
     m = varying_log_model(car, sc.road.spec(), h, u, tuple(sc.kalman.sensors), sc.kalman.resolved_noise_std())
-    plan = _plan(u, h, car.length)
+    plan = point_plan(u, h, car.length)
     A, G, _, _ = road_block(sc.road.spec(), 1.0, 1, None, car.sides)
     assert A.shape == (1, 1)  # (one track: the road's one state is its height)
     names = m.states
@@ -299,6 +300,75 @@ def test_the_models_road_is_one_surface_with_the_road_law_in_distance() -> None:
         exact = _road_law_at(quants, A, 0.5 * G @ G.T)
         worst = max(worst, float(np.abs(P[np.ix_(idx, idx)] - exact).max()) / var)
     assert worst <= 1e-9, worst
+
+
+@pytest.fixture(scope="module", params=["quarter", "half"])
+def drive(request: pytest.FixtureRequest) -> dict:  # type: ignore[type-arg]
+    """The paper's vehicle (its quarter car, and the half car) driving 20 -> 60 -> 20 km/h, braking to a 3 s stop and
+    driving off again, over 150 s of ridelab's truth at 100 Hz, its sensors with their noise; estimated with the road
+    level fitted. Below 0.5 m/s the estimator freezes the road, as the specification says, so the truth's stop is what
+    that rule assumes: from 0.5 m/s (1.8 km/h) to standing within a sample, and off again. (Measured on the quarter
+    car: where the truth crawls below 0.5 m/s for 0.2-1.4 s, the frozen road takes the smoothed states' error to
+    1.8-2.0x their std over the whole log; with the road moving at the logged speed down to 0, 0.8-1.1x.)"""
+    from ridelab.pipeline import run
+    from ridelab.recorded.estimation import estimate, fit_road_level
+    from ridelab.recorded.logs import Log
+    from ridelab.recorded.synthetic import SETTLE_S, sensor_values
+    from ridelab.recorded.varying_speed import step_speeds, varying_log_model
+    from ridelab.roads.varying import speed_profile_of
+
+    h, every, T = 0.01, 2, 150.0
+    profile = [[0.0, 20.0], [40.0, 60.0], [80.0, 20.0], [93.0, 20.0], [94.8, 1.8], [94.81, 0.0], [97.81, 0.0],
+               [97.82, 1.8], [99.6, 20.0], [160.0, 20.0]]  # fmt: skip
+    sim = {"dt": h / every, "duration": T + SETTLE_S, "discard": 0.0, "controllers": ["passive"]}
+    sc = parse_scenario({"vehicle": {"model": request.param}, "road": {"seed": 7, "speed_profile": profile},
+                         "validation": {"enabled": False}, "simulation": sim})  # fmt: skip
+    res = run(sc)
+    d, tr = res.design, res.trajectories["passive"]
+    k0 = round(SETTLE_S / h) * every
+    sensors = tuple(d.kalman.sensors)
+    rng = np.random.default_rng(8)
+    Y = sensor_values(d.vehicle.system, tr, sensors)[k0::every]
+    Y = Y + np.asarray(d.kalman.noise_std) * rng.standard_normal(Y.shape)
+    n = Y.shape[0]
+    v = speed_profile_of(profile).speed(SETTLE_S + h * np.arange(n))
+    log = Log(file=request.param, t=h * np.arange(n), period=h, sensors={s: Y[:, j] for j, s in enumerate(sensors)},
+              forces=np.zeros((n, len(d.vehicle.system.forces))), speed=float(np.median(v)), lost_rows=0,
+              speed_range=(float(v.mean()), float(v.min()), float(v.max())), speed_series=v)  # fmt: skip
+    m = varying_log_model(d.vehicle, d.road, h, step_speeds(log), sensors, list(d.kalman.noise_std))
+    level = fit_road_level(m, log)
+    m = m.at_level(level.gq_n0)
+    truth = np.column_stack([tr.x, tr.r])[k0::every]
+    return {"log": log, "model": m, "est": estimate(m, log), "truth": truth, "level": level,
+            "ds": step_speeds(log) * h, "road": tr.r[k0::every, 0], "gq_n0": d.road.gq_n0}  # fmt: skip
+
+
+def test_states_at_a_varying_speed_with_a_stop_are_within_their_reported_std(drive: dict) -> None:  # type: ignore[type-arg]
+    # the issue's bound: RMS error / RMS reported std in [0.7, 1.4] for every design state (the half car's road under
+    # both axles among them), smoothed and filtered, from the second second on; the road level's estimate within 3 %
+    # of the truth's (measured over eight drives of the half car at 100 Hz: its error's z-score -0.6 +- 1.6)
+    est, truth, m = drive["est"], drive["truth"], drive["model"]
+    k1 = round(1.0 / drive["log"].period)
+    assert drive["log"].varying_speed and drive["ds"].min() == 0.0  # (it stood)
+    assert truth.shape[1] == m.n_design
+    for j, name in enumerate(est.names[: m.n_design]):
+        for mean, std in ((est.smoothed, est.smoothed_std), (est.filtered, est.filtered_std)):
+            e = mean[:, j] - truth[:, j]
+            ratio = np.sqrt(np.mean(e[k1:] ** 2)) / np.sqrt(np.mean(std[k1:, j] ** 2))
+            assert 0.7 <= ratio <= 1.4, (name, ratio)
+    assert drive["level"].gq_n0 == pytest.approx(drive["gq_n0"], rel=0.03)
+
+
+def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(drive: dict) -> None:  # type: ignore[type-arg]
+    from ridelab.roads.profiles import RoadProfile
+    from ridelab.roads.roughness import iri
+
+    ds = drive["ds"]
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    moving = np.concatenate([[True], ds > 0])  # (standing: no samples)
+    true = iri(RoadProfile(distance=s[moving], height=drive["road"][moving])).iri_m_per_km
+    got = iri(RoadProfile(distance=s[moving], height=drive["est"].road[moving, 0])).iri_m_per_km
+    assert got == pytest.approx(true, rel=0.02), (got, true)
 
 
 def test_estimate_command_on_a_varying_speed_log(tmp_path: Path) -> None:

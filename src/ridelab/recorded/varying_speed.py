@@ -36,7 +36,6 @@ constant speed with the points at every sample (`spacing = u h`), a vehicle with
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any
@@ -46,6 +45,7 @@ import numpy as np
 from ridelab.errors import ScenarioError
 from ridelab.models.statespace import Array
 from ridelab.models.vehicle import Vehicle, signal_unit
+from ridelab.recorded.delay_points import MAX_PER_STEP, STOP_MPS, point_plan
 from ridelab.recorded.logs import Log
 from ridelab.recorded.model import DEFAULT_OFFSET_STD, _track_of, balanced_stationary_covariance, road_block
 from ridelab.roads.spec import RoadSpec
@@ -57,8 +57,6 @@ __all__ = [
     "varying_log_model",
 ]
 
-#: Below this speed [m/s] the vehicle stands: the road input is frozen and the profile has no samples.
-STOP_MPS = 0.5
 #: Steps whose exponentials are computed at a time (memory: `(2 n_w)^2` numbers each).
 CHUNK = 4096
 
@@ -206,7 +204,7 @@ def _dense(Fn: Array, cols: Array, new: Array, Gu: Array, Qn: Array, shift: int,
     if shift and N:
         for r in range(R):
             o = base + r * N
-            F[o + 1 : o + N] = np.eye(n)[o : o + N - 1]
+            F[o + shift : o + N] = np.eye(n)[o : o + N - shift]
     F[new] = 0.0
     np.add.at(F, (new[:, None], cols[None, :]), Fn)
     G = np.zeros((n, Gu.shape[1]))
@@ -214,78 +212,6 @@ def _dense(Fn: Array, cols: Array, new: Array, Gu: Array, Qn: Array, shift: int,
     Q = np.zeros((n, n))
     Q[np.ix_(new, new)] = Qn
     return F, G, Q
-
-
-@dataclass(frozen=True)
-class _Plan:
-    """Where the points are stored and what the rear axle sees, step by step (the run-in period first)."""
-
-    speeds: Array  # (n_all,) [m/s]
-    push: Array  # (n_all,) bool
-    cross: Array  # (n_all,) bool: the rear passes a point within the step
-    t1: Array  # (n_all,) [s] up to that point
-    ell: Array  # (n_all,) [m] from the rear's end to the next point
-    jb: Array  # (n_all,) logical entry of the next point
-    jc: Array  # (n_all,) logical entry of the point passed (jb where none)
-    N: int
-    m: int  # run-in steps (one period of the points at the first moving speed)
-    spacing: float
-    front: Array  # (n_all + 1,) [m] the front axle's position at each sample (the log's first at 0)
-    points: Array  # (n_points,) [m] the stored points' positions
-    stored: Array  # (n_all,) the points stored by each step's start
-
-
-def _plan(u: Array, h: float, L: float) -> _Plan:
-    """The points and the rear's view of them (module docstring) for step speeds `u` (n_steps,), period `h` [s] and
-    wheelbase `L` [m], after a run-in period at the first moving speed."""
-    moving = u[u > 0]
-    if moving.size == 0:
-        raise ScenarioError("log.speed", "0 km/h throughout", f"a log in which the vehicle moves (at {STOP_MPS:g} m/s "
-                            "or more)")  # fmt: skip
-    u_p = float(moving[0])
-    spacing = max(float(u.max()), u_p) * h
-    if L <= 0:
-        n_all = u.size + 1
-        z = np.zeros(n_all)
-        front = np.concatenate([[-u_p * h, 0.0], np.cumsum(u * h)])
-        return _Plan(np.concatenate([[u_p], u]), z.astype(bool), z.astype(bool), z, z, z.astype(np.int64),
-                     z.astype(np.int64), 0, 1, spacing, front, np.zeros(0), z.astype(np.int64))  # fmt: skip
-    m = max(1, math.ceil(spacing / (u_p * h) - 1e-9))
-    M = m * u_p * h
-    speeds = np.concatenate([np.full(m, u_p), u])
-    n_all = speeds.size
-    s = np.empty(n_all + 1)
-    s[: m + 1] = (np.arange(m + 1) - m) * u_p * h
-    s[m + 1 :] = np.cumsum(u * h)
-    n_init = math.ceil((L + 2 * M) / M) + 2
-    pos = [-i * M for i in range(n_init, 0, -1)] + [0.0]
-    at = [-1] * n_init + [m]
-    last = 0.0
-    for i in range(m, n_all):
-        if s[i + 1] - last >= spacing * (1 - 1e-9):
-            pos.append(float(s[i + 1]))
-            at.append(i + 1)
-            last = float(s[i + 1])
-    p, a = np.asarray(pos), np.asarray(at)
-    stored = np.searchsorted(a, np.arange(n_all), side="right")  # points stored by each step's start
-    push = np.searchsorted(a, np.arange(1, n_all + 1), side="right") > stored
-    r0, r1 = s[:-1] - L, s[1:] - L
-    tol = 1e-9 * spacing
-    b = np.searchsorted(p, r1 - tol, side="left")
-    if np.any(b >= stored):
-        raise ScenarioError("log.speed", f"{3.6 * spacing / h:g} km/h", f"a wheelbase ({L:g} m) longer than two "
-                            f"samples' travel ({2 * spacing:g} m at the log's top speed)")  # fmt: skip
-    # a point is ahead of the rear (b) until a step starts within `tol` of it or beyond it; the step that passes it
-    # (c, within `(r0 - tol, r1 - tol)`: each point passed by one step) restarts the rear's interval there, at once
-    # (`t1 = 0`) where the rear stood on it at the step's start
-    c = b - 1
-    cross = (c >= 0) & (p[np.maximum(c, 0)] > r0 - tol)
-    ell = np.maximum(p[b] - r1, 0.0)
-    t1 = np.where(cross, (p[np.maximum(c, 0)] - r0) / np.where(speeds > 0, speeds, 1.0), 0.0)
-    jb = stored - b
-    jc = np.where(cross, stored - c, jb)
-    return _Plan(speeds, push, cross, np.clip(t1, 0.0, h), ell, jb, jc, int(max(jb.max(), jc.max())), m, spacing, s,
-                 p, stored)  # fmt: skip
 
 
 def _expm(M: Array) -> Array:
@@ -332,16 +258,79 @@ def _road_law(A_s: Array, Q_s: Array, ell: Array) -> tuple[Array, Array]:
     return _van_loan(np.broadcast_to(A_s, (k, *A_s.shape)), np.broadcast_to(Q_s, (k, *Q_s.shape)), ell)
 
 
-def _condition(Phi: Array, Q: Array, rho: slice, E: Array, V: Array) -> tuple[Array, Array, Array]:
-    """Condition a step's `[x, z, rho]' = Phi w + g` on the point `d = E rho' + eta` (module docstring): `Phi_c`,
-    `K` (the point's coefficient) and `Q_c`, stacks."""
-    Qr = Q[:, :, rho]  # (k, nx, D)
-    S = E @ Q[:, rho, rho] @ np.swapaxes(E, 1, 2) + V
-    C = Qr @ np.swapaxes(E, 1, 2)
-    K = C @ np.linalg.pinv(0.5 * (S + np.swapaxes(S, 1, 2)), rcond=1e-14, hermitian=True)
-    Phi_c = Phi - K @ E @ Phi[:, rho, :]
-    Qc = Q - K @ np.swapaxes(C, 1, 2)
-    return Phi_c, K, 0.5 * (Qc + np.swapaxes(Qc, 1, 2))
+def _pinv(S: Array) -> Array:
+    return np.linalg.pinv(0.5 * (S + np.swapaxes(S, 1, 2)), rcond=1e-14, hermitian=True)
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The step's quantities: the dynamic rows `[x_v, z, p, rho, y]` (`nx`), then the points the front stores in
+    the step (`no` each: the road state and the integral since the last point); the inputs: the start's dynamic rows,
+    the held forces (`nf`), the point the rear passes and the next one ahead of it (`no` each)."""
+
+    nx: int
+    nf: int
+    no: int
+    z: slice
+    p: slice
+    rho: slice
+    y: slice
+
+    @property
+    def ry(self) -> slice:
+        return slice(self.rho.start, self.y.stop)
+
+    def inputs(self, part: str) -> slice:
+        start = {"c": self.nx + self.nf, "b": self.nx + self.nf + self.no}[part]
+        return slice(start, start + self.no)
+
+
+def _compose(joint: _Joint, lay: _Layout, u: Array, events: tuple[str, ...], times: Array, h: float, bridge: Any,
+             ) -> tuple[Array, Array]:  # fmt: skip
+    """One group of steps with the same events (`"F"` the front stores a point, `"R"` the rear passes one) at
+    `times` (k, n_events) [s], at speeds `u` (k,) [m/s]: the step's quantities (`_Layout`) as `C @ inputs + e`,
+    `e ~ N(0, S)`, composed part by part (module docstring); `bridge`: the next point's law `(E, V)` (k, no, no) from
+    the rear's end, or None (no rear). Returns `C` (k, n_q, n_in) and `S` (k, n_q, n_q)."""
+    k, nx, nf, no = u.size, lay.nx, lay.nf, lay.no
+    n_q = nx + no * events.count("F")
+    n_in = nx + nf + 2 * no
+    C, S = np.zeros((k, n_q, n_in)), np.zeros((k, n_q, n_q))
+    C[:, :nx, :nx] = np.eye(nx)
+    sel = np.eye(n_in)
+    t0, slot = np.zeros(k), 0
+
+    def condition(rows: slice, target: Array, E: Array, V: Array) -> None:
+        # given `target (inputs) = E q[rows] + eta`, eta ~ N(0, V): regress every quantity on the innovation
+        nonlocal C, S
+        Et = np.swapaxes(E, 1, 2)
+        K = S[:, :, rows] @ Et @ _pinv(E @ S[:, rows, rows] @ Et + V)
+        C = C + K @ (target[None] - E @ C[:, rows])
+        S = S - K @ (E @ S[:, rows, :])
+
+    for ev, t in [*zip(events, times.T, strict=True), ("end", np.full(k, h))]:
+        Phi, Q = joint.steps(u, np.maximum(t - t0, 0.0))
+        Px = Phi[:, :, :nx]
+        C[:, :nx] = Px @ C[:, :nx]
+        C[:, :nx, nx : nx + nf] += Phi[:, :, nx:]
+        S[:, :nx] = Px @ S[:, :nx]
+        S[:, :, :nx] = S[:, :, :nx] @ np.swapaxes(Px, 1, 2)
+        S[:, :nx, :nx] += Q
+        t0 = t
+        if ev == "F":  # the front stores [z, p] as a point; its integral restarts
+            src, dst = np.r_[lay.z, lay.p], slice(nx + slot * no, nx + (slot + 1) * no)
+            C[:, dst] = C[:, src]
+            S[:, dst] = S[:, src]
+            S[:, :, dst] = S[:, :, src]
+            C[:, lay.p], S[:, lay.p], S[:, :, lay.p] = 0.0, 0.0, 0.0
+            slot += 1
+        elif ev == "R":  # the rear is at the point passed: [rho, y] its [d, M]; then its interval restarts
+            eye = np.broadcast_to(np.eye(no), (k, no, no))
+            condition(lay.ry, sel[lay.inputs("c")], eye, np.zeros((k, no, no)))
+            C[:, lay.rho], S[:, lay.rho], S[:, :, lay.rho] = sel[lay.inputs("c")][: lay.rho.stop - lay.rho.start], 0.0, 0.0
+            C[:, lay.y], S[:, lay.y], S[:, :, lay.y] = 0.0, 0.0, 0.0
+        elif bridge is not None:  # the step's end: the next point ahead of the rear, `l` beyond it
+            condition(lay.ry, sel[lay.inputs("b")], *bridge)
+    return C, 0.5 * (S + np.swapaxes(S, 1, 2))
 
 
 def varying_log_model(
@@ -402,20 +391,20 @@ def varying_log_model(
     Dr = D if L > 0 else 0
     nf = Bu.shape[1]
     u = np.asarray(speeds, dtype=float)
-    plan = _plan(u, h, L)
+    plan = point_plan(u, h, L)
     N = plan.N
-    # the joint system w = [x_v, z_f, rho, f]
+    # the joint system w = [x_v, z_f, p, rho, y, f]
     Cq = np.eye(T, D)
     Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
     for i, c in enumerate(vehicle.corners):
         (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
     Tr = T if L > 0 else 0  # (the interval integrals: the front's since its last point, the rear's since its last)
     iz = slice(nv, nv + D)
-    ip = slice(nv + D, nv + D + Tr)
+    ip = slice(iz.stop, iz.stop + Tr)
     irho = slice(ip.stop, ip.stop + Dr)
     iy = slice(irho.stop, irho.stop + Tr)
-    ry = slice(irho.start, iy.stop)  # (the rear's [rho, y]: what a point's [d, M] is observed through)
     nx = iy.stop
+    lay = _Layout(nx, nf, D + Tr if Dr else 0, iz, ip, irho, iy)
     nw = nx + nf
     A0, A1, Q1 = np.zeros((nw, nw)), np.zeros((nw, nw)), np.zeros((nw, nw))
     A0[:nv, :nv], A0[:nv, iz], A0[:nv, nx:] = A, Br @ Mf @ Cq, Bu
@@ -424,65 +413,60 @@ def varying_log_model(
         A0[:nv, irho] = Br @ Mr @ Cq
         A1[irho, irho], Q1[irho, irho] = A_s, Q_s
         A1[ip, iz], A1[iy, irho] = Cq, Cq  # (d/dt of a distance integral: u q)
-    joint = _Joint(A0, A1, Q1, nx, ry)
+    joint = _Joint(A0, A1, Q1, nx, lay.ry)
     # the road and its integral in distance, for a point's [d; M] ahead of the rear's [rho; y]
-    A_m, Q_m = np.zeros((D + Tr, D + Tr)), np.zeros((D + Tr, D + Tr))
-    A_m[:D, :D], A_m[D:, :D], Q_m[:D, :D] = A_s, Cq[:Tr], Q_s
-    n_all = plan.speeds.size
-    no = D + Tr  # (a point's numbers: its road state and its interval's integral)
-    Fw = np.zeros((n_all, nx, nw))  # each step's rows [x, z, p, rho, y] on [x, z, p, rho, y, f]
-    Kc, Kb = np.zeros((n_all, nx, no if Dr else 0)), np.zeros((n_all, nx, no if Dr else 0))
-    Qs = np.zeros((n_all, nx, nx))
-    whole = ~plan.cross
-    Phi, Q = joint.steps(plan.speeds[whole], np.full(int(whole.sum()), h))
+    no = lay.no
+    A_m, Q_m = np.zeros((no, no)), np.zeros((no, no))
     if Dr:
-        Phi, Kb[whole], Q = _condition(Phi, Q, ry, *_road_law(A_m, Q_m, plan.ell[whole]))
-    Fw[whole], Qs[whole] = Phi, Q
-    if plan.cross.any():
-        cr = plan.cross
-        k = int(cr.sum())
-        P1, Q1s = joint.steps(plan.speeds[cr], plan.t1[cr])
-        P1, K1, Q1s = _condition(P1, Q1s, ry, np.broadcast_to(np.eye(no), (k, no, no)), np.zeros((k, no, no)))
-        P1[:, ry], K1[:, ry], Q1s[:, ry], Q1s[:, :, ry] = 0.0, np.eye(no), 0.0, 0.0  # ([rho, y] the point's there)
-        P2, Q2s = joint.steps(plan.speeds[cr], h - plan.t1[cr])
-        P2, K2, Q2s = _condition(P2, Q2s, ry, *_road_law(A_m, Q_m, plan.ell[cr]))
-        # from the point on: rho = d_c, y = 0 (a new interval)
-        xp = slice(0, irho.start)
-        F = P2[:, :, xp] @ P1[:, xp, :]
-        F[:, :, nx:] += P2[:, :, nx:]
-        Fw[cr], Kb[cr] = F, K2
-        Kcr = P2[:, :, xp] @ K1[:, xp]
-        Kcr[:, :, :D] += P2[:, :, irho]
-        Kc[cr] = Kcr
-        Qs[cr] = P2[:, :, xp] @ Q1s[:, xp, xp] @ np.swapaxes(P2[:, :, xp], 1, 2) + Q2s
-    # the kernel's rows and columns: new rows [x, z, p, rho, y, each ring's newest entry]; columns [x, z, p, rho, y,
-    # the point passed, the next point, each ring's newest entry]; the rings: the points' road states, then their
-    # intervals' integrals
-    base = nx
+        A_m[:D, :D], A_m[D:, :D], Q_m[:D, :D] = A_s, Cq, Q_s
+    n_all = plan.speeds.size
+    # the kernel's rows and columns: new rows [x, z, p, rho, y, each ring's newest MAX_PER_STEP entries]; columns
+    # [x, z, p, rho, y, the point passed, the next point, each ring's newest MAX_PER_STEP entries]; the rings: the
+    # points' road states, then their intervals' integrals
+    base, P = nx, MAX_PER_STEP
     nr = no if N else 0
     n_dyn = base + nr * N
-    nn, nb = nx + nr, nx + 3 * nr
-    new = np.array([*range(nx), *(base + r * N for r in range(nr))], dtype=np.int64)
+    nn, nb = nx + nr * P, nx + nr * (2 + P)
+    new = np.array([*range(nx), *(base + r * N + j for r in range(nr) for j in range(P))], dtype=np.int64)
     cols = np.zeros((n_all, nb), dtype=np.int64)
     cols[:, :nx] = np.arange(nx)
     Fn = np.zeros((n_all, nn, nb))
     Gu = np.zeros((n_all, nn, nf))
     Qn = np.zeros((n_all, nn, nn))
-    Fn[:, :nx, :nx], Gu[:, :nx], Qn[:, :nx, :nx] = Fw[:, :, :nx], Fw[:, :, nx:], Qs
     if nr:
         ring = base + np.arange(nr) * N
         cols[:, nx : nx + nr] = ring[None] + plan.jc[:, None] - 1
         cols[:, nx + nr : nx + 2 * nr] = ring[None] + plan.jb[:, None] - 1
-        cols[:, nx + 2 * nr :] = ring[None]
-        Fn[:, :nx, nx : nx + nr], Fn[:, :nx, nx + nr : nx + 2 * nr] = Kc, Kb
-        p = plan.push
-        src = np.r_[iz, ip]  # (a new point: the front's road state and its interval's integral, which restarts)
-        d1 = slice(nx, nn)
-        Fn[p, d1], Gu[p, d1] = Fn[p][:, src], Gu[p][:, src]
-        Qn[p, d1, :] = Qn[p][:, src, :]
-        Qn[p, :, d1] = Qn[p][:, :, src]
-        Fn[p, ip], Gu[p, ip], Qn[p, ip, :], Qn[p, :, ip] = 0.0, 0.0, 0.0, 0.0
-        Fn[~p, d1, nx + 2 * nr :] = np.eye(nr)
+        cols[:, nx + 2 * nr :] = (ring[:, None] + np.arange(P)[None]).reshape(-1)[None]
+    # the steps in groups with the same events in the same order (the front's stores, the rear's pass)
+    rank = (plan.tau <= plan.t1[:, None]) & (np.arange(P)[None] < plan.push[:, None])
+    key = plan.push * 4 * (P + 1) + plan.cross * (P + 1) + rank.sum(axis=1)
+    for g in np.unique(key):
+        idx = np.flatnonzero(key == g)
+        n_f, has_r, r_at = int(plan.push[idx[0]]), bool(plan.cross[idx[0]]), int(rank[idx[0]].sum())
+        events = ("F",) * n_f if not has_r else (*("F",) * r_at, "R", *("F",) * (n_f - r_at))
+        tf = plan.tau[idx, :n_f]
+        times = tf if not has_r else np.column_stack([tf[:, :r_at], plan.t1[idx], tf[:, r_at:]])
+        for a in range(0, idx.size, CHUNK):
+            ix = idx[a : a + CHUNK]
+            bridge = _road_law(A_m, Q_m, plan.ell[ix]) if Dr else None
+            C, Sg = _compose(joint, lay, plan.speeds[ix], events, times[a : a + CHUNK], h, bridge)
+            # the step's quantities as new rows: the dynamic ones, the points stored (entry j = n_f - slot), the
+            # older entries shifted by n_f (copies)
+            rows = list(range(nx))
+            dst = list(range(nx))
+            for slot in range(n_f):
+                for r in range(nr):
+                    rows.append(nx + slot * no + r)
+                    dst.append(nx + r * P + (n_f - slot - 1))
+            inputs = [*range(nx), *range(nw, nw + 2 * nr)]
+            ko = np.ix_(ix, dst)
+            Fn[ko[0], ko[1], : nx + 2 * nr] = C[:, rows][:, :, inputs]
+            Gu[ko[0], ko[1]] = C[:, rows, nx:nw]
+            Qn[ix[:, None, None], np.asarray(dst)[None, :, None], np.asarray(dst)[None, None, :]] = Sg[:, rows][:, :, rows]
+            for r in range(nr):
+                for j in range(n_f, P):
+                    Fn[ix, nx + r * P + j, nx + 2 * nr + r * P + j - n_f] = 1.0
     n = n_dyn + len(sensors)
     ring_t = (base, N, nr)
     # the prior: the stationary law after one period of the points at the first moving speed
