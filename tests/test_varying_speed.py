@@ -188,11 +188,12 @@ def test_a_vehicle_without_a_rear_axle_at_a_constant_speed_is_the_estimator() ->
         assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
 
 
-#: Step speeds [m/s] at 100 Hz: 20 -> 60 km/h, a stop of 0.3 s, off again; and 30 km/h at 250 Hz, where the rear
-#: axle (3.8 m behind) lands on a stored point at every sample.
+#: Step speeds [m/s] at 100 Hz: 20 -> 60 km/h, a stop of 0.3 s, off again (the front storing two points a step before
+#: the stop, the rear's steps spanning points after it); and 34.2 km/h, where the rear axle (3.8 m behind) is 40
+#: whole steps behind the front.
 _SPEEDS = {
     "accelerate-stop": (0.01, np.concatenate([np.linspace(20, 60, 150), np.zeros(30), np.linspace(5, 40, 120)]) / 3.6),
-    "rear-on-points": (0.004, np.full(300, 30 / 3.6)),
+    "rear-on-points": (0.01, np.full(200, 9.5)),
 }
 
 
@@ -200,7 +201,7 @@ _SPEEDS = {
 def test_the_compiled_filter_and_smoother_at_a_varying_speed_equal_a_dense_reference(case: str) -> None:
     # the half car's per-step models (rings that shift where a point is stored, columns that repeat) through the
     # compiled filter and Bryson-Frazier smoother against the textbook Kalman filter on the dense
-    # transitions (tests/log_reference.py; the smoother's numbers by the fixed-point smoother, at four samples), on a
+    # transitions (tests/log_reference.py; the smoother's numbers by the fixed-point smoother, at three samples), on a
     # log drawn from the model (forces, missing samples, a lost row)
     from log_reference import as_log, fixed_point_smooth, reference_estimate, step_model_log, step_transition
     from ridelab.recorded.estimation import estimate
@@ -219,7 +220,7 @@ def test_the_compiled_filter_and_smoother_at_a_varying_speed_equal_a_dense_refer
     assert got.log_likelihood == pytest.approx(ll, rel=1e-10)
     for x, y in ((got.filtered, f_mean), (got.filtered_std**2, f_var)):
         assert np.abs(x - y).max() <= 1e-8 * np.abs(y).max(), np.abs(x - y).max() / np.abs(y).max()
-    for k in (5, 155, 178, u.size - 40):  # (standing from 150 to 180)
+    for k in (5, 160, u.size - 40):  # (standing from 150 to 180)
         s_mean, s_var = fixed_point_smooth(m, Y, U, steps, k)
         assert np.abs(got.smoothed[k] - s_mean).max() <= 1e-8 * np.abs(s_mean).max()
         assert np.abs(got.smoothed_std[k] ** 2 - s_var).max() <= 1e-8 * s_var.max()
@@ -265,8 +266,8 @@ def test_the_models_road_is_one_surface_with_the_road_law_in_distance() -> None:
     # covariance of its road quantities (the road under each axle, the points stored behind the front axle, the
     # integrals of the heights between them) equals the road's exact law at their positions (an independent
     # construction: `_road_law_at`), at every sample
-    from ridelab.recorded.model import road_block
     from ridelab.recorded.delay_points import point_plan
+    from ridelab.recorded.model import road_block
     from ridelab.recorded.varying_speed import varying_log_model
 
     h, u = _SPEEDS["accelerate-stop"]

@@ -6,9 +6,9 @@ The delay line is a ring buffer: logical entry `D_j` of track `t` sits at the ph
 transition `F` (physical) is the identity but for its *new rows* — the core (vehicle, front road, a fractional
 delay's newest entry `D_1`) and each track's `D_1` slot, which reuses the slot of the discarded `D_N` —
 given on the logical columns `cols` (`Fn`). Each step `k` has its model `step_model[k]` (`Fn`, `cols`, `Gu`, `Q`
-and `shift`: whether the ring shifts — at a constant speed one model that shifts every step; at a varying speed
-(`ridelab.recorded.varying_model`) one per step, shifting where a new entry is stored). Products with `F` touch those
-rows and columns only:
+and `shift`: the entries the ring shifts by — at a constant speed one model that shifts by one every step; at a
+varying speed (`ridelab.recorded.varying_speed`) one per step, shifting by the points it stores, 0 to 2). Products
+with `F` touch those rows and columns only:
 `O(n n_new |cols|)` instead of `O(n^2)`. The sensor rows `H` and the reported rows `E` are sparse (CSR on
 logical columns, mapped to the ring each sample). Per sample, with the `m_k` sensors present:
 
@@ -51,8 +51,10 @@ def _map(idx: Array, out: Array, head: int, base: int, N: int, T: int) -> None: 
 
 @njit(cache=True)
 def _predict(x: Array, P: Array, u: Array, Fn: Array, cols: Array, new: Array, Gu: Array, Q: Array, shift: int,
-             head: int, base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array, xn: Array) -> int:  # fmt: skip  # pragma: no cover
-    """`x <- F x + Gu u`, `P <- F P F' + Q` in place; returns the new head (`shift`: 1 if the ring shifts, else 0).
+             head: int, base: int, N: int, T: int, Tmp: Array, pc: Array, pn: Array,
+             xn: Array) -> int:  # fmt: skip  # pragma: no cover
+    """`x <- F x + Gu u`, `P <- F P F' + Q` in place; returns the new head (`shift`: the entries the ring shifts by,
+    the points stored in the step).
     `Tmp` (n_new, n), `pc`, `pn`, `xn` work arrays.
     """
     n = P.shape[0]

@@ -88,25 +88,22 @@ def estimate_log(sc: Scenario, file: str | None = None) -> LogResult:
     sensors = tuple(sc.kalman.sensors)
     log = log_from_section(sc.log, sensors, car.system.forces, sc.road.speed_kmh, file)
     spec = sc.road.spec()
+    model: LogModel | StepModels
     if log.varying_speed:  # (ridelab.recorded.varying_speed: a model per step at the step's speed)
         u = step_speeds(log)
         model = varying_log_model(car, spec, log.period, u, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
                                   coherence=sc.road.coherence)  # fmt: skip
-        level = fit_road_level(model, log) if sc.road.auto else None
-        if level is not None:
-            model = model.at_level(level.gq_n0)
-        est = estimate(model, log)
         distance = np.concatenate([[0.0], np.cumsum(u * log.period)])
         moving = np.concatenate([[True], u > 0])  # (standing: no profile samples)
     else:
         model = log_model(car, spec, log.speed, log.period, sensors, sc.kalman.resolved_noise_std(), sc.log.offset_std,
-                          coherence=sc.road.coherence)
-        level = fit_road_level(model, log) if sc.road.auto else None
-        if level is not None:
-            model = model.at_level(level.gq_n0)
-        est = estimate(model, log)
+                          coherence=sc.road.coherence)  # fmt: skip
         distance = log.speed * (log.t - log.t[0])
         moving = np.ones(log.n, dtype=bool)
+    level = fit_road_level(model, log) if sc.road.auto else None
+    if level is not None:
+        model = model.at_level(level.gq_n0)
+    est = estimate(model, log)
     check = consistency(est, sensors)
     profiles = {t: RoadProfile(distance=distance[moving], height=est.road[moving, i]) for i, t in enumerate(model.tracks)}
     analysis: dict[str, Any] | None

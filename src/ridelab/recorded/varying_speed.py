@@ -7,31 +7,34 @@ speed column straight between its samples); below `STOP_MPS` the vehicle stands 
 The state (in order):
 
 ```text
-x = [ x_v (vehicle), z_f (the road under the front axle), rho (the road under the rear axle),
-      d_r,j (the road stored at points behind the front axle, j = 1 newest .. N), o_i (each sensor's offset) ]
+x = [ x_v (vehicle), z_f (the road under the front axle), p (the integral of its heights since the last point),
+      rho (the road under the rear axle), y (the integral of its heights since the point it passed),
+      d_r,j, M_r,j (the points stored behind the front axle, j = 1 newest .. N: the road there, the integral of the
+      heights from the point before), o_i (each sensor's offset) ]
 ```
 
-* the front axle stores its road `z_f` where it has moved at least `spacing` (the longest step's distance: at most
-  one point a step) since the last point; the points' positions are known from the speed column;
-* over a step, `[x_v, z_f, rho]` moves exactly (Van Loan) as the vehicle driven by both roads, each the road process
-  at the step's speed, the forces held; the rear's road is one surface with the front's: the Markov road's bridge
-  towards the next stored point `d_b` ahead of the rear axle, at `l` beyond it (`d_b = e^{A_s l} rho + eta`,
-  `eta ~ N(0, V(l))`):
+* the points are the rear axle's positions at its samples (`ridelab.recorded.delay_points`): the front stores
+  `[z_f, p]` where it crosses one, within its step, and `p` restarts; so the rear's road over its step is the piece
+  the front crossed, given by its ends and its integral (as `ridelab.recorded.model.log_model`'s delay line at a
+  constant speed, with one moment), the rest of the piece the Markov road's bridge;
+* a step is composed part by part between its events, each part exact (Van Loan: the vehicle driven by both roads,
+  each the road process at the step's speed, the forces held): where the front stores a point (`[z, p]` copied to
+  the point, `p <- 0`), where the rear passes one (`[rho, y]` equal to its `[d, M]`, then `y <- 0`), and at the
+  step's end the bridge towards the next point ahead of the rear, `l` beyond it (`[d; M]_b = E(l) [rho; y] + eta`,
+  `eta ~ N(0, V(l))`): each event a Gaussian regression of the step's quantities on it,
 
   ```text
-  [x, z, rho]' = Phi w + g,  g ~ N(0, Q)   ->   given d_b:  Phi_c = Phi - K E Phi_rho,  K = Q_.rho E' S^+,
-  S = E Q_rho,rho E' + V,  Q_c = Q - K S K'
+  q = C inputs + e, e ~ N(0, S)   ->   given  t = E q_r + eta:  K = S_.r E' (E S_rr E' + V)^+,
+  C <- C + K (t - E C_r),  S <- S - K E S_r.
   ```
 
-  and where the rear passes a point `d_c` within the step, the two parts: up to it (`rho` equal to `d_c` there) and
-  from it (towards `d_b`);
 * sensors as `ridelab.recorded.model.log_model`'s: front corners on `z_f`, rear corners on `rho`.
 
-Given the stored points the rear's road is exact (the bridge of the Markov road); what the front's measurements saw
-of the road between the points is not kept (the information the filter forgoes). The prior is the stationary law of
-the model driven at the first moving speed (the state after one period of its points: one Lyapunov solve). At a
-constant speed with the points at every sample (`spacing = u h`), a vehicle without a rear axle is
-`ridelab.recorded.model.log_model`'s model.
+Where the delay line's points are thinned (`ridelab.recorded.delay_points`: a deceleration within the wheelbase's
+delay, a crawl) a rear step spans a point or none and sees the road between them as the bridge; what the front's
+measurements saw of the road inside a piece beyond its integral is not kept. The prior is the stationary law of the
+model driven at the first moving speed (the state after one period of its points: one Lyapunov solve). A vehicle
+without a rear axle at a constant speed is `ridelab.recorded.model.log_model`'s model.
 """
 
 from __future__ import annotations
@@ -47,7 +50,13 @@ from ridelab.models.statespace import Array
 from ridelab.models.vehicle import Vehicle, signal_unit
 from ridelab.recorded.delay_points import MAX_PER_STEP, STOP_MPS, point_plan
 from ridelab.recorded.logs import Log
-from ridelab.recorded.model import DEFAULT_OFFSET_STD, _track_of, balanced_stationary_covariance, road_block
+from ridelab.recorded.model import (
+    DEFAULT_OFFSET_STD,
+    MOMENT_RTOL,
+    _track_of,
+    balanced_stationary_covariance,
+    road_block,
+)
 from ridelab.roads.spec import RoadSpec
 
 __all__ = [
@@ -398,27 +407,53 @@ def varying_log_model(
     Mf, Mr = np.zeros((len(sys.roads), T)), np.zeros((len(sys.roads), T))
     for i, c in enumerate(vehicle.corners):
         (Mr if rear[i] else Mf)[i, tracks.index(_track_of(c.lateral))] = 1.0
-    Tr = T if L > 0 else 0  # (the interval integrals: the front's since its last point, the rear's since its last)
-    iz = slice(nv, nv + D)
-    ip = slice(iz.stop, iz.stop + Tr)
-    irho = slice(ip.stop, ip.stop + Dr)
-    iy = slice(irho.stop, irho.stop + Tr)
-    nx = iy.stop
-    lay = _Layout(nx, nf, D + Tr if Dr else 0, iz, ip, irho, iy)
+
+    def system(K: int) -> tuple[_Layout, _Joint, Array, Array]:
+        """The layout, the joint system in time and the road with its `K` moments in distance (`A_m`, `Q_m`: a
+        point's `[d; M_0 .. M_K-1]` ahead of the rear's `[rho; y]`; `dM_0/ds = q`, `dM_i/ds = M_i-1`)."""
+        Tr = K * T if L > 0 else 0  # (the moments: the front's since its last point, the rear's since its last)
+        iz = slice(nv, nv + D)
+        ip = slice(iz.stop, iz.stop + Tr)
+        irho = slice(ip.stop, ip.stop + Dr)
+        iy = slice(irho.stop, irho.stop + Tr)
+        nx = iy.stop
+        lay = _Layout(nx, nf, D + Tr if Dr else 0, iz, ip, irho, iy)
+        nw = nx + nf
+        A0, A1, Q1 = np.zeros((nw, nw)), np.zeros((nw, nw)), np.zeros((nw, nw))
+        A0[:nv, :nv], A0[:nv, iz], A0[:nv, nx:] = A, Br @ Mf @ Cq, Bu
+        A1[iz, iz], Q1[iz, iz] = A_s, Q_s
+        A_m, Q_m = np.zeros((lay.no, lay.no)), np.zeros((lay.no, lay.no))
+        if Dr:
+            A0[:nv, irho] = Br @ Mr @ Cq
+            A1[irho, irho], Q1[irho, irho] = A_s, Q_s
+            A_m[:D, :D], Q_m[:D, :D] = A_s, Q_s
+            for i in range(K):  # (d/dt of a distance moment: u times its source; M_0 of the height, M_i of M_i-1)
+                m_f, m_r, m_m = (slice(x.start + i * T, x.start + (i + 1) * T) for x in (ip, iy, slice(D, D)))
+                src = Cq if i == 0 else np.eye(T)
+                A1[m_f, iz if i == 0 else slice(m_f.start - T, m_f.start)] = src
+                A1[m_r, irho if i == 0 else slice(m_r.start - T, m_r.start)] = src
+                A_m[m_m, slice(0, D) if i == 0 else slice(m_m.start - T, m_m.start)] = src
+        return lay, _Joint(A0, A1, Q1, nx, lay.ry), A_m, Q_m
+
+    def rest(K: int, speed: float) -> float:
+        """The largest share of a sensor's noise variance that the rear's road over a step leaves in the vehicle's
+        state beyond the piece's ends and its `K` moments (the rear on the points at both ends)."""
+        lay, joint, _, _ = system(K)
+        Q1 = joint.Q1.copy()
+        Q1[lay.z, lay.z] = 0.0  # (the rear's road only: the front's a known input here)
+        eye = np.eye(lay.no)[None]
+        _, S = _compose(replace(joint, Q1=Q1), lay, np.array([speed]), ("R",), np.zeros((1, 1)), h, (eye, 0.0 * eye))
+        Sx = S[0, :nv, :nv]
+        return float(np.max(np.einsum("ij,jk,ik->i", Cs, Sx, Cs) / np.square(np.asarray(noise_std, dtype=float))))
+
+    K = 1
+    if L > 0:  # (as many moments, 1 or 2, as leave every sensor within MOMENT_RTOL of its noise at every speed)
+        fast, slow = float(u.max()), float(u[u > 0].min())
+        K = 1 if max(rest(1, fast), rest(1, slow)) <= MOMENT_RTOL else 2
+    lay, joint, A_m, Q_m = system(K)
+    nx, no = lay.nx, lay.no
+    irho = lay.rho
     nw = nx + nf
-    A0, A1, Q1 = np.zeros((nw, nw)), np.zeros((nw, nw)), np.zeros((nw, nw))
-    A0[:nv, :nv], A0[:nv, iz], A0[:nv, nx:] = A, Br @ Mf @ Cq, Bu
-    A1[iz, iz], Q1[iz, iz] = A_s, Q_s
-    if Dr:
-        A0[:nv, irho] = Br @ Mr @ Cq
-        A1[irho, irho], Q1[irho, irho] = A_s, Q_s
-        A1[ip, iz], A1[iy, irho] = Cq, Cq  # (d/dt of a distance integral: u q)
-    joint = _Joint(A0, A1, Q1, nx, lay.ry)
-    # the road and its integral in distance, for a point's [d; M] ahead of the rear's [rho; y]
-    no = lay.no
-    A_m, Q_m = np.zeros((no, no)), np.zeros((no, no))
-    if Dr:
-        A_m[:D, :D], A_m[D:, :D], Q_m[:D, :D] = A_s, Cq, Q_s
     n_all = plan.speeds.size
     # the kernel's rows and columns: new rows [x, z, p, rho, y, each ring's newest MAX_PER_STEP entries]; columns
     # [x, z, p, rho, y, the point passed, the next point, each ring's newest MAX_PER_STEP entries]; the rings: the
@@ -453,17 +488,16 @@ def varying_log_model(
             C, Sg = _compose(joint, lay, plan.speeds[ix], events, times[a : a + CHUNK], h, bridge)
             # the step's quantities as new rows: the dynamic ones, the points stored (entry j = n_f - slot), the
             # older entries shifted by n_f (copies)
-            rows = list(range(nx))
-            dst = list(range(nx))
+            q_rows, q_dst = list(range(nx)), list(range(nx))
             for slot in range(n_f):
                 for r in range(nr):
-                    rows.append(nx + slot * no + r)
-                    dst.append(nx + r * P + (n_f - slot - 1))
-            inputs = [*range(nx), *range(nw, nw + 2 * nr)]
-            ko = np.ix_(ix, dst)
-            Fn[ko[0], ko[1], : nx + 2 * nr] = C[:, rows][:, :, inputs]
-            Gu[ko[0], ko[1]] = C[:, rows, nx:nw]
-            Qn[ix[:, None, None], np.asarray(dst)[None, :, None], np.asarray(dst)[None, None, :]] = Sg[:, rows][:, :, rows]
+                    q_rows.append(nx + slot * no + r)
+                    q_dst.append(nx + r * P + (n_f - slot - 1))
+            qr, qd = np.asarray(q_rows), np.asarray(q_dst)
+            inputs = np.r_[0:nx, nw : nw + 2 * nr]
+            Fn[ix[:, None], qd[None], : nx + 2 * nr] = C[:, qr][:, :, inputs]
+            Gu[ix[:, None], qd[None]] = C[:, qr, nx:nw]
+            Qn[ix[:, None, None], qd[None, :, None], qd[None, None, :]] = Sg[:, qr][:, :, qr]
             for r in range(nr):
                 for j in range(n_f, P):
                     Fn[ix, nx + r * P + j, nx + 2 * nr + r * P + j - n_f] = 1.0
@@ -487,9 +521,11 @@ def varying_log_model(
         P0[n_dyn + i, n_dyn + i] = offset_std[s] ** 2
     # names, sensors and reported rows
     comp = [*(f"q_{t}" for t in tracks), *(f"road_filter{i}" for i in range(D - T))]
-    ints = [f"p0_{t}" for t in tracks][:Tr]
-    names = [*sys.states, *comp, *ints, *[f"{c}_rear" for c in [*comp, *ints]][: Dr + Tr]]
-    names += [f"{c}_{j}" for c in [*comp, *(f"moment0_q_{t}" for t in tracks[:Tr])][:nr] for j in range(1, N + 1)]
+    nk = (no - D) if Dr else 0
+    ints = [f"p{i}_{t}" for i in range(K) for t in tracks][:nk]
+    names = [*sys.states, *comp, *ints, *[f"{c}_rear" for c in [*comp, *ints]][: Dr + nk]]
+    moments = [f"moment{i}_q_{t}" for i in range(K) for t in tracks][:nk]
+    names += [f"{c}_{j}" for c in [*comp, *moments][:nr] for j in range(1, N + 1)]
     names += [f"offset_{s}" for s in sensors]
 
     def road_row(i: int) -> Array:
