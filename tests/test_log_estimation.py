@@ -282,15 +282,20 @@ def test_log_reader_grid_missing_cells_lost_rows_units(tmp_path: Path) -> None:
     assert g.speed_range[0] * 3.6 == pytest.approx(36.05)
 
 
-def test_a_varying_speed_is_read_and_the_half_car_refuses_it_in_one_line() -> None:
-    from ridelab.recorded.varying_speed import step_models
+def test_a_varying_speed_is_read_and_what_the_delay_line_cannot_hold_is_a_one_line_error() -> None:
+    from ridelab.recorded.varying_speed import step_speeds, varying_log_model
 
     log = read_log_text("time_s,body_acc,v\n0,1,30\n0.01,2,36\n0.02,2,40\n")
     assert log.varying_speed and log.speed_series is not None and log.speed_series[2] == pytest.approx(40 / 3.6)
+    assert step_speeds(log) == pytest.approx(np.array([33.0, 38.0]) / 3.6)
     sc = parse_scenario({})
+    # the half car's rear axle 3.8 m behind: at 5 Hz and 40 km/h a step covers 2.2 m (two of them beyond the axle)
     with pytest.raises(ScenarioError) as exc:
-        step_models(sc.car(), sc.road.spec(), log, ("body_acc",), [0.05], None)
-    assert exc.value.key == "log.speed" and "a speed constant within 2 % for a vehicle with a rear axle" in str(exc.value)
+        varying_log_model(sc.car(), sc.road.spec(), 0.2, np.array([30.0, 40.0]) / 3.6, ("body_acc",), [0.05])
+    assert exc.value.key == "log.speed" and "a wheelbase (3.8 m) longer than two samples' travel" in str(exc.value)
+    with pytest.raises(ScenarioError) as exc:  # (standing throughout: no road to estimate)
+        varying_log_model(sc.car(), sc.road.spec(), 0.01, np.zeros(5), ("body_acc",), [0.05])
+    assert exc.value.key == "log.speed" and "a log in which the vehicle moves" in str(exc.value)
 
 
 def read_log_text(text: str) -> Log:

@@ -2,8 +2,12 @@
 
 Reference values: `tests/data/*_before_move.json` are the `metrics.json` that `ridelab run` wrote for the built-in
 paper scenario and for `tests/data/limits_faults_mpc.toml` (nonlinear plant, bump stops, actuator lag, a faulty
-sensor, constrained MPC beside clipped dLQG) at commit 4695ffc, before any module moved. Every number must agree to
-1e-12 relative (exact zeros exactly); every string, key and list length exactly (the version string aside).
+sensor, constrained MPC beside clipped dLQG) at commit 4695ffc, before any module moved, run again on 2026-12-24
+with numpy 2.4.6, scipy 1.17.1 and numba 0.68.1 (the scenario echo as it has grown since). The files that commit
+wrote with the libraries of its day differ from these from the 7th digit in the paper scenario and by 10 % in
+lift-off counts of the nonlinear one (the libraries' rounding, amplified by the plant's thresholds); 4695ffc's code
+and today's give the same numbers on the same libraries. Every number must agree to 1e-12 relative (exact zeros
+exactly); every string, key and list length exactly (the version string aside).
 """
 
 from __future__ import annotations
