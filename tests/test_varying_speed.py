@@ -303,14 +303,16 @@ def test_the_models_road_is_one_surface_with_the_road_law_in_distance() -> None:
     assert worst <= 1e-9, worst
 
 
-@pytest.fixture(scope="module", params=["quarter", "half"])
+@pytest.fixture(scope="module", params=[("quarter", 100.0), ("half", 50.0)], ids=["quarter", "half"])
 def drive(request: pytest.FixtureRequest) -> dict:  # type: ignore[type-arg]
-    """The paper's vehicle (its quarter car, and the half car) driving 20 -> 60 -> 20 km/h, braking to a 3 s stop and
-    driving off again, over 150 s of ridelab's truth at 100 Hz, its sensors with their noise; estimated with the road
-    level fitted. Below 0.5 m/s the estimator freezes the road, as the specification says, so the truth's stop is what
-    that rule assumes: from 0.5 m/s (1.8 km/h) to standing within a sample, and off again. (Measured on the quarter
-    car: where the truth crawls below 0.5 m/s for 0.2-1.4 s, the frozen road takes the smoothed states' error to
-    1.8-2.0x their std over the whole log; with the road moving at the logged speed down to 0, 0.8-1.1x.)"""
+    """The paper's vehicle (its quarter car at 100 Hz, and the half car at 50 Hz) driving 20 -> 60 -> 20 km/h, braking
+    to a 3 s stop and driving off again, over 150 s of ridelab's truth, its sensors with their noise; estimated with
+    the road level fitted. Below 0.5 m/s the estimator freezes the road, as the specification says, so the truth's
+    stop is what that rule assumes: from 0.5 m/s (1.8 km/h) to standing within a sample, and off again, the knots on
+    the samples (the speed column's straight lines the truth's: the rear axle's road registered to the millimetre, as
+    exact pieces need). (Measured on the quarter car: where the truth crawls below 0.5 m/s for 0.2-1.4 s, the frozen
+    road takes the smoothed states' error to 1.8-2.0x their std over the whole log; with the road moving at the
+    logged speed down to 0, 0.8-1.1x.)"""
     from ridelab.pipeline import run
     from ridelab.recorded.estimation import estimate, fit_road_level
     from ridelab.recorded.logs import Log
@@ -318,11 +320,12 @@ def drive(request: pytest.FixtureRequest) -> dict:  # type: ignore[type-arg]
     from ridelab.recorded.varying_speed import step_speeds, varying_log_model
     from ridelab.roads.varying import speed_profile_of
 
-    h, every, T = 0.01, 2, 150.0
-    profile = [[0.0, 20.0], [40.0, 60.0], [80.0, 20.0], [93.0, 20.0], [94.8, 1.8], [94.81, 0.0], [97.81, 0.0],
-               [97.82, 1.8], [99.6, 20.0], [160.0, 20.0]]  # fmt: skip
+    model, rate = request.param
+    h, every, T = 1.0 / rate, round(200.0 / rate), 150.0
+    profile = [[0.0, 20.0], [40.0, 60.0], [80.0, 20.0], [93.0, 20.0], [94.8, 1.8], [94.82, 0.0], [97.82, 0.0],
+               [97.84, 1.8], [99.6, 20.0], [160.0, 20.0]]  # fmt: skip
     sim = {"dt": h / every, "duration": T + SETTLE_S, "discard": 0.0, "controllers": ["passive"]}
-    sc = parse_scenario({"vehicle": {"model": request.param}, "road": {"seed": 7, "speed_profile": profile},
+    sc = parse_scenario({"vehicle": {"model": model}, "road": {"seed": 7, "speed_profile": profile},
                          "validation": {"enabled": False}, "simulation": sim})  # fmt: skip
     res = run(sc)
     d, tr = res.design, res.trajectories["passive"]
@@ -333,7 +336,7 @@ def drive(request: pytest.FixtureRequest) -> dict:  # type: ignore[type-arg]
     Y = Y + np.asarray(d.kalman.noise_std) * rng.standard_normal(Y.shape)
     n = Y.shape[0]
     v = speed_profile_of(profile).speed(SETTLE_S + h * np.arange(n))
-    log = Log(file=request.param, t=h * np.arange(n), period=h, sensors={s: Y[:, j] for j, s in enumerate(sensors)},
+    log = Log(file=model, t=h * np.arange(n), period=h, sensors={s: Y[:, j] for j, s in enumerate(sensors)},
               forces=np.zeros((n, len(d.vehicle.system.forces))), speed=float(np.median(v)), lost_rows=0,
               speed_range=(float(v.mean()), float(v.min()), float(v.max())), speed_series=v)  # fmt: skip
     m = varying_log_model(d.vehicle, d.road, h, step_speeds(log), sensors, list(d.kalman.noise_std))
@@ -347,7 +350,7 @@ def drive(request: pytest.FixtureRequest) -> dict:  # type: ignore[type-arg]
 def test_states_at_a_varying_speed_with_a_stop_are_within_their_reported_std(drive: dict) -> None:  # type: ignore[type-arg]
     # the issue's bound: RMS error / RMS reported std in [0.7, 1.4] for every design state (the half car's road under
     # both axles among them), smoothed and filtered, from the second second on; the road level's estimate within 3 %
-    # of the truth's (measured over eight drives of the half car at 100 Hz: its error's z-score -0.6 +- 1.6)
+    # of the truth's
     est, truth, m = drive["est"], drive["truth"], drive["model"]
     k1 = round(1.0 / drive["log"].period)
     assert drive["log"].varying_speed and drive["ds"].min() == 0.0  # (it stood)

@@ -61,9 +61,10 @@ class PointPlan:
         When it passes it [s] (0 where none).
     ell : array, shape (n_all,)
         The distance from the rear axle at the step's end to the next point ahead of it [m].
-    jb, jc : array of int, shape (n_all,)
-        The logical ring entries (1 the newest, before the step) of that next point and of the point passed (`jb`
-        where none).
+    jb : array of int, shape (n_all,)
+        The logical ring entry (1 the newest, before the step) of that next point.
+    jc : array of int, shape (n_all,)
+        The logical ring entry of the point passed (`jb` where none).
     N : int
         The ring's length (entries kept).
     spacing : float

@@ -3,7 +3,8 @@ the rear axle's road delayed by distance, for the compiled filter and smoother o
 
 The road is a process in distance, `dz/dsigma = A_s z + G_s w` (`ridelab.recorded.model.road_block` at 1 m/s; its
 first states each track's height). Over step `k` the front axle covers `ds_k = h u_k`, `u_k = (v_k + v_k+1) / 2` (the
-speed column straight between its samples); below `STOP_MPS` the vehicle stands (`u_k = 0`: the road input frozen).
+speed column straight between its samples); below `STOP_MPS` at both ends of a step the vehicle stands (`u_k = 0`:
+the road input frozen).
 The state (in order):
 
 ```text
@@ -71,7 +72,11 @@ CHUNK = 4096
 
 
 def step_speeds(log: Log) -> Array:
-    """Each step's speed `u_k = (v_k + v_k+1) / 2`, 0 where below `STOP_MPS`.
+    """Each step's speed `u_k = (v_k + v_k+1) / 2`, 0 where the vehicle stands at both of its samples.
+
+    Standing is a speed below `STOP_MPS` (a GPS speed's jitter at a standstill); a step from a moving sample to a
+    standing one moves at its mean speed (the distance of a stop within a sample kept: the delay line registers the
+    rear axle's road to it).
 
     Parameters
     ----------
@@ -87,30 +92,33 @@ def step_speeds(log: Log) -> Array:
         return np.full(log.n - 1, log.speed)
     v = np.asarray(log.speed_series, dtype=float)
     u = 0.5 * (v[1:] + v[:-1])
-    return np.where(u < STOP_MPS, 0.0, u)
+    return np.where((v[1:] < STOP_MPS) & (v[:-1] < STOP_MPS), 0.0, u)
 
 
 @dataclass(frozen=True)
 class StepModels:
-    """The estimator's model of a log at a varying speed (module docstring): one transition per step, for a road
-    level of `gq_n0` (scaled by `at_level`).
+    """The estimator's model of a log at a varying speed (module docstring): one transition per step.
+
+    The model is for a road level of `gq_n0` (scaled by `at_level`).
 
     Parameters
     ----------
     states : tuple of str
-        The estimator's states (logical order: vehicle, `q_<track>`, `q_<track>_rear`, `q_<track>_<j>`, offsets).
+        The estimator's states (logical order: vehicle, `q_<track>` and its moments `p<i>_<track>`, the same under
+        the rear axle (`_rear`), the points `q_<track>_<j>` and `moment<i>_q_<track>_<j>`, offsets).
     Fn : array, shape (n_steps, n_new, n_cols)
         Each step's new rows on its columns `cols`.
     cols : array of int, shape (n_steps, n_cols)
         Each step's columns (logical, before the step).
     new : array of int, shape (n_new,)
-        The new rows (logical, after the step): vehicle, front and rear road, each ring's newest entry.
+        The new rows (logical, after the step): vehicle, front and rear road with their moments, each ring's newest
+        `MAX_PER_STEP` entries.
     Gu : array, shape (n_steps, n_new, n_forces)
         The held forces' effect on the new rows.
     Q : array, shape (n_steps, n_new, n_new)
         The new rows' process noise.
     shift : array of int, shape (n_steps,)
-        1 where the step stores a point (the ring shifts), else 0.
+        The points the step stores (the entries the ring shifts by: 0 to `MAX_PER_STEP`).
     P0 : array, shape (n, n)
         Prior covariance (logical).
     H : array, shape (n_sensors, n)
@@ -140,7 +148,7 @@ class StepModels:
     delay : float
         The wheelbase delay at that speed [s].
     spacing : float
-        The least distance between stored points [m].
+        The closest spacing of stored points [m] (`ridelab.recorded.delay_points`).
     n_design : int
         The number of design states among `report`.
     n_acc : int
