@@ -10,8 +10,10 @@
    per second of the whole estimate and of its parts (issue 29's target: 2 000 at the varying speed).
 4. ``--long``: a 20-minute drive at 500 Hz (600 000 samples, with the same gaps): the whole estimate's time and its
    peak memory (the estimating process's peak resident set, the log loaded from a file: issue 28's target 2 GB).
+5. ``--varying-level``: the road level of the half car's 150 s drives at 20-60-20 km/h with a stop, eight seeds at
+   100 Hz and at 50 Hz: its error over its interval's std (mean and spread) and the estimate over the truth.
 
-Run: ``python benchmarks/bench_estimate.py [--quick] [--long | --varying]``
+Run: ``python benchmarks/bench_estimate.py [--quick] [--long | --varying | --varying-level]``
 """
 
 from __future__ import annotations
@@ -189,6 +191,34 @@ def varying(seconds: float) -> None:
           f">= 2 000 samples/s at a varying speed: {'met' if rate_v >= 2000 else 'NOT met'}")  # fmt: skip
 
 
+def varying_level(rates: tuple[float, ...] = (100.0, 50.0), seeds: int = 8) -> None:
+    """The road level at a varying speed: the half car driving 20 -> 60 -> 20 km/h with a 3 s stop (150 s of
+    ridelab's truth, one road and noise per seed), its level fitted; the error of `log Gq(n0)` over its interval's
+    std (`z`, N(0, 1) for an unbiased fit with an honest interval) and the estimate over the truth, mean and spread
+    over the seeds, per log rate."""
+    from ridelab.recorded.estimation import fit_road_level
+    from ridelab.recorded.synthetic import simulated_log
+    from ridelab.recorded.varying_speed import step_speeds, varying_log_model
+
+    profile = [[0.0, 20.0], [40.0, 60.0], [80.0, 20.0], [100.0, 20.0], [100.9, 1.8], [100.92, 0.0], [104.0, 0.0],
+               [104.02, 1.8], [105.0, 20.0], [160.0, 20.0]]  # fmt: skip
+    sc = parse_scenario({"road": {"speed_profile": profile}})
+    true = sc.road.spec().gq_n0
+    for r in rates:
+        z, q = [], []
+        for seed in range(seeds):
+            log, _ = simulated_log(sc, r, 150.0, seed)
+            m = varying_log_model(sc.car(), sc.road.spec(), log.period, step_speeds(log), tuple(sc.kalman.sensors),
+                                  sc.kalman.resolved_noise_std())  # fmt: skip
+            lv = fit_road_level(m, log)
+            sd = np.log(lv.ci95[1] / lv.ci95[0]) / (2 * 1.96)
+            z.append(np.log(lv.gq_n0 / true) / sd)
+            q.append(lv.gq_n0 / true)
+        print(f"\nroad level at a varying speed, half car, {r:g} Hz, {seeds} drives: z {np.mean(z):+.2f} +- "
+              f"{np.std(z, ddof=1):.2f}, estimate / truth {np.mean(q):.4f} +- {np.std(q, ddof=1):.4f}", end="")
+    print()
+
+
 if __name__ == "__main__":
     from threadpoolctl import threadpool_limits
 
@@ -198,6 +228,8 @@ if __name__ == "__main__":
         long_child(sys.argv[i + 1], float(sys.argv[i + 2]))
     elif "--long" in sys.argv:
         long_drive()
+    elif "--varying-level" in sys.argv:
+        varying_level()
     elif "--varying" in sys.argv:
         varying(20.0 if "--quick" in sys.argv else 120.0)
     else:

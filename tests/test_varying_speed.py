@@ -375,6 +375,26 @@ def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(drive: dict
     assert got == pytest.approx(true, rel=0.02), (got, true)
 
 
+def test_a_full_cars_log_at_a_varying_speed_passes_the_model_check() -> None:
+    # both wheel paths on one isotropic surface, each with its delay line by distance: on 40 s of the truth at 50 Hz
+    # accelerating 20 -> 50 km/h and slowing to 30, the innovations are what the model says (the check's verdict, at
+    # its stated false-alarm level) and every sensor's normalised innovation variance within 10 % of 1
+    from ridelab.recorded.estimation import consistency, estimate
+    from ridelab.recorded.synthetic import simulated_log
+    from ridelab.recorded.varying_speed import step_speeds, varying_log_model
+
+    sc = parse_scenario({"vehicle": {"model": "full"}, "road": {"speed_profile": [[0.0, 20.0], [20.0, 50.0],
+                                                                                     [40.0, 30.0]]}})  # fmt: skip
+    log, _ = simulated_log(sc, 50.0, 40.0, 3)
+    sensors = tuple(sc.kalman.sensors)
+    m = varying_log_model(sc.car(), sc.road.spec(), log.period, step_speeds(log), sensors,
+                          sc.kalman.resolved_noise_std(), coherence=sc.road.coherence)  # fmt: skip
+    assert m.tracks == ("left", "right") and m.ring[1] > 0
+    check = consistency(estimate(m, log), sensors)
+    assert check["consistent"], check["reason"]
+    assert all(abs(v - 1.0) <= 0.1 for v in check["normalised_innovation_var"].values())
+
+
 def test_estimate_command_on_a_varying_speed_log(tmp_path: Path) -> None:
     # end to end: a quarter car's log with its speed column (20 -> 40 km/h, a stop), written as a logger would,
     # through `ridelab estimate`: the speed range in estimate.json, the profile by distance without the standing samples
