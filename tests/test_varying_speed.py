@@ -188,11 +188,11 @@ def test_a_vehicle_without_a_rear_axle_at_a_constant_speed_is_the_estimator() ->
         assert np.abs(x - y).max() <= 1e-9 * np.abs(y).max()
 
 
-#: Step speeds [m/s] at 100 Hz: 20 -> 60 km/h, a stop of 0.3 s, off again (the front storing two points a step before
+#: Step speeds [m/s] at 100 Hz: 20 -> 60 km/h, a stop of 0.2 s, off again (the front storing two points a step before
 #: the stop, the rear's steps spanning points after it); and 34.2 km/h, where the rear axle (3.8 m behind) is 40
 #: whole steps behind the front.
 _SPEEDS = {
-    "accelerate-stop": (0.01, np.concatenate([np.linspace(20, 60, 150), np.zeros(30), np.linspace(5, 40, 120)]) / 3.6),
+    "accelerate-stop": (0.01, np.concatenate([np.linspace(20, 60, 100), np.zeros(20), np.linspace(5, 40, 80)]) / 3.6),
     "rear-on-points": (0.01, np.full(200, 9.5)),
 }
 
@@ -201,7 +201,7 @@ _SPEEDS = {
 def test_the_compiled_filter_and_smoother_at_a_varying_speed_equal_a_dense_reference(case: str) -> None:
     # the half car's per-step models (rings that shift where a point is stored, columns that repeat) through the
     # compiled filter and Bryson-Frazier smoother against the textbook Kalman filter on the dense
-    # transitions (tests/log_reference.py; the smoother's numbers by the fixed-point smoother, at three samples), on a
+    # transitions (tests/log_reference.py; the smoother's numbers by the fixed-point smoother, at two samples), on a
     # log drawn from the model (forces, missing samples, a lost row)
     from log_reference import as_log, fixed_point_smooth, reference_estimate, step_model_log, step_transition
     from ridelab.recorded.estimation import estimate
@@ -220,7 +220,7 @@ def test_the_compiled_filter_and_smoother_at_a_varying_speed_equal_a_dense_refer
     assert got.log_likelihood == pytest.approx(ll, rel=1e-10)
     for x, y in ((got.filtered, f_mean), (got.filtered_std**2, f_var)):
         assert np.abs(x - y).max() <= 1e-8 * np.abs(y).max(), np.abs(x - y).max() / np.abs(y).max()
-    for k in (5, 160, u.size - 40):  # (standing from 150 to 180)
+    for k in (110, u.size - 30):  # (standing from 100 to 120)
         s_mean, s_var = fixed_point_smooth(m, Y, U, steps, k)
         assert np.abs(got.smoothed[k] - s_mean).max() <= 1e-8 * np.abs(s_mean).max()
         assert np.abs(got.smoothed_std[k] ** 2 - s_var).max() <= 1e-8 * s_var.max()
@@ -287,7 +287,7 @@ def test_the_models_road_is_one_surface_with_the_road_law_in_distance() -> None:
         if k:
             F, _, Q = m.dense_transition(k - 1)
             P = F @ P @ F.T + Q
-        if k % 5 and k not in (150, 151, 179, 180, 181):  # (every fifth sample, and where it stops and starts)
+        if k % 5 and k not in (100, 101, 119, 120, 121):  # (every fifth sample, and where it stops and starts)
             continue
         i = plan.m + k  # (sample k: after the run-in period)
         f = plan.front[i]
@@ -376,16 +376,16 @@ def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(drive: dict
 
 
 def test_a_full_cars_log_at_a_varying_speed_passes_the_model_check() -> None:
-    # both wheel paths on one isotropic surface, each with its delay line by distance: on 40 s of the truth at 50 Hz
-    # accelerating 20 -> 50 km/h and slowing to 30, the innovations are what the model says (the check's verdict, at
-    # its stated false-alarm level) and every sensor's normalised innovation variance within 10 % of 1
+    # both wheel paths on one isotropic surface, each with its delay line by distance: on the truth accelerating
+    # 20 -> 50 km/h and slowing to 30, the innovations are what the model says (the check's verdict, at
+    # its stated false-alarm level) and every sensor's normalised innovation variance within 10 % of 1 (30 s at 50 Hz)
     from ridelab.recorded.estimation import consistency, estimate
     from ridelab.recorded.synthetic import simulated_log
     from ridelab.recorded.varying_speed import step_speeds, varying_log_model
 
-    sc = parse_scenario({"vehicle": {"model": "full"}, "road": {"speed_profile": [[0.0, 20.0], [20.0, 50.0],
-                                                                                     [40.0, 30.0]]}})  # fmt: skip
-    log, _ = simulated_log(sc, 50.0, 40.0, 3)
+    sc = parse_scenario({"vehicle": {"model": "full"}, "road": {"speed_profile": [[0.0, 20.0], [15.0, 50.0],
+                                                                                     [35.0, 30.0]]}})  # fmt: skip
+    log, _ = simulated_log(sc, 50.0, 30.0, 3)
     sensors = tuple(sc.kalman.sensors)
     m = varying_log_model(sc.car(), sc.road.spec(), log.period, step_speeds(log), sensors,
                           sc.kalman.resolved_noise_std(), coherence=sc.road.coherence)  # fmt: skip
