@@ -93,6 +93,27 @@ def test_run_writes_the_contracted_outputs(tmp_path: Path) -> None:
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".ridelab-")]
 
 
+def test_the_verdict_names_a_fragile_controller_first(tmp_path: Path) -> None:
+    # the paper's LQG has a multiloop disk margin of 0.0075 (SPEC 10's mu figure), below the 0.3 floor: the verdict
+    # line (terminal, metrics.json, the report's summary) names it first; its recovered twin (0.57) and the state
+    # feedback (0.77) are not flagged
+    out = tmp_path / "out"
+    res = runner.invoke(app, ["run", str(_write(tmp_path, SHORT)), "--out", str(out), "--no-figures"])
+    assert res.exit_code == 0, res.output
+    v = json.loads((out / "metrics.json").read_text())["verdict"]
+    assert v["signal"] == "body_acc" and v["margin_floor"] == 0.3 and v["fragile"] == ["lqg"]
+    assert v["controllers"]["lqg"]["disk_margin"] == pytest.approx(0.0075, abs=5e-4)
+    assert not v["controllers"]["lqg_robust"]["fragile"] and v["controllers"]["lqg_robust"]["disk_margin"] >= 0.5
+    assert v["text"].startswith("FRAGILE: lqg — body_acc against passive: lqr ")
+    line = next(x for x in res.stdout.splitlines() if x.startswith("verdict — "))
+    assert line.startswith("verdict — FRAGILE: lqg")
+    # the first lines the terminal prints after the RMS table: the verdict before the change table
+    assert res.stdout.index("verdict — ") < res.stdout.index("Δ% = change vs passive")
+    from ridelab.outputs.page import _summary
+
+    assert _summary({}, [], "body_acc", v).startswith("FRAGILE: lqg")
+
+
 def test_scenario_show_is_the_builtin_and_parses() -> None:
     res = runner.invoke(app, ["scenario", "show"])
     assert res.exit_code == 0

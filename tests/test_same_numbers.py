@@ -24,6 +24,8 @@ from ridelab.cli import app
 
 DATA = Path(__file__).parent / "data"
 RTOL = 1e-12
+#: Top-level keys of `metrics.json` added after the move (issue 30: the verdict line).
+ADDED_SINCE = ("verdict",)
 
 
 def _differences(a: Any, b: Any, where: str, out: list[str]) -> None:
@@ -72,6 +74,8 @@ def test_metrics_equal_those_written_before_the_move(tmp_path: Path, scenario: s
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     now = json.loads((tmp_path / "metrics.json").read_text(encoding="utf-8"))
+    for key in ADDED_SINCE:  # (keys the document gained after the move: not in the references)
+        assert now.pop(key) is not None
     before = json.loads((DATA / reference).read_text(encoding="utf-8"))
     out: list[str] = []
     _differences(now, before, "", out)

@@ -178,6 +178,8 @@ def _print_tables(metrics: dict[str, Any]) -> None:
     else:
         console.print(terminal.results_table(metrics))
         statistics = (terminal.changes_table(metrics), terminal.comfort_table(metrics), terminal.holding_table(metrics))
+    if "verdict" in metrics:
+        console.print(f"verdict — {metrics['verdict']['text']}", markup=False, highlight=False)
     tables = (
         *statistics,
         terminal.events_table(metrics),

@@ -66,6 +66,55 @@ def controller_facts(d: Design, ctrl: ControllerDesign, exact_change: dict[str, 
     return facts
 
 
+#: A multiloop disk margin below this is flagged in the run's verdict (below it the loop is guaranteed only for gains
+#: within 0.74-1.35, phases within +-17 deg, at the actuators together).
+MARGIN_FLOOR = 0.3
+
+
+def verdict_document(controllers: dict[str, dict[str, Any]], vertical: str) -> dict[str, Any]:
+    """`metrics.json`'s `verdict`: each controller's change of the vertical comfort signal against passive (exact
+    where defined, else simulated) beside its multiloop disk margin at the plant input, the controllers whose margin
+    is below `MARGIN_FLOOR` named as fragile, and the line the terminal and the report print first.
+
+    Parameters
+    ----------
+    controllers : dict
+        `metrics.json`'s `controllers` blocks.
+    vertical : str
+        The vertical comfort signal (`design.comfort_signals.vertical`).
+
+    Returns
+    -------
+    dict
+        `signal`, `margin_floor`, `fragile` (names), `controllers` (`change_pct`, `disk_margin`, `fragile` each) and
+        `text`.
+    """
+    rows: dict[str, dict[str, Any]] = {}
+    parts = []
+    for name, entry in controllers.items():
+        if name == "passive":
+            continue
+        ch = (entry.get("change_pct_exact") or entry.get("change_pct") or {}).get(vertical)
+        dm = ((entry.get("design") or {}).get("margins") or {}).get("disk_margin")
+        alpha = None if dm is None else float(dm["alpha"])
+        weak = alpha is not None and alpha < MARGIN_FLOOR
+        rows[name] = {"change_pct": ch, "disk_margin": alpha, "fragile": weak}
+        change = "n/a" if ch is None else f"{ch:+.1f} %"
+        if alpha is None:
+            margin = "no linear loop"
+        elif weak:
+            hint = '; ltr = "auto" recovers it' if "estimation" in entry else ""
+            margin = f"disk margin {alpha:.3g} — FRAGILE, below {MARGIN_FLOOR:g}{hint}"
+        else:
+            margin = f"disk margin {alpha:.3g}"
+        parts.append(f"{name} {change} ({margin})")
+    fragile = [n for n, r in rows.items() if r["fragile"]]
+    text = f"{vertical} against passive: " + "; ".join(parts) if parts else "passive only"
+    if fragile:
+        text = f"FRAGILE: {', '.join(fragile)} — " + text
+    return {"signal": vertical, "margin_floor": MARGIN_FLOOR, "fragile": fragile, "controllers": rows, "text": text}
+
+
 def run_lq_cost(weights: dict[str, float], force_weight: float, rms: dict[str, float], forces: tuple[str, ...]) -> float:
     """The LQ cost rate of a run [cost units / s]: `sum_i q_i rms(z_i)^2 + r sum_j rms(u_j)^2` over the record after
     the discard, the sample mean of the integrand of `ridelab.control.analysis.sampled_lq_cost_rate` (the performance
@@ -178,6 +227,7 @@ def metrics_document(
             "exact_statistics": "applicable" if sc.road.exact else f"not applicable: {sc.road.not_exact_reason()}",
             "nonlinear_controllers": [c for c in controllers if not d.controllers[c].linear],
             "constrained_controllers": [c for c in controllers if d.controllers[c].constrained],
+            "verdict": verdict_document(out, d.vehicle.comfort["vertical"]),
         }
     )  # fmt: skip
     if checks is not None:

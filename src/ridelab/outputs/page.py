@@ -129,7 +129,8 @@ def context(metrics: dict[str, Any], robustness: dict[str, Any] | None, figures:
     return {
         "name": sc["name"], "version": __version__, "vehicle": f"{model} car, {sc['vehicle']['preset']}", "road": road,
         "seed": metrics["seed"], "dt": sim["dt"], "duration": sim["duration"], "discard": sim["discard"],
-        "summary": _summary(ctrl, changed, vertical), "controllers": names, "changed": changed, "simulated": simulated,
+        "summary": _summary(ctrl, changed, vertical, metrics.get("verdict")), "controllers": names, "changed": changed,
+        "simulated": simulated,
         "published": bool(published) and bool(set(published) & set(first_change)), "change_rows": change_rows,
         "rms_rows": rms_rows, "comfort_rows": comfort_rows, "consistency_rows": consistency_rows,
         "margin_rows": margin_rows, "robustness_rows": robustness_rows, "event_rows": event_rows, "figures": figs,
@@ -142,8 +143,11 @@ def _band(b: Any) -> str:
     return "n/a" if not b else f"[{b[0]:.2f}, {b[1]:.2f}]"
 
 
-def _summary(ctrl: dict[str, Any], changed: list[str], vertical: str) -> str:
-    """One sentence per controller: its change of `vertical` (the body acceleration) and its disk margin."""
+def _summary(ctrl: dict[str, Any], changed: list[str], vertical: str, verdict: dict[str, Any] | None = None) -> str:
+    """The run's verdict (`metrics.json`'s `verdict`: fragile controllers first), else one sentence per controller:
+    its change of `vertical` (the body acceleration) and its disk margin."""
+    if verdict is not None:
+        return str(verdict["text"]) + "."
     parts = []
     for c in changed:
         ch = ctrl[c].get("change_pct_exact") or ctrl[c].get("change_pct") or {}
