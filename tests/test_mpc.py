@@ -232,6 +232,24 @@ def test_wheelbase_preview_mpc_is_the_preview_model_dlqr_law() -> None:
     np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
 
 
+def test_a_preview_mpc_is_recovered_by_default_and_ltr_0_keeps_the_plain_design() -> None:
+    # robust by default (issue 30): a wheelbase or look-ahead MPC on the estimate is recovered to a multiloop disk
+    # margin of 0.5 unless its table says otherwise; ltr = 0 is the plain design (0.010 here: fragile), a given
+    # disk_margin the default recovery's target; an MPC without preview keeps no recovery
+    from ridelab.control.margins import disk_margin
+
+    d = design(_sc({"wb": {"kind": "mpc", "preview": "wheelbase"}, "wb0": {"kind": "mpc", "preview": "wheelbase", "ltr": 0},
+                    "la": {**_AHEAD, "disk_margin": 0.6}, "m": {"kind": "mpc"}}))  # fmt: skip
+    wb, wb0, la, m = (d.controllers[n] for n in ("wb", "wb0", "la", "m"))
+    assert wb.facts["ltr"]["mode"] == "auto" and wb.facts["ltr"]["by_default"] is True
+    assert wb.facts["ltr"]["target_disk_margin"] == 0.5 and disk_margin(d.truth, wb, d.dt) >= 0.5
+    assert wb0.facts["ltr"] == {"mode": "level", "level": 0.0, "unit": "N s^0.5"}
+    assert disk_margin(d.truth, wb0, d.dt) < 0.3 and wb.facts["ltr"]["disk_margin_without"] == pytest.approx(
+        disk_margin(d.truth, wb0, d.dt), rel=1e-9)  # fmt: skip
+    assert la.facts["ltr"]["target_disk_margin"] == 0.6 and disk_margin(d.truth, la, d.dt) >= 0.6
+    assert "ltr" not in m.facts
+
+
 def test_solver_work_has_the_stated_shapes() -> None:
     w = solver_work(6, 4)
     assert [a.shape for a in w] == [(6, 6), (6,), (4,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,), (6,)]

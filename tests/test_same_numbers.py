@@ -7,7 +7,8 @@ with numpy 2.4.6, scipy 1.17.1 and numba 0.68.1 (the scenario echo as it has gro
 wrote with the libraries of its day differ from these from the 7th digit in the paper scenario and by 10 % in
 lift-off counts of the nonlinear one (the libraries' rounding, amplified by the plant's thresholds); 4695ffc's code
 and today's give the same numbers on the same libraries. Every number must agree to 1e-12 relative (exact zeros
-exactly); every string, key and list length exactly (the version string aside).
+exactly); every string, key and list length exactly (the version string aside; keys added since, as the contract allows,
+aside too).
 """
 
 from __future__ import annotations
@@ -24,14 +25,13 @@ from ridelab.cli import app
 
 DATA = Path(__file__).parent / "data"
 RTOL = 1e-12
-#: Top-level keys of `metrics.json` added after the move (issue 30: the verdict line).
-ADDED_SINCE = ("verdict",)
 
 
 def _differences(a: Any, b: Any, where: str, out: list[str]) -> None:
     """Append to `out` every place where `a` (now) and `b` (before) differ."""
     if isinstance(b, dict):
-        if not isinstance(a, dict) or list(a) != list(b):
+        # (keys added since, as the output contract allows, are not differences; a key lost or reordered is)
+        if not isinstance(a, dict) or [k for k in a if k in b] != list(b):
             out.append(f"{where}: keys {list(a) if isinstance(a, dict) else type(a)} != {list(b)}")
             return
         for k in b:
@@ -61,6 +61,11 @@ def test_the_comparison_sees_a_change_in_the_thirteenth_digit() -> None:
     out.clear()
     _differences({"x": 0.0, "s": "a"}, {"x": 1e-300, "s": "b"}, "", out)
     assert len(out) == 2
+    out.clear()  # (a key added is not a difference; a key lost is)
+    _differences({"x": 1.0, "added": 2.0}, {"x": 1.0}, "", out)
+    assert out == []
+    _differences({"added": 2.0}, {"x": 1.0}, "", out)
+    assert out == [": keys ['added'] != ['x']"]
 
 
 @pytest.mark.parametrize(
@@ -74,8 +79,6 @@ def test_metrics_equal_those_written_before_the_move(tmp_path: Path, scenario: s
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
     now = json.loads((tmp_path / "metrics.json").read_text(encoding="utf-8"))
-    for key in ADDED_SINCE:  # (keys the document gained after the move: not in the references)
-        assert now.pop(key) is not None
     before = json.loads((DATA / reference).read_text(encoding="utf-8"))
     out: list[str] = []
     _differences(now, before, "", out)

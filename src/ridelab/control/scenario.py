@@ -383,7 +383,7 @@ class _Builder:
         if not (kind in ESTIMATING_KINDS or (table is not None and table.estimates)):
             return ControllerDesign(name=name, kind=kind, feedback="state", K=lq.K, states=lq.states, model=model, facts=facts,
                                     mpc=problem)  # fmt: skip
-        ltr = None if table is None else table.ltr
+        ltr = None if table is None else table.recovery
 
         def with_level(q: float) -> ControllerDesign:
             kf = self.filter(name, model, q)
@@ -399,6 +399,7 @@ class _Builder:
                 "mode": "auto", "level": q, "unit": "N s^0.5", "target_disk_margin": target, "disk_margin": rec.disk_margin,
                 "previous_level": rec.previous_level, "previous_disk_margin": rec.previous_disk_margin,
                 "evaluations": rec.evaluations, "disk_margin_without": rec.disk_margin_without,
+                "by_default": table.ltr is None,
             }  # fmt: skip
         else:
             q = 0.0 if ltr is None else float(ltr)

@@ -258,7 +258,7 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
                 )
     if t.actuator_model and sc.plant.actuator_bandwidth_hz is None:
         raise ScenarioError(f"{key}.actuator_model", True, "needs an actuator to model: set [plant] actuator_bandwidth_hz")
-    if t.disk_margin is not None and t.ltr != "auto":
+    if t.disk_margin is not None and t.recovery != "auto":
         raise ScenarioError(f"{key}.disk_margin", t.disk_margin, 'is the target of ltr = "auto": set ltr = "auto" or drop it')
     kal = sc.kalman_for(name)
     if len(set(kal.sensors)) != len(kal.sensors):

@@ -362,6 +362,15 @@ class _ControllerKeys(_Section):
         return self.kind in ESTIMATING_KINDS or (self.kind == "mpc" and self.feedback != "state")
 
     @property
+    def recovery(self) -> float | Literal["auto"] | None:
+        """The loop transfer recovery the design uses: the table's `ltr`; absent, `"auto"` for an MPC on the estimate
+        with a preview (wheelbase or look-ahead: robust by default, measured fragile without it — its multiloop disk
+        margin 0.079 and unstable at springs x0.8 on the paper scenario), else none. `ltr = 0` asks for none."""
+        if self.ltr is None and self.kind == "mpc" and self.estimates and self.preview in ("wheelbase", "lookahead"):
+            return "auto"
+        return self.ltr
+
+    @property
     def lookahead(self) -> bool:
         """Whether the design has a look-ahead road sensor (`mpc` with `preview = "lookahead"`)."""
         return self.kind == "mpc" and self.preview == "lookahead"
