@@ -12,7 +12,7 @@ import scipy.signal as ss
 from ridelab.control.analysis import loop_system
 from ridelab.control.exact import exact_change_pct
 from ridelab.control.margins import disk, margins, siso_margins
-from ridelab.control.scenario import Design
+from ridelab.control.scenario import Design, design
 from ridelab.models import halfcar
 from ridelab.models.halfcar import RMS_SIGNALS, half_car
 from ridelab.models.nonlinear import nonlinear_plant
@@ -147,3 +147,24 @@ def test_springs_beyond_the_sweep(paper_design: Design, factor: float) -> None:
     v = half_car(p)
     assert _rho(v, d, "lqg_robust") < 1.0
     assert (_rho(v, d, "lqg") > 1.0) == (factor < 1.0)
+
+
+def test_the_full_cars_preview_mpc_is_robust_by_default() -> None:
+    # issue 30, measured on the full car: the wheelbase-preview MPC, recovered by default, has a multiloop disk margin
+    # of at least 0.5 and is stable over the whole parameter sweep, within 2 pp of the plain design's body
+    # acceleration at nominal; the plain one (ltr = 0) is fragile (0.0088) and unstable at springs x0.8 and x0.9
+    from ridelab.control.margins import disk_margin
+    from ridelab.scenario.files import parse_scenario
+    from ridelab.studies.robustness import report
+
+    sc = parse_scenario({"vehicle": {"model": "full"}, "simulation": {"controllers": ["passive", "wb", "wb_plain"]},
+                         "controller": {"wb": {"kind": "mpc", "preview": "wheelbase"},
+                                        "wb_plain": {"kind": "mpc", "preview": "wheelbase", "ltr": 0}}})  # fmt: skip
+    d = design(sc)
+    wb, plain = d.controllers["wb"], d.controllers["wb_plain"]
+    assert disk_margin(d.truth, wb, d.dt) >= 0.5 and disk_margin(d.truth, plain, d.dt) < 0.3
+    worst = report(d).document["worst_case"]
+    assert worst["wb"]["stable_everywhere"] and not worst["wb_plain"]["stable_everywhere"]
+    assert "spring x0.80" in worst["wb_plain"]["unstable_at"]
+    ch, ch0 = exact_change_pct(d, wb)["body_acc"], exact_change_pct(d, plain)["body_acc"]
+    assert ch < 0 and abs(ch - ch0) <= 2.0, (ch, ch0)

@@ -308,7 +308,9 @@ class _ControllerKeys(_Section):
     damper_range: (
         Annotated[list[Annotated[float, Field(ge=0, allow_inf_nan=False)]], Field(min_length=2, max_length=2)] | None
     ) = Field(None, description="N s/m, [c_min, c_max]")
-    ltr: float | Literal["auto"] | None = Field(None, description="N s^0.5, or 'auto'")
+    ltr: float | Literal["auto"] | None = Field(
+        None, description="N s^0.5, or 'auto' (absent: 'auto' for an mpc with preview on the estimate, else none; 0: none)"
+    )
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
     actuator_model: bool | None = Field(None, description="design with the [plant] actuator lag in the model")
     preview_order: Annotated[int, Field(ge=0, le=60)] | None = Field(
