@@ -248,6 +248,17 @@ def test_a_preview_mpc_is_recovered_by_default_and_ltr_0_keeps_the_plain_design(
         disk_margin(d.truth, wb0, d.dt), rel=1e-9)  # fmt: skip
     assert la.facts["ltr"]["target_disk_margin"] == 0.6 and disk_margin(d.truth, la, d.dt) >= 0.6
     assert "ltr" not in m.facts
+    # the README's figures: the look-ahead MPC 5 m ahead, 0.518 recovered by default against 0.079 plain, at the same
+    # body acceleration (exact: -48.1 % both)
+    from ridelab.control.exact import exact_change_pct
+
+    ahead = {**_AHEAD, "preview_distance": 5.0}
+    d = design(_sc({"la": ahead, "la0": {**ahead, "ltr": 0}}))
+    la, la0 = d.controllers["la"], d.controllers["la0"]
+    assert disk_margin(d.truth, la, d.dt) == pytest.approx(0.518, abs=0.005)
+    assert disk_margin(d.truth, la0, d.dt) == pytest.approx(0.079, abs=0.005)
+    ch, ch0 = exact_change_pct(d, la)["body_acc"], exact_change_pct(d, la0)["body_acc"]
+    assert ch == pytest.approx(-48.1, abs=0.1) and abs(ch - ch0) < 0.1
 
 
 def test_solver_work_has_the_stated_shapes() -> None:
