@@ -347,6 +347,7 @@ def drive(request: pytest.FixtureRequest) -> dict:  # type: ignore[type-arg]
             "ds": step_speeds(log) * h, "road": tr.r[k0::every, 0], "gq_n0": d.road.gq_n0}  # fmt: skip
 
 
+@pytest.mark.xdist_group("varying_drive")  # (one worker builds the drives once)
 def test_states_at_a_varying_speed_with_a_stop_are_within_their_reported_std(drive: dict) -> None:  # type: ignore[type-arg]
     # the issue's bound: RMS error / RMS reported std in [0.7, 1.4] for every design state (the half car's road under
     # both axles among them), smoothed and filtered, from the second second on; the road level's estimate within 3 %
@@ -363,6 +364,7 @@ def test_states_at_a_varying_speed_with_a_stop_are_within_their_reported_std(dri
     assert drive["level"].gq_n0 == pytest.approx(drive["gq_n0"], rel=0.03)
 
 
+@pytest.mark.xdist_group("varying_drive")  # (one worker builds the drives once)
 def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(drive: dict) -> None:  # type: ignore[type-arg]
     from ridelab.roads.profiles import RoadProfile
     from ridelab.roads.roughness import iri
@@ -375,24 +377,17 @@ def test_the_profile_by_distance_gives_the_true_iri_within_2_percent(drive: dict
     assert got == pytest.approx(true, rel=0.02), (got, true)
 
 
-def test_a_full_cars_log_at_a_varying_speed_passes_the_model_check() -> None:
-    # both wheel paths on one isotropic surface, each with its delay line by distance: on the truth accelerating
-    # 20 -> 50 km/h and slowing to 30, the innovations are what the model says (the check's verdict, at
-    # its stated false-alarm level) and every sensor's normalised innovation variance within 10 % of 1 (30 s at 50 Hz)
-    from ridelab.recorded.estimation import consistency, estimate
-    from ridelab.recorded.synthetic import simulated_log
-    from ridelab.recorded.varying_speed import step_speeds, varying_log_model
+def test_a_full_cars_log_at_a_varying_speed_is_refused_in_one_line() -> None:
+    # not yet: the coherent tracks' shaping-filter states at the points give bridge gains of 5e4 and the compiled
+    # filter's covariance stops being positive on some drives (measured: 20 s at 50 Hz, 20 -> 50 -> 30 km/h)
+    from ridelab.errors import ScenarioError
+    from ridelab.recorded.varying_speed import varying_log_model
 
-    sc = parse_scenario({"vehicle": {"model": "full"}, "road": {"speed_profile": [[0.0, 20.0], [15.0, 50.0],
-                                                                                     [35.0, 30.0]]}})  # fmt: skip
-    log, _ = simulated_log(sc, 50.0, 30.0, 3)
-    sensors = tuple(sc.kalman.sensors)
-    m = varying_log_model(sc.car(), sc.road.spec(), log.period, step_speeds(log), sensors,
-                          sc.kalman.resolved_noise_std(), coherence=sc.road.coherence)  # fmt: skip
-    assert m.tracks == ("left", "right") and m.ring[1] > 0
-    check = consistency(estimate(m, log), sensors)
-    assert check["consistent"], check["reason"]
-    assert all(abs(v - 1.0) <= 0.1 for v in check["normalised_innovation_var"].values())
+    sc = parse_scenario({"vehicle": {"model": "full"}})
+    with pytest.raises(ScenarioError) as exc:
+        varying_log_model(sc.car(), sc.road.spec(), 0.02, np.linspace(20.0, 50.0, 50) / 3.6, tuple(sc.kalman.sensors),
+                          sc.kalman.resolved_noise_std())  # fmt: skip
+    assert exc.value.key == "log.speed" and "two wheel tracks" in str(exc.value)
 
 
 def test_estimate_command_on_a_varying_speed_log(tmp_path: Path) -> None:

@@ -275,8 +275,20 @@ def _road_law(A_s: Array, Q_s: Array, ell: Array) -> tuple[Array, Array]:
     return _van_loan(np.broadcast_to(A_s, (k, *A_s.shape)), np.broadcast_to(Q_s, (k, *Q_s.shape)), ell)
 
 
+#: The pseudo-inverse's cut-off on the correlation matrix of what a step is conditioned on (a point's road state and
+#: moments, of different units): directions below it carry no information a sample can resolve.
+PINV_RCOND = 1e-12
+
+
 def _pinv(S: Array) -> Array:
-    return np.linalg.pinv(0.5 * (S + np.swapaxes(S, 1, 2)), rcond=1e-14, hermitian=True)
+    """The pseudo-inverse of symmetric positive semi-definite `S` (k, m, m) through its correlation matrix (cut at
+    `PINV_RCOND`): without the scaling the cut is by units, and near-singular directions of the full car's coherent
+    road and its moments gave gains of 5e4 whose rounding the filter could not carry."""
+    S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    d = np.sqrt(np.maximum(np.diagonal(S, axis1=1, axis2=2), 0.0))
+    d = np.where(d > 0, d, 1.0)
+    dd = d[:, :, None] * d[:, None, :]
+    return np.linalg.pinv(S / dd, rcond=PINV_RCOND, hermitian=True) / dd
 
 
 @dataclass(frozen=True)
@@ -317,12 +329,16 @@ def _compose(joint: _Joint, lay: _Layout, u: Array, events: tuple[str, ...], tim
     t0, slot = np.zeros(k), 0
 
     def condition(rows: slice, target: Array, E: Array, V: Array) -> None:
-        # given `target (inputs) = E q[rows] + eta`, eta ~ N(0, V): regress every quantity on the innovation
+        # given `target (inputs) = E q[rows] + eta`, eta ~ N(0, V): regress every quantity on the innovation; the
+        # covariance in Joseph form, `(I - K H) S (I - K H)' + K V K'` with `H = E` on `rows` (positive semi-definite
+        # by construction: the plain `S - K H S` loses it to rounding where `H S H' + V` is ill-conditioned)
         nonlocal C, S
         Et = np.swapaxes(E, 1, 2)
         K = S[:, :, rows] @ Et @ _pinv(E @ S[:, rows, rows] @ Et + V)
         C = C + K @ (target[None] - E @ C[:, rows])
-        S = S - K @ (E @ S[:, rows, :])
+        IKH = np.broadcast_to(np.eye(n_q), (k, n_q, n_q)).copy()
+        IKH[:, :, rows] -= K @ E
+        S = IKH @ S @ np.swapaxes(IKH, 1, 2) + K @ V @ np.swapaxes(K, 1, 2)
 
     for ev, t in [*zip(events, times.T, strict=True), ("end", np.full(k, h))]:
         Phi, Q = joint.steps(u, np.maximum(t - t0, 0.0))
@@ -389,8 +405,8 @@ def varying_log_model(
     Raises
     ------
     ScenarioError
-        A log in which the vehicle never moves, a wheelbase shorter than two samples' travel, an offset prior of a
-        unit without a default, the coherence `"identical"`.
+        A log in which the vehicle never moves, a wheelbase shorter than two samples' travel, a vehicle with two wheel
+        tracks (not yet), an offset prior of a unit without a default, the coherence `"identical"`.
     """
     sys = vehicle.system
     nv, h = len(sys.states), float(period)
@@ -400,6 +416,10 @@ def varying_log_model(
     Cs, Dus, Drs = sys.C[isens], sys.D[np.ix_(isens, iu)], sys.D[np.ix_(isens, ir)]
     tracks = tuple(dict.fromkeys(_track_of(c.lateral) for c in vehicle.corners))
     T = len(tracks)
+    if T > 1:  # (measured: the coherent tracks' shaping-filter states at the points give bridge gains of 5e4, and the
+        # compiled filter's covariance drifts from the dense one's by 2e-6 in five steps until it is not positive)
+        raise ScenarioError("log.speed", "a varying speed", "a speed constant within 2 % for a vehicle with two wheel "
+                            "tracks (the full car's delay lines by distance are not yet numerically reliable)")  # fmt: skip
     rear = [c.road_offset > 0 for c in vehicle.corners]
     L = vehicle.length if any(rear) else 0.0
     A_s, G_s, _, _ = road_block(road, 1.0, T, coherence, vehicle.sides)  # (in distance: the road at 1 m/s)
