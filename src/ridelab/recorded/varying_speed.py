@@ -10,23 +10,26 @@ The state (in order):
 ```text
 x = [ x_v (vehicle), z_f (the road under the front axle), p (the integral of its heights since the last point),
       rho (the road under the rear axle), y (the integral of its heights since the point it passed),
-      d_r,j, M_r,j (the points stored behind the front axle, j = 1 newest .. N: the road there, the integral of the
-      heights from the point before), o_i (each sensor's offset) ]
+      d_t,j, M_i,t,j (the points stored behind the front axle, j = 1 newest .. N: each track's height there, the
+      moments of its heights from the point before), o_i (each sensor's offset) ]
 ```
 
-* the points are the rear axle's positions at its samples (`ridelab.recorded.delay_points`): the front stores
-  `[z_f, p]` where it crosses one, within its step, and `p` restarts; so the rear's road over its step is the piece
-  the front crossed, given by its ends and its integral (as `ridelab.recorded.model.log_model`'s delay line at a
-  constant speed, with one moment), the rest of the piece the Markov road's bridge;
+* the points are the rear axle's positions at its samples (`ridelab.recorded.delay_points`): the front stores its
+  heights and `p` where it crosses one, within its step, and `p` restarts (a coherent road's shaping-filter states
+  stay the axles' own: stored, their bridge gains of 5e4 took the compiled filter's covariance off positive); so
+  the rear's road over its step is the piece the front crossed, given by its ends and its moments (as
+  `ridelab.recorded.model.log_model`'s delay line at a constant speed), the rest of the piece the Markov road's
+  bridge;
 * a step is composed part by part between its events, each part exact (Van Loan: the vehicle driven by both roads,
-  each the road process at the step's speed, the forces held): where the front stores a point (`[z, p]` copied to
-  the point, `p <- 0`), where the rear passes one (`[rho, y]` equal to its `[d, M]`, then `y <- 0`), and at the
-  step's end the bridge towards the next point ahead of the rear, `l` beyond it (`[d; M]_b = E(l) [rho; y] + eta`,
-  `eta ~ N(0, V(l))`): each event a Gaussian regression of the step's quantities on it,
+  each the road process at the step's speed, the forces held): where the front stores a point (its heights and `p`
+  copied to the point, `p <- 0`), where the rear passes one (its heights and `y` equal to the point's `[d, M]`, then
+  `y <- 0`), and at the step's end the bridge towards the next point ahead of the rear, `l` beyond it (`[d; M]_b =
+  E(l) [rho; y] + eta`, `eta ~ N(0, V(l))`): each event a Gaussian regression of the step's quantities on it (in
+  Joseph form),
 
   ```text
   q = C inputs + e, e ~ N(0, S)   ->   given  t = E q_r + eta:  K = S_.r E' (E S_rr E' + V)^+,
-  C <- C + K (t - E C_r),  S <- S - K E S_r.
+  C <- C + K (t - E C_r),  S <- (I - K H) S (I - K H)' + K V K'   (H = E on the rows r).
   ```
 
 * sensors as `ridelab.recorded.model.log_model`'s: front corners on `z_f`, rear corners on `rho`.
@@ -34,7 +37,8 @@ x = [ x_v (vehicle), z_f (the road under the front axle), p (the integral of its
 Where the delay line's points are thinned (`ridelab.recorded.delay_points`: a deceleration within the wheelbase's
 delay, a crawl) a rear step spans a point or none and sees the road between them as the bridge; what the front's
 measurements saw of the road inside a piece beyond its integral is not kept. The prior is the stationary law of the
-model driven at the first moving speed (the state after one period of its points: one Lyapunov solve). A vehicle
+model driven at the first moving speed (the state after one period of its points: one Lyapunov solve), the rear's
+shaping-filter states from their law given its heights (given both ends' heights they keep their value over a step). A vehicle
 without a rear axle at a constant speed is `ridelab.recorded.model.log_model`'s model.
 """
 
@@ -269,10 +273,12 @@ class _Joint:
         return Phi[:, : self.nx], Q[:, : self.nx, : self.nx]
 
 
-def _road_law(A_s: Array, Q_s: Array, ell: Array) -> tuple[Array, Array]:
-    """The road in distance over `ell` (k,) [m]: `E = e^{A_s l}` (k, D, D) and its noise `V` (k, D, D)."""
+def _road_law(A_s: Array, Q_s: Array, ell: Array, pick: Array) -> tuple[Array, Array]:
+    """The road (with its moments) in distance over `ell` (k,) [m], the rows `pick` observed: `E = (e^{A_s l})_pick`
+    (k, n_pick, n) and its noise `V` (k, n_pick, n_pick)."""
     k = ell.size
-    return _van_loan(np.broadcast_to(A_s, (k, *A_s.shape)), np.broadcast_to(Q_s, (k, *Q_s.shape)), ell)
+    Phi, Q = _van_loan(np.broadcast_to(A_s, (k, *A_s.shape)), np.broadcast_to(Q_s, (k, *Q_s.shape)), ell)
+    return Phi[:, pick], Q[:, pick][:, :, pick]
 
 
 #: The pseudo-inverse's cut-off on the correlation matrix of what a step is conditioned on (a point's road state and
@@ -294,8 +300,9 @@ def _pinv(S: Array) -> Array:
 @dataclass(frozen=True)
 class _Layout:
     """The step's quantities: the dynamic rows `[x_v, z, p, rho, y]` (`nx`), then the points the front stores in
-    the step (`no` each: the road state and the integral since the last point); the inputs: the start's dynamic rows,
-    the held forces (`nf`), the point the rear passes and the next one ahead of it (`no` each)."""
+    the step (`no` each: the tracks' heights and the moments since the last point — not the coherent road's shaping
+    filter states); the inputs: the start's dynamic rows, the held forces (`nf`), the point the rear passes and the
+    next one ahead of it (`no` each). `n_tracks`: the heights among the road's states (its first)."""
 
     nx: int
     nf: int
@@ -304,6 +311,17 @@ class _Layout:
     p: slice
     rho: slice
     y: slice
+    n_tracks: int
+
+    @property
+    def stored(self) -> Array:
+        """The front's rows a point stores: its heights and moments."""
+        return np.r_[self.z.start : self.z.start + self.n_tracks, self.p]
+
+    @property
+    def observed(self) -> Array:
+        """The rear's rows a point is: its heights and moments."""
+        return np.r_[self.rho.start : self.rho.start + self.n_tracks, self.y]
 
     @property
     def ry(self) -> slice:
@@ -328,13 +346,13 @@ def _compose(joint: _Joint, lay: _Layout, u: Array, events: tuple[str, ...], tim
     sel = np.eye(n_in)
     t0, slot = np.zeros(k), 0
 
-    def condition(rows: slice, target: Array, E: Array, V: Array) -> None:
+    def condition(rows: slice | Array, target: Array, E: Array, V: Array) -> None:
         # given `target (inputs) = E q[rows] + eta`, eta ~ N(0, V): regress every quantity on the innovation; the
         # covariance in Joseph form, `(I - K H) S (I - K H)' + K V K'` with `H = E` on `rows` (positive semi-definite
         # by construction: the plain `S - K H S` loses it to rounding where `H S H' + V` is ill-conditioned)
         nonlocal C, S
         Et = np.swapaxes(E, 1, 2)
-        K = S[:, :, rows] @ Et @ _pinv(E @ S[:, rows, rows] @ Et + V)
+        K = S[:, :, rows] @ Et @ _pinv(E @ S[:, rows][:, :, rows] @ Et + V)
         C = C + K @ (target[None] - E @ C[:, rows])
         IKH = np.broadcast_to(np.eye(n_q), (k, n_q, n_q)).copy()
         IKH[:, :, rows] -= K @ E
@@ -349,17 +367,19 @@ def _compose(joint: _Joint, lay: _Layout, u: Array, events: tuple[str, ...], tim
         S[:, :, :nx] = S[:, :, :nx] @ np.swapaxes(Px, 1, 2)
         S[:, :nx, :nx] += Q
         t0 = t
-        if ev == "F":  # the front stores [z, p] as a point; its integral restarts
-            src, dst = np.r_[lay.z, lay.p], slice(nx + slot * no, nx + (slot + 1) * no)
+        if ev == "F":  # the front stores its heights and moments as a point; its moments restart
+            src, dst = lay.stored, slice(nx + slot * no, nx + (slot + 1) * no)
             C[:, dst] = C[:, src]
             S[:, dst] = S[:, src]
             S[:, :, dst] = S[:, :, src]
             C[:, lay.p], S[:, lay.p], S[:, :, lay.p] = 0.0, 0.0, 0.0
             slot += 1
-        elif ev == "R":  # the rear is at the point passed: [rho, y] its [d, M]; then its interval restarts
+        elif ev == "R":  # the rear is at the point passed: its heights and moments the point's; then they restart
             eye = np.broadcast_to(np.eye(no), (k, no, no))
-            condition(lay.ry, sel[lay.inputs("c")], eye, np.zeros((k, no, no)))
-            C[:, lay.rho], S[:, lay.rho], S[:, :, lay.rho] = sel[lay.inputs("c")][: lay.rho.stop - lay.rho.start], 0.0, 0.0
+            obs = lay.observed
+            condition(obs, sel[lay.inputs("c")], eye, np.zeros((k, no, no)))
+            q = obs[: lay.n_tracks]
+            C[:, q], S[:, q], S[:, :, q] = sel[lay.inputs("c")][: lay.n_tracks], 0.0, 0.0
             C[:, lay.y], S[:, lay.y], S[:, :, lay.y] = 0.0, 0.0, 0.0
         elif bridge is not None:  # the step's end: the next point ahead of the rear, `l` beyond it
             condition(lay.ry, sel[lay.inputs("b")], *bridge)
@@ -416,13 +436,9 @@ def varying_log_model(
     Cs, Dus, Drs = sys.C[isens], sys.D[np.ix_(isens, iu)], sys.D[np.ix_(isens, ir)]
     tracks = tuple(dict.fromkeys(_track_of(c.lateral) for c in vehicle.corners))
     T = len(tracks)
-    if T > 1:  # (measured: the coherent tracks' shaping-filter states at the points give bridge gains of 5e4, and the
-        # compiled filter's covariance drifts from the dense one's by 2e-6 in five steps until it is not positive)
-        raise ScenarioError("log.speed", "a varying speed", "a speed constant within 2 % for a vehicle with two wheel "
-                            "tracks (the full car's delay lines by distance are not yet numerically reliable)")  # fmt: skip
     rear = [c.road_offset > 0 for c in vehicle.corners]
     L = vehicle.length if any(rear) else 0.0
-    A_s, G_s, _, _ = road_block(road, 1.0, T, coherence, vehicle.sides)  # (in distance: the road at 1 m/s)
+    A_s, G_s, W_q, P_w = road_block(road, 1.0, T, coherence, vehicle.sides)  # (in distance: the road at 1 m/s)
     Q_s = 0.5 * G_s @ G_s.T
     D = A_s.shape[0]
     Dr = D if L > 0 else 0
@@ -445,12 +461,12 @@ def varying_log_model(
         irho = slice(ip.stop, ip.stop + Dr)
         iy = slice(irho.stop, irho.stop + Tr)
         nx = iy.stop
-        lay = _Layout(nx, nf, D + Tr if Dr else 0, iz, ip, irho, iy)
+        lay = _Layout(nx, nf, T + Tr if Dr else 0, iz, ip, irho, iy, T)
         nw = nx + nf
         A0, A1, Q1 = np.zeros((nw, nw)), np.zeros((nw, nw)), np.zeros((nw, nw))
         A0[:nv, :nv], A0[:nv, iz], A0[:nv, nx:] = A, Br @ Mf @ Cq, Bu
         A1[iz, iz], Q1[iz, iz] = A_s, Q_s
-        A_m, Q_m = np.zeros((lay.no, lay.no)), np.zeros((lay.no, lay.no))
+        A_m, Q_m = np.zeros((D + Tr, D + Tr)), np.zeros((D + Tr, D + Tr))
         if Dr:
             A0[:nv, irho] = Br @ Mr @ Cq
             A1[irho, irho], Q1[irho, irho] = A_s, Q_s
@@ -469,8 +485,9 @@ def varying_log_model(
         lay, joint, _, _ = system(K)
         Q1 = joint.Q1.copy()
         Q1[lay.z, lay.z] = 0.0  # (the rear's road only: the front's a known input here)
-        eye = np.eye(lay.no)[None]
-        _, S = _compose(replace(joint, Q1=Q1), lay, np.array([speed]), ("R",), np.zeros((1, 1)), h, (eye, 0.0 * eye))
+        E = np.eye(lay.ry.stop - lay.ry.start)[lay.observed - lay.ry.start][None]
+        V = np.zeros((1, lay.no, lay.no))
+        _, S = _compose(replace(joint, Q1=Q1), lay, np.array([speed]), ("R",), np.zeros((1, 1)), h, (E, V))
         Sx = S[0, :nv, :nv]
         return float(np.max(np.einsum("ij,jk,ik->i", Cs, Sx, Cs) / np.square(np.asarray(noise_std, dtype=float))))
 
@@ -512,7 +529,7 @@ def varying_log_model(
         times = tf if not has_r else np.column_stack([tf[:, :r_at], plan.t1[idx], tf[:, r_at:]])
         for a in range(0, idx.size, CHUNK):
             ix = idx[a : a + CHUNK]
-            bridge = _road_law(A_m, Q_m, plan.ell[ix]) if Dr else None
+            bridge = _road_law(A_m, Q_m, plan.ell[ix], lay.observed - lay.ry.start) if Dr else None
             C, Sg = _compose(joint, lay, plan.speeds[ix], events, times[a : a + CHUNK], h, bridge)
             # the step's quantities as new rows: the dynamic ones, the points stored (entry j = n_f - slot), the
             # older entries shifted by n_f (copies)
@@ -538,6 +555,14 @@ def varying_log_model(
         Fk, _, Qk = _dense(Fn[k], cols[k], new, Gu[k], Qn[k], int(plan.push[k]), n_dyn, ring_t)
         Ap, Qp = Fk @ Ap, Fk @ Qp @ Fk.T + Qk
     P0 = np.zeros((n, n))
+    if Dr > T:  # (the rear's shaping-filter states from their law given its heights at the period's end: given the
+        # heights at both ends of every step they keep their value, an eigenvalue of 1 no Lyapunov solve takes)
+        qr = np.arange(irho.start, irho.start + T)
+        wr = np.arange(irho.start + T, irho.stop)
+        Ap[wr] = W_q @ Ap[qr]
+        Qp[wr] = W_q @ Qp[qr]
+        Qp[:, wr] = Qp[:, qr] @ W_q.T
+        Qp[np.ix_(wr, wr)] += P_w
     P0[:n_dyn, :n_dyn] = balanced_stationary_covariance(Ap, 0.5 * (Qp + Qp.T))
     offset_std = dict(offset_std or {})
     for i, s in enumerate(sensors):
@@ -549,11 +574,11 @@ def varying_log_model(
         P0[n_dyn + i, n_dyn + i] = offset_std[s] ** 2
     # names, sensors and reported rows
     comp = [*(f"q_{t}" for t in tracks), *(f"road_filter{i}" for i in range(D - T))]
-    nk = (no - D) if Dr else 0
+    nk = (no - T) if Dr else 0
     ints = [f"p{i}_{t}" for i in range(K) for t in tracks][:nk]
     names = [*sys.states, *comp, *ints, *[f"{c}_rear" for c in [*comp, *ints]][: Dr + nk]]
     moments = [f"moment{i}_q_{t}" for i in range(K) for t in tracks][:nk]
-    names += [f"{c}_{j}" for c in [*comp, *moments][:nr] for j in range(1, N + 1)]
+    names += [f"{c}_{j}" for c in [*comp[:T], *moments][:nr] for j in range(1, N + 1)]
     names += [f"offset_{s}" for s in sensors]
 
     def road_row(i: int) -> Array:
