@@ -159,10 +159,9 @@ def point_plan(u: Array, h: float, L: float) -> PointPlan:
     stored = np.searchsorted(a, np.arange(n_all), side="left")  # (points stored in earlier steps)
     push = np.bincount(a[a >= 0], minlength=n_all)[:n_all].astype(np.int64)
     tau = np.full((n_all, MAX_PER_STEP), h)
-    for q in range(MAX_PER_STEP):  # (the q-th point of each step that stores more than q)
-        first = np.searchsorted(a, np.arange(n_all), side="left") + q
+    for q in range(MAX_PER_STEP):  # (the q-th point of each step that stores more than q: the points are in order)
         has = push > q
-        tau[has, q] = np.asarray(when)[first[has]]
+        tau[has, q] = np.asarray(when)[stored[has] + q]
     # the rear: a point is ahead of it (b) until a step starts within `tol` of it or beyond it; the step that passes
     # it (c, within `(r0 - tol, r1 - tol)`: each point passed by one step) restarts the rear's interval there, at once
     # (`t1 = 0`) where the rear stood on it at the step's start

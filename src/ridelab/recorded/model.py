@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -69,24 +69,53 @@ def balanced_stationary_covariance(F: Array, Q: Array) -> Array:
 
 
 @dataclass(frozen=True)
-class LogModel:
+class _Observed:
+    """What every log model of the estimator has beside its transitions (`LogModel`, and one per step for a varying
+    speed: `ridelab.recorded.varying_speed.StepModels`): its states, the new rows' noise, the prior, the sensors, the
+    reported rows and the road's layout (the subclasses' Parameters document each field)."""
+
+    states: tuple[str, ...]
+    Q: Array
+    P0: Array
+    H: Array
+    Du: Array
+    R: Array
+    sensors: tuple[str, ...]
+    report: Array
+    report_du: Array
+    report_names: tuple[str, ...]
+    road_report: tuple[int, ...]
+    tracks: tuple[str, ...]
+    gq_n0: float
+    period: float
+    speed: float
+    delay: float
+    n_design: int
+    n_acc: int
+    n_dynamic: int
+    ring: tuple[int, int, int]
+
+    @property
+    def n(self) -> int:
+        return len(self.states)
+
+    def at_level(self, gq_n0: float) -> Self:
+        """The same model at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it."""
+        k = gq_n0 / self.gq_n0
+        P0 = self.P0.copy()
+        nd = self.n_dynamic
+        P0[:nd, :nd] *= k
+        return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
+
+
+@dataclass(frozen=True)
+class LogModel(_Observed):
     """The estimator's model of a log (module docstring), for a road level of 1 m^3 (scaled by `at_level`).
 
     Parameters
     ----------
     states : tuple of str
         The estimator's states (vehicle, `q_<track>`, `q_<track>_<j>`, `offset_<sensor>`).
-    core_rows : array of int
-        The rows with dynamics and noise: vehicle states, tracks' front road, and (fractional delay) the newest delay
-        entries.
-    cols : array of int
-        The columns the core rows depend on.
-    Fc : array, shape (n_core, len(cols))
-        The core rows of `F` on `cols`.
-    src : array of int, shape (n,)
-        For every other row `i`, `x[i] <- x[src[i]]` (the delay's shift, constants).
-    Gu : array, shape (n_core, n_forces)
-        The held force's effect on the core rows over `h`.
     Q : array, shape (n_core, n_core)
         Process noise of the core rows per step.
     P0 : array, shape (n, n)
@@ -126,45 +155,24 @@ class LogModel:
     ring : tuple of int
         The delay lines' layout `(base, N, n_rings)`: entry `j` (1..N) of ring `r` is state `base + r N + j - 1`
         (the rings: each track's road `D`, then each track's road integral `M`).
+    core_rows : array of int
+        The rows with dynamics and noise: vehicle states, tracks' front road, and (fractional delay) the newest delay
+        entries.
+    cols : array of int
+        The columns the core rows depend on.
+    Fc : array, shape (n_core, len(cols))
+        The core rows of `F` on `cols`.
+    src : array of int, shape (n,)
+        For every other row `i`, `x[i] <- x[src[i]]` (the delay's shift, constants).
+    Gu : array, shape (n_core, n_forces)
+        The held force's effect on the core rows over `h`.
     """
 
-    states: tuple[str, ...]
     core_rows: Array
     cols: Array
     Fc: Array
     src: Array
     Gu: Array
-    Q: Array
-    P0: Array
-    H: Array
-    Du: Array
-    R: Array
-    sensors: tuple[str, ...]
-    report: Array
-    report_du: Array
-    report_names: tuple[str, ...]
-    road_report: tuple[int, ...]
-    tracks: tuple[str, ...]
-    gq_n0: float
-    period: float
-    speed: float
-    delay: float
-    n_design: int
-    n_acc: int
-    n_dynamic: int
-    ring: tuple[int, int, int]
-
-    @property
-    def n(self) -> int:
-        return len(self.states)
-
-    def at_level(self, gq_n0: float) -> LogModel:
-        """The same model at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it."""
-        k = gq_n0 / self.gq_n0
-        P0 = self.P0.copy()
-        nd = self.n_dynamic
-        P0[:nd, :nd] *= k
-        return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
 
     def dense_transition(self) -> tuple[Array, Array, Array]:
         """The whole state's transition `F` (n, n), force input `G` (n, n_forces) and process noise `Q` (n, n): the

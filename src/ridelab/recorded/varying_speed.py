@@ -58,6 +58,7 @@ from ridelab.recorded.logs import Log
 from ridelab.recorded.model import (
     DEFAULT_OFFSET_STD,
     MOMENT_RTOL,
+    _Observed,
     _track_of,
     balanced_stationary_covariance,
     road_block,
@@ -100,7 +101,7 @@ def step_speeds(log: Log) -> Array:
 
 
 @dataclass(frozen=True)
-class StepModels:
+class StepModels(_Observed):
     """The estimator's model of a log at a varying speed (module docstring): one transition per step.
 
     The model is for a road level of `gq_n0` (scaled by `at_level`).
@@ -110,19 +111,8 @@ class StepModels:
     states : tuple of str
         The estimator's states (logical order: vehicle, `q_<track>` and its moments `p<i>_<track>`, the same under
         the rear axle (`_rear`), the points `q_<track>_<j>` and `moment<i>_q_<track>_<j>`, offsets).
-    Fn : array, shape (n_steps, n_new, n_cols)
-        Each step's new rows on its columns `cols`.
-    cols : array of int, shape (n_steps, n_cols)
-        Each step's columns (logical, before the step).
-    new : array of int, shape (n_new,)
-        The new rows (logical, after the step): vehicle, front and rear road with their moments, each ring's newest
-        `MAX_PER_STEP` entries.
-    Gu : array, shape (n_steps, n_new, n_forces)
-        The held forces' effect on the new rows.
     Q : array, shape (n_steps, n_new, n_new)
         The new rows' process noise.
-    shift : array of int, shape (n_steps,)
-        The points the step stores (the entries the ring shifts by: 0 to `MAX_PER_STEP`).
     P0 : array, shape (n, n)
         Prior covariance (logical).
     H : array, shape (n_sensors, n)
@@ -151,8 +141,6 @@ class StepModels:
         The mean speed of the steps that move [m/s].
     delay : float
         The wheelbase delay at that speed [s].
-    spacing : float
-        The closest spacing of stored points [m] (`ridelab.recorded.delay_points`).
     n_design : int
         The number of design states among `report`.
     n_acc : int
@@ -161,46 +149,27 @@ class StepModels:
         The states with dynamics (all but the offsets, which come last).
     ring : tuple of int
         `(base, N, n_rings)`: entry `j` (1..N) of ring `r` (the road state `r`) is state `base + r N + j - 1`.
+    Fn : array, shape (n_steps, n_new, n_cols)
+        Each step's new rows on its columns `cols`.
+    cols : array of int, shape (n_steps, n_cols)
+        Each step's columns (logical, before the step).
+    new : array of int, shape (n_new,)
+        The new rows (logical, after the step): vehicle, front and rear road with their moments, each ring's newest
+        `MAX_PER_STEP` entries.
+    Gu : array, shape (n_steps, n_new, n_forces)
+        The held forces' effect on the new rows.
+    shift : array of int, shape (n_steps,)
+        The points the step stores (the entries the ring shifts by: 0 to `MAX_PER_STEP`).
+    spacing : float
+        The closest spacing of stored points [m] (`ridelab.recorded.delay_points`).
     """
 
-    states: tuple[str, ...]
     Fn: Array
     cols: Array
     new: Array
     Gu: Array
-    Q: Array
     shift: Array
-    P0: Array
-    H: Array
-    Du: Array
-    R: Array
-    sensors: tuple[str, ...]
-    report: Array
-    report_du: Array
-    report_names: tuple[str, ...]
-    road_report: tuple[int, ...]
-    tracks: tuple[str, ...]
-    gq_n0: float
-    period: float
-    speed: float
-    delay: float
     spacing: float
-    n_design: int
-    n_acc: int
-    n_dynamic: int
-    ring: tuple[int, int, int]
-
-    @property
-    def n(self) -> int:
-        return len(self.states)
-
-    def at_level(self, gq_n0: float) -> StepModels:
-        """The same model at road level `gq_n0` [m^3]: the process noise and the dynamic prior scale with it."""
-        k = gq_n0 / self.gq_n0
-        P0 = self.P0.copy()
-        nd = self.n_dynamic
-        P0[:nd, :nd] *= k
-        return replace(self, Q=self.Q * k, P0=P0, gq_n0=gq_n0)
 
     def kernel_steps(self, n_steps: int) -> list[Any]:
         """The transitions as the compiled filter takes them (`ridelab.recorded.kernels`): step `k`'s model `k`, for
