@@ -19,8 +19,8 @@ from ridelab.control.exact import exact_loop_rms
 from ridelab.control.lq import discrete_lqr_gain
 from ridelab.control.scenario import design
 from ridelab.errors import ScenarioError
-from ridelab.mpc.problem import MpcProblem, SoftRow, condense, kkt_residual, mpc_problem, prediction, solve
-from ridelab.mpc.solver import kkt_compiled, solver_work
+from ridelab.mpc.problem import MpcProblem, SoftRow, condense, kernel_arrays, kkt_residual, mpc_problem, prediction, solve
+from ridelab.mpc.solver import kkt_compiled, solve_compiled, solver_work
 from ridelab.scenario.files import parse_scenario
 from ridelab.simulation.scenario import simulate_scenario
 
@@ -115,13 +115,23 @@ def test_solver_meets_kkt_to_rounding_and_no_other_minimiser_is_lower() -> None:
         ref = _lbfgs(prob, x, np.zeros_like(s.z))
         # an independent minimiser (scipy's L-BFGS-B on the same smooth objective) finds nothing lower
         assert prob.cost(s.z, x) <= prob.cost(ref, x) + 1e-9 * abs(prob.cost(ref, x)), trial
-        # the compiled residual (the kernel's) is the same measure
-        g = np.zeros(s.z.size)
-        sr = prob.excess(s.z, x)
-        r_c = kkt_compiled(prob.H, prob.F, prob.lo, prob.hi, prob.A_soft, prob.rho, x, s.z, sr, g)
-        assert r_c == pytest.approx(kkt_residual(prob, x, s.z), abs=1e-15)
+        # the kernel's residual (with the solver's multipliers) is as small
+        assert _kkt_kernel(prob, x, np.zeros(2)) < 1e-12
     assert worst < 1e-12  # measured: ~1e-15
     assert n_active >= 30  # the trials exercise the constraints
+
+
+def _kkt_kernel(prob: MpcProblem, x: np.ndarray, u_prev: np.ndarray) -> float:
+    """The kernel's KKT residual (`kkt_compiled`, with the solver's multipliers) of a cold solve."""
+    q = kernel_arrays(prob, x.size)
+    nz, ns = q.lo.size, q.c_lo.size
+    nw, nh = nz + ns, nz + ns + q.d_hi.size
+    w, W, work = np.zeros(nw), np.zeros(nh, dtype=np.int8), solver_work(nw, ns, nh)
+    _, _, ok, _ = solve_compiled(q.Hw, q.Mw, q.Gw, q.lo, q.hi, q.rate_step, q.d_plus, q.d_minus, q.d_hi, q.A_s, q.B_s,
+                                 q.c_lo, q.c_hi, q.shift_index, q.shift_weight, x, u_prev, w, W, prob.n_u, q.rows_per_step,
+                                 False, work)  # fmt: skip
+    assert ok
+    return float(kkt_compiled(q.Hw, q.Fw, work[8], work[9], q.d_plus, q.d_minus, q.d_hi, x, w, W, work[12], np.zeros(2 * nw)))
 
 
 def test_kkt_residual_sees_a_non_minimiser() -> None:
@@ -262,8 +272,9 @@ def test_a_preview_mpc_is_recovered_by_default_and_ltr_0_keeps_the_plain_design(
 
 
 def test_solver_work_has_the_stated_shapes() -> None:
-    w = solver_work(6, 4)
-    assert [a.shape for a in w] == [(6, 6), (6,), (4,), (4,), (6, 6), (6,), (6,), (6,), (6,), (4,), (6,), (6,), (6,), (6,)]
+    w = solver_work(6, 4, 9)
+    assert [a.shape for a in w] == [(6, 6), (6,), (6,), (6,), (6,), (6, 6), (6,), (6,), (6,), (6,), (6,), (9,), (9,), (6,),
+                                    (4,)]  # fmt: skip
 
 
 @pytest.mark.parametrize(

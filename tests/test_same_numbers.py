@@ -9,6 +9,11 @@ lift-off counts of the nonlinear one (the libraries' rounding, amplified by the 
 and today's give the same numbers on the same libraries. Every number must agree to 1e-12 relative (exact zeros
 exactly); every string, key and list length exactly (the version string aside; keys added since, as the contract allows,
 aside too).
+
+Since issue 30 the MPC's QP is solved by another method (one QP with the soft rows' values as variables, in the range
+space; the numbers it gives agree to rounding): the solver's own statistics and rounding measures (`SOLVER_KEYS`) are
+its own, and the fault blocks' degradations, differences of two runs in percent, agree to `DEGRADATION_ATOL`
+percentage points (measured: 4e-12).
 """
 
 from __future__ import annotations
@@ -25,6 +30,10 @@ from ridelab.cli import app
 
 DATA = Path(__file__).parent / "data"
 RTOL = 1e-12
+#: The QP solver's own iteration counts and rounding measures (not compared: issue 30 replaced the solver).
+SOLVER_KEYS = ("qp_iterations_mean", "qp_kkt_worst", "unconstrained_gain_rel_error")
+#: The absolute tolerance of a fault block's degradation [percentage points] (a difference of two runs' numbers).
+DEGRADATION_ATOL = 1e-9
 
 
 def _differences(a: Any, b: Any, where: str, out: list[str]) -> None:
@@ -35,7 +44,7 @@ def _differences(a: Any, b: Any, where: str, out: list[str]) -> None:
             out.append(f"{where}: keys {list(a) if isinstance(a, dict) else type(a)} != {list(b)}")
             return
         for k in b:
-            if where == "" and k == "version":
+            if (where == "" and k == "version") or k in SOLVER_KEYS:
                 continue
             _differences(a[k], b[k], f"{where}.{k}", out)
     elif isinstance(b, list):
@@ -46,7 +55,8 @@ def _differences(a: Any, b: Any, where: str, out: list[str]) -> None:
             _differences(x, y, f"{where}[{i}]", out)
     elif isinstance(b, float) or (isinstance(b, int) and not isinstance(b, bool)):
         ok = isinstance(a, (int, float)) and not isinstance(a, bool)
-        if ok and not (a == b or math.isclose(a, b, rel_tol=RTOL, abs_tol=0.0)):
+        atol = DEGRADATION_ATOL if "degradation_pct." in where else 0.0
+        if ok and not (a == b or math.isclose(a, b, rel_tol=RTOL, abs_tol=atol)):
             ok = False
         if not ok:
             out.append(f"{where}: {a!r} != {b!r}")

@@ -25,6 +25,7 @@ from ridelab.roads.spec import RoadSpec, TrackSource, ou_source, track_sources
 from ridelab.scenario.schema import (
     DAMPING_KEYS,
     DEFAULT_HORIZON,
+    DEFAULT_MOVES,
     DEFAULT_PREVIEW_NOISE_STD,
     DEFAULT_SOFT_PENALTY,
     ESTIMATING_KINDS,
@@ -417,9 +418,10 @@ class _Builder:
 
     def predictive(self, name: str, table: Any, model: DesignModel, lq: LqrDesign) -> MpcProblem:
         """The MPC problem of a kind `mpc` table on its design model, with the sampled cost and terminal cost of its
-        dLQR design `lq`: the force limit (the table's, else `[plant] force_limit`) hard; the suspension travel
-        (the table's `travel_limit`, else `TRAVEL_MARGIN` of the plant's) and the tyre load
-        (`tyre_load = true`) soft.
+        dLQR design `lq`: the force limit (the table's, else `[plant] force_limit`) and the force rate limit
+        (`force_rate_limit`) hard; the suspension travel (the table's `travel_limit`, else `TRAVEL_MARGIN` of the
+        plant's) and the tyre load (`tyre_load = true`) soft; `moves` free moves (else `DEFAULT_MOVES`, or every step
+        of a shorter horizon), linear between them (`ridelab.mpc.blocking`).
         """
         car = self.vehicle
         horizon = table.horizon if table.horizon is not None else (
@@ -445,8 +447,10 @@ class _Builder:
         io = sys.output_index(list(outs))
         if np.abs(sys.D[io]).max(initial=0.0) > 0.0:
             raise DesignError(f"controller.{name}", "mpc", "a constrained output has a force feed-through")
+        moves = table.moves if table.moves is not None else min(int(horizon), DEFAULT_MOVES)
+        rate_step = np.inf if table.force_rate_limit is None else float(table.force_rate_limit) * self.dt
         return mpc_problem(Ad, Bd, lq.Q, lq.N, lq.R, lq.P, int(horizon), np.inf if limit is None else float(limit),
-                           sys.C[io], tuple(rows), outs, sys.states)  # fmt: skip
+                           sys.C[io], tuple(rows), outs, sys.states, moves=int(moves), rate_step=rate_step)  # fmt: skip
 
     def _check_sampled(self, name: str, model: DesignModel, lq: LqrDesign) -> None:
         Ad, Bd = zoh(model.forces.A, model.forces.B, self.dt)
@@ -471,7 +475,9 @@ def mpc_facts(problem: MpcProblem, lq: LqrDesign, table: Any, dt: float) -> dict
     lim = float(problem.hi[0]) if problem.hi.size else float("inf")
     return {
         "horizon_steps": problem.horizon, "horizon_s": problem.horizon * dt,
+        "moves": len(problem.knots), "knots_steps": list(problem.knots),
         "force_limit_n": lim if np.isfinite(lim) else None,
+        "force_rate_limit_n_per_s": problem.rate_step / dt if np.isfinite(problem.rate_step) else None,
         "soft_rows": [{"label": lab, "weight": float(w)}
                       for lab, w in zip(problem.labels, problem.rho[: problem.rows_per_step], strict=True)],
         "soft_penalty": table.soft_penalty if table.soft_penalty is not None else DEFAULT_SOFT_PENALTY,

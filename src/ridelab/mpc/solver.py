@@ -1,5 +1,24 @@
-"""The compiled solver of the condensed MPC problem (numba): a primal active-set method for the box-constrained
-QP with an outer loop over the violated soft rows, warm-started from the previous sample; its KKT residual.
+"""The compiled solver of the condensed MPC problem (numba): one strictly convex QP by a primal active-set method in
+the range space, warm-started from the previous sample; its KKT residual.
+
+The soft rows' exact penalty `1/2 rho dist(y, [c_lo, c_hi])^2` is `min_s 1/2 rho (y - s)^2` over `c_lo <= s <= c_hi`:
+with one variable `s` per soft row the problem is a QP in `w = [z; s]` with only hard rows (Kerrigan & Maciejowski's
+exact penalty as a bound), `1/2 w'Hw w + (Fw x)'w` (`ridelab.mpc.problem.MpcProblem.Hw`). Its rows `r`:
+`l_r <= a_r'w <= u_r`, each variable's bounds (a unit row: the force limit, the first moves also within `rate_step`
+of the forces applied over the previous step; a soft row's limits) and the rate rows (`a_r = e_p - e_m`,
+`|z_p - z_m| <= d`). With the working set `W` of rows held at a bound (linearly independent) and `M = Hw^-1`
+(closed form: `MpcProblem.Mw`), the minimiser on `A_W w = b_W` is
+
+```text
+w* = w_u + M A_W' mu,   (A_W M A_W') mu = b_W - A_W w_u,   w_u = -M Fw x = Gw x
+```
+
+and `Hw w* + Fw x = A_W' mu`: `mu_r` is the multiplier of row `r` (>= 0 held at its lower bound, <= 0 at its upper at
+the optimum). The Cholesky factor of `S = A_W M A_W'` is updated as rows join (a row appended) and leave (Givens
+rotations). The method ends in finitely many steps at the minimiser (a strictly convex QP; no outer loop).
+Reference: J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., 2006, sec. 16.5 (the primal active-set
+method) and 16.2 (the range-space method); E. C. Kerrigan, J. M. Maciejowski, *Soft constraints and exact penalty
+functions in MPC*, 2000.
 """
 
 from __future__ import annotations
@@ -14,52 +33,99 @@ from ridelab.models.statespace import Array
 __all__: list[str] = []  # internal: no public names (see the API reference)
 
 _FAST = {"reassoc", "contract"}  # (as the kernel: sums reassociated; inf and NaN kept: the bounds may be infinite)
-#: Inner (active-set) iterations per QP and outer (penalty set) iterations per sample before giving up.
-MAX_INNER = 200
-MAX_OUTER = 30
-#: The factored block (held or free) is switched for the other when it is larger by more than this many variables.
-SWITCH_MARGIN = 4
-#: A penalty row counts as violated beyond this share of its limit's scale (keeps rows at zero violation in place).
-SOFT_TOL = 1e-12
+#: Active-set iterations per QP before giving up (each holds or frees one row).
+MAX_INNER = 500
+#: A row joins the working set only if its pivot in the factor of `S` is above this share of its diagonal (else it
+#: depends on the rows held: a warm start's row is dropped).
+PIVOT_TOL = 1e-12
+#: A held row's multiplier counts as of the wrong sign beyond this share of its gradient's scale (`_grad_scale`).
+MU_TOL = 1e-11
+#: Iterative refinement steps of each minimiser on the working set.
+REFINE = 1
+#: A row is met by a step only if the step moves it by more than this share of the moves' scale (less is rounding).
+STEP_TOL = 1e-12
 
 
 # ----------------------------------------------------------------------------------------------------------------------
-# the compiled solver
+# the rows: r < nz the bounds of move r, r = nz + d the rate row z[d_plus[d]] - z[d_minus[d]]
 
 
 @njit(fastmath=_FAST, cache=True)
-def _chol_rows(M: Array, idx: Array, start: int, n: int, C: Array, dinv: Array) -> bool:  # pragma: no cover - compiled
-    """Rows `start..n-1` of the Cholesky factor `C C' = M[idx[:n], idx[:n]]` (rows before `start` already
-    there: `start = 0` factors it whole, `start = n - 1` appends one variable), `dinv` the reciprocal diagonal;
-    False if not positive definite.
+def _dot(r: int, nz: int, dp: Array, dm: Array, v: Array) -> float:  # pragma: no cover - compiled
+    """`a_r' v`."""
+    if r < nz:
+        return float(v[r])
+    return float(v[dp[r - nz]] - v[dm[r - nz]])
+
+
+@njit(fastmath=_FAST, cache=True)
+def _bound(r: int, side: int, nz: int, lo_k: Array, hi_k: Array, d_hi: Array) -> float:  # pragma: no cover - compiled
+    """Row `r`'s lower (`side` < 0) or upper bound."""
+    if r < nz:
+        return float(lo_k[r] if side < 0 else hi_k[r])
+    return float(-d_hi[r - nz] if side < 0 else d_hi[r - nz])
+
+
+@njit(fastmath=_FAST, cache=True)
+def _m_times(M: Array, r: int, nz: int, dp: Array, dm: Array, out: Array) -> None:  # pragma: no cover - compiled
+    """`out = M a_r` (`M` symmetric)."""
+    if r < nz:
+        for i in range(nz):
+            out[i] = M[i, r]
+    else:
+        p, m = dp[r - nz], dm[r - nz]
+        for i in range(nz):
+            out[i] = M[i, p] - M[i, m]
+
+
+@njit(fastmath=_FAST, cache=True)
+def _grad_scale(Hm: Array, i: int, w: Array, wu: Array) -> float:  # pragma: no cover - compiled
+    """The scale of the gradient's entry `i`, `sum_j |Hm_ij| (|w_j| + |wu_j|)` (`q = -Hm wu`): what its rounding is
+    relative to (the variables' scales differ: forces [N] and soft rows' values [m])."""
+    acc = 0.0
+    for j in range(w.shape[0]):
+        acc += abs(Hm[i, j]) * (abs(w[j]) + abs(wu[j]))
+    return acc
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the factor of S = A_W M A_W'
+
+
+@njit(fastmath=_FAST, cache=True)
+def _chol_append(C: Array, dinv: Array, n: int, s: Array, s_nn: float) -> bool:  # pragma: no cover - compiled
+    """Append row `n` to the factor `C C' = S` of the first `n` rows: `s` (n,) the new row's entries `S[n, :n]`,
+    `s_nn` its diagonal. False (nothing appended) if its pivot is not above `PIVOT_TOL s_nn` (a dependent row).
     """
-    for a in range(start, n):
-        ia = idx[a]
-        for b in range(a + 1):
-            acc = M[ia, idx[b]]
-            for q in range(b):
-                acc -= C[a, q] * C[b, q]
-            if a == b:
-                if acc <= 0.0:
-                    return False
-                d = np.sqrt(acc)
-                C[a, a] = d
-                dinv[a] = 1.0 / d
-            else:
-                C[a, b] = acc * dinv[b]
+    acc = s_nn
+    for b in range(n):
+        v = s[b]
+        for q in range(b):
+            v -= C[n, q] * C[b, q]
+        v *= dinv[b]
+        C[n, b] = v
+        acc -= v * v
+    if not acc > PIVOT_TOL * abs(s_nn):
+        return False
+    d = np.sqrt(acc)
+    C[n, n] = d
+    dinv[n] = 1.0 / d
     return True
 
 
 @njit(fastmath=_FAST, cache=True)
-def _chol_delete(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
-    """Remove variable `p` of `n` from the factor `C C' = M[idx, idx]` and from `idx`: its row dropped, the
-    rows below it made triangular again by Givens rotations of column pairs `(k, k+1)`, `k = p..n-2` (orthogonal:
-    the product is kept, the diagonal stays positive).
+def _chol_delete(C: Array, dinv: Array, act: Array, MA: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
+    """Remove row `p` of `n` from the factor `C C' = S`, from `act` and from `MA`: its row dropped, the rows below
+    it made triangular again by Givens rotations of column pairs `(k, k+1)`, `k = p..n-2` (orthogonal: the product is
+    kept, the diagonal stays positive).
     """
+    nz = MA.shape[1]
     for i in range(p, n - 1):  # the rows below p move up by one (each keeps its n columns)
-        idx[i] = idx[i + 1]
+        act[i] = act[i + 1]
         for k in range(i + 2):
             C[i, k] = C[i + 1, k]
+        for k in range(nz):
+            MA[i, k] = MA[i + 1, k]
     for k in range(p, n - 1):
         a, b = C[k, k], C[k, k + 1]
         r = np.sqrt(a * a + b * b)
@@ -74,7 +140,7 @@ def _chol_delete(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # 
 
 @njit(fastmath=_FAST, cache=True)
 def _chol_solve_vec(C: Array, dinv: Array, nf: int, b: Array, x: Array) -> None:  # pragma: no cover - compiled
-    """`x = (C C')^-1 b` on the first `nf` entries (`C`, `dinv` from `_chol_rows`)."""
+    """`x = (C C')^-1 b` on the first `nf` entries (`C`, `dinv` a lower factor and its reciprocal diagonal)."""
     for i in range(nf):
         acc = b[i]
         for q in range(i):
@@ -88,333 +154,300 @@ def _chol_solve_vec(C: Array, dinv: Array, nf: int, b: Array, x: Array) -> None:
 
 
 @njit(fastmath=_FAST, cache=True)
-def _transfer(src: Array, n_src: int, p: int, dst: Array, n_dst: int, factored: int, M: Array, C: Array,
-              dinv: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
-    """Move the variable at position `p` of the block `src` (`n_src` long) to the end of `dst`, keeping the
-    factor of the block it is of: `factored` 1 (`src`'s: its row deleted) or 2 (`dst`'s, of `M`: a row
-    appended). False if the appended factor is not positive definite.
-    """
-    j = src[p]
-    if factored == 1:
-        _chol_delete(C, dinv, src, n_src, p)
-    else:
-        for i in range(p, n_src - 1):
-            src[i] = src[i + 1]
-    dst[n_dst] = j
-    return factored != 2 or _chol_rows(M, dst, n_dst, n_dst + 1, C, dinv)
+def _join(M: Array, r: int, nz: int, dp: Array, dm: Array, C: Array, dinv: Array, act: Array, MA: Array, na: int,
+          s: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
+    """Append row `r` to the working set's factor as its `na`-th (`MA[na] = M a_r`, `s` a work vector); False if it
+    depends on the rows held."""
+    _m_times(M, r, nz, dp, dm, MA[na])
+    for k in range(na):
+        s[k] = _dot(act[k], nz, dp, dm, MA[na])
+    if not _chol_append(C, dinv, na, s, _dot(r, nz, dp, dm, MA[na])):
+        return False
+    act[na] = r
+    return True
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# the QP
 
 
 @njit(fastmath=_FAST, cache=True)
-def box_qp(
-    Hm: Array, qv: Array, lo: Array, hi: Array, z: Array, W: Array, max_iter: int, C: Array, rhs: Array, zt: Array,
-    idx: Array, Hinv: Array, zu: Array, use_inverse: bool, idx_a: Array, mu: Array, dinv: Array,
+def active_set_qp(
+    M: Array, zu: Array, Hm: Array, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Array, z: Array,
+    W: Array, max_iter: int, C: Array, dinv: Array, act: Array, MA: Array, rhs: Array, mu: Array, zt: Array, dv: Array,
+    lam: Array,
 ) -> tuple[int, bool]:  # pragma: no cover - compiled
-    """Minimise `1/2 z'Hz + q'z` over `lo <= z <= hi` by the primal active-set method from the feasible `z` with
-    the working set `W` (int8: -1 held at `lo`, +1 at `hi`, 0 free; `z` is set to the bounds held).
+    """Minimise `1/2 z'Hm z + q'z` over the rows by the primal active-set method in the range space (module doc)
+    from the feasible `z` with the working set `W` (int8 over the rows: -1 held at the lower bound, +1 at the upper,
+    0 free), `M = Hm^-1` and `zu = -M q` given.
 
-    Each iteration minimises over the free entries with the held ones `A` fixed, steps to that minimiser as far as
-    the bounds allow (holding the first bound met), and at a minimiser drops the held bound whose multiplier has the
-    wrong sign (most negative first). The minimiser with `A` held: with `use_inverse` (`Hinv = H^-1` and the
-    unconstrained minimiser `zu = -H^-1 q` given) and no more bounds held than free, by the Schur complement of the
-    held block, `mu = (Hinv_AA)^-1 (z_A - zu_A)`, `z = zu + Hinv_:A mu`, the gradient on the held ones
-    `g_A = mu` (a Cholesky factor of the held block); else by the free block `H_FF z_F = -(q_F + H_FA z_A)` (a
-    Cholesky factor of the free block). The factor is made once per call and then updated as the sets change: a
-    variable joining its block appends a row, one leaving it is deleted by Givens rotations (`O(n^2)` each); the
-    blocks keep the order in which their variables joined. The other block is factored afresh when it becomes the
-    smaller by more than `SWITCH_MARGIN`. Returns `(iterations, converged)`; `z` and `W` in place.
+    The working set is factored once (in row order; a row that depends on those before it is dropped), then updated:
+    each iteration steps from `z` towards the minimiser with `W` held as far as the other rows allow (holding the
+    first row met), and at that minimiser drops the held row whose multiplier has the wrong sign (most negative
+    first). Returns `(iterations, converged)`; `z`, `W` in place, `lam` (rows) the multipliers `mu` of the rows held.
     """
-    n = z.shape[0]
-    nf = 0
+    nz = z.shape[0]
+    nh = W.shape[0]
     na = 0
-    for i in range(n):
-        if W[i] < 0:
-            z[i] = lo[i]
-        elif W[i] > 0:
-            z[i] = hi[i]
-        else:
-            z[i] = min(max(z[i], lo[i]), hi[i])
-        if W[i] == 0:
-            idx[nf] = i
-            nf += 1
-        else:
-            idx_a[na] = i
-            na += 1
-    q_max = h_max = z_max = 0.0
-    for i in range(n):  # (|H_ij| <= max H_ii: H is positive definite)
-        q_max, h_max, z_max = max(q_max, abs(qv[i])), max(h_max, Hm[i, i]), max(z_max, abs(z[i]))
-    tol = 1e-12 * (q_max + n * h_max * z_max) + 1e-300
-    schur = use_inverse and na <= nf
-    fresh = True  # the factor of the chosen block is to be made
+    for r in range(nh):
+        lam[r] = 0.0
+        if W[r] != 0:
+            if na >= nz or not _join(M, r, nz, dp, dm, C, dinv, act, MA, na, rhs):
+                W[r] = 0
+            else:
+                na += 1
     for it in range(max_iter):
-        if use_inverse and not fresh and ((schur and na > nf + SWITCH_MARGIN) or (not schur and nf > na + SWITCH_MARGIN)):
-            schur = not schur
-            fresh = True
-        if fresh:
-            if schur:
-                if na > 0 and not _chol_rows(Hinv, idx_a, 0, na, C, dinv):
-                    return it + 1, False
-            elif nf > 0 and not _chol_rows(Hm, idx, 0, nf, C, dinv):
-                return it + 1, False
-            fresh = False
-        if schur:
-            for a in range(na):
-                rhs[a] = z[idx_a[a]] - zu[idx_a[a]]
-            _chol_solve_vec(C, dinv, na, rhs, mu)
-            for f in range(nf):
-                i = idx[f]
-                acc = zu[i]
-                for a in range(na):
-                    acc += Hinv[i, idx_a[a]] * mu[a]
-                zt[f] = acc
-        else:
-            for f in range(nf):
-                i = idx[f]
-                acc = -qv[i]
-                for a in range(na):
-                    acc -= Hm[i, idx_a[a]] * z[idx_a[a]]
-                rhs[f] = acc
-            _chol_solve_vec(C, dinv, nf, rhs, zt)
+        for k in range(na):
+            r = act[k]
+            rhs[k] = _bound(r, W[r], nz, lo_k, hi_k, d_hi) - _dot(r, nz, dp, dm, zu)
+        _chol_solve_vec(C, dinv, na, rhs, mu)
+        for i in range(nz):
+            acc = zu[i]
+            for k in range(na):
+                acc += MA[k, i] * mu[k]
+            zt[i] = acc
+        for _ in range(REFINE):  # iterative refinement: the rows held met to rounding (S may be ill-conditioned)
+            for k in range(na):
+                r = act[k]
+                rhs[k] = _bound(r, W[r], nz, lo_k, hi_k, d_hi) - _dot(r, nz, dp, dm, zt)
+            _chol_solve_vec(C, dinv, na, rhs, dv)
+            for k in range(na):
+                mu[k] += dv[k]
+            for i in range(nz):
+                acc = 0.0
+                for k in range(na):
+                    acc += MA[k, i] * dv[k]
+                zt[i] += acc
+        z_max = 0.0
+        for i in range(nz):
+            dv[i] = zt[i] - z[i]
+            z_max = max(z_max, abs(zt[i]), abs(z[i]))
         alpha = 1.0
         block = -1
         side = 0
-        for f in range(nf):
-            i = idx[f]
-            d = zt[f] - z[i]
-            if d > 0.0 and z[i] + d > hi[i]:
-                t = (hi[i] - z[i]) / d
-                if t < alpha:
-                    alpha, block, side = t, f, 1
-            elif d < 0.0 and z[i] + d < lo[i]:
-                t = (lo[i] - z[i]) / d
-                if t < alpha:
-                    alpha, block, side = t, f, -1
-        for f in range(nf):
-            i = idx[f]
-            z[i] += alpha * (zt[f] - z[i])
-        if block >= 0:  # hold the bound met: the variable leaves the free block for the held one
-            j = idx[block]
-            W[j] = side
-            z[j] = hi[j] if side > 0 else lo[j]
-            ok = _transfer(idx, nf, block, idx_a, na, 2 if schur else 1, Hinv, C, dinv)
-            nf -= 1
-            na += 1
-            if not ok:
+        ad_tol = STEP_TOL * z_max  # (a step within rounding of the moves' scale: none, as at a vertex)
+        for r in range(nh):
+            if W[r] != 0:
+                continue
+            ad = _dot(r, nz, dp, dm, dv)
+            if ad > ad_tol:
+                ub = _bound(r, 1, nz, lo_k, hi_k, d_hi)
+                v = _dot(r, nz, dp, dm, z)
+                if v + ad > ub:
+                    t = max((ub - v) / ad, 0.0)
+                    if t < alpha:
+                        alpha, block, side = t, r, 1
+            elif ad < -ad_tol:
+                lb = _bound(r, -1, nz, lo_k, hi_k, d_hi)
+                v = _dot(r, nz, dp, dm, z)
+                if v + ad < lb:
+                    t = max((lb - v) / ad, 0.0)
+                    if t < alpha:
+                        alpha, block, side = t, r, -1
+        if block >= 0:  # hold the row met
+            for i in range(nz):
+                z[i] += alpha * dv[i]
+            if block < nz:
+                z[block] = hi_k[block] if side > 0 else lo_k[block]
+            if na >= nz or not _join(M, block, nz, dp, dm, C, dinv, act, MA, na, rhs):
                 return it + 1, False
+            W[block] = side
+            na += 1
             continue
-        worst = -tol
-        aw = -1
-        for a in range(na):
-            j = idx_a[a]
-            if schur:
-                g = mu[a]
-            else:
-                g = qv[j]
-                for i in range(n):
-                    g += Hm[j, i] * z[i]
-            lam = g if W[j] < 0 else -g  # the multiplier of the held bound (>= 0 at the optimum)
-            if lam < worst:
-                worst, aw = lam, a
-        if aw < 0:
+        for i in range(nz):
+            z[i] = zt[i]
+        worst = 0.0
+        kw = -1
+        for k in range(na):
+            r = act[k]
+            lk = mu[k] if W[r] < 0 else -mu[k]  # the multiplier of the held row (>= 0 at the optimum)
+            if lk < 0.0:  # wrong in sign beyond rounding of its gradient's scale: the most negative, relative, first
+                if r < nz:
+                    gs = _grad_scale(Hm, r, z, zu)
+                else:
+                    gs = _grad_scale(Hm, dp[r - nz], z, zu) + _grad_scale(Hm, dm[r - nz], z, zu)
+                rel = lk / (gs + 1e-300)
+                if rel < -MU_TOL and rel < worst:
+                    worst, kw = rel, k
+        if kw < 0:
+            for k in range(na):
+                lam[act[k]] = mu[k]
             return it + 1, True
-        W[idx_a[aw]] = 0  # free the bound: the variable leaves the held block for the free one
-        ok = _transfer(idx_a, na, aw, idx, nf, 1 if schur else 2, Hm, C, dinv)
+        W[act[kw]] = 0  # free the row
+        _chol_delete(C, dinv, act, MA, na, kw)
         na -= 1
-        nf += 1
-        if not ok:
-            return it + 1, False
     return max_iter, False
 
 
 @njit(fastmath=_FAST, cache=True)
-def _rows(A_s: Array, z: Array, b_lo: Array, b_hi: Array, reach: Array, n_u: int, rows_per_step: int,
-          sr: Array) -> bool:  # fmt: skip  # pragma: no cover - compiled
-    """`sr`: each soft row's signed excess `s - b_hi` above, `s - b_lo` below, else 0, with `s = A_s z` (a row
-    of predicted step `j` (1-based) depends on the first `j` moves only: `A_s` is block lower triangular). A row
-    whose limits lie beyond its `reach` (the largest `|A_s z|` the bounds allow) is within them: not summed.
-    Returns whether any row is beyond a limit.
+def _feasible(w: Array, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Array) -> bool:  # pragma: no cover - compiled
+    """Whether `w` meets every row."""
+    for i in range(w.shape[0]):
+        if not lo_k[i] <= w[i] <= hi_k[i]:
+            return False
+    for d in range(dp.shape[0]):
+        if abs(w[dp[d]] - w[dm[d]]) > d_hi[d]:
+            return False
+    return True
+
+
+@njit(fastmath=_FAST, cache=True)
+def _project(w: Array, nz: int, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Array, A_s: Array,
+             sb: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """Make `w` meet every row: each move clipped to its bounds, then knot after knot within its rate row of the one
+    before (the rows run knot by knot; the interval is never empty: the knot before is within the force limit), then
+    each soft row's variable the nearest to its row's value `A_s z + sb` within its limits (`sb = B_s x`).
     """
-    any_out = False
-    for r in range(b_lo.shape[0]):
-        if b_hi[r] >= reach[r] and b_lo[r] <= -reach[r]:
-            sr[r] = 0.0
-            continue
-        m = (r // rows_per_step + 1) * n_u
-        acc = 0.0
-        for j in range(m):
-            acc += A_s[r, j] * z[j]
-        e = acc - b_hi[r] if acc > b_hi[r] else (acc - b_lo[r] if acc < b_lo[r] else 0.0)
-        sr[r] = e
-        any_out = any_out or e != 0.0
-    return any_out
+    for i in range(nz):
+        w[i] = min(max(w[i], lo_k[i]), hi_k[i])
+    for d in range(dp.shape[0]):
+        p, m = dp[d], dm[d]
+        w[p] = min(max(w[p], max(lo_k[p], w[m] - d_hi[d])), min(hi_k[p], w[m] + d_hi[d]))
+    for r in range(A_s.shape[0]):
+        acc = sb[r]
+        for j in range(nz):
+            acc += A_s[r, j] * w[j]
+        w[nz + r] = min(max(acc, lo_k[nz + r]), hi_k[nz + r])
+
+
+@njit(fastmath=_FAST, cache=True)
+def _shift(w: Array, W: Array, nz: int, shift_index: Array, shift_weight: Array, n_u: int, rows_per_step: int,
+           wp: Array, Wp: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+    """The previous plan one step on (`ridelab.mpc.blocking.shift_map`): each knot its value there; the rows of the
+    knots that fall on previous knots (their bounds, their soft rows, the rate rows between two such) their previous
+    state, the others free."""
+    nb = shift_index.shape[0]
+    nw = w.shape[0]
+    for i in range(nw):
+        wp[i] = w[i]
+    for i in range(W.shape[0]):
+        Wp[i] = W[i]
+        W[i] = 0
+    for b in range(nb):
+        i, f = shift_index[b], shift_weight[b]
+        for a in range(n_u):
+            if f == 0.0:
+                w[b * n_u + a] = wp[i * n_u + a]
+                W[b * n_u + a] = Wp[i * n_u + a]
+            else:
+                w[b * n_u + a] = (1.0 - f) * wp[i * n_u + a] + f * wp[(i + 1) * n_u + a]
+        if f == 0.0:
+            for k in range(rows_per_step):
+                W[nz + b * rows_per_step + k] = Wp[nz + i * rows_per_step + k]
+        if W.shape[0] > nw and b > 0 and f == 0.0 and shift_weight[b - 1] == 0.0 and shift_index[b - 1] == i - 1:
+            for a in range(n_u):
+                W[nw + (b - 1) * n_u + a] = Wp[nw + (i - 1) * n_u + a]
 
 
 @njit(fastmath=_FAST, cache=True)
 def solve_compiled(
-    H: Array, Hinv: Array, F: Array, G: Array, lo: Array, hi: Array, A_s: Array, B_s: Array, c_lo: Array, c_hi: Array,
-    rho: Array, reach: Array, x: Array, z: Array, W: Array, V: Array, n_u: int, rows_per_step: int, warm: bool,
-    work: tuple[Any, ...],
+    Hw: Array, Mw: Array, Gw: Array, lo: Array, hi: Array, rate_step: float, dp: Array, dm: Array, d_hi: Array,
+    A_s: Array, B_s: Array, c_lo: Array, c_hi: Array, shift_index: Array, shift_weight: Array, x: Array, u_prev: Array,
+    w: Array, W: Array, n_u: int, rows_per_step: int, warm: bool, work: tuple[Any, ...],
 ) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
-    """The MPC problem's minimiser `z` (nz,) at the design state `x` (nx,) (module doc), in place.
+    """The MPC problem's minimiser `w = [z; s]` (nw,) at the design state `x` (nx,) with the forces `u_prev` (n_u,)
+    applied over the previous step (module doc), in place.
 
-    `z` (nz,), `W` (nz,) int8 and `V` (ns,) int8 (+1 above its upper limit, -1 below its lower, 0 within) hold
-    the previous sample's solution, working set and penalised soft rows; `warm`: shift them one step (the last move
-    repeated) and start there, else start cold. `work`: `solver_work` (its `sr` holds the soft rows' signed
-    excess at the solution after the call). Returns `(inner iterations, outer iterations, converged, active)` with
-    `active` whether any constraint shaped the solution (a bound held or a soft row penalised).
+    `w` and `W` (nw + nd,) int8 hold the previous sample's solution and working set; `warm`: shift them one step
+    (`ridelab.mpc.blocking.shift_map`) and start there, else start cold. `lo`, `hi` (nz,): the moves' bounds;
+    `c_lo`, `c_hi` (ns,): the soft rows' limits. `work`: `solver_work` (after the call its `lo_k`, `hi_k` hold the
+    variables' bounds at this sample, `lam` the rows' multipliers). Returns `(iterations, solved, converged,
+    active)`: `solved` 1 if the QP ran (0: the unconstrained minimiser met every row), `active` whether a row is held.
     """
-    Hv, qv, b_lo, b_hi, C, rhs, zt, idx, zu, sr, idx_a, mu, q_pen, dinv = work
-    nz = z.shape[0]
+    C, rhs, zt, act, wu, MA, mu, dinv, lo_k, hi_k, wp, Wp, lam, dv, sb = work
+    nw = w.shape[0]
+    nz = lo.shape[0]
     ns = c_lo.shape[0]
     nx = x.shape[0]
-    # the unconstrained minimiser U = G x: the solution when it is feasible and violates no soft row
-    feasible = True
     for i in range(nz):
-        acc = 0.0
-        for j in range(nx):
-            acc += G[i, j] * x[j]
-        zu[i] = acc
-        feasible = feasible and lo[i] <= acc <= hi[i]
-    for i in range(ns):  # the rows' room for A U: c - B x
-        acc = 0.0
-        for j in range(nx):
-            acc += B_s[i, j] * x[j]
-        b_lo[i] = c_lo[i] - acc
-        b_hi[i] = c_hi[i] - acc
-    if feasible and ns > 0:
-        feasible = not _rows(A_s, zu, b_lo, b_hi, reach, n_u, rows_per_step, sr)
-    if feasible:
-        for i in range(nz):
-            z[i] = zu[i]
-            W[i] = 0
-        for i in range(ns):
-            V[i] = 0
-            sr[i] = 0.0
-        return 0, 0, True, False
-    for i in range(nz):
-        acc = 0.0
-        for j in range(nx):
-            acc += F[i, j] * x[j]
-        qv[i] = acc
-    if warm:  # shift by one move (the last one repeated), the sets with it
-        for i in range(nz - n_u):
-            z[i] = z[i + n_u]
-            W[i] = W[i + n_u]
-        for i in range(ns - rows_per_step):
-            V[i] = V[i + rows_per_step]
-    else:
-        for i in range(nz):
-            z[i] = zu[i]
-            W[i] = 0
-        for i in range(ns):
-            V[i] = 0
-    inner = 0
-    converged = False
-    outer = 0
-    scale_b = 0.0
-    for i in range(ns):
-        scale_b = max(scale_b, abs(b_lo[i]) if np.isfinite(b_lo[i]) else 0.0, abs(b_hi[i]) if np.isfinite(b_hi[i]) else 0.0)
-    while outer < MAX_OUTER:
-        outer += 1
-        penalised = False
-        for r in range(ns):
-            penalised = penalised or V[r] != 0
-        if penalised:  # the penalised rows: H + rho a a', q - rho b a (b the limit's room on its side)
-            for i in range(nz):
-                q_pen[i] = qv[i]
-                for j in range(nz):
-                    Hv[i, j] = H[i, j]
-            for r in range(ns):
-                if V[r] != 0:
-                    w = rho[r]
-                    b = b_hi[r] if V[r] > 0 else b_lo[r]
-                    for i in range(nz):
-                        wa = w * A_s[r, i]
-                        q_pen[i] -= wa * b
-                        for j in range(nz):
-                            Hv[i, j] += wa * A_s[r, j]
-            # (`not penalised`, not a literal: one compiled box_qp for both calls)
-            it, ok = box_qp(Hv, q_pen, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, not penalised, idx_a, mu, dinv)
-        else:
-            it, ok = box_qp(H, qv, lo, hi, z, W, MAX_INNER, C, rhs, zt, idx, Hinv, zu, not penalised, idx_a, mu, dinv)
-        inner += it
-        changed = False
-        if ns > 0:
-            _rows(A_s, z, b_lo, b_hi, reach, n_u, rows_per_step, sr)
-            tol = SOFT_TOL * scale_b
-            for r in range(ns):
-                e = sr[r]
-                if e > 0.0:
-                    v = 1
-                elif e < 0.0:
-                    v = -1
-                else:  # within its limits: a penalised row stays so while at its limit (to rounding)
-                    v = 0
-                    if V[r] != 0:
-                        m = (r // rows_per_step + 1) * n_u
-                        acc = 0.0
-                        for j in range(m):
-                            acc += A_s[r, j] * z[j]
-                        gap = acc - b_hi[r] if V[r] > 0 else b_lo[r] - acc
-                        v = V[r] if gap > -tol else 0
-                if v != V[r]:
-                    changed = True
-                    V[r] = v
-        if not changed and ok:
-            converged = True
-            break
-    active = False
-    for i in range(nz):
-        active = active or W[i] != 0
+        lo_k[i], hi_k[i] = lo[i], hi[i]
+    for i in range(n_u):  # the first move within rate_step of the force applied
+        lo_k[i] = max(lo[i], u_prev[i] - rate_step)
+        hi_k[i] = min(hi[i], u_prev[i] + rate_step)
     for r in range(ns):
-        active = active or V[r] != 0
-    return inner, outer, converged, active
+        lo_k[nz + r], hi_k[nz + r] = c_lo[r], c_hi[r]
+    for i in range(W.shape[0]):
+        lam[i] = 0.0
+    # the unconstrained minimiser w = Gw x: the solution when it meets every row (no soft row beyond its limits)
+    for i in range(nw):
+        acc = 0.0
+        for j in range(nx):
+            acc += Gw[i, j] * x[j]
+        wu[i] = acc
+    if _feasible(wu, lo_k, hi_k, dp, dm, d_hi):
+        for i in range(nw):
+            w[i] = wu[i]
+        for i in range(W.shape[0]):
+            W[i] = 0
+        return 0, 0, True, False
+    for r in range(ns):
+        acc = 0.0
+        for j in range(nx):
+            acc += B_s[r, j] * x[j]
+        sb[r] = acc
+    if warm:
+        _shift(w, W, nz, shift_index, shift_weight, n_u, rows_per_step, wp, Wp)
+    else:
+        for i in range(nw):
+            w[i] = wu[i]
+        for i in range(W.shape[0]):
+            W[i] = 0
+    _project(w, nz, lo_k, hi_k, dp, dm, d_hi, A_s, sb)
+    it, ok = active_set_qp(Mw, wu, Hw, lo_k, hi_k, dp, dm, d_hi, w, W, MAX_INNER, C, dinv, act, MA, rhs, mu, zt, dv, lam)
+    active = False
+    for i in range(W.shape[0]):
+        active = active or W[i] != 0
+    return it, 1, ok, active
 
 
 @njit(cache=True)
-def solver_work(nz: int, ns: int) -> tuple[Any, ...]:  # pragma: no cover - compiled
-    """The solver's work buffers (allocated once per loop)."""
-    return (np.empty((nz, nz)), np.empty(nz), np.empty(ns), np.empty(ns), np.empty((nz, nz)), np.empty(nz), np.empty(nz),
-            np.empty(nz, dtype=np.int64), np.empty(nz), np.zeros(ns), np.empty(nz, dtype=np.int64), np.empty(nz),
-            np.empty(nz), np.empty(nz))  # fmt: skip
+def solver_work(nw: int, ns: int, nh: int) -> tuple[Any, ...]:  # pragma: no cover - compiled
+    """The solver's work buffers (allocated once per loop) for `nw` variables, `ns` of them soft rows', `nh` rows."""
+    return (np.zeros((nw, nw)), np.empty(nw), np.empty(nw), np.empty(nw, dtype=np.int64), np.empty(nw),
+            np.zeros((nw, nw)), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw),
+            np.zeros(nh, dtype=np.int8), np.zeros(nh), np.empty(nw), np.empty(ns))  # fmt: skip
 
 
 @njit(fastmath=_FAST, cache=True)
-def kkt_compiled(H: Array, F: Array, lo: Array, hi: Array, A_s: Array, rho: Array, x: Array, z: Array, sr: Array,
-                 g: Array) -> float:  # fmt: skip  # pragma: no cover - compiled
-    """`kkt_residual` in the kernel, with the soft rows' signed excess `sr` at `z` given
-    (`MpcProblem.excess`; the solver leaves it in its work buffer); `g` (nz,): a work buffer for the gradient.
+def kkt_compiled(Hw: Array, Fw: Array, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Array, x: Array, w: Array,
+                 W: Array, lam: Array, g: Array) -> float:  # fmt: skip  # pragma: no cover - compiled
+    """The KKT residual of `w` with the solver's multipliers `lam` of the rows held (`W`), in the kernel, each entry
+    relative to its own scale (the variables' units differ): the gradient `Hw w + Fw x` less `sum_W lam_r a_r` and a
+    multiplier of the wrong sign relative to `|Fw x|_i + sum_j |Hw_ij w_j|` (a rate row: its two variables' sum),
+    a row violated or held off its bound relative to its span; `lo_k`, `hi_k` the variables' bounds at the sample
+    (the solver's), `g` (2 nw,) a work buffer (the residual's entries, then their scales).
     """
-    nz, ns, nx = z.shape[0], sr.shape[0], x.shape[0]
-    q_max = 0.0
-    hz_max = 0.0
-    for i in range(nz):
+    nw, nx, nh = w.shape[0], x.shape[0], W.shape[0]
+    res = g[:nw]
+    g = g[nw:]
+    for i in range(nw):
         q = 0.0
         for j in range(nx):
-            q += F[i, j] * x[j]
+            q += Fw[i, j] * x[j]
         hz = 0.0
-        for j in range(nz):
-            hz += H[i, j] * z[j]
-        g[i] = q + hz
-        q_max = max(q_max, abs(q))
-        hz_max = max(hz_max, abs(hz))
-    for r in range(ns):
-        if sr[r] != 0.0:
-            w = rho[r] * sr[r]
-            for i in range(nz):
-                g[i] += w * A_s[r, i]
-    scale = q_max + hz_max
-    if scale == 0.0:
-        scale = 1.0
+        sc = abs(q)
+        for j in range(nw):
+            hz += Hw[i, j] * w[j]
+            sc += abs(Hw[i, j] * w[j])
+        res[i] = q + hz
+        g[i] = sc if sc > 0.0 else 1.0
     worst = 0.0
-    for i in range(nz):
-        span = max(abs(hi[i] - lo[i]), 1.0) if np.isfinite(hi[i] - lo[i]) else 1.0
-        if z[i] < lo[i] or z[i] > hi[i]:
-            worst = max(worst, max(lo[i] - z[i], z[i] - hi[i]) / span)
-        if abs(z[i] - lo[i]) <= 1e-12:
-            res = max(0.0, -g[i])
-        elif abs(z[i] - hi[i]) <= 1e-12:
-            res = max(0.0, g[i])
-        else:
-            res = abs(g[i])
-        worst = max(worst, res / scale)
+    for r in range(nh):
+        if W[r] != 0:
+            lk = lam[r] if W[r] < 0 else -lam[r]
+            if r < nw:
+                res[r] -= lam[r]
+                worst = max(worst, max(0.0, -lk) / g[r])
+            else:
+                res[dp[r - nw]] -= lam[r]
+                res[dm[r - nw]] += lam[r]
+                worst = max(worst, max(0.0, -lk) / (g[dp[r - nw]] + g[dm[r - nw]]))
+        v = _dot(r, nw, dp, dm, w)
+        lb, ub = _bound(r, -1, nw, lo_k, hi_k, d_hi), _bound(r, 1, nw, lo_k, hi_k, d_hi)
+        span = max(ub - lb, 1.0) if np.isfinite(ub - lb) else 1.0
+        worst = max(worst, max(lb - v, v - ub, 0.0) / span)
+        if W[r] != 0:
+            worst = max(worst, abs(v - (lb if W[r] < 0 else ub)) / span)
+    for i in range(nw):
+        worst = max(worst, abs(res[i]) / g[i])
     return worst

@@ -11,7 +11,7 @@ import numpy as np
 
 from ridelab.models.statespace import Array
 from ridelab.mpc.problem import MpcProblem
-from ridelab.mpc.solver import MAX_INNER, MAX_OUTER, SOFT_TOL, SWITCH_MARGIN
+from ridelab.mpc.solver import MAX_INNER, MU_TOL, PIVOT_TOL, REFINE, STEP_TOL
 
 if TYPE_CHECKING:
     from ridelab.outputs.export import ExportedController
@@ -91,7 +91,7 @@ int {c}_step(const double y[{p}], double u[{m}]);
         u_law[i] = acc;
     }"""
     else:
-        law_code, law_call = _c_mpc(e.mpc), "    mpc_law(xf, u_law);"
+        law_code, law_call = _c_mpc(e.mpc), "    mpc_law(xf, u_prev, u_law);"
     source = f"""/* ridelab export of controller "{e.name}": see ridelab_{c}.h. Generated: do not edit. */
 #include <math.h>
 #include <string.h>
@@ -226,64 +226,102 @@ int {c}_step(const double y[P], double u[M]) {{
     return header, source
 
 
+def _c_vec(name: str, v: Array, kind: str = "double") -> str:
+    """A C array of a vector (one entry at least: C has no empty arrays)."""
+    vals = list(v) if v.size else [0]
+    text = ", ".join(str(int(x)) if kind == "int" else _c_num(float(x)) for x in vals)
+    return f"static const {kind} {name}[{len(vals)}] = {{{text}}};\n"
+
+
 def _c_mpc(q: MpcProblem) -> str:
-    """The C99 of a predictive law (`ridelab.mpc.solver.solve_compiled`, the same algorithm, order of operations and
-    iteration caps): `mpc_init()` and `mpc_law(xf, u)`, the first move of the QP at `x(k|k)`.
+    """The C99 of a predictive law (`ridelab.mpc.solver.solve_compiled`, the same algorithm, order of operations,
+    tolerances and iteration cap): `mpc_init()` and `mpc_law(xf, u_prev, u)`, the first move of the QP at `x(k|k)`
+    with the forces `u_prev` applied over the previous step.
     """
-    nz, ns = q.H.shape[0], q.c_lo.shape[0]
-    arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("H", "Hinv", "F", "G", "A_soft", "B_soft"))
-    arrays += "".join(f"static const double Q_{k}[{max(ns, 1) if k != 'lo' and k != 'hi' else nz}] = {{"
-                      + ", ".join(_c_num(v) for v in (getattr(q, k) if getattr(q, k).size else [0.0])) + "};\n"
-                      for k in ("lo", "hi", "c_lo", "c_hi", "rho", "reach"))  # fmt: skip
+    nz, ns, nd = q.H.shape[0], q.c_lo.shape[0], q.d_hi.shape[0]
+    nw = nz + ns
+    arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("Hw", "Mw", "Gw"))
+    arrays += _c_array("Q_A_s", q.A_soft if ns else np.zeros((1, nz)))
+    arrays += _c_array("Q_B_s", q.B_soft if ns else np.zeros((1, q.F.shape[1])))
+    arrays += _c_vec("Q_lo", q.lo) + _c_vec("Q_hi", q.hi) + _c_vec("Q_c_lo", q.c_lo) + _c_vec("Q_c_hi", q.c_hi)
+    arrays += _c_vec("Q_dp", q.d_plus, "int") + _c_vec("Q_dm", q.d_minus, "int") + _c_vec("Q_dhi", q.d_hi)
+    arrays += _c_vec("Q_sidx", q.shift_index, "int") + _c_vec("Q_sw", q.shift_weight)
     rows = ", ".join(q.labels) or "none"
-    return f"""/* the predictive law: the condensed QP of ridelab.mpc (horizon {q.horizon}, soft rows {rows}) */
+    return f"""/* the predictive law: the condensed QP of ridelab.mpc (horizon {q.horizon} steps, {len(q.knots)} free moves,
+   soft rows {rows}, rate rows {nd}); its variables w = [z; s], the moves and the soft rows' values */
 #define NZ {nz}
 #define NS {ns}
-#define NSA {max(ns, 1)}
-#define RPS {max(q.rows_per_step, 1)}
+#define NW {nw}
+#define ND {nd}
+#define NH {nw + nd}
+#define NB {len(q.knots)}
+#define RPS {q.rows_per_step}
 #define MAX_INNER {MAX_INNER}
-#define MAX_OUTER {MAX_OUTER}
-#define SOFT_TOL {SOFT_TOL!r}
-#define SWITCH_MARGIN {SWITCH_MARGIN}
+#define PIVOT_TOL {PIVOT_TOL!r}
+#define STEP_TOL {STEP_TOL!r}
+#define MU_TOL {MU_TOL!r}
+#define REFINE {REFINE}
+static const double RATE_STEP = {_c_num(q.rate_step)};
 {arrays}
-static double q_z[NZ];            /* the previous sample's moves */
-static signed char q_W[NZ];       /* its bounds held: -1 lower, +1 upper */
-static signed char q_V[NSA];      /* its penalised soft rows: -1 below, +1 above */
+static double q_w[NW];            /* the previous sample's solution */
+static signed char q_W[NH];       /* its rows held: -1 lower, +1 upper */
 static int q_warm;
-static double q_Hv[NZ][NZ], q_C[NZ][NZ], q_qv[NZ], q_qpen[NZ], q_rhs[NZ], q_zt[NZ], q_zu[NZ], q_mu[NZ], q_dinv[NZ];
-static double q_blo[NSA], q_bhi[NSA], q_sr[NSA];
-static int q_idx[NZ], q_idx_a[NZ];
+static double q_C[NW][NW], q_MA[NW][NW], q_dinv[NW], q_rhs[NW], q_mu[NW], q_zt[NW], q_dv[NW], q_wu[NW];
+static double q_lok[NW], q_hik[NW], q_wp[NW], q_sb[NS > 0 ? NS : 1];
+static signed char q_Wp[NH];
+static int q_act[NW];
 
 static void mpc_init(void) {{
-    memset(q_z, 0, sizeof q_z);
+    memset(q_w, 0, sizeof q_w);
     memset(q_W, 0, sizeof q_W);
-    memset(q_V, 0, sizeof q_V);
     q_warm = 0;
 }}
 
-static int chol_rows(const double Mx[NZ][NZ], const int *idx, int start, int n) {{ /* rows start..n-1 of q_C */
-    for (int a = start; a < n; ++a) {{
-        int ia = idx[a];
-        for (int b = 0; b <= a; ++b) {{
-            double acc = Mx[ia][idx[b]];
-            for (int r = 0; r < b; ++r) acc -= q_C[a][r] * q_C[b][r];
-            if (a == b) {{
-                if (acc <= 0.0) return 0;
-                double d = sqrt(acc);
-                q_C[a][a] = d;
-                q_dinv[a] = 1.0 / d;
-            }} else {{
-                q_C[a][b] = acc * q_dinv[b];
-            }}
-        }}
+static double row_dot(int r, const double *v) {{ /* a_r' v (ridelab.mpc.solver._dot) */
+    return r < NW ? v[r] : v[Q_dp[r - NW]] - v[Q_dm[r - NW]];
+}}
+
+static double row_bound(int r, int side) {{
+    if (r < NW) return side < 0 ? q_lok[r] : q_hik[r];
+    return side < 0 ? -Q_dhi[r - NW] : Q_dhi[r - NW];
+}}
+
+static void m_times(int r, double *out) {{ /* out = Mw a_r */
+    if (r < NW) {{
+        for (int i = 0; i < NW; ++i) out[i] = Q_Mw[i][r];
+    }} else {{
+        int p = Q_dp[r - NW], m = Q_dm[r - NW];
+        for (int i = 0; i < NW; ++i) out[i] = Q_Mw[i][p] - Q_Mw[i][m];
     }}
+}}
+
+static double grad_scale(int i) {{
+    double acc = 0.0;
+    for (int j = 0; j < NW; ++j) acc += fabs(Q_Hw[i][j]) * (fabs(q_w[j]) + fabs(q_wu[j]));
+    return acc;
+}}
+
+static int chol_append(int n, const double *s, double s_nn) {{
+    double acc = s_nn;
+    for (int b = 0; b < n; ++b) {{
+        double v = s[b];
+        for (int r = 0; r < b; ++r) v -= q_C[n][r] * q_C[b][r];
+        v *= q_dinv[b];
+        q_C[n][b] = v;
+        acc -= v * v;
+    }}
+    if (!(acc > PIVOT_TOL * fabs(s_nn))) return 0;
+    double d = sqrt(acc);
+    q_C[n][n] = d;
+    q_dinv[n] = 1.0 / d;
     return 1;
 }}
 
-static void chol_delete(int *idx, int n, int p) {{ /* variable p leaves the factor (Givens rotations) */
+static void chol_delete(int n, int p) {{ /* row p leaves the factor (Givens rotations) */
     for (int i = p; i < n - 1; ++i) {{
-        idx[i] = idx[i + 1];
+        q_act[i] = q_act[i + 1];
         for (int k = 0; k < i + 2; ++k) q_C[i][k] = q_C[i + 1][k];
+        for (int k = 0; k < NW; ++k) q_MA[i][k] = q_MA[i + 1][k];
     }}
     for (int k = p; k < n - 1; ++k) {{
         double a = q_C[k][k], b = q_C[k][k + 1];
@@ -298,229 +336,180 @@ static void chol_delete(int *idx, int n, int p) {{ /* variable p leaves the fact
     }}
 }}
 
-static void chol_solve(int nf, const double *b, double *x) {{
-    for (int i = 0; i < nf; ++i) {{
+static void chol_solve(int n, const double *b, double *x) {{
+    for (int i = 0; i < n; ++i) {{
         double acc = b[i];
         for (int r = 0; r < i; ++r) acc -= q_C[i][r] * x[r];
         x[i] = acc * q_dinv[i];
     }}
-    for (int i = nf - 1; i >= 0; --i) {{
+    for (int i = n - 1; i >= 0; --i) {{
         double acc = x[i];
-        for (int r = i + 1; r < nf; ++r) acc -= q_C[r][i] * x[r];
+        for (int r = i + 1; r < n; ++r) acc -= q_C[r][i] * x[r];
         x[i] = acc * q_dinv[i];
     }}
 }}
 
-/* move the variable at p of src to the end of dst, keeping the factor of the block it is of (ridelab.mpc.solver._transfer) */
-static int transfer(int *src, int n_src, int p, int *dst, int n_dst, int factored, const double Mx[NZ][NZ]) {{
-    int j = src[p];
-    if (factored == 1) chol_delete(src, n_src, p);
-    else for (int i = p; i < n_src - 1; ++i) src[i] = src[i + 1];
-    dst[n_dst] = j;
-    return factored != 2 || chol_rows(Mx, dst, n_dst, n_dst + 1);
+static int join(int r, int na) {{ /* row r joins the factor as its na-th; 0 if it depends on the rows held */
+    m_times(r, q_MA[na]);
+    for (int k = 0; k < na; ++k) q_rhs[k] = row_dot(q_act[k], q_MA[na]);
+    if (!chol_append(na, q_rhs, row_dot(r, q_MA[na]))) return 0;
+    q_act[na] = r;
+    return 1;
 }}
 
-/* the primal active-set method on the box (ridelab.mpc.solver.box_qp: the factor updated as the sets change); returns 1
-   when converged */
-static int box_qp(const double Hm[NZ][NZ], const double *qv, int use_inverse, int *iters) {{
-    double *z = q_z;
-    int nf = 0, na = 0;
-    for (int i = 0; i < NZ; ++i) {{
-        if (q_W[i] < 0) z[i] = Q_lo[i];
-        else if (q_W[i] > 0) z[i] = Q_hi[i];
-        else z[i] = fmin(fmax(z[i], Q_lo[i]), Q_hi[i]);
-        if (q_W[i] == 0) q_idx[nf++] = i;
-        else q_idx_a[na++] = i;
+/* the primal active-set method in the range space (ridelab.mpc.solver.active_set_qp); returns 1 at the minimiser */
+static int active_set(void) {{
+    int na = 0;
+    for (int r = 0; r < NH; ++r) {{
+        if (q_W[r] == 0) continue;
+        if (na >= NW || !join(r, na)) q_W[r] = 0;
+        else ++na;
     }}
-    double q_max = 0.0, h_max = 0.0, z_max = 0.0;
-    for (int i = 0; i < NZ; ++i) {{
-        q_max = fmax(q_max, fabs(qv[i]));
-        h_max = fmax(h_max, Hm[i][i]);
-        z_max = fmax(z_max, fabs(z[i]));
-    }}
-    double tol = 1e-12 * (q_max + NZ * h_max * z_max) + 1e-300;
-    int schur = use_inverse && na <= nf, fresh = 1;
     for (int it = 0; it < MAX_INNER; ++it) {{
-        if (use_inverse && !fresh && ((schur && na > nf + SWITCH_MARGIN) || (!schur && nf > na + SWITCH_MARGIN))) {{
-            schur = !schur;
-            fresh = 1;
+        for (int k = 0; k < na; ++k) {{
+            int r = q_act[k];
+            q_rhs[k] = row_bound(r, q_W[r]) - row_dot(r, q_wu);
         }}
-        if (fresh) {{
-            if (schur) {{
-                if (na > 0 && !chol_rows(Q_Hinv, q_idx_a, 0, na)) {{ *iters += it + 1; return 0; }}
-            }} else if (nf > 0 && !chol_rows(Hm, q_idx, 0, nf)) {{
-                *iters += it + 1;
-                return 0;
-            }}
-            fresh = 0;
+        chol_solve(na, q_rhs, q_mu);
+        for (int i = 0; i < NW; ++i) {{
+            double acc = q_wu[i];
+            for (int k = 0; k < na; ++k) acc += q_MA[k][i] * q_mu[k];
+            q_zt[i] = acc;
         }}
-        if (schur) {{
-            for (int a = 0; a < na; ++a) q_rhs[a] = z[q_idx_a[a]] - q_zu[q_idx_a[a]];
-            chol_solve(na, q_rhs, q_mu);
-            for (int f = 0; f < nf; ++f) {{
-                int i = q_idx[f];
-                double acc = q_zu[i];
-                for (int a = 0; a < na; ++a) acc += Q_Hinv[i][q_idx_a[a]] * q_mu[a];
-                q_zt[f] = acc;
+        for (int rep = 0; rep < REFINE; ++rep) {{
+            for (int k = 0; k < na; ++k) {{
+                int r = q_act[k];
+                q_rhs[k] = row_bound(r, q_W[r]) - row_dot(r, q_zt);
             }}
-        }} else {{
-            for (int f = 0; f < nf; ++f) {{
-                int i = q_idx[f];
-                double acc = -qv[i];
-                for (int a = 0; a < na; ++a) acc -= Hm[i][q_idx_a[a]] * z[q_idx_a[a]];
-                q_rhs[f] = acc;
+            chol_solve(na, q_rhs, q_dv);
+            for (int k = 0; k < na; ++k) q_mu[k] += q_dv[k];
+            for (int i = 0; i < NW; ++i) {{
+                double acc = 0.0;
+                for (int k = 0; k < na; ++k) acc += q_MA[k][i] * q_dv[k];
+                q_zt[i] += acc;
             }}
-            chol_solve(nf, q_rhs, q_zt);
         }}
-        double alpha = 1.0;
+        double z_max = 0.0;
+        for (int i = 0; i < NW; ++i) {{
+            q_dv[i] = q_zt[i] - q_w[i];
+            z_max = fmax(z_max, fmax(fabs(q_zt[i]), fabs(q_w[i])));
+        }}
+        double alpha = 1.0, ad_tol = STEP_TOL * z_max;
         int block = -1, side = 0;
-        for (int f = 0; f < nf; ++f) {{
-            int i = q_idx[f];
-            double d = q_zt[f] - z[i];
-            if (d > 0.0 && z[i] + d > Q_hi[i]) {{
-                double t = (Q_hi[i] - z[i]) / d;
-                if (t < alpha) {{ alpha = t; block = f; side = 1; }}
-            }} else if (d < 0.0 && z[i] + d < Q_lo[i]) {{
-                double t = (Q_lo[i] - z[i]) / d;
-                if (t < alpha) {{ alpha = t; block = f; side = -1; }}
+        for (int r = 0; r < NH; ++r) {{
+            if (q_W[r] != 0) continue;
+            double ad = row_dot(r, q_dv);
+            if (ad > ad_tol) {{
+                double ub = row_bound(r, 1), v = row_dot(r, q_w);
+                if (v + ad > ub) {{
+                    double t = fmax((ub - v) / ad, 0.0);
+                    if (t < alpha) {{ alpha = t; block = r; side = 1; }}
+                }}
+            }} else if (ad < -ad_tol) {{
+                double lb = row_bound(r, -1), v = row_dot(r, q_w);
+                if (v + ad < lb) {{
+                    double t = fmax((lb - v) / ad, 0.0);
+                    if (t < alpha) {{ alpha = t; block = r; side = -1; }}
+                }}
             }}
         }}
-        for (int f = 0; f < nf; ++f) {{
-            int i = q_idx[f];
-            z[i] += alpha * (q_zt[f] - z[i]);
-        }}
-        if (block >= 0) {{ /* hold the bound met */
-            int j = q_idx[block];
-            q_W[j] = (signed char)side;
-            z[j] = side > 0 ? Q_hi[j] : Q_lo[j];
-            int ok = transfer(q_idx, nf, block, q_idx_a, na, schur ? 2 : 1, Q_Hinv);
-            nf -= 1;
-            na += 1;
-            if (!ok) {{ *iters += it + 1; return 0; }}
+        if (block >= 0) {{ /* hold the row met */
+            for (int i = 0; i < NW; ++i) q_w[i] += alpha * q_dv[i];
+            if (block < NW) q_w[block] = side > 0 ? q_hik[block] : q_lok[block];
+            if (na >= NW || !join(block, na)) return 0;
+            q_W[block] = (signed char)side;
+            ++na;
             continue;
         }}
-        double worst = -tol;
-        int aw = -1;
-        for (int a = 0; a < na; ++a) {{
-            int j = q_idx_a[a];
-            double g;
-            if (schur) {{
-                g = q_mu[a];
-            }} else {{
-                g = qv[j];
-                for (int i = 0; i < NZ; ++i) g += Hm[j][i] * z[i];
+        memcpy(q_w, q_zt, sizeof q_w);
+        double worst = 0.0;
+        int kw = -1;
+        for (int k = 0; k < na; ++k) {{
+            int r = q_act[k];
+            double lk = q_W[r] < 0 ? q_mu[k] : -q_mu[k];
+            if (lk < 0.0) {{
+                double gs = r < NW ? grad_scale(r) : grad_scale(Q_dp[r - NW]) + grad_scale(Q_dm[r - NW]);
+                double rel = lk / (gs + 1e-300);
+                if (rel < -MU_TOL && rel < worst) {{ worst = rel; kw = k; }}
             }}
-            double lam = q_W[j] < 0 ? g : -g;
-            if (lam < worst) {{ worst = lam; aw = a; }}
         }}
-        if (aw < 0) {{ *iters += it + 1; return 1; }}
-        q_W[q_idx_a[aw]] = 0; /* free the bound */
-        int ok = transfer(q_idx_a, na, aw, q_idx, nf, schur ? 1 : 2, Hm);
-        na -= 1;
-        nf += 1;
-        if (!ok) {{ *iters += it + 1; return 0; }}
+        if (kw < 0) return 1;
+        q_W[q_act[kw]] = 0; /* free the row */
+        chol_delete(na, kw);
+        --na;
     }}
-    *iters += MAX_INNER;
     return 0;
 }}
 
-static int soft_rows(const double *zz) {{ /* q_sr: each row's signed excess beyond its limits */
-    int any = 0;
-    for (int r = 0; r < NS; ++r) {{
-        if (q_bhi[r] >= Q_reach[r] && q_blo[r] <= -Q_reach[r]) {{ q_sr[r] = 0.0; continue; }} /* out of reach */
-        int m = (r / RPS + 1) * M;
-        double acc = 0.0;
-        for (int j = 0; j < m; ++j) acc += Q_A_soft[r][j] * zz[j];
-        double e = acc > q_bhi[r] ? acc - q_bhi[r] : (acc < q_blo[r] ? acc - q_blo[r] : 0.0);
-        q_sr[r] = e;
-        any = any || e != 0.0;
-    }}
-    return any;
+static int rows_met(const double *w) {{
+    for (int i = 0; i < NW; ++i)
+        if (!(q_lok[i] <= w[i] && w[i] <= q_hik[i])) return 0;
+    for (int d = 0; d < ND; ++d)
+        if (fabs(w[Q_dp[d]] - w[Q_dm[d]]) > Q_dhi[d]) return 0;
+    return 1;
 }}
 
-/* u = the first move of the QP's minimiser at the estimate xf (ridelab.mpc.solver.solve_compiled) */
-static void mpc_law(const double xf[N], double u[M]) {{
-    int feasible = 1;
-    for (int i = 0; i < NZ; ++i) {{
-        double acc = 0.0;
-        for (int j = 0; j < N; ++j) acc += Q_G[i][j] * xf[j];
-        q_zu[i] = acc;
-        feasible = feasible && Q_lo[i] <= acc && acc <= Q_hi[i];
+/* u = the first move of the QP's minimiser at the estimate xf, u_prev the forces applied over the last step
+   (ridelab.mpc.solver.solve_compiled) */
+static void mpc_law(const double xf[N], const double u_prev_k[M], double u[M]) {{
+    for (int i = 0; i < NZ; ++i) {{ q_lok[i] = Q_lo[i]; q_hik[i] = Q_hi[i]; }}
+    for (int i = 0; i < M; ++i) {{ /* the first move within RATE_STEP of the force applied */
+        q_lok[i] = fmax(Q_lo[i], u_prev_k[i] - RATE_STEP);
+        q_hik[i] = fmin(Q_hi[i], u_prev_k[i] + RATE_STEP);
     }}
-    for (int i = 0; i < NS; ++i) {{
+    for (int r = 0; r < NS; ++r) {{ q_lok[NZ + r] = Q_c_lo[r]; q_hik[NZ + r] = Q_c_hi[r]; }}
+    for (int i = 0; i < NW; ++i) {{
         double acc = 0.0;
-        for (int j = 0; j < N; ++j) acc += Q_B_soft[i][j] * xf[j];
-        q_blo[i] = Q_c_lo[i] - acc;
-        q_bhi[i] = Q_c_hi[i] - acc;
+        for (int j = 0; j < N; ++j) acc += Q_Gw[i][j] * xf[j];
+        q_wu[i] = acc;
     }}
-    if (feasible && NS > 0) feasible = !soft_rows(q_zu);
-    if (feasible) {{
-        memcpy(q_z, q_zu, sizeof q_z);
+    if (rows_met(q_wu)) {{
+        memcpy(q_w, q_wu, sizeof q_w);
         memset(q_W, 0, sizeof q_W);
-        memset(q_V, 0, sizeof q_V);
     }} else {{
-        for (int i = 0; i < NZ; ++i) {{
+        for (int r = 0; r < NS; ++r) {{
             double acc = 0.0;
-            for (int j = 0; j < N; ++j) acc += Q_F[i][j] * xf[j];
-            q_qv[i] = acc;
+            for (int j = 0; j < N; ++j) acc += Q_B_s[r][j] * xf[j];
+            q_sb[r] = acc;
         }}
-        if (q_warm) {{ /* shift by one move, the sets with it */
-            for (int i = 0; i < NZ - M; ++i) {{ q_z[i] = q_z[i + M]; q_W[i] = q_W[i + M]; }}
-            for (int i = 0; i < NS - RPS; ++i) q_V[i] = q_V[i + RPS];
-        }} else {{
-            memcpy(q_z, q_zu, sizeof q_z);
+        if (q_warm) {{ /* the previous plan one step on (ridelab.mpc.solver._shift) */
+            memcpy(q_wp, q_w, sizeof q_wp);
+            memcpy(q_Wp, q_W, sizeof q_Wp);
             memset(q_W, 0, sizeof q_W);
-            memset(q_V, 0, sizeof q_V);
-        }}
-        double scale_b = 0.0;
-        for (int i = 0; i < NS; ++i) {{
-            if (isfinite(q_blo[i])) scale_b = fmax(scale_b, fabs(q_blo[i]));
-            if (isfinite(q_bhi[i])) scale_b = fmax(scale_b, fabs(q_bhi[i]));
-        }}
-        int iters = 0;
-        for (int outer = 0; outer < MAX_OUTER; ++outer) {{
-            int penalised = 0, ok;
-            for (int r = 0; r < NS; ++r) penalised = penalised || q_V[r] != 0;
-            if (penalised) {{
-                for (int i = 0; i < NZ; ++i) {{
-                    q_qpen[i] = q_qv[i];
-                    for (int j = 0; j < NZ; ++j) q_Hv[i][j] = Q_H[i][j];
-                }}
-                for (int r = 0; r < NS; ++r) {{
-                    if (q_V[r] == 0) continue;
-                    double w = Q_rho[r], b = q_V[r] > 0 ? q_bhi[r] : q_blo[r];
-                    for (int i = 0; i < NZ; ++i) {{
-                        double wa = w * Q_A_soft[r][i];
-                        q_qpen[i] -= wa * b;
-                        for (int j = 0; j < NZ; ++j) q_Hv[i][j] += wa * Q_A_soft[r][j];
+            for (int b = 0; b < NB; ++b) {{
+                int i = Q_sidx[b];
+                double f = Q_sw[b];
+                for (int a = 0; a < M; ++a) {{
+                    if (f == 0.0) {{
+                        q_w[b * M + a] = q_wp[i * M + a];
+                        q_W[b * M + a] = q_Wp[i * M + a];
+                    }} else {{
+                        q_w[b * M + a] = (1.0 - f) * q_wp[i * M + a] + f * q_wp[(i + 1) * M + a];
                     }}
                 }}
-                ok = box_qp((const double (*)[NZ])q_Hv, q_qpen, 0, &iters);
-            }} else {{
-                ok = box_qp(Q_H, q_qv, 1, &iters);
+                if (f == 0.0)
+                    for (int k = 0; k < RPS; ++k) q_W[NZ + b * RPS + k] = q_Wp[NZ + i * RPS + k];
+                if (ND > 0 && b > 0 && f == 0.0 && Q_sw[b - 1] == 0.0 && Q_sidx[b - 1] == i - 1)
+                    for (int a = 0; a < M; ++a) q_W[NW + (b - 1) * M + a] = q_Wp[NW + (i - 1) * M + a];
             }}
-            int changed = 0;
-            if (NS > 0) {{
-                soft_rows(q_z);
-                double tol = SOFT_TOL * scale_b;
-                for (int r = 0; r < NS; ++r) {{
-                    double e = q_sr[r];
-                    signed char v = e > 0.0 ? 1 : (e < 0.0 ? -1 : 0);
-                    if (v == 0 && q_V[r] != 0) {{ /* at its limit: stays penalised (to rounding) */
-                        int m = (r / RPS + 1) * M;
-                        double acc = 0.0;
-                        for (int j = 0; j < m; ++j) acc += Q_A_soft[r][j] * q_z[j];
-                        double gap = q_V[r] > 0 ? acc - q_bhi[r] : q_blo[r] - acc;
-                        v = gap > -tol ? q_V[r] : 0;
-                    }}
-                    if (v != q_V[r]) {{ changed = 1; q_V[r] = v; }}
-                }}
-            }}
-            if (!changed && ok) break;
+        }} else {{
+            memcpy(q_w, q_wu, sizeof q_w);
+            memset(q_W, 0, sizeof q_W);
         }}
+        for (int i = 0; i < NZ; ++i) q_w[i] = fmin(fmax(q_w[i], q_lok[i]), q_hik[i]); /* feasible (_project) */
+        for (int d = 0; d < ND; ++d) {{
+            int p = Q_dp[d], m = Q_dm[d];
+            q_w[p] = fmin(fmax(q_w[p], fmax(q_lok[p], q_w[m] - Q_dhi[d])), fmin(q_hik[p], q_w[m] + Q_dhi[d]));
+        }}
+        for (int r = 0; r < NS; ++r) {{
+            double acc = q_sb[r];
+            for (int j = 0; j < NZ; ++j) acc += Q_A_s[r][j] * q_w[j];
+            q_w[NZ + r] = fmin(fmax(acc, q_lok[NZ + r]), q_hik[NZ + r]);
+        }}
+        active_set();
     }}
     q_warm = 1;
-    for (int i = 0; i < M; ++i) u[i] = q_z[i];
+    for (int i = 0; i < M; ++i) u[i] = q_w[i];
 }}
 """
 

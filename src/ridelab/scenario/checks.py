@@ -18,6 +18,7 @@ from ridelab.scenario.schema import (
     _NAME_CHARS,
     CONTROLLERS,
     DAMPING_KEYS,
+    DEFAULT_HORIZON,
     MPC_KEYS,
     ControllerSection,
     Scenario,
@@ -275,6 +276,10 @@ def _check_mpc(sc: Scenario, key: str, t: Any) -> None:
         raise ScenarioError(f"{key}.horizon_s", t.horizon_s, "horizon (steps) or horizon_s (seconds), not both")
     if t.horizon_s is not None and round(t.horizon_s / sc.simulation.dt) < 1:
         raise ScenarioError(f"{key}.horizon_s", t.horizon_s, f"at least one step of simulation.dt = {sc.simulation.dt} s")
+    steps = t.horizon if t.horizon is not None else (
+        round(t.horizon_s / sc.simulation.dt) if t.horizon_s is not None else DEFAULT_HORIZON)  # fmt: skip
+    if t.moves is not None and t.moves > steps:
+        raise ScenarioError(f"{key}.moves", t.moves, f"at most the horizon's {steps} steps")
     if t.preview == "lookahead":
         if t.preview_distance is None:
             raise ScenarioError(f"{key}.preview_distance", None, 'preview = "lookahead" needs preview_distance (m ahead of '

@@ -272,7 +272,7 @@ ESTIMATING_KINDS = ("lqg", "dlqg", "preview_lqg")
 LQ_KINDS = ("lqr", "lqg", "dlqr", "dlqg", "preview_lqg", "mpc")
 #: The keys of kind `mpc` alone (`ridelab.mpc`).
 MPC_KEYS = ("horizon", "horizon_s", "feedback", "force_limit", "travel_limit", "tyre_load", "soft_penalty", "preview",
-            "preview_distance", "preview_noise_std")  # fmt: skip
+            "preview_distance", "preview_noise_std", "moves", "force_rate_limit")  # fmt: skip
 #: `soft_penalty` when not given: a violation of a soft limit by the limit itself costs this many steps of a force
 #: equal to the corner's static load (`ridelab.mpc.problem.soft_weights`).
 DEFAULT_SOFT_PENALTY = 100.0
@@ -280,6 +280,8 @@ DEFAULT_SOFT_PENALTY = 100.0
 DEFAULT_PREVIEW_NOISE_STD = 1.0e-3
 #: `horizon` when neither it nor `horizon_s` is given [steps].
 DEFAULT_HORIZON = 20
+#: `moves` when not given: the free moves of a horizon (`ridelab.mpc.blocking`; a shorter horizon has every step free).
+DEFAULT_MOVES = 20
 #: Damping laws (`ridelab.control.damping`) and the keys each needs.
 DAMPING_KEYS: dict[str, tuple[str, ...]] = {
     "skyhook": ("c_sky",), "groundhook": ("c_ground",), "hybrid": ("c_sky", "c_ground", "blend"),
@@ -341,6 +343,12 @@ class _ControllerKeys(_Section):
     )
     preview_noise_std: Annotated[float, Field(ge=0, allow_inf_nan=False)] | None = Field(
         None, description="mpc, preview = lookahead: its sensor's noise std [m] (default 1e-3)"
+    )
+    moves: Annotated[int, Field(ge=1, le=500)] | None = Field(
+        None, description="mpc: free moves over the horizon, the forces linear between them (default: min(horizon, 20))"
+    )
+    force_rate_limit: Annotated[float, Field(gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="mpc: |du/dt| <= force_rate_limit at every step [N/s] (hard; default none)"
     )
 
     @field_validator("ltr", mode="before")

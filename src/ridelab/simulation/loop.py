@@ -205,7 +205,9 @@ def solver_buffers(ctrl: ControllerArrays) -> tuple[Array, ...]:
     """
     from ridelab.mpc.solver import solver_work
 
-    return tuple(solver_work.py_func(ctrl.mpc.lo.shape[0], ctrl.mpc.c_lo.shape[0]))
+    q = ctrl.mpc
+    nw = q.lo.shape[0] + q.c_lo.shape[0]
+    return tuple(solver_work.py_func(nw, q.c_lo.shape[0], nw + q.d_hi.shape[0]))
 
 
 def loop_callees(feedback: int, plant: PlantArrays, inputs: PlantInputs, ctrl: ControllerArrays,

@@ -220,12 +220,12 @@ def plant_loop(
                  and not qp.on)  # fmt: skip
     # a predictive law (qp.on): each realisation's moves, working set and violated soft rows (warm starts), the
     # solver's buffers and its statistics (ridelab.simulation.kernels.records.QP_ROWS)
-    nz, ns_q = qp.lo.shape[0], qp.c_lo.shape[0]
-    Zq = np.zeros((R, nz))
-    Wq = np.zeros((R, nz), dtype=np.int8)
-    Vq = np.zeros((R, ns_q), dtype=np.int8)
-    xq = np.zeros(qp.F.shape[1])
-    gq = np.zeros(nz)
+    nw = qp.lo.shape[0] + qp.c_lo.shape[0]
+    Zq = np.zeros((R, nw))
+    Wq = np.zeros((R, nw + qp.d_hi.shape[0]), dtype=np.int8)
+    uq = np.zeros(n_f)
+    xq = np.zeros(qp.Fw.shape[1])
+    gq = np.zeros(2 * nw)
     rec_qp = qp_rec.shape[0] > 0
     if rec_qp:
         for i in range(qp_rec.shape[0]):
@@ -252,7 +252,7 @@ def plant_loop(
                 _put(XF, k, o, xf)
             _gemv(neg_K, xf, u_cmd, False)
             if qp.on:
-                predictive(qp, xf, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp, solver)
+                predictive(qp, xf, Zq, Wq, xq, gq, q_work, u_cmd, u_c, uq, k > 0, qp_rec, o, w_count, rec_qp, solver)
         elif feedback == FULL_STATE:
             _gemv(Mp, p, des, False)
             for i in range(nr):
@@ -261,7 +261,7 @@ def plant_loop(
             _gemv(Mr, rk_b, des, True)
             _gemv(neg_K, des, u_cmd, False)
             if qp.on:
-                predictive(qp, des, Zq, Wq, Vq, xq, gq, q_work, u_cmd, k > 0, qp_rec, o, w_count, rec_qp, solver)
+                predictive(qp, des, Zq, Wq, xq, gq, q_work, u_cmd, u_c, uq, k > 0, qp_rec, o, w_count, rec_qp, solver)
             if semi:  # a damper only dissipates: F in [-c_hi v, -c_lo v] with v its relative velocity
                 _gemv(Vrel, des, v_rel, False)
                 for i in range(n_f):

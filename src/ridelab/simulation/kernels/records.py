@@ -84,30 +84,37 @@ class PlantInputs(NamedTuple):
 
 
 class MpcArrays(NamedTuple):
-    """A predictive law's QP (`ridelab.mpc.problem.MpcProblem`) as the kernel takes it; `on` False: no QP (the law is
-    `-K x`; the arrays are empty). `nz` moves, `ns` soft rows, `nx` design states.
+    """A predictive law's QP (`ridelab.mpc.problem.MpcProblem`) as the kernel takes it (`ridelab.mpc.solver`: the
+    variables `w = [z; s]`, `nz` moves and `ns` soft rows' values, `nd` rate rows, `nx` design states); `on` False:
+    no QP (the law is `-K x`; the arrays are empty).
 
     Parameters
     ----------
-    on : bool; H, Hinv : (nz, nz) — the Hessian and its inverse; F, G : (nz, nx); lo, hi : (nz,) [N]
-    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi, rho, reach : (ns,) (`ridelab.mpc.problem.MpcProblem.reach`)
+    on : bool; Hw, Mw : (nw, nw) — the Hessian and its inverse; Fw, Gw : (nw, nx); lo, hi : (nz,) [N]
+    rate_step : float [N]; d_plus, d_minus : (nd,) int64; d_hi : (nd,) [N] — the rate rows
+    A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi : (ns,) [m] — the soft rows
+    shift_index : (n_b,) int64; shift_weight : (n_b,) — the warm start (`ridelab.mpc.blocking.shift_map`)
     rows_per_step : int
-        Soft rows per predicted step.
+        Soft rows per knot.
     """
 
     on: bool
-    H: Array
-    Hinv: Array
-    F: Array
-    G: Array
+    Hw: Array
+    Mw: Array
+    Fw: Array
+    Gw: Array
     lo: Array
     hi: Array
+    rate_step: float
+    d_plus: Array
+    d_minus: Array
+    d_hi: Array
     A_s: Array
     B_s: Array
     c_lo: Array
     c_hi: Array
-    rho: Array
-    reach: Array
+    shift_index: Array
+    shift_weight: Array
     rows_per_step: int
 
 
