@@ -129,17 +129,29 @@ def test_timeseries_as_parquet_and_decimated(tmp_path: Path) -> None:
     assert bad.exit_code == 2 and "--timeseries" in bad.stderr
 
 
-def test_exported_c_mpc_reproduces_the_kernels_constrained_forces(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "table",
+    [{"kind": "mpc", "horizon": 12, "force_limit": 1500.0, "travel_limit": 0.02, "tyre_load": True},
+     # a blocked horizon (0.15 s, 8 free moves) with the force rate limited (50 N per 1 ms step) and the soft rows
+     {"kind": "mpc", "horizon_s": 0.15, "moves": 8, "force_limit": 1500.0, "travel_limit": 0.02, "tyre_load": True,
+      "force_rate_limit": 5.0e4}],
+)  # fmt: skip
+def test_exported_c_mpc_reproduces_the_kernels_constrained_forces(tmp_path: Path, table: dict[str, object]) -> None:
     # the predictive law in C99 (the QP solver with fixed sizes and iteration caps) fed a recorded run's sensor
-    # samples gives the kernel's forces to 1e-9 with the force limit and a soft travel limit active
+    # samples gives the kernel's forces to 1e-9 with the force limit, a soft travel limit and (the second) the
+    # blocking and the rate rows active
     d = design(parse_scenario({
         "simulation": {"controllers": ["passive", "m"], "duration": 4.0, "discard": 1.0}, "validation": {"enabled": False},
-        "controller": {"m": {"kind": "mpc", "horizon": 12, "force_limit": 1500.0, "travel_limit": 0.02,
-                             "tyre_load": True}},
+        "controller": {"m": table},
     }))  # fmt: skip
     y, F, e = _recorded(d, "m", False)
     assert e.mpc is not None
-    assert (np.abs(F) >= 1500.0 - 1e-9).mean() > 0.2  # the limit shapes the run
+    assert (np.abs(F) >= 1500.0 - 1e-9).mean() > 0.1  # the limit shapes the run
+    if "force_rate_limit" in table:
+        dF = np.abs(np.diff(F, axis=0, prepend=0.0))
+        assert dF.max() <= 50.0 * (1 + 1e-12)  # the rate limit holds at every step, exactly
+        assert (dF >= 50.0 * (1 - 1e-9)).mean() > 0.1  # and shapes the run
+        assert e.mpc.blocked and len(e.mpc.knots) == 8
     lib = _compile(tmp_path, "m", e)
     init, step = lib.m_init, lib.m_step
     step.restype = ctypes.c_int
@@ -154,4 +166,4 @@ def test_exported_c_mpc_reproduces_the_kernels_constrained_forces(tmp_path: Path
     scale = np.abs(F).max()
     assert np.abs(U - F).max() <= 1e-9 * scale, np.abs(U - F).max() / scale
     doc = e.as_dict()
-    assert doc["mpc"]["horizon_steps"] == 12 and len(doc["mpc"]["H"]) == 24
+    assert doc["mpc"]["horizon_steps"] == e.mpc.horizon and len(doc["mpc"]["H"]) == 2 * len(e.mpc.knots)

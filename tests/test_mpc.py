@@ -408,3 +408,75 @@ def test_look_ahead_needs_one_track_and_the_ou_road(extra: dict[str, object], ke
     with pytest.raises(ScenarioError) as exc:
         parse_scenario({**extra, "simulation": {"controllers": ["passive", "x"]}, "controller": {"x": _AHEAD}})
     assert exc.value.key == f"controller.x.{key}" and allowed in str(exc.value)
+
+
+# ----------------------------------------------------------------------------------------------------------------------
+# move blocking and the force rate limit
+
+
+def test_blocked_problem_is_the_full_problem_on_the_interpolated_moves() -> None:
+    from ridelab.mpc.blocking import interpolation, knots
+
+    rng = np.random.default_rng(21)
+    Ad, Bd, Qd, Nd, Rd, _, P = _random_plant(rng)
+    N = 30
+    full = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, N, 1.0, np.zeros((0, 4)), (), (), tuple("abcd"))
+    same = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, N, 1.0, np.zeros((0, 4)), (), (), tuple("abcd"), moves=N)
+    np.testing.assert_array_equal(same.H, full.H)  # every move free: the unblocked problem itself
+    tau = knots(N, 7)
+    Tm = np.kron(interpolation(tau, N), np.eye(2))  # U = (T kron I) z
+    blocked = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, N, 1.0, np.zeros((0, 4)), (), (), tuple("abcd"), moves=7)
+    assert blocked.knots == tau and blocked.blocked and not full.blocked
+    # the condensed cost of the blocked moves is the full one's on U = T z (closed form)
+    np.testing.assert_allclose(blocked.H, Tm.T @ full.H @ Tm, rtol=1e-10, atol=1e-12 * np.abs(full.H).max())
+    np.testing.assert_allclose(blocked.F, Tm.T @ full.F, rtol=1e-10, atol=1e-12 * np.abs(full.F).max())
+
+
+def test_the_shift_map_unblocked_is_the_shift_by_one_move() -> None:
+    from ridelab.mpc.blocking import knots, shift_map
+
+    index, weight = shift_map(knots(6, 6))
+    assert index.tolist() == [1, 2, 3, 4, 5, 5] and weight.tolist() == [0.0] * 6
+    index, weight = shift_map((0, 1, 4, 9))  # the knot at 1 is step 2 of the previous plan: a third of the way to 4
+    assert index.tolist() == [1, 1, 2, 3] and weight == pytest.approx([0.0, 1 / 3, 0.2, 0.0])
+
+
+def test_blocked_and_rate_limited_qps_meet_kkt_to_rounding() -> None:
+    rng = np.random.default_rng(11)
+    worst = worst_kernel = 0.0
+    n_rate_held = 0
+    for trial in range(60):
+        Ad, Bd, Qd, Nd, Rd, _, P = _random_plant(rng)
+        C = rng.normal(size=(2, 4))
+        rows = (SoftRow("y0", -0.5, 0.5, 20.0, "y0"), SoftRow("y1", -np.inf, 0.3, 5.0, "y1+"))
+        N = int(rng.integers(2, 40))
+        moves = int(rng.integers(1, N + 1))
+        lim, rate = float(rng.uniform(0.2, 2.0)), float(rng.uniform(0.05, 0.5))
+        prob = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, N, lim, C, rows, ("y0", "y1"), tuple("abcd"), moves=moves, rate_step=rate)
+        x, up = 3.0 * rng.normal(size=4), rng.uniform(-lim, lim, size=2)
+        s = solve(prob, x, None, up)
+        assert s.converged, trial
+        lo, hi = prob.bounds(up)
+        assert np.all(s.z >= lo) and np.all(s.z <= hi)  # the bounds and the first move's rate hold exactly
+        assert np.all(np.abs(s.z[prob.d_plus] - s.z[prob.d_minus]) - prob.d_hi <= 1e-12 * lim)  # (to rounding)
+        # the certificate independent of the solver's multipliers (scipy's NNLS on the rows held): a convex QP's
+        # point meeting it is its minimiser; and the kernel's residual with the solver's multipliers
+        worst = max(worst, kkt_residual(prob, x, s.z, up))
+        worst_kernel = max(worst_kernel, _kkt_kernel(prob, x, up))
+        n_rate_held += bool((s.W[s.z.size + s.s.size :] != 0).any())
+        # no feasible point nearby is lower (feasible: projected as the solver projects its start)
+        for _ in range(5):
+            z = np.clip(s.z + 0.01 * rng.normal(size=s.z.size), lo, hi)
+            for dp, dm, d in zip(prob.d_plus, prob.d_minus, prob.d_hi, strict=True):
+                z[dp] = np.clip(z[dp], max(lo[dp], z[dm] - d), min(hi[dp], z[dm] + d))
+            assert prob.cost(z, x) >= prob.cost(s.z, x) - 1e-9 * abs(prob.cost(s.z, x)), trial
+    assert worst < 1e-9  # measured 2e-11 (NNLS's own rounding)
+    assert worst_kernel < 1e-10  # measured 1e-11
+    assert n_rate_held >= 20  # the trials exercise the rate rows
+
+
+def test_moves_beyond_the_horizon_are_refused() -> None:
+    with pytest.raises(ScenarioError) as exc:
+        parse_scenario({"simulation": {"controllers": ["passive", "m"]}, "controller": {"m": {"kind": "mpc", "horizon": 10,
+                                                                                             "moves": 12}}})  # fmt: skip
+    assert exc.value.key == "controller.m.moves" and "at most the horizon's 10 steps" in str(exc.value)

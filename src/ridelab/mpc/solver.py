@@ -42,6 +42,8 @@ PIVOT_TOL = 1e-12
 MU_TOL = 1e-11
 #: Iterative refinement steps of each minimiser on the working set.
 REFINE = 1
+#: ... made only where a row held is off its bound by more than this share of its scale.
+REFINE_TOL = 1e-14
 #: A row is met by a step only if the step moves it by more than this share of the moves' scale (less is rounding).
 STEP_TOL = 1e-12
 
@@ -207,9 +209,13 @@ def active_set_qp(
                 acc += MA[k, i] * mu[k]
             zt[i] = acc
         for _ in range(REFINE):  # iterative refinement: the rows held met to rounding (S may be ill-conditioned)
+            off = 0.0
             for k in range(na):
                 r = act[k]
                 rhs[k] = _bound(r, W[r], nz, lo_k, hi_k, d_hi) - _dot(r, nz, dp, dm, zt)
+                off = max(off, abs(rhs[k]) / (abs(zt[r]) + 1.0) if r < nz else abs(rhs[k]) / (d_hi[r - nz] + 1.0))
+            if off <= REFINE_TOL:
+                break
             _chol_solve_vec(C, dinv, na, rhs, dv)
             for k in range(na):
                 mu[k] += dv[k]
@@ -256,6 +262,10 @@ def active_set_qp(
             continue
         for i in range(nz):
             z[i] = zt[i]
+        for k in range(na):  # the bounds held, exactly
+            r = act[k]
+            if r < nz:
+                z[r] = lo_k[r] if W[r] < 0 else hi_k[r]
         worst = 0.0
         kw = -1
         for k in range(na):
@@ -329,11 +339,14 @@ def _shift(w: Array, W: Array, nz: int, shift_index: Array, shift_weight: Array,
             if f == 0.0:
                 w[b * n_u + a] = wp[i * n_u + a]
                 W[b * n_u + a] = Wp[i * n_u + a]
-            else:
+            else:  # between two knots: held where both were held at the same bound
                 w[b * n_u + a] = (1.0 - f) * wp[i * n_u + a] + f * wp[(i + 1) * n_u + a]
-        if f == 0.0:
-            for k in range(rows_per_step):
-                W[nz + b * rows_per_step + k] = Wp[nz + i * rows_per_step + k]
+                if Wp[i * n_u + a] == Wp[(i + 1) * n_u + a]:
+                    W[b * n_u + a] = Wp[i * n_u + a]
+        for k in range(rows_per_step):
+            r0, r1 = nz + i * rows_per_step + k, nz + min(i + 1, nb - 1) * rows_per_step + k
+            if f == 0.0 or Wp[r0] == Wp[r1]:
+                W[nz + b * rows_per_step + k] = Wp[r0]
         if W.shape[0] > nw and b > 0 and f == 0.0 and shift_weight[b - 1] == 0.0 and shift_index[b - 1] == i - 1:
             for a in range(n_u):
                 W[nw + (b - 1) * n_u + a] = Wp[nw + (i - 1) * n_u + a]
@@ -394,6 +407,8 @@ def solve_compiled(
             W[i] = 0
     _project(w, nz, lo_k, hi_k, dp, dm, d_hi, A_s, sb)
     it, ok = active_set_qp(Mw, wu, Hw, lo_k, hi_k, dp, dm, d_hi, w, W, MAX_INNER, C, dinv, act, MA, rhs, mu, zt, dv, lam)
+    for i in range(nz):  # (a move that reached its bound in a tie, by rounding beyond it: the bound is hard)
+        w[i] = min(max(w[i], lo_k[i]), hi_k[i])
     active = False
     for i in range(W.shape[0]):
         active = active or W[i] != 0

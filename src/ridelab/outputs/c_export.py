@@ -422,6 +422,10 @@ static int active_set(void) {{
             continue;
         }}
         memcpy(q_w, q_zt, sizeof q_w);
+        for (int k = 0; k < na; ++k) {{ /* the bounds held, exactly */
+            int r = q_act[k];
+            if (r < NW) q_w[r] = q_W[r] < 0 ? q_lok[r] : q_hik[r];
+        }}
         double worst = 0.0;
         int kw = -1;
         for (int k = 0; k < na; ++k) {{
@@ -507,6 +511,7 @@ static void mpc_law(const double xf[N], const double u_prev_k[M], double u[M]) {
             q_w[NZ + r] = fmin(fmax(acc, q_lok[NZ + r]), q_hik[NZ + r]);
         }}
         active_set();
+        for (int i = 0; i < NZ; ++i) q_w[i] = fmin(fmax(q_w[i], q_lok[i]), q_hik[i]); /* the bounds are hard */
     }}
     q_warm = 1;
     for (int i = 0; i < M; ++i) u[i] = q_w[i];

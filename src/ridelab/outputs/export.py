@@ -133,8 +133,13 @@ class ExportedController:
             q = self.mpc
             out["mpc"] = {
                 "horizon_steps": q.horizon, "rows_per_step": q.rows_per_step, "soft_rows": list(q.labels),
-                "objective": "1/2 U'HU + (F x)'U + sum 1/2 rho e^2, e the excess of A_soft U + B_soft x beyond "
-                             "[c_lo, c_hi]; lo <= U <= hi; u = U[:n_forces]",
+                "knots_steps": list(q.knots),
+                "objective": "1/2 z'Hz + (F x)'z + sum 1/2 rho e^2, e the excess of A_soft z + B_soft x beyond "
+                             "[c_lo, c_hi]; lo <= z <= hi; |z[:n_forces] - u_prev| <= force_rate_step_N; "
+                             "|z[rate_plus] - z[rate_minus]| <= rate_bound_N; u = z[:n_forces] (z the free moves at "
+                             "knots_steps, the moves linear between them)",
+                "force_rate_step_N": float(q.rate_step) if np.isfinite(q.rate_step) else None,
+                "rate_plus": q.d_plus.tolist(), "rate_minus": q.d_minus.tolist(), "rate_bound_N": q.d_hi.tolist(),
                 **{k: np.asarray(getattr(q, k)).tolist() for k in ("H", "F", "lo", "hi", "A_soft", "B_soft", "c_lo", "c_hi",
                                                                     "rho")},
             }  # fmt: skip
