@@ -134,3 +134,26 @@ def test_analyze_reports_the_actuator_comparison() -> None:
     assert m["lqr_act"]["design"]["actuator_model"] is True and m["lqr"]["design"]["actuator_model"] is False
     assert len(m["lqg_act"]["design"]["states"]) == 12 and m["lqg_act"]["design"]["states"][8:10] == list(ACTUATOR_STATES)
     assert set(m["lqg_act"]["estimation"]["predicted_std"]) >= set(ACTUATOR_STATES)
+
+
+def test_a_predictive_law_models_the_plants_actuator_by_default() -> None:
+    # its prediction follows the force the actuator will deliver (SPEC 10: actuator_model absent = true for mpc on a
+    # plant with an actuator); exact statistics of the linear laws on the lagged linear plant (5 Hz), measured: the
+    # wheelbase-preview MPC -25.88 % against -22.37 % without, the look-ahead one -31.94 % against -27.85 %
+    from ridelab.control.exact import exact_change_pct
+
+    ctrls = {"mp": {"kind": "mpc", "preview": "wheelbase"},
+             "mp0": {"kind": "mpc", "preview": "wheelbase", "actuator_model": False},
+             "la": {"kind": "mpc", "preview": "lookahead", "preview_distance": 5.0},
+             "la0": {"kind": "mpc", "preview": "lookahead", "preview_distance": 5.0, "actuator_model": False}}  # fmt: skip
+    d = design(parse_scenario({"simulation": {"duration": 6.0, "controllers": ["passive", *ctrls]},
+                               "validation": {"enabled": False}, "plant": {"actuator_bandwidth_hz": 5.0},
+                               "controller": ctrls}))  # fmt: skip
+    for with_model, without in (("mp", "mp0"), ("la", "la0")):
+        a, b = d.controllers[with_model], d.controllers[without]
+        assert a.facts["actuator_model"] and not b.facts["actuator_model"]
+        assert {"Ff", "Fr"} <= set(a.states) and not {"Ff", "Fr"} & set(b.states)
+        assert exact_change_pct(d, a)["body_acc"] < exact_change_pct(d, b)["body_acc"] - 2.0
+    plain = design(parse_scenario({"simulation": {"duration": 6.0, "controllers": ["passive", "m"]},
+                                   "validation": {"enabled": False}, "controller": {"m": {"kind": "mpc"}}}))  # fmt: skip
+    assert not plain.controllers["m"].facts["actuator_model"]  # (no actuator on the plant: nothing to model)

@@ -13,7 +13,7 @@ aside too).
 Since issue 30 the MPC's QP is solved by another method (one QP with the soft rows' values as variables, in the range
 space; the numbers it gives agree to rounding): the solver's own statistics and rounding measures (`SOLVER_KEYS`) are
 its own, and the fault blocks' degradations, differences of two runs in percent, agree to `DEGRADATION_ATOL`
-percentage points (measured: 4e-12).
+percentage points (measured: 4e-12); its MPC sets `actuator_model = false` (the design of before issue 30).
 """
 
 from __future__ import annotations

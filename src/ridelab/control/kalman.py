@@ -509,3 +509,35 @@ def dare_residual(kf: KalmanDesign) -> float:
         `max|X| / max|P|` of the DARE written for `P = kf.P_pred`.
     """
     return _filter_residual(kf.model.Ad, kf.Cy, kf.model.Qd, kf.Rv, kf.P_pred)
+
+
+def start_schedule(kf: KalmanDesign, P0: Array, n_steps: int, rtol: float) -> GainSchedule:
+    """The time-varying filter of `kf` from the prior `P0` until its gain is within `rtol` of the steady one, then
+    handed over to the steady gain (the schedule's last prior is the steady `P(k|k-1)`: the loop kernel goes on with
+    the steady gain there).
+
+    A filter that starts from the stationary prior (a look-ahead road sensor trusted to a millimetre would otherwise
+    see its first samples gated out against a prior that claims to know the road) at the cost of `gain_schedule`'s
+    first steps only.
+
+    Parameters
+    ----------
+    kf : KalmanDesign
+        The filter.
+    P0 : array, shape (n, n)
+        Prior covariance of the initial estimate (e.g. the model's stationary covariance).
+    n_steps : int
+        At most this many gains.
+    rtol : float
+        Hand over once `max|L_k - L_ss| <= rtol max|L_ss|`.
+
+    Returns
+    -------
+    GainSchedule
+        The gains and covariances, the last prior the steady one.
+    """
+    sched = gain_schedule(kf, P0, n_steps, rtol=rtol)
+    P_pred = sched.P_pred.copy()
+    P_pred[-1] = kf.P_pred
+    return GainSchedule(L=sched.L, P_pred=P_pred, P_filt=sched.P_filt)
+

@@ -12,7 +12,7 @@ import numpy as np
 from ridelab.control.analysis import loop_system
 from ridelab.control.controllers import PASSIVE, ControllerDesign
 from ridelab.control.damping import damping_gain, relative_velocities
-from ridelab.control.kalman import KalmanDesign, gain_schedule, kalman
+from ridelab.control.kalman import KalmanDesign, gain_schedule, kalman, start_schedule
 from ridelab.control.lq import LqrDesign, dlqr, lqr
 from ridelab.control.recovery import DEFAULT_DISK_MARGIN, auto_recovery
 from ridelab.errors import DesignError, ScenarioError
@@ -40,6 +40,12 @@ __all__ = ["Design", "design", "performance_weights"]
 TRAVEL_MARGIN = 0.95
 #: Samples per period of the fastest mode that `dt` must allow.
 STEPS_PER_PERIOD = 10
+
+#: A look-ahead filter's start (`ridelab.control.kalman.start_schedule`): its time-varying gain from the stationary
+#: prior is handed over to the steady gain once within this share of it (measured on the paper scenario with a 5 m
+#: look-ahead: 2.7 s of time-varying gain, 5 s to compute; at 1e-2 1.2 s and 2.2 s, but the plant check's NEES over
+#: 2-6 s was 13.3 against its band's 11.0 where at 1e-3 it is 5.46, the steady filter's own level).
+START_RTOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -269,37 +275,49 @@ class _Builder:
         self.sc, self.vehicle, self.truth, self.model, self.dt, self.n_steps = sc, car, truth, model, dt, n_steps
         self.base_lqr, self.base_kf = lq, kf
 
-    def model_for(self, name: str) -> DesignModel:
-        """The scenario's design model, or with the actuator in it (`actuator_model = true`), or the wheelbase
-        preview's (kind `preview_lqg`: each rear corner's road the front one's through a Pade delay).
+    def models_actuator(self, name: str) -> bool:
+        """Whether controller `name` is designed with the `[plant]` actuator lag in its model: its table's
+        `actuator_model`, else (absent) a predictive law on a plant with an actuator (its prediction follows the
+        force the actuator will deliver, not the one commanded).
         """
         table = self.sc.controller.get(name)
+        if table is None or self.sc.plant.actuator_bandwidth_hz is None:
+            return False
+        return bool(table.actuator_model) if table.actuator_model is not None else table.kind == "mpc"
+
+    def model_for(self, name: str) -> DesignModel:
+        """The scenario's design model, or with the actuator in it (`models_actuator`), or the wheelbase
+        preview's (kind `preview_lqg`: each rear corner's road the front one's through a Pade delay) or the
+        look-ahead's, on the vehicle with its actuator where it is modelled.
+        """
+        table = self.sc.controller.get(name)
+        car = self.vehicle
+        system = car.system
+        if self.models_actuator(name):
+            bw = self.sc.plant.actuator_bandwidth_hz
+            assert bw is not None
+            system = with_actuator(car.system, bw)
         if table is not None and table.lookahead:
-            car, u = self.vehicle, self.sc.road.speed
+            u = self.sc.road.speed
             assert table.preview_distance is not None  # (checked with the scenario)
             lead = lookahead_distance(table.preview_distance, u, self.dt)
             offsets = tuple(c.road_offset for c in car.corners)
             orders = tuple(preview_order_for((o + lead) / u) if table.preview_order is None else table.preview_order
                            for o in offsets)  # fmt: skip
             return preview_augmented(
-                car.system, self.sc.road.spec(), u, car.road_states, car.road_noises, offsets,
+                system, self.sc.road.spec(), u, car.road_states, car.road_noises, offsets,
                 tuple(c.lateral for c in car.corners), max(orders), lead=lead, orders=orders,
             )  # fmt: skip
         if table is not None and table.wheelbase_preview:
-            car = self.vehicle
             # default: the Pade order that follows the wheelbase delay up to PREVIEW_BANDWIDTH_HZ (above wheel hop)
             order = preview_order_for(car.length / self.sc.road.speed) if table.preview_order is None else table.preview_order
             return preview_augmented(
-                car.system, self.sc.road.spec(), self.sc.road.speed, car.road_states, car.road_noises,
+                system, self.sc.road.spec(), self.sc.road.speed, car.road_states, car.road_noises,
                 tuple(c.road_offset for c in car.corners), tuple(c.lateral for c in car.corners), order,
             )  # fmt: skip
-        if table is None or not table.actuator_model:
+        if system is car.system:
             return self.model
-        bw = self.sc.plant.actuator_bandwidth_hz
-        assert bw is not None  # checked with the scenario
-        car = self.vehicle
-        return road_augmented(with_actuator(car.system, bw), self.sc.road.spec(), self.sc.road.speed, car.road_states,
-                              car.road_noises)  # fmt: skip
+        return road_augmented(system, self.sc.road.spec(), self.sc.road.speed, car.road_states, car.road_noises)
 
     def gain(self, name: str, model: DesignModel, discrete: bool) -> LqrDesign:
         lq = self.sc.lqr_for(name)
@@ -364,7 +382,7 @@ class _Builder:
         table = sc.controller.get(name)
         facts: dict[str, Any] = {
             "kind": kind, "gain_design": "discrete (sampled cost)" if discrete else "continuous",
-            "actuator_model": bool(table is not None and table.actuator_model),
+            "actuator_model": self.models_actuator(name),
         }  # fmt: skip
         if model.preview_states:
             facts["preview"] = {"pade_order": model.preview_order, "states": list(model.preview_states),
@@ -410,9 +428,16 @@ class _Builder:
         kf = ctrl.kalman
         assert kf is not None
         schedule, P_filt = None, kf.P_filt
-        if sc.kalman_for(name).gain == "time-varying":  # from the stationary prior: the filter knows nothing at t_0
+        kal = sc.kalman_for(name)
+        if kal.gain == "time-varying":  # from the stationary prior: the filter knows nothing at t_0
             schedule = gain_schedule(kf, stationary_covariance(kf.model.Ad, kf.model.Qd), self.n_steps)
             P_filt = schedule.P_filt[-1]
+        elif model.lookahead_s > 0 and "gain" not in kal.model_fields_set:
+            # a look-ahead sensor trusted to a millimetre: the filter starts from the stationary prior, its gain
+            # time-varying until within START_RTOL of the steady one (else its first samples are gated out)
+            schedule = start_schedule(kf, stationary_covariance(kf.model.Ad, kf.model.Qd), self.n_steps, START_RTOL)
+            facts["start"] = {"prior": "stationary", "time_varying_s": schedule.L.shape[0] * self.dt,
+                              "handover_rtol": START_RTOL}  # fmt: skip
         plain = kf if q == 0 else self.filter(name, model, 0.0)
         return dataclasses.replace(ctrl, schedule=schedule, P_filt=P_filt, plain_kalman=plain, facts=facts)
 

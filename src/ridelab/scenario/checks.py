@@ -247,9 +247,6 @@ def _check_controller(sc: Scenario, name: str, t: ControllerSection) -> None:
     if not t.wheelbase_preview and t.preview_order is not None:
         allowed = 'belongs to kind preview_lqg or mpc with preview = "wheelbase"'
         raise ScenarioError(f"{key}.preview_order", t.preview_order, allowed)
-    if t.wheelbase_preview and t.actuator_model:
-        allowed = "the wheelbase preview is designed on the vehicle without the actuator model"
-        raise ScenarioError(f"{key}.actuator_model", True, allowed)
     if not t.estimates:
         for k in ("ltr", "disk_margin", *_KALMAN_KEYS):
             if t.given().get(k) is not None:

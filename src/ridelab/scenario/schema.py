@@ -314,7 +314,9 @@ class _ControllerKeys(_Section):
         None, description="N s^0.5, or 'auto' (absent: 'auto' for an mpc with preview on the estimate, else none; 0: none)"
     )
     disk_margin: Annotated[float, Field(gt=0, lt=2)] | None = Field(None, description="target alpha of ltr = 'auto'")
-    actuator_model: bool | None = Field(None, description="design with the [plant] actuator lag in the model")
+    actuator_model: bool | None = Field(
+        None, description="design with the [plant] actuator lag in the model (absent: true for mpc on a plant with one)"
+    )
     preview_order: Annotated[int, Field(ge=0, le=60)] | None = Field(
         None, description="Pade order of each wheelbase delay (preview_lqg; default: following it up to 12 Hz; 0: plain LQG)"
     )

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ridelab.control.kalman import KalmanDesign, gain_schedule
+from ridelab.control.kalman import GainSchedule, KalmanDesign, gain_schedule
 from ridelab.models.design import LOOKAHEAD_SENSOR, sensor_rows, state_map
 from ridelab.models.statespace import Array, StateSpace, psd_factor, stationary_covariance, zoh
 from ridelab.simulation.loop import linear_batch
@@ -378,6 +378,38 @@ def scaled_filter(kf: KalmanDesign, q_scale: float = 1.0, r_scale: float = 1.0) 
     return replace(kf, model=model, Rv=Rv, L=L, P_pred=P_pred, P_filt=P_filt)
 
 
+def preview_prior_mean(Ad: Array, Qd: Array, states: tuple[str, ...], preview: tuple[str, ...]) -> Array:
+    """The map `x -> x'` that sets a preview model's delay states to their stationary law's mean given the others.
+
+    With `Sigma` the stationary covariance of `x+ = Ad x + w`, `w ~ (0, Qd)`, `k` the other states and `p` the preview
+    ones: `x'_k = x_k`, `x'_p = Sigma_pk Sigma_kk^+ x_k` (the conditional mean of a Gaussian; the pseudo-inverse: the
+    heights' block may be singular).
+
+    Parameters
+    ----------
+    Ad : ndarray, shape (n, n)
+        The design model's transition.
+    Qd : ndarray, shape (n, n)
+        Its process noise covariance per step.
+    states : tuple of str
+        Its states' names.
+    preview : tuple of str
+        The preview (delay) states among them.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        The map.
+    """
+    S = stationary_covariance(Ad, Qd)
+    p = [i for i, s in enumerate(states) if s in preview]
+    k = [i for i, s in enumerate(states) if s not in preview]
+    T = np.zeros_like(S)
+    T[k, k] = 1.0
+    T[np.ix_(p, k)] = S[np.ix_(p, k)] @ np.linalg.pinv(S[np.ix_(k, k)], rcond=1e-12)
+    return T
+
+
 def plant_consistency(
     vehicle: StateSpace,
     roads: Array,
@@ -389,13 +421,18 @@ def plant_consistency(
     start: int,
     rng: np.random.Generator,
     ahead: Array | None = None,
+    schedule: GainSchedule | None = None,
 ) -> Consistency:
     """Monte Carlo check on the scenario's plant (one road, rear delayed).
 
     The filter starts from the true design state plus an error drawn from its
     own `P(k|k-1)`, so that a filter whose model were right would be
     consistent from the first step; the slow, weakly observable height modes
-    (time constant ~10 s) need no settling time then.
+    (time constant ~10 s) need no settling time then; a preview model's delay
+    states (no truth) at their stationary law's mean given the rest
+    (`preview_prior_mean`). A filter that starts from a prior of its own
+    (`schedule`: the time-varying gain from the stationary prior) starts as it
+    does in the loop, at the prior's mean, zero, and runs that schedule.
 
     Parameters
     ----------
@@ -419,6 +456,8 @@ def plant_consistency(
         For the initial estimation error.
     ahead : array, shape (n_steps, n_runs) or None
         The road a look-ahead sensor reads per run [m].
+    schedule : GainSchedule or None
+        The filter's time-varying start (`ridelab.control.kalman.start_schedule`), or None (its steady gain).
 
     Returns
     -------
@@ -438,7 +477,11 @@ def plant_consistency(
         d[:, kf.sensors.index(LOOKAHEAD_SENSOR)] += ahead
     Fp = _sqrtm_psd(kf.P_pred)
     xp0 = Mx @ s0 + Nr @ roads[0] + Fp @ rng.standard_normal((Fp.shape[1], n_runs))
-    S_, XF, NU = linear_batch(Phi, G[:, iu], s0, increments, K, Cs, Dsu, d, kf, xp0)
+    if schedule is not None:  # its own prior's mean
+        xp0 = np.zeros_like(xp0)
+    elif preview:  # the preview states (no truth) start at their stationary law's mean given the rest of the estimate
+        xp0 = preview_prior_mean(kf.model.Ad, kf.model.Qd, kf.model.states, preview) @ xp0
+    S_, XF, NU = linear_batch(Phi, G[:, iu], s0, increments, K, Cs, Dsu, d, kf, xp0, schedule)
     errors = XF - (np.matmul(Mx, S_) + np.matmul(Nr, roads))
     keep = [i for i, s in enumerate(kf.model.states) if s not in preview]  # NEES of the states the truth has
     return evaluate(errors[start:, keep], NU[start:], kf.P_filt[np.ix_(keep, keep)], steady_innovation_covariance(kf),
