@@ -168,3 +168,25 @@ def test_the_full_cars_preview_mpc_is_robust_by_default() -> None:
     assert "spring x0.80" in worst["wb_plain"]["unstable_at"]
     ch, ch0 = exact_change_pct(d, wb)["body_acc"], exact_change_pct(d, plain)["body_acc"]
     assert ch < 0 and abs(ch - ch0) <= 2.0, (ch, ch0)
+
+
+@pytest.mark.xdist_group("lookahead_start")
+def test_the_recommended_look_ahead_mpc_is_robust_on_the_paper_scenario() -> None:
+    # the README's recommended predictive controller: a 0.3 s horizon (20 free moves), a look-ahead sensor 5 m ahead,
+    # recovered by default - measured: exact body acceleration -48.13 % (the plain design -48.12 %), multiloop disk
+    # margin 0.518 against 0.079, stable over the whole sweep where the plain one is unstable at springs x0.8, x0.9, x1.2
+    from ridelab.control.exact import exact_change_pct
+    from ridelab.control.margins import disk_margin
+    from ridelab.scenario.files import parse_scenario
+    from ridelab.studies.robustness import report
+
+    la = {"kind": "mpc", "horizon_s": 0.3, "preview": "lookahead", "preview_distance": 5.0}
+    d = design(parse_scenario({"simulation": {"controllers": ["passive", "la", "la_plain"]},
+                               "controller": {"la": la, "la_plain": {**la, "ltr": 0}}}))  # fmt: skip
+    rec, plain = d.controllers["la"], d.controllers["la_plain"]
+    assert rec.mpc is not None and rec.mpc.blocked and len(rec.mpc.knots) == 20
+    assert disk_margin(d.truth, rec, d.dt) >= 0.5 and disk_margin(d.truth, plain, d.dt) < 0.1
+    worst = report(d).document["worst_case"]
+    assert worst["la"]["stable_everywhere"] and not worst["la_plain"]["stable_everywhere"]
+    ch, ch0 = exact_change_pct(d, rec)["body_acc"], exact_change_pct(d, plain)["body_acc"]
+    assert ch == pytest.approx(-48.1, abs=0.1) and abs(ch - ch0) <= 2.0

@@ -194,9 +194,14 @@ def predictive_lines(metrics: dict[str, Any]) -> list[str]:
             continue
         mpc = entry.get("design", {}).get("mpc", {})
         ev = entry.get("events") or {}
-        horizon = f"horizon {mpc.get('horizon_steps')} steps ({1e3 * mpc.get('horizon_s', 0.0):.0f} ms)"
+        moves = mpc.get("moves", mpc.get("horizon_steps"))
+        horizon = f"horizon {mpc.get('horizon_steps')} steps ({1e3 * mpc.get('horizon_s', 0.0):.0f} ms, {moves} free moves)"
+        rate = mpc.get("force_rate_limit_n_per_s")
+        if rate is not None:
+            horizon += f", force rate <= {rate:.3g} N/s"
+        law = "dLQR gain" if moves == mpc.get("horizon_steps") else "the blocked plan's first move"
         head = (f"{name}: MPC, {horizon}, preview {mpc.get('preview', 'none')}; exact statistics: of its law without "
-                "constraints (dLQR gain)")  # fmt: skip
+                f"constraints ({law})")  # fmt: skip
         if "constraint_active_pct" in ev:
             head += (f"; run: a constraint active in {ev['constraint_active_pct']:.1f} % of samples, "
                      f"{ev['qp_iterations_mean']:.2f} active-set iterations per QP, worst KKT residual "
