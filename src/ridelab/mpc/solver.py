@@ -70,14 +70,14 @@ def _bound(r: int, side: int, nz: int, lo_k: Array, hi_k: Array, d_hi: Array) ->
 
 @njit(fastmath=_FAST, cache=True)
 def _m_times(M: Array, r: int, nz: int, dp: Array, dm: Array, out: Array) -> None:  # pragma: no cover - compiled
-    """`out = M a_r` (`M` symmetric)."""
+    """`out = M a_r` (`M` symmetric: its rows, contiguous)."""
     if r < nz:
         for i in range(nz):
-            out[i] = M[i, r]
+            out[i] = M[r, i]
     else:
         p, m = dp[r - nz], dm[r - nz]
         for i in range(nz):
-            out[i] = M[i, p] - M[i, m]
+            out[i] = M[p, i] - M[m, i]
 
 
 @njit(fastmath=_FAST, cache=True)
@@ -204,10 +204,11 @@ def active_set_qp(
             rhs[k] = _bound(r, W[r], nz, lo_k, hi_k, d_hi) - _dot(r, nz, dp, dm, zu)
         _chol_solve_vec(C, dinv, na, rhs, mu)
         for i in range(nz):
-            acc = zu[i]
-            for k in range(na):
-                acc += MA[k, i] * mu[k]
-            zt[i] = acc
+            zt[i] = zu[i]
+        for k in range(na):  # (row by row: MA's rows are contiguous)
+            f = mu[k]
+            for i in range(nz):
+                zt[i] += MA[k, i] * f
         for _ in range(REFINE):  # iterative refinement: the rows held met to rounding (S may be ill-conditioned)
             off = 0.0
             for k in range(na):
@@ -219,11 +220,9 @@ def active_set_qp(
             _chol_solve_vec(C, dinv, na, rhs, dv)
             for k in range(na):
                 mu[k] += dv[k]
-            for i in range(nz):
-                acc = 0.0
-                for k in range(na):
-                    acc += MA[k, i] * dv[k]
-                zt[i] += acc
+                f = dv[k]
+                for i in range(nz):
+                    zt[i] += MA[k, i] * f
         z_max = 0.0
         for i in range(nz):
             dv[i] = zt[i] - z[i]

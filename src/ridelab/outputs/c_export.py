@@ -11,7 +11,7 @@ import numpy as np
 
 from ridelab.models.statespace import Array
 from ridelab.mpc.problem import MpcProblem
-from ridelab.mpc.solver import MAX_INNER, MU_TOL, PIVOT_TOL, REFINE, STEP_TOL
+from ridelab.mpc.solver import MAX_INNER, MU_TOL, PIVOT_TOL, REFINE, REFINE_TOL, STEP_TOL
 
 if TYPE_CHECKING:
     from ridelab.outputs.export import ExportedController
@@ -261,6 +261,7 @@ def _c_mpc(q: MpcProblem) -> str:
 #define STEP_TOL {STEP_TOL!r}
 #define MU_TOL {MU_TOL!r}
 #define REFINE {REFINE}
+#define REFINE_TOL {REFINE_TOL!r}
 static const double RATE_STEP = {_c_num(q.rate_step)};
 {arrays}
 static double q_w[NW];            /* the previous sample's solution */
@@ -288,10 +289,10 @@ static double row_bound(int r, int side) {{
 
 static void m_times(int r, double *out) {{ /* out = Mw a_r */
     if (r < NW) {{
-        for (int i = 0; i < NW; ++i) out[i] = Q_Mw[i][r];
+        for (int i = 0; i < NW; ++i) out[i] = Q_Mw[r][i];
     }} else {{
         int p = Q_dp[r - NW], m = Q_dm[r - NW];
-        for (int i = 0; i < NW; ++i) out[i] = Q_Mw[i][p] - Q_Mw[i][m];
+        for (int i = 0; i < NW; ++i) out[i] = Q_Mw[p][i] - Q_Mw[m][i];
     }}
 }}
 
@@ -371,22 +372,21 @@ static int active_set(void) {{
             q_rhs[k] = row_bound(r, q_W[r]) - row_dot(r, q_wu);
         }}
         chol_solve(na, q_rhs, q_mu);
-        for (int i = 0; i < NW; ++i) {{
-            double acc = q_wu[i];
-            for (int k = 0; k < na; ++k) acc += q_MA[k][i] * q_mu[k];
-            q_zt[i] = acc;
-        }}
+        for (int i = 0; i < NW; ++i) q_zt[i] = q_wu[i];
+        for (int k = 0; k < na; ++k)
+            for (int i = 0; i < NW; ++i) q_zt[i] += q_MA[k][i] * q_mu[k];
         for (int rep = 0; rep < REFINE; ++rep) {{
+            double off = 0.0;
             for (int k = 0; k < na; ++k) {{
                 int r = q_act[k];
                 q_rhs[k] = row_bound(r, q_W[r]) - row_dot(r, q_zt);
+                off = fmax(off, r < NW ? fabs(q_rhs[k]) / (fabs(q_zt[r]) + 1.0) : fabs(q_rhs[k]) / (Q_dhi[r - NW] + 1.0));
             }}
+            if (off <= REFINE_TOL) break;
             chol_solve(na, q_rhs, q_dv);
-            for (int k = 0; k < na; ++k) q_mu[k] += q_dv[k];
-            for (int i = 0; i < NW; ++i) {{
-                double acc = 0.0;
-                for (int k = 0; k < na; ++k) acc += q_MA[k][i] * q_dv[k];
-                q_zt[i] += acc;
+            for (int k = 0; k < na; ++k) {{
+                q_mu[k] += q_dv[k];
+                for (int i = 0; i < NW; ++i) q_zt[i] += q_MA[k][i] * q_dv[k];
             }}
         }}
         double z_max = 0.0;
