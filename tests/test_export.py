@@ -134,7 +134,9 @@ def test_timeseries_as_parquet_and_decimated(tmp_path: Path) -> None:
     [{"kind": "mpc", "horizon": 12, "force_limit": 1500.0, "travel_limit": 0.02, "tyre_load": True},
      # a blocked horizon (0.15 s, 8 free moves) with the force rate limited (50 N per 1 ms step) and the soft rows
      {"kind": "mpc", "horizon_s": 0.15, "moves": 8, "force_limit": 1500.0, "travel_limit": 0.02, "tyre_load": True,
-      "force_rate_limit": 5.0e4}],
+      "force_rate_limit": 5.0e4},
+     # no soft row at all (the C arrays of one zero entry, never read) and the rate rows alone
+     {"kind": "mpc", "horizon": 12, "force_limit": 1500.0, "force_rate_limit": 5.0e4}],
 )  # fmt: skip
 def test_exported_c_mpc_reproduces_the_kernels_constrained_forces(tmp_path: Path, table: dict[str, object]) -> None:
     # the predictive law in C99 (the QP solver with fixed sizes and iteration caps) fed a recorded run's sensor
@@ -151,7 +153,7 @@ def test_exported_c_mpc_reproduces_the_kernels_constrained_forces(tmp_path: Path
         dF = np.abs(np.diff(F, axis=0, prepend=0.0))
         assert dF.max() <= 50.0 * (1 + 1e-12)  # the rate limit holds at every step, exactly
         assert (dF >= 50.0 * (1 - 1e-9)).mean() > 0.1  # and shapes the run
-        assert e.mpc.blocked and len(e.mpc.knots) == 8
+        assert e.mpc.blocked == ("moves" in table) and len(e.mpc.knots) == table.get("moves", 12)
     lib = _compile(tmp_path, "m", e)
     init, step = lib.m_init, lib.m_step
     step.restype = ctypes.c_int

@@ -302,19 +302,21 @@ def _feasible(w: Array, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Ar
 
 @njit(fastmath=_FAST, cache=True)
 def _project(w: Array, nz: int, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Array, A_s: Array,
-             sb: Array) -> None:  # fmt: skip  # pragma: no cover - compiled
+             sb: Array, n_u: int, rows_per_step: int) -> None:  # fmt: skip  # pragma: no cover - compiled
     """Make `w` meet every row: each move clipped to its bounds, then knot after knot within its rate row of the one
     before (the rows run knot by knot; the interval is never empty: the knot before is within the force limit), then
-    each soft row's variable the nearest to its row's value `A_s z + sb` within its limits (`sb = B_s x`).
+    each soft row's variable the nearest to its row's value `A_s z + sb` within its limits (`sb = B_s x`; a row of
+    knot `b` depends on the knots up to `b` only, `rows_per_step` rows a knot).
     """
     for i in range(nz):
         w[i] = min(max(w[i], lo_k[i]), hi_k[i])
     for d in range(dp.shape[0]):
         p, m = dp[d], dm[d]
         w[p] = min(max(w[p], max(lo_k[p], w[m] - d_hi[d])), min(hi_k[p], w[m] + d_hi[d]))
+    rps = max(rows_per_step, 1)
     for r in range(A_s.shape[0]):
         acc = sb[r]
-        for j in range(nz):
+        for j in range(min((r // rps + 1) * n_u, nz)):  # (a knot's row depends on the knots up to its own only)
             acc += A_s[r, j] * w[j]
         w[nz + r] = min(max(acc, lo_k[nz + r]), hi_k[nz + r])
 
@@ -404,7 +406,7 @@ def solve_compiled(
             w[i] = wu[i]
         for i in range(W.shape[0]):
             W[i] = 0
-    _project(w, nz, lo_k, hi_k, dp, dm, d_hi, A_s, sb)
+    _project(w, nz, lo_k, hi_k, dp, dm, d_hi, A_s, sb, n_u, rows_per_step)
     it, ok = active_set_qp(Mw, wu, Hw, lo_k, hi_k, dp, dm, d_hi, w, W, MAX_INNER, C, dinv, act, MA, rhs, mu, zt, dv, lam)
     for i in range(nz):  # (a move that reached its bound in a tie, by rounding beyond it: the bound is hard)
         w[i] = min(max(w[i], lo_k[i]), hi_k[i])

@@ -256,6 +256,7 @@ def _c_mpc(q: MpcProblem) -> str:
 #define NH {nw + nd}
 #define NB {len(q.knots)}
 #define RPS {q.rows_per_step}
+#define RPS1 {max(q.rows_per_step, 1)}
 #define MAX_INNER {MAX_INNER}
 #define PIVOT_TOL {PIVOT_TOL!r}
 #define STEP_TOL {STEP_TOL!r}
@@ -505,9 +506,10 @@ static void mpc_law(const double xf[N], const double u_prev_k[M], double u[M]) {
             int p = Q_dp[d], m = Q_dm[d];
             q_w[p] = fmin(fmax(q_w[p], fmax(q_lok[p], q_w[m] - Q_dhi[d])), fmin(q_hik[p], q_w[m] + Q_dhi[d]));
         }}
-        for (int r = 0; r < NS; ++r) {{
+        for (int r = 0; r < NS; ++r) {{ /* (a knot's row depends on the knots up to its own only) */
             double acc = q_sb[r];
-            for (int j = 0; j < NZ; ++j) acc += Q_A_s[r][j] * q_w[j];
+            int m = (r / RPS1 + 1) * M < NZ ? (r / RPS1 + 1) * M : NZ;
+            for (int j = 0; j < m; ++j) acc += Q_A_s[r][j] * q_w[j];
             q_w[NZ + r] = fmin(fmax(acc, q_lok[NZ + r]), q_hik[NZ + r]);
         }}
         active_set();
