@@ -127,7 +127,7 @@ def _kkt_kernel(prob: MpcProblem, x: np.ndarray, u_prev: np.ndarray) -> float:
     nz, ns = q.lo.size, q.c_lo.size
     nw, nh = nz + ns, nz + ns + q.d_hi.size
     w, W, work = np.zeros(nw), np.zeros(nh, dtype=np.int8), solver_work(nw, ns, nh)
-    _, _, ok, _ = solve_compiled(q.Hw, q.Mw, q.Gw, q.lo, q.hi, q.rate_step, q.d_plus, q.d_minus, q.d_hi, q.A_s, q.B_s,
+    _, _, ok, _ = solve_compiled(q.Hw, q.Mw, q.Gw, q.H, q.F, q.lo, q.hi, q.rate_step, q.d_plus, q.d_minus, q.d_hi, q.A_s, q.B_s,
                                  q.c_lo, q.c_hi, q.shift_index, q.shift_weight, x, u_prev, w, W, prob.n_u, q.rows_per_step,
                                  False, work)  # fmt: skip
     assert ok
@@ -274,7 +274,7 @@ def test_a_preview_mpc_is_recovered_by_default_and_ltr_0_keeps_the_plain_design(
 def test_solver_work_has_the_stated_shapes() -> None:
     w = solver_work(6, 4, 9)
     assert [a.shape for a in w] == [(6, 6), (6,), (6,), (6,), (6,), (6, 6), (6,), (6,), (6,), (6,), (6,), (9,), (9,), (6,),
-                                    (4,)]  # fmt: skip
+                                    (4,), (6,), (6,)]  # fmt: skip
 
 
 @pytest.mark.parametrize(
@@ -516,3 +516,45 @@ def test_a_look_ahead_filter_starts_from_the_stationary_prior() -> None:
     check = run_validation(d, la, np.random.default_rng(4))["plant"]
     assert check.nees_mean <= check.nees_band[1] and check.nees_mean >= 0.9 * check.nees_band[0]
     assert check.nis_band[0] <= check.nis_mean <= check.nis_band[1]
+
+
+def test_the_free_block_and_the_range_space_give_the_same_minimiser() -> None:
+    # free_block_qp (most moves held, no soft row held, no rate row) hands over to active_set_qp where a soft row's
+    # value reaches its limit: from a start with the bounds of a nearby state's minimiser held, the two paths end
+    # where a cold start in the range space does (to rounding), and both ways through occur
+    from ridelab.mpc.solver import MAX_INNER, active_set_qp, free_block_qp
+
+    rng = np.random.default_rng(17)
+    statuses: list[int] = []
+    for _ in range(60):
+        Ad, Bd, Qd, Nd, Rd, _, P = _random_plant(rng)
+        room = float(rng.uniform(2.0, 40.0))  # (soft limits from often to seldom reached)
+        rows = (SoftRow("y0", -room, room, 20.0, "y0"), SoftRow("y1", -np.inf, 0.6 * room, 5.0, "y1+"))
+        prob = mpc_problem(Ad, Bd, Qd, Nd, Rd, P, int(rng.integers(4, 15)), float(rng.uniform(0.1, 0.6)),
+                           rng.normal(size=(2, 4)), rows, ("y0", "y1"), tuple("abcd"))  # fmt: skip
+        q = kernel_arrays(prob, 4)
+        nz, ns = q.lo.size, q.c_lo.size
+        nw = nz + ns
+        x = 3.0 * rng.normal(size=4)
+        near = solve(prob, x + 0.05 * rng.normal(size=4))
+        W = near.W.copy()
+        W[nz:] = 0  # (no soft row held: the free block's condition)
+        if 2 * np.count_nonzero(W[:nz]) <= nz:
+            continue
+        work = solver_work(nw, ns, nw)
+        C, rhs, zt, act, wu, MA, mu, dinv, lo_k, hi_k, _, _, lam, dv, sb, held, _ = work
+        lo_k[:nz], hi_k[:nz], lo_k[nz:], hi_k[nz:] = q.lo, q.hi, q.c_lo, q.c_hi
+        wu[:] = q.Gw @ x
+        sb[:] = q.B_s @ x
+        w = np.concatenate([near.z, near.s])
+        _, status = free_block_qp(q.H, q.F @ x, wu, q.A_s, sb, lo_k, hi_k, w, W, 2, q.rows_per_step, MAX_INNER, C, dinv, act,
+                                  held, rhs, zt, dv, lam)  # fmt: skip
+        assert status in (1, 2)
+        if status == 2:
+            _, ok = active_set_qp(q.Mw, wu, q.Hw, lo_k, hi_k, q.d_plus, q.d_minus, q.d_hi, w, W, MAX_INNER, C, dinv, act, MA,
+                                  rhs, mu, zt, dv, lam)  # fmt: skip
+            assert ok
+        statuses.append(status)
+        ref = solve(prob, x)
+        np.testing.assert_allclose(w[:nz], ref.z, rtol=1e-9, atol=1e-9 * np.abs(ref.z).max())
+    assert statuses.count(1) >= 5 and statuses.count(2) >= 5, statuses  # (measured: 22 and 12 of 34)

@@ -560,7 +560,7 @@ def solve(problem: MpcProblem, x: Array, previous: Solution | None = None, u_pre
     if u_prev is None:
         u_prev = previous.z[: problem.n_u] if previous is not None else np.zeros(problem.n_u)
     inner, outer, ok, active = solve_compiled(
-        q.Hw, q.Mw, q.Gw, q.lo, q.hi, q.rate_step, q.d_plus, q.d_minus, q.d_hi, q.A_s, q.B_s, q.c_lo, q.c_hi,
+        q.Hw, q.Mw, q.Gw, q.H, q.F, q.lo, q.hi, q.rate_step, q.d_plus, q.d_minus, q.d_hi, q.A_s, q.B_s, q.c_lo, q.c_hi,
         q.shift_index, q.shift_weight, np.ascontiguousarray(x, dtype=float), np.ascontiguousarray(u_prev, dtype=float),
         w, W, problem.n_u, q.rows_per_step, previous is not None, solver_work(nw, ns, nh),
     )  # fmt: skip
@@ -623,12 +623,13 @@ def kernel_arrays(problem: MpcProblem | None, nx: int) -> MpcArrays:
     is `-K x` exactly; `nx` design states)."""
     if problem is None or not problem.constrained:
         e1, e2, ei = np.zeros(0), np.zeros((0, nx)), np.zeros(0, dtype=np.int64)
-        return MpcArrays(on=False, Hw=np.zeros((0, 0)), Mw=np.zeros((0, 0)), Fw=e2, Gw=e2, lo=e1, hi=e1, rate_step=np.inf,
+        return MpcArrays(on=False, Hw=np.zeros((0, 0)), Mw=np.zeros((0, 0)), Fw=e2, Gw=e2, H=np.zeros((0, 0)), F=e2, lo=e1,
+                         hi=e1, rate_step=np.inf,
                          d_plus=ei, d_minus=ei, d_hi=e1, A_s=np.zeros((0, 0)), B_s=e2, c_lo=e1, c_hi=e1, shift_index=ei,
                          shift_weight=e1, rows_per_step=0)  # fmt: skip
     p = problem
     c = np.ascontiguousarray
-    return MpcArrays(on=True, Hw=c(p.Hw), Mw=c(p.Mw), Fw=c(p.Fw), Gw=c(p.Gw), lo=c(p.lo), hi=c(p.hi),
+    return MpcArrays(on=True, Hw=c(p.Hw), Mw=c(p.Mw), Fw=c(p.Fw), Gw=c(p.Gw), H=c(p.H), F=c(p.F), lo=c(p.lo), hi=c(p.hi),
                      rate_step=float(p.rate_step), d_plus=c(p.d_plus), d_minus=c(p.d_minus), d_hi=c(p.d_hi),
                      A_s=c(p.A_soft), B_s=c(p.B_soft), c_lo=c(p.c_lo), c_hi=c(p.c_hi), shift_index=c(p.shift_index),
                      shift_weight=c(p.shift_weight), rows_per_step=int(p.rows_per_step))  # fmt: skip

@@ -289,6 +289,174 @@ def active_set_qp(
 
 
 @njit(fastmath=_FAST, cache=True)
+def _chol_drop(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
+    """Remove row `p` of `n` from the factor `C C'` and from `idx` (Givens rotations, as `_chol_delete`)."""
+    for i in range(p, n - 1):
+        idx[i] = idx[i + 1]
+        for k in range(i + 2):
+            C[i, k] = C[i + 1, k]
+    for k in range(p, n - 1):
+        a, b = C[k, k], C[k, k + 1]
+        r = np.sqrt(a * a + b * b)
+        c, s = a / r, b / r
+        for i in range(k, n - 1):
+            t1, t2 = C[i, k], C[i, k + 1]
+            C[i, k] = c * t1 + s * t2
+            C[i, k + 1] = c * t2 - s * t1
+        C[k, k + 1] = 0.0
+        dinv[k] = 1.0 / C[k, k]
+
+
+@njit(fastmath=_FAST, cache=True)
+def _free_join(H: Array, j: int, C: Array, dinv: Array, idx: Array, nf: int, s: Array) -> bool:  # pragma: no cover - compiled
+    """Append move `j` to the free block's factor `C C' = H[idx, idx]` as its `nf`-th."""
+    for k in range(nf):
+        s[k] = H[j, idx[k]]
+    if not _chol_append(C, dinv, nf, s, H[j, j]):
+        return False
+    idx[nf] = j
+    return True
+
+
+@njit(fastmath=_FAST, cache=True)
+def free_block_qp(
+    H: Array, qz: Array, zu: Array, A_s: Array, sb: Array, lo_k: Array, hi_k: Array, w: Array, W: Array, n_u: int,
+    rows_per_step: int, max_iter: int, C: Array, dinv: Array, idx: Array, held: Array, rhs: Array, zt: Array, dv: Array,
+    lam: Array,
+) -> tuple[int, int]:  # pragma: no cover - compiled
+    """The primal active-set method on the moves alone while no soft row is held and there is no rate row: the
+    soft rows' values then equal their rows' (`s = A_s z + sb`, no penalty), the objective is `1/2 z'Hz + qz'z` and
+    the minimiser with the held bounds fixed is the free block's, `H_FF z_F = -(q_F + H_FA z_A)` (a Cholesky factor of
+    the free moves, `nf` of them, updated as moves join and leave: cheaper than the range space's of the held bounds
+    when most are held). A soft row's value reaching its limit hands over (returns 2) at that point with the row held
+    (`W`), to `active_set_qp`; the start hands over at once if a row's value is beyond its limit. Returns
+    `(iterations, status)`: 1 the minimiser (`lam` the held bounds' multipliers), 2 handed over, 0 at the cap or not
+    positive definite.
+    """
+    nz = H.shape[0]
+    ns = sb.shape[0]
+    rps = max(rows_per_step, 1)
+    nf = 0
+    na = 0
+    for i in range(nz):
+        if W[i] != 0:
+            w[i] = lo_k[i] if W[i] < 0 else hi_k[i]
+            held[na] = i
+            na += 1
+    for r in range(ns):  # every soft row's value its row's, within its limits
+        acc = sb[r]
+        for j in range(min((r // rps + 1) * n_u, nz)):
+            acc += A_s[r, j] * w[j]
+        if acc < lo_k[nz + r] or acc > hi_k[nz + r]:
+            return 0, 2
+        w[nz + r] = acc
+    for i in range(nz):
+        if W[i] == 0:
+            if not _free_join(H, i, C, dinv, idx, nf, rhs):
+                return 0, 0
+            nf += 1
+    for it in range(max_iter):
+        for f in range(nf):  # the free block's minimiser with the held moves at their bounds
+            i = idx[f]
+            acc = -qz[i]
+            for a in range(na):
+                acc -= H[i, held[a]] * w[held[a]]
+            rhs[f] = acc
+        _chol_solve_vec(C, dinv, nf, rhs, dv)
+        z_max = 0.0
+        for i in range(nz):
+            zt[i] = w[i]
+        for f in range(nf):
+            zt[idx[f]] = dv[f]
+        for i in range(nz):
+            dv[i] = zt[i] - w[i]
+            z_max = max(z_max, abs(zt[i]), abs(w[i]))
+        alpha = 1.0
+        block = -1
+        side = 0
+        ad_tol = STEP_TOL * z_max
+        for f in range(nf):
+            i = idx[f]
+            d = dv[i]
+            if d > ad_tol and w[i] + d > hi_k[i]:
+                t = max((hi_k[i] - w[i]) / d, 0.0)
+                if t < alpha:
+                    alpha, block, side = t, i, 1
+            elif d < -ad_tol and w[i] + d < lo_k[i]:
+                t = max((lo_k[i] - w[i]) / d, 0.0)
+                if t < alpha:
+                    alpha, block, side = t, i, -1
+        for r in range(ns):  # a soft row's value, linear along the step
+            ad = 0.0
+            for j in range(min((r // rps + 1) * n_u, nz)):
+                ad += A_s[r, j] * dv[j]
+            v = w[nz + r]
+            if ad > 0.0 and v + ad > hi_k[nz + r]:
+                t = max((hi_k[nz + r] - v) / ad, 0.0)
+                if t < alpha:
+                    alpha, block, side = t, nz + r, 1
+            elif ad < 0.0 and v + ad < lo_k[nz + r]:
+                t = max((lo_k[nz + r] - v) / ad, 0.0)
+                if t < alpha:
+                    alpha, block, side = t, nz + r, -1
+        if block >= 0:
+            for i in range(nz):
+                w[i] += alpha * dv[i]
+            for r in range(ns):
+                acc = sb[r]
+                for j in range(min((r // rps + 1) * n_u, nz)):
+                    acc += A_s[r, j] * w[j]
+                w[nz + r] = acc
+            if block >= nz:  # a soft row met: held, and on to the range space
+                w[block] = hi_k[block] if side > 0 else lo_k[block]
+                W[block] = side
+                return it + 1, 2
+            w[block] = hi_k[block] if side > 0 else lo_k[block]
+            W[block] = side
+            for f in range(nf):
+                if idx[f] == block:
+                    _chol_drop(C, dinv, idx, nf, f)
+                    break
+            nf -= 1
+            held[na] = block
+            na += 1
+            continue
+        for i in range(nz):
+            w[i] = zt[i]
+        for r in range(ns):
+            acc = sb[r]
+            for j in range(min((r // rps + 1) * n_u, nz)):
+                acc += A_s[r, j] * w[j]
+            w[nz + r] = acc
+        worst = 0.0
+        aw = -1
+        for a in range(na):
+            j = held[a]
+            g = qz[j]
+            gs = 0.0
+            for i in range(nz):
+                g += H[j, i] * w[i]
+                gs += abs(H[j, i]) * (abs(w[i]) + abs(zu[i]))
+            lam[j] = g
+            lk = g if W[j] < 0 else -g
+            rel = lk / (gs + 1e-300)
+            if rel < -MU_TOL and rel < worst:
+                worst, aw = rel, a
+        if aw < 0:
+            return it + 1, 1
+        j = held[aw]
+        W[j] = 0
+        lam[j] = 0.0
+        for a in range(aw, na - 1):
+            held[a] = held[a + 1]
+        na -= 1
+        if not _free_join(H, j, C, dinv, idx, nf, rhs):
+            return it + 1, 0
+        nf += 1
+    return max_iter, 0
+
+
+@njit(fastmath=_FAST, cache=True)
 def _feasible(w: Array, lo_k: Array, hi_k: Array, dp: Array, dm: Array, d_hi: Array) -> bool:  # pragma: no cover - compiled
     """Whether `w` meets every row."""
     for i in range(w.shape[0]):
@@ -355,7 +523,8 @@ def _shift(w: Array, W: Array, nz: int, shift_index: Array, shift_weight: Array,
 
 @njit(fastmath=_FAST, cache=True)
 def solve_compiled(
-    Hw: Array, Mw: Array, Gw: Array, lo: Array, hi: Array, rate_step: float, dp: Array, dm: Array, d_hi: Array,
+    Hw: Array, Mw: Array, Gw: Array, H: Array, F: Array, lo: Array, hi: Array, rate_step: float, dp: Array, dm: Array,
+    d_hi: Array,
     A_s: Array, B_s: Array, c_lo: Array, c_hi: Array, shift_index: Array, shift_weight: Array, x: Array, u_prev: Array,
     w: Array, W: Array, n_u: int, rows_per_step: int, warm: bool, work: tuple[Any, ...],
 ) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
@@ -368,7 +537,7 @@ def solve_compiled(
     variables' bounds at this sample, `lam` the rows' multipliers). Returns `(iterations, solved, converged,
     active)`: `solved` 1 if the QP ran (0: the unconstrained minimiser met every row), `active` whether a row is held.
     """
-    C, rhs, zt, act, wu, MA, mu, dinv, lo_k, hi_k, wp, Wp, lam, dv, sb = work
+    C, rhs, zt, act, wu, MA, mu, dinv, lo_k, hi_k, wp, Wp, lam, dv, sb, held, qz = work
     nw = w.shape[0]
     nz = lo.shape[0]
     ns = c_lo.shape[0]
@@ -407,7 +576,28 @@ def solve_compiled(
         for i in range(W.shape[0]):
             W[i] = 0
     _project(w, nz, lo_k, hi_k, dp, dm, d_hi, A_s, sb, n_u, rows_per_step)
-    it, ok = active_set_qp(Mw, wu, Hw, lo_k, hi_k, dp, dm, d_hi, w, W, MAX_INNER, C, dinv, act, MA, rhs, mu, zt, dv, lam)
+    status = 2
+    it = 0
+    if dp.shape[0] == 0:  # no rate row: the moves' free block while no soft row is held (free_block_qp), where it is
+        s_held = False  # the smaller factor (more moves held than free)
+        n_held = 0
+        for r in range(ns):
+            s_held = s_held or W[nz + r] != 0
+        for i in range(nz):
+            n_held += W[i] != 0
+        if not s_held and 2 * n_held > nz:
+            for i in range(nz):
+                acc = 0.0
+                for j in range(nx):
+                    acc += F[i, j] * x[j]
+                qz[i] = acc
+            it, status = free_block_qp(H, qz, wu, A_s, sb, lo_k, hi_k, w, W, n_u, rows_per_step, MAX_INNER, C, dinv, act,
+                                       held, rhs, zt, dv, lam)  # fmt: skip
+    ok = status == 1
+    if status == 2:  # the range space, from where the free block handed over (or from the start)
+        it2, ok = active_set_qp(Mw, wu, Hw, lo_k, hi_k, dp, dm, d_hi, w, W, MAX_INNER, C, dinv, act, MA, rhs, mu, zt, dv,
+                                lam)  # fmt: skip
+        it += it2
     for i in range(nz):  # (a move that reached its bound in a tie, by rounding beyond it: the bound is hard)
         w[i] = min(max(w[i], lo_k[i]), hi_k[i])
     active = False
@@ -421,7 +611,8 @@ def solver_work(nw: int, ns: int, nh: int) -> tuple[Any, ...]:  # pragma: no cov
     """The solver's work buffers (allocated once per loop) for `nw` variables, `ns` of them soft rows', `nh` rows."""
     return (np.zeros((nw, nw)), np.empty(nw), np.empty(nw), np.empty(nw, dtype=np.int64), np.empty(nw),
             np.zeros((nw, nw)), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw), np.empty(nw),
-            np.zeros(nh, dtype=np.int8), np.zeros(nh), np.empty(nw), np.empty(ns))  # fmt: skip
+            np.zeros(nh, dtype=np.int8), np.zeros(nh), np.empty(nw), np.empty(ns), np.empty(nw, dtype=np.int64),
+            np.empty(nw))  # fmt: skip
 
 
 @njit(fastmath=_FAST, cache=True)

@@ -240,7 +240,7 @@ def _c_mpc(q: MpcProblem) -> str:
     """
     nz, ns, nd = q.H.shape[0], q.c_lo.shape[0], q.d_hi.shape[0]
     nw = nz + ns
-    arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("Hw", "Mw", "Gw"))
+    arrays = "".join(_c_array(f"Q_{k}", getattr(q, k)) for k in ("Hw", "Mw", "Gw", "H", "F"))
     arrays += _c_array("Q_A_s", q.A_soft if ns else np.zeros((1, nz)))
     arrays += _c_array("Q_B_s", q.B_soft if ns else np.zeros((1, q.F.shape[1])))
     arrays += _c_vec("Q_lo", q.lo) + _c_vec("Q_hi", q.hi) + _c_vec("Q_c_lo", q.c_lo) + _c_vec("Q_c_hi", q.c_hi)
@@ -269,9 +269,9 @@ static double q_w[NW];            /* the previous sample's solution */
 static signed char q_W[NH];       /* its rows held: -1 lower, +1 upper */
 static int q_warm;
 static double q_C[NW][NW], q_MA[NW][NW], q_dinv[NW], q_rhs[NW], q_mu[NW], q_zt[NW], q_dv[NW], q_wu[NW];
-static double q_lok[NW], q_hik[NW], q_wp[NW], q_sb[NS > 0 ? NS : 1];
+static double q_lok[NW], q_hik[NW], q_wp[NW], q_sb[NS > 0 ? NS : 1], q_qz[NZ];
 static signed char q_Wp[NH];
-static int q_act[NW];
+static int q_act[NW], q_idx[NW], q_held[NW];
 
 static void mpc_init(void) {{
     memset(q_w, 0, sizeof q_w);
@@ -446,6 +446,128 @@ static int active_set(void) {{
     return 0;
 }}
 
+static double soft_value(int r, const double *w) {{ /* A_s z + sb for soft row r (its knots only) */
+    double acc = q_sb[r];
+    int m = (r / RPS1 + 1) * M < NZ ? (r / RPS1 + 1) * M : NZ;
+    for (int j = 0; j < m; ++j) acc += Q_A_s[r][j] * w[j];
+    return acc;
+}}
+
+static int free_join(int j, int nf) {{ /* move j joins the free block's factor (ridelab.mpc.solver._free_join) */
+    for (int k = 0; k < nf; ++k) q_rhs[k] = Q_H[j][q_idx[k]];
+    if (!chol_append(nf, q_rhs, Q_H[j][j])) return 0;
+    q_idx[nf] = j;
+    return 1;
+}}
+
+static void free_drop(int n, int p) {{ /* (ridelab.mpc.solver._chol_drop) */
+    for (int i = p; i < n - 1; ++i) {{
+        q_idx[i] = q_idx[i + 1];
+        for (int k = 0; k < i + 2; ++k) q_C[i][k] = q_C[i + 1][k];
+    }}
+    for (int k = p; k < n - 1; ++k) {{
+        double a = q_C[k][k], b = q_C[k][k + 1];
+        double r = sqrt(a * a + b * b), c = a / r, s = b / r;
+        for (int i = k; i < n - 1; ++i) {{
+            double t1 = q_C[i][k], t2 = q_C[i][k + 1];
+            q_C[i][k] = c * t1 + s * t2;
+            q_C[i][k + 1] = c * t2 - s * t1;
+        }}
+        q_C[k][k + 1] = 0.0;
+        q_dinv[k] = 1.0 / q_C[k][k];
+    }}
+}}
+
+/* the moves' free block while no soft row is held and there is no rate row (ridelab.mpc.solver.free_block_qp):
+   1 the minimiser, 2 handed over to the range space, 0 at the cap */
+static int free_block(void) {{
+    int nf = 0, na = 0;
+    for (int i = 0; i < NZ; ++i)
+        if (q_W[i] != 0) {{ q_w[i] = q_W[i] < 0 ? q_lok[i] : q_hik[i]; q_held[na++] = i; }}
+    for (int r = 0; r < NS; ++r) {{
+        double v = soft_value(r, q_w);
+        if (v < q_lok[NZ + r] || v > q_hik[NZ + r]) return 2;
+        q_w[NZ + r] = v;
+    }}
+    for (int i = 0; i < NZ; ++i)
+        if (q_W[i] == 0) {{ if (!free_join(i, nf)) return 0; ++nf; }}
+    for (int it = 0; it < MAX_INNER; ++it) {{
+        for (int f = 0; f < nf; ++f) {{
+            int i = q_idx[f];
+            double acc = -q_qz[i];
+            for (int a = 0; a < na; ++a) acc -= Q_H[i][q_held[a]] * q_w[q_held[a]];
+            q_rhs[f] = acc;
+        }}
+        chol_solve(nf, q_rhs, q_dv);
+        double z_max = 0.0;
+        for (int i = 0; i < NZ; ++i) q_zt[i] = q_w[i];
+        for (int f = 0; f < nf; ++f) q_zt[q_idx[f]] = q_dv[f];
+        for (int i = 0; i < NZ; ++i) {{
+            q_dv[i] = q_zt[i] - q_w[i];
+            z_max = fmax(z_max, fmax(fabs(q_zt[i]), fabs(q_w[i])));
+        }}
+        double alpha = 1.0, ad_tol = STEP_TOL * z_max;
+        int block = -1, side = 0;
+        for (int f = 0; f < nf; ++f) {{
+            int i = q_idx[f];
+            double d = q_dv[i];
+            if (d > ad_tol && q_w[i] + d > q_hik[i]) {{
+                double t = fmax((q_hik[i] - q_w[i]) / d, 0.0);
+                if (t < alpha) {{ alpha = t; block = i; side = 1; }}
+            }} else if (d < -ad_tol && q_w[i] + d < q_lok[i]) {{
+                double t = fmax((q_lok[i] - q_w[i]) / d, 0.0);
+                if (t < alpha) {{ alpha = t; block = i; side = -1; }}
+            }}
+        }}
+        for (int r = 0; r < NS; ++r) {{
+            double ad = 0.0, v = q_w[NZ + r];
+            int m = (r / RPS1 + 1) * M < NZ ? (r / RPS1 + 1) * M : NZ;
+            for (int j = 0; j < m; ++j) ad += Q_A_s[r][j] * q_dv[j];
+            if (ad > 0.0 && v + ad > q_hik[NZ + r]) {{
+                double t = fmax((q_hik[NZ + r] - v) / ad, 0.0);
+                if (t < alpha) {{ alpha = t; block = NZ + r; side = 1; }}
+            }} else if (ad < 0.0 && v + ad < q_lok[NZ + r]) {{
+                double t = fmax((q_lok[NZ + r] - v) / ad, 0.0);
+                if (t < alpha) {{ alpha = t; block = NZ + r; side = -1; }}
+            }}
+        }}
+        if (block >= 0) {{
+            for (int i = 0; i < NZ; ++i) q_w[i] += alpha * q_dv[i];
+            for (int r = 0; r < NS; ++r) q_w[NZ + r] = soft_value(r, q_w);
+            q_w[block] = side > 0 ? q_hik[block] : q_lok[block];
+            q_W[block] = (signed char)side;
+            if (block >= NZ) return 2;
+            for (int f = 0; f < nf; ++f)
+                if (q_idx[f] == block) {{ free_drop(nf, f); break; }}
+            --nf;
+            q_held[na++] = block;
+            continue;
+        }}
+        for (int i = 0; i < NZ; ++i) q_w[i] = q_zt[i];
+        for (int r = 0; r < NS; ++r) q_w[NZ + r] = soft_value(r, q_w);
+        double worst = 0.0;
+        int aw = -1;
+        for (int a = 0; a < na; ++a) {{
+            int j = q_held[a];
+            double g = q_qz[j], gs = 0.0;
+            for (int i = 0; i < NZ; ++i) {{
+                g += Q_H[j][i] * q_w[i];
+                gs += fabs(Q_H[j][i]) * (fabs(q_w[i]) + fabs(q_wu[i]));
+            }}
+            double lk = q_W[j] < 0 ? g : -g, rel = lk / (gs + 1e-300);
+            if (rel < -MU_TOL && rel < worst) {{ worst = rel; aw = a; }}
+        }}
+        if (aw < 0) return 1;
+        int j = q_held[aw];
+        q_W[j] = 0;
+        for (int a = aw; a < na - 1; ++a) q_held[a] = q_held[a + 1];
+        --na;
+        if (!free_join(j, nf)) return 0;
+        ++nf;
+    }}
+    return 0;
+}}
+
 static int rows_met(const double *w) {{
     for (int i = 0; i < NW; ++i)
         if (!(q_lok[i] <= w[i] && w[i] <= q_hik[i])) return 0;
@@ -512,7 +634,21 @@ static void mpc_law(const double xf[N], const double u_prev_k[M], double u[M]) {
             for (int j = 0; j < m; ++j) acc += Q_A_s[r][j] * q_w[j];
             q_w[NZ + r] = fmin(fmax(acc, q_lok[NZ + r]), q_hik[NZ + r]);
         }}
-        active_set();
+        int status = 2;
+        if (ND == 0) {{ /* no rate row: the moves' free block while no soft row is held */
+            int s_held = 0, n_held = 0;
+            for (int r = 0; r < NS; ++r) s_held = s_held || q_W[NZ + r] != 0;
+            for (int i = 0; i < NZ; ++i) n_held += q_W[i] != 0;
+            if (!s_held && 2 * n_held > NZ) {{
+                for (int i = 0; i < NZ; ++i) {{
+                    double acc = 0.0;
+                    for (int j = 0; j < N; ++j) acc += Q_F[i][j] * xf[j];
+                    q_qz[i] = acc;
+                }}
+                status = free_block();
+            }}
+        }}
+        if (status == 2) active_set();
         for (int i = 0; i < NZ; ++i) q_w[i] = fmin(fmax(q_w[i], q_lok[i]), q_hik[i]); /* the bounds are hard */
     }}
     q_warm = 1;

@@ -37,7 +37,7 @@ def predictive_moves(
         for i in range(n_f):
             up[i] = u_prev[i, b]
         z = Zq[b]
-        inner, outer, ok, act = solve(qp.Hw, qp.Mw, qp.Gw, qp.lo, qp.hi, qp.rate_step, qp.d_plus, qp.d_minus, qp.d_hi,
+        inner, outer, ok, act = solve(qp.Hw, qp.Mw, qp.Gw, qp.H, qp.F, qp.lo, qp.hi, qp.rate_step, qp.d_plus, qp.d_minus, qp.d_hi,
                                       qp.A_s, qp.B_s, qp.c_lo, qp.c_hi, qp.shift_index, qp.shift_weight, xq, up, z,
                                       Wq[b], n_f, qp.rows_per_step, warm, work)  # fmt: skip
         for i in range(n_f):
@@ -79,8 +79,8 @@ def solver_signature(qp: MpcArrays) -> Any:
     """The numba signature of the solver (`ridelab.mpc.solver.solve_compiled`) as the step calls it: the QP's arrays,
     the state, the moves and the working sets (C-contiguous rows of the loop's buffers), the solver's work tuple."""
     f1, i1 = types.float64[::1], types.int8[::1]
-    mats = [typeof(a) for a in (qp.Hw, qp.Mw, qp.Gw, qp.lo, qp.hi, qp.rate_step, qp.d_plus, qp.d_minus, qp.d_hi, qp.A_s,
-                                qp.B_s, qp.c_lo, qp.c_hi, qp.shift_index, qp.shift_weight)]
+    mats = [typeof(a) for a in (qp.Hw, qp.Mw, qp.Gw, qp.H, qp.F, qp.lo, qp.hi, qp.rate_step, qp.d_plus, qp.d_minus,
+                                qp.d_hi, qp.A_s, qp.B_s, qp.c_lo, qp.c_hi, qp.shift_index, qp.shift_weight)]
     work = _work_type()
     out = types.Tuple((types.int64, types.int64, types.boolean, types.boolean))
     return out(*mats, f1, f1, f1, i1, types.int64, typeof(qp.rows_per_step), types.boolean, work)
@@ -88,9 +88,9 @@ def solver_signature(qp: MpcArrays) -> Any:
 
 @njit(cache=True)
 def no_solve(
-    Hw: Array, Mw: Array, Gw: Array, lo: Array, hi: Array, rate_step: float, dp: Array, dm: Array, d_hi: Array,
-    A_s: Array, B_s: Array, c_lo: Array, c_hi: Array, shift_index: Array, shift_weight: Array, x: Array, u_prev: Array,
-    w: Array, W: Array, n_u: int, rows_per_step: int, warm: bool, work: Any,
+    Hw: Array, Mw: Array, Gw: Array, H: Array, F: Array, lo: Array, hi: Array, rate_step: float, dp: Array, dm: Array,
+    d_hi: Array, A_s: Array, B_s: Array, c_lo: Array, c_hi: Array, shift_index: Array, shift_weight: Array, x: Array,
+    u_prev: Array, w: Array, W: Array, n_u: int, rows_per_step: int, warm: bool, work: Any,
 ) -> tuple[int, int, bool, bool]:  # pragma: no cover - compiled
     """The solver of a loop without a predictive law (never called)."""
     return 0, 0, True, False

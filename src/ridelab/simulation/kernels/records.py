@@ -90,7 +90,8 @@ class MpcArrays(NamedTuple):
 
     Parameters
     ----------
-    on : bool; Hw, Mw : (nw, nw) — the Hessian and its inverse; Fw, Gw : (nw, nx); lo, hi : (nz,) [N]
+    on : bool; Hw, Mw : (nw, nw) — the Hessian and its inverse; Fw, Gw : (nw, nx); H : (nz, nz), F : (nz, nx) — the
+    moves' own (the soft rows aside); lo, hi : (nz,) [N]
     rate_step : float [N]; d_plus, d_minus : (nd,) int64; d_hi : (nd,) [N] — the rate rows
     A_s : (ns, nz); B_s : (ns, nx); c_lo, c_hi : (ns,) [m] — the soft rows
     shift_index : (n_b,) int64; shift_weight : (n_b,) — the warm start (`ridelab.mpc.blocking.shift_map`)
@@ -103,6 +104,8 @@ class MpcArrays(NamedTuple):
     Mw: Array
     Fw: Array
     Gw: Array
+    H: Array
+    F: Array
     lo: Array
     hi: Array
     rate_step: float
