@@ -15,7 +15,10 @@ w* = w_u + M A_W' mu,   (A_W M A_W') mu = b_W - A_W w_u,   w_u = -M Fw x = Gw x
 
 and `Hw w* + Fw x = A_W' mu`: `mu_r` is the multiplier of row `r` (>= 0 held at its lower bound, <= 0 at its upper at
 the optimum). The Cholesky factor of `S = A_W M A_W'` is updated as rows join (a row appended) and leave (Givens
-rotations). The method ends in finitely many steps at the minimiser (a strictly convex QP; no outer loop).
+rotations). The method ends in finitely many steps at the minimiser (a strictly convex QP; no outer loop). While no
+soft row and no rate row is held and most moves are (a force limit reached over much of the horizon), the factor of
+the free moves' block of `H` is the smaller one: `free_block_qp` works on it (the soft rows' values equal their rows'
+then, without penalty) and hands over to the range space where a soft row's value reaches its limit.
 Reference: J. Nocedal, S. J. Wright, *Numerical Optimization*, 2nd ed., 2006, sec. 16.5 (the primal active-set
 method) and 16.2 (the range-space method); E. C. Kerrigan, J. M. Maciejowski, *Soft constraints and exact penalty
 functions in MPC*, 2000.
