@@ -119,18 +119,14 @@ def _chol_append(C: Array, dinv: Array, n: int, s: Array, s_nn: float) -> bool: 
 
 
 @njit(fastmath=_FAST, cache=True)
-def _chol_delete(C: Array, dinv: Array, act: Array, MA: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
-    """Remove row `p` of `n` from the factor `C C' = S`, from `act` and from `MA`: its row dropped, the rows below
-    it made triangular again by Givens rotations of column pairs `(k, k+1)`, `k = p..n-2` (orthogonal: the product is
-    kept, the diagonal stays positive).
-    """
-    nz = MA.shape[1]
-    for i in range(p, n - 1):  # the rows below p move up by one (each keeps its n columns)
-        act[i] = act[i + 1]
+def _chol_drop(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
+    """Remove row `p` of `n` from the factor `C C'` and from `idx`: its row dropped, the rows below it made triangular
+    again by Givens rotations of column pairs `(k, k+1)`, `k = p..n-2` (orthogonal: the product is kept, the diagonal
+    stays positive)."""
+    for i in range(p, n - 1):
+        idx[i] = idx[i + 1]
         for k in range(i + 2):
             C[i, k] = C[i + 1, k]
-        for k in range(nz):
-            MA[i, k] = MA[i + 1, k]
     for k in range(p, n - 1):
         a, b = C[k, k], C[k, k + 1]
         r = np.sqrt(a * a + b * b)
@@ -141,6 +137,17 @@ def _chol_delete(C: Array, dinv: Array, act: Array, MA: Array, n: int, p: int) -
             C[i, k + 1] = c * t2 - s * t1
         C[k, k + 1] = 0.0
         dinv[k] = 1.0 / C[k, k]
+
+
+@njit(fastmath=_FAST, cache=True)
+def _chol_delete(C: Array, dinv: Array, act: Array, MA: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
+    """Remove row `p` of `n` from the factor `C C' = S`, from `act` and from `MA` (`_chol_drop`, the rows of `MA`
+    below `p` moved up with it)."""
+    nz = MA.shape[1]
+    for i in range(p, n - 1):
+        for k in range(nz):
+            MA[i, k] = MA[i + 1, k]
+    _chol_drop(C, dinv, act, n, p)
 
 
 @njit(fastmath=_FAST, cache=True)
@@ -289,25 +296,6 @@ def active_set_qp(
         _chol_delete(C, dinv, act, MA, na, kw)
         na -= 1
     return max_iter, False
-
-
-@njit(fastmath=_FAST, cache=True)
-def _chol_drop(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
-    """Remove row `p` of `n` from the factor `C C'` and from `idx` (Givens rotations, as `_chol_delete`)."""
-    for i in range(p, n - 1):
-        idx[i] = idx[i + 1]
-        for k in range(i + 2):
-            C[i, k] = C[i + 1, k]
-    for k in range(p, n - 1):
-        a, b = C[k, k], C[k, k + 1]
-        r = np.sqrt(a * a + b * b)
-        c, s = a / r, b / r
-        for i in range(k, n - 1):
-            t1, t2 = C[i, k], C[i, k + 1]
-            C[i, k] = c * t1 + s * t2
-            C[i, k + 1] = c * t2 - s * t1
-        C[k, k + 1] = 0.0
-        dinv[k] = 1.0 / C[k, k]
 
 
 @njit(fastmath=_FAST, cache=True)

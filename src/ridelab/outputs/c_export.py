@@ -319,11 +319,10 @@ static int chol_append(int n, const double *s, double s_nn) {{
     return 1;
 }}
 
-static void chol_delete(int n, int p) {{ /* row p leaves the factor (Givens rotations) */
+static void chol_drop(int *idx, int n, int p) {{ /* row p leaves the factor (Givens rotations) */
     for (int i = p; i < n - 1; ++i) {{
-        q_act[i] = q_act[i + 1];
+        idx[i] = idx[i + 1];
         for (int k = 0; k < i + 2; ++k) q_C[i][k] = q_C[i + 1][k];
-        for (int k = 0; k < NW; ++k) q_MA[i][k] = q_MA[i + 1][k];
     }}
     for (int k = p; k < n - 1; ++k) {{
         double a = q_C[k][k], b = q_C[k][k + 1];
@@ -336,6 +335,12 @@ static void chol_delete(int n, int p) {{ /* row p leaves the factor (Givens rota
         q_C[k][k + 1] = 0.0;
         q_dinv[k] = 1.0 / q_C[k][k];
     }}
+}}
+
+static void chol_delete(int n, int p) {{ /* and its row of q_MA */
+    for (int i = p; i < n - 1; ++i)
+        for (int k = 0; k < NW; ++k) q_MA[i][k] = q_MA[i + 1][k];
+    chol_drop(q_act, n, p);
 }}
 
 static void chol_solve(int n, const double *b, double *x) {{
@@ -460,24 +465,6 @@ static int free_join(int j, int nf) {{ /* move j joins the free block's factor (
     return 1;
 }}
 
-static void free_drop(int n, int p) {{ /* (ridelab.mpc.solver._chol_drop) */
-    for (int i = p; i < n - 1; ++i) {{
-        q_idx[i] = q_idx[i + 1];
-        for (int k = 0; k < i + 2; ++k) q_C[i][k] = q_C[i + 1][k];
-    }}
-    for (int k = p; k < n - 1; ++k) {{
-        double a = q_C[k][k], b = q_C[k][k + 1];
-        double r = sqrt(a * a + b * b), c = a / r, s = b / r;
-        for (int i = k; i < n - 1; ++i) {{
-            double t1 = q_C[i][k], t2 = q_C[i][k + 1];
-            q_C[i][k] = c * t1 + s * t2;
-            q_C[i][k + 1] = c * t2 - s * t1;
-        }}
-        q_C[k][k + 1] = 0.0;
-        q_dinv[k] = 1.0 / q_C[k][k];
-    }}
-}}
-
 /* the moves' free block while no soft row is held and there is no rate row (ridelab.mpc.solver.free_block_qp):
    1 the minimiser, 2 handed over to the range space, 0 at the cap */
 static int free_block(void) {{
@@ -538,7 +525,7 @@ static int free_block(void) {{
             q_W[block] = (signed char)side;
             if (block >= NZ) return 2;
             for (int f = 0; f < nf; ++f)
-                if (q_idx[f] == block) {{ free_drop(nf, f); break; }}
+                if (q_idx[f] == block) {{ chol_drop(q_idx, nf, f); break; }}
             --nf;
             q_held[na++] = block;
             continue;
