@@ -482,7 +482,6 @@ def test_moves_beyond_the_horizon_are_refused() -> None:
     assert exc.value.key == "controller.m.moves" and "at most the horizon's 10 steps" in str(exc.value)
 
 
-@pytest.mark.xdist_group("lookahead_start")
 def test_a_look_ahead_filter_starts_from_the_stationary_prior() -> None:
     # its road sensor, trusted to 1 mm, against a prior that claimed to know the road: the first samples were gated out
     # and the estimate took ~6 s to settle (measured: body height error 85 mm in the first 0.5 s, 20 mm at 2-3 s, in the
@@ -508,7 +507,7 @@ def test_a_look_ahead_filter_starts_from_the_stationary_prior() -> None:
         tr = sim.trajectories[name]
         assert tr.x_est is not None
         err = tr.x_est[1000:, i] - tr.design_state(("zs",), d.vehicle.road_states)[1000:, 0]
-        assert bool(np.sqrt(np.mean(err**2)) < 3.0 * sd) is bounded, name  # (measured: 1.2 and 11 std)
+        assert bool(np.sqrt(np.mean(err**2)) < 3.0 * sd) is bounded, name  # (measured: 0.48 and 7.6 std)
     # the plant check from 2 s: no start-up excess (measured NEES 5.46 over 2-6 s, band [5.47, 11.0]; 46.9 over 2-12 s
     # before); the steady filter's NEES sits at the band's lower edge on the plant (5.56 over 8-18 s, band [6.34, 9.85]:
     # the Pade delay's error model over-states its uncertainty) and its innovations are coloured (0.023 against

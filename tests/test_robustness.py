@@ -170,7 +170,6 @@ def test_the_full_cars_preview_mpc_is_robust_by_default() -> None:
     assert ch < 0 and abs(ch - ch0) <= 2.0, (ch, ch0)
 
 
-@pytest.mark.xdist_group("lookahead_start")
 def test_the_recommended_look_ahead_mpc_is_robust_on_the_paper_scenario() -> None:
     # the README's recommended predictive controller: a 0.3 s horizon (20 free moves), a look-ahead sensor 5 m ahead,
     # recovered by default - measured: exact body acceleration -48.13 % (the plain design -48.12 %), multiloop disk
