@@ -162,8 +162,8 @@ API_PAGES: tuple[tuple[str, str, str, tuple[str, ...]], ...] = (
      "and the ride metrics of a record.",
      ("ridelab.simulation.loop", "ridelab.simulation.draws", "ridelab.simulation.*")),
     ("api-mpc", "API: predictive control",
-     "The condensed problem, the compiled solver and its checks (`ridelab.mpc`); the scenario's tables build these "
-     "through `ridelab.control.scenario`.",
+     "The condensed problem, move blocking, the compiled solver and its checks (`ridelab.mpc`); the scenario's "
+     "tables build these through `ridelab.control.scenario`.",
      ("ridelab.mpc.problem", "ridelab.mpc.*")),
     ("api-recorded", "API: recorded data",
      "Logs, the estimator of a log (filter, smoother, road level), the identification of a vehicle from its logs and "
