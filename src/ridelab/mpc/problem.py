@@ -45,6 +45,7 @@ functions in MPC*, 2000; R. Cagienard et al., *Move blocking strategies in reced
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -192,26 +193,26 @@ class MpcProblem:
         return bool(np.isfinite(self.lo).any() or np.isfinite(self.hi).any() or self.c_lo.size > 0
                     or np.isfinite(self.rate_step))  # fmt: skip
 
-    @property
+    @cached_property
     def Hw(self) -> Array:
         """The Hessian of the QP in `w = [z; s]` (`ridelab.mpc.solver`), shape (nz + ns, nz + ns):
         `[[H + A' R A, -A' R], [-R A, R]]`, `A = A_soft`, `R = diag(rho)`."""
         A, R = self.A_soft, np.diag(self.rho)
         return np.block([[self.H + A.T @ R @ A, -A.T @ R], [-R @ A, R]])
 
-    @property
+    @cached_property
     def Mw(self) -> Array:
         """`Hw^-1` in closed form (block elimination): `[[H^-1, H^-1 A'], [A H^-1, A H^-1 A' + R^-1]]`."""
         A, Hi = self.A_soft, self.Hinv
         return np.block([[Hi, Hi @ A.T], [A @ Hi, A @ Hi @ A.T + np.diag(1.0 / self.rho)]])
 
-    @property
+    @cached_property
     def Fw(self) -> Array:
         """The QP's linear term's map in `w`, shape (nz + ns, nx): `[F + A' R B; -R B]`, `B = B_soft`."""
         A, B, rho = self.A_soft, self.B_soft, self.rho
         return np.vstack([self.F + A.T @ (rho[:, None] * B), -rho[:, None] * B])
 
-    @property
+    @cached_property
     def Gw(self) -> Array:
         """The unconstrained minimiser's map in `w`, shape (nz + ns, nx): `[G; A G + B]` (each soft row's variable its
         row's value)."""

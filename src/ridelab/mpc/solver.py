@@ -118,6 +118,15 @@ def _chol_append(C: Array, dinv: Array, n: int, s: Array, s_nn: float) -> bool: 
     return True
 
 
+@njit(fastmath=_FAST, cache=True, inline="always")  # (a call per soft row on the hot path: inlined, as it was written)
+def _soft_row(A_s: Array, r: int, v: Array, c0: float, n_u: int, rps: int, nz: int) -> float:  # pragma: no cover - compiled
+    """`c0 + A_s[r] v` over the knots row `r` depends on (the first `r // rps + 1`: `A_s` is block lower triangular)."""
+    acc = c0
+    for j in range(min((r // rps + 1) * n_u, nz)):
+        acc += A_s[r, j] * v[j]
+    return acc
+
+
 @njit(fastmath=_FAST, cache=True)
 def _chol_drop(C: Array, dinv: Array, idx: Array, n: int, p: int) -> None:  # pragma: no cover - compiled
     """Remove row `p` of `n` from the factor `C C'` and from `idx`: its row dropped, the rows below it made triangular
@@ -335,9 +344,7 @@ def free_block_qp(
             held[na] = i
             na += 1
     for r in range(ns):  # every soft row's value its row's, within its limits
-        acc = sb[r]
-        for j in range(min((r // rps + 1) * n_u, nz)):
-            acc += A_s[r, j] * w[j]
+        acc = _soft_row(A_s, r, w, sb[r], n_u, rps, nz)
         if acc < lo_k[nz + r] or acc > hi_k[nz + r]:
             return 0, 2
         w[nz + r] = acc
@@ -378,9 +385,7 @@ def free_block_qp(
                 if t < alpha:
                     alpha, block, side = t, i, -1
         for r in range(ns):  # a soft row's value, linear along the step
-            ad = 0.0
-            for j in range(min((r // rps + 1) * n_u, nz)):
-                ad += A_s[r, j] * dv[j]
+            ad = _soft_row(A_s, r, dv, 0.0, n_u, rps, nz)
             v = w[nz + r]
             if ad > 0.0 and v + ad > hi_k[nz + r]:
                 t = max((hi_k[nz + r] - v) / ad, 0.0)
@@ -394,16 +399,11 @@ def free_block_qp(
             for i in range(nz):
                 w[i] += alpha * dv[i]
             for r in range(ns):
-                acc = sb[r]
-                for j in range(min((r // rps + 1) * n_u, nz)):
-                    acc += A_s[r, j] * w[j]
-                w[nz + r] = acc
-            if block >= nz:  # a soft row met: held, and on to the range space
-                w[block] = hi_k[block] if side > 0 else lo_k[block]
-                W[block] = side
-                return it + 1, 2
+                w[nz + r] = _soft_row(A_s, r, w, sb[r], n_u, rps, nz)
             w[block] = hi_k[block] if side > 0 else lo_k[block]
             W[block] = side
+            if block >= nz:  # a soft row met: held, and on to the range space
+                return it + 1, 2
             for f in range(nf):
                 if idx[f] == block:
                     _chol_drop(C, dinv, idx, nf, f)
@@ -415,10 +415,7 @@ def free_block_qp(
         for i in range(nz):
             w[i] = zt[i]
         for r in range(ns):
-            acc = sb[r]
-            for j in range(min((r // rps + 1) * n_u, nz)):
-                acc += A_s[r, j] * w[j]
-            w[nz + r] = acc
+            w[nz + r] = _soft_row(A_s, r, w, sb[r], n_u, rps, nz)
         worst = 0.0
         aw = -1
         for a in range(na):
@@ -474,10 +471,7 @@ def _project(w: Array, nz: int, lo_k: Array, hi_k: Array, dp: Array, dm: Array, 
         w[p] = min(max(w[p], max(lo_k[p], w[m] - d_hi[d])), min(hi_k[p], w[m] + d_hi[d]))
     rps = max(rows_per_step, 1)
     for r in range(A_s.shape[0]):
-        acc = sb[r]
-        for j in range(min((r // rps + 1) * n_u, nz)):  # (a knot's row depends on the knots up to its own only)
-            acc += A_s[r, j] * w[j]
-        w[nz + r] = min(max(acc, lo_k[nz + r]), hi_k[nz + r])
+        w[nz + r] = min(max(_soft_row(A_s, r, w, sb[r], n_u, rps, nz), lo_k[nz + r]), hi_k[nz + r])
 
 
 @njit(fastmath=_FAST, cache=True)

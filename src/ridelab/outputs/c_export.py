@@ -451,10 +451,10 @@ static int active_set(void) {{
     return 0;
 }}
 
-static double soft_value(int r, const double *w) {{ /* A_s z + sb for soft row r (its knots only) */
-    double acc = q_sb[r];
+static double soft_row(int r, const double *v, double c0) {{ /* c0 + A_s[r] v over its knots (_soft_row) */
+    double acc = c0;
     int m = (r / RPS1 + 1) * M < NZ ? (r / RPS1 + 1) * M : NZ;
-    for (int j = 0; j < m; ++j) acc += Q_A_s[r][j] * w[j];
+    for (int j = 0; j < m; ++j) acc += Q_A_s[r][j] * v[j];
     return acc;
 }}
 
@@ -472,7 +472,7 @@ static int free_block(void) {{
     for (int i = 0; i < NZ; ++i)
         if (q_W[i] != 0) {{ q_w[i] = q_W[i] < 0 ? q_lok[i] : q_hik[i]; q_held[na++] = i; }}
     for (int r = 0; r < NS; ++r) {{
-        double v = soft_value(r, q_w);
+        double v = soft_row(r, q_w, q_sb[r]);
         if (v < q_lok[NZ + r] || v > q_hik[NZ + r]) return 2;
         q_w[NZ + r] = v;
     }}
@@ -507,9 +507,7 @@ static int free_block(void) {{
             }}
         }}
         for (int r = 0; r < NS; ++r) {{
-            double ad = 0.0, v = q_w[NZ + r];
-            int m = (r / RPS1 + 1) * M < NZ ? (r / RPS1 + 1) * M : NZ;
-            for (int j = 0; j < m; ++j) ad += Q_A_s[r][j] * q_dv[j];
+            double ad = soft_row(r, q_dv, 0.0), v = q_w[NZ + r];
             if (ad > 0.0 && v + ad > q_hik[NZ + r]) {{
                 double t = fmax((q_hik[NZ + r] - v) / ad, 0.0);
                 if (t < alpha) {{ alpha = t; block = NZ + r; side = 1; }}
@@ -520,7 +518,7 @@ static int free_block(void) {{
         }}
         if (block >= 0) {{
             for (int i = 0; i < NZ; ++i) q_w[i] += alpha * q_dv[i];
-            for (int r = 0; r < NS; ++r) q_w[NZ + r] = soft_value(r, q_w);
+            for (int r = 0; r < NS; ++r) q_w[NZ + r] = soft_row(r, q_w, q_sb[r]);
             q_w[block] = side > 0 ? q_hik[block] : q_lok[block];
             q_W[block] = (signed char)side;
             if (block >= NZ) return 2;
@@ -531,7 +529,7 @@ static int free_block(void) {{
             continue;
         }}
         for (int i = 0; i < NZ; ++i) q_w[i] = q_zt[i];
-        for (int r = 0; r < NS; ++r) q_w[NZ + r] = soft_value(r, q_w);
+        for (int r = 0; r < NS; ++r) q_w[NZ + r] = soft_row(r, q_w, q_sb[r]);
         double worst = 0.0;
         int aw = -1;
         for (int a = 0; a < na; ++a) {{
@@ -615,12 +613,7 @@ static void mpc_law(const double xf[N], const double u_prev_k[M], double u[M]) {
             int p = Q_dp[d], m = Q_dm[d];
             q_w[p] = fmin(fmax(q_w[p], fmax(q_lok[p], q_w[m] - Q_dhi[d])), fmin(q_hik[p], q_w[m] + Q_dhi[d]));
         }}
-        for (int r = 0; r < NS; ++r) {{ /* (a knot's row depends on the knots up to its own only) */
-            double acc = q_sb[r];
-            int m = (r / RPS1 + 1) * M < NZ ? (r / RPS1 + 1) * M : NZ;
-            for (int j = 0; j < m; ++j) acc += Q_A_s[r][j] * q_w[j];
-            q_w[NZ + r] = fmin(fmax(acc, q_lok[NZ + r]), q_hik[NZ + r]);
-        }}
+        for (int r = 0; r < NS; ++r) q_w[NZ + r] = fmin(fmax(soft_row(r, q_w, q_sb[r]), q_lok[NZ + r]), q_hik[NZ + r]);
         int status = 2;
         if (ND == 0) {{ /* no rate row: the moves' free block while no soft row is held */
             int s_held = 0, n_held = 0;

@@ -91,9 +91,8 @@ def run_validation(
         ahead, unit = lookahead_draws(d, pin.roads, ctrl.lookahead_s, pin.seq, pin.seq)
         pin = dataclasses.replace(pin, noise={**pin.noise, LOOKAHEAD_SENSOR: unit})
     noise = np.stack([pin.noise[s] * sd for s, sd in zip(kf.sensors, kf.noise_std, strict=True)], axis=1)
-    schedule = ctrl.schedule if ctrl.schedule is not None and "start" in ctrl.facts else None
     plant_check = plant_consistency(d.truth, pin.roads, pin.increments, kf, ctrl.K, d.dt, noise, pin.settle, rng, ahead,
-                                    schedule)  # fmt: skip
+                                    ctrl.schedule)  # fmt: skip
     return {"plant": plant_check, "design-model": design_check}
 
 
